@@ -1,0 +1,221 @@
+"""The thesis's control law (Eqs. 2.16 and 2.46), vectorised over agents.
+
+For agent i with nearest neighbour j and nearest obstacle o,
+
+    V_i = V_a (1 + k_r V_r(D_ij) + k_o V_o(B_io))                  (Eq. 2.44)
+    V_a = |v_i - v*|^2 / 2                                          (Eq. 2.12)
+
+and imposing dV_i/dt = -k |v_i - v*|^2 (Eq. 2.15) gives
+
+    u_i/m_i = -(2k + k_r dV_r/dt + k_o dV_o/dt)
+              / (2 (1 + k_r V_r + k_o V_o)) (v_i - v*)              (Eq. 2.46)
+
+The time derivatives use the exact chain rule (thesis-notes item 1):
+
+    q_ij = |x_i - x_j|^2 - c_i^2,     D_ij = q_ij^2
+    dD_ij/dt = 4 q_ij (x_i - x_j).(v_i - v_j)
+    dV_r/dt  = V_r'(D_ij) dD_ij/dt
+
+The thesis writes 4 (x_i - x_j) sqrt(D_ij) for dD/dx_i (Eq. 2.26), which
+equals the exact 4 q_ij (x_i - x_j) only while q_ij >= 0, i.e. outside the
+security sphere. Inside it the thesis's form has the wrong sign; we use the
+exact one everywhere, so that Eq. 2.15 holds there too. Obstacles are fixed
+(v_o = 0) and use b_i in place of c_i (Eq. 2.47); Eq. 2.53's (x_i - x_j) is
+read as (x_i - x_o) (thesis-notes item 2).
+
+The law changes the gain along (v_i - v*) only, never the direction
+(thesis-notes item 9).
+
+A law is any callable ``law(obs: Observation) -> LawOutput``; register new
+ones in :data:`LAWS` with :func:`register_law`. The scenario key
+``controller.law`` names it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .potentials import PotentialFamily
+
+#: Gain used where Eq. 2.46 is singular (see :class:`ThesisLaw`), 1/s.
+SINGULAR_GAIN = 1e200
+
+__all__ = [
+    "SINGULAR_GAIN",
+    "Observation",
+    "LawOutput",
+    "ThesisLaw",
+    "LAWS",
+    "register_law",
+    "repulsion",
+    "attractive_potential",
+]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What each agent knows at one instant. All arrays are float64.
+
+    Attributes
+    ----------
+    x, v : (B, N, 3)
+        Own position (m) and velocity (m/s).
+    v_target : (B, 1, 3) or (B, N, 3)
+        Target velocity v* (m/s).
+    x_j, v_j : (B, N, 3)
+        Position and velocity of the nearest neighbour; arbitrary where
+        ``has_j`` is false.
+    has_j : (B, N) bool
+        Whether the agent has a neighbour.
+    c : (B, N) or broadcastable
+        Own security distance c_i (m).
+    x_o : (B, N, 3)
+        Position of the nearest obstacle (obstacles are static).
+    has_o : (B, N) bool
+    b : (B, N) or broadcastable
+        Own obstacle clearance b_i (m).
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    v_target: np.ndarray
+    x_j: np.ndarray
+    v_j: np.ndarray
+    has_j: np.ndarray
+    c: np.ndarray
+    x_o: np.ndarray
+    has_o: np.ndarray
+    b: np.ndarray
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """A law's desired acceleration and its diagnostics.
+
+    Attributes
+    ----------
+    acceleration : (B, N, 3)
+        Desired (unsaturated) u_i/m_i, m/s^2.
+    V : (B, N)
+        The agent's Lyapunov function V_i (Eq. 2.44), m^2/s^2.
+    V_r, V_o : (B, N)
+        Repulsive and obstacle potentials (dimensionless).
+    dV_r, dV_o : (B, N)
+        Their time derivatives along the motion, 1/s.
+    """
+
+    acceleration: np.ndarray
+    V: np.ndarray
+    V_r: np.ndarray
+    V_o: np.ndarray
+    dV_r: np.ndarray
+    dV_o: np.ndarray
+
+
+def attractive_potential(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:
+    """V_a = |v - v*|^2 / 2 (Eq. 2.12); (B, N), m^2/s^2."""
+    e = v - v_target
+    return 0.5 * np.einsum("...k,...k->...", e, e)
+
+
+def repulsion(
+    family: PotentialFamily,
+    p: int,
+    x: np.ndarray,
+    v: np.ndarray,
+    x_other: np.ndarray,
+    v_other: np.ndarray,
+    clearance: np.ndarray,
+    present: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """V(D) and dV/dt for a pair, with the exact chain rule.
+
+    Parameters
+    ----------
+    family, p : the potential family and its integer exponent.
+    x, v : (B, N, 3) own position (m) and velocity (m/s).
+    x_other, v_other : (B, N, 3) the other's (neighbour's or obstacle's).
+    clearance : (B, N) c_i or b_i, m.
+    present : (B, N) bool; where false both outputs are 0.
+
+    Returns
+    -------
+    V, dV_dt : (B, N) arrays.
+    """
+    r = x - x_other
+    q = np.einsum("...k,...k->...", r, r) - clearance**2
+    D = q * q
+    dD_dt = 4.0 * q * np.einsum("...k,...k->...", r, v - v_other)
+    with np.errstate(invalid="ignore", over="ignore"):
+        # inf * 0 only on the sphere of a singular family: the law handles it.
+        V = family.value(D, p)
+        dV = family.derivative(D, p) * dD_dt
+    return np.where(present, V, 0.0), np.where(present, dV, 0.0)
+
+
+@dataclass(frozen=True)
+class ThesisLaw:
+    """Eq. 2.46 with chosen families; gains fixed at construction.
+
+    Parameters
+    ----------
+    k : float, 1/s
+        Attractive gain of Eq. 2.15.
+    repulsive, k_r, p : family, gain and exponent of V_r (Eq. 2.18).
+    obstacle, k_o, s : family, gain and exponent of V_o (Eq. 2.47).
+    """
+
+    k: float
+    repulsive: PotentialFamily
+    k_r: float
+    p: int
+    obstacle: PotentialFamily
+    k_o: float
+    s: int
+
+    def __call__(self, obs: Observation) -> LawOutput:
+        V_r, dV_r = repulsion(
+            self.repulsive, self.p, obs.x, obs.v, obs.x_j, obs.v_j, obs.c, obs.has_j
+        )
+        zero_v = np.zeros_like(obs.x_o)
+        V_o, dV_o = repulsion(
+            self.obstacle, self.s, obs.x, obs.v, obs.x_o, zero_v, obs.b, obs.has_o
+        )
+        shape = 1.0 + self.k_r * V_r + self.k_o * V_o
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            gain = (2.0 * self.k + self.k_r * dV_r + self.k_o * dV_o) / (2.0 * shape)
+        # The gradient family is singular on the security sphere (D = 0):
+        # V_r = inf and the gain is inf/inf. The command there is unbounded;
+        # we take it as a huge gain toward v*, which saturation turns into
+        # the bound along -(v_i - v*). Only exact hits (D == 0 or overflow)
+        # take this branch.
+        gain = np.nan_to_num(gain, nan=SINGULAR_GAIN, posinf=SINGULAR_GAIN, neginf=-SINGULAR_GAIN)
+        e = obs.v - obs.v_target
+        V_a = 0.5 * np.einsum("...k,...k->...", e, e)
+        return LawOutput(
+            acceleration=-gain[..., None] * e,
+            V=V_a * shape,
+            V_r=V_r,
+            V_o=V_o,
+            dV_r=dV_r,
+            dV_o=dV_o,
+        )
+
+
+LAWS: dict[str, Callable[..., Callable[[Observation], LawOutput]]] = {}
+
+
+def register_law(name: str):
+    """Decorator: register a law factory (called with the controller's settings)."""
+
+    def decorate(factory):
+        LAWS[name] = factory
+        return factory
+
+    return decorate
+
+
+register_law("thesis")(ThesisLaw)

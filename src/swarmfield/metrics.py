@@ -1,0 +1,229 @@
+"""Metrics: pure functions of a :class:`~swarmfield.result.SimulationResult`.
+
+None of these is computed inside the controller or the simulator; each
+reads the recorded samples (one per step, t_n = n dt) and nothing else.
+Distances are evaluated at the samples, so a closest approach between two
+samples is missed by at most O(|relative acceleration| dt^2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .result import SimulationResult
+
+__all__ = [
+    "convergence_time",
+    "pairwise_distances",
+    "min_distance",
+    "security_violation",
+    "min_obstacle_distance",
+    "obstacle_violation",
+    "control_effort",
+    "saturated_fraction",
+    "lyapunov_nonincreasing",
+    "summary",
+    "Summary",
+]
+
+
+def convergence_time(result: SimulationResult, eps: float | None = None) -> float | None:
+    """Convergence time t_c (Eqs. 2.41-2.42), s.
+
+    The least sample time t_n such that max_i |v_i - v*|^2 <= eps at every
+    sample from t_n to the end of the run, v* being the *final* target of
+    the scenario. ``None`` if the run never switched to the final target or
+    is not converged at its last sample. ``eps`` defaults to the scenario's
+    ``convergence_tolerance``.
+    """
+    eps = result.convergence_tolerance if eps is None else eps
+    last = len(result.targets) - 1
+    if result.target_index[-1] != last:
+        return None
+    e = result.velocities - result.targets[last]
+    err = np.max(np.einsum("snk,snk->sn", e, e), axis=1)
+    ok = (err <= eps) & (result.target_index == last)
+    if not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    first = 0 if len(bad) == 0 else bad[-1] + 1
+    return float(result.t[first])
+
+
+def pairwise_distances(result: SimulationResult) -> np.ndarray:
+    """(S, N, N) distances between agents at every sample, m; inf on the diagonal."""
+    x = result.positions
+    diff = x[:, :, None, :] - x[:, None, :, :]
+    d = np.sqrt(np.einsum("sijk,sijk->sij", diff, diff))
+    n = x.shape[1]
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    return d
+
+
+@dataclass(frozen=True)
+class MinDistance:
+    """Closest approach of two agents: ``distance`` (m) at ``time`` (s) between ``pair``."""
+
+    distance: float | None
+    time: float | None
+    pair: tuple[int, int] | None
+
+
+def min_distance(result: SimulationResult) -> MinDistance:
+    """Minimum pairwise distance over the run, with its time and pair (i < j).
+
+    For a single agent all three are ``None``.
+    """
+    if result.n_agents < 2:
+        return MinDistance(None, None, None)
+    d = pairwise_distances(result)
+    s, i, j = np.unravel_index(np.argmin(d), d.shape)
+    return MinDistance(float(d[s, i, j]), float(result.t[s]), (int(min(i, j)), int(max(i, j))))
+
+
+@dataclass(frozen=True)
+class Violation:
+    """Whether a constraint was ever broken, first when, and by which pairs or agents."""
+
+    violated: bool
+    first_time: float | None
+    pairs: list[tuple[int, int]]
+
+
+def security_violation(result: SimulationResult) -> Violation:
+    """Any pair ever closer than its security distance (Eq. 2.3, thesis-notes item 6).
+
+    With per-agent c_i, the pair (i, j) is in violation when its distance is
+    below max(c_i, c_j): one of the two agents' constraints is broken.
+    """
+    if result.n_agents < 2:
+        return Violation(False, None, [])
+    d = pairwise_distances(result)
+    c = result.security_distance
+    limit = np.maximum(c[:, None], c[None, :])
+    bad = d < limit
+    if not bad.any():
+        return Violation(False, None, [])
+    first = int(np.argmax(bad.any(axis=(1, 2))))
+    i, j = np.nonzero(bad.any(axis=0))
+    pairs = sorted({(int(a), int(b)) for a, b in zip(i, j) if a < b})
+    return Violation(True, float(result.t[first]), pairs)
+
+
+def _obstacle_distances(result: SimulationResult) -> np.ndarray:
+    diff = result.positions[:, :, None, :] - result.obstacles[None, None, :, :]
+    return np.sqrt(np.einsum("snmk,snmk->snm", diff, diff))
+
+
+def min_obstacle_distance(result: SimulationResult) -> float | None:
+    """Least distance from any agent to any obstacle over the run, m (None without obstacles)."""
+    if len(result.obstacles) == 0:
+        return None
+    return float(_obstacle_distances(result).min())
+
+
+def obstacle_violation(result: SimulationResult) -> Violation:
+    """Any agent ever closer than its clearance b_i to an obstacle (Eq. 2.43).
+
+    ``pairs`` lists (agent, obstacle).
+    """
+    if len(result.obstacles) == 0:
+        return Violation(False, None, [])
+    d = _obstacle_distances(result)
+    bad = d < result.obstacle_clearance[None, :, None]
+    if not bad.any():
+        return Violation(False, None, [])
+    first = int(np.argmax(bad.any(axis=(1, 2))))
+    i, o = np.nonzero(bad.any(axis=0))
+    return Violation(True, float(result.t[first]), sorted(zip(map(int, i), map(int, o))))
+
+
+def control_effort(result: SimulationResult) -> np.ndarray:
+    """Integral of |u_i|/m_i dt per agent (trapezoidal rule over the samples), m/s. Shape (N,)."""
+    a = np.sqrt(np.einsum("snk,snk->sn", result.acceleration, result.acceleration))
+    if len(result.t) < 2:
+        return np.zeros(result.n_agents)
+    return 0.5 * result.dt * (a[1:] + a[:-1]).sum(axis=0)
+
+
+def saturated_fraction(result: SimulationResult) -> np.ndarray:
+    """Fraction of steps during which each agent's bound was active (sampled at t_n, n < T). (N,)"""
+    sat = result.saturated[:-1] if len(result.t) > 1 else result.saturated
+    return sat.mean(axis=0)
+
+
+def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool:
+    """Whether every V_i(t) is non-increasing where the law is in force.
+
+    Checked over each step [t_n, t_n+1] in which agent i is unsaturated at
+    both ends and its neighbour, its nearest obstacle and the target are the
+    same at both ends (the thesis's V_i is only defined piecewise between
+    switches, thesis-notes item 7). An increase counts only beyond
+    ``rtol * (V_i(t_n) + 1e-12)``, the integration error allowed.
+    """
+    dV, mask = lyapunov_steps(result)
+    V0 = result.V[:-1]
+    return bool(np.all(~mask | (dV <= rtol * (np.abs(V0) + 1e-12))))
+
+
+def lyapunov_steps(result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step change of V_i and the mask of steps where Eq. 2.15 should hold. Both (S-1, N)."""
+    V = result.V
+    tid = result.target_index[:, None]
+    same = (
+        (~result.saturated[:-1])
+        & (~result.saturated[1:])
+        & (result.neighbour[:-1] == result.neighbour[1:])
+        & (result.obstacle[:-1] == result.obstacle[1:])
+        & (tid[:-1] == tid[1:])
+    )
+    return V[1:] - V[:-1], same
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The metrics the CLI prints; field names are the JSON keys."""
+
+    convergence_time: float | None
+    min_distance: float | None
+    min_distance_time: float | None
+    min_distance_pair: list[int] | None
+    security_violation: bool
+    first_violation_time: float | None
+    violating_pairs: list[list[int]]
+    min_obstacle_distance: float | None
+    obstacle_violation: bool
+    control_effort: list[float]
+    saturated_fraction: list[float]
+    lyapunov_nonincreasing: bool
+    n_agents: int
+    duration: float
+    dt: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def summary(result: SimulationResult) -> Summary:
+    """All the headline metrics of one run."""
+    md = min_distance(result)
+    sv = security_violation(result)
+    return Summary(
+        convergence_time=convergence_time(result),
+        min_distance=md.distance,
+        min_distance_time=md.time,
+        min_distance_pair=list(md.pair) if md.pair else None,
+        security_violation=sv.violated,
+        first_violation_time=sv.first_time,
+        violating_pairs=[list(p) for p in sv.pairs],
+        min_obstacle_distance=min_obstacle_distance(result),
+        obstacle_violation=obstacle_violation(result).violated,
+        control_effort=control_effort(result).tolist(),
+        saturated_fraction=saturated_fraction(result).tolist(),
+        lyapunov_nonincreasing=lyapunov_nonincreasing(result),
+        n_agents=result.n_agents,
+        duration=float(result.t[-1]),
+        dt=result.dt,
+    )

@@ -1,0 +1,36 @@
+"""Command saturation (Eq. 2.40).
+
+If |u_i| exceeds the bound, the command is scaled to length u_max along its
+own direction; the whole vector is scaled, not each component
+(thesis-notes item 4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["saturate_norm"]
+
+
+def saturate_norm(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scale each agent's acceleration to at most ``bound`` in norm.
+
+    Parameters
+    ----------
+    acceleration : (B, N, 3) array, m/s^2
+        Desired u_i/m_i.
+    bound : (B, N) or broadcastable array, m/s^2
+        u_max/m_i; ``inf`` for an unbounded agent.
+
+    Returns
+    -------
+    saturated : (B, N, 3) array
+        The applied acceleration.
+    active : (B, N) bool array
+        Where the bound was active (|u| > bound).
+    """
+    norm = np.sqrt(np.einsum("...k,...k->...", acceleration, acceleration))
+    active = norm > bound
+    # Where inactive the scale is exactly 1, so the command is untouched bitwise.
+    scale = np.where(active, bound / np.where(active, norm, 1.0), 1.0)
+    return acceleration * scale[..., None], active

@@ -1,0 +1,403 @@
+"""Scenario files: a strict pydantic schema, YAML loading and ``--set`` overrides.
+
+The schema is documented key by key in ``docs/scenario.md``. Every model
+forbids unknown keys, and every float must be finite, so a typo or a NaN is
+an error that names its field, never a silent default.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    StrictInt,
+    ValidationError,
+)
+
+from .errors import ScenarioError
+
+__all__ = [
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "builtin_names",
+    "builtin_text",
+    "apply_overrides",
+    "scenario_to_yaml",
+]
+
+
+# ----------------------------------------------------------------- field types
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _vector(value: Any) -> tuple[float, float, float]:
+    """A 2- or 3-component vector of finite numbers, padded with z = 0."""
+    if not isinstance(value, (list, tuple)) or len(value) not in (2, 3):
+        raise ValueError("must be a list of 2 or 3 numbers")
+    if not all(_is_number(c) for c in value):
+        raise ValueError("must be a list of 2 or 3 numbers")
+    if not all(math.isfinite(c) for c in value):
+        raise ValueError("components must be finite (no NaN or inf)")
+    out = [float(c) for c in value] + [0.0] * (3 - len(value))
+    return (out[0], out[1], out[2])
+
+
+def _per_agent(positive: bool, allow_null: bool):
+    what = "a positive number" if positive else "a non-negative number"
+
+    def check(value: Any):
+        if value is None:
+            if allow_null:
+                return None
+            raise ValueError(f"must be {what} or a list of them, not null")
+        items = value if isinstance(value, list) else [value]
+        if isinstance(value, list) and not value:
+            raise ValueError("must not be an empty list")
+        for x in items:
+            if not _is_number(x):
+                raise ValueError(f"must be {what} or a list of them")
+            if not math.isfinite(x):
+                raise ValueError("must be finite (no NaN or inf)")
+            if (x <= 0) if positive else (x < 0):
+                raise ValueError(f"must be {what}, got {x}")
+        return [float(x) for x in value] if isinstance(value, list) else float(value)
+
+    return PlainValidator(check)
+
+
+def _after(value: Any):
+    if value is None or value == "converged":
+        return value
+    if not _is_number(value):
+        raise ValueError("must be 'converged' or a time in s")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"must be 'converged' or a positive finite time in s, got {value}")
+    return float(value)
+
+
+Vector = Annotated[tuple[float, float, float], PlainValidator(_vector)]
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+PerAgentPositive = Annotated[Any, _per_agent(positive=True, allow_null=False)]
+PerAgentBound = Annotated[Any, _per_agent(positive=True, allow_null=True)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+# ---------------------------------------------------------------- the schema
+class Ring(_Strict):
+    """Agents on a circle of radius r in the z = 0 plane, flying to its centre.
+
+    x_i = r cos(2 pi i / N), y_i = r sin(2 pi i / N), z_i = 0, i = 1..N
+    (thesis Sec. 2.4), each with speed ``speed`` toward the centre.
+    """
+
+    count: Annotated[StrictInt, Field(ge=1)]
+    radius: PositiveFloat
+    speed: NonNegativeFloat = 0.0
+
+
+class Formation(_Strict):
+    """A generator of initial positions and velocities (exactly one key)."""
+
+    ring: Ring | None = None
+
+
+class Swarm(_Strict):
+    formation: Formation | None = None
+    positions: list[Vector] | None = None
+    velocities: list[Vector] | None = None
+    mass: PerAgentPositive = 1.0
+    security_distance: PerAgentPositive = 1.0
+    obstacle_clearance: PerAgentBound = None
+    max_acceleration: PerAgentBound = None
+
+
+class PotentialSpec(_Strict):
+    type: str
+    gain: NonNegativeFloat = 1.0
+    p: Annotated[StrictInt, Field(ge=1)] = 1
+
+
+class Controller(_Strict):
+    law: str = "thesis"
+    k: PositiveFloat
+    repulsive: PotentialSpec | None = None
+    obstacle: PotentialSpec | None = None
+    neighbour_search: str = "brute_force"
+    sample_period: PositiveFloat | None = None
+
+
+class Target(_Strict):
+    velocity: Vector
+    after: Annotated[Any, PlainValidator(_after)] = None
+
+
+class Obstacle(_Strict):
+    position: Vector
+
+
+class Scenario(_Strict):
+    """A whole scenario file. See ``docs/scenario.md``."""
+
+    name: str = "scenario"
+    description: str = ""
+    seed: Annotated[StrictInt, Field(ge=0)] = 0
+    duration: PositiveFloat
+    dt: PositiveFloat
+    integrator: str = "rk4"
+    convergence_tolerance: PositiveFloat = 0.05
+    swarm: Swarm
+    controller: Controller
+    targets: Annotated[list[Target], Field(min_length=1)]
+    obstacles: list[Obstacle] = []
+
+    @property
+    def n_agents(self) -> int:
+        sw = self.swarm
+        if sw.formation is not None and sw.formation.ring is not None:
+            return sw.formation.ring.count
+        return len(sw.positions or [])
+
+
+# ------------------------------------------------------------ semantic checks
+def _check(scn: Scenario) -> Scenario:
+    """Checks that need more than one field, or the registries."""
+    # Imported here: the registries import nothing from this module, but a
+    # user's registrations must be seen at check time, not at import time.
+    from .integrators import INTEGRATORS
+    from .law import LAWS
+    from .neighbours import SEARCHES
+    from .potentials import POTENTIALS
+
+    if scn.dt > scn.duration:
+        raise ScenarioError("dt", f"must not exceed duration ({scn.dt} > {scn.duration})")
+    if scn.integrator not in INTEGRATORS:
+        raise ScenarioError("integrator", f"unknown integrator {scn.integrator!r} (known: {', '.join(sorted(INTEGRATORS))})")
+    ctl = scn.controller
+    if ctl.law not in LAWS:
+        raise ScenarioError("controller.law", f"unknown law {ctl.law!r} (known: {', '.join(sorted(LAWS))})")
+    if ctl.neighbour_search not in SEARCHES:
+        raise ScenarioError(
+            "controller.neighbour_search",
+            f"unknown search {ctl.neighbour_search!r} (known: {', '.join(sorted(SEARCHES))})",
+        )
+    for key in ("repulsive", "obstacle"):
+        spec = getattr(ctl, key)
+        if spec is not None and spec.type not in POTENTIALS:
+            raise ScenarioError(
+                f"controller.{key}.type",
+                f"unknown potential type {spec.type!r} (known: {', '.join(sorted(POTENTIALS))})",
+            )
+    if ctl.sample_period is not None:
+        ratio = ctl.sample_period / scn.dt
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ScenarioError("controller.sample_period", f"must be a whole multiple of dt ({scn.dt})")
+
+    sw = scn.swarm
+    has_formation = sw.formation is not None
+    has_arrays = sw.positions is not None or sw.velocities is not None
+    if has_formation == has_arrays:
+        raise ScenarioError("swarm", "give either formation or positions and velocities, not both or neither")
+    if has_formation:
+        if sw.formation.ring is None:
+            raise ScenarioError("swarm.formation", "needs a generator (ring)")
+    else:
+        if sw.positions is None or sw.velocities is None:
+            missing = "positions" if sw.positions is None else "velocities"
+            raise ScenarioError(f"swarm.{missing}", "required with explicit arrays")
+        if len(sw.positions) == 0:
+            raise ScenarioError("swarm.positions", "needs at least one agent")
+        if len(sw.velocities) != len(sw.positions):
+            raise ScenarioError(
+                "swarm.velocities", f"has {len(sw.velocities)} entries for {len(sw.positions)} positions"
+            )
+        seen: dict[tuple[float, float, float], int] = {}
+        for i, pos in enumerate(sw.positions):
+            if pos in seen:
+                raise ScenarioError("swarm.positions", f"agents {seen[pos]} and {i} coincide at {list(pos)}")
+            seen[pos] = i
+    n = scn.n_agents
+    for key in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):
+        value = getattr(sw, key)
+        if isinstance(value, list) and len(value) != n:
+            raise ScenarioError(f"swarm.{key}", f"has {len(value)} entries for {n} agents")
+
+    if scn.targets[0].after is not None:
+        raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")
+    last_time = 0.0
+    for i, tgt in enumerate(scn.targets[1:], start=1):
+        if isinstance(tgt.after, float):
+            if tgt.after <= last_time:
+                raise ScenarioError(f"targets[{i}].after", "times must increase along the list")
+            last_time = tgt.after
+        elif tgt.after is None:
+            raise ScenarioError(f"targets[{i}].after", "required: a time in s or 'converged'")
+    return scn
+
+
+# ------------------------------------------------------------- error messages
+def _location(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "scenario"
+
+
+def _from_validation_error(err: ValidationError) -> ScenarioError:
+    first = err.errors()[0]
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        problem = "unknown key"
+    elif kind == "missing":
+        problem = "required key is missing"
+    else:
+        problem = first["msg"]
+        for prefix in ("Value error, ", "Assertion failed, "):
+            if problem.startswith(prefix):
+                problem = problem[len(prefix):]
+        if "input" in first and kind not in ("model_type", "dict_type"):
+            shown = repr(first["input"])
+            if len(shown) <= 40:
+                problem = f"{problem} (got {shown})"
+    return ScenarioError(_location(first["loc"]), problem)
+
+
+# ------------------------------------------------------------------- loading
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped in the package."""
+    folder = resources.files("swarmfield") / "scenarios"
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def builtin_text(name: str) -> str:
+    """The YAML text of a built-in scenario."""
+    if name not in builtin_names():
+        raise ScenarioError("scenario", f"no built-in scenario {name!r} (built-ins: {', '.join(builtin_names())})")
+    return (resources.files("swarmfield") / "scenarios" / f"{name}.yaml").read_text()
+
+
+def _read_source(source: str | Path) -> str:
+    path = Path(source)
+    if path.is_file():
+        try:
+            return path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError("scenario", f"cannot read {str(path)!r}: {exc}") from None
+    if str(source) in builtin_names():
+        return builtin_text(str(source))
+    raise ScenarioError(
+        "scenario", f"no such file or built-in scenario {str(source)!r} (built-ins: {', '.join(builtin_names())})"
+    )
+
+
+def _parse_yaml(text: str) -> dict:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "cannot be parsed"
+        raise ScenarioError("scenario", f"malformed YAML{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError("scenario", "the file must hold a mapping of keys (got %s)" % type(data).__name__)
+    return data
+
+
+def parse_scenario(data: dict) -> Scenario:
+    """Validate a mapping as a :class:`Scenario`; raise :class:`ScenarioError`."""
+    try:
+        scn = Scenario.model_validate(data)
+    except ValidationError as err:
+        raise _from_validation_error(err) from None
+    return _check(scn)
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """Apply ``PATH=VALUE`` overrides to a raw mapping (a deep copy is returned).
+
+    ``PATH`` is dotted; list items are numbers (``targets.1.after``). ``VALUE``
+    is read as YAML, so ``3``, ``0.5``, ``null``, ``gaussian`` and
+    ``[1, 2, 0]`` all work. Missing mappings on the way are created; the
+    schema then rejects keys it does not know.
+    """
+    import copy
+
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError("--set", f"expected PATH=VALUE, got {item!r}")
+        path, raw = item.split("=", 1)
+        parts = path.strip().split(".")
+        if not path.strip() or any(not p for p in parts):
+            raise ScenarioError("--set", f"empty key in path {path!r}")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError:
+            raise ScenarioError(f"--set {path}", f"cannot parse value {raw!r}") from None
+        node: Any = data
+        for depth, part in enumerate(parts):
+            last = depth == len(parts) - 1
+            here = ".".join(parts[: depth + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise ScenarioError(f"--set {path}", f"{here!r}: no list item {part}")
+                key: Any = int(part)
+            elif isinstance(node, dict):
+                key = part
+            else:
+                raise ScenarioError(f"--set {path}", f"{'.'.join(parts[:depth])!r} is not a mapping or list")
+            if last:
+                node[key] = value
+            else:
+                if isinstance(node, dict) and (key not in node or node[key] is None):
+                    node[key] = {}
+                node = node[key]
+    return data
+
+
+def load_scenario(source: str | Path | dict, overrides: list[str] | None = None) -> Scenario:
+    """Load and validate a scenario.
+
+    Parameters
+    ----------
+    source : path, built-in name, or an already-parsed mapping.
+    overrides : ``PATH=VALUE`` strings applied before validation.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the field and the problem.
+    """
+    data = source if isinstance(source, dict) else _parse_yaml(_read_source(source))
+    if overrides:
+        data = apply_overrides(data, overrides)
+    return parse_scenario(data)
+
+
+def scenario_to_yaml(scn: Scenario) -> str:
+    """The validated scenario as YAML (defaults filled in)."""
+
+    def clean(obj):
+        if isinstance(obj, dict):
+            return {k: clean(v) for k, v in obj.items() if v is not None}
+        if isinstance(obj, (list, tuple)):
+            return [clean(v) for v in obj]
+        return obj
+
+    return yaml.safe_dump(clean(scn.model_dump()), sort_keys=False, default_flow_style=None)

@@ -1,0 +1,274 @@
+"""The simulator: the closed loop of one step, and the run that repeats it.
+
+One evaluation of the closed loop, for every agent of every swarm at once
+(design.md, "shape of one step"):
+
+1. ``neighbour = search.nearest(x)``, ``obstacle = nearest_point(x, obstacles)``
+2. ``out = law(Observation(...))``            desired u_i/m_i, V_i, ...
+3. ``a, active = saturate_norm(out.acceleration, u_max/m)``   (Eq. 2.40)
+4. ``y = integrator.step(rhs, t, y, dt)``     all agents together
+
+With RK4 the whole of 1-3 is re-evaluated at each of the four stages, so the
+neighbour can change inside a step just as it would in continuous time.
+
+A *sampled* controller (``controller.sample_period``) instead evaluates 1-3
+at multiples of the period and holds the acceleration constant in between
+(zero-order hold), as an on-board computer at that rate would.
+
+Targets change only at step boundaries: a ``converged`` trigger fires at the
+first sample at which max_i |v_i - v*|^2 <= eps for the active target
+(thesis-notes item 8), a time trigger at the first sample t_n >= after.
+
+Batches: ``simulate_batch`` runs B independent swarms of the same size
+together, as one (B, N, 3) array; agents of different swarms never see each
+other. A batch result is bit-identical to running each swarm alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .integrators import INTEGRATORS
+from .law import LAWS, LawOutput, Observation, ThesisLaw
+from .neighbours import SEARCHES, nearest_point
+from .potentials import get_potential
+from .result import SimulationResult, package_versions
+from .saturation import saturate_norm
+from .scenario import Scenario
+from .swarm import SwarmArrays, build_swarm
+
+__all__ = ["simulate", "simulate_batch", "make_law", "ClosedLoop", "step_count"]
+
+
+def make_law(scn: Scenario):
+    """Build the law that ``scn.controller`` names, gains fixed."""
+    ctl = scn.controller
+    if ctl.law == "thesis":
+        rep, obs = ctl.repulsive, ctl.obstacle
+        return ThesisLaw(
+            k=ctl.k,
+            repulsive=get_potential(rep.type if rep else "none"),
+            k_r=rep.gain if rep else 0.0,
+            p=rep.p if rep else 1,
+            obstacle=get_potential(obs.type if obs else "none"),
+            k_o=obs.gain if obs else 0.0,
+            s=obs.p if obs else 1,
+        )
+    return LAWS[ctl.law](ctl)
+
+
+@dataclass
+class Evaluation:
+    """One evaluation of the closed loop at a state (all (B, N[, 3]))."""
+
+    applied: np.ndarray
+    active: np.ndarray
+    neighbour: np.ndarray
+    obstacle: np.ndarray
+    law: LawOutput
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Neighbour search, law and saturation, with the swarm's parameters.
+
+    Parameters
+    ----------
+    law : callable Observation -> LawOutput
+    search : object with ``nearest(positions) -> index``
+    security_distance, obstacle_clearance, max_acceleration : (B, N)
+    obstacles : (M, 3)
+    """
+
+    law: object
+    search: object
+    security_distance: np.ndarray
+    obstacle_clearance: np.ndarray
+    max_acceleration: np.ndarray
+    obstacles: np.ndarray
+
+    def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
+        """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
+        nbr = self.search.nearest(x)
+        has_j = nbr >= 0
+        j = np.where(has_j, nbr, 0)[..., None]
+        oidx = nearest_point(x, self.obstacles)
+        has_o = oidx >= 0
+        if len(self.obstacles):
+            x_o = self.obstacles[np.where(has_o, oidx, 0)]
+        else:
+            x_o = np.zeros_like(x)
+        obs = Observation(
+            x=x,
+            v=v,
+            v_target=v_target,
+            x_j=np.take_along_axis(x, j, axis=1),
+            v_j=np.take_along_axis(v, j, axis=1),
+            has_j=has_j,
+            c=self.security_distance,
+            x_o=x_o,
+            has_o=has_o,
+            b=self.obstacle_clearance,
+        )
+        out = self.law(obs)
+        applied, active = saturate_norm(out.acceleration, self.max_acceleration)
+        return Evaluation(applied, active, nbr, oidx, out)
+
+
+def step_count(duration: float, dt: float) -> int:
+    """Number of steps: duration / dt, rounded up unless it is whole to 1e-9."""
+    ratio = duration / dt
+    return max(1, round(ratio) if abs(ratio - round(ratio)) <= 1e-9 * ratio else math.ceil(ratio))
+
+
+def simulate(scn: Scenario) -> SimulationResult:
+    """Run one scenario. Same scenario, same result, bit for bit."""
+    return simulate_batch(scn)[0]
+
+
+def simulate_batch(
+    scn: Scenario,
+    positions: np.ndarray | None = None,
+    velocities: np.ndarray | None = None,
+) -> list[SimulationResult]:
+    """Run B independent swarms that share ``scn``'s settings.
+
+    Parameters
+    ----------
+    scn : the scenario (parameters, targets, obstacles, integration).
+    positions, velocities : (B, N, 3) arrays, optional
+        Initial states; default: the scenario's own swarm (B = 1).
+
+    Returns
+    -------
+    list of B :class:`SimulationResult`, in batch order.
+    """
+    rng = np.random.default_rng(scn.seed)  # the run's one generator, for the generators to come
+    del rng
+    arrays: SwarmArrays = build_swarm(scn)
+    x0 = arrays.positions[None] if positions is None else np.asarray(positions, dtype=np.float64)
+    v0 = arrays.velocities[None] if velocities is None else np.asarray(velocities, dtype=np.float64)
+    if x0.ndim != 3 or x0.shape[2] != 3 or x0.shape != v0.shape or x0.shape[1] != arrays.n:
+        raise ValueError(f"positions and velocities must both be (B, {arrays.n}, 3)")
+    B, N, _ = x0.shape
+
+    def per_agent(a: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(a, (B, N))
+
+    obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
+    targets = np.array([t.velocity for t in scn.targets], dtype=np.float64)
+    triggers = [t.after for t in scn.targets]
+    loop = ClosedLoop(
+        law=make_law(scn),
+        search=SEARCHES[scn.controller.neighbour_search](),
+        security_distance=per_agent(arrays.security_distance),
+        obstacle_clearance=per_agent(arrays.obstacle_clearance),
+        max_acceleration=per_agent(arrays.max_acceleration),
+        obstacles=obstacles,
+    )
+    method = INTEGRATORS[scn.integrator]
+    dt = scn.dt
+    steps = step_count(scn.duration, dt)
+    hold_every = None
+    if scn.controller.sample_period is not None:
+        hold_every = int(round(scn.controller.sample_period / dt))
+
+    S = steps + 1
+    # Time-major, so that recording one sample writes contiguous memory.
+    rec = {
+        "positions": np.empty((S, B, N, 3)),
+        "velocities": np.empty((S, B, N, 3)),
+        "acceleration": np.empty((S, B, N, 3)),
+        "desired_acceleration": np.empty((S, B, N, 3)),
+        "saturated": np.empty((S, B, N), dtype=bool),
+        "neighbour": np.empty((S, B, N), dtype=np.int64),
+        "obstacle": np.empty((S, B, N), dtype=np.int64),
+        "target_index": np.empty((S, B), dtype=np.int64),
+        "V": np.empty((S, B, N)),
+        "V_r": np.empty((S, B, N)),
+        "V_o": np.empty((S, B, N)),
+        "dV_r": np.empty((S, B, N)),
+        "dV_o": np.empty((S, B, N)),
+    }
+
+    y = np.stack([x0, v0])  # (2, B, N, 3): positions then velocities
+    tidx = np.zeros(B, dtype=np.int64)
+    eps = scn.convergence_tolerance
+    held = None
+    for n in range(S):
+        t = n * dt
+        v_target = targets[tidx][:, None, :]
+        ev = loop.evaluate(y[0], y[1], v_target)
+        if hold_every is not None and n % hold_every == 0:
+            held = ev.applied
+        applied = held if hold_every is not None else ev.applied
+        _record(rec, n, y, ev, applied, tidx)
+        if n == steps:
+            break
+
+        if hold_every is None:
+
+            def rhs(_t, state, v_target=v_target):
+                return np.stack([state[1], loop.evaluate(state[0], state[1], v_target).applied])
+
+        else:
+
+            def rhs(_t, state, a=applied):
+                return np.stack([state[1], a])
+
+        y = method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
+        tidx = _next_targets(tidx, y[1], targets, triggers, (n + 1) * dt, eps)
+
+    versions = package_versions()
+    results = []
+    for b in range(B):
+        results.append(
+            SimulationResult(
+                t=np.arange(S) * dt,
+                **{key: arr[:, b] for key, arr in rec.items()},
+                mass=arrays.mass,
+                security_distance=arrays.security_distance,
+                obstacle_clearance=arrays.obstacle_clearance,
+                max_acceleration=arrays.max_acceleration,
+                obstacles=obstacles,
+                targets=targets,
+                k=scn.controller.k,
+                dt=dt,
+                convergence_tolerance=eps,
+                scenario=scn,
+                seed=scn.seed,
+                versions=versions,
+            )
+        )
+    return results
+
+
+def _record(rec: dict, n: int, y: np.ndarray, ev: Evaluation, applied: np.ndarray, tidx: np.ndarray) -> None:
+    rec["positions"][n] = y[0]
+    rec["velocities"][n] = y[1]
+    rec["acceleration"][n] = applied
+    rec["desired_acceleration"][n] = ev.law.acceleration
+    rec["saturated"][n] = ev.active
+    rec["neighbour"][n] = ev.neighbour
+    rec["obstacle"][n] = ev.obstacle
+    rec["target_index"][n] = tidx
+    for key in ("V", "V_r", "V_o", "dV_r", "dV_o"):
+        rec[key][n] = getattr(ev.law, key)
+
+
+def _next_targets(tidx, v, targets, triggers, t_next, eps):
+    """Advance each swarm's target index at a step boundary (see module doc)."""
+    tidx = tidx.copy()
+    last = len(targets) - 1
+    for b in np.flatnonzero(tidx < last):
+        trig = triggers[tidx[b] + 1]
+        if trig == "converged":
+            e = v[b] - targets[tidx[b]]
+            if np.max(np.einsum("nk,nk->n", e, e)) <= eps:
+                tidx[b] += 1
+        elif t_next >= trig - 1e-12:
+            tidx[b] += 1
+    return tidx
