@@ -14,6 +14,11 @@ import numpy as np
 
 from .result import SimulationResult
 
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency
+    njit = None
+
 __all__ = [
     "convergence_time",
     "pairwise_distances",
@@ -62,6 +67,65 @@ def pairwise_distances(result: SimulationResult) -> np.ndarray:
     return d
 
 
+def _closest_numpy(x: np.ndarray, c: np.ndarray):
+    d = np.sqrt(np.einsum("sijk,sijk->sij", x[:, :, None] - x[:, None], x[:, :, None] - x[:, None]))
+    n = x.shape[1]
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    flat = d.reshape(len(d), -1)
+    k = np.argmin(flat, axis=1)
+    margin = d - np.maximum(c[:, None], c[None, :])
+    bad = (margin < 0).any(axis=0)
+    return flat[np.arange(len(d)), k], k // n, k % n, bad
+
+
+if njit is not None:
+
+    @njit(cache=True)
+    def _closest_compiled(x, c):  # pragma: no cover - compiled
+        S, N, _ = x.shape
+        dmin = np.empty(S)
+        ii = np.empty(S, dtype=np.int64)
+        jj = np.empty(S, dtype=np.int64)
+        bad = np.zeros((N, N), dtype=np.bool_)
+        for s in range(S):
+            best = np.inf
+            bi = 0
+            bj = 1
+            for i in range(N):
+                for j in range(i + 1, N):
+                    r0 = x[s, i, 0] - x[s, j, 0]
+                    r1 = x[s, i, 1] - x[s, j, 1]
+                    r2 = x[s, i, 2] - x[s, j, 2]
+                    d = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+                    if d < best:
+                        best = d
+                        bi = i
+                        bj = j
+                    if d < max(c[i], c[j]):
+                        bad[i, j] = True
+                        bad[j, i] = True
+            dmin[s] = best
+            ii[s] = bi
+            jj[s] = bj
+        return dmin, ii, jj, bad
+
+
+def closest_pairs(result: SimulationResult):
+    """Per-sample closest pair, and which pairs ever broke their security distance.
+
+    Returns
+    -------
+    dmin : (S,) least pairwise distance at each sample, m.
+    i, j : (S,) the pair at each sample (i < j; ties to the first in row order).
+    bad : (N, N) bool, symmetric: pair ever closer than max(c_i, c_j).
+    """
+    x = np.ascontiguousarray(result.positions)
+    c = np.ascontiguousarray(result.security_distance, dtype=np.float64)
+    if njit is not None:
+        return _closest_compiled(x, c)
+    return _closest_numpy(x, c)  # pragma: no cover
+
+
 @dataclass(frozen=True)
 class MinDistance:
     """Closest approach of two agents: ``distance`` (m) at ``time`` (s) between ``pair``."""
@@ -78,9 +142,9 @@ def min_distance(result: SimulationResult) -> MinDistance:
     """
     if result.n_agents < 2:
         return MinDistance(None, None, None)
-    d = pairwise_distances(result)
-    s, i, j = np.unravel_index(np.argmin(d), d.shape)
-    return MinDistance(float(d[s, i, j]), float(result.t[s]), (int(min(i, j)), int(max(i, j))))
+    dmin, i, j, _ = closest_pairs(result)
+    s = int(np.argmin(dmin))
+    return MinDistance(float(dmin[s]), float(result.t[s]), (int(min(i[s], j[s])), int(max(i[s], j[s]))))
 
 
 @dataclass(frozen=True)
@@ -100,15 +164,20 @@ def security_violation(result: SimulationResult) -> Violation:
     """
     if result.n_agents < 2:
         return Violation(False, None, [])
-    d = pairwise_distances(result)
-    c = result.security_distance
-    limit = np.maximum(c[:, None], c[None, :])
-    bad = d < limit
+    _, _, _, bad = closest_pairs(result)
     if not bad.any():
         return Violation(False, None, [])
-    first = int(np.argmax(bad.any(axis=(1, 2))))
-    i, j = np.nonzero(bad.any(axis=0))
-    pairs = sorted({(int(a), int(b)) for a, b in zip(i, j) if a < b})
+    i, j = np.nonzero(np.triu(bad, 1))
+    pairs = [(int(a), int(b)) for a, b in zip(i, j)]
+    # First time: the earliest sample at which any offending pair is inside.
+    x = result.positions
+    c = result.security_distance
+    first = None
+    for a, b in pairs:
+        r = x[:, a] - x[:, b]
+        inside = np.flatnonzero(np.sqrt(np.einsum("sk,sk->s", r, r)) < max(c[a], c[b]))
+        if len(inside) and (first is None or inside[0] < first):
+            first = int(inside[0])
     return Violation(True, float(result.t[first]), pairs)
 
 
@@ -160,12 +229,48 @@ def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool
     Checked over each step [t_n, t_n+1] in which agent i is unsaturated at
     both ends and its neighbour, its nearest obstacle and the target are the
     same at both ends (the thesis's V_i is only defined piecewise between
-    switches, thesis-notes item 7). An increase counts only beyond
-    ``rtol * (V_i(t_n) + 1e-12)``, the integration error allowed.
+    switches, thesis-notes item 7). An increase counts only beyond the
+    allowed error: ``rtol * V_i(t_n)`` for integration, plus the rounding of
+    V_i itself at each end. That has two parts: V_a's, ``32 eps S |e| (|v| +
+    |v*|)`` with S = V_i / V_a and e = v - v*, and the potential's, ``64 eps
+    V_i d^2 / |d^2 - c^2|`` for the neighbour at distance d (likewise for the
+    obstacle): D = (d^2 - c^2)^2 loses digits to cancellation near the
+    sphere, and a family of logarithmic slope up to 4 passes that on. Both
+    matter only where V_a is tiny and S huge, e.g. a gradient potential
+    holding an agent at the security sphere.
     """
     dV, mask = lyapunov_steps(result)
-    V0 = result.V[:-1]
-    return bool(np.all(~mask | (dV <= rtol * (np.abs(V0) + 1e-12))))
+    noise = _lyapunov_rounding(result)
+    allowed = rtol * np.abs(result.V[:-1]) + noise[:-1] + noise[1:] + 1e-300
+    return bool(np.all(~mask | (dV <= allowed)))
+
+
+def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
+    """(S, N) rounding error of the recorded V_i (see :func:`lyapunov_nonincreasing`)."""
+    vt = result.target_velocity[:, None, :]
+    e = result.velocities - vt
+    e_norm = np.sqrt(np.einsum("snk,snk->sn", e, e))
+    V_a = 0.5 * e_norm**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shape = np.where(V_a > 0, result.V / V_a, 1.0)
+    mag = np.linalg.norm(result.velocities, axis=2) + np.linalg.norm(vt, axis=2)
+    eps = np.finfo(float).eps
+    noise = 32 * eps * np.abs(shape) * e_norm * mag
+    x = result.positions
+    for index, others, clearance in (
+        (result.neighbour, None, result.security_distance),
+        (result.obstacle, result.obstacles, result.obstacle_clearance),
+    ):
+        has = index >= 0
+        if not has.any():
+            continue
+        safe = np.where(has, index, 0)
+        other = np.take_along_axis(x, safe[..., None], axis=1) if others is None else others[safe]
+        d2 = np.einsum("snk,snk->sn", x - other, x - other)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond = np.where(has, d2 / np.abs(d2 - clearance**2), 0.0)
+        noise = noise + 64 * eps * np.abs(result.V) * np.minimum(cond, 1e300)
+    return noise
 
 
 def lyapunov_steps(result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:

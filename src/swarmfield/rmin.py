@@ -96,12 +96,12 @@ def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
     from .simulate import step_count
 
     n = ring.count
-    per_swarm = (step_count(scn.duration, scn.dt) + 1) * n * (4 * 3 * 8 + 5 * 8 + 3 * 8 + 2)
+    per_swarm = (step_count(scn.duration, scn.dt) + 1) * n * 3 * 8 * 2  # positions + metric temporaries
     chunk = max(1, int(BATCH_BYTES // per_swarm))
     dmin = np.empty(len(radii))
     viol = np.empty(len(radii), dtype=bool)
     for lo in range(0, len(radii), chunk):
-        for k, res in enumerate(simulate_batch(scn, x0[lo : lo + chunk], v0[lo : lo + chunk])):
+        for k, res in enumerate(simulate_batch(scn, x0[lo : lo + chunk], v0[lo : lo + chunk], fields=("positions",))):
             md = min_distance(res)
             dmin[lo + k] = np.inf if md.distance is None else md.distance
             viol[lo + k] = security_violation(res).violated

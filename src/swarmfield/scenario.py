@@ -137,6 +137,7 @@ class Controller(_Strict):
     repulsive: PotentialSpec | None = None
     obstacle: PotentialSpec | None = None
     neighbour_search: str = "brute_force"
+    engine: Literal["auto", "reference", "fused"] = "auto"
     sample_period: PositiveFloat | None = None
 
 

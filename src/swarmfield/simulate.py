@@ -40,7 +40,7 @@ from .saturation import saturate_norm
 from .scenario import Scenario
 from .swarm import SwarmArrays, build_swarm
 
-__all__ = ["simulate", "simulate_batch", "make_law", "ClosedLoop", "step_count"]
+__all__ = ["simulate", "simulate_batch", "make_law", "make_loop", "ClosedLoop", "step_count"]
 
 
 def make_law(scn: Scenario):
@@ -117,6 +117,44 @@ class ClosedLoop:
         applied, active = saturate_norm(out.acceleration, self.max_acceleration)
         return Evaluation(applied, active, nbr, oidx, out)
 
+    def advance(self, method, t: float, y: np.ndarray, dt: float, v_target: np.ndarray, applied: np.ndarray):
+        """One step of ``method`` from ``y`` (2, B, N, 3), the loop closed at every stage.
+
+        ``applied`` is the acceleration already evaluated at (t, y).
+        """
+
+        def rhs(_t, state):
+            return np.stack([state[1], self.evaluate(state[0], state[1], v_target).applied])
+
+        return method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
+
+
+def fused_applies(scn: Scenario) -> bool:
+    """Whether the compiled path (:mod:`swarmfield.fused`) can run ``scn``."""
+    from .fused import HAVE_NUMBA, family_code
+
+    if not HAVE_NUMBA or scn.controller.law != "thesis" or scn.controller.neighbour_search != "brute_force":
+        return False
+    law = make_law(scn)
+    return family_code(law.repulsive) is not None and family_code(law.obstacle) is not None
+
+
+def make_loop(scn: Scenario, **params):
+    """The closed loop for ``scn``: the fused path or the reference (``controller.engine``)."""
+    engine = scn.controller.engine
+    if engine == "fused" or (engine == "auto" and fused_applies(scn)):
+        if not fused_applies(scn):
+            from .errors import ScenarioError
+
+            raise ScenarioError(
+                "controller.engine",
+                "fused needs numba, law 'thesis', neighbour_search 'brute_force' and built-in potentials",
+            )
+        from .fused import FusedThesisLoop
+
+        return FusedThesisLoop(make_law(scn), **params)
+    return ClosedLoop(law=make_law(scn), search=SEARCHES[scn.controller.neighbour_search](), **params)
+
 
 def step_count(duration: float, dt: float) -> int:
     """Number of steps: duration / dt, rounded up unless it is whole to 1e-9."""
@@ -129,10 +167,18 @@ def simulate(scn: Scenario) -> SimulationResult:
     return simulate_batch(scn)[0]
 
 
+#: Every per-sample field a run can record (see :class:`SimulationResult`).
+RECORDED_FIELDS = (
+    "positions", "velocities", "acceleration", "desired_acceleration", "saturated",
+    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o",
+)  # fmt: skip
+
+
 def simulate_batch(
     scn: Scenario,
     positions: np.ndarray | None = None,
     velocities: np.ndarray | None = None,
+    fields: tuple[str, ...] | None = None,
 ) -> list[SimulationResult]:
     """Run B independent swarms that share ``scn``'s settings.
 
@@ -141,6 +187,10 @@ def simulate_batch(
     scn : the scenario (parameters, targets, obstacles, integration).
     positions, velocities : (B, N, 3) arrays, optional
         Initial states; default: the scenario's own swarm (B = 1).
+    fields : names from :data:`RECORDED_FIELDS`, optional
+        Record only these (the others are ``None`` in the result); default
+        all. A sweep that needs only distances records ``("positions",)``
+        and saves most of the memory traffic; the trajectory is the same.
 
     Returns
     -------
@@ -161,9 +211,8 @@ def simulate_batch(
     obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
     targets = np.array([t.velocity for t in scn.targets], dtype=np.float64)
     triggers = [t.after for t in scn.targets]
-    loop = ClosedLoop(
-        law=make_law(scn),
-        search=SEARCHES[scn.controller.neighbour_search](),
+    loop = make_loop(
+        scn,
         security_distance=per_agent(arrays.security_distance),
         obstacle_clearance=per_agent(arrays.obstacle_clearance),
         max_acceleration=per_agent(arrays.max_acceleration),
@@ -177,22 +226,19 @@ def simulate_batch(
         hold_every = int(round(scn.controller.sample_period / dt))
 
     S = steps + 1
+    fields = RECORDED_FIELDS if fields is None else tuple(fields)
+    unknown = set(fields) - set(RECORDED_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown recorded fields {sorted(unknown)}")
     # Time-major, so that recording one sample writes contiguous memory.
-    rec = {
-        "positions": np.empty((S, B, N, 3)),
-        "velocities": np.empty((S, B, N, 3)),
-        "acceleration": np.empty((S, B, N, 3)),
-        "desired_acceleration": np.empty((S, B, N, 3)),
-        "saturated": np.empty((S, B, N), dtype=bool),
-        "neighbour": np.empty((S, B, N), dtype=np.int64),
-        "obstacle": np.empty((S, B, N), dtype=np.int64),
-        "target_index": np.empty((S, B), dtype=np.int64),
-        "V": np.empty((S, B, N)),
-        "V_r": np.empty((S, B, N)),
-        "V_o": np.empty((S, B, N)),
-        "dV_r": np.empty((S, B, N)),
-        "dV_o": np.empty((S, B, N)),
-    }
+    shapes = {"target_index": ((S, B), np.int64), "saturated": ((S, B, N), bool)}
+    for name in ("neighbour", "obstacle"):
+        shapes[name] = ((S, B, N), np.int64)
+    for name in ("positions", "velocities", "acceleration", "desired_acceleration"):
+        shapes[name] = ((S, B, N, 3), np.float64)
+    for name in ("V", "V_r", "V_o", "dV_r", "dV_o"):
+        shapes[name] = ((S, B, N), np.float64)
+    rec = {name: np.empty(*shapes[name]) for name in fields}
 
     y = np.stack([x0, v0])  # (2, B, N, 3): positions then velocities
     tidx = np.zeros(B, dtype=np.int64)
@@ -210,16 +256,13 @@ def simulate_batch(
             break
 
         if hold_every is None:
-
-            def rhs(_t, state, v_target=v_target):
-                return np.stack([state[1], loop.evaluate(state[0], state[1], v_target).applied])
-
+            y = loop.advance(method, t, y, dt, v_target, applied)
         else:
-
+            # Zero-order hold: the acceleration is a constant of the step.
             def rhs(_t, state, a=applied):
                 return np.stack([state[1], a])
 
-        y = method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
+            y = method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
         tidx = _next_targets(tidx, y[1], targets, triggers, (n + 1) * dt, eps)
 
     versions = package_versions()
@@ -228,7 +271,7 @@ def simulate_batch(
         results.append(
             SimulationResult(
                 t=np.arange(S) * dt,
-                **{key: arr[:, b] for key, arr in rec.items()},
+                **{key: (rec[key][:, b] if key in rec else None) for key in RECORDED_FIELDS},
                 mass=arrays.mass,
                 security_distance=arrays.security_distance,
                 obstacle_clearance=arrays.obstacle_clearance,
@@ -247,16 +290,13 @@ def simulate_batch(
 
 
 def _record(rec: dict, n: int, y: np.ndarray, ev: Evaluation, applied: np.ndarray, tidx: np.ndarray) -> None:
-    rec["positions"][n] = y[0]
-    rec["velocities"][n] = y[1]
-    rec["acceleration"][n] = applied
-    rec["desired_acceleration"][n] = ev.law.acceleration
-    rec["saturated"][n] = ev.active
-    rec["neighbour"][n] = ev.neighbour
-    rec["obstacle"][n] = ev.obstacle
-    rec["target_index"][n] = tidx
-    for key in ("V", "V_r", "V_o", "dV_r", "dV_o"):
-        rec[key][n] = getattr(ev.law, key)
+    values = {
+        "positions": y[0], "velocities": y[1], "acceleration": applied,
+        "desired_acceleration": ev.law.acceleration, "saturated": ev.active,
+        "neighbour": ev.neighbour, "obstacle": ev.obstacle, "target_index": tidx,
+    }  # fmt: skip
+    for key, arr in rec.items():
+        arr[n] = values[key] if key in values else getattr(ev.law, key)
 
 
 def _next_targets(tidx, v, targets, triggers, t_next, eps):

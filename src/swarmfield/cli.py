@@ -1,0 +1,174 @@
+"""The ``swarmfield`` command. It parses arguments and calls the library; no logic lives here.
+
+Any bad input ends with one line on stderr, ``swarmfield: error: FIELD: PROBLEM``,
+and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .errors import SwarmfieldError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Decentralized control of UAV swarms by artificial potential functions.",
+)
+
+SetOption = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", help="Override a key by dotted path, e.g. controller.repulsive.type=gaussian."),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print exactly one JSON object on stdout.")]
+
+
+def _console():
+    from rich.console import Console
+
+    return Console()
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
+    set_: SetOption = None,
+    json_: JsonOption = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write trajectory, metrics and figures here.")] = None,
+) -> None:
+    """Simulate a scenario and print its metrics."""
+    from . import load_scenario, simulate
+    from .metrics import summary
+    from .output import json_dumps, write_run
+
+    scn = load_scenario(scenario, set_ or [])
+    result = simulate(scn)
+    metrics = summary(result)
+    written = write_run(result, metrics, out) if out is not None else []
+    if json_:
+        print(json_dumps(metrics.to_dict()))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{scn.name}: {scn.n_agents} agents, {metrics.duration:g} s, dt = {scn.dt:g} s")
+    table.add_column("metric")
+    table.add_column("value")
+    d = metrics.to_dict()
+    for key in (
+        "convergence_time", "min_distance", "min_distance_time", "min_distance_pair", "security_violation",
+        "first_violation_time", "violating_pairs", "min_obstacle_distance", "obstacle_violation",
+        "lyapunov_nonincreasing",
+    ):  # fmt: skip
+        table.add_row(key, _fmt(d[key]))
+    table.add_row("control_effort (m/s)", ", ".join(f"{x:.3f}" for x in d["control_effort"]))
+    table.add_row("saturated_fraction", ", ".join(f"{x:.3f}" for x in d["saturated_fraction"]))
+    con = _console()
+    con.print(table)
+    if out is not None:
+        con.print(f"wrote {', '.join(written)} to {out}")
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.6g}"
+    return str(x)
+
+
+@app.command("rmin")
+def rmin_cmd(
+    scenario: Annotated[str, typer.Argument(help="A ring scenario file or a built-in name.")],
+    radii: Annotated[str, typer.Option("--radii", help="Grid of start radii START:STOP:STEP, m.")],
+    set_: SetOption = None,
+    json_: JsonOption = False,
+) -> None:
+    """Find the minimum safe start radius r_min on a grid of radii."""
+    from . import load_scenario
+    from .output import json_dumps
+    from .rmin import parse_radii, rmin
+
+    scn = load_scenario(scenario, set_ or [])
+    grid = parse_radii(radii)
+    res = rmin(scn, grid)
+    if json_:
+        print(json_dumps(res.to_dict()))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{scn.name}: r_min = {_fmt(res.r_min)} m")
+    for col in ("radius (m)", "min distance (m)", "violation"):
+        table.add_column(col)
+    for r, d, v in zip(res.radii, res.min_distance, res.violation):
+        table.add_row(f"{r:g}", f"{d:.6f}", "yes" if v else "")
+    _console().print(table)
+
+
+@app.command()
+def reproduce(
+    out: Annotated[Path, typer.Option("--out", help="Folder for report.md and figures.")] = Path("reproduction"),
+    quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
+) -> None:
+    """Reproduce the thesis's Chapter 2 results and write report.md."""
+    from .reproduce import reproduce as run_reproduction
+
+    con = _console()
+    path = run_reproduction(out, quick=quick, log=lambda msg: con.print(msg))
+    con.print(f"report written to {path}")
+
+
+@app.command()
+def validate(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
+    set_: SetOption = None,
+) -> None:
+    """Check a scenario file and say what is wrong (exit 2) or that it is valid."""
+    from . import load_scenario
+
+    scn = load_scenario(scenario, set_ or [])
+    print(f"{scenario}: valid ({scn.n_agents} agents, {len(scn.targets)} targets, {len(scn.obstacles)} obstacles)")
+
+
+@app.command()
+def scenarios() -> None:
+    """List the built-in scenarios."""
+    from .scenario import builtin_names, load_scenario
+
+    for name in builtin_names():
+        print(f"{name:12s} {load_scenario(name).description}")
+
+
+@app.command()
+def show(name: Annotated[str, typer.Argument(help="A built-in scenario name.")]) -> None:
+    """Print a built-in scenario's YAML, to copy and edit."""
+    from .scenario import builtin_text
+
+    sys.stdout.write(builtin_text(name))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app, turn every bad input into one line and exit code 2."""
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        result = app(args=args, standalone_mode=False, prog_name="swarmfield")
+    except SwarmfieldError as exc:
+        print(f"swarmfield: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - usage errors of the CLI layer
+        # typer's usage errors (missing argument, unknown option, bad value)
+        # come from its bundled click, whose classes are not importable the
+        # same way in every typer version; they all carry these two.
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
+            print(f"swarmfield: error: {exc.format_message()}".replace("\n", " "), file=sys.stderr)
+            return 2
+        raise
+    return result if isinstance(result, int) else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

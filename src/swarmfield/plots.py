@@ -1,0 +1,203 @@
+"""Figures in the style of the thesis's Figs. 2.1-2.12. Each returns a matplotlib Figure.
+
+Drawing never happens inside a simulation: every function here reads a
+finished :class:`~swarmfield.result.SimulationResult`.
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display is ever needed
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .metrics import pairwise_distances  # noqa: E402
+from .potentials import get_potential  # noqa: E402
+from .result import SimulationResult  # noqa: E402
+
+__all__ = [
+    "potential_shapes",
+    "initial_configuration",
+    "trajectories",
+    "relative_distances",
+    "velocity_components",
+    "control_effort",
+    "lyapunov",
+    "standard_figures",
+    "rmin_curve",
+]
+
+
+def _agent_colors(n: int):
+    cmap = plt.get_cmap("tab10" if n <= 10 else "viridis")
+    return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+
+
+def potential_shapes(ps=(1, 2, 3), D_max: float = 10.0):
+    """Fig. 2.1: V_r against D for the three families and several p."""
+    D = np.linspace(0.0, D_max, 801)[1:]
+    fig, axes = plt.subplots(3, 1, figsize=(6, 8), sharex=True)
+    for ax, name, label in zip(axes, ("gradient", "gaussian", "sinusoidal"), ("1/D^p", "exp(-D^p)", "sin(pi/2/(1+D^p))")):
+        fam = get_potential(name)
+        for p in ps:
+            ax.plot(D, fam.value(D, p), label=f"p = {p}")
+        ax.set_ylabel("V_r")
+        ax.set_title(f"{name}: V_r = {label}")
+        ax.legend()
+        if name == "gradient":
+            ax.set_ylim(0, 5)
+    axes[-1].set_xlabel("D_ij")
+    fig.tight_layout()
+    return fig
+
+
+def initial_configuration(result: SimulationResult, title: str = "Initial configuration"):
+    """Figs. 2.2 and 2.11: start positions, velocity arrows, obstacles and security circles."""
+    fig, ax = plt.subplots(figsize=(6, 6))
+    x, v = result.positions[0], result.velocities[0]
+    colors = _agent_colors(result.n_agents)
+    for i in range(result.n_agents):
+        ax.add_patch(plt.Circle(x[i, :2], result.security_distance[i] / 2, color=colors[i], alpha=0.2))
+        ax.plot(*x[i, :2], "o", color=colors[i], label=f"agent {i + 1}")
+    ax.quiver(x[:, 0], x[:, 1], v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=2.0, width=0.004)
+    for o, pos in enumerate(result.obstacles):
+        ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title + " (arrows: velocity / 2 s; circles: c_i / 2)")
+    ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def trajectories(result: SimulationResult, title: str = "Trajectories", marks: int = 18):
+    """Figs. 2.3, 2.8, 2.12: x-y paths, with ``marks`` equally spaced time samples."""
+    fig, ax = plt.subplots(figsize=(7, 6))
+    colors = _agent_colors(result.n_agents)
+    idx = np.linspace(0, len(result.t) - 1, marks).round().astype(int)
+    for i in range(result.n_agents):
+        p = result.positions[:, i]
+        ax.plot(p[:, 0], p[:, 1], color=colors[i], lw=1, label=f"agent {i + 1}")
+        ax.plot(p[idx, 0], p[idx, 1], "o", color=colors[i], ms=3)
+    for o, pos in enumerate(result.obstacles):
+        ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
+        ax.add_patch(plt.Circle(pos[:2], float(result.obstacle_clearance.max()), fill=False, ls="--", color="k"))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{title} (dots every {result.t[-1] / (marks - 1):.2f} s)")
+    ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def relative_distances(result: SimulationResult, title: str = "Relative distances"):
+    """Fig. 2.4: each agent's distance to every other agent, with the security distance."""
+    n = result.n_agents
+    d = pairwise_distances(result)
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), sharex=True, sharey=True, squeeze=False)
+    colors = _agent_colors(n)
+    for i in range(n):
+        ax = axes.flat[i]
+        for j in range(n):
+            if j != i:
+                ax.plot(result.t, d[:, i, j], color=colors[j], lw=1, label=f"to {j + 1}")
+        ax.axhline(result.security_distance[i], color="r", ls="--", lw=1, label="c_i")
+        ax.set_title(f"agent {i + 1}")
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+        if n <= 6:
+            ax.legend(fontsize=6)
+    for ax in axes.flat[n:]:
+        ax.axis("off")
+    fig.supxlabel("t (s)")
+    fig.supylabel("distance (m)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def _components(result: SimulationResult, data: np.ndarray, ylabel: str, title: str, target: bool):
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True, sharey=True)
+    colors = _agent_colors(result.n_agents)
+    for d, ax in enumerate(axes):
+        for i in range(result.n_agents):
+            ax.plot(result.t, data[:, i, d], color=colors[i], lw=1, label=f"agent {i + 1}")
+        if target:
+            ax.plot(result.t, result.target_velocity[:, d], "k--", lw=1, label="v*")
+        ax.set_ylabel(f"{ylabel}_{'xyz'[d]}")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def velocity_components(result: SimulationResult, title: str = "Velocity components"):
+    """Figs. 2.5 and 2.9: v_x, v_y, v_z of every agent against the target (dashed)."""
+    return _components(result, result.velocities, "v (m/s)", title, target=True)
+
+
+def control_effort(result: SimulationResult, title: str = "Control u_i/m_i"):
+    """Figs. 2.6 and 2.10: the applied acceleration components."""
+    return _components(result, result.acceleration, "u/m (m/s^2)", title, target=False)
+
+
+def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
+    """Fig. 2.7: V_i(t) of every agent (log scale)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colors = _agent_colors(result.n_agents)
+    for i in range(result.n_agents):
+        ax.semilogy(result.t, np.maximum(result.V[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {i + 1}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("V_i (m^2/s^2)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def standard_figures(result: SimulationResult, label: str = "") -> dict:
+    """The figures ``swarmfield run --out`` writes, by file stem."""
+    prefix = f"{label}: " if label else ""
+    return {
+        "initial": initial_configuration(result, prefix + "initial configuration"),
+        "trajectories": trajectories(result, prefix + "trajectories"),
+        "distances": relative_distances(result, prefix + "relative distances"),
+        "velocities": velocity_components(result, prefix + "velocity components"),
+        "control": control_effort(result, prefix + "control u_i/m_i"),
+        "potential": lyapunov(result, prefix + "artificial potential V_i"),
+    }
+
+
+def rmin_curve(curves: dict, security_distance: float = 1.0, title: str = "Minimum distance against start radius"):
+    """Minimum pairwise distance of each run against its start radius, one line per label.
+
+    ``curves`` maps a label to an :class:`~swarmfield.rmin.RminResult`.
+    """
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, res in curves.items():
+        line = ax.plot(res.radii, res.min_distance, lw=1.2, label=f"{label} (r_min = {res.r_min} m)")[0]
+        if res.r_min is not None:
+            ax.axvline(res.r_min, color=line.get_color(), ls=":", lw=1)
+    ax.axhline(security_distance, color="r", ls="--", lw=1, label="security distance")
+    ax.set_xlabel("start radius r (m)")
+    ax.set_ylabel("min pairwise distance (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path) -> None:
+    """Write ``fig`` as PNG and close it."""
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
