@@ -33,6 +33,11 @@ register it under a name; the name is then valid in a scenario file::
 
 A family must satisfy the thesis's conditions (Eqs. 2.19-2.21): maximal at
 D = 0, decreasing in D, vanishing as D -> infinity. They are not checked.
+
+From the command line, a family in an installed package is found through
+the entry-point group ``swarmfield.potentials`` (``name = "module:Class"``
+in that package's ``pyproject.toml``); :func:`load_plugins` registers each
+under its entry-point name the first time a scenario is checked.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ __all__ = [
     "POTENTIALS",
     "register_potential",
     "get_potential",
+    "load_plugins",
     "Gradient",
     "Gaussian",
     "Sinusoidal",
@@ -94,6 +100,23 @@ def register_potential(name: str) -> Callable[[type[PotentialFamily]], type[Pote
         return cls
 
     return decorate
+
+
+_plugins_loaded = False
+
+
+def load_plugins() -> None:
+    """Register the families of the ``swarmfield.potentials`` entry-point group (once)."""
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="swarmfield.potentials"):
+        cls = ep.load()
+        if ep.name not in POTENTIALS:
+            register_potential(ep.name)(cls)
 
 
 def get_potential(name: str) -> PotentialFamily:

@@ -40,7 +40,7 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _vector(value: Any) -> tuple[float, float, float]:
+def _vector(value: Any) -> list[float]:
     """A 2- or 3-component vector of finite numbers, padded with z = 0."""
     if not isinstance(value, (list, tuple)) or len(value) not in (2, 3):
         raise ValueError("must be a list of 2 or 3 numbers")
@@ -48,8 +48,7 @@ def _vector(value: Any) -> tuple[float, float, float]:
         raise ValueError("must be a list of 2 or 3 numbers")
     if not all(math.isfinite(c) for c in value):
         raise ValueError("components must be finite (no NaN or inf)")
-    out = [float(c) for c in value] + [0.0] * (3 - len(value))
-    return (out[0], out[1], out[2])
+    return [float(c) for c in value] + [0.0] * (3 - len(value))
 
 
 def _per_agent(positive: bool, allow_null: bool):
@@ -85,7 +84,7 @@ def _after(value: Any):
     return float(value)
 
 
-Vector = Annotated[tuple[float, float, float], PlainValidator(_vector)]
+Vector = Annotated[list[float], PlainValidator(_vector)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 PerAgentPositive = Annotated[Any, _per_agent(positive=True, allow_null=False)]
@@ -181,8 +180,9 @@ def _check(scn: Scenario) -> Scenario:
     from .integrators import INTEGRATORS
     from .law import LAWS
     from .neighbours import SEARCHES
-    from .potentials import POTENTIALS
+    from .potentials import POTENTIALS, load_plugins
 
+    load_plugins()
     if scn.dt > scn.duration:
         raise ScenarioError("dt", f"must not exceed duration ({scn.dt} > {scn.duration})")
     if scn.integrator not in INTEGRATORS:
@@ -225,11 +225,12 @@ def _check(scn: Scenario) -> Scenario:
             raise ScenarioError(
                 "swarm.velocities", f"has {len(sw.velocities)} entries for {len(sw.positions)} positions"
             )
-        seen: dict[tuple[float, float, float], int] = {}
+        seen: dict[tuple[float, ...], int] = {}
         for i, pos in enumerate(sw.positions):
-            if pos in seen:
-                raise ScenarioError("swarm.positions", f"agents {seen[pos]} and {i} coincide at {list(pos)}")
-            seen[pos] = i
+            key = tuple(pos)
+            if key in seen:
+                raise ScenarioError("swarm.positions", f"agents {seen[key]} and {i} coincide at {pos}")
+            seen[key] = i
     n = scn.n_agents
     for key in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):
         value = getattr(sw, key)
@@ -261,7 +262,9 @@ def _location(loc: tuple) -> str:
 
 
 def _from_validation_error(err: ValidationError) -> ScenarioError:
-    first = err.errors()[0]
+    # An unknown key first: a typo also makes its correct spelling "missing".
+    errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    first = errors[0]
     kind = first["type"]
     if kind == "extra_forbidden":
         problem = "unknown key"

@@ -1,0 +1,82 @@
+"""Same scenario, same bits; agent order is only a labelling; batches equal single runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmfield import load_scenario, simulate, simulate_batch
+from swarmfield.metrics import summary
+from swarmfield.simulate import RECORDED_FIELDS
+
+from helpers import random_state
+
+
+def _explicit(x, v, extra=()):
+    return load_scenario(
+        "case1",
+        [
+            "swarm.formation=null",
+            f"swarm.positions={x.tolist()}",
+            f"swarm.velocities={v.tolist()}",
+            "duration=1.5",
+            *extra,
+        ],
+    )
+
+
+@pytest.mark.parametrize("engine", ["reference", "fused"])
+def test_same_scenario_twice_is_bit_identical(engine):
+    scn = load_scenario("case2", [f"controller.engine={engine}", "duration=3.0"])
+    a, b = simulate(scn), simulate(scn)
+    for name in RECORDED_FIELDS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+@pytest.mark.parametrize("engine", ["reference", "fused"])
+def test_permuting_agents_permutes_the_result(engine):
+    """A random, tie-free start: relabelling the agents relabels everything, bit for bit."""
+    rng = np.random.default_rng(7)
+    x, v = random_state(rng, 1, 7, spread=6.0)
+    x, v = x[0], v[0]
+    perm = rng.permutation(7)
+    inv = np.argsort(perm)
+    masses = rng.uniform(0.5, 2.0, 7)
+    c = rng.uniform(0.8, 1.2, 7)
+
+    def params(order):
+        return [f"swarm.mass={masses[order].tolist()}", f"swarm.security_distance={c[order].tolist()}",
+                f"controller.engine={engine}"]  # fmt: skip
+
+    ident = np.arange(7)
+    a = simulate(_explicit(x, v, params(ident)))
+    b = simulate(_explicit(x[perm], v[perm], params(perm)))
+    for name in ("positions", "velocities", "acceleration", "V", "V_r", "saturated"):
+        np.testing.assert_array_equal(getattr(b, name), getattr(a, name)[:, perm], err_msg=name)
+    # neighbour indices are labels too: b's agent k is a's agent perm[k]
+    np.testing.assert_array_equal(perm[b.neighbour], a.neighbour[:, perm])
+    sa, sb = summary(a), summary(b)
+    assert sa.min_distance == sb.min_distance
+    assert sa.convergence_time == sb.convergence_time
+    assert sorted(perm[sb.min_distance_pair]) == sa.min_distance_pair
+    np.testing.assert_array_equal(np.array(sb.control_effort), np.array(sa.control_effort)[perm])
+
+
+@pytest.mark.parametrize("engine", ["reference", "fused"])
+def test_batch_equals_single_runs(engine):
+    rng = np.random.default_rng(3)
+    x, v = random_state(rng, 3, 4, spread=5.0)
+    scn = _explicit(x[0], v[0], [f"controller.engine={engine}"])
+    batch = simulate_batch(scn, x, v)
+    for b in range(3):
+        single = simulate(_explicit(x[b], v[b], [f"controller.engine={engine}"]))
+        np.testing.assert_array_equal(batch[b].positions, single.positions)
+        np.testing.assert_array_equal(batch[b].V, single.V)
+
+
+def test_result_carries_its_provenance():
+    scn = load_scenario("case1", ["duration=0.1"])
+    res = simulate(scn)
+    assert res.scenario == scn
+    assert res.seed == scn.seed
+    assert {"swarmfield", "numpy", "python"} <= set(res.versions)

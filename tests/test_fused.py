@@ -1,0 +1,102 @@
+"""The compiled path equals the reference path (numpy, brute force) to 1e-12 relative."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmfield import load_scenario, simulate
+from swarmfield.fused import FusedThesisLoop
+from swarmfield.simulate import ClosedLoop, make_law
+from swarmfield.neighbours import BruteForce
+
+from helpers import random_state
+
+RTOL = 1e-12
+
+
+def _scenario(potential, obstacle, n_obstacles=3):
+    obstacles = "[" + ", ".join(f"{{position: [{2 * i - 2}, {i % 2}, 0.5]}}" for i in range(n_obstacles)) + "]"
+    return load_scenario(
+        "case1",
+        [
+            f"controller.repulsive.type={potential}",
+            "controller.repulsive.p=2",
+            f"controller.obstacle={{type: {obstacle}, gain: 1.5, p: 1}}",
+            f"obstacles={obstacles}",
+        ],
+    )
+
+
+@pytest.mark.parametrize("n", [2, 5, 40, 300])
+@pytest.mark.parametrize("potential,obstacle", [("gradient", "sinusoidal"), ("gaussian", "gaussian"),
+                                                ("sinusoidal", "gradient"), ("none", "sinusoidal")])  # fmt: skip
+def test_one_evaluation_matches_reference(n, potential, obstacle):
+    rng = np.random.default_rng(n)
+    B = 3
+    x, v = random_state(rng, B, n, spread=2.0 * n ** (1 / 3) + 3)
+    c = rng.uniform(0.5, 1.4, (B, n))
+    b = rng.uniform(0.5, 1.4, (B, n))
+    bound = np.where(rng.random((B, n)) < 0.2, np.inf, rng.uniform(2, 20, (B, n)))
+    scn = _scenario(potential, obstacle)
+    obstacles = np.array([o.position for o in scn.obstacles])
+    law = make_law(scn)
+    ref = ClosedLoop(law, BruteForce(), c, b, bound, obstacles)
+    fused = FusedThesisLoop(law, c, b, bound, obstacles)
+    vt = rng.normal(0, 3, (B, 1, 3))
+    er, ef = ref.evaluate(x, v, vt), fused.evaluate(x, v, vt)
+    np.testing.assert_array_equal(er.neighbour, ef.neighbour)
+    np.testing.assert_array_equal(er.obstacle, ef.obstacle)
+    np.testing.assert_array_equal(er.active, ef.active)
+    scale = np.abs(er.applied).max()
+    assert np.abs(er.applied - ef.applied).max() <= RTOL * scale
+    for key in ("V", "V_r", "V_o", "dV_r", "dV_o"):
+        a, f = getattr(er.law, key), getattr(ef.law, key)
+        assert np.all(np.abs(a - f) <= RTOL * (np.abs(a) + 1e-300)), key
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "euler"])
+def test_trajectories_match_reference(integrator):
+    """Whole runs with obstacles and per-agent parameters, reference against fused."""
+    rng = np.random.default_rng(11)
+    x, v = random_state(rng, 1, 12, spread=6.0)
+    overrides = [
+        "swarm.formation=null", f"swarm.positions={x[0].tolist()}", f"swarm.velocities={v[0].tolist()}",
+        f"swarm.security_distance={rng.uniform(0.7, 1.2, 12).tolist()}",
+        f"swarm.obstacle_clearance={rng.uniform(0.5, 1.0, 12).tolist()}",
+        f"swarm.max_acceleration={rng.uniform(5, 15, 12).tolist()}",
+        "controller.obstacle={type: sinusoidal, gain: 2.0, p: 2}",
+        "obstacles=[{position: [0, 0, 0]}, {position: [3, -2, 1]}]",
+        "duration=2.0", f"integrator={integrator}",
+    ]  # fmt: skip
+    ref = simulate(load_scenario("case1", [*overrides, "controller.engine=reference"]))
+    fus = simulate(load_scenario("case1", [*overrides, "controller.engine=fused"]))
+    np.testing.assert_array_equal(ref.neighbour, fus.neighbour)
+    scale = np.abs(ref.positions).max()
+    assert np.abs(ref.positions - fus.positions).max() <= RTOL * scale
+    assert np.abs(ref.velocities - fus.velocities).max() <= RTOL * np.abs(ref.velocities).max()
+
+
+def test_auto_engine_falls_back_for_a_user_family():
+    from swarmfield.potentials import POTENTIALS, PotentialFamily, register_potential
+    from swarmfield.errors import ScenarioError
+    from swarmfield.simulate import fused_applies
+
+    @register_potential("test_inverse_square")
+    class InverseSquare(PotentialFamily):
+        def value(self, D, p):
+            return 1.0 / (1.0 + D**p)
+
+        def derivative(self, D, p):
+            return -p * D ** (p - 1) / (1.0 + D**p) ** 2
+
+    try:
+        scn = load_scenario("case1", ["controller.repulsive.type=test_inverse_square", "duration=0.5"])
+        assert not fused_applies(scn)
+        res = simulate(scn)  # runs on the reference path
+        assert res.V_r.max() > 0
+        with pytest.raises(ScenarioError, match="controller.engine"):
+            simulate(load_scenario("case1", ["controller.repulsive.type=test_inverse_square",
+                                              "controller.engine=fused"]))  # fmt: skip
+    finally:
+        POTENTIALS.pop("test_inverse_square")
