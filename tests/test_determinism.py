@@ -7,7 +7,7 @@ import pytest
 
 from swarmfield import load_scenario, simulate, simulate_batch
 from swarmfield.metrics import summary
-from swarmfield.simulate import RECORDED_FIELDS
+from swarmfield.simulator import RECORDED_FIELDS
 
 from helpers import random_state
 

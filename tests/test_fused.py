@@ -7,7 +7,7 @@ import pytest
 
 from swarmfield import load_scenario, simulate
 from swarmfield.fused import FusedThesisLoop
-from swarmfield.simulate import ClosedLoop, make_law
+from swarmfield.simulator import ClosedLoop, make_law
 from swarmfield.neighbours import BruteForce
 
 from helpers import random_state
@@ -80,7 +80,7 @@ def test_trajectories_match_reference(integrator):
 def test_auto_engine_falls_back_for_a_user_family():
     from swarmfield.potentials import POTENTIALS, PotentialFamily, register_potential
     from swarmfield.errors import ScenarioError
-    from swarmfield.simulate import fused_applies
+    from swarmfield.simulator import fused_applies
 
     @register_potential("test_inverse_square")
     class InverseSquare(PotentialFamily):

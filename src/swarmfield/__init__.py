@@ -8,7 +8,7 @@ readings taken where the thesis is ambiguous.
 from .errors import ScenarioError, SwarmfieldError
 from .result import SimulationResult, read_trajectory
 from .scenario import Scenario, load_scenario
-from .simulate import simulate, simulate_batch
+from .simulator import simulate, simulate_batch
 
 __version__ = "0.1.0"
 

@@ -212,7 +212,7 @@ class FusedThesisLoop:
 
     def evaluate(self, x, v, v_target):
         """Same contract as :meth:`ClosedLoop.evaluate`."""
-        from .simulate import Evaluation
+        from .simulator import Evaluation
 
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)

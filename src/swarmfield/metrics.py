@@ -262,7 +262,7 @@ def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
         (result.obstacle, result.obstacles, result.obstacle_clearance),
     ):
         has = index >= 0
-        if not has.any():
+        if not has.any() or (others is not None and len(others) == 0):
             continue
         safe = np.where(has, index, 0)
         other = np.take_along_axis(x, safe[..., None], axis=1) if others is None else others[safe]

@@ -20,7 +20,7 @@ from .output import staged_directory
 from .result import package_versions
 from .rmin import RminResult, parse_radii, rmin
 from .scenario import load_scenario
-from .simulate import simulate
+from .simulator import simulate
 
 __all__ = ["reproduce", "THESIS_TABLE_2_1", "THESIS_TEXT_2_5", "POTENTIAL_NAMES"]
 
@@ -348,44 +348,75 @@ def _n_study_figure(study):
     return fig
 
 
+def _order(values: dict) -> str:
+    items = sorted(values.items(), key=lambda kv: (np.inf if kv[1] is None else kv[1]))
+    out = f"{items[0][0]} ({_fmt(items[0][1], 2)})"
+    for (_, prev), (name, val) in zip(items, items[1:]):
+        out += (" = " if prev == val else " < ") + f"{name} ({_fmt(val, 2)})"
+    return out
+
+
+def _nearest_thesis_value(ours: float | None, pot: str) -> str:
+    if ours is None:
+        return "not converged"
+    table, text = THESIS_TABLE_2_1[pot]["t_c"], THESIS_TEXT_2_5[pot]
+    which = "Table 2.1" if abs(ours - table) < abs(ours - text) else "the text of Sec. 2.5"
+    return (f"{ours:.3f} s, {ours - table:+.3f} s from Table 2.1 and {ours - text:+.3f} s from the text "
+            f"(nearer {which})")  # fmt: skip
+
+
 def _discussion(md, case1, curves, study) -> None:
     sin = case1["sinusoidal"]
     sv = security_violation(sin)
-    none_scn = _case1("none")
-    base = simulate(none_scn)
+    base = simulate(_case1("none"))
+    md_sin = min_distance(sin)
+    i, j = md_sin.pair
+    d = np.linalg.norm(sin.positions[:, i] - sin.positions[:, j], axis=1)
+    closing = (d[-1] - d[-101]) / (sin.t[-1] - sin.t[-101])
+    grad_margin = min_distance(case1["gradient"]).distance - 1.0
+    monotone = {pot: bool(np.all(np.diff(c.min_distance) >= 0)) for pot, c in curves.items()}
     md += [
         "## Discussion: where our numbers differ from the thesis, and why",
         "",
-        "*Measured facts of this run first, interpretation after.*",
+        "Measured in this run:",
         "",
-        f"- With no repulsion at all (Q-guidance, Eq. 2.17) Case I at r = 8 m gives t_c = "
-        f"{_fmt(convergence_time(base), 3)} s and a minimum distance of {_fmt(min_distance(base).distance, 4)} m "
-        f"(pair {_pair(min_distance(base).pair)}).",
-        f"- With the sinusoidal potential the minimum distance is {_fmt(min_distance(sin).distance, 4)} m "
-        f"(pair {_pair(min_distance(sin).pair)}), first inside the security distance at "
-        f"t = {_fmt(sv.first_time, 3)} s." if sv.violated else
-        f"- With the sinusoidal potential the minimum distance is {_fmt(min_distance(sin).distance, 4)} m.",
+    ]
+    for pot in POTENTIAL_NAMES:
+        md.append(f"- {pot}: t_c = {_nearest_thesis_value(convergence_time(case1[pot]), pot)}; "
+                  f"r_min = {_fmt(curves[pot].r_min, 2)} m against {THESIS_TABLE_2_1[pot]['r_min']} m in Table 2.1.")  # fmt: skip
+    md += [
+        f"- Without repulsion (Q-guidance, Eq. 2.17) Case I at r = 8 m gives t_c = {_fmt(convergence_time(base), 3)} s"
+        f" and a minimum distance of {_fmt(min_distance(base).distance, 4)} m (pair {_pair(min_distance(base).pair)}).",
+        f"- With the sinusoidal potential the closest pair is {_pair(md_sin.pair)} (the thesis's critical pair in",
+        f"  Fig. 2.4 is i_2-i_3), at {_fmt(md_sin.distance, 4)} m"
+        + (f", first inside the security distance at t = {_fmt(sv.first_time, 3)} s" if sv.violated else "")
+        + f"; at the end of the run the pair is still closing at {abs(closing):.2e} m/s.",
+        f"- The gradient run at r = 8 m stays {grad_margin:.1e} m outside the security distance at its closest.",
+        "- Minimum distance against start radius is " + ", ".join(
+            f"{'monotone' if monotone[p] else 'not monotone'} for {p}" for p in POTENTIAL_NAMES) + " on this grid.",
+        "",
+        "Interpretation:",
+        "",
         "- The law of Eq. 2.16 only scales the command along (v_i - v*) (thesis-notes item 9). While an agent",
-        "  is saturated (the first phase of Case I, see the saturated fraction), the scale does not matter at all:",
-        "  Eq. 2.40 keeps the direction and sets the length to u_max, so the potential has no effect there.",
-        "  After saturation ends, a positive V_r in the denominator of Eq. 2.16 *lowers* the gain unless dV_r/dt",
-        "  is large and positive, so the re-alignment of two agents that are still closing can be slower than",
-        "  without repulsion; inside the security sphere the exact dV_r/dt changes sign and lowers it further.",
-        "  This is why the gaussian and sinusoidal runs can come closer than Q-guidance alone.",
-        "- Our convergence times for the sinusoidal and gradient laws are closer to the values in the text of",
-        "  Sec. 2.5 than to Table 2.1 in one case and to neither in the other; the two sets in the thesis disagree",
-        "  with each other (thesis-notes item 5), and the step-size table shows our values are converged to",
-        "  within a few steps, so the differences are not integration error of ours. The thesis gives neither",
-        "  its integrator nor its step, nor its stopping time, nor whether its t_c is sampled at a coarser",
-        "  output rate; any of these can move t_c by tenths of a second.",
-        "- Our r_min values keep the thesis's ordering (gradient below gaussian and sinusoidal) but are larger.",
-        "  The minimum distance against radius is not monotone (see the curve), so the result depends on the",
-        "  grid; a thesis value obtained by decreasing the radius until the first collision would stop at the",
-        "  first unsafe radius from above, which is what our definition also does.",
-        "- The gradient potential keeps the agents just outside the security sphere when it works (the minimum",
-        "  distance sits within about 1e-11 m of c at r = 8 m): the barrier is infinite, but the command is bounded,",
-        "  so once it saturates it can no longer stop an approach, and below r_min the agents cross the sphere.",
+        "  is saturated (the first phase of Case I; see the saturated fractions), the scale has no effect at all:",
+        "  Eq. 2.40 keeps the direction and sets the length to u_max. After saturation ends, a positive V_r in",
+        "  the denominator of Eq. 2.16 *lowers* the gain unless dV_r/dt is large and positive, so two agents",
+        "  that are still closing re-align more slowly than without repulsion, and inside the security sphere",
+        "  the exact dV_r/dt changes sign and lowers it further. This is how the gaussian and sinusoidal runs",
+        "  can come closer than Q-guidance alone, as measured above.",
+        "- The two sets of convergence times in the thesis disagree with each other (thesis-notes item 5). Our",
+        "  values change by at most a few steps between dt = 2 ms and 0.25 ms (the step-size table), so the",
+        "  differences are not integration error of ours. The thesis states neither its integrator, nor its",
+        "  step, nor its run length, nor how it sampled t_c; Euler at 10 ms (in the table) moves t_c by about",
+        "  0.1 s, which is the order of the smaller differences but not of the larger ones.",
+        "- Ordered by r_min, ours give " + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
+        + " and Table 2.1 gives " + _order({p: THESIS_TABLE_2_1[p]["r_min"] for p in POTENTIAL_NAMES}) + ".",
+        "  We do not know the thesis's grid or its collision criterion (thesis-notes item 6); with ours, every",
+        "  radius we call safe is safe for every larger radius of the grid as well.",
+        "- The gradient potential's barrier is infinite but the command is bounded: where it works it holds",
+        "  the pair at the sphere to within the margin above, and below r_min the saturated agents cross it.",
         "",
-        "Nothing here was tuned: the scenarios are the built-ins `case1`, `case2` and `obstacles`,",
-        "printed by `swarmfield show NAME`.",
+        "Nothing here was tuned: the scenarios are the built-ins `case1`, `case2` and `obstacles`",
+        "(`swarmfield show NAME`), with only the potential type, radius, count, step or integrator changed",
+        "where a table says so.",
     ]

@@ -16,7 +16,7 @@ import numpy as np
 from .errors import ScenarioError
 from .metrics import min_distance, security_violation
 from .scenario import Scenario
-from .simulate import simulate_batch
+from .simulator import simulate_batch
 from .swarm import ring_formation
 
 __all__ = ["RminResult", "rmin", "parse_radii", "r_min_from_curve"]
@@ -93,7 +93,7 @@ def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
     starts = [ring_formation(ring.model_copy(update={"radius": float(r)})) for r in radii]
     x0 = np.stack([s[0] for s in starts])
     v0 = np.stack([s[1] for s in starts])
-    from .simulate import step_count
+    from .simulator import step_count
 
     n = ring.count
     per_swarm = (step_count(scn.duration, scn.dt) + 1) * n * 3 * 8 * 2  # positions + metric temporaries
