@@ -5,6 +5,7 @@ array-first: see the README and ``docs/`` for the equations and the
 readings taken where the thesis is ambiguous.
 """
 
+from . import cells as _cells  # noqa: F401  (registers the "cell_list" search)
 from .errors import ScenarioError, SwarmfieldError
 from .result import SimulationResult, read_trajectory
 from .scenario import Scenario, load_scenario

@@ -1,0 +1,80 @@
+"""The cell list returns exactly the brute-force neighbour, ties to the lowest index."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from swarmfield import load_scenario, simulate
+from swarmfield.cells import CellList, Index, NeighbourTracker
+from swarmfield.neighbours import BruteForce
+
+
+def _same(x):
+    x = np.asarray(x, dtype=float)[None]
+    np.testing.assert_array_equal(CellList().nearest(x), BruteForce().nearest(x))
+
+
+def _cases():
+    rng = np.random.default_rng(0)
+    n = 1500
+    yield "uniform", rng.uniform(0, 40, (n, 3))
+    yield "clustered", np.concatenate([rng.normal(0, 0.5, (700, 3)), rng.normal(50, 0.5, (700, 3)),
+                                       rng.uniform(-1e3, 1e3, (100, 3))])  # fmt: skip
+    yield "line", np.c_[rng.uniform(0, 100, n), np.zeros(n), np.zeros(n)]
+    yield "plane", np.c_[rng.uniform(0, 100, (n, 2)), np.full(n, 3.0)]
+    yield "tilted line", np.outer(rng.uniform(0, 50, n), [1.0, 2.0, -0.5])
+    yield "huge spread", np.concatenate([rng.normal(0, 1, (500, 3)), rng.normal(1e9, 1, (500, 3)), [[-1e12, 3, 0]]])
+    yield "many in one cell", np.concatenate([rng.uniform(0, 1e-3, (800, 3)), rng.uniform(0, 100, (50, 3))])
+    yield "integer lattice (ties)", np.stack(np.meshgrid(*[np.arange(11.0)] * 3), -1).reshape(-1, 3)
+    yield "N = 2", rng.uniform(0, 1, (2, 3))
+    yield "N = 3 collinear ties", np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
+
+
+@pytest.mark.parametrize("name,x", list(_cases()), ids=[c[0] for c in _cases()])
+def test_matches_brute_force(name, x):
+    _same(x)
+
+
+def test_single_agent_has_no_neighbour():
+    assert CellList().nearest(np.zeros((1, 1, 3))).tolist() == [[-1]]
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(2, 60), st.just(3)),
+              elements=st.sampled_from([-3.0, -1.0, 0.0, 0.5, 1.0, 2.0, 7.0, 1e6])),  # fmt: skip
+       st.floats(0.01, 10.0))
+def test_hypothesis_any_points_any_cell_size(x, h):
+    """Any point set (coincident points and exact ties included), any cell side: brute force's answer."""
+    expected = BruteForce().nearest(x[None])[0]
+    np.testing.assert_array_equal(Index(x, h).nearest(x), expected)
+
+
+def test_stale_index_is_exact_within_delta():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 30, (3000, 3))
+    index = Index(x)
+    moved = x + rng.uniform(-0.3, 0.3, x.shape)
+    delta = float(np.linalg.norm(moved - x, axis=1).max())
+    np.testing.assert_array_equal(index.nearest(moved, delta), BruteForce().nearest(moved[None])[0])
+
+
+def test_tracker_reuses_work_and_stays_exact():
+    rng = np.random.default_rng(2)
+    x = rng.uniform(0, 60, (4000, 3))
+    v = rng.normal(0, 5, x.shape)
+    tracker = NeighbourTracker()
+    for _ in range(8):
+        np.testing.assert_array_equal(tracker.nearest(x), BruteForce().nearest(x[None])[0])
+        x = x + 0.002 * v
+    assert tracker.full_queries < 8  # it did reuse the index
+
+
+def test_cell_list_search_in_a_scenario_gives_the_reference_run():
+    ref = simulate(load_scenario("case2", ["duration=2.5", "controller.engine=reference"]))
+    cel = simulate(load_scenario("case2", ["duration=2.5", "controller.neighbour_search=cell_list"]))
+    np.testing.assert_array_equal(ref.neighbour, cel.neighbour)
+    np.testing.assert_array_equal(ref.positions, cel.positions)
