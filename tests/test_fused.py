@@ -100,3 +100,26 @@ def test_auto_engine_falls_back_for_a_user_family():
                                               "controller.engine=fused"]))  # fmt: skip
     finally:
         POTENTIALS.pop("test_inverse_square")
+
+
+def test_large_swarm_path_matches_reference():
+    """From 1,000 agents ``engine: auto`` uses the compiled law with cell-list neighbours: same run."""
+    rng = np.random.default_rng(5)
+    n = 1200
+    x = rng.uniform(0, 9.0 * n ** (1 / 3), (n, 3))
+    v = np.c_[np.full(n, 5.0), np.zeros(n), np.zeros(n)] + rng.normal(0, 1, (n, 3))
+    overrides = ["swarm.formation=null", f"swarm.positions={x.tolist()}", f"swarm.velocities={v.tolist()}",
+                 "duration=0.05", "swarm.sensing_range=6.0", "obstacles=[{position: [10, 10, 10]}]",
+                 "controller.obstacle={type: gaussian, gain: 1.0, p: 1}"]  # fmt: skip
+    from swarmfield.fused import FusedCellLoop
+    from swarmfield.simulator import make_loop
+
+    scn = load_scenario("case1", overrides)
+    ones = np.ones((1, n))
+    assert isinstance(make_loop(scn, security_distance=ones, obstacle_clearance=ones, max_acceleration=ones,
+                                obstacles=np.zeros((1, 3))), FusedCellLoop)  # fmt: skip
+    fus = simulate(scn)
+    ref = simulate(load_scenario("case1", [*overrides, "controller.engine=reference"]))
+    np.testing.assert_array_equal(ref.neighbour, fus.neighbour)
+    assert np.abs(ref.positions - fus.positions).max() <= RTOL * np.abs(ref.positions).max()
+    assert np.abs(ref.V - fus.V).max() <= RTOL * np.abs(ref.V).max()

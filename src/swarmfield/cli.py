@@ -122,6 +122,51 @@ def reproduce(
     con.print(f"report written to {path}")
 
 
+@app.command("bench")
+def bench_cmd(
+    sizes: Annotated[str, typer.Option("--sizes", help="Comma-separated swarm sizes, e.g. 1e3,1e4,1e5,1e6.")] = "1e3,1e4,1e5,1e6",
+    dim: Annotated[int, typer.Option("--dim", help="2 or 3.")] = 3,
+    steps: Annotated[int, typer.Option("--steps", help="Timed RK4 steps per size (after one warm-up).")] = 5,
+    no_baseline: Annotated[bool, typer.Option("--no-baseline", help="Skip the cKDTree baseline.")] = False,
+    json_: JsonOption = False,
+) -> None:
+    """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
+    from .bench import bench
+    from .errors import ScenarioError
+    from .output import json_dumps
+
+    try:
+        ns = [int(float(s)) for s in sizes.split(",") if s.strip()]
+    except ValueError:
+        raise ScenarioError("--sizes", f"expected numbers separated by commas, got {sizes!r}") from None
+    if not ns or min(ns) < 2:
+        raise ScenarioError("--sizes", "every size must be at least 2")
+    if dim not in (2, 3):
+        raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
+    if steps < 1:
+        raise ScenarioError("--steps", f"must be at least 1, got {steps}")
+    con = _console()
+    report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline,
+                   log=(lambda m: None) if json_ else (lambda m: con.print(m)))  # fmt: skip
+    if json_:
+        print(json_dumps(report))
+        return
+    from rich.table import Table
+
+    m = report["machine"]
+    table = Table(title=f"RK4 step, dt = 1 ms, {dim}-D, {m['cpus']} CPUs, triad {m['stream_triad_GBps']:.1f} GB/s")
+    for col in ("N", "swarmfield s/step", "baseline s/step", "speedup", "bound s/step", "agent-steps/s", "peak B/agent"):
+        table.add_column(col)
+    for r in report["results"]:
+        table.add_row(
+            str(r["n"]), f"{r['swarmfield_s_per_step']:.4g}",
+            "-" if r["baseline_s_per_step"] is None else f"{r['baseline_s_per_step']:.4g}",
+            "-" if r["speedup"] is None else f"{r['speedup']:.1f}x", f"{r['bound_s_per_step']:.3g}",
+            f"{r['agent_steps_per_s']:.3g}", f"{r['peak_bytes_per_agent']:.0f}",
+        )  # fmt: skip
+    con.print(table)
+
+
 @app.command()
 def validate(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],

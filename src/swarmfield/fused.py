@@ -22,7 +22,7 @@ from .law import SINGULAR_GAIN, LawOutput
 from .potentials import Gaussian, Gradient, NoPotential, POTENTIALS, Sinusoidal
 
 try:  # numba is a dependency, but the reference path must not need it.
-    from numba import njit
+    from numba import njit, prange
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only without numba
@@ -58,99 +58,128 @@ if HAVE_NUMBA:
         arg = 0.5 * math.pi / Dp1
         return math.sin(arg), -(0.5 * math.pi) * p * D ** (p - 1) / Dp1**2 * math.cos(arg)
 
-    @njit(cache=True)
-    def _closed_loop(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
-                     a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
-        B, N, _ = x.shape
+    @njit(cache=True, inline="always")
+    def _agent(bb, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
+               a, active, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
+        """Eq. 2.46 then Eq. 2.40 for agent i of swarm bb, whose sensed neighbour is jb (-1: none)."""
         M = obst.shape[0]
+        xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
+        vi0, vi1, vi2 = v[bb, i, 0], v[bb, i, 1], v[bb, i, 2]
+        vr = 0.0
+        dvr = 0.0
+        if jb >= 0:
+            r0 = xi0 - x[bb, jb, 0]
+            r1 = xi1 - x[bb, jb, 1]
+            r2 = xi2 - x[bb, jb, 2]
+            q = (r0 * r0 + r1 * r1 + r2 * r2) - c[bb, i] ** 2
+            D = q * q
+            dD = 4.0 * q * (r0 * (vi0 - v[bb, jb, 0]) + r1 * (vi1 - v[bb, jb, 1]) + r2 * (vi2 - v[bb, jb, 2]))
+            vr, dvdD = _family(rep, D, p)
+            dvr = dvdD * dD
+        best = math.inf
+        ob_i = -1
+        for o in range(M):
+            r0 = xi0 - obst[o, 0]
+            r1 = xi1 - obst[o, 1]
+            r2 = xi2 - obst[o, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            if d2 < best:
+                best = d2
+                ob_i = o
+        oidx[bb, i] = ob_i
+        vo = 0.0
+        dvo = 0.0
+        if ob_i >= 0:
+            r0 = xi0 - obst[ob_i, 0]
+            r1 = xi1 - obst[ob_i, 1]
+            r2 = xi2 - obst[ob_i, 2]
+            q = (r0 * r0 + r1 * r1 + r2 * r2) - b[bb, i] ** 2
+            D = q * q
+            dD = 4.0 * q * (r0 * vi0 + r1 * vi1 + r2 * vi2)
+            vo, dvdD = _family(ob, D, s)
+            dvo = dvdD * dD
+        shape = 1.0 + k_r * vr + k_o * vo
+        gain = (2.0 * k + k_r * dvr + k_o * dvo) / (2.0 * shape)
+        if math.isnan(gain) or gain == math.inf:
+            gain = SINGULAR_GAIN
+        elif gain == -math.inf:
+            gain = -SINGULAR_GAIN
+        e0 = vi0 - vt[bb, 0]
+        e1 = vi1 - vt[bb, 1]
+        e2 = vi2 - vt[bb, 2]
+        u0 = -gain * e0
+        u1 = -gain * e1
+        u2 = -gain * e2
+        desired[bb, i, 0] = u0
+        desired[bb, i, 1] = u1
+        desired[bb, i, 2] = u2
+        norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        lim = bound[bb, i]
+        if norm > lim:
+            sc = lim / norm
+            active[bb, i] = True
+        else:
+            sc = 1.0
+            active[bb, i] = False
+        a[bb, i, 0] = u0 * sc
+        a[bb, i, 1] = u1 * sc
+        a[bb, i, 2] = u2 * sc
+        V[bb, i] = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
+        Vr[bb, i] = vr
+        Vo[bb, i] = vo
+        dVr[bb, i] = dvr
+        dVo[bb, i] = dvo
+
+    @njit(cache=True)
+    def _closed_loop(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
+                     a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
+        """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent."""
+        B, N, _ = x.shape
         for bb in range(B):
             for i in range(N):
-                xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
-                vi0, vi1, vi2 = v[bb, i, 0], v[bb, i, 1], v[bb, i, 2]
-                # nearest neighbour, strict < keeps the lowest index on ties
                 best = math.inf
                 jb = -1
                 for j in range(N):
                     if j == i:
                         continue
-                    r0 = xi0 - x[bb, j, 0]
-                    r1 = xi1 - x[bb, j, 1]
-                    r2 = xi2 - x[bb, j, 2]
+                    r0 = x[bb, i, 0] - x[bb, j, 0]
+                    r1 = x[bb, i, 1] - x[bb, j, 1]
+                    r2 = x[bb, i, 2] - x[bb, j, 2]
                     d2 = r0 * r0 + r1 * r1 + r2 * r2
-                    if d2 < best:
+                    if d2 < best:  # strict: the lowest index keeps a tie
                         best = d2
                         jb = j
+                if best > R2:  # beyond the sensing range: no neighbour sensed
+                    jb = -1
                 nbr[bb, i] = jb
-                vr = 0.0
-                dvr = 0.0
-                if jb >= 0:
-                    r0 = xi0 - x[bb, jb, 0]
-                    r1 = xi1 - x[bb, jb, 1]
-                    r2 = xi2 - x[bb, jb, 2]
-                    q = (r0 * r0 + r1 * r1 + r2 * r2) - c[bb, i] ** 2
-                    D = q * q
-                    dD = 4.0 * q * (r0 * (vi0 - v[bb, jb, 0]) + r1 * (vi1 - v[bb, jb, 1]) + r2 * (vi2 - v[bb, jb, 2]))
-                    vr, dvdD = _family(rep, D, p)
-                    dvr = dvdD * dD
-                best = math.inf
-                ob_i = -1
-                for o in range(M):
-                    r0 = xi0 - obst[o, 0]
-                    r1 = xi1 - obst[o, 1]
-                    r2 = xi2 - obst[o, 2]
-                    d2 = r0 * r0 + r1 * r1 + r2 * r2
-                    if d2 < best:
-                        best = d2
-                        ob_i = o
-                oidx[bb, i] = ob_i
-                vo = 0.0
-                dvo = 0.0
-                if ob_i >= 0:
-                    r0 = xi0 - obst[ob_i, 0]
-                    r1 = xi1 - obst[ob_i, 1]
-                    r2 = xi2 - obst[ob_i, 2]
-                    q = (r0 * r0 + r1 * r1 + r2 * r2) - b[bb, i] ** 2
-                    D = q * q
-                    dD = 4.0 * q * (r0 * vi0 + r1 * vi1 + r2 * vi2)
-                    vo, dvdD = _family(ob, D, s)
-                    dvo = dvdD * dD
-                shape = 1.0 + k_r * vr + k_o * vo
-                gain = (2.0 * k + k_r * dvr + k_o * dvo) / (2.0 * shape)
-                if math.isnan(gain) or gain == math.inf:
-                    gain = SINGULAR_GAIN
-                elif gain == -math.inf:
-                    gain = -SINGULAR_GAIN
-                e0 = vi0 - vt[bb, 0]
-                e1 = vi1 - vt[bb, 1]
-                e2 = vi2 - vt[bb, 2]
-                u0 = -gain * e0
-                u1 = -gain * e1
-                u2 = -gain * e2
-                desired[bb, i, 0] = u0
-                desired[bb, i, 1] = u1
-                desired[bb, i, 2] = u2
-                norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-                lim = bound[bb, i]
-                if norm > lim:
-                    sc = lim / norm
-                    active[bb, i] = True
-                else:
-                    sc = 1.0
-                    active[bb, i] = False
-                a[bb, i, 0] = u0 * sc
-                a[bb, i, 1] = u1 * sc
-                a[bb, i, 2] = u2 * sc
-                V[bb, i] = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
-                Vr[bb, i] = vr
-                Vo[bb, i] = vo
-                dVr[bb, i] = dvr
-                dVo[bb, i] = dvo
+                _agent(bb, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
+                       a, active, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
+
+    @njit(cache=True, parallel=True)
+    def _law_given_neighbours(x, v, vt, nbr, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
+                              a, active, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
+        """The law for every agent of one swarm (B = 1) whose nearest neighbours ``nbr`` (1, N) are known.
+
+        A neighbour beyond the sensing range (squared: R2) is dropped (set to -1 in ``nbr``). Parallel.
+        """
+        N = x.shape[1]
+        for i in prange(N):
+            jb = nbr[0, i]
+            if jb >= 0:
+                r0 = x[0, i, 0] - x[0, jb, 0]
+                r1 = x[0, i, 1] - x[0, jb, 1]
+                r2 = x[0, i, 2] - x[0, jb, 2]
+                if r0 * r0 + r1 * r1 + r2 * r2 > R2:
+                    jb = -1
+                    nbr[0, i] = -1
+            _agent(0, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
+                   a, active, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
 
 
 if HAVE_NUMBA:
 
     @njit(cache=True)
-    def _rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, A, bw, dt, a0):  # pragma: no cover
+    def _rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, A, bw, dt, a0):  # pragma: no cover
         """One explicit Runge-Kutta step of the closed loop, law re-evaluated at every stage."""
         B, N, _ = x.shape
         S = bw.shape[0]
@@ -178,7 +207,7 @@ if HAVE_NUMBA:
                     xs += w * kx[j]
                     vs += w * kv[j]
             kx[st] = vs
-            _closed_loop(xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
+            _closed_loop(xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
                          kv[st], active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
         x_out = x.copy()
         v_out = v.copy()
@@ -200,7 +229,8 @@ class FusedThesisLoop:
     obstacles : (M, 3)
     """
 
-    def __init__(self, law, security_distance, obstacle_clearance, max_acceleration, obstacles):
+    def __init__(self, law, security_distance, obstacle_clearance, max_acceleration, obstacles,
+                 sensing_range=np.inf):  # fmt: skip
         self.law = law
         self.codes = (family_code(law.repulsive), family_code(law.obstacle))
         if None in self.codes or not HAVE_NUMBA:
@@ -209,6 +239,7 @@ class FusedThesisLoop:
         self.b = np.ascontiguousarray(obstacle_clearance, dtype=np.float64)
         self.bound = np.ascontiguousarray(max_acceleration, dtype=np.float64)
         self.obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3)
+        self.R2 = float(sensing_range) ** 2
 
     def evaluate(self, x, v, v_target):
         """Same contract as :meth:`ClosedLoop.evaluate`."""
@@ -227,7 +258,7 @@ class FusedThesisLoop:
         law = self.law
         _closed_loop(x, v, vt, self.c, self.b, self.bound, self.obstacles,
                      self.codes[0], float(law.k_r), int(law.p), self.codes[1], float(law.k_o), int(law.s),
-                     float(law.k), a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
+                     float(law.k), self.R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 
@@ -243,6 +274,99 @@ class FusedThesisLoop:
         law = self.law
         x, v = _rk_step(np.ascontiguousarray(y[0]), np.ascontiguousarray(y[1]), vt, self.c, self.b,
                         self.bound, self.obstacles, self.codes[0], float(law.k_r), int(law.p),
-                        self.codes[1], float(law.k_o), int(law.s), float(law.k), A, bw, float(dt),
+                        self.codes[1], float(law.k_o), int(law.s), float(law.k), self.R2, A, bw, float(dt),
                         np.ascontiguousarray(applied))  # fmt: skip
         return np.stack([x, v])
+
+
+if HAVE_NUMBA:
+
+    @njit(cache=True, parallel=True)
+    def _stage_state(x0, v0, vs, a, w, x_out, v_out):  # pragma: no cover - compiled
+        """x_out = x0 + w vs, v_out = v0 + w a (one Runge-Kutta stage state)."""
+        B, N, _ = x0.shape
+        for i in prange(B * N):
+            bb = i // N
+            j = i % N
+            for d in range(3):
+                x_out[bb, j, d] = x0[bb, j, d] + w * vs[bb, j, d]
+                v_out[bb, j, d] = v0[bb, j, d] + w * a[bb, j, d]
+
+    @njit(cache=True, parallel=True)
+    def _accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
+        """acc += w (vs, a), in place."""
+        B, N, _ = acc_x.shape
+        if w == 0.0:
+            return
+        for i in prange(B * N):
+            bb = i // N
+            j = i % N
+            for d in range(3):
+                acc_x[bb, j, d] += w * vs[bb, j, d]
+                acc_v[bb, j, d] += w * a[bb, j, d]
+
+
+class FusedCellLoop(FusedThesisLoop):
+    """The thesis law, compiled and parallel over agents, with cell-list neighbours (for large N).
+
+    Neighbours come from one :class:`~swarmfield.cells.NeighbourTracker` per
+    swarm, exact at every evaluation (so at every Runge-Kutta stage); the
+    law then runs in parallel over agents. Same contract as
+    :class:`~swarmfield.simulator.ClosedLoop`.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        from .cells import NeighbourTracker
+
+        self.trackers = [NeighbourTracker() for _ in range(self.c.shape[0])]
+
+    def evaluate(self, x, v, v_target):
+        from .simulator import Evaluation
+
+        x = np.ascontiguousarray(x)
+        v = np.ascontiguousarray(v)
+        B, N, _ = x.shape
+        vt_all = np.ascontiguousarray(np.broadcast_to(v_target, (B, 1, 3))[:, 0, :])
+        a = np.empty((B, N, 3))
+        desired = np.empty((B, N, 3))
+        active = np.empty((B, N), dtype=np.bool_)
+        nbr = np.empty((B, N), dtype=np.int64)
+        oidx = np.empty((B, N), dtype=np.int64)
+        V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
+        law = self.law
+        for bb in range(B):
+            one = slice(bb, bb + 1)
+            nbr[bb] = self.trackers[bb].nearest(x[bb])
+            _law_given_neighbours(x[one], v[one], vt_all[one], nbr[one], self.c[one], self.b[one], self.bound[one],
+                                  self.obstacles, self.codes[0], float(law.k_r), int(law.p), self.codes[1],
+                                  float(law.k_o), int(law.s), float(law.k), self.R2, a[one], active[one], oidx[one],
+                                  desired[one], V[one], Vr[one], Vo[one], dVr[one], dVo[one])  # fmt: skip
+        out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
+        return Evaluation(a, active, nbr, oidx, out)
+
+    def advance(self, method, t, y, dt, v_target, applied):
+        """One step of ``method``, neighbours and law re-evaluated (exactly) at every stage.
+
+        For tables whose A has only a subdiagonal (RK4, Euler) the stages are
+        combined in place by compiled loops, keeping two state-sized arrays
+        instead of one per stage; other tables take the generic path.
+        """
+        A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
+        if np.any(np.tril(A, -2) != 0):
+
+            def rhs(_t, state):
+                return np.stack([state[1], self.evaluate(state[0], state[1], v_target).applied])
+
+            return method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
+        x0, v0 = np.ascontiguousarray(y[0]), np.ascontiguousarray(y[1])
+        acc_x, acc_v = x0.copy(), v0.copy()
+        xs, vs, a = x0, v0, np.ascontiguousarray(applied)
+        for st in range(method.stages):
+            if st > 0:
+                xs_new, vs_new = np.empty_like(x0), np.empty_like(v0)
+                _stage_state(x0, v0, vs, a, dt * A[st, st - 1], xs_new, vs_new)
+                xs, vs = xs_new, vs_new
+                a = self.evaluate(xs, vs, v_target).applied
+            _accumulate(acc_x, acc_v, vs, a, dt * method.b[st])
+        return np.stack([acc_x, acc_v])

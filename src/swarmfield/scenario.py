@@ -122,6 +122,7 @@ class Swarm(_Strict):
     security_distance: PerAgentPositive = 1.0
     obstacle_clearance: PerAgentBound = None
     max_acceleration: PerAgentBound = None
+    sensing_range: PositiveFloat | None = None
 
 
 class PotentialSpec(_Strict):

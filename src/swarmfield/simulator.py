@@ -81,6 +81,7 @@ class ClosedLoop:
     search : object with ``nearest(positions) -> index``
     security_distance, obstacle_clearance, max_acceleration : (B, N)
     obstacles : (M, 3)
+    sensing_range : m; a neighbour farther than this is not sensed (no repulsion).
     """
 
     law: object
@@ -89,10 +90,15 @@ class ClosedLoop:
     obstacle_clearance: np.ndarray
     max_acceleration: np.ndarray
     obstacles: np.ndarray
+    sensing_range: float = np.inf
 
     def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
         nbr = self.search.nearest(x)
+        if np.isfinite(self.sensing_range):
+            j = np.where(nbr >= 0, nbr, 0)[..., None]
+            r = x - np.take_along_axis(x, j, axis=1)
+            nbr = np.where(np.einsum("bnk,bnk->bn", r, r) <= self.sensing_range**2, nbr, -1)
         has_j = nbr >= 0
         j = np.where(has_j, nbr, 0)[..., None]
         oidx = nearest_point(x, self.obstacles)
@@ -129,11 +135,16 @@ class ClosedLoop:
         return method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
 
 
+#: From this many agents, ``engine: auto`` finds neighbours with the cell list (same answers).
+CELL_LIST_FROM = 1000
+
+
 def fused_applies(scn: Scenario) -> bool:
     """Whether the compiled path (:mod:`swarmfield.fused`) can run ``scn``."""
     from .fused import HAVE_NUMBA, family_code
 
-    if not HAVE_NUMBA or scn.controller.law != "thesis" or scn.controller.neighbour_search != "brute_force":
+    search = scn.controller.neighbour_search
+    if not HAVE_NUMBA or scn.controller.law != "thesis" or search not in ("brute_force", "cell_list"):
         return False
     law = make_law(scn)
     return family_code(law.repulsive) is not None and family_code(law.obstacle) is not None
@@ -148,11 +159,14 @@ def make_loop(scn: Scenario, **params):
 
             raise ScenarioError(
                 "controller.engine",
-                "fused needs numba, law 'thesis', neighbour_search 'brute_force' and built-in potentials",
+                "fused needs numba, law 'thesis', neighbour_search 'brute_force' or 'cell_list', and built-in potentials",
             )
-        from .fused import FusedThesisLoop
+        from .fused import FusedCellLoop, FusedThesisLoop
 
-        return FusedThesisLoop(make_law(scn), **params)
+        search = scn.controller.neighbour_search
+        large = params["security_distance"].shape[1] >= CELL_LIST_FROM
+        cls = FusedCellLoop if search == "cell_list" or (engine == "auto" and large) else FusedThesisLoop
+        return cls(make_law(scn), **params)
     return ClosedLoop(law=make_law(scn), search=SEARCHES[scn.controller.neighbour_search](), **params)
 
 
@@ -217,6 +231,7 @@ def simulate_batch(
         obstacle_clearance=per_agent(arrays.obstacle_clearance),
         max_acceleration=per_agent(arrays.max_acceleration),
         obstacles=obstacles,
+        sensing_range=np.inf if scn.swarm.sensing_range is None else scn.swarm.sensing_range,
     )
     method = INTEGRATORS[scn.integrator]
     dt = scn.dt
