@@ -119,6 +119,11 @@ def _loops(n: int, x: np.ndarray):
 def _time_steps(loop, method, x, v, steps: int, limit_s: float) -> float | None:
     vt = np.array([[[-5.0, -1.0, 0.0]]])
     y = np.stack([x, v])
+    order = getattr(loop, "preferred_order", None)
+    perm = order(y[0]) if order is not None else None
+    if perm is not None:  # as the simulator does every RESORT_EVERY steps
+        y = np.ascontiguousarray(y[:, :, perm])
+        loop.permute(perm)
     times = []
     t_total = time.perf_counter()
     for k in range(steps + 1):  # the first is a warm-up (compilation, caches)

@@ -119,14 +119,19 @@ def _scan(i, xi0, xi1, xi2, xs, order, a, b, best, bj):  # pragma: no cover - co
 
 
 @njit(cache=True, inline="always")
-def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance):  # pragma: no cover
+def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance, rank,
+                need_second=True, direct=True):  # pragma: no cover  # fmt: skip
     """Nearest other agent of agent ``i`` (binned in linear cell ``c``) and the two least squared distances.
 
     Returns ``(j, d1, d2)``: j is exact (ties to the lowest index, -1 if
     none within ``max_distance``), d1 its squared distance, and d2 the
     exact squared distance of the second nearest (inf if none, or if it is
     beyond ``max_distance``). ``xs`` holds the agents' *current* positions
-    in index order (xs[k] is agent order[k]).
+    in index order (xs[k] is agent order[k]), or with ``direct`` false in
+    agent order (xs[order[k]]). Ties go to the lowest
+    ``rank`` (the agents' original indices when the state is kept permuted).
+    With ``need_second`` false the search stops as soon as j is certain, and
+    d2 is only an upper bound.
     """
     n = order.shape[0]
     nz = dims[2]
@@ -149,22 +154,23 @@ def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_dista
                     for z_ in zs:
                         if 0 <= z_ < nz:
                             best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, start[row + z_],
-                                                      start[row + z_ + 1], best, bj, second)  # fmt: skip
+                                                      start[row + z_ + 1], best, bj, second, rank, direct)  # fmt: skip
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
                     best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1],
-                                              best, bj, second)  # fmt: skip
+                                              best, bj, second, rank, direct)  # fmt: skip
         lo_k = k + 1
         reach = k * h - 2.0 * delta  # nothing unscanned is closer than this
         covered = cx - k <= 0 and cy - k <= 0 and cz - k <= 0 and cx + k >= dims[0] - 1 \
             and cy + k >= dims[1] - 1 and cz + k >= dims[2] - 1
-        if covered or (reach > 0.0 and second < reach * reach) or reach > max_distance:
+        target = second if need_second else best
+        if covered or (reach > 0.0 and target < reach * reach) or reach > max_distance:
             break
         k += 1
         if (2 * k + 1) ** 3 > 8 + n:
             # far from everyone: a plain scan is cheaper than more shells
-            best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, 0, n, np.inf, -1, np.inf)
+            best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, 0, n, np.inf, -1, np.inf, rank, direct)
             break
     r2 = max_distance * max_distance
     if second > r2:
@@ -175,10 +181,8 @@ def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_dista
 
 
 @njit(cache=True, inline="always")
-def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second):  # pragma: no cover - compiled
-    # xs is either sorted like ``order`` (len N, xs[k] is agent order[k]) or,
-    # when it has N + 1 rows, the positions in agent order (xs[order[k]]).
-    direct = xs.shape[0] == order.shape[0]
+def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second, rank, direct):  # pragma: no cover - compiled
+    # direct: xs is sorted like ``order`` (xs[k] is agent order[k]); else xs is in agent order.
     for k in range(a, b):
         j = order[k]
         if j == i:
@@ -188,7 +192,7 @@ def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second):  # pragma: no c
         r1 = xi1 - xs[p, 1]
         r2 = xi2 - xs[p, 2]
         d2 = r0 * r0 + r1 * r1 + r2 * r2
-        if d2 < best or (d2 == best and j < bj):
+        if d2 < best or (d2 == best and (bj < 0 or rank[j] < rank[bj])):
             second = best
             best = d2
             bj = j
@@ -198,7 +202,7 @@ def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second):  # pragma: no c
 
 
 @njit(cache=True, parallel=True)
-def query_nearest(x, cell, order, start, dims, h, delta, max_distance):  # pragma: no cover - compiled
+def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  # pragma: no cover - compiled
     """For every agent at positions ``x``: nearest neighbour (N,) and the two least squared distances (N,), (N,)."""
     n = x.shape[0]
     xs = np.empty((n, 3))
@@ -210,31 +214,29 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance):  # pragm
     for k in prange(n):
         i = order[k]
         out[i], d1[i], d2[i] = nearest_two(i, xs[k, 0], xs[k, 1], xs[k, 2], cell[i], xs, order, start, dims, h,
-                                           delta, max_distance)  # fmt: skip
+                                           delta, max_distance, rank)  # fmt: skip
     return out, d1, d2
 
 
 @njit(cache=True, parallel=True)
-def requery(x, which, nbr, d1, d2, cell, order, start, dims, h, delta, max_distance):  # pragma: no cover
+def requery(x, which, nbr, d1, d2, cell, order, start, dims, h, delta, max_distance, rank):  # pragma: no cover
     """Re-answer the agents listed in ``which`` at positions ``x``, in place.
 
     Reads the positions through ``order`` (no sorted copy), since only a few
     agents are asked.
     """
-    n = x.shape[0]
-    xs = np.empty((n + 1, 3))  # N + 1 rows: "positions in agent order" (see _scan2)
-    xs[:n] = x
     for m in prange(which.shape[0]):
         i = which[m]
-        nbr[i], d1[i], d2[i] = nearest_two(i, x[i, 0], x[i, 1], x[i, 2], cell[i], xs, order, start, dims, h,
-                                           delta, max_distance)  # fmt: skip
+        nbr[i], d1[i], d2[i] = nearest_two(i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h,
+                                           delta, max_distance, rank, False, False)  # fmt: skip
 
 
 class Index:
     """A built cell list over one swarm: ``Index(x)`` then ``index.nearest(x_now, delta)``."""
 
-    def __init__(self, x: np.ndarray, h: float | None = None):
+    def __init__(self, x: np.ndarray, h: float | None = None, rank: np.ndarray | None = None):
         x = np.ascontiguousarray(x, dtype=np.float64)
+        self.rank = np.arange(len(x), dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
         h0 = cell_size(x) if h is None else float(h)
         self.cell, self.order, self.start, self.lo, self.dims, self.h = build_index(x, h0)
         # Binning rounds: allow a few ulps of the coordinates on top of any motion.
@@ -247,7 +249,7 @@ class Index:
     def nearest_two(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf):
         """Nearest neighbours and the first and second least squared distances, all (N,)."""
         return query_nearest(np.ascontiguousarray(x, dtype=np.float64), self.cell, self.order, self.start,
-                             self.dims, self.h, float(delta) + self.slack, float(max_distance))  # fmt: skip
+                             self.dims, self.h, float(delta) + self.slack, float(max_distance), self.rank)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
@@ -291,14 +293,15 @@ class NeighbourTracker:
     need re-answers.
     """
 
-    def __init__(self):
+    def __init__(self, rank: np.ndarray | None = None):
+        self.rank = rank  # tie-break order (original indices); None = the agents' own order
         self.index: Index | None = None
         self.x_q = None
         self.full_queries = 0
         self.requeried = 0
 
     def _full(self, x):
-        self.index = Index(x)
+        self.index = Index(x, rank=self.rank)
         self.x_q = x.copy()
         self.nbr, self.d1, self.d2 = self.index.nearest_two(x)
         self.full_queries += 1
@@ -324,7 +327,8 @@ class NeighbourTracker:
             d1 = np.empty(n)
             d2 = np.empty(n)
             ix = self.index
-            requery(x, which, out, d1, d2, ix.cell, ix.order, ix.start, ix.dims, ix.h, disp + ix.slack, np.inf)
+            requery(x, which, out, d1, d2, ix.cell, ix.order, ix.start, ix.dims, ix.h, disp + ix.slack, np.inf,
+                    ix.rank)  # fmt: skip
             self.requeried += len(which)
         return out
 

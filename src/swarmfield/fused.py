@@ -60,8 +60,11 @@ if HAVE_NUMBA:
 
     @njit(cache=True, inline="always")
     def _agent(bb, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
-               a, active, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
-        """Eq. 2.46 then Eq. 2.40 for agent i of swarm bb, whose sensed neighbour is jb (-1: none)."""
+               a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag=True):  # fmt: skip
+        """Eq. 2.46 then Eq. 2.40 for agent i of swarm bb, whose sensed neighbour is jb (-1: none).
+
+        With ``diag`` false only ``a`` is written (a Runge-Kutta stage needs nothing else).
+        """
         M = obst.shape[0]
         xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
         vi0, vi1, vi2 = v[bb, i, 0], v[bb, i, 1], v[bb, i, 2]
@@ -86,7 +89,6 @@ if HAVE_NUMBA:
             if d2 < best:
                 best = d2
                 ob_i = o
-        oidx[bb, i] = ob_i
         vo = 0.0
         dvo = 0.0
         if ob_i >= 0:
@@ -110,20 +112,19 @@ if HAVE_NUMBA:
         u0 = -gain * e0
         u1 = -gain * e1
         u2 = -gain * e2
-        desired[bb, i, 0] = u0
-        desired[bb, i, 1] = u1
-        desired[bb, i, 2] = u2
         norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
         lim = bound[bb, i]
-        if norm > lim:
-            sc = lim / norm
-            active[bb, i] = True
-        else:
-            sc = 1.0
-            active[bb, i] = False
+        sc = lim / norm if norm > lim else 1.0
         a[bb, i, 0] = u0 * sc
         a[bb, i, 1] = u1 * sc
         a[bb, i, 2] = u2 * sc
+        if not diag:
+            return
+        oidx[bb, i] = ob_i
+        active[bb, i] = norm > lim
+        desired[bb, i, 0] = u0
+        desired[bb, i, 1] = u1
+        desired[bb, i, 2] = u2
         V[bb, i] = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
         Vr[bb, i] = vr
         Vo[bb, i] = vo
@@ -157,7 +158,7 @@ if HAVE_NUMBA:
 
     @njit(cache=True, parallel=True)
     def _law_given_neighbours(x, v, vt, nbr, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
-                              a, active, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
+                              a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # fmt: skip
         """The law for every agent of one swarm (B = 1) whose nearest neighbours ``nbr`` (1, N) are known.
 
         A neighbour beyond the sensing range (squared: R2) is dropped (set to -1 in ``nbr``). Parallel.
@@ -173,7 +174,7 @@ if HAVE_NUMBA:
                     jb = -1
                     nbr[0, i] = -1
             _agent(0, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
-                   a, active, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
+                   a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)  # fmt: skip
 
 
 if HAVE_NUMBA:
@@ -319,21 +320,46 @@ class FusedCellLoop(FusedThesisLoop):
         super().__init__(*args, **kwargs)
         from .cells import NeighbourTracker
 
+        self.ids = np.arange(self.c.shape[1], dtype=np.int64)  # internal index -> original agent index
         self.trackers = [NeighbourTracker() for _ in range(self.c.shape[0])]
 
-    def evaluate(self, x, v, v_target):
+    # The simulator may keep the state permuted into cell order, so that an
+    # agent's neighbour sits near it in memory (about 10 times fewer cache
+    # misses at a million agents). Ties still go to the lowest *original* index.
+    def preferred_order(self, x):
+        """A permutation of the agents (internal indices, in cell order) for one swarm, else None."""
+        if x.shape[0] != 1 or x.shape[1] < 2:
+            return None
+        from .cells import build_index, cell_size
+
+        xs = np.ascontiguousarray(x[0])
+        return build_index(xs, cell_size(xs))[1]
+
+    def permute(self, perm):
+        """Reorder the per-agent parameters like the state: new internal k is old internal perm[k]."""
+        from .cells import NeighbourTracker
+
+        self.c = np.ascontiguousarray(self.c[:, perm])
+        self.b = np.ascontiguousarray(self.b[:, perm])
+        self.bound = np.ascontiguousarray(self.bound[:, perm])
+        self.ids = self.ids[perm]
+        self.trackers = [NeighbourTracker(rank=self.ids) for _ in range(self.c.shape[0])]
+
+    @staticmethod
+    def _buffers(B, N):
+        return (np.empty((B, N, 3)), np.empty((B, N, 3)), np.empty((B, N), dtype=np.bool_),
+                np.empty((B, N), dtype=np.int64), np.empty((B, N), dtype=np.int64),
+                *(np.empty((B, N)) for _ in range(5)))  # fmt: skip
+
+    def evaluate(self, x, v, v_target, buffers=None):
+        """Same contract as :meth:`ClosedLoop.evaluate`; ``buffers`` (private) reuses output arrays."""
         from .simulator import Evaluation
 
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         B, N, _ = x.shape
         vt_all = np.ascontiguousarray(np.broadcast_to(v_target, (B, 1, 3))[:, 0, :])
-        a = np.empty((B, N, 3))
-        desired = np.empty((B, N, 3))
-        active = np.empty((B, N), dtype=np.bool_)
-        nbr = np.empty((B, N), dtype=np.int64)
-        oidx = np.empty((B, N), dtype=np.int64)
-        V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
+        a, desired, active, nbr, oidx, V, Vr, Vo, dVr, dVo = buffers or self._buffers(B, N)
         law = self.law
         for bb in range(B):
             one = slice(bb, bb + 1)
@@ -341,7 +367,8 @@ class FusedCellLoop(FusedThesisLoop):
             _law_given_neighbours(x[one], v[one], vt_all[one], nbr[one], self.c[one], self.b[one], self.bound[one],
                                   self.obstacles, self.codes[0], float(law.k_r), int(law.p), self.codes[1],
                                   float(law.k_o), int(law.s), float(law.k), self.R2, a[one], active[one], oidx[one],
-                                  desired[one], V[one], Vr[one], Vo[one], dVr[one], dVo[one])  # fmt: skip
+                                  desired[one], V[one], Vr[one], Vo[one], dVr[one], dVo[one],
+                                  buffers is None)  # fmt: skip
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 
@@ -360,13 +387,22 @@ class FusedCellLoop(FusedThesisLoop):
 
             return method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
         x0, v0 = np.ascontiguousarray(y[0]), np.ascontiguousarray(y[1])
-        acc_x, acc_v = x0.copy(), v0.copy()
+        out = np.empty((2, *x0.shape))
+        acc_x, acc_v = out[0], out[1]
+        acc_x[:] = x0
+        acc_v[:] = v0
+        # Scratch reused across stages and steps (fresh memory costs page faults).
+        if getattr(self, "_scratch_shape", None) != x0.shape:
+            B, N, _ = x0.shape
+            self._scratch = [np.empty_like(x0) for _ in range(4)], self._buffers(B, N), self._buffers(B, N)
+            self._scratch_shape = x0.shape
+        (sx0, sv0, sx1, sv1), bufs0, bufs1 = self._scratch
         xs, vs, a = x0, v0, np.ascontiguousarray(applied)
         for st in range(method.stages):
             if st > 0:
-                xs_new, vs_new = np.empty_like(x0), np.empty_like(v0)
-                _stage_state(x0, v0, vs, a, dt * A[st, st - 1], xs_new, vs_new)
-                xs, vs = xs_new, vs_new
-                a = self.evaluate(xs, vs, v_target).applied
+                nx, nv, bufs = (sx0, sv0, bufs0) if st % 2 else (sx1, sv1, bufs1)
+                _stage_state(x0, v0, vs, a, dt * A[st, st - 1], nx, nv)
+                xs, vs = nx, nv
+                a = self.evaluate(xs, vs, v_target, buffers=bufs).applied
             _accumulate(acc_x, acc_v, vs, a, dt * method.b[st])
-        return np.stack([acc_x, acc_v])
+        return out

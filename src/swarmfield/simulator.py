@@ -137,6 +137,8 @@ class ClosedLoop:
 
 #: From this many agents, ``engine: auto`` finds neighbours with the cell list (same answers).
 CELL_LIST_FROM = 1000
+#: How often (steps) a loop that prefers its own agent order is asked for it again.
+RESORT_EVERY = 50
 
 
 def fused_applies(scn: Scenario) -> bool:
@@ -259,14 +261,27 @@ def simulate_batch(
     tidx = np.zeros(B, dtype=np.int64)
     eps = scn.convergence_tolerance
     held = None
+    # A loop may prefer the agents in another order (memory locality); the
+    # state is then kept permuted and un-permuted when recorded. ``ids``
+    # maps internal index -> agent index; the results do not change.
+    reorder = getattr(loop, "preferred_order", None)
+    ids, inv = None, None
     for n in range(S):
         t = n * dt
+        if reorder is not None and n % RESORT_EVERY == 0:
+            perm = reorder(y[0])
+            if perm is not None:
+                y = np.ascontiguousarray(y[:, :, perm])
+                held = None if held is None else held[:, perm]
+                loop.permute(perm)
+                ids = perm if ids is None else ids[perm]
+                inv = np.argsort(ids)
         v_target = targets[tidx][:, None, :]
         ev = loop.evaluate(y[0], y[1], v_target)
         if hold_every is not None and n % hold_every == 0:
             held = ev.applied
         applied = held if hold_every is not None else ev.applied
-        _record(rec, n, y, ev, applied, tidx)
+        _record(rec, n, y, ev, applied, tidx, ids, inv)
         if n == steps:
             break
 
@@ -304,7 +319,20 @@ def simulate_batch(
     return results
 
 
-def _record(rec: dict, n: int, y: np.ndarray, ev: Evaluation, applied: np.ndarray, tidx: np.ndarray) -> None:
+def _record(rec: dict, n: int, y: np.ndarray, ev: Evaluation, applied: np.ndarray, tidx: np.ndarray,
+            ids: np.ndarray | None = None, inv: np.ndarray | None = None) -> None:  # fmt: skip
+    """Write sample n; with a permuted state (``ids``: internal -> agent, ``inv`` its inverse) un-permute it."""
+    if ids is not None:
+        nbr = ev.neighbour
+        nbr = np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
+        values = {
+            "positions": y[0][:, inv], "velocities": y[1][:, inv], "acceleration": applied[:, inv],
+            "desired_acceleration": ev.law.acceleration[:, inv], "saturated": ev.active[:, inv],
+            "neighbour": nbr[:, inv], "obstacle": ev.obstacle[:, inv], "target_index": tidx,
+        }  # fmt: skip
+        for key, arr in rec.items():
+            arr[n] = values[key] if key in values else getattr(ev.law, key)[:, inv]
+        return
     values = {
         "positions": y[0], "velocities": y[1], "acceleration": applied,
         "desired_acceleration": ev.law.acceleration, "saturated": ev.active,
