@@ -174,8 +174,10 @@ def validate(
 ) -> None:
     """Check a scenario file and say what is wrong (exit 2) or that it is valid."""
     from . import load_scenario
+    from .swarm import build_swarm
 
     scn = load_scenario(scenario, set_ or [])
+    build_swarm(scn)  # generators can fail too (coincident groups, an over-full box)
     print(f"{scenario}: valid ({scn.n_agents} agents, {len(scn.targets)} targets, {len(scn.obstacles)} obstacles)")
 
 

@@ -44,19 +44,30 @@ def family_code(family) -> int | None:
 if HAVE_NUMBA:
 
     @njit(cache=True, inline="always")
+    def _ipow(D, p):
+        # D^p for a small integer p >= 0 by multiplication: exact for p <= 2
+        # like libm's pow, within an ulp or two above; far cheaper than pow.
+        out = 1.0
+        for _ in range(p):
+            out *= D
+        return out
+
+    @njit(cache=True, inline="always")
     def _family(code, D, p):
         if code == 0:
             return 0.0, 0.0
+        Dpm1 = _ipow(D, p - 1)
+        Dp = Dpm1 * D
         if code == 1:
             if D == 0.0:
                 return math.inf, -math.inf
-            return 1.0 / D**p, -p / D ** (p + 1)
+            return 1.0 / Dp, -p / (Dp * D)
         if code == 2:
-            ex = math.exp(-(D**p))
-            return ex, -p * D ** (p - 1) * ex
-        Dp1 = 1.0 + D**p
+            ex = math.exp(-Dp)
+            return ex, -p * Dpm1 * ex
+        Dp1 = 1.0 + Dp
         arg = 0.5 * math.pi / Dp1
-        return math.sin(arg), -(0.5 * math.pi) * p * D ** (p - 1) / Dp1**2 * math.cos(arg)
+        return math.sin(arg), -(0.5 * math.pi) * p * Dpm1 / (Dp1 * Dp1) * math.cos(arg)
 
     @njit(cache=True, inline="always")
     def _agent(bb, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,

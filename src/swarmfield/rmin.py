@@ -87,7 +87,7 @@ def r_min_from_curve(radii: np.ndarray, violation: np.ndarray) -> float | None:
 def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
     """Run ``scn`` (which must use a ``ring`` formation) from every radius in ``radii``."""
     ring = scn.swarm.formation.ring if scn.swarm.formation is not None else None
-    if ring is None:
+    if ring is None or scn.swarm.formation.groups is not None:
         raise ScenarioError("swarm.formation", "r_min needs a ring formation")
     radii = np.asarray(radii, dtype=np.float64)
     starts = [ring_formation(ring.model_copy(update={"radius": float(r)})) for r in radii]

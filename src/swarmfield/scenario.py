@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 from importlib import resources
+
+import numpy as np
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -100,18 +102,56 @@ class Ring(_Strict):
     """Agents on a circle of radius r in the z = 0 plane, flying to its centre.
 
     x_i = r cos(2 pi i / N), y_i = r sin(2 pi i / N), z_i = 0, i = 1..N
-    (thesis Sec. 2.4), each with speed ``speed`` toward the centre.
+    (thesis Sec. 2.4), each with speed ``speed`` toward the centre; the
+    whole ring is shifted by ``center`` (for use in ``groups``).
     """
 
     count: Annotated[StrictInt, Field(ge=1)]
     radius: PositiveFloat
     speed: NonNegativeFloat = 0.0
+    center: Vector = [0.0, 0.0, 0.0]
 
 
-class Formation(_Strict):
-    """A generator of initial positions and velocities (exactly one key)."""
+class RandomBox(_Strict):
+    """N agents uniform in an axis-aligned box, no two closer than ``min_separation`` (seeded).
+
+    A zero side gives a plane or a line. Velocities: ``velocity`` plus
+    Gaussian noise of standard deviation ``velocity_noise`` per axis.
+    """
+
+    count: Annotated[StrictInt, Field(ge=1)]
+    size: Vector
+    center: Vector = [0.0, 0.0, 0.0]
+    min_separation: NonNegativeFloat = 0.0
+    velocity: Vector = [0.0, 0.0, 0.0]
+    velocity_noise: NonNegativeFloat = 0.0
+
+
+class Lattice(_Strict):
+    """A cubic lattice of shape [nx, ny, nz] (nz = 1 for a plane) with the given spacing, centred."""
+
+    shape: Annotated[list[Annotated[StrictInt, Field(ge=1)]], Field(min_length=2, max_length=3)]
+    spacing: PositiveFloat
+    center: Vector = [0.0, 0.0, 0.0]
+    velocity: Vector = [0.0, 0.0, 0.0]
+
+
+class Generator(_Strict):
+    """One generator (exactly one key): ``ring``, ``random`` or ``lattice``."""
 
     ring: Ring | None = None
+    random: RandomBox | None = None
+    lattice: Lattice | None = None
+
+
+class Formation(Generator):
+    """A generator of initial positions and velocities (exactly one key).
+
+    ``groups`` is a list of generators, concatenated in order (agent indices
+    follow the list), e.g. two lattices crossing head-on.
+    """
+
+    groups: Annotated[list[Generator], Field(min_length=1)] | None = None
 
 
 class Swarm(_Strict):
@@ -168,9 +208,20 @@ class Scenario(_Strict):
     @property
     def n_agents(self) -> int:
         sw = self.swarm
-        if sw.formation is not None and sw.formation.ring is not None:
-            return sw.formation.ring.count
+        if sw.formation is not None:
+            gens = sw.formation.groups or [sw.formation]
+            return sum(_generator_count(g) for g in gens)
         return len(sw.positions or [])
+
+
+def _generator_count(g: Generator) -> int:
+    if g.ring is not None:
+        return g.ring.count
+    if g.random is not None:
+        return g.random.count
+    if g.lattice is not None:
+        return int(np.prod(g.lattice.shape))
+    return 0
 
 
 # ------------------------------------------------------------ semantic checks
@@ -214,8 +265,13 @@ def _check(scn: Scenario) -> Scenario:
     if has_formation == has_arrays:
         raise ScenarioError("swarm", "give either formation or positions and velocities, not both or neither")
     if has_formation:
-        if sw.formation.ring is None:
-            raise ScenarioError("swarm.formation", "needs a generator (ring)")
+        fm = sw.formation
+        keys = [k for k in ("ring", "random", "lattice", "groups") if getattr(fm, k) is not None]
+        if len(keys) != 1:
+            raise ScenarioError("swarm.formation", "needs exactly one of ring, random, lattice, groups")
+        for gi, g in enumerate(fm.groups or []):
+            if sum(getattr(g, k) is not None for k in ("ring", "random", "lattice")) != 1:
+                raise ScenarioError(f"swarm.formation.groups[{gi}]", "needs exactly one of ring, random, lattice")
     else:
         if sw.positions is None or sw.velocities is None:
             missing = "positions" if sw.positions is None else "velocities"

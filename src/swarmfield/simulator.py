@@ -212,9 +212,8 @@ def simulate_batch(
     -------
     list of B :class:`SimulationResult`, in batch order.
     """
-    rng = np.random.default_rng(scn.seed)  # the run's one generator, for the generators to come
-    del rng
-    arrays: SwarmArrays = build_swarm(scn)
+    rng = np.random.default_rng(scn.seed)  # the run's one generator
+    arrays: SwarmArrays = build_swarm(scn, rng)
     x0 = arrays.positions[None] if positions is None else np.asarray(positions, dtype=np.float64)
     v0 = arrays.velocities[None] if velocities is None else np.asarray(velocities, dtype=np.float64)
     if x0.ndim != 3 or x0.shape[2] != 3 or x0.shape != v0.shape or x0.shape[1] != arrays.n:
