@@ -44,12 +44,14 @@ def run(
     """Simulate a scenario and print its metrics."""
     from . import load_scenario, simulate
     from .metrics import summary
-    from .output import json_dumps, write_run
+    from .output import json_dumps, run_to_directory
 
     scn = load_scenario(scenario, set_ or [])
-    result = simulate(scn)
-    metrics = summary(result)
-    written = write_run(result, metrics, out) if out is not None else []
+    if out is not None:
+        result, metrics, written = run_to_directory(scn, out)
+    else:
+        result = simulate(scn)
+        metrics, written = summary(result), []
     if json_:
         print(json_dumps(metrics.to_dict()))
         return

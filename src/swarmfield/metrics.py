@@ -247,20 +247,29 @@ def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool
 
 def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
     """(S, N) rounding error of the recorded V_i (see :func:`lyapunov_nonincreasing`)."""
-    vt = result.target_velocity[:, None, :]
-    e = result.velocities - vt
+    return lyapunov_rounding(result.V, result.velocities, result.target_velocity[:, None, :], result.positions,
+                             result.neighbour, result.security_distance, result.obstacle, result.obstacles,
+                             result.obstacle_clearance)  # fmt: skip
+
+
+def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle, obstacles, b) -> np.ndarray:
+    """Rounding error of V_i, for arrays with any leading axis (L, N): samples or swarms.
+
+    ``V`` (L, N); ``velocities``, ``positions`` (L, N, 3); ``v_target``
+    (L, 1, 3); ``neighbour``, ``obstacle`` (L, N) indices (-1: none); ``c``,
+    ``b`` (N,) clearances; ``obstacles`` (M, 3). See
+    :func:`lyapunov_nonincreasing` for the model.
+    """
+    e = velocities - v_target
     e_norm = np.sqrt(np.einsum("snk,snk->sn", e, e))
     V_a = 0.5 * e_norm**2
     with np.errstate(divide="ignore", invalid="ignore"):
-        shape = np.where(V_a > 0, result.V / V_a, 1.0)
-    mag = np.linalg.norm(result.velocities, axis=2) + np.linalg.norm(vt, axis=2)
+        shape = np.where(V_a > 0, V / V_a, 1.0)
+    mag = np.linalg.norm(velocities, axis=2) + np.linalg.norm(v_target, axis=2)
     eps = np.finfo(float).eps
     noise = 32 * eps * np.abs(shape) * e_norm * mag
-    x = result.positions
-    for index, others, clearance in (
-        (result.neighbour, None, result.security_distance),
-        (result.obstacle, result.obstacles, result.obstacle_clearance),
-    ):
+    x = positions
+    for index, others, clearance in ((neighbour, None, c), (obstacle, obstacles, b)):
         has = index >= 0
         if not has.any() or (others is not None and len(others) == 0):
             continue
@@ -269,7 +278,7 @@ def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
         d2 = np.einsum("snk,snk->sn", x - other, x - other)
         with np.errstate(divide="ignore", invalid="ignore"):
             cond = np.where(has, d2 / np.abs(d2 - clearance**2), 0.0)
-        noise = noise + 64 * eps * np.abs(result.V) * np.minimum(cond, 1e300)
+        noise = noise + 64 * eps * np.abs(V) * np.minimum(cond, 1e300)
     return noise
 
 
@@ -312,7 +321,16 @@ class Summary:
 
 
 def summary(result: SimulationResult) -> Summary:
-    """All the headline metrics of one run."""
+    """All the headline metrics of one run.
+
+    From the recorded arrays when every agent was recorded at every step;
+    otherwise (``recording`` in the scenario) the run's on-the-fly
+    :class:`OnlineMetrics`, which saw every step.
+    """
+    if not result.complete:
+        if result.online is None:
+            raise ValueError("this result recorded only part of the run and carries no on-the-fly metrics")
+        return result.online
     md = min_distance(result)
     sv = security_violation(result)
     return Summary(
@@ -332,3 +350,140 @@ def summary(result: SimulationResult) -> Summary:
         duration=float(result.t[-1]),
         dt=result.dt,
     )
+
+
+class OnlineMetrics:
+    """The metrics of :func:`summary`, accumulated step by step for B swarms (every step, every agent).
+
+    For runs that do not record every agent at every step (``recording``):
+    the simulator calls :meth:`update` at every sample t_n with the whole
+    state, and the result carries the finished :class:`Summary`. The
+    quantities are those of the functions above, computed from each
+    agent's nearest neighbour: the least pairwise distance at a sample is
+    the least nearest-neighbour distance, and some pair is closer than
+    max(c_i, c_j) exactly when some agent's nearest neighbour is closer
+    than its own c_k. ``violating_pairs`` therefore lists the
+    nearest-neighbour pairs found in violation (a subset of the offline
+    list when an agent has two neighbours inside its c_i).
+
+    Arrays passed to :meth:`update` are in the simulator's internal agent
+    order; ``ids`` maps internal index -> agent index (None: identity), and
+    :meth:`permute` follows a reordering.
+    """
+
+    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9):
+        self.B, self.N = B, N
+        self.c = np.broadcast_to(np.asarray(c, dtype=np.float64), (B, N)).copy()
+        self.b = np.broadcast_to(np.asarray(b, dtype=np.float64), (B, N)).copy()
+        self.obstacles = obstacles
+        self.targets = targets
+        self.eps, self.dt, self.rtol = eps, dt, rtol
+        self.best_d = np.full(B, np.inf)
+        self.best_t = np.full(B, np.nan)
+        self.best_pair = np.full((B, 2), -1)
+        self.first_violation = np.full(B, np.nan)
+        self.pairs: list[set] = [set() for _ in range(B)]
+        self.min_obs = np.full(B, np.inf)
+        self.obs_violation = np.zeros(B, bool)
+        self.effort = np.zeros((B, N))
+        self.saturated = np.zeros((B, N))
+        self.last_bad = np.full(B, -1)
+        self.lyap_ok = np.ones(B, bool)
+        self.samples = 0
+        self.prev = None
+        self.t_last = 0.0
+
+    def permute(self, perm: np.ndarray) -> None:
+        """The simulator reordered its agents: new internal k is old internal perm[k]."""
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))
+        for name in ("c", "b", "effort", "saturated"):
+            setattr(self, name, getattr(self, name)[:, perm])
+        if self.prev is not None:
+            V, sat, nbr, obs, tidx, noise, anorm = self.prev
+            nbr = np.where(nbr >= 0, inv[np.maximum(nbr, 0)], -1)[:, perm]
+            self.prev = (V[:, perm], sat[:, perm], nbr, obs[:, perm], tidx, noise[:, perm], anorm[:, perm])
+
+    def update(self, n, t, x, v, a, saturated, nbr, nearest, obstacle, V, tidx, ids=None) -> None:
+        """Fold in sample n at time t. ``nbr``: sensed neighbour; ``nearest``: true nearest (for distances)."""
+        B, N = self.B, self.N
+        last = len(self.targets) - 1
+        vt = self.targets[tidx][:, None, :]
+        # convergence against the final target
+        e = v - self.targets[last]
+        err = np.max(np.einsum("bnk,bnk->bn", e, e), axis=1) if N else np.zeros(B)
+        bad = (err > self.eps) | (tidx != last)
+        self.last_bad = np.where(bad, n, self.last_bad)
+        # distances
+        if N >= 2:
+            has = nearest >= 0
+            j = np.where(has, nearest, 0)
+            r = x - np.take_along_axis(x, j[..., None], axis=1)
+            d = np.where(has, np.sqrt(np.einsum("bnk,bnk->bn", r, r)), np.inf)
+            k = np.argmin(d, axis=1)
+            dk = d[np.arange(B), k]
+            better = dk < self.best_d
+            for bb in np.flatnonzero(better):
+                i, jj = int(k[bb]), int(j[bb, k[bb]])
+                if ids is not None:
+                    i, jj = int(ids[i]), int(ids[jj])
+                self.best_d[bb], self.best_t[bb], self.best_pair[bb] = dk[bb], t, sorted((i, jj))
+            inside = d < self.c
+            for bb in np.flatnonzero(inside.any(axis=1)):
+                if np.isnan(self.first_violation[bb]):
+                    self.first_violation[bb] = t
+                for i in np.flatnonzero(inside[bb]):
+                    p, q = int(i), int(j[bb, i])
+                    if ids is not None:
+                        p, q = int(ids[p]), int(ids[q])
+                    self.pairs[bb].add((min(p, q), max(p, q)))
+        if len(self.obstacles):
+            r = x - self.obstacles[np.maximum(obstacle, 0)]
+            d = np.sqrt(np.einsum("bnk,bnk->bn", r, r))
+            self.min_obs = np.minimum(self.min_obs, d.min(axis=1))
+            self.obs_violation |= (d < self.b).any(axis=1)
+        # effort (trapezoid), saturation (steps n < T), Lyapunov check
+        anorm = np.sqrt(np.einsum("bnk,bnk->bn", a, a))
+        noise = lyapunov_rounding(V, v, vt, x, nbr, self.c[0], obstacle, self.obstacles, self.b[0])
+        if self.prev is not None:
+            V0, sat0, nbr0, obs0, tidx0, noise0, anorm0 = self.prev
+            self.effort += 0.5 * self.dt * (anorm0 + anorm)
+            self.saturated += sat0
+            mask = ~sat0 & ~saturated & (nbr0 == nbr) & (obs0 == obstacle) & (tidx0 == tidx)[:, None]
+            allowed = self.rtol * np.abs(V0) + noise0 + noise + 1e-300
+            self.lyap_ok &= np.all(~mask | (V - V0 <= allowed), axis=1)
+        self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm)
+        self.samples += 1
+        self.t_last = t
+
+    def summary(self, bb: int, ids=None) -> Summary:
+        """The finished :class:`Summary` of swarm ``bb`` (agent order restored through ``ids``)."""
+        def order(arr):
+            if ids is None:
+                return arr
+            out = np.empty_like(arr)
+            out[ids] = arr
+            return out
+
+        S = self.samples
+        last_bad = self.last_bad[bb]
+        t_c = None if last_bad == S - 1 else float((last_bad + 1) * self.dt)
+        steps = max(S - 1, 1)
+        viol = not np.isnan(self.first_violation[bb])
+        return Summary(
+            convergence_time=t_c,
+            min_distance=None if not np.isfinite(self.best_d[bb]) else float(self.best_d[bb]),
+            min_distance_time=None if not np.isfinite(self.best_d[bb]) else float(self.best_t[bb]),
+            min_distance_pair=None if not np.isfinite(self.best_d[bb]) else [int(p) for p in self.best_pair[bb]],
+            security_violation=viol,
+            first_violation_time=float(self.first_violation[bb]) if viol else None,
+            violating_pairs=[list(p) for p in sorted(self.pairs[bb])],
+            min_obstacle_distance=float(self.min_obs[bb]) if len(self.obstacles) else None,
+            obstacle_violation=bool(self.obs_violation[bb]),
+            control_effort=order(self.effort[bb]).tolist(),
+            saturated_fraction=(order(self.saturated[bb]) / steps).tolist(),
+            lyapunov_nonincreasing=bool(self.lyap_ok[bb]),
+            n_agents=self.N,
+            duration=float(self.t_last),
+            dt=self.dt,
+        )

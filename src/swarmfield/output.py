@@ -15,7 +15,10 @@ from pathlib import Path
 
 from .errors import ScenarioError
 
-__all__ = ["staged_directory", "write_run", "json_dumps"]
+__all__ = ["staged_directory", "write_run", "run_to_directory", "json_dumps"]
+
+#: Above this many recorded rows (samples x agents) ``--out`` draws no figures.
+FIGURE_ROWS = 2_000_000
 
 
 def json_dumps(obj) -> str:
@@ -52,6 +55,41 @@ def staged_directory(dest: str | Path):
     finally:
         if stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
+
+
+def run_to_directory(scn, dest: str | Path):
+    """Simulate ``scn`` and write its files to ``dest`` (see :func:`write_run`).
+
+    When ``scn.recording`` keeps only part of the run, the trajectory is
+    streamed to ``trajectory.parquet`` while the run goes, and the figures
+    are drawn from what was kept. Returns (result, summary, names written).
+    """
+    from . import plots
+    from .metrics import summary as summarize
+    from .result import read_result
+    from .scenario import scenario_to_yaml
+    from .simulator import simulate
+
+    rc = scn.recording
+    if rc.every == 1 and rc.agents is None:
+        result = simulate(scn)
+        metrics = summarize(result)
+        return result, metrics, write_run(result, metrics, dest)
+    with staged_directory(dest) as stage:
+        path = stage / "trajectory.parquet"
+        result = simulate(scn, stream_to=str(path))
+        metrics = summarize(result)
+        (stage / "metrics.json").write_text(json_dumps(metrics.to_dict()) + "\n")
+        (stage / "scenario.yaml").write_text(scenario_to_yaml(scn))
+        n_sel = scn.n_agents if rc.agents is None else len(rc.agents)
+        if len(result.t) * n_sel <= FIGURE_ROWS:
+            kept = read_result(path)
+            for name in ("trajectories", "velocities", "control", "potential"):
+                fig = getattr(plots, {"trajectories": "trajectories", "velocities": "velocity_components",
+                                      "control": "control_effort", "potential": "lyapunov"}[name])(kept)  # fmt: skip
+                plots.save(fig, stage / f"{name}.png")
+        names = sorted(p.name for p in stage.iterdir())
+    return result, metrics, names
 
 
 def write_run(result, summary, dest: str | Path) -> list[str]:

@@ -30,6 +30,13 @@ __all__ = [
 ]
 
 
+def _labels(result: SimulationResult) -> list[int]:
+    """1-based numbers of the recorded agents (all of them unless ``recording.agents`` chose some)."""
+    if result.agents is None:
+        return list(range(1, result.positions.shape[1] + 1))
+    return [int(a) + 1 for a in result.agents]
+
+
 def _agent_colors(n: int):
     cmap = plt.get_cmap("tab10" if n <= 10 else "viridis")
     return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
@@ -76,11 +83,12 @@ def initial_configuration(result: SimulationResult, title: str = "Initial config
 def trajectories(result: SimulationResult, title: str = "Trajectories", marks: int = 18):
     """Figs. 2.3, 2.8, 2.12: x-y paths, with ``marks`` equally spaced time samples."""
     fig, ax = plt.subplots(figsize=(7, 6))
-    colors = _agent_colors(result.n_agents)
+    labels = _labels(result)
+    colors = _agent_colors(len(labels))
     idx = np.linspace(0, len(result.t) - 1, marks).round().astype(int)
-    for i in range(result.n_agents):
+    for i, lab in enumerate(labels):
         p = result.positions[:, i]
-        ax.plot(p[:, 0], p[:, 1], color=colors[i], lw=1, label=f"agent {i + 1}")
+        ax.plot(p[:, 0], p[:, 1], color=colors[i], lw=1, label=f"agent {lab}" if len(labels) <= 12 else None)
         ax.plot(p[idx, 0], p[idx, 1], "o", color=colors[i], ms=3)
     for o, pos in enumerate(result.obstacles):
         ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
@@ -124,15 +132,17 @@ def relative_distances(result: SimulationResult, title: str = "Relative distance
 
 def _components(result: SimulationResult, data: np.ndarray, ylabel: str, title: str, target: bool):
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True, sharey=True)
-    colors = _agent_colors(result.n_agents)
+    labels = _labels(result)
+    colors = _agent_colors(len(labels))
     for d, ax in enumerate(axes):
-        for i in range(result.n_agents):
-            ax.plot(result.t, data[:, i, d], color=colors[i], lw=1, label=f"agent {i + 1}")
+        for i, lab in enumerate(labels):
+            ax.plot(result.t, data[:, i, d], color=colors[i], lw=1, label=f"agent {lab}" if len(labels) <= 12 else None)
         if target:
             ax.plot(result.t, result.target_velocity[:, d], "k--", lw=1, label="v*")
         ax.set_ylabel(f"{ylabel}_{'xyz'[d]}")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3)
+    if len(labels) <= 12:
+        axes[0].legend(fontsize=7, ncol=3)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(title)
     fig.tight_layout()
@@ -152,13 +162,16 @@ def control_effort(result: SimulationResult, title: str = "Control u_i/m_i"):
 def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
     """Fig. 2.7: V_i(t) of every agent (log scale)."""
     fig, ax = plt.subplots(figsize=(7, 4))
-    colors = _agent_colors(result.n_agents)
-    for i in range(result.n_agents):
-        ax.semilogy(result.t, np.maximum(result.V[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {i + 1}")
+    labels = _labels(result)
+    colors = _agent_colors(len(labels))
+    for i, lab in enumerate(labels):
+        ax.semilogy(result.t, np.maximum(result.V[:, i], 1e-12), color=colors[i], lw=1,
+                    label=f"agent {lab}" if len(labels) <= 12 else None)  # fmt: skip
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V_i (m^2/s^2)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
+    if len(labels) <= 12:
+        ax.legend(fontsize=7, ncol=3)
     ax.set_title(title)
     fig.tight_layout()
     return fig

@@ -13,7 +13,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .scenario import Scenario
 
-__all__ = ["SimulationResult", "package_versions", "read_trajectory"]
+__all__ = ["SimulationResult", "package_versions", "read_trajectory", "read_result"]
 
 
 def package_versions() -> dict[str, str]:
@@ -86,10 +86,20 @@ class SimulationResult:
     scenario: "Scenario"
     seed: int
     versions: dict[str, str] = field(default_factory=package_versions)
+    agents: np.ndarray | None = None
+    record_every: int = 1
+    online: object | None = None
+    trajectory_file: str | None = None
 
     @property
     def n_agents(self) -> int:
-        return self.positions.shape[1]
+        """Agents in the swarm (not only those recorded)."""
+        return len(self.security_distance)
+
+    @property
+    def complete(self) -> bool:
+        """Whether every agent was recorded at every step, in memory (so metrics can use the arrays)."""
+        return self.agents is None and self.record_every == 1 and self.positions is not None
 
     @property
     def target_velocity(self) -> np.ndarray:
@@ -97,11 +107,6 @@ class SimulationResult:
         return self.targets[self.target_index]
 
     # ------------------------------------------------------------ output
-    _COLUMNS = (
-        "t", "agent", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az",
-        "saturated", "neighbour", "obstacle", "target_index", "V", "V_r", "V_o",
-    )
-
     def to_arrow(self):
         """The trajectory as a long-format ``pyarrow.Table``, one row per (sample, agent).
 
@@ -111,37 +116,51 @@ class SimulationResult:
         ``V_o``. Schema metadata: ``swarmfield.scenario`` (YAML),
         ``swarmfield.versions`` and ``swarmfield.seed`` (JSON).
         """
-        import pyarrow as pa
-
-        from .scenario import scenario_to_yaml
-
-        S, N = self.saturated.shape
-        cols = {
-            "t": np.repeat(self.t, N),
-            "agent": np.tile(np.arange(N, dtype=np.int32), S),
-        }
-        for name, arr in (("x", self.positions), ("v", self.velocities), ("a", self.acceleration)):
-            for d, axis in enumerate("xyz"):
-                cols[name + axis if name != "x" else axis] = arr[:, :, d].ravel()
-        cols["saturated"] = self.saturated.ravel()
-        cols["neighbour"] = self.neighbour.ravel().astype(np.int32)
-        cols["obstacle"] = self.obstacle.ravel().astype(np.int32)
-        cols["target_index"] = np.repeat(self.target_index, N).astype(np.int32)
-        for name in ("V", "V_r", "V_o"):
-            cols[name] = getattr(self, name).ravel()
-        table = pa.table({k: cols[k] for k in self._COLUMNS})
-        meta = {
-            "swarmfield.scenario": scenario_to_yaml(self.scenario),
-            "swarmfield.versions": json.dumps(self.versions),
-            "swarmfield.seed": json.dumps(self.seed),
-        }
-        return table.replace_schema_metadata(meta)
+        agents = np.arange(self.positions.shape[1]) if self.agents is None else self.agents
+        arrays = {name: getattr(self, name) for name in TABLE_FIELDS}
+        return trajectory_table(self.t, agents, arrays).replace_schema_metadata(
+            trajectory_metadata(self.scenario, self.versions, self.seed)
+        )
 
     def write_parquet(self, path: str | Path) -> None:
         """Write :meth:`to_arrow` as a Parquet file."""
         import pyarrow.parquet as pq
 
         pq.write_table(self.to_arrow(), str(path))
+
+
+#: The per-sample fields a trajectory file holds (see :func:`trajectory_table`).
+TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "neighbour", "obstacle", "target_index",
+                "V", "V_r", "V_o")  # fmt: skip
+
+
+def trajectory_metadata(scenario, versions: dict, seed: int) -> dict:
+    """Schema metadata of a trajectory file: the scenario (YAML), versions and seed (JSON)."""
+    from .scenario import scenario_to_yaml
+
+    return {
+        "swarmfield.scenario": scenario_to_yaml(scenario),
+        "swarmfield.versions": json.dumps(versions),
+        "swarmfield.seed": json.dumps(seed),
+    }
+
+
+def trajectory_table(t: np.ndarray, agents: np.ndarray, arrays: dict):
+    """Long-format table of samples ``t`` (S,) for ``agents`` (n,); ``arrays`` map TABLE_FIELDS to (S, n, ...)."""
+    import pyarrow as pa
+
+    S, n = len(t), len(agents)
+    cols = {"t": np.repeat(t, n), "agent": np.tile(np.asarray(agents, dtype=np.int32), S)}
+    for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a")):
+        for d, axis in enumerate("xyz"):
+            cols[prefix + axis] = np.ascontiguousarray(arrays[name][:, :, d]).ravel()
+    cols["saturated"] = np.asarray(arrays["saturated"]).ravel()
+    cols["neighbour"] = np.asarray(arrays["neighbour"]).ravel().astype(np.int32)
+    cols["obstacle"] = np.asarray(arrays["obstacle"]).ravel().astype(np.int32)
+    cols["target_index"] = np.repeat(np.asarray(arrays["target_index"]), n).astype(np.int32)
+    for name in ("V", "V_r", "V_o"):
+        cols[name] = np.asarray(arrays[name]).ravel()
+    return pa.table(cols)
 
 
 def read_trajectory(path: str | Path):
@@ -158,3 +177,42 @@ def read_trajectory(path: str | Path):
     table = pq.read_table(str(path))
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     return table, meta.get("swarmfield.scenario", ""), json.loads(meta.get("swarmfield.versions", "{}"))
+
+
+def read_result(path: str | Path) -> SimulationResult:
+    """Rebuild a (partial) :class:`SimulationResult` from a trajectory file, e.g. to plot it.
+
+    It holds the recorded samples of the recorded agents; the per-agent
+    parameters come from the embedded scenario. Fields the file does not
+    hold (``desired_acceleration``, ``dV_r``, ``dV_o``) are None.
+    """
+    import yaml
+
+    from .scenario import load_scenario
+    from .swarm import build_swarm
+
+    table, scenario_yaml, versions = read_trajectory(path)
+    scn = load_scenario(yaml.safe_load(scenario_yaml))
+    sw = build_swarm(scn)
+    agents = np.unique(table.column("agent").to_numpy())
+    n = len(agents)
+    t = table.column("t").to_numpy()[::n]
+    S = len(t)
+
+    def col(name):
+        return table.column(name).to_numpy().reshape(S, n)
+
+    vec = {name: np.stack([col(prefix + a) for a in "xyz"], axis=-1)
+           for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a"))}  # fmt: skip
+    steps = np.round(t / scn.dt).astype(int)
+    every = int(steps[1] - steps[0]) if S > 1 else 1
+    return SimulationResult(
+        t=t, **vec, desired_acceleration=None, saturated=col("saturated"), neighbour=col("neighbour"),
+        obstacle=col("obstacle"), target_index=col("target_index")[:, 0], V=col("V"), V_r=col("V_r"),
+        V_o=col("V_o"), dV_r=None, dV_o=None, mass=sw.mass, security_distance=sw.security_distance,
+        obstacle_clearance=sw.obstacle_clearance, max_acceleration=sw.max_acceleration,
+        obstacles=np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3),
+        targets=np.array([tg.velocity for tg in scn.targets], dtype=np.float64), k=scn.controller.k, dt=scn.dt,
+        convergence_tolerance=scn.convergence_tolerance, scenario=scn, seed=scn.seed, versions=versions,
+        agents=None if n == sw.n and every == 1 else agents, record_every=every,
+    )  # fmt: skip

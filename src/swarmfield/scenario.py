@@ -190,6 +190,14 @@ class Obstacle(_Strict):
     position: Vector
 
 
+class Recording(_Strict):
+    """What a run keeps (see :mod:`swarmfield.recording`); metrics still see every step."""
+
+    every: Annotated[StrictInt, Field(ge=1)] = 1
+    agents: list[Annotated[StrictInt, Field(ge=0)]] | None = None
+    chunk_samples: Annotated[StrictInt, Field(ge=1)] = 256
+
+
 class Scenario(_Strict):
     """A whole scenario file. See ``docs/scenario.md``."""
 
@@ -204,6 +212,7 @@ class Scenario(_Strict):
     controller: Controller
     targets: Annotated[list[Target], Field(min_length=1)]
     obstacles: list[Obstacle] = []
+    recording: Recording = Recording()
 
     @property
     def n_agents(self) -> int:
@@ -293,6 +302,15 @@ def _check(scn: Scenario) -> Scenario:
         value = getattr(sw, key)
         if isinstance(value, list) and len(value) != n:
             raise ScenarioError(f"swarm.{key}", f"has {len(value)} entries for {n} agents")
+
+    if scn.recording.agents is not None:
+        agents = scn.recording.agents
+        if not agents:
+            raise ScenarioError("recording.agents", "must not be empty (omit it to record every agent)")
+        if max(agents) >= n:
+            raise ScenarioError("recording.agents", f"agent {max(agents)} does not exist ({n} agents, 0-based)")
+        if len(set(agents)) != len(agents):
+            raise ScenarioError("recording.agents", "lists an agent twice")
 
     if scn.targets[0].after is not None:
         raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")

@@ -38,6 +38,7 @@ from .potentials import get_potential
 from .result import SimulationResult, package_versions
 from .saturation import saturate_norm
 from .scenario import Scenario
+from .recording import RECORDED_FIELDS, Recorder
 from .swarm import SwarmArrays, build_swarm
 
 __all__ = ["simulate", "simulate_batch", "make_law", "make_loop", "ClosedLoop", "step_count"]
@@ -178,16 +179,14 @@ def step_count(duration: float, dt: float) -> int:
     return max(1, round(ratio) if abs(ratio - round(ratio)) <= 1e-9 * ratio else math.ceil(ratio))
 
 
-def simulate(scn: Scenario) -> SimulationResult:
-    """Run one scenario. Same scenario, same result, bit for bit."""
-    return simulate_batch(scn)[0]
+def simulate(scn: Scenario, stream_to: str | None = None) -> SimulationResult:
+    """Run one scenario. Same scenario, same result, bit for bit.
 
-
-#: Every per-sample field a run can record (see :class:`SimulationResult`).
-RECORDED_FIELDS = (
-    "positions", "velocities", "acceleration", "desired_acceleration", "saturated",
-    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o",
-)  # fmt: skip
+    ``stream_to``: write the kept samples (``recording``) to this Parquet
+    file in chunks instead of holding them in memory; the result then holds
+    no trajectory arrays, only the metrics of every step.
+    """
+    return simulate_batch(scn, stream_to=stream_to)[0]
 
 
 def simulate_batch(
@@ -195,6 +194,7 @@ def simulate_batch(
     positions: np.ndarray | None = None,
     velocities: np.ndarray | None = None,
     fields: tuple[str, ...] | None = None,
+    stream_to: str | None = None,
 ) -> list[SimulationResult]:
     """Run B independent swarms that share ``scn``'s settings.
 
@@ -207,6 +207,7 @@ def simulate_batch(
         Record only these (the others are ``None`` in the result); default
         all. A sweep that needs only distances records ``("positions",)``
         and saves most of the memory traffic; the trajectory is the same.
+    stream_to : Parquet path (B = 1 only); see :func:`simulate`.
 
     Returns
     -------
@@ -246,15 +247,24 @@ def simulate_batch(
     unknown = set(fields) - set(RECORDED_FIELDS)
     if unknown:
         raise ValueError(f"unknown recorded fields {sorted(unknown)}")
-    # Time-major, so that recording one sample writes contiguous memory.
-    shapes = {"target_index": ((S, B), np.int64), "saturated": ((S, B, N), bool)}
-    for name in ("neighbour", "obstacle"):
-        shapes[name] = ((S, B, N), np.int64)
-    for name in ("positions", "velocities", "acceleration", "desired_acceleration"):
-        shapes[name] = ((S, B, N, 3), np.float64)
-    for name in ("V", "V_r", "V_o", "dV_r", "dV_o"):
-        shapes[name] = ((S, B, N), np.float64)
-    rec = {name: np.empty(*shapes[name]) for name in fields}
+    rc = scn.recording
+    versions = package_versions()
+    from .result import trajectory_metadata
+
+    recorder = Recorder(steps, B, N, fields, every=rc.every, agents=rc.agents, stream_to=stream_to,
+                        chunk_samples=rc.chunk_samples, metadata=trajectory_metadata(scn, versions, scn.seed))  # fmt: skip
+    complete = rc.every == 1 and rc.agents is None and stream_to is None
+    online = None
+    if not complete:
+        from .metrics import OnlineMetrics
+
+        online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
+                               scn.convergence_tolerance, dt)  # fmt: skip
+        truth = None
+        if scn.swarm.sensing_range is not None and N >= 2:  # the sensed neighbour is not always the nearest
+            from .cells import CellList
+
+            truth = CellList()
 
     y = np.stack([x0, v0])  # (2, B, N, 3): positions then velocities
     tidx = np.zeros(B, dtype=np.int64)
@@ -273,6 +283,9 @@ def simulate_batch(
                 y = np.ascontiguousarray(y[:, :, perm])
                 held = None if held is None else held[:, perm]
                 loop.permute(perm)
+                if online is not None:
+                    online.permute(perm)
+                    truth = None if truth is None else type(truth)()
                 ids = perm if ids is None else ids[perm]
                 inv = np.argsort(ids)
         v_target = targets[tidx][:, None, :]
@@ -280,7 +293,11 @@ def simulate_batch(
         if hold_every is not None and n % hold_every == 0:
             held = ev.applied
         applied = held if hold_every is not None else ev.applied
-        _record(rec, n, y, ev, applied, tidx, ids, inv)
+        if recorder.wants(n):
+            recorder.record(n, t, y, ev, applied, tidx, ids, inv)
+        if online is not None:
+            nearest = ev.neighbour if truth is None else truth.nearest(y[0])
+            online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids)
         if n == steps:
             break
 
@@ -294,13 +311,17 @@ def simulate_batch(
             y = method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
         tidx = _next_targets(tidx, y[1], targets, triggers, (n + 1) * dt, eps)
 
-    versions = package_versions()
+    recorder.close()
     results = []
     for b in range(B):
         results.append(
             SimulationResult(
-                t=np.arange(S) * dt,
-                **{key: (rec[key][:, b] if key in rec else None) for key in RECORDED_FIELDS},
+                t=recorder.times * dt,
+                **recorder.arrays(b),
+                agents=None if rc.agents is None else np.asarray(rc.agents),
+                record_every=rc.every,
+                online=None if online is None else online.summary(b, ids),
+                trajectory_file=None if stream_to is None else str(stream_to),
                 mass=arrays.mass,
                 security_distance=arrays.security_distance,
                 obstacle_clearance=arrays.obstacle_clearance,
@@ -316,29 +337,6 @@ def simulate_batch(
             )
         )
     return results
-
-
-def _record(rec: dict, n: int, y: np.ndarray, ev: Evaluation, applied: np.ndarray, tidx: np.ndarray,
-            ids: np.ndarray | None = None, inv: np.ndarray | None = None) -> None:  # fmt: skip
-    """Write sample n; with a permuted state (``ids``: internal -> agent, ``inv`` its inverse) un-permute it."""
-    if ids is not None:
-        nbr = ev.neighbour
-        nbr = np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
-        values = {
-            "positions": y[0][:, inv], "velocities": y[1][:, inv], "acceleration": applied[:, inv],
-            "desired_acceleration": ev.law.acceleration[:, inv], "saturated": ev.active[:, inv],
-            "neighbour": nbr[:, inv], "obstacle": ev.obstacle[:, inv], "target_index": tidx,
-        }  # fmt: skip
-        for key, arr in rec.items():
-            arr[n] = values[key] if key in values else getattr(ev.law, key)[:, inv]
-        return
-    values = {
-        "positions": y[0], "velocities": y[1], "acceleration": applied,
-        "desired_acceleration": ev.law.acceleration, "saturated": ev.active,
-        "neighbour": ev.neighbour, "obstacle": ev.obstacle, "target_index": tidx,
-    }  # fmt: skip
-    for key, arr in rec.items():
-        arr[n] = values[key] if key in values else getattr(ev.law, key)
 
 
 def _next_targets(tidx, v, targets, triggers, t_next, eps):
