@@ -219,62 +219,43 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
 
 
 @njit(cache=True, parallel=True)
-def requery(x, which, nbr, d1, d2, cell, order, start, dims, h, delta, max_distance, rank):  # pragma: no cover
-    """Re-answer the agents listed in ``which`` at positions ``x``, in place.
-
-    Reads the positions through ``order`` (no sorted copy), since only a few
-    agents are asked.
-    """
-    for m in prange(which.shape[0]):
-        i = which[m]
-        nbr[i], d1[i], d2[i] = nearest_two(i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h,
-                                           delta, max_distance, rank, False, False)  # fmt: skip
-
-
-class Index:
-    """A built cell list over one swarm: ``Index(x)`` then ``index.nearest(x_now, delta)``."""
-
-    def __init__(self, x: np.ndarray, h: float | None = None, rank: np.ndarray | None = None):
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        self.rank = np.arange(len(x), dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
-        h0 = cell_size(x) if h is None else float(h)
-        self.cell, self.order, self.start, self.lo, self.dims, self.h = build_index(x, h0)
-        # Binning rounds: allow a few ulps of the coordinates on top of any motion.
-        self.slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + self.h)
-
-    def nearest(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf) -> np.ndarray:
-        """Nearest neighbours at positions ``x`` (N, 3), every agent within ``delta`` of where it was binned."""
-        return self.nearest_two(x, delta, max_distance)[0]
-
-    def nearest_two(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf):
-        """Nearest neighbours and the first and second least squared distances, all (N,)."""
-        return query_nearest(np.ascontiguousarray(x, dtype=np.float64), self.cell, self.order, self.start,
-                             self.dims, self.h, float(delta) + self.slack, float(max_distance), self.rank)  # fmt: skip
-
-
-@njit(cache=True, parallel=True)
-def _displacements(x, x_ref):  # pragma: no cover - compiled
+def _track(x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out, each, max_fraction):  # pragma: no cover
+    """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild."""
     n = x.shape[0]
-    out = np.empty(n)
+    u0 = 0.0
+    u1 = 0.0
+    u2 = 0.0
     for i in prange(n):
-        r0 = x[i, 0] - x_ref[i, 0]
-        r1 = x[i, 1] - x_ref[i, 1]
-        r2 = x[i, 2] - x_ref[i, 2]
-        out[i] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    return out
-
-
-@njit(cache=True, parallel=True)
-def _uncertified(nbr, d1, d2, disp, disp_max, slack):  # pragma: no cover - compiled
-    """Agents whose neighbour might have changed: sqrt(d2) - sqrt(d1) <= 2 D_i + D_j + D_max (+ slack)."""
-    n = d1.shape[0]
-    flag = np.zeros(n, dtype=np.bool_)
+        u0 += x[i, 0] - x_q[i, 0]
+        u1 += x[i, 1] - x_q[i, 1]
+        u2 += x[i, 2] - x_q[i, 2]
+    u0 /= n
+    u1 /= n
+    u2 /= n
     for i in prange(n):
-        if d2[i] < np.inf:
-            margin = 2.0 * disp[i] + disp[nbr[i]] + disp_max + 4.0 * slack
-            if math.sqrt(d2[i]) - math.sqrt(d1[i]) <= margin:
-                flag[i] = True
-    return np.flatnonzero(flag)
+        r0 = x[i, 0] - x_q[i, 0] - u0
+        r1 = x[i, 1] - x_q[i, 1] - u1
+        r2 = x[i, 2] - x_q[i, 2] - u2
+        each[i] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    dmax = each.max()  # a plain reduction: only += style reductions are safe inside prange
+    if dmax > 0.25 * h:
+        return -1, dmax
+    flagged = 0
+    for i in prange(n):
+        if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[nbr_q[i]] + dmax + 4.0 * slack:
+            flagged += 1
+    if flagged > max_fraction * n:
+        return -1, dmax
+    delta = dmax + slack
+    for i in prange(n):
+        j = nbr_q[i]
+        if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[j] + dmax + 4.0 * slack:
+            # Distances are unchanged by the common shift u, and x - u lies within D of the
+            # binned positions: query the index with the true positions and delta = D.
+            j, _, _ = nearest_two(i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h, delta, np.inf,
+                                  rank, False, False)  # fmt: skip
+        out[i] = j
+    return flagged, dmax
 
 
 class NeighbourTracker:
@@ -282,7 +263,10 @@ class NeighbourTracker:
 
     A full query (index build plus every agent's nearest and second-nearest
     squared distances, d1 <= d2) is made at some positions x_q. At later
-    positions x, agent k has moved D_k = |x_k - x_q,k|, and D = max_k D_k.
+    positions x, agent k has moved D_k = |x_k - x_q,k - u| relative to the
+    swarm's mean displacement u (distances do not change under a common
+    translation, so a migrating swarm only pays for its relative motion),
+    and D = max_k D_k.
     Agent i's neighbour j cannot have changed if
     sqrt(d2) - sqrt(d1) > 2 D_i + D_j + D: j is now at most
     sqrt(d1) + D_i + D_j away and every other agent at least
@@ -304,33 +288,30 @@ class NeighbourTracker:
         self.index = Index(x, rank=self.rank)
         self.x_q = x.copy()
         self.nbr, self.d1, self.d2 = self.index.nearest_two(x)
+        self.out = np.empty_like(self.nbr)
+        self.each = np.empty(len(x))
         self.full_queries += 1
-        return self.nbr.copy()
+        self.out[:] = self.nbr
+        return self.out
 
     def nearest(self, x: np.ndarray) -> np.ndarray:
-        """Nearest neighbour (N,) of every agent at positions ``x`` (N, 3); -1 where N = 1."""
+        """Nearest neighbour (N,) of every agent at positions ``x`` (N, 3); -1 where N = 1.
+
+        The returned array is the tracker's own and is overwritten by the next call.
+        """
         x = np.ascontiguousarray(x, dtype=np.float64)
         n = len(x)
         if n < 2:
             return np.full(n, -1, dtype=np.int64)
         if self.index is None or len(self.x_q) != n:
             return self._full(x)
-        each = _displacements(x, self.x_q)
-        disp = float(each.max())
-        if disp > 0.25 * self.index.h:
+        ix = self.index
+        count, _ = _track(x, self.x_q, self.nbr, self.d1, self.d2, ix.cell, ix.order, ix.start, ix.dims, ix.h,
+                          ix.slack, ix.rank, self.out, self.each, 0.25)  # fmt: skip
+        if count < 0:
             return self._full(x)
-        which = _uncertified(self.nbr, self.d1, self.d2, each, disp, self.index.slack)
-        if len(which) > 0.25 * n:
-            return self._full(x)
-        out = self.nbr.copy()
-        if len(which):
-            d1 = np.empty(n)
-            d2 = np.empty(n)
-            ix = self.index
-            requery(x, which, out, d1, d2, ix.cell, ix.order, ix.start, ix.dims, ix.h, disp + ix.slack, np.inf,
-                    ix.rank)  # fmt: skip
-            self.requeried += len(which)
-        return out
+        self.requeried += count
+        return self.out
 
 
 @register_search("cell_list")
