@@ -218,6 +218,27 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
     return out, d1, d2
 
 
+class Index:
+    """A built cell list over one swarm: ``Index(x)`` then ``index.nearest(x_now, delta)``."""
+
+    def __init__(self, x: np.ndarray, h: float | None = None, rank: np.ndarray | None = None):
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        self.rank = np.arange(len(x), dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
+        h0 = cell_size(x) if h is None else float(h)
+        self.cell, self.order, self.start, self.lo, self.dims, self.h = build_index(x, h0)
+        # Binning rounds: allow a few ulps of the coordinates on top of any motion.
+        self.slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + self.h)
+
+    def nearest(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf) -> np.ndarray:
+        """Nearest neighbours at positions ``x`` (N, 3), every agent within ``delta`` of where it was binned."""
+        return self.nearest_two(x, delta, max_distance)[0]
+
+    def nearest_two(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf):
+        """Nearest neighbours and the first and second least squared distances, all (N,)."""
+        return query_nearest(np.ascontiguousarray(x, dtype=np.float64), self.cell, self.order, self.start,
+                             self.dims, self.h, float(delta) + self.slack, float(max_distance), self.rank)  # fmt: skip
+
+
 @njit(cache=True, parallel=True)
 def _track(x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out, each, max_fraction):  # pragma: no cover
     """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild."""
