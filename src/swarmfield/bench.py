@@ -20,9 +20,12 @@ size's alone):
   writes it once, 48 B: 240 B per agent) divided by a measured stream-triad
   bandwidth.
 
-The median over several steps after a warm-up step is reported. Peak
-memory is the growth of the process's resident set (maxrss) from before
-the swarm is made to the end, per agent.
+The median over several steps after a warm-up step is reported (and the
+mean, which includes the occasional rebuild of the neighbour index). Peak
+memory is the growth of the process's peak resident set from just before
+the swarm is made to the end (the peak is reset first through
+/proc/self/clear_refs where Linux allows it), per agent: everything the
+run holds, state included, with nothing recorded.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ class BenchResult:
     n: int
     dim: int
     swarmfield_s_per_step: float
+    swarmfield_mean_s_per_step: float
     baseline_s_per_step: float | None
     bound_s_per_step: float
     speedup: float | None
@@ -116,7 +120,7 @@ def _loops(n: int, x: np.ndarray):
     return ours, base, RK4
 
 
-def _time_steps(loop, method, x, v, steps: int, limit_s: float) -> float | None:
+def _time_steps(loop, method, x, v, steps: int, limit_s: float, with_mean: bool = False):
     vt = np.array([[[-5.0, -1.0, 0.0]]])
     y = np.stack([x, v])
     order = getattr(loop, "preferred_order", None)
@@ -134,10 +138,38 @@ def _time_steps(loop, method, x, v, steps: int, limit_s: float) -> float | None:
             times.append(time.perf_counter() - t0)
         if time.perf_counter() - t_total > limit_s and len(times) >= 1:
             break
-    return float(np.median(times)) if times else None
+    median = float(np.median(times)) if times else None
+    if with_mean:
+        return median, (float(np.mean(times)) if times else None)
+    return median
 
 
-def _maxrss_bytes() -> int:
+def _status_kib(key: str) -> int | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _reset_peak() -> int:
+    """Reset the peak resident set to the current one (Linux: /proc/self/clear_refs); return current bytes."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+    rss = _status_kib("VmRSS")
+    return 0 if rss is None else rss * 1024
+
+
+def _peak_bytes() -> int:
+    hwm = _status_kib("VmHWM")
+    if hwm is not None:
+        return hwm * 1024
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
@@ -149,11 +181,11 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
     # Compile on a small swarm first, so that the large one's memory is its own.
     _warm, _, method = _loops(1000, make_swarm(1000, dim, rng)[0])
     _time_steps(_warm, method, *make_swarm(1000, dim, rng), steps=1, limit_s=60)
-    rss0 = _maxrss_bytes()
+    rss0 = _reset_peak()
     x, v = make_swarm(n, dim, rng)
     ours, base, method = _loops(n, x)
-    t_ours = _time_steps(ours, method, x, v, steps, limit_s=120)
-    peak = max(_maxrss_bytes() - rss0, 0) / n
+    t_ours, mean_ours = _time_steps(ours, method, x, v, steps, limit_s=120, with_mean=True)
+    peak = max(_peak_bytes() - rss0, 0) / n
     t_base, note = None, ""
     if baseline:
         try:
@@ -166,7 +198,8 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
         note = "skipped"
     bound = BYTES_PER_AGENT_STEP * n / bandwidth
     return BenchResult(
-        n=n, dim=dim, swarmfield_s_per_step=t_ours, baseline_s_per_step=t_base, bound_s_per_step=bound,
+        n=n, dim=dim, swarmfield_s_per_step=t_ours, swarmfield_mean_s_per_step=mean_ours,
+        baseline_s_per_step=t_base, bound_s_per_step=bound,
         speedup=None if t_base is None else t_base / t_ours, agent_steps_per_s=n / t_ours,
         peak_bytes_per_agent=peak, baseline_note=note,
     )  # fmt: skip
