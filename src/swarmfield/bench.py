@@ -94,7 +94,7 @@ def _scenario(n: int):
     return load_scenario("case1", [f"swarm.formation.ring.count={n}", "controller.repulsive.type=sinusoidal"])
 
 
-def _loops(n: int, x: np.ndarray):
+def _loops(n: int):
     from .integrators import RK4
     from .simulator import ClosedLoop, make_law, make_loop
 
@@ -120,9 +120,9 @@ def _loops(n: int, x: np.ndarray):
     return ours, base, RK4
 
 
-def _time_steps(loop, method, x, v, steps: int, limit_s: float, with_mean: bool = False):
+def _time_steps(loop, method, y, steps: int, limit_s: float, with_mean: bool = False):
+    """Median (and mean) seconds per step from state ``y`` (2, 1, N, 3), after a warm-up step."""
     vt = np.array([[[-5.0, -1.0, 0.0]]])
-    y = np.stack([x, v])
     order = getattr(loop, "preferred_order", None)
     perm = order(y[0]) if order is not None else None
     if perm is not None:  # as the simulator does every RESORT_EVERY steps
@@ -134,6 +134,7 @@ def _time_steps(loop, method, x, v, steps: int, limit_s: float, with_mean: bool 
         t0 = time.perf_counter()
         ev = loop.evaluate(y[0], y[1], vt)
         y = loop.advance(method, 0.0, y, 0.001, vt, ev.applied)
+        del ev  # as the simulator: one evaluation alive at a time
         if k:
             times.append(time.perf_counter() - t0)
         if time.perf_counter() - t_total > limit_s and len(times) >= 1:
@@ -179,13 +180,14 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
     """Measure one size in this process (see the module doc)."""
     rng = np.random.default_rng(0)
     # Compile on a small swarm first, so that the large one's memory is its own.
-    _warm, _, method = _loops(1000, make_swarm(1000, dim, rng)[0])
-    _time_steps(_warm, method, *make_swarm(1000, dim, rng), steps=1, limit_s=60)
+    _warm, _, method = _loops(1000)
+    _time_steps(_warm, method, np.stack(make_swarm(1000, dim, rng)), steps=1, limit_s=60)
     rss0 = _reset_peak()
-    x, v = make_swarm(n, dim, rng)
-    ours, base, method = _loops(n, x)
-    t_ours, mean_ours = _time_steps(ours, method, x, v, steps, limit_s=120, with_mean=True)
+    ours, base, method = _loops(n)
+    t_ours, mean_ours = _time_steps(ours, method, np.stack(make_swarm(n, dim, np.random.default_rng(1))), steps,
+                                    limit_s=120, with_mean=True)  # fmt: skip
     peak = max(_peak_bytes() - rss0, 0) / n
+    del ours
     t_base, note = None, ""
     if baseline:
         try:
@@ -193,7 +195,8 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
         except ImportError:
             note = "scipy not installed (pip install 'swarmfield[bench]')"
         else:
-            t_base = _time_steps(base, method, x, v, max(1, steps // 2), limit_s=baseline_limit_s)
+            y = np.stack(make_swarm(n, dim, np.random.default_rng(1)))  # the same swarm
+            t_base = _time_steps(base, method, y, max(1, steps // 2), limit_s=baseline_limit_s)
     else:
         note = "skipped"
     bound = BYTES_PER_AGENT_STEP * n / bandwidth

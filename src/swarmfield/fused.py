@@ -295,13 +295,14 @@ if HAVE_NUMBA:
 
     @njit(cache=True, parallel=True)
     def _stage_state(x0, v0, vs, a, w, x_out, v_out):  # pragma: no cover - compiled
-        """x_out = x0 + w vs, v_out = v0 + w a (one Runge-Kutta stage state)."""
+        """x_out = x0 + w vs, v_out = v0 + w a (one Runge-Kutta stage state); v_out may be vs."""
         B, N, _ = x0.shape
         for i in prange(B * N):
             bb = i // N
             j = i % N
             for d in range(3):
-                x_out[bb, j, d] = x0[bb, j, d] + w * vs[bb, j, d]
+                vsd = vs[bb, j, d]
+                x_out[bb, j, d] = x0[bb, j, d] + w * vsd
                 v_out[bb, j, d] = v0[bb, j, d] + w * a[bb, j, d]
 
     @njit(cache=True, parallel=True)
@@ -402,18 +403,22 @@ class FusedCellLoop(FusedThesisLoop):
         acc_x, acc_v = out[0], out[1]
         acc_x[:] = x0
         acc_v[:] = v0
-        # Scratch reused across stages and steps (fresh memory costs page faults).
+        # Scratch reused across stages and steps (fresh memory costs page faults):
+        # one stage state, updated in place, and one acceleration; the stage
+        # evaluations write no diagnostics, so those outputs are tiny dummies.
         if getattr(self, "_scratch_shape", None) != x0.shape:
             B, N, _ = x0.shape
-            self._scratch = [np.empty_like(x0) for _ in range(4)], self._buffers(B, N), self._buffers(B, N)
+            dummy = self._buffers(1, 1)
+            bufs = (np.empty((B, N, 3)), *dummy[1:3], np.empty((B, N), dtype=np.int64), *dummy[4:])
+            self._scratch = np.empty_like(x0), np.empty_like(v0), bufs
             self._scratch_shape = x0.shape
-        (sx0, sv0, sx1, sv1), bufs0, bufs1 = self._scratch
+        sx, sv, bufs = self._scratch
         xs, vs, a = x0, v0, np.ascontiguousarray(applied)
         for st in range(method.stages):
             if st > 0:
-                nx, nv, bufs = (sx0, sv0, bufs0) if st % 2 else (sx1, sv1, bufs1)
-                _stage_state(x0, v0, vs, a, dt * A[st, st - 1], nx, nv)
-                xs, vs = nx, nv
+                # in place is safe: each element of (xs, vs) is read before it is written
+                _stage_state(x0, v0, vs, a, dt * A[st, st - 1], sx, sv)
+                xs, vs = sx, sv
                 a = self.evaluate(xs, vs, v_target, buffers=bufs).applied
             _accumulate(acc_x, acc_v, vs, a, dt * method.b[st])
         return out

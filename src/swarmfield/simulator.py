@@ -300,6 +300,7 @@ def simulate_batch(
             online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids)
         if n == steps:
             break
+        del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
 
         if hold_every is None:
             y = loop.advance(method, t, y, dt, v_target, applied)
