@@ -110,7 +110,10 @@ def test_large_swarm_path_matches_reference():
     v = np.c_[np.full(n, 5.0), np.zeros(n), np.zeros(n)] + rng.normal(0, 1, (n, 3))
     overrides = ["swarm.formation=null", f"swarm.positions={x.tolist()}", f"swarm.velocities={v.tolist()}",
                  "duration=0.05", "swarm.sensing_range=6.0", "obstacles=[{position: [10, 10, 10]}]",
-                 "controller.obstacle={type: gaussian, gain: 1.0, p: 1}"]  # fmt: skip
+                 "controller.obstacle={type: gaussian, gain: 1.0, p: 1}",
+                 f"swarm.security_distance={rng.uniform(0.8, 1.5, n).tolist()}",
+                 f"swarm.obstacle_clearance={rng.uniform(0.5, 2.0, n).tolist()}",
+                 f"swarm.max_acceleration={rng.uniform(2.0, 12.0, n).tolist()}"]  # fmt: skip
     from swarmfield.fused import FusedCellLoop
     from swarmfield.simulator import make_loop
 
