@@ -132,9 +132,10 @@ def _time_steps(loop, method, y, steps: int, limit_s: float, with_mean: bool = F
     t_total = time.perf_counter()
     for k in range(steps + 1):  # the first is a warm-up (compilation, caches)
         t0 = time.perf_counter()
-        ev = loop.evaluate(y[0], y[1], vt)
-        y = loop.advance(method, 0.0, y, 0.001, vt, ev.applied)
-        del ev  # as the simulator: one evaluation alive at a time
+        applied = loop.evaluate(y[0], y[1], vt).applied
+        # as the simulator: the evaluation's diagnostics are dropped before the step
+        y = loop.advance(method, 0.0, y, 0.001, vt, applied)
+        del applied
         if k:
             times.append(time.perf_counter() - t0)
         if time.perf_counter() - t_total > limit_s and len(times) >= 1:
