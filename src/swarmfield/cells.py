@@ -103,22 +103,6 @@ def build_index(x, h):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _scan(i, xi0, xi1, xi2, xs, order, a, b, best, bj):  # pragma: no cover - compiled
-    for k in range(a, b):
-        j = order[k]
-        if j == i:
-            continue
-        r0 = xi0 - xs[k, 0]
-        r1 = xi1 - xs[k, 1]
-        r2 = xi2 - xs[k, 2]
-        d2 = r0 * r0 + r1 * r1 + r2 * r2
-        if d2 < best or (d2 == best and j < bj):
-            best = d2
-            bj = j
-    return best, bj
-
-
-@njit(cache=True, inline="always")
 def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance, rank,
                 need_second=True, direct=True):  # pragma: no cover  # fmt: skip
     """Nearest other agent of agent ``i`` (binned in linear cell ``c``) and the two least squared distances.
