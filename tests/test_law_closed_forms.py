@@ -139,3 +139,19 @@ def test_inside_the_sphere_uses_the_exact_derivative():
     dD = 4 * q * (-0.5 * 1.0)  # r = (-0.5, 0, 0), v_i - v_j = (1, 0, 0)
     assert out.dV_r[0, 0] == pytest.approx(-np.exp(-D) * dD, rel=1e-14)
     assert dD > 0  # approaching inside the sphere *increases* D: V_r falls
+
+
+def test_printed_chain_rule_equals_exact_outside_and_flips_inside():
+    """controller.chain_rule: printed uses 4 sqrt(D) = 4|q|: the same outside the sphere, sign-flipped inside."""
+    rng = np.random.default_rng(8)
+    o = _observation(rng)
+    exact = _law("sinusoidal", 5.0, 1.0, 1)
+    printed = ThesisLaw(k=5.0, repulsive=get_potential("sinusoidal"), k_r=1.0, p=1, obstacle=get_potential("none"),
+                        k_o=0.0, s=1, chain_rule="printed")  # fmt: skip
+    np.testing.assert_array_equal(exact(o).dV_r, printed(o).dV_r)
+    inside = Observation(
+        x=np.zeros((1, 1, 3)), v=np.array([[[1.0, 0, 0]]]), v_target=np.zeros((1, 1, 3)),
+        x_j=np.array([[[0.5, 0, 0]]]), v_j=np.zeros((1, 1, 3)), has_j=np.ones((1, 1), bool), c=np.ones((1, 1)),
+        x_o=np.zeros((1, 1, 3)), has_o=np.zeros((1, 1), bool), b=np.ones((1, 1)),
+    )  # fmt: skip
+    assert exact(inside).dV_r[0, 0] == pytest.approx(-printed(inside).dV_r[0, 0], rel=1e-14)

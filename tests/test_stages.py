@@ -143,3 +143,27 @@ def test_single_agent_has_no_neighbour_and_no_repulsion():
 
 def test_nearest_point_without_obstacles():
     assert np.all(nearest_point(np.zeros((2, 3, 3)), np.zeros((0, 3))) == -1)
+
+
+def test_component_saturation_clips_each_component():
+    from swarmfield.saturation import saturate_component
+
+    u = np.array([[[30.0, -4.0, 12.0], [3.0, 4.0, 0.0]]])
+    out, active = saturate_component(u, np.array([[10.0, 10.0]]))
+    np.testing.assert_array_equal(out[0, 0], [10.0, -4.0, 10.0])
+    np.testing.assert_array_equal(out[0, 1], u[0, 1])
+    np.testing.assert_array_equal(active, [[True, False]])
+
+
+def test_readings_run_on_the_reference_path_only():
+    from swarmfield.errors import ScenarioError
+    from swarmfield.simulator import fused_applies
+
+    for option in ("controller.chain_rule=printed", "controller.saturation=component"):
+        scn = load_scenario("case1", [option, "duration=0.3"])
+        assert not fused_applies(scn)
+        simulate(scn)
+        with pytest.raises(ScenarioError, match="controller.engine"):
+            simulate(load_scenario("case1", [option, "controller.engine=fused", "duration=0.1"]))
+    with pytest.raises(ScenarioError, match="controller.saturation"):
+        load_scenario("case1", ["controller.saturation=box"])

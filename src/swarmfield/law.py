@@ -130,8 +130,9 @@ def repulsion(
     v_other: np.ndarray,
     clearance: np.ndarray,
     present: np.ndarray,
+    printed: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """V(D) and dV/dt for a pair, with the exact chain rule.
+    """V(D) and dV/dt for a pair, with the exact chain rule (or, if ``printed``, Eq. 2.26 as printed).
 
     Parameters
     ----------
@@ -140,6 +141,8 @@ def repulsion(
     x_other, v_other : (B, N, 3) the other's (neighbour's or obstacle's).
     clearance : (B, N) c_i or b_i, m.
     present : (B, N) bool; where false both outputs are 0.
+    printed : use 4 sqrt(D) = 4 |q| in place of 4 q in dD/dt, as the thesis
+        prints it (thesis-notes item 1). The two agree outside the sphere.
 
     Returns
     -------
@@ -148,7 +151,7 @@ def repulsion(
     r = x - x_other
     q = np.einsum("...k,...k->...", r, r) - clearance**2
     D = q * q
-    dD_dt = 4.0 * q * np.einsum("...k,...k->...", r, v - v_other)
+    dD_dt = 4.0 * (np.abs(q) if printed else q) * np.einsum("...k,...k->...", r, v - v_other)
     with np.errstate(invalid="ignore", over="ignore"):
         # inf * 0 only on the sphere of a singular family: the law handles it.
         V = family.value(D, p)
@@ -166,6 +169,8 @@ class ThesisLaw:
         Attractive gain of Eq. 2.15.
     repulsive, k_r, p : family, gain and exponent of V_r (Eq. 2.18).
     obstacle, k_o, s : family, gain and exponent of V_o (Eq. 2.47).
+    chain_rule : ``"exact"`` (default) or ``"printed"`` (Eq. 2.26 as printed;
+        differs from the exact one only inside the security sphere).
     """
 
     k: float
@@ -175,14 +180,16 @@ class ThesisLaw:
     obstacle: PotentialFamily
     k_o: float
     s: int
+    chain_rule: str = "exact"
 
     def __call__(self, obs: Observation) -> LawOutput:
+        printed = self.chain_rule == "printed"
         V_r, dV_r = repulsion(
-            self.repulsive, self.p, obs.x, obs.v, obs.x_j, obs.v_j, obs.c, obs.has_j
+            self.repulsive, self.p, obs.x, obs.v, obs.x_j, obs.v_j, obs.c, obs.has_j, printed
         )
         zero_v = np.zeros_like(obs.x_o)
         V_o, dV_o = repulsion(
-            self.obstacle, self.s, obs.x, obs.v, obs.x_o, zero_v, obs.b, obs.has_o
+            self.obstacle, self.s, obs.x, obs.v, obs.x_o, zero_v, obs.b, obs.has_o, printed
         )
         shape = 1.0 + self.k_r * V_r + self.k_o * V_o
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):

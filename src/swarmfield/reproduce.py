@@ -46,6 +46,7 @@ class Plan:
     euler_dts: tuple[float, ...]
     n_values: tuple[int, ...]
     n_radii: str
+    readings_radii: str
 
 
 FULL = Plan(
@@ -55,6 +56,7 @@ FULL = Plan(
     euler_dts=(0.01, 0.001),
     n_values=tuple(range(2, 21)),
     n_radii="0.5:16:0.25",
+    readings_radii="6:10:0.1",
 )
 QUICK = Plan(
     rmin_radii="6:10:0.5",
@@ -63,6 +65,7 @@ QUICK = Plan(
     euler_dts=(0.01,),
     n_values=(2, 3, 5),
     n_radii="1:12:1",
+    readings_radii="7:9:0.5",
 )
 
 
@@ -118,6 +121,9 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         log("Case I: step-size convergence")
         _section_convergence(md, plan, curves)
 
+        log("Case I: other readings of the text")
+        readings = _section_readings(md, plan, case1, curves)
+
         log("Case II")
         case2 = simulate(load_scenario("case2"))
         _section_case2(md, case2)
@@ -137,7 +143,7 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         _section_n_study(md, study, plan)
         figs["n_study"] = _n_study_figure(study)
 
-        _discussion(md, case1, curves, study)
+        _discussion(md, case1, curves, study, readings)
         md.append(f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
                   + ", ".join(f"{k} {v}" for k, v in package_versions().items()) + ".\n")  # fmt: skip
         for name, fig in figs.items():
@@ -241,6 +247,50 @@ def _section_convergence(md, plan: Plan, curves) -> None:
         change = float(np.max(np.abs(fine.min_distance - curves[pot].min_distance)))
         md.append(f"| {pot} | {_fmt(curves[pot].r_min, 2)} | {_fmt(fine.r_min, 2)} | {change:.2e} |")
     md.append("")
+
+
+READINGS = (
+    ("chain rule as printed (Eq. 2.26, 4 sqrt(D))", ["controller.chain_rule=printed"]),
+    ("component-wise saturation (text after Eq. 2.39)", ["controller.saturation=component"]),
+)
+
+
+def _section_readings(md, plan: Plan, case1, curves) -> None:
+    md += [
+        "## Other readings of the text: do they explain the difference?",
+        "",
+        "The thesis is ambiguous in two places that bear on Case I (thesis-notes items 1 and 4). Our results use",
+        "the exact chain rule and Eq. 2.40; here each other reading is run alone, everything else unchanged, to",
+        f"see how far it moves t_c, the minimum distance at r = 8 m and r_min (grid {plan.readings_radii} m;",
+        "these runs use the numpy reference path).",
+        "",
+        "| potential | reading | t_c (s) | min distance at r = 8 m (m) | violation | r_min (m) |",
+        "|---|---|---|---|---|---|",
+    ]
+    grid = parse_radii(plan.readings_radii)
+    found: dict = {}
+    for pot in POTENTIAL_NAMES:
+        ours = case1[pot]
+        on_grid = np.isin(np.round(curves[pot].radii, 9), np.round(grid, 9))
+        from .rmin import r_min_from_curve
+
+        r_ours = r_min_from_curve(curves[pot].radii[on_grid], curves[pot].violation[on_grid])
+        md.append(f"| {pot} | ours (exact, Eq. 2.40) | {_fmt(convergence_time(ours), 3)} "
+                  f"| {_fmt(min_distance(ours).distance, 4)} | {_fmt(security_violation(ours).violated)} "
+                  f"| {_fmt(r_ours, 2)} |")  # fmt: skip
+        for label, overrides in READINGS:
+            res = simulate(_case1(pot, overrides))
+            cur = rmin(_case1(pot, overrides), grid)
+            found[(pot, label)] = (convergence_time(res), cur.r_min)
+            md.append(f"| {pot} | {label} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
+                      f"| {_fmt(security_violation(res).violated)} | {_fmt(cur.r_min, 2)} |")  # fmt: skip
+    md += [
+        "",
+        f"Table 2.1 for comparison: r_min = {THESIS_TABLE_2_1['gradient']['r_min']} / "
+        f"{THESIS_TABLE_2_1['gaussian']['r_min']} / {THESIS_TABLE_2_1['sinusoidal']['r_min']} m.",
+        "",
+    ]
+    return found
 
 
 def _section_case2(md, res) -> None:
@@ -365,7 +415,7 @@ def _nearest_thesis_value(ours: float | None, pot: str) -> str:
             f"(nearer {which})")  # fmt: skip
 
 
-def _discussion(md, case1, curves, study) -> None:
+def _discussion(md, case1, curves, study, readings) -> None:
     sin = case1["sinusoidal"]
     sv = security_violation(sin)
     base = simulate(_case1("none"))
@@ -409,6 +459,12 @@ def _discussion(md, case1, curves, study) -> None:
         "  differences are not integration error of ours. The thesis states neither its integrator, nor its",
         "  step, nor its run length, nor how it sampled t_c; Euler at 10 ms (in the table) moves t_c by about",
         "  0.1 s, which is the order of the smaller differences but not of the larger ones.",
+        "- The other readings of the text (section above) give r_min = " + "; ".join(
+            f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES) + " m"
+            for label, _ in READINGS) + " (gradient / gaussian / sinusoidal): none comes down to Table 2.1's"
+        + " values." if all((readings[(p, label)][1] or np.inf) > THESIS_TABLE_2_1[p]["r_min"]
+                              for p in POTENTIAL_NAMES for label, _ in READINGS)
+        else "- The other readings of the text (section above) bring some r_min to or below Table 2.1's values.",
         "- Ordered by r_min, ours give " + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
         + " and Table 2.1 gives " + _order({p: THESIS_TABLE_2_1[p]["r_min"] for p in POTENTIAL_NAMES}) + ".",
         "  We do not know the thesis's grid or its collision criterion (thesis-notes item 6); with ours, every",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["saturate_norm"]
+__all__ = ["saturate_norm", "saturate_component", "SATURATIONS"]
 
 
 def saturate_norm(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -34,3 +34,18 @@ def saturate_norm(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarr
     # Where inactive the scale is exactly 1, so the command is untouched bitwise.
     scale = np.where(active, bound / np.where(active, norm, 1.0), 1.0)
     return acceleration * scale[..., None], active
+
+
+def saturate_component(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Clip each component to [-bound, bound] (the sentence after Eq. 2.39; not the thesis's Eq. 2.40).
+
+    Kept as an option to measure what that reading changes; it also turns the
+    command's direction. Same shapes and returns as :func:`saturate_norm`.
+    """
+    b = np.asarray(bound)[..., None]
+    clipped = np.clip(acceleration, -b, b)
+    return clipped, np.any(np.abs(acceleration) > b, axis=-1)
+
+
+#: ``controller.saturation`` names.
+SATURATIONS = {"norm": saturate_norm, "component": saturate_component}

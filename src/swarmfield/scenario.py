@@ -179,6 +179,8 @@ class Controller(_Strict):
     neighbour_search: str = "brute_force"
     engine: Literal["auto", "reference", "fused"] = "auto"
     sample_period: PositiveFloat | None = None
+    chain_rule: Literal["exact", "printed"] = "exact"
+    saturation: Literal["norm", "component"] = "norm"
 
 
 class Target(_Strict):

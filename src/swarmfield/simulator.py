@@ -57,6 +57,7 @@ def make_law(scn: Scenario):
             obstacle=get_potential(obs.type if obs else "none"),
             k_o=obs.gain if obs else 0.0,
             s=obs.p if obs else 1,
+            chain_rule=ctl.chain_rule,
         )
     return LAWS[ctl.law](ctl)
 
@@ -92,6 +93,7 @@ class ClosedLoop:
     max_acceleration: np.ndarray
     obstacles: np.ndarray
     sensing_range: float = np.inf
+    saturate: object = saturate_norm
 
     def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
@@ -121,7 +123,7 @@ class ClosedLoop:
             b=self.obstacle_clearance,
         )
         out = self.law(obs)
-        applied, active = saturate_norm(out.acceleration, self.max_acceleration)
+        applied, active = self.saturate(out.acceleration, self.max_acceleration)
         return Evaluation(applied, active, nbr, oidx, out)
 
     def advance(self, method, t: float, y: np.ndarray, dt: float, v_target: np.ndarray, applied: np.ndarray):
@@ -146,8 +148,11 @@ def fused_applies(scn: Scenario) -> bool:
     """Whether the compiled path (:mod:`swarmfield.fused`) can run ``scn``."""
     from .fused import HAVE_NUMBA, family_code
 
-    search = scn.controller.neighbour_search
-    if not HAVE_NUMBA or scn.controller.law != "thesis" or search not in ("brute_force", "cell_list"):
+    ctl = scn.controller
+    search = ctl.neighbour_search
+    if not HAVE_NUMBA or ctl.law != "thesis" or search not in ("brute_force", "cell_list"):
+        return False
+    if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
         return False
     law = make_law(scn)
     return family_code(law.repulsive) is not None and family_code(law.obstacle) is not None
@@ -162,7 +167,8 @@ def make_loop(scn: Scenario, **params):
 
             raise ScenarioError(
                 "controller.engine",
-                "fused needs numba, law 'thesis', neighbour_search 'brute_force' or 'cell_list', and built-in potentials",
+                "fused needs numba, law 'thesis', neighbour_search 'brute_force' or 'cell_list', built-in "
+                "potentials, chain_rule 'exact' and saturation 'norm'",
             )
         from .fused import FusedCellLoop, FusedThesisLoop
 
@@ -170,7 +176,10 @@ def make_loop(scn: Scenario, **params):
         large = params["security_distance"].shape[1] >= CELL_LIST_FROM
         cls = FusedCellLoop if search == "cell_list" or (engine == "auto" and large) else FusedThesisLoop
         return cls(make_law(scn), **params)
-    return ClosedLoop(law=make_law(scn), search=SEARCHES[scn.controller.neighbour_search](), **params)
+    from .saturation import SATURATIONS
+
+    return ClosedLoop(law=make_law(scn), search=SEARCHES[scn.controller.neighbour_search](),
+                      saturate=SATURATIONS[scn.controller.saturation], **params)  # fmt: skip
 
 
 def step_count(duration: float, dt: float) -> int:
