@@ -113,3 +113,10 @@ def test_reproduce_quick(tmp_path, capsys):
     pngs = {p.name for p in out.glob("*.png")}
     for k in range(1, 13):
         assert any(name.startswith(f"fig2_{k:02d}") for name in pngs), k
+
+
+def test_human_summary_of_a_large_swarm_is_short(capsys):
+    assert main(["run", "case1", "--set", "swarm.formation={lattice: {shape: [5, 5], spacing: 3.0}}",
+                 "--set", "duration=0.2"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "min " in out and "mean " in out and "max " in out

@@ -67,8 +67,12 @@ def run(
         "lyapunov_nonincreasing",
     ):  # fmt: skip
         table.add_row(key, _fmt(d[key]))
-    table.add_row("control_effort (m/s)", ", ".join(f"{x:.3f}" for x in d["control_effort"]))
-    table.add_row("saturated_fraction", ", ".join(f"{x:.3f}" for x in d["saturated_fraction"]))
+    for key, label in (("control_effort", "control_effort (m/s)"), ("saturated_fraction", "saturated_fraction")):
+        values = d[key]
+        if len(values) <= 12:
+            table.add_row(label, ", ".join(f"{x:.3f}" for x in values))
+        else:  # a per-agent list is unreadable here; --json has it whole
+            table.add_row(label, f"min {min(values):.3f}, mean {sum(values) / len(values):.3f}, max {max(values):.3f}")
     con = _console()
     con.print(table)
     if out is not None:

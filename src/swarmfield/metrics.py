@@ -260,26 +260,80 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
     ``b`` (N,) clearances; ``obstacles`` (M, 3). See
     :func:`lyapunov_nonincreasing` for the model.
     """
-    e = velocities - v_target
+    args = (np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(velocities, dtype=np.float64),
+            np.ascontiguousarray(np.broadcast_to(v_target, (len(V), 1, 3))[:, 0, :], dtype=np.float64),
+            np.ascontiguousarray(positions, dtype=np.float64), np.ascontiguousarray(neighbour, dtype=np.int64),
+            np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(obstacle, dtype=np.int64),
+            np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3),
+            np.ascontiguousarray(b, dtype=np.float64))  # fmt: skip
+    if njit is not None:
+        return _rounding_compiled(*args)
+    return _rounding_numpy(*args)  # pragma: no cover
+
+
+def _rounding_numpy(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - numba is a dependency
+    eps = np.finfo(float).eps
+    e = v - vt[:, None, :]
     e_norm = np.sqrt(np.einsum("snk,snk->sn", e, e))
     V_a = 0.5 * e_norm**2
     with np.errstate(divide="ignore", invalid="ignore"):
         shape = np.where(V_a > 0, V / V_a, 1.0)
-    mag = np.linalg.norm(velocities, axis=2) + np.linalg.norm(v_target, axis=2)
-    eps = np.finfo(float).eps
+    mag = np.sqrt(np.einsum("snk,snk->sn", v, v)) + np.sqrt(np.einsum("sk,sk->s", vt, vt))[:, None]
     noise = 32 * eps * np.abs(shape) * e_norm * mag
-    x = positions
-    for index, others, clearance in ((neighbour, None, c), (obstacle, obstacles, b)):
+    for index, others, clearance in ((nbr, None, c), (oidx, obstacles, b)):
         has = index >= 0
         if not has.any() or (others is not None and len(others) == 0):
             continue
         safe = np.where(has, index, 0)
-        other = np.take_along_axis(x, safe[..., None], axis=1) if others is None else others[safe]
-        d2 = np.einsum("snk,snk->sn", x - other, x - other)
+        other = x[np.arange(len(x))[:, None], safe] if others is None else others[safe]
+        r = x - other
+        d2 = np.einsum("snk,snk->sn", r, r)
         with np.errstate(divide="ignore", invalid="ignore"):
             cond = np.where(has, d2 / np.abs(d2 - clearance**2), 0.0)
         noise = noise + 64 * eps * np.abs(V) * np.minimum(cond, 1e300)
     return noise
+
+
+if njit is not None:
+    from numba import prange
+
+    @njit(cache=True, parallel=True)
+    def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - compiled
+        L, N = V.shape
+        eps = 2.220446049250313e-16
+        out = np.empty((L, N))
+        for m in prange(L * N):
+            s = m // N
+            i = m % N
+            e0 = v[s, i, 0] - vt[s, 0]
+            e1 = v[s, i, 1] - vt[s, 1]
+            e2 = v[s, i, 2] - vt[s, 2]
+            en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            Va = 0.5 * en * en
+            shape = V[s, i] / Va if Va > 0 else 1.0
+            mag = np.sqrt(v[s, i, 0] ** 2 + v[s, i, 1] ** 2 + v[s, i, 2] ** 2) + np.sqrt(
+                vt[s, 0] ** 2 + vt[s, 1] ** 2 + vt[s, 2] ** 2)  # fmt: skip
+            noise = 32 * eps * abs(shape) * en * mag
+            j = nbr[s, i]
+            if j >= 0:
+                r0 = x[s, i, 0] - x[s, j, 0]
+                r1 = x[s, i, 1] - x[s, j, 1]
+                r2 = x[s, i, 2] - x[s, j, 2]
+                d2 = r0 * r0 + r1 * r1 + r2 * r2
+                den = abs(d2 - c[i] ** 2)
+                cond = d2 / den if den > 0 else 1e300
+                noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
+            o = oidx[s, i]
+            if o >= 0 and obstacles.shape[0] > 0:
+                r0 = x[s, i, 0] - obstacles[o, 0]
+                r1 = x[s, i, 1] - obstacles[o, 1]
+                r2 = x[s, i, 2] - obstacles[o, 2]
+                d2 = r0 * r0 + r1 * r1 + r2 * r2
+                den = abs(d2 - b[i] ** 2)
+                cond = d2 / den if den > 0 else 1e300
+                noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
+            out[s, i] = noise
+        return out
 
 
 def lyapunov_steps(result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
@@ -418,7 +472,7 @@ class OnlineMetrics:
         if N >= 2:
             has = nearest >= 0
             j = np.where(has, nearest, 0)
-            r = x - np.take_along_axis(x, j[..., None], axis=1)
+            r = x - x[np.arange(B)[:, None], j]
             d = np.where(has, np.sqrt(np.einsum("bnk,bnk->bn", r, r)), np.inf)
             k = np.argmin(d, axis=1)
             dk = d[np.arange(B), k]

@@ -22,8 +22,9 @@ FIGURE_ROWS = 2_000_000
 
 
 def json_dumps(obj) -> str:
-    """JSON with NaN/inf refused (they are not JSON) and stable formatting."""
-    return json.dumps(obj, indent=2, allow_nan=False)
+    """JSON with NaN/inf refused (they are not JSON); indented unless it holds long per-agent lists."""
+    long = isinstance(obj, dict) and any(isinstance(v, list) and len(v) > 1000 for v in obj.values())
+    return json.dumps(obj, indent=None if long else 2, allow_nan=False)
 
 
 @contextmanager
