@@ -22,6 +22,16 @@ first sample at which max_i |v_i - v*|^2 <= eps for the active target
 Batches: ``simulate_batch`` runs B independent swarms of the same size
 together, as one (B, N, 3) array; agents of different swarms never see each
 other. A batch result is bit-identical to running each swarm alone.
+
+Engines (``controller.engine``): the numpy reference (:class:`ClosedLoop`),
+or the compiled loops of :mod:`swarmfield.fused` (brute force for small
+swarms; from 1,000 agents cell-list neighbours, with the state kept in
+cell order for memory locality and un-permuted when recorded). All give the
+same neighbours and agree to rounding.
+
+Recording (``recording``, :mod:`swarmfield.recording`): which samples and
+agents are kept, in memory or streamed to Parquet; when the record is
+partial, :class:`~swarmfield.metrics.OnlineMetrics` sees every step instead.
 """
 
 from __future__ import annotations
