@@ -74,24 +74,24 @@ if HAVE_NUMBA:
         return math.sin(arg), -(0.5 * math.pi) * p * Dpm1 / (Dp1 * Dp1) * math.cos(arg)
 
     @njit(cache=True, inline="always")
-    def _agent(bb, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
-               a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag=True):  # fmt: skip
-        """Eq. 2.46 then Eq. 2.40 for agent i of swarm bb, whose sensed neighbour is jb (-1: none).
+    def _agent(xi0, xi1, xi2, vi0, vi1, vi2, jb, xj0, xj1, xj2, vj0, vj1, vj2, ci, bi, vt0, vt1, vt2,
+               obst, rep, k_r, p, ob, k_o, s, k):  # pragma: no cover - compiled  # fmt: skip
+        """Eq. 2.46 for one agent with own state xi, vi and sensed neighbour xj, vj (none if jb < 0).
 
-        With ``diag`` false only ``a`` is written (a Runge-Kutta stage needs nothing else).
+        Takes scalars and returns scalars (u0, u1, u2, obstacle index, V, V_r,
+        V_o, dV_r, dV_o); the kernels gather and write. Handing it the state
+        arrays instead made numba's code three to eight times slower.
         """
         M = obst.shape[0]
-        xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
-        vi0, vi1, vi2 = v[bb, i, 0], v[bb, i, 1], v[bb, i, 2]
         vr = 0.0
         dvr = 0.0
         if jb >= 0:
-            r0 = xi0 - x[bb, jb, 0]
-            r1 = xi1 - x[bb, jb, 1]
-            r2 = xi2 - x[bb, jb, 2]
-            q = (r0 * r0 + r1 * r1 + r2 * r2) - c[bb, i] ** 2
+            r0 = xi0 - xj0
+            r1 = xi1 - xj1
+            r2 = xi2 - xj2
+            q = (r0 * r0 + r1 * r1 + r2 * r2) - ci**2
             D = q * q
-            dD = 4.0 * q * (r0 * (vi0 - v[bb, jb, 0]) + r1 * (vi1 - v[bb, jb, 1]) + r2 * (vi2 - v[bb, jb, 2]))
+            dD = 4.0 * q * (r0 * (vi0 - vj0) + r1 * (vi1 - vj1) + r2 * (vi2 - vj2))
             vr, dvdD = _family(rep, D, p)
             dvr = dvdD * dD
         best = math.inf
@@ -110,7 +110,7 @@ if HAVE_NUMBA:
             r0 = xi0 - obst[ob_i, 0]
             r1 = xi1 - obst[ob_i, 1]
             r2 = xi2 - obst[ob_i, 2]
-            q = (r0 * r0 + r1 * r1 + r2 * r2) - b[bb, i] ** 2
+            q = (r0 * r0 + r1 * r1 + r2 * r2) - bi**2
             D = q * q
             dD = 4.0 * q * (r0 * vi0 + r1 * vi1 + r2 * vi2)
             vo, dvdD = _family(ob, D, s)
@@ -121,49 +121,42 @@ if HAVE_NUMBA:
             gain = SINGULAR_GAIN
         elif gain == -math.inf:
             gain = -SINGULAR_GAIN
-        e0 = vi0 - vt[bb, 0]
-        e1 = vi1 - vt[bb, 1]
-        e2 = vi2 - vt[bb, 2]
-        u0 = -gain * e0
-        u1 = -gain * e1
-        u2 = -gain * e2
+        e0 = vi0 - vt0
+        e1 = vi1 - vt1
+        e2 = vi2 - vt2
+        V = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
+        return -gain * e0, -gain * e1, -gain * e2, ob_i, V, vr, vo, dvr, dvo
+
+    @njit(cache=True, inline="always")
+    def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover
+        """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``)."""
+        u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
         norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
         lim = bound[bb, i]
         sc = lim / norm if norm > lim else 1.0
         a[bb, i, 0] = u0 * sc
         a[bb, i, 1] = u1 * sc
         a[bb, i, 2] = u2 * sc
-        if not diag:
-            return
-        oidx[bb, i] = ob_i
-        active[bb, i] = norm > lim
-        desired[bb, i, 0] = u0
-        desired[bb, i, 1] = u1
-        desired[bb, i, 2] = u2
-        V[bb, i] = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
-        Vr[bb, i] = vr
-        Vo[bb, i] = vo
-        dVr[bb, i] = dvr
-        dVo[bb, i] = dvo
+        if diag:
+            oidx[bb, i] = ob_i
+            active[bb, i] = norm > lim
+            desired[bb, i, 0] = u0
+            desired[bb, i, 1] = u1
+            desired[bb, i, 2] = u2
+            V[bb, i] = v_
+            Vr[bb, i] = vr
+            Vo[bb, i] = vo
+            dVr[bb, i] = dvr
+            dVo[bb, i] = dvo
 
     @njit(cache=True)
     def _closed_loop(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
                      a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
-        """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent.
-
-        The law is written out here again rather than calling ``_agent``
-        (which the large-swarm kernel uses): measured on a batch of 161 swarms
-        of 5, the kernel that calls ``_agent`` took 161 us a call and this one
-        29 us. Keep the two in step; ``tests/test_fused.py`` holds both to the
-        reference.
-        """
+        """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent."""
         B, N, _ = x.shape
-        M = obst.shape[0]
         for bb in range(B):
             for i in range(N):
                 xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
-                vi0, vi1, vi2 = v[bb, i, 0], v[bb, i, 1], v[bb, i, 2]
-                # nearest neighbour, strict < keeps the lowest index on ties
                 best = math.inf
                 jb = -1
                 for j in range(N):
@@ -179,70 +172,11 @@ if HAVE_NUMBA:
                 if best > R2:  # beyond the sensing range: no neighbour sensed
                     jb = -1
                 nbr[bb, i] = jb
-                vr = 0.0
-                dvr = 0.0
-                if jb >= 0:
-                    r0 = xi0 - x[bb, jb, 0]
-                    r1 = xi1 - x[bb, jb, 1]
-                    r2 = xi2 - x[bb, jb, 2]
-                    q = (r0 * r0 + r1 * r1 + r2 * r2) - c[bb, i] ** 2
-                    D = q * q
-                    dD = 4.0 * q * (r0 * (vi0 - v[bb, jb, 0]) + r1 * (vi1 - v[bb, jb, 1]) + r2 * (vi2 - v[bb, jb, 2]))
-                    vr, dvdD = _family(rep, D, p)
-                    dvr = dvdD * dD
-                best = math.inf
-                ob_i = -1
-                for o in range(M):
-                    r0 = xi0 - obst[o, 0]
-                    r1 = xi1 - obst[o, 1]
-                    r2 = xi2 - obst[o, 2]
-                    d2 = r0 * r0 + r1 * r1 + r2 * r2
-                    if d2 < best:
-                        best = d2
-                        ob_i = o
-                oidx[bb, i] = ob_i
-                vo = 0.0
-                dvo = 0.0
-                if ob_i >= 0:
-                    r0 = xi0 - obst[ob_i, 0]
-                    r1 = xi1 - obst[ob_i, 1]
-                    r2 = xi2 - obst[ob_i, 2]
-                    q = (r0 * r0 + r1 * r1 + r2 * r2) - b[bb, i] ** 2
-                    D = q * q
-                    dD = 4.0 * q * (r0 * vi0 + r1 * vi1 + r2 * vi2)
-                    vo, dvdD = _family(ob, D, s)
-                    dvo = dvdD * dD
-                shape = 1.0 + k_r * vr + k_o * vo
-                gain = (2.0 * k + k_r * dvr + k_o * dvo) / (2.0 * shape)
-                if math.isnan(gain) or gain == math.inf:
-                    gain = SINGULAR_GAIN
-                elif gain == -math.inf:
-                    gain = -SINGULAR_GAIN
-                e0 = vi0 - vt[bb, 0]
-                e1 = vi1 - vt[bb, 1]
-                e2 = vi2 - vt[bb, 2]
-                u0 = -gain * e0
-                u1 = -gain * e1
-                u2 = -gain * e2
-                desired[bb, i, 0] = u0
-                desired[bb, i, 1] = u1
-                desired[bb, i, 2] = u2
-                norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-                lim = bound[bb, i]
-                if norm > lim:
-                    sc = lim / norm
-                    active[bb, i] = True
-                else:
-                    sc = 1.0
-                    active[bb, i] = False
-                a[bb, i, 0] = u0 * sc
-                a[bb, i, 1] = u1 * sc
-                a[bb, i, 2] = u2 * sc
-                V[bb, i] = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
-                Vr[bb, i] = vr
-                Vo[bb, i] = vo
-                dVr[bb, i] = dvr
-                dVo[bb, i] = dvo
+                jj = max(jb, 0)
+                out = _agent(xi0, xi1, xi2, v[bb, i, 0], v[bb, i, 1], v[bb, i, 2], jb,
+                             x[bb, jj, 0], x[bb, jj, 1], x[bb, jj, 2], v[bb, jj, 0], v[bb, jj, 1], v[bb, jj, 2],
+                             c[bb, i], b[bb, i], vt[bb, 0], vt[bb, 1], vt[bb, 2], obst, rep, k_r, p, ob, k_o, s, k)  # fmt: skip
+                _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True)
 
     @njit(cache=True, parallel=True)
     def _law_given_neighbours(x, v, vt, nbr, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
@@ -261,8 +195,11 @@ if HAVE_NUMBA:
                 if r0 * r0 + r1 * r1 + r2 * r2 > R2:
                     jb = -1
                     nbr[0, i] = -1
-            _agent(0, i, jb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k,
-                   a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)  # fmt: skip
+            jj = max(jb, 0)
+            out = _agent(x[0, i, 0], x[0, i, 1], x[0, i, 2], v[0, i, 0], v[0, i, 1], v[0, i, 2], jb,
+                         x[0, jj, 0], x[0, jj, 1], x[0, jj, 2], v[0, jj, 0], v[0, jj, 1], v[0, jj, 2],
+                         c[0, i], b[0, i], vt[0, 0], vt[0, 1], vt[0, 2], obst, rep, k_r, p, ob, k_o, s, k)  # fmt: skip
+            _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)
 
 
 if HAVE_NUMBA:
