@@ -14,10 +14,7 @@ import numpy as np
 
 from .result import SimulationResult
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency
-    njit = None
+from numba import njit, prange
 
 __all__ = [
     "convergence_time",
@@ -67,47 +64,34 @@ def pairwise_distances(result: SimulationResult) -> np.ndarray:
     return d
 
 
-def _closest_numpy(x: np.ndarray, c: np.ndarray):
-    d = np.sqrt(np.einsum("sijk,sijk->sij", x[:, :, None] - x[:, None], x[:, :, None] - x[:, None]))
-    n = x.shape[1]
-    d[:, np.arange(n), np.arange(n)] = np.inf
-    flat = d.reshape(len(d), -1)
-    k = np.argmin(flat, axis=1)
-    margin = d - np.maximum(c[:, None], c[None, :])
-    bad = (margin < 0).any(axis=0)
-    return flat[np.arange(len(d)), k], k // n, k % n, bad
-
-
-if njit is not None:
-
-    @njit(cache=True)
-    def _closest_compiled(x, c):  # pragma: no cover - compiled
-        S, N, _ = x.shape
-        dmin = np.empty(S)
-        ii = np.empty(S, dtype=np.int64)
-        jj = np.empty(S, dtype=np.int64)
-        bad = np.zeros((N, N), dtype=np.bool_)
-        for s in range(S):
-            best = np.inf
-            bi = 0
-            bj = 1
-            for i in range(N):
-                for j in range(i + 1, N):
-                    r0 = x[s, i, 0] - x[s, j, 0]
-                    r1 = x[s, i, 1] - x[s, j, 1]
-                    r2 = x[s, i, 2] - x[s, j, 2]
-                    d = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-                    if d < best:
-                        best = d
-                        bi = i
-                        bj = j
-                    if d < max(c[i], c[j]):
-                        bad[i, j] = True
-                        bad[j, i] = True
-            dmin[s] = best
-            ii[s] = bi
-            jj[s] = bj
-        return dmin, ii, jj, bad
+@njit(cache=True)
+def _closest_compiled(x, c):  # pragma: no cover - compiled
+    S, N, _ = x.shape
+    dmin = np.empty(S)
+    ii = np.empty(S, dtype=np.int64)
+    jj = np.empty(S, dtype=np.int64)
+    bad = np.zeros((N, N), dtype=np.bool_)
+    for s in range(S):
+        best = np.inf
+        bi = 0
+        bj = 1
+        for i in range(N):
+            for j in range(i + 1, N):
+                r0 = x[s, i, 0] - x[s, j, 0]
+                r1 = x[s, i, 1] - x[s, j, 1]
+                r2 = x[s, i, 2] - x[s, j, 2]
+                d = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+                if d < best:
+                    best = d
+                    bi = i
+                    bj = j
+                if d < max(c[i], c[j]):
+                    bad[i, j] = True
+                    bad[j, i] = True
+        dmin[s] = best
+        ii[s] = bi
+        jj[s] = bj
+    return dmin, ii, jj, bad
 
 
 def closest_pairs(result: SimulationResult):
@@ -121,9 +105,7 @@ def closest_pairs(result: SimulationResult):
     """
     x = np.ascontiguousarray(result.positions)
     c = np.ascontiguousarray(result.security_distance, dtype=np.float64)
-    if njit is not None:
-        return _closest_compiled(x, c)
-    return _closest_numpy(x, c)  # pragma: no cover
+    return _closest_compiled(x, c)
 
 
 @dataclass(frozen=True)
@@ -266,74 +248,46 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
             np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(obstacle, dtype=np.int64),
             np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3),
             np.ascontiguousarray(b, dtype=np.float64))  # fmt: skip
-    if njit is not None:
-        return _rounding_compiled(*args)
-    return _rounding_numpy(*args)  # pragma: no cover
+    return _rounding_compiled(*args)
 
 
-def _rounding_numpy(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - numba is a dependency
-    eps = np.finfo(float).eps
-    e = v - vt[:, None, :]
-    e_norm = np.sqrt(np.einsum("snk,snk->sn", e, e))
-    V_a = 0.5 * e_norm**2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        shape = np.where(V_a > 0, V / V_a, 1.0)
-    mag = np.sqrt(np.einsum("snk,snk->sn", v, v)) + np.sqrt(np.einsum("sk,sk->s", vt, vt))[:, None]
-    noise = 32 * eps * np.abs(shape) * e_norm * mag
-    for index, others, clearance in ((nbr, None, c), (oidx, obstacles, b)):
-        has = index >= 0
-        if not has.any() or (others is not None and len(others) == 0):
-            continue
-        safe = np.where(has, index, 0)
-        other = x[np.arange(len(x))[:, None], safe] if others is None else others[safe]
-        r = x - other
-        d2 = np.einsum("snk,snk->sn", r, r)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cond = np.where(has, d2 / np.abs(d2 - clearance**2), 0.0)
-        noise = noise + 64 * eps * np.abs(V) * np.minimum(cond, 1e300)
-    return noise
-
-
-if njit is not None:
-    from numba import prange
-
-    @njit(cache=True, parallel=True)
-    def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - compiled
-        L, N = V.shape
-        eps = 2.220446049250313e-16
-        out = np.empty((L, N))
-        for m in prange(L * N):
-            s = m // N
-            i = m % N
-            e0 = v[s, i, 0] - vt[s, 0]
-            e1 = v[s, i, 1] - vt[s, 1]
-            e2 = v[s, i, 2] - vt[s, 2]
-            en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            Va = 0.5 * en * en
-            shape = V[s, i] / Va if Va > 0 else 1.0
-            mag = np.sqrt(v[s, i, 0] ** 2 + v[s, i, 1] ** 2 + v[s, i, 2] ** 2) + np.sqrt(
-                vt[s, 0] ** 2 + vt[s, 1] ** 2 + vt[s, 2] ** 2)  # fmt: skip
-            noise = 32 * eps * abs(shape) * en * mag
-            j = nbr[s, i]
-            if j >= 0:
-                r0 = x[s, i, 0] - x[s, j, 0]
-                r1 = x[s, i, 1] - x[s, j, 1]
-                r2 = x[s, i, 2] - x[s, j, 2]
-                d2 = r0 * r0 + r1 * r1 + r2 * r2
-                den = abs(d2 - c[i] ** 2)
-                cond = d2 / den if den > 0 else 1e300
-                noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
-            o = oidx[s, i]
-            if o >= 0 and obstacles.shape[0] > 0:
-                r0 = x[s, i, 0] - obstacles[o, 0]
-                r1 = x[s, i, 1] - obstacles[o, 1]
-                r2 = x[s, i, 2] - obstacles[o, 2]
-                d2 = r0 * r0 + r1 * r1 + r2 * r2
-                den = abs(d2 - b[i] ** 2)
-                cond = d2 / den if den > 0 else 1e300
-                noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
-            out[s, i] = noise
-        return out
+@njit(cache=True, parallel=True)
+def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - compiled
+    L, N = V.shape
+    eps = 2.220446049250313e-16
+    out = np.empty((L, N))
+    for m in prange(L * N):
+        s = m // N
+        i = m % N
+        e0 = v[s, i, 0] - vt[s, 0]
+        e1 = v[s, i, 1] - vt[s, 1]
+        e2 = v[s, i, 2] - vt[s, 2]
+        en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        Va = 0.5 * en * en
+        shape = V[s, i] / Va if Va > 0 else 1.0
+        mag = np.sqrt(v[s, i, 0] ** 2 + v[s, i, 1] ** 2 + v[s, i, 2] ** 2) + np.sqrt(
+            vt[s, 0] ** 2 + vt[s, 1] ** 2 + vt[s, 2] ** 2)  # fmt: skip
+        noise = 32 * eps * abs(shape) * en * mag
+        j = nbr[s, i]
+        if j >= 0:
+            r0 = x[s, i, 0] - x[s, j, 0]
+            r1 = x[s, i, 1] - x[s, j, 1]
+            r2 = x[s, i, 2] - x[s, j, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            den = abs(d2 - c[i] ** 2)
+            cond = d2 / den if den > 0 else 1e300
+            noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
+        o = oidx[s, i]
+        if o >= 0 and obstacles.shape[0] > 0:
+            r0 = x[s, i, 0] - obstacles[o, 0]
+            r1 = x[s, i, 1] - obstacles[o, 1]
+            r2 = x[s, i, 2] - obstacles[o, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            den = abs(d2 - b[i] ** 2)
+            cond = d2 / den if den > 0 else 1e300
+            noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
+        out[s, i] = noise
+    return out
 
 
 def lyapunov_steps(result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:

@@ -108,12 +108,12 @@ class ClosedLoop:
     def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
         nbr = self.search.nearest(x)
+        j = np.where(nbr >= 0, nbr, 0)[..., None]
+        x_j = np.take_along_axis(x, j, axis=1)
         if np.isfinite(self.sensing_range):
-            j = np.where(nbr >= 0, nbr, 0)[..., None]
-            r = x - np.take_along_axis(x, j, axis=1)
+            r = x - x_j
             nbr = np.where(np.einsum("bnk,bnk->bn", r, r) <= self.sensing_range**2, nbr, -1)
         has_j = nbr >= 0
-        j = np.where(has_j, nbr, 0)[..., None]
         oidx = nearest_point(x, self.obstacles)
         has_o = oidx >= 0
         if len(self.obstacles):
@@ -124,7 +124,7 @@ class ClosedLoop:
             x=x,
             v=v,
             v_target=v_target,
-            x_j=np.take_along_axis(x, j, axis=1),
+            x_j=x_j,
             v_j=np.take_along_axis(v, j, axis=1),
             has_j=has_j,
             c=self.security_distance,
@@ -156,11 +156,11 @@ RESORT_EVERY = 50
 
 def fused_applies(scn: Scenario) -> bool:
     """Whether the compiled path (:mod:`swarmfield.fused`) can run ``scn``."""
-    from .fused import HAVE_NUMBA, family_code
+    from .fused import family_code
 
     ctl = scn.controller
     search = ctl.neighbour_search
-    if not HAVE_NUMBA or ctl.law != "thesis" or search not in ("brute_force", "cell_list"):
+    if ctl.law != "thesis" or search not in ("brute_force", "cell_list"):
         return False
     if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
         return False
@@ -177,7 +177,7 @@ def make_loop(scn: Scenario, **params):
 
             raise ScenarioError(
                 "controller.engine",
-                "fused needs numba, law 'thesis', neighbour_search 'brute_force' or 'cell_list', built-in "
+                "fused needs law 'thesis', neighbour_search 'brute_force' or 'cell_list', built-in "
                 "potentials, chain_rule 'exact' and saturation 'norm'",
             )
         from .fused import FusedCellLoop, FusedThesisLoop
