@@ -18,7 +18,7 @@ from . import plots
 from .metrics import convergence_time, min_distance, min_obstacle_distance, obstacle_violation, security_violation
 from .output import staged_directory
 from .result import package_versions
-from .rmin import RminResult, parse_radii, rmin
+from .rmin import RminResult, parse_radii, r_min_from_curve, rmin
 from .scenario import load_scenario
 from .simulator import simulate
 
@@ -272,8 +272,6 @@ def _section_readings(md, plan: Plan, case1, curves) -> None:
     for pot in POTENTIAL_NAMES:
         ours = case1[pot]
         on_grid = np.isin(np.round(curves[pot].radii, 9), np.round(grid, 9))
-        from .rmin import r_min_from_curve
-
         r_ours = r_min_from_curve(curves[pot].radii[on_grid], curves[pot].violation[on_grid])
         md.append(f"| {pot} | ours (exact, Eq. 2.40) | {_fmt(convergence_time(ours), 3)} "
                   f"| {_fmt(min_distance(ours).distance, 4)} | {_fmt(security_violation(ours).violated)} "
@@ -415,6 +413,15 @@ def _nearest_thesis_value(ours: float | None, pot: str) -> str:
             f"(nearer {which})")  # fmt: skip
 
 
+def _readings_line(readings) -> str:
+    per = "; ".join(f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES)
+                    + " m" for label, _ in READINGS)  # fmt: skip
+    above = all((readings[(p, label)][1] or np.inf) > THESIS_TABLE_2_1[p]["r_min"]
+                for p in POTENTIAL_NAMES for label, _ in READINGS)  # fmt: skip
+    verdict = "none comes down to Table 2.1's values" if above else "some reach Table 2.1's values or go below"
+    return f"- The other readings of the text (section above) give r_min = {per} (gradient / gaussian / sinusoidal): {verdict}."
+
+
 def _discussion(md, case1, curves, study, readings) -> None:
     sin = case1["sinusoidal"]
     sv = security_violation(sin)
@@ -459,12 +466,7 @@ def _discussion(md, case1, curves, study, readings) -> None:
         "  differences are not integration error of ours. The thesis states neither its integrator, nor its",
         "  step, nor its run length, nor how it sampled t_c; Euler at 10 ms (in the table) moves t_c by about",
         "  0.1 s, which is the order of the smaller differences but not of the larger ones.",
-        "- The other readings of the text (section above) give r_min = " + "; ".join(
-            f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES) + " m"
-            for label, _ in READINGS) + " (gradient / gaussian / sinusoidal): none comes down to Table 2.1's"
-        + " values." if all((readings[(p, label)][1] or np.inf) > THESIS_TABLE_2_1[p]["r_min"]
-                              for p in POTENTIAL_NAMES for label, _ in READINGS)
-        else "- The other readings of the text (section above) bring some r_min to or below Table 2.1's values.",
+        _readings_line(readings),
         "- Ordered by r_min, ours give " + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
         + " and Table 2.1 gives " + _order({p: THESIS_TABLE_2_1[p]["r_min"] for p in POTENTIAL_NAMES}) + ".",
         "  We do not know the thesis's grid or its collision criterion (thesis-notes item 6); with ours, every",
