@@ -266,7 +266,7 @@ class FusedThesisLoop:
 
     def evaluate(self, x, v, v_target):
         """Same contract as :meth:`ClosedLoop.evaluate`."""
-        from .simulator import Evaluation
+        from .law import Evaluation
 
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
@@ -375,7 +375,7 @@ class FusedCellLoop(FusedThesisLoop):
 
     def evaluate(self, x, v, v_target, buffers=None):
         """Same contract as :meth:`ClosedLoop.evaluate`; ``buffers`` (private) reuses output arrays."""
-        from .simulator import Evaluation
+        from .law import Evaluation
 
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)

@@ -47,9 +47,11 @@ __all__ = [
     "SINGULAR_GAIN",
     "Observation",
     "LawOutput",
+    "Evaluation",
     "ThesisLaw",
     "LAWS",
     "register_law",
+    "load_builtin_laws",
     "repulsion",
     "attractive_potential",
 ]
@@ -113,6 +115,27 @@ class LawOutput:
     V_o: np.ndarray
     dV_r: np.ndarray
     dV_o: np.ndarray
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of a closed loop at a state (all (B, N[, 3])).
+
+    ``applied`` is the command after the filter and the saturation,
+    ``active`` where the bound was active, ``neighbour``/``obstacle`` the
+    nearest sensed ones (-1: none), ``law`` the nominal law's output;
+    ``filtered`` (the safety filter changed the command) and ``infeasible``
+    (its constraints and the bound could not all be met) are None without
+    a filter.
+    """
+
+    applied: np.ndarray
+    active: np.ndarray
+    neighbour: np.ndarray
+    obstacle: np.ndarray
+    law: LawOutput
+    filtered: np.ndarray | None = None
+    infeasible: np.ndarray | None = None
 
 
 def attractive_potential(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:
@@ -226,3 +249,9 @@ def register_law(name: str):
 
 
 register_law("thesis")(ThesisLaw)
+
+
+def load_builtin_laws() -> None:
+    """Import the modules of the literature's laws, which register themselves in :data:`LAWS`."""
+    from . import apf, boids, flocking, orca  # noqa: F401
+

@@ -25,6 +25,7 @@ __all__ = [
     "obstacle_violation",
     "control_effort",
     "saturated_fraction",
+    "infeasible_count",
     "lyapunov_nonincreasing",
     "summary",
     "Summary",
@@ -205,11 +206,27 @@ def saturated_fraction(result: SimulationResult) -> np.ndarray:
     return sat.mean(axis=0)
 
 
-def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool:
-    """Whether every V_i(t) is non-increasing where the law is in force.
+def infeasible_count(result: SimulationResult) -> np.ndarray:
+    """Per agent, the samples t_n (n < T) at which the safety filter was infeasible. (N,) int.
 
-    Checked over each step [t_n, t_n+1] in which agent i is unsaturated at
-    both ends and its neighbour, its nearest obstacle and the target are the
+    Sampled at t_n like :func:`saturated_fraction`; zero without a filter.
+    """
+    if result.infeasible is None:
+        return np.zeros(result.n_agents, dtype=np.int64)
+    inf = result.infeasible[:-1] if len(result.t) > 1 else result.infeasible
+    return inf.sum(axis=0).astype(np.int64)
+
+
+def lyapunov_applies(scenario) -> bool:
+    """Whether V_i (Eq. 2.44) exists: only the thesis's law has one."""
+    return scenario.controller.law == "thesis"
+
+
+def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
+    """Whether every V_i(t) is non-increasing where the law is in force (None for a law without V_i).
+
+    Checked over each step [t_n, t_n+1] in which agent i is unsaturated and
+    unfiltered (no safety filter change) at both ends and its neighbour, its nearest obstacle and the target are the
     same at both ends (the thesis's V_i is only defined piecewise between
     switches, thesis-notes item 7). An increase counts only beyond the
     allowed error: ``rtol * V_i(t_n)`` for integration, plus the rounding of
@@ -221,6 +238,8 @@ def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool
     matter only where V_a is tiny and S huge, e.g. a gradient potential
     holding an agent at the security sphere.
     """
+    if not lyapunov_applies(result.scenario):
+        return None
     dV, mask = lyapunov_steps(result)
     noise = _lyapunov_rounding(result)
     allowed = rtol * np.abs(result.V[:-1]) + noise[:-1] + noise[1:] + 1e-300
@@ -229,7 +248,8 @@ def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool
 
 def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
     """(S, N) rounding error of the recorded V_i (see :func:`lyapunov_nonincreasing`)."""
-    return lyapunov_rounding(result.V, result.velocities, result.target_velocity[:, None, :], result.positions,
+    tv = result.target_velocity
+    return lyapunov_rounding(result.V, result.velocities, tv if tv.ndim == 3 else tv[:, None, :], result.positions,
                              result.neighbour, result.security_distance, result.obstacle, result.obstacles,
                              result.obstacle_clearance)  # fmt: skip
 
@@ -238,12 +258,12 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
     """Rounding error of V_i, for arrays with any leading axis (L, N): samples or swarms.
 
     ``V`` (L, N); ``velocities``, ``positions`` (L, N, 3); ``v_target``
-    (L, 1, 3); ``neighbour``, ``obstacle`` (L, N) indices (-1: none); ``c``,
+    (L, 1, 3) or (L, N, 3); ``neighbour``, ``obstacle`` (L, N) indices (-1: none); ``c``,
     ``b`` (N,) clearances; ``obstacles`` (M, 3). See
     :func:`lyapunov_nonincreasing` for the model.
     """
     args = (np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(velocities, dtype=np.float64),
-            np.ascontiguousarray(np.broadcast_to(v_target, (len(V), 1, 3))[:, 0, :], dtype=np.float64),
+            np.ascontiguousarray(np.broadcast_to(v_target, np.shape(velocities)), dtype=np.float64),
             np.ascontiguousarray(positions, dtype=np.float64), np.ascontiguousarray(neighbour, dtype=np.int64),
             np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(obstacle, dtype=np.int64),
             np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3),
@@ -259,14 +279,14 @@ def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no c
     for m in prange(L * N):
         s = m // N
         i = m % N
-        e0 = v[s, i, 0] - vt[s, 0]
-        e1 = v[s, i, 1] - vt[s, 1]
-        e2 = v[s, i, 2] - vt[s, 2]
+        e0 = v[s, i, 0] - vt[s, i, 0]
+        e1 = v[s, i, 1] - vt[s, i, 1]
+        e2 = v[s, i, 2] - vt[s, i, 2]
         en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         Va = 0.5 * en * en
         shape = V[s, i] / Va if Va > 0 else 1.0
         mag = np.sqrt(v[s, i, 0] ** 2 + v[s, i, 1] ** 2 + v[s, i, 2] ** 2) + np.sqrt(
-            vt[s, 0] ** 2 + vt[s, 1] ** 2 + vt[s, 2] ** 2)  # fmt: skip
+            vt[s, i, 0] ** 2 + vt[s, i, 1] ** 2 + vt[s, i, 2] ** 2)  # fmt: skip
         noise = 32 * eps * abs(shape) * en * mag
         j = nbr[s, i]
         if j >= 0:
@@ -301,6 +321,8 @@ def lyapunov_steps(result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
         & (result.obstacle[:-1] == result.obstacle[1:])
         & (tid[:-1] == tid[1:])
     )
+    if result.filtered is not None:
+        same &= ~result.filtered[:-1] & ~result.filtered[1:]
     return V[1:] - V[:-1], same
 
 
@@ -319,7 +341,8 @@ class Summary:
     obstacle_violation: bool
     control_effort: list[float]
     saturated_fraction: list[float]
-    lyapunov_nonincreasing: bool
+    infeasible_count: list[int]
+    lyapunov_nonincreasing: bool | None
     n_agents: int
     duration: float
     dt: float
@@ -353,6 +376,7 @@ def summary(result: SimulationResult) -> Summary:
         obstacle_violation=obstacle_violation(result).violated,
         control_effort=control_effort(result).tolist(),
         saturated_fraction=saturated_fraction(result).tolist(),
+        infeasible_count=infeasible_count(result).tolist(),
         lyapunov_nonincreasing=lyapunov_nonincreasing(result),
         n_agents=result.n_agents,
         duration=float(result.t[-1]),
@@ -379,7 +403,7 @@ class OnlineMetrics:
     :meth:`permute` follows a reordering.
     """
 
-    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9):
+    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True):
         self.B, self.N = B, N
         self.c = np.broadcast_to(np.asarray(c, dtype=np.float64), (B, N)).copy()
         self.b = np.broadcast_to(np.asarray(b, dtype=np.float64), (B, N)).copy()
@@ -395,6 +419,8 @@ class OnlineMetrics:
         self.obs_violation = np.zeros(B, bool)
         self.effort = np.zeros((B, N))
         self.saturated = np.zeros((B, N))
+        self.infeasible = np.zeros((B, N), dtype=np.int64)
+        self.lyapunov = lyapunov
         self.last_bad = np.full(B, -1)
         self.lyap_ok = np.ones(B, bool)
         self.samples = 0
@@ -405,18 +431,26 @@ class OnlineMetrics:
         """The simulator reordered its agents: new internal k is old internal perm[k]."""
         inv = np.empty_like(perm)
         inv[perm] = np.arange(len(perm))
-        for name in ("c", "b", "effort", "saturated"):
+        for name in ("c", "b", "effort", "saturated", "infeasible"):
             setattr(self, name, getattr(self, name)[:, perm])
         if self.prev is not None:
-            V, sat, nbr, obs, tidx, noise, anorm = self.prev
+            V, sat, nbr, obs, tidx, noise, anorm, inf, exc = self.prev
             nbr = np.where(nbr >= 0, inv[np.maximum(nbr, 0)], -1)[:, perm]
-            self.prev = (V[:, perm], sat[:, perm], nbr, obs[:, perm], tidx, noise[:, perm], anorm[:, perm])
+            self.prev = (V[:, perm], sat[:, perm], nbr, obs[:, perm], tidx, noise[:, perm], anorm[:, perm],
+                         inf[:, perm], exc[:, perm])  # fmt: skip
 
-    def update(self, n, t, x, v, a, saturated, nbr, nearest, obstacle, V, tidx, ids=None) -> None:
-        """Fold in sample n at time t. ``nbr``: sensed neighbour; ``nearest``: true nearest (for distances)."""
+    def update(self, n, t, x, v, a, saturated, nbr, nearest, obstacle, V, tidx, ids=None, filtered=None,
+               infeasible=None) -> None:  # fmt: skip
+        """Fold in sample n at time t. ``nbr``: sensed neighbour; ``nearest``: true nearest (for distances).
+
+        ``filtered``, ``infeasible``: (B, N) flags of a safety filter, or None without one.
+        """
+        # steps the filter changed are out of the Lyapunov check, like saturated ones
+        excluded = saturated if filtered is None else saturated | filtered
+        infeasible = np.zeros_like(saturated) if infeasible is None else infeasible
         B, N = self.B, self.N
         last = len(self.targets) - 1
-        vt = self.targets[tidx][:, None, :]
+        vt = self.targets[tidx] if self.targets.ndim == 3 else self.targets[tidx][:, None, :]
         # convergence against the final target
         e = v - self.targets[last]
         err = np.max(np.einsum("bnk,bnk->bn", e, e), axis=1) if N else np.zeros(B)
@@ -454,13 +488,15 @@ class OnlineMetrics:
         anorm = np.sqrt(np.einsum("bnk,bnk->bn", a, a))
         noise = lyapunov_rounding(V, v, vt, x, nbr, self.c[0], obstacle, self.obstacles, self.b[0])
         if self.prev is not None:
-            V0, sat0, nbr0, obs0, tidx0, noise0, anorm0 = self.prev
+            V0, sat0, nbr0, obs0, tidx0, noise0, anorm0, inf0, exc0 = self.prev
             self.effort += 0.5 * self.dt * (anorm0 + anorm)
             self.saturated += sat0
-            mask = ~sat0 & ~saturated & (nbr0 == nbr) & (obs0 == obstacle) & (tidx0 == tidx)[:, None]
+            self.infeasible += inf0
+            mask = ~exc0 & ~excluded & (nbr0 == nbr) & (obs0 == obstacle) & (tidx0 == tidx)[:, None]
             allowed = self.rtol * np.abs(V0) + noise0 + noise + 1e-300
             self.lyap_ok &= np.all(~mask | (V - V0 <= allowed), axis=1)
-        self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm)
+        self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm,
+                     infeasible.copy(), excluded.copy())  # fmt: skip
         self.samples += 1
         self.t_last = t
 
@@ -490,7 +526,8 @@ class OnlineMetrics:
             obstacle_violation=bool(self.obs_violation[bb]),
             control_effort=order(self.effort[bb]).tolist(),
             saturated_fraction=(order(self.saturated[bb]) / steps).tolist(),
-            lyapunov_nonincreasing=bool(self.lyap_ok[bb]),
+            infeasible_count=[int(c) for c in order(self.infeasible[bb])],
+            lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,
             duration=float(self.t_last),
             dt=self.dt,

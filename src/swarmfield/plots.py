@@ -138,7 +138,8 @@ def _components(result: SimulationResult, data: np.ndarray, ylabel: str, title: 
         for i, lab in enumerate(labels):
             ax.plot(result.t, data[:, i, d], color=colors[i], lw=1, label=f"agent {lab}" if len(labels) <= 12 else None)
         if target:
-            ax.plot(result.t, result.target_velocity[:, d], "k--", lw=1, label="v*")
+            if result.targets.ndim == 2:  # one v* for all agents
+                ax.plot(result.t, result.target_velocity[:, d], "k--", lw=1, label="v*")
         ax.set_ylabel(f"{ylabel}_{'xyz'[d]}")
         ax.grid(True, alpha=0.3)
     if len(labels) <= 12:

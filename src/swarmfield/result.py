@@ -43,6 +43,10 @@ class SimulationResult:
     desired_acceleration : (S, N, 3), m/s^2
         The law's command before saturation at t_n.
     saturated : (S, N) bool, the bound was active at t_n.
+    filtered : (S, N) bool, the safety filter changed the command at t_n
+        (all false without a filter).
+    infeasible : (S, N) bool, the filter's constraints and the bound could
+        not all be met at t_n (its fallback was applied).
     neighbour : (S, N) int, nearest neighbour at t_n (-1: none).
     obstacle : (S, N) int, nearest obstacle at t_n (-1: none).
     target_index : (S,) int, which target was active at t_n.
@@ -51,7 +55,8 @@ class SimulationResult:
         derivatives at t_n, as the law computed them.
     mass, security_distance, obstacle_clearance, max_acceleration : (N,)
     obstacles : (M, 3) obstacle positions, m.
-    targets : (K, 3) target velocities, m/s, in scenario order.
+    targets : (K, 3) target velocities, m/s, in scenario order; (K, N, 3)
+        when a target gives each formation group its own.
     k : attractive gain, 1/s.
     dt : step, s.
     convergence_tolerance : eps of Eq. 2.42, m^2/s^2.
@@ -90,6 +95,8 @@ class SimulationResult:
     record_every: int = 1
     online: object | None = None
     trajectory_file: str | None = None
+    filtered: np.ndarray | None = None
+    infeasible: np.ndarray | None = None
 
     @property
     def n_agents(self) -> int:
@@ -103,7 +110,7 @@ class SimulationResult:
 
     @property
     def target_velocity(self) -> np.ndarray:
-        """(S, 3) the target velocity active at each sample, m/s."""
+        """(S, 3) the target velocity active at each sample, m/s ((S, N, 3) per group)."""
         return self.targets[self.target_index]
 
     # ------------------------------------------------------------ output
@@ -112,7 +119,7 @@ class SimulationResult:
 
         Columns: ``t`` (s), ``agent`` (0-based), ``x y z`` (m), ``vx vy vz``
         (m/s), ``ax ay az`` (applied u/m, m/s^2), ``saturated``,
-        ``neighbour``, ``obstacle``, ``target_index``, ``V``, ``V_r``,
+        ``filtered``, ``infeasible``, ``neighbour``, ``obstacle``, ``target_index``, ``V``, ``V_r``,
         ``V_o``. Schema metadata: ``swarmfield.scenario`` (YAML),
         ``swarmfield.versions`` and ``swarmfield.seed`` (JSON).
         """
@@ -130,8 +137,8 @@ class SimulationResult:
 
 
 #: The per-sample fields a trajectory file holds (see :func:`trajectory_table`).
-TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "neighbour", "obstacle", "target_index",
-                "V", "V_r", "V_o")  # fmt: skip
+TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "filtered", "infeasible", "neighbour",
+                "obstacle", "target_index", "V", "V_r", "V_o")  # fmt: skip
 
 
 def trajectory_metadata(scenario, versions: dict, seed: int) -> dict:
@@ -154,7 +161,8 @@ def trajectory_table(t: np.ndarray, agents: np.ndarray, arrays: dict):
     for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a")):
         for d, axis in enumerate("xyz"):
             cols[prefix + axis] = np.ascontiguousarray(arrays[name][:, :, d]).ravel()
-    cols["saturated"] = np.asarray(arrays["saturated"]).ravel()
+    for name in ("saturated", "filtered", "infeasible"):
+        cols[name] = np.asarray(arrays[name]).ravel()
     cols["neighbour"] = np.asarray(arrays["neighbour"]).ravel().astype(np.int32)
     cols["obstacle"] = np.asarray(arrays["obstacle"]).ravel().astype(np.int32)
     cols["target_index"] = np.repeat(np.asarray(arrays["target_index"]), n).astype(np.int32)
@@ -189,7 +197,7 @@ def read_result(path: str | Path) -> SimulationResult:
     import yaml
 
     from .scenario import load_scenario
-    from .swarm import build_swarm
+    from .swarm import build_swarm, target_array
 
     table, scenario_yaml, versions = read_trajectory(path)
     scn = load_scenario(yaml.safe_load(scenario_yaml))
@@ -209,10 +217,10 @@ def read_result(path: str | Path) -> SimulationResult:
     return SimulationResult(
         t=t, **vec, desired_acceleration=None, saturated=col("saturated"), neighbour=col("neighbour"),
         obstacle=col("obstacle"), target_index=col("target_index")[:, 0], V=col("V"), V_r=col("V_r"),
-        V_o=col("V_o"), dV_r=None, dV_o=None, mass=sw.mass, security_distance=sw.security_distance,
+        V_o=col("V_o"), dV_r=None, dV_o=None, filtered=col("filtered"), infeasible=col("infeasible"), mass=sw.mass, security_distance=sw.security_distance,
         obstacle_clearance=sw.obstacle_clearance, max_acceleration=sw.max_acceleration,
         obstacles=np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3),
-        targets=np.array([tg.velocity for tg in scn.targets], dtype=np.float64), k=scn.controller.k, dt=scn.dt,
+        targets=target_array(scn), k=scn.controller.k, dt=scn.dt,
         convergence_tolerance=scn.convergence_tolerance, scenario=scn, seed=scn.seed, versions=versions,
         agents=None if n == sw.n and every == 1 else agents, record_every=every,
     )  # fmt: skip

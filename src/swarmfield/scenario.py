@@ -93,12 +93,12 @@ PerAgentPositive = Annotated[Any, _per_agent(positive=True, allow_null=False)]
 PerAgentBound = Annotated[Any, _per_agent(positive=True, allow_null=True)]
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
 # ---------------------------------------------------------------- the schema
-class Ring(_Strict):
+class Ring(StrictModel):
     """Agents on a circle of radius r in the z = 0 plane, flying to its centre.
 
     x_i = r cos(2 pi i / N), y_i = r sin(2 pi i / N), z_i = 0, i = 1..N
@@ -112,7 +112,7 @@ class Ring(_Strict):
     center: Vector = [0.0, 0.0, 0.0]
 
 
-class RandomBox(_Strict):
+class RandomBox(StrictModel):
     """N agents uniform in an axis-aligned box, no two closer than ``min_separation`` (seeded).
 
     A zero side gives a plane or a line. Velocities: ``velocity`` plus
@@ -127,7 +127,7 @@ class RandomBox(_Strict):
     velocity_noise: NonNegativeFloat = 0.0
 
 
-class Lattice(_Strict):
+class Lattice(StrictModel):
     """A cubic lattice of shape [nx, ny, nz] (nz = 1 for a plane) with the given spacing, centred."""
 
     shape: Annotated[list[Annotated[StrictInt, Field(ge=1)]], Field(min_length=2, max_length=3)]
@@ -136,7 +136,7 @@ class Lattice(_Strict):
     velocity: Vector = [0.0, 0.0, 0.0]
 
 
-class Generator(_Strict):
+class Generator(StrictModel):
     """One generator (exactly one key): ``ring``, ``random`` or ``lattice``."""
 
     ring: Ring | None = None
@@ -154,7 +154,7 @@ class Formation(Generator):
     groups: Annotated[list[Generator], Field(min_length=1)] | None = None
 
 
-class Swarm(_Strict):
+class Swarm(StrictModel):
     formation: Formation | None = None
     positions: list[Vector] | None = None
     velocities: list[Vector] | None = None
@@ -165,14 +165,26 @@ class Swarm(_Strict):
     sensing_range: PositiveFloat | None = None
 
 
-class PotentialSpec(_Strict):
+class PotentialSpec(StrictModel):
     type: str
     gain: NonNegativeFloat = 1.0
     p: Annotated[StrictInt, Field(ge=1)] = 1
 
 
-class Controller(_Strict):
+class CBFSpec(StrictModel):
+    """Gains of the ``cbf`` safety filter (:mod:`swarmfield.safety`)."""
+
+    rate: PositiveFloat = 2.0
+    share: Annotated[float, Field(gt=0, le=1)] = 0.5
+    margin: NonNegativeFloat = 0.0
+
+
+class Controller(StrictModel):
     law: str = "thesis"
+    params: dict[str, Any] | None = None
+    neighbours: Annotated[StrictInt, Field(ge=1)] | None = None
+    safety: Literal["none", "cbf"] = "none"
+    cbf: CBFSpec = CBFSpec()
     k: PositiveFloat
     repulsive: PotentialSpec | None = None
     obstacle: PotentialSpec | None = None
@@ -183,16 +195,19 @@ class Controller(_Strict):
     saturation: Literal["norm", "component"] = "norm"
 
 
-class Target(_Strict):
-    velocity: Vector
+class Target(StrictModel):
+    """A target velocity v* for the whole swarm (``velocity``) or one per formation group (``groups``)."""
+
+    velocity: Vector | None = None
+    groups: Annotated[list[Vector], Field(min_length=1)] | None = None
     after: Annotated[Any, PlainValidator(_after)] = None
 
 
-class Obstacle(_Strict):
+class Obstacle(StrictModel):
     position: Vector
 
 
-class Recording(_Strict):
+class Recording(StrictModel):
     """What a run keeps (see :mod:`swarmfield.recording`); metrics still see every step."""
 
     every: Annotated[StrictInt, Field(ge=1)] = 1
@@ -200,7 +215,7 @@ class Recording(_Strict):
     chunk_samples: Annotated[StrictInt, Field(ge=1)] = 256
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     """A whole scenario file. See ``docs/scenario.md``."""
 
     name: str = "scenario"
@@ -215,6 +230,11 @@ class Scenario(_Strict):
     targets: Annotated[list[Target], Field(min_length=1)]
     obstacles: list[Obstacle] = []
     recording: Recording = Recording()
+
+    @property
+    def per_agent_targets(self) -> bool:
+        """Whether some target gives each formation group its own velocity."""
+        return any(t.groups is not None for t in self.targets)
 
     @property
     def n_agents(self) -> int:
@@ -241,11 +261,12 @@ def _check(scn: Scenario) -> Scenario:
     # Imported here: the registries import nothing from this module, but a
     # user's registrations must be seen at check time, not at import time.
     from .integrators import INTEGRATORS
-    from .law import LAWS
+    from .law import LAWS, load_builtin_laws
     from .neighbours import SEARCHES
     from .potentials import POTENTIALS, load_plugins
 
     load_plugins()
+    load_builtin_laws()
     if scn.dt > scn.duration:
         raise ScenarioError("dt", f"must not exceed duration ({scn.dt} > {scn.duration})")
     if scn.integrator not in INTEGRATORS:
@@ -258,6 +279,20 @@ def _check(scn: Scenario) -> Scenario:
             "controller.neighbour_search",
             f"unknown search {ctl.neighbour_search!r} (known: {', '.join(sorted(SEARCHES))})",
         )
+    factory = LAWS[ctl.law]
+    schema = getattr(factory, "Params", None)
+    if ctl.params is not None:
+        if schema is None:
+            raise ScenarioError("controller.params", f"law {ctl.law!r} takes no params")
+        try:
+            schema.model_validate(ctl.params)
+        except ValidationError as err:
+            inner = _from_validation_error(err)
+            where = "" if inner.field == "scenario" else f".{inner.field}"
+            raise ScenarioError(f"controller.params{where}", inner.problem) from None
+    if ctl.neighbours is not None and ctl.law == "thesis" and ctl.safety == "none" and ctl.neighbours != 1:
+        raise ScenarioError("controller.neighbours", "the thesis law senses its nearest neighbour only (1), "
+                                                     "unless a safety filter uses more")  # fmt: skip
     for key in ("repulsive", "obstacle"):
         spec = getattr(ctl, key)
         if spec is not None and spec.type not in POTENTIALS:
@@ -265,6 +300,8 @@ def _check(scn: Scenario) -> Scenario:
                 f"controller.{key}.type",
                 f"unknown potential type {spec.type!r} (known: {', '.join(sorted(POTENTIALS))})",
             )
+    if ctl.law == "orca" and any(o.position[2] != 0 for o in scn.obstacles):
+        raise ScenarioError("obstacles", "orca is 2-D: every obstacle needs z = 0")
     if ctl.sample_period is not None:
         ratio = ctl.sample_period / scn.dt
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
@@ -314,6 +351,15 @@ def _check(scn: Scenario) -> Scenario:
         if len(set(agents)) != len(agents):
             raise ScenarioError("recording.agents", "lists an agent twice")
 
+    for i, tgt in enumerate(scn.targets):
+        if (tgt.velocity is None) == (tgt.groups is None):
+            raise ScenarioError(f"targets[{i}]", "needs exactly one of velocity, groups")
+        if tgt.groups is not None:
+            groups = sw.formation.groups if sw.formation is not None else None
+            if groups is None:
+                raise ScenarioError(f"targets[{i}].groups", "needs swarm.formation.groups")
+            if len(tgt.groups) != len(groups):
+                raise ScenarioError(f"targets[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups")
     if scn.targets[0].after is not None:
         raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")
     last_time = 0.0

@@ -42,14 +42,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .integrators import INTEGRATORS
-from .law import LAWS, LawOutput, Observation, ThesisLaw
+from .law import LAWS, Evaluation, Observation, ThesisLaw
 from .neighbours import SEARCHES, nearest_point
 from .potentials import get_potential
 from .result import SimulationResult, package_versions
 from .saturation import saturate_norm
 from .scenario import Scenario
 from .recording import RECORDED_FIELDS, Recorder
-from .swarm import SwarmArrays, build_swarm
+from .swarm import SwarmArrays, build_swarm, target_array
 
 __all__ = ["simulate", "simulate_batch", "make_law", "make_loop", "ClosedLoop", "step_count"]
 
@@ -69,18 +69,18 @@ def make_law(scn: Scenario):
             s=obs.p if obs else 1,
             chain_rule=ctl.chain_rule,
         )
-    return LAWS[ctl.law](ctl)
+    factory = LAWS[ctl.law]
+    schema = getattr(factory, "Params", None)
+    params = None if schema is None else schema.model_validate(ctl.params or {})
+    if ctl.law == "orca":
+        obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
+        return factory(ctl, params, obstacles)
+    return factory(ctl, params)
 
 
-@dataclass
-class Evaluation:
-    """One evaluation of the closed loop at a state (all (B, N[, 3]))."""
-
-    applied: np.ndarray
-    active: np.ndarray
-    neighbour: np.ndarray
-    obstacle: np.ndarray
-    law: LawOutput
+def uses_sensing_loop(scn: Scenario) -> bool:
+    """Whether ``scn`` needs :class:`~swarmfield.sensed_loop.SensingLoop` (a neighbourhood law or a filter)."""
+    return scn.controller.law != "thesis" or scn.controller.safety != "none"
 
 
 @dataclass(frozen=True)
@@ -160,7 +160,7 @@ def fused_applies(scn: Scenario) -> bool:
 
     ctl = scn.controller
     search = ctl.neighbour_search
-    if ctl.law != "thesis" or search not in ("brute_force", "cell_list"):
+    if uses_sensing_loop(scn) or search not in ("brute_force", "cell_list") or scn.per_agent_targets:
         return False
     if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
         return False
@@ -171,13 +171,22 @@ def fused_applies(scn: Scenario) -> bool:
 def make_loop(scn: Scenario, **params):
     """The closed loop for ``scn``: the fused path or the reference (``controller.engine``)."""
     engine = scn.controller.engine
+    if uses_sensing_loop(scn) and engine != "fused":
+        from .safety import SAFETY_FILTERS
+        from .saturation import SATURATIONS
+        from .sensed_loop import DEFAULT_NEIGHBOURS, SensingLoop
+
+        ctl = scn.controller
+        safety = None if ctl.safety == "none" else SAFETY_FILTERS[ctl.safety](**ctl.cbf.model_dump())
+        return SensingLoop(law=make_law(scn), neighbours=ctl.neighbours or DEFAULT_NEIGHBOURS, safety=safety,
+                           saturate=SATURATIONS[ctl.saturation], **params)  # fmt: skip
     if engine == "fused" or (engine == "auto" and fused_applies(scn)):
         if not fused_applies(scn):
             from .errors import ScenarioError
 
             raise ScenarioError(
                 "controller.engine",
-                "fused needs law 'thesis', neighbour_search 'brute_force' or 'cell_list', built-in "
+                "fused needs law 'thesis' without a safety filter, one target for all agents, neighbour_search 'brute_force' or 'cell_list', built-in "
                 "potentials, chain_rule 'exact' and saturation 'norm'",
             )
         from .fused import FusedCellLoop, FusedThesisLoop
@@ -244,7 +253,7 @@ def simulate_batch(
         return np.broadcast_to(a, (B, N))
 
     obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
-    targets = np.array([t.velocity for t in scn.targets], dtype=np.float64)
+    targets = target_array(scn)  # (K, 3), or (K, N, 3) with a velocity per group
     triggers = [t.after for t in scn.targets]
     loop = make_loop(
         scn,
@@ -275,12 +284,12 @@ def simulate_batch(
     complete = rc.every == 1 and rc.agents is None and stream_to is None
     online = None
     if not complete:
-        from .metrics import OnlineMetrics
+        from .metrics import OnlineMetrics, lyapunov_applies
 
         online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
-                               scn.convergence_tolerance, dt)  # fmt: skip
+                               scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn))  # fmt: skip
         truth = None
-        if scn.swarm.sensing_range is not None and N >= 2:  # the sensed neighbour is not always the nearest
+        if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:  # the sensed neighbour is not always the nearest
             from .cells import CellList
 
             truth = CellList()
@@ -307,7 +316,7 @@ def simulate_batch(
                     truth = None if truth is None else type(truth)()
                 ids = perm if ids is None else ids[perm]
                 inv = np.argsort(ids)
-        v_target = targets[tidx][:, None, :]
+        v_target = targets[tidx] if targets.ndim == 3 else targets[tidx][:, None, :]
         ev = loop.evaluate(y[0], y[1], v_target)
         if hold_every is not None and n % hold_every == 0:
             held = ev.applied
@@ -316,7 +325,8 @@ def simulate_batch(
             recorder.record(n, t, y, ev, applied, tidx, ids, inv)
         if online is not None:
             nearest = ev.neighbour if truth is None else truth.nearest(y[0])
-            online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids)
+            online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids,
+                          ev.filtered, ev.infeasible)  # fmt: skip
         if n == steps:
             break
         del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time

@@ -9,7 +9,7 @@ import numpy as np
 from .errors import ScenarioError
 from .scenario import Generator, Lattice, RandomBox, Ring, Scenario
 
-__all__ = ["SwarmArrays", "build_swarm", "ring_formation", "random_formation", "lattice_formation"]
+__all__ = ["SwarmArrays", "build_swarm", "ring_formation", "random_formation", "lattice_formation", "target_array"]
 
 
 @dataclass(frozen=True)
@@ -197,3 +197,19 @@ def build_swarm(scn: Scenario, rng: np.random.Generator | None = None) -> SwarmA
         obstacle_clearance=c.copy() if sw.obstacle_clearance is None else _per_agent(sw.obstacle_clearance, n),
         max_acceleration=_per_agent(sw.max_acceleration, n, default=np.inf),
     )
+
+
+def target_array(scn: Scenario) -> np.ndarray:
+    """The scenario's target velocities, m/s: (K, 3), or (K, N, 3) when a target is given per group."""
+    if not scn.per_agent_targets:
+        return np.array([t.velocity for t in scn.targets], dtype=np.float64).reshape(-1, 3)
+    from .scenario import _generator_count
+
+    sizes = [_generator_count(g) for g in scn.swarm.formation.groups]
+    out = np.empty((len(scn.targets), sum(sizes), 3))
+    for k, tgt in enumerate(scn.targets):
+        if tgt.groups is None:
+            out[k] = tgt.velocity
+        else:
+            out[k] = np.repeat(np.asarray(tgt.groups, dtype=np.float64), sizes, axis=0)
+    return out

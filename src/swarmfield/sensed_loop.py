@@ -1,0 +1,101 @@
+"""The closed loop for laws that sense a neighbourhood, and for any law behind a safety filter.
+
+One evaluation, for every agent of every swarm at once:
+
+1. ``nb = sense(x, v, ...)``             k nearest within range, and obstacles (:mod:`swarmfield.sensing`)
+2. ``a_nom = law(nb)``                    the nominal command (the thesis's law sees slot 0 only)
+3. ``a, filtered, infeasible = safety(a_nom, nb)``   optional (:mod:`swarmfield.safety`)
+4. ``a, active = saturate(a, u_max/m)``   Eq. 2.40
+
+This is a numpy path (the filter's per-agent problems are compiled): it
+runs every law and filter, at any N, but not at the speed of the thesis's
+fused kernels (see ``docs/benchmarks.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .law import Evaluation, LawOutput, Observation
+from .saturation import saturate_norm
+from .sensing import Neighbourhood, sense
+
+__all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
+
+#: Neighbours sensed when ``controller.neighbours`` is not given.
+DEFAULT_NEIGHBOURS = 8
+
+
+def thesis_observation(nb: Neighbourhood, obstacles: np.ndarray) -> tuple[Observation, np.ndarray]:
+    """The thesis's view of a neighbourhood: the nearest neighbour and the nearest obstacle."""
+    j = nb.index[..., 0]
+    has_j = j >= 0
+    if len(obstacles):
+        d2 = np.einsum("bnmk,bnmk->bnm", nb.p_o, nb.p_o)
+        oidx = np.argmin(d2, axis=2)  # first minimum: ties to the lowest index
+        x_o = obstacles[oidx]
+    else:
+        oidx = np.full(j.shape, -1, dtype=np.int64)
+        x_o = np.zeros_like(nb.x)
+    obs = Observation(x=nb.x, v=nb.v, v_target=nb.v_target, x_j=nb.x - nb.p[..., 0, :], v_j=nb.v_j[..., 0, :],
+                      has_j=has_j, c=nb.c, x_o=x_o, has_o=oidx >= 0, b=nb.b)  # fmt: skip
+    return obs, oidx
+
+
+@dataclass(frozen=True)
+class SensingLoop:
+    """Sensing, law, optional safety filter and saturation, with the swarm's parameters.
+
+    Parameters
+    ----------
+    law : a thesis law (``law(obs: Observation) -> LawOutput``) or a
+        neighbourhood law (``senses = "neighbourhood"``, ``law(nb) -> (B, N, 3)``).
+    neighbours : k, how many nearest neighbours each agent senses.
+    safety : callable ``(a_nom, nb) -> (a, filtered, infeasible)`` or None.
+    security_distance, obstacle_clearance, max_acceleration : (B, N)
+    obstacles : (M, 3), m
+    sensing_range : m
+    """
+
+    law: object
+    neighbours: int
+    safety: object
+    security_distance: np.ndarray
+    obstacle_clearance: np.ndarray
+    max_acceleration: np.ndarray
+    obstacles: np.ndarray
+    sensing_range: float = np.inf
+    saturate: object = saturate_norm
+
+    def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
+        """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
+        nb = sense(x, v, v_target, self.neighbours, self.sensing_range, self.security_distance,
+                   self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+        if getattr(self.law, "senses", "nearest") == "neighbourhood":
+            nominal = self.law(nb)
+            nan = np.full(x.shape[:2], np.nan)
+            # V_i of Eq. 2.44 belongs to the thesis's law; other laws have none.
+            out = LawOutput(acceleration=nominal, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
+            if len(self.obstacles):
+                oidx = np.argmin(np.einsum("bnmk,bnmk->bnm", nb.p_o, nb.p_o), axis=2)
+            else:
+                oidx = np.full(x.shape[:2], -1, dtype=np.int64)
+        else:
+            obs, oidx = thesis_observation(nb, self.obstacles)
+            out = self.law(obs)
+            nominal = out.acceleration
+        filtered = infeasible = None
+        if self.safety is not None:
+            nominal, filtered, infeasible = self.safety(nominal, nb)
+        applied, active = self.saturate(nominal, self.max_acceleration)
+        return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
+
+    def advance(self, method, t: float, y: np.ndarray, dt: float, v_target: np.ndarray, applied: np.ndarray):
+        """One step of ``method`` from ``y`` (2, B, N, 3), the loop closed at every stage."""
+
+        def rhs(_t, state):
+            return np.stack([state[1], self.evaluate(state[0], state[1], v_target).applied])
+
+        return method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))

@@ -1,0 +1,158 @@
+"""What one agent senses: its k nearest neighbours within range, and the obstacles.
+
+The thesis's agent sees only its nearest neighbour. The laws of the
+literature (:mod:`swarmfield.apf`, :mod:`swarmfield.flocking`,
+:mod:`swarmfield.boids`, :mod:`swarmfield.orca`) and the safety filter
+(:mod:`swarmfield.safety`) use a *neighbourhood*: the ``k`` nearest other
+agents (``controller.neighbours``) that lie within the sensing range
+(``swarm.sensing_range``), and every obstacle (obstacles are static map
+features, as in the thesis's Sec. 2.7, where the nearest one is always
+known).
+
+Neighbours are sorted by distance, ties to the lowest index, so that slot 0
+is the thesis's nearest neighbour. For large swarms the k nearest come from
+``scipy.spatial.cKDTree`` (exact); where several agents tie for the k-th
+place, which of them is kept is the tree's choice (deterministic for a given
+state, but it may differ from the all-pairs search used for small swarms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Neighbourhood", "k_nearest", "sense", "BRUTE_FORCE_UP_TO"]
+
+#: Up to this many agents per swarm the k nearest are found from all pairs.
+BRUTE_FORCE_UP_TO = 512
+
+
+@dataclass(frozen=True)
+class Neighbourhood:
+    """What every agent senses at one instant. All float arrays are float64.
+
+    Attributes
+    ----------
+    x, v : (B, N, 3)
+        Own position (m) and velocity (m/s).
+    v_target : (B, 1, 3) or (B, N, 3)
+        Target velocity v* (m/s).
+    index : (B, N, K) int64
+        The sensed neighbours, nearest first; -1 in unused slots.
+    present : (B, N, K) bool
+        ``index >= 0``.
+    p, w : (B, N, K, 3)
+        Relative position x_i - x_j (m) and velocity v_i - v_j (m/s); zero
+        in unused slots.
+    v_j : (B, N, K, 3)
+        The neighbours' velocities (m/s); zero in unused slots.
+    c_pair : (B, N, K)
+        Security distance of each pair, max(c_i, c_j) (m): the distance a
+        violation is counted against (thesis Eq. 2.3 with per-agent c).
+    c, b, max_acceleration : (B, N)
+        Own security distance c_i, obstacle clearance b_i (m) and bound
+        u_max/m_i (m/s^2; inf if unbounded).
+    p_o : (B, N, M, 3)
+        x_i - x_o for every obstacle o (m); M may be 0.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    v_target: np.ndarray
+    index: np.ndarray
+    present: np.ndarray
+    p: np.ndarray
+    w: np.ndarray
+    v_j: np.ndarray
+    c_pair: np.ndarray
+    c: np.ndarray
+    b: np.ndarray
+    max_acceleration: np.ndarray
+    p_o: np.ndarray
+
+    @property
+    def nearest(self) -> np.ndarray:
+        """(B, N) index of the nearest sensed neighbour (-1: none)."""
+        return self.index[..., 0]
+
+
+def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
+    """Indices of each agent's k nearest other agents within ``radius``.
+
+    Parameters
+    ----------
+    x : (B, N, 3) positions, m.
+    k : number of neighbours, >= 1.
+    radius : sensing range, m (a neighbour at exactly ``radius`` is sensed).
+
+    Returns
+    -------
+    (B, N, K) int64 with K = min(k, N - 1) (at least 1), nearest first, ties
+    to the lowest index; -1 where fewer than K agents are in range.
+    """
+    B, N, _ = x.shape
+    K = max(1, min(k, N - 1))
+    out = np.full((B, N, K), -1, dtype=np.int64)
+    if N < 2:
+        return out
+    if N <= BRUTE_FORCE_UP_TO:
+        diff = x[:, :, None, :] - x[:, None, :, :]
+        d2 = np.einsum("bijk,bijk->bij", diff, diff)
+        idx = np.arange(N)
+        d2[:, idx, idx] = np.inf
+        # A stable sort keeps equal distances in index order: ties to the lowest index.
+        order = np.argsort(d2, axis=2, kind="stable")[:, :, :K]
+        dk = np.take_along_axis(d2, order, axis=2)
+        return np.where(dk <= radius * radius, order, -1)
+    from scipy.spatial import cKDTree
+
+    # cKDTree's bound is strict: widen it by an ulp so that "within" includes the range itself.
+    bound = np.nextafter(radius, np.inf) if np.isfinite(radius) else np.inf
+    for b in range(B):  # loop over swarms, not agents
+        tree = cKDTree(x[b])
+        d, j = tree.query(x[b], k=K + 1, distance_upper_bound=bound, workers=-1)
+        d = d.reshape(N, K + 1)
+        j = j.reshape(N, K + 1)
+        self_hit = j == np.arange(N)[:, None]
+        missing = j >= N
+        # Drop the agent itself (usually slot 0, but a coincident agent may come first).
+        d = np.where(self_hit | missing, np.inf, d)
+        jj = np.where(self_hit | missing, N, j)
+        order = np.lexsort((jj, d), axis=1)[:, :K]
+        jk = np.take_along_axis(jj, order, axis=1)
+        out[b] = np.where(jk < N, jk, -1)
+    return out
+
+
+def sense(
+    x: np.ndarray,
+    v: np.ndarray,
+    v_target: np.ndarray,
+    k: int,
+    sensing_range: float,
+    c: np.ndarray,
+    b: np.ndarray,
+    max_acceleration: np.ndarray,
+    obstacles: np.ndarray,
+) -> Neighbourhood:
+    """Build every agent's :class:`Neighbourhood` (shapes as there; ``obstacles`` (M, 3))."""
+    B, N, _ = x.shape
+    index = k_nearest(x, k, sensing_range)
+    present = index >= 0
+    j = np.where(present, index, 0)
+    flat = j.reshape(B, -1)
+    x_j = np.take_along_axis(x, flat[..., None], axis=1).reshape(j.shape + (3,))
+    v_j = np.take_along_axis(v, flat[..., None], axis=1).reshape(j.shape + (3,))
+    mask = present[..., None]
+    p = np.where(mask, x[:, :, None, :] - x_j, 0.0)
+    w = np.where(mask, v[:, :, None, :] - v_j, 0.0)
+    c_full = np.broadcast_to(c, (B, N))
+    c_j = np.take_along_axis(c_full, flat, axis=1).reshape(j.shape)
+    c_pair = np.maximum(c_full[..., None], c_j)
+    p_o = x[:, :, None, :] - np.asarray(obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
+    return Neighbourhood(
+        x=x, v=v, v_target=v_target, index=index, present=present, p=p, w=w,
+        v_j=np.where(mask, v_j, 0.0), c_pair=c_pair, c=c_full,
+        b=np.broadcast_to(b, (B, N)), max_acceleration=np.broadcast_to(max_acceleration, (B, N)), p_o=p_o,
+    )  # fmt: skip
