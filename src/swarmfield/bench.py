@@ -191,13 +191,8 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
     del ours
     t_base, note = None, ""
     if baseline:
-        try:
-            import scipy  # noqa: F401
-        except ImportError:
-            note = "scipy not installed (pip install 'swarmfield[bench]')"
-        else:
-            y = np.stack(make_swarm(n, dim, np.random.default_rng(1)))  # the same swarm
-            t_base = _time_steps(base, method, y, max(1, steps // 2), limit_s=baseline_limit_s)
+        y = np.stack(make_swarm(n, dim, np.random.default_rng(1)))  # the same swarm
+        t_base = _time_steps(base, method, y, max(1, steps // 2), limit_s=baseline_limit_s)
     else:
         note = "skipped"
     bound = BYTES_PER_AGENT_STEP * n / bandwidth

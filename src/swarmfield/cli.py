@@ -128,6 +128,29 @@ def reproduce(
     con.print(f"report written to {path}")
 
 
+def _names(values: list[str] | None) -> list[str] | None:
+    """Repeated and comma-separated option values as one list."""
+    if not values:
+        return None
+    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+
+
+@app.command()
+def compare(
+    laws: Annotated[Optional[list[str]], typer.Option("--laws", help="Laws, comma-separated (default: all).")] = None,
+    scenarios: Annotated[Optional[list[str]], typer.Option("--scenarios", help="Scenarios, comma-separated (default: all).")] = None,
+    safety: Annotated[Optional[list[str]], typer.Option("--safety", help="none, cbf or both (default: both).")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv and figures.")] = Path("comparison"),
+) -> None:  # fmt: skip
+    """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
+    from .compare import DEFAULT_LAWS, SAFETY, SCENARIOS, compare as run_compare
+
+    con = _console()
+    run_compare(_names(laws) or DEFAULT_LAWS, _names(scenarios) or tuple(SCENARIOS), _names(safety) or SAFETY,
+                out, log=lambda msg: con.print(msg, highlight=False))  # fmt: skip
+    con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and {out / 'figures'}")
+
+
 @app.command("bench")
 def bench_cmd(
     sizes: Annotated[str, typer.Option("--sizes", help="Comma-separated swarm sizes, e.g. 1e3,1e4,1e5,1e6.")] = "1e3,1e4,1e5,1e6",

@@ -14,13 +14,19 @@ h has relative degree two in the accelerations. The exponential CBF
 
     2 p.(a_i - a_j) >= -beta,   beta = 2 |w|^2 + k1 h' + k0 h.
 
-The pair shares it (``share`` = 1/2, reciprocal, as in Wang, Ames and
-Egerstedt's barrier certificates): agent i imposes on itself
+Agent i imposes on itself
 
-    -2 p.a_i <= share * beta,
+    -2 p.a_i <= share * beta.
 
-and j, seeing -p, imposes the same on itself, so that the sum is the whole
-constraint when both filter and both sense each other. With a static
+With ``share`` = 1/2 the pair splits it (reciprocal, as in Wang, Ames and
+Egerstedt's barrier certificates): j, seeing -p, imposes the same on
+itself, and the two halves sum to the whole constraint, but only while both
+can take their half. In a jam one of them cannot (it is blocked on its
+other side) and the pair fails; we measured that on the crossing lattices
+(docs/comparison.md). The default is therefore ``share`` = 1: each agent
+takes the whole constraint as if its neighbour did nothing, more
+conservative, and safe whenever the neighbour's own acceleration does not
+close the gap. With a static
 obstacle o (p = x_i - x_o, w = v_i, clearance b_i) the agent takes all of
 it (share 1). With k1 = 2 lam and k0 = lam^2 (``rate`` lam), h'' + k1 h' +
 k0 h >= 0 keeps h >= 0 for all time from any start with h >= 0 and
@@ -30,12 +36,10 @@ Each agent then solves  min |a - a_nom|^2  subject to its constraints and
 |a| <= u_max/m_i, exactly (:mod:`swarmfield.smallqp`). When they cannot all
 be met, the agent is counted *infeasible* at that instant (recorded, see
 :func:`swarmfield.metrics.infeasible_count`) and the filter falls back, never
-silently:
-
-1. the constraints without the bound are solved, and that command is
-   scaled into the bound along its own direction (Eq. 2.40);
-2. if even the constraints alone conflict, the nominal command is kept
-   (and saturated as usual).
+silently: the least urgent constraint (the largest h, the farthest
+neighbour or obstacle) is dropped, and then the next, until the rest and
+the bound can be met (with every constraint dropped, the bound alone can).
+The nearest threats are thus the last given up.
 
 The guarantee is only as good as its assumptions: both agents of a pair
 must sense each other (a k-nearest set is not always symmetric) and the
@@ -54,35 +58,63 @@ from .smallqp import solve_batch
 __all__ = ["CBFFilter", "cbf_constraints", "SAFETY_FILTERS"]
 
 
-def cbf_constraints(nb: Neighbourhood, k0: float, k1: float, share: float, margin: float = 0.0):
+def _rows(form, p, w, c, bound_sum, share, rate):
+    """Constraint rows -p.a_i <= b (or -2p.a_i for the exponential form) for pairs (..., K, 3).
+
+    Returns the normals, offsets and the barrier value h (the fallback's urgency).
+    """
+    pw = np.einsum("...d,...d->...", p, w)
+    ww = np.einsum("...d,...d->...", w, w)
+    if form == "exponential":
+        h = np.einsum("...d,...d->...", p, p) - c * c
+        beta = 2.0 * ww + 2.0 * rate * (2.0 * pw) + rate * rate * h  # k1 = 2 lam, k0 = lam^2
+        return -2.0 * p, share * beta, h
+    d = np.sqrt(np.einsum("...d,...d->...", p, p))
+    d_safe = np.maximum(d, 1e-12)
+    ddot = pw / d_safe
+    # Distance that relative braking at bound_sum needs; clamped at the sphere, where h = ddot.
+    stop = np.sqrt(2.0 * bound_sum * np.maximum(d - c, 1e-9))
+    h = stop + ddot
+    with np.errstate(invalid="ignore"):
+        beta = d * (rate * h + bound_sum * ddot / stop) + ww - ddot * ddot
+    return -p, share * beta, h
+
+
+def cbf_constraints(nb: Neighbourhood, form: str, rate: float, share: float, margin: float = 0.0):
     """Each agent's constraints A a_i <= b, one row per sensed neighbour, then one per obstacle.
+
+    Parameters
+    ----------
+    form : ``"braking"`` or ``"exponential"`` (module docstring).
+    rate : gamma (braking) or lam (exponential), 1/s.
+    share : the exponential form's share; the braking form splits each pair
+        in proportion to the two bounds, u_max_i / (u_max_i + u_max_j).
+    margin : added to every security distance and clearance, m.
 
     Returns
     -------
-    A : (B, N, K + M, 3), 1/s^0 (units of m: 2 p)
+    A : (B, N, K + M, 3), m
     b : (B, N, K + M), m^2/s^2
     used : (B, N, K + M) bool, rows in force (sensed neighbours; all obstacles)
+    h : (B, N, K + M) barrier values (m^2 or m/s; smaller is more urgent)
     """
-    p, w = nb.p, nb.w
-    c = nb.c_pair + margin
-    h = np.einsum("bnkd,bnkd->bnk", p, p) - c * c
-    dh = 2.0 * np.einsum("bnkd,bnkd->bnk", p, w)
-    beta = 2.0 * np.einsum("bnkd,bnkd->bnk", w, w) + k1 * dh + k0 * h
-    A_n = -2.0 * p
-    b_n = np.where(nb.present, share * beta, np.inf)
+    ai = nb.max_acceleration[..., None]
+    bound_sum = ai + nb.max_acceleration_j
+    pair_share = share if form == "exponential" else ai / bound_sum
+    A_n, b_n, h_n = _rows(form, nb.p, nb.w, nb.c_pair + margin, bound_sum, pair_share, rate)
+    # An unbounded pair can always stop in time: no row.
+    used_n = nb.present & np.isfinite(bound_sum)
     M = nb.p_o.shape[2]
     if M == 0:
-        return A_n, b_n, nb.present
-    po = nb.p_o
-    vo = nb.v[:, :, None, :]
-    bo = (nb.b + margin)[..., None]
-    ho = np.einsum("bnmd,bnmd->bnm", po, po) - bo * bo
-    dho = 2.0 * np.einsum("bnmd,bnmd->bnm", po, np.broadcast_to(vo, po.shape))
-    beta_o = 2.0 * np.einsum("bnd,bnd->bn", nb.v, nb.v)[..., None] + k1 * dho + k0 * ho
-    A = np.concatenate([A_n, -2.0 * po], axis=2)
-    b = np.concatenate([b_n, beta_o], axis=2)
-    used = np.concatenate([nb.present, np.ones(ho.shape, dtype=bool)], axis=2)
-    return A, b, used
+        return A_n, np.where(used_n, b_n, np.inf), used_n, h_n
+    vo = np.broadcast_to(nb.v[:, :, None, :], nb.p_o.shape)
+    bo = np.broadcast_to((nb.b + margin)[..., None], nb.p_o.shape[:3])
+    ao = np.broadcast_to(ai, nb.p_o.shape[:3])
+    A_o, b_o, h_o = _rows(form, nb.p_o, vo, bo, ao, 1.0, rate)  # a static obstacle: the agent does it all
+    used_o = np.broadcast_to(np.isfinite(ao), h_o.shape)
+    A = np.concatenate([A_n, A_o], axis=2)
+    b = np.concatenate([np.where(used_n, b_n, np.inf), np.where(used_o, b_o, np.inf)], axis=2)
+    return A, b, np.concatenate([used_n, used_o], axis=2), np.concatenate([h_n, h_o], axis=2)
 
 
 @dataclass(frozen=True)
@@ -91,14 +123,18 @@ class CBFFilter:
 
     Parameters
     ----------
-    rate : lam, 1/s; k1 = 2 lam, k0 = lam^2 (a double pole at -lam).
-    share : the part of each pair's constraint an agent takes on itself (1/2: reciprocal).
+    form : ``"braking"`` (default) or ``"exponential"``.
+    rate : 1/s; gamma of the braking form, lam of the exponential one
+        (k1 = 2 lam, k0 = lam^2, a double pole at -lam).
+    share : the exponential form's share of each pair constraint (1: all; 1/2: reciprocal).
     margin : added to every security distance and clearance, m.
     """
 
+    form: str = "braking"
     rate: float = 2.0
-    share: float = 0.5
+    share: float = 1.0
     margin: float = 0.0
+    fallback: str = "drop"
 
     def __call__(self, desired: np.ndarray, nb: Neighbourhood):
         """Filter ``desired`` (B, N, 3), m/s^2.
@@ -109,14 +145,21 @@ class CBFFilter:
         filtered : (B, N) bool, the command was changed.
         infeasible : (B, N) bool, the constraints and the bound could not all be met.
         """
-        A, b, used = cbf_constraints(nb, self.rate**2, 2.0 * self.rate, self.share, self.margin)
+        A, b, used, h = cbf_constraints(nb, self.form, self.rate, self.share, self.margin)
         B, N = desired.shape[:2]
         L = B * N
         bound = np.broadcast_to(nb.max_acceleration, (B, N)).reshape(L)
-        u, status = solve_batch(A.reshape(L, -1, 3), b.reshape(L, -1), used.reshape(L, -1), bound,
-                                desired.reshape(L, 3))  # fmt: skip
+        u, status, _ = solve_batch(A.reshape(L, -1, 3), b.reshape(L, -1), used.reshape(L, -1), bound,
+                                   desired.reshape(L, 3), urgency=h.reshape(L, -1))  # fmt: skip
         status = status.reshape(B, N)
-        return u.reshape(B, N, 3), status != 0, status >= 2
+        u = u.reshape(B, N, 3)
+        if self.fallback == "stop":
+            # Emergency stop: brake at the bound against the own velocity.
+            speed = np.sqrt(np.einsum("bnk,bnk->bn", nb.v, nb.v))
+            brake = -nb.v * (np.broadcast_to(nb.max_acceleration, (B, N)) / np.maximum(speed, 1e-300))[..., None]
+            brake = np.where((speed > 0)[..., None], brake, 0.0)
+            u = np.where((status == 2)[..., None], brake, u)
+        return u, status != 0, status == 2
 
 
 #: ``controller.safety`` names (``none`` is no filter).

@@ -174,9 +174,11 @@ class PotentialSpec(StrictModel):
 class CBFSpec(StrictModel):
     """Gains of the ``cbf`` safety filter (:mod:`swarmfield.safety`)."""
 
+    form: Literal["braking", "exponential"] = "braking"
     rate: PositiveFloat = 2.0
-    share: Annotated[float, Field(gt=0, le=1)] = 0.5
+    share: Annotated[float, Field(gt=0, le=1)] = 1.0
     margin: NonNegativeFloat = 0.0
+    fallback: Literal["drop", "stop"] = "drop"
 
 
 class Controller(StrictModel):

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
 __all__ = ["Neighbourhood", "k_nearest", "sense", "BRUTE_FORCE_UP_TO"]
 
@@ -53,6 +54,8 @@ class Neighbourhood:
     c, b, max_acceleration : (B, N)
         Own security distance c_i, obstacle clearance b_i (m) and bound
         u_max/m_i (m/s^2; inf if unbounded).
+    max_acceleration_j : (B, N, K)
+        The neighbours' bounds, m/s^2 (own bound in unused slots).
     p_o : (B, N, M, 3)
         x_i - x_o for every obstacle o (m); M may be 0.
     """
@@ -69,6 +72,7 @@ class Neighbourhood:
     c: np.ndarray
     b: np.ndarray
     max_acceleration: np.ndarray
+    max_acceleration_j: np.ndarray
     p_o: np.ndarray
 
     @property
@@ -139,20 +143,39 @@ def sense(
     """Build every agent's :class:`Neighbourhood` (shapes as there; ``obstacles`` (M, 3))."""
     B, N, _ = x.shape
     index = k_nearest(x, k, sensing_range)
-    present = index >= 0
-    j = np.where(present, index, 0)
-    flat = j.reshape(B, -1)
-    x_j = np.take_along_axis(x, flat[..., None], axis=1).reshape(j.shape + (3,))
-    v_j = np.take_along_axis(v, flat[..., None], axis=1).reshape(j.shape + (3,))
-    mask = present[..., None]
-    p = np.where(mask, x[:, :, None, :] - x_j, 0.0)
-    w = np.where(mask, v[:, :, None, :] - v_j, 0.0)
-    c_full = np.broadcast_to(c, (B, N))
-    c_j = np.take_along_axis(c_full, flat, axis=1).reshape(j.shape)
-    c_pair = np.maximum(c_full[..., None], c_j)
+    c_full = np.ascontiguousarray(np.broadcast_to(c, (B, N)), dtype=np.float64)
+    a_full = np.ascontiguousarray(np.broadcast_to(max_acceleration, (B, N)), dtype=np.float64)
+    p, w, v_j, c_pair, a_j = _gather(np.ascontiguousarray(x), np.ascontiguousarray(v), index, c_full, a_full)
     p_o = x[:, :, None, :] - np.asarray(obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
     return Neighbourhood(
-        x=x, v=v, v_target=v_target, index=index, present=present, p=p, w=w,
-        v_j=np.where(mask, v_j, 0.0), c_pair=c_pair, c=c_full,
-        b=np.broadcast_to(b, (B, N)), max_acceleration=np.broadcast_to(max_acceleration, (B, N)), p_o=p_o,
+        x=x, v=v, v_target=v_target, index=index, present=index >= 0, p=p, w=w,
+        v_j=v_j, c_pair=c_pair, c=c_full,
+        b=np.broadcast_to(b, (B, N)), max_acceleration=a_full, max_acceleration_j=a_j, p_o=p_o,
     )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _gather(x, v, index, c, amax):  # pragma: no cover - compiled
+    """p = x_i - x_j, w = v_i - v_j, v_j, max(c_i, c_j) and u_max_j per slot; zeros (own c, bound) where unused."""
+    B, N, K = index.shape
+    p = np.zeros((B, N, K, 3))
+    w = np.zeros((B, N, K, 3))
+    vj = np.zeros((B, N, K, 3))
+    cp = np.empty((B, N, K))
+    aj = np.empty((B, N, K))
+    for m in prange(B * N):
+        b = m // N
+        i = m % N
+        for k in range(K):
+            j = index[b, i, k]
+            if j < 0:
+                cp[b, i, k] = c[b, i]
+                aj[b, i, k] = amax[b, i]
+                continue
+            for d in range(3):
+                p[b, i, k, d] = x[b, i, d] - x[b, j, d]
+                w[b, i, k, d] = v[b, i, d] - v[b, j, d]
+                vj[b, i, k, d] = v[b, j, d]
+            cp[b, i, k] = max(c[b, i], c[b, j])
+            aj[b, i, k] = amax[b, j]
+    return p, w, vj, cp, aj

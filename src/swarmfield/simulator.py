@@ -197,7 +197,10 @@ def make_loop(scn: Scenario, **params):
         return cls(make_law(scn), **params)
     from .saturation import SATURATIONS
 
-    return ClosedLoop(law=make_law(scn), search=SEARCHES[scn.controller.neighbour_search](),
+    search = scn.controller.neighbour_search
+    if engine == "auto" and search == "brute_force" and params["security_distance"].shape[1] >= CELL_LIST_FROM:
+        search = "cell_list"  # same answers, O(N) instead of O(N^2)
+    return ClosedLoop(law=make_law(scn), search=SEARCHES[search](),
                       saturate=SATURATIONS[scn.controller.saturation], **params)  # fmt: skip
 
 

@@ -180,9 +180,8 @@ def _solve_one(A, bb, used, K, r, d0, d1, d2, out):  # pragma: no cover - compil
 
 
 @njit(cache=True, parallel=True)
-def _solve_all(A, bb, used, r, ud, out, status):  # pragma: no cover - compiled
+def _solve_all(A, bb, used, urgency, r, ud, out, status, dropped):  # pragma: no cover - compiled
     L, K = bb.shape
-    inf_r = np.inf
     for n in prange(L):
         sol = np.empty(3)
         d0, d1, d2 = ud[n, 0], ud[n, 1], ud[n, 2]
@@ -190,25 +189,37 @@ def _solve_all(A, bb, used, r, ud, out, status):  # pragma: no cover - compiled
         # constraint: it is then the minimiser, and the filter leaves it alone.
         dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         s = r[n] / dn if dn > r[n] else 1.0
+        dropped[n] = 0
         if _feasible(A[n], bb[n], used[n], K, r[n], d0 * s, d1 * s, d2 * s):
             out[n, 0], out[n, 1], out[n, 2] = d0, d1, d2
             status[n] = 0
-        elif _solve_one(A[n], bb[n], used[n], K, r[n], d0, d1, d2, sol):
+            continue
+        if _solve_one(A[n], bb[n], used[n], K, r[n], d0, d1, d2, sol):
             out[n, 0], out[n, 1], out[n, 2] = sol[0], sol[1], sol[2]
             status[n] = 1
-        elif _solve_one(A[n], bb[n], used[n], K, inf_r, d0, d1, d2, sol):
-            # Fallback 1: the constraints without the bound, scaled into the bound (Eq. 2.40).
-            sn = math.sqrt(sol[0] ** 2 + sol[1] ** 2 + sol[2] ** 2)
-            s = r[n] / sn if sn > r[n] else 1.0
-            out[n, 0], out[n, 1], out[n, 2] = sol[0] * s, sol[1] * s, sol[2] * s
-            status[n] = 2
-        else:
-            # Fallback 2: nothing meets the constraints; the nominal command (saturated later).
-            out[n, 0], out[n, 1], out[n, 2] = d0, d1, d2
-            status[n] = 3
+            continue
+        # Fallback: drop the least urgent row (largest urgency) until the rest
+        # and the ball can be met; with every row dropped the ball alone can.
+        keep = used[n].copy()
+        status[n] = 2
+        while True:
+            worst = -1
+            for k in range(K):
+                if keep[k] and (worst < 0 or urgency[n, k] > urgency[n, worst]):
+                    worst = k
+            if worst < 0:
+                s = r[n] / dn if dn > r[n] else 1.0
+                out[n, 0], out[n, 1], out[n, 2] = d0 * s, d1 * s, d2 * s
+                break
+            keep[worst] = False
+            dropped[n] += 1
+            if _solve_one(A[n], bb[n], keep, K, r[n], d0, d1, d2, sol):
+                out[n, 0], out[n, 1], out[n, 2] = sol[0], sol[1], sol[2]
+                break
 
 
-def solve_batch(A: np.ndarray, b: np.ndarray, used: np.ndarray, bound: np.ndarray, u_desired: np.ndarray):
+def solve_batch(A: np.ndarray, b: np.ndarray, used: np.ndarray, bound: np.ndarray, u_desired: np.ndarray,
+                urgency: np.ndarray | None = None):  # fmt: skip
     """Solve L independent problems (see the module docstring).
 
     Parameters
@@ -217,21 +228,28 @@ def solve_batch(A: np.ndarray, b: np.ndarray, used: np.ndarray, bound: np.ndarra
     used : (L, K) bool, the rows in force for each problem.
     bound : (L,) ball radius r (inf: none).
     u_desired : (L, 3) the point to project.
+    urgency : (L, K), optional; when a problem is infeasible its rows are
+        dropped one at a time, largest urgency value first (the least
+        urgent), until the rest can be met. Default: drop in row order from the last.
 
     Returns
     -------
     u : (L, 3) the solution.
     status : (L,) int8: 0 u_d scaled into the ball (Eq. 2.40) is feasible,
         and u_d is returned unchanged (the caller's saturation does the rest);
-        1 solved (the minimiser); 2 infeasible with the ball: the minimiser
-        without it, scaled into the ball (fallback 1); 3 the half-spaces
-        alone are infeasible: u_d unchanged (fallback 2).
+        1 solved (the minimiser); 2 infeasible: the minimiser once
+        ``dropped`` rows were left out.
+    dropped : (L,) int, rows left out (0 unless status is 2).
     """
     L = len(u_desired)
     out = np.empty((L, 3))
     status = np.empty(L, dtype=np.int8)
+    dropped = np.zeros(L, dtype=np.int64)
+    if urgency is None:
+        urgency = np.broadcast_to(np.arange(np.shape(b)[1], dtype=np.float64), np.shape(b))
     if L:
         _solve_all(np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64),
-                   np.ascontiguousarray(used, dtype=np.bool_), np.ascontiguousarray(bound, dtype=np.float64),
-                   np.ascontiguousarray(u_desired, dtype=np.float64), out, status)  # fmt: skip
-    return out, status
+                   np.ascontiguousarray(used, dtype=np.bool_), np.ascontiguousarray(urgency, dtype=np.float64),
+                   np.ascontiguousarray(bound, dtype=np.float64), np.ascontiguousarray(u_desired, dtype=np.float64),
+                   out, status, dropped)  # fmt: skip
+    return out, status, dropped

@@ -105,7 +105,8 @@ def random_formation(box: RandomBox, rng: np.random.Generator, field: str = "swa
             )
     velocities = np.broadcast_to(np.asarray(box.velocity, dtype=np.float64), (n, 3)).copy()
     if box.velocity_noise > 0:
-        velocities += rng.normal(0.0, box.velocity_noise, (n, 3))
+        # noise only along the box's extent: a flat box keeps a flat swarm
+        velocities += rng.normal(0.0, box.velocity_noise, (n, 3)) * (size > 0)
     return positions, velocities
 
 
