@@ -56,7 +56,60 @@ BAD_OVERRIDES = [
     (["obstacles=[{position: [1]}]"], "obstacles[0].position:"),
     (["seed=-1"], "seed:"),
     (["noequals"], "--set: expected PATH=VALUE"),
+    # issue 4: laws, their params, sensing, the safety filter, per-group targets
+    (["controller.law=olfati_saber", "controller.params={foo: 1}"], "controller.params.foo: unknown key"),
+    (["controller.law=olfati_saber", "controller.params={d: -1}"], "controller.params.d:"),
+    (["controller.law=olfati_saber", "controller.params={epsilon: 1.5}"], "controller.params.epsilon:"),
+    (["controller.law=olfati_saber", "controller.params={d: .nan}"], "controller.params.d:"),
+    (["controller.law=reynolds", "controller.params={separation: {weight: 1}}"], "controller.params.separation.radius:"),
+    (["controller.law=orca", "controller.params={tau: 0}"], "controller.params.tau:"),
+    (["controller.params={d: 2}"], "controller.params: law 'thesis' takes no params"),
+    (["controller.law=gradient_apf", "controller.params={k_r: 2}"], "controller.params.k_r: unknown key"),
+    (["controller.neighbours=0"], "controller.neighbours:"),
+    (["controller.neighbours=2.5"], "controller.neighbours:"),
+    (["controller.neighbours=3"], "controller.neighbours: the thesis law"),
+    (["controller.safety=magic"], "controller.safety:"),
+    (["controller.cbf.rate=0"], "controller.cbf.rate:"),
+    (["controller.cbf.rate=.nan"], "controller.cbf.rate:"),
+    (["controller.cbf.share=1.5"], "controller.cbf.share:"),
+    (["controller.cbf.share=0"], "controller.cbf.share:"),
+    (["controller.cbf.margin=-1"], "controller.cbf.margin:"),
+    (["controller.cbf.form=quadratic"], "controller.cbf.form:"),
+    (["controller.cbf.fallback=pray"], "controller.cbf.fallback:"),
+    (["controller.cbf.gain=1"], "controller.cbf.gain: unknown key"),
+    (["controller.law=olfati_saber", "controller.engine=fused"], "controller.engine: fused needs"),
+    (["controller.law=orca", "obstacles=[{position: [0, 0, 1]}]"], "obstacles: orca is 2-D"),
+    (["targets=[{groups: [[1, 0]]}]"], "targets[0].groups: needs swarm.formation.groups"),
+    (["targets=[{velocity: [1, 0], groups: [[1, 0]]}]"], "targets[0]: needs exactly one of velocity, groups"),
+    (["targets=[{after: 1.0}]"], "targets[0]: needs exactly one of velocity, groups"),
 ]  # fmt: skip
+
+BAD_HEAD_ON = [
+    (["targets=[{groups: [[1, 0]]}]"], "targets[0].groups: has 1 velocities for 2 groups"),
+    (["targets=[{groups: [[1, 0], [1, .nan]]}]"], "targets[0].groups[1]:"),
+]
+
+
+@pytest.mark.parametrize("overrides,expected", BAD_HEAD_ON, ids=[e for _, e in BAD_HEAD_ON])
+def test_bad_group_targets(overrides, expected, capsys, tmp_path):
+    argv = ["run", "head_on", "--out", str(tmp_path / "out")]
+    for item in overrides:
+        argv += ["--set", item]
+    rc, out, err = _run(argv, capsys)
+    assert rc == 2 and out == "" and err.count("\n") == 1 and expected in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "argv,expected",
+    [(["--laws", "boids"], "--laws: unknown law 'boids'"), (["--laws", "thesis"], "--laws: 'thesis': thesis needs a family"),
+     (["--scenarios", "case9"], "--scenarios: unknown name 'case9'"), (["--safety", "maybe"], "--safety: unknown name"),
+     (["--laws", "thesis:magnetic"], "--laws:")],
+)  # fmt: skip
+def test_bad_compare_input(argv, expected, capsys, tmp_path):
+    rc, out, err = _run(["compare", *argv, "--out", str(tmp_path / "cmp")], capsys)
+    assert rc == 2 and err.count("\n") == 1 and expected in err, err
+    assert list(tmp_path.iterdir()) == []
 
 
 def _run(argv, capsys):

@@ -123,7 +123,9 @@ LAWS = ["thesis", "gradient_apf", "olfati_saber", "reynolds", "orca"]
 def test_filter_composes_with_every_law(law):
     if law == "orca":
         pytest.importorskip("pyrvo")
-    base = ["controller.law=" + law, "swarm.formation.ring.radius=5", "duration=2.5", "dt=0.002"]
+    base = ["controller.law=" + law, "duration=2.5", "dt=0.002"]
+    if law == "reynolds":  # its separation alone keeps Case I safe: weaken it so that the filter has work
+        base.append("controller.params={separation: {weight: 1.0, radius: 3.0}}")
     off = simulate(load_scenario("case1", base))
     on = simulate(load_scenario("case1", base + ["controller.safety=cbf"]))
     s_on = summary(on)

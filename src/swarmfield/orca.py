@@ -18,8 +18,8 @@ What this supports, plainly:
   can change velocity within one time step; ours cannot (bounded
   acceleration), so the first-order lag tau and the bound stand between
   the plan and the motion, and ORCA's guarantee does not carry over.
-- Preferred velocity: the target v*. Radius of agent i: c_i/2 (so that two
-  agents touch at the larger... at (c_i + c_j)/2), times ``radius_scale``.
+- Preferred velocity: the target v*. Radius of agent i: c_i/2 times
+  ``radius_scale``, so that two agents touch at (c_i + c_j)/2 (= c for equal c).
 - Point obstacles become regular octagons whose inscribed circle has
   radius b_i - c_i/2 (at least 1 mm); pyrvo's obstacles are polygons.
 - RVO2 computes in single precision (float); its answers are rounded to

@@ -19,7 +19,7 @@ from .scenario import Scenario
 from .simulator import simulate_batch
 from .swarm import ring_formation
 
-__all__ = ["RminResult", "rmin", "parse_radii", "r_min_from_curve"]
+__all__ = ["RminResult", "rmin", "parse_radii", "r_min_from_curve", "r_min_lower_bound"]
 
 #: Cap on the trajectory memory one batch may take; larger grids run in chunks.
 BATCH_BYTES = 256 * 2**20
@@ -106,3 +106,21 @@ def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
             dmin[lo + k] = np.inf if md.distance is None else md.distance
             viol[lo + k] = security_violation(res).violated
     return RminResult(radii=radii, min_distance=dmin, violation=viol, r_min=r_min_from_curve(radii, viol))
+
+
+def r_min_lower_bound(speed: float, security_distance: float, max_acceleration: float, count: int) -> dict:
+    """Physical lower bounds on r_min for a ring flying inward (docs/laws.md), m.
+
+    ``any_motion``: v0 sqrt(c/A), for any controls with |a_i| <= A, in 3-D.
+    ``symmetric_planar``: v0 sqrt(2 rho_c/A), rho_c = c/(2 sin(pi/N)), for ring-symmetric planar motions.
+    ``radial_braking``: rho_c + v0^2/(2A), what pure radial braking needs (not a bound: turning does better).
+    """
+    v0, c, A = float(speed), float(security_distance), float(max_acceleration)
+    if min(v0, c, A) <= 0 or count < 2:
+        raise ValueError("speed, security distance and bound must be positive, and count >= 2")
+    rho_c = c / (2.0 * np.sin(np.pi / count))
+    return {
+        "any_motion": v0 * np.sqrt(c / A),
+        "symmetric_planar": v0 * np.sqrt(2.0 * rho_c / A),
+        "radial_braking": rho_c + v0 * v0 / (2.0 * A),
+    }

@@ -1,0 +1,37 @@
+"""``swarmfield compare`` on a small matrix: the shape of what it writes."""
+
+from __future__ import annotations
+
+import csv
+
+from swarmfield.cli import main
+from swarmfield.compare import Row, headline
+
+
+def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    rc = main(["compare", "--laws", "thesis:sinusoidal,olfati_saber", "--scenarios", "case1_r8", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    assert [(r["law"], r["safety"]) for r in rows] == [
+        ("thesis:sinusoidal", "none"), ("thesis:sinusoidal", "cbf"), ("olfati_saber", "none"), ("olfati_saber", "cbf")]
+    assert set(rows[0]) == set(Row.__dataclass_fields__)
+    # the thesis's own Case I run at 8 m, measured by #2: t_c 2.202 s, minimum distance 0.669 m
+    assert abs(float(rows[0]["convergence_time"]) - 2.202) < 1e-9
+    assert abs(float(rows[0]["min_distance"]) - 0.669) < 1e-3 and int(rows[0]["violating_pairs"]) == 1
+    # the filter removes that violation
+    assert int(rows[1]["violating_pairs"]) == 0 and float(rows[1]["min_distance"]) >= 1.0
+    md = (out / "comparison.md").read_text()
+    assert "## Headline" in md and "## case1_r8" in md
+    assert md.count("| thesis:sinusoidal |") == 2 + 2  # headline rows and scenario rows
+    assert (out / "figures" / "case1_r8.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_headline_r_min_is_taken_on_the_grid():
+    def row(scenario, pairs):
+        return Row(scenario, "x", "none", 5, None, None, pairs, None, None, False, 0, 0, 0.0, 0.0, 0.0, "")
+
+    rows = [row("case1_r5", 1), row("case1_r6", 0), row("case1_r7", 2), row("case1_r8", 0)]
+    (h,) = headline(rows)
+    assert h["case1_r_min_on_grid"] == 8.0  # 6 is safe but 7 is not: not assumed monotone
+    assert h["with_violations"] == 2
