@@ -125,7 +125,7 @@ def test_filter_composes_with_every_law(law):
         pytest.importorskip("pyrvo")
     base = ["controller.law=" + law, "duration=2.5", "dt=0.002"]
     if law == "reynolds":  # its separation alone keeps Case I safe: weaken it so that the filter has work
-        base.append("controller.params={separation: {weight: 1.0, radius: 3.0}}")
+        base.append("controller.params={separation: {weight: 0.0, radius: 3.0}, cohesion: {weight: 2.0, radius: 20.0}}")
     off = simulate(load_scenario("case1", base))
     on = simulate(load_scenario("case1", base + ["controller.safety=cbf"]))
     s_on = summary(on)

@@ -414,7 +414,7 @@ class OnlineMetrics:
         self.best_t = np.full(B, np.nan)
         self.best_pair = np.full((B, 2), -1)
         self.first_violation = np.full(B, np.nan)
-        self.pairs: list[set] = [set() for _ in range(B)]
+        self.pairs: list[np.ndarray] = [np.zeros(0, dtype=np.int64) for _ in range(B)]
         self.min_obs = np.full(B, np.inf)
         self.obs_violation = np.zeros(B, bool)
         self.effort = np.zeros((B, N))
@@ -474,11 +474,13 @@ class OnlineMetrics:
             for bb in np.flatnonzero(inside.any(axis=1)):
                 if np.isnan(self.first_violation[bb]):
                     self.first_violation[bb] = t
-                for i in np.flatnonzero(inside[bb]):
-                    p, q = int(i), int(j[bb, i])
-                    if ids is not None:
-                        p, q = int(ids[p]), int(ids[q])
-                    self.pairs[bb].add((min(p, q), max(p, q)))
+                p = np.flatnonzero(inside[bb])
+                q = j[bb, p]
+                if ids is not None:
+                    p, q = ids[p], ids[q]
+                # pairs as keys lo * N + hi, kept unique (vectorised: a jam can hold millions)
+                keys = np.minimum(p, q).astype(np.int64) * N + np.maximum(p, q)
+                self.pairs[bb] = np.union1d(self.pairs[bb], keys)
         if len(self.obstacles):
             r = x - self.obstacles[np.maximum(obstacle, 0)]
             d = np.sqrt(np.einsum("bnk,bnk->bn", r, r))
@@ -521,7 +523,7 @@ class OnlineMetrics:
             min_distance_pair=None if not np.isfinite(self.best_d[bb]) else [int(p) for p in self.best_pair[bb]],
             security_violation=viol,
             first_violation_time=float(self.first_violation[bb]) if viol else None,
-            violating_pairs=[list(p) for p in sorted(self.pairs[bb])],
+            violating_pairs=[[int(k // self.N), int(k % self.N)] for k in self.pairs[bb]],
             min_obstacle_distance=float(self.min_obs[bb]) if len(self.obstacles) else None,
             obstacle_violation=bool(self.obs_violation[bb]),
             control_effort=order(self.effort[bb]).tolist(),

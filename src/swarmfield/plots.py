@@ -181,14 +181,16 @@ def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
 def standard_figures(result: SimulationResult, label: str = "") -> dict:
     """The figures ``swarmfield run --out`` writes, by file stem."""
     prefix = f"{label}: " if label else ""
-    return {
+    figures = {
         "initial": initial_configuration(result, prefix + "initial configuration"),
         "trajectories": trajectories(result, prefix + "trajectories"),
         "distances": relative_distances(result, prefix + "relative distances"),
         "velocities": velocity_components(result, prefix + "velocity components"),
         "control": control_effort(result, prefix + "control u_i/m_i"),
-        "potential": lyapunov(result, prefix + "artificial potential V_i"),
     }
+    if result.scenario.controller.law == "thesis":  # V_i (Eq. 2.44) exists for the thesis's law only
+        figures["potential"] = lyapunov(result, prefix + "artificial potential V_i")
+    return figures
 
 
 def rmin_curve(curves: dict, security_distance: float = 1.0, title: str = "Minimum distance against start radius"):
