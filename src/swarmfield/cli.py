@@ -67,10 +67,11 @@ def run(
         "lyapunov_nonincreasing",
     ):  # fmt: skip
         table.add_row(key, _fmt(d[key]))
-    for key, label in (("control_effort", "control_effort (m/s)"), ("saturated_fraction", "saturated_fraction")):
+    for key, label in (("control_effort", "control_effort (m/s)"), ("saturated_fraction", "saturated_fraction"),
+                       ("infeasible_count", "infeasible_count (safety filter)")):  # fmt: skip
         values = d[key]
         if len(values) <= 12:
-            table.add_row(label, ", ".join(f"{x:.3f}" for x in values))
+            table.add_row(label, ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in values))
         else:  # a per-agent list is unreadable here; --json has it whole
             table.add_row(label, f"min {min(values):.3f}, mean {sum(values) / len(values):.3f}, max {max(values):.3f}")
     con = _console()
