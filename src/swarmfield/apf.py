@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .law import SINGULAR_GAIN, register_law
-from .potentials import PotentialFamily, get_potential
+from .law import SINGULAR_GAIN, potential_settings, register_law
+from .potentials import PotentialFamily
 from .scenario import StrictModel
 from .sensing import Neighbourhood
 
@@ -96,12 +96,7 @@ class GradientAPF:
 @register_law("gradient_apf")
 def make(ctl, params: GradientAPFParams | None = None) -> GradientAPF:
     """Build from the ``controller`` section."""
-    rep, obs = ctl.repulsive, ctl.obstacle
-    return GradientAPF(
-        k=ctl.k,
-        repulsive=get_potential(rep.type if rep else "none"), k_r=rep.gain if rep else 0.0, p=rep.p if rep else 1,
-        obstacle=get_potential(obs.type if obs else "none"), k_o=obs.gain if obs else 0.0, s=obs.p if obs else 1,
-    )  # fmt: skip
+    return GradientAPF(k=ctl.k, **potential_settings(ctl))
 
 
 make.Params = GradientAPFParams

@@ -52,6 +52,7 @@ __all__ = [
     "LAWS",
     "register_law",
     "load_builtin_laws",
+    "potential_settings",
     "repulsion",
     "attractive_potential",
 ]
@@ -249,6 +250,17 @@ def register_law(name: str):
 
 
 register_law("thesis")(ThesisLaw)
+
+
+def potential_settings(ctl) -> dict:
+    """The potentials a ``controller`` section names: families, gains and exponents (absent: none)."""
+    from .potentials import get_potential
+
+    rep, obs = ctl.repulsive, ctl.obstacle
+    return dict(
+        repulsive=get_potential(rep.type if rep else "none"), k_r=rep.gain if rep else 0.0, p=rep.p if rep else 1,
+        obstacle=get_potential(obs.type if obs else "none"), k_o=obs.gain if obs else 0.0, s=obs.p if obs else 1,
+    )  # fmt: skip
 
 
 def load_builtin_laws() -> None:

@@ -20,6 +20,7 @@ import numpy as np
 
 from .law import Evaluation, LawOutput, Observation
 from .saturation import saturate_norm
+from .simulator import ClosedLoop
 from .sensing import Neighbourhood, sense
 
 __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
@@ -92,10 +93,5 @@ class SensingLoop:
         applied, active = self.saturate(nominal, self.max_acceleration)
         return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
 
-    def advance(self, method, t: float, y: np.ndarray, dt: float, v_target: np.ndarray, applied: np.ndarray):
-        """One step of ``method`` from ``y`` (2, B, N, 3), the loop closed at every stage."""
-
-        def rhs(_t, state):
-            return np.stack([state[1], self.evaluate(state[0], state[1], v_target).applied])
-
-        return method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
+    # The same Runge-Kutta step, closed at every stage, as the reference loop's.
+    advance = ClosedLoop.advance

@@ -42,9 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .integrators import INTEGRATORS
-from .law import LAWS, Evaluation, Observation, ThesisLaw
+from .law import LAWS, Evaluation, Observation, ThesisLaw, potential_settings
 from .neighbours import SEARCHES, nearest_point
-from .potentials import get_potential
 from .result import SimulationResult, package_versions
 from .saturation import saturate_norm
 from .scenario import Scenario
@@ -58,17 +57,7 @@ def make_law(scn: Scenario):
     """Build the law that ``scn.controller`` names, gains fixed."""
     ctl = scn.controller
     if ctl.law == "thesis":
-        rep, obs = ctl.repulsive, ctl.obstacle
-        return ThesisLaw(
-            k=ctl.k,
-            repulsive=get_potential(rep.type if rep else "none"),
-            k_r=rep.gain if rep else 0.0,
-            p=rep.p if rep else 1,
-            obstacle=get_potential(obs.type if obs else "none"),
-            k_o=obs.gain if obs else 0.0,
-            s=obs.p if obs else 1,
-            chain_rule=ctl.chain_rule,
-        )
+        return ThesisLaw(k=ctl.k, chain_rule=ctl.chain_rule, **potential_settings(ctl))
     factory = LAWS[ctl.law]
     schema = getattr(factory, "Params", None)
     params = None if schema is None else schema.model_validate(ctl.params or {})
