@@ -123,17 +123,19 @@ LAWS = ["thesis", "gradient_apf", "olfati_saber", "reynolds", "orca"]
 def test_filter_composes_with_every_law(law):
     if law == "orca":
         pytest.importorskip("pyrvo")
-    base = ["controller.law=" + law, "duration=2.5", "dt=0.002"]
-    if law == "reynolds":  # its separation alone keeps Case I safe: weaken it so that the filter has work
-        base.append("controller.params={separation: {weight: 0.0, radius: 3.0}, cohesion: {weight: 2.0, radius: 20.0}}")
+    # at 7 m every unfiltered law breaks the security distance (docs/comparison.md: r_min >= 7.5 m)
+    base = ["controller.law=" + law, "duration=2.5", "dt=0.002", "swarm.formation.ring.radius=7.0"]
     off = simulate(load_scenario("case1", base))
     on = simulate(load_scenario("case1", base + ["controller.safety=cbf"]))
+    assert summary(off).security_violation
     s_on = summary(on)
     assert not s_on.security_violation and s_on.min_distance >= 1.0 - 1e-9
     assert on.filtered.any()
-    # before the filter first acts, the two runs are the same run
+    # before the filter first acts, the two runs are the same run (the step that ends at the first
+    # sample it acts at may already be filtered at one of its Runge-Kutta stages)
     first = int(np.argmax(on.filtered.any(axis=1)))
-    np.testing.assert_array_equal(on.positions[: first + 1], off.positions[: first + 1])
+    np.testing.assert_array_equal(on.positions[:first], off.positions[:first])
+    assert not np.array_equal(on.positions[first + 1], off.positions[first + 1])
     assert (s_on.lyapunov_nonincreasing is None) == (law != "thesis")
 
 

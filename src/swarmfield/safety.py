@@ -52,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .backup import backup_filter
 from .sensing import Neighbourhood
 from .smallqp import solve_batch
 
@@ -128,13 +129,19 @@ class CBFFilter:
         (k1 = 2 lam, k0 = lam^2, a double pole at -lam).
     share : the exponential form's share of each pair constraint (1: all; 1/2: reciprocal).
     margin : added to every security distance and clearance, m.
+    fallback : ``"drop"`` or ``"stop"`` (module docstring); the ``backup``
+        form has its own (it brakes).
+    period : the period T the command is held over, s; needed by the
+        ``backup`` form (:mod:`swarmfield.backup`), which ignores ``rate``,
+        ``share`` and ``fallback``.
     """
 
-    form: str = "braking"
+    form: str = "backup"
     rate: float = 2.0
     share: float = 1.0
     margin: float = 0.0
     fallback: str = "drop"
+    period: float | None = None
 
     def __call__(self, desired: np.ndarray, nb: Neighbourhood):
         """Filter ``desired`` (B, N, 3), m/s^2.
@@ -145,6 +152,9 @@ class CBFFilter:
         filtered : (B, N) bool, the command was changed.
         infeasible : (B, N) bool, the constraints and the bound could not all be met.
         """
+        if self.form == "backup":
+            u, status = backup_filter(desired, nb, self.period, self.margin)
+            return u, status != 0, status == 2
         A, b, used, h = cbf_constraints(nb, self.form, self.rate, self.share, self.margin)
         B, N = desired.shape[:2]
         L = B * N

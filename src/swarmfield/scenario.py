@@ -174,11 +174,12 @@ class PotentialSpec(StrictModel):
 class CBFSpec(StrictModel):
     """Gains of the ``cbf`` safety filter (:mod:`swarmfield.safety`)."""
 
-    form: Literal["braking", "exponential"] = "braking"
+    form: Literal["backup", "braking", "exponential"] = "backup"
     rate: PositiveFloat = 2.0
     share: Annotated[float, Field(gt=0, le=1)] = 1.0
     margin: NonNegativeFloat = 0.0
     fallback: Literal["drop", "stop"] = "drop"
+    neighbours: Annotated[StrictInt, Field(ge=1)] = 16
 
 
 class Controller(StrictModel):
@@ -339,6 +340,8 @@ def _check(scn: Scenario) -> Scenario:
                 raise ScenarioError("swarm.positions", f"agents {seen[key]} and {i} coincide at {pos}")
             seen[key] = i
     n = scn.n_agents
+    if ctl.safety == "cbf" and ctl.cbf.form == "backup" and sw.max_acceleration is None:
+        raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
     for key in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):
         value = getattr(sw, key)
         if isinstance(value, list) and len(value) != n:

@@ -2,7 +2,9 @@
 
 One evaluation, for every agent of every swarm at once:
 
-1. ``nb = sense(x, v, ...)``             k nearest within range, and obstacles (:mod:`swarmfield.sensing`)
+1. ``nb = sense(x, v, ...)``             k nearest within range, and obstacles (:mod:`swarmfield.sensing`);
+                                          the law sees ``controller.neighbours`` of them, the
+                                          filter ``controller.cbf.neighbours``
 2. ``a_nom = law(nb)``                    the nominal command (the thesis's law sees slot 0 only)
 3. ``a, filtered, infeasible = safety(a_nom, nb)``   optional (:mod:`swarmfield.safety`)
 4. ``a, active = saturate(a, u_max/m)``   Eq. 2.40
@@ -53,8 +55,9 @@ class SensingLoop:
     ----------
     law : a thesis law (``law(obs: Observation) -> LawOutput``) or a
         neighbourhood law (``senses = "neighbourhood"``, ``law(nb) -> (B, N, 3)``).
-    neighbours : k, how many nearest neighbours each agent senses.
+    neighbours : k, how many nearest neighbours the law senses.
     safety : callable ``(a_nom, nb) -> (a, filtered, infeasible)`` or None.
+    safety_neighbours : how many nearest neighbours the filter senses.
     security_distance, obstacle_clearance, max_acceleration : (B, N)
     obstacles : (M, 3), m
     sensing_range : m
@@ -69,11 +72,13 @@ class SensingLoop:
     obstacles: np.ndarray
     sensing_range: float = np.inf
     saturate: object = saturate_norm
+    safety_neighbours: int = 0
 
     def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
-        nb = sense(x, v, v_target, self.neighbours, self.sensing_range, self.security_distance,
-                   self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+        sensed = sense(x, v, v_target, max(self.neighbours, self.safety_neighbours), self.sensing_range,
+                       self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+        nb = sensed.first(self.neighbours)  # the law sees its own k; the filter may see more
         if getattr(self.law, "senses", "nearest") == "neighbourhood":
             nominal = self.law(nb)
             nan = np.full(x.shape[:2], np.nan)
@@ -89,7 +94,7 @@ class SensingLoop:
             nominal = out.acceleration
         filtered = infeasible = None
         if self.safety is not None:
-            nominal, filtered, infeasible = self.safety(nominal, nb)
+            nominal, filtered, infeasible = self.safety(nominal, sensed.first(self.safety_neighbours))
         applied, active = self.saturate(nominal, self.max_acceleration)
         return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
 

@@ -18,7 +18,7 @@ state, but it may differ from the all-pairs search used for small swarms).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit, prange
@@ -79,6 +79,14 @@ class Neighbourhood:
     def nearest(self) -> np.ndarray:
         """(B, N) index of the nearest sensed neighbour (-1: none)."""
         return self.index[..., 0]
+
+    def first(self, k: int) -> "Neighbourhood":
+        """The same neighbourhood cut to the k nearest (slots are sorted nearest first)."""
+        if k >= self.index.shape[2]:
+            return self
+        cut = {name: getattr(self, name)[:, :, :k] for name in
+               ("index", "present", "p", "w", "v_j", "c_pair", "max_acceleration_j")}  # fmt: skip
+        return replace(self, **cut)
 
 
 def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:

@@ -166,9 +166,13 @@ def make_loop(scn: Scenario, **params):
         from .sensed_loop import DEFAULT_NEIGHBOURS, SensingLoop
 
         ctl = scn.controller
-        safety = None if ctl.safety == "none" else SAFETY_FILTERS[ctl.safety](**ctl.cbf.model_dump())
+        gains = ctl.cbf.model_dump()
+        filter_k = gains.pop("neighbours")
+        safety = None if ctl.safety == "none" else SAFETY_FILTERS[ctl.safety](
+            **gains, period=ctl.sample_period or scn.dt)
         return SensingLoop(law=make_law(scn), neighbours=ctl.neighbours or DEFAULT_NEIGHBOURS, safety=safety,
-                           saturate=SATURATIONS[ctl.saturation], **params)  # fmt: skip
+                           saturate=SATURATIONS[ctl.saturation], safety_neighbours=filter_k if safety else 0,
+                           **params)  # fmt: skip
     if engine == "fused" or (engine == "auto" and fused_applies(scn)):
         if not fused_applies(scn):
             from .errors import ScenarioError

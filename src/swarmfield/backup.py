@@ -1,0 +1,361 @@
+"""The ``backup`` form of the safety filter: a barrier on braking trajectories.
+
+The pairwise barriers of :mod:`swarmfield.safety` (``braking``,
+``exponential``) ask each agent of a pair to take a share of one constraint.
+In a jam an agent squeezed between neighbours closing from opposite sides
+cannot take both shares, the problem is infeasible and the pair fails; we
+measured that on the crossing lattices (``docs/comparison.md``). This form
+keeps a set that is invariant by construction, in the spirit of the
+backup-set barriers of Gurriet et al. (2018) and Chen, Singletary and Ames
+(2021): the backup controller is *brake*, and the safe set is the set of
+states from which every agent braking at once keeps every pair apart for all
+time.
+
+Braking
+    The backup command of agent i, held over one control period T (the
+    sample period, else dt), is  u_b = -a_i v/|v|  while |v| >= a_i T and
+    u_b = -v/T  in the last period, with a_i = u_max/m_i. From state
+    (x, v) it traces the straight braking trajectory B_i(tau), tau >= 0,
+    which stops after at most |v|/a_i + T.
+
+Barrier
+    For a pair, m_ij = min over tau >= 0 of |B_i(tau) - B_j(tau)|, and
+    h_ij = m_ij - c_ij. For a static obstacle o, m_io = min |B_i(tau) - x_o|
+    and h_io = m_io - b_i. If every h >= 0 and every agent brakes, no pair
+    ever comes closer than its security distance.
+
+Keeping h >= 0 without knowing what the neighbour does
+    If agent i holds u instead of u_b for one period, its trajectory over
+    the period and its braking trajectory from the new state stay within
+    D_i(u) <= kappa_i |u - u_b| of B_i, with
+    kappa_i = T |v_i| / a_i + 2 T^2 (the braking displacement is Lipschitz
+    in the initial velocity with constant |v|/a + T/2). By the triangle
+    inequality the pair's new m is at least m - D_i - D_j, and the pair
+    distance during the period is at least as large. So each agent keeps
+    its own half of every pair's slack, and all of every obstacle's:
+
+        |u - u_b| <= r_i = min( min_j h_ij / 2, min_o h_io ) / kappa_i,
+        |u| <= a_i.
+
+    Both sets are balls that contain u_b, so the problem is always feasible
+    while every h >= 0, and the filter returns the point of their
+    intersection nearest the nominal command, exactly (closed form). The
+    split needs no agreement between agents and holds whatever the
+    neighbour does within its own half, which is what fails in the pairwise
+    forms. If some h < 0 (a start that is already unsafe, a neighbour that
+    is not sensed) the agent is counted *infeasible* and brakes (r = 0).
+
+m_ij is computed from below, safely: both trajectories are sampled at n + 1
+instants, the relative position is interpolated linearly between samples
+(error at most (a_i + a_j) delta^2 / 8, subtracted), and the distance to the
+polyline is exact; n is chosen for an error under ``tolerance``.
+
+Assumptions, stated: every agent runs the filter with the same T; the
+command is held over each period (``controller.sample_period``; without one
+the loop evaluates inside the Runge-Kutta step and the argument holds to
+O(dt^2)); every pair that can come within reach is sensed by both its
+agents (``controller.neighbours`` large enough); the bounds are finite.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .sensing import Neighbourhood
+
+__all__ = ["backup_filter", "braking_trajectory", "braking_gap", "deviation_gain"]
+
+
+@njit(cache=True, inline="always")
+def _plan(s, a, T):  # pragma: no cover - compiled
+    """Braking plan from speed s: full periods k, speed entering the last one, stop time."""
+    k = math.floor(s / (a * T)) if s > 0.0 else 0.0
+    sk = s - a * k * T
+    if sk < 0.0:  # rounding at an exact multiple
+        sk = 0.0
+    t_stop = k * T + (T if sk > 0.0 else 0.0)
+    return k, sk, t_stop
+
+
+@njit(cache=True, inline="always")
+def _progress(s, a, T, k, sk, tau):  # pragma: no cover - compiled
+    """Distance travelled along the braking line after time tau."""
+    t1 = k * T
+    if tau <= t1:
+        return s * tau - 0.5 * a * tau * tau
+    phi_k = s * t1 - 0.5 * a * t1 * t1
+    sig = min(tau - t1, T)
+    return phi_k + sk * sig - 0.5 * (sk / T) * sig * sig
+
+
+@njit(cache=True)
+def _trajectory(x, v, a, T, taus):  # pragma: no cover - compiled
+    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    k, sk, _ = _plan(s, a, T)
+    out = np.empty((len(taus), 3))
+    for m in range(len(taus)):
+        f = _progress(s, a, T, k, sk, taus[m]) / s if s > 0.0 else 0.0
+        for d in range(3):
+            out[m, d] = x[d] + v[d] * f
+    return out
+
+
+def braking_trajectory(x: np.ndarray, v: np.ndarray, max_acceleration: float, period: float,
+                       taus: np.ndarray) -> np.ndarray:  # fmt: skip
+    """B(tau): where an agent at ``x`` (3,), m, with velocity ``v`` (3,), m/s,
+    is at each time ``taus`` (T,), s, while it brakes with the backup command
+    (bound ``max_acceleration``, m/s^2, held over ``period``, s). Returns (T, 3), m."""
+    return _trajectory(np.asarray(x, float), np.asarray(v, float), float(max_acceleration), float(period),
+                       np.asarray(taus, float))  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _seg_dist(q0, q1):  # pragma: no cover - compiled
+    """Distance from the origin to the segment [q0, q1] (3-vectors as tuples)."""
+    dx, dy, dz = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    dd = dx * dx + dy * dy + dz * dz
+    t = 0.0
+    if dd > 0.0:
+        t = -(q0[0] * dx + q0[1] * dy + q0[2] * dz) / dd
+        t = min(1.0, max(0.0, t))
+    px, py, pz = q0[0] + t * dx, q0[1] + t * dy, q0[2] + t * dz
+    return math.sqrt(px * px + py * py + pz * pz)
+
+
+@njit(cache=True)
+def _gap(p, vi, ai, vj, aj, T, tol):  # pragma: no cover - compiled
+    """Lower bound on min_tau |B_i - B_j| for x_i - x_j = p; aj = 0 and vj = 0: a static point."""
+    si = math.sqrt(vi[0] ** 2 + vi[1] ** 2 + vi[2] ** 2)
+    sj = math.sqrt(vj[0] ** 2 + vj[1] ** 2 + vj[2] ** 2)
+    ki, ski, ti = _plan(si, ai, T)
+    if sj > 0.0:
+        kj, skj, tj = _plan(sj, aj, T)
+    else:
+        kj, skj, tj = 0.0, 0.0, 0.0
+    t_end = max(ti, tj)
+    if t_end == 0.0:
+        return math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2)
+    curv = ai + (aj if sj > 0.0 else 0.0)
+    n = int(math.ceil(t_end * math.sqrt(curv / (8.0 * tol))))
+    n = min(max(n, 1), 4096)
+    delta = t_end / n
+    best = np.inf
+    q0 = (p[0], p[1], p[2])
+    for m in range(1, n + 1):
+        tau = m * delta
+        fi = _progress(si, ai, T, ki, ski, tau) / si if si > 0.0 else 0.0
+        fj = _progress(sj, aj, T, kj, skj, tau) / sj if sj > 0.0 else 0.0
+        q1 = (p[0] + vi[0] * fi - vj[0] * fj, p[1] + vi[1] * fi - vj[1] * fj, p[2] + vi[2] * fi - vj[2] * fj)
+        best = min(best, _seg_dist(q0, q1))
+        q0 = q1
+    return best - curv * delta * delta / 8.0
+
+
+def braking_gap(p: np.ndarray, v_i: np.ndarray, a_i: float, v_j: np.ndarray, a_j: float, period: float,
+                tolerance: float = 1e-3) -> float:  # fmt: skip
+    """A lower bound, within ``tolerance`` (m), on the closest approach of two
+    agents (x_i - x_j = ``p``, m; velocities m/s; bounds m/s^2) that both brake
+    with the backup command held over ``period`` (s). ``v_j = 0`` is a static point."""
+    return float(_gap(np.asarray(p, float), np.asarray(v_i, float), float(a_i), np.asarray(v_j, float),
+                      float(a_j), float(period), float(tolerance)))  # fmt: skip
+
+
+@njit(cache=True)
+def _curve(x, v, a, T, h, n, out):  # pragma: no cover - compiled
+    """Braking trajectory from (x, v) sampled at tau = 0, h, ..., n h into out (n + 1, 3)."""
+    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    k, sk, _ = _plan(s, a, T)
+    for m in range(n + 1):
+        f = _progress(s, a, T, k, sk, m * h) / s if s > 0.0 else 0.0
+        for d in range(3):
+            out[m, d] = x[d] + v[d] * f
+
+
+@njit(cache=True)
+def _held(x, v, u, a, T, h, n, out):  # pragma: no cover - compiled
+    """u held for T, then the backup: sampled like :func:`_curve`."""
+    x1 = np.empty(3)
+    v1 = np.empty(3)
+    for d in range(3):
+        x1[d] = x[d] + v[d] * T + 0.5 * u[d] * T * T
+        v1[d] = v[d] + u[d] * T
+    s1 = math.sqrt(v1[0] ** 2 + v1[1] ** 2 + v1[2] ** 2)
+    k, sk, _ = _plan(s1, a, T)
+    for m in range(n + 1):
+        tau = m * h
+        if tau <= T:
+            for d in range(3):
+                out[m, d] = x[d] + v[d] * tau + 0.5 * u[d] * tau * tau
+        else:
+            f = _progress(s1, a, T, k, sk, tau - T) / s1 if s1 > 0.0 else 0.0
+            for d in range(3):
+                out[m, d] = x1[d] + v1[d] * f
+
+
+@njit(cache=True, inline="always")
+def _dot(a, b):  # pragma: no cover - compiled
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True)
+def _keeps(Q, D, c2, share, eq, ed):  # pragma: no cover - compiled
+    """Does q(tau).delta(tau) >= -share (|q|^2 - c^2) hold between every pair of samples?
+
+    Q, D : (n + 1, 3) samples of q (the pair's offset on the braking
+    trajectories) and delta (the agent's deviation from its own); both are
+    linearly interpolated, with interpolation errors at most eq and ed.
+    """
+    n = Q.shape[0] - 1
+    for m in range(n):
+        q0, q1, d0, d1 = Q[m], Q[m + 1], D[m], D[m + 1]
+        dq = q1 - q0
+        dd = d1 - d0
+        # g(t) = q.delta + share |q|^2 - share c^2 along the interpolants, t in [0, 1]
+        A = _dot(q0, d0) + share * (_dot(q0, q0) - c2)
+        Bc = _dot(q0, dd) + _dot(dq, d0) + 2.0 * share * _dot(q0, dq)
+        C = _dot(dq, dd) + share * _dot(dq, dq)
+        g = min(A, A + Bc + C)
+        if C > 0.0:
+            t = -Bc / (2.0 * C)
+            if 0.0 < t < 1.0:
+                g = min(g, A + Bc * t + C * t * t)
+        qn = math.sqrt(max(_dot(q0, q0), _dot(q1, q1)))
+        dn = math.sqrt(max(_dot(d0, d0), _dot(d1, d1)))
+        if g - (eq * dn + qn * ed + eq * ed + 2.0 * share * qn * eq) < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, parallel=True)
+def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+    L, K = present.shape
+    M = p_o.shape[1]
+    out = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    for i in prange(L):
+        vi = v[i]
+        ai = a[i]
+        si = math.sqrt(_dot(vi, vi))
+        # Horizon: every trajectory involved has stopped by then.
+        t_end = (si + ai * T) / ai + 2.0 * T
+        curv = ai
+        for q in range(K):
+            if present[i, q]:
+                sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
+                t_end = max(t_end, sj / aj[i, q] + T)
+                curv = max(curv, aj[i, q])
+        n = int(math.ceil(t_end * math.sqrt((ai + curv) / (8.0 * tol))))
+        n = min(max(n, 2), 4096)
+        h = t_end / n
+        eq = (ai + curv) * h * h / 8.0
+        ed = 2.0 * ai * h * h / 8.0
+        Bi = np.empty((n + 1, 3))
+        _curve(x_zero, vi, ai, T, h, n, Bi)  # own position at the origin
+        Bj = np.empty((n + 1, 3))
+        Qs = np.empty((K + M, n + 1, 3))
+        c2 = np.empty(K + M)
+        share = np.empty(K + M)
+        used = np.zeros(K + M, dtype=np.bool_)
+        worst = np.inf
+        zero = np.zeros(3)
+        for q in range(K + M):
+            if q < K:
+                if not present[i, q]:
+                    continue
+                _curve(-p[i, q], vj[i, q], aj[i, q], T, h, n, Bj)
+                c = cpair[i, q]
+                share[q] = 0.25  # the neighbour keeps the other half of the slack
+            else:
+                _curve(-p_o[i, q - K], zero, 1.0, T, h, n, Bj)
+                c = b[i]
+                share[q] = 0.5  # a static obstacle takes nothing: all of it
+            used[q] = True
+            c2[q] = c * c
+            for m in range(n + 1):
+                for d in range(3):
+                    Qs[q, m, d] = Bi[m, d] - Bj[m, d]
+            # The barrier now: closest approach of the two braking trajectories.
+            best = np.inf
+            for m in range(n):
+                best = min(best, _seg_dist(Qs[q, m], Qs[q, m + 1]))
+            worst = min(worst, best - eq - c)
+        ub = np.empty(3)
+        scale = ai / si if si >= ai * T else 1.0 / T
+        for d in range(3):
+            ub[d] = -vi[d] * scale if si > 0.0 else 0.0
+        if worst < -2.0 * tol:
+            out[i] = ub  # already inside the set it should keep out of: brake
+            status[i] = 2
+            continue
+        un = u_nom[i]
+        nn = math.sqrt(_dot(un, un))
+        sc = ai / nn if nn > ai else 1.0
+        X = np.empty((n + 1, 3))
+        D = np.empty((n + 1, 3))
+        u = np.empty(3)
+        best_lam = 0.0
+        lo, hi = 0.0, 1.0
+        lam = 1.0
+        for it in range(iters + 1):
+            for d in range(3):
+                u[d] = ub[d] + lam * (un[d] * sc - ub[d])
+            _held(x_zero, vi, u, ai, T, h, n, X)
+            for m in range(n + 1):
+                for d in range(3):
+                    D[m, d] = X[m, d] - Bi[m, d]
+            ok = True
+            for q in range(K + M):
+                if used[q] and not _keeps(Qs[q], D, c2[q], share[q], eq, ed):
+                    ok = False
+                    break
+            if ok:
+                best_lam = lam
+                if it == 0:
+                    break
+                lo = lam
+            else:
+                hi = lam
+            lam = 0.5 * (lo + hi)
+        if best_lam == 1.0:
+            out[i] = un
+            status[i] = 0
+        else:
+            for d in range(3):
+                out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
+            status[i] = 1
+    return out, status
+
+
+def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin: float = 0.0,
+                  tolerance: float = 1e-3, iterations: int = 12):  # fmt: skip
+    """Filter ``desired`` (B, N, 3), m/s^2, with the braking-trajectory barrier.
+
+    Parameters
+    ----------
+    period : T, s, the period the command is held over.
+    margin : added to every security distance and clearance, m.
+    tolerance : how far below the true closest approach the computed one may be, m.
+    iterations : bisection steps on the blend between braking and the nominal command.
+
+    Returns
+    -------
+    acceleration : (B, N, 3); status : (B, N) int8, 0 unchanged, 1 changed, 2 infeasible (braking).
+    """
+    B, N = desired.shape[:2]
+    K = nb.present.shape[2]
+    M = nb.p_o.shape[2]
+    L = B * N
+
+    def flat(arr, tail):
+        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
+
+    u, status = _filter_all(flat(desired, (3,)), np.zeros(3), flat(nb.v, (3,)), flat(nb.max_acceleration, ()),
+                            flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,)),
+                            flat(nb.c_pair + margin, (K,)),
+                            np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
+                            flat(nb.p_o, (M, 3)), flat(nb.b + margin, ()), float(period), float(tolerance),
+                            int(iterations))  # fmt: skip
+    return u.reshape(B, N, 3), status.reshape(B, N)
