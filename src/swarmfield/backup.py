@@ -6,10 +6,11 @@ In a jam an agent squeezed between neighbours closing from opposite sides
 cannot take both shares, the problem is infeasible and the pair fails; we
 measured that on the crossing lattices (``docs/comparison.md``). This form
 keeps a set that is invariant by construction, in the spirit of the
-backup-set barriers of Gurriet et al. (2018) and Chen, Singletary and Ames
-(2021): the backup controller is *brake*, and the safe set is the set of
-states from which every agent braking at once keeps every pair apart for all
-time.
+backup-set barriers of Gurriet et al. (ICCPS 2018): the backup controller is
+*brake*, and the safe set is the set of states from which every agent
+braking at once keeps every pair apart for all time. How the pair condition
+is split between the two agents (below) is our construction, proved here,
+not taken from a paper.
 
 Braking
     The backup command of agent i, held over one control period T (the
@@ -25,30 +26,44 @@ Barrier
     ever comes closer than its security distance.
 
 Keeping h >= 0 without knowing what the neighbour does
-    If agent i holds u instead of u_b for one period, its trajectory over
-    the period and its braking trajectory from the new state stay within
-    D_i(u) <= kappa_i |u - u_b| of B_i, with
-    kappa_i = T |v_i| / a_i + 2 T^2 (the braking displacement is Lipschitz
-    in the initial velocity with constant |v|/a + T/2). By the triangle
-    inequality the pair's new m is at least m - D_i - D_j, and the pair
-    distance during the period is at least as large. So each agent keeps
-    its own half of every pair's slack, and all of every obstacle's:
+    Let q(tau) = B_i(tau) - B_j(tau), and let delta_i(tau) be how far agent
+    i ends up from B_i(tau) if it holds u for one period and then brakes
+    (delta_i = 0 for u = u_b). Whatever the two agents do,
 
-        |u - u_b| <= r_i = min( min_j h_ij / 2, min_o h_io ) / kappa_i,
-        |u| <= a_i.
+        |q + delta_i - delta_j|^2 >= |q|^2 + 2 q.delta_i - 2 q.delta_j,
 
-    Both sets are balls that contain u_b, so the problem is always feasible
-    while every h >= 0, and the filter returns the point of their
-    intersection nearest the nominal command, exactly (closed form). The
-    split needs no agreement between agents and holds whatever the
-    neighbour does within its own half, which is what fails in the pairwise
-    forms. If some h < 0 (a start that is already unsafe, a neighbour that
-    is not sensed) the agent is counted *infeasible* and brakes (r = 0).
+    so the pair stays apart, during the period and on the new braking
+    trajectories, if each agent alone keeps
 
-m_ij is computed from below, safely: both trajectories are sampled at n + 1
-instants, the relative position is interpolated linearly between samples
-(error at most (a_i + a_j) delta^2 / 8, subtracted), and the distance to the
-polyline is exact; n is chosen for an error under ``tolerance``.
+        q(tau).delta_i(tau) >= -(|q(tau)|^2 - c^2) / 4    for all tau >= 0
+
+    (for an obstacle, which does nothing, the agent takes it all: / 2). This
+    needs no agreement between agents, holds whatever the neighbour does
+    within its own condition (which is what fails in the pairwise forms),
+    and allows any move that opens a gap, so that agents at rest on the
+    boundary can still leave it. u = u_b always meets it while every
+    h >= 0: the problem is never infeasible inside the safe set.
+
+The command
+    u = u_b + lam (u_nom - u_b), with u_nom scaled into the bound, and lam
+    in [0, 1] as large as found: lam = 1 if the nominal command passes; else
+    a value certain from a norm bound (|delta_i| <= kappa |u - u_b|, kappa =
+    T|v|/a + 2T^2: the braking displacement is (|v|/a + T/2)-Lipschitz in the
+    initial velocity), raised by bisection on the exact condition. A blend
+    with the backup, as in backup-set filters, rather than the least-squares
+    projection of the pairwise forms. If some h < 0 already (a start that is
+    unsafe, a neighbour that was not sensed), the agent is counted
+    *infeasible* and brakes.
+
+Computing it safely
+    The condition is checked on n + 1 samples of tau with q and delta_i
+    linearly interpolated between them, the interpolation errors
+    ((a_i + a_j) d^2 / 8 and 2 a_i d^2 / 8 for spacing d) subtracted, and n
+    chosen for errors under ``tolerance``; the filter also keeps
+    ``tolerance`` beyond c so that pairs at rest on the boundary stay clear
+    of rounding. Pairs whose cheap lower bound on m already leaves room for
+    the nominal command (neighbours far away, or flying parallel) are not
+    sampled at all.
 
 Assumptions, stated: every agent runs the filter with the same T; the
 command is held over each period (``controller.sample_period``; without one
@@ -229,21 +244,84 @@ def _keeps(Q, D, c2, share, eq, ed):  # pragma: no cover - compiled
     return True
 
 
+def deviation_gain(speed: np.ndarray, max_acceleration: np.ndarray, period: float) -> np.ndarray:
+    """kappa = T |v| / a + 2 T^2 (s^2): a command u held for one period keeps
+    the agent, and then its braking trajectory, within kappa |u - u_b| (m) of
+    the braking trajectory it had (module docstring)."""
+    return period * speed / max_acceleration + 2.0 * period * period
+
+
+@njit(cache=True, inline="always")
+def _reach(s, a, T):  # pragma: no cover - compiled
+    """How far the backup takes an agent at speed s before it stops."""
+    k, sk, t_stop = _plan(s, a, T)
+    return _progress(s, a, T, k, sk, t_stop)
+
+
+@njit(cache=True, inline="always")
+def _room(m, c, share):  # pragma: no cover - compiled
+    """The largest deviation D with -m D + share (m^2 - c^2) >= 0 (0 if m <= c)."""
+    return share * (m * m - c * c) / m if m > c else 0.0
+
+
 @njit(cache=True, parallel=True)
 def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
     L, K = present.shape
     M = p_o.shape[1]
+    J = K + M
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in prange(L):
         vi = v[i]
         ai = a[i]
         si = math.sqrt(_dot(vi, vi))
-        # Horizon: every trajectory involved has stopped by then.
+        ub = np.empty(3)
+        scale = ai / si if si >= ai * T else 1.0 / T
+        for d in range(3):
+            ub[d] = -vi[d] * scale if si > 0.0 else 0.0
+        un = u_nom[i]
+        nn = math.sqrt(_dot(un, un))
+        sc = ai / nn if nn > ai else 1.0
+        du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
+        kappa = T * si / ai + 2.0 * T * T
+        d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
+        reach_i = _reach(si, ai, T)
+        # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
+        needs = np.zeros(J, dtype=np.bool_)
+        room = np.full(J, np.inf)
+        c_of = np.empty(J)
+        sh = np.empty(J)
+        for q in range(J):
+            if q < K:
+                if not present[i, q]:
+                    continue
+                c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
+                share = 0.25  # the neighbour keeps the other half of the slack
+                wv = vi - vj[i, q]
+                sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
+                if aj[i, q] == ai:
+                    # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
+                    m0 = math.sqrt(_dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(_dot(wv, wv))
+                else:
+                    m0 = math.sqrt(_dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
+            else:
+                c = b[i] + tol
+                share = 0.5  # a static obstacle takes nothing: all of it
+                m0 = math.sqrt(_dot(p_o[i, q - K], p_o[i, q - K])) - reach_i
+            c_of[q] = c
+            sh[q] = share
+            r0 = _room(m0, c, share)
+            room[q] = r0
+            needs[q] = not (m0 > c and d_nom <= r0)
+        if not needs.any():
+            out[i] = un
+            status[i] = 0
+            continue
+        # 2. The pairs left: sample both braking trajectories.
         t_end = (si + ai * T) / ai + 2.0 * T
         curv = ai
         for q in range(K):
-            if present[i, q]:
+            if needs[q]:
                 sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
                 t_end = max(t_end, sj / aj[i, q] + T)
                 curv = max(curv, aj[i, q])
@@ -255,51 +333,43 @@ def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, 
         Bi = np.empty((n + 1, 3))
         _curve(x_zero, vi, ai, T, h, n, Bi)  # own position at the origin
         Bj = np.empty((n + 1, 3))
-        Qs = np.empty((K + M, n + 1, 3))
-        c2 = np.empty(K + M)
-        share = np.empty(K + M)
-        used = np.zeros(K + M, dtype=np.bool_)
+        Qs = np.empty((J, n + 1, 3))
         worst = np.inf
         zero = np.zeros(3)
-        for q in range(K + M):
+        for q in range(J):
+            if not needs[q]:
+                continue
             if q < K:
-                if not present[i, q]:
-                    continue
                 _curve(-p[i, q], vj[i, q], aj[i, q], T, h, n, Bj)
-                c = cpair[i, q]
-                share[q] = 0.25  # the neighbour keeps the other half of the slack
             else:
                 _curve(-p_o[i, q - K], zero, 1.0, T, h, n, Bj)
-                c = b[i]
-                share[q] = 0.5  # a static obstacle takes nothing: all of it
-            used[q] = True
-            c2[q] = c * c
             for m in range(n + 1):
                 for d in range(3):
                     Qs[q, m, d] = Bi[m, d] - Bj[m, d]
-            # The barrier now: closest approach of the two braking trajectories.
             best = np.inf
             for m in range(n):
                 best = min(best, _seg_dist(Qs[q, m], Qs[q, m + 1]))
-            worst = min(worst, best - eq - c)
-        ub = np.empty(3)
-        scale = ai / si if si >= ai * T else 1.0 / T
-        for d in range(3):
-            ub[d] = -vi[d] * scale if si > 0.0 else 0.0
+            m_lb = best - eq
+            worst = min(worst, m_lb - c_of[q])
+            room[q] = max(room[q], _room(m_lb, c_of[q], sh[q]))
         if worst < -2.0 * tol:
             out[i] = ub  # already inside the set it should keep out of: brake
             status[i] = 2
             continue
-        un = u_nom[i]
-        nn = math.sqrt(_dot(un, un))
-        sc = ai / nn if nn > ai else 1.0
+        # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
+        lam_safe = 1.0
+        for q in range(J):
+            if needs[q]:
+                lam_safe = min(lam_safe, room[q] / d_nom if d_nom > 0.0 else 1.0)
         X = np.empty((n + 1, 3))
         D = np.empty((n + 1, 3))
         u = np.empty(3)
-        best_lam = 0.0
-        lo, hi = 0.0, 1.0
-        lam = 1.0
+        lo, lam = lam_safe, 1.0
+        hi = 1.0
+        best_lam = lam_safe
         for it in range(iters + 1):
+            if lam <= lo and it > 0:
+                break
             for d in range(3):
                 u[d] = ub[d] + lam * (un[d] * sc - ub[d])
             _held(x_zero, vi, u, ai, T, h, n, X)
@@ -307,8 +377,8 @@ def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, 
                 for d in range(3):
                     D[m, d] = X[m, d] - Bi[m, d]
             ok = True
-            for q in range(K + M):
-                if used[q] and not _keeps(Qs[q], D, c2[q], share[q], eq, ed):
+            for q in range(J):
+                if needs[q] and not _keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eq, ed):
                     ok = False
                     break
             if ok:
@@ -319,7 +389,7 @@ def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, 
             else:
                 hi = lam
             lam = 0.5 * (lo + hi)
-        if best_lam == 1.0:
+        if best_lam >= 1.0:
             out[i] = un
             status[i] = 0
         else:
@@ -330,7 +400,7 @@ def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, 
 
 
 def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin: float = 0.0,
-                  tolerance: float = 1e-3, iterations: int = 12):  # fmt: skip
+                  tolerance: float = 2e-3, iterations: int = 8):  # fmt: skip
     """Filter ``desired`` (B, N, 3), m/s^2, with the braking-trajectory barrier.
 
     Parameters

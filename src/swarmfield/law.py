@@ -127,7 +127,8 @@ class Evaluation:
     nearest sensed ones (-1: none), ``law`` the nominal law's output;
     ``filtered`` (the safety filter changed the command) and ``infeasible``
     (its constraints and the bound could not all be met) are None without
-    a filter.
+    a filter; ``limited`` (a vehicle limit changed the command,
+    :mod:`swarmfield.vehicles`) is None for point masses.
     """
 
     applied: np.ndarray
@@ -137,6 +138,7 @@ class Evaluation:
     law: LawOutput
     filtered: np.ndarray | None = None
     infeasible: np.ndarray | None = None
+    limited: np.ndarray | None = None
 
 
 def attractive_potential(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ __all__ = [
     "control_effort",
     "saturated_fraction",
     "infeasible_count",
+    "limited_count",
     "lyapunov_nonincreasing",
     "summary",
     "Summary",
@@ -217,9 +218,21 @@ def infeasible_count(result: SimulationResult) -> np.ndarray:
     return inf.sum(axis=0).astype(np.int64)
 
 
+def limited_count(result: SimulationResult) -> np.ndarray:
+    """Per agent, the samples t_n (n < T) at which a vehicle limit changed the command. (N,) int.
+
+    Zero for point masses (:mod:`swarmfield.vehicles`).
+    """
+    if result.limited is None:
+        return np.zeros(result.n_agents, dtype=np.int64)
+    lim = result.limited[:-1] if len(result.t) > 1 else result.limited
+    return lim.sum(axis=0).astype(np.int64)
+
+
 def lyapunov_applies(scenario) -> bool:
-    """Whether V_i (Eq. 2.44) exists: only the thesis's law has one."""
-    return scenario.controller.law == "thesis"
+    """Whether V_i (Eq. 2.44) exists and Eq. 2.47 applies: the thesis's law on its own plant
+    (point masses in still air; a vehicle model or the wind changes the dynamics it was derived for)."""
+    return scenario.controller.law == "thesis" and scenario.point_masses_in_still_air
 
 
 def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
@@ -342,6 +355,7 @@ class Summary:
     control_effort: list[float]
     saturated_fraction: list[float]
     infeasible_count: list[int]
+    limited_count: list[int]
     lyapunov_nonincreasing: bool | None
     n_agents: int
     duration: float
@@ -377,6 +391,7 @@ def summary(result: SimulationResult) -> Summary:
         control_effort=control_effort(result).tolist(),
         saturated_fraction=saturated_fraction(result).tolist(),
         infeasible_count=infeasible_count(result).tolist(),
+        limited_count=limited_count(result).tolist(),
         lyapunov_nonincreasing=lyapunov_nonincreasing(result),
         n_agents=result.n_agents,
         duration=float(result.t[-1]),
@@ -420,6 +435,8 @@ class OnlineMetrics:
         self.effort = np.zeros((B, N))
         self.saturated = np.zeros((B, N))
         self.infeasible = np.zeros((B, N), dtype=np.int64)
+        self.limited = np.zeros((B, N), dtype=np.int64)
+        self.prev_limited = None
         self.lyapunov = lyapunov
         self.last_bad = np.full(B, -1)
         self.lyap_ok = np.ones(B, bool)
@@ -431,8 +448,10 @@ class OnlineMetrics:
         """The simulator reordered its agents: new internal k is old internal perm[k]."""
         inv = np.empty_like(perm)
         inv[perm] = np.arange(len(perm))
-        for name in ("c", "b", "effort", "saturated", "infeasible"):
+        for name in ("c", "b", "effort", "saturated", "infeasible", "limited"):
             setattr(self, name, getattr(self, name)[:, perm])
+        if self.prev_limited is not None:
+            self.prev_limited = self.prev_limited[:, perm]
         if self.prev is not None:
             V, sat, nbr, obs, tidx, noise, anorm, inf, exc = self.prev
             nbr = np.where(nbr >= 0, inv[np.maximum(nbr, 0)], -1)[:, perm]
@@ -440,11 +459,15 @@ class OnlineMetrics:
                          inf[:, perm], exc[:, perm])  # fmt: skip
 
     def update(self, n, t, x, v, a, saturated, nbr, nearest, obstacle, V, tidx, ids=None, filtered=None,
-               infeasible=None) -> None:  # fmt: skip
+               infeasible=None, limited=None) -> None:  # fmt: skip
         """Fold in sample n at time t. ``nbr``: sensed neighbour; ``nearest``: true nearest (for distances).
 
-        ``filtered``, ``infeasible``: (B, N) flags of a safety filter, or None without one.
+        ``filtered``, ``infeasible``: (B, N) flags of a safety filter, or None without one;
+        ``limited``: (B, N) flags of the vehicle model, or None for point masses.
         """
+        if self.prev_limited is not None:
+            self.limited += self.prev_limited
+        self.prev_limited = None if limited is None else limited.copy()
         # steps the filter changed are out of the Lyapunov check, like saturated ones
         excluded = saturated if filtered is None else saturated | filtered
         infeasible = np.zeros_like(saturated) if infeasible is None else infeasible
@@ -529,6 +552,7 @@ class OnlineMetrics:
             control_effort=order(self.effort[bb]).tolist(),
             saturated_fraction=(order(self.saturated[bb]) / steps).tolist(),
             infeasible_count=[int(c) for c in order(self.infeasible[bb])],
+            limited_count=[int(c) for c in order(self.limited[bb])],
             lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,
             duration=float(self.t_last),

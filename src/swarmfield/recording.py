@@ -20,11 +20,11 @@ __all__ = ["Recorder", "RECORDED_FIELDS"]
 #: Every per-sample field a run can record (see :class:`~swarmfield.result.SimulationResult`).
 RECORDED_FIELDS = (
     "positions", "velocities", "acceleration", "desired_acceleration", "saturated",
-    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o", "filtered", "infeasible",
+    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o", "filtered", "infeasible", "limited",
 )  # fmt: skip
 
 _TRAILING = {"positions": (3,), "velocities": (3,), "acceleration": (3,), "desired_acceleration": (3,)}
-_DTYPES = {"saturated": bool, "filtered": bool, "infeasible": bool, "neighbour": np.int64, "obstacle": np.int64, "target_index": np.int64}
+_DTYPES = {"saturated": bool, "filtered": bool, "infeasible": bool, "limited": bool, "neighbour": np.int64, "obstacle": np.int64, "target_index": np.int64}
 
 
 class Recorder:
@@ -92,6 +92,7 @@ class Recorder:
             # without a safety filter nothing is ever filtered or infeasible
             "filtered": ev.active & False if ev.filtered is None else ev.filtered,
             "infeasible": ev.active & False if ev.infeasible is None else ev.infeasible,
+            "limited": ev.active & False if ev.limited is None else ev.limited,
         }  # fmt: skip
         values = {}
         for key in self.fields:

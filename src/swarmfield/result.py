@@ -47,6 +47,8 @@ class SimulationResult:
         (all false without a filter).
     infeasible : (S, N) bool, the filter's constraints and the bound could
         not all be met at t_n (its fallback was applied).
+    limited : (S, N) bool, a vehicle limit changed the command at t_n
+        (:mod:`swarmfield.vehicles`; all false for point masses).
     neighbour : (S, N) int, nearest neighbour at t_n (-1: none).
     obstacle : (S, N) int, nearest obstacle at t_n (-1: none).
     target_index : (S,) int, which target was active at t_n.
@@ -97,6 +99,7 @@ class SimulationResult:
     trajectory_file: str | None = None
     filtered: np.ndarray | None = None
     infeasible: np.ndarray | None = None
+    limited: np.ndarray | None = None
 
     @property
     def n_agents(self) -> int:
@@ -119,7 +122,7 @@ class SimulationResult:
 
         Columns: ``t`` (s), ``agent`` (0-based), ``x y z`` (m), ``vx vy vz``
         (m/s), ``ax ay az`` (applied u/m, m/s^2), ``saturated``,
-        ``filtered``, ``infeasible``, ``neighbour``, ``obstacle``, ``target_index``, ``V``, ``V_r``,
+        ``filtered``, ``infeasible``, ``limited``, ``neighbour``, ``obstacle``, ``target_index``, ``V``, ``V_r``,
         ``V_o``. Schema metadata: ``swarmfield.scenario`` (YAML),
         ``swarmfield.versions`` and ``swarmfield.seed`` (JSON).
         """
@@ -137,8 +140,8 @@ class SimulationResult:
 
 
 #: The per-sample fields a trajectory file holds (see :func:`trajectory_table`).
-TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "filtered", "infeasible", "neighbour",
-                "obstacle", "target_index", "V", "V_r", "V_o")  # fmt: skip
+TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "filtered", "infeasible", "limited",
+                "neighbour", "obstacle", "target_index", "V", "V_r", "V_o")  # fmt: skip
 
 
 def trajectory_metadata(scenario, versions: dict, seed: int) -> dict:
@@ -161,7 +164,7 @@ def trajectory_table(t: np.ndarray, agents: np.ndarray, arrays: dict):
     for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a")):
         for d, axis in enumerate("xyz"):
             cols[prefix + axis] = np.ascontiguousarray(arrays[name][:, :, d]).ravel()
-    for name in ("saturated", "filtered", "infeasible"):
+    for name in ("saturated", "filtered", "infeasible", "limited"):
         cols[name] = np.asarray(arrays[name]).ravel()
     cols["neighbour"] = np.asarray(arrays["neighbour"]).ravel().astype(np.int32)
     cols["obstacle"] = np.asarray(arrays["obstacle"]).ravel().astype(np.int32)
@@ -208,6 +211,8 @@ def read_result(path: str | Path) -> SimulationResult:
     S = len(t)
 
     def col(name):
+        if name not in table.column_names:  # a file from before the column existed
+            return None
         return table.column(name).to_numpy().reshape(S, n)
 
     vec = {name: np.stack([col(prefix + a) for a in "xyz"], axis=-1)
@@ -217,7 +222,7 @@ def read_result(path: str | Path) -> SimulationResult:
     return SimulationResult(
         t=t, **vec, desired_acceleration=None, saturated=col("saturated"), neighbour=col("neighbour"),
         obstacle=col("obstacle"), target_index=col("target_index")[:, 0], V=col("V"), V_r=col("V_r"),
-        V_o=col("V_o"), dV_r=None, dV_o=None, filtered=col("filtered"), infeasible=col("infeasible"), mass=sw.mass, security_distance=sw.security_distance,
+        V_o=col("V_o"), dV_r=None, dV_o=None, filtered=col("filtered"), infeasible=col("infeasible"), limited=col("limited"), mass=sw.mass, security_distance=sw.security_distance,
         obstacle_clearance=sw.obstacle_clearance, max_acceleration=sw.max_acceleration,
         obstacles=np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3),
         targets=target_array(scn), k=scn.controller.k, dt=scn.dt,

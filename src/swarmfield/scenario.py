@@ -154,7 +154,53 @@ class Formation(Generator):
     groups: Annotated[list[Generator], Field(min_length=1)] | None = None
 
 
+class PointMassVehicle(StrictModel):
+    """The thesis's vehicle: the commanded acceleration is the acceleration."""
+
+    type: Literal["point_mass"]
+
+
+class MultirotorVehicle(StrictModel):
+    """First-order tracking of a velocity setpoint (:mod:`swarmfield.vehicles`); defaults: a small quadrotor."""
+
+    type: Literal["multirotor"]
+    tau: PositiveFloat = 0.3
+    max_horizontal_speed: PositiveFloat = 15.0
+    max_vertical_speed: PositiveFloat = 5.0
+    max_horizontal_acceleration: PositiveFloat = 8.0
+    max_vertical_acceleration: PositiveFloat = 5.0
+
+
+class FixedWingVehicle(StrictModel):
+    """Kinematic fixed wing (:mod:`swarmfield.vehicles`); defaults: a small UAV."""
+
+    type: Literal["fixed_wing"]
+    min_airspeed: PositiveFloat = 12.0
+    max_airspeed: PositiveFloat = 25.0
+    max_bank_angle: Annotated[float, Field(gt=0, lt=90)] = 30.0
+    max_climb_rate: PositiveFloat = 3.0
+    max_acceleration: PositiveFloat = 3.0
+
+
+Vehicle = Annotated[PointMassVehicle | MultirotorVehicle | FixedWingVehicle, Field(discriminator="type")]
+
+
+class Gusts(StrictModel):
+    """Gusts per agent and axis: first-order Gauss-Markov (Dryden's longitudinal form, tau = L/V)."""
+
+    intensity: Vector
+    time_constant: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
+
+
+class Wind(StrictModel):
+    """A constant wind plus optional gusts (:mod:`swarmfield.wind`), m/s."""
+
+    velocity: Vector = [0.0, 0.0, 0.0]
+    gusts: Gusts | None = None
+
+
 class Swarm(StrictModel):
+    vehicle: Vehicle | Annotated[list[Vehicle], Field(min_length=1)] = PointMassVehicle(type="point_mass")
     formation: Formation | None = None
     positions: list[Vector] | None = None
     velocities: list[Vector] | None = None
@@ -232,7 +278,14 @@ class Scenario(StrictModel):
     controller: Controller
     targets: Annotated[list[Target], Field(min_length=1)]
     obstacles: list[Obstacle] = []
+    wind: Wind | None = None
     recording: Recording = Recording()
+
+    @property
+    def point_masses_in_still_air(self) -> bool:
+        """Every agent a point mass and no wind: the thesis's plant (the fast paths need it)."""
+        vehicles = self.swarm.vehicle if isinstance(self.swarm.vehicle, list) else [self.swarm.vehicle]
+        return all(v.type == "point_mass" for v in vehicles) and self.wind is None
 
     @property
     def per_agent_targets(self) -> bool:
@@ -340,6 +393,20 @@ def _check(scn: Scenario) -> Scenario:
                 raise ScenarioError("swarm.positions", f"agents {seen[key]} and {i} coincide at {pos}")
             seen[key] = i
     n = scn.n_agents
+    if isinstance(sw.vehicle, list):
+        groups = sw.formation.groups if sw.formation is not None else None
+        if groups is None or len(groups) != len(sw.vehicle):
+            have = "no formation groups" if groups is None else f"{len(groups)} formation groups"
+            raise ScenarioError("swarm.vehicle", f"a list gives one vehicle per formation group; there are {have}")
+    for i, veh in enumerate(sw.vehicle if isinstance(sw.vehicle, list) else [sw.vehicle]):
+        where = f"swarm.vehicle[{i}]" if isinstance(sw.vehicle, list) else "swarm.vehicle"
+        if veh.type == "fixed_wing":
+            if veh.min_airspeed >= veh.max_airspeed:
+                raise ScenarioError(f"{where}.min_airspeed", "must be below max_airspeed")
+            if veh.max_climb_rate >= veh.min_airspeed:
+                raise ScenarioError(f"{where}.max_climb_rate", "must be below min_airspeed (the model flies forward)")
+    if scn.wind is not None and scn.wind.gusts is not None and any(g < 0 for g in scn.wind.gusts.intensity):
+        raise ScenarioError("wind.gusts.intensity", "must be >= 0 on every axis")
     if ctl.safety == "cbf" and ctl.cbf.form == "backup" and sw.max_acceleration is None:
         raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
     for key in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):
@@ -381,23 +448,44 @@ def _check(scn: Scenario) -> Scenario:
 # ------------------------------------------------------------- error messages
 def _location(loc: tuple) -> str:
     out = ""
+    skip_tag = False
+    loc_is_union_list = any(isinstance(p, str) and p.startswith("list[tagged-union[") for p in loc)
     for part in loc:
+        if skip_tag:  # the tag a discriminated union chose: the user wrote it as ``type``
+            skip_tag = False
+            continue
+        if isinstance(part, str) and part.startswith(("tagged-union[", "list[")):
+            skip_tag = part.startswith("tagged-union[")  # a list of a union: the tag follows the index
+            continue  # pydantic's names for the branches of a union, not keys
         if isinstance(part, int):
             out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
+            if loc_is_union_list:
+                skip_tag = True
+            continue
+        out += ("." if out else "") + str(part)
     return out or "scenario"
 
 
 def _from_validation_error(err: ValidationError) -> ScenarioError:
     # An unknown key first: a typo also makes its correct spelling "missing".
     errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    # Of a union's branches, the one that got furthest into the input (a list of vehicles, not one).
+    in_list = [e for e in errors if any(isinstance(p, str) and p.startswith("list[") for p in e["loc"])]
+    if in_list and isinstance(errors[0].get("input"), list) and errors[0] not in in_list:
+        errors = in_list + [e for e in errors if e not in in_list]
+    elif in_list:
+        errors = [e for e in errors if e not in in_list] + in_list
     first = errors[0]
     kind = first["type"]
     if kind == "extra_forbidden":
         problem = "unknown key"
     elif kind == "missing":
         problem = "required key is missing"
+    elif kind == "union_tag_not_found":
+        problem = "needs a type: point_mass, multirotor or fixed_wing"
+    elif kind == "union_tag_invalid":
+        ctx = first.get("ctx", {})
+        problem = f"unknown type {ctx.get('tag')!r} (known: {ctx.get('expected_tags', '').replace(chr(39), '')})"
     else:
         problem = first["msg"]
         for prefix in ("Value error, ", "Assertion failed, "):

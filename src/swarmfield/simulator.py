@@ -37,7 +37,7 @@ partial, :class:`~swarmfield.metrics.OnlineMetrics` sees every step instead.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -151,6 +151,8 @@ def fused_applies(scn: Scenario) -> bool:
     search = ctl.neighbour_search
     if uses_sensing_loop(scn) or search not in ("brute_force", "cell_list") or scn.per_agent_targets:
         return False
+    if not scn.point_masses_in_still_air:  # the compiled steps integrate point masses only
+        return False
     if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
         return False
     law = make_law(scn)
@@ -180,7 +182,7 @@ def make_loop(scn: Scenario, **params):
             raise ScenarioError(
                 "controller.engine",
                 "fused needs law 'thesis' without a safety filter, one target for all agents, neighbour_search 'brute_force' or 'cell_list', built-in "
-                "potentials, chain_rule 'exact' and saturation 'norm'",
+                "potentials, chain_rule 'exact', saturation 'norm', point-mass vehicles and no wind",
             )
         from .fused import FusedCellLoop, FusedThesisLoop
 
@@ -290,7 +292,9 @@ def simulate_batch(
 
             truth = CellList()
 
-    y = np.stack([x0, v0])  # (2, B, N, 3): positions then velocities
+    plant = None if scn.point_masses_in_still_air else _Plant.of(scn, B, N, dt, rng, v0)
+    # (2, B, N, 3): positions then velocities; with a vehicle model, (3, B, N, 3) with the multirotor setpoints
+    y = np.stack([x0, v0]) if plant is None else np.stack([x0, v0, v0])
     tidx = np.zeros(B, dtype=np.int64)
     eps = scn.convergence_tolerance
     held = None
@@ -317,17 +321,28 @@ def simulate_batch(
         if hold_every is not None and n % hold_every == 0:
             held = ev.applied
         applied = held if hold_every is not None else ev.applied
+        if plant is not None:
+            ev = replace(ev, limited=plant.limited(y, applied))
         if recorder.wants(n):
             recorder.record(n, t, y, ev, applied, tidx, ids, inv)
         if online is not None:
             nearest = ev.neighbour if truth is None else truth.nearest(y[0])
             online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids,
-                          ev.filtered, ev.infeasible)  # fmt: skip
+                          ev.filtered, ev.infeasible, ev.limited)  # fmt: skip
         if n == steps:
             break
         del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
 
-        if hold_every is None:
+        if plant is not None:
+            if hold_every is None:
+                def rhs(_t, state):
+                    return plant.rates(state, loop.evaluate(state[0], state[1], v_target).applied)
+            else:
+                def rhs(_t, state, a=applied):
+                    return plant.rates(state, a)
+            y = method.step(rhs, t, y, dt, f0=plant.rates(y, applied))
+            plant.after_step(y, rng)
+        elif hold_every is None:
             y = loop.advance(method, t, y, dt, v_target, applied)
         else:
             # Zero-order hold: the acceleration is a constant of the step.
@@ -363,6 +378,63 @@ def simulate_batch(
             )
         )
     return results
+
+
+@dataclass
+class _Plant:
+    """Vehicle models and wind around the loop (:mod:`swarmfield.vehicles`, :mod:`swarmfield.wind`)."""
+
+    vehicles: object
+    wind: object
+
+    @classmethod
+    def of(cls, scn: Scenario, B: int, N: int, dt: float, rng: np.random.Generator, v0: np.ndarray):
+        from .swarm import vehicle_arrays
+        from .vehicles import KINDS
+        from .wind import make_wind
+
+        veh = vehicle_arrays(scn)
+        wind = make_wind(scn.wind, B, N, dt, rng) if scn.wind is not None else None
+        fw = veh.kind == KINDS["fixed_wing"]
+        if fw.any():
+            w0 = np.zeros(3) if scn.wind is None else np.asarray(scn.wind.velocity)
+            air = v0[:, fw] - w0
+            speed = np.linalg.norm(air, axis=-1)
+            bad = (speed < veh.v_min[fw] - 1e-9) | (speed > veh.v_max[fw] + 1e-9) | (np.abs(air[..., 2]) > veh.climb_max[fw] + 1e-9)
+            if bad.any():
+                from .errors import ScenarioError
+
+                b, k = np.argwhere(bad)[0]
+                i = int(np.flatnonzero(fw)[k])
+                raise ScenarioError("swarm.velocities", f"agent {i}, a fixed wing, starts at air speed {speed[b, k]:.4g} m/s and "
+                                    f"climb rate {air[b, k, 2] + 0.0:.4g} m/s: outside [{veh.v_min[i]:g}, {veh.v_max[i]:g}] m/s "
+                                    f"and |climb| <= {veh.climb_max[i]:g} m/s (air speed is the velocity less the wind)")  # fmt: skip
+        return cls(veh, wind)
+
+    def _wind_now(self):
+        return np.zeros(3) if self.wind is None else self.wind.now()
+
+    def rates(self, state: np.ndarray, a: np.ndarray) -> np.ndarray:
+        from .vehicles import vehicle_rates
+
+        v_dot, s_dot, _ = vehicle_rates(a, state[1], state[2], self._wind_now(), self.vehicles)
+        return np.stack([state[1], v_dot, s_dot])
+
+    def limited(self, state: np.ndarray, a: np.ndarray) -> np.ndarray:
+        from .vehicles import vehicle_rates
+
+        return vehicle_rates(a, state[1], state[2], self._wind_now(), self.vehicles)[2]
+
+    def after_step(self, y: np.ndarray, rng: np.random.Generator) -> None:
+        """At the step boundary (in place): fixed wings back inside their envelope (a step
+        can overshoot it by a_max dt), then the gusts' change, which carries every vehicle."""
+        from .vehicles import project_envelope
+
+        y[1] = project_envelope(y[1], self._wind_now(), self.vehicles)
+        if self.wind is not None:
+            change = self.wind.step(rng)
+            if change is not None:
+                y[1] += change
 
 
 def _next_targets(tidx, v, targets, triggers, t_next, eps):

@@ -214,3 +214,14 @@ def target_array(scn: Scenario) -> np.ndarray:
         else:
             out[k] = np.repeat(np.asarray(tgt.groups, dtype=np.float64), sizes, axis=0)
     return out
+
+
+def vehicle_arrays(scn: Scenario):
+    """Per-agent vehicle parameters (:mod:`swarmfield.vehicles`): one spec for all, or one per group."""
+    from .scenario import _generator_count
+    from .vehicles import build_vehicles
+
+    specs = scn.swarm.vehicle
+    if isinstance(specs, list):
+        return build_vehicles(specs, [_generator_count(g) for g in scn.swarm.formation.groups])
+    return build_vehicles([specs], [scn.n_agents])

@@ -1,0 +1,154 @@
+"""The safety filter's ``backup`` form: braking trajectories, the bounds it relies on, invariance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmfield.backup import backup_filter, braking_gap, braking_trajectory, deviation_gain
+from swarmfield.law import load_builtin_laws
+from swarmfield.metrics import infeasible_count, summary
+from swarmfield.scenario import load_scenario
+from swarmfield.sensing import sense
+from swarmfield.simulator import simulate
+
+load_builtin_laws()
+
+A_MAX, T = 10.0, 0.05
+
+
+def _held_then_braking(x, v, u, a, T, taus):
+    """Reference: u held for T (exact constant-acceleration motion), then the backup."""
+    out = np.empty((len(taus), 3))
+    x1, v1 = x + v * T + 0.5 * u * T * T, v + u * T
+    after = braking_trajectory(x1, v1, a, T, np.maximum(taus - T, 0.0))
+    for m, tau in enumerate(taus):
+        out[m] = x + v * tau + 0.5 * u * tau * tau if tau <= T else after[m]
+    return out
+
+
+def test_braking_trajectory_is_the_backup_command_stepped_by_hand():
+    v0 = np.array([3.0, -4.0, 1.0])  # 5.099 m/s: 10 full periods at 10 m/s^2, then a partial one
+    x, v = np.zeros(3), v0.copy()
+    taus = np.arange(0, 15) * T
+    traj = braking_trajectory(np.zeros(3), v0, A_MAX, T, taus)
+    for m in range(14):
+        np.testing.assert_allclose(traj[m], x, atol=1e-12)
+        s = np.linalg.norm(v)
+        u = -A_MAX * v / s if s >= A_MAX * T else (-v / T if s > 0 else np.zeros(3))
+        x, v = x + v * T + 0.5 * u * T * T, v + u * T
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    # it stops on the line of its velocity, a little beyond the continuous braking distance |v|^2/2a
+    stop = traj[-1]
+    np.testing.assert_allclose(np.cross(stop, v0), 0.0, atol=1e-12)
+    s0 = np.linalg.norm(v0)
+    assert s0**2 / (2 * A_MAX) < np.linalg.norm(stop) <= s0**2 / (2 * A_MAX) + A_MAX * T * T / 8 + 1e-12
+
+
+def test_a_held_command_stays_within_the_deviation_bound():
+    rng = np.random.default_rng(11)
+    taus = np.linspace(0, 2.0, 4001)
+    for _ in range(300):
+        v = rng.normal(scale=rng.choice([0.05, 1.0, 6.0]), size=3)
+        u = rng.normal(size=3)
+        u *= A_MAX * rng.random() / np.linalg.norm(u)
+        s = np.linalg.norm(v)
+        ub = -A_MAX * v / s if s >= A_MAX * T else -v / T
+        dev = _held_then_braking(np.zeros(3), v, u, A_MAX, T, taus) - braking_trajectory(np.zeros(3), v, A_MAX, T, taus)
+        bound = deviation_gain(s, A_MAX, T) * np.linalg.norm(u - ub)
+        assert np.linalg.norm(dev, axis=1).max() <= bound * (1 + 1e-9) + 1e-12
+
+
+def test_braking_gap_is_a_lower_bound_within_its_tolerance():
+    rng = np.random.default_rng(5)
+    taus = np.linspace(0, 3.0, 30001)
+    for _ in range(200):
+        p = rng.normal(scale=3.0, size=3)
+        vi, vj = rng.normal(scale=4.0, size=3), rng.normal(scale=4.0, size=3)
+        ai, aj = A_MAX, rng.choice([A_MAX, 4.0])
+        true = np.linalg.norm(braking_trajectory(p, vi, ai, T, taus) - braking_trajectory(np.zeros(3), vj, aj, T, taus),
+                              axis=1).min()  # fmt: skip
+        lb = braking_gap(p, vi, ai, vj, aj, T, tolerance=1e-3)
+        assert true - 2.5e-3 <= lb <= true + 1e-9
+
+
+def _adversarial_run(rng, N, dims, steps, k=16):
+    """N agents under random nominal commands at the bound, behind the filter, integrated exactly."""
+    side = np.sqrt(N) * 1.6 if dims == 2 else N ** (1 / 3) * 1.6
+    x = np.zeros((1, N, 3))
+    pts = []
+    while len(pts) < N:  # a random start, no two closer than 1.3 m
+        cand = rng.uniform(0, side, size=3) * np.array([1, 1, dims == 3])
+        if all(np.linalg.norm(cand - q) >= 1.3 for q in pts):
+            pts.append(cand)
+    x[0] = pts
+    v = np.zeros((1, N, 3))
+    c = np.ones((1, N))
+    amax = np.full((1, N), A_MAX)
+    worst = np.inf
+    for _ in range(steps):
+        nb = sense(x, v, np.zeros((1, 1, 3)), k, np.inf, c, np.zeros((1, N)), amax, np.zeros((0, 3)))
+        # every agent pushes toward the crowd's centre at the bound, plus noise: a law made to collide
+        centre = x.mean(axis=1, keepdims=True)
+        nom = (centre - x) + rng.normal(scale=0.5, size=x.shape)
+        nom[..., 2] *= dims == 3
+        nom *= A_MAX / np.maximum(np.linalg.norm(nom, axis=-1, keepdims=True), 1e-12)
+        u, status = backup_filter(nom, nb, T)
+        assert (status != 2).all()
+        assert np.all(np.linalg.norm(u, axis=-1) <= A_MAX * (1 + 1e-12))
+        for s in np.linspace(0, T, 6)[1:]:  # the distances inside the period too
+            xs = x[0] + v[0] * s + 0.5 * u[0] * s * s
+            d = np.linalg.norm(xs[:, None] - xs[None], axis=-1)
+            np.fill_diagonal(d, np.inf)
+            worst = min(worst, d.min())
+        x, v = x + v * T + 0.5 * u * T * T, v + u * T
+    return worst
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_no_pair_ever_closes_below_c_under_a_law_made_to_collide(dims):
+    worst = _adversarial_run(np.random.default_rng(dims), N=40, dims=dims, steps=120)
+    assert worst >= 1.0
+
+
+def test_agents_at_rest_on_the_boundary_can_still_move_apart():
+    # two agents at rest c + 3 mm apart: braking keeps them there for ever; the filter must let them
+    # part (it never blocks a move that opens the gap, though near the boundary its error margins
+    # let it through only in part at first)
+    x = np.array([[[0.0, 0.0, 0.0], [1.003, 0.0, 0.0]]])
+    v = np.zeros((1, 2, 3))
+    apart = np.array([[[-A_MAX, 0, 0], [A_MAX, 0, 0]]])
+
+    def filt(nom):
+        nb = sense(x, v, np.zeros((1, 1, 3)), 1, np.inf, np.ones((1, 2)), np.zeros((1, 2)),
+                   np.full((1, 2), A_MAX), np.zeros((0, 3)))  # fmt: skip
+        return backup_filter(nom, nb, T)
+
+    u, status = filt(-apart)  # pushing together: held back
+    assert (status == 1).all() and np.all(np.abs(u[..., 0]) < 0.1 * A_MAX)
+    first, _ = filt(apart)
+    assert np.all(first[..., 0] * apart[..., 0] > 0)  # some of the opening move at once
+    for _ in range(10):
+        u, status = filt(apart)
+        x, v = x + v * T + 0.5 * u * T * T, v + u * T
+    np.testing.assert_array_equal(u, apart)  # and all of it within 0.5 s
+    assert (status == 0).all()
+
+
+def test_the_crossing_lattices_at_small_scale_have_no_violation():
+    # lattices_90 with 20 x 20 agents per lattice: without the filter 2,000+ violating pairs (measured)
+    n, half = 20, 38
+    cen = 2 * half + 6
+    over = [f"swarm.formation.groups.0.lattice.shape=[{n},{n}]", f"swarm.formation.groups.1.lattice.shape=[{n},{n}]",
+            f"swarm.formation.groups.0.lattice.center=[{-cen},0,0]", f"swarm.formation.groups.1.lattice.center=[0,{-cen},0]",
+            "duration=30", "controller.safety=cbf"]  # fmt: skip
+    s = summary(simulate(load_scenario("lattices_90", over)))
+    assert not s.security_violation and s.min_distance >= 1.0
+    assert sum(s.infeasible_count) == 0
+
+
+def test_an_unsafe_start_is_reported_infeasible():
+    # Case I at 5 m: braking alone from 10 m/s takes 5 m; the ring cannot stop 1 m apart
+    res = simulate(load_scenario("case1", ["controller.safety=cbf", "swarm.formation.ring.radius=5.0", "duration=1.5"]))
+    assert infeasible_count(res).sum() > 0
+    assert summary(res).security_violation
