@@ -69,7 +69,8 @@ def run(
         table.add_row(key, _fmt(d[key]))
     for key, label in (("control_effort", "control_effort (m/s)"), ("saturated_fraction", "saturated_fraction"),
                        ("infeasible_count", "infeasible_count (safety filter)"),
-                       ("limited_count", "limited_count (vehicle limits)")):  # fmt: skip
+                       ("limited_count", "limited_count (vehicle limits)"),
+                       ("failsafe_count", "failsafe_count (sensing timeout)")):  # fmt: skip
         values = d[key]
         if len(values) <= 12:
             table.add_row(label, ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in values))

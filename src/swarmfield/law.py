@@ -128,7 +128,8 @@ class Evaluation:
     ``filtered`` (the safety filter changed the command) and ``infeasible``
     (its constraints and the bound could not all be met) are None without
     a filter; ``limited`` (a vehicle limit changed the command,
-    :mod:`swarmfield.vehicles`) is None for point masses.
+    :mod:`swarmfield.vehicles`) is None for point masses; ``failsafe`` and
+    ``info_age`` (s) are None with perfect sensing (:mod:`swarmfield.perception`).
     """
 
     applied: np.ndarray
@@ -139,6 +140,8 @@ class Evaluation:
     filtered: np.ndarray | None = None
     infeasible: np.ndarray | None = None
     limited: np.ndarray | None = None
+    failsafe: np.ndarray | None = None
+    info_age: np.ndarray | None = None
 
 
 def attractive_potential(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:

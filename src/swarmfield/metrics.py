@@ -27,6 +27,7 @@ __all__ = [
     "saturated_fraction",
     "infeasible_count",
     "limited_count",
+    "failsafe_count",
     "lyapunov_nonincreasing",
     "summary",
     "Summary",
@@ -229,10 +230,22 @@ def limited_count(result: SimulationResult) -> np.ndarray:
     return lim.sum(axis=0).astype(np.int64)
 
 
+def failsafe_count(result: SimulationResult) -> np.ndarray:
+    """Per agent, the samples t_n (n < T) at which its sensing failsafe was in command. (N,) int.
+
+    Zero with perfect sensing (:mod:`swarmfield.perception`).
+    """
+    if result.failsafe is None:
+        return np.zeros(result.n_agents, dtype=np.int64)
+    fs = result.failsafe[:-1] if len(result.t) > 1 else result.failsafe
+    return fs.sum(axis=0).astype(np.int64)
+
+
 def lyapunov_applies(scenario) -> bool:
     """Whether V_i (Eq. 2.44) exists and Eq. 2.47 applies: the thesis's law on its own plant
-    (point masses in still air; a vehicle model or the wind changes the dynamics it was derived for)."""
-    return scenario.controller.law == "thesis" and scenario.point_masses_in_still_air
+    (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
+    errors change the system it was derived for)."""
+    return scenario.controller.law == "thesis" and scenario.point_masses_in_still_air and scenario.sensing is None
 
 
 def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
@@ -356,6 +369,7 @@ class Summary:
     saturated_fraction: list[float]
     infeasible_count: list[int]
     limited_count: list[int]
+    failsafe_count: list[int]
     lyapunov_nonincreasing: bool | None
     n_agents: int
     duration: float
@@ -392,6 +406,7 @@ def summary(result: SimulationResult) -> Summary:
         saturated_fraction=saturated_fraction(result).tolist(),
         infeasible_count=infeasible_count(result).tolist(),
         limited_count=limited_count(result).tolist(),
+        failsafe_count=failsafe_count(result).tolist(),
         lyapunov_nonincreasing=lyapunov_nonincreasing(result),
         n_agents=result.n_agents,
         duration=float(result.t[-1]),
@@ -437,6 +452,8 @@ class OnlineMetrics:
         self.infeasible = np.zeros((B, N), dtype=np.int64)
         self.limited = np.zeros((B, N), dtype=np.int64)
         self.prev_limited = None
+        self.failsafe = np.zeros((B, N), dtype=np.int64)
+        self.prev_failsafe = None
         self.lyapunov = lyapunov
         self.last_bad = np.full(B, -1)
         self.lyap_ok = np.ones(B, bool)
@@ -448,10 +465,11 @@ class OnlineMetrics:
         """The simulator reordered its agents: new internal k is old internal perm[k]."""
         inv = np.empty_like(perm)
         inv[perm] = np.arange(len(perm))
-        for name in ("c", "b", "effort", "saturated", "infeasible", "limited"):
+        for name in ("c", "b", "effort", "saturated", "infeasible", "limited", "failsafe"):
             setattr(self, name, getattr(self, name)[:, perm])
-        if self.prev_limited is not None:
-            self.prev_limited = self.prev_limited[:, perm]
+        for name in ("prev_limited", "prev_failsafe"):
+            if getattr(self, name) is not None:
+                setattr(self, name, getattr(self, name)[:, perm])
         if self.prev is not None:
             V, sat, nbr, obs, tidx, noise, anorm, inf, exc = self.prev
             nbr = np.where(nbr >= 0, inv[np.maximum(nbr, 0)], -1)[:, perm]
@@ -459,7 +477,7 @@ class OnlineMetrics:
                          inf[:, perm], exc[:, perm])  # fmt: skip
 
     def update(self, n, t, x, v, a, saturated, nbr, nearest, obstacle, V, tidx, ids=None, filtered=None,
-               infeasible=None, limited=None) -> None:  # fmt: skip
+               infeasible=None, limited=None, failsafe=None) -> None:  # fmt: skip
         """Fold in sample n at time t. ``nbr``: sensed neighbour; ``nearest``: true nearest (for distances).
 
         ``filtered``, ``infeasible``: (B, N) flags of a safety filter, or None without one;
@@ -468,6 +486,9 @@ class OnlineMetrics:
         if self.prev_limited is not None:
             self.limited += self.prev_limited
         self.prev_limited = None if limited is None else limited.copy()
+        if self.prev_failsafe is not None:
+            self.failsafe += self.prev_failsafe
+        self.prev_failsafe = None if failsafe is None else failsafe.copy()
         # steps the filter changed are out of the Lyapunov check, like saturated ones
         excluded = saturated if filtered is None else saturated | filtered
         infeasible = np.zeros_like(saturated) if infeasible is None else infeasible
@@ -553,6 +574,7 @@ class OnlineMetrics:
             saturated_fraction=(order(self.saturated[bb]) / steps).tolist(),
             infeasible_count=[int(c) for c in order(self.infeasible[bb])],
             limited_count=[int(c) for c in order(self.limited[bb])],
+            failsafe_count=[int(c) for c in order(self.failsafe[bb])],
             lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,
             duration=float(self.t_last),

@@ -20,11 +20,11 @@ __all__ = ["Recorder", "RECORDED_FIELDS"]
 #: Every per-sample field a run can record (see :class:`~swarmfield.result.SimulationResult`).
 RECORDED_FIELDS = (
     "positions", "velocities", "acceleration", "desired_acceleration", "saturated",
-    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o", "filtered", "infeasible", "limited",
+    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o", "filtered", "infeasible", "limited", "failsafe", "info_age",
 )  # fmt: skip
 
 _TRAILING = {"positions": (3,), "velocities": (3,), "acceleration": (3,), "desired_acceleration": (3,)}
-_DTYPES = {"saturated": bool, "filtered": bool, "infeasible": bool, "limited": bool, "neighbour": np.int64, "obstacle": np.int64, "target_index": np.int64}
+_DTYPES = {"saturated": bool, "filtered": bool, "infeasible": bool, "limited": bool, "failsafe": bool, "neighbour": np.int64, "obstacle": np.int64, "target_index": np.int64}
 
 
 class Recorder:
@@ -93,6 +93,9 @@ class Recorder:
             "filtered": ev.active & False if ev.filtered is None else ev.filtered,
             "infeasible": ev.active & False if ev.infeasible is None else ev.infeasible,
             "limited": ev.active & False if ev.limited is None else ev.limited,
+            "failsafe": ev.active & False if ev.failsafe is None else ev.failsafe,
+            # with perfect sensing the information is current
+            "info_age": np.zeros(ev.active.shape) if ev.info_age is None else ev.info_age,
         }  # fmt: skip
         values = {}
         for key in self.fields:

@@ -49,6 +49,9 @@ class SimulationResult:
         not all be met at t_n (its fallback was applied).
     limited : (S, N) bool, a vehicle limit changed the command at t_n
         (:mod:`swarmfield.vehicles`; all false for point masses).
+    failsafe : (S, N) bool, the sensing failsafe was in command at t_n;
+    info_age : (S, N) s, the age of each agent's neighbour information
+        (:mod:`swarmfield.perception`; false and zero with perfect sensing).
     neighbour : (S, N) int, nearest neighbour at t_n (-1: none).
     obstacle : (S, N) int, nearest obstacle at t_n (-1: none).
     target_index : (S,) int, which target was active at t_n.
@@ -100,6 +103,8 @@ class SimulationResult:
     filtered: np.ndarray | None = None
     infeasible: np.ndarray | None = None
     limited: np.ndarray | None = None
+    failsafe: np.ndarray | None = None
+    info_age: np.ndarray | None = None
 
     @property
     def n_agents(self) -> int:
@@ -122,7 +127,7 @@ class SimulationResult:
 
         Columns: ``t`` (s), ``agent`` (0-based), ``x y z`` (m), ``vx vy vz``
         (m/s), ``ax ay az`` (applied u/m, m/s^2), ``saturated``,
-        ``filtered``, ``infeasible``, ``limited``, ``neighbour``, ``obstacle``, ``target_index``, ``V``, ``V_r``,
+        ``filtered``, ``infeasible``, ``limited``, ``failsafe``, ``info_age`` (s), ``neighbour``, ``obstacle``, ``target_index``, ``V``, ``V_r``,
         ``V_o``. Schema metadata: ``swarmfield.scenario`` (YAML),
         ``swarmfield.versions`` and ``swarmfield.seed`` (JSON).
         """
@@ -141,7 +146,7 @@ class SimulationResult:
 
 #: The per-sample fields a trajectory file holds (see :func:`trajectory_table`).
 TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "filtered", "infeasible", "limited",
-                "neighbour", "obstacle", "target_index", "V", "V_r", "V_o")  # fmt: skip
+                "failsafe", "info_age", "neighbour", "obstacle", "target_index", "V", "V_r", "V_o")  # fmt: skip
 
 
 def trajectory_metadata(scenario, versions: dict, seed: int) -> dict:
@@ -164,7 +169,7 @@ def trajectory_table(t: np.ndarray, agents: np.ndarray, arrays: dict):
     for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a")):
         for d, axis in enumerate("xyz"):
             cols[prefix + axis] = np.ascontiguousarray(arrays[name][:, :, d]).ravel()
-    for name in ("saturated", "filtered", "infeasible", "limited"):
+    for name in ("saturated", "filtered", "infeasible", "limited", "failsafe", "info_age"):
         cols[name] = np.asarray(arrays[name]).ravel()
     cols["neighbour"] = np.asarray(arrays["neighbour"]).ravel().astype(np.int32)
     cols["obstacle"] = np.asarray(arrays["obstacle"]).ravel().astype(np.int32)
@@ -222,7 +227,7 @@ def read_result(path: str | Path) -> SimulationResult:
     return SimulationResult(
         t=t, **vec, desired_acceleration=None, saturated=col("saturated"), neighbour=col("neighbour"),
         obstacle=col("obstacle"), target_index=col("target_index")[:, 0], V=col("V"), V_r=col("V_r"),
-        V_o=col("V_o"), dV_r=None, dV_o=None, filtered=col("filtered"), infeasible=col("infeasible"), limited=col("limited"), mass=sw.mass, security_distance=sw.security_distance,
+        V_o=col("V_o"), dV_r=None, dV_o=None, filtered=col("filtered"), infeasible=col("infeasible"), limited=col("limited"), failsafe=col("failsafe"), info_age=col("info_age"), mass=sw.mass, security_distance=sw.security_distance,
         obstacle_clearance=sw.obstacle_clearance, max_acceleration=sw.max_acceleration,
         obstacles=np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3),
         targets=target_array(scn), k=scn.controller.k, dt=scn.dt,

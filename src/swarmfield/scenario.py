@@ -199,6 +199,17 @@ class Wind(StrictModel):
     gusts: Gusts | None = None
 
 
+class Sensing(StrictModel):
+    """Imperfect sensing and communication (:mod:`swarmfield.perception`)."""
+
+    position_noise: NonNegativeFloat = 0.0
+    velocity_noise: NonNegativeFloat = 0.0
+    latency: Annotated[StrictInt, Field(ge=0)] = 0
+    loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    timeout: PositiveFloat | None = None
+    failsafe: Literal["hold", "brake"] = "hold"
+
+
 class Swarm(StrictModel):
     vehicle: Vehicle | Annotated[list[Vehicle], Field(min_length=1)] = PointMassVehicle(type="point_mass")
     formation: Formation | None = None
@@ -279,6 +290,7 @@ class Scenario(StrictModel):
     targets: Annotated[list[Target], Field(min_length=1)]
     obstacles: list[Obstacle] = []
     wind: Wind | None = None
+    sensing: Sensing | None = None
     recording: Recording = Recording()
 
     @property

@@ -73,11 +73,24 @@ class SensingLoop:
     sensing_range: float = np.inf
     saturate: object = saturate_norm
     safety_neighbours: int = 0
+    perception: object = None
+
+    def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
+        vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
+        return sense(x, v, vt, max(self.neighbours, self.safety_neighbours), self.sensing_range,
+                     self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+
+    def perceive(self, x: np.ndarray, v: np.ndarray, rng: np.random.Generator) -> None:
+        """A sample's frames (imperfect sensing only, :mod:`swarmfield.perception`)."""
+        self.perception.update(x, v, self._sense, rng)
 
     def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
-        sensed = sense(x, v, v_target, max(self.neighbours, self.safety_neighbours), self.sensing_range,
-                       self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+        if self.perception is None:
+            sensed = self._sense(x, v, v_target)
+        else:
+            p_o = x[:, :, None, :] - np.asarray(self.obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
+            sensed = self.perception.neighbourhood(x, v, v_target, p_o)
         nb = sensed.first(self.neighbours)  # the law sees its own k; the filter may see more
         if getattr(self.law, "senses", "nearest") == "neighbourhood":
             nominal = self.law(nb)
@@ -96,7 +109,11 @@ class SensingLoop:
         if self.safety is not None:
             nominal, filtered, infeasible = self.safety(nominal, sensed.first(self.safety_neighbours))
         applied, active = self.saturate(nominal, self.max_acceleration)
-        return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
+        if self.perception is None:
+            return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
+        applied, failsafe = self.perception.override(applied, v, self.max_acceleration)
+        return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible, failsafe=failsafe,
+                          info_age=self.perception.age)  # fmt: skip
 
     # The same Runge-Kutta step, closed at every stage, as the reference loop's.
     advance = ClosedLoop.advance

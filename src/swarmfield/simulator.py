@@ -69,7 +69,7 @@ def make_law(scn: Scenario):
 
 def uses_sensing_loop(scn: Scenario) -> bool:
     """Whether ``scn`` needs :class:`~swarmfield.sensed_loop.SensingLoop` (a neighbourhood law or a filter)."""
-    return scn.controller.law != "thesis" or scn.controller.safety != "none"
+    return scn.controller.law != "thesis" or scn.controller.safety != "none" or scn.sensing is not None
 
 
 @dataclass(frozen=True)
@@ -172,9 +172,14 @@ def make_loop(scn: Scenario, **params):
         filter_k = gains.pop("neighbours")
         safety = None if ctl.safety == "none" else SAFETY_FILTERS[ctl.safety](
             **gains, period=ctl.sample_period or scn.dt)
+        perception = None
+        if scn.sensing is not None:
+            from .perception import Perception
+
+            perception = Perception(**scn.sensing.model_dump(), period=ctl.sample_period or scn.dt)
         return SensingLoop(law=make_law(scn), neighbours=ctl.neighbours or DEFAULT_NEIGHBOURS, safety=safety,
                            saturate=SATURATIONS[ctl.saturation], safety_neighbours=filter_k if safety else 0,
-                           **params)  # fmt: skip
+                           perception=perception, **params)  # fmt: skip
     if engine == "fused" or (engine == "auto" and fused_applies(scn)):
         if not fused_applies(scn):
             from .errors import ScenarioError
@@ -267,6 +272,8 @@ def simulate_batch(
     hold_every = None
     if scn.controller.sample_period is not None:
         hold_every = int(round(scn.controller.sample_period / dt))
+    elif scn.sensing is not None:
+        hold_every = 1  # frames arrive at samples: the controller is sampled, every step by default
 
     S = steps + 1
     fields = RECORDED_FIELDS if fields is None else tuple(fields)
@@ -317,6 +324,8 @@ def simulate_batch(
                 ids = perm if ids is None else ids[perm]
                 inv = np.argsort(ids)
         v_target = targets[tidx] if targets.ndim == 3 else targets[tidx][:, None, :]
+        if scn.sensing is not None and n % hold_every == 0:
+            loop.perceive(y[0], y[1], rng)
         ev = loop.evaluate(y[0], y[1], v_target)
         if hold_every is not None and n % hold_every == 0:
             held = ev.applied
@@ -328,7 +337,7 @@ def simulate_batch(
         if online is not None:
             nearest = ev.neighbour if truth is None else truth.nearest(y[0])
             online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids,
-                          ev.filtered, ev.infeasible, ev.limited)  # fmt: skip
+                          ev.filtered, ev.infeasible, ev.limited, ev.failsafe)  # fmt: skip
         if n == steps:
             break
         del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
