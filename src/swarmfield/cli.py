@@ -154,6 +154,45 @@ def compare(
     con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and {out / 'figures'}")
 
 
+def _levels(option: str, text: str | None):
+    """Comma-separated numbers; '' or 'none' leaves the factor out; None keeps the default."""
+    from .errors import ScenarioError
+
+    if text is None:
+        return None
+    if text.strip().lower() in ("", "none"):
+        return ()
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ScenarioError(option, f"expected numbers separated by commas, got {text!r}") from None
+
+
+@app.command()
+def degrade(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
+    laws: Annotated[Optional[list[str]], typer.Option("--laws", help="Laws, comma-separated, as compare names them (default: thesis, the scenario's own).")] = None,
+    position_noise: Annotated[Optional[str], typer.Option("--position-noise", help="Levels, m (default 0.05,0.1,0.2,0.5; none to skip).")] = None,
+    velocity_noise: Annotated[Optional[str], typer.Option("--velocity-noise", help="Levels, m/s (default 0.1,0.2,0.5,1).")] = None,
+    latency: Annotated[Optional[str], typer.Option("--latency", help="Levels, samples (default 1,2,5,10).")] = None,
+    loss: Annotated[Optional[str], typer.Option("--loss", help="Levels, probability (default 0.1,0.3,0.5,0.8).")] = None,
+    timeout: Annotated[Optional[float], typer.Option("--timeout", help="Sensing failsafe timeout, s (default none).")] = None,
+    set_: SetOption = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv and figures.")] = Path("degrade"),
+) -> None:  # fmt: skip
+    """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
+    from .degrade import DEFAULT_LEVELS, degrade as run_degrade
+
+    given = {"position_noise": _levels("--position-noise", position_noise),
+             "velocity_noise": _levels("--velocity-noise", velocity_noise),
+             "latency": _levels("--latency", latency), "loss": _levels("--loss", loss)}  # fmt: skip
+    levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
+    con = _console()
+    run_degrade(scenario, _names(laws) or ("thesis",), levels, set_ or [], timeout, out,
+                log=lambda msg: con.print(msg, highlight=False))  # fmt: skip
+    con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'} and {out / 'figures'}")
+
+
 @app.command("bench")
 def bench_cmd(
     sizes: Annotated[str, typer.Option("--sizes", help="Comma-separated swarm sizes, e.g. 1e3,1e4,1e5,1e6.")] = "1e3,1e4,1e5,1e6",

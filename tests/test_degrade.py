@@ -1,0 +1,64 @@
+"""``swarmfield degrade``: the sweep's output shape, its baseline, and bad input."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from swarmfield.cli import main
+from swarmfield.degrade import degrade
+
+SHORT = ["duration=1.0", "dt=0.01"]
+
+
+def test_degrade_writes_one_row_per_law_factor_and_level(tmp_path):
+    out = tmp_path / "dg"
+    rows = degrade("case1", laws=["thesis", "reynolds"], levels={"position_noise": (0.1,), "latency": (2, 4), "loss": ()},
+                   base_overrides=SHORT, out=out)  # fmt: skip
+    # per law: the perfect baseline, one position-noise level, two latencies; loss left out
+    assert [(r.law, r.factor, r.level) for r in rows] == [
+        (law, f, lv) for law in ("thesis", "reynolds")
+        for f, lv in (("none", 0.0), ("position_noise", 0.1), ("latency", 2.0), ("latency", 4.0))
+    ]  # fmt: skip
+    with open(out / "degrade.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == len(rows) and table[0]["factor"] == "none"
+    text = (out / "degrade.md").read_text()
+    assert "## latency (samples)" in text and "## loss" not in text
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["convergence_time.png", "min_distance.png",
+                                                                    "violating_pairs.png"]  # fmt: skip
+    # the printed overrides re-run a row by hand: the same numbers
+    from swarmfield.metrics import summary
+    from swarmfield.scenario import load_scenario
+    from swarmfield.simulator import simulate
+
+    r = rows[2]
+    overrides = [o.strip("'") for o in r.overrides.split("--set ") if o.strip()]
+    s = summary(simulate(load_scenario("case1", [o.strip().strip("'") for o in overrides])))
+    assert s.min_distance == r.min_distance and len(s.violating_pairs) == r.violating_pairs
+
+
+def test_longer_latency_brings_the_failsafe_in(tmp_path):
+    rows = degrade("case1", levels={"latency": (1, 5)}, base_overrides=SHORT, timeout=0.03, out=tmp_path / "dg")
+    by = {(r.factor, r.level): r for r in rows}
+    assert by[("latency", 1.0)].failsafe_samples == 0  # 0.01 s old: within the timeout
+    assert by[("latency", 5.0)].failsafe_samples == 5 * 100  # 0.05 s old from the start: always
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--loss", "1.0"], "--loss"),
+    (["--latency", "1.5"], "--latency"),
+    (["--position-noise", "-0.1"], "--position-noise"),
+    (["--velocity-noise", "a,b"], "--velocity-noise"),
+    (["--timeout", "0"], "--timeout"),
+    (["--laws", "boids"], "--laws"),
+    (["--set", "dt=-1"], "dt"),
+])  # fmt: skip
+def test_bad_degrade_input_is_one_line_and_exit_2(tmp_path, capsys, argv, field):
+    rc = main(["degrade", "case1", *argv, "--out", str(tmp_path / "dg")])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0], err
+    assert list(tmp_path.iterdir()) == []
