@@ -264,139 +264,160 @@ def _room(m, c, share):  # pragma: no cover - compiled
     return share * (m * m - c * c) / m if m > c else 0.0
 
 
-@njit(cache=True, parallel=True)
-def _filter_all(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
-    L, K = present.shape
+@njit(cache=True)
+def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+    """Filter agent i's command into out[i], status[i]."""
+    K = present.shape[1]
     M = p_o.shape[1]
     J = K + M
+    vi = v[i]
+    ai = a[i]
+    si = math.sqrt(_dot(vi, vi))
+    ub = np.empty(3)
+    scale = ai / si if si >= ai * T else 1.0 / T
+    for d in range(3):
+        ub[d] = -vi[d] * scale if si > 0.0 else 0.0
+    un = u_nom[i]
+    nn = math.sqrt(_dot(un, un))
+    sc = ai / nn if nn > ai else 1.0
+    du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
+    kappa = T * si / ai + 2.0 * T * T
+    d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
+    reach_i = _reach(si, ai, T)
+    # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
+    needs = np.zeros(J, dtype=np.bool_)
+    room = np.full(J, np.inf)
+    c_of = np.empty(J)
+    sh = np.empty(J)
+    for q in range(J):
+        if q < K:
+            if not present[i, q]:
+                continue
+            c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
+            share = 0.25  # the neighbour keeps the other half of the slack
+            wv = vi - vj[i, q]
+            sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
+            if aj[i, q] == ai:
+                # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
+                m0 = math.sqrt(_dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(_dot(wv, wv))
+            else:
+                m0 = math.sqrt(_dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
+        else:
+            c = b[i] + tol
+            share = 0.5  # a static obstacle takes nothing: all of it
+            m0 = math.sqrt(_dot(p_o[i, q - K], p_o[i, q - K])) - reach_i
+        c_of[q] = c
+        sh[q] = share
+        r0 = _room(m0, c, share)
+        room[q] = r0
+        needs[q] = not (m0 > c and d_nom <= r0)
+    if not needs.any():
+        out[i] = un
+        status[i] = 0
+        return
+    # 2. The pairs left: sample both braking trajectories.
+    t_end = (si + ai * T) / ai + 2.0 * T
+    curv = ai
+    for q in range(K):
+        if needs[q]:
+            sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
+            t_end = max(t_end, sj / aj[i, q] + T)
+            curv = max(curv, aj[i, q])
+    n = int(math.ceil(t_end * math.sqrt((ai + curv) / (8.0 * tol))))
+    n = min(max(n, 2), 4096)
+    h = t_end / n
+    eq = (ai + curv) * h * h / 8.0
+    ed = 2.0 * ai * h * h / 8.0
+    Bi = np.empty((n + 1, 3))
+    _curve(x_zero, vi, ai, T, h, n, Bi)  # own position at the origin
+    Bj = np.empty((n + 1, 3))
+    Qs = np.empty((J, n + 1, 3))
+    worst = np.inf
+    zero = np.zeros(3)
+    for q in range(J):
+        if not needs[q]:
+            continue
+        if q < K:
+            _curve(-p[i, q], vj[i, q], aj[i, q], T, h, n, Bj)
+        else:
+            _curve(-p_o[i, q - K], zero, 1.0, T, h, n, Bj)
+        for m in range(n + 1):
+            for d in range(3):
+                Qs[q, m, d] = Bi[m, d] - Bj[m, d]
+        best = np.inf
+        for m in range(n):
+            best = min(best, _seg_dist(Qs[q, m], Qs[q, m + 1]))
+        m_lb = best - eq
+        worst = min(worst, m_lb - c_of[q])
+        room[q] = max(room[q], _room(m_lb, c_of[q], sh[q]))
+    if worst < -2.0 * tol:
+        out[i] = ub  # already inside the set it should keep out of: brake
+        status[i] = 2
+        return
+    # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
+    lam_safe = 1.0
+    for q in range(J):
+        if needs[q]:
+            lam_safe = min(lam_safe, room[q] / d_nom if d_nom > 0.0 else 1.0)
+    X = np.empty((n + 1, 3))
+    D = np.empty((n + 1, 3))
+    u = np.empty(3)
+    lo, lam = lam_safe, 1.0
+    hi = 1.0
+    best_lam = lam_safe
+    for it in range(iters + 1):
+        if lam <= lo and it > 0:
+            break
+        for d in range(3):
+            u[d] = ub[d] + lam * (un[d] * sc - ub[d])
+        _held(x_zero, vi, u, ai, T, h, n, X)
+        for m in range(n + 1):
+            for d in range(3):
+                D[m, d] = X[m, d] - Bi[m, d]
+        ok = True
+        for q in range(J):
+            if needs[q] and not _keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eq, ed):
+                ok = False
+                break
+        if ok:
+            best_lam = lam
+            if it == 0:
+                break
+            lo = lam
+        else:
+            hi = lam
+        lam = 0.5 * (lo + hi)
+    if best_lam >= 1.0:
+        out[i] = un
+        status[i] = 0
+    else:
+        for d in range(3):
+            out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
+        status[i] = 1
+
+
+@njit(cache=True, parallel=True)
+def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+    L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in prange(L):
-        vi = v[i]
-        ai = a[i]
-        si = math.sqrt(_dot(vi, vi))
-        ub = np.empty(3)
-        scale = ai / si if si >= ai * T else 1.0 / T
-        for d in range(3):
-            ub[d] = -vi[d] * scale if si > 0.0 else 0.0
-        un = u_nom[i]
-        nn = math.sqrt(_dot(un, un))
-        sc = ai / nn if nn > ai else 1.0
-        du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
-        kappa = T * si / ai + 2.0 * T * T
-        d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
-        reach_i = _reach(si, ai, T)
-        # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
-        needs = np.zeros(J, dtype=np.bool_)
-        room = np.full(J, np.inf)
-        c_of = np.empty(J)
-        sh = np.empty(J)
-        for q in range(J):
-            if q < K:
-                if not present[i, q]:
-                    continue
-                c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
-                share = 0.25  # the neighbour keeps the other half of the slack
-                wv = vi - vj[i, q]
-                sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
-                if aj[i, q] == ai:
-                    # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
-                    m0 = math.sqrt(_dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(_dot(wv, wv))
-                else:
-                    m0 = math.sqrt(_dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
-            else:
-                c = b[i] + tol
-                share = 0.5  # a static obstacle takes nothing: all of it
-                m0 = math.sqrt(_dot(p_o[i, q - K], p_o[i, q - K])) - reach_i
-            c_of[q] = c
-            sh[q] = share
-            r0 = _room(m0, c, share)
-            room[q] = r0
-            needs[q] = not (m0 > c and d_nom <= r0)
-        if not needs.any():
-            out[i] = un
-            status[i] = 0
-            continue
-        # 2. The pairs left: sample both braking trajectories.
-        t_end = (si + ai * T) / ai + 2.0 * T
-        curv = ai
-        for q in range(K):
-            if needs[q]:
-                sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
-                t_end = max(t_end, sj / aj[i, q] + T)
-                curv = max(curv, aj[i, q])
-        n = int(math.ceil(t_end * math.sqrt((ai + curv) / (8.0 * tol))))
-        n = min(max(n, 2), 4096)
-        h = t_end / n
-        eq = (ai + curv) * h * h / 8.0
-        ed = 2.0 * ai * h * h / 8.0
-        Bi = np.empty((n + 1, 3))
-        _curve(x_zero, vi, ai, T, h, n, Bi)  # own position at the origin
-        Bj = np.empty((n + 1, 3))
-        Qs = np.empty((J, n + 1, 3))
-        worst = np.inf
-        zero = np.zeros(3)
-        for q in range(J):
-            if not needs[q]:
-                continue
-            if q < K:
-                _curve(-p[i, q], vj[i, q], aj[i, q], T, h, n, Bj)
-            else:
-                _curve(-p_o[i, q - K], zero, 1.0, T, h, n, Bj)
-            for m in range(n + 1):
-                for d in range(3):
-                    Qs[q, m, d] = Bi[m, d] - Bj[m, d]
-            best = np.inf
-            for m in range(n):
-                best = min(best, _seg_dist(Qs[q, m], Qs[q, m + 1]))
-            m_lb = best - eq
-            worst = min(worst, m_lb - c_of[q])
-            room[q] = max(room[q], _room(m_lb, c_of[q], sh[q]))
-        if worst < -2.0 * tol:
-            out[i] = ub  # already inside the set it should keep out of: brake
-            status[i] = 2
-            continue
-        # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
-        lam_safe = 1.0
-        for q in range(J):
-            if needs[q]:
-                lam_safe = min(lam_safe, room[q] / d_nom if d_nom > 0.0 else 1.0)
-        X = np.empty((n + 1, 3))
-        D = np.empty((n + 1, 3))
-        u = np.empty(3)
-        lo, lam = lam_safe, 1.0
-        hi = 1.0
-        best_lam = lam_safe
-        for it in range(iters + 1):
-            if lam <= lo and it > 0:
-                break
-            for d in range(3):
-                u[d] = ub[d] + lam * (un[d] * sc - ub[d])
-            _held(x_zero, vi, u, ai, T, h, n, X)
-            for m in range(n + 1):
-                for d in range(3):
-                    D[m, d] = X[m, d] - Bi[m, d]
-            ok = True
-            for q in range(J):
-                if needs[q] and not _keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eq, ed):
-                    ok = False
-                    break
-            if ok:
-                best_lam = lam
-                if it == 0:
-                    break
-                lo = lam
-            else:
-                hi = lam
-            lam = 0.5 * (lo + hi)
-        if best_lam >= 1.0:
-            out[i] = un
-            status[i] = 0
-        else:
-            for d in range(3):
-                out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
-            status[i] = 1
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters)
     return out, status
+
+
+@njit(cache=True)
+def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+    L = present.shape[0]
+    out = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    for i in range(L):
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters)
+    return out, status
+
+
+#: Below this many agents the filter runs on one thread (a parallel region costs more than it saves).
+PARALLEL_FROM = 256
 
 
 def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin: float = 0.0,
@@ -422,7 +443,8 @@ def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin:
     def flat(arr, tail):
         return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
 
-    u, status = _filter_all(flat(desired, (3,)), np.zeros(3), flat(nb.v, (3,)), flat(nb.max_acceleration, ()),
+    kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
+    u, status = kernel(flat(desired, (3,)), np.zeros(3), flat(nb.v, (3,)), flat(nb.max_acceleration, ()),
                             flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,)),
                             flat(nb.c_pair + margin, (K,)),
                             np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),

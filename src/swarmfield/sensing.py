@@ -162,8 +162,44 @@ def sense(
     )  # fmt: skip
 
 
+@njit(cache=True)
+def _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
+    B, N, K = index.shape
+    b = m // N
+    i = m % N
+    for k in range(K):
+        j = index[b, i, k]
+        if j < 0:
+            cp[b, i, k] = c[b, i]
+            aj[b, i, k] = amax[b, i]
+            continue
+        for d in range(3):
+            p[b, i, k, d] = x[b, i, d] - x[b, j, d]
+            w[b, i, k, d] = v[b, i, d] - v[b, j, d]
+            vj[b, i, k, d] = v[b, j, d]
+        cp[b, i, k] = max(c[b, i], c[b, j])
+        aj[b, i, k] = amax[b, j]
+
+
 @njit(cache=True, parallel=True)
-def _gather(x, v, index, c, amax):  # pragma: no cover - compiled
+def _gather_par(x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
+    B, N, K = index.shape
+    for m in prange(B * N):
+        _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj)
+
+
+@njit(cache=True)
+def _gather_ser(x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
+    B, N, K = index.shape
+    for m in range(B * N):
+        _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj)
+
+
+#: Below this many agent-slots the gather runs on one thread (a parallel region costs more than it saves).
+PARALLEL_FROM = 4096
+
+
+def _gather(x, v, index, c, amax):
     """p = x_i - x_j, w = v_i - v_j, v_j, max(c_i, c_j) and u_max_j per slot; zeros (own c, bound) where unused."""
     B, N, K = index.shape
     p = np.zeros((B, N, K, 3))
@@ -171,19 +207,6 @@ def _gather(x, v, index, c, amax):  # pragma: no cover - compiled
     vj = np.zeros((B, N, K, 3))
     cp = np.empty((B, N, K))
     aj = np.empty((B, N, K))
-    for m in prange(B * N):
-        b = m // N
-        i = m % N
-        for k in range(K):
-            j = index[b, i, k]
-            if j < 0:
-                cp[b, i, k] = c[b, i]
-                aj[b, i, k] = amax[b, i]
-                continue
-            for d in range(3):
-                p[b, i, k, d] = x[b, i, d] - x[b, j, d]
-                w[b, i, k, d] = v[b, i, d] - v[b, j, d]
-                vj[b, i, k, d] = v[b, j, d]
-            cp[b, i, k] = max(c[b, i], c[b, j])
-            aj[b, i, k] = amax[b, j]
+    kernel = _gather_par if B * N * K >= PARALLEL_FROM else _gather_ser
+    kernel(x, v, index, c, amax, p, w, vj, cp, aj)
     return p, w, vj, cp, aj
