@@ -166,8 +166,9 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
     lines = ["# Comparison of control laws", "",
              "Made by `swarmfield compare`; every number below was measured by that run. Violations: pairs "
              "that came closer than their security distance (obstacle: clearance broken). Infeasible: agent-samples "
-             "at which the safety filter could not meet all its constraints and the bound (it then drops the "
-             "least urgent constraints). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
+             "at which the safety filter found itself outside its safe set (the default `backup` form then "
+             "brakes; the pairwise forms drop their least urgent constraints). The filter runs with its defaults "
+             "(`controller.cbf`: form backup, 16 neighbours). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
              "with the bound active.", ""]  # fmt: skip
     lines += ["## Headline", "", "| law | safety | scenarios with violations | Case I r_min on the grid (m) | "
               "infeasible agent-samples |", "|---|---|---|---|---|"]  # fmt: skip

@@ -28,6 +28,7 @@ __all__ = [
     "infeasible_count",
     "limited_count",
     "failsafe_count",
+    "fault_response",
     "lyapunov_nonincreasing",
     "summary",
     "Summary",
@@ -48,7 +49,9 @@ def convergence_time(result: SimulationResult, eps: float | None = None) -> floa
     if result.target_index[-1] != last:
         return None
     e = result.velocities - result.targets[last]
-    err = np.max(np.einsum("snk,snk->sn", e, e), axis=1)
+    ee = np.einsum("snk,snk->sn", e, e)
+    # a vanished agent (NaN, swarmfield.faults) has no velocity to converge
+    err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1) if ee.shape[1] else np.zeros(len(ee))
     ok = (err <= eps) & (result.target_index == last)
     if not ok[-1]:
         return None
@@ -129,6 +132,8 @@ def min_distance(result: SimulationResult) -> MinDistance:
         return MinDistance(None, None, None)
     dmin, i, j, _ = closest_pairs(result)
     s = int(np.argmin(dmin))
+    if not np.isfinite(dmin[s]):  # never two agents present at once (vanished ones are NaN)
+        return MinDistance(None, None, None)
     return MinDistance(float(dmin[s]), float(result.t[s]), (int(min(i[s], j[s])), int(max(i[s], j[s]))))
 
 
@@ -175,7 +180,9 @@ def min_obstacle_distance(result: SimulationResult) -> float | None:
     """Least distance from any agent to any obstacle over the run, m (None without obstacles)."""
     if len(result.obstacles) == 0:
         return None
-    return float(_obstacle_distances(result).min())
+    d = _obstacle_distances(result)
+    d = d[np.isfinite(d)]  # vanished agents are NaN
+    return float(d.min()) if d.size else None
 
 
 def obstacle_violation(result: SimulationResult) -> Violation:
@@ -230,6 +237,49 @@ def limited_count(result: SimulationResult) -> np.ndarray:
     return lim.sum(axis=0).astype(np.int64)
 
 
+def fault_response(result: SimulationResult) -> list[dict]:
+    """What followed each scheduled fault (:mod:`swarmfield.faults`); [] without faults.
+
+    Per fault: ``kind``, ``agents``, ``onset`` (s, the first sample t_n >= at);
+    ``violating_pairs``: pairs with a faulty agent of this fault that came closer than their
+    security distance at or after the onset; ``reconvergence_time``: seconds from the onset until
+    every agent with no fault in the scenario is within the convergence tolerance of the final
+    target for the rest of the run (None if that never happens, 0 if it already was).
+    """
+    faults = getattr(result.scenario, "faults", None) or []
+    if not faults:
+        return []
+    from .faults import FaultSchedule
+
+    sched = FaultSchedule.of(faults, result.n_agents, result.dt)
+    healthy = ~np.isfinite(np.minimum.reduce([sched.vanish, sched.freeze, sched.stuck, sched.bias]))
+    e = result.velocities[:, healthy] - result.targets[len(result.targets) - 1][healthy] \
+        if result.targets.ndim == 3 else result.velocities[:, healthy] - result.targets[-1]
+    err = np.einsum("snk,snk->sn", e, e).max(axis=1) if healthy.any() else np.zeros(len(result.t))
+    ok = (err <= result.convergence_tolerance) & (result.target_index == len(result.targets) - 1)
+    x, c = result.positions, result.security_distance
+    out = []
+    for f in faults:
+        onset = float(np.ceil(f.at / result.dt - 1e-9) * result.dt) + 0.0
+        after = result.t >= onset - 1e-12
+        pairs = set()
+        for a in f.agents:
+            r = x[after][:, [a], :] - x[after]
+            d = np.sqrt(np.einsum("snk,snk->sn", r, r))
+            close = (d < np.maximum(c[a], c)[None, :]).any(axis=0)
+            close[a] = False
+            pairs.update(tuple(sorted((int(a), int(b)))) for b in np.flatnonzero(close))
+        tail = ok[after]
+        if not tail.size or not tail[-1]:
+            t_re = None
+        else:
+            bad = np.flatnonzero(~tail)
+            t_re = 0.0 if not len(bad) else float(result.t[after][bad[-1] + 1] - onset)
+        out.append({"kind": f.kind, "agents": list(f.agents), "onset": onset, "violating_pairs": sorted(pairs),
+                    "reconvergence_time": t_re})  # fmt: skip
+    return out
+
+
 def failsafe_count(result: SimulationResult) -> np.ndarray:
     """Per agent, the samples t_n (n < T) at which its sensing failsafe was in command. (N,) int.
 
@@ -245,7 +295,8 @@ def lyapunov_applies(scenario) -> bool:
     """Whether V_i (Eq. 2.44) exists and Eq. 2.47 applies: the thesis's law on its own plant
     (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
     errors change the system it was derived for)."""
-    return scenario.controller.law == "thesis" and scenario.point_masses_in_still_air and scenario.sensing is None
+    return (scenario.controller.law == "thesis" and scenario.point_masses_in_still_air and scenario.sensing is None
+            and not scenario.faults)
 
 
 def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
@@ -370,6 +421,7 @@ class Summary:
     infeasible_count: list[int]
     limited_count: list[int]
     failsafe_count: list[int]
+    fault_response: list[dict] | None
     lyapunov_nonincreasing: bool | None
     n_agents: int
     duration: float
@@ -407,6 +459,7 @@ def summary(result: SimulationResult) -> Summary:
         infeasible_count=infeasible_count(result).tolist(),
         limited_count=limited_count(result).tolist(),
         failsafe_count=failsafe_count(result).tolist(),
+        fault_response=fault_response(result),
         lyapunov_nonincreasing=lyapunov_nonincreasing(result),
         n_agents=result.n_agents,
         duration=float(result.t[-1]),
@@ -497,7 +550,8 @@ class OnlineMetrics:
         vt = self.targets[tidx] if self.targets.ndim == 3 else self.targets[tidx][:, None, :]
         # convergence against the final target
         e = v - self.targets[last]
-        err = np.max(np.einsum("bnk,bnk->bn", e, e), axis=1) if N else np.zeros(B)
+        ee = np.einsum("bnk,bnk->bn", e, e)
+        err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1) if N else np.zeros(B)
         bad = (err > self.eps) | (tidx != last)
         self.last_bad = np.where(bad, n, self.last_bad)
         # distances
@@ -528,6 +582,7 @@ class OnlineMetrics:
         if len(self.obstacles):
             r = x - self.obstacles[np.maximum(obstacle, 0)]
             d = np.sqrt(np.einsum("bnk,bnk->bn", r, r))
+            d = np.where(np.isnan(d), np.inf, d)  # vanished agents
             self.min_obs = np.minimum(self.min_obs, d.min(axis=1))
             self.obs_violation |= (d < self.b).any(axis=1)
         # effort (trapezoid), saturation (steps n < T), Lyapunov check
@@ -568,13 +623,14 @@ class OnlineMetrics:
             security_violation=viol,
             first_violation_time=float(self.first_violation[bb]) if viol else None,
             violating_pairs=[[int(k // self.N), int(k % self.N)] for k in self.pairs[bb]],
-            min_obstacle_distance=float(self.min_obs[bb]) if len(self.obstacles) else None,
+            min_obstacle_distance=float(self.min_obs[bb]) if len(self.obstacles) and np.isfinite(self.min_obs[bb]) else None,
             obstacle_violation=bool(self.obs_violation[bb]),
             control_effort=order(self.effort[bb]).tolist(),
             saturated_fraction=(order(self.saturated[bb]) / steps).tolist(),
             infeasible_count=[int(c) for c in order(self.infeasible[bb])],
             limited_count=[int(c) for c in order(self.limited[bb])],
             failsafe_count=[int(c) for c in order(self.failsafe[bb])],
+            fault_response=None,  # needs the whole record
             lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,
             duration=float(self.t_last),

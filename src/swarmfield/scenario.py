@@ -210,6 +210,17 @@ class Sensing(StrictModel):
     failsafe: Literal["hold", "brake"] = "hold"
 
 
+class Fault(StrictModel):
+    """A fault from time ``at`` on (:mod:`swarmfield.faults`)."""
+
+    agents: Annotated[list[Annotated[StrictInt, Field(ge=0)]], Field(min_length=1)]
+    kind: Literal["vanish", "freeze", "stuck", "bias"]
+    at: NonNegativeFloat = 0.0
+    acceleration: Vector | None = None
+    position_bias: Vector | None = None
+    velocity_bias: Vector | None = None
+
+
 class Swarm(StrictModel):
     vehicle: Vehicle | Annotated[list[Vehicle], Field(min_length=1)] = PointMassVehicle(type="point_mass")
     formation: Formation | None = None
@@ -291,6 +302,7 @@ class Scenario(StrictModel):
     obstacles: list[Obstacle] = []
     wind: Wind | None = None
     sensing: Sensing | None = None
+    faults: list[Fault] = []
     recording: Recording = Recording()
 
     @property
@@ -419,6 +431,23 @@ def _check(scn: Scenario) -> Scenario:
                 raise ScenarioError(f"{where}.max_climb_rate", "must be below min_airspeed (the model flies forward)")
     if scn.wind is not None and scn.wind.gusts is not None and any(g < 0 for g in scn.wind.gusts.intensity):
         raise ScenarioError("wind.gusts.intensity", "must be >= 0 on every axis")
+    for i, fault in enumerate(scn.faults):
+        where = f"faults[{i}]"
+        bad = [a for a in fault.agents if a >= scn.n_agents]
+        if bad:
+            raise ScenarioError(f"{where}.agents", f"agent {bad[0]} does not exist ({scn.n_agents} agents, 0-based)")
+        if len(set(fault.agents)) != len(fault.agents):
+            raise ScenarioError(f"{where}.agents", "lists an agent twice")
+        if fault.at > scn.duration:
+            raise ScenarioError(f"{where}.at", f"is after the end of the run ({scn.duration:g} s)")
+        needs = {"stuck": ("acceleration",), "bias": ("position_bias", "velocity_bias")}.get(fault.kind, ())
+        for key in ("acceleration", "position_bias", "velocity_bias"):
+            if getattr(fault, key) is not None and key not in needs:
+                raise ScenarioError(f"{where}.{key}", f"does not apply to a {fault.kind} fault")
+        if fault.kind == "stuck" and fault.acceleration is None:
+            raise ScenarioError(f"{where}.acceleration", "a stuck actuator needs the acceleration it is stuck at")
+        if fault.kind == "bias" and fault.position_bias is None and fault.velocity_bias is None:
+            raise ScenarioError(f"{where}", "a sensor bias needs position_bias or velocity_bias")
     if ctl.safety == "cbf" and ctl.cbf.form == "backup" and sw.max_acceleration is None:
         raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
     for key in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):

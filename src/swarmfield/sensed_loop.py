@@ -16,7 +16,7 @@ fused kernels (see ``docs/benchmarks.md``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -74,11 +74,27 @@ class SensingLoop:
     saturate: object = saturate_norm
     safety_neighbours: int = 0
     perception: object = None
+    faults: object = None
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
         return sense(x, v, vt, max(self.neighbours, self.safety_neighbours), self.sensing_range,
                      self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+
+    def _with_faults(self, nb: Neighbourhood) -> Neighbourhood:
+        """Vanished agents' own rows zeroed (nobody senses them already); biased agents' own state offset."""
+        gone = self.faults.active("vanish")[None, :]
+        if gone.any():
+            z3 = lambda a: np.where(gone[..., None], 0.0, a)  # noqa: E731
+            z4 = lambda a: np.where(gone[..., None, None], 0.0, a)  # noqa: E731
+            nb = replace(nb, x=z3(nb.x), v=z3(nb.v), p=z4(nb.p), w=z4(nb.w), v_j=z4(nb.v_j), p_o=z4(nb.p_o),
+                         present=nb.present & ~gone[..., None])  # fmt: skip
+        biased = self.faults.active("bias")
+        if biased.any():
+            x, v = self.faults.bias_own(nb.x, nb.v)
+            nb = replace(nb, x=x, v=v, p=nb.p + (x - nb.x)[:, :, None, :], w=nb.w + (v - nb.v)[:, :, None, :],
+                         p_o=nb.p_o + (x - nb.x)[:, :, None, :])  # fmt: skip
+        return nb
 
     def perceive(self, x: np.ndarray, v: np.ndarray, rng: np.random.Generator) -> None:
         """A sample's frames (imperfect sensing only, :mod:`swarmfield.perception`)."""
@@ -91,6 +107,8 @@ class SensingLoop:
         else:
             p_o = x[:, :, None, :] - np.asarray(self.obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
             sensed = self.perception.neighbourhood(x, v, v_target, p_o)
+        if self.faults is not None:
+            sensed = self._with_faults(sensed)
         nb = sensed.first(self.neighbours)  # the law sees its own k; the filter may see more
         if getattr(self.law, "senses", "nearest") == "neighbourhood":
             nominal = self.law(nb)
@@ -109,6 +127,8 @@ class SensingLoop:
         if self.safety is not None:
             nominal, filtered, infeasible = self.safety(nominal, sensed.first(self.safety_neighbours))
         applied, active = self.saturate(nominal, self.max_acceleration)
+        if self.faults is not None:
+            applied = self.faults.override(applied)
         if self.perception is None:
             return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
         applied, failsafe = self.perception.override(applied, v, self.max_acceleration)

@@ -101,7 +101,9 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
     Returns
     -------
     (B, N, K) int64 with K = min(k, N - 1) (at least 1), nearest first, ties
-    to the lowest index; -1 where fewer than K agents are in range.
+    to the lowest index; -1 where fewer than K agents are in range. An agent
+    whose position is not finite (vanished, :mod:`swarmfield.faults`) is
+    nobody's neighbour and has none.
     """
     B, N, _ = x.shape
     K = max(1, min(k, N - 1))
@@ -113,6 +115,7 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
         d2 = np.einsum("bijk,bijk->bij", diff, diff)
         idx = np.arange(N)
         d2[:, idx, idx] = np.inf
+        d2[~np.isfinite(d2)] = np.inf
         # A stable sort keeps equal distances in index order: ties to the lowest index.
         order = np.argsort(d2, axis=2, kind="stable")[:, :, :K]
         dk = np.take_along_axis(d2, order, axis=2)
@@ -122,6 +125,14 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
     # cKDTree's bound is strict: widen it by an ulp so that "within" includes the range itself.
     bound = np.nextafter(radius, np.inf) if np.isfinite(radius) else np.inf
     for b in range(B):  # loop over swarms, not agents
+        alive = np.isfinite(x[b]).all(axis=1)
+        if not alive.all():
+            sub = k_nearest(x[b][alive][None], k, radius)[0] if alive.sum() >= 2 else None
+            ids = np.flatnonzero(alive)
+            if sub is not None:
+                kk = min(K, sub.shape[1])
+                out[b, alive, :kk] = np.where(sub[:, :kk] >= 0, ids[np.maximum(sub[:, :kk], 0)], -1)
+            continue
         tree = cKDTree(x[b])
         d, j = tree.query(x[b], k=K + 1, distance_upper_bound=bound, workers=-1)
         d = d.reshape(N, K + 1)

@@ -69,7 +69,8 @@ def make_law(scn: Scenario):
 
 def uses_sensing_loop(scn: Scenario) -> bool:
     """Whether ``scn`` needs :class:`~swarmfield.sensed_loop.SensingLoop` (a neighbourhood law or a filter)."""
-    return scn.controller.law != "thesis" or scn.controller.safety != "none" or scn.sensing is not None
+    ctl = scn.controller
+    return ctl.law != "thesis" or ctl.safety != "none" or scn.sensing is not None or bool(scn.faults)
 
 
 @dataclass(frozen=True)
@@ -177,9 +178,14 @@ def make_loop(scn: Scenario, **params):
             from .perception import Perception
 
             perception = Perception(**scn.sensing.model_dump(), period=ctl.sample_period or scn.dt)
+        faults = None
+        if scn.faults:
+            from .faults import FaultSchedule
+
+            faults = FaultSchedule.of(scn.faults, scn.n_agents, scn.dt)
         return SensingLoop(law=make_law(scn), neighbours=ctl.neighbours or DEFAULT_NEIGHBOURS, safety=safety,
                            saturate=SATURATIONS[ctl.saturation], safety_neighbours=filter_k if safety else 0,
-                           perception=perception, **params)  # fmt: skip
+                           perception=perception, faults=faults, **params)  # fmt: skip
     if engine == "fused" or (engine == "auto" and fused_applies(scn)):
         if not fused_applies(scn):
             from .errors import ScenarioError
@@ -297,7 +303,7 @@ def simulate_batch(
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:  # the sensed neighbour is not always the nearest
             from .cells import CellList
 
-            truth = CellList()
+            truth = _NearestAlive() if scn.faults else CellList()
 
     plant = None if scn.point_masses_in_still_air else _Plant.of(scn, B, N, dt, rng, v0)
     # (2, B, N, 3): positions then velocities; with a vehicle model, (3, B, N, 3) with the multirotor setpoints
@@ -324,6 +330,12 @@ def simulate_batch(
                 ids = perm if ids is None else ids[perm]
                 inv = np.argsort(ids)
         v_target = targets[tidx] if targets.ndim == 3 else targets[tidx][:, None, :]
+        faults = getattr(loop, "faults", None)
+        if faults is not None:
+            faults.t = t
+            gone = faults.active("vanish")
+            if gone.any():
+                y[:, :, gone] = np.nan  # vanished: no state from now on
         if scn.sensing is not None and n % hold_every == 0:
             loop.perceive(y[0], y[1], rng)
         ev = loop.evaluate(y[0], y[1], v_target)
@@ -387,6 +399,15 @@ def simulate_batch(
             )
         )
     return results
+
+
+class _NearestAlive:
+    """True nearest neighbours when some agents may have vanished (NaN positions: nobody's neighbour)."""
+
+    def nearest(self, x: np.ndarray) -> np.ndarray:
+        from .sensing import k_nearest
+
+        return k_nearest(x, 1)[..., 0]
 
 
 @dataclass
