@@ -32,7 +32,9 @@ def test_online_metrics_equal_the_offline_ones(name, extra):
     assert full.complete and not part.complete and part.online is not None
     a, b = summary(full).to_dict(), summary(part).to_dict()
     for key in a:
-        if key == "violating_pairs":  # online lists nearest-neighbour pairs: a subset
+        if key in ("fault_response", "command_response"):  # need the whole record: null online
+            assert b[key] is None
+        elif key == "violating_pairs":  # online lists nearest-neighbour pairs: a subset
             assert set(map(tuple, b[key])) <= set(map(tuple, a[key])) and bool(b[key]) == bool(a[key])
         else:
             _close(b[key], a[key])

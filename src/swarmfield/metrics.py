@@ -29,6 +29,7 @@ __all__ = [
     "limited_count",
     "failsafe_count",
     "fault_response",
+    "command_response",
     "lyapunov_nonincreasing",
     "summary",
     "Summary",
@@ -48,7 +49,9 @@ def convergence_time(result: SimulationResult, eps: float | None = None) -> floa
     last = len(result.targets) - 1
     if result.target_index[-1] != last:
         return None
-    e = result.velocities - result.targets[last]
+    from .commands import target_velocities
+
+    e = result.velocities - target_velocities(result)
     ee = np.einsum("snk,snk->sn", e, e)
     # a vanished agent (NaN, swarmfield.faults) has no velocity to converge
     err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1) if ee.shape[1] else np.zeros(len(ee))
@@ -237,6 +240,13 @@ def limited_count(result: SimulationResult) -> np.ndarray:
     return lim.sum(axis=0).astype(np.int64)
 
 
+def command_response(result: SimulationResult) -> list[dict]:
+    """Per command (``commands``, or each ``targets`` entry), what followed it: see :mod:`swarmfield.commands`."""
+    from .commands import command_response as response
+
+    return response(result)
+
+
 def fault_response(result: SimulationResult) -> list[dict]:
     """What followed each scheduled fault (:mod:`swarmfield.faults`); [] without faults.
 
@@ -253,8 +263,9 @@ def fault_response(result: SimulationResult) -> list[dict]:
 
     sched = FaultSchedule.of(faults, result.n_agents, result.dt)
     healthy = ~np.isfinite(np.minimum.reduce([sched.vanish, sched.freeze, sched.stuck, sched.bias]))
-    e = result.velocities[:, healthy] - result.targets[len(result.targets) - 1][healthy] \
-        if result.targets.ndim == 3 else result.velocities[:, healthy] - result.targets[-1]
+    from .commands import target_velocities
+
+    e = (result.velocities - target_velocities(result))[:, healthy]
     err = np.einsum("snk,snk->sn", e, e).max(axis=1) if healthy.any() else np.zeros(len(result.t))
     ok = (err <= result.convergence_tolerance) & (result.target_index == len(result.targets) - 1)
     x, c = result.positions, result.security_distance
@@ -296,7 +307,7 @@ def lyapunov_applies(scenario) -> bool:
     (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
     errors change the system it was derived for)."""
     return (scenario.controller.law == "thesis" and scenario.point_masses_in_still_air and scenario.sensing is None
-            and not scenario.faults)
+            and not scenario.faults and not scenario.has_waypoints)
 
 
 def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
@@ -422,6 +433,7 @@ class Summary:
     limited_count: list[int]
     failsafe_count: list[int]
     fault_response: list[dict] | None
+    command_response: list[dict] | None
     lyapunov_nonincreasing: bool | None
     n_agents: int
     duration: float
@@ -460,6 +472,7 @@ def summary(result: SimulationResult) -> Summary:
         limited_count=limited_count(result).tolist(),
         failsafe_count=failsafe_count(result).tolist(),
         fault_response=fault_response(result),
+        command_response=command_response(result),
         lyapunov_nonincreasing=lyapunov_nonincreasing(result),
         n_agents=result.n_agents,
         duration=float(result.t[-1]),
@@ -530,7 +543,7 @@ class OnlineMetrics:
                          inf[:, perm], exc[:, perm])  # fmt: skip
 
     def update(self, n, t, x, v, a, saturated, nbr, nearest, obstacle, V, tidx, ids=None, filtered=None,
-               infeasible=None, limited=None, failsafe=None) -> None:  # fmt: skip
+               infeasible=None, limited=None, failsafe=None, v_target=None) -> None:  # fmt: skip
         """Fold in sample n at time t. ``nbr``: sensed neighbour; ``nearest``: true nearest (for distances).
 
         ``filtered``, ``infeasible``: (B, N) flags of a safety filter, or None without one;
@@ -548,8 +561,10 @@ class OnlineMetrics:
         B, N = self.B, self.N
         last = len(self.targets) - 1
         vt = self.targets[tidx] if self.targets.ndim == 3 else self.targets[tidx][:, None, :]
-        # convergence against the final target
-        e = v - self.targets[last]
+        if v_target is not None:  # v* now (a waypoint's depends on the positions)
+            vt = v_target
+        # convergence against the final target (only counted once it is the active one)
+        e = v - vt
         ee = np.einsum("bnk,bnk->bn", e, e)
         err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1) if N else np.zeros(B)
         bad = (err > self.eps) | (tidx != last)
@@ -631,6 +646,7 @@ class OnlineMetrics:
             limited_count=[int(c) for c in order(self.limited[bb])],
             failsafe_count=[int(c) for c in order(self.failsafe[bb])],
             fault_response=None,  # needs the whole record
+            command_response=None,
             lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,
             duration=float(self.t_last),

@@ -266,12 +266,39 @@ class Controller(StrictModel):
     saturation: Literal["norm", "component"] = "norm"
 
 
+class Waypoint(StrictModel):
+    """Migration to a point: each agent's v* = speed (p - x_i) / max(|p - x_i|, slow_radius) (:mod:`swarmfield.commands`)."""
+
+    position: Vector
+    speed: PositiveFloat
+    slow_radius: PositiveFloat = 10.0
+
+
 class Target(StrictModel):
-    """A target velocity v* for the whole swarm (``velocity``) or one per formation group (``groups``)."""
+    """A target velocity v* for the whole swarm (``velocity``), one per formation group (``groups``),
+    or a waypoint to migrate to (``waypoint``)."""
 
     velocity: Vector | None = None
     groups: Annotated[list[Vector], Field(min_length=1)] | None = None
+    waypoint: Waypoint | None = None
     after: Annotated[Any, PlainValidator(_after)] = None
+
+
+def _at(value: Any):
+    if value == "converged":
+        return value
+    if not _is_number(value) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"must be 'converged' or a finite time in s >= 0, got {value!r}")
+    return float(value)
+
+
+class Command(StrictModel):
+    """One operator command of the ``commands`` timeline (:mod:`swarmfield.commands`)."""
+
+    at: Annotated[Any, PlainValidator(_at)] = 0.0
+    velocity: Vector | None = None
+    groups: Annotated[list[Vector], Field(min_length=1)] | None = None
+    waypoint: Waypoint | None = None
 
 
 class Obstacle(StrictModel):
@@ -298,7 +325,8 @@ class Scenario(StrictModel):
     convergence_tolerance: PositiveFloat = 0.05
     swarm: Swarm
     controller: Controller
-    targets: Annotated[list[Target], Field(min_length=1)]
+    targets: list[Target] = []
+    commands: list[Command] = []
     obstacles: list[Obstacle] = []
     wind: Wind | None = None
     sensing: Sensing | None = None
@@ -313,8 +341,12 @@ class Scenario(StrictModel):
 
     @property
     def per_agent_targets(self) -> bool:
-        """Whether some target gives each formation group its own velocity."""
-        return any(t.groups is not None for t in self.targets)
+        """Whether some target gives each formation group its own velocity, or is a waypoint."""
+        return any(t.groups is not None or t.waypoint is not None for t in self.targets)
+
+    @property
+    def has_waypoints(self) -> bool:
+        return any(t.waypoint is not None for t in self.targets)
 
     @property
     def n_agents(self) -> int:
@@ -464,25 +496,41 @@ def _check(scn: Scenario) -> Scenario:
         if len(set(agents)) != len(agents):
             raise ScenarioError("recording.agents", "lists an agent twice")
 
+    label, after_key = "targets", "after"
+    if scn.commands:
+        if scn.targets:
+            raise ScenarioError("commands", "give targets or commands, not both")
+        label, after_key = "commands", "at"
+        if scn.commands[0].at != 0.0:
+            raise ScenarioError("commands[0].at", "the first command applies from t = 0")
+        # the timeline runs on the targets' machinery: command i is target i
+        scn.targets = [Target(velocity=c.velocity, groups=c.groups, waypoint=c.waypoint,
+                              after=None if i == 0 else (c.at if c.at == "converged" else (c.at or None)))
+                       for i, c in enumerate(scn.commands)]  # fmt: skip
+        for i, c in enumerate(scn.commands[1:], start=1):
+            if c.at == 0.0:
+                raise ScenarioError(f"commands[{i}].at", "only the first command applies from t = 0")
+    if not scn.targets:
+        raise ScenarioError("targets", "required: a list of targets, or a commands timeline")
     for i, tgt in enumerate(scn.targets):
-        if (tgt.velocity is None) == (tgt.groups is None):
-            raise ScenarioError(f"targets[{i}]", "needs exactly one of velocity, groups")
+        if sum(x is not None for x in (tgt.velocity, tgt.groups, tgt.waypoint)) != 1:
+            raise ScenarioError(f"{label}[{i}]", "needs exactly one of velocity, groups, waypoint")
         if tgt.groups is not None:
             groups = sw.formation.groups if sw.formation is not None else None
             if groups is None:
-                raise ScenarioError(f"targets[{i}].groups", "needs swarm.formation.groups")
+                raise ScenarioError(f"{label}[{i}].groups", "needs swarm.formation.groups")
             if len(tgt.groups) != len(groups):
-                raise ScenarioError(f"targets[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups")
+                raise ScenarioError(f"{label}[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups")
     if scn.targets[0].after is not None:
         raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")
     last_time = 0.0
     for i, tgt in enumerate(scn.targets[1:], start=1):
         if isinstance(tgt.after, float):
             if tgt.after <= last_time:
-                raise ScenarioError(f"targets[{i}].after", "times must increase along the list")
+                raise ScenarioError(f"{label}[{i}].{after_key}", "times must increase along the list")
             last_time = tgt.after
         elif tgt.after is None:
-            raise ScenarioError(f"targets[{i}].after", "required: a time in s or 'converged'")
+            raise ScenarioError(f"{label}[{i}].{after_key}", "required: a time in s or 'converged'")
     return scn
 
 
@@ -661,4 +709,7 @@ def scenario_to_yaml(scn: Scenario) -> str:
             return [clean(v) for v in obj]
         return obj
 
-    return yaml.safe_dump(clean(scn.model_dump()), sort_keys=False, default_flow_style=None)
+    data = scn.model_dump()
+    if data.get("commands"):
+        data.pop("targets")  # filled in from the timeline; the file gives the timeline
+    return yaml.safe_dump(clean(data), sort_keys=False, default_flow_style=None)

@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .commands import current_targets
 from .integrators import INTEGRATORS
 from .law import LAWS, Evaluation, Observation, ThesisLaw, potential_settings
 from .neighbours import SEARCHES, nearest_point
@@ -329,7 +330,7 @@ def simulate_batch(
                     truth = None if truth is None else type(truth)()
                 ids = perm if ids is None else ids[perm]
                 inv = np.argsort(ids)
-        v_target = targets[tidx] if targets.ndim == 3 else targets[tidx][:, None, :]
+        v_target = current_targets(scn, targets, tidx, y[0])
         faults = getattr(loop, "faults", None)
         if faults is not None:
             faults.t = t
@@ -349,7 +350,7 @@ def simulate_batch(
         if online is not None:
             nearest = ev.neighbour if truth is None else truth.nearest(y[0])
             online.update(n, t, y[0], y[1], applied, ev.active, ev.neighbour, nearest, ev.obstacle, ev.law.V, tidx, ids,
-                          ev.filtered, ev.infeasible, ev.limited, ev.failsafe)  # fmt: skip
+                          ev.filtered, ev.infeasible, ev.limited, ev.failsafe, v_target)  # fmt: skip
         if n == steps:
             break
         del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
@@ -371,7 +372,7 @@ def simulate_batch(
                 return np.stack([state[1], a])
 
             y = method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
-        tidx = _next_targets(tidx, y[1], targets, triggers, (n + 1) * dt, eps)
+        tidx = _next_targets(tidx, y[1], current_targets(scn, targets, tidx, y[0]), len(targets), triggers, (n + 1) * dt, eps)
 
     recorder.close()
     results = []
@@ -467,15 +468,16 @@ class _Plant:
                 y[1] += change
 
 
-def _next_targets(tidx, v, targets, triggers, t_next, eps):
-    """Advance each swarm's target index at a step boundary (see module doc)."""
+def _next_targets(tidx, v, v_target, count, triggers, t_next, eps):
+    """Advance each swarm's target index at a step boundary (see module doc); ``v_target`` is v* now."""
     tidx = tidx.copy()
-    last = len(targets) - 1
+    last = count - 1
     for b in np.flatnonzero(tidx < last):
         trig = triggers[tidx[b] + 1]
         if trig == "converged":
-            e = v[b] - targets[tidx[b]]
-            if np.max(np.einsum("nk,nk->n", e, e)) <= eps:
+            e = v[b] - v_target[b]
+            ee = np.einsum("nk,nk->n", e, e)
+            if np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0) <= eps:
                 tidx[b] += 1
         elif t_next >= trig - 1e-12:
             tidx[b] += 1

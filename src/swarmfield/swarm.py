@@ -206,10 +206,13 @@ def target_array(scn: Scenario) -> np.ndarray:
         return np.array([t.velocity for t in scn.targets], dtype=np.float64).reshape(-1, 3)
     from .scenario import _generator_count
 
-    sizes = [_generator_count(g) for g in scn.swarm.formation.groups]
+    sizes = [_generator_count(g) for g in scn.swarm.formation.groups] if scn.swarm.formation is not None and \
+        scn.swarm.formation.groups else [scn.n_agents]
     out = np.empty((len(scn.targets), sum(sizes), 3))
     for k, tgt in enumerate(scn.targets):
-        if tgt.groups is None:
+        if tgt.waypoint is not None:
+            out[k] = np.nan  # state-dependent: swarmfield.commands.current_targets
+        elif tgt.groups is None:
             out[k] = tgt.velocity
         else:
             out[k] = np.repeat(np.asarray(tgt.groups, dtype=np.float64), sizes, axis=0)
