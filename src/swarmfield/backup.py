@@ -265,7 +265,7 @@ def _room(m, c, share):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost):  # pragma: no cover
     """Filter agent i's command into out[i], status[i]."""
     K = present.shape[1]
     M = p_o.shape[1]
@@ -350,7 +350,10 @@ def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b,
         m_lb = best - eq
         worst = min(worst, m_lb - c_of[q])
         room[q] = max(room[q], _room(m_lb, c_of[q], sh[q]))
-    if worst < -2.0 * tol:
+        if drop_lost and m_lb - c_of[q] < -2.0 * tol:
+            needs[q] = False  # lost to braking already: left to the nominal law
+    lost = worst < -2.0 * tol
+    if lost and not drop_lost:
         out[i] = ub  # already inside the set it should keep out of: brake
         status[i] = 2
         return
@@ -389,30 +392,30 @@ def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b,
         lam = 0.5 * (lo + hi)
     if best_lam >= 1.0:
         out[i] = un
-        status[i] = 0
+        status[i] = 2 if lost else 0
     else:
         for d in range(3):
             out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
-        status[i] = 1
+        status[i] = 2 if lost else 1
 
 
 @njit(cache=True, parallel=True)
-def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost):  # pragma: no cover
     L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in prange(L):
-        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters)
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost)
     return out, status
 
 
 @njit(cache=True)
-def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters):  # pragma: no cover
+def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost):  # pragma: no cover
     L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in range(L):
-        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters)
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost)
     return out, status
 
 
@@ -421,7 +424,7 @@ PARALLEL_FROM = 256
 
 
 def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin: float = 0.0,
-                  tolerance: float = 2e-3, iterations: int = 8):  # fmt: skip
+                  tolerance: float = 2e-3, iterations: int = 8, fallback: str = "drop"):  # fmt: skip
     """Filter ``desired`` (B, N, 3), m/s^2, with the braking-trajectory barrier.
 
     Parameters
@@ -430,6 +433,8 @@ def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin:
     margin : added to every security distance and clearance, m.
     tolerance : how far below the true closest approach the computed one may be, m.
     iterations : bisection steps on the blend between braking and the nominal command.
+    fallback : what an agent that finds a pair already lost (h < 0) does: ``"drop"`` leaves
+        those pairs to the nominal law and keeps guarding the others; ``"stop"`` brakes.
 
     Returns
     -------
@@ -449,5 +454,5 @@ def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin:
                             flat(nb.c_pair + margin, (K,)),
                             np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
                             flat(nb.p_o, (M, 3)), flat(nb.b + margin, ()), float(period), float(tolerance),
-                            int(iterations))  # fmt: skip
+                            int(iterations), fallback == "drop")  # fmt: skip
     return u.reshape(B, N, 3), status.reshape(B, N)

@@ -153,7 +153,7 @@ class CBFFilter:
         infeasible : (B, N) bool, the constraints and the bound could not all be met.
         """
         if self.form == "backup":
-            u, status = backup_filter(desired, nb, self.period, self.margin)
+            u, status = backup_filter(desired, nb, self.period, self.margin, fallback=self.fallback)
             return u, status != 0, status == 2
         A, b, used, h = cbf_constraints(nb, self.form, self.rate, self.share, self.margin)
         B, N = desired.shape[:2]
