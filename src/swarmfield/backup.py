@@ -265,7 +265,7 @@ def _room(m, c, share):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost):  # pragma: no cover
+def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
     """Filter agent i's command into out[i], status[i]."""
     K = present.shape[1]
     M = p_o.shape[1]
@@ -303,9 +303,11 @@ def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b,
             else:
                 m0 = math.sqrt(_dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
         else:
-            c = b[i] + tol
+            o = q - K
+            c = b[i, o] + tol  # the clearance, plus the radius of a sphere or cylinder
             share = 0.5  # a static obstacle takes nothing: all of it
-            m0 = math.sqrt(_dot(p_o[i, q - K], p_o[i, q - K])) - reach_i
+            po = p_o[i, o]
+            m0 = math.sqrt(po[0] ** 2 + po[1] ** 2 + (0.0 if vert[o] else po[2] ** 2)) - reach_i
         c_of[q] = c
         sh[q] = share
         r0 = _room(m0, c, share)
@@ -344,6 +346,8 @@ def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b,
         for m in range(n + 1):
             for d in range(3):
                 Qs[q, m, d] = Bi[m, d] - Bj[m, d]
+            if q >= K and vert[q - K]:
+                Qs[q, m, 2] = 0.0  # a vertical cylinder: the horizontal distance to its axis
         best = np.inf
         for m in range(n):
             best = min(best, _seg_dist(Qs[q, m], Qs[q, m + 1]))
@@ -400,22 +404,22 @@ def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b,
 
 
 @njit(cache=True, parallel=True)
-def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost):  # pragma: no cover
+def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
     L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in prange(L):
-        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost)
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost)
     return out, status
 
 
 @njit(cache=True)
-def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost):  # pragma: no cover
+def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
     L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in range(L):
-        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, T, tol, iters, drop_lost)
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost)
     return out, status
 
 
@@ -444,6 +448,14 @@ def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin:
     K = nb.present.shape[2]
     M = nb.p_o.shape[2]
     L = B * N
+    # A sphere is its centre with the clearance plus its radius (exact); a cylinder its vertical
+    # axis with the same (exact when unbounded, conservative when not).
+    if nb.obstacle_radius is not None:
+        p_o, vert = nb.p_oc, np.ascontiguousarray(nb.obstacle_vertical, dtype=np.bool_)
+        clearance = (nb.b + margin)[..., None] + nb.obstacle_radius
+    else:
+        p_o, vert = nb.p_o, np.zeros(M, dtype=np.bool_)
+        clearance = np.broadcast_to((nb.b + margin)[..., None], (B, N, M))
 
     def flat(arr, tail):
         return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
@@ -453,6 +465,6 @@ def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin:
                             flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,)),
                             flat(nb.c_pair + margin, (K,)),
                             np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
-                            flat(nb.p_o, (M, 3)), flat(nb.b + margin, ()), float(period), float(tolerance),
+                            flat(p_o, (M, 3)), flat(clearance, (M,)), vert, float(period), float(tolerance),
                             int(iterations), fallback == "drop")  # fmt: skip
     return u.reshape(B, N, 3), status.reshape(B, N)

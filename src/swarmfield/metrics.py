@@ -175,6 +175,12 @@ def security_violation(result: SimulationResult) -> Violation:
 
 
 def _obstacle_distances(result: SimulationResult) -> np.ndarray:
+    """(S, N, M) distance of every agent to every obstacle's surface (:mod:`swarmfield.obstacles`)."""
+    scn = result.scenario
+    if scn is not None and scn.shaped_obstacles:
+        from .obstacles import ObstacleGeometry
+
+        return ObstacleGeometry.of(scn.obstacles).distances(result.positions)
     diff = result.positions[:, :, None, :] - result.obstacles[None, None, :, :]
     return np.sqrt(np.einsum("snmk,snmk->snm", diff, diff))
 
@@ -307,7 +313,7 @@ def lyapunov_applies(scenario) -> bool:
     (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
     errors change the system it was derived for)."""
     return (scenario.controller.law == "thesis" and scenario.point_masses_in_still_air and scenario.sensing is None
-            and not scenario.faults and not scenario.has_waypoints)
+            and not scenario.faults and not scenario.has_waypoints and not scenario.shaped_obstacles)
 
 
 def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
@@ -499,7 +505,8 @@ class OnlineMetrics:
     :meth:`permute` follows a reordering.
     """
 
-    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True):
+    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True, geometry=None):
+        self.geometry = geometry
         self.B, self.N = B, N
         self.c = np.broadcast_to(np.asarray(c, dtype=np.float64), (B, N)).copy()
         self.b = np.broadcast_to(np.asarray(b, dtype=np.float64), (B, N)).copy()
@@ -594,9 +601,12 @@ class OnlineMetrics:
                 # pairs as keys lo * N + hi, kept unique (vectorised: a jam can hold millions)
                 keys = np.minimum(p, q).astype(np.int64) * N + np.maximum(p, q)
                 self.pairs[bb] = np.union1d(self.pairs[bb], keys)
-        if len(self.obstacles):
+        if len(self.obstacles) and self.geometry is not None:
+            d = self.geometry.distances(x).min(axis=2)
+        elif len(self.obstacles):
             r = x - self.obstacles[np.maximum(obstacle, 0)]
             d = np.sqrt(np.einsum("bnk,bnk->bn", r, r))
+        if len(self.obstacles):
             d = np.where(np.isnan(d), np.inf, d)  # vanished agents
             self.min_obs = np.minimum(self.min_obs, d.min(axis=1))
             self.obs_violation |= (d < self.b).any(axis=1)

@@ -111,7 +111,15 @@ def cbf_constraints(nb: Neighbourhood, form: str, rate: float, share: float, mar
     vo = np.broadcast_to(nb.v[:, :, None, :], nb.p_o.shape)
     bo = np.broadcast_to((nb.b + margin)[..., None], nb.p_o.shape[:3])
     ao = np.broadcast_to(ai, nb.p_o.shape[:3])
-    A_o, b_o, h_o = _rows(form, nb.p_o, vo, bo, ao, 1.0, rate)  # a static obstacle: the agent does it all
+    po = nb.p_o
+    if nb.obstacle_radius is not None:
+        # A sphere is its centre with the clearance plus its radius; a vertical cylinder its axis
+        # (the horizontal parts only): exact barriers, where the nearest surface point is not.
+        flat = np.where(nb.obstacle_vertical[:, None], [1.0, 1.0, 0.0], 1.0)  # (M, 3)
+        po = nb.p_oc * flat
+        vo = vo * flat
+        bo = bo + nb.obstacle_radius
+    A_o, b_o, h_o = _rows(form, po, vo, bo, ao, 1.0, rate)  # a static obstacle: the agent does it all
     used_o = np.broadcast_to(np.isfinite(ao), h_o.shape)
     A = np.concatenate([A_n, A_o], axis=2)
     b = np.concatenate([np.where(used_n, b_n, np.inf), np.where(used_o, b_o, np.inf)], axis=2)

@@ -302,7 +302,12 @@ class Command(StrictModel):
 
 
 class Obstacle(StrictModel):
+    """A static obstacle (:mod:`swarmfield.obstacles`): a point, a sphere, or a vertical cylinder."""
+
     position: Vector
+    shape: Literal["point", "sphere", "cylinder"] = "point"
+    radius: PositiveFloat | None = None
+    height: PositiveFloat | None = None
 
 
 class Recording(StrictModel):
@@ -343,6 +348,11 @@ class Scenario(StrictModel):
     def per_agent_targets(self) -> bool:
         """Whether some target gives each formation group its own velocity, or is a waypoint."""
         return any(t.groups is not None or t.waypoint is not None for t in self.targets)
+
+    @property
+    def shaped_obstacles(self) -> bool:
+        """Some obstacle is a sphere or a cylinder (the compiled fast path takes points only)."""
+        return any(o.shape != "point" for o in self.obstacles)
 
     @property
     def has_waypoints(self) -> bool:
@@ -496,6 +506,15 @@ def _check(scn: Scenario) -> Scenario:
         if len(set(agents)) != len(agents):
             raise ScenarioError("recording.agents", "lists an agent twice")
 
+    for i, ob in enumerate(scn.obstacles):
+        if ob.shape == "point" and ob.radius is not None:
+            raise ScenarioError(f"obstacles[{i}].radius", "a point has no radius (use shape: sphere or cylinder)")
+        if ob.shape != "point" and ob.radius is None:
+            raise ScenarioError(f"obstacles[{i}].radius", f"a {ob.shape} needs a radius")
+        if ob.height is not None and ob.shape != "cylinder":
+            raise ScenarioError(f"obstacles[{i}].height", "only a cylinder has a height")
+    if ctl.law == "orca" and any(o.shape != "point" for o in scn.obstacles):
+        raise ScenarioError("obstacles", "orca takes point obstacles only")
     label, after_key = "targets", "after"
     if scn.commands:
         if scn.targets:

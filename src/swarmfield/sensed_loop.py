@@ -23,7 +23,7 @@ import numpy as np
 from .law import Evaluation, LawOutput, Observation
 from .saturation import saturate_norm
 from .simulator import ClosedLoop
-from .sensing import Neighbourhood, sense
+from .sensing import Neighbourhood, obstacle_offsets, sense
 
 __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
 
@@ -31,14 +31,18 @@ __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
 DEFAULT_NEIGHBOURS = 8
 
 
-def thesis_observation(nb: Neighbourhood, obstacles: np.ndarray) -> tuple[Observation, np.ndarray]:
-    """The thesis's view of a neighbourhood: the nearest neighbour and the nearest obstacle."""
+def thesis_observation(nb: Neighbourhood, obstacles: np.ndarray, shaped: bool = False) -> tuple[Observation, np.ndarray]:
+    """The thesis's view of a neighbourhood: the nearest neighbour and the nearest obstacle
+    (for spheres and cylinders, its nearest surface point)."""
     j = nb.index[..., 0]
     has_j = j >= 0
     if len(obstacles):
         d2 = np.einsum("bnmk,bnmk->bnm", nb.p_o, nb.p_o)
         oidx = np.argmin(d2, axis=2)  # first minimum: ties to the lowest index
-        x_o = obstacles[oidx]
+        if shaped:
+            x_o = nb.x - np.take_along_axis(nb.p_o, oidx[..., None, None], axis=2)[:, :, 0]
+        else:
+            x_o = obstacles[oidx]
     else:
         oidx = np.full(j.shape, -1, dtype=np.int64)
         x_o = np.zeros_like(nb.x)
@@ -75,11 +79,13 @@ class SensingLoop:
     safety_neighbours: int = 0
     perception: object = None
     faults: object = None
+    geometry: object = None
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
         return sense(x, v, vt, max(self.neighbours, self.safety_neighbours), self.sensing_range,
-                     self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles)  # fmt: skip
+                     self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles,
+                     self.geometry)  # fmt: skip
 
     def _with_faults(self, nb: Neighbourhood) -> Neighbourhood:
         """Vanished agents' own rows zeroed (nobody senses them already); biased agents' own state offset."""
@@ -88,12 +94,14 @@ class SensingLoop:
             z3 = lambda a: np.where(gone[..., None], 0.0, a)  # noqa: E731
             z4 = lambda a: np.where(gone[..., None, None], 0.0, a)  # noqa: E731
             nb = replace(nb, x=z3(nb.x), v=z3(nb.v), p=z4(nb.p), w=z4(nb.w), v_j=z4(nb.v_j), p_o=z4(nb.p_o),
-                         present=nb.present & ~gone[..., None])  # fmt: skip
+                         present=nb.present & ~gone[..., None],
+                         p_oc=None if nb.p_oc is None else z4(nb.p_oc))  # fmt: skip
         biased = self.faults.active("bias")
         if biased.any():
             x, v = self.faults.bias_own(nb.x, nb.v)
             nb = replace(nb, x=x, v=v, p=nb.p + (x - nb.x)[:, :, None, :], w=nb.w + (v - nb.v)[:, :, None, :],
-                         p_o=nb.p_o + (x - nb.x)[:, :, None, :])  # fmt: skip
+                         p_o=nb.p_o + (x - nb.x)[:, :, None, :],
+                         p_oc=None if nb.p_oc is None else nb.p_oc + (x - nb.x)[:, :, None, :])  # fmt: skip
         return nb
 
     def perceive(self, x: np.ndarray, v: np.ndarray, rng: np.random.Generator) -> None:
@@ -105,8 +113,10 @@ class SensingLoop:
         if self.perception is None:
             sensed = self._sense(x, v, v_target)
         else:
-            p_o = x[:, :, None, :] - np.asarray(self.obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
+            p_o = obstacle_offsets(x, self.obstacles, self.geometry)
             sensed = self.perception.neighbourhood(x, v, v_target, p_o)
+            if self.geometry is not None:  # the map is known: the shapes from the own current position
+                sensed = replace(sensed, p_oc=x[:, :, None, :] - self.geometry.centres[None, None])
         if self.faults is not None:
             sensed = self._with_faults(sensed)
         nb = sensed.first(self.neighbours)  # the law sees its own k; the filter may see more
@@ -120,7 +130,7 @@ class SensingLoop:
             else:
                 oidx = np.full(x.shape[:2], -1, dtype=np.int64)
         else:
-            obs, oidx = thesis_observation(nb, self.obstacles)
+            obs, oidx = thesis_observation(nb, self.obstacles, self.geometry is not None)
             out = self.law(obs)
             nominal = out.acceleration
         filtered = infeasible = None

@@ -57,7 +57,12 @@ class Neighbourhood:
     max_acceleration_j : (B, N, K)
         The neighbours' bounds, m/s^2 (own bound in unused slots).
     p_o : (B, N, M, 3)
-        x_i - x_o for every obstacle o (m); M may be 0.
+        x_i - x_o for every obstacle o (m), x_o its nearest surface point
+        (:mod:`swarmfield.obstacles`); M may be 0.
+    p_oc, obstacle_radius, obstacle_vertical : (B, N, M, 3), (M,), (M,) or None
+        With spheres or cylinders: x_i less each obstacle's centre (base
+        point), its radius (0 for a point), and whether it is a vertical
+        cylinder (the safety filter's exact view of the shapes).
     """
 
     x: np.ndarray
@@ -74,6 +79,9 @@ class Neighbourhood:
     max_acceleration: np.ndarray
     max_acceleration_j: np.ndarray
     p_o: np.ndarray
+    p_oc: np.ndarray | None = None
+    obstacle_radius: np.ndarray | None = None
+    obstacle_vertical: np.ndarray | None = None
 
     @property
     def nearest(self) -> np.ndarray:
@@ -158,19 +166,32 @@ def sense(
     b: np.ndarray,
     max_acceleration: np.ndarray,
     obstacles: np.ndarray,
+    geometry=None,
 ) -> Neighbourhood:
-    """Build every agent's :class:`Neighbourhood` (shapes as there; ``obstacles`` (M, 3))."""
+    """Build every agent's :class:`Neighbourhood` (shapes as there; ``obstacles`` (M, 3); ``geometry``
+    an :class:`~swarmfield.obstacles.ObstacleGeometry` when some are spheres or cylinders)."""
     B, N, _ = x.shape
     index = k_nearest(x, k, sensing_range)
     c_full = np.ascontiguousarray(np.broadcast_to(c, (B, N)), dtype=np.float64)
     a_full = np.ascontiguousarray(np.broadcast_to(max_acceleration, (B, N)), dtype=np.float64)
     p, w, v_j, c_pair, a_j = _gather(np.ascontiguousarray(x), np.ascontiguousarray(v), index, c_full, a_full)
-    p_o = x[:, :, None, :] - np.asarray(obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
+    p_o = obstacle_offsets(x, obstacles, geometry)
+    shapes = {}
+    if geometry is not None:
+        shapes = dict(p_oc=x[:, :, None, :] - geometry.centres[None, None], obstacle_radius=geometry.radius,
+                      obstacle_vertical=geometry.kind == 2)  # fmt: skip
     return Neighbourhood(
         x=x, v=v, v_target=v_target, index=index, present=index >= 0, p=p, w=w,
         v_j=v_j, c_pair=c_pair, c=c_full,
-        b=np.broadcast_to(b, (B, N)), max_acceleration=a_full, max_acceleration_j=a_j, p_o=p_o,
+        b=np.broadcast_to(b, (B, N)), max_acceleration=a_full, max_acceleration_j=a_j, p_o=p_o, **shapes,
     )  # fmt: skip
+
+
+def obstacle_offsets(x: np.ndarray, obstacles: np.ndarray, geometry=None) -> np.ndarray:
+    """x_i - x_o for every obstacle, (B, N, M, 3): x_o the point, or the nearest surface point."""
+    if geometry is not None:
+        return x[:, :, None, :] - geometry.surface_points(x)
+    return x[:, :, None, :] - np.asarray(obstacles, dtype=np.float64).reshape(1, 1, -1, 3)
 
 
 @njit(cache=True)

@@ -95,6 +95,7 @@ class ClosedLoop:
     obstacles: np.ndarray
     sensing_range: float = np.inf
     saturate: object = saturate_norm
+    geometry: object = None
 
     def evaluate(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3); ``v_target`` (B, 1, 3)."""
@@ -105,12 +106,18 @@ class ClosedLoop:
             r = x - x_j
             nbr = np.where(np.einsum("bnk,bnk->bn", r, r) <= self.sensing_range**2, nbr, -1)
         has_j = nbr >= 0
-        oidx = nearest_point(x, self.obstacles)
-        has_o = oidx >= 0
-        if len(self.obstacles):
-            x_o = self.obstacles[np.where(has_o, oidx, 0)]
+        if self.geometry is not None:  # spheres, cylinders: the nearest surface point of the nearest obstacle
+            surf = self.geometry.surface_points(x)
+            oidx = np.argmin(self.geometry.distances(x), axis=2)
+            has_o = oidx >= 0
+            x_o = np.take_along_axis(surf, oidx[..., None, None], axis=2)[:, :, 0]
         else:
-            x_o = np.zeros_like(x)
+            oidx = nearest_point(x, self.obstacles)
+            has_o = oidx >= 0
+            if len(self.obstacles):
+                x_o = self.obstacles[np.where(has_o, oidx, 0)]
+            else:
+                x_o = np.zeros_like(x)
         obs = Observation(
             x=x,
             v=v,
@@ -153,7 +160,7 @@ def fused_applies(scn: Scenario) -> bool:
     search = ctl.neighbour_search
     if uses_sensing_loop(scn) or search not in ("brute_force", "cell_list") or scn.per_agent_targets:
         return False
-    if not scn.point_masses_in_still_air:  # the compiled steps integrate point masses only
+    if not scn.point_masses_in_still_air or scn.shaped_obstacles:  # compiled: point masses, point obstacles
         return False
     if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
         return False
@@ -263,6 +270,11 @@ def simulate_batch(
         return np.broadcast_to(a, (B, N))
 
     obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
+    geometry = None
+    if scn.shaped_obstacles:
+        from .obstacles import ObstacleGeometry
+
+        geometry = ObstacleGeometry.of(scn.obstacles)
     targets = target_array(scn)  # (K, 3), or (K, N, 3) with a velocity per group
     triggers = [t.after for t in scn.targets]
     loop = make_loop(
@@ -272,6 +284,7 @@ def simulate_batch(
         max_acceleration=per_agent(arrays.max_acceleration),
         obstacles=obstacles,
         sensing_range=np.inf if scn.swarm.sensing_range is None else scn.swarm.sensing_range,
+        **({"geometry": geometry} if geometry is not None else {}),
     )
     method = INTEGRATORS[scn.integrator]
     dt = scn.dt
@@ -299,7 +312,7 @@ def simulate_batch(
         from .metrics import OnlineMetrics, lyapunov_applies
 
         online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
-                               scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn))  # fmt: skip
+                               scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn), geometry=geometry)  # fmt: skip
         truth = None
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:  # the sensed neighbour is not always the nearest
             from .cells import CellList
