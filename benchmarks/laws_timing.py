@@ -3,13 +3,19 @@ import time, numpy as np
 from swarmfield.scenario import load_scenario
 from swarmfield.simulator import simulate
 rows = []
+import sys
+only = sys.argv[1:]
 cases = [("thesis:sinusoidal (fused, one target)", ["controller.law=thesis", "targets=[{velocity: [5, 0, 0]}]"]),
          ("thesis:sinusoidal (numpy, per-group targets)", ["controller.law=thesis"]),
-         ("thesis:sinusoidal + cbf", ["controller.law=thesis", "controller.safety=cbf"]),
-         ("gradient_apf", ["controller.law=gradient_apf"]), ("gradient_apf + cbf", ["controller.law=gradient_apf", "controller.safety=cbf"]),
+         ("thesis:sinusoidal + cbf (backup, 16 neighbours)", ["controller.law=thesis", "controller.safety=cbf"]),
+         ("thesis:sinusoidal + cbf (braking form, 8 neighbours)", ["controller.law=thesis", "controller.safety=cbf",
+                                                                 "controller.cbf.form=braking", "controller.cbf.neighbours=8"]),
+         ("gradient_apf", ["controller.law=gradient_apf"]), ("gradient_apf + cbf (backup)", ["controller.law=gradient_apf", "controller.safety=cbf"]),
          ("olfati_saber", ["controller.law=olfati_saber"]), ("reynolds", ["controller.law=reynolds"]),
          ("orca", ["controller.law=orca"])]
 for name, sets in cases:
+    if only and not any(o in name for o in only):
+        continue
     scn = load_scenario("lattices_90", sets + ["duration=0.5", "recording.agents=[0]"])
     simulate(scn)  # compile and warm
     scn = load_scenario("lattices_90", sets + ["duration=3.0", "recording.agents=[0]"])
