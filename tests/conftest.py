@@ -15,3 +15,22 @@ def case1_runs():
         pot: simulate(load_scenario("case1", [f"controller.repulsive.type={pot}"]))
         for pot in ("gradient", "gaussian", "sinusoidal")
     }
+
+
+@pytest.fixture
+def one_line_error(tmp_path, capsys):
+    """Run the CLI on ``argv`` with ``--out`` in a fresh folder; check the bad-input contract
+    (exit 2, one line on stderr naming ``field``, no traceback, nothing written) and return the line."""
+    from swarmfield.cli import main
+
+    def check(argv, field):
+        rc = main([*argv, "--out", str(tmp_path / "out")])
+        err = capsys.readouterr().err
+        assert rc == 2, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and field in lines[0], err
+        assert "Traceback" not in err
+        assert list(tmp_path.iterdir()) == []
+        return lines[0]
+
+    return check

@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 
-from swarmfield.cli import main
 from swarmfield.metrics import fault_response, summary
 from swarmfield.output import json_dumps
 from swarmfield.scenario import load_scenario
@@ -103,10 +102,5 @@ def test_fault_response_counts_pairs_with_the_faulty_agent_and_the_others_reconv
     ("faults=[{agents: [1], kind: bias, position_bias: [1, .nan]}]", "faults[0].position_bias"),
     ("faults=[{agent: 1, kind: vanish}]", "faults[0].agent"),
 ])  # fmt: skip
-def test_bad_fault_input_is_one_line_and_exit_2(tmp_path, capsys, override, field):
-    rc = main(["run", "case1", "--set", override, "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0], err
-    assert list(tmp_path.iterdir()) == []
+def test_bad_fault_input_is_one_line_and_exit_2(one_line_error, override, field):
+    one_line_error(["run", "case1", "--set", override], field)

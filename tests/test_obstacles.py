@@ -93,13 +93,8 @@ def test_metrics_measure_to_the_surface_online_and_offline():
     ("obstacles=[{position: [0, 0], shape: cylinder, radius: 2, height: 0}]", "obstacles[0].height"),
     ("obstacles=[{position: [0, 0], shape: cube, radius: 2}]", "obstacles[0].shape"),
 ])  # fmt: skip
-def test_bad_obstacle_input_is_one_line_and_exit_2(tmp_path, capsys, override, field):
-    rc = main(["run", "obstacles", "--set", override, "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0], err
-    assert list(tmp_path.iterdir()) == []
+def test_bad_obstacle_input_is_one_line_and_exit_2(one_line_error, override, field):
+    one_line_error(["run", "obstacles", "--set", override], field)
 
 
 def test_orca_takes_point_obstacles_only(capsys):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.cli import main
 from swarmfield.law import load_builtin_laws
 from swarmfield.metrics import failsafe_count, summary
 from swarmfield.perception import Perception
@@ -127,10 +126,5 @@ def test_every_source_of_randomness_is_fixed_by_the_seed():
     ("sensing={failsafe: land}", "sensing.failsafe"),
     ("sensing={lag: 2}", "sensing.lag"),
 ])  # fmt: skip
-def test_bad_sensing_input_is_one_line_and_exit_2(tmp_path, capsys, override, field):
-    rc = main(["run", "case1", "--set", override, "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0], err
-    assert list(tmp_path.iterdir()) == []
+def test_bad_sensing_input_is_one_line_and_exit_2(one_line_error, override, field):
+    one_line_error(["run", "case1", "--set", override], field)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.cli import main
 from swarmfield.metrics import limited_count, summary
 from swarmfield.scenario import load_scenario, parse_scenario
 from swarmfield.simulator import simulate
@@ -178,12 +177,5 @@ def test_a_heterogeneous_swarm_has_one_vehicle_per_group():
     ("wind={gusts: {intensity: [1, 1, 1]}}", "wind.gusts.time_constant"),
     ("wind={speed: 3}", "wind.speed"),
 ])  # fmt: skip
-def test_bad_vehicle_and_wind_input_is_one_line_and_exit_2(tmp_path, capsys, override, field):
-    out = tmp_path / "out"
-    rc = main(["run", "case1", "--set", override, "--out", str(out)])
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0], err
-    assert "Traceback" not in err
-    assert list(tmp_path.iterdir()) == []
+def test_bad_vehicle_and_wind_input_is_one_line_and_exit_2(one_line_error, override, field):
+    one_line_error(["run", "case1", "--set", override], field)

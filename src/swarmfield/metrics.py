@@ -229,10 +229,15 @@ def infeasible_count(result: SimulationResult) -> np.ndarray:
 
     Sampled at t_n like :func:`saturated_fraction`; zero without a filter.
     """
-    if result.infeasible is None:
+    return _flag_count(result.infeasible, result)
+
+
+def _flag_count(flags: np.ndarray | None, result: SimulationResult) -> np.ndarray:
+    """Per agent, the samples t_n with n < T (the last sample starts no step) at which a flag was set."""
+    if flags is None:
         return np.zeros(result.n_agents, dtype=np.int64)
-    inf = result.infeasible[:-1] if len(result.t) > 1 else result.infeasible
-    return inf.sum(axis=0).astype(np.int64)
+    kept = flags[:-1] if len(result.t) > 1 else flags
+    return kept.sum(axis=0).astype(np.int64)
 
 
 def limited_count(result: SimulationResult) -> np.ndarray:
@@ -240,10 +245,7 @@ def limited_count(result: SimulationResult) -> np.ndarray:
 
     Zero for point masses (:mod:`swarmfield.vehicles`).
     """
-    if result.limited is None:
-        return np.zeros(result.n_agents, dtype=np.int64)
-    lim = result.limited[:-1] if len(result.t) > 1 else result.limited
-    return lim.sum(axis=0).astype(np.int64)
+    return _flag_count(result.limited, result)
 
 
 def command_response(result: SimulationResult) -> list[dict]:
@@ -302,10 +304,7 @@ def failsafe_count(result: SimulationResult) -> np.ndarray:
 
     Zero with perfect sensing (:mod:`swarmfield.perception`).
     """
-    if result.failsafe is None:
-        return np.zeros(result.n_agents, dtype=np.int64)
-    fs = result.failsafe[:-1] if len(result.t) > 1 else result.failsafe
-    return fs.sum(axis=0).astype(np.int64)
+    return _flag_count(result.failsafe, result)
 
 
 def lyapunov_applies(scenario) -> bool:
