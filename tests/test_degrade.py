@@ -6,7 +6,6 @@ import csv
 
 import pytest
 
-from swarmfield.cli import main
 from swarmfield.degrade import degrade
 
 SHORT = ["duration=1.0", "dt=0.01"]
@@ -55,10 +54,5 @@ def test_longer_latency_brings_the_failsafe_in(tmp_path):
     (["--laws", "boids"], "--laws"),
     (["--set", "dt=-1"], "dt"),
 ])  # fmt: skip
-def test_bad_degrade_input_is_one_line_and_exit_2(tmp_path, capsys, argv, field):
-    rc = main(["degrade", "case1", *argv, "--out", str(tmp_path / "dg")])
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0], err
-    assert list(tmp_path.iterdir()) == []
+def test_bad_degrade_input_is_one_line_and_exit_2(one_line_error, argv, field):
+    one_line_error(["degrade", "case1", *argv], field)

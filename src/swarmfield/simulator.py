@@ -357,7 +357,8 @@ def simulate_batch(
             held = ev.applied
         applied = held if hold_every is not None else ev.applied
         if plant is not None:
-            ev = replace(ev, limited=plant.limited(y, applied))
+            f0, limited = plant.rates(y, applied, with_limited=True)  # once: the flag and the first stage
+            ev = replace(ev, limited=limited)
         if recorder.wants(n):
             recorder.record(n, t, y, ev, applied, tidx, ids, inv)
         if online is not None:
@@ -375,7 +376,7 @@ def simulate_batch(
             else:
                 def rhs(_t, state, a=applied):
                     return plant.rates(state, a)
-            y = method.step(rhs, t, y, dt, f0=plant.rates(y, applied))
+            y = method.step(rhs, t, y, dt, f0=f0)
             plant.after_step(y, rng)
         elif hold_every is None:
             y = loop.advance(method, t, y, dt, v_target, applied)
@@ -458,16 +459,13 @@ class _Plant:
     def _wind_now(self):
         return np.zeros(3) if self.wind is None else self.wind.now()
 
-    def rates(self, state: np.ndarray, a: np.ndarray) -> np.ndarray:
+    def rates(self, state: np.ndarray, a: np.ndarray, with_limited: bool = False):
+        """The state's rate under commands ``a``; with ``with_limited``, also the vehicle-limit flags."""
         from .vehicles import vehicle_rates
 
-        v_dot, s_dot, _ = vehicle_rates(a, state[1], state[2], self._wind_now(), self.vehicles)
-        return np.stack([state[1], v_dot, s_dot])
-
-    def limited(self, state: np.ndarray, a: np.ndarray) -> np.ndarray:
-        from .vehicles import vehicle_rates
-
-        return vehicle_rates(a, state[1], state[2], self._wind_now(), self.vehicles)[2]
+        v_dot, s_dot, limited = vehicle_rates(a, state[1], state[2], self._wind_now(), self.vehicles)
+        rate = np.stack([state[1], v_dot, s_dot])
+        return (rate, limited) if with_limited else rate
 
     def after_step(self, y: np.ndarray, rng: np.random.Generator) -> None:
         """At the step boundary (in place): fixed wings back inside their envelope (a step
