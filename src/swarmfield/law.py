@@ -270,5 +270,5 @@ def potential_settings(ctl) -> dict:
 
 def load_builtin_laws() -> None:
     """Import the modules of the literature's laws, which register themselves in :data:`LAWS`."""
-    from . import apf, boids, flocking, orca  # noqa: F401
+    from . import apf, boids, flocking, formation, orca  # noqa: F401
 

@@ -26,6 +26,7 @@ __all__ = [
     "control_effort",
     "lyapunov",
     "standard_figures",
+    "command_timeline",
     "rmin_curve",
 ]
 
@@ -98,7 +99,8 @@ def trajectories(result: SimulationResult, title: str = "Trajectories", marks: i
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{title} (dots every {result.t[-1] / (marks - 1):.2f} s)")
-    ax.legend(fontsize=7, loc="best")
+    if ax.get_legend_handles_labels()[0]:  # agents are labelled up to 12 of them
+        ax.legend(fontsize=7, loc="best")
     return fig
 
 
@@ -178,6 +180,70 @@ def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
     return fig
 
 
+def command_timeline(result: SimulationResult, title: str = "Command timeline", snapshots: int = 6):
+    """The swarm's answer to each command (:mod:`swarmfield.commands`).
+
+    Top: the swarm (x-y) at each command's onset and at the end (at most
+    ``snapshots`` panels), with the slots of a formation shape then in
+    force placed on the swarm's centre. Below, against time with each onset
+    marked: max_i |v_i - v*_i|^2 and the tolerance eps, the formation error
+    and the shape's tolerance (under a formation), and the least pairwise
+    distance with the least security distance.
+    """
+    from .commands import command_kind, target_velocities
+    from .formation import formation_error
+    from .metrics import closest_pairs
+
+    t, x, tidx = result.t, result.positions, result.target_index
+    scn = result.scenario
+    onsets = [(k, int(np.flatnonzero(tidx == k)[0])) for k in range(len(scn.targets)) if (tidx == k).any()]
+    shots = [s for _, s in onsets] + [len(t) - 1]
+    shots = sorted(set(shots))[: snapshots]
+    plan = result.formation
+    shape = formation_error(result)
+    rows = 3 if shape is not None else 2
+    fig = plt.figure(figsize=(2.6 * max(len(shots), 3), 3.0 + 2.0 * rows))
+    grid = fig.add_gridspec(1 + rows, len(shots), height_ratios=[1.6] + [1] * rows)
+    for m, s in enumerate(shots):
+        ax = fig.add_subplot(grid[0, m])
+        live = np.isfinite(x[s, :, 0])
+        ax.plot(x[s, live, 0], x[s, live, 1], ".", ms=4, color="C0")
+        if plan is not None and np.isfinite(plan.slots[tidx[s]]).all():
+            centre = x[s, live].mean(axis=0) - plan.slots[tidx[s]][live].mean(axis=0)
+            slot = plan.slots[tidx[s]] + centre
+            ax.plot(slot[:, 0], slot[:, 1], "o", mfc="none", ms=6, color="C3", lw=0.8)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"t = {t[s]:.4g} s, #{tidx[s]}", fontsize=8)
+        ax.tick_params(labelsize=7)
+    e = result.velocities - target_velocities(result)
+    err = np.einsum("snk,snk->sn", e, e)
+    err = np.where(np.isnan(err), 0.0, err).max(axis=1)
+    dmin = closest_pairs(result)[0] if result.n_agents >= 2 else np.full(len(t), np.nan)
+    axes = [fig.add_subplot(grid[1 + r, :]) for r in range(rows)]
+    axes[0].semilogy(t, np.maximum(err, 1e-12), lw=1, color="C0")
+    axes[0].axhline(result.convergence_tolerance, color="k", ls=":", lw=1, label="eps")
+    axes[0].set_ylabel("max |v - v*|^2")
+    if shape is not None:
+        axes[1].plot(t, shape, lw=1, color="C2")
+        axes[1].plot(t, plan.tolerance[tidx], color="k", ls=":", lw=1, label="tolerance")
+        axes[1].set_ylabel("formation error (m)")
+    axes[-1].plot(t, dmin, lw=1, color="C1")
+    axes[-1].axhline(float(np.min(result.security_distance)), color="r", ls="--", lw=1, label="c")
+    axes[-1].set_ylabel("min distance (m)")
+    axes[-1].set_xlabel("t (s)")
+    for ax in axes:
+        for k, s in onsets:
+            ax.axvline(t[s], color="0.5", ls="--", lw=0.8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    for k, s in onsets:
+        axes[0].annotate(f"#{k} {command_kind(scn, k)}", (t[s], 1.0), xycoords=("data", "axes fraction"),
+                         fontsize=7, rotation=90, va="top", ha="right")  # fmt: skip
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
 def standard_figures(result: SimulationResult, label: str = "") -> dict:
     """The figures ``swarmfield run --out`` writes, by file stem."""
     prefix = f"{label}: " if label else ""
@@ -190,6 +256,8 @@ def standard_figures(result: SimulationResult, label: str = "") -> dict:
     }
     if result.scenario.controller.law == "thesis":  # V_i (Eq. 2.44) exists for the thesis's law only
         figures["potential"] = lyapunov(result, prefix + "artificial potential V_i")
+    if len(result.scenario.targets) > 1 or result.formation is not None:
+        figures["commands"] = command_timeline(result, prefix + "command timeline")
     return figures
 
 

@@ -68,6 +68,8 @@ class SimulationResult:
     scenario : the validated scenario that made the run.
     seed : the seed of the run's random generator.
     versions : package versions.
+    formation : :class:`~swarmfield.formation.FormationPlan` or None, the
+        shapes the commands gave (slots as assigned), per target index.
     """
 
     t: np.ndarray
@@ -105,6 +107,7 @@ class SimulationResult:
     limited: np.ndarray | None = None
     failsafe: np.ndarray | None = None
     info_age: np.ndarray | None = None
+    formation: object | None = None
 
     @property
     def n_agents(self) -> int:
@@ -204,6 +207,7 @@ def read_result(path: str | Path) -> SimulationResult:
     """
     import yaml
 
+    from .formation import formation_plan
     from .scenario import load_scenario
     from .swarm import build_swarm, target_array
 
@@ -232,5 +236,5 @@ def read_result(path: str | Path) -> SimulationResult:
         obstacles=np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3),
         targets=target_array(scn), k=scn.controller.k, dt=scn.dt,
         convergence_tolerance=scn.convergence_tolerance, scenario=scn, seed=scn.seed, versions=versions,
-        agents=None if n == sw.n and every == 1 else agents, record_every=every,
+        agents=None if n == sw.n and every == 1 else agents, record_every=every, formation=formation_plan(scn, sw.positions),
     )  # fmt: skip

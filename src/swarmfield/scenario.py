@@ -266,6 +266,33 @@ class Controller(StrictModel):
     saturation: Literal["norm", "component"] = "norm"
 
 
+class SlotLattice(StrictModel):
+    """Slots on a cubic lattice of shape [nx, ny(, nz)] with the given spacing (m), one per agent."""
+
+    shape: Annotated[list[Annotated[StrictInt, Field(ge=1)]], Field(min_length=2, max_length=3)]
+    spacing: PositiveFloat
+
+
+class SlotRing(StrictModel):
+    """Slots evenly on a horizontal circle of the given radius (m), one per agent."""
+
+    radius: PositiveFloat
+
+
+class Shape(StrictModel):
+    """The shape the ``formation`` law holds (:mod:`swarmfield.formation`): exactly one of
+    ``offsets`` (one desired position per agent, relative), ``lattice`` or ``ring`` (slots
+    generated for every agent), or ``spacing`` (a lattice spacing: every neighbour within
+    ``ratio`` x spacing at the spacing)."""
+
+    offsets: Annotated[list[Vector], Field(min_length=1)] | None = None
+    lattice: SlotLattice | None = None
+    ring: SlotRing | None = None
+    spacing: PositiveFloat | None = None
+    assign: Literal["index", "optimal"] = "index"
+    tolerance: PositiveFloat = 0.5
+
+
 class Waypoint(StrictModel):
     """Migration to a point: each agent's v* = speed (p - x_i) / max(|p - x_i|, slow_radius) (:mod:`swarmfield.commands`)."""
 
@@ -281,6 +308,7 @@ class Target(StrictModel):
     velocity: Vector | None = None
     groups: Annotated[list[Vector], Field(min_length=1)] | None = None
     waypoint: Waypoint | None = None
+    formation: Shape | None = None
     after: Annotated[Any, PlainValidator(_after)] = None
 
 
@@ -299,6 +327,7 @@ class Command(StrictModel):
     velocity: Vector | None = None
     groups: Annotated[list[Vector], Field(min_length=1)] | None = None
     waypoint: Waypoint | None = None
+    formation: Shape | None = None
 
 
 class Obstacle(StrictModel):
@@ -522,10 +551,17 @@ def _check(scn: Scenario) -> Scenario:
         label, after_key = "commands", "at"
         if scn.commands[0].at != 0.0:
             raise ScenarioError("commands[0].at", "the first command applies from t = 0")
-        # the timeline runs on the targets' machinery: command i is target i
-        scn.targets = [Target(velocity=c.velocity, groups=c.groups, waypoint=c.waypoint,
-                              after=None if i == 0 else (c.at if c.at == "converged" else (c.at or None)))
-                       for i, c in enumerate(scn.commands)]  # fmt: skip
+        # the timeline runs on the targets' machinery: command i is target i; a command that
+        # gives only a formation keeps the motion target of the one before
+        motion = ("velocity", "groups", "waypoint")
+        targets = []
+        for i, c in enumerate(scn.commands):
+            given = {k: getattr(c, k) for k in motion if getattr(c, k) is not None}
+            if i > 0 and not given and c.formation is not None:
+                given = {k: getattr(targets[-1], k) for k in motion}
+            targets.append(Target(**given, formation=c.formation,
+                                  after=None if i == 0 else (c.at if c.at == "converged" else (c.at or None))))
+        scn.targets = targets
         for i, c in enumerate(scn.commands[1:], start=1):
             if c.at == 0.0:
                 raise ScenarioError(f"commands[{i}].at", "only the first command applies from t = 0")
@@ -540,6 +576,7 @@ def _check(scn: Scenario) -> Scenario:
                 raise ScenarioError(f"{label}[{i}].groups", "needs swarm.formation.groups")
             if len(tgt.groups) != len(groups):
                 raise ScenarioError(f"{label}[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups")
+    _check_shapes(scn, label)
     if scn.targets[0].after is not None:
         raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")
     last_time = 0.0
@@ -551,6 +588,46 @@ def _check(scn: Scenario) -> Scenario:
         elif tgt.after is None:
             raise ScenarioError(f"{label}[{i}].{after_key}", "required: a time in s or 'converged'")
     return scn
+
+
+def _check_shapes(scn: Scenario, label: str) -> None:
+    """The ``formation`` entries of the targets or commands, against the law and the swarm."""
+    n = scn.n_agents
+    given = [(i, t.formation) for i, t in enumerate(scn.targets) if t.formation is not None]
+    law = scn.controller.law
+    if given and law != "formation":
+        raise ScenarioError(f"{label}[{given[0][0]}].formation", f"is held by controller.law 'formation' only (law is {law!r})")
+    if law == "formation" and scn.targets[0].formation is None:
+        raise ScenarioError(f"{label}[0].formation", "controller.law 'formation' needs a formation from the first entry")
+    c = float(np.max(np.atleast_1d(scn.swarm.security_distance)))
+    for i, shape in given:
+        where = f"{label}[{i}].formation"
+        keys = [k for k in ("offsets", "lattice", "ring", "spacing") if getattr(shape, k) is not None]
+        if len(keys) != 1:
+            raise ScenarioError(where, "needs exactly one of offsets, lattice, ring, spacing")
+        if shape.offsets is not None and len(shape.offsets) != n:
+            raise ScenarioError(f"{where}.offsets", f"has {len(shape.offsets)} entries for {n} agents")
+        if shape.lattice is not None and int(np.prod(shape.lattice.shape)) != n:
+            raise ScenarioError(f"{where}.lattice.shape", f"holds {int(np.prod(shape.lattice.shape))} slots for {n} agents")
+        if shape.spacing is not None:
+            if shape.spacing <= c:
+                raise ScenarioError(f"{where}.spacing", f"must exceed the security distance ({c:g} m)")
+            if "assign" in shape.model_fields_set:
+                raise ScenarioError(f"{where}.assign", "applies to offsets, lattice and ring (slots), not to a spacing")
+            continue
+        from .formation import MAX_OPTIMAL_ASSIGNMENT, slot_offsets
+
+        slots = slot_offsets(shape, n)
+        from scipy.spatial import cKDTree
+
+        close = sorted(cKDTree(slots).query_pairs(np.nextafter(c, 0.0)))
+        if close:
+            a, b = close[0]
+            dist = float(np.linalg.norm(slots[a] - slots[b]))
+            raise ScenarioError(where, f"slots {a} and {b} are {dist:.4g} m apart, within the security distance ({c:g} m)")
+        if shape.assign == "optimal" and n > MAX_OPTIMAL_ASSIGNMENT:
+            raise ScenarioError(f"{where}.assign", f"optimal assignment is O(N^3): at most {MAX_OPTIMAL_ASSIGNMENT} "
+                                                   f"agents ({n} here); use index")  # fmt: skip
 
 
 # ------------------------------------------------------------- error messages

@@ -65,6 +65,8 @@ class SensingLoop:
     security_distance, obstacle_clearance, max_acceleration : (B, N)
     obstacles : (M, 3), m
     sensing_range : m
+    formation : :class:`~swarmfield.formation.FormationSchedule` or None; the
+        law then sees each agent's slot and its neighbours' (or the spacing).
     """
 
     law: object
@@ -80,6 +82,7 @@ class SensingLoop:
     perception: object = None
     faults: object = None
     geometry: object = None
+    formation: object = None
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
@@ -120,6 +123,8 @@ class SensingLoop:
         if self.faults is not None:
             sensed = self._with_faults(sensed)
         nb = sensed.first(self.neighbours)  # the law sees its own k; the filter may see more
+        if self.formation is not None:
+            nb = self.formation.attach(nb)
         if getattr(self.law, "senses", "nearest") == "neighbourhood":
             nominal = self.law(nb)
             nan = np.full(x.shape[:2], np.nan)

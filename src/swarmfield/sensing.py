@@ -63,6 +63,10 @@ class Neighbourhood:
         With spheres or cylinders: x_i less each obstacle's centre (base
         point), its radius (0 for a point), and whether it is a vertical
         cylinder (the safety filter's exact view of the shapes).
+    formation_slot, formation_slot_j, formation_spacing : (B, N, 3), (B, N, K, 3), (B, 1) or None
+        Under a formation shape (:mod:`swarmfield.formation`): own slot r_i
+        and the neighbours' r_j (m; NaN where the shape is a spacing), and
+        the spacing (m; NaN under slots). None without one.
     """
 
     x: np.ndarray
@@ -82,6 +86,9 @@ class Neighbourhood:
     p_oc: np.ndarray | None = None
     obstacle_radius: np.ndarray | None = None
     obstacle_vertical: np.ndarray | None = None
+    formation_slot: np.ndarray | None = None
+    formation_slot_j: np.ndarray | None = None
+    formation_spacing: np.ndarray | None = None
 
     @property
     def nearest(self) -> np.ndarray:

@@ -17,7 +17,9 @@ at multiples of the period and holds the acceleration constant in between
 
 Targets change only at step boundaries: a ``converged`` trigger fires at the
 first sample at which max_i |v_i - v*|^2 <= eps for the active target
-(thesis-notes item 8), a time trigger at the first sample t_n >= after.
+(thesis-notes item 8) and, under a formation shape, the shape is held to
+its tolerance (:mod:`swarmfield.formation`); a time trigger at the first
+sample t_n >= after.
 
 Batches: ``simulate_batch`` runs B independent swarms of the same size
 together, as one (B, N, 3) array; agents of different swarms never see each
@@ -276,6 +278,12 @@ def simulate_batch(
 
         geometry = ObstacleGeometry.of(scn.obstacles)
     targets = target_array(scn)  # (K, 3), or (K, N, 3) with a velocity per group
+    plan = schedule = None
+    if any(t.formation is not None for t in scn.targets):
+        from .formation import FormationSchedule, formation_plan
+
+        plan = formation_plan(scn, arrays.positions)
+        schedule = FormationSchedule(plan, np.zeros(B, dtype=np.int64))
     triggers = [t.after for t in scn.targets]
     loop = make_loop(
         scn,
@@ -285,6 +293,7 @@ def simulate_batch(
         obstacles=obstacles,
         sensing_range=np.inf if scn.swarm.sensing_range is None else scn.swarm.sensing_range,
         **({"geometry": geometry} if geometry is not None else {}),
+        **({"formation": schedule} if schedule is not None else {}),
     )
     method = INTEGRATORS[scn.integrator]
     dt = scn.dt
@@ -343,7 +352,9 @@ def simulate_batch(
                     truth = None if truth is None else type(truth)()
                 ids = perm if ids is None else ids[perm]
                 inv = np.argsort(ids)
-        v_target = current_targets(scn, targets, tidx, y[0])
+        if schedule is not None:
+            schedule.active = tidx
+        v_target = current_targets(scn, targets, tidx, _centres(schedule, y[0]))
         faults = getattr(loop, "faults", None)
         if faults is not None:
             faults.t = t
@@ -386,7 +397,9 @@ def simulate_batch(
                 return np.stack([state[1], a])
 
             y = method.step(rhs, t, y, dt, f0=np.stack([y[1], applied]))
-        tidx = _next_targets(tidx, y[1], current_targets(scn, targets, tidx, y[0]), len(targets), triggers, (n + 1) * dt, eps)
+        formed = None if plan is None else (lambda b, x=y[0], k=tidx: _formed(plan, x[b], int(k[b])))
+        tidx = _next_targets(tidx, y[1], current_targets(scn, targets, tidx, _centres(schedule, y[0])), len(targets),
+                             triggers, (n + 1) * dt, eps, formed)  # fmt: skip
 
     recorder.close()
     results = []
@@ -411,6 +424,7 @@ def simulate_batch(
                 scenario=scn,
                 seed=scn.seed,
                 versions=versions,
+                formation=plan,
             )
         )
     return results
@@ -479,8 +493,23 @@ class _Plant:
                 y[1] += change
 
 
-def _next_targets(tidx, v, v_target, count, triggers, t_next, eps):
-    """Advance each swarm's target index at a step boundary (see module doc); ``v_target`` is v* now."""
+def _centres(schedule, x: np.ndarray) -> np.ndarray:
+    """Where each agent's waypoint field is read: its own position, or its estimate of the formation's centre."""
+    return x if schedule is None else schedule.centre_estimates(x)
+
+
+def _formed(plan, x: np.ndarray, k: int) -> bool:
+    """Whether positions ``x`` (N, 3) hold the shape in force under entry k to its tolerance (or no shape is)."""
+    if not plan.has_shape[k]:
+        return True
+    from .formation import shape_error
+
+    return bool(shape_error(x[None], np.array([k]), plan)[0] <= plan.tolerance[k])
+
+
+def _next_targets(tidx, v, v_target, count, triggers, t_next, eps, formed=None):
+    """Advance each swarm's target index at a step boundary (see module doc); ``v_target`` is v* now;
+    ``formed(b)``: whether swarm b holds its formation shape (a ``converged`` trigger waits for it too)."""
     tidx = tidx.copy()
     last = count - 1
     for b in np.flatnonzero(tidx < last):
@@ -488,7 +517,7 @@ def _next_targets(tidx, v, v_target, count, triggers, t_next, eps):
         if trig == "converged":
             e = v[b] - v_target[b]
             ee = np.einsum("nk,nk->n", e, e)
-            if np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0) <= eps:
+            if np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0) <= eps and (formed is None or formed(b)):
                 tidx[b] += 1
         elif t_next >= trig - 1e-12:
             tidx[b] += 1
