@@ -59,8 +59,8 @@ def law_overrides(law: str, has_obstacles: bool) -> list[str]:
         if has_obstacles:
             out.append(f"controller.obstacle.type={family}")
         return out
-    if family or name not in ("olfati_saber", "reynolds", "orca"):
-        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca"
+    if family or name not in ("olfati_saber", "reynolds", "orca", "formation"):
+        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, formation"
         raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
     return [f"controller.law={name}"]
 
