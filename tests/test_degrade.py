@@ -42,7 +42,9 @@ def test_longer_latency_brings_the_failsafe_in(tmp_path):
     rows = degrade("case1", levels={"latency": (1, 5)}, base_overrides=SHORT, timeout=0.03, out=tmp_path / "dg")
     by = {(r.factor, r.level): r for r in rows}
     assert by[("latency", 1.0)].failsafe_samples == 0  # 0.01 s old: within the timeout
-    assert by[("latency", 5.0)].failsafe_samples == 5 * 100  # 0.05 s old from the start: always
+    # 0.05 s old once 5 samples exist; the frame shows the start before that, so its age passes
+    # 0.03 s at the fourth sample (0.04 s): 5 agents x 96 samples
+    assert by[("latency", 5.0)].failsafe_samples == 5 * (100 - 4)
 
 
 @pytest.mark.parametrize("argv, field", [

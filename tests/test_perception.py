@@ -58,7 +58,37 @@ def test_latency_shows_the_swarm_as_it_was_that_many_samples_ago():
         then = _sense(xs, vs)
         np.testing.assert_array_equal(per.frame.index, then.index)
         np.testing.assert_allclose(per.xj, xs[0][then.index[0]][None], atol=1e-12)
-        np.testing.assert_allclose(per.age, 3 * 0.1)
+        np.testing.assert_allclose(per.age, min(n, 3) * 0.1)  # before 3 samples exist the frame shows the start
+
+
+def test_prediction_places_constant_velocity_neighbours_where_they_are():
+    rng = np.random.default_rng(5)
+    x, v = _swarm(rng)
+    per = Perception(0.0, 0.0, 3, 0.3, None, "hold", 0.1, predict=True)
+    plain = Perception(0.0, 0.0, 3, 0.0, None, "hold", 0.1)
+    for n in range(40):  # every neighbour flies at constant velocity: dead reckoning is exact
+        xn = x + n * 0.1 * v
+        per.update(xn, v, _sense, np.random.default_rng(n))
+        plain.update(xn, v, _sense, rng)
+        seen = per.neighbourhood(xn, v, np.zeros((1, 1, 3)), np.zeros((1, N, 0, 3)))
+        j = np.maximum(seen.index, 0)
+        truth = np.where(seen.present[..., None], xn[0][j[0]][None], 0.0)
+        np.testing.assert_allclose(xn[:, :, None, :] - seen.p, np.where(seen.present[..., None], truth, xn[:, :, None, :]),
+                                   atol=1e-9)  # fmt: skip
+    # without it, the frame is read as received: v * age behind
+    seen = plain.neighbourhood(xn, v, np.zeros((1, 1, 3)), np.zeros((1, N, 0, 3)))
+    lag = (xn[:, :, None, :] - seen.p) - xn[0][seen.index[0]][None]
+    np.testing.assert_allclose(lag, -v[0][seen.index[0]][None] * 0.3, atol=1e-9)
+
+
+def test_prediction_removes_the_formation_lag_under_latency():
+    # two samples (0.1 s) of latency: read as received, the formation flies at k v*/(k + k_p tau) = 3/1.1 m/s
+    # and never converges; dead-reckoned, the whole timeline runs
+    lag = simulate(load_scenario("formation_change", ["duration=40", "sensing={latency: 2}"]))
+    np.testing.assert_allclose(np.linalg.norm(lag.velocities[-1], axis=-1), 3.0 / 1.1, rtol=1e-3)
+    assert lag.target_index[-1] == 0
+    fixed = simulate(load_scenario("formation_change", ["duration=40", "sensing={latency: 2, predict: true}"]))
+    assert fixed.target_index[-1] == 2
 
 
 def test_loss_holds_the_last_frame_at_its_rate_and_ages_it():
@@ -125,6 +155,7 @@ def test_every_source_of_randomness_is_fixed_by_the_seed():
     ("sensing={timeout: 0}", "sensing.timeout"),
     ("sensing={failsafe: land}", "sensing.failsafe"),
     ("sensing={lag: 2}", "sensing.lag"),
+    ("sensing={predict: 1}", "sensing.predict"),
 ])  # fmt: skip
 def test_bad_sensing_input_is_one_line_and_exit_2(one_line_error, override, field):
     one_line_error(["run", "case1", "--set", override], field)

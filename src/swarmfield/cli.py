@@ -177,6 +177,7 @@ def degrade(
     latency: Annotated[Optional[str], typer.Option("--latency", help="Levels, samples (default 1,2,5,10).")] = None,
     loss: Annotated[Optional[str], typer.Option("--loss", help="Levels, probability (default 0.1,0.3,0.5,0.8).")] = None,
     timeout: Annotated[Optional[float], typer.Option("--timeout", help="Sensing failsafe timeout, s (default none).")] = None,
+    predict: Annotated[bool, typer.Option("--predict", help="Agents dead-reckon their neighbours over the information's age.")] = False,
     set_: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv and figures.")] = Path("degrade"),
 ) -> None:  # fmt: skip
@@ -189,7 +190,7 @@ def degrade(
     levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
     con = _console()
     run_degrade(scenario, _names(laws) or ("thesis",), levels, set_ or [], timeout, out,
-                log=lambda msg: con.print(msg, highlight=False))  # fmt: skip
+                log=lambda msg: con.print(msg, highlight=False), predict=predict)  # fmt: skip
     con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'} and {out / 'figures'}")
 
 

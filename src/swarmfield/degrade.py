@@ -68,7 +68,8 @@ def _check_levels(factor: str, levels) -> list[float]:
 
 
 def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_overrides=(), timeout: float | None = None,
-            out: str | Path = "degrade", log: Callable[[str], None] = lambda m: None) -> list[DegradeRow]:  # fmt: skip
+            out: str | Path = "degrade", log: Callable[[str], None] = lambda m: None,
+            predict: bool = False) -> list[DegradeRow]:  # fmt: skip
     """Run the sweep and write ``degrade.md``, ``degrade.csv`` and ``figures/<metric>.png`` into ``out``.
 
     Parameters
@@ -80,6 +81,7 @@ def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_ov
         tuple leaves a factor out).
     base_overrides : ``--set`` overrides applied to every run.
     timeout : the sensing failsafe's timeout, s (default: none).
+    predict : agents dead-reckon their neighbours over the information's age (``sensing.predict``).
     """
     from .compare import law_overrides
     from .metrics import summary
@@ -111,6 +113,8 @@ def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_ov
         spec = dict(sensing)
         if timeout is not None:
             spec["timeout"] = timeout
+        if predict:
+            spec["predict"] = "true"
         inner = ", ".join(f"{k}: {v}" for k, v in spec.items())
         overrides = list(base_overrides) + law_sets[law] + [f"sensing={{{inner}}}"]
         scn = load_scenario(scenario, overrides)
@@ -130,7 +134,7 @@ def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_ov
     from .plots import save
 
     with staged_directory(out) as stage:
-        (stage / "degrade.md").write_text(_markdown(scenario, rows, base.controller.sample_period or base.dt))
+        (stage / "degrade.md").write_text(_markdown(scenario, rows, base.controller.sample_period or base.dt, predict))
         (stage / "degrade.csv").write_text(_csv(rows))
         (stage / "figures").mkdir()
         for metric in ("min_distance", "violating_pairs", "convergence_time"):
@@ -145,11 +149,13 @@ def _num(x, digits=3) -> str:
 UNITS = {"position_noise": "m", "velocity_noise": "m/s", "latency": "samples", "loss": "probability"}
 
 
-def _markdown(scenario, rows, period) -> str:
+def _markdown(scenario, rows, period, predict=False) -> str:
     lines = [f"# Degradation of `{scenario}` under imperfect sensing", "",
              "Made by `swarmfield degrade`; every number was measured by that run. One factor at a time, the "
              f"others perfect; the controller is sampled every {period:g} s (a latency of n samples is "
-             f"{period:g} n s). Level 0 (`none`) is perfect sensing. t_c: '-' if the swarm did not converge.", ""]  # fmt: skip
+             f"{period:g} n s). Level 0 (`none`) is perfect sensing. t_c: '-' if the swarm did not converge."
+             + (" Agents dead-reckon their neighbours over the information's age (`sensing.predict`)." if predict else ""),
+             ""]  # fmt: skip
     for factor in ("none", *FACTORS):
         mine = [r for r in rows if r.factor == factor]
         if not mine:

@@ -14,12 +14,21 @@ sample n, for every agent:
    ``position_noise`` (m) and ``velocity_noise`` (m/s) per axis;
 2. with probability ``loss`` the whole frame is lost, and the agent keeps the
    last one it received (hold last value);
-3. the age of its information is (samples since the frame it holds was
-   received + latency) x the sample period, s; recorded (``info_age``);
+3. the age of its information is the time from the sample whose state its
+   frame shows to now: (samples since the frame it holds was received +
+   latency) x the sample period, s, once ``latency`` samples exist (before
+   that the frame shows the start); recorded (``info_age``);
 4. if the age exceeds ``timeout`` (s), the agent's failsafe takes over:
    ``hold`` (zero acceleration: keep the velocity) or ``brake`` (the bound
    against its own velocity), whatever the law and the filter said; recorded
    (``failsafe``) and counted (:func:`swarmfield.metrics.failsafe_count`).
+
+With ``predict: true`` each agent dead-reckons its neighbours: it places
+each at x_j + v_j age, its received position carried forward by its received
+velocity over the age of the information (latency compensation; exact for
+neighbours flying at constant velocity, noise aside). Without it the frame
+is used as received, so that a latency of tau reads a neighbour flying at
+v about v tau behind where it is.
 
 The agent's own position and velocity are exact and current; the obstacles
 (a known map) too. All draws come from the run's one generator, in a fixed
@@ -50,17 +59,22 @@ class Perception:
     timeout: float | None
     failsafe: str
     period: float
+    predict: bool = False
     history: deque = field(default_factory=deque)
     frame: Neighbourhood | None = None
     xj: np.ndarray | None = None
     vj: np.ndarray | None = None
-    held: np.ndarray | None = None
+    held: np.ndarray | None = None  # (B, N) samples since the held frame was received
+    stamp: np.ndarray | None = None  # (B, N) the sample whose state the held frame shows
+    samples: int = 0  # samples so far
 
     def update(self, x: np.ndarray, v: np.ndarray, sense_at, rng: np.random.Generator) -> None:
         """Receive (or lose) this sample's frames. ``sense_at(x, v)`` is the loop's perfect sensing."""
         self.history.append((x.copy(), v.copy()))
         while len(self.history) > self.latency + 1:
             self.history.popleft()
+        shown = max(self.samples - self.latency, 0)  # the sample whose state is on offer
+        self.samples += 1
         x_then, v_then = self.history[0]
         nb = sense_at(x_then, v_then)
         B, N, K = nb.index.shape
@@ -77,6 +91,7 @@ class Perception:
         if self.frame is None:  # the first frame is always received
             lost[:] = False
             self.frame, self.xj, self.vj, self.held = nb, xj, vj, np.zeros((B, N), dtype=np.int64)
+            self.stamp = np.full((B, N), shown, dtype=np.int64)
             return
         keep = lost[..., None]
         self.frame = replace(
@@ -87,11 +102,12 @@ class Perception:
         self.xj = np.where(keep[..., None], self.xj, xj)
         self.vj = np.where(keep[..., None], self.vj, vj)
         self.held = np.where(lost, self.held + 1, 0)
+        self.stamp = np.where(lost, self.stamp, shown)
 
     @property
     def age(self) -> np.ndarray:
-        """(B, N) age of each agent's neighbour information, s."""
-        return (self.held + self.latency) * self.period
+        """(B, N) age of each agent's neighbour information, s: from the sample its frame shows to now."""
+        return (self.samples - 1 - self.stamp) * self.period
 
     @property
     def in_failsafe(self) -> np.ndarray:
@@ -103,7 +119,8 @@ class Perception:
     def neighbourhood(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray, p_o: np.ndarray) -> Neighbourhood:
         """The frame seen from the agents' own current state."""
         present = self.frame.present[..., None]
-        p = np.where(present, x[:, :, None, :] - self.xj, 0.0)
+        xj = self.xj + self.vj * self.age[..., None, None] if self.predict else self.xj
+        p = np.where(present, x[:, :, None, :] - xj, 0.0)
         w = np.where(present, v[:, :, None, :] - self.vj, 0.0)
         return replace(self.frame, x=x, v=v, v_target=v_target, p=p, w=w, v_j=self.vj, p_o=p_o)
 

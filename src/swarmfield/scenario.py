@@ -208,6 +208,7 @@ class Sensing(StrictModel):
     loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
     timeout: PositiveFloat | None = None
     failsafe: Literal["hold", "brake"] = "hold"
+    predict: bool = False
 
 
 class Fault(StrictModel):
