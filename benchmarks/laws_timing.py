@@ -12,7 +12,11 @@ cases = [("thesis:sinusoidal (fused, one target)", ["controller.law=thesis", "ta
                                                                  "controller.cbf.form=braking", "controller.cbf.neighbours=8"]),
          ("gradient_apf", ["controller.law=gradient_apf"]), ("gradient_apf + cbf (backup)", ["controller.law=gradient_apf", "controller.safety=cbf"]),
          ("olfati_saber", ["controller.law=olfati_saber"]), ("reynolds", ["controller.law=reynolds"]),
-         ("orca", ["controller.law=orca"])]
+         ("orca", ["controller.law=orca"]),
+         ("formation (lattice slots)", ["controller.law=formation", "targets=[]",
+                                        "commands=[{velocity: [5, 0, 0], formation: {lattice: {shape: [200, 100], spacing: 4.0}}}]"]),
+         ("formation (spacing)", ["controller.law=formation", "targets=[]",
+                                  "commands=[{velocity: [5, 0, 0], formation: {spacing: 4.0}}]"])]
 for name, sets in cases:
     if only and not any(o in name for o in only):
         continue
