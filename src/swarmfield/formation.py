@@ -179,9 +179,10 @@ class FormationSchedule:
     def attach(self, nb: Neighbourhood) -> Neighbourhood:
         """``nb`` with own slots, the neighbours' slots and the spacing of the shape in force."""
         slot = self.plan.slots[self.active]  # (B, N, 3)
-        j = np.where(nb.present, nb.index, 0)
-        slot_j = np.take_along_axis(slot[:, None, :, :], j[..., None], axis=2) if j.shape[2] else \
-            np.zeros(j.shape + (3,))  # fmt: skip
+        slot_j = None  # every swarm under a spacing: no slots to gather
+        if slot.shape[1] and np.isfinite(slot[:, 0, 0]).any():
+            b = np.arange(slot.shape[0])[:, None, None]
+            slot_j = slot[b, np.where(nb.present, nb.index, 0)]
         return replace(nb, formation_slot=slot, formation_slot_j=slot_j,
                        formation_spacing=self.plan.spacing[self.active][:, None])
 
@@ -223,19 +224,21 @@ class FormationLaw:
         count = np.maximum(present.sum(axis=2), 1)[..., None]  # (B, N, 1)
         align = -self.k_a * np.einsum("bnk,bnkd->bnd", present, nb.w) / count
         shape = np.zeros_like(nb.x)
-        if nb.formation_slot is not None:
-            with_slots = np.isfinite(nb.formation_slot[..., 0])  # (B, N): swarms under a slot shape
+        if nb.formation_slot is not None and nb.formation_slot_j is not None:
+            # swarms under a slot shape (the others' slots are NaN): sum_j (x_i - x_j) - (r_i - r_j)
+            with_slots = np.isfinite(nb.formation_slot[..., 0])
             rel = nb.p - (nb.formation_slot[:, :, None, :] - nb.formation_slot_j)
             use = present & with_slots[..., None]
-            term = np.einsum("bnk,bnkd->bnd", use, np.nan_to_num(rel)) / count
-            d2 = np.einsum("bnkd,bnkd->bnk", nb.p, nb.p)
-            dist = np.sqrt(d2)
-            d = nb.formation_spacing[..., None]  # (B, 1, 1), NaN under slots
-            near = present & np.isfinite(d) & (dist <= self.ratio * np.nan_to_num(d)) & (dist > 0)
+            shape -= self.k_p * np.einsum("bnk,bnkd->bnd", use, np.nan_to_num(rel)) / count
+        spacing = nb.formation_spacing
+        if spacing is not None and np.isfinite(spacing).any():
+            # swarms under a spacing (NaN under slots): neighbours within ratio d driven to d
+            d = np.nan_to_num(spacing)[..., None]  # (B, 1, 1)
+            dist = np.sqrt(np.einsum("bnkd,bnkd->bnk", nb.p, nb.p))
+            near = present & np.isfinite(spacing)[..., None] & (dist <= self.ratio * d) & (dist > 0)
             unit = nb.p / np.where(dist > 0, dist, 1.0)[..., None]
-            pull = np.where(near, dist - np.nan_to_num(d), 0.0)
-            spaced = np.einsum("bnk,bnkd->bnd", pull, unit) / np.maximum(near.sum(axis=2), 1)[..., None]
-            shape = -self.k_p * (term + spaced)
+            pull = np.where(near, dist - d, 0.0)
+            shape -= self.k_p * np.einsum("bnk,bnkd->bnd", pull, unit) / np.maximum(near.sum(axis=2), 1)[..., None]
         rep = potential_force(self.repulsive, self.p, self.k_r, nb.p, nb.c_pair, present)
         obs = potential_force(self.obstacle, self.s, self.k_o, nb.p_o, nb.b, np.ones(nb.p_o.shape[:3], dtype=bool))
         return -self.k * (nb.v - nb.v_target) + align + shape + rep + obs
