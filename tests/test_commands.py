@@ -108,3 +108,30 @@ def test_bad_command_input_is_one_line_and_exit_2(tmp_path, capsys, override, fi
     lines = err.strip().splitlines()
     assert len(lines) == 1 and field in lines[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name, over", [
+    ("formation_change", []),
+    ("formation_change", ["commands.1.formation={spacing: 5.0}"]),
+    ("case2", ["targets=[]", TIMELINE]),
+])  # fmt: skip
+def test_command_response_on_the_fly_equals_the_whole_records(name, over):
+    full = command_response(simulate(load_scenario(name, over)))
+    part = summary(simulate(load_scenario(name, over + ["recording.every=7"]))).command_response
+    assert len(part) == len(full)
+    for a, b in zip(full, part):
+        assert a.keys() == b.keys()
+        for key in a:
+            if isinstance(a[key], float):
+                assert b[key] == pytest.approx(a[key], rel=1e-9, abs=1e-12), key
+            else:
+                assert b[key] == a[key], key
+
+
+def test_command_response_on_the_fly_finds_the_violating_pairs():
+    over = ["duration=9", "targets=[]", "commands=[{groups: [[5, 0, 0], [-5, 0, 0]]}, {at: 8, groups: [[0, 5, 0], [0, -5, 0]]}]"]
+    full = command_response(simulate(load_scenario("head_on", over)))
+    part = summary(simulate(load_scenario("head_on", over + ["recording.agents=[0, 1]"]))).command_response
+    offline, online = set(map(tuple, full[0]["violating_pairs"])), set(map(tuple, part[0]["violating_pairs"]))
+    assert online and online <= offline  # nearest-neighbour pairs: a subset
+    assert part[0]["effort"] == pytest.approx(full[0]["effort"], rel=1e-9)

@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["waypoint_velocity", "current_targets", "target_velocities", "command_kind", "command_response"]
+__all__ = ["waypoint_velocity", "current_targets", "target_velocities", "command_kind", "command_response",
+           "OnlineCommandResponse"]
 
 
 def waypoint_velocity(x: np.ndarray, position, speed: float, slow_radius: float) -> np.ndarray:
@@ -167,3 +168,141 @@ def command_response(result) -> list[dict]:
                     "violating_pairs": pairs, "effort": effort, "formation_time": formation_time,
                     "formation_error": None if shaped is None else float(shaped[-1])})  # fmt: skip
     return out
+
+
+class OnlineCommandResponse:
+    """:func:`command_response` accumulated step by step, for runs that keep only part of the record.
+
+    The simulator folds in every sample (through
+    :class:`~swarmfield.metrics.OnlineMetrics`); the numbers are those of
+    :func:`command_response` on the whole record, except ``violating_pairs``,
+    which lists the nearest-neighbour pairs found closer than their
+    security distance (a subset of the offline list, as for the run's own
+    ``violating_pairs``). Arrays are in the simulator's internal agent order;
+    ``ids`` maps internal index -> agent index.
+    """
+
+    def __init__(self, scn, plan, c: np.ndarray, targets: np.ndarray, eps: float, dt: float):
+        B, N = c.shape
+        K = len(scn.targets)
+        self.scn, self.plan, self.targets, self.eps, self.dt, self.N = scn, plan, targets, eps, dt, N
+        self.c = c.copy()  # (B, N) security distances, internal order
+        self.onset = np.full((B, K), -1)  # first sample under command k
+        self.judged = np.full((B, K), -1)  # last sample judged under k (its own, then the take-over sample)
+        self.bad_v = np.full((B, K), -1)  # last judged sample with the velocity not realigned
+        self.bad_shape = np.full((B, K), -1)  # ... with the shape not held
+        self.last_v_ok = np.zeros((B, K), dtype=bool)
+        self.shape_end = np.full((B, K), np.nan)
+        self.effort = np.zeros((B, K))
+        self.overshoot = np.full((B, K), -np.inf)
+        self.pairs: list[list[np.ndarray]] = [[np.zeros(0, dtype=np.int64) for _ in range(K)] for _ in range(B)]
+        self.prev_a = None
+        self.prev_tidx = None
+
+    def _vstar(self, k: int, b: int, x: np.ndarray, ids) -> np.ndarray:
+        """v* under entry k for swarm b's agents at positions ``x`` (N, 3), internal order."""
+        tgt = self.scn.targets[k]
+        if tgt.waypoint is not None:
+            if self.plan is not None and np.isfinite(self.plan.slots[k]).all():
+                slots = self.plan.slots[k] if ids is None else self.plan.slots[k][ids]
+                x = x - slots
+            wp = tgt.waypoint
+            return waypoint_velocity(x, wp.position, wp.speed, wp.slow_radius)
+        if self.targets.ndim == 2:
+            return self.targets[k][None]
+        return self.targets[k] if ids is None else self.targets[k][ids]
+
+    def _judge(self, b: int, k: int, n: int, x, v, nearest_d, ids) -> None:
+        e = v - self._vstar(k, b, x, ids)
+        ee = np.einsum("nk,nk->n", e, e)
+        ok = (np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0) <= self.eps)
+        if not ok:
+            self.bad_v[b, k] = n
+        self.last_v_ok[b, k] = ok
+        if self.plan is not None and self.plan.has_shape[k]:
+            err = _shape_error_now(self.plan, k, x, nearest_d, ids)
+            if not err <= self.plan.tolerance[k]:
+                self.bad_shape[b, k] = n
+            self.shape_end[b, k] = err
+        self.judged[b, k] = n
+
+    def update(self, n: int, x, v, a, tidx, nearest, ids=None) -> None:
+        """Fold in sample n: state (B, N, 3) in internal order, ``tidx`` (B,), ``nearest`` (B, N) true nearest."""
+        B, N = x.shape[:2]
+        anorm = np.sqrt(np.einsum("bnk,bnk->bn", a, a))
+        has = nearest >= 0
+        j = np.where(has, nearest, 0)
+        r = x - x[np.arange(B)[:, None], j]
+        d = np.where(has, np.sqrt(np.einsum("bnk,bnk->bn", r, r)), np.inf) if N >= 2 else np.full((B, N), np.inf)
+        for b in range(B):
+            k = int(tidx[b])
+            if self.onset[b, k] < 0:
+                self.onset[b, k] = n
+                if k > 0:  # the take-over sample ends the command before: judged under it
+                    self._judge(b, k - 1, n, x[b], v[b], d[b], ids)
+            self._judge(b, k, n, x[b], v[b], d[b], ids)
+            if self.prev_tidx is not None and self.prev_tidx[b] == k:
+                self.effort[b, k] += 0.5 * self.dt * float(np.sum(self.prev_a[b] + anorm[b]))
+            entries = self.scn.targets
+            if k > 0 and entries[k].waypoint is None and entries[k - 1].waypoint is None:
+                change = self._vstar(k, b, x[b], ids) - self._vstar(k - 1, b, x[b], ids)
+                change = np.broadcast_to(change, v[b].shape)
+                size = np.sqrt(np.einsum("nk,nk->n", change, change))
+                moved = size > 0
+                if moved.any():
+                    e = (v[b] - np.broadcast_to(self._vstar(k, b, x[b], ids), v[b].shape))[moved]
+                    past = np.einsum("nk,nk->n", e, change[moved] / size[moved, None]) / size[moved]
+                    self.overshoot[b, k] = max(self.overshoot[b, k], float(np.nanmax(past, initial=-np.inf)))
+            inside = d[b] < self.c[b]
+            if inside.any():
+                p = np.flatnonzero(inside)
+                q = j[b, p]
+                if ids is not None:
+                    p, q = ids[p], ids[q]
+                keys = np.minimum(p, q).astype(np.int64) * self.N + np.maximum(p, q)
+                self.pairs[b][k] = np.union1d(self.pairs[b][k], keys)
+        self.prev_a, self.prev_tidx = anorm, np.asarray(tidx).copy()
+
+    def permute(self, perm: np.ndarray) -> None:
+        """The simulator reordered its agents: new internal k is old internal perm[k]."""
+        self.c = self.c[:, perm]
+        if self.prev_a is not None:
+            self.prev_a = self.prev_a[:, perm]
+
+    def summary(self, b: int) -> list[dict]:
+        """Per command, as :func:`command_response` gives it."""
+        out = []
+        dt = self.dt
+        for k in range(len(self.scn.targets)):
+            kind = command_kind(self.scn, k)
+            s0 = int(self.onset[b, k])
+            if s0 < 0:
+                out.append({"index": k, "kind": kind, "onset": None, "realignment_time": None, "overshoot": None,
+                            "violating_pairs": [], "effort": None, "formation_time": None, "formation_error": None})  # fmt: skip
+                continue
+            bad = int(self.bad_v[b, k])
+            realign = None if not self.last_v_ok[b, k] else (0.0 if bad < 0 else (bad + 1 - s0) * dt)
+            shaped = self.plan is not None and self.plan.has_shape[k]
+            bad_s = int(self.bad_shape[b, k])
+            held = shaped and self.bad_shape[b, k] != self.judged[b, k]
+            formation_time = None if not held else (0.0 if bad_s < 0 else (bad_s + 1 - s0) * dt)
+            over = self.overshoot[b, k]
+            out.append({"index": k, "kind": kind, "onset": s0 * dt + 0.0, "realignment_time": realign,
+                        "overshoot": None if not np.isfinite(over) else max(0.0, float(over)),
+                        "violating_pairs": [(int(q // self.N), int(q % self.N)) for q in self.pairs[b][k]],
+                        "effort": float(self.effort[b, k] / self.N) if self.N else 0.0,
+                        "formation_time": formation_time,
+                        "formation_error": float(self.shape_end[b, k]) if shaped else None})  # fmt: skip
+        return out
+
+
+def _shape_error_now(plan, k: int, x: np.ndarray, nearest_d: np.ndarray, ids) -> float:
+    """The formation error under entry k of one swarm's positions ``x`` (N, 3), internal order, m."""
+    from .formation import shape_error
+
+    if np.isfinite(plan.spacing[k]):  # from the true nearest-neighbour distances already at hand
+        dev = np.abs(nearest_d - plan.spacing[k])
+        return float(np.max(np.where(np.isfinite(dev), dev, -np.inf), initial=0.0))
+    slots = plan.slots[k] if ids is None else plan.slots[k][ids]
+    one = type(plan)(slots=slots[None], spacing=plan.spacing[k:k + 1], tolerance=plan.tolerance[k:k + 1])
+    return float(shape_error(x[None], np.zeros(1, dtype=np.int64), one)[0])

@@ -504,8 +504,10 @@ class OnlineMetrics:
     :meth:`permute` follows a reordering.
     """
 
-    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True, geometry=None):
+    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True, geometry=None,
+                 commands=None):  # fmt: skip
         self.geometry = geometry
+        self.commands = commands  # an OnlineCommandResponse, or None
         self.B, self.N = B, N
         self.c = np.broadcast_to(np.asarray(c, dtype=np.float64), (B, N)).copy()
         self.b = np.broadcast_to(np.asarray(b, dtype=np.float64), (B, N)).copy()
@@ -537,6 +539,8 @@ class OnlineMetrics:
         """The simulator reordered its agents: new internal k is old internal perm[k]."""
         inv = np.empty_like(perm)
         inv[perm] = np.arange(len(perm))
+        if self.commands is not None:
+            self.commands.permute(perm)
         for name in ("c", "b", "effort", "saturated", "infeasible", "limited", "failsafe"):
             setattr(self, name, getattr(self, name)[:, perm])
         for name in ("prev_limited", "prev_failsafe"):
@@ -622,6 +626,8 @@ class OnlineMetrics:
             self.lyap_ok &= np.all(~mask | (V - V0 <= allowed), axis=1)
         self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm,
                      infeasible.copy(), excluded.copy())  # fmt: skip
+        if self.commands is not None:
+            self.commands.update(n, x, v, a, tidx, nearest, ids)
         self.samples += 1
         self.t_last = t
 
@@ -655,7 +661,7 @@ class OnlineMetrics:
             limited_count=[int(c) for c in order(self.limited[bb])],
             failsafe_count=[int(c) for c in order(self.failsafe[bb])],
             fault_response=None,  # needs the whole record
-            command_response=None,
+            command_response=None if self.commands is None else self.commands.summary(bb),
             lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,
             duration=float(self.t_last),

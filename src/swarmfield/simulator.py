@@ -320,8 +320,13 @@ def simulate_batch(
     if not complete:
         from .metrics import OnlineMetrics, lyapunov_applies
 
+        from .commands import OnlineCommandResponse
+
+        commands = OnlineCommandResponse(scn, plan, np.broadcast_to(arrays.security_distance, (B, N)), targets,
+                                         scn.convergence_tolerance, dt)  # fmt: skip
         online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
-                               scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn), geometry=geometry)  # fmt: skip
+                               scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn), geometry=geometry,
+                               commands=commands)  # fmt: skip
         truth = None
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:  # the sensed neighbour is not always the nearest
             from .cells import CellList
