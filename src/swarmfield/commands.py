@@ -182,11 +182,9 @@ class OnlineCommandResponse:
     ``ids`` maps internal index -> agent index.
     """
 
-    def __init__(self, scn, plan, c: np.ndarray, targets: np.ndarray, eps: float, dt: float):
-        B, N = c.shape
+    def __init__(self, scn, plan, B: int, N: int, targets: np.ndarray, eps: float, dt: float):
         K = len(scn.targets)
         self.scn, self.plan, self.targets, self.eps, self.dt, self.N = scn, plan, targets, eps, dt, N
-        self.c = c.copy()  # (B, N) security distances, internal order
         self.onset = np.full((B, K), -1)  # first sample under command k
         self.judged = np.full((B, K), -1)  # last sample judged under k (its own, then the take-over sample)
         self.bad_v = np.full((B, K), -1)  # last judged sample with the velocity not realigned
@@ -212,50 +210,48 @@ class OnlineCommandResponse:
             return self.targets[k][None]
         return self.targets[k] if ids is None else self.targets[k][ids]
 
-    def _judge(self, b: int, k: int, n: int, x, v, nearest_d, ids) -> None:
-        e = v - self._vstar(k, b, x, ids)
-        ee = np.einsum("nk,nk->n", e, e)
-        ok = (np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0) <= self.eps)
+    def _judge(self, b: int, k: int, n: int, x, v, nearest_d, ids, err=None) -> None:
+        """Sample n judged under entry k; ``err``: max_i |v_i - v*_i|^2 if already known."""
+        if err is None:
+            e = v - self._vstar(k, b, x, ids)
+            ee = np.einsum("nk,nk->n", e, e)
+            err = np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0)
+        ok = bool(err <= self.eps)
         if not ok:
             self.bad_v[b, k] = n
         self.last_v_ok[b, k] = ok
         if self.plan is not None and self.plan.has_shape[k]:
-            err = _shape_error_now(self.plan, k, x, nearest_d, ids)
-            if not err <= self.plan.tolerance[k]:
+            shape = _shape_error_now(self.plan, k, x, nearest_d, ids)
+            if not shape <= self.plan.tolerance[k]:
                 self.bad_shape[b, k] = n
-            self.shape_end[b, k] = err
+            self.shape_end[b, k] = shape
         self.judged[b, k] = n
 
-    def update(self, n: int, x, v, a, tidx, nearest, ids=None) -> None:
-        """Fold in sample n: state (B, N, 3) in internal order, ``tidx`` (B,), ``nearest`` (B, N) true nearest."""
-        B, N = x.shape[:2]
-        anorm = np.sqrt(np.einsum("bnk,bnk->bn", a, a))
-        has = nearest >= 0
-        j = np.where(has, nearest, 0)
-        r = x - x[np.arange(B)[:, None], j]
-        d = np.where(has, np.sqrt(np.einsum("bnk,bnk->bn", r, r)), np.inf) if N >= 2 else np.full((B, N), np.inf)
-        for b in range(B):
+    def update(self, n: int, x, v, anorm, tidx, err, d, j, inside, ids=None) -> None:
+        """Fold in sample n (internal order), from what :class:`~swarmfield.metrics.OnlineMetrics` has
+        computed: |a_i| (B, N), max_i |v_i - v*_i|^2 under the command in force (B,), each agent's
+        true nearest neighbour j and its distance d (B, N), and ``inside``: d < c_i (B, N)."""
+        entries = self.scn.targets
+        for b in range(x.shape[0]):
             k = int(tidx[b])
             if self.onset[b, k] < 0:
                 self.onset[b, k] = n
                 if k > 0:  # the take-over sample ends the command before: judged under it
                     self._judge(b, k - 1, n, x[b], v[b], d[b], ids)
-            self._judge(b, k, n, x[b], v[b], d[b], ids)
+            self._judge(b, k, n, x[b], v[b], d[b], ids, err[b])
             if self.prev_tidx is not None and self.prev_tidx[b] == k:
                 self.effort[b, k] += 0.5 * self.dt * float(np.sum(self.prev_a[b] + anorm[b]))
-            entries = self.scn.targets
             if k > 0 and entries[k].waypoint is None and entries[k - 1].waypoint is None:
-                change = self._vstar(k, b, x[b], ids) - self._vstar(k - 1, b, x[b], ids)
-                change = np.broadcast_to(change, v[b].shape)
+                now = np.broadcast_to(self._vstar(k, b, x[b], ids), v[b].shape)
+                change = now - self._vstar(k - 1, b, x[b], ids)
                 size = np.sqrt(np.einsum("nk,nk->n", change, change))
                 moved = size > 0
                 if moved.any():
-                    e = (v[b] - np.broadcast_to(self._vstar(k, b, x[b], ids), v[b].shape))[moved]
+                    e = (v[b] - now)[moved]
                     past = np.einsum("nk,nk->n", e, change[moved] / size[moved, None]) / size[moved]
                     self.overshoot[b, k] = max(self.overshoot[b, k], float(np.nanmax(past, initial=-np.inf)))
-            inside = d[b] < self.c[b]
-            if inside.any():
-                p = np.flatnonzero(inside)
+            if inside is not None and inside[b].any():
+                p = np.flatnonzero(inside[b])
                 q = j[b, p]
                 if ids is not None:
                     p, q = ids[p], ids[q]
@@ -265,7 +261,6 @@ class OnlineCommandResponse:
 
     def permute(self, perm: np.ndarray) -> None:
         """The simulator reordered its agents: new internal k is old internal perm[k]."""
-        self.c = self.c[:, perm]
         if self.prev_a is not None:
             self.prev_a = self.prev_a[:, perm]
 

@@ -580,6 +580,7 @@ class OnlineMetrics:
         bad = (err > self.eps) | (tidx != last)
         self.last_bad = np.where(bad, n, self.last_bad)
         # distances
+        d = j = inside = None
         if N >= 2:
             has = nearest >= 0
             j = np.where(has, nearest, 0)
@@ -605,14 +606,14 @@ class OnlineMetrics:
                 keys = np.minimum(p, q).astype(np.int64) * N + np.maximum(p, q)
                 self.pairs[bb] = np.union1d(self.pairs[bb], keys)
         if len(self.obstacles) and self.geometry is not None:
-            d = self.geometry.distances(x).min(axis=2)
+            d_o = self.geometry.distances(x).min(axis=2)
         elif len(self.obstacles):
             r = x - self.obstacles[np.maximum(obstacle, 0)]
-            d = np.sqrt(np.einsum("bnk,bnk->bn", r, r))
+            d_o = np.sqrt(np.einsum("bnk,bnk->bn", r, r))
         if len(self.obstacles):
-            d = np.where(np.isnan(d), np.inf, d)  # vanished agents
-            self.min_obs = np.minimum(self.min_obs, d.min(axis=1))
-            self.obs_violation |= (d < self.b).any(axis=1)
+            d_o = np.where(np.isnan(d_o), np.inf, d_o)  # vanished agents
+            self.min_obs = np.minimum(self.min_obs, d_o.min(axis=1))
+            self.obs_violation |= (d_o < self.b).any(axis=1)
         # effort (trapezoid), saturation (steps n < T), Lyapunov check
         anorm = np.sqrt(np.einsum("bnk,bnk->bn", a, a))
         noise = lyapunov_rounding(V, v, vt, x, nbr, self.c[0], obstacle, self.obstacles, self.b[0])
@@ -627,7 +628,9 @@ class OnlineMetrics:
         self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm,
                      infeasible.copy(), excluded.copy())  # fmt: skip
         if self.commands is not None:
-            self.commands.update(n, x, v, a, tidx, nearest, ids)
+            if d is None:
+                d, j = np.full((B, N), np.inf), np.zeros((B, N), dtype=np.int64)
+            self.commands.update(n, x, v, anorm, tidx, err, d, j, inside, ids)
         self.samples += 1
         self.t_last = t
 

@@ -322,8 +322,7 @@ def simulate_batch(
 
         from .commands import OnlineCommandResponse
 
-        commands = OnlineCommandResponse(scn, plan, np.broadcast_to(arrays.security_distance, (B, N)), targets,
-                                         scn.convergence_tolerance, dt)  # fmt: skip
+        commands = OnlineCommandResponse(scn, plan, B, N, targets, scn.convergence_tolerance, dt)
         online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
                                scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn), geometry=geometry,
                                commands=commands)  # fmt: skip
