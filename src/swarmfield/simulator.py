@@ -318,9 +318,8 @@ def simulate_batch(
     complete = rc.every == 1 and rc.agents is None and stream_to is None
     online = None
     if not complete:
-        from .metrics import OnlineMetrics, lyapunov_applies
-
         from .commands import OnlineCommandResponse
+        from .metrics import OnlineMetrics, lyapunov_applies
 
         commands = OnlineCommandResponse(scn, plan, B, N, targets, scn.convergence_tolerance, dt)
         online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
