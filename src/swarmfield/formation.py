@@ -66,9 +66,8 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
-from .apf import potential_force
+from .apf import GradientAPF
 from .law import potential_settings, register_law
-from .potentials import PotentialFamily
 from .scenario import StrictModel
 from .sensing import Neighbourhood, k_nearest
 
@@ -203,18 +202,14 @@ class FormationParams(StrictModel):
 
 @dataclass(frozen=True)
 class FormationLaw:
-    """The law of the module docstring; gains fixed (see :func:`make`). Needs ``nb.formation_slot`` and ``nb.formation_spacing``."""
+    """The law of the module docstring; gains fixed (see :func:`make`). Needs ``nb.formation_slot`` and
+    ``nb.formation_spacing``. ``base`` gives the navigation term and the potentials' forces: it is
+    :class:`~swarmfield.apf.GradientAPF`, to which this law adds alignment and shape."""
 
-    k: float
+    base: GradientAPF
     k_p: float
     k_a: float
     ratio: float
-    repulsive: PotentialFamily
-    k_r: float
-    p: int
-    obstacle: PotentialFamily
-    k_o: float
-    s: int
 
     senses = "neighbourhood"
 
@@ -239,16 +234,14 @@ class FormationLaw:
             unit = nb.p / np.where(dist > 0, dist, 1.0)[..., None]
             pull = np.where(near, dist - d, 0.0)
             shape -= self.k_p * np.einsum("bnk,bnkd->bnd", pull, unit) / np.maximum(near.sum(axis=2), 1)[..., None]
-        rep = potential_force(self.repulsive, self.p, self.k_r, nb.p, nb.c_pair, present)
-        obs = potential_force(self.obstacle, self.s, self.k_o, nb.p_o, nb.b, np.ones(nb.p_o.shape[:3], dtype=bool))
-        return -self.k * (nb.v - nb.v_target) + align + shape + rep + obs
+        return self.base(nb) + align + shape
 
 
 @register_law("formation")
 def make(ctl, params: FormationParams | None = None) -> FormationLaw:
     """Build from the ``controller`` section (``params``: :class:`FormationParams`)."""
     params = params or FormationParams()
-    return FormationLaw(k=ctl.k, **params.model_dump(), **potential_settings(ctl))
+    return FormationLaw(base=GradientAPF(k=ctl.k, **potential_settings(ctl)), **params.model_dump())
 
 
 make.Params = FormationParams
