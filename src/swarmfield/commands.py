@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["waypoint_velocity", "current_targets", "target_velocities", "command_kind", "command_response",
+__all__ = ["waypoint_velocity", "entry_velocity", "current_targets", "target_velocities", "command_kind", "command_response",
            "OnlineCommandResponse"]
 
 
@@ -49,6 +49,20 @@ def waypoint_velocity(x: np.ndarray, position, speed: float, slow_radius: float)
     r = np.asarray(position, dtype=np.float64) - x
     d = np.sqrt(np.einsum("...k,...k->...", r, r))
     return speed * r / np.maximum(d, slow_radius)[..., None]
+
+
+def entry_velocity(scn, targets: np.ndarray, plan, k: int, x: np.ndarray, ids=None) -> np.ndarray:
+    """v* under entry k of the targets (or commands) at positions ``x`` (..., N, 3), m/s; broadcastable
+    to ``x``. A waypoint is read at x, or under slots at x - r_i (the formation's centre as each agent
+    estimates it); ``ids`` maps the rows of ``x`` to agents (None: in agent order)."""
+    wp = scn.targets[k].waypoint
+    if wp is not None:
+        if plan is not None and np.isfinite(plan.slots[k]).all():
+            x = x - (plan.slots[k] if ids is None else plan.slots[k][ids])
+        return waypoint_velocity(x, wp.position, wp.speed, wp.slow_radius)
+    if targets.ndim == 2:
+        return targets[k][None]
+    return targets[k] if ids is None else targets[k][ids]
 
 
 def current_targets(scn, targets: np.ndarray, tidx: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -77,27 +91,15 @@ def target_velocities(result) -> np.ndarray:
         for k, tgt in enumerate(scn.targets):
             if tgt.waypoint is not None:
                 at = tidx == k
-                wp = tgt.waypoint
-                x = result.positions[at]
-                if plan is not None and np.isfinite(plan.slots[k]).all():
-                    x = x - plan.slots[k]
-                out[at] = waypoint_velocity(x, wp.position, wp.speed, wp.slow_radius)
+                out[at] = entry_velocity(scn, result.targets, plan, k, result.positions[at])
     return out
 
 
 def _velocity_error(result, k: int, samples: slice) -> np.ndarray:
     """max_i |v_i - v*_i|^2 under entry k at the given samples (whichever entry was in force), (S',)."""
-    tgt = result.scenario.targets[k]
     v = result.velocities[samples]
-    if tgt.waypoint is not None:
-        x = result.positions[samples]
-        plan = getattr(result, "formation", None)
-        if plan is not None and np.isfinite(plan.slots[k]).all():
-            x = x - plan.slots[k]
-        wp = tgt.waypoint
-        vstar = waypoint_velocity(x, wp.position, wp.speed, wp.slow_radius)
-    else:
-        vstar = result.targets[k] if result.targets.ndim == 2 else result.targets[k][None]
+    vstar = entry_velocity(result.scenario, result.targets, getattr(result, "formation", None), k,
+                           result.positions[samples])  # fmt: skip
     e = v - vstar
     err = np.einsum("snk,snk->sn", e, e)
     return np.where(np.isnan(err), 0.0, err).max(axis=1) if err.shape[1] else np.zeros(len(v))
@@ -199,16 +201,7 @@ class OnlineCommandResponse:
 
     def _vstar(self, k: int, b: int, x: np.ndarray, ids) -> np.ndarray:
         """v* under entry k for swarm b's agents at positions ``x`` (N, 3), internal order."""
-        tgt = self.scn.targets[k]
-        if tgt.waypoint is not None:
-            if self.plan is not None and np.isfinite(self.plan.slots[k]).all():
-                slots = self.plan.slots[k] if ids is None else self.plan.slots[k][ids]
-                x = x - slots
-            wp = tgt.waypoint
-            return waypoint_velocity(x, wp.position, wp.speed, wp.slow_radius)
-        if self.targets.ndim == 2:
-            return self.targets[k][None]
-        return self.targets[k] if ids is None else self.targets[k][ids]
+        return entry_velocity(self.scn, self.targets, self.plan, k, x, ids)
 
     def _judge(self, b: int, k: int, n: int, x, v, nearest_d, ids, err=None) -> None:
         """Sample n judged under entry k; ``err``: max_i |v_i - v*_i|^2 if already known."""
