@@ -125,14 +125,15 @@ def test_filter_composes_with_every_law(law):
         pytest.importorskip("pyrvo")
     # at 7 m every unfiltered law breaks the security distance (docs/comparison.md: r_min >= 7.5 m)
     base = ["controller.law=" + law, "duration=2.5", "dt=0.002", "swarm.formation.ring.radius=7.0"]
-    off = simulate(load_scenario("case1", base))
+    off = simulate(load_scenario("case1", base + ["controller.sample_period=0.002"]))
+    # with a filter the controller is sampled every step (its command held over its period)
     on = simulate(load_scenario("case1", base + ["controller.safety=cbf"]))
+    assert summary(simulate(load_scenario("case1", base))).security_violation
     assert summary(off).security_violation
     s_on = summary(on)
     assert not s_on.security_violation and s_on.min_distance >= 1.0 - 1e-9
     assert on.filtered.any()
-    # before the filter first acts, the two runs are the same run (the step that ends at the first
-    # sample it acts at may already be filtered at one of its Runge-Kutta stages)
+    # before the filter first acts, the two runs are the same run
     first = int(np.argmax(on.filtered.any(axis=1)))
     np.testing.assert_array_equal(on.positions[:first], off.positions[:first])
     assert not np.array_equal(on.positions[first + 1], off.positions[first + 1])

@@ -303,6 +303,10 @@ def simulate_batch(
         hold_every = int(round(scn.controller.sample_period / dt))
     elif scn.sensing is not None:
         hold_every = 1  # frames arrive at samples: the controller is sampled, every step by default
+    elif scn.controller.safety != "none":
+        # the filter keeps its barrier for a command held over its period (dt here): evaluated inside
+        # the Runge-Kutta stages instead, the step's combination of its commands can leave the safe set
+        hold_every = 1
 
     S = steps + 1
     fields = RECORDED_FIELDS if fields is None else tuple(fields)
