@@ -2,8 +2,9 @@
 # scattered over a 60 m square form a 6 x 4 lattice while flying east at 3 m/s,
 # change to a ring of radius 15 m once formed, then migrate with the ring to a
 # waypoint 150 m away. Slots are assigned by least total squared distance from
-# where the swarm is expected to be (assign: optimal); the thesis's gaussian
-# potential keeps them apart while they rearrange.
+# where the swarm is expected to be (assign: optimal), so that paths do not cross;
+# the thesis's gaussian potential, as a force, stands by (it never acts here: no
+# two agents come near; docs/laws.md shows what happens with assign: index).
 name: formation_change
 description: "24 agents: lattice, then a ring once formed, then a waypoint"
 seed: 7
