@@ -187,9 +187,12 @@ def test_same_seed_same_run_with_sensing_noise_and_gusts():
 
 
 def test_the_formation_law_behind_the_safety_filter():
-    res = simulate(load_scenario("formation_change", ["duration=20", "controller.safety=cbf", "controller.repulsive=null"]))
-    assert not security_violation(res).violated
-    assert res.filtered.any() or min_distance(res).distance > 2.0
+    # slot i to agent i sends paths across each other: pairs collide without the filter, none with it
+    crossing = ["duration=10", "controller.repulsive=null", "commands.0.formation.assign=index"]
+    assert security_violation(simulate(load_scenario("formation_change", crossing))).violated
+    res = simulate(load_scenario("formation_change", crossing + ["controller.safety=cbf"]))
+    assert not security_violation(res).violated and min_distance(res).distance >= 2.0
+    assert res.filtered.any()
 
 
 def test_run_writes_the_timeline_figure_and_the_formation_metrics(tmp_path):
