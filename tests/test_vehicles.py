@@ -170,7 +170,7 @@ def test_a_heterogeneous_swarm_has_one_vehicle_per_group():
     ("swarm.vehicle={type: fixed_wing, max_bank_angle: 90}", "swarm.vehicle.max_bank_angle"),
     ("swarm.vehicle=[{type: multirotor}]", "swarm.vehicle"),
     ("swarm.vehicle={type: multirotor, taux: 1}", "swarm.vehicle.taux"),
-    ("swarm.vehicle={type: fixed_wing}", "swarm.velocities"),
+    ("swarm.vehicle={type: fixed_wing}", "swarm.formation"),  # the ring starts the agents too slow
     ("wind={velocity: [1, .nan, 0]}", "wind.velocity"),
     ("wind={gusts: {intensity: [1, 1, -1], time_constant: [1, 1, 1]}}", "wind.gusts.intensity"),
     ("wind={gusts: {intensity: [1, 1, 1], time_constant: [1, 0, 1]}}", "wind.gusts.time_constant"),
@@ -179,3 +179,9 @@ def test_a_heterogeneous_swarm_has_one_vehicle_per_group():
 ])  # fmt: skip
 def test_bad_vehicle_and_wind_input_is_one_line_and_exit_2(one_line_error, override, field):
     one_line_error(["run", "case1", "--set", override], field)
+
+
+def test_a_fixed_wing_given_too_slow_explicit_velocities_names_them(one_line_error):
+    one_line_error(["run", "case1", "--set", "swarm.formation=null", "--set", "swarm.positions=[[0, 0], [5, 0]]",
+                    "--set", "swarm.velocities=[[0, 0], [0, 0]]", "--set", "swarm.vehicle={type: fixed_wing}"],
+                   "swarm.velocities")  # fmt: skip

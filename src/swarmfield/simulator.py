@@ -472,7 +472,8 @@ class _Plant:
 
                 b, k = np.argwhere(bad)[0]
                 i = int(np.flatnonzero(fw)[k])
-                raise ScenarioError("swarm.velocities", f"agent {i}, a fixed wing, starts at air speed {speed[b, k]:.4g} m/s and "
+                where = "swarm.velocities" if scn.swarm.velocities is not None else "swarm.formation"
+                raise ScenarioError(where, f"agent {i}, a fixed wing, starts at air speed {speed[b, k]:.4g} m/s and "
                                     f"climb rate {air[b, k, 2] + 0.0:.4g} m/s: outside [{veh.v_min[i]:g}, {veh.v_max[i]:g}] m/s "
                                     f"and |climb| <= {veh.climb_max[i]:g} m/s (air speed is the velocity less the wind)")  # fmt: skip
         return cls(veh, wind)
