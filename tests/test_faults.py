@@ -104,3 +104,18 @@ def test_fault_response_counts_pairs_with_the_faulty_agent_and_the_others_reconv
 ])  # fmt: skip
 def test_bad_fault_input_is_one_line_and_exit_2(one_line_error, override, field):
     one_line_error(["run", "case1", "--set", override], field)
+
+
+def test_fault_response_on_the_fly_equals_the_whole_records():
+    # a vanish the others re-converge after (1.702 s) and a later freeze with a violating pair
+    over = ["faults=[{agents: [0], kind: vanish, at: 0.5}, {agents: [1], kind: freeze, at: 4.0}]"]
+    full = summary(simulate(load_scenario("case1", over))).fault_response
+    part = summary(simulate(load_scenario("case1", over + ["recording.every=9"]))).fault_response
+    assert len(part) == len(full) == 2
+    assert full[0]["reconvergence_time"] is not None and full[1]["violating_pairs"]
+    for a, b in zip(full, part):
+        assert set(map(tuple, b["violating_pairs"])) <= set(map(tuple, a["violating_pairs"]))
+        assert bool(b["violating_pairs"]) == bool(a["violating_pairs"])
+        ta, tb = a["reconvergence_time"], b["reconvergence_time"]
+        assert (ta is None and tb is None) or tb == pytest.approx(ta, rel=1e-9, abs=1e-12)
+        assert {k: a[k] for k in ("kind", "agents", "onset")} == {k: b[k] for k in ("kind", "agents", "onset")}

@@ -32,9 +32,7 @@ def test_online_metrics_equal_the_offline_ones(name, extra):
     assert full.complete and not part.complete and part.online is not None
     a, b = summary(full).to_dict(), summary(part).to_dict()
     for key in a:
-        if key == "fault_response":  # needs the whole record: null online
-            assert b[key] is None
-        elif key == "command_response":  # accumulated online; its pairs too are nearest-neighbour pairs
+        if key in ("fault_response", "command_response"):  # accumulated online; its pairs too are nearest-neighbour pairs
             for ca, cb in zip(a[key], b[key], strict=True):
                 assert set(map(tuple, cb.pop("violating_pairs"))) <= set(map(tuple, ca.pop("violating_pairs")))
                 assert ca.keys() == cb.keys()

@@ -29,6 +29,7 @@ __all__ = [
     "limited_count",
     "failsafe_count",
     "fault_response",
+    "OnlineFaultResponse",
     "command_response",
     "lyapunov_nonincreasing",
     "summary",
@@ -299,6 +300,68 @@ def fault_response(result: SimulationResult) -> list[dict]:
     return out
 
 
+class OnlineFaultResponse:
+    """:func:`fault_response` accumulated step by step (runs that keep only part of the record).
+
+    The same numbers, except ``violating_pairs``: the nearest-neighbour pairs with a faulty agent
+    found closer than their security distance (a subset of the offline list). Arrays passed to
+    :meth:`update` are in the simulator's internal order; ``ids`` maps internal index -> agent.
+    """
+
+    def __init__(self, faults, n_agents: int, B: int, dt: float, eps: float, last_target: int):
+        from .faults import FaultSchedule
+
+        sched = FaultSchedule.of(faults, n_agents, dt)
+        self.faults, self.N, self.dt, self.eps, self.last = faults, n_agents, dt, eps, last_target
+        self.healthy = ~np.isfinite(np.minimum.reduce([sched.vanish, sched.freeze, sched.stuck, sched.bias]))
+        self.onset = [int(np.ceil(f.at / dt - 1e-9)) for f in faults]  # the first sample t_n >= at
+        self.members = [np.zeros(n_agents, dtype=bool) for _ in faults]
+        for m, f in zip(self.members, faults):
+            m[list(f.agents)] = True
+        self.pairs = [[np.zeros(0, dtype=np.int64) for _ in faults] for _ in range(B)]
+        self.last_bad = np.full(B, -1)  # last sample at which the healthy agents were not re-converged
+        self.samples = 0
+
+    def update(self, n: int, v, vt, tidx, j, inside, ids=None) -> None:
+        """Fold in sample n: velocities (B, N, 3), v* now, target index (B,), true nearest j and
+        ``inside`` (B, N) as :class:`OnlineMetrics` has them (None with fewer than two agents)."""
+        healthy = self.healthy if ids is None else self.healthy[ids]
+        e = v - vt
+        ee = np.where(healthy[None], np.einsum("bnk,bnk->bn", e, e), 0.0)
+        err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1, initial=0.0)
+        bad = (err > self.eps) | (np.asarray(tidx) != self.last)
+        self.last_bad = np.where(bad, n, self.last_bad)
+        if inside is not None:
+            for b in np.flatnonzero(inside.any(axis=1)):
+                p = np.flatnonzero(inside[b])
+                q = j[b, p]
+                if ids is not None:
+                    p, q = ids[p], ids[q]
+                for f, (member, start) in enumerate(zip(self.members, self.onset)):
+                    if n < start:
+                        continue
+                    hit = member[p] | member[q]
+                    if hit.any():
+                        keys = np.minimum(p[hit], q[hit]).astype(np.int64) * self.N + np.maximum(p[hit], q[hit])
+                        self.pairs[b][f] = np.union1d(self.pairs[b][f], keys)
+        self.samples = n + 1
+
+    def summary(self, b: int) -> list[dict]:
+        """Per fault, as :func:`fault_response` gives it."""
+        out = []
+        for f, fault in enumerate(self.faults):
+            start = self.onset[f]
+            last_bad = int(self.last_bad[b])
+            if start >= self.samples or last_bad == self.samples - 1:
+                t_re = None
+            else:
+                t_re = 0.0 if last_bad < start else (last_bad + 1 - start) * self.dt
+            pairs = [(int(k // self.N), int(k % self.N)) for k in self.pairs[b][f]]
+            out.append({"kind": fault.kind, "agents": list(fault.agents), "onset": start * self.dt + 0.0,
+                        "violating_pairs": sorted(pairs), "reconvergence_time": t_re})  # fmt: skip
+        return out
+
+
 def failsafe_count(result: SimulationResult) -> np.ndarray:
     """Per agent, the samples t_n (n < T) at which its sensing failsafe was in command. (N,) int.
 
@@ -497,7 +560,10 @@ class OnlineMetrics:
     max(c_i, c_j) exactly when some agent's nearest neighbour is closer
     than its own c_k. ``violating_pairs`` therefore lists the
     nearest-neighbour pairs found in violation (a subset of the offline
-    list when an agent has two neighbours inside its c_i).
+    list when an agent has two neighbours inside its c_i). The per-command
+    and per-fault responses come from ``commands``
+    (:class:`~swarmfield.commands.OnlineCommandResponse`) and ``faults``
+    (:class:`OnlineFaultResponse`), fed from the same quantities.
 
     Arrays passed to :meth:`update` are in the simulator's internal agent
     order; ``ids`` maps internal index -> agent index (None: identity), and
@@ -505,9 +571,10 @@ class OnlineMetrics:
     """
 
     def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True, geometry=None,
-                 commands=None):  # fmt: skip
+                 commands=None, faults=None):  # fmt: skip
         self.geometry = geometry
         self.commands = commands  # an OnlineCommandResponse, or None
+        self.faults = faults  # an OnlineFaultResponse, or None
         self.B, self.N = B, N
         self.c = np.broadcast_to(np.asarray(c, dtype=np.float64), (B, N)).copy()
         self.b = np.broadcast_to(np.asarray(b, dtype=np.float64), (B, N)).copy()
@@ -627,6 +694,8 @@ class OnlineMetrics:
             self.lyap_ok &= np.all(~mask | (V - V0 <= allowed), axis=1)
         self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm,
                      infeasible.copy(), excluded.copy())  # fmt: skip
+        if self.faults is not None:
+            self.faults.update(n, v, vt, tidx, j, inside, ids)
         if self.commands is not None:
             if d is None:
                 d, j = np.full((B, N), np.inf), np.zeros((B, N), dtype=np.int64)
@@ -663,7 +732,7 @@ class OnlineMetrics:
             infeasible_count=[int(c) for c in order(self.infeasible[bb])],
             limited_count=[int(c) for c in order(self.limited[bb])],
             failsafe_count=[int(c) for c in order(self.failsafe[bb])],
-            fault_response=None,  # needs the whole record
+            fault_response=[] if self.faults is None else self.faults.summary(bb),
             command_response=None if self.commands is None else self.commands.summary(bb),
             lyapunov_nonincreasing=bool(self.lyap_ok[bb]) if self.lyapunov else None,
             n_agents=self.N,

@@ -326,9 +326,14 @@ def simulate_batch(
         from .metrics import OnlineMetrics, lyapunov_applies
 
         commands = OnlineCommandResponse(scn, plan, B, N, targets, scn.convergence_tolerance, dt)
+        fault_watch = None
+        if scn.faults:
+            from .metrics import OnlineFaultResponse
+
+            fault_watch = OnlineFaultResponse(scn.faults, N, B, dt, scn.convergence_tolerance, len(targets) - 1)
         online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, targets,
                                scn.convergence_tolerance, dt, lyapunov=lyapunov_applies(scn), geometry=geometry,
-                               commands=commands)  # fmt: skip
+                               commands=commands, faults=fault_watch)  # fmt: skip
         truth = None
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:  # the sensed neighbour is not always the nearest
             from .cells import CellList
