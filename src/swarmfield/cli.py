@@ -258,8 +258,10 @@ def scenarios() -> None:
     """List the built-in scenarios."""
     from .scenario import builtin_names, load_scenario
 
-    for name in builtin_names():
-        print(f"{name:12s} {load_scenario(name).description}")
+    names = builtin_names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:{width}s} {load_scenario(name).description}")
 
 
 @app.command()
