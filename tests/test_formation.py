@@ -83,17 +83,27 @@ def test_the_spacing_law_is_its_equation():
         np.testing.assert_allclose(got[i], -(v[0, i] - vt[0, 0]) - align - shape, rtol=1e-12, atol=1e-12)
 
 
-def test_the_repulsion_is_the_gradient_apf_force():
+def test_with_repulsion_the_law_is_gradient_apf_plus_alignment_and_shape():
     rng = np.random.default_rng(3)
-    scn = load_scenario("formation_change", ["controller.params={k_p: 0.0, k_a: 0.0}"])
+    scn = load_scenario("formation_change", ["controller.params={k_p: 0.7, k_a: 1.3}", "controller.neighbours=4"])
     n = scn.n_agents
-    x, v = _state(rng, n)
+    x = rng.uniform(-6, 6, (1, n, 3)) * np.array([1.0, 1.0, 0.0])  # packed: the repulsion acts
+    v = rng.normal(0, 2, (1, n, 3))
     vt = np.array([[[3.0, 0.0, 0.0]]])
-    nb = sense(x, v, vt, 10, np.inf, np.full((1, n), 2.0), np.full((1, n), 2.0), np.full((1, n), np.inf),
-               np.zeros((0, 3)))  # fmt: skip
-    nb = FormationSchedule(formation_plan(scn, x[0]), np.zeros(1, dtype=np.int64)).attach(nb)
-    apf = GradientAPF(k=1.0, **potential_settings(scn.controller))
-    np.testing.assert_allclose(make_law(scn)(nb), apf(nb), rtol=1e-12, atol=1e-12)
+    c = np.full((1, n), 2.0)
+    nb = sense(x, v, vt, 4, np.inf, c, c, np.full((1, n), np.inf), np.zeros((0, 3)))
+    plan = formation_plan(scn, x[0])
+    nb = FormationSchedule(plan, np.zeros(1, dtype=np.int64)).attach(nb)
+    apf = GradientAPF(k=1.0, **potential_settings(scn.controller))(nb)
+    repulsion = apf[0] + (v[0] - vt[0, 0])
+    assert np.abs(repulsion).max() > 1e-3
+    r = plan.slots[0]
+    got = make_law(scn)(nb)[0]
+    for i in range(n):
+        js = nb.index[0, i]
+        shape = np.mean([(x[0, i] - x[0, j]) - (r[i] - r[j]) for j in js], axis=0)
+        align = np.mean([v[0, i] - v[0, j] for j in js], axis=0)
+        np.testing.assert_allclose(got[i], apf[0, i] - 1.3 * align - 0.7 * shape, rtol=1e-12, atol=1e-12)
 
 
 def test_optimal_assignment_is_the_least_total_squared_distance():
