@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import os
+
+# figures to files only, as the command line does (the library never picks a backend)
+os.environ.setdefault("MPLBACKEND", "Agg")
+
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
 
 
 @pytest.fixture(scope="session")

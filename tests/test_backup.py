@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.backup import backup_filter, braking_gap, braking_trajectory, deviation_gain
-from swarmfield.law import load_builtin_laws
-from swarmfield.metrics import infeasible_count, summary
-from swarmfield.scenario import load_scenario
-from swarmfield.sensing import sense
-from swarmfield.simulator import simulate
+from swarmfield.safety.backup import backup_filter, braking_gap, braking_trajectory, deviation_gain
+from swarmfield.metrics.motion import infeasible_count
+from swarmfield.metrics.summary import summary
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.neighbourhood import sense
+from swarmfield.engine.run import simulate
 
-load_builtin_laws()
 
 A_MAX, T = 10.0, 0.05
 

@@ -8,9 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from swarmfield import load_scenario, simulate
-from swarmfield.cells import CellList, Index, NeighbourTracker
-from swarmfield.neighbours import BruteForce
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.sensing.cells import CellList, Index, NeighbourTracker
+from swarmfield.sensing.neighbours import BruteForce
 
 
 def _same(x):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from swarmfield import load_scenario, read_trajectory
+from swarmfield.scenario.load import load_scenario
+from swarmfield.results.result import read_trajectory
 from swarmfield.cli import main
 
 RUN_KEYS = {

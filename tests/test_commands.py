@@ -9,11 +9,12 @@ import pytest
 import yaml
 
 from swarmfield.cli import main
-from swarmfield.commands import waypoint_velocity
-from swarmfield.metrics import command_response, summary
-from swarmfield.output import json_dumps
-from swarmfield.scenario import load_scenario, scenario_to_yaml
-from swarmfield.simulator import simulate
+from swarmfield.scenario.targets import waypoint_velocity
+from swarmfield.metrics.commands import command_response
+from swarmfield.metrics.summary import summary
+from swarmfield.results.output import json_dumps
+from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.engine.run import simulate
 
 TIMELINE = "commands=[{velocity: [-5, -1, 0]}, {at: converged, velocity: [1, 1, 0]}, {at: 4.5, velocity: [0, -3, 0]}]"
 

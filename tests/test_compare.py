@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 
 from swarmfield.cli import main
-from swarmfield.compare import Row, headline
+from swarmfield.studies.compare import Row, headline
 
 
 def test_compare_writes_table_csv_and_figures(tmp_path, capsys):

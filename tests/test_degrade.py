@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from swarmfield.degrade import degrade
+from swarmfield.studies.degrade import degrade
 
 SHORT = ["duration=1.0", "dt=0.01"]
 
@@ -28,9 +28,9 @@ def test_degrade_writes_one_row_per_law_factor_and_level(tmp_path):
     assert sorted(p.name for p in (out / "figures").iterdir()) == ["convergence_time.png", "min_distance.png",
                                                                     "violating_pairs.png"]  # fmt: skip
     # the printed overrides re-run a row by hand: the same numbers
-    from swarmfield.metrics import summary
-    from swarmfield.scenario import load_scenario
-    from swarmfield.simulator import simulate
+    from swarmfield.metrics.summary import summary
+    from swarmfield.scenario.load import load_scenario
+    from swarmfield.engine.run import simulate
 
     r = rows[2]
     overrides = [o.strip("'") for o in r.overrides.split("--set ") if o.strip()]

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate, simulate_batch
-from swarmfield.metrics import summary
-from swarmfield.simulator import RECORDED_FIELDS
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate, simulate_batch
+from swarmfield.metrics.summary import summary
+from swarmfield.engine.recording import RECORDED_FIELDS
 
 from helpers import random_state
 

@@ -5,8 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
-from swarmfield.metrics import convergence_time, lyapunov_nonincreasing, min_distance
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.motion import convergence_time
+from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
+from swarmfield.metrics.distances import min_distance
 
 
 def _steady_mask(res, need_unsaturated: bool):

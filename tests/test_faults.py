@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from swarmfield.metrics import fault_response, summary
-from swarmfield.output import json_dumps
-from swarmfield.scenario import load_scenario
-from swarmfield.simulator import simulate
+from swarmfield.metrics.faults import fault_response
+from swarmfield.metrics.summary import summary
+from swarmfield.results.output import json_dumps
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
 
 BASE = ["duration=2.0", "dt=0.002"]
 

@@ -8,15 +8,17 @@ import json
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
-from swarmfield.apf import GradientAPF
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.laws.apf import GradientAPF
 from swarmfield.cli import main
-from swarmfield.formation import FormationSchedule, assign_slots, formation_error, formation_plan, shape_error
-from swarmfield.law import potential_settings
-from swarmfield.metrics import command_response, min_distance, security_violation
-from swarmfield.scenario import Shape
-from swarmfield.sensing import sense
-from swarmfield.simulator import make_law
+from swarmfield.laws.shapes import FormationSchedule, assign_slots, formation_error, formation_plan, shape_error
+from swarmfield.laws.thesis import potential_settings
+from swarmfield.metrics.commands import command_response
+from swarmfield.metrics.distances import min_distance, security_violation
+from swarmfield.config.mission import Shape
+from swarmfield.sensing.neighbourhood import sense
+from swarmfield.engine.build import make_law
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +53,7 @@ def test_the_slot_law_is_its_equation():
     vt = np.array([[[3.0, 0.0, 0.0]]])
     nb = sense(x, v, vt, 3, np.inf, np.ones((1, n)), np.ones((1, n)), np.full((1, n), np.inf), np.zeros((0, 3)))
     plan = formation_plan(scn, x[0])
-    nb = FormationSchedule(plan, np.zeros(1, dtype=np.int64)).attach(nb)
+    nb = FormationSchedule(plan).attach(nb, np.zeros(1, dtype=np.int64))
     got = law(nb)[0]
     r = plan.slots[0]
     for i in range(n):
@@ -69,7 +71,7 @@ def test_the_spacing_law_is_its_equation():
     x, v = _state(rng, 6)
     vt = np.array([[[1.0, 0.0, 0.0]]])
     nb = sense(x, v, vt, 4, np.inf, np.ones((1, 6)), np.ones((1, 6)), np.full((1, 6), np.inf), np.zeros((0, 3)))
-    nb = FormationSchedule(formation_plan(scn, x[0]), np.zeros(1, dtype=np.int64)).attach(nb)
+    nb = FormationSchedule(formation_plan(scn, x[0])).attach(nb, np.zeros(1, dtype=np.int64))
     got = law(nb)[0]
     for i in range(6):
         terms = []
@@ -93,7 +95,7 @@ def test_with_repulsion_the_law_is_gradient_apf_plus_alignment_and_shape():
     c = np.full((1, n), 2.0)
     nb = sense(x, v, vt, 4, np.inf, c, c, np.full((1, n), np.inf), np.zeros((0, 3)))
     plan = formation_plan(scn, x[0])
-    nb = FormationSchedule(plan, np.zeros(1, dtype=np.int64)).attach(nb)
+    nb = FormationSchedule(plan).attach(nb, np.zeros(1, dtype=np.int64))
     apf = GradientAPF(k=1.0, **potential_settings(scn.controller))(nb)
     repulsion = apf[0] + (v[0] - vt[0, 0])
     assert np.abs(repulsion).max() > 1e-3
@@ -125,7 +127,7 @@ def test_slot_shapes_are_centred_and_carry_over():
     np.testing.assert_allclose(np.linalg.norm(plan.slots[1], axis=1), 15.0)  # the ring
     np.testing.assert_array_equal(plan.slots[2], plan.slots[1])  # the waypoint keeps the ring
     lattice = Shape(lattice={"shape": [6, 4], "spacing": 6.0})
-    from swarmfield.formation import slot_offsets
+    from swarmfield.laws.shapes import slot_offsets
 
     d = np.linalg.norm(slot_offsets(lattice, 24)[:, None] - slot_offsets(lattice, 24)[None], axis=-1)
     assert np.min(d[d > 0]) == pytest.approx(6.0)

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
-from swarmfield.fused import FusedThesisLoop
-from swarmfield.simulator import ClosedLoop, make_law
-from swarmfield.neighbours import BruteForce
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.engine.fused import FusedThesisLoop
+from swarmfield.engine.loop import ClosedLoop, StepInput
+from swarmfield.engine.build import make_law
+from swarmfield.sensing.neighbours import BruteForce
 
 from helpers import random_state
 
@@ -44,7 +46,8 @@ def test_one_evaluation_matches_reference(n, potential, obstacle):
     ref = ClosedLoop(law, BruteForce(), c, b, bound, obstacles)
     fused = FusedThesisLoop(law, c, b, bound, obstacles)
     vt = rng.normal(0, 3, (B, 1, 3))
-    er, ef = ref.evaluate(x, v, vt), fused.evaluate(x, v, vt)
+    now = StepInput(t=0.0, v_target=vt, target_index=np.zeros(B, dtype=np.int64))
+    er, ef = ref.evaluate(x, v, now), fused.evaluate(x, v, now)
     np.testing.assert_array_equal(er.neighbour, ef.neighbour)
     np.testing.assert_array_equal(er.obstacle, ef.obstacle)
     np.testing.assert_array_equal(er.active, ef.active)
@@ -78,11 +81,11 @@ def test_trajectories_match_reference(integrator):
 
 
 def test_auto_engine_falls_back_for_a_user_family():
-    from swarmfield.potentials import POTENTIALS, PotentialFamily, register_potential
+    from swarmfield.laws.potentials import PotentialFamily
+    from swarmfield.registry import POTENTIALS
     from swarmfield.errors import ScenarioError
-    from swarmfield.simulator import fused_applies
+    from swarmfield.engine.build import fused_applies
 
-    @register_potential("test_inverse_square")
     class InverseSquare(PotentialFamily):
         def value(self, D, p):
             return 1.0 / (1.0 + D**p)
@@ -90,6 +93,7 @@ def test_auto_engine_falls_back_for_a_user_family():
         def derivative(self, D, p):
             return -p * D ** (p - 1) / (1.0 + D**p) ** 2
 
+    POTENTIALS.register("test_inverse_square", InverseSquare())
     try:
         scn = load_scenario("case1", ["controller.repulsive.type=test_inverse_square", "duration=0.5"])
         assert not fused_applies(scn)
@@ -99,7 +103,7 @@ def test_auto_engine_falls_back_for_a_user_family():
             simulate(load_scenario("case1", ["controller.repulsive.type=test_inverse_square",
                                               "controller.engine=fused"]))  # fmt: skip
     finally:
-        POTENTIALS.pop("test_inverse_square")
+        POTENTIALS.unregister("test_inverse_square")
 
 
 def test_large_swarm_path_matches_reference():
@@ -114,8 +118,8 @@ def test_large_swarm_path_matches_reference():
                  f"swarm.security_distance={rng.uniform(0.8, 1.5, n).tolist()}",
                  f"swarm.obstacle_clearance={rng.uniform(0.5, 2.0, n).tolist()}",
                  f"swarm.max_acceleration={rng.uniform(2.0, 12.0, n).tolist()}"]  # fmt: skip
-    from swarmfield.fused import FusedCellLoop
-    from swarmfield.simulator import make_loop
+    from swarmfield.engine.fused import FusedCellLoop
+    from swarmfield.engine.build import make_loop
 
     scn = load_scenario("case1", overrides)
     ones = np.ones((1, n))

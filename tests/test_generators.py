@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
-from swarmfield.cells import Index
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.sensing.cells import Index
 from swarmfield.cli import main
 from swarmfield.errors import ScenarioError
-from swarmfield.swarm import build_swarm
+from swarmfield.scenario.generators import build_swarm
 
 
 def _swarm(formation: str, *extra):

@@ -14,8 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.law import Observation, ThesisLaw
-from swarmfield.potentials import get_potential
+from swarmfield.laws.base import Observation
+from swarmfield.laws.thesis import ThesisLaw
+from swarmfield.registry import POTENTIALS
 
 RTOL = 1e-12
 
@@ -46,7 +47,7 @@ def _observation(rng, n=400, with_obstacle=False):
 
 
 def _law(family, k, k_r, p, obstacle="none", k_o=0.0, s=1):
-    return ThesisLaw(k=k, repulsive=get_potential(family), k_r=k_r, p=p, obstacle=get_potential(obstacle), k_o=k_o, s=s)
+    return ThesisLaw(k=k, repulsive=POTENTIALS.get(family), k_r=k_r, p=p, obstacle=POTENTIALS.get(obstacle), k_o=k_o, s=s)
 
 
 def _terms(o):
@@ -146,7 +147,7 @@ def test_printed_chain_rule_equals_exact_outside_and_flips_inside():
     rng = np.random.default_rng(8)
     o = _observation(rng)
     exact = _law("sinusoidal", 5.0, 1.0, 1)
-    printed = ThesisLaw(k=5.0, repulsive=get_potential("sinusoidal"), k_r=1.0, p=1, obstacle=get_potential("none"),
+    printed = ThesisLaw(k=5.0, repulsive=POTENTIALS.get("sinusoidal"), k_r=1.0, p=1, obstacle=POTENTIALS.get("none"),
                         k_o=0.0, s=1, chain_rule="printed")  # fmt: skip
     np.testing.assert_array_equal(exact(o).dV_r, printed(o).dV_r)
     inside = Observation(

@@ -5,21 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.apf import potential_force
-from swarmfield.law import load_builtin_laws
-from swarmfield.metrics import summary
-from swarmfield.potentials import get_potential
-from swarmfield.scenario import load_scenario
-from swarmfield.sensing import BRUTE_FORCE_UP_TO, k_nearest, sense
-from swarmfield.simulator import simulate
-from swarmfield.swarm import target_array
+from swarmfield.laws.apf import potential_force
+from swarmfield.metrics.summary import summary
+from swarmfield.registry import POTENTIALS
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.neighbourhood import BRUTE_FORCE_UP_TO, k_nearest, sense
+from swarmfield.engine.run import simulate
+from swarmfield.scenario.generators import target_array
 
-load_builtin_laws()
 
 
 @pytest.mark.parametrize("family", ["gradient", "gaussian", "sinusoidal"])
 def test_gradient_apf_force_is_minus_the_gradient_of_its_potential(family):
-    fam = get_potential(family)
+    fam = POTENTIALS.get(family)
     rng = np.random.default_rng(0)
     x_i = rng.normal(size=3) * 0.8
     # neighbours 1.0 to 1.6 m away, outside and inside-free of the sphere c = 0.7 (q >= 0.5 m^2)
@@ -62,7 +60,7 @@ def test_olfati_saber_converges_to_its_lattice_spacing():
 
 
 def test_reynolds_rules_point_the_right_way():
-    from swarmfield.boids import Reynolds
+    from swarmfield.laws.boids import Reynolds
 
     x = np.array([[[0.0, 0, 0], [1.0, 0, 0], [0.0, 5.0, 0]]])
     v = np.array([[[0.0, 0, 0], [0.0, 0, 0], [2.0, 0, 0]]])
@@ -152,7 +150,7 @@ def test_per_group_targets_give_each_group_its_own_velocity():
 
 
 def test_r_min_lower_bounds_for_case1():
-    from swarmfield.rmin import r_min_lower_bound
+    from swarmfield.studies.rmin import r_min_lower_bound
 
     b = r_min_lower_bound(10.0, 1.0, 10.0, 5)
     assert b["any_motion"] == pytest.approx(np.sqrt(10.0))

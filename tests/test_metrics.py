@@ -5,19 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario
-from swarmfield.metrics import (
-    control_effort,
-    convergence_time,
-    lyapunov_nonincreasing,
-    min_distance,
-    min_obstacle_distance,
-    obstacle_violation,
-    saturated_fraction,
-    security_violation,
-)
-from swarmfield.result import SimulationResult
-from swarmfield.rmin import parse_radii, r_min_from_curve
+from swarmfield.scenario.load import load_scenario
+from swarmfield.metrics.motion import control_effort, convergence_time, saturated_fraction
+from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
+from swarmfield.metrics.distances import min_distance, min_obstacle_distance, obstacle_violation, security_violation
+from swarmfield.results.result import SimulationResult
+from swarmfield.studies.rmin import parse_radii, r_min_from_curve
 
 
 def _result(positions, velocities=None, targets=((0.0, 0.0, 0.0),), target_index=None, c=1.0, obstacles=(),

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 
 from swarmfield.cli import main
-from swarmfield.law import load_builtin_laws
-from swarmfield.metrics import min_obstacle_distance, summary
-from swarmfield.obstacles import ObstacleGeometry
-from swarmfield.scenario import load_scenario, parse_scenario
-from swarmfield.simulator import simulate
+from swarmfield.metrics.distances import min_obstacle_distance
+from swarmfield.metrics.summary import summary
+from swarmfield.sensing.obstacles import ObstacleGeometry
+from swarmfield.scenario.load import load_scenario, parse_scenario
+from swarmfield.engine.run import simulate
 
-load_builtin_laws()
 
 SPHERE = "{position: [0, 0, 0], shape: sphere, radius: 3.0}"
 BUILDING = "{position: [0, 0, -5], shape: cylinder, radius: 3.0, height: 10}"

@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.law import load_builtin_laws
-from swarmfield.metrics import failsafe_count, summary
-from swarmfield.perception import Perception
-from swarmfield.scenario import load_scenario
-from swarmfield.sensing import sense
-from swarmfield.simulator import simulate
+from swarmfield.metrics.motion import failsafe_count
+from swarmfield.metrics.summary import summary
+from swarmfield.sensing.perception import Perception
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.neighbourhood import sense
+from swarmfield.engine.run import simulate
 
-load_builtin_laws()
 
 B, N = 1, 30
 

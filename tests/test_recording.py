@@ -8,10 +8,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from swarmfield import load_scenario, read_trajectory, simulate
+from swarmfield.scenario.load import load_scenario
+from swarmfield.results.result import read_trajectory
+from swarmfield.engine.run import simulate
 from swarmfield.cli import main
-from swarmfield.metrics import summary
-from swarmfield.result import read_result
+from swarmfield.metrics.summary import summary
+from swarmfield.results.result import read_result
 
 
 def _close(a, b, rel=1e-12):

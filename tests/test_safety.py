@@ -6,16 +6,15 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from swarmfield.law import load_builtin_laws
-from swarmfield.metrics import infeasible_count, summary
-from swarmfield.safety import CBFFilter, cbf_constraints
-from swarmfield.saturation import saturate_norm
-from swarmfield.scenario import load_scenario
-from swarmfield.sensing import sense
-from swarmfield.simulator import simulate
-from swarmfield.smallqp import solve_batch
+from swarmfield.metrics.motion import infeasible_count
+from swarmfield.metrics.summary import summary
+from swarmfield.safety.filter import CBFFilter, cbf_constraints
+from swarmfield.safety.saturation import saturate_norm
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.neighbourhood import sense
+from swarmfield.engine.run import simulate
+from swarmfield.safety.smallqp import solve_batch
 
-load_builtin_laws()
 
 
 def _random_problems(rng, L, K):

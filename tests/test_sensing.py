@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
-from swarmfield.metrics import pairwise_distances
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.distances import pairwise_distances
 
 
 @pytest.mark.parametrize("overrides", [["controller.engine=reference"], ["controller.engine=fused"],

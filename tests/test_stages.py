@@ -5,18 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield import load_scenario, simulate
-from swarmfield.integrators import EULER, INTEGRATORS, RK4
-from swarmfield.neighbours import BruteForce, nearest_point
-from swarmfield.potentials import POTENTIALS, PotentialFamily, get_potential, register_potential
-from swarmfield.saturation import saturate_norm
+from swarmfield.scenario.load import load_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.dynamics.integrators import EULER, RK4
+from swarmfield.registry import INTEGRATORS
+from swarmfield.sensing.neighbours import BruteForce, nearest_point
+from swarmfield.laws.potentials import PotentialFamily
+from swarmfield.registry import POTENTIALS
+from swarmfield.safety.saturation import saturate_norm
 
 
 @pytest.mark.parametrize("name", ["gradient", "gaussian", "sinusoidal"])
 @pytest.mark.parametrize("p", [1, 2, 3])
 def test_family_derivative_is_the_derivative(name, p):
     """dV/dD against a central difference, 1e-7 relative; and the thesis's shape conditions 2.19-2.21."""
-    fam = get_potential(name)
+    fam = POTENTIALS.get(name)
     D = np.linspace(0.05, 6.0, 400)
     h = 1e-6 * np.maximum(D, 1)
     fd = (fam.value(D + h, p) - fam.value(D - h, p)) / (2 * h)
@@ -27,64 +30,76 @@ def test_family_derivative_is_the_derivative(name, p):
 
 def test_bounded_families_peak_at_one():
     for name in ("gaussian", "sinusoidal"):
-        assert get_potential(name).value(np.array([0.0]), 1)[0] == pytest.approx(1.0)  # Eq. 2.19
+        assert POTENTIALS.get(name).value(np.array([0.0]), 1)[0] == pytest.approx(1.0)  # Eq. 2.19
 
 
-def test_user_family_from_a_scenario_file(tmp_path):
-    @register_potential("test_rational")
-    class Rational(PotentialFamily):
-        def value(self, D, p):
-            return 1.0 / (1.0 + D**p)
+class Rational(PotentialFamily):
+    """A user's family: V = 1 / (1 + D^p)."""
 
-        def derivative(self, D, p):
-            return -p * D ** (p - 1) / (1.0 + D**p) ** 2
+    def value(self, D, p):
+        return 1.0 / (1.0 + D**p)
 
-    try:
-        path = tmp_path / "s.yaml"
-        text = (load_scenario("case1").model_dump_json())
-        import json
+    def derivative(self, D, p):
+        return -p * D ** (p - 1) / (1.0 + D**p) ** 2
 
-        import yaml
 
-        data = json.loads(text)
-        data["controller"]["repulsive"]["type"] = "test_rational"
-        data["duration"] = 1.0
-        path.write_text(yaml.safe_dump(data))
-        res = simulate(load_scenario(path))
-        assert res.V_r.max() > 0.0
-    finally:
-        POTENTIALS.pop("test_rational")
+@pytest.fixture
+def rational_family():
+    """``test_rational`` registered for one test, and removed after it whatever happens."""
+    POTENTIALS.register("test_rational", Rational())
+    yield
+    POTENTIALS.unregister("test_rational")
+
+
+def test_user_family_from_a_scenario_file(tmp_path, rational_family):
+    """A registered family named in a file is the one the run uses: V_r = 1/(1 + D^p) at every sample."""
+    import json
+
+    import yaml
+
+    data = json.loads(load_scenario("case1").model_dump_json())
+    data["controller"]["repulsive"]["type"] = "test_rational"
+    data["duration"] = 1.0
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = simulate(load_scenario(path))
+    j = res.neighbour
+    xj = np.take_along_axis(res.positions, j[..., None], axis=1)
+    c = res.security_distance[None, :]
+    D = (np.einsum("snk,snk->sn", res.positions - xj, res.positions - xj) - c**2) ** 2
+    p = data["controller"]["repulsive"]["p"]
+    np.testing.assert_allclose(res.V_r, 1.0 / (1.0 + D**p), rtol=1e-12)
+    assert "test_rational" in POTENTIALS
+    # a gaussian run differs: the family really was swapped
+    other = simulate(load_scenario(path, ["controller.repulsive.type=gaussian"]))
+    assert not np.allclose(other.V_r, res.V_r)
 
 
 def test_plugins_from_entry_points(monkeypatch):
-    import swarmfield.potentials as pot
+    """A family of another package, found through the ``swarmfield.potentials`` entry points."""
+    import importlib.metadata as md
+
+    from swarmfield import registry
 
     class EP:
         name = "test_plugin_family"
 
         def load(self):
-            class Flat(PotentialFamily):
-                def value(self, D, p):
-                    return np.exp(-D)
+            return Rational
 
-                def derivative(self, D, p):
-                    return -np.exp(-D)
-
-            return Flat
-
-    import importlib.metadata as md
-
-    monkeypatch.setattr(md, "entry_points", lambda group: [EP()] if group == "swarmfield.potentials" else [])
-    monkeypatch.setattr(pot, "_plugins_loaded", False)
+    monkeypatch.setattr(registry, "entry_points", lambda group: [EP()] if group == "swarmfield.potentials" else [])
+    monkeypatch.setattr(POTENTIALS, "_plugins_loaded", False)
+    assert md is not None
     try:
         scn = load_scenario("case1", ["controller.repulsive.type=test_plugin_family", "duration=0.2"])
         assert scn.controller.repulsive.type == "test_plugin_family"
+        assert isinstance(POTENTIALS.get("test_plugin_family"), Rational)
     finally:
-        POTENTIALS.pop("test_plugin_family", None)
+        POTENTIALS.unregister("test_plugin_family")
 
 
 def test_saturation_scales_the_whole_vector():
-    """Eq. 2.40 (thesis-notes item 4): length u_max, direction kept; untouched below the bound."""
+    """Eq. 2.40 (reading R4, docs/method.md): length u_max, direction kept; untouched below the bound."""
     u = np.array([[[30.0, -40.0, 0.0], [3.0, 4.0, 0.0], [1.0, 1.0, 1.0]]])
     bound = np.array([[10.0, 10.0, np.inf]])
     out, active = saturate_norm(u, bound)
@@ -93,7 +108,7 @@ def test_saturation_scales_the_whole_vector():
     np.testing.assert_array_equal(active, [[True, False, False]])
 
 
-@pytest.mark.parametrize("method", list(INTEGRATORS.values()), ids=list(INTEGRATORS))
+@pytest.mark.parametrize("method", [m for _, m in INTEGRATORS.items()], ids=INTEGRATORS.names())
 def test_butcher_tables(method):
     A, b, c = np.array(method.A), np.array(method.b), np.array(method.c)
     assert np.isclose(b.sum(), 1.0)
@@ -135,7 +150,8 @@ def test_single_agent_has_no_neighbour_and_no_repulsion():
     scn = load_scenario("case1", ["swarm.formation.ring.count=1", "duration=1.0"])
     res = simulate(scn)
     assert np.all(res.neighbour == -1) and np.all(res.V_r == 0)
-    from swarmfield.metrics import min_distance, summary
+    from swarmfield.metrics.distances import min_distance
+    from swarmfield.metrics.summary import summary
 
     assert min_distance(res).distance is None
     assert summary(res).security_violation is False
@@ -146,7 +162,7 @@ def test_nearest_point_without_obstacles():
 
 
 def test_component_saturation_clips_each_component():
-    from swarmfield.saturation import saturate_component
+    from swarmfield.safety.saturation import saturate_component
 
     u = np.array([[[30.0, -4.0, 12.0], [3.0, 4.0, 0.0]]])
     out, active = saturate_component(u, np.array([[10.0, 10.0]]))
@@ -157,7 +173,7 @@ def test_component_saturation_clips_each_component():
 
 def test_readings_run_on_the_reference_path_only():
     from swarmfield.errors import ScenarioError
-    from swarmfield.simulator import fused_applies
+    from swarmfield.engine.build import fused_applies
 
     for option in ("controller.chain_rule=printed", "controller.saturation=component"):
         scn = load_scenario("case1", [option, "duration=0.3"])

@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.metrics import limited_count, summary
-from swarmfield.scenario import load_scenario, parse_scenario
-from swarmfield.simulator import simulate
-from swarmfield.vehicles import GRAVITY, KINDS, build_vehicles, vehicle_rates
-from swarmfield.wind import make_wind
+from swarmfield.metrics.motion import limited_count
+from swarmfield.metrics.summary import summary
+from swarmfield.scenario.load import load_scenario, parse_scenario
+from swarmfield.engine.run import simulate
+from swarmfield.dynamics.vehicles.fixed_wing import GRAVITY
+from swarmfield.dynamics.vehicles.base import build_vehicles, vehicle_rates
+from swarmfield.dynamics.wind import make_wind
 
 
 def _one_agent(vehicle: dict, velocity, law_k=1e-9, duration=10.0, dt=0.01, wind=None, target=None, **extra):

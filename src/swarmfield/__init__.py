@@ -2,14 +2,16 @@
 
 The method of Chapter 2 of a 2007 PhD thesis (Univ. of Pisa), implemented
 array-first: see the README and ``docs/`` for the equations and the
-readings taken where the thesis is ambiguous.
+readings taken where the thesis is ambiguous (``docs/method.md``), and
+``docs/architecture.md`` for the layout of the package.
 """
 
-from . import cells as _cells  # noqa: F401  (registers the "cell_list" search)
-from .errors import ScenarioError, SwarmfieldError
-from .result import SimulationResult, read_trajectory
-from .scenario import Scenario, load_scenario
-from .simulator import simulate, simulate_batch
+from swarmfield import catalogue as _catalogue  # noqa: F401  (fills the registries with the built-ins)
+from swarmfield.config.scenario import Scenario
+from swarmfield.engine.run import simulate, simulate_batch
+from swarmfield.errors import ScenarioError, SwarmfieldError
+from swarmfield.results.result import SimulationResult, read_trajectory
+from swarmfield.scenario.load import load_scenario
 
 __version__ = "0.1.0"
 

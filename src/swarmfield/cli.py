@@ -6,13 +6,14 @@ and exit code 2.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from .errors import SwarmfieldError
+from swarmfield.errors import SwarmfieldError
 
 app = typer.Typer(
     add_completion=False,
@@ -42,9 +43,11 @@ def run(
     out: Annotated[Optional[Path], typer.Option("--out", help="Write trajectory, metrics and figures here.")] = None,
 ) -> None:
     """Simulate a scenario and print its metrics."""
-    from . import load_scenario, simulate
-    from .metrics import summary
-    from .output import json_dumps, run_to_directory
+    from swarmfield.engine.run import simulate
+    from swarmfield.engine.to_directory import run_to_directory
+    from swarmfield.metrics.summary import summary
+    from swarmfield.results.output import json_dumps
+    from swarmfield.scenario.load import load_scenario
 
     scn = load_scenario(scenario, set_ or [])
     if out is not None:
@@ -98,9 +101,9 @@ def rmin_cmd(
     json_: JsonOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
-    from . import load_scenario
-    from .output import json_dumps
-    from .rmin import parse_radii, rmin
+    from swarmfield.results.output import json_dumps
+    from swarmfield.scenario.load import load_scenario
+    from swarmfield.studies.rmin import parse_radii, rmin
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
@@ -124,7 +127,7 @@ def reproduce(
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md."""
-    from .reproduce import reproduce as run_reproduction
+    from swarmfield.studies.reproduce import reproduce as run_reproduction
 
     con = _console()
     path = run_reproduction(out, quick=quick, log=lambda msg: con.print(msg))
@@ -146,7 +149,8 @@ def compare(
     out: Annotated[Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv and figures.")] = Path("comparison"),
 ) -> None:  # fmt: skip
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
-    from .compare import DEFAULT_LAWS, SAFETY, SCENARIOS, compare as run_compare
+    from swarmfield.studies.compare import DEFAULT_LAWS, SAFETY, SCENARIOS
+    from swarmfield.studies.compare import compare as run_compare
 
     con = _console()
     run_compare(_names(laws) or DEFAULT_LAWS, _names(scenarios) or tuple(SCENARIOS), _names(safety) or SAFETY,
@@ -156,7 +160,7 @@ def compare(
 
 def _levels(option: str, text: str | None):
     """Comma-separated numbers; '' or 'none' leaves the factor out; None keeps the default."""
-    from .errors import ScenarioError
+    from swarmfield.errors import ScenarioError
 
     if text is None:
         return None
@@ -182,7 +186,8 @@ def degrade(
     out: Annotated[Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv and figures.")] = Path("degrade"),
 ) -> None:  # fmt: skip
     """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
-    from .degrade import DEFAULT_LEVELS, degrade as run_degrade
+    from swarmfield.studies.degrade import DEFAULT_LEVELS
+    from swarmfield.studies.degrade import degrade as run_degrade
 
     given = {"position_noise": _levels("--position-noise", position_noise),
              "velocity_noise": _levels("--velocity-noise", velocity_noise),
@@ -203,9 +208,9 @@ def bench_cmd(
     json_: JsonOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from .bench import bench
-    from .errors import ScenarioError
-    from .output import json_dumps
+    from swarmfield.errors import ScenarioError
+    from swarmfield.results.output import json_dumps
+    from swarmfield.studies.bench import bench
 
     try:
         ns = [int(float(s)) for s in sizes.split(",") if s.strip()]
@@ -245,8 +250,8 @@ def validate(
     set_: SetOption = None,
 ) -> None:
     """Check a scenario file and say what is wrong (exit 2) or that it is valid."""
-    from . import load_scenario
-    from .swarm import build_swarm
+    from swarmfield.scenario.generators import build_swarm
+    from swarmfield.scenario.load import load_scenario
 
     scn = load_scenario(scenario, set_ or [])
     build_swarm(scn)  # generators can fail too (coincident groups, an over-full box)
@@ -256,7 +261,7 @@ def validate(
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
-    from .scenario import builtin_names, load_scenario
+    from swarmfield.scenario.load import builtin_names, load_scenario
 
     names = builtin_names()
     width = max(map(len, names))
@@ -267,7 +272,7 @@ def scenarios() -> None:
 @app.command()
 def show(name: Annotated[str, typer.Argument(help="A built-in scenario name.")]) -> None:
     """Print a built-in scenario's YAML, to copy and edit."""
-    from .scenario import builtin_text
+    from swarmfield.scenario.load import builtin_text
 
     sys.stdout.write(builtin_text(name))
 
@@ -275,6 +280,8 @@ def show(name: Annotated[str, typer.Argument(help="A built-in scenario name.")])
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turn every bad input into one line and exit code 2."""
     args = sys.argv[1:] if argv is None else argv
+    # the command line writes figures to files only: no display backend (a library must not choose one)
+    os.environ.setdefault("MPLBACKEND", "Agg")
     try:
         result = app(args=args, standalone_mode=False, prog_name="swarmfield")
     except SwarmfieldError as exc:

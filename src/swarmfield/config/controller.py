@@ -1,0 +1,53 @@
+"""The ``controller`` section: the law, its potentials, the safety filter, the engine."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, StrictInt
+
+from swarmfield.config.types import NonNegativeFloat, PositiveFloat, StrictModel
+
+__all__ = ["PotentialSpec", "CBFSpec", "Controller"]
+
+
+class PotentialSpec(StrictModel):
+    """A repulsive potential: a registered family (:data:`swarmfield.registry.POTENTIALS`), gain, exponent."""
+
+    type: str
+    gain: NonNegativeFloat = 1.0
+    p: Annotated[StrictInt, Field(ge=1)] = 1
+
+
+class CBFSpec(StrictModel):
+    """Gains of the ``cbf`` safety filter (:mod:`swarmfield.safety.filter`); ``form`` names a
+    registered form (:data:`swarmfield.registry.SAFETY_FORMS`)."""
+
+    form: str = "backup"
+    rate: PositiveFloat = 2.0
+    share: Annotated[float, Field(gt=0, le=1)] = 1.0
+    margin: NonNegativeFloat = 0.0
+    fallback: Literal["drop", "stop"] = "drop"
+    neighbours: Annotated[StrictInt, Field(ge=1)] = 16
+
+
+class Controller(StrictModel):
+    """The control law (a registered name, :data:`swarmfield.registry.LAWS`) and how it runs.
+
+    ``safety`` is ``none`` or a registered filter, ``neighbour_search`` a registered
+    search and ``saturation`` a registered bound (:mod:`swarmfield.registry`).
+    """
+
+    law: str = "thesis"
+    params: dict[str, Any] | None = None
+    neighbours: Annotated[StrictInt, Field(ge=1)] | None = None
+    safety: str = "none"
+    cbf: CBFSpec = CBFSpec()
+    k: PositiveFloat
+    repulsive: PotentialSpec | None = None
+    obstacle: PotentialSpec | None = None
+    neighbour_search: str = "brute_force"
+    engine: Literal["auto", "reference", "fused"] = "auto"
+    sample_period: PositiveFloat | None = None
+    chain_rule: Literal["exact", "printed"] = "exact"
+    saturation: str = "norm"

@@ -1,0 +1,4 @@
+"""The plant: vehicle models, wind, integrators and faults.
+
+May import :mod:`swarmfield.scenario`, :mod:`swarmfield.config` and below.
+"""

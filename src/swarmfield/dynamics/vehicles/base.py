@@ -1,0 +1,150 @@
+"""The contract of a vehicle model, and the per-agent arrays and rates of a mixed swarm."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import ValidationError
+
+from swarmfield.registry import VEHICLES
+from swarmfield.scenario.messages import nested_error
+
+__all__ = ["VehicleModel", "clip_flagged", "VehicleArrays", "build_vehicles", "vehicle_params", "vehicle_rates", "project_envelope"]
+
+
+class VehicleModel:
+    """Base of the vehicle models. A model is a class (no instances, no state); its contract:
+
+    1. ``Params``: the pydantic model of the spec's parameters (everything beside ``type``).
+    2. ``columns(params) -> dict``: the per-agent values the model reads, name -> float
+       (the names are the model's own).
+    3. ``rates(a, v, s, wind, cols) -> (v_dot, s_dot, limited)`` for the model's agents:
+       commands ``a``, ground velocities ``v``, setpoints ``s`` and the wind, (B, n, 3) each;
+       ``cols`` maps each column name to its (n,) array. ``limited``: (B, n) bool, a limit
+       changed the command.
+    4. ``project(v, wind, cols) -> v``: the velocities put back in the envelope at the end of
+       a step (default: unchanged).
+    5. ``check(params, where)``: raise :class:`~swarmfield.errors.ScenarioError` for parameters
+       that contradict each other (default: none).
+    6. ``start_problem(v, wind, cols) -> (index, message) or None``: a start the model cannot fly.
+    """
+
+    Params: ClassVar[Any] = None
+    #: True for a model whose rate is the command itself (the engine skips it).
+    identity: ClassVar[bool] = False
+
+    @classmethod
+    def columns(cls, params) -> dict[str, float]:
+        return {}
+
+    @classmethod
+    def rates(cls, a, v, s, wind, cols):
+        return np.array(a, dtype=np.float64, copy=True), np.zeros_like(a), np.zeros(a.shape[:2], dtype=bool)
+
+    @classmethod
+    def project(cls, v, wind, cols):
+        return v
+
+    @classmethod
+    def check(cls, params, where: str) -> None:
+        """Checks between parameters; the default has none."""
+
+    @classmethod
+    def start_problem(cls, v, wind, cols):
+        return None
+
+
+def clip_flagged(value, bound):
+    """``value`` clipped to [-bound, bound], and where the clip changed it."""
+    out = np.clip(value, -bound, bound)
+    return out, out != value
+
+
+def vehicle_params(spec, where: str):
+    """The validated ``Params`` of a vehicle spec (``swarm.vehicle``), errors named under ``where``."""
+    model = VEHICLES.get(spec.type, f"{where}.type")
+    try:
+        params = model.Params.model_validate(spec.params)
+    except ValidationError as err:
+        raise nested_error(where, err) from None
+    model.check(params, where)
+    return model, params
+
+
+@dataclass(frozen=True)
+class VehicleArrays:
+    """Per-agent vehicle models of a swarm: ``models`` in order of first use, ``index`` (N,) the
+    model of each agent, ``columns[k]`` the (n_k,) parameter arrays of model k's agents."""
+
+    models: tuple
+    index: np.ndarray
+    columns: tuple
+
+    def mask(self, k: int) -> np.ndarray:
+        return self.index == k
+
+    def has(self, name: str) -> bool:
+        """Whether some agent flies the model registered as ``name``."""
+        return VEHICLES.get(name) in self.models
+
+
+def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
+    """Per-agent arrays from one vehicle spec per group (``sizes`` agents each)."""
+    models: list = []
+    rows: list[list[dict]] = []
+    index = np.zeros(int(sum(sizes)), dtype=np.int64)
+    start = 0
+    for g, (spec, size) in enumerate(zip(specs, sizes)):
+        where = "swarm.vehicle" if len(specs) == 1 else f"swarm.vehicle[{g}]"
+        model, params = vehicle_params(spec, where)
+        if model not in models:
+            models.append(model)
+            rows.append([])
+        k = models.index(model)
+        index[start : start + size] = k
+        rows[k].extend([model.columns(params)] * size)
+        start += size
+    columns = tuple({name: np.array([r[name] for r in rk]) for name in (rk[0] if rk else {})} for rk in rows)
+    return VehicleArrays(tuple(models), index, columns)
+
+
+def vehicle_rates(a: np.ndarray, v: np.ndarray, s: np.ndarray, wind: np.ndarray, veh: VehicleArrays):
+    """The state's rates under commands ``a`` (B, N, 3), m/s^2, each model on its own agents.
+
+    Parameters
+    ----------
+    a : commanded accelerations (after the saturation).
+    v : ground velocities, m/s; s : setpoints, m/s (used by the models that have one).
+    wind : (B, N, 3) or broadcastable, the wind at each agent now, m/s.
+    veh : the per-agent models.
+
+    Returns
+    -------
+    v_dot, s_dot : (B, N, 3); limited : (B, N) bool.
+    """
+    v_dot = np.array(a, dtype=np.float64, copy=True)
+    s_dot = np.zeros_like(v_dot)
+    limited = np.zeros(v_dot.shape[:2], dtype=bool)
+    w = np.broadcast_to(wind, v.shape)
+    for k, model in enumerate(veh.models):
+        if model.identity:
+            continue
+        m = veh.mask(k)
+        vd, sd, lim = model.rates(a[:, m], v[:, m], s[:, m], w[:, m], veh.columns[k])
+        v_dot[:, m], s_dot[:, m], limited[:, m] = vd, sd, lim
+    return v_dot, s_dot, limited
+
+
+def project_envelope(v: np.ndarray, wind: np.ndarray, veh: VehicleArrays) -> np.ndarray:
+    """Ground velocities (B, N, 3) with every agent's put back in its model's envelope."""
+    w = np.broadcast_to(wind, v.shape)
+    out = v
+    for k, model in enumerate(veh.models):
+        if model.identity or model.project.__func__ is VehicleModel.project.__func__:
+            continue
+        m = veh.mask(k)
+        out = out.copy() if out is v else out
+        out[:, m] = model.project(v[:, m], w[:, m], veh.columns[k])
+    return out

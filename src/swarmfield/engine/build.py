@@ -1,0 +1,97 @@
+"""Building a run's closed loop from a scenario: the law, the filter, perception, faults, the engine."""
+
+from __future__ import annotations
+
+from swarmfield.dynamics.faults import FaultSchedule
+from swarmfield.engine.fused import FusedCellLoop, FusedThesisLoop, family_code
+from swarmfield.engine.loop import ClosedLoop
+from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, SensingLoop
+from swarmfield.errors import ScenarioError
+from swarmfield.registry import LAWS, SAFETY_FILTERS, SATURATIONS, SEARCHES
+from swarmfield.sensing.perception import Perception
+
+__all__ = ["make_law", "make_loop", "uses_sensing_loop", "fused_applies", "CELL_LIST_FROM"]
+
+#: From this many agents, ``engine: auto`` finds neighbours with the cell list (same answers).
+CELL_LIST_FROM = 1000
+
+
+def make_law(scn):
+    """The law that ``scn.controller`` names, gains fixed (:class:`swarmfield.laws.base.Law`)."""
+    ctl = scn.controller
+    law = LAWS.get(ctl.law, "controller.law")
+    params = None if law.Params is None else law.Params.model_validate(ctl.params or {})
+    return law.from_scenario(scn, params)
+
+
+def uses_sensing_loop(scn) -> bool:
+    """Whether ``scn`` needs :class:`~swarmfield.engine.sensed.SensingLoop` (a neighbourhood law, a
+    filter, imperfect sensing or faults)."""
+    ctl = scn.controller
+    law = LAWS.get(ctl.law, "controller.law")
+    return law.senses != "nearest" or ctl.safety != "none" or scn.sensing is not None or bool(scn.faults)
+
+
+def fused_applies(scn) -> bool:
+    """Whether the compiled path (:mod:`swarmfield.engine.fused`) can run ``scn``."""
+    ctl = scn.controller
+    if ctl.law != "thesis" or uses_sensing_loop(scn) or scn.per_agent_targets:
+        return False
+    if ctl.neighbour_search not in ("brute_force", "cell_list"):
+        return False
+    if not scn.point_masses_in_still_air or scn.shaped_obstacles:  # compiled: point masses, point obstacles
+        return False
+    if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
+        return False
+    law = make_law(scn)
+    return family_code(law.repulsive) is not None and family_code(law.obstacle) is not None
+
+
+def _sensing_loop(scn, params: dict) -> SensingLoop:
+    ctl = scn.controller
+    period = ctl.sample_period or scn.dt
+    safety = None if ctl.safety == "none" else SAFETY_FILTERS.get(ctl.safety, "controller.safety").from_scenario(scn)
+    perception = None if scn.sensing is None else Perception(**scn.sensing.model_dump(), period=period)
+    faults = FaultSchedule.of(scn.faults, scn.n_agents, scn.dt) if scn.faults else None
+    return SensingLoop(
+        law=make_law(scn),
+        neighbours=ctl.neighbours or DEFAULT_NEIGHBOURS,
+        safety=safety,
+        saturate=SATURATIONS.get(ctl.saturation, "controller.saturation"),
+        safety_neighbours=ctl.cbf.neighbours if safety else 0,
+        perception=perception,
+        faults=faults,
+        **params,
+    )
+
+
+def make_loop(scn, **params):
+    """The closed loop for ``scn``: the sensed loop, the fused path or the reference (``controller.engine``).
+
+    ``params``: the per-agent arrays (B, N) ``security_distance``, ``obstacle_clearance`` and
+    ``max_acceleration``, ``obstacles`` (M, 3), ``sensing_range``, and optionally ``geometry``
+    (shaped obstacles) and ``formation`` (a :class:`~swarmfield.laws.shapes.FormationSchedule`).
+    """
+    engine = scn.controller.engine
+    if uses_sensing_loop(scn) and engine != "fused":
+        return _sensing_loop(scn, params)
+    large = params["security_distance"].shape[1] >= CELL_LIST_FROM
+    search = scn.controller.neighbour_search
+    if engine == "fused" or (engine == "auto" and fused_applies(scn)):
+        if not fused_applies(scn):
+            raise ScenarioError(
+                "controller.engine",
+                "fused needs law 'thesis' without a safety filter, one target for all agents, neighbour_search "
+                "'brute_force' or 'cell_list', built-in potentials, chain_rule 'exact', saturation 'norm', "
+                "point-mass vehicles and no wind",
+            )
+        cls = FusedCellLoop if search == "cell_list" or (engine == "auto" and large) else FusedThesisLoop
+        return cls(make_law(scn), **params)
+    if engine == "auto" and search == "brute_force" and large:
+        search = "cell_list"  # same answers, O(N) instead of O(N^2)
+    return ClosedLoop(
+        law=make_law(scn),
+        search=SEARCHES.get(search, "controller.neighbour_search")(),
+        saturate=SATURATIONS.get(scn.controller.saturation, "controller.saturation"),
+        **params,
+    )

@@ -1,0 +1,59 @@
+"""Vehicle models and wind around the loop (:mod:`swarmfield.dynamics.vehicles`, :mod:`swarmfield.dynamics.wind`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmfield.dynamics.vehicles.base import (
+    VehicleArrays,
+    build_vehicles,
+    project_envelope,
+    vehicle_rates,
+)
+from swarmfield.dynamics.wind import make_wind
+from swarmfield.errors import ScenarioError
+
+__all__ = ["Plant"]
+
+
+@dataclass
+class Plant:
+    """The vehicles and the wind of a run; the state is (3, B, N, 3): positions, velocities, setpoints."""
+
+    vehicles: VehicleArrays
+    wind: object
+
+    @classmethod
+    def of(cls, scn, B: int, N: int, dt: float, rng: np.random.Generator, v0: np.ndarray) -> "Plant":
+        """The plant of ``scn``; a start some vehicle cannot fly is a :class:`ScenarioError`."""
+        veh = build_vehicles(scn.swarm.vehicles, scn.group_sizes)
+        wind = make_wind(scn.wind, B, N, dt, rng) if scn.wind is not None else None
+        w0 = np.zeros(3) if scn.wind is None else np.asarray(scn.wind.velocity)
+        for k, model in enumerate(veh.models):
+            m = veh.mask(k)
+            problem = model.start_problem(v0[:, m], w0, veh.columns[k])
+            if problem is not None:
+                i = int(np.flatnonzero(m)[problem[0]])
+                where = "swarm.velocities" if scn.swarm.velocities is not None else "swarm.formation"
+                raise ScenarioError(where, f"agent {i}, {problem[1]}")
+        return cls(veh, wind)
+
+    def _wind_now(self) -> np.ndarray:
+        return np.zeros(3) if self.wind is None else self.wind.now()
+
+    def rates(self, state: np.ndarray, a: np.ndarray, with_limited: bool = False):
+        """The state's rate under commands ``a``; with ``with_limited``, also the vehicle-limit flags."""
+        v_dot, s_dot, limited = vehicle_rates(a, state[1], state[2], self._wind_now(), self.vehicles)
+        rate = np.stack([state[1], v_dot, s_dot])
+        return (rate, limited) if with_limited else rate
+
+    def after_step(self, y: np.ndarray, rng: np.random.Generator) -> None:
+        """At the step boundary (in place): vehicles back inside their envelope (a step can overshoot
+        it by a_max dt), then the gusts' change, which carries every vehicle."""
+        y[1] = project_envelope(y[1], self._wind_now(), self.vehicles)
+        if self.wind is not None:
+            change = self.wind.step(rng)
+            if change is not None:
+                y[1] += change

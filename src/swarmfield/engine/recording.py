@@ -1,0 +1,154 @@
+"""What a run keeps: which samples, which agents, in memory or streamed to Parquet.
+
+``recording`` in a scenario sets a period (every k-th step; the last step
+is always kept) and an optional subset of agents. With ``stream_to`` the
+kept samples go to a Parquet file in chunks of ``chunk_samples`` samples,
+so memory stays bounded whatever the duration; otherwise they are held in
+memory. Either way the metrics are computed on the fly over every step
+(:class:`~swarmfield.metrics.online.OnlineMetrics`) whenever the record is not
+complete.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from swarmfield.metrics.sample import Sample
+from swarmfield.results.result import TABLE_FIELDS, trajectory_table
+
+__all__ = ["Recorder", "RECORDED_FIELDS"]
+
+#: Every per-sample field a run can record (see :class:`~swarmfield.results.result.SimulationResult`).
+RECORDED_FIELDS = (
+    "positions", "velocities", "acceleration", "desired_acceleration", "saturated",
+    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o", "filtered", "infeasible", "limited", "failsafe", "info_age",
+)  # fmt: skip
+
+_TRAILING = {"positions": (3,), "velocities": (3,), "acceleration": (3,), "desired_acceleration": (3,)}
+_DTYPES = {"saturated": bool, "filtered": bool, "infeasible": bool, "limited": bool, "failsafe": bool, "neighbour": np.int64, "obstacle": np.int64, "target_index": np.int64}
+
+
+class Recorder:
+    """Keeps the chosen samples and agents of a run of B swarms of N agents.
+
+    Parameters
+    ----------
+    steps : number of steps (samples are n = 0..steps).
+    B, N : batch size and agents per swarm.
+    fields : names from :data:`RECORDED_FIELDS`.
+    every : keep samples n with n % every == 0, and the last.
+    agents : (n,) agent indices to keep, or None for all.
+    stream_to : Parquet path, or None to keep the samples in memory (B must be 1 to stream).
+    chunk_samples : samples per Parquet row group.
+    metadata : schema metadata of the file (scenario, versions, seed).
+    """
+
+    def __init__(self, steps, B, N, fields, every=1, agents=None, stream_to=None, chunk_samples=256,
+                 metadata=None):  # fmt: skip
+        self.steps, self.B, self.N = steps, B, N
+        self.fields = tuple(fields)
+        self.every = every
+        self.agents = None if agents is None else np.asarray(agents, dtype=np.int64)
+        self.n_sel = N if self.agents is None else len(self.agents)
+        self.kept = [n for n in range(0, steps + 1, every)]
+        if self.kept[-1] != steps:
+            self.kept.append(steps)
+        self.t = None
+        self.stream_to = None if stream_to is None else Path(stream_to)
+        self.k = 0
+        if self.stream_to is None:
+            S = len(self.kept)
+            self.rec = {
+                name: np.empty((S, B) + ((self.n_sel,) if name != "target_index" else ()) + _TRAILING.get(name, ()),
+                               dtype=_DTYPES.get(name, np.float64))
+                for name in self.fields
+            }  # fmt: skip
+        else:
+            if B != 1:
+                raise ValueError("streaming to a file records one swarm (B = 1)")
+            self.fields = TABLE_FIELDS
+            self.chunk = max(1, int(chunk_samples))
+            self.buffer: list[tuple[float, dict]] = []
+            self.metadata = metadata or {}
+            self.writer = None
+        self._kept_set = set(self.kept)
+
+    def wants(self, n: int) -> bool:
+        """Whether sample n is kept."""
+        return n in self._kept_set
+
+    def update(self, sample: Sample) -> None:
+        """Keep the sample if it is one of the kept ones (the :class:`~swarmfield.metrics.sample.Observer`
+        contract); un-permutes a permuted state."""
+        if self.wants(sample.n):
+            self.record(sample)
+
+    def record(self, sample: Sample) -> None:
+        """Keep ``sample`` (call only where :meth:`wants`)."""
+        ids, inv, ev = sample.ids, sample.inv, sample
+        t = sample.t
+        sel = self.agents if inv is None else (inv if self.agents is None else inv[self.agents])
+        take = (lambda a: a) if sel is None else (lambda a: a[:, sel])
+        nbr = ev.neighbour
+        if ids is not None:
+            nbr = np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
+        none = np.zeros(ev.saturated.shape, dtype=bool)
+        source = {
+            "positions": ev.x, "velocities": ev.v, "acceleration": ev.applied,
+            "desired_acceleration": ev.law.acceleration, "saturated": ev.saturated,
+            "neighbour": nbr, "obstacle": ev.obstacle,
+            # without a safety filter nothing is ever filtered or infeasible
+            "filtered": none if ev.filtered is None else ev.filtered,
+            "infeasible": none if ev.infeasible is None else ev.infeasible,
+            "limited": none if ev.limited is None else ev.limited,
+            "failsafe": none if ev.failsafe is None else ev.failsafe,
+            # with perfect sensing the information is current
+            "info_age": np.zeros(ev.saturated.shape) if ev.info_age is None else ev.info_age,
+        }  # fmt: skip
+        values = {}
+        for key in self.fields:
+            if key == "target_index":
+                values[key] = sample.target_index
+            else:
+                values[key] = take(source[key] if key in source else getattr(ev.law, key))
+        if self.stream_to is None:
+            for key, arr in values.items():
+                self.rec[key][self.k] = values[key]
+        else:
+            self.buffer.append((t, {key: np.array(val[0]) for key, val in values.items()}))
+            if len(self.buffer) >= self.chunk:
+                self._flush()
+        self.k += 1
+
+    def _flush(self) -> None:
+        if not self.buffer:
+            return
+        agents = np.arange(self.N) if self.agents is None else self.agents
+        t = np.array([t for t, _ in self.buffer])
+        arrays = {key: np.stack([vals[key] for _, vals in self.buffer]) for key in self.fields}
+        table = trajectory_table(t, agents, arrays).replace_schema_metadata(self.metadata)
+        if self.writer is None:
+            self.writer = pq.ParquetWriter(str(self.stream_to), table.schema)
+        self.writer.write_table(table)
+        self.buffer = []
+
+    def close(self) -> None:
+        """Flush and close a stream (no-op in memory)."""
+        if self.stream_to is not None:
+            self._flush()
+            if self.writer is not None:
+                self.writer.close()
+
+    def arrays(self, b: int) -> dict:
+        """In-memory record of swarm ``b``: field -> (S, n, ...) arrays (None for fields not kept)."""
+        if self.stream_to is not None:
+            return {key: None for key in RECORDED_FIELDS}
+        return {key: (self.rec[key][:, b] if key in self.rec else None) for key in RECORDED_FIELDS}
+
+    @property
+    def times(self) -> np.ndarray:
+        """Step indices of the kept samples."""
+        return np.asarray(self.kept)

@@ -1,0 +1,320 @@
+"""The run: build the loop and its observers, step, observe, finish.
+
+A run of B swarms of N agents (``simulate_batch``; ``simulate`` for one) is four short stages:
+
+1. **build** (:func:`_build`): the swarm's arrays, the closed loop (:mod:`swarmfield.engine.build`),
+   the plant when the vehicles are not point masses or there is wind, and the observers: the
+   recorder and, when the record is partial, the on-the-fly metrics.
+2. **step** (:func:`_step`): one step of the integrator from t_n. With RK4 the loop is closed at
+   each of the four stages, so the neighbour can change inside a step as in continuous time. A
+   *sampled* controller (``controller.sample_period``; also every step behind a safety filter or
+   with imperfect sensing) holds its command over the period instead (zero-order hold).
+3. **observe**: every observer's ``update(sample)`` at every sample t_n = n dt
+   (:class:`~swarmfield.metrics.sample.Sample`).
+4. **finish** (:func:`_finish`): one :class:`~swarmfield.results.result.SimulationResult` per swarm.
+
+What changes during the run (the time, the target in force, v*) is passed into each evaluation
+as a :class:`~swarmfield.engine.loop.StepInput`; the one random generator is passed to whatever
+draws. Targets change only at step boundaries (:mod:`swarmfield.engine.targets`).
+
+A batch result is bit-identical to running each swarm alone. Engines (``controller.engine``): the
+numpy reference, or the compiled loops of :mod:`swarmfield.engine.fused` (from 1,000 agents with
+cell-list neighbours, the state kept in cell order for memory locality and un-permuted when
+recorded). All give the same neighbours and agree to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarmfield.config.scenario import Scenario
+from swarmfield.engine.build import make_loop, uses_sensing_loop
+from swarmfield.engine.loop import StepInput
+from swarmfield.engine.plant import Plant
+from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
+from swarmfield.engine.targets import TargetSchedule
+from swarmfield.laws.shapes import FormationSchedule, formation_plan
+from swarmfield.metrics.commands import OnlineCommandResponse
+from swarmfield.metrics.faults import OnlineFaultResponse
+from swarmfield.metrics.lyapunov import lyapunov_applies
+from swarmfield.metrics.online import OnlineMetrics
+from swarmfield.metrics.sample import Sample
+from swarmfield.registry import INTEGRATORS
+from swarmfield.results.result import (
+    SimulationResult,
+    package_versions,
+    trajectory_metadata,
+)
+from swarmfield.scenario.generators import SwarmArrays, build_swarm, target_array
+from swarmfield.sensing.cells import CellList
+from swarmfield.sensing.neighbourhood import k_nearest
+from swarmfield.sensing.obstacles import ObstacleGeometry
+
+__all__ = ["simulate", "simulate_batch", "step_count", "RESORT_EVERY"]
+
+#: How often (steps) a loop that prefers its own agent order is asked for it again.
+RESORT_EVERY = 50
+
+
+def step_count(duration: float, dt: float) -> int:
+    """Number of steps: duration / dt, rounded up unless it is whole to 1e-9."""
+    ratio = duration / dt
+    return max(1, round(ratio) if abs(ratio - round(ratio)) <= 1e-9 * ratio else math.ceil(ratio))
+
+
+def simulate(scn: Scenario, stream_to: str | None = None) -> SimulationResult:
+    """Run one scenario. Same scenario, same result, bit for bit.
+
+    ``stream_to``: write the kept samples (``recording``) to this Parquet
+    file in chunks instead of holding them in memory; the result then holds
+    no trajectory arrays, only the metrics of every step.
+    """
+    return simulate_batch(scn, stream_to=stream_to)[0]
+
+
+class _NearestAlive:
+    """True nearest neighbours when some agents may have vanished (NaN positions: nobody's neighbour)."""
+
+    def nearest(self, x: np.ndarray) -> np.ndarray:
+        return k_nearest(x, 1)[..., 0]
+
+
+@dataclass
+class _Run:
+    """Everything a run built (:func:`_build`), and the state that the steps advance."""
+
+    scn: Scenario
+    arrays: SwarmArrays
+    loop: object
+    plant: Plant | None
+    method: object
+    targets: TargetSchedule
+    recorder: Recorder
+    online: OnlineMetrics | None
+    observers: list
+    truth: object
+    obstacles: np.ndarray
+    plan: object
+    steps: int
+    hold_every: int | None
+    y: np.ndarray
+    rng: np.random.Generator
+    c: np.ndarray
+    ids: np.ndarray | None = None
+    inv: np.ndarray | None = None
+    held: np.ndarray | None = None
+    versions: dict = field(default_factory=dict)
+
+
+def _hold_every(scn: Scenario) -> int | None:
+    """Steps per controller sample, or None for a loop closed at every integrator stage."""
+    if scn.controller.sample_period is not None:
+        return int(round(scn.controller.sample_period / scn.dt))
+    if scn.sensing is not None:
+        return 1  # frames arrive at samples: the controller is sampled, every step by default
+    if scn.controller.safety != "none":
+        # the filter keeps its barrier for a command held over its period (dt here): evaluated inside
+        # the Runge-Kutta stages instead, the step's combination of its commands can leave the safe set
+        return 1
+    return None
+
+
+def _build(scn, positions, velocities, fields, stream_to) -> _Run:
+    rng = np.random.default_rng(scn.seed)  # the run's one generator
+    arrays = build_swarm(scn, rng)
+    x0 = arrays.positions[None] if positions is None else np.asarray(positions, dtype=np.float64)
+    v0 = arrays.velocities[None] if velocities is None else np.asarray(velocities, dtype=np.float64)
+    if x0.ndim != 3 or x0.shape[2] != 3 or x0.shape != v0.shape or x0.shape[1] != arrays.n:
+        raise ValueError(f"positions and velocities must both be (B, {arrays.n}, 3)")
+    B, N, _ = x0.shape
+    fields = RECORDED_FIELDS if fields is None else tuple(fields)
+    unknown = set(fields) - set(RECORDED_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown recorded fields {sorted(unknown)}")
+
+    def per_agent(a: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(a, (B, N))
+
+    obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
+    geometry = ObstacleGeometry.of(scn.obstacles) if scn.shaped_obstacles else None
+    velocity_targets = target_array(scn)  # (K, 3), or (K, N, 3) with a velocity per group
+    plan = formation_plan(scn, arrays.positions)
+    formation = None if plan is None else FormationSchedule(plan)
+    extra = {"geometry": geometry} if geometry is not None else {}
+    if formation is not None:
+        extra["formation"] = formation
+    loop = make_loop(
+        scn,
+        security_distance=per_agent(arrays.security_distance),
+        obstacle_clearance=per_agent(arrays.obstacle_clearance),
+        max_acceleration=per_agent(arrays.max_acceleration),
+        obstacles=obstacles,
+        sensing_range=np.inf if scn.swarm.sensing_range is None else scn.swarm.sensing_range,
+        **extra,
+    )
+    steps = step_count(scn.duration, scn.dt)
+    versions = package_versions()
+    rc = scn.recording
+    recorder = Recorder(steps, B, N, fields, every=rc.every, agents=rc.agents, stream_to=stream_to,
+                        chunk_samples=rc.chunk_samples, metadata=trajectory_metadata(scn, versions, scn.seed))  # fmt: skip
+    observers: list = [recorder]
+    online = truth = None
+    if not (rc.every == 1 and rc.agents is None and stream_to is None):
+        eps, dt = scn.convergence_tolerance, scn.dt
+        commands = OnlineCommandResponse(scn, plan, B, N, velocity_targets, eps, dt)
+        faults = OnlineFaultResponse(scn.faults, N, B, dt, eps, len(velocity_targets) - 1) if scn.faults else None
+        online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, velocity_targets,
+                               eps, dt, lyapunov=lyapunov_applies(scn), geometry=geometry, commands=commands,
+                               faults=faults)  # fmt: skip
+        observers += [o for o in (online, commands, faults) if o is not None]
+        if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:
+            truth = _NearestAlive() if scn.faults else CellList()  # the sensed neighbour is not always the nearest
+    plant = None if scn.point_masses_in_still_air else Plant.of(scn, B, N, scn.dt, rng, v0)
+    # (2, B, N, 3): positions then velocities; with a vehicle model, (3, B, N, 3) with the setpoints
+    y = np.stack([x0, v0]) if plant is None else np.stack([x0, v0, v0])
+    return _Run(scn=scn, arrays=arrays, loop=loop, plant=plant, method=INTEGRATORS.get(scn.integrator, "integrator"),
+                targets=TargetSchedule(scn, velocity_targets, formation, B), recorder=recorder, online=online,
+                observers=observers, truth=truth, obstacles=obstacles, plan=plan, steps=steps,
+                hold_every=_hold_every(scn), y=y, rng=rng, c=np.array(per_agent(arrays.security_distance)),
+                versions=versions)  # fmt: skip
+
+
+def _reorder(run: _Run) -> None:
+    """Let a loop that prefers another agent order have it; the state is kept permuted (``ids``)."""
+    perm = run.loop.preferred_order(run.y[0])
+    if perm is None:
+        return
+    run.y = np.ascontiguousarray(run.y[:, :, perm])
+    run.held = None if run.held is None else run.held[:, perm]
+    run.c = run.c[:, perm]
+    run.loop.permute(perm)
+    for obs in run.observers:
+        if hasattr(obs, "permute"):
+            obs.permute(perm)
+    run.truth = None if run.truth is None else type(run.truth)()
+    run.ids = perm if run.ids is None else run.ids[perm]
+    run.inv = np.argsort(run.ids)
+
+
+def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) -> None:
+    nearest = ev.neighbour if run.truth is None else run.truth.nearest(run.y[0])
+    sample = Sample(n=n, t=t, x=run.y[0], v=run.y[1], applied=applied, saturated=ev.active, neighbour=ev.neighbour,
+                    obstacle=ev.obstacle, law=ev.law, target_index=now.target_index, v_target=now.v_target,
+                    nearest=nearest, c=run.c, ids=run.ids, inv=run.inv, filtered=ev.filtered,
+                    infeasible=ev.infeasible, limited=limited, failsafe=ev.failsafe, info_age=ev.info_age)  # fmt: skip
+    for obs in run.observers:
+        obs.update(sample)
+
+
+def _step(run: _Run, now: StepInput, applied: np.ndarray, f0) -> None:
+    """Advance ``run.y`` by one step from ``now.t`` under ``applied`` (the command evaluated at y)."""
+    dt, method, plant, loop = run.scn.dt, run.method, run.plant, run.loop
+    if plant is not None:
+        if run.hold_every is None:
+
+            def rhs(_t, state):
+                return plant.rates(state, loop.evaluate(state[0], state[1], now).applied)
+        else:
+
+            def rhs(_t, state, a=applied):
+                return plant.rates(state, a)
+
+        run.y = method.step(rhs, now.t, run.y, dt, f0=f0)
+        plant.after_step(run.y, run.rng)
+    elif run.hold_every is None:
+        run.y = loop.advance(method, run.y, dt, now, applied)
+    else:
+        # Zero-order hold: the acceleration is a constant of the step.
+        def rhs(_t, state, a=applied):
+            return np.stack([state[1], a])
+
+        run.y = method.step(rhs, now.t, run.y, dt, f0=np.stack([run.y[1], applied]))
+
+
+def _finish(run: _Run) -> list[SimulationResult]:
+    run.recorder.close()
+    scn, arrays, rc = run.scn, run.arrays, run.scn.recording
+    stream_to = run.recorder.stream_to
+    return [
+        SimulationResult(
+            t=run.recorder.times * scn.dt,
+            **run.recorder.arrays(b),
+            agents=None if rc.agents is None else np.asarray(rc.agents),
+            record_every=rc.every,
+            online=None if run.online is None else run.online.summary(b, run.ids),
+            trajectory_file=None if stream_to is None else str(stream_to),
+            mass=arrays.mass,
+            security_distance=arrays.security_distance,
+            obstacle_clearance=arrays.obstacle_clearance,
+            max_acceleration=arrays.max_acceleration,
+            obstacles=run.obstacles,
+            targets=run.targets.velocities,
+            k=scn.controller.k,
+            dt=scn.dt,
+            convergence_tolerance=scn.convergence_tolerance,
+            scenario=scn,
+            seed=scn.seed,
+            versions=run.versions,
+            formation=run.plan,
+        )
+        for b in range(run.y.shape[1])
+    ]
+
+
+def simulate_batch(
+    scn: Scenario,
+    positions: np.ndarray | None = None,
+    velocities: np.ndarray | None = None,
+    fields: tuple[str, ...] | None = None,
+    stream_to: str | None = None,
+) -> list[SimulationResult]:
+    """Run B independent swarms that share ``scn``'s settings.
+
+    Parameters
+    ----------
+    scn : the scenario (parameters, targets, obstacles, integration).
+    positions, velocities : (B, N, 3) arrays, optional
+        Initial states; default: the scenario's own swarm (B = 1).
+    fields : names from :data:`~swarmfield.engine.recording.RECORDED_FIELDS`, optional
+        Record only these (the others are ``None`` in the result); default
+        all. A sweep that needs only distances records ``("positions",)``
+        and saves most of the memory traffic; the trajectory is the same.
+    stream_to : Parquet path (B = 1 only); see :func:`simulate`.
+
+    Returns
+    -------
+    list of B :class:`~swarmfield.results.result.SimulationResult`, in batch order.
+    """
+    run = _build(scn, positions, velocities, fields, stream_to)
+    reorder = getattr(run.loop, "preferred_order", None) is not None
+    dt = scn.dt
+    for n in range(run.steps + 1):
+        t = n * dt
+        if reorder and n % RESORT_EVERY == 0:
+            _reorder(run)
+        now = run.targets.now(t, run.y[0])
+        faults = getattr(run.loop, "faults", None)
+        if faults is not None:
+            gone = faults.active("vanish", t)
+            if gone.any():
+                run.y[:, :, gone] = np.nan  # vanished: no state from now on
+        sampled = run.hold_every is not None and n % run.hold_every == 0
+        if scn.sensing is not None and sampled:
+            run.loop.perceive(run.y[0], run.y[1], run.rng, now)
+        ev = run.loop.evaluate(run.y[0], run.y[1], now)
+        if sampled:
+            run.held = ev.applied
+        applied = run.held if run.hold_every is not None else ev.applied
+        f0 = limited = None
+        if run.plant is not None:
+            f0, limited = run.plant.rates(run.y, applied, with_limited=True)  # once: the flag and the first stage
+        _observe(run, n, t, now, ev, applied, limited)
+        if n == run.steps:
+            break
+        del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
+        _step(run, now, applied, f0)
+        run.targets.advance(run.y, (n + 1) * dt)
+    return _finish(run)

@@ -1,0 +1,160 @@
+"""The closed loop for laws that sense a neighbourhood, and for any law behind a safety filter.
+
+One evaluation, for every agent of every swarm at once:
+
+1. ``nb = sense(x, v, ...)``             k nearest within range, and obstacles (:mod:`swarmfield.sensing`);
+                                          the law sees ``controller.neighbours`` of them, the
+                                          filter ``controller.cbf.neighbours``
+2. ``a_nom = law(nb)``                    the nominal command (the thesis's law sees slot 0 only)
+3. ``a, filtered, infeasible = safety(a_nom, nb)``   optional (:mod:`swarmfield.safety`)
+4. ``a, active = saturate(a, u_max/m)``   Eq. 2.40
+
+It meets the :class:`~swarmfield.engine.loop.Loop` contract; the step's
+time (for faults) and target index (for formation shapes) arrive in its
+:class:`~swarmfield.engine.loop.StepInput`. This is a numpy path (the
+filter's per-agent problems are compiled): it
+runs every law and filter, at any N, but not at the speed of the thesis's
+fused kernels (see ``docs/benchmarks.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
+from swarmfield.laws.base import LawOutput, Observation
+from swarmfield.safety.saturation import saturate_norm
+from swarmfield.sensing.neighbourhood import Neighbourhood, obstacle_offsets, sense
+
+__all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
+
+#: Neighbours sensed when ``controller.neighbours`` is not given.
+DEFAULT_NEIGHBOURS = 8
+
+
+def thesis_observation(nb: Neighbourhood, obstacles: np.ndarray, shaped: bool = False) -> tuple[Observation, np.ndarray]:
+    """The thesis's view of a neighbourhood: the nearest neighbour and the nearest obstacle
+    (for spheres and cylinders, its nearest surface point)."""
+    j = nb.index[..., 0]
+    has_j = j >= 0
+    if len(obstacles):
+        d2 = np.einsum("bnmk,bnmk->bnm", nb.p_o, nb.p_o)
+        oidx = np.argmin(d2, axis=2)  # first minimum: ties to the lowest index
+        if shaped:
+            x_o = nb.x - np.take_along_axis(nb.p_o, oidx[..., None, None], axis=2)[:, :, 0]
+        else:
+            x_o = obstacles[oidx]
+    else:
+        oidx = np.full(j.shape, -1, dtype=np.int64)
+        x_o = np.zeros_like(nb.x)
+    obs = Observation(x=nb.x, v=nb.v, v_target=nb.v_target, x_j=nb.x - nb.p[..., 0, :], v_j=nb.v_j[..., 0, :],
+                      has_j=has_j, c=nb.c, x_o=x_o, has_o=oidx >= 0, b=nb.b)  # fmt: skip
+    return obs, oidx
+
+
+@dataclass(frozen=True)
+class SensingLoop:
+    """Sensing, law, optional safety filter and saturation, with the swarm's parameters.
+
+    Parameters
+    ----------
+    law : a thesis law (``law(obs: Observation) -> LawOutput``) or a
+        neighbourhood law (``senses = "neighbourhood"``, ``law(nb) -> (B, N, 3)``).
+    neighbours : k, how many nearest neighbours the law senses.
+    safety : callable ``(a_nom, nb) -> (a, filtered, infeasible)`` or None.
+    safety_neighbours : how many nearest neighbours the filter senses.
+    security_distance, obstacle_clearance, max_acceleration : (B, N)
+    obstacles : (M, 3), m
+    sensing_range : m
+    formation : :class:`~swarmfield.laws.shapes.FormationSchedule` or None; the
+        law then sees each agent's slot and its neighbours' (or the spacing).
+    """
+
+    law: object
+    neighbours: int
+    safety: object
+    security_distance: np.ndarray
+    obstacle_clearance: np.ndarray
+    max_acceleration: np.ndarray
+    obstacles: np.ndarray
+    sensing_range: float = np.inf
+    saturate: object = saturate_norm
+    safety_neighbours: int = 0
+    perception: object = None
+    faults: object = None
+    geometry: object = None
+    formation: object = None
+
+    def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
+        vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
+        return sense(x, v, vt, max(self.neighbours, self.safety_neighbours), self.sensing_range,
+                     self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles,
+                     self.geometry)  # fmt: skip
+
+    def _with_faults(self, nb: Neighbourhood, t: float) -> Neighbourhood:
+        """Vanished agents' own rows zeroed (nobody senses them already); biased agents' own state offset."""
+        gone = self.faults.active("vanish", t)[None, :]
+        if gone.any():
+            z3 = lambda a: np.where(gone[..., None], 0.0, a)  # noqa: E731
+            z4 = lambda a: np.where(gone[..., None, None], 0.0, a)  # noqa: E731
+            nb = replace(nb, x=z3(nb.x), v=z3(nb.v), p=z4(nb.p), w=z4(nb.w), v_j=z4(nb.v_j), p_o=z4(nb.p_o),
+                         present=nb.present & ~gone[..., None],
+                         p_oc=None if nb.p_oc is None else z4(nb.p_oc))  # fmt: skip
+        biased = self.faults.active("bias", t)
+        if biased.any():
+            x, v = self.faults.bias_own(nb.x, nb.v, t)
+            nb = replace(nb, x=x, v=v, p=nb.p + (x - nb.x)[:, :, None, :], w=nb.w + (v - nb.v)[:, :, None, :],
+                         p_o=nb.p_o + (x - nb.x)[:, :, None, :],
+                         p_oc=None if nb.p_oc is None else nb.p_oc + (x - nb.x)[:, :, None, :])  # fmt: skip
+        return nb
+
+    def perceive(self, x: np.ndarray, v: np.ndarray, rng: np.random.Generator, now: StepInput) -> None:
+        """A sample's frames (imperfect sensing only, :mod:`swarmfield.sensing.perception`)."""
+        if self.perception is not None:
+            self.perception.update(x, v, self._sense, rng)
+
+    def evaluate(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
+        """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3)."""
+        v_target = now.v_target
+        if self.perception is None:
+            sensed = self._sense(x, v, v_target)
+        else:
+            p_o = obstacle_offsets(x, self.obstacles, self.geometry)
+            sensed = self.perception.neighbourhood(x, v, v_target, p_o)
+            if self.geometry is not None:  # the map is known: the shapes from the own current position
+                sensed = replace(sensed, p_oc=x[:, :, None, :] - self.geometry.centres[None, None])
+        if self.faults is not None:
+            sensed = self._with_faults(sensed, now.t)
+        nb = sensed.first(self.neighbours)  # the law sees its own k; the filter may see more
+        if self.formation is not None:
+            nb = self.formation.attach(nb, now.target_index)
+        if getattr(self.law, "senses", "nearest") == "neighbourhood":
+            nominal = self.law(nb)
+            nan = np.full(x.shape[:2], np.nan)
+            # V_i of Eq. 2.44 belongs to the thesis's law; other laws have none.
+            out = LawOutput(acceleration=nominal, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
+            if len(self.obstacles):
+                oidx = np.argmin(np.einsum("bnmk,bnmk->bnm", nb.p_o, nb.p_o), axis=2)
+            else:
+                oidx = np.full(x.shape[:2], -1, dtype=np.int64)
+        else:
+            obs, oidx = thesis_observation(nb, self.obstacles, self.geometry is not None)
+            out = self.law(obs)
+            nominal = out.acceleration
+        filtered = infeasible = None
+        if self.safety is not None:
+            nominal, filtered, infeasible = self.safety(nominal, sensed.first(self.safety_neighbours))
+        applied, active = self.saturate(nominal, self.max_acceleration)
+        if self.faults is not None:
+            applied = self.faults.override(applied, now.t)
+        if self.perception is None:
+            return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
+        applied, failsafe = self.perception.override(applied, v, self.max_acceleration)
+        return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible, failsafe=failsafe,
+                          info_age=self.perception.age)  # fmt: skip
+
+    def advance(self, method, y: np.ndarray, dt: float, now: StepInput, applied: np.ndarray) -> np.ndarray:
+        """One step of ``method`` from ``y`` (2, B, N, 3), the loop closed at every stage."""
+        return method.step(closed_loop_rhs(self, now), now.t, y, dt, f0=np.stack([y[1], applied]))

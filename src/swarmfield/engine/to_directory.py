@@ -1,0 +1,50 @@
+"""``run --out``: simulate a scenario and write its folder (trajectory, metrics, scenario, figures)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.summary import summary as summarize
+from swarmfield.results import plots
+from swarmfield.results.output import (
+    FIGURE_ROWS,
+    json_dumps,
+    staged_directory,
+    write_run,
+)
+from swarmfield.results.result import read_result
+from swarmfield.scenario.load import scenario_to_yaml
+
+__all__ = ["run_to_directory"]
+
+
+def run_to_directory(scn, dest: str | Path):
+    """Simulate ``scn`` and write its files to ``dest`` (see :func:`write_run`).
+
+    When ``scn.recording`` keeps only part of the run, the trajectory is
+    streamed to ``trajectory.parquet`` while the run goes, and the figures
+    are drawn from what was kept. Returns (result, summary, names written).
+    """
+
+    rc = scn.recording
+    if rc.every == 1 and rc.agents is None:
+        result = simulate(scn)
+        metrics = summarize(result)
+        return result, metrics, write_run(result, metrics, dest)
+    with staged_directory(dest) as stage:
+        path = stage / "trajectory.parquet"
+        result = simulate(scn, stream_to=str(path))
+        metrics = summarize(result)
+        (stage / "metrics.json").write_text(json_dumps(metrics.to_dict()) + "\n")
+        (stage / "scenario.yaml").write_text(scenario_to_yaml(scn))
+        n_sel = scn.n_agents if rc.agents is None else len(rc.agents)
+        if len(result.t) * n_sel <= FIGURE_ROWS:
+            kept = read_result(path)
+            drawn = ("trajectories", "velocities", "control") + (("potential",) if scn.controller.law == "thesis" else ())
+            for name in drawn:
+                fig = getattr(plots, {"trajectories": "trajectories", "velocities": "velocity_components",
+                                      "control": "control_effort", "potential": "lyapunov"}[name])(kept)  # fmt: skip
+                plots.save(fig, stage / f"{name}.png")
+        names = sorted(p.name for p in stage.iterdir())
+    return result, metrics, names

@@ -1,0 +1,105 @@
+"""The contract every control law meets, and what a law sees and returns.
+
+A law is a class registered in :data:`swarmfield.registry.LAWS` under the name a
+scenario's ``controller.law`` gives. Its contract, for implementers:
+
+1. ``Params``: the pydantic model (a :class:`~swarmfield.config.types.StrictModel`)
+   of ``controller.params``, or None for a law that takes none. The scenario's
+   checks validate ``controller.params`` with it, naming the field in errors.
+2. ``senses``: ``"nearest"`` (the thesis's view: called with an :class:`Observation`
+   of the nearest neighbour and obstacle, it returns a :class:`LawOutput`) or
+   ``"neighbourhood"`` (called with a :class:`~swarmfield.sensing.neighbourhood.Neighbourhood`
+   of the k nearest, it returns the desired accelerations, (B, N, 3)).
+3. ``check(scn)``: the law's own checks of a scenario beyond ``Params`` (raise
+   :class:`~swarmfield.errors.ScenarioError`); the default checks nothing.
+4. ``from_scenario(scn, params)``: the law with its gains fixed, from the
+   scenario and the validated ``params`` (None when the scenario gives none).
+   A law holds no state: what changes during a run arrives with each call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+__all__ = ["Law", "Observation", "LawOutput"]
+
+
+class Law:
+    """Base of the law classes (see the module docstring for the contract)."""
+
+    Params: ClassVar[Any] = None
+    senses: ClassVar[str] = "neighbourhood"
+
+    @classmethod
+    def check(cls, scn) -> None:
+        """Raise :class:`~swarmfield.errors.ScenarioError` where ``scn`` does not suit the law."""
+
+    @classmethod
+    def from_scenario(cls, scn, params) -> "Law":
+        """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
+        raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What each agent knows at one instant. All arrays are float64.
+
+    Attributes
+    ----------
+    x, v : (B, N, 3)
+        Own position (m) and velocity (m/s).
+    v_target : (B, 1, 3) or (B, N, 3)
+        Target velocity v* (m/s).
+    x_j, v_j : (B, N, 3)
+        Position and velocity of the nearest neighbour; arbitrary where
+        ``has_j`` is false.
+    has_j : (B, N) bool
+        Whether the agent has a neighbour.
+    c : (B, N) or broadcastable
+        Own security distance c_i (m).
+    x_o : (B, N, 3)
+        Position of the nearest obstacle (obstacles are static).
+    has_o : (B, N) bool
+    b : (B, N) or broadcastable
+        Own obstacle clearance b_i (m).
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    v_target: np.ndarray
+    x_j: np.ndarray
+    v_j: np.ndarray
+    has_j: np.ndarray
+    c: np.ndarray
+    x_o: np.ndarray
+    has_o: np.ndarray
+    b: np.ndarray
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """A law's desired acceleration and its diagnostics.
+
+    Attributes
+    ----------
+    acceleration : (B, N, 3)
+        Desired (unsaturated) u_i/m_i, m/s^2.
+    V : (B, N)
+        The agent's Lyapunov function V_i (Eq. 2.44), m^2/s^2.
+    V_r, V_o : (B, N)
+        Repulsive and obstacle potentials (dimensionless).
+    dV_r, dV_o : (B, N)
+        Their time derivatives along the motion, 1/s.
+    """
+
+    acceleration: np.ndarray
+    V: np.ndarray
+    V_r: np.ndarray
+    V_o: np.ndarray
+    dV_r: np.ndarray
+    dV_o: np.ndarray
+
+

@@ -1,0 +1,484 @@
+"""The ``backup`` form of the safety filter: a barrier on braking trajectories.
+
+The pairwise barriers of :mod:`swarmfield.safety.filter` (``braking``,
+``exponential``) ask each agent of a pair to take a share of one constraint.
+In a jam an agent squeezed between neighbours closing from opposite sides
+cannot take both shares, the problem is infeasible and the pair fails; we
+measured that on the crossing lattices (``docs/comparison.md``). This form
+keeps a set that is invariant by construction, in the spirit of the
+backup-set barriers of Gurriet et al. (ICCPS 2018): the backup controller is
+*brake*, and the safe set is the set of states from which every agent
+braking at once keeps every pair apart for all time. How the pair condition
+is split between the two agents (below) is our construction, proved here,
+not taken from a paper.
+
+Braking
+    The backup command of agent i, held over one control period T (the
+    sample period, else dt), is  u_b = -a_i v/|v|  while |v| >= a_i T and
+    u_b = -v/T  in the last period, with a_i = u_max/m_i. From state
+    (x, v) it traces the straight braking trajectory B_i(tau), tau >= 0,
+    which stops after at most |v|/a_i + T.
+
+Barrier
+    For a pair, m_ij = min over tau >= 0 of |B_i(tau) - B_j(tau)|, and
+    h_ij = m_ij - c_ij. For a static obstacle o, m_io = min |B_i(tau) - x_o|
+    and h_io = m_io - b_i. If every h >= 0 and every agent brakes, no pair
+    ever comes closer than its security distance.
+
+Keeping h >= 0 without knowing what the neighbour does
+    Let q(tau) = B_i(tau) - B_j(tau), and let delta_i(tau) be how far agent
+    i ends up from B_i(tau) if it holds u for one period and then brakes
+    (delta_i = 0 for u = u_b). Whatever the two agents do,
+
+        |q + delta_i - delta_j|^2 >= |q|^2 + 2 q.delta_i - 2 q.delta_j,
+
+    so the pair stays apart, during the period and on the new braking
+    trajectories, if each agent alone keeps
+
+        q(tau).delta_i(tau) >= -(|q(tau)|^2 - c^2) / 4    for all tau >= 0
+
+    (for an obstacle, which does nothing, the agent takes it all: / 2). This
+    needs no agreement between agents, holds whatever the neighbour does
+    within its own condition (which is what fails in the pairwise forms),
+    and allows any move that opens a gap, so that agents at rest on the
+    boundary can still leave it. u = u_b always meets it while every
+    h >= 0: the problem is never infeasible inside the safe set.
+
+The command
+    u = u_b + lam (u_nom - u_b), with u_nom scaled into the bound, and lam
+    in [0, 1] as large as found: lam = 1 if the nominal command passes; else
+    a value certain from a norm bound (|delta_i| <= kappa |u - u_b|, kappa =
+    T|v|/a + 2T^2: the braking displacement is (|v|/a + T/2)-Lipschitz in the
+    initial velocity), raised by bisection on the exact condition. A blend
+    with the backup, as in backup-set filters, rather than the least-squares
+    projection of the pairwise forms. If some h < 0 already (a start that is
+    unsafe, a neighbour that was not sensed), the agent is counted
+    *infeasible* and brakes.
+
+Computing it safely
+    The condition is checked on n + 1 samples of tau with q and delta_i
+    linearly interpolated between them, the interpolation errors
+    ((a_i + a_j) d^2 / 8 and 2 a_i d^2 / 8 for spacing d) subtracted, and n
+    chosen for errors under ``tolerance``; the filter also keeps
+    ``tolerance`` beyond c so that pairs at rest on the boundary stay clear
+    of rounding. Pairs whose cheap lower bound on m already leaves room for
+    the nominal command (neighbours far away, or flying parallel) are not
+    sampled at all.
+
+Assumptions, stated: every agent runs the filter with the same T; the
+command is held over each period (``controller.sample_period``; without one
+the loop evaluates inside the Runge-Kutta step and the argument holds to
+O(dt^2)); every pair that can come within reach is sensed by both its
+agents (``controller.neighbours`` large enough); the bounds are finite.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from swarmfield.errors import ScenarioError
+from swarmfield.sensing.neighbourhood import Neighbourhood
+
+__all__ = ["BackupForm", "backup_filter", "braking_trajectory", "braking_gap", "deviation_gain"]
+
+
+@njit(cache=True, inline="always")
+def _plan(s, a, T):  # pragma: no cover - compiled
+    """Braking plan from speed s: full periods k, speed entering the last one, stop time."""
+    k = math.floor(s / (a * T)) if s > 0.0 else 0.0
+    sk = s - a * k * T
+    if sk < 0.0:  # rounding at an exact multiple
+        sk = 0.0
+    t_stop = k * T + (T if sk > 0.0 else 0.0)
+    return k, sk, t_stop
+
+
+@njit(cache=True, inline="always")
+def _progress(s, a, T, k, sk, tau):  # pragma: no cover - compiled
+    """Distance travelled along the braking line after time tau."""
+    t1 = k * T
+    if tau <= t1:
+        return s * tau - 0.5 * a * tau * tau
+    phi_k = s * t1 - 0.5 * a * t1 * t1
+    sig = min(tau - t1, T)
+    return phi_k + sk * sig - 0.5 * (sk / T) * sig * sig
+
+
+@njit(cache=True)
+def _trajectory(x, v, a, T, taus):  # pragma: no cover - compiled
+    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    k, sk, _ = _plan(s, a, T)
+    out = np.empty((len(taus), 3))
+    for m in range(len(taus)):
+        f = _progress(s, a, T, k, sk, taus[m]) / s if s > 0.0 else 0.0
+        for d in range(3):
+            out[m, d] = x[d] + v[d] * f
+    return out
+
+
+def braking_trajectory(x: np.ndarray, v: np.ndarray, max_acceleration: float, period: float,
+                       taus: np.ndarray) -> np.ndarray:  # fmt: skip
+    """B(tau): where an agent at ``x`` (3,), m, with velocity ``v`` (3,), m/s,
+    is at each time ``taus`` (T,), s, while it brakes with the backup command
+    (bound ``max_acceleration``, m/s^2, held over ``period``, s). Returns (T, 3), m."""
+    return _trajectory(np.asarray(x, float), np.asarray(v, float), float(max_acceleration), float(period),
+                       np.asarray(taus, float))  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _seg_dist(q0, q1):  # pragma: no cover - compiled
+    """Distance from the origin to the segment [q0, q1] (3-vectors as tuples)."""
+    dx, dy, dz = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    dd = dx * dx + dy * dy + dz * dz
+    t = 0.0
+    if dd > 0.0:
+        t = -(q0[0] * dx + q0[1] * dy + q0[2] * dz) / dd
+        t = min(1.0, max(0.0, t))
+    px, py, pz = q0[0] + t * dx, q0[1] + t * dy, q0[2] + t * dz
+    return math.sqrt(px * px + py * py + pz * pz)
+
+
+@njit(cache=True)
+def _gap(p, vi, ai, vj, aj, T, tol):  # pragma: no cover - compiled
+    """Lower bound on min_tau |B_i - B_j| for x_i - x_j = p; aj = 0 and vj = 0: a static point."""
+    si = math.sqrt(vi[0] ** 2 + vi[1] ** 2 + vi[2] ** 2)
+    sj = math.sqrt(vj[0] ** 2 + vj[1] ** 2 + vj[2] ** 2)
+    ki, ski, ti = _plan(si, ai, T)
+    if sj > 0.0:
+        kj, skj, tj = _plan(sj, aj, T)
+    else:
+        kj, skj, tj = 0.0, 0.0, 0.0
+    t_end = max(ti, tj)
+    if t_end == 0.0:
+        return math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2)
+    curv = ai + (aj if sj > 0.0 else 0.0)
+    n = int(math.ceil(t_end * math.sqrt(curv / (8.0 * tol))))
+    n = min(max(n, 1), 4096)
+    delta = t_end / n
+    best = np.inf
+    q0 = (p[0], p[1], p[2])
+    for m in range(1, n + 1):
+        tau = m * delta
+        fi = _progress(si, ai, T, ki, ski, tau) / si if si > 0.0 else 0.0
+        fj = _progress(sj, aj, T, kj, skj, tau) / sj if sj > 0.0 else 0.0
+        q1 = (p[0] + vi[0] * fi - vj[0] * fj, p[1] + vi[1] * fi - vj[1] * fj, p[2] + vi[2] * fi - vj[2] * fj)
+        best = min(best, _seg_dist(q0, q1))
+        q0 = q1
+    return best - curv * delta * delta / 8.0
+
+
+def braking_gap(p: np.ndarray, v_i: np.ndarray, a_i: float, v_j: np.ndarray, a_j: float, period: float,
+                tolerance: float = 1e-3) -> float:  # fmt: skip
+    """A lower bound, within ``tolerance`` (m), on the closest approach of two
+    agents (x_i - x_j = ``p``, m; velocities m/s; bounds m/s^2) that both brake
+    with the backup command held over ``period`` (s). ``v_j = 0`` is a static point."""
+    return float(_gap(np.asarray(p, float), np.asarray(v_i, float), float(a_i), np.asarray(v_j, float),
+                      float(a_j), float(period), float(tolerance)))  # fmt: skip
+
+
+@njit(cache=True)
+def _curve(x, v, a, T, h, n, out):  # pragma: no cover - compiled
+    """Braking trajectory from (x, v) sampled at tau = 0, h, ..., n h into out (n + 1, 3)."""
+    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    k, sk, _ = _plan(s, a, T)
+    for m in range(n + 1):
+        f = _progress(s, a, T, k, sk, m * h) / s if s > 0.0 else 0.0
+        for d in range(3):
+            out[m, d] = x[d] + v[d] * f
+
+
+@njit(cache=True)
+def _held(x, v, u, a, T, h, n, out):  # pragma: no cover - compiled
+    """u held for T, then the backup: sampled like :func:`_curve`."""
+    x1 = np.empty(3)
+    v1 = np.empty(3)
+    for d in range(3):
+        x1[d] = x[d] + v[d] * T + 0.5 * u[d] * T * T
+        v1[d] = v[d] + u[d] * T
+    s1 = math.sqrt(v1[0] ** 2 + v1[1] ** 2 + v1[2] ** 2)
+    k, sk, _ = _plan(s1, a, T)
+    for m in range(n + 1):
+        tau = m * h
+        if tau <= T:
+            for d in range(3):
+                out[m, d] = x[d] + v[d] * tau + 0.5 * u[d] * tau * tau
+        else:
+            f = _progress(s1, a, T, k, sk, tau - T) / s1 if s1 > 0.0 else 0.0
+            for d in range(3):
+                out[m, d] = x1[d] + v1[d] * f
+
+
+@njit(cache=True, inline="always")
+def _dot(a, b):  # pragma: no cover - compiled
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True)
+def _keeps(Q, D, c2, share, eq, ed):  # pragma: no cover - compiled
+    """Does q(tau).delta(tau) >= -share (|q|^2 - c^2) hold between every pair of samples?
+
+    Q, D : (n + 1, 3) samples of q (the pair's offset on the braking
+    trajectories) and delta (the agent's deviation from its own); both are
+    linearly interpolated, with interpolation errors at most eq and ed.
+    """
+    n = Q.shape[0] - 1
+    for m in range(n):
+        q0, q1, d0, d1 = Q[m], Q[m + 1], D[m], D[m + 1]
+        dq = q1 - q0
+        dd = d1 - d0
+        # g(t) = q.delta + share |q|^2 - share c^2 along the interpolants, t in [0, 1]
+        A = _dot(q0, d0) + share * (_dot(q0, q0) - c2)
+        Bc = _dot(q0, dd) + _dot(dq, d0) + 2.0 * share * _dot(q0, dq)
+        C = _dot(dq, dd) + share * _dot(dq, dq)
+        g = min(A, A + Bc + C)
+        if C > 0.0:
+            t = -Bc / (2.0 * C)
+            if 0.0 < t < 1.0:
+                g = min(g, A + Bc * t + C * t * t)
+        qn = math.sqrt(max(_dot(q0, q0), _dot(q1, q1)))
+        dn = math.sqrt(max(_dot(d0, d0), _dot(d1, d1)))
+        if g - (eq * dn + qn * ed + eq * ed + 2.0 * share * qn * eq) < 0.0:
+            return False
+    return True
+
+
+def deviation_gain(speed: np.ndarray, max_acceleration: np.ndarray, period: float) -> np.ndarray:
+    """kappa = T |v| / a + 2 T^2 (s^2): a command u held for one period keeps
+    the agent, and then its braking trajectory, within kappa |u - u_b| (m) of
+    the braking trajectory it had (module docstring)."""
+    return period * speed / max_acceleration + 2.0 * period * period
+
+
+@njit(cache=True, inline="always")
+def _reach(s, a, T):  # pragma: no cover - compiled
+    """How far the backup takes an agent at speed s before it stops."""
+    k, sk, t_stop = _plan(s, a, T)
+    return _progress(s, a, T, k, sk, t_stop)
+
+
+@njit(cache=True, inline="always")
+def _room(m, c, share):  # pragma: no cover - compiled
+    """The largest deviation D with -m D + share (m^2 - c^2) >= 0 (0 if m <= c)."""
+    return share * (m * m - c * c) / m if m > c else 0.0
+
+
+@njit(cache=True)
+def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
+    """Filter agent i's command into out[i], status[i]."""
+    K = present.shape[1]
+    M = p_o.shape[1]
+    J = K + M
+    vi = v[i]
+    ai = a[i]
+    si = math.sqrt(_dot(vi, vi))
+    ub = np.empty(3)
+    scale = ai / si if si >= ai * T else 1.0 / T
+    for d in range(3):
+        ub[d] = -vi[d] * scale if si > 0.0 else 0.0
+    un = u_nom[i]
+    nn = math.sqrt(_dot(un, un))
+    sc = ai / nn if nn > ai else 1.0
+    du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
+    kappa = T * si / ai + 2.0 * T * T
+    d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
+    reach_i = _reach(si, ai, T)
+    # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
+    needs = np.zeros(J, dtype=np.bool_)
+    room = np.full(J, np.inf)
+    c_of = np.empty(J)
+    sh = np.empty(J)
+    for q in range(J):
+        if q < K:
+            if not present[i, q]:
+                continue
+            c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
+            share = 0.25  # the neighbour keeps the other half of the slack
+            wv = vi - vj[i, q]
+            sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
+            if aj[i, q] == ai:
+                # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
+                m0 = math.sqrt(_dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(_dot(wv, wv))
+            else:
+                m0 = math.sqrt(_dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
+        else:
+            o = q - K
+            c = b[i, o] + tol  # the clearance, plus the radius of a sphere or cylinder
+            share = 0.5  # a static obstacle takes nothing: all of it
+            po = p_o[i, o]
+            m0 = math.sqrt(po[0] ** 2 + po[1] ** 2 + (0.0 if vert[o] else po[2] ** 2)) - reach_i
+        c_of[q] = c
+        sh[q] = share
+        r0 = _room(m0, c, share)
+        room[q] = r0
+        needs[q] = not (m0 > c and d_nom <= r0)
+    if not needs.any():
+        out[i] = un
+        status[i] = 0
+        return
+    # 2. The pairs left: sample both braking trajectories.
+    t_end = (si + ai * T) / ai + 2.0 * T
+    curv = ai
+    for q in range(K):
+        if needs[q]:
+            sj = math.sqrt(_dot(vj[i, q], vj[i, q]))
+            t_end = max(t_end, sj / aj[i, q] + T)
+            curv = max(curv, aj[i, q])
+    n = int(math.ceil(t_end * math.sqrt((ai + curv) / (8.0 * tol))))
+    n = min(max(n, 2), 4096)
+    h = t_end / n
+    eq = (ai + curv) * h * h / 8.0
+    ed = 2.0 * ai * h * h / 8.0
+    Bi = np.empty((n + 1, 3))
+    _curve(x_zero, vi, ai, T, h, n, Bi)  # own position at the origin
+    Bj = np.empty((n + 1, 3))
+    Qs = np.empty((J, n + 1, 3))
+    worst = np.inf
+    zero = np.zeros(3)
+    for q in range(J):
+        if not needs[q]:
+            continue
+        if q < K:
+            _curve(-p[i, q], vj[i, q], aj[i, q], T, h, n, Bj)
+        else:
+            _curve(-p_o[i, q - K], zero, 1.0, T, h, n, Bj)
+        for m in range(n + 1):
+            for d in range(3):
+                Qs[q, m, d] = Bi[m, d] - Bj[m, d]
+            if q >= K and vert[q - K]:
+                Qs[q, m, 2] = 0.0  # a vertical cylinder: the horizontal distance to its axis
+        best = np.inf
+        for m in range(n):
+            best = min(best, _seg_dist(Qs[q, m], Qs[q, m + 1]))
+        m_lb = best - eq
+        worst = min(worst, m_lb - c_of[q])
+        room[q] = max(room[q], _room(m_lb, c_of[q], sh[q]))
+        if drop_lost and m_lb - c_of[q] < -2.0 * tol:
+            needs[q] = False  # lost to braking already: left to the nominal law
+    lost = worst < -2.0 * tol
+    if lost and not drop_lost:
+        out[i] = ub  # already inside the set it should keep out of: brake
+        status[i] = 2
+        return
+    # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
+    lam_safe = 1.0
+    for q in range(J):
+        if needs[q]:
+            lam_safe = min(lam_safe, room[q] / d_nom if d_nom > 0.0 else 1.0)
+    X = np.empty((n + 1, 3))
+    D = np.empty((n + 1, 3))
+    u = np.empty(3)
+    lo, lam = lam_safe, 1.0
+    hi = 1.0
+    best_lam = lam_safe
+    for it in range(iters + 1):
+        if lam <= lo and it > 0:
+            break
+        for d in range(3):
+            u[d] = ub[d] + lam * (un[d] * sc - ub[d])
+        _held(x_zero, vi, u, ai, T, h, n, X)
+        for m in range(n + 1):
+            for d in range(3):
+                D[m, d] = X[m, d] - Bi[m, d]
+        ok = True
+        for q in range(J):
+            if needs[q] and not _keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eq, ed):
+                ok = False
+                break
+        if ok:
+            best_lam = lam
+            if it == 0:
+                break
+            lo = lam
+        else:
+            hi = lam
+        lam = 0.5 * (lo + hi)
+    if best_lam >= 1.0:
+        out[i] = un
+        status[i] = 2 if lost else 0
+    else:
+        for d in range(3):
+            out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
+        status[i] = 2 if lost else 1
+
+
+@njit(cache=True, parallel=True)
+def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
+    L = present.shape[0]
+    out = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    for i in prange(L):
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost)
+    return out, status
+
+
+@njit(cache=True)
+def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
+    L = present.shape[0]
+    out = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    for i in range(L):
+        _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost)
+    return out, status
+
+
+#: Below this many agents the filter runs on one thread (a parallel region costs more than it saves).
+PARALLEL_FROM = 256
+
+
+def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin: float = 0.0,
+                  tolerance: float = 2e-3, iterations: int = 8, fallback: str = "drop"):  # fmt: skip
+    """Filter ``desired`` (B, N, 3), m/s^2, with the braking-trajectory barrier.
+
+    Parameters
+    ----------
+    period : T, s, the period the command is held over.
+    margin : added to every security distance and clearance, m.
+    tolerance : how far below the true closest approach the computed one may be, m.
+    iterations : bisection steps on the blend between braking and the nominal command.
+    fallback : what an agent that finds a pair already lost (h < 0) does: ``"drop"`` leaves
+        those pairs to the nominal law and keeps guarding the others; ``"stop"`` brakes.
+
+    Returns
+    -------
+    acceleration : (B, N, 3); status : (B, N) int8, 0 unchanged, 1 changed, 2 infeasible (braking).
+    """
+    B, N = desired.shape[:2]
+    K = nb.present.shape[2]
+    M = nb.p_o.shape[2]
+    L = B * N
+    # A sphere is its centre with the clearance plus its radius (exact); a cylinder its vertical
+    # axis with the same (exact when unbounded, conservative when not).
+    if nb.obstacle_radius is not None:
+        p_o, vert = nb.p_oc, np.ascontiguousarray(nb.obstacle_vertical, dtype=np.bool_)
+        clearance = (nb.b + margin)[..., None] + nb.obstacle_radius
+    else:
+        p_o, vert = nb.p_o, np.zeros(M, dtype=np.bool_)
+        clearance = np.broadcast_to((nb.b + margin)[..., None], (B, N, M))
+
+    def flat(arr, tail):
+        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
+
+    kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
+    u, status = kernel(flat(desired, (3,)), np.zeros(3), flat(nb.v, (3,)), flat(nb.max_acceleration, ()),
+                            flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,)),
+                            flat(nb.c_pair + margin, (K,)),
+                            np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
+                            flat(p_o, (M, 3)), flat(clearance, (M,)), vert, float(period), float(tolerance),
+                            int(iterations), fallback == "drop")  # fmt: skip
+    return u.reshape(B, N, 3), status.reshape(B, N)
+
+
+class BackupForm:
+    """The ``backup`` form as a registered filter form (see :class:`~swarmfield.safety.filter.PairwiseForm`)."""
+
+    def check(self, scn) -> None:
+        """The form brakes at the bound: every agent needs one."""
+        if scn.swarm.max_acceleration is None:
+            raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
+
+    def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains):
+        u, status = backup_filter(desired, nb, gains.period, gains.margin, fallback=gains.fallback)
+        return u, status != 0, status == 2

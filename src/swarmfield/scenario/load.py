@@ -1,0 +1,115 @@
+"""Reading scenarios: built-in names, files, YAML, validation, and writing one back as YAML."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from swarmfield.config.scenario import Scenario
+from swarmfield.errors import ScenarioError
+from swarmfield.scenario.checks import check
+from swarmfield.scenario.messages import from_validation_error
+from swarmfield.scenario.overrides import apply_overrides
+
+__all__ = ["builtin_names", "builtin_text", "parse_yaml", "parse_scenario", "load_scenario", "scenario_to_yaml"]
+
+
+def _folder():
+    return resources.files("swarmfield.scenario") / "builtin"
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped in the package."""
+    return sorted(p.name[: -len(".yaml")] for p in _folder().iterdir() if p.name.endswith(".yaml"))
+
+
+def builtin_text(name: str) -> str:
+    """The YAML text of a built-in scenario."""
+    if name not in builtin_names():
+        raise ScenarioError("scenario", f"no built-in scenario {name!r} (built-ins: {', '.join(builtin_names())})")
+    return (_folder() / f"{name}.yaml").read_text()
+
+
+def _read_source(source: str | Path) -> str:
+    path = Path(source)
+    if path.is_file():
+        try:
+            return path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError("scenario", f"cannot read {str(path)!r}: {exc}") from None
+    if str(source) in builtin_names():
+        return builtin_text(str(source))
+    raise ScenarioError(
+        "scenario", f"no such file or built-in scenario {str(source)!r} (built-ins: {', '.join(builtin_names())})"
+    )
+
+
+def parse_yaml(text: str) -> dict:
+    """A scenario file's text as a mapping; malformed YAML is a :class:`ScenarioError` with its line."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "cannot be parsed"
+        raise ScenarioError("scenario", f"malformed YAML{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError("scenario", f"the file must hold a mapping of keys (got {type(data).__name__})")
+    return data
+
+
+def parse_scenario(data: dict) -> Scenario:
+    """Validate a mapping as a :class:`Scenario`; raise :class:`ScenarioError`."""
+    try:
+        scn = Scenario.model_validate(data)
+    except ValidationError as err:
+        raise from_validation_error(err) from None
+    return check(scn)
+
+
+def load_scenario(source: str | Path | dict, overrides: list[str] | None = None) -> Scenario:
+    """Load and validate a scenario.
+
+    Parameters
+    ----------
+    source : path, built-in name, or an already-parsed mapping.
+    overrides : ``PATH=VALUE`` strings applied before validation.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the field and the problem.
+    """
+    data = source if isinstance(source, dict) else parse_yaml(_read_source(source))
+    if overrides:
+        data = apply_overrides(data, overrides)
+    return parse_scenario(data)
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def scenario_to_yaml(scn: Scenario) -> str:
+    """The validated scenario as YAML (defaults filled in)."""
+    data = scn.model_dump()
+    if data.get("commands"):
+        data.pop("targets")  # filled in from the timeline; the file gives the timeline
+    return yaml.safe_dump(_clean(data), sort_keys=False, default_flow_style=None)
+
+
+def with_values(scn: Scenario, values: dict[str, Any]) -> Scenario:
+    """``scn`` with keys set by dotted path (``{"controller.law": "reynolds"}``), validated and checked
+    again: the typed way for a study to build a scenario from another."""
+    data = scn.model_dump(exclude_unset=True)
+    if data.get("commands"):
+        data.pop("targets", None)
+    return parse_scenario(apply_overrides(data, [], values))

@@ -1,0 +1,63 @@
+"""``--set PATH=VALUE`` overrides (and the same by value) on a scenario's raw mapping."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import yaml
+
+from swarmfield.errors import ScenarioError
+
+__all__ = ["apply_overrides", "set_path"]
+
+
+def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
+    """Set ``data[path]`` in place, ``path`` dotted (list items by number, ``targets.1.after``).
+
+    Missing mappings on the way are created; the schema then rejects keys it does not know.
+    ``label`` names the option in errors (default ``--set PATH``).
+    """
+    parts = path.strip().split(".")
+    if not path.strip() or any(not p for p in parts):
+        raise ScenarioError(label or "--set", f"empty key in path {path!r}")
+    label = label or f"--set {path}"
+    node: Any = data
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        here = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(label, f"{here!r}: no list item {part}")
+            key: Any = int(part)
+        elif isinstance(node, dict):
+            key = part
+        else:
+            raise ScenarioError(label, f"{'.'.join(parts[:depth])!r} is not a mapping or list")
+        if last:
+            node[key] = value
+        else:
+            if isinstance(node, dict) and (key not in node or node[key] is None):
+                node[key] = {}
+            node = node[key]
+
+
+def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | None = None) -> dict:
+    """Apply ``PATH=VALUE`` overrides, then ``values`` (path -> Python value), to a deep copy of ``data``.
+
+    ``VALUE`` is read as YAML, so ``3``, ``0.5``, ``null``, ``gaussian`` and
+    ``[1, 2, 0]`` all work.
+    """
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError("--set", f"expected PATH=VALUE, got {item!r}")
+        path, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError:
+            raise ScenarioError(f"--set {path}", f"cannot parse value {raw!r}") from None
+        set_path(data, path, value)
+    for path, value in (values or {}).items():
+        set_path(data, path, copy.deepcopy(value), label=path)
+    return data

@@ -1,0 +1,338 @@
+"""An exact nearest-neighbour index for large swarms: a uniform cell list (numba).
+
+Agents are binned into cubic cells of side h over the swarm's bounding box
+and sorted by cell (a counting sort), z fastest, so that the cells of one
+(x, y) column are contiguous in memory. A query scans cubes of cells of
+growing half-width k = 1, 2, ... around the agent's own cell and stops as
+soon as its best squared distance is below (k h - 2 delta)^2: every agent
+not yet scanned is in a cell more than k cells away along some axis, so at
+least k h - 2 delta away, where delta bounds how far any agent has moved
+since it was binned (0 for a fresh index). The result is therefore exact,
+ties going to the lowest index, for any h and delta; they only set the
+speed. An agent far from everyone else (more shells than agents) is
+answered by a plain scan.
+
+The cell side defaults to (volume / N)^(1/d) over the d axes along which
+the swarm has any extent (about one agent per cell for a uniform swarm on a
+line, in a plane or in a volume), enlarged where needed so that there are
+at most 8 N + 64 cells. Clustered swarms stay exact but slow down, since
+their cells hold many agents.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["CellList", "build_index", "query_nearest", "cell_size", "Index", "NeighbourTracker"]
+
+
+@njit(cache=True)
+def cell_size(x):  # pragma: no cover - compiled
+    """Default cell side (m) for positions ``x`` (N, 3): about one agent per cell."""
+    n = x.shape[0]
+    vol = 1.0
+    dims = 0
+    for d in range(3):
+        lo = np.inf
+        hi = -np.inf
+        for i in range(n):
+            v = x[i, d]
+            lo = min(lo, v)
+            hi = max(hi, v)
+        ext = hi - lo
+        if ext > 0.0 and math.isfinite(ext):
+            vol *= ext
+            dims += 1
+    if dims == 0 or n < 2:
+        return 1.0
+    h = (vol / n) ** (1.0 / dims)
+    if not (h > 0.0 and math.isfinite(h)):
+        return 1.0
+    return h
+
+
+@njit(cache=True, parallel=True)
+def build_index(x, h):  # pragma: no cover - compiled
+    """Bin ``x`` (N, 3) into cells of side about ``h`` (enlarged to cap the cell count).
+
+    Returns ``cell`` (N,) int64 linear cell of each agent, ``order`` (N,)
+    agent indices sorted by cell (ascending index within a cell), ``start``
+    (C + 1,) offsets into ``order``, ``lo`` (3,) the grid origin, ``dims``
+    (3,) cells per axis, and the cell side actually used.
+    """
+    n = x.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for d in range(3):
+        lo[d] = x[:, d].min()
+        hi[d] = x[:, d].max()
+    dims = np.empty(3, dtype=np.int64)
+    while True:
+        total = 1.0
+        for d in range(3):
+            dims[d] = np.int64(math.floor((hi[d] - lo[d]) / h)) + 1
+            total *= dims[d]
+        if total <= 8.0 * n + 64.0:
+            break
+        h *= max(1.01, (total / (8.0 * n + 64.0)) ** (1.0 / 3.0))
+    C = dims[0] * dims[1] * dims[2]
+    cell = np.empty(n, dtype=np.int64)
+    inv = 1.0 / h
+    for i in prange(n):
+        cx = min(np.int64((x[i, 0] - lo[0]) * inv), dims[0] - 1)
+        cy = min(np.int64((x[i, 1] - lo[1]) * inv), dims[1] - 1)
+        cz = min(np.int64((x[i, 2] - lo[2]) * inv), dims[2] - 1)
+        cell[i] = (cx * dims[1] + cy) * dims[2] + cz
+    counts = np.zeros(C + 1, dtype=np.int64)
+    for i in range(n):
+        counts[cell[i] + 1] += 1
+    for c in range(C):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):  # stable: ascending agent index inside each cell
+        c = cell[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    return cell, order, counts, lo, dims, h
+
+
+@njit(cache=True, inline="always")
+def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance, rank,
+                need_second=True, direct=True):  # pragma: no cover  # fmt: skip
+    """Nearest other agent of agent ``i`` (binned in linear cell ``c``) and the two least squared distances.
+
+    Returns ``(j, d1, d2)``: j is exact (ties to the lowest index, -1 if
+    none within ``max_distance``), d1 its squared distance, and d2 the
+    exact squared distance of the second nearest (inf if none, or if it is
+    beyond ``max_distance``). ``xs`` holds the agents' *current* positions
+    in index order (xs[k] is agent order[k]), or with ``direct`` false in
+    agent order (xs[order[k]]). Ties go to the lowest
+    ``rank`` (the agents' original indices when the state is kept permuted).
+    With ``need_second`` false the search stops as soon as j is certain, and
+    d2 is only an upper bound.
+    """
+    n = order.shape[0]
+    nz = dims[2]
+    nyz = dims[1] * nz
+    cx = c // nyz
+    cy = (c // nz) % dims[1]
+    cz = c % nz
+    best = np.inf
+    bj = -1
+    second = np.inf
+    k = 1
+    lo_k = 0  # cube half-width already scanned
+    while True:
+        for x_ in range(max(cx - k, 0), min(cx + k, dims[0] - 1) + 1):
+            for y_ in range(max(cy - k, 0), min(cy + k, dims[1] - 1) + 1):
+                row = x_ * nyz + y_ * nz
+                inner = abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k
+                if inner:  # only the two new z-ends of this column
+                    zs = (cz - k, cz + k)
+                    for z_ in zs:
+                        if 0 <= z_ < nz:
+                            best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, start[row + z_],
+                                                      start[row + z_ + 1], best, bj, second, rank, direct)  # fmt: skip
+                else:
+                    z0 = max(cz - k, 0)
+                    z1 = min(cz + k, nz - 1)
+                    best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1],
+                                              best, bj, second, rank, direct)  # fmt: skip
+        lo_k = k + 1
+        reach = k * h - 2.0 * delta  # nothing unscanned is closer than this
+        covered = cx - k <= 0 and cy - k <= 0 and cz - k <= 0 and cx + k >= dims[0] - 1 \
+            and cy + k >= dims[1] - 1 and cz + k >= dims[2] - 1
+        target = second if need_second else best
+        if covered or (reach > 0.0 and target < reach * reach) or reach > max_distance:
+            break
+        k += 1
+        if (2 * k + 1) ** 3 > 8 + n:
+            # far from everyone: a plain scan is cheaper than more shells
+            best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, 0, n, np.inf, -1, np.inf, rank, direct)
+            break
+    r2 = max_distance * max_distance
+    if second > r2:
+        second = np.inf
+    if bj >= 0 and best > r2:
+        return -1, np.inf, np.inf
+    return bj, best, second
+
+
+@njit(cache=True, inline="always")
+def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second, rank, direct):  # pragma: no cover - compiled
+    # direct: xs is sorted like ``order`` (xs[k] is agent order[k]); else xs is in agent order.
+    for k in range(a, b):
+        j = order[k]
+        if j == i:
+            continue
+        p = k if direct else j
+        r0 = xi0 - xs[p, 0]
+        r1 = xi1 - xs[p, 1]
+        r2 = xi2 - xs[p, 2]
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        if d2 < best or (d2 == best and (bj < 0 or rank[j] < rank[bj])):
+            second = best
+            best = d2
+            bj = j
+        elif d2 < second:
+            second = d2
+    return best, bj, second
+
+
+@njit(cache=True, parallel=True)
+def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  # pragma: no cover - compiled
+    """For every agent at positions ``x``: nearest neighbour (N,) and the two least squared distances (N,), (N,)."""
+    n = x.shape[0]
+    xs = np.empty((n, 3))
+    for k in prange(n):
+        xs[k] = x[order[k]]
+    out = np.empty(n, dtype=np.int64)
+    d1 = np.empty(n)
+    d2 = np.empty(n)
+    for k in prange(n):
+        i = order[k]
+        out[i], d1[i], d2[i] = nearest_two(i, xs[k, 0], xs[k, 1], xs[k, 2], cell[i], xs, order, start, dims, h,
+                                           delta, max_distance, rank)  # fmt: skip
+    return out, d1, d2
+
+
+class Index:
+    """A built cell list over one swarm: ``Index(x)`` then ``index.nearest(x_now, delta)``."""
+
+    def __init__(self, x: np.ndarray, h: float | None = None, rank: np.ndarray | None = None):
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        self.rank = np.arange(len(x), dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
+        h0 = cell_size(x) if h is None else float(h)
+        self.cell, self.order, self.start, self.lo, self.dims, self.h = build_index(x, h0)
+        # Binning rounds: allow a few ulps of the coordinates on top of any motion.
+        self.slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + self.h)
+
+    def nearest(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf) -> np.ndarray:
+        """Nearest neighbours at positions ``x`` (N, 3), every agent within ``delta`` of where it was binned."""
+        return self.nearest_two(x, delta, max_distance)[0]
+
+    def nearest_two(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf):
+        """Nearest neighbours and the first and second least squared distances, all (N,)."""
+        return query_nearest(np.ascontiguousarray(x, dtype=np.float64), self.cell, self.order, self.start,
+                             self.dims, self.h, float(delta) + self.slack, float(max_distance), self.rank)  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _track(x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out, each, max_fraction):  # pragma: no cover
+    """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild."""
+    n = x.shape[0]
+    u0 = 0.0
+    u1 = 0.0
+    u2 = 0.0
+    for i in prange(n):
+        u0 += x[i, 0] - x_q[i, 0]
+        u1 += x[i, 1] - x_q[i, 1]
+        u2 += x[i, 2] - x_q[i, 2]
+    u0 /= n
+    u1 /= n
+    u2 /= n
+    for i in prange(n):
+        r0 = x[i, 0] - x_q[i, 0] - u0
+        r1 = x[i, 1] - x_q[i, 1] - u1
+        r2 = x[i, 2] - x_q[i, 2] - u2
+        each[i] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    dmax = each.max()  # a plain reduction: only += style reductions are safe inside prange
+    if dmax > 0.25 * h:
+        return -1, dmax
+    flagged = 0
+    for i in prange(n):
+        if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[nbr_q[i]] + dmax + 4.0 * slack:
+            flagged += 1
+    if flagged > max_fraction * n:
+        return -1, dmax
+    delta = dmax + slack
+    for i in prange(n):
+        j = nbr_q[i]
+        if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[j] + dmax + 4.0 * slack:
+            # Distances are unchanged by the common shift u, and x - u lies within D of the
+            # binned positions: query the index with the true positions and delta = D.
+            j, _, _ = nearest_two(i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h, delta, np.inf,
+                                  rank, False, False)  # fmt: skip
+        out[i] = j
+    return flagged, dmax
+
+
+class NeighbourTracker:
+    """Exact nearest neighbours of a moving swarm, re-using work between calls.
+
+    A full query (index build plus every agent's nearest and second-nearest
+    squared distances, d1 <= d2) is made at some positions x_q. At later
+    positions x, agent k has moved D_k = |x_k - x_q,k - u| relative to the
+    swarm's mean displacement u (distances do not change under a common
+    translation, so a migrating swarm only pays for its relative motion),
+    and D = max_k D_k.
+    Agent i's neighbour j cannot have changed if
+    sqrt(d2) - sqrt(d1) > 2 D_i + D_j + D: j is now at most
+    sqrt(d1) + D_i + D_j away and every other agent at least
+    sqrt(d2) - D_i - D. The other agents are re-answered exactly from the
+    same index (widened by D). So every call is exact; the tracker only
+    decides how much work that takes. A new full query is made when D
+    exceeds a quarter of the cell side or more than a quarter of the agents
+    need re-answers.
+    """
+
+    def __init__(self, rank: np.ndarray | None = None):
+        self.rank = rank  # tie-break order (original indices); None = the agents' own order
+        self.index: Index | None = None
+        self.x_q = None
+        self.full_queries = 0
+        self.requeried = 0
+
+    def _full(self, x):
+        self.index = Index(x, rank=self.rank)
+        self.x_q = x.copy()
+        self.nbr, self.d1, self.d2 = self.index.nearest_two(x)
+        self.out = np.empty_like(self.nbr)
+        self.each = np.empty(len(x))
+        self.full_queries += 1
+        self.out[:] = self.nbr
+        return self.out
+
+    def nearest(self, x: np.ndarray) -> np.ndarray:
+        """Nearest neighbour (N,) of every agent at positions ``x`` (N, 3); -1 where N = 1.
+
+        The returned array is the tracker's own and is overwritten by the next call.
+        """
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        n = len(x)
+        if n < 2:
+            return np.full(n, -1, dtype=np.int64)
+        if self.index is None or len(self.x_q) != n:
+            return self._full(x)
+        ix = self.index
+        count, _ = _track(x, self.x_q, self.nbr, self.d1, self.d2, ix.cell, ix.order, ix.start, ix.dims, ix.h,
+                          ix.slack, ix.rank, self.out, self.each, 0.25)  # fmt: skip
+        if count < 0:
+            return self._full(x)
+        self.requeried += count
+        return self.out
+
+
+class CellList:
+    """Exact nearest neighbour for large N (see the module doc), one tracker per swarm of a batch.
+
+    The trackers keep their index between calls (a search object belongs to
+    one run), which only saves work: every answer is exact.
+    """
+
+    def __init__(self):
+        self.trackers: list[NeighbourTracker] = []
+
+    def nearest(self, positions: np.ndarray) -> np.ndarray:
+        """See :class:`~swarmfield.neighbours.NeighbourSearch`. ``positions``: (B, N, 3), m."""
+        B, N, _ = positions.shape
+        while len(self.trackers) < B:
+            self.trackers.append(NeighbourTracker())
+        out = np.empty((B, N), dtype=np.int64)
+        for b in range(B):
+            out[b] = self.trackers[b].nearest(positions[b])
+        return out

@@ -1,0 +1,140 @@
+"""What an agent knows of its neighbours when sensing and communication are imperfect.
+
+``sensing: {position_noise, velocity_noise, latency, loss, timeout, failsafe}``
+
+With a ``sensing`` block the controller is sampled (zero-order hold, at
+``controller.sample_period``, else every step) and each agent works from a
+*frame*: its neighbours' positions and velocities as last received. At each
+sample n, for every agent:
+
+1. the frame on offer is the swarm as it was ``latency`` samples earlier
+   (the neighbours chosen then, from the positions then, as
+   :func:`swarmfield.sensing.sense` does), each neighbour's position and
+   velocity plus independent Gaussian noise of standard deviation
+   ``position_noise`` (m) and ``velocity_noise`` (m/s) per axis;
+2. with probability ``loss`` the whole frame is lost, and the agent keeps the
+   last one it received (hold last value);
+3. the age of its information is the time from the sample whose state its
+   frame shows to now: (samples since the frame it holds was received +
+   latency) x the sample period, s, once ``latency`` samples exist (before
+   that the frame shows the start); recorded (``info_age``);
+4. if the age exceeds ``timeout`` (s), the agent's failsafe takes over:
+   ``hold`` (zero acceleration: keep the velocity) or ``brake`` (the bound
+   against its own velocity), whatever the law and the filter said; recorded
+   (``failsafe``) and counted (:func:`swarmfield.metrics.failsafe_count`).
+
+With ``predict: true`` each agent dead-reckons its neighbours: it places
+each at x_j + v_j age, its received position carried forward by its received
+velocity over the age of the information (latency compensation; exact for
+neighbours flying at constant velocity, noise aside). Without it the frame
+is used as received, so that a latency of tau reads a neighbour flying at
+v about v tau behind where it is.
+
+The agent's own position and velocity are exact and current; the obstacles
+(a known map) too. All draws come from the run's one generator, in a fixed
+order (noise then loss, every sample), so a seed fixes everything.
+Before ``latency`` samples exist the oldest state (the start) is used.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from swarmfield.sensing.neighbourhood import Neighbourhood
+
+__all__ = ["Perception"]
+
+
+@dataclass
+class Perception:
+    """The frames of every agent; see the module docstring. Parameters as in ``sensing``."""
+
+    position_noise: float
+    velocity_noise: float
+    latency: int
+    loss: float
+    timeout: float | None
+    failsafe: str
+    period: float
+    predict: bool = False
+    history: deque = field(default_factory=deque)
+    frame: Neighbourhood | None = None
+    xj: np.ndarray | None = None
+    vj: np.ndarray | None = None
+    held: np.ndarray | None = None  # (B, N) samples since the held frame was received
+    stamp: np.ndarray | None = None  # (B, N) the sample whose state the held frame shows
+    samples: int = 0  # samples so far
+
+    def update(self, x: np.ndarray, v: np.ndarray, sense_at, rng: np.random.Generator) -> None:
+        """Receive (or lose) this sample's frames. ``sense_at(x, v)`` is the loop's perfect sensing."""
+        self.history.append((x.copy(), v.copy()))
+        while len(self.history) > self.latency + 1:
+            self.history.popleft()
+        shown = max(self.samples - self.latency, 0)  # the sample whose state is on offer
+        self.samples += 1
+        x_then, v_then = self.history[0]
+        nb = sense_at(x_then, v_then)
+        B, N, K = nb.index.shape
+        j = np.maximum(nb.index, 0)
+        b = np.arange(B)[:, None, None]
+        xj = x_then[b, j]
+        vj = v_then[b, j]
+        noise_x = rng.standard_normal((B, N, K, 3))
+        noise_v = rng.standard_normal((B, N, K, 3))
+        lost = rng.random((B, N)) < self.loss
+        present = nb.present[..., None]
+        xj = np.where(present, xj + self.position_noise * noise_x, 0.0)
+        vj = np.where(present, vj + self.velocity_noise * noise_v, 0.0)
+        if self.frame is None:  # the first frame is always received
+            lost[:] = False
+            self.frame, self.xj, self.vj, self.held = nb, xj, vj, np.zeros((B, N), dtype=np.int64)
+            self.stamp = np.full((B, N), shown, dtype=np.int64)
+            return
+        keep = lost[..., None]
+        self.frame = replace(
+            nb, index=np.where(keep, self.frame.index, nb.index), present=np.where(keep, self.frame.present, nb.present),
+            c_pair=np.where(keep, self.frame.c_pair, nb.c_pair),
+            max_acceleration_j=np.where(keep, self.frame.max_acceleration_j, nb.max_acceleration_j),
+        )  # fmt: skip
+        self.xj = np.where(keep[..., None], self.xj, xj)
+        self.vj = np.where(keep[..., None], self.vj, vj)
+        self.held = np.where(lost, self.held + 1, 0)
+        self.stamp = np.where(lost, self.stamp, shown)
+
+    @property
+    def age(self) -> np.ndarray:
+        """(B, N) age of each agent's neighbour information, s: from the sample its frame shows to now."""
+        return (self.samples - 1 - self.stamp) * self.period
+
+    @property
+    def in_failsafe(self) -> np.ndarray:
+        """(B, N) whose information is older than the timeout."""
+        if self.timeout is None:
+            return np.zeros(self.held.shape, dtype=bool)
+        return self.age > self.timeout + 1e-12
+
+    def neighbourhood(self, x: np.ndarray, v: np.ndarray, v_target: np.ndarray, p_o: np.ndarray) -> Neighbourhood:
+        """The frame seen from the agents' own current state."""
+        present = self.frame.present[..., None]
+        xj = self.xj + self.vj * self.age[..., None, None] if self.predict else self.xj
+        p = np.where(present, x[:, :, None, :] - xj, 0.0)
+        w = np.where(present, v[:, :, None, :] - self.vj, 0.0)
+        return replace(self.frame, x=x, v=v, v_target=v_target, p=p, w=w, v_j=self.vj, p_o=p_o)
+
+    def override(self, applied: np.ndarray, v: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The failsafe's command where it is active; returns (command, active)."""
+        active = self.in_failsafe
+        if not active.any():
+            return applied, active
+        if self.failsafe == "hold":
+            safe = np.zeros_like(applied)
+        else:
+            speed = np.sqrt(np.einsum("bnk,bnk->bn", v, v))
+            bound = np.broadcast_to(bound, speed.shape)
+            # the bound against the velocity; in the last period only what stops it
+            mag = np.minimum(bound, speed / self.period)
+            safe = -v * (mag / np.maximum(speed, 1e-300))[..., None]
+        return np.where(active[..., None], safe, applied), active

@@ -1,0 +1,263 @@
+"""``swarmfield compare``: a matrix of laws, with and without the safety filter, by scenarios.
+
+Every cell is one run of a built-in scenario with the law (and filter)
+swapped in by ``--set``-style overrides, so that a cell can be re-run by
+hand with ``swarmfield run``: the report prints the overrides. The metrics
+are those of :func:`swarmfield.metrics.summary`, reduced to one row per
+run: t_c, minimum distance, violations, infeasibility, control effort and
+time saturated.
+
+Law names: ``thesis:<family>`` (Eq. 2.46 with the gradient, gaussian or
+sinusoidal potential), ``gradient_apf[:<family>]`` (default family
+gradient), ``olfati_saber``, ``reynolds``, ``orca`` (needs ``pyrvo``;
+skipped, and said so, without it).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from swarmfield.engine.run import simulate
+from swarmfield.errors import ScenarioError
+from swarmfield.laws.orca import available
+from swarmfield.metrics.summary import summary
+from swarmfield.results.output import staged_directory
+from swarmfield.results.plots import save
+from swarmfield.scenario.load import builtin_text, load_scenario
+from swarmfield.scenario.load import parse_yaml as _parse_yaml
+
+__all__ = ["SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_overrides", "headline"]
+
+#: name -> (built-in scenario, overrides, what it is)
+SCENARIOS: dict[str, tuple[str, list[str], str]] = {
+    **{f"case1_r{r}": ("case1", [f"swarm.formation.ring.radius={r}"], f"thesis Case I at r = {r} m") for r in (5, 6, 7, 8)},
+    "case2": ("case2", [], "thesis Case II (target switch)"),
+    **{f"obstacles_v{v}": ("obstacles", [f"swarm.velocities=[[{v}, 0, 0], [-{v}, 0, 0]]"],
+                           f"thesis obstacle case, head-on at {v} m/s") for v in (5, 10, 15)},
+    "head_on": ("head_on", [], "two groups of 100 crossing head-on"),
+    "lattices_90": ("lattices_90", [], "two 10,000-agent lattices crossing at 90 degrees"),
+    "dense_random": ("dense_random", [], "200 agents from a dense random start"),
+}  # fmt: skip
+
+DEFAULT_LAWS = ("thesis:gradient", "thesis:gaussian", "thesis:sinusoidal", "gradient_apf", "olfati_saber",
+                "reynolds", "orca")  # fmt: skip
+SAFETY = ("none", "cbf")
+FAMILIES = ("gradient", "gaussian", "sinusoidal")
+#: Agents recorded for the figure of a large scenario (the metrics still see all of them).
+FIGURE_AGENTS = 400
+
+
+def law_overrides(law: str, has_obstacles: bool) -> list[str]:
+    """The overrides that select ``law`` (see the module docstring)."""
+    name, _, family = law.partition(":")
+    if name in ("thesis", "gradient_apf"):
+        family = family or ("gradient" if name == "gradient_apf" else "")
+        if family not in FAMILIES:
+            raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(FAMILIES)}")
+        out = [f"controller.law={name}", f"controller.repulsive.type={family}"]
+        if has_obstacles:
+            out.append(f"controller.obstacle.type={family}")
+        return out
+    if family or name not in ("olfati_saber", "reynolds", "orca", "formation"):
+        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, formation"
+        raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
+    return [f"controller.law={name}"]
+
+
+@dataclass(frozen=True)
+class Row:
+    """One run of the matrix. Distances in m, times in s, effort in m/s."""
+
+    scenario: str
+    law: str
+    safety: str
+    agents: int
+    convergence_time: float | None
+    min_distance: float | None
+    violating_pairs: int
+    first_violation_time: float | None
+    min_obstacle_distance: float | None
+    obstacle_violation: bool
+    infeasible_samples: int
+    infeasible_agents: int
+    control_effort_mean: float
+    saturated_time_mean: float
+    wall_s: float
+    overrides: str
+
+
+def _run_cell(scenario: str, law: str, safety: str):
+
+    base, extra, _ = SCENARIOS[scenario]
+    data = _parse_yaml(builtin_text(base))
+    overrides = extra + law_overrides(law, bool(data.get("obstacles"))) + [f"controller.safety={safety}"]
+    scn = load_scenario(data, overrides)
+    n = scn.n_agents
+    if n > FIGURE_AGENTS * 5:
+        step = n // FIGURE_AGENTS
+        scn = scn.model_copy(update={"recording": scn.recording.model_copy(update={"agents": list(range(0, n, step))})})
+    t0 = time.perf_counter()
+    result = simulate(scn)
+    wall = time.perf_counter() - t0
+    s = summary(result)
+    inf = np.asarray(s.infeasible_count)
+    row = Row(
+        scenario=scenario, law=law, safety=safety, agents=n, convergence_time=s.convergence_time,
+        min_distance=s.min_distance, violating_pairs=len(s.violating_pairs),
+        first_violation_time=s.first_violation_time, min_obstacle_distance=s.min_obstacle_distance,
+        obstacle_violation=s.obstacle_violation, infeasible_samples=int(inf.sum()),
+        infeasible_agents=int((inf > 0).sum()), control_effort_mean=float(np.mean(s.control_effort)),
+        saturated_time_mean=float(np.mean(s.saturated_fraction) * s.duration), wall_s=wall,
+        overrides=" ".join(f"--set {o}" for o in overrides),
+    )  # fmt: skip
+    return row, result
+
+
+def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None):
+    """Run every (scenario, law, safety) cell. Returns rows, trajectories for figures, skipped notes."""
+
+    rows, trajectories, skipped = [], {}, []
+    for scenario in scenarios:
+        for law in laws:
+            if law == "orca" and not available():
+                if scenario == scenarios[0]:
+                    skipped.append("orca: skipped, pyrvo is not installed (pip install 'swarmfield[orca]')")
+                continue
+            for saf in safety:
+                row, result = _run_cell(scenario, law, saf)
+                log(f"{scenario:14s} {law:18s} {saf:5s} t_c={_num(row.convergence_time)} "
+                    f"d_min={_num(row.min_distance)} pairs={row.violating_pairs} ({row.wall_s:.1f} s)")  # fmt: skip
+                rows.append(row)
+                trajectories[(scenario, law, saf)] = (result.positions, row)
+    return rows, trajectories, skipped
+
+
+def _num(x, digits=3) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+
+def headline(rows: list[Row]) -> list[dict]:
+    """One line per (law, safety): scenarios with violations, Case I r_min on the grid, total infeasibility."""
+    out = []
+    keys = list(dict.fromkeys((r.law, r.safety) for r in rows))
+    for law, saf in keys:
+        mine = [r for r in rows if r.law == law and r.safety == saf]
+        case1 = sorted((float(r.scenario.split("_r")[1]), r.violating_pairs > 0) for r in mine
+                       if r.scenario.startswith("case1_r"))  # fmt: skip
+        r_min = None
+        if case1 and not case1[-1][1]:
+            bad = [i for i, (_, v) in enumerate(case1) if v]
+            r_min = case1[0][0] if not bad else case1[bad[-1] + 1][0]
+        unsafe = [r.scenario for r in mine if r.violating_pairs > 0 or r.obstacle_violation]
+        out.append({
+            "law": law, "safety": saf, "scenarios": len(mine), "with_violations": len(unsafe),
+            "case1_r_min_on_grid": r_min if case1 else None, "case1_grid": [r for r, _ in case1],
+            "infeasible_samples": sum(r.infeasible_samples for r in mine), "unsafe": unsafe,
+        })  # fmt: skip
+    return out
+
+
+def _markdown(rows: list[Row], skipped: list[str]) -> str:
+    lines = ["# Comparison of control laws", "",
+             "Made by `swarmfield compare`; every number below was measured by that run. Violations: pairs "
+             "that came closer than their security distance (obstacle: clearance broken). Infeasible: agent-samples "
+             "at which the safety filter found itself outside its safe set (the default `backup` form then "
+             "brakes; the pairwise forms drop their least urgent constraints). The filter runs with its defaults "
+             "(`controller.cbf`: form backup, 16 neighbours). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
+             "with the bound active.", ""]  # fmt: skip
+    lines += ["## Headline", "", "| law | safety | scenarios with violations | Case I r_min on the grid (m) | "
+              "infeasible agent-samples |", "|---|---|---|---|---|"]  # fmt: skip
+    for h in headline(rows):
+        grid = h["case1_grid"]
+        rmin = "-" if not grid else (f"{h['case1_r_min_on_grid']:g}" if h["case1_r_min_on_grid"] is not None
+                                     else f"> {max(grid):g}")  # fmt: skip
+        lines.append(f"| {h['law']} | {h['safety']} | {h['with_violations']} / {h['scenarios']} | {rmin} | "
+                     f"{h['infeasible_samples']} |")  # fmt: skip
+    lines += ["", *[f"- {s}" for s in skipped], ""] if skipped else [""]
+    for scenario in dict.fromkeys(r.scenario for r in rows):
+        base, extra, what = SCENARIOS[scenario]
+        mine = [r for r in rows if r.scenario == scenario]
+        lines += [f"## {scenario}: {what}", "", f"Built-in `{base}` {' '.join('--set ' + e for e in extra)}; "
+                  f"{mine[0].agents} agents. ![trajectories](figures/{scenario}.png)", "",
+                  "| law | safety | t_c (s) | min distance (m) | violating pairs | first violation (s) | "
+                  "min obstacle distance (m) | infeasible (agent-samples / agents) | effort (m/s) | saturated (s) | "
+                  "wall (s) |", "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in mine:
+            obst = _num(r.min_obstacle_distance) + (" (broken)" if r.obstacle_violation else "")
+            lines.append(f"| {r.law} | {r.safety} | {_num(r.convergence_time)} | {_num(r.min_distance)} | "
+                         f"{r.violating_pairs} | {_num(r.first_violation_time)} | {obst} | "
+                         f"{r.infeasible_samples} / {r.infeasible_agents} | {_num(r.control_effort_mean, 2)} | "
+                         f"{_num(r.saturated_time_mean)} | {r.wall_s:.1f} |")  # fmt: skip
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _csv(rows: list[Row]) -> str:
+    buf = io.StringIO()
+    fields = list(asdict(rows[0]).keys()) if rows else list(Row.__dataclass_fields__)
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: ("" if v is None else v) for k, v in asdict(r).items()})
+    return buf.getvalue()
+
+
+def _figure(scenario: str, cells: dict, laws, safety):
+    cols = [law for law in laws if any((scenario, law, s) in cells for s in safety)]
+    fig, axes = plt.subplots(len(safety), len(cols), figsize=(3.2 * len(cols), 3.2 * len(safety)), squeeze=False)
+    for a, saf in enumerate(safety):
+        for b, law in enumerate(cols):
+            ax = axes[a][b]
+            if (scenario, law, saf) not in cells:
+                ax.axis("off")
+                continue
+            x, row = cells[(scenario, law, saf)]
+            n = x.shape[1]
+            colors = plt.cm.viridis(np.linspace(0, 1, n))
+            for i in range(n):
+                ax.plot(x[:, i, 0], x[:, i, 1], lw=0.5 if n > 50 else 1.0, color=colors[i])
+            ax.set_title(f"{law}, {saf}\n{row.violating_pairs} violating pairs", fontsize=8)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.tick_params(labelsize=6)
+    fig.suptitle(f"{scenario}: {SCENARIOS[scenario][2]} (x-y, m)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def compare(laws=DEFAULT_LAWS, scenarios=tuple(SCENARIOS), safety=SAFETY, out: str | Path = "comparison",
+            log: Callable[[str], None] = lambda m: None) -> list[Row]:  # fmt: skip
+    """Run the matrix and write ``comparison.md``, ``comparison.csv`` and ``figures/<scenario>.png`` into ``out``.
+
+    Nothing is written until every run has finished; then all files at once
+    (:func:`swarmfield.output.staged_directory`).
+    """
+    laws, scenarios, safety = list(laws), list(scenarios), list(safety)
+    for name, values, known in (("--laws", laws, None), ("--scenarios", scenarios, SCENARIOS),
+                                ("--safety", safety, SAFETY)):  # fmt: skip
+        if not values:
+            raise ScenarioError(name, "needs at least one name")
+        if known is not None:
+            for v in values:
+                if v not in known:
+                    raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
+    for law in laws:
+        law_overrides(law, True)  # validates the name before anything runs
+    rows, cells, skipped = run_matrix(laws, scenarios, safety, log)
+
+    with staged_directory(out) as stage:
+        (stage / "comparison.md").write_text(_markdown(rows, skipped))
+        (stage / "comparison.csv").write_text(_csv(rows))
+        (stage / "figures").mkdir()
+        for scenario in scenarios:
+            if any(k[0] == scenario for k in cells):
+                save(_figure(scenario, cells, laws, safety), stage / "figures" / f"{scenario}.png")
+    return rows

@@ -1,0 +1,199 @@
+"""``swarmfield degrade``: one scenario across sensing noise, latency and message loss.
+
+One factor at a time: for each law, the scenario is run at every level of
+each factor with the others perfect (``sensing`` of :mod:`swarmfield.perception`),
+plus once with perfect sensing (the shared baseline, level 0 of every
+factor). Each run reports minimum distance, violating pairs, t_c, the
+failsafe count and control effort. The runs are seeded by the scenario's
+seed, so a row can be re-run by hand with ``swarmfield run`` and the
+overrides the report prints.
+
+Factors (units): ``position_noise`` (m) and ``velocity_noise`` (m/s), the
+standard deviations of what agents sense of their neighbours; ``latency``
+(samples); ``loss`` (probability a frame is lost).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from swarmfield.engine.run import simulate
+from swarmfield.errors import ScenarioError
+from swarmfield.metrics.summary import summary
+from swarmfield.results.output import staged_directory
+from swarmfield.results.plots import save
+from swarmfield.scenario.load import load_scenario
+from swarmfield.studies.compare import law_overrides
+
+__all__ = ["FACTORS", "DEFAULT_LEVELS", "DegradeRow", "degrade"]
+
+FACTORS = ("position_noise", "velocity_noise", "latency", "loss")
+DEFAULT_LEVELS = {
+    "position_noise": (0.05, 0.1, 0.2, 0.5),
+    "velocity_noise": (0.1, 0.2, 0.5, 1.0),
+    "latency": (1, 2, 5, 10),
+    "loss": (0.1, 0.3, 0.5, 0.8),
+}
+
+
+@dataclass(frozen=True)
+class DegradeRow:
+    """One run. Distances in m, times in s, effort in m/s."""
+
+    law: str
+    factor: str
+    level: float
+    convergence_time: float | None
+    min_distance: float | None
+    violating_pairs: int
+    failsafe_samples: int
+    control_effort_mean: float
+    wall_s: float
+    overrides: str
+
+
+def _check_levels(factor: str, levels) -> list[float]:
+    out = []
+    for v in levels:
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ScenarioError(f"--{factor.replace('_', '-')}", f"levels must be finite and >= 0, got {v!r}")
+        if factor == "latency" and float(v) != int(v):
+            raise ScenarioError("--latency", f"levels are whole numbers of samples, got {v!r}")
+        if factor == "loss" and v >= 1:
+            raise ScenarioError("--loss", f"levels must be below 1, got {v!r}")
+        out.append(int(v) if factor == "latency" else float(v))
+    return out
+
+
+def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_overrides=(), timeout: float | None = None,
+            out: str | Path = "degrade", log: Callable[[str], None] = lambda m: None,
+            predict: bool = False) -> list[DegradeRow]:  # fmt: skip
+    """Run the sweep and write ``degrade.md``, ``degrade.csv`` and ``figures/<metric>.png`` into ``out``.
+
+    Parameters
+    ----------
+    scenario : a scenario file or built-in name.
+    laws : law names as ``swarmfield compare`` takes them (``thesis`` alone
+        keeps the scenario's own potential).
+    levels : factor -> levels (default :data:`DEFAULT_LEVELS`; an empty
+        tuple leaves a factor out).
+    base_overrides : ``--set`` overrides applied to every run.
+    timeout : the sensing failsafe's timeout, s (default: none).
+    predict : agents dead-reckon their neighbours over the information's age (``sensing.predict``).
+    """
+
+    levels = dict(DEFAULT_LEVELS if levels is None else levels)
+    for f in levels:
+        if f not in FACTORS:
+            raise ScenarioError("--factor", f"unknown factor {f!r} (known: {', '.join(FACTORS)})")
+    levels = {f: _check_levels(f, v) for f, v in levels.items()}
+    laws = list(laws)
+    if not laws:
+        raise ScenarioError("--laws", "needs at least one name")
+    base = load_scenario(scenario, list(base_overrides))  # validates the scenario and the overrides first
+    has_obstacles = bool(base.obstacles)
+    law_sets = {law: ([] if law == "thesis" else law_overrides(law, has_obstacles)) for law in laws}
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+        raise ScenarioError("--timeout", f"must be a positive number of seconds, got {timeout!r}")
+
+    runs = []
+    for law in laws:
+        runs.append((law, "none", 0.0, {}))
+        for f, vals in levels.items():
+            for v in vals:
+                runs.append((law, f, v, {f: v}))
+    rows = []
+    for law, factor, level, sensing in runs:
+        spec = dict(sensing)
+        if timeout is not None:
+            spec["timeout"] = timeout
+        if predict:
+            spec["predict"] = "true"
+        inner = ", ".join(f"{k}: {v}" for k, v in spec.items())
+        overrides = list(base_overrides) + law_sets[law] + [f"sensing={{{inner}}}"]
+        scn = load_scenario(scenario, overrides)
+        t0 = time.perf_counter()
+        s = summary(simulate(scn))
+        wall = time.perf_counter() - t0
+        row = DegradeRow(law=law, factor=factor, level=float(level), convergence_time=s.convergence_time,
+                         min_distance=s.min_distance, violating_pairs=len(s.violating_pairs),
+                         failsafe_samples=int(np.sum(s.failsafe_count)),
+                         control_effort_mean=float(np.mean(s.control_effort)) if s.control_effort else 0.0,
+                         wall_s=wall, overrides=" ".join(f"--set {o!r}" if " " in o else f"--set {o}" for o in overrides))  # fmt: skip
+        rows.append(row)
+        log(f"{law:18s} {factor:15s} {level:<6g} d_min={_num(row.min_distance)} pairs={row.violating_pairs} "
+            f"t_c={_num(row.convergence_time)} ({wall:.1f} s)")  # fmt: skip
+
+    with staged_directory(out) as stage:
+        (stage / "degrade.md").write_text(_markdown(scenario, rows, base.controller.sample_period or base.dt, predict))
+        (stage / "degrade.csv").write_text(_csv(rows))
+        (stage / "figures").mkdir()
+        for metric in ("min_distance", "violating_pairs", "convergence_time"):
+            save(_figure(rows, levels, metric), stage / "figures" / f"{metric}.png")
+    return rows
+
+
+def _num(x, digits=3) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+
+UNITS = {"position_noise": "m", "velocity_noise": "m/s", "latency": "samples", "loss": "probability"}
+
+
+def _markdown(scenario, rows, period, predict=False) -> str:
+    lines = [f"# Degradation of `{scenario}` under imperfect sensing", "",
+             "Made by `swarmfield degrade`; every number was measured by that run. One factor at a time, the "
+             f"others perfect; the controller is sampled every {period:g} s (a latency of n samples is "
+             f"{period:g} n s). Level 0 (`none`) is perfect sensing. t_c: '-' if the swarm did not converge."
+             + (" Agents dead-reckon their neighbours over the information's age (`sensing.predict`)." if predict else ""),
+             ""]  # fmt: skip
+    for factor in ("none", *FACTORS):
+        mine = [r for r in rows if r.factor == factor]
+        if not mine:
+            continue
+        title = "perfect sensing" if factor == "none" else f"{factor} ({UNITS[factor]})"
+        lines += [f"## {title}", "", "| law | level | min distance (m) | violating pairs | t_c (s) | failsafe "
+                  "agent-samples | effort (m/s) | wall (s) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in mine:
+            lines.append(f"| {r.law} | {r.level:g} | {_num(r.min_distance)} | {r.violating_pairs} | "
+                         f"{_num(r.convergence_time)} | {r.failsafe_samples} | {_num(r.control_effort_mean, 2)} | "
+                         f"{r.wall_s:.1f} |")  # fmt: skip
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _csv(rows) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(DegradeRow.__dataclass_fields__), lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: ("" if v is None else v) for k, v in asdict(r).items()})
+    return buf.getvalue()
+
+
+def _figure(rows, levels, metric):
+    factors = [f for f in FACTORS if levels.get(f)]
+    fig, axes = plt.subplots(1, max(len(factors), 1), figsize=(3.4 * max(len(factors), 1), 3.0), squeeze=False)
+    laws = list(dict.fromkeys(r.law for r in rows))
+    for ax, f in zip(axes[0], factors):
+        for law in laws:
+            base = [r for r in rows if r.law == law and r.factor == "none"]
+            pts = base + [r for r in rows if r.law == law and r.factor == f]
+            xs = [0.0 if r.factor == "none" else r.level for r in pts]
+            ys = [np.nan if getattr(r, metric) is None else getattr(r, metric) for r in pts]
+            ax.plot(xs, ys, "o-", label=law, ms=3)
+        ax.set_xlabel(f"{f} ({UNITS[f]})", fontsize=8)
+        ax.set_ylabel(metric.replace("_", " "), fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

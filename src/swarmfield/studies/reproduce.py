@@ -1,0 +1,486 @@
+"""``swarmfield reproduce``: the thesis's Chapter 2 results, recomputed, in one report.
+
+Every number in the report is computed by this run; the thesis's numbers
+are quoted beside them, never used to choose a parameter. See
+``docs/reproduction.md`` for what each section shows.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.distances import (
+    min_distance,
+    min_obstacle_distance,
+    obstacle_violation,
+    security_violation,
+)
+from swarmfield.metrics.motion import convergence_time
+from swarmfield.results import plots
+from swarmfield.results.output import staged_directory
+from swarmfield.results.result import package_versions
+from swarmfield.scenario.load import load_scenario
+from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
+
+__all__ = ["reproduce", "THESIS_TABLE_2_1", "THESIS_TEXT_2_5", "POTENTIAL_NAMES"]
+
+POTENTIAL_NAMES = ("gradient", "gaussian", "sinusoidal")
+
+#: Table 2.1 of the thesis: t_c (s) and r_min (m) for k = 5, k_r = 1, p = 1.
+THESIS_TABLE_2_1 = {
+    "gradient": {"t_c": 1.7896, "r_min": 7.4},
+    "gaussian": {"t_c": 2.5216, "r_min": 7.6},
+    "sinusoidal": {"t_c": 2.5781, "r_min": 7.7},
+}
+#: Convergence times stated in the text of Sec. 2.5 for the same runs (s).
+THESIS_TEXT_2_5 = {"gradient": 2.19, "gaussian": 1.93, "sinusoidal": 2.22}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How much work the reproduction does."""
+
+    rmin_radii: str
+    dts: tuple[float, ...]
+    rmin_dt_check: float
+    euler_dts: tuple[float, ...]
+    n_values: tuple[int, ...]
+    n_radii: str
+    readings_radii: str
+
+
+FULL = Plan(
+    rmin_radii="4:14:0.1",
+    dts=(0.002, 0.001, 0.0005, 0.00025),
+    rmin_dt_check=0.0005,
+    euler_dts=(0.01, 0.001),
+    n_values=tuple(range(2, 21)),
+    n_radii="0.5:16:0.25",
+    readings_radii="6:10:0.1",
+)
+QUICK = Plan(
+    rmin_radii="6:10:0.5",
+    dts=(0.002, 0.001),
+    rmin_dt_check=0.0005,
+    euler_dts=(0.01,),
+    n_values=(2, 3, 5),
+    n_radii="1:12:1",
+    readings_radii="7:9:0.5",
+)
+
+
+def _case1(potential: str, extra: list[str] | None = None):
+    return load_scenario("case1", [f"controller.repulsive.type={potential}", *(extra or [])])
+
+
+def _fmt(x, digits: int = 4, unit: str = "") -> str:
+    if x is None:
+        return "none"
+    if isinstance(x, (bool, np.bool_)):
+        return "yes" if x else "no"
+    return f"{x:.{digits}f}{unit}"
+
+
+def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callable[[str], None] = print) -> Path:
+    """Run the whole reproduction and write ``report.md`` and PNG figures into ``out``.
+
+    Parameters
+    ----------
+    out : destination folder (created; its files are replaced only at the end).
+    quick : coarser grids and fewer runs, for tests; the report says so.
+    log : called with a line of progress per stage.
+
+    Returns
+    -------
+    Path of ``report.md``.
+    """
+    plan = QUICK if quick else FULL
+    started = time.perf_counter()
+    with staged_directory(out) as stage:
+        md: list[str] = []
+        figs: dict[str, object] = {}
+        _header(md, plan, quick)
+
+        log("Case I: three potentials")
+        case1 = {pot: simulate(_case1(pot)) for pot in POTENTIAL_NAMES}
+        log("Case I: r_min grids")
+        curves = {pot: rmin(_case1(pot), parse_radii(plan.rmin_radii)) for pot in POTENTIAL_NAMES}
+        _section_case1(md, case1, curves, plan)
+        figs["fig2_01_potentials"] = plots.potential_shapes()
+        sin = case1["sinusoidal"]
+        figs["fig2_02_initial"] = plots.initial_configuration(sin, "Case I: initial configuration (Fig. 2.2)")
+        figs["fig2_03_trajectories"] = plots.trajectories(sin, "Case I, sinusoidal: trajectories (Fig. 2.3)")
+        figs["fig2_04_distances"] = plots.relative_distances(sin, "Case I, sinusoidal: relative distances (Fig. 2.4)")
+        figs["fig2_05_velocities"] = plots.velocity_components(sin, "Case I, sinusoidal: velocities (Fig. 2.5)")
+        figs["fig2_06_control"] = plots.control_effort(sin, "Case I, sinusoidal: control u_i/m_i (Fig. 2.6)")
+        figs["fig2_07_potential"] = plots.lyapunov(sin, "Case I, sinusoidal: V_i(t) (Fig. 2.7)")
+        figs["rmin_case1"] = plots.rmin_curve(curves, title="Case I: minimum distance against start radius")
+        for pot in ("gradient", "gaussian"):
+            figs[f"case1_{pot}_distances"] = plots.relative_distances(case1[pot], f"Case I, {pot}: relative distances")
+
+        log("Case I: step-size convergence")
+        _section_convergence(md, plan, curves)
+
+        log("Case I: other readings of the text")
+        readings = _section_readings(md, plan, case1, curves)
+
+        log("Case II")
+        case2 = simulate(load_scenario("case2"))
+        _section_case2(md, case2)
+        figs["fig2_08_case2_trajectories"] = plots.trajectories(case2, "Case II: trajectories (Fig. 2.8)")
+        figs["fig2_09_case2_velocities"] = plots.velocity_components(case2, "Case II: velocities (Fig. 2.9)")
+        figs["fig2_10_case2_control"] = plots.control_effort(case2, "Case II: control u_i/m_i (Fig. 2.10)")
+
+        log("Obstacles")
+        obst = {pot: simulate(load_scenario("obstacles", [f"controller.repulsive.type={pot}", f"controller.obstacle.type={pot}"])) for pot in POTENTIAL_NAMES}  # fmt: skip
+        _section_obstacles(md, obst)
+        figs["fig2_11_obstacles_initial"] = plots.initial_configuration(obst["sinusoidal"], "Obstacles: initial configuration (Fig. 2.11)")  # fmt: skip
+        figs["fig2_12_obstacles_trajectories"] = plots.trajectories(obst["sinusoidal"], "Obstacles, sinusoidal: trajectories (Fig. 2.12)")  # fmt: skip
+        figs["obstacles_distances"] = plots.relative_distances(obst["sinusoidal"], "Obstacles, sinusoidal: inter-agent distance")  # fmt: skip
+
+        log(f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}")
+        study = _n_study(plan, log)
+        _section_n_study(md, study, plan)
+        figs["n_study"] = _n_study_figure(study)
+
+        _discussion(md, case1, curves, study, readings)
+        md.append(f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
+                  + ", ".join(f"{k} {v}" for k, v in package_versions().items()) + ".\n")  # fmt: skip
+        for name, fig in figs.items():
+            plots.save(fig, stage / f"{name}.png")
+        (stage / "report.md").write_text("\n".join(md))
+    return Path(out) / "report.md"
+
+
+# --------------------------------------------------------------------- sections
+def _header(md: list[str], plan: Plan, quick: bool) -> None:
+    md += [
+        "# Reproduction of Chapter 2: decentralized control by artificial potentials",
+        "",
+        "Made by `swarmfield reproduce`" + (" --quick (coarse grids: numbers are indicative only)" if quick else "") + ".",
+        "Every number below was computed by this run. The thesis's values are quoted beside ours and were",
+        "never used to choose a parameter. Integration: fixed-step RK4 with the control law re-evaluated at",
+        "every stage (the closed loop in continuous time) unless a row says otherwise. Readings of the",
+        "ambiguous places of the text follow the readings of docs/method.md (exact chain rule for dD/dt, Eq. 2.40",
+        "saturation of the whole vector, k = 6 for the text's k_s, and the rest).",
+        "",
+        "Settings of Case I: N = 5 on a regular pentagon of radius 8 m, all at 10 m/s toward the centre,",
+        "v* = (-5, -1, 0) m/s, c = 1 m, u_max/m = 10 m/s^2, k = 5, k_r = 1, p = 1, eps = 0.05 m^2/s^2,",
+        "duration 5 s, dt = 1 ms. Agent numbers in the text are 1-based (agent 1 is at angle 72 degrees, as",
+        "in Fig. 2.2); pairs in tables are 1-based too.",
+        "",
+    ]
+
+
+def _pair(p) -> str:
+    return "none" if p is None else f"{p[0] + 1}-{p[1] + 1}"
+
+
+def _section_case1(md, case1, curves: dict[str, RminResult], plan: Plan) -> None:
+    md += [
+        "## Case I (Sec. 2.5, Table 2.1)",
+        "",
+        "| potential | t_c ours (s) | t_c Table 2.1 (s) | t_c Sec. 2.5 text (s) | r_min ours (m) | r_min Table 2.1 (m) "
+        "| min distance at r = 8 m (m) | pair | violation at r = 8 m | time saturated (mean) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for pot, res in case1.items():
+        md_ = min_distance(res)
+        sv = security_violation(res)
+        md.append(
+            f"| {pot} | {_fmt(convergence_time(res), 3)} | {THESIS_TABLE_2_1[pot]['t_c']} | {THESIS_TEXT_2_5[pot]} "
+            f"| {_fmt(curves[pot].r_min, 2)} | {THESIS_TABLE_2_1[pot]['r_min']} | {_fmt(md_.distance, 4)} "
+            f"| {_pair(md_.pair)} | {_fmt(sv.violated)} | {res.saturated[:-1].mean():.3f} |"
+        )
+    md += [
+        "",
+        f"r_min is searched on the grid {plan.rmin_radii} m (start:stop:step) and is the smallest radius from",
+        "which every larger grid radius is violation-free (reading R6, docs/method.md). The whole curve is in",
+        "`rmin_case1.png`. Radii on the grid where a violation occurs, per potential:",
+        "",
+    ]
+    for pot, cur in curves.items():
+        bad = cur.radii[cur.violation]
+        shown = ", ".join(f"{r:g}" for r in bad) if len(bad) else "none"
+        md.append(f"- {pot}: {shown}")
+    md += [
+        "",
+        "Figures: `fig2_01_potentials.png` (Fig. 2.1), `fig2_02_initial.png` (Fig. 2.2), and for the",
+        "sinusoidal potential `fig2_03_trajectories.png` ... `fig2_07_potential.png` (Figs. 2.3-2.7);",
+        "`case1_gradient_distances.png` and `case1_gaussian_distances.png` for the other two.",
+        "",
+        "![trajectories](fig2_03_trajectories.png)",
+        "![distances](fig2_04_distances.png)",
+        "![r_min](rmin_case1.png)",
+        "",
+    ]
+
+
+def _section_convergence(md, plan: Plan, curves) -> None:
+    md += [
+        "## Are these numbers converged in the step size?",
+        "",
+        "Case I at r = 8 m with RK4 at several steps, then explicit Euler (the thesis names no method and",
+        "no step; a coarse Euler step is one plausible source of its numbers).",
+        "",
+        "| potential | integrator | dt (s) | t_c (s) | min distance (m) | violation |",
+        "|---|---|---|---|---|---|",
+    ]
+    for pot in POTENTIAL_NAMES:
+        rows = [("rk4", dt) for dt in plan.dts] + [("euler", dt) for dt in plan.euler_dts]
+        for method, dt in rows:
+            res = simulate(_case1(pot, [f"dt={dt}", f"integrator={method}"]))
+            md_ = min_distance(res)
+            md.append(
+                f"| {pot} | {method} | {dt:g} | {_fmt(convergence_time(res), 4)} | {_fmt(md_.distance, 6)} "
+                f"| {_fmt(security_violation(res).violated)} |"
+            )
+    md += [
+        "",
+        f"r_min with RK4 at dt = 1 ms against dt = {plan.rmin_dt_check * 1e3:g} ms on the same grid:",
+        "",
+        "| potential | r_min, dt = 1 ms (m) | r_min, halved step (m) | largest change of min distance over the grid (m) |",
+        "|---|---|---|---|",
+    ]
+    for pot in POTENTIAL_NAMES:
+        fine = rmin(_case1(pot, [f"dt={plan.rmin_dt_check}"]), curves[pot].radii)
+        change = float(np.max(np.abs(fine.min_distance - curves[pot].min_distance)))
+        md.append(f"| {pot} | {_fmt(curves[pot].r_min, 2)} | {_fmt(fine.r_min, 2)} | {change:.2e} |")
+    md.append("")
+
+
+READINGS = (
+    ("chain rule as printed (Eq. 2.26, 4 sqrt(D))", ["controller.chain_rule=printed"]),
+    ("component-wise saturation (text after Eq. 2.39)", ["controller.saturation=component"]),
+)
+
+
+def _section_readings(md, plan: Plan, case1, curves) -> None:
+    md += [
+        "## Other readings of the text: do they explain the difference?",
+        "",
+        "The thesis is ambiguous in two places that bear on Case I (readings R1 and R4, docs/method.md). Our results use",
+        "the exact chain rule and Eq. 2.40; here each other reading is run alone, everything else unchanged, to",
+        f"see how far it moves t_c, the minimum distance at r = 8 m and r_min (grid {plan.readings_radii} m;",
+        "these runs use the numpy reference path).",
+        "",
+        "| potential | reading | t_c (s) | min distance at r = 8 m (m) | violation | r_min (m) |",
+        "|---|---|---|---|---|---|",
+    ]
+    grid = parse_radii(plan.readings_radii)
+    found: dict = {}
+    for pot in POTENTIAL_NAMES:
+        ours = case1[pot]
+        on_grid = np.isin(np.round(curves[pot].radii, 9), np.round(grid, 9))
+        r_ours = r_min_from_curve(curves[pot].radii[on_grid], curves[pot].violation[on_grid])
+        md.append(f"| {pot} | ours (exact, Eq. 2.40) | {_fmt(convergence_time(ours), 3)} "
+                  f"| {_fmt(min_distance(ours).distance, 4)} | {_fmt(security_violation(ours).violated)} "
+                  f"| {_fmt(r_ours, 2)} |")  # fmt: skip
+        for label, overrides in READINGS:
+            res = simulate(_case1(pot, overrides))
+            cur = rmin(_case1(pot, overrides), grid)
+            found[(pot, label)] = (convergence_time(res), cur.r_min)
+            md.append(f"| {pot} | {label} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
+                      f"| {_fmt(security_violation(res).violated)} | {_fmt(cur.r_min, 2)} |")  # fmt: skip
+    md += [
+        "",
+        f"Table 2.1 for comparison: r_min = {THESIS_TABLE_2_1['gradient']['r_min']} / "
+        f"{THESIS_TABLE_2_1['gaussian']['r_min']} / {THESIS_TABLE_2_1['sinusoidal']['r_min']} m.",
+        "",
+    ]
+    return found
+
+
+def _section_case2(md, res) -> None:
+    switch = np.flatnonzero(np.diff(res.target_index))
+    t_switch = float(res.t[switch[0] + 1]) if len(switch) else None
+    md_ = min_distance(res)
+    md += [
+        "## Case II (Sec. 2.6, Figs. 2.8-2.10)",
+        "",
+        "Sinusoidal potential; v1* = (-5, -1, 0) m/s, then v2* = (1, 1, 0) m/s from the first sample at which",
+        "the swarm has converged to v1* (reading R8, docs/method.md). The thesis reports no numbers for this case.",
+        "",
+        "| switch to v2* at (s) | t_c to v2* (s) | min distance (m) | pair | violation |",
+        "|---|---|---|---|---|",
+        f"| {_fmt(t_switch, 3)} | {_fmt(convergence_time(res), 3)} | {_fmt(md_.distance, 4)} | {_pair(md_.pair)} "
+        f"| {_fmt(security_violation(res).violated)} |",
+        "",
+        "![case II](fig2_08_case2_trajectories.png)",
+        "",
+    ]
+
+
+def _section_obstacles(md, results) -> None:
+    md += [
+        "## Obstacles (Sec. 2.7.1, Figs. 2.11-2.12)",
+        "",
+        "Two agents at (-7, 0) and (7, 0) flying head-on at 10 m/s, obstacles at (-1, 1) and (1, 1),",
+        "v* = (0, 2, 0) m/s, k = 6, k_r = 4, k_o = 2, p = 1, s = 2, b = c = 1 m, u_max/m = 10 m/s^2.",
+        "The thesis shows the sinusoidal run (Fig. 2.12) and states that no collision occurs.",
+        "",
+        "| potential (both terms) | t_c (s) | min inter-agent distance (m) | agent violation | min obstacle distance (m) | obstacle violation |",
+        "|---|---|---|---|---|---|",
+    ]
+    for pot, res in results.items():
+        md.append(
+            f"| {pot} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
+            f"| {_fmt(security_violation(res).violated)} | {_fmt(min_obstacle_distance(res), 4)} "
+            f"| {_fmt(obstacle_violation(res).violated)} |"
+        )
+    md += ["", "![obstacles](fig2_12_obstacles_trajectories.png)", ""]
+
+
+def _n_study(plan: Plan, log) -> dict:
+    out: dict = {}
+    grid = parse_radii(plan.n_radii)
+    for pot in POTENTIAL_NAMES:
+        rows = []
+        for n in plan.n_values:
+            scn = _case1(pot, [f"swarm.formation.ring.count={n}"])
+            res = simulate(scn)
+            cur = rmin(scn, grid)
+            rows.append(
+                {
+                    "n": n,
+                    "t_c": convergence_time(res),
+                    "min_distance": min_distance(res).distance,
+                    "violation": security_violation(res).violated,
+                    "r_min": cur.r_min,
+                }
+            )
+        log(f"  {pot}: done")
+        out[pot] = rows
+    return out
+
+
+def _section_n_study(md, study, plan: Plan) -> None:
+    md += [
+        "## How the three laws scale with the number of agents (stated in Sec. 2.5.1, not reported there)",
+        "",
+        "Ring swarms of N agents built as in Case I (radius 8 m for t_c and the minimum distance; r_min on",
+        f"the grid {plan.n_radii} m). Everything else as Case I.",
+        "",
+        "| N | " + " | ".join(f"{p} t_c (s) | {p} min dist at 8 m (m) | {p} r_min (m)" for p in POTENTIAL_NAMES) + " |",
+        "|---|" + "---|---|---|" * len(POTENTIAL_NAMES),
+    ]
+    for k, n in enumerate(plan.n_values):
+        cells = []
+        for pot in POTENTIAL_NAMES:
+            row = study[pot][k]
+            flag = " (violation)" if row["violation"] else ""
+            cells += [_fmt(row["t_c"], 3), _fmt(row["min_distance"], 3) + flag, _fmt(row["r_min"], 2)]
+        md.append(f"| {n} | " + " | ".join(cells) + " |")
+    md += ["", "![N study](n_study.png)", ""]
+
+
+def _n_study_figure(study):
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for pot, rows in study.items():
+        n = [r["n"] for r in rows]
+        axes[0].plot(n, [np.nan if r["t_c"] is None else r["t_c"] for r in rows], "o-", label=pot)
+        axes[1].plot(n, [np.nan if r["r_min"] is None else r["r_min"] for r in rows], "o-", label=pot)
+    n_all = np.array([r["n"] for r in next(iter(study.values()))], dtype=float)
+    # Neighbours on a ring of radius r are 2 r sin(pi/N) apart: the radius at
+    # which the *start* is already at the security distance.
+    axes[1].plot(n_all, 1.0 / (2 * np.sin(np.pi / np.maximum(n_all, 2))), "k:", label="start spacing = c")
+    axes[0].set_ylabel("t_c at r = 8 m (s)")
+    axes[1].set_ylabel("r_min (m)")
+    for ax in axes:
+        ax.set_xlabel("N")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _order(values: dict) -> str:
+    items = sorted(values.items(), key=lambda kv: (np.inf if kv[1] is None else kv[1]))
+    out = f"{items[0][0]} ({_fmt(items[0][1], 2)})"
+    for (_, prev), (name, val) in zip(items, items[1:]):
+        out += (" = " if prev == val else " < ") + f"{name} ({_fmt(val, 2)})"
+    return out
+
+
+def _nearest_thesis_value(ours: float | None, pot: str) -> str:
+    if ours is None:
+        return "not converged"
+    table, text = THESIS_TABLE_2_1[pot]["t_c"], THESIS_TEXT_2_5[pot]
+    which = "Table 2.1" if abs(ours - table) < abs(ours - text) else "the text of Sec. 2.5"
+    return (f"{ours:.3f} s, {ours - table:+.3f} s from Table 2.1 and {ours - text:+.3f} s from the text "
+            f"(nearer {which})")  # fmt: skip
+
+
+def _readings_line(readings) -> str:
+    per = "; ".join(f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES)
+                    + " m" for label, _ in READINGS)  # fmt: skip
+    above = all((readings[(p, label)][1] or np.inf) > THESIS_TABLE_2_1[p]["r_min"]
+                for p in POTENTIAL_NAMES for label, _ in READINGS)  # fmt: skip
+    verdict = "none comes down to Table 2.1's values" if above else "some reach Table 2.1's values or go below"
+    return f"- The other readings of the text (section above) give r_min = {per} (gradient / gaussian / sinusoidal): {verdict}."
+
+
+def _discussion(md, case1, curves, study, readings) -> None:
+    sin = case1["sinusoidal"]
+    sv = security_violation(sin)
+    base = simulate(_case1("none"))
+    md_sin = min_distance(sin)
+    i, j = md_sin.pair
+    d = np.linalg.norm(sin.positions[:, i] - sin.positions[:, j], axis=1)
+    closing = (d[-1] - d[-101]) / (sin.t[-1] - sin.t[-101])
+    grad_margin = min_distance(case1["gradient"]).distance - 1.0
+    monotone = {pot: bool(np.all(np.diff(c.min_distance) >= 0)) for pot, c in curves.items()}
+    md += [
+        "## Discussion: where our numbers differ from the thesis, and why",
+        "",
+        "Measured in this run:",
+        "",
+    ]
+    for pot in POTENTIAL_NAMES:
+        md.append(f"- {pot}: t_c = {_nearest_thesis_value(convergence_time(case1[pot]), pot)}; "
+                  f"r_min = {_fmt(curves[pot].r_min, 2)} m against {THESIS_TABLE_2_1[pot]['r_min']} m in Table 2.1.")  # fmt: skip
+    md += [
+        f"- Without repulsion (Q-guidance, Eq. 2.17) Case I at r = 8 m gives t_c = {_fmt(convergence_time(base), 3)} s"
+        f" and a minimum distance of {_fmt(min_distance(base).distance, 4)} m (pair {_pair(min_distance(base).pair)}).",
+        f"- With the sinusoidal potential the closest pair is {_pair(md_sin.pair)} (the thesis's critical pair in",
+        f"  Fig. 2.4 is i_2-i_3), at {_fmt(md_sin.distance, 4)} m"
+        + (f", first inside the security distance at t = {_fmt(sv.first_time, 3)} s" if sv.violated else "")
+        + f"; at the end of the run the pair is still closing at {abs(closing):.2e} m/s.",
+        f"- The gradient run at r = 8 m stays {grad_margin:.1e} m outside the security distance at its closest.",
+        "- Minimum distance against start radius is " + ", ".join(
+            f"{'monotone' if monotone[p] else 'not monotone'} for {p}" for p in POTENTIAL_NAMES) + " on this grid.",
+        "",
+        "Interpretation:",
+        "",
+        "- The law of Eq. 2.16 only scales the command along (v_i - v*) (reading R9, docs/method.md). While an agent",
+        "  is saturated (the first phase of Case I; see the saturated fractions), the scale has no effect at all:",
+        "  Eq. 2.40 keeps the direction and sets the length to u_max. After saturation ends, a positive V_r in",
+        "  the denominator of Eq. 2.16 *lowers* the gain unless dV_r/dt is large and positive, so two agents",
+        "  that are still closing re-align more slowly than without repulsion, and inside the security sphere",
+        "  the exact dV_r/dt changes sign and lowers it further. This is how the gaussian and sinusoidal runs",
+        "  can come closer than Q-guidance alone, as measured above.",
+        "- The two sets of convergence times in the thesis disagree with each other (reading R5, docs/method.md). Our",
+        "  values change by at most a few steps between dt = 2 ms and 0.25 ms (the step-size table), so the",
+        "  differences are not integration error of ours. The thesis states neither its integrator, nor its",
+        "  step, nor its run length, nor how it sampled t_c; Euler at 10 ms (in the table) moves t_c by about",
+        "  0.1 s, which is the order of the smaller differences but not of the larger ones.",
+        _readings_line(readings),
+        "- Ordered by r_min, ours give " + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
+        + " and Table 2.1 gives " + _order({p: THESIS_TABLE_2_1[p]["r_min"] for p in POTENTIAL_NAMES}) + ".",
+        "  We do not know the thesis's grid or its collision criterion (reading R6, docs/method.md); with ours, every",
+        "  radius we call safe is safe for every larger radius of the grid as well.",
+        "- The gradient potential's barrier is infinite but the command is bounded: where it works it holds",
+        "  the pair at the sphere to within the margin above, and below r_min the saturated agents cross it.",
+        "",
+        "Nothing here was tuned: the scenarios are the built-ins `case1`, `case2` and `obstacles`",
+        "(`swarmfield show NAME`), with only the potential type, radius, count, step or integrator changed",
+        "where a table says so.",
+    ]
