@@ -7,11 +7,10 @@ import os
 # figures to files only, as the command line does (the library never picks a backend)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
 from swarmfield.engine.run import simulate
+from swarmfield.scenario.load import load_scenario
 
 
 @pytest.fixture(scope="session")

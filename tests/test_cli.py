@@ -8,14 +8,22 @@ import numpy as np
 import pytest
 import yaml
 
-from swarmfield.scenario.load import load_scenario
-from swarmfield.results.result import read_trajectory
 from swarmfield.cli import main
+from swarmfield.results.result import read_trajectory
+from swarmfield.scenario.load import load_scenario
 
 RUN_KEYS = {
-    "convergence_time", "min_distance", "min_distance_time", "min_distance_pair", "security_violation",
-    "min_obstacle_distance", "obstacle_violation", "control_effort", "saturated_fraction", "lyapunov_nonincreasing",
-}  # fmt: skip
+    "convergence_time",
+    "min_distance",
+    "min_distance_time",
+    "min_distance_pair",
+    "security_violation",
+    "min_obstacle_distance",
+    "obstacle_violation",
+    "control_effort",
+    "saturated_fraction",
+    "lyapunov_nonincreasing",
+}
 
 
 def _json(argv, capsys):
@@ -36,8 +44,20 @@ def test_run_json_keys_and_types(capsys):
 
 def test_run_set_changes_the_run(capsys):
     base = _json(["run", "case1", "--json", "--set", "duration=3"], capsys)
-    other = _json(["run", "case1", "--json", "--set", "duration=3", "--set", "controller.repulsive.type=gaussian",
-                   "--set", "swarm.formation.ring.radius=9.5"], capsys)  # fmt: skip
+    other = _json(
+        [
+            "run",
+            "case1",
+            "--json",
+            "--set",
+            "duration=3",
+            "--set",
+            "controller.repulsive.type=gaussian",
+            "--set",
+            "swarm.formation.ring.radius=9.5",
+        ],
+        capsys,
+    )
     assert base["min_distance"] != other["min_distance"]
     assert other["security_violation"] is False  # r = 9.5 m is safe for gaussian (see the report)
     assert base["min_obstacle_distance"] is None
@@ -53,8 +73,17 @@ def test_run_out_writes_trajectory_metrics_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     d = _json(["run", "case2", "--json", "--out", str(out)], capsys)
     names = {p.name for p in out.iterdir()}
-    assert {"trajectory.parquet", "metrics.json", "scenario.yaml", "trajectories.png", "distances.png",
-            "velocities.png", "control.png", "potential.png", "initial.png"} <= names  # fmt: skip
+    assert {
+        "trajectory.parquet",
+        "metrics.json",
+        "scenario.yaml",
+        "trajectories.png",
+        "distances.png",
+        "velocities.png",
+        "control.png",
+        "potential.png",
+        "initial.png",
+    } <= names
     assert json.loads((out / "metrics.json").read_text()) == d
     table, scenario_yaml, versions = read_trajectory(out / "trajectory.parquet")
     scn = load_scenario(yaml.safe_load(scenario_yaml))
@@ -71,7 +100,9 @@ def test_run_out_writes_trajectory_metrics_and_figures(tmp_path, capsys):
 
 
 def test_rmin_json(capsys):
-    d = _json(["rmin", "case1", "--radii", "7.5:9:0.5", "--json", "--set", "controller.repulsive.type=gradient"], capsys)
+    d = _json(
+        ["rmin", "case1", "--radii", "7.5:9:0.5", "--json", "--set", "controller.repulsive.type=gradient"], capsys
+    )
     assert d["radii"] == [7.5, 8.0, 8.5, 9.0]
     assert len(d["min_distance"]) == 4
     assert d["r_min"] == 8.0  # the report's value for the gradient law
@@ -108,8 +139,17 @@ def test_reproduce_quick(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     report = (out / "report.md").read_text()
-    for text in ("Table 2.1", "1.7896", "2.19", "r_min", "step size", "Case II", "Obstacles", "number of agents",
-                 "Discussion"):  # fmt: skip
+    for text in (
+        "Table 2.1",
+        "1.7896",
+        "2.19",
+        "r_min",
+        "step size",
+        "Case II",
+        "Obstacles",
+        "number of agents",
+        "Discussion",
+    ):
         assert text in report
     pngs = {p.name for p in out.glob("*.png")}
     for k in range(1, 13):
@@ -117,7 +157,18 @@ def test_reproduce_quick(tmp_path, capsys):
 
 
 def test_human_summary_of_a_large_swarm_is_short(capsys):
-    assert main(["run", "case1", "--set", "swarm.formation={lattice: {shape: [5, 5], spacing: 3.0}}",
-                 "--set", "duration=0.2"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                "case1",
+                "--set",
+                "swarm.formation={lattice: {shape: [5, 5], spacing: 3.0}}",
+                "--set",
+                "duration=0.2",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "min " in out and "mean " in out and "max " in out

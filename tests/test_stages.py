@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
-from swarmfield.engine.run import simulate
 from swarmfield.dynamics.integrators import EULER, RK4
-from swarmfield.registry import INTEGRATORS
-from swarmfield.sensing.neighbours import BruteForce, nearest_point
+from swarmfield.engine.run import simulate
 from swarmfield.laws.potentials import PotentialFamily
-from swarmfield.registry import POTENTIALS
+from swarmfield.registry import INTEGRATORS, POTENTIALS
 from swarmfield.safety.saturation import saturate_norm
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.neighbours import BruteForce, nearest_point
 
 
 @pytest.mark.parametrize("name", ["gradient", "gaussian", "sinusoidal"])
@@ -172,8 +171,8 @@ def test_component_saturation_clips_each_component():
 
 
 def test_readings_run_on_the_reference_path_only():
-    from swarmfield.errors import ScenarioError
     from swarmfield.engine.build import fused_applies
+    from swarmfield.errors import ScenarioError
 
     for option in ("controller.chain_rule=printed", "controller.saturation=component"):
         scn = load_scenario("case1", [option, "duration=0.3"])

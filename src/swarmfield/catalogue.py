@@ -66,4 +66,3 @@ SEARCHES.register("cell_list", CellList)
 
 SATURATIONS.register("norm", saturate_norm)
 SATURATIONS.register("component", saturate_component)
-

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -23,7 +23,7 @@ app = typer.Typer(
 )
 
 SetOption = Annotated[
-    Optional[list[str]],
+    list[str] | None,
     typer.Option("--set", help="Override a key by dotted path, e.g. controller.repulsive.type=gaussian."),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print exactly one JSON object on stdout.")]
@@ -40,7 +40,7 @@ def run(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     set_: SetOption = None,
     json_: JsonOption = False,
-    out: Annotated[Optional[Path], typer.Option("--out", help="Write trajectory, metrics and figures here.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Write trajectory, metrics and figures here.")] = None,
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate
@@ -65,15 +65,25 @@ def run(
     table.add_column("value")
     d = metrics.to_dict()
     for key in (
-        "convergence_time", "min_distance", "min_distance_time", "min_distance_pair", "security_violation",
-        "first_violation_time", "violating_pairs", "min_obstacle_distance", "obstacle_violation",
+        "convergence_time",
+        "min_distance",
+        "min_distance_time",
+        "min_distance_pair",
+        "security_violation",
+        "first_violation_time",
+        "violating_pairs",
+        "min_obstacle_distance",
+        "obstacle_violation",
         "lyapunov_nonincreasing",
-    ):  # fmt: skip
+    ):
         table.add_row(key, _fmt(d[key]))
-    for key, label in (("control_effort", "control_effort (m/s)"), ("saturated_fraction", "saturated_fraction"),
-                       ("infeasible_count", "infeasible_count (safety filter)"),
-                       ("limited_count", "limited_count (vehicle limits)"),
-                       ("failsafe_count", "failsafe_count (sensing timeout)")):  # fmt: skip
+    for key, label in (
+        ("control_effort", "control_effort (m/s)"),
+        ("saturated_fraction", "saturated_fraction"),
+        ("infeasible_count", "infeasible_count (safety filter)"),
+        ("limited_count", "limited_count (vehicle limits)"),
+        ("failsafe_count", "failsafe_count (sensing timeout)"),
+    ):
         values = d[key]
         if len(values) <= 12:
             table.add_row(label, ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in values))
@@ -143,18 +153,27 @@ def _names(values: list[str] | None) -> list[str] | None:
 
 @app.command()
 def compare(
-    laws: Annotated[Optional[list[str]], typer.Option("--laws", help="Laws, comma-separated (default: all).")] = None,
-    scenarios: Annotated[Optional[list[str]], typer.Option("--scenarios", help="Scenarios, comma-separated (default: all).")] = None,
-    safety: Annotated[Optional[list[str]], typer.Option("--safety", help="none, cbf or both (default: both).")] = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv and figures.")] = Path("comparison"),
-) -> None:  # fmt: skip
+    laws: Annotated[list[str] | None, typer.Option("--laws", help="Laws, comma-separated (default: all).")] = None,
+    scenarios: Annotated[
+        list[str] | None, typer.Option("--scenarios", help="Scenarios, comma-separated (default: all).")
+    ] = None,
+    safety: Annotated[list[str] | None, typer.Option("--safety", help="none, cbf or both (default: both).")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv and figures.")] = Path(
+        "comparison"
+    ),
+) -> None:
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
     from swarmfield.studies.compare import DEFAULT_LAWS, SAFETY, SCENARIOS
     from swarmfield.studies.compare import compare as run_compare
 
     con = _console()
-    run_compare(_names(laws) or DEFAULT_LAWS, _names(scenarios) or tuple(SCENARIOS), _names(safety) or SAFETY,
-                out, log=lambda msg: con.print(msg, highlight=False))  # fmt: skip
+    run_compare(
+        _names(laws) or DEFAULT_LAWS,
+        _names(scenarios) or tuple(SCENARIOS),
+        _names(safety) or SAFETY,
+        out,
+        log=lambda msg: con.print(msg, highlight=False),
+    )
     con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and {out / 'figures'}")
 
 
@@ -175,33 +194,61 @@ def _levels(option: str, text: str | None):
 @app.command()
 def degrade(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
-    laws: Annotated[Optional[list[str]], typer.Option("--laws", help="Laws, comma-separated, as compare names them (default: thesis, the scenario's own).")] = None,
-    position_noise: Annotated[Optional[str], typer.Option("--position-noise", help="Levels, m (default 0.05,0.1,0.2,0.5; none to skip).")] = None,
-    velocity_noise: Annotated[Optional[str], typer.Option("--velocity-noise", help="Levels, m/s (default 0.1,0.2,0.5,1).")] = None,
-    latency: Annotated[Optional[str], typer.Option("--latency", help="Levels, samples (default 1,2,5,10).")] = None,
-    loss: Annotated[Optional[str], typer.Option("--loss", help="Levels, probability (default 0.1,0.3,0.5,0.8).")] = None,
-    timeout: Annotated[Optional[float], typer.Option("--timeout", help="Sensing failsafe timeout, s (default none).")] = None,
-    predict: Annotated[bool, typer.Option("--predict", help="Agents dead-reckon their neighbours over the information's age.")] = False,
+    laws: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--laws", help="Laws, comma-separated, as compare names them (default: thesis, the scenario's own)."
+        ),
+    ] = None,
+    position_noise: Annotated[
+        str | None, typer.Option("--position-noise", help="Levels, m (default 0.05,0.1,0.2,0.5; none to skip).")
+    ] = None,
+    velocity_noise: Annotated[
+        str | None, typer.Option("--velocity-noise", help="Levels, m/s (default 0.1,0.2,0.5,1).")
+    ] = None,
+    latency: Annotated[str | None, typer.Option("--latency", help="Levels, samples (default 1,2,5,10).")] = None,
+    loss: Annotated[str | None, typer.Option("--loss", help="Levels, probability (default 0.1,0.3,0.5,0.8).")] = None,
+    timeout: Annotated[
+        float | None, typer.Option("--timeout", help="Sensing failsafe timeout, s (default none).")
+    ] = None,
+    predict: Annotated[
+        bool, typer.Option("--predict", help="Agents dead-reckon their neighbours over the information's age.")
+    ] = False,
     set_: SetOption = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv and figures.")] = Path("degrade"),
-) -> None:  # fmt: skip
+    out: Annotated[Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv and figures.")] = Path(
+        "degrade"
+    ),
+) -> None:
     """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
     from swarmfield.studies.degrade import DEFAULT_LEVELS
     from swarmfield.studies.degrade import degrade as run_degrade
 
-    given = {"position_noise": _levels("--position-noise", position_noise),
-             "velocity_noise": _levels("--velocity-noise", velocity_noise),
-             "latency": _levels("--latency", latency), "loss": _levels("--loss", loss)}  # fmt: skip
+    given = {
+        "position_noise": _levels("--position-noise", position_noise),
+        "velocity_noise": _levels("--velocity-noise", velocity_noise),
+        "latency": _levels("--latency", latency),
+        "loss": _levels("--loss", loss),
+    }
     levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
     con = _console()
-    run_degrade(scenario, _names(laws) or ("thesis",), levels, set_ or [], timeout, out,
-                log=lambda msg: con.print(msg, highlight=False), predict=predict)  # fmt: skip
+    run_degrade(
+        scenario,
+        _names(laws) or ("thesis",),
+        levels,
+        set_ or [],
+        timeout,
+        out,
+        log=lambda msg: con.print(msg, highlight=False),
+        predict=predict,
+    )
     con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'} and {out / 'figures'}")
 
 
 @app.command("bench")
 def bench_cmd(
-    sizes: Annotated[str, typer.Option("--sizes", help="Comma-separated swarm sizes, e.g. 1e3,1e4,1e5,1e6.")] = "1e3,1e4,1e5,1e6",
+    sizes: Annotated[
+        str, typer.Option("--sizes", help="Comma-separated swarm sizes, e.g. 1e3,1e4,1e5,1e6.")
+    ] = "1e3,1e4,1e5,1e6",
     dim: Annotated[int, typer.Option("--dim", help="2 or 3.")] = 3,
     steps: Annotated[int, typer.Option("--steps", help="Timed RK4 steps per size (after one warm-up).")] = 5,
     no_baseline: Annotated[bool, typer.Option("--no-baseline", help="Skip the cKDTree baseline.")] = False,
@@ -223,8 +270,9 @@ def bench_cmd(
     if steps < 1:
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     con = _console()
-    report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline,
-                   log=(lambda m: None) if json_ else (lambda m: con.print(m)))  # fmt: skip
+    report = bench(
+        ns, dim=dim, steps=steps, baseline=not no_baseline, log=(lambda m: None) if json_ else (lambda m: con.print(m))
+    )
     if json_:
         print(json_dumps(report))
         return
@@ -232,15 +280,26 @@ def bench_cmd(
 
     m = report["machine"]
     table = Table(title=f"RK4 step, dt = 1 ms, {dim}-D, {m['cpus']} CPUs, triad {m['stream_triad_GBps']:.1f} GB/s")
-    for col in ("N", "swarmfield s/step", "baseline s/step", "speedup", "bound s/step", "agent-steps/s", "peak B/agent"):
+    for col in (
+        "N",
+        "swarmfield s/step",
+        "baseline s/step",
+        "speedup",
+        "bound s/step",
+        "agent-steps/s",
+        "peak B/agent",
+    ):
         table.add_column(col)
     for r in report["results"]:
         table.add_row(
-            str(r["n"]), f"{r['swarmfield_s_per_step']:.4g}",
+            str(r["n"]),
+            f"{r['swarmfield_s_per_step']:.4g}",
             "-" if r["baseline_s_per_step"] is None else f"{r['baseline_s_per_step']:.4g}",
-            "-" if r["speedup"] is None else f"{r['speedup']:.1f}x", f"{r['bound_s_per_step']:.3g}",
-            f"{r['agent_steps_per_s']:.3g}", f"{r['peak_bytes_per_agent']:.0f}",
-        )  # fmt: skip
+            "-" if r["speedup"] is None else f"{r['speedup']:.1f}x",
+            f"{r['bound_s_per_step']:.3g}",
+            f"{r['agent_steps_per_s']:.3g}",
+            f"{r['peak_bytes_per_agent']:.0f}",
+        )
     con.print(table)
 
 

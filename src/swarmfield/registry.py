@@ -31,8 +31,9 @@ registry           a component is                             contract
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from importlib.metadata import entry_points
-from typing import Any, Callable, Generic, Iterator, TypeVar
+from typing import Any, Generic, TypeVar
 
 from swarmfield.errors import ScenarioError
 
@@ -111,7 +112,9 @@ class Registry(Generic[T]):
         try:
             return self._items[name]
         except KeyError:
-            raise ScenarioError(field or self.kind, f"unknown {self.kind} {name!r} (known: {', '.join(self.names())})") from None
+            raise ScenarioError(
+                field or self.kind, f"unknown {self.kind} {name!r} (known: {', '.join(self.names())})"
+            ) from None
 
     def names(self) -> list[str]:
         """Every name registered (plugins included), sorted."""

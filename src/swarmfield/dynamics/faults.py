@@ -49,7 +49,7 @@ class FaultSchedule:
     velocity_bias: np.ndarray
 
     @classmethod
-    def of(cls, faults, n: int, dt: float) -> "FaultSchedule":
+    def of(cls, faults, n: int, dt: float) -> FaultSchedule:
         inf = np.full(n, np.inf)
         on = {k: inf.copy() for k in ("vanish", "freeze", "stuck", "bias")}
         acc, bx, bv = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))

@@ -13,8 +13,8 @@ in :mod:`swarmfield.simulate`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -48,9 +48,7 @@ class ExplicitRungeKutta:
     def stages(self) -> int:
         return len(self.b)
 
-    def step(
-        self, rhs: Rhs, t: float, y: np.ndarray, h: float, f0: np.ndarray | None = None
-    ) -> np.ndarray:
+    def step(self, rhs: Rhs, t: float, y: np.ndarray, h: float, f0: np.ndarray | None = None) -> np.ndarray:
         """Advance ``y`` (any shape, float64) from ``t`` by ``h`` (s).
 
         ``f0``, if given, is ``rhs(t, y)`` already computed by the caller

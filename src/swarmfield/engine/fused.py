@@ -43,7 +43,6 @@ def family_code(family) -> int | None:
     return None
 
 
-
 @njit(cache=True, inline="always")
 def _ipow(D, p):
     # D^p for a small integer p >= 0 by multiplication: exact for p <= 2
@@ -52,6 +51,7 @@ def _ipow(D, p):
     for _ in range(p):
         out *= D
     return out
+
 
 @njit(cache=True, inline="always")
 def _family(code, D, p):
@@ -74,9 +74,36 @@ def _family(code, D, p):
     arg = 0.5 * math.pi / Dp1
     return math.sin(arg), -(0.5 * math.pi) * p * Dpm1 / (Dp1 * Dp1) * math.cos(arg)
 
+
 @njit(cache=True, inline="always")
-def _agent(xi0, xi1, xi2, vi0, vi1, vi2, jb, xj0, xj1, xj2, vj0, vj1, vj2, ci, bi, vt0, vt1, vt2,
-           obst, rep, k_r, p, ob, k_o, s, k):  # pragma: no cover - compiled  # fmt: skip
+def _agent(
+    xi0,
+    xi1,
+    xi2,
+    vi0,
+    vi1,
+    vi2,
+    jb,
+    xj0,
+    xj1,
+    xj2,
+    vj0,
+    vj1,
+    vj2,
+    ci,
+    bi,
+    vt0,
+    vt1,
+    vt2,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+):  # pragma: no cover - compiled
     """Eq. 2.46 for one agent with own state xi, vi and sensed neighbour xj, vj (none if jb < 0).
 
     Takes scalars and returns scalars (u0, u1, u2, obstacle index, V, V_r,
@@ -128,6 +155,7 @@ def _agent(xi0, xi1, xi2, vi0, vi1, vi2, jb, xj0, xj1, xj2, vj0, vj1, vj2, ci, b
     V = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
     return -gain * e0, -gain * e1, -gain * e2, ob_i, V, vr, vo, dvr, dvo
 
+
 @njit(cache=True, inline="always")
 def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover
     """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``)."""
@@ -150,9 +178,11 @@ def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, dia
         dVr[bb, i] = dvr
         dVo[bb, i] = dvo
 
+
 @njit(cache=True)
-def _closed_loop(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
-                 a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo):  # fmt: skip
+def _closed_loop(
+    x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+):
     """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent."""
     B, N, _ = x.shape
     for bb in range(B):
@@ -174,14 +204,66 @@ def _closed_loop(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
                 jb = -1
             nbr[bb, i] = jb
             jj = max(jb, 0)
-            out = _agent(xi0, xi1, xi2, v[bb, i, 0], v[bb, i, 1], v[bb, i, 2], jb,
-                         x[bb, jj, 0], x[bb, jj, 1], x[bb, jj, 2], v[bb, jj, 0], v[bb, jj, 1], v[bb, jj, 2],
-                         c[bb, i], b[bb, i], vt[bb, 0], vt[bb, 1], vt[bb, 2], obst, rep, k_r, p, ob, k_o, s, k)  # fmt: skip
+            out = _agent(
+                xi0,
+                xi1,
+                xi2,
+                v[bb, i, 0],
+                v[bb, i, 1],
+                v[bb, i, 2],
+                jb,
+                x[bb, jj, 0],
+                x[bb, jj, 1],
+                x[bb, jj, 2],
+                v[bb, jj, 0],
+                v[bb, jj, 1],
+                v[bb, jj, 2],
+                c[bb, i],
+                b[bb, i],
+                vt[bb, 0],
+                vt[bb, 1],
+                vt[bb, 2],
+                obst,
+                rep,
+                k_r,
+                p,
+                ob,
+                k_o,
+                s,
+                k,
+            )
             _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True)
 
+
 @njit(cache=True, parallel=True)
-def _law_given_neighbours(x, v, vt, nbr, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
-                          a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # fmt: skip
+def _law_given_neighbours(
+    x,
+    v,
+    vt,
+    nbr,
+    c,
+    b,
+    bound,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+    R2,
+    a,
+    active,
+    oidx,
+    desired,
+    V,
+    Vr,
+    Vo,
+    dVr,
+    dVo,
+    diag,
+):
     """The law for every agent of one swarm (B = 1) whose nearest neighbours ``nbr`` (1, N) are known.
 
     A neighbour beyond the sensing range (squared: R2) is dropped (set to -1 in ``nbr``). Parallel.
@@ -197,11 +279,35 @@ def _law_given_neighbours(x, v, vt, nbr, c, b, bound, obst, rep, k_r, p, ob, k_o
                 jb = -1
                 nbr[0, i] = -1
         jj = max(jb, 0)
-        out = _agent(x[0, i, 0], x[0, i, 1], x[0, i, 2], v[0, i, 0], v[0, i, 1], v[0, i, 2], jb,
-                     x[0, jj, 0], x[0, jj, 1], x[0, jj, 2], v[0, jj, 0], v[0, jj, 1], v[0, jj, 2],
-                     c[0, i], b[0, i], vt[0, 0], vt[0, 1], vt[0, 2], obst, rep, k_r, p, ob, k_o, s, k)  # fmt: skip
+        out = _agent(
+            x[0, i, 0],
+            x[0, i, 1],
+            x[0, i, 2],
+            v[0, i, 0],
+            v[0, i, 1],
+            v[0, i, 2],
+            jb,
+            x[0, jj, 0],
+            x[0, jj, 1],
+            x[0, jj, 2],
+            v[0, jj, 0],
+            v[0, jj, 1],
+            v[0, jj, 2],
+            c[0, i],
+            b[0, i],
+            vt[0, 0],
+            vt[0, 1],
+            vt[0, 2],
+            obst,
+            rep,
+            k_r,
+            p,
+            ob,
+            k_o,
+            s,
+            k,
+        )
         _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)
-
 
 
 @njit(cache=True)
@@ -233,8 +339,33 @@ def _rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, A, bw,
                 xs += w * kx[j]
                 vs += w * kv[j]
         kx[st] = vs
-        _closed_loop(xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
-                     kv[st], active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
+        _closed_loop(
+            xs,
+            vs,
+            vt,
+            c,
+            b,
+            bound,
+            obst,
+            rep,
+            k_r,
+            p,
+            ob,
+            k_o,
+            s,
+            k,
+            R2,
+            kv[st],
+            active,
+            nbr,
+            oidx,
+            desired,
+            V,
+            Vr,
+            Vo,
+            dVr,
+            dVo,
+        )
     x_out = x.copy()
     v_out = v.copy()
     for j in range(S):
@@ -255,8 +386,7 @@ class FusedThesisLoop:
     obstacles : (M, 3)
     """
 
-    def __init__(self, law, security_distance, obstacle_clearance, max_acceleration, obstacles,
-                 sensing_range=np.inf):  # fmt: skip
+    def __init__(self, law, security_distance, obstacle_clearance, max_acceleration, obstacles, sensing_range=np.inf):
         self.law = law
         self.codes = (family_code(law.repulsive), family_code(law.obstacle))
         if None in self.codes:
@@ -281,9 +411,33 @@ class FusedThesisLoop:
         oidx = np.empty((B, N), dtype=np.int64)
         V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
         law = self.law
-        _closed_loop(x, v, vt, self.c, self.b, self.bound, self.obstacles,
-                     self.codes[0], float(law.k_r), int(law.p), self.codes[1], float(law.k_o), int(law.s),
-                     float(law.k), self.R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo)  # fmt: skip
+        _closed_loop(
+            x,
+            v,
+            vt,
+            self.c,
+            self.b,
+            self.bound,
+            self.obstacles,
+            self.codes[0],
+            float(law.k_r),
+            int(law.p),
+            self.codes[1],
+            float(law.k_o),
+            int(law.s),
+            float(law.k),
+            self.R2,
+            a,
+            active,
+            nbr,
+            oidx,
+            desired,
+            V,
+            Vr,
+            Vo,
+            dVr,
+            dVo,
+        )
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 
@@ -297,12 +451,28 @@ class FusedThesisLoop:
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
         bw = np.array(method.b, dtype=np.float64)
         law = self.law
-        x, v = _rk_step(np.ascontiguousarray(y[0]), np.ascontiguousarray(y[1]), vt, self.c, self.b,
-                        self.bound, self.obstacles, self.codes[0], float(law.k_r), int(law.p),
-                        self.codes[1], float(law.k_o), int(law.s), float(law.k), self.R2, A, bw, float(dt),
-                        np.ascontiguousarray(applied))  # fmt: skip
+        x, v = _rk_step(
+            np.ascontiguousarray(y[0]),
+            np.ascontiguousarray(y[1]),
+            vt,
+            self.c,
+            self.b,
+            self.bound,
+            self.obstacles,
+            self.codes[0],
+            float(law.k_r),
+            int(law.p),
+            self.codes[1],
+            float(law.k_o),
+            int(law.s),
+            float(law.k),
+            self.R2,
+            A,
+            bw,
+            float(dt),
+            np.ascontiguousarray(applied),
+        )
         return np.stack([x, v])
-
 
 
 @njit(cache=True, parallel=True)
@@ -316,6 +486,7 @@ def _stage_state(x0, v0, vs, a, w, x_out, v_out):  # pragma: no cover - compiled
             vsd = vs[bb, j, d]
             x_out[bb, j, d] = x0[bb, j, d] + w * vsd
             v_out[bb, j, d] = v0[bb, j, d] + w * a[bb, j, d]
+
 
 @njit(cache=True, parallel=True)
 def _accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
@@ -365,9 +536,14 @@ class FusedCellLoop(FusedThesisLoop):
 
     @staticmethod
     def _buffers(B, N):
-        return (np.empty((B, N, 3)), np.empty((B, N, 3)), np.empty((B, N), dtype=np.bool_),
-                np.empty((B, N), dtype=np.int64), np.empty((B, N), dtype=np.int64),
-                *(np.empty((B, N)) for _ in range(5)))  # fmt: skip
+        return (
+            np.empty((B, N, 3)),
+            np.empty((B, N, 3)),
+            np.empty((B, N), dtype=np.bool_),
+            np.empty((B, N), dtype=np.int64),
+            np.empty((B, N), dtype=np.int64),
+            *(np.empty((B, N)) for _ in range(5)),
+        )
 
     def evaluate(self, x, v, now: StepInput, buffers=None):
         """Same contract as :meth:`~swarmfield.engine.loop.ClosedLoop.evaluate`; ``buffers`` (private)
@@ -382,11 +558,34 @@ class FusedCellLoop(FusedThesisLoop):
         for bb in range(B):
             one = slice(bb, bb + 1)
             nbr[bb] = self.trackers[bb].nearest(x[bb])
-            _law_given_neighbours(x[one], v[one], vt_all[one], nbr[one], self.c[one], self.b[one], self.bound[one],
-                                  self.obstacles, self.codes[0], float(law.k_r), int(law.p), self.codes[1],
-                                  float(law.k_o), int(law.s), float(law.k), self.R2, a[one], active[one], oidx[one],
-                                  desired[one], V[one], Vr[one], Vo[one], dVr[one], dVo[one],
-                                  buffers is None)  # fmt: skip
+            _law_given_neighbours(
+                x[one],
+                v[one],
+                vt_all[one],
+                nbr[one],
+                self.c[one],
+                self.b[one],
+                self.bound[one],
+                self.obstacles,
+                self.codes[0],
+                float(law.k_r),
+                int(law.p),
+                self.codes[1],
+                float(law.k_o),
+                int(law.s),
+                float(law.k),
+                self.R2,
+                a[one],
+                active[one],
+                oidx[one],
+                desired[one],
+                V[one],
+                Vr[one],
+                Vo[one],
+                dVr[one],
+                dVo[one],
+                buffers is None,
+            )
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 

@@ -26,7 +26,7 @@ class Plant:
     wind: object
 
     @classmethod
-    def of(cls, scn, B: int, N: int, dt: float, rng: np.random.Generator, v0: np.ndarray) -> "Plant":
+    def of(cls, scn, B: int, N: int, dt: float, rng: np.random.Generator, v0: np.ndarray) -> Plant:
         """The plant of ``scn``; a start some vehicle cannot fly is a :class:`ScenarioError`."""
         veh = build_vehicles(scn.swarm.vehicles, scn.group_sizes)
         wind = make_wind(scn.wind, B, N, dt, rng) if scn.wind is not None else None

@@ -23,12 +23,37 @@ __all__ = ["Recorder", "RECORDED_FIELDS"]
 
 #: Every per-sample field a run can record (see :class:`~swarmfield.results.result.SimulationResult`).
 RECORDED_FIELDS = (
-    "positions", "velocities", "acceleration", "desired_acceleration", "saturated",
-    "neighbour", "obstacle", "target_index", "V", "V_r", "V_o", "dV_r", "dV_o", "filtered", "infeasible", "limited", "failsafe", "info_age",
-)  # fmt: skip
+    "positions",
+    "velocities",
+    "acceleration",
+    "desired_acceleration",
+    "saturated",
+    "neighbour",
+    "obstacle",
+    "target_index",
+    "V",
+    "V_r",
+    "V_o",
+    "dV_r",
+    "dV_o",
+    "filtered",
+    "infeasible",
+    "limited",
+    "failsafe",
+    "info_age",
+)
 
 _TRAILING = {"positions": (3,), "velocities": (3,), "acceleration": (3,), "desired_acceleration": (3,)}
-_DTYPES = {"saturated": bool, "filtered": bool, "infeasible": bool, "limited": bool, "failsafe": bool, "neighbour": np.int64, "obstacle": np.int64, "target_index": np.int64}
+_DTYPES = {
+    "saturated": bool,
+    "filtered": bool,
+    "infeasible": bool,
+    "limited": bool,
+    "failsafe": bool,
+    "neighbour": np.int64,
+    "obstacle": np.int64,
+    "target_index": np.int64,
+}
 
 
 class Recorder:
@@ -46,8 +71,7 @@ class Recorder:
     metadata : schema metadata of the file (scenario, versions, seed).
     """
 
-    def __init__(self, steps, B, N, fields, every=1, agents=None, stream_to=None, chunk_samples=256,
-                 metadata=None):  # fmt: skip
+    def __init__(self, steps, B, N, fields, every=1, agents=None, stream_to=None, chunk_samples=256, metadata=None):
         self.steps, self.B, self.N = steps, B, N
         self.fields = tuple(fields)
         self.every = every
@@ -62,10 +86,12 @@ class Recorder:
         if self.stream_to is None:
             S = len(self.kept)
             self.rec = {
-                name: np.empty((S, B) + ((self.n_sel,) if name != "target_index" else ()) + _TRAILING.get(name, ()),
-                               dtype=_DTYPES.get(name, np.float64))
+                name: np.empty(
+                    (S, B) + ((self.n_sel,) if name != "target_index" else ()) + _TRAILING.get(name, ()),
+                    dtype=_DTYPES.get(name, np.float64),
+                )
                 for name in self.fields
-            }  # fmt: skip
+            }
         else:
             if B != 1:
                 raise ValueError("streaming to a file records one swarm (B = 1)")
@@ -97,9 +123,13 @@ class Recorder:
             nbr = np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
         none = np.zeros(ev.saturated.shape, dtype=bool)
         source = {
-            "positions": ev.x, "velocities": ev.v, "acceleration": ev.applied,
-            "desired_acceleration": ev.law.acceleration, "saturated": ev.saturated,
-            "neighbour": nbr, "obstacle": ev.obstacle,
+            "positions": ev.x,
+            "velocities": ev.v,
+            "acceleration": ev.applied,
+            "desired_acceleration": ev.law.acceleration,
+            "saturated": ev.saturated,
+            "neighbour": nbr,
+            "obstacle": ev.obstacle,
             # without a safety filter nothing is ever filtered or infeasible
             "filtered": none if ev.filtered is None else ev.filtered,
             "infeasible": none if ev.infeasible is None else ev.infeasible,
@@ -107,7 +137,7 @@ class Recorder:
             "failsafe": none if ev.failsafe is None else ev.failsafe,
             # with perfect sensing the information is current
             "info_age": np.zeros(ev.saturated.shape) if ev.info_age is None else ev.info_age,
-        }  # fmt: skip
+        }
         values = {}
         for key in self.fields:
             if key == "target_index":
@@ -116,7 +146,7 @@ class Recorder:
                 values[key] = take(source[key] if key in source else getattr(ev.law, key))
         if self.stream_to is None:
             for key, arr in values.items():
-                self.rec[key][self.k] = values[key]
+                self.rec[key][self.k] = arr
         else:
             self.buffer.append((t, {key: np.array(val[0]) for key, val in values.items()}))
             if len(self.buffer) >= self.chunk:

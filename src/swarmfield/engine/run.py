@@ -158,28 +158,63 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
     steps = step_count(scn.duration, scn.dt)
     versions = package_versions()
     rc = scn.recording
-    recorder = Recorder(steps, B, N, fields, every=rc.every, agents=rc.agents, stream_to=stream_to,
-                        chunk_samples=rc.chunk_samples, metadata=trajectory_metadata(scn, versions, scn.seed))  # fmt: skip
+    recorder = Recorder(
+        steps,
+        B,
+        N,
+        fields,
+        every=rc.every,
+        agents=rc.agents,
+        stream_to=stream_to,
+        chunk_samples=rc.chunk_samples,
+        metadata=trajectory_metadata(scn, versions, scn.seed),
+    )
     observers: list = [recorder]
     online = truth = None
     if not (rc.every == 1 and rc.agents is None and stream_to is None):
         eps, dt = scn.convergence_tolerance, scn.dt
         commands = OnlineCommandResponse(scn, plan, B, N, velocity_targets, eps, dt)
         faults = OnlineFaultResponse(scn.faults, N, B, dt, eps, len(velocity_targets) - 1) if scn.faults else None
-        online = OnlineMetrics(B, N, arrays.security_distance, arrays.obstacle_clearance, obstacles, velocity_targets,
-                               eps, dt, lyapunov=lyapunov_applies(scn), geometry=geometry, commands=commands,
-                               faults=faults)  # fmt: skip
+        online = OnlineMetrics(
+            B,
+            N,
+            arrays.security_distance,
+            arrays.obstacle_clearance,
+            obstacles,
+            velocity_targets,
+            eps,
+            dt,
+            lyapunov=lyapunov_applies(scn),
+            geometry=geometry,
+            commands=commands,
+            faults=faults,
+        )
         observers += [o for o in (online, commands, faults) if o is not None]
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:
             truth = _NearestAlive() if scn.faults else CellList()  # the sensed neighbour is not always the nearest
     plant = None if scn.point_masses_in_still_air else Plant.of(scn, B, N, scn.dt, rng, v0)
     # (2, B, N, 3): positions then velocities; with a vehicle model, (3, B, N, 3) with the setpoints
     y = np.stack([x0, v0]) if plant is None else np.stack([x0, v0, v0])
-    return _Run(scn=scn, arrays=arrays, loop=loop, plant=plant, method=INTEGRATORS.get(scn.integrator, "integrator"),
-                targets=TargetSchedule(scn, velocity_targets, formation, B), recorder=recorder, online=online,
-                observers=observers, truth=truth, obstacles=obstacles, plan=plan, steps=steps,
-                hold_every=_hold_every(scn), y=y, rng=rng, c=np.array(per_agent(arrays.security_distance)),
-                versions=versions)  # fmt: skip
+    return _Run(
+        scn=scn,
+        arrays=arrays,
+        loop=loop,
+        plant=plant,
+        method=INTEGRATORS.get(scn.integrator, "integrator"),
+        targets=TargetSchedule(scn, velocity_targets, formation, B),
+        recorder=recorder,
+        online=online,
+        observers=observers,
+        truth=truth,
+        obstacles=obstacles,
+        plan=plan,
+        steps=steps,
+        hold_every=_hold_every(scn),
+        y=y,
+        rng=rng,
+        c=np.array(per_agent(arrays.security_distance)),
+        versions=versions,
+    )
 
 
 def _reorder(run: _Run) -> None:
@@ -201,10 +236,28 @@ def _reorder(run: _Run) -> None:
 
 def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) -> None:
     nearest = ev.neighbour if run.truth is None else run.truth.nearest(run.y[0])
-    sample = Sample(n=n, t=t, x=run.y[0], v=run.y[1], applied=applied, saturated=ev.active, neighbour=ev.neighbour,
-                    obstacle=ev.obstacle, law=ev.law, target_index=now.target_index, v_target=now.v_target,
-                    nearest=nearest, c=run.c, ids=run.ids, inv=run.inv, filtered=ev.filtered,
-                    infeasible=ev.infeasible, limited=limited, failsafe=ev.failsafe, info_age=ev.info_age)  # fmt: skip
+    sample = Sample(
+        n=n,
+        t=t,
+        x=run.y[0],
+        v=run.y[1],
+        applied=applied,
+        saturated=ev.active,
+        neighbour=ev.neighbour,
+        obstacle=ev.obstacle,
+        law=ev.law,
+        target_index=now.target_index,
+        v_target=now.v_target,
+        nearest=nearest,
+        c=run.c,
+        ids=run.ids,
+        inv=run.inv,
+        filtered=ev.filtered,
+        infeasible=ev.infeasible,
+        limited=limited,
+        failsafe=ev.failsafe,
+        info_age=ev.info_age,
+    )
     for obs in run.observers:
         obs.update(sample)
 

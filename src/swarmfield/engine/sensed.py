@@ -34,7 +34,9 @@ __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
 DEFAULT_NEIGHBOURS = 8
 
 
-def thesis_observation(nb: Neighbourhood, obstacles: np.ndarray, shaped: bool = False) -> tuple[Observation, np.ndarray]:
+def thesis_observation(
+    nb: Neighbourhood, obstacles: np.ndarray, shaped: bool = False
+) -> tuple[Observation, np.ndarray]:
     """The thesis's view of a neighbourhood: the nearest neighbour and the nearest obstacle
     (for spheres and cylinders, its nearest surface point)."""
     j = nb.index[..., 0]
@@ -49,8 +51,18 @@ def thesis_observation(nb: Neighbourhood, obstacles: np.ndarray, shaped: bool = 
     else:
         oidx = np.full(j.shape, -1, dtype=np.int64)
         x_o = np.zeros_like(nb.x)
-    obs = Observation(x=nb.x, v=nb.v, v_target=nb.v_target, x_j=nb.x - nb.p[..., 0, :], v_j=nb.v_j[..., 0, :],
-                      has_j=has_j, c=nb.c, x_o=x_o, has_o=oidx >= 0, b=nb.b)  # fmt: skip
+    obs = Observation(
+        x=nb.x,
+        v=nb.v,
+        v_target=nb.v_target,
+        x_j=nb.x - nb.p[..., 0, :],
+        v_j=nb.v_j[..., 0, :],
+        has_j=has_j,
+        c=nb.c,
+        x_o=x_o,
+        has_o=oidx >= 0,
+        b=nb.b,
+    )
     return obs, oidx
 
 
@@ -89,9 +101,18 @@ class SensingLoop:
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
-        return sense(x, v, vt, max(self.neighbours, self.safety_neighbours), self.sensing_range,
-                     self.security_distance, self.obstacle_clearance, self.max_acceleration, self.obstacles,
-                     self.geometry)  # fmt: skip
+        return sense(
+            x,
+            v,
+            vt,
+            max(self.neighbours, self.safety_neighbours),
+            self.sensing_range,
+            self.security_distance,
+            self.obstacle_clearance,
+            self.max_acceleration,
+            self.obstacles,
+            self.geometry,
+        )
 
     def _with_faults(self, nb: Neighbourhood, t: float) -> Neighbourhood:
         """Vanished agents' own rows zeroed (nobody senses them already); biased agents' own state offset."""
@@ -99,15 +120,29 @@ class SensingLoop:
         if gone.any():
             z3 = lambda a: np.where(gone[..., None], 0.0, a)  # noqa: E731
             z4 = lambda a: np.where(gone[..., None, None], 0.0, a)  # noqa: E731
-            nb = replace(nb, x=z3(nb.x), v=z3(nb.v), p=z4(nb.p), w=z4(nb.w), v_j=z4(nb.v_j), p_o=z4(nb.p_o),
-                         present=nb.present & ~gone[..., None],
-                         p_oc=None if nb.p_oc is None else z4(nb.p_oc))  # fmt: skip
+            nb = replace(
+                nb,
+                x=z3(nb.x),
+                v=z3(nb.v),
+                p=z4(nb.p),
+                w=z4(nb.w),
+                v_j=z4(nb.v_j),
+                p_o=z4(nb.p_o),
+                present=nb.present & ~gone[..., None],
+                p_oc=None if nb.p_oc is None else z4(nb.p_oc),
+            )
         biased = self.faults.active("bias", t)
         if biased.any():
             x, v = self.faults.bias_own(nb.x, nb.v, t)
-            nb = replace(nb, x=x, v=v, p=nb.p + (x - nb.x)[:, :, None, :], w=nb.w + (v - nb.v)[:, :, None, :],
-                         p_o=nb.p_o + (x - nb.x)[:, :, None, :],
-                         p_oc=None if nb.p_oc is None else nb.p_oc + (x - nb.x)[:, :, None, :])  # fmt: skip
+            nb = replace(
+                nb,
+                x=x,
+                v=v,
+                p=nb.p + (x - nb.x)[:, :, None, :],
+                w=nb.w + (v - nb.v)[:, :, None, :],
+                p_o=nb.p_o + (x - nb.x)[:, :, None, :],
+                p_oc=None if nb.p_oc is None else nb.p_oc + (x - nb.x)[:, :, None, :],
+            )
         return nb
 
     def perceive(self, x: np.ndarray, v: np.ndarray, rng: np.random.Generator, now: StepInput) -> None:
@@ -152,8 +187,17 @@ class SensingLoop:
         if self.perception is None:
             return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible)
         applied, failsafe = self.perception.override(applied, v, self.max_acceleration)
-        return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible, failsafe=failsafe,
-                          info_age=self.perception.age)  # fmt: skip
+        return Evaluation(
+            applied,
+            active,
+            nb.nearest,
+            oidx,
+            out,
+            filtered,
+            infeasible,
+            failsafe=failsafe,
+            info_age=self.perception.age,
+        )
 
     def advance(self, method, y: np.ndarray, dt: float, now: StepInput, applied: np.ndarray) -> np.ndarray:
         """One step of ``method`` from ``y`` (2, B, N, 3), the loop closed at every stage."""

@@ -56,8 +56,16 @@ class TargetSchedule:
     def advance(self, y: np.ndarray, t_next: float) -> None:
         """At the boundary t_next, after a step to state ``y``: the next entries that take over."""
         formed = None if self.formation is None else (lambda b, x=y[0]: self._formed(x, b))
-        self.index = next_targets(self.index, y[1], self.v_target(y[0]), len(self.velocities), self.triggers, t_next,
-                                  self.scn.convergence_tolerance, formed)  # fmt: skip
+        self.index = next_targets(
+            self.index,
+            y[1],
+            self.v_target(y[0]),
+            len(self.velocities),
+            self.triggers,
+            t_next,
+            self.scn.convergence_tolerance,
+            formed,
+        )
 
 
 def next_targets(tidx, v, v_target, count, triggers, t_next, eps, formed=None):

@@ -41,10 +41,19 @@ def run_to_directory(scn, dest: str | Path):
         n_sel = scn.n_agents if rc.agents is None else len(rc.agents)
         if len(result.t) * n_sel <= FIGURE_ROWS:
             kept = read_result(path)
-            drawn = ("trajectories", "velocities", "control") + (("potential",) if scn.controller.law == "thesis" else ())
+            drawn = ("trajectories", "velocities", "control") + (
+                ("potential",) if scn.controller.law == "thesis" else ()
+            )
             for name in drawn:
-                fig = getattr(plots, {"trajectories": "trajectories", "velocities": "velocity_components",
-                                      "control": "control_effort", "potential": "lyapunov"}[name])(kept)  # fmt: skip
+                fig = getattr(
+                    plots,
+                    {
+                        "trajectories": "trajectories",
+                        "velocities": "velocity_components",
+                        "control": "control_effort",
+                        "potential": "lyapunov",
+                    }[name],
+                )(kept)
                 plots.save(fig, stage / f"{name}.png")
         names = sorted(p.name for p in stage.iterdir())
     return result, metrics, names

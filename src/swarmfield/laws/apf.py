@@ -37,8 +37,9 @@ from swarmfield.sensing.neighbourhood import Neighbourhood
 __all__ = ["GradientAPF", "potential_force"]
 
 
-def potential_force(family: PotentialFamily, p: int, gain: float, r: np.ndarray, clearance: np.ndarray,
-                    present: np.ndarray) -> np.ndarray:  # fmt: skip
+def potential_force(
+    family: PotentialFamily, p: int, gain: float, r: np.ndarray, clearance: np.ndarray, present: np.ndarray
+) -> np.ndarray:
     """-gain * grad_x V(D) summed over the last-but-one axis.
 
     Parameters
@@ -85,7 +86,7 @@ class GradientAPF(Law):
     senses = "neighbourhood"
 
     @classmethod
-    def from_scenario(cls, scn, params=None) -> "GradientAPF":
+    def from_scenario(cls, scn, params=None) -> GradientAPF:
         """Gains and potentials from the ``controller`` section."""
         return cls(k=scn.controller.k, **potential_settings(scn.controller))
 

@@ -38,7 +38,7 @@ class Law:
         """Raise :class:`~swarmfield.errors.ScenarioError` where ``scn`` does not suit the law."""
 
     @classmethod
-    def from_scenario(cls, scn, params) -> "Law":
+    def from_scenario(cls, scn, params) -> Law:
         """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
         raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
 
@@ -101,5 +101,3 @@ class LawOutput:
     V_o: np.ndarray
     dV_r: np.ndarray
     dV_o: np.ndarray
-
-

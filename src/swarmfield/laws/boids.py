@@ -55,11 +55,13 @@ class Reynolds(Law):
     senses = "neighbourhood"
 
     @classmethod
-    def from_scenario(cls, scn, params: ReynoldsParams | None = None) -> "Reynolds":
+    def from_scenario(cls, scn, params: ReynoldsParams | None = None) -> Reynolds:
         """Build from the ``controller`` section (``params``: :class:`ReynoldsParams`)."""
         params = params or ReynoldsParams()
-        rules = {name: (getattr(params, name).weight, getattr(params, name).radius)
-                 for name in ("separation", "alignment", "cohesion")}  # fmt: skip
+        rules = {
+            name: (getattr(params, name).weight, getattr(params, name).radius)
+            for name in ("separation", "alignment", "cohesion")
+        }
         return cls(k=scn.controller.k, **rules)
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:

@@ -83,7 +83,7 @@ class OlfatiSaber(Law):
     senses = "neighbourhood"
 
     @classmethod
-    def from_scenario(cls, scn, params: OlfatiSaberParams | None = None) -> "OlfatiSaber":
+    def from_scenario(cls, scn, params: OlfatiSaberParams | None = None) -> OlfatiSaber:
         """Build from the ``controller`` section (``params``: :class:`OlfatiSaberParams`)."""
         return cls(k=scn.controller.k, **(params or OlfatiSaberParams()).model_dump())
 

@@ -79,7 +79,7 @@ class FormationLaw(Law):
     senses = "neighbourhood"
 
     @classmethod
-    def from_scenario(cls, scn, params: FormationParams | None = None) -> "FormationLaw":
+    def from_scenario(cls, scn, params: FormationParams | None = None) -> FormationLaw:
         """Build from the ``controller`` section (``params``: :class:`FormationParams`)."""
         params = params or FormationParams()
         return cls(base=GradientAPF(k=scn.controller.k, **potential_settings(scn.controller)), **params.model_dump())
@@ -89,7 +89,9 @@ class FormationLaw(Law):
         """A shape from the first entry on; each shape fits the swarm and keeps slots apart."""
         label = "commands" if scn.commands else "targets"
         if scn.targets[0].formation is None:
-            raise ScenarioError(f"{label}[0].formation", "controller.law 'formation' needs a formation from the first entry")
+            raise ScenarioError(
+                f"{label}[0].formation", "controller.law 'formation' needs a formation from the first entry"
+            )
         check_shapes(scn, label)
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
@@ -128,7 +130,9 @@ def check_shapes(scn, label: str) -> None:
         if shape.offsets is not None and len(shape.offsets) != n:
             raise ScenarioError(f"{where}.offsets", f"has {len(shape.offsets)} entries for {n} agents")
         if shape.lattice is not None and int(np.prod(shape.lattice.shape)) != n:
-            raise ScenarioError(f"{where}.lattice.shape", f"holds {int(np.prod(shape.lattice.shape))} slots for {n} agents")
+            raise ScenarioError(
+                f"{where}.lattice.shape", f"holds {int(np.prod(shape.lattice.shape))} slots for {n} agents"
+            )
         if shape.spacing is not None:
             if shape.spacing <= c:
                 raise ScenarioError(f"{where}.spacing", f"must exceed the security distance ({c:g} m)")
@@ -140,7 +144,9 @@ def check_shapes(scn, label: str) -> None:
         if close:
             a, b = close[0]
             dist = float(np.linalg.norm(slots[a] - slots[b]))
-            raise ScenarioError(where, f"slots {a} and {b} are {dist:.4g} m apart, within the security distance ({c:g} m)")
+            raise ScenarioError(
+                where, f"slots {a} and {b} are {dist:.4g} m apart, within the security distance ({c:g} m)"
+            )
         if shape.assign == "optimal" and n > MAX_OPTIMAL_ASSIGNMENT:
             raise ScenarioError(
                 f"{where}.assign",

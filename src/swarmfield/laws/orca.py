@@ -86,10 +86,12 @@ class ORCA(Law):
             raise ScenarioError("obstacles", "orca is 2-D: every obstacle needs z = 0")
 
     @classmethod
-    def from_scenario(cls, scn, params: ORCAParams | None = None) -> "ORCA":
+    def from_scenario(cls, scn, params: ORCAParams | None = None) -> ORCA:
         """Build from the scenario; fails with a clear message without ``pyrvo``."""
         if not available():
-            raise ScenarioError("controller.law", "orca needs the optional package pyrvo: pip install 'swarmfield[orca]'")
+            raise ScenarioError(
+                "controller.law", "orca needs the optional package pyrvo: pip install 'swarmfield[orca]'"
+            )
         obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
         return cls(params=params or ORCAParams(), max_neighbours=scn.controller.neighbours or 10, obstacles=obstacles)
 
@@ -105,9 +107,15 @@ class ORCA(Law):
         N = nb.x.shape[1]
         c = np.asarray(nb.c[b], dtype=float)
         for i in range(N):
-            sim.add_agent((float(nb.x[b, i, 0]), float(nb.x[b, i, 1])), P.neighbour_distance,
-                          self.max_neighbours, P.time_horizon, P.time_horizon_obstacles,
-                          0.5 * float(c[i]) * P.radius_scale, P.max_speed)  # fmt: skip
+            sim.add_agent(
+                (float(nb.x[b, i, 0]), float(nb.x[b, i, 1])),
+                P.neighbour_distance,
+                self.max_neighbours,
+                P.time_horizon,
+                P.time_horizon_obstacles,
+                0.5 * float(c[i]) * P.radius_scale,
+                P.max_speed,
+            )
         if len(self.obstacles):
             inner = max(float(np.max(nb.b[b] - 0.5 * nb.c[b])), 1e-3)
             R = inner / np.cos(np.pi / 8)

@@ -150,8 +150,9 @@ class FormationSchedule:
         if slot.shape[1] and np.isfinite(slot[:, 0, 0]).any():
             b = np.arange(slot.shape[0])[:, None, None]
             slot_j = slot[b, np.where(nb.present, nb.index, 0)]
-        return replace(nb, formation_slot=slot, formation_slot_j=slot_j,
-                       formation_spacing=self.plan.spacing[active][:, None])
+        return replace(
+            nb, formation_slot=slot, formation_slot_j=slot_j, formation_spacing=self.plan.spacing[active][:, None]
+        )
 
     def centre_estimates(self, x: np.ndarray, active: np.ndarray) -> np.ndarray:
         """x_i - r_i under slot shapes (each agent's estimate of the formation's centre); x elsewhere."""
@@ -187,7 +188,7 @@ def shape_error(x: np.ndarray, tidx: np.ndarray, plan: FormationPlan) -> np.ndar
         out[by_slot] = np.where(alive, dist, -np.inf).max(axis=1, initial=0.0)
     by_spacing = np.isfinite(plan.spacing[tidx])
     for s0 in range(0, S, 64):  # nearest neighbours in chunks of samples: O(chunk N^2) memory at most
-        rows = np.flatnonzero(by_spacing[s0:s0 + 64]) + s0
+        rows = np.flatnonzero(by_spacing[s0 : s0 + 64]) + s0
         if not len(rows) or x.shape[1] < 2:
             continue
         xs = x[rows]

@@ -132,19 +132,15 @@ class ThesisLaw(Law):
             )
 
     @classmethod
-    def from_scenario(cls, scn, params=None) -> "ThesisLaw":
+    def from_scenario(cls, scn, params=None) -> ThesisLaw:
         ctl = scn.controller
         return cls(k=ctl.k, chain_rule=ctl.chain_rule, **potential_settings(ctl))
 
     def __call__(self, obs: Observation) -> LawOutput:
         printed = self.chain_rule == "printed"
-        V_r, dV_r = repulsion(
-            self.repulsive, self.p, obs.x, obs.v, obs.x_j, obs.v_j, obs.c, obs.has_j, printed
-        )
+        V_r, dV_r = repulsion(self.repulsive, self.p, obs.x, obs.v, obs.x_j, obs.v_j, obs.c, obs.has_j, printed)
         zero_v = np.zeros_like(obs.x_o)
-        V_o, dV_o = repulsion(
-            self.obstacle, self.s, obs.x, obs.v, obs.x_o, zero_v, obs.b, obs.has_o, printed
-        )
+        V_o, dV_o = repulsion(self.obstacle, self.s, obs.x, obs.v, obs.x_o, zero_v, obs.b, obs.has_o, printed)
         shape = 1.0 + self.k_r * V_r + self.k_o * V_o
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             gain = (2.0 * self.k + self.k_r * dV_r + self.k_o * dV_o) / (2.0 * shape)

@@ -21,8 +21,9 @@ __all__ = ["command_response", "OnlineCommandResponse"]
 def _velocity_error(result, k: int, samples: slice) -> np.ndarray:
     """max_i |v_i - v*_i|^2 under entry k at the given samples (whichever entry was in force), (S',)."""
     v = result.velocities[samples]
-    vstar = entry_velocity(result.scenario, result.targets, getattr(result, "formation", None), k,
-                           result.positions[samples])  # fmt: skip
+    vstar = entry_velocity(
+        result.scenario, result.targets, getattr(result, "formation", None), k, result.positions[samples]
+    )
     e = v - vstar
     err = np.einsum("snk,snk->sn", e, e)
     return np.where(np.isnan(err), 0.0, err).max(axis=1) if err.shape[1] else np.zeros(len(v))
@@ -42,8 +43,19 @@ def command_response(result) -> list[dict]:
         kind = command_kind(scn, k)
         on = np.flatnonzero(result.target_index == k)
         if not len(on):
-            out.append({"index": k, "kind": kind, "onset": None, "realignment_time": None, "overshoot": None,
-                        "violating_pairs": [], "effort": None, "formation_time": None, "formation_error": None})  # fmt: skip
+            out.append(
+                {
+                    "index": k,
+                    "kind": kind,
+                    "onset": None,
+                    "realignment_time": None,
+                    "overshoot": None,
+                    "violating_pairs": [],
+                    "effort": None,
+                    "formation_time": None,
+                    "formation_error": None,
+                }
+            )
             continue
         s0, s1 = int(on[0]), int(on[-1])
         onset = float(result.t[s0])
@@ -76,11 +88,24 @@ def command_response(result) -> list[dict]:
             shaped = shape_error(result.positions[judged], np.full(judged.stop - s0, k), plan)
         formed = None if shaped is None else shaped <= plan.tolerance[k]
         off = None if formed is None else np.flatnonzero(~formed)
-        formation_time = None if formed is None or not formed[-1] else \
-            (0.0 if not len(off) else float(result.t[s0 + off[-1] + 1] - onset))  # fmt: skip
-        out.append({"index": k, "kind": kind, "onset": onset, "realignment_time": realign, "overshoot": overshoot,
-                    "violating_pairs": pairs, "effort": effort, "formation_time": formation_time,
-                    "formation_error": None if shaped is None else float(shaped[-1])})  # fmt: skip
+        formation_time = (
+            None
+            if formed is None or not formed[-1]
+            else (0.0 if not len(off) else float(result.t[s0 + off[-1] + 1] - onset))
+        )
+        out.append(
+            {
+                "index": k,
+                "kind": kind,
+                "onset": onset,
+                "realignment_time": realign,
+                "overshoot": overshoot,
+                "violating_pairs": pairs,
+                "effort": effort,
+                "formation_time": formation_time,
+                "formation_error": None if shaped is None else float(shaped[-1]),
+            }
+        )
     return out
 
 
@@ -176,8 +201,19 @@ class OnlineCommandResponse:
             kind = command_kind(self.scn, k)
             s0 = int(self.onset[b, k])
             if s0 < 0:
-                out.append({"index": k, "kind": kind, "onset": None, "realignment_time": None, "overshoot": None,
-                            "violating_pairs": [], "effort": None, "formation_time": None, "formation_error": None})  # fmt: skip
+                out.append(
+                    {
+                        "index": k,
+                        "kind": kind,
+                        "onset": None,
+                        "realignment_time": None,
+                        "overshoot": None,
+                        "violating_pairs": [],
+                        "effort": None,
+                        "formation_time": None,
+                        "formation_error": None,
+                    }
+                )
                 continue
             bad = int(self.bad_v[b, k])
             realign = None if not self.last_v_ok[b, k] else (0.0 if bad < 0 else (bad + 1 - s0) * dt)
@@ -186,12 +222,19 @@ class OnlineCommandResponse:
             held = shaped and self.bad_shape[b, k] != self.judged[b, k]
             formation_time = None if not held else (0.0 if bad_s < 0 else (bad_s + 1 - s0) * dt)
             over = self.overshoot[b, k]
-            out.append({"index": k, "kind": kind, "onset": s0 * dt + 0.0, "realignment_time": realign,
-                        "overshoot": None if not np.isfinite(over) else max(0.0, float(over)),
-                        "violating_pairs": [(int(q // self.N), int(q % self.N)) for q in self.pairs[b][k]],
-                        "effort": float(self.effort[b, k] / self.N) if self.N else 0.0,
-                        "formation_time": formation_time,
-                        "formation_error": float(self.shape_end[b, k]) if shaped else None})  # fmt: skip
+            out.append(
+                {
+                    "index": k,
+                    "kind": kind,
+                    "onset": s0 * dt + 0.0,
+                    "realignment_time": realign,
+                    "overshoot": None if not np.isfinite(over) else max(0.0, float(over)),
+                    "violating_pairs": [(int(q // self.N), int(q % self.N)) for q in self.pairs[b][k]],
+                    "effort": float(self.effort[b, k] / self.N) if self.N else 0.0,
+                    "formation_time": formation_time,
+                    "formation_error": float(self.shape_end[b, k]) if shaped else None,
+                }
+            )
         return out
 
 
@@ -201,5 +244,5 @@ def _shape_error_now(plan, k: int, x: np.ndarray, nearest_d: np.ndarray, ids) ->
         dev = np.abs(nearest_d - plan.spacing[k])
         return float(np.max(np.where(np.isfinite(dev), dev, -np.inf), initial=0.0))
     slots = plan.slots[k] if ids is None else plan.slots[k][ids]
-    one = type(plan)(slots=slots[None], spacing=plan.spacing[k:k + 1], tolerance=plan.tolerance[k:k + 1])
+    one = type(plan)(slots=slots[None], spacing=plan.spacing[k : k + 1], tolerance=plan.tolerance[k : k + 1])
     return float(shape_error(x[None], np.zeros(1, dtype=np.int64), one)[0])

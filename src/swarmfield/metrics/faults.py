@@ -54,8 +54,15 @@ def fault_response(result: SimulationResult) -> list[dict]:
         else:
             bad = np.flatnonzero(~tail)
             t_re = 0.0 if not len(bad) else float(result.t[after][bad[-1] + 1] - onset)
-        out.append({"kind": f.kind, "agents": list(f.agents), "onset": onset, "violating_pairs": sorted(pairs),
-                    "reconvergence_time": t_re})  # fmt: skip
+        out.append(
+            {
+                "kind": f.kind,
+                "agents": list(f.agents),
+                "onset": onset,
+                "violating_pairs": sorted(pairs),
+                "reconvergence_time": t_re,
+            }
+        )
     return out
 
 
@@ -117,6 +124,13 @@ class OnlineFaultResponse:
             else:
                 t_re = 0.0 if last_bad < start else (last_bad + 1 - start) * self.dt
             pairs = [(int(k // self.N), int(k % self.N)) for k in self.pairs[b][f]]
-            out.append({"kind": fault.kind, "agents": list(fault.agents), "onset": start * self.dt + 0.0,
-                        "violating_pairs": sorted(pairs), "reconvergence_time": t_re})  # fmt: skip
+            out.append(
+                {
+                    "kind": fault.kind,
+                    "agents": list(fault.agents),
+                    "onset": start * self.dt + 0.0,
+                    "violating_pairs": sorted(pairs),
+                    "reconvergence_time": t_re,
+                }
+            )
         return out

@@ -22,8 +22,14 @@ def lyapunov_applies(scenario) -> bool:
     """Whether V_i (Eq. 2.44) exists and Eq. 2.47 applies: the thesis's law on its own plant
     (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
     errors change the system it was derived for)."""
-    return (scenario.controller.law == "thesis" and scenario.point_masses_in_still_air and scenario.sensing is None
-            and not scenario.faults and not scenario.has_waypoints and not scenario.shaped_obstacles)
+    return (
+        scenario.controller.law == "thesis"
+        and scenario.point_masses_in_still_air
+        and scenario.sensing is None
+        and not scenario.faults
+        and not scenario.has_waypoints
+        and not scenario.shaped_obstacles
+    )
 
 
 def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
@@ -53,9 +59,17 @@ def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool
 def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
     """(S, N) rounding error of the recorded V_i (see :func:`lyapunov_nonincreasing`)."""
     tv = result.target_velocity
-    return lyapunov_rounding(result.V, result.velocities, tv if tv.ndim == 3 else tv[:, None, :], result.positions,
-                             result.neighbour, result.security_distance, result.obstacle, result.obstacles,
-                             result.obstacle_clearance)  # fmt: skip
+    return lyapunov_rounding(
+        result.V,
+        result.velocities,
+        tv if tv.ndim == 3 else tv[:, None, :],
+        result.positions,
+        result.neighbour,
+        result.security_distance,
+        result.obstacle,
+        result.obstacles,
+        result.obstacle_clearance,
+    )
 
 
 def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle, obstacles, b) -> np.ndarray:
@@ -66,12 +80,17 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
     ``b`` (N,) clearances; ``obstacles`` (M, 3). See
     :func:`lyapunov_nonincreasing` for the model.
     """
-    args = (np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(velocities, dtype=np.float64),
-            np.ascontiguousarray(np.broadcast_to(v_target, np.shape(velocities)), dtype=np.float64),
-            np.ascontiguousarray(positions, dtype=np.float64), np.ascontiguousarray(neighbour, dtype=np.int64),
-            np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(obstacle, dtype=np.int64),
-            np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3),
-            np.ascontiguousarray(b, dtype=np.float64))  # fmt: skip
+    args = (
+        np.ascontiguousarray(V, dtype=np.float64),
+        np.ascontiguousarray(velocities, dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(v_target, np.shape(velocities)), dtype=np.float64),
+        np.ascontiguousarray(positions, dtype=np.float64),
+        np.ascontiguousarray(neighbour, dtype=np.int64),
+        np.ascontiguousarray(c, dtype=np.float64),
+        np.ascontiguousarray(obstacle, dtype=np.int64),
+        np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3),
+        np.ascontiguousarray(b, dtype=np.float64),
+    )
     return _rounding_compiled(*args)
 
 
@@ -90,7 +109,8 @@ def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no c
         Va = 0.5 * en * en
         shape = V[s, i] / Va if Va > 0 else 1.0
         mag = np.sqrt(v[s, i, 0] ** 2 + v[s, i, 1] ** 2 + v[s, i, 2] ** 2) + np.sqrt(
-            vt[s, i, 0] ** 2 + vt[s, i, 1] ** 2 + vt[s, i, 2] ** 2)  # fmt: skip
+            vt[s, i, 0] ** 2 + vt[s, i, 1] ** 2 + vt[s, i, 2] ** 2
+        )
         noise = 32 * eps * abs(shape) * en * mag
         j = nbr[s, i]
         if j >= 0:

@@ -35,8 +35,22 @@ class OnlineMetrics:
     :meth:`permute` follows a reordering.
     """
 
-    def __init__(self, B, N, c, b, obstacles, targets, eps, dt, rtol=1e-9, lyapunov=True, geometry=None,
-                 commands=None, faults=None):  # fmt: skip
+    def __init__(
+        self,
+        B,
+        N,
+        c,
+        b,
+        obstacles,
+        targets,
+        eps,
+        dt,
+        rtol=1e-9,
+        lyapunov=True,
+        geometry=None,
+        commands=None,
+        faults=None,
+    ):
         # ``commands`` and ``faults`` are observers of their own (the engine updates them); this
         # object only reads their summaries
         self.geometry = geometry
@@ -81,15 +95,30 @@ class OnlineMetrics:
         if self.prev is not None:
             V, sat, nbr, obs, tidx, noise, anorm, inf, exc = self.prev
             nbr = np.where(nbr >= 0, inv[np.maximum(nbr, 0)], -1)[:, perm]
-            self.prev = (V[:, perm], sat[:, perm], nbr, obs[:, perm], tidx, noise[:, perm], anorm[:, perm],
-                         inf[:, perm], exc[:, perm])  # fmt: skip
+            self.prev = (
+                V[:, perm],
+                sat[:, perm],
+                nbr,
+                obs[:, perm],
+                tidx,
+                noise[:, perm],
+                anorm[:, perm],
+                inf[:, perm],
+                exc[:, perm],
+            )
 
     def update(self, sample: Sample) -> None:
         """Fold in a :class:`~swarmfield.metrics.sample.Sample` (the sensed neighbour for the Lyapunov
         check, the true nearest for distances)."""
         n, t, x, v = sample.n, sample.t, sample.x, sample.v
-        saturated, nbr, obstacle, V, tidx, ids = (sample.saturated, sample.neighbour, sample.obstacle, sample.law.V,
-                                                  sample.target_index, sample.ids)  # fmt: skip
+        saturated, nbr, obstacle, V, tidx, ids = (
+            sample.saturated,
+            sample.neighbour,
+            sample.obstacle,
+            sample.law.V,
+            sample.target_index,
+            sample.ids,
+        )
         filtered, infeasible, limited, failsafe = sample.filtered, sample.infeasible, sample.limited, sample.failsafe
         if self.prev_limited is not None:
             self.limited += self.prev_limited
@@ -146,13 +175,23 @@ class OnlineMetrics:
             mask = ~exc0 & ~excluded & (nbr0 == nbr) & (obs0 == obstacle) & (tidx0 == tidx)[:, None]
             allowed = self.rtol * np.abs(V0) + noise0 + noise + 1e-300
             self.lyap_ok &= np.all(~mask | (V - V0 <= allowed), axis=1)
-        self.prev = (V.copy(), saturated.copy(), nbr.copy(), obstacle.copy(), tidx.copy(), noise, anorm,
-                     infeasible.copy(), excluded.copy())  # fmt: skip
+        self.prev = (
+            V.copy(),
+            saturated.copy(),
+            nbr.copy(),
+            obstacle.copy(),
+            tidx.copy(),
+            noise,
+            anorm,
+            infeasible.copy(),
+            excluded.copy(),
+        )
         self.samples += 1
         self.t_last = t
 
     def summary(self, bb: int, ids=None) -> Summary:
         """The finished :class:`Summary` of swarm ``bb`` (agent order restored through ``ids``)."""
+
         def order(arr):
             if ids is None:
                 return arr
@@ -173,7 +212,9 @@ class OnlineMetrics:
             security_violation=viol,
             first_violation_time=float(self.first_violation[bb]) if viol else None,
             violating_pairs=[[int(k // self.N), int(k % self.N)] for k in self.pairs[bb]],
-            min_obstacle_distance=float(self.min_obs[bb]) if len(self.obstacles) and np.isfinite(self.min_obs[bb]) else None,
+            min_obstacle_distance=float(self.min_obs[bb])
+            if len(self.obstacles) and np.isfinite(self.min_obs[bb])
+            else None,
             obstacle_violation=bool(self.obs_violation[bb]),
             control_effort=order(self.effort[bb]).tolist(),
             saturated_fraction=(order(self.saturated[bb]) / steps).tolist(),

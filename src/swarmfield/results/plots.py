@@ -48,7 +48,9 @@ def potential_shapes(ps=(1, 2, 3), D_max: float = 10.0):
     """Fig. 2.1: V_r against D for the three families and several p."""
     D = np.linspace(0.0, D_max, 801)[1:]
     fig, axes = plt.subplots(3, 1, figsize=(6, 8), sharex=True)
-    for ax, name, label in zip(axes, ("gradient", "gaussian", "sinusoidal"), ("1/D^p", "exp(-D^p)", "sin(pi/2/(1+D^p))")):
+    for ax, name, label in zip(
+        axes, ("gradient", "gaussian", "sinusoidal"), ("1/D^p", "exp(-D^p)", "sin(pi/2/(1+D^p))")
+    ):
         fam = POTENTIALS.get(name)
         for p in ps:
             ax.plot(D, fam.value(D, p), label=f"p = {p}")
@@ -169,8 +171,13 @@ def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
     labels = _labels(result)
     colors = _agent_colors(len(labels))
     for i, lab in enumerate(labels):
-        ax.semilogy(result.t, np.maximum(result.V[:, i], 1e-12), color=colors[i], lw=1,
-                    label=f"agent {lab}" if len(labels) <= 12 else None)  # fmt: skip
+        ax.semilogy(
+            result.t,
+            np.maximum(result.V[:, i], 1e-12),
+            color=colors[i],
+            lw=1,
+            label=f"agent {lab}" if len(labels) <= 12 else None,
+        )
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V_i (m^2/s^2)")
     ax.grid(True, alpha=0.3)
@@ -196,7 +203,7 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
     scn = result.scenario
     onsets = [(k, int(np.flatnonzero(tidx == k)[0])) for k in range(len(scn.targets)) if (tidx == k).any()]
     shots = [s for _, s in onsets] + [len(t) - 1]
-    shots = sorted(set(shots))[: snapshots]
+    shots = sorted(set(shots))[:snapshots]
     plan = result.formation
     shape = formation_error(result)
     rows = 3 if shape is not None else 2
@@ -230,13 +237,20 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
     axes[-1].set_ylabel("min distance (m)")
     axes[-1].set_xlabel("t (s)")
     for ax in axes:
-        for k, s in onsets:
+        for _, s in onsets:
             ax.axvline(t[s], color="0.5", ls="--", lw=0.8)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     for k, s in onsets:
-        axes[0].annotate(f"#{k} {command_kind(scn, k)}", (t[s], 1.0), xycoords=("data", "axes fraction"),
-                         fontsize=7, rotation=90, va="top", ha="right")  # fmt: skip
+        axes[0].annotate(
+            f"#{k} {command_kind(scn, k)}",
+            (t[s], 1.0),
+            xycoords=("data", "axes fraction"),
+            fontsize=7,
+            rotation=90,
+            va="top",
+            ha="right",
+        )
     fig.suptitle(title)
     fig.tight_layout()
     return fig

@@ -102,7 +102,7 @@ class SimulationResult:
     k: float
     dt: float
     convergence_tolerance: float
-    scenario: "Scenario"
+    scenario: Scenario
     seed: int
     versions: dict[str, str] = field(default_factory=package_versions)
     agents: np.ndarray | None = None
@@ -154,8 +154,23 @@ class SimulationResult:
 
 
 #: The per-sample fields a trajectory file holds (see :func:`trajectory_table`).
-TABLE_FIELDS = ("positions", "velocities", "acceleration", "saturated", "filtered", "infeasible", "limited",
-                "failsafe", "info_age", "neighbour", "obstacle", "target_index", "V", "V_r", "V_o")  # fmt: skip
+TABLE_FIELDS = (
+    "positions",
+    "velocities",
+    "acceleration",
+    "saturated",
+    "filtered",
+    "infeasible",
+    "limited",
+    "failsafe",
+    "info_age",
+    "neighbour",
+    "obstacle",
+    "target_index",
+    "V",
+    "V_r",
+    "V_o",
+)
 
 
 def trajectory_metadata(scenario, versions: dict, seed: int) -> dict:
@@ -222,17 +237,43 @@ def read_result(path: str | Path) -> SimulationResult:
             return None
         return table.column(name).to_numpy().reshape(S, n)
 
-    vec = {name: np.stack([col(prefix + a) for a in "xyz"], axis=-1)
-           for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a"))}  # fmt: skip
+    vec = {
+        name: np.stack([col(prefix + a) for a in "xyz"], axis=-1)
+        for name, prefix in (("positions", ""), ("velocities", "v"), ("acceleration", "a"))
+    }
     steps = np.round(t / scn.dt).astype(int)
     every = int(steps[1] - steps[0]) if S > 1 else 1
     return SimulationResult(
-        t=t, **vec, desired_acceleration=None, saturated=col("saturated"), neighbour=col("neighbour"),
-        obstacle=col("obstacle"), target_index=col("target_index")[:, 0], V=col("V"), V_r=col("V_r"),
-        V_o=col("V_o"), dV_r=None, dV_o=None, filtered=col("filtered"), infeasible=col("infeasible"), limited=col("limited"), failsafe=col("failsafe"), info_age=col("info_age"), mass=sw.mass, security_distance=sw.security_distance,
-        obstacle_clearance=sw.obstacle_clearance, max_acceleration=sw.max_acceleration,
+        t=t,
+        **vec,
+        desired_acceleration=None,
+        saturated=col("saturated"),
+        neighbour=col("neighbour"),
+        obstacle=col("obstacle"),
+        target_index=col("target_index")[:, 0],
+        V=col("V"),
+        V_r=col("V_r"),
+        V_o=col("V_o"),
+        dV_r=None,
+        dV_o=None,
+        filtered=col("filtered"),
+        infeasible=col("infeasible"),
+        limited=col("limited"),
+        failsafe=col("failsafe"),
+        info_age=col("info_age"),
+        mass=sw.mass,
+        security_distance=sw.security_distance,
+        obstacle_clearance=sw.obstacle_clearance,
+        max_acceleration=sw.max_acceleration,
         obstacles=np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3),
-        targets=target_array(scn), k=scn.controller.k, dt=scn.dt,
-        convergence_tolerance=scn.convergence_tolerance, scenario=scn, seed=scn.seed, versions=versions,
-        agents=None if n == sw.n and every == 1 else agents, record_every=every, formation=formation_plan(scn, sw.positions),
-    )  # fmt: skip
+        targets=target_array(scn),
+        k=scn.controller.k,
+        dt=scn.dt,
+        convergence_tolerance=scn.convergence_tolerance,
+        scenario=scn,
+        seed=scn.seed,
+        versions=versions,
+        agents=None if n == sw.n and every == 1 else agents,
+        record_every=every,
+        formation=formation_plan(scn, sw.positions),
+    )

@@ -119,13 +119,15 @@ def _trajectory(x, v, a, T, taus):  # pragma: no cover - compiled
     return out
 
 
-def braking_trajectory(x: np.ndarray, v: np.ndarray, max_acceleration: float, period: float,
-                       taus: np.ndarray) -> np.ndarray:  # fmt: skip
+def braking_trajectory(
+    x: np.ndarray, v: np.ndarray, max_acceleration: float, period: float, taus: np.ndarray
+) -> np.ndarray:
     """B(tau): where an agent at ``x`` (3,), m, with velocity ``v`` (3,), m/s,
     is at each time ``taus`` (T,), s, while it brakes with the backup command
     (bound ``max_acceleration``, m/s^2, held over ``period``, s). Returns (T, 3), m."""
-    return _trajectory(np.asarray(x, float), np.asarray(v, float), float(max_acceleration), float(period),
-                       np.asarray(taus, float))  # fmt: skip
+    return _trajectory(
+        np.asarray(x, float), np.asarray(v, float), float(max_acceleration), float(period), np.asarray(taus, float)
+    )
 
 
 @njit(cache=True, inline="always")
@@ -170,13 +172,23 @@ def _gap(p, vi, ai, vj, aj, T, tol):  # pragma: no cover - compiled
     return best - curv * delta * delta / 8.0
 
 
-def braking_gap(p: np.ndarray, v_i: np.ndarray, a_i: float, v_j: np.ndarray, a_j: float, period: float,
-                tolerance: float = 1e-3) -> float:  # fmt: skip
+def braking_gap(
+    p: np.ndarray, v_i: np.ndarray, a_i: float, v_j: np.ndarray, a_j: float, period: float, tolerance: float = 1e-3
+) -> float:
     """A lower bound, within ``tolerance`` (m), on the closest approach of two
     agents (x_i - x_j = ``p``, m; velocities m/s; bounds m/s^2) that both brake
     with the backup command held over ``period`` (s). ``v_j = 0`` is a static point."""
-    return float(_gap(np.asarray(p, float), np.asarray(v_i, float), float(a_i), np.asarray(v_j, float),
-                      float(a_j), float(period), float(tolerance)))  # fmt: skip
+    return float(
+        _gap(
+            np.asarray(p, float),
+            np.asarray(v_i, float),
+            float(a_i),
+            np.asarray(v_j, float),
+            float(a_j),
+            float(period),
+            float(tolerance),
+        )
+    )
 
 
 @njit(cache=True)
@@ -266,7 +278,9 @@ def _room(m, c, share):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
+def _one(
+    i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost
+):  # pragma: no cover
     """Filter agent i's command into out[i], status[i]."""
     K = present.shape[1]
     M = p_o.shape[1]
@@ -405,7 +419,9 @@ def _one(i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b,
 
 
 @njit(cache=True, parallel=True)
-def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
+def _filter_par(
+    u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost
+):  # pragma: no cover
     L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
@@ -415,7 +431,9 @@ def _filter_par(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T,
 
 
 @njit(cache=True)
-def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost):  # pragma: no cover
+def _filter_ser(
+    u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T, tol, iters, drop_lost
+):  # pragma: no cover
     L = present.shape[0]
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
@@ -428,8 +446,15 @@ def _filter_ser(u_nom, x_zero, v, a, p, vj, aj, cpair, present, p_o, b, vert, T,
 PARALLEL_FROM = 256
 
 
-def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin: float = 0.0,
-                  tolerance: float = 2e-3, iterations: int = 8, fallback: str = "drop"):  # fmt: skip
+def backup_filter(
+    desired: np.ndarray,
+    nb: Neighbourhood,
+    period: float,
+    margin: float = 0.0,
+    tolerance: float = 2e-3,
+    iterations: int = 8,
+    fallback: str = "drop",
+):
     """Filter ``desired`` (B, N, 3), m/s^2, with the braking-trajectory barrier.
 
     Parameters
@@ -462,12 +487,24 @@ def backup_filter(desired: np.ndarray, nb: Neighbourhood, period: float, margin:
         return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
 
     kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
-    u, status = kernel(flat(desired, (3,)), np.zeros(3), flat(nb.v, (3,)), flat(nb.max_acceleration, ()),
-                            flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,)),
-                            flat(nb.c_pair + margin, (K,)),
-                            np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
-                            flat(p_o, (M, 3)), flat(clearance, (M,)), vert, float(period), float(tolerance),
-                            int(iterations), fallback == "drop")  # fmt: skip
+    u, status = kernel(
+        flat(desired, (3,)),
+        np.zeros(3),
+        flat(nb.v, (3,)),
+        flat(nb.max_acceleration, ()),
+        flat(nb.p, (K, 3)),
+        flat(nb.v_j, (K, 3)),
+        flat(nb.max_acceleration_j, (K,)),
+        flat(nb.c_pair + margin, (K,)),
+        np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
+        flat(p_o, (M, 3)),
+        flat(clearance, (M,)),
+        vert,
+        float(period),
+        float(tolerance),
+        int(iterations),
+        fallback == "drop",
+    )
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 

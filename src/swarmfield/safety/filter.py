@@ -140,13 +140,19 @@ class PairwiseForm:
     def check(self, scn) -> None:
         """The pairwise forms take any scenario."""
 
-    def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains: "CBFFilter"):
+    def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains: CBFFilter):
         A, b, used, h = cbf_constraints(nb, self.kind, gains.rate, gains.share, gains.margin)
         B, N = desired.shape[:2]
         L = B * N
         bound = np.broadcast_to(nb.max_acceleration, (B, N)).reshape(L)
-        u, status, _ = solve_batch(A.reshape(L, -1, 3), b.reshape(L, -1), used.reshape(L, -1), bound,
-                                   desired.reshape(L, 3), urgency=h.reshape(L, -1))  # fmt: skip
+        u, status, _ = solve_batch(
+            A.reshape(L, -1, 3),
+            b.reshape(L, -1),
+            used.reshape(L, -1),
+            bound,
+            desired.reshape(L, 3),
+            urgency=h.reshape(L, -1),
+        )
         status = status.reshape(B, N)
         u = u.reshape(B, N, 3)
         if gains.fallback == "stop":
@@ -189,7 +195,7 @@ class CBFFilter:
         SAFETY_FORMS.get(scn.controller.cbf.form, "controller.cbf.form").check(scn)
 
     @classmethod
-    def from_scenario(cls, scn) -> "CBFFilter":
+    def from_scenario(cls, scn) -> CBFFilter:
         """The filter that ``scn.controller`` describes, held over the sample period (else dt)."""
         ctl = scn.controller
         gains = ctl.cbf.model_dump(exclude={"neighbours"})

@@ -219,8 +219,14 @@ def _solve_all(A, bb, used, urgency, r, ud, out, status, dropped):  # pragma: no
                 break
 
 
-def solve_batch(A: np.ndarray, b: np.ndarray, used: np.ndarray, bound: np.ndarray, u_desired: np.ndarray,
-                urgency: np.ndarray | None = None):  # fmt: skip
+def solve_batch(
+    A: np.ndarray,
+    b: np.ndarray,
+    used: np.ndarray,
+    bound: np.ndarray,
+    u_desired: np.ndarray,
+    urgency: np.ndarray | None = None,
+):
     """Solve L independent problems (see the module docstring).
 
     Parameters
@@ -249,15 +255,21 @@ def solve_batch(A: np.ndarray, b: np.ndarray, used: np.ndarray, bound: np.ndarra
     if urgency is None:
         urgency = np.broadcast_to(np.arange(np.shape(b)[1], dtype=np.float64), np.shape(b))
     if L:
-
         threads = numba.get_num_threads()
         if L < 256:  # a parallel region over a few problems costs more than it saves
             numba.set_num_threads(1)
         try:
-            _solve_all(np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64),
-                       np.ascontiguousarray(used, dtype=np.bool_), np.ascontiguousarray(urgency, dtype=np.float64),
-                       np.ascontiguousarray(bound, dtype=np.float64), np.ascontiguousarray(u_desired, dtype=np.float64),
-                       out, status, dropped)  # fmt: skip
+            _solve_all(
+                np.ascontiguousarray(A, dtype=np.float64),
+                np.ascontiguousarray(b, dtype=np.float64),
+                np.ascontiguousarray(used, dtype=np.bool_),
+                np.ascontiguousarray(urgency, dtype=np.float64),
+                np.ascontiguousarray(bound, dtype=np.float64),
+                np.ascontiguousarray(u_desired, dtype=np.float64),
+                out,
+                status,
+                dropped,
+            )
         finally:
             numba.set_num_threads(threads)
     return out, status, dropped

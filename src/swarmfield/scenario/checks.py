@@ -154,8 +154,13 @@ def check(scn: Scenario) -> Scenario:
             given = {k: getattr(c, k) for k in motion if getattr(c, k) is not None}
             if i > 0 and not given and c.formation is not None:
                 given = {k: getattr(targets[-1], k) for k in motion}
-            targets.append(Target(**given, formation=c.formation,
-                                  after=None if i == 0 else (c.at if c.at == "converged" else (c.at or None))))
+            targets.append(
+                Target(
+                    **given,
+                    formation=c.formation,
+                    after=None if i == 0 else (c.at if c.at == "converged" else (c.at or None)),
+                )
+            )
         scn.targets = targets
         for i, c in enumerate(scn.commands[1:], start=1):
             if c.at == 0.0:
@@ -170,10 +175,14 @@ def check(scn: Scenario) -> Scenario:
             if groups is None:
                 raise ScenarioError(f"{label}[{i}].groups", "needs swarm.formation.groups")
             if len(tgt.groups) != len(groups):
-                raise ScenarioError(f"{label}[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups")
+                raise ScenarioError(
+                    f"{label}[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups"
+                )
     given = [i for i, t in enumerate(scn.targets) if t.formation is not None]
     if given and ctl.law != "formation":
-        raise ScenarioError(f"{label}[{given[0]}].formation", f"is held by controller.law 'formation' only (law is {ctl.law!r})")
+        raise ScenarioError(
+            f"{label}[{given[0]}].formation", f"is held by controller.law 'formation' only (law is {ctl.law!r})"
+        )
     if scn.targets[0].after is not None:
         raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")
     law.check(scn)  # the law's own checks, once the targets are known

@@ -5,9 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from swarmfield.config.scenario import Scenario
 from swarmfield.config.swarm import Generator, Lattice, RandomBox, Ring
+from swarmfield.config.swarm import generator_count as _generator_count
 from swarmfield.errors import ScenarioError
 
 __all__ = ["SwarmArrays", "build_swarm", "ring_formation", "random_formation", "lattice_formation", "target_array"]
@@ -111,12 +113,6 @@ def random_formation(box: RandomBox, rng: np.random.Generator, field: str = "swa
     return positions, velocities
 
 
-from numba import njit  # noqa: E402  (after the pure-numpy generators above)
-
-from swarmfield.config.swarm import generator_count as _generator_count
-from swarmfield.dynamics.vehicles.base import build_vehicles
-
-
 @njit(cache=True)
 def _dart_throw(cand, out, accepted, head, nxt, lo, cell, ncell, sep):  # pragma: no cover - compiled
     n = out.shape[0]
@@ -209,8 +205,11 @@ def target_array(scn: Scenario) -> np.ndarray:
     if not scn.per_agent_targets:
         return np.array([t.velocity for t in scn.targets], dtype=np.float64).reshape(-1, 3)
 
-    sizes = [_generator_count(g) for g in scn.swarm.formation.groups] if scn.swarm.formation is not None and \
-        scn.swarm.formation.groups else [scn.n_agents]
+    sizes = (
+        [_generator_count(g) for g in scn.swarm.formation.groups]
+        if scn.swarm.formation is not None and scn.swarm.formation.groups
+        else [scn.n_agents]
+    )
     out = np.empty((len(scn.targets), sum(sizes), 3))
     for k, tgt in enumerate(scn.targets):
         if tgt.waypoint is not None:
@@ -220,12 +219,3 @@ def target_array(scn: Scenario) -> np.ndarray:
         else:
             out[k] = np.repeat(np.asarray(tgt.groups, dtype=np.float64), sizes, axis=0)
     return out
-
-
-def vehicle_arrays(scn: Scenario):
-    """Per-agent vehicle parameters (:mod:`swarmfield.vehicles`): one spec for all, or one per group."""
-
-    specs = scn.swarm.vehicle
-    if isinstance(specs, list):
-        return build_vehicles(specs, [_generator_count(g) for g in scn.swarm.formation.groups])
-    return build_vehicles([specs], [scn.n_agents])

@@ -101,8 +101,9 @@ def build_index(x, h):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance, rank,
-                need_second=True, direct=True):  # pragma: no cover  # fmt: skip
+def nearest_two(
+    i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance, rank, need_second=True, direct=True
+):  # pragma: no cover
     """Nearest other agent of agent ``i`` (binned in linear cell ``c``) and the two least squared distances.
 
     Returns ``(j, d1, d2)``: j is exact (ties to the lowest index, -1 if
@@ -135,17 +136,49 @@ def nearest_two(i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_dista
                     zs = (cz - k, cz + k)
                     for z_ in zs:
                         if 0 <= z_ < nz:
-                            best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, start[row + z_],
-                                                      start[row + z_ + 1], best, bj, second, rank, direct)  # fmt: skip
+                            best, bj, second = _scan2(
+                                i,
+                                xi0,
+                                xi1,
+                                xi2,
+                                xs,
+                                order,
+                                start[row + z_],
+                                start[row + z_ + 1],
+                                best,
+                                bj,
+                                second,
+                                rank,
+                                direct,
+                            )
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
-                    best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1],
-                                              best, bj, second, rank, direct)  # fmt: skip
+                    best, bj, second = _scan2(
+                        i,
+                        xi0,
+                        xi1,
+                        xi2,
+                        xs,
+                        order,
+                        start[row + z0],
+                        start[row + z1 + 1],
+                        best,
+                        bj,
+                        second,
+                        rank,
+                        direct,
+                    )
         lo_k = k + 1
         reach = k * h - 2.0 * delta  # nothing unscanned is closer than this
-        covered = cx - k <= 0 and cy - k <= 0 and cz - k <= 0 and cx + k >= dims[0] - 1 \
-            and cy + k >= dims[1] - 1 and cz + k >= dims[2] - 1
+        covered = (
+            cx - k <= 0
+            and cy - k <= 0
+            and cz - k <= 0
+            and cx + k >= dims[0] - 1
+            and cy + k >= dims[1] - 1
+            and cz + k >= dims[2] - 1
+        )
         target = second if need_second else best
         if covered or (reach > 0.0 and target < reach * reach) or reach > max_distance:
             break
@@ -195,8 +228,9 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
     d2 = np.empty(n)
     for k in prange(n):
         i = order[k]
-        out[i], d1[i], d2[i] = nearest_two(i, xs[k, 0], xs[k, 1], xs[k, 2], cell[i], xs, order, start, dims, h,
-                                           delta, max_distance, rank)  # fmt: skip
+        out[i], d1[i], d2[i] = nearest_two(
+            i, xs[k, 0], xs[k, 1], xs[k, 2], cell[i], xs, order, start, dims, h, delta, max_distance, rank
+        )
     return out, d1, d2
 
 
@@ -217,12 +251,23 @@ class Index:
 
     def nearest_two(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf):
         """Nearest neighbours and the first and second least squared distances, all (N,)."""
-        return query_nearest(np.ascontiguousarray(x, dtype=np.float64), self.cell, self.order, self.start,
-                             self.dims, self.h, float(delta) + self.slack, float(max_distance), self.rank)  # fmt: skip
+        return query_nearest(
+            np.ascontiguousarray(x, dtype=np.float64),
+            self.cell,
+            self.order,
+            self.start,
+            self.dims,
+            self.h,
+            float(delta) + self.slack,
+            float(max_distance),
+            self.rank,
+        )
 
 
 @njit(cache=True, parallel=True)
-def _track(x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out, each, max_fraction):  # pragma: no cover
+def _track(
+    x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out, each, max_fraction
+):  # pragma: no cover
     """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild."""
     n = x.shape[0]
     u0 = 0.0
@@ -245,7 +290,10 @@ def _track(x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out,
         return -1, dmax
     flagged = 0
     for i in prange(n):
-        if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[nbr_q[i]] + dmax + 4.0 * slack:
+        if (
+            d2[i] < np.inf
+            and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[nbr_q[i]] + dmax + 4.0 * slack
+        ):
             flagged += 1
     if flagged > max_fraction * n:
         return -1, dmax
@@ -255,8 +303,9 @@ def _track(x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out,
         if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[j] + dmax + 4.0 * slack:
             # Distances are unchanged by the common shift u, and x - u lies within D of the
             # binned positions: query the index with the true positions and delta = D.
-            j, _, _ = nearest_two(i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h, delta, np.inf,
-                                  rank, False, False)  # fmt: skip
+            j, _, _ = nearest_two(
+                i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h, delta, np.inf, rank, False, False
+            )
         out[i] = j
     return flagged, dmax
 
@@ -309,8 +358,23 @@ class NeighbourTracker:
         if self.index is None or len(self.x_q) != n:
             return self._full(x)
         ix = self.index
-        count, _ = _track(x, self.x_q, self.nbr, self.d1, self.d2, ix.cell, ix.order, ix.start, ix.dims, ix.h,
-                          ix.slack, ix.rank, self.out, self.each, 0.25)  # fmt: skip
+        count, _ = _track(
+            x,
+            self.x_q,
+            self.nbr,
+            self.d1,
+            self.d2,
+            ix.cell,
+            ix.order,
+            ix.start,
+            ix.dims,
+            ix.h,
+            ix.slack,
+            ix.rank,
+            self.out,
+            self.each,
+            0.25,
+        )
         if count < 0:
             return self._full(x)
         self.requeried += count

@@ -96,12 +96,14 @@ class Neighbourhood:
         """(B, N) index of the nearest sensed neighbour (-1: none)."""
         return self.index[..., 0]
 
-    def first(self, k: int) -> "Neighbourhood":
+    def first(self, k: int) -> Neighbourhood:
         """The same neighbourhood cut to the k nearest (slots are sorted nearest first)."""
         if k >= self.index.shape[2]:
             return self
-        cut = {name: getattr(self, name)[:, :, :k] for name in
-               ("index", "present", "p", "w", "v_j", "c_pair", "max_acceleration_j")}  # fmt: skip
+        cut = {
+            name: getattr(self, name)[:, :, :k]
+            for name in ("index", "present", "p", "w", "v_j", "c_pair", "max_acceleration_j")
+        }
         return replace(self, **cut)
 
 
@@ -185,13 +187,28 @@ def sense(
     p_o = obstacle_offsets(x, obstacles, geometry)
     shapes = {}
     if geometry is not None:
-        shapes = dict(p_oc=x[:, :, None, :] - geometry.centres[None, None], obstacle_radius=geometry.radius,
-                      obstacle_vertical=geometry.kind == 2)  # fmt: skip
+        shapes = dict(
+            p_oc=x[:, :, None, :] - geometry.centres[None, None],
+            obstacle_radius=geometry.radius,
+            obstacle_vertical=geometry.kind == 2,
+        )
     return Neighbourhood(
-        x=x, v=v, v_target=v_target, index=index, present=index >= 0, p=p, w=w,
-        v_j=v_j, c_pair=c_pair, c=c_full,
-        b=np.broadcast_to(b, (B, N)), max_acceleration=a_full, max_acceleration_j=a_j, p_o=p_o, **shapes,
-    )  # fmt: skip
+        x=x,
+        v=v,
+        v_target=v_target,
+        index=index,
+        present=index >= 0,
+        p=p,
+        w=w,
+        v_j=v_j,
+        c_pair=c_pair,
+        c=c_full,
+        b=np.broadcast_to(b, (B, N)),
+        max_acceleration=a_full,
+        max_acceleration_j=a_j,
+        p_o=p_o,
+        **shapes,
+    )
 
 
 def obstacle_offsets(x: np.ndarray, obstacles: np.ndarray, geometry=None) -> np.ndarray:

@@ -38,7 +38,7 @@ class ObstacleGeometry:
     top: np.ndarray
 
     @classmethod
-    def of(cls, obstacles) -> "ObstacleGeometry":
+    def of(cls, obstacles) -> ObstacleGeometry:
         M = len(obstacles)
         centres = np.array([o.position for o in obstacles], dtype=np.float64).reshape(M, 3)
         kind = np.array([SHAPES[o.shape] for o in obstacles], dtype=np.int8)
@@ -98,6 +98,7 @@ class ObstacleGeometry:
         cyl = self.kind == 2
         rh = r[:, :, cyl, :2]
         z = x[:, :, None, 2]
-        out[:, :, cyl] = (np.einsum("bnmk,bnmk->bnm", rh, rh) < self.radius[cyl] ** 2) & \
-            (z > self.bottom[cyl]) & (z < self.top[cyl])
+        out[:, :, cyl] = (
+            (np.einsum("bnmk,bnmk->bnm", rh, rh) < self.radius[cyl] ** 2) & (z > self.bottom[cyl]) & (z < self.top[cyl])
+        )
         return out

@@ -95,10 +95,12 @@ class Perception:
             return
         keep = lost[..., None]
         self.frame = replace(
-            nb, index=np.where(keep, self.frame.index, nb.index), present=np.where(keep, self.frame.present, nb.present),
+            nb,
+            index=np.where(keep, self.frame.index, nb.index),
+            present=np.where(keep, self.frame.present, nb.present),
             c_pair=np.where(keep, self.frame.c_pair, nb.c_pair),
             max_acceleration_j=np.where(keep, self.frame.max_acceleration_j, nb.max_acceleration_j),
-        )  # fmt: skip
+        )
         self.xj = np.where(keep[..., None], self.xj, xj)
         self.vj = np.where(keep[..., None], self.vj, vj)
         self.held = np.where(lost, self.held + 1, 0)

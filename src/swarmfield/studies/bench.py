@@ -105,8 +105,9 @@ def _loops(n: int):
 
     scn = _scenario(n)
     ones = np.ones((1, n))
-    params = dict(security_distance=ones, obstacle_clearance=ones, max_acceleration=10.0 * ones,
-                  obstacles=np.zeros((0, 3)))  # fmt: skip
+    params = dict(
+        security_distance=ones, obstacle_clearance=ones, max_acceleration=10.0 * ones, obstacles=np.zeros((0, 3))
+    )
     ours = make_loop(scn, **params)
 
     class KDTreeSearch:
@@ -189,8 +190,9 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
     _time_steps(_warm, method, np.stack(make_swarm(1000, dim, rng)), steps=1, limit_s=60)
     rss0 = _reset_peak()
     ours, base, method = _loops(n)
-    t_ours, mean_ours = _time_steps(ours, method, np.stack(make_swarm(n, dim, np.random.default_rng(1))), steps,
-                                    limit_s=120, with_mean=True)  # fmt: skip
+    t_ours, mean_ours = _time_steps(
+        ours, method, np.stack(make_swarm(n, dim, np.random.default_rng(1))), steps, limit_s=120, with_mean=True
+    )
     peak = max(_peak_bytes() - rss0, 0) / n
     del ours
     t_base, note = None, ""
@@ -201,22 +203,41 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
         note = "skipped"
     bound = BYTES_PER_AGENT_STEP * n / bandwidth
     return BenchResult(
-        n=n, dim=dim, swarmfield_s_per_step=t_ours, swarmfield_mean_s_per_step=mean_ours,
-        baseline_s_per_step=t_base, bound_s_per_step=bound,
-        speedup=None if t_base is None else t_base / t_ours, agent_steps_per_s=n / t_ours,
-        peak_bytes_per_agent=peak, baseline_note=note,
-    )  # fmt: skip
+        n=n,
+        dim=dim,
+        swarmfield_s_per_step=t_ours,
+        swarmfield_mean_s_per_step=mean_ours,
+        baseline_s_per_step=t_base,
+        bound_s_per_step=bound,
+        speedup=None if t_base is None else t_base / t_ours,
+        agent_steps_per_s=n / t_ours,
+        peak_bytes_per_agent=peak,
+        baseline_note=note,
+    )
 
 
-def bench(sizes: list[int], dim: int = 3, steps: int = 5, baseline: bool = True, baseline_limit_s: float = 60.0,
-          log=print) -> dict:  # fmt: skip
+def bench(
+    sizes: list[int], dim: int = 3, steps: int = 5, baseline: bool = True, baseline_limit_s: float = 60.0, log=print
+) -> dict:
     """Run every size in its own subprocess; return the JSON-ready report."""
     bandwidth = stream_triad_bandwidth()
     results = []
     for n in sizes:
-        cmd = [sys.executable, "-m", "swarmfield.studies.bench", json.dumps(
-            {"n": n, "dim": dim, "steps": steps, "baseline": baseline, "baseline_limit_s": baseline_limit_s,
-             "bandwidth": bandwidth})]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "swarmfield.studies.bench",
+            json.dumps(
+                {
+                    "n": n,
+                    "dim": dim,
+                    "steps": steps,
+                    "baseline": baseline,
+                    "baseline_limit_s": baseline_limit_s,
+                    "bandwidth": bandwidth,
+                }
+            ),
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
         if proc.returncode != 0:
             raise RuntimeError(f"bench worker for N = {n} failed:\n{proc.stderr[-2000:]}")
@@ -225,8 +246,12 @@ def bench(sizes: list[int], dim: int = 3, steps: int = 5, baseline: bool = True,
         results.append(res)
 
     return {
-        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-                    "stream_triad_GBps": bandwidth / 1e9},  # fmt: skip
+        "machine": {
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "stream_triad_GBps": bandwidth / 1e9,
+        },
         "dt": 0.001,
         "integrator": "rk4",
         "spacing_security_distances": SPACING,
@@ -236,5 +261,10 @@ def bench(sizes: list[int], dim: int = 3, steps: int = 5, baseline: bool = True,
 
 if __name__ == "__main__":  # the worker: one size, one JSON line on stdout
     args = json.loads(sys.argv[1])
-    print(json.dumps(run_one(args["n"], args["dim"], args["steps"], args["baseline"], args["baseline_limit_s"],
-                             args["bandwidth"]).to_dict()))  # fmt: skip
+    print(
+        json.dumps(
+            run_one(
+                args["n"], args["dim"], args["steps"], args["baseline"], args["baseline_limit_s"], args["bandwidth"]
+            ).to_dict()
+        )
+    )

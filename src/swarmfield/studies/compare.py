@@ -19,9 +19,9 @@ import csv
 import io
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -39,17 +39,33 @@ __all__ = ["SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_ove
 
 #: name -> (built-in scenario, overrides, what it is)
 SCENARIOS: dict[str, tuple[str, list[str], str]] = {
-    **{f"case1_r{r}": ("case1", [f"swarm.formation.ring.radius={r}"], f"thesis Case I at r = {r} m") for r in (5, 6, 7, 8)},
+    **{
+        f"case1_r{r}": ("case1", [f"swarm.formation.ring.radius={r}"], f"thesis Case I at r = {r} m")
+        for r in (5, 6, 7, 8)
+    },
     "case2": ("case2", [], "thesis Case II (target switch)"),
-    **{f"obstacles_v{v}": ("obstacles", [f"swarm.velocities=[[{v}, 0, 0], [-{v}, 0, 0]]"],
-                           f"thesis obstacle case, head-on at {v} m/s") for v in (5, 10, 15)},
+    **{
+        f"obstacles_v{v}": (
+            "obstacles",
+            [f"swarm.velocities=[[{v}, 0, 0], [-{v}, 0, 0]]"],
+            f"thesis obstacle case, head-on at {v} m/s",
+        )
+        for v in (5, 10, 15)
+    },
     "head_on": ("head_on", [], "two groups of 100 crossing head-on"),
     "lattices_90": ("lattices_90", [], "two 10,000-agent lattices crossing at 90 degrees"),
     "dense_random": ("dense_random", [], "200 agents from a dense random start"),
-}  # fmt: skip
+}
 
-DEFAULT_LAWS = ("thesis:gradient", "thesis:gaussian", "thesis:sinusoidal", "gradient_apf", "olfati_saber",
-                "reynolds", "orca")  # fmt: skip
+DEFAULT_LAWS = (
+    "thesis:gradient",
+    "thesis:gaussian",
+    "thesis:sinusoidal",
+    "gradient_apf",
+    "olfati_saber",
+    "reynolds",
+    "orca",
+)
 SAFETY = ("none", "cbf")
 FAMILIES = ("gradient", "gaussian", "sinusoidal")
 #: Agents recorded for the figure of a large scenario (the metrics still see all of them).
@@ -111,14 +127,23 @@ def _run_cell(scenario: str, law: str, safety: str):
     s = summary(result)
     inf = np.asarray(s.infeasible_count)
     row = Row(
-        scenario=scenario, law=law, safety=safety, agents=n, convergence_time=s.convergence_time,
-        min_distance=s.min_distance, violating_pairs=len(s.violating_pairs),
-        first_violation_time=s.first_violation_time, min_obstacle_distance=s.min_obstacle_distance,
-        obstacle_violation=s.obstacle_violation, infeasible_samples=int(inf.sum()),
-        infeasible_agents=int((inf > 0).sum()), control_effort_mean=float(np.mean(s.control_effort)),
-        saturated_time_mean=float(np.mean(s.saturated_fraction) * s.duration), wall_s=wall,
+        scenario=scenario,
+        law=law,
+        safety=safety,
+        agents=n,
+        convergence_time=s.convergence_time,
+        min_distance=s.min_distance,
+        violating_pairs=len(s.violating_pairs),
+        first_violation_time=s.first_violation_time,
+        min_obstacle_distance=s.min_obstacle_distance,
+        obstacle_violation=s.obstacle_violation,
+        infeasible_samples=int(inf.sum()),
+        infeasible_agents=int((inf > 0).sum()),
+        control_effort_mean=float(np.mean(s.control_effort)),
+        saturated_time_mean=float(np.mean(s.saturated_fraction) * s.duration),
+        wall_s=wall,
         overrides=" ".join(f"--set {o}" for o in overrides),
-    )  # fmt: skip
+    )
     return row, result
 
 
@@ -134,8 +159,10 @@ def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lamb
                 continue
             for saf in safety:
                 row, result = _run_cell(scenario, law, saf)
-                log(f"{scenario:14s} {law:18s} {saf:5s} t_c={_num(row.convergence_time)} "
-                    f"d_min={_num(row.min_distance)} pairs={row.violating_pairs} ({row.wall_s:.1f} s)")  # fmt: skip
+                log(
+                    f"{scenario:14s} {law:18s} {saf:5s} t_c={_num(row.convergence_time)} "
+                    f"d_min={_num(row.min_distance)} pairs={row.violating_pairs} ({row.wall_s:.1f} s)"
+                )
                 rows.append(row)
                 trajectories[(scenario, law, saf)] = (result.positions, row)
     return rows, trajectories, skipped
@@ -151,52 +178,81 @@ def headline(rows: list[Row]) -> list[dict]:
     keys = list(dict.fromkeys((r.law, r.safety) for r in rows))
     for law, saf in keys:
         mine = [r for r in rows if r.law == law and r.safety == saf]
-        case1 = sorted((float(r.scenario.split("_r")[1]), r.violating_pairs > 0) for r in mine
-                       if r.scenario.startswith("case1_r"))  # fmt: skip
+        case1 = sorted(
+            (float(r.scenario.split("_r")[1]), r.violating_pairs > 0) for r in mine if r.scenario.startswith("case1_r")
+        )
         r_min = None
         if case1 and not case1[-1][1]:
             bad = [i for i, (_, v) in enumerate(case1) if v]
             r_min = case1[0][0] if not bad else case1[bad[-1] + 1][0]
         unsafe = [r.scenario for r in mine if r.violating_pairs > 0 or r.obstacle_violation]
-        out.append({
-            "law": law, "safety": saf, "scenarios": len(mine), "with_violations": len(unsafe),
-            "case1_r_min_on_grid": r_min if case1 else None, "case1_grid": [r for r, _ in case1],
-            "infeasible_samples": sum(r.infeasible_samples for r in mine), "unsafe": unsafe,
-        })  # fmt: skip
+        out.append(
+            {
+                "law": law,
+                "safety": saf,
+                "scenarios": len(mine),
+                "with_violations": len(unsafe),
+                "case1_r_min_on_grid": r_min if case1 else None,
+                "case1_grid": [r for r, _ in case1],
+                "infeasible_samples": sum(r.infeasible_samples for r in mine),
+                "unsafe": unsafe,
+            }
+        )
     return out
 
 
 def _markdown(rows: list[Row], skipped: list[str]) -> str:
-    lines = ["# Comparison of control laws", "",
-             "Made by `swarmfield compare`; every number below was measured by that run. Violations: pairs "
-             "that came closer than their security distance (obstacle: clearance broken). Infeasible: agent-samples "
-             "at which the safety filter found itself outside its safe set (the default `backup` form then "
-             "brakes; the pairwise forms drop their least urgent constraints). The filter runs with its defaults "
-             "(`controller.cbf`: form backup, 16 neighbours). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
-             "with the bound active.", ""]  # fmt: skip
-    lines += ["## Headline", "", "| law | safety | scenarios with violations | Case I r_min on the grid (m) | "
-              "infeasible agent-samples |", "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "# Comparison of control laws",
+        "",
+        "Made by `swarmfield compare`; every number below was measured by that run. Violations: pairs "
+        "that came closer than their security distance (obstacle: clearance broken). Infeasible: agent-samples "
+        "at which the safety filter found itself outside its safe set (the default `backup` form then "
+        "brakes; the pairwise forms drop their least urgent constraints). The filter runs with its defaults "
+        "(`controller.cbf`: form backup, 16 neighbours). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
+        "with the bound active.",
+        "",
+    ]
+    lines += [
+        "## Headline",
+        "",
+        "| law | safety | scenarios with violations | Case I r_min on the grid (m) | infeasible agent-samples |",
+        "|---|---|---|---|---|",
+    ]
     for h in headline(rows):
         grid = h["case1_grid"]
-        rmin = "-" if not grid else (f"{h['case1_r_min_on_grid']:g}" if h["case1_r_min_on_grid"] is not None
-                                     else f"> {max(grid):g}")  # fmt: skip
-        lines.append(f"| {h['law']} | {h['safety']} | {h['with_violations']} / {h['scenarios']} | {rmin} | "
-                     f"{h['infeasible_samples']} |")  # fmt: skip
+        rmin = (
+            "-"
+            if not grid
+            else (f"{h['case1_r_min_on_grid']:g}" if h["case1_r_min_on_grid"] is not None else f"> {max(grid):g}")
+        )
+        lines.append(
+            f"| {h['law']} | {h['safety']} | {h['with_violations']} / {h['scenarios']} | {rmin} | "
+            f"{h['infeasible_samples']} |"
+        )
     lines += ["", *[f"- {s}" for s in skipped], ""] if skipped else [""]
     for scenario in dict.fromkeys(r.scenario for r in rows):
         base, extra, what = SCENARIOS[scenario]
         mine = [r for r in rows if r.scenario == scenario]
-        lines += [f"## {scenario}: {what}", "", f"Built-in `{base}` {' '.join('--set ' + e for e in extra)}; "
-                  f"{mine[0].agents} agents. ![trajectories](figures/{scenario}.png)", "",
-                  "| law | safety | t_c (s) | min distance (m) | violating pairs | first violation (s) | "
-                  "min obstacle distance (m) | infeasible (agent-samples / agents) | effort (m/s) | saturated (s) | "
-                  "wall (s) |", "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [
+            f"## {scenario}: {what}",
+            "",
+            f"Built-in `{base}` {' '.join('--set ' + e for e in extra)}; "
+            f"{mine[0].agents} agents. ![trajectories](figures/{scenario}.png)",
+            "",
+            "| law | safety | t_c (s) | min distance (m) | violating pairs | first violation (s) | "
+            "min obstacle distance (m) | infeasible (agent-samples / agents) | effort (m/s) | saturated (s) | "
+            "wall (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for r in mine:
             obst = _num(r.min_obstacle_distance) + (" (broken)" if r.obstacle_violation else "")
-            lines.append(f"| {r.law} | {r.safety} | {_num(r.convergence_time)} | {_num(r.min_distance)} | "
-                         f"{r.violating_pairs} | {_num(r.first_violation_time)} | {obst} | "
-                         f"{r.infeasible_samples} / {r.infeasible_agents} | {_num(r.control_effort_mean, 2)} | "
-                         f"{_num(r.saturated_time_mean)} | {r.wall_s:.1f} |")  # fmt: skip
+            lines.append(
+                f"| {r.law} | {r.safety} | {_num(r.convergence_time)} | {_num(r.min_distance)} | "
+                f"{r.violating_pairs} | {_num(r.first_violation_time)} | {obst} | "
+                f"{r.infeasible_samples} / {r.infeasible_agents} | {_num(r.control_effort_mean, 2)} | "
+                f"{_num(r.saturated_time_mean)} | {r.wall_s:.1f} |"
+            )
         lines.append("")
     return "\n".join(lines)
 
@@ -233,16 +289,24 @@ def _figure(scenario: str, cells: dict, laws, safety):
     return fig
 
 
-def compare(laws=DEFAULT_LAWS, scenarios=tuple(SCENARIOS), safety=SAFETY, out: str | Path = "comparison",
-            log: Callable[[str], None] = lambda m: None) -> list[Row]:  # fmt: skip
+def compare(
+    laws=DEFAULT_LAWS,
+    scenarios=tuple(SCENARIOS),
+    safety=SAFETY,
+    out: str | Path = "comparison",
+    log: Callable[[str], None] = lambda m: None,
+) -> list[Row]:
     """Run the matrix and write ``comparison.md``, ``comparison.csv`` and ``figures/<scenario>.png`` into ``out``.
 
     Nothing is written until every run has finished; then all files at once
     (:func:`swarmfield.output.staged_directory`).
     """
     laws, scenarios, safety = list(laws), list(scenarios), list(safety)
-    for name, values, known in (("--laws", laws, None), ("--scenarios", scenarios, SCENARIOS),
-                                ("--safety", safety, SAFETY)):  # fmt: skip
+    for name, values, known in (
+        ("--laws", laws, None),
+        ("--scenarios", scenarios, SCENARIOS),
+        ("--safety", safety, SAFETY),
+    ):
         if not values:
             raise ScenarioError(name, "needs at least one name")
         if known is not None:

@@ -19,9 +19,9 @@ import csv
 import io
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -74,9 +74,16 @@ def _check_levels(factor: str, levels) -> list[float]:
     return out
 
 
-def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_overrides=(), timeout: float | None = None,
-            out: str | Path = "degrade", log: Callable[[str], None] = lambda m: None,
-            predict: bool = False) -> list[DegradeRow]:  # fmt: skip
+def degrade(
+    scenario: str,
+    laws=("thesis",),
+    levels: dict | None = None,
+    base_overrides=(),
+    timeout: float | None = None,
+    out: str | Path = "degrade",
+    log: Callable[[str], None] = lambda m: None,
+    predict: bool = False,
+) -> list[DegradeRow]:
     """Run the sweep and write ``degrade.md``, ``degrade.csv`` and ``figures/<metric>.png`` into ``out``.
 
     Parameters
@@ -124,14 +131,23 @@ def degrade(scenario: str, laws=("thesis",), levels: dict | None = None, base_ov
         t0 = time.perf_counter()
         s = summary(simulate(scn))
         wall = time.perf_counter() - t0
-        row = DegradeRow(law=law, factor=factor, level=float(level), convergence_time=s.convergence_time,
-                         min_distance=s.min_distance, violating_pairs=len(s.violating_pairs),
-                         failsafe_samples=int(np.sum(s.failsafe_count)),
-                         control_effort_mean=float(np.mean(s.control_effort)) if s.control_effort else 0.0,
-                         wall_s=wall, overrides=" ".join(f"--set {o!r}" if " " in o else f"--set {o}" for o in overrides))  # fmt: skip
+        row = DegradeRow(
+            law=law,
+            factor=factor,
+            level=float(level),
+            convergence_time=s.convergence_time,
+            min_distance=s.min_distance,
+            violating_pairs=len(s.violating_pairs),
+            failsafe_samples=int(np.sum(s.failsafe_count)),
+            control_effort_mean=float(np.mean(s.control_effort)) if s.control_effort else 0.0,
+            wall_s=wall,
+            overrides=" ".join(f"--set {o!r}" if " " in o else f"--set {o}" for o in overrides),
+        )
         rows.append(row)
-        log(f"{law:18s} {factor:15s} {level:<6g} d_min={_num(row.min_distance)} pairs={row.violating_pairs} "
-            f"t_c={_num(row.convergence_time)} ({wall:.1f} s)")  # fmt: skip
+        log(
+            f"{law:18s} {factor:15s} {level:<6g} d_min={_num(row.min_distance)} pairs={row.violating_pairs} "
+            f"t_c={_num(row.convergence_time)} ({wall:.1f} s)"
+        )
 
     with staged_directory(out) as stage:
         (stage / "degrade.md").write_text(_markdown(scenario, rows, base.controller.sample_period or base.dt, predict))
@@ -150,23 +166,33 @@ UNITS = {"position_noise": "m", "velocity_noise": "m/s", "latency": "samples", "
 
 
 def _markdown(scenario, rows, period, predict=False) -> str:
-    lines = [f"# Degradation of `{scenario}` under imperfect sensing", "",
-             "Made by `swarmfield degrade`; every number was measured by that run. One factor at a time, the "
-             f"others perfect; the controller is sampled every {period:g} s (a latency of n samples is "
-             f"{period:g} n s). Level 0 (`none`) is perfect sensing. t_c: '-' if the swarm did not converge."
-             + (" Agents dead-reckon their neighbours over the information's age (`sensing.predict`)." if predict else ""),
-             ""]  # fmt: skip
+    lines = [
+        f"# Degradation of `{scenario}` under imperfect sensing",
+        "",
+        "Made by `swarmfield degrade`; every number was measured by that run. One factor at a time, the "
+        f"others perfect; the controller is sampled every {period:g} s (a latency of n samples is "
+        f"{period:g} n s). Level 0 (`none`) is perfect sensing. t_c: '-' if the swarm did not converge."
+        + (" Agents dead-reckon their neighbours over the information's age (`sensing.predict`)." if predict else ""),
+        "",
+    ]
     for factor in ("none", *FACTORS):
         mine = [r for r in rows if r.factor == factor]
         if not mine:
             continue
         title = "perfect sensing" if factor == "none" else f"{factor} ({UNITS[factor]})"
-        lines += [f"## {title}", "", "| law | level | min distance (m) | violating pairs | t_c (s) | failsafe "
-                  "agent-samples | effort (m/s) | wall (s) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [
+            f"## {title}",
+            "",
+            "| law | level | min distance (m) | violating pairs | t_c (s) | failsafe "
+            "agent-samples | effort (m/s) | wall (s) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for r in mine:
-            lines.append(f"| {r.law} | {r.level:g} | {_num(r.min_distance)} | {r.violating_pairs} | "
-                         f"{_num(r.convergence_time)} | {r.failsafe_samples} | {_num(r.control_effort_mean, 2)} | "
-                         f"{r.wall_s:.1f} |")  # fmt: skip
+            lines.append(
+                f"| {r.law} | {r.level:g} | {_num(r.min_distance)} | {r.violating_pairs} | "
+                f"{_num(r.convergence_time)} | {r.failsafe_samples} | {_num(r.control_effort_mean, 2)} | "
+                f"{r.wall_s:.1f} |"
+            )
         lines.append("")
     return "\n".join(lines)
 

@@ -8,9 +8,9 @@ are quoted beside them, never used to choose a parameter. See
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -139,11 +139,22 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         figs["fig2_10_case2_control"] = plots.control_effort(case2, "Case II: control u_i/m_i (Fig. 2.10)")
 
         log("Obstacles")
-        obst = {pot: simulate(load_scenario("obstacles", [f"controller.repulsive.type={pot}", f"controller.obstacle.type={pot}"])) for pot in POTENTIAL_NAMES}  # fmt: skip
+        obst = {
+            pot: simulate(
+                load_scenario("obstacles", [f"controller.repulsive.type={pot}", f"controller.obstacle.type={pot}"])
+            )
+            for pot in POTENTIAL_NAMES
+        }
         _section_obstacles(md, obst)
-        figs["fig2_11_obstacles_initial"] = plots.initial_configuration(obst["sinusoidal"], "Obstacles: initial configuration (Fig. 2.11)")  # fmt: skip
-        figs["fig2_12_obstacles_trajectories"] = plots.trajectories(obst["sinusoidal"], "Obstacles, sinusoidal: trajectories (Fig. 2.12)")  # fmt: skip
-        figs["obstacles_distances"] = plots.relative_distances(obst["sinusoidal"], "Obstacles, sinusoidal: inter-agent distance")  # fmt: skip
+        figs["fig2_11_obstacles_initial"] = plots.initial_configuration(
+            obst["sinusoidal"], "Obstacles: initial configuration (Fig. 2.11)"
+        )
+        figs["fig2_12_obstacles_trajectories"] = plots.trajectories(
+            obst["sinusoidal"], "Obstacles, sinusoidal: trajectories (Fig. 2.12)"
+        )
+        figs["obstacles_distances"] = plots.relative_distances(
+            obst["sinusoidal"], "Obstacles, sinusoidal: inter-agent distance"
+        )
 
         log(f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}")
         study = _n_study(plan, log)
@@ -151,8 +162,11 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         figs["n_study"] = _n_study_figure(study)
 
         _discussion(md, case1, curves, study, readings)
-        md.append(f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
-                  + ", ".join(f"{k} {v}" for k, v in package_versions().items()) + ".\n")  # fmt: skip
+        md.append(
+            f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
+            + ", ".join(f"{k} {v}" for k, v in package_versions().items())
+            + ".\n"
+        )
         for name, fig in figs.items():
             plots.save(fig, stage / f"{name}.png")
         (stage / "report.md").write_text("\n".join(md))
@@ -164,7 +178,9 @@ def _header(md: list[str], plan: Plan, quick: bool) -> None:
     md += [
         "# Reproduction of Chapter 2: decentralized control by artificial potentials",
         "",
-        "Made by `swarmfield reproduce`" + (" --quick (coarse grids: numbers are indicative only)" if quick else "") + ".",
+        "Made by `swarmfield reproduce`"
+        + (" --quick (coarse grids: numbers are indicative only)" if quick else "")
+        + ".",
         "Every number below was computed by this run. The thesis's values are quoted beside ours and were",
         "never used to choose a parameter. Integration: fixed-step RK4 with the control law re-evaluated at",
         "every stage (the closed loop in continuous time) unless a row says otherwise. Readings of the",
@@ -280,15 +296,19 @@ def _section_readings(md, plan: Plan, case1, curves) -> None:
         ours = case1[pot]
         on_grid = np.isin(np.round(curves[pot].radii, 9), np.round(grid, 9))
         r_ours = r_min_from_curve(curves[pot].radii[on_grid], curves[pot].violation[on_grid])
-        md.append(f"| {pot} | ours (exact, Eq. 2.40) | {_fmt(convergence_time(ours), 3)} "
-                  f"| {_fmt(min_distance(ours).distance, 4)} | {_fmt(security_violation(ours).violated)} "
-                  f"| {_fmt(r_ours, 2)} |")  # fmt: skip
+        md.append(
+            f"| {pot} | ours (exact, Eq. 2.40) | {_fmt(convergence_time(ours), 3)} "
+            f"| {_fmt(min_distance(ours).distance, 4)} | {_fmt(security_violation(ours).violated)} "
+            f"| {_fmt(r_ours, 2)} |"
+        )
         for label, overrides in READINGS:
             res = simulate(_case1(pot, overrides))
             cur = rmin(_case1(pot, overrides), grid)
             found[(pot, label)] = (convergence_time(res), cur.r_min)
-            md.append(f"| {pot} | {label} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
-                      f"| {_fmt(security_violation(res).violated)} | {_fmt(cur.r_min, 2)} |")  # fmt: skip
+            md.append(
+                f"| {pot} | {label} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
+                f"| {_fmt(security_violation(res).violated)} | {_fmt(cur.r_min, 2)} |"
+            )
     md += [
         "",
         f"Table 2.1 for comparison: r_min = {THESIS_TABLE_2_1['gradient']['r_min']} / "
@@ -403,7 +423,7 @@ def _n_study_figure(study):
 
 
 def _order(values: dict) -> str:
-    items = sorted(values.items(), key=lambda kv: (np.inf if kv[1] is None else kv[1]))
+    items = sorted(values.items(), key=lambda kv: np.inf if kv[1] is None else kv[1])
     out = f"{items[0][0]} ({_fmt(items[0][1], 2)})"
     for (_, prev), (name, val) in zip(items, items[1:]):
         out += (" = " if prev == val else " < ") + f"{name} ({_fmt(val, 2)})"
@@ -415,15 +435,19 @@ def _nearest_thesis_value(ours: float | None, pot: str) -> str:
         return "not converged"
     table, text = THESIS_TABLE_2_1[pot]["t_c"], THESIS_TEXT_2_5[pot]
     which = "Table 2.1" if abs(ours - table) < abs(ours - text) else "the text of Sec. 2.5"
-    return (f"{ours:.3f} s, {ours - table:+.3f} s from Table 2.1 and {ours - text:+.3f} s from the text "
-            f"(nearer {which})")  # fmt: skip
+    return f"{ours:.3f} s, {ours - table:+.3f} s from Table 2.1 and {ours - text:+.3f} s from the text (nearer {which})"
 
 
 def _readings_line(readings) -> str:
-    per = "; ".join(f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES)
-                    + " m" for label, _ in READINGS)  # fmt: skip
-    above = all((readings[(p, label)][1] or np.inf) > THESIS_TABLE_2_1[p]["r_min"]
-                for p in POTENTIAL_NAMES for label, _ in READINGS)  # fmt: skip
+    per = "; ".join(
+        f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES) + " m"
+        for label, _ in READINGS
+    )
+    above = all(
+        (readings[(p, label)][1] or np.inf) > THESIS_TABLE_2_1[p]["r_min"]
+        for p in POTENTIAL_NAMES
+        for label, _ in READINGS
+    )
     verdict = "none comes down to Table 2.1's values" if above else "some reach Table 2.1's values or go below"
     return f"- The other readings of the text (section above) give r_min = {per} (gradient / gaussian / sinusoidal): {verdict}."
 
@@ -445,8 +469,10 @@ def _discussion(md, case1, curves, study, readings) -> None:
         "",
     ]
     for pot in POTENTIAL_NAMES:
-        md.append(f"- {pot}: t_c = {_nearest_thesis_value(convergence_time(case1[pot]), pot)}; "
-                  f"r_min = {_fmt(curves[pot].r_min, 2)} m against {THESIS_TABLE_2_1[pot]['r_min']} m in Table 2.1.")  # fmt: skip
+        md.append(
+            f"- {pot}: t_c = {_nearest_thesis_value(convergence_time(case1[pot]), pot)}; "
+            f"r_min = {_fmt(curves[pot].r_min, 2)} m against {THESIS_TABLE_2_1[pot]['r_min']} m in Table 2.1."
+        )
     md += [
         f"- Without repulsion (Q-guidance, Eq. 2.17) Case I at r = 8 m gives t_c = {_fmt(convergence_time(base), 3)} s"
         f" and a minimum distance of {_fmt(min_distance(base).distance, 4)} m (pair {_pair(min_distance(base).pair)}).",
@@ -455,8 +481,9 @@ def _discussion(md, case1, curves, study, readings) -> None:
         + (f", first inside the security distance at t = {_fmt(sv.first_time, 3)} s" if sv.violated else "")
         + f"; at the end of the run the pair is still closing at {abs(closing):.2e} m/s.",
         f"- The gradient run at r = 8 m stays {grad_margin:.1e} m outside the security distance at its closest.",
-        "- Minimum distance against start radius is " + ", ".join(
-            f"{'monotone' if monotone[p] else 'not monotone'} for {p}" for p in POTENTIAL_NAMES) + " on this grid.",
+        "- Minimum distance against start radius is "
+        + ", ".join(f"{'monotone' if monotone[p] else 'not monotone'} for {p}" for p in POTENTIAL_NAMES)
+        + " on this grid.",
         "",
         "Interpretation:",
         "",
@@ -473,8 +500,11 @@ def _discussion(md, case1, curves, study, readings) -> None:
         "  step, nor its run length, nor how it sampled t_c; Euler at 10 ms (in the table) moves t_c by about",
         "  0.1 s, which is the order of the smaller differences but not of the larger ones.",
         _readings_line(readings),
-        "- Ordered by r_min, ours give " + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
-        + " and Table 2.1 gives " + _order({p: THESIS_TABLE_2_1[p]["r_min"] for p in POTENTIAL_NAMES}) + ".",
+        "- Ordered by r_min, ours give "
+        + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
+        + " and Table 2.1 gives "
+        + _order({p: THESIS_TABLE_2_1[p]["r_min"] for p in POTENTIAL_NAMES})
+        + ".",
         "  We do not know the thesis's grid or its collision criterion (reading R6, docs/method.md); with ours, every",
         "  radius we call safe is safe for every larger radius of the grid as well.",
         "- The gradient potential's barrier is infinite but the command is bounded: where it works it holds",

@@ -11,7 +11,15 @@ from pydantic import ValidationError
 from swarmfield.registry import VEHICLES
 from swarmfield.scenario.messages import nested_error
 
-__all__ = ["VehicleModel", "clip_flagged", "VehicleArrays", "build_vehicles", "vehicle_params", "vehicle_rates", "project_envelope"]
+__all__ = [
+    "VehicleModel",
+    "clip_flagged",
+    "VehicleArrays",
+    "build_vehicles",
+    "vehicle_params",
+    "vehicle_rates",
+    "project_envelope",
+]
 
 
 class VehicleModel:

@@ -46,22 +46,32 @@ class FixedWing(VehicleModel):
 
     @classmethod
     def columns(cls, params: FixedWingParams) -> dict[str, float]:
-        return {"v_min": params.min_airspeed, "v_max": params.max_airspeed,
-                "turn": GRAVITY * np.tan(np.radians(params.max_bank_angle)), "climb_max": params.max_climb_rate,
-                "a_max": params.max_acceleration}  # fmt: skip
+        return {
+            "v_min": params.min_airspeed,
+            "v_max": params.max_airspeed,
+            "turn": GRAVITY * np.tan(np.radians(params.max_bank_angle)),
+            "climb_max": params.max_climb_rate,
+            "a_max": params.max_acceleration,
+        }
 
     @classmethod
     def start_problem(cls, v, wind, veh):
         """The first agent (index among the model's) that starts outside its envelope, with the problem."""
         air = v - wind
         speed = np.linalg.norm(air, axis=-1)
-        bad = (speed < veh["v_min"] - 1e-9) | (speed > veh["v_max"] + 1e-9) | (np.abs(air[..., 2]) > veh["climb_max"] + 1e-9)
+        bad = (
+            (speed < veh["v_min"] - 1e-9)
+            | (speed > veh["v_max"] + 1e-9)
+            | (np.abs(air[..., 2]) > veh["climb_max"] + 1e-9)
+        )
         if not bad.any():
             return None
         b, k = np.argwhere(bad)[0]
-        return int(k), (f"a fixed wing, starts at air speed {speed[b, k]:.4g} m/s and climb rate "
-                        f"{air[b, k, 2] + 0.0:.4g} m/s: outside [{veh['v_min'][k]:g}, {veh['v_max'][k]:g}] m/s "
-                        f"and |climb| <= {veh['climb_max'][k]:g} m/s (air speed is the velocity less the wind)")  # fmt: skip
+        return int(k), (
+            f"a fixed wing, starts at air speed {speed[b, k]:.4g} m/s and climb rate "
+            f"{air[b, k, 2] + 0.0:.4g} m/s: outside [{veh['v_min'][k]:g}, {veh['v_max'][k]:g}] m/s "
+            f"and |climb| <= {veh['climb_max'][k]:g} m/s (air speed is the velocity less the wind)"
+        )
 
     @classmethod
     def rates(cls, a, v, s, wind, veh):
@@ -82,7 +92,6 @@ class FixedWing(VehicleModel):
         a_z = np.where(climb, 0.0, a_z)
         v_dot = np.concatenate([a_t[..., None] * e + lat[..., None] * n, a_z[..., None]], axis=-1)
         return v_dot, np.zeros_like(v_dot), lim_t | slow | fast | lim_n | lim_z | climb
-
 
     @classmethod
     def project(cls, v, wind, veh):

@@ -1,8 +1,8 @@
 """``multirotor``: an autopilot that tracks a velocity setpoint (see :mod:`swarmfield.dynamics.vehicles`).
 
-    s' = a_c   (no growth of |s_h| beyond v_h,max, nor |s_z| beyond v_z,max)
-    v' = (s - v) / tau,  the horizontal part scaled to |v'_h| <= a_h,max,
-         the vertical part clipped to |v'_z| <= a_z,max.
+s' = a_c   (no growth of |s_h| beyond v_h,max, nor |s_z| beyond v_z,max)
+v' = (s - v) / tau,  the horizontal part scaled to |v'_h| <= a_h,max,
+     the vertical part clipped to |v'_z| <= a_z,max.
 """
 
 from __future__ import annotations
@@ -32,8 +32,13 @@ class Multirotor(VehicleModel):
 
     @classmethod
     def columns(cls, params: MultirotorParams) -> dict[str, float]:
-        return {"tau": params.tau, "vh_max": params.max_horizontal_speed, "vz_max": params.max_vertical_speed,
-                "ah_max": params.max_horizontal_acceleration, "az_max": params.max_vertical_acceleration}  # fmt: skip
+        return {
+            "tau": params.tau,
+            "vh_max": params.max_horizontal_speed,
+            "vz_max": params.max_vertical_speed,
+            "ah_max": params.max_horizontal_acceleration,
+            "az_max": params.max_vertical_acceleration,
+        }
 
     @classmethod
     def rates(cls, a, v, s, wind, veh):
@@ -45,14 +50,17 @@ class Multirotor(VehicleModel):
         sh_norm = np.sqrt(np.einsum("bnk,bnk->bn", sh, sh))
         radial = np.einsum("bnk,bnk->bn", a[..., :2], sh) / np.maximum(sh_norm, 1e-300)
         out_h = (sh_norm >= veh["vh_max"]) & (radial > 0)
-        s_dot[..., :2] -= np.where(out_h[..., None], radial[..., None] * sh / np.maximum(sh_norm, 1e-300)[..., None], 0.0)
+        s_dot[..., :2] -= np.where(
+            out_h[..., None], radial[..., None] * sh / np.maximum(sh_norm, 1e-300)[..., None], 0.0
+        )
         out_z = ((s[..., 2] >= veh["vz_max"]) & (a[..., 2] > 0)) | ((s[..., 2] <= -veh["vz_max"]) & (a[..., 2] < 0))
         s_dot[..., 2] = np.where(out_z, 0.0, s_dot[..., 2])
         limited |= out_h | out_z
         # The setpoint as the autopilot takes it (clipped), then first-order tracking.
         scale_h = np.minimum(1.0, veh["vh_max"] / np.maximum(sh_norm, 1e-300))
-        s_used = np.concatenate([sh * scale_h[..., None], np.clip(s[..., 2:], -veh["vz_max"][..., None], veh["vz_max"][..., None])],
-                                axis=-1)  # fmt: skip
+        s_used = np.concatenate(
+            [sh * scale_h[..., None], np.clip(s[..., 2:], -veh["vz_max"][..., None], veh["vz_max"][..., None])], axis=-1
+        )
         v_dot = (s_used - v) / veh["tau"][..., None]
         ah = np.sqrt(np.einsum("bnk,bnk->bn", v_dot[..., :2], v_dot[..., :2]))
         over_h = ah > veh["ah_max"]

@@ -5,23 +5,25 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarmfield.dynamics.vehicles.base import build_vehicles, vehicle_rates
+from swarmfield.dynamics.vehicles.fixed_wing import GRAVITY
+from swarmfield.dynamics.wind import make_wind
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.motion import limited_count
 from swarmfield.metrics.summary import summary
 from swarmfield.scenario.load import load_scenario, parse_scenario
-from swarmfield.engine.run import simulate
-from swarmfield.dynamics.vehicles.fixed_wing import GRAVITY
-from swarmfield.dynamics.vehicles.base import build_vehicles, vehicle_rates
-from swarmfield.dynamics.wind import make_wind
 
 
 def _one_agent(vehicle: dict, velocity, law_k=1e-9, duration=10.0, dt=0.01, wind=None, target=None, **extra):
     """One agent, no neighbours, a thesis law of negligible gain unless told (so the command is ~0)."""
     data = {
-        "duration": duration, "dt": dt, "integrator": "rk4",
+        "duration": duration,
+        "dt": dt,
+        "integrator": "rk4",
         "swarm": {"positions": [[0, 0, 0]], "velocities": [velocity], "vehicle": vehicle, "max_acceleration": 100.0},
         "controller": {"k": law_k},
         "targets": [{"velocity": target if target is not None else velocity}],
-    }  # fmt: skip
+    }
     if wind is not None:
         data["wind"] = wind
     data.update(extra)
@@ -37,26 +39,52 @@ def test_point_mass_is_the_thesis_model_bit_for_bit():
 
 def test_multirotor_step_response_is_first_order_with_its_time_constant():
     tau = 0.4
-    veh = build_vehicles([parse_scenario({"duration": 1, "dt": 0.1, "swarm": {"positions": [[0, 0, 0]], "velocities": [[0, 0, 0]],
-                          "vehicle": {"type": "multirotor", "tau": tau}}, "controller": {"k": 1}, "targets": [{"velocity": [0, 0, 0]}]}).swarm.vehicle], [1])  # fmt: skip
+    veh = build_vehicles(
+        [
+            parse_scenario(
+                {
+                    "duration": 1,
+                    "dt": 0.1,
+                    "swarm": {
+                        "positions": [[0, 0, 0]],
+                        "velocities": [[0, 0, 0]],
+                        "vehicle": {"type": "multirotor", "tau": tau},
+                    },
+                    "controller": {"k": 1},
+                    "targets": [{"velocity": [0, 0, 0]}],
+                }
+            ).swarm.vehicle
+        ],
+        [1],
+    )
     # the setpoint steps to 2 m/s (below every limit: 2 / tau = 5 m/s^2 < 8 m/s^2), no command after
     dt, v, s = 1e-3, np.zeros((1, 1, 3)), np.array([[[2.0, 0.0, 0.0]]])
     ts, vs = [], []
     for n in range(2000):
         ts.append(n * dt)
         vs.append(v[0, 0, 0])
+
         # RK4 on v' = (s - v)/tau with the setpoint fixed
         def f(vv):
             return vehicle_rates(np.zeros((1, 1, 3)), vv, s, np.zeros(3), veh)[0]
-        k1 = f(v); k2 = f(v + dt / 2 * k1); k3 = f(v + dt / 2 * k2); k4 = f(v + dt * k3)  # noqa: E702
+
+        k1 = f(v)
+        k2 = f(v + dt / 2 * k1)
+        k3 = f(v + dt / 2 * k2)
+        k4 = f(v + dt * k3)  # noqa: E702
         v = v + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     np.testing.assert_allclose(vs, 2.0 * (1 - np.exp(-np.array(ts) / tau)), atol=1e-9)
 
 
 def test_multirotor_in_the_loop_follows_exp_and_respects_its_limits():
     # at rest, target 3 m/s along x with a strong law: the setpoint runs ahead, the vehicle lags by tau
-    scn = _one_agent({"type": "multirotor", "tau": 0.3, "max_horizontal_speed": 2.5, "max_horizontal_acceleration": 4.0},
-                     [0, 0, 0], law_k=50.0, target=[3, 0, 0], duration=6.0)  # fmt: skip
+    scn = _one_agent(
+        {"type": "multirotor", "tau": 0.3, "max_horizontal_speed": 2.5, "max_horizontal_acceleration": 4.0},
+        [0, 0, 0],
+        law_k=50.0,
+        target=[3, 0, 0],
+        duration=6.0,
+    )
     res = simulate(scn)
     vx = res.velocities[:, 0, 0]
     assert vx.max() <= 2.5 + 1e-9  # never faster than the speed limit
@@ -70,19 +98,30 @@ def test_fixed_wing_turn_at_the_rate_limit_has_the_expected_radius():
     bank = 30.0
     V = 15.0
     # target velocity opposite: a huge lateral command, at the bank limit the whole turn
-    scn = _one_agent({"type": "fixed_wing", "min_airspeed": 10, "max_airspeed": 20, "max_bank_angle": bank},
-                     [0, V, 0], law_k=1e-9, duration=4.0, dt=0.001)  # fmt: skip
+    scn = _one_agent(
+        {"type": "fixed_wing", "min_airspeed": 10, "max_airspeed": 20, "max_bank_angle": bank},
+        [0, V, 0],
+        law_k=1e-9,
+        duration=4.0,
+        dt=0.001,
+    )
     veh = build_vehicles([scn.swarm.vehicle], [1])
     x, v, s = np.zeros((1, 1, 3)), np.array([[[0.0, V, 0.0]]]), np.zeros((1, 1, 3))
 
     def left(vv):  # a command of 50 m/s^2 to the left of the velocity, whatever the heading
-        return 50.0 * np.stack([-vv[..., 1], vv[..., 0], 0 * vv[..., 2]], axis=-1) / np.linalg.norm(vv, axis=-1, keepdims=True)
+        return (
+            50.0
+            * np.stack([-vv[..., 1], vv[..., 0], 0 * vv[..., 2]], axis=-1)
+            / np.linalg.norm(vv, axis=-1, keepdims=True)
+        )
 
     pts = []
     dt = 1e-3
     for _ in range(6000):
+
         def f(xx, vv):
             return vv, vehicle_rates(left(vv), vv, s, np.zeros(3), veh)[0]
+
         k1x, k1v = f(x, v)
         k2x, k2v = f(x + dt / 2 * k1x, v + dt / 2 * k1v)
         k3x, k3v = f(x + dt / 2 * k2x, v + dt / 2 * k2v)
@@ -100,8 +139,13 @@ def test_fixed_wing_turn_at_the_rate_limit_has_the_expected_radius():
 
 def test_fixed_wing_cannot_stop_and_says_so():
     # target: hover. The speed falls to the minimum air speed and stays there, limited
-    scn = _one_agent({"type": "fixed_wing", "min_airspeed": 12, "max_airspeed": 25, "max_acceleration": 3.0},
-                     [18, 0, 0], law_k=5.0, target=[0, 0, 0], duration=5.0)  # fmt: skip
+    scn = _one_agent(
+        {"type": "fixed_wing", "min_airspeed": 12, "max_airspeed": 25, "max_acceleration": 3.0},
+        [18, 0, 0],
+        law_k=5.0,
+        target=[0, 0, 0],
+        duration=5.0,
+    )
     res = simulate(scn)
     speed = np.linalg.norm(res.velocities[:, 0], axis=1)
     assert speed.min() >= 12 - 1e-6
@@ -112,21 +156,38 @@ def test_fixed_wing_cannot_stop_and_says_so():
 
 def test_fixed_wing_in_wind_keeps_its_air_speed_and_drifts_over_ground():
     # a constant 5 m/s cross wind: the air speed stays at 15 m/s, the ground speed is the vector sum
-    scn = _one_agent({"type": "fixed_wing", "min_airspeed": 10, "max_airspeed": 20}, [15, 5, 0], law_k=1e-9,
-                     wind={"velocity": [0, 5, 0]}, duration=2.0)  # fmt: skip
+    scn = _one_agent(
+        {"type": "fixed_wing", "min_airspeed": 10, "max_airspeed": 20},
+        [15, 5, 0],
+        law_k=1e-9,
+        wind={"velocity": [0, 5, 0]},
+        duration=2.0,
+    )
     res = simulate(scn)
     np.testing.assert_allclose(res.velocities[-1, 0], [15, 5, 0], atol=1e-9)
     with pytest.raises(Exception, match="air speed"):
-        simulate(_one_agent({"type": "fixed_wing", "min_airspeed": 10, "max_airspeed": 20}, [15, 0, 0],
-                            wind={"velocity": [14, 0, 0]}))  # fmt: skip
+        simulate(
+            _one_agent(
+                {"type": "fixed_wing", "min_airspeed": 10, "max_airspeed": 20},
+                [15, 0, 0],
+                wind={"velocity": [14, 0, 0]},
+            )
+        )
 
 
 def test_gusts_match_their_settings_over_many_steps():
     rng = np.random.default_rng(0)
     dt, tau, sigma = 0.05, [1.0, 2.0, 0.5], [2.0, 1.0, 0.5]
-    spec = parse_scenario({"duration": 1, "dt": dt, "swarm": {"positions": [[0, 0, 0]], "velocities": [[0, 0, 0]]},
-                           "controller": {"k": 1}, "targets": [{"velocity": [0, 0, 0]}],
-                           "wind": {"velocity": [1, 0, 0], "gusts": {"intensity": sigma, "time_constant": tau}}}).wind  # fmt: skip
+    spec = parse_scenario(
+        {
+            "duration": 1,
+            "dt": dt,
+            "swarm": {"positions": [[0, 0, 0]], "velocities": [[0, 0, 0]]},
+            "controller": {"k": 1},
+            "targets": [{"velocity": [0, 0, 0]}],
+            "wind": {"velocity": [1, 0, 0], "gusts": {"intensity": sigma, "time_constant": tau}},
+        }
+    ).wind
     field = make_wind(spec, 1, 400, dt, rng)
     samples = [field.now()]
     for _ in range(2000):
@@ -142,8 +203,11 @@ def test_gusts_match_their_settings_over_many_steps():
 
 
 def test_wind_and_vehicles_are_deterministic_under_a_seed():
-    over = ["duration=1.0", "swarm.vehicle={type: multirotor}",
-            "wind={velocity: [1, 0, 0], gusts: {intensity: [1, 1, 0.3], time_constant: [1, 1, 1]}}"]  # fmt: skip
+    over = [
+        "duration=1.0",
+        "swarm.vehicle={type: multirotor}",
+        "wind={velocity: [1, 0, 0], gusts: {intensity: [1, 1, 0.3], time_constant: [1, 1, 1]}}",
+    ]
     a = simulate(load_scenario("case1", over))
     b = simulate(load_scenario("case1", over))
     np.testing.assert_array_equal(a.positions, b.positions)
@@ -156,34 +220,50 @@ def test_wind_and_vehicles_are_deterministic_under_a_seed():
 
 
 def test_a_heterogeneous_swarm_has_one_vehicle_per_group():
-    scn = load_scenario("head_on", ["duration=2.0",
-                                    "swarm.vehicle=[{type: multirotor, max_horizontal_speed: 6}, {type: point_mass}]"])  # fmt: skip
+    scn = load_scenario(
+        "head_on", ["duration=2.0", "swarm.vehicle=[{type: multirotor, max_horizontal_speed: 6}, {type: point_mass}]"]
+    )
     res = simulate(scn)
     n = scn.n_agents // 2
     assert np.linalg.norm(res.velocities[:, :n, :2], axis=-1).max() <= 6 + 1e-9
     assert limited_count(res)[n:].sum() == 0
 
 
-@pytest.mark.parametrize("override, field", [
-    ("swarm.vehicle={type: multirotor, tau: 0}", "swarm.vehicle.tau"),
-    ("swarm.vehicle={type: jet}", "swarm.vehicle"),
-    ("swarm.vehicle={type: fixed_wing, min_airspeed: 30}", "swarm.vehicle.min_airspeed"),
-    ("swarm.vehicle={type: fixed_wing, max_climb_rate: 20}", "swarm.vehicle.max_climb_rate"),
-    ("swarm.vehicle={type: fixed_wing, max_bank_angle: 90}", "swarm.vehicle.max_bank_angle"),
-    ("swarm.vehicle=[{type: multirotor}]", "swarm.vehicle"),
-    ("swarm.vehicle={type: multirotor, taux: 1}", "swarm.vehicle.taux"),
-    ("swarm.vehicle={type: fixed_wing}", "swarm.formation"),  # the ring starts the agents too slow
-    ("wind={velocity: [1, .nan, 0]}", "wind.velocity"),
-    ("wind={gusts: {intensity: [1, 1, -1], time_constant: [1, 1, 1]}}", "wind.gusts.intensity"),
-    ("wind={gusts: {intensity: [1, 1, 1], time_constant: [1, 0, 1]}}", "wind.gusts.time_constant"),
-    ("wind={gusts: {intensity: [1, 1, 1]}}", "wind.gusts.time_constant"),
-    ("wind={speed: 3}", "wind.speed"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("swarm.vehicle={type: multirotor, tau: 0}", "swarm.vehicle.tau"),
+        ("swarm.vehicle={type: jet}", "swarm.vehicle"),
+        ("swarm.vehicle={type: fixed_wing, min_airspeed: 30}", "swarm.vehicle.min_airspeed"),
+        ("swarm.vehicle={type: fixed_wing, max_climb_rate: 20}", "swarm.vehicle.max_climb_rate"),
+        ("swarm.vehicle={type: fixed_wing, max_bank_angle: 90}", "swarm.vehicle.max_bank_angle"),
+        ("swarm.vehicle=[{type: multirotor}]", "swarm.vehicle"),
+        ("swarm.vehicle={type: multirotor, taux: 1}", "swarm.vehicle.taux"),
+        ("swarm.vehicle={type: fixed_wing}", "swarm.formation"),  # the ring starts the agents too slow
+        ("wind={velocity: [1, .nan, 0]}", "wind.velocity"),
+        ("wind={gusts: {intensity: [1, 1, -1], time_constant: [1, 1, 1]}}", "wind.gusts.intensity"),
+        ("wind={gusts: {intensity: [1, 1, 1], time_constant: [1, 0, 1]}}", "wind.gusts.time_constant"),
+        ("wind={gusts: {intensity: [1, 1, 1]}}", "wind.gusts.time_constant"),
+        ("wind={speed: 3}", "wind.speed"),
+    ],
+)
 def test_bad_vehicle_and_wind_input_is_one_line_and_exit_2(one_line_error, override, field):
     one_line_error(["run", "case1", "--set", override], field)
 
 
 def test_a_fixed_wing_given_too_slow_explicit_velocities_names_them(one_line_error):
-    one_line_error(["run", "case1", "--set", "swarm.formation=null", "--set", "swarm.positions=[[0, 0], [5, 0]]",
-                    "--set", "swarm.velocities=[[0, 0], [0, 0]]", "--set", "swarm.vehicle={type: fixed_wing}"],
-                   "swarm.velocities")  # fmt: skip
+    one_line_error(
+        [
+            "run",
+            "case1",
+            "--set",
+            "swarm.formation=null",
+            "--set",
+            "swarm.positions=[[0, 0], [5, 0]]",
+            "--set",
+            "swarm.velocities=[[0, 0], [0, 0]]",
+            "--set",
+            "swarm.vehicle={type: fixed_wing}",
+        ],
+        "swarm.velocities",
+    )

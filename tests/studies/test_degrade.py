@@ -13,24 +13,33 @@ SHORT = ["duration=1.0", "dt=0.01"]
 
 def test_degrade_writes_one_row_per_law_factor_and_level(tmp_path):
     out = tmp_path / "dg"
-    rows = degrade("case1", laws=["thesis", "reynolds"], levels={"position_noise": (0.1,), "latency": (2, 4), "loss": ()},
-                   base_overrides=SHORT, out=out)  # fmt: skip
+    rows = degrade(
+        "case1",
+        laws=["thesis", "reynolds"],
+        levels={"position_noise": (0.1,), "latency": (2, 4), "loss": ()},
+        base_overrides=SHORT,
+        out=out,
+    )
     # per law: the perfect baseline, one position-noise level, two latencies; loss left out
     assert [(r.law, r.factor, r.level) for r in rows] == [
-        (law, f, lv) for law in ("thesis", "reynolds")
+        (law, f, lv)
+        for law in ("thesis", "reynolds")
         for f, lv in (("none", 0.0), ("position_noise", 0.1), ("latency", 2.0), ("latency", 4.0))
-    ]  # fmt: skip
+    ]
     with open(out / "degrade.csv") as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == len(rows) and table[0]["factor"] == "none"
     text = (out / "degrade.md").read_text()
     assert "## latency (samples)" in text and "## loss" not in text
-    assert sorted(p.name for p in (out / "figures").iterdir()) == ["convergence_time.png", "min_distance.png",
-                                                                    "violating_pairs.png"]  # fmt: skip
+    assert sorted(p.name for p in (out / "figures").iterdir()) == [
+        "convergence_time.png",
+        "min_distance.png",
+        "violating_pairs.png",
+    ]
     # the printed overrides re-run a row by hand: the same numbers
+    from swarmfield.engine.run import simulate
     from swarmfield.metrics.summary import summary
     from swarmfield.scenario.load import load_scenario
-    from swarmfield.engine.run import simulate
 
     r = rows[2]
     overrides = [o.strip("'") for o in r.overrides.split("--set ") if o.strip()]
@@ -47,14 +56,17 @@ def test_longer_latency_brings_the_failsafe_in(tmp_path):
     assert by[("latency", 5.0)].failsafe_samples == 5 * (100 - 4)
 
 
-@pytest.mark.parametrize("argv, field", [
-    (["--loss", "1.0"], "--loss"),
-    (["--latency", "1.5"], "--latency"),
-    (["--position-noise", "-0.1"], "--position-noise"),
-    (["--velocity-noise", "a,b"], "--velocity-noise"),
-    (["--timeout", "0"], "--timeout"),
-    (["--laws", "boids"], "--laws"),
-    (["--set", "dt=-1"], "dt"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["--loss", "1.0"], "--loss"),
+        (["--latency", "1.5"], "--latency"),
+        (["--position-noise", "-0.1"], "--position-noise"),
+        (["--velocity-noise", "a,b"], "--velocity-noise"),
+        (["--timeout", "0"], "--timeout"),
+        (["--laws", "boids"], "--laws"),
+        (["--set", "dt=-1"], "dt"),
+    ],
+)
 def test_bad_degrade_input_is_one_line_and_exit_2(one_line_error, argv, field):
     one_line_error(["degrade", "case1", *argv], field)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
-from swarmfield.engine.run import simulate
-from swarmfield.sensing.cells import Index
 from swarmfield.cli import main
+from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.cells import Index
 
 
 def _swarm(formation: str, *extra):
@@ -18,8 +18,10 @@ def _swarm(formation: str, *extra):
 
 
 def test_random_count_box_and_min_separation():
-    sw = _swarm("{random: {count: 20000, size: [200, 200, 100], center: [10, 0, 50], min_separation: 1.5,"
-                " velocity: [5, 0, 0], velocity_noise: 0.5}}")  # fmt: skip
+    sw = _swarm(
+        "{random: {count: 20000, size: [200, 200, 100], center: [10, 0, 50], min_separation: 1.5,"
+        " velocity: [5, 0, 0], velocity_noise: 0.5}}"
+    )
     assert sw.n == 20000
     x = sw.positions
     assert np.all(x.min(axis=0) >= [-90, -100, 0]) and np.all(x.max(axis=0) <= [110, 100, 100])
@@ -52,8 +54,10 @@ def test_lattice_shape_spacing_centre():
 
 
 def test_groups_concatenate_in_order_and_overlap_is_an_error():
-    f = ("{groups: [{lattice: {shape: [10, 10], spacing: 4, center: [-100, 0], velocity: [5, 0]}},"
-         " {lattice: {shape: [10, 10], spacing: 4, center: [0, -100], velocity: [0, 5]}}]}")  # fmt: skip
+    f = (
+        "{groups: [{lattice: {shape: [10, 10], spacing: 4, center: [-100, 0], velocity: [5, 0]}},"
+        " {lattice: {shape: [10, 10], spacing: 4, center: [0, -100], velocity: [0, 5]}}]}"
+    )
     sw = _swarm(f)
     assert sw.n == 200
     assert np.all(sw.velocities[:100] == [5, 0, 0]) and np.all(sw.velocities[100:] == [0, 5, 0])
@@ -69,7 +73,9 @@ def test_formation_needs_exactly_one_generator(capsys):
 
 
 def test_crossing_groups_run():
-    f = ("{groups: [{lattice: {shape: [6, 6], spacing: 4, center: [-40, 0], velocity: [5, 0]}},"
-         " {lattice: {shape: [6, 6], spacing: 4, center: [0, -40], velocity: [0, 5]}}]}")  # fmt: skip
+    f = (
+        "{groups: [{lattice: {shape: [6, 6], spacing: 4, center: [-40, 0], velocity: [5, 0]}},"
+        " {lattice: {shape: [6, 6], spacing: 4, center: [0, -40], velocity: [0, 5]}}]}"
+    )
     res = simulate(load_scenario("case1", [f"swarm.formation={f}", "duration=1.0", "targets=[{velocity: [2, 2]}]"]))
     assert res.positions.shape == (1001, 72, 3)

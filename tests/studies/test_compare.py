@@ -14,7 +14,11 @@ def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     rows = list(csv.DictReader((out / "comparison.csv").open()))
     assert [(r["law"], r["safety"]) for r in rows] == [
-        ("thesis:sinusoidal", "none"), ("thesis:sinusoidal", "cbf"), ("olfati_saber", "none"), ("olfati_saber", "cbf")]
+        ("thesis:sinusoidal", "none"),
+        ("thesis:sinusoidal", "cbf"),
+        ("olfati_saber", "none"),
+        ("olfati_saber", "cbf"),
+    ]
     assert set(rows[0]) == set(Row.__dataclass_fields__)
     # the thesis's own Case I run at 8 m, measured by #2: t_c 2.202 s, minimum distance 0.669 m
     assert abs(float(rows[0]["convergence_time"]) - 2.202) < 1e-9

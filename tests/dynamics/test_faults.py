@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.faults import fault_response
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import json_dumps
 from swarmfield.scenario.load import load_scenario
-from swarmfield.engine.run import simulate
 
 BASE = ["duration=2.0", "dt=0.002"]
 
@@ -54,8 +54,9 @@ def test_vanished_agents_are_gone_from_record_sensing_and_metrics():
     json.loads(json_dumps(s.to_dict()))  # strict JSON: no NaN leaks into the metrics
 
 
-@pytest.mark.parametrize("extra", [[], ["recording={every: 10}"], ["controller.safety=cbf"],
-                                   ["sensing={latency: 3, loss: 0.2}"]])  # fmt: skip
+@pytest.mark.parametrize(
+    "extra", [[], ["recording={every: 10}"], ["controller.safety=cbf"], ["sensing={latency: 3, loss: 0.2}"]]
+)
 def test_the_whole_swarm_can_vanish(extra):
     res = _run("[{agents: [0, 1], kind: vanish, at: 0.2}, {agents: [2, 3, 4], kind: vanish, at: 0.6}]", extra)
     s = summary(res)
@@ -65,8 +66,13 @@ def test_the_whole_swarm_can_vanish(extra):
 
 
 def test_vanishing_in_a_large_swarm_uses_the_tree_and_holds():
-    over = ["duration=0.2", "swarm.formation.random.count=600", "swarm.formation.random.size=[120, 120, 0]",
-            "faults=[{agents: [0, 5, 17, 599], kind: vanish, at: 0.1}]", "controller.law=olfati_saber"]  # fmt: skip
+    over = [
+        "duration=0.2",
+        "swarm.formation.random.count=600",
+        "swarm.formation.random.size=[120, 120, 0]",
+        "faults=[{agents: [0, 5, 17, 599], kind: vanish, at: 0.1}]",
+        "controller.law=olfati_saber",
+    ]
     res = simulate(load_scenario("dense_random", over))
     on = res.t >= 0.1 - 1e-12
     assert np.isnan(res.positions[on][:, [0, 5, 17, 599]]).all()
@@ -79,7 +85,7 @@ def test_fault_response_counts_pairs_with_the_faulty_agent_and_the_others_reconv
     (fr,) = fault_response(res)
     assert fr["kind"] == "stuck" and fr["onset"] == pytest.approx(0.1)
     # recompute both from the record
-    x, c = res.positions, res.security_distance
+    x = res.positions
     after = res.t >= 0.1 - 1e-12
     mine = sorted({(0, b) for b in range(1, 5) if (np.linalg.norm(x[after, 0] - x[after, b], axis=1) < 1.0).any()})
     assert [tuple(p) for p in fr["violating_pairs"]] == mine
@@ -90,19 +96,22 @@ def test_fault_response_counts_pairs_with_the_faulty_agent_and_the_others_reconv
     assert fr["reconvergence_time"] == pytest.approx(expect)
 
 
-@pytest.mark.parametrize("override, field", [
-    ("faults=[{agents: [9], kind: vanish}]", "faults[0].agents"),
-    ("faults=[{agents: [1, 1], kind: vanish}]", "faults[0].agents"),
-    ("faults=[{agents: [], kind: vanish}]", "faults[0].agents"),
-    ("faults=[{agents: [1], kind: explode}]", "faults[0].kind"),
-    ("faults=[{agents: [1], kind: stuck}]", "faults[0].acceleration"),
-    ("faults=[{agents: [1], kind: freeze, acceleration: [1, 0, 0]}]", "faults[0].acceleration"),
-    ("faults=[{agents: [1], kind: bias}]", "faults[0]"),
-    ("faults=[{agents: [1], kind: vanish, at: 99}]", "faults[0].at"),
-    ("faults=[{agents: [1], kind: vanish, at: -1}]", "faults[0].at"),
-    ("faults=[{agents: [1], kind: bias, position_bias: [1, .nan]}]", "faults[0].position_bias"),
-    ("faults=[{agent: 1, kind: vanish}]", "faults[0].agent"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("faults=[{agents: [9], kind: vanish}]", "faults[0].agents"),
+        ("faults=[{agents: [1, 1], kind: vanish}]", "faults[0].agents"),
+        ("faults=[{agents: [], kind: vanish}]", "faults[0].agents"),
+        ("faults=[{agents: [1], kind: explode}]", "faults[0].kind"),
+        ("faults=[{agents: [1], kind: stuck}]", "faults[0].acceleration"),
+        ("faults=[{agents: [1], kind: freeze, acceleration: [1, 0, 0]}]", "faults[0].acceleration"),
+        ("faults=[{agents: [1], kind: bias}]", "faults[0]"),
+        ("faults=[{agents: [1], kind: vanish, at: 99}]", "faults[0].at"),
+        ("faults=[{agents: [1], kind: vanish, at: -1}]", "faults[0].at"),
+        ("faults=[{agents: [1], kind: bias, position_bias: [1, .nan]}]", "faults[0].position_bias"),
+        ("faults=[{agent: 1, kind: vanish}]", "faults[0].agent"),
+    ],
+)
 def test_bad_fault_input_is_one_line_and_exit_2(one_line_error, override, field):
     one_line_error(["run", "case1", "--set", override], field)
 

@@ -8,12 +8,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from swarmfield.scenario.load import load_scenario
-from swarmfield.results.result import read_trajectory
-from swarmfield.engine.run import simulate
 from swarmfield.cli import main
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import summary
-from swarmfield.results.result import read_result
+from swarmfield.results.result import read_result, read_trajectory
+from swarmfield.scenario.load import load_scenario
 
 
 def _close(a, b, rel=1e-12):
@@ -25,8 +24,15 @@ def _close(a, b, rel=1e-12):
         assert a == pytest.approx(b, rel=rel)
 
 
-@pytest.mark.parametrize("name,extra", [("case2", []), ("obstacles", []), ("case1", ["controller.repulsive.type=gradient"]),
-                                        ("case1", ["swarm.sensing_range=2.0"])])  # fmt: skip
+@pytest.mark.parametrize(
+    "name,extra",
+    [
+        ("case2", []),
+        ("obstacles", []),
+        ("case1", ["controller.repulsive.type=gradient"]),
+        ("case1", ["swarm.sensing_range=2.0"]),
+    ],
+)
 def test_online_metrics_equal_the_offline_ones(name, extra):
     full = simulate(load_scenario(name, extra))
     n = full.n_agents
@@ -34,7 +40,10 @@ def test_online_metrics_equal_the_offline_ones(name, extra):
     assert full.complete and not part.complete and part.online is not None
     a, b = summary(full).to_dict(), summary(part).to_dict()
     for key in a:
-        if key in ("fault_response", "command_response"):  # accumulated online; its pairs too are nearest-neighbour pairs
+        if key in (
+            "fault_response",
+            "command_response",
+        ):  # accumulated online; its pairs too are nearest-neighbour pairs
             for ca, cb in zip(a[key], b[key], strict=True):
                 assert set(map(tuple, cb.pop("violating_pairs"))) <= set(map(tuple, ca.pop("violating_pairs")))
                 assert ca.keys() == cb.keys()
@@ -91,16 +100,37 @@ def test_large_swarm_through_the_simulator_with_a_subset():
 
 def test_cli_out_streams_and_draws(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["run", "case1", "--json", "--out", str(out), "--set", "recording.every=20",
-                 "--set", "recording.agents=[0, 1]"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                "case1",
+                "--json",
+                "--out",
+                str(out),
+                "--set",
+                "recording.every=20",
+                "--set",
+                "recording.agents=[0, 1]",
+            ]
+        )
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     names = {p.name for p in out.iterdir()}
     assert {"trajectory.parquet", "metrics.json", "scenario.yaml", "trajectories.png"} <= names
     assert json.loads((out / "metrics.json").read_text()) == d
 
 
-@pytest.mark.parametrize("value,expected", [("[]", "must not be empty"), ("[9]", "agent 9 does not exist"),
-                                            ("[1, 1]", "lists an agent twice"), ("[-1]", "recording.agents[0]")])  # fmt: skip
+@pytest.mark.parametrize(
+    "value,expected",
+    [
+        ("[]", "must not be empty"),
+        ("[9]", "agent 9 does not exist"),
+        ("[1, 1]", "lists an agent twice"),
+        ("[-1]", "recording.agents[0]"),
+    ],
+)
 def test_bad_recording(value, expected, capsys):
     assert main(["validate", "case1", "--set", f"recording.agents={value}"]) == 2
     assert expected in capsys.readouterr().err

@@ -9,19 +9,26 @@ import pytest
 import yaml
 
 from swarmfield.cli import main
-from swarmfield.scenario.targets import waypoint_velocity
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.commands import command_response
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import json_dumps
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
-from swarmfield.engine.run import simulate
+from swarmfield.scenario.targets import waypoint_velocity
 
 TIMELINE = "commands=[{velocity: [-5, -1, 0]}, {at: converged, velocity: [1, 1, 0]}, {at: 4.5, velocity: [0, -3, 0]}]"
 
 
 def test_a_velocity_timeline_is_the_targets_it_stands_for():
     a = simulate(load_scenario("case2", ["targets=[]", TIMELINE]))
-    b = simulate(load_scenario("case2", ["targets=[{velocity: [-5, -1, 0]}, {velocity: [1, 1, 0], after: converged}, {velocity: [0, -3, 0], after: 4.5}]"]))
+    b = simulate(
+        load_scenario(
+            "case2",
+            [
+                "targets=[{velocity: [-5, -1, 0]}, {velocity: [1, 1, 0], after: converged}, {velocity: [0, -3, 0], after: 4.5}]"
+            ],
+        )
+    )
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.target_index, b.target_index)
     # the recorded scenario gives the timeline back, and it loads again
@@ -63,8 +70,12 @@ def test_command_response_matches_the_record():
 
 
 def test_a_waypoint_brings_the_swarm_there_and_slows_it_down():
-    over = ["targets=[]", "commands=[{waypoint: {position: [60, 40, 0], speed: 6, slow_radius: 8}}]", "duration=30",
-            "dt=0.01"]  # fmt: skip
+    over = [
+        "targets=[]",
+        "commands=[{waypoint: {position: [60, 40, 0], speed: 6, slow_radius: 8}}]",
+        "duration=30",
+        "dt=0.01",
+    ]
     res = simulate(load_scenario("case1", over))
     centre = res.positions[-1].mean(axis=0)
     assert np.linalg.norm(centre - [60, 40, 0]) < 3.0
@@ -78,27 +89,37 @@ def test_a_waypoint_brings_the_swarm_there_and_slows_it_down():
 
 
 def test_a_velocity_after_a_waypoint_and_back():
-    over = ["targets=[]", "duration=12", "dt=0.01",
-            "commands=[{velocity: [5, 0, 0]}, {at: 3, waypoint: {position: [0, 0, 0], speed: 5}}, {at: converged, velocity: [0, 5, 0]}]"]  # fmt: skip
+    over = [
+        "targets=[]",
+        "duration=12",
+        "dt=0.01",
+        "commands=[{velocity: [5, 0, 0]}, {at: 3, waypoint: {position: [0, 0, 0], speed: 5}}, {at: converged, velocity: [0, 5, 0]}]",
+    ]
     res = simulate(load_scenario("case1", over))
     resp = command_response(res)
     assert [r["kind"] for r in resp] == ["velocity", "waypoint", "velocity"]
     assert resp[1]["onset"] == pytest.approx(3.0)
 
 
-@pytest.mark.parametrize("override, field", [
-    (TIMELINE, "commands"),  # case2 already has targets
-    ("commands=[{at: 1, velocity: [1, 0, 0]}]", "commands[0].at"),
-    ("commands=[{velocity: [1, 0, 0]}, {at: 0, velocity: [0, 1, 0]}]", "commands[1].at"),
-    ("commands=[{velocity: [1, 0, 0]}, {at: 2, velocity: [0, 1, 0]}, {at: 1, velocity: [1, 1, 0]}]", "commands[2].at"),
-    ("commands=[{velocity: [1, 0, 0], waypoint: {position: [0, 0], speed: 1}}]", "commands[0]"),
-    ("commands=[{at: converged}]", "commands[0]"),
-    ("commands=[{velocity: [1, 0, 0]}, {at: soon, velocity: [0, 1, 0]}]", "commands[1].at"),
-    ("commands=[{waypoint: {position: [0, 0], speed: 0}}]", "commands[0].waypoint.speed"),
-    ("commands=[{waypoint: {position: [0, 0], speed: 1, slow_radius: -1}}]", "commands[0].waypoint.slow_radius"),
-    ("commands=[{waypoint: {speed: 1}}]", "commands[0].waypoint.position"),
-    ("commands=[{velocity: [1, 0, 0], when: 3}]", "commands[0].when"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        (TIMELINE, "commands"),  # case2 already has targets
+        ("commands=[{at: 1, velocity: [1, 0, 0]}]", "commands[0].at"),
+        ("commands=[{velocity: [1, 0, 0]}, {at: 0, velocity: [0, 1, 0]}]", "commands[1].at"),
+        (
+            "commands=[{velocity: [1, 0, 0]}, {at: 2, velocity: [0, 1, 0]}, {at: 1, velocity: [1, 1, 0]}]",
+            "commands[2].at",
+        ),
+        ("commands=[{velocity: [1, 0, 0], waypoint: {position: [0, 0], speed: 1}}]", "commands[0]"),
+        ("commands=[{at: converged}]", "commands[0]"),
+        ("commands=[{velocity: [1, 0, 0]}, {at: soon, velocity: [0, 1, 0]}]", "commands[1].at"),
+        ("commands=[{waypoint: {position: [0, 0], speed: 0}}]", "commands[0].waypoint.speed"),
+        ("commands=[{waypoint: {position: [0, 0], speed: 1, slow_radius: -1}}]", "commands[0].waypoint.slow_radius"),
+        ("commands=[{waypoint: {speed: 1}}]", "commands[0].waypoint.position"),
+        ("commands=[{velocity: [1, 0, 0], when: 3}]", "commands[0].when"),
+    ],
+)
 def test_bad_command_input_is_one_line_and_exit_2(tmp_path, capsys, override, field):
     argv = ["run", "case2", "--set", override, "--out", str(tmp_path / "out")]
     if field != "commands":
@@ -111,11 +132,14 @@ def test_bad_command_input_is_one_line_and_exit_2(tmp_path, capsys, override, fi
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("name, over", [
-    ("formation_change", []),
-    ("formation_change", ["commands.1.formation={spacing: 5.0}"]),
-    ("case2", ["targets=[]", TIMELINE]),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "name, over",
+    [
+        ("formation_change", []),
+        ("formation_change", ["commands.1.formation={spacing: 5.0}"]),
+        ("case2", ["targets=[]", TIMELINE]),
+    ],
+)
 def test_command_response_on_the_fly_equals_the_whole_records(name, over):
     full = command_response(simulate(load_scenario(name, over)))
     part = summary(simulate(load_scenario(name, over + ["recording.every=7"]))).command_response
@@ -130,7 +154,11 @@ def test_command_response_on_the_fly_equals_the_whole_records(name, over):
 
 
 def test_command_response_on_the_fly_finds_the_violating_pairs():
-    over = ["duration=9", "targets=[]", "commands=[{groups: [[5, 0, 0], [-5, 0, 0]]}, {at: 8, groups: [[0, 5, 0], [0, -5, 0]]}]"]
+    over = [
+        "duration=9",
+        "targets=[]",
+        "commands=[{groups: [[5, 0, 0], [-5, 0, 0]]}, {at: 8, groups: [[0, 5, 0], [0, -5, 0]]}]",
+    ]
     full = command_response(simulate(load_scenario("head_on", over)))
     part = summary(simulate(load_scenario("head_on", over + ["recording.agents=[0, 1]"]))).command_response
     offline, online = set(map(tuple, full[0]["violating_pairs"])), set(map(tuple, part[0]["violating_pairs"]))

@@ -6,15 +6,14 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.motion import infeasible_count
 from swarmfield.metrics.summary import summary
 from swarmfield.safety.filter import CBFFilter, cbf_constraints
 from swarmfield.safety.saturation import saturate_norm
+from swarmfield.safety.smallqp import solve_batch
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import sense
-from swarmfield.engine.run import simulate
-from swarmfield.safety.smallqp import solve_batch
-
 
 
 def _random_problems(rng, L, K):
@@ -42,8 +41,13 @@ def test_solver_matches_scipy_on_random_feasible_problems():
         cons = [{"type": "ineq", "fun": (lambda x, a=A[n, k], bb=b[n, k]: bb - a @ x)} for k in range(5) if used[n, k]]
         if np.isfinite(r[n]):
             cons.append({"type": "ineq", "fun": lambda x, rr=r[n]: rr * rr - x @ x})
-        ref = minimize(lambda x: np.sum((x - ud[n]) ** 2), np.zeros(3), constraints=cons, method="SLSQP",
-                       options={"ftol": 1e-12, "maxiter": 500})  # fmt: skip
+        ref = minimize(
+            lambda x, target=ud[n]: np.sum((x - target) ** 2),
+            np.zeros(3),
+            constraints=cons,
+            method="SLSQP",
+            options={"ftol": 1e-12, "maxiter": 500},
+        )
         ours = u[n] if status[n] else ud[n] * min(1.0, r[n] / np.linalg.norm(ud[n]))
         feasible_ref = all(c["fun"](ref.x) >= -1e-9 for c in cons)
         if ref.success and feasible_ref:
@@ -105,8 +109,9 @@ def test_filter_meets_every_constraint_it_reports_feasible(form):
 def test_infeasibility_is_counted_in_the_metrics():
     # Case I at 8 m with the exponential form (lam = 2): at the start its constraints ask more
     # than 10 m/s^2 of the two neighbours together (measured: 3273 agent-samples in the first second)
-    scn = load_scenario("case1", ["controller.safety=cbf", "controller.cbf.form=exponential",
-                                  "controller.cbf.rate=2", "duration=1.0"])  # fmt: skip
+    scn = load_scenario(
+        "case1", ["controller.safety=cbf", "controller.cbf.form=exponential", "controller.cbf.rate=2", "duration=1.0"]
+    )
     res = simulate(scn)
     counts = infeasible_count(res)
     assert 3000 < counts.sum() < 3500

@@ -5,16 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.distances import pairwise_distances
+from swarmfield.scenario.load import load_scenario
 
 
-@pytest.mark.parametrize("overrides", [["controller.engine=reference"], ["controller.engine=fused"],
-                                       ["controller.neighbour_search=cell_list"]])  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides",
+    [["controller.engine=reference"], ["controller.engine=fused"], ["controller.neighbour_search=cell_list"]],
+)
 def test_no_repulsion_beyond_range(overrides):
-    scn = load_scenario("obstacles", ["obstacles=[]", "controller.obstacle=null", "swarm.sensing_range=5.0",
-                                      "duration=1.5", *overrides])  # fmt: skip
+    scn = load_scenario(
+        "obstacles", ["obstacles=[]", "controller.obstacle=null", "swarm.sensing_range=5.0", "duration=1.5", *overrides]
+    )
     res = simulate(scn)
     d = pairwise_distances(res)[:, 0, 1]
     far, near = d > 5.0, d <= 5.0

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
 from swarmfield.engine.run import simulate
-from swarmfield.metrics.motion import convergence_time
-from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
 from swarmfield.metrics.distances import min_distance
+from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
+from swarmfield.metrics.motion import convergence_time
+from swarmfield.scenario.load import load_scenario
 
 
 def _steady_mask(res, need_unsaturated: bool):

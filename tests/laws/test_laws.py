@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarmfield.engine.run import simulate
 from swarmfield.laws.apf import potential_force
 from swarmfield.metrics.summary import summary
 from swarmfield.registry import POTENTIALS
+from swarmfield.scenario.generators import target_array
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import BRUTE_FORCE_UP_TO, k_nearest, sense
-from swarmfield.engine.run import simulate
-from swarmfield.scenario.generators import target_array
-
 
 
 @pytest.mark.parametrize("family", ["gradient", "gaussian", "sinusoidal"])
@@ -39,11 +38,19 @@ def test_gradient_apf_force_is_minus_the_gradient_of_its_potential(family):
 def test_olfati_saber_converges_to_its_lattice_spacing():
     # Olfati-Saber (2006), Sec. VIII: from a random start, neighbours within r settle at d (an alpha-lattice).
     d = 3.0
-    data = {"name": "lattice", "seed": 2, "duration": 30.0, "dt": 0.02,
-            "swarm": {"formation": {"random": {"count": 20, "size": [8, 8, 0], "min_separation": 0.5}},
-                      "security_distance": 0.4},
-            "controller": {"law": "olfati_saber", "k": 1.0, "params": {"d": d}, "neighbours": 12},
-            "targets": [{"velocity": [1, 0, 0]}], "recording": {"every": 50}}  # fmt: skip
+    data = {
+        "name": "lattice",
+        "seed": 2,
+        "duration": 30.0,
+        "dt": 0.02,
+        "swarm": {
+            "formation": {"random": {"count": 20, "size": [8, 8, 0], "min_separation": 0.5}},
+            "security_distance": 0.4,
+        },
+        "controller": {"law": "olfati_saber", "k": 1.0, "params": {"d": d}, "neighbours": 12},
+        "targets": [{"velocity": [1, 0, 0]}],
+        "recording": {"every": 50},
+    }
     res = simulate(load_scenario(data))
     x = res.positions[-1]
     dist = np.linalg.norm(x[:, None] - x[None], axis=-1)
@@ -64,8 +71,17 @@ def test_reynolds_rules_point_the_right_way():
 
     x = np.array([[[0.0, 0, 0], [1.0, 0, 0], [0.0, 5.0, 0]]])
     v = np.array([[[0.0, 0, 0], [0.0, 0, 0], [2.0, 0, 0]]])
-    nb = sense(x, v, np.zeros((1, 1, 3)), 2, np.inf, np.full((1, 3), 0.1), np.full((1, 3), 0.1),
-               np.full((1, 3), np.inf), np.zeros((0, 3)))  # fmt: skip
+    nb = sense(
+        x,
+        v,
+        np.zeros((1, 1, 3)),
+        2,
+        np.inf,
+        np.full((1, 3), 0.1),
+        np.full((1, 3), 0.1),
+        np.full((1, 3), np.inf),
+        np.zeros((0, 3)),
+    )
     sep = Reynolds(k=0.0, separation=(1.0, 3.0), alignment=(0.0, 6.0), cohesion=(0.0, 6.0))(nb)[0]
     assert sep[0, 0] < 0 and sep[1, 0] > 0  # agents 0 and 1 pushed apart along x
     ali = Reynolds(k=0.0, separation=(0.0, 3.0), alignment=(1.0, 6.0), cohesion=(0.0, 6.0))(nb)[0]
@@ -84,12 +100,27 @@ def test_orca_keeps_pyrvo_circle_example_collision_free():
     # one target per group: each agent is its own group, flying at 2 m/s toward its antipode
     groups = [{"lattice": {"shape": [1, 1], "spacing": 1.0, "center": [float(p[0]), float(p[1]), 0.0]}} for p in pos]
     vel = [[float(-2 * np.cos(a)), float(-2 * np.sin(a)), 0.0] for a in ang]
-    data = {"name": "circle", "duration": 35.0, "dt": 0.25, "integrator": "euler",
-            "swarm": {"formation": {"groups": groups}, "security_distance": 3.0, "max_acceleration": 1e6},
-            "controller": {"law": "orca", "k": 1.0, "sample_period": 0.25, "neighbours": 10,
-                           "params": {"time_horizon": 10.0, "time_horizon_obstacles": 10.0,
-                                      "neighbour_distance": 15.0, "max_speed": 2.0, "tau": 0.25}},
-            "targets": [{"groups": vel}]}  # fmt: skip
+    data = {
+        "name": "circle",
+        "duration": 35.0,
+        "dt": 0.25,
+        "integrator": "euler",
+        "swarm": {"formation": {"groups": groups}, "security_distance": 3.0, "max_acceleration": 1e6},
+        "controller": {
+            "law": "orca",
+            "k": 1.0,
+            "sample_period": 0.25,
+            "neighbours": 10,
+            "params": {
+                "time_horizon": 10.0,
+                "time_horizon_obstacles": 10.0,
+                "neighbour_distance": 15.0,
+                "max_speed": 2.0,
+                "tau": 0.25,
+            },
+        },
+        "targets": [{"groups": vel}],
+    }
     res = simulate(load_scenario(data))
     s = summary(res)
     # RVO2's guarantee is for its own discrete steps, in single precision: collision-free to 1 %

@@ -5,32 +5,56 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
-from swarmfield.metrics.motion import control_effort, convergence_time, saturated_fraction
-from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
 from swarmfield.metrics.distances import min_distance, min_obstacle_distance, obstacle_violation, security_violation
+from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
+from swarmfield.metrics.motion import control_effort, convergence_time, saturated_fraction
 from swarmfield.results.result import SimulationResult
+from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.rmin import parse_radii, r_min_from_curve
 
 
-def _result(positions, velocities=None, targets=((0.0, 0.0, 0.0),), target_index=None, c=1.0, obstacles=(),
-            saturated=None, V=None, dt=0.1):  # fmt: skip
+def _result(
+    positions,
+    velocities=None,
+    targets=((0.0, 0.0, 0.0),),
+    target_index=None,
+    c=1.0,
+    obstacles=(),
+    saturated=None,
+    V=None,
+    dt=0.1,
+):
     positions = np.asarray(positions, dtype=float)
     S, N, _ = positions.shape
     velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities, dtype=float)
     z = np.zeros((S, N))
     return SimulationResult(
-        t=np.arange(S) * dt, positions=positions, velocities=velocities,
-        acceleration=np.ones((S, N, 3)), desired_acceleration=np.ones((S, N, 3)),
+        t=np.arange(S) * dt,
+        positions=positions,
+        velocities=velocities,
+        acceleration=np.ones((S, N, 3)),
+        desired_acceleration=np.ones((S, N, 3)),
         saturated=np.zeros((S, N), bool) if saturated is None else np.asarray(saturated),
-        neighbour=np.full((S, N), -1 if N == 1 else 0), obstacle=np.full((S, N), 0 if len(obstacles) else -1),
+        neighbour=np.full((S, N), -1 if N == 1 else 0),
+        obstacle=np.full((S, N), 0 if len(obstacles) else -1),
         target_index=np.zeros(S, int) if target_index is None else np.asarray(target_index),
-        V=z if V is None else np.asarray(V, dtype=float), V_r=z, V_o=z, dV_r=z, dV_o=z,
-        mass=np.ones(N), security_distance=np.full(N, c), obstacle_clearance=np.full(N, c),
-        max_acceleration=np.full(N, np.inf), obstacles=np.asarray(obstacles, dtype=float).reshape(-1, 3),
-        targets=np.asarray(targets, dtype=float), k=1.0, dt=dt, convergence_tolerance=0.05,
-        scenario=load_scenario("case1"), seed=0,
-    )  # fmt: skip
+        V=z if V is None else np.asarray(V, dtype=float),
+        V_r=z,
+        V_o=z,
+        dV_r=z,
+        dV_o=z,
+        mass=np.ones(N),
+        security_distance=np.full(N, c),
+        obstacle_clearance=np.full(N, c),
+        max_acceleration=np.full(N, np.inf),
+        obstacles=np.asarray(obstacles, dtype=float).reshape(-1, 3),
+        targets=np.asarray(targets, dtype=float),
+        k=1.0,
+        dt=dt,
+        convergence_tolerance=0.05,
+        scenario=load_scenario("case1"),
+        seed=0,
+    )
 
 
 def test_convergence_time_needs_every_later_sample():

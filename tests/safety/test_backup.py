@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.safety.backup import backup_filter, braking_gap, braking_trajectory, deviation_gain
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.motion import infeasible_count
 from swarmfield.metrics.summary import summary
+from swarmfield.safety.backup import backup_filter, braking_gap, braking_trajectory, deviation_gain
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import sense
-from swarmfield.engine.run import simulate
-
 
 A_MAX, T = 10.0, 0.05
 
@@ -65,8 +64,9 @@ def test_braking_gap_is_a_lower_bound_within_its_tolerance():
         p = rng.normal(scale=3.0, size=3)
         vi, vj = rng.normal(scale=4.0, size=3), rng.normal(scale=4.0, size=3)
         ai, aj = A_MAX, rng.choice([A_MAX, 4.0])
-        true = np.linalg.norm(braking_trajectory(p, vi, ai, T, taus) - braking_trajectory(np.zeros(3), vj, aj, T, taus),
-                              axis=1).min()  # fmt: skip
+        true = np.linalg.norm(
+            braking_trajectory(p, vi, ai, T, taus) - braking_trajectory(np.zeros(3), vj, aj, T, taus), axis=1
+        ).min()
         lb = braking_gap(p, vi, ai, vj, aj, T, tolerance=1e-3)
         assert true - 2.5e-3 <= lb <= true + 1e-9
 
@@ -119,8 +119,17 @@ def test_agents_at_rest_on_the_boundary_can_still_move_apart():
     apart = np.array([[[-A_MAX, 0, 0], [A_MAX, 0, 0]]])
 
     def filt(nom):
-        nb = sense(x, v, np.zeros((1, 1, 3)), 1, np.inf, np.ones((1, 2)), np.zeros((1, 2)),
-                   np.full((1, 2), A_MAX), np.zeros((0, 3)))  # fmt: skip
+        nb = sense(
+            x,
+            v,
+            np.zeros((1, 1, 3)),
+            1,
+            np.inf,
+            np.ones((1, 2)),
+            np.zeros((1, 2)),
+            np.full((1, 2), A_MAX),
+            np.zeros((0, 3)),
+        )
         return backup_filter(nom, nb, T)
 
     u, status = filt(-apart)  # pushing together: held back
@@ -138,9 +147,14 @@ def test_the_crossing_lattices_at_small_scale_have_no_violation():
     # lattices_90 with 20 x 20 agents per lattice: without the filter 2,000+ violating pairs (measured)
     n, half = 20, 38
     cen = 2 * half + 6
-    over = [f"swarm.formation.groups.0.lattice.shape=[{n},{n}]", f"swarm.formation.groups.1.lattice.shape=[{n},{n}]",
-            f"swarm.formation.groups.0.lattice.center=[{-cen},0,0]", f"swarm.formation.groups.1.lattice.center=[0,{-cen},0]",
-            "duration=30", "controller.safety=cbf"]  # fmt: skip
+    over = [
+        f"swarm.formation.groups.0.lattice.shape=[{n},{n}]",
+        f"swarm.formation.groups.1.lattice.shape=[{n},{n}]",
+        f"swarm.formation.groups.0.lattice.center=[{-cen},0,0]",
+        f"swarm.formation.groups.1.lattice.center=[0,{-cen},0]",
+        "duration=30",
+        "controller.safety=cbf",
+    ]
     s = summary(simulate(load_scenario("lattices_90", over)))
     assert not s.security_violation and s.min_distance >= 1.0
     assert sum(s.infeasible_count) == 0

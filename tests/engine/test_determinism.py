@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
+from helpers import random_state
+from swarmfield.engine.recording import RECORDED_FIELDS
 from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.metrics.summary import summary
-from swarmfield.engine.recording import RECORDED_FIELDS
-
-from helpers import random_state
+from swarmfield.scenario.load import load_scenario
 
 
 def _explicit(x, v, extra=()):
@@ -41,13 +40,15 @@ def test_permuting_agents_permutes_the_result(engine):
     x, v = random_state(rng, 1, 7, spread=6.0)
     x, v = x[0], v[0]
     perm = rng.permutation(7)
-    inv = np.argsort(perm)
     masses = rng.uniform(0.5, 2.0, 7)
     c = rng.uniform(0.8, 1.2, 7)
 
     def params(order):
-        return [f"swarm.mass={masses[order].tolist()}", f"swarm.security_distance={c[order].tolist()}",
-                f"controller.engine={engine}"]  # fmt: skip
+        return [
+            f"swarm.mass={masses[order].tolist()}",
+            f"swarm.security_distance={c[order].tolist()}",
+            f"controller.engine={engine}",
+        ]
 
     ident = np.arange(7)
     a = simulate(_explicit(x, v, params(ident)))

@@ -5,20 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.motion import failsafe_count
 from swarmfield.metrics.summary import summary
-from swarmfield.sensing.perception import Perception
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import sense
-from swarmfield.engine.run import simulate
-
+from swarmfield.sensing.perception import Perception
 
 B, N = 1, 30
 
 
 def _sense(x, v):
-    return sense(x, v, np.zeros((1, 1, 3)), 4, np.inf, np.ones((1, N)), np.zeros((1, N)), np.full((1, N), 10.0),
-                 np.zeros((0, 3)))  # fmt: skip
+    return sense(
+        x, v, np.zeros((1, 1, 3)), 4, np.inf, np.ones((1, N)), np.zeros((1, N)), np.full((1, N), 10.0), np.zeros((0, 3))
+    )
 
 
 def _swarm(rng):
@@ -72,8 +72,9 @@ def test_prediction_places_constant_velocity_neighbours_where_they_are():
         seen = per.neighbourhood(xn, v, np.zeros((1, 1, 3)), np.zeros((1, N, 0, 3)))
         j = np.maximum(seen.index, 0)
         truth = np.where(seen.present[..., None], xn[0][j[0]][None], 0.0)
-        np.testing.assert_allclose(xn[:, :, None, :] - seen.p, np.where(seen.present[..., None], truth, xn[:, :, None, :]),
-                                   atol=1e-9)  # fmt: skip
+        np.testing.assert_allclose(
+            xn[:, :, None, :] - seen.p, np.where(seen.present[..., None], truth, xn[:, :, None, :]), atol=1e-9
+        )
     # without it, the frame is read as received: v * age behind
     seen = plain.neighbourhood(xn, v, np.zeros((1, 1, 3)), np.zeros((1, N, 0, 3)))
     lag = (xn[:, :, None, :] - seen.p) - xn[0][seen.index[0]][None]
@@ -121,8 +122,9 @@ def test_the_failsafe_takes_over_after_the_timeout_and_is_counted():
     np.testing.assert_array_equal(res.acceleration[fs], 0.0)  # hold: no command
     brake = simulate(load_scenario("case1", ["duration=2.0", "sensing={loss: 0.8, timeout: 0.003, failsafe: brake}"]))
     a, v = brake.acceleration[brake.failsafe], brake.velocities[brake.failsafe]
-    np.testing.assert_allclose(np.einsum("ik,ik->i", a, v), -np.linalg.norm(a, axis=1) * np.linalg.norm(v, axis=1),
-                               rtol=1e-9, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        np.einsum("ik,ik->i", a, v), -np.linalg.norm(a, axis=1) * np.linalg.norm(v, axis=1), rtol=1e-9, atol=1e-12
+    )
 
 
 def test_perfect_settings_agree_with_the_sampled_reference_loop():
@@ -133,9 +135,13 @@ def test_perfect_settings_agree_with_the_sampled_reference_loop():
 
 
 def test_every_source_of_randomness_is_fixed_by_the_seed():
-    over = ["duration=1.0", "sensing={position_noise: 0.2, velocity_noise: 0.2, latency: 5, loss: 0.3, timeout: 0.01}",
-            "swarm.vehicle={type: multirotor}", "controller.safety=cbf",
-            "wind={velocity: [1, 0, 0], gusts: {intensity: [0.5, 0.5, 0.1], time_constant: [1, 1, 1]}}"]  # fmt: skip
+    over = [
+        "duration=1.0",
+        "sensing={position_noise: 0.2, velocity_noise: 0.2, latency: 5, loss: 0.3, timeout: 0.01}",
+        "swarm.vehicle={type: multirotor}",
+        "controller.safety=cbf",
+        "wind={velocity: [1, 0, 0], gusts: {intensity: [0.5, 0.5, 0.1], time_constant: [1, 1, 1]}}",
+    ]
     a = simulate(load_scenario("case1", over))
     b = simulate(load_scenario("case1", over))
     for name in ("positions", "velocities", "acceleration", "info_age", "failsafe", "limited", "filtered"):
@@ -144,17 +150,20 @@ def test_every_source_of_randomness_is_fixed_by_the_seed():
     assert not np.array_equal(a.positions, c.positions)
 
 
-@pytest.mark.parametrize("override, field", [
-    ("sensing={loss: 1.0}", "sensing.loss"),
-    ("sensing={loss: -0.1}", "sensing.loss"),
-    ("sensing={latency: -1}", "sensing.latency"),
-    ("sensing={latency: 1.5}", "sensing.latency"),
-    ("sensing={position_noise: -0.1}", "sensing.position_noise"),
-    ("sensing={velocity_noise: .nan}", "sensing.velocity_noise"),
-    ("sensing={timeout: 0}", "sensing.timeout"),
-    ("sensing={failsafe: land}", "sensing.failsafe"),
-    ("sensing={lag: 2}", "sensing.lag"),
-    ("sensing={predict: 1}", "sensing.predict"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("sensing={loss: 1.0}", "sensing.loss"),
+        ("sensing={loss: -0.1}", "sensing.loss"),
+        ("sensing={latency: -1}", "sensing.latency"),
+        ("sensing={latency: 1.5}", "sensing.latency"),
+        ("sensing={position_noise: -0.1}", "sensing.position_noise"),
+        ("sensing={velocity_noise: .nan}", "sensing.velocity_noise"),
+        ("sensing={timeout: 0}", "sensing.timeout"),
+        ("sensing={failsafe: land}", "sensing.failsafe"),
+        ("sensing={lag: 2}", "sensing.lag"),
+        ("sensing={predict: 1}", "sensing.predict"),
+    ],
+)
 def test_bad_sensing_input_is_one_line_and_exit_2(one_line_error, override, field):
     one_line_error(["run", "case1", "--set", override], field)

@@ -6,8 +6,15 @@ import json
 
 from swarmfield.cli import main
 
-KEYS = {"n", "swarmfield_s_per_step", "baseline_s_per_step", "bound_s_per_step", "speedup", "peak_bytes_per_agent",
-        "agent_steps_per_s"}  # fmt: skip
+KEYS = {
+    "n",
+    "swarmfield_s_per_step",
+    "baseline_s_per_step",
+    "bound_s_per_step",
+    "speedup",
+    "peak_bytes_per_agent",
+    "agent_steps_per_s",
+}
 
 
 def test_bench_json_shape(capsys):

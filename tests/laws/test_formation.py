@@ -8,17 +8,17 @@ import json
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
+from swarmfield.cli import main
+from swarmfield.config.mission import Shape
+from swarmfield.engine.build import make_law
 from swarmfield.engine.run import simulate
 from swarmfield.laws.apf import GradientAPF
-from swarmfield.cli import main
 from swarmfield.laws.shapes import FormationSchedule, assign_slots, formation_error, formation_plan, shape_error
 from swarmfield.laws.thesis import potential_settings
 from swarmfield.metrics.commands import command_response
 from swarmfield.metrics.distances import min_distance, security_violation
-from swarmfield.config.mission import Shape
+from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import sense
-from swarmfield.engine.build import make_law
 
 
 @pytest.fixture(scope="module")
@@ -29,12 +29,18 @@ def change_run():
 
 def chain(spacing: float = 4.5, **extra) -> dict:
     """Six agents in a line 3 m apart, told to hold a spacing."""
-    return {"name": "chain", "duration": 40.0, "dt": 0.05,
-            "swarm": {"formation": {"lattice": {"shape": [6, 1], "spacing": 3.0, "velocity": [1, 0, 0]}},
-                      "max_acceleration": 4.0},
-            "controller": {"law": "formation", "k": 1.0, "neighbours": 2},
-            "commands": [{"at": 0, "velocity": [1, 0, 0], "formation": {"spacing": spacing, "tolerance": 0.05}}],
-            **extra}  # fmt: skip
+    return {
+        "name": "chain",
+        "duration": 40.0,
+        "dt": 0.05,
+        "swarm": {
+            "formation": {"lattice": {"shape": [6, 1], "spacing": 3.0, "velocity": [1, 0, 0]}},
+            "max_acceleration": 4.0,
+        },
+        "controller": {"law": "formation", "k": 1.0, "neighbours": 2},
+        "commands": [{"at": 0, "velocity": [1, 0, 0], "formation": {"spacing": spacing, "tolerance": 0.05}}],
+        **extra,
+    }
 
 
 def _state(rng, n=7):
@@ -45,8 +51,10 @@ def _state(rng, n=7):
 
 def test_the_slot_law_is_its_equation():
     rng = np.random.default_rng(1)
-    scn = load_scenario("formation_change", ["controller.repulsive=null", "controller.params={k_p: 0.7, k_a: 1.3}",
-                                             "controller.neighbours=3"])  # fmt: skip
+    scn = load_scenario(
+        "formation_change",
+        ["controller.repulsive=null", "controller.params={k_p: 0.7, k_a: 1.3}", "controller.neighbours=3"],
+    )
     law = make_law(scn)
     n = scn.n_agents
     x, v = _state(rng, n)
@@ -146,15 +154,17 @@ def test_a_scatter_forms_up_changes_shape_and_migrates(change_run):
         e = res.velocities[: s + 1] - res.targets[k]
         vel = np.einsum("snk,snk->sn", e, e).max(axis=1)
         ok = (err <= plan.tolerance[k]) & (vel <= res.convergence_tolerance)
-        first = int(np.flatnonzero(ok[int(np.flatnonzero(res.target_index == k)[0]):])[0]) + \
-            int(np.flatnonzero(res.target_index == k)[0])  # fmt: skip
+        first = int(np.flatnonzero(ok[int(np.flatnonzero(res.target_index == k)[0]) :])[0]) + int(
+            np.flatnonzero(res.target_index == k)[0]
+        )
         assert ok[s] and first == s
         assert resp[k]["formation_time"] is not None and resp[k]["formation_error"] <= plan.tolerance[k]
     # the ring is held all the way to the waypoint, and the formation's centre ends on it
     assert resp[2]["formation_time"] == 0.0
     np.testing.assert_allclose(res.positions[-1].mean(axis=0), [250.0, 0.0, 0.0], atol=0.05)
-    np.testing.assert_allclose(np.linalg.norm(res.positions[-1] - res.positions[-1].mean(axis=0), axis=1), 15.0,
-                               atol=0.05)  # fmt: skip
+    np.testing.assert_allclose(
+        np.linalg.norm(res.positions[-1] - res.positions[-1].mean(axis=0), axis=1), 15.0, atol=0.05
+    )
     assert not security_violation(res).violated and min_distance(res).distance > 2.0
     assert formation_error(res)[-1] < 1e-6
 
@@ -181,17 +191,27 @@ def test_a_spacing_drives_nearest_neighbours_to_it():
 
 
 def test_agents_can_vanish_from_a_formation_down_to_none():
-    some = simulate(load_scenario("formation_change", ["duration=10", "faults=[{agents: [0, 5], kind: vanish, at: 3.0}]"]))
+    some = simulate(
+        load_scenario("formation_change", ["duration=10", "faults=[{agents: [0, 5], kind: vanish, at: 3.0}]"])
+    )
     assert np.isnan(some.positions[-1, [0, 5]]).all() and np.isfinite(some.positions[-1, 1:5]).all()
     assert np.isfinite(formation_error(some)).all()
-    allgone = simulate(load_scenario("formation_change", ["duration=5", f"faults=[{{agents: {list(range(24))}, kind: vanish, at: 2.0}}]"]))
+    allgone = simulate(
+        load_scenario(
+            "formation_change", ["duration=5", f"faults=[{{agents: {list(range(24))}, kind: vanish, at: 2.0}}]"]
+        )
+    )
     assert np.isnan(allgone.positions[-1]).all()
     command_response(allgone)
 
 
 def test_same_seed_same_run_with_sensing_noise_and_gusts():
-    over = ["duration=4", "sensing={position_noise: 0.1, velocity_noise: 0.05, loss: 0.1}",
-            "wind={gusts: {intensity: [1, 1, 0], time_constant: [2, 2, 2]}}", "swarm.formation.random.size=[50, 50, 0]"]
+    over = [
+        "duration=4",
+        "sensing={position_noise: 0.1, velocity_noise: 0.05, loss: 0.1}",
+        "wind={gusts: {intensity: [1, 1, 0], time_constant: [2, 2, 2]}}",
+        "swarm.formation.random.size=[50, 50, 0]",
+    ]
     a = simulate(load_scenario("formation_change", over))
     b = simulate(load_scenario("formation_change", over))
     np.testing.assert_array_equal(a.positions, b.positions)
@@ -233,8 +253,14 @@ BAD = [
     (["controller.params.k_p=-1"], "controller.params.k_p"),
     (["controller.params.ratio=1"], "controller.params.ratio"),
     (["controller.params.gain=1"], "controller.params.gain"),
-    (["swarm.formation.random.count=5001", "swarm.formation.random.size=[2000, 2000, 0]",
-      "commands.0.formation={lattice: {shape: [5001, 1], spacing: 3}, assign: optimal}"], "commands[0].formation.assign"),
+    (
+        [
+            "swarm.formation.random.count=5001",
+            "swarm.formation.random.size=[2000, 2000, 0]",
+            "commands.0.formation={lattice: {shape: [5001, 1], spacing: 3}, assign: optimal}",
+        ],
+        "commands[0].formation.assign",
+    ),
 ]
 
 

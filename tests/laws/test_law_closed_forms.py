@@ -47,7 +47,9 @@ def _observation(rng, n=400, with_obstacle=False):
 
 
 def _law(family, k, k_r, p, obstacle="none", k_o=0.0, s=1):
-    return ThesisLaw(k=k, repulsive=POTENTIALS.get(family), k_r=k_r, p=p, obstacle=POTENTIALS.get(obstacle), k_o=k_o, s=s)
+    return ThesisLaw(
+        k=k, repulsive=POTENTIALS.get(family), k_r=k_r, p=p, obstacle=POTENTIALS.get(obstacle), k_o=k_o, s=s
+    )
 
 
 def _terms(o):
@@ -130,10 +132,17 @@ def test_no_repulsion_is_q_guidance_eq_2_17():
 def test_inside_the_sphere_uses_the_exact_derivative():
     """Inside the sphere dD/dt = 4 q r.(v_i - v_j) with q < 0, not the thesis's 4 sqrt(D) r.(v_i - v_j)."""
     o = Observation(
-        x=np.array([[[0.0, 0, 0]]]), v=np.array([[[1.0, 0, 0]]]), v_target=np.zeros((1, 1, 3)),
-        x_j=np.array([[[0.5, 0, 0]]]), v_j=np.zeros((1, 1, 3)), has_j=np.ones((1, 1), bool),
-        c=np.ones((1, 1)), x_o=np.zeros((1, 1, 3)), has_o=np.zeros((1, 1), bool), b=np.ones((1, 1)),
-    )  # fmt: skip
+        x=np.array([[[0.0, 0, 0]]]),
+        v=np.array([[[1.0, 0, 0]]]),
+        v_target=np.zeros((1, 1, 3)),
+        x_j=np.array([[[0.5, 0, 0]]]),
+        v_j=np.zeros((1, 1, 3)),
+        has_j=np.ones((1, 1), bool),
+        c=np.ones((1, 1)),
+        x_o=np.zeros((1, 1, 3)),
+        has_o=np.zeros((1, 1), bool),
+        b=np.ones((1, 1)),
+    )
     out = _law("gaussian", 5.0, 1.0, 1)(o)
     q = 0.25 - 1.0
     D = q * q
@@ -147,12 +156,27 @@ def test_printed_chain_rule_equals_exact_outside_and_flips_inside():
     rng = np.random.default_rng(8)
     o = _observation(rng)
     exact = _law("sinusoidal", 5.0, 1.0, 1)
-    printed = ThesisLaw(k=5.0, repulsive=POTENTIALS.get("sinusoidal"), k_r=1.0, p=1, obstacle=POTENTIALS.get("none"),
-                        k_o=0.0, s=1, chain_rule="printed")  # fmt: skip
+    printed = ThesisLaw(
+        k=5.0,
+        repulsive=POTENTIALS.get("sinusoidal"),
+        k_r=1.0,
+        p=1,
+        obstacle=POTENTIALS.get("none"),
+        k_o=0.0,
+        s=1,
+        chain_rule="printed",
+    )
     np.testing.assert_array_equal(exact(o).dV_r, printed(o).dV_r)
     inside = Observation(
-        x=np.zeros((1, 1, 3)), v=np.array([[[1.0, 0, 0]]]), v_target=np.zeros((1, 1, 3)),
-        x_j=np.array([[[0.5, 0, 0]]]), v_j=np.zeros((1, 1, 3)), has_j=np.ones((1, 1), bool), c=np.ones((1, 1)),
-        x_o=np.zeros((1, 1, 3)), has_o=np.zeros((1, 1), bool), b=np.ones((1, 1)),
-    )  # fmt: skip
+        x=np.zeros((1, 1, 3)),
+        v=np.array([[[1.0, 0, 0]]]),
+        v_target=np.zeros((1, 1, 3)),
+        x_j=np.array([[[0.5, 0, 0]]]),
+        v_j=np.zeros((1, 1, 3)),
+        has_j=np.ones((1, 1), bool),
+        c=np.ones((1, 1)),
+        x_o=np.zeros((1, 1, 3)),
+        has_o=np.zeros((1, 1), bool),
+        b=np.ones((1, 1)),
+    )
     assert exact(inside).dV_r[0, 0] == pytest.approx(-printed(inside).dV_r[0, 0], rel=1e-14)

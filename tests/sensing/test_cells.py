@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from swarmfield.scenario.load import load_scenario
 from swarmfield.engine.run import simulate
+from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.cells import CellList, Index, NeighbourTracker
 from swarmfield.sensing.neighbours import BruteForce
 
@@ -23,8 +23,10 @@ def _cases():
     rng = np.random.default_rng(0)
     n = 1500
     yield "uniform", rng.uniform(0, 40, (n, 3))
-    yield "clustered", np.concatenate([rng.normal(0, 0.5, (700, 3)), rng.normal(50, 0.5, (700, 3)),
-                                       rng.uniform(-1e3, 1e3, (100, 3))])  # fmt: skip
+    yield (
+        "clustered",
+        np.concatenate([rng.normal(0, 0.5, (700, 3)), rng.normal(50, 0.5, (700, 3)), rng.uniform(-1e3, 1e3, (100, 3))]),
+    )
     yield "line", np.c_[rng.uniform(0, 100, n), np.zeros(n), np.zeros(n)]
     yield "plane", np.c_[rng.uniform(0, 100, (n, 2)), np.full(n, 3.0)]
     yield "tilted line", np.outer(rng.uniform(0, 50, n), [1.0, 2.0, -0.5])
@@ -45,9 +47,14 @@ def test_single_agent_has_no_neighbour():
 
 
 @settings(max_examples=60, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(2, 60), st.just(3)),
-              elements=st.sampled_from([-3.0, -1.0, 0.0, 0.5, 1.0, 2.0, 7.0, 1e6])),  # fmt: skip
-       st.floats(0.01, 10.0))
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(2, 60), st.just(3)),
+        elements=st.sampled_from([-3.0, -1.0, 0.0, 0.5, 1.0, 2.0, 7.0, 1e6]),
+    ),
+    st.floats(0.01, 10.0),
+)
 def test_hypothesis_any_points_any_cell_size(x, h):
     """Any point set (coincident points and exact ties included), any cell side: brute force's answer."""
     expected = BruteForce().nearest(x[None])[0]

@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmfield.scenario.load import load_scenario
-from swarmfield.engine.run import simulate
+from helpers import random_state
+from swarmfield.engine.build import make_law
 from swarmfield.engine.fused import FusedThesisLoop
 from swarmfield.engine.loop import ClosedLoop, StepInput
-from swarmfield.engine.build import make_law
+from swarmfield.engine.run import simulate
+from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbours import BruteForce
-
-from helpers import random_state
 
 RTOL = 1e-12
 
@@ -31,8 +30,10 @@ def _scenario(potential, obstacle, n_obstacles=3):
 
 
 @pytest.mark.parametrize("n", [2, 5, 40, 300])
-@pytest.mark.parametrize("potential,obstacle", [("gradient", "sinusoidal"), ("gaussian", "gaussian"),
-                                                ("sinusoidal", "gradient"), ("none", "sinusoidal")])  # fmt: skip
+@pytest.mark.parametrize(
+    "potential,obstacle",
+    [("gradient", "sinusoidal"), ("gaussian", "gaussian"), ("sinusoidal", "gradient"), ("none", "sinusoidal")],
+)
 def test_one_evaluation_matches_reference(n, potential, obstacle):
     rng = np.random.default_rng(n)
     B = 3
@@ -64,14 +65,17 @@ def test_trajectories_match_reference(integrator):
     rng = np.random.default_rng(11)
     x, v = random_state(rng, 1, 12, spread=6.0)
     overrides = [
-        "swarm.formation=null", f"swarm.positions={x[0].tolist()}", f"swarm.velocities={v[0].tolist()}",
+        "swarm.formation=null",
+        f"swarm.positions={x[0].tolist()}",
+        f"swarm.velocities={v[0].tolist()}",
         f"swarm.security_distance={rng.uniform(0.7, 1.2, 12).tolist()}",
         f"swarm.obstacle_clearance={rng.uniform(0.5, 1.0, 12).tolist()}",
         f"swarm.max_acceleration={rng.uniform(5, 15, 12).tolist()}",
         "controller.obstacle={type: sinusoidal, gain: 2.0, p: 2}",
         "obstacles=[{position: [0, 0, 0]}, {position: [3, -2, 1]}]",
-        "duration=2.0", f"integrator={integrator}",
-    ]  # fmt: skip
+        "duration=2.0",
+        f"integrator={integrator}",
+    ]
     ref = simulate(load_scenario("case1", [*overrides, "controller.engine=reference"]))
     fus = simulate(load_scenario("case1", [*overrides, "controller.engine=fused"]))
     np.testing.assert_array_equal(ref.neighbour, fus.neighbour)
@@ -81,10 +85,10 @@ def test_trajectories_match_reference(integrator):
 
 
 def test_auto_engine_falls_back_for_a_user_family():
+    from swarmfield.engine.build import fused_applies
+    from swarmfield.errors import ScenarioError
     from swarmfield.laws.potentials import PotentialFamily
     from swarmfield.registry import POTENTIALS
-    from swarmfield.errors import ScenarioError
-    from swarmfield.engine.build import fused_applies
 
     class InverseSquare(PotentialFamily):
         def value(self, D, p):
@@ -100,8 +104,9 @@ def test_auto_engine_falls_back_for_a_user_family():
         res = simulate(scn)  # runs on the reference path
         assert res.V_r.max() > 0
         with pytest.raises(ScenarioError, match="controller.engine"):
-            simulate(load_scenario("case1", ["controller.repulsive.type=test_inverse_square",
-                                              "controller.engine=fused"]))  # fmt: skip
+            simulate(
+                load_scenario("case1", ["controller.repulsive.type=test_inverse_square", "controller.engine=fused"])
+            )
     finally:
         POTENTIALS.unregister("test_inverse_square")
 
@@ -112,19 +117,29 @@ def test_large_swarm_path_matches_reference():
     n = 1200
     x = rng.uniform(0, 9.0 * n ** (1 / 3), (n, 3))
     v = np.c_[np.full(n, 5.0), np.zeros(n), np.zeros(n)] + rng.normal(0, 1, (n, 3))
-    overrides = ["swarm.formation=null", f"swarm.positions={x.tolist()}", f"swarm.velocities={v.tolist()}",
-                 "duration=0.05", "swarm.sensing_range=6.0", "obstacles=[{position: [10, 10, 10]}]",
-                 "controller.obstacle={type: gaussian, gain: 1.0, p: 1}",
-                 f"swarm.security_distance={rng.uniform(0.8, 1.5, n).tolist()}",
-                 f"swarm.obstacle_clearance={rng.uniform(0.5, 2.0, n).tolist()}",
-                 f"swarm.max_acceleration={rng.uniform(2.0, 12.0, n).tolist()}"]  # fmt: skip
-    from swarmfield.engine.fused import FusedCellLoop
+    overrides = [
+        "swarm.formation=null",
+        f"swarm.positions={x.tolist()}",
+        f"swarm.velocities={v.tolist()}",
+        "duration=0.05",
+        "swarm.sensing_range=6.0",
+        "obstacles=[{position: [10, 10, 10]}]",
+        "controller.obstacle={type: gaussian, gain: 1.0, p: 1}",
+        f"swarm.security_distance={rng.uniform(0.8, 1.5, n).tolist()}",
+        f"swarm.obstacle_clearance={rng.uniform(0.5, 2.0, n).tolist()}",
+        f"swarm.max_acceleration={rng.uniform(2.0, 12.0, n).tolist()}",
+    ]
     from swarmfield.engine.build import make_loop
+    from swarmfield.engine.fused import FusedCellLoop
 
     scn = load_scenario("case1", overrides)
     ones = np.ones((1, n))
-    assert isinstance(make_loop(scn, security_distance=ones, obstacle_clearance=ones, max_acceleration=ones,
-                                obstacles=np.zeros((1, 3))), FusedCellLoop)  # fmt: skip
+    assert isinstance(
+        make_loop(
+            scn, security_distance=ones, obstacle_clearance=ones, max_acceleration=ones, obstacles=np.zeros((1, 3))
+        ),
+        FusedCellLoop,
+    )
     fus = simulate(scn)
     ref = simulate(load_scenario("case1", [*overrides, "controller.engine=reference"]))
     np.testing.assert_array_equal(ref.neighbour, fus.neighbour)

@@ -46,13 +46,22 @@ BAD_OVERRIDES = [
     (["controller.sample_period=0.0015"], "controller.sample_period:"),
     (["swarm.positions=[[0, 0], [1, 1]]", "swarm.velocities=[[0, 0], [0, 0]]"], "swarm: give either formation"),
     (["swarm.formation=null"], "swarm: give either formation"),
-    (["swarm.formation=null", "swarm.positions=[]", "swarm.velocities=[]"], "swarm.positions: needs at least one agent"),
-    (["swarm.formation=null", "swarm.positions=[[0, 0], [0, 0, 0]]", "swarm.velocities=[[0, 0], [0, 0]]"],
-     "swarm.positions: agents 0 and 1 coincide"),
-    (["swarm.formation=null", "swarm.positions=[[0, 0], [3, 0]]", "swarm.velocities=[[0, 0]]"],
-     "swarm.velocities: has 1 entries for 2 positions"),
-    (["swarm.formation=null", "swarm.positions=[[0, 0, 0, 0]]", "swarm.velocities=[[0, 0]]"],
-     "swarm.positions[0]: must be a list of 2 or 3 numbers"),
+    (
+        ["swarm.formation=null", "swarm.positions=[]", "swarm.velocities=[]"],
+        "swarm.positions: needs at least one agent",
+    ),
+    (
+        ["swarm.formation=null", "swarm.positions=[[0, 0], [0, 0, 0]]", "swarm.velocities=[[0, 0], [0, 0]]"],
+        "swarm.positions: agents 0 and 1 coincide",
+    ),
+    (
+        ["swarm.formation=null", "swarm.positions=[[0, 0], [3, 0]]", "swarm.velocities=[[0, 0]]"],
+        "swarm.velocities: has 1 entries for 2 positions",
+    ),
+    (
+        ["swarm.formation=null", "swarm.positions=[[0, 0, 0, 0]]", "swarm.velocities=[[0, 0]]"],
+        "swarm.positions[0]: must be a list of 2 or 3 numbers",
+    ),
     (["obstacles=[{position: [1]}]"], "obstacles[0].position:"),
     (["seed=-1"], "seed:"),
     (["noequals"], "--set: expected PATH=VALUE"),
@@ -61,7 +70,10 @@ BAD_OVERRIDES = [
     (["controller.law=olfati_saber", "controller.params={d: -1}"], "controller.params.d:"),
     (["controller.law=olfati_saber", "controller.params={epsilon: 1.5}"], "controller.params.epsilon:"),
     (["controller.law=olfati_saber", "controller.params={d: .nan}"], "controller.params.d:"),
-    (["controller.law=reynolds", "controller.params={separation: {weight: 1}}"], "controller.params.separation.radius:"),
+    (
+        ["controller.law=reynolds", "controller.params={separation: {weight: 1}}"],
+        "controller.params.separation.radius:",
+    ),
     (["controller.law=orca", "controller.params={tau: 0}"], "controller.params.tau:"),
     (["controller.params={d: 2}"], "controller.params: law 'thesis' takes no params"),
     (["controller.law=gradient_apf", "controller.params={k_r: 2}"], "controller.params.k_r: unknown key"),
@@ -82,7 +94,7 @@ BAD_OVERRIDES = [
     (["targets=[{groups: [[1, 0]]}]"], "targets[0].groups: needs swarm.formation.groups"),
     (["targets=[{velocity: [1, 0], groups: [[1, 0]]}]"], "targets[0]: needs exactly one of velocity, groups"),
     (["targets=[{after: 1.0}]"], "targets[0]: needs exactly one of velocity, groups"),
-]  # fmt: skip
+]
 
 BAD_HEAD_ON = [
     (["targets=[{groups: [[1, 0]]}]"], "targets[0].groups: has 1 velocities for 2 groups"),
@@ -102,10 +114,14 @@ def test_bad_group_targets(overrides, expected, capsys, tmp_path):
 
 @pytest.mark.parametrize(
     "argv,expected",
-    [(["--laws", "boids"], "--laws: unknown law 'boids'"), (["--laws", "thesis"], "--laws: 'thesis': thesis needs a family"),
-     (["--scenarios", "case9"], "--scenarios: unknown name 'case9'"), (["--safety", "maybe"], "--safety: unknown name"),
-     (["--laws", "thesis:magnetic"], "--laws:")],
-)  # fmt: skip
+    [
+        (["--laws", "boids"], "--laws: unknown law 'boids'"),
+        (["--laws", "thesis"], "--laws: 'thesis': thesis needs a family"),
+        (["--scenarios", "case9"], "--scenarios: unknown name 'case9'"),
+        (["--safety", "maybe"], "--safety: unknown name"),
+        (["--laws", "thesis:magnetic"], "--laws:"),
+    ],
+)
 def test_bad_compare_input(argv, expected, capsys, tmp_path):
     rc, out, err = _run(["compare", *argv, "--out", str(tmp_path / "cmp")], capsys)
     assert rc == 2 and err.count("\n") == 1 and expected in err, err
@@ -160,9 +176,14 @@ def test_missing_file(capsys):
 
 @pytest.mark.parametrize(
     "radii,expected",
-    [("1:2", "--radii: expected START:STOP:STEP"), ("1:2:0", "STEP must be positive"), ("0:2:1", "START must be positive"),
-     ("3:2:1", "STOP (2.0) must not be below START"), ("1:nan:1", "must be finite")],
-)  # fmt: skip
+    [
+        ("1:2", "--radii: expected START:STOP:STEP"),
+        ("1:2:0", "STEP must be positive"),
+        ("0:2:1", "START must be positive"),
+        ("3:2:1", "STOP (2.0) must not be below START"),
+        ("1:nan:1", "must be finite"),
+    ],
+)
 def test_bad_radii(radii, expected, capsys):
     rc, _, err = _run(["rmin", "case1", "--radii", radii], capsys)
     assert rc == 2 and expected in err and err.count("\n") == 1
@@ -191,13 +212,15 @@ def test_out_that_is_a_file(tmp_path, capsys):
 def test_console_script_exit_code(tmp_path):
     """The installed command itself exits 2 with one line and no traceback."""
     bad = tmp_path / "bad.yaml"
-    bad.write_text(textwrap.dedent("""\
+    bad.write_text(
+        textwrap.dedent("""\
         duration: 1.0
         dt: 0.01
         swarm: {formation: {ring: {count: 0, radius: 8.0}}}
         controller: {k: 5}
         targets: [{velocity: [1, 0]}]
-    """))
+    """)
+    )
     proc = subprocess.run([sys.executable, "-m", "swarmfield", "run", str(bad)], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stdout == ""
