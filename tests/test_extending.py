@@ -1,4 +1,4 @@
-"""The examples of docs/extending.md run as written: a new law and a new vehicle, each one file and one line."""
+"""The examples of docs/extending.md run as written: a new law, vehicle and metric, each one file and one line."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from swarmfield.engine.run import simulate
-from swarmfield.registry import LAWS, VEHICLES
+from swarmfield.metrics.summary import study_columns, summary
+from swarmfield.registry import LAWS, METRICS, VEHICLES
 from swarmfield.scenario.load import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples" / "extensions.py"
@@ -24,6 +25,7 @@ def examples():
     yield mod
     LAWS.unregister("soft_separation")
     VEHICLES.unregister("draggy")
+    METRICS.unregister("peak_speed")
 
 
 def test_a_new_law_runs_from_a_scenario_and_is_its_equation(examples):
@@ -57,3 +59,15 @@ def test_a_new_vehicle_runs_and_follows_its_rate(examples):
     assert not np.allclose(dv, res.acceleration[0], atol=0.05 * np.abs(rate).max())  # the drag acts
     with pytest.raises(Exception, match="swarm.vehicle.drag"):
         load_scenario("case1", ["swarm.vehicle={type: draggy, drag: 0}"])
+
+
+def test_a_new_metric_is_in_every_summary_on_the_fly_and_over_a_record(examples):
+    full = simulate(load_scenario("case1", ["duration=1.0"]))
+    part = simulate(load_scenario("case1", ["duration=1.0", "recording.every=9", "recording.agents=[0]"]))
+    speed = np.linalg.norm(full.velocities, axis=-1).max(axis=1)
+    a, b = summary(full), summary(part)  # over the record; accumulated at every step
+    assert a.peak_speed == pytest.approx(speed.max(), rel=1e-15)
+    assert a.peak_speed_time == pytest.approx(full.t[np.argmax(speed)])
+    assert (b.peak_speed, b.peak_speed_time) == (a.peak_speed, a.peak_speed_time)
+    assert list(a.to_dict())[-2:] == ["peak_speed", "peak_speed_time"]  # in the JSON of run --json
+    assert study_columns(a)["peak_speed"] == a.peak_speed  # and in compare's and degrade's tables

@@ -19,9 +19,23 @@ from swarmfield.laws.formation import FormationLaw
 from swarmfield.laws.orca import ORCA
 from swarmfield.laws.potentials import Gaussian, Gradient, NoPotential, Sinusoidal
 from swarmfield.laws.thesis import ThesisLaw
+from swarmfield.metrics.commands import CommandResponse
+from swarmfield.metrics.distances import ClosestApproach, ObstacleClearance, SecurityViolations
+from swarmfield.metrics.faults import FaultResponse
+from swarmfield.metrics.lyapunov import Lyapunov
+from swarmfield.metrics.motion import (
+    ControlEffort,
+    Convergence,
+    FailsafeCount,
+    InfeasibleCount,
+    LimitedCount,
+    SaturatedFraction,
+)
+from swarmfield.metrics.summary import RunSize
 from swarmfield.registry import (
     INTEGRATORS,
     LAWS,
+    METRICS,
     POTENTIALS,
     SAFETY_FILTERS,
     SAFETY_FORMS,
@@ -66,3 +80,18 @@ SEARCHES.register("cell_list", CellList)
 
 SATURATIONS.register("norm", saturate_norm)
 SATURATIONS.register("component", saturate_component)
+
+# in the order of the JSON keys of ``run --json``
+METRICS.register("convergence_time", Convergence)
+METRICS.register("min_distance", ClosestApproach)
+METRICS.register("security_violation", SecurityViolations)
+METRICS.register("obstacle_clearance", ObstacleClearance)
+METRICS.register("control_effort", ControlEffort)
+METRICS.register("saturated_fraction", SaturatedFraction)
+METRICS.register("infeasible_count", InfeasibleCount)
+METRICS.register("limited_count", LimitedCount)
+METRICS.register("failsafe_count", FailsafeCount)
+METRICS.register("fault_response", FaultResponse)
+METRICS.register("command_response", CommandResponse)
+METRICS.register("lyapunov_nonincreasing", Lyapunov)
+METRICS.register("run", RunSize)

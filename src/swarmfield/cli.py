@@ -45,7 +45,7 @@ def run(
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate
     from swarmfield.engine.to_directory import run_to_directory
-    from swarmfield.metrics.summary import summary
+    from swarmfield.metrics.summary import summary, table_rows
     from swarmfield.results.output import json_dumps
     from swarmfield.scenario.load import load_scenario
 
@@ -63,29 +63,10 @@ def run(
     table = Table(title=f"{scn.name}: {scn.n_agents} agents, {metrics.duration:g} s, dt = {scn.dt:g} s")
     table.add_column("metric")
     table.add_column("value")
-    d = metrics.to_dict()
-    for key in (
-        "convergence_time",
-        "min_distance",
-        "min_distance_time",
-        "min_distance_pair",
-        "security_violation",
-        "first_violation_time",
-        "violating_pairs",
-        "min_obstacle_distance",
-        "obstacle_violation",
-        "lyapunov_nonincreasing",
-    ):
-        table.add_row(key, _fmt(d[key]))
-    for key, label in (
-        ("control_effort", "control_effort (m/s)"),
-        ("saturated_fraction", "saturated_fraction"),
-        ("infeasible_count", "infeasible_count (safety filter)"),
-        ("limited_count", "limited_count (vehicle limits)"),
-        ("failsafe_count", "failsafe_count (sensing timeout)"),
-    ):
-        values = d[key]
-        if len(values) <= 12:
+    for label, values, per_agent in table_rows(metrics):  # every registered metric's rows
+        if not per_agent:
+            table.add_row(label, _fmt(values))
+        elif len(values) <= 12:
             table.add_row(label, ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in values))
         else:  # a per-agent list is unreadable here; --json has it whole
             table.add_row(label, f"min {min(values):.3f}, mean {sum(values) / len(values):.3f}, max {max(values):.3f}")

@@ -31,27 +31,37 @@ def _close(a, b, rel=1e-12):
         ("obstacles", []),
         ("case1", ["controller.repulsive.type=gradient"]),
         ("case1", ["swarm.sensing_range=2.0"]),
+        *[
+            ("case1", [f"faults=[{{agents: [1], kind: {kind}, at: 0.5{more}}}]", "swarm.formation.ring.radius=6"])
+            for kind, more in (
+                ("vanish", ""),
+                ("freeze", ""),
+                ("stuck", ", acceleration: [3, 0, 0]"),
+                ("bias", ", position_bias: [0.5, 0, 0]"),
+            )
+        ],
     ],
 )
 def test_online_metrics_equal_the_offline_ones(name, extra):
+    """Every registered metric, on the fly (partial record) and over the whole record: the same
+    accumulators, so the same numbers (violating pairs included), with every fault kind."""
     full = simulate(load_scenario(name, extra))
     n = full.n_agents
     part = simulate(load_scenario(name, [*extra, f"recording.agents={list(range(n))}", "recording.every=7"]))
     assert full.complete and not part.complete and part.online is not None
     a, b = summary(full).to_dict(), summary(part).to_dict()
+    assert list(a) == list(b)
     for key in a:
-        if key in (
-            "fault_response",
-            "command_response",
-        ):  # accumulated online; its pairs too are nearest-neighbour pairs
+        if key in ("fault_response", "command_response"):
             for ca, cb in zip(a[key], b[key], strict=True):
-                assert set(map(tuple, cb.pop("violating_pairs"))) <= set(map(tuple, ca.pop("violating_pairs")))
                 assert ca.keys() == cb.keys()
-                assert cb.pop("kind") == ca.pop("kind")
                 for sub in ca:
-                    _close(cb[sub], ca[sub], rel=1e-9)
-        elif key == "violating_pairs":  # online lists nearest-neighbour pairs: a subset
-            assert set(map(tuple, b[key])) <= set(map(tuple, a[key])) and bool(b[key]) == bool(a[key])
+                    if isinstance(ca[sub], (str, list)):
+                        assert cb[sub] == ca[sub], (key, sub)
+                    else:
+                        _close(cb[sub], ca[sub], rel=1e-9)
+        elif key == "violating_pairs":
+            assert b[key] == a[key]
         else:
             _close(b[key], a[key])
 

@@ -139,3 +139,26 @@ def test_r_min_is_not_fooled_by_an_unsafe_island():
 
 def test_parse_radii_includes_stop_and_is_exact():
     assert parse_radii("7.4:7.8:0.1").tolist() == [7.4, 7.5, 7.6, 7.7, 7.8]
+
+
+@pytest.mark.parametrize("n,spread", [(40, 3.0), (900, 9.0)])  # a few inside (compiled scan), many (k-d tree)
+def test_violating_pairs_are_every_pair_closer_than_the_larger_security_distance(n, spread):
+    """Exact against all pairs, with per-agent c (an agent with several neighbours inside, a pair
+    seen only by the agent of the larger c) and a vanished agent (NaN)."""
+    from swarmfield.metrics.sample import SCAN_UP_TO, Samples, violating_pairs_of
+
+    rng = np.random.default_rng(n)
+    x = rng.uniform(-spread, spread, (n, 3))
+    x[3] = np.nan
+    c = rng.uniform(0.3, 1.2, n)
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    d = np.where(np.isnan(d), np.inf, d)
+    truth = {(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < max(c[i], c[j])}
+    s = Samples(n=np.array([0]), t=np.array([0.0]), x=x[None, None], c=c[None], b=c[None],
+                nearest=np.argmin(d, axis=1)[None, None])  # fmt: skip
+    inside = s.inside[0, 0]
+    assert (inside.sum() > SCAN_UP_TO) == (n == 900)
+    i, j = violating_pairs_of(x, c, inside)
+    assert set(zip(i.tolist(), j.tolist())) == truth
+    assert len(truth) > inside.sum() / 2  # several pairs per agent: not only nearest-neighbour pairs

@@ -5,7 +5,12 @@ from __future__ import annotations
 import csv
 
 from swarmfield.cli import main
-from swarmfield.studies.compare import Row, headline
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.summary import study_columns, summary
+from swarmfield.registry import METRICS
+from swarmfield.scenario.load import load_scenario
+from swarmfield.studies.compare import headline
+from swarmfield.studies.rows import Row
 
 
 def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
@@ -19,7 +24,11 @@ def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
         ("olfati_saber", "none"),
         ("olfati_saber", "cbf"),
     ]
-    assert set(rows[0]) == set(Row.__dataclass_fields__)
+    # the identity, every registered metric's columns, the cost
+    columns = study_columns(summary(simulate(load_scenario("case1", ["duration=0.1"]))))
+    assert list(rows[0]) == ["scenario", "law", "safety", "agents", *columns, "wall_s", "overrides"]
+    assert {"violating_pairs", "infeasible_samples", "control_effort_mean", "saturated_time_mean"} <= set(columns)
+    assert len(METRICS.names()) >= 13
     # the thesis's own Case I run at 8 m, measured by #2: t_c 2.202 s, minimum distance 0.669 m
     assert abs(float(rows[0]["convergence_time"]) - 2.202) < 1e-9
     assert abs(float(rows[0]["min_distance"]) - 0.669) < 1e-3 and int(rows[0]["violating_pairs"]) == 1
@@ -33,7 +42,15 @@ def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
 
 def test_headline_r_min_is_taken_on_the_grid():
     def row(scenario, pairs):
-        return Row(scenario, "x", "none", 5, None, None, pairs, None, None, False, 0, 0, 0.0, 0.0, 0.0, "")
+        return Row(
+            scenario=scenario,
+            law="x",
+            safety="none",
+            agents=5,
+            violating_pairs=pairs,
+            obstacle_violation=False,
+            infeasible_samples=0,
+        )
 
     rows = [row("case1_r5", 1), row("case1_r6", 0), row("case1_r7", 2), row("case1_r8", 0)]
     (h,) = headline(rows)

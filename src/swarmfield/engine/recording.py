@@ -5,7 +5,7 @@ is always kept) and an optional subset of agents. With ``stream_to`` the
 kept samples go to a Parquet file in chunks of ``chunk_samples`` samples,
 so memory stays bounded whatever the duration; otherwise they are held in
 memory. Either way the metrics are computed on the fly over every step
-(:class:`~swarmfield.metrics.online.OnlineMetrics`) whenever the record is not
+(:class:`~swarmfield.metrics.base.MetricSet`) whenever the record is not
 complete.
 """
 
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from swarmfield.metrics.sample import Sample
+from swarmfield.metrics.sample import Samples
 from swarmfield.results.result import TABLE_FIELDS, trajectory_table
 
 __all__ = ["Recorder", "RECORDED_FIELDS"]
@@ -106,16 +106,39 @@ class Recorder:
         """Whether sample n is kept."""
         return n in self._kept_set
 
-    def update(self, sample: Sample) -> None:
-        """Keep the sample if it is one of the kept ones (the :class:`~swarmfield.metrics.sample.Observer`
+    def update(self, samples: Samples) -> None:
+        """Keep the block's samples that are kept ones (the :class:`~swarmfield.metrics.sample.Observer`
         contract); un-permutes a permuted state."""
-        if self.wants(sample.n):
-            self.record(sample)
+        for si, n in enumerate(samples.n):
+            if self.wants(int(n)):
+                self.record(samples, si)
 
-    def record(self, sample: Sample) -> None:
-        """Keep ``sample`` (call only where :meth:`wants`)."""
-        ids, inv, ev = sample.ids, sample.inv, sample
-        t = sample.t
+    def record(self, samples: Samples, si: int) -> None:
+        """Keep sample ``si`` of the block (call only where :meth:`wants`)."""
+        ids, inv = samples.ids, samples.inv
+        t = float(samples.t[si])
+
+        def at(a):
+            return None if a is None else a[si]
+
+        ev = Samples(
+            n=samples.n[si : si + 1],
+            t=samples.t[si : si + 1],
+            x=samples.x[si],
+            c=samples.c,
+            b=samples.b,
+            v=samples.v[si],
+            applied=samples.applied[si],
+            saturated=samples.saturated[si],
+            neighbour=samples.neighbour[si],
+            obstacle=samples.obstacle[si],
+            filtered=at(samples.filtered),
+            infeasible=at(samples.infeasible),
+            limited=at(samples.limited),
+            failsafe=at(samples.failsafe),
+            info_age=at(samples.info_age),
+        )
+        law = {f: getattr(samples.law, f)[si] for f in ("acceleration", "V", "V_r", "V_o", "dV_r", "dV_o")}
         sel = self.agents if inv is None else (inv if self.agents is None else inv[self.agents])
         take = (lambda a: a) if sel is None else (lambda a: a[:, sel])
         nbr = ev.neighbour
@@ -126,7 +149,7 @@ class Recorder:
             "positions": ev.x,
             "velocities": ev.v,
             "acceleration": ev.applied,
-            "desired_acceleration": ev.law.acceleration,
+            "desired_acceleration": law["acceleration"],
             "saturated": ev.saturated,
             "neighbour": nbr,
             "obstacle": ev.obstacle,
@@ -141,9 +164,9 @@ class Recorder:
         values = {}
         for key in self.fields:
             if key == "target_index":
-                values[key] = sample.target_index
+                values[key] = samples.target_index[si]
             else:
-                values[key] = take(source[key] if key in source else getattr(ev.law, key))
+                values[key] = take(source[key] if key in source else law[key])
         if self.stream_to is None:
             for key, arr in values.items():
                 self.rec[key][self.k] = arr

@@ -10,7 +10,7 @@ A run of B swarms of N agents (``simulate_batch``; ``simulate`` for one) is four
    *sampled* controller (``controller.sample_period``; also every step behind a safety filter or
    with imperfect sensing) holds its command over the period instead (zero-order hold).
 3. **observe**: every observer's ``update(sample)`` at every sample t_n = n dt
-   (:class:`~swarmfield.metrics.sample.Sample`).
+   (:class:`~swarmfield.metrics.sample.Samples`, a block of one sample).
 4. **finish** (:func:`_finish`): one :class:`~swarmfield.results.result.SimulationResult` per swarm.
 
 What changes during the run (the time, the target in force, v*) is passed into each evaluation
@@ -37,11 +37,8 @@ from swarmfield.engine.plant import Plant
 from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
 from swarmfield.engine.targets import TargetSchedule
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
-from swarmfield.metrics.commands import OnlineCommandResponse
-from swarmfield.metrics.faults import OnlineFaultResponse
-from swarmfield.metrics.lyapunov import lyapunov_applies
-from swarmfield.metrics.online import OnlineMetrics
-from swarmfield.metrics.sample import Sample
+from swarmfield.metrics.base import MetricContext, MetricSet, lyapunov_applies
+from swarmfield.metrics.sample import Samples
 from swarmfield.registry import INTEGRATORS
 from swarmfield.results.result import (
     SimulationResult,
@@ -93,7 +90,7 @@ class _Run:
     method: object
     targets: TargetSchedule
     recorder: Recorder
-    online: OnlineMetrics | None
+    online: MetricSet | None
     observers: list
     truth: object
     obstacles: np.ndarray
@@ -103,6 +100,7 @@ class _Run:
     y: np.ndarray
     rng: np.random.Generator
     c: np.ndarray
+    b: np.ndarray
     ids: np.ndarray | None = None
     inv: np.ndarray | None = None
     held: np.ndarray | None = None
@@ -172,24 +170,24 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
     observers: list = [recorder]
     online = truth = None
     if not (rc.every == 1 and rc.agents is None and stream_to is None):
-        eps, dt = scn.convergence_tolerance, scn.dt
-        commands = OnlineCommandResponse(scn, plan, B, N, velocity_targets, eps, dt)
-        faults = OnlineFaultResponse(scn.faults, N, B, dt, eps, len(velocity_targets) - 1) if scn.faults else None
-        online = OnlineMetrics(
-            B,
-            N,
-            arrays.security_distance,
-            arrays.obstacle_clearance,
-            obstacles,
-            velocity_targets,
-            eps,
-            dt,
-            lyapunov=lyapunov_applies(scn),
-            geometry=geometry,
-            commands=commands,
-            faults=faults,
+        # the record is partial: every registered metric is accumulated on the fly instead
+        online = MetricSet(
+            MetricContext(
+                B=B,
+                N=N,
+                dt=scn.dt,
+                eps=scn.convergence_tolerance,
+                targets=velocity_targets,
+                scenario=scn,
+                plan=plan,
+                obstacles=obstacles,
+                geometry=geometry,
+                c=arrays.security_distance,
+                b=arrays.obstacle_clearance,
+                lyapunov=lyapunov_applies(scn),
+            )
         )
-        observers += [o for o in (online, commands, faults) if o is not None]
+        observers.append(online)
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:
             truth = _NearestAlive() if scn.faults else CellList()  # the sensed neighbour is not always the nearest
     plant = None if scn.point_masses_in_still_air else Plant.of(scn, B, N, scn.dt, rng, v0)
@@ -213,6 +211,7 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
         y=y,
         rng=rng,
         c=np.array(per_agent(arrays.security_distance)),
+        b=np.array(per_agent(arrays.obstacle_clearance)),
         versions=versions,
     )
 
@@ -224,7 +223,7 @@ def _reorder(run: _Run) -> None:
         return
     run.y = np.ascontiguousarray(run.y[:, :, perm])
     run.held = None if run.held is None else run.held[:, perm]
-    run.c = run.c[:, perm]
+    run.c, run.b = run.c[:, perm], run.b[:, perm]
     run.loop.permute(perm)
     for obs in run.observers:
         if hasattr(obs, "permute"):
@@ -236,20 +235,22 @@ def _reorder(run: _Run) -> None:
 
 def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) -> None:
     nearest = ev.neighbour if run.truth is None else run.truth.nearest(run.y[0])
-    sample = Sample(
-        n=n,
-        t=t,
+    sample = Samples.one(
+        n,
+        t,
         x=run.y[0],
         v=run.y[1],
         applied=applied,
         saturated=ev.active,
         neighbour=ev.neighbour,
         obstacle=ev.obstacle,
+        V=ev.law.V,
         law=ev.law,
         target_index=now.target_index,
         v_target=now.v_target,
         nearest=nearest,
         c=run.c,
+        b=run.b,
         ids=run.ids,
         inv=run.inv,
         filtered=ev.filtered,

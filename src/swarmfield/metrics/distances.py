@@ -1,7 +1,10 @@
 """Distances: between agents (closest approach, security violations) and to obstacles (Eqs. 2.3, 2.43).
 
-Evaluated at the recorded samples, so a closest approach between two samples is missed by at
-most O(|relative acceleration| dt^2).
+Evaluated at the samples, so a closest approach between two samples is missed by at most
+O(|relative acceleration| dt^2). The least pairwise distance at a sample is the least distance
+to a nearest neighbour; the pairs closer than max(c_i, c_j) (reading R6, docs/method.md) are
+found exactly from the agents whose nearest neighbour is inside their own c_i
+(:func:`~swarmfield.metrics.sample.violating_pairs_of`).
 """
 
 from __future__ import annotations
@@ -12,15 +15,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from swarmfield.sensing.obstacles import ObstacleGeometry
+from swarmfield.metrics.base import Metric, MetricContext, context_of_record, evaluate_record
+from swarmfield.metrics.sample import Samples
 
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
 __all__ = [
+    "ClosestApproach",
+    "SecurityViolations",
+    "ObstacleClearance",
     "pairwise_distances",
     "closest_pairs",
-    "closest_pairs_of",
     "MinDistance",
     "min_distance",
     "Violation",
@@ -28,6 +34,132 @@ __all__ = [
     "min_obstacle_distance",
     "obstacle_violation",
 ]
+
+
+class ClosestApproach(Metric):
+    """``min_distance`` (m), ``min_distance_time`` (s), ``min_distance_pair`` (i < j): the least
+    pairwise distance over the run (None for fewer than two agents present at once)."""
+
+    keys = ("min_distance", "min_distance_time", "min_distance_pair")
+    table = {k: k for k in keys}
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.best = np.full(ctx.B, np.inf)
+        self.time = np.full(ctx.B, np.nan)
+        self.pair = np.full((ctx.B, 2), -1)
+
+    def update(self, s: Samples) -> None:
+        if self.ctx.N < 2:
+            return
+        d = s.nearest_distance  # (S, B, N)
+        k = np.argmin(d, axis=2)  # first agent of the closest pair at each sample
+        dk = np.take_along_axis(d, k[..., None], axis=2)[..., 0]  # (S, B)
+        first = np.argmin(dk, axis=0)  # the earliest sample of the block's least
+        for b in np.flatnonzero(dk[first, np.arange(s.x.shape[1])] < self.best):
+            at = int(first[b])
+            i, j = int(k[at, b]), int(s.nearest[at, b, k[at, b]])
+            if s.ids is not None:
+                i, j = int(s.ids[i]), int(s.ids[j])
+            self.best[b], self.time[b], self.pair[b] = dk[at, b], s.t[at], sorted((i, j))
+
+    def result(self, b: int, ids=None) -> dict:
+        if not np.isfinite(self.best[b]):
+            return {"min_distance": None, "min_distance_time": None, "min_distance_pair": None}
+        return {
+            "min_distance": float(self.best[b]),
+            "min_distance_time": float(self.time[b]),
+            "min_distance_pair": [int(p) for p in self.pair[b]],
+        }
+
+
+class SecurityViolations(Metric):
+    """``security_violation``: some pair ever closer than max(c_i, c_j) (Eq. 2.3, reading R6);
+    ``first_violation_time`` (s); ``violating_pairs``: every such pair, [i, j] with i < j."""
+
+    keys = ("security_violation", "first_violation_time", "violating_pairs")
+    table = {k: k for k in keys}
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.first = np.full(ctx.B, np.nan)
+        # pairs as keys lo * N + hi, kept unique (vectorised: a jam can hold millions)
+        self.pairs = [np.zeros(0, dtype=np.int64) for _ in range(ctx.B)]
+
+    def update(self, s: Samples) -> None:
+        if self.ctx.N < 2:
+            return
+        hit = s.inside.any(axis=2)  # (S, B)
+        for si, b in zip(*np.nonzero(hit)):
+            if np.isnan(self.first[b]):
+                self.first[b] = s.t[si]
+            self.pairs[b] = np.union1d(self.pairs[b], s.pair_keys(int(si), int(b)))
+
+    def result(self, b: int, ids=None) -> dict:
+        violated = not np.isnan(self.first[b])
+        N = self.ctx.N
+        return {
+            "security_violation": violated,
+            "first_violation_time": float(self.first[b]) if violated else None,
+            "violating_pairs": [[int(k // N), int(k % N)] for k in self.pairs[b]],
+        }
+
+    @classmethod
+    def columns(cls, values: dict) -> dict:
+        return {
+            "violating_pairs": len(values["violating_pairs"]),
+            "first_violation_time": values["first_violation_time"],
+        }
+
+
+class ObstacleClearance(Metric):
+    """``min_obstacle_distance`` (m, None without obstacles) and ``obstacle_violation``: some agent
+    ever closer than its clearance b_i to an obstacle's surface (Eq. 2.43)."""
+
+    keys = ("min_obstacle_distance", "obstacle_violation")
+    table = {k: k for k in keys}
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.least = np.full(ctx.B, np.inf)
+        self.first = np.full(ctx.B, np.nan)
+        self.hits = [set() for _ in range(ctx.B)]  # (agent, obstacle) pairs in violation
+
+    def distances(self, x: np.ndarray) -> np.ndarray:
+        """(S, B, N, M) distance of every agent to every obstacle's surface; inf for vanished agents."""
+        S, B, N, _ = x.shape
+        if self.ctx.geometry is not None:
+            d = self.ctx.geometry.distances(x.reshape(S * B, N, 3)).reshape(S, B, N, -1)
+        else:
+            r = x[..., None, :] - self.ctx.obstacles
+            d = np.sqrt(np.einsum("sbnmk,sbnmk->sbnm", r, r))
+        return np.where(np.isnan(d), np.inf, d)
+
+    def update(self, s: Samples) -> None:
+        if not len(self.ctx.obstacles):
+            return
+        d = self.distances(s.x)
+        self.least = np.minimum(self.least, d.min(axis=(0, 2, 3)))
+        bad = d < s.b[None, :, :, None]
+        for si, b in zip(*np.nonzero(bad.any(axis=(2, 3)))):
+            if np.isnan(self.first[b]):
+                self.first[b] = s.t[si]
+            agents, obstacles = np.nonzero(bad[si, b])
+            if s.ids is not None:
+                agents = s.ids[agents]
+            self.hits[b].update(zip(agents.tolist(), obstacles.tolist()))
+
+    def result(self, b: int, ids=None) -> dict:
+        has = len(self.ctx.obstacles) and np.isfinite(self.least[b])
+        return {
+            "min_obstacle_distance": float(self.least[b]) if has else None,
+            "obstacle_violation": not np.isnan(self.first[b]),
+        }
+
+    def violation(self, b: int) -> Violation:
+        """The violation of swarm b with its first time and (agent, obstacle) pairs."""
+        hit = not np.isnan(self.first[b])
+        return Violation(hit, float(self.first[b]) if hit else None, sorted(self.hits[b]))
 
 
 def pairwise_distances(result: SimulationResult) -> np.ndarray:
@@ -70,11 +202,6 @@ def _closest_compiled(x, c):  # pragma: no cover - compiled
     return dmin, ii, jj, bad
 
 
-def closest_pairs_of(x: np.ndarray, c: np.ndarray):
-    """:func:`closest_pairs` of positions ``x`` (S, N, 3) with security distances ``c`` (N,)."""
-    return _closest_compiled(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64))
-
-
 def closest_pairs(result: SimulationResult):
     """Per-sample closest pair, and which pairs ever broke their security distance.
 
@@ -84,7 +211,8 @@ def closest_pairs(result: SimulationResult):
     i, j : (S,) the pair at each sample (i < j; ties to the first in row order).
     bad : (N, N) bool, symmetric: pair ever closer than max(c_i, c_j).
     """
-    return closest_pairs_of(result.positions, result.security_distance)
+    x = np.ascontiguousarray(result.positions, dtype=np.float64)
+    return _closest_compiled(x, np.ascontiguousarray(result.security_distance, dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -97,17 +225,10 @@ class MinDistance:
 
 
 def min_distance(result: SimulationResult) -> MinDistance:
-    """Minimum pairwise distance over the run, with its time and pair (i < j).
-
-    For a single agent all three are ``None``.
-    """
-    if result.n_agents < 2:
-        return MinDistance(None, None, None)
-    dmin, i, j, _ = closest_pairs(result)
-    s = int(np.argmin(dmin))
-    if not np.isfinite(dmin[s]):  # never two agents present at once (vanished ones are NaN)
-        return MinDistance(None, None, None)
-    return MinDistance(float(dmin[s]), float(result.t[s]), (int(min(i[s], j[s])), int(max(i[s], j[s]))))
+    """:class:`ClosestApproach` of a whole record (all three None for fewer than two agents)."""
+    s = evaluate_record(result, ["min_distance"])
+    pair = None if s.min_distance_pair is None else tuple(s.min_distance_pair)
+    return MinDistance(s.min_distance, s.min_distance_time, pair)
 
 
 @dataclass(frozen=True)
@@ -120,59 +241,18 @@ class Violation:
 
 
 def security_violation(result: SimulationResult) -> Violation:
-    """Any pair ever closer than its security distance (Eq. 2.3, reading R6, docs/method.md).
-
-    With per-agent c_i, the pair (i, j) is in violation when its distance is
-    below max(c_i, c_j): one of the two agents' constraints is broken.
-    """
-    if result.n_agents < 2:
-        return Violation(False, None, [])
-    _, _, _, bad = closest_pairs(result)
-    if not bad.any():
-        return Violation(False, None, [])
-    i, j = np.nonzero(np.triu(bad, 1))
-    pairs = [(int(a), int(b)) for a, b in zip(i, j)]
-    # First time: the earliest sample at which any offending pair is inside.
-    x = result.positions
-    c = result.security_distance
-    first = None
-    for a, b in pairs:
-        r = x[:, a] - x[:, b]
-        inside = np.flatnonzero(np.sqrt(np.einsum("sk,sk->s", r, r)) < max(c[a], c[b]))
-        if len(inside) and (first is None or inside[0] < first):
-            first = int(inside[0])
-    return Violation(True, float(result.t[first]), pairs)
-
-
-def _obstacle_distances(result: SimulationResult) -> np.ndarray:
-    """(S, N, M) distance of every agent to every obstacle's surface (:mod:`swarmfield.obstacles`)."""
-    scn = result.scenario
-    if scn is not None and scn.shaped_obstacles:
-        return ObstacleGeometry.of(scn.obstacles).distances(result.positions)
-    diff = result.positions[:, :, None, :] - result.obstacles[None, None, :, :]
-    return np.sqrt(np.einsum("snmk,snmk->snm", diff, diff))
+    """:class:`SecurityViolations` of a whole record."""
+    s = evaluate_record(result, ["security_violation"])
+    return Violation(s.security_violation, s.first_violation_time, [tuple(p) for p in s.violating_pairs])
 
 
 def min_obstacle_distance(result: SimulationResult) -> float | None:
-    """Least distance from any agent to any obstacle over the run, m (None without obstacles)."""
-    if len(result.obstacles) == 0:
-        return None
-    d = _obstacle_distances(result)
-    d = d[np.isfinite(d)]  # vanished agents are NaN
-    return float(d.min()) if d.size else None
+    """Least distance from any agent to any obstacle over a whole record, m (None without obstacles)."""
+    return evaluate_record(result, ["obstacle_clearance"]).min_obstacle_distance
 
 
 def obstacle_violation(result: SimulationResult) -> Violation:
-    """Any agent ever closer than its clearance b_i to an obstacle (Eq. 2.43).
-
-    ``pairs`` lists (agent, obstacle).
-    """
-    if len(result.obstacles) == 0:
-        return Violation(False, None, [])
-    d = _obstacle_distances(result)
-    bad = d < result.obstacle_clearance[None, :, None]
-    if not bad.any():
-        return Violation(False, None, [])
-    first = int(np.argmax(bad.any(axis=(1, 2))))
-    i, o = np.nonzero(bad.any(axis=0))
-    return Violation(True, float(result.t[first]), sorted(zip(map(int, i), map(int, o))))
+    """Any agent ever closer than its clearance b_i to an obstacle (Eq. 2.43); ``pairs`` lists (agent, obstacle)."""
+    metric = ObstacleClearance(context_of_record(result))
+    metric.update(Samples.of_record(result))
+    return metric.violation(0)

@@ -1,4 +1,11 @@
-"""What followed each scheduled fault (:mod:`swarmfield.dynamics.faults`)."""
+"""What followed each scheduled fault (:mod:`swarmfield.dynamics.faults`).
+
+Per fault: ``kind``, ``agents``, ``onset`` (s, the first sample t_n >= at); ``violating_pairs``:
+every pair with a faulty agent of this fault that came closer than its security distance at or
+after the onset; ``reconvergence_time``: seconds from the onset until every agent with no fault
+in the scenario is within the convergence tolerance of the final target for the rest of the run
+(None if that never happens, 0 if it already was).
+"""
 
 from __future__ import annotations
 
@@ -7,130 +14,75 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarmfield.dynamics.faults import FaultSchedule
-from swarmfield.metrics.sample import Sample
-from swarmfield.scenario.targets import target_velocities
+from swarmfield.metrics.base import Metric, MetricContext, evaluate_record
+from swarmfield.metrics.sample import Samples
 
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
-__all__ = [
-    "fault_response",
-    "OnlineFaultResponse",
-]
+__all__ = ["FaultResponse", "fault_response"]
 
 
-def fault_response(result: SimulationResult) -> list[dict]:
-    """What followed each scheduled fault (:mod:`swarmfield.faults`); [] without faults.
+class FaultResponse(Metric):
+    """``fault_response``: per fault, the numbers of the module docstring ([] without faults)."""
 
-    Per fault: ``kind``, ``agents``, ``onset`` (s, the first sample t_n >= at);
-    ``violating_pairs``: pairs with a faulty agent of this fault that came closer than their
-    security distance at or after the onset; ``reconvergence_time``: seconds from the onset until
-    every agent with no fault in the scenario is within the convergence tolerance of the final
-    target for the rest of the run (None if that never happens, 0 if it already was).
-    """
-    faults = getattr(result.scenario, "faults", None) or []
-    if not faults:
-        return []
-    sched = FaultSchedule.of(faults, result.n_agents, result.dt)
-    healthy = sched.healthy
-    e = (result.velocities - target_velocities(result))[:, healthy]
-    err = np.einsum("snk,snk->sn", e, e).max(axis=1) if healthy.any() else np.zeros(len(result.t))
-    ok = (err <= result.convergence_tolerance) & (result.target_index == len(result.targets) - 1)
-    x, c = result.positions, result.security_distance
-    out = []
-    for f in faults:
-        onset = float(np.ceil(f.at / result.dt - 1e-9) * result.dt) + 0.0
-        after = result.t >= onset - 1e-12
-        pairs = set()
-        for a in f.agents:
-            r = x[after][:, [a], :] - x[after]
-            d = np.sqrt(np.einsum("snk,snk->sn", r, r))
-            close = (d < np.maximum(c[a], c)[None, :]).any(axis=0)
-            close[a] = False
-            pairs.update(tuple(sorted((int(a), int(b)))) for b in np.flatnonzero(close))
-        tail = ok[after]
-        if not tail.size or not tail[-1]:
-            t_re = None
-        else:
-            bad = np.flatnonzero(~tail)
-            t_re = 0.0 if not len(bad) else float(result.t[after][bad[-1] + 1] - onset)
-        out.append(
-            {
-                "kind": f.kind,
-                "agents": list(f.agents),
-                "onset": onset,
-                "violating_pairs": sorted(pairs),
-                "reconvergence_time": t_re,
-            }
-        )
-    return out
+    keys = ("fault_response",)
 
-
-class OnlineFaultResponse:
-    """:func:`fault_response` accumulated step by step (runs that keep only part of the record).
-
-    The same numbers, except ``violating_pairs``: the nearest-neighbour pairs with a faulty agent
-    found closer than their security distance (a subset of the offline list). Arrays passed to
-    :meth:`update` are in the simulator's internal order; ``ids`` maps internal index -> agent.
-    """
-
-    def __init__(self, faults, n_agents: int, B: int, dt: float, eps: float, last_target: int):
-        sched = FaultSchedule.of(faults, n_agents, dt)
-        self.faults, self.N, self.dt, self.eps, self.last = faults, n_agents, dt, eps, last_target
-        self.healthy = sched.healthy
-        self.onset = [int(np.ceil(f.at / dt - 1e-9)) for f in faults]  # the first sample t_n >= at
-        self.members = [np.zeros(n_agents, dtype=bool) for _ in faults]
-        for m, f in zip(self.members, faults):
-            m[list(f.agents)] = True
-        self.pairs = [[np.zeros(0, dtype=np.int64) for _ in faults] for _ in range(B)]
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.faults = [] if ctx.scenario is None else list(ctx.scenario.faults)
+        N, B = ctx.N, ctx.B
+        self.healthy = FaultSchedule.of(self.faults, N, ctx.dt).healthy
+        self.onset = [int(np.ceil(f.at / ctx.dt - 1e-9)) for f in self.faults]  # the first sample t_n >= at
+        self.members = [np.isin(np.arange(N), f.agents) for f in self.faults]
+        self.pairs = [[np.zeros(0, dtype=np.int64) for _ in self.faults] for _ in range(B)]
         self.last_bad = np.full(B, -1)  # last sample at which the healthy agents were not re-converged
         self.samples = 0
 
-    def update(self, sample: Sample) -> None:
-        """Fold in a :class:`~swarmfield.metrics.sample.Sample` (internal order)."""
-        n, v, vt, tidx, ids = sample.n, sample.v, sample.v_target, sample.target_index, sample.ids
-        two = v.shape[1] >= 2
-        inside = sample.inside if two else None
-        j = sample.nearest if two else None
-        healthy = self.healthy if ids is None else self.healthy[ids]
-        e = v - vt
-        ee = np.where(healthy[None], np.einsum("bnk,bnk->bn", e, e), 0.0)
-        err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1, initial=0.0)
-        bad = (err > self.eps) | (np.asarray(tidx) != self.last)
-        self.last_bad = np.where(bad, n, self.last_bad)
-        if inside is not None:
-            for b in np.flatnonzero(inside.any(axis=1)):
-                p = np.flatnonzero(inside[b])
-                q = j[b, p]
-                if ids is not None:
-                    p, q = ids[p], ids[q]
-                for f, (member, start) in enumerate(zip(self.members, self.onset)):
-                    if n < start:
-                        continue
-                    hit = member[p] | member[q]
-                    if hit.any():
-                        keys = np.minimum(p[hit], q[hit]).astype(np.int64) * self.N + np.maximum(p[hit], q[hit])
-                        self.pairs[b][f] = np.union1d(self.pairs[b][f], keys)
-        self.samples = n + 1
+    def update(self, s: Samples) -> None:
+        if not self.faults:
+            return
+        healthy = self.healthy if s.ids is None else self.healthy[s.ids]
+        e = s.v - s.v_target
+        ee = np.where(healthy, np.einsum("sbnk,sbnk->sbn", e, e), 0.0)
+        err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=2, initial=0.0)  # (S, B)
+        bad = (err > self.ctx.eps) | (s.target_index != len(self.ctx.targets) - 1)
+        last = s.S - 1 - np.argmax(bad[::-1], axis=0)
+        self.last_bad = np.where(bad.any(axis=0), s.n[last], self.last_bad)
+        self.samples = int(s.n[-1]) + 1
+        if self.ctx.N < 2:
+            return
+        N = self.ctx.N
+        for si, b in zip(*np.nonzero(s.inside.any(axis=2))):
+            keys = s.pair_keys(int(si), int(b))
+            lo, hi = keys // N, keys % N
+            for f, (member, start) in enumerate(zip(self.members, self.onset)):
+                if s.n[si] >= start:
+                    hit = member[lo] | member[hi]
+                    self.pairs[b][f] = np.union1d(self.pairs[b][f], keys[hit])
 
-    def summary(self, b: int) -> list[dict]:
-        """Per fault, as :func:`fault_response` gives it."""
+    def result(self, b: int, ids=None) -> dict:
         out = []
+        last_bad = int(self.last_bad[b])
         for f, fault in enumerate(self.faults):
             start = self.onset[f]
-            last_bad = int(self.last_bad[b])
             if start >= self.samples or last_bad == self.samples - 1:
                 t_re = None
             else:
-                t_re = 0.0 if last_bad < start else (last_bad + 1 - start) * self.dt
-            pairs = [(int(k // self.N), int(k % self.N)) for k in self.pairs[b][f]]
+                t_re = 0.0 if last_bad < start else (last_bad + 1 - start) * self.ctx.dt
+            N = self.ctx.N
             out.append(
                 {
                     "kind": fault.kind,
                     "agents": list(fault.agents),
-                    "onset": start * self.dt + 0.0,
-                    "violating_pairs": sorted(pairs),
+                    "onset": start * self.ctx.dt + 0.0,
+                    "violating_pairs": [[int(k // N), int(k % N)] for k in self.pairs[b][f]],
                     "reconvergence_time": t_re,
                 }
             )
-        return out
+        return {"fault_response": out}
+
+
+def fault_response(result: SimulationResult) -> list[dict]:
+    """:class:`FaultResponse` of a whole record."""
+    return evaluate_record(result, ["fault_response"]).fault_response

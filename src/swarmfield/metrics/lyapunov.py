@@ -7,39 +7,89 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.metrics.base import Metric, MetricContext, evaluate_record, lyapunov_applies
+from swarmfield.metrics.sample import Samples
+
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
-__all__ = [
-    "lyapunov_applies",
-    "lyapunov_nonincreasing",
-    "lyapunov_rounding",
-    "lyapunov_steps",
-]
+__all__ = ["Lyapunov", "lyapunov_applies", "lyapunov_nonincreasing", "lyapunov_rounding"]
 
 
-def lyapunov_applies(scenario) -> bool:
-    """Whether V_i (Eq. 2.44) exists and Eq. 2.47 applies: the thesis's law on its own plant
-    (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
-    errors change the system it was derived for)."""
-    return (
-        scenario.controller.law == "thesis"
-        and scenario.point_masses_in_still_air
-        and scenario.sensing is None
-        and not scenario.faults
-        and not scenario.has_waypoints
-        and not scenario.shaped_obstacles
-    )
+class Lyapunov(Metric):
+    """``lyapunov_nonincreasing``: see :func:`lyapunov_nonincreasing`."""
+
+    keys = ("lyapunov_nonincreasing",)
+    table = {"lyapunov_nonincreasing": "lyapunov_nonincreasing"}
+    rtol = 1e-9
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.ok = np.ones(ctx.B, dtype=bool)
+        self.prev: dict | None = None  # the block's last sample, carried to the next block
+
+    def update(self, s: Samples) -> None:
+        if not self.ctx.lyapunov:
+            return
+        S, B, N = s.V.shape
+        vt = np.broadcast_to(s.v_target, s.v.shape)
+        flat = lambda a: a.reshape(S * B, *a.shape[2:])  # noqa: E731 - the kernel takes (L, N)
+        noise = lyapunov_rounding(
+            flat(s.V),
+            flat(s.v),
+            flat(vt),
+            flat(s.x),
+            flat(s.neighbour),
+            s.c[0],
+            flat(s.obstacle),
+            self.ctx.obstacles,
+            s.b[0],
+        ).reshape(S, B, N)
+        # steps the filter changed are out of the check, like saturated ones
+        excluded = s.saturated if s.filtered is None else s.saturated | s.filtered
+        now = {
+            "V": s.V,
+            "nbr": s.neighbour,
+            "obs": s.obstacle,
+            "tidx": s.target_index,
+            "noise": noise,
+            "excluded": excluded,
+        }
+        both = now if self.prev is None else {k: np.concatenate([self.prev[k], a]) for k, a in now.items()}
+        if len(both["V"]) > 1:
+            same = (
+                ~both["excluded"][:-1]
+                & ~both["excluded"][1:]
+                & (both["nbr"][:-1] == both["nbr"][1:])
+                & (both["obs"][:-1] == both["obs"][1:])
+                & (both["tidx"][:-1] == both["tidx"][1:])[..., None]
+            )
+            V0, V1 = both["V"][:-1], both["V"][1:]
+            allowed = self.rtol * np.abs(V0) + both["noise"][:-1] + both["noise"][1:] + 1e-300
+            self.ok &= np.all(~same | (V1 - V0 <= allowed), axis=(0, 2))
+        self.prev = {k: a[-1:] for k, a in now.items()}
+
+    def permute(self, perm: np.ndarray) -> None:
+        if self.prev is None:
+            return
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))
+        nbr = self.prev["nbr"]
+        self.prev = {k: (a[..., perm] if a.ndim == 3 else a) for k, a in self.prev.items()}
+        self.prev["nbr"] = np.where(nbr >= 0, inv[np.maximum(nbr, 0)], -1)[..., perm]
+
+    def result(self, b: int, ids=None) -> dict:
+        return {"lyapunov_nonincreasing": bool(self.ok[b]) if self.ctx.lyapunov else None}
 
 
-def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool | None:
+def lyapunov_nonincreasing(result: SimulationResult) -> bool | None:
     """Whether every V_i(t) is non-increasing where the law is in force (None for a law without V_i).
 
     Checked over each step [t_n, t_n+1] in which agent i is unsaturated and
     unfiltered (no safety filter change) at both ends and its neighbour, its nearest obstacle and the target are the
     same at both ends (the thesis's V_i is only defined piecewise between
     switches, reading R7, docs/method.md). An increase counts only beyond the
-    allowed error: ``rtol * V_i(t_n)`` for integration, plus the rounding of
+    allowed error: ``1e-9 V_i(t_n)`` for integration, plus the rounding of
     V_i itself at each end. That has two parts: V_a's, ``32 eps S |e| (|v| +
     |v*|)`` with S = V_i / V_a and e = v - v*, and the potential's, ``64 eps
     V_i d^2 / |d^2 - c^2|`` for the neighbour at distance d (likewise for the
@@ -48,28 +98,7 @@ def lyapunov_nonincreasing(result: SimulationResult, rtol: float = 1e-9) -> bool
     matter only where V_a is tiny and S huge, e.g. a gradient potential
     holding an agent at the security sphere.
     """
-    if not lyapunov_applies(result.scenario):
-        return None
-    dV, mask = lyapunov_steps(result)
-    noise = _lyapunov_rounding(result)
-    allowed = rtol * np.abs(result.V[:-1]) + noise[:-1] + noise[1:] + 1e-300
-    return bool(np.all(~mask | (dV <= allowed)))
-
-
-def _lyapunov_rounding(result: SimulationResult) -> np.ndarray:
-    """(S, N) rounding error of the recorded V_i (see :func:`lyapunov_nonincreasing`)."""
-    tv = result.target_velocity
-    return lyapunov_rounding(
-        result.V,
-        result.velocities,
-        tv if tv.ndim == 3 else tv[:, None, :],
-        result.positions,
-        result.neighbour,
-        result.security_distance,
-        result.obstacle,
-        result.obstacles,
-        result.obstacle_clearance,
-    )
+    return evaluate_record(result, ["lyapunov_nonincreasing"]).lyapunov_nonincreasing
 
 
 def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle, obstacles, b) -> np.ndarray:
@@ -132,19 +161,3 @@ def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no c
             noise += 64 * eps * abs(V[s, i]) * min(cond, 1e300)
         out[s, i] = noise
     return out
-
-
-def lyapunov_steps(result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
-    """Per-step change of V_i and the mask of steps where Eq. 2.15 should hold. Both (S-1, N)."""
-    V = result.V
-    tid = result.target_index[:, None]
-    same = (
-        (~result.saturated[:-1])
-        & (~result.saturated[1:])
-        & (result.neighbour[:-1] == result.neighbour[1:])
-        & (result.obstacle[:-1] == result.obstacle[1:])
-        & (tid[:-1] == tid[1:])
-    )
-    if result.filtered is not None:
-        same &= ~result.filtered[:-1] & ~result.filtered[1:]
-    return V[1:] - V[:-1], same

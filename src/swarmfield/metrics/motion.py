@@ -1,4 +1,4 @@
-"""Convergence, effort and per-agent counts of a record (Eqs. 2.41-2.42 for t_c)."""
+"""Convergence, control effort and per-agent counts (Eqs. 2.41-2.42 for t_c)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarmfield.scenario.targets import target_velocities
+from swarmfield.metrics.base import Metric, MetricContext, evaluate_record, restore_order
+from swarmfield.metrics.sample import Samples
 
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
 __all__ = [
+    "Convergence",
+    "ControlEffort",
+    "SaturatedFraction",
+    "InfeasibleCount",
+    "LimitedCount",
+    "FailsafeCount",
     "convergence_time",
     "control_effort",
     "saturated_fraction",
@@ -21,72 +28,172 @@ __all__ = [
 ]
 
 
-def convergence_time(result: SimulationResult, eps: float | None = None) -> float | None:
-    """Convergence time t_c (Eqs. 2.41-2.42), s.
+class Convergence(Metric):
+    """``convergence_time`` t_c (Eqs. 2.41-2.42), s: the least sample time t_n such that
+    max_i |v_i - v*|^2 <= eps at every sample from t_n to the end of the run, v* being the
+    *final* target. None if the run never switched to the final target or is not converged at
+    its last sample. A vanished agent (NaN) has no velocity to converge."""
 
-    The least sample time t_n such that max_i |v_i - v*|^2 <= eps at every
-    sample from t_n to the end of the run, v* being the *final* target of
-    the scenario. ``None`` if the run never switched to the final target or
-    is not converged at its last sample. ``eps`` defaults to the scenario's
-    ``convergence_tolerance``.
-    """
-    eps = result.convergence_tolerance if eps is None else eps
-    last = len(result.targets) - 1
-    if result.target_index[-1] != last:
-        return None
-    e = result.velocities - target_velocities(result)
-    ee = np.einsum("snk,snk->sn", e, e)
-    # a vanished agent (NaN, swarmfield.faults) has no velocity to converge
-    err = np.max(np.where(np.isnan(ee), 0.0, ee), axis=1) if ee.shape[1] else np.zeros(len(ee))
-    ok = (err <= eps) & (result.target_index == last)
-    if not ok[-1]:
-        return None
-    bad = np.flatnonzero(~ok)
-    first = 0 if len(bad) == 0 else bad[-1] + 1
-    return float(result.t[first])
+    keys = ("convergence_time",)
+    table = {"convergence_time": "convergence_time"}
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.last_bad = np.full(ctx.B, -1)  # last sample at which the swarm was not converged
+        self.samples = 0
+
+    def update(self, s: Samples) -> None:
+        bad = (s.velocity_error > self.ctx.eps) | (s.target_index != len(self.ctx.targets) - 1)  # (S, B)
+        any_bad = bad.any(axis=0)
+        last = s.S - 1 - np.argmax(bad[::-1], axis=0)
+        self.last_bad = np.where(any_bad, s.n[last], self.last_bad)
+        self.samples = int(s.n[-1]) + 1
+
+    def result(self, b: int, ids=None) -> dict:
+        lb = int(self.last_bad[b])
+        return {"convergence_time": None if lb == self.samples - 1 else float((lb + 1) * self.ctx.dt)}
+
+
+class ControlEffort(Metric):
+    """``control_effort``: the integral of |u_i|/m_i dt per agent (trapezoidal rule over the samples), m/s."""
+
+    keys = ("control_effort",)
+    table = {"control_effort": "control_effort (m/s)"}
+    per_agent = frozenset(keys)
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.total = np.zeros((ctx.B, ctx.N))
+        self.prev: np.ndarray | None = None  # |a| at the last sample of the previous block
+
+    def update(self, s: Samples) -> None:
+        a = s.anorm if self.prev is None else np.concatenate([self.prev, s.anorm])
+        if len(a) > 1:
+            self.total += 0.5 * self.ctx.dt * (a[1:] + a[:-1]).sum(axis=0)
+        self.prev = s.anorm[-1:]
+
+    def permute(self, perm: np.ndarray) -> None:
+        self.total = self.total[:, perm]
+        self.prev = None if self.prev is None else self.prev[..., perm]
+
+    def result(self, b: int, ids=None) -> dict:
+        return {"control_effort": restore_order(self.total[b], ids).tolist()}
+
+    @classmethod
+    def columns(cls, values: dict) -> dict:
+        e = values["control_effort"]
+        return {"control_effort_mean": float(np.mean(e)) if len(e) else 0.0}
+
+
+class _FlagCount(Metric):
+    """Per agent, the samples t_n with n < T (the last sample starts no step) at which a flag was set."""
+
+    flag: str = ""
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.count = np.zeros((ctx.B, ctx.N), dtype=np.int64)
+        self.pending: np.ndarray | None = None  # the last sample's flags: counted once a step follows it
+        self.steps = 0
+
+    def update(self, s: Samples) -> None:
+        flags = getattr(s, self.flag)
+        if flags is None:
+            flags = np.zeros((s.S, self.ctx.B, self.ctx.N), dtype=bool)
+        if self.pending is not None:
+            self.count += self.pending
+        self.count += flags[:-1].sum(axis=0)
+        self.pending = flags[-1].astype(np.int64)
+        self.steps = int(s.n[-1])
+
+    def permute(self, perm: np.ndarray) -> None:
+        self.count = self.count[:, perm]
+        self.pending = None if self.pending is None else self.pending[:, perm]
+
+    def _counts(self, b: int, ids) -> np.ndarray:
+        return restore_order(self.count[b], ids)
+
+
+class SaturatedFraction(_FlagCount):
+    """``saturated_fraction``: the fraction of steps during which each agent's bound was active (sampled at t_n, n < T)."""
+
+    flag = "saturated"
+    keys = ("saturated_fraction",)
+    table = {"saturated_fraction": "saturated_fraction"}
+    per_agent = frozenset(keys)
+
+    def result(self, b: int, ids=None) -> dict:
+        return {"saturated_fraction": (self._counts(b, ids) / max(self.steps, 1)).tolist()}
+
+    @classmethod
+    def columns(cls, values: dict) -> dict:
+        f = values["saturated_fraction"]
+        return {"saturated_time_mean": float(np.mean(f) * values["duration"]) if len(f) else 0.0}
+
+
+class _Count(_FlagCount):
+    def result(self, b: int, ids=None) -> dict:
+        return {self.keys[0]: [int(c) for c in self._counts(b, ids)]}
+
+    @classmethod
+    def columns(cls, values: dict) -> dict:
+        counts = np.asarray(values[cls.keys[0]], dtype=np.int64)
+        stem = cls.keys[0].removesuffix("_count")
+        return {f"{stem}_samples": int(counts.sum()), f"{stem}_agents": int((counts > 0).sum())}
+
+
+class InfeasibleCount(_Count):
+    """``infeasible_count``: per agent, the samples t_n (n < T) at which the safety filter was infeasible."""
+
+    flag = "infeasible"
+    keys = ("infeasible_count",)
+    table = {"infeasible_count": "infeasible_count (safety filter)"}
+    per_agent = frozenset(keys)
+
+
+class LimitedCount(_Count):
+    """``limited_count``: per agent, the samples t_n (n < T) at which a vehicle limit changed the command."""
+
+    flag = "limited"
+    keys = ("limited_count",)
+    table = {"limited_count": "limited_count (vehicle limits)"}
+    per_agent = frozenset(keys)
+
+
+class FailsafeCount(_Count):
+    """``failsafe_count``: per agent, the samples t_n (n < T) at which its sensing failsafe was in command."""
+
+    flag = "failsafe"
+    keys = ("failsafe_count",)
+    table = {"failsafe_count": "failsafe_count (sensing timeout)"}
+    per_agent = frozenset(keys)
+
+
+def convergence_time(result: SimulationResult) -> float | None:
+    """t_c of a whole record (:class:`Convergence`), with the scenario's tolerance."""
+    return evaluate_record(result, ["convergence_time"]).convergence_time
 
 
 def control_effort(result: SimulationResult) -> np.ndarray:
-    """Integral of |u_i|/m_i dt per agent (trapezoidal rule over the samples), m/s. Shape (N,)."""
-    a = np.sqrt(np.einsum("snk,snk->sn", result.acceleration, result.acceleration))
-    if len(result.t) < 2:
-        return np.zeros(result.n_agents)
-    return 0.5 * result.dt * (a[1:] + a[:-1]).sum(axis=0)
+    """:class:`ControlEffort` of a whole record, (N,) m/s."""
+    return np.asarray(evaluate_record(result, ["control_effort"]).control_effort)
 
 
 def saturated_fraction(result: SimulationResult) -> np.ndarray:
-    """Fraction of steps during which each agent's bound was active (sampled at t_n, n < T). (N,)"""
-    sat = result.saturated[:-1] if len(result.t) > 1 else result.saturated
-    return sat.mean(axis=0)
+    """:class:`SaturatedFraction` of a whole record, (N,)."""
+    return np.asarray(evaluate_record(result, ["saturated_fraction"]).saturated_fraction)
 
 
 def infeasible_count(result: SimulationResult) -> np.ndarray:
-    """Per agent, the samples t_n (n < T) at which the safety filter was infeasible. (N,) int.
-
-    Sampled at t_n like :func:`saturated_fraction`; zero without a filter.
-    """
-    return _flag_count(result.infeasible, result)
-
-
-def _flag_count(flags: np.ndarray | None, result: SimulationResult) -> np.ndarray:
-    """Per agent, the samples t_n with n < T (the last sample starts no step) at which a flag was set."""
-    if flags is None:
-        return np.zeros(result.n_agents, dtype=np.int64)
-    kept = flags[:-1] if len(result.t) > 1 else flags
-    return kept.sum(axis=0).astype(np.int64)
+    """:class:`InfeasibleCount` of a whole record, (N,) int (zero without a filter)."""
+    return np.asarray(evaluate_record(result, ["infeasible_count"]).infeasible_count, dtype=np.int64)
 
 
 def limited_count(result: SimulationResult) -> np.ndarray:
-    """Per agent, the samples t_n (n < T) at which a vehicle limit changed the command. (N,) int.
-
-    Zero for point masses (:mod:`swarmfield.vehicles`).
-    """
-    return _flag_count(result.limited, result)
+    """:class:`LimitedCount` of a whole record, (N,) int (zero for point masses)."""
+    return np.asarray(evaluate_record(result, ["limited_count"]).limited_count, dtype=np.int64)
 
 
 def failsafe_count(result: SimulationResult) -> np.ndarray:
-    """Per agent, the samples t_n (n < T) at which its sensing failsafe was in command. (N,) int.
-
-    Zero with perfect sensing (:mod:`swarmfield.perception`).
-    """
-    return _flag_count(result.failsafe, result)
+    """:class:`FailsafeCount` of a whole record, (N,) int (zero with perfect sensing)."""
+    return np.asarray(evaluate_record(result, ["failsafe_count"]).failsafe_count, dtype=np.int64)

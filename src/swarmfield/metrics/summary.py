@@ -1,99 +1,67 @@
-"""The headline metrics of one run (:class:`Summary`), from a whole record or from the run's
-on-the-fly accumulators."""
+"""The headline metrics of one run: every registered metric (:data:`swarmfield.registry.METRICS`)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
-from swarmfield.metrics.commands import command_response
-from swarmfield.metrics.distances import (
-    min_distance,
-    min_obstacle_distance,
-    obstacle_violation,
-    security_violation,
-)
-from swarmfield.metrics.faults import fault_response
-from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
-from swarmfield.metrics.motion import (
-    control_effort,
-    convergence_time,
-    failsafe_count,
-    infeasible_count,
-    limited_count,
-    saturated_fraction,
-)
+from swarmfield.metrics.base import Metric, MetricContext, Summary, evaluate_record
+from swarmfield.metrics.sample import Samples
+from swarmfield.registry import METRICS
 
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
-__all__ = [
-    "Summary",
-    "summary",
-]
+__all__ = ["RunSize", "summary", "study_columns", "table_rows"]
 
 
-@dataclass(frozen=True)
-class Summary:
-    """The metrics the CLI prints; field names are the JSON keys."""
+class RunSize(Metric):
+    """``n_agents``, ``duration`` (s, the last sample's time) and ``dt`` (s) of the run."""
 
-    convergence_time: float | None
-    min_distance: float | None
-    min_distance_time: float | None
-    min_distance_pair: list[int] | None
-    security_violation: bool
-    first_violation_time: float | None
-    violating_pairs: list[list[int]]
-    min_obstacle_distance: float | None
-    obstacle_violation: bool
-    control_effort: list[float]
-    saturated_fraction: list[float]
-    infeasible_count: list[int]
-    limited_count: list[int]
-    failsafe_count: list[int]
-    fault_response: list[dict] | None
-    command_response: list[dict] | None
-    lyapunov_nonincreasing: bool | None
-    n_agents: int
-    duration: float
-    dt: float
+    keys = ("n_agents", "duration", "dt")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.t_last = 0.0
+
+    def update(self, s: Samples) -> None:
+        self.t_last = float(s.t[-1])
+
+    def result(self, b: int, ids=None) -> dict:
+        return {"n_agents": self.ctx.N, "duration": self.t_last, "dt": self.ctx.dt}
+
+    @classmethod
+    def columns(cls, values: dict) -> dict:
+        return {}
 
 
 def summary(result: SimulationResult) -> Summary:
-    """All the headline metrics of one run.
+    """Every registered metric of one run.
 
-    From the recorded arrays when every agent was recorded at every step;
-    otherwise (``recording`` in the scenario) the run's on-the-fly
-    :class:`OnlineMetrics`, which saw every step.
+    From the record when every agent was recorded at every step (each metric's accumulator fed
+    the record); otherwise (``recording`` in the scenario) the same accumulators as the run fed
+    them at every step.
     """
     if not result.complete:
         if result.online is None:
             raise ValueError("this result recorded only part of the run and carries no on-the-fly metrics")
         return result.online
-    md = min_distance(result)
-    sv = security_violation(result)
-    return Summary(
-        convergence_time=convergence_time(result),
-        min_distance=md.distance,
-        min_distance_time=md.time,
-        min_distance_pair=list(md.pair) if md.pair else None,
-        security_violation=sv.violated,
-        first_violation_time=sv.first_time,
-        violating_pairs=[list(p) for p in sv.pairs],
-        min_obstacle_distance=min_obstacle_distance(result),
-        obstacle_violation=obstacle_violation(result).violated,
-        control_effort=control_effort(result).tolist(),
-        saturated_fraction=saturated_fraction(result).tolist(),
-        infeasible_count=infeasible_count(result).tolist(),
-        limited_count=limited_count(result).tolist(),
-        failsafe_count=failsafe_count(result).tolist(),
-        fault_response=fault_response(result),
-        command_response=command_response(result),
-        lyapunov_nonincreasing=lyapunov_nonincreasing(result),
-        n_agents=result.n_agents,
-        duration=float(result.t[-1]),
-        dt=result.dt,
-    )
+    return evaluate_record(result)
+
+
+def study_columns(values: Summary | dict) -> dict:
+    """The columns of a study's table (compare, degrade) for one run: every registered metric's ``columns``."""
+    values = values.to_dict() if isinstance(values, Summary) else values
+    out: dict = {}
+    for _, metric in METRICS.items():
+        out.update(metric.columns(values))
+    return out
+
+
+def table_rows(values: Summary | dict) -> list[tuple[str, object, bool]]:
+    """The rows ``swarmfield run`` prints: (label, value, per-agent) in the registry's order."""
+    values = values.to_dict() if isinstance(values, Summary) else values
+    rows = []
+    for _, metric in METRICS.items():
+        for key, label in metric.table.items():
+            rows.append((label, values[key], key in metric.per_agent))
+    return rows

@@ -20,7 +20,6 @@ import io
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -34,6 +33,7 @@ from swarmfield.results.output import staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import builtin_text, load_scenario
 from swarmfield.scenario.load import parse_yaml as _parse_yaml
+from swarmfield.studies.rows import Row
 
 __all__ = ["SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_overrides", "headline"]
 
@@ -89,28 +89,6 @@ def law_overrides(law: str, has_obstacles: bool) -> list[str]:
     return [f"controller.law={name}"]
 
 
-@dataclass(frozen=True)
-class Row:
-    """One run of the matrix. Distances in m, times in s, effort in m/s."""
-
-    scenario: str
-    law: str
-    safety: str
-    agents: int
-    convergence_time: float | None
-    min_distance: float | None
-    violating_pairs: int
-    first_violation_time: float | None
-    min_obstacle_distance: float | None
-    obstacle_violation: bool
-    infeasible_samples: int
-    infeasible_agents: int
-    control_effort_mean: float
-    saturated_time_mean: float
-    wall_s: float
-    overrides: str
-
-
 def _run_cell(scenario: str, law: str, safety: str):
 
     base, extra, _ = SCENARIOS[scenario]
@@ -124,23 +102,9 @@ def _run_cell(scenario: str, law: str, safety: str):
     t0 = time.perf_counter()
     result = simulate(scn)
     wall = time.perf_counter() - t0
-    s = summary(result)
-    inf = np.asarray(s.infeasible_count)
-    row = Row(
-        scenario=scenario,
-        law=law,
-        safety=safety,
-        agents=n,
-        convergence_time=s.convergence_time,
-        min_distance=s.min_distance,
-        violating_pairs=len(s.violating_pairs),
-        first_violation_time=s.first_violation_time,
-        min_obstacle_distance=s.min_obstacle_distance,
-        obstacle_violation=s.obstacle_violation,
-        infeasible_samples=int(inf.sum()),
-        infeasible_agents=int((inf > 0).sum()),
-        control_effort_mean=float(np.mean(s.control_effort)),
-        saturated_time_mean=float(np.mean(s.saturated_fraction) * s.duration),
+    row = Row.of_run(
+        {"scenario": scenario, "law": law, "safety": safety, "agents": n},
+        summary(result),
         wall_s=wall,
         overrides=" ".join(f"--set {o}" for o in overrides),
     )
@@ -259,11 +223,11 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
 
 def _csv(rows: list[Row]) -> str:
     buf = io.StringIO()
-    fields = list(asdict(rows[0]).keys()) if rows else list(Row.__dataclass_fields__)
+    fields = list(rows[0].to_dict()) if rows else ["scenario", "law", "safety", "agents"]
     writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in asdict(r).items()})
+        writer.writerow({k: ("" if v is None else v) for k, v in r.to_dict().items()})
     return buf.getvalue()
 
 

@@ -20,7 +20,6 @@ import io
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -33,8 +32,9 @@ from swarmfield.results.output import staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.compare import law_overrides
+from swarmfield.studies.rows import Row
 
-__all__ = ["FACTORS", "DEFAULT_LEVELS", "DegradeRow", "degrade"]
+__all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade"]
 
 FACTORS = ("position_noise", "velocity_noise", "latency", "loss")
 DEFAULT_LEVELS = {
@@ -43,22 +43,6 @@ DEFAULT_LEVELS = {
     "latency": (1, 2, 5, 10),
     "loss": (0.1, 0.3, 0.5, 0.8),
 }
-
-
-@dataclass(frozen=True)
-class DegradeRow:
-    """One run. Distances in m, times in s, effort in m/s."""
-
-    law: str
-    factor: str
-    level: float
-    convergence_time: float | None
-    min_distance: float | None
-    violating_pairs: int
-    failsafe_samples: int
-    control_effort_mean: float
-    wall_s: float
-    overrides: str
 
 
 def _check_levels(factor: str, levels) -> list[float]:
@@ -83,7 +67,7 @@ def degrade(
     out: str | Path = "degrade",
     log: Callable[[str], None] = lambda m: None,
     predict: bool = False,
-) -> list[DegradeRow]:
+) -> list[Row]:
     """Run the sweep and write ``degrade.md``, ``degrade.csv`` and ``figures/<metric>.png`` into ``out``.
 
     Parameters
@@ -131,15 +115,9 @@ def degrade(
         t0 = time.perf_counter()
         s = summary(simulate(scn))
         wall = time.perf_counter() - t0
-        row = DegradeRow(
-            law=law,
-            factor=factor,
-            level=float(level),
-            convergence_time=s.convergence_time,
-            min_distance=s.min_distance,
-            violating_pairs=len(s.violating_pairs),
-            failsafe_samples=int(np.sum(s.failsafe_count)),
-            control_effort_mean=float(np.mean(s.control_effort)) if s.control_effort else 0.0,
+        row = Row.of_run(
+            {"law": law, "factor": factor, "level": float(level)},
+            s,
             wall_s=wall,
             overrides=" ".join(f"--set {o!r}" if " " in o else f"--set {o}" for o in overrides),
         )
@@ -199,10 +177,12 @@ def _markdown(scenario, rows, period, predict=False) -> str:
 
 def _csv(rows) -> str:
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(DegradeRow.__dataclass_fields__), lineterminator="\n")
+    writer = csv.DictWriter(
+        buf, fieldnames=list(rows[0].to_dict()) if rows else ["law", "factor", "level"], lineterminator="\n"
+    )
     writer.writeheader()
     for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in asdict(r).items()})
+        writer.writerow({k: ("" if v is None else v) for k, v in r.to_dict().items()})
     return buf.getvalue()
 
 
