@@ -76,8 +76,6 @@ def test_user_family_from_a_scenario_file(tmp_path, rational_family):
 
 def test_plugins_from_entry_points(monkeypatch):
     """A family of another package, found through the ``swarmfield.potentials`` entry points."""
-    import importlib.metadata as md
-
     from swarmfield import registry
 
     class EP:
@@ -88,7 +86,6 @@ def test_plugins_from_entry_points(monkeypatch):
 
     monkeypatch.setattr(registry, "entry_points", lambda group: [EP()] if group == "swarmfield.potentials" else [])
     monkeypatch.setattr(POTENTIALS, "_plugins_loaded", False)
-    assert md is not None
     try:
         scn = load_scenario("case1", ["controller.repulsive.type=test_plugin_family", "duration=0.2"])
         assert scn.controller.repulsive.type == "test_plugin_family"

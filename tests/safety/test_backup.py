@@ -8,7 +8,8 @@ import pytest
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.motion import infeasible_count
 from swarmfield.metrics.summary import summary
-from swarmfield.safety.backup import backup_filter, braking_gap, braking_trajectory, deviation_gain
+from swarmfield.safety.backup import backup_filter
+from swarmfield.safety.braking import braking_gap, braking_trajectory, deviation_gain
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import sense
 

@@ -15,7 +15,7 @@ with phi = exp(-dt / tau) and xi_n standard normal from the run's one
 generator, g_0 from the stationary law N(0, sigma^2). Gusts are constant
 within a step; their change at a step boundary is added to the ground
 velocity (the air mass carries the vehicle; the vehicle's own dynamics then
-respond, :mod:`swarmfield.vehicles`). Agents' gusts are independent (no
+respond, :mod:`swarmfield.dynamics.vehicles`). Agents' gusts are independent (no
 spatial correlation: the hardest case for separation). "Dryden-like", not
 Dryden: the lateral and vertical Dryden filters are of second order.
 

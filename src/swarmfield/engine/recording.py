@@ -117,56 +117,37 @@ class Recorder:
         """Keep sample ``si`` of the block (call only where :meth:`wants`)."""
         ids, inv = samples.ids, samples.inv
         t = float(samples.t[si])
-
-        def at(a):
-            return None if a is None else a[si]
-
-        ev = Samples(
-            n=samples.n[si : si + 1],
-            t=samples.t[si : si + 1],
-            x=samples.x[si],
-            c=samples.c,
-            b=samples.b,
-            v=samples.v[si],
-            applied=samples.applied[si],
-            saturated=samples.saturated[si],
-            neighbour=samples.neighbour[si],
-            obstacle=samples.obstacle[si],
-            filtered=at(samples.filtered),
-            infeasible=at(samples.infeasible),
-            limited=at(samples.limited),
-            failsafe=at(samples.failsafe),
-            info_age=at(samples.info_age),
-        )
-        law = {f: getattr(samples.law, f)[si] for f in ("acceleration", "V", "V_r", "V_o", "dV_r", "dV_o")}
         sel = self.agents if inv is None else (inv if self.agents is None else inv[self.agents])
         take = (lambda a: a) if sel is None else (lambda a: a[:, sel])
-        nbr = ev.neighbour
-        if ids is not None:
-            nbr = np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
-        none = np.zeros(ev.saturated.shape, dtype=bool)
-        source = {
-            "positions": ev.x,
-            "velocities": ev.v,
-            "acceleration": ev.applied,
-            "desired_acceleration": law["acceleration"],
-            "saturated": ev.saturated,
-            "neighbour": nbr,
-            "obstacle": ev.obstacle,
-            # without a safety filter nothing is ever filtered or infeasible
-            "filtered": none if ev.filtered is None else ev.filtered,
-            "infeasible": none if ev.infeasible is None else ev.infeasible,
-            "limited": none if ev.limited is None else ev.limited,
-            "failsafe": none if ev.failsafe is None else ev.failsafe,
+
+        def flags(a):  # without a filter nothing is filtered or infeasible, and so on
+            return np.zeros(samples.saturated.shape[1:], dtype=bool) if a is None else a[si]
+
+        def neighbour():
+            nbr = samples.neighbour[si]
+            return nbr if ids is None else np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
+
+        law = samples.law
+        source = {  # each field made only if recorded
+            "positions": lambda: samples.x[si],
+            "velocities": lambda: samples.v[si],
+            "acceleration": lambda: samples.applied[si],
+            "desired_acceleration": lambda: law.acceleration[si],
+            "saturated": lambda: samples.saturated[si],
+            "neighbour": neighbour,
+            "obstacle": lambda: samples.obstacle[si],
+            "target_index": lambda: samples.target_index[si],
+            "filtered": lambda: flags(samples.filtered),
+            "infeasible": lambda: flags(samples.infeasible),
+            "limited": lambda: flags(samples.limited),
+            "failsafe": lambda: flags(samples.failsafe),
             # with perfect sensing the information is current
-            "info_age": np.zeros(ev.saturated.shape) if ev.info_age is None else ev.info_age,
+            "info_age": lambda: (
+                np.zeros(samples.saturated.shape[1:]) if samples.info_age is None else samples.info_age[si]
+            ),
+            **{name: (lambda name=name: getattr(law, name)[si]) for name in ("V", "V_r", "V_o", "dV_r", "dV_o")},
         }
-        values = {}
-        for key in self.fields:
-            if key == "target_index":
-                values[key] = samples.target_index[si]
-            else:
-                values[key] = take(source[key] if key in source else law[key])
+        values = {key: source[key]() if key == "target_index" else take(source[key]()) for key in self.fields}
         if self.stream_to is None:
             for key, arr in values.items():
                 self.rec[key][self.k] = arr

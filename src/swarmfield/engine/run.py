@@ -266,26 +266,25 @@ def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) 
 def _step(run: _Run, now: StepInput, applied: np.ndarray, f0) -> None:
     """Advance ``run.y`` by one step from ``now.t`` under ``applied`` (the command evaluated at y)."""
     dt, method, plant, loop = run.scn.dt, run.method, run.plant, run.loop
-    if plant is not None:
-        if run.hold_every is None:
+    if plant is None and run.hold_every is None:
+        run.y = loop.advance(method, run.y, dt, now, applied)  # the loop closed at every stage
+        return
+    if run.hold_every is None:
 
-            def rhs(_t, state):
-                return plant.rates(state, loop.evaluate(state[0], state[1], now).applied)
-        else:
-
-            def rhs(_t, state, a=applied):
-                return plant.rates(state, a)
-
-        run.y = method.step(rhs, now.t, run.y, dt, f0=f0)
-        plant.after_step(run.y, run.rng)
-    elif run.hold_every is None:
-        run.y = loop.advance(method, run.y, dt, now, applied)
+        def command(state):
+            return loop.evaluate(state[0], state[1], now).applied
     else:
-        # Zero-order hold: the acceleration is a constant of the step.
-        def rhs(_t, state, a=applied):
-            return np.stack([state[1], a])
 
-        run.y = method.step(rhs, now.t, run.y, dt, f0=np.stack([run.y[1], applied]))
+        def command(state):  # zero-order hold: the command is a constant of the step
+            return applied
+
+    if plant is None:
+        run.y = method.step(
+            lambda _t, st: np.stack([st[1], command(st)]), now.t, run.y, dt, f0=np.stack([run.y[1], applied])
+        )
+    else:
+        run.y = method.step(lambda _t, st: plant.rates(st, command(st)), now.t, run.y, dt, f0=f0)
+        plant.after_step(run.y, run.rng)
 
 
 def _finish(run: _Run) -> list[SimulationResult]:

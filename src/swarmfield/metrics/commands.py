@@ -80,6 +80,12 @@ class CommandResponse(Metric):
         entries = self.scn.targets
         two = self.N >= 2
         ids = s.ids
+        pairs: dict = {}  # (sample, swarm) -> the keys of its pairs in violation
+        if two and len(s.pairs):
+            rows = s.pairs
+            starts = np.flatnonzero(np.r_[True, np.any(rows[1:, :2] != rows[:-1, :2], axis=1)])
+            for lo, hi in zip(starts, np.r_[starts[1:], len(rows)]):
+                pairs[(int(rows[lo, 0]), int(rows[lo, 1]))] = rows[lo:hi, 2]
         for si in range(s.S):  # the judgements follow the timeline sample by sample
             n, x, v, tidx, anorm = int(s.n[si]), s.x[si], s.v[si], s.target_index[si], s.anorm[si]
             d = s.nearest_distance[si] if two else np.full(x.shape[:2], np.inf)
@@ -101,8 +107,8 @@ class CommandResponse(Metric):
                         e = (v[b] - now)[moved]
                         past = np.einsum("nk,nk->n", e, change[moved] / size[moved, None]) / size[moved]
                         self.overshoot[b, k] = max(self.overshoot[b, k], float(np.nanmax(past, initial=-np.inf)))
-                if two and s.inside[si, b].any():
-                    self.pairs[b][k] = np.union1d(self.pairs[b][k], s.pair_keys(si, b))
+                if (si, b) in pairs:
+                    self.pairs[b][k] = np.union1d(self.pairs[b][k], pairs[(si, b)])
             self.prev_a, self.prev_tidx = anorm, np.asarray(tidx).copy()
 
     def permute(self, perm: np.ndarray) -> None:

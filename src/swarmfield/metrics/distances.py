@@ -90,10 +90,11 @@ class SecurityViolations(Metric):
         if self.ctx.N < 2:
             return
         hit = s.inside.any(axis=2)  # (S, B)
-        for si, b in zip(*np.nonzero(hit)):
+        first = np.argmax(hit, axis=0)
+        for b in np.flatnonzero(hit.any(axis=0)):
             if np.isnan(self.first[b]):
-                self.first[b] = s.t[si]
-            self.pairs[b] = np.union1d(self.pairs[b], s.pair_keys(int(si), int(b)))
+                self.first[b] = s.t[first[b]]
+            self.pairs[b] = np.union1d(self.pairs[b], s.pairs[s.pairs[:, 1] == b, 2])
 
     def result(self, b: int, ids=None) -> dict:
         violated = not np.isnan(self.first[b])

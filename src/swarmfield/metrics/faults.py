@@ -53,13 +53,14 @@ class FaultResponse(Metric):
         if self.ctx.N < 2:
             return
         N = self.ctx.N
-        for si, b in zip(*np.nonzero(s.inside.any(axis=2))):
-            keys = s.pair_keys(int(si), int(b))
-            lo, hi = keys // N, keys % N
-            for f, (member, start) in enumerate(zip(self.members, self.onset)):
-                if s.n[si] >= start:
-                    hit = member[lo] | member[hi]
-                    self.pairs[b][f] = np.union1d(self.pairs[b][f], keys[hit])
+        rows = s.pairs
+        if not len(rows):
+            return
+        lo, hi = rows[:, 2] // N, rows[:, 2] % N
+        for f, (member, start) in enumerate(zip(self.members, self.onset)):
+            hit = (s.n[rows[:, 0]] >= start) & (member[lo] | member[hi])
+            for b in np.unique(rows[hit, 1]):
+                self.pairs[b][f] = np.union1d(self.pairs[b][f], rows[hit & (rows[:, 1] == b), 2])
 
     def result(self, b: int, ids=None) -> dict:
         out = []

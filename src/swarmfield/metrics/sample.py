@@ -11,7 +11,7 @@ once per block, on first use.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from functools import cached_property
 from typing import Any, Protocol
 
@@ -22,56 +22,125 @@ from scipy.spatial import cKDTree
 from swarmfield.scenario.targets import target_velocities
 from swarmfield.sensing.neighbourhood import k_nearest
 
-__all__ = ["Samples", "Observer", "violating_pairs_of"]
+__all__ = ["Samples", "Observer", "violating_rows", "violating_pairs_of", "nearest_with_distance"]
 
 #: Up to this many agents inside their security distance at one sample, their pairs are found by a
 #: compiled scan of every agent; beyond, through a k-d tree (a jam can hold thousands).
 SCAN_UP_TO = 256
 
 
+#: Up to this many agents, the nearest neighbours of a block are found by one compiled scan of
+#: every pair (ties to the lowest index, as the engine's searches); beyond, by the cell lists.
+NEAREST_SCAN_UP_TO = 512
+
+
 @njit(cache=True, parallel=True)
-def _scan(x, c, rows):  # pragma: no cover - compiled
-    """For each row agent i: the agents j != i with |x_i - x_j| < c_i, as a mask (len(rows), N)."""
-    N = x.shape[0]
-    out = np.zeros((rows.shape[0], N), dtype=np.bool_)
-    for m in prange(rows.shape[0]):
-        i = rows[m]
+def _nearest_scan(x):  # pragma: no cover - compiled
+    """Nearest other agent and its distance for every row of x (L, N, 3); -1 and inf where none."""
+    L, N, _ = x.shape
+    idx = np.full((L, N), -1, dtype=np.int64)
+    dist = np.full((L, N), np.inf)
+    for m in prange(L * N):
+        ell = m // N
+        i = m % N
+        best = np.inf
         for j in range(N):
             if j != i:
-                r0 = x[i, 0] - x[j, 0]
-                r1 = x[i, 1] - x[j, 1]
-                r2 = x[i, 2] - x[j, 2]
-                out[m, j] = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2) < c[i]
-    return out
+                r0 = x[ell, i, 0] - x[ell, j, 0]
+                r1 = x[ell, i, 1] - x[ell, j, 1]
+                r2 = x[ell, i, 2] - x[ell, j, 2]
+                d = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+                if d < best:  # NaN (a vanished agent) never is
+                    best = d
+                    idx[ell, i] = j
+        dist[ell, i] = best
+    return idx, dist
 
 
-def violating_pairs_of(x: np.ndarray, c: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every pair (i, j), i != j, closer than max(c_i, c_j) at one instant: positions ``x`` (N, 3),
-    security distances ``c`` (N,), ``inside`` (N,) the agents whose nearest neighbour is within c_i.
+def nearest_with_distance(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Each agent's true nearest neighbour in x (..., N, 3), ties to the lowest index (-1 where
+    none), and its distance (inf where none) when the compiled scan found it (None otherwise)."""
+    shape = x.shape
+    flat = np.ascontiguousarray(x.reshape(-1, shape[-2], 3), dtype=np.float64)
+    if shape[-2] <= NEAREST_SCAN_UP_TO:
+        idx, dist = _nearest_scan(flat)
+        return idx.reshape(shape[:-1]), dist.reshape(shape[:-1])
+    return k_nearest(flat, 1)[..., 0].reshape(shape[:-1]), None
+
+
+@njit(cache=True)
+def _closer(x, ell, i, j, ci):  # pragma: no cover - compiled
+    r0 = x[ell, i, 0] - x[ell, j, 0]
+    r1 = x[ell, i, 1] - x[ell, j, 1]
+    r2 = x[ell, i, 2] - x[ell, j, 2]
+    return np.sqrt(r0 * r0 + r1 * r1 + r2 * r2) < ci
+
+
+@njit(cache=True)
+def _pair_scan(x, c, inside):  # pragma: no cover - compiled
+    """Rows (l, lo, hi), each pair once, with |x_i - x_j| < max(c_i, c_j) found from the inside
+    agents of every row l of x (L, N, 3); a pair both of whose agents find it is kept from the lower."""
+    L, N, _ = x.shape
+    out = np.empty((16, 3), dtype=np.int64)
+    k = 0
+    for ell in range(L):
+        for i in range(N):
+            if not inside[ell, i]:
+                continue
+            for j in range(N):
+                if j == i or not _closer(x, ell, i, j, c[ell, i]):
+                    continue
+                if j < i and inside[ell, j] and _closer(x, ell, j, i, c[ell, j]):
+                    continue  # j found it already
+                if k == out.shape[0]:
+                    grown = np.empty((2 * k, 3), dtype=np.int64)
+                    grown[:k] = out
+                    out = grown
+                out[k, 0] = ell
+                out[k, 1] = min(i, j)
+                out[k, 2] = max(i, j)
+                k += 1
+    return out[:k]
+
+
+def _pairs_by_tree(x: np.ndarray, c: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j), j != i, with |x_i - x_j| < c_i for the agents ``rows`` of one instant x (N, 3)."""
+    alive = np.flatnonzero(np.isfinite(x).all(axis=1))  # vanished agents (NaN) are nobody's neighbour
+    found = cKDTree(x[alive]).query_ball_point(x[rows], r=np.nextafter(c[rows], 0.0))
+    i = np.repeat(rows, [len(f) for f in found])
+    j = alive[np.concatenate([np.asarray(f, dtype=np.int64) for f in found])] if len(i) else np.zeros(0, np.int64)
+    keep = i != j
+    return i[keep], j[keep]
+
+
+def violating_rows(x: np.ndarray, c: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Every pair closer than max(c_i, c_j) in every row of x (L, N, 3) (c, inside: (L, N)), as rows
+    (l, lo, hi), each pair once per row, in order of l.
 
     Exact: in a pair closer than max(c_i, c_j), the agent with the larger c has its nearest
     neighbour within its own c, so it is ``inside``, and a search of radius c_i around every
-    inside agent finds every such pair. Returns the two index arrays (each pair once, i < j).
+    inside agent finds every such pair. Rows with more than :data:`SCAN_UP_TO` agents inside (a
+    jam) are searched with a k-d tree, the others by one compiled scan.
     """
-    rows = np.flatnonzero(inside)
-    if not len(rows):
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty
-    if len(rows) <= SCAN_UP_TO:
-        hit = _scan(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64), rows)
-        a, j = np.nonzero(hit)
-        i = rows[a]
-    else:
-        alive = np.flatnonzero(np.isfinite(x).all(axis=1))  # vanished agents (NaN) are nobody's neighbour
-        tree = cKDTree(x[alive])
-        found = tree.query_ball_point(x[rows], r=np.nextafter(c[rows], 0.0))
-        i = np.repeat(rows, [len(f) for f in found])
-        j = alive[np.concatenate([np.asarray(f, dtype=np.int64) for f in found])] if len(i) else np.zeros(0, int)
-        keep = i != j
-        i, j = i[keep], j[keep]
-    lo, hi = np.minimum(i, j), np.maximum(i, j)
-    keys = np.unique(lo.astype(np.int64) * len(x) + hi)
-    return keys // len(x), keys % len(x)
+    L, N, _ = x.shape
+    crowded = inside.sum(axis=1) > SCAN_UP_TO
+    parts = [_pair_scan(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64),
+                        inside & ~crowded[:, None])]  # fmt: skip
+    for ell in np.flatnonzero(crowded):
+        i, j = _pairs_by_tree(x[ell], c[ell], np.flatnonzero(inside[ell]))
+        parts.append(np.stack([np.full(len(i), ell), i, j], axis=1))
+    if len(parts) == 1:
+        return parts[0]  # one compiled scan: each pair once, rows in order
+    rows = np.concatenate(parts)
+    lo, hi = np.minimum(rows[:, 1], rows[:, 2]), np.maximum(rows[:, 1], rows[:, 2])
+    keys = np.unique((rows[:, 0] * N + lo) * N + hi)
+    return np.stack([keys // (N * N), (keys // N) % N, keys % N], axis=1)
+
+
+def violating_pairs_of(x: np.ndarray, c: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`violating_rows` of one instant x (N, 3): the pairs (i, j), i < j."""
+    rows = violating_rows(x[None], c[None], inside[None])
+    return rows[:, 1], rows[:, 2]
 
 
 @dataclass(frozen=True)
@@ -117,7 +186,6 @@ class Samples:
     failsafe: np.ndarray | None = None
     info_age: np.ndarray | None = None
     law: Any = None
-    _pairs: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def one(cls, n: int, t: float, **arrays) -> Samples:
@@ -137,10 +205,10 @@ class Samples:
         def lift(a):
             return None if a is None else a[:, None]
 
-        nearest = k_nearest(x, 1)[..., 0] if N >= 2 else np.full(x.shape[:2], -1)
+        nearest, distance = nearest_with_distance(x) if N >= 2 else (np.full(x.shape[:2], -1), None)
         v_target = target_velocities(result) if result.velocities is not None else None
         S = len(result.t)
-        return cls(
+        block = cls(
             n=np.arange(S),
             t=np.asarray(result.t, dtype=np.float64),
             x=lift(x),
@@ -160,6 +228,9 @@ class Samples:
             limited=lift(result.limited),
             failsafe=lift(result.failsafe),
         )
+        if distance is not None:  # the scan's distances are the nearest_distance (cached: not computed twice)
+            block.__dict__["nearest_distance"] = distance[:, None]
+        return block
 
     @property
     def S(self) -> int:
@@ -193,16 +264,17 @@ class Samples:
         ee = np.einsum("sbnk,sbnk->sbn", e, e)
         return np.max(np.where(np.isnan(ee), 0.0, ee), axis=2, initial=0.0)
 
-    def pair_keys(self, s: int, b: int) -> np.ndarray:
-        """Keys lo * N + hi (agent indices) of every pair of swarm b closer than max(c_i, c_j) at
-        sample s of the block (exact, :func:`violating_pairs_of`); computed once per (s, b)."""
-        if (s, b) not in self._pairs:
-            i, j = violating_pairs_of(self.x[s, b], self.c[b], self.inside[s, b])
-            if self.ids is not None:
-                i, j = self.ids[i], self.ids[j]
-            N = self.x.shape[2]
-            self._pairs[(s, b)] = np.unique(np.minimum(i, j).astype(np.int64) * N + np.maximum(i, j))
-        return self._pairs[(s, b)]
+    @cached_property
+    def pairs(self) -> np.ndarray:
+        """Every pair closer than max(c_i, c_j) at every sample of the block (exact,
+        :func:`violating_rows`), as rows (s, b, key) with key = lo * N + hi in agent indices."""
+        S, B, N, _ = self.x.shape
+        c = np.broadcast_to(self.c[None], (S, B, N)).reshape(S * B, N)
+        rows = violating_rows(self.x.reshape(S * B, N, 3), c, self.inside.reshape(S * B, N))
+        lo, hi = rows[:, 1], rows[:, 2]
+        if self.ids is not None:
+            lo, hi = np.minimum(self.ids[lo], self.ids[hi]), np.maximum(self.ids[lo], self.ids[hi])
+        return np.stack([rows[:, 0] // B, rows[:, 0] % B, lo * N + hi], axis=1)
 
 
 class Observer(Protocol):

@@ -189,7 +189,7 @@ def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
 
 
 def command_timeline(result: SimulationResult, title: str = "Command timeline", snapshots: int = 6):
-    """The swarm's answer to each command (:mod:`swarmfield.commands`).
+    """The swarm's answer to each command (:mod:`swarmfield.scenario.targets`).
 
     Top: the swarm (x-y) at each command's onset and at the end (at most
     ``snapshots`` panels), with the slots of a formation shape then in
@@ -276,7 +276,7 @@ def standard_figures(result: SimulationResult, label: str = "") -> dict:
 def rmin_curve(curves: dict, security_distance: float = 1.0, title: str = "Minimum distance against start radius"):
     """Minimum pairwise distance of each run against its start radius, one line per label.
 
-    ``curves`` maps a label to an :class:`~swarmfield.rmin.RminResult`.
+    ``curves`` maps a label to an :class:`~swarmfield.studies.rmin.RminResult`.
     """
     fig, ax = plt.subplots(figsize=(7, 4))
     for label, res in curves.items():

@@ -55,10 +55,10 @@ class SimulationResult:
     infeasible : (S, N) bool, the filter's constraints and the bound could
         not all be met at t_n (its fallback was applied).
     limited : (S, N) bool, a vehicle limit changed the command at t_n
-        (:mod:`swarmfield.vehicles`; all false for point masses).
+        (:mod:`swarmfield.dynamics.vehicles`; all false for point masses).
     failsafe : (S, N) bool, the sensing failsafe was in command at t_n;
     info_age : (S, N) s, the age of each agent's neighbour information
-        (:mod:`swarmfield.perception`; false and zero with perfect sensing).
+        (:mod:`swarmfield.sensing.perception`; false and zero with perfect sensing).
     neighbour : (S, N) int, nearest neighbour at t_n (-1: none).
     obstacle : (S, N) int, nearest obstacle at t_n (-1: none).
     target_index : (S,) int, which target was active at t_n.
@@ -75,7 +75,7 @@ class SimulationResult:
     scenario : the validated scenario that made the run.
     seed : the seed of the run's random generator.
     versions : package versions.
-    formation : :class:`~swarmfield.formation.FormationPlan` or None, the
+    formation : :class:`~swarmfield.laws.shapes.FormationPlan` or None, the
         shapes the commands gave (slots as assigned), per target index.
     """
 

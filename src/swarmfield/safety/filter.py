@@ -33,9 +33,9 @@ k0 h >= 0 keeps h >= 0 for all time from any start with h >= 0 and
 h' + lam h >= 0.
 
 Each agent then solves  min |a - a_nom|^2  subject to its constraints and
-|a| <= u_max/m_i, exactly (:mod:`swarmfield.smallqp`). When they cannot all
+|a| <= u_max/m_i, exactly (:mod:`swarmfield.safety.smallqp`). When they cannot all
 be met, the agent is counted *infeasible* at that instant (recorded, see
-:func:`swarmfield.metrics.infeasible_count`) and the filter falls back, never
+:func:`swarmfield.metrics.motion.infeasible_count`) and the filter falls back, never
 silently: the least urgent constraint (the largest h, the farthest
 neighbour or obstacle) is dropped, and then the next, until the rest and
 the bound can be met (with every constraint dropped, the bound alone can).

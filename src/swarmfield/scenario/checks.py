@@ -23,7 +23,19 @@ from swarmfield.registry import (
 )
 from swarmfield.scenario.messages import nested_error
 
-__all__ = ["check"]
+__all__ = ["check", "vehicle_params"]
+
+
+def vehicle_params(spec, where: str):
+    """The registered model of a vehicle spec (``swarm.vehicle``) and its validated ``Params``,
+    checked by the model; errors named under ``where``."""
+    model = VEHICLES.get(spec.type, f"{where}.type")
+    try:
+        params = model.Params.model_validate(spec.params)
+    except ValidationError as err:
+        raise nested_error(where, err) from None
+    model.check(params, where)
+    return model, params
 
 
 def check(scn: Scenario) -> Scenario:
@@ -94,11 +106,7 @@ def check(scn: Scenario) -> Scenario:
             raise ScenarioError("swarm.vehicle", f"a list gives one vehicle per formation group; there are {have}")
     for i, veh in enumerate(sw.vehicles):
         where = f"swarm.vehicle[{i}]" if isinstance(sw.vehicle, list) else "swarm.vehicle"
-        model = VEHICLES.get(veh.type, f"{where}.type")
-        try:
-            model.check(model.Params.model_validate(veh.params), where)
-        except ValidationError as err:
-            raise nested_error(where, err) from None
+        vehicle_params(veh, where)
     if scn.wind is not None and scn.wind.gusts is not None and any(g < 0 for g in scn.wind.gusts.intensity):
         raise ScenarioError("wind.gusts.intensity", "must be >= 0 on every axis")
     for i, fault in enumerate(scn.faults):

@@ -213,7 +213,7 @@ def target_array(scn: Scenario) -> np.ndarray:
     out = np.empty((len(scn.targets), sum(sizes), 3))
     for k, tgt in enumerate(scn.targets):
         if tgt.waypoint is not None:
-            out[k] = np.nan  # state-dependent: swarmfield.commands.current_targets
+            out[k] = np.nan  # state-dependent: swarmfield.scenario.targets.current_targets
         elif tgt.groups is None:
             out[k] = tgt.velocity
         else:

@@ -15,7 +15,14 @@ from swarmfield.scenario.checks import check
 from swarmfield.scenario.messages import from_validation_error
 from swarmfield.scenario.overrides import apply_overrides
 
-__all__ = ["builtin_names", "builtin_text", "parse_yaml", "parse_scenario", "load_scenario", "scenario_to_yaml"]
+__all__ = [
+    "builtin_names",
+    "builtin_text",
+    "parse_yaml",
+    "parse_scenario",
+    "load_scenario",
+    "scenario_to_yaml",
+]
 
 
 def _folder():
@@ -71,13 +78,17 @@ def parse_scenario(data: dict) -> Scenario:
     return check(scn)
 
 
-def load_scenario(source: str | Path | dict, overrides: list[str] | None = None) -> Scenario:
+def load_scenario(
+    source: str | Path | dict, overrides: list[str] | None = None, values: dict[str, Any] | None = None
+) -> Scenario:
     """Load and validate a scenario.
 
     Parameters
     ----------
     source : path, built-in name, or an already-parsed mapping.
-    overrides : ``PATH=VALUE`` strings applied before validation.
+    overrides : ``PATH=VALUE`` strings (a user's ``--set``) applied before validation.
+    values : dotted path -> Python value, applied after ``overrides``: the typed way for a study
+        to build a scenario from another (``{"controller.law": "reynolds"}``).
 
     Raises
     ------
@@ -85,8 +96,8 @@ def load_scenario(source: str | Path | dict, overrides: list[str] | None = None)
         Naming the field and the problem.
     """
     data = source if isinstance(source, dict) else parse_yaml(_read_source(source))
-    if overrides:
-        data = apply_overrides(data, overrides)
+    if overrides or values:
+        data = apply_overrides(data, overrides or [], values)
     return parse_scenario(data)
 
 
@@ -104,12 +115,3 @@ def scenario_to_yaml(scn: Scenario) -> str:
     if data.get("commands"):
         data.pop("targets")  # filled in from the timeline; the file gives the timeline
     return yaml.safe_dump(_clean(data), sort_keys=False, default_flow_style=None)
-
-
-def with_values(scn: Scenario, values: dict[str, Any]) -> Scenario:
-    """``scn`` with keys set by dotted path (``{"controller.law": "reynolds"}``), validated and checked
-    again: the typed way for a study to build a scenario from another."""
-    data = scn.model_dump(exclude_unset=True)
-    if data.get("commands"):
-        data.pop("targets", None)
-    return parse_scenario(apply_overrides(data, [], values))

@@ -9,7 +9,7 @@ import yaml
 
 from swarmfield.errors import ScenarioError
 
-__all__ = ["apply_overrides", "set_path"]
+__all__ = ["apply_overrides", "set_path", "as_set_option"]
 
 
 def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
@@ -61,3 +61,11 @@ def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | N
     for path, value in (values or {}).items():
         set_path(data, path, copy.deepcopy(value), label=path)
     return data
+
+
+def as_set_option(path: str, value: Any) -> str:
+    """``--set PATH=VALUE`` that reproduces ``value`` on the command line (for reports; quoted when it
+    holds a space)."""
+    text = yaml.safe_dump(value, default_flow_style=True, width=1 << 30).strip().removesuffix("...").strip()
+    item = f"{path}={text}"
+    return f"--set '{item}'" if " " in item else f"--set {item}"

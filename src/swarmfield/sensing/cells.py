@@ -392,7 +392,7 @@ class CellList:
         self.trackers: list[NeighbourTracker] = []
 
     def nearest(self, positions: np.ndarray) -> np.ndarray:
-        """See :class:`~swarmfield.neighbours.NeighbourSearch`. ``positions``: (B, N, 3), m."""
+        """See :class:`~swarmfield.sensing.neighbours.NeighbourSearch`. ``positions``: (B, N, 3), m."""
         B, N, _ = positions.shape
         while len(self.trackers) < B:
             self.trackers.append(NeighbourTracker())

@@ -1,8 +1,8 @@
 """What one agent senses: its k nearest neighbours within range, and the obstacles.
 
 The thesis's agent sees only its nearest neighbour. The laws of the
-literature (:mod:`swarmfield.apf`, :mod:`swarmfield.flocking`,
-:mod:`swarmfield.boids`, :mod:`swarmfield.orca`) and the safety filter
+literature (:mod:`swarmfield.laws.apf`, :mod:`swarmfield.laws.flocking`,
+:mod:`swarmfield.laws.boids`, :mod:`swarmfield.laws.orca`) and the safety filter
 (:mod:`swarmfield.safety`) use a *neighbourhood*: the ``k`` nearest other
 agents (``controller.neighbours``) that lie within the sensing range
 (``swarm.sensing_range``), and every obstacle (obstacles are static map
@@ -59,13 +59,13 @@ class Neighbourhood:
         The neighbours' bounds, m/s^2 (own bound in unused slots).
     p_o : (B, N, M, 3)
         x_i - x_o for every obstacle o (m), x_o its nearest surface point
-        (:mod:`swarmfield.obstacles`); M may be 0.
+        (:mod:`swarmfield.sensing.obstacles`); M may be 0.
     p_oc, obstacle_radius, obstacle_vertical : (B, N, M, 3), (M,), (M,) or None
         With spheres or cylinders: x_i less each obstacle's centre (base
         point), its radius (0 for a point), and whether it is a vertical
         cylinder (the safety filter's exact view of the shapes).
     formation_slot, formation_slot_j, formation_spacing : (B, N, 3), (B, N, K, 3), (B, 1) or None
-        Under a formation shape (:mod:`swarmfield.formation`): own slot r_i
+        Under a formation shape (:mod:`swarmfield.laws.shapes`): own slot r_i
         and the neighbours' r_j (m; NaN where the shape is a spacing), and
         the spacing (m; NaN under slots). None without one.
     """
@@ -120,7 +120,7 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
     -------
     (B, N, K) int64 with K = min(k, N - 1) (at least 1), nearest first, ties
     to the lowest index; -1 where fewer than K agents are in range. An agent
-    whose position is not finite (vanished, :mod:`swarmfield.faults`) is
+    whose position is not finite (vanished, :mod:`swarmfield.dynamics.faults`) is
     nobody's neighbour and has none.
     """
     B, N, _ = x.shape
@@ -178,7 +178,7 @@ def sense(
     geometry=None,
 ) -> Neighbourhood:
     """Build every agent's :class:`Neighbourhood` (shapes as there; ``obstacles`` (M, 3); ``geometry``
-    an :class:`~swarmfield.obstacles.ObstacleGeometry` when some are spheres or cylinders)."""
+    an :class:`~swarmfield.sensing.obstacles.ObstacleGeometry` when some are spheres or cylinders)."""
     B, N, _ = x.shape
     index = k_nearest(x, k, sensing_range)
     c_full = np.ascontiguousarray(np.broadcast_to(c, (B, N)), dtype=np.float64)

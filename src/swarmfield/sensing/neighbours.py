@@ -19,7 +19,7 @@ search gives the same trajectories. Register a new one with
 selects it.
 
 :class:`BruteForce` is the reference: all pairs, O(N^2) per swarm.
-``cell_list`` (:mod:`swarmfield.cells`) gives the same answers in O(N) for
+``cell_list`` (:mod:`swarmfield.sensing.cells`) gives the same answers in O(N) for
 large swarms.
 """
 

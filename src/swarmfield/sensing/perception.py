@@ -9,7 +9,7 @@ sample n, for every agent:
 
 1. the frame on offer is the swarm as it was ``latency`` samples earlier
    (the neighbours chosen then, from the positions then, as
-   :func:`swarmfield.sensing.sense` does), each neighbour's position and
+   :func:`swarmfield.sensing.neighbourhood.sense` does), each neighbour's position and
    velocity plus independent Gaussian noise of standard deviation
    ``position_noise`` (m) and ``velocity_noise`` (m/s) per axis;
 2. with probability ``loss`` the whole frame is lost, and the agent keeps the
@@ -21,7 +21,7 @@ sample n, for every agent:
 4. if the age exceeds ``timeout`` (s), the agent's failsafe takes over:
    ``hold`` (zero acceleration: keep the velocity) or ``brake`` (the bound
    against its own velocity), whatever the law and the filter said; recorded
-   (``failsafe``) and counted (:func:`swarmfield.metrics.failsafe_count`).
+   (``failsafe``) and counted (:func:`swarmfield.metrics.motion.failsafe_count`).
 
 With ``predict: true`` each agent dead-reckons its neighbours: it places
 each at x_j + v_j age, its received position carried forward by its received

@@ -13,7 +13,7 @@ size's alone):
   (``ClosedLoop.advance`` plus the evaluation at t_n that the simulator
   makes anyway);
 - (b) the baseline written the obvious way, in the same process: the numpy
-  law (:class:`~swarmfield.law.ThesisLaw`) with ``scipy.spatial.cKDTree``
+  law (:class:`~swarmfield.laws.thesis.ThesisLaw`) with ``scipy.spatial.cKDTree``
   rebuilt and queried at every RK4 stage (``workers=-1``);
 - (c) a lower bound on the step time: the bytes a step must move at the
   least (each of the 4 stages reads the state, 48 B per agent, and the step
@@ -98,7 +98,7 @@ def make_swarm(n: int, dim: int, rng: np.random.Generator):
 
 def _scenario(n: int):
 
-    return load_scenario("case1", [f"swarm.formation.ring.count={n}", "controller.repulsive.type=sinusoidal"])
+    return load_scenario("case1", values={"swarm.formation.ring.count": n, "controller.repulsive.type": "sinusoidal"})
 
 
 def _loops(n: int):

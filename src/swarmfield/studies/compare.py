@@ -1,11 +1,11 @@
 """``swarmfield compare``: a matrix of laws, with and without the safety filter, by scenarios.
 
 Every cell is one run of a built-in scenario with the law (and filter)
-swapped in by ``--set``-style overrides, so that a cell can be re-run by
-hand with ``swarmfield run``: the report prints the overrides. The metrics
-are those of :func:`swarmfield.metrics.summary`, reduced to one row per
-run: t_c, minimum distance, violations, infeasibility, control effort and
-time saturated.
+swapped in by value (``load_scenario(name, values=...)``); the report prints
+the same changes as ``--set`` options, so that a cell can be re-run by hand
+with ``swarmfield run``. The columns are every registered metric's
+(:func:`swarmfield.metrics.summary.study_columns`): t_c, minimum distance,
+violations, infeasibility, control effort, time saturated, ...
 
 Law names: ``thesis:<family>`` (Eq. 2.46 with the gradient, gaussian or
 sinusoidal potential), ``gradient_apf[:<family>]`` (default family
@@ -31,30 +31,30 @@ from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import staged_directory
 from swarmfield.results.plots import save
-from swarmfield.scenario.load import builtin_text, load_scenario
-from swarmfield.scenario.load import parse_yaml as _parse_yaml
+from swarmfield.scenario.load import load_scenario
+from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.rows import Row
 
-__all__ = ["SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_overrides", "headline"]
+__all__ = ["SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_values", "headline"]
 
-#: name -> (built-in scenario, overrides, what it is)
-SCENARIOS: dict[str, tuple[str, list[str], str]] = {
+#: name -> (built-in scenario, its changes as path -> value, what it is)
+SCENARIOS: dict[str, tuple[str, dict, str]] = {
     **{
-        f"case1_r{r}": ("case1", [f"swarm.formation.ring.radius={r}"], f"thesis Case I at r = {r} m")
+        f"case1_r{r}": ("case1", {"swarm.formation.ring.radius": r}, f"thesis Case I at r = {r} m")
         for r in (5, 6, 7, 8)
     },
-    "case2": ("case2", [], "thesis Case II (target switch)"),
+    "case2": ("case2", {}, "thesis Case II (target switch)"),
     **{
         f"obstacles_v{v}": (
             "obstacles",
-            [f"swarm.velocities=[[{v}, 0, 0], [-{v}, 0, 0]]"],
+            {"swarm.velocities": [[v, 0, 0], [-v, 0, 0]]},
             f"thesis obstacle case, head-on at {v} m/s",
         )
         for v in (5, 10, 15)
     },
-    "head_on": ("head_on", [], "two groups of 100 crossing head-on"),
-    "lattices_90": ("lattices_90", [], "two 10,000-agent lattices crossing at 90 degrees"),
-    "dense_random": ("dense_random", [], "200 agents from a dense random start"),
+    "head_on": ("head_on", {}, "two groups of 100 crossing head-on"),
+    "lattices_90": ("lattices_90", {}, "two 10,000-agent lattices crossing at 90 degrees"),
+    "dense_random": ("dense_random", {}, "200 agents from a dense random start"),
 }
 
 DEFAULT_LAWS = (
@@ -72,29 +72,28 @@ FAMILIES = ("gradient", "gaussian", "sinusoidal")
 FIGURE_AGENTS = 400
 
 
-def law_overrides(law: str, has_obstacles: bool) -> list[str]:
-    """The overrides that select ``law`` (see the module docstring)."""
+def law_values(law: str, has_obstacles: bool) -> dict:
+    """The scenario changes (path -> value) that select ``law`` (see the module docstring)."""
     name, _, family = law.partition(":")
     if name in ("thesis", "gradient_apf"):
         family = family or ("gradient" if name == "gradient_apf" else "")
         if family not in FAMILIES:
             raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(FAMILIES)}")
-        out = [f"controller.law={name}", f"controller.repulsive.type={family}"]
+        out = {"controller.law": name, "controller.repulsive.type": family}
         if has_obstacles:
-            out.append(f"controller.obstacle.type={family}")
+            out["controller.obstacle.type"] = family
         return out
     if family or name not in ("olfati_saber", "reynolds", "orca", "formation"):
         known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, formation"
         raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
-    return [f"controller.law={name}"]
+    return {"controller.law": name}
 
 
 def _run_cell(scenario: str, law: str, safety: str):
 
     base, extra, _ = SCENARIOS[scenario]
-    data = _parse_yaml(builtin_text(base))
-    overrides = extra + law_overrides(law, bool(data.get("obstacles"))) + [f"controller.safety={safety}"]
-    scn = load_scenario(data, overrides)
+    values = {**extra, **law_values(law, bool(load_scenario(base).obstacles)), "controller.safety": safety}
+    scn = load_scenario(base, values=values)
     n = scn.n_agents
     if n > FIGURE_AGENTS * 5:
         step = n // FIGURE_AGENTS
@@ -106,7 +105,7 @@ def _run_cell(scenario: str, law: str, safety: str):
         {"scenario": scenario, "law": law, "safety": safety, "agents": n},
         summary(result),
         wall_s=wall,
-        overrides=" ".join(f"--set {o}" for o in overrides),
+        overrides=" ".join(as_set_option(p, v) for p, v in values.items()),
     )
     return row, result
 
@@ -263,7 +262,7 @@ def compare(
     """Run the matrix and write ``comparison.md``, ``comparison.csv`` and ``figures/<scenario>.png`` into ``out``.
 
     Nothing is written until every run has finished; then all files at once
-    (:func:`swarmfield.output.staged_directory`).
+    (:func:`swarmfield.results.output.staged_directory`).
     """
     laws, scenarios, safety = list(laws), list(scenarios), list(safety)
     for name, values, known in (
@@ -278,7 +277,7 @@ def compare(
                 if v not in known:
                     raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
     for law in laws:
-        law_overrides(law, True)  # validates the name before anything runs
+        law_values(law, True)  # validates the name before anything runs
     rows, cells, skipped = run_matrix(laws, scenarios, safety, log)
 
     with staged_directory(out) as stage:

@@ -1,7 +1,7 @@
 """``swarmfield degrade``: one scenario across sensing noise, latency and message loss.
 
 One factor at a time: for each law, the scenario is run at every level of
-each factor with the others perfect (``sensing`` of :mod:`swarmfield.perception`),
+each factor with the others perfect (``sensing`` of :mod:`swarmfield.sensing.perception`),
 plus once with perfect sensing (the shared baseline, level 0 of every
 factor). Each run reports minimum distance, violating pairs, t_c, the
 failsafe count and control effort. The runs are seeded by the scenario's
@@ -31,7 +31,8 @@ from swarmfield.metrics.summary import summary
 from swarmfield.results.output import staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
-from swarmfield.studies.compare import law_overrides
+from swarmfield.scenario.overrides import as_set_option
+from swarmfield.studies.compare import law_values
 from swarmfield.studies.rows import Row
 
 __all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade"]
@@ -92,7 +93,7 @@ def degrade(
         raise ScenarioError("--laws", "needs at least one name")
     base = load_scenario(scenario, list(base_overrides))  # validates the scenario and the overrides first
     has_obstacles = bool(base.obstacles)
-    law_sets = {law: ([] if law == "thesis" else law_overrides(law, has_obstacles)) for law in laws}
+    law_sets = {law: ({} if law == "thesis" else law_values(law, has_obstacles)) for law in laws}
     if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
         raise ScenarioError("--timeout", f"must be a positive number of seconds, got {timeout!r}")
 
@@ -108,10 +109,9 @@ def degrade(
         if timeout is not None:
             spec["timeout"] = timeout
         if predict:
-            spec["predict"] = "true"
-        inner = ", ".join(f"{k}: {v}" for k, v in spec.items())
-        overrides = list(base_overrides) + law_sets[law] + [f"sensing={{{inner}}}"]
-        scn = load_scenario(scenario, overrides)
+            spec["predict"] = True
+        values = {**law_sets[law], "sensing": spec}
+        scn = load_scenario(scenario, list(base_overrides), values)
         t0 = time.perf_counter()
         s = summary(simulate(scn))
         wall = time.perf_counter() - t0
@@ -119,7 +119,12 @@ def degrade(
             {"law": law, "factor": factor, "level": float(level)},
             s,
             wall_s=wall,
-            overrides=" ".join(f"--set {o!r}" if " " in o else f"--set {o}" for o in overrides),
+            overrides=" ".join(
+                [
+                    *(f"--set {o!r}" if " " in o else f"--set {o}" for o in base_overrides),
+                    *(as_set_option(p, v) for p, v in values.items()),
+                ]
+            ),
         )
         rows.append(row)
         log(

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -27,65 +26,21 @@ from swarmfield.results import plots
 from swarmfield.results.output import staged_directory
 from swarmfield.results.result import package_versions
 from swarmfield.scenario.load import load_scenario
+from swarmfield.studies.chapter2 import (
+    FULL,
+    POTENTIAL_NAMES,
+    QUICK,
+    READINGS,
+    THESIS_TABLE_2_1,
+    THESIS_TEXT_2_5,
+    Plan,
+    case1_scenario,
+    fmt,
+    pair_label,
+)
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
 
-__all__ = ["reproduce", "THESIS_TABLE_2_1", "THESIS_TEXT_2_5", "POTENTIAL_NAMES"]
-
-POTENTIAL_NAMES = ("gradient", "gaussian", "sinusoidal")
-
-#: Table 2.1 of the thesis: t_c (s) and r_min (m) for k = 5, k_r = 1, p = 1.
-THESIS_TABLE_2_1 = {
-    "gradient": {"t_c": 1.7896, "r_min": 7.4},
-    "gaussian": {"t_c": 2.5216, "r_min": 7.6},
-    "sinusoidal": {"t_c": 2.5781, "r_min": 7.7},
-}
-#: Convergence times stated in the text of Sec. 2.5 for the same runs (s).
-THESIS_TEXT_2_5 = {"gradient": 2.19, "gaussian": 1.93, "sinusoidal": 2.22}
-
-
-@dataclass(frozen=True)
-class Plan:
-    """How much work the reproduction does."""
-
-    rmin_radii: str
-    dts: tuple[float, ...]
-    rmin_dt_check: float
-    euler_dts: tuple[float, ...]
-    n_values: tuple[int, ...]
-    n_radii: str
-    readings_radii: str
-
-
-FULL = Plan(
-    rmin_radii="4:14:0.1",
-    dts=(0.002, 0.001, 0.0005, 0.00025),
-    rmin_dt_check=0.0005,
-    euler_dts=(0.01, 0.001),
-    n_values=tuple(range(2, 21)),
-    n_radii="0.5:16:0.25",
-    readings_radii="6:10:0.1",
-)
-QUICK = Plan(
-    rmin_radii="6:10:0.5",
-    dts=(0.002, 0.001),
-    rmin_dt_check=0.0005,
-    euler_dts=(0.01,),
-    n_values=(2, 3, 5),
-    n_radii="1:12:1",
-    readings_radii="7:9:0.5",
-)
-
-
-def _case1(potential: str, extra: list[str] | None = None):
-    return load_scenario("case1", [f"controller.repulsive.type={potential}", *(extra or [])])
-
-
-def _fmt(x, digits: int = 4, unit: str = "") -> str:
-    if x is None:
-        return "none"
-    if isinstance(x, (bool, np.bool_)):
-        return "yes" if x else "no"
-    return f"{x:.{digits}f}{unit}"
+__all__ = ["reproduce"]
 
 
 def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callable[[str], None] = print) -> Path:
@@ -109,9 +64,9 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         _header(md, plan, quick)
 
         log("Case I: three potentials")
-        case1 = {pot: simulate(_case1(pot)) for pot in POTENTIAL_NAMES}
+        case1 = {pot: simulate(case1_scenario(pot)) for pot in POTENTIAL_NAMES}
         log("Case I: r_min grids")
-        curves = {pot: rmin(_case1(pot), parse_radii(plan.rmin_radii)) for pot in POTENTIAL_NAMES}
+        curves = {pot: rmin(case1_scenario(pot), parse_radii(plan.rmin_radii)) for pot in POTENTIAL_NAMES}
         _section_case1(md, case1, curves, plan)
         figs["fig2_01_potentials"] = plots.potential_shapes()
         sin = case1["sinusoidal"]
@@ -141,7 +96,7 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         log("Obstacles")
         obst = {
             pot: simulate(
-                load_scenario("obstacles", [f"controller.repulsive.type={pot}", f"controller.obstacle.type={pot}"])
+                load_scenario("obstacles", values={"controller.repulsive.type": pot, "controller.obstacle.type": pot})
             )
             for pot in POTENTIAL_NAMES
         }
@@ -195,10 +150,6 @@ def _header(md: list[str], plan: Plan, quick: bool) -> None:
     ]
 
 
-def _pair(p) -> str:
-    return "none" if p is None else f"{p[0] + 1}-{p[1] + 1}"
-
-
 def _section_case1(md, case1, curves: dict[str, RminResult], plan: Plan) -> None:
     md += [
         "## Case I (Sec. 2.5, Table 2.1)",
@@ -211,9 +162,9 @@ def _section_case1(md, case1, curves: dict[str, RminResult], plan: Plan) -> None
         md_ = min_distance(res)
         sv = security_violation(res)
         md.append(
-            f"| {pot} | {_fmt(convergence_time(res), 3)} | {THESIS_TABLE_2_1[pot]['t_c']} | {THESIS_TEXT_2_5[pot]} "
-            f"| {_fmt(curves[pot].r_min, 2)} | {THESIS_TABLE_2_1[pot]['r_min']} | {_fmt(md_.distance, 4)} "
-            f"| {_pair(md_.pair)} | {_fmt(sv.violated)} | {res.saturated[:-1].mean():.3f} |"
+            f"| {pot} | {fmt(convergence_time(res), 3)} | {THESIS_TABLE_2_1[pot]['t_c']} | {THESIS_TEXT_2_5[pot]} "
+            f"| {fmt(curves[pot].r_min, 2)} | {THESIS_TABLE_2_1[pot]['r_min']} | {fmt(md_.distance, 4)} "
+            f"| {pair_label(md_.pair)} | {fmt(sv.violated)} | {res.saturated[:-1].mean():.3f} |"
         )
     md += [
         "",
@@ -252,11 +203,11 @@ def _section_convergence(md, plan: Plan, curves) -> None:
     for pot in POTENTIAL_NAMES:
         rows = [("rk4", dt) for dt in plan.dts] + [("euler", dt) for dt in plan.euler_dts]
         for method, dt in rows:
-            res = simulate(_case1(pot, [f"dt={dt}", f"integrator={method}"]))
+            res = simulate(case1_scenario(pot, {"dt": dt, "integrator": method}))
             md_ = min_distance(res)
             md.append(
-                f"| {pot} | {method} | {dt:g} | {_fmt(convergence_time(res), 4)} | {_fmt(md_.distance, 6)} "
-                f"| {_fmt(security_violation(res).violated)} |"
+                f"| {pot} | {method} | {dt:g} | {fmt(convergence_time(res), 4)} | {fmt(md_.distance, 6)} "
+                f"| {fmt(security_violation(res).violated)} |"
             )
     md += [
         "",
@@ -266,16 +217,10 @@ def _section_convergence(md, plan: Plan, curves) -> None:
         "|---|---|---|---|",
     ]
     for pot in POTENTIAL_NAMES:
-        fine = rmin(_case1(pot, [f"dt={plan.rmin_dt_check}"]), curves[pot].radii)
+        fine = rmin(case1_scenario(pot, {"dt": plan.rmin_dt_check}), curves[pot].radii)
         change = float(np.max(np.abs(fine.min_distance - curves[pot].min_distance)))
-        md.append(f"| {pot} | {_fmt(curves[pot].r_min, 2)} | {_fmt(fine.r_min, 2)} | {change:.2e} |")
+        md.append(f"| {pot} | {fmt(curves[pot].r_min, 2)} | {fmt(fine.r_min, 2)} | {change:.2e} |")
     md.append("")
-
-
-READINGS = (
-    ("chain rule as printed (Eq. 2.26, 4 sqrt(D))", ["controller.chain_rule=printed"]),
-    ("component-wise saturation (text after Eq. 2.39)", ["controller.saturation=component"]),
-)
 
 
 def _section_readings(md, plan: Plan, case1, curves) -> None:
@@ -297,17 +242,17 @@ def _section_readings(md, plan: Plan, case1, curves) -> None:
         on_grid = np.isin(np.round(curves[pot].radii, 9), np.round(grid, 9))
         r_ours = r_min_from_curve(curves[pot].radii[on_grid], curves[pot].violation[on_grid])
         md.append(
-            f"| {pot} | ours (exact, Eq. 2.40) | {_fmt(convergence_time(ours), 3)} "
-            f"| {_fmt(min_distance(ours).distance, 4)} | {_fmt(security_violation(ours).violated)} "
-            f"| {_fmt(r_ours, 2)} |"
+            f"| {pot} | ours (exact, Eq. 2.40) | {fmt(convergence_time(ours), 3)} "
+            f"| {fmt(min_distance(ours).distance, 4)} | {fmt(security_violation(ours).violated)} "
+            f"| {fmt(r_ours, 2)} |"
         )
         for label, overrides in READINGS:
-            res = simulate(_case1(pot, overrides))
-            cur = rmin(_case1(pot, overrides), grid)
+            res = simulate(case1_scenario(pot, overrides))
+            cur = rmin(case1_scenario(pot, overrides), grid)
             found[(pot, label)] = (convergence_time(res), cur.r_min)
             md.append(
-                f"| {pot} | {label} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
-                f"| {_fmt(security_violation(res).violated)} | {_fmt(cur.r_min, 2)} |"
+                f"| {pot} | {label} | {fmt(convergence_time(res), 3)} | {fmt(min_distance(res).distance, 4)} "
+                f"| {fmt(security_violation(res).violated)} | {fmt(cur.r_min, 2)} |"
             )
     md += [
         "",
@@ -330,8 +275,8 @@ def _section_case2(md, res) -> None:
         "",
         "| switch to v2* at (s) | t_c to v2* (s) | min distance (m) | pair | violation |",
         "|---|---|---|---|---|",
-        f"| {_fmt(t_switch, 3)} | {_fmt(convergence_time(res), 3)} | {_fmt(md_.distance, 4)} | {_pair(md_.pair)} "
-        f"| {_fmt(security_violation(res).violated)} |",
+        f"| {fmt(t_switch, 3)} | {fmt(convergence_time(res), 3)} | {fmt(md_.distance, 4)} | {pair_label(md_.pair)} "
+        f"| {fmt(security_violation(res).violated)} |",
         "",
         "![case II](fig2_08_case2_trajectories.png)",
         "",
@@ -351,9 +296,9 @@ def _section_obstacles(md, results) -> None:
     ]
     for pot, res in results.items():
         md.append(
-            f"| {pot} | {_fmt(convergence_time(res), 3)} | {_fmt(min_distance(res).distance, 4)} "
-            f"| {_fmt(security_violation(res).violated)} | {_fmt(min_obstacle_distance(res), 4)} "
-            f"| {_fmt(obstacle_violation(res).violated)} |"
+            f"| {pot} | {fmt(convergence_time(res), 3)} | {fmt(min_distance(res).distance, 4)} "
+            f"| {fmt(security_violation(res).violated)} | {fmt(min_obstacle_distance(res), 4)} "
+            f"| {fmt(obstacle_violation(res).violated)} |"
         )
     md += ["", "![obstacles](fig2_12_obstacles_trajectories.png)", ""]
 
@@ -364,7 +309,7 @@ def _n_study(plan: Plan, log) -> dict:
     for pot in POTENTIAL_NAMES:
         rows = []
         for n in plan.n_values:
-            scn = _case1(pot, [f"swarm.formation.ring.count={n}"])
+            scn = case1_scenario(pot, {"swarm.formation.ring.count": n})
             res = simulate(scn)
             cur = rmin(scn, grid)
             rows.append(
@@ -396,7 +341,7 @@ def _section_n_study(md, study, plan: Plan) -> None:
         for pot in POTENTIAL_NAMES:
             row = study[pot][k]
             flag = " (violation)" if row["violation"] else ""
-            cells += [_fmt(row["t_c"], 3), _fmt(row["min_distance"], 3) + flag, _fmt(row["r_min"], 2)]
+            cells += [fmt(row["t_c"], 3), fmt(row["min_distance"], 3) + flag, fmt(row["r_min"], 2)]
         md.append(f"| {n} | " + " | ".join(cells) + " |")
     md += ["", "![N study](n_study.png)", ""]
 
@@ -424,9 +369,9 @@ def _n_study_figure(study):
 
 def _order(values: dict) -> str:
     items = sorted(values.items(), key=lambda kv: np.inf if kv[1] is None else kv[1])
-    out = f"{items[0][0]} ({_fmt(items[0][1], 2)})"
+    out = f"{items[0][0]} ({fmt(items[0][1], 2)})"
     for (_, prev), (name, val) in zip(items, items[1:]):
-        out += (" = " if prev == val else " < ") + f"{name} ({_fmt(val, 2)})"
+        out += (" = " if prev == val else " < ") + f"{name} ({fmt(val, 2)})"
     return out
 
 
@@ -440,7 +385,7 @@ def _nearest_thesis_value(ours: float | None, pot: str) -> str:
 
 def _readings_line(readings) -> str:
     per = "; ".join(
-        f"{label.split(' (')[0]}: " + " / ".join(_fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES) + " m"
+        f"{label.split(' (')[0]}: " + " / ".join(fmt(readings[(p, label)][1], 2) for p in POTENTIAL_NAMES) + " m"
         for label, _ in READINGS
     )
     above = all(
@@ -455,7 +400,7 @@ def _readings_line(readings) -> str:
 def _discussion(md, case1, curves, study, readings) -> None:
     sin = case1["sinusoidal"]
     sv = security_violation(sin)
-    base = simulate(_case1("none"))
+    base = simulate(case1_scenario("none"))
     md_sin = min_distance(sin)
     i, j = md_sin.pair
     d = np.linalg.norm(sin.positions[:, i] - sin.positions[:, j], axis=1)
@@ -471,14 +416,14 @@ def _discussion(md, case1, curves, study, readings) -> None:
     for pot in POTENTIAL_NAMES:
         md.append(
             f"- {pot}: t_c = {_nearest_thesis_value(convergence_time(case1[pot]), pot)}; "
-            f"r_min = {_fmt(curves[pot].r_min, 2)} m against {THESIS_TABLE_2_1[pot]['r_min']} m in Table 2.1."
+            f"r_min = {fmt(curves[pot].r_min, 2)} m against {THESIS_TABLE_2_1[pot]['r_min']} m in Table 2.1."
         )
     md += [
-        f"- Without repulsion (Q-guidance, Eq. 2.17) Case I at r = 8 m gives t_c = {_fmt(convergence_time(base), 3)} s"
-        f" and a minimum distance of {_fmt(min_distance(base).distance, 4)} m (pair {_pair(min_distance(base).pair)}).",
-        f"- With the sinusoidal potential the closest pair is {_pair(md_sin.pair)} (the thesis's critical pair in",
-        f"  Fig. 2.4 is i_2-i_3), at {_fmt(md_sin.distance, 4)} m"
-        + (f", first inside the security distance at t = {_fmt(sv.first_time, 3)} s" if sv.violated else "")
+        f"- Without repulsion (Q-guidance, Eq. 2.17) Case I at r = 8 m gives t_c = {fmt(convergence_time(base), 3)} s"
+        f" and a minimum distance of {fmt(min_distance(base).distance, 4)} m (pair {pair_label(min_distance(base).pair)}).",
+        f"- With the sinusoidal potential the closest pair is {pair_label(md_sin.pair)} (the thesis's critical pair in",
+        f"  Fig. 2.4 is i_2-i_3), at {fmt(md_sin.distance, 4)} m"
+        + (f", first inside the security distance at t = {fmt(sv.first_time, 3)} s" if sv.violated else "")
         + f"; at the end of the run the pair is still closing at {abs(closing):.2e} m/s.",
         f"- The gradient run at r = 8 m stays {grad_margin:.1e} m outside the security distance at its closest.",
         "- Minimum distance against start radius is "

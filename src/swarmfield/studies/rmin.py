@@ -16,7 +16,7 @@ import numpy as np
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.run import simulate_batch, step_count
 from swarmfield.errors import ScenarioError
-from swarmfield.metrics.distances import min_distance, security_violation
+from swarmfield.metrics.base import evaluate_record
 from swarmfield.scenario.generators import ring_formation
 
 __all__ = ["RminResult", "rmin", "parse_radii", "r_min_from_curve", "r_min_lower_bound"]
@@ -101,9 +101,9 @@ def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
     viol = np.empty(len(radii), dtype=bool)
     for lo in range(0, len(radii), chunk):
         for k, res in enumerate(simulate_batch(scn, x0[lo : lo + chunk], v0[lo : lo + chunk], fields=("positions",))):
-            md = min_distance(res)
-            dmin[lo + k] = np.inf if md.distance is None else md.distance
-            viol[lo + k] = security_violation(res).violated
+            s = evaluate_record(res, ["min_distance", "security_violation"])  # one pass over the record
+            dmin[lo + k] = np.inf if s.min_distance is None else s.min_distance
+            viol[lo + k] = s.security_violation
     return RminResult(radii=radii, min_distance=dmin, violation=viol, r_min=r_min_from_curve(radii, viol))
 
 

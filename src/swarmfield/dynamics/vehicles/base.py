@@ -6,10 +6,9 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import ValidationError
 
 from swarmfield.registry import VEHICLES
-from swarmfield.scenario.messages import nested_error
+from swarmfield.scenario.checks import vehicle_params
 
 __all__ = [
     "VehicleModel",
@@ -68,17 +67,6 @@ def clip_flagged(value, bound):
     """``value`` clipped to [-bound, bound], and where the clip changed it."""
     out = np.clip(value, -bound, bound)
     return out, out != value
-
-
-def vehicle_params(spec, where: str):
-    """The validated ``Params`` of a vehicle spec (``swarm.vehicle``), errors named under ``where``."""
-    model = VEHICLES.get(spec.type, f"{where}.type")
-    try:
-        params = model.Params.model_validate(spec.params)
-    except ValidationError as err:
-        raise nested_error(where, err) from None
-    model.check(params, where)
-    return model, params
 
 
 @dataclass(frozen=True)

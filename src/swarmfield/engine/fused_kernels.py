@@ -1,0 +1,377 @@
+"""The compiled kernels of the thesis's law (Eq. 2.46) for :mod:`swarmfield.engine.fused`.
+
+Scalars in, scalars out: one agent's law (:func:`_agent`), the closed loop over agents with brute
+force or given neighbours, a whole Runge-Kutta step, and the in-place stage combinations.
+The numpy reference they are held equal to is :class:`swarmfield.laws.thesis.ThesisLaw`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from swarmfield.laws.thesis import SINGULAR_GAIN
+
+__all__ = ["closed_loop", "law_given_neighbours", "rk_step", "stage_state", "accumulate"]
+
+
+@njit(cache=True, inline="always")
+def _ipow(D, p):
+    # D^p for a small integer p >= 0 by multiplication: exact for p <= 2
+    # like libm's pow, within an ulp or two above; far cheaper than pow.
+    out = 1.0
+    for _ in range(p):
+        out *= D
+    return out
+
+
+@njit(cache=True, inline="always")
+def _family(code, D, p):
+    if code == 0:
+        return 0.0, 0.0
+    if p == 1:  # the common case, without any power
+        Dpm1 = 1.0
+        Dp = D
+    else:
+        Dpm1 = _ipow(D, p - 1)
+        Dp = Dpm1 * D
+    if code == 1:
+        if D == 0.0:
+            return math.inf, -math.inf
+        return 1.0 / Dp, -p / (Dp * D)
+    if code == 2:
+        ex = math.exp(-Dp)
+        return ex, -p * Dpm1 * ex
+    Dp1 = 1.0 + Dp
+    arg = 0.5 * math.pi / Dp1
+    return math.sin(arg), -(0.5 * math.pi) * p * Dpm1 / (Dp1 * Dp1) * math.cos(arg)
+
+
+@njit(cache=True, inline="always")
+def _agent(
+    xi0,
+    xi1,
+    xi2,
+    vi0,
+    vi1,
+    vi2,
+    jb,
+    xj0,
+    xj1,
+    xj2,
+    vj0,
+    vj1,
+    vj2,
+    ci,
+    bi,
+    vt0,
+    vt1,
+    vt2,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+):  # pragma: no cover - compiled
+    """Eq. 2.46 for one agent with own state xi, vi and sensed neighbour xj, vj (none if jb < 0).
+
+    Takes scalars and returns scalars (u0, u1, u2, obstacle index, V, V_r,
+    V_o, dV_r, dV_o); the kernels gather and write. Handing it the state
+    arrays instead made numba's code three to eight times slower.
+    """
+    M = obst.shape[0]
+    vr = 0.0
+    dvr = 0.0
+    if jb >= 0:
+        r0 = xi0 - xj0
+        r1 = xi1 - xj1
+        r2 = xi2 - xj2
+        q = (r0 * r0 + r1 * r1 + r2 * r2) - ci**2
+        D = q * q
+        dD = 4.0 * q * (r0 * (vi0 - vj0) + r1 * (vi1 - vj1) + r2 * (vi2 - vj2))
+        vr, dvdD = _family(rep, D, p)
+        dvr = dvdD * dD
+    best = math.inf
+    ob_i = -1
+    for o in range(M):
+        r0 = xi0 - obst[o, 0]
+        r1 = xi1 - obst[o, 1]
+        r2 = xi2 - obst[o, 2]
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        if d2 < best:
+            best = d2
+            ob_i = o
+    vo = 0.0
+    dvo = 0.0
+    if ob_i >= 0:
+        r0 = xi0 - obst[ob_i, 0]
+        r1 = xi1 - obst[ob_i, 1]
+        r2 = xi2 - obst[ob_i, 2]
+        q = (r0 * r0 + r1 * r1 + r2 * r2) - bi**2
+        D = q * q
+        dD = 4.0 * q * (r0 * vi0 + r1 * vi1 + r2 * vi2)
+        vo, dvdD = _family(ob, D, s)
+        dvo = dvdD * dD
+    shape = 1.0 + k_r * vr + k_o * vo
+    gain = (2.0 * k + k_r * dvr + k_o * dvo) / (2.0 * shape)
+    if math.isnan(gain) or gain == math.inf:
+        gain = SINGULAR_GAIN
+    elif gain == -math.inf:
+        gain = -SINGULAR_GAIN
+    e0 = vi0 - vt0
+    e1 = vi1 - vt1
+    e2 = vi2 - vt2
+    V = 0.5 * (e0 * e0 + e1 * e1 + e2 * e2) * shape
+    return -gain * e0, -gain * e1, -gain * e2, ob_i, V, vr, vo, dvr, dvo
+
+
+@njit(cache=True, inline="always")
+def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover
+    """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``)."""
+    u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
+    norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    lim = bound[bb, i]
+    sc = lim / norm if norm > lim else 1.0
+    a[bb, i, 0] = u0 * sc
+    a[bb, i, 1] = u1 * sc
+    a[bb, i, 2] = u2 * sc
+    if diag:
+        oidx[bb, i] = ob_i
+        active[bb, i] = norm > lim
+        desired[bb, i, 0] = u0
+        desired[bb, i, 1] = u1
+        desired[bb, i, 2] = u2
+        V[bb, i] = v_
+        Vr[bb, i] = vr
+        Vo[bb, i] = vo
+        dVr[bb, i] = dvr
+        dVo[bb, i] = dvo
+
+
+@njit(cache=True)
+def closed_loop(
+    x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+):
+    """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent."""
+    B, N, _ = x.shape
+    for bb in range(B):
+        for i in range(N):
+            xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
+            best = math.inf
+            jb = -1
+            for j in range(N):
+                if j == i:
+                    continue
+                r0 = xi0 - x[bb, j, 0]
+                r1 = xi1 - x[bb, j, 1]
+                r2 = xi2 - x[bb, j, 2]
+                d2 = r0 * r0 + r1 * r1 + r2 * r2
+                if d2 < best:  # strict: the lowest index keeps a tie
+                    best = d2
+                    jb = j
+            if best > R2:  # beyond the sensing range: no neighbour sensed
+                jb = -1
+            nbr[bb, i] = jb
+            jj = max(jb, 0)
+            out = _agent(
+                xi0,
+                xi1,
+                xi2,
+                v[bb, i, 0],
+                v[bb, i, 1],
+                v[bb, i, 2],
+                jb,
+                x[bb, jj, 0],
+                x[bb, jj, 1],
+                x[bb, jj, 2],
+                v[bb, jj, 0],
+                v[bb, jj, 1],
+                v[bb, jj, 2],
+                c[bb, i],
+                b[bb, i],
+                vt[bb, 0],
+                vt[bb, 1],
+                vt[bb, 2],
+                obst,
+                rep,
+                k_r,
+                p,
+                ob,
+                k_o,
+                s,
+                k,
+            )
+            _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True)
+
+
+@njit(cache=True, parallel=True)
+def law_given_neighbours(
+    x,
+    v,
+    vt,
+    nbr,
+    c,
+    b,
+    bound,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+    R2,
+    a,
+    active,
+    oidx,
+    desired,
+    V,
+    Vr,
+    Vo,
+    dVr,
+    dVo,
+    diag,
+):
+    """The law for every agent of one swarm (B = 1) whose nearest neighbours ``nbr`` (1, N) are known.
+
+    A neighbour beyond the sensing range (squared: R2) is dropped (set to -1 in ``nbr``). Parallel.
+    """
+    N = x.shape[1]
+    for i in prange(N):
+        jb = nbr[0, i]
+        if jb >= 0:
+            r0 = x[0, i, 0] - x[0, jb, 0]
+            r1 = x[0, i, 1] - x[0, jb, 1]
+            r2 = x[0, i, 2] - x[0, jb, 2]
+            if r0 * r0 + r1 * r1 + r2 * r2 > R2:
+                jb = -1
+                nbr[0, i] = -1
+        jj = max(jb, 0)
+        out = _agent(
+            x[0, i, 0],
+            x[0, i, 1],
+            x[0, i, 2],
+            v[0, i, 0],
+            v[0, i, 1],
+            v[0, i, 2],
+            jb,
+            x[0, jj, 0],
+            x[0, jj, 1],
+            x[0, jj, 2],
+            v[0, jj, 0],
+            v[0, jj, 1],
+            v[0, jj, 2],
+            c[0, i],
+            b[0, i],
+            vt[0, 0],
+            vt[0, 1],
+            vt[0, 2],
+            obst,
+            rep,
+            k_r,
+            p,
+            ob,
+            k_o,
+            s,
+            k,
+        )
+        _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)
+
+
+@njit(cache=True)
+def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, A, bw, dt, a0):  # pragma: no cover
+    """One explicit Runge-Kutta step of the closed loop, law re-evaluated at every stage."""
+    B, N, _ = x.shape
+    S = bw.shape[0]
+    kx = np.empty((S, B, N, 3))
+    kv = np.empty((S, B, N, 3))
+    kx[0] = v
+    kv[0] = a0
+    active = np.empty((B, N), dtype=np.bool_)
+    nbr = np.empty((B, N), dtype=np.int64)
+    oidx = np.empty((B, N), dtype=np.int64)
+    desired = np.empty((B, N, 3))
+    V = np.empty((B, N))
+    Vr = np.empty((B, N))
+    Vo = np.empty((B, N))
+    dVr = np.empty((B, N))
+    dVo = np.empty((B, N))
+    xs = np.empty((B, N, 3))
+    vs = np.empty((B, N, 3))
+    for st in range(1, S):
+        xs[:] = x
+        vs[:] = v
+        for j in range(st):
+            w = dt * A[st, j]
+            if w != 0.0:
+                xs += w * kx[j]
+                vs += w * kv[j]
+        kx[st] = vs
+        closed_loop(
+            xs,
+            vs,
+            vt,
+            c,
+            b,
+            bound,
+            obst,
+            rep,
+            k_r,
+            p,
+            ob,
+            k_o,
+            s,
+            k,
+            R2,
+            kv[st],
+            active,
+            nbr,
+            oidx,
+            desired,
+            V,
+            Vr,
+            Vo,
+            dVr,
+            dVo,
+        )
+    x_out = x.copy()
+    v_out = v.copy()
+    for j in range(S):
+        w = dt * bw[j]
+        if w != 0.0:
+            x_out += w * kx[j]
+            v_out += w * kv[j]
+    return x_out, v_out
+
+
+@njit(cache=True, parallel=True)
+def stage_state(x0, v0, vs, a, w, x_out, v_out):  # pragma: no cover - compiled
+    """x_out = x0 + w vs, v_out = v0 + w a (one Runge-Kutta stage state); v_out may be vs."""
+    B, N, _ = x0.shape
+    for i in prange(B * N):
+        bb = i // N
+        j = i % N
+        for d in range(3):
+            vsd = vs[bb, j, d]
+            x_out[bb, j, d] = x0[bb, j, d] + w * vsd
+            v_out[bb, j, d] = v0[bb, j, d] + w * a[bb, j, d]
+
+
+@njit(cache=True, parallel=True)
+def accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
+    """acc += w (vs, a), in place."""
+    B, N, _ = acc_x.shape
+    if w == 0.0:
+        return
+    for i in prange(B * N):
+        bb = i // N
+        j = i % N
+        for d in range(3):
+            acc_x[bb, j, d] += w * vs[bb, j, d]
+            acc_v[bb, j, d] += w * a[bb, j, d]
