@@ -81,7 +81,7 @@ class CommandResponse(Metric):
         two = self.N >= 2
         ids = s.ids
         pairs: dict = {}  # (sample, swarm) -> the keys of its pairs in violation
-        if two and len(s.pairs):
+        if two and s.inside.any() and len(s.pairs):  # no search at samples with nobody inside
             rows = s.pairs
             starts = np.flatnonzero(np.r_[True, np.any(rows[1:, :2] != rows[:-1, :2], axis=1)])
             for lo, hi in zip(starts, np.r_[starts[1:], len(rows)]):

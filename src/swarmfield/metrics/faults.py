@@ -53,9 +53,9 @@ class FaultResponse(Metric):
         if self.ctx.N < 2:
             return
         N = self.ctx.N
-        rows = s.pairs
-        if not len(rows):
+        if not s.inside.any():  # no search at samples with nobody inside
             return
+        rows = s.pairs
         lo, hi = rows[:, 2] // N, rows[:, 2] % N
         for f, (member, start) in enumerate(zip(self.members, self.onset)):
             hit = (s.n[rows[:, 0]] >= start) & (member[lo] | member[hi])
