@@ -1,7 +1,8 @@
 """The ``swarmfield`` command. It parses arguments and calls the library; no logic lives here.
 
-Any bad input ends with one line on stderr, ``swarmfield: error: FIELD: PROBLEM``,
-and exit code 2.
+Each command imports what it needs when it runs (the imports marked ``# lazy``), so that
+``swarmfield --help`` and a bad option answer at once. Any bad input ends with one line on
+stderr, ``swarmfield: error: FIELD: PROBLEM``, and exit code 2.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from swarmfield.errors import SwarmfieldError
+from swarmfield.errors import ScenarioError, SwarmfieldError
 
 app = typer.Typer(
     add_completion=False,
@@ -30,7 +31,7 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Print exactly one JSON
 
 
 def _console():
-    from rich.console import Console
+    from rich.console import Console  # lazy
 
     return Console()
 
@@ -43,11 +44,11 @@ def run(
     out: Annotated[Path | None, typer.Option("--out", help="Write trajectory, metrics and figures here.")] = None,
 ) -> None:
     """Simulate a scenario and print its metrics."""
-    from swarmfield.engine.run import simulate
-    from swarmfield.engine.to_directory import run_to_directory
-    from swarmfield.metrics.summary import summary, table_rows
-    from swarmfield.results.output import json_dumps
-    from swarmfield.scenario.load import load_scenario
+    from swarmfield.engine.run import simulate  # lazy
+    from swarmfield.engine.to_directory import run_to_directory  # lazy
+    from swarmfield.metrics.summary import summary, table_rows  # lazy
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     if out is not None:
@@ -58,7 +59,7 @@ def run(
     if json_:
         print(json_dumps(metrics.to_dict()))
         return
-    from rich.table import Table
+    from rich.table import Table  # lazy
 
     table = Table(title=f"{scn.name}: {scn.n_agents} agents, {metrics.duration:g} s, dt = {scn.dt:g} s")
     table.add_column("metric")
@@ -92,9 +93,9 @@ def rmin_cmd(
     json_: JsonOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
-    from swarmfield.results.output import json_dumps
-    from swarmfield.scenario.load import load_scenario
-    from swarmfield.studies.rmin import parse_radii, rmin
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.studies.rmin import parse_radii, rmin  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
@@ -102,7 +103,7 @@ def rmin_cmd(
     if json_:
         print(json_dumps(res.to_dict()))
         return
-    from rich.table import Table
+    from rich.table import Table  # lazy
 
     table = Table(title=f"{scn.name}: r_min = {_fmt(res.r_min)} m")
     for col in ("radius (m)", "min distance (m)", "violation"):
@@ -118,7 +119,7 @@ def reproduce(
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md."""
-    from swarmfield.studies.reproduce import reproduce as run_reproduction
+    from swarmfield.studies.reproduce import reproduce as run_reproduction  # lazy
 
     con = _console()
     path = run_reproduction(out, quick=quick, log=lambda msg: con.print(msg))
@@ -144,8 +145,8 @@ def compare(
     ),
 ) -> None:
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
-    from swarmfield.studies.compare import DEFAULT_LAWS, SAFETY, SCENARIOS
-    from swarmfield.studies.compare import compare as run_compare
+    from swarmfield.studies.compare import DEFAULT_LAWS, SAFETY, SCENARIOS  # lazy
+    from swarmfield.studies.compare import compare as run_compare  # lazy
 
     con = _console()
     run_compare(
@@ -160,7 +161,6 @@ def compare(
 
 def _levels(option: str, text: str | None):
     """Comma-separated numbers; '' or 'none' leaves the factor out; None keeps the default."""
-    from swarmfield.errors import ScenarioError
 
     if text is None:
         return None
@@ -201,8 +201,8 @@ def degrade(
     ),
 ) -> None:
     """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
-    from swarmfield.studies.degrade import DEFAULT_LEVELS
-    from swarmfield.studies.degrade import degrade as run_degrade
+    from swarmfield.studies.degrade import DEFAULT_LEVELS  # lazy
+    from swarmfield.studies.degrade import degrade as run_degrade  # lazy
 
     given = {
         "position_noise": _levels("--position-noise", position_noise),
@@ -236,9 +236,8 @@ def bench_cmd(
     json_: JsonOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from swarmfield.errors import ScenarioError
-    from swarmfield.results.output import json_dumps
-    from swarmfield.studies.bench import bench
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.studies.bench import bench  # lazy
 
     try:
         ns = [int(float(s)) for s in sizes.split(",") if s.strip()]
@@ -257,7 +256,7 @@ def bench_cmd(
     if json_:
         print(json_dumps(report))
         return
-    from rich.table import Table
+    from rich.table import Table  # lazy
 
     m = report["machine"]
     table = Table(title=f"RK4 step, dt = 1 ms, {dim}-D, {m['cpus']} CPUs, triad {m['stream_triad_GBps']:.1f} GB/s")
@@ -290,8 +289,8 @@ def validate(
     set_: SetOption = None,
 ) -> None:
     """Check a scenario file and say what is wrong (exit 2) or that it is valid."""
-    from swarmfield.scenario.generators import build_swarm
-    from swarmfield.scenario.load import load_scenario
+    from swarmfield.scenario.generators import build_swarm  # lazy
+    from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     build_swarm(scn)  # generators can fail too (coincident groups, an over-full box)
@@ -301,7 +300,7 @@ def validate(
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
-    from swarmfield.scenario.load import builtin_names, load_scenario
+    from swarmfield.scenario.load import builtin_names, load_scenario  # lazy
 
     names = builtin_names()
     width = max(map(len, names))
@@ -312,7 +311,7 @@ def scenarios() -> None:
 @app.command()
 def show(name: Annotated[str, typer.Argument(help="A built-in scenario name.")]) -> None:
     """Print a built-in scenario's YAML, to copy and edit."""
-    from swarmfield.scenario.load import builtin_text
+    from swarmfield.scenario.load import builtin_text  # lazy
 
     sys.stdout.write(builtin_text(name))
 

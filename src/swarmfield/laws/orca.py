@@ -48,7 +48,7 @@ __all__ = ["ORCA", "available"]
 def available() -> bool:
     """Whether ``pyrvo`` can be imported."""
     try:
-        import pyrvo  # noqa: F401
+        import pyrvo  # noqa: F401  (optional dependency: swarmfield[orca])
     except ImportError:
         return False
     return True
@@ -96,7 +96,7 @@ class ORCA(Law):
         return cls(params=params or ORCAParams(), max_neighbours=scn.controller.neighbours or 10, obstacles=obstacles)
 
     def _simulator(self, b: int, nb: Neighbourhood):
-        import pyrvo
+        import pyrvo  # optional dependency: swarmfield[orca]
 
         sim = self._sims.get(b)
         if sim is not None:
