@@ -32,7 +32,14 @@ def _close(a, b, rel=1e-12):
         ("case1", ["controller.repulsive.type=gradient"]),
         ("case1", ["swarm.sensing_range=2.0"]),
         *[
-            ("case1", [f"faults=[{{agents: [1], kind: {kind}, at: 0.5{more}}}]", "swarm.formation.ring.radius=6"])
+            (
+                "case1",
+                [
+                    f"faults=[{{agents: [1], kind: {kind}, at: 0.5{more}}}]",
+                    "swarm.formation.ring.radius=6",
+                    "duration=2.5",
+                ],
+            )
             for kind, more in (
                 ("vanish", ""),
                 ("freeze", ""),

@@ -56,6 +56,40 @@ _DTYPES = {
 }
 
 
+def _flags(a, samples: Samples, si: int) -> np.ndarray:
+    """A flag at sample si; all false where it does not apply (no filter, point masses, perfect sensing)."""
+    return np.zeros(samples.saturated.shape[1:], dtype=bool) if a is None else a[si]
+
+
+def _neighbour(samples: Samples, si: int) -> np.ndarray:
+    nbr, ids = samples.neighbour[si], samples.ids
+    return nbr if ids is None else np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
+
+
+def _info_age(samples: Samples, si: int) -> np.ndarray:
+    # with perfect sensing the information is current
+    return np.zeros(samples.saturated.shape[1:]) if samples.info_age is None else samples.info_age[si]
+
+
+#: How each recorded field is read from a block at sample si (agents still in the engine's order).
+_FIELD = {
+    "positions": lambda s, si: s.x[si],
+    "velocities": lambda s, si: s.v[si],
+    "acceleration": lambda s, si: s.applied[si],
+    "desired_acceleration": lambda s, si: s.law.acceleration[si],
+    "saturated": lambda s, si: s.saturated[si],
+    "neighbour": _neighbour,
+    "obstacle": lambda s, si: s.obstacle[si],
+    "target_index": lambda s, si: s.target_index[si],
+    "filtered": lambda s, si: _flags(s.filtered, s, si),
+    "infeasible": lambda s, si: _flags(s.infeasible, s, si),
+    "limited": lambda s, si: _flags(s.limited, s, si),
+    "failsafe": lambda s, si: _flags(s.failsafe, s, si),
+    "info_age": _info_age,
+    **{name: (lambda s, si, name=name: getattr(s.law, name)[si]) for name in ("V", "V_r", "V_o", "dV_r", "dV_o")},
+}
+
+
 class Recorder:
     """Keeps the chosen samples and agents of a run of B swarms of N agents.
 
@@ -115,39 +149,13 @@ class Recorder:
 
     def record(self, samples: Samples, si: int) -> None:
         """Keep sample ``si`` of the block (call only where :meth:`wants`)."""
-        ids, inv = samples.ids, samples.inv
+        inv = samples.inv
         t = float(samples.t[si])
         sel = self.agents if inv is None else (inv if self.agents is None else inv[self.agents])
         take = (lambda a: a) if sel is None else (lambda a: a[:, sel])
 
-        def flags(a):  # without a filter nothing is filtered or infeasible, and so on
-            return np.zeros(samples.saturated.shape[1:], dtype=bool) if a is None else a[si]
-
-        def neighbour():
-            nbr = samples.neighbour[si]
-            return nbr if ids is None else np.where(nbr >= 0, ids[np.maximum(nbr, 0)], -1)
-
-        law = samples.law
-        source = {  # each field made only if recorded
-            "positions": lambda: samples.x[si],
-            "velocities": lambda: samples.v[si],
-            "acceleration": lambda: samples.applied[si],
-            "desired_acceleration": lambda: law.acceleration[si],
-            "saturated": lambda: samples.saturated[si],
-            "neighbour": neighbour,
-            "obstacle": lambda: samples.obstacle[si],
-            "target_index": lambda: samples.target_index[si],
-            "filtered": lambda: flags(samples.filtered),
-            "infeasible": lambda: flags(samples.infeasible),
-            "limited": lambda: flags(samples.limited),
-            "failsafe": lambda: flags(samples.failsafe),
-            # with perfect sensing the information is current
-            "info_age": lambda: (
-                np.zeros(samples.saturated.shape[1:]) if samples.info_age is None else samples.info_age[si]
-            ),
-            **{name: (lambda name=name: getattr(law, name)[si]) for name in ("V", "V_r", "V_o", "dV_r", "dV_o")},
-        }
-        values = {key: source[key]() if key == "target_index" else take(source[key]()) for key in self.fields}
+        values = {key: _FIELD[key](samples, si) for key in self.fields}
+        values = {key: v if key == "target_index" else take(v) for key, v in values.items()}
         if self.stream_to is None:
             for key, arr in values.items():
                 self.rec[key][self.k] = arr

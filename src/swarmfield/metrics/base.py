@@ -143,23 +143,48 @@ class Summary:
         return dict(self._values)
 
 
+#: The on-the-fly metrics take the samples of a run in blocks of up to this many agent-samples
+#: (B x N x samples): a few samples at once for small swarms, one at a time for large ones.
+BLOCK_AGENT_SAMPLES = 1 << 17
+
+
 class MetricSet:
-    """Every registered metric (or the named ones) as one observer: what a run keeps on the fly."""
+    """Every registered metric (or the named ones) as one observer: what a run keeps on the fly.
+
+    Samples handed one at a time are passed on in blocks (:data:`BLOCK_AGENT_SAMPLES`): each metric
+    takes blocks, and a block of many small samples costs about what one costs.
+    """
 
     def __init__(self, ctx: MetricContext, names: list[str] | None = None):
         self.ctx = ctx
         chosen = [(n, m) for n, m in METRICS.items() if names is None or n in names]
         self.metrics = [m(ctx) for _, m in chosen]
+        self.block = max(1, BLOCK_AGENT_SAMPLES // max(ctx.B * ctx.N, 1))
+        self.pending: list[Samples] = []
+        self.held = 0  # samples in ``pending``
 
     def update(self, samples: Samples) -> None:
+        self.pending.append(samples)
+        self.held += samples.S
+        if self.held >= self.block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Pass the samples held back on to every metric, as one block."""
+        if not self.pending:
+            return
+        block = Samples.concat(self.pending)
+        self.pending, self.held = [], 0
         for m in self.metrics:
-            m.update(samples)
+            m.update(block)
 
     def permute(self, perm: np.ndarray) -> None:
+        self.flush()  # the samples held back are in the old order
         for m in self.metrics:
             m.permute(perm)
 
     def summary(self, b: int, ids: np.ndarray | None = None) -> Summary:
+        self.flush()
         values: dict = {}
         for m in self.metrics:
             values.update(m.result(b, ids))

@@ -57,59 +57,69 @@ class CommandResponse(Metric):
         """v* under entry k for swarm b's agents at positions ``x`` (N, 3), internal order."""
         return entry_velocity(self.scn, self.targets, self.plan, k, x, ids)
 
-    def _judge(self, b: int, k: int, n: int, x, v, nearest_d, ids, err=None) -> None:
-        """Sample n judged under entry k; ``err``: max_i |v_i - v*_i|^2 if already known."""
-        if err is None:
-            e = v - self._vstar(k, b, x, ids)
-            ee = np.einsum("nk,nk->n", e, e)
-            err = np.max(np.where(np.isnan(ee), 0.0, ee), initial=0.0)
-        ok = bool(err <= self.eps)
-        if not ok:
-            self.bad_v[b, k] = n
-        self.last_v_ok[b, k] = ok
+    def _judge(self, b: int, k: int, ns: np.ndarray, err: np.ndarray, x: np.ndarray, d: np.ndarray, ids) -> None:
+        """Samples ``ns`` (in order) judged under entry k: ``err`` max_i |v_i - v*_i|^2 under k,
+        positions ``x`` (m, N, 3) and nearest-neighbour distances ``d`` (m, N) for the shape."""
+        ok = err <= self.eps
+        if not ok.all():
+            self.bad_v[b, k] = ns[np.flatnonzero(~ok)[-1]]
+        self.last_v_ok[b, k] = bool(ok[-1])
         if self.plan is not None and self.plan.has_shape[k]:
-            shape = _shape_error_now(self.plan, k, x, nearest_d, ids)
-            if not shape <= self.plan.tolerance[k]:
-                self.bad_shape[b, k] = n
-            self.shape_end[b, k] = shape
-        self.judged[b, k] = n
+            shape = _shape_errors(self.plan, k, x, d, ids)
+            held = shape <= self.plan.tolerance[k]
+            if not held.all():
+                self.bad_shape[b, k] = ns[np.flatnonzero(~held)[-1]]
+            self.shape_end[b, k] = shape[-1]
+        self.judged[b, k] = ns[-1]
+
+    def _error_under(self, k: int, b: int, x: np.ndarray, v: np.ndarray, ids) -> np.ndarray:
+        """max_i |v_i - v*_i|^2 under entry k at positions x and velocities v (m, N, 3), (m,)."""
+        e = v - self._vstar(k, b, x, ids)
+        ee = np.einsum("mnk,mnk->mn", e, e)
+        return np.max(np.where(np.isnan(ee), 0.0, ee), axis=1, initial=0.0)
 
     def update(self, s: Samples) -> None:
         if self.scn is None:
             return
         entries = self.scn.targets
         two = self.N >= 2
-        ids = s.ids
-        pairs: dict = {}  # (sample, swarm) -> the keys of its pairs in violation
-        if two and s.inside.any() and len(s.pairs):  # no search at samples with nobody inside
-            rows = s.pairs
-            starts = np.flatnonzero(np.r_[True, np.any(rows[1:, :2] != rows[:-1, :2], axis=1)])
-            for lo, hi in zip(starts, np.r_[starts[1:], len(rows)]):
-                pairs[(int(rows[lo, 0]), int(rows[lo, 1]))] = rows[lo:hi, 2]
-        for si in range(s.S):  # the judgements follow the timeline sample by sample
-            n, x, v, tidx, anorm = int(s.n[si]), s.x[si], s.v[si], s.target_index[si], s.anorm[si]
-            d = s.nearest_distance[si] if two else np.full(x.shape[:2], np.inf)
-            for b in range(x.shape[0]):
-                k = int(tidx[b])
+        ids, dt = s.ids, self.dt
+        rows = s.pairs if two and s.inside.any() else None  # no search at samples with nobody inside
+        for b in range(s.x.shape[1]):
+            tidx = s.target_index[:, b]
+            a = s.anorm[:, b]
+            d = s.nearest_distance[:, b] if two else np.full(a.shape, np.inf)
+            # the block's stretches under one entry each (entries only ever advance)
+            cuts = np.flatnonzero(np.diff(tidx)) + 1
+            for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(tidx)]):
+                k = int(tidx[lo])
+                ns, x, v = s.n[lo:hi], s.x[lo:hi, b], s.v[lo:hi, b]
                 if self.onset[b, k] < 0:
-                    self.onset[b, k] = n
+                    self.onset[b, k] = ns[0]
                     if k > 0:  # the take-over sample ends the command before: judged under it
-                        self._judge(b, k - 1, n, x[b], v[b], d[b], ids)
-                self._judge(b, k, n, x[b], v[b], d[b], ids, s.velocity_error[si, b])
-                if self.prev_tidx is not None and self.prev_tidx[b] == k:
-                    self.effort[b, k] += 0.5 * self.dt * float(np.sum(self.prev_a[b] + anorm[b]))
+                        err = self._error_under(k - 1, b, x[:1], v[:1], ids)
+                        self._judge(b, k - 1, ns[:1], err, x[:1], d[lo : lo + 1], ids)
+                self._judge(b, k, ns, s.velocity_error[lo:hi, b], x, d[lo:hi], ids)
+                # effort: the trapezoid of every step that starts and ends under k
+                if lo == 0 and self.prev_tidx is not None and self.prev_tidx[b] == k:  # from the last block
+                    self.effort[b, k] += 0.5 * dt * float(np.sum(self.prev_a[b] + a[lo]))
+                if hi - lo > 1:
+                    self.effort[b, k] += 0.5 * dt * float(np.sum(a[lo + 1 : hi] + a[lo : hi - 1]))
                 if k > 0 and entries[k].waypoint is None and entries[k - 1].waypoint is None:
-                    now = np.broadcast_to(self._vstar(k, b, x[b], ids), v[b].shape)
-                    change = now - self._vstar(k - 1, b, x[b], ids)
-                    size = np.sqrt(np.einsum("nk,nk->n", change, change))
+                    now = np.broadcast_to(self._vstar(k, b, x, ids), v.shape)
+                    change = now - self._vstar(k - 1, b, x, ids)
+                    size = np.sqrt(np.einsum("mnk,mnk->mn", change, change))
                     moved = size > 0
                     if moved.any():
-                        e = (v[b] - now)[moved]
-                        past = np.einsum("nk,nk->n", e, change[moved] / size[moved, None]) / size[moved]
+                        along = np.einsum("mnk,mnk->mn", v - now, change) / np.where(moved, size * size, 1.0)
+                        past = np.where(moved, along, -np.inf)
                         self.overshoot[b, k] = max(self.overshoot[b, k], float(np.nanmax(past, initial=-np.inf)))
-                if (si, b) in pairs:
-                    self.pairs[b][k] = np.union1d(self.pairs[b][k], pairs[(si, b)])
-            self.prev_a, self.prev_tidx = anorm, np.asarray(tidx).copy()
+                if rows is not None:
+                    mine = (rows[:, 1] == b) & (rows[:, 0] >= lo) & (rows[:, 0] < hi)
+                    if mine.any():
+                        self.pairs[b][k] = np.union1d(self.pairs[b][k], rows[mine, 2])
+        self.prev_a = s.anorm[-1]
+        self.prev_tidx = s.target_index[-1].copy()
 
     def permute(self, perm: np.ndarray) -> None:
         if self.prev_a is not None:
@@ -152,11 +162,11 @@ def command_response(result) -> list[dict]:
     return evaluate_record(result, ["command_response"]).command_response
 
 
-def _shape_error_now(plan, k: int, x: np.ndarray, nearest_d: np.ndarray, ids) -> float:
-    """The formation error under entry k of one swarm's positions ``x`` (N, 3), internal order, m."""
+def _shape_errors(plan, k: int, x: np.ndarray, nearest_d: np.ndarray, ids) -> np.ndarray:
+    """The formation error under entry k of one swarm's positions ``x`` (m, N, 3), internal order, (m,) m."""
     if np.isfinite(plan.spacing[k]):  # from the true nearest-neighbour distances already at hand
         dev = np.abs(nearest_d - plan.spacing[k])
-        return float(np.max(np.where(np.isfinite(dev), dev, -np.inf), initial=0.0))
+        return np.max(np.where(np.isfinite(dev), dev, -np.inf), axis=1, initial=0.0)
     slots = plan.slots[k] if ids is None else plan.slots[k][ids]
     one = type(plan)(slots=slots[None], spacing=plan.spacing[k : k + 1], tolerance=plan.tolerance[k : k + 1])
-    return float(shape_error(x[None], np.zeros(1, dtype=np.int64), one)[0])
+    return shape_error(x, np.zeros(len(x), dtype=np.int64), one)

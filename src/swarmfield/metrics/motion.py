@@ -67,14 +67,16 @@ class ControlEffort(Metric):
         self.prev: np.ndarray | None = None  # |a| at the last sample of the previous block
 
     def update(self, s: Samples) -> None:
-        a = s.anorm if self.prev is None else np.concatenate([self.prev, s.anorm])
+        a = s.anorm
+        if self.prev is not None:  # the step from the previous block's last sample
+            self.total += 0.5 * self.ctx.dt * (self.prev + a[0])
         if len(a) > 1:
             self.total += 0.5 * self.ctx.dt * (a[1:] + a[:-1]).sum(axis=0)
-        self.prev = s.anorm[-1:]
+        self.prev = a[-1]
 
     def permute(self, perm: np.ndarray) -> None:
         self.total = self.total[:, perm]
-        self.prev = None if self.prev is None else self.prev[..., perm]
+        self.prev = None if self.prev is None else self.prev[:, perm]
 
     def result(self, b: int, ids=None) -> dict:
         return {"control_effort": restore_order(self.total[b], ids).tolist()}
@@ -97,14 +99,16 @@ class _FlagCount(Metric):
         self.steps = 0
 
     def update(self, s: Samples) -> None:
+        self.steps = int(s.n[-1])
         flags = getattr(s, self.flag)
-        if flags is None:
-            flags = np.zeros((s.S, self.ctx.B, self.ctx.N), dtype=bool)
         if self.pending is not None:
             self.count += self.pending
-        self.count += flags[:-1].sum(axis=0)
+        if flags is None:  # never set in this run (no filter, point masses, perfect sensing)
+            self.pending = None
+            return
+        if len(flags) > 1:
+            self.count += flags[:-1].sum(axis=0)
         self.pending = flags[-1].astype(np.int64)
-        self.steps = int(s.n[-1])
 
     def permute(self, perm: np.ndarray) -> None:
         self.count = self.count[:, perm]

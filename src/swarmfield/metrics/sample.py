@@ -232,6 +232,20 @@ class Samples:
             block.__dict__["nearest_distance"] = distance[:, None]
         return block
 
+    @classmethod
+    def concat(cls, blocks: list[Samples]) -> Samples:
+        """Consecutive blocks (same agent order) as one; the law's full output is not kept."""
+        if len(blocks) == 1:
+            return replace(blocks[0], law=None)
+        first = blocks[0]
+        joined = {}
+        for f in fields(cls):
+            if f.name in ("c", "b", "ids", "inv", "law"):
+                continue
+            parts = [getattr(blk, f.name) for blk in blocks]
+            joined[f.name] = None if parts[0] is None else np.concatenate(parts)
+        return cls(**joined, c=first.c, b=first.b, ids=first.ids, inv=first.inv)
+
     @property
     def S(self) -> int:
         return len(self.n)
