@@ -173,7 +173,7 @@ class MetricSet:
         """Pass the samples held back on to every metric, as one block."""
         if not self.pending:
             return
-        block = Samples.concat(self.pending)
+        block = self.pending[0] if len(self.pending) == 1 else Samples.concat(self.pending)
         self.pending, self.held = [], 0
         for m in self.metrics:
             m.update(block)
