@@ -182,8 +182,6 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
                 plan=plan,
                 obstacles=obstacles,
                 geometry=geometry,
-                c=arrays.security_distance,
-                b=arrays.obstacle_clearance,
                 lyapunov=lyapunov_applies(scn),
             )
         )

@@ -51,7 +51,6 @@ class MetricContext:
     targets : (K, 3) or (K, N, 3) target velocities (NaN for waypoints); scenario : the scenario
         (None for a bare record); plan : the formation plan or None.
     obstacles : (M, 3); geometry : shaped obstacles (:class:`~swarmfield.sensing.obstacles.ObstacleGeometry`) or None.
-    c, b : (N,) security distances and obstacle clearances, agent order.
     lyapunov : whether V_i exists and Eq. 2.15 applies (:func:`~swarmfield.metrics.lyapunov.lyapunov_applies`).
     """
 
@@ -64,8 +63,6 @@ class MetricContext:
     plan: Any
     obstacles: np.ndarray
     geometry: Any
-    c: np.ndarray
-    b: np.ndarray
     lyapunov: bool
 
 
@@ -206,8 +203,6 @@ def context_of_record(result) -> MetricContext:
         plan=getattr(result, "formation", None),
         obstacles=result.obstacles,
         geometry=geometry,
-        c=np.asarray(result.security_distance, dtype=np.float64),
-        b=np.asarray(result.obstacle_clearance, dtype=np.float64),
         lyapunov=from_scenario and lyapunov_applies(scn),
     )
 

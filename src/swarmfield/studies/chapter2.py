@@ -64,7 +64,7 @@ QUICK = Plan(
     euler_dts=(0.01,),
     n_values=(2, 3, 5),
     n_radii="1:12:1",
-    readings_radii="7:9:0.5",
+    readings_radii="8:8.5:0.5",
 )
 
 

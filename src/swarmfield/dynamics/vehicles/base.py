@@ -7,7 +7,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from swarmfield.registry import VEHICLES
 from swarmfield.scenario.checks import vehicle_params
 
 __all__ = [
@@ -80,10 +79,6 @@ class VehicleArrays:
 
     def mask(self, k: int) -> np.ndarray:
         return self.index == k
-
-    def has(self, name: str) -> bool:
-        """Whether some agent flies the model registered as ``name``."""
-        return VEHICLES.get(name) in self.models
 
 
 def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
