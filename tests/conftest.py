@@ -13,6 +13,11 @@ from swarmfield.engine.run import simulate
 from swarmfield.scenario.load import load_scenario
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests marked ``heavy`` first: with ``-n`` workers no long test is left to run alone at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)  # stable: otherwise in file order
+
+
 @pytest.fixture(scope="session")
 def case1_runs():
     """Case I at r = 8 m for the three potentials, RK4, dt = 1 ms (shared: they are slow-ish)."""

@@ -135,6 +135,7 @@ def test_show_unknown(capsys):
     assert "no built-in scenario 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.heavy
 def test_reproduce_quick(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0

@@ -6,6 +6,10 @@ readings taken where the thesis is ambiguous (``docs/method.md``), and
 ``docs/architecture.md`` for the layout of the package.
 """
 
+# First, before any module loads numba: the thread wait policy and the kernel cache (see runtime).
+from swarmfield import runtime as _runtime  # noqa: F401
+
+# isort: split
 from swarmfield import catalogue as _catalogue  # noqa: F401  (fills the registries with the built-ins)
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.run import simulate, simulate_batch

@@ -289,11 +289,11 @@ def validate(
     set_: SetOption = None,
 ) -> None:
     """Check a scenario file and say what is wrong (exit 2) or that it is valid."""
-    from swarmfield.scenario.generators import build_swarm  # lazy
+    from swarmfield.engine.run import preflight  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])
-    build_swarm(scn)  # generators can fail too (coincident groups, an over-full box)
+    preflight(scn)  # the run's own checks: budget, generators, engine, vehicles
     print(f"{scenario}: valid ({scn.n_agents} agents, {len(scn.targets)} targets, {len(scn.obstacles)} obstacles)")
 
 

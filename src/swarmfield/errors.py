@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["SwarmfieldError", "ScenarioError"]
+__all__ = ["SwarmfieldError", "ScenarioError", "DivergenceError", "one_line"]
 
 
 class SwarmfieldError(Exception):
@@ -22,6 +22,21 @@ class ScenarioError(SwarmfieldError, ValueError):
     """
 
     def __init__(self, field: str, problem: str):
-        self.field = field
-        self.problem = problem
-        super().__init__(f"{field}: {problem}")
+        self.field = one_line(field, 120)
+        self.problem = one_line(problem, 400)
+        super().__init__(f"{self.field}: {self.problem}")
+
+
+def one_line(text: str, limit: int) -> str:
+    """``text`` as one printable line of at most ``limit`` characters (a key may hold a newline)."""
+    text = str(text).replace("\n", "\\n").replace("\r", "\\r").replace("\t", " ")
+    if not text.isprintable():
+        text = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class DivergenceError(SwarmfieldError):
+    """A run that cannot go on: a command that is not finite and cannot be bounded.
+
+    The message names the agent, the time and the cause; the CLI prints it as one line, exit 2.
+    """

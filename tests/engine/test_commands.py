@@ -140,6 +140,7 @@ def test_bad_command_input_is_one_line_and_exit_2(tmp_path, capsys, override, fi
         ("case2", ["targets=[]", TIMELINE]),
     ],
 )
+@pytest.mark.heavy
 def test_command_response_on_the_fly_equals_the_whole_records(name, over):
     full = command_response(simulate(load_scenario(name, over)))
     part = summary(simulate(load_scenario(name, over + ["recording.every=7"]))).command_response
@@ -153,6 +154,7 @@ def test_command_response_on_the_fly_equals_the_whole_records(name, over):
                 assert b[key] == a[key], key
 
 
+@pytest.mark.heavy
 def test_command_response_on_the_fly_finds_the_violating_pairs():
     over = [
         "duration=9",

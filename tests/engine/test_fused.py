@@ -111,6 +111,7 @@ def test_auto_engine_falls_back_for_a_user_family():
         POTENTIALS.unregister("test_inverse_square")
 
 
+@pytest.mark.heavy
 def test_large_swarm_path_matches_reference():
     """From 1,000 agents ``engine: auto`` uses the compiled law with cell-list neighbours: same run."""
     rng = np.random.default_rng(5)

@@ -104,6 +104,7 @@ def test_stream_round_trip(tmp_path):
     assert summary(res) == summary(mem)
 
 
+@pytest.mark.heavy
 def test_large_swarm_through_the_simulator_with_a_subset():
     """1,500 agents (cell-list path, state kept permuted): the recorded agents match the reference engine."""
     f = "{random: {count: 1500, size: [120, 120, 120], min_separation: 1.0, velocity: [5, 0, 0], velocity_noise: 1}}"

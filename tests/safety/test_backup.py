@@ -144,6 +144,7 @@ def test_agents_at_rest_on_the_boundary_can_still_move_apart():
     assert (status == 0).all()
 
 
+@pytest.mark.heavy
 def test_the_crossing_lattices_at_small_scale_have_no_violation():
     # lattices_90 with 20 x 20 agents per lattice: without the filter 2,000+ violating pairs (measured)
     n, half = 20, 38

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from swarmfield.cli import main
 
 KEYS = {
@@ -17,6 +19,7 @@ KEYS = {
 }
 
 
+@pytest.mark.heavy
 def test_bench_json_shape(capsys):
     assert main(["bench", "--sizes", "50,200", "--steps", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

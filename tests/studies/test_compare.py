@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 
+import pytest
+
 from swarmfield.cli import main
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import study_columns, summary
@@ -13,6 +15,7 @@ from swarmfield.studies.compare import headline
 from swarmfield.studies.rows import Row
 
 
+@pytest.mark.heavy
 def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
     out = tmp_path / "cmp"
     rc = main(["compare", "--laws", "thesis:sinusoidal,olfati_saber", "--scenarios", "case1_r8", "--out", str(out)])

@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 from swarmfield.metrics.sample import Samples
 from swarmfield.results.result import TABLE_FIELDS, trajectory_table
 
-__all__ = ["Recorder", "RECORDED_FIELDS"]
+__all__ = ["Recorder", "RECORDED_FIELDS", "bytes_per_agent_sample"]
 
 #: Every per-sample field a run can record (see :class:`~swarmfield.results.result.SimulationResult`).
 RECORDED_FIELDS = (
@@ -90,6 +90,15 @@ _FIELD = {
 }
 
 
+def bytes_per_agent_sample(fields: tuple[str, ...]) -> int:
+    """Bytes of one recorded agent at one sample of an in-memory record of ``fields``."""
+    total = 0
+    for name in fields:
+        if name != "target_index":  # one value per sample, not per agent
+            total += np.dtype(_DTYPES.get(name, np.float64)).itemsize * int(np.prod(_TRAILING.get(name, ())))
+    return total
+
+
 class Recorder:
     """Keeps the chosen samples and agents of a run of B swarms of N agents.
 
@@ -111,14 +120,14 @@ class Recorder:
         self.every = every
         self.agents = None if agents is None else np.asarray(agents, dtype=np.int64)
         self.n_sel = N if self.agents is None else len(self.agents)
-        self.kept = [n for n in range(0, steps + 1, every)]
-        if self.kept[-1] != steps:
-            self.kept.append(steps)
+        # which samples are kept is arithmetic (every k-th, and the last): no per-step list or set,
+        # so a stream holds O(1) memory in the number of steps
+        self.n_kept = steps // every + 1 + (steps % every != 0)
         self.t = None
         self.stream_to = None if stream_to is None else Path(stream_to)
         self.k = 0
         if self.stream_to is None:
-            S = len(self.kept)
+            S = self.n_kept
             self.rec = {
                 name: np.empty(
                     (S, B) + ((self.n_sel,) if name != "target_index" else ()) + _TRAILING.get(name, ()),
@@ -134,11 +143,10 @@ class Recorder:
             self.buffer: list[tuple[float, dict]] = []
             self.metadata = metadata or {}
             self.writer = None
-        self._kept_set = set(self.kept)
 
     def wants(self, n: int) -> bool:
         """Whether sample n is kept."""
-        return n in self._kept_set
+        return n % self.every == 0 or n == self.steps
 
     def update(self, samples: Samples) -> None:
         """Keep the block's samples that are kept ones (the :class:`~swarmfield.metrics.sample.Observer`
@@ -193,4 +201,5 @@ class Recorder:
     @property
     def times(self) -> np.ndarray:
         """Step indices of the kept samples."""
-        return np.asarray(self.kept)
+        kept = np.arange(0, self.steps + 1, self.every)
+        return kept if kept[-1] == self.steps else np.append(kept, self.steps)

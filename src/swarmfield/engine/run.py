@@ -31,11 +31,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
+from swarmfield.engine.budget import RunEstimate, check_budget
 from swarmfield.engine.build import make_loop, uses_sensing_loop
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
 from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
 from swarmfield.engine.targets import TargetSchedule
+from swarmfield.errors import DivergenceError
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
 from swarmfield.metrics.base import MetricContext, MetricSet, lyapunov_applies
 from swarmfield.metrics.sample import Samples
@@ -50,7 +52,7 @@ from swarmfield.sensing.cells import CellList
 from swarmfield.sensing.neighbourhood import k_nearest
 from swarmfield.sensing.obstacles import ObstacleGeometry
 
-__all__ = ["simulate", "simulate_batch", "step_count", "RESORT_EVERY"]
+__all__ = ["simulate", "simulate_batch", "preflight", "step_count", "RESORT_EVERY"]
 
 #: How often (steps) a loop that prefers its own agent order is asked for it again.
 RESORT_EVERY = 50
@@ -70,6 +72,19 @@ def simulate(scn: Scenario, stream_to: str | None = None) -> SimulationResult:
     no trajectory arrays, only the metrics of every step.
     """
     return simulate_batch(scn, stream_to=stream_to)[0]
+
+
+def preflight(scn: Scenario, streamed: bool = False) -> RunEstimate:
+    """Every check a run makes before its first step, without running it (``swarmfield validate``).
+
+    The budget (steps, memory: :func:`~swarmfield.engine.budget.check_budget`), the swarm's
+    generators, the closed loop (an engine that cannot run the law), the vehicle models (a start
+    outside the envelope) and the metrics are all built as :func:`simulate_batch` builds them, with
+    a record of no fields. Raises what the run would raise.
+    """
+    est = check_budget(scn, streamed=streamed)
+    _build(scn, None, None, (), None)
+    return est
 
 
 class _NearestAlive:
@@ -231,6 +246,32 @@ def _reorder(run: _Run) -> None:
     run.inv = np.argsort(run.ids)
 
 
+def _check_finite(run: _Run, t: float, applied: np.ndarray, gone: np.ndarray | None) -> None:
+    """Stop the run at the first command that is not finite, naming the agent, the time and the cause.
+
+    Saturation bounds any infinite command to its direction (Eq. 2.40), so what is left is a NaN
+    command (no direction: the law or the state has no value) or an infinite one with no
+    ``swarm.max_acceleration``. Integrating either would fill the record with NaN and end in
+    output that is not JSON; a vanished agent (a fault) has no command and is not checked.
+    """
+    finite = np.isfinite(applied).all(axis=-1)
+    if finite.all():
+        return
+    bad = ~finite if gone is None else ~finite & ~gone[None, :]
+    if not bad.any():
+        return
+    b, i = (int(k) for k in np.argwhere(bad)[0])
+    agent = i if run.ids is None else int(run.ids[i])
+    where = f"agent {agent}" + (f" of swarm {b}" if applied.shape[0] > 1 else "")
+    if np.isnan(applied[b, i]).any():
+        cause = "the command is NaN (the law has no value at this state)"
+    else:
+        cause = "the command is infinite and swarm.max_acceleration does not bound it"
+    raise DivergenceError(
+        f"{where} at t = {t:.6g} s: {cause}; the run is stopped (bound the command, or lower the gains)"
+    )
+
+
 def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) -> None:
     nearest = ev.neighbour if run.truth is None else run.truth.nearest(run.y[0])
     sample = Samples.one(
@@ -339,6 +380,8 @@ def simulate_batch(
     -------
     list of B :class:`~swarmfield.results.result.SimulationResult`, in batch order.
     """
+    batch = 1 if positions is None else int(np.shape(positions)[0])
+    check_budget(scn, batch, streamed=stream_to is not None, fields=None if fields is None else tuple(fields))
     run = _build(scn, positions, velocities, fields, stream_to)
     reorder = getattr(run.loop, "preferred_order", None) is not None
     dt = scn.dt
@@ -348,6 +391,7 @@ def simulate_batch(
             _reorder(run)
         now = run.targets.now(t, run.y[0])
         faults = getattr(run.loop, "faults", None)
+        gone = None
         if faults is not None:
             gone = faults.active("vanish", t)
             if gone.any():
@@ -359,6 +403,7 @@ def simulate_batch(
         if sampled:
             run.held = ev.applied
         applied = run.held if run.hold_every is not None else ev.applied
+        _check_finite(run, t, applied, gone)
         f0 = limited = None
         if run.plant is not None:
             f0, limited = run.plant.rates(run.y, applied, with_limited=True)  # once: the flag and the first stage

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["saturate_norm", "saturate_component"]
+__all__ = ["saturate_norm", "saturate_component", "direction"]
 
 
 def saturate_norm(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -29,11 +29,31 @@ def saturate_norm(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarr
     active : (B, N) bool array
         Where the bound was active (|u| > bound).
     """
-    norm = np.sqrt(np.einsum("...k,...k->...", acceleration, acceleration))
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = np.sqrt(np.einsum("...k,...k->...", acceleration, acceleration))
     active = norm > bound
     # Where inactive the scale is exactly 1, so the command is untouched bitwise.
     scale = np.where(active, bound / np.where(active, norm, 1.0), 1.0)
-    return acceleration * scale[..., None], active
+    out = acceleration * scale[..., None]
+    huge = active & np.isinf(norm)
+    if huge.any():  # |u|^2 overflowed (|u| > ~1e154) or u is infinite: its direction, found without overflow
+        out[huge] = direction(acceleration[huge]) * np.broadcast_to(bound, active.shape)[huge][:, None]
+    return out, active
+
+
+def direction(u: np.ndarray) -> np.ndarray:
+    """Unit vectors along the rows of ``u`` (M, 3), for any magnitude, infinite included.
+
+    The rows are scaled by their largest component before the norm, so nothing overflows; an
+    infinite component counts as 1 and the finite ones beside it as 0 (the limit of u/|u|).
+    A row of NaN stays NaN (it has no direction).
+    """
+    with np.errstate(invalid="ignore"):
+        inf = np.isinf(u)
+        u = np.where(inf.any(axis=-1, keepdims=True), np.where(inf, np.sign(u), 0.0), u)
+        big = np.max(np.abs(u), axis=-1, keepdims=True)
+        w = u / big
+        return w / np.sqrt(np.einsum("...k,...k->...", w, w))[..., None]
 
 
 def saturate_component(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ from swarmfield.errors import ScenarioError
 from swarmfield.scenario.checks import check
 from swarmfield.scenario.messages import from_validation_error
 from swarmfield.scenario.overrides import apply_overrides
+from swarmfield.scenario.safe_yaml import load_yaml, read_text_bounded
 
 __all__ = [
     "builtin_names",
@@ -44,10 +45,7 @@ def builtin_text(name: str) -> str:
 def _read_source(source: str | Path) -> str:
     path = Path(source)
     if path.is_file():
-        try:
-            return path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ScenarioError("scenario", f"cannot read {str(path)!r}: {exc}") from None
+        return read_text_bounded(path)
     if str(source) in builtin_names():
         return builtin_text(str(source))
     raise ScenarioError(
@@ -56,14 +54,12 @@ def _read_source(source: str | Path) -> str:
 
 
 def parse_yaml(text: str) -> dict:
-    """A scenario file's text as a mapping; malformed YAML is a :class:`ScenarioError` with its line."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "cannot be parsed"
-        raise ScenarioError("scenario", f"malformed YAML{where}: {problem}") from None
+    """A scenario file's text as a mapping; malformed YAML is a :class:`ScenarioError` with its line.
+
+    Read by :func:`~swarmfield.scenario.safe_yaml.load_yaml`: no alias bombs, no duplicate keys,
+    YAML 1.2 numbers.
+    """
+    data = load_yaml(text)
     if not isinstance(data, dict):
         raise ScenarioError("scenario", f"the file must hold a mapping of keys (got {type(data).__name__})")
     return data

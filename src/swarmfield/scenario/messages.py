@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import reprlib
+
 from pydantic import ValidationError
 
 from swarmfield.errors import ScenarioError
 from swarmfield.registry import VEHICLES
 
 __all__ = ["from_validation_error", "nested_error"]
+
+# A repr that looks at a few items of a few levels only, whatever the size of what it shows.
+_SHORT = reprlib.Repr()  # keyword arguments only from Python 3.12
+_SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxother = 2, 4, 4, 30, 30
 
 
 def _location(loc: tuple) -> str:
@@ -46,8 +52,8 @@ def from_validation_error(err: ValidationError) -> ScenarioError:
         for prefix in ("Value error, ", "Assertion failed, "):
             if problem.startswith(prefix):
                 problem = problem[len(prefix) :]
-        if "input" in first and kind not in ("model_type", "dict_type"):
-            shown = repr(first["input"])
+        if "input" in first and kind not in ("model_type", "dict_type") and "got " not in problem:
+            shown = _SHORT.repr(first["input"])  # bounded: the input may be huge (aliases) or deep
             if len(shown) <= 40:
                 problem = f"{problem} (got {shown})"
     return ScenarioError(where, problem)

@@ -8,6 +8,7 @@ from typing import Any
 import yaml
 
 from swarmfield.errors import ScenarioError
+from swarmfield.scenario.safe_yaml import load_yaml
 
 __all__ = ["apply_overrides", "set_path", "as_set_option"]
 
@@ -53,10 +54,7 @@ def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | N
         if "=" not in item:
             raise ScenarioError("--set", f"expected PATH=VALUE, got {item!r}")
         path, raw = item.split("=", 1)
-        try:
-            value = yaml.safe_load(raw) if raw.strip() else None
-        except yaml.YAMLError:
-            raise ScenarioError(f"--set {path}", f"cannot parse value {raw!r}") from None
+        value = load_yaml(raw, f"--set {path}") if raw.strip() else None
         set_path(data, path, value)
     for path, value in (values or {}).items():
         set_path(data, path, copy.deepcopy(value), label=path)

@@ -1,0 +1,69 @@
+"""How the compiled kernels run: the thread wait policy and the kernel cache, set before numba starts.
+
+Imported first by the package's ``__init__``, before any module imports numba, because both
+settings are read once: numba reads ``NUMBA_CACHE_DIR`` when its configuration loads, and the
+OpenMP runtime reads its wait policy when its thread pool starts. Neither overrides what a user set.
+
+The wait policy.
+    Numba's default threading layer here is OpenMP (GNU libgomp). Between parallel regions its
+    threads spin for about 300,000 iterations before they sleep. On a quiet machine that saves a
+    wake-up; on a busy one the spinning threads take the cores the working thread needs, and a
+    10^4-agent step ran 11 times slower with one other CPU-bound process on two cores
+    (docs/benchmarks.md, "A busy machine"). ``OMP_WAIT_POLICY=PASSIVE`` makes the threads sleep
+    at once. It is set only when neither ``OMP_WAIT_POLICY`` nor ``GOMP_SPINCOUNT`` is.
+
+The kernel cache.
+    Kernels are compiled with ``cache=True``; numba writes the cache beside the source, or else
+    in the user's cache directory, and raises ``RuntimeError: cannot cache function`` at import
+    when neither is writable (a read-only site-packages and HOME, as in some containers). Then
+    the cache goes to a directory of this user's under the system's temporary directory.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["configure", "cache_directory_needed"]
+
+
+def _writable(directory: Path) -> bool:
+    """Whether files can be created in ``directory`` (made if missing), as numba's cache needs."""
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=directory):
+            pass
+    except OSError:
+        return False
+    return True
+
+
+def _user_cache() -> Path:
+    """The per-user directory numba falls back to (its appdirs rule on Linux and macOS)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "numba"
+
+
+def cache_directory_needed(package: Path, user_cache: Path) -> bool:
+    """True when numba has nowhere to write its cache: neither beside the source nor per user."""
+    return not _writable(package / "__pycache__") and not _writable(user_cache)
+
+
+def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:
+    """Set the wait policy and, where needed, the cache directory, unless the user set them.
+
+    Parameters
+    ----------
+    environ : mapping, optional
+        The environment to edit (``os.environ`` by default; tests pass a dict).
+    """
+    env = os.environ if environ is None else environ
+    if "OMP_WAIT_POLICY" not in env and "GOMP_SPINCOUNT" not in env:
+        env["OMP_WAIT_POLICY"] = "PASSIVE"
+    if "NUMBA_CACHE_DIR" not in env and cache_directory_needed(Path(__file__).parent, _user_cache()):
+        uid = os.getuid() if hasattr(os, "getuid") else "user"
+        env["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"swarmfield-numba-{uid}")
+
+
+configure()  # on import: the package's __init__ imports this module before any other
