@@ -84,7 +84,7 @@ def test_run_out_writes_trajectory_metrics_and_figures(tmp_path, capsys):
         "potential.png",
         "initial.png",
     } <= names
-    assert json.loads((out / "metrics.json").read_text()) == d
+    assert json.loads((out / "metrics.json").read_text()) == {"complete": True, **d}
     table, scenario_yaml, versions = read_trajectory(out / "trajectory.parquet")
     scn = load_scenario(yaml.safe_load(scenario_yaml))
     assert scn.name == "case2" and versions["swarmfield"]
@@ -173,3 +173,38 @@ def test_human_summary_of_a_large_swarm_is_short(capsys):
     )
     out = capsys.readouterr().out
     assert "min " in out and "mean " in out and "max " in out
+
+
+def test_version(capsys):
+    from swarmfield import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"swarmfield {__version__}"
+
+
+def test_scenarios_lists_the_built_ins_and_compares_names(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in ("case1", "million", "case1_r8", "obstacles_v5", "lattices_90"):
+        assert name in out
+    assert "* case1_r5" in out and "  lattices_90" in out  # the default matrix is starred, the large one not
+
+
+def test_compare_runs_the_small_matrix_unless_asked(monkeypatch, tmp_path):
+    import swarmfield.studies.compare as compare_mod
+
+    seen = {}
+    monkeypatch.setattr(compare_mod, "compare", lambda laws, scenarios, safety, out, log: seen.update(s=scenarios))
+    assert main(["compare", "--out", str(tmp_path / "c")]) == 0
+    assert tuple(seen["s"]) == compare_mod.DEFAULT_SCENARIOS
+    assert "lattices_90" not in seen["s"] and "head_on" not in seen["s"]
+    assert main(["compare", "--scenarios", "all", "--out", str(tmp_path / "c")]) == 0
+    assert tuple(seen["s"]) == tuple(compare_mod.SCENARIOS)
+
+
+def test_floats_are_rounded_for_display_and_whole_in_json(capsys):
+    from swarmfield.cli import _fmt
+
+    assert _fmt(2.1550000000000002) == "2.155"
+    assert _fmt({"t": 0.30000000000000004, "pairs": [[0, 1]]}) == "{t: 0.3, pairs: [[0, 1]]}"
+    assert _fmt(list(range(465))).startswith("465: 0, 1, 2, ...")

@@ -7,14 +7,27 @@ stderr, ``swarmfield: error: FIELD: PROBLEM``, and exit code 2.
 
 from __future__ import annotations
 
+import functools
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from swarmfield.errors import ScenarioError, SwarmfieldError
+from swarmfield.runtime import clear_stop, request_stop
+
+
+def _version(value: bool) -> None:
+    if value:
+        from swarmfield import __version__  # lazy
+
+        print(f"swarmfield {__version__}")
+        raise typer.Exit()
+
 
 app = typer.Typer(
     add_completion=False,
@@ -22,6 +35,40 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Decentralized control of UAV swarms by artificial potential functions.",
 )
+
+
+class _Stopped(Exception):
+    """A KeyboardInterrupt carried through typer, which would turn it into a bare exit code 130."""
+
+    def __init__(self, interrupt: KeyboardInterrupt):
+        super().__init__("interrupted")
+        self.interrupt = interrupt
+
+
+def _command(*args, **kwargs):
+    """``app.command``, with Ctrl-C and SIGTERM reaching :func:`main` with how far the command got."""
+
+    def register(fn):
+        @functools.wraps(fn)
+        def wrapper(*a, **k):
+            try:
+                return fn(*a, **k)
+            except KeyboardInterrupt as exc:
+                raise _Stopped(exc) from None
+
+        return app.command(*args, **kwargs)(wrapper)
+
+    return register
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+) -> None:
+    """Decentralized control of UAV swarms by artificial potential functions."""
+
 
 SetOption = Annotated[
     list[str] | None,
@@ -36,12 +83,15 @@ def _console():
     return Console()
 
 
-@app.command()
+@_command()
 def run(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     set_: SetOption = None,
     json_: JsonOption = False,
-    out: Annotated[Path | None, typer.Option("--out", help="Write trajectory, metrics and figures here.")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Write trajectory, metrics and figures here (a new or empty folder).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace a non-empty --out folder (whole, at once).")] = False,
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
@@ -52,7 +102,7 @@ def run(
 
     scn = load_scenario(scenario, set_ or [])
     if out is not None:
-        result, metrics, written = run_to_directory(scn, out)
+        result, metrics, written = run_to_directory(scn, out, force)
     else:
         result = simulate(scn)
         metrics, written = summary(result), []
@@ -71,21 +121,30 @@ def run(
             table.add_row(label, ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in values))
         else:  # a per-agent list is unreadable here; --json has it whole
             table.add_row(label, f"min {min(values):.3f}, mean {sum(values) / len(values):.3f}, max {max(values):.3f}")
+    table.caption = "agents are numbered from 0 (the reproduction's report numbers them from 1, as the thesis)"
     con = _console()
     con.print(table)
     if out is not None:
         con.print(f"wrote {', '.join(written)} to {out}")
 
 
-def _fmt(x) -> str:
+def _fmt(x, depth: int = 0) -> str:
+    """A value for the terminal: floats to 6 significant digits (``--json`` keeps them whole), long
+    lists as their length and first items."""
     if x is None:
         return "-"
     if isinstance(x, float):
         return f"{x:.6g}"
+    if isinstance(x, dict):
+        return "{" + ", ".join(f"{k}: {_fmt(v, depth + 1)}" for k, v in x.items()) + "}"
+    if isinstance(x, (list, tuple)):
+        if len(x) > 6 and depth == 0:
+            return f"{len(x):,}: " + ", ".join(_fmt(v, depth + 1) for v in x[:3]) + ", ... (all in --json)"
+        return "[" + ", ".join(_fmt(v, depth + 1) for v in x) + "]"
     return str(x)
 
 
-@app.command("rmin")
+@_command("rmin")
 def rmin_cmd(
     scenario: Annotated[str, typer.Argument(help="A ring scenario file or a built-in name.")],
     radii: Annotated[str, typer.Option("--radii", help="Grid of start radii START:STOP:STEP, m.")],
@@ -113,7 +172,7 @@ def rmin_cmd(
     _console().print(table)
 
 
-@app.command()
+@_command()
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="Folder for report.md and figures.")] = Path("reproduction"),
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
@@ -133,11 +192,17 @@ def _names(values: list[str] | None) -> list[str] | None:
     return [v.strip() for item in values for v in item.split(",") if v.strip()]
 
 
-@app.command()
+@_command()
 def compare(
     laws: Annotated[list[str] | None, typer.Option("--laws", help="Laws, comma-separated (default: all).")] = None,
     scenarios: Annotated[
-        list[str] | None, typer.Option("--scenarios", help="Scenarios, comma-separated (default: all).")
+        list[str] | None,
+        typer.Option(
+            "--scenarios",
+            help="Scenarios, comma-separated, or 'all' (default: the thesis's: case1_r5, case1_r6, case1_r7, "
+            "case1_r8, case2, obstacles_v5, obstacles_v10, obstacles_v15; also head_on and dense_random, "
+            "200 agents, and lattices_90, 20,000 agents, which take an hour or more).",
+        ),
     ] = None,
     safety: Annotated[list[str] | None, typer.Option("--safety", help="none, cbf or both (default: both).")] = None,
     out: Annotated[Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv and figures.")] = Path(
@@ -145,13 +210,14 @@ def compare(
     ),
 ) -> None:
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
-    from swarmfield.studies.compare import DEFAULT_LAWS, SAFETY, SCENARIOS  # lazy
+    from swarmfield.studies.compare import DEFAULT_LAWS, DEFAULT_SCENARIOS, SAFETY, SCENARIOS  # lazy
     from swarmfield.studies.compare import compare as run_compare  # lazy
 
     con = _console()
+    chosen = _names(scenarios) or DEFAULT_SCENARIOS
     run_compare(
         _names(laws) or DEFAULT_LAWS,
-        _names(scenarios) or tuple(SCENARIOS),
+        tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
         _names(safety) or SAFETY,
         out,
         log=lambda msg: con.print(msg, highlight=False),
@@ -172,7 +238,7 @@ def _levels(option: str, text: str | None):
         raise ScenarioError(option, f"expected numbers separated by commas, got {text!r}") from None
 
 
-@app.command()
+@_command()
 def degrade(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     laws: Annotated[
@@ -225,7 +291,7 @@ def degrade(
     con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'} and {out / 'figures'}")
 
 
-@app.command("bench")
+@_command("bench")
 def bench_cmd(
     sizes: Annotated[
         str, typer.Option("--sizes", help="Comma-separated swarm sizes, e.g. 1e3,1e4,1e5,1e6.")
@@ -283,7 +349,7 @@ def bench_cmd(
     con.print(table)
 
 
-@app.command()
+@_command()
 def validate(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     set_: SetOption = None,
@@ -297,18 +363,35 @@ def validate(
     print(f"{scenario}: valid ({scn.n_agents} agents, {len(scn.targets)} targets, {len(scn.obstacles)} obstacles)")
 
 
-@app.command()
+@_command()
+def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer was killed.")]) -> None:
+    """Remove the staging folders a killed run left beside an --out folder (the next run does it too)."""
+    from swarmfield.results.output import clean_stale  # lazy
+
+    removed = clean_stale(out)
+    for stage in removed:
+        print(f"removed {stage}")
+    if not removed:
+        print(f"{out}: no stale staging folders")
+
+
+@_command()
 def scenarios() -> None:
     """List the built-in scenarios."""
     from swarmfield.scenario.load import builtin_names, load_scenario  # lazy
+    from swarmfield.studies.compare import DEFAULT_SCENARIOS, SCENARIOS  # lazy
 
     names = builtin_names()
-    width = max(map(len, names))
+    width = max(map(len, [*names, *SCENARIOS]))
+    print("Built-in scenarios (run, validate, show):")
     for name in names:
-        print(f"{name:{width}s} {load_scenario(name).description}")
+        print(f"  {name:{width}s} {load_scenario(name).description}")
+    print("Scenarios of compare (--scenarios; * runs by default):")
+    for name, (_, _, what) in SCENARIOS.items():
+        print(f"{'*' if name in DEFAULT_SCENARIOS else ' '} {name:{width}s} {what}")
 
 
-@app.command()
+@_command()
 def show(name: Annotated[str, typer.Argument(help="A built-in scenario name.")]) -> None:
     """Print a built-in scenario's YAML, to copy and edit."""
     from swarmfield.scenario.load import builtin_text  # lazy
@@ -321,8 +404,17 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     # the command line writes figures to files only: no display backend (a library must not choose one)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    # SIGINT and SIGTERM ask the run to stop at its next step (runtime.request_stop): it closes its
+    # stream, keeps what it wrote, and this prints one line and exits 130 or 143
+    previous = (
+        {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
+    )
     try:
         result = app(args=args, standalone_mode=False, prog_name="swarmfield")
+    except _Stopped as stop:  # SIGINT, or SIGTERM (see main), carried past typer
+        exc = stop.interrupt
+        print(f"swarmfield: {_interrupted(exc)}", file=sys.stderr)
+        return 128 + getattr(exc, "signum", signal.SIGINT)
     except SwarmfieldError as exc:
         print(f"swarmfield: error: {exc}", file=sys.stderr)
         return 2
@@ -334,7 +426,29 @@ def main(argv: list[str] | None = None) -> int:
             print(f"swarmfield: error: {exc.format_message()}".replace("\n", " "), file=sys.stderr)
             return 2
         raise
+    except KeyboardInterrupt as exc:  # a second Ctrl-C, outside any run
+        print(f"swarmfield: {_interrupted(exc)}", file=sys.stderr)
+        return 130
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        clear_stop()
     return result if isinstance(result, int) else 0
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _interrupted(exc: KeyboardInterrupt) -> str:
+    """The one line for an interrupted command: where it got to and what was kept."""
+    name = signal.Signals(getattr(exc, "signum", signal.SIGINT)).name
+    t = getattr(exc, "t_reached", None)
+    kept = getattr(exc, "kept", None)
+    line = f"interrupted by {name}" + ("" if t is None else f" at t = {t:.6g} s")
+    if kept:
+        return f"{line}; the samples written are kept in {kept} (metrics.json: complete false); run again with --force to redo it"
+    return f"{line}; nothing was written"
 
 
 if __name__ == "__main__":  # pragma: no cover

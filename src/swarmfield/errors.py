@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["SwarmfieldError", "ScenarioError", "DivergenceError", "one_line"]
+__all__ = ["SwarmfieldError", "ScenarioError", "DivergenceError", "Interrupted", "one_line"]
 
 
 class SwarmfieldError(Exception):
@@ -40,3 +40,21 @@ class DivergenceError(SwarmfieldError):
 
     The message names the agent, the time and the cause; the CLI prints it as one line, exit 2.
     """
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT or SIGTERM, with how far it got.
+
+    A :class:`KeyboardInterrupt`, so that code that cleans up on Ctrl-C does so on SIGTERM too
+    (the CLI turns SIGTERM into this). The CLI exits 128 + ``signum`` (130, 143).
+
+    Attributes
+    ----------
+    signum : the signal's number (2 for SIGINT).
+    t_reached : the time of the last sample the run completed, s (None before the first).
+    kept : where what was finished is kept, or None.
+    """
+
+    def __init__(self, signum: int = 2, t_reached: float | None = None, kept: str | None = None):
+        super().__init__(signum)
+        self.signum, self.t_reached, self.kept = signum, t_reached, kept

@@ -1,4 +1,4 @@
-"""How the compiled kernels run: the thread wait policy and the kernel cache, set before numba starts.
+"""How the process runs: the thread wait policy and kernel cache (set before numba starts), and stop requests.
 
 Imported first by the package's ``__init__``, before any module imports numba, because both
 settings are read once: numba reads ``NUMBA_CACHE_DIR`` when its configuration loads, and the
@@ -25,7 +25,30 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["configure", "cache_directory_needed"]
+__all__ = ["configure", "cache_directory_needed", "request_stop", "stop_requested", "clear_stop"]
+
+# A stop asked for by a signal (its number), honoured by the run at its next step: a handler that
+# raised instead would interrupt compiled code mid-call (numba then reports a SystemError).
+_stop: int | None = None
+
+
+def request_stop(signum: int, _frame: object = None) -> None:
+    """Signal handler: ask the run in progress to stop at its next step; a second signal stops at once."""
+    global _stop
+    if _stop is not None:
+        raise KeyboardInterrupt  # asked twice: the user does not want to wait for the step
+    _stop = int(signum)
+
+
+def stop_requested() -> int | None:
+    """The signal that asked for a stop, or None."""
+    return _stop
+
+
+def clear_stop() -> None:
+    """Forget a stop request (the CLI, once a command has ended)."""
+    global _stop
+    _stop = None
 
 
 def _writable(directory: Path) -> bool:

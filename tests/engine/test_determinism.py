@@ -79,6 +79,8 @@ def test_batch_equals_single_runs(engine):
 def test_result_carries_its_provenance():
     scn = load_scenario("case1", ["duration=0.1"])
     res = simulate(scn)
-    assert res.scenario == scn
+    # the scenario as it ran: engine auto resolved (Case I: the fused path, brute-force neighbours)
+    ran = res.scenario.model_copy(update={"controller": res.scenario.controller.model_copy(update={"engine": "auto"})})
+    assert ran == scn and res.scenario.controller.engine == "fused"
     assert res.seed == scn.seed
     assert {"swarmfield", "numpy", "python"} <= set(res.versions)

@@ -137,7 +137,7 @@ def test_cli_out_streams_and_draws(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     names = {p.name for p in out.iterdir()}
     assert {"trajectory.parquet", "metrics.json", "scenario.yaml", "trajectories.png"} <= names
-    assert json.loads((out / "metrics.json").read_text()) == d
+    assert json.loads((out / "metrics.json").read_text()) == {"complete": True, **d}
 
 
 @pytest.mark.parametrize(

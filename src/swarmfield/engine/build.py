@@ -10,7 +10,7 @@ from swarmfield.errors import ScenarioError
 from swarmfield.registry import LAWS, SAFETY_FILTERS, SATURATIONS, SEARCHES
 from swarmfield.sensing.perception import Perception
 
-__all__ = ["make_law", "make_loop", "uses_sensing_loop", "fused_applies", "CELL_LIST_FROM"]
+__all__ = ["make_law", "make_loop", "as_run", "uses_sensing_loop", "fused_applies", "CELL_LIST_FROM"]
 
 #: From this many agents, ``engine: auto`` finds neighbours with the cell list (same answers).
 CELL_LIST_FROM = 1000
@@ -95,3 +95,23 @@ def make_loop(scn, **params):
         saturate=SATURATIONS.get(scn.controller.saturation, "controller.saturation"),
         **params,
     )
+
+
+def as_run(scn, loop):
+    """``scn`` with ``controller.engine`` and ``neighbour_search`` as ``loop`` runs them (``auto`` resolved).
+
+    Written to ``scenario.yaml`` and the trajectory's metadata, so a run's files say what ran (a
+    10^6-agent ``auto`` run uses the cell list and the fused path); running the written scenario
+    gives the same trajectory, since every engine and search finds the same neighbours.
+    """
+    ctl = scn.controller
+    if isinstance(loop, (FusedCellLoop, FusedThesisLoop)):
+        engine, search = "fused", "cell_list" if isinstance(loop, FusedCellLoop) else "brute_force"
+    elif isinstance(loop, ClosedLoop):
+        engine = "reference"
+        search = next((name for name, cls in SEARCHES.items() if type(loop.search) is cls), ctl.neighbour_search)
+    else:  # the sensed loop (numpy): its search is the scenario's own
+        engine, search = "reference", ctl.neighbour_search
+    if (engine, search) == (ctl.engine, ctl.neighbour_search):
+        return scn
+    return scn.model_copy(update={"controller": ctl.model_copy(update={"engine": engine, "neighbour_search": search})})

@@ -186,8 +186,9 @@ class Recorder:
         self.buffer = []
 
     def close(self) -> None:
-        """Flush and close a stream (no-op in memory)."""
-        if self.stream_to is not None:
+        """Flush and close a stream (no-op in memory, and the second time)."""
+        if self.stream_to is not None and not getattr(self, "closed", False):
+            self.closed = True
             self._flush()
             if self.writer is not None:
                 self.writer.close()

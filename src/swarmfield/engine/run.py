@@ -32,12 +32,12 @@ import numpy as np
 
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.budget import RunEstimate, check_budget
-from swarmfield.engine.build import make_loop, uses_sensing_loop
+from swarmfield.engine.build import as_run, make_loop, uses_sensing_loop
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
 from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
 from swarmfield.engine.targets import TargetSchedule
-from swarmfield.errors import DivergenceError
+from swarmfield.errors import DivergenceError, Interrupted
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
 from swarmfield.metrics.base import MetricContext, MetricSet, lyapunov_applies
 from swarmfield.metrics.sample import Samples
@@ -47,6 +47,7 @@ from swarmfield.results.result import (
     package_versions,
     trajectory_metadata,
 )
+from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import SwarmArrays, build_swarm, target_array
 from swarmfield.sensing.cells import CellList
 from swarmfield.sensing.neighbourhood import k_nearest
@@ -99,6 +100,7 @@ class _Run:
     """Everything a run built (:func:`_build`), and the state that the steps advance."""
 
     scn: Scenario
+    ran: Scenario
     arrays: SwarmArrays
     loop: object
     plant: Plant | None
@@ -119,6 +121,7 @@ class _Run:
     ids: np.ndarray | None = None
     inv: np.ndarray | None = None
     held: np.ndarray | None = None
+    t_done: float | None = None
     versions: dict = field(default_factory=dict)
 
 
@@ -169,6 +172,7 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
         **extra,
     )
     steps = step_count(scn.duration, scn.dt)
+    ran = as_run(scn, loop)  # what the files say: auto resolved to the engine and search used
     versions = package_versions()
     rc = scn.recording
     recorder = Recorder(
@@ -180,7 +184,7 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
         agents=rc.agents,
         stream_to=stream_to,
         chunk_samples=rc.chunk_samples,
-        metadata=trajectory_metadata(scn, versions, scn.seed),
+        metadata=trajectory_metadata(ran, versions, scn.seed),
     )
     observers: list = [recorder]
     online = truth = None
@@ -208,6 +212,7 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
     y = np.stack([x0, v0]) if plant is None else np.stack([x0, v0, v0])
     return _Run(
         scn=scn,
+        ran=ran,
         arrays=arrays,
         loop=loop,
         plant=plant,
@@ -347,7 +352,7 @@ def _finish(run: _Run) -> list[SimulationResult]:
             k=scn.controller.k,
             dt=scn.dt,
             convergence_tolerance=scn.convergence_tolerance,
-            scenario=scn,
+            scenario=run.ran,
             seed=scn.seed,
             versions=run.versions,
             formation=run.plan,
@@ -383,9 +388,25 @@ def simulate_batch(
     batch = 1 if positions is None else int(np.shape(positions)[0])
     check_budget(scn, batch, streamed=stream_to is not None, fields=None if fields is None else tuple(fields))
     run = _build(scn, positions, velocities, fields, stream_to)
+    try:
+        _steps(run)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or a stop the CLI asked for: close the stream, say how far
+        run.recorder.close()  # the rows written so far are a valid Parquet file
+        raise Interrupted(getattr(exc, "signum", 2), run.t_done) from None
+    except BaseException:
+        run.recorder.close()
+        raise
+    return _finish(run)
+
+
+def _steps(run: _Run) -> None:
+    """Every step and sample of the run (stages 2 and 3)."""
+    scn = run.scn
     reorder = getattr(run.loop, "preferred_order", None) is not None
     dt = scn.dt
     for n in range(run.steps + 1):
+        if stop_requested() is not None:  # SIGINT/SIGTERM through the CLI: stop between steps
+            raise Interrupted(stop_requested(), run.t_done)
         t = n * dt
         if reorder and n % RESORT_EVERY == 0:
             _reorder(run)
@@ -408,9 +429,9 @@ def simulate_batch(
         if run.plant is not None:
             f0, limited = run.plant.rates(run.y, applied, with_limited=True)  # once: the flag and the first stage
         _observe(run, n, t, now, ev, applied, limited)
+        run.t_done = t
         if n == run.steps:
             break
         del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
         _step(run, now, applied, f0)
         run.targets.advance(run.y, (n + 1) * dt)
-    return _finish(run)

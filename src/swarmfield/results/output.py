@@ -1,7 +1,9 @@
 """Writing a run's files: all into a staging folder, then moved into place.
 
 Nothing half-written is ever left at the destination: a failure while
-writing removes the staging folder and leaves the destination as it was.
+writing removes the staging folder and leaves the destination as it was; an
+interrupted stream is kept, marked partial; a killed run's staging folder is
+removed by the next run into the same place (or ``swarmfield clean``).
 """
 
 from __future__ import annotations
@@ -17,7 +19,15 @@ from swarmfield.errors import ScenarioError
 from swarmfield.results import plots
 from swarmfield.scenario.load import scenario_to_yaml
 
-__all__ = ["staged_directory", "write_run", "json_dumps", "FIGURE_ROWS"]
+__all__ = [
+    "check_destination",
+    "staged_directory",
+    "stale_stages",
+    "clean_stale",
+    "write_run",
+    "json_dumps",
+    "FIGURE_ROWS",
+]
 
 #: Above this many recorded rows (samples x agents) ``--out`` draws no figures.
 FIGURE_ROWS = 2_000_000
@@ -29,48 +39,139 @@ def json_dumps(obj) -> str:
     return json.dumps(obj, indent=None if long else 2, allow_nan=False)
 
 
-@contextmanager
-def staged_directory(dest: str | Path):
-    """Yield a fresh folder; on success its files replace those of ``dest``.
+STAGE_TAG = ".swarmfield-stage-"
 
-    ``dest`` may exist (its other files are kept) or not (it is created).
+
+def _stage_prefix(dest: Path) -> str:
+    return f".{dest.name}{STAGE_TAG}"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def stale_stages(dest: str | Path) -> list[Path]:
+    """Staging folders of ``dest`` left by a run that died (SIGKILL, power loss): its writer is gone.
+
+    Each staging folder holds an ``.owner`` file with the writer's process id; a folder whose
+    writer no longer runs (or with no owner file) is stale.
     """
     dest = Path(dest)
+    parent = dest.absolute().parent
+    if not parent.is_dir():
+        return []
+    stale = []
+    for stage in parent.glob(_stage_prefix(dest) + "*"):
+        try:
+            pid = int((stage / ".owner").read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            pid = None
+        if pid is None or not _alive(pid):
+            stale.append(stage)
+    return sorted(stale)
+
+
+def clean_stale(dest: str | Path) -> list[Path]:
+    """Remove the stale staging folders of ``dest`` (:func:`stale_stages`); return what was removed."""
+    removed = stale_stages(dest)
+    for stage in removed:
+        shutil.rmtree(stage, ignore_errors=True)
+    return removed
+
+
+def check_destination(dest: str | Path, force: bool = False, own: str | None = None) -> None:
+    """Refuse, in one line, a destination a run must not write into (call it before long work too).
+
+    The current directory or one above it, a root, a file, or a non-empty folder without
+    ``force`` (unless it holds ``own``, the mark of an earlier output of the same command).
+    """
+    dest = Path(dest)
+    if str(dest) in ("", "."):
+        raise ScenarioError("--out", "must name a folder of its own, not the current directory")
+    resolved = dest.resolve()
+    if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents or resolved.parent == resolved:
+        raise ScenarioError("--out", f"{str(dest)!r} is the current directory, one above it, or a root: name a folder")
     if dest.exists() and not dest.is_dir():
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not a directory")
+    if dest.is_dir() and not force and any(dest.iterdir()) and not (own and (dest / own).is_file()):
+        raise ScenarioError("--out", f"{str(dest)!r} exists and is not empty: pass --force to replace it")
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def staged_directory(dest: str | Path, force: bool = False, own: str | None = None):
+    """Yield a fresh staging folder beside ``dest``; on success it becomes ``dest``, at once.
+
+    ``dest`` must not exist, or be empty, or (``force``) is replaced as a whole: the new folder is
+    written beside it and renamed into place, and the old one removed after, so ``dest`` never
+    mixes two runs. ``own``: a file that marks ``dest`` as an earlier output of the same command
+    (a study's ``report.md``), which is replaced without ``force``. Stale staging folders of ``dest`` (a killed run's) are removed first. A write
+    failure (a full disk, a read-only folder) is one :class:`ScenarioError` and leaves no staging
+    folder. A :class:`KeyboardInterrupt` (SIGINT, or SIGTERM through the CLI) inside the block is
+    re-raised after the staging folder is moved into place if the block marked it ``partial``
+    (a file ``.partial`` in it), and removed otherwise.
+    """
+    dest = Path(dest)
+    check_destination(dest, force, own)
     parent = dest.absolute().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=parent))
+        clean_stale(dest)
+        stage = Path(tempfile.mkdtemp(prefix=_stage_prefix(dest), dir=parent))
+        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 is for secrets, not a run's results
+        (stage / ".owner").write_text(f"{os.getpid()}\n")
     except OSError as exc:
-        raise ScenarioError("--out", f"cannot write to {str(parent)!r}: {exc.strerror}") from None
+        raise ScenarioError("--out", f"cannot write to {str(parent)!r}: {exc.strerror or exc}") from None
     try:
         yield stage
-        if not dest.exists():
-            os.rename(stage, dest)
-            return
-        for item in stage.iterdir():
-            target = dest / item.name
-            if target.is_dir() and not target.is_symlink():
-                shutil.rmtree(target)
-            os.replace(item, target)
-        stage.rmdir()
+        _commit(stage, dest)
+    except KeyboardInterrupt:
+        if (stage / ".partial").exists():
+            (stage / ".partial").unlink()
+            _commit(stage, dest)
+        raise
+    except OSError as exc:
+        name = getattr(exc, "filename", None) or dest
+        raise ScenarioError("--out", f"cannot write {str(name)!r}: {exc.strerror or exc}") from None
     finally:
         if stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
 
 
-def write_run(result, summary, dest: str | Path) -> list[str]:
+def _commit(stage: Path, dest: Path) -> None:
+    """Put ``stage`` in the place of ``dest``: one rename, or two around a replaced folder."""
+    (stage / ".owner").unlink(missing_ok=True)
+    if not dest.exists() or (dest.is_dir() and not any(dest.iterdir())):
+        os.replace(stage, dest)  # onto nothing, or an empty folder: atomic
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{dest.name}.old-", dir=stage.parent))
+    os.replace(dest, old / dest.name)
+    os.replace(stage, dest)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_run(result, summary, dest: str | Path, force: bool = False) -> list[str]:
     """Write ``trajectory.parquet``, ``metrics.json``, ``scenario.yaml`` and figures to ``dest``.
 
-    Returns the names written.
+    Returns the names written. ``force``: replace a non-empty ``dest`` (see :func:`staged_directory`).
     """
 
-    with staged_directory(dest) as stage:
+    with staged_directory(dest, force) as stage:
         result.write_parquet(stage / "trajectory.parquet")
-        (stage / "metrics.json").write_text(json_dumps(summary.to_dict()) + "\n")
+        (stage / "metrics.json").write_text(json_dumps({"complete": True, **summary.to_dict()}) + "\n")
         (stage / "scenario.yaml").write_text(scenario_to_yaml(result.scenario))
         for name, fig in plots.standard_figures(result, result.scenario.name).items():
             plots.save(fig, stage / f"{name}.png")
-        names = sorted(p.name for p in stage.iterdir())
+        names = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
     return names

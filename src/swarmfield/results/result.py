@@ -147,6 +147,71 @@ class SimulationResult:
             trajectory_metadata(self.scenario, self.versions, self.seed)
         )
 
+    def to_pandas(self):
+        """The trajectory as a long-format ``pandas.DataFrame``: the columns of :meth:`to_arrow`.
+
+        Needs pandas (``pip install "swarmfield[frames]"``). The scenario, versions and seed are in
+        ``df.attrs``.
+        """
+        try:
+            import pandas  # noqa: F401  (optional: the frames extra; pyarrow converts to it)
+        except ImportError as exc:
+            raise ImportError('to_pandas needs pandas: pip install "swarmfield[frames]"') from exc
+        df = self.to_arrow().to_pandas()
+        df.attrs.update(self._attrs())
+        return df
+
+    def to_xarray(self):
+        """The record as an ``xarray.Dataset`` with labelled dims ``sample``, ``agent`` and ``axis``.
+
+        Coordinates: ``t`` (s) along ``sample``, the agent ids along ``agent``, ``x y z`` along
+        ``axis``. Every recorded field is a variable (vectors over ``(sample, agent, axis)``,
+        flags and scalars over ``(sample, agent)``, ``target_index`` over ``sample``); the per-agent
+        parameters are over ``agent``. ``attrs``: the scenario (YAML), versions (JSON), seed, dt
+        and k. Needs xarray (``pip install "swarmfield[frames]"``); a streamed run has no arrays
+        (read its file with :func:`read_result` first).
+        """
+        try:
+            import xarray as xr  # optional: the frames extra
+        except ImportError as exc:
+            raise ImportError('to_xarray needs xarray: pip install "swarmfield[frames]"') from exc
+        if self.positions is None:
+            raise ValueError("this result holds no arrays (it was streamed): read_result(its file) first")
+        agents = np.arange(self.positions.shape[1]) if self.agents is None else np.asarray(self.agents)
+        data = {}
+        for name in (
+            "positions",
+            "velocities",
+            "acceleration",
+            "desired_acceleration",
+            "saturated",
+            "filtered",
+            "infeasible",
+            "limited",
+            "failsafe",
+            "info_age",
+            "neighbour",
+            "obstacle",
+            "V",
+            "V_r",
+            "V_o",
+            "dV_r",
+            "dV_o",
+        ):
+            value = getattr(self, name)
+            if value is not None:
+                data[name] = (("sample", "agent", "axis") if value.ndim == 3 else ("sample", "agent"), value)
+        if self.target_index is not None:
+            data["target_index"] = (("sample",), self.target_index)
+        for name in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):
+            data[name] = (("agent",), np.asarray(getattr(self, name))[agents])  # (N,): the recorded agents
+        attrs = {**self._attrs(), "dt": self.dt, "k": self.k}
+        return xr.Dataset(data, coords={"t": ("sample", self.t), "agent": agents, "axis": ["x", "y", "z"]}, attrs=attrs)
+
+    def _attrs(self) -> dict:
+        meta = trajectory_metadata(self.scenario, self.versions, self.seed)
+        return {"scenario": meta["swarmfield.scenario"], "versions": meta["swarmfield.versions"], "seed": self.seed}
+
     def write_parquet(self, path: str | Path) -> None:
         """Write :meth:`to_arrow` as a Parquet file."""
 

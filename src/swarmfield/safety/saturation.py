@@ -34,7 +34,8 @@ def saturate_norm(acceleration: np.ndarray, bound: np.ndarray) -> tuple[np.ndarr
     active = norm > bound
     # Where inactive the scale is exactly 1, so the command is untouched bitwise.
     scale = np.where(active, bound / np.where(active, norm, 1.0), 1.0)
-    out = acceleration * scale[..., None]
+    with np.errstate(invalid="ignore"):  # inf * (bound/inf = 0) is NaN here; replaced just below
+        out = acceleration * scale[..., None]
     huge = active & np.isinf(norm)
     if huge.any():  # |u|^2 overflowed (|u| > ~1e154) or u is infinite: its direction, found without overflow
         out[huge] = direction(acceleration[huge]) * np.broadcast_to(bound, active.shape)[huge][:, None]

@@ -29,13 +29,16 @@ from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import staged_directory
+from swarmfield.results.output import check_destination, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.rows import Row
 
-__all__ = ["SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_values", "headline"]
+__all__ = ["SCENARIOS", "DEFAULT_SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_values", "headline"]
+
+#: The file that marks a folder as this study's earlier output (replaced without --force).
+OWN = "comparison.md"
 
 #: name -> (built-in scenario, its changes as path -> value, what it is)
 SCENARIOS: dict[str, tuple[str, dict, str]] = {
@@ -56,6 +59,10 @@ SCENARIOS: dict[str, tuple[str, dict, str]] = {
     "lattices_90": ("lattices_90", {}, "two 10,000-agent lattices crossing at 90 degrees"),
     "dense_random": ("dense_random", {}, "200 agents from a dense random start"),
 }
+
+#: What ``compare`` runs when no scenario is named: the thesis's own cases (minutes on 2 cores).
+#: The large ones (hundreds to 20,000 agents) run when named, or with ``--scenarios all``.
+DEFAULT_SCENARIOS = tuple(name for name in SCENARIOS if name.startswith(("case", "obstacles")))
 
 DEFAULT_LAWS = (
     "thesis:gradient",
@@ -254,7 +261,7 @@ def _figure(scenario: str, cells: dict, laws, safety):
 
 def compare(
     laws=DEFAULT_LAWS,
-    scenarios=tuple(SCENARIOS),
+    scenarios=DEFAULT_SCENARIOS,
     safety=SAFETY,
     out: str | Path = "comparison",
     log: Callable[[str], None] = lambda m: None,
@@ -264,6 +271,7 @@ def compare(
     Nothing is written until every run has finished; then all files at once
     (:func:`swarmfield.results.output.staged_directory`).
     """
+    check_destination(out, own=OWN)  # before the work, not after it
     laws, scenarios, safety = list(laws), list(scenarios), list(safety)
     for name, values, known in (
         ("--laws", laws, None),
@@ -280,7 +288,7 @@ def compare(
         law_values(law, True)  # validates the name before anything runs
     rows, cells, skipped = run_matrix(laws, scenarios, safety, log)
 
-    with staged_directory(out) as stage:
+    with staged_directory(out, own=OWN) as stage:
         (stage / "comparison.md").write_text(_markdown(rows, skipped))
         (stage / "comparison.csv").write_text(_csv(rows))
         (stage / "figures").mkdir()

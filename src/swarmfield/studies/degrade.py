@@ -28,7 +28,7 @@ import numpy as np
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import staged_directory
+from swarmfield.results.output import check_destination, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -36,6 +36,9 @@ from swarmfield.studies.compare import law_values
 from swarmfield.studies.rows import Row
 
 __all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade"]
+
+#: The file that marks a folder as this study's earlier output (replaced without --force).
+OWN = "degrade.md"
 
 FACTORS = ("position_noise", "velocity_noise", "latency", "loss")
 DEFAULT_LEVELS = {
@@ -82,6 +85,7 @@ def degrade(
     timeout : the sensing failsafe's timeout, s (default: none).
     predict : agents dead-reckon their neighbours over the information's age (``sensing.predict``).
     """
+    check_destination(out, own=OWN)  # before the work, not after it
 
     levels = dict(DEFAULT_LEVELS if levels is None else levels)
     for f in levels:
@@ -132,7 +136,7 @@ def degrade(
             f"t_c={_num(row.convergence_time)} ({wall:.1f} s)"
         )
 
-    with staged_directory(out) as stage:
+    with staged_directory(out, own=OWN) as stage:
         (stage / "degrade.md").write_text(_markdown(scenario, rows, base.controller.sample_period or base.dt, predict))
         (stage / "degrade.csv").write_text(_csv(rows))
         (stage / "figures").mkdir()

@@ -23,7 +23,7 @@ from swarmfield.metrics.distances import (
 )
 from swarmfield.metrics.motion import convergence_time
 from swarmfield.results import plots
-from swarmfield.results.output import staged_directory
+from swarmfield.results.output import check_destination, staged_directory
 from swarmfield.results.result import package_versions
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.chapter2 import (
@@ -42,6 +42,9 @@ from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, r
 
 __all__ = ["reproduce"]
 
+#: The file that marks a folder as this study's earlier output (replaced without --force).
+OWN = "report.md"
+
 
 def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callable[[str], None] = print) -> Path:
     """Run the whole reproduction and write ``report.md`` and PNG figures into ``out``.
@@ -56,9 +59,10 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
     -------
     Path of ``report.md``.
     """
+    check_destination(out, own=OWN)  # before the work, not after it
     plan = QUICK if quick else FULL
     started = time.perf_counter()
-    with staged_directory(out) as stage:
+    with staged_directory(out, own=OWN) as stage:
         md: list[str] = []
         figs: dict[str, object] = {}
         _header(md, plan, quick)

@@ -1,0 +1,160 @@
+"""``--out`` folders are never half-written: refusals, --force, signals, a killed run, a full disk."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from swarmfield.cli import main
+from swarmfield.results.output import STAGE_TAG, staged_directory
+
+RUN = ["run", "case1", "--set", "duration=0.05"]
+
+
+def _err(capsys) -> str:
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("out", ["", "."])
+def test_the_current_directory_is_refused(tmp_path, capsys, monkeypatch, out):
+    monkeypatch.chdir(tmp_path)
+    assert main([*RUN, "--out", out]) == 2
+    assert "current directory" in _err(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_non_empty_folder_is_refused_unless_forced_and_then_replaced_whole(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("a user's file")
+    assert main([*RUN, "--out", str(out)]) == 2
+    assert "--force" in _err(capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    assert main([*RUN, "--out", str(out), "--force"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert "old.txt" not in names and "metrics.json" in names  # replaced, not merged
+    assert json.loads((out / "metrics.json").read_text())["complete"] is True
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging or old copy left beside it
+
+
+def test_an_empty_folder_is_used_and_gets_normal_permissions(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main([*RUN, "--out", str(out)]) == 0
+    mode = stat.S_IMODE(os.stat(out).st_mode)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o777 & ~umask  # not mkdtemp's 0700
+
+
+def test_a_failure_while_writing_leaves_the_destination_as_it_was(tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError), staged_directory(out) as stage:
+        (stage / "half.txt").write_text("x")
+        raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_read_only_parent_is_one_line(tmp_path, capsys):
+    if os.geteuid() == 0:
+        pytest.skip("root writes through read-only modes")
+    parent = tmp_path / "ro"
+    parent.mkdir()
+    parent.chmod(0o500)
+    try:
+        assert main([*RUN, "--out", str(parent / "out")]) == 2
+        assert "cannot write" in _err(capsys)
+    finally:
+        parent.chmod(0o700)
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_staging(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        r = subprocess.run(
+            [sys.executable, "-m", "swarmfield.cli", *RUN, "--set", "duration=2", "--out", str(mnt / "out")],
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 2, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+        assert "No space left" in r.stderr
+        assert list(mnt.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def _start_stream(tmp_path: Path, out: Path) -> subprocess.Popen:
+    """A long streaming run in a child process; returns once its trajectory file exists."""
+    argv = [
+        "run",
+        "case2",
+        "--set",
+        "duration=500",
+        "--set",
+        "recording.every=5",
+        "--set",
+        "recording.chunk_samples=20",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmfield.cli", *argv, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        stages = list(tmp_path.glob(f".{out.name}{STAGE_TAG}*/trajectory.parquet"))
+        if stages and stages[0].stat().st_size > 0:
+            return proc
+        time.sleep(0.2)
+    proc.kill()
+    pytest.fail("the run never started writing")
+
+
+@pytest.mark.heavy
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_keeps_a_valid_partial_record_marked_incomplete(tmp_path, sig, code):
+    out = tmp_path / "out"
+    proc = _start_stream(tmp_path, out)
+    time.sleep(1.0)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert len(err.strip().splitlines()) == 1 and "interrupted by" in err and str(out) in err
+    meta = json.loads((out / "metrics.json").read_text())
+    assert meta["complete"] is False and 0 < meta["t_reached"] < 500
+    table = pq.read_table(out / "trajectory.parquet")  # a valid file: the writer was closed
+    assert table.num_rows > 0 and table.column("t").to_numpy().max() <= meta["t_reached"] + 1e-9
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+@pytest.mark.heavy
+def test_a_killed_runs_staging_is_removed_by_the_next_run_or_clean(tmp_path, capsys):
+    out = tmp_path / "out"
+    proc = _start_stream(tmp_path, out)
+    proc.kill()
+    proc.wait(timeout=60)
+    stale = list(tmp_path.glob(f".out{STAGE_TAG}*"))
+    assert len(stale) == 1
+    assert main(["clean", str(out)]) == 0
+    assert "removed" in capsys.readouterr().out
+    assert list(tmp_path.iterdir()) == []
+    # and a run into the same place removes one by itself
+    proc = _start_stream(tmp_path, out)
+    proc.kill()
+    proc.wait(timeout=60)
+    assert main([*RUN, "--out", str(out)]) == 0
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
