@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import yaml
 
@@ -33,7 +34,7 @@ def _json(argv, capsys):
 
 
 def test_run_json_keys_and_types(capsys):
-    d = _json(["run", "obstacles", "--json"], capsys)
+    d = _json(["run", "obstacles", "--json", "--per-agent"], capsys)
     assert RUN_KEYS <= set(d)
     assert isinstance(d["convergence_time"], float)
     assert d["min_distance_pair"] == [0, 1]
@@ -85,6 +86,11 @@ def test_run_out_writes_trajectory_metrics_and_figures(tmp_path, capsys):
         "initial.png",
     } <= names
     assert json.loads((out / "metrics.json").read_text()) == {"complete": True, **d}
+    assert "control_effort" not in d  # per agent: in agents.parquet, and in --json with --per-agent
+    agents = pq.read_table(out / "agents.parquet").to_pydict()
+    assert agents["agent"] == [0, 1, 2, 3, 4] and len(agents["control_effort"]) == 5
+    full = _json(["run", "case2", "--json", "--per-agent"], capsys)
+    assert full["control_effort"] == agents["control_effort"] and {k: full[k] for k in d} == d
     table, scenario_yaml, versions = read_trajectory(out / "trajectory.parquet")
     scn = load_scenario(yaml.safe_load(scenario_yaml))
     assert scn.name == "case2" and versions["swarmfield"]

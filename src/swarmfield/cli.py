@@ -92,11 +92,14 @@ def run(
         Path | None, typer.Option("--out", help="Write trajectory, metrics and figures here (a new or empty folder).")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace a non-empty --out folder (whole, at once).")] = False,
+    per_agent: Annotated[
+        bool, typer.Option("--per-agent", help="With --json: also the per-agent arrays (one value per agent).")
+    ] = False,
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
     from swarmfield.engine.to_directory import run_to_directory  # lazy
-    from swarmfield.metrics.summary import summary, table_rows  # lazy
+    from swarmfield.metrics.summary import split_per_agent, summary, table_rows  # lazy
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
@@ -107,7 +110,7 @@ def run(
         result = simulate(scn)
         metrics, written = summary(result), []
     if json_:
-        print(json_dumps(metrics.to_dict()))
+        print(json_dumps(metrics.to_dict() if per_agent else split_per_agent(metrics)[0]))
         return
     from rich.table import Table  # lazy
 

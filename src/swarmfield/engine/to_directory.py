@@ -13,6 +13,7 @@ from swarmfield.results.output import (
     check_destination,
     json_dumps,
     staged_directory,
+    write_metrics,
     write_run,
 )
 from swarmfield.results.result import read_result
@@ -52,7 +53,7 @@ def run_to_directory(scn, dest: str | Path, force: bool = False):
             exc.kept = str(dest)
             raise
         metrics = summarize(result)
-        (stage / "metrics.json").write_text(json_dumps({"complete": True, **metrics.to_dict()}) + "\n")
+        write_metrics(stage, metrics.to_dict())
         (stage / "scenario.yaml").write_text(scenario_to_yaml(result.scenario))  # as it ran (auto resolved)
         n_sel = scn.n_agents if rc.agents is None else len(rc.agents)
         if len(result.t) * n_sel <= FIGURE_ROWS:

@@ -11,7 +11,7 @@ from swarmfield.registry import METRICS
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
-__all__ = ["RunSize", "summary", "study_columns", "table_rows"]
+__all__ = ["RunSize", "summary", "study_columns", "table_rows", "per_agent_keys", "split_per_agent"]
 
 
 class RunSize(Metric):
@@ -65,3 +65,15 @@ def table_rows(values: Summary | dict) -> list[tuple[str, object, bool]]:
         for key, label in metric.table.items():
             rows.append((label, values[key], key in metric.per_agent))
     return rows
+
+
+def per_agent_keys() -> frozenset[str]:
+    """The keys of every registered metric that hold one value per agent."""
+    return frozenset().union(*(metric.per_agent for _, metric in METRICS.items()))
+
+
+def split_per_agent(values: Summary | dict) -> tuple[dict, dict]:
+    """(the run's scalars and lists of pairs, the per-agent arrays) of a summary, in its key order."""
+    values = values.to_dict() if isinstance(values, Summary) else values
+    keys = per_agent_keys()
+    return {k: v for k, v in values.items() if k not in keys}, {k: v for k, v in values.items() if k in keys}

@@ -15,7 +15,12 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 from swarmfield.errors import ScenarioError
+from swarmfield.metrics.summary import split_per_agent
 from swarmfield.results import plots
 from swarmfield.scenario.load import scenario_to_yaml
 
@@ -161,6 +166,18 @@ def _commit(stage: Path, dest: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def write_metrics(stage: Path, values: dict, complete: bool = True) -> None:
+    """``metrics.json`` (``complete`` and the run's scalars) and ``agents.parquet`` (one row per agent:
+    ``agent``, 0-based, and each per-agent metric), so that a 10^6-agent run's JSON stays small."""
+    scalars, per_agent = split_per_agent(values)
+    (stage / "metrics.json").write_text(json_dumps({"complete": complete, **scalars}) + "\n")
+    if per_agent:
+        n = len(next(iter(per_agent.values())))
+        columns = {"agent": pa.array(np.arange(n, dtype=np.int32))}
+        columns.update({k: pa.array(v) for k, v in per_agent.items()})
+        pq.write_table(pa.table(columns), stage / "agents.parquet")
+
+
 def write_run(result, summary, dest: str | Path, force: bool = False) -> list[str]:
     """Write ``trajectory.parquet``, ``metrics.json``, ``scenario.yaml`` and figures to ``dest``.
 
@@ -169,7 +186,7 @@ def write_run(result, summary, dest: str | Path, force: bool = False) -> list[st
 
     with staged_directory(dest, force) as stage:
         result.write_parquet(stage / "trajectory.parquet")
-        (stage / "metrics.json").write_text(json_dumps({"complete": True, **summary.to_dict()}) + "\n")
+        write_metrics(stage, summary.to_dict())
         (stage / "scenario.yaml").write_text(scenario_to_yaml(result.scenario))
         for name, fig in plots.standard_figures(result, result.scenario.name).items():
             plots.save(fig, stage / f"{name}.png")

@@ -14,6 +14,7 @@ from swarmfield.metrics.distances import (
     closest_pairs,
     pairwise_distances,
 )
+from swarmfield.metrics.sample import nearest_with_distance
 from swarmfield.registry import POTENTIALS
 from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.targets import command_kind, target_velocities
@@ -23,6 +24,7 @@ __all__ = [
     "initial_configuration",
     "trajectories",
     "relative_distances",
+    "nearest_distance_band",
     "velocity_components",
     "control_effort",
     "lyapunov",
@@ -107,8 +109,55 @@ def trajectories(result: SimulationResult, title: str = "Trajectories", marks: i
     return fig
 
 
+#: Up to this many recorded agents Fig. 2.4 shows every pair (S x N x N values); above, a band.
+EVERY_PAIR_UP_TO = 10
+
+
+def nearest_distance_band(result: SimulationResult, block: int = 256) -> np.ndarray:
+    """(S, 3): the least, median and greatest over the recorded agents of each one's distance to its
+    nearest recorded neighbour, at each sample. O(S N) memory: samples are taken ``block`` at a time."""
+    x = result.positions
+    S, n = x.shape[:2]
+    band = np.empty((S, 3))
+    for s0 in range(0, S, block):
+        xs = x[s0 : s0 + block]
+        idx, dist = nearest_with_distance(xs)
+        if dist is None:
+            nb = np.take_along_axis(xs, np.where(idx >= 0, idx, 0)[..., None], axis=1)
+            dist = np.where(idx >= 0, np.linalg.norm(xs - nb, axis=-1), np.inf)
+        band[s0 : s0 + block] = np.stack(
+            [np.nanmin(dist, axis=1), np.nanmedian(dist, axis=1), np.nanmax(dist, axis=1)], axis=1
+        )
+    return band
+
+
+def _distance_band(result: SimulationResult, title: str):
+    """Fig. 2.4 for a large swarm: the band of nearest-neighbour distances, with the security distance."""
+    band = nearest_distance_band(result)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.fill_between(result.t, band[:, 0], band[:, 2], color="C0", alpha=0.25, label="least to greatest")
+    ax.plot(result.t, band[:, 1], color="C0", lw=1, label="median")
+    ax.plot(result.t, band[:, 0], color="C3", lw=1, label="least (the closest pair)")
+    ax.axhline(np.min(result.security_distance), color="r", ls="--", lw=1, label="least c_i")
+    ax.set_yscale("log")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("distance to the nearest neighbour (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{title} ({result.positions.shape[1]} agents recorded)")
+    fig.tight_layout()
+    return fig
+
+
 def relative_distances(result: SimulationResult, title: str = "Relative distances"):
-    """Fig. 2.4: each agent's distance to every other agent, with the security distance."""
+    """Fig. 2.4: each agent's distance to every other agent, with the security distance.
+
+    Above :data:`EVERY_PAIR_UP_TO` recorded agents, the N(N-1) curves (and the S x N x N array
+    behind them) give way to the band of each agent's nearest-neighbour distance
+    (:func:`nearest_distance_band`): O(S N) memory whatever N.
+    """
+    if result.positions.shape[1] > EVERY_PAIR_UP_TO:
+        return _distance_band(result, title)
     n = result.n_agents
     d = pairwise_distances(result)
     cols = min(n, 3)
