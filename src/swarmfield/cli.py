@@ -12,12 +12,13 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from swarmfield.errors import ScenarioError, SwarmfieldError
+from swarmfield.errors import ScenarioError, SwarmfieldError, SwarmfieldWarning, one_line
 from swarmfield.runtime import clear_stop, request_stop
 
 
@@ -407,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     # the command line writes figures to files only: no display backend (a library must not choose one)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
     # SIGINT and SIGTERM ask the run to stop at its next step (runtime.request_stop): it closes its
     # stream, keeps what it wrote, and this prints one line and exits 130 or 143
     previous = (
@@ -433,10 +436,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarmfield: {_interrupted(exc)}", file=sys.stderr)
         return 130
     finally:
+        warnings.showwarning = shown
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         clear_stop()
     return result if isinstance(result, int) else 0
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """swarmfield's own warnings as one line, ``swarmfield: warning: ...``; others as Python shows them."""
+    if issubclass(category, SwarmfieldWarning):
+        print(f"swarmfield: warning: {one_line(str(message), 400)}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def _main_thread() -> bool:

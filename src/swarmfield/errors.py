@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["SwarmfieldError", "ScenarioError", "DivergenceError", "Interrupted", "one_line"]
+__all__ = ["SwarmfieldError", "ScenarioError", "DivergenceError", "Interrupted", "SwarmfieldWarning", "one_line"]
 
 
 class SwarmfieldError(Exception):
@@ -58,3 +58,7 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, signum: int = 2, t_reached: float | None = None, kept: str | None = None):
         super().__init__(signum)
         self.signum, self.t_reached, self.kept = signum, t_reached, kept
+
+
+class SwarmfieldWarning(UserWarning):
+    """Something legal but probably unintended; the CLI prints it as one line on stderr."""

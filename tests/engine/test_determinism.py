@@ -84,3 +84,30 @@ def test_result_carries_its_provenance():
     assert ran == scn and res.scenario.controller.engine == "fused"
     assert res.seed == scn.seed
     assert {"swarmfield", "numpy", "python"} <= set(res.versions)
+
+
+def test_relabelling_under_noise_and_loss_only_relabels():
+    """Keyed noise: an agent's draws follow its id, not its index (the issue's 0.007 of effort)."""
+    rng = np.random.default_rng(3)
+    x, v = random_state(rng, 1, 7, spread=6.0)
+    x, v = x[0], v[0]
+    perm = rng.permutation(7)
+    noisy = ["sensing={position_noise: 0.1, velocity_noise: 0.2, loss: 0.3, latency: 2}"]
+    a = simulate(_explicit(x, v, [*noisy, f"swarm.ids={list(range(7))}"]))
+    b = simulate(_explicit(x[perm], v[perm], [*noisy, f"swarm.ids={perm.tolist()}"]))
+    for name in ("positions", "velocities", "acceleration", "info_age"):
+        np.testing.assert_array_equal(getattr(b, name), getattr(a, name)[:, perm], err_msg=name)
+    np.testing.assert_array_equal(np.array(summary(b).control_effort), np.array(summary(a).control_effort)[perm])
+    # without the ids the permuted swarm draws other noise: the run differs (the noise is live)
+    c = simulate(_explicit(x[perm], v[perm], noisy))
+    assert not np.array_equal(c.positions, a.positions[:, perm])
+
+
+def test_a_batch_under_noise_equals_its_single_runs():
+    rng = np.random.default_rng(4)
+    x, v = random_state(rng, 2, 6, spread=6.0)
+    scn = _explicit(x[0], v[0], ["sensing={position_noise: 0.1, loss: 0.2}"])
+    batch = simulate_batch(scn, x, v)
+    for b in range(2):
+        alone = simulate_batch(scn, x[b : b + 1], v[b : b + 1])[0]
+        np.testing.assert_array_equal(batch[b].positions, alone.positions)

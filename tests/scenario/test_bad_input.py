@@ -51,7 +51,7 @@ BAD_OVERRIDES = [
         "swarm.positions: needs at least one agent",
     ),
     (
-        ["swarm.formation=null", "swarm.positions=[[0, 0], [0, 0, 0]]", "swarm.velocities=[[0, 0], [0, 0]]"],
+        ["swarm.formation=null", "swarm.positions=[[0, 0], [0, 0]]", "swarm.velocities=[[0, 0], [0, 0]]"],
         "swarm.positions: agents 0 and 1 coincide",
     ),
     (

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BeforeValidator, ConfigDict, Field, StrictInt, StrictStr
+from pydantic import BeforeValidator, ConfigDict, Field, StrictInt, StrictStr, field_validator
 
 from swarmfield.config.types import (
     NonNegativeFloat,
@@ -104,11 +104,27 @@ class Swarm(StrictModel):
     formation: Formation | None = None
     positions: list[Vector] | None = None
     velocities: list[Vector] | None = None
+
+    @field_validator("positions", "velocities", mode="before")
+    @classmethod
+    def _one_dimension(cls, value: Any) -> Any:
+        """A list of vectors is all 2-D or all 3-D: a mix is a typo, not a plane and a space."""
+        if isinstance(value, list):
+            lengths = [len(v) for v in value if isinstance(v, (list, tuple))]
+            if lengths and len(set(lengths)) > 1:
+                k = next(i for i, v in enumerate(value) if isinstance(v, (list, tuple)) and len(v) != lengths[0])
+                raise ValueError(f"mixes {lengths[0]}-D and {len(value[k])}-D vectors (entry {k} is {len(value[k])}-D)")
+        return value
+
     mass: PerAgentPositive = 1.0
     security_distance: PerAgentPositive = 1.0
     obstacle_clearance: PerAgentBound = None
     max_acceleration: PerAgentBound = None
     sensing_range: PositiveFloat | None = None
+    #: Each agent's own id (default: its index). Keyed noise is drawn by id
+    #: (:mod:`swarmfield.sensing.keyed_noise`), so a relabelled swarm with its ids relabelled
+    #: flies the same run, relabelled; a vehicle's system id is the natural choice.
+    ids: list[Annotated[StrictInt, Field(ge=0)]] | None = None
 
     @property
     def vehicles(self) -> list[VehicleSpec]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from swarmfield.dynamics.faults import FaultSchedule
 from swarmfield.engine.fused import FusedCellLoop, FusedThesisLoop, family_code
 from swarmfield.engine.loop import ClosedLoop
@@ -51,7 +53,8 @@ def _sensing_loop(scn, params: dict) -> SensingLoop:
     ctl = scn.controller
     period = ctl.sample_period or scn.dt
     safety = None if ctl.safety == "none" else SAFETY_FILTERS.get(ctl.safety, "controller.safety").from_scenario(scn)
-    perception = None if scn.sensing is None else Perception(**scn.sensing.model_dump(), period=period)
+    ids = np.arange(scn.n_agents) if scn.swarm.ids is None else np.asarray(scn.swarm.ids, dtype=np.int64)
+    perception = None if scn.sensing is None else Perception(**scn.sensing.model_dump(), period=period, ids=ids)
     faults = FaultSchedule.of(scn.faults, scn.n_agents, scn.dt) if scn.faults else None
     return SensingLoop(
         law=make_law(scn),

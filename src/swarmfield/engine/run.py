@@ -36,6 +36,7 @@ from swarmfield.engine.build import as_run, make_loop, uses_sensing_loop
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
 from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
+from swarmfield.engine.start import warn_about_start
 from swarmfield.engine.targets import TargetSchedule
 from swarmfield.errors import DivergenceError, Interrupted
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
@@ -157,6 +158,8 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
     obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
     geometry = ObstacleGeometry.of(scn.obstacles) if scn.shaped_obstacles else None
     velocity_targets = target_array(scn)  # (K, 3), or (K, N, 3) with a velocity per group
+    for b in range(B):
+        warn_about_start(x0[b], arrays.security_distance, arrays.obstacle_clearance, obstacles, geometry)
     plan = formation_plan(scn, arrays.positions)
     formation = None if plan is None else FormationSchedule(plan)
     extra = {"geometry": geometry} if geometry is not None else {}

@@ -109,8 +109,15 @@ def check(scn: Scenario) -> Scenario:
         vehicle_params(veh, where)
     if scn.wind is not None and scn.wind.gusts is not None and any(g < 0 for g in scn.wind.gusts.intensity):
         raise ScenarioError("wind.gusts.intensity", "must be >= 0 on every axis")
+    owner: dict[int, int] = {}
     for i, fault in enumerate(scn.faults):
         where = f"faults[{i}]"
+        again = [a for a in fault.agents if a in owner]
+        if again:
+            raise ScenarioError(
+                f"{where}.agents", f"agent {again[0]} already has a fault (faults[{owner[again[0]]}]): one per agent"
+            )
+        owner.update({a: i for a in fault.agents})
         bad = [a for a in fault.agents if a >= scn.n_agents]
         if bad:
             raise ScenarioError(f"{where}.agents", f"agent {bad[0]} does not exist ({scn.n_agents} agents, 0-based)")
@@ -126,6 +133,22 @@ def check(scn: Scenario) -> Scenario:
             raise ScenarioError(f"{where}.acceleration", "a stuck actuator needs the acceleration it is stuck at")
         if fault.kind == "bias" and fault.position_bias is None and fault.velocity_bias is None:
             raise ScenarioError(f"{where}", "a sensor bias needs position_bias or velocity_bias")
+    vanished_at_start = {a for f in scn.faults if f.kind == "vanish" and f.at == 0.0 for a in f.agents}
+    if scn.faults and len(vanished_at_start) == scn.n_agents:
+        raise ScenarioError("faults", "every agent vanishes at t = 0: there is nothing to simulate")
+    if scn.sensing is not None and scn.sensing.latency > 0:
+        period = ctl.sample_period or scn.dt
+        if scn.sensing.latency * period >= scn.duration:
+            raise ScenarioError(
+                "sensing.latency",
+                f"{scn.sensing.latency} samples of {period:g} s is as long as the run ({scn.duration:g} s): "
+                "no information would ever arrive",
+            )
+    if sw.ids is not None:
+        if len(sw.ids) != n:
+            raise ScenarioError("swarm.ids", f"has {len(sw.ids)} entries for {n} agents")
+        if len(set(sw.ids)) != n:
+            raise ScenarioError("swarm.ids", "gives two agents the same id")
     for key in ("mass", "security_distance", "obstacle_clearance", "max_acceleration"):
         value = getattr(sw, key)
         if isinstance(value, list) and len(value) != n:
@@ -199,6 +222,11 @@ def check(scn: Scenario) -> Scenario:
         if isinstance(tgt.after, float):
             if tgt.after <= last_time:
                 raise ScenarioError(f"{label}[{i}].{after_key}", "times must increase along the list")
+            if tgt.after >= scn.duration:
+                raise ScenarioError(
+                    f"{label}[{i}].{after_key}",
+                    f"is at or after the end of the run ({scn.duration:g} s): it never acts",
+                )
             last_time = tgt.after
         elif tgt.after is None:
             raise ScenarioError(f"{label}[{i}].{after_key}", "required: a time in s or 'converged'")

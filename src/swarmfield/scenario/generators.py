@@ -79,6 +79,8 @@ def random_formation(box: RandomBox, rng: np.random.Generator, field: str = "swa
     size = np.asarray(box.size, dtype=np.float64)
     if np.any(size < 0):
         raise ScenarioError(f"{field}.size", "sides must not be negative")
+    if box.count > 1 and not np.any(size > 0):
+        raise ScenarioError(f"{field}.size", f"a box of no extent puts all {box.count} agents at one point")
     lo = np.asarray(box.center) - size / 2.0
     n = box.count
     if box.min_separation == 0.0:

@@ -31,8 +31,10 @@ is used as received, so that a latency of tau reads a neighbour flying at
 v about v tau behind where it is.
 
 The agent's own position and velocity are exact and current; the obstacles
-(a known map) too. All draws come from the run's one generator, in a fixed
-order (noise then loss, every sample), so a seed fixes everything.
+(a known map) too. Every draw is keyed (:mod:`swarmfield.sensing.keyed_noise`):
+a function of the key (one draw of the run's generator), the agent's id, the
+sample, the neighbour slot and the axis, so a seed fixes everything and
+relabelling the agents only relabels their noise.
 Before ``latency`` samples exist the oldest state (the start) is used.
 """
 
@@ -43,6 +45,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from swarmfield.sensing.keyed_noise import keyed_normal, keyed_uniform
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
 __all__ = ["Perception"]
@@ -60,6 +63,7 @@ class Perception:
     failsafe: str
     period: float
     predict: bool = False
+    ids: np.ndarray | None = None  # (N,) the agents' ids, by which the noise is keyed (default: index)
     history: deque = field(default_factory=deque)
     frame: Neighbourhood | None = None
     xj: np.ndarray | None = None
@@ -67,6 +71,7 @@ class Perception:
     held: np.ndarray | None = None  # (B, N) samples since the held frame was received
     stamp: np.ndarray | None = None  # (B, N) the sample whose state the held frame shows
     samples: int = 0  # samples so far
+    key: int | None = None  # of the keyed noise (drawn from the run's generator at the first sample)
 
     def update(self, x: np.ndarray, v: np.ndarray, sense_at, rng: np.random.Generator) -> None:
         """Receive (or lose) this sample's frames. ``sense_at(x, v)`` is the loop's perfect sensing."""
@@ -82,9 +87,16 @@ class Perception:
         b = np.arange(B)[:, None, None]
         xj = x_then[b, j]
         vj = v_then[b, j]
-        noise_x = rng.standard_normal((B, N, K, 3))
-        noise_v = rng.standard_normal((B, N, K, 3))
-        lost = rng.random((B, N)) < self.loss
+        if self.key is None:
+            self.key = int(rng.integers(0, 2**63))  # the run's generator fixes the key, the key every draw
+        n = self.samples - 1  # this sample
+        ids = np.arange(N) if self.ids is None else self.ids
+        agent = ids[None, :, None, None]
+        slot = np.arange(K)[None, None, :, None]
+        axis = np.arange(3)[None, None, None, :]
+        noise_x = np.broadcast_to(keyed_normal(self.key, agent, n, slot, axis, 0), (B, N, K, 3))
+        noise_v = np.broadcast_to(keyed_normal(self.key, agent, n, slot, axis, 1), (B, N, K, 3))
+        lost = np.broadcast_to(keyed_uniform(self.key, ids[None, :], n, 0, 0, 2) < self.loss, (B, N)).copy()
         present = nb.present[..., None]
         xj = np.where(present, xj + self.position_noise * noise_x, 0.0)
         vj = np.where(present, vj + self.velocity_noise * noise_v, 0.0)
