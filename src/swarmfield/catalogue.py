@@ -32,6 +32,7 @@ from swarmfield.metrics.motion import (
     SaturatedFraction,
 )
 from swarmfield.metrics.summary import RunSize
+from swarmfield.metrics.swept import SweptApproach
 from swarmfield.registry import (
     INTEGRATORS,
     LAWS,
@@ -85,6 +86,7 @@ SATURATIONS.register("component", saturate_component)
 METRICS.register("convergence_time", Convergence)
 METRICS.register("min_distance", ClosestApproach)
 METRICS.register("security_violation", SecurityViolations)
+METRICS.register("swept_approach", SweptApproach)
 METRICS.register("obstacle_clearance", ObstacleClearance)
 METRICS.register("control_effort", ControlEffort)
 METRICS.register("saturated_fraction", SaturatedFraction)

@@ -1,7 +1,8 @@
 """Distances: between agents (closest approach, security violations) and to obstacles (Eqs. 2.3, 2.43).
 
-Evaluated at the samples, so a closest approach between two samples is missed by at most
-O(|relative acceleration| dt^2). The least pairwise distance at a sample is the least distance
+Evaluated at the samples t_n, so a closest approach between two samples can be missed by up to
+|v_i - v_j| dt / 2 (a fast pass with a large dt); :mod:`swarmfield.metrics.swept` measures along
+each step's chord and reports ``swept_min_distance`` and ``swept_violation`` beside these. The least pairwise distance at a sample is the least distance
 to a nearest neighbour; the pairs closer than max(c_i, c_j) (reading R6, docs/method.md) are
 found exactly from the agents whose nearest neighbour is inside their own c_i
 (:func:`~swarmfield.metrics.sample.violating_pairs_of`).

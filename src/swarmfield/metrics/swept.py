@@ -1,0 +1,152 @@
+"""Distances between samples: the closest approach of every pair along each step's chord.
+
+The sampled metrics (:mod:`swarmfield.metrics.distances`) look at t_n only, so two agents that
+pass each other between two samples are missed by up to |v_i - v_j| dt / 2: at 20 m/s of closing
+speed and dt = 0.1 s, a pass 0.5 m apart inside c = 1 m reports no violation. Here each agent
+moves along the straight segment (chord) from x_i(t_n) to x_i(t_n+1), and each pair's least
+distance over the step is exact for those chords:
+
+    r(s) = r_n + s (r_n+1 - r_n),  s in [0, 1],  s* = clip(-r_n . dr / |dr|^2, 0, 1).
+
+The chord differs from the flown path by O(|a| dt^2), so ``swept_min_distance`` is exact to that
+order, and never above ``min_distance``. Candidate pairs only: a pair whose chord approach can
+beat m (the step's least endpoint distance) or c_max is within m + 2 D, or c_max + 2 D, at t_n,
+where D is the step's largest displacement of one agent (|dr| <= 2 D); found with a k-d tree on
+the agents whose nearest neighbour is that close above :data:`BRUTE_FORCE_UP_TO` agents, by all
+pairs below.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarmfield.metrics.base import Metric, MetricContext
+from swarmfield.metrics.sample import Samples
+
+__all__ = ["SweptApproach", "chord_approach", "BRUTE_FORCE_UP_TO"]
+
+#: Up to this many agents every pair is tried at every step (vectorised); above, a k-d tree.
+BRUTE_FORCE_UP_TO = 48
+
+
+def chord_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least |r| along the chords from r0 to r1 (..., 3), and where (s in [0, 1])."""
+    dr = r1 - r0
+    dd = np.einsum("...k,...k->...", dr, dr)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(dd > 0, np.clip(-np.einsum("...k,...k->...", r0, dr) / dd, 0.0, 1.0), 0.0)
+    r = r0 + s[..., None] * dr
+    return np.sqrt(np.einsum("...k,...k->...", r, r)), s
+
+
+class SweptApproach(Metric):
+    """``swept_min_distance`` (m), ``swept_min_distance_time`` (s) and ``_pair``: the least distance of
+    any pair along the steps' chords; ``swept_violation`` and ``swept_violating_pairs``: the pairs
+    closer than max(c_i, c_j) at some point of a step (reading R6), which the samples may miss."""
+
+    keys = (
+        "swept_min_distance",
+        "swept_min_distance_time",
+        "swept_min_distance_pair",
+        "swept_violation",
+        "swept_violating_pairs",
+    )
+    table = {k: k for k in keys}
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.best = np.full(ctx.B, np.inf)
+        self.time = np.full(ctx.B, np.nan)
+        self.pair = np.full((ctx.B, 2), -1)
+        self.pairs: list[set] = [set() for _ in range(ctx.B)]
+        self.prev: tuple | None = None  # the last sample: (t, x (B, N, 3), nearest distances (B, N) or None)
+
+    def permute(self, perm: np.ndarray) -> None:
+        if self.prev is not None:
+            t, x, nd = self.prev
+            self.prev = (t, x[:, perm], None if nd is None else nd[:, perm])
+
+    def update(self, s: Samples) -> None:
+        if self.ctx.N < 2:
+            return
+        large = self.ctx.N > BRUTE_FORCE_UP_TO
+        t, x = np.asarray(s.t, dtype=np.float64), s.x
+        nd = s.nearest_distance if large else None  # (S, B, N): only agents this close can pair up
+        if self.prev is not None:  # the step from the last block's last sample to this block's first
+            t, x = np.concatenate([[self.prev[0]], t]), np.concatenate([self.prev[1][None], x])
+            nd = None if nd is None else np.concatenate([self.prev[2][None], nd])
+        self.prev = (float(t[-1]), x[-1], None if nd is None else nd[-1])
+        if len(t) < 2:
+            return
+        for b in range(x.shape[1]):
+            if not large:
+                self._all_pairs(b, t, x[:, b], s.c[b], s.ids)
+                continue
+            for n in range(len(t) - 1):
+                self._tree_step(b, t[n], t[n + 1], x[n, b], x[n + 1, b], nd[n, b], s.c[b], s.ids)
+
+    def _all_pairs(self, b, t, x, c, ids) -> None:
+        """Every pair at every step of ``x`` (S, N, 3), in chunks of steps."""
+        i, j = np.triu_indices(x.shape[1], 1)
+        chunk = max(1, (1 << 20) // len(i))
+        for n0 in range(0, len(t) - 1, chunk):
+            n1 = min(n0 + chunk, len(t) - 1)
+            r = x[n0 : n1 + 1, i] - x[n0 : n1 + 1, j]  # (steps + 1, P, 3)
+            d, where = chord_approach(r[:-1], r[1:])
+            d = np.where(np.isnan(d), np.inf, d)  # a vanished agent: no pair
+            self._fold(b, t[n0 : n1 + 1], d, where, i, j, c, ids)
+
+    def _tree_step(self, b, t0, t1, x0, x1, nd0, c, ids) -> None:
+        """One step of a large swarm: the candidate pairs from a k-d tree (see the module docstring).
+
+        A pair within R of each other at t_n has both agents' nearest-neighbour distances below R,
+        so the tree is built on those agents only (in a spread-out swarm, a few).
+        """
+        ok = np.isfinite(x0).all(axis=1) & np.isfinite(x1).all(axis=1)
+        if ok.sum() < 2:
+            return
+        D = float(np.max(np.linalg.norm(x1[ok] - x0[ok], axis=1)))
+        radius = max(float(np.min(nd0[ok])), float(np.max(c))) + 2.0 * D
+        near = np.flatnonzero(ok & (nd0 <= radius))
+        if len(near) < 2:
+            return
+        pairs = near[cKDTree(x0[near]).query_pairs(radius, output_type="ndarray")]
+        if not len(pairs):
+            return
+        i, j = pairs[:, 0], pairs[:, 1]
+        d, where = chord_approach((x0[i] - x0[j])[None], (x1[i] - x1[j])[None])
+        self._fold(b, np.array([t0, t1]), d, where, i, j, c, ids)
+
+    def _fold(self, b, t, d, where, i, j, c, ids) -> None:
+        """Fold (steps, P) chord distances of pairs (i, j) over the steps from t[:-1] into swarm b."""
+        label = (lambda a: a) if ids is None else (lambda a: ids[a])
+        flat = int(np.argmin(d))
+        n, k = divmod(flat, d.shape[1])
+        if d[n, k] < self.best[b]:
+            self.best[b] = d[n, k]
+            self.time[b] = t[n] + where[n, k] * (t[n + 1] - t[n])
+            self.pair[b] = sorted((int(label(i[k])), int(label(j[k]))))
+        bad = (d < np.maximum(c[i], c[j])).any(axis=0)
+        if bad.any():
+            lo = np.minimum(label(i[bad]), label(j[bad]))
+            hi = np.maximum(label(i[bad]), label(j[bad]))
+            self.pairs[b].update(zip(lo.tolist(), hi.tolist()))
+
+    def result(self, b: int, ids=None) -> dict:
+        if not np.isfinite(self.best[b]):
+            return dict.fromkeys(self.keys[:3]) | {"swept_violation": False, "swept_violating_pairs": []}
+        return {
+            "swept_min_distance": float(self.best[b]),
+            "swept_min_distance_time": float(self.time[b]),
+            "swept_min_distance_pair": [int(p) for p in self.pair[b]],
+            "swept_violation": bool(self.pairs[b]),
+            "swept_violating_pairs": [list(p) for p in sorted(self.pairs[b])],
+        }
+
+    @classmethod
+    def columns(cls, values: dict) -> dict:
+        return {
+            "swept_min_distance": values["swept_min_distance"],
+            "swept_violating_pairs": len(values["swept_violating_pairs"]),
+        }

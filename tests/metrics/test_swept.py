@@ -1,0 +1,75 @@
+"""The closest approach between samples, along each step's chord: exact for straight chords."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers import random_state
+from swarmfield.engine.run import simulate
+from swarmfield.metrics import swept
+from swarmfield.metrics.summary import summary
+from swarmfield.scenario.load import load_scenario
+
+PASS = [
+    "swarm.formation=null",
+    "swarm.positions=[[-10, 0.25, 0], [10, -0.25, 0]]",
+    "swarm.velocities=[[20, 0, 0], [-20, 0, 0]]",
+    "swarm.max_acceleration=0.001",
+    "dt=0.3",
+    "duration=1.2",
+    "integrator=euler",
+]
+
+
+def test_a_pass_between_samples_is_a_violation():
+    """The issue's reproducer: 0.5 m apart between samples, c = 1 m; the samples see 4 m at best."""
+    s = summary(simulate(load_scenario("case1", PASS)))
+    assert s.min_distance > 4.0 and not s.security_violation
+    assert s.swept_min_distance == pytest.approx(0.5, abs=1e-4)
+    assert s.swept_min_distance_time == pytest.approx(0.5, abs=1e-4)
+    assert s.swept_violation and s.swept_violating_pairs == [[0, 1]]
+
+
+def test_on_the_fly_equals_the_whole_record():
+    full = summary(simulate(load_scenario("case1", PASS)))
+    part = summary(simulate(load_scenario("case1", [*PASS, "recording.every=3"])))
+    for key in swept.SweptApproach.keys:
+        assert getattr(full, key) == getattr(part, key), key
+
+
+def test_the_chord_approach_of_two_segments():
+    d, s = swept.chord_approach(
+        np.array([[-2.0, 1.0, 0.0], [3.0, 0.0, 0.0]]), np.array([[2.0, 1.0, 0.0], [4.0, 0.0, 0.0]])
+    )
+    np.testing.assert_allclose(d, [1.0, 3.0])
+    np.testing.assert_allclose(s, [0.5, 0.0])
+
+
+@pytest.mark.parametrize("n", [12, 80])
+def test_the_tree_path_equals_all_pairs_and_is_never_above_the_sampled_minimum(monkeypatch, n):
+    rng = np.random.default_rng(n)
+    x, v = random_state(rng, 1, n, spread=8.0)
+    over = [
+        "swarm.formation=null",
+        f"swarm.positions={x[0].tolist()}",
+        f"swarm.velocities={(3 * v[0]).tolist()}",
+        "duration=0.6",
+        "dt=0.02",
+        "integrator=euler",
+    ]
+    scn = load_scenario("case1", over)
+    res = simulate(scn)
+    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 10**6)
+    brute = summary(res)
+    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 1)
+    tree = summary(res)
+    for key in swept.SweptApproach.keys:
+        assert getattr(tree, key) == getattr(brute, key), key
+    assert brute.swept_min_distance <= brute.min_distance
+    # and the exact all-pairs chord minimum, computed here independently
+    X = res.positions
+    r = X[:, :, None] - X[:, None]
+    iu = np.triu_indices(n, 1)
+    d, _ = swept.chord_approach(r[:-1][:, iu[0], iu[1]], r[1:][:, iu[0], iu[1]])
+    assert brute.swept_min_distance == pytest.approx(d.min(), rel=1e-12)
