@@ -6,11 +6,14 @@ OpenMP runtime reads its wait policy when its thread pool starts. Neither overri
 
 The wait policy.
     Numba's default threading layer here is OpenMP (GNU libgomp). Between parallel regions its
-    threads spin for about 300,000 iterations before they sleep. On a quiet machine that saves a
-    wake-up; on a busy one the spinning threads take the cores the working thread needs, and a
-    10^4-agent step ran 11 times slower with one other CPU-bound process on two cores
-    (docs/benchmarks.md, "A busy machine"). ``OMP_WAIT_POLICY=PASSIVE`` makes the threads sleep
-    at once. It is set only when neither ``OMP_WAIT_POLICY`` nor ``GOMP_SPINCOUNT`` is.
+    threads spin for 300,000 iterations before they sleep. On a quiet machine that saves a
+    wake-up; on a busy one the spinning threads take the cores the working thread needs: with one
+    other CPU-bound process on two cores a 10^4-agent RK4 step took 7 to 72 ms instead of 2 ms.
+    Sleeping at once (``OMP_WAIT_POLICY=PASSIVE``) cures that but costs 2.4 times on a quiet
+    machine at 10^4 agents (5.0 ms). A short spin, ``GOMP_SPINCOUNT=3000``, keeps the quiet speed
+    (2.2 ms) and bounds the busy one (6 ms); docs/benchmarks.md, "A busy machine", has the table.
+    It is set only when neither ``OMP_WAIT_POLICY`` nor ``GOMP_SPINCOUNT`` is (a user's choice
+    wins; other OpenMP runtimes read their own variables).
 
 The kernel cache.
     Kernels are compiled with ``cache=True``; numba writes the cache beside the source, or else
@@ -25,7 +28,10 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["configure", "cache_directory_needed", "request_stop", "stop_requested", "clear_stop"]
+#: Iterations an idle OpenMP thread spins before it sleeps (libgomp's default is 300,000).
+SPIN_COUNT = 3000
+
+__all__ = ["SPIN_COUNT", "configure", "cache_directory_needed", "request_stop", "stop_requested", "clear_stop"]
 
 # A stop asked for by a signal (its number), honoured by the run at its next step: a handler that
 # raised instead would interrupt compiled code mid-call (numba then reports a SystemError).
@@ -83,7 +89,7 @@ def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:
     """
     env = os.environ if environ is None else environ
     if "OMP_WAIT_POLICY" not in env and "GOMP_SPINCOUNT" not in env:
-        env["OMP_WAIT_POLICY"] = "PASSIVE"
+        env["GOMP_SPINCOUNT"] = str(SPIN_COUNT)
     if "NUMBA_CACHE_DIR" not in env and cache_directory_needed(Path(__file__).parent, _user_cache()):
         uid = os.getuid() if hasattr(os, "getuid") else "user"
         env["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"swarmfield-numba-{uid}")
