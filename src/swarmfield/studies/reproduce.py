@@ -11,7 +11,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from swarmfield.engine.run import simulate
@@ -38,6 +37,7 @@ from swarmfield.studies.chapter2 import (
     fmt,
     pair_label,
 )
+from swarmfield.studies.n_study import n_study, n_study_figure, n_study_section
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
 
 __all__ = ["reproduce"]
@@ -85,7 +85,7 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
             figs[f"case1_{pot}_distances"] = plots.relative_distances(case1[pot], f"Case I, {pot}: relative distances")
 
         log("Case I: step-size convergence")
-        _section_convergence(md, plan, curves)
+        euler_shift = _section_convergence(md, plan, curves, case1)
 
         log("Case I: other readings of the text")
         readings = _section_readings(md, plan, case1, curves)
@@ -116,11 +116,11 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         )
 
         log(f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}")
-        study = _n_study(plan, log)
-        _section_n_study(md, study, plan)
-        figs["n_study"] = _n_study_figure(study)
+        study = n_study(plan, log)
+        n_study_section(md, study, plan)
+        figs["n_study"] = n_study_figure(study)
 
-        _discussion(md, case1, curves, study, readings)
+        _discussion(md, case1, curves, study, readings, euler_shift, max(plan.euler_dts))
         md.append(
             f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
             + ", ".join(f"{k} {v}" for k, v in package_versions().items())
@@ -194,7 +194,9 @@ def _section_case1(md, case1, curves: dict[str, RminResult], plan: Plan) -> None
     ]
 
 
-def _section_convergence(md, plan: Plan, curves) -> None:
+def _section_convergence(md, plan: Plan, curves, case1) -> dict:
+    """The step-size tables; returns, per potential, how far Euler at the coarsest step moves t_c
+    from RK4 at 1 ms (None where either does not converge)."""
     md += [
         "## Are these numbers converged in the step size?",
         "",
@@ -204,10 +206,15 @@ def _section_convergence(md, plan: Plan, curves) -> None:
         "| potential | integrator | dt (s) | t_c (s) | min distance (m) | violation |",
         "|---|---|---|---|---|---|",
     ]
+    shifts: dict = {}
+    coarse = max(plan.euler_dts)
     for pot in POTENTIAL_NAMES:
         rows = [("rk4", dt) for dt in plan.dts] + [("euler", dt) for dt in plan.euler_dts]
         for method, dt in rows:
             res = simulate(case1_scenario(pot, {"dt": dt, "integrator": method}))
+            if (method, dt) == ("euler", coarse):
+                t_e, t_r = convergence_time(res), convergence_time(case1[pot])
+                shifts[pot] = None if t_e is None or t_r is None else t_e - t_r
             md_ = min_distance(res)
             md.append(
                 f"| {pot} | {method} | {dt:g} | {fmt(convergence_time(res), 4)} | {fmt(md_.distance, 6)} "
@@ -225,6 +232,7 @@ def _section_convergence(md, plan: Plan, curves) -> None:
         change = float(np.max(np.abs(fine.min_distance - curves[pot].min_distance)))
         md.append(f"| {pot} | {fmt(curves[pot].r_min, 2)} | {fmt(fine.r_min, 2)} | {change:.2e} |")
     md.append("")
+    return shifts
 
 
 def _section_readings(md, plan: Plan, case1, curves) -> None:
@@ -304,71 +312,39 @@ def _section_obstacles(md, results) -> None:
             f"| {fmt(security_violation(res).violated)} | {fmt(min_obstacle_distance(res), 4)} "
             f"| {fmt(obstacle_violation(res).violated)} |"
         )
-    md += ["", "![obstacles](fig2_12_obstacles_trajectories.png)", ""]
-
-
-def _n_study(plan: Plan, log) -> dict:
-    out: dict = {}
-    grid = parse_radii(plan.n_radii)
-    for pot in POTENTIAL_NAMES:
-        rows = []
-        for n in plan.n_values:
-            scn = case1_scenario(pot, {"swarm.formation.ring.count": n})
-            res = simulate(scn)
-            cur = rmin(scn, grid)
-            rows.append(
-                {
-                    "n": n,
-                    "t_c": convergence_time(res),
-                    "min_distance": min_distance(res).distance,
-                    "violation": security_violation(res).violated,
-                    "r_min": cur.r_min,
-                }
-            )
-        log(f"  {pot}: done")
-        out[pot] = rows
-    return out
-
-
-def _section_n_study(md, study, plan: Plan) -> None:
+    agent_hit = [p for p, r in results.items() if security_violation(r).violated]
+    obstacle_hit = [p for p, r in results.items() if obstacle_violation(r).violated]
+    closest = min(results, key=lambda p: min_distance(results[p]).distance)
     md += [
-        "## How the three laws scale with the number of agents (stated in Sec. 2.5.1, not reported there)",
         "",
-        "Ring swarms of N agents built as in Case I (radius 8 m for t_c and the minimum distance; r_min on",
-        f"the grid {plan.n_radii} m). Everything else as Case I.",
+        'What these numbers say, against the thesis\'s "no collision occurs":',
         "",
-        "| N | " + " | ".join(f"{p} t_c (s) | {p} min dist at 8 m (m) | {p} r_min (m)" for p in POTENTIAL_NAMES) + " |",
-        "|---|" + "---|---|---|" * len(POTENTIAL_NAMES),
+        f"- Obstacle clearance: violated with {_listing(obstacle_hit)} of the three potentials"
+        + (
+            ". The obstacles stand 1 m from the straight head-on line (y = 0), exactly the clearance b = 1 m, so"
+            " an agent that keeps its line touches the clearance; the obstacle term must push it out first."
+            if obstacle_hit
+            else "."
+        ),
+        f"- Between the agents: a security violation with {_listing(agent_hit)}; the closest approach is "
+        f"{fmt(min_distance(results[closest]).distance, 4)} m ({closest}).",
+        "- The thesis shows the sinusoidal run only (Fig. 2.12) and reports no distances, so we cannot tell whether"
+        ' its run kept the clearance or whether its "collision" means contact (distance 0) rather than our'
+        " criterion (closer than b or c, reading R6, docs/method.md). By our criterion the claim does not hold"
+        + (" for any of the three potentials." if len(obstacle_hit) == len(results) else " for every potential."),
+        "",
+        "![obstacles](fig2_12_obstacles_trajectories.png)",
+        "",
     ]
-    for k, n in enumerate(plan.n_values):
-        cells = []
-        for pot in POTENTIAL_NAMES:
-            row = study[pot][k]
-            flag = " (violation)" if row["violation"] else ""
-            cells += [fmt(row["t_c"], 3), fmt(row["min_distance"], 3) + flag, fmt(row["r_min"], 2)]
-        md.append(f"| {n} | " + " | ".join(cells) + " |")
-    md += ["", "![N study](n_study.png)", ""]
 
 
-def _n_study_figure(study):
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for pot, rows in study.items():
-        n = [r["n"] for r in rows]
-        axes[0].plot(n, [np.nan if r["t_c"] is None else r["t_c"] for r in rows], "o-", label=pot)
-        axes[1].plot(n, [np.nan if r["r_min"] is None else r["r_min"] for r in rows], "o-", label=pot)
-    n_all = np.array([r["n"] for r in next(iter(study.values()))], dtype=float)
-    # Neighbours on a ring of radius r are 2 r sin(pi/N) apart: the radius at
-    # which the *start* is already at the security distance.
-    axes[1].plot(n_all, 1.0 / (2 * np.sin(np.pi / np.maximum(n_all, 2))), "k:", label="start spacing = c")
-    axes[0].set_ylabel("t_c at r = 8 m (s)")
-    axes[1].set_ylabel("r_min (m)")
-    for ax in axes:
-        ax.set_xlabel("N")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+def _listing(names: list[str]) -> str:
+    """``all``, ``none``, or the names, for a sentence."""
+    if not names:
+        return "none"
+    if len(names) == len(POTENTIAL_NAMES):
+        return "all"
+    return " and ".join(names)
 
 
 def _order(values: dict) -> str:
@@ -401,7 +377,7 @@ def _readings_line(readings) -> str:
     return f"- The other readings of the text (section above) give r_min = {per} (gradient / gaussian / sinusoidal): {verdict}."
 
 
-def _discussion(md, case1, curves, study, readings) -> None:
+def _discussion(md, case1, curves, study, readings, euler_shift, euler_dt) -> None:
     sin = case1["sinusoidal"]
     sv = security_violation(sin)
     base = simulate(case1_scenario("none"))
@@ -446,8 +422,13 @@ def _discussion(md, case1, curves, study, readings) -> None:
         "- The two sets of convergence times in the thesis disagree with each other (reading R5, docs/method.md). Our",
         "  values change by at most a few steps between dt = 2 ms and 0.25 ms (the step-size table), so the",
         "  differences are not integration error of ours. The thesis states neither its integrator, nor its",
-        "  step, nor its run length, nor how it sampled t_c; Euler at 10 ms (in the table) moves t_c by about",
-        "  0.1 s, which is the order of the smaller differences but not of the larger ones.",
+        "  step, nor its run length, nor how it sampled t_c. Explicit Euler at "
+        + f"{euler_dt * 1e3:g} ms (in the table) moves t_c from RK4 at 1 ms by "
+        + ", ".join(
+            f"{'n/a (not converged)' if euler_shift[p] is None else f'{euler_shift[p]:+.3f} s'} ({p})"
+            for p in POTENTIAL_NAMES
+        )
+        + "; set these against each family's distance from Table 2.1 and from the text, listed above.",
         _readings_line(readings),
         "- Ordered by r_min, ours give "
         + _order({p: curves[p].r_min for p in POTENTIAL_NAMES})
