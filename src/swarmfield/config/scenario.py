@@ -78,4 +78,6 @@ class Scenario(StrictModel):
         if sw.formation is not None:
             gens = sw.formation.groups or [sw.formation]
             return sum(generator_count(g) for g in gens)
+        if sw._start is not None:  # a start file, read when the scenario was checked
+            return len(sw._start[0])
         return len(sw.positions or [])

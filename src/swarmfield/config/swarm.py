@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BeforeValidator, ConfigDict, Field, StrictInt, StrictStr, field_validator
+from pydantic import BeforeValidator, ConfigDict, Field, PrivateAttr, StrictInt, StrictStr, field_validator
 
 from swarmfield.config.types import (
     NonNegativeFloat,
@@ -104,6 +104,10 @@ class Swarm(StrictModel):
     formation: Formation | None = None
     positions: list[Vector] | None = None
     velocities: list[Vector] | None = None
+    #: A start file (.npz, .npy, .parquet; :mod:`swarmfield.scenario.start_file`) instead of
+    #: ``formation`` or explicit lists: for swarms too large to list in YAML.
+    start: StrictStr | None = None
+    _start: tuple | None = PrivateAttr(default=None)  # its (positions, velocities), read when checked
 
     @field_validator("positions", "velocities", mode="before")
     @classmethod

@@ -22,6 +22,7 @@ from swarmfield.registry import (
     VEHICLES,
 )
 from swarmfield.scenario.messages import nested_error
+from swarmfield.scenario.start_file import read_start
 
 __all__ = ["check", "vehicle_params"]
 
@@ -72,9 +73,15 @@ def check(scn: Scenario) -> Scenario:
     sw = scn.swarm
     has_formation = sw.formation is not None
     has_arrays = sw.positions is not None or sw.velocities is not None
-    if has_formation == has_arrays:
-        raise ScenarioError("swarm", "give either formation or positions and velocities, not both or neither")
-    if has_formation:
+    if sum((has_formation, has_arrays, sw.start is not None)) != 1:
+        raise ScenarioError(
+            "swarm", "give one of formation, positions and velocities, or start (a file), not several or none"
+        )
+    if sw.start is not None:
+        sw._start = read_start(sw.start)
+    if sw.start is not None:
+        pass  # read and checked by read_start
+    elif has_formation:
         fm = sw.formation
         keys = [k for k in ("ring", "random", "lattice", "groups") if getattr(fm, k) is not None]
         if len(keys) != 1:

@@ -11,6 +11,7 @@ from swarmfield.config.scenario import Scenario
 from swarmfield.config.swarm import Generator, Lattice, RandomBox, Ring
 from swarmfield.config.swarm import generator_count as _generator_count
 from swarmfield.errors import ScenarioError
+from swarmfield.scenario.start_file import read_start
 
 __all__ = ["SwarmArrays", "build_swarm", "ring_formation", "random_formation", "lattice_formation", "target_array"]
 
@@ -187,6 +188,8 @@ def build_swarm(scn: Scenario, rng: np.random.Generator | None = None) -> SwarmA
             positions = np.concatenate([p for p, _ in parts])
             velocities = np.concatenate([v for _, v in parts])
             _check_distinct(positions, "swarm.formation.groups")
+    elif sw.start is not None:
+        positions, velocities = (a.copy() for a in (sw._start if sw._start is not None else read_start(sw.start)))
     else:
         positions = np.array(sw.positions, dtype=np.float64).reshape(-1, 3)
         velocities = np.array(sw.velocities, dtype=np.float64).reshape(-1, 3)

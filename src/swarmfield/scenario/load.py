@@ -92,9 +92,20 @@ def load_scenario(
         Naming the field and the problem.
     """
     data = source if isinstance(source, dict) else parse_yaml(_read_source(source))
+    if not isinstance(source, dict) and Path(source).is_file():
+        data = _start_beside(data, Path(source).parent)
     if overrides or values:
         data = apply_overrides(data, overrides or [], values)
     return parse_scenario(data)
+
+
+def _start_beside(data: dict, folder: Path) -> dict:
+    """A relative ``swarm.start`` of a scenario file, made absolute: it is read from the file's folder."""
+    swarm = data.get("swarm")
+    start = swarm.get("start") if isinstance(swarm, dict) else None
+    if isinstance(start, str) and not Path(start).is_absolute():
+        data = {**data, "swarm": {**swarm, "start": str((folder / start).resolve())}}
+    return data
 
 
 def _clean(obj: Any) -> Any:

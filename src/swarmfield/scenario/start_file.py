@@ -1,0 +1,83 @@
+"""A start read from a file (``swarm.start: FILE``): large swarms without large YAML.
+
+Formats, by extension:
+
+- ``.npz``: arrays ``positions`` and ``velocities``, each (N, 3) or (N, 2) (z = 0), m and m/s;
+  ``velocities`` may be left out (all zero);
+- ``.npy``: one (2, N, 3) or (2, N, 2) array, positions then velocities;
+- ``.parquet``: columns ``x``, ``y`` (``z`` optional) and optionally ``vx``, ``vy``, ``vz``, one
+  row per agent (the layout of a trajectory file's first sample).
+
+A relative path is read from the scenario file's folder (from the current directory for a
+built-in or a mapping). Every value must be finite and no two agents may coincide.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from swarmfield.errors import ScenarioError
+
+__all__ = ["read_start", "FIELD"]
+
+FIELD = "swarm.start"
+
+
+def _pad(a: np.ndarray, what: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] not in (2, 3):
+        raise ScenarioError(FIELD, f"{what} must be (N, 2) or (N, 3), got shape {a.shape}")
+    return np.concatenate([a, np.zeros((len(a), 3 - a.shape[1]))], axis=1) if a.shape[1] == 2 else a
+
+
+def _columns(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    table = pq.read_table(path)
+    names = set(table.column_names)
+    if not {"x", "y"} <= names:
+        raise ScenarioError(FIELD, f"{str(path)!r} needs columns x and y (and z, vx, vy, vz as it has them)")
+
+    def col(name):
+        return table.column(name).to_numpy().astype(np.float64) if name in names else np.zeros(table.num_rows)
+
+    return np.stack([col("x"), col("y"), col("z")], 1), np.stack([col("vx"), col("vy"), col("vz")], 1)
+
+
+def read_start(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, velocities), (N, 3) each, from a start file; :class:`ScenarioError` naming the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(FIELD, f"no such file {str(path)!r}")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                if "positions" not in data:
+                    raise ScenarioError(FIELD, f"{str(path)!r} holds no array 'positions'")
+                x = _pad(data["positions"], "positions")
+                v = _pad(data["velocities"], "velocities") if "velocities" in data else np.zeros_like(x)
+        elif suffix == ".npy":
+            both = np.load(path, allow_pickle=False)
+            if both.ndim != 3 or both.shape[0] != 2:
+                raise ScenarioError(FIELD, f"a .npy start is (2, N, 3): positions then velocities; got {both.shape}")
+            x, v = _pad(both[0], "positions"), _pad(both[1], "velocities")
+        elif suffix == ".parquet":
+            x, v = _columns(path)
+        else:
+            raise ScenarioError(FIELD, f"{str(path)!r}: a start file is .npz, .npy or .parquet")
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(FIELD, f"cannot read {str(path)!r}: {exc}") from None
+    if len(x) == 0:
+        raise ScenarioError(FIELD, "the file holds no agents")
+    if x.shape != v.shape:
+        raise ScenarioError(FIELD, f"{len(x)} positions but {len(v)} velocities")
+    if not (np.isfinite(x).all() and np.isfinite(v).all()):
+        raise ScenarioError(FIELD, "positions and velocities must be finite (no NaN or inf)")
+    order = np.lexsort(x.T)
+    same = np.flatnonzero((np.diff(x[order], axis=0) == 0).all(axis=1))
+    if len(same):
+        i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+        raise ScenarioError(FIELD, f"agents {i} and {j} coincide at {x[i].tolist()}")
+    return x, v

@@ -1,0 +1,81 @@
+"""swarm.start: a start from .npz, .npy or .parquet flies exactly as the same start given in YAML."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from swarmfield.cli import main
+from swarmfield.engine.run import simulate
+from swarmfield.scenario.load import builtin_text, load_scenario
+
+X = np.array([[0.0, 0.0, 0.0], [4.0, 1.0, 0.0], [-3.0, 5.0, 1.0], [2.0, -6.0, 0.0]])
+V = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 0.2]])
+
+
+def _scenario_file(tmp_path, start: str) -> str:
+    data = yaml.safe_load(builtin_text("case1"))
+    del data["swarm"]["formation"]
+    data["swarm"]["start"] = start
+    data["duration"] = 0.3
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def _write(tmp_path, kind: str) -> str:
+    if kind == "npz":
+        np.savez(tmp_path / "start.npz", positions=X, velocities=V)
+    elif kind == "npy":
+        np.save(tmp_path / "start.npy", np.stack([X, V]))
+    else:
+        cols = dict(zip(["x", "y", "z", "vx", "vy", "vz"], np.concatenate([X, V], axis=1).T))
+        pq.write_table(pa.table(cols), tmp_path / "start.parquet")
+    return f"start.{kind}"
+
+
+@pytest.mark.parametrize("kind", ["npz", "npy", "parquet"])
+def test_a_start_file_flies_as_the_yaml_start(tmp_path, kind):
+    scn = load_scenario(_scenario_file(tmp_path, _write(tmp_path, kind)))  # relative: beside the file
+    assert scn.n_agents == 4
+    listed = load_scenario(
+        "case1",
+        ["swarm.formation=null", f"swarm.positions={X.tolist()}", f"swarm.velocities={V.tolist()}", "duration=0.3"],
+    )
+    a, b = simulate(scn), simulate(listed)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.velocities, b.velocities)
+
+
+def test_a_plane_start_and_no_velocities(tmp_path):
+    np.savez(tmp_path / "flat.npz", positions=X[:, :2])
+    scn = load_scenario(_scenario_file(tmp_path, "flat.npz"))
+    res = simulate(scn)
+    np.testing.assert_array_equal(res.positions[0], np.c_[X[:, :2], np.zeros(4)])
+    np.testing.assert_array_equal(res.velocities[0], 0.0)
+
+
+@pytest.mark.parametrize(
+    "make, expected",
+    [
+        (lambda p: None, "no such file"),
+        (lambda p: np.savez(p / "start.npz", velocities=V), "no array 'positions'"),
+        (lambda p: np.savez(p / "start.npz", positions=np.r_[X, X[:1]]), "coincide"),
+        (lambda p: np.savez(p / "start.npz", positions=np.r_[X[:3], [[np.nan, 0, 0]]]), "finite"),
+        (lambda p: np.savez(p / "start.npz", positions=X, velocities=V[:2]), "velocities"),
+        (lambda p: (p / "start.npz").write_text("not a zip"), "cannot read"),
+    ],
+)
+def test_a_bad_start_file_is_one_line(tmp_path, capsys, make, expected):
+    make(tmp_path)
+    assert main(["validate", _scenario_file(tmp_path, "start.npz")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "swarm.start" in err and expected in err, err
+
+
+def test_start_and_a_formation_is_refused(capsys):
+    assert main(["validate", "case1", "--set", "swarm.start=x.npz"]) == 2
+    assert "give one of formation" in capsys.readouterr().err
