@@ -164,3 +164,32 @@ def test_generated_documents_get_a_verdict_never_a_traceback(tmp_path_factory, c
         assert rc == 2, captured.err
         assert len(captured.err.strip().splitlines()) == 1, captured.err
     assert sorted(p.name for p in folder.iterdir()) == ["s.yaml"]  # validate writes nothing
+
+
+@pytest.mark.parametrize("bound", ["10", "null"])
+def test_huge_velocities_give_json_or_one_line(capfd, bound):
+    """``velocities: +-1e300`` ended in 'Out of range float values are not JSON compliant'."""
+    import json
+
+    argv = [
+        "run",
+        "case1",
+        "--json",
+        "--set",
+        "swarm.formation=null",
+        "--set",
+        "swarm.positions=[[0, 0, 0], [5, 0, 0]]",
+        "--set",
+        "swarm.velocities=[[1e300, 0, 0], [-1e300, 0, 0]]",
+        "--set",
+        f"swarm.max_acceleration={bound}",
+        "--set",
+        "duration=0.1",
+    ]
+    rc = main(argv)
+    out, err = capfd.readouterr()
+    if bound == "null":
+        assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1 and "infinite" in err
+    else:
+        assert rc == 0 and err == "", err  # no stray RuntimeWarning either
+        assert json.loads(out)["min_distance"] == 5.0

@@ -65,8 +65,9 @@ class Lyapunov(Metric):
                 & (both["tidx"][:-1] == both["tidx"][1:])[..., None]
             )
             V0, V1 = both["V"][:-1], both["V"][1:]
-            allowed = self.rtol * np.abs(V0) + both["noise"][:-1] + both["noise"][1:] + 1e-300
-            self.ok &= np.all(~same | (V1 - V0 <= allowed), axis=(0, 2))
+            with np.errstate(invalid="ignore", over="ignore"):  # an overflowed V (inf - inf) is not shown to decrease
+                allowed = self.rtol * np.abs(V0) + both["noise"][:-1] + both["noise"][1:] + 1e-300
+                self.ok &= np.all(~same | (V1 - V0 <= allowed), axis=(0, 2))
         self.prev = {k: a[-1:] for k, a in now.items()}
 
     def permute(self, perm: np.ndarray) -> None:
