@@ -44,8 +44,8 @@ BAD_OVERRIDES = [
     (["targets.0.after=1.0"], "targets[0].after:"),
     (["targets=[{velocity: [1, 0]}, {velocity: [0, 1], after: soon}]"], "targets[1].after:"),
     (["controller.sample_period=0.0015"], "controller.sample_period:"),
-    (["swarm.positions=[[0, 0], [1, 1]]", "swarm.velocities=[[0, 0], [0, 0]]"], "swarm: give either formation"),
-    (["swarm.formation=null"], "swarm: give either formation"),
+    (["swarm.positions=[[0, 0], [1, 1]]", "swarm.velocities=[[0, 0], [0, 0]]"], "swarm: give one of formation"),
+    (["swarm.formation=null"], "swarm: give one of formation"),
     (
         ["swarm.formation=null", "swarm.positions=[]", "swarm.velocities=[]"],
         "swarm.positions: needs at least one agent",
