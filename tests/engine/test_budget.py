@@ -89,3 +89,22 @@ def test_the_written_scenario_says_what_ran():
     assert res.scenario.controller.neighbour_search == "cell_list"
     small = simulate(load_scenario("case1", ["duration=0.002"]))
     assert small.scenario.controller.neighbour_search == "brute_force"
+
+
+def test_a_partial_run_holds_bounded_memory_in_the_number_of_steps():
+    """The on-the-fly metrics held up to 2^16 samples of a 2-agent run (320 MB) before passing them on."""
+    over = [
+        "swarm.formation=null",
+        "swarm.positions=[[0, 0, 0], [50, 0, 0]]",
+        "swarm.velocities=[[0, 0, 0], [0, 0, 0]]",
+        "recording.every=1000",
+        "recording.agents=[0, 1]",
+    ]
+    simulate(load_scenario("case1", [*over, "duration=0.5"]))  # compile first
+    peaks = []
+    for duration in (3, 12):
+        tracemalloc.start()
+        simulate(load_scenario("case1", [*over, f"duration={duration}"]))
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[1] < peaks[0] + 1_000_000  # four times the steps, not a megabyte more

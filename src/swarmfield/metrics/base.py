@@ -144,11 +144,16 @@ class Summary:
 #: (B x N x samples): a few samples at once for small swarms, one at a time for large ones.
 BLOCK_AGENT_SAMPLES = 1 << 17
 
+#: ... and of at most this many samples: each held sample costs a few kilobytes whatever N (its
+#: arrays and their headers), so a block of 2^16 samples of two agents held 320 MB.
+BLOCK_SAMPLES = 512
+
 
 class MetricSet:
     """Every registered metric (or the named ones) as one observer: what a run keeps on the fly.
 
-    Samples handed one at a time are passed on in blocks (:data:`BLOCK_AGENT_SAMPLES`): each metric
+    Samples handed one at a time are passed on in blocks (:data:`BLOCK_AGENT_SAMPLES`,
+    :data:`BLOCK_SAMPLES`), so what is held is bounded whatever the number of steps: each metric
     takes blocks, and a block of many small samples costs about what one costs.
     """
 
@@ -156,7 +161,7 @@ class MetricSet:
         self.ctx = ctx
         chosen = [(n, m) for n, m in METRICS.items() if names is None or n in names]
         self.metrics = [m(ctx) for _, m in chosen]
-        self.block = max(1, BLOCK_AGENT_SAMPLES // max(ctx.B * ctx.N, 1))
+        self.block = max(1, min(BLOCK_SAMPLES, BLOCK_AGENT_SAMPLES // max(ctx.B * ctx.N, 1)))
         self.pending: list[Samples] = []
         self.held = 0  # samples in ``pending``
 
