@@ -158,8 +158,8 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
     obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
     geometry = ObstacleGeometry.of(scn.obstacles) if scn.shaped_obstacles else None
     velocity_targets = target_array(scn)  # (K, 3), or (K, N, 3) with a velocity per group
-    for b in range(B):
-        warn_about_start(x0[b], arrays.security_distance, arrays.obstacle_clearance, obstacles, geometry)
+    if positions is None:  # the scenario's own start; a caller's arrays (a study's grid) are its own business
+        warn_about_start(x0[0], arrays.security_distance, arrays.obstacle_clearance, obstacles, geometry)
     plan = formation_plan(scn, arrays.positions)
     formation = None if plan is None else FormationSchedule(plan)
     extra = {"geometry": geometry} if geometry is not None else {}
