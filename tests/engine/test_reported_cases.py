@@ -27,3 +27,20 @@ def test_vanished_agents_do_not_freeze_the_on_the_fly_minimum():
 def test_a_vehicle_can_be_named_bare():
     scn = load_scenario("case1", ["swarm.vehicle=multirotor"])
     assert scn.swarm.vehicle.type == "multirotor"
+
+
+def test_a_swarm_that_vanished_whole_has_not_converged():
+    """Every agent vanishing reported convergence_time = the vanishing time (0.0 at t = 0)."""
+    s = summary(
+        simulate(load_scenario("case1", ["faults=[{agents: [0, 1, 2, 3, 4], kind: vanish, at: 1}]", "duration=3"]))
+    )
+    assert s.convergence_time is None
+    part = summary(
+        simulate(
+            load_scenario(
+                "case1",
+                ["faults=[{agents: [0, 1, 2, 3, 4], kind: vanish, at: 1}]", "duration=3", "recording.every=7"],
+            )
+        )
+    )
+    assert part.convergence_time is None

@@ -144,6 +144,11 @@ def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, dia
     big = max(abs(u0), abs(u1), abs(u2))
     k = _SCALE_DOWN if (big > 1e150) & (lim < math.inf) else 1.0
     w0, w1, w2 = u0 * k, u1 * k, u2 * k  # u itself, bit for bit, when k = 1
+    # an infinite component (the singular gain times a huge error) counts as 1, the finite ones as 0
+    inf = (big == math.inf) & (lim < math.inf)  # unbounded, it stays infinite: the run stops on it
+    w0 = (math.copysign(1.0, u0) if math.isinf(u0) else 0.0) if inf else w0
+    w1 = (math.copysign(1.0, u1) if math.isinf(u1) else 0.0) if inf else w1
+    w2 = (math.copysign(1.0, u2) if math.isinf(u2) else 0.0) if inf else w2
     norm = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     sc = lim / norm if norm > lim * k else 1.0
     a[bb, i, 0] = w0 * sc

@@ -32,7 +32,8 @@ class Convergence(Metric):
     """``convergence_time`` t_c (Eqs. 2.41-2.42), s: the least sample time t_n such that
     max_i |v_i - v*|^2 <= eps at every sample from t_n to the end of the run, v* being the
     *final* target. None if the run never switched to the final target or is not converged at
-    its last sample. A vanished agent (NaN) has no velocity to converge."""
+    its last sample. A vanished agent (NaN) has no velocity to converge; a sample with no agent
+    left is not converged (the whole swarm vanishing is not convergence)."""
 
     keys = ("convergence_time",)
     table = {"convergence_time": "convergence_time"}
@@ -44,6 +45,7 @@ class Convergence(Metric):
 
     def update(self, s: Samples) -> None:
         bad = (s.velocity_error > self.ctx.eps) | (s.target_index != len(self.ctx.targets) - 1)  # (S, B)
+        bad |= ~np.isfinite(s.x[..., 0]).any(axis=2)  # nobody left: no swarm to call converged
         any_bad = bad.any(axis=0)
         last = s.S - 1 - np.argmax(bad[::-1], axis=0)
         self.last_bad = np.where(any_bad, s.n[last], self.last_bad)

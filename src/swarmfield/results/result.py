@@ -179,25 +179,9 @@ class SimulationResult:
             raise ValueError("this result holds no arrays (it was streamed): read_result(its file) first")
         agents = np.arange(self.positions.shape[1]) if self.agents is None else np.asarray(self.agents)
         data = {}
-        for name in (
-            "positions",
-            "velocities",
-            "acceleration",
-            "desired_acceleration",
-            "saturated",
-            "filtered",
-            "infeasible",
-            "limited",
-            "failsafe",
-            "info_age",
-            "neighbour",
-            "obstacle",
-            "V",
-            "V_r",
-            "V_o",
-            "dV_r",
-            "dV_o",
-        ):
+        # every per-agent field of a record: the trajectory file's, and the law's command and rates
+        fields = [f for f in TABLE_FIELDS if f != "target_index"] + ["desired_acceleration", "dV_r", "dV_o"]
+        for name in fields:
             value = getattr(self, name)
             if value is not None:
                 data[name] = (("sample", "agent", "axis") if value.ndim == 3 else ("sample", "agent"), value)
