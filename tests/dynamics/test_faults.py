@@ -61,7 +61,8 @@ def test_the_whole_swarm_can_vanish(extra):
     res = _run("[{agents: [0, 1], kind: vanish, at: 0.2}, {agents: [2, 3, 4], kind: vanish, at: 0.6}]", extra)
     s = summary(res)
     assert res.complete is (not extra or extra[0] != "recording={every: 10}")
-    assert s.convergence_time is not None  # nobody left to converge
+    assert s.convergence_time is None  # a swarm that vanished whole has not converged (issue 12)
+    assert s.min_distance is not None and np.isfinite(s.min_distance)  # measured while they flew
     json.loads(json_dumps(s.to_dict()))
 
 
