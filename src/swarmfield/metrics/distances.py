@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
 __all__ = [
+    "LeastPair",
     "ClosestApproach",
     "SecurityViolations",
     "ObstacleClearance",
@@ -37,6 +38,30 @@ __all__ = [
 ]
 
 
+class LeastPair:
+    """Per swarm, the least distance of a pair seen so far: its value, its time and the pair (i < j)."""
+
+    def __init__(self, B: int):
+        self.best = np.full(B, np.inf)
+        self.time = np.full(B, np.nan)
+        self.pair = np.full((B, 2), -1)
+
+    def offer(self, b: int, d: float, t: float, i: int, j: int) -> None:
+        """Keep (d, t, (i, j)) for swarm b if d is below the least so far."""
+        if d < self.best[b]:
+            self.best[b], self.time[b], self.pair[b] = d, t, sorted((int(i), int(j)))
+
+    def values(self, b: int, prefix: str) -> dict:
+        """``{prefix}``, ``{prefix}_time`` and ``{prefix}_pair`` of swarm b (None before any pair)."""
+        if not np.isfinite(self.best[b]):
+            return {prefix: None, f"{prefix}_time": None, f"{prefix}_pair": None}
+        return {
+            prefix: float(self.best[b]),
+            f"{prefix}_time": float(self.time[b]),
+            f"{prefix}_pair": [int(p) for p in self.pair[b]],
+        }
+
+
 class ClosestApproach(Metric):
     """``min_distance`` (m), ``min_distance_time`` (s), ``min_distance_pair`` (i < j): the least
     pairwise distance over the run (None for fewer than two agents present at once)."""
@@ -46,9 +71,7 @@ class ClosestApproach(Metric):
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
-        self.best = np.full(ctx.B, np.inf)
-        self.time = np.full(ctx.B, np.nan)
-        self.pair = np.full((ctx.B, 2), -1)
+        self.least = LeastPair(ctx.B)
 
     def update(self, s: Samples) -> None:
         if self.ctx.N < 2:
@@ -57,21 +80,15 @@ class ClosestApproach(Metric):
         k = np.argmin(d, axis=2)  # first agent of the closest pair at each sample
         dk = np.take_along_axis(d, k[..., None], axis=2)[..., 0]  # (S, B)
         first = np.argmin(dk, axis=0)  # the earliest sample of the block's least
-        for b in np.flatnonzero(dk[first, np.arange(s.x.shape[1])] < self.best):
+        for b in np.flatnonzero(dk[first, np.arange(s.x.shape[1])] < self.least.best):
             at = int(first[b])
             i, j = int(k[at, b]), int(s.nearest[at, b, k[at, b]])
             if s.ids is not None:
                 i, j = int(s.ids[i]), int(s.ids[j])
-            self.best[b], self.time[b], self.pair[b] = dk[at, b], s.t[at], sorted((i, j))
+            self.least.offer(b, dk[at, b], s.t[at], i, j)
 
     def result(self, b: int, ids=None) -> dict:
-        if not np.isfinite(self.best[b]):
-            return {"min_distance": None, "min_distance_time": None, "min_distance_pair": None}
-        return {
-            "min_distance": float(self.best[b]),
-            "min_distance_time": float(self.time[b]),
-            "min_distance_pair": [int(p) for p in self.pair[b]],
-        }
+        return self.least.values(b, "min_distance")
 
 
 class SecurityViolations(Metric):

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmfield.metrics.base import Metric, MetricContext
+from swarmfield.metrics.distances import LeastPair
 from swarmfield.metrics.sample import Samples
 
 __all__ = ["SweptApproach", "chord_approach", "BRUTE_FORCE_UP_TO"]
@@ -56,9 +57,7 @@ class SweptApproach(Metric):
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
-        self.best = np.full(ctx.B, np.inf)
-        self.time = np.full(ctx.B, np.nan)
-        self.pair = np.full((ctx.B, 2), -1)
+        self.least = LeastPair(ctx.B)
         self.pairs: list[set] = [set() for _ in range(ctx.B)]
         self.prev: tuple | None = None  # the last sample: (t, x (B, N, 3), nearest distances (B, N) or None)
 
@@ -123,10 +122,7 @@ class SweptApproach(Metric):
         label = (lambda a: a) if ids is None else (lambda a: ids[a])
         flat = int(np.argmin(d))
         n, k = divmod(flat, d.shape[1])
-        if d[n, k] < self.best[b]:
-            self.best[b] = d[n, k]
-            self.time[b] = t[n] + where[n, k] * (t[n + 1] - t[n])
-            self.pair[b] = sorted((int(label(i[k])), int(label(j[k]))))
+        self.least.offer(b, d[n, k], t[n] + where[n, k] * (t[n + 1] - t[n]), label(i[k]), label(j[k]))
         bad = (d < np.maximum(c[i], c[j])).any(axis=0)
         if bad.any():
             lo = np.minimum(label(i[bad]), label(j[bad]))
@@ -134,14 +130,11 @@ class SweptApproach(Metric):
             self.pairs[b].update(zip(lo.tolist(), hi.tolist()))
 
     def result(self, b: int, ids=None) -> dict:
-        if not np.isfinite(self.best[b]):
-            return dict.fromkeys(self.keys[:3]) | {"swept_violation": False, "swept_violating_pairs": []}
+        pairs = [list(p) for p in sorted(self.pairs[b])]
         return {
-            "swept_min_distance": float(self.best[b]),
-            "swept_min_distance_time": float(self.time[b]),
-            "swept_min_distance_pair": [int(p) for p in self.pair[b]],
-            "swept_violation": bool(self.pairs[b]),
-            "swept_violating_pairs": [list(p) for p in sorted(self.pairs[b])],
+            **self.least.values(b, "swept_min_distance"),
+            "swept_violation": bool(pairs),
+            "swept_violating_pairs": pairs,
         }
 
     @classmethod
