@@ -5,7 +5,8 @@ python benchmarks/formation_study.py  ->  a Markdown table of what each variant 
 import time
 
 from swarmfield import load_scenario, simulate
-from swarmfield.metrics import command_response, min_distance
+from swarmfield.metrics.commands import command_response
+from swarmfield.metrics.distances import min_distance
 
 INDEX = ["commands.0.formation.assign=index", "commands.1.formation.assign=index"]
 VARIANTS = [

@@ -1,7 +1,6 @@
 """ms per step at 20,000 agents (the lattices_90 start, 60 steps, one evaluation per step)."""
 import time, numpy as np
-from swarmfield.scenario import load_scenario
-from swarmfield.simulator import simulate
+from swarmfield import load_scenario, simulate
 rows = []
 import sys
 only = sys.argv[1:]

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The README's two commands on a busy machine: one CPU-bound process (a Python busy loop) on the
+# same cores throughout (docs/benchmarks.md, "A busy machine"). Run from the repository root;
+# clones it into a temporary folder, runs the README's test command as .ci/run extracts it, then
+# `swarmfield reproduce` in that environment, and prints the wall time of each.
+set -euo pipefail
+repo=$(pwd)
+work=$(mktemp -d)
+python3 -c "while True: pass" &
+hog=$!
+trap 'kill $hog; rm -rf "$work"' EXIT
+git clone -q "$repo" "$work/clone"
+cd "$work/clone"
+cmd=$(grep -m1 -A2 '^<!-- test-command -->' README.md | tail -n 1)
+start=$(date +%s)
+bash -c "$cmd" > "$work/tests.log" 2>&1 && rc=0 || rc=$?
+echo "test command: rc=$rc, $(( $(date +%s) - start )) s"
+. .venv/bin/activate
+start=$(date +%s)
+swarmfield reproduce --out "$work/reproduction" > "$work/reproduce.log" 2>&1 && rc=0 || rc=$?
+echo "swarmfield reproduce: rc=$rc, $(( $(date +%s) - start )) s"
