@@ -8,7 +8,7 @@ Register a new table in :data:`swarmfield.registry.INTEGRATORS`; the scenario ke
 The control law is re-evaluated at every stage, so RK4 integrates the
 closed loop in continuous time (the control is a function of the state,
 not a held sample). For a sampled controller see ``controller.sample_period``
-in :mod:`swarmfield.simulate`.
+in :mod:`swarmfield.engine.run`.
 """
 
 from __future__ import annotations

@@ -41,7 +41,7 @@ def family_code(family) -> int | None:
 
 
 class FusedThesisLoop:
-    """Drop-in for :class:`~swarmfield.simulate.ClosedLoop` (thesis law, brute force).
+    """Drop-in for :class:`~swarmfield.engine.loop.ClosedLoop` (thesis law, brute force).
 
     Parameters
     ----------
@@ -60,6 +60,19 @@ class FusedThesisLoop:
         self.bound = np.ascontiguousarray(max_acceleration, dtype=np.float64)
         self.obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3)
         self.R2 = float(sensing_range) ** 2
+        # what every kernel takes after the per-agent arrays, fixed for the run: the obstacles, the
+        # repulsive family, k_r, p, the obstacle family, k_o, s, k and the squared sensing range
+        self.constants = (
+            self.obstacles,
+            self.codes[0],
+            float(law.k_r),
+            int(law.p),
+            self.codes[1],
+            float(law.k_o),
+            int(law.s),
+            float(law.k),
+            self.R2,
+        )
 
     def evaluate(self, x, v, now: StepInput):
         """Same contract as :meth:`~swarmfield.engine.loop.ClosedLoop.evaluate`."""
@@ -74,7 +87,6 @@ class FusedThesisLoop:
         nbr = np.empty((B, N), dtype=np.int64)
         oidx = np.empty((B, N), dtype=np.int64)
         V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
-        law = self.law
         closed_loop(
             x,
             v,
@@ -82,15 +94,7 @@ class FusedThesisLoop:
             self.c,
             self.b,
             self.bound,
-            self.obstacles,
-            self.codes[0],
-            float(law.k_r),
-            int(law.p),
-            self.codes[1],
-            float(law.k_o),
-            int(law.s),
-            float(law.k),
-            self.R2,
+            *self.constants,
             a,
             active,
             nbr,
@@ -114,7 +118,6 @@ class FusedThesisLoop:
         vt = np.ascontiguousarray(np.broadcast_to(now.v_target, (B, 1, 3))[:, 0, :])
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
         bw = np.array(method.b, dtype=np.float64)
-        law = self.law
         x, v = rk_step(
             np.ascontiguousarray(y[0]),
             np.ascontiguousarray(y[1]),
@@ -122,15 +125,7 @@ class FusedThesisLoop:
             self.c,
             self.b,
             self.bound,
-            self.obstacles,
-            self.codes[0],
-            float(law.k_r),
-            int(law.p),
-            self.codes[1],
-            float(law.k_o),
-            int(law.s),
-            float(law.k),
-            self.R2,
+            *self.constants,
             A,
             bw,
             float(dt),
@@ -191,7 +186,6 @@ class FusedCellLoop(FusedThesisLoop):
         B, N, _ = x.shape
         vt_all = np.ascontiguousarray(np.broadcast_to(v_target, (B, 1, 3))[:, 0, :])
         a, desired, active, nbr, oidx, V, Vr, Vo, dVr, dVo = buffers or self._buffers(B, N)
-        law = self.law
         for bb in range(B):
             one = slice(bb, bb + 1)
             nbr[bb] = self.trackers[bb].nearest(x[bb])
@@ -203,15 +197,7 @@ class FusedCellLoop(FusedThesisLoop):
                 self.c[one],
                 self.b[one],
                 self.bound[one],
-                self.obstacles,
-                self.codes[0],
-                float(law.k_r),
-                int(law.p),
-                self.codes[1],
-                float(law.k_o),
-                int(law.s),
-                float(law.k),
-                self.R2,
+                *self.constants,
                 a[one],
                 active[one],
                 oidx[one],
