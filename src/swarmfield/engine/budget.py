@@ -15,10 +15,10 @@ import os
 from dataclasses import dataclass
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.recording import RECORDED_FIELDS, bytes_per_agent_sample
+from swarmfield.engine.recording import RECORDED_FIELDS, bytes_per_agent_sample, kept_count
 from swarmfield.errors import ScenarioError
 
-__all__ = ["MAX_STEPS", "RunEstimate", "estimate", "check_budget", "machine_memory"]
+__all__ = ["MAX_STEPS", "RunEstimate", "step_count", "estimate", "check_budget", "machine_memory"]
 
 #: Most steps a run may take: 10^8 steps of even two agents is about an hour and a half here.
 MAX_STEPS = 10**8
@@ -55,18 +55,22 @@ class RunEstimate:
         return self.record_bytes + self.work_bytes
 
 
+def step_count(duration: float, dt: float) -> int:
+    """Number of steps of a run: duration / dt, rounded up unless it is whole to 1e-9."""
+    ratio = duration / dt
+    return max(1, round(ratio) if abs(ratio - round(ratio)) <= 1e-9 * ratio else math.ceil(ratio))
+
+
 def estimate(
     scn: Scenario, batch: int = 1, streamed: bool = False, fields: tuple[str, ...] | None = None
 ) -> RunEstimate:
     """The size of ``scn`` run as ``batch`` swarms, in memory or streamed (``run --out``)."""
     if not math.isfinite(scn.duration / scn.dt):
         raise ScenarioError("duration", f"duration / dt = {scn.duration:g} / {scn.dt:g} steps is not a finite number")
-    ratio = scn.duration / scn.dt
-    steps = max(1, math.ceil(ratio - 1e-9 * ratio))
+    steps = step_count(scn.duration, scn.dt)
     n = scn.n_agents
     rc = scn.recording
-    every = rc.every
-    kept = steps // every + 1 + (steps % every != 0)
+    kept = kept_count(steps, rc.every)
     rec_agents = n if rc.agents is None else len(rc.agents)
     record = (
         0

@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 from swarmfield.metrics.sample import Samples
 from swarmfield.results.result import TABLE_FIELDS, trajectory_table
 
-__all__ = ["Recorder", "RECORDED_FIELDS", "bytes_per_agent_sample"]
+__all__ = ["Recorder", "RECORDED_FIELDS", "kept_count", "bytes_per_agent_sample"]
 
 #: Every per-sample field a run can record (see :class:`~swarmfield.results.result.SimulationResult`).
 RECORDED_FIELDS = (
@@ -90,6 +90,11 @@ _FIELD = {
 }
 
 
+def kept_count(steps: int, every: int) -> int:
+    """Samples a record keeps of samples 0..steps: every ``every``-th, and the last."""
+    return steps // every + 1 + (steps % every != 0)
+
+
 def bytes_per_agent_sample(fields: tuple[str, ...]) -> int:
     """Bytes of one recorded agent at one sample of an in-memory record of ``fields``."""
     total = 0
@@ -122,9 +127,10 @@ class Recorder:
         self.n_sel = N if self.agents is None else len(self.agents)
         # which samples are kept is arithmetic (every k-th, and the last): no per-step list or set,
         # so a stream holds O(1) memory in the number of steps
-        self.n_kept = steps // every + 1 + (steps % every != 0)
+        self.n_kept = kept_count(steps, every)
         self.t = None
         self.stream_to = None if stream_to is None else Path(stream_to)
+        self.closed = False  # a stream is closed once, at the end or on an interruption
         self.k = 0
         if self.stream_to is None:
             S = self.n_kept
@@ -187,7 +193,7 @@ class Recorder:
 
     def close(self) -> None:
         """Flush and close a stream (no-op in memory, and the second time)."""
-        if self.stream_to is not None and not getattr(self, "closed", False):
+        if self.stream_to is not None and not self.closed:
             self.closed = True
             self._flush()
             if self.writer is not None:

@@ -25,13 +25,12 @@ recorded). All give the same neighbours and agree to rounding.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.budget import RunEstimate, check_budget
+from swarmfield.engine.budget import RunEstimate, check_budget, step_count
 from swarmfield.engine.build import as_run, make_loop, uses_sensing_loop
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
@@ -54,16 +53,10 @@ from swarmfield.sensing.cells import CellList
 from swarmfield.sensing.neighbourhood import k_nearest
 from swarmfield.sensing.obstacles import ObstacleGeometry
 
-__all__ = ["simulate", "simulate_batch", "preflight", "step_count", "RESORT_EVERY"]
+__all__ = ["simulate", "simulate_batch", "preflight", "RESORT_EVERY"]
 
 #: How often (steps) a loop that prefers its own agent order is asked for it again.
 RESORT_EVERY = 50
-
-
-def step_count(duration: float, dt: float) -> int:
-    """Number of steps: duration / dt, rounded up unless it is whole to 1e-9."""
-    ratio = duration / dt
-    return max(1, round(ratio) if abs(ratio - round(ratio)) <= 1e-9 * ratio else math.ceil(ratio))
 
 
 def simulate(scn: Scenario, stream_to: str | None = None) -> SimulationResult:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.run import simulate_batch, step_count
+from swarmfield.engine.budget import step_count
+from swarmfield.engine.run import simulate_batch
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.base import evaluate_record
 from swarmfield.scenario.generators import ring_formation
