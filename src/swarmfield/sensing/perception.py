@@ -94,12 +94,18 @@ class Perception:
         agent = ids[None, :, None, None]
         slot = np.arange(K)[None, None, :, None]
         axis = np.arange(3)[None, None, None, :]
-        noise_x = np.broadcast_to(keyed_normal(self.key, agent, n, slot, axis, 0), (B, N, K, 3))
-        noise_v = np.broadcast_to(keyed_normal(self.key, agent, n, slot, axis, 1), (B, N, K, 3))
-        lost = np.broadcast_to(keyed_uniform(self.key, ids[None, :], n, 0, 0, 2) < self.loss, (B, N)).copy()
+        # keyed draws need no stream kept in step, so a factor at zero draws nothing
         present = nb.present[..., None]
-        xj = np.where(present, xj + self.position_noise * noise_x, 0.0)
-        vj = np.where(present, vj + self.velocity_noise * noise_v, 0.0)
+        if self.position_noise > 0:
+            xj = xj + self.position_noise * keyed_normal(self.key, agent, n, slot, axis, 0)
+        if self.velocity_noise > 0:
+            vj = vj + self.velocity_noise * keyed_normal(self.key, agent, n, slot, axis, 1)
+        xj = np.where(present, xj, 0.0)
+        vj = np.where(present, vj, 0.0)
+        if self.loss > 0:
+            lost = np.broadcast_to(keyed_uniform(self.key, ids[None, :], n, 0, 0, 2) < self.loss, (B, N)).copy()
+        else:
+            lost = np.zeros((B, N), dtype=bool)
         if self.frame is None:  # the first frame is always received
             lost[:] = False
             self.frame, self.xj, self.vj, self.held = nb, xj, vj, np.zeros((B, N), dtype=np.int64)
