@@ -77,6 +77,13 @@ def test_a_read_only_parent_is_one_line(tmp_path, capsys):
         parent.chmod(0o700)
 
 
+def test_a_folder_that_cannot_be_made_is_one_line(capsys):
+    """Runs as root too (the read-only test above cannot): a parent below a file cannot be made."""
+    assert main([*RUN, "--out", "/dev/null/below/out"]) == 2
+    err = _err(capsys)
+    assert len(err.strip().splitlines()) == 1 and "cannot write" in err and "Traceback" not in err
+
+
 def test_a_full_disk_is_one_line_and_leaves_no_staging(tmp_path):
     mnt = tmp_path / "small"
     mnt.mkdir()
