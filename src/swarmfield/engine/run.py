@@ -401,8 +401,8 @@ def _steps(run: _Run) -> None:
     reorder = getattr(run.loop, "preferred_order", None) is not None
     dt = scn.dt
     for n in range(run.steps + 1):
-        if stop_requested() is not None:  # SIGINT/SIGTERM through the CLI: stop between steps
-            raise Interrupted(stop_requested(), run.t_done)
+        if (signum := stop_requested()) is not None:  # SIGINT/SIGTERM through the CLI: stop between steps
+            raise Interrupted(signum, run.t_done)
         t = n * dt
         if reorder and n % RESORT_EVERY == 0:
             _reorder(run)
@@ -420,7 +420,8 @@ def _steps(run: _Run) -> None:
         if sampled:
             run.held = ev.applied
         applied = run.held if run.hold_every is not None else ev.applied
-        _check_finite(run, t, applied, gone)
+        if run.hold_every is None or sampled:  # a held command was checked when it was made
+            _check_finite(run, t, applied, gone)
         f0 = limited = None
         if run.plant is not None:
             f0, limited = run.plant.rates(run.y, applied, with_limited=True)  # once: the flag and the first stage

@@ -58,6 +58,8 @@ class SweptApproach(Metric):
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
         self.least = LeastPair(ctx.B)
+        # every pair (i < j) of a small swarm, made once rather than at every step
+        self.all_pairs = np.triu_indices(ctx.N, 1) if ctx.N <= BRUTE_FORCE_UP_TO else None
         self.pairs: list[set] = [set() for _ in range(ctx.B)]
         self.prev: tuple | None = None  # the last sample: (t, x (B, N, 3), nearest distances (B, N) or None)
 
@@ -69,7 +71,7 @@ class SweptApproach(Metric):
     def update(self, s: Samples) -> None:
         if self.ctx.N < 2:
             return
-        large = self.ctx.N > BRUTE_FORCE_UP_TO
+        large = self.all_pairs is None
         t, x = np.asarray(s.t, dtype=np.float64), s.x
         nd = s.nearest_distance if large else None  # (S, B, N): only agents this close can pair up
         if self.prev is not None:  # the step from the last block's last sample to this block's first
@@ -87,7 +89,7 @@ class SweptApproach(Metric):
 
     def _all_pairs(self, b, t, x, c, ids) -> None:
         """Every pair at every step of ``x`` (S, N, 3), in chunks of steps."""
-        i, j = np.triu_indices(x.shape[1], 1)
+        i, j = self.all_pairs
         chunk = max(1, (1 << 20) // len(i))
         for n0 in range(0, len(t) - 1, chunk):
             n1 = min(n0 + chunk, len(t) - 1)
