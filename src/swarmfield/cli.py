@@ -379,6 +379,59 @@ def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer
         print(f"{out}: no stale staging folders")
 
 
+OutStudy = Annotated[Path | None, typer.Option("--out", help="The study's folder (default: STUDY's name + -sweep).")]
+WorkersOption = Annotated[
+    int | None,
+    typer.Option("--workers", help="Processes of a local Dask cluster (default: one per core); 0 runs here, serially."),
+]
+SchedulerOption = Annotated[
+    str | None, typer.Option("--scheduler", help="Address of a running Dask scheduler, e.g. tcp://HOST:8786.")
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
+
+
+def _with_progress(label: str, quiet: bool, fn):
+    """``fn(progress)`` with a progress bar on a terminal (none with --quiet, --json or a pipe)."""
+    from swarmfield.studies.progress import progress_for  # lazy
+
+    bar = progress_for(label, quiet)
+    try:
+        return fn(bar)
+    finally:
+        if bar is not None:
+            bar.stop()
+
+
+@_command()
+def sweep(
+    study: Annotated[str, typer.Argument(help="A study file (docs/studies.md).")],
+    out: OutStudy = None,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    force: Annotated[bool, typer.Option("--force", help="Start over in a folder that holds something else.")] = False,
+    dashboard: Annotated[bool, typer.Option("--dashboard", help="Serve the local cluster's Dask dashboard (:8787).")] = False,
+    json_: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Run every run of a study to a Parquet dataset (resumes where it stopped)."""
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.studies.sweep import sweep as run_sweep  # lazy
+
+    folder = out if out is not None else Path(f"{Path(study).stem}-sweep")
+    report = _with_progress(
+        "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
+    )
+    if json_:
+        print(json_dumps(report.to_dict()))
+        return
+    rate = report.to_dict()["runs_per_s"]
+    print(
+        f"{report.total} runs: {report.skipped} already done, {report.ok} ok, {report.errors} failed now, "
+        f"in {report.wall_s:.1f} s" + (f" ({rate:.1f} runs/s)" if rate and report.ok + report.errors else "")
+        + f" on {report.executor}; dataset in {report.out}"
+    )
+
+
 @_command()
 def scenarios() -> None:
     """List the built-in scenarios."""
@@ -461,6 +514,9 @@ def _interrupted(exc: KeyboardInterrupt) -> str:
     t = getattr(exc, "t_reached", None)
     kept = getattr(exc, "kept", None)
     line = f"interrupted by {name}" + ("" if t is None else f" at t = {t:.6g} s")
+    resume = getattr(exc, "resume", None)
+    if resume:  # a study: what is kept and the command that goes on
+        return f"{line}; {resume}"
     if kept:
         return f"{line}; the samples written are kept in {kept} (metrics.json: complete false); run again with --force to redo it"
     return f"{line}; nothing was written"

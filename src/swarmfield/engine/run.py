@@ -184,8 +184,9 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
     )
     observers: list = [recorder]
     online = truth = None
-    if not (rc.every == 1 and rc.agents is None and stream_to is None):
-        # the record is partial: every registered metric is accumulated on the fly instead
+    if not fields or not (rc.every == 1 and rc.agents is None and stream_to is None):
+        # the record is partial (or empty: a study keeps only the metrics): every registered metric
+        # is accumulated on the fly instead
         online = MetricSet(
             MetricContext(
                 B=B,
@@ -375,6 +376,8 @@ def simulate_batch(
         Record only these (the others are ``None`` in the result); default
         all. A sweep that needs only distances records ``("positions",)``
         and saves most of the memory traffic; the trajectory is the same.
+        ``()`` records nothing and keeps every metric on the fly (``result.online``):
+        what a study needs, in memory that does not grow with the steps.
     stream_to : Parquet path (B = 1 only); see :func:`simulate`.
 
     Returns

@@ -95,6 +95,12 @@ class Metric:
     keys: ClassVar[tuple[str, ...]] = ()
     table: ClassVar[dict[str, str]] = {}
     per_agent: ClassVar[frozenset[str]] = frozenset()
+    #: Keys whose value is a list or a mapping (pairs, responses): not a column of a study's dataset.
+    structured: ClassVar[frozenset[str]] = frozenset()
+    #: Scalar keys that are booleans, and those that are integers; every other scalar is a float
+    #: (or None): the types of a study dataset's columns (:func:`~swarmfield.metrics.summary.scalar_types`).
+    flags: ClassVar[frozenset[str]] = frozenset()
+    counts: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(self, ctx: MetricContext):
         self.ctx = ctx

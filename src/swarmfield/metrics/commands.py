@@ -28,6 +28,7 @@ class CommandResponse(Metric):
     """``command_response``: per command, the numbers of the module docstring (None without a scenario)."""
 
     keys = ("command_response",)
+    structured = frozenset(keys)
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)

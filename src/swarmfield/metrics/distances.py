@@ -68,6 +68,7 @@ class ClosestApproach(Metric):
 
     keys = ("min_distance", "min_distance_time", "min_distance_pair")
     table = {k: k for k in keys}
+    structured = frozenset({"min_distance_pair"})
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
@@ -93,13 +94,24 @@ class ClosestApproach(Metric):
 
 class SecurityViolations(Metric):
     """``security_violation``: some pair ever closer than max(c_i, c_j) (Eq. 2.3, reading R6);
-    ``first_violation_time`` (s); ``violating_pairs``: every such pair, [i, j] with i < j."""
+    ``first_violation_time`` (s); ``violating_pairs``: every such pair, [i, j] with i < j;
+    ``security_margin`` (m): the least over the samples of min_ij (d_ij - max(c_i, c_j)), negative
+    exactly when there is a violation (None for fewer than two agents present at once).
 
-    keys = ("security_violation", "first_violation_time", "violating_pairs")
+    The margin needs only each agent's nearest neighbour: it equals min_i (d_i,nn - c_i), because
+    d_ij - max(c_i, c_j) >= d_i,nn - c_i for the i of the pair with the larger c, and
+    d_i,nn - c_i >= d_ij - max(c_i, c_j) for j the nearest neighbour of i. It is the robustness that
+    ``swarmfield falsify`` drives down by default (docs/studies.md).
+    """
+
+    keys = ("security_violation", "first_violation_time", "violating_pairs", "security_margin")
     table = {k: k for k in keys}
+    structured = frozenset({"violating_pairs"})
+    flags = frozenset({"security_violation"})
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
+        self.margin = np.full(ctx.B, np.inf)
         self.first = np.full(ctx.B, np.nan)
         # pairs as keys lo * N + hi, kept unique (vectorised: a jam can hold millions)
         self.pairs = [np.zeros(0, dtype=np.int64) for _ in range(ctx.B)]
@@ -107,6 +119,7 @@ class SecurityViolations(Metric):
     def update(self, s: Samples) -> None:
         if self.ctx.N < 2:
             return
+        self.margin = np.minimum(self.margin, (s.nearest_distance - s.c[None]).min(axis=(0, 2)))
         hit = s.inside.any(axis=2)  # (S, B)
         first = np.argmax(hit, axis=0)
         for b in np.flatnonzero(hit.any(axis=0)):
@@ -121,6 +134,7 @@ class SecurityViolations(Metric):
             "security_violation": violated,
             "first_violation_time": float(self.first[b]) if violated else None,
             "violating_pairs": [[int(k // N), int(k % N)] for k in self.pairs[b]],
+            "security_margin": float(self.margin[b]) if np.isfinite(self.margin[b]) else None,
         }
 
     @classmethod
@@ -128,18 +142,23 @@ class SecurityViolations(Metric):
         return {
             "violating_pairs": len(values["violating_pairs"]),
             "first_violation_time": values["first_violation_time"],
+            "security_margin": values["security_margin"],
         }
 
 
 class ObstacleClearance(Metric):
     """``min_obstacle_distance`` (m, None without obstacles) and ``obstacle_violation``: some agent
-    ever closer than its clearance b_i to an obstacle's surface (Eq. 2.43)."""
+    ever closer than its clearance b_i to an obstacle's surface (Eq. 2.43); ``obstacle_margin`` (m,
+    None without obstacles): the least over the samples of (distance to the surface - b_i),
+    negative exactly when there is a violation."""
 
-    keys = ("min_obstacle_distance", "obstacle_violation")
+    keys = ("min_obstacle_distance", "obstacle_violation", "obstacle_margin")
     table = {k: k for k in keys}
+    flags = frozenset({"obstacle_violation"})
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
+        self.margin = np.full(ctx.B, np.inf)
         self.least = np.full(ctx.B, np.inf)
         self.first = np.full(ctx.B, np.nan)
         self.hits = [set() for _ in range(ctx.B)]  # (agent, obstacle) pairs in violation
@@ -159,6 +178,7 @@ class ObstacleClearance(Metric):
             return
         d = self.distances(s.x)
         self.least = np.minimum(self.least, d.min(axis=(0, 2, 3)))
+        self.margin = np.minimum(self.margin, (d - s.b[None, :, :, None]).min(axis=(0, 2, 3)))
         bad = d < s.b[None, :, :, None]
         for si, b in zip(*np.nonzero(bad.any(axis=(2, 3)))):
             if np.isnan(self.first[b]):
@@ -173,6 +193,7 @@ class ObstacleClearance(Metric):
         return {
             "min_obstacle_distance": float(self.least[b]) if has else None,
             "obstacle_violation": not np.isnan(self.first[b]),
+            "obstacle_margin": float(self.margin[b]) if has else None,
         }
 
     def violation(self, b: int) -> Violation:

@@ -27,6 +27,7 @@ class FaultResponse(Metric):
     """``fault_response``: per fault, the numbers of the module docstring ([] without faults)."""
 
     keys = ("fault_response",)
+    structured = frozenset(keys)
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)

@@ -20,6 +20,7 @@ class Lyapunov(Metric):
     """``lyapunov_nonincreasing``: see :func:`lyapunov_nonincreasing`."""
 
     keys = ("lyapunov_nonincreasing",)
+    flags = frozenset(keys)
     table = {"lyapunov_nonincreasing": "lyapunov_nonincreasing"}
     rtol = 1e-9
 

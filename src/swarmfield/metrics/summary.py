@@ -11,13 +11,23 @@ from swarmfield.registry import METRICS
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
 
-__all__ = ["RunSize", "summary", "study_columns", "table_rows", "per_agent_keys", "split_per_agent"]
+__all__ = [
+    "RunSize",
+    "summary",
+    "study_columns",
+    "table_rows",
+    "per_agent_keys",
+    "split_per_agent",
+    "scalar_types",
+    "scalars",
+]
 
 
 class RunSize(Metric):
     """``n_agents``, ``duration`` (s, the last sample's time) and ``dt`` (s) of the run."""
 
     keys = ("n_agents", "duration", "dt")
+    counts = frozenset({"n_agents"})
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
@@ -77,3 +87,24 @@ def split_per_agent(values: Summary | dict) -> tuple[dict, dict]:
     values = values.to_dict() if isinstance(values, Summary) else values
     keys = per_agent_keys()
     return {k: v for k, v in values.items() if k not in keys}, {k: v for k, v in values.items() if k in keys}
+
+
+def scalar_types() -> dict[str, str]:
+    """Every registered metric's scalar keys (those of ``run --json`` that are not lists, mappings or
+    per-agent arrays), in the registry's order, each with its type: ``bool``, ``int`` or ``float``.
+
+    The columns of a study's dataset (:mod:`swarmfield.studies.dataset`); any of them may be None.
+    """
+    out: dict[str, str] = {}
+    for _, metric in METRICS.items():
+        for key in metric.keys:
+            if key in metric.per_agent or key in metric.structured:
+                continue
+            out[key] = "bool" if key in metric.flags else "int" if key in metric.counts else "float"
+    return out
+
+
+def scalars(values: Summary | dict) -> dict:
+    """The scalar values of a summary (:func:`scalar_types`), by key."""
+    values = values.to_dict() if isinstance(values, Summary) else values
+    return {k: values[k] for k in scalar_types()}

@@ -54,6 +54,8 @@ class SweptApproach(Metric):
         "swept_violating_pairs",
     )
     table = {k: k for k in keys}
+    structured = frozenset({"swept_min_distance_pair", "swept_violating_pairs"})
+    flags = frozenset({"swept_violation"})
 
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)

@@ -22,6 +22,7 @@ __all__ = [
     "parse_yaml",
     "parse_scenario",
     "load_scenario",
+    "read_scenario_data",
     "scenario_to_yaml",
 ]
 
@@ -91,12 +92,18 @@ def load_scenario(
     ScenarioError
         Naming the field and the problem.
     """
-    data = source if isinstance(source, dict) else parse_yaml(_read_source(source))
-    if not isinstance(source, dict) and Path(source).is_file():
-        data = _start_beside(data, Path(source).parent)
+    data = source if isinstance(source, dict) else read_scenario_data(source)
     if overrides or values:
         data = apply_overrides(data, overrides or [], values)
     return parse_scenario(data)
+
+
+def read_scenario_data(source: str | Path) -> dict:
+    """A scenario file's or built-in's mapping, unvalidated, a relative ``swarm.start`` made absolute."""
+    data = parse_yaml(_read_source(source))
+    if Path(source).is_file():
+        data = _start_beside(data, Path(source).parent)
+    return data
 
 
 def _start_beside(data: dict, folder: Path) -> dict:

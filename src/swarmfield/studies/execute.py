@@ -1,0 +1,134 @@
+"""Running a study's runs: tasks of batches, and the rows they give (what a Dask worker executes).
+
+A :class:`Task` is what one worker runs at a time: a list of batches, each a list of runs that
+share one :func:`~swarmfield.engine.run.simulate_batch` (small swarms that differ only in their
+start) or a single run (a large swarm, a run that draws during its steps). :func:`run_task` is a
+plain function of plain data, so it pickles to any Dask worker; it returns the rows and writes
+nothing (the driver alone writes the dataset).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmfield.engine.run import simulate_batch
+from swarmfield.errors import one_line
+from swarmfield.metrics.summary import scalar_types, scalars
+from swarmfield.studies.plan import RunPoint, StudyPlan, materialize, start_of
+
+__all__ = ["Task", "make_tasks", "run_task", "row_of", "TASK_RUNS"]
+
+#: Runs per task by default: a task of Case I runs takes about a second on one core.
+TASK_RUNS = 64
+
+
+@dataclass(frozen=True)
+class Task:
+    """Batches of runs for one worker: ``base`` scenario mapping, ``batches`` of points, the
+    study's ``perturb``, ``extra`` values common to every run (a tuning trial's), and ``name``."""
+
+    base: dict
+    batches: tuple[tuple[RunPoint, ...], ...]
+    perturb: object
+    extra: dict
+    name: str
+    threads: int | None = 1
+
+    @property
+    def size(self) -> int:
+        return sum(len(b) for b in self.batches)
+
+
+def make_tasks(plan: StudyPlan, points: list[RunPoint], extra: dict | None = None, per_task: int | None = None):
+    """Split ``points`` into tasks of about ``per_task`` runs (``study.batch``, default :data:`TASK_RUNS`).
+
+    Runs that can share a batch (:meth:`StudyPlan.batchable`, same :meth:`StudyPlan.group_key`) are
+    batched together in the study's order; the split depends on the study alone, never on the
+    number of workers.
+    """
+    per_task = per_task or plan.study.batch or TASK_RUNS
+    extra = dict(extra or {})
+    if plan.batchable(extra):
+        groups: dict[str, list[RunPoint]] = {}
+        for p in points:
+            groups.setdefault(plan.group_key(p), []).append(p)
+        batches = [tuple(g[i : i + per_task]) for g in groups.values() for i in range(0, len(g), per_task)]
+    else:
+        batches = [(p,) for p in points]
+    tasks, current, size = [], [], 0
+    for batch in batches:
+        if current and size + len(batch) > per_task:
+            tasks.append(_task(plan, current, extra))
+            current, size = [], 0
+        current.append(batch)
+        size += len(batch)
+    if current:
+        tasks.append(_task(plan, current, extra))
+    return tasks
+
+
+def _task(plan: StudyPlan, batches: list, extra: dict) -> Task:
+    name = hashlib.sha256("".join(p.run for b in batches for p in b).encode()).hexdigest()[:16]
+    return Task(plan.base, tuple(batches), plan.study.perturb, extra, name)
+
+
+def row_of(point: RunPoint, version: str, values: dict | None = None, error: str | None = None) -> dict:
+    """One row of the dataset: axis values, repetition, seed, name, status, message, version, metrics."""
+    row = dict(point.params)
+    row.update(repeat=point.repeat, seed=point.seed, run=point.run)
+    row.update(status="ok" if error is None else "error", message=error, version=version)
+    metrics = scalars(values) if values is not None else dict.fromkeys(scalar_types())
+    row.update(metrics)
+    return row
+
+
+def run_task(task: Task) -> list[dict]:
+    """Every run of ``task``, as rows (in the task's order). A run that fails is a row with status
+    ``error`` and the one-line message; the others go on."""
+    from swarmfield import __version__
+
+    if task.threads is not None:  # one process per core: the kernels' own threads would only contend
+        import numba
+
+        numba.set_num_threads(min(task.threads, numba.config.NUMBA_NUM_THREADS))
+    rows = []
+    for batch in task.batches:
+        rows.extend(_run_batch(task, batch, __version__))
+    return rows
+
+
+def _message(exc: BaseException) -> str:
+    from swarmfield.errors import SwarmfieldError
+
+    text = str(exc) if isinstance(exc, SwarmfieldError) else f"{type(exc).__name__}: {exc}"
+    return one_line(text, 400)
+
+
+def _run_batch(task: Task, batch: tuple[RunPoint, ...], version: str) -> list[dict]:
+    ready, rows = [], {}
+    for point in batch:
+        try:
+            scn = materialize(task.base, point, task.extra)
+            ready.append((point, scn, start_of(scn, point, task.perturb)))
+        except Exception as exc:  # noqa: BLE001 - a bad value on an axis is that run's error, not the study's
+            rows[point.run] = row_of(point, version, error=_message(exc))
+    if len(ready) > 1:
+        x0 = np.stack([s[0] for _, _, s in ready])
+        v0 = np.stack([s[1] for _, _, s in ready])
+        try:
+            results = simulate_batch(ready[0][1], x0, v0, fields=())
+            for (point, _, _), res in zip(ready, results):
+                rows[point.run] = row_of(point, version, res.online.to_dict())
+            ready = []
+        except Exception:  # noqa: BLE001 - one diverging swarm stops a batch: run each alone to say which
+            pass
+    for point, scn, (x0, v0) in ready:
+        try:
+            res = simulate_batch(scn, x0[None], v0[None], fields=())[0]
+            rows[point.run] = row_of(point, version, res.online.to_dict())
+        except Exception as exc:  # noqa: BLE001
+            rows[point.run] = row_of(point, version, error=_message(exc))
+    return [rows[p.run] for p in batch]

@@ -1,0 +1,208 @@
+"""``swarmfield sweep``: every run of a study, in parallel, to a resumable Parquet dataset.
+
+The driver plans the runs (:mod:`~swarmfield.studies.plan`), leaves out those the dataset already
+holds, splits the rest into tasks (:func:`~swarmfield.studies.execute.make_tasks`), hands them to
+the executor (:mod:`~swarmfield.studies.cluster`) and writes each finished task's rows as one
+fragment (:mod:`~swarmfield.studies.dataset`). Killed at any point, it has lost at most the tasks
+in flight; the same command then runs only what is missing, and a finished study rerun does
+nothing. The rows do not depend on the workers, the scheduler or the order.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.runtime import stop_requested
+from swarmfield.studies.cluster import open_executor
+from swarmfield.studies.dataset import (
+    STUDY_FILE,
+    done_runs,
+    read_study_file,
+    schema,
+    value_kind,
+    write_fragment,
+)
+from swarmfield.studies.execute import make_tasks, run_task
+from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.spec import Study, load_study
+
+__all__ = ["SweepReport", "sweep", "sweep_plan", "fingerprint", "prepare_folder", "NullProgress"]
+
+
+class NullProgress:
+    """What :func:`sweep` reports to (the CLI passes a progress bar): nothing."""
+
+    def start(self, total: int, done: int) -> None:
+        pass
+
+    def advance(self, ok: int, errors: int) -> None:
+        pass
+
+
+@dataclass
+class SweepReport:
+    """What a sweep did: the folder, runs in the study, already there, run now (ok, error), time."""
+
+    out: str
+    total: int
+    skipped: int
+    ok: int
+    errors: int
+    wall_s: float
+    executor: str
+
+    def to_dict(self) -> dict:
+        rate = (self.ok + self.errors) / self.wall_s if self.wall_s > 0 else None
+        return {**self.__dict__, "runs_per_s": rate}
+
+
+def fingerprint(plan: StudyPlan) -> str:
+    """What makes two invocations the same study: the study and its base scenario, as checked."""
+    text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep") -> None:
+    """Check ``out`` before anything is written: new, empty, or this same study's (to resume it).
+
+    ``force`` starts over (the folder is replaced). Raises :class:`ScenarioError` naming ``--out``.
+    """
+    from swarmfield import __version__
+
+    out = Path(out)
+    if str(out).strip() in ("", "."):
+        raise ScenarioError("--out", "give a folder for the study (not the current one)")
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", f"{out} is a file, not a folder")
+    if not out.exists() or not any(out.iterdir()) or force:
+        return
+    held = read_study_file(out)
+    if held is None:
+        raise ScenarioError("--out", f"{out} is not empty and holds no study; give a new folder or --force")
+    if held.get("kind", "sweep") != kind:
+        raise ScenarioError("--out", f"{out} holds a {held.get('kind')} study, not a {kind}; give another folder")
+    if held.get("fingerprint") != fingerprint(plan):
+        raise ScenarioError(
+            "--out", f"{out} holds another study ({held.get('name')}); give a new folder, or --force to start over"
+        )
+    if held.get("version") != __version__:
+        raise ScenarioError(
+            "--out", f"{out} was started with swarmfield {held.get('version')}, this is {__version__}; use --force"
+        )
+
+
+def _write_study_file(out: Path, plan: StudyPlan, kind: str) -> None:
+    from swarmfield import __version__
+
+    info = {
+        "kind": kind,
+        "name": plan.name,
+        "fingerprint": fingerprint(plan),
+        "version": __version__,
+        "runs": len(plan.points),
+        "axes": plan.axis_keys,
+        "study": plan.study.model_dump(mode="json"),
+        "base": plan.base,
+    }
+    tmp = out / f".{STUDY_FILE}.tmp"
+    tmp.write_text(json.dumps(info, indent=1, default=str) + "\n")
+    tmp.replace(out / STUDY_FILE)
+
+
+def axis_kinds(plan: StudyPlan) -> dict[str, str]:
+    """Each axis's column type (:func:`~swarmfield.studies.dataset.value_kind`)."""
+    return {k: value_kind([p.params[k] for p in plan.points]) for k in plan.axis_keys}
+
+
+def _poll() -> None:
+    if (signum := stop_requested()) is not None:
+        raise Interrupted(signum)
+
+
+def sweep(
+    study: str | Path | Study,
+    out: str | Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    force: bool = False,
+    dashboard: bool = False,
+    progress=None,
+) -> SweepReport:
+    """Run every run of ``study`` that ``out`` does not hold yet; see the module doc.
+
+    Parameters
+    ----------
+    study : a study file (or a checked :class:`Study`, whose relative paths start at the cwd).
+    out : the dataset's folder (new, empty, or this study's: then it resumes).
+    workers : processes of a local Dask cluster (default: one per core); 0 runs here, serially.
+    scheduler : address of an existing Dask scheduler instead (``tcp://HOST:8786``).
+    force : start over in a folder that holds something else.
+    progress : an object with ``start(total, done)`` and ``advance(ok, errors)``.
+
+    Raises
+    ------
+    ScenarioError : a bad study, folder or scheduler; nothing is written.
+    Interrupted : SIGINT or SIGTERM; the finished tasks are kept (``kept``) and ``resume`` says how
+        to go on.
+    """
+    if isinstance(study, Study):
+        plan = plan_study(study, Path.cwd())
+    else:
+        plan = plan_study(*load_study(study))
+    return sweep_plan(plan, out, workers, scheduler, force, dashboard, progress)
+
+
+def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, dashboard=False, progress=None):
+    """:func:`sweep` of a planned study (what the reproduction calls with its own studies)."""
+    out = Path(out)
+    progress = progress or NullProgress()
+    prepare_folder(out, plan, force)
+    t0 = time.perf_counter()
+    executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write
+    try:
+        if force and out.exists():
+            shutil.rmtree(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in out.glob(".part-*.tmp"):  # a fragment being written when the last run was killed
+            stale.unlink()
+        _write_study_file(out, plan, "sweep")
+        done = done_runs(out)
+        missing = [p for p in plan.points if p.run not in done]
+        kinds = axis_kinds(plan)
+        sch = schema(kinds)
+        tasks = make_tasks(plan, missing)
+        progress.start(len(plan.points), len(plan.points) - len(missing))
+        ok = errors = 0
+        try:
+            for task, rows in executor.run(run_task, tasks, _poll):
+                if isinstance(rows, BaseException):  # a worker died or the task could not run: not a row
+                    raise rows
+                write_fragment(out, task.name, rows, sch, kinds)
+                bad = sum(r["status"] != "ok" for r in rows)
+                ok, errors = ok + len(rows) - bad, errors + bad
+                progress.advance(len(rows) - bad, bad)
+        except KeyboardInterrupt as exc:
+            signum = getattr(exc, "signum", 2)
+            kept = len(plan.points) - len(missing) + ok + errors
+            stop = Interrupted(signum, kept=str(out))
+            stop.resume = (
+                f"{kept} of {len(plan.points)} runs are kept in {out}; run the same command again to run the rest"
+            )
+            raise stop from None
+    finally:
+        executor.close()
+    return SweepReport(
+        out=str(out),
+        total=len(plan.points),
+        skipped=len(plan.points) - len(missing),
+        ok=ok,
+        errors=errors,
+        wall_s=time.perf_counter() - t0,
+        executor=executor.description,
+    )
