@@ -409,7 +409,9 @@ def sweep(
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     force: Annotated[bool, typer.Option("--force", help="Start over in a folder that holds something else.")] = False,
-    dashboard: Annotated[bool, typer.Option("--dashboard", help="Serve the local cluster's Dask dashboard (:8787).")] = False,
+    dashboard: Annotated[
+        bool, typer.Option("--dashboard", help="Serve the local cluster's Dask dashboard (:8787).")
+    ] = False,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -427,9 +429,35 @@ def sweep(
     rate = report.to_dict()["runs_per_s"]
     print(
         f"{report.total} runs: {report.skipped} already done, {report.ok} ok, {report.errors} failed now, "
-        f"in {report.wall_s:.1f} s" + (f" ({rate:.1f} runs/s)" if rate and report.ok + report.errors else "")
+        f"in {report.wall_s:.1f} s"
+        + (f" ({rate:.1f} runs/s)" if rate and report.ok + report.errors else "")
         + f" on {report.executor}; dataset in {report.out}"
     )
+
+
+@_command()
+def plot(
+    folder: Annotated[Path, typer.Argument(help="A study's folder (from swarmfield sweep).")],
+    x: Annotated[str, typer.Option("--x", help="The axis along x (a study axis's key).")],
+    z: Annotated[str, typer.Option("--z", help="The metric drawn (a scalar key of run --json).")],
+    y: Annotated[str | None, typer.Option("--y", help="A second axis: a heat map instead of a curve.")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="The figure (.png, .svg, .pdf); default DIR/_plots/.")
+    ] = None,
+    json_: JsonOption = False,
+) -> None:
+    """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.studies.maps import write_map  # lazy
+
+    path, m = write_map(folder, x, z, y, out)
+    if json_:
+        print(json_dumps({"figure": str(path), **m.to_dict()}))
+        return
+    if m.r_min:
+        shown = ", ".join(f"{k:g}: {_fmt(v)}" if k is not None else _fmt(v) for k, v in m.r_min.items())
+        print(f"r_min (m){'' if None in m.r_min else ' by ' + (m.y if m.x.endswith('ring.radius') else m.x)}: {shown}")
+    print(f"wrote {path}")
 
 
 @_command()

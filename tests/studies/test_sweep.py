@@ -63,7 +63,20 @@ def test_minimal_study_rows_are_run_json_scalars(tmp_path):
         assert key in rows[0]
     assert set(scalar_types()) <= set(rows[0])
     assert {"convergence_time", "min_distance", "security_violation"} <= set(rows[0])
-    assert sorted({r["swarm.formation.ring.radius"] for r in rows}) == [7.5, 7.6, 7.7, 7.8, 7.9, 8.0, 8.1, 8.2, 8.3, 8.4, 8.5, 8.6]
+    assert sorted({r["swarm.formation.ring.radius"] for r in rows}) == [
+        7.5,
+        7.6,
+        7.7,
+        7.8,
+        7.9,
+        8.0,
+        8.1,
+        8.2,
+        8.3,
+        8.4,
+        8.5,
+        8.6,
+    ]
     for row in (rows[0], rows[17], rows[-1]):
         scn = load_scenario(
             "case1",
@@ -301,7 +314,18 @@ def test_same_rows_serial_local_clusters_and_an_external_scheduler(tmp_path):
         for _ in range(2):
             procs.append(
                 subprocess.Popen(
-                    [dask, "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                    [
+                        dask,
+                        "worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--nworkers",
+                        "1",
+                        "--no-dashboard",
+                        "--host",
+                        "127.0.0.1",
+                    ],
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.DEVNULL,
                 )
@@ -322,7 +346,10 @@ def test_same_rows_serial_local_clusters_and_an_external_scheduler(tmp_path):
 
 BAD = {
     "unknown key": ("scenario: case1\naxis: {}\n", "axis"),
-    "empty axis": ("scenario: case1\naxes: {swarm.formation.ring.radius: {values: []}}\n", "axes.swarm.formation.ring.radius"),
+    "empty axis": (
+        "scenario: case1\naxes: {swarm.formation.ring.radius: {values: []}}\n",
+        "axes.swarm.formation.ring.radius",
+    ),
     "not a scenario key": (
         "scenario: case1\naxes: {swarm.formation.ring.radiuss: {values: [1.0]}}\n",
         "axes.swarm.formation.ring.radiuss",

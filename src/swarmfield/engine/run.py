@@ -132,7 +132,7 @@ def _hold_every(scn: Scenario) -> int | None:
     return None
 
 
-def _build(scn, positions, velocities, fields, stream_to) -> _Run:
+def _build(scn, positions, velocities, fields, stream_to, metrics=None) -> _Run:
     rng = np.random.default_rng(scn.seed)  # the run's one generator
     arrays = build_swarm(scn, rng)
     x0 = arrays.positions[None] if positions is None else np.asarray(positions, dtype=np.float64)
@@ -199,7 +199,8 @@ def _build(scn, positions, velocities, fields, stream_to) -> _Run:
                 obstacles=obstacles,
                 geometry=geometry,
                 lyapunov=lyapunov_applies(scn),
-            )
+            ),
+            metrics,
         )
         observers.append(online)
         if (scn.swarm.sensing_range is not None or uses_sensing_loop(scn)) and N >= 2:
@@ -364,6 +365,7 @@ def simulate_batch(
     velocities: np.ndarray | None = None,
     fields: tuple[str, ...] | None = None,
     stream_to: str | None = None,
+    metrics: list[str] | None = None,
 ) -> list[SimulationResult]:
     """Run B independent swarms that share ``scn``'s settings.
 
@@ -379,6 +381,9 @@ def simulate_batch(
         ``()`` records nothing and keeps every metric on the fly (``result.online``):
         what a study needs, in memory that does not grow with the steps.
     stream_to : Parquet path (B = 1 only); see :func:`simulate`.
+    metrics : names in :data:`~swarmfield.registry.METRICS`, optional
+        With a partial or empty record, keep only these on the fly (default all): a study that
+        needs two metrics of many runs does not pay for the others.
 
     Returns
     -------
@@ -386,7 +391,7 @@ def simulate_batch(
     """
     batch = 1 if positions is None else int(np.shape(positions)[0])
     check_budget(scn, batch, streamed=stream_to is not None, fields=None if fields is None else tuple(fields))
-    run = _build(scn, positions, velocities, fields, stream_to)
+    run = _build(scn, positions, velocities, fields, stream_to, metrics)
     try:
         _steps(run)
     except KeyboardInterrupt as exc:  # Ctrl-C, or a stop the CLI asked for: close the stream, say how far

@@ -23,6 +23,7 @@ __all__ = [
     "parse_scenario",
     "load_scenario",
     "read_scenario_data",
+    "scenario_data",
     "scenario_to_yaml",
 ]
 
@@ -123,9 +124,14 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-def scenario_to_yaml(scn: Scenario) -> str:
-    """The validated scenario as YAML (defaults filled in)."""
+def scenario_data(scn: Scenario) -> dict:
+    """The validated scenario as a mapping that validates to the same scenario (defaults filled in)."""
     data = scn.model_dump()
     if data.get("commands"):
         data.pop("targets")  # filled in from the timeline; the file gives the timeline
-    return yaml.safe_dump(_clean(data), sort_keys=False, default_flow_style=None)
+    return _clean(data)
+
+
+def scenario_to_yaml(scn: Scenario) -> str:
+    """The validated scenario as YAML (defaults filled in)."""
+    return yaml.safe_dump(scenario_data(scn), sort_keys=False, default_flow_style=None)

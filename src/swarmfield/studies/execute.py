@@ -16,10 +16,10 @@ import numpy as np
 
 from swarmfield.engine.run import simulate_batch
 from swarmfield.errors import one_line
-from swarmfield.metrics.summary import scalar_types, scalars
+from swarmfield.metrics.summary import scalar_types
 from swarmfield.studies.plan import RunPoint, StudyPlan, materialize, start_of
 
-__all__ = ["Task", "make_tasks", "run_task", "row_of", "TASK_RUNS"]
+__all__ = ["Task", "make_tasks", "run_task", "run_here", "row_of", "TASK_RUNS"]
 
 #: Runs per task by default: a task of Case I runs takes about a second on one core.
 TASK_RUNS = 64
@@ -36,13 +36,20 @@ class Task:
     extra: dict
     name: str
     threads: int | None = 1
+    metrics: tuple[str, ...] | None = None  # registered metrics kept (default all; the others' columns are None)
 
     @property
     def size(self) -> int:
         return sum(len(b) for b in self.batches)
 
 
-def make_tasks(plan: StudyPlan, points: list[RunPoint], extra: dict | None = None, per_task: int | None = None):
+def make_tasks(
+    plan: StudyPlan,
+    points: list[RunPoint],
+    extra: dict | None = None,
+    per_task: int | None = None,
+    metrics: tuple[str, ...] | None = None,
+):
     """Split ``points`` into tasks of about ``per_task`` runs (``study.batch``, default :data:`TASK_RUNS`).
 
     Runs that can share a batch (:meth:`StudyPlan.batchable`, same :meth:`StudyPlan.group_key`) are
@@ -61,18 +68,18 @@ def make_tasks(plan: StudyPlan, points: list[RunPoint], extra: dict | None = Non
     tasks, current, size = [], [], 0
     for batch in batches:
         if current and size + len(batch) > per_task:
-            tasks.append(_task(plan, current, extra))
+            tasks.append(_task(plan, current, extra, metrics))
             current, size = [], 0
         current.append(batch)
         size += len(batch)
     if current:
-        tasks.append(_task(plan, current, extra))
+        tasks.append(_task(plan, current, extra, metrics))
     return tasks
 
 
-def _task(plan: StudyPlan, batches: list, extra: dict) -> Task:
+def _task(plan: StudyPlan, batches: list, extra: dict, metrics) -> Task:
     name = hashlib.sha256("".join(p.run for b in batches for p in b).encode()).hexdigest()[:16]
-    return Task(plan.base, tuple(batches), plan.study.perturb, extra, name)
+    return Task(plan.base, tuple(batches), plan.study.perturb, extra, name, metrics=metrics)
 
 
 def row_of(point: RunPoint, version: str, values: dict | None = None, error: str | None = None) -> dict:
@@ -80,8 +87,8 @@ def row_of(point: RunPoint, version: str, values: dict | None = None, error: str
     row = dict(point.params)
     row.update(repeat=point.repeat, seed=point.seed, run=point.run)
     row.update(status="ok" if error is None else "error", message=error, version=version)
-    metrics = scalars(values) if values is not None else dict.fromkeys(scalar_types())
-    row.update(metrics)
+    values = values or {}
+    row.update({k: values.get(k) for k in scalar_types()})  # a metric not kept (Task.metrics) is None
     return row
 
 
@@ -119,7 +126,7 @@ def _run_batch(task: Task, batch: tuple[RunPoint, ...], version: str) -> list[di
         x0 = np.stack([s[0] for _, _, s in ready])
         v0 = np.stack([s[1] for _, _, s in ready])
         try:
-            results = simulate_batch(ready[0][1], x0, v0, fields=())
+            results = simulate_batch(ready[0][1], x0, v0, fields=(), metrics=task.metrics)
             for (point, _, _), res in zip(ready, results):
                 rows[point.run] = row_of(point, version, res.online.to_dict())
             ready = []
@@ -127,8 +134,30 @@ def _run_batch(task: Task, batch: tuple[RunPoint, ...], version: str) -> list[di
             pass
     for point, scn, (x0, v0) in ready:
         try:
-            res = simulate_batch(scn, x0[None], v0[None], fields=())[0]
+            res = simulate_batch(scn, x0[None], v0[None], fields=(), metrics=task.metrics)[0]
             rows[point.run] = row_of(point, version, res.online.to_dict())
         except Exception as exc:  # noqa: BLE001
             rows[point.run] = row_of(point, version, error=_message(exc))
     return [rows[p.run] for p in batch]
+
+
+def run_here(
+    plan: StudyPlan, points: list[RunPoint] | None = None, extra: dict | None = None, metrics=None
+) -> list[dict]:
+    """The rows of ``points`` (default: every run of ``plan``), run in this process, in order.
+
+    ``metrics``: registered metric names to keep (default all; the others' columns are None).
+    """
+    points = plan.points if points is None else points
+    rows = {}
+    for task in make_tasks(plan, points, extra, metrics=None if metrics is None else tuple(metrics)):
+        for row in run_task(_unthreaded(task)):
+            rows[row["run"]] = row
+    return [rows[p.run] for p in points]
+
+
+def _unthreaded(task: Task) -> Task:
+    """``task`` keeping this process's kernel threads (it is not one of several worker processes)."""
+    from dataclasses import replace
+
+    return replace(task, threads=None)

@@ -9,37 +9,53 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from swarmfield.engine.run import simulate
-from swarmfield.metrics.distances import min_distance, security_violation
-from swarmfield.metrics.motion import convergence_time
+from swarmfield.errors import ScenarioError
 from swarmfield.studies.chapter2 import POTENTIAL_NAMES, Plan, case1_scenario, fmt
-from swarmfield.studies.rmin import parse_radii, rmin
+from swarmfield.studies.execute import run_here
+from swarmfield.studies.plan import plan_over
+from swarmfield.studies.rmin import RADIUS, parse_radii, r_min_from_curve
+
+COUNT = "swarm.formation.ring.count"
 
 __all__ = ["n_study", "n_study_section", "n_study_figure"]
 
 
 def n_study(plan: Plan, log) -> dict:
-    """Case I rings of N agents for each potential: t_c and the minimum distance at 8 m, r_min on a grid."""
+    """Case I rings of N agents for each potential: t_c and the minimum distance at 8 m, r_min on a grid.
+
+    Two studies per potential (:func:`~swarmfield.studies.plan.plan_over`, run in this process):
+    over N at 8 m, and over N x the radius grid for r_min (computed from each N's rows as ``rmin``
+    computes it). A run that does not converge is run once more whole, for what the report says of it.
+    """
     out: dict = {}
-    grid = parse_radii(plan.n_radii)
+    grid = [float(r) for r in parse_radii(plan.n_radii)]
+    counts = [int(n) for n in plan.n_values]
     for pot in POTENTIAL_NAMES:
+        base = case1_scenario(pot)
+        at8 = run_here(
+            plan_over(base, {COUNT: counts}), metrics=("convergence_time", "min_distance", "security_violation")
+        )
+        over = run_here(plan_over(base, {COUNT: counts, RADIUS: grid}), metrics=("min_distance", "security_violation"))
         rows = []
-        for n in plan.n_values:
-            scn = case1_scenario(pot, {"swarm.formation.ring.count": n})
-            res = simulate(scn)
-            cur = rmin(scn, grid)
-            err = res.velocities[-1] - res.target_velocity[-1]
-            rows.append(
-                {
-                    "n": n,
-                    "duration": float(res.t[-1]),
-                    "final_error": float(np.max(np.linalg.norm(err, axis=-1))),
-                    "final_saturated": int(res.saturated[-1].sum()),
-                    "t_c": convergence_time(res),
-                    "min_distance": min_distance(res).distance,
-                    "violation": security_violation(res).violated,
-                    "r_min": cur.r_min,
-                }
-            )
+        for n, row in zip(counts, at8):
+            if row["status"] != "ok":
+                raise ScenarioError(COUNT, f"the run with N = {n} failed: {row['message']}")
+            mine = [r for r in over if r[COUNT] == n]
+            viol = np.array([bool(r["security_violation"]) for r in mine])
+            entry = {
+                "n": n,
+                "t_c": row["convergence_time"],
+                "min_distance": row["min_distance"],
+                "violation": bool(row["security_violation"]),
+                "r_min": r_min_from_curve(np.array([r[RADIUS] for r in mine]), viol),
+                "duration": row["duration"],
+            }
+            if entry["t_c"] is None:  # what the report says of a run that never converged needs its end state
+                res = simulate(case1_scenario(pot, {COUNT: n}))
+                err = res.velocities[-1] - res.target_velocity[-1]
+                entry["final_error"] = float(np.max(np.linalg.norm(err, axis=-1)))
+                entry["final_saturated"] = int(res.saturated[-1].sum())
+            rows.append(entry)
         log(f"  {pot}: done")
         out[pot] = rows
     return out

@@ -23,12 +23,12 @@ import numpy as np
 from swarmfield.config.scenario import Scenario
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.generators import build_swarm
-from swarmfield.scenario.load import load_scenario, read_scenario_data
+from swarmfield.scenario.load import load_scenario, read_scenario_data, scenario_data
 from swarmfield.scenario.overrides import apply_overrides
 from swarmfield.studies.axes import axis_values, key_words
-from swarmfield.studies.spec import Study, scenario_source
+from swarmfield.studies.spec import Axis, Study, scenario_source
 
-__all__ = ["RunPoint", "StudyPlan", "plan_study", "run_seed", "run_id", "START_ONLY", "MAX_RUNS"]
+__all__ = ["RunPoint", "StudyPlan", "plan_study", "plan_over", "run_seed", "run_id", "START_ONLY", "MAX_RUNS"]
 
 #: At most this many runs in one study.
 MAX_RUNS = 5_000_000
@@ -167,6 +167,18 @@ def _factors(study: Study, values: dict[str, list]) -> list[list[dict]]:
     return factors
 
 
+def plan_over(scn: Scenario, axes: dict[str, list], seed: int = 0, repeat: int = 1) -> StudyPlan:
+    """The study of ``scn`` over ``axes`` (key -> list of values), built in code: how the
+    reproduction and ``rmin`` run their grids as studies."""
+    study = Study(
+        scenario=scn.name,
+        seed=seed,
+        repeat=repeat,
+        axes={k: Axis(values=list(v)) for k, v in axes.items()},
+    )
+    return _expand(study, Path.cwd(), scenario_data(scn), scn)
+
+
 def plan_study(study: Study, folder: Path) -> StudyPlan:
     """Every run of ``study``, in order (the first axis slowest, repetitions fastest).
 
@@ -175,7 +187,10 @@ def plan_study(study: Study, folder: Path) -> StudyPlan:
     """
     base = read_scenario_data(scenario_source(study, folder))
     base = apply_overrides(base, [], dict(study.set)) if study.set else base
-    base_scenario = load_scenario(copy.deepcopy(base))
+    return _expand(study, folder, base, load_scenario(copy.deepcopy(base)))
+
+
+def _expand(study: Study, folder: Path, base: dict, base_scenario: Scenario) -> StudyPlan:
     values = {key: axis_values(key, axis, study.seed) for key, axis in study.axes.items()}
     factors = _factors(study, values)
     total = int(np.prod([len(f) for f in factors], dtype=np.float64)) * study.repeat

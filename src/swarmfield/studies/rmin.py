@@ -14,16 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.budget import step_count
-from swarmfield.engine.run import simulate_batch
 from swarmfield.errors import ScenarioError
-from swarmfield.metrics.base import evaluate_record
-from swarmfield.scenario.generators import ring_formation
+from swarmfield.studies.execute import run_here
+from swarmfield.studies.plan import plan_over
 
 __all__ = ["RminResult", "rmin", "parse_radii", "r_min_from_curve", "r_min_lower_bound"]
 
-#: Cap on the trajectory memory one batch may take; larger grids run in chunks.
-BATCH_BYTES = 256 * 2**20
+#: The start-radius axis of a ring scenario.
+RADIUS = "swarm.formation.ring.radius"
 
 
 @dataclass(frozen=True)
@@ -86,25 +84,22 @@ def r_min_from_curve(radii: np.ndarray, violation: np.ndarray) -> float | None:
 
 
 def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
-    """Run ``scn`` (which must use a ``ring`` formation) from every radius in ``radii``."""
+    """Run ``scn`` (which must use a ``ring`` formation) from every radius in ``radii``.
+
+    A study over ``swarm.formation.ring.radius`` (:func:`~swarmfield.studies.plan.plan_over`), run
+    in this process: the runs share batches, and each is the run ``swarmfield run`` makes at that
+    radius (``swarmfield sweep`` of the same axis gives the same rows).
+    """
     ring = scn.swarm.formation.ring if scn.swarm.formation is not None else None
     if ring is None or scn.swarm.formation.groups is not None:
         raise ScenarioError("swarm.formation", "r_min needs a ring formation")
     radii = np.asarray(radii, dtype=np.float64)
-    starts = [ring_formation(ring.model_copy(update={"radius": float(r)})) for r in radii]
-    x0 = np.stack([s[0] for s in starts])
-    v0 = np.stack([s[1] for s in starts])
-
-    n = ring.count
-    per_swarm = (step_count(scn.duration, scn.dt) + 1) * n * 3 * 8 * 2  # positions + metric temporaries
-    chunk = max(1, int(BATCH_BYTES // per_swarm))
-    dmin = np.empty(len(radii))
-    viol = np.empty(len(radii), dtype=bool)
-    for lo in range(0, len(radii), chunk):
-        for k, res in enumerate(simulate_batch(scn, x0[lo : lo + chunk], v0[lo : lo + chunk], fields=("positions",))):
-            s = evaluate_record(res, ["min_distance", "security_violation"])  # one pass over the record
-            dmin[lo + k] = np.inf if s.min_distance is None else s.min_distance
-            viol[lo + k] = s.security_violation
+    rows = run_here(plan_over(scn, {RADIUS: [float(r) for r in radii]}), metrics=("min_distance", "security_violation"))
+    failed = next((r for r in rows if r["status"] != "ok"), None)
+    if failed is not None:
+        raise ScenarioError(RADIUS, f"the run at {failed[RADIUS]:g} m failed: {failed['message']}")
+    dmin = np.array([np.inf if r["min_distance"] is None else r["min_distance"] for r in rows])
+    viol = np.array([bool(r["security_violation"]) for r in rows])
     return RminResult(radii=radii, min_distance=dmin, violation=viol, r_min=r_min_from_curve(radii, viol))
 
 

@@ -84,7 +84,9 @@ class Axis(StrictModel):
 
     @property
     def kind(self) -> str:
-        return next(k for k in ("grid", "values", "log", "uniform", "normal", "integers") if getattr(self, k) is not None)
+        return next(
+            k for k in ("grid", "values", "log", "uniform", "normal", "integers") if getattr(self, k) is not None
+        )
 
 
 class Perturbation(StrictModel):
@@ -248,7 +250,9 @@ def check_scenario_key(path: str, label: str) -> None:
     if not path or any(not p for p in parts):
         raise ScenarioError(label, f"{path!r} is not a dotted scenario key")
     if parts[0] == "seed":
-        raise ScenarioError(label, "the run's seed comes from the study's seed; use repeat: N for repetitions over seeds")
+        raise ScenarioError(
+            label, "the run's seed comes from the study's seed; use repeat: N for repetitions over seeds"
+        )
     if not _walk(Scenario, parts):
         raise ScenarioError(label, f"{path!r} is not a key of the scenario schema (docs/scenario.md)")
 

@@ -14,7 +14,7 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError
@@ -177,6 +177,8 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
         kinds = axis_kinds(plan)
         sch = schema(kinds)
         tasks = make_tasks(plan, missing)
+        if executor.client is None:  # in this process: the kernels keep their threads
+            tasks = [replace(t, threads=None) for t in tasks]
         progress.start(len(plan.points), len(plan.points) - len(missing))
         ok = errors = 0
         try:

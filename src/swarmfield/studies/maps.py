@@ -1,0 +1,224 @@
+"""``swarmfield plot``: a metric of a study's dataset as a curve over one axis or a heat map over two.
+
+Rows with status ``error`` are left out (and counted in the title). Where several rows fall on
+one point (other axes, repetitions) the curve is their mean with the min-max band, and the map
+their mean; the title says so. A distance metric gets the security-distance line or contour
+(c for ``min_distance`` and ``swept_min_distance``, 0 for the margins). Over a start-radius axis
+(a key ending in ``ring.radius``) the r_min curve is drawn, computed as ``rmin`` computes it
+(:func:`~swarmfield.studies.rmin.r_min_from_curve`: the smallest grid radius from which every
+larger one is free of violations, over ``security_violation``), one value per value of the other axis.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmfield.errors import ScenarioError
+from swarmfield.metrics.summary import scalar_types
+from swarmfield.studies.dataset import read_rows, read_study_file
+from swarmfield.studies.rmin import r_min_from_curve
+
+__all__ = ["StudyMap", "study_map", "draw_map", "DISTANCE_LINES"]
+
+#: Metrics drawn with the security line: metric -> what the line is at (a key of the swarm or 0).
+DISTANCE_LINES = {
+    "min_distance": "security_distance",
+    "swept_min_distance": "security_distance",
+    "min_obstacle_distance": "obstacle_clearance",
+    "security_margin": 0.0,
+    "obstacle_margin": 0.0,
+}
+
+
+@dataclass
+class StudyMap:
+    """A metric over one or two axes of a study: the grid, the values, and the r_min curve."""
+
+    x: str
+    y: str | None
+    z: str
+    xs: np.ndarray
+    ys: np.ndarray | None
+    values: np.ndarray  # (X,) or (Y, X): the mean over the rows at each point, NaN where none
+    low: np.ndarray
+    high: np.ndarray
+    counts: np.ndarray
+    errors: int
+    line: float | None
+    r_min: dict | None  # other-axis value (or None) -> r_min (or None when the largest radius is unsafe)
+
+    def to_dict(self) -> dict:
+        def clean(a):
+            return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
+
+        return {
+            "x": self.x,
+            "y": self.y,
+            "z": self.z,
+            "xs": [float(v) for v in self.xs],
+            "ys": None if self.ys is None else [float(v) for v in self.ys],
+            "values": clean(self.values),
+            "errors": self.errors,
+            "line": self.line,
+            "r_min": None if self.r_min is None else [[k, v] for k, v in self.r_min.items()],
+        }
+
+
+def _number(column: list, key: str) -> np.ndarray:
+    try:
+        return np.array([np.nan if v is None else float(v) for v in column], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"--x {key}" if key else "--z", f"{key} is not a number column") from None
+
+
+def _line_at(z: str, base: dict) -> float | None:
+    what = DISTANCE_LINES.get(z)
+    if what is None or isinstance(what, float):
+        return what
+    swarm = base.get("swarm", {}) if isinstance(base, dict) else {}
+    value = swarm.get(what)
+    if value is None and what == "obstacle_clearance":
+        value = swarm.get("security_distance", 1.0)
+    if value is None:
+        value = 1.0  # the schema's default c
+    return float(max(value)) if isinstance(value, list) else float(value)
+
+
+def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> StudyMap:
+    """Read the dataset in ``folder`` and reduce metric ``z`` over axis ``x`` (and ``y``)."""
+    folder = Path(folder)
+    info = read_study_file(folder)
+    if info is None:
+        raise ScenarioError("DIR", f"{folder} holds no study (no _study.json); run swarmfield sweep first")
+    axes = info.get("axes", [])
+    for opt, key in (("--x", x), ("--y", y)):
+        if key is not None and key not in axes:
+            raise ScenarioError(opt, f"{key!r} is not an axis of this study (axes: {', '.join(axes) or 'none'})")
+    if x == y:
+        raise ScenarioError("--y", "must be another axis than --x")
+    if z not in scalar_types():
+        raise ScenarioError("--z", f"unknown metric {z!r} (scalar metrics: {', '.join(scalar_types())})")
+    try:
+        table = read_rows(folder)
+    except FileNotFoundError:
+        raise ScenarioError("DIR", f"{folder} holds no rows yet") from None
+    rows = table.to_pylist()
+    ok = [r for r in rows if r["status"] == "ok"]
+    errors = len(rows) - len(ok)
+    if not ok:
+        raise ScenarioError("DIR", f"every run of {folder} failed: nothing to draw")
+    xv = _number([r[x] for r in ok], x)
+    zv = _number([r[z] for r in ok], "")
+    xs = np.unique(xv)
+    if y is None:
+        ys, cells = None, [np.flatnonzero(xv == a) for a in xs]
+        shape = (len(xs),)
+    else:
+        yv = _number([r[y] for r in ok], y)
+        ys = np.unique(yv)
+        cells = [np.flatnonzero((yv == b) & (xv == a)) for b in ys for a in xs]
+        shape = (len(ys), len(xs))
+
+    def reduce(fn):
+        return np.array([fn(zv[c]) if len(c) and np.isfinite(zv[c]).any() else np.nan for c in cells]).reshape(shape)
+
+    values = reduce(np.nanmean)
+    low, high = reduce(np.nanmin), reduce(np.nanmax)
+    counts = np.array([len(c) for c in cells]).reshape(shape)
+    r_min = None
+    radius = x if x.endswith("ring.radius") else y if (y is not None and y.endswith("ring.radius")) else None
+    if radius is not None:
+        other = y if radius == x else x
+        rv = _number([r[radius] for r in ok], radius)
+        viol = np.array([bool(r["security_violation"]) for r in ok])
+        groups = [None] if other is None else np.unique(_number([r[other] for r in ok], other))
+        ov = None if other is None else _number([r[other] for r in ok], other)
+        r_min = {}
+        for g in groups:
+            sel = np.ones(len(ok), bool) if g is None else ov == g
+            radii = np.unique(rv[sel])
+            unsafe = np.array([viol[sel & (rv == r)].any() for r in radii])  # any repetition unsafe: unsafe
+            r_min[None if g is None else float(g)] = r_min_from_curve(radii, unsafe)
+    return StudyMap(x, y, z, xs, ys, values, low, high, counts, errors, _line_at(z, info.get("base", {})), r_min)
+
+
+def draw_map(m: StudyMap, title: str = ""):
+    """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    several = bool((m.counts > 1).any())
+    if m.y is None:
+        ax.plot(m.xs, m.values, "o-", ms=3, label=m.z + (" (mean)" if several else ""))
+        if several:
+            ax.fill_between(m.xs, m.low, m.high, alpha=0.25, label="min-max over the other axes and repetitions")
+        if m.line is not None:
+            ax.axhline(m.line, color="crimson", ls="--", lw=1, label=f"security line ({m.line:g})")
+        if m.r_min and m.r_min.get(None) is not None:
+            ax.axvline(m.r_min[None], color="k", ls=":", label=f"r_min = {m.r_min[None]:g}")
+        ax.set_xlabel(m.x)
+        ax.set_ylabel(m.z)
+        ax.legend(fontsize=8)
+    else:
+        data = np.ma.masked_invalid(m.values.astype(float))
+        mesh = ax.pcolormesh(_edges(m.xs), _edges(m.ys), data, shading="flat", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=m.z + (" (mean)" if several else ""))
+        if (
+            m.line is not None
+            and len(m.xs) > 1
+            and len(m.ys) > 1
+            and np.nanmin(m.values) < m.line < np.nanmax(m.values)
+        ):
+            cs = ax.contour(m.xs, m.ys, data, levels=[m.line], colors="crimson", linewidths=1.5)
+            ax.clabel(cs, fmt=lambda v: f"{v:g}", fontsize=8)
+        if m.r_min:
+            radius_on_x = m.x.endswith("ring.radius")
+            keys = sorted(k for k in m.r_min if m.r_min[k] is not None)
+            if keys:
+                vals = [m.r_min[k] for k in keys]
+                pts = (vals, keys) if radius_on_x else (keys, vals)
+                ax.plot(*pts, "w.-", lw=2, label="r_min (smallest radius from which every larger one is safe)")
+                ax.legend(fontsize=8, loc="upper right")
+        ax.set_xlabel(m.x)
+        ax.set_ylabel(m.y)
+    note = f"; {m.errors} failed runs left out" if m.errors else ""
+    ax.set_title(
+        (title + "\n" if title else "")
+        + f"{m.z}{' (mean of ' + str(int(m.counts.max())) + ' rows per point)' if several else ''}{note}",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    """Cell edges around sorted centres (half-way between neighbours; unit width for one)."""
+    c = np.asarray(centres, dtype=np.float64)
+    if len(c) == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = (c[1:] + c[:-1]) / 2
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def default_figure_path(folder: Path, m: StudyMap) -> Path:
+    name = f"{m.z}_over_{m.x}" + ("" if m.y is None else f"_and_{m.y}")
+    return Path(folder) / "_plots" / (name.replace("/", "_") + ".png")
+
+
+def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | None = None) -> tuple[Path, StudyMap]:
+    """Draw and save the map (default ``DIR/_plots/Z_over_X[_and_Y].png``); also its JSON beside it."""
+    from swarmfield.results.plots import save
+
+    m = study_map(folder, x, z, y)
+    path = Path(out) if out is not None else default_figure_path(Path(folder), m)
+    if path.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise ScenarioError("--out", f"expected a .png, .svg or .pdf file, got {str(path)!r}")
+    info = read_study_file(Path(folder)) or {}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save(draw_map(m, info.get("name", "")), path)
+    path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
+    return path, m
