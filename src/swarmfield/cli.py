@@ -436,6 +436,51 @@ def sweep(
 
 
 @_command()
+def tune(
+    study: Annotated[str, typer.Argument(help="A study file with a tune section (docs/studies.md).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Folder for the results (default: STUDY's name + -tune).")
+    ] = None,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    trials: Annotated[
+        int | None, typer.Option("--trials", help="Trials in all (default: the file's tune.trials).")
+    ] = None,
+    storage: Annotated[
+        str | None, typer.Option("--storage", help="An optuna storage URL (default: sqlite in --out).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Start over in a folder that holds something else.")] = False,
+    json_: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Tune parameters for an objective under constraints with optuna (resumes from its storage)."""
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.studies.tune import tune as run_tune  # lazy
+
+    folder = out if out is not None else Path(f"{Path(study).stem}-tune")
+    report = _with_progress(
+        "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
+    )
+    if json_:
+        print(json_dumps(report.to_dict()))
+        return
+    base = report.baseline
+    print(f"{report.complete} of {report.trials} trials complete, {report.feasible} feasible ({report.wall_s:.1f} s)")
+    if "values" in base:
+        print(
+            f"the study's own scenario: {_fmt(base['values'])}, constraints {'hold' if base['feasible'] else 'violated'}"
+        )
+    if report.best is None:
+        print("no feasible trial yet: nothing written to best.yaml")
+    else:
+        b = report.best
+        print(f"best feasible trial {b['number']}: {_fmt(b['values'])} with {_fmt(b['params'])}")
+        print(f"wrote {Path(report.out) / 'best.yaml'}, trials.parquet and history.png to {report.out}")
+    for t in report.pareto:
+        print(f"  Pareto: trial {t['number']}: {_fmt(t['values'])} with {_fmt(t['params'])}")
+
+
+@_command()
 def plot(
     folder: Annotated[Path, typer.Argument(help="A study's folder (from swarmfield sweep).")],
     x: Annotated[str, typer.Option("--x", help="The axis along x (a study axis's key).")],

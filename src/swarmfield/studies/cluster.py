@@ -47,35 +47,49 @@ class Executor:
             return 1
         return max(1, sum(w.get("nthreads", 1) for w in self.client.scheduler_info()["workers"].values()))
 
-    def run(self, fn: Callable, items: list, poll: Callable[[], None]) -> Iterator[tuple[object, object]]:
+    def submit(self, fn: Callable, item):
+        """Start ``fn(item)``; a handle for :meth:`wait_any` (here, the call is made when waited for)."""
         if self.client is None:
-            for item in items:
-                poll()
-                try:
-                    yield item, fn(item)
-                except Exception as exc:  # noqa: BLE001 - handed to the driver, which reports it
-                    yield item, exc
-            return
+            return _Deferred(fn, item)
+        return self.client.submit(fn, item, pure=False)
+
+    def wait_any(self, handles: set, poll: Callable[[], None]) -> list[tuple[object, object]]:
+        """Wait until at least one of ``handles`` is done: ``[(handle, result or exception)]``."""
+        if self.client is None:
+            poll()
+            handle = min(handles, key=lambda h: h.order)  # in the order submitted
+            return [(handle, handle.call())]
         from distributed import wait
 
-        futures = {self.client.submit(fn, item, pure=False): item for item in items}
-        pending = set(futures)
+        while True:
+            poll()
+            try:
+                done, _ = wait(list(handles), timeout=0.2, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # none finished in 0.2 s: poll again
+                continue
+            out = []
+            for fut in done:
+                try:
+                    out.append((fut, fut.result()))
+                except Exception as exc:  # noqa: BLE001 - handed to the caller, which reports it
+                    out.append((fut, exc))
+            return out
+
+    def cancel(self, handles) -> None:
+        if self.client is not None and handles:
+            self.client.cancel(list(handles), force=True)
+
+    def run(self, fn: Callable, items: list, poll: Callable[[], None]) -> Iterator[tuple[object, object]]:
+        """``(item, result or exception)`` for every item, as they finish; the rest cancelled on a stop."""
+        handles = {self.submit(fn, item): item for item in items}
+        pending = set(handles)
         try:
             while pending:
-                poll()
-                try:
-                    done, pending = wait(pending, timeout=0.2, return_when="FIRST_COMPLETED")
-                except TimeoutError:  # none finished in 0.2 s: poll again
-                    continue
-                for fut in done:
-                    try:
-                        result = fut.result()
-                    except Exception as exc:  # noqa: BLE001
-                        result = exc
-                    yield futures[fut], result
+                for handle, result in self.wait_any(pending, poll):
+                    pending.discard(handle)
+                    yield handles[handle], result
         finally:
-            if pending:
-                self.client.cancel(list(pending), force=True)
+            self.cancel(pending)
 
     def close(self) -> None:
         if self.client is not None:
@@ -84,6 +98,23 @@ class Executor:
         if self.cluster is not None:
             with contextlib.suppress(Exception):
                 self.cluster.close(timeout=10)
+
+
+class _Deferred:
+    """A call made when it is waited for (the executor of this process)."""
+
+    _count = 0
+
+    def __init__(self, fn: Callable, item):
+        self.fn, self.item = fn, item
+        _Deferred._count += 1
+        self.order = _Deferred._count
+
+    def call(self):
+        try:
+            return self.fn(self.item)
+        except Exception as exc:  # noqa: BLE001
+            return exc
 
 
 @contextlib.contextmanager

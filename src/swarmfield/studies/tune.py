@@ -1,0 +1,473 @@
+"""``swarmfield tune``: gains that optimise a metric over a study's runs, under constraints (optuna).
+
+Each trial sets the ``tune.parameters`` and runs every run of the study (its axes, repetitions and
+perturbed starts: the set a gain must be good on), on the same executor as ``sweep``. The
+objective is a metric aggregated over those runs (mean, worst case or a quantile); several
+objectives give a Pareto front. Constraints (``min_distance >= security_distance``) go to the
+sampler as optuna constraints (feasible when every run satisfies them), not as penalties, so the
+best trial is the best *feasible* one. The optuna study lives in a database (SQLite in the output
+folder by default, or any optuna storage URL): a killed tune resumes, re-running the trials that
+were in flight, and several ``tune`` processes may share one storage.
+
+Outputs in the folder: ``optuna.db``, ``trials.parquet``, ``best.yaml`` (a ready scenario with
+the best feasible parameters), ``history.png`` and, with several objectives, ``pareto.png``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.runtime import stop_requested
+from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.studies.cluster import open_executor
+from swarmfield.studies.constraints import parse_constraint
+from swarmfield.studies.execute import make_tasks, run_task
+from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.spec import load_study
+from swarmfield.studies.sweep import NullProgress, _write_study_file, fingerprint, prepare_folder
+
+__all__ = ["TuneReport", "tune", "aggregate"]
+
+
+@dataclass
+class TuneReport:
+    """What a tune found: the best feasible trial (or Pareto front), the baseline, where it is kept."""
+
+    out: str
+    storage: str
+    study_name: str
+    trials: int
+    complete: int
+    feasible: int
+    best: dict | None
+    pareto: list[dict]
+    baseline: dict
+    wall_s: float
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def aggregate(values: list[float], direction: str, how: str, q: float | None) -> float:
+    """The objective over a trial's runs: ``mean``, ``worst`` or the q-quantile toward the worst."""
+    a = np.asarray(values, dtype=np.float64)
+    if how == "mean":
+        return float(a.mean())
+    if how == "worst":
+        return float(a.max() if direction == "minimize" else a.min())
+    return float(np.quantile(a, q if direction == "minimize" else 1.0 - q))
+
+
+def _distributions(spec):
+    import optuna
+
+    out = {}
+    for key, p in spec.parameters.items():
+        if p.choices is not None:
+            out[key] = optuna.distributions.CategoricalDistribution(p.choices)
+        elif p.integer:
+            lo, hi = int(math.ceil(p.range[0])), int(math.floor(p.range[1]))
+            if lo > hi:
+                raise ScenarioError(f"tune.parameters.{key}.range", f"holds no integer: {p.range}")
+            out[key] = optuna.distributions.IntDistribution(lo, hi, log=p.log)
+        else:
+            out[key] = optuna.distributions.FloatDistribution(float(p.range[0]), float(p.range[1]), log=p.log)
+    return out
+
+
+def _constraints_of(trial) -> list[float]:
+    return trial.user_attrs.get("constraint_values", [1.0])
+
+
+def _set_constraint_api() -> bool:
+    """optuna 5 takes constraint values on the trial (``Trial.set_constraint``); before, a function."""
+    import optuna
+
+    return hasattr(optuna.trial.Trial, "set_constraint")
+
+
+def _sampler(spec, seed: int):
+    import optuna
+
+    multi = len(spec.objectives) > 1
+    constraints = _constraints_of if spec.constraints and not _set_constraint_api() else None
+    name = spec.sampler if spec.sampler != "auto" else "tpe"
+    if name == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, constraints_func=constraints, multivariate=True)
+    if name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, constraints_func=constraints)
+    if name == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if spec.constraints:
+        raise ScenarioError("tune.sampler", "optuna's cmaes sampler takes no constraints; use tpe or nsga2")
+    if multi:  # pragma: no cover - refused by the study's checks
+        raise ScenarioError("tune.sampler", "cmaes optimises one objective")
+    return optuna.samplers.CmaEsSampler(seed=seed)
+
+
+def _evaluate(plan: StudyPlan, spec, constraints, rows: list[dict], params: dict) -> dict:
+    """Objective values, constraint values and counts of one trial's rows."""
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        return {"failed": f"{len(failed)} of {len(rows)} runs failed: {failed[0]['message']}"}
+    values = []
+    for obj in spec.objectives:
+        column = [r[obj.metric] for r in rows]
+        missing = sum(v is None for v in column)
+        if missing:
+            return {"failed": f"{obj.metric} has no value in {missing} of {len(rows)} runs"}
+        values.append(aggregate([float(v) for v in column], obj.direction, obj.aggregate, obj.quantile))
+    scn = load_scenario(copy.deepcopy(plan.base), values=params)
+    cons = [max(c.violation(r, scn) for r in rows) for c in constraints]
+    return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons), "runs": len(rows)}
+
+
+def _owner() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _alive(owner: str) -> bool:
+    host, _, pid = owner.rpartition(":")
+    if host != socket.gethostname():
+        return True  # another machine's: not ours to judge
+    try:
+        os.kill(int(pid), 0)
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def _recover(study) -> int:
+    """Trials left running by a killed tune on this machine: marked failed and queued again."""
+    from optuna.trial import TrialState
+
+    lost = 0
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        owner = t.user_attrs.get("owner")
+        if owner is not None and not _alive(owner):
+            study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
+            study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+            study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
+            lost += 1
+    return lost
+
+
+def tune(
+    study_file: str | Path,
+    out: str | Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    trials: int | None = None,
+    storage: str | None = None,
+    force: bool = False,
+    progress=None,
+) -> TuneReport:
+    """Run ``tune`` for a study file (see the module doc); ``trials`` and ``storage`` override the file's.
+
+    Raises :class:`ScenarioError` for a bad study, folder, storage or scheduler (nothing written), and
+    :class:`~swarmfield.errors.Interrupted` on SIGINT/SIGTERM (finished trials kept in the storage).
+    """
+    plan = plan_study(*load_study(study_file))
+    spec = plan.study.tune
+    if spec is None:
+        raise ScenarioError("tune", "the study has no tune section (parameters, objective)")
+    try:
+        import optuna
+    except ImportError:
+        raise ScenarioError("tune", "needs the studies extra: pip install 'swarmfield[studies]'") from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    out = Path(out)
+    prepare_folder(out, plan, force, kind="tune")
+    constraints = [parse_constraint(c, f"tune.constraints[{i}]") for i, c in enumerate(spec.constraints)]
+    distributions = _distributions(spec)
+    sampler = _sampler(spec, plan.study.seed)
+    target = trials or spec.trials
+    if target < 1:
+        raise ScenarioError("--trials", f"must be at least 1, got {target}")
+    url = storage or spec.storage
+    t0 = time.perf_counter()
+    executor = open_executor(workers, scheduler)
+    try:
+        if force and out.exists():
+            import shutil
+
+            shutil.rmtree(out)
+        out.mkdir(parents=True, exist_ok=True)
+        url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
+        name = spec.study_name or f"{plan.name}-{fingerprint(plan)[:12]}"
+        try:
+            study = optuna.create_study(
+                storage=url,
+                study_name=name,
+                sampler=sampler,
+                directions=[o.direction for o in spec.objectives],
+                load_if_exists=True,
+            )
+        except Exception as exc:  # noqa: BLE001 - a storage URL optuna cannot open
+            raise ScenarioError("tune.storage", f"cannot open {url}: {type(exc).__name__}: {exc}") from None
+        _write_study_file(out, plan, "tune")
+        _recover(study)
+        baseline = study.user_attrs.get("baseline")
+        if baseline is None:  # the study's own scenario, for comparison (once; kept in the storage)
+            rows = _rows(executor, plan, {})
+            baseline = _evaluate(plan, spec, constraints, rows, {})
+            study.set_user_attr("baseline", baseline)
+        _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
+    finally:
+        executor.close()
+    return _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
+
+
+def _rows(executor, plan, params) -> list[dict]:
+    rows = []
+    for _, result in executor.run(run_task, _tasks(executor, plan, params), _poll):
+        if isinstance(result, BaseException):
+            raise result
+        rows.extend(result)
+    return rows
+
+
+def _tasks(executor, plan, params):
+    from dataclasses import replace
+
+    tasks = make_tasks(plan, plan.points, params)
+    return tasks if executor.client is not None else [replace(t, threads=None) for t in tasks]
+
+
+def _poll() -> None:
+    if (signum := stop_requested()) is not None:
+        raise Interrupted(signum)
+
+
+def _finished(study) -> int:
+    """Trials that ran to the end (complete, or failed for a reason of their own, not a stop)."""
+    from optuna.trial import TrialState
+
+    ended = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED))
+    return sum(not t.user_attrs.get("interrupted") for t in ended)
+
+
+def _optimise(study, executor, plan, spec, constraints, distributions, target, progress) -> None:
+    from optuna.trial import TrialState
+
+    parallel = executor.workers
+    done = _finished(study)
+    progress.start(target, min(done, target))
+    flight: dict = {}  # trial number -> [trial, pending handles, rows]
+    owner_of: dict = {}  # handle -> trial number
+    try:
+        while done + len(flight) < target or flight:
+            while done + len(flight) < target and len(flight) < parallel:
+                trial = study.ask(distributions)
+                trial.set_user_attr("owner", _owner())
+                handles = {executor.submit(run_task, t) for t in _tasks(executor, plan, dict(trial.params))}
+                flight[trial.number] = [trial, handles, []]
+                for h in handles:
+                    owner_of[h] = trial.number
+            pending = set().union(*(f[1] for f in flight.values()))
+            for handle, result in executor.wait_any(pending, _poll):
+                number = owner_of.pop(handle)
+                entry = flight[number]
+                entry[1].discard(handle)
+                if isinstance(result, BaseException):
+                    raise result
+                entry[2].extend(result)
+                if entry[1]:
+                    continue
+                trial, _, rows = flight.pop(number)
+                got = _evaluate(plan, spec, constraints, rows, dict(trial.params))
+                if "failed" in got:
+                    trial.set_user_attr("failed", got["failed"])
+                    trial.set_user_attr("constraint_values", [1.0] * max(1, len(constraints)))
+                    if _set_constraint_api():
+                        for text in spec.constraints:
+                            trial.set_constraint(text, 1.0)
+                    study.tell(trial, state=TrialState.FAIL)
+                else:
+                    trial.set_user_attr("constraint_values", got["constraints"] or [0.0])
+                    if _set_constraint_api():
+                        for text, value in zip(spec.constraints, got["constraints"]):
+                            trial.set_constraint(text, float(value))
+                    trial.set_user_attr("runs", got["runs"])
+                    study.tell(trial, got["values"])
+                done = _finished(study)
+                progress.advance(1 if "failed" not in got else 0, 0 if "failed" not in got else 1)
+    except KeyboardInterrupt as exc:
+        executor.cancel({h for f in flight.values() for h in f[1]})
+        for trial, _, _ in flight.values():  # not run to the end: failed now, queued again on resume
+            trial.set_user_attr("interrupted", True)
+            study.tell(trial, state=TrialState.FAIL)
+            study.enqueue_trial(dict(trial.params), user_attrs={"retry_of": trial.number})
+        stop = Interrupted(getattr(exc, "signum", 2))
+        stop.resume = (
+            f"{_finished(study)} of {target} trials are kept in the study's storage; "
+            "run the same command again to go on (the trials in flight are run again)"
+        )
+        raise stop from None
+
+
+def _feasible(trial) -> bool:
+    return all(c <= 0 for c in trial.user_attrs.get("constraint_values", [0.0]))
+
+
+def _trial_dict(t, spec) -> dict:
+    return {
+        "number": t.number,
+        "params": dict(t.params),
+        "values": None if t.values is None else [float(v) for v in t.values],
+        "objectives": [o.metric for o in spec.objectives],
+        "constraints": dict(zip(spec.constraints, t.user_attrs.get("constraint_values", []))),
+        "feasible": _feasible(t),
+    }
+
+
+def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, wall_s: float) -> TuneReport:
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    feasible = [t for t in complete if _feasible(t)]
+    _write_trials(out / "trials.parquet", trials, spec)
+    best, pareto = None, []
+    if feasible:
+        if len(spec.objectives) == 1:
+            sign = 1.0 if spec.objectives[0].direction == "minimize" else -1.0
+            top = min(feasible, key=lambda t: (sign * t.values[0], t.number))
+            best = _trial_dict(top, spec)
+        else:
+            front = [t for t in study.best_trials if _feasible(t)]
+            pareto = [_trial_dict(t, spec) for t in sorted(front, key=lambda t: t.number)]
+            sign = 1.0 if spec.objectives[0].direction == "minimize" else -1.0
+            top = min(front, key=lambda t: (sign * t.values[0], t.number)) if front else None
+            best = None if top is None else _trial_dict(top, spec)
+        if best is not None:
+            _write_best(out / "best.yaml", plan, spec, best, baseline)
+    _figures(out, complete, spec, baseline)
+    return TuneReport(
+        out=str(out),
+        storage=url,
+        study_name=name,
+        trials=len(trials),
+        complete=len(complete),
+        feasible=len(feasible),
+        best=best,
+        pareto=pareto,
+        baseline=baseline,
+        wall_s=wall_s,
+    )
+
+
+def _write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
+    scn = load_scenario(copy.deepcopy(plan.base), values=best["params"])
+    objectives = ", ".join(
+        f"{o.metric} ({o.aggregate}) {v:.6g}" + ("" if "values" not in baseline else f" (study's own: {b:.6g})")
+        for o, v, b in zip(spec.objectives, best["values"], baseline.get("values", best["values"]))
+    )
+    head = [
+        f"# The best feasible parameters of swarmfield tune, trial {best['number']}: {objectives}.",
+        "# Constraints: " + (", ".join(spec.constraints) or "none") + " (every run of the study satisfies them).",
+        "# Parameters: " + ", ".join(f"{k} = {v!r}" for k, v in best["params"].items()),
+    ]
+    tmp = path.with_suffix(".yaml.tmp")
+    tmp.write_text("\n".join(head) + "\n" + scenario_to_yaml(scn))
+    tmp.replace(path)
+
+
+def _write_trials(path: Path, trials, spec) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols: dict[str, list] = {"number": [], "state": [], "feasible": [], "runs": [], "failed": []}
+    for k in spec.parameters:
+        cols[k] = []
+    for o in spec.objectives:
+        cols[f"{o.metric} ({o.aggregate})"] = []
+    for c in spec.constraints:
+        cols[c] = []
+    for t in trials:
+        cols["number"].append(t.number)
+        cols["state"].append(t.state.name)
+        cols["feasible"].append(_feasible(t) if t.values is not None else None)
+        cols["runs"].append(t.user_attrs.get("runs"))
+        cols["failed"].append(t.user_attrs.get("failed"))
+        for k in spec.parameters:
+            v = t.params.get(k)
+            cols[k].append(None if v is None else str(v) if spec.parameters[k].choices is not None else float(v))
+        for i, o in enumerate(spec.objectives):
+            cols[f"{o.metric} ({o.aggregate})"].append(None if t.values is None else float(t.values[i]))
+        values = t.user_attrs.get("constraint_values", []) if t.values is not None else []
+        for i, c in enumerate(spec.constraints):
+            cols[c].append(float(values[i]) if i < len(values) else None)
+    tmp = path.with_suffix(".parquet.tmp")
+    pq.write_table(pa.table(cols), tmp)
+    tmp.replace(path)
+
+
+def _figures(out: Path, complete, spec, baseline: dict) -> None:
+    import matplotlib.pyplot as plt
+
+    from swarmfield.results.plots import save
+
+    if not complete:
+        return
+    obj = spec.objectives[0]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    n = [t.number for t in complete]
+    v = [t.values[0] for t in complete]
+    ok = [_feasible(t) for t in complete]
+    ax.scatter([a for a, f in zip(n, ok) if f], [b for b, f in zip(v, ok) if f], s=14, label="feasible trial")
+    ax.scatter(
+        [a for a, f in zip(n, ok) if not f],
+        [b for b, f in zip(v, ok) if not f],
+        s=14,
+        marker="x",
+        c="grey",
+        label="infeasible trial",
+    )
+    best, line = None, []
+    for t, f in zip(complete, ok):
+        if f and (best is None or (t.values[0] < best if obj.direction == "minimize" else t.values[0] > best)):
+            best = t.values[0]
+        line.append(np.nan if best is None else best)
+    ax.step(n, line, where="post", c="crimson", label="best feasible so far")
+    if "values" in baseline:
+        ax.axhline(baseline["values"][0], ls=":", c="k", label="the study's own scenario")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(f"{obj.metric} ({obj.aggregate})")
+    ax.legend(fontsize=8)
+    ax.set_title("Optimisation history")
+    fig.tight_layout()
+    save(fig, out / "history.png")
+    if len(spec.objectives) > 1:
+        a, b = spec.objectives[0], spec.objectives[1]
+        fig, ax = plt.subplots(figsize=(6, 5))
+        xs = np.array([t.values[0] for t in complete])
+        ys = np.array([t.values[1] for t in complete])
+        ok = np.array(ok)
+        ax.scatter(xs[~ok], ys[~ok], marker="x", c="grey", s=14, label="infeasible")
+        ax.scatter(xs[ok], ys[ok], s=14, label="feasible")
+        front = _front(xs[ok], ys[ok], a.direction, b.direction)
+        if len(front):
+            ax.plot(*front.T, "o-", c="crimson", ms=4, label="Pareto front (feasible)")
+        ax.set_xlabel(f"{a.metric} ({a.aggregate}, {a.direction})")
+        ax.set_ylabel(f"{b.metric} ({b.aggregate}, {b.direction})")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        save(fig, out / "pareto.png")
+
+
+def _front(x: np.ndarray, y: np.ndarray, dx: str, dy: str) -> np.ndarray:
+    """The non-dominated points of (x, y) under the two directions, sorted by x."""
+    sx, sy = (1 if dx == "minimize" else -1), (1 if dy == "minimize" else -1)
+    pts = [(a, b) for a, b in zip(x, y)]
+    keep = [p for p in pts if not any((sx * q[0] <= sx * p[0] and sy * q[1] <= sy * p[1]) and q != p for q in pts)]
+    return np.array(sorted(set(keep)))
