@@ -481,6 +481,40 @@ def tune(
 
 
 @_command()
+def falsify(
+    study: Annotated[str, typer.Argument(help="A study file with a falsify section (docs/studies.md).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Folder for the results (default: STUDY's name + -falsify).")
+    ] = None,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    budget: Annotated[int | None, typer.Option("--budget", help="Runs for the search (default: the file's).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace a non-empty --out folder.")] = False,
+    json_: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Search for the worst start (and gains, errors, wind) by CMA-ES, beside random sampling."""
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.studies.falsify import falsify as run_falsify  # lazy
+
+    folder = out if out is not None else Path(f"{Path(study).stem}-falsify")
+    report = _with_progress(
+        "falsify", quiet or json_, lambda bar: run_falsify(study, folder, workers, scheduler, budget, force, bar)
+    )
+    if json_:
+        print(json_dumps(report.to_dict()))
+        return
+    print(f"robustness: {report.robustness}; the study's own point: {_fmt(report.nominal_margin)}")
+    for name, got in (("CMA-ES", report.cmaes), ("random sampling", report.random)):
+        if got is None:
+            continue
+        found = "a violation found" if got["violation_found"] else "no violation found"
+        print(f"{name}: worst margin {_fmt(got['worst_margin'])} in {got['evaluations']} runs; {found}")
+    if report.counterexample:
+        print(f"counterexample: {report.counterexample} (swarmfield run on it reproduces the margin)")
+
+
+@_command()
 def plot(
     folder: Annotated[Path, typer.Argument(help="A study's folder (from swarmfield sweep).")],
     x: Annotated[str, typer.Option("--x", help="The axis along x (a study axis's key).")],

@@ -44,7 +44,11 @@ def chord_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarr
 class SweptApproach(Metric):
     """``swept_min_distance`` (m), ``swept_min_distance_time`` (s) and ``_pair``: the least distance of
     any pair along the steps' chords; ``swept_violation`` and ``swept_violating_pairs``: the pairs
-    closer than max(c_i, c_j) at some point of a step (reading R6), which the samples may miss."""
+    closer than max(c_i, c_j) at some point of a step (reading R6), which the samples may miss;
+    ``swept_margin`` (m): the least along the chords of d_ij - max(c_i, c_j), negative exactly when
+    ``swept_violation``. Unlike the sampled ``security_margin`` it is continuous in the start (a
+    sampled minimum jumps by up to |v_i - v_j| dt / 2 as the closest approach slides between
+    samples), which is why ``swarmfield falsify`` minimises it."""
 
     keys = (
         "swept_min_distance",
@@ -52,6 +56,7 @@ class SweptApproach(Metric):
         "swept_min_distance_pair",
         "swept_violation",
         "swept_violating_pairs",
+        "swept_margin",
     )
     table = {k: k for k in keys}
     structured = frozenset({"swept_min_distance_pair", "swept_violating_pairs"})
@@ -60,6 +65,7 @@ class SweptApproach(Metric):
     def __init__(self, ctx: MetricContext):
         super().__init__(ctx)
         self.least = LeastPair(ctx.B)
+        self.margin = np.full(ctx.B, np.inf)
         # every pair (i < j) of a small swarm, made once rather than at every step
         self.all_pairs = np.triu_indices(ctx.N, 1) if ctx.N <= BRUTE_FORCE_UP_TO else None
         self.pairs: list[set] = [set() for _ in range(ctx.B)]
@@ -127,7 +133,9 @@ class SweptApproach(Metric):
         flat = int(np.argmin(d))
         n, k = divmod(flat, d.shape[1])
         self.least.offer(b, d[n, k], t[n] + where[n, k] * (t[n + 1] - t[n]), label(i[k]), label(j[k]))
-        bad = (d < np.maximum(c[i], c[j])).any(axis=0)
+        threshold = np.maximum(c[i], c[j])
+        self.margin[b] = min(self.margin[b], float(np.min(d - threshold)))
+        bad = (d < threshold).any(axis=0)
         if bad.any():
             lo = np.minimum(label(i[bad]), label(j[bad]))
             hi = np.maximum(label(i[bad]), label(j[bad]))
@@ -139,6 +147,7 @@ class SweptApproach(Metric):
             **self.least.values(b, "swept_min_distance"),
             "swept_violation": bool(pairs),
             "swept_violating_pairs": pairs,
+            "swept_margin": float(self.margin[b]) if np.isfinite(self.margin[b]) else None,
         }
 
     @classmethod
@@ -146,4 +155,5 @@ class SweptApproach(Metric):
         return {
             "swept_min_distance": values["swept_min_distance"],
             "swept_violating_pairs": len(values["swept_violating_pairs"]),
+            "swept_margin": values["swept_margin"],
         }

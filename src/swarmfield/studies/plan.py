@@ -28,7 +28,19 @@ from swarmfield.scenario.overrides import apply_overrides
 from swarmfield.studies.axes import axis_values, key_words
 from swarmfield.studies.spec import Axis, Study, scenario_source
 
-__all__ = ["RunPoint", "StudyPlan", "plan_study", "plan_over", "run_seed", "run_id", "START_ONLY", "MAX_RUNS"]
+__all__ = [
+    "RunPoint",
+    "StudyPlan",
+    "plan_study",
+    "plan_over",
+    "batchable_scenario",
+    "materialize",
+    "start_of",
+    "run_seed",
+    "run_id",
+    "START_ONLY",
+    "MAX_RUNS",
+]
 
 #: At most this many runs in one study.
 MAX_RUNS = 5_000_000
@@ -96,12 +108,7 @@ class StudyPlan:
         results as its runs one by one, bit for bit (tested).
         """
         scn = self.base_scenario if not extra else load_scenario(copy.deepcopy(self.base), values=extra)
-        return (
-            scn.n_agents <= SMALL_SWARM
-            and scn.point_masses_in_still_air
-            and scn.sensing is None
-            and not any(t.formation is not None for t in scn.targets)
-        )
+        return batchable_scenario(scn)
 
     def group_key(self, point: RunPoint) -> str:
         """Runs with the same key can share a batch (when :meth:`batchable`)."""
@@ -110,6 +117,17 @@ class StudyPlan:
 
 #: Swarms of at most this many agents run in batches (many swarms per task); larger ones alone.
 SMALL_SWARM = 256
+
+
+def batchable_scenario(scn: Scenario) -> bool:
+    """Whether runs of ``scn`` that differ only in their start can share a batch (see
+    :meth:`StudyPlan.batchable`)."""
+    return (
+        scn.n_agents <= SMALL_SWARM
+        and scn.point_masses_in_still_air
+        and scn.sensing is None
+        and not any(t.formation is not None for t in scn.targets)
+    )
 
 
 def materialize(base: dict, point: RunPoint, extra: dict | None = None) -> Scenario:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import types
 import typing
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -42,6 +43,7 @@ __all__ = [
     "FalsifySpec",
     "Study",
     "load_study",
+    "builtin_studies",
     "check_scenario_key",
     "SIGNALS",
 ]
@@ -189,7 +191,7 @@ class FalsifySpec(StrictModel):
 
     space: dict[str, Annotated[Pair, Field()]] = {}
     stl: StrictStr | None = None
-    budget: Annotated[StrictInt, Field(ge=4)] = 200
+    budget: Annotated[StrictInt, Field(ge=4)] = 400
     restarts: Annotated[StrictInt, Field(ge=0)] = 2
     popsize: Annotated[StrictInt, Field(ge=2)] | None = None
     sigma0: Annotated[float, Field(gt=0, le=1)] = 0.3
@@ -272,7 +274,13 @@ def load_study(source: str | Path) -> tuple[Study, Path]:
     """
     path = Path(source)
     if not path.is_file():
-        raise ScenarioError("study", f"no such study file {str(source)!r}")
+        if str(source) in builtin_studies():
+            path = Path(str(resources.files("swarmfield.studies") / "builtin" / f"{source}.yaml"))
+        else:
+            raise ScenarioError(
+                "study",
+                f"no such study file or built-in study {str(source)!r} (built-ins: {', '.join(builtin_studies())})",
+            )
     data = parse_yaml(read_text_bounded(path))
     try:
         study = Study.model_validate(data)
@@ -281,6 +289,12 @@ def load_study(source: str | Path) -> tuple[Study, Path]:
     folder = path.resolve().parent
     check_study(study, folder)
     return study, folder
+
+
+def builtin_studies() -> list[str]:
+    """Names of the study files shipped in the package (``swarmfield falsify case1-falsify``)."""
+    folder = resources.files("swarmfield.studies") / "builtin"
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
 def scenario_source(study: Study, folder: Path) -> str:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.results.output import check_destination
 from swarmfield.runtime import stop_requested
 from swarmfield.studies.cluster import open_executor
 from swarmfield.studies.dataset import (
@@ -76,10 +77,7 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
     from swarmfield import __version__
 
     out = Path(out)
-    if str(out).strip() in ("", "."):
-        raise ScenarioError("--out", "give a folder for the study (not the current one)")
-    if out.exists() and not out.is_dir():
-        raise ScenarioError("--out", f"{out} is a file, not a folder")
+    check_destination(out, force=True)  # not the current folder, one above it, a root or a file
     if not out.exists() or not any(out.iterdir()) or force:
         return
     held = read_study_file(out)

@@ -1,0 +1,441 @@
+"""``swarmfield falsify``: the worst start (and gains, errors, wind) a controller can meet, by CMA-ES.
+
+The search space is the study's ``perturb`` (every agent's start position and velocity offset, in
+a box or a ball) and ``falsify.space`` (scenario keys with ranges), mapped to the unit cube. The
+robustness minimised is, by default, the least over the samples of both margins
+(``security_margin``: min_i d_i,nn - c_i; ``obstacle_margin``: clearance - b_i), negative exactly
+when the run violates a distance; or the robustness of an STL specification (``falsify.stl``,
+:mod:`swarmfield.studies.stl`). The optimiser is CMA-ES (``cma``) with bounds, restarted from
+random points with a doubled population (IPOP) while the budget lasts; uniform random sampling
+with the same budget runs beside it, as the baseline a falsifier must beat (the comparison that
+psy-taliro, Breach and VerifAI report). Every run uses the study's seed, so the robustness is a
+deterministic function of the point searched and the worst point is replayed exactly:
+``counterexample.yaml`` gives its start as explicit positions and velocities.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.metrics.summary import scalar_types, summary
+from swarmfield.results.output import check_destination, staged_directory
+from swarmfield.runtime import stop_requested
+from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import load_scenario, scenario_data, scenario_to_yaml
+from swarmfield.studies.cluster import open_executor
+from swarmfield.studies.plan import StudyPlan, batchable_scenario, perturb_dims, plan_study
+from swarmfield.studies.spec import load_study
+from swarmfield.studies.sweep import NullProgress
+
+__all__ = ["FalsifyReport", "SearchSpace", "falsify", "evaluate_candidates", "margin_of"]
+
+
+@dataclass
+class SearchSpace:
+    """The unit cube's coordinates: scenario keys first, then each agent's position and velocity offsets."""
+
+    keys: list[str]
+    lows: np.ndarray
+    highs: np.ndarray
+    n_agents: int
+    dims: int
+    position: object
+    velocity: object
+
+    @property
+    def size(self) -> int:
+        per = self.dims * self.n_agents
+        return len(self.keys) + per * ((self.position is not None) + (self.velocity is not None))
+
+    def decode(self, z: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
+        """Point ``z`` in [0, 1]^size as (key -> value, position offsets (N, 3), velocity offsets (N, 3))."""
+        z = np.clip(np.asarray(z, dtype=np.float64), 0.0, 1.0)
+        k = len(self.keys)
+        params = {key: float(lo + zi * (hi - lo)) for key, lo, hi, zi in zip(self.keys, self.lows, self.highs, z[:k])}
+        offsets = []
+        at = k
+        for spec in (self.position, self.velocity):
+            out = np.zeros((self.n_agents, 3))
+            if spec is not None:
+                u = 2.0 * z[at : at + self.n_agents * self.dims].reshape(self.n_agents, self.dims) - 1.0
+                at += self.n_agents * self.dims
+                if spec.box is not None:
+                    out[:, : self.dims] = u * spec.box
+                else:  # the cube onto the ball: points outside it pulled radially onto its surface
+                    norm = np.linalg.norm(u, axis=1, keepdims=True)
+                    out[:, : self.dims] = u / np.maximum(norm, 1.0) * spec.ball
+            offsets.append(out)
+        return params, offsets[0], offsets[1]
+
+    def centre(self, base: dict) -> np.ndarray:
+        """The study's own point: each key at its scenario value (clipped to its range), no offset."""
+        z = np.full(self.size, 0.5)
+        for i, key in enumerate(self.keys):
+            node = base
+            try:
+                for part in key.split("."):
+                    node = node[int(part)] if isinstance(node, list) else node[part]
+                z[i] = float(np.clip((float(node) - self.lows[i]) / (self.highs[i] - self.lows[i]), 0.0, 1.0))
+            except (KeyError, IndexError, TypeError, ValueError):
+                pass
+        return z
+
+
+@dataclass
+class FalsifyReport:
+    """What ``falsify`` found: per method the worst margin, its point, evaluations and violations."""
+
+    out: str
+    robustness: str
+    budget: int
+    nominal_margin: float | None
+    cmaes: dict
+    random: dict | None
+    counterexample: str | None
+    wall_s: float
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def margin_of(values: dict) -> float | None:
+    """The default robustness of one run: the least of its margins (m), between agents along the
+    steps' chords (``swept_margin``, never above the sampled ``security_margin``) and to obstacles."""
+    parts = [values.get("swept_margin"), values.get("security_margin"), values.get("obstacle_margin")]
+    parts = [p for p in parts if p is not None]
+    return min(parts) if parts else None
+
+
+def _scenario(base: dict, params: dict, seed: int):
+    data = copy.deepcopy(base)
+    scn = load_scenario(data, values={**params, "seed": seed})
+    return scn
+
+
+def evaluate_candidates(job: dict) -> list[dict]:
+    """Run candidates (a Dask task): ``job`` holds ``base``, ``seed``, ``stl`` and ``candidates``
+    (each params, dx, dv). Returns per candidate its robustness, its metrics and a status."""
+    from swarmfield.engine.run import simulate_batch
+    from swarmfield.studies.execute import _message
+
+    if job.get("threads") is not None:
+        import numba
+
+        numba.set_num_threads(min(job["threads"], numba.config.NUMBA_NUM_THREADS))
+    stl = job["stl"]
+    out: list[dict | None] = [None] * len(job["candidates"])
+    groups: dict[str, list[int]] = {}
+    built = {}
+    for i, (params, dx, dv) in enumerate(job["candidates"]):
+        try:
+            scn = _scenario(job["base"], params, job["seed"])
+            arrays = build_swarm(scn, np.random.default_rng(scn.seed))
+            built[i] = (scn, arrays.positions + dx, arrays.velocities + dv)
+        except Exception as exc:  # noqa: BLE001 - a point the scenario refuses: that candidate's error
+            out[i] = {"status": "error", "message": _message(exc), "robustness": None}
+            continue
+        from swarmfield.studies.plan import START_ONLY
+
+        key = json.dumps({k: v for k, v in params.items() if not START_ONLY.match(k)}, sort_keys=True)
+        groups.setdefault(key if batchable_scenario(scn) and stl is None else f"alone-{i}", []).append(i)
+    for members in groups.values():
+        scn = built[members[0]][0]
+        x0 = np.stack([built[i][1] for i in members])
+        v0 = np.stack([built[i][2] for i in members])
+        try:
+            results = simulate_batch(scn, x0, v0, fields=None if stl else ())
+        except Exception:  # noqa: BLE001 - one diverging swarm stops the batch: run each alone
+            results = None
+        for k, i in enumerate(members):
+            try:
+                res = (
+                    results[k]
+                    if results is not None
+                    else simulate_batch(built[i][0], x0[k : k + 1], v0[k : k + 1], fields=None if stl else ())[0]
+                )
+                values = summary(res).to_dict() if stl else res.online.to_dict()
+                if stl:
+                    from swarmfield.studies.stl import robustness
+
+                    rob = robustness(stl, res)
+                else:
+                    rob = margin_of(values)
+                out[i] = {
+                    "status": "ok",
+                    "message": None,
+                    "robustness": rob,
+                    **{key: values.get(key) for key in scalar_types()},
+                }
+            except Exception as exc:  # noqa: BLE001
+                out[i] = {"status": "error", "message": _message(exc), "robustness": None}
+    return out
+
+
+def _poll() -> None:
+    if (signum := stop_requested()) is not None:
+        raise Interrupted(signum)
+
+
+class _Evaluator:
+    """Evaluates points of the unit cube on the executor and keeps every evaluation, in order.
+
+    :meth:`submit` starts a set of points (a random baseline, while CMA-ES runs beside it);
+    :meth:`collect` waits for them; calling the evaluator does both. Points are sent in tasks of
+    at least :data:`MIN_TASK` (a small swarm's batch costs about the same for 1 run as for 16).
+    """
+
+    MIN_TASK = 16
+
+    def __init__(self, executor, plan: StudyPlan, space: SearchSpace, stl: str | None, progress):
+        self.executor, self.plan, self.space, self.stl, self.progress = executor, plan, space, stl, progress
+        self.log: list[dict] = []
+
+    def submit(self, Z: np.ndarray, method: str, largest: int = 64) -> dict:
+        Z = np.atleast_2d(Z)
+        candidates = [self.space.decode(z) for z in Z]
+        parts = max(1, min(-(-len(Z) // self.MIN_TASK), self.executor.workers, len(Z)))
+        parts = max(parts, -(-len(Z) // largest))
+        threads = None if self.executor.client is None else 1
+        handles = {}
+        for n, idx in enumerate(np.array_split(np.arange(len(Z)), parts)):
+            if len(idx):
+                job = {
+                    "base": self.plan.base,
+                    "seed": self.plan.study.seed,
+                    "stl": self.stl,
+                    "candidates": [candidates[i] for i in idx],
+                    "threads": threads,
+                }
+                handles[self.executor.submit(evaluate_candidates, job)] = n
+        return {"Z": Z, "candidates": candidates, "method": method, "handles": handles}
+
+    def collect(self, batch: dict) -> np.ndarray:
+        results: dict[int, list] = {}
+        pending = set(batch["handles"])
+        try:
+            while pending:
+                for handle, got in self.executor.wait_any(pending, _poll):
+                    pending.discard(handle)
+                    if isinstance(got, BaseException):
+                        raise got
+                    results[batch["handles"][handle]] = got
+        finally:
+            self.executor.cancel(pending)
+        flat = [r for n in sorted(results) for r in results[n]]
+        margins = np.array([np.nan if r["robustness"] is None else r["robustness"] for r in flat])
+        for z, (params, dx, dv), r in zip(batch["Z"], batch["candidates"], flat):
+            self.log.append({"method": batch["method"], "z": z, "params": params, "dx": dx, "dv": dv, **r})
+        bad = sum(r["status"] != "ok" for r in flat)
+        self.progress.advance(len(flat) - bad, bad)
+        return margins
+
+    def __call__(self, Z: np.ndarray, method: str) -> np.ndarray:
+        return self.collect(self.submit(Z, method))
+
+
+def _space(plan: StudyPlan) -> SearchSpace:
+    spec, study = plan.study.falsify, plan.study
+    if study.axes:
+        raise ScenarioError("axes", "falsify searches falsify.space and perturb; give the axes to sweep instead")
+    scn = plan.base_scenario
+    groups = scn.swarm.formation is not None and scn.swarm.formation.groups is not None
+    if study.perturb is not None and groups:
+        raise ScenarioError(
+            "perturb", "falsify writes its counterexample's start explicitly, which a formation with groups cannot hold"
+        )
+    keys = list(spec.space)
+    lows = np.array([float(spec.space[k][0]) for k in keys])
+    highs = np.array([float(spec.space[k][1]) for k in keys])
+    p = study.perturb
+    dims = 3 if p is None else perturb_dims(scn, p)
+    return SearchSpace(
+        keys, lows, highs, scn.n_agents, dims, None if p is None else p.position, None if p is None else p.velocity
+    )
+
+
+def _cmaes(evaluate, space: SearchSpace, spec, seed: int, z0: np.ndarray, budget: int) -> None:
+    import cma
+
+    d = space.size
+    popsize = spec.popsize or (4 + int(3 * math.log(max(d, 1))))
+    left, restart = budget, 0
+    rng = np.random.default_rng(seed)
+    x0 = z0
+    while left > 0 and restart <= spec.restarts:
+        if d == 1:  # cma needs two coordinates: the one-dimensional search samples on a grid instead
+            evaluate(np.linspace(0, 1, left)[:, None], "cmaes")
+            return
+        opts = {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(seed) + 1 + restart, "verbose": -9}
+        es = cma.CMAEvolutionStrategy(list(x0), spec.sigma0, opts)
+        while not es.stop() and left > 0:
+            Z = np.array(es.ask())
+            if len(Z) > left:  # the budget ends inside a generation: evaluated, not told
+                evaluate(Z[:left], "cmaes")
+                return
+            m = evaluate(Z, "cmaes")
+            finite = np.isfinite(m)
+            worst = np.max(m[finite]) if finite.any() else 0.0
+            es.tell(list(Z), list(np.where(finite, m, worst + 1.0)))  # a failed run ranks last
+            left -= len(Z)
+        restart += 1
+        popsize *= 2  # IPOP: a larger population from a random point
+        x0 = rng.uniform(0.0, 1.0, d)
+
+
+def _summary(log: list[dict], method: str) -> dict:
+    mine = [r for r in log if r["method"] == method]
+    ok = [r for r in mine if r["robustness"] is not None and np.isfinite(r["robustness"])]
+    if not ok:
+        return {"evaluations": len(mine), "failed": len(mine), "worst_margin": None, "violation_found": False}
+    worst = min(range(len(ok)), key=lambda i: ok[i]["robustness"])
+    viol = [i for i, r in enumerate(mine) if r["robustness"] is not None and r["robustness"] < 0]
+    return {
+        "evaluations": len(mine),
+        "failed": len(mine) - len(ok),
+        "worst_margin": float(ok[worst]["robustness"]),
+        "violation_found": bool(viol),
+        "violations": len(viol),
+        "first_violation_at": (viol[0] + 1) if viol else None,
+        "worst_params": ok[worst]["params"],
+        "_worst": ok[worst],
+    }
+
+
+def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str) -> str:
+    """The replayable scenario of one evaluation: its keys set, its start written out whole."""
+    scn = _scenario(plan.base, entry["params"], plan.study.seed)
+    arrays = build_swarm(scn, np.random.default_rng(scn.seed))
+    data = scenario_data(scn)
+    swarm = data["swarm"]
+    swarm.pop("formation", None)
+    swarm.pop("start", None)
+    swarm["positions"] = (arrays.positions + entry["dx"]).tolist()
+    swarm["velocities"] = (arrays.velocities + entry["dv"]).tolist()
+    replay = load_scenario(data)  # what `swarmfield run` will read: checked here
+    head = [
+        f"# A counterexample of swarmfield falsify: robustness {entry['robustness']!r} ({robustness}).",
+        "# swarmfield run on this file reproduces it"
+        + (" (the least of swept_margin and obstacle_margin in --json)." if robustness == "safety margin" else "."),
+    ]
+    if entry["params"]:
+        head.append("# Searched keys: " + ", ".join(f"{k} = {v!r}" for k, v in entry["params"].items()))
+    return "\n".join(head) + "\n" + scenario_to_yaml(replay)
+
+
+def falsify(
+    study_file: str | Path,
+    out: str | Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    budget: int | None = None,
+    force: bool = False,
+    progress=None,
+) -> FalsifyReport:
+    """Search a study's declared space for the least robustness (see the module doc).
+
+    Writes to ``out`` (new or empty, or ``force``): ``falsify.json``, ``evaluations.parquet``,
+    ``counterexample.yaml`` (CMA-ES's worst point), ``random_worst.yaml`` and ``search.png``.
+    """
+    plan = plan_study(*load_study(study_file))
+    spec = plan.study.falsify
+    if spec is None:
+        raise ScenarioError("falsify", "the study has no falsify section")
+    try:
+        import cma  # noqa: F401
+    except ImportError:
+        raise ScenarioError("falsify", "needs the studies extra: pip install 'swarmfield[studies]'") from None
+    space = _space(plan)
+    budget = budget or spec.budget
+    if budget < 4:
+        raise ScenarioError("--budget", f"must be at least 4 runs, got {budget}")
+    out = Path(out)
+    check_destination(out, force)  # before the search, not after it
+    robustness_name = "safety margin" if spec.stl is None else f"STL {spec.stl}"
+    progress = progress or NullProgress()
+    t0 = time.perf_counter()
+    executor = open_executor(workers, scheduler)
+    try:
+        evaluate = _Evaluator(executor, plan, space, spec.stl, progress)
+        progress.start(budget * (2 if spec.baseline else 1) + 1, 0)
+        z0 = space.centre(plan.base)
+        nominal = evaluate(z0[None], "nominal")[0]
+        baseline = None
+        if spec.baseline:  # started first, so that it fills the workers CMA-ES's generations leave idle
+            rng = np.random.default_rng([plan.study.seed, 0x52414E44])
+            baseline = evaluate.submit(rng.uniform(0.0, 1.0, (budget, space.size)), "random")
+        _cmaes(evaluate, space, spec, plan.study.seed, z0, budget)
+        if baseline is not None:
+            evaluate.collect(baseline)
+    except KeyboardInterrupt as exc:
+        stop = Interrupted(getattr(exc, "signum", 2))
+        stop.resume = "nothing was written (a falsification is not resumed; run it again, or with a smaller budget)"
+        raise stop from None
+    finally:
+        executor.close()
+    cm, rnd = _summary(evaluate.log, "cmaes"), (_summary(evaluate.log, "random") if spec.baseline else None)
+    report = FalsifyReport(
+        out=str(out),
+        robustness=robustness_name,
+        budget=budget,
+        nominal_margin=None if not np.isfinite(nominal) else float(nominal),
+        cmaes={k: v for k, v in cm.items() if not k.startswith("_")},
+        random=None if rnd is None else {k: v for k, v in rnd.items() if not k.startswith("_")},
+        counterexample=None if cm.get("_worst") is None else str(out / "counterexample.yaml"),
+        wall_s=time.perf_counter() - t0,
+    )
+    with staged_directory(out, force) as stage:  # whole or not at all
+        if cm.get("_worst") is not None:
+            (stage / "counterexample.yaml").write_text(counterexample_yaml(plan, cm["_worst"], robustness_name))
+        if rnd is not None and rnd.get("_worst") is not None:
+            (stage / "random_worst.yaml").write_text(counterexample_yaml(plan, rnd["_worst"], robustness_name))
+        (stage / "falsify.json").write_text(json.dumps(report.to_dict(), indent=1, default=float) + "\n")
+        _write_log(stage / "evaluations.parquet", evaluate.log, space)
+        _figure(stage / "search.png", evaluate.log, robustness_name)
+    return report
+
+
+def _write_log(path: Path, log: list[dict], space: SearchSpace) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = {
+        "evaluation": list(range(len(log))),
+        "method": [r["method"] for r in log],
+        "robustness": [r["robustness"] for r in log],
+        "status": [r["status"] for r in log],
+        "message": [r["message"] for r in log],
+    }
+    for k in space.keys:
+        cols[k] = [r["params"][k] for r in log]
+    for k in scalar_types():
+        cols[k] = [r.get(k) for r in log]
+    cols["point"] = [list(map(float, r["z"])) for r in log]
+    pq.write_table(pa.table(cols), path)
+
+
+def _figure(path: Path, log: list[dict], robustness_name: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from swarmfield.results.plots import save
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for method, colour in (("cmaes", "crimson"), ("random", "steelblue")):
+        m = np.array([np.inf if r["robustness"] is None else r["robustness"] for r in log if r["method"] == method])
+        if len(m):
+            ax.plot(np.arange(1, len(m) + 1), np.minimum.accumulate(m), c=colour, label=f"{method}: least so far")
+            ax.scatter(np.arange(1, len(m) + 1), m, s=4, c=colour, alpha=0.3)
+    ax.axhline(0.0, c="k", lw=0.8, ls="--", label="violation below")
+    ax.set_xlabel("runs")
+    ax.set_ylabel(f"robustness ({robustness_name})")
+    ax.legend(fontsize=8)
+    ax.set_title("Falsification: CMA-ES against uniform random sampling, same budget")
+    fig.tight_layout()
+    save(fig, path)

@@ -1,0 +1,91 @@
+"""Signal Temporal Logic over a run's signals, evaluated with rtamt (discrete time, offline).
+
+The signals (:data:`~swarmfield.studies.spec.SIGNALS`), one value per sample t_n = n dt, in m and
+m/s: ``distance`` (least pairwise distance), ``margin`` (min_i d_i,nn - c_i), ``obstacle_margin``
+(min over agents and obstacles of the clearance minus b_i; +inf without obstacles),
+``velocity_error`` (max_i |v_i - v*|) and ``speed`` (max_i |v_i|). Time bounds in a specification
+are in seconds: ``always[0:2] (margin >= 0)``. The robustness is the quantitative semantics at
+t = 0: positive when the run satisfies the specification, negative when it violates it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarmfield.errors import ScenarioError
+from swarmfield.studies.spec import SIGNALS
+
+__all__ = ["parse_stl", "signals_of", "robustness"]
+
+
+def _spec(text: str, dt: float):
+    try:
+        import rtamt
+    except ImportError:
+        raise ScenarioError("falsify.stl", "needs rtamt: pip install 'swarmfield[studies]'") from None
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    for name in SIGNALS:
+        spec.declare_var(name, "float")
+    spec.set_sampling_period(dt, "s", 0.1)
+    spec.spec = text
+    return spec
+
+
+def parse_stl(text: str, label: str = "falsify.stl", dt: float = 0.001):
+    """The parsed rtamt specification; :class:`ScenarioError` naming ``label`` when it does not parse."""
+    spec = _spec(text, dt)
+    try:
+        spec.parse()
+    except Exception as exc:  # noqa: BLE001 - rtamt raises its own exception types
+        raise ScenarioError(label, f"not an STL specification over {', '.join(SIGNALS)}: {exc}".strip()) from None
+    return spec
+
+
+def signals_of(result) -> dict[str, np.ndarray]:
+    """The signals of one recorded run (positions and velocities recorded at every sample)."""
+    x, v = result.positions, result.velocities  # (S, N, 3)
+    S, N, _ = x.shape
+    if N >= 2:
+        r = x[:, :, None, :] - x[:, None, :, :]
+        d = np.sqrt(np.einsum("sijk,sijk->sij", r, r))
+        d[:, np.arange(N), np.arange(N)] = np.inf
+        d = np.where(np.isnan(d), np.inf, d)
+        nn = d.min(axis=2)
+        distance = nn.min(axis=1)
+        margin = (nn - np.asarray(result.security_distance)[None]).min(axis=1)
+    else:
+        distance = margin = np.full(S, np.inf)
+    obstacles = np.asarray(result.obstacles).reshape(-1, 3)
+    if len(obstacles):
+        scn = result.scenario
+        if scn is not None and scn.shaped_obstacles:  # the surfaces, as the obstacle metric measures them
+            from swarmfield.sensing.obstacles import ObstacleGeometry
+
+            surface = ObstacleGeometry.of(scn.obstacles).distances(x)
+        else:
+            r = x[:, :, None, :] - obstacles[None, None]
+            surface = np.sqrt(np.einsum("snmk,snmk->snm", r, r))
+        surface = np.where(np.isnan(surface), np.inf, surface)
+        obstacle = (surface - np.asarray(result.obstacle_clearance)[None, :, None]).min(axis=(1, 2))
+    else:
+        obstacle = np.full(S, np.inf)
+    vt = np.asarray(result.target_velocity)
+    err = v - (vt if vt.shape == v.shape else vt[:, None, :] if vt.ndim == 2 else vt)
+    return {
+        "distance": distance,
+        "margin": margin,
+        "obstacle_margin": obstacle,
+        "velocity_error": np.sqrt(np.einsum("snk,snk->sn", err, err)).max(axis=1),
+        "speed": np.sqrt(np.einsum("snk,snk->sn", v, v)).max(axis=1),
+    }
+
+
+def robustness(text: str, result) -> float:
+    """The robustness of specification ``text`` on one recorded run, at t = 0."""
+    spec = parse_stl(text, dt=float(result.dt))
+    sig = signals_of(result)
+    t = np.asarray(result.t, dtype=np.float64)
+    big = 1e300  # rtamt's arithmetic on inf gives NaN in places: a finite stand-in for "no obstacle"
+    data = {"time": t.tolist(), **{k: np.clip(np.nan_to_num(a, nan=-big), -big, big).tolist() for k, a in sig.items()}}
+    out = spec.evaluate(data)
+    return float(out[0][1])

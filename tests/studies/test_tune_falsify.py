@@ -1,0 +1,201 @@
+"""``swarmfield tune`` (optuna) and ``swarmfield falsify`` (CMA-ES against random sampling, STL)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.summary import summary
+from swarmfield.scenario.load import load_scenario
+
+pytest.importorskip("optuna")
+pytest.importorskip("cma")
+
+TUNE = """\
+scenario: case1
+seed: 1
+tune:
+  parameters:
+    controller.k: {range: [1.0, 20.0]}
+    controller.repulsive.gain: {range: [0.1, 10.0], log: true}
+    controller.repulsive.p: {range: [1, 3], integer: true}
+  objective: {metric: convergence_time}
+  constraints: ["min_distance >= security_distance", "obstacle_violation == false"]
+  trials: 16
+"""
+
+
+@pytest.mark.heavy
+def test_tune_beats_the_thesis_defaults_without_violation_and_resumes(tmp_path):
+    from swarmfield.studies.tune import tune
+
+    study = tmp_path / "tune.yaml"
+    study.write_text(TUNE)
+    out = tmp_path / "out"
+    first = tune(study, out, workers=0, trials=10)
+    assert first.trials == 10
+    db = out / "optuna.db"
+    assert db.is_file()
+    report = tune(study, out, workers=0)  # resumes from the SQLite file: 6 more, not 16
+    assert report.trials == 16 and report.complete == 16
+    thesis = summary(simulate(load_scenario("case1")))
+    assert report.baseline["values"] == [thesis.convergence_time]  # the study's own scenario, t_c = 2.202 s
+    assert report.baseline["feasible"] is False  # the thesis's defaults violate c at r = 8 m
+    best = report.best
+    assert best is not None and best["feasible"]
+    assert best["values"][0] < thesis.convergence_time
+    assert isinstance(best["params"]["controller.repulsive.p"], int)
+    replay = summary(simulate(load_scenario(str(out / "best.yaml"))))
+    assert replay.convergence_time == best["values"][0]
+    assert not replay.security_violation and replay.min_distance >= 1.0
+    trials = pq.read_table(out / "trials.parquet").to_pylist()
+    assert len(trials) == 16 and {t["state"] for t in trials} <= {"COMPLETE", "FAIL"}
+    assert (out / "history.png").stat().st_size > 0
+
+
+def test_tune_recovers_trials_left_running_by_a_killed_process(tmp_path):
+    import optuna
+
+    from swarmfield.studies.tune import _recover
+
+    storage = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    study = optuna.create_study(storage=storage, study_name="s")
+    trial = study.ask({"x": optuna.distributions.FloatDistribution(0.0, 1.0)})
+    trial.set_user_attr("owner", f"{os.uname().nodename}:999999999")  # a process that is not alive
+    assert _recover(study) == 1
+    states = [t.state.name for t in study.get_trials()]
+    assert states == ["FAIL", "WAITING"]  # failed, and its parameters queued to run again
+    assert study.get_trials()[0].user_attrs["interrupted"]
+
+
+def test_multi_objective_tune_writes_a_pareto_front(tmp_path):
+    from swarmfield.studies.tune import tune
+
+    text = """\
+scenario: case1
+seed: 2
+set: {duration: 2.0}
+tune:
+  parameters:
+    controller.k: {range: [2.0, 12.0]}
+  objective:
+    - {metric: convergence_time}
+    - {metric: min_distance, direction: maximize}
+  trials: 6
+"""
+    study = tmp_path / "mo.yaml"
+    study.write_text(text)
+    report = tune(study, tmp_path / "out", workers=0)
+    assert report.pareto and all(t["feasible"] for t in report.pareto)
+    assert (tmp_path / "out" / "pareto.png").is_file()
+
+
+@pytest.mark.heavy
+def test_falsify_unfiltered_case1_beats_random_and_replays_exactly(tmp_path):
+    """The shipped example: a violation, a worst margin below random sampling's with the same
+    budget, and a counterexample whose run reproduces the margin exactly."""
+    from swarmfield.studies.falsify import falsify, margin_of
+
+    report = falsify("case1-falsify", tmp_path / "out", workers=0)
+    cm, rnd = report.cmaes, report.random
+    assert cm["evaluations"] == rnd["evaluations"] == report.budget == 400
+    assert cm["violation_found"]
+    assert cm["worst_margin"] < rnd["worst_margin"] < 0
+    assert 8.0 <= cm["worst_params"]["swarm.formation.ring.speed"] <= 12.0
+    scn = load_scenario(str(tmp_path / "out" / "counterexample.yaml"))
+    replay = summary(simulate(scn))
+    assert margin_of(replay.to_dict()) == cm["worst_margin"]  # exactly
+    from swarmfield.scenario.generators import build_swarm
+
+    ring = build_swarm(load_scenario("case1")).positions
+    start = np.array(scn.swarm.positions)
+    assert np.all(np.abs(start - ring) <= 0.5 + 1e-9) and np.all(start[:, 2] == 0)  # in the box, in the plane
+    saved = json.loads((tmp_path / "out" / "falsify.json").read_text())
+    assert saved["cmaes"]["worst_margin"] == cm["worst_margin"]
+    log = pq.read_table(tmp_path / "out" / "evaluations.parquet").to_pylist()
+    assert len(log) == 2 * 400 + 1
+
+
+@pytest.mark.heavy
+def test_falsify_filtered_case1_reports_its_worst_margin(tmp_path):
+    from swarmfield.studies.falsify import falsify
+
+    report = falsify("case1-falsify-cbf", tmp_path / "out", workers=0, budget=24)
+    assert report.cmaes["evaluations"] == 24
+    assert isinstance(report.cmaes["violation_found"], bool)
+    assert report.cmaes["worst_margin"] is not None
+    assert (report.cmaes["worst_margin"] < 0) == report.cmaes["violation_found"]
+
+
+def test_stl_robustness_of_always_margin_is_the_security_margin(tmp_path):
+    from swarmfield.studies.stl import robustness
+
+    res = simulate(load_scenario("case1", ["duration=1.5"]))
+    assert robustness("always (margin >= 0)", res) == pytest.approx(summary(res).security_margin, abs=1e-12)
+    assert robustness("always[0:0.5] (distance >= 0)", res) > 0
+
+
+def test_falsify_with_an_stl_specification(tmp_path):
+    from swarmfield.studies.falsify import falsify
+
+    text = """\
+scenario: case1
+seed: 3
+set: {duration: 1.5}
+falsify:
+  space: {swarm.formation.ring.speed: [8.0, 12.0]}
+  stl: "always (distance >= 1.0)"
+  budget: 6
+  baseline: false
+"""
+    study = tmp_path / "stl.yaml"
+    study.write_text(text)
+    report = falsify(study, tmp_path / "out", workers=0)
+    assert report.robustness.startswith("STL") and report.random is None
+    assert report.cmaes["evaluations"] == 6 and report.cmaes["worst_margin"] is not None
+
+
+BAD = {
+    "no tune section": ("tune", "scenario: case1\n", "tune"),
+    "no falsify section": ("falsify", "scenario: case1\n", "falsify"),
+    "falsify with axes": (
+        "falsify",
+        "scenario: case1\naxes: {controller.repulsive.gain: {values: [1.0]}}\nfalsify: {space: {controller.k: [1.0, 2.0]}}\n",
+        "axes",
+    ),
+    "bad STL": (
+        "falsify",
+        "scenario: case1\nfalsify: {space: {controller.k: [1.0, 2.0]}, stl: 'always (margin >= '}\n",
+        "falsify.stl",
+    ),
+    "empty range": (
+        "falsify",
+        "scenario: case1\nfalsify: {space: {controller.k: [2.0, 2.0]}}\n",
+        "falsify.space.controller.k",
+    ),
+    "constraint on an unknown metric": (
+        "tune",
+        "scenario: case1\ntune: {parameters: {controller.k: {range: [1, 2]}}, objective: {metric: convergence_time},"
+        " constraints: ['foo >= 1']}\n",
+        "tune.constraints[0]",
+    ),
+    "unknown sampler": (
+        "tune",
+        "scenario: case1\ntune: {parameters: {controller.k: {range: [1, 2]}}, objective: {metric: convergence_time},"
+        " sampler: grid}\n",
+        "tune.sampler",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_tune_and_falsify_files_get_one_line(tmp_path, one_line_error, case):
+    command, text, field = BAD[case]
+    study = tmp_path.parent / f"{tmp_path.name}-study.yaml"
+    study.write_text(text)
+    one_line_error([command, str(study), "--workers", "0"], field)
