@@ -303,11 +303,20 @@ def bench_cmd(
     dim: Annotated[int, typer.Option("--dim", help="2 or 3.")] = 3,
     steps: Annotated[int, typer.Option("--steps", help="Timed RK4 steps per size (after one warm-up).")] = 5,
     no_baseline: Annotated[bool, typer.Option("--no-baseline", help="Skip the cKDTree baseline.")] = False,
+    batch: Annotated[
+        bool, typer.Option("--batch", help="Instead: Case I runs per second through sweep against a loop of simulate.")
+    ] = False,
+    runs: Annotated[int, typer.Option("--runs", help="With --batch: Case I runs through sweep.")] = 1000,
+    workers: WorkersOption = None,
     json_: JsonOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.bench import bench  # lazy
+
+    if batch:
+        _bench_batch(runs, workers, json_)
+        return
 
     try:
         ns = [int(float(s)) for s in sizes.split(",") if s.strip()]
@@ -351,6 +360,31 @@ def bench_cmd(
             f"{r['peak_bytes_per_agent']:.0f}",
         )
     con.print(table)
+
+
+def _bench_batch(runs: int, workers: int | None, json_: bool) -> None:
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.studies.bench_batch import batch_throughput  # lazy
+
+    if runs < 2:
+        raise ScenarioError("--runs", f"must be at least 2, got {runs}")
+    if workers is not None and workers < 1:
+        raise ScenarioError("--workers", f"a local cluster needs at least 1 process, got {workers}")
+    con = _console()
+    r = batch_throughput(runs, workers, log=(lambda m: None) if json_ else (lambda m: con.print(m)))
+    if json_:
+        print(json_dumps(r))
+        return
+    s = r["sweep"]
+    print(f"{r['workload']}; {r['machine']['cpus']} CPUs")
+    print(
+        f"sweep, {r['workers']} processes: {r['runs']} runs in {s['wall_s']:.2f} s = {s['runs_per_s']:.1f} runs/s "
+        f"(cluster start {s['cluster_start_s']:.2f} s; {s['runs_per_s_after_start']:.1f} runs/s after it)"
+    )
+    e, lo = r["engine"], r["loop"]
+    print(f"engine in this process: {e['runs']} runs in {e['wall_s']:.2f} s = {e['runs_per_s']:.1f} runs/s")
+    print(f"loop of simulate(): {lo['runs']} runs in {lo['wall_s']:.2f} s = {lo['runs_per_s']:.1f} runs/s")
+    print(f"sweep / loop = {r['sweep_over_loop']:.1f}x; engine / loop = {r['engine_over_loop']:.1f}x")
 
 
 @_command()
@@ -553,6 +587,13 @@ def scenarios() -> None:
     print("Scenarios of compare (--scenarios; * runs by default):")
     for name, (_, _, what) in SCENARIOS.items():
         print(f"{'*' if name in DEFAULT_SCENARIOS else ' '} {name:{width}s} {what}")
+    from swarmfield.studies.spec import builtin_studies, load_study  # lazy
+
+    print("Built-in studies (sweep, tune, falsify; docs/studies.md):")
+    for name in builtin_studies():
+        study, _ = load_study(name)
+        kind = "falsify" if study.falsify else "tune" if study.tune else "sweep"
+        print(f"  {name:{max(width, 18)}s} {kind}: {(study.description or '').strip()}".rstrip(": "))
 
 
 @_command()

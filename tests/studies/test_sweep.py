@@ -250,34 +250,58 @@ def _cli(args, cwd, **kw):
 
 
 @pytest.mark.heavy
-def test_killed_half_way_and_restarted_gives_the_uninterrupted_rows(tmp_path):
-    """SIGINT part-way: exit 130, a line saying how to go on, whole fragments only; the same command
-    then completes with exactly the rows of an uninterrupted run."""
-    text = SHORT.replace('"5:7:0.5"', '"5:9:0.25"') + "batch: 2\n"  # 34 runs in 17 tasks
-    study = write(tmp_path, text)
-    sweep(study, tmp_path / "whole", workers=0)
+def test_safety_map_killed_half_way_resumes_to_the_uninterrupted_rows_and_maps(tmp_path):
+    """The acceptance sweep (Case I, radius 5-10 m by 0.1 x speed 6-14 m/s by 1, 459 runs): SIGINT
+    part-way gives exit 130, a line saying how to go on and whole fragments only; the same command
+    then completes with exactly the rows of an uninterrupted run; the heat map and its r_min curve
+    follow, r_min computed as ``rmin`` computes it."""
+    from swarmfield.studies.maps import write_map
+    from swarmfield.studies.rmin import parse_radii, rmin
+
+    sweep("case1-safety-map", tmp_path / "whole", workers=0)
+    whole = table(tmp_path / "whole")
+    assert len(whole) == 51 * 9
     out = tmp_path / "out"
-    proc = _cli(["sweep", str(study), "--out", str(out), "--workers", "0"], tmp_path, stderr=subprocess.PIPE, text=True)
+    proc = _cli(
+        ["sweep", "case1-safety-map", "--out", str(out), "--workers", "0"], tmp_path, stderr=subprocess.PIPE, text=True
+    )
     deadline = time.time() + 120
-    while len(list(out.glob("part-*.parquet"))) < 3 and time.time() < deadline and proc.poll() is None:
+    while not list(out.glob("part-*.parquet")) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
     assert proc.returncode == 130, err
-    assert "run the same command again" in err and "Traceback" not in err
-    kept = len(list(out.glob("part-*.parquet")))
-    assert 3 <= kept < 17
+    assert "run the same command again" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    kept = sum(pq.read_metadata(p).num_rows for p in out.glob("part-*.parquet"))  # whole fragments only
+    assert 0 < kept < len(whole)
     assert not list(out.glob(".part-*"))
-    for part in out.glob("part-*.parquet"):
-        pq.read_table(part)  # whole
     done = subprocess.run(
-        [sys.executable, "-m", "swarmfield", "sweep", str(study), "--out", str(out), "--workers", "0", "--json"],
+        [
+            sys.executable,
+            "-m",
+            "swarmfield",
+            "sweep",
+            "case1-safety-map",
+            "--out",
+            str(out),
+            "--workers",
+            "0",
+            "--json",
+        ],
         capture_output=True,
         text=True,
         check=True,
+        cwd=tmp_path,
     )
-    assert '"skipped": ' + str(2 * kept) in done.stdout
-    assert table(out) == table(tmp_path / "whole")
+    assert f'"skipped": {kept}' in done.stdout
+    assert table(out) == whole
+    path, m = write_map(out, "swarm.formation.ring.radius", "min_distance", "swarm.formation.ring.speed")
+    assert path.suffix == ".png" and path.stat().st_size > 0 and path.with_suffix(".json").is_file()
+    assert m.values.shape == (9, 51) and m.line == 1.0
+    grid = parse_radii("5:10:0.1")
+    for speed in (8.0, 10.0):
+        expected = rmin(load_scenario("case1", [f"swarm.formation.ring.speed={speed}"]), grid).r_min
+        assert m.r_min[speed] == expected
 
 
 def _free_port() -> int:
@@ -383,3 +407,53 @@ def test_an_unreachable_scheduler_gets_one_line(tmp_path, one_line_error):
     study.write_text(SHORT)
     line = one_line_error(["sweep", str(study), "--scheduler", f"tcp://127.0.0.1:{_free_port()}"], "--scheduler")
     assert "cannot reach" in line
+
+
+def _under_a_terminal(args, cwd) -> str:
+    """stdout and stderr of the CLI run under a pseudo-terminal (as a user at a terminal sees them)."""
+    import pty
+
+    main_fd, child_fd = pty.openpty()
+    env = {**os.environ, "COLUMNS": "120", "TERM": "xterm"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmfield", *args], cwd=cwd, env=env, stdin=child_fd, stdout=child_fd, stderr=child_fd
+    )
+    os.close(child_fd)
+    chunks = []
+    while True:
+        try:
+            data = os.read(main_fd, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=120)
+    os.close(main_fd)
+    assert proc.returncode == 0
+    return b"".join(chunks).decode(errors="replace")
+
+
+@pytest.mark.heavy
+def test_progress_bar_on_a_terminal_only(tmp_path):
+    """A bar (runs done of total, failures, rate) under a terminal; piped and --json output unchanged."""
+    study = write(tmp_path, SHORT + "batch: 2\n")
+    seen = _under_a_terminal(["sweep", str(study), "--out", str(tmp_path / "tty"), "--workers", "0"], tmp_path)
+    assert "10/10" in seen and "failed" in seen and "/s" in seen  # the bar's columns
+    piped = subprocess.run(
+        [sys.executable, "-m", "swarmfield", "sweep", str(study), "--out", str(tmp_path / "pipe"), "--workers", "0"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert piped.stderr == "" and piped.stdout.count("\n") == 1 and piped.stdout.startswith("10 runs: 0 already done")
+    as_json = _under_a_terminal(
+        ["sweep", str(study), "--out", str(tmp_path / "json"), "--workers", "0", "--json"], tmp_path
+    )
+    import json
+
+    assert json.loads(as_json)["ok"] == 10  # nothing but the JSON, even at a terminal
+    quiet = _under_a_terminal(
+        ["sweep", str(study), "--out", str(tmp_path / "q"), "--workers", "0", "--quiet"], tmp_path
+    )
+    assert "10/10" not in quiet and quiet.strip().startswith("10 runs")

@@ -86,6 +86,11 @@ class CommandResponse(Metric):
         two = self.N >= 2
         ids, dt = s.ids, self.dt
         rows = s.pairs if two and s.inside.any() else None  # no search at samples with nobody inside
+        by_swarm = {}
+        if rows is not None:  # each swarm's rows once (not a pass over every row for every swarm)
+            order = np.argsort(rows[:, 1], kind="stable")
+            bs, starts = np.unique(rows[order, 1], return_index=True)
+            by_swarm = dict(zip(bs.tolist(), np.split(rows[order], starts[1:])))
         for b in range(s.x.shape[1]):
             tidx = s.target_index[:, b]
             a = s.anorm[:, b]
@@ -115,10 +120,11 @@ class CommandResponse(Metric):
                         along = np.einsum("mnk,mnk->mn", v - now, change) / np.where(moved, size * size, 1.0)
                         past = np.where(moved, along, -np.inf)
                         self.overshoot[b, k] = max(self.overshoot[b, k], float(np.nanmax(past, initial=-np.inf)))
-                if rows is not None:
-                    mine = (rows[:, 1] == b) & (rows[:, 0] >= lo) & (rows[:, 0] < hi)
+                own = by_swarm.get(b)
+                if own is not None:
+                    mine = (own[:, 0] >= lo) & (own[:, 0] < hi)
                     if mine.any():
-                        self.pairs[b][k] = np.union1d(self.pairs[b][k], rows[mine, 2])
+                        self.pairs[b][k] = np.union1d(self.pairs[b][k], own[mine, 2])
         self.prev_a = s.anorm[-1]
         self.prev_tidx = s.target_index[-1].copy()
 

@@ -88,23 +88,40 @@ class SweptApproach(Metric):
         self.prev = (float(t[-1]), x[-1], None if nd is None else nd[-1])
         if len(t) < 2:
             return
+        if not large:
+            self._all_pairs(t, x, s.c, s.ids)
+            return
         for b in range(x.shape[1]):
-            if not large:
-                self._all_pairs(b, t, x[:, b], s.c[b], s.ids)
-                continue
             for n in range(len(t) - 1):
                 self._tree_step(b, t[n], t[n + 1], x[n, b], x[n + 1, b], nd[n, b], s.c[b], s.ids)
 
-    def _all_pairs(self, b, t, x, c, ids) -> None:
-        """Every pair at every step of ``x`` (S, N, 3), in chunks of steps."""
+    def _all_pairs(self, t, x, c, ids) -> None:
+        """Every pair of every swarm at every step of ``x`` (S, B, N, 3), in chunks of steps."""
         i, j = self.all_pairs
-        chunk = max(1, (1 << 20) // len(i))
+        B = x.shape[1]
+        chunk = max(1, (1 << 20) // (len(i) * B))
+        threshold = np.maximum(c[:, i], c[:, j])  # (B, P)
         for n0 in range(0, len(t) - 1, chunk):
             n1 = min(n0 + chunk, len(t) - 1)
-            r = x[n0 : n1 + 1, i] - x[n0 : n1 + 1, j]  # (steps + 1, P, 3)
+            r = x[n0 : n1 + 1, :, i] - x[n0 : n1 + 1, :, j]  # (steps + 1, B, P, 3)
             d, where = chord_approach(r[:-1], r[1:])
             d = np.where(np.isnan(d), np.inf, d)  # a vanished agent: no pair
-            self._fold(b, t[n0 : n1 + 1], d, where, i, j, c, ids)
+            tt = t[n0 : n1 + 1]
+            flat = d.transpose(1, 0, 2).reshape(B, -1)  # (B, steps * P)
+            best = np.argmin(flat, axis=1)
+            least = flat[np.arange(B), best]
+            margin = (d - threshold[None]).min(axis=(0, 2))
+            self.margin = np.minimum(self.margin, margin)
+            bad = (d < threshold[None]).any(axis=0)  # (B, P)
+            label = (lambda a: a) if ids is None else (lambda a: ids[a])
+            for b in np.flatnonzero(least < self.least.best):
+                n, k = divmod(int(best[b]), d.shape[2])
+                when = tt[n] + where[n, b, k] * (tt[n + 1] - tt[n])
+                self.least.offer(b, least[b], when, label(i[k]), label(j[k]))
+            for b in np.flatnonzero(bad.any(axis=1)):
+                lo = np.minimum(label(i[bad[b]]), label(j[bad[b]]))
+                hi = np.maximum(label(i[bad[b]]), label(j[bad[b]]))
+                self.pairs[b].update(zip(lo.tolist(), hi.tolist()))
 
     def _tree_step(self, b, t0, t1, x0, x1, nd0, c, ids) -> None:
         """One step of a large swarm: the candidate pairs from a k-d tree (see the module docstring).

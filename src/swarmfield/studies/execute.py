@@ -21,8 +21,18 @@ from swarmfield.studies.plan import RunPoint, StudyPlan, materialize, start_of
 
 __all__ = ["Task", "make_tasks", "run_task", "run_here", "row_of", "TASK_RUNS"]
 
-#: Runs per task by default: a task of Case I runs takes about a second on one core.
-TASK_RUNS = 64
+#: Runs per batch at most by default (``study.batch``): a batch of small swarms costs about
+#: 1 + B / BATCH_COST_RUNS single runs (the steps' fixed cost in Python is paid once per batch).
+TASK_RUNS = 128
+BATCH_COST_RUNS = 16
+
+#: A task holds about this much work, in single runs: one full batch, or several single runs.
+TASK_COST = 1 + TASK_RUNS / BATCH_COST_RUNS
+
+
+def batch_cost(size: int) -> float:
+    """The work of one batch of ``size`` small-swarm runs, in single runs (measured: Case I, 2026-12)."""
+    return 1.0 + size / BATCH_COST_RUNS
 
 
 @dataclass(frozen=True)
@@ -50,11 +60,13 @@ def make_tasks(
     per_task: int | None = None,
     metrics: tuple[str, ...] | None = None,
 ):
-    """Split ``points`` into tasks of about ``per_task`` runs (``study.batch``, default :data:`TASK_RUNS`).
+    """Split ``points`` into tasks of batches of at most ``per_task`` runs (``study.batch``, default
+    :data:`TASK_RUNS`), each task about :data:`TASK_COST` single runs of work (a study's ``batch``
+    makes each task one batch of that many runs, or that many single runs).
 
     Runs that can share a batch (:meth:`StudyPlan.batchable`, same :meth:`StudyPlan.group_key`) are
-    batched together in the study's order; the split depends on the study alone, never on the
-    number of workers.
+    batched together in the study's order; the others are batches of one, several to a task. The
+    split depends on the study alone, never on the number of workers.
     """
     per_task = per_task or plan.study.batch or TASK_RUNS
     extra = dict(extra or {})
@@ -65,13 +77,15 @@ def make_tasks(
         batches = [tuple(g[i : i + per_task]) for g in groups.values() for i in range(0, len(g), per_task)]
     else:
         batches = [(p,) for p in points]
-    tasks, current, size = [], [], 0
+    # a study's own ``batch`` fixes the task too (one batch per task: its runs, or that many single runs)
+    budget = batch_cost(per_task) if (per_task != TASK_RUNS or plan.study.batch) else TASK_COST
+    tasks, current, cost = [], [], 0.0
     for batch in batches:
-        if current and size + len(batch) > per_task:
+        if current and cost + batch_cost(len(batch)) > budget:
             tasks.append(_task(plan, current, extra, metrics))
-            current, size = [], 0
+            current, cost = [], 0.0
         current.append(batch)
-        size += len(batch)
+        cost += batch_cost(len(batch))
     if current:
         tasks.append(_task(plan, current, extra, metrics))
     return tasks

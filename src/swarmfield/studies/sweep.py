@@ -57,6 +57,7 @@ class SweepReport:
     errors: int
     wall_s: float
     executor: str
+    start_s: float = 0.0  # of wall_s, the executor's start (a local cluster's processes)
 
     def to_dict(self) -> dict:
         rate = (self.ok + self.errors) / self.wall_s if self.wall_s > 0 else None
@@ -163,6 +164,7 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
     prepare_folder(out, plan, force)
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write
+    start_s = time.perf_counter() - t0
     try:
         if force and out.exists():
             shutil.rmtree(out)
@@ -205,4 +207,5 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
         errors=errors,
         wall_s=time.perf_counter() - t0,
         executor=executor.description,
+        start_s=start_s,
     )

@@ -2,6 +2,7 @@
 # does any start in the box, at any speed in 8-12 m/s, still break the security distance?
 scenario: case1
 name: case1-falsify-cbf
+description: "The same search with controller.safety: cbf"
 seed: 7
 set:
   controller.safety: cbf

@@ -3,6 +3,7 @@
 # swarmfield falsify searches this space for the start with the least safety margin.
 scenario: case1
 name: case1-falsify
+description: "Case I without the filter: worst start within 0.5 m, speed 8-12 m/s"
 seed: 7
 perturb:
   position: {box: 0.5}

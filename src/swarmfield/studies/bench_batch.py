@@ -1,0 +1,79 @@
+"""``swarmfield bench --batch``: runs per second of small swarms, the bulk of every study.
+
+The workload is the thesis's Case I (5 agents, 5 s, dt = 1 ms, RK4, every metric of ``run --json``)
+from ``runs`` start radii drawn uniformly in 6-10 m. Three ways, in the same process and run:
+
+- ``sweep``: the study engine as a user runs it (``swarmfield sweep``: a local Dask cluster of
+  ``workers`` processes, batches of runs per task, the dataset written), timed from the call to
+  the last fragment written, cluster start and shut-down included;
+- ``engine``: the same study in this process (``--workers 0``): batches, no Dask;
+- ``loop``: the baseline, a plain Python loop of :func:`~swarmfield.engine.run.simulate` calls
+  (one run at a time, the full record, then its summary), over ``loop_runs`` of the same starts.
+
+Where the time goes is reported beside: the cluster's start, and the engine's seconds per run.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from swarmfield.engine.run import simulate
+from swarmfield.metrics.summary import summary
+from swarmfield.scenario.load import load_scenario
+from swarmfield.studies.cluster import default_workers
+from swarmfield.studies.execute import run_here
+from swarmfield.studies.plan import plan_study
+from swarmfield.studies.spec import Axis, Study
+from swarmfield.studies.sweep import sweep_plan
+
+__all__ = ["batch_throughput"]
+
+RADIUS = "swarm.formation.ring.radius"
+
+
+def _study(runs: int) -> Study:
+    return Study(scenario="case1", name="bench-batch", seed=1, axes={RADIUS: Axis(uniform=[6.0, 10.0], samples=runs)})
+
+
+def batch_throughput(runs: int = 1000, workers: int | None = None, loop_runs: int = 50, log=print) -> dict:
+    """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``."""
+    workers = workers or default_workers()
+    plan = plan_study(_study(runs), Path.cwd())
+    log(f"Case I x {runs}: warming up (compiling) ...")
+    run_here(plan, plan.points[:2])  # the kernels compiled (and cached) before anything is timed
+    with tempfile.TemporaryDirectory(prefix="swarmfield-bench-") as tmp:
+        log(f"sweep with a local cluster of {workers} processes ...")
+        t0 = time.perf_counter()
+        report = sweep_plan(plan, Path(tmp) / "sweep", workers=workers)
+        sweep_s = time.perf_counter() - t0
+    log(f"the engine in this process over {min(runs, 256)} runs ...")
+    sub = plan.points[: min(runs, 256)]
+    t0 = time.perf_counter()
+    run_here(plan, sub)
+    engine_s = time.perf_counter() - t0
+    log(f"a loop of simulate() over {loop_runs} runs ...")
+    t0 = time.perf_counter()
+    for p in plan.points[:loop_runs]:
+        summary(simulate(load_scenario("case1", values={RADIUS: p.params[RADIUS]})))
+    loop_s = time.perf_counter() - t0
+    loop_rate = loop_runs / loop_s
+    return {
+        "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()},
+        "workload": "Case I: 5 agents, 5 s, dt = 1 ms, RK4, every metric of run --json",
+        "runs": runs,
+        "workers": workers,
+        "sweep": {
+            "wall_s": sweep_s,
+            "runs_per_s": runs / sweep_s,
+            "cluster_start_s": report.start_s,
+            "runs_per_s_after_start": runs / max(sweep_s - report.start_s, 1e-9),
+        },
+        "engine": {"runs": len(sub), "wall_s": engine_s, "runs_per_s": len(sub) / engine_s},
+        "loop": {"runs": loop_runs, "wall_s": loop_s, "runs_per_s": loop_rate},
+        "sweep_over_loop": (runs / sweep_s) / loop_rate,
+        "engine_over_loop": (len(sub) / engine_s) / loop_rate,
+    }
