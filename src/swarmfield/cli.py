@@ -436,6 +436,22 @@ def _with_progress(label: str, quiet: bool, fn):
             bar.stop()
 
 
+def _study_report(label: str, quiet: bool, json_: bool, fn):
+    """A study command's report: ``fn(progress)`` under a bar; with --json printed whole (returns None)."""
+    from swarmfield.results.output import json_dumps  # lazy
+
+    report = _with_progress(label, quiet or json_, fn)
+    if json_:
+        print(json_dumps(report.to_dict()))
+        return None
+    return report
+
+
+def _study_folder(study: str, out: Path | None, kind: str) -> Path:
+    """``--out``, or the study's name with ``-sweep``, ``-tune`` or ``-falsify``."""
+    return out if out is not None else Path(f"{Path(study).stem}-{kind}")
+
+
 @_command()
 def sweep(
     study: Annotated[str, typer.Argument(help="A study file (docs/studies.md).")],
@@ -450,15 +466,13 @@ def sweep(
     quiet: QuietOption = False,
 ) -> None:
     """Run every run of a study to a Parquet dataset (resumes where it stopped)."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.sweep import sweep as run_sweep  # lazy
 
-    folder = out if out is not None else Path(f"{Path(study).stem}-sweep")
-    report = _with_progress(
-        "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
+    folder = _study_folder(study, out, "sweep")
+    report = _study_report(
+        "sweep", quiet, json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
     )
-    if json_:
-        print(json_dumps(report.to_dict()))
+    if report is None:
         return
     rate = report.to_dict()["runs_per_s"]
     print(
@@ -488,15 +502,13 @@ def tune(
     quiet: QuietOption = False,
 ) -> None:
     """Tune parameters for an objective under constraints with optuna (resumes from its storage)."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.tune import tune as run_tune  # lazy
 
-    folder = out if out is not None else Path(f"{Path(study).stem}-tune")
-    report = _with_progress(
-        "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
+    folder = _study_folder(study, out, "tune")
+    report = _study_report(
+        "tune", quiet, json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
     )
-    if json_:
-        print(json_dumps(report.to_dict()))
+    if report is None:
         return
     base = report.baseline
     print(f"{report.complete} of {report.trials} trials complete, {report.feasible} feasible ({report.wall_s:.1f} s)")
@@ -528,15 +540,13 @@ def falsify(
     quiet: QuietOption = False,
 ) -> None:
     """Search for the worst start (and gains, errors, wind) by CMA-ES, beside random sampling."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.falsify import falsify as run_falsify  # lazy
 
-    folder = out if out is not None else Path(f"{Path(study).stem}-falsify")
-    report = _with_progress(
-        "falsify", quiet or json_, lambda bar: run_falsify(study, folder, workers, scheduler, budget, force, bar)
+    folder = _study_folder(study, out, "falsify")
+    report = _study_report(
+        "falsify", quiet, json_, lambda bar: run_falsify(study, folder, workers, scheduler, budget, force, bar)
     )
-    if json_:
-        print(json_dumps(report.to_dict()))
+    if report is None:
         return
     print(f"robustness: {report.robustness}; the study's own point: {_fmt(report.nominal_margin)}")
     for name, got in (("CMA-ES", report.cmaes), ("random sampling", report.random)):

@@ -199,3 +199,65 @@ def test_bad_tune_and_falsify_files_get_one_line(tmp_path, one_line_error, case)
     study = tmp_path.parent / f"{tmp_path.name}-study.yaml"
     study.write_text(text)
     one_line_error([command, str(study), "--workers", "0"], field)
+
+
+def _wait_for(predicate, proc, limit=120):
+    import time
+
+    deadline = time.time() + limit
+    while not predicate() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+
+
+@pytest.mark.heavy
+def test_tune_interrupted_keeps_its_trials_and_resumes(tmp_path):
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+
+    study = tmp_path / "tune.yaml"
+    study.write_text(TUNE.replace("trials: 16", "trials: 8"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "swarmfield", "tune", str(study), "--out", str(out), "--workers", "0"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def complete() -> int:
+        try:
+            with sqlite3.connect(out / "optuna.db") as db:
+                return db.execute("SELECT count(*) FROM trials WHERE state = 'COMPLETE'").fetchone()[0]
+        except sqlite3.Error:
+            return 0
+
+    _wait_for(lambda: complete() >= 2, proc)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    assert "trials are kept" in err and "run the same command again" in err and "Traceback" not in err
+    kept = complete()
+    assert 2 <= kept < 8
+    done = subprocess.run([*cmd, "--json"], capture_output=True, text=True, check=True)
+    report = json.loads(done.stdout)
+    assert report["complete"] == 8  # the interrupted trial ran again; none counted twice
+
+
+def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "swarmfield", "falsify", "case1-falsify", "--out", str(out), "--workers", "0"]
+    proc = subprocess.Popen([*cmd, "--budget", "200"], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    import time
+
+    time.sleep(6)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    if "runs done are kept" in err:
+        saved = json.loads((out / "falsify.json").read_text())
+        assert saved["complete"] is False and 0 < saved["cmaes"]["evaluations"] < 200
+    else:  # interrupted before its first run finished
+        assert "nothing was written" in err and not out.exists()

@@ -101,6 +101,7 @@ class FalsifyReport:
     random: dict | None
     counterexample: str | None
     wall_s: float
+    complete: bool = True
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -362,11 +363,11 @@ def falsify(
     progress = progress or NullProgress()
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler)
+    evaluate = _Evaluator(executor, plan, space, spec.stl, progress)
     try:
-        evaluate = _Evaluator(executor, plan, space, spec.stl, progress)
         progress.start(budget * (2 if spec.baseline else 1) + 1, 0)
         z0 = space.centre(plan.base)
-        nominal = evaluate(z0[None], "nominal")[0]
+        evaluate(z0[None], "nominal")
         baseline = None
         if spec.baseline:  # started first, so that it fills the workers CMA-ES's generations leave idle
             rng = np.random.default_rng([plan.study.seed, 0x52414E44])
@@ -375,12 +376,27 @@ def falsify(
         if baseline is not None:
             evaluate.collect(baseline)
     except KeyboardInterrupt as exc:
-        stop = Interrupted(getattr(exc, "signum", 2))
-        stop.resume = "nothing was written (a falsification is not resumed; run it again, or with a smaller budget)"
+        executor.close()
+        stop = Interrupted(getattr(exc, "signum", 2), kept=str(out))
+        if evaluate.log:  # what was searched is kept, marked incomplete
+            _write(out, force, plan, space, spec, evaluate.log, budget, robustness_name, t0, complete=False)
+            stop.resume = (
+                f"the {len(evaluate.log)} runs done are kept in {out} (falsify.json: complete false); the search "
+                "is deterministic, so run the same command with --force to search again to the full budget"
+            )
+        else:
+            stop.resume = "nothing was written; run the same command again"
         raise stop from None
     finally:
         executor.close()
-    cm, rnd = _summary(evaluate.log, "cmaes"), (_summary(evaluate.log, "random") if spec.baseline else None)
+    return _write(out, force, plan, space, spec, evaluate.log, budget, robustness_name, t0, complete=True)
+
+
+def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, complete: bool) -> FalsifyReport:
+    """The report and every file of a search (or of the part of it done, ``complete`` false)."""
+    nominal = next((r["robustness"] for r in log if r["method"] == "nominal"), None)
+    nominal = np.nan if nominal is None else nominal
+    cm, rnd = _summary(log, "cmaes"), (_summary(log, "random") if spec.baseline else None)
     report = FalsifyReport(
         out=str(out),
         robustness=robustness_name,
@@ -390,6 +406,7 @@ def falsify(
         random=None if rnd is None else {k: v for k, v in rnd.items() if not k.startswith("_")},
         counterexample=None if cm.get("_worst") is None else str(out / "counterexample.yaml"),
         wall_s=time.perf_counter() - t0,
+        complete=complete,
     )
     with staged_directory(out, force) as stage:  # whole or not at all
         if cm.get("_worst") is not None:
@@ -397,8 +414,8 @@ def falsify(
         if rnd is not None and rnd.get("_worst") is not None:
             (stage / "random_worst.yaml").write_text(counterexample_yaml(plan, rnd["_worst"], robustness_name))
         (stage / "falsify.json").write_text(json.dumps(report.to_dict(), indent=1, default=float) + "\n")
-        _write_log(stage / "evaluations.parquet", evaluate.log, space)
-        _figure(stage / "search.png", evaluate.log, robustness_name)
+        _write_log(stage / "evaluations.parquet", log, space)
+        _figure(stage / "search.png", log, robustness_name)
     return report
 
 
