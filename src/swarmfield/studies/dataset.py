@@ -29,7 +29,9 @@ _ARROW = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(), "str": p
 
 
 def value_kind(values: list) -> str:
-    """The column type of an axis's values: bool, int, float, str, or json (anything else, as text)."""
+    """The column type of an axis's values: bool, int, float, str, or json (anything else, as text).
+    A None among them (``sensing_range: null``) is a missing value of that type."""
+    values = [v for v in values if v is not None] or [None]
     if all(isinstance(v, bool) for v in values):
         return "bool"
     if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
@@ -58,6 +60,8 @@ def schema(axis_kinds: dict[str, str]) -> pa.Schema:
 
 
 def _cell(value, kind: str):
+    if value is None and kind != "json":
+        return None
     if kind == "json":
         return json.dumps(value)
     if kind == "float" and value is not None:

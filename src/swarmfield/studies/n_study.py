@@ -33,7 +33,7 @@ def n_study(plan: Plan, log) -> dict:
     for pot in POTENTIAL_NAMES:
         base = case1_scenario(pot)
         at8 = run_here(
-            plan_over(base, {COUNT: counts}), metrics=("convergence_time", "min_distance", "security_violation")
+            plan_over(base, {COUNT: counts}), metrics=("convergence_time", "min_distance", "security_violation", "run")
         )
         over = run_here(plan_over(base, {COUNT: counts, RADIUS: grid}), metrics=("min_distance", "security_violation"))
         rows = []
