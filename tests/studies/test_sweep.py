@@ -457,3 +457,38 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
         ["sweep", str(study), "--out", str(tmp_path / "q"), "--workers", "0", "--quiet"], tmp_path
     )
     assert "10/10" not in quiet and quiet.strip().startswith("10 runs")
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("dataset")
+    study = folder / "s.yaml"
+    study.write_text(SHORT.replace("set: {duration: 1.0}", "set: {duration: 0.3}"))
+    sweep(study, folder / "s", workers=0)
+    return folder / "s"
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--x", "controller.k", "--z", "min_distance"], "--x"),
+        (["--x", "swarm.formation.ring.radius", "--z", "min_distanc"], "--z"),
+        (["--x", "swarm.formation.ring.radius", "--y", "swarm.formation.ring.radius", "--z", "min_distance"], "--y"),
+    ],
+)
+def test_bad_plot_options_get_one_line(small_dataset, one_line_error, args, field):
+    one_line_error(["plot", str(small_dataset), *args], field)
+
+
+def test_plot_of_a_folder_without_a_study_gets_one_line(tmp_path_factory, one_line_error):
+    empty = tmp_path_factory.mktemp("nostudy")
+    one_line_error(["plot", str(empty), "--x", "a", "--z", "min_distance"], "DIR")
+
+
+def test_plot_curve_over_one_axis(small_dataset, tmp_path):
+    from swarmfield.studies.maps import write_map
+
+    path, m = write_map(small_dataset, "swarm.formation.ring.radius", "security_margin", out=tmp_path / "c.png")
+    assert path.is_file() and m.values.shape == (5,) and m.line == 0.0
+    assert (m.counts == 2).all()  # two speeds at each radius: the mean and its band
+    assert m.r_min is not None and None in m.r_min

@@ -68,11 +68,11 @@ class StudyMap:
         }
 
 
-def _number(column: list, key: str) -> np.ndarray:
+def _number(column: list, option: str) -> np.ndarray:
     try:
         return np.array([np.nan if v is None else float(v) for v in column], dtype=np.float64)
     except (TypeError, ValueError):
-        raise ScenarioError(f"--x {key}" if key else "--z", f"{key} is not a number column") from None
+        raise ScenarioError(option, "is not a column of numbers (plot draws numeric axes and metrics)") from None
 
 
 def _line_at(z: str, base: dict) -> float | None:
@@ -111,14 +111,14 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
     errors = len(rows) - len(ok)
     if not ok:
         raise ScenarioError("DIR", f"every run of {folder} failed: nothing to draw")
-    xv = _number([r[x] for r in ok], x)
-    zv = _number([r[z] for r in ok], "")
+    xv = _number([r[x] for r in ok], "--x")
+    zv = _number([r[z] for r in ok], "--z")
     xs = np.unique(xv)
     if y is None:
         ys, cells = None, [np.flatnonzero(xv == a) for a in xs]
         shape = (len(xs),)
     else:
-        yv = _number([r[y] for r in ok], y)
+        yv = _number([r[y] for r in ok], "--y")
         ys = np.unique(yv)
         cells = [np.flatnonzero((yv == b) & (xv == a)) for b in ys for a in xs]
         shape = (len(ys), len(xs))
@@ -133,10 +133,10 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
     radius = x if x.endswith("ring.radius") else y if (y is not None and y.endswith("ring.radius")) else None
     if radius is not None:
         other = y if radius == x else x
-        rv = _number([r[radius] for r in ok], radius)
+        rv = _number([r[radius] for r in ok], "--x" if radius == x else "--y")
         viol = np.array([bool(r["security_violation"]) for r in ok])
-        groups = [None] if other is None else np.unique(_number([r[other] for r in ok], other))
-        ov = None if other is None else _number([r[other] for r in ok], other)
+        ov = None if other is None else _number([r[other] for r in ok], "--y" if other == y else "--x")
+        groups = [None] if other is None else np.unique(ov)
         r_min = {}
         for g in groups:
             sel = np.ones(len(ok), bool) if g is None else ov == g

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
 from swarmfield.results.output import check_destination
 from swarmfield.runtime import stop_requested
 from swarmfield.studies.cluster import open_executor
@@ -184,7 +184,12 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
         try:
             for task, rows in executor.run(run_task, tasks, _poll):
                 if isinstance(rows, BaseException):  # a worker died or the task could not run: not a row
-                    raise rows
+                    kept = len(plan.points) - len(missing) + ok + errors
+                    raise SwarmfieldError(
+                        f"task {task.name} could not run on {executor.description} ({type(rows).__name__}: "
+                        f"{one_line(str(rows), 200)}); {kept} of {len(plan.points)} runs are kept in {out}: "
+                        "run the same command again to go on"
+                    ) from None
                 write_fragment(out, task.name, rows, sch, kinds)
                 bad = sum(r["status"] != "ok" for r in rows)
                 ok, errors = ok + len(rows) - bad, errors + bad
