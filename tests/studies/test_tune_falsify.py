@@ -261,3 +261,22 @@ def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
         assert saved["complete"] is False and 0 < saved["cmaes"]["evaluations"] < 200
     else:  # interrupted before its first run finished
         assert "nothing was written" in err and not out.exists()
+
+
+def test_falsify_rounds_an_integer_key(tmp_path):
+    from swarmfield.studies.falsify import falsify
+
+    text = """\
+scenario: case1
+set: {duration: 0.5}
+falsify:
+  space: {controller.repulsive.p: [1, 3], controller.k: [4.0, 6.0]}
+  budget: 6
+  baseline: false
+"""
+    study = tmp_path / "int.yaml"
+    study.write_text(text)
+    report = falsify(study, tmp_path / "out", workers=0)
+    log = pq.read_table(tmp_path / "out" / "evaluations.parquet").to_pylist()
+    assert all(r["status"] == "ok" and r["controller.repulsive.p"] in (1, 2, 3) for r in log)
+    assert isinstance(report.cmaes["worst_params"]["controller.repulsive.p"], int)

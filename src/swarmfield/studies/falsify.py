@@ -32,7 +32,7 @@ from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_data, scenario_to_yaml
 from swarmfield.studies.cluster import open_executor
 from swarmfield.studies.plan import StudyPlan, batchable_scenario, perturb_dims, plan_study
-from swarmfield.studies.spec import load_study
+from swarmfield.studies.spec import integer_key, load_study
 from swarmfield.studies.sweep import NullProgress
 
 __all__ = ["FalsifyReport", "SearchSpace", "falsify", "evaluate_candidates", "margin_of"]
@@ -49,6 +49,7 @@ class SearchSpace:
     dims: int
     position: object
     velocity: object
+    integers: frozenset = frozenset()
 
     @property
     def size(self) -> int:
@@ -59,7 +60,10 @@ class SearchSpace:
         """Point ``z`` in [0, 1]^size as (key -> value, position offsets (N, 3), velocity offsets (N, 3))."""
         z = np.clip(np.asarray(z, dtype=np.float64), 0.0, 1.0)
         k = len(self.keys)
-        params = {key: float(lo + zi * (hi - lo)) for key, lo, hi, zi in zip(self.keys, self.lows, self.highs, z[:k])}
+        params = {}
+        for key, lo, hi, zi in zip(self.keys, self.lows, self.highs, z[:k]):
+            value = float(lo + zi * (hi - lo))
+            params[key] = int(round(value)) if key in self.integers else value  # an integer key: the nearest
         offsets = []
         at = k
         for spec in (self.position, self.velocity):
@@ -257,9 +261,9 @@ def _space(plan: StudyPlan) -> SearchSpace:
     highs = np.array([float(spec.space[k][1]) for k in keys])
     p = study.perturb
     dims = 3 if p is None else perturb_dims(scn, p)
-    return SearchSpace(
-        keys, lows, highs, scn.n_agents, dims, None if p is None else p.position, None if p is None else p.velocity
-    )
+    position, velocity = (None, None) if p is None else (p.position, p.velocity)
+    integers = frozenset(k for k in keys if integer_key(k))
+    return SearchSpace(keys, lows, highs, scn.n_agents, dims, position, velocity, integers)
 
 
 def _cmaes(evaluate, space: SearchSpace, spec, seed: int, z0: np.ndarray, budget: int) -> None:

@@ -45,6 +45,7 @@ __all__ = [
     "load_study",
     "builtin_studies",
     "check_scenario_key",
+    "integer_key",
     "SIGNALS",
 ]
 
@@ -240,6 +241,28 @@ def _walk(annotation, parts: list[str]) -> bool:
         elif origin is dict or t is dict or t is Any:
             return True  # free-form (a law's params): the law checks its own keys
     return False
+
+
+def _leaves(annotation, parts: list[str]) -> list:
+    """The types a dotted path ends at (empty if it is not a key)."""
+    if not parts:
+        return _unwrap(annotation)
+    out = []
+    for t in _unwrap(annotation):
+        origin = typing.get_origin(t)
+        if isinstance(t, type) and issubclass(t, BaseModel):
+            field = t.model_fields.get(parts[0])
+            if field is not None:
+                out += _leaves(field.annotation, parts[1:])
+        elif origin is list and parts[0].isdigit() and typing.get_args(t):
+            out += _leaves(typing.get_args(t)[0], parts[1:])
+    return out
+
+
+def integer_key(path: str) -> bool:
+    """Whether a scenario key takes integers only (``controller.repulsive.p``): a searched value is rounded."""
+    leaves = _leaves(Scenario, path.split("."))
+    return bool(leaves) and all(t is int for t in leaves)
 
 
 def check_scenario_key(path: str, label: str) -> None:
