@@ -29,6 +29,7 @@ from swarmfield.metrics.motion import (
     FailsafeCount,
     InfeasibleCount,
     LimitedCount,
+    Liveness,
     SaturatedFraction,
 )
 from swarmfield.metrics.summary import RunSize
@@ -84,6 +85,7 @@ SATURATIONS.register("component", saturate_component)
 
 # in the order of the JSON keys of ``run --json``
 METRICS.register("convergence_time", Convergence)
+METRICS.register("liveness", Liveness)
 METRICS.register("min_distance", ClosestApproach)
 METRICS.register("security_violation", SecurityViolations)
 METRICS.register("swept_approach", SweptApproach)

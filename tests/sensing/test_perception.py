@@ -44,6 +44,36 @@ def test_noise_has_the_set_standard_deviation_and_no_bias():
     assert abs(ex.mean()) < 0.01 and abs(ev.mean()) < 0.01
 
 
+def test_uniform_noise_stays_within_its_bound_and_fills_it():
+    """``noise: uniform``: every component within +-noise (a bounded error), spread over the whole interval
+    (variance a^2 / 3), without bias."""
+    rng = np.random.default_rng(2)
+    x, v = _swarm(rng)
+    per = Perception(0.05, 0.1, 0, 0.0, None, "hold", 0.1, noise="uniform")
+    truth = _sense(x, v).index
+    ex, ev = [], []
+    for _ in range(400):
+        per.update(x, v, _sense, rng)
+        ex.append(per.xj - x[0][truth[0]][None])
+        ev.append(per.vj - v[0][truth[0]][None])
+    ex, ev = np.array(ex), np.array(ev)
+    assert np.abs(ex).max() <= 0.05 and np.abs(ev).max() <= 0.1
+    assert np.abs(ex).max() > 0.0499 and np.abs(ev).max() > 0.0998  # the bound is reached, not just respected
+    np.testing.assert_allclose(ex.std(), 0.05 / np.sqrt(3), rtol=0.02)
+    np.testing.assert_allclose(ev.std(), 0.1 / np.sqrt(3), rtol=0.02)
+    assert abs(ex.mean()) < 0.001 and abs(ev.mean()) < 0.002
+
+
+def test_uniform_noise_is_keyed_as_the_gaussian_is():
+    """A batch sees the uniform noise its swarms see alone, and a seed fixes it."""
+    over = ["sensing.noise=uniform", "sensing.position_noise=0.2", "sensing.velocity_noise=0.1", "duration=0.5"]
+    scn = load_scenario("case1", over)
+    assert summary(simulate(scn)) == summary(simulate(scn))
+    assert summary(simulate(scn)) != summary(simulate(load_scenario("case1", [*over, "seed=9"])))
+    gaussian = load_scenario("case1", [o for o in over if "noise=uniform" not in o])
+    assert summary(simulate(scn)) != summary(simulate(gaussian))
+
+
 def test_latency_shows_the_swarm_as_it_was_that_many_samples_ago():
     rng = np.random.default_rng(2)
     x, v = _swarm(rng)

@@ -28,6 +28,9 @@ class Wind(StrictModel):
 class Sensing(StrictModel):
     """Imperfect sensing and communication (:mod:`swarmfield.sensing.perception`)."""
 
+    #: ``gaussian``: each component N(0, noise^2); ``uniform``: each component uniform within
+    #: +-noise, a bounded error (exact tests of what a bound guarantees).
+    noise: Literal["gaussian", "uniform"] = "gaussian"
     position_noise: NonNegativeFloat = 0.0
     velocity_noise: NonNegativeFloat = 0.0
     latency: Annotated[StrictInt, Field(ge=0)] = 0

@@ -14,6 +14,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Convergence",
+    "Liveness",
     "ControlEffort",
     "SaturatedFraction",
     "InfeasibleCount",
@@ -54,6 +55,36 @@ class Convergence(Metric):
     def result(self, b: int, ids=None) -> dict:
         lb = int(self.last_bad[b])
         return {"convergence_time": None if lb == self.samples - 1 else float((lb + 1) * self.ctx.dt)}
+
+
+class Liveness(Metric):
+    """``liveness``: the fraction of the agents present at the end of the run whose velocity is within
+    the convergence tolerance of v* (under the final target) at the last sample: |v_i - v*_i|^2 <= eps.
+
+    The per-agent form of ``convergence_time``'s test at the last sample: 1 when every agent got
+    through, less when some are still held back (a jam behind a safety filter, a swarm still
+    manoeuvring when the run ends). None when no agent is left.
+    """
+
+    keys = ("liveness",)
+    table = {"liveness": "liveness"}
+
+    def __init__(self, ctx: MetricContext):
+        super().__init__(ctx)
+        self.ok = np.zeros((ctx.B, ctx.N), dtype=bool)
+        self.present = np.zeros((ctx.B, ctx.N), dtype=bool)
+
+    def update(self, s: Samples) -> None:
+        v = s.v[-1]  # (B, N, 3): only the last sample of the run counts, so the block's last one
+        e = v - np.broadcast_to(s.v_target[-1], v.shape)
+        ee = np.einsum("bnk,bnk->bn", e, e)
+        final = np.asarray(s.target_index[-1]) == len(self.ctx.targets) - 1  # (B,)
+        self.present = np.isfinite(s.x[-1, ..., 0])
+        self.ok = (ee <= self.ctx.eps) & np.broadcast_to(np.reshape(final, (-1, 1)), ee.shape) & self.present
+
+    def result(self, b: int, ids=None) -> dict:
+        n = int(self.present[b].sum())
+        return {"liveness": None if n == 0 else float(self.ok[b].sum() / n)}
 
 
 class ControlEffort(Metric):

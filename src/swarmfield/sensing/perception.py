@@ -10,8 +10,9 @@ sample n, for every agent:
 1. the frame on offer is the swarm as it was ``latency`` samples earlier
    (the neighbours chosen then, from the positions then, as
    :func:`swarmfield.sensing.neighbourhood.sense` does), each neighbour's position and
-   velocity plus independent Gaussian noise of standard deviation
-   ``position_noise`` (m) and ``velocity_noise`` (m/s) per axis;
+   velocity plus independent noise per axis: Gaussian of standard deviation ``position_noise``
+   (m) and ``velocity_noise`` (m/s) (``noise: gaussian``, the default), or uniform within plus or
+   minus them (``noise: uniform``: a bounded error, never beyond the stated value);
 2. with probability ``loss`` the whole frame is lost, and the agent keeps the
    last one it received (hold last value);
 3. the age of its information is the time from the sample whose state its
@@ -63,6 +64,7 @@ class Perception:
     failsafe: str
     period: float
     predict: bool = False
+    noise: str = "gaussian"  # or "uniform": each component within +-the stated noise
     ids: np.ndarray | None = None  # (N,) the agents' ids, by which the noise is keyed (default: index)
     history: deque = field(default_factory=deque)
     frame: Neighbourhood | None = None
@@ -97,9 +99,9 @@ class Perception:
         # keyed draws need no stream kept in step, so a factor at zero draws nothing
         present = nb.present[..., None]
         if self.position_noise > 0:
-            xj = xj + self.position_noise * keyed_normal(self.key, agent, n, slot, axis, 0)
+            xj = xj + self.position_noise * self._unit_noise(agent, n, slot, axis, 0)
         if self.velocity_noise > 0:
-            vj = vj + self.velocity_noise * keyed_normal(self.key, agent, n, slot, axis, 1)
+            vj = vj + self.velocity_noise * self._unit_noise(agent, n, slot, axis, 1)
         xj = np.where(present, xj, 0.0)
         vj = np.where(present, vj, 0.0)
         if self.loss > 0:
@@ -123,6 +125,12 @@ class Perception:
         self.vj = np.where(keep[..., None], self.vj, vj)
         self.held = np.where(lost, self.held + 1, 0)
         self.stamp = np.where(lost, self.stamp, shown)
+
+    def _unit_noise(self, *indices) -> np.ndarray:
+        """Keyed noise of unit scale: standard normal, or uniform on (-1, 1) (``noise: uniform``)."""
+        if self.noise == "uniform":
+            return 2.0 * keyed_uniform(self.key, *indices) - 1.0
+        return keyed_normal(self.key, *indices)
 
     @property
     def age(self) -> np.ndarray:
