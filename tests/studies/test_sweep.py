@@ -492,3 +492,17 @@ def test_plot_curve_over_one_axis(small_dataset, tmp_path):
     assert path.is_file() and m.values.shape == (5,) and m.line == 0.0
     assert (m.counts == 2).all()  # two speeds at each radius: the mean and its band
     assert m.r_min is not None and None in m.r_min
+
+
+def test_a_folder_of_other_columns_is_not_resumed(tmp_path):
+    import json
+
+    from swarmfield.errors import ScenarioError
+
+    study = write(tmp_path, SHORT.replace("set: {duration: 1.0}", "set: {duration: 0.2}"))
+    sweep(study, tmp_path / "out", workers=0)
+    info = json.loads((tmp_path / "out" / "_study.json").read_text())
+    info["columns"] = info["columns"][:-1]  # as if written by a swarmfield with one metric fewer
+    (tmp_path / "out" / "_study.json").write_text(json.dumps(info))
+    with pytest.raises(ScenarioError, match="other columns"):
+        sweep(study, tmp_path / "out", workers=0)

@@ -94,6 +94,10 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
         raise ScenarioError(
             "--out", f"{out} was started with swarmfield {held.get('version')}, this is {__version__}; use --force"
         )
+    if kind == "sweep" and held.get("columns") not in (None, _columns(plan)):
+        raise ScenarioError(
+            "--out", f"{out} holds rows with other columns (metrics) than this swarmfield writes; use --force"
+        )
 
 
 def _write_study_file(out: Path, plan: StudyPlan, kind: str) -> None:
@@ -106,12 +110,18 @@ def _write_study_file(out: Path, plan: StudyPlan, kind: str) -> None:
         "version": __version__,
         "runs": len(plan.points),
         "axes": plan.axis_keys,
+        "columns": _columns(plan),
         "study": plan.study.model_dump(mode="json"),
         "base": plan.base,
     }
     tmp = out / f".{STUDY_FILE}.tmp"
     tmp.write_text(json.dumps(info, indent=1, default=str) + "\n")
     tmp.replace(out / STUDY_FILE)
+
+
+def _columns(plan: StudyPlan) -> list[str]:
+    """The dataset's columns: resuming into rows of another schema would mix two datasets."""
+    return schema(axis_kinds(plan)).names
 
 
 def axis_kinds(plan: StudyPlan) -> dict[str, str]:
