@@ -10,7 +10,7 @@ import yaml
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.safe_yaml import load_yaml
 
-__all__ = ["apply_overrides", "set_path", "as_set_option"]
+__all__ = ["apply_overrides", "set_path", "value_at", "as_set_option"]
 
 
 def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
@@ -41,6 +41,17 @@ def set_path(data: dict, path: str, value: Any, label: str | None = None) -> Non
             if isinstance(node, dict) and (key not in node or node[key] is None):
                 node[key] = {}
             node = node[key]
+
+
+def value_at(scenario, path: str) -> Any:
+    """The value of a validated scenario at dotted ``path`` (list items by number), the schema's
+    default where the file gave none; ``swarm.obstacle_clearance`` unset is c_i (Eq. 2.43)."""
+    node = scenario
+    for part in path.split("."):
+        node = node[int(part)] if isinstance(node, list) else getattr(node, part)
+    if node is None and path == "swarm.obstacle_clearance":
+        return scenario.swarm.security_distance
+    return node
 
 
 def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | None = None) -> dict:

@@ -15,9 +15,10 @@ import os
 import signal
 from collections.abc import Callable, Iterator
 
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.runtime import stop_requested
 
-__all__ = ["Executor", "open_executor", "default_workers"]
+__all__ = ["Executor", "open_executor", "default_workers", "stop_poll", "one_thread_in_a_worker"]
 
 #: How long the driver waits for an existing scheduler to answer, s.
 CONNECT_TIMEOUT_S = 10
@@ -29,6 +30,27 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def stop_poll() -> None:
+    """What the executors poll while they wait: a stop the CLI requested (SIGINT, SIGTERM) raises
+    :class:`~swarmfield.errors.Interrupted`, and whatever is still running is cancelled."""
+    if (signum := stop_requested()) is not None:
+        raise Interrupted(signum)
+
+
+def one_thread_in_a_worker() -> None:
+    """In a Dask worker, the compiled kernels use one thread: the cluster runs one task per core, and
+    the kernels' own threads would only contend for it. In this process they keep their threads."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):  # no dask, or not inside a worker
+        return
+    import numba
+
+    numba.set_num_threads(1)
 
 
 class Executor:

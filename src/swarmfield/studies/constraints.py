@@ -14,6 +14,7 @@ import re
 from dataclasses import dataclass
 
 from swarmfield.errors import ScenarioError
+from swarmfield.scenario.overrides import value_at
 
 __all__ = ["Constraint", "parse_constraint"]
 
@@ -35,11 +36,7 @@ class Constraint:
         """The right-hand side for ``scenario`` (its key's value when the constraint names one)."""
         if self.key is None:
             return self.value
-        node = scenario
-        for part in self.key.split("."):
-            node = node[int(part)] if isinstance(node, list) else getattr(node, part)
-        if node is None and self.key == "swarm.obstacle_clearance":
-            node = scenario.swarm.security_distance  # b_i defaults to c_i (Eq. 2.43)
+        node = value_at(scenario, self.key)
         if isinstance(node, list):
             return max(node) if self.op in (">=", ">") else min(node)
         return node

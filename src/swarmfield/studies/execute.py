@@ -17,6 +17,7 @@ import numpy as np
 from swarmfield.engine.run import simulate_batch
 from swarmfield.errors import one_line
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.studies.cluster import one_thread_in_a_worker
 from swarmfield.studies.plan import RunPoint, StudyPlan, materialize, start_of
 
 __all__ = ["Task", "make_tasks", "run_task", "run_here", "row_of", "TASK_RUNS"]
@@ -45,8 +46,8 @@ class Task:
     perturb: object
     extra: dict
     name: str
-    threads: int | None = 1
     metrics: tuple[str, ...] | None = None  # registered metrics kept (default all; the others' columns are None)
+    stl: str | None = None  # an STL specification: each row also holds its ``robustness`` (the run recorded)
 
     @property
     def size(self) -> int:
@@ -59,6 +60,7 @@ def make_tasks(
     extra: dict | None = None,
     per_task: int | None = None,
     metrics: tuple[str, ...] | None = None,
+    stl: str | None = None,
 ):
     """Split ``points`` into tasks of batches of at most ``per_task`` runs (``study.batch``, default
     :data:`TASK_RUNS`), each task about :data:`TASK_COST` single runs of work (a study's ``batch``
@@ -82,18 +84,18 @@ def make_tasks(
     tasks, current, cost = [], [], 0.0
     for batch in batches:
         if current and cost + batch_cost(len(batch)) > budget:
-            tasks.append(_task(plan, current, extra, metrics))
+            tasks.append(_task(plan, current, extra, metrics, stl))
             current, cost = [], 0.0
         current.append(batch)
         cost += batch_cost(len(batch))
     if current:
-        tasks.append(_task(plan, current, extra, metrics))
+        tasks.append(_task(plan, current, extra, metrics, stl))
     return tasks
 
 
-def _task(plan: StudyPlan, batches: list, extra: dict, metrics) -> Task:
+def _task(plan: StudyPlan, batches: list, extra: dict, metrics, stl) -> Task:
     name = hashlib.sha256("".join(p.run for b in batches for p in b).encode()).hexdigest()[:16]
-    return Task(plan.base, tuple(batches), plan.study.perturb, extra, name, metrics=metrics)
+    return Task(plan.base, tuple(batches), plan.study.perturb, extra, name, metrics=metrics, stl=stl)
 
 
 def row_of(point: RunPoint, version: str, values: dict | None = None, error: str | None = None) -> dict:
@@ -111,10 +113,7 @@ def run_task(task: Task) -> list[dict]:
     ``error`` and the one-line message; the others go on."""
     from swarmfield import __version__
 
-    if task.threads is not None:  # one process per core: the kernels' own threads would only contend
-        import numba
-
-        numba.set_num_threads(min(task.threads, numba.config.NUMBA_NUM_THREADS))
+    one_thread_in_a_worker()
     rows = []
     for batch in task.batches:
         rows.extend(_run_batch(task, batch, __version__))
@@ -136,23 +135,34 @@ def _run_batch(task: Task, batch: tuple[RunPoint, ...], version: str) -> list[di
             ready.append((point, scn, start_of(scn, point, task.perturb)))
         except Exception as exc:  # noqa: BLE001 - a bad value on an axis is that run's error, not the study's
             rows[point.run] = row_of(point, version, error=_message(exc))
+    # an STL robustness needs the recorded signals; otherwise nothing is recorded, every metric on the fly
+    fields = None if task.stl else ()
     if len(ready) > 1:
         x0 = np.stack([s[0] for _, _, s in ready])
         v0 = np.stack([s[1] for _, _, s in ready])
         try:
-            results = simulate_batch(ready[0][1], x0, v0, fields=(), metrics=task.metrics)
+            results = simulate_batch(ready[0][1], x0, v0, fields=fields, metrics=task.metrics)
             for (point, _, _), res in zip(ready, results):
-                rows[point.run] = row_of(point, version, res.online.to_dict())
+                rows[point.run] = _row_of_result(task, point, version, res)
             ready = []
         except Exception:  # noqa: BLE001 - one diverging swarm stops a batch: run each alone to say which
             pass
     for point, scn, (x0, v0) in ready:
         try:
-            res = simulate_batch(scn, x0[None], v0[None], fields=(), metrics=task.metrics)[0]
-            rows[point.run] = row_of(point, version, res.online.to_dict())
+            res = simulate_batch(scn, x0[None], v0[None], fields=fields, metrics=task.metrics)[0]
+            rows[point.run] = _row_of_result(task, point, version, res)
         except Exception as exc:  # noqa: BLE001
             rows[point.run] = row_of(point, version, error=_message(exc))
     return [rows[p.run] for p in batch]
+
+
+def _row_of_result(task: Task, point: RunPoint, version: str, res) -> dict:
+    if task.stl is None:
+        return row_of(point, version, res.online.to_dict())
+    from swarmfield.metrics.summary import summary
+    from swarmfield.studies.stl import robustness
+
+    return {**row_of(point, version, summary(res).to_dict()), "robustness": robustness(task.stl, res)}
 
 
 def run_here(
@@ -165,13 +175,6 @@ def run_here(
     points = plan.points if points is None else points
     rows = {}
     for task in make_tasks(plan, points, extra, metrics=None if metrics is None else tuple(metrics)):
-        for row in run_task(_unthreaded(task)):
+        for row in run_task(task):
             rows[row["run"]] = row
     return [rows[p.run] for p in points]
-
-
-def _unthreaded(task: Task) -> Task:
-    """``task`` keeping this process's kernel threads (it is not one of several worker processes)."""
-    from dataclasses import replace
-
-    return replace(task, threads=None)

@@ -15,7 +15,6 @@ deterministic function of the point searched and the worst point is replayed exa
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import time
@@ -25,17 +24,17 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import Interrupted, ScenarioError
-from swarmfield.metrics.summary import scalar_types, summary
+from swarmfield.metrics.summary import scalar_types
 from swarmfield.results.output import check_destination, staged_directory
-from swarmfield.runtime import stop_requested
-from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_data, scenario_to_yaml
-from swarmfield.studies.cluster import open_executor
-from swarmfield.studies.plan import StudyPlan, batchable_scenario, perturb_dims, plan_study
+from swarmfield.scenario.overrides import value_at
+from swarmfield.studies.cluster import open_executor, stop_poll
+from swarmfield.studies.execute import make_tasks, run_task
+from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_study, start_of
 from swarmfield.studies.spec import integer_key, load_study
 from swarmfield.studies.sweep import NullProgress
 
-__all__ = ["FalsifyReport", "SearchSpace", "falsify", "evaluate_candidates", "margin_of"]
+__all__ = ["FalsifyReport", "SearchSpace", "falsify", "margin_of"]
 
 
 @dataclass
@@ -79,17 +78,16 @@ class SearchSpace:
             offsets.append(out)
         return params, offsets[0], offsets[1]
 
-    def centre(self, base: dict) -> np.ndarray:
-        """The study's own point: each key at its scenario value (clipped to its range), no offset."""
+    def centre(self, scenario) -> np.ndarray:
+        """The study's own point: each key at the scenario's value (clipped to its range; the middle of
+        the range where the key has no single number, e.g. under an absent section), no offset."""
         z = np.full(self.size, 0.5)
         for i, key in enumerate(self.keys):
-            node = base
             try:
-                for part in key.split("."):
-                    node = node[int(part)] if isinstance(node, list) else node[part]
-                z[i] = float(np.clip((float(node) - self.lows[i]) / (self.highs[i] - self.lows[i]), 0.0, 1.0))
-            except (KeyError, IndexError, TypeError, ValueError):
-                pass
+                value = float(value_at(scenario, key))
+            except (AttributeError, IndexError, TypeError, ValueError):
+                continue
+            z[i] = float(np.clip((value - self.lows[i]) / (self.highs[i] - self.lows[i]), 0.0, 1.0))
         return z
 
 
@@ -119,76 +117,6 @@ def margin_of(values: dict) -> float | None:
     return min(parts) if parts else None
 
 
-def _scenario(base: dict, params: dict, seed: int):
-    data = copy.deepcopy(base)
-    scn = load_scenario(data, values={**params, "seed": seed})
-    return scn
-
-
-def evaluate_candidates(job: dict) -> list[dict]:
-    """Run candidates (a Dask task): ``job`` holds ``base``, ``seed``, ``stl`` and ``candidates``
-    (each params, dx, dv). Returns per candidate its robustness, its metrics and a status."""
-    from swarmfield.engine.run import simulate_batch
-    from swarmfield.studies.execute import _message
-
-    if job.get("threads") is not None:
-        import numba
-
-        numba.set_num_threads(min(job["threads"], numba.config.NUMBA_NUM_THREADS))
-    stl = job["stl"]
-    out: list[dict | None] = [None] * len(job["candidates"])
-    groups: dict[str, list[int]] = {}
-    built = {}
-    for i, (params, dx, dv) in enumerate(job["candidates"]):
-        try:
-            scn = _scenario(job["base"], params, job["seed"])
-            arrays = build_swarm(scn, np.random.default_rng(scn.seed))
-            built[i] = (scn, arrays.positions + dx, arrays.velocities + dv)
-        except Exception as exc:  # noqa: BLE001 - a point the scenario refuses: that candidate's error
-            out[i] = {"status": "error", "message": _message(exc), "robustness": None}
-            continue
-        from swarmfield.studies.plan import START_ONLY
-
-        key = json.dumps({k: v for k, v in params.items() if not START_ONLY.match(k)}, sort_keys=True)
-        groups.setdefault(key if batchable_scenario(scn) and stl is None else f"alone-{i}", []).append(i)
-    for members in groups.values():
-        scn = built[members[0]][0]
-        x0 = np.stack([built[i][1] for i in members])
-        v0 = np.stack([built[i][2] for i in members])
-        try:
-            results = simulate_batch(scn, x0, v0, fields=None if stl else ())
-        except Exception:  # noqa: BLE001 - one diverging swarm stops the batch: run each alone
-            results = None
-        for k, i in enumerate(members):
-            try:
-                res = (
-                    results[k]
-                    if results is not None
-                    else simulate_batch(built[i][0], x0[k : k + 1], v0[k : k + 1], fields=None if stl else ())[0]
-                )
-                values = summary(res).to_dict() if stl else res.online.to_dict()
-                if stl:
-                    from swarmfield.studies.stl import robustness
-
-                    rob = robustness(stl, res)
-                else:
-                    rob = margin_of(values)
-                out[i] = {
-                    "status": "ok",
-                    "message": None,
-                    "robustness": rob,
-                    **{key: values.get(key) for key in scalar_types()},
-                }
-            except Exception as exc:  # noqa: BLE001
-                out[i] = {"status": "error", "message": _message(exc), "robustness": None}
-    return out
-
-
-def _poll() -> None:
-    if (signum := stop_requested()) is not None:
-        raise Interrupted(signum)
-
-
 class _Evaluator:
     """Evaluates points of the unit cube on the executor and keeps every evaluation, in order.
 
@@ -202,45 +130,57 @@ class _Evaluator:
     def __init__(self, executor, plan: StudyPlan, space: SearchSpace, stl: str | None, progress):
         self.executor, self.plan, self.space, self.stl, self.progress = executor, plan, space, stl, progress
         self.log: list[dict] = []
+        self.pending = 0  # points submitted and not yet collected (their runs' names are numbered on)
 
     def submit(self, Z: np.ndarray, method: str, largest: int = 64) -> dict:
+        """Start the points ``Z`` (M, size) as study runs with explicit start offsets; a handle for
+        :meth:`collect`. Every run has the study's seed, so its robustness is a function of its point."""
         Z = np.atleast_2d(Z)
-        candidates = [self.space.decode(z) for z in Z]
+        start = len(self.log) + self.pending
+        self.pending += len(Z)
+        points = []
+        for n, z in enumerate(Z):
+            params, dx, dv = self.space.decode(z)
+            points.append(RunPoint(params, 0, f"{method}-{start + n}", self.plan.study.seed, offsets=(dx, dv)))
         parts = max(1, min(-(-len(Z) // self.MIN_TASK), self.executor.workers, len(Z)))
         parts = max(parts, -(-len(Z) // largest))
-        threads = None if self.executor.client is None else 1
-        handles = {}
-        for n, idx in enumerate(np.array_split(np.arange(len(Z)), parts)):
-            if len(idx):
-                job = {
-                    "base": self.plan.base,
-                    "seed": self.plan.study.seed,
-                    "stl": self.stl,
-                    "candidates": [candidates[i] for i in idx],
-                    "threads": threads,
-                }
-                handles[self.executor.submit(evaluate_candidates, job)] = n
-        return {"Z": Z, "candidates": candidates, "method": method, "handles": handles}
+        tasks = make_tasks(self.plan, points, per_task=-(-len(Z) // parts), stl=self.stl)
+        handles = {self.executor.submit(run_task, t): n for n, t in enumerate(tasks)}
+        return {"Z": Z, "points": points, "method": method, "handles": handles}
 
     def collect(self, batch: dict) -> np.ndarray:
-        results: dict[int, list] = {}
+        rows: dict[str, dict] = {}
         pending = set(batch["handles"])
         try:
             while pending:
-                for handle, got in self.executor.wait_any(pending, _poll):
+                for handle, got in self.executor.wait_any(pending, stop_poll):
                     pending.discard(handle)
                     if isinstance(got, BaseException):
                         raise got
-                    results[batch["handles"][handle]] = got
+                    rows.update((r["run"], r) for r in got)
         finally:
             self.executor.cancel(pending)
-        flat = [r for n in sorted(results) for r in results[n]]
-        margins = np.array([np.nan if r["robustness"] is None else r["robustness"] for r in flat])
-        for z, (params, dx, dv), r in zip(batch["Z"], batch["candidates"], flat):
-            self.log.append({"method": batch["method"], "z": z, "params": params, "dx": dx, "dv": dv, **r})
-        bad = sum(r["status"] != "ok" for r in flat)
-        self.progress.advance(len(flat) - bad, bad)
-        return margins
+        self.pending -= len(batch["points"])
+        margins = []
+        for z, point in zip(batch["Z"], batch["points"]):
+            row = rows[point.run]
+            rob = None if row["status"] != "ok" else row["robustness"] if self.stl else margin_of(row)
+            dx, dv = point.offsets
+            self.log.append(
+                {
+                    **row,
+                    "method": batch["method"],
+                    "z": z,
+                    "params": point.params,
+                    "dx": dx,
+                    "dv": dv,
+                    "robustness": rob,
+                }
+            )
+            margins.append(np.nan if rob is None else rob)
+        bad = sum(rows[p.run]["status"] != "ok" for p in batch["points"])
+        self.progress.advance(len(batch["points"]) - bad, bad)
+        return np.array(margins)
 
     def __call__(self, Z: np.ndarray, method: str) -> np.ndarray:
         return self.collect(self.submit(Z, method))
@@ -316,14 +256,15 @@ def _summary(log: list[dict], method: str) -> dict:
 
 def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str) -> str:
     """The replayable scenario of one evaluation: its keys set, its start written out whole."""
-    scn = _scenario(plan.base, entry["params"], plan.study.seed)
-    arrays = build_swarm(scn, np.random.default_rng(scn.seed))
+    point = RunPoint(entry["params"], 0, "counterexample", plan.study.seed, offsets=(entry["dx"], entry["dv"]))
+    scn = plan.scenario(point)
+    x, v = start_of(scn, point, None)
     data = scenario_data(scn)
     swarm = data["swarm"]
     swarm.pop("formation", None)
     swarm.pop("start", None)
-    swarm["positions"] = (arrays.positions + entry["dx"]).tolist()
-    swarm["velocities"] = (arrays.velocities + entry["dv"]).tolist()
+    swarm["positions"] = x.tolist()
+    swarm["velocities"] = v.tolist()
     replay = load_scenario(data)  # what `swarmfield run` will read: checked here
     head = [
         f"# A counterexample of swarmfield falsify: robustness {entry['robustness']!r} ({robustness}).",
@@ -370,7 +311,7 @@ def falsify(
     evaluate = _Evaluator(executor, plan, space, spec.stl, progress)
     try:
         progress.start(budget * (2 if spec.baseline else 1) + 1, 0)
-        z0 = space.centre(plan.base)
+        z0 = space.centre(plan.base_scenario)
         evaluate(z0[None], "nominal")
         baseline = None
         if spec.baseline:  # started first, so that it fills the workers CMA-ES's generations leave idle

@@ -11,6 +11,7 @@ larger one is free of violations, over ``security_violation``), one value per va
 
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.scenario.load import load_scenario
+from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.dataset import read_rows, read_study_file
 from swarmfield.studies.rmin import r_min_from_curve
 
@@ -76,15 +79,12 @@ def _number(column: list, option: str) -> np.ndarray:
 
 
 def _line_at(z: str, base: dict) -> float | None:
+    """Where the metric's security line is: 0 for a margin, c or b (the largest, per agent) of the
+    study's base scenario for a distance, None for any other metric."""
     what = DISTANCE_LINES.get(z)
     if what is None or isinstance(what, float):
         return what
-    swarm = base.get("swarm", {}) if isinstance(base, dict) else {}
-    value = swarm.get(what)
-    if value is None and what == "obstacle_clearance":
-        value = swarm.get("security_distance", 1.0)
-    if value is None:
-        value = 1.0  # the schema's default c
+    value = value_at(load_scenario(copy.deepcopy(base)), f"swarm.{what}")
     return float(max(value)) if isinstance(value, list) else float(value)
 
 

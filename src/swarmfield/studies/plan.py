@@ -72,12 +72,15 @@ def run_seed(study_seed: int, run: str) -> int:
 
 @dataclass(frozen=True)
 class RunPoint:
-    """One run of a study: axis values (key -> value, in the axes' order), repetition, name, seed."""
+    """One run of a study: axis values (key -> value, in the axes' order), repetition, name, seed;
+    ``offsets``: explicit (N, 3) position and velocity offsets of the start (a falsifier's point),
+    instead of the study's seeded ``perturb``."""
 
     params: dict
     repeat: int
     run: str
     seed: int
+    offsets: tuple | None = field(default=None, compare=False)
 
 
 @dataclass
@@ -140,9 +143,12 @@ def materialize(base: dict, point: RunPoint, extra: dict | None = None) -> Scena
 
 def start_of(scn: Scenario, point: RunPoint, perturb) -> tuple[np.ndarray, np.ndarray]:
     """The run's start (N, 3) positions and velocities: the scenario's own (drawn from the run's seed
-    as ``swarmfield run`` draws it), then the study's ``perturb`` drawn from a stream of that seed."""
+    as ``swarmfield run`` draws it), then the point's explicit ``offsets`` if it has them, else the
+    study's ``perturb`` drawn from a stream of that seed."""
     arrays = build_swarm(scn, np.random.default_rng(scn.seed))
     x, v = arrays.positions.copy(), arrays.velocities.copy()
+    if point.offsets is not None:
+        return x + point.offsets[0], v + point.offsets[1]
     if perturb is None:
         return x, v
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(point.seed, spawn_key=key_words("perturb"))))

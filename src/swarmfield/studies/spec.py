@@ -226,25 +226,9 @@ def _unwrap(annotation) -> list:
     return [annotation]
 
 
-def _walk(annotation, parts: list[str]) -> bool:
-    if not parts:
-        return True
-    for t in _unwrap(annotation):
-        origin = typing.get_origin(t)
-        if isinstance(t, type) and issubclass(t, BaseModel):
-            field = t.model_fields.get(parts[0])
-            if field is not None and _walk(field.annotation, parts[1:]):
-                return True
-        elif origin is list and parts[0].isdigit():
-            if _walk(typing.get_args(t)[0] if typing.get_args(t) else Any, parts[1:]):
-                return True
-        elif origin is dict or t is dict or t is Any:
-            return True  # free-form (a law's params): the law checks its own keys
-    return False
-
-
 def _leaves(annotation, parts: list[str]) -> list:
-    """The types a dotted path ends at (empty if it is not a key)."""
+    """The types a dotted path ends at (empty if it is not a key of the schema). Below a free-form
+    mapping (a law's ``params``) any path is a key, of type ``Any``: the law checks its own keys."""
     if not parts:
         return _unwrap(annotation)
     out = []
@@ -254,8 +238,10 @@ def _leaves(annotation, parts: list[str]) -> list:
             field = t.model_fields.get(parts[0])
             if field is not None:
                 out += _leaves(field.annotation, parts[1:])
-        elif origin is list and parts[0].isdigit() and typing.get_args(t):
-            out += _leaves(typing.get_args(t)[0], parts[1:])
+        elif origin is list and parts[0].isdigit():
+            out += _leaves(typing.get_args(t)[0] if typing.get_args(t) else Any, parts[1:])
+        elif origin is dict or t is dict or t is Any:
+            out.append(Any)
     return out
 
 
@@ -278,7 +264,7 @@ def check_scenario_key(path: str, label: str) -> None:
         raise ScenarioError(
             label, "the run's seed comes from the study's seed; use repeat: N for repetitions over seeds"
         )
-    if not _walk(Scenario, parts):
+    if not _leaves(Scenario, parts):
         raise ScenarioError(label, f"{path!r} is not a key of the scenario schema (docs/scenario.md)")
 
 

@@ -14,13 +14,12 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
 from swarmfield.results.output import check_destination
-from swarmfield.runtime import stop_requested
-from swarmfield.studies.cluster import open_executor
+from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
     done_runs,
@@ -129,11 +128,6 @@ def axis_kinds(plan: StudyPlan) -> dict[str, str]:
     return {k: value_kind([p.params[k] for p in plan.points]) for k in plan.axis_keys}
 
 
-def _poll() -> None:
-    if (signum := stop_requested()) is not None:
-        raise Interrupted(signum)
-
-
 def sweep(
     study: str | Path | Study,
     out: str | Path,
@@ -187,12 +181,10 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
         kinds = axis_kinds(plan)
         sch = schema(kinds)
         tasks = make_tasks(plan, missing)
-        if executor.client is None:  # in this process: the kernels keep their threads
-            tasks = [replace(t, threads=None) for t in tasks]
         progress.start(len(plan.points), len(plan.points) - len(missing))
         ok = errors = 0
         try:
-            for task, rows in executor.run(run_task, tasks, _poll):
+            for task, rows in executor.run(run_task, tasks, stop_poll):
                 if isinstance(rows, BaseException):  # a worker died or the task could not run: not a row
                     kept = len(plan.points) - len(missing) + ok + errors
                     raise SwarmfieldError(

@@ -26,9 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import Interrupted, ScenarioError
-from swarmfield.runtime import stop_requested
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
-from swarmfield.studies.cluster import open_executor
+from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.plan import StudyPlan, plan_study
@@ -229,23 +228,11 @@ def tune(
 
 def _rows(executor, plan, params) -> list[dict]:
     rows = []
-    for _, result in executor.run(run_task, _tasks(executor, plan, params), _poll):
+    for _, result in executor.run(run_task, make_tasks(plan, plan.points, params), stop_poll):
         if isinstance(result, BaseException):
             raise result
         rows.extend(result)
     return rows
-
-
-def _tasks(executor, plan, params):
-    from dataclasses import replace
-
-    tasks = make_tasks(plan, plan.points, params)
-    return tasks if executor.client is not None else [replace(t, threads=None) for t in tasks]
-
-
-def _poll() -> None:
-    if (signum := stop_requested()) is not None:
-        raise Interrupted(signum)
 
 
 def _finished(study) -> int:
@@ -269,12 +256,12 @@ def _optimise(study, executor, plan, spec, constraints, distributions, target, p
             while done + len(flight) < target and len(flight) < parallel:
                 trial = study.ask(distributions)
                 trial.set_user_attr("owner", _owner())
-                handles = {executor.submit(run_task, t) for t in _tasks(executor, plan, dict(trial.params))}
+                handles = {executor.submit(run_task, t) for t in make_tasks(plan, plan.points, dict(trial.params))}
                 flight[trial.number] = [trial, handles, []]
                 for h in handles:
                     owner_of[h] = trial.number
             pending = set().union(*(f[1] for f in flight.values()))
-            for handle, result in executor.wait_any(pending, _poll):
+            for handle, result in executor.wait_any(pending, stop_poll):
                 number = owner_of.pop(handle)
                 entry = flight[number]
                 entry[1].discard(handle)
