@@ -106,22 +106,7 @@ class SweptApproach(Metric):
             r = x[n0 : n1 + 1, :, i] - x[n0 : n1 + 1, :, j]  # (steps + 1, B, P, 3)
             d, where = chord_approach(r[:-1], r[1:])
             d = np.where(np.isnan(d), np.inf, d)  # a vanished agent: no pair
-            tt = t[n0 : n1 + 1]
-            flat = d.transpose(1, 0, 2).reshape(B, -1)  # (B, steps * P)
-            best = np.argmin(flat, axis=1)
-            least = flat[np.arange(B), best]
-            margin = (d - threshold[None]).min(axis=(0, 2))
-            self.margin = np.minimum(self.margin, margin)
-            bad = (d < threshold[None]).any(axis=0)  # (B, P)
-            label = (lambda a: a) if ids is None else (lambda a: ids[a])
-            for b in np.flatnonzero(least < self.least.best):
-                n, k = divmod(int(best[b]), d.shape[2])
-                when = tt[n] + where[n, b, k] * (tt[n + 1] - tt[n])
-                self.least.offer(b, least[b], when, label(i[k]), label(j[k]))
-            for b in np.flatnonzero(bad.any(axis=1)):
-                lo = np.minimum(label(i[bad[b]]), label(j[bad[b]]))
-                hi = np.maximum(label(i[bad[b]]), label(j[bad[b]]))
-                self.pairs[b].update(zip(lo.tolist(), hi.tolist()))
+            self._fold(np.arange(B), t[n0 : n1 + 1], d, where, i, j, threshold, ids)
 
     def _tree_step(self, b, t0, t1, x0, x1, nd0, c, ids) -> None:
         """One step of a large swarm: the candidate pairs from a k-d tree (see the module docstring).
@@ -141,22 +126,26 @@ class SweptApproach(Metric):
         if not len(pairs):
             return
         i, j = pairs[:, 0], pairs[:, 1]
-        d, where = chord_approach((x0[i] - x0[j])[None], (x1[i] - x1[j])[None])
-        self._fold(b, np.array([t0, t1]), d, where, i, j, c, ids)
+        d, where = chord_approach((x0[i] - x0[j])[None, None], (x1[i] - x1[j])[None, None])
+        self._fold(np.array([b]), np.array([t0, t1]), d, where, i, j, np.maximum(c[i], c[j])[None], ids)
 
-    def _fold(self, b, t, d, where, i, j, c, ids) -> None:
-        """Fold (steps, P) chord distances of pairs (i, j) over the steps from t[:-1] into swarm b."""
+    def _fold(self, bs, t, d, where, i, j, threshold, ids) -> None:
+        """Fold chord distances ``d`` (steps, len(bs), P) of pairs (i, j), with their thresholds
+        max(c_i, c_j) (len(bs), P), over the steps from t[:-1] into swarms ``bs``."""
         label = (lambda a: a) if ids is None else (lambda a: ids[a])
-        flat = int(np.argmin(d))
-        n, k = divmod(flat, d.shape[1])
-        self.least.offer(b, d[n, k], t[n] + where[n, k] * (t[n + 1] - t[n]), label(i[k]), label(j[k]))
-        threshold = np.maximum(c[i], c[j])
-        self.margin[b] = min(self.margin[b], float(np.min(d - threshold)))
-        bad = (d < threshold).any(axis=0)
-        if bad.any():
-            lo = np.minimum(label(i[bad]), label(j[bad]))
-            hi = np.maximum(label(i[bad]), label(j[bad]))
-            self.pairs[b].update(zip(lo.tolist(), hi.tolist()))
+        flat = d.transpose(1, 0, 2).reshape(len(bs), -1)  # (swarms, steps * P)
+        best = np.argmin(flat, axis=1)
+        least = flat[np.arange(len(bs)), best]
+        self.margin[bs] = np.minimum(self.margin[bs], (d - threshold[None]).min(axis=(0, 2)))
+        bad = (d < threshold[None]).any(axis=0)  # (swarms, P)
+        for m in np.flatnonzero(least < self.least.best[bs]):
+            n, k = divmod(int(best[m]), d.shape[2])
+            when = t[n] + where[n, m, k] * (t[n + 1] - t[n])
+            self.least.offer(int(bs[m]), least[m], when, label(i[k]), label(j[k]))
+        for m in np.flatnonzero(bad.any(axis=1)):
+            lo = np.minimum(label(i[bad[m]]), label(j[bad[m]]))
+            hi = np.maximum(label(i[bad[m]]), label(j[bad[m]]))
+            self.pairs[int(bs[m])].update(zip(lo.tolist(), hi.tolist()))
 
     def result(self, b: int, ids=None) -> dict:
         pairs = [list(p) for p in sorted(self.pairs[b])]

@@ -27,9 +27,6 @@ __all__ = ["Task", "make_tasks", "run_task", "run_here", "row_of", "TASK_RUNS"]
 TASK_RUNS = 128
 BATCH_COST_RUNS = 16
 
-#: A task holds about this much work, in single runs: one full batch, or several single runs.
-TASK_COST = 1 + TASK_RUNS / BATCH_COST_RUNS
-
 
 def batch_cost(size: int) -> float:
     """The work of one batch of ``size`` small-swarm runs, in single runs (measured: Case I, 2026-12)."""
@@ -49,10 +46,6 @@ class Task:
     metrics: tuple[str, ...] | None = None  # registered metrics kept (default all; the others' columns are None)
     stl: str | None = None  # an STL specification: each row also holds its ``robustness`` (the run recorded)
 
-    @property
-    def size(self) -> int:
-        return sum(len(b) for b in self.batches)
-
 
 def make_tasks(
     plan: StudyPlan,
@@ -63,8 +56,8 @@ def make_tasks(
     stl: str | None = None,
 ):
     """Split ``points`` into tasks of batches of at most ``per_task`` runs (``study.batch``, default
-    :data:`TASK_RUNS`), each task about :data:`TASK_COST` single runs of work (a study's ``batch``
-    makes each task one batch of that many runs, or that many single runs).
+    :data:`TASK_RUNS`), each task the work of one full batch (:func:`batch_cost`): one batch of
+    ``per_task`` runs, or as many single runs as cost the same.
 
     Runs that can share a batch (:meth:`StudyPlan.batchable`, same :meth:`StudyPlan.group_key`) are
     batched together in the study's order; the others are batches of one, several to a task. The
@@ -79,8 +72,7 @@ def make_tasks(
         batches = [tuple(g[i : i + per_task]) for g in groups.values() for i in range(0, len(g), per_task)]
     else:
         batches = [(p,) for p in points]
-    # a study's own ``batch`` fixes the task too (one batch per task: its runs, or that many single runs)
-    budget = batch_cost(per_task) if (per_task != TASK_RUNS or plan.study.batch) else TASK_COST
+    budget = batch_cost(per_task)  # one full batch, or as many single runs as cost the same
     tasks, current, cost = [], [], 0.0
     for batch in batches:
         if current and cost + batch_cost(len(batch)) > budget:

@@ -324,20 +324,16 @@ def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, w
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     feasible = [t for t in complete if _feasible(t)]
     _write_trials(out / "trials.parquet", trials, spec)
-    best, pareto = None, []
-    if feasible:
-        if len(spec.objectives) == 1:
-            sign = 1.0 if spec.objectives[0].direction == "minimize" else -1.0
-            top = min(feasible, key=lambda t: (sign * t.values[0], t.number))
-            best = _trial_dict(top, spec)
-        else:
-            front = [t for t in study.best_trials if _feasible(t)]
-            pareto = [_trial_dict(t, spec) for t in sorted(front, key=lambda t: t.number)]
-            sign = 1.0 if spec.objectives[0].direction == "minimize" else -1.0
-            top = min(front, key=lambda t: (sign * t.values[0], t.number)) if front else None
-            best = None if top is None else _trial_dict(top, spec)
-        if best is not None:
-            _write_best(out / "best.yaml", plan, spec, best, baseline)
+    pareto = []
+    candidates = feasible  # one objective: the best feasible trial
+    if len(spec.objectives) > 1 and feasible:  # several: the feasible Pareto front, its best on the first
+        candidates = sorted((t for t in study.best_trials if _feasible(t)), key=lambda t: t.number)
+        pareto = [_trial_dict(t, spec) for t in candidates]
+    sign = 1.0 if spec.objectives[0].direction == "minimize" else -1.0
+    top = min(candidates, key=lambda t: (sign * t.values[0], t.number)) if candidates else None
+    best = None if top is None else _trial_dict(top, spec)
+    if best is not None:
+        _write_best(out / "best.yaml", plan, spec, best, baseline)
     _figures(out, complete, spec, baseline)
     return TuneReport(
         out=str(out),
