@@ -9,6 +9,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest
 
+from browser import browser  # noqa: E402, F401 - the headless Chromium fixture (tests/browser.py)
 from swarmfield.engine.run import simulate
 from swarmfield.scenario.load import load_scenario
 

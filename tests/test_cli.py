@@ -142,9 +142,10 @@ def test_show_unknown(capsys):
 
 
 @pytest.mark.heavy
-def test_reproduce_quick(tmp_path, capsys):
+def test_reproduce_quick(tmp_path, capsys, request):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
+    assert (out / "report.html").is_file()
     report = (out / "report.md").read_text()
     for text in (
         "Table 2.1",
@@ -161,6 +162,10 @@ def test_reproduce_quick(tmp_path, capsys):
     pngs = {p.name for p in out.glob("*.png")}
     for k in range(1, 13):
         assert any(name.startswith(f"fig2_{k:02d}") for name in pngs), k
+    # last, as it may skip where no browser is installed: report.html in a real Chromium
+    from browser import check_reproduction_report
+
+    check_reproduction_report(request.getfixturevalue("browser"), out)
 
 
 def test_human_summary_of_a_large_swarm_is_short(capsys):
@@ -200,7 +205,9 @@ def test_compare_runs_the_small_matrix_unless_asked(monkeypatch, tmp_path):
     import swarmfield.studies.compare as compare_mod
 
     seen = {}
-    monkeypatch.setattr(compare_mod, "compare", lambda laws, scenarios, safety, out, log: seen.update(s=scenarios))
+    monkeypatch.setattr(
+        compare_mod, "compare", lambda laws, scenarios, safety, out, log, progress: seen.update(s=scenarios)
+    )
     assert main(["compare", "--out", str(tmp_path / "c")]) == 0
     assert tuple(seen["s"]) == compare_mod.DEFAULT_SCENARIOS
     assert "lattices_90" not in seen["s"] and "head_on" not in seen["s"]

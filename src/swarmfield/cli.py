@@ -84,18 +84,38 @@ def _console():
     return Console()
 
 
+QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
+FpsOption = Annotated[float, typer.Option("--fps", help="Video frames per second (of video).")]
+SpeedOption = Annotated[float, typer.Option("--speed", help="Simulated seconds per second of video.")]
+GifOption = Annotated[bool, typer.Option("--gif", help="An animated GIF (lighter) instead of the MP4.")]
+
+
 @_command()
 def run(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     set_: SetOption = None,
     json_: JsonOption = False,
     out: Annotated[
-        Path | None, typer.Option("--out", help="Write trajectory, metrics and figures here (a new or empty folder).")
+        Path | None,
+        typer.Option("--out", help="Write trajectory, metrics, figures and report.html here (a new or empty folder)."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace a non-empty --out folder (whole, at once).")] = False,
     per_agent: Annotated[
         bool, typer.Option("--per-agent", help="With --json: also the per-agent arrays (one value per agent).")
     ] = False,
+    video: Annotated[
+        bool, typer.Option("--video", help="With --out: also swarm.mp4 (or swarm.gif with --gif).")
+    ] = False,
+    gif: GifOption = False,
+    fps: FpsOption = 30.0,
+    speed: SpeedOption = 1.0,
+    view: Annotated[
+        bool,
+        typer.Option(
+            "--view", help="Stream the run to the rerun viewer (swarmfield[view]); without a display, save a .rrd."
+        ),
+    ] = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
@@ -103,13 +123,30 @@ def run(
     from swarmfield.metrics.summary import split_per_agent, summary, table_rows  # lazy
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.video import VideoOptions  # lazy
 
+    if (video or gif) and out is None:
+        raise ScenarioError("--video", "needs --out DIR (the video is written into the run's folder)")
+    options = VideoOptions(fps, speed, gif) if (video or gif) else None
     scn = load_scenario(scenario, set_ or [])
-    if out is not None:
-        result, metrics, written = run_to_directory(scn, out, force)
-    else:
-        result = simulate(scn)
-        metrics, written = summary(result), []
+    live = None
+    if view and out is None:
+        from swarmfield.view.live import LiveView  # lazy
+
+        live = LiveView.open(scn)
+    bars = bars_for(scn.name, quiet or json_)
+    watchers = () if live is None else (live,)
+    try:
+        if out is not None:
+            result, metrics, written = run_to_directory(scn, out, force, bars, options, view=view)
+        else:
+            result = simulate(scn, observers=watchers, progress=bars)
+            metrics, written = summary(result), []
+    finally:
+        bars.close()
+        if live is not None:
+            live.close()
     if json_:
         print(json_dumps(metrics.to_dict() if per_agent else split_per_agent(metrics)[0]))
         return
@@ -130,6 +167,33 @@ def run(
     con.print(table)
     if out is not None:
         con.print(f"wrote {', '.join(written)} to {out}")
+    if live is not None and live.saved is not None:
+        con.print(f"live view recorded to {live.saved} (open it with: rerun {live.saved})")
+    elif view and out is not None and "swarm.rrd" in written:
+        con.print(f"live view recorded to {out / 'swarm.rrd'} (open it with: rerun {out / 'swarm.rrd'})")
+
+
+@_command()
+def animate(
+    run_dir: Annotated[Path, typer.Argument(help="A run's folder (from run --out).")],
+    gif: GifOption = False,
+    fps: FpsOption = 30.0,
+    speed: SpeedOption = 1.0,
+    out: Annotated[Path | None, typer.Option("--out", help="The video file (default RUN_DIR/swarm.mp4).")] = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Draw swarm.mp4 (or swarm.gif) of a run's folder."""
+    from swarmfield.engine.to_directory import animate as draw  # lazy
+    from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.video import VideoOptions  # lazy
+
+    options = VideoOptions(fps, speed, gif)
+    bars = bars_for("animate", quiet)
+    try:
+        path = draw(run_dir, options, bars, out)
+    finally:
+        bars.close()
+    print(f"wrote {path}")
 
 
 def _fmt(x, depth: int = 0) -> str:
@@ -154,6 +218,7 @@ def rmin_cmd(
     radii: Annotated[str, typer.Option("--radii", help="Grid of start radii START:STOP:STEP, m.")],
     set_: SetOption = None,
     json_: JsonOption = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
     from swarmfield.results.output import json_dumps  # lazy
@@ -162,7 +227,7 @@ def rmin_cmd(
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
-    res = rmin(scn, grid)
+    res = _under_bars("rmin", quiet or json_, lambda bars: _rmin_with(bars, scn, grid, rmin))
     if json_:
         print(json_dumps(res.to_dict()))
         return
@@ -176,17 +241,40 @@ def rmin_cmd(
     _console().print(table)
 
 
+def _under_bars(label: str, quiet: bool, fn):
+    """``fn(bars)`` with progress bars on a terminal (none with --quiet, --json or a pipe), closed after."""
+    from swarmfield.view.progress import bars_for  # lazy
+
+    bars = bars_for(label, quiet)
+    try:
+        return fn(bars)
+    finally:
+        bars.close()
+
+
+def _rmin_with(bars, scn, grid, rmin):
+    bars.section(scn.name, len(grid))
+    return rmin(scn, grid, bars)
+
+
 @_command()
 def reproduce(
-    out: Annotated[Path, typer.Option("--out", help="Folder for report.md and figures.")] = Path("reproduction"),
+    out: Annotated[Path, typer.Option("--out", help="Folder for report.md, report.html and figures.")] = Path(
+        "reproduction"
+    ),
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
+    quiet: QuietOption = False,
 ) -> None:
-    """Reproduce the thesis's Chapter 2 results and write report.md."""
+    """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
     from swarmfield.studies.reproduce import reproduce as run_reproduction  # lazy
 
     con = _console()
-    path = run_reproduction(out, quick=quick, log=lambda msg: con.print(msg))
-    con.print(f"report written to {path}")
+    path = _under_bars(
+        "reproduce",
+        quiet,
+        lambda bars: run_reproduction(out, quick=quick, log=lambda msg: con.print(msg), progress=bars),
+    )
+    con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
 
 def _names(values: list[str] | None) -> list[str] | None:
@@ -209,9 +297,10 @@ def compare(
         ),
     ] = None,
     safety: Annotated[list[str] | None, typer.Option("--safety", help="none, cbf or both (default: both).")] = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv and figures.")] = Path(
-        "comparison"
-    ),
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv, report.html and figures.")
+    ] = Path("comparison"),
+    quiet: QuietOption = False,
 ) -> None:
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
     from swarmfield.studies.compare import DEFAULT_LAWS, DEFAULT_SCENARIOS, SAFETY, SCENARIOS  # lazy
@@ -219,14 +308,19 @@ def compare(
 
     con = _console()
     chosen = _names(scenarios) or DEFAULT_SCENARIOS
-    run_compare(
-        _names(laws) or DEFAULT_LAWS,
-        tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
-        _names(safety) or SAFETY,
-        out,
-        log=lambda msg: con.print(msg, highlight=False),
+    _under_bars(
+        "compare",
+        quiet,
+        lambda bars: run_compare(
+            _names(laws) or DEFAULT_LAWS,
+            tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
+            _names(safety) or SAFETY,
+            out,
+            log=lambda msg: con.print(msg, highlight=False),
+            progress=bars,
+        ),
     )
-    con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and {out / 'figures'}")
+    con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'}, {out / 'report.html'} and {out / 'figures'}")
 
 
 def _levels(option: str, text: str | None):
@@ -273,9 +367,10 @@ def degrade(
         float, typer.Option("--beyond", help="Draw errors this many times the declared bounds (with --declare).")
     ] = 1.0,
     set_: SetOption = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv and figures.")] = Path(
-        "degrade"
-    ),
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv, report.html and figures.")
+    ] = Path("degrade"),
+    quiet: QuietOption = False,
 ) -> None:
     """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
     from swarmfield.studies.degrade import DEFAULT_LEVELS  # lazy
@@ -289,20 +384,25 @@ def degrade(
     }
     levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
     con = _console()
-    run_degrade(
-        scenario,
-        _names(laws) or ("thesis",),
-        levels,
-        set_ or [],
-        timeout,
-        out,
-        log=lambda msg: con.print(msg, highlight=False),
-        predict=predict,
-        noise=noise,
-        declare=declare,
-        beyond=beyond,
+    _under_bars(
+        "degrade",
+        quiet,
+        lambda bars: run_degrade(
+            scenario,
+            _names(laws) or ("thesis",),
+            levels,
+            set_ or [],
+            timeout,
+            out,
+            log=lambda msg: con.print(msg, highlight=False),
+            predict=predict,
+            noise=noise,
+            declare=declare,
+            beyond=beyond,
+            progress=bars,
+        ),
     )
-    con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'} and {out / 'figures'}")
+    con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'}, {out / 'report.html'} and {out / 'figures'}")
 
 
 @_command("bench")
@@ -319,13 +419,14 @@ def bench_cmd(
     runs: Annotated[int, typer.Option("--runs", help="With --batch: Case I runs through sweep.")] = 1000,
     workers: WorkersOption = None,
     json_: JsonOption = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.bench import bench  # lazy
 
     if batch:
-        _bench_batch(runs, workers, json_)
+        _under_bars("bench --batch", quiet or json_, lambda bars: _bench_batch(runs, workers, json_, bars))
         return
 
     try:
@@ -339,8 +440,17 @@ def bench_cmd(
     if steps < 1:
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     con = _console()
-    report = bench(
-        ns, dim=dim, steps=steps, baseline=not no_baseline, log=(lambda m: None) if json_ else (lambda m: con.print(m))
+    report = _under_bars(
+        "bench",
+        quiet or json_,
+        lambda bars: bench(
+            ns,
+            dim=dim,
+            steps=steps,
+            baseline=not no_baseline,
+            log=(lambda m: None) if json_ else (lambda m: con.print(m)),
+            progress=bars,
+        ),
     )
     if json_:
         print(json_dumps(report))
@@ -372,7 +482,7 @@ def bench_cmd(
     con.print(table)
 
 
-def _bench_batch(runs: int, workers: int | None, json_: bool) -> None:
+def _bench_batch(runs: int, workers: int | None, json_: bool, bars) -> None:
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.bench_batch import batch_throughput  # lazy
 
@@ -381,7 +491,7 @@ def _bench_batch(runs: int, workers: int | None, json_: bool) -> None:
     if workers is not None and workers < 1:
         raise ScenarioError("--workers", f"a local cluster needs at least 1 process, got {workers}")
     con = _console()
-    r = batch_throughput(runs, workers, log=(lambda m: None) if json_ else (lambda m: con.print(m)))
+    r = batch_throughput(runs, workers, log=(lambda m: None) if json_ else (lambda m: con.print(m)), progress=bars)
     if json_:
         print(json_dumps(r))
         return
@@ -431,7 +541,6 @@ WorkersOption = Annotated[
 SchedulerOption = Annotated[
     str | None, typer.Option("--scheduler", help="Address of a running Dask scheduler, e.g. tcp://HOST:8786.")
 ]
-QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
 
 
 def _with_progress(label: str, quiet: bool, fn):

@@ -27,7 +27,9 @@ def test_the_band_is_the_least_median_and_greatest_nearest_distance():
     assert len(fig.axes) == 1  # one panel, not one per agent with N - 1 lines each
 
 
-def test_a_small_swarm_keeps_the_thesis_figure():
+def test_a_small_swarm_keeps_the_thesis_figure_where_asked():
     res = simulate(load_scenario("case1", ["duration=0.1"]))
-    fig = plots.relative_distances(res)
+    fig = plots.relative_distances(res, every_pair=True)  # the reproduction's Fig. 2.4
     assert sum(ax.has_data() for ax in fig.axes) == 5
+    fig = plots.relative_distances(res)  # otherwise one panel: each agent's nearest neighbour
+    assert len(fig.axes) == 1 and len(fig.axes[0].get_lines()) == 5 + 1  # five agents and c

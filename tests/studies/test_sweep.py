@@ -494,6 +494,22 @@ def test_plot_curve_over_one_axis(small_dataset, tmp_path):
     assert m.r_min is not None and None in m.r_min
 
 
+def test_plot_writes_an_interactive_map_that_opens_in_a_browser(small_dataset, tmp_path, browser):
+    from browser import Page
+
+    from swarmfield.studies.maps import write_map
+
+    path, m = write_map(small_dataset, "swarm.formation.ring.radius", "min_distance", out=tmp_path / "c.png")
+    page = Page(browser, path.with_suffix(".html"))
+    assert page.traces() == {"map": 3}  # the band's two edges and the mean
+    ys = page.evaluate("() => Array.from(document.getElementById('map')._fullData[2].y)")
+    np.testing.assert_allclose(ys, m.values, rtol=1e-12)
+    hover = page.evaluate("() => document.getElementById('map')._fullData[2].text[0]")
+    assert "swarm.formation.ring.radius" in hover and "2 rows" in hover
+    assert page.errors == []
+    page.close()
+
+
 def test_a_folder_of_other_columns_is_not_resumed(tmp_path):
     import json
 

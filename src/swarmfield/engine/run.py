@@ -52,6 +52,7 @@ from swarmfield.scenario.generators import SwarmArrays, build_swarm, target_arra
 from swarmfield.sensing.cells import CellList
 from swarmfield.sensing.neighbourhood import k_nearest
 from swarmfield.sensing.obstacles import ObstacleGeometry
+from swarmfield.view.progress import SimulatedTime
 
 __all__ = ["simulate", "simulate_batch", "preflight", "RESORT_EVERY"]
 
@@ -59,14 +60,20 @@ __all__ = ["simulate", "simulate_batch", "preflight", "RESORT_EVERY"]
 RESORT_EVERY = 50
 
 
-def simulate(scn: Scenario, stream_to: str | None = None) -> SimulationResult:
+def simulate(scn: Scenario, stream_to: str | None = None, observers: tuple = (), progress=None) -> SimulationResult:
     """Run one scenario. Same scenario, same result, bit for bit.
 
     ``stream_to``: write the kept samples (``recording``) to this Parquet
     file in chunks instead of holding them in memory; the result then holds
     no trajectory arrays, only the metrics of every step.
+    ``observers``: more watchers of every sample (``update(samples)``, the
+    :class:`~swarmfield.metrics.sample.Observer` contract): a progress bar, a
+    video's frame stream, a live view. They read the run and change nothing in it.
+    ``progress``: a bar (:mod:`swarmfield.view.progress`) advanced in simulated seconds.
     """
-    return simulate_batch(scn, stream_to=stream_to)[0]
+    if progress is not None:
+        observers = (SimulatedTime(progress, "run", scn.duration), *observers)
+    return simulate_batch(scn, stream_to=stream_to, observers=observers)[0]
 
 
 def preflight(scn: Scenario, streamed: bool = False) -> RunEstimate:
@@ -367,6 +374,7 @@ def simulate_batch(
     fields: tuple[str, ...] | None = None,
     stream_to: str | None = None,
     metrics: list[str] | None = None,
+    observers: tuple = (),
 ) -> list[SimulationResult]:
     """Run B independent swarms that share ``scn``'s settings.
 
@@ -385,6 +393,7 @@ def simulate_batch(
     metrics : names in :data:`~swarmfield.registry.METRICS`, optional
         With a partial or empty record, keep only these on the fly (default all): a study that
         needs two metrics of many runs does not pay for the others.
+    observers : more watchers of every sample, after the recorder and the metrics (see :func:`simulate`).
 
     Returns
     -------
@@ -393,6 +402,7 @@ def simulate_batch(
     batch = 1 if positions is None else int(np.shape(positions)[0])
     check_budget(scn, batch, streamed=stream_to is not None, fields=None if fields is None else tuple(fields))
     run = _build(scn, positions, velocities, fields, stream_to, metrics)
+    run.observers.extend(observers)
     try:
         _steps(run)
     except KeyboardInterrupt as exc:  # Ctrl-C, or a stop the CLI asked for: close the stream, say how far

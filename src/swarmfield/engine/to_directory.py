@@ -1,50 +1,92 @@
-"""``run --out``: simulate a scenario and write its folder (trajectory, metrics, scenario, figures)."""
+"""``run --out``: simulate a scenario and write its folder (trajectory, metrics, scenario, figures,
+``report.html``, and on request ``swarm.mp4`` or ``swarm.gif``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import yaml
+
 from swarmfield.engine.run import simulate
-from swarmfield.errors import Interrupted
+from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import summary as summarize
 from swarmfield.results import plots
-from swarmfield.results.output import (
-    FIGURE_ROWS,
-    check_destination,
-    json_dumps,
-    staged_directory,
-    write_metrics,
-    write_run,
-)
+from swarmfield.results.output import FIGURE_ROWS, check_destination, json_dumps, staged_directory, write_metrics
 from swarmfield.results.result import read_result
-from swarmfield.scenario.load import scenario_to_yaml
+from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.view.frames import FrameStream, frame_times
+from swarmfield.view.html import run_report
+from swarmfield.view.live import LiveView
+from swarmfield.view.progress import SILENT
+from swarmfield.view.video import Decor, VideoOptions, write_video
 
-__all__ = ["run_to_directory"]
+__all__ = ["run_to_directory", "animate"]
+
+#: The figures drawn from a streamed (partial) record, by file stem.
+STREAMED_FIGURES = {
+    "trajectories": "trajectories",
+    "distances": "relative_distances",
+    "velocities": "velocity_components",
+    "control": "control_effort",
+    "potential": "lyapunov",
+}
 
 
-def run_to_directory(scn, dest: str | Path, force: bool = False):
-    """Simulate ``scn`` and write its files to ``dest`` (see :func:`write_run`).
+def _frames_in_record(scn, times) -> bool:
+    """Whether the run's own record holds every agent at every frame's sample."""
+    rc = scn.recording
+    if rc.agents is not None:
+        return False
+    steps = round(scn.duration / scn.dt)
+    frame_steps = {min(int(-(-t // scn.dt)) if t else 0, steps) for t in times}
+    return all(s % rc.every == 0 or s == steps for s in frame_steps)
 
-    When ``scn.recording`` keeps only part of the run, the trajectory is
-    streamed to ``trajectory.parquet`` while the run goes, and the figures
-    are drawn from what was kept. Returns (result, summary, names written).
 
-    ``dest`` must be new or empty unless ``force`` (then it is replaced whole). An interrupted stream
-    (:class:`~swarmfield.errors.Interrupted`) keeps the rows written, a valid Parquet file, in
-    ``dest`` with a ``metrics.json`` of ``"complete": false`` and the time reached.
+def run_to_directory(
+    scn,
+    dest: str | Path,
+    force: bool = False,
+    progress=SILENT,
+    video: VideoOptions | None = None,
+    observers: tuple = (),
+    view: bool = False,
+):
+    """Simulate ``scn`` and write its files to ``dest``.
+
+    ``trajectory.parquet`` (what ``recording`` keeps; streamed while the run goes when it keeps
+    part of the run), ``metrics.json`` and ``agents.parquet``, ``scenario.yaml`` (as it ran),
+    the PNG figures (when the record is small enough to draw, :data:`FIGURE_ROWS`),
+    ``report.html`` (:func:`swarmfield.view.html.run_report`) and, with ``video``, the animation
+    (:mod:`swarmfield.view.video`); when the record does not hold every agent at every frame,
+    the frames are streamed to ``frames.parquet`` during the run. ``progress`` gets a bar in
+    simulated seconds and one in frames; ``observers`` watch the run too. ``view``: stream the run
+    to the rerun viewer (:mod:`swarmfield.view.live`), or where there is no display record it to
+    ``swarm.rrd`` in the folder. Returns (result, summary, names written).
+
+    ``dest`` must be new or empty unless ``force`` (then it is replaced whole). An interrupted
+    stream (:class:`~swarmfield.errors.Interrupted`) keeps the rows written, a valid Parquet file,
+    in ``dest`` with a ``metrics.json`` of ``"complete": false`` and the time reached.
     """
 
     rc = scn.recording
     check_destination(dest, force)  # before the run, not after it
-    if rc.every == 1 and rc.agents is None:
-        result = simulate(scn)
-        metrics = summarize(result)
-        return result, metrics, write_run(result, metrics, dest, force)
+    streamed = not (rc.every == 1 and rc.agents is None)
+    times = None if video is None else frame_times(scn.duration, video.fps, video.speed)
     with staged_directory(dest, force) as stage:
         path = stage / "trajectory.parquet"
+        stream = None
+        if video is not None and not _frames_in_record(scn, times):
+            stream = FrameStream(stage / "frames.parquet", times, scn.dt)
+        live = None
+        if view:
+            live = LiveView.open(scn, stage / "swarm.rrd")
+        watchers = tuple(observers) + (() if stream is None else (stream,)) + (() if live is None else (live,))
         try:
-            result = simulate(scn, stream_to=str(path))
+            result = simulate(scn, stream_to=str(path) if streamed else None, observers=watchers, progress=progress)
         except Interrupted as exc:  # keep the rows written, marked partial (staged_directory moves them in)
+            if not streamed:
+                raise
             (stage / "metrics.json").write_text(
                 json_dumps({"complete": False, "t_reached": exc.t_reached, "duration": scn.duration}) + "\n"
             )
@@ -52,25 +94,55 @@ def run_to_directory(scn, dest: str | Path, force: bool = False):
             (stage / ".partial").touch()
             exc.kept = str(dest)
             raise
+        finally:
+            if stream is not None:
+                stream.close()
+            if live is not None:
+                live.close()
         metrics = summarize(result)
+        if not streamed:
+            result.write_parquet(path)
         write_metrics(stage, metrics.to_dict())
         (stage / "scenario.yaml").write_text(scenario_to_yaml(result.scenario))  # as it ran (auto resolved)
         n_sel = scn.n_agents if rc.agents is None else len(rc.agents)
-        if len(result.t) * n_sel <= FIGURE_ROWS:
-            kept = read_result(path)
-            drawn = ("trajectories", "velocities", "control") + (
-                ("potential",) if scn.controller.law == "thesis" else ()
-            )
-            for name in drawn:
-                fig = getattr(
-                    plots,
-                    {
-                        "trajectories": "trajectories",
-                        "velocities": "velocity_components",
-                        "control": "control_effort",
-                        "potential": "lyapunov",
-                    }[name],
-                )(kept)
+        kept = None
+        if not streamed:
+            kept = result
+            for name, fig in plots.standard_figures(result, scn.name).items():
                 plots.save(fig, stage / f"{name}.png")
+        elif len(result.t) * n_sel <= FIGURE_ROWS:
+            kept = read_result(path)
+            for name, fn in STREAMED_FIGURES.items():
+                if name != "potential" or scn.controller.law == "thesis":
+                    plots.save(getattr(plots, fn)(kept, f"{scn.name}: {name}"), stage / f"{name}.png")
+        (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn), encoding="utf-8")
+        if video is not None:
+            source = stage / ("frames.parquet" if stream is not None else "trajectory.parquet")
+            progress.section("video", len(times), unit="frames")
+            c = None if stream is not None else build_swarm(scn).security_distance
+            name = "swarm.gif" if video.gif else "swarm.mp4"
+            write_video(source, stage / name, Decor.of(scn), times, video, c, progress)
         names = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
     return result, metrics, names
+
+
+def animate(folder: str | Path, video: VideoOptions, progress=SILENT, out: str | Path | None = None) -> Path:
+    """Draw ``swarm.mp4`` (or ``.gif``) of a run's folder (``run --out``); return its path.
+
+    The frames come from the folder's ``frames.parquet`` when it has one, else from its
+    ``trajectory.parquet`` (the agents it recorded; each agent's colour needs every agent).
+    """
+    folder = Path(folder)
+    for need in ("scenario.yaml", "trajectory.parquet"):
+        if not (folder / need).is_file():
+            raise ScenarioError("RUN_DIR", f"{str(folder)!r} has no {need}: give a folder written by run --out")
+    scn = load_scenario(yaml.safe_load((folder / "scenario.yaml").read_text()))
+    frames = folder / "frames.parquet"
+    source = frames if frames.is_file() else folder / "trajectory.parquet"
+    whole = not frames.is_file() and scn.recording.agents is None
+    c = build_swarm(scn).security_distance if whole else None
+    path = Path(out) if out is not None else folder / ("swarm.gif" if video.gif else "swarm.mp4")
+    times = frame_times(scn.duration, video.fps, video.speed)
+    progress.section("video", len(times), unit="frames")
+    write_video(source, path, Decor.of(scn), times, video, c, progress)
+    return path

@@ -6,6 +6,8 @@ finished :class:`~swarmfield.results.result.SimulationResult`.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -20,6 +22,7 @@ from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.targets import command_kind, target_velocities
 
 __all__ = [
+    "nearest_distances",
     "potential_shapes",
     "initial_configuration",
     "trajectories",
@@ -41,9 +44,33 @@ def _labels(result: SimulationResult) -> list[int]:
     return [int(a) + 1 for a in result.agents]
 
 
+def _recorded(result: SimulationResult, per_agent: np.ndarray) -> np.ndarray:
+    """A per-agent parameter (of every agent) for the recorded agents only."""
+    per_agent = np.asarray(per_agent)
+    return per_agent if result.agents is None else per_agent[np.asarray(result.agents)]
+
+
 def _agent_colors(n: int):
     cmap = plt.get_cmap("tab10" if n <= 10 else "viridis")
     return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+
+
+#: Up to this many recorded agents a figure draws (and labels) one curve per agent; above, a band.
+CURVES_UP_TO = 12
+
+
+def _seconds(t: float) -> str:
+    """A time for a caption, in ms below a second: '5 ms', '0.25 s', '12 s'."""
+    return f"{t * 1e3:.3g} ms" if t < 1 else f"{t:.3g} s"
+
+
+def _band(ax, t, values, color="C0", label="agents", log=False):
+    """The least, median and greatest over the agents (axis 1) of ``values`` (S, n), NaN ignored."""
+    lo, mid, hi = (np.nanmin(values, axis=1), np.nanmedian(values, axis=1), np.nanmax(values, axis=1))
+    if log:
+        lo, mid, hi = (np.maximum(a, 1e-12) for a in (lo, mid, hi))
+    ax.fill_between(t, lo, hi, color=color, alpha=0.25, lw=0, label=f"{label}: least to greatest")
+    ax.plot(t, mid, color=color, lw=1, label=f"{label}: median")
 
 
 def potential_shapes(ps=(1, 2, 3), D_max: float = 10.0):
@@ -56,24 +83,35 @@ def potential_shapes(ps=(1, 2, 3), D_max: float = 10.0):
         fam = POTENTIALS.get(name)
         for p in ps:
             ax.plot(D, fam.value(D, p), label=f"p = {p}")
-        ax.set_ylabel("V_r")
+        ax.set_ylabel("V_r (dimensionless)")
         ax.set_title(f"{name}: V_r = {label}")
+        ax.grid(True, alpha=0.3)
         ax.legend()
         if name == "gradient":
             ax.set_ylim(0, 5)
-    axes[-1].set_xlabel("D_ij")
+    axes[-1].set_xlabel("D_ij = (|x_i - x_j|^2 - c^2)^2 (m^4)")
     fig.tight_layout()
     return fig
 
 
 def initial_configuration(result: SimulationResult, title: str = "Initial configuration"):
     """Figs. 2.2 and 2.11: start positions, velocity arrows, obstacles and security circles."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
     x, v = result.positions[0], result.velocities[0]
-    colors = _agent_colors(result.n_agents)
-    for i in range(result.n_agents):
-        ax.add_patch(plt.Circle(x[i, :2], result.security_distance[i] / 2, color=colors[i], alpha=0.2))
-        ax.plot(*x[i, :2], "o", color=colors[i], label=f"agent {i + 1}")
+    n = x.shape[0]
+    c = _recorded(result, result.security_distance)
+    colors = _agent_colors(n)
+    labels = _labels(result)
+    for i in range(n):
+        if n <= 200:
+            ax.add_patch(plt.Circle(x[i, :2], c[i] / 2, color=colors[i], alpha=0.2))
+        ax.plot(
+            *x[i, :2],
+            "o",
+            color=colors[i],
+            ms=6 if n <= 200 else 2,
+            label=f"agent {labels[i]}" if n <= CURVES_UP_TO else None,
+        )
     ax.quiver(x[:, 0], x[:, 1], v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=2.0, width=0.004)
     for o, pos in enumerate(result.obstacles):
         ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
@@ -81,83 +119,129 @@ def initial_configuration(result: SimulationResult, title: str = "Initial config
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(title + " (arrows: velocity / 2 s; circles: c_i / 2)")
-    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"{title}\narrows: velocity x 0.5 s" + ("; circles: radius c_i / 2" if n <= 200 else ""), fontsize=10)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
     return fig
 
 
 def trajectories(result: SimulationResult, title: str = "Trajectories", marks: int = 18):
-    """Figs. 2.3, 2.8, 2.12: x-y paths, with ``marks`` equally spaced time samples."""
-    fig, ax = plt.subplots(figsize=(7, 6))
+    """Figs. 2.3, 2.8, 2.12: the paths seen from above (x-y) and, where they leave a plane, from the
+    side (x-z); each start is a hollow circle, each end a filled triangle, and ``marks`` equally
+    spaced time samples are dots (small swarms)."""
+    x = result.positions
+    # agents far apart that each move little (a short run of a large swarm): at the scale of their
+    # spread every path is a dot, so each is drawn from its own start instead
+    moved = float(np.nanmax(np.linalg.norm(x - x[:1], axis=-1))) if x.size else 0.0
+    spread = float(np.nanmax(np.nanmax(x[0], axis=0) - np.nanmin(x[0], axis=0))) if x.size else 0.0
+    relative = x.shape[1] > 1 and moved < 0.02 * spread
+    if relative:
+        x = x - x[:1]
+        result = replace(result, positions=x, obstacles=np.empty((0, 3)))
+    planar = not np.nanmax(np.abs(x[..., 2] - x[:1, :, 2])) > 1e-9 if x.size else True
+    fig, axes = plt.subplots(1, 1 if planar else 2, figsize=(7.2 if planar else 12, 6), squeeze=False)
     labels = _labels(result)
-    colors = _agent_colors(len(labels))
+    n = len(labels)
+    colors = _agent_colors(n)
     idx = np.linspace(0, len(result.t) - 1, marks).round().astype(int)
-    for i, lab in enumerate(labels):
-        p = result.positions[:, i]
-        ax.plot(p[:, 0], p[:, 1], color=colors[i], lw=1, label=f"agent {lab}" if len(labels) <= 12 else None)
-        ax.plot(p[idx, 0], p[idx, 1], "o", color=colors[i], ms=3)
-    for o, pos in enumerate(result.obstacles):
-        ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
-        ax.add_patch(plt.Circle(pos[:2], float(result.obstacle_clearance.max()), fill=False, ls="--", color="k"))
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(f"{title} (dots every {result.t[-1] / (marks - 1):.2f} s)")
-    if ax.get_legend_handles_labels()[0]:  # agents are labelled up to 12 of them
-        ax.legend(fontsize=7, loc="best")
+    views = [(0, 1, axes[0][0], "top view")] + ([] if planar else [(0, 2, axes[0][1], "side view")])
+    for a, b, ax, view in views:
+        for i, lab in enumerate(labels):
+            p = x[:, i]
+            ax.plot(
+                p[:, a],
+                p[:, b],
+                color=colors[i],
+                lw=1 if n <= 50 else 0.4,
+                label=f"agent {lab}" if n <= CURVES_UP_TO else None,
+            )
+            if n <= 50:
+                ax.plot(p[idx, a], p[idx, b], "o", color=colors[i], ms=2.5)
+        ax.plot(x[0, :, a], x[0, :, b], "o", mfc="none", mec="k", ms=7 if n <= 50 else 3, ls="none", label="start")
+        ax.plot(x[-1, :, a], x[-1, :, b], "^", color="k", ms=6 if n <= 50 else 2, ls="none", label="end")
+        for o, pos in enumerate(result.obstacles):
+            ax.plot(pos[a], pos[b], "ks", ms=8, label="obstacle" if o == 0 else None)
+            ax.add_patch(
+                plt.Circle((pos[a], pos[b]), float(result.obstacle_clearance.max()), fill=False, ls="--", color="k")
+            )
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        rel = "displacement from its start, " if relative else ""
+        ax.set_xlabel(f"{rel}{'xyz'[a]} (m)")
+        ax.set_ylabel(f"{rel}{'xyz'[b]} (m)")
+        ax.set_title(
+            view + (" (z = const)" if planar else "") + (": each path from its own start" if relative else ""),
+            fontsize=9,
+        )
+    dots = f"; dots every {_seconds(result.t[-1] / (marks - 1))}" if n <= 50 and len(result.t) > 1 else ""
+    fig.suptitle(f"{title}\n{n} agents over {_seconds(float(result.t[-1]))}{dots}", fontsize=10)
+    axes[0][0].legend(fontsize=7, loc="best", ncol=2 if n > 6 else 1)
+    fig.tight_layout()
     return fig
-
-
-#: Up to this many recorded agents Fig. 2.4 shows every pair (S x N x N values); above, a band.
-EVERY_PAIR_UP_TO = 10
 
 
 def nearest_distance_band(result: SimulationResult, block: int = 256) -> np.ndarray:
     """(S, 3): the least, median and greatest over the recorded agents of each one's distance to its
     nearest recorded neighbour, at each sample. O(S N) memory: samples are taken ``block`` at a time."""
+    nearest = nearest_distances(result, block)
+    return np.stack([np.nanmin(nearest, axis=1), np.nanmedian(nearest, axis=1), np.nanmax(nearest, axis=1)], axis=1)
+
+
+def nearest_distances(result: SimulationResult, block: int = 256) -> np.ndarray:
+    """(S, n): each recorded agent's distance to its nearest recorded neighbour (m), ``block`` samples at a time."""
     x = result.positions
     S, n = x.shape[:2]
-    band = np.empty((S, 3))
+    out = np.empty((S, n))
     for s0 in range(0, S, block):
         xs = x[s0 : s0 + block]
         idx, dist = nearest_with_distance(xs)
         if dist is None:
             nb = np.take_along_axis(xs, np.where(idx >= 0, idx, 0)[..., None], axis=1)
             dist = np.where(idx >= 0, np.linalg.norm(xs - nb, axis=-1), np.inf)
-        band[s0 : s0 + block] = np.stack(
-            [np.nanmin(dist, axis=1), np.nanmedian(dist, axis=1), np.nanmax(dist, axis=1)], axis=1
-        )
-    return band
+        out[s0 : s0 + block] = dist
+    return out
 
 
-def _distance_band(result: SimulationResult, title: str):
-    """Fig. 2.4 for a large swarm: the band of nearest-neighbour distances, with the security distance."""
-    band = nearest_distance_band(result)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.fill_between(result.t, band[:, 0], band[:, 2], color="C0", alpha=0.25, label="least to greatest")
-    ax.plot(result.t, band[:, 1], color="C0", lw=1, label="median")
-    ax.plot(result.t, band[:, 0], color="C3", lw=1, label="least (the closest pair)")
-    ax.axhline(np.min(result.security_distance), color="r", ls="--", lw=1, label="least c_i")
+#: Fig. 2.4 as the thesis draws it (each agent's distance to every other) up to this many agents,
+#: where it is asked for (``every_pair``: the reproduction's Fig. 2.4).
+EVERY_PAIR_UP_TO = 10
+
+
+def relative_distances(result: SimulationResult, title: str = "Relative distances", every_pair: bool = False):
+    """Fig. 2.4: how close each agent comes to the others, with the security distance.
+
+    One panel: each recorded agent's distance to its nearest recorded neighbour (a curve each up to
+    :data:`CURVES_UP_TO` agents, else the least / median / greatest band), log scale, with the least
+    c_i dashed. ``every_pair`` (the reproduction's Fig. 2.4, up to :data:`EVERY_PAIR_UP_TO` agents)
+    draws the thesis's form instead: one panel per agent with its distance to every other.
+    O(S N) memory whatever N.
+    """
+    n = result.positions.shape[1]
+    c = _recorded(result, result.security_distance)
+    if every_pair and n <= EVERY_PAIR_UP_TO and result.agents is None:
+        return _every_pair(result, title)
+    nearest = nearest_distances(result)
+    fig, ax = plt.subplots(figsize=(7.2, 4.2))
+    labels = _labels(result)
+    if n <= CURVES_UP_TO:
+        for i, (lab, col) in enumerate(zip(labels, _agent_colors(n))):
+            ax.plot(result.t, nearest[:, i], color=col, lw=1, label=f"agent {lab}")
+    else:
+        _band(ax, result.t, nearest, label=f"{n} agents")
+        ax.plot(result.t, np.nanmin(nearest, axis=1), color="C3", lw=1, label="the closest pair")
+    ax.axhline(float(np.min(c)), color="r", ls="--", lw=1, label=f"security distance c = {np.min(c):g} m")
     ax.set_yscale("log")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance to the nearest neighbour (m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(f"{title} ({result.positions.shape[1]} agents recorded)")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=2 if n > 6 else 1)
+    ax.set_title(title + ("" if result.agents is None else f"\n(among the {n} recorded agents)"), fontsize=10)
     fig.tight_layout()
     return fig
 
 
-def relative_distances(result: SimulationResult, title: str = "Relative distances"):
-    """Fig. 2.4: each agent's distance to every other agent, with the security distance.
-
-    Above :data:`EVERY_PAIR_UP_TO` recorded agents, the N(N-1) curves (and the S x N x N array
-    behind them) give way to the band of each agent's nearest-neighbour distance
-    (:func:`nearest_distance_band`): O(S N) memory whatever N.
-    """
-    if result.positions.shape[1] > EVERY_PAIR_UP_TO:
-        return _distance_band(result, title)
+def _every_pair(result: SimulationResult, title: str):
     n = result.n_agents
     d = pairwise_distances(result)
     cols = min(n, 3)
@@ -170,69 +254,70 @@ def relative_distances(result: SimulationResult, title: str = "Relative distance
             if j != i:
                 ax.plot(result.t, d[:, i, j], color=colors[j], lw=1, label=f"to {j + 1}")
         ax.axhline(result.security_distance[i], color="r", ls="--", lw=1, label="c_i")
-        ax.set_title(f"agent {i + 1}")
+        ax.set_title(f"agent {i + 1}", fontsize=9)
         ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
         if n <= 6:
             ax.legend(fontsize=6)
     for ax in axes.flat[n:]:
         ax.axis("off")
-    fig.supxlabel("t (s)")
-    fig.supylabel("distance (m)")
-    fig.suptitle(title)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("distance (m)")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
 
 
-def _components(result: SimulationResult, data: np.ndarray, ylabel: str, title: str, target: bool):
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True, sharey=True)
+def _components(result: SimulationResult, data: np.ndarray, unit: str, symbol: str, title: str, target: bool):
+    fig, axes = plt.subplots(3, 1, figsize=(7.2, 7), sharex=True, sharey=True)
     labels = _labels(result)
-    colors = _agent_colors(len(labels))
+    n = len(labels)
+    colors = _agent_colors(n)
     for d, ax in enumerate(axes):
-        for i, lab in enumerate(labels):
-            ax.plot(result.t, data[:, i, d], color=colors[i], lw=1, label=f"agent {lab}" if len(labels) <= 12 else None)
-        if target:
-            if result.targets.ndim == 2:  # one v* for all agents
-                ax.plot(result.t, result.target_velocity[:, d], "k--", lw=1, label="v*")
-        ax.set_ylabel(f"{ylabel}_{'xyz'[d]}")
+        if n <= CURVES_UP_TO:
+            for i, lab in enumerate(labels):
+                ax.plot(result.t, data[:, i, d], color=colors[i], lw=1, label=f"agent {lab}")
+        else:
+            _band(ax, result.t, data[:, :, d], label=f"{n} agents")
+        if target and result.targets.ndim == 2:  # one v* for all agents
+            ax.plot(result.t, result.target_velocity[:, d], "k--", lw=1, label="v*")
+        ax.set_ylabel(f"{symbol}_{'xyz'[d]} ({unit})")
         ax.grid(True, alpha=0.3)
-    if len(labels) <= 12:
-        axes[0].legend(fontsize=7, ncol=3)
+    axes[0].legend(fontsize=7, ncol=3)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle(title)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
 
 
 def velocity_components(result: SimulationResult, title: str = "Velocity components"):
-    """Figs. 2.5 and 2.9: v_x, v_y, v_z of every agent against the target (dashed)."""
-    return _components(result, result.velocities, "v (m/s)", title, target=True)
+    """Figs. 2.5 and 2.9: v_x, v_y, v_z of every agent (or their band) against the target (dashed)."""
+    return _components(result, result.velocities, "m/s", "v", title, target=True)
 
 
 def control_effort(result: SimulationResult, title: str = "Control u_i/m_i"):
     """Figs. 2.6 and 2.10: the applied acceleration components."""
-    return _components(result, result.acceleration, "u/m (m/s^2)", title, target=False)
+    return _components(result, result.acceleration, "m/s^2", "u/m", title, target=False)
 
 
 def lyapunov(result: SimulationResult, title: str = "Artificial potential V_i"):
-    """Fig. 2.7: V_i(t) of every agent (log scale)."""
-    fig, ax = plt.subplots(figsize=(7, 4))
+    """Fig. 2.7: V_i(t) of every agent, or the band over them (log scale)."""
+    fig, ax = plt.subplots(figsize=(7.2, 4.2))
     labels = _labels(result)
     colors = _agent_colors(len(labels))
-    for i, lab in enumerate(labels):
-        ax.semilogy(
-            result.t,
-            np.maximum(result.V[:, i], 1e-12),
-            color=colors[i],
-            lw=1,
-            label=f"agent {lab}" if len(labels) <= 12 else None,
-        )
+    if len(labels) <= CURVES_UP_TO:
+        for i, lab in enumerate(labels):
+            ax.semilogy(result.t, np.maximum(result.V[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {lab}")
+    else:
+        _band(ax, result.t, result.V, label=f"{len(labels)} agents", log=True)
+        ax.set_yscale("log")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V_i (m^2/s^2)")
     ax.grid(True, alpha=0.3)
-    if len(labels) <= 12:
-        ax.legend(fontsize=7, ncol=3)
-    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -322,22 +407,45 @@ def standard_figures(result: SimulationResult, label: str = "") -> dict:
     return figures
 
 
-def rmin_curve(curves: dict, security_distance: float = 1.0, title: str = "Minimum distance against start radius"):
+def rmin_curve(
+    curves: dict,
+    security_distance: float = 1.0,
+    title: str = "Minimum distance against start radius",
+    thesis: dict | None = None,
+    zoom: tuple[float, float] | None = (6.5, 9.5),
+):
     """Minimum pairwise distance of each run against its start radius, one line per label.
 
-    ``curves`` maps a label to an :class:`~swarmfield.studies.rmin.RminResult`.
+    ``curves`` maps a label to an :class:`~swarmfield.studies.rmin.RminResult`. Each r_min found is
+    dotted; ``thesis`` (label -> {"r_min": m}, Table 2.1) is dashed beside it. ``zoom``: a second
+    panel over these radii (m), where the r_min of Case I lie, with its own distance scale.
     """
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for label, res in curves.items():
-        line = ax.plot(res.radii, res.min_distance, lw=1.2, label=f"{label} (r_min = {res.r_min} m)")[0]
-        if res.r_min is not None:
-            ax.axvline(res.r_min, color=line.get_color(), ls=":", lw=1)
-    ax.axhline(security_distance, color="r", ls="--", lw=1, label="security distance")
-    ax.set_xlabel("start radius r (m)")
-    ax.set_ylabel("min pairwise distance (m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(title)
+    panels = 2 if zoom is not None else 1
+    fig, axes = plt.subplots(1, panels, figsize=(6.5 * panels, 4.4), squeeze=False)
+    for k, ax in enumerate(axes[0]):
+        for label, res in curves.items():
+            keep = np.ones(len(res.radii), bool) if k == 0 else (res.radii >= zoom[0]) & (res.radii <= zoom[1])
+            line = ax.plot(
+                res.radii[keep], res.min_distance[keep], "o-", ms=2.5, lw=1.2, label=f"{label}: r_min = {res.r_min} m"
+            )[0]
+            if res.r_min is not None:
+                ax.axvline(res.r_min, color=line.get_color(), ls=":", lw=1.2)
+            if thesis and label in thesis:
+                ax.axvline(
+                    thesis[label]["r_min"],
+                    color=line.get_color(),
+                    ls="--",
+                    lw=1,
+                    alpha=0.7,
+                    label=f"{label}: Table 2.1, {thesis[label]['r_min']} m",
+                )
+        ax.axhline(security_distance, color="r", ls="--", lw=1, label=f"security distance {security_distance:g} m")
+        ax.set_xlabel("start radius r (m)")
+        ax.set_ylabel("least pairwise distance (m)")
+        ax.grid(True, alpha=0.3)
+        ax.set_title("whole grid" if k == 0 else f"{zoom[0]:g} to {zoom[1]:g} m", fontsize=9)
+    axes[0][-1].legend(fontsize=7)
+    fig.suptitle(title + ("\ndotted: our r_min; dashed: the thesis's" if thesis else ""), fontsize=10)
     fig.tight_layout()
     return fig
 

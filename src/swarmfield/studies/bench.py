@@ -46,6 +46,7 @@ from swarmfield.dynamics.integrators import RK4
 from swarmfield.engine.build import make_law, make_loop
 from swarmfield.engine.loop import ClosedLoop, StepInput
 from swarmfield.scenario.load import load_scenario
+from swarmfield.view.progress import SILENT
 
 __all__ = ["bench", "BenchResult", "stream_triad_bandwidth", "make_swarm"]
 
@@ -217,11 +218,18 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
 
 
 def bench(
-    sizes: list[int], dim: int = 3, steps: int = 5, baseline: bool = True, baseline_limit_s: float = 60.0, log=print
+    sizes: list[int],
+    dim: int = 3,
+    steps: int = 5,
+    baseline: bool = True,
+    baseline_limit_s: float = 60.0,
+    log=print,
+    progress=SILENT,
 ) -> dict:
-    """Run every size in its own subprocess; return the JSON-ready report."""
+    """Run every size in its own subprocess; return the JSON-ready report. ``progress``: a bar in sizes."""
     bandwidth = stream_triad_bandwidth()
     results = []
+    progress.section("swarm sizes", len(sizes), unit="sizes")
     for n in sizes:
         cmd = [
             sys.executable,
@@ -244,6 +252,7 @@ def bench(
         res = json.loads(proc.stdout.strip().splitlines()[-1])
         log(f"N = {n}: {res['swarmfield_s_per_step']:.4g} s/step")
         results.append(res)
+        progress.advance(1)
 
     return {
         "machine": {

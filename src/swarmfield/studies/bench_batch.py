@@ -29,36 +29,58 @@ from swarmfield.studies.execute import run_here
 from swarmfield.studies.plan import plan_study
 from swarmfield.studies.spec import Axis, Study
 from swarmfield.studies.sweep import sweep_plan
+from swarmfield.view.progress import SILENT
 
 __all__ = ["batch_throughput"]
 
 RADIUS = "swarm.formation.ring.radius"
 
 
+class _SweepBar:
+    """The sweep's progress contract (``start``, ``advance(ok, errors)``) onto a bar."""
+
+    def __init__(self, progress):
+        self.progress = progress
+
+    def start(self, total: int, done: int) -> None:
+        self.progress.advance(done)
+
+    def advance(self, ok: int, errors: int) -> None:
+        self.progress.advance(ok + errors)
+
+
 def _study(runs: int) -> Study:
     return Study(scenario="case1", name="bench-batch", seed=1, axes={RADIUS: Axis(uniform=[6.0, 10.0], samples=runs)})
 
 
-def batch_throughput(runs: int = 1000, workers: int | None = None, loop_runs: int = 50, log=print) -> dict:
-    """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``."""
+def batch_throughput(
+    runs: int = 1000, workers: int | None = None, loop_runs: int = 50, log=print, progress=SILENT
+) -> dict:
+    """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``.
+    ``progress``: one bar per stage, in runs."""
     workers = workers or default_workers()
     plan = plan_study(_study(runs), Path.cwd())
     log(f"Case I x {runs}: warming up (compiling) ...")
-    run_here(plan, plan.points[:2])  # the kernels compiled (and cached) before anything is timed
+    progress.section("warm-up", 2)
+    run_here(plan, plan.points[:2], progress=progress)  # the kernels compiled (and cached) before anything is timed
     with tempfile.TemporaryDirectory(prefix="swarmfield-bench-") as tmp:
         log(f"sweep with a local cluster of {workers} processes ...")
+        progress.section("sweep", runs)
         t0 = time.perf_counter()
-        report = sweep_plan(plan, Path(tmp) / "sweep", workers=workers)
+        report = sweep_plan(plan, Path(tmp) / "sweep", workers=workers, progress=_SweepBar(progress))
         sweep_s = time.perf_counter() - t0
     log(f"the engine in this process over {min(runs, 256)} runs ...")
     sub = plan.points[: min(runs, 256)]
+    progress.section("engine", len(sub))
     t0 = time.perf_counter()
-    run_here(plan, sub)
+    run_here(plan, sub, progress=progress)
     engine_s = time.perf_counter() - t0
     log(f"a loop of simulate() over {loop_runs} runs ...")
+    progress.section("loop of simulate()", loop_runs)
     t0 = time.perf_counter()
     for p in plan.points[:loop_runs]:
         summary(simulate(load_scenario("case1", values={RADIUS: p.params[RADIUS]})))
+        progress.advance(1)
     loop_s = time.perf_counter() - t0
     loop_rate = loop_runs / loop_s
     return {

@@ -34,6 +34,9 @@ from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.rows import Row
+from swarmfield.view.html import study_report
+from swarmfield.view.progress import SILENT
+from swarmfield.view.study_figures import compare_figure
 
 __all__ = ["SCENARIOS", "DEFAULT_SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_values", "headline"]
 
@@ -117,15 +120,17 @@ def _run_cell(scenario: str, law: str, safety: str):
     return row, result
 
 
-def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None):
+def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None, progress=SILENT):
     """Run every (scenario, law, safety) cell. Returns rows, trajectories for figures, skipped notes."""
 
     rows, trajectories, skipped = [], {}, []
+    progress.section("every law, filter and scenario", len(scenarios) * len(laws) * len(safety))
     for scenario in scenarios:
         for law in laws:
             if law == "orca" and not available():
                 if scenario == scenarios[0]:
                     skipped.append("orca: skipped, pyrvo is not installed (pip install 'swarmfield[orca]')")
+                progress.advance(len(safety))
                 continue
             for saf in safety:
                 row, result = _run_cell(scenario, law, saf)
@@ -135,6 +140,7 @@ def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lamb
                 )
                 rows.append(row)
                 trajectories[(scenario, law, saf)] = (result.positions, row)
+                progress.advance(1)
     return rows, trajectories, skipped
 
 
@@ -254,7 +260,9 @@ def _figure(scenario: str, cells: dict, laws, safety):
             ax.set_title(f"{law}, {saf}\n{row.violating_pairs} violating pairs", fontsize=8)
             ax.set_aspect("equal", adjustable="datalim")
             ax.tick_params(labelsize=6)
-    fig.suptitle(f"{scenario}: {SCENARIOS[scenario][2]} (x-y, m)", fontsize=10)
+            ax.set_xlabel("x (m)", fontsize=7)
+            ax.set_ylabel("y (m)", fontsize=7)
+    fig.suptitle(f"{scenario}: {SCENARIOS[scenario][2]}\npaths seen from above", fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -265,8 +273,10 @@ def compare(
     safety=SAFETY,
     out: str | Path = "comparison",
     log: Callable[[str], None] = lambda m: None,
+    progress=SILENT,
 ) -> list[Row]:
-    """Run the matrix and write ``comparison.md``, ``comparison.csv`` and ``figures/<scenario>.png`` into ``out``.
+    """Run the matrix and write ``comparison.md``, ``comparison.csv``, ``figures/<scenario>.png`` and
+    ``report.html`` (the same tables, and every run in one interactive figure) into ``out``.
 
     Nothing is written until every run has finished; then all files at once
     (:func:`swarmfield.results.output.staged_directory`).
@@ -286,10 +296,13 @@ def compare(
                     raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
     for law in laws:
         law_values(law, True)  # validates the name before anything runs
-    rows, cells, skipped = run_matrix(laws, scenarios, safety, log)
+    rows, cells, skipped = run_matrix(laws, scenarios, safety, log, progress)
 
     with staged_directory(out, own=OWN) as stage:
-        (stage / "comparison.md").write_text(_markdown(rows, skipped))
+        markdown = _markdown(rows, skipped)
+        (stage / "comparison.md").write_text(markdown)
+        page = study_report("swarmfield compare", markdown, {"runs": compare_figure(rows)})
+        (stage / "report.html").write_text(page, encoding="utf-8")
         (stage / "comparison.csv").write_text(_csv(rows))
         (stage / "figures").mkdir()
         for scenario in scenarios:

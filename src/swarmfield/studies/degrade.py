@@ -43,6 +43,9 @@ from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.compare import law_values
 from swarmfield.studies.rows import Row
+from swarmfield.view.html import study_report
+from swarmfield.view.progress import SILENT
+from swarmfield.view.study_figures import degrade_figure
 
 __all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade"]
 
@@ -83,8 +86,10 @@ def degrade(
     noise: str = "gaussian",
     declare: bool = False,
     beyond: float = 1.0,
+    progress=SILENT,
 ) -> list[Row]:
-    """Run the sweep and write ``degrade.md``, ``degrade.csv`` and ``figures/<metric>.png`` into ``out``.
+    """Run the sweep and write ``degrade.md``, ``degrade.csv``, ``figures/<metric>.png`` and
+    ``report.html`` (the same tables, interactive figures) into ``out``.
 
     Parameters
     ----------
@@ -99,6 +104,7 @@ def degrade(
     noise : ``gaussian`` or ``uniform`` (``sensing.noise``).
     declare : declare each level to the robust filter as a bound (module docstring).
     beyond : the errors drawn are this many times the declared ones (>= 1; needs ``declare``).
+    progress : a bar advanced by runs (:mod:`swarmfield.view.progress`).
     """
     check_destination(out, own=OWN)  # before the work, not after it
 
@@ -130,6 +136,7 @@ def degrade(
             for v in vals:
                 runs.append((law, f, v, {f: v}))
     rows = []
+    progress.section(str(scenario), len(runs))
     for law, factor, level, sensing in runs:
         spec = _drawn(sensing, beyond)
         declared = _declared(factor, level, period) if declare else {}
@@ -162,13 +169,18 @@ def degrade(
             f"{law:18s} {factor:15s} {level:<6g} d_min={_num(row.min_distance)} pairs={row.violating_pairs} "
             f"t_c={_num(row.convergence_time)} ({wall:.1f} s)"
         )
+        progress.advance(1)
 
     with staged_directory(out, own=OWN) as stage:
-        (stage / "degrade.md").write_text(_markdown(scenario, rows, period, predict, noise, declare, beyond))
+        markdown = _markdown(scenario, rows, period, predict, noise, declare, beyond)
+        (stage / "degrade.md").write_text(markdown)
+        factors = [f for f in FACTORS if levels.get(f)]
+        figures = {m: degrade_figure(rows, factors, UNITS, m) for m in ("min_distance", "convergence_time")}
+        (stage / "report.html").write_text(study_report(f"swarmfield degrade {scenario}", markdown, figures))
         (stage / "degrade.csv").write_text(_csv(rows))
         (stage / "figures").mkdir()
         for metric in ("min_distance", "violating_pairs", "convergence_time"):
-            save(_figure(rows, levels, metric), stage / "figures" / f"{metric}.png")
+            save(_figure(rows, levels, metric, base.swarm.security_distance), stage / "figures" / f"{metric}.png")
     return rows
 
 
@@ -249,7 +261,15 @@ def _csv(rows) -> str:
     return buf.getvalue()
 
 
-def _figure(rows, levels, metric):
+#: The y-axis label of each figure's metric, with its unit.
+METRIC_LABELS = {
+    "min_distance": "least pairwise distance (m)",
+    "violating_pairs": "pairs closer than c (count)",
+    "convergence_time": "convergence time t_c (s)",
+}
+
+
+def _figure(rows, levels, metric, security=None):
     factors = [f for f in FACTORS if levels.get(f)]
     fig, axes = plt.subplots(1, max(len(factors), 1), figsize=(3.4 * max(len(factors), 1), 3.0), squeeze=False)
     laws = list(dict.fromkeys(r.law for r in rows))
@@ -260,9 +280,16 @@ def _figure(rows, levels, metric):
             xs = [0.0 if r.factor == "none" else r.level for r in pts]
             ys = [np.nan if getattr(r, metric) is None else getattr(r, metric) for r in pts]
             ax.plot(xs, ys, "o-", label=law, ms=3)
+        if metric == "min_distance":  # the security distance, and a scale that shows it
+            c = float(np.min(security)) if security is not None else 1.0
+            ax.axhline(c, color="r", ls="--", lw=1, label=f"security distance {c:g} m")
+            ys_all = [getattr(r, metric) for r in rows if getattr(r, metric) is not None]
+            ax.set_ylim(0.0, max([c, *ys_all]) * 1.15)
         ax.set_xlabel(f"{f} ({UNITS[f]})", fontsize=8)
-        ax.set_ylabel(metric.replace("_", " "), fontsize=8)
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric.replace("_", " ")), fontsize=8)
         ax.tick_params(labelsize=7)
+        ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"{METRIC_LABELS.get(metric, metric)} against each sensing error", fontsize=9)
     fig.tight_layout()
     return fig

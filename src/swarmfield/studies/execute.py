@@ -158,15 +158,19 @@ def _row_of_result(task: Task, point: RunPoint, version: str, res) -> dict:
 
 
 def run_here(
-    plan: StudyPlan, points: list[RunPoint] | None = None, extra: dict | None = None, metrics=None
+    plan: StudyPlan, points: list[RunPoint] | None = None, extra: dict | None = None, metrics=None, progress=None
 ) -> list[dict]:
     """The rows of ``points`` (default: every run of ``plan``), run in this process, in order.
 
     ``metrics``: registered metric names to keep (default all; the others' columns are None).
+    ``progress``: advanced by the runs of each batch as it finishes (:mod:`swarmfield.view.progress`).
     """
     points = plan.points if points is None else points
     rows = {}
     for task in make_tasks(plan, points, extra, metrics=None if metrics is None else tuple(metrics)):
-        for row in run_task(task):
+        got = run_task(task)
+        for row in got:
             rows[row["run"]] = row
+        if progress is not None:
+            progress.advance(len(got))
     return [rows[p.run] for p in points]

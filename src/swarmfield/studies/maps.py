@@ -24,6 +24,8 @@ from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.dataset import read_rows, read_study_file
 from swarmfield.studies.rmin import r_min_from_curve
+from swarmfield.view.html import study_report
+from swarmfield.view.study_figures import map_figure
 
 __all__ = ["StudyMap", "study_map", "draw_map", "DISTANCE_LINES"]
 
@@ -210,7 +212,8 @@ def default_figure_path(folder: Path, m: StudyMap) -> Path:
 
 
 def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | None = None) -> tuple[Path, StudyMap]:
-    """Draw and save the map (default ``DIR/_plots/Z_over_X[_and_Y].png``); also its JSON beside it."""
+    """Draw and save the map (default ``DIR/_plots/Z_over_X[_and_Y].png``); beside it its JSON and
+    an interactive ``.html`` (plotly, self-contained; hover gives each point's axes, value and rows)."""
     from swarmfield.results.plots import save
 
     m = study_map(folder, x, z, y)
@@ -221,4 +224,7 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
     path.parent.mkdir(parents=True, exist_ok=True)
     save(draw_map(m, info.get("name", "")), path)
     path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
+    name = info.get("name", Path(folder).name)
+    page = study_report(f"swarmfield plot: {name}", f"# {name}: {m.z}", {"map": map_figure(m, name)})
+    path.with_suffix(".html").write_text(page, encoding="utf-8")
     return path, m

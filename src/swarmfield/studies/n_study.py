@@ -20,7 +20,7 @@ COUNT = "swarm.formation.ring.count"
 __all__ = ["n_study", "n_study_section", "n_study_figure"]
 
 
-def n_study(plan: Plan, log) -> dict:
+def n_study(plan: Plan, log, progress=None) -> dict:
     """Case I rings of N agents for each potential: t_c and the minimum distance at 8 m, r_min on a grid.
 
     Two studies per potential (:func:`~swarmfield.studies.plan.plan_over`, run in this process):
@@ -33,9 +33,15 @@ def n_study(plan: Plan, log) -> dict:
     for pot in POTENTIAL_NAMES:
         base = case1_scenario(pot)
         at8 = run_here(
-            plan_over(base, {COUNT: counts}), metrics=("convergence_time", "min_distance", "security_violation", "run")
+            plan_over(base, {COUNT: counts}),
+            metrics=("convergence_time", "min_distance", "security_violation", "run"),
+            progress=progress,
         )
-        over = run_here(plan_over(base, {COUNT: counts, RADIUS: grid}), metrics=("min_distance", "security_violation"))
+        over = run_here(
+            plan_over(base, {COUNT: counts, RADIUS: grid}),
+            metrics=("min_distance", "security_violation"),
+            progress=progress,
+        )
         rows = []
         for n, row in zip(counts, at8):
             if row["status"] != "ok":

@@ -39,6 +39,9 @@ from swarmfield.studies.chapter2 import (
 )
 from swarmfield.studies.n_study import n_study, n_study_figure, n_study_section
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
+from swarmfield.view import study_figures
+from swarmfield.view.html import run_figure, study_report
+from swarmfield.view.progress import SILENT
 
 __all__ = ["reproduce"]
 
@@ -46,14 +49,17 @@ __all__ = ["reproduce"]
 OWN = "report.md"
 
 
-def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callable[[str], None] = print) -> Path:
-    """Run the whole reproduction and write ``report.md`` and PNG figures into ``out``.
+def reproduce(
+    out: str | Path = "reproduction", quick: bool = False, log: Callable[[str], None] = print, progress=SILENT
+) -> Path:
+    """Run the whole reproduction and write ``report.md``, ``report.html`` and PNG figures into ``out``.
 
     Parameters
     ----------
     out : destination folder (created; its files are replaced only at the end).
     quick : coarser grids and fewer runs, for tests; the report says so.
     log : called with a line of progress per stage.
+    progress : one bar per section, in runs (an r_min grid of R radii is R runs).
 
     Returns
     -------
@@ -67,39 +73,46 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
         figs: dict[str, object] = {}
         _header(md, plan, quick)
 
-        log("Case I: three potentials")
-        case1 = {pot: simulate(case1_scenario(pot)) for pot in POTENTIAL_NAMES}
-        log("Case I: r_min grids")
-        curves = {pot: rmin(case1_scenario(pot), parse_radii(plan.rmin_radii)) for pot in POTENTIAL_NAMES}
+        run = _counted(progress)
+        pots, grid = len(POTENTIAL_NAMES), len(parse_radii(plan.rmin_radii))
+        _stage(log, progress, "Case I: three potentials", pots)
+        case1 = {pot: run(case1_scenario(pot)) for pot in POTENTIAL_NAMES}
+        _stage(log, progress, "Case I: r_min grids", pots * grid)
+        curves = {pot: rmin(case1_scenario(pot), parse_radii(plan.rmin_radii), progress) for pot in POTENTIAL_NAMES}
         _section_case1(md, case1, curves, plan)
         figs["fig2_01_potentials"] = plots.potential_shapes()
         sin = case1["sinusoidal"]
-        figs["fig2_02_initial"] = plots.initial_configuration(sin, "Case I: initial configuration (Fig. 2.2)")
+        figs["fig2_02_initial"] = plots.initial_configuration(sin, "Case I: start (Fig. 2.2)")
         figs["fig2_03_trajectories"] = plots.trajectories(sin, "Case I, sinusoidal: trajectories (Fig. 2.3)")
-        figs["fig2_04_distances"] = plots.relative_distances(sin, "Case I, sinusoidal: relative distances (Fig. 2.4)")
+        figs["fig2_04_distances"] = plots.relative_distances(
+            sin, "Case I, sinusoidal: relative distances (Fig. 2.4)", every_pair=True
+        )
         figs["fig2_05_velocities"] = plots.velocity_components(sin, "Case I, sinusoidal: velocities (Fig. 2.5)")
         figs["fig2_06_control"] = plots.control_effort(sin, "Case I, sinusoidal: control u_i/m_i (Fig. 2.6)")
         figs["fig2_07_potential"] = plots.lyapunov(sin, "Case I, sinusoidal: V_i(t) (Fig. 2.7)")
-        figs["rmin_case1"] = plots.rmin_curve(curves, title="Case I: minimum distance against start radius")
+        figs["rmin_case1"] = plots.rmin_curve(
+            curves, title="Case I: least distance against start radius", thesis=THESIS_TABLE_2_1
+        )
         for pot in ("gradient", "gaussian"):
             figs[f"case1_{pot}_distances"] = plots.relative_distances(case1[pot], f"Case I, {pot}: relative distances")
 
-        log("Case I: step-size convergence")
-        euler_shift = _section_convergence(md, plan, curves, case1)
+        _stage(log, progress, "Case I: step-size convergence", pots * (len(plan.dts) + len(plan.euler_dts) + grid))
+        euler_shift = _section_convergence(md, plan, curves, case1, run, progress)
 
-        log("Case I: other readings of the text")
-        readings = _section_readings(md, plan, case1, curves)
+        per = 1 + len(parse_radii(plan.readings_radii))
+        _stage(log, progress, "Case I: other readings of the text", pots * len(READINGS) * per)
+        readings = _section_readings(md, plan, case1, curves, run, progress)
 
-        log("Case II")
-        case2 = simulate(load_scenario("case2"))
+        _stage(log, progress, "Case II", 1)
+        case2 = run(load_scenario("case2"))
         _section_case2(md, case2)
         figs["fig2_08_case2_trajectories"] = plots.trajectories(case2, "Case II: trajectories (Fig. 2.8)")
         figs["fig2_09_case2_velocities"] = plots.velocity_components(case2, "Case II: velocities (Fig. 2.9)")
         figs["fig2_10_case2_control"] = plots.control_effort(case2, "Case II: control u_i/m_i (Fig. 2.10)")
 
-        log("Obstacles")
+        _stage(log, progress, "Obstacles", pots)
         obst = {
-            pot: simulate(
+            pot: run(
                 load_scenario("obstacles", values={"controller.repulsive.type": pot, "controller.obstacle.type": pot})
             )
             for pot in POTENTIAL_NAMES
@@ -115,21 +128,55 @@ def reproduce(out: str | Path = "reproduction", quick: bool = False, log: Callab
             obst["sinusoidal"], "Obstacles, sinusoidal: inter-agent distance"
         )
 
-        log(f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}")
-        study = n_study(plan, log)
+        counts, n_grid = len(plan.n_values), len(parse_radii(plan.n_radii))
+        _stage(
+            log, progress, f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}", pots * counts * (1 + n_grid)
+        )
+        study = n_study(plan, log, progress)
         n_study_section(md, study, plan)
         figs["n_study"] = n_study_figure(study)
 
-        _discussion(md, case1, curves, study, readings, euler_shift, max(plan.euler_dts))
+        _stage(log, progress, "Discussion", 1)
+        _discussion(md, case1, curves, study, readings, euler_shift, max(plan.euler_dts), run)
         md.append(
             f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
             + ", ".join(f"{k} {v}" for k, v in package_versions().items())
             + ".\n"
         )
+        _stage(log, progress, "figures and report", len(figs) + 1)
         for name, fig in figs.items():
             plots.save(fig, stage / f"{name}.png")
-        (stage / "report.md").write_text("\n".join(md))
+            progress.advance(1)
+        markdown = "\n".join(md)
+        (stage / "report.md").write_text(markdown)
+        interactive = {
+            "table_2_1_rmin": study_figures.rmin_figure(curves, THESIS_TABLE_2_1),
+            "case1_sinusoidal": run_figure(sin, "Case I, sinusoidal (Figs. 2.3-2.7)"),
+            "case2": run_figure(case2, "Case II (Figs. 2.8-2.10)"),
+            "obstacles_sinusoidal": run_figure(obst["sinusoidal"], "Obstacles, sinusoidal (Figs. 2.11-2.12)"),
+            "n_study": study_figures.n_study_figure(study),
+        }
+        page = study_report("swarmfield: reproduction of Chapter 2", markdown, interactive)
+        (stage / "report.html").write_text(page, encoding="utf-8")
+        progress.advance(1)
     return Path(out) / "report.md"
+
+
+def _stage(log, progress, label: str, runs: int) -> None:
+    """A section begins: its line in the log and its bar."""
+    log(label)
+    progress.section(label, runs)
+
+
+def _counted(progress):
+    """``simulate``, advancing ``progress`` by one run each time."""
+
+    def run(scn):
+        res = simulate(scn)
+        progress.advance(1)
+        return res
+
+    return run
 
 
 # --------------------------------------------------------------------- sections
@@ -194,7 +241,7 @@ def _section_case1(md, case1, curves: dict[str, RminResult], plan: Plan) -> None
     ]
 
 
-def _section_convergence(md, plan: Plan, curves, case1) -> dict:
+def _section_convergence(md, plan: Plan, curves, case1, run=simulate, progress=None) -> dict:
     """The step-size tables; returns, per potential, how far Euler at the coarsest step moves t_c
     from RK4 at 1 ms (None where either does not converge)."""
     md += [
@@ -211,7 +258,7 @@ def _section_convergence(md, plan: Plan, curves, case1) -> dict:
     for pot in POTENTIAL_NAMES:
         rows = [("rk4", dt) for dt in plan.dts] + [("euler", dt) for dt in plan.euler_dts]
         for method, dt in rows:
-            res = simulate(case1_scenario(pot, {"dt": dt, "integrator": method}))
+            res = run(case1_scenario(pot, {"dt": dt, "integrator": method}))
             if (method, dt) == ("euler", coarse):
                 t_e, t_r = convergence_time(res), convergence_time(case1[pot])
                 shifts[pot] = None if t_e is None or t_r is None else t_e - t_r
@@ -228,14 +275,14 @@ def _section_convergence(md, plan: Plan, curves, case1) -> dict:
         "|---|---|---|---|",
     ]
     for pot in POTENTIAL_NAMES:
-        fine = rmin(case1_scenario(pot, {"dt": plan.rmin_dt_check}), curves[pot].radii)
+        fine = rmin(case1_scenario(pot, {"dt": plan.rmin_dt_check}), curves[pot].radii, progress)
         change = float(np.max(np.abs(fine.min_distance - curves[pot].min_distance)))
         md.append(f"| {pot} | {fmt(curves[pot].r_min, 2)} | {fmt(fine.r_min, 2)} | {change:.2e} |")
     md.append("")
     return shifts
 
 
-def _section_readings(md, plan: Plan, case1, curves) -> None:
+def _section_readings(md, plan: Plan, case1, curves, run=simulate, progress=None) -> dict:
     md += [
         "## Other readings of the text: do they explain the difference?",
         "",
@@ -259,8 +306,8 @@ def _section_readings(md, plan: Plan, case1, curves) -> None:
             f"| {fmt(r_ours, 2)} |"
         )
         for label, overrides in READINGS:
-            res = simulate(case1_scenario(pot, overrides))
-            cur = rmin(case1_scenario(pot, overrides), grid)
+            res = run(case1_scenario(pot, overrides))
+            cur = rmin(case1_scenario(pot, overrides), grid, progress)
             found[(pot, label)] = (convergence_time(res), cur.r_min)
             md.append(
                 f"| {pot} | {label} | {fmt(convergence_time(res), 3)} | {fmt(min_distance(res).distance, 4)} "
@@ -377,10 +424,10 @@ def _readings_line(readings) -> str:
     return f"- The other readings of the text (section above) give r_min = {per} (gradient / gaussian / sinusoidal): {verdict}."
 
 
-def _discussion(md, case1, curves, study, readings, euler_shift, euler_dt) -> None:
+def _discussion(md, case1, curves, study, readings, euler_shift, euler_dt, run=simulate) -> None:
     sin = case1["sinusoidal"]
     sv = security_violation(sin)
-    base = simulate(case1_scenario("none"))
+    base = run(case1_scenario("none"))
     md_sin = min_distance(sin)
     i, j = md_sin.pair
     d = np.linalg.norm(sin.positions[:, i] - sin.positions[:, j], axis=1)

@@ -83,18 +83,23 @@ def r_min_from_curve(radii: np.ndarray, violation: np.ndarray) -> float | None:
     return float(radii[0] if len(bad) == 0 else radii[bad[-1] + 1])
 
 
-def rmin(scn: Scenario, radii: np.ndarray) -> RminResult:
+def rmin(scn: Scenario, radii: np.ndarray, progress=None) -> RminResult:
     """Run ``scn`` (which must use a ``ring`` formation) from every radius in ``radii``.
 
     A study over ``swarm.formation.ring.radius`` (:func:`~swarmfield.studies.plan.plan_over`), run
     in this process: the runs share batches, and each is the run ``swarmfield run`` makes at that
-    radius (``swarmfield sweep`` of the same axis gives the same rows).
+    radius (``swarmfield sweep`` of the same axis gives the same rows). ``progress``: advanced by
+    runs as the batches finish.
     """
     ring = scn.swarm.formation.ring if scn.swarm.formation is not None else None
     if ring is None or scn.swarm.formation.groups is not None:
         raise ScenarioError("swarm.formation", "r_min needs a ring formation")
     radii = np.asarray(radii, dtype=np.float64)
-    rows = run_here(plan_over(scn, {RADIUS: [float(r) for r in radii]}), metrics=("min_distance", "security_violation"))
+    rows = run_here(
+        plan_over(scn, {RADIUS: [float(r) for r in radii]}),
+        metrics=("min_distance", "security_violation"),
+        progress=progress,
+    )
     failed = next((r for r in rows if r["status"] != "ok"), None)
     if failed is not None:
         raise ScenarioError(RADIUS, f"the run at {failed[RADIUS]:g} m failed: {failed['message']}")

@@ -1,0 +1,225 @@
+"""The interactive figures of the study reports (plotly), each built from the rows the study wrote.
+
+Every point's hover names its run: the scenario, law, safety filter or sensing level, and the
+``--set`` options that make ``swarmfield run`` give the same run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+__all__ = ["rmin_figure", "n_study_figure", "compare_figure", "degrade_figure", "map_figure"]
+
+
+def _num(x):
+    return np.nan if x is None or (isinstance(x, float) and not math.isfinite(x)) else x
+
+
+def rmin_figure(curves: dict, thesis: dict, security_distance: float = 1.0):
+    """Minimum distance against start radius, one line per potential, with the security distance,
+    our r_min (dotted) and the thesis's Table 2.1 r_min (dashed) of each potential."""
+    fig = go.Figure()
+    colours = {"gradient": "#1f77b4", "gaussian": "#ff7f0e", "sinusoidal": "#2ca02c"}
+    for pot, res in curves.items():
+        colour = colours.get(pot)
+        text = [
+            f"{pot}, r = {r:g} m<br>d_min = {d:.4f} m<br>{'violation' if v else 'safe'}<br>"
+            f"--set controller.repulsive.type={pot} --set swarm.formation.ring.radius={r:g}"
+            for r, d, v in zip(res.radii, res.min_distance, res.violation)
+        ]
+        fig.add_trace(
+            go.Scatter(
+                x=res.radii,
+                y=res.min_distance,
+                mode="lines+markers",
+                name=f"{pot} (r_min {res.r_min} m)",
+                text=text,
+                hovertemplate="%{text}<extra></extra>",
+                line={"color": colour},
+                marker={"size": 5},
+            )
+        )
+        if res.r_min is not None:
+            fig.add_vline(x=res.r_min, line_dash="dot", line_color=colour)
+        if pot in thesis:
+            fig.add_vline(x=thesis[pot]["r_min"], line_dash="dash", line_color=colour, opacity=0.6)
+    fig.add_hline(y=security_distance, line_dash="dash", line_color="red")
+    fig.update_layout(
+        title="Case I: least pairwise distance against start radius (dotted: our r_min; dashed: Table 2.1's)",
+        xaxis_title="start radius r (m)",
+        yaxis_title="least pairwise distance (m)",
+        height=480,
+    )
+    return fig
+
+
+def n_study_figure(study: dict):
+    """t_c (r = 8 m) and r_min against N, one line per potential."""
+    fig = make_subplots(rows=1, cols=2, subplot_titles=("t_c at r = 8 m", "r_min"))
+    for pot, rows in study.items():
+        n = [r["n"] for r in rows]
+        for col, key, unit in ((1, "t_c", "s"), (2, "r_min", "m")):
+            fig.add_trace(
+                go.Scatter(
+                    x=n,
+                    y=[_num(r[key]) for r in rows],
+                    mode="lines+markers",
+                    name=pot,
+                    legendgroup=pot,
+                    showlegend=col == 1,
+                    text=[f"{pot}, N = {r['n']}: {key} = {r[key]} {unit}" for r in rows],
+                    hovertemplate="%{text}<extra></extra>",
+                ),
+                row=1,
+                col=col,
+            )
+    fig.update_xaxes(title_text="N (agents)")
+    fig.update_yaxes(title_text="t_c (s)", row=1, col=1)
+    fig.update_yaxes(title_text="r_min (m)", row=1, col=2)
+    fig.update_layout(height=420, title="Ring swarms of N agents")
+    return fig
+
+
+def _hover(row, keys) -> str:
+    d = row.to_dict()
+    parts = [f"{k}: {d[k]}" for k in keys if k in d]
+    parts += [f"d_min {_fmt(d.get('min_distance'))} m", f"t_c {_fmt(d.get('convergence_time'))} s"]
+    parts.append(f"violating pairs {d.get('violating_pairs')}")
+    if d.get("overrides"):
+        parts.append(d["overrides"])
+    return "<br>".join(parts)
+
+
+def _fmt(x) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4g}"
+
+
+def compare_figure(rows: list):
+    """Each run's least pairwise distance (x) and convergence time (y), one trace per law and
+    filter; a run that never converged is drawn at the top edge, hollow."""
+    fig = go.Figure()
+    top = max([r.convergence_time for r in rows if r.convergence_time is not None] + [1.0]) * 1.1
+    for law, saf in dict.fromkeys((r.law, r.safety) for r in rows):
+        mine = [r for r in rows if r.law == law and r.safety == saf]
+        fig.add_trace(
+            go.Scatter(
+                x=[_num(r.min_distance) for r in mine],
+                y=[top if r.convergence_time is None else r.convergence_time for r in mine],
+                mode="markers",
+                name=f"{law}, {saf}",
+                marker={
+                    "size": 9,
+                    "symbol": ["circle-open" if r.convergence_time is None else "circle" for r in mine],
+                },
+                text=[_hover(r, ("scenario", "law", "safety", "agents")) for r in mine],
+                hovertemplate="%{text}<extra></extra>",
+            )
+        )
+    fig.add_vline(x=1.0, line_dash="dash", line_color="red")
+    fig.update_xaxes(type="log", title_text="least pairwise distance (m; red: the security distance, 1 m)")
+    fig.update_yaxes(title_text="convergence time t_c (s; hollow at the top: never converged)")
+    fig.update_layout(height=520, title="Every run of the comparison")
+    return fig
+
+
+def degrade_figure(rows: list, factors: list, units: dict, metric: str = "min_distance"):
+    """``metric`` against each sensing factor's level (one panel each), one line per law; the
+    level-0 point is the perfect-sensing run."""
+    factors = factors or ["none"]
+    fig = make_subplots(rows=1, cols=len(factors), subplot_titles=factors)
+    laws = list(dict.fromkeys(r.law for r in rows))
+    for col, f in enumerate(factors, start=1):
+        for k, law in enumerate(laws):
+            pts = [r for r in rows if r.law == law and r.factor == "none"]
+            pts += [r for r in rows if r.law == law and r.factor == f]
+            fig.add_trace(
+                go.Scatter(
+                    x=[0.0 if r.factor == "none" else r.level for r in pts],
+                    y=[_num(getattr(r, metric)) for r in pts],
+                    mode="lines+markers",
+                    name=law,
+                    legendgroup=law,
+                    showlegend=col == 1,
+                    line={"color": f"hsl({(k * 67) % 360}, 65%, 45%)"},
+                    text=[_hover(r, ("law", "factor", "level")) for r in pts],
+                    hovertemplate="%{text}<extra></extra>",
+                ),
+                row=1,
+                col=col,
+            )
+        fig.update_xaxes(title_text=f"{f} ({units.get(f, '')})", row=1, col=col)
+    fig.update_yaxes(title_text=metric.replace("_", " ") + (" (m)" if "distance" in metric else ""), row=1, col=1)
+    if metric == "min_distance":
+        fig.add_hline(y=1.0, line_dash="dash", line_color="red")
+    fig.update_layout(height=420, title=f"{metric.replace('_', ' ')} against each sensing error")
+    return fig
+
+
+def map_figure(m, title: str = ""):
+    """A study map (:class:`~swarmfield.studies.maps.StudyMap`): the curve with its min-max band and
+    the security line, or the heat map with r_min; hover gives each point's axes, value and rows."""
+    fig = go.Figure()
+    clean = lambda a: [None if v is None or not np.isfinite(v) else float(v) for v in np.ravel(a)]  # noqa: E731
+    if m.y is None:
+        text = [f"{m.x} = {x:g}<br>{m.z} = {_fmt(v)}<br>{int(c)} rows" for x, v, c in zip(m.xs, m.values, m.counts)]
+        if (m.counts > 1).any():
+            fig.add_trace(
+                go.Scatter(x=m.xs, y=clean(m.high), mode="lines", line={"width": 0}, showlegend=False, hoverinfo="skip")
+            )
+            fig.add_trace(
+                go.Scatter(
+                    x=m.xs,
+                    y=clean(m.low),
+                    mode="lines",
+                    line={"width": 0},
+                    fill="tonexty",
+                    name="min-max",
+                    hoverinfo="skip",
+                )
+            )
+        fig.add_trace(
+            go.Scatter(
+                x=m.xs,
+                y=clean(m.values),
+                mode="lines+markers",
+                name=m.z,
+                text=text,
+                hovertemplate="%{text}<extra></extra>",
+            )
+        )
+        if m.line is not None:
+            fig.add_hline(y=m.line, line_dash="dash", line_color="crimson")
+        if m.r_min and m.r_min.get(None) is not None:
+            fig.add_vline(x=m.r_min[None], line_dash="dot", annotation_text=f"r_min = {m.r_min[None]:g}")
+        fig.update_layout(xaxis_title=m.x, yaxis_title=m.z)
+    else:
+        values = np.asarray(m.values, dtype=float)
+        text = [
+            [
+                f"{m.x} = {x:g}<br>{m.y} = {y:g}<br>{m.z} = {_fmt(values[j, i])}<br>{int(m.counts[j, i])} rows"
+                for i, x in enumerate(m.xs)
+            ]
+            for j, y in enumerate(m.ys)
+        ]
+        fig.add_trace(
+            go.Heatmap(
+                x=m.xs,
+                y=m.ys,
+                z=np.where(np.isfinite(values), values, None).tolist(),
+                text=text,
+                hovertemplate="%{text}<extra></extra>",
+                colorbar={"title": {"text": m.z}},
+            )
+        )
+        if m.r_min:
+            keys = sorted(k for k in m.r_min if m.r_min[k] is not None)
+            vals = [m.r_min[k] for k in keys]
+            xs, ys = (vals, keys) if m.x.endswith("ring.radius") else (keys, vals)
+            fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines+markers", name="r_min", line={"color": "white"}))
+        fig.update_layout(xaxis_title=m.x, yaxis_title=m.y)
+    fig.update_layout(title=title or m.z, height=520)
+    return fig

@@ -1,0 +1,127 @@
+"""Opening swarmfield's HTML reports in a real headless Chromium (Playwright) for the tests.
+
+A browser is found at ``SWARMFIELD_CHROMIUM``, else Debian's ``/usr/bin/chromium``, else the one
+``playwright install chromium`` downloads; where none is, the tests that need one are skipped with
+the reason. ``.ci/run`` installs Debian's chromium where it runs as root with apt.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+ARGS = [
+    "--headless=new",
+    "--no-sandbox",  # tests run as root in containers
+    "--disable-gpu",
+    "--disable-background-networking",  # a closed network: no update or sync connections
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+def chromium_path() -> str | None:
+    """The Chromium binary to drive, or None (then Playwright's own, if it installed one)."""
+    for candidate in (os.environ.get("SWARMFIELD_CHROMIUM"), "/usr/bin/chromium", shutil.which("chromium")):
+        if candidate and Path(candidate).is_file():
+            return candidate
+    return None
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """A headless Chromium for the module, or a skip that says why there is none."""
+    sync = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install '.[test]')")
+    pw = sync.sync_playwright().start()
+    try:
+        path = chromium_path()
+        try:
+            b = pw.chromium.launch(executable_path=path, args=ARGS) if path else pw.chromium.launch(args=ARGS)
+        except Exception as exc:  # noqa: BLE001 - no browser on this machine
+            pytest.skip(
+                f"no Chromium to run the HTML reports in (apt install chromium, or playwright install chromium): {exc}".splitlines()[
+                    0
+                ]
+            )
+        yield b
+        b.close()
+    finally:
+        pw.stop()
+
+
+class Page:
+    """A report opened from disk, with the console errors and page errors it raised."""
+
+    def __init__(self, browser, path: Path):
+        self.errors: list[str] = []
+        self.page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.goto(Path(path).resolve().as_uri())
+        self.page.wait_for_function("() => window.Plotly !== undefined || !document.querySelector('.plotly-graph-div')")
+        self.page.wait_for_timeout(300)
+
+    def traces(self) -> dict[str, int]:
+        """Figure div id -> number of traces plotly drew."""
+        return self.page.evaluate(
+            "() => Object.fromEntries(Array.from(document.querySelectorAll('.plotly-graph-div'))"
+            ".map(d => [d.id, d.data.length]))"
+        )
+
+    def evaluate(self, script: str, arg=None):
+        return self.page.evaluate(script, arg)
+
+    def close(self):
+        self.page.close()
+
+
+def drag_slider(page: Page, div_id: str, fraction: float) -> dict:
+    """Click the figure's slider rail at ``fraction`` of its length, as a user would; return the
+    slider's active step and the animated trace's first x before and after."""
+    p = page.page
+    before = page.evaluate(f"() => document.getElementById('{div_id}')._fullData[1].x[0]")
+    rail = p.locator(f"#{div_id} .slider-rail-rect").first
+    rail.scroll_into_view_if_needed()
+    box = rail.bounding_box()
+    p.mouse.click(box["x"] + fraction * box["width"], box["y"] + box["height"] / 2)
+    p.wait_for_timeout(500)
+    after = page.evaluate(f"() => document.getElementById('{div_id}')._fullData[1].x[0]")
+    active = page.evaluate(f"() => document.getElementById('{div_id}')._fullLayout.sliders[0].active")
+    return {"before": before, "after": after, "active": active}
+
+
+def metrics_table(page: Page) -> dict:
+    """The metrics table as key -> value parsed from its JSON text."""
+    rows = page.evaluate(
+        "() => Array.from(document.querySelectorAll('#metrics tr')).slice(1)"
+        ".map(r => [r.querySelector('th').textContent, r.querySelector('td').textContent])"
+    )
+    return {k: json.loads(v) for k, v in rows}
+
+
+def run_traces(n_agents: int, thesis: bool, obstacles: bool) -> int:
+    """paths, agents, two time curves, V_i of up to 12 agents, a cursor per time plot, obstacles."""
+    return 2 + 2 + (min(n_agents, 12) if thesis else 0) + (3 if thesis else 2) + (1 if obstacles else 0)
+
+
+def check_reproduction_report(browser, folder) -> None:
+    """The reproduction's report.html (called by the test that runs reproduce --quick)."""
+    page = Page(browser, folder / "report.html")
+    traces = page.traces()
+    assert traces["table_2_1_rmin"] == 3  # one curve per potential
+    assert traces["case1_sinusoidal"] == run_traces(5, thesis=True, obstacles=False)
+    assert traces["obstacles_sinusoidal"] == run_traces(2, thesis=True, obstacles=True)
+    assert traces["n_study"] == 6
+    moved = drag_slider(page, "case1_sinusoidal", 0.5)
+    assert moved["active"] > 0 and moved["after"] != moved["before"]
+    text = page.evaluate("() => document.body.innerText")
+    for value in ("1.7896", "2.5216", "2.5781", "Table 2.1"):
+        assert value in text
+    assert page.evaluate("() => document.querySelectorAll('table').length") >= 5
+    assert page.errors == []
+    page.close()

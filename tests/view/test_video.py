@@ -1,0 +1,96 @@
+"""Animations: frame count = duration x fps / speed, read back with imageio; density for large swarms
+from the streamed frames; the run's own record used when it holds every agent; bad input refused."""
+
+from __future__ import annotations
+
+import imageio.v2 as imageio
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from swarmfield.cli import main
+from swarmfield.engine.run import simulate
+from swarmfield.scenario.load import load_scenario
+from swarmfield.view.frames import FrameStream, frame_times, iter_frames
+
+
+def frames_of(path) -> int:
+    if str(path).endswith(".gif"):
+        import imageio.v3 as iio
+
+        return iio.imread(str(path), index=None).shape[0]
+    reader = imageio.get_reader(str(path))
+    try:
+        return reader.count_frames()
+    finally:
+        reader.close()
+
+
+def test_frame_times_span_the_run_at_the_rate():
+    t = frame_times(5.0, 30, 1.0)
+    assert len(t) == 150 and t[0] == 0.0 and t[-1] == 5.0
+    assert len(frame_times(5.0, 30, 2.5)) == 60  # 2.5 simulated seconds per second of video
+    assert len(frame_times(0.01, 30, 1.0)) == 2  # both ends, however short
+
+
+@pytest.mark.heavy
+def test_run_video_case1_frame_count_and_animate(tmp_path, capsys):
+    out = tmp_path / "c1"
+    assert main(["run", "case1", "--set", "duration=2", "--out", str(out), "--video", "--quiet"]) == 0
+    assert frames_of(out / "swarm.mp4") == 60  # 2 s x 30 fps
+    meta = imageio.get_reader(str(out / "swarm.mp4")).get_meta_data()
+    assert meta["fps"] == 30 and meta["size"] == (1280, 640)
+    assert not (out / "frames.parquet").exists()  # the trajectory holds every agent at every sample
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    # the same folder, drawn again at twice the speed, as a GIF
+    assert main(["animate", str(out), "--speed", "2", "--gif", "--quiet"]) == 0
+    assert frames_of(out / "swarm.gif") == 30
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_frame_stream_holds_every_agent_at_the_frames(tmp_path):
+    """A run that records 3 of 40 agents every 7th step still gets every agent at every frame,
+    in agent order, equal to the full run's positions at those samples."""
+    base = ["swarm.formation.random.count=40", "duration=0.3"]
+    scn = load_scenario("dense_random", base + ["recording.every=7", "recording.agents=[0,1,2]"])
+    full = simulate(load_scenario("dense_random", base))
+    times = frame_times(scn.duration, 30, 1.0)
+    stream = FrameStream(tmp_path / "frames.parquet", times, scn.dt)
+    simulate(scn, observers=(stream,))
+    stream.close()
+    frames = list(iter_frames(tmp_path / "frames.parquet", times))
+    assert len(frames) == len(times) == 9
+    for f, t in zip(frames, times):
+        s = int(np.ceil(t / scn.dt - 1e-9))
+        assert f.t == pytest.approx(s * scn.dt)
+        np.testing.assert_array_equal(f.agents, np.arange(40))
+        np.testing.assert_allclose(f.positions, full.positions[s], rtol=0, atol=1e-4)  # float32 on disk
+        d = np.linalg.norm(full.positions[s][:, None] - full.positions[s][None], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        np.testing.assert_allclose(f.ratio, d.min(axis=1) / full.security_distance, rtol=1e-5)
+
+
+def test_large_swarm_video_is_a_density_from_the_frame_stream(tmp_path):
+    """3,000 agents with 5 recorded: the video is binned from frames.parquet (one row group per frame)."""
+    out = tmp_path / "big"
+    argv = ["run", "dense_random", "--set", "swarm.formation.random.count=3000", "--set", "duration=0.1"]
+    argv += ["--set", "recording.agents=[0,1,2,3,4]", "--set", "swarm.formation.random.size=[400,400,40]"]
+    assert main([*argv, "--out", str(out), "--video", "--quiet"]) == 0
+    frames = pq.ParquetFile(str(out / "frames.parquet"))
+    assert frames.metadata.num_row_groups == 3 and frames.metadata.num_rows == 3 * 3000
+    assert frames_of(out / "swarm.mp4") == 3
+    frame = imageio.get_reader(str(out / "swarm.mp4")).get_data(1)
+    assert frame.std() > 10  # drawn, not blank
+
+
+def test_video_bad_input_one_line(tmp_path, capsys):
+    for argv, field in (
+        (["run", "case1", "--video"], "--video"),
+        (["run", "case1", "--video", "--fps", "0", "--out", str(tmp_path / "x")], "--fps"),
+        (["run", "case1", "--video", "--speed", "-1", "--out", str(tmp_path / "y")], "--speed"),
+        (["animate", str(tmp_path)], "RUN_DIR"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and field in err[0] and "Traceback" not in err[0]
+    assert list(tmp_path.iterdir()) == []
