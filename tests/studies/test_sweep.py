@@ -496,7 +496,6 @@ def test_plot_curve_over_one_axis(small_dataset, tmp_path):
 
 def test_plot_writes_an_interactive_map_that_opens_in_a_browser(small_dataset, tmp_path, browser):
     from browser import Page
-
     from swarmfield.studies.maps import write_map
 
     path, m = write_map(small_dataset, "swarm.formation.ring.radius", "min_distance", out=tmp_path / "c.png")

@@ -112,12 +112,12 @@ class _Canvas:
         self.cmap = colormaps["RdYlGn"]
         self.norm = Normalize(*RATIO_RANGE)
         if density:
-            self.side = self.fig.add_axes([0.05, 0.12, 0.4, 0.72])
-            self.top = self.fig.add_axes([0.53, 0.12, 0.4, 0.72])
+            self.side = self.fig.add_axes([0.07, 0.12, 0.38, 0.72])
+            self.top = self.fig.add_axes([0.53, 0.12, 0.38, 0.72])
             self._density_axes()
         else:
             self.ax3 = self.fig.add_axes([-0.02, 0.04, 0.52, 0.84], projection="3d")
-            self.top = self.fig.add_axes([0.57, 0.12, 0.33, 0.72])
+            self.top = self.fig.add_axes([0.61, 0.12, 0.29, 0.72])
             self._point_axes()
         self.clock = self.fig.text(0.01, 0.965, "", fontsize=13, weight="bold", va="top")
         self.count = self.fig.text(0.99, 0.965, "", fontsize=11, ha="right", va="top")
@@ -125,6 +125,7 @@ class _Canvas:
         self.fig.text(0.5, 0.965, decor.title, fontsize=13, ha="center", va="top")
         self.fig.text(0.5, 0.925, what + (" m/s" if what else ""), fontsize=9, ha="center", va="top")
         self.trail: deque = deque(maxlen=TRAIL)
+        self.background = None
 
     def _decorate(self, ax, i: int, j: int) -> None:
         d = self.decor
@@ -197,15 +198,18 @@ class _Canvas:
             key: ax.scatter([], [], s=8, c="cyan", edgecolors="none")
             for key, ax in (((0, 2), self.side), ((0, 1), self.top))
         }
-        cax = self.fig.add_axes([0.945, 0.12, 0.012, 0.72])
+        cax = self.fig.add_axes([0.93, 0.12, 0.012, 0.72])
         bar = self.fig.colorbar(self.images[(0, 1)], cax=cax)
-        bar.set_label("agents per bin (log); cyan: closer than c_i to the nearest neighbour")
+        bar.set_label("agents per bin (log scale)")
 
     def draw(self, frame: Frame) -> np.ndarray:
         x, ratio = frame.positions, frame.ratio
         bad = np.zeros(len(x), bool) if ratio is None else np.nan_to_num(ratio, nan=np.inf) < 1.0
         self.clock.set_text(f"t = {frame.t:7.3f} s" + (f"  (x{self.speed:g})" if self.speed != 1 else ""))
-        self.count.set_text(f"{len(x):,} agents" + ("" if ratio is None else f"; {int(bad.sum())} closer than c_i"))
+        self.count.set_text(
+            f"{len(x):,} agents"
+            + ("" if ratio is None else f"; {int(bad.sum())} closer than c_i" + (" (cyan)" if self.density else ""))
+        )
         if self.density:
             for (i, j), img in self.images.items():
                 live = np.isfinite(x[:, i]) & np.isfinite(x[:, j])
@@ -233,8 +237,38 @@ class _Canvas:
             b = x[bad]
             self.bad3._offsets3d = (b[:, 0], b[:, 1], b[:, 2])
             self.bad2.set_offsets(b[:, :2] if len(b) else np.empty((0, 2)))
-        self.fig.canvas.draw()
+        if self.density:  # the colour scale can grow: the whole figure is drawn each frame
+            self.fig.canvas.draw()
+        else:
+            self._blit()
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def _dynamic(self) -> list:
+        return [
+            (self.ax3, self.trail3),
+            (self.ax3, self.pts3),
+            (self.ax3, self.bad3),
+            (self.top, self.trail2),
+            (self.top, self.pts2),
+            (self.top, self.bad2),
+            (self.fig, self.clock),
+            (self.fig, self.count),
+        ]
+
+    def _blit(self) -> None:
+        """Draw the axes, ticks and labels once and only the moving artists over them each frame
+        (most of a full draw is text that never changes; the views never turn)."""
+        canvas = self.fig.canvas
+        if self.background is None:
+            for _, art in self._dynamic():
+                art.set_animated(True)
+            canvas.draw()
+            self.background = canvas.copy_from_bbox(self.fig.bbox)
+        canvas.restore_region(self.background)
+        for owner, art in self._dynamic():
+            if owner is self.ax3:
+                art.do_3d_projection()  # the view's projection, computed by the first full draw
+            owner.draw_artist(art)
 
 
 def _circle(centre, radius):
@@ -242,10 +276,17 @@ def _circle(centre, radius):
 
 
 def _writer(path: Path, fps: float, gif: bool):
-    if gif:  # one palette for the whole animation, made from the frames as they come
-        params = ["-vf", "split[a][b];[a]palettegen=stats_mode=diff[p];[b][p]paletteuse", "-loop", "0"]
+    if gif:  # the light alternative: half size, one palette made from the frames as they come
+        chain = f"scale={SIZE[0] // 2}:-2:flags=lanczos,split[a][b];[a]palettegen=stats_mode=diff[p];[b][p]paletteuse"
         gen = imageio_ffmpeg.write_frames(
-            str(path), SIZE, fps=fps, codec="gif", pix_fmt_out="rgb8", output_params=params, macro_block_size=1
+            str(path),
+            SIZE,
+            fps=fps,
+            codec="gif",
+            pix_fmt_out="rgb8",
+            output_params=["-vf", chain, "-loop", "0"],
+            macro_block_size=1,
+            ffmpeg_log_level="error",
         )
     else:
         gen = imageio_ffmpeg.write_frames(str(path), SIZE, fps=fps, codec="libx264", quality=7, macro_block_size=16)
