@@ -125,3 +125,37 @@ def check_reproduction_report(browser, folder) -> None:
     assert page.evaluate("() => document.querySelectorAll('table').length") >= 5
     assert page.errors == []
     page.close()
+
+
+def check_compare_report(browser, folder, traces: int) -> None:
+    """A comparison's report.html (called by the test that runs compare): ``traces`` = laws x filters."""
+    import csv
+
+    page = Page(browser, folder / "report.html")
+    assert page.traces() == {"runs": traces}
+    hover = page.evaluate("() => document.getElementById('runs')._fullData[0].text[0]")
+    assert "scenario: " in hover and "--set" in hover
+    cells = page.evaluate("() => Array.from(document.querySelectorAll('td')).map(td => td.textContent)")
+    for row in csv.DictReader((folder / "comparison.csv").open()):  # each run's least distance, as printed
+        assert any(f"{float(row['min_distance']):.3f}" in c for c in cells)
+    assert page.errors == []
+    page.close()
+
+
+def check_degrade_report(browser, folder, laws: int, factors: int) -> None:
+    """A degrade report.html (called by the test that runs degrade): each figure draws every row."""
+    import csv
+    import math
+
+    page = Page(browser, folder / "report.html")
+    assert page.traces() == {"min_distance": laws * factors, "convergence_time": laws * factors}
+    rows = list(csv.DictReader((folder / "degrade.csv").open()))
+    ys = page.evaluate("() => document.getElementById('min_distance')._fullData.map(d => Array.from(d.y))")
+    drawn = sorted(round(y, 9) for trace in ys for y in trace)
+    expected = [round(float(r["min_distance"]), 9) for r in rows if r["factor"] == "none"] * factors
+    expected += [round(float(r["min_distance"]), 9) for r in rows if r["factor"] != "none"]
+    assert drawn == sorted(expected) and not any(math.isnan(y) for y in drawn)
+    hover = page.evaluate("() => document.getElementById('min_distance')._fullData[0].text[1]")
+    assert "factor: " in hover and "--set" in hover
+    assert page.errors == []
+    page.close()

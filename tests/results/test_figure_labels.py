@@ -53,7 +53,6 @@ def check(fig) -> None:
             )
 
 
-@pytest.mark.heavy
 @pytest.mark.parametrize("n", [5, 24, 10_000])
 def test_standard_figures_are_labelled_and_scale(n):
     res = result_of(n)

@@ -16,7 +16,7 @@ from swarmfield.studies.rows import Row
 
 
 @pytest.mark.heavy
-def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
+def test_compare_writes_table_csv_and_figures(tmp_path, capsys, request):
     out = tmp_path / "cmp"
     rc = main(["compare", "--laws", "thesis:sinusoidal,olfati_saber", "--scenarios", "case1_r8", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
@@ -41,6 +41,10 @@ def test_compare_writes_table_csv_and_figures(tmp_path, capsys):
     assert "## Headline" in md and "## case1_r8" in md
     assert md.count("| thesis:sinusoidal |") == 2 + 2  # headline rows and scenario rows
     assert (out / "figures" / "case1_r8.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # last, as it skips where no browser is installed: report.html in a real Chromium
+    from browser import check_compare_report
+
+    check_compare_report(request.getfixturevalue("browser"), out, traces=4)
 
 
 def test_headline_r_min_is_taken_on_the_grid():

@@ -11,7 +11,7 @@ from swarmfield.studies.degrade import degrade
 SHORT = ["duration=1.0", "dt=0.01"]
 
 
-def test_degrade_writes_one_row_per_law_factor_and_level(tmp_path):
+def test_degrade_writes_one_row_per_law_factor_and_level(tmp_path, request):
     out = tmp_path / "dg"
     rows = degrade(
         "case1",
@@ -45,6 +45,10 @@ def test_degrade_writes_one_row_per_law_factor_and_level(tmp_path):
     overrides = [o.strip("'") for o in r.overrides.split("--set ") if o.strip()]
     s = summary(simulate(load_scenario("case1", [o.strip().strip("'") for o in overrides])))
     assert s.min_distance == r.min_distance and len(s.violating_pairs) == r.violating_pairs
+    # last, as it skips where no browser is installed: report.html in a real Chromium
+    from browser import check_degrade_report
+
+    check_degrade_report(request.getfixturevalue("browser"), out, laws=2, factors=2)
 
 
 def test_longer_latency_brings_the_failsafe_in(tmp_path):

@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.collections import EllipseCollection, LineCollection
 
 from swarmfield.laws.shapes import formation_error
 from swarmfield.metrics.distances import (
@@ -102,16 +103,17 @@ def initial_configuration(result: SimulationResult, title: str = "Initial config
     c = _recorded(result, result.security_distance)
     colors = _agent_colors(n)
     labels = _labels(result)
-    for i in range(n):
-        if n <= 200:
+    if n <= CURVES_UP_TO:
+        for i in range(n):
             ax.add_patch(plt.Circle(x[i, :2], c[i] / 2, color=colors[i], alpha=0.2))
-        ax.plot(
-            *x[i, :2],
-            "o",
-            color=colors[i],
-            ms=6 if n <= 200 else 2,
-            label=f"agent {labels[i]}" if n <= CURVES_UP_TO else None,
-        )
+            ax.plot(*x[i, :2], "o", color=colors[i], ms=6, label=f"agent {labels[i]}")
+    else:  # one artist for all of them: a loop of plot calls takes long at 10^4 agents
+        if n <= 200:
+            circles = EllipseCollection(
+                c, c, 0.0, units="xy", offsets=x[:, :2], offset_transform=ax.transData, facecolors=colors, alpha=0.2
+            )
+            ax.add_collection(circles)
+        ax.scatter(x[:, 0], x[:, 1], s=20 if n <= 200 else 2, c=colors, edgecolors="none", label=f"{n} agents")
     ax.quiver(x[:, 0], x[:, 1], v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=2.0, width=0.004)
     for o, pos in enumerate(result.obstacles):
         ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
@@ -147,17 +149,17 @@ def trajectories(result: SimulationResult, title: str = "Trajectories", marks: i
     idx = np.linspace(0, len(result.t) - 1, marks).round().astype(int)
     views = [(0, 1, axes[0][0], "top view")] + ([] if planar else [(0, 2, axes[0][1], "side view")])
     for a, b, ax, view in views:
-        for i, lab in enumerate(labels):
-            p = x[:, i]
-            ax.plot(
-                p[:, a],
-                p[:, b],
-                color=colors[i],
-                lw=1 if n <= 50 else 0.4,
-                label=f"agent {lab}" if n <= CURVES_UP_TO else None,
-            )
-            if n <= 50:
+        if n <= CURVES_UP_TO:
+            for i, lab in enumerate(labels):
+                p = x[:, i]
+                ax.plot(p[:, a], p[:, b], color=colors[i], lw=1, label=f"agent {lab}")
                 ax.plot(p[idx, a], p[idx, b], "o", color=colors[i], ms=2.5)
+        else:  # one artist for every path
+            paths = np.stack([x[:, :, a], x[:, :, b]], axis=-1).transpose(1, 0, 2)  # (n, S, 2)
+            ax.add_collection(LineCollection(paths, colors=colors, linewidths=1 if n <= 50 else 0.4))
+            if n <= 50:
+                ax.scatter(x[idx, :, a].ravel(), x[idx, :, b].ravel(), s=5, c=np.tile(colors, (len(idx), 1)))
+            ax.autoscale_view()
         ax.plot(x[0, :, a], x[0, :, b], "o", mfc="none", mec="k", ms=7 if n <= 50 else 3, ls="none", label="start")
         ax.plot(x[-1, :, a], x[-1, :, b], "^", color="k", ms=6 if n <= 50 else 2, ls="none", label="end")
         for o, pos in enumerate(result.obstacles):

@@ -68,7 +68,8 @@ class LiveView:
         except ImportError:
             raise ScenarioError("--view", "needs rerun-sdk: pip install 'swarmfield[view]'") from None
         rec = rr.RecordingStream("swarmfield", recording_id=f"{scn.name}-seed{scn.seed}")
-        rec.send_recording_name(scn.name) if hasattr(rec, "send_recording_name") else None
+        if hasattr(rec, "send_recording_name"):  # the viewer's name for the recording (newer rerun)
+            rec.send_recording_name(scn.name)
         if spawn is None:
             spawn = has_display()
         if spawn:
