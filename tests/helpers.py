@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import pty
+import select
+import subprocess
+import sys
+
 import numpy as np
 
 
@@ -17,3 +23,33 @@ def random_state(rng: np.random.Generator, B: int, N: int, spread: float = 10.0)
         x[b] = pts
     v = rng.normal(0.0, 5.0, (B, N, 3))
     return x, v
+
+
+def under_a_terminal(argv: list[str], cwd) -> str:
+    """Everything ``swarmfield ARGV`` writes to a terminal: stdout and stderr on one pseudo-terminal,
+    as a user at a terminal sees them (it must exit 0)."""
+    leader, follower = pty.openpty()
+    env = {**os.environ, "COLUMNS": "120", "TERM": "xterm-256color"}
+    env.pop("NO_COLOR", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmfield", *argv], stdin=follower, stdout=follower, stderr=follower, cwd=cwd, env=env
+    )
+    os.close(follower)
+    chunks = []
+    while True:
+        ready, _, _ = select.select([leader], [], [], 120)
+        if not ready:  # nothing for two minutes: give up rather than hang the suite
+            proc.kill()
+            break
+        try:
+            data = os.read(leader, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=120)
+    os.close(leader)
+    text = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, text[-2000:]
+    return text

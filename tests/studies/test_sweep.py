@@ -15,6 +15,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from helpers import under_a_terminal
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import scalar_types, scalars, summary
 from swarmfield.scenario.load import load_scenario
@@ -409,36 +410,11 @@ def test_an_unreachable_scheduler_gets_one_line(tmp_path, one_line_error):
     assert "cannot reach" in line
 
 
-def _under_a_terminal(args, cwd) -> str:
-    """stdout and stderr of the CLI run under a pseudo-terminal (as a user at a terminal sees them)."""
-    import pty
-
-    main_fd, child_fd = pty.openpty()
-    env = {**os.environ, "COLUMNS": "120", "TERM": "xterm"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarmfield", *args], cwd=cwd, env=env, stdin=child_fd, stdout=child_fd, stderr=child_fd
-    )
-    os.close(child_fd)
-    chunks = []
-    while True:
-        try:
-            data = os.read(main_fd, 4096)
-        except OSError:  # the child closed the terminal
-            break
-        if not data:
-            break
-        chunks.append(data)
-    proc.wait(timeout=120)
-    os.close(main_fd)
-    assert proc.returncode == 0
-    return b"".join(chunks).decode(errors="replace")
-
-
 @pytest.mark.heavy
 def test_progress_bar_on_a_terminal_only(tmp_path):
     """A bar (runs done of total, failures, rate) under a terminal; piped and --json output unchanged."""
     study = write(tmp_path, SHORT + "batch: 2\n")
-    seen = _under_a_terminal(["sweep", str(study), "--out", str(tmp_path / "tty"), "--workers", "0"], tmp_path)
+    seen = under_a_terminal(["sweep", str(study), "--out", str(tmp_path / "tty"), "--workers", "0"], tmp_path)
     assert "10/10" in seen and "failed" in seen and "/s" in seen  # the bar's columns
     piped = subprocess.run(
         [sys.executable, "-m", "swarmfield", "sweep", str(study), "--out", str(tmp_path / "pipe"), "--workers", "0"],
@@ -447,15 +423,13 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
         check=True,
     )
     assert piped.stderr == "" and piped.stdout.count("\n") == 1 and piped.stdout.startswith("10 runs: 0 already done")
-    as_json = _under_a_terminal(
+    as_json = under_a_terminal(
         ["sweep", str(study), "--out", str(tmp_path / "json"), "--workers", "0", "--json"], tmp_path
     )
     import json
 
     assert json.loads(as_json)["ok"] == 10  # nothing but the JSON, even at a terminal
-    quiet = _under_a_terminal(
-        ["sweep", str(study), "--out", str(tmp_path / "q"), "--workers", "0", "--quiet"], tmp_path
-    )
+    quiet = under_a_terminal(["sweep", str(study), "--out", str(tmp_path / "q"), "--workers", "0", "--quiet"], tmp_path)
     assert "10/10" not in quiet and quiet.strip().startswith("10 runs")
 
 

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import pty
 import re
-import select
 import subprocess
 import sys
 
 import pytest
+
+from helpers import under_a_terminal
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 COMMANDS = {
@@ -40,31 +39,8 @@ BAR_TEXT = {
 
 
 def in_pty(argv: list[str], cwd) -> str:
-    """Everything the command writes to a terminal (stdout and stderr both on the pseudo-terminal)."""
-    leader, follower = pty.openpty()
-    env = {**os.environ, "COLUMNS": "120", "TERM": "xterm-256color"}
-    env.pop("NO_COLOR", None)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarmfield", *argv], stdin=follower, stdout=follower, stderr=follower, cwd=cwd, env=env
-    )
-    os.close(follower)
-    chunks = []
-    while True:
-        ready, _, _ = select.select([leader], [], [], 120)
-        if not ready:
-            proc.kill()
-            break
-        try:
-            data = os.read(leader, 65536)
-        except OSError:  # the child closed the terminal
-            break
-        if not data:
-            break
-        chunks.append(data)
-    proc.wait(timeout=120)
-    os.close(leader)
-    assert proc.returncode == 0, b"".join(chunks).decode(errors="replace")[-2000:]
-    return ANSI.sub("", b"".join(chunks).decode(errors="replace"))
+    """Everything the command writes to a terminal, colour codes removed."""
+    return ANSI.sub("", under_a_terminal(argv, cwd))
 
 
 def piped(argv: list[str], cwd) -> subprocess.CompletedProcess:

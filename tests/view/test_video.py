@@ -94,3 +94,25 @@ def test_video_bad_input_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and field in err[0] and "Traceback" not in err[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupted_video_keeps_the_finished_run_and_says_how_to_draw_it(tmp_path, monkeypatch):
+    import json
+
+    import swarmfield.view.video as video_mod
+    from swarmfield.engine.to_directory import run_to_directory
+    from swarmfield.errors import Interrupted
+    from swarmfield.view.video import VideoOptions
+
+    asked = iter([None, None, None, 2])  # SIGINT arrives while the fourth frame is due
+    monkeypatch.setattr(video_mod, "stop_requested", lambda: next(asked, 2))
+    out = tmp_path / "run"
+    with pytest.raises(Interrupted) as exc:
+        run_to_directory(load_scenario("case1", ["duration=0.5"]), out, video=VideoOptions())
+    assert "swarmfield animate" in exc.value.resume and str(out) in exc.value.resume
+    assert json.loads((out / "metrics.json").read_text())["complete"] is True
+    assert (out / "trajectory.parquet").is_file() and (out / "report.html").is_file()
+    assert not (out / "swarm.mp4").exists() and not [p for p in out.iterdir() if p.name.startswith(".")]
+    monkeypatch.setattr(video_mod, "stop_requested", lambda: None)
+    assert main(["animate", str(out), "--quiet"]) == 0
+    assert frames_of(out / "swarm.mp4") == 15

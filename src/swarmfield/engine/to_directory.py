@@ -121,7 +121,16 @@ def run_to_directory(
             progress.section("video", len(times), unit="frames")
             c = None if stream is not None else build_swarm(scn).security_distance
             name = "swarm.gif" if video.gif else "swarm.mp4"
-            write_video(source, stage / name, Decor.of(scn), times, video, c, progress)
+            try:
+                write_video(source, stage / name, Decor.of(scn), times, video, c, progress)
+            except Interrupted as exc:  # the run is complete: keep its files, say how to draw the video
+                (stage / ".partial").touch()
+                exc.t_reached = None
+                exc.resume = (
+                    f"the run is complete and its files are kept in {dest} (no video); "
+                    f"draw it with: swarmfield animate {dest}" + (" --gif" if video.gif else "")
+                )
+                raise
         names = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
     return result, metrics, names
 

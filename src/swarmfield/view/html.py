@@ -37,6 +37,8 @@ FRAMES = 120
 AGENTS_SHOWN = 300
 #: Points per time curve at most (a curve of the least distance keeps each block's least).
 POINTS = 1500
+#: Points of all the 3-D paths together at most (each path sampled evenly, its ends kept).
+PATH_POINTS = 60_000
 
 _STYLE = """
 body { font-family: system-ui, -apple-system, Segoe UI, Roboto, sans-serif; margin: 1.5em auto; max-width: 1400px;
@@ -145,8 +147,9 @@ def run_figure(result, title: str = ""):
             *(("V_i(t)",) if V is not None else ()),
         ),
     )
-    # trace 0: every shown agent's path, one trace (NaN between agents)
-    paths = np.concatenate([np.vstack([x[:, i], np.full((1, 3), np.nan)]) for i in shown])
+    # trace 0: every shown agent's path, one trace (NaN between agents), at most PATH_POINTS in all
+    along = _every(S, max(50, PATH_POINTS // len(shown)))
+    paths = np.concatenate([np.vstack([x[along, i], np.full((1, 3), np.nan)]) for i in shown])
     fig.add_trace(
         go.Scatter3d(
             x=paths[:, 0],

@@ -33,7 +33,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.runtime import stop_requested
 from swarmfield.view.frames import Frame, extent, iter_frames
 
 __all__ = ["DENSITY_ABOVE", "Decor", "VideoOptions", "write_video", "SIZE"]
@@ -306,7 +307,8 @@ def write_video(
     """Draw one frame per entry of ``times`` from the Parquet ``source`` into ``path``; return the count.
 
     ``path`` appears whole or not at all: the video is written beside it under a hidden name and
-    renamed into place when ffmpeg has closed it.
+    renamed into place when ffmpeg has closed it. A stop asked for by a signal (the CLI's Ctrl-C
+    or SIGTERM) ends it between frames with :class:`~swarmfield.errors.Interrupted`.
     """
     path = Path(path)
     lo, hi = extent(source)
@@ -320,6 +322,8 @@ def write_video(
     count = 0
     try:
         for frame in iter_frames(source, times, security_distance):
+            if (signum := stop_requested()) is not None:  # Ctrl-C or SIGTERM through the CLI
+                raise Interrupted(signum, frame.t)
             gen.send(canvas.draw(frame).tobytes())
             count += 1
             if progress is not None:
