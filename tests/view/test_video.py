@@ -34,7 +34,7 @@ def test_frame_times_span_the_run_at_the_rate():
 
 
 @pytest.mark.heavy
-def test_run_video_case1_frame_count_and_animate(tmp_path, capsys):
+def test_run_video_case1_frame_count_and_animate(tmp_path, capsys, request):
     out = tmp_path / "c1"
     assert main(["run", "case1", "--set", "duration=2", "--out", str(out), "--video", "--quiet"]) == 0
     assert frames_of(out / "swarm.mp4") == 60  # 2 s x 30 fps
@@ -46,6 +46,19 @@ def test_run_video_case1_frame_count_and_animate(tmp_path, capsys):
     assert main(["animate", str(out), "--speed", "2", "--gif", "--quiet"]) == 0
     assert frames_of(out / "swarm.gif") == 30
     assert "wrote" in capsys.readouterr().out
+    # and its report.html in a real browser (last: it skips where no Chromium is installed)
+    import json
+
+    from browser import Page, drag_slider, metrics_table, run_traces
+
+    page = Page(request.getfixturevalue("browser"), out / "report.html")
+    assert page.traces() == {"run": run_traces(5, thesis=True, obstacles=False)}
+    moved = drag_slider(page, "run", 0.6)
+    assert moved["active"] > 0 and moved["after"] != moved["before"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert all(v == metrics[k] for k, v in metrics_table(page).items())
+    assert page.errors == []
+    page.close()
 
 
 def test_frame_stream_holds_every_agent_at_the_frames(tmp_path):
