@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from swarmfield.engine.run import simulate
@@ -15,22 +16,13 @@ from swarmfield.results.output import FIGURE_ROWS, check_destination, json_dumps
 from swarmfield.results.result import read_result
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
-from swarmfield.view.frames import FrameStream, frame_times
+from swarmfield.view.frames import FrameStream, frame_steps, frame_times
 from swarmfield.view.html import run_report
 from swarmfield.view.live import LiveView
 from swarmfield.view.progress import SILENT
 from swarmfield.view.video import Decor, VideoOptions, write_video
 
 __all__ = ["run_to_directory", "animate"]
-
-#: The figures drawn from a streamed (partial) record, by file stem.
-STREAMED_FIGURES = {
-    "trajectories": "trajectories",
-    "distances": "relative_distances",
-    "velocities": "velocity_components",
-    "control": "control_effort",
-    "potential": "lyapunov",
-}
 
 
 def _frames_in_record(scn, times) -> bool:
@@ -39,8 +31,7 @@ def _frames_in_record(scn, times) -> bool:
     if rc.agents is not None:
         return False
     steps = round(scn.duration / scn.dt)
-    frame_steps = {min(int(-(-t // scn.dt)) if t else 0, steps) for t in times}
-    return all(s % rc.every == 0 or s == steps for s in frame_steps)
+    return all(s % rc.every == 0 or s == steps for s in np.minimum(frame_steps(times, scn.dt), steps))
 
 
 def run_to_directory(
@@ -105,16 +96,14 @@ def run_to_directory(
         write_metrics(stage, metrics.to_dict())
         (stage / "scenario.yaml").write_text(scenario_to_yaml(result.scenario))  # as it ran (auto resolved)
         n_sel = scn.n_agents if rc.agents is None else len(rc.agents)
-        kept = None
+        kept = None  # the record the figures and report.html are drawn from
         if not streamed:
             kept = result
-            for name, fig in plots.standard_figures(result, scn.name).items():
-                plots.save(fig, stage / f"{name}.png")
         elif len(result.t) * n_sel <= FIGURE_ROWS:
             kept = read_result(path)
-            for name, fn in STREAMED_FIGURES.items():
-                if name != "potential" or scn.controller.law == "thesis":
-                    plots.save(getattr(plots, fn)(kept, f"{scn.name}: {name}"), stage / f"{name}.png")
+        if kept is not None:
+            for name, fig in plots.standard_figures(kept, scn.name).items():
+                plots.save(fig, stage / f"{name}.png")
         (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn), encoding="utf-8")
         if video is not None:
             source = stage / ("frames.parquet" if stream is not None else "trajectory.parquet")

@@ -23,13 +23,36 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from scipy.spatial import cKDTree
 
-__all__ = ["frame_times", "Frame", "FrameStream", "iter_frames", "extent", "nearest_ratio"]
+__all__ = [
+    "frame_times",
+    "frame_steps",
+    "Frame",
+    "FrameStream",
+    "iter_frames",
+    "extent",
+    "nearest_ratio",
+    "sample_ratio",
+]
 
 
 def frame_times(duration: float, fps: float = 30.0, speed: float = 1.0) -> np.ndarray:
     """(n,) simulated times of a video's frames: n = max(2, round(duration fps / speed)), both ends in."""
     n = max(2, int(round(duration * fps / speed)))
     return np.linspace(0.0, duration, n)
+
+
+def frame_steps(times: np.ndarray, dt: float) -> np.ndarray:
+    """The step index of each frame's sample: the first sample at or after its time (unique, sorted)."""
+    return np.unique(np.ceil(np.asarray(times) / dt - 1e-9).astype(np.int64))
+
+
+def sample_ratio(samples, si: int) -> np.ndarray:
+    """(N,) each agent's distance to its true nearest neighbour over its c_i at sample ``si`` of a
+    run's block (swarm 0), in agent order (NaN where it has none)."""
+    x, c, nearest = samples.x[si, 0], samples.c[0], samples.nearest[si, 0]
+    d = np.linalg.norm(x - x[np.maximum(nearest, 0)], axis=-1)
+    ratio = np.where(nearest >= 0, d / c, np.nan)
+    return ratio if samples.inv is None else ratio[samples.inv]
 
 
 @dataclass(frozen=True)
@@ -66,7 +89,7 @@ class FrameStream:
     def __init__(self, path: str | Path, times: np.ndarray, dt: float):
         self.path = Path(path)
         # the sample index of each frame: the first sample at or after its time
-        self.steps = np.unique(np.ceil(np.asarray(times) / dt - 1e-9).astype(np.int64))
+        self.steps = frame_steps(times, dt)
         self.k = 0
         self.writer = None
 
@@ -79,16 +102,13 @@ class FrameStream:
                 self.k += 1
 
     def _write(self, s, si: int) -> None:
-        x, c, nearest = s.x[si, 0], s.c[0], s.nearest[si, 0]
-        d = np.linalg.norm(x - x[np.maximum(nearest, 0)], axis=-1)
-        ratio = np.where(nearest >= 0, d / c, np.nan)
-        order = np.arange(len(x)) if s.inv is None else s.inv  # back to agent order
+        x = s.x[si, 0] if s.inv is None else s.x[si, 0][s.inv]  # back to agent order
         table = pa.table(
             {
                 "t": np.full(len(x), float(s.t[si])),
                 "agent": np.arange(len(x), dtype=np.int32),
-                **{a: x[order, k].astype(np.float32) for k, a in enumerate("xyz")},
-                "ratio": ratio[order].astype(np.float32),
+                **{a: x[:, k].astype(np.float32) for k, a in enumerate("xyz")},
+                "ratio": sample_ratio(s, si).astype(np.float32),
             }
         )
         if self.writer is None:

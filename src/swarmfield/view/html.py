@@ -342,8 +342,6 @@ def run_report(result, metrics: dict, scn) -> str:
         parts.append("<p class='note'>The record is too large to draw here: metrics only.</p>")
     parts += ["<h2>Metrics</h2>", metrics_table(metrics), "<h2>Scenario</h2>"]
     parts.append(f"<pre id='scenario'>{html.escape(scenario_to_yaml(scn))}</pre>")
-    if figs.first:  # no figure: still self-contained and without console errors
-        parts.append("")
     return page(f"swarmfield: {scn.name}", "\n".join(parts))
 
 

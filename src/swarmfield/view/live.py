@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import ScenarioError
+from swarmfield.view.frames import sample_ratio
 
 __all__ = ["LiveView", "RATE", "has_display"]
 
@@ -94,14 +95,9 @@ class LiveView:
             n = int(n)
             if n % self.every and n != self.last:
                 continue
-            x, v, c = samples.x[si, 0], samples.v[si, 0], samples.c[0]
-            ratio = np.full(len(x), np.nan)
-            if samples.nearest is not None:  # in the engine's order, then back to the agents'
-                near = samples.nearest[si, 0]
-                d = np.linalg.norm(x - x[np.maximum(near, 0)], axis=-1)
-                ratio = np.where(near >= 0, d / c, np.nan)
-            order = np.arange(len(x)) if samples.inv is None else samples.inv
-            x, v, c, ratio = x[order], v[order], c[order], ratio[order]
+            order = np.arange(samples.x.shape[2]) if samples.inv is None else samples.inv  # agent order
+            x, v, c = samples.x[si, 0][order], samples.v[si, 0][order], samples.c[0][order]
+            ratio = np.full(len(x), np.nan) if samples.nearest is None else sample_ratio(samples, si)
             rec.set_time("sim_time", duration=float(samples.t[si]))
             rec.log("swarm/agents", rr.Points3D(x, radii=c / 2, colors=_colours(ratio)))
             rec.log("swarm/velocity", rr.Arrows3D(origins=x, vectors=v, colors=[90, 120, 200]))

@@ -218,11 +218,9 @@ class _Canvas:
                     x[live, i], x[live, j], bins=BINS, range=[[self.lo[i], self.hi[i]], [self.lo[j], self.hi[j]]]
                 )
                 img.set_data(np.ma.masked_equal(h.T, 0))
-                img.set_norm(self.dnorm)
+                # one colour scale for both views, grown (never shrunk) to the densest bin so far
+                self.dnorm.vmax = max(self.dnorm.vmax, float(h.max()))
                 self.bad[(i, j)].set_offsets(x[bad][:, [i, j]] if bad.any() else np.empty((0, 2)))
-            if frame is not None:
-                top = max(1.0, float(np.max(img.get_array())) if np.ma.count(img.get_array()) else 1.0)
-                self.dnorm.vmax = max(self.dnorm.vmax, top)
         else:
             # unknown (a subset of the swarm: its nearest neighbour may not be recorded): grey
             colours = np.tile([0.5, 0.5, 0.5, 1.0], (len(x), 1)) if ratio is None else self.cmap(self.norm(ratio))
