@@ -258,7 +258,10 @@ def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     if "runs done are kept" in err:
         saved = json.loads((out / "falsify.json").read_text())
-        assert saved["complete"] is False and 0 < saved["cmaes"]["evaluations"] < 200
+        # under load the stop can land after the study's own point was run but before CMA-ES's first
+        # batch: what is kept is then that point alone, with no search evaluations yet
+        assert saved["complete"] is False and 0 <= saved["cmaes"]["evaluations"] < 200
+        assert saved.get("nominal_margin") is not None or saved["cmaes"]["evaluations"] > 0
     else:  # interrupted before its first run finished
         assert "nothing was written" in err and not out.exists()
 
