@@ -8,6 +8,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
+
 from swarmfield import runtime
 
 
@@ -18,7 +20,57 @@ def test_a_short_spin_is_set_unless_the_user_chose():
     for mine in ({"OMP_WAIT_POLICY": "active"}, {"GOMP_SPINCOUNT": "0"}):
         env = dict(mine)
         runtime.configure(env)
-        assert env == mine
+        assert not ({"OMP_WAIT_POLICY", "GOMP_SPINCOUNT"} - set(mine)) & set(env) and {k: env[k] for k in mine} == mine
+
+
+def test_the_threading_layer_is_chosen_and_the_thread_count_read_unless_the_user_chose():
+    env: dict[str, str] = {"SWARMFIELD_THREADS": "1"}
+    runtime.configure(env)
+    assert env["NUMBA_THREADING_LAYER_PRIORITY"].split()[0] == "omp" and env["NUMBA_NUM_THREADS"] == "1"
+    for mine in ({"NUMBA_THREADING_LAYER": "workqueue"}, {"NUMBA_THREADING_LAYER_PRIORITY": "tbb omp workqueue"}):
+        env = dict(mine)
+        runtime.configure(env)
+        assert "NUMBA_THREADING_LAYER_PRIORITY" not in set(env) - set(mine) and {k: env[k] for k in mine} == mine
+    env = {"SWARMFIELD_THREADS": "4", "NUMBA_NUM_THREADS": "2"}
+    runtime.configure(env)
+    assert env["NUMBA_NUM_THREADS"] == "2"  # numba's own setting wins
+    for bad in ("zero", "0", "-1", "1.5"):
+        with pytest.raises(ValueError, match="SWARMFIELD_THREADS"):
+            runtime.threads_from_environment({"SWARMFIELD_THREADS": bad})
+
+
+def test_threads_option_sets_the_kernels_threads_and_bad_counts_get_one_line(capsys, monkeypatch):
+    import numba
+
+    from swarmfield.cli import main
+
+    before = numba.get_num_threads()
+    try:
+        assert main(["--threads", "1", "validate", "case1"]) == 0
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(before)
+    capsys.readouterr()
+    most = numba.config.NUMBA_NUM_THREADS
+    for bad in ("0", str(most + 1)):
+        assert main(["--threads", bad, "validate", "case1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--threads" in err[0] and f"between 1 and {most}" in err[0]
+    monkeypatch.setenv("SWARMFIELD_THREADS", "many")
+    assert main(["validate", "case1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "SWARMFIELD_THREADS" in err[0] and "'many'" in err[0]
+
+
+def test_threads_for_runs_little_work_on_one_thread():
+    import numba
+
+    before = numba.get_num_threads()
+    with runtime.threads_for(runtime.PARALLEL_FROM - 1):
+        assert numba.get_num_threads() == 1
+    assert numba.get_num_threads() == before
+    with runtime.threads_for(runtime.PARALLEL_FROM):
+        assert numba.get_num_threads() == before
 
 
 def test_the_package_set_it_in_this_process():

@@ -67,8 +67,26 @@ def _options(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
     ] = False,
+    threads: Annotated[
+        int | None,
+        typer.Option(
+            "--threads",
+            help="Threads for the compiled kernels (default: SWARMFIELD_THREADS, else every core).",
+        ),
+    ] = None,
 ) -> None:
     """Decentralized control of UAV swarms by artificial potential functions."""
+    from swarmfield.runtime import set_threads, threads_from_environment  # lazy
+
+    try:
+        from_env = threads_from_environment()
+        if threads is not None:
+            set_threads(threads)
+        elif from_env is not None:
+            set_threads(from_env)
+    except ValueError as exc:
+        field, _, problem = str(exc).partition(": ")
+        raise ScenarioError(field, problem) from None
 
 
 SetOption = Annotated[
@@ -405,6 +423,16 @@ def degrade(
     con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'}, {out / 'report.html'} and {out / 'figures'}")
 
 
+def _sizes(text: str, option: str) -> list[int]:
+    try:
+        ns = [int(float(s)) for s in text.split(",") if s.strip()]
+    except (ValueError, OverflowError):
+        raise ScenarioError(option, f"expected numbers separated by commas, got {text!r}") from None
+    if not ns or min(ns) < 2:
+        raise ScenarioError(option, "every size must be at least 2")
+    return ns
+
+
 @_command("bench")
 def bench_cmd(
     sizes: Annotated[
@@ -414,10 +442,18 @@ def bench_cmd(
     steps: Annotated[int, typer.Option("--steps", help="Timed RK4 steps per size (after one warm-up).")] = 5,
     no_baseline: Annotated[bool, typer.Option("--no-baseline", help="Skip the cKDTree baseline.")] = False,
     batch: Annotated[
-        bool, typer.Option("--batch", help="Instead: Case I runs per second through sweep against a loop of simulate.")
+        bool,
+        typer.Option("--batch", help="Also: Case I runs per second through the batch loop against a loop of simulate."),
     ] = False,
     runs: Annotated[int, typer.Option("--runs", help="With --batch: Case I runs through sweep.")] = 1000,
     workers: WorkersOption = None,
+    laws: Annotated[
+        bool, typer.Option("--laws", help="Also: ms per step of every law, with and without the safety filter.")
+    ] = False,
+    law_sizes: Annotated[str, typer.Option("--law-sizes", help="With --laws: the swarm sizes.")] = "2e4,1e6",
+    contention: Annotated[
+        bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
+    ] = False,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -425,40 +461,55 @@ def bench_cmd(
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.bench import bench  # lazy
 
-    if batch:
-        _under_bars("bench --batch", quiet or json_, lambda bars: _bench_batch(runs, workers, json_, bars))
-        return
-
-    try:
-        ns = [int(float(s)) for s in sizes.split(",") if s.strip()]
-    except ValueError:
-        raise ScenarioError("--sizes", f"expected numbers separated by commas, got {sizes!r}") from None
-    if not ns or min(ns) < 2:
-        raise ScenarioError("--sizes", "every size must be at least 2")
+    ns = _sizes(sizes, "--sizes")
+    law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
     if dim not in (2, 3):
         raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
     if steps < 1:
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
+    if batch:
+        _check_batch(runs, workers)
     con = _console()
-    report = _under_bars(
-        "bench",
-        quiet or json_,
-        lambda bars: bench(
-            ns,
-            dim=dim,
-            steps=steps,
-            baseline=not no_baseline,
-            log=(lambda m: None) if json_ else (lambda m: con.print(m)),
-            progress=bars,
-        ),
-    )
+    log = (lambda m: None) if json_ else (lambda m: con.print(m))
+
+    def measure(bars) -> dict:
+        report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline, log=log, progress=bars)
+        if contention:
+            from swarmfield.studies.bench import contention as busy_core  # lazy
+
+            report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
+        if laws:
+            from swarmfield.studies.bench_laws import bench_laws  # lazy
+
+            report["laws"] = bench_laws(law_ns, dim=dim, log=log, progress=bars)
+        if batch:
+            from swarmfield.studies.bench_batch import batch_throughput  # lazy
+
+            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
+        return report
+
+    report = _under_bars("bench", quiet or json_, measure)
     if json_:
         print(json_dumps(report))
         return
+    _print_bench(con, report, dim)
+
+
+def _check_batch(runs: int, workers: int | None) -> None:
+    if runs < 2:
+        raise ScenarioError("--runs", f"must be at least 2, got {runs}")
+    if workers is not None and workers < 1:
+        raise ScenarioError("--workers", f"a local cluster needs at least 1 process, got {workers}")
+
+
+def _print_bench(con, report: dict, dim: int) -> None:
     from rich.table import Table  # lazy
 
     m = report["machine"]
-    table = Table(title=f"RK4 step, dt = 1 ms, {dim}-D, {m['cpus']} CPUs, triad {m['stream_triad_GBps']:.1f} GB/s")
+    table = Table(
+        title=f"RK4 step, dt = 1 ms, {dim}-D, {m['cpus']} CPUs ({m['threads']} threads, {m['threading_layer']}), "
+        f"triad {m['stream_triad_GBps']:.1f} GB/s"
+    )
     for col in (
         "N",
         "swarmfield s/step",
@@ -480,21 +531,31 @@ def bench_cmd(
             f"{r['peak_bytes_per_agent']:.0f}",
         )
     con.print(table)
+    if "contention" in report:
+        busy = Table(title="One CPU-bound process on a core (fair share on 2 cores: 2x)")
+        for col in ("N", "quiet s/step", "busy s/step", "slowdown"):
+            busy.add_column(col)
+        for r in report["contention"]:
+            busy.add_row(
+                str(r["n"]), f"{r['quiet_s_per_step']:.4g}", f"{r['busy_s_per_step']:.4g}", f"{r['slowdown']:.2f}x"
+            )
+        con.print(busy)
+    if "laws" in report:
+        lt = Table(title="Laws: ms per step (RK4, dt = 1 ms; behind the filter its command is held over the step)")
+        for col in ("N", "law", "safety", "ms/step", "vs thesis", "peak B/agent", "engine"):
+            lt.add_column(col)
+        for r in report["laws"]:
+            ratio = "-" if r["vs_thesis"] is None else f"{r['vs_thesis']:.2f}x"
+            lt.add_row(
+                str(r["n"]), r["law"], r["safety"], f"{r['s_per_step'] * 1e3:.4g}", ratio,
+                f"{r['peak_bytes_per_agent']:.0f}", r["engine"],
+            )  # fmt: skip
+        con.print(lt)
+    if "batch" in report:
+        _print_batch(report["batch"])
 
 
-def _bench_batch(runs: int, workers: int | None, json_: bool, bars) -> None:
-    from swarmfield.results.output import json_dumps  # lazy
-    from swarmfield.studies.bench_batch import batch_throughput  # lazy
-
-    if runs < 2:
-        raise ScenarioError("--runs", f"must be at least 2, got {runs}")
-    if workers is not None and workers < 1:
-        raise ScenarioError("--workers", f"a local cluster needs at least 1 process, got {workers}")
-    con = _console()
-    r = batch_throughput(runs, workers, log=(lambda m: None) if json_ else (lambda m: con.print(m)), progress=bars)
-    if json_:
-        print(json_dumps(r))
-        return
+def _print_batch(r: dict) -> None:
     s = r["sweep"]
     print(f"{r['workload']}; {r['machine']['cpus']} CPUs")
     print(
@@ -502,9 +563,9 @@ def _bench_batch(runs: int, workers: int | None, json_: bool, bars) -> None:
         f"(cluster start {s['cluster_start_s']:.2f} s; {s['runs_per_s_after_start']:.1f} runs/s after it)"
     )
     e, lo = r["engine"], r["loop"]
-    print(f"engine in this process: {e['runs']} runs in {e['wall_s']:.2f} s = {e['runs_per_s']:.1f} runs/s")
+    print(f"batch loop in this process: {e['runs']} runs in {e['wall_s']:.2f} s = {e['runs_per_s']:.1f} runs/s")
     print(f"loop of simulate(): {lo['runs']} runs in {lo['wall_s']:.2f} s = {lo['runs_per_s']:.1f} runs/s")
-    print(f"sweep / loop = {r['sweep_over_loop']:.1f}x; engine / loop = {r['engine_over_loop']:.1f}x")
+    print(f"sweep / loop = {r['sweep_over_loop']:.1f}x; batch loop / loop = {r['engine_over_loop']:.1f}x")
 
 
 @_command()

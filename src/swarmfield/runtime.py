@@ -1,4 +1,4 @@
-"""How the process runs: the thread wait policy and kernel cache (set before numba starts), and stop requests.
+"""How the process runs: threads, their wait policy and the kernel cache (set before numba starts), and stop requests.
 
 Imported first by the package's ``__init__``, before any module imports numba, because both
 settings are read once: numba reads ``NUMBA_CACHE_DIR`` when its configuration loads, and the
@@ -14,6 +14,17 @@ The wait policy.
     (2.2 ms) and bounds the busy one (6 ms); docs/benchmarks.md, "A busy machine", has the table.
     It is set only when neither ``OMP_WAIT_POLICY`` nor ``GOMP_SPINCOUNT`` is (a user's choice
     wins; other OpenMP runtimes read their own variables).
+
+Threads.
+    The compiled kernels use every core by default. ``SWARMFIELD_THREADS=N`` (read here, before
+    numba starts: it sizes numba's pool through ``NUMBA_NUM_THREADS``) or ``swarmfield --threads N``
+    (:func:`set_threads`, at most the pool's size) sets how many. The threading layer is chosen,
+    not left to what happens to be installed: OpenMP first (``NUMBA_THREADING_LAYER_PRIORITY``,
+    unless the user set it or ``NUMBA_THREADING_LAYER``), whose idle spin is bounded as above,
+    then numba's own workqueue; TBB last, as its idle threads spin on their own terms. A parallel
+    region over a little work costs more than it saves: kernels run on one thread below
+    :data:`PARALLEL_FROM` units of work (:func:`threads_for`; docs/benchmarks.md has the
+    measurement).
 
 The kernel cache.
     Kernels are compiled with ``cache=True``; numba writes the cache beside the source, or else
@@ -31,7 +42,28 @@ from pathlib import Path
 #: Iterations an idle OpenMP thread spins before it sleeps (libgomp's default is 300,000).
 SPIN_COUNT = 3000
 
-__all__ = ["SPIN_COUNT", "configure", "cache_directory_needed", "request_stop", "stop_requested", "clear_stop"]
+#: The environment variable that sets the compiled kernels' thread count.
+THREADS_VARIABLE = "SWARMFIELD_THREADS"
+
+#: Layers in the order numba tries them (see the module doc).
+LAYER_PRIORITY = "omp workqueue tbb"
+
+#: Below this much work (agent-neighbour pairs of one call), a kernel runs on one thread.
+PARALLEL_FROM = 4096
+
+__all__ = [
+    "SPIN_COUNT",
+    "THREADS_VARIABLE",
+    "PARALLEL_FROM",
+    "configure",
+    "cache_directory_needed",
+    "request_stop",
+    "stop_requested",
+    "clear_stop",
+    "threads_from_environment",
+    "set_threads",
+    "threads_for",
+]
 
 # A stop asked for by a signal (its number), honoured by the run at its next step: a handler that
 # raised instead would interrupt compiled code mid-call (numba then reports a SystemError).
@@ -79,8 +111,58 @@ def cache_directory_needed(package: Path, user_cache: Path) -> bool:
     return not _writable(package / "__pycache__") and not _writable(user_cache)
 
 
+def threads_from_environment(environ=None) -> int | None:
+    """``SWARMFIELD_THREADS`` as a thread count, None when unset; ValueError naming it when not a positive integer."""
+    env = os.environ if environ is None else environ
+    text = env.get(THREADS_VARIABLE)
+    if text is None or not text.strip():
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        raise ValueError(f"{THREADS_VARIABLE}: expected a positive whole number of threads, got {text!r}") from None
+    if n < 1:
+        raise ValueError(f"{THREADS_VARIABLE}: expected a positive whole number of threads, got {text!r}")
+    return n
+
+
+def set_threads(n: int) -> None:
+    """Run the compiled kernels on ``n`` threads from now on (at most the pool's size, see the module doc)."""
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS
+    if not 1 <= n <= most:
+        raise ValueError(f"--threads: must be between 1 and {most} (the threads numba started with), got {n}")
+    numba.set_num_threads(n)
+
+
+class threads_for:
+    """Context: one thread for the kernels inside when ``work`` is below :data:`PARALLEL_FROM`, else as set."""
+
+    def __init__(self, work: int):
+        self.serial = work < PARALLEL_FROM
+        self.before = None
+
+    def __enter__(self):
+        if self.serial:
+            import numba
+
+            self.before = numba.get_num_threads()
+            if self.before != 1:
+                numba.set_num_threads(1)
+        return self
+
+    def __exit__(self, *exc):
+        if self.before is not None and self.before != 1:
+            import numba
+
+            numba.set_num_threads(self.before)
+        return False
+
+
 def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:
-    """Set the wait policy and, where needed, the cache directory, unless the user set them.
+    """Set the wait policy, the threading layer's order, the thread count and, where needed, the
+    cache directory, unless the user set them.
 
     Parameters
     ----------
@@ -90,6 +172,14 @@ def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:
     env = os.environ if environ is None else environ
     if "OMP_WAIT_POLICY" not in env and "GOMP_SPINCOUNT" not in env:
         env["GOMP_SPINCOUNT"] = str(SPIN_COUNT)
+    if "NUMBA_THREADING_LAYER" not in env and "NUMBA_THREADING_LAYER_PRIORITY" not in env:
+        env["NUMBA_THREADING_LAYER_PRIORITY"] = LAYER_PRIORITY
+    try:
+        threads = threads_from_environment(env)
+    except ValueError:
+        threads = None  # the CLI reports it (one line, exit 2); the library ignores it
+    if threads is not None and "NUMBA_NUM_THREADS" not in env:
+        env["NUMBA_NUM_THREADS"] = str(threads)
     if "NUMBA_CACHE_DIR" not in env and cache_directory_needed(Path(__file__).parent, _user_cache()):
         uid = os.getuid() if hasattr(os, "getuid") else "user"
         env["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"swarmfield-numba-{uid}")

@@ -9,7 +9,8 @@ from helpers import random_state
 from swarmfield.engine.build import make_law
 from swarmfield.engine.fused import FusedThesisLoop
 from swarmfield.engine.loop import ClosedLoop, StepInput
-from swarmfield.engine.run import simulate
+from swarmfield.engine.run import simulate, simulate_batch
+from swarmfield.metrics.summary import summary
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbours import BruteForce
 
@@ -146,3 +147,56 @@ def test_large_swarm_path_matches_reference():
     np.testing.assert_array_equal(ref.neighbour, fus.neighbour)
     assert np.abs(ref.positions - fus.positions).max() <= RTOL * np.abs(ref.positions).max()
     assert np.abs(ref.V - fus.V).max() <= RTOL * np.abs(ref.V).max()
+
+
+@pytest.mark.parametrize(
+    "name, overrides",
+    [
+        ("case1", ["duration=1.3"]),
+        ("obstacles", ["duration=0.7"]),
+        ("case1", ["duration=0.4", "integrator=euler", "controller.repulsive.type=gradient"]),
+        ("case1", ["duration=0.3", "swarm.max_acceleration=1e300", "controller.repulsive.type=gaussian"]),
+    ],
+)
+def test_blocks_of_compiled_steps_equal_step_by_step_bit_for_bit(monkeypatch, name, overrides):
+    import swarmfield.engine.run as engine_run
+
+    scn = load_scenario(name, overrides)
+    blocks = simulate(scn)
+    assert engine_run._in_blocks(engine_run._build(scn, None, None, None, None))
+    monkeypatch.setattr(engine_run, "_in_blocks", lambda run: False)
+    steps = simulate(scn)
+    for field in ("positions", "velocities", "acceleration", "desired_acceleration", "V", "neighbour", "saturated"):
+        np.testing.assert_array_equal(getattr(blocks, field), getattr(steps, field), err_msg=field)
+    assert summary(blocks).to_dict() == summary(steps).to_dict()
+
+
+def test_a_batch_in_blocks_equals_each_swarm_alone():
+    scn = load_scenario("case1", ["duration=2.0"])
+    rng = np.random.default_rng(4)
+    one = simulate(scn)
+    x0 = np.stack([one.positions[0] * s for s in rng.uniform(0.7, 1.3, 5)])
+    v0 = np.broadcast_to(one.velocities[0], x0.shape).copy()
+    batch = simulate_batch(scn, x0, v0)
+    online = simulate_batch(scn, x0, v0, fields=())
+    for b in range(5):
+        alone = simulate_batch(scn, x0[b : b + 1], v0[b : b + 1])[0]
+        np.testing.assert_array_equal(batch[b].positions, alone.positions)
+        np.testing.assert_array_equal(batch[b].acceleration, alone.acceleration)
+        # on the fly the same metrics, up to the order of their sums
+        whole, fly = summary(alone).to_dict(), online[b].online.to_dict()
+        assert fly["min_distance"] == whole["min_distance"] and fly["convergence_time"] == whole["convergence_time"]
+        np.testing.assert_allclose(fly["control_effort"], whole["control_effort"], rtol=1e-12)
+
+
+@pytest.mark.parametrize("search", ["brute_force", "cell_list"])
+def test_per_group_targets_run_fused_and_equal_the_reference(search):
+    over = ["duration=0.4", f"controller.neighbour_search={search}"]
+    fus = simulate(load_scenario("head_on", over))
+    ref = simulate(load_scenario("head_on", [*over, "controller.engine=reference"]))
+    assert fus.scenario.controller.engine == "fused"
+    np.testing.assert_array_equal(fus.neighbour, ref.neighbour)
+    scale = float(np.abs(ref.acceleration).max())
+    np.testing.assert_allclose(fus.acceleration, ref.acceleration, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(fus.positions, ref.positions, rtol=1e-12, atol=1e-12)
+    assert summary(fus).to_dict()["convergence_time"] == summary(ref).to_dict()["convergence_time"]

@@ -86,3 +86,59 @@ def test_cell_list_search_in_a_scenario_gives_the_reference_run():
     cel = simulate(load_scenario("case2", ["duration=2.5", "controller.neighbour_search=cell_list"]))
     np.testing.assert_array_equal(ref.neighbour, cel.neighbour)
     np.testing.assert_array_equal(ref.positions, cel.positions)
+
+
+def _brute_k_nearest(x: np.ndarray, K: int, radius: float) -> np.ndarray:
+    """The all-pairs answer: sorted by distance, ties to the lowest index, -1 beyond the range."""
+    n = len(x)
+    r = x[:, None] - x[None]
+    d2 = np.einsum("ijk,ijk->ij", r, r)
+    d2[np.arange(n), np.arange(n)] = np.inf
+    order = np.argsort(d2, axis=1, kind="stable")[:, :K]
+    return np.where(np.take_along_axis(d2, order, axis=1) <= radius * radius, order, -1)
+
+
+@pytest.mark.parametrize(
+    "shape",
+    ["volume", "plane", "line", "lattice", "clusters", "one_far_away"],
+)
+@pytest.mark.parametrize("K, radius", [(1, np.inf), (8, np.inf), (16, 3.0), (5, 1.0)])
+def test_k_nearest_in_cells_equals_all_pairs_with_its_ties(shape, K, radius):
+    from swarmfield.sensing.cells import k_nearest_in_cells
+
+    rng = np.random.default_rng(7)
+    n = 900
+    if shape == "volume":
+        x = rng.uniform(0, 20, (n, 3))
+    elif shape == "plane":
+        x = np.column_stack([rng.uniform(0, 40, (n, 2)), np.zeros(n)])
+    elif shape == "line":
+        x = np.column_stack([rng.uniform(0, 300, n), np.zeros((n, 2))])
+    elif shape == "lattice":  # every agent has 6 neighbours at exactly 1 m: ties everywhere
+        g = np.arange(10, dtype=np.float64)
+        x = np.stack(np.meshgrid(g, g, g[:9], indexing="ij"), axis=-1).reshape(-1, 3)
+        x = x[rng.permutation(len(x))]
+    elif shape == "clusters":
+        centres = rng.uniform(0, 1000, (6, 3))
+        x = centres[rng.integers(0, 6, n)] + rng.normal(0, 0.5, (n, 3))
+    else:
+        x = rng.uniform(0, 20, (n, 3))
+        x[17] = [1e4, -3e3, 50.0]
+    want = _brute_k_nearest(x, K, radius)
+    np.testing.assert_array_equal(k_nearest_in_cells(x, K, radius), want)
+
+
+def test_k_nearest_uses_the_cell_list_above_the_brute_force_size_with_the_same_ties():
+    from swarmfield.sensing.neighbourhood import BRUTE_FORCE_UP_TO, k_nearest
+
+    g = np.arange(9, dtype=np.float64)
+    lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)  # 729 > 512 agents
+    assert len(lattice) > BRUTE_FORCE_UP_TO
+    x = np.stack([lattice, lattice[::-1].copy()])
+    x[1, 5] = np.nan  # a vanished agent: nobody's neighbour, and it has none
+    got = k_nearest(x, 6, radius=1.0)
+    np.testing.assert_array_equal(got[0], _brute_k_nearest(x[0], 6, 1.0))
+    assert (got[1, 5] == -1).all() and not (got[1] == 5).any()
+    alive = np.flatnonzero(np.isfinite(x[1]).all(axis=1))
+    sub = _brute_k_nearest(x[1][alive], 6, 1.0)
+    np.testing.assert_array_equal(got[1][alive], np.where(sub >= 0, alive[np.maximum(sub, 0)], -1))

@@ -38,7 +38,7 @@ def uses_sensing_loop(scn) -> bool:
 def fused_applies(scn) -> bool:
     """Whether the compiled path (:mod:`swarmfield.engine.fused`) can run ``scn``."""
     ctl = scn.controller
-    if ctl.law != "thesis" or uses_sensing_loop(scn) or scn.per_agent_targets:
+    if ctl.law != "thesis" or uses_sensing_loop(scn) or scn.has_waypoints:  # per-group velocities run compiled
         return False
     if ctl.neighbour_search not in ("brute_force", "cell_list"):
         return False
@@ -87,6 +87,7 @@ def _sensing_loop(scn, params: dict) -> SensingLoop:
         perception=perception,
         faults=faults,
         jams=_jams(scn, period) if safety else None,
+        compiled=ctl.engine != "reference",
         **params,
     )
 
@@ -107,12 +108,13 @@ def make_loop(scn, **params):
         if not fused_applies(scn):
             raise ScenarioError(
                 "controller.engine",
-                "fused needs law 'thesis' without a safety filter, one target for all agents, neighbour_search "
+                "fused needs law 'thesis' without a safety filter, velocity targets (not waypoints), neighbour_search "
                 "'brute_force' or 'cell_list', built-in potentials, chain_rule 'exact', saturation 'norm', "
                 "point-mass vehicles and no wind",
             )
-        cls = FusedCellLoop if search == "cell_list" or (engine == "auto" and large) else FusedThesisLoop
-        return cls(make_law(scn), **params)
+        if search == "cell_list" or (engine == "auto" and large):
+            return FusedCellLoop(make_law(scn), reorder=not scn.per_agent_targets, **params)
+        return FusedThesisLoop(make_law(scn), **params)
     if engine == "auto" and search == "brute_force" and large:
         search = "cell_list"  # same answers, O(N) instead of O(N^2)
     return ClosedLoop(
@@ -136,6 +138,8 @@ def as_run(scn, loop):
     elif isinstance(loop, ClosedLoop):
         engine = "reference"
         search = next((name for name, cls in SEARCHES.items() if type(loop.search) is cls), ctl.neighbour_search)
+    elif loop.kernel is not None:  # the sensed loop with the compiled law: auto runs it again
+        engine, search = ctl.engine, ctl.neighbour_search
     else:  # the sensed loop (numpy): its search is the scenario's own
         engine, search = "reference", ctl.neighbour_search
     if (engine, search) == (ctl.engine, ctl.neighbour_search):

@@ -19,25 +19,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmfield.engine.fused_kernels import accumulate, closed_loop, law_given_neighbours, rk_step, stage_state
+from swarmfield.engine.fused_kernels import (
+    accumulate,
+    closed_loop,
+    law_given_neighbours,
+    rk_step,
+    run_steps,
+    stage_state,
+)
 from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput
-from swarmfield.laws.potentials import Gaussian, Gradient, NoPotential, Sinusoidal
-from swarmfield.registry import POTENTIALS
+from swarmfield.laws.kernels import family_code
 from swarmfield.sensing.cells import NeighbourTracker, build_index, cell_size
 
 __all__ = ["family_code", "FusedThesisLoop", "FusedCellLoop"]
 
-_CODES = {"none": (0, NoPotential), "gradient": (1, Gradient), "gaussian": (2, Gaussian), "sinusoidal": (3, Sinusoidal)}
 
-
-def family_code(family) -> int | None:
-    """Kernel code of a built-in family, or None for any other (user) family."""
-    # only the built-in instance itself: a user may register a subclass, or replace a built-in name
-    for name, (code, cls) in _CODES.items():
-        if type(family) is cls and name in POTENTIALS and POTENTIALS.get(name) is family:
-            return code
-    return None
+def _targets(v_target, B: int) -> np.ndarray:
+    """v* as the kernels take it: (B, 1, 3), or (B, N, 3) with one per agent (per-group targets)."""
+    v_target = np.asarray(v_target, dtype=np.float64)
+    return np.ascontiguousarray(np.broadcast_to(v_target, (B, v_target.shape[-2], 3)))
 
 
 class FusedThesisLoop:
@@ -80,7 +81,7 @@ class FusedThesisLoop:
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         B, N, _ = x.shape
-        vt = np.ascontiguousarray(np.broadcast_to(v_target, (B, 1, 3))[:, 0, :])
+        vt = _targets(v_target, B)
         a = np.empty((B, N, 3))
         desired = np.empty((B, N, 3))
         active = np.empty((B, N), dtype=np.bool_)
@@ -115,7 +116,7 @@ class FusedThesisLoop:
         ``applied`` is the acceleration at (t, y), the first stage.
         """
         B = y.shape[1]
-        vt = np.ascontiguousarray(np.broadcast_to(now.v_target, (B, 1, 3))[:, 0, :])
+        vt = _targets(now.v_target, B)
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
         bw = np.array(method.b, dtype=np.float64)
         x, v = rk_step(
@@ -133,6 +134,33 @@ class FusedThesisLoop:
         )
         return np.stack([x, v])
 
+    def run_steps(self, method, y, dt, v_target, S: int, step_last: bool = True):
+        """S samples and steps of every swarm in one compiled call (no Python per step).
+
+        ``y`` (2, B, N, 3) is the state at the first sample; ``v_target`` (B, 1, 3) holds over the
+        whole block. Returns the state after the block's steps (after S - 1 steps without
+        ``step_last``) and the samples' arrays: x, v, applied (S, B, N, 3), saturated, neighbour,
+        obstacle (S, B, N) and the law's output (:class:`~swarmfield.laws.base.LawOutput` of
+        (S, B, N) arrays). The same numbers as S calls of :meth:`evaluate` and :meth:`advance`,
+        bit for bit.
+        """
+        x = np.array(y[0], dtype=np.float64, order="C")
+        v = np.array(y[1], dtype=np.float64, order="C")
+        B, N, _ = x.shape
+        vt = _targets(v_target, B)
+        A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
+        bw = np.array(method.b, dtype=np.float64)
+        xs, vs, a, desired = (np.empty((S, B, N, 3)) for _ in range(4))
+        active = np.empty((S, B, N), dtype=np.bool_)
+        nbr, oidx = (np.empty((S, B, N), dtype=np.int64) for _ in range(2))
+        V, Vr, Vo, dVr, dVo = (np.empty((S, B, N)) for _ in range(5))
+        run_steps(
+            x, v, vt, self.c, self.b, self.bound, *self.constants, A, bw, float(dt), step_last,
+            xs, vs, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo,
+        )  # fmt: skip
+        law = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
+        return np.stack([x, v]), (xs, vs, a, active, nbr, oidx, law)
+
 
 class FusedCellLoop(FusedThesisLoop):
     """The thesis law, compiled and parallel over agents, with cell-list neighbours (for large N).
@@ -143,8 +171,12 @@ class FusedCellLoop(FusedThesisLoop):
     :class:`~swarmfield.engine.loop.ClosedLoop`.
     """
 
-    def __init__(self, *args, **kwargs):
+    run_steps = None  # blocks of steps are for all-pairs swarms; the cell list's trackers step one at a time
+
+    def __init__(self, *args, reorder: bool = True, **kwargs):
         super().__init__(*args, **kwargs)
+        # per-agent targets arrive in agent order: the state is then kept in agent order too
+        self.reorder = reorder
         self.ids = np.arange(self.c.shape[1], dtype=np.int64)  # internal index -> original agent index
         self.trackers = [NeighbourTracker() for _ in range(self.c.shape[0])]
 
@@ -153,7 +185,7 @@ class FusedCellLoop(FusedThesisLoop):
     # misses at a million agents). Ties still go to the lowest *original* index.
     def preferred_order(self, x):
         """A permutation of the agents (internal indices, in cell order) for one swarm, else None."""
-        if x.shape[0] != 1 or x.shape[1] < 2:
+        if x.shape[0] != 1 or x.shape[1] < 2 or not self.reorder:
             return None
         xs = np.ascontiguousarray(x[0])
         return build_index(xs, cell_size(xs))[1]
@@ -184,7 +216,7 @@ class FusedCellLoop(FusedThesisLoop):
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         B, N, _ = x.shape
-        vt_all = np.ascontiguousarray(np.broadcast_to(v_target, (B, 1, 3))[:, 0, :])
+        vt_all = _targets(v_target, B)
         a, desired, active, nbr, oidx, V, Vr, Vo, dVr, dVo = buffers or self._buffers(B, N)
         for bb in range(B):
             one = slice(bb, bb + 1)

@@ -12,41 +12,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.laws.kernels import family as _family
 from swarmfield.laws.thesis import SINGULAR_GAIN
 
 __all__ = ["closed_loop", "law_given_neighbours", "rk_step", "stage_state", "accumulate"]
-
-
-@njit(cache=True, inline="always")
-def _ipow(D, p):
-    # D^p for a small integer p >= 0 by multiplication: exact for p <= 2
-    # like libm's pow, within an ulp or two above; far cheaper than pow.
-    out = 1.0
-    for _ in range(p):
-        out *= D
-    return out
-
-
-@njit(cache=True, inline="always")
-def _family(code, D, p):
-    if code == 0:
-        return 0.0, 0.0
-    if p == 1:  # the common case, without any power
-        Dpm1 = 1.0
-        Dp = D
-    else:
-        Dpm1 = _ipow(D, p - 1)
-        Dp = Dpm1 * D
-    if code == 1:
-        if D == 0.0:
-            return math.inf, -math.inf
-        return 1.0 / Dp, -p / (Dp * D)
-    if code == 2:
-        ex = math.exp(-Dp)
-        return ex, -p * Dpm1 * ex
-    Dp1 = 1.0 + Dp
-    arg = 0.5 * math.pi / Dp1
-    return math.sin(arg), -(0.5 * math.pi) * p * Dpm1 / (Dp1 * Dp1) * math.cos(arg)
 
 
 @njit(cache=True, inline="always")
@@ -136,8 +105,15 @@ _SCALE_DOWN = 2.0**-600
 @njit(cache=True, inline="always")
 def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover
     """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``)."""
+    _store_row(
+        i, out, bound[bb, i], a[bb], active[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], diag
+    )
+
+
+@njit(cache=True, inline="always")
+def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover - compiled
+    """:func:`_store` into one swarm's rows (a: (N, 3), the others (N,)), ``lim`` agent i's bound."""
     u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
-    lim = bound[bb, i]
     # |u|^2 overflows above ~1e154: a bounded agent's command that large is first scaled by 2^-600
     # (exact: a power of two), so that the bound keeps its direction. Selects, not branches: a
     # branch here stopped the compiler vectorising the loop (twice as slow, measured).
@@ -151,28 +127,32 @@ def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, dia
     w2 = (math.copysign(1.0, u2) if math.isinf(u2) else 0.0) if inf else w2
     norm = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     sc = lim / norm if norm > lim * k else 1.0
-    a[bb, i, 0] = w0 * sc
-    a[bb, i, 1] = w1 * sc
-    a[bb, i, 2] = w2 * sc
+    a[i, 0] = w0 * sc
+    a[i, 1] = w1 * sc
+    a[i, 2] = w2 * sc
     if diag:
-        oidx[bb, i] = ob_i
-        active[bb, i] = norm > lim * k
-        desired[bb, i, 0] = u0
-        desired[bb, i, 1] = u1
-        desired[bb, i, 2] = u2
-        V[bb, i] = v_
-        Vr[bb, i] = vr
-        Vo[bb, i] = vo
-        dVr[bb, i] = dvr
-        dVo[bb, i] = dvo
+        oidx[i] = ob_i
+        active[i] = norm > lim * k
+        desired[i, 0] = u0
+        desired[i, 1] = u1
+        desired[i, 2] = u2
+        V[i] = v_
+        Vr[i] = vr
+        Vo[i] = vo
+        dVr[i] = dvr
+        dVo[i] = dvo
 
 
 @njit(cache=True)
 def closed_loop(
     x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
 ):
-    """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent."""
+    """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent.
+
+    ``vt``: (B, 1, 3) one target velocity per swarm, or (B, N, 3) one per agent (per-group targets).
+    """
     B, N, _ = x.shape
+    tr = 1 if vt.shape[1] > 1 else 0  # the target's row of agent i is i * tr
     for bb in range(B):
         for i in range(N):
             xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
@@ -208,9 +188,9 @@ def closed_loop(
                 v[bb, jj, 2],
                 c[bb, i],
                 b[bb, i],
-                vt[bb, 0],
-                vt[bb, 1],
-                vt[bb, 2],
+                vt[bb, i * tr, 0],
+                vt[bb, i * tr, 1],
+                vt[bb, i * tr, 2],
                 obst,
                 rep,
                 k_r,
@@ -257,6 +237,7 @@ def law_given_neighbours(
     A neighbour beyond the sensing range (squared: R2) is dropped (set to -1 in ``nbr``). Parallel.
     """
     N = x.shape[1]
+    tr = 1 if vt.shape[1] > 1 else 0
     for i in prange(N):
         jb = nbr[0, i]
         if jb >= 0:
@@ -283,9 +264,9 @@ def law_given_neighbours(
             v[0, jj, 2],
             c[0, i],
             b[0, i],
-            vt[0, 0],
-            vt[0, 1],
-            vt[0, 2],
+            vt[0, i * tr, 0],
+            vt[0, i * tr, 1],
+            vt[0, i * tr, 2],
             obst,
             rep,
             k_r,
@@ -389,3 +370,188 @@ def accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
         for d in range(3):
             acc_x[bb, j, d] += w * vs[bb, j, d]
             acc_v[bb, j, d] += w * a[bb, j, d]
+
+
+@njit(cache=True, inline="always")
+def _evaluate_swarm(
+    bb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+):  # pragma: no cover - compiled
+    """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm."""
+    N = x.shape[0]
+    tr = 1 if vt.shape[1] > 1 else 0
+    for i in range(N):
+        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+        best = math.inf
+        jb = -1
+        for j in range(N):
+            if j == i:
+                continue
+            r0 = xi0 - x[j, 0]
+            r1 = xi1 - x[j, 1]
+            r2 = xi2 - x[j, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            if d2 < best:  # strict: the lowest index keeps a tie
+                best = d2
+                jb = j
+        if best > R2:
+            jb = -1
+        nbr[i] = jb
+        jj = max(jb, 0)
+        out = _agent(
+            xi0,
+            xi1,
+            xi2,
+            v[i, 0],
+            v[i, 1],
+            v[i, 2],
+            jb,
+            x[jj, 0],
+            x[jj, 1],
+            x[jj, 2],
+            v[jj, 0],
+            v[jj, 1],
+            v[jj, 2],
+            c[bb, i],
+            b[bb, i],
+            vt[bb, i * tr, 0],
+            vt[bb, i * tr, 1],
+            vt[bb, i * tr, 2],
+            obst,
+            rep,
+            k_r,
+            p,
+            ob,
+            k_o,
+            s,
+            k,
+        )
+        _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True)
+
+
+@njit(cache=True, parallel=True)
+def run_steps(
+    x,
+    v,
+    vt,
+    c,
+    b,
+    bound,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+    R2,
+    A,
+    bw,
+    dt,
+    step_last,
+    xs_out,
+    vs_out,
+    a_out,
+    active_out,
+    nbr_out,
+    oidx_out,
+    desired_out,
+    V_out,
+    Vr_out,
+    Vo_out,
+    dVr_out,
+    dVo_out,
+):  # pragma: no cover - compiled
+    """S = len(xs_out) samples and steps of B independent swarms in one call, a thread per slice of swarms.
+
+    Sample s is the state at the start of step s and its evaluation (the simulator's sample); the
+    step from it is the explicit Runge-Kutta step of :func:`rk_step`, term for term, so the result
+    is bit-identical to S calls of ``closed_loop`` and ``rk_step``. ``x``, ``v`` (B, N, 3) are
+    advanced in place; without ``step_last`` the last sample is evaluated but not stepped from (the
+    run's final sample).
+    """
+    B, N, _ = x.shape
+    S = xs_out.shape[0]
+    St = bw.shape[0]
+    for bb in prange(B):
+        kx = np.empty((St, N, 3))
+        kv = np.empty((St, N, 3))
+        xs = np.empty((N, 3))
+        vs = np.empty((N, 3))
+        # the stage evaluations' diagnostics, not kept
+        act = np.empty(N, dtype=np.bool_)
+        nb = np.empty(N, dtype=np.int64)
+        oi = np.empty(N, dtype=np.int64)
+        de = np.empty((N, 3))
+        s1 = np.empty(N)
+        s2 = np.empty(N)
+        s3 = np.empty(N)
+        s4 = np.empty(N)
+        s5 = np.empty(N)
+        for st in range(S):
+            for i in range(N):
+                for d in range(3):
+                    xs_out[st, bb, i, d] = x[bb, i, d]
+                    vs_out[st, bb, i, d] = v[bb, i, d]
+            _evaluate_swarm(
+                bb,
+                x[bb],
+                v[bb],
+                vt,
+                c,
+                b,
+                bound,
+                obst,
+                rep,
+                k_r,
+                p,
+                ob,
+                k_o,
+                s,
+                k,
+                R2,
+                a_out[st, bb],
+                active_out[st, bb],
+                nbr_out[st, bb],
+                oidx_out[st, bb],
+                desired_out[st, bb],
+                V_out[st, bb],
+                Vr_out[st, bb],
+                Vo_out[st, bb],
+                dVr_out[st, bb],
+                dVo_out[st, bb],
+            )
+            if st == S - 1 and not step_last:
+                break
+            for i in range(N):
+                for d in range(3):
+                    kx[0, i, d] = v[bb, i, d]
+                    kv[0, i, d] = a_out[st, bb, i, d]
+            for g in range(1, St):
+                for i in range(N):
+                    for d in range(3):
+                        xv = x[bb, i, d]
+                        vv = v[bb, i, d]
+                        for j in range(g):
+                            w = dt * A[g, j]
+                            if w != 0.0:
+                                xv = xv + w * kx[j, i, d]
+                                vv = vv + w * kv[j, i, d]
+                        xs[i, d] = xv
+                        vs[i, d] = vv
+                        kx[g, i, d] = vv
+                _evaluate_swarm(
+                    bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
+                    kv[g], act, nb, oi, de, s1, s2, s3, s4, s5,
+                )  # fmt: skip
+            for i in range(N):
+                for d in range(3):
+                    xv = x[bb, i, d]
+                    vv = v[bb, i, d]
+                    for j in range(St):
+                        w = dt * bw[j]
+                        if w != 0.0:
+                            xv = xv + w * kx[j, i, d]
+                            vv = vv + w * kv[j, i, d]
+                    x[bb, i, d] = xv
+                    v[bb, i, d] = vv

@@ -11,6 +11,12 @@ A run of B swarms of N agents (``simulate_batch``; ``simulate`` for one) is four
    with imperfect sensing) holds its command over the period instead (zero-order hold).
 3. **observe**: every observer's ``update(sample)`` at every sample t_n = n dt
    (:class:`~swarmfield.metrics.sample.Samples`, a block of one sample).
+
+   Where nothing in Python needs to act between steps (the fused all-pairs loop of a small swarm,
+   point masses in still air, one target entry of velocities (per group or not), the loop closed at every stage), stages 2 and 3
+   go in blocks instead (:func:`_steps_in_blocks`): one compiled call runs a block of steps of
+   every swarm, a thread per slice of swarms, and the observers get the block's samples at once.
+   The numbers are the same, bit for bit; only Python's cost per step is gone.
 4. **finish** (:func:`_finish`): one :class:`~swarmfield.results.result.SimulationResult` per swarm.
 
 What changes during the run (the time, the target in force, v*) is passed into each evaluation
@@ -39,7 +45,7 @@ from swarmfield.engine.start import warn_about_start
 from swarmfield.engine.targets import TargetSchedule
 from swarmfield.errors import DivergenceError, Interrupted
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
-from swarmfield.metrics.base import MetricContext, MetricSet, lyapunov_applies
+from swarmfield.metrics.base import BLOCK_AGENT_SAMPLES, BLOCK_SAMPLES, MetricContext, MetricSet, lyapunov_applies
 from swarmfield.metrics.sample import Samples
 from swarmfield.registry import INTEGRATORS
 from swarmfield.results.result import (
@@ -414,8 +420,72 @@ def simulate_batch(
     return _finish(run)
 
 
+def _in_blocks(run: _Run) -> bool:
+    """Whether the run's steps can go in compiled blocks (module doc, stage 3)."""
+    velocities = run.targets.velocities
+    return (
+        getattr(run.loop, "run_steps", None) is not None
+        and run.plant is None
+        and run.hold_every is None
+        and run.truth is None
+        and len(velocities) == 1
+        and bool(np.isfinite(velocities).all())  # a velocity, not a waypoint's field
+        and run.targets.formation is None
+    )
+
+
+def _steps_in_blocks(run: _Run) -> None:
+    """Stages 2 and 3 a block of steps at a time: the same samples, from one compiled call each."""
+    dt, B, N = run.scn.dt, run.y.shape[1], run.y.shape[2]
+    block = max(1, min(BLOCK_SAMPLES, BLOCK_AGENT_SAMPLES // max(B * N, 1)))
+    n = 0
+    while n <= run.steps:
+        if (signum := stop_requested()) is not None:  # as between steps: the block is the unit of work
+            raise Interrupted(signum, run.t_done)
+        S = min(block, run.steps + 1 - n)
+        now = run.targets.now(n * dt, run.y[0])
+        y, (xs, vs, a, active, nbr, oidx, law) = run.loop.run_steps(
+            run.method, run.y, dt, now.v_target, S, step_last=n + S - 1 < run.steps
+        )
+        finite = np.isfinite(a).all(axis=(1, 2, 3))
+        keep = S if finite.all() else int(np.argmin(finite))  # the samples before the first bad command
+        if keep:
+            cut = slice(0, keep)
+            sample = Samples(
+                n=np.arange(n, n + keep),
+                t=np.arange(n, n + keep) * dt,
+                x=xs[cut],
+                v=vs[cut],
+                applied=a[cut],
+                saturated=active[cut],
+                neighbour=nbr[cut],
+                obstacle=oidx[cut],
+                V=law.V[cut],
+                law=replace(
+                    law, **{f: getattr(law, f)[cut] for f in ("acceleration", "V", "V_r", "V_o", "dV_r", "dV_o")}
+                ),
+                target_index=np.broadcast_to(now.target_index, (keep, B)),
+                v_target=np.broadcast_to(now.v_target, (keep, *np.shape(now.v_target))),
+                nearest=nbr[cut],
+                c=run.c,
+                b=run.b,
+                ids=run.ids,
+                inv=run.inv,
+            )
+            for obs in run.observers:
+                obs.update(sample)
+            run.t_done = (n + keep - 1) * dt
+        if keep < S:
+            _check_finite(run, (n + keep) * dt, a[keep], None)  # raises, naming the agent and the time
+        run.y = y
+        n += S
+
+
 def _steps(run: _Run) -> None:
     """Every step and sample of the run (stages 2 and 3)."""
+    if _in_blocks(run):
+        _steps_in_blocks(run)
+        return
     scn = run.scn
     reorder = getattr(run.loop, "preferred_order", None) is not None
     dt = scn.dt

@@ -12,22 +12,30 @@ One evaluation, for every agent of every swarm at once:
 
 It meets the :class:`~swarmfield.engine.loop.Loop` contract; the step's
 time (for faults) and target index (for formation shapes) arrive in its
-:class:`~swarmfield.engine.loop.StepInput`. This is a numpy path (the
-filter's per-agent problems are compiled): it
-runs every law and filter, at any N, but not at the speed of the thesis's
-fused kernels (see ``docs/benchmarks.md``).
+:class:`~swarmfield.engine.loop.StepInput`. It runs every law and filter, at any N.
+
+A law with a compiled form (:meth:`~swarmfield.laws.base.Law.compiled`: ``gradient_apf``,
+``olfati_saber``, ``reynolds``, ``formation`` with the built-in potentials), run without a filter,
+with perfect sensing, no faults and point obstacles, skips steps 1-2's arrays: the k nearest from
+``k_nearest`` (the compiled cell list for large swarms) and the law from
+:func:`~swarmfield.laws.kernels.neighbourhood_law`, which reads each neighbour's state in place.
+``compiled=False`` (``controller.engine: reference``) keeps the numpy law, the reference.
+The filter's path is numpy around compiled per-agent problems (see ``docs/benchmarks.md``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
 from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput, Observation
+from swarmfield.laws.kernels import neighbourhood_law
+from swarmfield.runtime import threads_for
 from swarmfield.safety.saturation import saturate_norm
-from swarmfield.sensing.neighbourhood import Neighbourhood, obstacle_offsets, sense
+from swarmfield.sensing.neighbourhood import Neighbourhood, k_nearest, obstacle_offsets, sense
 
 __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
 
@@ -83,6 +91,8 @@ class SensingLoop:
     sensing_range : m
     formation : :class:`~swarmfield.laws.shapes.FormationSchedule` or None; the
         law then sees each agent's slot and its neighbours' (or the spacing).
+    compiled : run the law's compiled form where it has one and nothing else needs the
+        neighbourhood's arrays (see the module doc); False: always the numpy law.
     """
 
     law: object
@@ -100,6 +110,57 @@ class SensingLoop:
     geometry: object = None
     formation: object = None
     jams: object = None
+    compiled: bool = True
+
+    @cached_property
+    def kernel(self) -> tuple[int, np.ndarray] | None:
+        """The law's compiled form, where this loop runs it (see the module doc), else None."""
+        plain = self.perception is None and self.faults is None and self.geometry is None and self.safety is None
+        if not (self.compiled and plain and self.jams is None):
+            return None
+        compiled = getattr(self.law, "compiled", None)
+        return None if compiled is None else compiled()
+
+    def _evaluate_compiled(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
+        """Steps 1, 2 and 4 of the module doc with the compiled law."""
+        code, prm = self.kernel
+        B, N, _ = x.shape
+        x = np.ascontiguousarray(x)
+        v = np.ascontiguousarray(v)
+        with threads_for(B * N * self.neighbours):
+            return self._compiled_law(x, v, now, code, prm)
+
+    def _compiled_law(self, x, v, now, code, prm) -> Evaluation:
+        B, N, _ = x.shape
+        index = k_nearest(x, self.neighbours, self.sensing_range)
+        if self.formation is None:
+            slot = np.full((B, N, 3), np.nan)
+            spacing = np.full(B, np.nan)
+        else:
+            plan = self.formation.plan
+            slot = np.ascontiguousarray(plan.slots[now.target_index], dtype=np.float64)
+            spacing = np.ascontiguousarray(plan.spacing[now.target_index], dtype=np.float64)
+        u = np.empty((B, N, 3))
+        oidx = np.empty((B, N), dtype=np.int64)
+        neighbourhood_law(
+            code,
+            prm,
+            x,
+            v,
+            np.ascontiguousarray(np.broadcast_to(now.v_target, (B, np.shape(now.v_target)[-2], 3)), dtype=np.float64),
+            index,
+            np.ascontiguousarray(np.broadcast_to(self.security_distance, (B, N)), dtype=np.float64),
+            np.ascontiguousarray(np.broadcast_to(self.obstacle_clearance, (B, N)), dtype=np.float64),
+            np.ascontiguousarray(self.obstacles, dtype=np.float64).reshape(-1, 3),
+            slot,
+            spacing,
+            u,
+            oidx,
+        )
+        nan = np.full((B, N), np.nan)
+        out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
+        applied, active = self.saturate(u, self.max_acceleration)
+        return Evaluation(applied, active, index[..., 0], oidx, out)
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
@@ -154,6 +215,8 @@ class SensingLoop:
 
     def evaluate(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3)."""
+        if self.kernel is not None:
+            return self._evaluate_compiled(x, v, now)
         v_target = now.v_target
         if self.perception is None:
             sensed = self._sense(x, v, v_target)

@@ -30,6 +30,7 @@ import numpy as np
 
 from swarmfield.config.types import StrictModel
 from swarmfield.laws.base import Law
+from swarmfield.laws.kernels import APF, family_code
 from swarmfield.laws.potentials import PotentialFamily
 from swarmfield.laws.thesis import SINGULAR_GAIN, potential_settings
 from swarmfield.sensing.neighbourhood import Neighbourhood
@@ -89,6 +90,17 @@ class GradientAPF(Law):
     def from_scenario(cls, scn, params=None) -> GradientAPF:
         """Gains and potentials from the ``controller`` section."""
         return cls(k=scn.controller.k, **potential_settings(scn.controller))
+
+    def potential_params(self) -> list[float] | None:
+        """k, then the repulsive and obstacle families' codes, gains and exponents (None: a user family)."""
+        rep, ob = family_code(self.repulsive), family_code(self.obstacle)
+        if rep is None or ob is None:
+            return None
+        return [self.k, rep, self.k_r, self.p, ob, self.k_o, self.s]
+
+    def compiled(self) -> tuple[int, np.ndarray] | None:
+        prm = self.potential_params()
+        return None if prm is None else (APF, np.array(prm, dtype=np.float64))
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

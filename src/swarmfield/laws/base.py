@@ -15,6 +15,8 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
 4. ``from_scenario(scn, params)``: the law with its gains fixed, from the
    scenario and the validated ``params`` (None when the scenario gives none).
    A law holds no state: what changes during a run arrives with each call.
+5. ``compiled()`` (optional): ``(code, params)`` of its compiled form in
+   :mod:`swarmfield.laws.kernels`, or None (the default) to run the numpy law.
 """
 
 from __future__ import annotations
@@ -41,6 +43,11 @@ class Law:
     def from_scenario(cls, scn, params) -> Law:
         """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
         raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
+
+    def compiled(self) -> tuple[int, np.ndarray] | None:
+        """The law's compiled form (:mod:`swarmfield.laws.kernels`): its code and float parameters,
+        or None where it has none (this default) or cannot (a user's potential family)."""
+        return None
 
 
 @dataclass(frozen=True)

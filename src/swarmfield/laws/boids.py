@@ -24,6 +24,7 @@ from pydantic import Field
 
 from swarmfield.config.types import StrictModel
 from swarmfield.laws.base import Law
+from swarmfield.laws.kernels import REYNOLDS
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
 __all__ = ["Reynolds"]
@@ -63,6 +64,10 @@ class Reynolds(Law):
             for name in ("separation", "alignment", "cohesion")
         }
         return cls(k=scn.controller.k, **rules)
+
+    def compiled(self) -> tuple[int, np.ndarray]:
+        prm = [self.k, *self.separation, *self.alignment, *self.cohesion]
+        return REYNOLDS, np.array(prm, dtype=np.float64)
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

@@ -48,6 +48,7 @@ from swarmfield.config.types import StrictModel
 from swarmfield.errors import ScenarioError
 from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.base import Law
+from swarmfield.laws.kernels import FORMATION
 from swarmfield.laws.shapes import MAX_OPTIMAL_ASSIGNMENT, slot_offsets
 from swarmfield.laws.thesis import potential_settings
 from swarmfield.sensing.neighbourhood import Neighbourhood
@@ -93,6 +94,10 @@ class FormationLaw(Law):
                 f"{label}[0].formation", "controller.law 'formation' needs a formation from the first entry"
             )
         check_shapes(scn, label)
+
+    def compiled(self) -> tuple[int, np.ndarray] | None:
+        prm = self.base.potential_params()
+        return None if prm is None else (FORMATION, np.array([*prm, self.k_p, self.k_a, self.ratio]))
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

@@ -26,7 +26,16 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["CellList", "build_index", "query_nearest", "cell_size", "Index", "NeighbourTracker"]
+__all__ = [
+    "CellList",
+    "build_index",
+    "query_nearest",
+    "query_k_nearest",
+    "k_nearest_in_cells",
+    "cell_size",
+    "Index",
+    "NeighbourTracker",
+]
 
 
 @njit(cache=True)
@@ -232,6 +241,121 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
             i, xs[k, 0], xs[k, 1], xs[k, 2], cell[i], xs, order, start, dims, h, delta, max_distance, rank
         )
     return out, d1, d2
+
+
+@njit(cache=True, inline="always")
+def _offer(d2, j, rank, bd, bj):  # pragma: no cover - compiled
+    """Insert (d2, j) into the rows bd, bj (sorted by distance, then rank; length K) if it belongs there."""
+    last = bd.shape[0] - 1
+    if d2 > bd[last] or (d2 == bd[last] and bj[last] >= 0 and rank[j] > rank[bj[last]]):
+        return
+    p = last
+    while p > 0 and (d2 < bd[p - 1] or (d2 == bd[p - 1] and (bj[p - 1] < 0 or rank[j] < rank[bj[p - 1]]))):
+        bd[p] = bd[p - 1]
+        bj[p] = bj[p - 1]
+        p -= 1
+    bd[p] = d2
+    bj[p] = j
+
+
+@njit(cache=True, inline="always")
+def _scan_k(i, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj):  # pragma: no cover - compiled
+    # xs is sorted like ``order``: xs[k] is agent order[k]
+    for k in range(a, b):
+        j = order[k]
+        if j == i:
+            continue
+        r0 = xi0 - xs[k, 0]
+        r1 = xi1 - xs[k, 1]
+        r2 = xi2 - xs[k, 2]
+        _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, bd, bj)
+
+
+@njit(cache=True, inline="always")
+def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj):  # pragma: no cover - compiled
+    """The K = len(bd) nearest other agents of agent i (sorted row kk of xs, cell c) within r2 (squared)."""
+    n = order.shape[0]
+    K = bd.shape[0]
+    xi0, xi1, xi2 = xs[kk, 0], xs[kk, 1], xs[kk, 2]
+    for s in range(K):
+        bd[s] = np.inf
+        bj[s] = -1
+    nz = dims[2]
+    nyz = dims[1] * nz
+    cx = c // nyz
+    cy = (c // nz) % dims[1]
+    cz = c % nz
+    k = 1
+    lo_k = 0
+    while True:
+        for x_ in range(max(cx - k, 0), min(cx + k, dims[0] - 1) + 1):
+            for y_ in range(max(cy - k, 0), min(cy + k, dims[1] - 1) + 1):
+                row = x_ * nyz + y_ * nz
+                if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
+                    for z_ in (cz - k, cz + k):
+                        if 0 <= z_ < nz:
+                            _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z_], start[row + z_ + 1], rank, bd, bj)
+                else:
+                    z0 = max(cz - k, 0)
+                    z1 = min(cz + k, nz - 1)
+                    _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj)
+        lo_k = k + 1
+        reach = k * h - 2.0 * slack  # every agent not yet scanned is at least this far (a fresh index)
+        covered = (
+            cx - k <= 0
+            and cy - k <= 0
+            and cz - k <= 0
+            and cx + k >= dims[0] - 1
+            and cy + k >= dims[1] - 1
+            and cz + k >= dims[2] - 1
+        )
+        if covered or (reach > 0.0 and (bd[K - 1] < reach * reach or reach * reach > r2)):
+            break
+        k += 1
+        if (2 * k + 1) ** 3 > 8 + n:  # far from everyone: one plain scan instead of more shells
+            for s in range(K):
+                bd[s] = np.inf
+                bj[s] = -1
+            _scan_k(i, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj)
+            break
+    for s in range(K):
+        if bd[s] > r2:
+            bj[s] = -1
+
+
+@njit(cache=True, parallel=True)
+def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
+    """Every agent's K nearest others within squared range r2, (N, K) int64, nearest first (-1: none).
+
+    Ties go to the lowest ``rank``. ``cell``, ``order``, ``start``, ``dims``, ``h``: a fresh index of
+    ``x`` (:func:`build_index`), so the search is exact (see the module doc); ``slack`` bounds the
+    binning's rounding, m.
+    """
+    n = x.shape[0]
+    xs = np.empty((n, 3))
+    for k in prange(n):
+        xs[k] = x[order[k]]
+    out = np.empty((n, K), dtype=np.int64)
+    dist = np.empty((n, K))
+    for kk in prange(n):
+        i = order[kk]
+        _k_nearest_one(i, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist[i], out[i])
+    return out
+
+
+def k_nearest_in_cells(x: np.ndarray, K: int, radius: float = np.inf, rank: np.ndarray | None = None) -> np.ndarray:
+    """Exact K nearest others of every agent of one swarm ``x`` (N, 3), all positions finite, within
+    ``radius`` (inclusive): (N, K) int64, nearest first, ties to the lowest index (or ``rank``), -1 in
+    slots beyond the range. The cell list is built afresh (one counting sort, O(N))."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    n = len(x)
+    if n < 2 or K < 1:
+        return np.full((n, max(K, 0)), -1, dtype=np.int64)
+    cell, order, start, _, dims, h = build_index(x, cell_size(x))
+    rank = np.arange(n, dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
+    r2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
+    slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)  # as :class:`Index`
+    return query_k_nearest(x, int(K), r2, cell, order, start, dims, h, slack, rank)
 
 
 class Index:

@@ -11,9 +11,9 @@ known).
 
 Neighbours are sorted by distance, ties to the lowest index, so that slot 0
 is the thesis's nearest neighbour. For large swarms the k nearest come from
-``scipy.spatial.cKDTree`` (exact); where several agents tie for the k-th
-place, which of them is kept is the tree's choice (deterministic for a given
-state, but it may differ from the all-pairs search used for small swarms).
+the compiled cell list (:func:`~swarmfield.sensing.cells.k_nearest_in_cells`,
+exact, the same ties), for small ones from all pairs: both give the same
+answers.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit, prange
-from scipy.spatial import cKDTree
+
+from swarmfield.sensing.cells import k_nearest_in_cells
 
 __all__ = ["Neighbourhood", "k_nearest", "sense", "BRUTE_FORCE_UP_TO"]
 
@@ -146,8 +147,6 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
         dk = np.take_along_axis(d2, order, axis=2)
         return np.where(dk <= radius * radius, order, -1)
 
-    # cKDTree's bound is strict: widen it by an ulp so that "within" includes the range itself.
-    bound = np.nextafter(radius, np.inf) if np.isfinite(radius) else np.inf
     for b in range(B):  # loop over swarms, not agents
         alive = np.isfinite(x[b]).all(axis=1)
         if not alive.all():
@@ -157,18 +156,7 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
                 kk = min(K, sub.shape[1])
                 out[b, alive, :kk] = np.where(sub[:, :kk] >= 0, ids[np.maximum(sub[:, :kk], 0)], -1)
             continue
-        tree = cKDTree(x[b])
-        d, j = tree.query(x[b], k=K + 1, distance_upper_bound=bound, workers=-1)
-        d = d.reshape(N, K + 1)
-        j = j.reshape(N, K + 1)
-        self_hit = j == np.arange(N)[:, None]
-        missing = j >= N
-        # Drop the agent itself (usually slot 0, but a coincident agent may come first).
-        d = np.where(self_hit | missing, np.inf, d)
-        jj = np.where(self_hit | missing, N, j)
-        order = np.lexsort((jj, d), axis=1)[:, :K]
-        jk = np.take_along_axis(jj, order, axis=1)
-        out[b] = np.where(jk < N, jk, -1)
+        out[b] = k_nearest_in_cells(x[b], K, radius)
     return out
 
 

@@ -66,6 +66,8 @@ class BenchResult:
     agent_steps_per_s: float
     peak_bytes_per_agent: float
     baseline_note: str = ""
+    threads: int | None = None
+    threading_layer: str | None = None
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -214,7 +216,88 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
         agent_steps_per_s=n / t_ours,
         peak_bytes_per_agent=peak,
         baseline_note=note,
+        **_threads(),
     )
+
+
+def _threads() -> dict:
+    """The threads the kernels ran on and numba's threading layer (after a parallel kernel ran)."""
+    import numba
+
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run in this process
+        layer = None
+    return {"threads": numba.get_num_threads(), "threading_layer": layer}
+
+
+def _worker(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: float, bandwidth: float) -> dict:
+    """One size measured in a fresh subprocess (its peak memory its own): the worker's JSON."""
+    args = {
+        "n": n,
+        "dim": dim,
+        "steps": steps,
+        "baseline": baseline,
+        "baseline_limit_s": baseline_limit_s,
+        "bandwidth": bandwidth,
+    }
+    cmd = [sys.executable, "-m", "swarmfield.studies.bench", json.dumps(args)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench worker for N = {n} failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+#: What keeps a core busy during ``bench --contention``: one CPU-bound process, pure Python.
+BUSY = "while True:\n    pass\n"
+
+
+def contention(sizes: list[int], dim: int = 3, steps: int = 10, log=print, progress=SILENT) -> list[dict]:
+    """Each size quiet, then with one CPU-bound process occupying a core, back to back (``bench --contention``).
+
+    Returns, per size, ``n``, ``quiet_s_per_step``, ``busy_s_per_step`` and ``slowdown`` (busy /
+    quiet; the fair share on c cores with one other process is c / (c - 1), 2x on 2 cores), and the
+    means beside the medians. The swarm and the step are the bench's (module doc).
+    """
+    rows = []
+    progress.section("contention", 2 * len(sizes), unit="runs")
+    for n in sizes:
+        quiet = _worker(n, dim, steps, False, 0.0, 1.0)
+        progress.advance(1)
+        busy_proc = subprocess.Popen([sys.executable, "-c", BUSY])
+        try:
+            time.sleep(0.5)  # the busy process running before the timing starts
+            busy = _worker(n, dim, steps, False, 0.0, 1.0)
+        finally:
+            busy_proc.kill()
+            busy_proc.wait()
+        progress.advance(1)
+        q, b = quiet["swarmfield_s_per_step"], busy["swarmfield_s_per_step"]
+        rows.append(
+            {
+                "n": n,
+                "quiet_s_per_step": q,
+                "busy_s_per_step": b,
+                "slowdown": b / q,
+                "quiet_mean_s_per_step": quiet["swarmfield_mean_s_per_step"],
+                "busy_mean_s_per_step": busy["swarmfield_mean_s_per_step"],
+            }
+        )
+        log(f"N = {n}: quiet {q:.4g} s/step, one core busy {b:.4g} s/step ({b / q:.2f}x)")
+    return rows
+
+
+def machine(worker: dict | None = None) -> dict:
+    """The machine a bench ran on: cores, platform, Python, and (from a ``worker``'s result) the
+    kernels' threads and numba's threading layer."""
+    worker = worker or {}
+    return {
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "threads": worker.get("threads"),
+        "threading_layer": worker.get("threading_layer"),
+    }
 
 
 def bench(
@@ -231,36 +314,12 @@ def bench(
     results = []
     progress.section("swarm sizes", len(sizes), unit="sizes")
     for n in sizes:
-        cmd = [
-            sys.executable,
-            "-m",
-            "swarmfield.studies.bench",
-            json.dumps(
-                {
-                    "n": n,
-                    "dim": dim,
-                    "steps": steps,
-                    "baseline": baseline,
-                    "baseline_limit_s": baseline_limit_s,
-                    "bandwidth": bandwidth,
-                }
-            ),
-        ]
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
-        if proc.returncode != 0:
-            raise RuntimeError(f"bench worker for N = {n} failed:\n{proc.stderr[-2000:]}")
-        res = json.loads(proc.stdout.strip().splitlines()[-1])
+        res = _worker(n, dim, steps, baseline, baseline_limit_s, bandwidth)
         log(f"N = {n}: {res['swarmfield_s_per_step']:.4g} s/step")
         results.append(res)
         progress.advance(1)
-
     return {
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "stream_triad_GBps": bandwidth / 1e9,
-        },
+        "machine": {**machine(results[0] if results else None), "stream_triad_GBps": bandwidth / 1e9},
         "dt": 0.001,
         "integrator": "rk4",
         "spacing_security_distances": SPACING,

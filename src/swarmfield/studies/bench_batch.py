@@ -6,9 +6,12 @@ from ``runs`` start radii drawn uniformly in 6-10 m. Three ways, in the same pro
 - ``sweep``: the study engine as a user runs it (``swarmfield sweep``: a local Dask cluster of
   ``workers`` processes, batches of runs per task, the dataset written), timed from the call to
   the last fragment written, cluster start and shut-down included;
-- ``engine``: the same study in this process (``--workers 0``): batches, no Dask;
+- ``engine``: the same study in this process (``--workers 0``): batches through the compiled batch
+  loop (:mod:`swarmfield.engine.run`, blocks of steps, a thread per slice of swarms), no Dask;
+  ``runs_per_second`` in the report;
 - ``loop``: the baseline, a plain Python loop of :func:`~swarmfield.engine.run.simulate` calls
-  (one run at a time, the full record, then its summary), over ``loop_runs`` of the same starts.
+  (one run at a time, the full record, then its summary), over ``loop_runs`` of the same starts;
+  ``baseline_runs_per_second``.
 
 Where the time goes is reported beside: the cluster's start, and the engine's seconds per run.
 """
@@ -96,6 +99,8 @@ def batch_throughput(
         },
         "engine": {"runs": len(sub), "wall_s": engine_s, "runs_per_s": len(sub) / engine_s},
         "loop": {"runs": loop_runs, "wall_s": loop_s, "runs_per_s": loop_rate},
+        "runs_per_second": len(sub) / engine_s,
+        "baseline_runs_per_second": loop_rate,
         "sweep_over_loop": (runs / sweep_s) / loop_rate,
         "engine_over_loop": (len(sub) / engine_s) / loop_rate,
     }

@@ -1,0 +1,120 @@
+"""The compiled neighbourhood laws (swarmfield.laws.kernels) against their numpy references, to 1e-12."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmfield.engine.loop import StepInput
+from swarmfield.engine.run import simulate
+from swarmfield.engine.sensed import SensingLoop
+from swarmfield.laws.apf import GradientAPF
+from swarmfield.laws.boids import Reynolds
+from swarmfield.laws.flocking import OlfatiSaber
+from swarmfield.laws.formation import FormationLaw
+from swarmfield.laws.shapes import FormationPlan, FormationSchedule
+from swarmfield.registry import POTENTIALS
+from swarmfield.scenario.load import load_scenario
+
+
+def _apf(rep="sinusoidal", ob="gaussian", k_r=1.5, k_o=2.0, p=1, s=2):
+    return GradientAPF(k=2.0, repulsive=POTENTIALS.get(rep), k_r=k_r, p=p, obstacle=POTENTIALS.get(ob), k_o=k_o, s=s)
+
+
+LAWS = {
+    "apf_sinusoidal": _apf(),
+    "apf_gradient_p2": _apf("gradient", "gradient", p=2, s=1),
+    "apf_gaussian_p3": _apf("gaussian", "sinusoidal", p=3),
+    "apf_without_potentials": _apf("none", "none", k_r=0.0, k_o=0.0),
+    "olfati_saber": OlfatiSaber(k=1.5, d=1.5),
+    "olfati_saber_uneven": OlfatiSaber(k=0.5, d=2.5, ratio=1.5, epsilon=0.3, a=3.0, b=7.0, h=0.4, c2_alpha=0.7),
+    "reynolds": Reynolds(k=1.0, separation=(20.0, 1.5), alignment=(1.0, 3.0), cohesion=(0.2, 2.5)),
+    "formation": FormationLaw(base=_apf(), k_p=1.3, k_a=0.8, ratio=1.2),
+}
+
+
+def _state(B: int, N: int, seed: int):
+    rng = np.random.default_rng(seed)
+    side = 1.6 * N ** (1 / 3)  # about 1.6 m apart: inside every law's interaction ranges
+    x = rng.uniform(0, side, (B, N, 3))
+    x[0, 3] = x[0, 2] + [0.7, 0.7, 0.0]  # a pair on the security sphere of c = 0.7 sqrt(2) ... near it
+    v = rng.normal(0, 2.0, (B, N, 3))
+    return x, v
+
+
+def _loop(law, N: int, compiled: bool, formation=None, obstacles=True):
+    rng = np.random.default_rng(99)
+    c = rng.uniform(0.5, 1.2, (1, N))
+    return SensingLoop(
+        law=law,
+        neighbours=8,
+        safety=None,
+        security_distance=c,
+        obstacle_clearance=np.full((1, N), 0.8),
+        max_acceleration=np.full((1, N), 6.0),
+        obstacles=np.array([[1.0, 2.0, 0.5], [4.0, 1.0, 3.0], [0.0, 0.0, 0.0]]) if obstacles else np.zeros((0, 3)),
+        sensing_range=3.0,
+        formation=formation,
+        compiled=compiled,
+    )
+
+
+def _assert_close(got, want, rtol=1e-12):
+    scale = max(float(np.abs(want).max()), 1.0)
+    np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * scale)
+
+
+@pytest.mark.parametrize("name", sorted(LAWS))
+@pytest.mark.parametrize("N", [40, 700])  # all pairs, and the compiled cell list (above 512)
+def test_each_compiled_law_equals_its_numpy_reference(name, N):
+    law = LAWS[name]
+    formation = None
+    if isinstance(law, FormationLaw):
+        rng = np.random.default_rng(3)
+        slots = np.stack([rng.normal(0, 3.0, (N, 3)), np.full((N, 3), np.nan)])
+        plan = FormationPlan(slots=slots, spacing=np.array([np.nan, 1.4]), tolerance=np.array([0.5, 0.5]))
+        formation = FormationSchedule(plan)
+    fast, ref = _loop(law, N, True, formation), _loop(law, N, False, formation)
+    assert fast.kernel is not None and ref.kernel is None
+    x, v = _state(1, N, N)
+    for target_index in ([0], [1]) if formation is not None else ([0],):
+        for vt in (np.array([[[1.0, -2.0, 0.5]]]), np.random.default_rng(5).normal(0, 1, (1, N, 3))):
+            now = StepInput(t=0.0, v_target=vt, target_index=np.array(target_index))
+            a, b = fast.evaluate(x, v, now), ref.evaluate(x, v, now)
+            np.testing.assert_array_equal(a.neighbour, b.neighbour)
+            np.testing.assert_array_equal(a.obstacle, b.obstacle)
+            np.testing.assert_array_equal(a.active, b.active)
+            _assert_close(a.law.acceleration, b.law.acceleration)
+            _assert_close(a.applied, b.applied)
+
+
+def test_a_user_family_has_no_compiled_form():
+    from swarmfield.laws.potentials import Gaussian
+
+    class Mine(Gaussian):
+        pass
+
+    POTENTIALS.register("test_compiled_mine", Mine())
+    try:
+        law = GradientAPF(k=1.0, repulsive=POTENTIALS.get("test_compiled_mine"), k_r=1.0, p=1,
+                          obstacle=POTENTIALS.get("none"), k_o=0.0, s=1)  # fmt: skip
+        assert law.compiled() is None and _loop(law, 10, True).kernel is None
+    finally:
+        POTENTIALS.unregister("test_compiled_mine")
+
+
+@pytest.mark.parametrize(
+    "scenario, law",
+    [("dense_random", "reynolds"), ("dense_random", "olfati_saber"), ("dense_random", "gradient_apf"),
+     ("formation_change", "formation")],
+)  # fmt: skip
+def test_runs_with_the_compiled_law_follow_the_reference(scenario, law):
+    over = [f"controller.law={law}", "duration=0.3"]
+    if scenario == "formation_change":
+        over = [f"controller.law={law}", "duration=2.0"]
+    fast = simulate(load_scenario(scenario, over))
+    ref = simulate(load_scenario(scenario, [*over, "controller.engine=reference"]))
+    np.testing.assert_array_equal(fast.neighbour, ref.neighbour)
+    _assert_close(fast.positions, ref.positions, rtol=1e-10)
+    _assert_close(fast.velocities, ref.velocities, rtol=1e-10)
+    assert fast.scenario.controller.engine == "auto" and ref.scenario.controller.engine == "reference"
