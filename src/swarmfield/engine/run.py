@@ -16,7 +16,8 @@ A run of B swarms of N agents (``simulate_batch``; ``simulate`` for one) is four
    point masses in still air, one target entry of velocities (per group or not), the loop closed at every stage), stages 2 and 3
    go in blocks instead (:func:`_steps_in_blocks`): one compiled call runs a block of steps of
    every swarm, a thread per slice of swarms, and the observers get the block's samples at once.
-   The numbers are the same, bit for bit; only Python's cost per step is gone.
+   The numbers are the same, bit for bit; only Python's cost per step is gone. A large run's
+   steps are timed, and their thread count chosen while it runs (:mod:`swarmfield.engine.governor`).
 4. **finish** (:func:`_finish`): one :class:`~swarmfield.results.result.SimulationResult` per swarm.
 
 What changes during the run (the time, the target in force, v*) is passed into each evaluation
@@ -38,6 +39,7 @@ import numpy as np
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.budget import RunEstimate, check_budget, step_count
 from swarmfield.engine.build import as_run, make_loop, uses_sensing_loop
+from swarmfield.engine.governor import ThreadGovernor
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
 from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
@@ -489,9 +491,19 @@ def _steps(run: _Run) -> None:
     scn = run.scn
     reorder = getattr(run.loop, "preferred_order", None) is not None
     dt = scn.dt
+    governor = ThreadGovernor.for_run(run.y.shape[1] * run.y.shape[2])
+    try:
+        _each_step(run, reorder, dt, governor)
+    finally:
+        governor.close()
+
+
+def _each_step(run: _Run, reorder: bool, dt: float, governor: ThreadGovernor) -> None:
+    scn = run.scn
     for n in range(run.steps + 1):
         if (signum := stop_requested()) is not None:  # SIGINT/SIGTERM through the CLI: stop between steps
             raise Interrupted(signum, run.t_done)
+        governor.begin()
         t = n * dt
         if reorder and n % RESORT_EVERY == 0:
             _reorder(run)
@@ -523,3 +535,4 @@ def _steps(run: _Run) -> None:
         del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
         _step(run, now, applied, f0)
         run.targets.advance(run.y, (n + 1) * dt)
+        governor.end()

@@ -44,6 +44,7 @@ from scipy.spatial import cKDTree
 
 from swarmfield.dynamics.integrators import RK4
 from swarmfield.engine.build import make_law, make_loop
+from swarmfield.engine.governor import ThreadGovernor
 from swarmfield.engine.loop import ClosedLoop, StepInput
 from swarmfield.scenario.load import load_scenario
 from swarmfield.view.progress import SILENT
@@ -128,8 +129,9 @@ def _loops(n: int):
     return ours, base, RK4
 
 
-def _time_steps(loop, method, y, steps: int, limit_s: float, with_mean: bool = False):
-    """Median (and mean) seconds per step from state ``y`` (2, 1, N, 3), after a warm-up step."""
+def _time_steps(loop, method, y, steps: int, limit_s: float, with_mean: bool = False, governed: bool = True):
+    """Median (and mean) seconds per step from state ``y`` (2, 1, N, 3), after a warm-up step; the
+    thread count chosen as the simulator chooses it (:mod:`swarmfield.engine.governor`) unless not ``governed``."""
     vt = np.array([[[-5.0, -1.0, 0.0]]])
     order = getattr(loop, "preferred_order", None)
     perm = order(y[0]) if order is not None else None
@@ -138,17 +140,23 @@ def _time_steps(loop, method, y, steps: int, limit_s: float, with_mean: bool = F
         loop.permute(perm)
     times = []
     t_total = time.perf_counter()
-    for k in range(steps + 1):  # the first is a warm-up (compilation, caches)
-        t0 = time.perf_counter()
-        now = StepInput(t=0.0, v_target=vt, target_index=np.zeros(y.shape[1], dtype=np.int64))
-        applied = loop.evaluate(y[0], y[1], now).applied
-        # as the simulator: the evaluation's diagnostics are dropped before the step
-        y = loop.advance(method, y, 0.001, now, applied)
-        del applied
-        if k:
-            times.append(time.perf_counter() - t0)
-        if time.perf_counter() - t_total > limit_s and len(times) >= 1:
-            break
+    governor = ThreadGovernor.for_run(y.shape[1] * y.shape[2]) if governed else ThreadGovernor(False)
+    try:
+        for k in range(steps + 1):  # the first is a warm-up (compilation, caches)
+            t0 = time.perf_counter()
+            governor.begin()
+            now = StepInput(t=0.0, v_target=vt, target_index=np.zeros(y.shape[1], dtype=np.int64))
+            applied = loop.evaluate(y[0], y[1], now).applied
+            # as the simulator: the evaluation's diagnostics are dropped before the step
+            y = loop.advance(method, y, 0.001, now, applied)
+            del applied
+            governor.end()
+            if k:
+                times.append(time.perf_counter() - t0)
+            if time.perf_counter() - t_total > limit_s and len(times) >= 1:
+                break
+    finally:
+        governor.close()
     median = float(np.median(times)) if times else None
     if with_mean:
         return median, (float(np.mean(times)) if times else None)
@@ -201,7 +209,7 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
     t_base, note = None, ""
     if baseline:
         y = np.stack(make_swarm(n, dim, np.random.default_rng(1)))  # the same swarm
-        t_base = _time_steps(base, method, y, max(1, steps // 2), limit_s=baseline_limit_s)
+        t_base = _time_steps(base, method, y, max(1, steps // 2), limit_s=baseline_limit_s, governed=False)
     else:
         note = "skipped"
     bound = BYTES_PER_AGENT_STEP * n / bandwidth
