@@ -200,3 +200,23 @@ def test_per_group_targets_run_fused_and_equal_the_reference(search):
     np.testing.assert_allclose(fus.acceleration, ref.acceleration, rtol=1e-12, atol=1e-12 * scale)
     np.testing.assert_allclose(fus.positions, ref.positions, rtol=1e-12, atol=1e-12)
     assert summary(fus).to_dict()["convergence_time"] == summary(ref).to_dict()["convergence_time"]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["controller.chain_rule=printed"],
+        ["controller.saturation=component"],
+        ["controller.chain_rule=printed", "controller.saturation=component", "controller.repulsive.type=gradient"],
+    ],
+)
+def test_the_readings_of_the_text_run_fused_and_equal_the_reference(overrides):
+    over = ["duration=2.0", "swarm.formation.ring.radius=6.5", *overrides]  # close enough to enter the sphere
+    fus = simulate(load_scenario("case1", over))
+    ref = simulate(load_scenario("case1", [*over, "controller.engine=reference"]))
+    assert fus.scenario.controller.engine == "fused"
+    np.testing.assert_array_equal(fus.neighbour, ref.neighbour)
+    np.testing.assert_array_equal(fus.saturated, ref.saturated)
+    scale = float(np.abs(ref.acceleration).max())
+    np.testing.assert_allclose(fus.acceleration, ref.acceleration, rtol=1e-12, atol=1e-11 * scale)
+    np.testing.assert_allclose(fus.positions, ref.positions, rtol=1e-12, atol=1e-11)

@@ -11,6 +11,7 @@ from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, SensingLoop
 from swarmfield.errors import ScenarioError
 from swarmfield.registry import LAWS, SAFETY_FILTERS, SATURATIONS, SEARCHES
 from swarmfield.safety.jams import JamMonitor
+from swarmfield.safety.saturation import saturate_component, saturate_norm
 from swarmfield.sensing.perception import Perception
 
 __all__ = ["make_law", "make_loop", "as_run", "uses_sensing_loop", "fused_applies", "CELL_LIST_FROM"]
@@ -44,8 +45,9 @@ def fused_applies(scn) -> bool:
         return False
     if not scn.point_masses_in_still_air or scn.shaped_obstacles:  # compiled: point masses, point obstacles
         return False
-    if ctl.chain_rule != "exact" or ctl.saturation != "norm":  # readings kept for study, numpy only
-        return False
+    builtin = {"norm": saturate_norm, "component": saturate_component}
+    if builtin.get(ctl.saturation) is None or SATURATIONS.get(ctl.saturation) is not builtin[ctl.saturation]:
+        return False  # a user's saturation runs on the reference path
     law = make_law(scn)
     return family_code(law.repulsive) is not None and family_code(law.obstacle) is not None
 
@@ -109,12 +111,14 @@ def make_loop(scn, **params):
             raise ScenarioError(
                 "controller.engine",
                 "fused needs law 'thesis' without a safety filter, velocity targets (not waypoints), neighbour_search "
-                "'brute_force' or 'cell_list', built-in potentials, chain_rule 'exact', saturation 'norm', "
+                "'brute_force' or 'cell_list', built-in potentials, saturation 'norm' or 'component', "
                 "point-mass vehicles and no wind",
             )
         if search == "cell_list" or (engine == "auto" and large):
-            return FusedCellLoop(make_law(scn), reorder=not scn.per_agent_targets, **params)
-        return FusedThesisLoop(make_law(scn), **params)
+            return FusedCellLoop(
+                make_law(scn), reorder=not scn.per_agent_targets, saturation=scn.controller.saturation, **params
+            )
+        return FusedThesisLoop(make_law(scn), saturation=scn.controller.saturation, **params)
     if engine == "auto" and search == "brute_force" and large:
         search = "cell_list"  # same answers, O(N) instead of O(N^2)
     return ClosedLoop(

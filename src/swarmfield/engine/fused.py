@@ -46,12 +46,22 @@ class FusedThesisLoop:
 
     Parameters
     ----------
-    law : ThesisLaw with built-in families.
+    law : ThesisLaw with built-in families (its ``chain_rule`` exact or printed).
     security_distance, obstacle_clearance, max_acceleration : (B, N)
     obstacles : (M, 3)
+    saturation : ``norm`` (Eq. 2.40) or ``component``.
     """
 
-    def __init__(self, law, security_distance, obstacle_clearance, max_acceleration, obstacles, sensing_range=np.inf):
+    def __init__(
+        self,
+        law,
+        security_distance,
+        obstacle_clearance,
+        max_acceleration,
+        obstacles,
+        sensing_range=np.inf,
+        saturation: str = "norm",
+    ):
         self.law = law
         self.codes = (family_code(law.repulsive), family_code(law.obstacle))
         if None in self.codes:
@@ -61,8 +71,11 @@ class FusedThesisLoop:
         self.bound = np.ascontiguousarray(max_acceleration, dtype=np.float64)
         self.obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3)
         self.R2 = float(sensing_range) ** 2
+        # the readings of the text kept for study (docs/method.md): bit 1 the chain rule as printed
+        # (R1), bit 2 component-wise saturation (R4)
+        self.mode = (1 if law.chain_rule == "printed" else 0) | (2 if saturation == "component" else 0)
         # what every kernel takes after the per-agent arrays, fixed for the run: the obstacles, the
-        # repulsive family, k_r, p, the obstacle family, k_o, s, k and the squared sensing range
+        # repulsive family, k_r, p, the obstacle family, k_o, s, k, the squared sensing range and the mode
         self.constants = (
             self.obstacles,
             self.codes[0],
@@ -73,6 +86,7 @@ class FusedThesisLoop:
             int(law.s),
             float(law.k),
             self.R2,
+            self.mode,
         )
 
     def evaluate(self, x, v, now: StepInput):

@@ -46,11 +46,13 @@ def _agent(
     k_o,
     s,
     k,
+    printed,
 ):  # pragma: no cover - compiled
     """Eq. 2.46 for one agent with own state xi, vi and sensed neighbour xj, vj (none if jb < 0).
 
     Takes scalars and returns scalars (u0, u1, u2, obstacle index, V, V_r,
-    V_o, dV_r, dV_o); the kernels gather and write. Handing it the state
+    V_o, dV_r, dV_o); the kernels gather and write. ``printed``: dD/dt with 4 |q| for 4 q, the chain
+    rule as the thesis prints it (Eq. 2.26, reading R1; ``controller.chain_rule: printed``). Handing it the state
     arrays instead made numba's code three to eight times slower.
     """
     M = obst.shape[0]
@@ -62,7 +64,7 @@ def _agent(
         r2 = xi2 - xj2
         q = (r0 * r0 + r1 * r1 + r2 * r2) - ci**2
         D = q * q
-        dD = 4.0 * q * (r0 * (vi0 - vj0) + r1 * (vi1 - vj1) + r2 * (vi2 - vj2))
+        dD = 4.0 * (abs(q) if printed else q) * (r0 * (vi0 - vj0) + r1 * (vi1 - vj1) + r2 * (vi2 - vj2))
         vr, dvdD = _family(rep, D, p)
         dvr = dvdD * dD
     best = math.inf
@@ -83,7 +85,7 @@ def _agent(
         r2 = xi2 - obst[ob_i, 2]
         q = (r0 * r0 + r1 * r1 + r2 * r2) - bi**2
         D = q * q
-        dD = 4.0 * q * (r0 * vi0 + r1 * vi1 + r2 * vi2)
+        dD = 4.0 * (abs(q) if printed else q) * (r0 * vi0 + r1 * vi1 + r2 * vi2)
         vo, dvdD = _family(ob, D, s)
         dvo = dvdD * dD
     shape = 1.0 + k_r * vr + k_o * vo
@@ -103,15 +105,19 @@ _SCALE_DOWN = 2.0**-600
 
 
 @njit(cache=True, inline="always")
-def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover
-    """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``)."""
+def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode):  # pragma: no cover
+    """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``).
+
+    ``mode & 2``: each component clipped to the bound instead (``controller.saturation:
+    component``, the text after Eq. 2.39, reading R4)."""
     _store_row(
-        i, out, bound[bb, i], a[bb], active[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], diag
-    )
+        i, out, bound[bb, i], a[bb], active[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], diag,
+        mode,
+    )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
-def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag):  # pragma: no cover - compiled
+def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode):  # pragma: no cover
     """:func:`_store` into one swarm's rows (a: (N, 3), the others (N,)), ``lim`` agent i's bound."""
     u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
     # |u|^2 overflows above ~1e154: a bounded agent's command that large is first scaled by 2^-600
@@ -127,12 +133,19 @@ def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)
     w2 = (math.copysign(1.0, u2) if math.isinf(u2) else 0.0) if inf else w2
     norm = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     sc = lim / norm if norm > lim * k else 1.0
-    a[i, 0] = w0 * sc
-    a[i, 1] = w1 * sc
-    a[i, 2] = w2 * sc
+    if mode & 2:  # component-wise: NaN stays NaN, as numpy's clip
+        a[i, 0] = lim if u0 > lim else (-lim if u0 < -lim else u0)
+        a[i, 1] = lim if u1 > lim else (-lim if u1 < -lim else u1)
+        a[i, 2] = lim if u2 > lim else (-lim if u2 < -lim else u2)
+        hit = (abs(u0) > lim) | (abs(u1) > lim) | (abs(u2) > lim)
+    else:
+        a[i, 0] = w0 * sc
+        a[i, 1] = w1 * sc
+        a[i, 2] = w2 * sc
+        hit = norm > lim * k
     if diag:
         oidx[i] = ob_i
-        active[i] = norm > lim * k
+        active[i] = hit
         desired[i, 0] = u0
         desired[i, 1] = u1
         desired[i, 2] = u2
@@ -145,7 +158,7 @@ def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)
 
 @njit(cache=True)
 def closed_loop(
-    x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+    x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
 ):
     """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent.
 
@@ -199,8 +212,9 @@ def closed_loop(
                 k_o,
                 s,
                 k,
+                mode & 1,
             )
-            _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True)
+            _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True, mode)
 
 
 @njit(cache=True, parallel=True)
@@ -221,6 +235,7 @@ def law_given_neighbours(
     s,
     k,
     R2,
+    mode,
     a,
     active,
     oidx,
@@ -275,12 +290,13 @@ def law_given_neighbours(
             k_o,
             s,
             k,
+            mode & 1,
         )
-        _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag)
+        _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode)
 
 
 @njit(cache=True)
-def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, A, bw, dt, a0):  # pragma: no cover
+def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, A, bw, dt, a0):  # pragma: no cover
     """One explicit Runge-Kutta step of the closed loop, law re-evaluated at every stage."""
     B, N, _ = x.shape
     S = bw.shape[0]
@@ -324,6 +340,7 @@ def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, A, bw, 
             s,
             k,
             R2,
+            mode,
             kv[st],
             active,
             nbr,
@@ -374,7 +391,7 @@ def accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
 
 @njit(cache=True, inline="always")
 def _evaluate_swarm(
-    bb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+    bb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
 ):  # pragma: no cover - compiled
     """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm."""
     N = x.shape[0]
@@ -424,8 +441,9 @@ def _evaluate_swarm(
             k_o,
             s,
             k,
+            mode & 1,
         )
-        _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True)
+        _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True, mode)
 
 
 @njit(cache=True, parallel=True)
@@ -445,6 +463,7 @@ def run_steps(
     s,
     k,
     R2,
+    mode,
     A,
     bw,
     dt,
@@ -510,6 +529,7 @@ def run_steps(
                 s,
                 k,
                 R2,
+                mode,
                 a_out[st, bb],
                 active_out[st, bb],
                 nbr_out[st, bb],
@@ -541,7 +561,7 @@ def run_steps(
                         vs[i, d] = vv
                         kx[g, i, d] = vv
                 _evaluate_swarm(
-                    bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2,
+                    bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
                     kv[g], act, nb, oi, de, s1, s2, s3, s4, s5,
                 )  # fmt: skip
             for i in range(N):

@@ -244,22 +244,28 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
 
 
 @njit(cache=True, inline="always")
-def _offer(d2, j, rank, bd, bj):  # pragma: no cover - compiled
-    """Insert (d2, j) into the rows bd, bj (sorted by distance, then rank; length K) if it belongs there."""
-    last = bd.shape[0] - 1
-    if d2 > bd[last] or (d2 == bd[last] and bj[last] >= 0 and rank[j] > rank[bj[last]]):
+def _offer(d2, j, rank, bd, bj, row, K):  # pragma: no cover - compiled
+    """Insert (d2, j) into row ``row`` of bd, bj (sorted by distance, then rank; K slots) if it belongs there.
+
+    Rows of the whole (N, K) arrays, not views of them: a view made per agent inside a parallel
+    loop costs an atomic reference count on the shared array (several times slower, measured).
+    """
+    last = K - 1
+    if d2 > bd[row, last] or (d2 == bd[row, last] and bj[row, last] >= 0 and rank[j] > rank[bj[row, last]]):
         return
     p = last
-    while p > 0 and (d2 < bd[p - 1] or (d2 == bd[p - 1] and (bj[p - 1] < 0 or rank[j] < rank[bj[p - 1]]))):
-        bd[p] = bd[p - 1]
-        bj[p] = bj[p - 1]
+    while p > 0 and (
+        d2 < bd[row, p - 1] or (d2 == bd[row, p - 1] and (bj[row, p - 1] < 0 or rank[j] < rank[bj[row, p - 1]]))
+    ):
+        bd[row, p] = bd[row, p - 1]
+        bj[row, p] = bj[row, p - 1]
         p -= 1
-    bd[p] = d2
-    bj[p] = j
+    bd[row, p] = d2
+    bj[row, p] = j
 
 
 @njit(cache=True, inline="always")
-def _scan_k(i, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj):  # pragma: no cover - compiled
+def _scan_k(i, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma: no cover - compiled
     # xs is sorted like ``order``: xs[k] is agent order[k]
     for k in range(a, b):
         j = order[k]
@@ -268,18 +274,18 @@ def _scan_k(i, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj):  # pragma: no cove
         r0 = xi0 - xs[k, 0]
         r1 = xi1 - xs[k, 1]
         r2 = xi2 - xs[k, 2]
-        _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, bd, bj)
+        _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, bd, bj, i, K)
 
 
 @njit(cache=True, inline="always")
 def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj):  # pragma: no cover - compiled
-    """The K = len(bd) nearest other agents of agent i (sorted row kk of xs, cell c) within r2 (squared)."""
+    """Row i of bd, bj: the K nearest other agents of agent i (sorted row kk of xs, cell c) within r2."""
     n = order.shape[0]
-    K = bd.shape[0]
+    K = bd.shape[1]
     xi0, xi1, xi2 = xs[kk, 0], xs[kk, 1], xs[kk, 2]
     for s in range(K):
-        bd[s] = np.inf
-        bj[s] = -1
+        bd[i, s] = np.inf
+        bj[i, s] = -1
     nz = dims[2]
     nyz = dims[1] * nz
     cx = c // nyz
@@ -294,11 +300,13 @@ def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj)
                 if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
                     for z_ in (cz - k, cz + k):
                         if 0 <= z_ < nz:
-                            _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z_], start[row + z_ + 1], rank, bd, bj)
+                            _scan_k(
+                                i, xi0, xi1, xi2, xs, order, start[row + z_], start[row + z_ + 1], rank, bd, bj, K
+                            )
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
-                    _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj)
+                    _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj, K)
         lo_k = k + 1
         reach = k * h - 2.0 * slack  # every agent not yet scanned is at least this far (a fresh index)
         covered = (
@@ -309,18 +317,18 @@ def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj)
             and cy + k >= dims[1] - 1
             and cz + k >= dims[2] - 1
         )
-        if covered or (reach > 0.0 and (bd[K - 1] < reach * reach or reach * reach > r2)):
+        if covered or (reach > 0.0 and (bd[i, K - 1] < reach * reach or reach * reach > r2)):
             break
         k += 1
         if (2 * k + 1) ** 3 > 8 + n:  # far from everyone: one plain scan instead of more shells
             for s in range(K):
-                bd[s] = np.inf
-                bj[s] = -1
-            _scan_k(i, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj)
+                bd[i, s] = np.inf
+                bj[i, s] = -1
+            _scan_k(i, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj, K)
             break
     for s in range(K):
-        if bd[s] > r2:
-            bj[s] = -1
+        if bd[i, s] > r2:
+            bj[i, s] = -1
 
 
 @njit(cache=True, parallel=True)
@@ -334,12 +342,13 @@ def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # prag
     n = x.shape[0]
     xs = np.empty((n, 3))
     for k in prange(n):
-        xs[k] = x[order[k]]
+        for d in range(3):
+            xs[k, d] = x[order[k], d]
     out = np.empty((n, K), dtype=np.int64)
     dist = np.empty((n, K))
     for kk in prange(n):
         i = order[kk]
-        _k_nearest_one(i, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist[i], out[i])
+        _k_nearest_one(i, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, out)
     return out
 
 

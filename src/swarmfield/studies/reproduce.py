@@ -289,7 +289,7 @@ def _section_readings(md, plan: Plan, case1, curves, run=simulate, progress=None
         "The thesis is ambiguous in two places that bear on Case I (readings R1 and R4, docs/method.md). Our results use",
         "the exact chain rule and Eq. 2.40; here each other reading is run alone, everything else unchanged, to",
         f"see how far it moves t_c, the minimum distance at r = 8 m and r_min (grid {plan.readings_radii} m;",
-        "these runs use the numpy reference path).",
+        "these runs use the compiled path too, which the tests hold to the numpy reference to 1e-12).",
         "",
         "| potential | reading | t_c (s) | min distance at r = 8 m (m) | violation | r_min (m) |",
         "|---|---|---|---|---|---|",
