@@ -158,7 +158,32 @@ def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag,
 
 @njit(cache=True)
 def closed_loop(
-    x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+    x,
+    v,
+    vt,
+    c,
+    b,
+    bound,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+    R2,
+    mode,
+    a,
+    active,
+    nbr,
+    oidx,
+    desired,
+    V,
+    Vr,
+    Vo,
+    dVr,
+    dVo,
 ):
     """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent.
 
@@ -391,7 +416,33 @@ def accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
 
 @njit(cache=True, inline="always")
 def _evaluate_swarm(
-    bb, x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo
+    bb,
+    x,
+    v,
+    vt,
+    c,
+    b,
+    bound,
+    obst,
+    rep,
+    k_r,
+    p,
+    ob,
+    k_o,
+    s,
+    k,
+    R2,
+    mode,
+    a,
+    active,
+    nbr,
+    oidx,
+    desired,
+    V,
+    Vr,
+    Vo,
+    dVr,
+    dVo,
 ):  # pragma: no cover - compiled
     """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm."""
     N = x.shape[0]

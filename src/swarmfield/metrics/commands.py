@@ -79,8 +79,39 @@ class CommandResponse(Metric):
         ee = np.einsum("mnk,mnk->mn", e, e)
         return np.max(np.where(np.isnan(ee), 0.0, ee), axis=1, initial=0.0)
 
+    def _update_one_entry(self, s: Samples) -> None:
+        """:meth:`update` when the scenario has one entry and no formation shape: every swarm at once."""
+        ns = s.n
+        first = self.onset[:, 0] < 0
+        self.onset[first, 0] = ns[0]
+        err = s.velocity_error  # (S, B)
+        ok = err <= self.eps
+        not_ok = ~ok
+        last_bad = np.where(not_ok.any(axis=0), ns[len(ns) - 1 - np.argmax(not_ok[::-1], axis=0)], -1)
+        self.bad_v[:, 0] = np.where(last_bad >= 0, last_bad, self.bad_v[:, 0])
+        self.last_v_ok[:, 0] = ok[-1]
+        self.judged[:, 0] = ns[-1]
+        a = s.anorm  # (S, B, N)
+        dt = self.dt
+        # the trapezoids summed swarm by swarm exactly as :meth:`update` sums them (a batch's
+        # values bit for bit those of each swarm alone)
+        for b in range(a.shape[1]):
+            if self.prev_a is not None:  # the step from the last block's last sample
+                self.effort[b, 0] += 0.5 * dt * float(np.sum(self.prev_a[b] + a[0, b]))
+            if len(ns) > 1:
+                self.effort[b, 0] += 0.5 * dt * float(np.sum(a[1:, b] + a[:-1, b]))
+        if self.N >= 2 and s.inside.any():
+            rows = s.pairs
+            for b in np.unique(rows[:, 1]):
+                self.pairs[int(b)][0] = np.union1d(self.pairs[int(b)][0], rows[rows[:, 1] == b, 2])
+        self.prev_a = a[-1]
+        self.prev_tidx = s.target_index[-1].copy()
+
     def update(self, s: Samples) -> None:
         if self.scn is None:
+            return
+        if len(self.scn.targets) == 1 and self.plan is None:
+            self._update_one_entry(s)
             return
         entries = self.scn.targets
         two = self.N >= 2

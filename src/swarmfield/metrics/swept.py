@@ -18,7 +18,10 @@ pairs below.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from swarmfield.metrics.base import Metric, MetricContext
@@ -39,6 +42,56 @@ def chord_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarr
         s = np.where(dd > 0, np.clip(-np.einsum("...k,...k->...", r0, dr) / dd, 0.0, 1.0), 0.0)
     r = r0 + s[..., None] * dr
     return np.sqrt(np.einsum("...k,...k->...", r, r)), s
+
+
+@njit(cache=True)
+def _chord_scan(x, pi, pj, thr, bad):  # pragma: no cover - compiled
+    """:func:`chord_approach` of every pair (pi, pj) of every swarm over every step of x (S + 1, B, N, 3).
+
+    Per swarm: the least chord distance (the first in step order, then pair order: numpy's argmin
+    over (steps, pairs)), its step, pair and s, and the least of d - thr (thr (B, P): max(c_i, c_j));
+    ``bad`` (B, P) is set where d < thr at some step. A NaN distance (a vanished agent) counts as
+    no pair (inf). The same arithmetic as :func:`chord_approach`, in one pass and no temporaries.
+    """
+    S = x.shape[0] - 1
+    B = x.shape[1]
+    P = pi.shape[0]
+    least = np.full(B, np.inf)
+    at_n = np.full(B, -1, dtype=np.int64)
+    at_k = np.full(B, -1, dtype=np.int64)
+    at_s = np.zeros(B)
+    margin = np.full(B, np.inf)
+    for b in range(B):
+        for n in range(S):
+            for k in range(P):
+                i = pi[k]
+                j = pj[k]
+                a0 = x[n, b, i, 0] - x[n, b, j, 0]
+                a1 = x[n, b, i, 1] - x[n, b, j, 1]
+                a2 = x[n, b, i, 2] - x[n, b, j, 2]
+                d0 = (x[n + 1, b, i, 0] - x[n + 1, b, j, 0]) - a0
+                d1 = (x[n + 1, b, i, 1] - x[n + 1, b, j, 1]) - a1
+                d2 = (x[n + 1, b, i, 2] - x[n + 1, b, j, 2]) - a2
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                s = 0.0
+                if dd > 0:
+                    s = -(a0 * d0 + a1 * d1 + a2 * d2) / dd
+                    s = s if math.isnan(s) else min(max(s, 0.0), 1.0)
+                r0 = a0 + s * d0
+                r1 = a1 + s * d1
+                r2 = a2 + s * d2
+                d = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+                if math.isnan(d):
+                    d = math.inf
+                if d < least[b]:
+                    least[b] = d
+                    at_n[b] = n
+                    at_k[b] = k
+                    at_s[b] = s
+                margin[b] = min(margin[b], d - thr[b, k])
+                if d < thr[b, k]:
+                    bad[b, k] = True
+    return least, at_n, at_k, at_s, margin
 
 
 class SweptApproach(Metric):
@@ -96,17 +149,22 @@ class SweptApproach(Metric):
                 self._tree_step(b, t[n], t[n + 1], x[n, b], x[n + 1, b], nd[n, b], s.c[b], s.ids)
 
     def _all_pairs(self, t, x, c, ids) -> None:
-        """Every pair of every swarm at every step of ``x`` (S, B, N, 3), in chunks of steps."""
+        """Every pair of every swarm at every step of ``x`` (S, B, N, 3), in one compiled pass."""
         i, j = self.all_pairs
         B = x.shape[1]
-        chunk = max(1, (1 << 20) // (len(i) * B))
-        threshold = np.maximum(c[:, i], c[:, j])  # (B, P)
-        for n0 in range(0, len(t) - 1, chunk):
-            n1 = min(n0 + chunk, len(t) - 1)
-            r = x[n0 : n1 + 1, :, i] - x[n0 : n1 + 1, :, j]  # (steps + 1, B, P, 3)
-            d, where = chord_approach(r[:-1], r[1:])
-            d = np.where(np.isnan(d), np.inf, d)  # a vanished agent: no pair
-            self._fold(np.arange(B), t[n0 : n1 + 1], d, where, i, j, threshold, ids)
+        threshold = np.ascontiguousarray(np.maximum(c[:, i], c[:, j]), dtype=np.float64)  # (B, P)
+        bad = np.zeros((B, len(i)), dtype=np.bool_)
+        least, at_n, at_k, at_s, margin = _chord_scan(np.ascontiguousarray(x, dtype=np.float64), i, j, threshold, bad)
+        label = (lambda a: a) if ids is None else (lambda a: ids[a])
+        self.margin = np.minimum(self.margin, margin)
+        for b in np.flatnonzero(least < self.least.best):
+            n, k = int(at_n[b]), int(at_k[b])
+            when = t[n] + at_s[b] * (t[n + 1] - t[n])
+            self.least.offer(int(b), least[b], when, label(i[k]), label(j[k]))
+        for b in np.flatnonzero(bad.any(axis=1)):
+            lo = np.minimum(label(i[bad[b]]), label(j[bad[b]]))
+            hi = np.maximum(label(i[bad[b]]), label(j[bad[b]]))
+            self.pairs[int(b)].update(zip(lo.tolist(), hi.tolist()))
 
     def _tree_step(self, b, t0, t1, x0, x1, nd0, c, ids) -> None:
         """One step of a large swarm: the candidate pairs from a k-d tree (see the module docstring).

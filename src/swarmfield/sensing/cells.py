@@ -300,9 +300,7 @@ def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj)
                 if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
                     for z_ in (cz - k, cz + k):
                         if 0 <= z_ < nz:
-                            _scan_k(
-                                i, xi0, xi1, xi2, xs, order, start[row + z_], start[row + z_ + 1], rank, bd, bj, K
-                            )
+                            _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z_], start[row + z_ + 1], rank, bd, bj, K)
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
