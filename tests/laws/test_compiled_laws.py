@@ -13,6 +13,7 @@ from swarmfield.laws.boids import Reynolds
 from swarmfield.laws.flocking import OlfatiSaber
 from swarmfield.laws.formation import FormationLaw
 from swarmfield.laws.shapes import FormationPlan, FormationSchedule
+from swarmfield.metrics.summary import summary
 from swarmfield.registry import POTENTIALS
 from swarmfield.scenario.load import load_scenario
 
@@ -118,3 +119,27 @@ def test_runs_with_the_compiled_law_follow_the_reference(scenario, law):
     _assert_close(fast.positions, ref.positions, rtol=1e-10)
     _assert_close(fast.velocities, ref.velocities, rtol=1e-10)
     assert fast.scenario.controller.engine == "auto" and ref.scenario.controller.engine == "reference"
+
+
+@pytest.mark.parametrize("law", ["gradient_apf", "reynolds"])
+def test_a_large_swarm_kept_in_cell_order_follows_the_reference(law):
+    over = [f"controller.law={law}", "swarm.formation.ring.count=1500", "swarm.formation.ring.radius=300",
+            "duration=0.12", "controller.neighbours=6", "swarm.sensing_range=4.0"]  # fmt: skip
+    scn = load_scenario("case1", over)
+    fast, ref = simulate(scn), simulate(load_scenario("case1", [*over, "controller.engine=reference"]))
+    np.testing.assert_array_equal(fast.neighbour, ref.neighbour)  # in agent order, whatever the internal one
+    _assert_close(fast.positions, ref.positions, rtol=1e-10)
+    _assert_close(fast.acceleration, ref.acceleration, rtol=1e-10)
+    assert summary(fast).to_dict()["min_distance"] == pytest.approx(summary(ref).to_dict()["min_distance"], rel=1e-12)
+
+
+def test_the_compiled_path_reorders_agents_and_says_so(monkeypatch):
+    import swarmfield.engine.run as engine_run
+
+    seen = []
+    real = engine_run._reorder
+    monkeypatch.setattr(engine_run, "_reorder", lambda run: (real(run), seen.append(run.ids is not None)))
+    scn = load_scenario("case1", ["controller.law=reynolds", "swarm.formation.ring.count=1500",
+                                  "swarm.formation.ring.radius=300", "duration=0.002"])  # fmt: skip
+    simulate(scn)
+    assert seen and all(seen)

@@ -142,3 +142,30 @@ def test_k_nearest_uses_the_cell_list_above_the_brute_force_size_with_the_same_t
     alive = np.flatnonzero(np.isfinite(x[1]).all(axis=1))
     sub = _brute_k_nearest(x[1][alive], 6, 1.0)
     np.testing.assert_array_equal(got[1][alive], np.where(sub >= 0, alive[np.maximum(sub, 0)], -1))
+
+
+@pytest.mark.parametrize("K, radius", [(16, np.inf), (8, 2.5), (1, np.inf)])
+def test_the_k_nearest_tracker_stays_exact_as_a_swarm_moves_and_rebuilds(K, radius):
+    from swarmfield.sensing.cells import KNearestTracker
+
+    rng = np.random.default_rng(11)
+    n = 800
+    x = rng.uniform(0, 18, (n, 3))
+    v = rng.normal(0, 1.0, (n, 3)) + [5.0, 0.0, 0.0]  # a common drift: it costs no rebuild
+    tracker = KNearestTracker(K, radius)
+    for step in range(60):
+        np.testing.assert_array_equal(tracker.nearest(x), _brute_k_nearest(x, K, radius), err_msg=f"step {step}")
+        x = x + 0.05 * v
+    assert 1 < tracker.builds < 60  # it re-used its lists, and rebuilt them when the agents had moved
+
+
+def test_the_k_nearest_tracker_keeps_the_ties_of_a_moving_lattice():
+    from swarmfield.sensing.cells import KNearestTracker
+
+    g = np.arange(9, dtype=np.float64)
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    tracker = KNearestTracker(6, 1.0)
+    for step in range(5):
+        shifted = x + step * np.array([0.25, -0.5, 0.125])  # exact in binary: the ties stay ties
+        np.testing.assert_array_equal(tracker.nearest(shifted), _brute_k_nearest(shifted, 6, 1.0))
+    assert tracker.builds == 1

@@ -20,15 +20,30 @@ KEYS = {
 
 
 @pytest.mark.heavy
-def test_bench_json_shape(capsys):
-    assert main(["bench", "--sizes", "50,200", "--steps", "1", "--json"]) == 0
+def test_bench_json_shape_with_every_section(capsys):
+    argv = ["bench", "--sizes", "50,200", "--steps", "1", "--contention", "--laws", "--law-sizes", "600"]
+    assert main([*argv, "--batch", "--runs", "8", "--workers", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert {"machine", "results"} <= set(report)
+    assert {"machine", "results", "contention", "laws", "batch"} <= set(report)
+    assert report["machine"]["threads"] >= 1 and report["machine"]["threading_layer"] in ("omp", "workqueue", "tbb")
     assert [r["n"] for r in report["results"]] == [50, 200]
     for r in report["results"]:
         assert KEYS <= set(r)
         assert r["swarmfield_s_per_step"] > 0 and r["bound_s_per_step"] > 0
         assert r["speedup"] is None or r["speedup"] > 0
+    assert [r["n"] for r in report["contention"]] == [50, 200]
+    for r in report["contention"]:
+        assert r["quiet_s_per_step"] > 0 and r["busy_s_per_step"] > 0
+        assert r["slowdown"] == pytest.approx(r["busy_s_per_step"] / r["quiet_s_per_step"])
+    rows = {(r["law"], r["safety"]) for r in report["laws"]}
+    assert rows == {(law, s) for law in ("thesis", "gradient_apf", "olfati_saber", "reynolds", "formation")
+                    for s in ("none", "cbf")}  # fmt: skip
+    for r in report["laws"]:
+        assert r["n"] == 600 and r["s_per_step"] > 0 and r["vs_thesis"] > 0
+        # the compiled laws where they apply: no filter
+        assert ("compiled law" in r["engine"]) == (r["safety"] == "none" and r["law"] != "thesis")
+    batch = report["batch"]
+    assert batch["runs_per_second"] > 0 and batch["baseline_runs_per_second"] > 0 and batch["runs"] == 8
 
 
 def test_bench_bad_sizes(capsys):

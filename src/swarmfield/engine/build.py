@@ -90,6 +90,7 @@ def _sensing_loop(scn, params: dict) -> SensingLoop:
         faults=faults,
         jams=_jams(scn, period) if safety else None,
         compiled=ctl.engine != "reference",
+        reorder=not scn.per_agent_targets,  # per-agent targets arrive in agent order
         **params,
     )
 

@@ -35,7 +35,8 @@ from swarmfield.laws.base import LawOutput, Observation
 from swarmfield.laws.kernels import neighbourhood_law
 from swarmfield.runtime import threads_for
 from swarmfield.safety.saturation import saturate_norm
-from swarmfield.sensing.neighbourhood import Neighbourhood, k_nearest, obstacle_offsets, sense
+from swarmfield.sensing.cells import build_index, cell_size
+from swarmfield.sensing.neighbourhood import BRUTE_FORCE_UP_TO, KNearest, Neighbourhood, obstacle_offsets, sense
 
 __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
 
@@ -75,6 +76,25 @@ def thesis_observation(
     return obs, oidx
 
 
+class _CellOrder:
+    """The agent order the compiled path keeps (internal index -> agent, ``ids``) and the per-agent
+    parameters in it: the loop's own fields stay in agent order."""
+
+    def __init__(self, loop: SensingLoop):
+        B, N = np.shape(loop.security_distance)[0], np.shape(loop.max_acceleration)[-1]
+        shape = (B, N)
+        self.ids = np.arange(N, dtype=np.int64)
+        self.c = np.ascontiguousarray(np.broadcast_to(loop.security_distance, shape), dtype=np.float64)
+        self.b = np.ascontiguousarray(np.broadcast_to(loop.obstacle_clearance, shape), dtype=np.float64)
+        self.max_acceleration = np.ascontiguousarray(np.broadcast_to(loop.max_acceleration, shape), dtype=np.float64)
+
+    def permute(self, perm: np.ndarray) -> None:
+        self.ids = self.ids[perm]
+        self.c = np.ascontiguousarray(self.c[:, perm])
+        self.b = np.ascontiguousarray(self.b[:, perm])
+        self.max_acceleration = np.ascontiguousarray(self.max_acceleration[:, perm])
+
+
 @dataclass(frozen=True)
 class SensingLoop:
     """Sensing, law, optional safety filter and saturation, with the swarm's parameters.
@@ -111,6 +131,34 @@ class SensingLoop:
     formation: object = None
     jams: object = None
     compiled: bool = True
+    reorder: bool = False
+
+    @cached_property
+    def search(self) -> KNearest:
+        """The run's k-nearest search (k: the law's and the filter's, the larger; exact, cached)."""
+        return KNearest(max(self.neighbours, self.safety_neighbours), self.sensing_range)
+
+    @cached_property
+    def order(self) -> _CellOrder:
+        """The compiled path's agent order and per-agent parameters in it (see :meth:`preferred_order`)."""
+        return _CellOrder(self)
+
+    # With the compiled law, the simulator may keep the state permuted into cell order, as for the
+    # fused thesis law (engine.fused): a neighbour then sits near its agent in memory, which at a
+    # million agents is most of the cost of reading it. Ties still go to the lowest original index.
+    def preferred_order(self, x: np.ndarray) -> np.ndarray | None:
+        """A permutation into cell order (one swarm, compiled law, ``reorder``), else None."""
+        if not self.reorder or self.kernel is None or self.formation is not None or x.shape[0] != 1:
+            return None
+        if x.shape[1] <= BRUTE_FORCE_UP_TO or not np.isfinite(x).all():
+            return None
+        xs = np.ascontiguousarray(x[0])
+        return build_index(xs, cell_size(xs))[1]
+
+    def permute(self, perm: np.ndarray) -> None:
+        """Reorder like the state: new internal k is old internal perm[k]."""
+        self.order.permute(perm)
+        self.__dict__["search"] = KNearest(self.neighbours, self.sensing_range, rank=self.order.ids)
 
     @cached_property
     def kernel(self) -> tuple[int, np.ndarray] | None:
@@ -128,11 +176,11 @@ class SensingLoop:
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         with threads_for(B * N * self.neighbours):
-            return self._compiled_law(x, v, now, code, prm)
+            return self._compiled_law(x, v, now, code, prm, self.order)
 
-    def _compiled_law(self, x, v, now, code, prm) -> Evaluation:
+    def _compiled_law(self, x, v, now, code, prm, order: _CellOrder) -> Evaluation:
         B, N, _ = x.shape
-        index = k_nearest(x, self.neighbours, self.sensing_range)
+        index = self.search(x)  # without a filter, k is the law's own
         if self.formation is None:
             slot = np.full((B, N, 3), np.nan)
             spacing = np.full(B, np.nan)
@@ -149,8 +197,8 @@ class SensingLoop:
             v,
             np.ascontiguousarray(np.broadcast_to(now.v_target, (B, np.shape(now.v_target)[-2], 3)), dtype=np.float64),
             index,
-            np.ascontiguousarray(np.broadcast_to(self.security_distance, (B, N)), dtype=np.float64),
-            np.ascontiguousarray(np.broadcast_to(self.obstacle_clearance, (B, N)), dtype=np.float64),
+            order.c,
+            order.b,
             np.ascontiguousarray(self.obstacles, dtype=np.float64).reshape(-1, 3),
             slot,
             spacing,
@@ -159,7 +207,7 @@ class SensingLoop:
         )
         nan = np.full((B, N), np.nan)
         out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
-        applied, active = self.saturate(u, self.max_acceleration)
+        applied, active = self.saturate(u, order.max_acceleration)
         return Evaluation(applied, active, index[..., 0], oidx, out)
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
@@ -175,6 +223,7 @@ class SensingLoop:
             self.max_acceleration,
             self.obstacles,
             self.geometry,
+            search=self.search,
         )
 
     def _with_faults(self, nb: Neighbourhood, t: float) -> Neighbourhood:

@@ -35,6 +35,7 @@ __all__ = [
     "cell_size",
     "Index",
     "NeighbourTracker",
+    "KNearestTracker",
 ]
 
 
@@ -363,6 +364,163 @@ def k_nearest_in_cells(x: np.ndarray, K: int, radius: float = np.inf, rank: np.n
     r2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
     slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)  # as :class:`Index`
     return query_k_nearest(x, int(K), r2, cell, order, start, dims, h, slack, rank)
+
+
+@njit(cache=True, inline="always")
+def _count_within(i, xi0, xi1, xi2, c, xs, order, start, dims, h, slack, r2, count_only, lst, at):  # pragma: no cover
+    """Agents other than i within squared distance r2 of (xi0, xi1, xi2), from the cells: their
+    number, and (unless ``count_only``) their indices written into ``lst`` from ``at`` on."""
+    nz = dims[2]
+    nyz = dims[1] * nz
+    cx = c // nyz
+    cy = (c // nz) % dims[1]
+    cz = c % nz
+    reach = math.sqrt(r2) + 2.0 * slack
+    w = np.int64(math.floor(reach / h)) + 1 if math.isfinite(reach) else max(dims[0], dims[1], dims[2])
+    found = 0
+    for x_ in range(max(cx - w, 0), min(cx + w, dims[0] - 1) + 1):
+        for y_ in range(max(cy - w, 0), min(cy + w, dims[1] - 1) + 1):
+            row = x_ * nyz + y_ * nz
+            for k in range(start[row + max(cz - w, 0)], start[row + min(cz + w, nz - 1) + 1]):
+                j = order[k]
+                if j == i:
+                    continue
+                r0 = xi0 - xs[k, 0]
+                r1 = xi1 - xs[k, 1]
+                r2_ = xi2 - xs[k, 2]
+                if r0 * r0 + r1 * r1 + r2_ * r2_ <= r2:
+                    if not count_only:
+                        lst[at + found] = j
+                    found += 1
+    return found
+
+
+@njit(cache=True, parallel=True)
+def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
+    """For :class:`KNearestTracker`: every agent's candidates, all agents within T_i + 2 skin, T_i its
+    K-th nearest distance within the range (the range itself when fewer are in it). CSR: (offsets, list)."""
+    n = x.shape[0]
+    xs = np.empty((n, 3))
+    for k in prange(n):
+        for d in range(3):
+            xs[k, d] = x[order[k], d]
+    best = np.empty((n, K), dtype=np.int64)
+    dist = np.empty((n, K))
+    radius2 = np.empty(n)
+    counts = np.zeros(n + 1, dtype=np.int64)
+    dummy = np.empty(0, dtype=np.int64)
+    R = math.sqrt(R2)
+    for kk in prange(n):
+        i = order[kk]
+        _k_nearest_one(i, cell[i], xs, kk, order, start, dims, h, slack, R2, rank, dist, best)
+        T = math.sqrt(dist[i, K - 1]) if best[i, K - 1] >= 0 else R
+        rc = T + 2.0 * skin
+        radius2[i] = rc * rc
+        counts[i + 1] = _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack,
+                                      rc * rc, True, dummy, 0)  # fmt: skip
+    for i in range(n):
+        counts[i + 1] += counts[i]
+    lst = np.empty(counts[n], dtype=np.int64)
+    for kk in prange(n):
+        i = order[kk]
+        _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack, radius2[i],
+                      False, lst, counts[i])  # fmt: skip
+    return counts, lst, best
+
+
+@njit(cache=True, parallel=True)
+def _k_from_candidates(x, K, R2, offsets, lst, rank, out):  # pragma: no cover - compiled
+    """The K nearest within R2 of every agent among its candidates (see :class:`KNearestTracker`)."""
+    n = x.shape[0]
+    dist = np.empty((n, K))
+    for i in prange(n):
+        for s in range(K):
+            dist[i, s] = np.inf
+            out[i, s] = -1
+        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+        for m in range(offsets[i], offsets[i + 1]):
+            j = lst[m]
+            r0 = xi0 - x[j, 0]
+            r1 = xi1 - x[j, 1]
+            r2 = xi2 - x[j, 2]
+            _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, dist, out, i, K)
+        for s in range(K):
+            if dist[i, s] > R2:
+                out[i, s] = -1
+
+
+@njit(cache=True, parallel=True)
+def _relative_displacement(x, x_b):  # pragma: no cover - compiled
+    """max_k |x_k - x_b,k - u|, u the mean displacement (a common translation changes no distance)."""
+    n = x.shape[0]
+    u0 = 0.0
+    u1 = 0.0
+    u2 = 0.0
+    for i in prange(n):
+        u0 += x[i, 0] - x_b[i, 0]
+        u1 += x[i, 1] - x_b[i, 1]
+        u2 += x[i, 2] - x_b[i, 2]
+    u0 /= n
+    u1 /= n
+    u2 /= n
+    each = np.empty(n)
+    for i in prange(n):
+        r0 = x[i, 0] - x_b[i, 0] - u0
+        r1 = x[i, 1] - x_b[i, 1] - u1
+        r2 = x[i, 2] - x_b[i, 2] - u2
+        each[i] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    return each.max()
+
+
+class KNearestTracker:
+    """The exact K nearest within a range of every agent of a moving swarm, re-using work between calls.
+
+    At a build (positions x_b) every agent i gets its candidates: all agents within T_i + 2 s of it,
+    T_i its K-th nearest distance within the range R (R where fewer are in range), s the skin. Later,
+    with D the largest displacement of any agent since x_b relative to the mean displacement u
+    (distances do not change under a common translation), and D < s / 2: a non-candidate j was
+    more than T_i + 2 s from i, so is now more than T_i + 2 s - 2 D > T_i + 2 D; the K nearest at
+    the build are now within T_i + 2 D (or, with fewer than K in range, a non-candidate is beyond
+    R + 2 s - 2 D > R). So the K nearest now, ties included, are among the candidates, and a query
+    scans those only. Past D >= s / 2 the lists are built again. Every answer is exact; the skin
+    (a fraction :data:`SKIN` of the cell side) only trades a longer list against fewer builds.
+    """
+
+    #: The skin as a fraction of the cell side (about the mean spacing).
+    SKIN = 0.3
+
+    def __init__(self, K: int, radius: float = np.inf, rank: np.ndarray | None = None):
+        self.K = int(K)
+        self.R2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
+        self.given_rank = rank  # tie-break order (original indices when the state is kept permuted)
+        self.x_b = None
+        self.builds = 0
+
+    def _build(self, x: np.ndarray) -> np.ndarray:
+        h0 = cell_size(x)
+        cell, order, start, _, dims, h = build_index(x, h0)
+        slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)
+        self.skin = self.SKIN * h
+        rank = np.arange(len(x), dtype=np.int64) if self.given_rank is None else self.given_rank
+        self.offsets, self.lst, best = _candidate_lists(
+            x, self.K, self.R2, self.skin, cell, order, start, dims, h, slack, rank
+        )
+        self.rank = rank
+        self.x_b = x.copy()
+        self.builds += 1
+        return best
+
+    def nearest(self, x: np.ndarray) -> np.ndarray:
+        """(N, K) int64: every agent's K nearest others within the range, nearest first (-1: none);
+        ``x`` (N, 3) all finite. The returned array is new at each call."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        if self.x_b is None or len(self.x_b) != len(x) or len(x) < 2:
+            return self._build(x) if len(x) >= 2 else np.full((len(x), self.K), -1, dtype=np.int64)
+        if _relative_displacement(x, self.x_b) >= 0.5 * self.skin:
+            return self._build(x)
+        out = np.empty((len(x), self.K), dtype=np.int64)
+        _k_from_candidates(x, self.K, self.R2, self.offsets, self.lst, self.rank, out)
+        return out
 
 
 class Index:

@@ -23,9 +23,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.sensing.cells import k_nearest_in_cells
+from swarmfield.sensing.cells import KNearestTracker, k_nearest_in_cells
 
-__all__ = ["Neighbourhood", "k_nearest", "sense", "BRUTE_FORCE_UP_TO"]
+__all__ = ["Neighbourhood", "k_nearest", "KNearest", "sense", "BRUTE_FORCE_UP_TO"]
 
 #: Up to this many agents per swarm the k nearest are found from all pairs.
 BRUTE_FORCE_UP_TO = 512
@@ -160,6 +160,32 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
     return out
 
 
+class KNearest:
+    """:func:`k_nearest` for one run: the same answers, from a
+    :class:`~swarmfield.sensing.cells.KNearestTracker` per swarm above :data:`BRUTE_FORCE_UP_TO`
+    agents, which re-uses its candidate lists from one call to the next (a cache: it never
+    changes an answer)."""
+
+    def __init__(self, k: int, radius: float = np.inf, rank: np.ndarray | None = None):
+        self.k = int(k)
+        self.radius = float(radius)
+        self.rank = None if rank is None else np.ascontiguousarray(rank, dtype=np.int64)  # ties: lowest rank
+        self.trackers: list[KNearestTracker] = []
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """As :func:`k_nearest` (``x`` (B, N, 3))."""
+        B, N, _ = x.shape
+        if self.rank is None and (N <= BRUTE_FORCE_UP_TO or not np.isfinite(x).all()):
+            return k_nearest(x, self.k, self.radius)
+        K = max(1, min(self.k, N - 1))
+        while len(self.trackers) < B:
+            self.trackers.append(KNearestTracker(K, self.radius, self.rank))
+        out = np.empty((B, N, K), dtype=np.int64)
+        for b in range(B):
+            out[b] = self.trackers[b].nearest(x[b])
+        return out
+
+
 def sense(
     x: np.ndarray,
     v: np.ndarray,
@@ -171,11 +197,13 @@ def sense(
     max_acceleration: np.ndarray,
     obstacles: np.ndarray,
     geometry=None,
+    search: KNearest | None = None,
 ) -> Neighbourhood:
     """Build every agent's :class:`Neighbourhood` (shapes as there; ``obstacles`` (M, 3); ``geometry``
-    an :class:`~swarmfield.sensing.obstacles.ObstacleGeometry` when some are spheres or cylinders)."""
+    an :class:`~swarmfield.sensing.obstacles.ObstacleGeometry` when some are spheres or cylinders;
+    ``search`` a run's :class:`KNearest` for the same k and range, else :func:`k_nearest`)."""
     B, N, _ = x.shape
-    index = k_nearest(x, k, sensing_range)
+    index = k_nearest(x, k, sensing_range) if search is None else search(x)
     c_full = np.ascontiguousarray(np.broadcast_to(c, (B, N)), dtype=np.float64)
     a_full = np.ascontiguousarray(np.broadcast_to(max_acceleration, (B, N)), dtype=np.float64)
     p, w, v_j, c_pair, a_j = _gather(np.ascontiguousarray(x), np.ascontiguousarray(v), index, c_full, a_full)
