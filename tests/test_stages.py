@@ -167,15 +167,24 @@ def test_component_saturation_clips_each_component():
     np.testing.assert_array_equal(active, [[True, False]])
 
 
-def test_readings_run_on_the_reference_path_only():
+def test_readings_run_on_the_fused_path_and_a_user_saturation_on_the_reference():
     from swarmfield.engine.build import fused_applies
     from swarmfield.errors import ScenarioError
+    from swarmfield.registry import SATURATIONS
+    from swarmfield.safety.saturation import saturate_component
 
     for option in ("controller.chain_rule=printed", "controller.saturation=component"):
         scn = load_scenario("case1", [option, "duration=0.3"])
+        assert fused_applies(scn)  # the numbers: tests/engine/test_fused.py, against the reference
+        assert simulate(scn).scenario.controller.engine == "fused"
+    SATURATIONS.register("test_box", lambda a, bound: saturate_component(a, bound))
+    try:
+        scn = load_scenario("case1", ["controller.saturation=test_box", "duration=0.1"])
         assert not fused_applies(scn)
         simulate(scn)
         with pytest.raises(ScenarioError, match="controller.engine"):
-            simulate(load_scenario("case1", [option, "controller.engine=fused", "duration=0.1"]))
+            simulate(load_scenario("case1", ["controller.saturation=test_box", "controller.engine=fused", "duration=0.1"]))
+    finally:
+        SATURATIONS.unregister("test_box")
     with pytest.raises(ScenarioError, match="controller.saturation"):
         load_scenario("case1", ["controller.saturation=box"])
