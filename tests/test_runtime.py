@@ -96,7 +96,19 @@ def test_a_command_runs_with_an_unwritable_home_and_the_fallback_cache(tmp_path)
     env = {**os.environ, "HOME": "/dev/null/nohome", "XDG_CACHE_HOME": "/dev/null/nocache"}
     env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")  # what configure picks when nothing else is writable
     r = subprocess.run(
-        [sys.executable, "-m", "swarmfield.cli", "run", "case1", "--json", "--set", "duration=0.01"],
+        # the reference engine: fewer kernels to compile into the cold cache than the fused loop
+        [
+            sys.executable,
+            "-m",
+            "swarmfield.cli",
+            "run",
+            "case1",
+            "--json",
+            "--set",
+            "duration=0.01",
+            "--set",
+            "controller.engine=reference",
+        ],  # fmt: skip
         capture_output=True,
         text=True,
         env=env,

@@ -183,7 +183,9 @@ def test_readings_run_on_the_fused_path_and_a_user_saturation_on_the_reference()
         assert not fused_applies(scn)
         simulate(scn)
         with pytest.raises(ScenarioError, match="controller.engine"):
-            simulate(load_scenario("case1", ["controller.saturation=test_box", "controller.engine=fused", "duration=0.1"]))
+            simulate(
+                load_scenario("case1", ["controller.saturation=test_box", "controller.engine=fused", "duration=0.1"])
+            )
     finally:
         SATURATIONS.unregister("test_box")
     with pytest.raises(ScenarioError, match="controller.saturation"):

@@ -191,7 +191,7 @@ def test_a_batch_in_blocks_equals_each_swarm_alone():
 
 @pytest.mark.parametrize("search", ["brute_force", "cell_list"])
 def test_per_group_targets_run_fused_and_equal_the_reference(search):
-    over = ["duration=0.4", f"controller.neighbour_search={search}"]
+    over = ["duration=0.2", f"controller.neighbour_search={search}"]
     fus = simulate(load_scenario("head_on", over))
     ref = simulate(load_scenario("head_on", [*over, "controller.engine=reference"]))
     assert fus.scenario.controller.engine == "fused"

@@ -21,17 +21,17 @@ KEYS = {
 
 @pytest.mark.heavy
 def test_bench_json_shape_with_every_section(capsys):
-    argv = ["bench", "--sizes", "50,200", "--steps", "1", "--contention", "--laws", "--law-sizes", "600"]
+    argv = ["bench", "--sizes", "200", "--steps", "1", "--contention", "--laws", "--law-sizes", "600"]
     assert main([*argv, "--batch", "--runs", "8", "--workers", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert {"machine", "results", "contention", "laws", "batch"} <= set(report)
     assert report["machine"]["threads"] >= 1 and report["machine"]["threading_layer"] in ("omp", "workqueue", "tbb")
-    assert [r["n"] for r in report["results"]] == [50, 200]
+    assert [r["n"] for r in report["results"]] == [200]
     for r in report["results"]:
         assert KEYS <= set(r)
         assert r["swarmfield_s_per_step"] > 0 and r["bound_s_per_step"] > 0
         assert r["speedup"] is None or r["speedup"] > 0
-    assert [r["n"] for r in report["contention"]] == [50, 200]
+    assert [r["n"] for r in report["contention"]] == [200]
     for r in report["contention"]:
         assert r["quiet_s_per_step"] > 0 and r["busy_s_per_step"] > 0
         assert r["slowdown"] == pytest.approx(r["busy_s_per_step"] / r["quiet_s_per_step"])

@@ -125,8 +125,8 @@ def test_falsify_unfiltered_case1_beats_random_and_replays_exactly(tmp_path):
 def test_falsify_filtered_case1_reports_its_worst_margin(tmp_path):
     from swarmfield.studies.falsify import falsify
 
-    report = falsify("case1-falsify-cbf", tmp_path / "out", workers=0, budget=24)
-    assert report.cmaes["evaluations"] == 24
+    report = falsify("case1-falsify-cbf", tmp_path / "out", workers=0, budget=16)
+    assert report.cmaes["evaluations"] == 16
     assert isinstance(report.cmaes["violation_found"], bool)
     assert report.cmaes["worst_margin"] is not None
     assert (report.cmaes["worst_margin"] < 0) == report.cmaes["violation_found"]

@@ -26,7 +26,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.runtime import threads_for
+
+#: About the candidates one agent's nearest-neighbour query scans: its work, for :func:`threads_for`.
+WORK_PER_AGENT = 8
+
 __all__ = [
+    "WORK_PER_AGENT",
     "CellList",
     "build_index",
     "query_nearest",
@@ -363,7 +369,8 @@ def k_nearest_in_cells(x: np.ndarray, K: int, radius: float = np.inf, rank: np.n
     rank = np.arange(n, dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
     r2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
     slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)  # as :class:`Index`
-    return query_k_nearest(x, int(K), r2, cell, order, start, dims, h, slack, rank)
+    with threads_for(n * int(K)):
+        return query_k_nearest(x, int(K), r2, cell, order, start, dims, h, slack, rank)
 
 
 @njit(cache=True, inline="always")
@@ -513,7 +520,10 @@ class KNearestTracker:
     def nearest(self, x: np.ndarray) -> np.ndarray:
         """(N, K) int64: every agent's K nearest others within the range, nearest first (-1: none);
         ``x`` (N, 3) all finite. The returned array is new at each call."""
-        x = np.ascontiguousarray(x, dtype=np.float64)
+        with threads_for(len(x) * self.K):
+            return self._nearest(np.ascontiguousarray(x, dtype=np.float64))
+
+    def _nearest(self, x: np.ndarray) -> np.ndarray:
         if self.x_b is None or len(self.x_b) != len(x) or len(x) < 2:
             return self._build(x) if len(x) >= 2 else np.full((len(x), self.K), -1, dtype=np.int64)
         if _relative_displacement(x, self.x_b) >= 0.5 * self.skin:
@@ -540,6 +550,10 @@ class Index:
 
     def nearest_two(self, x: np.ndarray, delta: float = 0.0, max_distance: float = np.inf):
         """Nearest neighbours and the first and second least squared distances, all (N,)."""
+        with threads_for(len(x) * WORK_PER_AGENT):
+            return self._nearest_two(x, delta, max_distance)
+
+    def _nearest_two(self, x: np.ndarray, delta: float, max_distance: float):
         return query_nearest(
             np.ascontiguousarray(x, dtype=np.float64),
             self.cell,
@@ -638,9 +652,14 @@ class NeighbourTracker:
     def nearest(self, x: np.ndarray) -> np.ndarray:
         """Nearest neighbour (N,) of every agent at positions ``x`` (N, 3); -1 where N = 1.
 
-        The returned array is the tracker's own and is overwritten by the next call.
+        The returned array is the tracker's own and is overwritten by the next call. A small swarm
+        runs on one thread (:func:`~swarmfield.runtime.threads_for`: a parallel region over a few
+        agents costs more than it saves, and far more when another process holds a core).
         """
-        x = np.ascontiguousarray(x, dtype=np.float64)
+        with threads_for(len(x) * WORK_PER_AGENT):
+            return self._nearest(np.ascontiguousarray(x, dtype=np.float64))
+
+    def _nearest(self, x: np.ndarray) -> np.ndarray:
         n = len(x)
         if n < 2:
             return np.full(n, -1, dtype=np.int64)

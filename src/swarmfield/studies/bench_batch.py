@@ -59,9 +59,10 @@ def _study(runs: int) -> Study:
 def batch_throughput(
     runs: int = 1000, workers: int | None = None, loop_runs: int = 50, log=print, progress=SILENT
 ) -> dict:
-    """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``.
-    ``progress``: one bar per stage, in runs."""
+    """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``
+    (over ``loop_runs`` runs, at most ``runs``). ``progress``: one bar per stage, in runs."""
     workers = workers or default_workers()
+    loop_runs = min(loop_runs, runs)
     plan = plan_study(_study(runs), Path.cwd())
     log(f"Case I x {runs}: warming up (compiling) ...")
     progress.section("warm-up", 2)

@@ -72,9 +72,11 @@ def time_law(n: int, law: str, safety: str, steps: int, limit_s: float, dim: int
     """One row, in this process: median seconds per step and peak bytes per agent."""
     from swarmfield.studies.bench import _peak_bytes, _reset_peak, make_swarm
 
-    # compile on a small swarm first, so that the large one's memory and time are its own
-    warm_scn = _scenario(1200, law, safety)
-    _run_steps(_loop(warm_scn, 1200), np.stack(make_swarm(1200, dim, np.random.default_rng(0))), 1, 60.0, safety)
+    # compile on a small swarm first, so that the large one's memory and time are its own (a small
+    # one's own untimed first step warms it)
+    if n > 1200:
+        warm_scn = _scenario(1200, law, safety)
+        _run_steps(_loop(warm_scn, 1200), np.stack(make_swarm(1200, dim, np.random.default_rng(0))), 1, 60.0, safety)
     rss0 = _reset_peak()
     scn = _scenario(n, law, safety)
     loop = _loop(scn, n)
