@@ -189,57 +189,11 @@ def closed_loop(
 
     ``vt``: (B, 1, 3) one target velocity per swarm, or (B, N, 3) one per agent (per-group targets).
     """
-    B, N, _ = x.shape
-    tr = 1 if vt.shape[1] > 1 else 0  # the target's row of agent i is i * tr
-    for bb in range(B):
-        for i in range(N):
-            xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
-            best = math.inf
-            jb = -1
-            for j in range(N):
-                if j == i:
-                    continue
-                r0 = xi0 - x[bb, j, 0]
-                r1 = xi1 - x[bb, j, 1]
-                r2 = xi2 - x[bb, j, 2]
-                d2 = r0 * r0 + r1 * r1 + r2 * r2
-                if d2 < best:  # strict: the lowest index keeps a tie
-                    best = d2
-                    jb = j
-            if best > R2:  # beyond the sensing range: no neighbour sensed
-                jb = -1
-            nbr[bb, i] = jb
-            jj = max(jb, 0)
-            out = _agent(
-                xi0,
-                xi1,
-                xi2,
-                v[bb, i, 0],
-                v[bb, i, 1],
-                v[bb, i, 2],
-                jb,
-                x[bb, jj, 0],
-                x[bb, jj, 1],
-                x[bb, jj, 2],
-                v[bb, jj, 0],
-                v[bb, jj, 1],
-                v[bb, jj, 2],
-                c[bb, i],
-                b[bb, i],
-                vt[bb, i * tr, 0],
-                vt[bb, i * tr, 1],
-                vt[bb, i * tr, 2],
-                obst,
-                rep,
-                k_r,
-                p,
-                ob,
-                k_o,
-                s,
-                k,
-                mode & 1,
-            )
-            _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True, mode)
+    for bb in range(x.shape[0]):
+        _evaluate_swarm(
+            bb, x[bb], v[bb], vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
+            a[bb], active[bb], nbr[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb],
+        )  # fmt: skip
 
 
 @njit(cache=True, parallel=True)

@@ -87,6 +87,11 @@ class _CellOrder:
         self.c = np.ascontiguousarray(np.broadcast_to(loop.security_distance, shape), dtype=np.float64)
         self.b = np.ascontiguousarray(np.broadcast_to(loop.obstacle_clearance, shape), dtype=np.float64)
         self.max_acceleration = np.ascontiguousarray(np.broadcast_to(loop.max_acceleration, shape), dtype=np.float64)
+        # made once, not at every evaluation (a million agents' NaN slots are 24 MB): no formation
+        # shape (slots and spacing NaN), and no Lyapunov function
+        self.no_shape = (np.full((B, N, 3), np.nan), np.full(B, np.nan))
+        self.no_potential = np.full(shape, np.nan)
+        self.no_potential.flags.writeable = False
 
     def permute(self, perm: np.ndarray) -> None:
         self.ids = self.ids[perm]
@@ -182,8 +187,7 @@ class SensingLoop:
         B, N, _ = x.shape
         index = self.search(x)  # without a filter, k is the law's own
         if self.formation is None:
-            slot = np.full((B, N, 3), np.nan)
-            spacing = np.full(B, np.nan)
+            slot, spacing = order.no_shape
         else:
             plan = self.formation.plan
             slot = np.ascontiguousarray(plan.slots[now.target_index], dtype=np.float64)
@@ -205,7 +209,7 @@ class SensingLoop:
             u,
             oidx,
         )
-        nan = np.full((B, N), np.nan)
+        nan = order.no_potential  # V_i of Eq. 2.44 belongs to the thesis's law: read-only NaNs, made once
         out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
         applied, active = self.saturate(u, order.max_acceleration)
         return Evaluation(applied, active, index[..., 0], oidx, out)

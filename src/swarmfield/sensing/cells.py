@@ -456,9 +456,9 @@ def _k_from_candidates(x, K, R2, offsets, lst, rank, out):  # pragma: no cover -
                 out[i, s] = -1
 
 
-@njit(cache=True, parallel=True)
-def _relative_displacement(x, x_b):  # pragma: no cover - compiled
-    """max_k |x_k - x_b,k - u|, u the mean displacement (a common translation changes no distance)."""
+@njit(cache=True, inline="always")
+def _displacements(x, x_b, each):  # pragma: no cover - compiled
+    """each[k] = |x_k - x_b,k - u|, u the mean displacement (a common translation changes no distance)."""
     n = x.shape[0]
     u0 = 0.0
     u1 = 0.0
@@ -470,12 +470,18 @@ def _relative_displacement(x, x_b):  # pragma: no cover - compiled
     u0 /= n
     u1 /= n
     u2 /= n
-    each = np.empty(n)
     for i in prange(n):
         r0 = x[i, 0] - x_b[i, 0] - u0
         r1 = x[i, 1] - x_b[i, 1] - u1
         r2 = x[i, 2] - x_b[i, 2] - u2
         each[i] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+
+
+@njit(cache=True, parallel=True)
+def _relative_displacement(x, x_b):  # pragma: no cover - compiled
+    """max_k |x_k - x_b,k - u| (see :func:`_displacements`)."""
+    each = np.empty(x.shape[0])
+    _displacements(x, x_b, each)
     return each.max()
 
 
@@ -573,21 +579,7 @@ def _track(
 ):  # pragma: no cover
     """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild."""
     n = x.shape[0]
-    u0 = 0.0
-    u1 = 0.0
-    u2 = 0.0
-    for i in prange(n):
-        u0 += x[i, 0] - x_q[i, 0]
-        u1 += x[i, 1] - x_q[i, 1]
-        u2 += x[i, 2] - x_q[i, 2]
-    u0 /= n
-    u1 /= n
-    u2 /= n
-    for i in prange(n):
-        r0 = x[i, 0] - x_q[i, 0] - u0
-        r1 = x[i, 1] - x_q[i, 1] - u1
-        r2 = x[i, 2] - x_q[i, 2] - u2
-        each[i] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    _displacements(x, x_q, each)
     dmax = each.max()  # a plain reduction: only += style reductions are safe inside prange
     if dmax > 0.25 * h:
         return -1, dmax
