@@ -13,6 +13,27 @@ from browser import browser  # noqa: E402, F401 - the headless Chromium fixture 
 from swarmfield.engine.run import simulate
 from swarmfield.scenario.load import load_scenario
 
+if os.environ.get("PYTEST_XDIST_WORKER") and int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    # Workers share the cores: a worker's parallel kernels would only wait on the other worker's
+    # (the contention of docs/benchmarks.md, with every worker its neighbour's). Each worker runs
+    # the kernels on one thread, and so do the commands the tests start; the tests of threads
+    # themselves take the whole pool (the ``all_threads`` fixture).
+    import numba
+
+    numba.set_num_threads(1)
+    os.environ.setdefault("SWARMFIELD_THREADS", "1")
+
+
+@pytest.fixture
+def all_threads():
+    """The compiled kernels on every thread of the pool for the test, as outside the test run."""
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    yield numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(before)
+
 
 def pytest_collection_modifyitems(config, items):
     """The tests marked ``heavy`` first: with ``-n`` workers no long test is left to run alone at the end."""

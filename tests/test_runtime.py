@@ -39,7 +39,7 @@ def test_the_threading_layer_is_chosen_and_the_thread_count_read_unless_the_user
             runtime.threads_from_environment({"SWARMFIELD_THREADS": bad})
 
 
-def test_threads_option_sets_the_kernels_threads_and_bad_counts_get_one_line(capsys, monkeypatch):
+def test_threads_option_sets_the_kernels_threads_and_bad_counts_get_one_line(capsys, monkeypatch, all_threads):
     import numba
 
     from swarmfield.cli import main
@@ -62,7 +62,7 @@ def test_threads_option_sets_the_kernels_threads_and_bad_counts_get_one_line(cap
     assert len(err) == 1 and "SWARMFIELD_THREADS" in err[0] and "'many'" in err[0]
 
 
-def test_threads_for_runs_little_work_on_one_thread():
+def test_threads_for_runs_little_work_on_one_thread(all_threads):
     import numba
 
     before = numba.get_num_threads()

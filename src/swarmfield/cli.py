@@ -433,6 +433,18 @@ def _sizes(text: str, option: str) -> list[int]:
     return ns
 
 
+def _law_names(text: str | None) -> tuple[str, ...]:
+    from swarmfield.studies.bench_laws import LAWS  # lazy
+
+    if text is None:
+        return LAWS
+    names = tuple(dict.fromkeys(s.strip() for s in text.split(",") if s.strip()))
+    bad = [n for n in names if n not in LAWS]
+    if not names or bad:
+        raise ScenarioError("--law-names", f"expected laws among {', '.join(LAWS)}, got {text!r}")
+    return names
+
+
 @_command("bench")
 def bench_cmd(
     sizes: Annotated[
@@ -451,6 +463,9 @@ def bench_cmd(
         bool, typer.Option("--laws", help="Also: ms per step of every law, with and without the safety filter.")
     ] = False,
     law_sizes: Annotated[str, typer.Option("--law-sizes", help="With --laws: the swarm sizes.")] = "2e4,1e6",
+    law_names: Annotated[
+        str | None, typer.Option("--law-names", help="With --laws: which laws, comma-separated (default every one).")
+    ] = None,
     contention: Annotated[
         bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
     ] = False,
@@ -463,6 +478,7 @@ def bench_cmd(
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
+    chosen = _law_names(law_names) if laws else ()
     if dim not in (2, 3):
         raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
     if steps < 1:
@@ -481,7 +497,7 @@ def bench_cmd(
         if laws:
             from swarmfield.studies.bench_laws import bench_laws  # lazy
 
-            report["laws"] = bench_laws(law_ns, dim=dim, log=log, progress=bars)
+            report["laws"] = bench_laws(law_ns, laws=chosen, dim=dim, log=log, progress=bars)
         if batch:
             from swarmfield.studies.bench_batch import batch_throughput  # lazy
 

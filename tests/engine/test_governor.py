@@ -13,6 +13,11 @@ from swarmfield.scenario.load import load_scenario
 needs_two = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one thread: nothing to choose")
 
 
+@pytest.fixture(autouse=True)
+def _every_thread(all_threads):
+    """Each test starts with the whole pool, as a run outside the test suite does."""
+
+
 class _Clock:
     """A fake perf_counter: each step lasts what ``cost(threads)`` says for the thread count in force."""
 

@@ -22,6 +22,7 @@ KEYS = {
 @pytest.mark.heavy
 def test_bench_json_shape_with_every_section(capsys):
     argv = ["bench", "--sizes", "200", "--steps", "1", "--contention", "--laws", "--law-sizes", "600"]
+    argv += ["--law-names", "thesis,reynolds"]  # the other laws' rows: the test below, in this process
     assert main([*argv, "--batch", "--runs", "8", "--workers", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert {"machine", "results", "contention", "laws", "batch"} <= set(report)
@@ -36,8 +37,7 @@ def test_bench_json_shape_with_every_section(capsys):
         assert r["quiet_s_per_step"] > 0 and r["busy_s_per_step"] > 0
         assert r["slowdown"] == pytest.approx(r["busy_s_per_step"] / r["quiet_s_per_step"])
     rows = {(r["law"], r["safety"]) for r in report["laws"]}
-    assert rows == {(law, s) for law in ("thesis", "gradient_apf", "olfati_saber", "reynolds", "formation")
-                    for s in ("none", "cbf")}  # fmt: skip
+    assert rows == {(law, s) for law in ("thesis", "reynolds") for s in ("none", "cbf")}
     for r in report["laws"]:
         assert r["n"] == 600 and r["s_per_step"] > 0 and r["vs_thesis"] > 0
         # the compiled laws where they apply: no filter
@@ -46,7 +46,19 @@ def test_bench_json_shape_with_every_section(capsys):
     assert batch["runs_per_second"] > 0 and batch["baseline_runs_per_second"] > 0 and batch["runs"] == 8
 
 
+@pytest.mark.parametrize("law", ["gradient_apf", "olfati_saber", "formation"])
+def test_every_laws_row_runs_the_engine_it_names(law):
+    from swarmfield.studies.bench_laws import time_law
+
+    for safety in ("none", "cbf"):
+        row = time_law(300, law, safety, steps=1, limit_s=10.0)
+        assert row["law"] == law and row["safety"] == safety and row["n"] == 300 and row["s_per_step"] > 0
+        assert ("compiled law" in row["engine"]) == (safety == "none")
+
+
 def test_bench_bad_sizes(capsys):
     assert main(["bench", "--sizes", "ten"]) == 2
     assert "--sizes" in capsys.readouterr().err
+    assert main(["bench", "--laws", "--law-names", "thesis,flock"]) == 2
+    assert "--law-names" in capsys.readouterr().err
     assert main(["bench", "--dim", "4"]) == 2

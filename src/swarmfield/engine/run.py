@@ -499,40 +499,61 @@ def _steps(run: _Run) -> None:
 
 
 def _each_step(run: _Run, reorder: bool, dt: float, governor: ThreadGovernor) -> None:
-    scn = run.scn
     for n in range(run.steps + 1):
         if (signum := stop_requested()) is not None:  # SIGINT/SIGTERM through the CLI: stop between steps
             raise Interrupted(signum, run.t_done)
         governor.begin()
-        t = n * dt
         if reorder and n % RESORT_EVERY == 0:
             _reorder(run)
-        now = run.targets.now(t, run.y[0])
-        faults = getattr(run.loop, "faults", None)
-        gone = None
-        if faults is not None:
-            gone = faults.active("vanish", t)
-            if gone.any():
-                run.y[:, :, gone] = np.nan  # vanished: no state from now on
-        sampled = run.hold_every is not None and n % run.hold_every == 0
-        if run.hold_every is not None and not sampled:
-            now = replace(now, sampled=False)
-        if scn.sensing is not None and sampled:
-            run.loop.perceive(run.y[0], run.y[1], run.rng, now)
-        ev = run.loop.evaluate(run.y[0], run.y[1], now)
-        if sampled:
-            run.held = ev.applied
-        applied = run.held if run.hold_every is not None else ev.applied
-        if run.hold_every is None or sampled:  # a held command was checked when it was made
-            _check_finite(run, t, applied, gone)
-        f0 = limited = None
-        if run.plant is not None:
-            f0, limited = run.plant.rates(run.y, applied, with_limited=True)  # once: the flag and the first stage
-        _observe(run, n, t, now, ev, applied, limited)
-        run.t_done = t
-        if n == run.steps:
+        now, ev, gone, sampled = begin_step(run, n)
+        if not end_step(run, n, now, ev, gone, sampled):
             break
-        del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
-        _step(run, now, applied, f0)
-        run.targets.advance(run.y, (n + 1) * dt)
         governor.end()
+
+
+def begin_step(run: _Run, n: int) -> tuple[StepInput, object, np.ndarray | None, bool]:
+    """The first half of step n: what is in force at t_n, and the loop evaluated there.
+
+    Returns the step's input, the :class:`~swarmfield.engine.loop.Evaluation`, the vanished agents
+    (or None without faults) and whether t_n is a controller sample. :func:`end_step` finishes the
+    step; between the two a caller may replace the command (:mod:`swarmfield.engine.stepper`).
+    """
+    t = n * run.scn.dt
+    now = run.targets.now(t, run.y[0])
+    faults = getattr(run.loop, "faults", None)
+    gone = None
+    if faults is not None:
+        gone = faults.active("vanish", t)
+        if gone.any():
+            run.y[:, :, gone] = np.nan  # vanished: no state from now on
+    sampled = run.hold_every is not None and n % run.hold_every == 0
+    if run.hold_every is not None and not sampled:
+        now = replace(now, sampled=False)
+    if run.scn.sensing is not None and sampled:
+        run.loop.perceive(run.y[0], run.y[1], run.rng, now)
+    return now, run.loop.evaluate(run.y[0], run.y[1], now), gone, sampled
+
+
+def end_step(run: _Run, n: int, now: StepInput, ev, gone, sampled: bool, command: np.ndarray | None = None) -> bool:
+    """The second half of step n: hold the command, observe the sample, integrate to t_{n+1}.
+
+    ``command`` (B, N, 3), at a sample of a sampled loop, replaces the loop's own (a caller's
+    policy); it is held until the next sample. Returns False after the run's last sample (no step).
+    """
+    if sampled:
+        run.held = ev.applied if command is None else command
+    applied = run.held if run.hold_every is not None else ev.applied
+    t = n * run.scn.dt
+    if run.hold_every is None or sampled:  # a held command was checked when it was made
+        _check_finite(run, t, applied, gone)
+    f0 = limited = None
+    if run.plant is not None:
+        f0, limited = run.plant.rates(run.y, applied, with_limited=True)  # once: the flag and the first stage
+    _observe(run, n, t, now, ev, applied, limited)
+    run.t_done = t
+    if n == run.steps:
+        return False
+    del ev  # only ``applied`` is needed from here: keep one evaluation alive at a time
+    _step(run, now, applied, f0)
+    run.targets.advance(run.y, (n + 1) * run.scn.dt)
+    return True

@@ -1,0 +1,84 @@
+"""A PettingZoo ``ParallelEnv``: one agent per UAV, each with its own observation, action and reward.
+
+Agents are named ``uav_0`` ... ``uav_{N-1}`` (0-based, the scenario's order). Observations,
+actions and rewards are those of :class:`~swarmfield.envs.task.SwarmTask`; an agent that vanishes
+(a ``faults`` entry) is terminated and leaves ``agents``; every agent is truncated at the end of
+the scenario's duration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from swarmfield.envs.task import SwarmTask
+
+__all__ = ["SwarmParallelEnv"]
+
+
+class SwarmParallelEnv(ParallelEnv):
+    """The swarm of ``scenario`` as a PettingZoo parallel environment.
+
+    Parameters
+    ----------
+    scenario : a built-in name, a file or a loaded scenario.
+    **options : those of :class:`~swarmfield.envs.task.SwarmTask` (``action``, ``law``,
+        ``neighbours``, ``reward``, ``start_jitter``, ``action_bound``).
+    """
+
+    metadata = {"name": "swarmfield_v0", "render_modes": []}
+
+    def __init__(self, scenario, **options):
+        self.task = SwarmTask(scenario, **options)
+        self.possible_agents = [f"uav_{i}" for i in range(self.task.n_agents)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self.render_mode = None
+        self._rng = np.random.default_rng()
+        # one space object per agent, the same at every call (PettingZoo seeds them)
+        self._observation_spaces = {
+            a: spaces.Box(-np.inf, np.inf, shape=(self.task.obs_size,), dtype=np.float64) for a in self.possible_agents
+        }
+        self._action_spaces = {
+            a: spaces.Box(
+                -np.full(3, self.task.action_bound[i]), np.full(3, self.task.action_bound[i]), dtype=np.float64
+            )
+            for a, i in self._index.items()
+        }
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        obs = self.task.reset(self._rng)[0]
+        self.agents = list(self.possible_agents)
+        return {a: obs[i] for a, i in self._index.items()}, self._infos()
+
+    def _infos(self) -> dict:
+        command = self.task.law_command()[0]
+        return {a: {"t": self.task.stepper.t, "law_command": command[self._index[a]]} for a in self.agents}
+
+    def step(self, actions: dict):
+        """Actions of the live agents (a missing one: no action, zero); returns PettingZoo's five dicts."""
+        unknown = set(actions) - set(self.agents)
+        if unknown:
+            raise ValueError(f"actions: {sorted(unknown)[0]!r} is not a live agent")
+        a = np.zeros((1, self.task.n_agents, 3))
+        for agent, act in actions.items():
+            a[0, self._index[agent]] = np.asarray(act, dtype=np.float64).reshape(3)
+        live = list(self.agents)
+        obs, reward, ended = self.task.step(a)
+        alive = self.task.alive()[0]
+        observations = {g: obs[0, self._index[g]] for g in live}
+        rewards = {g: float(reward[0, self._index[g]]) for g in live}
+        terminations = {g: not bool(alive[self._index[g]]) for g in live}
+        truncations = {g: bool(ended) and not terminations[g] for g in live}
+        infos = {g: {"t": self.task.stepper.t} for g in live}
+        self.agents = [g for g in live if not (terminations[g] or truncations[g])]
+        return observations, rewards, terminations, truncations, infos
