@@ -16,6 +16,7 @@ import warnings
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from swarmfield.errors import ScenarioError, SwarmfieldError, SwarmfieldWarning, one_line
@@ -582,6 +583,167 @@ def _print_batch(r: dict) -> None:
     print(f"batch loop in this process: {e['runs']} runs in {e['wall_s']:.2f} s = {e['runs_per_s']:.1f} runs/s")
     print(f"loop of simulate(): {lo['runs']} runs in {lo['wall_s']:.2f} s = {lo['runs_per_s']:.1f} runs/s")
     print(f"sweep / loop = {r['sweep_over_loop']:.1f}x; batch loop / loop = {r['engine_over_loop']:.1f}x")
+
+
+def _agent_items(items: list[str] | None, option: str, sep: str, convert) -> dict[int, object]:
+    """``AGENT<sep>VALUE`` options as {agent: value}; one clear line where one does not parse."""
+    out: dict[int, object] = {}
+    for item in items or []:
+        agent, found, value = item.partition(sep)
+        try:
+            if not found:
+                raise ValueError
+            out[int(agent)] = convert(value)
+        except ValueError:
+            raise ScenarioError(option, f"expected AGENT{sep}VALUE, got {item!r}") from None
+    return out
+
+
+def _origin(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise ScenarioError("--origin", f"expected N,E,D in metres, got {text!r}")
+    return values
+
+
+@_command()
+def fly(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
+    link: Annotated[
+        list[str] | None,
+        typer.Option("--link", help="A vehicle's MAVLink address (udpout:HOST:PORT, tcp:HOST:PORT...)."),
+    ] = None,
+    sysid: Annotated[
+        str | None, typer.Option("--sysid", help="Comma-separated system ids, one per agent (default: who answers).")
+    ] = None,
+    autopilot: Annotated[
+        str, typer.Option("--autopilot", help="auto (from the heartbeat), px4 or ardupilot.")
+    ] = "auto",
+    origin: Annotated[
+        str, typer.Option("--origin", help="N,E,D (m) of the scenario's origin in the vehicles' local frame.")
+    ] = "0,0,0",
+    failsafe: Annotated[
+        list[str] | None,
+        typer.Option("--failsafe", help="On a lost link: hold, brake or land; AGENT=MODE for one agent."),
+    ] = None,
+    link_timeout: Annotated[
+        float, typer.Option("--link-timeout", help="Seconds of silence before a link is lost.")
+    ] = 1.0,
+    connect_timeout: Annotated[
+        float, typer.Option("--connect-timeout", help="Seconds to wait for each vehicle's first heartbeat.")
+    ] = 5.0,
+    lockstep: Annotated[
+        bool,
+        typer.Option("--lockstep", help="Tick on the vehicles' telemetry stamps (swarmfield sim-vehicle --lockstep)."),
+    ] = False,
+    log: Annotated[Path, typer.Option("--log", help="Parquet log of every message sent and received.")] = Path(
+        "fly-log.parquet"
+    ),
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Print what would be sent; connect to nothing.")] = False,
+    set_: SetOption = None,
+    json_: JsonOption = False,
+) -> None:
+    """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent."""
+    from swarmfield.mavlink.bridge import FAILSAFES, Bridge  # lazy
+    from swarmfield.mavlink.bridge import dry_run as plan  # lazy
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.scenario.load import load_scenario  # lazy
+
+    scn = load_scenario(scenario, set_ or [])
+    ids = None
+    if sysid is not None:
+        try:
+            ids = [int(v) for v in sysid.split(",") if v.strip()]
+        except ValueError:
+            raise ScenarioError("--sysid", f"expected comma-separated whole numbers, got {sysid!r}") from None
+    default = "brake"
+    per_agent = {}
+    for item in failsafe or []:
+        if "=" in item:
+            per_agent.update(_agent_items([item], "--failsafe", "=", str))
+        elif item in FAILSAFES:
+            default = item
+        else:
+            raise ScenarioError("--failsafe", f"expected one of {', '.join(FAILSAFES)} or AGENT=MODE, got {item!r}")
+    if not link_timeout > 0:
+        raise ScenarioError("--link-timeout", f"must be > 0 s, got {link_timeout}")
+    if not connect_timeout > 0:
+        raise ScenarioError("--connect-timeout", f"must be > 0 s, got {connect_timeout}")
+    where = _origin(origin)
+    if dry_run:
+        for line in plan(scn, list(link or []), ids, autopilot, where):
+            print(line)
+        return
+    if log.exists() and log.is_dir():
+        raise ScenarioError("--log", f"{log} is a folder")
+    bridge = Bridge(
+        scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout
+    )
+    try:
+        bridge.connect()
+        bridge.arm()
+        report = bridge.fly()
+    finally:
+        bridge.close()
+        if bridge.started:  # commands went out: the log is kept, an interrupted flight's too
+            bridge.log.write(log)
+    report["log"] = str(log)
+    if json_:
+        print(json_dumps(report))
+        return
+    con = _console()
+    t_c = report["convergence_time"]
+    con.print(f"flew {scn.name}: {report['ticks']} ticks of {report['control_period']:g} s; "
+              f"t_c = {'not converged' if t_c is None else f'{t_c:.3f} s'}, least distance {report['min_distance']:.3f} m")  # fmt: skip
+    for e in report["events"]:
+        con.print(f"agent {e['agent']}: {e['event']} at t = {e['t']:.3f} s ({e.get('failsafe') or e.get('why')})")
+    con.print(f"{report['messages_sent']} messages sent, {report['messages_received']} received; log: {log}")
+
+
+@_command("sim-vehicle")
+def sim_vehicle(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name (its vehicles: multirotor).")],
+    port: Annotated[int, typer.Option("--port", help="Vehicle i listens on 127.0.0.1:PORT+i, system id i+1.")] = 14540,
+    autopilot: Annotated[str, typer.Option("--autopilot", help="px4 or ardupilot: whose mode protocol.")] = "px4",
+    lockstep: Annotated[
+        bool, typer.Option("--lockstep", help="Advance a tick once every vehicle has its setpoint (deterministic).")
+    ] = False,
+    speed: Annotated[float, typer.Option("--speed", help="Without --lockstep: simulated seconds per second.")] = 1.0,
+    silence: Annotated[
+        list[str] | None, typer.Option("--silence", help="AGENT@T: that vehicle's link goes silent at T s.")
+    ] = None,
+    refuse_arm: Annotated[
+        list[int] | None, typer.Option("--refuse-arm", help="An agent whose vehicle denies arming.")
+    ] = None,
+    setpoint_timeout: Annotated[
+        float, typer.Option("--setpoint-timeout", help="Seconds without a setpoint before a vehicle brakes.")
+    ] = 0.5,
+    final: Annotated[
+        Path | None, typer.Option("--final", help="Write the final states and events here (JSON).")
+    ] = None,
+    set_: SetOption = None,
+) -> None:
+    """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
+    from swarmfield.mavlink.simvehicle import SimFleet  # lazy
+    from swarmfield.scenario.load import load_scenario  # lazy
+
+    scn = load_scenario(scenario, set_ or [])
+    if not 0 < port < 65536 - scn.n_agents:
+        raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
+    if not (speed > 0 and np.isfinite(speed)):
+        raise ScenarioError("--speed", f"must be > 0, got {speed}")
+    if not setpoint_timeout > 0:
+        raise ScenarioError("--setpoint-timeout", f"must be > 0 s, got {setpoint_timeout}")
+    silent = _agent_items(silence, "--silence", "@", float)
+    fleet = SimFleet(scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout)
+    try:
+        report = fleet.run(out=final)
+    finally:
+        fleet.close()
+    print(f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}")
 
 
 @_command()

@@ -23,7 +23,7 @@ from swarmfield.engine.run import _build, _finish, begin_step, end_step
 from swarmfield.registry import SATURATIONS
 from swarmfield.results.result import SimulationResult
 
-__all__ = ["Stepper", "sampled"]
+__all__ = ["Stepper", "Controller", "sampled"]
 
 
 def sampled(scn: Scenario) -> Scenario:
@@ -148,3 +148,46 @@ class Stepper:
     def result(self) -> list[SimulationResult]:
         """The run so far as results (one per swarm), as :func:`simulate` returns them."""
         return _finish(self._run)
+
+
+class Controller:
+    """The scenario's controller (law, filter, sensing model, saturation) on states measured elsewhere.
+
+    What a bridge to vehicles runs at each control tick: ``command(x, v, t)`` evaluates every
+    agent's law on the swarm's measured state, each agent with only what it senses (its
+    neighbourhood, the sensing model's frames), and returns the commanded accelerations. The
+    target schedule advances on the measured positions, as in a run.
+
+    Parameters
+    ----------
+    scn : the scenario (made sampled by :func:`sampled`); x0, v0 : (N, 3) the start.
+    """
+
+    def __init__(self, scn: Scenario, x0: np.ndarray, v0: np.ndarray):
+        self.scenario = sampled(scn)
+        x0 = np.asarray(x0, dtype=np.float64)[None]
+        v0 = np.asarray(v0, dtype=np.float64)[None]
+        self._run = _build(self.scenario, x0, v0, (), None, [])
+        self.period = self._run.hold_every * self.scenario.dt
+        self.plant = self._run.plant
+        self._ticked = False
+
+    def command(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+        """The commanded accelerations (N, 3), m/s^2, at measured positions and velocities (N, 3), time t (s)."""
+        run = self._run
+        xb = np.asarray(x, dtype=np.float64)[None]
+        vb = np.asarray(v, dtype=np.float64)[None]
+        if self._ticked:  # the step boundary at t, as a run advances its targets after each step
+            run.targets.advance(np.stack([xb, vb]), t)
+        self._ticked = True
+        now = run.targets.now(t, xb)
+        if self.scenario.sensing is not None:
+            run.loop.perceive(xb, vb, run.rng, now)
+        return np.array(run.loop.evaluate(xb, vb, now).applied[0])
+
+    def setpoint_rate(self, a: np.ndarray, v: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """s' under command ``a``: how the vehicle model moves its velocity setpoint (N, 3), m/s^2."""
+        if self.plant is None:
+            return np.asarray(a, dtype=np.float64)
+        state = np.stack([np.zeros_like(v), v, s])[:, None]
+        return self.plant.rates(state, np.asarray(a, dtype=np.float64)[None])[2][0]

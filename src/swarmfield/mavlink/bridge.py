@@ -1,0 +1,483 @@
+"""``swarmfield fly``: the scenario's law flying MAVLink vehicles, one link or system id per agent.
+
+At every control tick (the scenario's ``controller.sample_period``) the bridge
+
+1. reads each vehicle's latest LOCAL_POSITION_NED (or ODOMETRY) and converts it to the scenario's
+   frame (:mod:`swarmfield.mavlink.protocol`: NED on the wire, a declared common origin);
+2. runs the scenario's controller (:class:`~swarmfield.engine.stepper.Controller`): each agent's
+   law with only what that agent senses (its neighbourhood within ``swarm.sensing_range``, the
+   sensing model), then the filter and the saturation: an acceleration a_i;
+3. moves each vehicle's velocity setpoint as swarmfield's vehicle model does (s' = a, the
+   multirotor's anti-windup included) and streams it in SET_POSITION_TARGET_LOCAL_NED, velocity
+   only: the value at the middle of the period, which the vehicle holds over the period.
+
+Before the first tick it follows the autopilot's mode protocol (PX4: stream setpoints, then
+OFFBOARD, then arm; ArduPilot: GUIDED, then arm), with heartbeats at 1 Hz throughout. A command a
+vehicle refuses is retried :data:`RETRIES` times, then reported and that vehicle left out of the
+command stream (it is still sensed by the others). A link silent for longer than ``link_timeout``
+(s) is declared lost: the vehicle's failsafe (``hold``: a position setpoint where it was last
+seen; ``brake``: velocity 0; ``land``: MAV_CMD_NAV_LAND) is sent, and the others sense it where it
+was last seen, at rest. Every message sent and received is logged to a Parquet file.
+
+Clock: a fixed wall-clock rate, as with real vehicles; or ``lockstep`` with vehicles that stamp
+their telemetry with their own clock (``swarmfield sim-vehicle --lockstep``): tick n waits for
+the telemetry stamped n T, so the flight is deterministic and as fast as both sides run.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmfield.config.scenario import Scenario
+from swarmfield.engine.stepper import Controller, sampled
+from swarmfield.errors import ScenarioError
+from swarmfield.mavlink.protocol import (
+    AUTOPILOTS,
+    CUSTOM_MODE_ENABLED,
+    VELOCITY_ONLY,
+    from_ned,
+    offboard_mode,
+    to_ned,
+)
+from swarmfield.runtime import stop_requested
+from swarmfield.scenario.generators import build_swarm
+
+__all__ = ["Bridge", "parse_link", "FAILSAFES", "RETRIES", "dry_run"]
+
+#: What the bridge does to a vehicle whose link went silent.
+FAILSAFES = ("hold", "brake", "land")
+
+#: Tries of a command a vehicle refuses, before it is reported and left out.
+RETRIES = 3
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_NAV_LAND = 21
+POSITION_ONLY = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048  # hold: use the position
+
+_LINK = re.compile(r"^(udpin|udpout|udp|tcp|tcpin):([A-Za-z0-9_.\-]+):(\d{1,5})$")
+
+
+def parse_link(text: str) -> str:
+    """A link address as pymavlink takes it (``udpout:127.0.0.1:14540``, ``tcp:host:5760``, ...)."""
+    m = _LINK.match(text.strip())
+    if m is None or not 0 < int(m.group(3)) < 65536:
+        raise ScenarioError("--link", f"{text!r} does not parse: expected udpin|udpout|udp|tcp|tcpin:HOST:PORT")
+    return text.strip()
+
+
+@dataclass
+class _Agent:
+    index: int
+    link: int
+    sysid: int | None
+    x: np.ndarray | None = None
+    v: np.ndarray | None = None
+    stamp_ms: int = -1
+    heard: float = -np.inf  # wall time of the last message from it
+    lost_at: float | None = None
+    refused: str | None = None
+    autopilot: str | None = None
+    beat: bool = False  # a HEARTBEAT was heard
+
+
+class _Log:
+    """Every message sent and received: written to Parquet when the flight ends (whole, or not at all)."""
+
+    def __init__(self):
+        self.rows: list[dict] = []
+        self.t0 = time.monotonic()
+
+    def add(self, direction: str, agent: int | None, sysid: int | None, msg_type: str, fields: dict) -> None:
+        self.rows.append(
+            {
+                "wall_s": time.monotonic() - self.t0,
+                "direction": direction,
+                "agent": -1 if agent is None else agent,
+                "sysid": -1 if sysid is None else sysid,
+                "type": msg_type,
+                "fields": json.dumps(fields, default=float),
+            }
+        )
+
+    def write(self, path: Path) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist(self.rows) if self.rows else pa.table({"direction": pa.array([], pa.string())})
+        tmp = path.with_name(f".{path.name}.part")
+        pq.write_table(table, tmp)
+        tmp.replace(path)
+
+
+class Bridge:
+    """The bridge of the module docstring.
+
+    Parameters
+    ----------
+    scn : the scenario; links : one address per agent, or one for all with ``sysids``.
+    sysids : the system id of each agent (default: whoever answers on each link).
+    autopilot : ``"px4"``, ``"ardupilot"`` or ``"auto"`` (from the vehicles' heartbeats).
+    origin : (3,) NED point of the vehicles' local frame that is the scenario's origin, m.
+    failsafe : the default failsafe and, per agent, its own ({agent: name}).
+    link_timeout : s of silence before a link is lost; lockstep : the clock (module docstring).
+    heartbeat_timeout : s to wait for each vehicle's first heartbeat.
+    """
+
+    def __init__(
+        self,
+        scn: Scenario,
+        links: list[str],
+        sysids: list[int] | None = None,
+        autopilot: str = "auto",
+        origin=(0.0, 0.0, 0.0),
+        failsafe: str = "brake",
+        failsafes: dict[int, str] | None = None,
+        link_timeout: float = 1.0,
+        lockstep: bool = False,
+        heartbeat_timeout: float = 5.0,
+    ):
+        self.scn = sampled(scn)
+        arrays = build_swarm(self.scn, np.random.default_rng(self.scn.seed))
+        self.n = arrays.n
+        self.links = [parse_link(a) for a in links]
+        if not self.links:
+            raise ScenarioError("--link", "give one link per agent, or one link and --sysid per agent")
+        if sysids is not None and len(sysids) != self.n:
+            raise ScenarioError("--sysid", f"the scenario has {self.n} agents but {len(sysids)} system ids were given")
+        if len(self.links) == 1 and self.n > 1 and sysids is None:
+            raise ScenarioError("--link", f"the scenario has {self.n} agents and one link: give --sysid for each agent")
+        if len(self.links) not in (1, self.n):
+            raise ScenarioError("--link", f"the scenario has {self.n} agents but {len(self.links)} links were given")
+        if sysids is not None and any(not 1 <= s <= 255 for s in sysids):
+            raise ScenarioError("--sysid", "system ids are 1 to 255")
+        if autopilot not in ("auto", *AUTOPILOTS):
+            raise ScenarioError("--autopilot", f"expected auto, {', '.join(AUTOPILOTS)}; got {autopilot!r}")
+        for name in [failsafe, *(failsafes or {}).values()]:
+            if name not in FAILSAFES:
+                raise ScenarioError("--failsafe", f"expected one of {', '.join(FAILSAFES)}, got {name!r}")
+        for i in failsafes or {}:
+            if not 0 <= i < self.n:
+                raise ScenarioError("--failsafe", f"agent {i} is not in 0..{self.n - 1}")
+        self.origin = np.asarray(origin, dtype=np.float64).reshape(3)
+        self.autopilot = autopilot
+        self.failsafe = {i: (failsafes or {}).get(i, failsafe) for i in range(self.n)}
+        self.link_timeout = float(link_timeout)
+        self.lockstep = lockstep
+        self.heartbeat_timeout = float(heartbeat_timeout)
+        self.x0, self.v0 = arrays.positions, arrays.velocities
+        self.controller = Controller(self.scn, self.x0, self.v0)
+        self.period = self.controller.period
+        self.agents = [
+            _Agent(i, 0 if len(self.links) == 1 else i, None if sysids is None else sysids[i]) for i in range(self.n)
+        ]
+        self.log = _Log()
+        self.conns: list = []
+        self.samples: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.events: list[dict] = []
+        self._heard: dict[int, set[int]] = {}  # link -> the system ids heard on it
+        self.started = False  # commands went out: from here on the log is kept, whatever happens
+
+    # -- sending and receiving ---------------------------------------------------------------------
+
+    def _send(self, agent: _Agent | None, link: int, kind: str, **fields) -> None:
+        conn = self.conns[link]
+        getattr(conn.mav, f"{kind.lower()}_send")(**fields)
+        self.log.add(
+            "sent", None if agent is None else agent.index, None if agent is None else agent.sysid, kind, fields
+        )
+
+    def _heartbeat_all(self) -> None:
+        for link in range(len(self.conns)):
+            # MAV_TYPE_GCS = 6, MAV_AUTOPILOT_INVALID = 8, MAV_STATE_ACTIVE = 4
+            self._send(None, link, "HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4)
+
+    def _agent_of(self, link: int, sysid: int) -> _Agent | None:
+        for a in self.agents:
+            if a.link == link and (a.sysid == sysid or (a.sysid is None and len(self.links) > 1)):
+                return a
+        return None
+
+    def _receive(self, on_ack=None) -> None:
+        for link, conn in enumerate(self.conns):
+            while True:
+                msg = conn.recv_match(blocking=False)
+                if msg is None:
+                    break
+                kind = msg.get_type()
+                if kind == "BAD_DATA":
+                    continue
+                sysid = msg.get_srcSystem()
+                self._heard.setdefault(link, set()).add(sysid)
+                agent = self._agent_of(link, sysid)
+                self.log.add("received", None if agent is None else agent.index, sysid, kind, msg.to_dict())
+                if agent is None:
+                    continue
+                if agent.sysid is None:
+                    agent.sysid = sysid
+                agent.heard = time.monotonic()
+                if kind == "HEARTBEAT" and not agent.beat:
+                    agent.beat = True
+                    agent.autopilot = {v: k for k, v in AUTOPILOTS.items()}.get(msg.autopilot)
+                elif kind == "LOCAL_POSITION_NED":
+                    agent.x = from_ned(np.array([msg.x, msg.y, msg.z]), self.origin)
+                    agent.v = from_ned(np.array([msg.vx, msg.vy, msg.vz]), None)
+                    agent.stamp_ms = int(msg.time_boot_ms)
+                elif kind == "ODOMETRY":
+                    agent.x = from_ned(np.array([msg.x, msg.y, msg.z]), self.origin)
+                    agent.v = from_ned(np.array([msg.vx, msg.vy, msg.vz]), None)  # frame_child BODY_NED not handled
+                    agent.stamp_ms = int(msg.time_usec // 1000)
+                elif kind == "COMMAND_ACK" and on_ack is not None:
+                    on_ack(agent, msg)
+
+    # -- connecting and arming ---------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Open the links and wait for every vehicle's heartbeat; one clear error where one is missing."""
+        from pymavlink import mavutil
+
+        for address in self.links:
+            try:
+                self.conns.append(mavutil.mavlink_connection(address, source_system=255, source_component=190))
+            except OSError as err:
+                raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
+        deadline = time.monotonic() + self.heartbeat_timeout
+        while time.monotonic() < deadline:
+            self._heartbeat_all()
+            t_end = time.monotonic() + 0.2
+            while time.monotonic() < t_end:
+                self._receive()
+                time.sleep(0.005)
+            if all(a.beat for a in self.agents):
+                break
+        for a in self.agents:
+            if not a.beat:
+                where = self.links[a.link] + ("" if a.sysid is None else f" (system {a.sysid})")
+                heard = sorted(self._heard.get(a.link, ()))
+                if heard:
+                    raise ScenarioError("--sysid", f"{where}: no vehicle with that system id (heard: {heard})")
+                raise ScenarioError(
+                    "--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s (unreachable?)"
+                )
+        for a in self.agents:
+            kind = self.autopilot if self.autopilot != "auto" else a.autopilot
+            if kind not in AUTOPILOTS:
+                raise ScenarioError("--autopilot", f"agent {a.index}: the vehicle's autopilot is not PX4 or ArduPilot")
+            a.autopilot = kind
+
+    def _wait_states(self, limit: float) -> None:
+        deadline = time.monotonic() + limit
+        while any(a.x is None for a in self.agents) and time.monotonic() < deadline:
+            self._receive()
+            time.sleep(0.002)
+        missing = [a.index for a in self.agents if a.x is None]
+        if missing:
+            raise ScenarioError("--link", f"agent {missing[0]}: no LOCAL_POSITION_NED or ODOMETRY within {limit:g} s")
+
+    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents) -> None:
+        v = to_ned(setpoints, None)
+        for a in agents:
+            self._send(
+                a,
+                a.link,
+                "SET_POSITION_TARGET_LOCAL_NED",
+                time_boot_ms=stamp_ms,
+                target_system=a.sysid,
+                target_component=1,
+                coordinate_frame=1,  # MAV_FRAME_LOCAL_NED
+                type_mask=VELOCITY_ONLY,
+                x=0.0,
+                y=0.0,
+                z=0.0,
+                vx=float(v[a.index, 0]),
+                vy=float(v[a.index, 1]),
+                vz=float(v[a.index, 2]),
+                afx=0.0,
+                afy=0.0,
+                afz=0.0,
+                yaw=0.0,
+                yaw_rate=0.0,
+            )
+
+    def _command(self, a: _Agent, command: int, params: list[float], what: str) -> bool:
+        """Send a COMMAND_LONG until it is accepted, at most :data:`RETRIES` times; False if refused."""
+        result = {}
+
+        def on_ack(agent, msg):
+            if agent is a and msg.command == command:
+                result["r"] = int(msg.result)
+
+        for attempt in range(RETRIES):
+            result.clear()
+            self._send(
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1, command=command,
+                confirmation=attempt, param1=params[0], param2=params[1], param3=0.0, param4=0.0, param5=0.0,
+                param6=0.0, param7=0.0,
+            )  # fmt: skip
+            deadline = time.monotonic() + 1.0
+            while "r" not in result and time.monotonic() < deadline:
+                self._receive(on_ack)
+                self._stream(self._setpoints, 0, self._flying)  # PX4 leaves OFFBOARD if the stream stops
+                time.sleep(0.02)
+            if result.get("r") == 0:
+                return True
+        why = "no answer" if "r" not in result else f"MAV_RESULT {result['r']}"
+        a.refused = f"{what}: {why} after {RETRIES} tries"
+        self.events.append({"t": 0.0, "agent": a.index, "event": "refused", "why": a.refused})
+        return False
+
+    def arm(self) -> None:
+        """The mode protocol (module docstring), every vehicle; refusals are reported, not retried forever."""
+        self._wait_states(self.heartbeat_timeout)
+        self.started = True
+        self._setpoints = np.array([a.v for a in self.agents])
+        self._flying = list(self.agents)
+        t_end = time.monotonic() + 1.0  # PX4 wants the stream first: a second of it
+        while time.monotonic() < t_end:
+            self._stream(self._setpoints, 0, self._flying)
+            self._receive()
+            time.sleep(0.05)
+        for a in self.agents:
+            mode = offboard_mode(a.autopilot)
+            name = "OFFBOARD" if a.autopilot == "px4" else "GUIDED"
+            ok = self._command(a, MAV_CMD_DO_SET_MODE, [float(CUSTOM_MODE_ENABLED), float(mode)], f"mode {name}")
+            if ok:
+                self._command(a, MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0], "arming")
+        self._flying = [a for a in self.agents if a.refused is None]
+
+    # -- flying ------------------------------------------------------------------------------------
+
+    def _check_links(self, t: float) -> None:
+        now = time.monotonic()
+        for a in self.agents:
+            if a.lost_at is None and now - a.heard > self.link_timeout:
+                a.lost_at = t
+                mode = self.failsafe[a.index]
+                self.events.append({"t": t, "agent": a.index, "event": "link lost", "failsafe": mode})
+                if mode == "land" and a.refused is None:
+                    self._send(
+                        a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1,
+                        command=MAV_CMD_NAV_LAND, confirmation=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                        param5=0.0, param6=0.0, param7=0.0,
+                    )  # fmt: skip
+
+    def _failsafe_setpoints(self, a: _Agent, stamp_ms: int) -> None:
+        mode = self.failsafe[a.index]
+        if mode == "brake":
+            self._stream(np.zeros((self.n, 3)), stamp_ms, [a])
+        elif mode == "hold":
+            p = to_ned(a.x, self.origin)
+            self._send(
+                a, a.link, "SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=stamp_ms, target_system=a.sysid,
+                target_component=1, coordinate_frame=1, type_mask=POSITION_ONLY, x=float(p[0]), y=float(p[1]),
+                z=float(p[2]), vx=0.0, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0,
+            )  # fmt: skip
+
+    def _tick_states(self, k: int, deadline_s: float) -> None:
+        """Lockstep: wait for the telemetry stamped k T from every live vehicle (or its link's timeout)."""
+        ms = int(round(k * self.period * 1000))
+        while time.monotonic() < deadline_s:
+            self._receive()
+            self._check_links(k * self.period)
+            if all(a.lost_at is not None or a.stamp_ms >= ms for a in self.agents):
+                return
+            time.sleep(0.0002)
+
+    def fly(self, duration: float | None = None) -> dict:
+        """Fly the scenario for ``duration`` (default its own); returns the report."""
+        duration = self.scn.duration if duration is None else duration
+        ticks = int(round(duration / self.period))
+        s = np.array(self._setpoints)
+        start = time.monotonic()
+        last_beat = -np.inf
+        for k in range(ticks + 1):
+            t = k * self.period
+            if stop_requested() is not None:  # Ctrl-C or SIGTERM: brake every vehicle, keep the log
+                self.events.append({"t": t, "agent": -1, "event": "interrupted", "why": "braking every vehicle"})
+                break
+            if self.lockstep:
+                self._tick_states(k, time.monotonic() + self.link_timeout + 0.5)
+            else:
+                wait = start + t - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+                self._receive()
+                self._check_links(t)
+            if time.monotonic() - last_beat >= 1.0:
+                self._heartbeat_all()
+                last_beat = time.monotonic()
+            x = np.array([a.x for a in self.agents])
+            v = np.array([a.v if a.lost_at is None else np.zeros(3) for a in self.agents])  # lost: at rest
+            self.samples.append((t, x, v))
+            if k == ticks:
+                break
+            a_cmd = self.controller.command(x, v, t)
+            rate = self.controller.setpoint_rate(a_cmd, v, s)
+            # The model's setpoint ramps over the period (s' = a); a vehicle holds what it is sent.
+            # Sent: the ramp's value at mid-period, whose hold matches the ramp to second order
+            # (the ramp's end would lead the model by half a period).
+            held = s + 0.5 * self.period * rate
+            s = s + self.period * rate
+            stamp = int(round(t * 1000))
+            self._stream(held, stamp, [a for a in self._flying if a.lost_at is None])
+            for a in self._flying:
+                if a.lost_at is not None:
+                    self._failsafe_setpoints(a, stamp)
+        self._stream(np.zeros((self.n, 3)), int(round(ticks * self.period * 1000)), self._flying)  # brake at the end
+        return self.report()
+
+    def report(self) -> dict:
+        """Convergence time and least distance over the ticks (the metrics' definitions), events, message counts."""
+        eps = self.scn.convergence_tolerance
+        vt = np.array(self.scn.targets[-1].velocity, dtype=np.float64)
+        bad = [float(np.max(np.sum((v - vt) ** 2, axis=1))) > eps for _, _, v in self.samples]
+        t_c = None
+        if self.samples and not bad[-1]:
+            last_bad = max((k for k, b in enumerate(bad) if b), default=-1)
+            t_c = (last_bad + 1) * self.period
+        d_min = min(
+            float(np.min(np.linalg.norm(x[:, None] - x[None], axis=2)[np.triu_indices(self.n, 1)]))
+            for _, x, _ in self.samples
+        ) if self.n > 1 and self.samples else None  # fmt: skip
+        sent = sum(r["direction"] == "sent" for r in self.log.rows)
+        return {
+            "convergence_time": t_c,
+            "min_distance": d_min,
+            "ticks": len(self.samples),
+            "control_period": self.period,
+            "events": self.events,
+            "messages_sent": sent,
+            "messages_received": len(self.log.rows) - sent,
+        }
+
+    def close(self) -> None:
+        for conn in self.conns:
+            conn.close()
+
+
+def dry_run(scn: Scenario, links: list[str], sysids: list[int] | None, autopilot: str, origin) -> list[str]:
+    """What the bridge would send, from the scenario's start as if the vehicles were there: one line each."""
+    scn = sampled(scn)
+    bridge = Bridge(scn, links, sysids, autopilot if autopilot != "auto" else "px4", origin)
+    kind = bridge.autopilot
+    lines = [f"# {bridge.n} agents, control period {bridge.period:g} s, autopilot {kind}, origin {origin}"]
+    lines.append("HEARTBEAT (GCS) to every link at 1 Hz")
+    mode = "OFFBOARD" if kind == "px4" else "GUIDED"
+    order = "1 s of setpoints, then" if kind == "px4" else "then"
+    lines.append(f"per vehicle: {order} COMMAND_LONG DO_SET_MODE {mode} (custom_mode {offboard_mode(kind)}), ARM")
+    a = bridge.controller.command(bridge.x0, bridge.v0, 0.0)
+    s = bridge.v0 + bridge.period * bridge.controller.setpoint_rate(a, bridge.v0, bridge.v0)
+    v = to_ned(s, None)
+    for ag in bridge.agents:
+        target = bridge.links[ag.link] + ("" if ag.sysid is None else f" system {ag.sysid}")
+        lines.append(
+            f"t=0: SET_POSITION_TARGET_LOCAL_NED to {target}: frame LOCAL_NED, type_mask {VELOCITY_ONLY}, "
+            f"velocity NED ({v[ag.index, 0]:.6g}, {v[ag.index, 1]:.6g}, {v[ag.index, 2]:.6g}) m/s"
+        )
+    return lines

@@ -1,0 +1,82 @@
+"""The subset of MAVLink the bridge and the simulated vehicles speak, and the frame conversion.
+
+Frames. swarmfield's frame is the scenario's: right-handed, z up; the bridge reads it as East,
+North, Up (x east, y north). MAVLink's local frame is North, East, Down. A declared common origin
+``origin`` (the point of the vehicles' local NED frame that is the scenario's origin, m) ties the
+two: ned = (y, x, -z) + origin, and back. Every vehicle must report LOCAL_POSITION_NED in the same
+local frame (one EKF origin for the fleet, e.g. PX4's ``EKF2`` origin or ArduPilot's
+``SET_GPS_GLOBAL_ORIGIN``); docs/vehicles.md says how.
+
+Messages. HEARTBEAT (both ways, 1 Hz); LOCAL_POSITION_NED or ODOMETRY (vehicle to bridge);
+SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with :data:`VELOCITY_ONLY` (bridge to
+vehicle); COMMAND_LONG with MAV_CMD_DO_SET_MODE and MAV_CMD_COMPONENT_ARM_DISARM, answered by
+COMMAND_ACK; MAV_CMD_NAV_LAND for the ``land`` failsafe.
+
+Modes. PX4 OFFBOARD is custom main mode 6 (custom_mode = 6 << 16 with
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED); PX4 accepts it only while setpoints are streaming (more than
+2 Hz), so the bridge streams first, then switches, then arms. ArduPilot Copter GUIDED is
+custom_mode 4; it is set, then the vehicle armed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "VELOCITY_ONLY",
+    "PX4_OFFBOARD",
+    "ARDUPILOT_GUIDED",
+    "CUSTOM_MODE_ENABLED",
+    "SAFETY_ARMED",
+    "to_ned",
+    "from_ned",
+    "offboard_mode",
+    "is_offboard",
+    "AUTOPILOTS",
+]
+
+#: SET_POSITION_TARGET_LOCAL_NED type mask: ignore position (1|2|4), acceleration (64|128|256),
+#: yaw (1024) and yaw rate (2048); use the velocity.
+VELOCITY_ONLY = 1 | 2 | 4 | 64 | 128 | 256 | 1024 | 2048
+
+#: PX4's custom_mode for OFFBOARD (main mode 6 in the high half-word's low byte).
+PX4_OFFBOARD = 6 << 16
+
+#: ArduPilot Copter's custom_mode for GUIDED.
+ARDUPILOT_GUIDED = 4
+
+#: HEARTBEAT base_mode flags.
+CUSTOM_MODE_ENABLED = 1
+SAFETY_ARMED = 128
+
+#: The autopilots whose mode protocol the bridge follows, by name: MAV_AUTOPILOT values.
+AUTOPILOTS = {"px4": 12, "ardupilot": 3}
+
+
+def to_ned(p: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Scenario (east, north, up) vectors (..., 3) to local NED; ``origin`` (3,) NED, m (None for velocities)."""
+    p = np.asarray(p, dtype=np.float64)
+    ned = np.stack([p[..., 1], p[..., 0], -p[..., 2]], axis=-1)
+    return ned if origin is None else ned + np.asarray(origin, dtype=np.float64)
+
+
+def from_ned(ned: np.ndarray, origin: np.ndarray | None) -> np.ndarray:
+    """Local NED vectors (..., 3) to the scenario's frame; ``origin`` as in :func:`to_ned` (None: velocities)."""
+    q = np.asarray(ned, dtype=np.float64)
+    if origin is not None:
+        q = q - np.asarray(origin, dtype=np.float64)
+    return np.stack([q[..., 1], q[..., 0], -q[..., 2]], axis=-1)
+
+
+def offboard_mode(autopilot: str) -> int:
+    """The custom_mode the bridge asks for: PX4 OFFBOARD or ArduPilot GUIDED."""
+    return PX4_OFFBOARD if autopilot == "px4" else ARDUPILOT_GUIDED
+
+
+def is_offboard(autopilot: str, base_mode: int, custom_mode: int) -> bool:
+    """Whether a HEARTBEAT says the vehicle is in the mode the bridge flies it in."""
+    if not base_mode & CUSTOM_MODE_ENABLED:
+        return False
+    if autopilot == "px4":
+        return (custom_mode >> 16) & 0xFF == 6
+    return custom_mode == ARDUPILOT_GUIDED
