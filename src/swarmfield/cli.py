@@ -747,6 +747,68 @@ def sim_vehicle(
 
 
 @_command()
+def agents(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
+    transport: Annotated[str, typer.Option("--transport", help="How the agents talk: zenoh.")] = "zenoh",
+    lockstep: Annotated[
+        bool, typer.Option("--lockstep", help="A barrier per control step: the trajectory of swarmfield run.")
+    ] = False,
+    host: Annotated[str, typer.Option("--host", help="The address the agents listen on.")] = "127.0.0.1",
+    port: Annotated[
+        int | None,
+        typer.Option("--port", help="Agent i listens on PORT+i, the observer on PORT+N (default: free ports)."),
+    ] = None,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option("--connect", help="Also connect to this Zenoh endpoint (a router), e.g. tcp/10.0.0.1:7447."),
+    ] = None,
+    timeout: Annotated[float, typer.Option("--timeout", help="Seconds of silence before a neighbour is lost.")] = 2.0,
+    kill: Annotated[
+        list[str] | None, typer.Option("--kill", help="AGENT@T: kill that agent's process at T s (a failure drill).")
+    ] = None,
+    set_: SetOption = None,
+    json_: JsonOption = False,
+) -> None:
+    """Fly a scenario as one operating-system process per agent, talking over Zenoh."""
+    from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
+    from swarmfield.fleet.wire import check_endpoint  # lazy
+    from swarmfield.metrics.summary import split_per_agent, summary  # lazy
+    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.scenario.load import load_scenario  # lazy
+
+    if transport not in TRANSPORTS:
+        raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
+    scn = load_scenario(scenario, set_ or [])
+    ends = tuple(check_endpoint(e) for e in connect or [])
+    check_endpoint(f"tcp/{host}:7447", "--host")
+    if port is not None and not 0 < port < 65535 - scn.n_agents:
+        raise ScenarioError("--port", f"must leave room for {scn.n_agents + 1} ports below 65536, got {port}")
+    if not timeout > 0:
+        raise ScenarioError("--timeout", f"must be > 0 s, got {timeout}")
+    drills = _agent_items(kill, "--kill", "@", float)
+    fleet = run_agents(scn, lockstep, host, port, ends, timeout, drills)
+    values = split_per_agent(summary(fleet.result))[0]
+    if not lockstep:
+        values["measured"] = fleet.measured
+    if json_:
+        print(json_dumps(values))
+        return
+    con = _console()
+    mode = "lockstep" if lockstep else "free-running"
+    con.print(f"{scn.name}: {scn.n_agents} agent processes over Zenoh, {mode}")
+    for key in ("convergence_time", "min_distance", "security_violation"):
+        if key in values:
+            con.print(f"{key}: {_fmt(values[key])}")
+    for ag in fleet.agents:
+        for e in ag["events"]:
+            con.print(f"agent {e['agent']}: {e['event']} {e.get('neighbour', '')} at t = {e['t']:.3f} s")
+    if fleet.measured:
+        m = fleet.measured
+        con.print(f"measured: information age median {m.get('info_age_p50', 0):.4f} s, p95 {m.get('info_age_p95', 0):.4f} s, "
+                  f"loss {m['loss']:.3%}; as a sensing section: {m.get('sensing')}")  # fmt: skip
+
+
+@_command()
 def validate(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     set_: SetOption = None,

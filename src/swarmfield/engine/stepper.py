@@ -16,14 +16,16 @@ stages runs here with T = dt (its ``controller.sample_period`` is set so, and th
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.run import _build, _finish, begin_step, end_step
+from swarmfield.engine.run import _build, _finish, _observe, begin_step, end_step
 from swarmfield.registry import SATURATIONS
 from swarmfield.results.result import SimulationResult
 
-__all__ = ["Stepper", "Controller", "sampled"]
+__all__ = ["Stepper", "Controller", "Replay", "sampled"]
 
 
 def sampled(scn: Scenario) -> Scenario:
@@ -191,3 +193,35 @@ class Controller:
             return np.asarray(a, dtype=np.float64)
         state = np.stack([np.zeros_like(v), v, s])[:, None]
         return self.plant.rates(state, np.asarray(a, dtype=np.float64)[None])[2][0]
+
+
+class Replay:
+    """A run's recorder and metrics fed a trajectory flown elsewhere (agent processes, vehicles).
+
+    ``sample(n, x, v, applied)`` for every step n = 0..T in order: the state measured at t_n and
+    the command that was held from it; the loop is evaluated there for what the record keeps
+    beside the state (the law's outputs, the sensed neighbour), exactly as the simulator records
+    a run. :meth:`result` is the run's :class:`~swarmfield.results.result.SimulationResult`, whose
+    metrics are computed as ``swarmfield run`` computes them.
+    """
+
+    def __init__(self, scn: Scenario, x0: np.ndarray, v0: np.ndarray):
+        self.scenario = sampled(scn)
+        self._run = _build(self.scenario, np.asarray(x0, float)[None], np.asarray(v0, float)[None], None, None)
+
+    def sample(self, n: int, x: np.ndarray, v: np.ndarray, applied: np.ndarray) -> None:
+        run = self._run
+        t = n * self.scenario.dt
+        y = np.stack([np.asarray(x, float), np.asarray(v, float)])[:, None]
+        if n:
+            run.targets.advance(y, t)  # the step boundary at t_n, as after a simulator's step
+        run.y = y
+        now = run.targets.now(t, y[0])
+        if n % run.hold_every:
+            now = replace(now, sampled=False)
+        ev = run.loop.evaluate(y[0], y[1], now)
+        _observe(run, n, t, now, ev, np.asarray(applied, float)[None], None)
+        run.t_done = t
+
+    def result(self) -> SimulationResult:
+        return _finish(self._run)[0]

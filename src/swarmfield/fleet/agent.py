@@ -1,0 +1,219 @@
+"""One agent as one operating-system process: ``python -m swarmfield.fleet.agent SPEC`` (started by ``swarmfield agents``).
+
+The agent knows the scenario (the common knowledge of a mission: the law, its gains, v*, the
+start) and its own state. At each control tick it publishes its state (:mod:`swarmfield.fleet.wire`),
+reads its neighbours' from its subscription, computes its own command with the scenario's
+controller (:class:`~swarmfield.engine.stepper.Controller`, the code ``swarmfield run`` runs:
+the law sees each agent's neighbourhood only; this process keeps its own row) and integrates its
+own motion over the period with the command held, as the simulator integrates a sampled controller.
+
+``lockstep``: tick k waits for every neighbour's state of tick k (a barrier); one that does not come
+within ``timeout`` (s) is lost. Free-running: ticks follow the wall clock at the control rate and use
+the latest state heard from each neighbour; the age of each one used (now less its send time, one
+clock on one machine) and the states that never arrived are measured. Either way a lost neighbour
+(silent for ``timeout``) is sensed where it was last heard of, at rest, and the others go on.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+
+import numpy as np
+
+from swarmfield.engine.budget import step_count
+from swarmfield.engine.stepper import Controller
+from swarmfield.fleet import wire
+from swarmfield.registry import INTEGRATORS
+from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import load_scenario
+
+__all__ = ["Agent", "main"]
+
+
+class Agent:
+    """Agent ``index`` of the scenario at ``path`` (module docstring); ``spec`` as :func:`main` reads it."""
+
+    def __init__(self, spec: dict):
+        self.i = int(spec["index"])
+        self.swarm = spec["swarm"]
+        self.lockstep = bool(spec["lockstep"])
+        self.timeout = float(spec["timeout"])
+        self.scn = load_scenario(spec["scenario"])
+        arrays = build_swarm(self.scn)
+        self.n = arrays.n
+        self.controller = Controller(self.scn, arrays.positions, arrays.velocities)
+        self.scn = self.controller.scenario  # sampled
+        self.period = self.controller.period
+        self.hold = int(round(self.period / self.scn.dt))
+        self.steps = step_count(self.scn.duration, self.scn.dt)
+        self.method = INTEGRATORS.get(self.scn.integrator, "integrator")
+        self.y = np.stack([arrays.positions[self.i], arrays.velocities[self.i]])[:, None, None].copy()  # (2,1,1,3)
+        self.x_seen = np.array(arrays.positions)
+        self.v_seen = np.array(arrays.velocities)
+        self.heard = np.full(self.n, time.time())
+        self.lost: dict[int, float] = {}
+        self.events: list[dict] = []
+        self.lock = threading.Condition()
+        self.states: dict[int, dict[int, dict]] = {}  # tick -> agent -> message
+        self.ready: set[int] = set()  # heard from
+        self.met: set[int] = set()  # known to have heard from everyone
+        self.go = False  # the observer's start
+        self.received = np.zeros(self.n, dtype=np.int64)
+        self.ages: list[float] = []
+        endpoints = spec["endpoints"]
+        self.config = wire.session_config(
+            [endpoints[self.i]], [e for j, e in enumerate(endpoints) if j != self.i] + spec["connect"]
+        )
+
+    def _on_state(self, sample) -> None:
+        j = wire.agent_of(sample.key_expr)
+        if j == self.i:
+            return
+        msg = wire.loads(sample.payload)
+        with self.lock:
+            self.heard[j] = time.time()
+            self.ready.add(j)
+            # j has heard every other agent (a beacon says so, and a state means j has started)
+            if msg["k"] >= 0 or msg.get("heard", 0) >= self.n - 1:
+                self.met.add(j)
+            if msg["k"] >= 0:
+                self.received[j] += 1
+                self.states.setdefault(msg["k"], {})[j] = msg
+                latest = self.states.get("latest", {})
+                if j not in latest or latest[j]["k"] <= msg["k"]:
+                    latest[j] = msg
+                    self.states["latest"] = latest
+            self.lock.notify_all()
+
+    def _on_go(self, _sample) -> None:
+        with self.lock:
+            self.go = True
+            self.lock.notify_all()
+
+    def _publish_state(self, k: int, t: float) -> None:
+        msg = {"k": k, "t": t, "x": self.y[0, 0, 0].tolist(), "v": self.y[1, 0, 0].tolist(), "sent": time.time()}
+        self.pub_state.put(wire.dumps(msg))
+
+    def _view(self, k: int, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Every agent's state as this agent senses it at tick k (lost neighbours: last seen, at rest)."""
+        x, v = np.array(self.x_seen), np.array(self.v_seen)
+        x[self.i], v[self.i] = self.y[0, 0, 0], self.y[1, 0, 0]
+        now = time.time()
+        with self.lock:
+            got = self.states.pop(k, {}) if self.lockstep else dict(self.states.get("latest", {}))
+            for old in [key for key in self.states if key != "latest" and key < k]:
+                del self.states[old]
+        for j in range(self.n):
+            if j == self.i:
+                continue
+            if j in got and j not in self.lost:
+                x[j], v[j] = got[j]["x"], got[j]["v"]
+                if not self.lockstep:
+                    self.ages.append(now - got[j]["sent"])
+            elif j not in self.lost and (self.lockstep or now - self.heard[j] > self.timeout):
+                self.lost[j] = t
+                self.events.append({"t": t, "agent": self.i, "event": "neighbour lost", "neighbour": j})
+            if j in self.lost:
+                v[j] = 0.0
+        self.x_seen, self.v_seen = x, v
+        return x, v
+
+    def _barrier(self, k: int) -> None:
+        """Lockstep: wait for every live neighbour's state of tick k, at most ``timeout`` s."""
+        deadline = time.monotonic() + self.timeout
+        with self.lock:
+            while True:
+                have = self.states.get(k, {})
+                if all(j in have or j in self.lost or j == self.i for j in range(self.n)):
+                    return
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return
+                self.lock.wait(min(left, 0.05))
+
+    def _integrate(self, a: np.ndarray, n0: int, count: int) -> tuple[list, list]:
+        """``count`` steps from step n0 with ``a`` held: the samples n0 .. n0 + count - 1 before each step."""
+        ab = np.asarray(a, dtype=np.float64).reshape(1, 1, 3)
+        xs, vs = [], []
+        for m in range(count):
+            xs.append(self.y[0, 0, 0].tolist())
+            vs.append(self.y[1, 0, 0].tolist())
+            self.y = self.method.step(
+                lambda _t, st: np.stack([st[1], ab]), (n0 + m) * self.scn.dt, self.y, self.scn.dt,
+                f0=np.stack([self.y[1], ab]),
+            )  # fmt: skip
+        return xs, vs
+
+    def run(self) -> dict:
+        import zenoh
+
+        session = zenoh.open(self.config)
+        try:
+            self.pub_state = session.declare_publisher(wire.state_key(self.swarm, self.i))
+            pub_record = session.declare_publisher(wire.record_key(self.swarm, self.i))
+            pub_done = session.declare_publisher(wire.done_key(self.swarm, self.i))
+            session.declare_subscriber(wire.all_states(self.swarm), self._on_state)
+            session.declare_subscriber(wire.go_key(self.swarm), self._on_go)
+            self._meet()
+            ticks = -(-self.steps // self.hold)
+            start = time.monotonic()
+            for k in range(ticks + 1):
+                n0 = k * self.hold
+                t = n0 * self.scn.dt
+                if not self.lockstep:
+                    wait = start + t - time.monotonic()
+                    if wait > 0:
+                        time.sleep(wait)
+                self._publish_state(k, t)
+                if self.lockstep:
+                    self._barrier(k)
+                x, v = self._view(k, t)
+                a = self.controller.command(x, v, t)[self.i]
+                if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
+                    me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
+                    pub_record.put(wire.dumps({"k": k, "x": me[0], "v": me[1], "a": a.tolist()}))
+                    break
+                xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
+                pub_record.put(wire.dumps({"k": k, "x": xs, "v": vs, "a": a.tolist()}))
+            summary = {
+                "agent": self.i,
+                "events": self.events,
+                "received": self.received.tolist(),
+                "ticks": ticks + 1,
+                "ages": self.ages,
+            }
+            pub_done.put(wire.dumps(summary))
+            time.sleep(0.3)  # let the last messages leave before the session closes
+            return summary
+        finally:
+            session.close()
+
+    def _meet(self) -> None:
+        """Ready beacons until every agent has heard every other: then no first state can be missed
+        (a message reaches a subscriber only once the subscription is known to the publisher's side)."""
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            with self.lock:
+                heard = len(self.ready)
+            self.pub_state.put(wire.dumps({"k": -1, "heard": heard, "sent": time.time()}))
+            with self.lock:
+                if len(self.ready) >= self.n - 1 and len(self.met) >= self.n - 1 and self.go:
+                    break
+                self.lock.wait(0.05)
+        else:
+            raise RuntimeError(f"agent {self.i}: did not hear from every other agent within 60 s")
+        self.pub_state.put(wire.dumps({"k": -1, "heard": self.n - 1, "sent": time.time()}))
+        self.heard[:] = time.time()
+
+
+def main(argv: list[str] | None = None) -> int:
+    spec = json.loads((sys.argv[1:] if argv is None else argv)[0])
+    Agent(spec).run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

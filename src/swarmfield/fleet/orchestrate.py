@@ -1,0 +1,248 @@
+"""``swarmfield agents``: start one process per agent over Zenoh, watch them fly, and measure the flight.
+
+The command writes the validated scenario to a temporary file, starts N agent processes
+(:mod:`swarmfield.fleet.agent`) and opens its own Zenoh peer as an observer: it sees every agent's
+per-period record (:mod:`swarmfield.fleet.wire`), not as a neighbour but as the flight's log. Once
+every agent has said it is ready, it says go; at the end it rebuilds the run's record from the
+agents' records and computes the metrics as ``swarmfield run`` does
+(:class:`~swarmfield.engine.stepper.Replay`), so ``--lockstep --json`` prints the same scalar keys.
+
+Free-running, it also gathers what the agents measured: the age of every neighbour state they
+used and the states that never came, as the ``sensing`` section would model them
+(``latency`` in control periods, ``loss`` a probability).
+
+A killed agent (``kill``: {agent: t}, or a process that dies) stops where it was: the record
+keeps its last state, at rest, from then on, which is also how its neighbours sense it.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmfield.config.scenario import Scenario
+from swarmfield.engine.budget import step_count
+from swarmfield.engine.stepper import Controller, Replay, sampled
+from swarmfield.errors import ScenarioError
+from swarmfield.fleet import wire
+from swarmfield.results.result import SimulationResult
+from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import scenario_to_yaml
+
+__all__ = ["FleetRun", "run_agents", "free_ports", "TRANSPORTS"]
+
+#: The transports ``swarmfield agents`` knows.
+TRANSPORTS = ("zenoh",)
+
+
+def free_ports(count: int, host: str = "127.0.0.1") -> int:
+    """A base port with ``count`` free TCP ports from it."""
+    for _ in range(100):
+        with socket.socket() as s:
+            s.bind((host, 0))
+            base = s.getsockname()[1]
+        if base + count >= 65535:
+            continue
+        held = []
+        try:
+            for k in range(count):
+                sock = socket.socket()
+                held.append(sock)
+                sock.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for sock in held:
+                sock.close()
+    raise OSError("no run of free ports found")
+
+
+@dataclass
+class FleetRun:
+    """What the agents flew: the record (as a run's result), each agent's summary, and the measurements."""
+
+    result: SimulationResult
+    agents: list[dict]
+    killed: dict[int, float]
+    measured: dict | None
+
+
+def _check(scn: Scenario) -> None:
+    if not scn.point_masses_in_still_air:
+        raise ScenarioError("swarm.vehicle", "agents: each process integrates a point mass in still air")
+    if scn.sensing is not None:
+        raise ScenarioError("sensing", "agents: the processes' own links are the sensing (leave the section out)")
+    if scn.n_agents < 2:
+        raise ScenarioError("swarm", "agents: needs at least two agents")
+
+
+def run_agents(
+    scn: Scenario,
+    lockstep: bool = True,
+    host: str = "127.0.0.1",
+    base_port: int | None = None,
+    connect: tuple[str, ...] = (),
+    timeout: float = 2.0,
+    kill: dict[int, float] | None = None,
+    swarm: str | None = None,
+    wall_limit: float = 600.0,
+) -> FleetRun:
+    """Fly ``scn`` as one process per agent (module docstring)."""
+    scn = sampled(scn)
+    _check(scn)
+    connect = tuple(wire.check_endpoint(e) for e in connect)
+    n = scn.n_agents
+    for j in kill or {}:
+        if not 0 <= j < n:
+            raise ScenarioError("--kill", f"agent {j} is not in 0..{n - 1}")
+    swarm = swarm or scn.name
+    base = free_ports(n + 1, host) if base_port is None else base_port
+    endpoints = [f"tcp/{host}:{base + i}" for i in range(n)]
+    observer_endpoint = f"tcp/{host}:{base + n}"
+    import zenoh
+
+    arrays = build_swarm(scn)
+    # the agents' kernels compiled once, here, into the cache they load (N compiling at once would
+    # take the cores for minutes on a cold cache)
+    Controller(scn, arrays.positions, arrays.velocities).command(arrays.positions, arrays.velocities, 0.0)
+    steps = step_count(scn.duration, scn.dt)
+    hold = int(round(scn.controller.sample_period / scn.dt))
+    records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}
+    done: dict[int, dict] = {}
+    ready: dict[int, int] = {}
+    lock = threading.Condition()
+
+    def on_state(sample):
+        msg = wire.loads(sample.payload)
+        with lock:
+            ready[wire.agent_of(sample.key_expr)] = msg.get("heard", n - 1) if msg["k"] < 0 else n - 1
+            lock.notify_all()
+
+    def on_record(sample):
+        msg = wire.loads(sample.payload)
+        with lock:
+            records[wire.agent_of(sample.key_expr)][msg["k"]] = msg
+            lock.notify_all()
+
+    def on_done(sample):
+        msg = wire.loads(sample.payload)
+        with lock:
+            done[msg["agent"]] = msg
+            lock.notify_all()
+
+    session = zenoh.open(wire.session_config([observer_endpoint], [*endpoints, *connect]))
+    procs: list[subprocess.Popen] = []
+    killed: dict[int, float] = {}
+    with tempfile.TemporaryDirectory(prefix="swarmfield-agents-") as folder:
+        path = Path(folder) / "scenario.yaml"
+        path.write_text(scenario_to_yaml(scn))
+        try:
+            session.declare_subscriber(wire.all_states(swarm), on_state)
+            session.declare_subscriber(wire.all_records(swarm), on_record)
+            session.declare_subscriber(wire.all_done(swarm), on_done)
+            for i in range(n):
+                spec = {
+                    "index": i,
+                    "swarm": swarm,
+                    "scenario": str(path),
+                    "lockstep": lockstep,
+                    "timeout": timeout,
+                    "endpoints": endpoints,
+                    "connect": [observer_endpoint, *connect],
+                }
+                procs.append(subprocess.Popen([sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]))
+            go = session.declare_publisher(wire.go_key(swarm))
+            deadline = time.monotonic() + wall_limit
+            with lock:
+                while len(done) + len(killed) < n and time.monotonic() < deadline:
+                    if len(ready) == n and min(ready.values()) >= n - 1 and not all(records.values()):
+                        go.put(b"go")  # every agent heard every other, and this observer heard them all
+                    for j, t_kill in (kill or {}).items():
+                        if j in killed:
+                            continue
+                        k_now = max(records[j], default=-1)
+                        if k_now >= 0 and k_now * hold * scn.dt >= t_kill - 1e-9:
+                            procs[j].kill()
+                            killed[j] = k_now * hold * scn.dt
+                    for j, proc in enumerate(procs):
+                        if proc.poll() not in (None, 0) and j not in killed and j not in done:
+                            killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
+                    lock.wait(0.02)
+            if len(done) + len(killed) < n:
+                raise RuntimeError(f"agents: not every agent finished within {wall_limit:g} s")
+        finally:
+            for proc in procs:
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+            session.close()
+    result = _replay(scn, arrays.positions, arrays.velocities, records, steps, hold)
+    agents = [done[i] for i in sorted(done)]
+    return FleetRun(result, agents, killed, None if lockstep else _measured(agents, killed, n, scn))
+
+
+def _replay(scn, x0, v0, records, steps: int, hold: int) -> SimulationResult:
+    """The run's record from the agents' per-period records (a killed agent: its last state, at rest)."""
+    n = len(x0)
+    x = np.empty((steps + 1, n, 3))
+    v = np.empty((steps + 1, n, 3))
+    a = np.zeros((steps + 1, n, 3))
+    for i in range(n):
+        last_x, last_v = x0[i], v0[i]
+        m = 0
+        for k in sorted(records[i]):
+            rec = records[i][k]
+            count = len(rec["x"])
+            n0 = k * hold
+            if n0 != m:
+                break  # a gap: the agent stopped
+            x[n0 : n0 + count, i] = rec["x"]
+            v[n0 : n0 + count, i] = rec["v"]
+            a[n0 : n0 + count, i] = rec["a"]
+            last_x, last_v = rec["x"][-1], rec["v"][-1]
+            m = n0 + count
+        if m <= steps:  # stopped before the end: frozen where it was last, at rest
+            x[m:, i] = last_x
+            v[m:, i] = 0.0
+            a[m:, i] = 0.0
+            del last_v
+    replay = Replay(scn, x[0], v[0])
+    for k in range(steps + 1):
+        replay.sample(k, x[k], v[k], a[k])
+    return replay.result()
+
+
+def _measured(agents: list[dict], killed: dict[int, float], n: int, scn) -> dict:
+    """Information age and loss as the agents measured them, and the ``sensing`` section they suggest."""
+    ages = np.array([age for ag in agents for age in ag["ages"]])
+    live = [j for j in range(n) if j not in killed]
+    expected = received = 0
+    for ag in agents:
+        for j in live:
+            if j != ag["agent"]:
+                expected += ag["ticks"]
+                received += min(ag["received"][j], ag["ticks"])
+    loss = 0.0 if expected == 0 else 1.0 - received / expected
+    period = scn.controller.sample_period
+    if len(ages) == 0:
+        return {"info_age_mean": None, "loss": loss}
+    return {
+        "info_age_mean": float(ages.mean()),
+        "info_age_p50": float(np.percentile(ages, 50)),
+        "info_age_p95": float(np.percentile(ages, 95)),
+        "info_age_max": float(ages.max()),
+        "loss": loss,
+        "states_used": int(len(ages)),
+        "sensing": {"latency": int(round(float(np.percentile(ages, 50)) / period)), "loss": round(loss, 6)},
+    }
