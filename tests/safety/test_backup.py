@@ -167,3 +167,50 @@ def test_an_unsafe_start_is_reported_infeasible():
     res = simulate(load_scenario("case1", ["controller.safety=cbf", "swarm.formation.ring.radius=5.0", "duration=1.5"]))
     assert infeasible_count(res).sum() > 0
     assert summary(res).security_violation
+
+
+@pytest.mark.parametrize("N, K", [(40, 8), (700, 16)])
+def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N, K):
+    """The in-place form (no (B, N, K, 3) arrays) gives the gathered form's numbers, bit for bit."""
+    from swarmfield.safety.backup import backup_filter, backup_filter_indexed
+    from swarmfield.sensing.neighbourhood import sense
+
+    rng = np.random.default_rng(N)
+    B = 2
+    x = rng.uniform(0.0, (N * 40.0) ** (1 / 3), (B, N, 3))
+    v = rng.normal(0.0, 3.0, (B, N, 3))
+    desired = rng.normal(0.0, 5.0, (B, N, 3))
+    c = rng.uniform(0.8, 1.2, (B, N))
+    a = rng.uniform(5.0, 10.0, (B, N))
+    b = np.ones((B, N))
+    obstacles = np.array([[5.0, 5.0, 5.0], [1.0, 2.0, 3.0]])
+    nb = sense(x, v, np.zeros((B, 1, 3)), K, 12.0, c, b, a, obstacles)
+    for fallback in ("stop", "drop"):
+        u1, s1 = backup_filter(desired, nb, 0.01, 0.1, fallback=fallback)
+        u2, s2 = backup_filter_indexed(desired, x, v, nb.index, c, a, b, obstacles, 0.01, 0.1, fallback=fallback)
+        np.testing.assert_array_equal(u1, u2)
+        np.testing.assert_array_equal(s1, s2)
+        assert 0 < np.count_nonzero(s1) < s1.size  # some commands changed, not all
+
+
+@pytest.mark.parametrize("law", ["thesis", "olfati_saber", "formation"])
+def test_a_filtered_run_on_the_compiled_path_is_the_reference_run(law):
+    from swarmfield.engine.build import make_loop
+    from swarmfield.engine.run import simulate
+
+    sets = ["controller.safety=cbf", f"controller.law={law}", "duration=1.5", "swarm.formation.ring.count=12",
+            "swarm.formation.ring.radius=6", "obstacles=[{position: [-4, -1, 0]}]"]  # fmt: skip
+    if law == "formation":
+        sets.append("targets.0.formation={spacing: 2.0}")
+    scn = load_scenario("case1", sets)
+    ones = np.ones((1, 12))
+    loop = make_loop(scn, security_distance=ones, obstacle_clearance=ones, max_acceleration=10 * ones,
+                     obstacles=np.zeros((1, 3)), sensing_range=np.inf)  # fmt: skip
+    assert loop.filter_kernel is not None  # the in-place path is the one that runs
+    fast = simulate(scn)
+    ref = simulate(load_scenario("case1", [*sets, "controller.engine=reference"]))
+    assert fast.filtered.any()
+    for field in ("positions", "velocities", "acceleration"):
+        np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=0, atol=1e-12, err_msg=field)
+    np.testing.assert_array_equal(fast.filtered, ref.filtered)
+    np.testing.assert_array_equal(fast.neighbour, ref.neighbour)

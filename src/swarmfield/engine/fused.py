@@ -148,6 +148,50 @@ class FusedThesisLoop:
         )
         return np.stack([x, v])
 
+    @staticmethod
+    def _buffers(B, N):
+        return (
+            np.empty((B, N, 3)),
+            np.empty((B, N, 3)),
+            np.empty((B, N), dtype=np.bool_),
+            np.empty((B, N), dtype=np.int64),
+            np.empty((B, N), dtype=np.int64),
+            *(np.empty((B, N)) for _ in range(5)),
+        )
+
+    def evaluate_given(self, x, v, now: StepInput, nbr: np.ndarray, buffers=None):
+        """The evaluation at ``x``, ``v`` (B, N, 3) whose nearest neighbours ``nbr`` (B, N) are known
+        (one beyond the sensing range is dropped, in place); the law in parallel over agents."""
+        x = np.ascontiguousarray(x)
+        v = np.ascontiguousarray(v)
+        B, N, _ = x.shape
+        vt_all = _targets(now.v_target, B)
+        a, desired, active, _, oidx, V, Vr, Vo, dVr, dVo = buffers or self._buffers(B, N)
+        for bb in range(B):
+            one = slice(bb, bb + 1)
+            law_given_neighbours(
+                x[one],
+                v[one],
+                vt_all[one],
+                nbr[one],
+                self.c[one],
+                self.b[one],
+                self.bound[one],
+                *self.constants,
+                a[one],
+                active[one],
+                oidx[one],
+                desired[one],
+                V[one],
+                Vr[one],
+                Vo[one],
+                dVr[one],
+                dVo[one],
+                buffers is None,
+            )
+        out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
+        return Evaluation(a, active, nbr, oidx, out)
+
     def run_steps(self, method, y, dt, v_target, S: int, step_last: bool = True):
         """S samples and steps of every swarm in one compiled call (no Python per step).
 
@@ -212,51 +256,15 @@ class FusedCellLoop(FusedThesisLoop):
         self.ids = self.ids[perm]
         self.trackers = [NeighbourTracker(rank=self.ids) for _ in range(self.c.shape[0])]
 
-    @staticmethod
-    def _buffers(B, N):
-        return (
-            np.empty((B, N, 3)),
-            np.empty((B, N, 3)),
-            np.empty((B, N), dtype=np.bool_),
-            np.empty((B, N), dtype=np.int64),
-            np.empty((B, N), dtype=np.int64),
-            *(np.empty((B, N)) for _ in range(5)),
-        )
-
     def evaluate(self, x, v, now: StepInput, buffers=None):
         """Same contract as :meth:`~swarmfield.engine.loop.ClosedLoop.evaluate`; ``buffers`` (private)
         reuses output arrays."""
-        v_target = now.v_target
         x = np.ascontiguousarray(x)
-        v = np.ascontiguousarray(v)
         B, N, _ = x.shape
-        vt_all = _targets(v_target, B)
-        a, desired, active, nbr, oidx, V, Vr, Vo, dVr, dVo = buffers or self._buffers(B, N)
+        nbr = np.empty((B, N), dtype=np.int64) if buffers is None else buffers[3]
         for bb in range(B):
-            one = slice(bb, bb + 1)
             nbr[bb] = self.trackers[bb].nearest(x[bb])
-            law_given_neighbours(
-                x[one],
-                v[one],
-                vt_all[one],
-                nbr[one],
-                self.c[one],
-                self.b[one],
-                self.bound[one],
-                *self.constants,
-                a[one],
-                active[one],
-                oidx[one],
-                desired[one],
-                V[one],
-                Vr[one],
-                Vo[one],
-                dVr[one],
-                dVo[one],
-                buffers is None,
-            )
-        out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
-        return Evaluation(a, active, nbr, oidx, out)
+        return self.evaluate_given(x, v, now, nbr, buffers)
 
     def advance(self, method, y, dt, now: StepInput, applied):
         """One step of ``method``, neighbours and law re-evaluated (exactly) at every stage.

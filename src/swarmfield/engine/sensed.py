@@ -19,8 +19,13 @@ A law with a compiled form (:meth:`~swarmfield.laws.base.Law.compiled`: ``gradie
 with perfect sensing, no faults and point obstacles, skips steps 1-2's arrays: the k nearest from
 ``k_nearest`` (the compiled cell list for large swarms) and the law from
 :func:`~swarmfield.laws.kernels.neighbourhood_law`, which reads each neighbour's state in place.
-``compiled=False`` (``controller.engine: reference``) keeps the numpy law, the reference.
-The filter's path is numpy around compiled per-agent problems (see ``docs/benchmarks.md``).
+Behind the ``backup`` filter with exact sensing (no robust bounds), such a law runs the same way,
+and so does the thesis's law (the fused path's per-agent law, given each agent's nearest), and so
+does the filter (:meth:`~swarmfield.safety.backup.BackupForm.indexed`: each agent forms its
+pairs from the positions and the neighbour indices as it filters, the same numbers as from the
+neighbourhood's arrays): no (B, N, K, 3) array is made. ``compiled=False``
+(``controller.engine: reference``) keeps the numpy law, the reference. Every other filter path
+builds the neighbourhood's arrays around compiled per-agent problems (see ``docs/benchmarks.md``).
 """
 
 from __future__ import annotations
@@ -30,9 +35,12 @@ from functools import cached_property
 
 import numpy as np
 
+from swarmfield.engine.fused import FusedThesisLoop
 from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput, Observation
-from swarmfield.laws.kernels import neighbourhood_law
+from swarmfield.laws.kernels import family_code, neighbourhood_law
+from swarmfield.laws.thesis import ThesisLaw
+from swarmfield.registry import SAFETY_FORMS
 from swarmfield.runtime import threads_for
 from swarmfield.safety.saturation import saturate_norm
 from swarmfield.sensing.cells import build_index, cell_size
@@ -98,6 +106,24 @@ class _CellOrder:
         self.c = np.ascontiguousarray(self.c[:, perm])
         self.b = np.ascontiguousarray(self.b[:, perm])
         self.max_acceleration = np.ascontiguousarray(self.max_acceleration[:, perm])
+
+
+@dataclass(frozen=True)
+class _NearestOnly:
+    """What the jam rule reads of a neighbourhood (:meth:`~swarmfield.safety.jams.JamMonitor.perturb`):
+    slot 0's presence and offset, and the own velocity."""
+
+    present: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+
+
+def _nearest_only(x: np.ndarray, v: np.ndarray, index: np.ndarray) -> _NearestOnly:
+    nearest = index[..., 0]
+    has = nearest >= 0
+    xj = np.take_along_axis(x, np.where(has, nearest, 0)[..., None], axis=1)
+    p = np.where(has[..., None], x - xj, 0.0)
+    return _NearestOnly(present=has[..., None], p=p[:, :, None, :], v=v)
 
 
 @dataclass(frozen=True)
@@ -184,8 +210,16 @@ class SensingLoop:
             return self._compiled_law(x, v, now, code, prm, self.order)
 
     def _compiled_law(self, x, v, now, code, prm, order: _CellOrder) -> Evaluation:
-        B, N, _ = x.shape
         index = self.search(x)  # without a filter, k is the law's own
+        u, oidx = self._law_kernel(x, v, now, code, prm, index, order)
+        nan = order.no_potential  # V_i of Eq. 2.44 belongs to the thesis's law: read-only NaNs, made once
+        out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
+        applied, active = self.saturate(u, order.max_acceleration)
+        return Evaluation(applied, active, index[..., 0], oidx, out)
+
+    def _law_kernel(self, x, v, now, code, prm, index, order: _CellOrder):
+        """The compiled law's commands (B, N, 3) and nearest obstacles (B, N) from neighbours ``index``."""
+        B, N, _ = x.shape
         if self.formation is None:
             slot, spacing = order.no_shape
         else:
@@ -209,10 +243,71 @@ class SensingLoop:
             u,
             oidx,
         )
-        nan = order.no_potential  # V_i of Eq. 2.44 belongs to the thesis's law: read-only NaNs, made once
-        out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
-        applied, active = self.saturate(u, order.max_acceleration)
-        return Evaluation(applied, active, index[..., 0], oidx, out)
+        return u, oidx
+
+    @cached_property
+    def filter_kernel(self):
+        """``(nominal, form)`` where this loop runs the law compiled and the filter in place (see the
+        module doc), else None: ``nominal(x, v, now, index)`` gives the law's command, its
+        :class:`~swarmfield.laws.base.LawOutput` and the nearest obstacles from the neighbours ``index``."""
+        plain = self.perception is None and self.faults is None and self.geometry is None
+        if not (self.compiled and plain and self.safety is not None and getattr(self.safety, "robust", 1) is None):
+            return None
+        form = SAFETY_FORMS.get(self.safety.form, "controller.cbf.form")
+        if not hasattr(form, "indexed"):
+            return None
+        if isinstance(self.law, ThesisLaw):
+            if family_code(self.law.repulsive) is None or family_code(self.law.obstacle) is None:
+                return None
+            order = self.order
+            fused = FusedThesisLoop(
+                self.law, order.c, order.b, order.max_acceleration, self.obstacles, self.sensing_range
+            )
+
+            def thesis(x, v, now, index):
+                ev = fused.evaluate_given(x, v, now, np.array(index[..., 0]))
+                return ev.law.acceleration, ev.law, ev.obstacle
+
+            return thesis, form
+        compiled = getattr(self.law, "compiled", None)
+        law = None if compiled is None else compiled()
+        if law is None:
+            return None
+
+        def neighbourhood(x, v, now, index):
+            k = min(self.neighbours, index.shape[2])
+            u, oidx = self._law_kernel(x, v, now, *law, np.ascontiguousarray(index[..., :k]), self.order)
+            nan = self.order.no_potential  # V_i of Eq. 2.44 belongs to the thesis's law
+            return u, LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan), oidx
+
+        return neighbourhood, form
+
+    def _evaluate_filtered(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
+        """Steps 1-4 of the module doc with the compiled law and the in-place filter."""
+        nominal_of, form = self.filter_kernel
+        order = self.order
+        B, N, _ = x.shape
+        x = np.ascontiguousarray(x)
+        v = np.ascontiguousarray(v)
+        with threads_for(B * N * self.search.k):
+            index = self.search(x)  # the law's k and the filter's, the larger, nearest first
+        u, out, oidx = nominal_of(x, v, now, index)
+        nominal, ruled = u, None
+        if self.jams is not None:  # the right-hand rule reads the nearest neighbour only
+            nominal, ruled = self.jams.perturb(nominal, _nearest_only(x, v, index), now.t)
+        ks = min(self.safety_neighbours, index.shape[2])
+        nominal, held, infeasible = form.indexed(
+            nominal, x, v, np.ascontiguousarray(index[..., :ks]), order.c, order.max_acceleration, order.b,
+            self.obstacles, self.safety,
+        )  # fmt: skip
+        filtered = held if ruled is None else held | ruled
+        applied, active = self.saturate(nominal, order.max_acceleration)
+        jammed = None
+        if self.jams is not None:
+            if now.sampled:
+                self.jams.observe(now.t, held, applied, v, now.v_target, order.max_acceleration)
+            jammed = self.jams.jammed
+        return Evaluation(applied, active, index[..., 0], oidx, out, filtered, infeasible, jammed=jammed)
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
@@ -270,6 +365,8 @@ class SensingLoop:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3)."""
         if self.kernel is not None:
             return self._evaluate_compiled(x, v, now)
+        if self.filter_kernel is not None:
+            return self._evaluate_filtered(x, v, now)
         v_target = now.v_target
         if self.perception is None:
             sensed = self._sense(x, v, v_target)

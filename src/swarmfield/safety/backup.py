@@ -105,7 +105,7 @@ from swarmfield.safety.braking import (
 from swarmfield.safety.robust import reach_radius
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["BackupForm", "backup_filter"]
+__all__ = ["BackupForm", "backup_filter", "backup_filter_indexed"]
 
 
 @njit(cache=True, inline="always")
@@ -397,6 +397,119 @@ def backup_filter(
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 
+@njit(cache=True)
+def _one_indexed(
+    m, out, status, u_nom, x_zero, x, v, a, index, c, margin, p_o, b, vert, T, tol, iters, drop_lost, N
+):  # pragma: no cover - compiled
+    """:func:`_one` for agent m of a flat (B N) swarm, its neighbours read where they are (``index``,
+    0-based within the swarm): the pair's offset, velocity, bound and distance are formed here, as
+    the neighbourhood's gather forms them, for this agent alone instead of kept for every agent."""
+    K = index.shape[1]
+    base = (m // N) * N
+    p = np.zeros((1, K, 3))
+    vj = np.zeros((1, K, 3))
+    aj = np.empty((1, K))
+    cp = np.empty((1, K))
+    present = np.zeros((1, K), dtype=np.bool_)
+    reach = np.zeros((1, K))
+    for q in range(K):
+        j = index[m, q]
+        if j < 0:
+            aj[0, q] = a[m]
+            cp[0, q] = c[m] + margin
+            continue
+        g = base + j
+        present[0, q] = True
+        for d in range(3):
+            p[0, q, d] = x[m, d] - x[g, d]
+            vj[0, q, d] = v[g, d]
+        aj[0, q] = a[g]
+        cp[0, q] = max(c[m], c[g]) + margin
+    _one(
+        0, out[m : m + 1], status[m : m + 1], u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1], p, vj, aj, cp,
+        present, reach, p_o[m : m + 1], b[m : m + 1], vert, T, tol, iters, drop_lost,
+    )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _filter_indexed_par(L, args):  # pragma: no cover - compiled
+    out = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    for i in prange(L):
+        _one_indexed(i, out, status, *args)
+    return out, status
+
+
+@njit(cache=True)
+def _filter_indexed_ser(L, args):  # pragma: no cover - compiled
+    out = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    for i in range(L):
+        _one_indexed(i, out, status, *args)
+    return out, status
+
+
+def backup_filter_indexed(
+    desired: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    index: np.ndarray,
+    c: np.ndarray,
+    max_acceleration: np.ndarray,
+    b: np.ndarray,
+    obstacles: np.ndarray,
+    period: float,
+    margin: float = 0.0,
+    tolerance: float = 2e-3,
+    iterations: int = 8,
+    fallback: str = "stop",
+):
+    """:func:`backup_filter` from the positions, velocities and neighbour indices themselves.
+
+    The same filter, the same numbers (the tests hold the two equal), without the (B, N, K, 3)
+    arrays of a :class:`~swarmfield.sensing.neighbourhood.Neighbourhood`: each agent forms its
+    pairs as it filters. For exact sensing of point obstacles (the robust form and shaped obstacles
+    take :func:`backup_filter`).
+
+    Parameters
+    ----------
+    desired, x, v : (B, N, 3); index : (B, N, K) the sensed neighbours (-1: none);
+    c, max_acceleration, b : (B, N) security distance, bound and obstacle clearance;
+    obstacles : (M, 3) points; the rest as :func:`backup_filter`.
+    """
+    from swarmfield.sensing.neighbourhood import obstacle_offsets
+
+    B, N, K = index.shape
+    L = B * N
+    obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+    M = len(obstacles)
+
+    def flat(arr, tail):
+        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
+
+    kernel = _filter_indexed_par if L >= PARALLEL_FROM else _filter_indexed_ser
+    args = (
+        flat(desired, (3,)),
+        np.zeros(3),
+        flat(x, (3,)),
+        flat(v, (3,)),
+        flat(max_acceleration, ()),
+        np.ascontiguousarray(index.reshape(L, K), dtype=np.int64),
+        flat(c, ()),
+        float(margin),
+        flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3)),
+        flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,)),
+        np.zeros(M, dtype=np.bool_),
+        float(period),
+        float(tolerance),
+        int(iterations),
+        fallback == "drop",
+        N,
+    )
+    u, status = kernel(L, args)
+    return u.reshape(B, N, 3), status.reshape(B, N)
+
+
 class BackupForm:
     """The ``backup`` form as a registered filter form (see :class:`~swarmfield.safety.filter.PairwiseForm`)."""
 
@@ -408,4 +521,13 @@ class BackupForm:
     def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains):
         reach = None if gains.robust is None else reach_radius(nb, gains.robust, gains.period)
         u, status = backup_filter(desired, nb, gains.period, gains.margin, fallback=gains.fallback, reach=reach)
+        return u, status != 0, status == 2
+
+    def indexed(self, desired, x, v, index, c, max_acceleration, b, obstacles, gains):
+        """The form from the agents' arrays and neighbour indices (:func:`backup_filter_indexed`);
+        exact sensing only (``gains.robust`` None)."""
+        u, status = backup_filter_indexed(
+            desired, x, v, index, c, max_acceleration, b, obstacles, gains.period, gains.margin,
+            fallback=gains.fallback,
+        )  # fmt: skip
         return u, status != 0, status == 2
