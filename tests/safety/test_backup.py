@@ -193,13 +193,43 @@ def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N,
         assert 0 < np.count_nonzero(s1) < s1.size  # some commands changed, not all
 
 
-@pytest.mark.parametrize("law", ["thesis", "olfati_saber", "formation"])
-def test_a_filtered_run_on_the_compiled_path_is_the_reference_run(law):
-    from swarmfield.engine.build import make_loop
-    from swarmfield.engine.run import simulate
+@pytest.mark.parametrize("kind", ["braking", "exponential"])
+def test_the_pairwise_forms_from_indices_are_the_numpy_forms(kind):
+    """The braking and exponential rows made in place and solved in one compiled call: the numpy
+    form's commands to 1e-12 (the dot products summed in another order), the same flags."""
+    from swarmfield.safety.filter import CBFFilter, PairwiseForm
 
-    sets = ["controller.safety=cbf", f"controller.law={law}", "duration=1.5", "swarm.formation.ring.count=12",
-            "swarm.formation.ring.radius=6", "obstacles=[{position: [-4, -1, 0]}]"]  # fmt: skip
+    rng = np.random.default_rng(7)
+    B, N = 2, 600
+    x = rng.uniform(0.0, (N * 20.0) ** (1 / 3), (B, N, 3))
+    v = rng.normal(0.0, 3.0, (B, N, 3))
+    desired = rng.normal(0.0, 5.0, (B, N, 3))
+    c = rng.uniform(0.8, 1.2, (B, N))
+    a = rng.uniform(5.0, 10.0, (B, N))
+    b = np.ones((B, N))
+    obstacles = np.array([[5.0, 5.0, 5.0], [1.0, 2.0, 3.0]])
+    nb = sense(x, v, np.zeros((B, 1, 3)), 16, 12.0, c, b, a, obstacles)
+    form = PairwiseForm(kind)
+    for fallback in ("stop", "drop"):
+        gains = CBFFilter(form=kind, rate=2.0, share=0.5, margin=0.1, fallback=fallback, period=0.01)
+        u1, f1, i1 = form(desired, nb, gains)
+        u2, f2, i2 = form.indexed(desired, x, v, nb.index, c, a, b, obstacles, gains)
+        np.testing.assert_allclose(u2, u1, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(f1, f2)
+        np.testing.assert_array_equal(i1, i2)
+        assert 0 < i1.sum() < f1.sum() < f1.size  # some solved, some infeasible, some left alone
+
+
+@pytest.mark.parametrize(
+    "law, form",
+    [("thesis", "backup"), ("olfati_saber", "backup"), ("formation", "backup"), ("thesis", "braking"),
+     ("reynolds", "exponential")],
+)  # fmt: skip
+def test_a_filtered_run_on_the_compiled_path_is_the_reference_run(law, form):
+    from swarmfield.engine.build import make_loop
+
+    sets = ["controller.safety=cbf", f"controller.law={law}", f"controller.cbf.form={form}", "duration=1.5",
+            "swarm.formation.ring.count=12", "swarm.formation.ring.radius=6", "obstacles=[{position: [-4, -1, 0]}]"]  # fmt: skip
     if law == "formation":
         sets.append("targets.0.formation={spacing: 2.0}")
     scn = load_scenario("case1", sets)
@@ -210,7 +240,9 @@ def test_a_filtered_run_on_the_compiled_path_is_the_reference_run(law):
     fast = simulate(scn)
     ref = simulate(load_scenario("case1", [*sets, "controller.engine=reference"]))
     assert fast.filtered.any()
+    # backup: the same numbers bit for bit; the pairwise forms sum their dot products in another order
+    tol = 1e-12 if form == "backup" else 1e-9
     for field in ("positions", "velocities", "acceleration"):
-        np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=0, atol=1e-12, err_msg=field)
+        np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=0, atol=tol, err_msg=field)
     np.testing.assert_array_equal(fast.filtered, ref.filtered)
     np.testing.assert_array_equal(fast.neighbour, ref.neighbour)

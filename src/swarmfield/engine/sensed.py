@@ -19,7 +19,8 @@ A law with a compiled form (:meth:`~swarmfield.laws.base.Law.compiled`: ``gradie
 with perfect sensing, no faults and point obstacles, skips steps 1-2's arrays: the k nearest from
 ``k_nearest`` (the compiled cell list for large swarms) and the law from
 :func:`~swarmfield.laws.kernels.neighbourhood_law`, which reads each neighbour's state in place.
-Behind the ``backup`` filter with exact sensing (no robust bounds), such a law runs the same way,
+Behind the filter with exact sensing (no robust bounds; any form with an ``indexed`` method:
+``backup``, ``braking``, ``exponential``), such a law runs the same way,
 and so does the thesis's law (the fused path's per-agent law, given each agent's nearest), and so
 does the filter (:meth:`~swarmfield.safety.backup.BackupForm.indexed`: each agent forms its
 pairs from the positions and the neighbour indices as it filters, the same numbers as from the

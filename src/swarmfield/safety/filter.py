@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmfield.registry import SAFETY_FORMS
+from swarmfield.safety.pairwise import pairwise_filter_indexed
 from swarmfield.safety.robust import RobustBounds, robust_bounds
 from swarmfield.safety.smallqp import solve_batch
 from swarmfield.sensing.neighbourhood import Neighbourhood
@@ -158,12 +159,27 @@ class PairwiseForm:
         status = status.reshape(B, N)
         u = u.reshape(B, N, 3)
         if gains.fallback == "stop":
-            # Emergency stop: brake at the bound against the own velocity.
-            speed = np.sqrt(np.einsum("bnk,bnk->bn", nb.v, nb.v))
-            brake = -nb.v * (np.broadcast_to(nb.max_acceleration, (B, N)) / np.maximum(speed, 1e-300))[..., None]
-            brake = np.where((speed > 0)[..., None], brake, 0.0)
-            u = np.where((status == 2)[..., None], brake, u)
+            u = _stop_where_infeasible(u, status, nb.v, nb.max_acceleration)
         return u, status != 0, status == 2
+
+    def indexed(self, desired, x, v, index, c, max_acceleration, b, obstacles, gains):
+        """The form from the agents' arrays and neighbour indices, rows made in place
+        (:func:`~swarmfield.safety.pairwise.pairwise_filter_indexed`); exact sensing of point obstacles."""
+        u, status = pairwise_filter_indexed(
+            self.kind, desired, x, v, index, c, max_acceleration, b, obstacles, gains.rate, gains.share, gains.margin
+        )
+        if gains.fallback == "stop":
+            u = _stop_where_infeasible(u, status, v, max_acceleration)
+        return u, status != 0, status == 2
+
+
+def _stop_where_infeasible(u, status, v, max_acceleration):
+    """The emergency stop: where the problem was infeasible, brake at the bound against the own velocity."""
+    B, N = status.shape
+    speed = np.sqrt(np.einsum("bnk,bnk->bn", v, v))
+    brake = -v * (np.broadcast_to(max_acceleration, (B, N)) / np.maximum(speed, 1e-300))[..., None]
+    brake = np.where((speed > 0)[..., None], brake, 0.0)
+    return np.where((status == 2)[..., None], brake, u)
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["solve_batch", "FEASIBLE_TOL"]
+__all__ = ["solve_batch", "solve_row", "FEASIBLE_TOL"]
 
 #: A candidate is feasible if a.u - b <= FEASIBLE_TOL * (1 + |b| + |a| |u|) and |u| <= r (1 + FEASIBLE_TOL).
 FEASIBLE_TOL = 1e-12
@@ -180,43 +180,49 @@ def _solve_one(A, bb, used, K, r, d0, d1, d2, out):  # pragma: no cover - compil
     return found
 
 
+@njit(cache=True, inline="always")
+def solve_row(A, bb, used, urgency, r, d0, d1, d2, out, sol):  # pragma: no cover - compiled
+    """One agent's problem (rows (K, 3), (K,)): the solution into ``out`` (3,); returns
+    (status, dropped) as :func:`solve_batch` defines them. ``sol`` is (3,) scratch."""
+    K = bb.shape[0]
+    # Status 0 when the nominal command, saturated (Eq. 2.40), meets every
+    # constraint: it is then the minimiser, and the filter leaves it alone.
+    dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    s = r / dn if dn > r else 1.0
+    if _feasible(A, bb, used, K, r, d0 * s, d1 * s, d2 * s):
+        out[0], out[1], out[2] = d0, d1, d2
+        return 0, 0
+    if _solve_one(A, bb, used, K, r, d0, d1, d2, sol):
+        out[0], out[1], out[2] = sol[0], sol[1], sol[2]
+        return 1, 0
+    # Fallback: drop the least urgent row (largest urgency) until the rest
+    # and the ball can be met; with every row dropped the ball alone can.
+    keep = used.copy()
+    dropped = 0
+    while True:
+        worst = -1
+        for k in range(K):
+            if keep[k] and (worst < 0 or urgency[k] > urgency[worst]):
+                worst = k
+        if worst < 0:
+            s = r / dn if dn > r else 1.0
+            out[0], out[1], out[2] = d0 * s, d1 * s, d2 * s
+            return 2, dropped
+        keep[worst] = False
+        dropped += 1
+        if _solve_one(A, bb, keep, K, r, d0, d1, d2, sol):
+            out[0], out[1], out[2] = sol[0], sol[1], sol[2]
+            return 2, dropped
+
+
 @njit(cache=True, parallel=True)
 def _solve_all(A, bb, used, urgency, r, ud, out, status, dropped):  # pragma: no cover - compiled
     L, K = bb.shape
     for n in prange(L):
         sol = np.empty(3)
-        d0, d1, d2 = ud[n, 0], ud[n, 1], ud[n, 2]
-        # Status 0 when the nominal command, saturated (Eq. 2.40), meets every
-        # constraint: it is then the minimiser, and the filter leaves it alone.
-        dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        s = r[n] / dn if dn > r[n] else 1.0
-        dropped[n] = 0
-        if _feasible(A[n], bb[n], used[n], K, r[n], d0 * s, d1 * s, d2 * s):
-            out[n, 0], out[n, 1], out[n, 2] = d0, d1, d2
-            status[n] = 0
-            continue
-        if _solve_one(A[n], bb[n], used[n], K, r[n], d0, d1, d2, sol):
-            out[n, 0], out[n, 1], out[n, 2] = sol[0], sol[1], sol[2]
-            status[n] = 1
-            continue
-        # Fallback: drop the least urgent row (largest urgency) until the rest
-        # and the ball can be met; with every row dropped the ball alone can.
-        keep = used[n].copy()
-        status[n] = 2
-        while True:
-            worst = -1
-            for k in range(K):
-                if keep[k] and (worst < 0 or urgency[n, k] > urgency[n, worst]):
-                    worst = k
-            if worst < 0:
-                s = r[n] / dn if dn > r[n] else 1.0
-                out[n, 0], out[n, 1], out[n, 2] = d0 * s, d1 * s, d2 * s
-                break
-            keep[worst] = False
-            dropped[n] += 1
-            if _solve_one(A[n], bb[n], keep, K, r[n], d0, d1, d2, sol):
-                out[n, 0], out[n, 1], out[n, 2] = sol[0], sol[1], sol[2]
-                break
+        st, dr = solve_row(A[n], bb[n], used[n], urgency[n], r[n], ud[n, 0], ud[n, 1], ud[n, 2], out[n], sol)
+        status[n] = st
+        dropped[n] = dr
 
 
 def solve_batch(
