@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import time
 
 # figures to files only, as the command line does (the library never picks a backend)
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -33,6 +36,56 @@ def all_threads():
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     yield numba.config.NUMBA_NUM_THREADS
     numba.set_num_threads(before)
+
+
+# The kernels most tests, and the commands they start, load: compiled once, before the workers start.
+# Numba compiles a kernel on first use in each process that finds it missing from the cache; on a
+# fresh install every worker and every command a test starts would compile the same kernels at once
+# (a cold `swarmfield run case1` is about 50 s of compiling, against 4 s warm). Two processes, each
+# its own set of kernels, so that both cores work and nothing is compiled twice.
+_WARM = (
+    # the thesis law: fused all-pairs blocks, the sampled loop, the cell list at scale; the metrics
+    """
+from swarmfield import load_scenario, simulate
+from swarmfield.metrics.summary import summary
+for sets in (["duration=0.05"], ["duration=0.05", "controller.sample_period=0.01"],
+             ["duration=0.003", "swarm.formation.ring.count=3000", "swarm.formation.ring.radius=1000"],
+             ["duration=0.05", "controller.law=olfati_saber"], ["duration=0.05", "controller.law=reynolds"],
+             ["duration=0.003", "controller.law=gradient_apf", "swarm.formation.ring.count=1500",
+              "swarm.formation.ring.radius=300"]):
+    summary(simulate(load_scenario("case1", sets)))
+""",
+    # the filter (in place and gathered), sensing, vehicles
+    """
+from swarmfield import load_scenario, simulate
+from swarmfield.metrics.summary import summary
+cbf = ["duration=0.05", "controller.safety=cbf"]
+for sets in (cbf, cbf + ["controller.law=olfati_saber", "controller.cbf.form=braking"],
+             cbf + ["controller.cbf.form=exponential"], cbf + ["sensing={position_noise: 0.05}"],
+             cbf + ["swarm.formation.ring.count=600", "swarm.formation.ring.radius=60", "duration=0.002"],
+             ["duration=0.05", "swarm.vehicle=multirotor"], ["duration=0.05", "sensing={latency: 2}"]):
+    summary(simulate(load_scenario("case1", sets)))
+""",
+)
+
+
+def pytest_sessionstart(session):
+    """With xdist workers, warm the kernel cache first (see ``_WARM``); a failure here fails nothing."""
+    if os.environ.get("PYTEST_XDIST_WORKER") or not getattr(session.config.option, "numprocesses", None):
+        return
+    start = time.monotonic()
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL) for code in _WARM]
+    codes = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(timeout=900))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes.append("timed out")
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    line = f"kernel cache warmed in {time.monotonic() - start:.0f} s (exit codes {codes})"
+    if reporter is not None:
+        reporter.write_line(line)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -104,7 +104,7 @@ def test_case1_through_the_bridge_converges_as_the_simulator_does(tmp_path):
 
 @pytest.mark.heavy
 def test_a_silent_link_is_lost_and_its_vehicle_brakes(tmp_path):
-    report, final = _fly(tmp_path, ["--silence", "2@1.0"], ["--failsafe", "brake"], duration=3.5)
+    report, final = _fly(tmp_path, ["--silence", "2@1.0"], ["--failsafe", "brake", "--link-timeout", "2"], duration=3.5)
     lost = [e for e in report["events"] if e["event"] == "link lost"]
     assert [(e["agent"], e["failsafe"]) for e in lost] == [(2, "brake")]
     assert 1.0 <= lost[0]["t"] <= 1.1

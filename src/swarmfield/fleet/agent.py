@@ -30,7 +30,11 @@ from swarmfield.registry import INTEGRATORS
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 
-__all__ = ["Agent", "main"]
+__all__ = ["Agent", "main", "MEET_WITHIN"]
+
+#: Seconds an agent waits to hear from every other before its first tick (N processes start, and
+#: load their kernels, on however many cores there are).
+MEET_WITHIN = 300.0
 
 
 class Agent:
@@ -194,7 +198,7 @@ class Agent:
     def _meet(self) -> None:
         """Ready beacons until every agent has heard every other: then no first state can be missed
         (a message reaches a subscriber only once the subscription is known to the publisher's side)."""
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + MEET_WITHIN
         while time.monotonic() < deadline:
             with self.lock:
                 heard = len(self.ready)
@@ -204,7 +208,7 @@ class Agent:
                     break
                 self.lock.wait(0.05)
         else:
-            raise RuntimeError(f"agent {self.i}: did not hear from every other agent within 60 s")
+            raise RuntimeError(f"agent {self.i}: did not hear from every other agent within {MEET_WITHIN:g} s")
         self.pub_state.put(wire.dumps({"k": -1, "heard": self.n - 1, "sent": time.time()}))
         self.heard[:] = time.time()
 

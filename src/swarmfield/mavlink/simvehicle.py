@@ -301,9 +301,12 @@ class SimFleet:
             if sent_tick != self.t:
                 self._telemetry()
                 sent_tick = self.t
-                wait_since = time.monotonic()
+                wait_since = last_sent = time.monotonic()
             if self.lockstep:
                 if self._waiting() and time.monotonic() - wait_since < self.lockstep_wait:
+                    if time.monotonic() - last_sent > 0.1:  # a vehicle streams its state while it waits
+                        self._telemetry()
+                        last_sent = time.monotonic()
                     time.sleep(0.0002)
                     continue
             else:
