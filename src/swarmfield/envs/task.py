@@ -185,11 +185,11 @@ class SwarmTask:
         """A new episode drawn from ``rng``; returns the observations (B, N, D)."""
         seed = int(rng.integers(2**63 - 1))  # the run's own generator (noise, faults), from this one
         scn = self.scenario.model_copy(update={"seed": seed})
-        base = build_swarm(scn).positions  # the start the run itself would build (same seed, same draws)
-        x0 = np.repeat(base[None], self.swarms, axis=0)
+        start = build_swarm(scn)  # the start the run itself would build (same seed, same draws)
+        x0 = np.repeat(start.positions[None], self.swarms, axis=0)
         if self.start_jitter > 0:
             x0 = x0 + rng.uniform(-self.start_jitter, self.start_jitter, size=x0.shape)
-        v0 = np.repeat(build_swarm(scn).velocities[None], self.swarms, axis=0)
+        v0 = np.repeat(start.velocities[None], self.swarms, axis=0)
         self._reward.take()
         self.stepper = Stepper(scn, x0, v0, observers=(self._reward,))
         return self.observe()

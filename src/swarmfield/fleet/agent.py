@@ -61,7 +61,8 @@ class Agent:
         self.lost: dict[int, float] = {}
         self.events: list[dict] = []
         self.lock = threading.Condition()
-        self.states: dict[int, dict[int, dict]] = {}  # tick -> agent -> message
+        self.states: dict[int, dict[int, dict]] = {}  # lockstep: tick -> agent -> message
+        self.latest: dict[int, dict] = {}  # free running: agent -> its latest message
         self.ready: set[int] = set()  # heard from
         self.met: set[int] = set()  # known to have heard from everyone
         self.go = False  # the observer's start
@@ -85,11 +86,10 @@ class Agent:
                 self.met.add(j)
             if msg["k"] >= 0:
                 self.received[j] += 1
-                self.states.setdefault(msg["k"], {})[j] = msg
-                latest = self.states.get("latest", {})
-                if j not in latest or latest[j]["k"] <= msg["k"]:
-                    latest[j] = msg
-                    self.states["latest"] = latest
+                if self.lockstep:
+                    self.states.setdefault(msg["k"], {})[j] = msg
+                elif j not in self.latest or self.latest[j]["k"] <= msg["k"]:
+                    self.latest[j] = msg
             self.lock.notify_all()
 
     def _on_go(self, _sample) -> None:
@@ -107,8 +107,8 @@ class Agent:
         x[self.i], v[self.i] = self.y[0, 0, 0], self.y[1, 0, 0]
         now = time.time()
         with self.lock:
-            got = self.states.pop(k, {}) if self.lockstep else dict(self.states.get("latest", {}))
-            for old in [key for key in self.states if key != "latest" and key < k]:
+            got = self.states.pop(k, {}) if self.lockstep else dict(self.latest)
+            for old in [key for key in self.states if key < k]:
                 del self.states[old]
         for j in range(self.n):
             if j == self.i:

@@ -199,7 +199,7 @@ def _replay(scn, x0, v0, records, steps: int, hold: int) -> SimulationResult:
     v = np.empty((steps + 1, n, 3))
     a = np.zeros((steps + 1, n, 3))
     for i in range(n):
-        last_x, last_v = x0[i], v0[i]
+        last_x = x0[i]
         m = 0
         for k in sorted(records[i]):
             rec = records[i][k]
@@ -210,13 +210,12 @@ def _replay(scn, x0, v0, records, steps: int, hold: int) -> SimulationResult:
             x[n0 : n0 + count, i] = rec["x"]
             v[n0 : n0 + count, i] = rec["v"]
             a[n0 : n0 + count, i] = rec["a"]
-            last_x, last_v = rec["x"][-1], rec["v"][-1]
+            last_x = rec["x"][-1]
             m = n0 + count
         if m <= steps:  # stopped before the end: frozen where it was last, at rest
             x[m:, i] = last_x
             v[m:, i] = 0.0
             a[m:, i] = 0.0
-            del last_v
     replay = Replay(scn, x[0], v[0])
     for k in range(steps + 1):
         replay.sample(k, x[k], v[k], a[k])

@@ -105,7 +105,17 @@ from swarmfield.safety.braking import (
 from swarmfield.safety.robust import reach_radius
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["BackupForm", "backup_filter", "backup_filter_indexed"]
+__all__ = ["BackupForm", "backup_filter", "backup_filter_indexed", "per_agent_rows"]
+
+
+def per_agent_rows(B: int, N: int):
+    """``flat(arr, tail)``: ``arr`` broadcast to (B, N) + tail and laid out as (B N) + tail float64
+    rows, one per agent, as the filter kernels take their arguments."""
+
+    def flat(arr, tail):
+        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((B * N,) + tail), dtype=np.float64)
+
+    return flat
 
 
 @njit(cache=True, inline="always")
@@ -370,8 +380,7 @@ def backup_filter(
         p_o, vert = nb.p_o, np.zeros(M, dtype=np.bool_)
         clearance = np.broadcast_to((nb.b + margin)[..., None], (B, N, M))
 
-    def flat(arr, tail):
-        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
+    flat = per_agent_rows(B, N)
 
     kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
     args = (
@@ -484,8 +493,7 @@ def backup_filter_indexed(
     obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
     M = len(obstacles)
 
-    def flat(arr, tail):
-        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
+    flat = per_agent_rows(B, N)
 
     kernel = _filter_indexed_par if L >= PARALLEL_FROM else _filter_indexed_ser
     args = (

@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.safety.backup import per_agent_rows
 from swarmfield.safety.smallqp import solve_row
 
 __all__ = ["pairwise_filter_indexed", "PARALLEL_FROM"]
@@ -130,8 +131,7 @@ def pairwise_filter_indexed(
     obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
     M = len(obstacles)
 
-    def flat(arr, tail):
-        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((L,) + tail), dtype=np.float64)
+    flat = per_agent_rows(B, N)
 
     kernel = _all_par if L >= PARALLEL_FROM else _all_ser
     args = (
