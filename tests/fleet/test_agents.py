@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 
@@ -13,13 +14,40 @@ pytest.importorskip("zenoh")
 
 from swarmfield.engine.run import simulate  # noqa: E402
 from swarmfield.fleet.orchestrate import run_agents  # noqa: E402
+from swarmfield.ports import free_ports  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
 
 
+def _listening(port: int) -> socket.socket:
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", port))
+    sock.listen()
+    return sock
+
+
 @pytest.mark.heavy
-def test_lockstep_case1_with_five_processes_is_swarmfield_run():
+def test_lockstep_case1_with_five_processes_is_swarmfield_run(monkeypatch):
+    """Also: the first draw of ports has one taken (as an outgoing connection can take it between
+    the draw and the bind); the agents start again on a second draw."""
+    import swarmfield.fleet.orchestrate as orchestrate
+
+    draws, held = [], []
+
+    def draw(count, host):
+        base = free_ports(count, host)
+        if not draws:
+            held.append(_listening(base + count - 1))  # the observer's
+        draws.append(base)
+        return base
+
+    monkeypatch.setattr(orchestrate, "free_ports", draw)
     sets = ["controller.sample_period=0.01"]
-    fleet = run_agents(load_scenario("case1", sets), lockstep=True)
+    try:
+        fleet = run_agents(load_scenario("case1", sets), lockstep=True)
+    finally:
+        for sock in held:
+            sock.close()
+    assert len(draws) == 2
     ref = simulate(load_scenario("case1", sets))
     np.testing.assert_allclose(fleet.result.positions, ref.positions, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fleet.result.velocities, ref.velocities, rtol=0, atol=1e-9)
@@ -94,4 +122,20 @@ def test_bad_agents_input_is_one_line_and_starts_nothing(tmp_path, capsys, monke
     assert main(["agents", "case1", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0] and "Traceback" not in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.heavy
+def test_a_port_in_use_given_with_port_is_one_line(tmp_path, capsys, monkeypatch):
+    from swarmfield.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    base = free_ports(6)
+    sock = _listening(base + 2)  # agent 2's: its process starts, finds it taken and exits
+    try:
+        assert main(["agents", "case1", "--port", str(base)]) == 2
+    finally:
+        sock.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--port" in err[0] and f"agent 2's tcp/127.0.0.1:{base + 2} is in use" in err[0], err
     assert list(tmp_path.iterdir()) == []

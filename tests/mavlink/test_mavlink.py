@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -17,6 +16,7 @@ pytest.importorskip("pymavlink")
 from swarmfield.engine.run import simulate  # noqa: E402
 from swarmfield.mavlink.protocol import VELOCITY_ONLY, from_ned, to_ned  # noqa: E402
 from swarmfield.metrics.summary import summary  # noqa: E402
+from swarmfield.ports import free_ports  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
 
 PLANT = ["--set", "swarm.vehicle=multirotor", "--set", "controller.sample_period=0.02"]
@@ -24,25 +24,7 @@ PLANT = ["--set", "swarm.vehicle=multirotor", "--set", "controller.sample_period
 
 def _ports(count: int) -> int:
     """A base port with ``count`` free UDP ports above it."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + count >= 65535:
-            continue
-        try:
-            held = []
-            for k in range(count):
-                u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                held.append(u)
-                u.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for u in held:
-                u.close()
-    raise RuntimeError("no free ports")
+    return free_ports(count, kind="udp")
 
 
 def _cli(*args):

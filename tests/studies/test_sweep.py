@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ import pytest
 from helpers import under_a_terminal
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import scalar_types, scalars, summary
+from swarmfield.ports import free_ports
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.dataset import read_rows
 from swarmfield.studies.plan import plan_study, run_id, run_seed
@@ -306,9 +306,7 @@ def test_safety_map_killed_half_way_resumes_to_the_uninterrupted_rows_and_maps(t
 
 
 def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_ports(1)
 
 
 @pytest.mark.heavy

@@ -30,11 +30,15 @@ from swarmfield.registry import INTEGRATORS
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 
-__all__ = ["Agent", "main", "MEET_WITHIN"]
+__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN"]
 
 #: Seconds an agent waits to hear from every other before its first tick (N processes start, and
 #: load their kernels, on however many cores there are).
 MEET_WITHIN = 300.0
+
+#: The exit code of an agent whose listening port was taken before it could bind it (``EX_TEMPFAIL``:
+#: the orchestrator tries again on fresh ports).
+PORT_TAKEN = 75
 
 
 class Agent:
@@ -68,10 +72,6 @@ class Agent:
         self.go = False  # the observer's start
         self.received = np.zeros(self.n, dtype=np.int64)
         self.ages: list[float] = []
-        endpoints = spec["endpoints"]
-        self.config = wire.session_config(
-            [endpoints[self.i]], [e for j, e in enumerate(endpoints) if j != self.i] + spec["connect"]
-        )
 
     def _on_state(self, sample) -> None:
         j = wire.agent_of(sample.key_expr)
@@ -151,49 +151,44 @@ class Agent:
             )  # fmt: skip
         return xs, vs
 
-    def run(self) -> dict:
-        import zenoh
-
-        session = zenoh.open(self.config)
-        try:
-            self.pub_state = session.declare_publisher(wire.state_key(self.swarm, self.i))
-            pub_record = session.declare_publisher(wire.record_key(self.swarm, self.i))
-            pub_done = session.declare_publisher(wire.done_key(self.swarm, self.i))
-            session.declare_subscriber(wire.all_states(self.swarm), self._on_state)
-            session.declare_subscriber(wire.go_key(self.swarm), self._on_go)
-            self._meet()
-            ticks = -(-self.steps // self.hold)
-            start = time.monotonic()
-            for k in range(ticks + 1):
-                n0 = k * self.hold
-                t = n0 * self.scn.dt
-                if not self.lockstep:
-                    wait = start + t - time.monotonic()
-                    if wait > 0:
-                        time.sleep(wait)
-                self._publish_state(k, t)
-                if self.lockstep:
-                    self._barrier(k)
-                x, v = self._view(k, t)
-                a = self.controller.command(x, v, t)[self.i]
-                if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
-                    me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
-                    pub_record.put(wire.dumps({"k": k, "x": me[0], "v": me[1], "a": a.tolist()}))
-                    break
-                xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
-                pub_record.put(wire.dumps({"k": k, "x": xs, "v": vs, "a": a.tolist()}))
-            summary = {
-                "agent": self.i,
-                "events": self.events,
-                "received": self.received.tolist(),
-                "ticks": ticks + 1,
-                "ages": self.ages,
-            }
-            pub_done.put(wire.dumps(summary))
-            time.sleep(0.3)  # let the last messages leave before the session closes
-            return summary
-        finally:
-            session.close()
+    def run(self, session) -> dict:
+        """Fly on the open Zenoh ``session`` (:func:`open_session`); the summary it also publishes."""
+        self.pub_state = session.declare_publisher(wire.state_key(self.swarm, self.i))
+        pub_record = session.declare_publisher(wire.record_key(self.swarm, self.i))
+        pub_done = session.declare_publisher(wire.done_key(self.swarm, self.i))
+        session.declare_subscriber(wire.all_states(self.swarm), self._on_state)
+        session.declare_subscriber(wire.go_key(self.swarm), self._on_go)
+        self._meet()
+        ticks = -(-self.steps // self.hold)
+        start = time.monotonic()
+        for k in range(ticks + 1):
+            n0 = k * self.hold
+            t = n0 * self.scn.dt
+            if not self.lockstep:
+                wait = start + t - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+            self._publish_state(k, t)
+            if self.lockstep:
+                self._barrier(k)
+            x, v = self._view(k, t)
+            a = self.controller.command(x, v, t)[self.i]
+            if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
+                me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
+                pub_record.put(wire.dumps({"k": k, "x": me[0], "v": me[1], "a": a.tolist()}))
+                break
+            xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
+            pub_record.put(wire.dumps({"k": k, "x": xs, "v": vs, "a": a.tolist()}))
+        summary = {
+            "agent": self.i,
+            "events": self.events,
+            "received": self.received.tolist(),
+            "ticks": ticks + 1,
+            "ages": self.ages,
+        }
+        pub_done.put(wire.dumps(summary))
+        time.sleep(0.3)  # let the last messages leave before the session closes
+        return summary
 
     def _meet(self) -> None:
         """Ready beacons until every agent has heard every other: then no first state can be missed
@@ -213,9 +208,30 @@ class Agent:
         self.heard[:] = time.time()
 
 
+def open_session(spec: dict):
+    """The agent's Zenoh peer: listening on its own endpoint, connected to every other's and the ``connect`` ones."""
+    import zenoh
+
+    i, endpoints = int(spec["index"]), spec["endpoints"]
+    others = [e for j, e in enumerate(endpoints) if j != i]
+    return zenoh.open(wire.session_config([endpoints[i]], others + spec["connect"]))
+
+
 def main(argv: list[str] | None = None) -> int:
+    import zenoh
+
     spec = json.loads((sys.argv[1:] if argv is None else argv)[0])
-    Agent(spec).run()
+    # the port is bound first, before the scenario and kernels load: a taken one fails in a moment
+    try:
+        session = open_session(spec)
+    except zenoh.ZError as exc:
+        if "Address already in use" not in str(exc):
+            raise
+        return PORT_TAKEN  # the orchestrator says so, in one line
+    try:
+        Agent(spec).run(session)
+    finally:
+        session.close()
     return 0
 
 

@@ -18,7 +18,6 @@ keeps its last state, at rest, from then on, which is also how its neighbours se
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -34,37 +33,23 @@ from swarmfield.engine.budget import step_count
 from swarmfield.engine.stepper import Controller, Replay, sampled
 from swarmfield.errors import ScenarioError
 from swarmfield.fleet import wire
+from swarmfield.fleet.agent import PORT_TAKEN
+from swarmfield.ports import free_ports
 from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import scenario_to_yaml
 
-__all__ = ["FleetRun", "run_agents", "free_ports", "TRANSPORTS"]
+__all__ = ["FleetRun", "run_agents", "TRANSPORTS", "LAUNCH_TRIES"]
 
 #: The transports ``swarmfield agents`` knows.
 TRANSPORTS = ("zenoh",)
 
+#: How many times the agents are started on fresh ports when one of theirs was taken meanwhile.
+LAUNCH_TRIES = 4
 
-def free_ports(count: int, host: str = "127.0.0.1") -> int:
-    """A base port with ``count`` free TCP ports from it."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind((host, 0))
-            base = s.getsockname()[1]
-        if base + count >= 65535:
-            continue
-        held = []
-        try:
-            for k in range(count):
-                sock = socket.socket()
-                held.append(sock)
-                sock.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for sock in held:
-                sock.close()
-    raise OSError("no run of free ports found")
+
+class _PortTaken(Exception):
+    """A listening port was taken between the draw and the bind."""
 
 
 @dataclass
@@ -106,16 +91,44 @@ def run_agents(
         if not 0 <= j < n:
             raise ScenarioError("--kill", f"agent {j} is not in 0..{n - 1}")
     swarm = swarm or scn.name
-    base = free_ports(n + 1, host) if base_port is None else base_port
-    endpoints = [f"tcp/{host}:{base + i}" for i in range(n)]
-    observer_endpoint = f"tcp/{host}:{base + n}"
-    import zenoh
-
     arrays = build_swarm(scn)
     # the agents' kernels compiled once, here, into the cache they load (N compiling at once would
     # take the cores for minutes on a cold cache)
     Controller(scn, arrays.positions, arrays.velocities).command(arrays.positions, arrays.velocities, 0.0)
+    with tempfile.TemporaryDirectory(prefix="swarmfield-agents-") as folder:
+        path = Path(folder) / "scenario.yaml"
+        path.write_text(scenario_to_yaml(scn))
+        for attempt in range(LAUNCH_TRIES):
+            base = free_ports(n + 1, host) if base_port is None else base_port
+            try:
+                records, done, killed = _fly(scn, path, swarm, lockstep, host, base, connect, timeout, kill, wall_limit)
+                break
+            except _PortTaken as exc:
+                if base_port is not None:
+                    raise ScenarioError(
+                        "--port", f"{exc} (agent i listens on PORT+i, the observer on PORT+N)"
+                    ) from None
+                if attempt == LAUNCH_TRIES - 1:
+                    raise RuntimeError(f"agents: {exc}, on {LAUNCH_TRIES} draws of free ports") from None
     steps = step_count(scn.duration, scn.dt)
+    hold = int(round(scn.controller.sample_period / scn.dt))
+    result = _replay(scn, arrays.positions, arrays.velocities, records, steps, hold)
+    agents = [done[i] for i in sorted(done)]
+    return FleetRun(result, agents, killed, None if lockstep else _measured(agents, killed, n, scn))
+
+
+def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, connect, timeout: float, kill, wall_limit):
+    """One launch of the agents on ports ``base ..``: their records, summaries and the killed.
+
+    Raises :class:`_PortTaken` when the observer's or an agent's port was in use, and
+    ``RuntimeError`` when an agent dies before the swarm has met (nothing flew: waiting on the
+    others would only run out their meeting time).
+    """
+    import zenoh
+
+    n = scn.n_agents
+    endpoints = [f"tcp/{host}:{base + i}" for i in range(n)]
+    observer_endpoint = f"tcp/{host}:{base + n}"
     hold = int(round(scn.controller.sample_period / scn.dt))
     records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}
     done: dict[int, dict] = {}
@@ -140,56 +153,66 @@ def run_agents(
             done[msg["agent"]] = msg
             lock.notify_all()
 
-    session = zenoh.open(wire.session_config([observer_endpoint], [*endpoints, *connect]))
+    try:
+        session = zenoh.open(wire.session_config([observer_endpoint], [*endpoints, *connect]))
+    except zenoh.ZError as exc:
+        if "Address already in use" in str(exc):
+            raise _PortTaken(f"the observer's {observer_endpoint} is in use") from None
+        raise
     procs: list[subprocess.Popen] = []
     killed: dict[int, float] = {}
-    with tempfile.TemporaryDirectory(prefix="swarmfield-agents-") as folder:
-        path = Path(folder) / "scenario.yaml"
-        path.write_text(scenario_to_yaml(scn))
-        try:
-            session.declare_subscriber(wire.all_states(swarm), on_state)
-            session.declare_subscriber(wire.all_records(swarm), on_record)
-            session.declare_subscriber(wire.all_done(swarm), on_done)
-            for i in range(n):
-                spec = {
-                    "index": i,
-                    "swarm": swarm,
-                    "scenario": str(path),
-                    "lockstep": lockstep,
-                    "timeout": timeout,
-                    "endpoints": endpoints,
-                    "connect": [observer_endpoint, *connect],
-                }
-                procs.append(subprocess.Popen([sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]))
-            go = session.declare_publisher(wire.go_key(swarm))
-            deadline = time.monotonic() + wall_limit
-            with lock:
-                while len(done) + len(killed) < n and time.monotonic() < deadline:
-                    if len(ready) == n and min(ready.values()) >= n - 1 and not all(records.values()):
-                        go.put(b"go")  # every agent heard every other, and this observer heard them all
-                    for j, t_kill in (kill or {}).items():
-                        if j in killed:
-                            continue
-                        k_now = max(records[j], default=-1)
-                        if k_now >= 0 and k_now * hold * scn.dt >= t_kill - 1e-9:
-                            procs[j].kill()
-                            killed[j] = k_now * hold * scn.dt
-                    for j, proc in enumerate(procs):
-                        if proc.poll() not in (None, 0) and j not in killed and j not in done:
-                            killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
-                    lock.wait(0.02)
-            if len(done) + len(killed) < n:
-                raise RuntimeError(f"agents: not every agent finished within {wall_limit:g} s")
-        finally:
-            for proc in procs:
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-            session.close()
-    result = _replay(scn, arrays.positions, arrays.velocities, records, steps, hold)
-    agents = [done[i] for i in sorted(done)]
-    return FleetRun(result, agents, killed, None if lockstep else _measured(agents, killed, n, scn))
+    met = False
+    try:
+        session.declare_subscriber(wire.all_states(swarm), on_state)
+        session.declare_subscriber(wire.all_records(swarm), on_record)
+        session.declare_subscriber(wire.all_done(swarm), on_done)
+        for i in range(n):
+            spec = {
+                "index": i,
+                "swarm": swarm,
+                "scenario": str(path),
+                "lockstep": lockstep,
+                "timeout": timeout,
+                "endpoints": endpoints,
+                "connect": [observer_endpoint, *connect],
+            }
+            procs.append(subprocess.Popen([sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]))
+        go = session.declare_publisher(wire.go_key(swarm))
+        deadline = time.monotonic() + wall_limit
+        with lock:
+            while len(done) + len(killed) < n and time.monotonic() < deadline:
+                if len(ready) == n and min(ready.values()) >= n - 1 and not all(records.values()):
+                    go.put(b"go")  # every agent heard every other, and this observer heard them all
+                met = met or any(records.values())
+                for j, t_kill in (kill or {}).items():
+                    if j in killed:
+                        continue
+                    k_now = max(records[j], default=-1)
+                    if k_now >= 0 and k_now * hold * scn.dt >= t_kill - 1e-9:
+                        procs[j].kill()
+                        killed[j] = k_now * hold * scn.dt
+                for j, proc in enumerate(procs):
+                    code = proc.poll()
+                    if code in (None, 0) or j in killed or j in done:
+                        continue
+                    if not met:  # before the first tick: a launch that failed, not an agent lost in flight
+                        for other in procs:
+                            other.kill()
+                        if code == PORT_TAKEN:
+                            raise _PortTaken(f"agent {j}'s {endpoints[j]} is in use")
+                        raise RuntimeError(f"agents: agent {j} exited with code {code} before the swarm met")
+                    killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
+                lock.wait(0.02)
+        if len(done) + len(killed) < n:
+            raise RuntimeError(f"agents: not every agent finished within {wall_limit:g} s")
+    finally:
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        session.close()
+    return records, done, killed
 
 
 def _replay(scn, x0, v0, records, steps: int, hold: int) -> SimulationResult:
