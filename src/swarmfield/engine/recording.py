@@ -14,7 +14,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from swarmfield.metrics.sample import Samples
 from swarmfield.results.result import TABLE_FIELDS, trajectory_table
@@ -190,6 +189,8 @@ class Recorder:
         arrays = {key: np.stack([vals[key] for _, vals in self.buffer]) for key in self.fields}
         table = trajectory_table(t, agents, arrays).replace_schema_metadata(self.metadata)
         if self.writer is None:
+            import pyarrow.parquet as pq  # lazy: only a streamed run writes parquet
+
             self.writer = pq.ParquetWriter(str(self.stream_to), table.schema)
         self.writer.write_table(table)
         self.buffer = []

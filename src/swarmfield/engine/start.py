@@ -11,7 +11,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from swarmfield.errors import SwarmfieldWarning
 
@@ -34,6 +33,8 @@ def start_problems(x, c, b, obstacles, geometry=None) -> list[str]:
     out = []
     n = len(x)
     if n >= 2:
+        from scipy.spatial import cKDTree  # lazy: the start of every process
+
         pairs = cKDTree(x).query_pairs(r=float(np.max(c)), output_type="ndarray")
         if len(pairs):
             d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)

@@ -42,7 +42,6 @@ from typing import Annotated
 
 import numpy as np
 from pydantic import Field
-from scipy.spatial import cKDTree
 
 from swarmfield.config.types import StrictModel
 from swarmfield.errors import ScenarioError
@@ -145,6 +144,8 @@ def check_shapes(scn, label: str) -> None:
                 raise ScenarioError(f"{where}.assign", "applies to offsets, lattice and ring (slots), not to a spacing")
             continue
         slots = slot_offsets(shape, n)
+        from scipy.spatial import cKDTree  # lazy: scipy.spatial is 0.4 s of every process's start
+
         close = sorted(cKDTree(slots).query_pairs(np.nextafter(c, 0.0)))
         if close:
             a, b = close[0]

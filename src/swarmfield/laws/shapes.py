@@ -31,7 +31,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from swarmfield.config.swarm import Lattice
 from swarmfield.scenario.generators import lattice_formation
@@ -79,6 +78,8 @@ def assign_slots(reference: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """
     ref = reference - reference.mean(axis=0)
     cost = np.einsum("ik,ik->i", ref, ref)[:, None] - 2.0 * ref @ slots.T + np.einsum("jk,jk->j", slots, slots)[None]
+    from scipy.optimize import linear_sum_assignment  # lazy: the start of every process
+
     rows, cols = linear_sum_assignment(cost)
     return slots[cols[np.argsort(rows)]]
 

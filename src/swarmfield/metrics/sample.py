@@ -17,7 +17,6 @@ from typing import Any, Protocol
 
 import numpy as np
 from numba import njit, prange
-from scipy.spatial import cKDTree
 
 from swarmfield.scenario.targets import target_velocities
 from swarmfield.sensing.neighbourhood import k_nearest
@@ -106,6 +105,8 @@ def _pair_scan(x, c, inside):  # pragma: no cover - compiled
 def _pairs_by_tree(x: np.ndarray, c: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(i, j), j != i, with |x_i - x_j| < c_i for the agents ``rows`` of one instant x (N, 3)."""
     alive = np.flatnonzero(np.isfinite(x).all(axis=1))  # vanished agents (NaN) are nobody's neighbour
+    from scipy.spatial import cKDTree  # lazy: the start of every process
+
     found = cKDTree(x[alive]).query_ball_point(x[rows], r=np.nextafter(c[rows], 0.0))
     i = np.repeat(rows, [len(f) for f in found])
     j = alive[np.concatenate([np.asarray(f, dtype=np.int64) for f in found])] if len(i) else np.zeros(0, np.int64)

@@ -22,7 +22,6 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from swarmfield.metrics.base import Metric, MetricContext
 from swarmfield.metrics.distances import LeastPair
@@ -180,6 +179,8 @@ class SweptApproach(Metric):
         near = np.flatnonzero(ok & (nd0 <= radius))
         if len(near) < 2:
             return
+        from scipy.spatial import cKDTree  # lazy: the start of every process
+
         pairs = near[cKDTree(x0[near]).query_pairs(radius, output_type="ndarray")]
         if not len(pairs):
             return

@@ -17,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from swarmfield.errors import ScenarioError
 
@@ -34,6 +33,8 @@ def _pad(a: np.ndarray, what: str) -> np.ndarray:
 
 
 def _columns(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import pyarrow.parquet as pq  # lazy: only a start file reads parquet
+
     table = pq.read_table(path)
     names = set(table.column_names)
     if not {"x", "y"} <= names:
