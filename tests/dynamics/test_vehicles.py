@@ -267,3 +267,31 @@ def test_a_fixed_wing_given_too_slow_explicit_velocities_names_them(one_line_err
         ],
         "swarm.velocities",
     )
+
+
+def test_mixed_vehicles_in_gusts_fly_the_same_whatever_order_the_engine_keeps():
+    """A compiled law keeps a large swarm in cell order: each agent's vehicle parameters and gust
+    go with it (the reference engine keeps agent order), so the two runs are the same numbers."""
+
+    def scn(engine: str):
+        box = {"count": 300, "size": [200, 200, 0], "min_separation": 3, "velocity": [15, 0, 0], "velocity_noise": 1}
+        return parse_scenario(
+            {
+                "duration": 0.3,
+                "dt": 0.01,
+                "seed": 3,
+                "swarm": {
+                    "formation": {"groups": [{"random": box}, {"random": {**box, "center": [0, 0, 50]}}]},
+                    "vehicle": [{"type": "multirotor"}, {"type": "fixed_wing", "min_airspeed": 10}],
+                    "security_distance": 1.0,
+                    "max_acceleration": 10.0,
+                },
+                "controller": {"law": "olfati_saber", "k": 1.0, "engine": engine},
+                "targets": [{"velocity": [15, 0, 0]}],
+                "wind": {"velocity": [1, 0, 0], "gusts": {"intensity": [1, 1, 0.2], "time_constant": [1, 1, 1]}},
+            }
+        )
+
+    kept, agent_order = simulate(scn("auto")), simulate(scn("reference"))
+    np.testing.assert_allclose(kept.positions, agent_order.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(kept.velocities, agent_order.velocities, rtol=0, atol=1e-9)

@@ -42,6 +42,15 @@ class WindField:
     sigma: np.ndarray
     phi: np.ndarray
     gust: np.ndarray | None
+    #: Where the agents are kept in another order, the agent at each place (None: agent order).
+    #: The draws are made in agent order and follow the agents, so the order changes no number.
+    ids: np.ndarray | None = None
+
+    def permute(self, perm: np.ndarray) -> None:
+        """Reorder like the state: new place k holds the agent of old place perm[k]."""
+        if self.gust is not None:
+            self.gust = np.ascontiguousarray(self.gust[:, perm])
+        self.ids = perm if self.ids is None else self.ids[perm]
 
     def now(self) -> np.ndarray:
         """w at every agent, m/s: (3,) without gusts, else (B, N, 3)."""
@@ -51,7 +60,10 @@ class WindField:
         """Advance the gusts by one step; return their change (B, N, 3), or None without gusts."""
         if self.gust is None:
             return None
-        new = self.phi * self.gust + self.sigma * np.sqrt(1.0 - self.phi**2) * rng.standard_normal(self.gust.shape)
+        xi = rng.standard_normal(self.gust.shape)
+        if self.ids is not None:
+            xi = xi[:, self.ids]
+        new = self.phi * self.gust + self.sigma * np.sqrt(1.0 - self.phi**2) * xi
         change = new - self.gust
         self.gust = new
         return change

@@ -40,6 +40,13 @@ class Plant:
                 raise ScenarioError(where, f"agent {i}, {problem[1]}")
         return cls(veh, wind)
 
+    def permute(self, perm: np.ndarray) -> None:
+        """Reorder like the state (the simulator keeps a compiled law's agents in cell order): the
+        vehicles' parameters and the gusts follow their agents."""
+        self.vehicles = self.vehicles.permuted(perm)
+        if self.wind is not None:
+            self.wind.permute(perm)
+
     def _wind_now(self) -> np.ndarray:
         return np.zeros(3) if self.wind is None else self.wind.now()
 

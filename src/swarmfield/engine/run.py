@@ -256,6 +256,8 @@ def _reorder(run: _Run) -> None:
     run.held = None if run.held is None else run.held[:, perm]
     run.c, run.b = run.c[:, perm], run.b[:, perm]
     run.loop.permute(perm)
+    if run.plant is not None:
+        run.plant.permute(perm)
     for obs in run.observers:
         if hasattr(obs, "permute"):
             obs.permute(perm)

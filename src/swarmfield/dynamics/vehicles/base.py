@@ -80,6 +80,19 @@ class VehicleArrays:
     def mask(self, k: int) -> np.ndarray:
         return self.index == k
 
+    def permuted(self, perm: np.ndarray) -> VehicleArrays:
+        """The arrays for the agents reordered as ``perm`` (new agent k is old agent perm[k]):
+        each model's columns follow its agents."""
+        rank = np.empty(len(self.index), dtype=np.int64)  # each agent's place among its model's
+        for k in range(len(self.models)):
+            where = np.flatnonzero(self.index == k)
+            rank[where] = np.arange(len(where))
+        index = self.index[perm]
+        columns = tuple(
+            {name: col[rank[perm[index == k]]] for name, col in cols.items()} for k, cols in enumerate(self.columns)
+        )
+        return VehicleArrays(self.models, index, columns)
+
 
 def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
     """Per-agent arrays from one vehicle spec per group (``sizes`` agents each)."""
