@@ -41,27 +41,35 @@ def all_threads():
 # The kernels most tests, and the commands they start, load: compiled once, before the workers start.
 # Numba compiles a kernel on first use in each process that finds it missing from the cache; on a
 # fresh install every worker and every command a test starts would compile the same kernels at once
-# (a cold `swarmfield run case1` is about 50 s of compiling, against 4 s warm). Two processes, each
-# its own set of kernels, so that both cores work and nothing is compiled twice.
+# (a cold `swarmfield run case1` is about 50 s of compiling, against 4 s warm). Two processes, so
+# that both cores work. A kernel both need is compiled by the first to reach it, and the other then
+# finds it in the cache: so the first compiles the compiled laws and the k nearest first, while the
+# second compiles the filters on the reference engine, which needs neither, and only then the
+# in-place filter on the compiled laws.
 _WARM = (
-    # the thesis law: fused all-pairs blocks, the sampled loop, the cell list at scale; the metrics
+    # the compiled laws and the k nearest; the thesis law: fused all-pairs blocks, the sampled loop;
+    # the metrics
     """
 from swarmfield import load_scenario, simulate
 from swarmfield.metrics.summary import summary
-for sets in (["duration=0.05"], ["duration=0.05", "controller.sample_period=0.01"],
-             ["duration=0.003", "swarm.formation.ring.count=3000", "swarm.formation.ring.radius=1000"],
-             ["duration=0.05", "controller.law=olfati_saber"], ["duration=0.05", "controller.law=reynolds"],
+for sets in (["duration=0.05", "controller.law=olfati_saber"], ["duration=0.05", "controller.law=reynolds"],
              ["duration=0.003", "controller.law=gradient_apf", "swarm.formation.ring.count=1500",
-              "swarm.formation.ring.radius=300"]):
+              "swarm.formation.ring.radius=300"],
+             ["duration=0.05"], ["duration=0.05", "controller.sample_period=0.01"]):
     summary(simulate(load_scenario("case1", sets)))
 """,
-    # the filter (in place and gathered), sensing, vehicles
+    # the filters on the reference engine (numpy laws), the thesis law's cell list at scale, then
+    # the filter in place on the compiled laws, sensing, vehicles
     """
 from swarmfield import load_scenario, simulate
 from swarmfield.metrics.summary import summary
 cbf = ["duration=0.05", "controller.safety=cbf"]
-for sets in (cbf, cbf + ["controller.law=olfati_saber", "controller.cbf.form=braking"],
-             cbf + ["controller.cbf.form=exponential"], cbf + ["sensing={position_noise: 0.05}"],
+ref = ["controller.engine=reference"]
+for sets in (cbf + ref, cbf + ref + ["controller.cbf.form=braking"], cbf + ref + ["controller.cbf.form=exponential"],
+             cbf + ["sensing={position_noise: 0.05}"],
+             ["duration=0.003", "swarm.formation.ring.count=3000", "swarm.formation.ring.radius=1000"],
+             cbf, cbf + ["controller.law=olfati_saber", "controller.cbf.form=braking"],
+             cbf + ["controller.cbf.form=exponential"],
              cbf + ["swarm.formation.ring.count=600", "swarm.formation.ring.radius=60", "duration=0.002"],
              ["duration=0.05", "swarm.vehicle=multirotor"], ["duration=0.05", "sensing={latency: 2}"]):
     summary(simulate(load_scenario("case1", sets)))

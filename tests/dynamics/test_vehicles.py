@@ -269,12 +269,14 @@ def test_a_fixed_wing_given_too_slow_explicit_velocities_names_them(one_line_err
     )
 
 
-def test_mixed_vehicles_in_gusts_fly_the_same_whatever_order_the_engine_keeps():
-    """A compiled law keeps a large swarm in cell order: each agent's vehicle parameters and gust
-    go with it (the reference engine keeps agent order), so the two runs are the same numbers."""
+@pytest.mark.parametrize("law", ["olfati_saber", "thesis"])
+def test_mixed_vehicles_in_gusts_fly_the_same_whatever_order_the_engine_keeps(law):
+    """A compiled law keeps a large swarm in cell order (the sensed loop's, and the fused thesis law
+    on the cell list): each agent's vehicle parameters and gust go with it (the reference engine
+    keeps agent order), so the two runs are the same numbers."""
 
     def scn(engine: str):
-        box = {"count": 300, "size": [200, 200, 0], "min_separation": 3, "velocity": [15, 0, 0], "velocity_noise": 1}
+        box = {"count": 600, "size": [200, 200, 0], "min_separation": 3, "velocity": [15, 0, 0], "velocity_noise": 1}
         return parse_scenario(
             {
                 "duration": 0.3,
@@ -286,12 +288,25 @@ def test_mixed_vehicles_in_gusts_fly_the_same_whatever_order_the_engine_keeps():
                     "security_distance": 1.0,
                     "max_acceleration": 10.0,
                 },
-                "controller": {"law": "olfati_saber", "k": 1.0, "engine": engine},
+                "controller": {"law": law, "k": 1.0, "engine": engine},
                 "targets": [{"velocity": [15, 0, 0]}],
                 "wind": {"velocity": [1, 0, 0], "gusts": {"intensity": [1, 1, 0.2], "time_constant": [1, 1, 1]}},
             }
         )
 
     kept, agent_order = simulate(scn("auto")), simulate(scn("reference"))
+    ran = kept.scenario.controller  # the fused thesis law on the cell list; the sensed loop's compiled law
+    assert (ran.engine, ran.neighbour_search) == (
+        ("fused", "cell_list") if law == "thesis" else ("auto", "brute_force")
+    )
     np.testing.assert_allclose(kept.positions, agent_order.positions, rtol=0, atol=1e-9)
     np.testing.assert_allclose(kept.velocities, agent_order.velocities, rtol=0, atol=1e-9)
+
+
+def test_one_vehicle_for_a_swarm_of_groups_flies_every_group():
+    from swarmfield.config.swarm import VehicleSpec
+
+    veh = build_vehicles([VehicleSpec(type="multirotor", tau=0.5)], [100, 100])
+    assert len(veh.index) == 200 and len(veh.columns[0]["tau"]) == 200 and (veh.table[:, 0] == 0.5).all()
+    res = simulate(load_scenario("head_on", ["swarm.vehicle={type: multirotor, tau: 0.5}", "duration=0.5"]))
+    assert np.isfinite(res.positions).all() and res.positions.shape[1] == 200

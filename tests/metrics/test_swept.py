@@ -73,3 +73,30 @@ def test_the_tree_path_equals_all_pairs_and_is_never_above_the_sampled_minimum(m
     iu = np.triu_indices(n, 1)
     d, _ = swept.chord_approach(r[:-1][:, iu[0], iu[1]], r[1:][:, iu[0], iu[1]])
     assert brute.swept_min_distance == pytest.approx(d.min(), rel=1e-12)
+
+
+def test_the_cell_path_on_a_lattice_of_ties_and_many_violations_equals_all_pairs(monkeypatch):
+    """A 20 x 20 lattice 0.9 m apart (c = 1 m), flying as one: 760 violating pairs (more than the
+    kernel's first room for them) and distances tied across the lattice at the start."""
+    g = np.arange(20) * 0.9
+    x = np.array([[a, b, 0.0] for a in g for b in g])
+    over = [
+        "swarm.formation=null",
+        f"swarm.positions={x.tolist()}",
+        f"swarm.velocities={np.tile([2.0, 0.0, 0.0], (400, 1)).tolist()}",
+        "duration=0.1",
+        "dt=0.02",
+        "integrator=euler",
+        "controller.repulsive=null",
+    ]
+    res = simulate(load_scenario("case1", over))
+    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 10**6)
+    brute = summary(res)
+    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 1)
+    cells = summary(res)
+    for key in swept.SweptApproach.keys:
+        assert getattr(cells, key) == getattr(brute, key), key
+    assert len(cells.swept_violating_pairs) == 2 * 20 * 19
+    # the start's least distance is tied between many pairs (the lattice's rows are alike)
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(400, 1)]
+    assert (d == d.min()).sum() > 1

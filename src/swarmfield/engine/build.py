@@ -43,7 +43,7 @@ def fused_applies(scn) -> bool:
         return False
     if ctl.neighbour_search not in ("brute_force", "cell_list"):
         return False
-    if not scn.point_masses_in_still_air or scn.shaped_obstacles:  # compiled: point masses, point obstacles
+    if scn.shaped_obstacles:  # compiled: point obstacles (any vehicles and wind: the plant runs around the law)
         return False
     builtin = {"norm": saturate_norm, "component": saturate_component}
     if builtin.get(ctl.saturation) is None or SATURATIONS.get(ctl.saturation) is not builtin[ctl.saturation]:
@@ -112,8 +112,8 @@ def make_loop(scn, **params):
             raise ScenarioError(
                 "controller.engine",
                 "fused needs law 'thesis' without a safety filter, velocity targets (not waypoints), neighbour_search "
-                "'brute_force' or 'cell_list', built-in potentials, saturation 'norm' or 'component', "
-                "point-mass vehicles and no wind",
+                "'brute_force' or 'cell_list', built-in potentials, saturation 'norm' or 'component' "
+                "and point obstacles",
             )
         if search == "cell_list" or (engine == "auto" and large):
             return FusedCellLoop(

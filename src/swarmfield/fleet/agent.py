@@ -17,6 +17,7 @@ clock on one machine) and the states that never arrived are measured. Either way
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
@@ -50,6 +51,7 @@ class Agent:
         self.lockstep = bool(spec["lockstep"])
         self.timeout = float(spec["timeout"])
         self.scn = load_scenario(spec["scenario"])
+        self.summary_path = spec.get("summary")  # where the orchestrator reads the summary and records
         arrays = build_swarm(self.scn)
         self.n = arrays.n
         self.controller = Controller(self.scn, arrays.positions, arrays.velocities)
@@ -160,6 +162,7 @@ class Agent:
         session.declare_subscriber(wire.go_key(self.swarm), self._on_go)
         self._meet()
         ticks = -(-self.steps // self.hold)
+        records: dict[int, dict] = {}  # what it flew, also kept for the summary file
         start = time.monotonic()
         for k in range(ticks + 1):
             n0 = k * self.hold
@@ -175,10 +178,12 @@ class Agent:
             a = self.controller.command(x, v, t)[self.i]
             if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
                 me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
-                pub_record.put(wire.dumps({"k": k, "x": me[0], "v": me[1], "a": a.tolist()}))
+                records[k] = {"k": k, "x": me[0], "v": me[1], "a": a.tolist()}
+                pub_record.put(wire.dumps(records[k]))
                 break
             xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
-            pub_record.put(wire.dumps({"k": k, "x": xs, "v": vs, "a": a.tolist()}))
+            records[k] = {"k": k, "x": xs, "v": vs, "a": a.tolist()}
+            pub_record.put(wire.dumps(records[k]))
         summary = {
             "agent": self.i,
             "events": self.events,
@@ -187,6 +192,13 @@ class Agent:
             "ages": self.ages,
         }
         pub_done.put(wire.dumps(summary))
+        if self.summary_path is not None:
+            # the parent reads this once the process has exited: the last messages before a session
+            # closes are not certain to leave it (a starved process), a file is
+            tmp = f"{self.summary_path}.tmp"
+            with open(tmp, "w") as f:
+                json.dump({**summary, "records": list(records.values())}, f)
+            os.replace(tmp, self.summary_path)
         time.sleep(0.3)  # let the last messages leave before the session closes
         return summary
 

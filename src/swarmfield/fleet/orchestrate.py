@@ -161,6 +161,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         raise
     procs: list[subprocess.Popen] = []
     killed: dict[int, float] = {}
+    files: set[int] = set()  # the agents whose summary file was read
     met = False
     try:
         session.declare_subscriber(wire.all_states(swarm), on_state)
@@ -175,12 +176,13 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 "timeout": timeout,
                 "endpoints": endpoints,
                 "connect": [observer_endpoint, *connect],
+                "summary": str(path.parent / f"agent-{i}.json"),
             }
             procs.append(subprocess.Popen([sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]))
         go = session.declare_publisher(wire.go_key(swarm))
         deadline = time.monotonic() + wall_limit
         with lock:
-            while len(done) + len(killed) < n and time.monotonic() < deadline:
+            while len(files) + len(killed) < n and time.monotonic() < deadline:
                 if len(ready) == n and min(ready.values()) >= n - 1 and not all(records.values()):
                     go.put(b"go")  # every agent heard every other, and this observer heard them all
                 met = met or any(records.values())
@@ -193,7 +195,11 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         killed[j] = k_now * hold * scn.dt
                 for j, proc in enumerate(procs):
                     code = proc.poll()
-                    if code in (None, 0) or j in killed or j in done:
+                    if code is None or j in killed or j in files:
+                        continue
+                    if code == 0:  # finished: its file has what it flew, whichever messages arrived
+                        files.add(j)
+                        _read_summary(path.parent / f"agent-{j}.json", j, records, done)
                         continue
                     if not met:  # before the first tick: a launch that failed, not an agent lost in flight
                         for other in procs:
@@ -203,7 +209,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         raise RuntimeError(f"agents: agent {j} exited with code {code} before the swarm met")
                     killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
                 lock.wait(0.02)
-        if len(done) + len(killed) < n:
+        if len(files) + len(killed) < n:
             raise RuntimeError(f"agents: not every agent finished within {wall_limit:g} s")
     finally:
         for proc in procs:
@@ -213,6 +219,17 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 proc.kill()
         session.close()
     return records, done, killed
+
+
+def _read_summary(path: Path, j: int, records: dict, done: dict) -> None:
+    """Agent j's summary and records from the file it wrote as it finished (none: it is a failure)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        raise RuntimeError(f"agents: agent {j} exited without its summary ({path.name})") from None
+    for rec in data.pop("records"):
+        records[j][rec["k"]] = rec
+    done[j] = data
 
 
 def _replay(scn, x0, v0, records, steps: int, hold: int) -> SimulationResult:

@@ -11,9 +11,9 @@ distance over the step is exact for those chords:
 The chord differs from the flown path by O(|a| dt^2), so ``swept_min_distance`` is exact to that
 order, and never above ``min_distance``. Candidate pairs only: a pair whose chord approach can
 beat m (the step's least endpoint distance) or c_max is within m + 2 D, or c_max + 2 D, at t_n,
-where D is the step's largest displacement of one agent (|dr| <= 2 D); found with a k-d tree on
-the agents whose nearest neighbour is that close above :data:`BRUTE_FORCE_UP_TO` agents, by all
-pairs below.
+where D is the step's largest displacement of one agent (|dr| <= 2 D); found with a compiled cell
+list on the agents whose nearest neighbour is that close above :data:`BRUTE_FORCE_UP_TO` agents, by
+all pairs below (both compiled, each pair's least taken first in step order, then (i, j) order).
 """
 
 from __future__ import annotations
@@ -93,6 +93,109 @@ def _chord_scan(x, pi, pj, thr, bad):  # pragma: no cover - compiled
     return least, at_n, at_k, at_s, margin
 
 
+@njit(cache=True)
+def _cell_step(x0, x1, nd0, c, bad_i, bad_j):  # pragma: no cover - compiled
+    """One step of a large swarm (:meth:`SweptApproach._tree_step`), compiled: the candidate pairs
+    from a cell list of side R over the agents whose nearest neighbour is within R at t_n (R and
+    the candidates as the module docstring says), each pair's chord approach as
+    :func:`chord_approach` computes it, folded.
+
+    Returns the least distance (inf: no candidate), its pair (i < j; ties to the lowest (i, j)) and
+    s, the least d - max(c_i, c_j), and the number of pairs closer than max(c_i, c_j), written
+    into ``bad_i``, ``bad_j`` as far as they hold (the caller calls again with room for them all).
+    """
+    N = x0.shape[0]
+    ok = np.empty(N, dtype=np.bool_)
+    count = 0
+    D = 0.0
+    nd_min = math.inf
+    for i in range(N):
+        good = True
+        for d in range(3):
+            if not (math.isfinite(x0[i, d]) and math.isfinite(x1[i, d])):
+                good = False
+        ok[i] = good
+        if good:
+            count += 1
+            e0, e1, e2 = x1[i, 0] - x0[i, 0], x1[i, 1] - x0[i, 1], x1[i, 2] - x0[i, 2]
+            D = max(D, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+            nd_min = min(nd_min, nd0[i])
+    least, li, lj, ls, margin = math.inf, -1, -1, 0.0, math.inf
+    if count < 2:
+        return least, li, lj, ls, margin, 0
+    radius = max(nd_min, np.max(c)) + 2.0 * D
+    near = np.empty(count, dtype=np.int64)
+    M = 0
+    for i in range(N):
+        if ok[i] and nd0[i] <= radius:
+            near[M] = i
+            M += 1
+    near = near[:M]
+    if M < 2:
+        return least, li, lj, ls, margin, 0
+    # cells of side R over the near agents, as sorted keys (a pair within R is in adjacent cells)
+    lo = np.empty(3)
+    span = np.empty(3, dtype=np.int64)
+    for d in range(3):
+        lo[d] = math.inf
+        hi = -math.inf
+        for m in range(M):
+            lo[d] = min(lo[d], x0[near[m], d])
+            hi = max(hi, x0[near[m], d])
+        span[d] = int((hi - lo[d]) / radius) + 3  # a margin cell on each side
+    cell = np.empty((M, 3), dtype=np.int64)
+    key = np.empty(M, dtype=np.int64)
+    for m in range(M):
+        for d in range(3):
+            cell[m, d] = int((x0[near[m], d] - lo[d]) / radius) + 1
+        key[m] = (cell[m, 0] * span[1] + cell[m, 1]) * span[2] + cell[m, 2]
+    order = np.argsort(key, kind="mergesort")  # stable: within a cell, in agent order
+    skey = key[order]
+    n_bad = 0
+    cap = bad_i.shape[0]
+    r2 = radius * radius
+    for a in range(M):
+        i = near[a]
+        ca0, ca1, ca2 = cell[a, 0], cell[a, 1], cell[a, 2]
+        for o0 in range(-1, 2):
+            for o1 in range(-1, 2):
+                for o2 in range(-1, 2):
+                    k = ((ca0 + o0) * span[1] + (ca1 + o1)) * span[2] + (ca2 + o2)
+                    start = np.searchsorted(skey, k)
+                    for q in range(start, M):
+                        if skey[q] != k:
+                            break
+                        j = near[order[q]]
+                        if j <= i:
+                            continue
+                        a0 = x0[i, 0] - x0[j, 0]
+                        a1 = x0[i, 1] - x0[j, 1]
+                        a2 = x0[i, 2] - x0[j, 2]
+                        if a0 * a0 + a1 * a1 + a2 * a2 > r2:
+                            continue
+                        d0 = (x1[i, 0] - x1[j, 0]) - a0
+                        d1 = (x1[i, 1] - x1[j, 1]) - a1
+                        d2 = (x1[i, 2] - x1[j, 2]) - a2
+                        dd = d0 * d0 + d1 * d1 + d2 * d2
+                        s = 0.0
+                        if dd > 0:
+                            s = min(max(-(a0 * d0 + a1 * d1 + a2 * d2) / dd, 0.0), 1.0)
+                        r0 = a0 + s * d0
+                        r1 = a1 + s * d1
+                        rr = a2 + s * d2
+                        dist = math.sqrt(r0 * r0 + r1 * r1 + rr * rr)
+                        if dist < least or (dist == least and (i < li or (i == li and j < lj))):
+                            least, li, lj, ls = dist, i, j, s
+                        thr = max(c[i], c[j])
+                        margin = min(margin, dist - thr)
+                        if dist < thr:
+                            if n_bad < cap:
+                                bad_i[n_bad] = i
+                                bad_j[n_bad] = j
+                            n_bad += 1
+    return least, li, lj, ls, margin, n_bad
+
+
 class SweptApproach(Metric):
     """``swept_min_distance`` (m), ``swept_min_distance_time`` (s) and ``_pair``: the least distance of
     any pair along the steps' chords; ``swept_violation`` and ``swept_violating_pairs``: the pairs
@@ -121,6 +224,7 @@ class SweptApproach(Metric):
         # every pair (i < j) of a small swarm, made once rather than at every step
         self.all_pairs = np.triu_indices(ctx.N, 1) if ctx.N <= BRUTE_FORCE_UP_TO else None
         self.pairs: list[set] = [set() for _ in range(ctx.B)]
+        self._bad_room = (np.empty(256, dtype=np.int64), np.empty(256, dtype=np.int64))
         self.prev: tuple | None = None  # the last sample: (t, x (B, N, 3), nearest distances (B, N) or None)
 
     def permute(self, perm: np.ndarray) -> None:
@@ -166,45 +270,27 @@ class SweptApproach(Metric):
             self.pairs[int(b)].update(zip(lo.tolist(), hi.tolist()))
 
     def _tree_step(self, b, t0, t1, x0, x1, nd0, c, ids) -> None:
-        """One step of a large swarm: the candidate pairs from a k-d tree (see the module docstring).
+        """One step of a large swarm: the candidate pairs from a cell list (see the module docstring).
 
         A pair within R of each other at t_n has both agents' nearest-neighbour distances below R,
-        so the tree is built on those agents only (in a spread-out swarm, a few).
+        so the cells hold those agents only (in a spread-out swarm, a few); :func:`_cell_step`.
         """
-        ok = np.isfinite(x0).all(axis=1) & np.isfinite(x1).all(axis=1)
-        if ok.sum() < 2:
+        args = (np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(x1, dtype=np.float64),
+                np.ascontiguousarray(nd0, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64))  # fmt: skip
+        room = self._bad_room
+        least, i, j, s, margin, n_bad = _cell_step(*args, room[0], room[1])
+        if n_bad > len(room[0]):  # more violating pairs than room: again, with room for all
+            room = self._bad_room = (np.empty(2 * n_bad, dtype=np.int64), np.empty(2 * n_bad, dtype=np.int64))
+            least, i, j, s, margin, n_bad = _cell_step(*args, room[0], room[1])
+        if i < 0:
             return
-        D = float(np.max(np.linalg.norm(x1[ok] - x0[ok], axis=1)))
-        radius = max(float(np.min(nd0[ok])), float(np.max(c))) + 2.0 * D
-        near = np.flatnonzero(ok & (nd0 <= radius))
-        if len(near) < 2:
-            return
-        from scipy.spatial import cKDTree  # lazy: the start of every process
-
-        pairs = near[cKDTree(x0[near]).query_pairs(radius, output_type="ndarray")]
-        if not len(pairs):
-            return
-        i, j = pairs[:, 0], pairs[:, 1]
-        d, where = chord_approach((x0[i] - x0[j])[None, None], (x1[i] - x1[j])[None, None])
-        self._fold(np.array([b]), np.array([t0, t1]), d, where, i, j, np.maximum(c[i], c[j])[None], ids)
-
-    def _fold(self, bs, t, d, where, i, j, threshold, ids) -> None:
-        """Fold chord distances ``d`` (steps, len(bs), P) of pairs (i, j), with their thresholds
-        max(c_i, c_j) (len(bs), P), over the steps from t[:-1] into swarms ``bs``."""
         label = (lambda a: a) if ids is None else (lambda a: ids[a])
-        flat = d.transpose(1, 0, 2).reshape(len(bs), -1)  # (swarms, steps * P)
-        best = np.argmin(flat, axis=1)
-        least = flat[np.arange(len(bs)), best]
-        self.margin[bs] = np.minimum(self.margin[bs], (d - threshold[None]).min(axis=(0, 2)))
-        bad = (d < threshold[None]).any(axis=0)  # (swarms, P)
-        for m in np.flatnonzero(least < self.least.best[bs]):
-            n, k = divmod(int(best[m]), d.shape[2])
-            when = t[n] + where[n, m, k] * (t[n + 1] - t[n])
-            self.least.offer(int(bs[m]), least[m], when, label(i[k]), label(j[k]))
-        for m in np.flatnonzero(bad.any(axis=1)):
-            lo = np.minimum(label(i[bad[m]]), label(j[bad[m]]))
-            hi = np.maximum(label(i[bad[m]]), label(j[bad[m]]))
-            self.pairs[int(bs[m])].update(zip(lo.tolist(), hi.tolist()))
+        self.margin[b] = min(self.margin[b], margin)
+        if least < self.least.best[b]:
+            self.least.offer(int(b), least, t0 + s * (t1 - t0), int(label(i)), int(label(j)))
+        if n_bad:
+            bi, bj = label(room[0][:n_bad]), label(room[1][:n_bad])
+            self.pairs[int(b)].update(zip(np.minimum(bi, bj).tolist(), np.maximum(bi, bj).tolist()))
 
     def result(self, b: int, ids=None) -> dict:
         pairs = [list(p) for p in sorted(self.pairs[b])]

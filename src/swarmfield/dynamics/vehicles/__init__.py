@@ -48,5 +48,6 @@ bound), the agent is *limited* at that instant; the metrics count it
 its dynamics, not a limit.
 
 Each model is one file of this package, a :class:`~swarmfield.dynamics.vehicles.base.VehicleModel`
-registered by name in :data:`swarmfield.registry.VEHICLES`.
+registered by name in :data:`swarmfield.registry.VEHICLES`. The built-in ones also run compiled
+(:mod:`swarmfield.dynamics.vehicles.kernels`); their numpy forms are the reference.
 """

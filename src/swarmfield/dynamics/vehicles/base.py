@@ -16,7 +16,9 @@ __all__ = [
     "build_vehicles",
     "vehicle_params",
     "vehicle_rates",
+    "vehicle_rates_reference",
     "project_envelope",
+    "project_envelope_reference",
 ]
 
 
@@ -40,6 +42,10 @@ class VehicleModel:
     Params: ClassVar[Any] = None
     #: True for a model whose rate is the command itself (the engine skips it).
     identity: ClassVar[bool] = False
+    #: The built-in models' code in the compiled kernels (:mod:`swarmfield.dynamics.vehicles.kernels`),
+    #: whose ``columns`` are in the kernels' order; None (a user's model, or a subclass that does not
+    #: declare its own): the swarm runs the numpy forms.
+    kernel_code: ClassVar[int | None] = None
 
     @classmethod
     def columns(cls, params) -> dict[str, float]:
@@ -71,11 +77,14 @@ def clip_flagged(value, bound):
 @dataclass(frozen=True)
 class VehicleArrays:
     """Per-agent vehicle models of a swarm: ``models`` in order of first use, ``index`` (N,) the
-    model of each agent, ``columns[k]`` the (n_k,) parameter arrays of model k's agents."""
+    model of each agent, ``columns[k]`` the (n_k,) parameter arrays of model k's agents; where
+    every model is built in, ``code`` (N,) and ``table`` (N, WIDTH) are the same for the kernels."""
 
     models: tuple
     index: np.ndarray
     columns: tuple
+    code: np.ndarray | None = None
+    table: np.ndarray | None = None
 
     def mask(self, k: int) -> np.ndarray:
         return self.index == k
@@ -91,17 +100,22 @@ class VehicleArrays:
         columns = tuple(
             {name: col[rank[perm[index == k]]] for name, col in cols.items()} for k, cols in enumerate(self.columns)
         )
-        return VehicleArrays(self.models, index, columns)
+        if self.code is None:
+            return VehicleArrays(self.models, index, columns)
+        return VehicleArrays(self.models, index, columns, self.code[perm], np.ascontiguousarray(self.table[perm]))
 
 
 def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
-    """Per-agent arrays from one vehicle spec per group (``sizes`` agents each)."""
+    """Per-agent arrays from one vehicle spec per group (``sizes`` agents each), or one spec for all."""
     models: list = []
     rows: list[list[dict]] = []
     index = np.zeros(int(sum(sizes)), dtype=np.int64)
     start = 0
-    for g, (spec, size) in enumerate(zip(specs, sizes)):
-        where = "swarm.vehicle" if len(specs) == 1 else f"swarm.vehicle[{g}]"
+    one = len(specs) == 1
+    if one:  # one vehicle for the whole swarm, whatever its groups
+        sizes = [int(sum(sizes))]
+    for g, (spec, size) in enumerate(zip(specs, sizes, strict=True)):
+        where = "swarm.vehicle" if one else f"swarm.vehicle[{g}]"
         model, params = vehicle_params(spec, where)
         if model not in models:
             models.append(model)
@@ -111,11 +125,34 @@ def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
         rows[k].extend([model.columns(params)] * size)
         start += size
     columns = tuple({name: np.array([r[name] for r in rk]) for name in (rk[0] if rk else {})} for rk in rows)
-    return VehicleArrays(tuple(models), index, columns)
+    # a code counts on the class that declares it: a subclass of a built-in model has its own rates
+    codes = [vars(model).get("kernel_code") for model in models]
+    if any(code is None for code in codes):
+        return VehicleArrays(tuple(models), index, columns)
+    from swarmfield.dynamics.vehicles.kernels import WIDTH  # lazy: numba, for the built-in models only
+
+    code = np.array(codes, dtype=np.int64)[index]
+    table = np.zeros((len(index), WIDTH))
+    for k, cols in enumerate(columns):
+        if cols:
+            table[index == k, : len(cols)] = np.stack(list(cols.values()), axis=1)
+    return VehicleArrays(tuple(models), index, columns, code, table)
 
 
 def vehicle_rates(a: np.ndarray, v: np.ndarray, s: np.ndarray, wind: np.ndarray, veh: VehicleArrays):
-    """The state's rates under commands ``a`` (B, N, 3), m/s^2, each model on its own agents.
+    """The state's rates under commands ``a`` (B, N, 3), m/s^2, each model on its own agents: compiled
+    where every model is built in (:mod:`swarmfield.dynamics.vehicles.kernels`), else
+    :func:`vehicle_rates_reference` (the same contract and numbers).
+    """
+    if veh.code is None:
+        return vehicle_rates_reference(a, v, s, wind, veh)
+    from swarmfield.dynamics.vehicles.kernels import rates_compiled
+
+    return rates_compiled(a, v, s, wind, veh.code, veh.table)
+
+
+def vehicle_rates_reference(a: np.ndarray, v: np.ndarray, s: np.ndarray, wind: np.ndarray, veh: VehicleArrays):
+    """The state's rates under commands ``a`` (B, N, 3), m/s^2, each model's numpy form on its own agents.
 
     Parameters
     ----------
@@ -142,7 +179,19 @@ def vehicle_rates(a: np.ndarray, v: np.ndarray, s: np.ndarray, wind: np.ndarray,
 
 
 def project_envelope(v: np.ndarray, wind: np.ndarray, veh: VehicleArrays) -> np.ndarray:
-    """Ground velocities (B, N, 3) with every agent's put back in its model's envelope."""
+    """Ground velocities (B, N, 3) with every agent's put back in its model's envelope: compiled
+    where every model is built in, else :func:`project_envelope_reference`."""
+    if veh.code is None:
+        return project_envelope_reference(v, wind, veh)
+    if not (veh.code == 2).any():  # only the fixed wing has an envelope to keep (kernels.FIXED_WING)
+        return v
+    from swarmfield.dynamics.vehicles.kernels import project_compiled
+
+    return project_compiled(v, wind, veh.code, veh.table)
+
+
+def project_envelope_reference(v: np.ndarray, wind: np.ndarray, veh: VehicleArrays) -> np.ndarray:
+    """Ground velocities (B, N, 3) with every agent's put back in its model's envelope (numpy forms)."""
     w = np.broadcast_to(wind, v.shape)
     out = v
     for k, model in enumerate(veh.models):

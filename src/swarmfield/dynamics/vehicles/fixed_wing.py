@@ -36,6 +36,7 @@ class FixedWing(VehicleModel):
     """The model of the module docstring."""
 
     Params = FixedWingParams
+    kernel_code = 2  # swarmfield.dynamics.vehicles.kernels.FIXED_WING
 
     @classmethod
     def check(cls, params: FixedWingParams, where: str) -> None:

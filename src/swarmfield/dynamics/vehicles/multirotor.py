@@ -29,6 +29,7 @@ class Multirotor(VehicleModel):
     """The model of the module docstring."""
 
     Params = MultirotorParams
+    kernel_code = 1  # swarmfield.dynamics.vehicles.kernels.MULTIROTOR
 
     @classmethod
     def columns(cls, params: MultirotorParams) -> dict[str, float]:

@@ -17,3 +17,4 @@ class PointMass(VehicleModel):
 
     Params = PointMassParams
     identity = True
+    kernel_code = 0
