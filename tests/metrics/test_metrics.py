@@ -141,7 +141,7 @@ def test_parse_radii_includes_stop_and_is_exact():
     assert parse_radii("7.4:7.8:0.1").tolist() == [7.4, 7.5, 7.6, 7.7, 7.8]
 
 
-@pytest.mark.parametrize("n,spread", [(40, 3.0), (900, 9.0)])  # a few inside (compiled scan), many (k-d tree)
+@pytest.mark.parametrize("n,spread", [(40, 3.0), (900, 9.0)])  # a small swarm (the scan), a large one (cells)
 def test_violating_pairs_are_every_pair_closer_than_the_larger_security_distance(n, spread):
     """Exact against all pairs, with per-agent c (an agent with several neighbours inside, a pair
     seen only by the agent of the larger c) and a vanished agent (NaN)."""
@@ -159,6 +159,8 @@ def test_violating_pairs_are_every_pair_closer_than_the_larger_security_distance
                 nearest=np.argmin(d, axis=1)[None, None])  # fmt: skip
     inside = s.inside[0, 0]
     assert (inside.sum() > SCAN_UP_TO) == (n == 900)
-    i, j = violating_pairs_of(x, c, inside)
+    i, j = violating_pairs_of(x, c, inside)  # the compiled scan, every agent for each inside one
     assert set(zip(i.tolist(), j.tolist())) == truth
     assert len(truth) > inside.sum() / 2  # several pairs per agent: not only nearest-neighbour pairs
+    keys = s.pairs[:, 2]  # as the metrics find them: above SCAN_UP_TO agents, a cell list
+    assert {(int(k) // n, int(k) % n) for k in keys} == truth and len(keys) == len(truth)

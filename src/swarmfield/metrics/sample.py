@@ -19,12 +19,14 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.scenario.targets import target_velocities
+from swarmfield.sensing.cells import pairs_within
 from swarmfield.sensing.neighbourhood import k_nearest
 
 __all__ = ["Samples", "Observer", "violating_rows", "violating_pairs_of", "nearest_with_distance"]
 
-#: Up to this many agents inside their security distance at one sample, their pairs are found by a
-#: compiled scan of every agent; beyond, through a k-d tree (a jam can hold thousands).
+#: Up to this many agents, the pairs inside their security distance at a sample are found by a
+#: compiled scan of every agent for each agent inside; beyond, by a cell list over the agents
+#: whose nearest neighbour is that close (:func:`violating_rows`).
 SCAN_UP_TO = 256
 
 
@@ -102,40 +104,36 @@ def _pair_scan(x, c, inside):  # pragma: no cover - compiled
     return out[:k]
 
 
-def _pairs_by_tree(x: np.ndarray, c: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(i, j), j != i, with |x_i - x_j| < c_i for the agents ``rows`` of one instant x (N, 3)."""
-    alive = np.flatnonzero(np.isfinite(x).all(axis=1))  # vanished agents (NaN) are nobody's neighbour
-    from scipy.spatial import cKDTree  # lazy: the start of every process
-
-    found = cKDTree(x[alive]).query_ball_point(x[rows], r=np.nextafter(c[rows], 0.0))
-    i = np.repeat(rows, [len(f) for f in found])
-    j = alive[np.concatenate([np.asarray(f, dtype=np.int64) for f in found])] if len(i) else np.zeros(0, np.int64)
-    keep = i != j
+def _pairs_by_cells(x: np.ndarray, c: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j), i < j, with |x_i - x_j| < max(c_i, c_j) at one instant x (N, 3), from the agents
+    ``near`` (whose nearest neighbour is within the largest c: both agents of such a pair are)."""
+    i, j = pairs_within(x, np.flatnonzero(near), float(np.max(c)))
+    r = x[i] - x[j]
+    keep = np.sqrt(np.einsum("pk,pk->p", r, r)) < np.maximum(c[i], c[j])
     return i[keep], j[keep]
 
 
-def violating_rows(x: np.ndarray, c: np.ndarray, inside: np.ndarray) -> np.ndarray:
+def violating_rows(x: np.ndarray, c: np.ndarray, inside: np.ndarray, near: np.ndarray | None = None) -> np.ndarray:
     """Every pair closer than max(c_i, c_j) in every row of x (L, N, 3) (c, inside: (L, N)), as rows
     (l, lo, hi), each pair once per row, in order of l.
 
     Exact: in a pair closer than max(c_i, c_j), the agent with the larger c has its nearest
     neighbour within its own c, so it is ``inside``, and a search of radius c_i around every
-    inside agent finds every such pair. Rows with more than :data:`SCAN_UP_TO` agents inside (a
-    jam) are searched with a k-d tree, the others by one compiled scan.
+    inside agent finds every such pair: one compiled scan over the row. Where ``near`` (L, N) is
+    given (the agents whose nearest neighbour is within the row's largest c, which both agents of
+    such a pair are) and the swarm is larger than :data:`SCAN_UP_TO`, a cell list over those
+    agents alone instead (:func:`~swarmfield.sensing.cells.pairs_within`): the scan reads every
+    agent for each inside one, which at 10^6 agents costs more than the step.
     """
     L, N, _ = x.shape
-    crowded = inside.sum(axis=1) > SCAN_UP_TO
-    parts = [_pair_scan(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64),
-                        inside & ~crowded[:, None])]  # fmt: skip
-    for ell in np.flatnonzero(crowded):
-        i, j = _pairs_by_tree(x[ell], c[ell], np.flatnonzero(inside[ell]))
-        parts.append(np.stack([np.full(len(i), ell), i, j], axis=1))
-    if len(parts) == 1:
-        return parts[0]  # one compiled scan: each pair once, rows in order
-    rows = np.concatenate(parts)
-    lo, hi = np.minimum(rows[:, 1], rows[:, 2]), np.maximum(rows[:, 1], rows[:, 2])
-    keys = np.unique((rows[:, 0] * N + lo) * N + hi)
-    return np.stack([keys // (N * N), (keys // N) % N, keys % N], axis=1)
+    if near is not None and N > SCAN_UP_TO:
+        parts = [np.zeros((0, 3), dtype=np.int64)]
+        for ell in range(L):
+            i, j = _pairs_by_cells(x[ell], c[ell], near[ell])
+            parts.append(np.stack([np.full(len(i), ell), i, j], axis=1))
+        return np.concatenate(parts)  # each pair once, (i, j) in order, rows in order
+    return _pair_scan(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64),
+                      np.ascontiguousarray(inside))  # fmt: skip
 
 
 def violating_pairs_of(x: np.ndarray, c: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -287,7 +285,8 @@ class Samples:
         :func:`violating_rows`), as rows (s, b, key) with key = lo * N + hi in agent indices."""
         S, B, N, _ = self.x.shape
         c = np.broadcast_to(self.c[None], (S, B, N)).reshape(S * B, N)
-        rows = violating_rows(self.x.reshape(S * B, N, 3), c, self.inside.reshape(S * B, N))
+        near = (self.nearest_distance < self.c.max(axis=1)[None, :, None]).reshape(S * B, N)
+        rows = violating_rows(self.x.reshape(S * B, N, 3), c, self.inside.reshape(S * B, N), near)
         lo, hi = rows[:, 1], rows[:, 2]
         if self.ids is not None:
             lo, hi = np.minimum(self.ids[lo], self.ids[hi]), np.maximum(self.ids[lo], self.ids[hi])

@@ -12,8 +12,9 @@ The chord differs from the flown path by O(|a| dt^2), so ``swept_min_distance`` 
 order, and never above ``min_distance``. Candidate pairs only: a pair whose chord approach can
 beat m (the step's least endpoint distance) or c_max is within m + 2 D, or c_max + 2 D, at t_n,
 where D is the step's largest displacement of one agent (|dr| <= 2 D); found with a compiled cell
-list on the agents whose nearest neighbour is that close above :data:`BRUTE_FORCE_UP_TO` agents, by
-all pairs below (both compiled, each pair's least taken first in step order, then (i, j) order).
+list on the agents whose nearest neighbour is that close above :data:`BRUTE_FORCE_UP_TO` agents
+(:func:`~swarmfield.sensing.cells.pairs_within`), by all pairs below; either way one compiled
+scan of the pairs, the least taken first in step order, then (i, j) order.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from numba import njit
 from swarmfield.metrics.base import Metric, MetricContext
 from swarmfield.metrics.distances import LeastPair
 from swarmfield.metrics.sample import Samples
+from swarmfield.sensing.cells import pairs_within
 
 __all__ = ["SweptApproach", "chord_approach", "BRUTE_FORCE_UP_TO"]
 
@@ -94,20 +96,13 @@ def _chord_scan(x, pi, pj, thr, bad):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _cell_step(x0, x1, nd0, c, bad_i, bad_j):  # pragma: no cover - compiled
-    """One step of a large swarm (:meth:`SweptApproach._tree_step`), compiled: the candidate pairs
-    from a cell list of side R over the agents whose nearest neighbour is within R at t_n (R and
-    the candidates as the module docstring says), each pair's chord approach as
-    :func:`chord_approach` computes it, folded.
-
-    Returns the least distance (inf: no candidate), its pair (i < j; ties to the lowest (i, j)) and
-    s, the least d - max(c_i, c_j), and the number of pairs closer than max(c_i, c_j), written
-    into ``bad_i``, ``bad_j`` as far as they hold (the caller calls again with room for them all).
-    """
+def _candidates(x0, x1, nd0, c):  # pragma: no cover - compiled
+    """R of the module docstring and the agents (finite at both ends) whose nearest neighbour is
+    within R at t_n, in one pass: R = max(least nearest distance, max c) + 2 D (-1: fewer than two)."""
     N = x0.shape[0]
     ok = np.empty(N, dtype=np.bool_)
     count = 0
-    D = 0.0
+    D2 = 0.0
     nd_min = math.inf
     for i in range(N):
         good = True
@@ -118,82 +113,18 @@ def _cell_step(x0, x1, nd0, c, bad_i, bad_j):  # pragma: no cover - compiled
         if good:
             count += 1
             e0, e1, e2 = x1[i, 0] - x0[i, 0], x1[i, 1] - x0[i, 1], x1[i, 2] - x0[i, 2]
-            D = max(D, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+            D2 = max(D2, e0 * e0 + e1 * e1 + e2 * e2)
             nd_min = min(nd_min, nd0[i])
-    least, li, lj, ls, margin = math.inf, -1, -1, 0.0, math.inf
     if count < 2:
-        return least, li, lj, ls, margin, 0
-    radius = max(nd_min, np.max(c)) + 2.0 * D
+        return -1.0, np.zeros(0, dtype=np.int64)
+    radius = max(nd_min, np.max(c)) + 2.0 * math.sqrt(D2)
     near = np.empty(count, dtype=np.int64)
     M = 0
     for i in range(N):
         if ok[i] and nd0[i] <= radius:
             near[M] = i
             M += 1
-    near = near[:M]
-    if M < 2:
-        return least, li, lj, ls, margin, 0
-    # cells of side R over the near agents, as sorted keys (a pair within R is in adjacent cells)
-    lo = np.empty(3)
-    span = np.empty(3, dtype=np.int64)
-    for d in range(3):
-        lo[d] = math.inf
-        hi = -math.inf
-        for m in range(M):
-            lo[d] = min(lo[d], x0[near[m], d])
-            hi = max(hi, x0[near[m], d])
-        span[d] = int((hi - lo[d]) / radius) + 3  # a margin cell on each side
-    cell = np.empty((M, 3), dtype=np.int64)
-    key = np.empty(M, dtype=np.int64)
-    for m in range(M):
-        for d in range(3):
-            cell[m, d] = int((x0[near[m], d] - lo[d]) / radius) + 1
-        key[m] = (cell[m, 0] * span[1] + cell[m, 1]) * span[2] + cell[m, 2]
-    order = np.argsort(key, kind="mergesort")  # stable: within a cell, in agent order
-    skey = key[order]
-    n_bad = 0
-    cap = bad_i.shape[0]
-    r2 = radius * radius
-    for a in range(M):
-        i = near[a]
-        ca0, ca1, ca2 = cell[a, 0], cell[a, 1], cell[a, 2]
-        for o0 in range(-1, 2):
-            for o1 in range(-1, 2):
-                for o2 in range(-1, 2):
-                    k = ((ca0 + o0) * span[1] + (ca1 + o1)) * span[2] + (ca2 + o2)
-                    start = np.searchsorted(skey, k)
-                    for q in range(start, M):
-                        if skey[q] != k:
-                            break
-                        j = near[order[q]]
-                        if j <= i:
-                            continue
-                        a0 = x0[i, 0] - x0[j, 0]
-                        a1 = x0[i, 1] - x0[j, 1]
-                        a2 = x0[i, 2] - x0[j, 2]
-                        if a0 * a0 + a1 * a1 + a2 * a2 > r2:
-                            continue
-                        d0 = (x1[i, 0] - x1[j, 0]) - a0
-                        d1 = (x1[i, 1] - x1[j, 1]) - a1
-                        d2 = (x1[i, 2] - x1[j, 2]) - a2
-                        dd = d0 * d0 + d1 * d1 + d2 * d2
-                        s = 0.0
-                        if dd > 0:
-                            s = min(max(-(a0 * d0 + a1 * d1 + a2 * d2) / dd, 0.0), 1.0)
-                        r0 = a0 + s * d0
-                        r1 = a1 + s * d1
-                        rr = a2 + s * d2
-                        dist = math.sqrt(r0 * r0 + r1 * r1 + rr * rr)
-                        if dist < least or (dist == least and (i < li or (i == li and j < lj))):
-                            least, li, lj, ls = dist, i, j, s
-                        thr = max(c[i], c[j])
-                        margin = min(margin, dist - thr)
-                        if dist < thr:
-                            if n_bad < cap:
-                                bad_i[n_bad] = i
-                                bad_j[n_bad] = j
-                            n_bad += 1
-    return least, li, lj, ls, margin, n_bad
+    return radius, near[:M]
 
 
 class SweptApproach(Metric):
@@ -224,7 +155,6 @@ class SweptApproach(Metric):
         # every pair (i < j) of a small swarm, made once rather than at every step
         self.all_pairs = np.triu_indices(ctx.N, 1) if ctx.N <= BRUTE_FORCE_UP_TO else None
         self.pairs: list[set] = [set() for _ in range(ctx.B)]
-        self._bad_room = (np.empty(256, dtype=np.int64), np.empty(256, dtype=np.int64))
         self.prev: tuple | None = None  # the last sample: (t, x (B, N, 3), nearest distances (B, N) or None)
 
     def permute(self, perm: np.ndarray) -> None:
@@ -273,23 +203,28 @@ class SweptApproach(Metric):
         """One step of a large swarm: the candidate pairs from a cell list (see the module docstring).
 
         A pair within R of each other at t_n has both agents' nearest-neighbour distances below R,
-        so the cells hold those agents only (in a spread-out swarm, a few); :func:`_cell_step`.
+        so the cells hold those agents only (in a spread-out swarm, a few); the pairs, in (i, j)
+        order, then go through the all-pairs scan (:func:`_chord_scan`), so ties go to the first.
         """
-        args = (np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(x1, dtype=np.float64),
-                np.ascontiguousarray(nd0, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64))  # fmt: skip
-        room = self._bad_room
-        least, i, j, s, margin, n_bad = _cell_step(*args, room[0], room[1])
-        if n_bad > len(room[0]):  # more violating pairs than room: again, with room for all
-            room = self._bad_room = (np.empty(2 * n_bad, dtype=np.int64), np.empty(2 * n_bad, dtype=np.int64))
-            least, i, j, s, margin, n_bad = _cell_step(*args, room[0], room[1])
-        if i < 0:
+        x0 = np.ascontiguousarray(x0, dtype=np.float64)
+        radius, near = _candidates(x0, np.ascontiguousarray(x1, dtype=np.float64),
+                                   np.ascontiguousarray(nd0, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64))  # fmt: skip
+        if radius < 0:
             return
+        i, j = pairs_within(x0, near, radius)
+        if not len(i):
+            return
+        x = np.ascontiguousarray(np.stack([x0, x1])[:, None], dtype=np.float64)
+        threshold = np.ascontiguousarray(np.maximum(c[i], c[j])[None], dtype=np.float64)
+        bad = np.zeros((1, len(i)), dtype=np.bool_)
+        least, _, at_k, at_s, margin = _chord_scan(x, i, j, threshold, bad)
         label = (lambda a: a) if ids is None else (lambda a: ids[a])
-        self.margin[b] = min(self.margin[b], margin)
-        if least < self.least.best[b]:
-            self.least.offer(int(b), least, t0 + s * (t1 - t0), int(label(i)), int(label(j)))
-        if n_bad:
-            bi, bj = label(room[0][:n_bad]), label(room[1][:n_bad])
+        self.margin[b] = min(self.margin[b], float(margin[0]))
+        if least[0] < self.least.best[b]:
+            k = int(at_k[0])
+            self.least.offer(int(b), float(least[0]), t0 + at_s[0] * (t1 - t0), int(label(i[k])), int(label(j[k])))
+        if bad.any():
+            bi, bj = label(i[bad[0]]), label(j[bad[0]])
             self.pairs[int(b)].update(zip(np.minimum(bi, bj).tolist(), np.maximum(bi, bj).tolist()))
 
     def result(self, b: int, ids=None) -> dict:

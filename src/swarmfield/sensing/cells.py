@@ -38,6 +38,7 @@ __all__ = [
     "query_nearest",
     "query_k_nearest",
     "k_nearest_in_cells",
+    "pairs_within",
     "cell_size",
     "Index",
     "NeighbourTracker",
@@ -114,6 +115,61 @@ def build_index(x, h):  # pragma: no cover - compiled
         order[fill[c]] = i
         fill[c] += 1
     return cell, order, counts, lo, dims, h
+
+
+@njit(cache=True)
+def _pairs_within(x, idx, h):  # pragma: no cover - compiled
+    """Every pair (idx[a], idx[b]), a < b, of the agents ``idx`` (ascending) of x (N, 3) at most h apart."""
+    M = idx.shape[0]
+    pts = np.empty((M, 3))
+    for m in range(M):
+        for d in range(3):
+            pts[m, d] = x[idx[m], d]
+    cell, order, start, lo, dims, hh = build_index(pts, h)
+    out = np.empty((max(16, 2 * M), 2), dtype=np.int64)
+    k = 0
+    h2 = h * h
+    d12 = dims[1] * dims[2]
+    for a in range(M):
+        ca = cell[a]
+        cx, cy, cz = ca // d12, (ca // dims[2]) % dims[1], ca % dims[2]
+        for nx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for ny in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for nz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    cc = (nx * dims[1] + ny) * dims[2] + nz
+                    for q in range(start[cc], start[cc + 1]):
+                        b = order[q]
+                        if b <= a:
+                            continue
+                        r0 = pts[a, 0] - pts[b, 0]
+                        r1 = pts[a, 1] - pts[b, 1]
+                        r2 = pts[a, 2] - pts[b, 2]
+                        if r0 * r0 + r1 * r1 + r2 * r2 > h2:
+                            continue
+                        if k == out.shape[0]:
+                            grown = np.empty((2 * k, 2), dtype=np.int64)
+                            grown[:k] = out
+                            out = grown
+                        out[k, 0] = idx[a]
+                        out[k, 1] = idx[b]
+                        k += 1
+    return out[:k]
+
+
+def pairs_within(x: np.ndarray, idx: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (i, j), i < j, of the agents ``idx`` of x (N, 3) at most ``h`` apart, in (i, j) order.
+
+    A cell list of side at least h over those agents only (exact: a pair within h lies in adjacent
+    cells); the metrics' candidate pairs of a large swarm (a few agents of many, each time).
+    """
+    idx = np.asarray(idx, dtype=np.int64)
+    if len(idx) > 1 and not (idx[1:] > idx[:-1]).all():
+        idx = np.unique(idx)  # ascending and once each, as the kernel reads them
+    if len(idx) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pairs = _pairs_within(np.ascontiguousarray(x, dtype=np.float64), idx, float(h))
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order, 0], pairs[order, 1]
 
 
 @njit(cache=True, inline="always")
