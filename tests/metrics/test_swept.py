@@ -75,6 +75,7 @@ def test_the_tree_path_equals_all_pairs_and_is_never_above_the_sampled_minimum(m
     assert brute.swept_min_distance == pytest.approx(d.min(), rel=1e-12)
 
 
+@pytest.mark.filterwarnings("ignore::swarmfield.engine.start.StartWarning")  # inside c from the start, on purpose
 def test_the_cell_path_on_a_lattice_of_ties_and_many_violations_equals_all_pairs(monkeypatch):
     """A 20 x 20 lattice 0.9 m apart (c = 1 m), flying as one: 760 violating pairs (more than the
     kernel's first room for them) and distances tied across the lattice at the start."""
