@@ -46,6 +46,18 @@ def test_the_chord_approach_of_two_segments():
     np.testing.assert_allclose(s, [0.5, 0.0])
 
 
+def _all_pairs_equal_cells(res, monkeypatch):
+    """The swept keys of ``res`` from all pairs and from the cell list (every size above 1) are the
+    same; the summary, once."""
+    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 10**6)
+    brute = summary(res)
+    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 1)
+    cells = summary(res)
+    for key in swept.SweptApproach.keys:
+        assert getattr(cells, key) == getattr(brute, key), key
+    return brute
+
+
 @pytest.mark.parametrize("n", [12, 80])
 def test_the_tree_path_equals_all_pairs_and_is_never_above_the_sampled_minimum(monkeypatch, n):
     rng = np.random.default_rng(n)
@@ -58,14 +70,8 @@ def test_the_tree_path_equals_all_pairs_and_is_never_above_the_sampled_minimum(m
         "dt=0.02",
         "integrator=euler",
     ]
-    scn = load_scenario("case1", over)
-    res = simulate(scn)
-    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 10**6)
-    brute = summary(res)
-    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 1)
-    tree = summary(res)
-    for key in swept.SweptApproach.keys:
-        assert getattr(tree, key) == getattr(brute, key), key
+    res = simulate(load_scenario("case1", over))
+    brute = _all_pairs_equal_cells(res, monkeypatch)
     assert brute.swept_min_distance <= brute.min_distance
     # and the exact all-pairs chord minimum, computed here independently
     X = res.positions
@@ -77,8 +83,8 @@ def test_the_tree_path_equals_all_pairs_and_is_never_above_the_sampled_minimum(m
 
 @pytest.mark.filterwarnings("ignore::swarmfield.engine.start.StartWarning")  # inside c from the start, on purpose
 def test_the_cell_path_on_a_lattice_of_ties_and_many_violations_equals_all_pairs(monkeypatch):
-    """A 20 x 20 lattice 0.9 m apart (c = 1 m), flying as one: 760 violating pairs (more than the
-    kernel's first room for them) and distances tied across the lattice at the start."""
+    """A 20 x 20 lattice 0.9 m apart (c = 1 m), flying as one: 760 violating pairs, and distances
+    tied across the lattice at the start."""
     g = np.arange(20) * 0.9
     x = np.array([[a, b, 0.0] for a in g for b in g])
     over = [
@@ -90,13 +96,7 @@ def test_the_cell_path_on_a_lattice_of_ties_and_many_violations_equals_all_pairs
         "integrator=euler",
         "controller.repulsive=null",
     ]
-    res = simulate(load_scenario("case1", over))
-    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 10**6)
-    brute = summary(res)
-    monkeypatch.setattr(swept, "BRUTE_FORCE_UP_TO", 1)
-    cells = summary(res)
-    for key in swept.SweptApproach.keys:
-        assert getattr(cells, key) == getattr(brute, key), key
+    cells = _all_pairs_equal_cells(simulate(load_scenario("case1", over)), monkeypatch)
     assert len(cells.swept_violating_pairs) == 2 * 20 * 19
     # the start's least distance is tied between many pairs (the lattice's rows are alike)
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(400, 1)]
