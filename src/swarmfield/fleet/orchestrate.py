@@ -131,7 +131,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
     observer_endpoint = f"tcp/{host}:{base + n}"
     hold = int(round(scn.controller.sample_period / scn.dt))
     records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}
-    done: dict[int, dict] = {}
+    done: dict[int, dict] = {}  # the summaries, from the files of the agents that finished
     ready: dict[int, int] = {}
     lock = threading.Condition()
 
@@ -147,12 +147,6 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
             records[wire.agent_of(sample.key_expr)][msg["k"]] = msg
             lock.notify_all()
 
-    def on_done(sample):
-        msg = wire.loads(sample.payload)
-        with lock:
-            done[msg["agent"]] = msg
-            lock.notify_all()
-
     try:
         session = zenoh.open(wire.session_config([observer_endpoint], [*endpoints, *connect]))
     except zenoh.ZError as exc:
@@ -161,12 +155,10 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         raise
     procs: list[subprocess.Popen] = []
     killed: dict[int, float] = {}
-    files: set[int] = set()  # the agents whose summary file was read
     met = False
     try:
         session.declare_subscriber(wire.all_states(swarm), on_state)
         session.declare_subscriber(wire.all_records(swarm), on_record)
-        session.declare_subscriber(wire.all_done(swarm), on_done)
         for i in range(n):
             spec = {
                 "index": i,
@@ -182,7 +174,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         go = session.declare_publisher(wire.go_key(swarm))
         deadline = time.monotonic() + wall_limit
         with lock:
-            while len(files) + len(killed) < n and time.monotonic() < deadline:
+            while len(done) + len(killed) < n and time.monotonic() < deadline:
                 if len(ready) == n and min(ready.values()) >= n - 1 and not all(records.values()):
                     go.put(b"go")  # every agent heard every other, and this observer heard them all
                 met = met or any(records.values())
@@ -195,10 +187,9 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         killed[j] = k_now * hold * scn.dt
                 for j, proc in enumerate(procs):
                     code = proc.poll()
-                    if code is None or j in killed or j in files:
+                    if code is None or j in killed or j in done:
                         continue
                     if code == 0:  # finished: its file has what it flew, whichever messages arrived
-                        files.add(j)
                         _read_summary(path.parent / f"agent-{j}.json", j, records, done)
                         continue
                     if not met:  # before the first tick: a launch that failed, not an agent lost in flight
@@ -209,7 +200,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         raise RuntimeError(f"agents: agent {j} exited with code {code} before the swarm met")
                     killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
                 lock.wait(0.02)
-        if len(files) + len(killed) < n:
+        if len(done) + len(killed) < n:
             raise RuntimeError(f"agents: not every agent finished within {wall_limit:g} s")
     finally:
         for proc in procs:

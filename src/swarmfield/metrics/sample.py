@@ -285,7 +285,8 @@ class Samples:
         :func:`violating_rows`), as rows (s, b, key) with key = lo * N + hi in agent indices."""
         S, B, N, _ = self.x.shape
         c = np.broadcast_to(self.c[None], (S, B, N)).reshape(S * B, N)
-        near = (self.nearest_distance < self.c.max(axis=1)[None, :, None]).reshape(S * B, N)
+        # the agents that can be in such a pair, for the cell list of a large swarm (violating_rows)
+        near = (self.nearest_distance < self.c.max(axis=1)[None, :, None]).reshape(S * B, N) if N > SCAN_UP_TO else None
         rows = violating_rows(self.x.reshape(S * B, N, 3), c, self.inside.reshape(S * B, N), near)
         lo, hi = rows[:, 1], rows[:, 2]
         if self.ids is not None:

@@ -214,10 +214,12 @@ class SweptApproach(Metric):
         i, j = pairs_within(x0, near, radius)
         if not len(i):
             return
-        x = np.ascontiguousarray(np.stack([x0, x1])[:, None], dtype=np.float64)
+        # the scan reads the candidates' chords only: their two ends, indexed by place in ``near``
+        x = np.ascontiguousarray(np.stack([x0[near], x1[near]])[:, None], dtype=np.float64)
         threshold = np.ascontiguousarray(np.maximum(c[i], c[j])[None], dtype=np.float64)
         bad = np.zeros((1, len(i)), dtype=np.bool_)
-        least, _, at_k, at_s, margin = _chord_scan(x, i, j, threshold, bad)
+        at = np.searchsorted(near, i), np.searchsorted(near, j)  # near is ascending and holds both
+        least, _, at_k, at_s, margin = _chord_scan(x, *at, threshold, bad)
         label = (lambda a: a) if ids is None else (lambda a: ids[a])
         self.margin[b] = min(self.margin[b], float(margin[0]))
         if least[0] < self.least.best[b]:
