@@ -63,6 +63,8 @@ __all__ = [
     "threads_from_environment",
     "set_threads",
     "threads_for",
+    "kernel_array",
+    "kernel_args",
 ]
 
 # A stop asked for by a signal (its number), honoured by the run at its next step: a handler that
@@ -158,6 +160,28 @@ class threads_for:
 
             numba.set_num_threads(self.before)
         return False
+
+
+def kernel_array(a, dtype=None):
+    """``a`` as a C-contiguous, writable array (of ``dtype`` where given) for a compiled kernel.
+
+    Numba compiles a kernel once for each type of its arguments, and an array's type includes its
+    read-only flag: a view made by ``np.broadcast_to`` is read-only and ``np.ascontiguousarray``
+    returns it as it is when it is already contiguous. The same kernel then compiled twice, once
+    for each flag, on whichever inputs a run happened to broadcast (each second compilation cost
+    1 to 10 s of a cold start). Copies only a read-only or non-contiguous input.
+    """
+    import numpy as np
+
+    out = np.ascontiguousarray(a, dtype=dtype)
+    return out if out.flags.writeable else out.copy()
+
+
+def kernel_args(args: tuple) -> tuple:
+    """``args`` with every array made a :func:`kernel_array` (scalars as they are)."""
+    import numpy as np
+
+    return tuple(kernel_array(a) if isinstance(a, np.ndarray) else a for a in args)
 
 
 def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:

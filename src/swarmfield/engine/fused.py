@@ -66,9 +66,9 @@ class FusedThesisLoop:
         self.codes = (family_code(law.repulsive), family_code(law.obstacle))
         if None in self.codes:
             raise ValueError("the fused engine needs built-in potential families")
-        self.c = np.ascontiguousarray(security_distance, dtype=np.float64)
-        self.b = np.ascontiguousarray(obstacle_clearance, dtype=np.float64)
-        self.bound = np.ascontiguousarray(max_acceleration, dtype=np.float64)
+        self.c = np.array(security_distance, dtype=np.float64, order="C")
+        self.b = np.array(obstacle_clearance, dtype=np.float64, order="C")
+        self.bound = np.array(max_acceleration, dtype=np.float64, order="C")
         self.obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3)
         self.R2 = float(sensing_range) ** 2
         # the readings of the text kept for study (docs/method.md): bit 1 the chain rule as printed

@@ -274,6 +274,11 @@ def _check_finite(run: _Run, t: float, applied: np.ndarray, gone: np.ndarray | N
     ``swarm.max_acceleration``. Integrating either would fill the record with NaN and end in
     output that is not JSON; a vanished agent (a fault) has no command and is not checked.
     """
+    # the sum is finite only if every command is (a NaN or inf carries through; a finite overflow
+    # falls to the check per agent): 1 ms instead of 20 for 10^6 agents
+    with np.errstate(invalid="ignore", over="ignore"):  # inf - inf is the NaN this looks for
+        if np.isfinite(applied.sum()):
+            return
     finite = np.isfinite(applied).all(axis=-1)
     if finite.all():
         return

@@ -93,9 +93,9 @@ class _CellOrder:
         B, N = np.shape(loop.security_distance)[0], np.shape(loop.max_acceleration)[-1]
         shape = (B, N)
         self.ids = np.arange(N, dtype=np.int64)
-        self.c = np.ascontiguousarray(np.broadcast_to(loop.security_distance, shape), dtype=np.float64)
-        self.b = np.ascontiguousarray(np.broadcast_to(loop.obstacle_clearance, shape), dtype=np.float64)
-        self.max_acceleration = np.ascontiguousarray(np.broadcast_to(loop.max_acceleration, shape), dtype=np.float64)
+        self.c = np.array(np.broadcast_to(loop.security_distance, shape), dtype=np.float64, order="C")
+        self.b = np.array(np.broadcast_to(loop.obstacle_clearance, shape), dtype=np.float64, order="C")
+        self.max_acceleration = np.array(np.broadcast_to(loop.max_acceleration, shape), dtype=np.float64, order="C")
         # made once, not at every evaluation (a million agents' NaN slots are 24 MB): no formation
         # shape (slots and spacing NaN), and no Lyapunov function
         self.no_shape = (np.full((B, N, 3), np.nan), np.full(B, np.nan))

@@ -8,6 +8,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.metrics.base import Metric, MetricContext, evaluate_record, lyapunov_applies
+from swarmfield.metrics.per_agent import lyapunov_increases
 from swarmfield.metrics.sample import Samples
 
 if TYPE_CHECKING:
@@ -33,12 +34,11 @@ class Lyapunov(Metric):
         if not self.ctx.lyapunov:
             return
         S, B, N = s.V.shape
-        vt = np.broadcast_to(s.v_target, s.v.shape)
         flat = lambda a: a.reshape(S * B, *a.shape[2:])  # noqa: E731 - the kernel takes (L, N)
         noise = lyapunov_rounding(
             flat(s.V),
             flat(s.v),
-            flat(vt),
+            flat(np.broadcast_to(s.v_target, (S, B, s.v_target.shape[2], 3))),
             flat(s.x),
             flat(s.neighbour),
             s.c[0],
@@ -56,19 +56,7 @@ class Lyapunov(Metric):
             "noise": noise,
             "excluded": excluded,
         }
-        both = now if self.prev is None else {k: np.concatenate([self.prev[k], a]) for k, a in now.items()}
-        if len(both["V"]) > 1:
-            same = (
-                ~both["excluded"][:-1]
-                & ~both["excluded"][1:]
-                & (both["nbr"][:-1] == both["nbr"][1:])
-                & (both["obs"][:-1] == both["obs"][1:])
-                & (both["tidx"][:-1] == both["tidx"][1:])[..., None]
-            )
-            V0, V1 = both["V"][:-1], both["V"][1:]
-            with np.errstate(invalid="ignore", over="ignore"):  # an overflowed V (inf - inf) is not shown to decrease
-                allowed = self.rtol * np.abs(V0) + both["noise"][:-1] + both["noise"][1:] + 1e-300
-                self.ok &= np.all(~same | (V1 - V0 <= allowed), axis=(0, 2))
+        self.ok &= ~lyapunov_increases(now, self.prev, self.rtol).any(axis=1)
         self.prev = {k: a[-1:] for k, a in now.items()}
 
     def permute(self, perm: np.ndarray) -> None:
@@ -114,7 +102,10 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
     args = (
         np.ascontiguousarray(V, dtype=np.float64),
         np.ascontiguousarray(velocities, dtype=np.float64),
-        np.ascontiguousarray(np.broadcast_to(v_target, np.shape(velocities)), dtype=np.float64),
+        # (L, 1, 3) stays so: the kernel reads a shared target without a copy per agent
+        np.ascontiguousarray(
+            np.broadcast_to(v_target, (*np.shape(velocities)[:-2], np.shape(v_target)[-2], 3)), dtype=np.float64
+        ),
         np.ascontiguousarray(positions, dtype=np.float64),
         np.ascontiguousarray(neighbour, dtype=np.int64),
         np.ascontiguousarray(c, dtype=np.float64),
@@ -128,19 +119,21 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
 @njit(cache=True, parallel=True)
 def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - compiled
     L, N = V.shape
+    shared = vt.shape[1] == 1  # one v* for the whole swarm
     eps = 2.220446049250313e-16
     out = np.empty((L, N))
     for m in prange(L * N):
         s = m // N
         i = m % N
-        e0 = v[s, i, 0] - vt[s, i, 0]
-        e1 = v[s, i, 1] - vt[s, i, 1]
-        e2 = v[s, i, 2] - vt[s, i, 2]
+        k = 0 if shared else i
+        e0 = v[s, i, 0] - vt[s, k, 0]
+        e1 = v[s, i, 1] - vt[s, k, 1]
+        e2 = v[s, i, 2] - vt[s, k, 2]
         en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         Va = 0.5 * en * en
         shape = V[s, i] / Va if Va > 0 else 1.0
         mag = np.sqrt(v[s, i, 0] ** 2 + v[s, i, 1] ** 2 + v[s, i, 2] ** 2) + np.sqrt(
-            vt[s, i, 0] ** 2 + vt[s, i, 1] ** 2 + vt[s, i, 2] ** 2
+            vt[s, k, 0] ** 2 + vt[s, k, 1] ** 2 + vt[s, k, 2] ** 2
         )
         noise = 32 * eps * abs(shape) * en * mag
         j = nbr[s, i]

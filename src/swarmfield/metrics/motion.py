@@ -77,9 +77,7 @@ class Liveness(Metric):
         self.present = np.zeros((ctx.B, ctx.N), dtype=bool)
 
     def update(self, s: Samples) -> None:
-        v = s.v[-1]  # (B, N, 3): only the last sample of the run counts, so the block's last one
-        e = v - np.broadcast_to(s.v_target[-1], v.shape)
-        ee = np.einsum("bnk,bnk->bn", e, e)
+        ee = s.velocity_errors[-1]  # (B, N): only the last sample of the run counts, so the block's last one
         final = np.asarray(s.target_index[-1]) == len(self.ctx.targets) - 1  # (B,)
         self.present = np.isfinite(s.x[-1, ..., 0])
         self.ok = (ee <= self.ctx.eps) & np.broadcast_to(np.reshape(final, (-1, 1)), ee.shape) & self.present

@@ -18,6 +18,8 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.metrics.per_agent import nearest_distances, norms, velocity_errors
+from swarmfield.runtime import kernel_array
 from swarmfield.scenario.targets import target_velocities
 from swarmfield.sensing.cells import pairs_within
 from swarmfield.sensing.neighbourhood import k_nearest
@@ -132,8 +134,7 @@ def violating_rows(x: np.ndarray, c: np.ndarray, inside: np.ndarray, near: np.nd
             i, j = _pairs_by_cells(x[ell], c[ell], near[ell])
             parts.append(np.stack([np.full(len(i), ell), i, j], axis=1))
         return np.concatenate(parts)  # each pair once, (i, j) in order, rows in order
-    return _pair_scan(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(c, dtype=np.float64),
-                      np.ascontiguousarray(inside))  # fmt: skip
+    return _pair_scan(kernel_array(x, np.float64), kernel_array(c, np.float64), kernel_array(inside, np.bool_))
 
 
 def violating_pairs_of(x: np.ndarray, c: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -254,18 +255,14 @@ class Samples:
     @cached_property
     def anorm(self) -> np.ndarray:
         """|a_i|, (S, B, N)."""
-        return np.sqrt(np.einsum("sbnk,sbnk->sbn", self.applied, self.applied))
+        return norms(self.applied)
 
     @cached_property
     def nearest_distance(self) -> np.ndarray:
         """Distance to the true nearest neighbour, (S, B, N); inf where there is none (and for a
-        vanished agent, whose position is NaN: a NaN would hide every other distance from a minimum)."""
-        has = self.nearest >= 0
-        j = np.where(has, self.nearest, 0)
-        xj = np.take_along_axis(self.x, j[..., None], axis=2)
-        r = self.x - xj
-        d = np.sqrt(np.einsum("sbnk,sbnk->sbn", r, r))
-        return np.where(has & ~np.isnan(d), d, np.inf)
+        vanished agent, whose position is NaN: a NaN would hide every other distance from a minimum).
+        Compiled (:func:`~swarmfield.metrics.per_agent.nearest_distances`)."""
+        return nearest_distances(self.x, self.nearest)
 
     @cached_property
     def inside(self) -> np.ndarray:
@@ -275,9 +272,12 @@ class Samples:
     @cached_property
     def velocity_error(self) -> np.ndarray:
         """max_i |v_i - v*_i|^2 under the entry in force, (S, B); vanished agents (NaN) left out."""
-        e = self.v - self.v_target
-        ee = np.einsum("sbnk,sbnk->sbn", e, e)
-        return np.max(np.where(np.isnan(ee), 0.0, ee), axis=2, initial=0.0)
+        return np.max(self.velocity_errors, axis=2, initial=0.0)
+
+    @cached_property
+    def velocity_errors(self) -> np.ndarray:
+        """|v_i - v*_i|^2 under the entry in force, (S, B, N); 0 for a vanished agent (NaN)."""
+        return velocity_errors(self.v, self.v_target)
 
     @cached_property
     def pairs(self) -> np.ndarray:

@@ -89,6 +89,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.errors import ScenarioError
+from swarmfield.runtime import kernel_args, kernel_array
 from swarmfield.safety.braking import (
     backup_gain,
     curve,
@@ -113,7 +114,11 @@ def per_agent_rows(B: int, N: int):
     rows, one per agent, as the filter kernels take their arguments."""
 
     def flat(arr, tail):
-        return np.ascontiguousarray(np.broadcast_to(arr, (B, N) + tail).reshape((B * N,) + tail), dtype=np.float64)
+        shape = (B, N) + tail
+        a = np.asarray(arr, dtype=np.float64)
+        if a.shape != shape:
+            a = np.broadcast_to(a, shape)
+        return kernel_array(a.reshape((B * N,) + tail))
 
     return flat
 
@@ -323,7 +328,7 @@ def _filter_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in prange(L):
-        _one(i, out, status, *args)
+        _one(np.int64(i), out, status, *args)
     return out, status
 
 
@@ -402,7 +407,7 @@ def backup_filter(
         int(iterations),
         fallback == "drop",
     )
-    u, status = kernel(L, args)
+    u, status = kernel(L, kernel_args(args))
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 
@@ -434,8 +439,9 @@ def _one_indexed(
             vj[0, q, d] = v[g, d]
         aj[0, q] = a[g]
         cp[0, q] = max(c[m], c[g]) + margin
+    # np.int64: a literal 0 (or prange's unsigned index) would compile _one a second time
     _one(
-        0, out[m : m + 1], status[m : m + 1], u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1], p, vj, aj, cp,
+        np.int64(0), out[m : m + 1], status[m : m + 1], u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1], p, vj, aj, cp,
         present, reach, p_o[m : m + 1], b[m : m + 1], vert, T, tol, iters, drop_lost,
     )  # fmt: skip
 
@@ -445,7 +451,7 @@ def _filter_indexed_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in prange(L):
-        _one_indexed(i, out, status, *args)
+        _one_indexed(np.int64(i), out, status, *args)
     return out, status
 
 
@@ -514,7 +520,7 @@ def backup_filter_indexed(
         fallback == "drop",
         N,
     )
-    u, status = kernel(L, args)
+    u, status = kernel(L, kernel_args(args))
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 

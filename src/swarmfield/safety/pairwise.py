@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.runtime import kernel_args
 from swarmfield.safety.backup import per_agent_rows
 from swarmfield.safety.smallqp import solve_row
 
@@ -91,7 +92,7 @@ def _all_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for m in prange(L):
-        _one(m, out, status, *args)
+        _one(np.int64(m), out, status, *args)
     return out, status
 
 
@@ -100,7 +101,7 @@ def _all_ser(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for m in range(L):
-        _one(m, out, status, *args)
+        _one(np.int64(m), out, status, *args)
     return out, status
 
 
@@ -149,5 +150,5 @@ def pairwise_filter_indexed(
         float(share),
         N,
     )
-    u, status = kernel(L, args)
+    u, status = kernel(L, kernel_args(args))
     return u.reshape(B, N, 3), status.reshape(B, N)

@@ -35,6 +35,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from swarmfield.runtime import kernel_array
+
 __all__ = ["solve_batch", "solve_row", "FEASIBLE_TOL"]
 
 #: A candidate is feasible if a.u - b <= FEASIBLE_TOL * (1 + |b| + |a| |u|) and |u| <= r (1 + FEASIBLE_TOL).
@@ -266,12 +268,12 @@ def solve_batch(
             numba.set_num_threads(1)
         try:
             _solve_all(
-                np.ascontiguousarray(A, dtype=np.float64),
-                np.ascontiguousarray(b, dtype=np.float64),
-                np.ascontiguousarray(used, dtype=np.bool_),
-                np.ascontiguousarray(urgency, dtype=np.float64),
-                np.ascontiguousarray(bound, dtype=np.float64),
-                np.ascontiguousarray(u_desired, dtype=np.float64),
+                kernel_array(A, np.float64),
+                kernel_array(b, np.float64),
+                kernel_array(used, np.bool_),
+                kernel_array(urgency, np.float64),
+                kernel_array(bound, np.float64),
+                kernel_array(u_desired, np.float64),
                 out,
                 status,
                 dropped,

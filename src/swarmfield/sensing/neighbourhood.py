@@ -264,7 +264,7 @@ def _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover 
 def _gather_par(x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
     B, N, K = index.shape
     for m in prange(B * N):
-        _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj)
+        _gather_one(np.int64(m), x, v, index, c, amax, p, w, vj, cp, aj)
 
 
 @njit(cache=True)

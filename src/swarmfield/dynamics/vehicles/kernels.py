@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.runtime import PARALLEL_FROM
+from swarmfield.runtime import PARALLEL_FROM, kernel_array
 
 __all__ = ["WIDTH", "POINT_MASS", "MULTIROTOR", "FIXED_WING", "rates_compiled", "project_compiled"]
 
@@ -114,7 +114,7 @@ def _rate_one(k, a, v, s, w, code, table, vd, sd, limited):  # pragma: no cover 
 @njit(cache=True, parallel=True)
 def _rates_par(a, v, s, w, code, table, vd, sd, limited):  # pragma: no cover - compiled
     for k in prange(a.shape[0]):
-        _rate_one(k, a, v, s, w, code, table, vd, sd, limited)
+        _rate_one(np.int64(k), a, v, s, w, code, table, vd, sd, limited)
 
 
 @njit(cache=True)
@@ -147,7 +147,7 @@ def _project_one(k, v, w, code, table, out):  # pragma: no cover - compiled
 @njit(cache=True, parallel=True)
 def _project_par(v, w, code, table, out):  # pragma: no cover - compiled
     for k in prange(v.shape[0]):
-        _project_one(k, v, w, code, table, out)
+        _project_one(np.int64(k), v, w, code, table, out)
 
 
 @njit(cache=True)
@@ -158,7 +158,7 @@ def _project_ser(v, w, code, table, out):  # pragma: no cover - compiled
 
 def _rows(arr, shape) -> np.ndarray:
     """``arr`` broadcast to ``shape`` (B, N, 3) as contiguous (B N, 3) float64 rows."""
-    return np.ascontiguousarray(np.broadcast_to(arr, shape), dtype=np.float64).reshape(-1, 3)
+    return kernel_array(np.broadcast_to(arr, shape), np.float64).reshape(-1, 3)
 
 
 def rates_compiled(a, v, s, wind, code: np.ndarray, table: np.ndarray):
