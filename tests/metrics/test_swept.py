@@ -101,3 +101,33 @@ def test_the_cell_path_on_a_lattice_of_ties_and_many_violations_equals_all_pairs
     # the start's least distance is tied between many pairs (the lattice's rows are alike)
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(400, 1)]
     assert (d == d.min()).sum() > 1
+
+
+def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one():
+    """The swarms of a batch scanned in parallel give what one thread gives, a vanished agent included."""
+    from swarmfield.metrics.swept import _chord_par, _chord_ser
+
+    rng = np.random.default_rng(7)
+    S, B, N = 40, 6, 5
+    x = np.cumsum(rng.normal(scale=0.3, size=(S + 1, B, N, 3)), axis=0)
+    x[10:, 2, 3] = np.nan
+    i, j = np.triu_indices(N, 1)
+    thr = np.full((B, len(i)), 1.0)
+    outs = []
+    for kernel in (_chord_par, _chord_ser):
+        bad = np.zeros((B, len(i)), dtype=np.bool_)
+        parts = [np.full(B, np.inf), np.full(B, -1), np.full(B, -1), np.zeros(B), np.full(B, np.inf)]
+        kernel(x, i.astype(np.int64), j.astype(np.int64), thr, bad, *parts)
+        outs.append((bad, *parts))
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert outs[0][0].any() and np.isfinite(outs[0][1]).all()
+
+
+def test_pair_sets_keep_each_swarms_pairs_apart_and_in_order():
+    from swarmfield.metrics.distances import PairSets
+
+    sets = PairSets(3, 4)
+    sets.add(np.array([2, 0, 2]), np.array([7, 1, 3]))
+    sets.add(np.array([2, 2]), np.array([3, 5]))
+    assert sets.of(0).tolist() == [1] and sets.of(1).tolist() == [] and sets.of(2).tolist() == [3, 5, 7]

@@ -15,6 +15,7 @@ import numpy as np
 
 from swarmfield.laws.shapes import shape_error
 from swarmfield.metrics.base import Metric, MetricContext, evaluate_record
+from swarmfield.metrics.distances import PairSets
 from swarmfield.metrics.sample import Samples
 from swarmfield.scenario.targets import command_kind, entry_velocity
 
@@ -50,7 +51,7 @@ class CommandResponse(Metric):
         self.shape_end = np.full((B, K), np.nan)
         self.effort = np.zeros((B, K))
         self.overshoot = np.full((B, K), -np.inf)
-        self.pairs: list[list[np.ndarray]] = [[np.zeros(0, dtype=np.int64) for _ in range(K)] for _ in range(B)]
+        self.pairs = [PairSets(B, N) for _ in range(K)]  # per entry, every swarm's pairs under it
         self.prev_a = None
         self.prev_tidx = None
 
@@ -102,8 +103,7 @@ class CommandResponse(Metric):
                 self.effort[b, 0] += 0.5 * dt * float(np.sum(a[1:, b] + a[:-1, b]))
         if self.N >= 2 and s.inside.any():
             rows = s.pairs
-            for b in np.unique(rows[:, 1]):
-                self.pairs[int(b)][0] = np.union1d(self.pairs[int(b)][0], rows[rows[:, 1] == b, 2])
+            self.pairs[0].add(rows[:, 1], rows[:, 2])
         self.prev_a = a[-1]
         self.prev_tidx = s.target_index[-1].copy()
 
@@ -155,7 +155,7 @@ class CommandResponse(Metric):
                 if own is not None:
                     mine = (own[:, 0] >= lo) & (own[:, 0] < hi)
                     if mine.any():
-                        self.pairs[b][k] = np.union1d(self.pairs[b][k], own[mine, 2])
+                        self.pairs[k].add(np.full(int(mine.sum()), b), own[mine, 2])
         self.prev_a = s.anorm[-1]
         self.prev_tidx = s.target_index[-1].copy()
 
@@ -186,7 +186,7 @@ class CommandResponse(Metric):
                     "onset": s0 * dt + 0.0,
                     "realignment_time": realign,
                     "overshoot": None if not np.isfinite(over) else max(0.0, float(over)),
-                    "violating_pairs": [[int(q // self.N), int(q % self.N)] for q in self.pairs[b][k]],
+                    "violating_pairs": [[int(q // self.N), int(q % self.N)] for q in self.pairs[k].of(b)],
                     "effort": float(self.effort[b, k] / self.N) if self.N else 0.0,
                     "formation_time": formation_time,
                     "formation_error": float(self.shape_end[b, k]) if shaped else None,

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LeastPair",
+    "PairSets",
     "ClosestApproach",
     "SecurityViolations",
     "ObstacleClearance",
@@ -60,6 +61,26 @@ class LeastPair:
             f"{prefix}_time": float(self.time[b]),
             f"{prefix}_pair": [int(p) for p in self.pair[b]],
         }
+
+
+class PairSets:
+    """Per swarm, a set of pair keys (lo * N + hi), kept as one sorted array of b * N^2 + key for
+    the whole batch: a block's new pairs join in one union, not one per swarm (a batch of 128
+    small swarms made 128 unions at every block)."""
+
+    def __init__(self, B: int, N: int):
+        self.span = N * N
+        self.keys = np.zeros(0, dtype=np.int64)
+
+    def add(self, b: np.ndarray, keys: np.ndarray) -> None:
+        """Add pair ``keys`` of swarms ``b`` (arrays of the same length)."""
+        if len(keys):
+            self.keys = np.union1d(self.keys, np.asarray(b, dtype=np.int64) * self.span + keys)
+
+    def of(self, b: int) -> np.ndarray:
+        """Swarm b's keys, in order."""
+        lo, hi = np.searchsorted(self.keys, [b * self.span, (b + 1) * self.span])
+        return self.keys[lo:hi] - b * self.span
 
 
 class ClosestApproach(Metric):
@@ -114,18 +135,19 @@ class SecurityViolations(Metric):
         self.margin = np.full(ctx.B, np.inf)
         self.first = np.full(ctx.B, np.nan)
         # pairs as keys lo * N + hi, kept unique (vectorised: a jam can hold millions)
-        self.pairs = [np.zeros(0, dtype=np.int64) for _ in range(ctx.B)]
+        self.pairs = PairSets(ctx.B, ctx.N)
 
     def update(self, s: Samples) -> None:
         if self.ctx.N < 2:
             return
         self.margin = np.minimum(self.margin, (s.nearest_distance - s.c[None]).min(axis=(0, 2)))
         hit = s.inside.any(axis=2)  # (S, B)
-        first = np.argmax(hit, axis=0)
-        for b in np.flatnonzero(hit.any(axis=0)):
-            if np.isnan(self.first[b]):
-                self.first[b] = s.t[first[b]]
-            self.pairs[b] = np.union1d(self.pairs[b], s.pairs[s.pairs[:, 1] == b, 2])
+        now = hit.any(axis=0)
+        if not now.any():
+            return
+        new = now & np.isnan(self.first)
+        self.first[new] = s.t[np.argmax(hit, axis=0)[new]]
+        self.pairs.add(s.pairs[:, 1], s.pairs[:, 2])
 
     def result(self, b: int, ids=None) -> dict:
         violated = not np.isnan(self.first[b])
@@ -133,7 +155,7 @@ class SecurityViolations(Metric):
         return {
             "security_violation": violated,
             "first_violation_time": float(self.first[b]) if violated else None,
-            "violating_pairs": [[int(k // N), int(k % N)] for k in self.pairs[b]],
+            "violating_pairs": [[int(k // N), int(k % N)] for k in self.pairs.of(b)],
             "security_margin": float(self.margin[b]) if np.isfinite(self.margin[b]) else None,
         }
 

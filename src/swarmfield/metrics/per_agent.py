@@ -227,7 +227,8 @@ def lyapunov_increases(now: dict, prev: dict | None, rtol: float) -> np.ndarray:
         return out
     cur = tuple(kernel_array(now[k], t) for k, t in LYAPUNOV_FIELDS)
     before = cur if prev is None else tuple(kernel_array(prev[k], t) for k, t in LYAPUNOV_FIELDS)
-    (_increase_par if out.size >= PARALLEL_FROM else _increase_ser)(before, cur, prev is not None, float(rtol), out)
+    # parallel over agents where the block holds enough work (samples x agents), not agents alone
+    (_increase_par if cur[0].size >= PARALLEL_FROM else _increase_ser)(before, cur, prev is not None, float(rtol), out)
     return out
 
 

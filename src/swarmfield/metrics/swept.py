@@ -22,11 +22,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from swarmfield.metrics.base import Metric, MetricContext
 from swarmfield.metrics.distances import LeastPair
 from swarmfield.metrics.sample import Samples
+from swarmfield.runtime import PARALLEL_FROM, kernel_args
 from swarmfield.sensing.cells import pairs_within
 
 __all__ = ["SweptApproach", "chord_approach", "BRUTE_FORCE_UP_TO"]
@@ -45,53 +46,72 @@ def chord_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.sqrt(np.einsum("...k,...k->...", r, r)), s
 
 
+@njit(cache=True, inline="always")
+def _chord_one(b, x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
+    """:func:`_chord_scan` of swarm b."""
+    S = x.shape[0] - 1
+    P = pi.shape[0]
+    for n in range(S):
+        for k in range(P):
+            i = pi[k]
+            j = pj[k]
+            a0 = x[n, b, i, 0] - x[n, b, j, 0]
+            a1 = x[n, b, i, 1] - x[n, b, j, 1]
+            a2 = x[n, b, i, 2] - x[n, b, j, 2]
+            d0 = (x[n + 1, b, i, 0] - x[n + 1, b, j, 0]) - a0
+            d1 = (x[n + 1, b, i, 1] - x[n + 1, b, j, 1]) - a1
+            d2 = (x[n + 1, b, i, 2] - x[n + 1, b, j, 2]) - a2
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            s = 0.0
+            if dd > 0:
+                s = -(a0 * d0 + a1 * d1 + a2 * d2) / dd
+                s = s if math.isnan(s) else min(max(s, 0.0), 1.0)
+            r0 = a0 + s * d0
+            r1 = a1 + s * d1
+            r2 = a2 + s * d2
+            d = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            if math.isnan(d):
+                d = math.inf
+            if d < least[b]:
+                least[b] = d
+                at_n[b] = n
+                at_k[b] = k
+                at_s[b] = s
+            margin[b] = min(margin[b], d - thr[b, k])
+            if d < thr[b, k]:
+                bad[b, k] = True
+
+
+@njit(cache=True, parallel=True)
+def _chord_par(x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
+    for b in prange(x.shape[1]):
+        _chord_one(np.int64(b), x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin)
+
+
 @njit(cache=True)
-def _chord_scan(x, pi, pj, thr, bad):  # pragma: no cover - compiled
+def _chord_ser(x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
+    for b in range(x.shape[1]):
+        _chord_one(b, x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin)
+
+
+def _chord_scan(x, pi, pj, thr, bad):
     """:func:`chord_approach` of every pair (pi, pj) of every swarm over every step of x (S + 1, B, N, 3).
 
     Per swarm: the least chord distance (the first in step order, then pair order: numpy's argmin
     over (steps, pairs)), its step, pair and s, and the least of d - thr (thr (B, P): max(c_i, c_j));
     ``bad`` (B, P) is set where d < thr at some step. A NaN distance (a vanished agent) counts as
-    no pair (inf). The same arithmetic as :func:`chord_approach`, in one pass and no temporaries.
+    no pair (inf). The same arithmetic as :func:`chord_approach`, in one pass and no temporaries;
+    the swarms in parallel when there is enough work (a batch of small swarms, a block of steps).
     """
-    S = x.shape[0] - 1
     B = x.shape[1]
-    P = pi.shape[0]
     least = np.full(B, np.inf)
     at_n = np.full(B, -1, dtype=np.int64)
     at_k = np.full(B, -1, dtype=np.int64)
     at_s = np.zeros(B)
     margin = np.full(B, np.inf)
-    for b in range(B):
-        for n in range(S):
-            for k in range(P):
-                i = pi[k]
-                j = pj[k]
-                a0 = x[n, b, i, 0] - x[n, b, j, 0]
-                a1 = x[n, b, i, 1] - x[n, b, j, 1]
-                a2 = x[n, b, i, 2] - x[n, b, j, 2]
-                d0 = (x[n + 1, b, i, 0] - x[n + 1, b, j, 0]) - a0
-                d1 = (x[n + 1, b, i, 1] - x[n + 1, b, j, 1]) - a1
-                d2 = (x[n + 1, b, i, 2] - x[n + 1, b, j, 2]) - a2
-                dd = d0 * d0 + d1 * d1 + d2 * d2
-                s = 0.0
-                if dd > 0:
-                    s = -(a0 * d0 + a1 * d1 + a2 * d2) / dd
-                    s = s if math.isnan(s) else min(max(s, 0.0), 1.0)
-                r0 = a0 + s * d0
-                r1 = a1 + s * d1
-                r2 = a2 + s * d2
-                d = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-                if math.isnan(d):
-                    d = math.inf
-                if d < least[b]:
-                    least[b] = d
-                    at_n[b] = n
-                    at_k[b] = k
-                    at_s[b] = s
-                margin[b] = min(margin[b], d - thr[b, k])
-                if d < thr[b, k]:
-                    bad[b, k] = True
+    work = (x.shape[0] - 1) * len(pi)
+    kernel = _chord_par if B > 1 and B * work >= PARALLEL_FROM else _chord_ser
+    kernel(*kernel_args((x, pi, pj, thr, bad)), least, at_n, at_k, at_s, margin)
     return least, at_n, at_k, at_s, margin
 
 
