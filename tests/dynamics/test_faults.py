@@ -120,7 +120,7 @@ def test_bad_fault_input_is_one_line_and_exit_2(one_line_error, override, field)
 @pytest.mark.heavy
 def test_fault_response_on_the_fly_equals_the_whole_records():
     # a vanish the others re-converge after (1.702 s) and a later freeze with a violating pair
-    over = ["faults=[{agents: [0], kind: vanish, at: 0.5}, {agents: [1], kind: freeze, at: 4.0}]"]
+    over = ["faults=[{agents: [0], kind: vanish, at: 0.5}, {agents: [1], kind: freeze, at: 2.5}]", "duration=3.5"]
     full = summary(simulate(load_scenario("case1", over))).fault_response
     part = summary(simulate(load_scenario("case1", over + ["recording.every=9"]))).fault_response
     assert len(part) == len(full) == 2

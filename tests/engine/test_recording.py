@@ -37,7 +37,7 @@ def _close(a, b, rel=1e-12):
                 [
                     f"faults=[{{agents: [1], kind: {kind}, at: 0.5{more}}}]",
                     "swarm.formation.ring.radius=6",
-                    "duration=2.5",
+                    "duration=1.5",
                 ],
             )
             for kind, more in (

@@ -32,6 +32,12 @@ def _cli(*args):
 
 
 def _fly(tmp_path, sim_args, fly_args, n=5, duration=None):
+    # In lockstep the bridge waits for each tick's telemetry up to the link timeout (1 s by default).
+    # On a loaded test machine (CI: two workers beside a twenty-process Zenoh run) a vehicle's
+    # process can stall that long, and its link was lost in a run that tests no link loss: those
+    # runs get 10 s; the test of a silent link gives its own.
+    if "--link-timeout" not in fly_args:
+        fly_args = [*fly_args, "--link-timeout", "10"]
     port = _ports(n)
     extra = [] if duration is None else ["--set", f"duration={duration}"]
     sim = subprocess.Popen(
