@@ -1,5 +1,5 @@
-"""The compiled per-agent quantities of a block of samples against their numpy forms, on both the
-serial and the parallel kernel (sizes either side of ``PARALLEL_FROM``), vanished agents included."""
+"""The compiled per-agent quantities of a block of samples against their numpy forms, on one thread
+and on every thread (sizes either side of ``PARALLEL_FROM``), vanished agents included."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from swarmfield.metrics.per_agent import (
 )
 from swarmfield.runtime import PARALLEL_FROM
 
-SIZES = [(3, 2, 5), (2, 1, PARALLEL_FROM + 37)]  # (S, B, N): the serial kernel, then the parallel one
+SIZES = [(3, 2, 5), (2, 1, PARALLEL_FROM + 37)]  # (S, B, N): one thread, then every thread
 
 
 def _block(S, B, N, rng):
@@ -29,7 +29,7 @@ def _block(S, B, N, rng):
 
 
 @pytest.mark.parametrize("S,B,N", SIZES)
-def test_nearest_distances_equal_the_numpy_form_bit_for_bit(S, B, N):
+def test_nearest_distances_equal_the_numpy_form_bit_for_bit(S, B, N, all_threads):
     x, nearest = _block(S, B, N, np.random.default_rng(1))
     got = nearest_distances(x, nearest)
     want = nearest_distances_reference(x, nearest)
@@ -41,7 +41,7 @@ def test_nearest_distances_equal_the_numpy_form_bit_for_bit(S, B, N):
 
 @pytest.mark.parametrize("S,B,N", SIZES)
 @pytest.mark.parametrize("per_agent", [False, True])
-def test_velocity_errors_equal_the_numpy_form_bit_for_bit(S, B, N, per_agent):
+def test_velocity_errors_equal_the_numpy_form_bit_for_bit(S, B, N, per_agent, all_threads):
     rng = np.random.default_rng(2)
     v = rng.normal(size=(S, B, N, 3))
     v[1, 0, 3] = np.nan
@@ -53,7 +53,7 @@ def test_velocity_errors_equal_the_numpy_form_bit_for_bit(S, B, N, per_agent):
 
 
 @pytest.mark.parametrize("S,B,N", SIZES)
-def test_norms_equal_the_numpy_form_bit_for_bit(S, B, N):
+def test_norms_equal_the_numpy_form_bit_for_bit(S, B, N, all_threads):
     a = np.random.default_rng(5).normal(size=(S, B, N, 3))
     a[0, 0, 2] = np.nan
     got = norms(a)
@@ -76,7 +76,7 @@ def _lyapunov_block(S, B, N, rng):
 
 
 @pytest.mark.parametrize("S,B,N", [(4, 2, 5), (3, 1, PARALLEL_FROM + 5)])
-def test_lyapunov_increases_equal_the_numpy_form(S, B, N):
+def test_lyapunov_increases_equal_the_numpy_form(S, B, N, all_threads):
     now = _lyapunov_block(S, B, N, np.random.default_rng(3))
     got = lyapunov_increases(now, None, 1e-9)
     np.testing.assert_array_equal(got, lyapunov_increases_reference(now, None, 1e-9))

@@ -103,9 +103,11 @@ def test_the_cell_path_on_a_lattice_of_ties_and_many_violations_equals_all_pairs
     assert (d == d.min()).sum() > 1
 
 
-def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one():
-    """The swarms of a batch scanned in parallel give what one thread gives, a vanished agent included."""
-    from swarmfield.metrics.swept import _chord_par, _chord_ser
+def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one(all_threads):
+    """The swarms of a batch scanned on every thread give what one thread gives, a vanished agent included."""
+    import numba
+
+    from swarmfield.metrics.swept import _chord_all
 
     rng = np.random.default_rng(7)
     S, B, N = 40, 6, 5
@@ -114,10 +116,11 @@ def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one():
     i, j = np.triu_indices(N, 1)
     thr = np.full((B, len(i)), 1.0)
     outs = []
-    for kernel in (_chord_par, _chord_ser):
+    for threads in (all_threads, 1):
+        numba.set_num_threads(threads)
         bad = np.zeros((B, len(i)), dtype=np.bool_)
         parts = [np.full(B, np.inf), np.full(B, -1), np.full(B, -1), np.zeros(B), np.full(B, np.inf)]
-        kernel(x, i.astype(np.int64), j.astype(np.int64), thr, bad, *parts)
+        _chord_all(x, i.astype(np.int64), j.astype(np.int64), thr, bad, *parts)
         outs.append((bad, *parts))
     for a, b in zip(*outs, strict=True):
         np.testing.assert_array_equal(a, b)

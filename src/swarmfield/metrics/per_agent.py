@@ -4,9 +4,10 @@ agent and every sample (:class:`~swarmfield.metrics.sample.Samples`).
 At 10^6 agents the numpy forms of these cost more than a step of the law: each makes (S, B, N, 3)
 temporaries (a gathered copy of every neighbour's position, a difference, its squares) before it
 reduces them (docs/benchmarks.md, "On-the-fly metrics of a large swarm"). Each quantity here is
-one pass over the agents, one agent per iteration, parallel over agents from
-:data:`~swarmfield.runtime.PARALLEL_FROM` of them and serial below, where a parallel region
-costs more than it saves (a batch of small swarms). Each has its numpy form beside it
+one pass over the agents, one agent per iteration, parallel over agents, on one thread below
+:data:`~swarmfield.runtime.PARALLEL_FROM` agent-samples (:class:`~swarmfield.runtime.threads_for`:
+a parallel region over a little work costs more than it saves; on one thread the region costs
+about 2 us more than a serial loop, measured). Each has its numpy form beside it
 (``*_reference``), which the tests hold it equal to: bit for bit for the distances and errors
 (the same operations in the same order), and to the same verdicts for the Lyapunov check.
 """
@@ -16,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.runtime import PARALLEL_FROM, kernel_array
+from swarmfield.runtime import kernel_array, threads_for
 
 __all__ = [
     "norms",
@@ -48,15 +49,9 @@ def _nearest_one(m, x, nearest, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True)
-def _nearest_par(x, nearest, out):  # pragma: no cover - compiled
+def _nearest_all(x, nearest, out):  # pragma: no cover - compiled
     for m in prange(out.size):
         _nearest_one(np.int64(m), x, nearest, out)
-
-
-@njit(cache=True)
-def _nearest_ser(x, nearest, out):  # pragma: no cover - compiled
-    for m in range(out.size):
-        _nearest_one(m, x, nearest, out)
 
 
 def _rows(a: np.ndarray, tail: tuple, dtype=np.float64) -> np.ndarray:
@@ -70,7 +65,8 @@ def nearest_distances(x: np.ndarray, nearest: np.ndarray) -> np.ndarray:
     shape = nearest.shape
     rows, idx = _rows(x, (3,)), _rows(nearest, (), np.int64)
     out = np.empty(idx.shape)
-    (_nearest_par if out.size >= PARALLEL_FROM else _nearest_ser)(rows, idx, out)
+    with threads_for(out.size):
+        _nearest_all(rows, idx, out)
     return out.reshape(shape)
 
 
@@ -93,22 +89,17 @@ def _norm_one(m, a, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True)
-def _norm_par(a, out):  # pragma: no cover - compiled
+def _norm_all(a, out):  # pragma: no cover - compiled
     for m in prange(out.size):
         _norm_one(np.int64(m), a, out)
-
-
-@njit(cache=True)
-def _norm_ser(a, out):  # pragma: no cover - compiled
-    for m in range(out.size):
-        _norm_one(m, a, out)
 
 
 def norms(a: np.ndarray) -> np.ndarray:
     """|a_i| for a (..., N, 3): (..., N)."""
     rows = _rows(a, (3,))
     out = np.empty(rows.shape[:2])
-    (_norm_par if out.size >= PARALLEL_FROM else _norm_ser)(rows, out)
+    with threads_for(out.size):
+        _norm_all(rows, out)
     return out.reshape(a.shape[:-1])
 
 
@@ -131,15 +122,9 @@ def _error_one(m, v, vt, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True)
-def _error_par(v, vt, out):  # pragma: no cover - compiled
+def _error_all(v, vt, out):  # pragma: no cover - compiled
     for m in prange(out.size):
         _error_one(np.int64(m), v, vt, out)
-
-
-@njit(cache=True)
-def _error_ser(v, vt, out):  # pragma: no cover - compiled
-    for m in range(out.size):
-        _error_one(m, v, vt, out)
 
 
 def velocity_errors(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:
@@ -149,7 +134,8 @@ def velocity_errors(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:
     rows = _rows(v, (3,))
     target = _rows(np.broadcast_to(v_target, (*shape[:-1], v_target.shape[-2], 3)), (3,))
     out = np.empty(rows.shape[:2])
-    (_error_par if out.size >= PARALLEL_FROM else _error_ser)(rows, target, out)
+    with threads_for(out.size):
+        _error_all(rows, target, out)
     return out.reshape(shape)
 
 
@@ -197,15 +183,9 @@ def _increase_one(m, prev, now, has_prev, rtol, out):  # pragma: no cover - comp
 
 
 @njit(cache=True, parallel=True)
-def _increase_par(prev, now, has_prev, rtol, out):  # pragma: no cover - compiled
+def _increase_all(prev, now, has_prev, rtol, out):  # pragma: no cover - compiled
     for m in prange(out.size):
         _increase_one(np.int64(m), prev, now, has_prev, rtol, out)
-
-
-@njit(cache=True)
-def _increase_ser(prev, now, has_prev, rtol, out):  # pragma: no cover - compiled
-    for m in range(out.size):
-        _increase_one(m, prev, now, has_prev, rtol, out)
 
 
 #: The arrays of the Lyapunov check, in the kernels' order, and their types.
@@ -227,8 +207,8 @@ def lyapunov_increases(now: dict, prev: dict | None, rtol: float) -> np.ndarray:
         return out
     cur = tuple(kernel_array(now[k], t) for k, t in LYAPUNOV_FIELDS)
     before = cur if prev is None else tuple(kernel_array(prev[k], t) for k, t in LYAPUNOV_FIELDS)
-    # parallel over agents where the block holds enough work (samples x agents), not agents alone
-    (_increase_par if cur[0].size >= PARALLEL_FROM else _increase_ser)(before, cur, prev is not None, float(rtol), out)
+    with threads_for(cur[0].size):  # the block's work (samples x agents), not its agents alone
+        _increase_all(before, cur, prev is not None, float(rtol), out)
     return out
 
 

@@ -27,7 +27,7 @@ from numba import njit, prange
 from swarmfield.metrics.base import Metric, MetricContext
 from swarmfield.metrics.distances import LeastPair
 from swarmfield.metrics.sample import Samples
-from swarmfield.runtime import PARALLEL_FROM, kernel_args
+from swarmfield.runtime import kernel_args, threads_for
 from swarmfield.sensing.cells import pairs_within
 
 __all__ = ["SweptApproach", "chord_approach", "BRUTE_FORCE_UP_TO"]
@@ -83,15 +83,9 @@ def _chord_one(b, x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # prag
 
 
 @njit(cache=True, parallel=True)
-def _chord_par(x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
+def _chord_all(x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
     for b in prange(x.shape[1]):
         _chord_one(np.int64(b), x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin)
-
-
-@njit(cache=True)
-def _chord_ser(x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
-    for b in range(x.shape[1]):
-        _chord_one(b, x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin)
 
 
 def _chord_scan(x, pi, pj, thr, bad):
@@ -109,9 +103,9 @@ def _chord_scan(x, pi, pj, thr, bad):
     at_k = np.full(B, -1, dtype=np.int64)
     at_s = np.zeros(B)
     margin = np.full(B, np.inf)
-    work = (x.shape[0] - 1) * len(pi)
-    kernel = _chord_par if B > 1 and B * work >= PARALLEL_FROM else _chord_ser
-    kernel(*kernel_args((x, pi, pj, thr, bad)), least, at_n, at_k, at_s, margin)
+    work = B * (x.shape[0] - 1) * len(pi) if B > 1 else 0  # one swarm: nothing to share out
+    with threads_for(work):
+        _chord_all(*kernel_args((x, pi, pj, thr, bad)), least, at_n, at_k, at_s, margin)
     return least, at_n, at_k, at_s, margin
 
 
