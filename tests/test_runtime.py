@@ -115,3 +115,22 @@ def test_a_command_runs_with_an_unwritable_home_and_the_fallback_cache(tmp_path)
     )
     assert r.returncode == 0, r.stderr
     assert any((tmp_path / "cache").rglob("*.nbi"))  # the kernels were cached there
+
+
+def test_kernel_arrays_are_contiguous_and_writable_and_copied_only_when_they_must_be():
+    """One array type per kernel argument (numba types the read-only flag): a broadcast view or a
+    read-only input comes back a writable copy, a writable contiguous input of the shape as it is."""
+    import numpy as np
+
+    from swarmfield.runtime import kernel_array
+
+    own = np.zeros((2, 3))
+    assert kernel_array(own, np.float64, (2, 3)) is own  # nothing to do: no copy
+    view = np.broadcast_to(np.arange(3.0), (2, 3))
+    assert not view.flags.writeable
+    got = kernel_array(view)
+    assert got.flags.writeable and got.flags.c_contiguous and got.tolist() == view.tolist()
+    spread = kernel_array(np.arange(3.0), np.float64, (2, 3))
+    assert spread.shape == (2, 3) and spread.flags.writeable
+    strided = kernel_array(np.zeros((3, 4))[:, ::2], np.int64)
+    assert strided.dtype == np.int64 and strided.flags.c_contiguous and strided.flags.writeable

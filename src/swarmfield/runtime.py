@@ -162,18 +162,23 @@ class threads_for:
         return False
 
 
-def kernel_array(a, dtype=None):
-    """``a`` as a C-contiguous, writable array (of ``dtype`` where given) for a compiled kernel.
+def kernel_array(a, dtype=None, shape: tuple | None = None):
+    """``a`` as a C-contiguous, writable array (of ``dtype`` where given, broadcast to ``shape``
+    where given) for a compiled kernel.
 
     Numba compiles a kernel once for each type of its arguments, and an array's type includes its
     read-only flag: a view made by ``np.broadcast_to`` is read-only and ``np.ascontiguousarray``
     returns it as it is when it is already contiguous. The same kernel then compiled twice, once
     for each flag, on whichever inputs a run happened to broadcast (each second compilation cost
-    1 to 10 s of a cold start). Copies only a read-only or non-contiguous input.
+    1 to 10 s of a cold start). An input already of ``shape`` is not broadcast (that would make it
+    a read-only view, then a copy); only a read-only, non-contiguous or broadcast one is copied.
     """
     import numpy as np
 
-    out = np.ascontiguousarray(a, dtype=dtype)
+    out = np.asarray(a, dtype=dtype)
+    if shape is not None and out.shape != tuple(shape):
+        out = np.broadcast_to(out, shape)
+    out = np.ascontiguousarray(out)
     return out if out.flags.writeable else out.copy()
 
 

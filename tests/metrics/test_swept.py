@@ -130,7 +130,7 @@ def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one(all_threads):
 def test_pair_sets_keep_each_swarms_pairs_apart_and_in_order():
     from swarmfield.metrics.distances import PairSets
 
-    sets = PairSets(3, 4)
+    sets = PairSets(4)
     sets.add(np.array([2, 0, 2]), np.array([7, 1, 3]))
     sets.add(np.array([2, 2]), np.array([3, 5]))
     assert sets.of(0).tolist() == [1] and sets.of(1).tolist() == [] and sets.of(2).tolist() == [3, 5, 7]

@@ -30,6 +30,7 @@ from swarmfield.engine.fused_kernels import (
 from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput
 from swarmfield.laws.kernels import family_code
+from swarmfield.runtime import kernel_array
 from swarmfield.sensing.cells import NeighbourTracker, build_index, cell_size
 
 __all__ = ["family_code", "FusedThesisLoop", "FusedCellLoop"]
@@ -66,9 +67,9 @@ class FusedThesisLoop:
         self.codes = (family_code(law.repulsive), family_code(law.obstacle))
         if None in self.codes:
             raise ValueError("the fused engine needs built-in potential families")
-        self.c = np.array(security_distance, dtype=np.float64, order="C")
-        self.b = np.array(obstacle_clearance, dtype=np.float64, order="C")
-        self.bound = np.array(max_acceleration, dtype=np.float64, order="C")
+        self.c = kernel_array(security_distance, np.float64)
+        self.b = kernel_array(obstacle_clearance, np.float64)
+        self.bound = kernel_array(max_acceleration, np.float64)
         self.obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3)
         self.R2 = float(sensing_range) ** 2
         # the readings of the text kept for study (docs/method.md): bit 1 the chain rule as printed

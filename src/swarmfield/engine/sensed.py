@@ -42,7 +42,7 @@ from swarmfield.laws.base import LawOutput, Observation
 from swarmfield.laws.kernels import family_code, neighbourhood_law
 from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.registry import SAFETY_FORMS
-from swarmfield.runtime import threads_for
+from swarmfield.runtime import kernel_array, threads_for
 from swarmfield.safety.saturation import saturate_norm
 from swarmfield.sensing.cells import build_index, cell_size
 from swarmfield.sensing.neighbourhood import BRUTE_FORCE_UP_TO, KNearest, Neighbourhood, obstacle_offsets, sense
@@ -93,9 +93,9 @@ class _CellOrder:
         B, N = np.shape(loop.security_distance)[0], np.shape(loop.max_acceleration)[-1]
         shape = (B, N)
         self.ids = np.arange(N, dtype=np.int64)
-        self.c = np.array(np.broadcast_to(loop.security_distance, shape), dtype=np.float64, order="C")
-        self.b = np.array(np.broadcast_to(loop.obstacle_clearance, shape), dtype=np.float64, order="C")
-        self.max_acceleration = np.array(np.broadcast_to(loop.max_acceleration, shape), dtype=np.float64, order="C")
+        self.c = kernel_array(loop.security_distance, np.float64, shape)
+        self.b = kernel_array(loop.obstacle_clearance, np.float64, shape)
+        self.max_acceleration = kernel_array(loop.max_acceleration, np.float64, shape)
         # made once, not at every evaluation (a million agents' NaN slots are 24 MB): no formation
         # shape (slots and spacing NaN), and no Lyapunov function
         self.no_shape = (np.full((B, N, 3), np.nan), np.full(B, np.nan))

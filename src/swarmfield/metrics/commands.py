@@ -51,7 +51,7 @@ class CommandResponse(Metric):
         self.shape_end = np.full((B, K), np.nan)
         self.effort = np.zeros((B, K))
         self.overshoot = np.full((B, K), -np.inf)
-        self.pairs = [PairSets(B, N) for _ in range(K)]  # per entry, every swarm's pairs under it
+        self.pairs = [PairSets(N) for _ in range(K)]  # per entry, every swarm's pairs under it
         self.prev_a = None
         self.prev_tidx = None
 

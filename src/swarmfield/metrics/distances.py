@@ -68,7 +68,7 @@ class PairSets:
     the whole batch: a block's new pairs join in one union, not one per swarm (a batch of 128
     small swarms made 128 unions at every block)."""
 
-    def __init__(self, B: int, N: int):
+    def __init__(self, N: int):
         self.span = N * N
         self.keys = np.zeros(0, dtype=np.int64)
 
@@ -135,7 +135,7 @@ class SecurityViolations(Metric):
         self.margin = np.full(ctx.B, np.inf)
         self.first = np.full(ctx.B, np.nan)
         # pairs as keys lo * N + hi, kept unique (vectorised: a jam can hold millions)
-        self.pairs = PairSets(ctx.B, ctx.N)
+        self.pairs = PairSets(ctx.N)
 
     def update(self, s: Samples) -> None:
         if self.ctx.N < 2:

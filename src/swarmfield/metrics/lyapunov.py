@@ -10,6 +10,7 @@ from numba import njit, prange
 from swarmfield.metrics.base import Metric, MetricContext, evaluate_record, lyapunov_applies
 from swarmfield.metrics.per_agent import lyapunov_increases
 from swarmfield.metrics.sample import Samples
+from swarmfield.runtime import kernel_array
 
 if TYPE_CHECKING:
     from swarmfield.results.result import SimulationResult
@@ -38,7 +39,7 @@ class Lyapunov(Metric):
         noise = lyapunov_rounding(
             flat(s.V),
             flat(s.v),
-            flat(np.broadcast_to(s.v_target, (S, B, s.v_target.shape[2], 3))),
+            flat(s.v_target),
             flat(s.x),
             flat(s.neighbour),
             s.c[0],
@@ -99,19 +100,18 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
     ``b`` (N,) clearances; ``obstacles`` (M, 3). See
     :func:`lyapunov_nonincreasing` for the model.
     """
+    shape = np.shape(velocities)
     args = (
-        np.ascontiguousarray(V, dtype=np.float64),
-        np.ascontiguousarray(velocities, dtype=np.float64),
+        kernel_array(V, np.float64),
+        kernel_array(velocities, np.float64),
         # (L, 1, 3) stays so: the kernel reads a shared target without a copy per agent
-        np.ascontiguousarray(
-            np.broadcast_to(v_target, (*np.shape(velocities)[:-2], np.shape(v_target)[-2], 3)), dtype=np.float64
-        ),
-        np.ascontiguousarray(positions, dtype=np.float64),
-        np.ascontiguousarray(neighbour, dtype=np.int64),
-        np.ascontiguousarray(c, dtype=np.float64),
-        np.ascontiguousarray(obstacle, dtype=np.int64),
-        np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 3),
-        np.ascontiguousarray(b, dtype=np.float64),
+        kernel_array(v_target, np.float64, (*shape[:-2], np.shape(v_target)[-2], 3)),
+        kernel_array(positions, np.float64),
+        kernel_array(neighbour, np.int64),
+        kernel_array(c, np.float64),
+        kernel_array(obstacle, np.int64),
+        kernel_array(obstacles, np.float64).reshape(-1, 3),
+        kernel_array(b, np.float64),
     )
     return _rounding_compiled(*args)
 

@@ -132,7 +132,7 @@ def velocity_errors(v: np.ndarray, v_target: np.ndarray) -> np.ndarray:
     vanished agent (NaN)."""
     shape = v.shape[:-1]
     rows = _rows(v, (3,))
-    target = _rows(np.broadcast_to(v_target, (*shape[:-1], v_target.shape[-2], 3)), (3,))
+    target = kernel_array(v_target, np.float64, (*shape[:-1], v_target.shape[-2], 3)).reshape(rows.shape[0], -1, 3)
     out = np.empty(rows.shape[:2])
     with threads_for(out.size):
         _error_all(rows, target, out)

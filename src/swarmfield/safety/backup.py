@@ -114,11 +114,7 @@ def per_agent_rows(B: int, N: int):
     rows, one per agent, as the filter kernels take their arguments."""
 
     def flat(arr, tail):
-        shape = (B, N) + tail
-        a = np.asarray(arr, dtype=np.float64)
-        if a.shape != shape:
-            a = np.broadcast_to(a, shape)
-        return kernel_array(a.reshape((B * N,) + tail))
+        return kernel_array(arr, np.float64, (B, N) + tail).reshape((B * N,) + tail)
 
     return flat
 

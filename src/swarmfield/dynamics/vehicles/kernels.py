@@ -158,7 +158,7 @@ def _project_ser(v, w, code, table, out):  # pragma: no cover - compiled
 
 def _rows(arr, shape) -> np.ndarray:
     """``arr`` broadcast to ``shape`` (B, N, 3) as contiguous (B N, 3) float64 rows."""
-    return kernel_array(np.broadcast_to(arr, shape), np.float64).reshape(-1, 3)
+    return kernel_array(arr, np.float64, shape).reshape(-1, 3)
 
 
 def rates_compiled(a, v, s, wind, code: np.ndarray, table: np.ndarray):
