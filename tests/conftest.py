@@ -45,10 +45,11 @@ def all_threads():
 # that both cores work. A kernel both need is compiled by the first to reach it, and the other then
 # finds it in the cache: so the first compiles the compiled laws and the k nearest first, while the
 # second compiles the filters on the reference engine, which needs neither, and only then the
-# in-place filter on the compiled laws.
+# in-place filter on the compiled laws. The batch loop of the sensed loop (engine.batch_kernels, which
+# runs a small swarm's compiled law, and any law behind the filter) is the first's first kernel.
 _WARM = (
-    # the compiled laws and the k nearest; the thesis law: fused all-pairs blocks, the sampled loop;
-    # the metrics
+    # the compiled laws in blocks (the batch loop) and the k nearest; the thesis law: fused all-pairs
+    # blocks, the sampled loop; the metrics
     """
 from swarmfield import load_scenario, simulate
 from swarmfield.metrics.summary import summary
@@ -59,19 +60,22 @@ for sets in (["duration=0.05", "controller.law=olfati_saber"], ["duration=0.05",
     summary(simulate(load_scenario("case1", sets)))
 """,
     # the filters on the reference engine (numpy laws), the thesis law's cell list at scale, then
-    # the filter in place on the compiled laws, sensing, vehicles
+    # the filter in place on the compiled laws step by step (a large swarm; a small one whose command
+    # is held over several steps), sensing, vehicles; last the filter in blocks (by then the first
+    # process has compiled the batch loop, and this one finds it in the cache)
     """
 from swarmfield import load_scenario, simulate
 from swarmfield.metrics.summary import summary
 cbf = ["duration=0.05", "controller.safety=cbf"]
 ref = ["controller.engine=reference"]
+held = ["controller.sample_period=0.002"]
 for sets in (cbf + ref, cbf + ref + ["controller.cbf.form=braking"], cbf + ref + ["controller.cbf.form=exponential"],
              cbf + ["sensing={position_noise: 0.05}"],
              ["duration=0.003", "swarm.formation.ring.count=3000", "swarm.formation.ring.radius=1000"],
-             cbf, cbf + ["controller.law=olfati_saber", "controller.cbf.form=braking"],
-             cbf + ["controller.cbf.form=exponential"],
              cbf + ["swarm.formation.ring.count=600", "swarm.formation.ring.radius=60", "duration=0.002"],
-             ["duration=0.05", "swarm.vehicle=multirotor"], ["duration=0.05", "sensing={latency: 2}"]):
+             cbf + held, cbf + held + ["controller.law=olfati_saber", "controller.cbf.form=braking"],
+             ["duration=0.05", "swarm.vehicle=multirotor"], ["duration=0.05", "sensing={latency: 2}"],
+             cbf, cbf + ["controller.law=olfati_saber", "controller.cbf.form=braking"]):
     summary(simulate(load_scenario("case1", sets)))
 """,
 )

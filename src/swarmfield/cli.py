@@ -583,6 +583,12 @@ def _print_batch(r: dict) -> None:
     print(f"batch loop in this process: {e['runs']} runs in {e['wall_s']:.2f} s = {e['runs_per_s']:.1f} runs/s")
     print(f"loop of simulate(): {lo['runs']} runs in {lo['wall_s']:.2f} s = {lo['runs_per_s']:.1f} runs/s")
     print(f"sweep / loop = {r['sweep_over_loop']:.1f}x; batch loop / loop = {r['engine_over_loop']:.1f}x")
+    for row in r.get("laws", []):
+        print(
+            f"  {row['law']} ({row['safety']}): a batch of {row['runs']} runs {row['runs_per_second']:.1f} runs/s; "
+            f"loop of simulate() {row['baseline_runs_per_second']:.1f} runs/s "
+            f"({row['runs_per_second'] / row['baseline_runs_per_second']:.1f}x)"
+        )
 
 
 def _agent_items(items: list[str] | None, option: str, sep: str, convert) -> dict[int, object]:

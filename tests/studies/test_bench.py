@@ -7,6 +7,7 @@ import json
 import pytest
 
 from swarmfield.cli import main
+from swarmfield.studies.bench_batch import LAW_BATCHES
 
 KEYS = {
     "n",
@@ -44,6 +45,10 @@ def test_bench_json_shape_with_every_section(capsys):
         assert ("compiled law" in r["engine"]) == (r["safety"] == "none" and r["law"] != "thesis")
     batch = report["batch"]
     assert batch["runs_per_second"] > 0 and batch["baseline_runs_per_second"] > 0 and batch["runs"] == 8
+    # the other laws and the filter through the batch loop, each against its loop of simulate()
+    assert [(r["law"], r["safety"]) for r in batch["laws"]] == [(law, s) for law, s, _ in LAW_BATCHES]
+    for r in batch["laws"]:
+        assert r["runs"] == 8 and r["runs_per_second"] > 0 and r["baseline_runs_per_second"] > 0
 
 
 @pytest.mark.parametrize("law", ["gradient_apf", "olfati_saber", "formation"])

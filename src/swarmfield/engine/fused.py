@@ -27,7 +27,7 @@ from swarmfield.engine.fused_kernels import (
     run_steps,
     stage_state,
 )
-from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
+from swarmfield.engine.loop import Block, Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput
 from swarmfield.laws.kernels import family_code
 from swarmfield.runtime import kernel_array
@@ -193,15 +193,16 @@ class FusedThesisLoop:
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 
-    def run_steps(self, method, y, dt, v_target, S: int, step_last: bool = True):
+    #: Its blocks close the loop at every stage (no held command).
+    block_hold = None
+
+    def run_steps(self, method, y, dt, v_target, S: int, step_last: bool = True, n0: int = 0):
         """S samples and steps of every swarm in one compiled call (no Python per step).
 
-        ``y`` (2, B, N, 3) is the state at the first sample; ``v_target`` (B, 1, 3) holds over the
-        whole block. Returns the state after the block's steps (after S - 1 steps without
-        ``step_last``) and the samples' arrays: x, v, applied (S, B, N, 3), saturated, neighbour,
-        obstacle (S, B, N) and the law's output (:class:`~swarmfield.laws.base.LawOutput` of
-        (S, B, N) arrays). The same numbers as S calls of :meth:`evaluate` and :meth:`advance`,
-        bit for bit.
+        ``y`` (2, B, N, 3) is the state at the first sample (step ``n0``); ``v_target`` (B, 1, 3)
+        holds over the whole block. Returns the state after the block's steps (after S - 1 steps
+        without ``step_last``) and the samples (:class:`~swarmfield.engine.loop.Block`). The same
+        numbers as S calls of :meth:`evaluate` and :meth:`advance`, bit for bit.
         """
         x = np.array(y[0], dtype=np.float64, order="C")
         v = np.array(y[1], dtype=np.float64, order="C")
@@ -218,7 +219,7 @@ class FusedThesisLoop:
             xs, vs, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo,
         )  # fmt: skip
         law = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
-        return np.stack([x, v]), (xs, vs, a, active, nbr, oidx, law)
+        return np.stack([x, v]), Block(xs, vs, Evaluation(a, active, nbr, oidx, law))
 
 
 class FusedCellLoop(FusedThesisLoop):

@@ -28,7 +28,7 @@ from swarmfield.laws.base import LawOutput, Observation
 from swarmfield.safety.saturation import saturate_norm
 from swarmfield.sensing.neighbours import nearest_point
 
-__all__ = ["Evaluation", "StepInput", "Loop", "ClosedLoop", "closed_loop_rhs"]
+__all__ = ["Evaluation", "Block", "StepInput", "Loop", "ClosedLoop", "closed_loop_rhs"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,21 @@ class Evaluation:
     failsafe: np.ndarray | None = None
     info_age: np.ndarray | None = None
     jammed: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Block:
+    """The S samples of a block of compiled steps (a loop's ``run_steps``).
+
+    ``x``, ``v`` (S, B, N, 3) are the states at the samples and ``evaluation`` their
+    :class:`Evaluation`, every array with the samples first; ``nearest`` (S, B, N) the true nearest
+    neighbours where the sensed one may differ (a sensing range), else None.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    evaluation: Evaluation
+    nearest: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -435,8 +435,8 @@ def _in_blocks(run: _Run) -> bool:
     return (
         getattr(run.loop, "run_steps", None) is not None
         and run.plant is None
-        and run.hold_every is None
-        and run.truth is None
+        and run.hold_every == run.loop.block_hold  # closed at every stage, or held over each step
+        and (run.truth is None or getattr(run.loop, "block_nearest", False))
         and len(velocities) == 1
         and bool(np.isfinite(velocities).all())  # a velocity, not a waypoint's field
         and run.targets.formation is None
@@ -453,39 +453,44 @@ def _steps_in_blocks(run: _Run) -> None:
             raise Interrupted(signum, run.t_done)
         S = min(block, run.steps + 1 - n)
         now = run.targets.now(n * dt, run.y[0])
-        y, (xs, vs, a, active, nbr, oidx, law) = run.loop.run_steps(
-            run.method, run.y, dt, now.v_target, S, step_last=n + S - 1 < run.steps
-        )
-        finite = np.isfinite(a).all(axis=(1, 2, 3))
+        y, got = run.loop.run_steps(run.method, run.y, dt, now.v_target, S, step_last=n + S - 1 < run.steps, n0=n)
+        ev = got.evaluation
+        finite = np.isfinite(ev.applied).all(axis=(1, 2, 3))
         keep = S if finite.all() else int(np.argmin(finite))  # the samples before the first bad command
         if keep:
             cut = slice(0, keep)
+            law = ev.law
+            optional = {
+                name: None if getattr(ev, name) is None else getattr(ev, name)[cut]
+                for name in ("filtered", "infeasible", "jammed")
+            }
             sample = Samples(
                 n=np.arange(n, n + keep),
                 t=np.arange(n, n + keep) * dt,
-                x=xs[cut],
-                v=vs[cut],
-                applied=a[cut],
-                saturated=active[cut],
-                neighbour=nbr[cut],
-                obstacle=oidx[cut],
+                x=got.x[cut],
+                v=got.v[cut],
+                applied=ev.applied[cut],
+                saturated=ev.active[cut],
+                neighbour=ev.neighbour[cut],
+                obstacle=ev.obstacle[cut],
                 V=law.V[cut],
                 law=replace(
                     law, **{f: getattr(law, f)[cut] for f in ("acceleration", "V", "V_r", "V_o", "dV_r", "dV_o")}
                 ),
                 target_index=np.broadcast_to(now.target_index, (keep, B)),
                 v_target=np.broadcast_to(now.v_target, (keep, *np.shape(now.v_target))),
-                nearest=nbr[cut],
+                nearest=(ev.neighbour if run.truth is None or got.nearest is None else got.nearest)[cut],
                 c=run.c,
                 b=run.b,
                 ids=run.ids,
                 inv=run.inv,
+                **optional,
             )
             for obs in run.observers:
                 obs.update(sample)
             run.t_done = (n + keep - 1) * dt
         if keep < S:
-            _check_finite(run, (n + keep) * dt, a[keep], None)  # raises, naming the agent and the time
+            _check_finite(run, (n + keep) * dt, ev.applied[keep], None)  # raises, naming the agent and the time
         run.y = y
         n += S
 

@@ -22,7 +22,7 @@ from numba import njit, prange
 from swarmfield.laws.potentials import Gaussian, Gradient, NoPotential, Sinusoidal
 from swarmfield.registry import POTENTIALS
 
-__all__ = ["family_code", "neighbourhood_law", "APF", "OLFATI_SABER", "REYNOLDS", "FORMATION", "SINGULAR"]
+__all__ = ["family_code", "agent_law", "neighbourhood_law", "APF", "OLFATI_SABER", "REYNOLDS", "FORMATION", "SINGULAR"]
 
 #: The law codes of :func:`neighbourhood_law`.
 APF, OLFATI_SABER, REYNOLDS, FORMATION = 1, 2, 3, 4
@@ -162,6 +162,109 @@ def _pair(code, prm, r0, r1, r2, w0, w1, w2, ci, si0, si1, si2, sj0, sj1, sj2, s
     return a0, a1, a2, c0, c1, c2, e0, e1, e2, n1, n2
 
 
+@njit(cache=True, inline="always")
+def agent_law(code, prm, x, v, index, s, i, kcap, vt0, vt1, vt2, ci, bi, obst, slot, spacing, p):  # pragma: no cover
+    """One agent's desired u_i/m_i and nearest obstacle: agent i of swarm ``s`` of the state ``x``,
+    ``v`` (S, N, 3), its first ``kcap`` neighbours ``index[s, i]``; v* (vt0, vt1, vt2), own c_i and
+    b_i, point obstacles ``obst`` (M, 3), slots ``slot[p]`` (N, 3) and the spacing of its swarm.
+
+    Returns (u0, u1, u2, obstacle index). Inlined where it is called: the law kernel below and the
+    batch loop of :mod:`swarmfield.engine.batch_kernels` run the same arithmetic, bit for bit.
+    """
+    M = obst.shape[0]
+    xi0, xi1, xi2 = x[s, i, 0], x[s, i, 1], x[s, i, 2]
+    vi0, vi1, vi2 = v[s, i, 0], v[s, i, 1], v[s, i, 2]
+    si0, si1, si2 = slot[p, i, 0], slot[p, i, 1], slot[p, i, 2]
+    A0 = A1 = A2 = C0 = C1 = C2 = E0 = E1 = E2 = 0.0
+    n0 = n1 = n2 = 0.0
+    for kk in range(kcap):
+        j = index[s, i, kk]
+        if j < 0:
+            continue
+        t = _pair(
+            code,
+            prm,
+            xi0 - x[s, j, 0],
+            xi1 - x[s, j, 1],
+            xi2 - x[s, j, 2],
+            vi0 - v[s, j, 0],
+            vi1 - v[s, j, 1],
+            vi2 - v[s, j, 2],
+            ci,
+            si0,
+            si1,
+            si2,
+            slot[p, j, 0],
+            slot[p, j, 1],
+            slot[p, j, 2],
+            spacing,
+        )
+        A0 += t[0]
+        A1 += t[1]
+        A2 += t[2]
+        C0 += t[3]
+        C1 += t[4]
+        C2 += t[5]
+        E0 += t[6]
+        E1 += t[7]
+        E2 += t[8]
+        n0 += 1.0
+        n1 += t[9]
+        n2 += t[10]
+    # obstacles: the nearest (ties to the lowest index), and the potential force of every one
+    best = math.inf
+    ob_i = -1
+    O0 = O1 = O2 = 0.0
+    for o in range(M):
+        r0 = xi0 - obst[o, 0]
+        r1 = xi1 - obst[o, 1]
+        r2 = xi2 - obst[o, 2]
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        if d2 < best:
+            best = d2
+            ob_i = o
+        if (code == APF or code == FORMATION) and prm[5] != 0.0:
+            sl = _slope(int(prm[4]), int(prm[6]), r0, r1, r2, bi)
+            O0 += sl * r0
+            O1 += sl * r1
+            O2 += sl * r2
+    k = prm[0]
+    u0 = -k * (vi0 - vt0)
+    u1 = -k * (vi1 - vt1)
+    u2 = -k * (vi2 - vt2)
+    if code == APF or code == FORMATION:
+        u0 = u0 + -prm[2] * A0
+        u1 = u1 + -prm[2] * A1
+        u2 = u2 + -prm[2] * A2
+        if M:
+            u0 = u0 + -prm[5] * O0
+            u1 = u1 + -prm[5] * O1
+            u2 = u2 + -prm[5] * O2
+        if code == FORMATION:
+            count = max(n0, 1.0)
+            k_p, k_a = prm[7], prm[8]
+            align0, align1, align2 = -k_a * C0 / count, -k_a * C1 / count, -k_a * C2 / count
+            if math.isfinite(si0):
+                sh0, sh1, sh2 = -k_p * E0 / count, -k_p * E1 / count, -k_p * E2 / count
+            else:
+                near = max(n2, 1.0)
+                sh0, sh1, sh2 = -k_p * E0 / near, -k_p * E1 / near, -k_p * E2 / near
+            u0 = u0 + align0 + sh0
+            u1 = u1 + align1 + sh1
+            u2 = u2 + align2 + sh2
+    elif code == OLFATI_SABER:
+        c1a, c2a = prm[7], prm[8]
+        u0 = c1a * A0 + c2a * C0 + u0
+        u1 = c1a * A1 + c2a * C1 + u1
+        u2 = c1a * A2 + c2a * C2 + u2
+    else:  # REYNOLDS
+        ws, wa, wc = prm[1], prm[3], prm[5]
+        u0 = ws * A0 + u0 + wa * (C0 / max(n1, 1.0)) + wc * (E0 / max(n2, 1.0))
+        u1 = ws * A1 + u1 + wa * (C1 / max(n1, 1.0)) + wc * (E1 / max(n2, 1.0))
+        u2 = ws * A2 + u2 + wa * (C2 / max(n1, 1.0)) + wc * (E2 / max(n2, 1.0))
+    return u0, u1, u2, ob_i
+
+
 @njit(cache=True, parallel=True)
 def neighbourhood_law(code, prm, x, v, vt, index, c, b, obst, slot, spacing, u, oidx):  # pragma: no cover
     """Desired u_i/m_i (B, N, 3) into ``u`` and the nearest obstacle (B, N) into ``oidx`` (-1: none).
@@ -174,103 +277,16 @@ def neighbourhood_law(code, prm, x, v, vt, index, c, b, obst, slot, spacing, u, 
     slot : (B, N, 3) formation slots (NaN under a spacing, or no formation); spacing : (B,) (NaN: none).
     """
     B, N, K = index.shape
-    M = obst.shape[0]
     per_agent_target = vt.shape[1] > 1
     for m in prange(B * N):
         bb = m // N
         i = m % N
-        xi0, xi1, xi2 = x[bb, i, 0], x[bb, i, 1], x[bb, i, 2]
-        vi0, vi1, vi2 = v[bb, i, 0], v[bb, i, 1], v[bb, i, 2]
-        si0, si1, si2 = slot[bb, i, 0], slot[bb, i, 1], slot[bb, i, 2]
-        A0 = A1 = A2 = C0 = C1 = C2 = E0 = E1 = E2 = 0.0
-        n0 = n1 = n2 = 0.0
-        for kk in range(K):
-            j = index[bb, i, kk]
-            if j < 0:
-                continue
-            t = _pair(
-                code,
-                prm,
-                xi0 - x[bb, j, 0],
-                xi1 - x[bb, j, 1],
-                xi2 - x[bb, j, 2],
-                vi0 - v[bb, j, 0],
-                vi1 - v[bb, j, 1],
-                vi2 - v[bb, j, 2],
-                c[bb, i],
-                si0,
-                si1,
-                si2,
-                slot[bb, j, 0],
-                slot[bb, j, 1],
-                slot[bb, j, 2],
-                spacing[bb],
-            )
-            A0 += t[0]
-            A1 += t[1]
-            A2 += t[2]
-            C0 += t[3]
-            C1 += t[4]
-            C2 += t[5]
-            E0 += t[6]
-            E1 += t[7]
-            E2 += t[8]
-            n0 += 1.0
-            n1 += t[9]
-            n2 += t[10]
-        # obstacles: the nearest (ties to the lowest index), and the potential force of every one
-        best = math.inf
-        ob_i = -1
-        O0 = O1 = O2 = 0.0
-        for o in range(M):
-            r0 = xi0 - obst[o, 0]
-            r1 = xi1 - obst[o, 1]
-            r2 = xi2 - obst[o, 2]
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            if d2 < best:
-                best = d2
-                ob_i = o
-            if (code == APF or code == FORMATION) and prm[5] != 0.0:
-                s = _slope(int(prm[4]), int(prm[6]), r0, r1, r2, b[bb, i])
-                O0 += s * r0
-                O1 += s * r1
-                O2 += s * r2
-        oidx[bb, i] = ob_i
         row = i if per_agent_target else 0
-        k = prm[0]
-        u0 = -k * (vi0 - vt[bb, row, 0])
-        u1 = -k * (vi1 - vt[bb, row, 1])
-        u2 = -k * (vi2 - vt[bb, row, 2])
-        if code == APF or code == FORMATION:
-            u0 = u0 + -prm[2] * A0
-            u1 = u1 + -prm[2] * A1
-            u2 = u2 + -prm[2] * A2
-            if M:
-                u0 = u0 + -prm[5] * O0
-                u1 = u1 + -prm[5] * O1
-                u2 = u2 + -prm[5] * O2
-            if code == FORMATION:
-                count = max(n0, 1.0)
-                k_p, k_a = prm[7], prm[8]
-                align0, align1, align2 = -k_a * C0 / count, -k_a * C1 / count, -k_a * C2 / count
-                if math.isfinite(si0):
-                    sh0, sh1, sh2 = -k_p * E0 / count, -k_p * E1 / count, -k_p * E2 / count
-                else:
-                    near = max(n2, 1.0)
-                    sh0, sh1, sh2 = -k_p * E0 / near, -k_p * E1 / near, -k_p * E2 / near
-                u0 = u0 + align0 + sh0
-                u1 = u1 + align1 + sh1
-                u2 = u2 + align2 + sh2
-        elif code == OLFATI_SABER:
-            c1a, c2a = prm[7], prm[8]
-            u0 = c1a * A0 + c2a * C0 + u0
-            u1 = c1a * A1 + c2a * C1 + u1
-            u2 = c1a * A2 + c2a * C2 + u2
-        else:  # REYNOLDS
-            ws, wa, wc = prm[1], prm[3], prm[5]
-            u0 = ws * A0 + u0 + wa * (C0 / max(n1, 1.0)) + wc * (E0 / max(n2, 1.0))
-            u1 = ws * A1 + u1 + wa * (C1 / max(n1, 1.0)) + wc * (E1 / max(n2, 1.0))
-            u2 = ws * A2 + u2 + wa * (C2 / max(n1, 1.0)) + wc * (E2 / max(n2, 1.0))
+        u0, u1, u2, ob_i = agent_law(
+            code, prm, x, v, index, bb, i, K, vt[bb, row, 0], vt[bb, row, 1], vt[bb, row, 2], c[bb, i], b[bb, i],
+            obst, slot, spacing[bb], bb,
+        )  # fmt: skip
+        oidx[bb, i] = ob_i
         u[bb, i, 0] = u0
         u[bb, i, 1] = u1
         u[bb, i, 2] = u2

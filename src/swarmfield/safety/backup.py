@@ -106,7 +106,10 @@ from swarmfield.safety.braking import (
 from swarmfield.safety.robust import reach_radius
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["BackupForm", "backup_filter", "backup_filter_indexed", "per_agent_rows"]
+__all__ = ["BackupForm", "backup_filter", "backup_filter_indexed", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
+
+#: The default tolerance (m) and bisection iterations of the backup form's search.
+TOLERANCE, ITERATIONS = 2e-3, 8
 
 
 def per_agent_rows(B: int, N: int):
@@ -346,8 +349,8 @@ def backup_filter(
     nb: Neighbourhood,
     period: float,
     margin: float = 0.0,
-    tolerance: float = 2e-3,
-    iterations: int = 8,
+    tolerance: float = TOLERANCE,
+    iterations: int = ITERATIONS,
     fallback: str = "stop",
     reach: np.ndarray | None = None,
 ):
@@ -471,8 +474,8 @@ def backup_filter_indexed(
     obstacles: np.ndarray,
     period: float,
     margin: float = 0.0,
-    tolerance: float = 2e-3,
-    iterations: int = 8,
+    tolerance: float = TOLERANCE,
+    iterations: int = ITERATIONS,
     fallback: str = "stop",
 ):
     """:func:`backup_filter` from the positions, velocities and neighbour indices themselves.

@@ -14,6 +14,11 @@ from ``runs`` start radii drawn uniformly in 6-10 m. Three ways, in the same pro
   ``baseline_runs_per_second``.
 
 Where the time goes is reported beside: the cluster's start, and the engine's seconds per run.
+
+``laws`` (:func:`law_batches`) does the same for the other laws and the filter: Case I with each
+compiled law, and behind the ``backup`` and ``braking`` filters (held over each 1 ms step), as one
+batch of ``runs`` swarms through the compiled batch loop (:mod:`swarmfield.engine.batch_kernels`)
+against a loop of :func:`~swarmfield.engine.run.simulate` calls.
 """
 
 from __future__ import annotations
@@ -24,8 +29,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarmfield.engine.run import simulate
+import numpy as np
+
+from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.metrics.summary import summary
+from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.cluster import default_workers
 from swarmfield.studies.execute import run_here
@@ -34,7 +42,20 @@ from swarmfield.studies.spec import Axis, Study
 from swarmfield.studies.sweep import sweep_plan
 from swarmfield.view.progress import SILENT
 
-__all__ = ["batch_throughput"]
+__all__ = ["batch_throughput", "law_batches", "LAW_BATCHES"]
+
+#: The rows of :func:`law_batches`: (law, safety, the scenario's overrides).
+LAW_BATCHES = (
+    ("gradient_apf", "none", ["controller.law=gradient_apf"]),
+    ("olfati_saber", "none", ["controller.law=olfati_saber"]),
+    ("reynolds", "none", ["controller.law=reynolds"]),
+    ("thesis", "cbf backup", ["controller.safety=cbf"]),
+    (
+        "gradient_apf",
+        "cbf braking",
+        ["controller.law=gradient_apf", "controller.safety=cbf", "controller.cbf.form=braking"],
+    ),
+)
 
 RADIUS = "swarm.formation.ring.radius"
 
@@ -62,6 +83,7 @@ def batch_throughput(
     """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``
     (over ``loop_runs`` runs, at most ``runs``). ``progress``: one bar per stage, in runs."""
     workers = workers or default_workers()
+    laws = law_batches(min(runs, 128), min(loop_runs, runs, 10), log=log, progress=progress)
     loop_runs = min(loop_runs, runs)
     plan = plan_study(_study(runs), Path.cwd())
     log(f"Case I x {runs}: warming up (compiling) ...")
@@ -104,4 +126,50 @@ def batch_throughput(
         "baseline_runs_per_second": loop_rate,
         "sweep_over_loop": (runs / sweep_s) / loop_rate,
         "engine_over_loop": (len(sub) / engine_s) / loop_rate,
+        "laws": laws,
     }
+
+
+def law_batches(runs: int = 128, loop_runs: int = 10, log=print, progress=SILENT) -> list[dict]:
+    """Runs per second of Case I with each row of :data:`LAW_BATCHES`: one batch of ``runs`` swarms
+    (start radii uniform in 6-10 m, every metric on the fly, as a study runs them) against a loop of
+    ``loop_runs`` :func:`~swarmfield.engine.run.simulate` calls (the full record, then its summary)."""
+    rng = np.random.default_rng(1)
+    radii = rng.uniform(6.0, 10.0, runs)
+    rows = []
+    progress.section("laws in batches", len(LAW_BATCHES) * (runs + loop_runs))
+    for law, safety, overrides in LAW_BATCHES:
+        base = load_scenario("case1", ["duration=0.01", *overrides])
+        simulate_batch(base, *_starts(base, radii[:2]), fields=())  # compiled (and cached) before the clock
+        scn = load_scenario("case1", overrides)
+        log(f"{law} ({safety}): a batch of {runs} runs, then a loop of simulate() over {loop_runs} ...")
+        t0 = time.perf_counter()
+        simulate_batch(scn, *_starts(scn, radii), fields=())
+        batch_s = time.perf_counter() - t0
+        progress.advance(runs)
+        t0 = time.perf_counter()
+        for r in radii[:loop_runs]:
+            summary(simulate(load_scenario("case1", overrides, values={RADIUS: float(r)})))
+            progress.advance(1)
+        loop_s = time.perf_counter() - t0
+        rows.append(
+            {
+                "law": law,
+                "safety": safety,
+                "runs": runs,
+                "batch_s": batch_s,
+                "runs_per_second": runs / batch_s,
+                "loop_runs": loop_runs,
+                "loop_s": loop_s,
+                "baseline_runs_per_second": loop_runs / loop_s,
+            }
+        )
+    return rows
+
+
+def _starts(scn, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Case I's ring at each radius (the ring scales about its centre, the origin): (B, N, 3) twice."""
+    arrays = build_swarm(scn, np.random.default_rng(scn.seed))
+    scale = np.asarray(radii, dtype=np.float64)[:, None, None] / scn.swarm.formation.ring.radius
+    x0 = arrays.positions[None] * scale
+    return x0, np.broadcast_to(arrays.velocities, x0.shape).copy()

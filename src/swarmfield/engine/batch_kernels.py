@@ -1,0 +1,368 @@
+"""The compiled batch loop of the sensed loop: any compiled law, with or without the filter.
+
+:func:`run_sensed_steps` runs S samples and steps of B independent small swarms in one call, a
+thread per slice of swarms and no Python per step, as :func:`~swarmfield.engine.fused_kernels.run_steps`
+does for the thesis's law alone. Each evaluation is the sensed loop's
+(:class:`~swarmfield.engine.sensed.SensingLoop`, its compiled paths) for one swarm:
+
+1. the k nearest from all pairs (:func:`_k_nearest_row`: stable, ties to the lowest index, a
+   neighbour at exactly the sensing range sensed), as :func:`~swarmfield.sensing.neighbourhood.k_nearest`;
+2. the law: the thesis's (:func:`~swarmfield.engine.fused_kernels._agent`, given the nearest
+   sensed neighbour) or a neighbourhood law (:func:`~swarmfield.laws.kernels.agent_law`);
+3. behind a filter, the right-hand rule where a jam is in force (:mod:`swarmfield.safety.jams`),
+   then the filter's own per-agent problem (the ``backup`` form's
+   :func:`~swarmfield.safety.backup._one_indexed`, the pairwise forms'
+   :func:`~swarmfield.safety.pairwise._one`) and the ``stop`` fallback;
+4. saturation (Eq. 2.40, or component-wise), then the jam timers.
+
+Behind the filter the command is held over the step (zero-order hold, as the simulator does);
+without one the loop is closed at every Runge-Kutta stage. The same functions and the same order
+of operations as the step-by-step loop, so the results are the same bit for bit
+(``tests/engine/test_batch_loop.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from swarmfield.engine.fused_kernels import _agent
+from swarmfield.laws.kernels import agent_law
+from swarmfield.safety import pairwise as _pairwise
+from swarmfield.safety.backup import _one_indexed
+
+__all__ = ["run_sensed_steps", "THESIS", "FILTER_NONE", "FILTER_BACKUP", "FILTER_PAIRWISE"]
+
+#: The law code of the thesis's law (the neighbourhood laws keep theirs, :mod:`swarmfield.laws.kernels`).
+THESIS = 0
+#: The filter codes: none, the ``backup`` form, the ``braking`` and ``exponential`` forms.
+FILTER_NONE, FILTER_BACKUP, FILTER_PAIRWISE = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def _k_nearest_row(x, i, N, K, R2, idx, dk):  # pragma: no cover - compiled
+    """Agent i's K nearest in ``x`` (1, N, 3) into ``idx[0, i]``, nearest first; returns the nearest
+    regardless of range.
+
+    :func:`~swarmfield.sensing.neighbourhood.k_nearest`'s stable sort, by insertion: a later index
+    never passes an equal distance, a distance that is not finite counts as infinite (the agent
+    itself too), and slots beyond the range R2 (squared) are -1.
+    """
+    cnt = 0
+    for j in range(N):
+        r0 = x[0, i, 0] - x[0, j, 0]
+        r1 = x[0, i, 1] - x[0, j, 1]
+        r2 = x[0, i, 2] - x[0, j, 2]
+        d = r0 * r0 + r1 * r1 + r2 * r2
+        if j == i or not math.isfinite(d):
+            d = math.inf
+        if cnt < K:
+            pos = cnt
+            cnt += 1
+        elif d < dk[K - 1]:
+            pos = K - 1
+        else:
+            continue
+        while pos > 0 and d < dk[pos - 1]:
+            dk[pos] = dk[pos - 1]
+            idx[0, i, pos] = idx[0, i, pos - 1]
+            pos -= 1
+        dk[pos] = d
+        idx[0, i, pos] = j
+    nearest = idx[0, i, 0]
+    for q in range(K):
+        if not dk[q] <= R2:
+            idx[0, i, q] = -1
+    return nearest
+
+
+@njit(cache=True, inline="always")
+def _saturate(u0, u1, u2, lim, component):  # pragma: no cover - compiled
+    """(a0, a1, a2, active): :func:`~swarmfield.safety.saturation.saturate_norm` (or, with
+    ``component``, :func:`~swarmfield.safety.saturation.saturate_component`) of one command."""
+    if component:
+        a0 = lim if u0 > lim else (-lim if u0 < -lim else u0)
+        a1 = lim if u1 > lim else (-lim if u1 < -lim else u1)
+        a2 = lim if u2 > lim else (-lim if u2 < -lim else u2)
+        return a0, a1, a2, (abs(u0) > lim) | (abs(u1) > lim) | (abs(u2) > lim)
+    norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    if not norm > lim:
+        return u0, u1, u2, False
+    if math.isinf(norm):  # |u|^2 overflowed or u is infinite: its direction (saturation.direction)
+        if math.isinf(u0) or math.isinf(u1) or math.isinf(u2):
+            u0 = math.copysign(1.0, u0) if math.isinf(u0) else 0.0
+            u1 = math.copysign(1.0, u1) if math.isinf(u1) else 0.0
+            u2 = math.copysign(1.0, u2) if math.isinf(u2) else 0.0
+        big = max(abs(u0), abs(u1), abs(u2))
+        w0, w1, w2 = u0 / big, u1 / big, u2 / big
+        nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        return w0 / nw * lim, w1 / nw * lim, w2 / nw * lim, True
+    sc = lim / norm
+    return u0 * sc, u1 * sc, u2 * sc, True
+
+
+@njit(cache=True, inline="always")
+def _creep(p0, p1, p2, speed):  # pragma: no cover - compiled
+    """:func:`~swarmfield.safety.jams.creep_velocity` of one offset."""
+    r = max(math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), 1e-300)
+    n0, n1, n2 = p0 / r, p1 / r, p2 / r
+    d0, d1, d2 = n1 + 0.3 * n0, -n0 + 0.3 * n1, 0.0 + 0.3 * n2
+    nd = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-300)
+    return speed * d0 / nd, speed * d1 / nd, speed * d2 / nd
+
+
+@njit(cache=True)
+def _evaluate(
+    bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
+    idx, dk, near, a_out, act_out, nbr_out, near_out, oidx_out, des_out, V_out, Vr_out, Vo_out, dVr_out, dVo_out,
+    diag,
+):  # fmt: skip  # pragma: no cover - compiled
+    """Steps 1, 2 and 4 of the module doc for swarm ``bb`` at ``xs``, ``vs`` (1, N, 3): the applied
+    command into ``a_out`` (N, 3); with ``diag`` the sample's other outputs (rows of swarm ``bb``)."""
+    tr = 1 if vt.shape[1] > 1 else 0
+    for i in range(N):
+        if N < 2:
+            for q in range(K):
+                idx[0, i, q] = -1
+            near[i] = -1
+        else:
+            near[i] = _k_nearest_row(xs, i, N, K, R2, idx, dk)
+    for i in range(N):
+        v0, v1, v2 = vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]
+        if law == THESIS:
+            jb = idx[0, i, 0]
+            jj = max(jb, 0)
+            u0, u1, u2, ob_i, V, vr, vo, dvr, dvo = _agent(
+                xs[0, i, 0], xs[0, i, 1], xs[0, i, 2], vs[0, i, 0], vs[0, i, 1], vs[0, i, 2], jb,
+                xs[0, jj, 0], xs[0, jj, 1], xs[0, jj, 2], vs[0, jj, 0], vs[0, jj, 1], vs[0, jj, 2],
+                c[bb, i], b[bb, i], v0, v1, v2, obst,
+                int(tp[0]), tp[1], int(tp[2]), int(tp[3]), tp[4], int(tp[5]), tp[6], int(tp[7]),
+            )  # fmt: skip
+            if diag:
+                V_out[i], Vr_out[i], Vo_out[i], dVr_out[i], dVo_out[i] = V, vr, vo, dvr, dvo
+        else:
+            u0, u1, u2, ob_i = agent_law(
+                law, prm, xs, vs, idx, 0, i, kl, v0, v1, v2, c[bb, i], b[bb, i], obst, slot, spacing[bb], bb
+            )
+        if diag:
+            des_out[i, 0], des_out[i, 1], des_out[i, 2] = u0, u1, u2
+            oidx_out[i] = ob_i
+            nbr_out[i] = idx[0, i, 0]
+            near_out[i] = near[i]
+        a0, a1, a2, hit = _saturate(u0, u1, u2, bound[bb, i], component)
+        a_out[i, 0], a_out[i, 1], a_out[i, 2] = a0, a1, a2
+        if diag:
+            act_out[i] = hit
+
+
+@njit(cache=True)
+def _swarm_steps(
+    bb, x, v, vt, c, b, bound, obst, slot, spacing, K, kl, ks, R2, law, prm, tp, component,
+    filt, fprm, jam, jprm, timer, until, jammed, n0, dt, A, bw, step_last,
+    xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out,
+    V_out, Vr_out, Vo_out, dVr_out, dVo_out, filt_out, inf_out, jam_out,
+    xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero,
+):  # fmt: skip  # pragma: no cover - compiled
+    """:func:`run_sensed_steps` for swarm ``bb``, its samples and steps; the filter's rows shared
+    by the swarms (``xf`` ... ``x_zero``) last, each swarm writing its own.
+
+    A function of its own, called from the parallel loop, rather than that loop's body: the
+    parallel lowering of a body this size cost most of a minute to compile."""
+    N = x.shape[1]
+    S = xs_out.shape[0]
+    St = bw.shape[0]
+    thesis = law == THESIS
+    filtered = filt != FILTER_NONE
+    M = obst.shape[0]
+    margin = fprm[0]
+    diag_on = S > 0  # known at run time only: literal True and False would compile _evaluate twice
+    diag_off = not diag_on
+    base = bb * N
+    kx = np.empty((St, N, 3))
+    kv = np.empty((St, N, 3))
+    xs = np.empty((1, N, 3))
+    vs = np.empty((1, N, 3))
+    idx = np.empty((1, N, K), dtype=np.int64)
+    dk = np.empty(K)
+    near = np.empty(N, dtype=np.int64)
+    # the stage evaluations' diagnostics, not kept
+    act = np.empty(N, dtype=np.bool_)
+    nb = np.empty(N, dtype=np.int64)
+    nr = np.empty(N, dtype=np.int64)
+    oi = np.empty(N, dtype=np.int64)
+    de = np.empty((N, 3))
+    s1 = np.empty(N)
+    for st in range(S):
+        for i in range(N):
+            for d in range(3):
+                xs[0, i, d] = x[bb, i, d]
+                vs[0, i, d] = v[bb, i, d]
+                xs_out[st, bb, i, d] = x[bb, i, d]
+                vs_out[st, bb, i, d] = v[bb, i, d]
+        ts = st if thesis else 0  # the thesis law's outputs; the other laws' are (1, 1, 1) and not written
+        tb = bb if thesis else np.int64(0)
+        _evaluate(
+            bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
+            idx, dk, near, a_out[st, bb], act_out[st, bb], nbr_out[st, bb], near_out[st, bb], oidx_out[st, bb],
+            des_out[st, bb], V_out[ts, tb], Vr_out[ts, tb], Vo_out[ts, tb], dVr_out[ts, tb], dVo_out[ts, tb],
+            diag_on,
+        )  # fmt: skip
+        if filtered:
+            t = float(n0 + st) * dt
+            for i in range(N):
+                m = base + i
+                u0, u1, u2 = des_out[st, bb, i, 0], des_out[st, bb, i, 1], des_out[st, bb, i, 2]
+                ruled = False
+                jb = idx[0, i, 0]
+                if jam and t < until[bb, i] and jb >= 0:  # the right-hand rule (safety.jams)
+                    ruled = True
+                    g = base + jb
+                    c0, c1, c2 = _creep(xf[m, 0] - xf[g, 0], xf[m, 1] - xf[g, 1], xf[m, 2] - xf[g, 2], jprm[3])
+                    u0 = jprm[4] * (c0 - vf[m, 0])
+                    u1 = jprm[4] * (c1 - vf[m, 1])
+                    u2 = jprm[4] * (c2 - vf[m, 2])
+                filt_out[st, bb, i] = ruled
+                unom[m, 0], unom[m, 1], unom[m, 2] = u0, u1, u2
+                for q in range(ks):
+                    fidx[m, q] = idx[0, i, q]
+                for o in range(M):
+                    for d in range(3):
+                        p_o[m, o, d] = xf[m, d] - obst[o, d]
+                    bo[m, o] = b[bb, i] + margin if filt == FILTER_BACKUP else b[bb, i]
+            for i in range(N):
+                m = np.int64(base + i)
+                status[m] = 0  # the backup form writes only where it acts
+                if filt == FILTER_BACKUP:
+                    _one_indexed(
+                        m, fout, status, unom, x_zero, xf, vf, af, fidx, cf, margin, p_o, bo, vert, fprm[1],
+                        fprm[2], int(fprm[3]), fprm[4] != 0.0, np.int64(N),
+                    )  # fmt: skip
+                else:
+                    _pairwise._one(
+                        m, fout, status, unom, xf, vf, af, fidx, cf, margin, p_o, bf, fprm[7] != 0.0, fprm[5],
+                        fprm[6], np.int64(N),
+                    )  # fmt: skip
+                    if fprm[8] != 0.0 and status[m] == 2:  # the stop fallback (filter._stop_where_infeasible)
+                        w0, w1, w2 = vf[m, 0], vf[m, 1], vf[m, 2]
+                        speed = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+                        gain = af[m] / max(speed, 1e-300)
+                        if speed > 0:
+                            fout[m, 0], fout[m, 1], fout[m, 2] = -w0 * gain, -w1 * gain, -w2 * gain
+                        else:
+                            fout[m, 0], fout[m, 1], fout[m, 2] = 0.0, 0.0, 0.0
+                held = status[m] != 0
+                inf_out[st, bb, i] = status[m] == 2
+                filt_out[st, bb, i] = filt_out[st, bb, i] | held
+                a0, a1, a2, hit = _saturate(fout[m, 0], fout[m, 1], fout[m, 2], af[m], component)
+                a_out[st, bb, i, 0], a_out[st, bb, i, 1], a_out[st, bb, i, 2] = a0, a1, a2
+                act_out[st, bb, i] = hit
+                # the jam timers (JamMonitor.observe), from the filter's own hold
+                row = i if vt.shape[1] > 1 else 0
+                small = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) <= jprm[1] * af[m]
+                e0 = vf[m, 0] - vt[bb, row, 0]
+                e1 = vf[m, 1] - vt[bb, row, 1]
+                e2 = vf[m, 2] - vt[bb, row, 2]
+                far = e0 * e0 + e1 * e1 + e2 * e2 > jprm[5]
+                timer[bb, i] = timer[bb, i] + jprm[6] if held and small and far else 0.0
+                jammed[bb, i] = timer[bb, i] >= jprm[0] - 1e-9
+                if jammed[bb, i]:
+                    until[bb, i] = t + jprm[2]
+                jam_out[st, bb, i] = jammed[bb, i]
+        if st == S - 1 and not step_last:
+            break
+        for i in range(N):
+            for d in range(3):
+                kx[0, i, d] = v[bb, i, d]
+                kv[0, i, d] = a_out[st, bb, i, d]
+        for g in range(1, St):
+            for i in range(N):
+                for d in range(3):
+                    xv = x[bb, i, d]
+                    vv = v[bb, i, d]
+                    for j in range(g):
+                        w = dt * A[g, j]
+                        if w != 0.0:
+                            xv = xv + w * kx[j, i, d]
+                            vv = vv + w * kv[j, i, d]
+                    xs[0, i, d] = xv
+                    vs[0, i, d] = vv
+                    kx[g, i, d] = vv
+            if filtered:  # held over the step
+                for i in range(N):
+                    for d in range(3):
+                        kv[g, i, d] = a_out[st, bb, i, d]
+            else:  # the loop closed at the stage
+                _evaluate(
+                    bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
+                    idx, dk, near, kv[g], act, nb, nr, oi, de, s1, s1, s1, s1, s1, diag_off,
+                )  # fmt: skip
+        for i in range(N):
+            for d in range(3):
+                xv = x[bb, i, d]
+                vv = v[bb, i, d]
+                for j in range(St):
+                    w = dt * bw[j]
+                    if w != 0.0:
+                        xv = xv + w * kx[j, i, d]
+                        vv = vv + w * kv[j, i, d]
+                x[bb, i, d] = xv
+                v[bb, i, d] = vv
+
+
+@njit(cache=True, parallel=True)
+def run_sensed_steps(
+    x, v, vt, c, b, bound, obst, slot, spacing, K, kl, ks, R2, law, prm, tp, component,
+    filt, fprm, jam, jprm, timer, until, jammed, n0, dt, A, bw, step_last,
+    xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out,
+    V_out, Vr_out, Vo_out, dVr_out, dVo_out, filt_out, inf_out, jam_out,
+):  # fmt: skip  # pragma: no cover - compiled
+    """S = len(xs_out) samples and steps of B swarms of the sensed loop, a thread per slice of swarms.
+
+    Parameters
+    ----------
+    x, v : (B, N, 3) the state at the first sample, advanced in place.
+    vt : (B, 1, 3) or (B, N, 3) v*; c, b, bound : (B, N); obst : (M, 3) point obstacles;
+    slot, spacing : (B, N, 3), (B,) the formation's (NaN: none).
+    K, kl, ks : neighbours sensed (at most N - 1), the law's and the filter's share of them;
+    R2 : the squared sensing range.
+    law, prm : :data:`THESIS` or a law code of :mod:`swarmfield.laws.kernels`, and its parameters;
+    tp : the thesis law's (repulsive family, k_r, p, obstacle family, k_o, s, k, printed).
+    component : component-wise saturation instead of Eq. 2.40.
+    filt, fprm : the filter code (:data:`FILTER_NONE` ...) and its parameters (margin, period,
+        tolerance, iterations, drop, rate, share, exponential, stop).
+    jam, jprm : the right-hand rule is on, and the jam detector's (after, command, hold, speed,
+        gain, eps, period); timer, until, jammed : (B, N) its state, kept in place.
+    n0, dt : the first sample's step number and the step; A, bw : the Butcher table;
+    step_last : step from the last sample too.
+
+    The outputs are (S, B, N, ...) as the simulator's samples; V_out ... dVo_out only for the thesis
+    law and filt_out, inf_out, jam_out only behind a filter (else (1, 1, 1) and not written).
+    """
+    B, N, _ = x.shape
+    L = B * N
+    M = obst.shape[0]
+    xf = x.reshape((L, 3))
+    vf = v.reshape((L, 3))
+    cf = c.reshape(L)
+    af = bound.reshape(L)
+    # the filter's per-agent rows, shared by the threads (each writes its own swarm's)
+    unom = np.empty((L, 3))
+    fidx = np.empty((L, ks), dtype=np.int64)
+    p_o = np.empty((L, M, 3))
+    bo = np.empty((L, M))
+    bf = b.reshape(L)
+    fout = np.empty((L, 3))
+    status = np.zeros(L, dtype=np.int8)
+    vert = np.zeros(M, dtype=np.bool_)
+    x_zero = np.zeros(3)
+    for sw in prange(B):
+        # np.int64: prange's index is unsigned, and mixed with signed ones it makes floats
+        _swarm_steps(
+            np.int64(sw), x, v, vt, c, b, bound, obst, slot, spacing, K, kl, ks, R2, law, prm, tp, component,
+            filt, fprm, jam, jprm, timer, until, jammed, n0, dt, A, bw, step_last,
+            xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out,
+            V_out, Vr_out, Vo_out, dVr_out, dVo_out, filt_out, inf_out, jam_out,
+            xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero,
+        )  # fmt: skip

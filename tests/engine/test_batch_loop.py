@@ -1,0 +1,138 @@
+"""The compiled batch loop of the sensed loop (engine.batch_kernels): every compiled law and the
+filter in blocks of steps, the same numbers as the simulator's step-by-step loop, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarmfield.engine.run as engine_run
+from swarmfield.engine.run import simulate, simulate_batch
+from swarmfield.metrics.summary import summary
+from swarmfield.scenario.load import load_scenario
+
+#: Two 4 x 4 lattices crossing at 90 degrees behind the filter: agents are held, then jammed, and
+#: the right-hand rule takes over their nominal command (tests/safety/test_robust.py's crossing,
+#: smaller and shorter).
+CROSS = """
+name: cross4
+description: two 4 x 4 lattices crossing at 90 degrees
+duration: 6.0
+dt: 0.05
+integrator: rk4
+convergence_tolerance: 0.05
+swarm:
+  formation:
+    groups:
+      - lattice: {shape: [4, 4], spacing: 2.0, center: [-8, 0, 0], velocity: [5, 0, 0]}
+      - lattice: {shape: [4, 4], spacing: 2.0, center: [0, -8, 0], velocity: [0, 5, 0]}
+  mass: 1.0
+  security_distance: 1.0
+  max_acceleration: 10.0
+controller:
+  law: thesis
+  k: 5.0
+  repulsive: {type: sinusoidal, gain: 1.0, p: 1}
+  safety: cbf
+  cbf: {jam: {after: 0.2, hold: 1.0}}
+targets:
+  - groups: [[5, 0, 0], [0, 5, 0]]
+"""
+
+FIELDS = (
+    "positions",
+    "velocities",
+    "acceleration",
+    "desired_acceleration",
+    "V",
+    "neighbour",
+    "saturated",
+    "filtered",
+    "infeasible",
+    "jammed",
+)
+
+
+def _blocks_and_steps(monkeypatch, scn):
+    """The run in blocks, then step by step (the blocks switched off)."""
+    assert engine_run._in_blocks(engine_run._build(scn, None, None, None, None))
+    blocks = simulate(scn)
+    with monkeypatch.context() as m:
+        m.setattr(engine_run, "_in_blocks", lambda run: False)
+        steps = simulate(scn)
+    return blocks, steps
+
+
+def _assert_same(blocks, steps):
+    for field in FIELDS:
+        a, b = getattr(blocks, field), getattr(steps, field)
+        assert (a is None) == (b is None), field
+        if a is not None:
+            np.testing.assert_array_equal(a, b, err_msg=field)
+    assert summary(blocks).to_dict() == summary(steps).to_dict()
+
+
+@pytest.mark.parametrize(
+    "name, overrides",
+    [
+        ("case1", ["duration=0.6", "controller.law=gradient_apf"]),
+        ("case1", ["duration=0.6", "controller.law=olfati_saber"]),
+        ("case1", ["duration=0.6", "controller.law=reynolds", "integrator=euler"]),
+        ("case1", ["duration=0.4", "controller.law=gradient_apf", "controller.saturation=component"]),
+        ("case1", ["duration=0.4", "controller.law=reynolds", "swarm.sensing_range=7.5", "controller.neighbours=2"]),
+        ("obstacles", ["duration=0.5", "controller.law=gradient_apf"]),
+        ("case1", ["duration=0.6", "controller.safety=cbf"]),
+        ("case1", ["duration=0.4", "controller.safety=cbf", "controller.chain_rule=printed"]),
+        ("obstacles", ["duration=0.6", "controller.safety=cbf", "controller.cbf.margin=0.2"]),
+        ("case1", ["duration=0.4", "controller.safety=cbf", "controller.cbf.form=braking", "controller.law=olfati_saber"]),
+        ("obstacles", ["duration=0.5", "controller.safety=cbf", "controller.cbf.form=exponential"]),
+        ("case1", ["duration=0.4", "controller.safety=cbf", "controller.cbf.form=exponential", "controller.law=reynolds",
+                   "controller.cbf.fallback=drop", "controller.cbf.neighbours=2"]),
+    ],
+)  # fmt: skip
+def test_the_sensed_loop_in_blocks_equals_step_by_step_bit_for_bit(monkeypatch, name, overrides):
+    blocks, steps = _blocks_and_steps(monkeypatch, load_scenario(name, overrides))
+    _assert_same(blocks, steps)
+
+
+def test_jams_and_the_right_hand_rule_in_blocks_equal_step_by_step(monkeypatch, tmp_path):
+    path = tmp_path / "cross4.yaml"
+    path.write_text(CROSS)
+    blocks, steps = _blocks_and_steps(monkeypatch, load_scenario(str(path)))
+    assert blocks.jammed.any() and blocks.filtered.any()  # the detector and the rule were exercised
+    _assert_same(blocks, steps)
+
+
+def test_a_filtered_batch_in_blocks_equals_each_swarm_alone_and_its_metrics_on_the_fly(tmp_path):
+    path = tmp_path / "cross4.yaml"
+    path.write_text(CROSS)
+    scn = load_scenario(str(path), ["duration=3.0", "swarm.sensing_range=3.0"])
+    one = simulate(scn)
+    rng = np.random.default_rng(5)
+    x0 = np.stack([one.positions[0] * s for s in rng.uniform(0.9, 1.2, 3)])
+    v0 = np.broadcast_to(one.velocities[0], x0.shape).copy()
+    batch = simulate_batch(scn, x0, v0)
+    online = simulate_batch(scn, x0, v0, fields=())
+    for b in range(3):
+        alone = simulate_batch(scn, x0[b : b + 1], v0[b : b + 1])[0]
+        for field in ("positions", "acceleration", "jammed"):
+            np.testing.assert_array_equal(getattr(batch[b], field), getattr(alone, field), err_msg=field)
+        # on the fly the same metrics (the true nearest, past the sensing range), up to the order of sums
+        whole, fly = summary(alone).to_dict(), online[b].online.to_dict()
+        assert fly["min_distance"] == whole["min_distance"] and fly["jam_time"] == whole["jam_time"]
+        assert fly["security_violation"] == whole["security_violation"]
+        np.testing.assert_allclose(fly["control_effort"], whole["control_effort"], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["controller.law=gradient_apf", "sensing={position_noise: 0.05}"],  # imperfect sensing
+        ["controller.law=gradient_apf", "controller.engine=reference"],  # the numpy law, the reference
+        ["controller.safety=cbf", "controller.sample_period=0.01"],  # a command held over ten steps
+        ["controller.law=gradient_apf", "swarm.vehicle=multirotor"],  # a vehicle model: the plant steps
+    ],
+)
+def test_what_needs_python_between_steps_runs_step_by_step(overrides):
+    scn = load_scenario("case1", ["duration=0.05", *overrides])
+    assert not engine_run._in_blocks(engine_run._build(scn, None, None, None, None))
