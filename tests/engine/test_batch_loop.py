@@ -95,6 +95,37 @@ def test_the_sensed_loop_in_blocks_equals_step_by_step_bit_for_bit(monkeypatch, 
     _assert_same(blocks, steps)
 
 
+def _formation(shape: dict, **controller) -> dict:
+    """Twelve agents from a random start told to take a shape (one command entry: the shape holds)."""
+    return {
+        "name": "shape12",
+        "seed": 3,
+        "duration": 2.0,
+        "dt": 0.01,
+        "swarm": {
+            "formation": {"random": {"count": 12, "size": [30, 30, 0], "min_separation": 3.0}},
+            "security_distance": 1.0,
+            "max_acceleration": 4.0,
+        },
+        "controller": {"law": "formation", "k": 1.0, "neighbours": 4, "repulsive": {"type": "gaussian", "gain": 4.0},
+                       **controller},
+        "commands": [{"at": 0, "velocity": [2, 0, 0], "formation": {**shape, "tolerance": 0.5}}],
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "shape, controller",
+    [
+        ({"lattice": {"shape": [4, 3], "spacing": 5.0}, "assign": "optimal"}, {}),
+        ({"spacing": 5.0}, {}),
+        ({"ring": {"radius": 10.0}, "assign": "optimal"}, {"safety": "cbf", "cbf": {"form": "braking"}}),
+    ],
+)
+def test_a_formation_shape_in_blocks_equals_step_by_step(monkeypatch, shape, controller):
+    blocks, steps = _blocks_and_steps(monkeypatch, load_scenario(_formation(shape, **controller)))
+    _assert_same(blocks, steps)
+
+
 def test_jams_and_the_right_hand_rule_in_blocks_equal_step_by_step(monkeypatch, tmp_path):
     path = tmp_path / "cross4.yaml"
     path.write_text(CROSS)

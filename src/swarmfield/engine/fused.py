@@ -196,10 +196,10 @@ class FusedThesisLoop:
     #: Its blocks close the loop at every stage (no held command).
     block_hold = None
 
-    def run_steps(self, method, y, dt, v_target, S: int, step_last: bool = True, n0: int = 0):
+    def run_steps(self, method, y, dt, now: StepInput, S: int, step_last: bool = True, n0: int = 0):
         """S samples and steps of every swarm in one compiled call (no Python per step).
 
-        ``y`` (2, B, N, 3) is the state at the first sample (step ``n0``); ``v_target`` (B, 1, 3)
+        ``y`` (2, B, N, 3) is the state at the first sample (step ``n0``); what ``now`` holds (v*)
         holds over the whole block. Returns the state after the block's steps (after S - 1 steps
         without ``step_last``) and the samples (:class:`~swarmfield.engine.loop.Block`). The same
         numbers as S calls of :meth:`evaluate` and :meth:`advance`, bit for bit.
@@ -207,7 +207,7 @@ class FusedThesisLoop:
         x = np.array(y[0], dtype=np.float64, order="C")
         v = np.array(y[1], dtype=np.float64, order="C")
         B, N, _ = x.shape
-        vt = _targets(v_target, B)
+        vt = _targets(now.v_target, B)
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
         bw = np.array(method.b, dtype=np.float64)
         xs, vs, a, desired = (np.empty((S, B, N, 3)) for _ in range(4))

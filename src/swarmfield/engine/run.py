@@ -12,10 +12,13 @@ A run of B swarms of N agents (``simulate_batch``; ``simulate`` for one) is four
 3. **observe**: every observer's ``update(sample)`` at every sample t_n = n dt
    (:class:`~swarmfield.metrics.sample.Samples`, a block of one sample).
 
-   Where nothing in Python needs to act between steps (the fused all-pairs loop of a small swarm,
-   point masses in still air, one target entry of velocities (per group or not), the loop closed at every stage), stages 2 and 3
-   go in blocks instead (:func:`_steps_in_blocks`): one compiled call runs a block of steps of
-   every swarm, a thread per slice of swarms, and the observers get the block's samples at once.
+   Where nothing in Python needs to act between steps (a small swarm, all pairs, point masses in
+   still air, one target entry of velocities (per group or not), perfect sensing, no faults), stages
+   2 and 3 go in blocks instead (:func:`_steps_in_blocks`): one compiled call runs a block of steps of
+   every swarm, a thread per slice of swarms, and the observers get the block's samples at once. The
+   fused thesis loop closes the loop at every stage (``FusedThesisLoop.run_steps``); the sensed loop
+   does with a compiled law, and behind the filter holds each step's command, jam detector and
+   right-hand rule included (``SensingLoop.run_steps``, :mod:`swarmfield.engine.batch_kernels`).
    The numbers are the same, bit for bit; only Python's cost per step is gone. A large run's
    steps are timed, and their thread count chosen while it runs (:mod:`swarmfield.engine.governor`).
 4. **finish** (:func:`_finish`): one :class:`~swarmfield.results.result.SimulationResult` per swarm.
@@ -437,9 +440,8 @@ def _in_blocks(run: _Run) -> bool:
         and run.plant is None
         and run.hold_every == run.loop.block_hold  # closed at every stage, or held over each step
         and (run.truth is None or getattr(run.loop, "block_nearest", False))
-        and len(velocities) == 1
+        and len(velocities) == 1  # one entry: v* (and a formation's shape) hold for the whole run
         and bool(np.isfinite(velocities).all())  # a velocity, not a waypoint's field
-        and run.targets.formation is None
     )
 
 
@@ -453,7 +455,7 @@ def _steps_in_blocks(run: _Run) -> None:
             raise Interrupted(signum, run.t_done)
         S = min(block, run.steps + 1 - n)
         now = run.targets.now(n * dt, run.y[0])
-        y, got = run.loop.run_steps(run.method, run.y, dt, now.v_target, S, step_last=n + S - 1 < run.steps, n0=n)
+        y, got = run.loop.run_steps(run.method, run.y, dt, now, S, step_last=n + S - 1 < run.steps, n0=n)
         ev = got.evaluation
         finite = np.isfinite(ev.applied).all(axis=(1, 2, 3))
         keep = S if finite.all() else int(np.argmin(finite))  # the samples before the first bad command

@@ -27,6 +27,10 @@ pairs from the positions and the neighbour indices as it filters, the same numbe
 neighbourhood's arrays): no (B, N, K, 3) array is made. ``compiled=False``
 (``controller.engine: reference``) keeps the numpy law, the reference. Every other filter path
 builds the neighbourhood's arrays around compiled per-agent problems (see ``docs/benchmarks.md``).
+
+A small swarm (all pairs) on either compiled path runs whole blocks of steps in one compiled call
+(:meth:`SensingLoop.run_steps`, :mod:`swarmfield.engine.batch_kernels`): the same k nearest, law,
+jam rule, filter, saturation and jam timers for every swarm of a batch, bit for bit these numbers.
 """
 
 from __future__ import annotations
@@ -224,12 +228,7 @@ class SensingLoop:
     def _law_kernel(self, x, v, now, code, prm, index, order: _CellOrder):
         """The compiled law's commands (B, N, 3) and nearest obstacles (B, N) from neighbours ``index``."""
         B, N, _ = x.shape
-        if self.formation is None:
-            slot, spacing = order.no_shape
-        else:
-            plan = self.formation.plan
-            slot = np.ascontiguousarray(plan.slots[now.target_index], dtype=np.float64)
-            spacing = np.ascontiguousarray(plan.spacing[now.target_index], dtype=np.float64)
+        slot, spacing = order.no_shape if self.formation is None else self._shape(now)
         u = np.empty((B, N, 3))
         oidx = np.empty((B, N), dtype=np.int64)
         neighbourhood_law(
@@ -248,6 +247,12 @@ class SensingLoop:
             oidx,
         )
         return u, oidx
+
+    def _shape(self, now: StepInput) -> tuple[np.ndarray, np.ndarray]:
+        """The formation's slots (B, N, 3) and spacing (B,) under the entries in force (NaN: none)."""
+        plan = self.formation.plan
+        slot = np.ascontiguousarray(plan.slots[now.target_index], dtype=np.float64)
+        return slot, np.ascontiguousarray(plan.spacing[now.target_index], dtype=np.float64)
 
     @cached_property
     def filter_kernel(self):
@@ -326,13 +331,13 @@ class SensingLoop:
     def run_steps(self):
         """:meth:`_run_steps` where this loop's steps can run in compiled blocks, else None.
 
-        Blocks take small swarms (all pairs) with perfect sensing, no faults, point obstacles, no
-        formation shape and a built-in saturation, running a compiled law (:attr:`kernel`), or a
+        Blocks take small swarms (all pairs) with perfect sensing, no faults, point obstacles and a
+        built-in saturation (and a formation's shape, which one target entry keeps), running a compiled law (:attr:`kernel`), or a
         compiled law or the thesis's behind the ``backup``, ``braking`` or ``exponential`` form
         (:attr:`filter_kernel`).
         """
         N = np.shape(self.max_acceleration)[-1]
-        if N > BRUTE_FORCE_UP_TO or self.formation is not None:
+        if N > BRUTE_FORCE_UP_TO:
             return None
         if self.saturate is not saturate_norm and self.saturate is not saturate_component:
             return None
@@ -378,10 +383,11 @@ class SensingLoop:
         prm = np.array([jams.after, jams.command, jams.hold, jams.speed, jams.gain, jams.eps, jams.period])
         return jams.rule == "right_hand", prm, jams.timer, jams.until, jams.jammed
 
-    def _run_steps(self, method, y, dt, v_target, S: int, step_last: bool = True, n0: int = 0):
+    def _run_steps(self, method, y, dt, now: StepInput, S: int, step_last: bool = True, n0: int = 0):
         """S samples and steps of every swarm in one compiled call (no Python per step).
 
-        ``y`` (2, B, N, 3) is the state at sample ``n0``; ``v_target`` holds over the block.
+        ``y`` (2, B, N, 3) is the state at sample ``n0``; what ``now`` holds (v*, the target entry
+        and with it a formation's shape) holds over the block.
         Returns the state after the block's steps (after S - 1 without ``step_last``) and the
         samples (:class:`~swarmfield.engine.loop.Block`): the same numbers as S evaluations and
         steps of the simulator, bit for bit.
@@ -390,9 +396,9 @@ class SensingLoop:
         v = np.array(y[1], dtype=np.float64, order="C")
         B, N, _ = x.shape
         order = self.order
-        vt = kernel_array(v_target, np.float64, (B, np.shape(v_target)[-2], 3))
+        vt = kernel_array(now.v_target, np.float64, (B, np.shape(now.v_target)[-2], 3))
         obst = np.ascontiguousarray(self.obstacles, dtype=np.float64).reshape(-1, 3)
-        slot, spacing = order.no_shape
+        slot, spacing = order.no_shape if self.formation is None else self._shape(now)
         kl, ks = self.neighbours, self.safety_neighbours if self.safety is not None else 0
         K = max(1, min(max(kl, ks), N - 1))
         law, prm, tp = self._law_codes()
