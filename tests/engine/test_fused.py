@@ -149,6 +149,35 @@ def test_large_swarm_path_matches_reference():
     assert np.abs(ref.V - fus.V).max() <= RTOL * np.abs(ref.V).max()
 
 
+@pytest.mark.parametrize("integrator, per_agent", [("rk4", False), ("rk4", True), ("euler", False)])
+def test_a_large_swarms_fused_stages_equal_the_stage_by_stage_step_bit_for_bit(integrator, per_agent):
+    """The cell-list loop's step (each stage's law, its share of the step and the next stage's
+    state in one pass) against the integrator's own stage-by-stage step over the same loop."""
+    from swarmfield.engine.fused import FusedCellLoop
+    from swarmfield.engine.loop import closed_loop_rhs
+    from swarmfield.registry import INTEGRATORS
+
+    rng = np.random.default_rng(11)
+    B, n = 2, 1500
+    x = rng.uniform(0, 4.0 * n ** (1 / 3), (B, n, 3))
+    v = np.array([5.0, 0.0, 0.0]) + rng.normal(0, 1, (B, n, 3))
+    scn = load_scenario("case1", ["controller.obstacle={type: gaussian, gain: 1.0, p: 1}"])
+    loop = FusedCellLoop(
+        make_law(scn), rng.uniform(0.8, 1.5, (B, n)), np.ones((B, n)), rng.uniform(2.0, 12.0, (B, n)),
+        np.array([[10.0, 10.0, 10.0]]), sensing_range=6.0,
+    )  # fmt: skip
+    vt = rng.normal(0, 1, (B, n, 3)) if per_agent else np.array([[[-5.0, -1.0, 0.0]]] * B)
+    now = StepInput(t=0.0, v_target=vt, target_index=np.zeros(B, dtype=np.int64))
+    method = INTEGRATORS.get(integrator, "integrator")
+    y = np.stack([x, v])
+    for _ in range(3):
+        applied = loop.evaluate(y[0], y[1], now).applied
+        fused = loop.advance(method, y, 1e-3, now, applied)
+        staged = method.step(closed_loop_rhs(loop, now), 0.0, y, 1e-3, f0=np.stack([y[1], applied]))
+        np.testing.assert_array_equal(fused, staged)
+        y = fused
+
+
 @pytest.mark.parametrize(
     "name, overrides",
     [

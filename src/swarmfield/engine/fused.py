@@ -20,12 +20,12 @@ from __future__ import annotations
 import numpy as np
 
 from swarmfield.engine.fused_kernels import (
-    accumulate,
     closed_loop,
+    first_stage,
     law_given_neighbours,
     rk_step,
     run_steps,
-    stage_state,
+    stage_and_combine,
 )
 from swarmfield.engine.loop import Block, Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput
@@ -271,34 +271,44 @@ class FusedCellLoop(FusedThesisLoop):
     def advance(self, method, y, dt, now: StepInput, applied):
         """One step of ``method``, neighbours and law re-evaluated (exactly) at every stage.
 
-        For tables whose A has only a subdiagonal (RK4, Euler) the stages are
-        combined in place by compiled loops, keeping two state-sized arrays
-        instead of one per stage; other tables take the generic path.
+        For tables whose A has only a subdiagonal (RK4, Euler) each stage is one compiled pass
+        after its neighbours: the law, that stage's share of the step and the next stage's state
+        (:func:`~swarmfield.engine.fused_kernels.stage_and_combine`), in two stage-state buffers
+        that take turns. Other tables take the generic path.
         """
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
         if np.any(np.tril(A, -2) != 0):
             return method.step(closed_loop_rhs(self, now), now.t, y, dt, f0=np.stack([y[1], applied]))
         x0, v0 = np.ascontiguousarray(y[0]), np.ascontiguousarray(y[1])
+        B = x0.shape[0]
+        S = method.stages
         out = np.empty((2, *x0.shape))
         acc_x, acc_v = out[0], out[1]
         acc_x[:] = x0
         acc_v[:] = v0
-        # Scratch reused across stages and steps (fresh memory costs page faults):
-        # one stage state, updated in place, and one acceleration; the stage
-        # evaluations write no diagnostics, so those outputs are tiny dummies.
+        # Scratch reused across stages and steps (fresh memory costs page faults): two stage
+        # states, written and read in turn (an agent's next state cannot overwrite the state its
+        # neighbours still read). The kernel only reads the neighbours: the tracker's own array.
         if getattr(self, "_scratch_shape", None) != x0.shape:
-            B, N, _ = x0.shape
-            dummy = self._buffers(1, 1)
-            bufs = (np.empty((B, N, 3)), *dummy[1:3], np.empty((B, N), dtype=np.int64), *dummy[4:])
-            self._scratch = np.empty_like(x0), np.empty_like(v0), bufs
+            self._scratch = [(np.empty_like(x0), np.empty_like(v0)) for _ in range(2)]
             self._scratch_shape = x0.shape
-        sx, sv, bufs = self._scratch
-        xs, vs, a = x0, v0, np.ascontiguousarray(applied)
-        for st in range(method.stages):
-            if st > 0:
-                # in place is safe: each element of (xs, vs) is read before it is written
-                stage_state(x0, v0, vs, a, dt * A[st, st - 1], sx, sv)
-                xs, vs = sx, sv
-                a = self.evaluate(xs, vs, now, buffers=bufs).applied
-            accumulate(acc_x, acc_v, vs, a, dt * method.b[st])
+        states = self._scratch
+        vt = _targets(now.v_target, B)
+        applied = np.ascontiguousarray(applied)
+        nan = float("nan")
+        for bb in range(B):
+            one = slice(bb, bb + 1)
+            acc = (acc_x[one], acc_v[one])
+            x0b, v0b = x0[one], v0[one]
+            wn = dt * A[1, 0] if S > 1 else nan
+            first_stage(x0b, v0b, applied[one], *acc, dt * method.b[0], wn, states[1][0][one], states[1][1][one])
+            for st in range(1, S):
+                xs, vs = states[st % 2][0][one], states[st % 2][1][one]
+                nx, nv = states[(st + 1) % 2][0][one], states[(st + 1) % 2][1][one]
+                nbr = self.trackers[bb].nearest(xs[0])[None]
+                wn = dt * A[st + 1, st] if st + 1 < S else nan
+                stage_and_combine(
+                    xs, vs, vt[one], nbr, self.c[one], self.b[one], self.bound[one], *self.constants,
+                    x0b, v0b, *acc, dt * method.b[st], wn, nx, nv,
+                )  # fmt: skip
         return out

@@ -1,7 +1,8 @@
 """The compiled kernels of the thesis's law (Eq. 2.46) for :mod:`swarmfield.engine.fused`.
 
 Scalars in, scalars out: one agent's law (:func:`_agent`), the closed loop over agents with brute
-force or given neighbours, a whole Runge-Kutta step, and the in-place stage combinations.
+force or given neighbours, a whole Runge-Kutta step, blocks of steps of small swarms, and a large
+swarm's Runge-Kutta stage with its combinations in the law's pass.
 The numpy reference they are held equal to is :class:`swarmfield.laws.thesis.ThesisLaw`.
 """
 
@@ -15,7 +16,13 @@ from numba import njit, prange
 from swarmfield.laws.kernels import family as _family
 from swarmfield.laws.thesis import SINGULAR_GAIN
 
-__all__ = ["closed_loop", "law_given_neighbours", "rk_step", "stage_state", "accumulate"]
+__all__ = [
+    "closed_loop",
+    "law_given_neighbours",
+    "rk_step",
+    "stage_and_combine",
+    "first_stage",
+]
 
 
 @njit(cache=True, inline="always")
@@ -117,9 +124,8 @@ def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, dia
 
 
 @njit(cache=True, inline="always")
-def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode):  # pragma: no cover
-    """:func:`_store` into one swarm's rows (a: (N, 3), the others (N,)), ``lim`` agent i's bound."""
-    u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
+def _saturated(u0, u1, u2, lim, mode):  # pragma: no cover - compiled
+    """Eq. 2.40 on one command (component-wise with ``mode & 2``): (a0, a1, a2, bound active)."""
     # |u|^2 overflows above ~1e154: a bounded agent's command that large is first scaled by 2^-600
     # (exact: a power of two), so that the bound keeps its direction. Selects, not branches: a
     # branch here stopped the compiler vectorising the loop (twice as slow, measured).
@@ -134,15 +140,21 @@ def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag,
     norm = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     sc = lim / norm if norm > lim * k else 1.0
     if mode & 2:  # component-wise: NaN stays NaN, as numpy's clip
-        a[i, 0] = lim if u0 > lim else (-lim if u0 < -lim else u0)
-        a[i, 1] = lim if u1 > lim else (-lim if u1 < -lim else u1)
-        a[i, 2] = lim if u2 > lim else (-lim if u2 < -lim else u2)
-        hit = (abs(u0) > lim) | (abs(u1) > lim) | (abs(u2) > lim)
-    else:
-        a[i, 0] = w0 * sc
-        a[i, 1] = w1 * sc
-        a[i, 2] = w2 * sc
-        hit = norm > lim * k
+        a0 = lim if u0 > lim else (-lim if u0 < -lim else u0)
+        a1 = lim if u1 > lim else (-lim if u1 < -lim else u1)
+        a2 = lim if u2 > lim else (-lim if u2 < -lim else u2)
+        return a0, a1, a2, (abs(u0) > lim) | (abs(u1) > lim) | (abs(u2) > lim)
+    return w0 * sc, w1 * sc, w2 * sc, norm > lim * k
+
+
+@njit(cache=True, inline="always")
+def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode):  # pragma: no cover
+    """:func:`_store` into one swarm's rows (a: (N, 3), the others (N,)), ``lim`` agent i's bound."""
+    u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
+    a0, a1, a2, hit = _saturated(u0, u1, u2, lim, mode)
+    a[i, 0] = a0
+    a[i, 1] = a1
+    a[i, 2] = a2
     if diag:
         oidx[i] = ob_i
         active[i] = hit
@@ -274,6 +286,64 @@ def law_given_neighbours(
         _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode)
 
 
+@njit(cache=True, parallel=True)
+def stage_and_combine(
+    x, v, vt, nbr, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, x0, v0, acc_x, acc_v, wb, wn, nx, nv
+):  # pragma: no cover - compiled
+    """One Runge-Kutta stage of one swarm (B = 1) whose nearest neighbours ``nbr`` are known, and its
+    combinations in the same pass: the law's command a_i at the stage state (x, v), then
+    acc += wb (v_i, a_i) and, unless ``wn`` is NaN, the next stage's state (nx, nv) = (x0, v0) + wn (v_i, a_i).
+
+    The same numbers as :func:`law_given_neighbours`, :func:`accumulate` and :func:`stage_state`
+    one after the other, without writing a_i or reading the stage state back: three passes over
+    the swarm become one. (nx, nv) must not be (x, v): every agent reads its neighbour's stage state.
+    """
+    N = x.shape[1]
+    tr = 1 if vt.shape[1] > 1 else 0
+    nxt = not math.isnan(wn)
+    for i in prange(N):
+        jb = nbr[0, i]
+        if jb >= 0:
+            r0 = x[0, i, 0] - x[0, jb, 0]
+            r1 = x[0, i, 1] - x[0, jb, 1]
+            r2 = x[0, i, 2] - x[0, jb, 2]
+            if r0 * r0 + r1 * r1 + r2 * r2 > R2:
+                jb = -1
+        jj = max(jb, 0)
+        u0, u1, u2, _, _, _, _, _, _ = _agent(
+            x[0, i, 0], x[0, i, 1], x[0, i, 2], v[0, i, 0], v[0, i, 1], v[0, i, 2], jb,
+            x[0, jj, 0], x[0, jj, 1], x[0, jj, 2], v[0, jj, 0], v[0, jj, 1], v[0, jj, 2],
+            c[0, i], b[0, i], vt[0, i * tr, 0], vt[0, i * tr, 1], vt[0, i * tr, 2],
+            obst, rep, k_r, p, ob, k_o, s, k, mode & 1,
+        )  # fmt: skip
+        a0, a1, a2, _ = _saturated(u0, u1, u2, bound[0, i], mode)
+        _combine_row(i, x0, v0, v, a0, a1, a2, acc_x, acc_v, wb, wn, nxt, nx, nv)
+
+
+@njit(cache=True, inline="always")
+def _combine_row(i, x0, v0, v, a0, a1, a2, acc_x, acc_v, wb, wn, nxt, nx, nv):  # pragma: no cover - compiled
+    """Agent i's share of :func:`accumulate` and :func:`stage_state` (rows of swarm 0)."""
+    for d in range(3):
+        vd = v[0, i, d]
+        ad = a0 if d == 0 else (a1 if d == 1 else a2)
+        if wb != 0.0:
+            acc_x[0, i, d] += wb * vd
+            acc_v[0, i, d] += wb * ad
+        if nxt:
+            nx[0, i, d] = x0[0, i, d] + wn * vd
+            nv[0, i, d] = v0[0, i, d] + wn * ad
+
+
+@njit(cache=True, parallel=True)
+def first_stage(x0, v0, a, acc_x, acc_v, wb, wn, nx, nv):  # pragma: no cover - compiled
+    """Stage 0 of one swarm (B = 1) from the command ``a`` already evaluated at (x0, v0):
+    :func:`accumulate` and the next stage's :func:`stage_state` in one pass (``wn`` NaN: no next)."""
+    N = x0.shape[1]
+    nxt = not math.isnan(wn)
+    for i in prange(N):
+        _combine_row(i, x0, v0, v0, a[0, i, 0], a[0, i, 1], a[0, i, 2], acc_x, acc_v, wb, wn, nxt, nx, nv)
+
+
 @njit(cache=True)
 def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, A, bw, dt, a0):  # pragma: no cover
     """One explicit Runge-Kutta step of the closed loop, law re-evaluated at every stage."""
@@ -339,33 +409,6 @@ def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, A
             x_out += w * kx[j]
             v_out += w * kv[j]
     return x_out, v_out
-
-
-@njit(cache=True, parallel=True)
-def stage_state(x0, v0, vs, a, w, x_out, v_out):  # pragma: no cover - compiled
-    """x_out = x0 + w vs, v_out = v0 + w a (one Runge-Kutta stage state); v_out may be vs."""
-    B, N, _ = x0.shape
-    for i in prange(B * N):
-        bb = i // N
-        j = i % N
-        for d in range(3):
-            vsd = vs[bb, j, d]
-            x_out[bb, j, d] = x0[bb, j, d] + w * vsd
-            v_out[bb, j, d] = v0[bb, j, d] + w * a[bb, j, d]
-
-
-@njit(cache=True, parallel=True)
-def accumulate(acc_x, acc_v, vs, a, w):  # pragma: no cover - compiled
-    """acc += w (vs, a), in place."""
-    B, N, _ = acc_x.shape
-    if w == 0.0:
-        return
-    for i in prange(B * N):
-        bb = i // N
-        j = i % N
-        for d in range(3):
-            acc_x[bb, j, d] += w * vs[bb, j, d]
-            acc_v[bb, j, d] += w * a[bb, j, d]
 
 
 @njit(cache=True, inline="always")
