@@ -440,8 +440,10 @@ def _evaluate_swarm(
     Vo,
     dVr,
     dVo,
+    diag=True,
 ):  # pragma: no cover - compiled
-    """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm."""
+    """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm
+    (without ``diag`` only the command ``a`` and the neighbours: a Runge-Kutta stage's evaluation)."""
     N = x.shape[0]
     tr = 1 if vt.shape[1] > 1 else 0
     for i in range(N):
@@ -491,7 +493,7 @@ def _evaluate_swarm(
             k,
             mode & 1,
         )
-        _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, True, mode)
+        _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode)
 
 
 @njit(cache=True, parallel=True)
@@ -610,7 +612,7 @@ def run_steps(
                         kx[g, i, d] = vv
                 _evaluate_swarm(
                     bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
-                    kv[g], act, nb, oi, de, s1, s2, s3, s4, s5,
+                    kv[g], act, nb, oi, de, s1, s2, s3, s4, s5, False,
                 )  # fmt: skip
             for i in range(N):
                 for d in range(3):
