@@ -149,25 +149,17 @@ class FusedThesisLoop:
         )
         return np.stack([x, v])
 
-    @staticmethod
-    def _buffers(B, N):
-        return (
-            np.empty((B, N, 3)),
-            np.empty((B, N, 3)),
-            np.empty((B, N), dtype=np.bool_),
-            np.empty((B, N), dtype=np.int64),
-            np.empty((B, N), dtype=np.int64),
-            *(np.empty((B, N)) for _ in range(5)),
-        )
-
-    def evaluate_given(self, x, v, now: StepInput, nbr: np.ndarray, buffers=None):
+    def evaluate_given(self, x, v, now: StepInput, nbr: np.ndarray):
         """The evaluation at ``x``, ``v`` (B, N, 3) whose nearest neighbours ``nbr`` (B, N) are known
         (one beyond the sensing range is dropped, in place); the law in parallel over agents."""
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         B, N, _ = x.shape
         vt_all = _targets(now.v_target, B)
-        a, desired, active, _, oidx, V, Vr, Vo, dVr, dVo = buffers or self._buffers(B, N)
+        a, desired = np.empty((B, N, 3)), np.empty((B, N, 3))
+        active = np.empty((B, N), dtype=np.bool_)
+        oidx = np.empty((B, N), dtype=np.int64)
+        V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
         for bb in range(B):
             one = slice(bb, bb + 1)
             law_given_neighbours(
@@ -188,7 +180,7 @@ class FusedThesisLoop:
                 Vo[one],
                 dVr[one],
                 dVo[one],
-                buffers is None,
+                True,
             )
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
@@ -258,15 +250,14 @@ class FusedCellLoop(FusedThesisLoop):
         self.ids = self.ids[perm]
         self.trackers = [NeighbourTracker(rank=self.ids) for _ in range(self.c.shape[0])]
 
-    def evaluate(self, x, v, now: StepInput, buffers=None):
-        """Same contract as :meth:`~swarmfield.engine.loop.ClosedLoop.evaluate`; ``buffers`` (private)
-        reuses output arrays."""
+    def evaluate(self, x, v, now: StepInput):
+        """Same contract as :meth:`~swarmfield.engine.loop.ClosedLoop.evaluate`."""
         x = np.ascontiguousarray(x)
         B, N, _ = x.shape
-        nbr = np.empty((B, N), dtype=np.int64) if buffers is None else buffers[3]
+        nbr = np.empty((B, N), dtype=np.int64)
         for bb in range(B):
             nbr[bb] = self.trackers[bb].nearest(x[bb])
-        return self.evaluate_given(x, v, now, nbr, buffers)
+        return self.evaluate_given(x, v, now, nbr)
 
     def advance(self, method, y, dt, now: StepInput, applied):
         """One step of ``method``, neighbours and law re-evaluated (exactly) at every stage.

@@ -630,10 +630,17 @@ class Index:
 
 
 @njit(cache=True, parallel=True)
-def _track(
-    x, x_q, nbr_q, d1, d2, cell, order, start, dims, h, slack, rank, out, each, max_fraction
-):  # pragma: no cover
-    """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild."""
+def _gaps(d1, d2):  # pragma: no cover - compiled
+    """sqrt(d2) - sqrt(d1) for each agent, infinite where there is no second neighbour, into ``d1``:
+    the certificate's margin, made once per full query instead of at every call."""
+    for i in prange(d1.shape[0]):
+        d1[i] = math.sqrt(d2[i]) - math.sqrt(d1[i]) if d2[i] < np.inf else np.inf
+
+
+@njit(cache=True, parallel=True)
+def _track(x, x_q, nbr_q, gap, cell, order, start, dims, h, slack, rank, out, each, max_fraction):  # pragma: no cover
+    """One tracked query (see :class:`NeighbourTracker`; ``gap`` from :func:`_gaps`); returns
+    (re-answered count, D), or (-1, D) to rebuild."""
     n = x.shape[0]
     _displacements(x, x_q, each)
     dmax = each.max()  # a plain reduction: only += style reductions are safe inside prange
@@ -641,17 +648,14 @@ def _track(
         return -1, dmax
     flagged = 0
     for i in prange(n):
-        if (
-            d2[i] < np.inf
-            and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[nbr_q[i]] + dmax + 4.0 * slack
-        ):
+        if gap[i] <= 2.0 * each[i] + each[nbr_q[i]] + dmax + 4.0 * slack:
             flagged += 1
     if flagged > max_fraction * n:
         return -1, dmax
     delta = dmax + slack
     for i in prange(n):
         j = nbr_q[i]
-        if d2[i] < np.inf and math.sqrt(d2[i]) - math.sqrt(d1[i]) <= 2.0 * each[i] + each[j] + dmax + 4.0 * slack:
+        if gap[i] <= 2.0 * each[i] + each[j] + dmax + 4.0 * slack:
             # Distances are unchanged by the common shift u, and x - u lies within D of the
             # binned positions: query the index with the true positions and delta = D.
             j, _, _ = nearest_two(
@@ -688,9 +692,14 @@ class NeighbourTracker:
         self.requeried = 0
 
     def _full(self, x):
+        # the last query's index and answers go first: kept while the new ones are built, they were
+        # the peak of a large swarm's memory (about 100 B per agent more)
+        self.index = self.x_q = self.nbr = self.gap = self.out = self.each = None
         self.index = Index(x, rank=self.rank)
         self.x_q = x.copy()
-        self.nbr, self.d1, self.d2 = self.index.nearest_two(x)
+        self.nbr, d1, d2 = self.index.nearest_two(x)
+        _gaps(d1, d2)
+        self.gap = d1  # 8 B per agent instead of the two distances
         self.out = np.empty_like(self.nbr)
         self.each = np.empty(len(x))
         self.full_queries += 1
@@ -718,8 +727,7 @@ class NeighbourTracker:
             x,
             self.x_q,
             self.nbr,
-            self.d1,
-            self.d2,
+            self.gap,
             ix.cell,
             ix.order,
             ix.start,
