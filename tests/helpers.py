@@ -25,6 +25,41 @@ def random_state(rng: np.random.Generator, B: int, N: int, spread: float = 10.0)
     return x, v
 
 
+def crossing(side: int, duration: float, offset: float | None = None, **controller) -> dict:
+    """Two side x side lattices 2 m apart crossing at 90 degrees at 5 m/s behind the filter, their
+    centres ``offset`` (default 2 side + 2 m) before the crossing point (a scenario mapping;
+    ``controller`` adds or replaces controller keys)."""
+    offset = side * 2.0 + 2.0 if offset is None else offset
+    lattice = {"shape": [side, side], "spacing": 2.0}
+    return {
+        "name": f"cross{side}",
+        "description": f"two {side} x {side} lattices crossing at 90 degrees",
+        "duration": duration,
+        "dt": 0.05,
+        "integrator": "rk4",
+        "convergence_tolerance": 0.05,
+        "swarm": {
+            "formation": {
+                "groups": [
+                    {"lattice": {**lattice, "center": [-offset, 0, 0], "velocity": [5, 0, 0]}},
+                    {"lattice": {**lattice, "center": [0, -offset, 0], "velocity": [0, 5, 0]}},
+                ]
+            },
+            "mass": 1.0,
+            "security_distance": 1.0,
+            "max_acceleration": 10.0,
+        },
+        "controller": {
+            "law": "thesis",
+            "k": 5.0,
+            "repulsive": {"type": "sinusoidal", "gain": 1.0, "p": 1},
+            "safety": "cbf",
+            **controller,
+        },
+        "targets": [{"groups": [[5, 0, 0], [0, 5, 0]]}],
+    }
+
+
 def under_a_terminal(argv: list[str], cwd) -> str:
     """Everything ``swarmfield ARGV`` writes to a terminal: stdout and stderr on one pseudo-terminal,
     as a user at a terminal sees them (it must exit 0)."""

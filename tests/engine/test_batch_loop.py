@@ -7,37 +7,15 @@ import numpy as np
 import pytest
 
 import swarmfield.engine.run as engine_run
+from helpers import crossing
 from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.metrics.summary import summary
 from swarmfield.scenario.load import load_scenario
 
 #: Two 4 x 4 lattices crossing at 90 degrees behind the filter: agents are held, then jammed, and
-#: the right-hand rule takes over their nominal command (tests/safety/test_robust.py's crossing,
-#: smaller and shorter).
-CROSS = """
-name: cross4
-description: two 4 x 4 lattices crossing at 90 degrees
-duration: 6.0
-dt: 0.05
-integrator: rk4
-convergence_tolerance: 0.05
-swarm:
-  formation:
-    groups:
-      - lattice: {shape: [4, 4], spacing: 2.0, center: [-8, 0, 0], velocity: [5, 0, 0]}
-      - lattice: {shape: [4, 4], spacing: 2.0, center: [0, -8, 0], velocity: [0, 5, 0]}
-  mass: 1.0
-  security_distance: 1.0
-  max_acceleration: 10.0
-controller:
-  law: thesis
-  k: 5.0
-  repulsive: {type: sinusoidal, gain: 1.0, p: 1}
-  safety: cbf
-  cbf: {jam: {after: 0.2, hold: 1.0}}
-targets:
-  - groups: [[5, 0, 0], [0, 5, 0]]
-"""
+#: the right-hand rule takes over their nominal command (a smaller, shorter crossing than
+#: tests/safety/test_robust.py's).
+CROSS = crossing(4, 6.0, offset=8.0, cbf={"jam": {"after": 0.2, "hold": 1.0}})
 
 FIELDS = (
     "positions",
@@ -126,18 +104,14 @@ def test_a_formation_shape_in_blocks_equals_step_by_step(monkeypatch, shape, con
     _assert_same(blocks, steps)
 
 
-def test_jams_and_the_right_hand_rule_in_blocks_equal_step_by_step(monkeypatch, tmp_path):
-    path = tmp_path / "cross4.yaml"
-    path.write_text(CROSS)
-    blocks, steps = _blocks_and_steps(monkeypatch, load_scenario(str(path)))
+def test_jams_and_the_right_hand_rule_in_blocks_equal_step_by_step(monkeypatch):
+    blocks, steps = _blocks_and_steps(monkeypatch, load_scenario(CROSS))
     assert blocks.jammed.any() and blocks.filtered.any()  # the detector and the rule were exercised
     _assert_same(blocks, steps)
 
 
-def test_a_filtered_batch_in_blocks_equals_each_swarm_alone_and_its_metrics_on_the_fly(tmp_path):
-    path = tmp_path / "cross4.yaml"
-    path.write_text(CROSS)
-    scn = load_scenario(str(path), ["duration=3.0", "swarm.sensing_range=3.0"])
+def test_a_filtered_batch_in_blocks_equals_each_swarm_alone_and_its_metrics_on_the_fly():
+    scn = load_scenario(CROSS, ["duration=3.0", "swarm.sensing_range=3.0"])
     one = simulate(scn)
     rng = np.random.default_rng(5)
     x0 = np.stack([one.positions[0] * s for s in rng.uniform(0.9, 1.2, 3)])

@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from helpers import crossing
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import summary
@@ -216,37 +217,10 @@ def test_the_jam_monitor_detects_a_held_agent_and_applies_the_rule_for_its_hold(
     np.testing.assert_allclose(m.perturb(nominal, nb, 0.66)[0], nominal)  # the hold is over
 
 
-CROSS = """
-name: cross6
-description: two 6 x 6 lattices crossing at 90 degrees
-duration: 40.0
-dt: 0.05
-integrator: rk4
-convergence_tolerance: 0.05
-swarm:
-  formation:
-    groups:
-      - lattice: {shape: [6, 6], spacing: 2.0, center: [-14, 0, 0], velocity: [5, 0, 0]}
-      - lattice: {shape: [6, 6], spacing: 2.0, center: [0, -14, 0], velocity: [0, 5, 0]}
-  mass: 1.0
-  security_distance: 1.0
-  max_acceleration: 10.0
-controller:
-  law: thesis
-  k: 5.0
-  repulsive: {type: sinusoidal, gain: 1.0, p: 1}
-  sample_period: 0.05
-  safety: cbf
-targets:
-  - groups: [[5, 0, 0], [0, 5, 0]]
-"""
-
-
-def test_jams_are_detected_and_the_right_hand_rule_resolves_them(tmp_path):
-    path = tmp_path / "cross6.yaml"
-    path.write_text(CROSS)
-    stuck = summary(simulate(load_scenario(str(path), ["controller.cbf.jam.rule=none"])))
-    freed = summary(simulate(load_scenario(str(path))))
+def test_jams_are_detected_and_the_right_hand_rule_resolves_them():
+    cross = crossing(6, 40.0, sample_period=0.05)
+    stuck = summary(simulate(load_scenario(cross, ["controller.cbf.jam.rule=none"])))
+    freed = summary(simulate(load_scenario(cross)))
     for s in (stuck, freed):
         assert s.security_violation is False
     assert stuck.jam_time > 100 and stuck.liveness < 0.5  # interlocked for good without a rule

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.engine.fused_kernels import _agent
+from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage
 from swarmfield.laws.kernels import agent_law
 from swarmfield.safety import pairwise as _pairwise
 from swarmfield.safety.backup import _one_indexed
@@ -272,23 +272,9 @@ def _swarm_steps(
                 jam_out[st, bb, i] = jammed[bb, i]
         if st == S - 1 and not step_last:
             break
-        for i in range(N):
-            for d in range(3):
-                kx[0, i, d] = v[bb, i, d]
-                kv[0, i, d] = a_out[st, bb, i, d]
+        rk_first(v, bb, a_out[st, bb], kx, kv)
         for g in range(1, St):
-            for i in range(N):
-                for d in range(3):
-                    xv = x[bb, i, d]
-                    vv = v[bb, i, d]
-                    for j in range(g):
-                        w = dt * A[g, j]
-                        if w != 0.0:
-                            xv = xv + w * kx[j, i, d]
-                            vv = vv + w * kv[j, i, d]
-                    xs[0, i, d] = xv
-                    vs[0, i, d] = vv
-                    kx[g, i, d] = vv
+            rk_stage(x, v, bb, kx, kv, A, g, dt, xs[0], vs[0])
             if filtered:  # held over the step
                 for i in range(N):
                     for d in range(3):
@@ -298,17 +284,7 @@ def _swarm_steps(
                     bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
                     idx, dk, near, kv[g], act, nb, nr, oi, de, s1, s1, s1, s1, s1, diag_off,
                 )  # fmt: skip
-        for i in range(N):
-            for d in range(3):
-                xv = x[bb, i, d]
-                vv = v[bb, i, d]
-                for j in range(St):
-                    w = dt * bw[j]
-                    if w != 0.0:
-                        xv = xv + w * kx[j, i, d]
-                        vv = vv + w * kv[j, i, d]
-                x[bb, i, d] = xv
-                v[bb, i, d] = vv
+        rk_finish(x, v, bb, kx, kv, bw, dt)
 
 
 @njit(cache=True, parallel=True)

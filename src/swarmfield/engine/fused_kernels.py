@@ -208,6 +208,18 @@ def closed_loop(
         )  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def _in_range(x, i, jb, R2):  # pragma: no cover - compiled
+    """Neighbour ``jb`` of agent i of swarm 0, or -1 if there is none or it is beyond the range (R2 its square)."""
+    if jb >= 0:
+        r0 = x[0, i, 0] - x[0, jb, 0]
+        r1 = x[0, i, 1] - x[0, jb, 1]
+        r2 = x[0, i, 2] - x[0, jb, 2]
+        if r0 * r0 + r1 * r1 + r2 * r2 > R2:
+            return -1
+    return jb
+
+
 @njit(cache=True, parallel=True)
 def law_given_neighbours(
     x,
@@ -245,14 +257,8 @@ def law_given_neighbours(
     N = x.shape[1]
     tr = 1 if vt.shape[1] > 1 else 0
     for i in prange(N):
-        jb = nbr[0, i]
-        if jb >= 0:
-            r0 = x[0, i, 0] - x[0, jb, 0]
-            r1 = x[0, i, 1] - x[0, jb, 1]
-            r2 = x[0, i, 2] - x[0, jb, 2]
-            if r0 * r0 + r1 * r1 + r2 * r2 > R2:
-                jb = -1
-                nbr[0, i] = -1
+        jb = _in_range(x, i, nbr[0, i], R2)
+        nbr[0, i] = jb
         jj = max(jb, 0)
         out = _agent(
             x[0, i, 0],
@@ -302,13 +308,7 @@ def stage_and_combine(
     tr = 1 if vt.shape[1] > 1 else 0
     nxt = not math.isnan(wn)
     for i in prange(N):
-        jb = nbr[0, i]
-        if jb >= 0:
-            r0 = x[0, i, 0] - x[0, jb, 0]
-            r1 = x[0, i, 1] - x[0, jb, 1]
-            r2 = x[0, i, 2] - x[0, jb, 2]
-            if r0 * r0 + r1 * r1 + r2 * r2 > R2:
-                jb = -1
+        jb = _in_range(x, i, nbr[0, i], R2)
         jj = max(jb, 0)
         u0, u1, u2, _, _, _, _, _, _ = _agent(
             x[0, i, 0], x[0, i, 1], x[0, i, 2], v[0, i, 0], v[0, i, 1], v[0, i, 2], jb,
@@ -496,6 +496,49 @@ def _evaluate_swarm(
         _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode)
 
 
+@njit(cache=True, inline="always")
+def rk_first(v, bb, a, kx, kv):  # pragma: no cover - compiled
+    """The first stage's slopes of swarm ``bb``: kx[0] = v[bb], kv[0] = a (N, 3), the command at the sample."""
+    for i in range(a.shape[0]):
+        for d in range(3):
+            kx[0, i, d] = v[bb, i, d]
+            kv[0, i, d] = a[i, d]
+
+
+@njit(cache=True, inline="always")
+def rk_stage(x, v, bb, kx, kv, A, g, dt, xs, vs):  # pragma: no cover - compiled
+    """Stage g's state of swarm ``bb``: (xs, vs) (N, 3) = (x, v)[bb] + dt sum_j A[g, j] (kx, kv)[j],
+    and kx[g] = vs (the explicit Runge-Kutta step of :func:`rk_step`, term for term)."""
+    for i in range(xs.shape[0]):
+        for d in range(3):
+            xv = x[bb, i, d]
+            vv = v[bb, i, d]
+            for j in range(g):
+                w = dt * A[g, j]
+                if w != 0.0:
+                    xv = xv + w * kx[j, i, d]
+                    vv = vv + w * kv[j, i, d]
+            xs[i, d] = xv
+            vs[i, d] = vv
+            kx[g, i, d] = vv
+
+
+@njit(cache=True, inline="always")
+def rk_finish(x, v, bb, kx, kv, bw, dt):  # pragma: no cover - compiled
+    """The step of swarm ``bb`` in place: (x, v)[bb] += dt sum_j bw[j] (kx, kv)[j]."""
+    for i in range(x.shape[1]):
+        for d in range(3):
+            xv = x[bb, i, d]
+            vv = v[bb, i, d]
+            for j in range(bw.shape[0]):
+                w = dt * bw[j]
+                if w != 0.0:
+                    xv = xv + w * kx[j, i, d]
+                    vv = vv + w * kv[j, i, d]
+            x[bb, i, d] = xv
+            v[bb, i, d] = vv
+
+
 @njit(cache=True, parallel=True)
 def run_steps(
     x,
@@ -593,35 +636,11 @@ def run_steps(
             )
             if st == S - 1 and not step_last:
                 break
-            for i in range(N):
-                for d in range(3):
-                    kx[0, i, d] = v[bb, i, d]
-                    kv[0, i, d] = a_out[st, bb, i, d]
+            rk_first(v, bb, a_out[st, bb], kx, kv)
             for g in range(1, St):
-                for i in range(N):
-                    for d in range(3):
-                        xv = x[bb, i, d]
-                        vv = v[bb, i, d]
-                        for j in range(g):
-                            w = dt * A[g, j]
-                            if w != 0.0:
-                                xv = xv + w * kx[j, i, d]
-                                vv = vv + w * kv[j, i, d]
-                        xs[i, d] = xv
-                        vs[i, d] = vv
-                        kx[g, i, d] = vv
+                rk_stage(x, v, bb, kx, kv, A, g, dt, xs, vs)
                 _evaluate_swarm(
                     bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
                     kv[g], act, nb, oi, de, s1, s2, s3, s4, s5, False,
                 )  # fmt: skip
-            for i in range(N):
-                for d in range(3):
-                    xv = x[bb, i, d]
-                    vv = v[bb, i, d]
-                    for j in range(St):
-                        w = dt * bw[j]
-                        if w != 0.0:
-                            xv = xv + w * kx[j, i, d]
-                            vv = vv + w * kv[j, i, d]
-                    x[bb, i, d] = xv
-                    v[bb, i, d] = vv
+            rk_finish(x, v, bb, kx, kv, bw, dt)
