@@ -248,7 +248,9 @@ def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
 
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "swarmfield", "falsify", "case1-falsify", "--out", str(out), "--workers", "0"]
-    proc = subprocess.Popen([*cmd, "--budget", "200"], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    # a budget that cannot be spent in the 6 s before the stop (200 runs now take under 6 s: the
+    # search's runs go through the batch loop)
+    proc = subprocess.Popen([*cmd, "--budget", "5000"], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     import time
 
     time.sleep(6)
@@ -260,7 +262,7 @@ def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
         saved = json.loads((out / "falsify.json").read_text())
         # under load the stop can land after the study's own point was run but before CMA-ES's first
         # batch: what is kept is then that point alone, with no search evaluations yet
-        assert saved["complete"] is False and 0 <= saved["cmaes"]["evaluations"] < 200
+        assert saved["complete"] is False and 0 <= saved["cmaes"]["evaluations"] < 5000
         assert saved.get("nominal_margin") is not None or saved["cmaes"]["evaluations"] > 0
     else:  # interrupted before its first run finished
         assert "nothing was written" in err and not out.exists()
