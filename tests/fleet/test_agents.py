@@ -77,7 +77,9 @@ def test_agents_lockstep_json_prints_the_scalar_keys_of_run(tmp_path):
 @pytest.mark.heavy
 def test_a_killed_agent_is_lost_to_its_neighbours_and_the_others_go_on():
     scn = load_scenario("case1", ["controller.sample_period=0.01", "duration=2"])
-    fleet = run_agents(scn, lockstep=True, kill={3: 0.5}, timeout=2.0)
+    # 5 s of silence is a lost link: the killed agent's is, and a live agent stalled for a second or
+    # two on a loaded machine is not (CI once saw agent 0 lose a live neighbour at 2 s)
+    fleet = run_agents(scn, lockstep=True, kill={3: 0.5}, timeout=5.0)
     assert set(fleet.killed) == {3} and fleet.killed[3] >= 0.5
     assert sorted(a["agent"] for a in fleet.agents) == [0, 1, 2, 4]
     for a in fleet.agents:
