@@ -332,9 +332,9 @@ class SensingLoop:
         """:meth:`_run_steps` where this loop's steps can run in compiled blocks, else None.
 
         Blocks take small swarms (all pairs) with perfect sensing, no faults, point obstacles and a
-        built-in saturation (and a formation's shape, which one target entry keeps), running a compiled law (:attr:`kernel`), or a
-        compiled law or the thesis's behind the ``backup``, ``braking`` or ``exponential`` form
-        (:attr:`filter_kernel`).
+        built-in saturation (a formation's shape too, which one target entry keeps), running a
+        compiled law (:attr:`kernel`), or a compiled law or the thesis's behind the ``backup``,
+        ``braking`` or ``exponential`` form (:attr:`filter_kernel`).
         """
         N = np.shape(self.max_acceleration)[-1]
         if N > BRUTE_FORCE_UP_TO:
@@ -366,10 +366,10 @@ class SensingLoop:
         """The filter's code and parameters for the batch loop (its module doc)."""
         if self.safety is None:
             return bk.FILTER_NONE, np.zeros(9)
-        g = self.safety
-        code = bk.FILTER_BACKUP if g.form == "backup" else bk.FILTER_PAIRWISE
+        g, form = self.safety, self.filter_kernel[1]  # the form itself, whatever name it is registered under
+        code = bk.FILTER_BACKUP if type(form) is BackupForm else bk.FILTER_PAIRWISE
         prm = [g.margin, g.period, TOLERANCE, ITERATIONS, g.fallback == "drop", g.rate, g.share]
-        prm += [g.form == "exponential", g.fallback == "stop"]
+        prm += [getattr(form, "kind", None) == "exponential", g.fallback == "stop"]
         return code, np.array(prm, dtype=np.float64)
 
     def _jam_state(self, B: int, N: int):
