@@ -32,6 +32,7 @@ from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stag
 from swarmfield.laws.kernels import agent_law
 from swarmfield.safety import pairwise as _pairwise
 from swarmfield.safety.backup import _one_indexed
+from swarmfield.sensing.cells import _offer
 
 __all__ = ["run_sensed_steps", "THESIS", "FILTER_NONE", "FILTER_BACKUP", "FILTER_PAIRWISE"]
 
@@ -42,39 +43,27 @@ FILTER_NONE, FILTER_BACKUP, FILTER_PAIRWISE = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_row(x, i, N, K, R2, idx, dk):  # pragma: no cover - compiled
-    """Agent i's K nearest in ``x`` (1, N, 3) into ``idx[0, i]``, nearest first; returns the nearest
-    regardless of range.
+def _k_nearest_row(x, i, N, K, R2, rank, bj, bd):  # pragma: no cover - compiled
+    """Agent i's K nearest in ``x`` (1, N, 3) into row i of ``bj`` (N, K), nearest first, by the
+    cell list's own insertion (:func:`~swarmfield.sensing.cells._offer`, ties to the lowest rank);
+    returns the nearest regardless of range.
 
-    :func:`~swarmfield.sensing.neighbourhood.k_nearest`'s stable sort, by insertion: a later index
-    never passes an equal distance, a distance that is not finite counts as infinite (the agent
-    itself too), and slots beyond the range R2 (squared) are -1.
+    As :func:`~swarmfield.sensing.neighbourhood.k_nearest`'s stable sort: a distance that is not
+    finite counts as infinite (the agent itself too), and slots beyond the range R2 (squared) are -1.
     """
-    cnt = 0
+    for q in range(K):
+        bd[i, q] = math.inf
+        bj[i, q] = -1
     for j in range(N):
         r0 = x[0, i, 0] - x[0, j, 0]
         r1 = x[0, i, 1] - x[0, j, 1]
         r2 = x[0, i, 2] - x[0, j, 2]
         d = r0 * r0 + r1 * r1 + r2 * r2
-        if j == i or not math.isfinite(d):
-            d = math.inf
-        if cnt < K:
-            pos = cnt
-            cnt += 1
-        elif d < dk[K - 1]:
-            pos = K - 1
-        else:
-            continue
-        while pos > 0 and d < dk[pos - 1]:
-            dk[pos] = dk[pos - 1]
-            idx[0, i, pos] = idx[0, i, pos - 1]
-            pos -= 1
-        dk[pos] = d
-        idx[0, i, pos] = j
-    nearest = idx[0, i, 0]
+        _offer(math.inf if j == i or not math.isfinite(d) else d, j, rank, bd, bj, i, K)
+    nearest = bj[i, 0]
     for q in range(K):
-        if not dk[q] <= R2:
-            idx[0, i, q] = -1
+        if not bd[i, q] <= R2:
+            bj[i, q] = -1
     return nearest
 
 
@@ -116,19 +105,20 @@ def _creep(p0, p1, p2, speed):  # pragma: no cover - compiled
 @njit(cache=True)
 def _evaluate(
     bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
-    idx, dk, near, a_out, act_out, nbr_out, near_out, oidx_out, des_out, V_out, Vr_out, Vo_out, dVr_out, dVo_out,
+    idx, dk, rank, near, a_out, act_out, nbr_out, near_out, oidx_out, des_out, V_out, Vr_out, Vo_out, dVr_out, dVo_out,
     diag,
 ):  # fmt: skip  # pragma: no cover - compiled
     """Steps 1, 2 and 4 of the module doc for swarm ``bb`` at ``xs``, ``vs`` (1, N, 3): the applied
     command into ``a_out`` (N, 3); with ``diag`` the sample's other outputs (rows of swarm ``bb``)."""
     tr = 1 if vt.shape[1] > 1 else 0
+    bj = idx[0]
     for i in range(N):
         if N < 2:
             for q in range(K):
-                idx[0, i, q] = -1
+                bj[i, q] = -1
             near[i] = -1
         else:
-            near[i] = _k_nearest_row(xs, i, N, K, R2, idx, dk)
+            near[i] = _k_nearest_row(xs, i, N, K, R2, rank, bj, dk)
     for i in range(N):
         v0, v1, v2 = vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]
         if law == THESIS:
@@ -185,7 +175,8 @@ def _swarm_steps(
     xs = np.empty((1, N, 3))
     vs = np.empty((1, N, 3))
     idx = np.empty((1, N, K), dtype=np.int64)
-    dk = np.empty(K)
+    dk = np.empty((N, K))
+    rank = np.arange(N)  # ties to the lowest index
     near = np.empty(N, dtype=np.int64)
     # the stage evaluations' diagnostics, not kept
     act = np.empty(N, dtype=np.bool_)
@@ -205,7 +196,7 @@ def _swarm_steps(
         tb = bb if thesis else np.int64(0)
         _evaluate(
             bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
-            idx, dk, near, a_out[st, bb], act_out[st, bb], nbr_out[st, bb], near_out[st, bb], oidx_out[st, bb],
+            idx, dk, rank, near, a_out[st, bb], act_out[st, bb], nbr_out[st, bb], near_out[st, bb], oidx_out[st, bb],
             des_out[st, bb], V_out[ts, tb], Vr_out[ts, tb], Vo_out[ts, tb], dVr_out[ts, tb], dVo_out[ts, tb],
             diag_on,
         )  # fmt: skip
@@ -282,7 +273,7 @@ def _swarm_steps(
             else:  # the loop closed at the stage
                 _evaluate(
                     bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
-                    idx, dk, near, kv[g], act, nb, nr, oi, de, s1, s1, s1, s1, s1, diag_off,
+                    idx, dk, rank, near, kv[g], act, nb, nr, oi, de, s1, s1, s1, s1, s1, diag_off,
                 )  # fmt: skip
         rk_finish(x, v, bb, kx, kv, bw, dt)
 
