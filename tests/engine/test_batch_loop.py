@@ -129,6 +129,21 @@ def test_a_filtered_batch_in_blocks_equals_each_swarm_alone_and_its_metrics_on_t
         np.testing.assert_allclose(fly["control_effort"], whole["control_effort"], rtol=1e-12)
 
 
+@pytest.mark.parametrize("law", ["thesis", "reynolds"])
+def test_metrics_on_the_fly_past_a_sensing_range_in_blocks_equal_step_by_step(monkeypatch, law):
+    """The metrics measure the true nearest, which a 5 m range hides from Case I's agents (9.4 m
+    apart at the start): the blocks give it, the fused thesis loop's and the sensed loop's alike."""
+    scn = load_scenario("case1", ["duration=1.0", "swarm.sensing_range=5.0", f"controller.law={law}"])
+    run = engine_run._build(scn, None, None, (), None)
+    assert run.truth is not None and engine_run._in_blocks(run)
+    blocks = simulate_batch(scn, fields=())[0].online.to_dict()
+    with monkeypatch.context() as m:
+        m.setattr(engine_run, "_in_blocks", lambda run: False)
+        steps = simulate_batch(scn, fields=())[0].online.to_dict()
+    assert blocks == steps
+    assert blocks["min_distance"] < 5.0  # measured past the range
+
+
 @pytest.mark.parametrize(
     "overrides",
     [

@@ -180,7 +180,6 @@ class FusedThesisLoop:
                 Vo[one],
                 dVr[one],
                 dVo[one],
-                True,
             )
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
@@ -204,14 +203,14 @@ class FusedThesisLoop:
         bw = np.array(method.b, dtype=np.float64)
         xs, vs, a, desired = (np.empty((S, B, N, 3)) for _ in range(4))
         active = np.empty((S, B, N), dtype=np.bool_)
-        nbr, oidx = (np.empty((S, B, N), dtype=np.int64) for _ in range(2))
+        nbr, oidx, near = (np.empty((S, B, N), dtype=np.int64) for _ in range(3))
         V, Vr, Vo, dVr, dVo = (np.empty((S, B, N)) for _ in range(5))
         run_steps(
             x, v, vt, self.c, self.b, self.bound, *self.constants, A, bw, float(dt), step_last,
-            xs, vs, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo,
+            xs, vs, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo, near,
         )  # fmt: skip
         law = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
-        return np.stack([x, v]), Block(xs, vs, Evaluation(a, active, nbr, oidx, law))
+        return np.stack([x, v]), Block(xs, vs, Evaluation(a, active, nbr, oidx, law), near)
 
 
 class FusedCellLoop(FusedThesisLoop):

@@ -112,13 +112,13 @@ _SCALE_DOWN = 2.0**-600
 
 
 @njit(cache=True, inline="always")
-def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode):  # pragma: no cover
-    """Eq. 2.40 on the command of :func:`_agent`, and the writes (only ``a`` unless ``diag``).
+def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, mode):  # pragma: no cover
+    """Eq. 2.40 on the command of :func:`_agent`, and the writes of every output.
 
     ``mode & 2``: each component clipped to the bound instead (``controller.saturation:
     component``, the text after Eq. 2.39, reading R4)."""
     _store_row(
-        i, out, bound[bb, i], a[bb], active[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], diag,
+        i, out, bound[bb, i], a[bb], active[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], True,
         mode,
     )  # fmt: skip
 
@@ -201,10 +201,11 @@ def closed_loop(
 
     ``vt``: (B, 1, 3) one target velocity per swarm, or (B, N, 3) one per agent (per-group targets).
     """
+    near = np.empty(x.shape[1], dtype=np.int64)  # the nearest past the range: not kept here
     for bb in range(x.shape[0]):
         _evaluate_swarm(
             bb, x[bb], v[bb], vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
-            a[bb], active[bb], nbr[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb],
+            a[bb], active[bb], nbr[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], near,
         )  # fmt: skip
 
 
@@ -248,7 +249,6 @@ def law_given_neighbours(
     Vo,
     dVr,
     dVo,
-    diag,
 ):
     """The law for every agent of one swarm (B = 1) whose nearest neighbours ``nbr`` (1, N) are known.
 
@@ -289,7 +289,7 @@ def law_given_neighbours(
             k,
             mode & 1,
         )
-        _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode)
+        _store(0, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, mode)
 
 
 @njit(cache=True, parallel=True)
@@ -300,9 +300,9 @@ def stage_and_combine(
     combinations in the same pass: the law's command a_i at the stage state (x, v), then
     acc += wb (v_i, a_i) and, unless ``wn`` is NaN, the next stage's state (nx, nv) = (x0, v0) + wn (v_i, a_i).
 
-    The same numbers as :func:`law_given_neighbours`, :func:`accumulate` and :func:`stage_state`
-    one after the other, without writing a_i or reading the stage state back: three passes over
-    the swarm become one. (nx, nv) must not be (x, v): every agent reads its neighbour's stage state.
+    The same numbers as the law (:func:`law_given_neighbours`), the stage's share of the step and
+    the next stage state in three passes, without writing a_i or reading the stage state back.
+    (nx, nv) must not be (x, v): every agent reads its neighbour's stage state.
     """
     N = x.shape[1]
     tr = 1 if vt.shape[1] > 1 else 0
@@ -322,7 +322,8 @@ def stage_and_combine(
 
 @njit(cache=True, inline="always")
 def _combine_row(i, x0, v0, v, a0, a1, a2, acc_x, acc_v, wb, wn, nxt, nx, nv):  # pragma: no cover - compiled
-    """Agent i's share of :func:`accumulate` and :func:`stage_state` (rows of swarm 0)."""
+    """Agent i's share of the step (acc += wb (v, a)) and, with ``nxt``, its next stage state
+    (x0, v0) + wn (v, a) (rows of swarm 0)."""
     for d in range(3):
         vd = v[0, i, d]
         ad = a0 if d == 0 else (a1 if d == 1 else a2)
@@ -336,8 +337,8 @@ def _combine_row(i, x0, v0, v, a0, a1, a2, acc_x, acc_v, wb, wn, nxt, nx, nv):  
 
 @njit(cache=True, parallel=True)
 def first_stage(x0, v0, a, acc_x, acc_v, wb, wn, nx, nv):  # pragma: no cover - compiled
-    """Stage 0 of one swarm (B = 1) from the command ``a`` already evaluated at (x0, v0):
-    :func:`accumulate` and the next stage's :func:`stage_state` in one pass (``wn`` NaN: no next)."""
+    """Stage 0 of one swarm (B = 1) from the command ``a`` already evaluated at (x0, v0): its share
+    of the step and the next stage's state in one pass (``wn`` NaN: no next stage)."""
     N = x0.shape[1]
     nxt = not math.isnan(wn)
     for i in prange(N):
@@ -440,10 +441,12 @@ def _evaluate_swarm(
     Vo,
     dVr,
     dVo,
+    near,
     diag=True,
 ):  # pragma: no cover - compiled
-    """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm
-    (without ``diag`` only the command ``a`` and the neighbours: a Runge-Kutta stage's evaluation)."""
+    """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm,
+    ``near`` the nearest regardless of the sensing range (without ``diag`` only the command ``a``
+    and the neighbours: a Runge-Kutta stage's evaluation)."""
     N = x.shape[0]
     tr = 1 if vt.shape[1] > 1 else 0
     for i in range(N):
@@ -460,6 +463,7 @@ def _evaluate_swarm(
             if d2 < best:  # strict: the lowest index keeps a tie
                 best = d2
                 jb = j
+        near[i] = jb
         if best > R2:
             jb = -1
         nbr[i] = jb
@@ -573,6 +577,7 @@ def run_steps(
     Vo_out,
     dVr_out,
     dVo_out,
+    near_out,
 ):  # pragma: no cover - compiled
     """S = len(xs_out) samples and steps of B independent swarms in one call, a thread per slice of swarms.
 
@@ -580,7 +585,7 @@ def run_steps(
     step from it is the explicit Runge-Kutta step of :func:`rk_step`, term for term, so the result
     is bit-identical to S calls of ``closed_loop`` and ``rk_step``. ``x``, ``v`` (B, N, 3) are
     advanced in place; without ``step_last`` the last sample is evaluated but not stepped from (the
-    run's final sample).
+    run's final sample). ``near_out``: each sample's nearest neighbours regardless of the range.
     """
     B, N, _ = x.shape
     S = xs_out.shape[0]
@@ -593,6 +598,7 @@ def run_steps(
         # the stage evaluations' diagnostics, not kept
         act = np.empty(N, dtype=np.bool_)
         nb = np.empty(N, dtype=np.int64)
+        nr = np.empty(N, dtype=np.int64)
         oi = np.empty(N, dtype=np.int64)
         de = np.empty((N, 3))
         s1 = np.empty(N)
@@ -633,6 +639,7 @@ def run_steps(
                 Vo_out[st, bb],
                 dVr_out[st, bb],
                 dVo_out[st, bb],
+                near_out[st, bb],
             )
             if st == S - 1 and not step_last:
                 break
@@ -641,6 +648,6 @@ def run_steps(
                 rk_stage(x, v, bb, kx, kv, A, g, dt, xs, vs)
                 _evaluate_swarm(
                     bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
-                    kv[g], act, nb, oi, de, s1, s2, s3, s4, s5, False,
+                    kv[g], act, nb, oi, de, s1, s2, s3, s4, s5, nr, False,
                 )  # fmt: skip
             rk_finish(x, v, bb, kx, kv, bw, dt)

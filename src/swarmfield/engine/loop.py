@@ -66,13 +66,13 @@ class Block:
 
     ``x``, ``v`` (S, B, N, 3) are the states at the samples and ``evaluation`` their
     :class:`Evaluation`, every array with the samples first; ``nearest`` (S, B, N) the true nearest
-    neighbours where the sensed one may differ (a sensing range), else None.
+    neighbours, which the sensed ones are not beyond a sensing range (what the metrics measure).
     """
 
     x: np.ndarray
     v: np.ndarray
     evaluation: Evaluation
-    nearest: np.ndarray | None = None
+    nearest: np.ndarray
 
 
 @dataclass(frozen=True)

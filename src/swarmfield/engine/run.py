@@ -439,7 +439,6 @@ def _in_blocks(run: _Run) -> bool:
         getattr(run.loop, "run_steps", None) is not None
         and run.plant is None
         and run.hold_every == run.loop.block_hold  # closed at every stage, or held over each step
-        and (run.truth is None or getattr(run.loop, "block_nearest", False))
         and len(velocities) == 1  # one entry: v* (and a formation's shape) hold for the whole run
         and bool(np.isfinite(velocities).all())  # a velocity, not a waypoint's field
     )
@@ -481,7 +480,7 @@ def _steps_in_blocks(run: _Run) -> None:
                 ),
                 target_index=np.broadcast_to(now.target_index, (keep, B)),
                 v_target=np.broadcast_to(now.v_target, (keep, *np.shape(now.v_target))),
-                nearest=(ev.neighbour if run.truth is None or got.nearest is None else got.nearest)[cut],
+                nearest=(ev.neighbour if run.truth is None else got.nearest)[cut],  # as _observe
                 c=run.c,
                 b=run.b,
                 ids=run.ids,

@@ -318,9 +318,6 @@ class SensingLoop:
             jammed = self.jams.jammed
         return Evaluation(applied, active, index[..., 0], oidx, out, filtered, infeasible, jammed=jammed)
 
-    #: The true nearest comes with a block's samples (the metrics' neighbour where a range hides it).
-    block_nearest = True
-
     @property
     def block_hold(self) -> int | None:
         """How a block's steps run: the command held over each step (1) behind the filter, else
