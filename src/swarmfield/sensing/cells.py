@@ -692,8 +692,8 @@ class NeighbourTracker:
         self.requeried = 0
 
     def _full(self, x):
-        # the last query's index and answers go first: kept while the new ones are built, they were
-        # the peak of a large swarm's memory (about 100 B per agent more)
+        # the last query's index and answers go first: kept while the new ones are built, a rebuild
+        # would hold both (about 100 B per agent more at that moment)
         self.index = self.x_q = self.nbr = self.gap = self.out = self.each = None
         self.index = Index(x, rank=self.rank)
         self.x_q = x.copy()

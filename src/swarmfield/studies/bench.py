@@ -131,13 +131,7 @@ def _loops(n: int):
 
 def _time_steps(loop, method, y, steps: int, limit_s: float, with_mean: bool = False, governed: bool = True):
     """Median (and mean) seconds per step from state ``y`` (2, 1, N, 3), after a warm-up step; the
-    thread count chosen as the simulator chooses it (:mod:`swarmfield.engine.governor`) unless not ``governed``.
-
-    ``y`` may be a function that makes the state: then only this function holds it, and the state
-    in agent order is freed once permuted into cell order, as the simulator frees it (a caller's
-    array stays alive through the call, 48 B per agent the simulator does not hold).
-    """
-    y = y() if callable(y) else y
+    thread count chosen as the simulator chooses it (:mod:`swarmfield.engine.governor`) unless not ``governed``."""
     vt = np.array([[[-5.0, -1.0, 0.0]]])
     order = getattr(loop, "preferred_order", None)
     perm = order(y[0]) if order is not None else None
@@ -208,7 +202,7 @@ def run_one(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
     rss0 = _reset_peak()
     ours, base, method = _loops(n)
     t_ours, mean_ours = _time_steps(
-        ours, method, lambda: np.stack(make_swarm(n, dim, np.random.default_rng(1))), steps, limit_s=120, with_mean=True
+        ours, method, np.stack(make_swarm(n, dim, np.random.default_rng(1))), steps, limit_s=120, with_mean=True
     )
     peak = max(_peak_bytes() - rss0, 0) / n
     del ours
