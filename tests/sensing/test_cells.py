@@ -81,6 +81,28 @@ def test_tracker_reuses_work_and_stays_exact():
     assert tracker.full_queries < 8  # it did reuse the index
 
 
+def test_tracker_re_answers_the_agents_whose_neighbour_may_change_and_only_those_it_must():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    x0 = rng.uniform(0, 40, (4000, 3))
+    v = rng.normal(0, 1, x0.shape)
+    tracker = NeighbourTracker()
+    first = tracker.nearest(x0).copy()
+    d, j = cKDTree(x0).query(x0, k=3)
+    for tau in (0.002, 0.006, 0.02):
+        x = x0 + tau * v
+        before = tracker.requeried
+        got = tracker.nearest(x)
+        np.testing.assert_array_equal(got, BruteForce().nearest(x[None])[0])
+        assert tracker.full_queries == 1
+        assert np.any(got != first)  # neighbours did change without a full query
+        # fewer re-answers than bounding j's distance by sqrt(d1) + D_i + D_j would need
+        e = np.linalg.norm(tau * (v - v.mean(axis=0)), axis=1)
+        bounded = np.count_nonzero(d[:, 2] - d[:, 1] <= 2 * e + e[j[:, 1]] + e.max())
+        assert 0 < tracker.requeried - before < bounded
+
+
 def test_cell_list_search_in_a_scenario_gives_the_reference_run():
     ref = simulate(load_scenario("case2", ["duration=2.5", "controller.engine=reference"]))
     cel = simulate(load_scenario("case2", ["duration=2.5", "controller.neighbour_search=cell_list"]))
