@@ -191,3 +191,19 @@ def test_the_k_nearest_tracker_keeps_the_ties_of_a_moving_lattice():
         shifted = x + step * np.array([0.25, -0.5, 0.125])  # exact in binary: the ties stay ties
         np.testing.assert_array_equal(tracker.nearest(shifted), _brute_k_nearest(shifted, 6, 1.0))
     assert tracker.builds == 1
+
+
+def test_the_k_nearest_trackers_candidates_come_nearest_first_ties_to_the_lowest_index():
+    from swarmfield.sensing.cells import KNearestTracker
+
+    g = np.arange(6, dtype=np.float64)
+    lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)  # many exact ties
+    rng = np.random.default_rng(5)
+    for x in (lattice, rng.uniform(0, 12, (500, 3))):
+        tracker = KNearestTracker(8)
+        tracker.nearest(x)
+        for i in range(len(x)):
+            cand = tracker.lst[tracker.offsets[i] : tracker.offsets[i + 1]]
+            d2 = ((x[cand] - x[i]) ** 2).sum(axis=1)
+            expected = cand[np.lexsort((cand, d2))]  # by distance, then index
+            np.testing.assert_array_equal(cand, expected, err_msg=f"agent {i}")

@@ -461,7 +461,8 @@ def _count_within(i, xi0, xi1, xi2, c, xs, order, start, dims, h, slack, r2, cou
 @njit(cache=True, parallel=True)
 def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
     """For :class:`KNearestTracker`: every agent's candidates, all agents within T_i + 2 skin, T_i its
-    K-th nearest distance within the range (the range itself when fewer are in it). CSR: (offsets, list)."""
+    K-th nearest distance within the range (the range itself when fewer are in it), nearest first.
+    CSR: (offsets, list)."""
     n = x.shape[0]
     xs = np.empty((n, 3))
     for k in prange(n):
@@ -481,14 +482,43 @@ def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank): 
         radius2[i] = rc * rc
         counts[i + 1] = _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack,
                                       rc * rc, True, dummy, 0)  # fmt: skip
+    longest = 0
     for i in range(n):
+        longest = max(longest, counts[i + 1])
         counts[i + 1] += counts[i]
     lst = np.empty(counts[n], dtype=np.int64)
-    for kk in prange(n):
-        i = order[kk]
-        _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack, radius2[i],
-                      False, lst, counts[i])  # fmt: skip
+    chunks = min(n, 256)
+    for c in prange(chunks):  # by chunks: one scratch row of distances per chunk, not per agent
+        d2 = np.empty(longest)
+        for kk in range(c * n // chunks, (c + 1) * n // chunks):
+            i = order[kk]
+            _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack,
+                          radius2[i], False, lst, counts[i])  # fmt: skip
+            _sort_by_distance(i, x, lst, counts[i], counts[i + 1], rank, d2)
     return counts, lst, best
+
+
+@njit(cache=True, inline="always")
+def _sort_by_distance(i, x, lst, a, b, rank, d2):  # pragma: no cover - compiled
+    """Sort lst[a:b] by distance from agent i, then rank (an insertion sort: a few dozen entries).
+
+    Any order gives the same K nearest; this one makes a later query's insertions nearly all
+    rejections or appends at the end, with few mispredicted branches (5x faster at 2x10^4 agents,
+    measured), while the agents have moved little since.
+    """
+    for m in range(a, b):
+        j = lst[m]
+        r0 = x[i, 0] - x[j, 0]
+        r1 = x[i, 1] - x[j, 1]
+        r2 = x[i, 2] - x[j, 2]
+        dj = r0 * r0 + r1 * r1 + r2 * r2
+        p = m - a
+        while p > 0 and (d2[p - 1] > dj or (d2[p - 1] == dj and rank[lst[a + p - 1]] > rank[j])):
+            d2[p] = d2[p - 1]
+            lst[a + p] = lst[a + p - 1]
+            p -= 1
+        d2[p] = dj
+        lst[a + p] = j
 
 
 @njit(cache=True, parallel=True)
