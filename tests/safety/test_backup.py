@@ -191,6 +191,29 @@ def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N,
         np.testing.assert_array_equal(u1, u2)
         np.testing.assert_array_equal(s1, s2)
         assert 0 < np.count_nonzero(s1) < s1.size  # some commands changed, not all
+    # both ways through the in-place form: agents that every cheap bound clears (no arrays made),
+    # and agents that go on to sample their pairs
+    cleared = _cleared(desired, x, v, nb.index, c, a, b, obstacles, 0.01, 0.1)
+    assert 0 < cleared.sum() < cleared.size
+
+
+def _cleared(desired, x, v, index, c, a, b, obstacles, period, margin):
+    from numba import njit
+
+    from swarmfield.safety.backup import TOLERANCE, _clear
+    from swarmfield.sensing.neighbourhood import obstacle_offsets
+
+    @njit
+    def each(u, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):
+        return np.array([_clear(m, u, x, v, a, index, c, margin, p_o, b, vert, T, tol, N) for m in range(len(x))])
+
+    B, N, K = index.shape
+    M = len(obstacles)
+    return each(
+        desired.reshape(-1, 3), x.reshape(-1, 3), v.reshape(-1, 3), a.reshape(-1), index.reshape(-1, K),
+        c.reshape(-1), margin, obstacle_offsets(x, obstacles).reshape(-1, M, 3), (b[..., None] + margin).reshape(-1, M),
+        np.zeros(M, dtype=np.bool_), period, TOLERANCE, N,
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", ["braking", "exponential"])

@@ -172,11 +172,13 @@ def _one(
                 continue
             c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
             share = 0.25  # the neighbour keeps the other half of the slack
-            wv = vi - vj[i, q]
+            w0, w1, w2 = vi[0] - vj[i, q, 0], vi[1] - vj[i, q, 1], vi[2] - vj[i, q, 2]  # no array a pair
             sj = math.sqrt(dot(vj[i, q], vj[i, q]))
             if aj[i, q] == ai:
                 # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
-                m0 = math.sqrt(dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(dot(wv, wv))
+                m0 = math.sqrt(dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(
+                    w0 * w0 + w1 * w1 + w2 * w2
+                )
             else:
                 m0 = math.sqrt(dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
         else:
@@ -410,6 +412,55 @@ def backup_filter(
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 
+@njit(cache=True, inline="always")
+def _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):  # pragma: no cover - compiled
+    """Whether every pair and obstacle of agent m passes step 1 of :func:`_one` (its cheap bound
+    leaves room for the nominal command), computed as :func:`_one` computes it, in scalars.
+
+    Most agents of a large swarm stop there, and :func:`_one`'s arrays (a dozen small allocations
+    an agent, each a call into the allocator from every thread) then cost more than the bounds.
+    """
+    K = index.shape[1]
+    base = (m // N) * N
+    ai = a[m]
+    vi0, vi1, vi2 = v[m, 0], v[m, 1], v[m, 2]
+    si = math.sqrt(vi0 * vi0 + vi1 * vi1 + vi2 * vi2)
+    scale = backup_gain(si, ai, T)
+    ub0 = -vi0 * scale if si > 0.0 else 0.0
+    ub1 = -vi1 * scale if si > 0.0 else 0.0
+    ub2 = -vi2 * scale if si > 0.0 else 0.0
+    un0, un1, un2 = u_nom[m, 0], u_nom[m, 1], u_nom[m, 2]
+    nn = math.sqrt(un0 * un0 + un1 * un1 + un2 * un2)
+    sc = ai / nn if nn > ai else 1.0
+    du = math.sqrt((un0 * sc - ub0) ** 2 + (un1 * sc - ub1) ** 2 + (un2 * sc - ub2) ** 2)
+    d_nom = (T * si / ai + 2.0 * T * T) * du
+    reach_i = _reach(si, ai, T)
+    for q in range(K):
+        j = index[m, q]
+        if j < 0:
+            continue
+        g = base + j
+        cq = (max(c[m], c[g]) + margin) + tol
+        p0, p1, p2 = x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2]
+        vj0, vj1, vj2 = v[g, 0], v[g, 1], v[g, 2]
+        w0, w1, w2 = vi0 - vj0, vi1 - vj1, vi2 - vj2
+        sj = math.sqrt(vj0 * vj0 + vj1 * vj1 + vj2 * vj2)
+        if a[g] == ai:
+            m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(
+                w0 * w0 + w1 * w1 + w2 * w2
+            )
+        else:
+            m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - reach_i - _reach(sj, a[g], T)
+        if not (m0 > cq and d_nom <= _room(m0, cq, 0.25)):
+            return False
+    for o in range(p_o.shape[1]):
+        cq = b[m, o] + tol
+        m0 = math.sqrt(p_o[m, o, 0] ** 2 + p_o[m, o, 1] ** 2 + (0.0 if vert[o] else p_o[m, o, 2] ** 2)) - reach_i
+        if not (m0 > cq and d_nom <= _room(m0, cq, 0.5)):
+            return False
+    return True
+
+
 @njit(cache=True)
 def _one_indexed(
     m, out, status, u_nom, x_zero, x, v, a, index, c, margin, p_o, b, vert, T, tol, iters, drop_lost, N
@@ -417,6 +468,11 @@ def _one_indexed(
     """:func:`_one` for agent m of a flat (B N) swarm, its neighbours read where they are (``index``,
     0-based within the swarm): the pair's offset, velocity, bound and distance are formed here, as
     the neighbourhood's gather forms them, for this agent alone instead of kept for every agent."""
+    if _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):
+        for d in range(3):
+            out[m, d] = u_nom[m, d]
+        status[m] = 0
+        return
     K = index.shape[1]
     base = (m // N) * N
     p = np.zeros((1, K, 3))
