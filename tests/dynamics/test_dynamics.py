@@ -112,3 +112,28 @@ def test_sampled_controller_holds_the_command():
     changes = np.flatnonzero(np.any(a[1:] != a[:-1], axis=(1, 2))) + 1
     assert len(changes) > 10
     assert np.all(changes % 5 == 0)
+
+
+def test_a_chained_table_folds_each_stage_in_at_once_with_the_general_steps_numbers_bit_for_bit():
+    """RK4 and Euler keep one stage at a time (memory); the numbers are the general path's."""
+    from swarmfield.dynamics.integrators import EULER, RK4, ExplicitRungeKutta
+
+    heun3 = ExplicitRungeKutta(
+        "heun3", ((0, 0, 0), (1 / 3, 0, 0), (0, 2 / 3, 0)), (1 / 4, 0, 3 / 4), (0, 1 / 3, 2 / 3), 3
+    )
+    ralston = ExplicitRungeKutta(
+        "full", ((0, 0, 0), (0.5, 0, 0), (-1.0, 2.0, 0)), (1 / 6, 2 / 3, 1 / 6), (0, 0.5, 1), 3
+    )
+    assert RK4.chained and EULER.chained and heun3.chained and not ralston.chained
+    rng = np.random.default_rng(0)
+    y = rng.normal(size=(2, 3, 50, 3))
+    w = rng.normal(size=(2, 3, 50, 3))
+
+    def rhs(t, s):
+        return np.sin(s * w + t) * np.cos(s)  # rounding on every element, so any reordering shows
+
+    for method in (RK4, EULER, heun3):
+        for f0 in (None, rhs(0.1, y)):
+            got = method.step(rhs, 0.1, y, 0.01, f0=f0)
+            np.testing.assert_array_equal(got, method._step_general(rhs, 0.1, y, 0.01, f0))
+            assert got is not y

@@ -55,6 +55,39 @@ class ExplicitRungeKutta:
         (the simulator evaluates the law at t_n for its diagnostics anyway);
         it must be exactly that value, so the result does not change.
         """
+        if self.chained:
+            return self._step_chained(rhs, t, y, h, f0)
+        return self._step_general(rhs, t, y, h, f0)
+
+    @property
+    def chained(self) -> bool:
+        """Whether each stage reads only the one before (A has only a subdiagonal: RK4, Euler)."""
+        return all(a == 0.0 for i, row in enumerate(self.A) for j, a in enumerate(row) if j != i - 1)
+
+    def _step_chained(self, rhs: Rhs, t: float, y: np.ndarray, h: float, f0: np.ndarray | None) -> np.ndarray:
+        """:meth:`_step_general`'s numbers, bit for bit (the same operations in the same order), with
+        each stage added into the sum as soon as it is made and then dropped: one stage held at a
+        time instead of all of them (about 100 B per agent less at the peak of an RK4 step)."""
+        out = y
+        k = None
+        for i in range(self.stages):
+            if i == 0 and f0 is not None:
+                k = f0
+            else:
+                a = self.A[i][i - 1] if i else 0.0
+                yi = y + (h * a) * k if a != 0.0 else y
+                k = None  # the last stage is in yi and in the sum now: dropped before the next is made
+                k = rhs(t + self.c[i] * h, yi)
+                del yi
+            bi = self.b[i]
+            if bi != 0.0:
+                if out is y:
+                    out = y + (h * bi) * k
+                else:
+                    out += (h * bi) * k  # out is this step's own array
+        return out
+
+    def _step_general(self, rhs: Rhs, t: float, y: np.ndarray, h: float, f0: np.ndarray | None) -> np.ndarray:
         ks: list[np.ndarray] = []
         for i in range(self.stages):
             if i == 0 and f0 is not None:

@@ -328,8 +328,8 @@ def _offer(d2, j, rank, bd, bj, row, K):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _scan_k(i, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma: no cover - compiled
-    # xs is sorted like ``order``: xs[k] is agent order[k]
+def _scan_k(i, row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma: no cover - compiled
+    # xs is sorted like ``order``: xs[k] is agent order[k]; agent i's best so far in row ``row``
     for k in range(a, b):
         j = order[k]
         if j == i:
@@ -337,18 +337,20 @@ def _scan_k(i, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma: no c
         r0 = xi0 - xs[k, 0]
         r1 = xi1 - xs[k, 1]
         r2 = xi2 - xs[k, 2]
-        _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, bd, bj, i, K)
+        _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, bd, bj, row, K)
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj):  # pragma: no cover - compiled
-    """Row i of bd, bj: the K nearest other agents of agent i (sorted row kk of xs, cell c) within r2."""
+def _k_nearest_one(
+    i, out_row, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj
+):  # pragma: no cover - compiled
+    """Row ``out_row`` of bd, bj: the K nearest other agents of agent i (sorted row kk of xs, cell c) within r2."""
     n = order.shape[0]
     K = bd.shape[1]
     xi0, xi1, xi2 = xs[kk, 0], xs[kk, 1], xs[kk, 2]
     for s in range(K):
-        bd[i, s] = np.inf
-        bj[i, s] = -1
+        bd[out_row, s] = np.inf
+        bj[out_row, s] = -1
     nz = dims[2]
     nyz = dims[1] * nz
     cx = c // nyz
@@ -363,11 +365,25 @@ def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj)
                 if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
                     for z_ in (cz - k, cz + k):
                         if 0 <= z_ < nz:
-                            _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z_], start[row + z_ + 1], rank, bd, bj, K)
+                            _scan_k(
+                                i,
+                                out_row,
+                                xi0,
+                                xi1,
+                                xi2,
+                                xs,
+                                order,
+                                start[row + z_],
+                                start[row + z_ + 1],
+                                rank,
+                                bd,
+                                bj,
+                                K,
+                            )
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
-                    _scan_k(i, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj, K)
+                    _scan_k(i, out_row, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj, K)
         lo_k = k + 1
         reach = k * h - 2.0 * slack  # every agent not yet scanned is at least this far (a fresh index)
         covered = (
@@ -378,18 +394,18 @@ def _k_nearest_one(i, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj)
             and cy + k >= dims[1] - 1
             and cz + k >= dims[2] - 1
         )
-        if covered or (reach > 0.0 and (bd[i, K - 1] < reach * reach or reach * reach > r2)):
+        if covered or (reach > 0.0 and (bd[out_row, K - 1] < reach * reach or reach * reach > r2)):
             break
         k += 1
         if (2 * k + 1) ** 3 > 8 + n:  # far from everyone: one plain scan instead of more shells
             for s in range(K):
-                bd[i, s] = np.inf
-                bj[i, s] = -1
-            _scan_k(i, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj, K)
+                bd[out_row, s] = np.inf
+                bj[out_row, s] = -1
+            _scan_k(i, out_row, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj, K)
             break
     for s in range(K):
-        if bd[i, s] > r2:
-            bj[i, s] = -1
+        if bd[out_row, s] > r2:
+            bj[out_row, s] = -1
 
 
 @njit(cache=True, parallel=True)
@@ -406,10 +422,15 @@ def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # prag
         for d in range(3):
             xs[k, d] = x[order[k], d]
     out = np.empty((n, K), dtype=np.int64)
-    dist = np.empty((n, K))
-    for kk in prange(n):
-        i = order[kk]
-        _k_nearest_one(i, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, out)
+    chunks = min(n, 256)
+    for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array
+        dist = np.empty((1, K))
+        near = np.empty((1, K), dtype=np.int64)
+        for kk in range(c * n // chunks, (c + 1) * n // chunks):
+            i = order[kk]
+            _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, near)
+            for s in range(K):
+                out[i, s] = near[0, s]
     return out
 
 
@@ -469,19 +490,24 @@ def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank): 
         for d in range(3):
             xs[k, d] = x[order[k], d]
     best = np.empty((n, K), dtype=np.int64)
-    dist = np.empty((n, K))
     radius2 = np.empty(n)
     counts = np.zeros(n + 1, dtype=np.int64)
     dummy = np.empty(0, dtype=np.int64)
     R = math.sqrt(R2)
-    for kk in prange(n):
-        i = order[kk]
-        _k_nearest_one(i, cell[i], xs, kk, order, start, dims, h, slack, R2, rank, dist, best)
-        T = math.sqrt(dist[i, K - 1]) if best[i, K - 1] >= 0 else R
-        rc = T + 2.0 * skin
-        radius2[i] = rc * rc
-        counts[i + 1] = _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack,
-                                      rc * rc, True, dummy, 0)  # fmt: skip
+    chunks = min(n, 256)
+    for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array (8 K B per agent)
+        dist = np.empty((1, K))
+        near = np.empty((1, K), dtype=np.int64)
+        for kk in range(c * n // chunks, (c + 1) * n // chunks):
+            i = order[kk]
+            _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, R2, rank, dist, near)
+            for s in range(K):
+                best[i, s] = near[0, s]
+            T = math.sqrt(dist[0, K - 1]) if near[0, K - 1] >= 0 else R
+            rc = T + 2.0 * skin
+            radius2[i] = rc * rc
+            counts[i + 1] = _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h,
+                                          slack, rc * rc, True, dummy, 0)  # fmt: skip
     longest = 0
     for i in range(n):
         longest = max(longest, counts[i + 1])
