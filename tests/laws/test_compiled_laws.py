@@ -143,3 +143,27 @@ def test_the_compiled_path_reorders_agents_and_says_so(monkeypatch):
                                   "swarm.formation.ring.radius=300", "duration=0.002"])  # fmt: skip
     simulate(scn)
     assert seen and all(seen)
+
+
+@pytest.mark.parametrize(
+    "law, form", [("thesis", "backup"), ("gradient_apf", "braking")]
+)  # fmt: skip
+def test_a_large_filtered_swarm_kept_in_cell_order_is_the_run_in_agent_order_bit_for_bit(monkeypatch, law, form):
+    """Behind the in-place filter (and the jam rule's timers) the state is kept in cell order too;
+    every recorded field and the summary are those of the same run kept in agent order."""
+    import swarmfield.engine.run as engine_run
+
+    over = [f"controller.law={law}", "controller.safety=cbf", f"controller.cbf.form={form}",
+            "swarm.formation.random.count=1500", "swarm.formation.random.size=[110, 110, 0]",
+            "duration=0.6", "controller.cbf.jam.after=0.1", "controller.cbf.jam.hold=0.2"]  # fmt: skip
+    seen = []
+    real = engine_run._reorder
+    monkeypatch.setattr(engine_run, "_reorder", lambda run: (real(run), seen.append(run.ids is not None)))
+    fast = simulate(load_scenario("dense_random", over))
+    assert seen and all(seen)  # it was kept in cell order
+    monkeypatch.setattr(engine_run, "_reorder", lambda run: None)
+    plain = simulate(load_scenario("dense_random", over))
+    for name in ("positions", "velocities", "acceleration", "neighbour", "filtered", "infeasible", "jammed"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(plain, name), err_msg=name)
+    assert fast.filtered.any()  # the filter did act
+    assert summary(fast).to_dict() == summary(plain).to_dict()

@@ -182,12 +182,14 @@ class SensingLoop:
         """The compiled path's agent order and per-agent parameters in it (see :meth:`preferred_order`)."""
         return _CellOrder(self)
 
-    # With the compiled law, the simulator may keep the state permuted into cell order, as for the
-    # fused thesis law (engine.fused): a neighbour then sits near its agent in memory, which at a
-    # million agents is most of the cost of reading it. Ties still go to the lowest original index.
+    # With the compiled law, or a compiled law or the thesis's behind the in-place filter, the
+    # simulator may keep the state permuted into cell order, as for the fused thesis law
+    # (engine.fused): a neighbour then sits near its agent in memory, which at a million agents is
+    # most of the cost of reading it. Ties still go to the lowest original index.
     def preferred_order(self, x: np.ndarray) -> np.ndarray | None:
-        """A permutation into cell order (one swarm, compiled law, ``reorder``), else None."""
-        if not self.reorder or self.kernel is None or self.formation is not None or x.shape[0] != 1:
+        """A permutation into cell order (one swarm, a compiled path, ``reorder``), else None."""
+        compiled = self.kernel is not None or self.filter_kernel is not None
+        if not self.reorder or not compiled or self.formation is not None or x.shape[0] != 1:
             return None
         if x.shape[1] <= BRUTE_FORCE_UP_TO or not np.isfinite(x).all():
             return None
@@ -197,7 +199,12 @@ class SensingLoop:
     def permute(self, perm: np.ndarray) -> None:
         """Reorder like the state: new internal k is old internal perm[k]."""
         self.order.permute(perm)
-        self.__dict__["search"] = KNearest(self.neighbours, self.sensing_range, rank=self.order.ids)
+        k = max(self.neighbours, self.safety_neighbours)
+        self.__dict__["search"] = KNearest(k, self.sensing_range, rank=self.order.ids)
+        # the thesis's nominal law behind the filter holds the per-agent parameters it was made with
+        self.__dict__.pop("filter_kernel", None)
+        if self.jams is not None:
+            self.jams.permute(perm)
 
     @cached_property
     def kernel(self) -> tuple[int, np.ndarray] | None:

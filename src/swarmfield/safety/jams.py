@@ -75,6 +75,13 @@ class JamMonitor:
             self.until = np.full(shape, -np.inf)
             self.jammed = np.zeros(shape, dtype=bool)
 
+    def permute(self, perm: np.ndarray) -> None:
+        """Reorder the per-agent timers like a permuted state (new k is old perm[k])."""
+        if self.timer is not None:
+            self.timer = self.timer[:, perm]
+            self.until = self.until[:, perm]
+            self.jammed = self.jammed[:, perm]
+
     def perturb(self, nominal: np.ndarray, nb, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The nominal command with the rule applied where it is in force at time ``t``
         (``nb`` the agents' :class:`~swarmfield.sensing.neighbourhood.Neighbourhood`), and
