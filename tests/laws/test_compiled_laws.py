@@ -150,8 +150,13 @@ def test_the_compiled_path_reorders_agents_and_says_so(monkeypatch):
 )  # fmt: skip
 def test_a_large_filtered_swarm_kept_in_cell_order_is_the_run_in_agent_order_bit_for_bit(monkeypatch, law, form):
     """Behind the in-place filter (and the jam rule's timers) the state is kept in cell order too;
-    every recorded field and the summary are those of the same run kept in agent order."""
+    every recorded field and the summary are those of the same run kept in agent order (the agents'
+    bounds and security distances differ, so that each must follow its agent)."""
     import swarmfield.engine.run as engine_run
+
+    n = 1500
+    own = {"swarm.security_distance": [1.0 + 0.2 * (i % 3) for i in range(n)],
+           "swarm.max_acceleration": [10.0 - 2.0 * (i % 2) for i in range(n)]}  # fmt: skip
 
     over = [f"controller.law={law}", "controller.safety=cbf", f"controller.cbf.form={form}",
             "swarm.formation.random.count=1500", "swarm.formation.random.size=[110, 110, 0]",
@@ -159,11 +164,40 @@ def test_a_large_filtered_swarm_kept_in_cell_order_is_the_run_in_agent_order_bit
     seen = []
     real = engine_run._reorder
     monkeypatch.setattr(engine_run, "_reorder", lambda run: (real(run), seen.append(run.ids is not None)))
-    fast = simulate(load_scenario("dense_random", over))
+    fast = simulate(load_scenario("dense_random", over, values=own))
     assert seen and all(seen)  # it was kept in cell order
     monkeypatch.setattr(engine_run, "_reorder", lambda run: None)
-    plain = simulate(load_scenario("dense_random", over))
+    plain = simulate(load_scenario("dense_random", over, values=own))
     for name in ("positions", "velocities", "acceleration", "neighbour", "filtered", "infeasible", "jammed"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(plain, name), err_msg=name)
     assert fast.filtered.any()  # the filter did act
+    assert summary(fast).to_dict() == summary(plain).to_dict()
+
+
+@pytest.mark.parametrize("safety", ["none", "cbf"])
+def test_a_large_formation_kept_in_cell_order_is_the_run_in_agent_order_bit_for_bit(monkeypatch, safety):
+    """The formation law's slots follow their agents into cell order (two slot shapes in turn)."""
+    import swarmfield.engine.run as engine_run
+
+    values = {
+        "swarm.formation.random.count": 600,
+        "swarm.formation.random.size": [300, 300, 0],
+        "duration": 1.5,
+        "controller.safety": safety,
+        "commands": [  # two shapes, no waypoint (a waypoint's v* is per agent, kept in agent order)
+            {"at": 0, "velocity": [3, 0, 0], "formation": {"lattice": {"shape": [30, 20], "spacing": 6.0},
+                                                          "assign": "index", "tolerance": 0.5}},
+            {"at": 0.7, "formation": {"ring": {"radius": 600.0}, "assign": "index", "tolerance": 0.5}},
+        ],
+    }  # fmt: skip
+    seen = []
+    real = engine_run._reorder
+    monkeypatch.setattr(engine_run, "_reorder", lambda run: (real(run), seen.append(run.ids is not None)))
+    fast = simulate(load_scenario("formation_change", values=values))
+    assert seen and all(seen)
+    monkeypatch.setattr(engine_run, "_reorder", lambda run: None)
+    plain = simulate(load_scenario("formation_change", values=values))
+    for name in ("positions", "velocities", "acceleration", "neighbour", "target_index"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(plain, name), err_msg=name)
+    assert set(np.unique(fast.target_index)) == {0, 1}  # both shapes were flown
     assert summary(fast).to_dict() == summary(plain).to_dict()

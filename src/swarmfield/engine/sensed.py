@@ -189,7 +189,7 @@ class SensingLoop:
     def preferred_order(self, x: np.ndarray) -> np.ndarray | None:
         """A permutation into cell order (one swarm, a compiled path, ``reorder``), else None."""
         compiled = self.kernel is not None or self.filter_kernel is not None
-        if not self.reorder or not compiled or self.formation is not None or x.shape[0] != 1:
+        if not self.reorder or not compiled or x.shape[0] != 1:
             return None
         if x.shape[1] <= BRUTE_FORCE_UP_TO or not np.isfinite(x).all():
             return None
@@ -205,6 +205,8 @@ class SensingLoop:
         self.__dict__.pop("filter_kernel", None)
         if self.jams is not None:
             self.jams.permute(perm)
+        if self.formation is not None:  # each agent's slot follows it (the law reads slots in place)
+            self.__dict__["_slots"] = np.ascontiguousarray(self._slots[:, perm])
 
     @cached_property
     def kernel(self) -> tuple[int, np.ndarray] | None:
@@ -255,11 +257,15 @@ class SensingLoop:
         )
         return u, oidx
 
+    @cached_property
+    def _slots(self) -> np.ndarray:
+        """The formation's slots of every entry (E, N, 3) in the internal agent order (see :meth:`permute`)."""
+        return self.formation.plan.slots
+
     def _shape(self, now: StepInput) -> tuple[np.ndarray, np.ndarray]:
         """The formation's slots (B, N, 3) and spacing (B,) under the entries in force (NaN: none)."""
-        plan = self.formation.plan
-        slot = np.ascontiguousarray(plan.slots[now.target_index], dtype=np.float64)
-        return slot, np.ascontiguousarray(plan.spacing[now.target_index], dtype=np.float64)
+        slot = np.ascontiguousarray(self._slots[now.target_index], dtype=np.float64)
+        return slot, np.ascontiguousarray(self.formation.plan.spacing[now.target_index], dtype=np.float64)
 
     @cached_property
     def filter_kernel(self):
