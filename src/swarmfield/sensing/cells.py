@@ -775,12 +775,17 @@ class NeighbourTracker:
         self.index = self.x_q = self.nbr = self.second = self.out = None
         self.index = Index(x, rank=self.rank)
         self.x_q = x.copy()
-        self.nbr, d1, d2 = self.index.nearest_two(x)
+        nbr, d1, d2 = self.index.nearest_two(x)
         del d1  # the certificate measures j's distance afresh (8 B per agent less)
-        self.second = np.sqrt(d2, out=d2)  # infinite where there is no second neighbour
-        self.out = np.empty_like(self.nbr)
+        self.out = nbr
+        # What the certificate keeps, in 4 bytes each: the neighbour's index, and the second
+        # distance rounded down (infinite where there is none), which keeps it a lower bound.
+        self.nbr = nbr.astype(np.int32) if len(x) < 2**31 else nbr.copy()
+        second = np.sqrt(d2, out=d2)
+        low = second.astype(np.float32)
+        self.second = np.where(low > second, np.nextafter(low, np.float32(-np.inf)), low)
+        del second, d2, low
         self.full_queries += 1
-        self.out[:] = self.nbr
         return self.out
 
     def nearest(self, x: np.ndarray) -> np.ndarray:
