@@ -116,22 +116,20 @@ class _CellOrder:
         self.max_acceleration = np.ascontiguousarray(self.max_acceleration[:, perm])
 
 
-@dataclass(frozen=True)
 class _NearestOnly:
     """What the jam rule reads of a neighbourhood (:meth:`~swarmfield.safety.jams.JamMonitor.perturb`):
-    slot 0's presence and offset, and the own velocity."""
+    slot 0's presence and offset, and the own velocity. The offsets are made only if read: the rule
+    reads them only while some agent is under it (at 10^6 agents they cost about 50 ms)."""
 
-    present: np.ndarray
-    p: np.ndarray
-    v: np.ndarray
+    def __init__(self, x: np.ndarray, v: np.ndarray, index: np.ndarray):
+        self.x, self.v, self.nearest = x, v, index[..., 0]
+        self.present = (self.nearest >= 0)[..., None]
 
-
-def _nearest_only(x: np.ndarray, v: np.ndarray, index: np.ndarray) -> _NearestOnly:
-    nearest = index[..., 0]
-    has = nearest >= 0
-    xj = np.take_along_axis(x, np.where(has, nearest, 0)[..., None], axis=1)
-    p = np.where(has[..., None], x - xj, 0.0)
-    return _NearestOnly(present=has[..., None], p=p[:, :, None, :], v=v)
+    @cached_property
+    def p(self) -> np.ndarray:
+        has = self.present[..., 0]
+        xj = np.take_along_axis(self.x, np.where(has, self.nearest, 0)[..., None], axis=1)
+        return np.where(has[..., None], self.x - xj, 0.0)[:, :, None, :]
 
 
 @dataclass(frozen=True)
@@ -316,7 +314,7 @@ class SensingLoop:
         u, out, oidx = nominal_of(x, v, now, index)
         nominal, ruled = u, None
         if self.jams is not None:  # the right-hand rule reads the nearest neighbour only
-            nominal, ruled = self.jams.perturb(nominal, _nearest_only(x, v, index), now.t)
+            nominal, ruled = self.jams.perturb(nominal, _NearestOnly(x, v, index), now.t)
         ks = min(self.safety_neighbours, index.shape[2])
         nominal, held, infeasible = form.indexed(
             nominal, x, v, np.ascontiguousarray(index[..., :ks]), order.c, order.max_acceleration, order.b,

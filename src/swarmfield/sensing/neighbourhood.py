@@ -180,6 +180,8 @@ class KNearest:
         K = max(1, min(self.k, N - 1))
         while len(self.trackers) < B:
             self.trackers.append(KNearestTracker(K, self.radius, self.rank))
+        if B == 1:  # the tracker's answer is a new array: no copy (8 K bytes per agent)
+            return self.trackers[0].nearest(x[0])[None]
         out = np.empty((B, N, K), dtype=np.int64)
         for b in range(B):
             out[b] = self.trackers[b].nearest(x[b])
