@@ -365,21 +365,8 @@ def _k_nearest_one(
                 if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
                     for z_ in (cz - k, cz + k):
                         if 0 <= z_ < nz:
-                            _scan_k(
-                                i,
-                                out_row,
-                                xi0,
-                                xi1,
-                                xi2,
-                                xs,
-                                order,
-                                start[row + z_],
-                                start[row + z_ + 1],
-                                rank,
-                                bd,
-                                bj,
-                                K,
-                            )
+                            a, b = start[row + z_], start[row + z_ + 1]
+                            _scan_k(i, out_row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K)
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
@@ -408,6 +395,15 @@ def _k_nearest_one(
             bj[out_row, s] = -1
 
 
+@njit(cache=True, inline="always")
+def _k_nearest_row(i, kk, cell, xs, order, start, dims, h, slack, r2, rank, dist, near, out):  # pragma: no cover
+    """Row i of ``out``: agent i's K nearest (:func:`_k_nearest_one`), found in the scratch rows
+    ``dist``, ``near`` (1, K), which keep its distances for the caller."""
+    _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, near)
+    for s in range(out.shape[1]):
+        out[i, s] = near[0, s]
+
+
 @njit(cache=True, parallel=True)
 def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
     """Every agent's K nearest others within squared range r2, (N, K) int64, nearest first (-1: none).
@@ -424,13 +420,9 @@ def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # prag
     out = np.empty((n, K), dtype=np.int64)
     chunks = min(n, 256)
     for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array
-        dist = np.empty((1, K))
-        near = np.empty((1, K), dtype=np.int64)
+        dist, near = np.empty((1, K)), np.empty((1, K), dtype=np.int64)
         for kk in range(c * n // chunks, (c + 1) * n // chunks):
-            i = order[kk]
-            _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, near)
-            for s in range(K):
-                out[i, s] = near[0, s]
+            _k_nearest_row(order[kk], kk, cell, xs, order, start, dims, h, slack, r2, rank, dist, near, out)
     return out
 
 
@@ -496,13 +488,10 @@ def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank): 
     R = math.sqrt(R2)
     chunks = min(n, 256)
     for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array (8 K B per agent)
-        dist = np.empty((1, K))
-        near = np.empty((1, K), dtype=np.int64)
+        dist, near = np.empty((1, K)), np.empty((1, K), dtype=np.int64)
         for kk in range(c * n // chunks, (c + 1) * n // chunks):
             i = order[kk]
-            _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, R2, rank, dist, near)
-            for s in range(K):
-                best[i, s] = near[0, s]
+            _k_nearest_row(i, kk, cell, xs, order, start, dims, h, slack, R2, rank, dist, near, best)
             T = math.sqrt(dist[0, K - 1]) if near[0, K - 1] >= 0 else R
             rc = T + 2.0 * skin
             radius2[i] = rc * rc
