@@ -121,10 +121,10 @@ def test_a_chained_table_folds_each_stage_in_at_once_with_the_general_steps_numb
     heun3 = ExplicitRungeKutta(
         "heun3", ((0, 0, 0), (1 / 3, 0, 0), (0, 2 / 3, 0)), (1 / 4, 0, 3 / 4), (0, 1 / 3, 2 / 3), 3
     )
-    ralston = ExplicitRungeKutta(
-        "full", ((0, 0, 0), (0.5, 0, 0), (-1.0, 2.0, 0)), (1 / 6, 2 / 3, 1 / 6), (0, 0.5, 1), 3
+    kutta3 = ExplicitRungeKutta(  # its third stage reads the first: not chained
+        "kutta3", ((0, 0, 0), (0.5, 0, 0), (-1.0, 2.0, 0)), (1 / 6, 2 / 3, 1 / 6), (0, 0.5, 1), 3
     )
-    assert RK4.chained and EULER.chained and heun3.chained and not ralston.chained
+    assert RK4.chained and EULER.chained and heun3.chained and not kutta3.chained
     rng = np.random.default_rng(0)
     y = rng.normal(size=(2, 3, 50, 3))
     w = rng.normal(size=(2, 3, 50, 3))

@@ -81,7 +81,7 @@ def test_tracker_reuses_work_and_stays_exact():
     assert tracker.full_queries < 8  # it did reuse the index
 
 
-def test_tracker_re_answers_the_agents_whose_neighbour_may_change_and_only_those_it_must():
+def test_tracker_re_answers_fewer_agents_than_a_bound_on_the_neighbours_distance_would_and_stays_exact():
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(3)

@@ -417,8 +417,10 @@ def _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):  # pra
     """Whether every pair and obstacle of agent m passes step 1 of :func:`_one` (its cheap bound
     leaves room for the nominal command), computed as :func:`_one` computes it, in scalars.
 
-    Most agents of a large swarm stop there, and :func:`_one`'s arrays (a dozen small allocations
-    an agent, each a call into the allocator from every thread) then cost more than the bounds.
+    Most agents of a large swarm stop there, and :func:`_one`'s arrays (a dozen small ones an agent
+    and one more a pair, and views of the shared arrays, each an atomic reference count) then cost
+    more than the bounds. The tests hold the form that takes this way (:func:`backup_filter_indexed`)
+    to the one that does not (:func:`backup_filter`), bit for bit.
     """
     K = index.shape[1]
     base = (m // N) * N

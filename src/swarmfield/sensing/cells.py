@@ -710,7 +710,7 @@ def _track(x, x_q, nbr_q, second, cell, order, start, dims, h, slack, rank, out,
     if dmax > 0.25 * h:
         return -1, dmax
     # One pass decides every agent (-1 marks a doubt), so that the re-answers' pass reads one
-    # array, not the positions and margins again (about 4 ms a call less at 10^6 agents).
+    # array, not the positions and margins again.
     flagged = 0
     for i in prange(n):
         j = nbr_q[i]
