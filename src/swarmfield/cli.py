@@ -730,6 +730,12 @@ def sim_vehicle(
     final: Annotated[
         Path | None, typer.Option("--final", help="Write the final states and events here (JSON).")
     ] = None,
+    telemetry: Annotated[
+        str,
+        typer.Option(
+            "--telemetry", help="local_position_ned, or odometry (velocity on body axes, FRD, with the attitude)."
+        ),
+    ] = "local_position_ned",
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
@@ -744,7 +750,9 @@ def sim_vehicle(
     if not setpoint_timeout > 0:
         raise ScenarioError("--setpoint-timeout", f"must be > 0 s, got {setpoint_timeout}")
     silent = _agent_items(silence, "--silence", "@", float)
-    fleet = SimFleet(scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout)
+    fleet = SimFleet(
+        scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout, telemetry=telemetry
+    )
     try:
         report = fleet.run(out=final)
     finally:

@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("pymavlink")
 
 from swarmfield.engine.run import simulate  # noqa: E402
-from swarmfield.mavlink.protocol import VELOCITY_ONLY, from_ned, to_ned  # noqa: E402
+from swarmfield.mavlink.protocol import VELOCITY_ONLY, from_ned, odometry_velocity_ned, to_ned  # noqa: E402
 from swarmfield.metrics.summary import summary  # noqa: E402
 from swarmfield.ports import free_ports  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
@@ -88,6 +88,40 @@ def test_case1_through_the_bridge_converges_as_the_simulator_does(tmp_path):
     assert any(r["type"] == "HEARTBEAT" for r in sent)
     received = {r["type"] for r in log if r["direction"] == "received"}
     assert {"HEARTBEAT", "LOCAL_POSITION_NED", "COMMAND_ACK"} <= received
+
+
+def test_an_odometry_velocity_is_turned_into_ned_from_the_frame_it_is_given_in():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        rot = Rotation.random(random_state=rng)
+        x, y, z, w = rot.as_quat()
+        v_body = rng.normal(size=3)
+        for frame in (12, 9):  # BODY_FRD, and BODY_OFFSET_NED (body FRD for velocities)
+            got = odometry_velocity_ned(*v_body, [w, x, y, z], frame)
+            np.testing.assert_allclose(got, rot.apply(v_body), atol=1e-12)
+        np.testing.assert_allclose(odometry_velocity_ned(*v_body, [2 * w, 2 * x, 2 * y, 2 * z], 12), rot.apply(v_body))
+    yaw90 = [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]  # facing east
+    np.testing.assert_allclose(odometry_velocity_ned(1.0, 0.0, 0.0, yaw90, 12), [0.0, 1.0, 0.0], atol=1e-15)
+    for ned in (1, 7, 8):  # LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED: NED axes already
+        np.testing.assert_array_equal(odometry_velocity_ned(1.0, 2.0, 3.0, yaw90, ned), [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(odometry_velocity_ned(1.0, 2.0, 3.0, yaw90, 4), [2.0, 1.0, -3.0])  # ENU
+    assert odometry_velocity_ned(1.0, 2.0, 3.0, yaw90, 20) is None  # LOCAL_FRD: heading unknown
+    assert odometry_velocity_ned(1.0, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0], 12) is None  # no attitude
+
+
+@pytest.mark.heavy
+def test_case1_through_the_bridge_from_body_frame_odometry_converges_as_the_simulator_does(tmp_path):
+    """Vehicles that report ODOMETRY (velocity on their own tilted, turned axes, as PX4 sends it)."""
+    report, final = _fly(tmp_path, ["--telemetry", "odometry"], [])
+    scn = load_scenario("case1", ["swarm.vehicle=multirotor", "controller.sample_period=0.02"])
+    ref = summary(simulate(scn))
+    assert abs(report["convergence_time"] - ref.convergence_time) <= 0.1
+    assert report["min_distance"] == pytest.approx(ref.min_distance, abs=0.05)
+    assert report["events"] == [] and final["events"] == []
+    received = {r["type"] for r in pq.read_table(tmp_path / "log.parquet").to_pylist() if r["direction"] == "received"}
+    assert "ODOMETRY" in received and "LOCAL_POSITION_NED" not in received
 
 
 @pytest.mark.heavy
@@ -175,7 +209,8 @@ def test_an_unreachable_link_and_a_wrong_system_id_are_one_line_and_nothing_writ
 @pytest.mark.parametrize(
     "args, field",
     [([], "swarm.vehicle"), ([*PLANT, "--silence", "9@1"], "--silence"), ([*PLANT, "--silence", "2"], "--silence"),
-     ([*PLANT, "--autopilot", "betaflight"], "--autopilot"), ([*PLANT, "--port", "70000"], "--port")],
+     ([*PLANT, "--autopilot", "betaflight"], "--autopilot"), ([*PLANT, "--port", "70000"], "--port"),
+     ([*PLANT, "--telemetry", "gps"], "--telemetry")],
 )  # fmt: skip
 def test_bad_sim_vehicle_input_is_one_line(tmp_path, capsys, monkeypatch, args, field):
     _one_line(tmp_path, capsys, monkeypatch, ["sim-vehicle", "case1", *args], field)

@@ -41,7 +41,9 @@ from swarmfield.mavlink.protocol import (
     AUTOPILOTS,
     CUSTOM_MODE_ENABLED,
     VELOCITY_ONLY,
+    connection,
     from_ned,
+    odometry_velocity_ned,
     offboard_mode,
     to_ned,
 )
@@ -85,6 +87,7 @@ class _Agent:
     refused: str | None = None
     autopilot: str | None = None
     beat: bool = False  # a HEARTBEAT was heard
+    unusable: str | None = None  # why its last ODOMETRY could not be read, if it could not
 
 
 class _Log:
@@ -230,8 +233,12 @@ class Bridge:
                     agent.v = from_ned(np.array([msg.vx, msg.vy, msg.vz]), None)
                     agent.stamp_ms = int(msg.time_boot_ms)
                 elif kind == "ODOMETRY":
+                    v_ned = odometry_velocity_ned(msg.vx, msg.vy, msg.vz, msg.q, msg.child_frame_id)
+                    if v_ned is None:  # position and velocity are taken together, or not at all
+                        agent.unusable = f"ODOMETRY's velocity frame (MAV_FRAME {msg.child_frame_id}) has no NED form"
+                        continue
                     agent.x = from_ned(np.array([msg.x, msg.y, msg.z]), self.origin)
-                    agent.v = from_ned(np.array([msg.vx, msg.vy, msg.vz]), None)  # frame_child BODY_NED not handled
+                    agent.v = from_ned(v_ned, None)
                     agent.stamp_ms = int(msg.time_usec // 1000)
                 elif kind == "COMMAND_ACK" and on_ack is not None:
                     on_ack(agent, msg)
@@ -240,11 +247,9 @@ class Bridge:
 
     def connect(self) -> None:
         """Open the links and wait for every vehicle's heartbeat; one clear error where one is missing."""
-        from pymavlink import mavutil
-
         for address in self.links:
             try:
-                self.conns.append(mavutil.mavlink_connection(address, source_system=255, source_component=190))
+                self.conns.append(connection(address, "ardupilotmega", source_system=255, source_component=190))
             except OSError as err:
                 raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
         deadline = time.monotonic() + self.heartbeat_timeout
@@ -276,9 +281,15 @@ class Bridge:
         while any(a.x is None for a in self.agents) and time.monotonic() < deadline:
             self._receive()
             time.sleep(0.002)
-        missing = [a.index for a in self.agents if a.x is None]
+        missing = [a for a in self.agents if a.x is None]
         if missing:
-            raise ScenarioError("--link", f"agent {missing[0]}: no LOCAL_POSITION_NED or ODOMETRY within {limit:g} s")
+            a = missing[0]
+            why = (
+                f" ({a.unusable}: send LOCAL_POSITION_NED, or ODOMETRY with a NED or body velocity)"
+                if a.unusable
+                else ""
+            )
+            raise ScenarioError("--link", f"agent {a.index}: no LOCAL_POSITION_NED or ODOMETRY within {limit:g} s{why}")
 
     def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents) -> None:
         v = to_ned(setpoints, None)

@@ -7,7 +7,8 @@ two: ned = (y, x, -z) + origin, and back. Every vehicle must report LOCAL_POSITI
 local frame (one EKF origin for the fleet, e.g. PX4's ``EKF2`` origin or ArduPilot's
 ``SET_GPS_GLOBAL_ORIGIN``); docs/vehicles.md says how.
 
-Messages. HEARTBEAT (both ways, 1 Hz); LOCAL_POSITION_NED or ODOMETRY (vehicle to bridge);
+Messages (MAVLink 2). HEARTBEAT (both ways, 1 Hz); LOCAL_POSITION_NED or ODOMETRY (vehicle to
+bridge; ODOMETRY's velocity in a NED or body frame, turned into NED by its attitude);
 SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with :data:`VELOCITY_ONLY` (bridge to
 vehicle); COMMAND_LONG with MAV_CMD_DO_SET_MODE and MAV_CMD_COMPONENT_ARM_DISARM, answered by
 COMMAND_ACK; MAV_CMD_NAV_LAND for the ``land`` failsafe.
@@ -20,6 +21,8 @@ custom_mode 4; it is set, then the vehicle armed.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 __all__ = [
@@ -30,8 +33,10 @@ __all__ = [
     "SAFETY_ARMED",
     "to_ned",
     "from_ned",
+    "odometry_velocity_ned",
     "offboard_mode",
     "is_offboard",
+    "connection",
     "AUTOPILOTS",
 ]
 
@@ -66,6 +71,57 @@ def from_ned(ned: np.ndarray, origin: np.ndarray | None) -> np.ndarray:
     if origin is not None:
         q = q - np.asarray(origin, dtype=np.float64)
     return np.stack([q[..., 1], q[..., 0], -q[..., 2]], axis=-1)
+
+
+#: MAV_FRAME values of an ODOMETRY's velocity (its ``child_frame_id``) that are NED already:
+#: LOCAL_NED, LOCAL_OFFSET_NED and BODY_NED (NED axes whose origin moves with the vehicle).
+NED_VELOCITY_FRAMES = frozenset({1, 7, 8})
+
+#: ... and those on the vehicle's own axes (forward, right, down), turned to NED by the message's
+#: attitude q: BODY_FRD (what PX4 sends) and BODY_OFFSET_NED (body FRD for velocities).
+BODY_VELOCITY_FRAMES = frozenset({12, 9})
+
+
+def odometry_velocity_ned(vx: float, vy: float, vz: float, q, child_frame_id: int) -> np.ndarray | None:
+    """An ODOMETRY message's velocity in local NED (3,), m/s, or None when its frame is one the
+    bridge cannot turn into NED (an earth-fixed FRD or FLU frame has an arbitrary heading).
+
+    ``q`` (w, x, y, z) is the rotation from the body frame to the pose's frame (MAVLink's ODOMETRY,
+    ROS REP 147): a body-frame velocity is rotated by it; an ENU one has its axes swapped.
+    """
+    v = np.array([vx, vy, vz], dtype=np.float64)
+    if child_frame_id in NED_VELOCITY_FRAMES:
+        return v
+    if child_frame_id in BODY_VELOCITY_FRAMES:
+        w, x, y, z = (float(c) for c in q)
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        if not np.isfinite(n) or n == 0.0:
+            return None  # no attitude: a body velocity cannot be placed
+        w, x, y, z = w / n, x / n, y / n, z / n
+        rot = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        return rot @ v
+    if child_frame_id == 4:  # LOCAL_ENU: east, north, up
+        return np.array([v[1], v[0], -v[2]])
+    return None
+
+
+def connection(address: str, dialect: str, **kwargs):
+    """A pymavlink connection to ``address`` speaking MAVLink 2 in ``dialect``.
+
+    MAVLink 2, as PX4 and ArduPilot speak it: ODOMETRY (message 331) exists only there, and a
+    MAVLink 2 parser reads MAVLink 1 frames too. pymavlink picks the wire protocol from the
+    ``MAVLINK20`` variable when it loads a dialect, so it is set first.
+    """
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    return mavutil.mavlink_connection(address, dialect=dialect, **kwargs)
 
 
 def offboard_mode(autopilot: str) -> int:

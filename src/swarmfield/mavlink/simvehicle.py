@@ -2,7 +2,9 @@
 
 Vehicle i (0-based) listens on 127.0.0.1:``port`` + i as system id i + 1 and speaks the subset of
 :mod:`swarmfield.mavlink.protocol`: HEARTBEAT (1 Hz, with its mode and armed flag),
-LOCAL_POSITION_NED at every control tick, COMMAND_LONG (set mode, arm, land) answered by
+LOCAL_POSITION_NED (or, with ``telemetry="odometry"``, ODOMETRY: its velocity on its own body
+axes, forward-right-down, with its attitude, as PX4 sends it) at every control tick, COMMAND_LONG
+(set mode, arm, land) answered by
 COMMAND_ACK, and velocity setpoints. Its physics are the scenario's vehicle model
 (``swarm.vehicle``, which must track a velocity setpoint: ``multirotor``), integrated as a run
 integrates it: the received setpoint is the model's setpoint state, held until the next one.
@@ -39,6 +41,7 @@ from swarmfield.mavlink.protocol import (
     CUSTOM_MODE_ENABLED,
     SAFETY_ARMED,
     VELOCITY_ONLY,
+    connection,
     from_ned,
     is_offboard,
     offboard_mode,
@@ -85,6 +88,20 @@ class _Vehicle:
     landing: bool = False
 
 
+#: What a simulated vehicle reports of its state (``--telemetry``).
+TELEMETRY = ("local_position_ned", "odometry")
+
+
+def _body_velocity(i: int, v_ned: np.ndarray) -> tuple[list[float], np.ndarray]:
+    """Vehicle i's fixed attitude as ODOMETRY's q (w, x, y, z: body FRD to NED) and its NED velocity
+    on its body axes (scipy's rotations, not the bridge's own: the test compares the two)."""
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.from_euler("ZYX", [0.7 * (i + 1), -0.2, 0.1])  # yaw, pitch, roll
+    x, y, z, w = rot.as_quat()
+    return [float(w), float(x), float(y), float(z)], rot.inv().apply(v_ned)
+
+
 class SimFleet:
     """N simulated vehicles (module docstring).
 
@@ -97,6 +114,9 @@ class SimFleet:
     silence : {agent: time}: the link goes silent both ways from that time (s).
     refuse_arm : agents that deny arming.
     setpoint_timeout : the offboard-loss failsafe's timeout, s.
+    telemetry : ``"local_position_ned"`` or ``"odometry"`` (see the module docstring). Vehicle i's
+        attitude is then fixed: yaw 0.7 (i + 1) rad, pitch -0.2 rad, roll 0.1 rad, so that every
+        axis of the rotation is exercised.
     """
 
     def __init__(
@@ -110,14 +130,16 @@ class SimFleet:
         refuse_arm: tuple[int, ...] = (),
         setpoint_timeout: float = 0.5,
         lockstep_wait: float = 5.0,
+        telemetry: str = "local_position_ned",
     ):
-        from pymavlink import mavutil
-
         check_vehicle_model(scn)
         if autopilot not in AUTOPILOTS:
             raise ScenarioError("--autopilot", f"expected one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
+        if telemetry not in TELEMETRY:
+            raise ScenarioError("--telemetry", f"expected one of {', '.join(TELEMETRY)}, got {telemetry!r}")
         self.scn = sampled(scn)
         self.autopilot = autopilot
+        self.telemetry = telemetry
         self.lockstep = lockstep
         self.speed = float(speed)
         self.setpoint_timeout = float(setpoint_timeout)
@@ -139,9 +161,7 @@ class SimFleet:
         self.events: list[dict] = []
         self.vehicles = []
         for i in range(self.n):
-            conn = mavutil.mavlink_connection(
-                f"udpin:127.0.0.1:{port + i}", source_system=i + 1, source_component=1, dialect="common"
-            )
+            conn = connection(f"udpin:127.0.0.1:{port + i}", "common", source_system=i + 1, source_component=1)
             self.vehicles.append(
                 _Vehicle(i, conn, silent_from=(silence or {}).get(i, np.inf), refuse_arm=i in refuse_arm)
             )
@@ -169,9 +189,17 @@ class SimFleet:
         x = to_ned(self.y[0, 0], self.origin)
         v = to_ned(self.y[1, 0], None)
         for veh in self.vehicles:
-            if self._live(veh):  # a link with no bridge yet drops it (pymavlink sends to known peers)
-                i = veh.index
+            if not self._live(veh):  # a link with no bridge yet drops it (pymavlink sends to known peers)
+                continue
+            i = veh.index
+            if self.telemetry == "local_position_ned":
                 veh.conn.mav.local_position_ned_send(ms, *x[i], *v[i])
+                continue
+            q, v_body = _body_velocity(i, v[i])
+            nan = [float("nan")] + [0.0] * 20  # covariances unknown
+            veh.conn.mav.odometry_send(
+                ms * 1000, 1, 12, *x[i], q, *v_body, 0.0, 0.0, 0.0, nan, nan
+            )  # LOCAL_NED pose, BODY_FRD velocity
 
     def _poll(self) -> None:
         for veh in self.vehicles:
