@@ -206,6 +206,43 @@ def test_an_unreachable_link_and_a_wrong_system_id_are_one_line_and_nothing_writ
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "log.parquet").exists()
 
 
+def test_odometry_in_a_frame_with_no_ned_form_is_named_when_the_bridge_gives_up(tmp_path):
+    """Vehicles that send only ODOMETRY with an earth-fixed FRD velocity (arbitrary heading)."""
+    import threading
+
+    from swarmfield.mavlink.protocol import connection
+
+    port = _ports(5)
+    conns = [connection(f"udpin:127.0.0.1:{port + k}", "common", source_system=k + 1) for k in range(5)]
+    stop = threading.Event()
+
+    def vehicles():
+        while not stop.is_set():
+            for k, conn in enumerate(conns):
+                while conn.recv_match(blocking=False) is not None:  # learn the bridge's address
+                    pass
+                conn.mav.heartbeat_send(2, 12, 1, 6 << 16, 3)
+                conn.mav.odometry_send(0, 1, 20, 1.0 * k, 0.0, 0.0, [1.0, 0, 0, 0], 1.0, 0.0, 0.0, 0, 0, 0,
+                                       [float("nan")] + [0.0] * 20, [float("nan")] + [0.0] * 20)  # fmt: skip
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=vehicles, daemon=True)
+    thread.start()
+    links = [a for k in range(5) for a in ("--link", f"udpout:127.0.0.1:{port + k}")]
+    try:
+        proc = subprocess.run(
+            _cli("fly", "case1", *PLANT, *links, "--connect-timeout", "2", "--log", str(tmp_path / "log.parquet")),
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    finally:
+        stop.set()
+        thread.join()
+        for conn in conns:
+            conn.close()
+    assert proc.returncode == 2 and "MAV_FRAME 20" in proc.stderr and "no NED form" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "log.parquet").exists()
+
+
 @pytest.mark.parametrize(
     "args, field",
     [([], "swarm.vehicle"), ([*PLANT, "--silence", "9@1"], "--silence"), ([*PLANT, "--silence", "2"], "--silence"),
