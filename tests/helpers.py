@@ -25,6 +25,18 @@ def random_state(rng: np.random.Generator, B: int, N: int, spread: float = 10.0)
     return x, v
 
 
+def batch_and_each_alone(scn, scales):
+    """``scn``'s start scaled by each of ``scales`` as one batch: (the batch's results, the same batch
+    with its metrics on the fly only, each swarm run alone as a batch of one)."""
+    from swarmfield.engine.run import simulate, simulate_batch
+
+    one = simulate(scn)
+    x0 = np.stack([one.positions[0] * s for s in scales])
+    v0 = np.broadcast_to(one.velocities[0], x0.shape).copy()
+    alone = [simulate_batch(scn, x0[b : b + 1], v0[b : b + 1])[0] for b in range(len(x0))]
+    return simulate_batch(scn, x0, v0), simulate_batch(scn, x0, v0, fields=()), alone
+
+
 def crossing(side: int, duration: float, offset: float | None = None, **controller) -> dict:
     """Two side x side lattices 2 m apart crossing at 90 degrees at 5 m/s behind the filter, their
     centres ``offset`` (default 2 side + 2 m) before the crossing point (a scenario mapping;

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import swarmfield.engine.run as engine_run
-from helpers import crossing
+from helpers import batch_and_each_alone, crossing
 from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.metrics.summary import summary
 from swarmfield.scenario.load import load_scenario
@@ -112,14 +112,8 @@ def test_jams_and_the_right_hand_rule_in_blocks_equal_step_by_step(monkeypatch):
 
 def test_a_filtered_batch_in_blocks_equals_each_swarm_alone_and_its_metrics_on_the_fly():
     scn = load_scenario(CROSS, ["duration=3.0", "swarm.sensing_range=3.0"])
-    one = simulate(scn)
-    rng = np.random.default_rng(5)
-    x0 = np.stack([one.positions[0] * s for s in rng.uniform(0.9, 1.2, 3)])
-    v0 = np.broadcast_to(one.velocities[0], x0.shape).copy()
-    batch = simulate_batch(scn, x0, v0)
-    online = simulate_batch(scn, x0, v0, fields=())
-    for b in range(3):
-        alone = simulate_batch(scn, x0[b : b + 1], v0[b : b + 1])[0]
+    batch, online, alones = batch_and_each_alone(scn, np.random.default_rng(5).uniform(0.9, 1.2, 3))
+    for b, alone in enumerate(alones):
         for field in ("positions", "acceleration", "jammed"):
             np.testing.assert_array_equal(getattr(batch[b], field), getattr(alone, field), err_msg=field)
         # on the fly the same metrics (the true nearest, past the sensing range), up to the order of sums

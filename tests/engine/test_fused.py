@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helpers import random_state
+from helpers import batch_and_each_alone, random_state
 from swarmfield.engine.build import make_law
 from swarmfield.engine.fused import FusedThesisLoop
 from swarmfield.engine.loop import ClosedLoop, StepInput
-from swarmfield.engine.run import simulate, simulate_batch
+from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import summary
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbours import BruteForce
@@ -202,14 +202,8 @@ def test_blocks_of_compiled_steps_equal_step_by_step_bit_for_bit(monkeypatch, na
 
 def test_a_batch_in_blocks_equals_each_swarm_alone():
     scn = load_scenario("case1", ["duration=2.0"])
-    rng = np.random.default_rng(4)
-    one = simulate(scn)
-    x0 = np.stack([one.positions[0] * s for s in rng.uniform(0.7, 1.3, 5)])
-    v0 = np.broadcast_to(one.velocities[0], x0.shape).copy()
-    batch = simulate_batch(scn, x0, v0)
-    online = simulate_batch(scn, x0, v0, fields=())
-    for b in range(5):
-        alone = simulate_batch(scn, x0[b : b + 1], v0[b : b + 1])[0]
+    batch, online, alones = batch_and_each_alone(scn, np.random.default_rng(4).uniform(0.7, 1.3, 5))
+    for b, alone in enumerate(alones):
         np.testing.assert_array_equal(batch[b].positions, alone.positions)
         np.testing.assert_array_equal(batch[b].acceleration, alone.acceleration)
         # on the fly the same metrics, up to the order of their sums

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage
+from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage, stage_scratch
 from swarmfield.laws.kernels import agent_law
 from swarmfield.safety import pairwise as _pairwise
 from swarmfield.safety.backup import _one_indexed
@@ -178,13 +178,7 @@ def _swarm_steps(
     dk = np.empty((N, K))
     rank = np.arange(N)  # ties to the lowest index
     near = np.empty(N, dtype=np.int64)
-    # the stage evaluations' diagnostics, not kept
-    act = np.empty(N, dtype=np.bool_)
-    nb = np.empty(N, dtype=np.int64)
-    nr = np.empty(N, dtype=np.int64)
-    oi = np.empty(N, dtype=np.int64)
-    de = np.empty((N, 3))
-    s1 = np.empty(N)
+    act, nb, nr, oi, de, s1 = stage_scratch(N)
     for st in range(S):
         for i in range(N):
             for d in range(3):

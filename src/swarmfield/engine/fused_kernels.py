@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.laws.kernels import family as _family
+from swarmfield.laws.kernels import nearest_obstacle
 from swarmfield.laws.thesis import SINGULAR_GAIN
 
 __all__ = [
@@ -62,7 +63,6 @@ def _agent(
     rule as the thesis prints it (Eq. 2.26, reading R1; ``controller.chain_rule: printed``). Handing it the state
     arrays instead made numba's code three to eight times slower.
     """
-    M = obst.shape[0]
     vr = 0.0
     dvr = 0.0
     if jb >= 0:
@@ -74,16 +74,7 @@ def _agent(
         dD = 4.0 * (abs(q) if printed else q) * (r0 * (vi0 - vj0) + r1 * (vi1 - vj1) + r2 * (vi2 - vj2))
         vr, dvdD = _family(rep, D, p)
         dvr = dvdD * dD
-    best = math.inf
-    ob_i = -1
-    for o in range(M):
-        r0 = xi0 - obst[o, 0]
-        r1 = xi1 - obst[o, 1]
-        r2 = xi2 - obst[o, 2]
-        d2 = r0 * r0 + r1 * r1 + r2 * r2
-        if d2 < best:
-            best = d2
-            ob_i = o
+    ob_i = nearest_obstacle(xi0, xi1, xi2, obst)
     vo = 0.0
     dvo = 0.0
     if ob_i >= 0:
@@ -501,6 +492,21 @@ def _evaluate_swarm(
 
 
 @njit(cache=True, inline="always")
+def stage_scratch(N):  # pragma: no cover - compiled
+    """What a block's stage evaluations write and nobody keeps, for one swarm of N: active, nearest
+    neighbour, true nearest, obstacle, desired command (N, 3), and one row for every per-agent
+    scalar (V_i and its parts, written one after another)."""
+    return (
+        np.empty(N, dtype=np.bool_),
+        np.empty(N, dtype=np.int64),
+        np.empty(N, dtype=np.int64),
+        np.empty(N, dtype=np.int64),
+        np.empty((N, 3)),
+        np.empty(N),
+    )
+
+
+@njit(cache=True, inline="always")
 def rk_first(v, bb, a, kx, kv):  # pragma: no cover - compiled
     """The first stage's slopes of swarm ``bb``: kx[0] = v[bb], kv[0] = a (N, 3), the command at the sample."""
     for i in range(a.shape[0]):
@@ -595,17 +601,7 @@ def run_steps(
         kv = np.empty((St, N, 3))
         xs = np.empty((N, 3))
         vs = np.empty((N, 3))
-        # the stage evaluations' diagnostics, not kept
-        act = np.empty(N, dtype=np.bool_)
-        nb = np.empty(N, dtype=np.int64)
-        nr = np.empty(N, dtype=np.int64)
-        oi = np.empty(N, dtype=np.int64)
-        de = np.empty((N, 3))
-        s1 = np.empty(N)
-        s2 = np.empty(N)
-        s3 = np.empty(N)
-        s4 = np.empty(N)
-        s5 = np.empty(N)
+        act, nb, nr, oi, de, sc = stage_scratch(N)
         for st in range(S):
             for i in range(N):
                 for d in range(3):
@@ -648,6 +644,6 @@ def run_steps(
                 rk_stage(x, v, bb, kx, kv, A, g, dt, xs, vs)
                 _evaluate_swarm(
                     bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
-                    kv[g], act, nb, oi, de, s1, s2, s3, s4, s5, nr, False,
+                    kv[g], act, nb, oi, de, sc, sc, sc, sc, sc, nr, False,
                 )  # fmt: skip
             rk_finish(x, v, bb, kx, kv, bw, dt)

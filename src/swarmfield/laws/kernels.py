@@ -22,7 +22,17 @@ from numba import njit, prange
 from swarmfield.laws.potentials import Gaussian, Gradient, NoPotential, Sinusoidal
 from swarmfield.registry import POTENTIALS
 
-__all__ = ["family_code", "agent_law", "neighbourhood_law", "APF", "OLFATI_SABER", "REYNOLDS", "FORMATION", "SINGULAR"]
+__all__ = [
+    "family_code",
+    "agent_law",
+    "nearest_obstacle",
+    "neighbourhood_law",
+    "APF",
+    "OLFATI_SABER",
+    "REYNOLDS",
+    "FORMATION",
+    "SINGULAR",
+]
 
 #: The law codes of :func:`neighbourhood_law`.
 APF, OLFATI_SABER, REYNOLDS, FORMATION = 1, 2, 3, 4
@@ -163,6 +173,22 @@ def _pair(code, prm, r0, r1, r2, w0, w1, w2, ci, si0, si1, si2, sj0, sj1, sj2, s
 
 
 @njit(cache=True, inline="always")
+def nearest_obstacle(xi0, xi1, xi2, obst):  # pragma: no cover - compiled
+    """The index of the point obstacle (M, 3) nearest to (xi0, xi1, xi2), ties to the lowest; -1 with none."""
+    best = math.inf
+    ob_i = -1
+    for o in range(obst.shape[0]):
+        r0 = xi0 - obst[o, 0]
+        r1 = xi1 - obst[o, 1]
+        r2 = xi2 - obst[o, 2]
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        if d2 < best:
+            best = d2
+            ob_i = o
+    return ob_i
+
+
+@njit(cache=True, inline="always")
 def agent_law(code, prm, x, v, index, s, i, kcap, vt0, vt1, vt2, ci, bi, obst, slot, spacing, p):  # pragma: no cover
     """One agent's desired u_i/m_i and nearest obstacle: agent i of swarm ``s`` of the state ``x``,
     ``v`` (S, N, 3), its first ``kcap`` neighbours ``index[s, i]``; v* (vt0, vt1, vt2), own c_i and
@@ -211,19 +237,14 @@ def agent_law(code, prm, x, v, index, s, i, kcap, vt0, vt1, vt2, ci, bi, obst, s
         n0 += 1.0
         n1 += t[9]
         n2 += t[10]
-    # obstacles: the nearest (ties to the lowest index), and the potential force of every one
-    best = math.inf
-    ob_i = -1
+    # obstacles: the nearest, and the potential force of every one
+    ob_i = nearest_obstacle(xi0, xi1, xi2, obst)
     O0 = O1 = O2 = 0.0
-    for o in range(M):
-        r0 = xi0 - obst[o, 0]
-        r1 = xi1 - obst[o, 1]
-        r2 = xi2 - obst[o, 2]
-        d2 = r0 * r0 + r1 * r1 + r2 * r2
-        if d2 < best:
-            best = d2
-            ob_i = o
-        if (code == APF or code == FORMATION) and prm[5] != 0.0:
+    if (code == APF or code == FORMATION) and prm[5] != 0.0:
+        for o in range(M):
+            r0 = xi0 - obst[o, 0]
+            r1 = xi1 - obst[o, 1]
+            r2 = xi2 - obst[o, 2]
             sl = _slope(int(prm[4]), int(prm[6]), r0, r1, r2, bi)
             O0 += sl * r0
             O1 += sl * r1
