@@ -69,6 +69,8 @@ def parse_constraint(text: str, label: str) -> Constraint:
     from swarmfield.metrics.summary import scalar_types
     from swarmfield.studies.spec import check_scenario_key
 
+    if not str(text).isprintable():  # a newline or control character would break the files that quote it
+        raise ScenarioError(label, f"a constraint is one line of printable text, got {text!r}")
     match = _FORM.match(str(text))
     if not match:
         raise ScenarioError(label, f"expected METRIC OP VALUE (OP one of >= <= > < == !=), got {text!r}")

@@ -299,7 +299,7 @@ def falsify(
     except ImportError:
         raise ScenarioError("falsify", "needs the studies extra: pip install 'swarmfield[studies]'") from None
     space = _space(plan)
-    budget = budget or spec.budget
+    budget = spec.budget if budget is None else budget  # 0 is a request, not "the default"
     if budget < 4:
         raise ScenarioError("--budget", f"must be at least 4 runs, got {budget}")
     out = Path(out)

@@ -17,6 +17,7 @@ or is written (:func:`load_study`). docs/studies.md is the user's reference.
 
 from __future__ import annotations
 
+import re
 import types
 import typing
 from importlib import resources
@@ -238,11 +239,16 @@ def _leaves(annotation, parts: list[str]) -> list:
             field = t.model_fields.get(parts[0])
             if field is not None:
                 out += _leaves(field.annotation, parts[1:])
-        elif origin is list and parts[0].isdigit():
+        elif origin is list and _INDEX.match(parts[0]):
             out += _leaves(typing.get_args(t)[0] if typing.get_args(t) else Any, parts[1:])
         elif origin is dict or t is dict or t is Any:
             out.append(Any)
     return out
+
+
+#: A list item's number as a key names it: ``0``, ``12``; never ``00``, ``+1`` or other digits, so
+#: that two spellings cannot name one key (``targets.0.velocity`` and ``targets.00.velocity``).
+_INDEX = re.compile(r"^(0|[1-9][0-9]*)$")
 
 
 def integer_key(path: str) -> bool:
@@ -265,7 +271,31 @@ def check_scenario_key(path: str, label: str) -> None:
             label, "the run's seed comes from the study's seed; use repeat: N for repetitions over seeds"
         )
     if not _leaves(Scenario, parts):
+        odd = next((p for p in parts if p.isdigit() and not _INDEX.match(p)), None)
+        if odd is not None:
+            hint = f": write it as {int(odd)}" if odd.isascii() else ": write list items with the digits 0-9"
+            raise ScenarioError(label, f"{path!r}: {odd!r} is not a list item's number{hint}")
         raise ScenarioError(label, f"{path!r} is not a key of the scenario schema (docs/scenario.md)")
+
+
+def _check_overlaps(study: Study) -> None:
+    """Refuse two places that set one value: the same key twice (``set`` and an axis, a tuned
+    parameter and an axis, ...), or a key and one inside it (``targets.0`` and ``targets.0.velocity``)."""
+    named: list[tuple[str, str, str]] = [("set", k, f"set.{k}") for k in study.set]
+    named += [("axes", k, f"axes.{k}") for k in study.axes]
+    if study.tune is not None:
+        named += [("tune.parameters", k, f"tune.parameters.{k}") for k in study.tune.parameters]
+    if study.falsify is not None:
+        named += [("falsify.space", k, f"falsify.space.{k}") for k in study.falsify.space]
+    for i, (_, key, label) in enumerate(named):
+        for where, other, other_label in named[:i]:
+            if key == other:
+                if where == "axes":
+                    raise ScenarioError(label, "is also an axis of the study; give it in one place")
+                raise ScenarioError(label, f"is also {other_label}; give it in one place")
+            inner, outer = (key, other) if len(key) > len(other) else (other, key)
+            if inner.startswith(outer + "."):
+                raise ScenarioError(label, f"overlaps {other_label} ({outer!r} holds {inner!r}); give it in one place")
 
 
 def _check_metric(name: str, label: str) -> None:
@@ -321,9 +351,12 @@ def check_study(study: Study, folder: Path) -> None:
     from swarmfield.studies.axes import axis_values  # the axes' own checks (grid syntax, step 0, ...)
     from swarmfield.studies.constraints import parse_constraint
 
+    from swarmfield.studies.axes import check_value
+
     scenario_source(study, folder)
-    for key in study.set:
+    for key, value in study.set.items():
         check_scenario_key(key, f"set.{key}")
+        check_value(value, f"set.{key}")
     lengths = {}
     for key, axis in study.axes.items():
         check_scenario_key(key, f"axes.{key}")
@@ -341,14 +374,11 @@ def check_study(study: Study, folder: Path) -> None:
             raise ScenarioError(
                 f"zip[{g}]", "zipped axes must have equal lengths: " + ", ".join(f"{k} has {lengths[k]}" for k in group)
             )
-    overlap = set(study.set) & set(study.axes)
-    if overlap:
-        raise ScenarioError(f"set.{sorted(overlap)[0]}", "is also an axis; give it in one place")
     if study.tune is not None:
-        for key in study.tune.parameters:
+        for key, parameter in study.tune.parameters.items():
             check_scenario_key(key, f"tune.parameters.{key}")
-            if key in study.axes:
-                raise ScenarioError(f"tune.parameters.{key}", "is also an axis of the study")
+            if parameter.choices is not None:
+                check_value(parameter.choices, f"tune.parameters.{key}.choices")
         for i, obj in enumerate(study.tune.objectives):
             _check_metric(obj.metric, "tune.objective" + (f"[{i}]" if isinstance(study.tune.objective, list) else ""))
         for i, text in enumerate(study.tune.constraints):
@@ -360,11 +390,10 @@ def check_study(study: Study, folder: Path) -> None:
             check_scenario_key(key, f"falsify.space.{key}")
             if not lo < hi:
                 raise ScenarioError(f"falsify.space.{key}", f"must be [low, high] with low < high, got {[lo, hi]}")
-            if key in study.axes:
-                raise ScenarioError(f"falsify.space.{key}", "is also an axis of the study")
         if not study.falsify.space and study.perturb is None:
             raise ScenarioError("falsify", "needs a search space: falsify.space, perturb, or both")
         if study.falsify.stl is not None:
             from swarmfield.studies.stl import parse_stl
 
             parse_stl(study.falsify.stl, "falsify.stl")
+    _check_overlaps(study)

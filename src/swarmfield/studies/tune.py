@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
@@ -189,7 +189,7 @@ def tune(
     constraints = [parse_constraint(c, f"tune.constraints[{i}]") for i, c in enumerate(spec.constraints)]
     distributions = _distributions(spec)
     sampler = _sampler(spec, plan.study.seed)
-    target = trials or spec.trials
+    target = spec.trials if trials is None else trials  # 0 is a request, not "the default"
     if target < 1:
         raise ScenarioError("--trials", f"must be at least 1, got {target}")
     url = storage or spec.storage
@@ -361,7 +361,8 @@ def _write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
         "# Parameters: " + ", ".join(f"{k} = {v!r}" for k, v in best["params"].items()),
     ]
     tmp = path.with_suffix(".yaml.tmp")
-    tmp.write_text("\n".join(head) + "\n" + scenario_to_yaml(scn))
+    # each comment one line whatever the study's text holds: the file must stay a scenario that parses
+    tmp.write_text("\n".join(one_line(h, 2000) for h in head) + "\n" + scenario_to_yaml(scn))
     tmp.replace(path)
 
 
