@@ -1004,6 +1004,8 @@ def plot(
     json_: JsonOption = False,
 ) -> None:
     """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
+    import numpy as np  # lazy
+
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.maps import write_map  # lazy
 
@@ -1011,8 +1013,25 @@ def plot(
     if json_:
         print(json_dumps({"figure": str(path), **m.to_dict()}))
         return
-    if m.r_min:
-        shown = ", ".join(f"{k:g}: {_fmt(v)}" if k is not None else _fmt(v) for k, v in m.r_min.items())
+    if m.partial:
+        shown = len(m.missing_points())
+        print(
+            f"partial dataset: {m.rows} of {m.runs} runs"
+            + (f"; {shown} points not run yet, marked x in the figure" if shown else "")
+            + "; run the same sweep again to finish it"
+        )
+    if m.r_min is not None:
+        partial = m.partial_r_min or {}
+
+        def entry(k, v) -> str:
+            mark = f" (partial: {partial[k]} radii not run yet)" if k in partial else ""
+            return (f"{k:g}: " if k is not None else "") + _fmt(v) + mark
+
+        items = {**m.r_min, **{k: None for k in partial if k not in m.r_min}}
+        shown = ", ".join(
+            entry(k, v) if k in m.r_min else f"{k:g}: not run yet"
+            for k, v in sorted(items.items(), key=lambda kv: -np.inf if kv[0] is None else kv[0])
+        )
         print(f"r_min (m){'' if None in m.r_min else ' by ' + (m.y if m.x.endswith('ring.radius') else m.x)}: {shown}")
     print(f"wrote {path}")
 

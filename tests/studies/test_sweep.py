@@ -310,10 +310,13 @@ def _free_port() -> int:
 
 
 @pytest.mark.heavy
-def test_same_rows_serial_local_clusters_and_an_external_scheduler(tmp_path):
+def test_same_rows_serial_local_clusters_and_an_external_scheduler(tmp_path, monkeypatch):
     """Serial, --workers 1, --workers 2, a LocalCluster of 3 processes and an external ``dask
     scheduler`` with two ``dask worker`` processes on 127.0.0.1 give identical datasets."""
     pytest.importorskip("distributed")
+    from swarmfield.studies import cluster
+
+    monkeypatch.setattr(cluster, "max_workers", lambda: 3)  # three processes even on fewer cores
     text = SHORT + "batch: 3\n"
     study = write(tmp_path, text)
     sweep(study, tmp_path / "serial", workers=0)

@@ -13,12 +13,21 @@ import contextlib
 import logging
 import os
 import signal
+import warnings
 from collections.abc import Callable, Iterator
 
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldWarning
 from swarmfield.runtime import stop_requested
 
-__all__ = ["Executor", "open_executor", "default_workers", "stop_poll", "one_thread_in_a_worker"]
+__all__ = [
+    "Executor",
+    "open_executor",
+    "default_workers",
+    "max_workers",
+    "local_workers",
+    "stop_poll",
+    "one_thread_in_a_worker",
+]
 
 #: How long the driver waits for an existing scheduler to answer, s.
 CONNECT_TIMEOUT_S = 10
@@ -30,6 +39,26 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def max_workers() -> int:
+    """The most processes a local cluster starts: one per core (each runs one single-threaded task;
+    more would only share the cores, each process costing its own memory)."""
+    return default_workers()
+
+
+def local_workers(workers: int | None) -> int:
+    """The processes of a local cluster for ``--workers`` (None: one per core), capped at
+    :func:`max_workers` with a :class:`~swarmfield.errors.SwarmfieldWarning` that says so."""
+    n = workers or default_workers()
+    bound = max_workers()
+    if n > bound:
+        warnings.warn(
+            SwarmfieldWarning(f"--workers {n} is more than the {bound} cores this process may use: starting {bound}"),
+            stacklevel=2,
+        )
+        n = bound
+    return n
 
 
 def stop_poll() -> None:
@@ -187,7 +216,7 @@ def open_executor(workers: int | None = None, scheduler: str | None = None, dash
             executor.close()
             raise ScenarioError("--scheduler", f"{scheduler} has no workers ({exc})") from None
     else:
-        n = workers or default_workers()
+        n = local_workers(workers)  # never more processes than cores (--workers 1000 is not a fork bomb)
         with _children_ignore_sigint():
             cluster = LocalCluster(
                 n_workers=n,

@@ -7,6 +7,11 @@ their mean; the title says so. A distance metric gets the security-distance line
 (a key ending in ``ring.radius``) the r_min curve is drawn, computed as ``rmin`` computes it
 (:func:`~swarmfield.studies.rmin.r_min_from_curve`: the smallest grid radius from which every
 larger one is free of violations, over ``security_violation``), one value per value of the other axis.
+
+A dataset still being written, or whose sweep was stopped, holds fewer rows than the study plans
+(``runs`` in ``_study.json``). The map is then drawn over the study's planned grid: the points that
+have no row yet are marked (an x, "not run yet"), the title says how many rows of how many, and an
+r_min over a radius axis with radii not run yet is flagged partial (:attr:`StudyMap.partial_r_min`).
 """
 
 from __future__ import annotations
@@ -55,6 +60,23 @@ class StudyMap:
     errors: int
     line: float | None
     r_min: dict | None  # other-axis value (or None) -> r_min (or None when the largest radius is unsafe)
+    rows: int = 0  # rows in the dataset (ok and failed)
+    runs: int | None = None  # runs the study plans (None: not recorded)
+    missing: np.ndarray | None = None  # like values: True at a planned point with no row yet
+    partial_r_min: dict | None = None  # other-axis value -> radii of its curve not run yet (only those with some)
+
+    @property
+    def partial(self) -> bool:
+        """Whether the dataset holds fewer rows than the study plans."""
+        return self.runs is not None and self.rows < self.runs
+
+    def missing_points(self) -> list:
+        """The planned points with no row yet: x values, or [x, y] pairs."""
+        if self.missing is None:
+            return []
+        if self.y is None:
+            return [float(self.xs[i]) for i in np.flatnonzero(self.missing)]
+        return [[float(self.xs[i]), float(self.ys[j])] for j, i in zip(*np.nonzero(self.missing))]
 
     def to_dict(self) -> dict:
         def clean(a):
@@ -70,6 +92,11 @@ class StudyMap:
             "errors": self.errors,
             "line": self.line,
             "r_min": None if self.r_min is None else [[k, v] for k, v in self.r_min.items()],
+            "rows": self.rows,
+            "runs": self.runs,
+            "partial": self.partial,
+            "missing": self.missing_points(),
+            "partial_r_min": None if not self.partial_r_min else [[k, v] for k, v in self.partial_r_min.items()],
         }
 
 
@@ -90,10 +117,31 @@ def _line_at(z: str, base: dict) -> float | None:
     return float(max(value)) if isinstance(value, list) else float(value)
 
 
+def _planned(info: dict, keys: list[str]) -> list[tuple] | None:
+    """The points of ``keys`` (one axis or two) the study plans, as value tuples; None when the
+    record does not say (then only the rows' own points are drawn)."""
+    from swarmfield.studies.axes import axis_values
+    from swarmfield.studies.spec import Axis
+
+    try:
+        study = info["study"]
+        values = {}
+        for key in keys:
+            got = axis_values(key, Axis.model_validate(study["axes"][key]), int(study.get("seed", 0)))
+            values[key] = [float(v) for v in got]
+        if len(keys) == 1:
+            return [(v,) for v in values[keys[0]]]
+        zipped = any(set(keys) <= set(group) for group in study.get("zip", []))
+        a, b = (values[k] for k in keys)
+        return list(zip(a, b)) if zipped else [(u, w) for u in a for w in b]
+    except Exception:  # noqa: BLE001 - a record of an older version, or a non-numeric axis: no plan to draw
+        return None
+
+
 def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> StudyMap:
     """Read the dataset in ``folder`` and reduce metric ``z`` over axis ``x`` (and ``y``)."""
     folder = Path(folder)
-    info = read_study_file(folder)
+    info = read_study_file(folder, "DIR")
     if info is None:
         raise ScenarioError("DIR", f"{folder} holds no study (no _study.json); run swarmfield sweep first")
     axes = info.get("axes", [])
@@ -115,15 +163,23 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
         raise ScenarioError("DIR", f"every run of {folder} failed: nothing to draw")
     xv = _number([r[x] for r in ok], "--x")
     zv = _number([r[z] for r in ok], "--z")
-    xs = np.unique(xv)
+    keys = [x] if y is None else [x, y]
+    planned = _planned(info, keys) if len(rows) < info.get("runs", 0) else None
+    had = {tuple(float(r[k]) if r[k] is not None else np.nan for k in keys) for r in rows}  # ok or failed
+    xs = np.unique(np.concatenate([xv, [p[0] for p in planned or []]]))
     if y is None:
         ys, cells = None, [np.flatnonzero(xv == a) for a in xs]
         shape = (len(xs),)
     else:
         yv = _number([r[y] for r in ok], "--y")
-        ys = np.unique(yv)
+        ys = np.unique(np.concatenate([yv, [p[1] for p in planned or []]]))
         cells = [np.flatnonzero((yv == b) & (xv == a)) for b in ys for a in xs]
         shape = (len(ys), len(xs))
+    missing = None
+    if planned is not None:  # a planned point without any row: not run yet
+        lost = {p for p in planned if p not in had}
+        at = [(a,) for a in xs] if y is None else [(a, b) for b in ys for a in xs]
+        missing = np.array([p in lost for p in at]).reshape(shape)
 
     def reduce(fn):
         return np.array([fn(zv[c]) if len(c) and np.isfinite(zv[c]).any() else np.nan for c in cells]).reshape(shape)
@@ -145,7 +201,38 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
             radii = np.unique(rv[sel])
             unsafe = np.array([viol[sel & (rv == r)].any() for r in radii])  # any repetition unsafe: unsafe
             r_min[None if g is None else float(g)] = r_min_from_curve(radii, unsafe)
-    return StudyMap(x, y, z, xs, ys, values, low, high, counts, errors, _line_at(z, info.get("base", {})), r_min)
+    partial_r_min = _partial_r_min(missing, xs, ys, x, radius, r_min)
+    line = _line_at(z, info.get("base", {}))
+    return StudyMap(
+        x,
+        y,
+        z,
+        xs,
+        ys,
+        values,
+        low,
+        high,
+        counts,
+        errors,
+        line,
+        r_min,
+        len(rows),
+        info.get("runs"),
+        missing,
+        partial_r_min,
+    )
+
+
+def _partial_r_min(missing, xs, ys, x: str, radius: str | None, r_min: dict | None) -> dict | None:
+    """Each r_min curve's radii not run yet (other-axis value, or None, -> count), those with some."""
+    if missing is None or radius is None or not missing.any():
+        return None
+    if ys is None:
+        return {None: int(missing.sum())}
+    by_row = radius == x  # radius along x: one curve per row of the map
+    others = ys if by_row else xs
+    out = {float(g): int((missing[j] if by_row else missing[:, j]).sum()) for j, g in enumerate(others)}
+    return {g: n for g, n in out.items() if n}
 
 
 def draw_map(m: StudyMap, title: str = ""):
@@ -162,6 +249,18 @@ def draw_map(m: StudyMap, title: str = ""):
             ax.axhline(m.line, color="crimson", ls="--", lw=1, label=f"security line ({m.line:g})")
         if m.r_min and m.r_min.get(None) is not None:
             ax.axvline(m.r_min[None], color="k", ls=":", label=f"r_min = {m.r_min[None]:g}")
+        if m.missing is not None and m.missing.any():  # on the x axis: there is no value to draw them at
+            gone = m.xs[m.missing]
+            ax.plot(
+                gone,
+                np.zeros(len(gone)),
+                "x",
+                color="grey",
+                ms=7,
+                clip_on=False,
+                transform=ax.get_xaxis_transform(),
+                label=f"not run yet ({len(gone)} of {len(m.xs)} points)",
+            )
         ax.set_xlabel(m.x)
         ax.set_ylabel(m.z)
         ax.legend(fontsize=8)
@@ -185,9 +284,17 @@ def draw_map(m: StudyMap, title: str = ""):
                 pts = (vals, keys) if radius_on_x else (keys, vals)
                 ax.plot(*pts, "w.-", lw=2, label="r_min (smallest radius from which every larger one is safe)")
                 ax.legend(fontsize=8, loc="upper right")
+        if m.missing is not None and m.missing.any():
+            j, i = np.nonzero(m.missing)
+            ax.plot(
+                m.xs[i], m.ys[j], "x", color="grey", ms=6, label=f"not run yet ({len(i)} of {m.missing.size} points)"
+            )
+            ax.legend(fontsize=8, loc="upper right")
         ax.set_xlabel(m.x)
         ax.set_ylabel(m.y)
     note = f"; {m.errors} failed runs left out" if m.errors else ""
+    if m.partial:
+        note += f"; partial: {m.rows} of {m.runs} runs"
     ax.set_title(
         (title + "\n" if title else "")
         + f"{m.z}{' (mean of ' + str(int(m.counts.max())) + ' rows per point)' if several else ''}{note}",
@@ -220,7 +327,7 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
     path = Path(out) if out is not None else default_figure_path(Path(folder), m)
     if path.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ScenarioError("--out", f"expected a .png, .svg or .pdf file, got {str(path)!r}")
-    info = read_study_file(Path(folder)) or {}
+    info = read_study_file(Path(folder), "DIR") or {}
     path.parent.mkdir(parents=True, exist_ok=True)
     save(draw_map(m, info.get("name", "")), path)
     path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")

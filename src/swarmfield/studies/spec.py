@@ -348,10 +348,9 @@ def scenario_source(study: Study, folder: Path) -> str:
 
 def check_study(study: Study, folder: Path) -> None:
     """Every check of :func:`load_study` that needs more than the schema."""
-    from swarmfield.studies.axes import axis_values  # the axes' own checks (grid syntax, step 0, ...)
+    # the axes' own checks (grid syntax, step 0, ...) and their values' (finite, within int64)
+    from swarmfield.studies.axes import axis_values, check_value
     from swarmfield.studies.constraints import parse_constraint
-
-    from swarmfield.studies.axes import check_value
 
     scenario_source(study, folder)
     for key, value in study.set.items():

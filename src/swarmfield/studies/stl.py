@@ -6,16 +6,62 @@ m/s: ``distance`` (least pairwise distance), ``margin`` (min_i d_i,nn - c_i), ``
 ``velocity_error`` (max_i |v_i - v*|) and ``speed`` (max_i |v_i|). Time bounds in a specification
 are in seconds: ``always[0:2] (margin >= 0)``. The robustness is the quantitative semantics at
 t = 0: positive when the run satisfies the specification, negative when it violates it.
+
+rtamt speaks on the root logger and through Python warnings (an undeclared variable, its parser's
+imports); none of it reaches the terminal. What it says about a specification that does not parse
+is part of the one-line error; what it says about one that does is one swarmfield warning when
+the study is checked, and goes to this module's logger (``swarmfield.studies.stl``, debug) when a
+run is evaluated.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import warnings
+from collections.abc import Iterator
+
 import numpy as np
 
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import ScenarioError, SwarmfieldWarning, one_line
 from swarmfield.studies.spec import SIGNALS
 
 __all__ = ["parse_stl", "signals_of", "robustness"]
+
+_log = logging.getLogger(__name__)
+
+
+class _Keep(logging.Handler):
+    def __init__(self, into: list[str]):
+        super().__init__(logging.DEBUG)
+        self.into = into
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.into.append(record.getMessage())
+
+
+@contextlib.contextmanager
+def _captured() -> Iterator[list[str]]:
+    """Everything rtamt logs or warns inside the block, kept in the list yielded (in order), not printed.
+
+    The root logger's handlers are swapped for one that keeps, for the block only: rtamt logs with
+    ``logging.warning``, which would otherwise print (and configure the root logger for good).
+    """
+    said: list[str] = []
+    root = logging.getLogger()
+    handlers = root.handlers[:]
+    root.handlers = [_Keep(said)]
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                yield said
+            finally:
+                said.extend(
+                    str(w.message) for w in caught if not issubclass(w.category, (DeprecationWarning, ImportWarning))
+                )
+    finally:
+        root.handlers = handlers
 
 
 def _spec(text: str, dt: float):
@@ -31,13 +77,28 @@ def _spec(text: str, dt: float):
     return spec
 
 
-def parse_stl(text: str, label: str = "falsify.stl", dt: float = 0.001):
-    """The parsed rtamt specification; :class:`ScenarioError` naming ``label`` when it does not parse."""
-    spec = _spec(text, dt)
-    try:
-        spec.parse()
-    except Exception as exc:  # noqa: BLE001 - rtamt raises its own exception types
-        raise ScenarioError(label, f"not an STL specification over {', '.join(SIGNALS)}: {exc}".strip()) from None
+def parse_stl(text: str, label: str = "falsify.stl", dt: float = 0.001, warn: bool = True):
+    """The parsed rtamt specification; :class:`ScenarioError` naming ``label`` when it does not parse,
+    with what rtamt said. With ``warn``, what rtamt says of a specification that parses is one
+    :class:`~swarmfield.errors.SwarmfieldWarning`; otherwise it goes to this module's debug log."""
+    failed = None
+    with _captured() as said:
+        spec = _spec(text, dt)
+        try:
+            spec.parse()
+        except Exception as exc:  # noqa: BLE001 - rtamt raises its own exception types
+            failed = exc
+    if failed is not None:
+        why = str(failed).strip() or type(failed).__name__
+        if isinstance(failed, KeyError):  # rtamt's KeyError of a name it does not know
+            why = f"unknown signal {why}"
+        detail = f" (rtamt: {'; '.join(said)})" if said else ""
+        raise ScenarioError(label, f"not an STL specification over {', '.join(SIGNALS)}: {why}{detail}") from None
+    if said:
+        if warn:
+            warnings.warn(SwarmfieldWarning(f"{label}: rtamt: {one_line('; '.join(said), 300)}"), stacklevel=2)
+        else:
+            _log.debug("rtamt on %r: %s", text, "; ".join(said))
     return spec
 
 
@@ -82,10 +143,13 @@ def signals_of(result) -> dict[str, np.ndarray]:
 
 def robustness(text: str, result) -> float:
     """The robustness of specification ``text`` on one recorded run, at t = 0."""
-    spec = parse_stl(text, dt=float(result.dt))
+    spec = parse_stl(text, dt=float(result.dt), warn=False)
     sig = signals_of(result)
     t = np.asarray(result.t, dtype=np.float64)
     big = 1e300  # rtamt's arithmetic on inf gives NaN in places: a finite stand-in for "no obstacle"
     data = {"time": t.tolist(), **{k: np.clip(np.nan_to_num(a, nan=-big), -big, big).tolist() for k, a in sig.items()}}
-    out = spec.evaluate(data)
+    with _captured() as said:
+        out = spec.evaluate(data)
+    if said:
+        _log.debug("rtamt on %r: %s", text, "; ".join(said))
     return float(out[0][1])

@@ -29,6 +29,7 @@ from swarmfield.studies.dataset import (
     write_fragment,
 )
 from swarmfield.studies.execute import make_tasks, run_task
+from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import StudyPlan, plan_study
 from swarmfield.studies.spec import Study, load_study
 
@@ -78,7 +79,7 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
 
     out = Path(out)
     check_destination(out, force=True)  # not the current folder, one above it, a root or a file
-    if not out.exists() or not any(out.iterdir()) or force:
+    if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()) or force:
         return
     held = read_study_file(out)
     if held is None:
@@ -97,6 +98,19 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
         raise ScenarioError(
             "--out", f"{out} holds rows with other columns (metrics) than this swarmfield writes; use --force"
         )
+    if kind == "sweep":
+        done_runs(out)  # a damaged fragment is found before anything runs or is written
+
+
+def _clear(out: Path) -> None:
+    """Empty ``out`` for ``--force``, all but the lock this process holds there."""
+    for entry in out.iterdir():
+        if entry.name == LOCK_FILE:
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
 
 
 def _write_study_file(out: Path, plan: StudyPlan, kind: str) -> None:
@@ -170,49 +184,54 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
     executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write
     start_s = time.perf_counter() - t0
     try:
-        if force and out.exists():
-            shutil.rmtree(out)
-        out.mkdir(parents=True, exist_ok=True)
-        for stale in out.glob(".part-*.tmp"):  # a fragment being written when the last run was killed
-            stale.unlink()
-        _write_study_file(out, plan, "sweep")
-        done = done_runs(out)
-        missing = [p for p in plan.points if p.run not in done]
-        kinds = axis_kinds(plan)
-        sch = schema(kinds)
-        tasks = make_tasks(plan, missing)
-        progress.start(len(plan.points), len(plan.points) - len(missing))
-        ok = errors = 0
-        try:
-            for task, rows in executor.run(run_task, tasks, stop_poll):
-                if isinstance(rows, BaseException):  # a worker died or the task could not run: not a row
-                    kept = len(plan.points) - len(missing) + ok + errors
-                    raise SwarmfieldError(
-                        f"task {task.name} could not run on {executor.description} ({type(rows).__name__}: "
-                        f"{one_line(str(rows), 200)}); {kept} of {len(plan.points)} runs are kept in {out}: "
-                        "run the same command again to go on"
-                    ) from None
-                write_fragment(out, task.name, rows, sch, kinds)
-                bad = sum(r["status"] != "ok" for r in rows)
-                ok, errors = ok + len(rows) - bad, errors + bad
-                progress.advance(len(rows) - bad, bad)
-        except KeyboardInterrupt as exc:
-            signum = getattr(exc, "signum", 2)
-            kept = len(plan.points) - len(missing) + ok + errors
-            stop = Interrupted(signum, kept=str(out))
-            stop.resume = (
-                f"{kept} of {len(plan.points)} runs are kept in {out}; run the same command again to run the rest"
-            )
-            raise stop from None
+        with folder_lock(out, "sweep"):  # one writer: a second sweep on this folder is refused here
+            skipped, ok, errors = _sweep_locked(plan, out, executor, force, progress)
     finally:
         executor.close()
     return SweepReport(
         out=str(out),
         total=len(plan.points),
-        skipped=len(plan.points) - len(missing),
+        skipped=skipped,
         ok=ok,
         errors=errors,
         wall_s=time.perf_counter() - t0,
         executor=executor.description,
         start_s=start_s,
     )
+
+
+def _sweep_locked(plan: StudyPlan, out: Path, executor, force: bool, progress) -> tuple[int, int, int]:
+    """The sweep's writes, under the folder's lock: (runs already there, ok now, failed now)."""
+    prepare_folder(out, plan, force)  # again: another sweep may have written here before the lock was ours
+    if force:
+        _clear(out)
+    for stale in out.glob(".part-*.tmp"):  # a fragment being written when the last run was killed
+        stale.unlink()
+    _write_study_file(out, plan, "sweep")
+    done = done_runs(out)
+    missing = [p for p in plan.points if p.run not in done]
+    kinds = axis_kinds(plan)
+    sch = schema(kinds)
+    tasks = make_tasks(plan, missing)
+    skipped = len(plan.points) - len(missing)
+    progress.start(len(plan.points), skipped)
+    ok = errors = 0
+    try:
+        for task, rows in executor.run(run_task, tasks, stop_poll):
+            if isinstance(rows, BaseException):  # a worker died or the task could not run: not a row
+                raise SwarmfieldError(
+                    f"task {task.name} could not run on {executor.description} ({type(rows).__name__}: "
+                    f"{one_line(str(rows), 200)}); {skipped + ok + errors} of {len(plan.points)} runs are kept "
+                    f"in {out}: run the same command again to go on"
+                ) from None
+            write_fragment(out, task.name, rows, sch, kinds)
+            bad = sum(r["status"] != "ok" for r in rows)
+            ok, errors = ok + len(rows) - bad, errors + bad
+            progress.advance(len(rows) - bad, bad)
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)
+        kept = skipped + ok + errors
+        stop = Interrupted(signum, kept=str(out))
+        stop.resume = f"{kept} of {len(plan.points)} runs are kept in {out}; run the same command again to run the rest"
+        raise stop from None
+    return skipped, ok, errors

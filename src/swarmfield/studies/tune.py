@@ -16,8 +16,10 @@ the best feasible parameters), ``history.png`` and, with several objectives, ``p
 from __future__ import annotations
 
 import copy
+import datetime
 import math
 import os
+import shutil
 import socket
 import time
 from dataclasses import dataclass
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmfield.errors import Interrupted, ScenarioError, one_line
+from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
@@ -130,34 +132,78 @@ def _evaluate(plan: StudyPlan, spec, constraints, rows: list[dict], params: dict
     return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons), "runs": len(rows)}
 
 
+#: A RUNNING trial that names no owner (its tune was killed between asking for it and naming itself,
+#: a matter of microseconds) is failed once it is this old, s: no live tune is still that far behind.
+ORPHAN_AFTER_S = 60.0
+
+
+def _started(pid: int) -> str | None:
+    """When process ``pid`` started (clock ticks since boot, from /proc), or None where unknown:
+    with the pid it names one process, where a pid alone may be reused by another."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[1].split()[19].decode()
+    except (OSError, IndexError):
+        return None
+
+
 def _owner() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}"
+    started = _started(os.getpid())
+    return f"{socket.gethostname()}:{os.getpid()}" + ("" if started is None else f":{started}")
 
 
 def _alive(owner: str) -> bool:
-    host, _, pid = owner.rpartition(":")
+    """Whether the tune that ``owner`` names still runs (another machine's are taken as running)."""
+    host, _, rest = str(owner).partition(":")
+    pid, _, started = rest.partition(":")  # HOST:PID:START (HOST:PID from earlier versions)
+    started = started or None
     if host != socket.gethostname():
         return True  # another machine's: not ours to judge
     try:
-        os.kill(int(pid), 0)
-    except (OSError, ValueError):
+        pid = int(pid)
+    except (TypeError, ValueError):
         return False
-    return True
+    if pid == os.getpid():  # recovery runs before this process asks for any trial: the pid was reused
+        return False
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return started is None or _started(pid) in (None, started)
+
+
+def _orphaned(trial) -> bool:
+    owner = trial.user_attrs.get("owner")
+    if owner is not None:
+        return not _alive(owner)
+    begun = trial.datetime_start
+    if begun is None:
+        return True
+    now = datetime.datetime.now(begun.tzinfo)
+    return (now - begun).total_seconds() >= ORPHAN_AFTER_S
 
 
 def _recover(study) -> int:
-    """Trials left running by a killed tune on this machine: marked failed and queued again."""
+    """RUNNING trials whose tune is gone (killed, even with SIGKILL; its pid maybe reused since):
+    marked failed and queued again. Returns how many."""
     from optuna.trial import TrialState
 
     lost = 0
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        owner = t.user_attrs.get("owner")
-        if owner is not None and not _alive(owner):
+        if _orphaned(t):
             study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
             study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
             study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
             lost += 1
     return lost
+
+
+def _sqlite_file(url: str) -> Path | None:
+    """The database file of a ``sqlite:///PATH`` storage URL (None for other storages)."""
+    if not url.startswith("sqlite:///"):
+        return None
+    rest = url[len("sqlite:///") :].split("?", 1)[0]
+    return Path(rest) if rest and rest != ":memory:" else None
 
 
 def tune(
@@ -196,12 +242,29 @@ def tune(
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler)
     try:
-        if force and out.exists():
-            import shutil
+        url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
+        study, name, baseline = _start(optuna, out, force, url, plan, spec, sampler, constraints, executor)
+        _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
+    finally:
+        executor.close()
+    return _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
 
+
+def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constraints, executor):
+    """Open (or resume) the optuna study and its baseline: ``(study, name, baseline)``.
+
+    A start that fails, or is stopped, before the baseline is stored leaves nothing behind: the
+    folder is removed if this call made it (emptied if it was empty), and so is a SQLite database
+    this call created elsewhere.
+    """
+    fresh = force or not out.exists() or not any(out.iterdir())
+    made_folder = force or not out.exists()
+    db = _sqlite_file(url)
+    made_db = db is not None and not db.exists() and out.resolve() not in db.resolve().parents
+    try:
+        if force and out.exists():
             shutil.rmtree(out)
         out.mkdir(parents=True, exist_ok=True)
-        url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
         name = spec.study_name or f"{plan.name}-{fingerprint(plan)[:12]}"
         try:
             study = optuna.create_study(
@@ -220,17 +283,45 @@ def tune(
             rows = _rows(executor, plan, {})
             baseline = _evaluate(plan, spec, constraints, rows, {})
             study.set_user_attr("baseline", baseline)
-        _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
-    finally:
-        executor.close()
-    return _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
+    except BaseException:
+        if fresh:
+            _remove_start(out, made_folder, db if made_db else None)
+        raise
+    return study, name, baseline
+
+
+def _remove_start(out: Path, folder: bool, db: Path | None) -> None:
+    """What a failed first start wrote: the folder (or its contents) and a database made elsewhere."""
+    import contextlib
+
+    if folder:
+        shutil.rmtree(out, ignore_errors=True)
+    elif out.is_dir():
+        for entry in out.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    entry.unlink()
+    if db is not None:
+        for path in (db, db.with_name(db.name + "-journal"), db.with_name(db.name + "-wal")):
+            with contextlib.suppress(OSError):
+                path.unlink()
+
+
+def _failed_task(executor, result: BaseException) -> SwarmfieldError:
+    """A task that could not run (a worker died): one line, and how to go on."""
+    return SwarmfieldError(
+        f"a task could not run on {executor.description} ({type(result).__name__}: {one_line(str(result), 200)}); "
+        "the finished trials are kept in the study's storage: run the same command again to go on"
+    )
 
 
 def _rows(executor, plan, params) -> list[dict]:
     rows = []
     for _, result in executor.run(run_task, make_tasks(plan, plan.points, params), stop_poll):
         if isinstance(result, BaseException):
-            raise result
+            raise _failed_task(executor, result)
         rows.extend(result)
     return rows
 
@@ -266,7 +357,7 @@ def _optimise(study, executor, plan, spec, constraints, distributions, target, p
                 entry = flight[number]
                 entry[1].discard(handle)
                 if isinstance(result, BaseException):
-                    raise result
+                    raise _failed_task(executor, result)
                 entry[2].extend(result)
                 if entry[1]:
                     continue
