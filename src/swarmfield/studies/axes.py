@@ -85,7 +85,8 @@ def _grid(text: str, label: str) -> list:
     if as_int:
         return [int(start + step * i) for i in range(count)]
     # from integers and rounded, so that 7.4 is 7.4 and not 7.3999999 (as rmin's --radii)
-    values = [float(v) for v in np.round(start + step * np.arange(count), 12)]
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below, not printed
+        values = [float(v) for v in np.round(start + step * np.arange(count), 12)]
     if not all(np.isfinite(values)) or len(set(values)) < count:
         raise ScenarioError(label, f"STEP {step:g} is too small for START {start:g}: values would repeat or overflow")
     return values
@@ -101,7 +102,8 @@ def _log(text: str, label: str) -> list[float]:
         raise ScenarioError(label, "START and STOP of a log range must be positive and finite")
     if count < 1 or count > MAX_AXIS_VALUES or (count == 1 and start != stop):
         raise ScenarioError(label, f"COUNT must be 2 to {MAX_AXIS_VALUES} (1 when START = STOP), got {count}")
-    values = [float(f"{v:.12g}") for v in np.geomspace(start, stop, count)]
+    with np.errstate(over="ignore", invalid="ignore"):
+        values = [float(f"{v:.12g}") for v in np.geomspace(start, stop, count)]
     if not all(np.isfinite(values)) or len(set(values)) < count:
         raise ScenarioError(label, "START and STOP are too close for COUNT values: values would repeat")
     return values
