@@ -1017,14 +1017,17 @@ def plot(
         shown = len(m.missing_points())
         print(
             f"partial dataset: {m.rows} of {m.runs} runs"
-            + (f"; {shown} points not run yet, marked x in the figure" if shown else "")
+            + (f"; {shown} point{'s' * (shown != 1)} not run yet, marked x in the figure" if shown else "")
             + "; run the same sweep again to finish it"
         )
     if m.r_min is not None:
         partial = m.partial_r_min or {}
 
         def entry(k, v) -> str:
-            mark = f" (partial: {partial[k]} radii not run yet)" if k in partial else ""
+            n = partial.get(k, 0)
+            mark = f" (partial: {n} {'radius' if n == 1 else 'radii'} not run yet)" if n else ""
+            if not mark and k is None and m.partial:  # every radius has a row, not every row is there
+                mark = " (from a partial dataset)"
             return (f"{k:g}: " if k is not None else "") + _fmt(v) + mark
 
         items = {**m.r_min, **{k: None for k in partial if k not in m.r_min}}

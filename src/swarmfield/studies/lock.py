@@ -31,8 +31,11 @@ def folder_lock(folder: Path, what: str = "sweep") -> Iterator[None]:
     """Hold ``folder``'s lock (the folder is made if missing); :class:`ScenarioError` on ``--out``
     when another process holds it."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:  # a read-only folder or disk: nothing can be written there
+        raise ScenarioError("--out", f"cannot write in {folder}: {exc.strerror or exc}") from None
     try:
         if fcntl is not None:
             try:
