@@ -782,7 +782,7 @@ def agents(
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,
-) -> None:
+) -> int:
     """Fly a scenario as one operating-system process per agent, talking over Zenoh."""
     from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
     from swarmfield.fleet.wire import check_endpoint  # lazy
@@ -804,9 +804,13 @@ def agents(
     values = split_per_agent(summary(fleet.result))[0]
     if not lockstep:
         values["measured"] = fleet.measured
+    if fleet.dropped:  # only then: a clean lockstep run prints the keys of run --json
+        values["dropped"] = fleet.dropped
+    if fleet.died:
+        values["died"] = {str(j): d for j, d in sorted(fleet.died.items())}
     if json_:
         print(json_dumps(values))
-        return
+        return _agents_exit(fleet)
     con = _console()
     mode = "lockstep" if lockstep else "free-running"
     con.print(f"{scn.name}: {scn.n_agents} agent processes over Zenoh, {mode}")
@@ -820,6 +824,21 @@ def agents(
         m = fleet.measured
         con.print(f"measured: information age median {m.get('info_age_p50', 0):.4f} s, p95 {m.get('info_age_p95', 0):.4f} s, "
                   f"loss {m['loss']:.3%}; as a sensing section: {m.get('sensing')}")  # fmt: skip
+    if fleet.dropped:
+        d = fleet.dropped
+        reasons = ", ".join(f"{reason}: {count}" for reason, count in sorted(d["by_reason"].items()))
+        con.print(f"dropped {d['total']} messages that were not the schema ({reasons}), "
+                  f"counted by {', '.join(d['by_receiver'])}", markup=False)  # fmt: skip
+    return _agents_exit(fleet)
+
+
+def _agents_exit(fleet) -> int:
+    """0, or 1 with one line naming the agents whose process died (a ``--kill`` drill is not one)."""
+    line = fleet.died_line()
+    if line is None:
+        return 0
+    print(f"swarmfield: error: {line}", file=sys.stderr)
+    return 1
 
 
 @_command()

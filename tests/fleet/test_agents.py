@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import subprocess
 import sys
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -141,3 +144,102 @@ def test_a_port_in_use_given_with_port_is_one_line(tmp_path, capsys, monkeypatch
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--port" in err[0] and f"agent 2's tcp/127.0.0.1:{base + 2} is in use" in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+HOSTILE = Path(__file__).with_name("hostile_peer.py")
+
+
+@contextmanager
+def _hostile_peer(swarm: str, seconds: float = 300.0):
+    """A hostile Zenoh peer on loopback (hostile_peer.py) publishing bad messages; its endpoint."""
+    port = free_ports(1)
+    proc = subprocess.Popen(
+        [sys.executable, str(HOSTILE), swarm, str(port), str(seconds)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        yield f"tcp/127.0.0.1:{port}"
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+#: What the hostile peer sends, by the reason each is dropped.
+HOSTILE_REASONS = {
+    "wrong shape",
+    "not JSON",
+    "unknown key",
+    "not the schema",
+    "spoofed id",
+    "not finite",
+    "out of range",
+}
+
+
+@pytest.mark.heavy
+def test_a_hostile_peer_in_a_lockstep_run_changes_nothing_and_is_counted(tmp_path, capsys, monkeypatch):
+    """Bad messages on every agent's key (a 2-component position once killed four of five agents,
+    non-JSON and unknown ids printed thousands of traceback lines): each is dropped and counted,
+    the five processes fly the simulator's trajectory, and the JSON says what was dropped, once."""
+    from swarmfield.cli import main
+    from swarmfield.metrics.summary import split_per_agent, summary
+
+    monkeypatch.chdir(tmp_path)
+    sets = ["controller.sample_period=0.01", "duration=1"]
+    with _hostile_peer("case1") as endpoint:
+        code = main(["agents", "case1", "--lockstep", "--json", "--connect", endpoint,
+                     *(a for s in sets for a in ("--set", s))])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0 and "Traceback" not in err and "callback error" not in err, err
+    got = json.loads(out)
+    dropped = got.pop("dropped")
+    assert set(dropped["by_reason"]) == HOSTILE_REASONS, dropped
+    assert set(dropped["by_receiver"]) == {f"agent {i}" for i in range(5)} | {"observer"}
+    assert dropped["total"] == sum(dropped["by_reason"].values()) == sum(dropped["by_receiver"].values())
+    ref = split_per_agent(summary(simulate(load_scenario("case1", sets))))[0]
+    assert got.keys() == ref.keys()
+    for key, value in ref.items():
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+        else:
+            assert got[key] == value, key
+
+
+@pytest.mark.heavy
+def test_an_agent_that_dies_free_running_is_lost_to_its_neighbours_and_fails_the_command(tmp_path, capsys, monkeypatch):
+    """Agent 2's process is killed from outside (not a --kill drill) 0.2 s into a free-running flight
+    with a hostile peer on the network: the four others report it lost, the dropped messages are one
+    line of the output, and the command exits 1 with one line naming agent 2."""
+    import swarmfield.fleet.orchestrate as orchestrate
+    from swarmfield.cli import main
+    from swarmfield.fleet import wire
+
+    procs: list[subprocess.Popen] = []
+    real_popen, real_decode = subprocess.Popen, wire.decode_record
+
+    def popen(*args, **kwargs):
+        procs.append(real_popen(*args, **kwargs))
+        return procs[-1]
+
+    def decode(*args, **kwargs):
+        got = real_decode(*args, **kwargs)
+        if got.problem is None and got.agent == 2 and got.msg["k"] >= 10 and procs[2].poll() is None:
+            procs[2].kill()  # as the system's OOM killer or a crash would
+        return got
+
+    monkeypatch.chdir(tmp_path)
+    with _hostile_peer("case1") as endpoint:
+        monkeypatch.setattr(orchestrate.subprocess, "Popen", popen)
+        monkeypatch.setattr(wire, "decode_record", decode)
+        # 2 s of silence is lost: well before the end of the 4 s flight (a live agent stalled that long
+        # on a loaded machine is lost too, and this test does not mind)
+        code = main(["agents", "case1", "--timeout", "2", "--connect", endpoint,
+                     "--set", "controller.sample_period=0.02", "--set", "duration=4"])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("swarmfield: error:") and "agent 2 (exit code -9" in lines[0], err
+    for i in (0, 1, 3, 4):
+        assert re.search(rf"agent {i}: neighbour lost 2 at t = ", out), out
+    print(out)
+    assert len([ln for ln in out.splitlines() if ln.startswith("dropped ")]) == 1, out

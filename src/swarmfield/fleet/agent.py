@@ -55,6 +55,9 @@ class Agent:
         arrays = build_swarm(self.scn)
         self.n = arrays.n
         self.controller = Controller(self.scn, arrays.positions, arrays.velocities)
+        # the kernels loaded now, on a controller of its own (a command advances the targets): a first
+        # tick that loaded them would leave this process silent for seconds, and lose its neighbours
+        Controller(self.scn, arrays.positions, arrays.velocities).command(arrays.positions, arrays.velocities, 0.0)
         self.scn = self.controller.scenario  # sampled
         self.period = self.controller.period
         self.hold = int(round(self.period / self.scn.dt))
@@ -74,12 +77,18 @@ class Agent:
         self.go = False  # the observer's start
         self.received = np.zeros(self.n, dtype=np.int64)
         self.ages: list[float] = []
+        self.ticks = -(-self.steps // self.hold) + 1  # the ticks 0 .. ticks - 1 a message may carry
+        self.dropped: dict[str, int] = {}  # reason -> count: messages not the schema (wire.decode_state)
 
     def _on_state(self, sample) -> None:
-        j = wire.agent_of(sample.key_expr)
+        got = wire.decode_state(sample.key_expr, sample.payload, self.swarm, self.n, self.ticks)
+        if got.problem:  # counted and dropped: a callback that raised would only print a traceback
+            with self.lock:
+                self.dropped[got.problem] = self.dropped.get(got.problem, 0) + 1
+            return
+        j, msg = got.agent, got.msg
         if j == self.i:
             return
-        msg = wire.loads(sample.payload)
         with self.lock:
             self.heard[j] = time.time()
             self.ready.add(j)
@@ -100,7 +109,8 @@ class Agent:
             self.lock.notify_all()
 
     def _publish_state(self, k: int, t: float) -> None:
-        msg = {"k": k, "t": t, "x": self.y[0, 0, 0].tolist(), "v": self.y[1, 0, 0].tolist(), "sent": time.time()}
+        x, v = self.y[0, 0, 0].tolist(), self.y[1, 0, 0].tolist()
+        msg = {"id": self.i, "k": k, "t": t, "x": x, "v": v, "sent": time.time()}
         self.pub_state.put(wire.dumps(msg))
 
     def _view(self, k: int, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -115,13 +125,16 @@ class Agent:
         for j in range(self.n):
             if j == self.i:
                 continue
-            if j in got and j not in self.lost:
+            # free running keeps the latest state of each neighbour, however old: silence for the
+            # timeout is what loses it, whether or not a state was ever heard
+            silent = j not in got if self.lockstep else now - self.heard[j] > self.timeout
+            if j not in self.lost and silent:
+                self.lost[j] = t
+                self.events.append({"t": t, "agent": self.i, "event": "neighbour lost", "neighbour": j})
+            elif j in got and j not in self.lost:
                 x[j], v[j] = got[j]["x"], got[j]["v"]
                 if not self.lockstep:
                     self.ages.append(now - got[j]["sent"])
-            elif j not in self.lost and (self.lockstep or now - self.heard[j] > self.timeout):
-                self.lost[j] = t
-                self.events.append({"t": t, "agent": self.i, "event": "neighbour lost", "neighbour": j})
             if j in self.lost:
                 v[j] = 0.0
         self.x_seen, self.v_seen = x, v
@@ -178,11 +191,11 @@ class Agent:
             a = self.controller.command(x, v, t)[self.i]
             if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
                 me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
-                records[k] = {"k": k, "x": me[0], "v": me[1], "a": a.tolist()}
+                records[k] = {"id": self.i, "k": k, "x": me[0], "v": me[1], "a": a.tolist()}
                 pub_record.put(wire.dumps(records[k]))
                 break
             xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
-            records[k] = {"k": k, "x": xs, "v": vs, "a": a.tolist()}
+            records[k] = {"id": self.i, "k": k, "x": xs, "v": vs, "a": a.tolist()}
             pub_record.put(wire.dumps(records[k]))
         summary = {
             "agent": self.i,
@@ -190,6 +203,7 @@ class Agent:
             "received": self.received.tolist(),
             "ticks": ticks + 1,
             "ages": self.ages,
+            "dropped": dict(self.dropped),
         }
         pub_done.put(wire.dumps(summary))
         if self.summary_path is not None:
@@ -209,14 +223,14 @@ class Agent:
         while time.monotonic() < deadline:
             with self.lock:
                 heard = len(self.ready)
-            self.pub_state.put(wire.dumps({"k": -1, "heard": heard, "sent": time.time()}))
+            self.pub_state.put(wire.dumps({"id": self.i, "k": -1, "heard": heard, "sent": time.time()}))
             with self.lock:
                 if len(self.ready) >= self.n - 1 and len(self.met) >= self.n - 1 and self.go:
                     break
                 self.lock.wait(0.05)
         else:
             raise RuntimeError(f"agent {self.i}: did not hear from every other agent within {MEET_WITHIN:g} s")
-        self.pub_state.put(wire.dumps({"k": -1, "heard": self.n - 1, "sent": time.time()}))
+        self.pub_state.put(wire.dumps({"id": self.i, "k": -1, "heard": self.n - 1, "sent": time.time()}))
         self.heard[:] = time.time()
 
 

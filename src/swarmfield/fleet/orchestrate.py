@@ -12,7 +12,12 @@ used and the states that never came, as the ``sensing`` section would model them
 (``latency`` in control periods, ``loss`` a probability).
 
 A killed agent (``kill``: {agent: t}, or a process that dies) stops where it was: the record
-keeps its last state, at rest, from then on, which is also how its neighbours sense it.
+keeps its last state, at rest, from then on, which is also how its neighbours sense it. A process
+that dies of itself (not a drill) is named in :attr:`FleetRun.died`, with its exit code and the last
+line it wrote on stderr, and the command exits non-zero for it.
+
+Every message the observer and the agents receive is decoded by :mod:`swarmfield.fleet.wire`,
+which drops what is not the schema; :attr:`FleetRun.dropped` counts them by reason and by receiver.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +36,7 @@ import numpy as np
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.budget import step_count
 from swarmfield.engine.stepper import Controller, Replay, sampled
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import ScenarioError, SwarmfieldError, one_line
 from swarmfield.fleet import wire
 from swarmfield.fleet.agent import PORT_TAKEN
 from swarmfield.ports import free_ports
@@ -39,13 +44,17 @@ from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import scenario_to_yaml
 
-__all__ = ["FleetRun", "run_agents", "TRANSPORTS", "LAUNCH_TRIES"]
+__all__ = ["FleetRun", "FleetError", "run_agents", "TRANSPORTS", "LAUNCH_TRIES"]
 
 #: The transports ``swarmfield agents`` knows.
 TRANSPORTS = ("zenoh",)
 
 #: How many times the agents are started on fresh ports when one of theirs was taken meanwhile.
 LAUNCH_TRIES = 4
+
+
+class FleetError(SwarmfieldError):
+    """The agents could not fly: one failed to start, or not every one finished in time (one line)."""
 
 
 class _PortTaken(Exception):
@@ -60,6 +69,20 @@ class FleetRun:
     agents: list[dict]
     killed: dict[int, float]
     measured: dict | None
+    #: the agents whose process died of itself: {agent: {"t": s, "code": exit code, "said": last stderr line}}
+    died: dict[int, dict] = field(default_factory=dict)
+    #: messages dropped as not the schema: {"total", "by_reason": {reason: count}, "by_receiver": {who: count}}
+    dropped: dict = field(default_factory=dict)
+
+    def died_line(self) -> str | None:
+        """One line naming every agent whose process died of itself, or None."""
+        if not self.died:
+            return None
+        parts = []
+        for j, d in sorted(self.died.items()):
+            said = f": {d['said']}" if d.get("said") else ""
+            parts.append(f"agent {j} (exit code {d['code']}, at t = {d['t']:.3f} s{said})")
+        return "agents: the process of " + "; ".join(parts) + " died; its neighbours flew on without it"
 
 
 def _check(scn: Scenario) -> None:
@@ -101,7 +124,9 @@ def run_agents(
         for attempt in range(LAUNCH_TRIES):
             base = free_ports(n + 1, host) if base_port is None else base_port
             try:
-                records, done, killed = _fly(scn, path, swarm, lockstep, host, base, connect, timeout, kill, wall_limit)
+                records, done, killed, died, seen = _fly(
+                    scn, path, swarm, lockstep, host, base, connect, timeout, kill, wall_limit
+                )
                 break
             except _PortTaken as exc:
                 if base_port is not None:
@@ -109,19 +134,48 @@ def run_agents(
                         "--port", f"{exc} (agent i listens on PORT+i, the observer on PORT+N)"
                     ) from None
                 if attempt == LAUNCH_TRIES - 1:
-                    raise RuntimeError(f"agents: {exc}, on {LAUNCH_TRIES} draws of free ports") from None
+                    raise FleetError(f"agents: {exc}, on {LAUNCH_TRIES} draws of free ports") from None
     steps = step_count(scn.duration, scn.dt)
     hold = int(round(scn.controller.sample_period / scn.dt))
     result = _replay(scn, arrays.positions, arrays.velocities, records, steps, hold)
     agents = [done[i] for i in sorted(done)]
-    return FleetRun(result, agents, killed, None if lockstep else _measured(agents, killed, n, scn))
+    stopped = {**killed, **{j: d["t"] for j, d in died.items()}}
+    measured = None if lockstep else _measured(agents, stopped, n, scn)
+    return FleetRun(result, agents, killed, measured, died, _dropped(agents, seen))
+
+
+def _dropped(agents: list[dict], observer: dict[str, int]) -> dict:
+    """The messages dropped, summed over the receivers: each agent that finished, and the observer."""
+    by_receiver: dict[str, int] = {}
+    by_reason: dict[str, int] = {}
+    for who, counts in [*((f"agent {a['agent']}", a.get("dropped", {})) for a in agents), ("observer", observer)]:
+        if sum(counts.values()):
+            by_receiver[who] = sum(counts.values())
+        for reason, count in counts.items():
+            by_reason[reason] = by_reason.get(reason, 0) + count
+    if not by_receiver:
+        return {}
+    return {"total": sum(by_receiver.values()), "by_reason": by_reason, "by_receiver": by_receiver}
+
+
+def _last_line(path: Path) -> str:
+    """The last non-empty line a process wrote on stderr (its exception, where it raised), as one line."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4096))
+            lines = [ln.strip() for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return one_line(lines[-1], 200) if lines else ""
 
 
 def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, connect, timeout: float, kill, wall_limit):
-    """One launch of the agents on ports ``base ..``: their records, summaries and the killed.
+    """One launch of the agents on ports ``base ..``: their records, summaries, the killed, the
+    died and the observer's dropped messages.
 
     Raises :class:`_PortTaken` when the observer's or an agent's port was in use, and
-    ``RuntimeError`` when an agent dies before the swarm has met (nothing flew: waiting on the
+    :class:`FleetError` when an agent dies before the swarm has met (nothing flew: waiting on the
     others would only run out their meeting time).
     """
     import zenoh
@@ -130,21 +184,32 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
     endpoints = [f"tcp/{host}:{base + i}" for i in range(n)]
     observer_endpoint = f"tcp/{host}:{base + n}"
     hold = int(round(scn.controller.sample_period / scn.dt))
+    ticks = -(-step_count(scn.duration, scn.dt) // hold) + 1
     records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}
     done: dict[int, dict] = {}  # the summaries, from the files of the agents that finished
     ready: dict[int, int] = {}
+    seen: dict[str, int] = {}  # reason -> count: the messages this observer dropped
     lock = threading.Condition()
 
-    def on_state(sample):
-        msg = wire.loads(sample.payload)
+    def drop(problem: str) -> None:
         with lock:
-            ready[wire.agent_of(sample.key_expr)] = msg.get("heard", n - 1) if msg["k"] < 0 else n - 1
+            seen[problem] = seen.get(problem, 0) + 1
+
+    def on_state(sample):
+        got = wire.decode_state(sample.key_expr, sample.payload, swarm, n, ticks)
+        if got.problem:
+            return drop(got.problem)
+        msg = got.msg
+        with lock:
+            ready[got.agent] = msg["heard"] if msg["k"] < 0 else n - 1
             lock.notify_all()
 
     def on_record(sample):
-        msg = wire.loads(sample.payload)
+        got = wire.decode_record(sample.key_expr, sample.payload, swarm, n, ticks, hold)
+        if got.problem:
+            return drop(got.problem)
         with lock:
-            records[wire.agent_of(sample.key_expr)][msg["k"]] = msg
+            records[got.agent][got.msg["k"]] = got.msg
             lock.notify_all()
 
     try:
@@ -155,6 +220,8 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         raise
     procs: list[subprocess.Popen] = []
     killed: dict[int, float] = {}
+    died: dict[int, dict] = {}
+    errs = [path.parent / f"agent-{i}.err" for i in range(n)]
     met = False
     try:
         session.declare_subscriber(wire.all_states(swarm), on_state)
@@ -170,7 +237,11 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 "connect": [observer_endpoint, *connect],
                 "summary": str(path.parent / f"agent-{i}.json"),
             }
-            procs.append(subprocess.Popen([sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]))
+            # stderr to a file: a process that dies is named in one line with its last words, and
+            # what a library it loads logs does not interleave with the command's output
+            with open(errs[i], "wb") as err:
+                cmd = [sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]
+                procs.append(subprocess.Popen(cmd, stderr=err))
         go = session.declare_publisher(wire.go_key(swarm))
         deadline = time.monotonic() + wall_limit
         with lock:
@@ -197,11 +268,16 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                             other.kill()
                         if code == PORT_TAKEN:
                             raise _PortTaken(f"agent {j}'s {endpoints[j]} is in use")
-                        raise RuntimeError(f"agents: agent {j} exited with code {code} before the swarm met")
+                        said = _last_line(errs[j])
+                        raise FleetError(
+                            f"agents: agent {j} exited with code {code} before the swarm met"
+                            + (f": {said}" if said else "")
+                        )
                     killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
+                    died[j] = {"t": killed[j], "code": code, "said": _last_line(errs[j])}
                 lock.wait(0.02)
         if len(done) + len(killed) < n:
-            raise RuntimeError(f"agents: not every agent finished within {wall_limit:g} s")
+            raise FleetError(f"agents: not every agent finished within {wall_limit:g} s")
     finally:
         for proc in procs:
             try:
@@ -209,7 +285,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
             except subprocess.TimeoutExpired:
                 proc.kill()
         session.close()
-    return records, done, killed
+    return records, done, {j: t for j, t in killed.items() if j not in died}, died, seen
 
 
 def _read_summary(path: Path, j: int, records: dict, done: dict) -> None:
@@ -217,7 +293,7 @@ def _read_summary(path: Path, j: int, records: dict, done: dict) -> None:
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError):
-        raise RuntimeError(f"agents: agent {j} exited without its summary ({path.name})") from None
+        raise FleetError(f"agents: agent {j} exited without its summary ({path.name})") from None
     for rec in data.pop("records"):
         records[j][rec["k"]] = rec
     done[j] = data

@@ -3,15 +3,23 @@
 Keys (``<swarm>`` the scenario's name unless given):
 
 - ``swarmfield/<swarm>/agent/<id>/state``: an agent's state at a control tick, what its
-  neighbours sense: ``{"k": tick, "t": s, "x": [3], "v": [3], "sent": wall-clock s}``
-  (tick -1: a ready beacon before the first tick);
+  neighbours sense: ``{"id": id, "k": tick, "t": s, "x": [3], "v": [3], "sent": wall-clock s}``
+  (tick -1: a ready beacon before the first tick, ``{"id", "k": -1, "heard": count, "sent"}``);
 - ``swarmfield/<swarm>/agent/<id>/record``: the samples of its last period for the observer
-  (the ``agents`` command), not for its neighbours: ``{"k", "x": [H][3], "v": [H][3], "a": [3]}``;
+  (the ``agents`` command), not for its neighbours: ``{"id", "k", "x": [H][3], "v": [H][3], "a": [3]}``;
 - ``swarmfield/<swarm>/agent/<id>/done``: its summary when it stops (events, measured ages and losses);
 - ``swarmfield/<swarm>/go``: the observer's start, once every agent has heard every other.
 
 Payloads are JSON: Python writes a float so that it reads back to the same double, so a state
 crosses the wire exactly (the lockstep run equals the simulator's bit for bit).
+
+Every message received goes through :func:`decode_state` or :func:`decode_record`, which never
+raise: a message that is not the schema (not JSON, a missing or extra field, a wrong type or shape,
+a value that is not finite or out of range, a key that names no agent of the swarm, or a payload
+whose ``id`` is not the key's) is answered with the reason it is dropped, which the receiver counts
+(:data:`DROP_REASONS`). The key's id and the payload's id must agree, so that a message cannot say
+it is one agent while published as another; what that does not protect against is said in
+docs/agents.md ("Trust").
 
 Sessions are Zenoh peers with multicast scouting off: each agent listens on
 ``tcp/<host>:<port + id>`` and connects to every other agent's endpoint, plus any ``connect``
@@ -21,7 +29,9 @@ endpoints given (a Zenoh router for several machines, docs/agents.md).
 from __future__ import annotations
 
 import json
+import math
 import re
+from dataclasses import dataclass
 
 from swarmfield.errors import ScenarioError
 
@@ -38,6 +48,12 @@ __all__ = [
     "check_endpoint",
     "dumps",
     "loads",
+    "decode_state",
+    "decode_record",
+    "Decoded",
+    "DROP_REASONS",
+    "BOUND",
+    "MAX_STATE_BYTES",
 ]
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})(\?[^#]*)?(#.*)?$")
@@ -103,3 +119,177 @@ def dumps(obj) -> bytes:
 
 def loads(payload) -> dict:
     return json.loads(payload.to_bytes() if hasattr(payload, "to_bytes") else payload)
+
+
+#: Why a received message is dropped: the keys of the counts an agent and the observer report.
+DROP_REASONS = (
+    "unknown key",  # not an agent of this swarm (an id out of range, or not a canonical number)
+    "too large",
+    "not JSON",
+    "not the schema",  # not an object, a missing or an extra field, a wrong type
+    "wrong shape",  # a vector that is not 3 numbers, a record whose lengths do not agree
+    "not finite",
+    "out of range",  # a coordinate beyond BOUND, a tick outside the flight
+    "spoofed id",  # the payload's id is not the key's
+)
+
+#: The largest magnitude of a coordinate, velocity or command component a message may carry (m,
+#: m/s, m/s^2): beyond it a squared distance could overflow, and no flight is that large.
+BOUND = 1e9
+
+#: The largest state payload (a state is about 200 bytes).
+MAX_STATE_BYTES = 4096
+
+_ID = re.compile(r"(0|[1-9][0-9]{0,8})")
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """A received message: the agent it is from and its fields, or why it is dropped (``problem``)."""
+
+    agent: int | None = None
+    msg: dict | None = None
+    problem: str | None = None
+
+
+def _agent_in(key, swarm: str, kind: str, n: int) -> int | None:
+    """The agent id in ``swarmfield/<swarm>/agent/<id>/<kind>``, or None: not such a key, or no agent 0..n-1."""
+    key = str(key)
+    head, tail = f"swarmfield/{swarm}/agent/", f"/{kind}"
+    if not (key.startswith(head) and key.endswith(tail)) or len(key) <= len(head) + len(tail):
+        return None
+    m = _ID.fullmatch(key[len(head) : -len(tail)])
+    if m is None or int(m.group(1)) >= n:
+        return None
+    return int(m.group(1))
+
+
+def _bytes(payload) -> bytes | None:
+    try:
+        data = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
+        return data.encode() if isinstance(data, str) else bytes(data)
+    except (TypeError, ValueError, UnicodeError):
+        return None
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not a number of this schema")
+
+
+def _parse(data: bytes):
+    """The JSON value, or None where it does not parse (NaN and Infinity are not JSON)."""
+    try:
+        return json.loads(data, parse_constant=_refuse_constant)
+    except (ValueError, RecursionError, UnicodeError):  # deep nesting is a RecursionError
+        return None
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number_problem(value, bound: float = BOUND) -> str | None:
+    """None for a finite number within ``bound``, else the reason it is not one."""
+    if not _is_number(value):
+        return "not the schema"
+    try:
+        f = float(value)
+    except OverflowError:  # an integer literal beyond a double
+        return "out of range"
+    if not math.isfinite(f):
+        return "not finite"
+    return None if abs(f) <= bound else "out of range"
+
+
+def _vector_problem(value) -> str | None:
+    if not isinstance(value, list):
+        return "not the schema"
+    if len(value) != 3:
+        return "wrong shape"
+    for c in value:
+        if isinstance(c, list):
+            return "wrong shape"
+        problem = _number_problem(c)
+        if problem:
+            return problem
+    return None
+
+
+def _envelope(key, payload, swarm: str, kind: str, n: int, limit: int) -> Decoded:
+    """The checks common to every kind: the key, the size, JSON, an object whose ``id`` is the key's."""
+    agent = _agent_in(key, swarm, kind, n)
+    if agent is None:
+        return Decoded(problem="unknown key")
+    data = _bytes(payload)
+    if data is None:
+        return Decoded(agent, problem="not JSON")
+    if len(data) > limit:
+        return Decoded(agent, problem="too large")
+    msg = _parse(data)
+    if msg is None:
+        return Decoded(agent, problem="not JSON")
+    if not isinstance(msg, dict) or "id" not in msg or not _is_int(msg["id"]):
+        return Decoded(agent, problem="not the schema")
+    if msg["id"] != agent:
+        return Decoded(agent, problem="spoofed id")
+    return Decoded(agent, msg)
+
+
+def decode_state(key, payload, swarm: str, n: int, ticks: int) -> Decoded:
+    """A state or ready beacon on ``key`` from an agent of ``swarm`` (``n`` agents, ticks 0..ticks - 1).
+
+    Never raises: a message that is not the schema comes back with ``problem`` set (one of
+    :data:`DROP_REASONS`) and is to be counted and dropped.
+    """
+    got = _envelope(key, payload, swarm, "state", n, MAX_STATE_BYTES)
+    if got.problem:
+        return got
+    msg = got.msg
+    k = msg.get("k")
+    if not _is_int(k):
+        return Decoded(got.agent, problem="not the schema")
+    fields = ("id", "k", "heard", "sent") if k == -1 else ("id", "k", "t", "x", "v", "sent")
+    if set(msg) != set(fields):
+        return Decoded(got.agent, problem="not the schema")
+    if not -1 <= k < ticks:
+        return Decoded(got.agent, problem="out of range")
+    if k == -1:
+        if not _is_int(msg["heard"]):
+            return Decoded(got.agent, problem="not the schema")
+        if not 0 <= msg["heard"] < n:
+            return Decoded(got.agent, problem="out of range")
+        problems = [_number_problem(msg["sent"], math.inf)]  # a wall-clock time, s since 1970
+    else:
+        problems = [_number_problem(msg["t"]), _number_problem(msg["sent"], math.inf)]
+        problems += [_vector_problem(msg["x"]), _vector_problem(msg["v"])]
+    problem = next((p for p in problems if p), None)
+    return Decoded(got.agent, problem=problem) if problem else got
+
+
+def decode_record(key, payload, swarm: str, n: int, ticks: int, hold: int) -> Decoded:
+    """A record on ``key``: ``1 .. hold`` samples of positions and velocities and the command held.
+
+    Never raises, as :func:`decode_state`.
+    """
+    got = _envelope(key, payload, swarm, "record", n, 256 + 256 * hold)
+    if got.problem:
+        return got
+    msg = got.msg
+    if set(msg) != {"id", "k", "x", "v", "a"} or not _is_int(msg["k"]):
+        return Decoded(got.agent, problem="not the schema")
+    if not 0 <= msg["k"] < ticks:
+        return Decoded(got.agent, problem="out of range")
+    xs, vs = msg["x"], msg["v"]
+    if not isinstance(xs, list) or not isinstance(vs, list):
+        return Decoded(got.agent, problem="not the schema")
+    if not 1 <= len(xs) <= hold or len(vs) != len(xs):
+        return Decoded(got.agent, problem="wrong shape")
+    for vector in [*xs, *vs, msg["a"]]:
+        problem = _vector_problem(vector)
+        if problem:
+            return Decoded(got.agent, problem=problem)
+    return got

@@ -1,0 +1,122 @@
+"""The agents' message decoder: each kind of bad message is dropped with its reason, never raised."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from swarmfield.fleet import wire
+
+SWARM, N, TICKS, HOLD = "case1", 5, 201, 4
+KEY = wire.state_key(SWARM, 1)
+
+
+def _state(**change) -> dict:
+    msg = {"id": 1, "k": 3, "t": 0.03, "x": [1.0, 2.0, 0.5], "v": [0.0, -1.0, 0.25], "sent": 1.7e9}
+    msg.update(change)
+    return {key: value for key, value in msg.items() if value is not ...}
+
+
+def _decode(msg, key=KEY) -> wire.Decoded:
+    payload = msg if isinstance(msg, bytes) else json.dumps(msg).encode()
+    return wire.decode_state(key, payload, SWARM, N, TICKS)
+
+
+def test_a_well_formed_state_and_beacon_decode_as_sent():
+    got = _decode(_state())
+    assert got.problem is None and got.agent == 1 and got.msg == _state()
+    beacon = {"id": 1, "k": -1, "heard": 4, "sent": 1.7e9}
+    assert _decode(beacon).msg == beacon
+
+
+@pytest.mark.parametrize(
+    "msg, problem",
+    [
+        (_state(x=[1.0, 2.0]), "wrong shape"),  # the 2-component position that killed four agents
+        (_state(v=[0.0, 0.0, 0.0, 0.0]), "wrong shape"),
+        (_state(x=[[1.0], 2.0, 3.0]), "wrong shape"),
+        (_state(x="here"), "not the schema"),
+        (_state(x=[1.0, "2", 3.0]), "not the schema"),
+        (_state(x=[True, 0.0, 0.0]), "not the schema"),
+        (_state(x=...), "not the schema"),  # a missing field
+        (_state(sent=...), "not the schema"),
+        (_state(extra=1), "not the schema"),
+        (_state(k=2.0), "not the schema"),
+        (_state(k=True), "not the schema"),
+        (_state(id="1"), "not the schema"),
+        (_state(id=...), "not the schema"),
+        ([1, 2, 3], "not the schema"),
+        ("a string", "not the schema"),
+        (_state(id=2), "spoofed id"),  # published on agent 1's key, saying it is agent 2
+        (_state(x=[1e400, 0.0, 0.0]), "not JSON"),  # json.dumps writes Infinity, Python's token
+        (_state(v=[float("nan"), 0.0, 0.0]), "not JSON"),
+        (b'{"id":1,"k":3,"t":0,"x":[1e999,0,0],"v":[0,0,0],"sent":0}', "not finite"),
+        (_state(x=[3e38, 0.0, 0.0]), "out of range"),
+        (_state(x=[10**400, 0.0, 0.0]), "out of range"),  # an integer beyond a double
+        (_state(k=TICKS), "out of range"),
+        (_state(k=-2), "out of range"),
+        ({"id": 1, "k": -1, "heard": 5, "sent": 0.0}, "out of range"),
+        ({"id": 1, "k": -1, "heard": 4, "sent": 0.0, "x": [0, 0, 0]}, "not the schema"),
+        (b"\xff\xfe not json", "not JSON"),
+        (b"", "not JSON"),
+        (b'{"id": 1, "k": NaN}', "not JSON"),  # NaN, Infinity: Python's tokens, not JSON
+        (b"[" * 100_000 + b"]" * 100_000, "too large"),
+        (b"[" * 2000 + b"]" * 2000, "not JSON"),  # nested beyond the parser's recursion
+    ],
+)
+def test_a_bad_state_is_dropped_with_its_reason(msg, problem):
+    got = _decode(msg)
+    assert got.problem == problem and got.msg is None
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        wire.state_key(SWARM, 5),  # no agent 5 in a swarm of five
+        wire.state_key(SWARM, -1),
+        f"swarmfield/{SWARM}/agent/01/state",  # not canonical: would alias agent 1
+        f"swarmfield/{SWARM}/agent/ 1/state",
+        f"swarmfield/{SWARM}/agent/1e0/state",
+        f"swarmfield/{SWARM}/agent//state",
+        f"swarmfield/{SWARM}/agent/1/record",
+        wire.state_key("another", 1),
+        "swarmfield",
+        "",
+    ],
+)
+def test_a_key_that_names_no_agent_of_the_swarm_is_dropped(key):
+    assert _decode(_state(), key=key).problem == "unknown key"
+
+
+def test_records_are_checked_for_their_lengths_and_values():
+    key = wire.record_key(SWARM, 2)
+    good = {"id": 2, "k": 0, "x": [[0.0, 0.0, 0.0]] * HOLD, "v": [[1.0, 0.0, 0.0]] * HOLD, "a": [0.0, 0.0, 0.0]}
+
+    def decode(**change):
+        return wire.decode_record(key, json.dumps({**good, **change}).encode(), SWARM, N, TICKS, HOLD)
+
+    assert decode().problem is None and decode().agent == 2
+    assert decode(x=good["x"][:-1]).problem == "wrong shape"  # x and v of different lengths
+    assert decode(x=[[0.0, 0.0, 0.0]] * (HOLD + 1), v=[[0.0, 0.0, 0.0]] * (HOLD + 1)).problem == "wrong shape"
+    assert decode(x=[], v=[]).problem == "wrong shape"
+    assert decode(a=[0.0, 0.0]).problem == "wrong shape"
+    assert decode(x=[[0.0, 1e308 * 10, 0.0]] * HOLD).problem == "not JSON"  # Infinity
+    inf = json.dumps({**good, "a": [0.0, 0.0, 0.0]}).replace('"a": [0.0', '"a": [1e999')
+    assert wire.decode_record(key, inf.encode(), SWARM, N, TICKS, HOLD).problem == "not finite"
+    assert decode(id=3).problem == "spoofed id"
+    assert decode(k=TICKS).problem == "out of range"
+
+
+def test_a_zenoh_payload_is_read_through_its_bytes():
+    class Payload:
+        def to_bytes(self):
+            return json.dumps(_state()).encode()
+
+    class Broken:
+        def to_bytes(self):
+            raise TypeError("not bytes")
+
+    assert wire.decode_state(KEY, Payload(), SWARM, N, TICKS).problem is None
+    assert wire.decode_state(KEY, Broken(), SWARM, N, TICKS).problem == "not JSON"
+    assert wire.decode_state(KEY, object(), SWARM, N, TICKS).problem == "not JSON"
