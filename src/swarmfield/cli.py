@@ -20,6 +20,7 @@ import numpy as np
 import typer
 
 from swarmfield.errors import ScenarioError, SwarmfieldError, SwarmfieldWarning, one_line
+from swarmfield.extras import missing_extra
 from swarmfield.runtime import clear_stop, request_stop
 
 
@@ -828,7 +829,7 @@ def agents(
         d = fleet.dropped
         reasons = ", ".join(f"{reason}: {count}" for reason, count in sorted(d["by_reason"].items()))
         con.print(f"dropped {d['total']} messages that were not the schema ({reasons}), "
-                  f"counted by {', '.join(d['by_receiver'])}", markup=False)  # fmt: skip
+                  f"counted by {', '.join(d['by_receiver'])}", markup=False, soft_wrap=True)  # fmt: skip
     return _agents_exit(fleet)
 
 
@@ -1087,6 +1088,13 @@ def main(argv: list[str] | None = None) -> int:
         return 128 + getattr(exc, "signum", signal.SIGINT)
     except SwarmfieldError as exc:
         print(f"swarmfield: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # an optional extra's package, wherever a command imports it
+        names = {c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands}
+        missing = missing_extra(exc, next((a for a in args if a in names), None))
+        if missing is None:
+            raise
+        print(f"swarmfield: error: {missing}", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - usage errors of the CLI layer
         # typer's usage errors (missing argument, unknown option, bad value)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from importlib import import_module
 
+from swarmfield.extras import missing_extra
+
 __all__ = ["SwarmParallelEnv", "SwarmGymEnv", "SingleAgentEnv", "SwarmVectorEnv", "SwarmTask"]
 
 _WHERE = {
@@ -30,6 +32,7 @@ def __getattr__(name: str):
     try:
         return getattr(import_module(_WHERE[name]), name)
     except ModuleNotFoundError as err:
-        raise ModuleNotFoundError(
-            f"swarmfield.envs.{name} needs {err.name!r}: pip install 'swarmfield[rl]'", name=err.name
-        ) from None
+        missing = missing_extra(err, f"swarmfield.envs.{name}")
+        if missing is None:
+            raise
+        raise missing from None

@@ -37,6 +37,7 @@ from swarmfield.config.scenario import Scenario
 from swarmfield.engine.budget import step_count
 from swarmfield.engine.stepper import Controller, Replay, sampled
 from swarmfield.errors import ScenarioError, SwarmfieldError, one_line
+from swarmfield.extras import require
 from swarmfield.fleet import wire
 from swarmfield.fleet.agent import PORT_TAKEN
 from swarmfield.ports import free_ports
@@ -106,6 +107,7 @@ def run_agents(
     wall_limit: float = 600.0,
 ) -> FleetRun:
     """Fly ``scn`` as one process per agent (module docstring)."""
+    require("zenoh", "agents")  # before the kernels compile: a missing extra is said at once
     scn = sampled(scn)
     _check(scn)
     connect = tuple(wire.check_endpoint(e) for e in connect)

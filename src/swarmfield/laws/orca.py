@@ -5,7 +5,7 @@ avoidance", ISRR 2009; the RVO2 library) chooses, for every agent, the
 velocity nearest its preferred one inside the half-planes that keep each
 pair collision-free for ``time_horizon`` seconds, each agent taking half of
 the avoidance. We call RVO2's own implementation, as wrapped by ``pyrvo``
-(``pip install 'swarmfield[orca]'``), and map its velocity to an
+(the ``orca`` extra), and map its velocity to an
 acceleration:
 
     a_i = (v_i^ORCA - v_i) / tau,   then the bound u_max/m_i (Eq. 2.40).
@@ -39,6 +39,7 @@ from pydantic import Field
 
 from swarmfield.config.types import StrictModel
 from swarmfield.errors import ScenarioError
+from swarmfield.extras import install_hint
 from swarmfield.laws.base import Law
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
@@ -89,9 +90,7 @@ class ORCA(Law):
     def from_scenario(cls, scn, params: ORCAParams | None = None) -> ORCA:
         """Build from the scenario; fails with a clear message without ``pyrvo``."""
         if not available():
-            raise ScenarioError(
-                "controller.law", "orca needs the optional package pyrvo: pip install 'swarmfield[orca]'"
-            )
+            raise ScenarioError("controller.law", f"orca needs pyrvo, from the orca extra: {install_hint('orca')}")
         obstacles = np.array([o.position for o in scn.obstacles], dtype=np.float64).reshape(-1, 3)
         return cls(params=params or ORCAParams(), max_neighbours=scn.controller.neighbours or 10, obstacles=obstacles)
 

@@ -14,6 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from swarmfield.extras import require
 from swarmfield.laws.shapes import formation_plan
 from swarmfield.scenario.generators import build_swarm, target_array
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
@@ -153,13 +154,10 @@ class SimulationResult:
     def to_pandas(self):
         """The trajectory as a long-format ``pandas.DataFrame``: the columns of :meth:`to_arrow`.
 
-        Needs pandas (``pip install "swarmfield[frames]"``). The scenario, versions and seed are in
+        Needs pandas (the ``frames`` extra: ``pip install "swarmfield[frames]"``, in a clone ``".[frames]"``). The scenario, versions and seed are in
         ``df.attrs``.
         """
-        try:
-            import pandas  # noqa: F401  (optional: the frames extra; pyarrow converts to it)
-        except ImportError as exc:
-            raise ImportError('to_pandas needs pandas: pip install "swarmfield[frames]"') from exc
+        require("pandas", "SimulationResult.to_pandas")  # the frames extra; pyarrow converts to it
         df = self.to_arrow().to_pandas()
         df.attrs.update(self._attrs())
         return df
@@ -171,13 +169,10 @@ class SimulationResult:
         ``axis``. Every recorded field is a variable (vectors over ``(sample, agent, axis)``,
         flags and scalars over ``(sample, agent)``, ``target_index`` over ``sample``); the per-agent
         parameters are over ``agent``. ``attrs``: the scenario (YAML), versions (JSON), seed, dt
-        and k. Needs xarray (``pip install "swarmfield[frames]"``); a streamed run has no arrays
+        and k. Needs xarray (the ``frames`` extra); a streamed run has no arrays
         (read its file with :func:`read_result` first).
         """
-        try:
-            import xarray as xr  # optional: the frames extra
-        except ImportError as exc:
-            raise ImportError('to_xarray needs xarray: pip install "swarmfield[frames]"') from exc
+        xr = require("xarray", "SimulationResult.to_xarray")  # the frames extra
         if self.positions is None:
             raise ValueError("this result holds no arrays (it was streamed): read_result(its file) first")
         agents = np.arange(self.positions.shape[1]) if self.agents is None else np.asarray(self.agents)

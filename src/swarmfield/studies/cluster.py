@@ -16,6 +16,7 @@ import signal
 from collections.abc import Callable, Iterator
 
 from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.extras import install_hint
 from swarmfield.runtime import stop_requested
 
 __all__ = ["Executor", "open_executor", "default_workers", "stop_poll", "one_thread_in_a_worker"]
@@ -170,7 +171,7 @@ def open_executor(workers: int | None = None, scheduler: str | None = None, dash
     except ImportError:  # pragma: no cover - the studies extra is not installed
         raise ScenarioError(
             "--workers" if scheduler is None else "--scheduler",
-            "a Dask cluster needs the studies extra: pip install 'swarmfield[studies]' (or --workers 0 to run here)",
+            f"a Dask cluster needs the studies extra: {install_hint('studies')} (or --workers 0 to run here)",
         ) from None
     logging.getLogger("distributed").setLevel(logging.ERROR)
     if scheduler is not None:

@@ -27,6 +27,7 @@ import numpy as np
 
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
+from swarmfield.extras import install_hint
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import check_destination, staged_directory
@@ -129,7 +130,7 @@ def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lamb
         for law in laws:
             if law == "orca" and not available():
                 if scenario == scenarios[0]:
-                    skipped.append("orca: skipped, pyrvo is not installed (pip install 'swarmfield[orca]')")
+                    skipped.append(f"orca: skipped, pyrvo is not installed ({install_hint('orca')})")
                 progress.advance(len(safety))
                 continue
             for saf in safety:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.extras import require
 from swarmfield.metrics.summary import scalar_types
 from swarmfield.results.output import check_destination, staged_directory
 from swarmfield.scenario.load import load_scenario, scenario_data, scenario_to_yaml
@@ -294,10 +295,7 @@ def falsify(
     spec = plan.study.falsify
     if spec is None:
         raise ScenarioError("falsify", "the study has no falsify section")
-    try:
-        import cma  # noqa: F401
-    except ImportError:
-        raise ScenarioError("falsify", "needs the studies extra: pip install 'swarmfield[studies]'") from None
+    require("cma", "falsify")
     space = _space(plan)
     budget = budget or spec.budget
     if budget < 4:

@@ -13,16 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from swarmfield.errors import ScenarioError
+from swarmfield.extras import require
 from swarmfield.studies.spec import SIGNALS
 
 __all__ = ["parse_stl", "signals_of", "robustness"]
 
 
 def _spec(text: str, dt: float):
-    try:
-        import rtamt
-    except ImportError:
-        raise ScenarioError("falsify.stl", "needs rtamt: pip install 'swarmfield[studies]'") from None
+    rtamt = require("rtamt", "falsify.stl")
     spec = rtamt.StlDiscreteTimeOfflineSpecification()
     for name in SIGNALS:
         spec.declare_var(name, "float")

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.extras import require
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
@@ -179,10 +180,7 @@ def tune(
     spec = plan.study.tune
     if spec is None:
         raise ScenarioError("tune", "the study has no tune section (parameters, objective)")
-    try:
-        import optuna
-    except ImportError:
-        raise ScenarioError("tune", "needs the studies extra: pip install 'swarmfield[studies]'") from None
+    optuna = require("optuna", "tune")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     out = Path(out)
     prepare_folder(out, plan, force, kind="tune")

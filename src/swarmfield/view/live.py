@@ -1,6 +1,6 @@
 """The live 3-D view of ``run --view``: the run streamed to the rerun viewer as it simulates.
 
-Needs the ``view`` extra (``pip install 'swarmfield[view]'``, rerun-sdk). Logged on the
+Needs the ``view`` extra (rerun-sdk: ``pip install "swarmfield[view]"``, in a clone ``".[view]"``). Logged on the
 timeline ``sim_time`` (simulated seconds), at most :data:`RATE` times per simulated second
 and at the last sample:
 
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import ScenarioError
+from swarmfield.extras import require
 from swarmfield.view.frames import sample_ratio
 
 __all__ = ["LiveView", "RATE", "has_display"]
@@ -64,10 +65,7 @@ class LiveView:
     def open(cls, scn, save_to: str | Path | None = None, spawn: bool | None = None) -> LiveView:
         """Start the viewer (``spawn``; default: where there is a display) or save to ``save_to``
         (default ``<scenario name>.rrd``; a folder gets ``swarm.rrd`` in it)."""
-        try:
-            import rerun as rr
-        except ImportError:
-            raise ScenarioError("--view", "needs rerun-sdk: pip install 'swarmfield[view]'") from None
+        rr = require("rerun", "--view")  # rerun-sdk
         rec = rr.RecordingStream("swarmfield", recording_id=f"{scn.name}-seed{scn.seed}")
         if hasattr(rec, "send_recording_name"):  # the viewer's name for the recording (newer rerun)
             rec.send_recording_name(scn.name)
