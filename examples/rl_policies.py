@@ -4,7 +4,7 @@ Trains nothing: it shows the loop a learner would run and what the reward says. 
 residual on the thesis's law, so a zero residual flies the law (the trajectory of
 ``swarmfield run case1 --set controller.sample_period=0.01``) and a random residual disturbs it.
 
-    pip install "swarmfield[rl]"
+    pip install ".[rl]"              # in the clone's root; from a wheel: pip install "swarmfield[rl]"
     python examples/rl_policies.py [--duration SECONDS] [--seed N]
 """
 

@@ -1,6 +1,7 @@
-"""A hostile Zenoh peer for the agents' tests: ``python hostile_peer.py SWARM PORT SECONDS``.
+"""A hostile Zenoh peer for the agents' tests: ``python hostile_peer.py SWARM PORT SECONDS [ENDPOINT ...]``.
 
-It listens on ``tcp/127.0.0.1:PORT`` (the agents and the observer are given it with ``--connect``),
+It listens on ``tcp/127.0.0.1:PORT`` (the agents and the observer are given it with ``--connect``)
+and connects to the ENDPOINTs (the agents' own, to try its way in without being invited),
 says ``ready`` on stdout, then publishes every kind of bad message on the swarm's keys every 10 ms
 for SECONDS: a 2-component position, non-JSON bytes, an unknown agent, missing fields, an id that
 is not the key's, a non-finite coordinate, a non-canonical id and a malformed record.
@@ -41,11 +42,12 @@ def messages(swarm: str, k: int) -> list[tuple[str, bytes]]:
 
 
 def main() -> int:
-    swarm, port, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    swarm, port, seconds, endpoints = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4:]
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    config.insert_json5("connect/endpoints", json.dumps(endpoints))  # retried until they listen
     session = zenoh.open(config)
     print("ready", flush=True)
     end = time.monotonic() + seconds

@@ -150,11 +150,11 @@ HOSTILE = Path(__file__).with_name("hostile_peer.py")
 
 
 @contextmanager
-def _hostile_peer(swarm: str, seconds: float = 300.0):
+def _hostile_peer(swarm: str, seconds: float = 300.0, connect: tuple[str, ...] = ()):
     """A hostile Zenoh peer on loopback (hostile_peer.py) publishing bad messages; its endpoint."""
     port = free_ports(1)
     proc = subprocess.Popen(
-        [sys.executable, str(HOSTILE), swarm, str(port), str(seconds)], stdout=subprocess.PIPE, text=True
+        [sys.executable, str(HOSTILE), swarm, str(port), str(seconds), *connect], stdout=subprocess.PIPE, text=True
     )
     try:
         assert proc.stdout.readline().strip() == "ready"
@@ -243,3 +243,60 @@ def test_an_agent_that_dies_free_running_is_lost_to_its_neighbours_and_fails_the
         assert re.search(rf"agent {i}: neighbour lost 2 at t = ", out), out
     print(out)
     assert len([ln for ln in out.splitlines() if ln.startswith("dropped ")]) == 1, out
+
+
+def test_the_run_credentials_keep_out_strangers_and_bind_each_key_to_its_agent(tmp_path):
+    """The sessions' guard (wire.session_config with wire.guard_config): a peer without the run's
+    credentials cannot join; agent 1, with its own, is heard on its keys and not on agent 0's or the go key."""
+    import time
+
+    import zenoh
+
+    from swarmfield.fleet import wire
+
+    users = [wire.user_of(j) for j in range(3)] + [wire.user_of(None)]
+    passwords = {user: f"pw-{user}" for user in users}
+    dictionary = tmp_path / "users.txt"
+    dictionary.write_text("".join(f"{u}:{p}\n" for u, p in passwords.items()))
+    port = free_ports(1)
+    listen = [f"tcp/127.0.0.1:{port}"]
+    got: list[str] = []
+    agent0 = zenoh.open(wire.session_config(listen, [], wire.guard_config("s", 3, str(dictionary), passwords, 0)))
+    sessions = [agent0]
+    try:
+        agent0.declare_subscriber("swarmfield/s/**", lambda sample: got.append(str(sample.key_expr)))
+        agent1 = zenoh.open(wire.session_config([], listen, wire.guard_config("s", 3, str(dictionary), passwords, 1)))
+        stranger = zenoh.open(wire.session_config([], listen))
+        wrong = dict(wire.guard_config("s", 3, str(dictionary), passwords, 2), password="guessed")
+        guesser = zenoh.open(wire.session_config([], listen, wrong))
+        sessions += [agent1, stranger, guesser]
+        deadline = time.monotonic() + 20
+        while "swarmfield/s/agent/1/state" not in got and time.monotonic() < deadline:
+            agent1.put(wire.state_key("s", 1), b"own")
+            time.sleep(0.1)
+        for _ in range(10):
+            agent1.put(wire.state_key("s", 0), b"as agent 0")
+            agent1.put(wire.go_key("s"), b"go")
+            stranger.put(wire.state_key("s", 2), b"stranger")
+            guesser.put(wire.state_key("s", 2), b"guesser")
+            time.sleep(0.05)
+        time.sleep(0.5)
+    finally:
+        for session in sessions:
+            session.close()
+    assert set(got) == {"swarmfield/s/agent/1/state"}, got
+
+
+@pytest.mark.heavy
+def test_a_hostile_peer_that_connects_to_the_agents_is_kept_out():
+    """Without --connect the sessions hold the run's credentials: a hostile peer dialling every
+    agent's and the observer's endpoint gets nothing in (nothing is dropped, for nothing arrives)."""
+    sets = ["controller.sample_period=0.01", "duration=1"]
+    base = free_ports(6)
+    ends = tuple(f"tcp/127.0.0.1:{base + i}" for i in range(6))
+    with _hostile_peer("case1", connect=ends):
+        fleet = run_agents(load_scenario("case1", sets), lockstep=True, base_port=base)
+    assert fleet.dropped == {} and not fleet.died and len(fleet.agents) == 5
+    assert all(a["dropped"] == {} for a in fleet.agents)
+    ref = simulate(load_scenario("case1", sets))
+    np.testing.assert_allclose(fleet.result.positions, ref.positions, rtol=0, atol=1e-9)

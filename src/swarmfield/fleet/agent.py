@@ -1,4 +1,5 @@
-"""One agent as one operating-system process: ``python -m swarmfield.fleet.agent SPEC`` (started by ``swarmfield agents``).
+"""One agent as one operating-system process: ``python -m swarmfield.fleet.agent SPEC`` (started by
+``swarmfield agents``; SPEC a JSON file, or the JSON itself).
 
 The agent knows the scenario (the common knowledge of a mission: the law, its gains, v*, the
 start) and its own state. At each control tick it publishes its state (:mod:`swarmfield.fleet.wire`),
@@ -21,6 +22,7 @@ import os
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -240,13 +242,15 @@ def open_session(spec: dict):
 
     i, endpoints = int(spec["index"]), spec["endpoints"]
     others = [e for j, e in enumerate(endpoints) if j != i]
-    return zenoh.open(wire.session_config([endpoints[i]], others + spec["connect"]))
+    return zenoh.open(wire.session_config([endpoints[i]], others + spec["connect"], spec.get("guard")))
 
 
 def main(argv: list[str] | None = None) -> int:
     import zenoh
 
-    spec = json.loads((sys.argv[1:] if argv is None else argv)[0])
+    arg = (sys.argv[1:] if argv is None else argv)[0]
+    # a path to the spec (it holds this agent's password: not on a command line that ps shows), or its JSON
+    spec = json.loads(arg if arg.lstrip().startswith("{") else Path(arg).read_text())
     # the port is bound first, before the scenario and kernels load: a taken one fails in a moment
     try:
         session = open_session(spec)

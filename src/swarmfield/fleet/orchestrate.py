@@ -23,6 +23,8 @@ which drops what is not the schema; :attr:`FleetRun.dropped` counts them by reas
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import subprocess
 import sys
 import tempfile
@@ -214,8 +216,15 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
             records[got.agent][got.msg["k"]] = got.msg
             lock.notify_all()
 
+    guards: dict[int | None, dict | None] = {j: None for j in [*range(n), None]}
+    if not connect:  # the run's own credentials and access control (a router given is not ours to configure)
+        passwords = {wire.user_of(j): secrets.token_hex(16) for j in guards}
+        dictionary = path.parent / "users.txt"
+        with open(os.open(dictionary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
+            f.write("".join(f"{user}:{pw}\n" for user, pw in passwords.items()))
+        guards = {j: wire.guard_config(swarm, n, str(dictionary), passwords, j) for j in guards}
     try:
-        session = zenoh.open(wire.session_config([observer_endpoint], [*endpoints, *connect]))
+        session = zenoh.open(wire.session_config([observer_endpoint], [*endpoints, *connect], guards[None]))
     except zenoh.ZError as exc:
         if "Address already in use" in str(exc):
             raise _PortTaken(f"the observer's {observer_endpoint} is in use") from None
@@ -238,11 +247,15 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 "endpoints": endpoints,
                 "connect": [observer_endpoint, *connect],
                 "summary": str(path.parent / f"agent-{i}.json"),
+                "guard": guards[i],
             }
+            spec_path = path.parent / f"agent-{i}.spec.json"
+            with open(os.open(spec_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
+                json.dump(spec, f)
             # stderr to a file: a process that dies is named in one line with its last words, and
             # what a library it loads logs does not interleave with the command's output
             with open(errs[i], "wb") as err:
-                cmd = [sys.executable, "-m", "swarmfield.fleet.agent", json.dumps(spec)]
+                cmd = [sys.executable, "-m", "swarmfield.fleet.agent", str(spec_path)]
                 procs.append(subprocess.Popen(cmd, stderr=err))
         go = session.declare_publisher(wire.go_key(swarm))
         deadline = time.monotonic() + wall_limit

@@ -23,7 +23,10 @@ docs/agents.md ("Trust").
 
 Sessions are Zenoh peers with multicast scouting off: each agent listens on
 ``tcp/<host>:<port + id>`` and connects to every other agent's endpoint, plus any ``connect``
-endpoints given (a Zenoh router for several machines, docs/agents.md).
+endpoints given (a Zenoh router for several machines, docs/agents.md). Without ``connect``, each
+session authenticates with its own user name and password (Zenoh's ``usrpwd``, drawn for the run)
+and enforces :func:`access_control`: a peer without the run's credentials cannot join, and an
+agent's keys take messages only from that agent.
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ __all__ = [
     "all_done",
     "agent_of",
     "session_config",
+    "guard_config",
+    "access_control",
+    "user_of",
     "check_endpoint",
     "dumps",
     "loads",
@@ -101,8 +107,9 @@ def check_endpoint(text: str, option: str = "--connect") -> str:
     return text.strip()
 
 
-def session_config(listen: list[str], connect: list[str]):
-    """A peer's configuration: multicast scouting off, these endpoints."""
+def session_config(listen: list[str], connect: list[str], guard: dict | None = None):
+    """A peer's configuration: multicast scouting off, these endpoints; ``guard`` (:func:`guard_config`)
+    adds the user name and password it authenticates with and the access control it enforces."""
     import zenoh
 
     config = zenoh.Config()
@@ -110,7 +117,38 @@ def session_config(listen: list[str], connect: list[str]):
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
+    if guard is not None:
+        usrpwd = {"user": guard["user"], "password": guard["password"], "dictionary_file": guard["dictionary"]}
+        config.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
+        config.insert_json5("access_control", json.dumps(access_control(guard["swarm"], guard["n"])))
     return config
+
+
+def user_of(agent: int | None) -> str:
+    """The Zenoh user name of agent ``agent``, or of the observer (None)."""
+    return "observer" if agent is None else f"agent-{agent}"
+
+
+def guard_config(swarm: str, n: int, dictionary: str, passwords: dict[str, str], agent: int | None) -> dict:
+    """What :func:`session_config` needs to authenticate agent ``agent`` (None: the observer)."""
+    user = user_of(agent)
+    return {"swarm": swarm, "n": n, "dictionary": dictionary, "user": user, "password": passwords[user]}
+
+
+def access_control(swarm: str, n: int) -> dict:
+    """Zenoh access control binding each agent's keys to its user: a peer takes a ``put`` (or
+    ``delete``) on ``swarmfield/<swarm>/agent/<j>/**`` only from user ``agent-<j>``, and on the
+    go key only from the observer. Everything else is allowed (declarations, the other swarms)."""
+    users = [user_of(j) for j in range(n)] + [user_of(None)]
+    rules, subjects, policies = [], [], []
+    for j in [*range(n), None]:
+        key = go_key(swarm) if j is None else f"swarmfield/{swarm}/agent/{j}/**"
+        name = "go" if j is None else f"a{j}"
+        rules.append({"id": f"deny-{name}", "messages": ["put", "delete"], "flows": ["ingress"],
+                      "permission": "deny", "key_exprs": [key]})  # fmt: skip
+        subjects.append({"id": f"not-{name}", "usernames": [u for u in users if u != user_of(j)]})
+        policies.append({"rules": [f"deny-{name}"], "subjects": [f"not-{name}"]})
+    return {"enabled": True, "default_permission": "allow", "rules": rules, "subjects": subjects, "policies": policies}
 
 
 def dumps(obj) -> bytes:
