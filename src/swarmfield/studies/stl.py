@@ -24,6 +24,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from swarmfield.errors import ScenarioError, SwarmfieldWarning, one_line
+from swarmfield.extras import require
 from swarmfield.studies.spec import SIGNALS
 
 __all__ = ["parse_stl", "signals_of", "robustness"]
@@ -65,10 +66,7 @@ def _captured() -> Iterator[list[str]]:
 
 
 def _spec(text: str, dt: float):
-    try:
-        import rtamt
-    except ImportError:
-        raise ScenarioError("falsify.stl", "needs rtamt: pip install 'swarmfield[studies]'") from None
+    rtamt = require("rtamt", "falsify.stl")
     spec = rtamt.StlDiscreteTimeOfflineSpecification()
     for name in SIGNALS:
         spec.declare_var(name, "float")
