@@ -20,7 +20,7 @@ import numpy as np
 import typer
 
 from swarmfield.errors import ScenarioError, SwarmfieldError, SwarmfieldWarning, one_line
-from swarmfield.runtime import clear_stop, request_stop
+from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 
 def _version(value: bool) -> None:
@@ -636,7 +636,8 @@ def fly(
         typer.Option("--failsafe", help="On a lost link: hold, brake or land; AGENT=MODE for one agent."),
     ] = None,
     link_timeout: Annotated[
-        float, typer.Option("--link-timeout", help="Seconds of silence before a link is lost.")
+        float,
+        typer.Option("--link-timeout", help="Seconds without telemetry before a link is lost (simulated in lockstep)."),
     ] = 1.0,
     connect_timeout: Annotated[
         float, typer.Option("--connect-timeout", help="Seconds to wait for each vehicle's first heartbeat.")
@@ -645,14 +646,24 @@ def fly(
         bool,
         typer.Option("--lockstep", help="Tick on the vehicles' telemetry stamps (swarmfield sim-vehicle --lockstep)."),
     ] = False,
+    peer_timeout: Annotated[
+        float,
+        typer.Option("--peer-timeout", help="Lockstep: wall-clock seconds a tick waits for a vehicle before going on."),
+    ] = 10.0,
     log: Annotated[Path, typer.Option("--log", help="Parquet log of every message sent and received.")] = Path(
         "fly-log.parquet"
     ),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing --log file.")] = False,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Print what would be sent; connect to nothing.")] = False,
     set_: SetOption = None,
     json_: JsonOption = False,
-) -> None:
-    """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent."""
+) -> int:
+    """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent.
+
+    Exit codes: 0 flown to the end; 2 bad input (nothing sent); 3 flown to the end with vehicles
+    lost or at fault (named in one line); 1 an error in the loop (every vehicle sent its failsafe
+    first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
+    """
     from swarmfield.mavlink.bridge import FAILSAFES, Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.results.output import json_dumps  # lazy
@@ -674,39 +685,67 @@ def fly(
             default = item
         else:
             raise ScenarioError("--failsafe", f"expected one of {', '.join(FAILSAFES)} or AGENT=MODE, got {item!r}")
-    if not link_timeout > 0:
-        raise ScenarioError("--link-timeout", f"must be > 0 s, got {link_timeout}")
-    if not connect_timeout > 0:
-        raise ScenarioError("--connect-timeout", f"must be > 0 s, got {connect_timeout}")
+    for name, value in (("--link-timeout", link_timeout), ("--connect-timeout", connect_timeout),
+                        ("--peer-timeout", peer_timeout)):  # fmt: skip
+        if not (value > 0 and np.isfinite(value)):
+            raise ScenarioError(name, f"must be > 0 s, got {value}")
     where = _origin(origin)
     if dry_run:
         for line in plan(scn, list(link or []), ids, autopilot, where):
             print(line)
-        return
+        return 0
     if log.exists() and log.is_dir():
         raise ScenarioError("--log", f"{log} is a folder")
+    if log.exists() and not force:
+        raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
+    if not log.parent.is_dir():
+        raise ScenarioError("--log", f"{log.parent} is not a folder")
     bridge = Bridge(
-        scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout
-    )
+        scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
+        peer_timeout,
+    )  # fmt: skip
+    failure = None
     try:
         bridge.connect()
         bridge.arm()
         report = bridge.fly()
+    except (SwarmfieldError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # noqa: BLE001 - the loop's own error: the vehicles got their failsafe (Bridge.fly)
+        failure = exc
     finally:
         bridge.close()
         if bridge.started:  # commands went out: the log is kept, an interrupted flight's too
-            bridge.log.write(log)
+            outcome = "complete" if bridge.complete else ("error" if failure is not None else "interrupted")
+            bridge.log.write(log, bridge.complete, outcome)
+    if failure is not None:
+        print(f"swarmfield: error: fly: {one_line(f'{type(failure).__name__}: {failure}', 300)}; every vehicle was "
+              f"sent its failsafe; the log so far is in {log} (incomplete)", file=sys.stderr)  # fmt: skip
+        return 1
     report["log"] = str(log)
+    if not report["complete"]:  # stopped by a signal: the vehicles were braked, the log kept
+        interrupt = KeyboardInterrupt()
+        interrupt.signum = stop_requested() or signal.SIGINT
+        interrupt.t_reached = bridge.t
+        interrupt.resume = f"every vehicle was braked; the log so far is in {log} (swarmfield.complete: false)"
+        raise interrupt
     if json_:
         print(json_dumps(report))
-        return
-    con = _console()
-    t_c = report["convergence_time"]
-    con.print(f"flew {scn.name}: {report['ticks']} ticks of {report['control_period']:g} s; "
-              f"t_c = {'not converged' if t_c is None else f'{t_c:.3f} s'}, least distance {report['min_distance']:.3f} m")  # fmt: skip
-    for e in report["events"]:
-        con.print(f"agent {e['agent']}: {e['event']} at t = {e['t']:.3f} s ({e.get('failsafe') or e.get('why')})")
-    con.print(f"{report['messages_sent']} messages sent, {report['messages_received']} received; log: {log}")
+    else:
+        con = _console()
+        t_c = report["convergence_time"]
+        d = report["min_distance"]
+        con.print(f"flew {scn.name}: {report['ticks']} ticks of {report['control_period']:g} s; "
+                  f"t_c = {'not converged' if t_c is None else f'{t_c:.3f} s'}, least distance "
+                  f"{'n/a' if d is None else f'{d:.3f} m'}")  # fmt: skip
+        for e in report["events"]:
+            con.print(f"agent {e['agent']}: {e['event']} at t = {e['t']:.3f} s ({e.get('why') or e.get('failsafe')})")
+        con.print(f"{report['messages_sent']} messages sent, {report['messages_received']} received; log: {log}")
+    out = bridge.left_out_line()
+    if out:
+        print(f"swarmfield: flight ended with {out}", file=sys.stderr)
+        return 3
+    return 0
 
 
 @_command("sim-vehicle")

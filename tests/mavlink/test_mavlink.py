@@ -31,13 +31,12 @@ def _cli(*args):
     return [sys.executable, "-m", "swarmfield", *args]
 
 
-def _fly(tmp_path, sim_args, fly_args, n=5, duration=None):
-    # In lockstep the bridge waits for each tick's telemetry up to the link timeout (1 s by default).
-    # On a loaded test machine (CI: two workers beside a twenty-process Zenoh run) a vehicle's
-    # process can stall that long, and its link was lost in a run that tests no link loss: those
-    # runs get 10 s; the test of a silent link gives its own.
-    if "--link-timeout" not in fly_args:
-        fly_args = [*fly_args, "--link-timeout", "10"]
+def _fly(tmp_path, sim_args, fly_args, n=5, duration=None, rc=0):
+    # In lockstep a link is lost by simulated time; wall time only guards against a dead peer
+    # (--peer-timeout). On a loaded test machine (CI: two workers beside a twenty-process Zenoh
+    # run) a vehicle's process can stall for seconds: the guard gets 30 s unless a test gives its own.
+    if "--peer-timeout" not in fly_args:
+        fly_args = [*fly_args, "--peer-timeout", "30"]
     port = _ports(n)
     extra = [] if duration is None else ["--set", f"duration={duration}"]
     sim = subprocess.Popen(
@@ -55,7 +54,7 @@ def _fly(tmp_path, sim_args, fly_args, n=5, duration=None):
         sim_out, sim_err = sim.communicate(timeout=60)
     finally:
         sim.kill()
-    assert fly.returncode == 0, fly.stderr
+    assert fly.returncode == rc, fly.stderr
     assert sim.returncode == 0, sim_err
     return json.loads(fly.stdout), json.loads((tmp_path / "final.json").read_text())
 
@@ -81,8 +80,10 @@ def test_case1_through_the_bridge_converges_as_the_simulator_does(tmp_path):
     sent = [r for r in log if r["direction"] == "sent"]
     setpoints = [json.loads(r["fields"]) for r in sent if r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
     assert {s["type_mask"] for s in setpoints} == {VELOCITY_ONLY} and {s["coordinate_frame"] for s in setpoints} == {1}
-    commands = [json.loads(r["fields"])["command"] for r in sent if r["type"] == "COMMAND_LONG"]
-    assert commands == [176, 400] * 5  # PX4: OFFBOARD then arm, each vehicle
+    commands = [json.loads(r["fields"]) for r in sent if r["type"] == "COMMAND_LONG"]
+    assert [c["command"] for c in commands] == [176, 400] * 5  # PX4: OFFBOARD then arm, each vehicle
+    modes = {(c["param1"], c["param2"], c["param3"]) for c in commands if c["command"] == 176}
+    assert modes == {(1.0, 6.0, 0.0)}  # CUSTOM_MODE_ENABLED, main mode OFFBOARD, sub mode 0 (PX4's Commander)
     first = min(k for k, r in enumerate(sent) if r["type"] == "COMMAND_LONG")
     assert any(r["type"] == "SET_POSITION_TARGET_LOCAL_NED" for r in sent[:first])  # the stream came first
     assert any(r["type"] == "HEARTBEAT" for r in sent)
@@ -126,10 +127,15 @@ def test_case1_through_the_bridge_from_body_frame_odometry_converges_as_the_simu
 
 @pytest.mark.heavy
 def test_a_silent_link_is_lost_and_its_vehicle_brakes(tmp_path):
-    report, final = _fly(tmp_path, ["--silence", "2@1.0"], ["--failsafe", "brake", "--link-timeout", "2"], duration=3.5)
+    """Lost by simulated time: its last telemetry is stamped 0.98 s, so 0.5 s later, at t = 1.50 s."""
+    report, final = _fly(
+        tmp_path, ["--silence", "2@1.0"], ["--failsafe", "brake", "--link-timeout", "0.5", "--peer-timeout", "2"],
+        duration=3.5, rc=3,
+    )  # fmt: skip
     lost = [e for e in report["events"] if e["event"] == "link lost"]
     assert [(e["agent"], e["failsafe"]) for e in lost] == [(2, "brake")]
-    assert 1.0 <= lost[0]["t"] <= 1.1
+    assert lost[0]["t"] == pytest.approx(1.5, abs=1e-9)  # deterministic: stamps, not wall time
+    assert report["left_out"] == [2] and report["convergence_time"] is not None  # the others converge
     braked = [e for e in final["events"] if e["event"] == "failsafe"]
     assert [e["agent"] for e in braked] == [2] and 1.5 <= braked[0]["t"] <= 1.6  # 0.5 s without a setpoint
     speed = np.linalg.norm(np.array(final["velocities"]), axis=1)
@@ -156,7 +162,7 @@ def test_dry_run_prints_what_it_would_send_and_connects_to_nothing(capsys):
     assert main(["fly", "case1", *PLANT, *links, "--dry-run"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert sum("SET_POSITION_TARGET_LOCAL_NED" in line and f"type_mask {VELOCITY_ONLY}" in line for line in out) == 5
-    assert any("DO_SET_MODE OFFBOARD" in line for line in out)
+    assert any("DO_SET_MODE OFFBOARD" in line and "param2 6 = main mode" in line for line in out)
 
 
 @pytest.mark.parametrize(

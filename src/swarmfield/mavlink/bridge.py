@@ -2,8 +2,10 @@
 
 At every control tick (the scenario's ``controller.sample_period``) the bridge
 
-1. reads each vehicle's latest LOCAL_POSITION_NED (or ODOMETRY) and converts it to the scenario's
-   frame (:mod:`swarmfield.mavlink.protocol`: NED on the wire, a declared common origin);
+1. reads each link within its budget (:mod:`swarmfield.mavlink.reader`: a bounded number of reads
+   and frames a tick, whatever the link sends) and takes each vehicle's latest LOCAL_POSITION_NED
+   (or ODOMETRY), converted to the scenario's frame (:mod:`swarmfield.mavlink.protocol`: NED on
+   the wire, a declared common origin);
 2. runs the scenario's controller (:class:`~swarmfield.engine.stepper.Controller`): each agent's
    law with only what that agent senses (its neighbourhood within ``swarm.sensing_range``, the
    sensing model), then the filter and the saturation: an acceleration a_i;
@@ -12,21 +14,34 @@ At every control tick (the scenario's ``controller.sample_period``) the bridge
    only: the value at the middle of the period, which the vehicle holds over the period.
 
 Before the first tick it follows the autopilot's mode protocol (PX4: stream setpoints, then
-OFFBOARD, then arm; ArduPilot: GUIDED, then arm), with heartbeats at 1 Hz throughout. A command a
-vehicle refuses is retried :data:`RETRIES` times, then reported and that vehicle left out of the
-command stream (it is still sensed by the others). A link silent for longer than ``link_timeout``
-(s) is declared lost: the vehicle's failsafe (``hold``: a position setpoint where it was last
-seen; ``brake``: velocity 0; ``land``: MAV_CMD_NAV_LAND) is sent, and the others sense it where it
-was last seen, at rest. Every message sent and received is logged to a Parquet file.
+MAV_CMD_DO_SET_MODE OFFBOARD, then arm; ArduPilot: GUIDED, then arm), with heartbeats at 1 Hz
+throughout. A command a vehicle refuses is retried :data:`RETRIES` times, then reported and that
+vehicle left out of the command stream (it is still sensed by the others).
 
-Clock: a fixed wall-clock rate, as with real vehicles; or ``lockstep`` with vehicles that stamp
-their telemetry with their own clock (``swarmfield sim-vehicle --lockstep``): tick n waits for
-the telemetry stamped n T, so the flight is deterministic and as fast as both sides run.
+A vehicle leaves the command stream, and is sent its failsafe (``hold``: a position setpoint
+where it was last seen; ``brake``: velocity 0; ``land``: MAV_CMD_NAV_LAND), when
+
+- its link is lost: no telemetry for ``link_timeout`` seconds of the flight's clock;
+- its telemetry is a fault: a position or velocity that is not finite or outside the envelope
+  (:data:`POSITION_LIMIT`, :data:`SPEED_LIMIT`), or a setpoint computed for it is not finite.
+
+Either is an event naming the vehicle; the others sense it where it was last seen, at rest, and
+the flight's convergence time is taken over the vehicles flown to the end. An error in the loop
+itself sends every vehicle its failsafe before it is raised. Every message sent and received is
+logged to a Parquet file, raw frames as hex.
+
+Clock: a fixed wall-clock rate, as with real vehicles (the flight's clock is the wall clock); or
+``lockstep`` with vehicles that stamp their telemetry with their own clock (``swarmfield
+sim-vehicle --lockstep``): tick n waits for the telemetry stamped n T, so the flight is
+deterministic and as fast as both sides run. In lockstep the flight's clock is the vehicles':
+a link is lost when its stamps fall ``link_timeout`` simulated seconds behind the tick. Wall time
+only guards against a dead peer: a vehicle that sends nothing for ``peer_timeout`` wall seconds
+while the others report is flown on its last state (and lost once its stamps are that far
+behind); a tick at which no vehicle reports for ``peer_timeout`` loses every link still open.
 """
 
 from __future__ import annotations
 
-import json
 import re
 import time
 from dataclasses import dataclass
@@ -39,24 +54,38 @@ from swarmfield.engine.stepper import Controller, sampled
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.protocol import (
     AUTOPILOTS,
-    CUSTOM_MODE_ENABLED,
     VELOCITY_ONLY,
     connection,
     from_ned,
     odometry_velocity_ned,
-    offboard_mode,
+    set_mode_params,
     to_ned,
 )
+from swarmfield.mavlink.reader import LinkReader, safe_json
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
-__all__ = ["Bridge", "parse_link", "FAILSAFES", "RETRIES", "dry_run"]
+__all__ = [
+    "Bridge",
+    "parse_link",
+    "FAILSAFES",
+    "RETRIES",
+    "POSITION_LIMIT",
+    "SPEED_LIMIT",
+    "dry_run",
+    "check_telemetry",
+]
 
-#: What the bridge does to a vehicle whose link went silent.
+#: What the bridge does to a vehicle whose link went silent or whose telemetry is a fault.
 FAILSAFES = ("hold", "brake", "land")
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3
+
+#: The telemetry envelope: a position component beyond this many metres from the local frame's
+#: origin, or a velocity component beyond this many m/s, is a fault of the vehicle, not a state.
+POSITION_LIMIT = 1.0e6
+SPEED_LIMIT = 1.0e3
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -74,6 +103,19 @@ def parse_link(text: str) -> str:
     return text.strip()
 
 
+def check_telemetry(position_ned, velocity_ned) -> str | None:
+    """Why a reported state is a fault (not finite, or outside the envelope), or None when it is a state."""
+    p = np.asarray(position_ned, dtype=np.float64)
+    v = np.asarray(velocity_ned, dtype=np.float64)
+    if not (np.isfinite(p).all() and np.isfinite(v).all()):
+        return "position or velocity not finite"
+    if np.abs(p).max() > POSITION_LIMIT:
+        return f"position beyond {POSITION_LIMIT:g} m"
+    if np.abs(v).max() > SPEED_LIMIT:
+        return f"velocity beyond {SPEED_LIMIT:g} m/s"
+    return None
+
+
 @dataclass
 class _Agent:
     index: int
@@ -84,10 +126,18 @@ class _Agent:
     stamp_ms: int = -1
     heard: float = -np.inf  # wall time of the last message from it
     lost_at: float | None = None
+    fault: str | None = None  # why its telemetry or its setpoint is not usable
+    fault_at: float | None = None
     refused: str | None = None
     autopilot: str | None = None
     beat: bool = False  # a HEARTBEAT was heard
     unusable: str | None = None  # why its last ODOMETRY could not be read, if it could not
+    stale: bool = False  # lockstep: it missed a tick and is flown on its last state
+
+    @property
+    def out(self) -> bool:
+        """Out of the command stream: sent its failsafe instead."""
+        return self.lost_at is not None or self.fault is not None
 
 
 class _Log:
@@ -97,23 +147,28 @@ class _Log:
         self.rows: list[dict] = []
         self.t0 = time.monotonic()
 
-    def add(self, direction: str, agent: int | None, sysid: int | None, msg_type: str, fields: dict) -> None:
+    def add(self, direction: str, agent: int | None, sysid: int | None, msg_type: str, fields: dict, raw=b"") -> None:
         self.rows.append(
             {
                 "wall_s": time.monotonic() - self.t0,
                 "direction": direction,
                 "agent": -1 if agent is None else agent,
                 "sysid": -1 if sysid is None else sysid,
-                "type": msg_type,
-                "fields": json.dumps(fields, default=float),
+                "type": str(msg_type),
+                "fields": safe_json(fields),
+                "raw": bytes(raw).hex(),
             }
         )
 
-    def write(self, path: Path) -> None:
+    def write(self, path: Path, complete: bool, outcome: str) -> None:
+        """Write the log; its metadata says whether the flight ran to its end (``swarmfield.complete``)."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pa.Table.from_pylist(self.rows) if self.rows else pa.table({"direction": pa.array([], pa.string())})
+        columns = ("wall_s", "direction", "agent", "sysid", "type", "fields", "raw")
+        table = pa.Table.from_pylist(self.rows) if self.rows else pa.table({c: pa.array([]) for c in columns})
+        meta = {b"swarmfield.complete": b"true" if complete else b"false", b"swarmfield.outcome": outcome.encode()}
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
         tmp = path.with_name(f".{path.name}.part")
         pq.write_table(table, tmp)
         tmp.replace(path)
@@ -125,12 +180,14 @@ class Bridge:
     Parameters
     ----------
     scn : the scenario; links : one address per agent, or one for all with ``sysids``.
-    sysids : the system id of each agent (default: whoever answers on each link).
+    sysids : the system id of each agent (default: whoever answers on each link); no two alike.
     autopilot : ``"px4"``, ``"ardupilot"`` or ``"auto"`` (from the vehicles' heartbeats).
     origin : (3,) NED point of the vehicles' local frame that is the scenario's origin, m.
     failsafe : the default failsafe and, per agent, its own ({agent: name}).
-    link_timeout : s of silence before a link is lost; lockstep : the clock (module docstring).
+    link_timeout : s of the flight's clock without telemetry before a link is lost.
+    lockstep : the clock (module docstring).
     heartbeat_timeout : s to wait for each vehicle's first heartbeat.
+    peer_timeout : lockstep's wall-clock guard against a dead peer, s (module docstring).
     """
 
     def __init__(
@@ -145,6 +202,7 @@ class Bridge:
         link_timeout: float = 1.0,
         lockstep: bool = False,
         heartbeat_timeout: float = 5.0,
+        peer_timeout: float = 10.0,
     ):
         self.scn = sampled(scn)
         arrays = build_swarm(self.scn, np.random.default_rng(self.scn.seed))
@@ -160,6 +218,9 @@ class Bridge:
             raise ScenarioError("--link", f"the scenario has {self.n} agents but {len(self.links)} links were given")
         if sysids is not None and any(not 1 <= s <= 255 for s in sysids):
             raise ScenarioError("--sysid", "system ids are 1 to 255")
+        if sysids is not None and len(set(sysids)) != len(sysids):
+            twice = sorted({s for s in sysids if sysids.count(s) > 1})
+            raise ScenarioError("--sysid", f"system id(s) {twice} given to more than one agent: one vehicle each")
         if autopilot not in ("auto", *AUTOPILOTS):
             raise ScenarioError("--autopilot", f"expected auto, {', '.join(AUTOPILOTS)}; got {autopilot!r}")
         for name in [failsafe, *(failsafes or {}).values()]:
@@ -174,6 +235,7 @@ class Bridge:
         self.link_timeout = float(link_timeout)
         self.lockstep = lockstep
         self.heartbeat_timeout = float(heartbeat_timeout)
+        self.peer_timeout = float(peer_timeout)
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
         self.period = self.controller.period
@@ -182,16 +244,25 @@ class Bridge:
         ]
         self.log = _Log()
         self.conns: list = []
-        self.samples: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.readers: list[LinkReader] = []
+        self.samples: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # t, x, v, left out
         self.events: list[dict] = []
         self._heard: dict[int, set[int]] = {}  # link -> the system ids heard on it
         self.started = False  # commands went out: from here on the log is kept, whatever happens
+        self.t = 0.0  # the flight's clock at the last tick
+        self.complete = False  # the flight ran to its end
+        self.late_ticks = 0  # real time: ticks that began more than a period late (a busy machine)
+        self._setpoints = np.array(self.v0)
+        self._flying: list[_Agent] = []
 
     # -- sending and receiving ---------------------------------------------------------------------
 
     def _send(self, agent: _Agent | None, link: int, kind: str, **fields) -> None:
         conn = self.conns[link]
-        getattr(conn.mav, f"{kind.lower()}_send")(**fields)
+        try:
+            getattr(conn.mav, f"{kind.lower()}_send")(**fields)
+        except OSError as err:  # a stream link that broke: logged, the loop goes on (the link will be lost)
+            fields = {**fields, "send_error": str(err)}
         self.log.add(
             "sent", None if agent is None else agent.index, None if agent is None else agent.sysid, kind, fields
         )
@@ -207,41 +278,61 @@ class Bridge:
                 return a
         return None
 
+    def _fault(self, a: _Agent, why: str) -> None:
+        """A vehicle's telemetry or setpoint is not usable: it leaves the stream and gets its failsafe."""
+        if a.fault is not None:
+            return
+        a.fault, a.fault_at = why, self.t
+        mode = self.failsafe[a.index]
+        self.events.append({"t": self.t, "agent": a.index, "event": "fault", "why": why, "failsafe": mode})
+        if self.started and a.refused is None:
+            self._failsafe_once(a)
+
+    def _state(self, a: _Agent, p_ned, v_ned, stamp_ms: int) -> None:
+        why = check_telemetry(p_ned, v_ned)
+        if why is not None:
+            self._fault(a, f"telemetry fault: {why}")
+            return
+        if a.fault is not None:
+            return  # a vehicle that once reported a fault stays out: fail closed
+        a.x = from_ned(np.asarray(p_ned, dtype=np.float64), self.origin)
+        a.v = from_ned(np.asarray(v_ned, dtype=np.float64), None)
+        a.stamp_ms = stamp_ms
+
+    def _handle(self, link: int, msg, on_ack) -> None:
+        kind = msg.get_type()
+        sysid = msg.get_srcSystem()
+        self._heard.setdefault(link, set()).add(sysid)
+        agent = self._agent_of(link, sysid)
+        self.log.add("received", None if agent is None else agent.index, sysid, kind, msg.to_dict(), msg.get_msgbuf())
+        if agent is None:
+            return
+        if agent.sysid is None:
+            agent.sysid = sysid
+        agent.heard = time.monotonic()
+        if kind == "HEARTBEAT" and not agent.beat:
+            agent.beat = True
+            agent.autopilot = {v: k for k, v in AUTOPILOTS.items()}.get(msg.autopilot)
+        elif kind == "LOCAL_POSITION_NED":
+            self._state(agent, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), int(msg.time_boot_ms))
+        elif kind == "ODOMETRY":
+            v_ned = odometry_velocity_ned(msg.vx, msg.vy, msg.vz, msg.q, msg.child_frame_id)
+            if v_ned is None:  # position and velocity are taken together, or not at all
+                agent.unusable = f"ODOMETRY's velocity frame (MAV_FRAME {msg.child_frame_id}) has no NED form"
+                return
+            self._state(agent, (msg.x, msg.y, msg.z), v_ned, int(msg.time_usec // 1000))
+        elif kind == "COMMAND_ACK" and on_ack is not None:
+            on_ack(agent, msg)
+
     def _receive(self, on_ack=None) -> None:
-        for link, conn in enumerate(self.conns):
-            while True:
-                msg = conn.recv_match(blocking=False)
-                if msg is None:
-                    break
-                kind = msg.get_type()
-                if kind == "BAD_DATA":
-                    continue
-                sysid = msg.get_srcSystem()
-                self._heard.setdefault(link, set()).add(sysid)
-                agent = self._agent_of(link, sysid)
-                self.log.add("received", None if agent is None else agent.index, sysid, kind, msg.to_dict())
-                if agent is None:
-                    continue
-                if agent.sysid is None:
-                    agent.sysid = sysid
-                agent.heard = time.monotonic()
-                if kind == "HEARTBEAT" and not agent.beat:
-                    agent.beat = True
-                    agent.autopilot = {v: k for k, v in AUTOPILOTS.items()}.get(msg.autopilot)
-                elif kind == "LOCAL_POSITION_NED":
-                    agent.x = from_ned(np.array([msg.x, msg.y, msg.z]), self.origin)
-                    agent.v = from_ned(np.array([msg.vx, msg.vy, msg.vz]), None)
-                    agent.stamp_ms = int(msg.time_boot_ms)
-                elif kind == "ODOMETRY":
-                    v_ned = odometry_velocity_ned(msg.vx, msg.vy, msg.vz, msg.q, msg.child_frame_id)
-                    if v_ned is None:  # position and velocity are taken together, or not at all
-                        agent.unusable = f"ODOMETRY's velocity frame (MAV_FRAME {msg.child_frame_id}) has no NED form"
-                        continue
-                    agent.x = from_ned(np.array([msg.x, msg.y, msg.z]), self.origin)
-                    agent.v = from_ned(v_ned, None)
-                    agent.stamp_ms = int(msg.time_usec // 1000)
-                elif kind == "COMMAND_ACK" and on_ack is not None:
-                    on_ack(agent, msg)
+        """Every link's messages of this tick, each link within its own budget."""
+        for link, reader in enumerate(self.readers):
+            for msg in reader.pump():
+                try:
+                    self._handle(link, msg, on_ack)
+                except (AttributeError, TypeError, ValueError, OverflowError):
+                    # a frame the dialect decoded but whose fields do not read (hostile values)
+                    reader.dropped["unreadable"] += 1
 
     # -- connecting and arming ---------------------------------------------------------------------
 
@@ -249,9 +340,11 @@ class Bridge:
         """Open the links and wait for every vehicle's heartbeat; one clear error where one is missing."""
         for address in self.links:
             try:
-                self.conns.append(connection(address, "ardupilotmega", source_system=255, source_component=190))
+                conn = connection(address, "ardupilotmega", source_system=255, source_component=190)
             except OSError as err:
                 raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
+            self.conns.append(conn)
+            self.readers.append(LinkReader(conn.mav, conn.recv))
         deadline = time.monotonic() + self.heartbeat_timeout
         while time.monotonic() < deadline:
             self._heartbeat_all()
@@ -278,9 +371,12 @@ class Bridge:
 
     def _wait_states(self, limit: float) -> None:
         deadline = time.monotonic() + limit
-        while any(a.x is None for a in self.agents) and time.monotonic() < deadline:
+        while any(a.x is None and a.fault is None for a in self.agents) and time.monotonic() < deadline:
             self._receive()
             time.sleep(0.002)
+        for a in self.agents:
+            if a.x is None and a.fault is not None:
+                raise ScenarioError("--link", f"agent {a.index}: {a.fault} before the flight; nothing was sent")
         missing = [a for a in self.agents if a.x is None]
         if missing:
             a = missing[0]
@@ -316,9 +412,10 @@ class Bridge:
                 yaw_rate=0.0,
             )
 
-    def _command(self, a: _Agent, command: int, params: list[float], what: str) -> bool:
+    def _command(self, a: _Agent, command: int, params: tuple[float, ...], what: str) -> bool:
         """Send a COMMAND_LONG until it is accepted, at most :data:`RETRIES` times; False if refused."""
         result = {}
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
 
         def on_ack(agent, msg):
             if agent is a and msg.command == command:
@@ -328,13 +425,13 @@ class Bridge:
             result.clear()
             self._send(
                 a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1, command=command,
-                confirmation=attempt, param1=params[0], param2=params[1], param3=0.0, param4=0.0, param5=0.0,
-                param6=0.0, param7=0.0,
+                confirmation=attempt, param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4],
+                param6=p[5], param7=p[6],
             )  # fmt: skip
             deadline = time.monotonic() + 1.0
             while "r" not in result and time.monotonic() < deadline:
                 self._receive(on_ack)
-                self._stream(self._setpoints, 0, self._flying)  # PX4 leaves OFFBOARD if the stream stops
+                self._stream(self._setpoints, 0, [f for f in self._flying if not f.out])  # PX4 needs the stream
                 time.sleep(0.02)
             if result.get("r") == 0:
                 return True
@@ -351,36 +448,33 @@ class Bridge:
         self._flying = list(self.agents)
         t_end = time.monotonic() + 1.0  # PX4 wants the stream first: a second of it
         while time.monotonic() < t_end:
-            self._stream(self._setpoints, 0, self._flying)
+            self._stream(self._setpoints, 0, [a for a in self._flying if not a.out])
             self._receive()
             time.sleep(0.05)
         for a in self.agents:
-            mode = offboard_mode(a.autopilot)
+            if a.out:
+                continue
             name = "OFFBOARD" if a.autopilot == "px4" else "GUIDED"
-            ok = self._command(a, MAV_CMD_DO_SET_MODE, [float(CUSTOM_MODE_ENABLED), float(mode)], f"mode {name}")
-            if ok:
-                self._command(a, MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0], "arming")
+            if self._command(a, MAV_CMD_DO_SET_MODE, set_mode_params(a.autopilot), f"mode {name}"):
+                self._command(a, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming")
         self._flying = [a for a in self.agents if a.refused is None]
 
-    # -- flying ------------------------------------------------------------------------------------
+    # -- failsafes ---------------------------------------------------------------------------------
 
-    def _check_links(self, t: float) -> None:
-        now = time.monotonic()
-        for a in self.agents:
-            if a.lost_at is None and now - a.heard > self.link_timeout:
-                a.lost_at = t
-                mode = self.failsafe[a.index]
-                self.events.append({"t": t, "agent": a.index, "event": "link lost", "failsafe": mode})
-                if mode == "land" and a.refused is None:
-                    self._send(
-                        a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1,
-                        command=MAV_CMD_NAV_LAND, confirmation=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
-                        param5=0.0, param6=0.0, param7=0.0,
-                    )  # fmt: skip
+    def _failsafe_once(self, a: _Agent) -> None:
+        """What a vehicle gets once when it leaves the stream (``land``: the command; others: a setpoint)."""
+        if self.failsafe[a.index] == "land":
+            self._send(
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1,
+                command=MAV_CMD_NAV_LAND, confirmation=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                param5=0.0, param6=0.0, param7=0.0,
+            )  # fmt: skip
+        else:
+            self._failsafe_setpoints(a, int(round(self.t * 1000)))
 
     def _failsafe_setpoints(self, a: _Agent, stamp_ms: int) -> None:
         mode = self.failsafe[a.index]
-        if mode == "brake":
+        if mode == "brake" or (mode == "hold" and a.x is None):
             self._stream(np.zeros((self.n, 3)), stamp_ms, [a])
         elif mode == "hold":
             p = to_ned(a.x, self.origin)
@@ -390,42 +484,112 @@ class Bridge:
                 z=float(p[2]), vx=0.0, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0,
             )  # fmt: skip
 
-    def _tick_states(self, k: int, deadline_s: float) -> None:
-        """Lockstep: wait for the telemetry stamped k T from every live vehicle (or its link's timeout)."""
+    def failsafe_all(self, brake: bool = False) -> None:
+        """Every flown vehicle its failsafe now (``brake``: velocity 0 for all), each send on its own.
+
+        Called when the loop ends early; one vehicle's broken link does not keep the others from theirs.
+        """
+        stamp = int(round(self.t * 1000))
+        for a in self._flying:
+            try:
+                if brake:
+                    self._stream(np.zeros((self.n, 3)), stamp, [a])
+                else:
+                    self._failsafe_once(a)
+            except Exception:  # noqa: BLE001,S110 - the next vehicle's failsafe matters more than this error
+                pass
+
+    def _lose(self, a: _Agent, t: float, why: str) -> None:
+        a.lost_at = t
+        mode = self.failsafe[a.index]
+        self.events.append({"t": t, "agent": a.index, "event": "link lost", "failsafe": mode, "why": why})
+        if a.refused is None and a.fault is None:
+            self._failsafe_once(a)
+
+    def _check_links(self, t: float) -> None:
+        """Real time: a link is lost after ``link_timeout`` s of silence (the flight's clock is the wall's)."""
+        now = time.monotonic()
+        for a in self.agents:
+            if a.lost_at is None and now - a.heard > self.link_timeout:
+                self._lose(a, t, f"no message for {self.link_timeout:g} s")
+
+    def _check_stamps(self, t: float) -> None:
+        """Lockstep: a link is lost when its telemetry's stamps fall ``link_timeout`` simulated s behind."""
+        for a in self.agents:
+            if a.lost_at is None and t - a.stamp_ms / 1000.0 > self.link_timeout + 1e-9:
+                self._lose(a, t, f"telemetry {self.link_timeout:g} s (simulated) behind the flight")
+
+    def _tick_states(self, k: int) -> None:
+        """Lockstep: wait for the telemetry stamped k T from every live vehicle (module docstring)."""
         ms = int(round(k * self.period * 1000))
-        while time.monotonic() < deadline_s:
+        begun = time.monotonic()
+        fleet_there = None  # wall time at which some vehicle reported tick k
+        while True:
             self._receive()
-            self._check_links(k * self.period)
-            if all(a.lost_at is not None or a.stamp_ms >= ms for a in self.agents):
-                return
+            live = [a for a in self.agents if a.lost_at is None]
+            for a in live:
+                if a.stale and a.stamp_ms >= ms:
+                    a.stale = False  # it caught up: waited for again
+            waiting = [a for a in live if not a.stale and a.fault is None and a.stamp_ms < ms]
+            if not waiting:
+                break
+            now = time.monotonic()
+            if fleet_there is None and any(a.stamp_ms >= ms for a in self.agents):
+                fleet_there = now
+            if fleet_there is not None and now - fleet_there > self.peer_timeout:
+                for a in waiting:  # the others are at tick k: it is flown on its last state
+                    a.stale = True
+                break
+            if fleet_there is None and now - begun > self.peer_timeout:
+                for a in waiting:
+                    self._lose(a, k * self.period, f"no vehicle reported for {self.peer_timeout:g} s (wall clock)")
+                break
             time.sleep(0.0002)
+        self._check_stamps(k * self.period)
+
+    # -- flying ------------------------------------------------------------------------------------
 
     def fly(self, duration: float | None = None) -> dict:
-        """Fly the scenario for ``duration`` (default its own); returns the report."""
+        """Fly the scenario for ``duration`` (default its own); returns the report.
+
+        Any error raised in the loop first sends every vehicle its failsafe; a stop request (Ctrl-C,
+        SIGTERM) brakes every vehicle and returns the report of the flight so far (``complete``
+        false).
+        """
+        try:
+            return self._fly(duration)
+        except BaseException:
+            self.failsafe_all()
+            raise
+
+    def _fly(self, duration: float | None) -> dict:
         duration = self.scn.duration if duration is None else duration
         ticks = int(round(duration / self.period))
         s = np.array(self._setpoints)
         start = time.monotonic()
         last_beat = -np.inf
         for k in range(ticks + 1):
-            t = k * self.period
+            t = self.t = k * self.period
             if stop_requested() is not None:  # Ctrl-C or SIGTERM: brake every vehicle, keep the log
                 self.events.append({"t": t, "agent": -1, "event": "interrupted", "why": "braking every vehicle"})
-                break
+                self.failsafe_all(brake=True)
+                return self.report()
             if self.lockstep:
-                self._tick_states(k, time.monotonic() + self.link_timeout + 0.5)
+                self._tick_states(k)
             else:
                 wait = start + t - time.monotonic()
                 if wait > 0:
                     time.sleep(wait)
+                elif wait < -self.period:
+                    self.late_ticks += 1
                 self._receive()
                 self._check_links(t)
             if time.monotonic() - last_beat >= 1.0:
                 self._heartbeat_all()
                 last_beat = time.monotonic()
             x = np.array([a.x for a in self.agents])
-            v = np.array([a.v if a.lost_at is None else np.zeros(3) for a in self.agents])  # lost: at rest
-            self.samples.append((t, x, v))
+            v = np.array([np.zeros(3) if a.out else a.v for a in self.agents])  # lost: at rest
+            self.samples.append((t, x, v, np.array([a.out for a in self.agents])))
             if k == ticks:
                 break
             a_cmd = self.controller.command(x, v, t)
@@ -435,26 +599,53 @@ class Bridge:
             # (the ramp's end would lead the model by half a period).
             held = s + 0.5 * self.period * rate
             s = s + self.period * rate
+            for i in np.flatnonzero(~np.isfinite(held).all(axis=1)):
+                self._fault(self.agents[i], "setpoint not finite")
+                held[i] = s[i] = 0.0
             stamp = int(round(t * 1000))
-            self._stream(held, stamp, [a for a in self._flying if a.lost_at is None])
+            self._stream(held, stamp, [a for a in self._flying if not a.out])
             for a in self._flying:
-                if a.lost_at is not None:
+                if a.out and self.failsafe[a.index] != "land":
                     self._failsafe_setpoints(a, stamp)
-        self._stream(np.zeros((self.n, 3)), int(round(ticks * self.period * 1000)), self._flying)  # brake at the end
+        self.complete = True
+        end = [a for a in self._flying if not a.out]
+        self._stream(np.zeros((self.n, 3)), int(round(ticks * self.period * 1000)), end)  # brake at the end
         return self.report()
 
+    def left_out(self) -> list[_Agent]:
+        """The vehicles not flown to the end: lost, or at fault."""
+        return [a for a in self.agents if a.out]
+
+    def left_out_line(self) -> str:
+        """The vehicles not flown to the end, in one line ("" when none)."""
+        out = self.left_out()
+        what = [
+            f"agent {a.index} (link lost at t = {a.lost_at:.3f} s)"
+            if a.fault is None
+            else f"agent {a.index} ({a.fault} at t = {a.fault_at:.3f} s)"
+            for a in out
+        ]
+        return f"{len(out)} vehicle(s) lost or at fault: {', '.join(what)}" if out else ""
+
     def report(self) -> dict:
-        """Convergence time and least distance over the ticks (the metrics' definitions), events, message counts."""
+        """Convergence time and least distance over the ticks (the metrics' definitions), events, message counts.
+
+        The convergence time is taken over the vehicles flown to the end (not lost, not at fault,
+        not refused): a vehicle that left the stream says nothing of how the others converged. The
+        least distance is over every vehicle, each where it was last seen.
+        """
         eps = self.scn.convergence_tolerance
         vt = np.array(self.scn.targets[-1].velocity, dtype=np.float64)
-        bad = [float(np.max(np.sum((v - vt) ** 2, axis=1))) > eps for _, _, v in self.samples]
+        kept = np.array([not a.out and a.refused is None for a in self.agents])
         t_c = None
-        if self.samples and not bad[-1]:
-            last_bad = max((k for k, b in enumerate(bad) if b), default=-1)
-            t_c = (last_bad + 1) * self.period
+        if self.samples and kept.any():
+            bad = [float(np.max(np.sum((v[kept] - vt) ** 2, axis=1))) > eps for _, _, v, _ in self.samples]
+            if self.complete and not bad[-1]:
+                last_bad = max((k for k, b in enumerate(bad) if b), default=-1)
+                t_c = (last_bad + 1) * self.period
         d_min = min(
             float(np.min(np.linalg.norm(x[:, None] - x[None], axis=2)[np.triu_indices(self.n, 1)]))
-            for _, x, _ in self.samples
+            for _, x, _, _ in self.samples
         ) if self.n > 1 and self.samples else None  # fmt: skip
         sent = sum(r["direction"] == "sent" for r in self.log.rows)
         return {
@@ -462,14 +653,21 @@ class Bridge:
             "min_distance": d_min,
             "ticks": len(self.samples),
             "control_period": self.period,
+            "complete": self.complete,
             "events": self.events,
+            "left_out": [a.index for a in self.left_out()],
             "messages_sent": sent,
             "messages_received": len(self.log.rows) - sent,
+            "late_ticks": self.late_ticks,
+            "links": [r.counts() for r in self.readers],
         }
 
     def close(self) -> None:
         for conn in self.conns:
-            conn.close()
+            try:
+                conn.close()
+            except OSError:
+                pass
 
 
 def dry_run(scn: Scenario, links: list[str], sysids: list[int] | None, autopilot: str, origin) -> list[str]:
@@ -479,9 +677,14 @@ def dry_run(scn: Scenario, links: list[str], sysids: list[int] | None, autopilot
     kind = bridge.autopilot
     lines = [f"# {bridge.n} agents, control period {bridge.period:g} s, autopilot {kind}, origin {origin}"]
     lines.append("HEARTBEAT (GCS) to every link at 1 Hz")
-    mode = "OFFBOARD" if kind == "px4" else "GUIDED"
-    order = "1 s of setpoints, then" if kind == "px4" else "then"
-    lines.append(f"per vehicle: {order} COMMAND_LONG DO_SET_MODE {mode} (custom_mode {offboard_mode(kind)}), ARM")
+    p1, p2, p3 = set_mode_params(kind)
+    if kind == "px4":
+        mode = f"OFFBOARD (param1 {p1:g} = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 {p2:g} = main mode, param3 {p3:g})"
+        order = "1 s of setpoints, then"
+    else:
+        mode = f"GUIDED (param1 {p1:g} = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 {p2:g} = custom mode)"
+        order = "then"
+    lines.append(f"per vehicle: {order} COMMAND_LONG DO_SET_MODE {mode}, then COMPONENT_ARM_DISARM param1 1")
     a = bridge.controller.command(bridge.x0, bridge.v0, 0.0)
     s = bridge.v0 + bridge.period * bridge.controller.setpoint_rate(a, bridge.v0, bridge.v0)
     v = to_ned(s, None)

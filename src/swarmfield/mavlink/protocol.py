@@ -13,10 +13,16 @@ SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with :data:`VELOCITY_ONLY` 
 vehicle); COMMAND_LONG with MAV_CMD_DO_SET_MODE and MAV_CMD_COMPONENT_ARM_DISARM, answered by
 COMMAND_ACK; MAV_CMD_NAV_LAND for the ``land`` failsafe.
 
-Modes. PX4 OFFBOARD is custom main mode 6 (custom_mode = 6 << 16 with
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED); PX4 accepts it only while setpoints are streaming (more than
-2 Hz), so the bridge streams first, then switches, then arms. ArduPilot Copter GUIDED is
-custom_mode 4; it is set, then the vehicle armed.
+Modes. PX4 OFFBOARD is custom main mode 6, sub mode 0. A HEARTBEAT packs the two into
+custom_mode (main mode in bits 16-23, sub mode in bits 24-31: PX4-Autopilot's
+``src/modules/commander/px4_custom_mode.h``), but MAV_CMD_DO_SET_MODE carries them unpacked:
+param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main mode, param3 = sub mode (PX4's
+``src/modules/commander/Commander.cpp`` reads ``(uint8_t)cmd.param2`` as the main mode, and
+``src/modules/mavlink/mavlink_receiver.cpp`` turns SET_MODE into exactly this command), as
+pymavlink's ``set_mode`` and MAVSDK send it (:func:`set_mode_params`). PX4 accepts OFFBOARD only
+while setpoints are streaming (more than 2 Hz), so the bridge streams first, then switches, then
+arms. ArduPilot Copter GUIDED is custom mode 4, in param2 of the same command (ArduPilot's
+``libraries/GCS_MAVLink/GCS_Common.cpp``); it is set, then the vehicle armed.
 """
 
 from __future__ import annotations
@@ -35,6 +41,8 @@ __all__ = [
     "from_ned",
     "odometry_velocity_ned",
     "offboard_mode",
+    "set_mode_params",
+    "PX4_MAIN_OFFBOARD",
     "is_offboard",
     "connection",
     "AUTOPILOTS",
@@ -46,6 +54,9 @@ VELOCITY_ONLY = 1 | 2 | 4 | 64 | 128 | 256 | 1024 | 2048
 
 #: PX4's custom_mode for OFFBOARD (main mode 6 in the high half-word's low byte).
 PX4_OFFBOARD = 6 << 16
+
+#: PX4's main mode OFFBOARD, unpacked (MAV_CMD_DO_SET_MODE's param2).
+PX4_MAIN_OFFBOARD = 6
 
 #: ArduPilot Copter's custom_mode for GUIDED.
 ARDUPILOT_GUIDED = 4
@@ -125,8 +136,19 @@ def connection(address: str, dialect: str, **kwargs):
 
 
 def offboard_mode(autopilot: str) -> int:
-    """The custom_mode the bridge asks for: PX4 OFFBOARD or ArduPilot GUIDED."""
+    """The HEARTBEAT custom_mode of the mode the bridge flies in: PX4 OFFBOARD (packed) or ArduPilot GUIDED."""
     return PX4_OFFBOARD if autopilot == "px4" else ARDUPILOT_GUIDED
+
+
+def set_mode_params(autopilot: str) -> tuple[float, float, float]:
+    """MAV_CMD_DO_SET_MODE's param1-3 that ask for PX4 OFFBOARD or ArduPilot GUIDED (module docstring).
+
+    param1 is MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; PX4 takes its main mode (6) in param2 and its sub
+    mode (0) in param3, ArduPilot its custom mode (GUIDED, 4) in param2.
+    """
+    if autopilot == "px4":
+        return float(CUSTOM_MODE_ENABLED), float(PX4_MAIN_OFFBOARD), 0.0
+    return float(CUSTOM_MODE_ENABLED), float(ARDUPILOT_GUIDED), 0.0
 
 
 def is_offboard(autopilot: str, base_mode: int, custom_mode: int) -> bool:
