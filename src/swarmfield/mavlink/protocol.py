@@ -13,10 +13,20 @@ SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with :data:`VELOCITY_ONLY` 
 vehicle); COMMAND_LONG with MAV_CMD_DO_SET_MODE and MAV_CMD_COMPONENT_ARM_DISARM, answered by
 COMMAND_ACK; MAV_CMD_NAV_LAND for the ``land`` failsafe.
 
-Modes. PX4 OFFBOARD is custom main mode 6 (custom_mode = 6 << 16 with
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED); PX4 accepts it only while setpoints are streaming (more than
-2 Hz), so the bridge streams first, then switches, then arms. ArduPilot Copter GUIDED is
-custom_mode 4; it is set, then the vehicle armed.
+Modes. A HEARTBEAT's custom_mode and a mode request are encoded differently on PX4:
+
+- PX4 (``px4_custom_mode.h``): HEARTBEAT custom_mode = main << 16 | sub << 24 (OFFBOARD: main 6,
+  so 6 << 16; Hold: AUTO main 4, sub LOITER 3). A mode *request*, MAV_CMD_DO_SET_MODE, carries
+  param1 = base mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main mode, param3 = sub mode
+  (the commander casts each to a byte); the SET_MODE message carries the HEARTBEAT encoding, which
+  PX4's receiver splits into the same three. OFFBOARD is entered only while setpoints arrive
+  (the last one younger than COM_OF_LOSS_T), so the bridge streams first, then switches, then arms.
+- ArduPilot (``GCS_Common.cpp``): custom_mode is the mode number in both (Copter GUIDED = 4):
+  DO_SET_MODE param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = 4; it is set, then the vehicle
+  armed.
+
+:func:`mode_request` gives the DO_SET_MODE parameters for the bridge's mode, :func:`is_offboard`
+reads a HEARTBEAT.
 """
 
 from __future__ import annotations
@@ -35,6 +45,9 @@ __all__ = [
     "from_ned",
     "odometry_velocity_ned",
     "offboard_mode",
+    "mode_request",
+    "px4_custom_mode",
+    "px4_main_sub",
     "is_offboard",
     "connection",
     "AUTOPILOTS",
@@ -44,8 +57,32 @@ __all__ = [
 #: yaw (1024) and yaw rate (2048); use the velocity.
 VELOCITY_ONLY = 1 | 2 | 4 | 64 | 128 | 256 | 1024 | 2048
 
-#: PX4's custom_mode for OFFBOARD (main mode 6 in the high half-word's low byte).
-PX4_OFFBOARD = 6 << 16
+#: PX4's main modes and AUTO sub modes (PX4-Autopilot src/modules/commander/px4_custom_mode.h).
+PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
+PX4_AUTO_SUB = {
+    "READY": 1,
+    "TAKEOFF": 2,
+    "LOITER": 3,
+    "MISSION": 4,
+    "RTL": 5,
+    "LAND": 6,
+    "FOLLOW_TARGET": 8,
+    "PRECLAND": 9,
+}
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's HEARTBEAT custom_mode: the main mode in bits 16-23, the sub mode in bits 24-31."""
+    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
+
+
+def px4_main_sub(custom_mode: int) -> tuple[int, int]:
+    """The (main, sub) modes of a PX4 HEARTBEAT custom_mode."""
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+#: PX4's HEARTBEAT custom_mode for OFFBOARD (main mode 6, no sub mode).
+PX4_OFFBOARD = px4_custom_mode(6)
 
 #: ArduPilot Copter's custom_mode for GUIDED.
 ARDUPILOT_GUIDED = 4
@@ -125,8 +162,19 @@ def connection(address: str, dialect: str, **kwargs):
 
 
 def offboard_mode(autopilot: str) -> int:
-    """The custom_mode the bridge asks for: PX4 OFFBOARD or ArduPilot GUIDED."""
+    """The HEARTBEAT custom_mode of the mode the bridge flies in: PX4 OFFBOARD or ArduPilot GUIDED."""
     return PX4_OFFBOARD if autopilot == "px4" else ARDUPILOT_GUIDED
+
+
+def mode_request(autopilot: str) -> tuple[float, float, float]:
+    """MAV_CMD_DO_SET_MODE's param1-param3 asking for that mode, as the autopilot decodes them.
+
+    PX4: (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main mode 6, sub mode 0). ArduPilot: (the same flag,
+    mode number 4, 0). The HEARTBEAT encoding (6 << 16) in param2 names no mode on PX4.
+    """
+    if autopilot == "px4":
+        return float(CUSTOM_MODE_ENABLED), float(PX4_MAIN["OFFBOARD"]), 0.0
+    return float(CUSTOM_MODE_ENABLED), float(ARDUPILOT_GUIDED), 0.0
 
 
 def is_offboard(autopilot: str, base_mode: int, custom_mode: int) -> bool:

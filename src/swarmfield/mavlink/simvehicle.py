@@ -9,25 +9,27 @@ COMMAND_ACK, and velocity setpoints. Its physics are the scenario's vehicle mode
 (``swarm.vehicle``, which must track a velocity setpoint: ``multirotor``), integrated as a run
 integrates it: the received setpoint is the model's setpoint state, held until the next one.
 
-The mode protocol is the autopilot's (``--autopilot``): a PX4 vehicle accepts OFFBOARD only while
-setpoints stream (at least :data:`OFFBOARD_STREAM` of them in the last second), an ArduPilot one
-accepts GUIDED at once; either arms on MAV_CMD_COMPONENT_ARM_DISARM. The swarm starts the
-scenario in flight (its start positions and velocities, the clock at 0) once every vehicle that
-can be armed is armed in that mode: the comparison with ``swarmfield run`` starts from the same state.
+The mode protocol is the autopilot's (``--autopilot``; :mod:`swarmfield.mavlink.autopilot` says how
+each decodes a mode request): a PX4 vehicle accepts OFFBOARD only while setpoints arrive (the last
+one younger than COM_OF_LOSS_T, ``setpoint_timeout``), an ArduPilot one accepts GUIDED at once;
+either arms on MAV_CMD_COMPONENT_ARM_DISARM. The simulated clock starts, at 0, when every vehicle
+that can be armed is armed in that mode: the swarm then flies the scenario from its start positions
+and velocities, and the comparison with ``swarmfield run`` starts from the same state.
 
 Failsafe: a vehicle in flight whose last setpoint is older than ``setpoint_timeout`` (s of its own
 clock; PX4's COM_OF_LOSS_T) brakes (setpoint 0) and reports it. ``silence`` cuts a vehicle's link
 both ways from a given time, to test exactly that. With ``lockstep`` the clock advances a tick
 only once every armed vehicle with a live link has its setpoint for the tick (wall-clock bound
 ``lockstep_wait``): deterministic, and as fast as the two processes go; without it, the clock runs
-at ``speed`` times real time.
+at ``speed`` times real time from the instant it starts (a tick more than :data:`MAX_LAG` late
+slips the clock rather than racing through the owed ticks).
 """
 
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,13 @@ from swarmfield.config.scenario import Scenario
 from swarmfield.engine.plant import Plant
 from swarmfield.engine.stepper import sampled
 from swarmfield.errors import ScenarioError
+from swarmfield.mavlink.autopilot import (
+    ACCEPTED,
+    TEMPORARILY_REJECTED,
+    decode_mode_request,
+    initial_mode,
+    nav_of,
+)
 from swarmfield.mavlink.protocol import (
     AUTOPILOTS,
     CUSTOM_MODE_ENABLED,
@@ -44,17 +53,18 @@ from swarmfield.mavlink.protocol import (
     connection,
     from_ned,
     is_offboard,
-    offboard_mode,
+    px4_main_sub,
     to_ned,
 )
 from swarmfield.registry import INTEGRATORS
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
-__all__ = ["SimFleet", "OFFBOARD_STREAM", "check_vehicle_model"]
+__all__ = ["SimFleet", "check_vehicle_model", "MAX_LAG"]
 
-#: Setpoints a PX4 vehicle must have had in the last second to accept OFFBOARD.
-OFFBOARD_STREAM = 3
+#: Real time: a tick more than this late (wall s) is not caught up by racing through the owed
+#: ticks; the clock slips instead (counted in the report as ``clock_slips``).
+MAX_LAG = 0.1
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -81,7 +91,7 @@ class _Vehicle:
     setpoint: np.ndarray | None = None
     setpoint_time: float = -np.inf  # own clock, s
     setpoint_stamp_ms: int = -1
-    stream: list = field(default_factory=list)  # wall times of recent setpoints
+    setpoint_wall: float = -np.inf  # wall clock of the last setpoint, s
     failsafe: str | None = None
     silent_from: float = np.inf
     refuse_arm: bool = False
@@ -163,9 +173,27 @@ class SimFleet:
         for i in range(self.n):
             conn = connection(f"udpin:127.0.0.1:{port + i}", "common", source_system=i + 1, source_component=1)
             self.vehicles.append(
-                _Vehicle(i, conn, silent_from=(silence or {}).get(i, np.inf), refuse_arm=i in refuse_arm)
+                _Vehicle(
+                    i,
+                    conn,
+                    custom_mode=initial_mode(autopilot),
+                    silent_from=(silence or {}).get(i, np.inf),
+                    refuse_arm=i in refuse_arm,
+                )
             )
         self._last_heartbeat = -np.inf
+        self.clock_slips = 0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """One step of a copy of the plant, so that the vehicle models compile before the clock starts
+        (a first step that compiles takes seconds, which a real-time clock would owe)."""
+        import copy
+
+        plant = copy.deepcopy(self.plant)
+        zero = np.zeros((1, self.n, 3))
+        y = self.method.step(lambda _t, st: plant.rates(st, zero), 0.0, self.y.copy(), self.scn.dt)
+        plant.after_step(y, np.random.default_rng(0))
 
     # -- the link ----------------------------------------------------------------------------------
 
@@ -226,22 +254,39 @@ class SimFleet:
             veh.setpoint = from_ned(np.array([msg.vx, msg.vy, msg.vz]), None)
             veh.setpoint_time = self.t
             veh.setpoint_stamp_ms = int(msg.time_boot_ms)
-            now = time.monotonic()
-            veh.stream = [s for s in veh.stream if now - s < 1.0] + [now]
+            veh.setpoint_wall = time.monotonic()
         elif kind == "COMMAND_LONG" and msg.target_system in (0, veh.index + 1):
             self._command(veh, msg)
+        elif kind == "SET_MODE" and msg.target_system in (0, veh.index + 1):
+            if self.autopilot == "px4":  # the receiver splits the HEARTBEAT encoding, then acks as DO_SET_MODE
+                main, sub = px4_main_sub(msg.custom_mode)
+                self._ack(veh, MAV_CMD_DO_SET_MODE, self._set_mode(veh, msg.base_mode, main, sub))
+            else:  # ArduPilot acks the message with its id (11) as the command
+                self._ack(veh, 11, self._set_mode(veh, msg.base_mode, msg.custom_mode, 0.0))
+
+    def _set_mode(self, veh: _Vehicle, base_mode: float, p2: float, p3: float) -> int:
+        """A mode request (DO_SET_MODE or SET_MODE) as the autopilot decodes it; the MAV_RESULT."""
+        result, mode, why = decode_mode_request(self.autopilot, float(base_mode), float(p2), float(p3))
+        if result == ACCEPTED and mode is not None:
+            nav = nav_of(self.autopilot, mode)
+            if nav == "offboard" and self.autopilot == "px4" and not self._offboard_signal(veh):
+                return TEMPORARILY_REJECTED  # PX4: no OFFBOARD without a recent setpoint
+            veh.custom_mode = mode
+            veh.failsafe = None
+        elif why:
+            self._event(veh, "mode request", why)
+        return result
+
+    def _offboard_signal(self, veh: _Vehicle) -> bool:
+        """PX4's offboard control signal: the last setpoint younger than COM_OF_LOSS_T (offboardCheck.cpp)."""
+        if self.started:
+            return self.t - veh.setpoint_time <= self.setpoint_timeout
+        return time.monotonic() - veh.setpoint_wall <= self.setpoint_timeout
 
     def _command(self, veh: _Vehicle, msg) -> None:
         cmd = msg.command
         if cmd == MAV_CMD_DO_SET_MODE:
-            wanted = int(msg.param2)
-            if wanted != offboard_mode(self.autopilot):
-                self._ack(veh, cmd, MAV_RESULT_DENIED)
-            elif self.autopilot == "px4" and len(veh.stream) < OFFBOARD_STREAM:
-                self._ack(veh, cmd, MAV_RESULT_DENIED)  # PX4: no OFFBOARD without a setpoint stream
-            else:
-                veh.custom_mode = wanted
-                self._ack(veh, cmd, MAV_RESULT_ACCEPTED)
+            self._ack(veh, cmd, self._set_mode(veh, msg.param1, msg.param2, msg.param3))
         elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
             if veh.refuse_arm and msg.param1 == 1:
                 self._ack(veh, cmd, MAV_RESULT_DENIED)
@@ -308,15 +353,17 @@ class SimFleet:
         """Serve the vehicles until the clock reaches ``until`` (default the scenario's duration)."""
         until = self.scn.duration if until is None else until
         start_wall = time.monotonic()
+        begun = start_wall  # for the wall-clock bound
         next_tick = start_wall
         sent_tick = -1.0
         wait_since = None
-        while self.t < until - 1e-9 and time.monotonic() - start_wall < wall_limit and stop_requested() is None:
+        while self.t < until - 1e-9 and time.monotonic() - begun < wall_limit and stop_requested() is None:
             self._poll()
             self._heartbeats()
             if not self.started:
                 if self._ready():
                     self.started = True
+                    start_wall = time.monotonic()  # the clock starts now, paced from this instant
                     for veh in self.vehicles:
                         veh.setpoint_time = 0.0
                         veh.setpoint_stamp_ms = -1  # the arming stream's setpoints are not tick 0's
@@ -338,10 +385,14 @@ class SimFleet:
                     time.sleep(0.0002)
                     continue
             else:
-                target = start_wall + self.t / self.speed
-                if time.monotonic() < target:
-                    time.sleep(min(0.001, target - time.monotonic()))
+                target = start_wall + (self.t + self.period) / self.speed  # tick k+1 is due at (k+1) T
+                now = time.monotonic()
+                if now < target:
+                    time.sleep(min(0.001, target - now))
                     continue
+                if now - target > MAX_LAG:  # stalled (the machine was busy): the clock slips, never races
+                    start_wall += now - target
+                    self.clock_slips += 1
             self._advance()
         self._telemetry()
         report = {
@@ -350,6 +401,7 @@ class SimFleet:
             "velocities": self.y[1, 0].tolist(),
             "events": self.events,
             "started": self.started,
+            "clock_slips": self.clock_slips,
         }
         if out is not None:
             tmp = Path(out).with_suffix(".tmp")
