@@ -58,7 +58,7 @@ from swarmfield.mavlink.protocol import (
     connection,
     from_ned,
     odometry_velocity_ned,
-    set_mode_params,
+    mode_request,
     to_ned,
 )
 from swarmfield.mavlink.reader import LinkReader, safe_json
@@ -455,7 +455,7 @@ class Bridge:
             if a.out:
                 continue
             name = "OFFBOARD" if a.autopilot == "px4" else "GUIDED"
-            if self._command(a, MAV_CMD_DO_SET_MODE, set_mode_params(a.autopilot), f"mode {name}"):
+            if self._command(a, MAV_CMD_DO_SET_MODE, mode_request(a.autopilot), f"mode {name}"):
                 self._command(a, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming")
         self._flying = [a for a in self.agents if a.refused is None]
 
@@ -677,7 +677,7 @@ def dry_run(scn: Scenario, links: list[str], sysids: list[int] | None, autopilot
     kind = bridge.autopilot
     lines = [f"# {bridge.n} agents, control period {bridge.period:g} s, autopilot {kind}, origin {origin}"]
     lines.append("HEARTBEAT (GCS) to every link at 1 Hz")
-    p1, p2, p3 = set_mode_params(kind)
+    p1, p2, p3 = mode_request(kind)
     if kind == "px4":
         mode = f"OFFBOARD (param1 {p1:g} = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 {p2:g} = main mode, param3 {p3:g})"
         order = "1 s of setpoints, then"
