@@ -42,6 +42,7 @@ behind); a tick at which no vehicle reports for ``peer_timeout`` loses every lin
 
 from __future__ import annotations
 
+import gc
 import re
 import time
 from dataclasses import dataclass
@@ -57,8 +58,8 @@ from swarmfield.mavlink.protocol import (
     VELOCITY_ONLY,
     connection,
     from_ned,
-    odometry_velocity_ned,
     mode_request,
+    odometry_velocity_ned,
     to_ned,
 )
 from swarmfield.mavlink.reader import LinkReader, safe_json
@@ -72,6 +73,7 @@ __all__ = [
     "RETRIES",
     "POSITION_LIMIT",
     "SPEED_LIMIT",
+    "MAX_LAG",
     "dry_run",
     "check_telemetry",
 ]
@@ -86,6 +88,10 @@ RETRIES = 3
 #: origin, or a velocity component beyond this many m/s, is a fault of the vehicle, not a state.
 POSITION_LIMIT = 1.0e6
 SPEED_LIMIT = 1.0e3
+
+#: Real time: a tick that begins more than this late (wall s) slips the schedule instead of being
+#: caught up by a burst of ticks (``clock_slips`` in the report), as ``sim-vehicle``'s clock does.
+MAX_LAG = 0.1
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -251,7 +257,7 @@ class Bridge:
         self.started = False  # commands went out: from here on the log is kept, whatever happens
         self.t = 0.0  # the flight's clock at the last tick
         self.complete = False  # the flight ran to its end
-        self.late_ticks = 0  # real time: ticks that began more than a period late (a busy machine)
+        self.clock_slips = 0  # real time: ticks that began more than MAX_LAG late (a busy machine)
         self._setpoints = np.array(self.v0)
         self._flying: list[_Agent] = []
 
@@ -336,8 +342,27 @@ class Bridge:
 
     # -- connecting and arming ---------------------------------------------------------------------
 
+    def warm(self) -> None:
+        """Fly the scenario once on a throwaway controller, before any vehicle is armed.
+
+        The first evaluation of each of the law's code paths (the filter engaging, a target
+        switching) loads or compiles its kernels: up to seconds, which in a real-time flight is a
+        setpoint stream stopped for longer than the autopilot's offboard-loss timeout. A rough
+        closed loop over the scenario's duration (the vehicle taken to hold its setpoint) takes
+        those costs up front, so every tick of the flight is as fast as the rest.
+        """
+        spare = Controller(self.scn, self.x0, self.v0)
+        x, v = np.array(self.x0), np.array(self.v0)
+        s = np.array(self.v0)
+        for k in range(int(round(self.scn.duration / self.period))):
+            s = s + self.period * spare.setpoint_rate(spare.command(x, v, k * self.period), v, s)
+            if not np.isfinite(s).all():
+                break
+            x, v = x + self.period * s, s
+
     def connect(self) -> None:
         """Open the links and wait for every vehicle's heartbeat; one clear error where one is missing."""
+        self.warm()
         for address in self.links:
             try:
                 conn = connection(address, "ardupilotmega", source_system=255, source_component=190)
@@ -556,11 +581,24 @@ class Bridge:
         SIGTERM) brakes every vehicle and returns the report of the flight so far (``complete``
         false).
         """
+        # A full garbage collection walks every object of the process (numba's and scipy's
+        # included): 0.25-0.45 s on a busy machine, longer than a vehicle's offboard-loss timeout
+        # allows the setpoint stream to stop. The objects made before the flight are frozen out
+        # of collection and the collector is paused for the flight (what the loop makes is freed
+        # by reference counting), then both are restored.
+        enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         try:
             return self._fly(duration)
         except BaseException:
             self.failsafe_all()
             raise
+        finally:
+            gc.unfreeze()
+            if enabled:
+                gc.enable()
 
     def _fly(self, duration: float | None) -> dict:
         duration = self.scn.duration if duration is None else duration
@@ -580,8 +618,9 @@ class Bridge:
                 wait = start + t - time.monotonic()
                 if wait > 0:
                     time.sleep(wait)
-                elif wait < -self.period:
-                    self.late_ticks += 1
+                elif wait < -MAX_LAG:  # stalled (a busy machine): the schedule slips, it never races
+                    start -= wait  # through owed ticks, which would stream setpoints on stale states
+                    self.clock_slips += 1
                 self._receive()
                 self._check_links(t)
             if time.monotonic() - last_beat >= 1.0:
@@ -658,7 +697,7 @@ class Bridge:
             "left_out": [a.index for a in self.left_out()],
             "messages_sent": sent,
             "messages_received": len(self.log.rows) - sent,
-            "late_ticks": self.late_ticks,
+            "clock_slips": self.clock_slips,
             "links": [r.counts() for r in self.readers],
         }
 
