@@ -719,8 +719,13 @@ def fly(
             outcome = "complete" if bridge.complete else ("error" if failure is not None else "interrupted")
             bridge.log.write(log, bridge.complete, outcome)
     if failure is not None:
-        print(f"swarmfield: error: fly: {one_line(f'{type(failure).__name__}: {failure}', 300)}; every vehicle was "
-              f"sent its failsafe; the log so far is in {log} (incomplete)", file=sys.stderr)  # fmt: skip
+        what = one_line(f"{type(failure).__name__}: {failure}", 300)
+        kept = (
+            f"every vehicle was sent its failsafe; the log so far is in {log} (incomplete)"
+            if bridge.started
+            else "nothing was sent to the vehicles"
+        )
+        print(f"swarmfield: error: fly: {what}; {kept}", file=sys.stderr)
         return 1
     report["log"] = str(log)
     if not report["complete"]:  # stopped by a signal: the vehicles were braked, the log kept
