@@ -58,10 +58,13 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
     while time.monotonic() - began < 120 and (bridge is None or time.monotonic() - last_bridge < 3.0):
         ready, _, _ = select.select([bridge_side, vehicle_side], [], [], 0.05)
         for sock in ready:
-            data, addr = sock.recvfrom(65535)
-            if sock is bridge_side:
-                bridge, last_bridge = addr, time.monotonic()
-                vehicle_side.send(data)
+            try:  # a peer that closed its port answers with ICMP, which the next call raises
+                data, addr = sock.recvfrom(65535)
+                if sock is bridge_side:
+                    bridge, last_bridge = addr, time.monotonic()
+                    vehicle_side.send(data)
+                    continue
+            except OSError:
                 continue
             if bridge is None:
                 continue
@@ -80,7 +83,10 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
                         burst += [_unknown(rng.randint(20000, 2**24 - 1), rng.randbytes(9), 5) for _ in range(50)]
                         burst += [b"\xfd" * 280, rng.randbytes(65000), last_frame * 200]
                         for b in burst:
-                            bridge_side.sendto(b, bridge)
+                            try:
+                                bridge_side.sendto(b, bridge)
+                            except OSError:
+                                pass
                         done["injected"] = len(burst)
                     elif mode == "flood":
                         flood = (bridge_side, last_frame, bridge, done)
@@ -95,8 +101,11 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
                         done["rewritten"] += 1
                     rewritten.append(bytes(m.pack(packer)))
                 data = b"".join(rewritten)
-            bridge_side.sendto(data, bridge)
-            done["forwarded"] += 1
+            try:
+                bridge_side.sendto(data, bridge)
+                done["forwarded"] += 1
+            except OSError:
+                pass
     with open(out, "w") as f:
         json.dump(done, f)
 

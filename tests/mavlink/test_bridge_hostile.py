@@ -58,7 +58,8 @@ def _fly(out: Path, mode: str | None, duration: float, lockstep: bool = True, si
         )  # fmt: skip
         procs[0].communicate(timeout=60)
         if mode is not None:
-            procs[1].communicate(timeout=30)
+            _, relay_err = procs[1].communicate(timeout=30)
+            assert procs[1].returncode == 0, relay_err
     finally:
         for p in procs:
             p.kill()
