@@ -55,6 +55,7 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
     done = {"mode": mode, "injected": 0, "forwarded": 0, "rewritten": 0, "at_ms": None}
     began = last_bridge = time.monotonic()
     last_frame = None
+    flooding = None
     while time.monotonic() - began < 120 and (bridge is None or time.monotonic() - last_bridge < 3.0):
         ready, _, _ = select.select([bridge_side, vehicle_side], [], [], 0.05)
         for sock in ready:
@@ -90,7 +91,8 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
                         done["injected"] = len(burst)
                     elif mode == "flood":
                         flood = (bridge_side, last_frame, bridge, done)
-                        threading.Thread(target=_flood, args=flood, daemon=True).start()
+                        flooding = threading.Thread(target=_flood, args=flood, daemon=True)
+                        flooding.start()
             if hostile and mode == "nan":
                 rewritten = []
                 for m in dialect.MAVLink(None).parse_buffer(data) or []:
@@ -106,6 +108,9 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
                 done["forwarded"] += 1
             except OSError:
                 pass
+    done["during_flight"] = done["injected"]  # sent while the bridge was there
+    if flooding is not None:
+        flooding.join(timeout=60)
     with open(out, "w") as f:
         json.dump(done, f)
 
