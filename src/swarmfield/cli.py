@@ -725,7 +725,10 @@ def sim_vehicle(
         list[int] | None, typer.Option("--refuse-arm", help="An agent whose vehicle denies arming.")
     ] = None,
     setpoint_timeout: Annotated[
-        float, typer.Option("--setpoint-timeout", help="Seconds without a setpoint before a vehicle brakes.")
+        float,
+        typer.Option(
+            "--setpoint-timeout", help="Offboard-loss timeout, s (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT)."
+        ),
     ] = 0.5,
     final: Annotated[
         Path | None, typer.Option("--final", help="Write the final states and events here (JSON).")
@@ -736,10 +739,14 @@ def sim_vehicle(
             "--telemetry", help="local_position_ned, or odometry (velocity on body axes, FRD, with the attitude)."
         ),
     ] = "local_position_ned",
+    home: Annotated[
+        str | None,
+        typer.Option("--home", help="LAT,LON,ALT (deg, deg, m AMSL) of the local frame's origin (PX4 SITL's)."),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
-    from swarmfield.mavlink.simvehicle import SimFleet  # lazy
+    from swarmfield.mavlink.simvehicle import DEFAULT_HOME, SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])
@@ -747,17 +754,30 @@ def sim_vehicle(
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
     if not (speed > 0 and np.isfinite(speed)):
         raise ScenarioError("--speed", f"must be > 0, got {speed}")
-    if not setpoint_timeout > 0:
-        raise ScenarioError("--setpoint-timeout", f"must be > 0 s, got {setpoint_timeout}")
+    if not 0 < setpoint_timeout <= 60:
+        raise ScenarioError("--setpoint-timeout", f"must be in (0, 60] s, got {setpoint_timeout}")
     silent = _agent_items(silence, "--silence", "@", float)
+    home_at = DEFAULT_HOME
+    if home is not None:
+        try:
+            home_at = tuple(float(h) for h in home.split(","))
+        except ValueError:
+            raise ScenarioError("--home", f"expected LAT,LON,ALT (three numbers), got {home!r}") from None
+        if len(home_at) != 3:
+            raise ScenarioError("--home", f"expected LAT,LON,ALT (three numbers), got {home!r}")
     fleet = SimFleet(
-        scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout, telemetry=telemetry
-    )
+        scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout, telemetry=telemetry,
+        home=home_at,
+    )  # fmt: skip
     try:
         report = fleet.run(out=final)
     finally:
         fleet.close()
-    print(f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}")
+    ignored = sum(sum(d.values()) for d in report["setpoints_ignored"])
+    print(
+        f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}; "
+        f"setpoints ignored or not fully flown: {ignored}; garbage datagrams: {sum(report['garbage_datagrams'])}"
+    )
 
 
 @_command()

@@ -36,6 +36,10 @@ __all__ = [
     "decode_mode_request",
     "initial_mode",
     "mode_name",
+    "nav_of",
+    "parameters",
+    "encode_param",
+    "decode_param",
 ]
 
 #: MAV_RESULT values.
@@ -130,3 +134,72 @@ def nav_of(autopilot: str, custom_mode: int) -> str:
         key = ((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
         return PX4_MODES[key][1]
     return ARDUPILOT_MODES[custom_mode][1]
+
+
+#: MAV_PARAM_TYPE values used.
+INT32, REAL32 = 6, 9
+
+
+def parameters(autopilot: str, setpoint_timeout: float, system_id: int) -> dict[str, list]:
+    """The vehicle's parameters, {name: [value, MAV_PARAM_TYPE]}, under each autopilot's own names.
+
+    PX4 (src/modules/commander/commander_params.c, navigator's mission_params.c, mc_pos_control's
+    params): COM_OF_LOSS_T (offboard-loss timeout, s), COM_OBL_RC_ACT (its action: 4 Land, 5 Hold;
+    the ones that need an RC, 0-2, are refused: the simulated vehicle has none), COM_DISARM_LAND
+    (s on the ground after a landing before the motors stop), MIS_TAKEOFF_ALT (m above home),
+    MPC_TKO_SPEED and MPC_LAND_SPEED (m/s). ArduPilot (ArduCopter/Parameters.cpp): GUID_TIMEOUT
+    (s), LAND_SPEED (cm/s), PILOT_TKOFF_ALT (cm), PILOT_SPEED_UP (cm/s). MAV_SYS_ID / SYSID_THISMAV
+    are read-only here.
+    """
+    if autopilot == "px4":
+        return {
+            "COM_OF_LOSS_T": [float(setpoint_timeout), REAL32],
+            "COM_OBL_RC_ACT": [5, INT32],
+            "COM_DISARM_LAND": [2.0, REAL32],
+            "MIS_TAKEOFF_ALT": [2.5, REAL32],
+            "MPC_TKO_SPEED": [1.5, REAL32],
+            "MPC_LAND_SPEED": [0.7, REAL32],
+            "MAV_SYS_ID": [int(system_id), INT32],
+        }
+    return {
+        "GUID_TIMEOUT": [float(setpoint_timeout), REAL32],
+        "LAND_SPEED": [50, INT32],
+        "PILOT_TKOFF_ALT": [250.0, REAL32],
+        "PILOT_SPEED_UP": [250, INT32],
+        "SYSID_THISMAV": [int(system_id), INT32],
+    }
+
+
+#: The values a parameter may be set to (a set refused replies with the value kept, as the protocol does).
+PARAM_CHECKS = {
+    "COM_OF_LOSS_T": lambda v: 0 < v <= 60,
+    "COM_OBL_RC_ACT": lambda v: v in (4, 5),
+    "COM_DISARM_LAND": lambda v: 0 <= v <= 20,
+    "MIS_TAKEOFF_ALT": lambda v: 0 < v <= 100,
+    "MPC_TKO_SPEED": lambda v: 0 < v <= 5,
+    "MPC_LAND_SPEED": lambda v: 0 < v <= 5,
+    "GUID_TIMEOUT": lambda v: 0 < v <= 60,
+    "LAND_SPEED": lambda v: 5 <= v <= 500,
+    "PILOT_TKOFF_ALT": lambda v: 0 < v <= 10000,
+    "PILOT_SPEED_UP": lambda v: 5 <= v <= 1000,
+}
+
+
+def encode_param(autopilot: str, value, kind: int) -> float:
+    """A PARAM_VALUE's float: PX4 puts an integer's bytes in it (PARAM_ENCODE_BYTEWISE), ArduPilot casts."""
+    if kind == INT32 and autopilot == "px4":
+        import struct
+
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_param(autopilot: str, raw: float, kind: int):
+    """A PARAM_SET's value, decoded as :func:`encode_param` encodes it (None when it is no number)."""
+    if kind == INT32:
+        if autopilot == "px4":
+            import struct
+
+            return struct.unpack("<i", struct.pack("<f", raw))[0]
+        return int(raw) if math.isfinite(raw) and raw == int(raw) else None
+    return float(raw) if math.isfinite(raw) else None

@@ -1,0 +1,88 @@
+"""A simulated vehicle's UDP link: one socket, MAVLink 2, robust to any bytes (``swarmfield sim-vehicle``).
+
+Like an autopilot's UDP port it listens on one address and answers whoever speaks MAVLink to it:
+an address becomes a peer (and is sent the telemetry) only once a valid frame has come from it, so
+that a burst of garbage from elsewhere cannot take the vehicle's telemetry away from its ground
+station. Each datagram is parsed on its own (MAVLink over UDP puts whole frames in a datagram): a
+truncated frame cannot swallow the frames of the next one. Each poll reads a bounded number of
+datagrams, so a flood delays nothing but itself. Datagrams with no valid frame are counted.
+
+The port is bound exclusively: a second simulated vehicle on a port in use is refused (one line,
+exit 2) instead of sharing it.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+
+from swarmfield.errors import ScenarioError
+
+__all__ = ["VehicleLink", "READ_BUDGET", "MAX_PEERS"]
+
+#: Datagrams read per poll, at most.
+READ_BUDGET = 256
+
+#: Peers kept (the most recently heard).
+MAX_PEERS = 4
+
+
+class VehicleLink:
+    """One vehicle's link on ``host:port``; its ``mav`` sends (pymavlink's MAVLink 2 ``common``) to every peer."""
+
+    def __init__(self, port: int, system_id: int, host: str = "127.0.0.1"):
+        from pymavlink.dialects.v20 import common as mavlink2  # lazy: the mavlink extra
+
+        self._mavlink = mavlink2
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError as e:
+            self.sock.close()
+            raise ScenarioError("--port", f"{host}:{port} is in use ({e.strerror}): choose another --port") from None
+        self.sock.setblocking(False)
+        self.mav = mavlink2.MAVLink(self, srcSystem=system_id, srcComponent=1)
+        self.peers: dict[tuple, float] = {}
+        self.garbage = 0  # datagrams with no valid frame
+        self.received = 0  # valid frames
+
+    def write(self, buf: bytes) -> None:
+        """pymavlink's output: the frame to every peer (a peer that has gone away is no error)."""
+        for addr in list(self.peers):
+            try:
+                self.sock.sendto(buf, addr)
+            except OSError:
+                pass
+
+    def poll(self, budget: int = READ_BUDGET) -> list:
+        """The valid messages of up to ``budget`` waiting datagrams."""
+        out = []
+        for _ in range(budget):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                break
+            except OSError:  # an ICMP error from an earlier send (port unreachable): not data
+                continue
+            msgs = self._parse(data)
+            if not msgs:
+                self.garbage += 1
+                continue
+            self.received += len(msgs)
+            self.peers[addr] = time.monotonic()
+            if len(self.peers) > MAX_PEERS:
+                del self.peers[min(self.peers, key=self.peers.get)]
+            out.extend(msgs)
+        return out
+
+    def _parse(self, data: bytes) -> list:
+        parser = self._mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - any bytes at all may arrive; none may stop the vehicle
+            return []
+        return [m for m in msgs if not (m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN"))]
+
+    def close(self) -> None:
+        self.sock.close()
