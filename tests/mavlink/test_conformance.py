@@ -203,7 +203,9 @@ def test_pymavlink_mode_helpers_fly_ardupilot_guided_as_arducopter_does():
         # GUID_TIMEOUT: ArduCopter stops in GUIDED (it stays in the mode) and flies on with new setpoints.
         wait_for(lambda: any(e["event"] == "failsafe" for e in fleet.events), what="the guided timeout")
         _drain(master)
-        assert _heartbeat(master).custom_mode == 4
+        hb = _heartbeat(master)
+        # GUIDED, and ArduCopter's base_mode: custom, stabilize, guided, manual input (stick mixing), armed
+        assert hb.custom_mode == 4 and hb.base_mode == 1 | 16 | 8 | 64 | 128, hb
         master.set_mode("LAND")
         assert _ack(master, 176) == 0
         master.motors_disarmed_wait()  # LAND ends on the ground, disarmed

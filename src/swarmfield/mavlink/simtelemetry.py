@@ -44,6 +44,9 @@ EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial
 #: The fastest stream, s (the vehicle's loop runs at about 1 kHz).
 MIN_INTERVAL = 0.001
 
+#: The longest interval, us: MESSAGE_INTERVAL's interval_us is an int32.
+MAX_INTERVAL_US = 2**31 - 1
+
 #: SYS_STATUS sensors: 3-D gyro, accelerometer, magnetometer, absolute pressure, GPS.
 SENSORS = 1 | 2 | 4 | 8 | 32
 PREARM_CHECK = 268435456  # MAV_SYS_STATUS_PREARM_CHECK: "armable" for MAVSDK's health
@@ -63,8 +66,8 @@ class Streams:
 
     def set(self, msgid: int, interval_us: float, tick_msgid: int, lockstep: bool) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL; the MAV_RESULT."""
-        if not (math.isfinite(interval_us) and interval_us >= -1):
-            return 2  # DENIED
+        if not (math.isfinite(interval_us) and -1 <= interval_us <= MAX_INTERVAL_US):
+            return 2  # DENIED: MESSAGE_INTERVAL could not even say it
         if msgid == tick_msgid:
             if lockstep:
                 return 2  # the bridge waits for it every tick

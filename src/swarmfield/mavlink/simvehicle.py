@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,6 +104,9 @@ HOLD_SPEED = 1.0  # m/s
 DO_SET_MODE, ARM_DISARM, NAV_LAND, NAV_TAKEOFF = 176, 400, 21, 22
 GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_CAPABILITIES = 510, 511, 512, 520
 
+#: The largest message id (MAVLink 2's are 24 bits).
+MAX_MSGID = 2**24 - 1
+
 # MAV_LANDED_STATE values.
 ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
 
@@ -143,6 +147,7 @@ class _Vehicle:
     streams: Streams = field(default_factory=Streams)
     ignored: dict = field(default_factory=lambda: dict.fromkeys(IGNORED, 0))
     denied: int = 0  # commands refused for non-finite parameters
+    malformed: int = 0  # well-formed frames whose fields could not be used
 
 
 def _body_rotation(i: int):
@@ -284,11 +289,12 @@ class SimFleet:
 
     def mode_flags(self, veh: _Vehicle) -> int:
         """HEARTBEAT base_mode flags of the mode (beyond custom-mode and armed): PX4 marks its auto and
-        offboard modes AUTO | GUIDED | STABILIZE; ArduPilot marks every Copter mode it flies here
-        STABILIZE, and the position-holding ones GUIDED."""
+        offboard modes AUTO | GUIDED | STABILIZE; ArduCopter marks every mode STABILIZE and
+        MANUAL_INPUT (stick mixing), and its position-controlled ones GUIDED (ArduCopter
+        GCS_Mavlink.cpp, ``GCS_MAVLINK_Copter::base_mode``)."""
         if self.autopilot == "px4":
             return 4 | 8 | 16
-        return 16 | (8 if veh.custom_mode in (4, 5, 16, 17) else 0)
+        return 64 | 16 | (8 if veh.custom_mode in (4, 5, 16, 17) else 0)
 
     def send_state(self, veh: _Vehicle) -> None:
         """The tick's state message (LOCAL_POSITION_NED or ODOMETRY)."""
@@ -330,8 +336,15 @@ class SimFleet:
     def _poll(self) -> None:
         for veh in self.vehicles:
             for msg in veh.link.poll():
-                if self._live(veh):  # a cut link: nothing arrives
+                if not self._live(veh):  # a cut link: nothing arrives
+                    continue
+                try:
                     self._handle(veh, msg)
+                except (ValueError, TypeError, OverflowError, AttributeError, KeyError, struct.error) as e:
+                    # A well-formed frame whose fields this vehicle cannot use: dropped and
+                    # counted, as any bad input; it must not stop the vehicle's loop.
+                    veh.malformed += 1
+                    self._event(veh, "message dropped", f"{msg.get_type()}: {type(e).__name__}")
 
     def _ack(self, veh: _Vehicle, msg, command: int, result: int) -> None:
         veh.link.mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
@@ -411,6 +424,12 @@ class SimFleet:
             self._event(veh, "command denied", f"command {cmd}: a non-finite parameter")
             self._ack(veh, msg, cmd, DENIED)
             return
+        by_id = (SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE)
+        if cmd in by_id and not (p[0] == int(p[0]) and 0 <= p[0] <= MAX_MSGID):
+            veh.denied += 1
+            self._event(veh, "command denied", f"command {cmd}: {p[0]:g} is no message id")
+            self._ack(veh, msg, cmd, DENIED)
+            return
         if cmd == DO_SET_MODE:
             result = self._set_mode(veh, p[0], p[1], p[2] if self.autopilot == "px4" else 0.0)
         elif cmd == ARM_DISARM:
@@ -422,8 +441,12 @@ class SimFleet:
         elif cmd == SET_MESSAGE_INTERVAL:
             result = veh.streams.set(int(p[0]), p[1], self.tick_msgid, self.lockstep)
         elif cmd == GET_MESSAGE_INTERVAL:
-            veh.link.mav.message_interval_send(int(p[0]), veh.streams.get_us(int(p[0]), self.tick_msgid, self.period))
-            result = ACCEPTED
+            msgid = int(p[0])
+            if msgid > 0xFFFF:  # MESSAGE_INTERVAL's message_id is a uint16: none this vehicle sends
+                result = UNSUPPORTED
+            else:
+                veh.link.mav.message_interval_send(msgid, veh.streams.get_us(msgid, self.tick_msgid, self.period))
+                result = ACCEPTED
         elif cmd in (REQUEST_MESSAGE, REQUEST_CAPABILITIES):
             msgid = 148 if cmd == REQUEST_CAPABILITIES else int(p[0])
             known = msgid in STREAMS or msgid == self.tick_msgid
@@ -765,6 +788,7 @@ class SimFleet:
             "landed_state": [self.landed_state(v) for v in self.vehicles],
             "setpoints_ignored": [{k: n for k, n in v.ignored.items() if n} for v in self.vehicles],
             "commands_denied": [v.denied for v in self.vehicles],
+            "messages_dropped": [v.malformed for v in self.vehicles],
             "garbage_datagrams": [v.link.garbage for v in self.vehicles],
         }
 
