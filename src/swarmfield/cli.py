@@ -820,7 +820,9 @@ def sim_vehicle(
     ignored = sum(sum(d.values()) for d in report["setpoints_ignored"])
     print(
         f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}; "
-        f"setpoints ignored or not fully flown: {ignored}; garbage datagrams: {sum(report['garbage_datagrams'])}"
+        f"setpoints ignored or not fully flown: {ignored}; commands denied: {sum(report['commands_denied'])}; "
+        f"messages dropped: {sum(report['messages_dropped'])}; garbage datagrams: {sum(report['garbage_datagrams'])}; "
+        f"clock slips: {report['clock_slips']}"
     )
 
 

@@ -74,7 +74,7 @@ def test_case1_in_real_time_converges_as_in_lockstep(tmp_path):
     report, final = _fly(tmp_path, "real_time", lockstep=False)
     assert report["events"] == [] and final["events"] == [] and report["complete"]
     assert report["convergence_time"] is not None and ref["convergence_time"] is not None
-    assert abs(report["convergence_time"] - ref["convergence_time"]) <= 0.2
+    assert abs(report["convergence_time"] - ref["convergence_time"]) <= 0.2 + 1e-9  # ten periods, as stated
     assert report["min_distance"] == pytest.approx(ref["min_distance"], abs=0.1)
 
 
@@ -83,4 +83,4 @@ def test_case1_in_real_time_through_mavproxy_converges_as_in_lockstep(tmp_path):
     report, final = _fly(tmp_path, "mavproxy", lockstep=False, router=True)
     assert report["events"] == [] and final["events"] == [] and report["complete"]
     assert report["convergence_time"] is not None
-    assert abs(report["convergence_time"] - ref["convergence_time"]) <= 0.2
+    assert abs(report["convergence_time"] - ref["convergence_time"]) <= 0.2 + 1e-9  # ten periods, as stated

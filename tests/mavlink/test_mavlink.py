@@ -31,7 +31,7 @@ def _cli(*args):
     return [sys.executable, "-m", "swarmfield", *args]
 
 
-def _fly(tmp_path, sim_args, fly_args, n=5, duration=None, rc=0):
+def _fly(tmp_path, sim_args, fly_args, n=5, duration=None, rc=0, stderr=None):
     # In lockstep a link is lost by simulated time; wall time only guards against a dead peer
     # (--peer-timeout). On a loaded test machine (CI: two workers beside a twenty-process Zenoh
     # run) a vehicle's process can stall for seconds: the guard gets 30 s unless a test gives its own.
@@ -56,6 +56,8 @@ def _fly(tmp_path, sim_args, fly_args, n=5, duration=None, rc=0):
         sim.kill()
     assert fly.returncode == rc, fly.stderr
     assert sim.returncode == 0, sim_err
+    if stderr is not None:
+        stderr.append(fly.stderr)
     return json.loads(fly.stdout), json.loads((tmp_path / "final.json").read_text())
 
 
@@ -128,10 +130,13 @@ def test_case1_through_the_bridge_from_body_frame_odometry_converges_as_the_simu
 @pytest.mark.heavy
 def test_a_silent_link_is_lost_and_its_vehicle_brakes(tmp_path):
     """Lost by simulated time: its last telemetry is stamped 0.98 s, so 0.5 s later, at t = 1.50 s."""
+    err = []
     report, final = _fly(
         tmp_path, ["--silence", "2@1.0"], ["--failsafe", "brake", "--link-timeout", "0.5", "--peer-timeout", "2"],
-        duration=3.5, rc=3,
+        duration=3.5, rc=3, stderr=err,
     )  # fmt: skip
+    lines = err[0].strip().splitlines()  # exit 3 and one line naming the lost vehicle
+    assert len(lines) == 1 and "agent 2 (link lost at t = 1.500 s)" in lines[0] and "agent 1" not in lines[0], lines
     lost = [e for e in report["events"] if e["event"] == "link lost"]
     assert [(e["agent"], e["failsafe"]) for e in lost] == [(2, "brake")]
     assert lost[0]["t"] == pytest.approx(1.5, abs=1e-9)  # deterministic: stamps, not wall time

@@ -258,6 +258,8 @@ class Bridge:
         self.t = 0.0  # the flight's clock at the last tick
         self.complete = False  # the flight ran to its end
         self.clock_slips = 0  # real time: ticks that began more than MAX_LAG late (a busy machine)
+        self.armed_at: float | None = None  # wall time the mode protocol ended: the flight's t = 0
+        self._gc_was: bool | None = None  # the collector's state while paused for the flight
         self._setpoints = np.array(self.v0)
         self._flying: list[_Agent] = []
 
@@ -466,7 +468,40 @@ class Bridge:
         return False
 
     def arm(self) -> None:
-        """The mode protocol (module docstring), every vehicle; refusals are reported, not retried forever."""
+        """The mode protocol (module docstring), every vehicle; refusals are reported, not retried forever.
+
+        The garbage collector is paused here, before the first mode request (see :meth:`fly`): the
+        vehicles' clock starts when the last of them is armed, and the flight's must start then
+        too, not a collection later (a 0.3 s gap was a 0.2 s earlier t_c in real time).
+        """
+        self._pause_gc()
+        try:
+            self._arm()
+        except BaseException:
+            self._resume_gc()
+            raise
+        self.armed_at = time.monotonic()
+
+    def _pause_gc(self) -> None:
+        # A full garbage collection walks every object of the process (numba's and scipy's
+        # included): 0.25-0.45 s on a busy machine, longer than a vehicle's offboard-loss timeout
+        # allows the setpoint stream to stop. The objects made before the flight are frozen out
+        # of collection and the collector is paused for the flight (what the loop makes is freed
+        # by reference counting), then both are restored.
+        if self._gc_was is None:
+            self._gc_was = gc.isenabled()
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+
+    def _resume_gc(self) -> None:
+        if self._gc_was is not None:
+            gc.unfreeze()
+            if self._gc_was:
+                gc.enable()
+            self._gc_was = None
+
+    def _arm(self) -> None:
         self._wait_states(self.heartbeat_timeout)
         self.started = True
         self._setpoints = np.array([a.v for a in self.agents])
@@ -581,30 +616,21 @@ class Bridge:
         SIGTERM) brakes every vehicle and returns the report of the flight so far (``complete``
         false).
         """
-        # A full garbage collection walks every object of the process (numba's and scipy's
-        # included): 0.25-0.45 s on a busy machine, longer than a vehicle's offboard-loss timeout
-        # allows the setpoint stream to stop. The objects made before the flight are frozen out
-        # of collection and the collector is paused for the flight (what the loop makes is freed
-        # by reference counting), then both are restored.
-        enabled = gc.isenabled()
-        gc.collect()
-        gc.freeze()
-        gc.disable()
+        self._pause_gc()  # already paused by arm(), which a flight follows
         try:
             return self._fly(duration)
         except BaseException:
             self.failsafe_all()
             raise
         finally:
-            gc.unfreeze()
-            if enabled:
-                gc.enable()
+            self._resume_gc()
 
     def _fly(self, duration: float | None) -> dict:
         duration = self.scn.duration if duration is None else duration
         ticks = int(round(duration / self.period))
         s = np.array(self._setpoints)
-        start = time.monotonic()
+        # The flight's clock starts where the vehicles' does, when the last of them was armed.
+        start = self.armed_at if self.armed_at is not None else time.monotonic()
         last_beat = -np.inf
         for k in range(ticks + 1):
             t = self.t = k * self.period
