@@ -456,10 +456,15 @@ class Bridge:
                 param6=p[5], param7=p[6],
             )  # fmt: skip
             deadline = time.monotonic() + 1.0
+            streamed = -np.inf
             while "r" not in result and time.monotonic() < deadline:
                 self._receive(on_ack)
-                self._stream(self._setpoints, 0, [f for f in self._flying if not f.out])  # PX4 needs the stream
-                time.sleep(0.02)
+                if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
+                    self._stream(self._setpoints, 0, [f for f in self._flying if not f.out])
+                    streamed = time.monotonic()
+                # The ack is read within 2 ms: the last arming's ack starts the flight's clock,
+                # which must not lag the vehicles' (started as they accept it) by a tick.
+                time.sleep(0.002)
             if result.get("r") == 0:
                 return True
         why = "no answer" if "r" not in result else f"MAV_RESULT {result['r']}"
