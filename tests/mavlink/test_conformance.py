@@ -432,3 +432,21 @@ def test_a_second_sim_vehicle_on_a_port_in_use_is_one_line(tmp_path, capsys, mon
         assert main(["sim-vehicle", str(scenario), "--port", str(port)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--port" in err[0] and "in use" in err[0] and "Traceback" not in err[0], err
+
+
+def test_a_requested_interval_is_the_rate_the_stream_is_sent_at():
+    """SET_MESSAGE_INTERVAL's interval, on the vehicle's own schedule (its loop polled at 1 kHz here)."""
+    from swarmfield.mavlink.simtelemetry import Streams
+
+    clock = {"t": 100.0}
+
+    def sent_in_one_second(streams, msgid):  # the next second of the vehicle's (monotonic) clock
+        t0, clock["t"] = clock["t"], clock["t"] + 1.0
+        return sum(msgid in streams.due(t0 + k * 0.001) for k in range(1000))
+
+    streams = Streams()
+    assert sent_in_one_second(streams, 30) == 20  # ATTITUDE's default, 20 Hz
+    assert streams.set(30, 20000, 32, False) == 0 and sent_in_one_second(Streams(), 1) == 2  # SYS_STATUS 2 Hz
+    assert sent_in_one_second(streams, 30) == 50  # 50 Hz, though due times fall between polls
+    assert streams.set(30, -1, 32, False) == 0 and sent_in_one_second(streams, 30) == 0  # off
+    assert streams.set(30, 0, 32, False) == 0 and sent_in_one_second(streams, 30) == 20  # back to the default

@@ -98,7 +98,11 @@ class Streams:
         out = []
         for msgid, every in self.interval.items():
             if every is not None and now - self.sent[msgid] >= every:
-                self.sent[msgid] = now
+                # On the stream's own grid, so that a due time found a poll late does not lower the
+                # rate (50 Hz polled at 1 kHz came out 48 Hz); more than an interval late (a stall,
+                # the first send), the grid restarts now rather than sending a burst.
+                late = now - self.sent[msgid] >= 2 * every
+                self.sent[msgid] = now if late else self.sent[msgid] + every
                 out.append(msgid)
         return out
 
