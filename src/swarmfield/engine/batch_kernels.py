@@ -298,6 +298,8 @@ def run_sensed_steps(
     n0, dt : the first sample's step number and the step; A, bw : the Butcher table;
     step_last : step from the last sample too.
 
+    Notes
+    -----
     The outputs are (S, B, N, ...) as the simulator's samples; V_out ... dVo_out only for the thesis
     law and filt_out, inf_out, jam_out only behind a filter (else (1, 1, 1) and not written).
     """
