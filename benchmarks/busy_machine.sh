@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The README's two commands on a busy machine: one CPU-bound process (a Python busy loop) on the
-# same cores throughout (docs/benchmarks.md, "A busy machine"). Run from the repository root;
+# same cores throughout (docs/benchmarks.md, "The main job and the test suite"). Run from the repository root;
 # clones it into a temporary folder, runs the README's test command as .ci/run extracts it, then
 # `swarmfield reproduce` in that environment, and prints the wall time of each.
 # Usage: bash benchmarks/busy_machine.sh [busy|quiet] [tests]: "quiet" runs the same without the

@@ -81,6 +81,22 @@ run_section() {
       timed swarmfield run million --out "$scratch/big1" --quiet
       timed swarmfield run million --out "$scratch/big2" --video --quiet
       ls -l "$scratch/big1/metrics.json" "$scratch/big1/agents.parquet"
+      # the per-step cost with every metric on the fly: 50 steps less 2 (the start and the summary
+      # cancel), then the bench's exact step in the same hour
+      python - <<'PY'
+import time
+
+from swarmfield import load_scenario, simulate
+from swarmfield.metrics.summary import summary
+
+wall = {}
+for steps in (2, 50):
+    start = time.perf_counter()
+    summary(simulate(load_scenario("million", [f"duration={steps / 1000}"])))
+    wall[steps] = time.perf_counter() - start
+print(f"million with every metric: {(wall[50] - wall[2]) / 48:.3f} s a step")
+PY
+      swarmfield bench --sizes 1e6 --steps 10 --no-baseline --json
       ;;
     output)
       timed swarmfield run head_on --out "$scratch/head_on" --quiet
