@@ -1,4 +1,4 @@
-"""MkDocs hook: links from a docs page to the repository's source files.
+"""MkDocs hooks: links from a docs page to the repository's source files, and docstrings' roles.
 
 The pages link to source as ``[backup.py](../src/swarmfield/safety/backup.py)``, which works when
 they are read on the repository's web view but points outside the site that ``mkdocs build``
@@ -46,3 +46,12 @@ def on_page_markdown(markdown, page, config, files):
         return f"{text} (`{rel}`)"
 
     return _LINK.sub(rewrite, markdown)
+
+
+# The docstrings cross-reference in reStructuredText roles (:func:`name`, :class:`~mod.Name`), which
+# mkdocstrings renders as the role's text before the code: keep the code, drop the role and the "~".
+_ROLE = re.compile(r":(?:py:)?(?:mod|func|class|meth|data|attr|exc|obj|const):<code>~?")
+
+
+def on_page_content(html, page, config, files):
+    return _ROLE.sub("<code>", html)
