@@ -282,6 +282,9 @@ def reproduce(
         "reproduction"
     ),
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace --out whole even where it holds files this command did not write.")
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
@@ -291,7 +294,7 @@ def reproduce(
     path = _under_bars(
         "reproduce",
         quiet,
-        lambda bars: run_reproduction(out, quick=quick, log=lambda msg: con.print(msg), progress=bars),
+        lambda bars: run_reproduction(out, quick=quick, log=lambda msg: con.print(msg), progress=bars, force=force),
     )
     con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
@@ -319,6 +322,9 @@ def compare(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv, report.html and figures.")
     ] = Path("comparison"),
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace --out whole even where it holds files this command did not write.")
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
@@ -337,6 +343,7 @@ def compare(
             out,
             log=lambda msg: con.print(msg, highlight=False),
             progress=bars,
+            force=force,
         ),
     )
     con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'}, {out / 'report.html'} and {out / 'figures'}")
@@ -389,6 +396,9 @@ def degrade(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv, report.html and figures.")
     ] = Path("degrade"),
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace --out whole even where it holds files this command did not write.")
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
@@ -419,6 +429,7 @@ def degrade(
             declare=declare,
             beyond=beyond,
             progress=bars,
+            force=force,
         ),
     )
     con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'}, {out / 'report.html'} and {out / 'figures'}")

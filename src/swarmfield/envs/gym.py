@@ -1,6 +1,8 @@
 """Gymnasium environments: the whole swarm, one agent among law-following others, and B swarms at once.
 
-Observations, actions and rewards are those of :class:`~swarmfield.envs.task.SwarmTask`. Every
+Observations, actions and rewards are those of :class:`~swarmfield.envs.task.SwarmTask`. An action
+whose shape is not the action space's is a ValueError naming the shape expected (nothing is
+reshaped: a transposed or flattened array would command the wrong agents and axes). Every
 environment is seeded by ``reset(seed=...)`` (Gymnasium's ``np_random``, which draws each
 episode's run seed and start) and deterministic: the same seed and actions give the same
 episode, bit for bit.
@@ -15,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from swarmfield.envs.task import SwarmTask
+from swarmfield.envs.task import SwarmTask, action_array
 
 __all__ = ["SwarmGymEnv", "SingleAgentEnv", "SwarmVectorEnv"]
 
@@ -54,7 +56,7 @@ class SwarmGymEnv(gym.Env):
         return obs, _info(self.task)
 
     def step(self, action):
-        obs, reward, ended = self.task.step(np.asarray(action)[None])
+        obs, reward, ended = self.task.step(action_array(action, self.action_space.shape)[None])
         alive = self.task.alive()[0]
         r = float(reward[0][alive].mean()) if alive.any() else 0.0
         return obs[0], r, not alive.any(), ended, _info(self.task)
@@ -88,7 +90,7 @@ class SingleAgentEnv(gym.Env):
     def step(self, action):
         # the others' actions: their law's command itself (acceleration), or no residual
         others = self.task.law_command() if self.task.action == "acceleration" else np.zeros((1, self.task.n_agents, 3))
-        others[0, self.agent] = np.asarray(action, dtype=np.float64)
+        others[0, self.agent] = action_array(action, self.action_space.shape)
         obs, reward, ended = self.task.step(others)
         alive = bool(self.task.alive()[0, self.agent])
         return obs[0, self.agent], float(reward[0, self.agent]), not alive, ended, _info(self.task)
@@ -132,6 +134,7 @@ class SwarmVectorEnv(VectorEnv):
 
     def step(self, actions):
         B = self.num_envs
+        actions = action_array(actions, self.action_space.shape, "actions")  # checked even when ignored
         if self._ended:  # next-step autoreset
             obs, info = self.reset()
             return obs, np.zeros(B), np.zeros(B, dtype=bool), np.zeros(B, dtype=bool), info

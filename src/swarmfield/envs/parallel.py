@@ -3,7 +3,8 @@
 Agents are named ``uav_0`` ... ``uav_{N-1}`` (0-based, the scenario's order). Observations,
 actions and rewards are those of :class:`~swarmfield.envs.task.SwarmTask`; an agent that vanishes
 (a ``faults`` entry) is terminated and leaves ``agents``; every agent is truncated at the end of
-the scenario's duration.
+the scenario's duration. Each agent's action has shape (3,), exactly: any other is a ValueError
+naming the agent and the shape expected.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from swarmfield.envs.task import SwarmTask
+from swarmfield.envs.task import SwarmTask, action_array
 
 __all__ = ["SwarmParallelEnv"]
 
@@ -71,7 +72,7 @@ class SwarmParallelEnv(ParallelEnv):
             raise ValueError(f"actions: {sorted(unknown)[0]!r} is not a live agent")
         a = np.zeros((1, self.task.n_agents, 3))
         for agent, act in actions.items():
-            a[0, self._index[agent]] = np.asarray(act, dtype=np.float64).reshape(3)
+            a[0, self._index[agent]] = action_array(act, (3,), f"actions[{agent!r}]")
         live = list(self.agents)
         obs, reward, ended = self.task.step(a)
         alive = self.task.alive()[0]

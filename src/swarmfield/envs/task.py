@@ -47,7 +47,15 @@ from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_data
 from swarmfield.sensing.neighbourhood import k_nearest, obstacle_offsets
 
-__all__ = ["SwarmTask", "RewardWeights", "ACTION_MODES", "resolve_scenario", "OWN_FEATURES", "SLOT_FEATURES"]
+__all__ = [
+    "SwarmTask",
+    "RewardWeights",
+    "ACTION_MODES",
+    "resolve_scenario",
+    "OWN_FEATURES",
+    "SLOT_FEATURES",
+    "action_array",
+]
 
 #: What an action means (module docstring).
 ACTION_MODES = ("acceleration", "residual")
@@ -80,6 +88,23 @@ class RewardWeights:
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"reward.{key}: must be a finite number >= 0 (got {value!r})")
         return cls(**{k: float(v) for k, v in given.items()})
+
+
+def action_array(action, shape: tuple[int, ...], what: str = "action") -> np.ndarray:
+    """``action`` as a float64 array of exactly ``shape`` (the action space's), else a ValueError
+    that names the shape expected and the one given.
+
+    Nothing is reshaped or broadcast: a (3, N) or a flat (3 N,) array holds the same numbers as an
+    (N, 3) one in another order, and taken as one it would send each command to another agent
+    and axis.
+    """
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: expected an array of numbers of shape {shape} (the action space's)") from None
+    if a.shape != tuple(shape):
+        raise ValueError(f"{what}: expected shape {tuple(shape)} (the action space's), got {a.shape}")
+    return a
 
 
 def resolve_scenario(scenario: str | Scenario, law: str | None = None) -> Scenario:
@@ -230,8 +255,10 @@ class SwarmTask:
         return np.array(self.stepper.evaluation.applied)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Apply ``action`` (B, N, 3) over one period; returns (observations, rewards (B, N), ended)."""
-        a = np.asarray(action, dtype=np.float64).reshape(self.swarms, self.n_agents, 3)
+        """Apply ``action`` (B, N, 3) over one period; returns (observations, rewards (B, N), ended).
+
+        Any other shape is a ValueError (:func:`action_array`)."""
+        a = action_array(action, (self.swarms, self.n_agents, 3))
         if not np.isfinite(a).all():
             raise ValueError("action: every component must be finite")
         if self.action == "residual":

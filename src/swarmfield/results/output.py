@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 from contextlib import contextmanager
-from pathlib import Path
+from fnmatch import fnmatchcase
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pyarrow as pa
@@ -26,6 +28,8 @@ from swarmfield.scenario.load import scenario_to_yaml
 
 __all__ = [
     "check_destination",
+    "foreign_files",
+    "file_stem",
     "staged_directory",
     "stale_stages",
     "clean_stale",
@@ -42,6 +46,19 @@ def json_dumps(obj) -> str:
     """JSON with NaN/inf refused (they are not JSON); indented unless it holds long per-agent lists."""
     long = isinstance(obj, dict) and any(isinstance(v, list) and len(v) > 1000 for v in obj.values())
     return json.dumps(obj, indent=None if long else 2, allow_nan=False)
+
+
+#: Characters a file name made from a name in a user's file keeps (others become ``_``).
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def file_stem(name, fallback: str = "swarm", limit: int = 100) -> str:
+    """``name`` (a scenario's or a study's) as one plain file-name component for a folder the
+    command line chose: runs of characters other than letters, digits, ``_ . -`` become ``_``,
+    no leading or trailing dot (``../x`` is ``x``, ``/etc/passwd`` is ``etc_passwd``), at most
+    ``limit`` characters; ``fallback`` where nothing is left. A name never chooses the folder."""
+    stem = _UNSAFE.sub("_", str(name))[:limit].strip("._-")
+    return stem or fallback
 
 
 STAGE_TAG = ".swarmfield-stage-"
@@ -90,11 +107,36 @@ def clean_stale(dest: str | Path) -> list[Path]:
     return removed
 
 
-def check_destination(dest: str | Path, force: bool = False, own: str | None = None) -> None:
+def _owned(own: str | tuple[str, ...] | None) -> tuple[str, ...]:
+    return () if not own else ((own,) if isinstance(own, str) else tuple(own))
+
+
+def foreign_files(dest: str | Path, own: str | tuple[str, ...]) -> list[str]:
+    """The paths inside ``dest`` (relative, ``/``-separated, sorted) that none of the patterns of
+    ``own`` names: what a command whose output is ``own`` did not write there.
+
+    Each pattern is a relative path whose parts are shell patterns (``figures/*.png``); a path
+    matches one of as many parts. Links are not followed.
+    """
+    dest = Path(dest)
+    patterns = [PurePosixPath(p).parts for p in _owned(own)]
+    out = []
+    for path in dest.rglob("*"):
+        rel = path.relative_to(dest).parts
+        if not any(len(p) == len(rel) and all(map(fnmatchcase, rel, p)) for p in patterns):
+            out.append("/".join(rel))
+    return sorted(out)
+
+
+def check_destination(dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None) -> None:
     """Refuse, in one line, a destination a run must not write into (call it before long work too).
 
     The current directory or one above it, a root, a file, or a non-empty folder without
-    ``force`` (unless it holds ``own``, the mark of an earlier output of the same command).
+    ``force``. ``own``: what the command writes, as patterns of :func:`foreign_files`, the first
+    the file that marks its output (a study's ``report.md``); a folder that holds that mark and
+    nothing else than ``own`` names is an earlier output of the same command, replaced without
+    ``force``. A folder with anything else in it is refused without ``force``, naming what: the
+    command never removes what it did not write unless told to.
     """
     dest = Path(dest)
     if str(dest) in ("", "."):
@@ -104,8 +146,22 @@ def check_destination(dest: str | Path, force: bool = False, own: str | None = N
         raise ScenarioError("--out", f"{str(dest)!r} is the current directory, one above it, or a root: name a folder")
     if dest.exists() and not dest.is_dir():
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not a directory")
-    if dest.is_dir() and not force and any(dest.iterdir()) and not (own and (dest / own).is_file()):
+    if force or not dest.is_dir() or not any(dest.iterdir()):
+        return
+    own = _owned(own)
+    if not own or not (dest / own[0]).is_file():
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not empty: pass --force to replace it")
+    try:
+        foreign = foreign_files(dest, own)
+    except OSError as exc:
+        raise ScenarioError("--out", f"cannot read {str(dest)!r}: {exc.strerror or exc}") from None
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ScenarioError(
+            "--out",
+            f"{str(dest)!r} holds files this command did not write ({shown}): "
+            "pass --force to replace the folder whole, or name another folder",
+        )
 
 
 def _umask() -> int:
@@ -115,13 +171,14 @@ def _umask() -> int:
 
 
 @contextmanager
-def staged_directory(dest: str | Path, force: bool = False, own: str | None = None):
+def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None):
     """Yield a fresh staging folder beside ``dest``; on success it becomes ``dest``, at once.
 
     ``dest`` must not exist, or be empty, or (``force``) is replaced as a whole: the new folder is
     written beside it and renamed into place, and the old one removed after, so ``dest`` never
-    mixes two runs. ``own``: a file that marks ``dest`` as an earlier output of the same command
-    (a study's ``report.md``), which is replaced without ``force``. Stale staging folders of ``dest`` (a killed run's) are removed first. A write
+    mixes two runs. ``own``: what the command writes, its first entry the file that marks ``dest``
+    as its earlier output (a study's ``report.md``); such a folder holding nothing else is replaced
+    without ``force`` (:func:`check_destination`). Stale staging folders of ``dest`` (a killed run's) are removed first. A write
     failure (a full disk, a read-only folder) is one :class:`ScenarioError` and leaves no staging
     folder. A :class:`KeyboardInterrupt` (SIGINT, or SIGTERM through the CLI) inside the block is
     re-raised after the staging folder is moved into place if the block marked it ``partial``

@@ -34,14 +34,16 @@ from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.rows import Row
+from swarmfield.view.escape import md_code, md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.progress import SILENT
 from swarmfield.view.study_figures import compare_figure
 
 __all__ = ["SCENARIOS", "DEFAULT_SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_values", "headline"]
 
-#: The file that marks a folder as this study's earlier output (replaced without --force).
-OWN = "comparison.md"
+#: What this study writes, first the file that marks a folder as its earlier output: such a
+#: folder holding nothing else is replaced without --force (results.output.check_destination).
+OWN = ("comparison.md", "comparison.csv", "report.html", "figures", "figures/*.png")
 
 #: name -> (built-in scenario, its changes as path -> value, what it is)
 SCENARIOS: dict[str, tuple[str, dict, str]] = {
@@ -203,7 +205,7 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
             else (f"{h['case1_r_min_on_grid']:g}" if h["case1_r_min_on_grid"] is not None else f"> {max(grid):g}")
         )
         lines.append(
-            f"| {h['law']} | {h['safety']} | {h['with_violations']} / {h['scenarios']} | {rmin} | "
+            f"| {md_text(h['law'])} | {md_text(h['safety'])} | {h['with_violations']} / {h['scenarios']} | {rmin} | "
             f"{h['infeasible_samples']} |"
         )
     lines += ["", *[f"- {s}" for s in skipped], ""] if skipped else [""]
@@ -211,9 +213,9 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
         base, extra, what = SCENARIOS[scenario]
         mine = [r for r in rows if r.scenario == scenario]
         lines += [
-            f"## {scenario}: {what}",
+            f"## {md_text(scenario)}: {what}",
             "",
-            f"Built-in `{base}` {' '.join('--set ' + e for e in extra)}; "
+            f"Built-in {md_code(base)} {md_code(' '.join(as_set_option(p, v) for p, v in extra.items()))}; "
             f"{mine[0].agents} agents. ![trajectories](figures/{scenario}.png)",
             "",
             "| law | safety | t_c (s) | min distance (m) | violating pairs | first violation (s) | "
@@ -224,7 +226,7 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
         for r in mine:
             obst = _num(r.min_obstacle_distance) + (" (broken)" if r.obstacle_violation else "")
             lines.append(
-                f"| {r.law} | {r.safety} | {_num(r.convergence_time)} | {_num(r.min_distance)} | "
+                f"| {md_text(r.law)} | {md_text(r.safety)} | {_num(r.convergence_time)} | {_num(r.min_distance)} | "
                 f"{r.violating_pairs} | {_num(r.first_violation_time)} | {obst} | "
                 f"{r.infeasible_samples} / {r.infeasible_agents} | {_num(r.control_effort_mean, 2)} | "
                 f"{_num(r.saturated_time_mean)} | {r.wall_s:.1f} |"
@@ -274,14 +276,16 @@ def compare(
     out: str | Path = "comparison",
     log: Callable[[str], None] = lambda m: None,
     progress=SILENT,
+    force: bool = False,
 ) -> list[Row]:
     """Run the matrix and write ``comparison.md``, ``comparison.csv``, ``figures/<scenario>.png`` and
     ``report.html`` (the same tables, and every run in one interactive figure) into ``out``.
 
     Nothing is written until every run has finished; then all files at once
-    (:func:`swarmfield.results.output.staged_directory`).
+    (:func:`swarmfield.results.output.staged_directory`). ``force``: replace ``out`` whole even
+    where it holds files this study did not write.
     """
-    check_destination(out, own=OWN)  # before the work, not after it
+    check_destination(out, force, own=OWN)  # before the work, not after it
     laws, scenarios, safety = list(laws), list(scenarios), list(safety)
     for name, values, known in (
         ("--laws", laws, None),
@@ -298,7 +302,7 @@ def compare(
         law_values(law, True)  # validates the name before anything runs
     rows, cells, skipped = run_matrix(laws, scenarios, safety, log, progress)
 
-    with staged_directory(out, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN) as stage:
         markdown = _markdown(rows, skipped)
         (stage / "comparison.md").write_text(markdown)
         page = study_report("swarmfield compare", markdown, {"runs": compare_figure(rows)})

@@ -43,14 +43,16 @@ from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.compare import law_values
 from swarmfield.studies.rows import Row
+from swarmfield.view.escape import md_code, md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.progress import SILENT
 from swarmfield.view.study_figures import degrade_figure
 
 __all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade"]
 
-#: The file that marks a folder as this study's earlier output (replaced without --force).
-OWN = "degrade.md"
+#: What this study writes, first the file that marks a folder as its earlier output: such a
+#: folder holding nothing else is replaced without --force (results.output.check_destination).
+OWN = ("degrade.md", "degrade.csv", "report.html", "figures", "figures/*.png")
 
 FACTORS = ("position_noise", "velocity_noise", "latency", "loss")
 DEFAULT_LEVELS = {
@@ -87,6 +89,7 @@ def degrade(
     declare: bool = False,
     beyond: float = 1.0,
     progress=SILENT,
+    force: bool = False,
 ) -> list[Row]:
     """Run the sweep and write ``degrade.md``, ``degrade.csv``, ``figures/<metric>.png`` and
     ``report.html`` (the same tables, interactive figures) into ``out``.
@@ -105,8 +108,9 @@ def degrade(
     declare : declare each level to the robust filter as a bound (module docstring).
     beyond : the errors drawn are this many times the declared ones (>= 1; needs ``declare``).
     progress : a bar advanced by runs (:mod:`swarmfield.view.progress`).
+    force : replace ``out`` whole even where it holds files this study did not write.
     """
-    check_destination(out, own=OWN)  # before the work, not after it
+    check_destination(out, force, own=OWN)  # before the work, not after it
 
     levels = dict(DEFAULT_LEVELS if levels is None else levels)
     for f in levels:
@@ -171,7 +175,7 @@ def degrade(
         )
         progress.advance(1)
 
-    with staged_directory(out, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN) as stage:
         markdown = _markdown(scenario, rows, period, predict, noise, declare, beyond)
         (stage / "degrade.md").write_text(markdown)
         factors = [f for f in FACTORS if levels.get(f)]
@@ -218,7 +222,7 @@ def _markdown(scenario, rows, period, predict=False, noise="gaussian", declare=F
             f"; the errors drawn are {beyond:g} times the declared ones." if beyond != 1 else "."
         )
     lines = [
-        f"# Degradation of `{scenario}` under imperfect sensing",
+        f"# Degradation of {md_code(scenario)} under imperfect sensing",
         "",
         "Made by `swarmfield degrade`; every number was measured by that run. One factor at a time, the "
         f"others perfect; the controller is sampled every {period:g} s (a latency of n samples is "
@@ -241,7 +245,7 @@ def _markdown(scenario, rows, period, predict=False, noise="gaussian", declare=F
         ]
         for r in mine:
             lines.append(
-                f"| {r.law} | {r.level:g} | {_num(r.min_distance)} | {r.violating_pairs} | "
+                f"| {md_text(r.law)} | {r.level:g} | {_num(r.min_distance)} | {r.violating_pairs} | "
                 f"{_num(r.convergence_time)} | {_num(r.liveness)} | {_num(r.jam_time, 1)} | "
                 f"{r.failsafe_samples} | {_num(r.control_effort_mean, 2)} | "
                 f"{r.wall_s:.1f} |"

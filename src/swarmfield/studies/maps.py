@@ -20,10 +20,12 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.results.output import file_stem
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.dataset import read_rows, read_study_file
 from swarmfield.studies.rmin import r_min_from_curve
+from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.study_figures import map_figure
 
@@ -208,7 +210,7 @@ def _edges(centres: np.ndarray) -> np.ndarray:
 
 def default_figure_path(folder: Path, m: StudyMap) -> Path:
     name = f"{m.z}_over_{m.x}" + ("" if m.y is None else f"_and_{m.y}")
-    return Path(folder) / "_plots" / (name.replace("/", "_") + ".png")
+    return Path(folder) / "_plots" / (file_stem(name, "map", limit=200) + ".png")
 
 
 def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | None = None) -> tuple[Path, StudyMap]:
@@ -225,6 +227,6 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
     save(draw_map(m, info.get("name", "")), path)
     path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
     name = info.get("name", Path(folder).name)
-    page = study_report(f"swarmfield plot: {name}", f"# {name}: {m.z}", {"map": map_figure(m, name)})
+    page = study_report(f"swarmfield plot: {name}", f"# {md_text(name)}: {md_text(m.z)}", {"map": map_figure(m, name)})
     path.with_suffix(".html").write_text(page, encoding="utf-8")
     return path, m

@@ -45,12 +45,25 @@ from swarmfield.view.progress import SILENT
 
 __all__ = ["reproduce"]
 
-#: The file that marks a folder as this study's earlier output (replaced without --force).
-OWN = "report.md"
+#: What the reproduction writes, first the file that marks a folder as its earlier output: such a
+#: folder holding nothing else is replaced without --force (results.output.check_destination).
+OWN = (
+    "report.md",
+    "report.html",
+    "fig2_*.png",
+    "rmin_case1.png",
+    "case1_*_distances.png",
+    "obstacles_distances.png",
+    "n_study.png",
+)
 
 
 def reproduce(
-    out: str | Path = "reproduction", quick: bool = False, log: Callable[[str], None] = print, progress=SILENT
+    out: str | Path = "reproduction",
+    quick: bool = False,
+    log: Callable[[str], None] = print,
+    progress=SILENT,
+    force: bool = False,
 ) -> Path:
     """Run the whole reproduction and write ``report.md``, ``report.html`` and PNG figures into ``out``.
 
@@ -60,15 +73,16 @@ def reproduce(
     quick : coarser grids and fewer runs, for tests; the report says so.
     log : called with a line of progress per stage.
     progress : one bar per section, in runs (an r_min grid of R radii is R runs).
+    force : replace ``out`` whole even where it holds files the reproduction did not write.
 
     Returns
     -------
     Path of ``report.md``.
     """
-    check_destination(out, own=OWN)  # before the work, not after it
+    check_destination(out, force, own=OWN)  # before the work, not after it
     plan = QUICK if quick else FULL
     started = time.perf_counter()
-    with staged_directory(out, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN) as stage:
         md: list[str] = []
         figs: dict[str, object] = {}
         _header(md, plan, quick)

@@ -15,7 +15,6 @@ The files open offline in any browser: nothing is fetched.
 
 from __future__ import annotations
 
-import html
 import json
 import re
 
@@ -28,6 +27,7 @@ from swarmfield.metrics.summary import split_per_agent
 from swarmfield.results.plots import nearest_distance_band
 from swarmfield.scenario.load import scenario_to_yaml
 from swarmfield.scenario.targets import target_velocities
+from swarmfield.view.escape import html_text, local_target, plot_text
 
 __all__ = ["run_report", "run_figure", "study_report", "markdown_to_html", "page", "FRAMES", "AGENTS_SHOWN"]
 
@@ -57,7 +57,7 @@ def page(title: str, body: str) -> str:
     """A whole HTML document around ``body``."""
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
-        f"<meta name='viewport' content='width=device-width, initial-scale=1'><title>{html.escape(title)}</title>"
+        f"<meta name='viewport' content='width=device-width, initial-scale=1'><title>{html_text(title)}</title>"
         f"<style>{_STYLE}</style></head><body>\n{body}\n</body></html>\n"
     )
 
@@ -269,7 +269,7 @@ def run_figure(result, title: str = ""):
     fig.frames = frames
     step_args = {"mode": "immediate", "frame": {"duration": 0, "redraw": True}, "transition": {"duration": 0}}
     fig.update_layout(
-        title={"text": title, "x": 0.5} if title else None,
+        title={"text": plot_text(title), "x": 0.5} if title else None,
         height=640,
         margin={"l": 10, "r": 10, "t": 60, "b": 40},
         legend={"orientation": "h", "y": -0.08},
@@ -310,13 +310,13 @@ def _cell(value) -> str:
     """A metric's value as metrics.json writes it (JSON), numbers right-aligned."""
     text = json.dumps(value, allow_nan=False)
     cls = " class='num'" if isinstance(value, (int, float)) and not isinstance(value, bool) else ""
-    return f"<td{cls}>{html.escape(text)}</td>"
+    return f"<td{cls}>{html_text(text)}</td>"
 
 
 def metrics_table(values: dict) -> str:
     """``<table id='metrics'>``: one row per key of ``metrics.json`` (its scalars and short lists)."""
     scalars, per_agent = split_per_agent(values)
-    rows = "".join(f"<tr><th>{html.escape(k)}</th>{_cell(v)}</tr>" for k, v in scalars.items())
+    rows = "".join(f"<tr><th>{html_text(k)}</th>{_cell(v)}</tr>" for k, v in scalars.items())
     note = f"<p class='note'>Per-agent values ({', '.join(per_agent)}) are in agents.parquet.</p>" if per_agent else ""
     return f"<table id='metrics'><tr><th>metric</th><th>value</th></tr>{rows}</table>{note}"
 
@@ -325,8 +325,8 @@ def run_report(result, metrics: dict, scn) -> str:
     """The HTML of a run's ``report.html``. ``result``: its record (None when too large to draw)."""
     figs = _Figures()
     parts = [
-        f"<h1>{html.escape(scn.name)}</h1>",
-        f"<p>{html.escape(scn.description or '')}</p>",
+        f"<h1>{html_text(scn.name)}</h1>",
+        f"<p>{html_text(scn.description or '')}</p>",
         f"<p class='note'>{scn.n_agents:,} agents, {scn.duration:g} s, dt = {scn.dt:g} s, seed {scn.seed}.</p>",
     ]
     if result is not None and result.positions is not None and len(result.t) >= 1:
@@ -341,7 +341,7 @@ def run_report(result, metrics: dict, scn) -> str:
     else:
         parts.append("<p class='note'>The record is too large to draw here: metrics only.</p>")
     parts += ["<h2>Metrics</h2>", metrics_table(metrics), "<h2>Scenario</h2>"]
-    parts.append(f"<pre id='scenario'>{html.escape(scenario_to_yaml(scn))}</pre>")
+    parts.append(f"<pre id='scenario'>{html_text(scenario_to_yaml(scn))}</pre>")
     return page(f"swarmfield: {scn.name}", "\n".join(parts))
 
 
@@ -350,16 +350,47 @@ def run_report(result, metrics: dict, scn) -> str:
 _TABLE_ROW = re.compile(r"^\s*\|.*\|\s*$")
 
 
+#: The inline Markdown our reports write, leftmost first: a backslash escape, a code span,
+#: strong text, an image, a link.
+_INLINE = re.compile(
+    r"\\(?P<esc>[!-/:-@\[-`{-~])"
+    r"|`(?P<code>[^`]+)`"
+    r"|\*\*(?P<strong>.+?)\*\*"
+    r"|!\[(?P<alt>[^\]]*)\]\((?P<src>[^)\s]+)\)"
+    r"|\[(?P<label>[^\]]+)\]\((?P<href>[^)\s]+)\)"
+)
+
+
 def _inline(text: str) -> str:
-    text = html.escape(text)
-    text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
-    text = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", text)
-    text = re.sub(r"!\[([^\]]*)\]\(([^)]+)\)", r"<img alt='\1' src='\2' style='max-width:100%'>", text)
-    return re.sub(r"\[([^\]]+)\]\(([^)]+)\)", r"<a href='\2'>\1</a>", text)
+    """One line of Markdown as HTML. Everything else is text (escaped); a link or an image whose
+    target is not one of the report's own files (:func:`~swarmfield.view.escape.local_target`)
+    stays text too."""
+    out, at = [], 0
+    for m in _INLINE.finditer(text):
+        out.append(html_text(text[at : m.start()]))
+        at = m.end()
+        if m["esc"] is not None:
+            out.append(html_text(m["esc"]))
+        elif m["code"] is not None:
+            out.append(f"<code>{html_text(m['code'])}</code>")
+        elif m["strong"] is not None:
+            out.append(f"<strong>{_inline(m['strong'])}</strong>")
+        elif m["src"] is not None and local_target(m["src"]):
+            out.append(f"<img alt='{html_text(m['alt'])}' src='{html_text(m['src'])}' style='max-width:100%'>")
+        elif m["href"] is not None and local_target(m["href"]):
+            out.append(f"<a href='{html_text(m['href'])}'>{_inline(m['label'])}</a>")
+        else:
+            out.append(html_text(m.group(0)))
+    out.append(html_text(text[at:]))
+    return "".join(out)
 
 
 def _cells(line: str) -> list[str]:
-    return [c.strip() for c in line.strip().strip("|").split("|")]
+    """A table row's cells: split at each ``|`` that is not backslash-escaped."""
+    inner = line.strip()
+    inner = inner[1:] if inner.startswith("|") else inner
+    inner = inner[:-1] if inner.endswith("|") and not inner.endswith("\\|") else inner
+    return [c.strip() for c in re.split(r"(?<!\\)\|", inner)]
 
 
 def markdown_to_html(md: str) -> str:
@@ -381,7 +412,7 @@ def markdown_to_html(md: str) -> str:
             j = i + 1
             while j < len(lines) and not lines[j].startswith("```"):
                 j += 1
-            out.append("<pre>" + html.escape("\n".join(lines[i + 1 : j])) + "</pre>")
+            out.append("<pre>" + html_text("\n".join(lines[i + 1 : j])) + "</pre>")
             i = j + 1
             continue
         if _TABLE_ROW.match(line) and i + 1 < len(lines) and re.match(r"^\s*\|[\s:|-]+\|\s*$", lines[i + 1]):

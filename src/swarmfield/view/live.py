@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import ScenarioError
+from swarmfield.results.output import file_stem
 from swarmfield.view.frames import sample_ratio
 
 __all__ = ["LiveView", "RATE", "has_display"]
@@ -63,7 +64,8 @@ class LiveView:
     @classmethod
     def open(cls, scn, save_to: str | Path | None = None, spawn: bool | None = None) -> LiveView:
         """Start the viewer (``spawn``; default: where there is a display) or save to ``save_to``
-        (default ``<scenario name>.rrd``; a folder gets ``swarm.rrd`` in it)."""
+        (default ``<scenario name>.rrd`` in the current folder, the name made one plain file name by
+        :func:`~swarmfield.results.output.file_stem`; a folder gets ``swarm.rrd`` in it)."""
         try:
             import rerun as rr
         except ImportError:
@@ -79,7 +81,8 @@ class LiveView:
                 return cls(rec, scn, None)
             except Exception:  # noqa: BLE001 - no viewer binary or no window: save instead
                 pass
-        path = Path(save_to) if save_to is not None else Path(f"{scn.name}.rrd")
+        # the scenario's name makes the file's name only, in the current folder (results.output.file_stem)
+        path = Path(save_to) if save_to is not None else Path(f"{file_stem(scn.name)}.rrd")
         if path.suffix != ".rrd":
             path = path / "swarm.rrd"
         try:

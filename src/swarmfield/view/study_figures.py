@@ -1,7 +1,9 @@
 """The interactive figures of the study reports (plotly), each built from the rows the study wrote.
 
 Every point's hover names its run: the scenario, law, safety filter or sensing level, and the
-``--set`` options that make ``swarmfield run`` give the same run.
+``--set`` options that make ``swarmfield run`` give the same run. Every name and key drawn is
+escaped for plotly's own markup (:func:`~swarmfield.view.escape.plot_text`): a figure shows it, never
+follows it.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import math
 import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
+
+from swarmfield.view.escape import plot_text
 
 __all__ = ["rmin_figure", "n_study_figure", "compare_figure", "degrade_figure", "map_figure"]
 
@@ -86,11 +90,11 @@ def n_study_figure(study: dict):
 
 def _hover(row, keys) -> str:
     d = row.to_dict()
-    parts = [f"{k}: {d[k]}" for k in keys if k in d]
+    parts = [f"{k}: {plot_text(d[k])}" for k in keys if k in d]
     parts += [f"d_min {_fmt(d.get('min_distance'))} m", f"t_c {_fmt(d.get('convergence_time'))} s"]
     parts.append(f"violating pairs {d.get('violating_pairs')}")
     if d.get("overrides"):
-        parts.append(d["overrides"])
+        parts.append(plot_text(d["overrides"]))
     return "<br>".join(parts)
 
 
@@ -110,7 +114,7 @@ def compare_figure(rows: list):
                 x=[_num(r.min_distance) for r in mine],
                 y=[top if r.convergence_time is None else r.convergence_time for r in mine],
                 mode="markers",
-                name=f"{law}, {saf}",
+                name=plot_text(f"{law}, {saf}"),
                 marker={
                     "size": 9,
                     "symbol": ["circle-open" if r.convergence_time is None else "circle" for r in mine],
@@ -130,7 +134,7 @@ def degrade_figure(rows: list, factors: list, units: dict, metric: str = "min_di
     """``metric`` against each sensing factor's level (one panel each), one line per law; the
     level-0 point is the perfect-sensing run."""
     factors = factors or ["none"]
-    fig = make_subplots(rows=1, cols=len(factors), subplot_titles=factors)
+    fig = make_subplots(rows=1, cols=len(factors), subplot_titles=[plot_text(f) for f in factors])
     laws = list(dict.fromkeys(r.law for r in rows))
     for col, f in enumerate(factors, start=1):
         for k, law in enumerate(laws):
@@ -141,7 +145,7 @@ def degrade_figure(rows: list, factors: list, units: dict, metric: str = "min_di
                     x=[0.0 if r.factor == "none" else r.level for r in pts],
                     y=[_num(getattr(r, metric)) for r in pts],
                     mode="lines+markers",
-                    name=law,
+                    name=plot_text(law),
                     legendgroup=law,
                     showlegend=col == 1,
                     line={"color": f"hsl({(k * 67) % 360}, 65%, 45%)"},
@@ -151,7 +155,7 @@ def degrade_figure(rows: list, factors: list, units: dict, metric: str = "min_di
                 row=1,
                 col=col,
             )
-        fig.update_xaxes(title_text=f"{f} ({units.get(f, '')})", row=1, col=col)
+        fig.update_xaxes(title_text=plot_text(f"{f} ({units.get(f, '')})"), row=1, col=col)
     fig.update_yaxes(title_text=metric.replace("_", " ") + (" (m)" if "distance" in metric else ""), row=1, col=1)
     if metric == "min_distance":
         fig.add_hline(y=1.0, line_dash="dash", line_color="red")
@@ -163,9 +167,10 @@ def map_figure(m, title: str = ""):
     """A study map (:class:`~swarmfield.studies.maps.StudyMap`): the curve with its min-max band and
     the security line, or the heat map with r_min; hover gives each point's axes, value and rows."""
     fig = go.Figure()
+    x, y, z = plot_text(m.x), plot_text(m.y or ""), plot_text(m.z)
     clean = lambda a: [None if v is None or not np.isfinite(v) else float(v) for v in np.ravel(a)]  # noqa: E731
     if m.y is None:
-        text = [f"{m.x} = {x:g}<br>{m.z} = {_fmt(v)}<br>{int(c)} rows" for x, v, c in zip(m.xs, m.values, m.counts)]
+        text = [f"{x} = {a:g}<br>{z} = {_fmt(v)}<br>{int(c)} rows" for a, v, c in zip(m.xs, m.values, m.counts)]
         if (m.counts > 1).any():
             fig.add_trace(
                 go.Scatter(x=m.xs, y=clean(m.high), mode="lines", line={"width": 0}, showlegend=False, hoverinfo="skip")
@@ -186,7 +191,7 @@ def map_figure(m, title: str = ""):
                 x=m.xs,
                 y=clean(m.values),
                 mode="lines+markers",
-                name=m.z,
+                name=z,
                 text=text,
                 hovertemplate="%{text}<extra></extra>",
             )
@@ -195,15 +200,15 @@ def map_figure(m, title: str = ""):
             fig.add_hline(y=m.line, line_dash="dash", line_color="crimson")
         if m.r_min and m.r_min.get(None) is not None:
             fig.add_vline(x=m.r_min[None], line_dash="dot", annotation_text=f"r_min = {m.r_min[None]:g}")
-        fig.update_layout(xaxis_title=m.x, yaxis_title=m.z)
+        fig.update_layout(xaxis_title=x, yaxis_title=z)
     else:
         values = np.asarray(m.values, dtype=float)
         text = [
             [
-                f"{m.x} = {x:g}<br>{m.y} = {y:g}<br>{m.z} = {_fmt(values[j, i])}<br>{int(m.counts[j, i])} rows"
-                for i, x in enumerate(m.xs)
+                f"{x} = {a:g}<br>{y} = {b:g}<br>{z} = {_fmt(values[j, i])}<br>{int(m.counts[j, i])} rows"
+                for i, a in enumerate(m.xs)
             ]
-            for j, y in enumerate(m.ys)
+            for j, b in enumerate(m.ys)
         ]
         fig.add_trace(
             go.Heatmap(
@@ -212,7 +217,7 @@ def map_figure(m, title: str = ""):
                 z=np.where(np.isfinite(values), values, None).tolist(),
                 text=text,
                 hovertemplate="%{text}<extra></extra>",
-                colorbar={"title": {"text": m.z}},
+                colorbar={"title": {"text": z}},
             )
         )
         if m.r_min:
@@ -220,6 +225,6 @@ def map_figure(m, title: str = ""):
             vals = [m.r_min[k] for k in keys]
             xs, ys = (vals, keys) if m.x.endswith("ring.radius") else (keys, vals)
             fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines+markers", name="r_min", line={"color": "white"}))
-        fig.update_layout(xaxis_title=m.x, yaxis_title=m.y)
-    fig.update_layout(title=title or m.z, height=520)
+        fig.update_layout(xaxis_title=x, yaxis_title=y)
+    fig.update_layout(title=plot_text(title) if title else z, height=520)
     return fig

@@ -1,0 +1,72 @@
+"""Text from a user's files into the reports: escaped once, here, for every writer.
+
+A scenario's or a study's name, an axis key, a file path or a ``--set`` option can hold any
+characters. Every HTML page, plotly figure and Markdown file swarmfield writes puts such text
+through one of these functions, so that a report shows the text and never acts on it: no tag,
+no link, no image and no script comes from a name. Links and images in the reports point only
+at the report's own files (:func:`local_target`), so a report opened offline fetches nothing.
+"""
+
+from __future__ import annotations
+
+import html
+import re
+import unicodedata
+
+__all__ = ["html_text", "plot_text", "md_text", "md_code", "local_target"]
+
+#: Characters backslash-escaped in Markdown text: every ASCII punctuation mark that opens a
+#: construct (emphasis, code, links, images, raw HTML, tables, headings, autolinks).
+_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]()<>#!|~:&])")
+#: GitHub's Markdown links a bare ``www.`` name; an escaped dot does not.
+_WWW = re.compile(r"(?i)(www)\.")
+
+
+def _one_line(value) -> str:
+    """``value`` as text on one line: line breaks and other control characters as spaces."""
+    text = str(value)
+    return "".join(" " if unicodedata.category(ch)[0] == "C" else ch for ch in text)
+
+
+def html_text(value) -> str:
+    """``value`` as HTML text or as an attribute value in quotes (``& < > " '`` escaped)."""
+    return html.escape(str(value), quote=True)
+
+
+def plot_text(value) -> str:
+    """``value`` for a plotly string (title, hover text, legend name, axis title).
+
+    plotly draws a small set of HTML tags in its strings (``<a href>``, ``<span style>``,
+    ``<br>``); ``& < >`` become entities, which it draws as the characters themselves.
+    """
+    return html.escape(str(value), quote=False)
+
+
+def md_text(value) -> str:
+    """``value`` as one line of Markdown text that renders as exactly its characters.
+
+    Each punctuation mark that could open a Markdown construct is backslash-escaped
+    (CommonMark: any ASCII punctuation may be), so no link, image, raw HTML, code span, table
+    cell break or autolink comes from it; line breaks become spaces.
+    """
+    return _WWW.sub(r"\1\\.", _MD_SPECIAL.sub(r"\\\1", _one_line(value)))
+
+
+def md_code(value) -> str:
+    """``value`` as a Markdown code span, or as :func:`md_text` where a code span cannot hold it
+    (a backtick, or a ``|`` that would end a table cell)."""
+    text = _one_line(value)
+    if not text.strip() or "`" in text or "|" in text:
+        return md_text(text)
+    return f"`{text}`"
+
+
+#: A link target that is one of the report's own files: a relative path of plain names.
+_LOCAL = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*(/[A-Za-z0-9_][A-Za-z0-9_.-]*)*(#[A-Za-z0-9_-]+)?")
+
+
+def local_target(target: str) -> str | None:
+    """``target`` if it names a file of the report's own folder (``figures/a.png``, ``b.csv#x``),
+    else None: no scheme (``javascript:``, ``http:``, ``data:``), no host, no absolute path, no ``..``."""
+    target = str(target)
+    return target if _LOCAL.fullmatch(target) else None
