@@ -16,11 +16,11 @@ from swarmfield.results.output import FIGURE_ROWS, check_destination, json_dumps
 from swarmfield.results.result import read_result
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
-from swarmfield.view.frames import FrameStream, frame_steps, frame_times
+from swarmfield.view.frames import FrameStream, check_stream, frame_steps, frame_times
 from swarmfield.view.html import run_report
 from swarmfield.view.live import LiveView
 from swarmfield.view.progress import SILENT
-from swarmfield.view.video import Decor, VideoOptions, write_video
+from swarmfield.view.video import Decor, VideoOptions, check_video_path, write_video
 
 __all__ = ["run_to_directory", "animate"]
 
@@ -63,7 +63,9 @@ def run_to_directory(
     rc = scn.recording
     check_destination(dest, force)  # before the run, not after it
     streamed = not (rc.every == 1 and rc.agents is None)
-    times = None if video is None else frame_times(scn.duration, video.fps, video.speed)
+    times = None if video is None else frame_times(scn.duration, video.fps, video.speed)  # bounded, before the run
+    if video is not None and not _frames_in_record(scn, times):
+        check_stream(scn.n_agents, len(times))
     with staged_directory(dest, force) as stage:
         path = stage / "trajectory.parquet"
         stream = None
@@ -139,7 +141,7 @@ def animate(folder: str | Path, video: VideoOptions, progress=SILENT, out: str |
     source = frames if frames.is_file() else folder / "trajectory.parquet"
     whole = not frames.is_file() and scn.recording.agents is None
     c = build_swarm(scn).security_distance if whole else None
-    path = Path(out) if out is not None else folder / ("swarm.gif" if video.gif else "swarm.mp4")
+    path = check_video_path(out if out is not None else folder / f"swarm{video.suffix}", video)  # before ffmpeg
     times = frame_times(scn.duration, video.fps, video.speed)
     progress.section("video", len(times), unit="frames")
     write_video(source, path, Decor.of(scn), times, video, c, progress)

@@ -11,10 +11,15 @@ so memory holds one sample of the swarm, never the run: from a run's
 ``frames.parquet`` that :class:`FrameStream` writes while the run goes (every
 agent's position at the frames' samples only, with its distance to its true
 nearest neighbour over its security distance).
+
+The work is bounded before anything is allocated or drawn: a video has at most
+:data:`MAX_FRAMES` frames (:func:`frame_count`), and the frames a run streams at most
+:data:`MAX_STREAM_BYTES` (:func:`check_stream`); past either, one line names the option.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +28,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from scipy.spatial import cKDTree
 
+from swarmfield.errors import ScenarioError
+
 __all__ = [
+    "MAX_FRAMES",
+    "MAX_STREAM_BYTES",
+    "frame_count",
+    "check_stream",
     "frame_times",
     "frame_steps",
     "Frame",
@@ -35,10 +46,43 @@ __all__ = [
 ]
 
 
+#: Frames of one video at most (55 minutes at 30 frames per second; each one is drawn).
+MAX_FRAMES = 100_000
+#: Bytes of ``frames.parquet`` a run may stream at most (before compression).
+MAX_STREAM_BYTES = 4 * 2**30
+#: Bytes per agent and frame in ``frames.parquet`` before compression: t, agent, x, y, z, ratio.
+STREAM_ROW_BYTES = 8 + 4 + 3 * 4 + 4
+
+
+def frame_count(duration: float, fps: float = 30.0, speed: float = 1.0) -> int:
+    """n = max(2, round(duration fps / speed)), the frames of a video, or a :class:`ScenarioError`
+    naming ``--fps`` or ``--speed`` where n is above :data:`MAX_FRAMES` (checked before anything
+    is allocated: ``--fps 1e12`` asks for terabytes)."""
+    n = duration * fps / speed
+    if not math.isfinite(n) or n > MAX_FRAMES:
+        raise ScenarioError(
+            "--fps" if fps > 30 else "--speed",
+            f"--fps {fps:g} at --speed {speed:g} makes {n:.3g} frames of the {duration:g} s run, more than "
+            f"{MAX_FRAMES:,}: lower --fps or raise --speed (simulated seconds per second of video)",
+        )
+    return max(2, int(round(n)))
+
+
+def check_stream(n_agents: int, frames: int) -> None:
+    """Refuse, in one line, a ``frames.parquet`` of more than :data:`MAX_STREAM_BYTES`
+    (``n_agents`` agents at each of ``frames`` frames)."""
+    size = int(n_agents) * int(frames) * STREAM_ROW_BYTES
+    if size > MAX_STREAM_BYTES:
+        raise ScenarioError(
+            "--video",
+            f"{frames:,} frames of {n_agents:,} agents would stream {size / 2**30:.1f} GiB of frames, more than "
+            f"{MAX_STREAM_BYTES / 2**30:g} GiB: lower --fps or raise --speed",
+        )
+
+
 def frame_times(duration: float, fps: float = 30.0, speed: float = 1.0) -> np.ndarray:
-    """(n,) simulated times of a video's frames: n = max(2, round(duration fps / speed)), both ends in."""
-    n = max(2, int(round(duration * fps / speed)))
-    return np.linspace(0.0, duration, n)
+    """(n,) simulated times of a video's frames (n of :func:`frame_count`), both ends in."""
+    return np.linspace(0.0, duration, frame_count(duration, fps, speed))
 
 
 def frame_steps(times: np.ndarray, dt: float) -> np.ndarray:

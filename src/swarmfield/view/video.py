@@ -33,11 +33,11 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.runtime import stop_requested
 from swarmfield.view.frames import Frame, extent, iter_frames
 
-__all__ = ["DENSITY_ABOVE", "Decor", "VideoOptions", "write_video", "SIZE"]
+__all__ = ["DENSITY_ABOVE", "Decor", "VideoOptions", "write_video", "check_video_path", "SIZE", "FPS_RANGE"]
 
 #: Above this many agents in a frame the video draws density images instead of points.
 DENSITY_ABOVE = 2000
@@ -49,6 +49,8 @@ TRAIL = 15
 RATIO_RANGE = (0.0, 4.0)
 #: Density images' bins along each side.
 BINS = 320
+#: Frames per second of video accepted (ffmpeg reads a rate below the first as 0).
+FPS_RANGE = (0.1, 240.0)
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,14 @@ class VideoOptions:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ScenarioError(f"--{name}", f"must be a positive number, got {value}")
+        lo, hi = FPS_RANGE
+        if not lo <= self.fps <= hi:
+            raise ScenarioError("--fps", f"must be between {lo:g} and {hi:g} frames per second of video, got {self.fps:g}")
+
+    @property
+    def suffix(self) -> str:
+        """The video file's extension: ``.gif`` or ``.mp4``."""
+        return ".gif" if self.gif else ".mp4"
 
 
 @dataclass(frozen=True)
@@ -293,6 +303,20 @@ def _writer(path: Path, fps: float, gif: bool):
     return gen
 
 
+def check_video_path(path: str | Path, video: VideoOptions) -> Path:
+    """Refuse, in one line naming ``--out``, a video file ffmpeg would not write as asked: another
+    extension than ``.mp4`` (``.gif`` with ``--gif``), a folder, or a folder that does not exist."""
+    path = Path(path)
+    if path.suffix.lower() != video.suffix:
+        other = " (or .gif with --gif)" if not video.gif else ""
+        raise ScenarioError("--out", f"expected a {video.suffix} file{other}, got {str(path)!r}")
+    if path.is_dir():
+        raise ScenarioError("--out", f"{str(path)!r} is a folder: name the video file")
+    if not path.absolute().parent.is_dir():
+        raise ScenarioError("--out", f"{str(path.parent)!r} is not a folder: make it first")
+    return path
+
+
 def write_video(
     source: str | Path,
     path: str | Path,
@@ -308,7 +332,7 @@ def write_video(
     renamed into place when ffmpeg has closed it. A stop asked for by a signal (the CLI's Ctrl-C
     or SIGTERM) ends it between frames with :class:`~swarmfield.errors.Interrupted`.
     """
-    path = Path(path)
+    path = check_video_path(path, video)
     lo, hi = extent(source)
     if not np.isfinite(lo).all():
         lo, hi = np.zeros(3), np.ones(3)
@@ -316,9 +340,14 @@ def write_video(
     rows = _first_count(source)
     canvas = _Canvas(decor, lo, hi, density=rows > DENSITY_ABOVE, speed=video.speed)
     tmp = path.with_name(f".{path.name}.part{os.getpid()}{path.suffix}")
-    gen = _writer(tmp, video.fps, video.gif)
+    try:
+        tmp.touch()  # a folder that cannot be written to: one line here, not ffmpeg's broken pipe
+    except OSError as exc:
+        raise ScenarioError("--out", f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    gen = None
     count = 0
     try:
+        gen = _writer(tmp, video.fps, video.gif)
         for frame in iter_frames(source, times, security_distance):
             if (signum := stop_requested()) is not None:  # Ctrl-C or SIGTERM through the CLI
                 raise Interrupted(signum, frame.t)
@@ -328,8 +357,12 @@ def write_video(
                 progress.advance(1)
         gen.close()
         os.replace(tmp, path)
+    except OSError as exc:  # ffmpeg stopped (a full disk): its first line, not its traceback
+        said = str(exc).split("FFMPEG COMMAND")[0].strip() or exc.strerror or type(exc).__name__
+        raise ScenarioError("--out", f"ffmpeg could not write {str(path)!r}: {one_line(said, 200)}") from None
     finally:
-        gen.close()
+        if gen is not None:
+            gen.close()
         tmp.unlink(missing_ok=True)
     return count
 
