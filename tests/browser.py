@@ -54,14 +54,28 @@ def browser():
         pw.stop()
 
 
+#: The only URL schemes a report may load from: its own files and inline data.
+LOCAL_SCHEMES = ("file:", "data:", "about:", "blob:")
+
+
 class Page:
-    """A report opened from disk, with the console errors and page errors it raised."""
+    """A report opened from disk, with the console errors and page errors it raised, every request
+    it made (one that is not a file or inline data is blocked, and kept in ``requests``) and every
+    dialog a script opened (dismissed, kept in ``dialogs``)."""
 
     def __init__(self, browser, path: Path):
         self.errors: list[str] = []
+        self.requests: list[str] = []
+        self.dialogs: list[str] = []
         self.page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        self.page.set_default_timeout(120_000)  # plotly's 4 MB of JavaScript on 2 busy cores
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("request", lambda r: self.requests.append(r.url))
+        self.page.on("dialog", lambda d: (self.dialogs.append(d.message), d.dismiss()))
+        self.page.route(
+            "**/*", lambda route: route.continue_() if route.request.url.startswith(LOCAL_SCHEMES) else route.abort()
+        )
         self.page.goto(Path(path).resolve().as_uri())
         self.page.wait_for_function("() => window.Plotly !== undefined || !document.querySelector('.plotly-graph-div')")
         self.page.wait_for_timeout(300)

@@ -183,3 +183,50 @@ def test_example_prints_the_returns_of_a_random_and_a_law_following_policy():
     ).stdout
     returns = dict(line.split(": ") for line in out.strip().splitlines() if ": " in line)
     assert float(returns["law-following return"]) > float(returns["random return"])
+
+
+#: Actions holding as many numbers as a 5-agent swarm's (5, 3) in other shapes: transposed, flat,
+#: with an extra axis, too few agents; and a scalar. None may be reshaped into the agents' commands.
+WRONG = [(3, 5), (15,), (5, 3, 1), (4, 3), ()]
+
+
+@pytest.mark.parametrize("shape", WRONG)
+def test_every_env_refuses_an_action_of_another_shape_naming_the_expected_one(short, shape):
+    """Each env form, stepped with an action of the wrong shape: a ValueError naming the action
+    space's shape, and the episode where it was (nothing stepped)."""
+    swarm = SwarmGymEnv(short)
+    swarm.reset(seed=0)
+    with pytest.raises(ValueError, match=r"expected shape \(5, 3\)"):
+        swarm.step(np.zeros(shape))
+    assert swarm.task.stepper.t == 0.0
+
+    vec = SwarmVectorEnv(short, num_envs=2)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"expected shape \(2, 5, 3\)"):
+        vec.step(np.zeros((2, *shape)))
+    with pytest.raises(ValueError, match=r"expected shape \(2, 5, 3\)"):
+        vec.step(np.zeros((5, 3)))  # one swarm's action for a batch of two
+    assert vec.task.stepper.t == 0.0
+
+    single = SingleAgentEnv(short, agent=1)
+    single.reset(seed=0)
+    with pytest.raises(ValueError, match=r"expected shape \(3,\)"):
+        single.step(np.zeros(shape if shape != () else (1,)))
+    assert single.task.stepper.t == 0.0
+
+    par = SwarmParallelEnv(short)
+    par.reset(seed=0)
+    one = {(3, 5): (1, 3), (15,): (3, 1), (5, 3, 1): (1, 3, 1), (4, 3): (4,), (): ()}[shape]
+    actions = {a: np.zeros(3) for a in par.agents} | {"uav_2": np.zeros(one)}
+    with pytest.raises(ValueError, match=r"uav_2.*expected shape \(3,\)"):
+        par.step(actions)
+    assert par.task.stepper.t == 0.0
+
+
+def test_an_action_that_is_not_numbers_is_a_value_error(short):
+    env = SwarmGymEnv(short)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action.*\(5, 3\)"):
+        env.step([["a", "b", "c"]] * 5)
+    with pytest.raises(ValueError, match=r"action.*\(5, 3\)"):
+        env.step(np.zeros((5, 2)).tolist() + [[0.0]])  # ragged

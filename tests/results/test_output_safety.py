@@ -165,3 +165,44 @@ def test_a_killed_runs_staging_is_removed_by_the_next_run_or_clean(tmp_path, cap
     proc.wait(timeout=60)
     assert main([*RUN, "--out", str(out)]) == 0
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+@pytest.mark.parametrize("study", ["compare", "degrade", "reproduce"])
+def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
+    """Each study's folder check: its mark and its own files are an earlier output (replaced
+    without --force); anything else beside them, at the top or in figures/, is refused, named."""
+    import importlib
+
+    from swarmfield.errors import ScenarioError
+    from swarmfield.results.output import check_destination
+
+    own = importlib.import_module(f"swarmfield.studies.{study}").OWN
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / own[0]).write_text("# earlier\n")
+    (out / "report.html").write_text("<p>earlier</p>")
+    if study == "reproduce":
+        (out / "fig2_a.png").write_bytes(b"png")
+    else:
+        (out / "figures").mkdir()
+        (out / "figures" / "a.png").write_bytes(b"png")
+    check_destination(out, own=own)  # an earlier output of the same study
+    for foreign in ("notes.txt", "figures/notes.txt", "sub/deep/x.png", "empty/"):
+        if foreign.endswith("/"):
+            (out / foreign).mkdir()
+        else:
+            (out / foreign).parent.mkdir(parents=True, exist_ok=True)
+            (out / foreign).write_text("mine\n")
+        with pytest.raises(ScenarioError, match="--out") as exc:
+            check_destination(out, own=own)
+        message = str(exc.value)
+        assert f"({foreign})" in message and "--force" in message  # the user's file, and only it
+        check_destination(out, force=True, own=own)
+        gone = out / foreign
+        gone.rmdir() if foreign.endswith("/") else gone.unlink()
+        while gone.parent != out and not any(gone.parent.iterdir()):  # the folders made for it
+            gone = gone.parent
+            gone.rmdir()
+    (out / own[0]).unlink()  # without its mark the folder is no output of the study's at all
+    with pytest.raises(ScenarioError, match="not empty"):
+        check_destination(out, own=own)

@@ -99,3 +99,35 @@ def test_declared_levels_reach_the_robust_filter_and_beyond_draws_more(tmp_path)
 )
 def test_bad_degrade_input_is_one_line_and_exit_2(one_line_error, argv, field):
     one_line_error(["degrade", "case1", *argv], field)
+
+
+#: The smallest degrade the CLI runs: one law, one level, 0.3 s.
+TINY = ["--laws", "thesis", "--position-noise", "0.1", "--velocity-noise", "none", "--latency", "none"]
+TINY += ["--loss", "none", "--set", "duration=0.3", "--quiet"]
+
+
+def test_degrade_never_removes_files_it_did_not_write_without_force(tmp_path, capsys):
+    """A folder of the user's notes that happens to hold a degrade.md is refused, naming the files,
+    and left as it was; an earlier degrade's own output is replaced; --force replaces any folder."""
+    from swarmfield.cli import main
+
+    notes = tmp_path / "notes"
+    (notes / "sub").mkdir(parents=True)
+    mine = {"degrade.md": "my notes\n", "todo.txt": "keep me\n", "sub/data.csv": "a,b\n"}
+    for name, text in mine.items():
+        (notes / name).write_text(text)
+    assert main(["degrade", "case1", *TINY, "--out", str(notes)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "todo.txt" in err[0] and "sub" in err[0], err
+    assert {str(p.relative_to(notes)) for p in notes.rglob("*") if p.is_file()} == set(mine)
+    assert all((notes / name).read_text() == text for name, text in mine.items())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes"]  # no staging left beside it
+
+    out = tmp_path / "dg"
+    assert main(["degrade", "case1", *TINY, "--out", str(out)]) == 0
+    assert main(["degrade", "case1", *TINY, "--out", str(out)]) == 0  # its own earlier output: replaced
+    (out / "figures" / "mine.txt").write_text("keep me\n")
+    assert main(["degrade", "case1", *TINY, "--out", str(out)]) == 2
+    assert "figures/mine.txt" in capsys.readouterr().err
+    assert main(["degrade", "case1", *TINY, "--out", str(out), "--force"]) == 0
+    assert not (out / "figures" / "mine.txt").exists() and (out / "degrade.md").is_file()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -52,3 +54,42 @@ def test_run_view_without_display_saves_rrd_in_the_folder(tmp_path, monkeypatch,
     assert (out / "swarm.rrd").is_file()
     assert "swarm.rrd" in capsys.readouterr().out
     assert "/swarm/agents" in read_back(out / "swarm.rrd")
+
+
+@pytest.mark.parametrize(
+    "name, stem",
+    [("../x", "x"), ("{tmp}/abs/y", "{tmp}_abs_y"), ("a/../../b", "a_.._.._b"), ("..", "swarm"), ("c1 <v>", "c1_v")],
+)
+def test_a_scenario_name_never_chooses_where_run_view_writes(tmp_path, monkeypatch, capsys, name, stem):
+    """``run --view`` without --out or a display saves ``<name>.rrd`` in the current folder, the
+    name made one plain file name: ``../x`` or an absolute path never leaves that folder."""
+    import yaml
+
+    from swarmfield.scenario.load import scenario_data
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    data = scenario_data(load_scenario("case1", ["duration=0.2"]))
+    tmp = str(tmp_path).strip("/").replace("/", "_")  # the absolute path is under tmp_path
+    name, stem = name.replace("{tmp}", str(tmp_path)), stem.replace("{tmp}", tmp)
+    data["name"] = name
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
+    here = tmp_path / "a" / "here"
+    here.mkdir(parents=True)
+    monkeypatch.chdir(here)
+    assert main(["run", str(tmp_path / "s.yaml"), "--view", "--quiet"]) == 0
+    assert sorted(p.name for p in here.iterdir()) == [f"{stem}.rrd"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "s.yaml"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["here"]
+    assert not (tmp_path / "abs").exists()
+    assert "/swarm/agents" in read_back(here / f"{stem}.rrd")
+    assert f"{stem}.rrd" in capsys.readouterr().out
+
+
+def test_file_stem_is_one_plain_component():
+    from swarmfield.results.output import file_stem
+
+    for name in ("../x", "/etc/passwd", "a\\b", "..", "", "x" * 500, "\x00\n", "C:\\w", "~/.ssh/k", "ü.名"):
+        stem = file_stem(name)
+        assert stem and len(stem) <= 100 and stem not in (".", "..")
+        assert Path(stem).name == stem and "/" not in stem and "\\" not in stem and not stem.startswith(".")

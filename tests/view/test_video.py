@@ -129,3 +129,115 @@ def test_an_interrupted_video_keeps_the_finished_run_and_says_how_to_draw_it(tmp
     monkeypatch.setattr(video_mod, "stop_requested", lambda: None)
     assert main(["animate", str(out), "--quiet"]) == 0
     assert frames_of(out / "swarm.mp4") == 15
+
+
+@pytest.mark.parametrize(
+    "options, field",
+    [
+        (["--fps", "1e12"], "--fps"),  # 2e12 frames: terabytes of times and pixels
+        (["--fps", "0.01"], "--fps"),  # ffmpeg reads a rate this low as 0
+        (["--speed", "1e-12"], "--speed"),
+        (["--speed", "1e-308"], "--speed"),  # duration fps / speed overflows to inf
+    ],
+)
+def test_a_video_past_the_frame_budget_is_one_line_before_anything_runs(tmp_path, capsys, monkeypatch, options, field):
+    import swarmfield.engine.to_directory as to_directory
+
+    def no_run(*a, **k):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(to_directory, "simulate", no_run)
+    assert main(["run", "case1", "--video", *options, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and "Traceback" not in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_frame_budget_is_checked_before_the_times_are_made():
+    from swarmfield.errors import ScenarioError
+    from swarmfield.view.frames import MAX_FRAMES, frame_count
+
+    assert frame_count(10.0, 30, 1.0) == 300
+    assert frame_count(MAX_FRAMES / 30, 30, 1.0) == MAX_FRAMES  # the budget itself is allowed
+    with pytest.raises(ScenarioError, match="--speed"):
+        frame_times(MAX_FRAMES / 30 + 1, 30, 1.0)  # a long run at the default speed: raise --speed
+    with pytest.raises(ScenarioError, match="--fps"):
+        frame_times(10.0, 1e12, 1.0)
+
+
+def test_frames_streamed_past_the_byte_budget_are_one_line_before_the_run(tmp_path, capsys, monkeypatch):
+    """2,000 agents recorded as one, drawn at 90,000 frames: 4.7 GiB of frames.parquet, refused."""
+    import swarmfield.engine.to_directory as to_directory
+    from swarmfield.view.frames import MAX_STREAM_BYTES, STREAM_ROW_BYTES, check_stream
+
+    monkeypatch.setattr(to_directory, "simulate", lambda *a, **k: pytest.fail("the run started"))
+    argv = ["run", "dense_random", "--set", "swarm.formation.random.count=2000", "--set", "duration=3000"]
+    argv += ["--set", "recording.agents=[0]", "--video", "--out", str(tmp_path / "out")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--video" in err[0] and "GiB" in err[0], err
+    assert list(tmp_path.iterdir()) == []
+    check_stream(1000, MAX_STREAM_BYTES // STREAM_ROW_BYTES // 1000)  # within the budget: no error
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("anim") / "run"
+    assert main(["run", "case1", "--set", "duration=0.2", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+@pytest.mark.parametrize(
+    "out, extra, said",
+    [
+        ("a.txt", [], "expected a .mp4 file"),
+        ("a.gif", [], "expected a .mp4 file"),  # a GIF needs --gif
+        ("a.mp4", ["--gif"], "expected a .gif file"),
+        ("no_extension", [], "expected a .mp4 file"),
+        ("missing/a.mp4", [], "is not a folder"),
+        ("a_folder.mp4", [], "is a folder"),
+    ],
+)
+def test_animate_checks_the_video_file_before_ffmpeg_starts(short_run, tmp_path, capsys, monkeypatch, out, extra, said):
+    import swarmfield.view.video as video_mod
+
+    monkeypatch.setattr(video_mod, "_writer", lambda *a, **k: pytest.fail("ffmpeg started"))
+    (tmp_path / "a_folder.mp4").mkdir()
+    before = sorted(p.name for p in short_run.iterdir())
+    assert main(["animate", str(short_run), *extra, "--out", str(tmp_path / out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and said in err[0] and "Traceback" not in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_folder.mp4"]
+    assert sorted(p.name for p in short_run.iterdir()) == before
+
+
+@pytest.mark.parametrize("options, field", [(["--fps", "1e12"], "--fps"), (["--speed", "1e-12"], "--speed")])
+def test_animate_past_the_frame_budget_is_one_line(short_run, capsys, monkeypatch, options, field):
+    import swarmfield.view.video as video_mod
+
+    monkeypatch.setattr(video_mod, "_writer", lambda *a, **k: pytest.fail("ffmpeg started"))
+    before = sorted(p.name for p in short_run.iterdir())
+    assert main(["animate", str(short_run), *options, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and "Traceback" not in err[0], err
+    assert sorted(p.name for p in short_run.iterdir()) == before
+
+
+def test_ffmpeg_stopping_is_one_line_and_leaves_no_file(short_run, tmp_path, capsys, monkeypatch):
+    """ffmpeg failing mid-video (a full disk, a broken pipe): one line naming --out, no partial file."""
+    import swarmfield.view.video as video_mod
+
+    def broken(path, fps, gif):
+        def gen():
+            yield
+            raise OSError("[Errno 32] Broken pipe\n\nFFMPEG COMMAND:\nffmpeg -y ...\n\nFFMPEG STDERR OUTPUT:\n...")
+
+        g = gen()
+        next(g)
+        return g
+
+    monkeypatch.setattr(video_mod, "_writer", broken)
+    assert main(["animate", str(short_run), "--out", str(tmp_path / "v.mp4"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "Broken pipe" in err[0] and "FFMPEG" not in err[0], err
+    assert list(tmp_path.iterdir()) == []

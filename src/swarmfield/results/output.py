@@ -116,15 +116,21 @@ def foreign_files(dest: str | Path, own: str | tuple[str, ...]) -> list[str]:
     ``own`` names: what a command whose output is ``own`` did not write there.
 
     Each pattern is a relative path whose parts are shell patterns (``figures/*.png``); a path
-    matches one of as many parts. Links are not followed.
+    matches one of as many parts. A folder is named only when empty (``sub/``): one holding files
+    is named by its files, the user's own. Links are not followed.
     """
     dest = Path(dest)
     patterns = [PurePosixPath(p).parts for p in _owned(own)]
     out = []
     for path in dest.rglob("*"):
         rel = path.relative_to(dest).parts
-        if not any(len(p) == len(rel) and all(map(fnmatchcase, rel, p)) for p in patterns):
-            out.append("/".join(rel))
+        if any(len(p) == len(rel) and all(map(fnmatchcase, rel, p)) for p in patterns):
+            continue
+        if not path.is_symlink() and path.is_dir():
+            if not any(path.iterdir()):
+                out.append("/".join(rel) + "/")
+            continue
+        out.append("/".join(rel))
     return sorted(out)
 
 

@@ -304,10 +304,10 @@ def compare(
 
     with staged_directory(out, force, own=OWN) as stage:
         markdown = _markdown(rows, skipped)
-        (stage / "comparison.md").write_text(markdown)
+        (stage / "comparison.md").write_text(markdown, encoding="utf-8")
         page = study_report("swarmfield compare", markdown, {"runs": compare_figure(rows)})
         (stage / "report.html").write_text(page, encoding="utf-8")
-        (stage / "comparison.csv").write_text(_csv(rows))
+        (stage / "comparison.csv").write_text(_csv(rows), encoding="utf-8")
         (stage / "figures").mkdir()
         for scenario in scenarios:
             if any(k[0] == scenario for k in cells):

@@ -48,7 +48,7 @@ from swarmfield.view.html import study_report
 from swarmfield.view.progress import SILENT
 from swarmfield.view.study_figures import degrade_figure
 
-__all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade"]
+__all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade", "report_page"]
 
 #: What this study writes, first the file that marks a folder as its earlier output: such a
 #: folder holding nothing else is replaced without --force (results.output.check_destination).
@@ -177,15 +177,20 @@ def degrade(
 
     with staged_directory(out, force, own=OWN) as stage:
         markdown = _markdown(scenario, rows, period, predict, noise, declare, beyond)
-        (stage / "degrade.md").write_text(markdown)
+        (stage / "degrade.md").write_text(markdown, encoding="utf-8")
         factors = [f for f in FACTORS if levels.get(f)]
-        figures = {m: degrade_figure(rows, factors, UNITS, m) for m in ("min_distance", "convergence_time")}
-        (stage / "report.html").write_text(study_report(f"swarmfield degrade {scenario}", markdown, figures))
-        (stage / "degrade.csv").write_text(_csv(rows))
+        (stage / "report.html").write_text(report_page(scenario, markdown, rows, factors), encoding="utf-8")
+        (stage / "degrade.csv").write_text(_csv(rows), encoding="utf-8")
         (stage / "figures").mkdir()
         for metric in ("min_distance", "violating_pairs", "convergence_time"):
             save(_figure(rows, levels, metric, base.swarm.security_distance), stage / "figures" / f"{metric}.png")
     return rows
+
+
+def report_page(scenario: str, markdown: str, rows: list, factors: list) -> str:
+    """``report.html``: ``degrade.md`` as HTML and the interactive figures of ``rows``."""
+    figures = {m: degrade_figure(rows, factors, UNITS, m) for m in ("min_distance", "convergence_time")}
+    return study_report(f"swarmfield degrade {scenario}", markdown, figures)
 
 
 def _drawn(sensing: dict, beyond: float) -> dict:

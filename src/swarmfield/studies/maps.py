@@ -29,7 +29,7 @@ from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.study_figures import map_figure
 
-__all__ = ["StudyMap", "study_map", "draw_map", "DISTANCE_LINES"]
+__all__ = ["StudyMap", "study_map", "draw_map", "map_page", "DISTANCE_LINES"]
 
 #: Metrics drawn with the security line: metric -> what the line is at (a key of the swarm or 0).
 DISTANCE_LINES = {
@@ -227,6 +227,10 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
     save(draw_map(m, info.get("name", "")), path)
     path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
     name = info.get("name", Path(folder).name)
-    page = study_report(f"swarmfield plot: {name}", f"# {md_text(name)}: {md_text(m.z)}", {"map": map_figure(m, name)})
-    path.with_suffix(".html").write_text(page, encoding="utf-8")
+    path.with_suffix(".html").write_text(map_page(m, name), encoding="utf-8")
     return path, m
+
+
+def map_page(m: StudyMap, name: str) -> str:
+    """The HTML page beside a map's figure: its heading and the interactive figure."""
+    return study_report(f"swarmfield plot: {name}", f"# {md_text(name)}: {md_text(m.z)}", {"map": map_figure(m, name)})

@@ -162,7 +162,7 @@ def reproduce(
             plots.save(fig, stage / f"{name}.png")
             progress.advance(1)
         markdown = "\n".join(md)
-        (stage / "report.md").write_text(markdown)
+        (stage / "report.md").write_text(markdown, encoding="utf-8")
         interactive = {
             "table_2_1_rmin": study_figures.rmin_figure(curves, THESIS_TABLE_2_1),
             "case1_sinusoidal": run_figure(sin, "Case I, sinusoidal (Figs. 2.3-2.7)"),

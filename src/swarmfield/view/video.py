@@ -69,7 +69,9 @@ class VideoOptions:
                 raise ScenarioError(f"--{name}", f"must be a positive number, got {value}")
         lo, hi = FPS_RANGE
         if not lo <= self.fps <= hi:
-            raise ScenarioError("--fps", f"must be between {lo:g} and {hi:g} frames per second of video, got {self.fps:g}")
+            raise ScenarioError(
+                "--fps", f"must be between {lo:g} and {hi:g} frames per second of video, got {self.fps:g}"
+            )
 
     @property
     def suffix(self) -> str:
