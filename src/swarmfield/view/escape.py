@@ -16,16 +16,20 @@ import unicodedata
 __all__ = ["html_text", "plot_text", "md_text", "md_code", "local_target"]
 
 #: Characters backslash-escaped in Markdown text: every ASCII punctuation mark that opens a
-#: construct (emphasis, code, links, images, raw HTML, tables, headings, autolinks).
-_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]()<>#!|~:&])")
+#: construct (emphasis, code, links, images, raw HTML, tables, headings, autolinks: ``:`` of a
+#: URL and ``@`` of an e-mail address, which GitHub links bare; ``$`` of its math).
+_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]()<>#!|~:&@$])")
+#: A line's opening list marker (``-``, ``+``, ``1.``) or rule or heading underline (``-``, ``=``).
+_LEAD = re.compile(r"^(\d{0,9})([-+=]|(?<=\d)\.)")
 #: GitHub's Markdown links a bare ``www.`` name; an escaped dot does not.
 _WWW = re.compile(r"(?i)(www)\.")
 
 
 def _one_line(value) -> str:
-    """``value`` as text on one line: line breaks and other control characters as spaces."""
+    """``value`` as text on one line: line breaks (the Unicode line and paragraph separators too,
+    which ``str.splitlines`` breaks at) and other control characters as spaces."""
     text = str(value)
-    return "".join(" " if unicodedata.category(ch)[0] == "C" else ch for ch in text)
+    return "".join(" " if unicodedata.category(ch)[0] == "C" or ch in "\u2028\u2029" else ch for ch in text)
 
 
 def html_text(value) -> str:
@@ -47,9 +51,14 @@ def md_text(value) -> str:
 
     Each punctuation mark that could open a Markdown construct is backslash-escaped
     (CommonMark: any ASCII punctuation may be), so no link, image, raw HTML, code span, table
-    cell break or autolink comes from it; line breaks become spaces.
+    cell break or autolink comes from it; line breaks become spaces, and a list marker, rule or
+    heading underline at its start is escaped too (leading spaces, which would open a code block,
+    are dropped).
     """
-    return _WWW.sub(r"\1\\.", _MD_SPECIAL.sub(r"\\\1", _one_line(value)))
+    text = _WWW.sub(r"\1\\.", _MD_SPECIAL.sub(r"\\\1", _one_line(value).lstrip()))
+    # what opens a block at a line's start (a list item, a rule, a setext underline): escaped
+    # there, for a text that begins a line (indentation, which opens code, is stripped above)
+    return _LEAD.sub(r"\1\\\2", text)
 
 
 def md_code(value) -> str:

@@ -146,7 +146,7 @@ def degrade_figure(rows: list, factors: list, units: dict, metric: str = "min_di
                     y=[_num(getattr(r, metric)) for r in pts],
                     mode="lines+markers",
                     name=plot_text(law),
-                    legendgroup=law,
+                    legendgroup=plot_text(law),
                     showlegend=col == 1,
                     line={"color": f"hsl({(k * 67) % 360}, 65%, 45%)"},
                     text=[_hover(r, ("law", "factor", "level")) for r in pts],
