@@ -146,6 +146,10 @@ def test_reproduce_quick(tmp_path, capsys, request):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     assert (out / "report.html").is_file()
+    from swarmfield.results.output import foreign_files
+    from swarmfield.studies.reproduce import OWN
+
+    assert foreign_files(out, OWN) == []  # all its own: a second reproduce replaces it without --force
     report = (out / "report.md").read_text()
     for text in (
         "Table 2.1",

@@ -57,8 +57,8 @@ USER = st.one_of(
 
 #: GitHub-like Markdown: CommonMark with raw HTML and tables (its bare links: ``_BARE``).
 MD = MarkdownIt("commonmark", {"html": True}).enable("table")
-#: What GitHub links bare in text: a URL's ``:``, an e-mail's ``@``, a ``www.`` name; escaped, none links.
-_BARE = re.compile(r"(?<!\\)[:@]|(?i:www)\.")
+#: What GitHub links bare in text: a URL's ``://``, an e-mail's ``@``, a ``www.`` name; escaped, none links.
+_BARE = re.compile(r"(?<!\\)(:/|@)|(?i:www)\.")
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -16,9 +16,12 @@ import unicodedata
 __all__ = ["html_text", "plot_text", "md_text", "md_code", "local_target"]
 
 #: Characters backslash-escaped in Markdown text: every ASCII punctuation mark that opens a
-#: construct (emphasis, code, links, images, raw HTML, tables, headings, autolinks: ``:`` of a
-#: URL and ``@`` of an e-mail address, which GitHub links bare; ``$`` of its math).
-_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]()<>#!|~:&@$])")
+#: construct (emphasis, code, links, images, raw HTML, tables, headings, autolinks: the ``:`` of
+#: a URL's ``://`` and the ``@`` of an e-mail address, which GitHub links bare; ``$`` of its
+#: math). A ``:`` before anything else (``thesis:sinusoidal``) opens nothing and is kept; a ``_``
+#: between two letters or digits opens no emphasis (CommonMark's flanking rules) and is kept:
+#: ``case1_r8`` reads as itself in the Markdown file too.
+_MD_SPECIAL = re.compile(r"([\\`*{}\[\]()<>#!|~&@$]|:(?=/)|(?<![A-Za-z0-9])_|_(?![A-Za-z0-9]))")
 #: A line's opening list marker (``-``, ``+``, ``1.``) or rule or heading underline (``-``, ``=``).
 _LEAD = re.compile(r"^(\d{0,9})([-+=]|(?<=\d)\.)")
 #: GitHub's Markdown links a bare ``www.`` name; an escaped dot does not.
