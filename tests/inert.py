@@ -14,7 +14,7 @@ from html.parser import HTMLParser
 
 #: Names as a hostile file would give them: scripts, event handlers, ``javascript:`` links,
 #: remote images (in HTML and in Markdown), quotes that close attributes, a closing script tag,
-#: Markdown table breaks and line breaks.
+#: Markdown table breaks and line breaks, and mathtext for the PNG figures beside the pages.
 HOSTILE = [
     "<script>window.__pwned = 1; alert(1)</script>",
     '"><img src=http://127.0.0.1:9/x.png onerror="window.__pwned = 2">',
@@ -23,6 +23,7 @@ HOSTILE = [
     "</script><script>window.__pwned = 5</script>",
     "x' onmouseover='window.__pwned=6' y=\"z\" | cell | break\nnext line\r`code` **strong** www.example.com",
     '<span style="fill: url(http://127.0.0.1:9/s.svg#a)">styled</span> &lt;script&gt; &#60;b&#62;',
+    "$\\foo{$ 5$$ (mathtext that matplotlib cannot parse, for the PNG figures beside the pages)",
 ]
 
 #: Tags a report may hold (what the writers emit); any other tag came from a name.

@@ -89,3 +89,15 @@ def test_potential_shapes_and_short_runs_say_what_they_show():
     assert "dots every 2.94 ms" in fig._suptitle.get_text()  # not "every 0.00 s"
     check(fig)
     plt.close("all")
+
+
+def test_a_scenarios_name_is_drawn_as_its_text_never_as_mathtext(tmp_path):
+    """A name with ``$`` (a formula matplotlib cannot parse) and line breaks: every standard figure
+    is saved, and its title shows the name's characters."""
+    name = "x $\\foo{$ 5$$ and\r\nmore"
+    res = simulate(load_scenario("case1", ["duration=0.2"]))
+    for stem, fig in plots.standard_figures(res, name).items():
+        plots.save(fig, tmp_path / f"{stem}.png")  # drawn: a mathtext parse error would raise here
+        titles = [t.get_text() for ax in fig.axes for t in (ax.title,)] + [fig._suptitle and fig._suptitle.get_text()]
+        assert any(t and t.startswith("x \\$\\foo{\\$ 5\\$\\$ and  more") for t in titles), (stem, titles)
+    assert len(list(tmp_path.glob("*.png"))) >= 5

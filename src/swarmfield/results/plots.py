@@ -23,6 +23,7 @@ from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.targets import command_kind, target_velocities
 
 __all__ = [
+    "plain_text",
     "nearest_distances",
     "potential_shapes",
     "initial_configuration",
@@ -392,9 +393,18 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
     return fig
 
 
+def plain_text(value) -> str:
+    """``value`` (a name from a user's file) as matplotlib text that draws as its characters: on one
+    line, and each ``$`` escaped, so that no mathtext is parsed from it (a bad formula such as
+    ``$\\foo{$`` would stop the figure with a parse error)."""
+    text = "".join(" " if ch.isspace() or not ch.isprintable() else ch for ch in str(value))
+    return text.replace("$", r"\$")
+
+
 def standard_figures(result: SimulationResult, label: str = "") -> dict:
-    """The figures ``swarmfield run --out`` writes, by file stem."""
-    prefix = f"{label}: " if label else ""
+    """The figures ``swarmfield run --out`` writes, by file stem (``label``, the scenario's name,
+    drawn as its text: :func:`plain_text`)."""
+    prefix = f"{plain_text(label)}: " if label else ""
     figures = {
         "initial": initial_configuration(result, prefix + "initial configuration"),
         "trajectories": trajectories(result, prefix + "trajectories"),

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +154,11 @@ def draw_map(m: StudyMap, title: str = ""):
     """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
     import matplotlib.pyplot as plt
 
+    from swarmfield.results.plots import plain_text
+
+    # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
+    title = plain_text(title)
+    m = replace(m, x=plain_text(m.x), y=None if m.y is None else plain_text(m.y), z=plain_text(m.z))
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     several = bool((m.counts > 1).any())
     if m.y is None:
