@@ -33,21 +33,26 @@ def chromium_path() -> str | None:
     return None
 
 
+def launch(pw):
+    """A headless Chromium from Playwright ``pw`` (:func:`chromium_path`'s, else Playwright's own),
+    or a skip that says why there is none and how to install one."""
+    path = chromium_path()
+    try:
+        return pw.chromium.launch(executable_path=path, args=ARGS) if path else pw.chromium.launch(args=ARGS)
+    except Exception as exc:  # noqa: BLE001 - no browser on this machine
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        pytest.skip(
+            f"no Chromium to run the HTML reports in (apt install chromium, or playwright install chromium): {first}"
+        )
+
+
 @pytest.fixture(scope="module")
 def browser():
     """A headless Chromium for the module, or a skip that says why there is none."""
     sync = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install '.[test]')")
     pw = sync.sync_playwright().start()
     try:
-        path = chromium_path()
-        try:
-            b = pw.chromium.launch(executable_path=path, args=ARGS) if path else pw.chromium.launch(args=ARGS)
-        except Exception as exc:  # noqa: BLE001 - no browser on this machine
-            pytest.skip(
-                f"no Chromium to run the HTML reports in (apt install chromium, or playwright install chromium): {exc}".splitlines()[
-                    0
-                ]
-            )
+        b = launch(pw)
         yield b
         b.close()
     finally:

@@ -104,3 +104,32 @@ def test_a_hostile_report_runs_nothing_and_fetches_nothing_in_chromium(browser, 
     assert _shown(names[0]) in _shown(text)  # the name, shown as the text it is
     assert page.errors == []
     page.close()
+
+
+def test_without_a_chromium_the_browser_tests_skip_saying_why(tmp_path):
+    """No Debian chromium and no Playwright browser (an empty browsers folder): a skip naming the
+    missing browser and both ways to install one, not an error. In a process of its own: one
+    process runs one Playwright at a time, and this module's browser may be open."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install '.[test]')")
+    script = (
+        "import pytest, browser\n"
+        "from playwright.sync_api import sync_playwright\n"
+        "browser.chromium_path = lambda: None\n"
+        "with sync_playwright() as pw:\n"
+        "    try:\n"
+        "        browser.launch(pw)\n"
+        "        print('launched')\n"
+        "    except pytest.skip.Exception as exc:\n"
+        "        print('skip:', exc.msg)\n"
+    )
+    env = {**os.environ, "PLAYWRIGHT_BROWSERS_PATH": str(tmp_path)}
+    tests = str(Path(__file__).parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([tests, env.get("PYTHONPATH", "")])
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    said = out.stdout.strip().splitlines()
+    assert len(said) == 1 and said[0].startswith("skip: no Chromium"), said
+    assert "apt install chromium" in said[0] and "playwright install chromium" in said[0]
