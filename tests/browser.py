@@ -33,35 +33,54 @@ def chromium_path() -> str | None:
     return None
 
 
+def launch(pw):
+    """A headless Chromium from Playwright ``pw`` (:func:`chromium_path`'s, else Playwright's own),
+    or a skip that says why there is none and how to install one."""
+    path = chromium_path()
+    try:
+        return pw.chromium.launch(executable_path=path, args=ARGS) if path else pw.chromium.launch(args=ARGS)
+    except Exception as exc:  # noqa: BLE001 - no browser on this machine
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        pytest.skip(
+            f"no Chromium to run the HTML reports in (apt install chromium, or playwright install chromium): {first}"
+        )
+
+
 @pytest.fixture(scope="module")
 def browser():
     """A headless Chromium for the module, or a skip that says why there is none."""
     sync = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install '.[test]')")
     pw = sync.sync_playwright().start()
     try:
-        path = chromium_path()
-        try:
-            b = pw.chromium.launch(executable_path=path, args=ARGS) if path else pw.chromium.launch(args=ARGS)
-        except Exception as exc:  # noqa: BLE001 - no browser on this machine
-            pytest.skip(
-                f"no Chromium to run the HTML reports in (apt install chromium, or playwright install chromium): {exc}".splitlines()[
-                    0
-                ]
-            )
+        b = launch(pw)
         yield b
         b.close()
     finally:
         pw.stop()
 
 
+#: The only URL schemes a report may load from: its own files and inline data.
+LOCAL_SCHEMES = ("file:", "data:", "about:", "blob:")
+
+
 class Page:
-    """A report opened from disk, with the console errors and page errors it raised."""
+    """A report opened from disk, with the console errors and page errors it raised, every request
+    it made (one that is not a file or inline data is blocked, and kept in ``requests``) and every
+    dialog a script opened (dismissed, kept in ``dialogs``)."""
 
     def __init__(self, browser, path: Path):
         self.errors: list[str] = []
+        self.requests: list[str] = []
+        self.dialogs: list[str] = []
         self.page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        self.page.set_default_timeout(120_000)  # plotly's 4 MB of JavaScript on 2 busy cores
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("request", lambda r: self.requests.append(r.url))
+        self.page.on("dialog", lambda d: (self.dialogs.append(d.message), d.dismiss()))
+        self.page.route(
+            "**/*", lambda route: route.continue_() if route.request.url.startswith(LOCAL_SCHEMES) else route.abort()
+        )
         self.page.goto(Path(path).resolve().as_uri())
         self.page.wait_for_function("() => window.Plotly !== undefined || !document.querySelector('.plotly-graph-div')")
         self.page.wait_for_timeout(300)

@@ -18,21 +18,23 @@ from __future__ import annotations
 
 import copy
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.results.output import file_stem
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.dataset import read_rows, read_study_file
 from swarmfield.studies.rmin import r_min_from_curve
+from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.study_figures import map_figure
 
-__all__ = ["StudyMap", "study_map", "draw_map", "DISTANCE_LINES"]
+__all__ = ["StudyMap", "study_map", "draw_map", "map_page", "DISTANCE_LINES"]
 
 #: Metrics drawn with the security line: metric -> what the line is at (a key of the swarm or 0).
 DISTANCE_LINES = {
@@ -239,6 +241,11 @@ def draw_map(m: StudyMap, title: str = ""):
     """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
     import matplotlib.pyplot as plt
 
+    from swarmfield.results.plots import plain_text
+
+    # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
+    title = plain_text(title)
+    m = replace(m, x=plain_text(m.x), y=None if m.y is None else plain_text(m.y), z=plain_text(m.z))
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     several = bool((m.counts > 1).any())
     if m.y is None:
@@ -315,7 +322,7 @@ def _edges(centres: np.ndarray) -> np.ndarray:
 
 def default_figure_path(folder: Path, m: StudyMap) -> Path:
     name = f"{m.z}_over_{m.x}" + ("" if m.y is None else f"_and_{m.y}")
-    return Path(folder) / "_plots" / (name.replace("/", "_") + ".png")
+    return Path(folder) / "_plots" / (file_stem(name, "map", limit=200) + ".png")
 
 
 def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | None = None) -> tuple[Path, StudyMap]:
@@ -332,6 +339,10 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
     save(draw_map(m, info.get("name", "")), path)
     path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
     name = info.get("name", Path(folder).name)
-    page = study_report(f"swarmfield plot: {name}", f"# {name}: {m.z}", {"map": map_figure(m, name)})
-    path.with_suffix(".html").write_text(page, encoding="utf-8")
+    path.with_suffix(".html").write_text(map_page(m, name), encoding="utf-8")
     return path, m
+
+
+def map_page(m: StudyMap, name: str) -> str:
+    """The HTML page beside a map's figure: its heading and the interactive figure."""
+    return study_report(f"swarmfield plot: {name}", f"# {md_text(name)}: {md_text(m.z)}", {"map": map_figure(m, name)})
