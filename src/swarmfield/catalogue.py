@@ -32,6 +32,7 @@ from swarmfield.metrics.motion import (
     LimitedCount,
     Liveness,
     SaturatedFraction,
+    ShortfallCount,
 )
 from swarmfield.metrics.summary import RunSize
 from swarmfield.metrics.swept import SweptApproach
@@ -97,6 +98,7 @@ METRICS.register("saturated_fraction", SaturatedFraction)
 METRICS.register("infeasible_count", InfeasibleCount)
 METRICS.register("limited_count", LimitedCount)
 METRICS.register("failsafe_count", FailsafeCount)
+METRICS.register("filter_shortfall_count", ShortfallCount)
 METRICS.register("fault_response", FaultResponse)
 METRICS.register("command_response", CommandResponse)
 METRICS.register("lyapunov_nonincreasing", Lyapunov)

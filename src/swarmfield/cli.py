@@ -988,6 +988,11 @@ def falsify(
             continue
         found = "a violation found" if got["violation_found"] else "no violation found"
         print(f"{name}: worst margin {_fmt(got['worst_margin'])} in {got['evaluations']} runs; {found}")
+        start = got.get("worst_start")
+        if start is not None:
+            where = "inside" if start["inside_assumptions"] else "outside"
+            why = "; ".join(start["outside_because"])
+            print(f"  its start: {where} the safety filter's stated assumptions" + (f" ({why})" if why else ""))
     if report.counterexample:
         print(f"counterexample: {report.counterexample} (swarmfield run on it reproduces the margin)")
 

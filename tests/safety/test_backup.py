@@ -205,7 +205,8 @@ def _cleared(desired, x, v, index, c, a, b, obstacles, period, margin):
 
     @njit
     def each(u, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):
-        return np.array([_clear(m, u, x, v, a, index, c, margin, p_o, b, vert, T, tol, N) for m in range(len(x))])
+        k0 = index.shape[1]  # every slot guarded
+        return np.array([_clear(m, u, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N) for m in range(len(x))])
 
     B, N, K = index.shape
     M = len(obstacles)

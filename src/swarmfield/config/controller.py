@@ -39,7 +39,14 @@ class CBFSpec(StrictModel):
     share: Annotated[float, Field(gt=0, le=1)] = 1.0
     margin: NonNegativeFloat = 0.0
     fallback: Literal["drop", "stop"] = "stop"
+    #: The nearest neighbours always guarded (the search's initial capacity); the ``backup`` form
+    #: also guards every neighbour within reach, however many (:mod:`swarmfield.safety.coverage`).
     neighbours: Annotated[StrictInt, Field(ge=1)] = 16
+    #: The declared bound on every agent's speed, m/s: with a finite ``swarm.sensing_range`` an agent
+    #: whose reach to a neighbour this fast exceeds the range brakes (shortfall). Unset: no range check.
+    max_speed: PositiveFloat | None = None
+    #: The most neighbours an agent can track: more within reach and it brakes (shortfall). Unset: any.
+    capacity: Annotated[StrictInt, Field(ge=1)] | None = None
     #: The robust form (:mod:`swarmfield.safety.robust`): unset, on whenever sensing is imperfect.
     robust: bool | None = None
     jam: JamSpec = JamSpec()

@@ -221,7 +221,8 @@ def _swarm_steps(
                 status[m] = 0  # the backup form writes only where it acts
                 if filt == FILTER_BACKUP:
                     _one_indexed(
-                        m, fout, status, unom, x_zero, xf, vf, af, fidx, cf, margin, p_o, bo, vert, fprm[1],
+                        m, fout, status, unom, x_zero, xf, vf, af, fidx, np.int64(fprm[9]), cf, margin, p_o, bo,
+                        vert, fprm[1],
                         fprm[2], int(fprm[3]), fprm[4] != 0.0, np.int64(N),
                     )  # fmt: skip
                 else:
@@ -292,7 +293,7 @@ def run_sensed_steps(
     tp : the thesis law's (repulsive family, k_r, p, obstacle family, k_o, s, k, printed).
     component : component-wise saturation instead of Eq. 2.40.
     filt, fprm : the filter code (:data:`FILTER_NONE` ...) and its parameters (margin, period,
-        tolerance, iterations, drop, rate, share, exponential, stop).
+        tolerance, iterations, drop, rate, share, exponential, stop, the backup form's always-guarded k).
     jam, jprm : the right-hand rule is on, and the jam detector's (after, command, hold, speed,
         gain, eps, period); timer, until, jammed : (B, N) its state, kept in place.
     n0, dt : the first sample's step number and the step; A, bw : the Butcher table;

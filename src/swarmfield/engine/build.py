@@ -91,6 +91,8 @@ def _sensing_loop(scn, params: dict) -> SensingLoop:
         jams=_jams(scn, period) if safety else None,
         compiled=ctl.engine != "reference",
         reorder=not scn.per_agent_targets,  # per-agent targets arrive in agent order
+        filter_max_speed=ctl.cbf.max_speed,
+        filter_capacity=ctl.cbf.capacity,
         **params,
     )
 

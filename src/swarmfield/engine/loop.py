@@ -44,7 +44,9 @@ class Evaluation:
     :mod:`swarmfield.dynamics.vehicles`) is None for point masses; ``failsafe`` and
     ``info_age`` (s) are None with perfect sensing (:mod:`swarmfield.sensing.perception`);
     ``jammed`` (held by the filter for longer than the jam time, :mod:`swarmfield.safety.jams`)
-    is None without jam detection.
+    is None without jam detection; ``shortfall`` (the agent's sensing could not give every
+    neighbour within reach and it braked, :mod:`swarmfield.safety.coverage`) is None where the
+    filter does not guard by reach.
     """
 
     applied: np.ndarray
@@ -58,6 +60,7 @@ class Evaluation:
     failsafe: np.ndarray | None = None
     info_age: np.ndarray | None = None
     jammed: np.ndarray | None = None
+    shortfall: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

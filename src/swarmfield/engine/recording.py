@@ -41,6 +41,7 @@ RECORDED_FIELDS = (
     "failsafe",
     "info_age",
     "jammed",
+    "shortfall",
 )
 
 _TRAILING = {"positions": (3,), "velocities": (3,), "acceleration": (3,), "desired_acceleration": (3,)}
@@ -51,6 +52,7 @@ _DTYPES = {
     "limited": bool,
     "failsafe": bool,
     "jammed": bool,
+    "shortfall": bool,
     "neighbour": np.int64,
     "obstacle": np.int64,
     "target_index": np.int64,
@@ -88,6 +90,7 @@ _FIELD = {
     "failsafe": lambda s, si: _flags(s.failsafe, s, si),
     "info_age": _info_age,
     "jammed": lambda s, si: _flags(s.jammed, s, si),
+    "shortfall": lambda s, si: _flags(s.shortfall, s, si),
     **{name: (lambda s, si, name=name: getattr(s.law, name)[si]) for name in ("V", "V_r", "V_o", "dV_r", "dV_o")},
 }
 

@@ -326,6 +326,7 @@ def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) 
         failsafe=ev.failsafe,
         info_age=ev.info_age,
         jammed=ev.jammed,
+        shortfall=ev.shortfall,
     )
     for obs in run.observers:
         obs.update(sample)
@@ -463,7 +464,7 @@ def _steps_in_blocks(run: _Run) -> None:
             law = ev.law
             optional = {
                 name: None if getattr(ev, name) is None else getattr(ev, name)[cut]
-                for name in ("filtered", "infeasible", "jammed")
+                for name in ("filtered", "infeasible", "jammed", "shortfall")
             }
             sample = Samples(
                 n=np.arange(n, n + keep),

@@ -49,6 +49,7 @@ from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.registry import SAFETY_FORMS
 from swarmfield.runtime import kernel_array, threads_for
 from swarmfield.safety.backup import ITERATIONS, TOLERANCE, BackupForm
+from swarmfield.safety.coverage import brake_command, covered, shortfall
 from swarmfield.safety.filter import PairwiseForm
 from swarmfield.safety.saturation import saturate_component, saturate_norm
 from swarmfield.sensing.cells import build_index, cell_size
@@ -58,6 +59,10 @@ __all__ = ["SensingLoop", "DEFAULT_NEIGHBOURS"]
 
 #: Neighbours sensed when ``controller.neighbours`` is not given.
 DEFAULT_NEIGHBOURS = 8
+#: Up to this many agents a swarm behind the ``backup`` form runs in compiled blocks, which sense
+#: every other agent so that the filter can guard all in reach (larger: step by step, the search
+#: growing as needed).
+ALL_PAIRS_UP_TO = 64
 
 
 def thesis_observation(
@@ -169,6 +174,60 @@ class SensingLoop:
     jams: object = None
     compiled: bool = True
     reorder: bool = False
+    filter_max_speed: float | None = None
+    filter_capacity: int | None = None
+
+    @cached_property
+    def coverage(self) -> tuple[float, float] | None:
+        """(T, c) where the filter guards every neighbour within reach (the ``backup`` form,
+        :mod:`swarmfield.safety.coverage`): its period and the largest pair distance with margin
+        and tolerance; else None (the filter guards its k nearest)."""
+        if self.safety is None or getattr(self.safety, "neighbours", None) is None:
+            return None
+        if type(SAFETY_FORMS.get(self.safety.form, "controller.cbf.form")) is not BackupForm:
+            return None
+        c = float(np.max(self.security_distance)) + self.safety.margin + TOLERANCE
+        return float(self.safety.period), c
+
+    def _nearest(self, x: np.ndarray, v: np.ndarray, max_acceleration) -> np.ndarray:
+        """The search's answer (B, N, K), its capacity grown (doubled, never shrunk) until every
+        agent's last slot is empty or beyond the largest reach it could need: a fixed k never leaves
+        out a neighbour the filter must guard. The capacity changes no answer, only how many slots."""
+        index = self.search(x)
+        if self.coverage is None:
+            return index
+        T, c = self.coverage
+        N = x.shape[1]
+        top = N - 1 if self.filter_capacity is None else max(self.filter_capacity, self.search.k)
+        while index.shape[2] < min(top, N - 1) and not covered(x, v, max_acceleration, index, c, T):
+            k = min(2 * index.shape[2], top, N - 1)
+            self.__dict__["search"] = KNearest(k, self.sensing_range, rank=self.search.rank)
+            index = self.search(x)
+        return index
+
+    def _filter_slots(self, K: int) -> int:
+        """How many of the sensed slots the filter is given: all of them where it guards what is in
+        reach (at most ``filter_capacity``), else its k nearest."""
+        if self.coverage is None:
+            return min(self.safety_neighbours, K)
+        return K if self.filter_capacity is None else min(self.filter_capacity, K)
+
+    def _shortfall(self, x, v, max_acceleration, index):
+        """The agents whose sensing cannot give every neighbour within reach (:func:`~swarmfield.safety.coverage.shortfall`), or None."""
+        if self.coverage is None:
+            return None
+        T, c = self.coverage
+        return shortfall(
+            x, v, max_acceleration, index, c, T, self.sensing_range, self.filter_max_speed, self.filter_capacity
+        )
+
+    def _answer_shortfall(self, short, nominal, held, infeasible, v, max_acceleration):
+        """Shortfall agents brake (which keeps their share of every pair, sensed or not)."""
+        if short is None or not short.any():
+            return nominal, held, infeasible, None if short is None else short
+        T = self.coverage[0]
+        nominal = np.where(short[..., None], brake_command(v, max_acceleration, T), nominal)
+        return nominal, held | short, infeasible, short
 
     @cached_property
     def search(self) -> KNearest:
@@ -197,7 +256,7 @@ class SensingLoop:
     def permute(self, perm: np.ndarray) -> None:
         """Reorder like the state: new internal k is old internal perm[k]."""
         self.order.permute(perm)
-        k = max(self.neighbours, self.safety_neighbours)
+        k = max(self.neighbours, self.safety_neighbours, self.search.k)  # the capacity it grew to
         self.__dict__["search"] = KNearest(k, self.sensing_range, rank=self.order.ids)
         # the thesis's nominal law behind the filter holds the per-agent parameters it was made with
         self.__dict__.pop("filter_kernel", None)
@@ -310,16 +369,21 @@ class SensingLoop:
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         with threads_for(B * N * self.search.k):
-            index = self.search(x)  # the law's k and the filter's, the larger, nearest first
+            # the law's k and the filter's, the larger, nearest first; more where more are in reach
+            index = self._nearest(x, v, order.max_acceleration)
         u, out, oidx = nominal_of(x, v, now, index)
         nominal, ruled = u, None
         if self.jams is not None:  # the right-hand rule reads the nearest neighbour only
             nominal, ruled = self.jams.perturb(nominal, _NearestOnly(x, v, index), now.t)
-        ks = min(self.safety_neighbours, index.shape[2])
+        ks = self._filter_slots(index.shape[2])
+        fidx = index if ks == index.shape[2] else np.ascontiguousarray(index[..., :ks])
         nominal, held, infeasible = form.indexed(
-            nominal, x, v, np.ascontiguousarray(index[..., :ks]), order.c, order.max_acceleration, order.b,
-            self.obstacles, self.safety,
+            nominal, x, v, fidx, order.c, order.max_acceleration, order.b, self.obstacles, self.safety,
         )  # fmt: skip
+        short = self._shortfall(x, v, order.max_acceleration, fidx)
+        nominal, held, infeasible, short = self._answer_shortfall(
+            short, nominal, held, infeasible, v, order.max_acceleration
+        )
         filtered = held if ruled is None else held | ruled
         applied, active = self.saturate(nominal, order.max_acceleration)
         jammed = None
@@ -327,7 +391,9 @@ class SensingLoop:
             if now.sampled:
                 self.jams.observe(now.t, held, applied, v, now.v_target, order.max_acceleration)
             jammed = self.jams.jammed
-        return Evaluation(applied, active, index[..., 0], oidx, out, filtered, infeasible, jammed=jammed)
+        return Evaluation(
+            applied, active, index[..., 0], oidx, out, filtered, infeasible, jammed=jammed, shortfall=short
+        )
 
     @property
     def block_hold(self) -> int | None:
@@ -353,12 +419,20 @@ class SensingLoop:
             return self._run_steps
         if self.filter_kernel is None:
             return None
+        if self.coverage is not None and (N - 1 > ALL_PAIRS_UP_TO or self._checks_shortfall):
+            return None  # the blocks guard all pairs of small swarms and answer no shortfall
         form = self.filter_kernel[1]
         if type(form) is not BackupForm and not (
             type(form) is PairwiseForm and form.kind in ("braking", "exponential")
         ):
             return None
         return self._run_steps
+
+    @property
+    def _checks_shortfall(self) -> bool:
+        """Whether some agent's sensing may fall short (a capacity, or a finite range with a speed bound)."""
+        ranged = np.isfinite(self.sensing_range) and self.filter_max_speed is not None
+        return self.filter_capacity is not None or bool(ranged)
 
     def _law_codes(self) -> tuple[int, np.ndarray, np.ndarray]:
         """The law's code and parameters for :func:`~swarmfield.engine.batch_kernels.run_sensed_steps`."""
@@ -373,11 +447,13 @@ class SensingLoop:
     def _filter_codes(self) -> tuple[int, np.ndarray]:
         """The filter's code and parameters for the batch loop (its module doc)."""
         if self.safety is None:
-            return bk.FILTER_NONE, np.zeros(9)
+            return bk.FILTER_NONE, np.zeros(10)
         g, form = self.safety, self.filter_kernel[1]  # the form itself, whatever name it is registered under
         code = bk.FILTER_BACKUP if type(form) is BackupForm else bk.FILTER_PAIRWISE
         prm = [g.margin, g.period, TOLERANCE, ITERATIONS, g.fallback == "drop", g.rate, g.share]
         prm += [getattr(form, "kind", None) == "exponential", g.fallback == "stop"]
+        # the backup form's always-guarded nearest; it also guards every pair in reach (all are sensed)
+        prm += [g.neighbours if g.neighbours is not None else np.iinfo(np.int32).max]
         return code, np.array(prm, dtype=np.float64)
 
     def _jam_state(self, B: int, N: int):
@@ -408,6 +484,8 @@ class SensingLoop:
         obst = np.ascontiguousarray(self.obstacles, dtype=np.float64).reshape(-1, 3)
         slot, spacing = order.no_shape if self.formation is None else self._shape(now)
         kl, ks = self.neighbours, self.safety_neighbours if self.safety is not None else 0
+        if self.coverage is not None:
+            ks = N - 1  # every pair sensed: the filter guards those within reach (safety.coverage)
         K = max(1, min(max(kl, ks), N - 1))
         law, prm, tp = self._law_codes()
         filt, fprm = self._filter_codes()
@@ -440,6 +518,7 @@ class SensingLoop:
 
     def _sense(self, x: np.ndarray, v: np.ndarray, v_target=None) -> Neighbourhood:
         vt = np.zeros((x.shape[0], 1, 3)) if v_target is None else v_target
+        index = self._nearest(x, v, self.max_acceleration)
         return sense(
             x,
             v,
@@ -451,7 +530,7 @@ class SensingLoop:
             self.max_acceleration,
             self.obstacles,
             self.geometry,
-            search=self.search,
+            search=lambda _x: index,
         )
 
     def _with_faults(self, nb: Neighbourhood, t: float) -> Neighbourhood:
@@ -522,12 +601,17 @@ class SensingLoop:
             obs, oidx = thesis_observation(nb, self.obstacles, self.geometry is not None)
             out = self.law(obs)
             nominal = out.acceleration
-        filtered = infeasible = jammed = None
+        filtered = infeasible = jammed = short = None
         if self.safety is not None:
             ruled = None
             if self.jams is not None:  # the right-hand rule replaces the nominal command; the filter still checks it
                 nominal, ruled = self.jams.perturb(nominal, sensed, now.t)
-            nominal, held, infeasible = self.safety(nominal, sensed.first(self.safety_neighbours))
+            guarded = sensed.first(self._filter_slots(sensed.index.shape[2]))
+            nominal, held, infeasible = self.safety(nominal, guarded)
+            short = self._shortfall(x, v, self.max_acceleration, guarded.index)
+            nominal, held, infeasible, short = self._answer_shortfall(
+                short, nominal, held, infeasible, v, self.max_acceleration
+            )
             # recorded: the safety layer changed the law's command (the Lyapunov check skips it)
             filtered = held if ruled is None else held | ruled
         applied, active = self.saturate(nominal, self.max_acceleration)
@@ -538,7 +622,9 @@ class SensingLoop:
                 self.jams.observe(now.t, held, applied, v, v_target, self.max_acceleration)  # the filter's own hold
             jammed = self.jams.jammed
         if self.perception is None:
-            return Evaluation(applied, active, nb.nearest, oidx, out, filtered, infeasible, jammed=jammed)
+            return Evaluation(
+                applied, active, nb.nearest, oidx, out, filtered, infeasible, jammed=jammed, shortfall=short
+            )
         applied, failsafe = self.perception.override(applied, v, self.max_acceleration)
         return Evaluation(
             applied,
@@ -551,6 +637,7 @@ class SensingLoop:
             failsafe=failsafe,
             info_age=self.perception.age,
             jammed=jammed,
+            shortfall=short,
         )
 
     def advance(self, method, y: np.ndarray, dt: float, now: StepInput, applied: np.ndarray) -> np.ndarray:

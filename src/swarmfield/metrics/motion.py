@@ -27,6 +27,8 @@ __all__ = [
     "infeasible_count",
     "limited_count",
     "failsafe_count",
+    "ShortfallCount",
+    "filter_shortfall_count",
     "jam_time",
 ]
 
@@ -206,6 +208,16 @@ class FailsafeCount(_Count):
     per_agent = frozenset(keys)
 
 
+class ShortfallCount(_Count):
+    """``filter_shortfall_count``: per agent, the samples t_n (n < T) at which its sensing could not
+    give every neighbour within the filter's reach and it braked (:mod:`swarmfield.safety.coverage`)."""
+
+    flag = "shortfall"
+    keys = ("filter_shortfall_count",)
+    table = {"filter_shortfall_count": "filter_shortfall_count (sensing short of the filter's reach)"}
+    per_agent = frozenset(keys)
+
+
 class JamTime(_FlagCount):
     """``jam_time``: agent-seconds spent jammed (:mod:`swarmfield.safety.jams`): the steps t_n
     (n < T) at which an agent was jammed, times dt, summed over the agents (0 without a filter)."""
@@ -246,6 +258,11 @@ def limited_count(result: SimulationResult) -> np.ndarray:
 def failsafe_count(result: SimulationResult) -> np.ndarray:
     """:class:`FailsafeCount` of a whole record, (N,) int (zero with perfect sensing)."""
     return np.asarray(evaluate_record(result, ["failsafe_count"]).failsafe_count, dtype=np.int64)
+
+
+def filter_shortfall_count(result: SimulationResult) -> np.ndarray:
+    """:class:`ShortfallCount` of a whole record, (N,) int (zero where sensing covers the filter's reach)."""
+    return np.asarray(evaluate_record(result, ["filter_shortfall_count"]).filter_shortfall_count, dtype=np.int64)
 
 
 def jam_time(result: SimulationResult) -> float:

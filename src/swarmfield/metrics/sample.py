@@ -157,7 +157,8 @@ class Samples:
     nearest : (S, B, N) each agent's true nearest neighbour (-1: none).
     c, b : (B, N) security distances and obstacle clearances, in this order.
     ids : (N,) internal index -> agent, or None (identity); inv : its inverse.
-    filtered, infeasible, limited, failsafe, info_age, jammed : (S, B, N), or None where they do not apply.
+    filtered, infeasible, limited, failsafe, info_age, jammed, shortfall : (S, B, N), or None where
+        they do not apply.
     law : the law's full output (:class:`~swarmfield.laws.base.LawOutput` with the same leading
         axes), for the recorder; None over a record.
 
@@ -186,6 +187,7 @@ class Samples:
     failsafe: np.ndarray | None = None
     info_age: np.ndarray | None = None
     jammed: np.ndarray | None = None
+    shortfall: np.ndarray | None = None
     law: Any = None
 
     @classmethod
@@ -229,6 +231,7 @@ class Samples:
             limited=lift(result.limited),
             failsafe=lift(result.failsafe),
             jammed=lift(result.jammed),
+            shortfall=lift(getattr(result, "shortfall", None)),
         )
         if distance is not None:  # the scan's distances are the nearest_distance (cached: not computed twice)
             block.__dict__["nearest_distance"] = distance[:, None]

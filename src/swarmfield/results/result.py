@@ -61,6 +61,9 @@ class SimulationResult:
         (:mod:`swarmfield.sensing.perception`; false and zero with perfect sensing).
     jammed : (S, N) bool, the agent was jammed at t_n (held by the safety filter for longer
         than the jam time, :mod:`swarmfield.safety.jams`; all false without jam detection).
+    shortfall : (S, N) bool, the agent's sensing could not give every neighbour within reach of
+        the filter and it braked (:mod:`swarmfield.safety.coverage`; all false where it always can).
+        Not written to trajectory files.
     neighbour : (S, N) int, nearest neighbour at t_n (-1: none).
     obstacle : (S, N) int, nearest obstacle at t_n (-1: none).
     target_index : (S,) int, which target was active at t_n.
@@ -117,6 +120,7 @@ class SimulationResult:
     failsafe: np.ndarray | None = None
     info_age: np.ndarray | None = None
     jammed: np.ndarray | None = None
+    shortfall: np.ndarray | None = None
     formation: object | None = None
 
     @property

@@ -77,8 +77,9 @@ Sensing errors
 Assumptions, stated: every agent runs the filter with the same T; the
 command is held over each period (``controller.sample_period``; without one
 the loop evaluates inside the Runge-Kutta step and the argument holds to
-O(dt^2)); every pair that can come within reach is sensed by both its
-agents (``controller.neighbours`` large enough); the bounds are finite.
+O(dt^2)); every agent senses every neighbour within its pair's reach (it
+guards its k nearest and all of those, :mod:`swarmfield.safety.coverage`; where its sensing
+cannot give them all it brakes); the bounds are finite. ``docs/laws.md`` states the guarantee.
 """
 
 from __future__ import annotations
@@ -103,7 +104,8 @@ from swarmfield.safety.braking import (
     sample_times,
     seg_dist,
 )
-from swarmfield.safety.robust import reach_radius
+from swarmfield.safety.coverage import guard_mask, guards, reach_within
+from swarmfield.safety.robust import error_radii, reach_radius
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
 __all__ = ["BackupForm", "backup_filter", "backup_filter_indexed", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
@@ -355,6 +357,8 @@ def backup_filter(
     iterations: int = ITERATIONS,
     fallback: str = "stop",
     reach: np.ndarray | None = None,
+    guard_first: int | None = None,
+    errors: tuple[np.ndarray, np.ndarray] | None = None,
 ):
     """Filter ``desired`` (B, N, 3), m/s^2, with the braking-trajectory barrier.
 
@@ -368,6 +372,10 @@ def backup_filter(
         those pairs to the nominal law and keeps guarding the others; ``"stop"`` brakes.
     reach : (B, N, K), m, or None (0): how far each neighbour's true braking trajectory can be
         from the sensed one (:func:`swarmfield.safety.robust.reach_radius`).
+    guard_first : None: every sensed neighbour is guarded; else the ``guard_first`` nearest and
+        every neighbour within its pair's reach (:mod:`swarmfield.safety.coverage`), the others left.
+    errors : (r_p, r_v) (B, N, K), how far a sensed position and speed can be from the truth
+        (:func:`swarmfield.safety.robust.error_radii`), widening the reach test; None: exact.
 
     Returns
     -------
@@ -389,16 +397,22 @@ def backup_filter(
     flat = per_agent_rows(B, N)
 
     kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
+    v_own, a_own, p, v_j, a_j = flat(nb.v, (3,)), flat(nb.max_acceleration, ()), flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,))
+    c_pair = flat(nb.c_pair + margin, (K,))
+    present = np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K))
+    if guard_first is not None:
+        r_p, r_v = (None, None) if errors is None else (flat(errors[0], (K,)), flat(errors[1], (K,)))
+        present = guard_mask(p, v_own, v_j, a_own, a_j, c_pair + float(tolerance), present, guard_first, period, r_p, r_v)
     args = (
         flat(desired, (3,)),
         np.zeros(3),
-        flat(nb.v, (3,)),
-        flat(nb.max_acceleration, ()),
-        flat(nb.p, (K, 3)),
-        flat(nb.v_j, (K, 3)),
-        flat(nb.max_acceleration_j, (K,)),
-        flat(nb.c_pair + margin, (K,)),
-        np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K)),
+        v_own,
+        a_own,
+        p,
+        v_j,
+        a_j,
+        c_pair,
+        present,
         flat(np.zeros((B, N, K)) if reach is None else reach, (K,)),
         flat(p_o, (M, 3)),
         flat(clearance, (M,)),
@@ -413,7 +427,7 @@ def backup_filter(
 
 
 @njit(cache=True, inline="always")
-def _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):  # pragma: no cover - compiled
+def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  # pragma: no cover - compiled
     """Whether every pair and obstacle of agent m passes step 1 of :func:`_one` (its cheap bound
     leaves room for the nominal command), computed as :func:`_one` computes it, in scalars.
 
@@ -437,6 +451,7 @@ def _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):  # pra
     du = math.sqrt((un0 * sc - ub0) ** 2 + (un1 * sc - ub1) ** 2 + (un2 * sc - ub2) ** 2)
     d_nom = (T * si / ai + 2.0 * T * T) * du
     reach_i = _reach(si, ai, T)
+    d_i = reach_within(si, ai, T)
     for q in range(K):
         j = index[m, q]
         if j < 0:
@@ -447,6 +462,8 @@ def _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):  # pra
         vj0, vj1, vj2 = v[g, 0], v[g, 1], v[g, 2]
         w0, w1, w2 = vi0 - vj0, vi1 - vj1, vi2 - vj2
         sj = math.sqrt(vj0 * vj0 + vj1 * vj1 + vj2 * vj2)
+        if not guards(q, k0, math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), cq, d_i, sj, a[g], T):
+            continue  # out of the pair's reach (safety.coverage): it needs no guard
         if a[g] == ai:
             m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(
                 w0 * w0 + w1 * w1 + w2 * w2
@@ -465,12 +482,12 @@ def _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):  # pra
 
 @njit(cache=True)
 def _one_indexed(
-    m, out, status, u_nom, x_zero, x, v, a, index, c, margin, p_o, b, vert, T, tol, iters, drop_lost, N
+    m, out, status, u_nom, x_zero, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, iters, drop_lost, N
 ):  # pragma: no cover - compiled
     """:func:`_one` for agent m of a flat (B N) swarm, its neighbours read where they are (``index``,
     0-based within the swarm): the pair's offset, velocity, bound and distance are formed here, as
     the neighbourhood's gather forms them, for this agent alone instead of kept for every agent."""
-    if _clear(m, u_nom, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):
+    if _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):
         for d in range(3):
             out[m, d] = u_nom[m, d]
         status[m] = 0
@@ -483,6 +500,8 @@ def _one_indexed(
     cp = np.empty((1, K))
     present = np.zeros((1, K), dtype=np.bool_)
     reach = np.zeros((1, K))
+    sm = math.sqrt(v[m, 0] * v[m, 0] + v[m, 1] * v[m, 1] + v[m, 2] * v[m, 2])
+    d_i = reach_within(sm, a[m], T)
     for q in range(K):
         j = index[m, q]
         if j < 0:
@@ -490,12 +509,15 @@ def _one_indexed(
             cp[0, q] = c[m] + margin
             continue
         g = base + j
-        present[0, q] = True
         for d in range(3):
             p[0, q, d] = x[m, d] - x[g, d]
             vj[0, q, d] = v[g, d]
         aj[0, q] = a[g]
         cp[0, q] = max(c[m], c[g]) + margin
+        # as _clear tests it: the same operations on the same numbers
+        p0, p1, p2 = x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2]
+        sj = math.sqrt(v[g, 0] * v[g, 0] + v[g, 1] * v[g, 1] + v[g, 2] * v[g, 2])
+        present[0, q] = guards(q, k0, math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), cp[0, q] + tol, d_i, sj, a[g], T)
     # np.int64: a literal 0 (or prange's unsigned index) would compile _one a second time
     _one(
         np.int64(0), out[m : m + 1], status[m : m + 1], u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1], p, vj, aj, cp,
@@ -535,6 +557,7 @@ def backup_filter_indexed(
     tolerance: float = TOLERANCE,
     iterations: int = ITERATIONS,
     fallback: str = "stop",
+    guard_first: int | None = None,
 ):
     """:func:`backup_filter` from the positions, velocities and neighbour indices themselves.
 
@@ -547,7 +570,7 @@ def backup_filter_indexed(
     ----------
     desired, x, v : (B, N, 3); index : (B, N, K) the sensed neighbours (-1: none);
     c, max_acceleration, b : (B, N) security distance, bound and obstacle clearance;
-    obstacles : (M, 3) points; the rest as :func:`backup_filter`.
+    obstacles : (M, 3) points; the rest as :func:`backup_filter` (``guard_first`` None: every slot).
     """
     from swarmfield.sensing.neighbourhood import obstacle_offsets
 
@@ -566,6 +589,7 @@ def backup_filter_indexed(
         flat(v, (3,)),
         flat(max_acceleration, ()),
         np.ascontiguousarray(index.reshape(L, K), dtype=np.int64),
+        np.int64(K if guard_first is None else guard_first),
         flat(c, ()),
         float(margin),
         flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3)),
@@ -590,8 +614,14 @@ class BackupForm:
             raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
 
     def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains):
-        reach = None if gains.robust is None else reach_radius(nb, gains.robust, gains.period)
-        u, status = backup_filter(desired, nb, gains.period, gains.margin, fallback=gains.fallback, reach=reach)
+        reach = errors = None
+        if gains.robust is not None:
+            reach = reach_radius(nb, gains.robust, gains.period)
+            errors = error_radii(nb, gains.robust)
+        u, status = backup_filter(
+            desired, nb, gains.period, gains.margin, fallback=gains.fallback, reach=reach,
+            guard_first=gains.neighbours, errors=errors,
+        )  # fmt: skip
         return u, status != 0, status == 2
 
     def indexed(self, desired, x, v, index, c, max_acceleration, b, obstacles, gains):
@@ -599,6 +629,6 @@ class BackupForm:
         exact sensing only (``gains.robust`` None)."""
         u, status = backup_filter_indexed(
             desired, x, v, index, c, max_acceleration, b, obstacles, gains.period, gains.margin,
-            fallback=gains.fallback,
+            fallback=gains.fallback, guard_first=gains.neighbours,
         )  # fmt: skip
         return u, status != 0, status == 2

@@ -144,6 +144,8 @@ class PairwiseForm:
         """The pairwise forms take any scenario."""
 
     def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains: CBFFilter):
+        if gains.neighbours is not None:
+            nb = nb.first(gains.neighbours)  # the pairwise forms guard their k nearest
         A, b, used, h = cbf_constraints(nb, self.kind, gains.rate, gains.share, gains.margin)
         B, N = desired.shape[:2]
         L = B * N
@@ -165,6 +167,8 @@ class PairwiseForm:
     def indexed(self, desired, x, v, index, c, max_acceleration, b, obstacles, gains):
         """The form from the agents' arrays and neighbour indices, rows made in place
         (:func:`~swarmfield.safety.pairwise.pairwise_filter_indexed`); exact sensing of point obstacles."""
+        if gains.neighbours is not None:
+            index = np.ascontiguousarray(index[..., : gains.neighbours])
         u, status = pairwise_filter_indexed(
             self.kind, desired, x, v, index, c, max_acceleration, b, obstacles, gains.rate, gains.share, gains.margin
         )
@@ -200,6 +204,9 @@ class CBFFilter:
         ``backup`` form, which ignores ``rate`` and ``share``.
     robust : the sensing errors the ``backup`` form covers (:mod:`swarmfield.safety.robust`),
         or None (perfect sensing assumed).
+    neighbours : k, the nearest neighbours always guarded; the ``backup`` form also guards every
+        neighbour within its pair's reach (:mod:`swarmfield.safety.coverage`), the pairwise forms
+        only these. None: every neighbour it is given.
     """
 
     form: str = "backup"
@@ -209,6 +216,7 @@ class CBFFilter:
     fallback: str = "stop"
     period: float | None = None
     robust: RobustBounds | None = None
+    neighbours: int | None = None
 
     @classmethod
     def check(cls, scn) -> None:
@@ -219,8 +227,9 @@ class CBFFilter:
     def from_scenario(cls, scn) -> CBFFilter:
         """The filter that ``scn.controller`` describes, held over the sample period (else dt)."""
         ctl = scn.controller
-        gains = ctl.cbf.model_dump(exclude={"neighbours", "robust", "jam"})
-        return cls(**gains, period=ctl.sample_period or scn.dt, robust=robust_bounds(scn))
+        gains = ctl.cbf.model_dump(exclude={"neighbours", "robust", "jam", "max_speed", "capacity"})
+        k = ctl.cbf.neighbours if ctl.cbf.capacity is None else min(ctl.cbf.neighbours, ctl.cbf.capacity)
+        return cls(**gains, period=ctl.sample_period or scn.dt, robust=robust_bounds(scn), neighbours=k)
 
     def __call__(self, desired: np.ndarray, nb: Neighbourhood):
         """Filter ``desired`` (B, N, 3), m/s^2.

@@ -40,7 +40,7 @@ import numpy as np
 from swarmfield.errors import SwarmfieldWarning
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["RobustBounds", "BoundConfidenceWarning", "robust_bounds", "reach_radius", "exceedance"]
+__all__ = ["RobustBounds", "BoundConfidenceWarning", "robust_bounds", "reach_radius", "error_radii", "exceedance"]
 
 
 class BoundConfidenceWarning(SwarmfieldWarning):
@@ -87,6 +87,20 @@ def robust_bounds(scn) -> RobustBounds | None:
                     stacklevel=2,
                 )
     return RobustBounds(pos, vel, math.inf if lat is None else lat)
+
+
+def error_radii(nb: Neighbourhood, bounds: RobustBounds) -> tuple[np.ndarray, np.ndarray]:
+    """r_p and r_v (B, N, K), m and m/s: how far each neighbour's true current position and
+    velocity can be from the sensed ones (the module docstring's formulas; 0 where absent)."""
+    age = np.zeros(nb.present.shape[:2] + (1,)) if nb.age is None else np.broadcast_to(nb.age, nb.present.shape[:2])[..., None]
+    a_j = nb.max_acceleration_j
+    e_p = math.sqrt(3.0) * bounds.position
+    e_v = math.sqrt(3.0) * bounds.velocity
+    s_j = np.sqrt(np.einsum("bnkd,bnkd->bnk", nb.v_j, nb.v_j))
+    r_v = e_v + a_j * age
+    drift = e_v if nb.predicted else s_j + e_v  # what the speed can carry it over the age
+    r_p = e_p + drift * age + 0.5 * a_j * age * age
+    return np.where(nb.present, r_p, 0.0), np.where(nb.present, r_v, 0.0)
 
 
 def reach_radius(nb: Neighbourhood, bounds: RobustBounds, period: float) -> np.ndarray:

@@ -113,6 +113,8 @@ class Perception:
             self.frame, self.xj, self.vj, self.held = nb, xj, vj, np.zeros((B, N), dtype=np.int64)
             self.stamp = np.full((B, N), shown, dtype=np.int64)
             return
+        if self.frame.index.shape[2] < K:  # the filter's search grew (safety.coverage): old frames widened, empty
+            self._widen(K)
         keep = lost[..., None]
         self.frame = replace(
             nb,
@@ -125,6 +127,26 @@ class Perception:
         self.vj = np.where(keep[..., None], self.vj, vj)
         self.held = np.where(lost, self.held + 1, 0)
         self.stamp = np.where(lost, self.stamp, shown)
+
+    def _widen(self, K: int) -> None:
+        """The frames held so far with slots up to K, the new ones empty (an agent that loses this
+        sample's frame keeps what it had)."""
+        extra = K - self.frame.index.shape[2]
+
+        def pad(a, value):
+            width = [(0, 0)] * a.ndim
+            width[2] = (0, extra)
+            return np.pad(a, width, constant_values=value)
+
+        f = self.frame
+        self.frame = replace(
+            f,
+            index=pad(f.index, -1),
+            present=pad(f.present, False),
+            c_pair=pad(f.c_pair, 0.0),
+            max_acceleration_j=pad(f.max_acceleration_j, 1.0),
+        )
+        self.xj, self.vj = pad(self.xj, 0.0), pad(self.vj, 0.0)
 
     def _unit_noise(self, *indices) -> np.ndarray:
         """Keyed noise of unit scale: standard normal, or uniform on (-1, 1) (``noise: uniform``)."""

@@ -10,7 +10,10 @@ random points with a doubled population (IPOP) while the budget lasts; uniform r
 with the same budget runs beside it, as the baseline a falsifier must beat (the comparison that
 psy-taliro, Breach and VerifAI report). Every run uses the study's seed, so the robustness is a
 deterministic function of the point searched and the worst point is replayed exactly:
-``counterexample.yaml`` gives its start as explicit positions and velocities.
+``counterexample.yaml`` gives its start as explicit positions and velocities. Each method's worst
+point is labelled (``worst_start`` in ``falsify.json``, the file's header, the command's output):
+its start inside the safety filter's stated assumptions (a violation there is a real break) or
+outside them, and why (:mod:`swarmfield.safety.assumptions`).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_stud
 from swarmfield.studies.spec import integer_key, load_study
 from swarmfield.studies.sweep import NullProgress
 
-__all__ = ["FalsifyReport", "SearchSpace", "falsify", "margin_of"]
+__all__ = ["FalsifyReport", "SearchSpace", "classify", "falsify", "margin_of"]
 
 
 @dataclass
@@ -254,11 +257,28 @@ def _summary(log: list[dict], method: str) -> dict:
     }
 
 
-def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str) -> str:
-    """The replayable scenario of one evaluation: its keys set, its start written out whole."""
+def _start(plan: StudyPlan, entry: dict):
+    """The scenario of one evaluation and its start (N, 3) positions and velocities."""
     point = RunPoint(entry["params"], 0, "counterexample", plan.study.seed, offsets=(entry["dx"], entry["dv"]))
     scn = plan.scenario(point)
-    x, v = start_of(scn, point, None)
+    return scn, *start_of(scn, point, None)
+
+
+def classify(plan: StudyPlan, entry: dict) -> dict:
+    """Whether one evaluation's start was inside the safety filter's stated assumptions
+    (:func:`~swarmfield.safety.assumptions.start_assumptions`): a violation from inside is a real
+    break of the filter, one from outside is not (braking alone cannot save it)."""
+    from swarmfield.safety.assumptions import start_assumptions
+
+    scn, x, v = _start(plan, entry)
+    inside, why = start_assumptions(scn, x, v)
+    return {"inside_assumptions": inside, "outside_because": why}
+
+
+def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str, start: dict | None = None) -> str:
+    """The replayable scenario of one evaluation: its keys set, its start written out whole
+    (``start``: :func:`classify`'s verdict, written in the header)."""
+    scn, x, v = _start(plan, entry)
     data = scenario_data(scn)
     swarm = data["swarm"]
     swarm.pop("formation", None)
@@ -273,6 +293,9 @@ def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str) -> str:
     ]
     if entry["params"]:
         head.append("# Searched keys: " + ", ".join(f"{k} = {v!r}" for k, v in entry["params"].items()))
+    if start is not None:
+        head.append(f"# Start inside the safety filter's stated assumptions: {start['inside_assumptions']}")
+        head += [f"#   outside because {why}" for why in start["outside_because"]]
     return "\n".join(head) + "\n" + scenario_to_yaml(replay)
 
 
@@ -342,6 +365,9 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
     nominal = next((r["robustness"] for r in log if r["method"] == "nominal"), None)
     nominal = np.nan if nominal is None else nominal
     cm, rnd = _summary(log, "cmaes"), (_summary(log, "random") if spec.baseline else None)
+    for got in (cm, rnd):  # the worst start of each method: inside the filter's assumptions, or not
+        if got is not None and got.get("_worst") is not None:
+            got["worst_start"] = classify(plan, got["_worst"])
     report = FalsifyReport(
         out=str(out),
         robustness=robustness_name,
@@ -355,9 +381,11 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
     )
     with staged_directory(out, force) as stage:  # whole or not at all
         if cm.get("_worst") is not None:
-            (stage / "counterexample.yaml").write_text(counterexample_yaml(plan, cm["_worst"], robustness_name))
+            text = counterexample_yaml(plan, cm["_worst"], robustness_name, cm["worst_start"])
+            (stage / "counterexample.yaml").write_text(text)
         if rnd is not None and rnd.get("_worst") is not None:
-            (stage / "random_worst.yaml").write_text(counterexample_yaml(plan, rnd["_worst"], robustness_name))
+            text = counterexample_yaml(plan, rnd["_worst"], robustness_name, rnd["worst_start"])
+            (stage / "random_worst.yaml").write_text(text)
         (stage / "falsify.json").write_text(json.dumps(report.to_dict(), indent=1, default=float) + "\n")
         _write_log(stage / "evaluations.parquet", log, space)
         _figure(stage / "search.png", log, robustness_name)

@@ -1,0 +1,81 @@
+"""Whether a start lies inside the ``backup`` filter's stated assumptions (``docs/laws.md``).
+
+The filter's guarantee (no pair closer than its security distance, no agent closer to an
+obstacle than its clearance) holds from a start in the safe set, under stated bounds. A run that
+violates a distance from a start *inside* them is a real break of the filter; one from a start
+*outside* them is not (braking alone cannot save a start already inside the braking-distance
+cone). :func:`start_assumptions` says which, and why, for one scenario and its start: what
+``swarmfield falsify`` writes beside each counterexample.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarmfield.safety.backup import TOLERANCE
+from swarmfield.safety.braking import braking_gap
+
+__all__ = ["start_assumptions"]
+
+
+def start_assumptions(scn, x: np.ndarray, v: np.ndarray) -> tuple[bool, list[str]]:
+    """``(inside, reasons)`` for scenario ``scn`` started at ``x``, ``v`` (N, 3): inside the filter's
+    stated assumptions, or outside them and every reason found (first the setup, then the start)."""
+    ctl, swarm = scn.controller, scn.swarm
+    why: list[str] = []
+    if ctl.safety == "none":
+        return False, ["no safety filter (controller.safety: none): no guarantee is stated"]
+    if ctl.cbf.form != "backup":
+        why.append(f"controller.cbf.form {ctl.cbf.form}: the guarantee is the backup form's")
+    if swarm.max_acceleration is None:
+        why.append("no swarm.max_acceleration: the filter brakes at a bound")
+    vehicles = swarm.vehicle if isinstance(swarm.vehicle, list) else [swarm.vehicle]
+    if any(veh.type != "point_mass" for veh in vehicles):
+        why.append("a vehicle model other than point_mass: the guarantee is for double integrators")
+    if scn.faults:
+        why.append("faults: a faulty agent does not run the filter")
+    if getattr(scn, "wind", None):
+        why.append("wind: accelerations beyond the commanded bound")
+    sensing = scn.sensing
+    if sensing is not None and not scn.robust_filter:
+        why.append("imperfect sensing behind the plain (non-robust) filter")
+    if ctl.cbf.fallback == "drop":
+        why.append("controller.cbf.fallback: drop leaves lost pairs to the nominal law")
+    rng = swarm.sensing_range
+    if rng is not None and ctl.cbf.max_speed is None:
+        why.append("a finite swarm.sensing_range without controller.cbf.max_speed: the shortfall cannot be detected")
+    if why and ctl.cbf.form != "backup":
+        return False, why
+    x = np.asarray(x, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    N = len(x)
+    speed = np.linalg.norm(v, axis=1)
+    if ctl.cbf.max_speed is not None and speed.max(initial=0.0) > ctl.cbf.max_speed:
+        k = int(np.argmax(speed))
+        why.append(f"agent {k} starts at {speed[k]:.3g} m/s, above controller.cbf.max_speed {ctl.cbf.max_speed:g}")
+    if swarm.max_acceleration is None:
+        return False, why
+    T = ctl.sample_period or scn.dt
+    a = np.broadcast_to(np.asarray(swarm.max_acceleration, dtype=np.float64), (N,))
+    c = np.broadcast_to(np.asarray(swarm.security_distance, dtype=np.float64), (N,))
+    margin = ctl.cbf.margin
+    worst = (math.inf, -1, -1)
+    for i in range(N):
+        for j in range(i + 1, N):
+            cij = max(c[i], c[j]) + margin
+            # each braking trajectory stays within s (s/a + T) of its start (it stops by s/a + T)
+            far = speed[i] * (speed[i] / a[i] + T) + speed[j] * (speed[j] / a[j] + T)
+            if np.linalg.norm(x[i] - x[j]) - far > cij:  # certainly apart: no exact gap needed
+                continue
+            gap = braking_gap(x[i] - x[j], v[i], a[i], v[j], a[j], T, TOLERANCE / 2)
+            if gap - cij < worst[0]:
+                worst = (gap - cij, i, j)
+    if worst[0] < -TOLERANCE:
+        h, i, j = worst
+        why.append(
+            f"start outside the safe set: agents {i} and {j} braking at once come {-h:.3g} m inside their "
+            "security distance (braking alone cannot keep them apart)"
+        )
+    return not why, why
