@@ -988,6 +988,12 @@ def falsify(
             continue
         found = "a violation found" if got["violation_found"] else "no violation found"
         print(f"{name}: worst margin {_fmt(got['worst_margin'])} in {got['evaluations']} runs; {found}")
+        if got["violation_found"]:
+            inside, outside = got["violations_inside_assumptions"], got["violations_outside_assumptions"]
+            print(
+                f"  {got['violations']} violating runs: {inside} from a start inside the safety filter's stated "
+                f"assumptions (a real break), {outside} from outside them"
+            )
         start = got.get("worst_start")
         if start is not None:
             where = "inside" if start["inside_assumptions"] else "outside"

@@ -1,9 +1,12 @@
 """Dense 3-D crowds behind the ``backup`` filter: the guarantee does not rest on a fixed k.
 
-Two cubic lattices at 1.1 m spacing (c = 1 m), started at rest next to each other, are sent
-through each other at up to 8 m/s: at that speed a pair's reach (safety.coverage) is about 10 m,
-and every agent has far more than 16 neighbours in it. The filter guarded only its k nearest and
-such crowds collided (0.33 m at k = 16); it now guards every neighbour within reach.
+Two (or four) cubic lattices (c = 1 m, 1.02 to 1.5 c apart) start at rest, a run-up apart, and are
+told to cross at 8 m/s, the declared bound: they meet at 7-8 m/s, where a pair's reach
+(safety.coverage) is about 10 m and every agent has far more than 16 neighbours in it. The filter
+that guarded only mutual k-nearest pairs let these crowds collide (measured on the code before it:
+0.36 m for the two 5^3 lattices and for two 3^3, 0.10 m for the four converging 4^3 groups, at the
+default k = 16; 0.02 m at k = 1 without a run-up); it now guards every neighbour within reach.
+Every start here is checked to lie inside the filter's stated assumptions (safety.assumptions).
 """
 
 from __future__ import annotations
@@ -13,18 +16,30 @@ import pytest
 
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import summary
+from swarmfield.safety.assumptions import start_assumptions
 from swarmfield.safety.backup import TOLERANCE, backup_filter, backup_filter_indexed
 from swarmfield.safety.coverage import reach_of
+from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 from swarmfield.sensing.neighbourhood import sense
 
 C = 1.0
+V_MAX = 8.0  # the declared bound on the agents' speed: the targets' speed
 
 
-def crowd(side: int, speed: float, duration: float, geometry: str = "head_on", **cbf) -> dict:
-    """Two (or four) side^3 lattices at 1.1 c spacing, at rest, told to cross at ``speed``."""
-    spacing = 1.1 * C
-    off = side * spacing / 2 + 0.6
+def crowd(
+    side: int,
+    speed: float,
+    duration: float,
+    geometry: str = "head_on",
+    run_up: float = 0.0,
+    spacing: float = 1.1,
+    **cbf,
+) -> dict:
+    """Two (or four) side^3 lattices ``spacing`` c apart, at rest, ``run_up`` m farther from the
+    centre than touching distance, told to cross at ``speed``."""
+    spacing = spacing * C
+    off = side * spacing / 2 + 0.6 + run_up
     lat = {"shape": [side, side, side], "spacing": spacing}
     if geometry == "head_on":  # through each other, slightly offset so that no pair is exactly aligned
         centres = [[-off, 0, 0], [off, 0.3, 0.2]]
@@ -56,64 +71,108 @@ def crowd(side: int, speed: float, duration: float, geometry: str = "head_on", *
     }
 
 
-def _safe(res) -> dict:
+def _inside(scn) -> None:
+    """The start is inside the filter's stated assumptions: a violation would be a real break."""
+    sw = build_swarm(scn, np.random.default_rng(scn.seed))
+    inside, why = start_assumptions(scn, sw.positions, sw.velocities)
+    assert inside, why
+
+
+def _safe(res, fast: float | None = 6.0) -> dict:
     s = summary(res)
     assert s.security_violation == 0, s.min_distance
     # the swept approach along the steps' chords too, less the tolerance kept beyond c
-    assert s.min_distance >= C - TOLERANCE and s.swept_approach >= C - 2 * TOLERANCE
+    assert s.min_distance >= C - TOLERANCE and s.swept_min_distance >= C - 2 * TOLERANCE
+    if fast is not None:  # the crowd did get up to speed: the test is not won by standing still
+        assert np.linalg.norm(res.velocities, axis=-1).max() >= fast
     return s.to_dict()
+
+
+def _run(d: dict):
+    scn = load_scenario(d)
+    _inside(scn)
+    return simulate(scn)
 
 
 @pytest.mark.heavy
 def test_two_dense_lattices_through_each_other_at_8_m_s_keep_apart():
-    """The regression: 250 agents at rest, 1.1 m apart, sent through each other at 8 m/s. The
-    k-nearest filter (k = 16, the default) let pairs collide here; every pair in reach is now guarded."""
-    _safe(simulate(load_scenario(crowd(5, 8.0, 2.5))))
+    """The regression: 250 agents at rest, 1.1 c apart, meeting at 7-8 m/s (the k-nearest filter:
+    0.36 m at the default k = 16)."""
+    _safe(_run(crowd(5, V_MAX, 3.0, run_up=7.0)))
 
 
 @pytest.mark.heavy
 def test_four_dense_groups_converging_keep_apart():
-    _safe(simulate(load_scenario(crowd(4, 8.0, 2.0, geometry="converge"))))
+    """256 agents in four groups converging (the k-nearest filter: 0.10 m)."""
+    _safe(_run(crowd(4, V_MAX, 3.0, geometry="converge", run_up=7.0)))
 
 
-def test_a_small_k_hint_does_not_limit_the_guarantee():
-    """``neighbours`` is a hint: at 1 the crowd still keeps apart (the pairs in reach are guarded)."""
-    _safe(simulate(load_scenario(crowd(3, 8.0, 1.5, neighbours=1))))
+@pytest.mark.parametrize("spacing", [1.02, 1.1, 1.5])
+@pytest.mark.parametrize("geometry", ["head_on", pytest.param("converge", marks=pytest.mark.heavy)])
+def test_dense_crowds_of_several_densities_at_the_declared_speed_keep_apart(spacing, geometry):
+    """54 and 108 agents (the compiled blocks, which sense every other agent, and the step loop
+    with its growing search), from 1.02 c to 1.5 c apart, at the declared 8 m/s."""
+    _safe(_run(crowd(3, V_MAX, 3.0, geometry=geometry, run_up=7.0, spacing=spacing)))
 
 
-@pytest.mark.heavy
-def test_bounded_sensing_errors_behind_the_robust_form_keep_a_dense_crowd_apart():
-    scn = crowd(3, 6.0, 1.5)
-    scn["sensing"] = {"noise": "uniform", "position_noise": 0.02, "velocity_noise": 0.05}
-    res = simulate(load_scenario(scn))
-    _safe(res)
+@pytest.mark.parametrize("k", [1, 4])
+def test_a_small_k_hint_does_not_limit_the_guarantee(k):
+    """``neighbours`` is a hint: at 1 or 4 the crowd still keeps apart (the pairs in reach are
+    guarded); the k-nearest filter at k = 1 came to 0.02 m on the crowd without a run-up."""
+    _safe(simulate(load_scenario(crowd(3, V_MAX, 1.5, neighbours=k))), fast=None)
+    _safe(_run(crowd(3, V_MAX, 3.0, run_up=7.0, neighbours=k)))
+
+
+@pytest.mark.parametrize(
+    "sensing",
+    [
+        {"noise": "uniform", "position_noise": 0.02, "velocity_noise": 0.05},
+        {"noise": "uniform", "position_noise": 0.05, "velocity_noise": 0.1},
+    ],
+    ids=["small", "large"],
+)
+def test_bounded_sensing_errors_behind_the_robust_form_keep_a_dense_crowd_apart(sensing):
+    """Bounded (uniform) position and velocity errors, declared: the robust form widens each pair's
+    reach test and its braking check by them."""
+    d = crowd(3, V_MAX, 3.0, run_up=7.0)
+    d["sensing"] = sensing
+    scn = load_scenario(d)
+    assert scn.robust_filter
+    _inside(scn)
+    _safe(simulate(scn))
 
 
 def test_a_crowd_beyond_the_tracking_capacity_brakes_and_is_counted():
-    """More neighbours within reach than ``capacity``: the agents brake, the samples are counted,
-    and the crowd still keeps apart (braking keeps every pair's share)."""
-    res = simulate(load_scenario(crowd(3, 8.0, 1.0, capacity=6)))
-    s = _safe(res)
-    assert s["filter_shortfall_count"] and sum(s["filter_shortfall_count"]) > 0
+    """More neighbours within reach than ``capacity``: at rest none is in reach (the lattice is
+    1.1 c apart), so the agents set off; as their reach grows past 6 neighbours they fall short,
+    brake, and the samples are counted; the crowd keeps apart (braking keeps every pair's share)."""
+    d = crowd(3, V_MAX, 3.0, run_up=7.0, capacity=6)
+    res = _run(d)
+    s = _safe(res, fast=None)
     short = res.shortfall
-    assert short is not None and short.any()
+    assert short is not None and short.any() and not short[0].any()  # detected in flight, not at rest
+    assert sum(s["filter_shortfall_count"]) == int(short[:-1].sum()) > 0
     # a shortfall agent's command is its backup: against its velocity (or zero at rest)
-    n, i = np.argwhere(short[:-1])[-1]
-    a, v = res.acceleration[n, i], res.velocities[n, i]
-    assert np.dot(a, v) <= 1e-12
+    for n, i in np.argwhere(short[:-1])[:50]:
+        a, v = res.acceleration[n, i], res.velocities[n, i]
+        assert np.dot(a, v) <= 1e-12 * (1.0 + np.dot(v, v))
+        assert np.linalg.norm(np.cross(a, v)) <= 1e-9 * (1.0 + np.linalg.norm(a) * np.linalg.norm(v))
+    # with room for every neighbour in reach, none falls short
+    d["controller"]["cbf"]["capacity"] = 200
+    assert sum(_safe(_run(d))["filter_shortfall_count"]) == 0
 
 
 def test_a_sensing_range_short_of_the_reach_at_the_declared_speed_brakes_and_is_counted():
     """c + D(0) + D(8 m/s) is about 5.1 m: with 4 m of range no agent can ever see all it might
     need, so every agent brakes at every sample (at rest: it stays); with 30 m none falls short."""
-    scn = crowd(2, 8.0, 1.0, max_speed=8.0)
+    scn = crowd(2, V_MAX, 1.0, max_speed=V_MAX)
     scn["swarm"]["sensing_range"] = 4.0
     res = simulate(load_scenario(scn))
-    s = _safe(res)
+    s = _safe(res, fast=None)
     assert res.shortfall[:-1].all() and sum(s["filter_shortfall_count"]) == 16 * 20
     np.testing.assert_array_equal(res.positions[-1], res.positions[0])
     scn["swarm"]["sensing_range"] = 30.0
-    s = _safe(simulate(load_scenario(scn)))
+    s = _safe(simulate(load_scenario(scn)), fast=None)
     assert sum(s["filter_shortfall_count"]) == 0
 
 
@@ -150,7 +209,8 @@ def test_guarded_pairs_are_the_k_nearest_and_every_pair_in_reach(k0):
     d = np.linalg.norm(nb.p[0], axis=-1)
     j = nb.index[0]
     by_hand = (np.arange(N - 1)[None] < k0) | (d < C + TOLERANCE + D[:, None] + D[j])
-    assert 0 < by_hand.sum() < by_hand.size  # some pairs out of reach, some beyond k0 in it
+    assert 0 < by_hand.sum() < by_hand.size  # some pairs out of reach
+    assert by_hand[:, k0:].any()  # and some beyond the k0 nearest in it: a fixed k would leave them out
     index = np.where(by_hand, j, -1)[None]
     ind2, st2 = backup_filter_indexed(desired, x, v, index, c, a, b, np.zeros((0, 3)), T)
     np.testing.assert_array_equal(ind, ind2)

@@ -130,6 +130,15 @@ def test_falsify_filtered_case1_reports_its_worst_margin(tmp_path):
     assert isinstance(report.cmaes["violation_found"], bool)
     assert report.cmaes["worst_margin"] is not None
     assert (report.cmaes["worst_margin"] < 0) == report.cmaes["violation_found"]
+    # the worst start is labelled: the ring flying in at 8-12 m/s already inside the braking cone
+    start = report.cmaes["worst_start"]
+    if report.cmaes["violation_found"]:
+        assert start["inside_assumptions"] is False
+        assert any("outside the safe set" in why for why in start["outside_because"])
+    saved = json.loads((tmp_path / "out" / "falsify.json").read_text())
+    assert saved["cmaes"]["worst_start"] == start
+    head = (tmp_path / "out" / "counterexample.yaml").read_text().splitlines()[:6]
+    assert f"# Start inside the safety filter's stated assumptions: {start['inside_assumptions']}" in head
 
 
 def test_stl_robustness_of_always_margin_is_the_security_margin(tmp_path):
@@ -285,3 +294,106 @@ falsify:
     log = pq.read_table(tmp_path / "out" / "evaluations.parquet").to_pylist()
     assert all(r["status"] == "ok" and r["controller.repulsive.p"] in (1, 2, 3) for r in log)
     assert isinstance(report.cmaes["worst_params"]["controller.repulsive.p"], int)
+
+
+HEAD_ON = """\
+scenario: case1
+seed: 2
+set:
+  duration: 1.0
+  swarm.formation: null
+  swarm.positions: [[0, 0, 0], [1.5, 0, 0]]
+  swarm.velocities: [[0, 0, 0], [0, 0, 0]]
+  controller.safety: cbf
+falsify:
+  space: {swarm.velocities.0.0: [0.0, 10.0]}
+  budget: 8
+"""
+
+
+def test_falsify_cli_labels_every_counterexample_inside_or_outside_the_assumptions(tmp_path, capsys):
+    """Two agents 1.5 m apart, one flying at the other at 0-10 m/s behind the filter: above about
+    3.2 m/s braking cannot keep c = 1 m (the start is outside the safe set), below it the filter
+    keeps it. Every violation is labelled outside, with its reason, in the output, the JSON, the
+    counterexample's header and the evaluations' log; the runs that kept c are not labelled."""
+    from swarmfield.cli import main
+
+    study = tmp_path / "head_on.yaml"
+    study.write_text(HEAD_ON)
+    out = tmp_path / "out"
+    assert main(["falsify", str(study), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((out / "falsify.json").read_text())
+    log = pq.read_table(out / "evaluations.parquet").to_pylist()
+    for method in ("cmaes", "random"):
+        got = saved[method]
+        assert got["violation_found"] and got["violations"] > 0
+        assert got["violations_inside_assumptions"] == 0
+        assert got["violations_outside_assumptions"] == got["violations"]
+        assert got["worst_start"]["inside_assumptions"] is False
+        assert any("outside the safe set: agents 0 and 1" in w for w in got["worst_start"]["outside_because"])
+    assert printed.count("its start: outside the safety filter's stated assumptions (start outside the safe set") == 2
+    assert f"{saved['cmaes']['violations']} violating runs: 0 from a start inside" in printed
+    bad = [r for r in log if r["robustness"] < 0]
+    kept = [r for r in log if r["robustness"] >= 0]
+    assert bad and kept  # the slow starts are inside and keep c: nothing to label
+    assert all(r["inside_assumptions"] is False and "outside the safe set" in r["outside_because"] for r in bad)
+    assert all(r["inside_assumptions"] is None and r["outside_because"] is None for r in kept)
+    assert min(r["swarm.velocities.0.0"] for r in bad) > 3.0  # the cone: v^2 / 2a > 0.5 m
+    head = (out / "counterexample.yaml").read_text().splitlines()[:6]
+    assert "# Start inside the safety filter's stated assumptions: False" in head
+    assert any(line.startswith("#   outside because start outside the safe set") for line in head)
+
+
+def test_falsify_cli_says_a_dense_crowd_at_rest_starts_inside_the_assumptions(tmp_path, capsys):
+    """Two 2^3 lattices at rest, 1.1 c apart, sent through each other at up to 8 m/s: every start
+    is inside the assumptions and the filter keeps c (no violation)."""
+    import yaml
+
+    from swarmfield.cli import main
+
+    scenario = {
+        "name": "small-crowd",
+        "duration": 2.0,
+        "dt": 0.05,
+        "integrator": "rk4",
+        "convergence_tolerance": 0.05,
+        "swarm": {
+            "formation": {
+                "groups": [
+                    {"lattice": {"shape": [2, 2, 2], "spacing": 1.1, "center": [-4.0, 0.0, 0.0]}},
+                    {"lattice": {"shape": [2, 2, 2], "spacing": 1.1, "center": [4.0, 0.3, 0.2]}},
+                ]
+            },
+            "mass": 1.0,
+            "security_distance": 1.0,
+            "max_acceleration": 10.0,
+        },
+        "controller": {
+            "law": "thesis",
+            "k": 5.0,
+            "repulsive": {"type": "sinusoidal", "gain": 1.0, "p": 1},
+            "safety": "cbf",
+            "cbf": {"max_speed": 8.0},
+        },
+        "targets": [{"groups": [[8.0, 0.0, 0.0], [-8.0, 0.0, 0.0]]}],
+    }
+    (tmp_path / "crowd.yaml").write_text(yaml.safe_dump(scenario))
+    study = tmp_path / "crowd-falsify.yaml"
+    study.write_text(
+        "scenario: crowd.yaml\nseed: 5\nfalsify:\n  space:\n"
+        "    targets.0.groups.0.0: [0.0, 8.0]\n    targets.0.groups.1.0: [-8.0, 0.0]\n  budget: 4\n"
+    )
+    out = tmp_path / "out"
+    assert main(["falsify", str(study), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((out / "falsify.json").read_text())
+    for method in ("cmaes", "random"):
+        got = saved[method]
+        assert not got["violation_found"] and got["worst_margin"] >= 0
+        assert got["worst_start"] == {"inside_assumptions": True, "outside_because": []}
+        assert got["violations_inside_assumptions"] == got["violations_outside_assumptions"] == 0
+    assert printed.count("its start: inside the safety filter's stated assumptions\n") == 2
+    assert "violating runs" not in printed
+    head = (out / "counterexample.yaml").read_text().splitlines()[:6]
+    assert "# Start inside the safety filter's stated assumptions: True" in head

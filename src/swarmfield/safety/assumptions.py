@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from swarmfield.safety.backup import TOLERANCE
 from swarmfield.safety.braking import braking_gap
@@ -62,16 +63,19 @@ def start_assumptions(scn, x: np.ndarray, v: np.ndarray) -> tuple[bool, list[str
     c = np.broadcast_to(np.asarray(swarm.security_distance, dtype=np.float64), (N,))
     margin = ctl.cbf.margin
     worst = (math.inf, -1, -1)
-    for i in range(N):
-        for j in range(i + 1, N):
-            cij = max(c[i], c[j]) + margin
-            # each braking trajectory stays within s (s/a + T) of its start (it stops by s/a + T)
-            far = speed[i] * (speed[i] / a[i] + T) + speed[j] * (speed[j] / a[j] + T)
-            if np.linalg.norm(x[i] - x[j]) - far > cij:  # certainly apart: no exact gap needed
-                continue
-            gap = braking_gap(x[i] - x[j], v[i], a[i], v[j], a[j], T, TOLERANCE / 2)
-            if gap - cij < worst[0]:
-                worst = (gap - cij, i, j)
+    # each braking trajectory stays within s (s/a + T) of its start (it stops by s/a + T): pairs
+    # farther apart than both of those and c are certainly apart and need no exact gap
+    stop = speed * (speed / a + T)
+    radius = 2.0 * float(stop.max(initial=0.0)) + float(c.max(initial=0.0)) + margin
+    pairs = cKDTree(x).query_pairs(radius * (1.0 + 1e-9) + 1e-9, output_type="ndarray") if N > 1 else np.zeros((0, 2))
+    for i, j in np.asarray(pairs, dtype=np.int64).reshape(-1, 2):
+        i, j = (int(i), int(j)) if i < j else (int(j), int(i))
+        cij = max(c[i], c[j]) + margin
+        if np.linalg.norm(x[i] - x[j]) - (stop[i] + stop[j]) > cij:
+            continue
+        gap = braking_gap(x[i] - x[j], v[i], a[i], v[j], a[j], T, TOLERANCE / 2)
+        if gap - cij < worst[0] or (gap - cij == worst[0] and (i, j) < worst[1:]):
+            worst = (gap - cij, i, j)
     if worst[0] < -TOLERANCE:
         h, i, j = worst
         why.append(

@@ -397,12 +397,20 @@ def backup_filter(
     flat = per_agent_rows(B, N)
 
     kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
-    v_own, a_own, p, v_j, a_j = flat(nb.v, (3,)), flat(nb.max_acceleration, ()), flat(nb.p, (K, 3)), flat(nb.v_j, (K, 3)), flat(nb.max_acceleration_j, (K,))
+    v_own, a_own, p, v_j, a_j = (
+        flat(nb.v, (3,)),
+        flat(nb.max_acceleration, ()),
+        flat(nb.p, (K, 3)),
+        flat(nb.v_j, (K, 3)),
+        flat(nb.max_acceleration_j, (K,)),
+    )
     c_pair = flat(nb.c_pair + margin, (K,))
     present = np.ascontiguousarray(np.broadcast_to(nb.present, (B, N, K)).reshape(L, K))
     if guard_first is not None:
         r_p, r_v = (None, None) if errors is None else (flat(errors[0], (K,)), flat(errors[1], (K,)))
-        present = guard_mask(p, v_own, v_j, a_own, a_j, c_pair + float(tolerance), present, guard_first, period, r_p, r_v)
+        present = guard_mask(
+            p, v_own, v_j, a_own, a_j, c_pair + float(tolerance), present, guard_first, period, r_p, r_v
+        )
     args = (
         flat(desired, (3,)),
         np.zeros(3),

@@ -92,7 +92,11 @@ def robust_bounds(scn) -> RobustBounds | None:
 def error_radii(nb: Neighbourhood, bounds: RobustBounds) -> tuple[np.ndarray, np.ndarray]:
     """r_p and r_v (B, N, K), m and m/s: how far each neighbour's true current position and
     velocity can be from the sensed ones (the module docstring's formulas; 0 where absent)."""
-    age = np.zeros(nb.present.shape[:2] + (1,)) if nb.age is None else np.broadcast_to(nb.age, nb.present.shape[:2])[..., None]
+    age = (
+        np.zeros(nb.present.shape[:2] + (1,))
+        if nb.age is None
+        else np.broadcast_to(nb.age, nb.present.shape[:2])[..., None]
+    )
     a_j = nb.max_acceleration_j
     e_p = math.sqrt(3.0) * bounds.position
     e_v = math.sqrt(3.0) * bounds.velocity

@@ -281,10 +281,14 @@ def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str, start: di
     scn, x, v = _start(plan, entry)
     data = scenario_data(scn)
     swarm = data["swarm"]
-    swarm.pop("formation", None)
-    swarm.pop("start", None)
-    swarm["positions"] = x.tolist()
-    swarm["velocities"] = v.tolist()
+    grouped = scn.swarm.formation is not None and scn.swarm.formation.groups is not None
+    if not grouped:
+        swarm.pop("formation", None)
+        swarm.pop("start", None)
+        swarm["positions"] = x.tolist()
+        swarm["velocities"] = v.tolist()
+    # else: per-group targets need their groups, and a search over groups has no start offsets
+    # (_space refuses perturb there), so the formation with the searched keys set is the start
     replay = load_scenario(data)  # what `swarmfield run` will read: checked here
     head = [
         f"# A counterexample of swarmfield falsify: robustness {entry['robustness']!r} ({robustness}).",
@@ -365,9 +369,16 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
     nominal = next((r["robustness"] for r in log if r["method"] == "nominal"), None)
     nominal = np.nan if nominal is None else nominal
     cm, rnd = _summary(log, "cmaes"), (_summary(log, "random") if spec.baseline else None)
-    for got in (cm, rnd):  # the worst start of each method: inside the filter's assumptions, or not
-        if got is not None and got.get("_worst") is not None:
-            got["worst_start"] = classify(plan, got["_worst"])
+    # every violation labelled (its start inside the filter's assumptions or not), and each method's worst
+    labels = _label_violations(plan, log)
+    for method, got in (("cmaes", cm), ("random", rnd)):
+        if got is None:
+            continue
+        if got.get("_worst") is not None:
+            got["worst_start"] = labels.get(id(got["_worst"])) or classify(plan, got["_worst"])
+        mine = [labels[id(r)] for r in log if r["method"] == method and id(r) in labels]
+        got["violations_inside_assumptions"] = sum(x["inside_assumptions"] for x in mine)
+        got["violations_outside_assumptions"] = len(mine) - got["violations_inside_assumptions"]
     report = FalsifyReport(
         out=str(out),
         robustness=robustness_name,
@@ -387,21 +398,32 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
             text = counterexample_yaml(plan, rnd["_worst"], robustness_name, rnd["worst_start"])
             (stage / "random_worst.yaml").write_text(text)
         (stage / "falsify.json").write_text(json.dumps(report.to_dict(), indent=1, default=float) + "\n")
-        _write_log(stage / "evaluations.parquet", log, space)
+        _write_log(stage / "evaluations.parquet", log, space, labels)
         _figure(stage / "search.png", log, robustness_name)
     return report
 
 
-def _write_log(path: Path, log: list[dict], space: SearchSpace) -> None:
+def _label_violations(plan: StudyPlan, log: list[dict]) -> dict[int, dict]:
+    """:func:`classify` of every evaluation with a negative robustness (a counterexample), keyed by
+    the entry's id: which of them are real breaks of the filter and which started outside its
+    assumptions. A search of the unfiltered law labels each at once ("no safety filter")."""
+    return {id(r): classify(plan, r) for r in log if r["robustness"] is not None and r["robustness"] < 0}
+
+
+def _write_log(path: Path, log: list[dict], space: SearchSpace, labels: dict[int, dict] | None = None) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    labels = labels or {}
     cols = {
         "evaluation": list(range(len(log))),
         "method": [r["method"] for r in log],
         "robustness": [r["robustness"] for r in log],
         "status": [r["status"] for r in log],
         "message": [r["message"] for r in log],
+        # null where the run kept every margin (no counterexample to label)
+        "inside_assumptions": [labels[id(r)]["inside_assumptions"] if id(r) in labels else None for r in log],
+        "outside_because": ["; ".join(labels[id(r)]["outside_because"]) if id(r) in labels else None for r in log],
     }
     for k in space.keys:
         cols[k] = [r["params"][k] for r in log]
