@@ -43,3 +43,19 @@ def test_no_filter_means_no_guarantee():
     scn = load_scenario("case1")
     inside, why = start_assumptions(scn, np.zeros((5, 3)), np.zeros((5, 3)))
     assert not inside and "no safety filter" in why[0]
+
+
+def test_sensing_errors_are_inside_only_when_bounded_and_declared():
+    scn, x, v = _two(0.0)
+    ok = scn.model_copy(update={"sensing": load_scenario("case1", _sensing("uniform", 0.02)).sensing})
+    assert start_assumptions(ok, x, v) == (True, [])
+    gauss = scn.model_copy(update={"sensing": load_scenario("case1", _sensing("gaussian", 0.02)).sensing})
+    inside, why = start_assumptions(gauss, x, v)
+    assert not inside and any("Gaussian" in w for w in why)
+    low = load_scenario("case1", _sensing("uniform", 0.02) + ["sensing.bounds.position=0.01"]).sensing
+    inside, why = start_assumptions(scn.model_copy(update={"sensing": low}), x, v)
+    assert not inside and any("below the uniform noise" in w for w in why)
+
+
+def _sensing(noise, pos):
+    return [f"sensing.noise={noise}", f"sensing.position_noise={pos}"]

@@ -215,3 +215,20 @@ def test_guarded_pairs_are_the_k_nearest_and_every_pair_in_reach(k0):
     ind2, st2 = backup_filter_indexed(desired, x, v, index, c, a, b, np.zeros((0, 3)), T)
     np.testing.assert_array_equal(ind, ind2)
     np.testing.assert_array_equal(st_ind, st2)
+
+
+def test_an_agent_above_the_declared_speed_brakes_where_the_range_relies_on_it():
+    """The range test counts on no neighbour being faster than ``max_speed``: with a finite range,
+    an agent above it is in shortfall and brakes back under it; with an unlimited range the bound
+    is not needed and nothing is counted."""
+    d = crowd(2, V_MAX, 2.0, run_up=7.0, max_speed=4.0)
+    d["swarm"]["sensing_range"] = 40.0  # beyond every reach at 4 m/s: only the speed trips it
+    res = simulate(load_scenario(d))
+    s = _safe(res, fast=None)
+    speed = np.linalg.norm(res.velocities, axis=-1)
+    assert (res.shortfall[:-1] == (speed[:-1] > 4.0)).all()
+    assert sum(s["filter_shortfall_count"]) > 0
+    assert speed.max() <= 4.0 + 10.0 * 0.05 + 1e-9  # at most one period's acceleration above it
+    del d["swarm"]["sensing_range"]
+    res = simulate(load_scenario(d))
+    assert sum(_safe(res)["filter_shortfall_count"]) == 0  # and it flies at 7-8 m/s

@@ -40,8 +40,14 @@ def start_assumptions(scn, x: np.ndarray, v: np.ndarray) -> tuple[bool, list[str
     if getattr(scn, "wind", None):
         why.append("wind: accelerations beyond the commanded bound")
     sensing = scn.sensing
-    if sensing is not None and not scn.robust_filter:
+    if sensing is not None and sensing.imperfect and not scn.robust_filter:
         why.append("imperfect sensing behind the plain (non-robust) filter")
+    elif sensing is not None and scn.robust_filter:
+        pos, vel, _ = sensing.declared_bounds()
+        if sensing.noise == "gaussian" and (sensing.position_noise > 0 or sensing.velocity_noise > 0):
+            why.append("Gaussian sensing errors: the declared bounds hold with a probability, not always")
+        elif pos < sensing.position_noise or vel < sensing.velocity_noise:
+            why.append("sensing.bounds below the uniform noise: the robust form covers only what is declared")
     if ctl.cbf.fallback == "drop":
         why.append("controller.cbf.fallback: drop leaves lost pairs to the nominal law")
     rng = swarm.sensing_range
@@ -76,7 +82,7 @@ def start_assumptions(scn, x: np.ndarray, v: np.ndarray) -> tuple[bool, list[str
         gap = braking_gap(x[i] - x[j], v[i], a[i], v[j], a[j], T, TOLERANCE / 2)
         if gap - cij < worst[0] or (gap - cij == worst[0] and (i, j) < worst[1:]):
             worst = (gap - cij, i, j)
-    if worst[0] < -TOLERANCE:
+    if worst[0] < 0.0:  # the gap is a lower bound (to TOLERANCE / 2): "inside" is certain
         h, i, j = worst
         why.append(
             f"start outside the safe set: agents {i} and {j} braking at once come {-h:.3g} m inside their "

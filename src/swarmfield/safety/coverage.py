@@ -25,10 +25,10 @@ Completeness: the filter can guard only what it senses. The run's nearest-neighb
 its capacity until every agent's farthest sensed neighbour is beyond the largest reach it could
 need (:func:`covered`), so no pair within reach is left out by a fixed k. Where the *agent's own*
 sensing cannot give them all (a finite ``swarm.sensing_range`` shorter than the reach to the
-fastest neighbour it could have, ``controller.cbf.max_speed``; or more neighbours within reach than
-``controller.cbf.capacity`` it can track), the agent is in *shortfall* (:func:`shortfall`): it
-brakes, which keeps its share of every pair whose h >= 0 whether it senses the pair or not, and
-the step is counted (``filter_shortfall``).
+fastest neighbour it could have, ``controller.cbf.max_speed``, or the agent itself above that bound;
+or more neighbours within reach than ``controller.cbf.capacity`` it can track), the agent is in
+*shortfall* (:func:`shortfall`): it brakes, which keeps its share of every pair whose h >= 0
+whether it senses the pair or not, and the step is counted (``filter_shortfall``).
 """
 
 from __future__ import annotations
@@ -142,16 +142,20 @@ def shortfall(
     """The agents (B, N) whose sensing cannot give every neighbour within reach, or None (none can be).
 
     Range: c + D(s_i) + D(max_speed) beyond ``sensing_range`` (with ``max_speed`` declared; the
-    declared bound on every agent's speed and the largest bound on acceleration). Capacity: the
-    ``capacity``-th sensed neighbour (``index`` holds exactly ``capacity`` slots) still within the
-    agent's largest reach.
+    declared bound on every agent's speed and the largest bound on acceleration), or the agent
+    itself faster than ``max_speed``: the others' range test counts on the bound, so an agent
+    above it brakes back under it (from at most ``max_speed`` at a decision an agent moves within
+    D(max_speed) until the next; above it, braking, within phi(max_speed + a T) <= D(max_speed)).
+    Capacity: the ``capacity``-th sensed neighbour (``index`` holds exactly ``capacity`` slots)
+    still within the agent's largest reach.
     """
     out = None
     if math.isfinite(sensing_range) and max_speed is not None:
         D = reach_of(v, max_acceleration, T)
         a_max = float(np.max(max_acceleration))
         D_far = float(_reach_all(np.array([float(max_speed)]), np.array([a_max]), float(T))[0])
-        out = c_bound + D + D_far > sensing_range
+        fast = np.einsum("bnd,bnd->bn", v, v) > float(max_speed) ** 2
+        out = (c_bound + D + D_far > sensing_range) | fast
     if capacity is not None and index.shape[2] >= capacity:
         far, d = largest_reach(x, v, max_acceleration, index[..., :capacity], c_bound, T)
         full = d < far
