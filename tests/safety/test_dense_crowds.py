@@ -232,3 +232,27 @@ def test_an_agent_above_the_declared_speed_brakes_where_the_range_relies_on_it()
     del d["swarm"]["sensing_range"]
     res = simulate(load_scenario(d))
     assert sum(_safe(res)["filter_shortfall_count"]) == 0  # and it flies at 7-8 m/s
+
+
+def test_a_dense_crowd_in_compiled_blocks_step_by_step_and_on_the_reference_engine_is_the_same(monkeypatch):
+    """54 agents meeting at 7-8 m/s: the compiled blocks (every other agent sensed, the reach test
+    in the kernel), the compiled step loop (the search grown until it holds every pair in reach) and
+    the reference engine (numpy law, the filter on the neighbourhood's arrays with its reach mask)
+    guard the same pairs: the first two give the same numbers bit for bit, the reference the same
+    to rounding (its law sums in another order)."""
+    import swarmfield.engine.run as engine_run
+
+    scn = load_scenario(crowd(3, V_MAX, 2.0, run_up=5.0))
+    assert engine_run._in_blocks(engine_run._build(scn, None, None, None, None))
+    blocks = simulate(scn)
+    with monkeypatch.context() as m:
+        m.setattr(engine_run, "_in_blocks", lambda run: False)
+        steps = simulate(scn)
+    for field in ("positions", "velocities", "acceleration", "filtered", "infeasible"):
+        np.testing.assert_array_equal(getattr(blocks, field), getattr(steps, field), err_msg=field)
+    d = crowd(3, V_MAX, 2.0, run_up=5.0)
+    d["controller"]["engine"] = "reference"
+    ref = simulate(load_scenario(d))
+    np.testing.assert_allclose(ref.positions, blocks.positions, rtol=0, atol=1e-9)
+    assert summary(ref).min_distance == pytest.approx(summary(blocks).min_distance, abs=1e-9)
+    _safe(blocks)
