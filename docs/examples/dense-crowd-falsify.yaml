@@ -25,4 +25,4 @@ falsify:
     targets.0.groups.1.0: [-4.6, 4.6]
     targets.0.groups.1.1: [-4.6, 4.6]
     targets.0.groups.1.2: [-4.6, 4.6]
-  budget: 300
+  budget: 1000

@@ -10,10 +10,12 @@ random points with a doubled population (IPOP) while the budget lasts; uniform r
 with the same budget runs beside it, as the baseline a falsifier must beat (the comparison that
 psy-taliro, Breach and VerifAI report). Every run uses the study's seed, so the robustness is a
 deterministic function of the point searched and the worst point is replayed exactly:
-``counterexample.yaml`` gives its start as explicit positions and velocities. Each method's worst
-point is labelled (``worst_start`` in ``falsify.json``, the file's header, the command's output):
-its start inside the safety filter's stated assumptions (a violation there is a real break) or
-outside them, and why (:mod:`swarmfield.safety.assumptions`).
+``counterexample.yaml`` gives its start as explicit positions and velocities (a formation of groups,
+which a search cannot perturb, as itself). Every violating run is labelled: its start inside the
+safety filter's stated assumptions (a violation there is a real break) or outside them, and why
+(:mod:`swarmfield.safety.assumptions`; ``inside_assumptions`` and ``outside_because`` in
+``evaluations.parquet``, the counts in ``falsify.json``), and so is each method's worst point
+(``worst_start``, the file's header, the command's output).
 """
 
 from __future__ import annotations
