@@ -10,7 +10,12 @@ random points with a doubled population (IPOP) while the budget lasts; uniform r
 with the same budget runs beside it, as the baseline a falsifier must beat (the comparison that
 psy-taliro, Breach and VerifAI report). Every run uses the study's seed, so the robustness is a
 deterministic function of the point searched and the worst point is replayed exactly:
-``counterexample.yaml`` gives its start as explicit positions and velocities.
+``counterexample.yaml`` gives its start as explicit positions and velocities (a formation of groups,
+which a search cannot perturb, as itself). Every violating run is labelled: its start inside the
+safety filter's stated assumptions (a violation there is a real break) or outside them, and why
+(:mod:`swarmfield.safety.assumptions`; ``inside_assumptions`` and ``outside_because`` in
+``evaluations.parquet``, the counts in ``falsify.json``), and so is each method's worst point
+(``worst_start``, the file's header, the command's output).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_stud
 from swarmfield.studies.spec import integer_key, load_study
 from swarmfield.studies.sweep import NullProgress
 
-__all__ = ["FalsifyReport", "SearchSpace", "falsify", "margin_of"]
+__all__ = ["FalsifyReport", "SearchSpace", "classify", "falsify", "margin_of"]
 
 
 @dataclass
@@ -255,17 +260,38 @@ def _summary(log: list[dict], method: str) -> dict:
     }
 
 
-def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str) -> str:
-    """The replayable scenario of one evaluation: its keys set, its start written out whole."""
+def _start(plan: StudyPlan, entry: dict):
+    """The scenario of one evaluation and its start (N, 3) positions and velocities."""
     point = RunPoint(entry["params"], 0, "counterexample", plan.study.seed, offsets=(entry["dx"], entry["dv"]))
     scn = plan.scenario(point)
-    x, v = start_of(scn, point, None)
+    return scn, *start_of(scn, point, None)
+
+
+def classify(plan: StudyPlan, entry: dict) -> dict:
+    """Whether one evaluation's start was inside the safety filter's stated assumptions
+    (:func:`~swarmfield.safety.assumptions.start_assumptions`): a violation from inside is a real
+    break of the filter, one from outside is not (braking alone cannot save it)."""
+    from swarmfield.safety.assumptions import start_assumptions
+
+    scn, x, v = _start(plan, entry)
+    inside, why = start_assumptions(scn, x, v)
+    return {"inside_assumptions": inside, "outside_because": why}
+
+
+def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str, start: dict | None = None) -> str:
+    """The replayable scenario of one evaluation: its keys set, its start written out whole
+    (``start``: :func:`classify`'s verdict, written in the header)."""
+    scn, x, v = _start(plan, entry)
     data = scenario_data(scn)
     swarm = data["swarm"]
-    swarm.pop("formation", None)
-    swarm.pop("start", None)
-    swarm["positions"] = x.tolist()
-    swarm["velocities"] = v.tolist()
+    grouped = scn.swarm.formation is not None and scn.swarm.formation.groups is not None
+    if not grouped:
+        swarm.pop("formation", None)
+        swarm.pop("start", None)
+        swarm["positions"] = x.tolist()
+        swarm["velocities"] = v.tolist()
+    # else: per-group targets need their groups, and a search over groups has no start offsets
+    # (_space refuses perturb there), so the formation with the searched keys set is the start
     replay = load_scenario(data)  # what `swarmfield run` will read: checked here
     head = [
         f"# A counterexample of swarmfield falsify: robustness {entry['robustness']!r} ({robustness}).",
@@ -274,6 +300,9 @@ def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str) -> str:
     ]
     if entry["params"]:
         head.append("# Searched keys: " + ", ".join(f"{k} = {v!r}" for k, v in entry["params"].items()))
+    if start is not None:
+        head.append(f"# Start inside the safety filter's stated assumptions: {start['inside_assumptions']}")
+        head += [f"#   outside because {why}" for why in start["outside_because"]]
     return "\n".join(head) + "\n" + scenario_to_yaml(replay)
 
 
@@ -340,6 +369,16 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
     nominal = next((r["robustness"] for r in log if r["method"] == "nominal"), None)
     nominal = np.nan if nominal is None else nominal
     cm, rnd = _summary(log, "cmaes"), (_summary(log, "random") if spec.baseline else None)
+    # every violation labelled (its start inside the filter's assumptions or not), and each method's worst
+    labels = _label_violations(plan, log)
+    for method, got in (("cmaes", cm), ("random", rnd)):
+        if got is None:
+            continue
+        if got.get("_worst") is not None:
+            got["worst_start"] = labels.get(id(got["_worst"])) or classify(plan, got["_worst"])
+        mine = [labels[id(r)] for r in log if r["method"] == method and id(r) in labels]
+        got["violations_inside_assumptions"] = sum(x["inside_assumptions"] for x in mine)
+        got["violations_outside_assumptions"] = len(mine) - got["violations_inside_assumptions"]
     report = FalsifyReport(
         out=str(out),
         robustness=robustness_name,
@@ -353,25 +392,38 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
     )
     with staged_directory(out, force) as stage:  # whole or not at all
         if cm.get("_worst") is not None:
-            (stage / "counterexample.yaml").write_text(counterexample_yaml(plan, cm["_worst"], robustness_name))
+            text = counterexample_yaml(plan, cm["_worst"], robustness_name, cm["worst_start"])
+            (stage / "counterexample.yaml").write_text(text)
         if rnd is not None and rnd.get("_worst") is not None:
-            (stage / "random_worst.yaml").write_text(counterexample_yaml(plan, rnd["_worst"], robustness_name))
+            text = counterexample_yaml(plan, rnd["_worst"], robustness_name, rnd["worst_start"])
+            (stage / "random_worst.yaml").write_text(text)
         (stage / "falsify.json").write_text(json.dumps(report.to_dict(), indent=1, default=float) + "\n")
-        _write_log(stage / "evaluations.parquet", log, space)
+        _write_log(stage / "evaluations.parquet", log, space, labels)
         _figure(stage / "search.png", log, robustness_name)
     return report
 
 
-def _write_log(path: Path, log: list[dict], space: SearchSpace) -> None:
+def _label_violations(plan: StudyPlan, log: list[dict]) -> dict[int, dict]:
+    """:func:`classify` of every evaluation with a negative robustness (a counterexample), keyed by
+    the entry's id: which of them are real breaks of the filter and which started outside its
+    assumptions. A search of the unfiltered law labels each at once ("no safety filter")."""
+    return {id(r): classify(plan, r) for r in log if r["robustness"] is not None and r["robustness"] < 0}
+
+
+def _write_log(path: Path, log: list[dict], space: SearchSpace, labels: dict[int, dict] | None = None) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    labels = labels or {}
     cols = {
         "evaluation": list(range(len(log))),
         "method": [r["method"] for r in log],
         "robustness": [r["robustness"] for r in log],
         "status": [r["status"] for r in log],
         "message": [r["message"] for r in log],
+        # null where the run kept every margin (no counterexample to label)
+        "inside_assumptions": [labels[id(r)]["inside_assumptions"] if id(r) in labels else None for r in log],
+        "outside_because": ["; ".join(labels[id(r)]["outside_because"]) if id(r) in labels else None for r in log],
     }
     for k in space.keys:
         cols[k] = [r["params"][k] for r in log]
