@@ -20,7 +20,7 @@ import numpy as np
 import typer
 
 from swarmfield.errors import ScenarioError, SwarmfieldError, SwarmfieldWarning, one_line
-from swarmfield.extras import missing_extra
+from swarmfield.extras import missing_extra, require
 from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 
@@ -676,6 +676,7 @@ def fly(
     lost or at fault (named in one line); 1 an error in the loop (every vehicle sent its failsafe
     first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
     """
+    require("pymavlink", "fly")  # before anything runs: the mavlink extra
     from swarmfield.mavlink.bridge import FAILSAFES, Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.results.output import json_dumps  # lazy
@@ -802,6 +803,7 @@ def sim_vehicle(
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
+    require("pymavlink", "sim-vehicle")  # before anything runs: the mavlink extra
     from swarmfield.mavlink.simvehicle import DEFAULT_HOME, SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
