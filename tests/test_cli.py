@@ -210,7 +210,9 @@ def test_compare_runs_the_small_matrix_unless_asked(monkeypatch, tmp_path):
 
     seen = {}
     monkeypatch.setattr(
-        compare_mod, "compare", lambda laws, scenarios, safety, out, log, progress: seen.update(s=scenarios)
+        compare_mod,
+        "compare",
+        lambda laws, scenarios, safety, out, log, progress, force=False: seen.update(s=scenarios),
     )
     assert main(["compare", "--out", str(tmp_path / "c")]) == 0
     assert tuple(seen["s"]) == compare_mod.DEFAULT_SCENARIOS

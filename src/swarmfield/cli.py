@@ -7,6 +7,7 @@ stderr, ``swarmfield: error: FIELD: PROBLEM``, and exit code 2.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import os
 import signal
@@ -1224,7 +1225,17 @@ def main(argv: list[str] | None = None) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         clear_stop()
+        _no_colour_reset_at_exit()
     return result if isinstance(result, int) else 0
+
+
+def _no_colour_reset_at_exit() -> None:
+    """Drop colorama's exit hook where a dependency registered it (optuna's colorlog calls
+    ``colorama.init``): at a terminal it writes a colour reset after everything else, so that
+    ``--json`` output would not be JSON alone."""
+    initialise = sys.modules.get("colorama.initialise")
+    if initialise is not None and hasattr(initialise, "reset_all"):
+        atexit.unregister(initialise.reset_all)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

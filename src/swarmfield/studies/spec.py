@@ -280,7 +280,12 @@ def check_scenario_key(path: str, label: str) -> None:
 
 def _check_overlaps(study: Study) -> None:
     """Refuse two places that set one value: the same key twice (``set`` and an axis, a tuned
-    parameter and an axis, ...), or a key and one inside it (``targets.0`` and ``targets.0.velocity``)."""
+    parameter and an axis, ...), or a key and one inside it (``targets.0`` and ``targets.0.velocity``).
+
+    One exception, which is not ambiguous: a ``set`` value may hold a key that an axis, a tuned
+    parameter or a searched dimension varies (``set: {swarm.velocities: ...}`` with
+    ``swarm.velocities.0.0`` searched), because ``set`` is the base every run starts from and the
+    varied value replaces one item inside it."""
     named: list[tuple[str, str, str]] = [("set", k, f"set.{k}") for k in study.set]
     named += [("axes", k, f"axes.{k}") for k in study.axes]
     if study.tune is not None:
@@ -294,7 +299,10 @@ def _check_overlaps(study: Study) -> None:
                     raise ScenarioError(label, "is also an axis of the study; give it in one place")
                 raise ScenarioError(label, f"is also {other_label}; give it in one place")
             inner, outer = (key, other) if len(key) > len(other) else (other, key)
-            if inner.startswith(outer + "."):
+            set_holds_it = (where == "set") != (named[i][0] == "set") and outer == (
+                key if named[i][0] == "set" else other
+            )
+            if inner.startswith(outer + ".") and not set_holds_it:
                 raise ScenarioError(label, f"overlaps {other_label} ({outer!r} holds {inner!r}); give it in one place")
 
 
