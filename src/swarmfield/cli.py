@@ -805,8 +805,16 @@ def agents(
     values = split_per_agent(summary(fleet.result))[0]
     if not lockstep:
         values["measured"] = fleet.measured
-    if fleet.dropped:  # only then: a clean lockstep run prints the keys of run --json
+    # each only where there is something to say: a clean lockstep run prints the keys of run --json
+    events = fleet.events
+    if events:
+        values["events"] = events
+    if fleet.lockstep_lost:
+        values["lockstep_lost"] = fleet.lockstep_lost
+    if fleet.dropped:
         values["dropped"] = fleet.dropped
+    if fleet.killed:
+        values["killed"] = {str(j): t for j, t in sorted(fleet.killed.items())}
     if fleet.died:
         values["died"] = {str(j): d for j, d in sorted(fleet.died.items())}
     if json_:
@@ -818,9 +826,10 @@ def agents(
     for key in ("convergence_time", "min_distance", "security_violation"):
         if key in values:
             con.print(f"{key}: {_fmt(values[key])}")
-    for ag in fleet.agents:
-        for e in ag["events"]:
-            con.print(f"agent {e['agent']}: {e['event']} {e.get('neighbour', '')} at t = {e['t']:.3f} s")
+    for e in events:
+        what = {"killed": "killed by --kill", "died": f"its process died (exit code {e.get('code')})"}
+        text = what.get(e["event"], f"{e['event']} {e.get('neighbour', '')}")
+        con.print(f"agent {e['agent']}: {text} at t = {e['t']:.3f} s", markup=False)
     if fleet.measured:
         m = fleet.measured
         con.print(f"measured: information age median {m.get('info_age_p50', 0):.4f} s, p95 {m.get('info_age_p95', 0):.4f} s, "
@@ -830,15 +839,19 @@ def agents(
         reasons = ", ".join(f"{reason}: {count}" for reason, count in sorted(d["by_reason"].items()))
         con.print(f"dropped {d['total']} messages that were not the schema ({reasons}), "
                   f"counted by {', '.join(d['by_receiver'])}", markup=False, soft_wrap=True)  # fmt: skip
+    if fleet.lockstep_lost:
+        con.print(f"lockstep lost {len(fleet.lockstep_lost)} times a neighbour that was alive: "
+                  "this trajectory is not the simulator's", markup=False, soft_wrap=True)  # fmt: skip
     return _agents_exit(fleet)
 
 
 def _agents_exit(fleet) -> int:
-    """0, or 1 with one line naming the agents whose process died (a ``--kill`` drill is not one)."""
-    line = fleet.died_line()
-    if line is None:
+    """0, or 1 (a failed run) with one line naming the agents whose process died (a ``--kill`` drill
+    is not one) and the live neighbours a lockstep run lost (docs/agents.md, "Exit codes")."""
+    lines = [line for line in (fleet.died_line(), fleet.lockstep_line()) if line]
+    if not lines:
         return 0
-    print(f"swarmfield: error: {line}", file=sys.stderr)
+    print("swarmfield: error: " + "; ".join(lines), file=sys.stderr)
     return 1
 
 
@@ -1110,7 +1123,7 @@ def main(argv: list[str] | None = None) -> int:
         return 128 + getattr(exc, "signum", signal.SIGINT)
     except SwarmfieldError as exc:
         print(f"swarmfield: error: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_code  # 2, bad input; 1, a run that failed (agents' FleetError)
     except ModuleNotFoundError as exc:  # an optional extra's package, wherever a command imports it
         names = {c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands}
         missing = missing_extra(exc, next((a for a in args if a in names), None))

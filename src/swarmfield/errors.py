@@ -1,4 +1,4 @@
-"""Errors that the CLI turns into one line and exit code 2."""
+"""Errors that the CLI turns into one line and an exit code: 2 (bad input) unless the class says otherwise."""
 
 from __future__ import annotations
 
@@ -7,6 +7,9 @@ __all__ = ["SwarmfieldError", "ScenarioError", "DivergenceError", "Interrupted",
 
 class SwarmfieldError(Exception):
     """Base class of swarmfield's own, user-facing errors."""
+
+    #: the command line's exit code for it: 2, bad input (a subclass for a run that failed says 1)
+    exit_code = 2
 
 
 class ScenarioError(SwarmfieldError, ValueError):

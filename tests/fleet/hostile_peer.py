@@ -4,7 +4,11 @@ It listens on ``tcp/127.0.0.1:PORT`` (the agents and the observer are given it w
 and connects to the ENDPOINTs (the agents' own, to try its way in without being invited),
 says ``ready`` on stdout, then publishes every kind of bad message on the swarm's keys every 10 ms
 for SECONDS: a 2-component position, non-JSON bytes, an unknown agent, missing fields, an id that
-is not the key's, a non-finite coordinate, a non-canonical id and a malformed record.
+is not the key's, a non-finite coordinate, a non-canonical id and a malformed record; and what
+a well-formed peer without the run's token can send: a state with a duplicated ``id`` (agent 2's
+state of tick 1 to a parser where the last key wins), ready beacons for every agent (once they
+started the swarm before it had met, and agents lost neighbours at t = 0), a go, and a payload
+over the size of a state.
 """
 
 from __future__ import annotations
@@ -14,6 +18,9 @@ import sys
 import time
 
 import zenoh
+
+#: A payload over a state's 4 KiB (the tester's were 8 MiB; this keeps two shared cores for the agents).
+BIG = b"{" + b" " * (64 * 1024) + b"}"
 
 
 def messages(swarm: str, k: int) -> list[tuple[str, bytes]]:
@@ -38,6 +45,10 @@ def messages(swarm: str, k: int) -> list[tuple[str, bytes]]:
             f"{base}/1/record",
             json.dumps({"id": 1, "k": k, "x": [[0.0, 0.0]], "v": [[0.0, 0.0, 0.0]], "a": [0.0, 0.0, 0.0]}).encode(),
         ),  # fmt: skip
+        (f"{base}/2/state", b'{"id":1,"id":2,"k":1,"t":0.0,"x":[0,0,0],"v":[0,0,0],"sent":%r}' % now),  # duplicate
+        *((f"{base}/{i}/state", json.dumps({"id": i, "k": -1, "heard": 4, "sent": now}).encode()) for i in range(5)),
+        (f"swarmfield/{swarm}/go", b"go"),
+        *([(f"{base}/0/state", BIG), (f"{base}/4/record", BIG)] if k % 20 == 0 else []),
     ]
 
 

@@ -78,11 +78,34 @@ def test_agents_lockstep_json_prints_the_scalar_keys_of_run(tmp_path):
 
 
 @pytest.mark.heavy
-def test_a_killed_agent_is_lost_to_its_neighbours_and_the_others_go_on():
-    scn = load_scenario("case1", ["controller.sample_period=0.01", "duration=2"])
+def test_a_killed_agent_is_lost_to_its_neighbours_and_the_others_go_on(capsys, monkeypatch, tmp_path):
+    """Also: --json carries the drill and every lost neighbour (events, killed), and a drill is
+    not a failure (exit 0, nothing on stderr, no lockstep_lost: the neighbour lost was killed)."""
+    import swarmfield.fleet.orchestrate as orchestrate
+    from swarmfield.cli import main
+
+    flown = []
+    real = orchestrate.run_agents
+
+    def run(*args, **kwargs):
+        flown.append(real(*args, **kwargs))
+        return flown[-1]
+
+    monkeypatch.setattr(orchestrate, "run_agents", run)
+    monkeypatch.chdir(tmp_path)
     # 5 s of silence is a lost link: the killed agent's is, and a live agent stalled for a second or
     # two on a loaded machine is not (CI once saw agent 0 lose a live neighbour at 2 s)
-    fleet = run_agents(scn, lockstep=True, kill={3: 0.5}, timeout=5.0)
+    code = main(["agents", "case1", "--lockstep", "--json", "--kill", "3@0.5", "--timeout", "5",
+                 "--set", "controller.sample_period=0.01", "--set", "duration=2"])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0 and err == "", err
+    (fleet,) = flown
+    got = json.loads(out)
+    assert got["killed"] == {"3": fleet.killed[3]} and "lockstep_lost" not in got and "died" not in got
+    assert {"t": fleet.killed[3], "agent": 3, "event": "killed"} in got["events"]
+    lost = [e for e in got["events"] if e["event"] == "neighbour lost"]
+    assert sorted((e["agent"], e["neighbour"]) for e in lost) == [(0, 3), (1, 3), (2, 3), (4, 3)]
+    assert [e["t"] for e in got["events"]] == sorted(e["t"] for e in got["events"])
     assert set(fleet.killed) == {3} and fleet.killed[3] >= 0.5
     assert sorted(a["agent"] for a in fleet.agents) == [0, 1, 2, 4]
     for a in fleet.agents:
@@ -118,6 +141,10 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--kill", "9@1"], "--kill"),
         (["--set", "swarm.vehicle=multirotor"], "swarm.vehicle"),
         (["--timeout", "0"], "--timeout"),
+        (["--kill", "2@nan"], "--kill"),  # once accepted, and nothing was killed
+        (["--kill", "2@1e400"], "--kill"),  # infinite
+        (["--kill", "2@-1"], "--kill"),  # once killed at the first record
+        (["--kill", "2@20.5"], "--kill"),  # after the flight's 20 s
     ],
 )
 def test_bad_agents_input_is_one_line_and_starts_nothing(tmp_path, capsys, monkeypatch, args, field):
@@ -173,14 +200,19 @@ HOSTILE_REASONS = {
     "spoofed id",
     "not finite",
     "out of range",
+    "duplicate key",
+    "other run",  # the spoofed ready beacons and go, well formed but without the run's token
+    "too large",
 }
 
 
 @pytest.mark.heavy
 def test_a_hostile_peer_in_a_lockstep_run_changes_nothing_and_is_counted(tmp_path, capsys, monkeypatch):
     """Bad messages on every agent's key (a 2-component position once killed four of five agents,
-    non-JSON and unknown ids printed thousands of traceback lines): each is dropped and counted,
-    the five processes fly the simulator's trajectory, and the JSON says what was dropped, once."""
+    non-JSON and unknown ids printed thousands of traceback lines; a duplicated id, spoofed ready
+    beacons and oversized payloads once had agents lose live neighbours at t = 0): each is dropped
+    and counted, the five processes fly the simulator's trajectory with no event (the keys of run
+    --json and dropped, nothing else), and the JSON says what was dropped, once."""
     from swarmfield.cli import main
     from swarmfield.metrics.summary import split_per_agent, summary
 
@@ -300,3 +332,68 @@ def test_a_hostile_peer_that_connects_to_the_agents_is_kept_out():
     assert all(a["dropped"] == {} for a in fleet.agents)
     ref = simulate(load_scenario("case1", sets))
     np.testing.assert_allclose(fleet.result.positions, ref.positions, rtol=0, atol=1e-9)
+
+
+def _fleet_that_lost(lockstep: bool, lost: int, killed: dict | None = None):
+    """A FleetRun as a lockstep run whose barrier timed out on agent ``lost`` (alive) would give."""
+    from swarmfield.engine.run import simulate
+    from swarmfield.fleet.orchestrate import FleetRun
+
+    result = simulate(load_scenario("case1", ["duration=0.1"]))
+    events = [{"t": 0.0, "agent": 0, "event": "neighbour lost", "neighbour": lost}]
+    agents = [{"agent": i, "events": events if i == 0 else [], "dropped": {}} for i in range(5)]
+    return FleetRun(result, agents, killed or {}, None, lockstep=lockstep)
+
+
+@pytest.mark.parametrize("as_json", [True, False])
+def test_a_lockstep_run_that_lost_a_live_neighbour_says_so_and_fails(capsys, monkeypatch, tmp_path, as_json):
+    """Its trajectory is not the simulator's: the output says so (lockstep_lost in --json, a line in
+    the summary) and the command exits 1, with one line on stderr. Free running, a lost neighbour is
+    what it measures (exit 0); in lockstep a --kill drill's is expected (exit 0)."""
+    import swarmfield.fleet.orchestrate as orchestrate
+    from swarmfield.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    runs = {"now": _fleet_that_lost(True, 2)}
+    monkeypatch.setattr(orchestrate, "run_agents", lambda *a, **k: runs["now"])
+    args = ["agents", "case1", "--lockstep", *(["--json"] if as_json else [])]
+    assert main(args) == 1
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "lockstep lost live neighbours (agent 0 lost 2 at t = 0.000 s)" in lines[0], err
+    if as_json:
+        got = json.loads(out)
+        assert (
+            got["lockstep_lost"] == got["events"] == [{"t": 0.0, "agent": 0, "event": "neighbour lost", "neighbour": 2}]
+        )
+    else:
+        assert "agent 0: neighbour lost 2 at t = 0.000 s" in out and "not the simulator's" in out, out
+    runs["now"] = _fleet_that_lost(True, 2, killed={2: 0.0})
+    assert main(args) == 0 and capsys.readouterr().err == ""
+    runs["now"] = _fleet_that_lost(False, 2)
+    assert main(["agents", "case1", *(["--json"] if as_json else [])]) == 0 and capsys.readouterr().err == ""
+
+
+@pytest.mark.heavy
+def test_an_agent_killed_before_the_swarm_met_fails_the_run_not_the_input(tmp_path, capsys, monkeypatch):
+    """Exit 1 (a failed run), not 2 (bad input), with one line naming the agent."""
+    import swarmfield.fleet.orchestrate as orchestrate
+    from swarmfield.cli import main
+
+    real_popen = subprocess.Popen
+
+    def popen(*args, **kwargs):
+        proc = real_popen(*args, **kwargs)
+        if len(popens) == 1:  # agent 1: killed from outside as it starts
+            proc.kill()
+        popens.append(proc)
+        return proc
+
+    popens: list[subprocess.Popen] = []
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(orchestrate.subprocess, "Popen", popen)
+    code = main(["agents", "case1", "--lockstep", "--set", "duration=0.5"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1, err
+    assert len(err) == 1 and "agent 1 exited with code -9 before the swarm met" in err[0], err
+    assert list(tmp_path.iterdir()) == []

@@ -120,3 +120,103 @@ def test_a_zenoh_payload_is_read_through_its_bytes():
     assert wire.decode_state(KEY, Payload(), SWARM, N, TICKS).problem is None
     assert wire.decode_state(KEY, Broken(), SWARM, N, TICKS).problem == "not JSON"
     assert wire.decode_state(KEY, object(), SWARM, N, TICKS).problem == "not JSON"
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b'{"id":1,"id":2,"k":1,"t":0.0,"x":[0,0,0],"v":[0,0,0],"sent":0}',  # agent 2 to one parser, 1 to another
+        b'{"id":1,"k":3,"k":4,"t":0.03,"x":[1,2,0.5],"v":[0,-1,0.25],"sent":1.7e9}',
+        b'{"id":1,"k":-1,"heard":4,"heard":0,"sent":1.7e9}',
+        b'{"id":1,"k":3,"t":0.03,"x":[1,2,0.5],"v":[0,-1,0.25],"sent":1.7e9,"sent":1.7e9}',  # even the same value
+    ],
+)
+def test_a_duplicated_json_key_is_dropped(payload):
+    """Once parsed as agent 2's state of tick 1 (the last "id" wins), at rest at the origin."""
+    got = wire.decode_state(wire.state_key(SWARM, 2), payload, SWARM, N, TICKS)
+    assert got.problem == "duplicate key" and got.msg is None
+    assert wire.decode_state(KEY, payload, SWARM, N, TICKS).problem == "duplicate key"
+    record = b'{"id":2,"k":0,"x":[[0,0,0]],"v":[[0,0,0]],"a":[0,0,0],"a":[1,1,1]}'
+    assert wire.decode_record(wire.record_key(SWARM, 2), record, SWARM, N, TICKS, HOLD).problem == "duplicate key"
+
+
+def test_a_sent_time_outside_the_run_is_dropped():
+    within = (1.7e9 - 1.0, 1.7e9 + 10.0)  # the run's start and the receiver's now, widened by the skew
+
+    def problem(sent, k=3):
+        msg = _state(sent=sent) if k >= 0 else {"id": 1, "k": -1, "heard": 4, "sent": sent}
+        return wire.decode_state(KEY, json.dumps(msg).encode(), SWARM, N, TICKS, sent_within=within).problem
+
+    assert problem(1.7e9) is None and problem(1.7e9 + 10.0) is None and problem(1.7e9 - 1.0) is None
+    assert problem(0) == "implausible time"  # the age of 1.8e9 s once reported
+    assert problem(0, k=-1) == "implausible time"
+    assert problem(1.7e9 + 10.5) == "implausible time"  # from the future: a negative age
+    assert problem(1.7e9 - 2.0) == "implausible time"  # before the run began
+    assert problem(10**400) == "out of range"
+
+
+def test_a_state_must_say_the_time_of_its_tick():
+    hold, dt = 10, 0.001
+
+    def problem(k, t):
+        payload = json.dumps(_state(k=k, t=t)).encode()
+        return wire.decode_state(KEY, payload, SWARM, N, TICKS, tick_time=(hold, dt)).problem
+
+    assert problem(3, (3 * hold) * dt) is None and problem(0, 0.0) is None
+    assert problem(1, 0.0) == "out of range" and problem(3, 0.03 + 1e-12) == "out of range"
+
+
+def test_a_run_token_binds_every_message_to_its_run():
+    run = "a1b2c3d4e5f60718"
+    good = {**_state(), "run": run}
+
+    def problem(msg):
+        return wire.decode_state(KEY, json.dumps(msg).encode(), SWARM, N, TICKS, run=run).problem
+
+    assert problem(good) is None
+    assert problem({"id": 1, "k": -1, "heard": 4, "sent": 1.7e9, "run": run}) is None
+    # the tester's spoofed beacons: well formed, but not of this run, so they cannot start the swarm early
+    assert problem({"id": 1, "k": -1, "heard": 4, "sent": 1.7e9}) == "other run"
+    assert problem({**good, "run": "0000000000000000"}) == "other run"
+    assert problem({**good, "run": 7}) == "not the schema"
+    assert wire.decode_state(KEY, json.dumps(good).encode(), SWARM, N, TICKS).problem == "not the schema"
+    key = wire.record_key(SWARM, 2)
+    record = {"id": 2, "k": 0, "x": [[0.0, 0.0, 0.0]], "v": [[0.0, 0.0, 0.0]], "a": [0.0, 0.0, 0.0]}
+    assert (
+        wire.decode_record(key, json.dumps({**record, "run": run}).encode(), SWARM, N, TICKS, HOLD, run=run).problem
+        is None
+    )
+    assert wire.decode_record(key, json.dumps(record).encode(), SWARM, N, TICKS, HOLD, run=run).problem == "other run"
+    other = json.dumps({**record, "run": "x"}).encode()
+    assert wire.decode_record(key, other, SWARM, N, TICKS, HOLD, run=run).problem == "other run"
+    assert wire.decode_go(wire.dumps({"run": run}), run)
+    for go in (
+        b"go",
+        b"\x00" * 100,
+        wire.dumps({"run": "x"}),
+        wire.dumps({"run": run, "x": 1}),
+        b"{" + b" " * 10**6 + b"}",
+    ):
+        assert not wire.decode_go(go, run), go
+
+
+def test_an_oversized_zenoh_payload_is_refused_before_it_is_copied():
+    class Huge:
+        """A Zenoh ZBytes of 8 MiB: its len is known without copying it out."""
+
+        def __len__(self):
+            return 8 * 1024 * 1024
+
+        def to_bytes(self):
+            raise AssertionError("copied an oversized payload")
+
+    assert wire.decode_state(KEY, Huge(), SWARM, N, TICKS).problem == "too large"
+    assert wire.decode_record(wire.record_key(SWARM, 1), Huge(), SWARM, N, TICKS, HOLD).problem == "too large"
+    assert not wire.decode_go(Huge(), "run")
+
+
+def test_a_real_zenoh_payload_has_its_length_without_a_copy():
+    zenoh = pytest.importorskip("zenoh")
+    payload = zenoh.ZBytes(b"{" + b" " * (wire.MAX_STATE_BYTES + 1) + b"}")
+    assert len(payload) == wire.MAX_STATE_BYTES + 3
+    assert wire.decode_state(KEY, payload, SWARM, N, TICKS).problem == "too large"

@@ -2,7 +2,8 @@
 
 A message either decodes to a state or record a receiver can use as it is (an agent id of the
 swarm equal to the payload's, vectors of 3 finite numbers within wire.BOUND, ticks in the flight),
-or comes back with one of wire.DROP_REASONS. Failures hypothesis found are kept as explicit tests in
+or comes back with one of wire.DROP_REASONS. With a run's token and its time window given, what
+decodes is of that run and was sent within the window; an object naming a field twice never decodes. Failures hypothesis found are kept as explicit tests in
 tests/fleet/test_wire.py.
 """
 
@@ -101,6 +102,41 @@ def test_any_json_decodes_or_drops(key, value):
 @given(key=_keys, msg=_states)
 def test_near_valid_states_decode_or_drop(key, msg):
     _check_state(key, wire.decode_state(key, _dump(msg), SWARM, N, TICKS))
+
+
+RUN, WITHIN = "0123456789abcdef", (1.7e9, 1.7e9 + 60.0)
+_fields = st.sampled_from(["id", "k", "t", "x", "v", "sent", "heard", "run", "a"])
+_values = _number | _vector | st.just(RUN) | st.integers(min_value=-1, max_value=N)
+
+
+def _check_run(key, got: wire.Decoded, ticks_state: bool = True) -> None:
+    if got.problem is None:
+        assert got.msg["run"] == RUN
+        if ticks_state:
+            assert WITHIN[0] <= got.msg["sent"] <= WITHIN[1]
+
+
+@given(key=_keys, msg=_states, run=st.sampled_from([RUN, "other", 7, None]), sent=_number)
+def test_near_valid_states_of_a_run_decode_only_within_it(key, msg, run, sent):
+    msg = {**msg, "sent": sent, **({} if run is None else {"run": run})}
+    got = wire.decode_state(key, _dump(msg), SWARM, N, TICKS, run=RUN, sent_within=WITHIN)
+    _check_state(key, got)
+    _check_run(key, got)
+
+
+@given(pairs=st.lists(st.tuples(_fields, _values), min_size=1, max_size=10))
+def test_an_object_that_names_a_field_twice_never_decodes(pairs):
+    text = "{" + ",".join(f"{json.dumps(name)}:{json.dumps(value, allow_nan=True)}" for name, value in pairs) + "}"
+    key = wire.state_key(SWARM, 1)
+    state = wire.decode_state(key, text.encode(), SWARM, N, TICKS, run=RUN, sent_within=WITHIN)
+    record = wire.decode_record(wire.record_key(SWARM, 1), text.encode(), SWARM, N, TICKS, HOLD, run=RUN)
+    _check_state(key, state)
+    _check_run(key, state)
+    _check_record(wire.record_key(SWARM, 1), record)
+    _check_run(key, record, ticks_state=False)
+    if len({name for name, _ in pairs}) < len(pairs):
+        assert state.problem in ("duplicate key", "not JSON", "too large"), state
+        assert record.problem in ("duplicate key", "not JSON", "too large"), record
 
 
 @given(key=_record_keys, msg=_records)

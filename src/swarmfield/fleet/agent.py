@@ -52,6 +52,9 @@ class Agent:
         self.swarm = spec["swarm"]
         self.lockstep = bool(spec["lockstep"])
         self.timeout = float(spec["timeout"])
+        self.run_token = spec.get("run")  # every message of the run carries it (wire)
+        # the earliest time a message of this run can have been sent: the command's start
+        self.started = float(spec.get("started", time.time())) - wire.CLOCK_SKEW
         self.scn = load_scenario(spec["scenario"])
         self.summary_path = spec.get("summary")  # where the orchestrator reads the summary and records
         arrays = build_swarm(self.scn)
@@ -83,7 +86,10 @@ class Agent:
         self.dropped: dict[str, int] = {}  # reason -> count: messages not the schema (wire.decode_state)
 
     def _on_state(self, sample) -> None:
-        got = wire.decode_state(sample.key_expr, sample.payload, self.swarm, self.n, self.ticks)
+        got = wire.decode_state(
+            sample.key_expr, sample.payload, self.swarm, self.n, self.ticks, run=self.run_token,
+            sent_within=(self.started, time.time() + wire.CLOCK_SKEW), tick_time=(self.hold, self.scn.dt),
+        )  # fmt: skip
         if got.problem:  # counted and dropped: a callback that raised would only print a traceback
             with self.lock:
                 self.dropped[got.problem] = self.dropped.get(got.problem, 0) + 1
@@ -105,7 +111,11 @@ class Agent:
                     self.latest[j] = msg
             self.lock.notify_all()
 
-    def _on_go(self, _sample) -> None:
+    def _on_go(self, sample) -> None:
+        if not wire.decode_go(sample.payload, self.run_token):
+            with self.lock:
+                self.dropped["other run"] = self.dropped.get("other run", 0) + 1
+            return
         with self.lock:
             self.go = True
             self.lock.notify_all()
@@ -113,7 +123,10 @@ class Agent:
     def _publish_state(self, k: int, t: float) -> None:
         x, v = self.y[0, 0, 0].tolist(), self.y[1, 0, 0].tolist()
         msg = {"id": self.i, "k": k, "t": t, "x": x, "v": v, "sent": time.time()}
-        self.pub_state.put(wire.dumps(msg))
+        self.pub_state.put(wire.dumps(self._token(msg)))
+
+    def _token(self, msg: dict) -> dict:
+        return msg if self.run_token is None else {**msg, "run": self.run_token}
 
     def _view(self, k: int, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Every agent's state as this agent senses it at tick k (lost neighbours: last seen, at rest)."""
@@ -136,7 +149,8 @@ class Agent:
             elif j in got and j not in self.lost:
                 x[j], v[j] = got[j]["x"], got[j]["v"]
                 if not self.lockstep:
-                    self.ages.append(now - got[j]["sent"])
+                    # sent is at most now + CLOCK_SKEW (wire.decode_state): a skew is not a negative age
+                    self.ages.append(max(0.0, now - got[j]["sent"]))
             if j in self.lost:
                 v[j] = 0.0
         self.x_seen, self.v_seen = x, v
@@ -194,11 +208,11 @@ class Agent:
             if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
                 me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
                 records[k] = {"id": self.i, "k": k, "x": me[0], "v": me[1], "a": a.tolist()}
-                pub_record.put(wire.dumps(records[k]))
+                pub_record.put(wire.dumps(self._token(records[k])))
                 break
             xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
             records[k] = {"id": self.i, "k": k, "x": xs, "v": vs, "a": a.tolist()}
-            pub_record.put(wire.dumps(records[k]))
+            pub_record.put(wire.dumps(self._token(records[k])))
         summary = {
             "agent": self.i,
             "events": self.events,
@@ -225,14 +239,14 @@ class Agent:
         while time.monotonic() < deadline:
             with self.lock:
                 heard = len(self.ready)
-            self.pub_state.put(wire.dumps({"id": self.i, "k": -1, "heard": heard, "sent": time.time()}))
+            self.pub_state.put(wire.dumps(self._token({"id": self.i, "k": -1, "heard": heard, "sent": time.time()})))
             with self.lock:
                 if len(self.ready) >= self.n - 1 and len(self.met) >= self.n - 1 and self.go:
                     break
                 self.lock.wait(0.05)
         else:
             raise RuntimeError(f"agent {self.i}: did not hear from every other agent within {MEET_WITHIN:g} s")
-        self.pub_state.put(wire.dumps({"id": self.i, "k": -1, "heard": self.n - 1, "sent": time.time()}))
+        self.pub_state.put(wire.dumps(self._token({"id": self.i, "k": -1, "heard": self.n - 1, "sent": time.time()})))
         self.heard[:] = time.time()
 
 

@@ -23,6 +23,7 @@ which drops what is not the schema; :attr:`FleetRun.dropped` counts them by reas
 from __future__ import annotations
 
 import json
+import math
 import os
 import secrets
 import subprocess
@@ -57,7 +58,11 @@ LAUNCH_TRIES = 4
 
 
 class FleetError(SwarmfieldError):
-    """The agents could not fly: one failed to start, or not every one finished in time (one line)."""
+    """The agents could not fly: one failed to start, or not every one finished in time (one line).
+
+    A failed run, not bad input: the command exits 1 (docs/agents.md, "Exit codes")."""
+
+    exit_code = 1
 
 
 class _PortTaken(Exception):
@@ -76,6 +81,36 @@ class FleetRun:
     died: dict[int, dict] = field(default_factory=dict)
     #: messages dropped as not the schema: {"total", "by_reason": {reason: count}, "by_receiver": {who: count}}
     dropped: dict = field(default_factory=dict)
+    lockstep: bool = False
+
+    @property
+    def events(self) -> list[dict]:
+        """Everything that happened to the swarm, by time: the agents' lost neighbours, the
+        ``--kill`` drills (``killed``) and the processes that died of themselves (``died``)."""
+        out = [dict(e) for ag in self.agents for e in ag["events"]]
+        out += [{"t": t, "agent": j, "event": "killed"} for j, t in self.killed.items()]
+        out += [{"t": d["t"], "agent": j, "event": "died", "code": d["code"], "said": d["said"]}
+                for j, d in self.died.items()]  # fmt: skip
+        return sorted(out, key=lambda e: (e["t"], e["agent"], e.get("neighbour", -1)))
+
+    @property
+    def lockstep_lost(self) -> list[dict]:
+        """Lockstep: the neighbours lost that were neither killed nor dead (a barrier that timed out
+        on a live agent). Any one of them makes the trajectory other than the simulator's."""
+        if not self.lockstep:
+            return []
+        gone = set(self.killed) | set(self.died)
+        return [e for e in self.events if e["event"] == "neighbour lost" and e["neighbour"] not in gone]
+
+    def lockstep_line(self) -> str | None:
+        """One line saying a lockstep run lost live neighbours, or None."""
+        lost = self.lockstep_lost
+        if not lost:
+            return None
+        first = ", ".join(f"agent {e['agent']} lost {e['neighbour']} at t = {e['t']:.3f} s" for e in lost[:3])
+        more = f" and {len(lost) - 3} more" if len(lost) > 3 else ""
+        return (f"agents: lockstep lost live neighbours ({first}{more}): this trajectory is not the "
+                "simulator's")  # fmt: skip
 
     def died_line(self) -> str | None:
         """One line naming every agent whose process died of itself, or None."""
@@ -114,9 +149,13 @@ def run_agents(
     _check(scn)
     connect = tuple(wire.check_endpoint(e) for e in connect)
     n = scn.n_agents
-    for j in kill or {}:
+    for j, t_kill in (kill or {}).items():
         if not 0 <= j < n:
             raise ScenarioError("--kill", f"agent {j} is not in 0..{n - 1}")
+        if not (isinstance(t_kill, (int, float)) and math.isfinite(t_kill) and 0 <= t_kill <= scn.duration):
+            raise ScenarioError(
+                "--kill", f"agent {j}'s time must be within 0..{scn.duration:g} s (the flight), got {t_kill}"
+            )
     swarm = swarm or scn.name
     arrays = build_swarm(scn)
     # the agents' kernels compiled once, here, into the cache they load (N compiling at once would
@@ -145,7 +184,7 @@ def run_agents(
     agents = [done[i] for i in sorted(done)]
     stopped = {**killed, **{j: d["t"] for j, d in died.items()}}
     measured = None if lockstep else _measured(agents, stopped, n, scn)
-    return FleetRun(result, agents, killed, measured, died, _dropped(agents, seen))
+    return FleetRun(result, agents, killed, measured, died, _dropped(agents, seen), lockstep)
 
 
 def _dropped(agents: list[dict], observer: dict[str, int]) -> dict:
@@ -194,13 +233,19 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
     ready: dict[int, int] = {}
     seen: dict[str, int] = {}  # reason -> count: the messages this observer dropped
     lock = threading.Condition()
+    # every message of this run carries the token: another run's (the same scenario on one router)
+    # or a stranger's is dropped; started: no message of this run was sent before it
+    token, started = secrets.token_hex(8), time.time()
 
     def drop(problem: str) -> None:
         with lock:
             seen[problem] = seen.get(problem, 0) + 1
 
     def on_state(sample):
-        got = wire.decode_state(sample.key_expr, sample.payload, swarm, n, ticks)
+        got = wire.decode_state(
+            sample.key_expr, sample.payload, swarm, n, ticks, run=token,
+            sent_within=(started - wire.CLOCK_SKEW, time.time() + wire.CLOCK_SKEW), tick_time=(hold, scn.dt),
+        )  # fmt: skip
         if got.problem:
             return drop(got.problem)
         msg = got.msg
@@ -209,7 +254,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
             lock.notify_all()
 
     def on_record(sample):
-        got = wire.decode_record(sample.key_expr, sample.payload, swarm, n, ticks, hold)
+        got = wire.decode_record(sample.key_expr, sample.payload, swarm, n, ticks, hold, run=token)
         if got.problem:
             return drop(got.problem)
         with lock:
@@ -248,6 +293,8 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 "connect": [observer_endpoint, *connect],
                 "summary": str(path.parent / f"agent-{i}.json"),
                 "guard": guards[i],
+                "run": token,
+                "started": started,
             }
             spec_path = path.parent / f"agent-{i}.spec.json"
             with open(os.open(spec_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
@@ -262,7 +309,9 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         with lock:
             while len(done) + len(killed) < n and time.monotonic() < deadline:
                 if len(ready) == n and min(ready.values()) >= n - 1 and not all(records.values()):
-                    go.put(b"go")  # every agent heard every other, and this observer heard them all
+                    go.put(
+                        wire.dumps({"run": token})
+                    )  # every agent heard every other, and this observer heard them all
                 met = met or any(records.values())
                 for j, t_kill in (kill or {}).items():
                     if j in killed:

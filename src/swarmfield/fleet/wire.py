@@ -8,15 +8,20 @@ Keys (``<swarm>`` the scenario's name unless given):
 - ``swarmfield/<swarm>/agent/<id>/record``: the samples of its last period for the observer
   (the ``agents`` command), not for its neighbours: ``{"id", "k", "x": [H][3], "v": [H][3], "a": [3]}``;
 - ``swarmfield/<swarm>/agent/<id>/done``: its summary when it stops (events, measured ages and losses);
-- ``swarmfield/<swarm>/go``: the observer's start, once every agent has heard every other.
+- ``swarmfield/<swarm>/go``: the observer's start, once every agent has heard every other: ``{"run"}``.
+
+Every message of a run also carries ``"run"``, a token the command draws for the run: a message of
+another run (of the same scenario on the same router) or from a peer that was not told the token is
+dropped. It is not a secret from whoever can read the traffic (docs/agents.md, "Trust").
 
 Payloads are JSON: Python writes a float so that it reads back to the same double, so a state
 crosses the wire exactly (the lockstep run equals the simulator's bit for bit).
 
 Every message received goes through :func:`decode_state` or :func:`decode_record`, which never
 raise: a message that is not the schema (not JSON, a missing or extra field, a wrong type or shape,
-a value that is not finite or out of range, a key that names no agent of the swarm, or a payload
-whose ``id`` is not the key's) is answered with the reason it is dropped, which the receiver counts
+a value that is not finite or out of range, a key that names no agent of the swarm, a payload
+whose ``id`` is not the key's, a duplicated key, another run's token, a ``sent`` time that cannot
+be this run's) is answered with the reason it is dropped, which the receiver counts
 (:data:`DROP_REASONS`). The key's id and the payload's id must agree, so that a message cannot say
 it is one agent while published as another; what that does not protect against is said in
 docs/agents.md ("Trust").
@@ -56,10 +61,12 @@ __all__ = [
     "loads",
     "decode_state",
     "decode_record",
+    "decode_go",
     "Decoded",
     "DROP_REASONS",
     "BOUND",
     "MAX_STATE_BYTES",
+    "CLOCK_SKEW",
 ]
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})(\?[^#]*)?(#.*)?$")
@@ -169,7 +176,15 @@ DROP_REASONS = (
     "not finite",
     "out of range",  # a coordinate beyond BOUND, a tick outside the flight
     "spoofed id",  # the payload's id is not the key's
+    "duplicate key",  # a JSON object naming a field twice (parsers disagree on which one wins)
+    "other run",  # a token that is not this run's, or none where the run has one
+    "implausible time",  # a send time before the run began or after now, beyond CLOCK_SKEW
 )
+
+#: The seconds two clocks of one run may disagree by: a ``sent`` earlier than the run's start, or
+#: later than the receiver's now, by more than this cannot be a message of this run. On one machine
+#: there is one clock; across machines, NTP keeps them within milliseconds.
+CLOCK_SKEW = 1.0
 
 #: The largest magnitude of a coordinate, velocity or command component a message may carry (m,
 #: m/s, m/s^2): beyond it a squared distance could overflow, and no flight is that large.
@@ -202,6 +217,14 @@ def _agent_in(key, swarm: str, kind: str, n: int) -> int | None:
     return int(m.group(1))
 
 
+def _size(payload) -> int | None:
+    """The payload's length without copying it (a Zenoh ``ZBytes`` has ``len``), or None."""
+    try:
+        return len(payload)
+    except TypeError:
+        return None
+
+
 def _bytes(payload) -> bytes | None:
     try:
         data = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
@@ -214,12 +237,33 @@ def _refuse_constant(name: str):
     raise ValueError(f"{name} is not a number of this schema")
 
 
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique(pairs: list) -> dict:
+    """An object whose keys are all different: ``{"id": 1, "id": 2}`` is one parser's agent 1 and
+    another's agent 2, so it is no agent's message."""
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        raise _DuplicateKey
+    return obj
+
+
+@dataclass(frozen=True)
+class _Unparsed:
+    problem: str
+
+
 def _parse(data: bytes):
-    """The JSON value, or None where it does not parse (NaN and Infinity are not JSON)."""
+    """The JSON value, or :class:`_Unparsed` with the reason: "not JSON" where it does not parse
+    (NaN and Infinity are not JSON), "duplicate key"."""
     try:
-        return json.loads(data, parse_constant=_refuse_constant)
+        return json.loads(data, parse_constant=_refuse_constant, object_pairs_hook=_unique)
+    except _DuplicateKey:
+        return _Unparsed("duplicate key")
     except (ValueError, RecursionError, UnicodeError):  # deep nesting is a RecursionError
-        return None
+        return _Unparsed("not JSON")
 
 
 def _is_int(value) -> bool:
@@ -257,19 +301,24 @@ def _vector_problem(value) -> str | None:
     return None
 
 
-def _envelope(key, payload, swarm: str, kind: str, n: int, limit: int) -> Decoded:
-    """The checks common to every kind: the key, the size, JSON, an object whose ``id`` is the key's."""
+def _envelope(key, payload, swarm: str, kind: str, n: int, limit: int, run: str | None) -> Decoded:
+    """The checks common to every kind: the key, the size (before the payload is copied), JSON
+    without a duplicated key, an object whose ``id`` is the key's. The run's token is checked last
+    (:func:`_run_problem`), so that a stranger's malformed message is counted for what is wrong with it."""
     agent = _agent_in(key, swarm, kind, n)
     if agent is None:
         return Decoded(problem="unknown key")
+    size = _size(payload)
+    if size is not None and size > limit:  # a hostile 8 MiB payload is not copied out of Zenoh's buffer
+        return Decoded(agent, problem="too large")
     data = _bytes(payload)
     if data is None:
         return Decoded(agent, problem="not JSON")
     if len(data) > limit:
         return Decoded(agent, problem="too large")
     msg = _parse(data)
-    if msg is None:
-        return Decoded(agent, problem="not JSON")
+    if isinstance(msg, _Unparsed):
+        return Decoded(agent, problem=msg.problem)
     if not isinstance(msg, dict) or "id" not in msg or not _is_int(msg["id"]):
         return Decoded(agent, problem="not the schema")
     if msg["id"] != agent:
@@ -277,13 +326,45 @@ def _envelope(key, payload, swarm: str, kind: str, n: int, limit: int) -> Decode
     return Decoded(agent, msg)
 
 
-def decode_state(key, payload, swarm: str, n: int, ticks: int) -> Decoded:
+def _run_problem(msg: dict, run: str | None) -> str | None:
+    """None where ``msg`` is of run ``run`` (None: a run without a token, the field absent)."""
+    if run is None:
+        return "not the schema" if "run" in msg else None
+    if "run" not in msg:
+        return "other run"  # a stranger's, or a run without a token
+    if not isinstance(msg["run"], str):
+        return "not the schema"
+    return None if msg["run"] == run else "other run"
+
+
+def _fields_problem(msg: dict, names: tuple[str, ...], run: str | None) -> str | None:
+    """None where ``msg`` has exactly the fields ``names`` (and ``run``, which :func:`_run_problem` checks)."""
+    have = set(msg) - {"run"} if run is not None else set(msg)
+    return None if have == set(names) else "not the schema"
+
+
+def decode_state(
+    key,
+    payload,
+    swarm: str,
+    n: int,
+    ticks: int,
+    *,
+    run: str | None = None,
+    sent_within: tuple[float, float] | None = None,
+    tick_time: tuple[int, float] | None = None,
+) -> Decoded:
     """A state or ready beacon on ``key`` from an agent of ``swarm`` (``n`` agents, ticks 0..ticks - 1).
+
+    ``run``: the run's token, which the message must carry (None: the message has no ``run``).
+    ``sent_within``: (earliest, latest) wall-clock times a ``sent`` may hold, the run's start and the
+    receiver's now widened by :data:`CLOCK_SKEW` (None: any finite time). ``tick_time``: (hold, dt),
+    and a state of tick k must say ``t = (k * hold) * dt``, the time its sender computes.
 
     Never raises: a message that is not the schema comes back with ``problem`` set (one of
     :data:`DROP_REASONS`) and is to be counted and dropped.
     """
-    got = _envelope(key, payload, swarm, "state", n, MAX_STATE_BYTES)
+    got = _envelope(key, payload, swarm, "state", n, MAX_STATE_BYTES, run)
     if got.problem:
         return got
     msg = got.msg
@@ -291,7 +372,7 @@ def decode_state(key, payload, swarm: str, n: int, ticks: int) -> Decoded:
     if not _is_int(k):
         return Decoded(got.agent, problem="not the schema")
     fields = ("id", "k", "heard", "sent") if k == -1 else ("id", "k", "t", "x", "v", "sent")
-    if set(msg) != set(fields):
+    if _fields_problem(msg, fields, run):
         return Decoded(got.agent, problem="not the schema")
     if not -1 <= k < ticks:
         return Decoded(got.agent, problem="out of range")
@@ -305,19 +386,26 @@ def decode_state(key, payload, swarm: str, n: int, ticks: int) -> Decoded:
         problems = [_number_problem(msg["t"]), _number_problem(msg["sent"], math.inf)]
         problems += [_vector_problem(msg["x"]), _vector_problem(msg["v"])]
     problem = next((p for p in problems if p), None)
+    if problem:
+        return Decoded(got.agent, problem=problem)
+    if sent_within is not None and not sent_within[0] <= msg["sent"] <= sent_within[1]:
+        return Decoded(got.agent, problem="implausible time")
+    if k >= 0 and tick_time is not None and msg["t"] != (k * tick_time[0]) * tick_time[1]:
+        return Decoded(got.agent, problem="out of range")  # a state that is not of the tick it says
+    problem = _run_problem(msg, run)
     return Decoded(got.agent, problem=problem) if problem else got
 
 
-def decode_record(key, payload, swarm: str, n: int, ticks: int, hold: int) -> Decoded:
+def decode_record(key, payload, swarm: str, n: int, ticks: int, hold: int, *, run: str | None = None) -> Decoded:
     """A record on ``key``: ``1 .. hold`` samples of positions and velocities and the command held.
 
-    Never raises, as :func:`decode_state`.
+    Never raises, as :func:`decode_state` (``run`` as there).
     """
-    got = _envelope(key, payload, swarm, "record", n, 256 + 256 * hold)
+    got = _envelope(key, payload, swarm, "record", n, 256 + 256 * hold, run)
     if got.problem:
         return got
     msg = got.msg
-    if set(msg) != {"id", "k", "x", "v", "a"} or not _is_int(msg["k"]):
+    if _fields_problem(msg, ("id", "k", "x", "v", "a"), run) or not _is_int(msg["k"]):
         return Decoded(got.agent, problem="not the schema")
     if not 0 <= msg["k"] < ticks:
         return Decoded(got.agent, problem="out of range")
@@ -330,4 +418,17 @@ def decode_record(key, payload, swarm: str, n: int, ticks: int, hold: int) -> De
         problem = _vector_problem(vector)
         if problem:
             return Decoded(got.agent, problem=problem)
-    return got
+    problem = _run_problem(msg, run)
+    return Decoded(got.agent, problem=problem) if problem else got
+
+
+def decode_go(payload, run: str | None) -> bool:
+    """Whether ``payload`` is the observer's go of run ``run`` (None: a run without a token, any go)."""
+    if run is None:
+        return True
+    size = _size(payload)
+    if size is not None and size > MAX_STATE_BYTES:
+        return False
+    data = _bytes(payload)
+    msg = None if data is None or len(data) > MAX_STATE_BYTES else _parse(data)
+    return isinstance(msg, dict) and set(msg) == {"run"} and msg["run"] == run
