@@ -397,3 +397,36 @@ def test_an_agent_killed_before_the_swarm_met_fails_the_run_not_the_input(tmp_pa
     assert code == 1, err
     assert len(err) == 1 and "agent 1 exited with code -9 before the swarm met" in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_agent_drops_what_is_not_of_its_run_and_never_reports_a_negative_age():
+    """Free running, the age of a state is now less its sent time: a sent of 0 once gave an age of
+    1.8e9 s, a future one a negative age. The agent's decoder holds sent to the run's start and its
+    now (within wire.CLOCK_SKEW), the run's token and the tick's time; an age is never below 0."""
+    import time
+    from types import SimpleNamespace
+
+    from swarmfield.fleet import wire
+    from swarmfield.fleet.agent import Agent
+
+    now = time.time()
+    agent = Agent({"index": 0, "swarm": "case1", "lockstep": False, "timeout": 2.0, "scenario": "case1",
+                   "run": "tok", "started": now})  # fmt: skip
+    t1 = (1 * agent.hold) * agent.scn.dt
+
+    def hear(j, **change):
+        msg = {"id": j, "k": 1, "t": t1, "x": [1.0, 2.0, 0.0], "v": [0.0, 0.0, 0.0], "sent": now, "run": "tok"}
+        msg.update(change)
+        agent._on_state(SimpleNamespace(key_expr=wire.state_key("case1", j), payload=wire.dumps(msg)))
+
+    hear(1, sent=0.0)
+    hear(2, sent=time.time() + 60.0)
+    hear(3, run="other")
+    hear(4, t=t1 + agent.scn.dt)
+    hear(4, sent=now - 2 * wire.CLOCK_SKEW)
+    assert agent.dropped == {"implausible time": 3, "other run": 1, "out of range": 1} and agent.latest == {}
+    hear(1, sent=time.time() + 0.9 * wire.CLOCK_SKEW)  # another machine's clock, a little ahead
+    hear(2)
+    assert set(agent.latest) == {1, 2}
+    agent._view(1, t1)
+    assert len(agent.ages) == 2 and min(agent.ages) == 0.0 and max(agent.ages) < 60.0

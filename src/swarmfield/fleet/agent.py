@@ -221,7 +221,7 @@ class Agent:
             "ages": self.ages,
             "dropped": dict(self.dropped),
         }
-        pub_done.put(wire.dumps(summary))
+        pub_done.put(wire.dumps(self._token(summary)))
         if self.summary_path is not None:
             # the parent reads this once the process has exited: the last messages before a session
             # closes are not certain to leave it (a starved process), a file is

@@ -17,7 +17,10 @@ that dies of itself (not a drill) is named in :attr:`FleetRun.died`, with its ex
 line it wrote on stderr, and the command exits non-zero for it.
 
 Every message the observer and the agents receive is decoded by :mod:`swarmfield.fleet.wire`,
-which drops what is not the schema; :attr:`FleetRun.dropped` counts them by reason and by receiver.
+which drops what is not the schema or not of this run (its token); :attr:`FleetRun.dropped` counts
+them by reason and by receiver. :attr:`FleetRun.events` is what happened, by time, and
+:attr:`FleetRun.lockstep_lost` the live neighbours a lockstep run lost (its trajectory is then not
+the simulator's: the command exits 1).
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ dropped. It is not a secret from whoever can read the traffic (docs/agents.md, "
 Payloads are JSON: Python writes a float so that it reads back to the same double, so a state
 crosses the wire exactly (the lockstep run equals the simulator's bit for bit).
 
-Every message received goes through :func:`decode_state` or :func:`decode_record`, which never
-raise: a message that is not the schema (not JSON, a missing or extra field, a wrong type or shape,
+Every message received goes through :func:`decode_state`, :func:`decode_record` or
+:func:`decode_go`, which never raise: a message that is not the schema (not JSON, a missing or extra field, a wrong type or shape,
 a value that is not finite or out of range, a key that names no agent of the swarm, a payload
 whose ``id`` is not the key's, a duplicated key, another run's token, a ``sent`` time that cannot
 be this run's) is answered with the reason it is dropped, which the receiver counts
