@@ -430,3 +430,60 @@ def test_an_agent_drops_what_is_not_of_its_run_and_never_reports_a_negative_age(
     assert set(agent.latest) == {1, 2}
     agent._view(1, t1)
     assert len(agent.ages) == 2 and min(agent.ages) == 0.0 and max(agent.ages) < 60.0
+
+
+def test_a_lockstep_barrier_waits_for_a_neighbour_it_hears_and_repeats_its_own_states():
+    """A drill once cascaded: the killed agent's last state reached some agents and not others;
+    those that missed it waited out the timeout a tick behind, and the ones ahead lost them, live.
+    Now a barrier loses only a neighbour silent for the timeout, and a waiting agent repeats its
+    states so that it is heard (and a state of its lost in the network comes again)."""
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    from swarmfield.fleet import wire
+    from swarmfield.fleet.agent import Agent
+
+    timeout = 0.4
+    agent = Agent({"index": 0, "swarm": "case1", "lockstep": True, "timeout": timeout, "scenario": "case1",
+                   "run": "tok", "started": time.time()})  # fmt: skip
+    sent: list[bytes] = []
+    agent.pub_state = SimpleNamespace(put=sent.append)
+    agent.heard[:] = time.time()
+    dt, hold = agent.scn.dt, agent.hold
+
+    def hear(j, k):
+        msg = {"id": j, "k": k, "t": (k * hold) * dt, "x": [float(j), 0.0, 0.0], "v": [0.0, 0.0, 0.0],
+               "sent": time.time(), "run": "tok"}  # fmt: skip
+        agent._on_state(SimpleNamespace(key_expr=wire.state_key("case1", j), payload=wire.dumps(msg)))
+
+    def neighbours():
+        # agents 1..3 are at tick 5; agent 4 waits a tick behind for 2.5 timeouts, saying its tick 4
+        for j in (1, 2, 3):
+            hear(j, 5)
+        end = time.monotonic() + 2.5 * timeout
+        while time.monotonic() < end:
+            hear(4, 4)
+            time.sleep(0.05)
+        hear(4, 5)
+
+    agent._publish_state(4, (4 * hold) * dt)
+    agent._publish_state(5, (5 * hold) * dt)
+    thread = threading.Thread(target=neighbours)
+    start = time.monotonic()
+    thread.start()
+    agent._barrier(5)
+    waited = time.monotonic() - start
+    x, _ = agent._view(5, (5 * hold) * dt)  # what the agent flies on, as soon as the barrier opens
+    thread.join()
+    assert agent.lost == {} and agent.events == [] and x[4, 0] == 4.0, agent.events
+    assert waited > 2 * timeout  # it waited for agent 4, heard all along
+    assert len(sent) > 2 and set(sent[2:]) == set(sent[:2])  # its states of ticks 4 and 5, again
+    # a neighbour silent for the timeout is lost: agent 4 says nothing of tick 6
+    for j in (1, 2, 3):
+        hear(j, 6)
+    start = time.monotonic()
+    agent._barrier(6)
+    assert timeout <= time.monotonic() - start < 10 * timeout
+    agent._view(6, (6 * hold) * dt)
+    assert list(agent.lost) == [4] and agent.events[0]["neighbour"] == 4

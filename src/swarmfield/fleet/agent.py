@@ -8,8 +8,9 @@ controller (:class:`~swarmfield.engine.stepper.Controller`, the code ``swarmfiel
 the law sees each agent's neighbourhood only; this process keeps its own row) and integrates its
 own motion over the period with the command held, as the simulator integrates a sampled controller.
 
-``lockstep``: tick k waits for every neighbour's state of tick k (a barrier); one that does not come
-within ``timeout`` (s) is lost. Free-running: ticks follow the wall clock at the control rate and use
+``lockstep``: tick k waits for every neighbour's state of tick k (a barrier); a neighbour whose state
+has not come and that has been silent for ``timeout`` (s) is lost (a waiting agent repeats its
+states, so it is heard). Free-running: ticks follow the wall clock at the control rate and use
 the latest state heard from each neighbour; the age of each one used (now less its send time, one
 clock on one machine) and the states that never arrived are measured. Either way a lost neighbour
 (silent for ``timeout``) is sensed where it was last heard of, at rest, and the others go on.
@@ -33,11 +34,15 @@ from swarmfield.registry import INTEGRATORS
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 
-__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN"]
+__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN", "REPEAT"]
 
 #: Seconds an agent waits to hear from every other before its first tick (N processes start, and
 #: load their kernels, on however many cores there are).
 MEET_WITHIN = 300.0
+
+#: Lockstep: how often (s) an agent waiting at a barrier says its last two states again (at most a
+#: quarter of the timeout), so that it is not taken for lost while it waits.
+REPEAT = 0.1
 
 #: The exit code of an agent whose listening port was taken before it could bind it (``EX_TEMPFAIL``:
 #: the orchestrator tries again on fresh ports).
@@ -84,6 +89,7 @@ class Agent:
         self.ages: list[float] = []
         self.ticks = -(-self.steps // self.hold) + 1  # the ticks 0 .. ticks - 1 a message may carry
         self.dropped: dict[str, int] = {}  # reason -> count: messages not the schema (wire.decode_state)
+        self.last_states: list[bytes] = []  # the states of the last two ticks, as sent
 
     def _on_state(self, sample) -> None:
         got = wire.decode_state(
@@ -123,7 +129,9 @@ class Agent:
     def _publish_state(self, k: int, t: float) -> None:
         x, v = self.y[0, 0, 0].tolist(), self.y[1, 0, 0].tolist()
         msg = {"id": self.i, "k": k, "t": t, "x": x, "v": v, "sent": time.time()}
-        self.pub_state.put(wire.dumps(self._token(msg)))
+        payload = wire.dumps(self._token(msg))
+        self.last_states = [*self.last_states[-1:], payload]  # what a barrier repeats (_barrier)
+        self.pub_state.put(payload)
 
     def _token(self, msg: dict) -> dict:
         return msg if self.run_token is None else {**msg, "run": self.run_token}
@@ -157,17 +165,28 @@ class Agent:
         return x, v
 
     def _barrier(self, k: int) -> None:
-        """Lockstep: wait for every live neighbour's state of tick k, at most ``timeout`` s."""
-        deadline = time.monotonic() + self.timeout
-        with self.lock:
-            while True:
+        """Lockstep: wait for every live neighbour's state of tick k; one silent for ``timeout`` s is lost.
+
+        Silent, not late: while it waits, this agent says its states of this tick and the last again,
+        every :data:`REPEAT` s at most. So a neighbour waiting out a killed agent one tick behind is
+        heard, and not lost by the agents already past that tick (a drill once cascaded so: the
+        killed agent's last state reached some agents and not others, and those two ticks apart lost
+        each other); and a neighbour one tick behind whose state of tick k was lost hears it again.
+        """
+        repeat = min(REPEAT, self.timeout / 4)
+        said = time.monotonic()
+        while True:
+            with self.lock:
                 have = self.states.get(k, {})
-                if all(j in have or j in self.lost or j == self.i for j in range(self.n)):
-                    return
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return
-                self.lock.wait(min(left, 0.05))
+                now = time.time()
+                waiting = [j for j in range(self.n) if j != self.i and j not in have and j not in self.lost]
+                if all(now - self.heard[j] > self.timeout for j in waiting):
+                    return  # everyone is here, or the missing are silent: lost (_view)
+                self.lock.wait(min(0.05, repeat))
+            if time.monotonic() - said >= repeat:
+                for payload in self.last_states:  # outside the lock: our own subscriber hears them
+                    self.pub_state.put(payload)
+                said = time.monotonic()
 
     def _integrate(self, a: np.ndarray, n0: int, count: int) -> tuple[list, list]:
         """``count`` steps from step n0 with ``a`` held: the samples n0 .. n0 + count - 1 before each step."""

@@ -317,7 +317,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                     )  # every agent heard every other, and this observer heard them all
                 met = met or any(records.values())
                 for j, t_kill in (kill or {}).items():
-                    if j in killed:
+                    if j in killed or j in done:  # a drill at the end: it may have finished first
                         continue
                     k_now = max(records[j], default=-1)
                     if k_now >= 0 and k_now * hold * scn.dt >= t_kill - 1e-9:
