@@ -779,7 +779,8 @@ def agents(
     ] = None,
     timeout: Annotated[float, typer.Option("--timeout", help="Seconds of silence before a neighbour is lost.")] = 2.0,
     kill: Annotated[
-        list[str] | None, typer.Option("--kill", help="AGENT@T: kill that agent's process at T s (a failure drill).")
+        list[str] | None,
+        typer.Option("--kill", help="AGENT@T: kill that agent's process at T s, 0 <= T <= duration (a drill)."),
     ] = None,
     set_: SetOption = None,
     json_: JsonOption = False,
