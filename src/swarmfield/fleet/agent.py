@@ -8,8 +8,9 @@ controller (:class:`~swarmfield.engine.stepper.Controller`, the code ``swarmfiel
 the law sees each agent's neighbourhood only; this process keeps its own row) and integrates its
 own motion over the period with the command held, as the simulator integrates a sampled controller.
 
-``lockstep``: tick k waits for every neighbour's state of tick k (a barrier); one that does not come
-within ``timeout`` (s) is lost. Free-running: ticks follow the wall clock at the control rate and use
+``lockstep``: tick k waits for every neighbour's state of tick k (a barrier); a neighbour whose state
+has not come and that has been silent for ``timeout`` (s) is lost (a waiting agent repeats its
+states, so it is heard). Free-running: ticks follow the wall clock at the control rate and use
 the latest state heard from each neighbour; the age of each one used (now less its send time, one
 clock on one machine) and the states that never arrived are measured. Either way a lost neighbour
 (silent for ``timeout``) is sensed where it was last heard of, at rest, and the others go on.
@@ -33,11 +34,15 @@ from swarmfield.registry import INTEGRATORS
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 
-__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN"]
+__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN", "REPEAT"]
 
 #: Seconds an agent waits to hear from every other before its first tick (N processes start, and
 #: load their kernels, on however many cores there are).
 MEET_WITHIN = 300.0
+
+#: Lockstep: how often (s) an agent waiting at a barrier says its last two states again (at most a
+#: quarter of the timeout), so that it is not taken for lost while it waits.
+REPEAT = 0.1
 
 #: The exit code of an agent whose listening port was taken before it could bind it (``EX_TEMPFAIL``:
 #: the orchestrator tries again on fresh ports).
@@ -52,6 +57,9 @@ class Agent:
         self.swarm = spec["swarm"]
         self.lockstep = bool(spec["lockstep"])
         self.timeout = float(spec["timeout"])
+        self.run_token = spec.get("run")  # every message of the run carries it (wire)
+        # the earliest time a message of this run can have been sent: the command's start
+        self.started = float(spec.get("started", time.time())) - wire.CLOCK_SKEW
         self.scn = load_scenario(spec["scenario"])
         self.summary_path = spec.get("summary")  # where the orchestrator reads the summary and records
         arrays = build_swarm(self.scn)
@@ -81,9 +89,13 @@ class Agent:
         self.ages: list[float] = []
         self.ticks = -(-self.steps // self.hold) + 1  # the ticks 0 .. ticks - 1 a message may carry
         self.dropped: dict[str, int] = {}  # reason -> count: messages not the schema (wire.decode_state)
+        self.last_states: list[bytes] = []  # the states of the last two ticks, as sent
 
     def _on_state(self, sample) -> None:
-        got = wire.decode_state(sample.key_expr, sample.payload, self.swarm, self.n, self.ticks)
+        got = wire.decode_state(
+            sample.key_expr, sample.payload, self.swarm, self.n, self.ticks, run=self.run_token,
+            sent_within=(self.started, time.time() + wire.CLOCK_SKEW), tick_time=(self.hold, self.scn.dt),
+        )  # fmt: skip
         if got.problem:  # counted and dropped: a callback that raised would only print a traceback
             with self.lock:
                 self.dropped[got.problem] = self.dropped.get(got.problem, 0) + 1
@@ -105,7 +117,11 @@ class Agent:
                     self.latest[j] = msg
             self.lock.notify_all()
 
-    def _on_go(self, _sample) -> None:
+    def _on_go(self, sample) -> None:
+        if not wire.decode_go(sample.payload, self.run_token):
+            with self.lock:
+                self.dropped["other run"] = self.dropped.get("other run", 0) + 1
+            return
         with self.lock:
             self.go = True
             self.lock.notify_all()
@@ -113,7 +129,12 @@ class Agent:
     def _publish_state(self, k: int, t: float) -> None:
         x, v = self.y[0, 0, 0].tolist(), self.y[1, 0, 0].tolist()
         msg = {"id": self.i, "k": k, "t": t, "x": x, "v": v, "sent": time.time()}
-        self.pub_state.put(wire.dumps(msg))
+        payload = wire.dumps(self._token(msg))
+        self.last_states = [*self.last_states[-1:], payload]  # what a barrier repeats (_barrier)
+        self.pub_state.put(payload)
+
+    def _token(self, msg: dict) -> dict:
+        return msg if self.run_token is None else {**msg, "run": self.run_token}
 
     def _view(self, k: int, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Every agent's state as this agent senses it at tick k (lost neighbours: last seen, at rest)."""
@@ -136,24 +157,36 @@ class Agent:
             elif j in got and j not in self.lost:
                 x[j], v[j] = got[j]["x"], got[j]["v"]
                 if not self.lockstep:
-                    self.ages.append(now - got[j]["sent"])
+                    # sent is at most now + CLOCK_SKEW (wire.decode_state): a skew is not a negative age
+                    self.ages.append(max(0.0, now - got[j]["sent"]))
             if j in self.lost:
                 v[j] = 0.0
         self.x_seen, self.v_seen = x, v
         return x, v
 
     def _barrier(self, k: int) -> None:
-        """Lockstep: wait for every live neighbour's state of tick k, at most ``timeout`` s."""
-        deadline = time.monotonic() + self.timeout
-        with self.lock:
-            while True:
+        """Lockstep: wait for every live neighbour's state of tick k; one silent for ``timeout`` s is lost.
+
+        Silent, not late: while it waits, this agent says its states of this tick and the last again,
+        every :data:`REPEAT` s at most. So a neighbour waiting out a killed agent one tick behind is
+        heard, and not lost by the agents already past that tick (a drill once cascaded so: the
+        killed agent's last state reached some agents and not others, and those two ticks apart lost
+        each other); and a neighbour one tick behind whose state of tick k was lost hears it again.
+        """
+        repeat = min(REPEAT, self.timeout / 4)
+        said = time.monotonic()
+        while True:
+            with self.lock:
                 have = self.states.get(k, {})
-                if all(j in have or j in self.lost or j == self.i for j in range(self.n)):
-                    return
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return
-                self.lock.wait(min(left, 0.05))
+                now = time.time()
+                waiting = [j for j in range(self.n) if j != self.i and j not in have and j not in self.lost]
+                if all(now - self.heard[j] > self.timeout for j in waiting):
+                    return  # everyone is here, or the missing are silent: lost (_view)
+                self.lock.wait(min(0.05, repeat))
+            if time.monotonic() - said >= repeat:
+                for payload in self.last_states:  # outside the lock: our own subscriber hears them
+                    self.pub_state.put(payload)
+                said = time.monotonic()
 
     def _integrate(self, a: np.ndarray, n0: int, count: int) -> tuple[list, list]:
         """``count`` steps from step n0 with ``a`` held: the samples n0 .. n0 + count - 1 before each step."""
@@ -194,11 +227,11 @@ class Agent:
             if n0 >= self.steps:  # the last sample: its command is recorded, as the simulator records it
                 me = [self.y[0, 0, 0].tolist()], [self.y[1, 0, 0].tolist()]
                 records[k] = {"id": self.i, "k": k, "x": me[0], "v": me[1], "a": a.tolist()}
-                pub_record.put(wire.dumps(records[k]))
+                pub_record.put(wire.dumps(self._token(records[k])))
                 break
             xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
             records[k] = {"id": self.i, "k": k, "x": xs, "v": vs, "a": a.tolist()}
-            pub_record.put(wire.dumps(records[k]))
+            pub_record.put(wire.dumps(self._token(records[k])))
         summary = {
             "agent": self.i,
             "events": self.events,
@@ -207,7 +240,7 @@ class Agent:
             "ages": self.ages,
             "dropped": dict(self.dropped),
         }
-        pub_done.put(wire.dumps(summary))
+        pub_done.put(wire.dumps(self._token(summary)))
         if self.summary_path is not None:
             # the parent reads this once the process has exited: the last messages before a session
             # closes are not certain to leave it (a starved process), a file is
@@ -225,14 +258,14 @@ class Agent:
         while time.monotonic() < deadline:
             with self.lock:
                 heard = len(self.ready)
-            self.pub_state.put(wire.dumps({"id": self.i, "k": -1, "heard": heard, "sent": time.time()}))
+            self.pub_state.put(wire.dumps(self._token({"id": self.i, "k": -1, "heard": heard, "sent": time.time()})))
             with self.lock:
                 if len(self.ready) >= self.n - 1 and len(self.met) >= self.n - 1 and self.go:
                     break
                 self.lock.wait(0.05)
         else:
             raise RuntimeError(f"agent {self.i}: did not hear from every other agent within {MEET_WITHIN:g} s")
-        self.pub_state.put(wire.dumps({"id": self.i, "k": -1, "heard": self.n - 1, "sent": time.time()}))
+        self.pub_state.put(wire.dumps(self._token({"id": self.i, "k": -1, "heard": self.n - 1, "sent": time.time()})))
         self.heard[:] = time.time()
 
 
