@@ -1006,8 +1006,14 @@ def falsify(
     for name, got in (("CMA-ES", report.cmaes), ("random sampling", report.random)):
         if got is None:
             continue
+        if got["worst_margin"] is None:  # not one run measured: no claim either way
+            why = got.get("first_failure") or "no robustness"
+            print(f"{name}: all {got['evaluations']} runs failed ({why}); no verdict")
+            continue
         found = "a violation found" if got["violation_found"] else "no violation found"
-        print(f"{name}: worst margin {_fmt(got['worst_margin'])} in {got['evaluations']} runs; {found}")
+        failed = f", {got['failed']} failed" if got.get("failed") else ""
+        start = " (the study's own point)" if got.get("worst_is_start") else ""
+        print(f"{name}: worst margin {_fmt(got['worst_margin'])}{start} in {got['evaluations']} runs{failed}; {found}")
     if report.counterexample:
         print(f"counterexample: {report.counterexample} (swarmfield run on it reproduces the margin)")
 

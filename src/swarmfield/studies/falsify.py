@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.extras import require
 from swarmfield.metrics.summary import scalar_types
 from swarmfield.results.output import check_destination, staged_directory
@@ -236,22 +236,42 @@ def _cmaes(evaluate, space: SearchSpace, spec, seed: int, z0: np.ndarray, budget
         x0 = rng.uniform(0.0, 1.0, d)
 
 
-def _summary(log: list[dict], method: str) -> dict:
+def _measured(r: dict) -> bool:
+    return r["robustness"] is not None and bool(np.isfinite(r["robustness"]))
+
+
+def _summary(log: list[dict], method: str, start: bool = False) -> dict:
+    """One method's evaluations: how many, failed, its worst point and whether it violates.
+
+    ``start``: the study's own point (CMA-ES's start) counts as one of the method's points for the
+    worst and the verdict (not in ``evaluations``), so that a search never reports a margin or a
+    counterexample better than the point it started from."""
     mine = [r for r in log if r["method"] == method]
-    ok = [r for r in mine if r["robustness"] is not None and np.isfinite(r["robustness"])]
-    if not ok:
-        return {"evaluations": len(mine), "failed": len(mine), "worst_margin": None, "violation_found": False}
-    worst = min(range(len(ok)), key=lambda i: ok[i]["robustness"])
+    ok = [r for r in mine if _measured(r)]
+    first = next((r for r in mine if r["status"] != "ok" or not _measured(r)), None)
+    why = None if first is None else (first.get("message") or "no robustness")
+    pool = ok + ([r for r in log if r["method"] == "nominal" and _measured(r)] if start else [])
+    if not pool:
+        return {
+            "evaluations": len(mine),
+            "failed": len(mine),
+            "worst_margin": None,
+            "violation_found": False,
+            "first_failure": why,
+        }
+    worst = min(range(len(pool)), key=lambda i: pool[i]["robustness"])
     viol = [i for i, r in enumerate(mine) if r["robustness"] is not None and r["robustness"] < 0]
     return {
         "evaluations": len(mine),
         "failed": len(mine) - len(ok),
-        "worst_margin": float(ok[worst]["robustness"]),
-        "violation_found": bool(viol),
+        "first_failure": why,
+        "worst_margin": float(pool[worst]["robustness"]),
+        "worst_is_start": pool[worst]["method"] == "nominal",
+        "violation_found": bool(viol) or pool[worst]["robustness"] < 0,
         "violations": len(viol),
         "first_violation_at": (viol[0] + 1) if viol else None,
-        "worst_params": ok[worst]["params"],
-        "_worst": ok[worst],
+        "worst_params": pool[worst]["params"],
+        "_worst": pool[worst],
     }
 
 
@@ -297,6 +317,10 @@ def falsify(
         raise ScenarioError("falsify", "the study has no falsify section")
     require("cma", "falsify")
     space = _space(plan)
+    if spec.stl is not None:
+        from swarmfield.studies.stl import check_time_bounds
+
+        check_time_bounds(spec.stl, float(plan.base_scenario.duration))
     budget = spec.budget if budget is None else budget  # 0 is a request, not "the default"
     if budget < 4:
         raise ScenarioError("--budget", f"must be at least 4 runs, got {budget}")
@@ -311,6 +335,13 @@ def falsify(
         progress.start(budget * (2 if spec.baseline else 1) + 1, 0)
         z0 = space.centre(plan.base_scenario)
         evaluate(z0[None], "nominal")
+        own = evaluate.log[0]
+        if not _measured(own):  # every point is judged beside it: a search from a point that fails says nothing
+            why = own.get("message") or "no robustness"
+            raise ScenarioError(
+                "falsify",
+                f"the study's own point fails ({one_line(str(why), 200)}); fix the study: nothing was searched",
+            )
         baseline = None
         if spec.baseline:  # started first, so that it fills the workers CMA-ES's generations leave idle
             rng = np.random.default_rng([plan.study.seed, 0x52414E44])
@@ -339,7 +370,7 @@ def _write(out, force, plan, space, spec, log, budget, robustness_name, t0, comp
     """The report and every file of a search (or of the part of it done, ``complete`` false)."""
     nominal = next((r["robustness"] for r in log if r["method"] == "nominal"), None)
     nominal = np.nan if nominal is None else nominal
-    cm, rnd = _summary(log, "cmaes"), (_summary(log, "random") if spec.baseline else None)
+    cm, rnd = _summary(log, "cmaes", start=True), (_summary(log, "random") if spec.baseline else None)
     report = FalsifyReport(
         out=str(out),
         robustness=robustness_name,

@@ -17,6 +17,7 @@ or is written (:func:`load_study`). docs/studies.md is the user's reference.
 
 from __future__ import annotations
 
+import math
 import re
 import types
 import typing
@@ -57,6 +58,10 @@ Pair = Annotated[list[Number], Field(min_length=2, max_length=2)]
 #: ``distance`` the least pairwise distance, ``margin`` min_i (d_i,nn - c_i) (the security
 #: margin at that sample), ``obstacle_margin`` min over agents and obstacles of (clearance - b_i)
 #: (+inf without obstacles), ``velocity_error`` max_i |v_i - v*|, ``speed`` max_i |v_i|.
+#: The largest magnitude of a falsify.space bound: far beyond any gain, speed or error of a swarm,
+#: and below where a scenario's arithmetic overflows (a range to 1e300 samples only overflow).
+MAX_SPACE_BOUND = 1e6
+
 SIGNALS = ("distance", "margin", "obstacle_margin", "velocity_error", "speed")
 
 
@@ -389,6 +394,11 @@ def check_study(study: Study, folder: Path) -> None:
             check_scenario_key(key, f"falsify.space.{key}")
             if not lo < hi:
                 raise ScenarioError(f"falsify.space.{key}", f"must be [low, high] with low < high, got {[lo, hi]}")
+            if not all(math.isfinite(v) and abs(v) <= MAX_SPACE_BOUND for v in (lo, hi)):
+                raise ScenarioError(
+                    f"falsify.space.{key}",
+                    f"must lie within ±{MAX_SPACE_BOUND:g}, got {[lo, hi]}: a search over it samples nothing meaningful",
+                )
         if not study.falsify.space and study.perturb is None:
             raise ScenarioError("falsify", "needs a search space: falsify.space, perturb, or both")
         if study.falsify.stl is not None:

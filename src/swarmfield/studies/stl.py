@@ -17,7 +17,10 @@ run is evaluated.
 from __future__ import annotations
 
 import contextlib
+import io
 import logging
+import math
+import re
 import warnings
 from collections.abc import Iterator
 
@@ -27,7 +30,7 @@ from swarmfield.errors import ScenarioError, SwarmfieldWarning, one_line
 from swarmfield.extras import require
 from swarmfield.studies.spec import SIGNALS
 
-__all__ = ["parse_stl", "signals_of", "robustness"]
+__all__ = ["parse_stl", "check_time_bounds", "signals_of", "robustness"]
 
 _log = logging.getLogger(__name__)
 
@@ -52,8 +55,9 @@ def _captured() -> Iterator[list[str]]:
     root = logging.getLogger()
     handlers = root.handlers[:]
     root.handlers = [_Keep(said)]
+    printed = io.StringIO()  # antlr's parser prints its token errors straight to stderr
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stderr(printed):
             warnings.simplefilter("always")
             try:
                 yield said
@@ -63,6 +67,7 @@ def _captured() -> Iterator[list[str]]:
                 )
     finally:
         root.handlers = handlers
+        said.extend(line.strip() for line in printed.getvalue().splitlines() if line.strip())
 
 
 def _spec(text: str, dt: float):
@@ -75,10 +80,44 @@ def _spec(text: str, dt: float):
     return spec
 
 
+#: The largest number a specification may hold (a time bound in s, or a threshold in m or m/s):
+#: rtamt turns time bounds into sample counts, and one beyond this overflows or never ends.
+MAX_STL_NUMBER = 1e9
+
+_NUMBER = re.compile(r"(?<![A-Za-z_0-9.])(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+
+def _check_numbers(text: str, label: str) -> None:
+    """Refuse a number that is not finite or beyond :data:`MAX_STL_NUMBER`, before rtamt sees it."""
+    for token in _NUMBER.findall(text):
+        value = float(token)
+        if not math.isfinite(value) or value > MAX_STL_NUMBER:
+            raise ScenarioError(label, f"{token} is not a finite number up to {MAX_STL_NUMBER:g} (s, m or m/s)")
+
+
+_INTERVAL = re.compile(r"\[\s*([^\]:]*?)\s*:\s*([^\]]*?)\s*\]")
+
+
+def check_time_bounds(text: str, duration: float, label: str = "falsify.stl") -> None:
+    """Refuse a time bound beyond the run's ``duration`` (s): the run has no samples there, and rtamt
+    holds a buffer of bound / dt samples per operator (a bound of 1e6 s is gigabytes)."""
+    for pair in _INTERVAL.findall(text):
+        for token in pair:
+            try:
+                value = float(token)
+            except ValueError:
+                continue  # not a number: rtamt's parser says what is wrong with it
+            if value > duration * (1 + 1e-9):
+                raise ScenarioError(
+                    label, f"time bound {token} s is beyond the run's duration ({duration:g} s): no sample lies there"
+                )
+
+
 def parse_stl(text: str, label: str = "falsify.stl", dt: float = 0.001, warn: bool = True):
     """The parsed rtamt specification; :class:`ScenarioError` naming ``label`` when it does not parse,
     with what rtamt said. With ``warn``, what rtamt says of a specification that parses is one
     :class:`~swarmfield.errors.SwarmfieldWarning`; otherwise it goes to this module's debug log."""
+    _check_numbers(text, label)
     failed = None
     with _captured() as said:
         spec = _spec(text, dt)

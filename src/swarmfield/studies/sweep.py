@@ -10,6 +10,7 @@ nothing. The rows do not depend on the workers, the scheduler or the order.
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import shutil
@@ -73,13 +74,24 @@ def fingerprint(plan: StudyPlan) -> str:
 def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep") -> None:
     """Check ``out`` before anything is written: new, empty, or this same study's (to resume it).
 
-    ``force`` starts over (the folder is replaced). Raises :class:`ScenarioError` naming ``--out``.
+    ``force`` starts over: what a study wrote there is removed (:func:`clear_study_files`), and a
+    folder holding anything else is refused, naming it. Raises :class:`ScenarioError` naming ``--out``.
     """
     from swarmfield import __version__
 
     out = Path(out)
     check_destination(out, force=True)  # not the current folder, one above it, a root or a file
-    if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()) or force:
+    if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()):
+        return
+    foreign = foreign_entries(out)
+    if foreign:  # --force replaces a study's files, never the user's
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ScenarioError(
+            "--out",
+            f"{out} holds files no study wrote ({shown}); move them or give a new folder"
+            + (" (--force replaces only a study's own files)" if force else ""),
+        )
+    if force:
         return
     held = read_study_file(out)
     if held is None:
@@ -102,12 +114,50 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
         done_runs(out)  # a damaged fragment is found before anything runs or is written
 
 
-def _clear(out: Path) -> None:
-    """Empty ``out`` for ``--force``, all but the lock this process holds there."""
+#: What sweep, tune and plot write in a study's folder (names and patterns); anything else is the user's.
+STUDY_NAMES = (
+    STUDY_FILE,
+    LOCK_FILE,
+    "part-*.parquet",
+    ".part-*.tmp",
+    f".{STUDY_FILE}.tmp",
+    "optuna.db",
+    "optuna.db-journal",
+    "optuna.db-wal",
+    "optuna.db-shm",
+    "trials.parquet",
+    "trials.parquet.tmp",
+    "best.yaml",
+    "best.yaml.tmp",
+    "history.png",
+    "pareto.png",
+)
+#: Folders a study writes (plot's figures); only these and only as folders.
+STUDY_FOLDERS = ("_plots",)
+
+
+def _study_written(entry: Path) -> bool:
+    if entry.is_symlink():
+        return False
+    if entry.is_dir():
+        return entry.name in STUDY_FOLDERS
+    return any(fnmatch.fnmatchcase(entry.name, pattern) for pattern in STUDY_NAMES)
+
+
+def foreign_entries(out: Path) -> list[str]:
+    """The names in ``out`` that no study writes (sorted): ``--force`` must not remove them."""
+    return sorted(
+        e.name + ("/" if e.is_dir() and not e.is_symlink() else "") for e in out.iterdir() if not _study_written(e)
+    )
+
+
+def clear_study_files(out: Path) -> None:
+    """Empty ``out`` of what a study wrote, for ``--force``: all but the lock this process holds there
+    (:func:`prepare_folder` has refused a folder holding anything else)."""
     for entry in out.iterdir():
-        if entry.name == LOCK_FILE:
+        if entry.name == LOCK_FILE or not _study_written(entry):
             continue
-        if entry.is_dir() and not entry.is_symlink():
+        if entry.is_dir():
             shutil.rmtree(entry)
         else:
             entry.unlink()
@@ -204,7 +254,7 @@ def _sweep_locked(plan: StudyPlan, out: Path, executor, force: bool, progress) -
     """The sweep's writes, under the folder's lock: (runs already there, ok now, failed now)."""
     prepare_folder(out, plan, force)  # again: another sweep may have written here before the lock was ours
     if force:
-        _clear(out)
+        clear_study_files(out)
     for stale in out.glob(".part-*.tmp"):  # a fragment being written when the last run was killed
         stale.unlink()
     _write_study_file(out, plan, "sweep")

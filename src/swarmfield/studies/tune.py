@@ -19,6 +19,7 @@ import copy
 import datetime
 import math
 import os
+import re
 import shutil
 import socket
 import time
@@ -33,9 +34,10 @@ from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
+from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import StudyPlan, plan_study
 from swarmfield.studies.spec import load_study
-from swarmfield.studies.sweep import NullProgress, _write_study_file, fingerprint, prepare_folder
+from swarmfield.studies.sweep import NullProgress, _write_study_file, clear_study_files, fingerprint, prepare_folder
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -236,44 +238,103 @@ def tune(
     target = spec.trials if trials is None else trials  # 0 is a request, not "the default"
     if target < 1:
         raise ScenarioError("--trials", f"must be at least 1, got {target}")
-    url = storage or spec.storage
+    url = storage or (None if spec.storage is None else _file_storage(spec.storage, out))
+    url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler)
+    fresh = force or not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir())
+    made_folder = not out.exists()
     try:
-        url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
-        study, name, baseline = _start(optuna, out, force, url, plan, spec, sampler, constraints, executor)
-        _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
+        with folder_lock(out, "tune"):  # one tune per folder: a second is refused here, before it writes
+            prepare_folder(out, plan, force, kind="tune")  # again: another tune may have written here first
+            study, name, baseline = _start(
+                optuna, out, force, url, plan, spec, sampler, constraints, executor, fresh, made_folder
+            )
+            _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
+            report = _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
     finally:
         executor.close()
-    return _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
+    return report
 
 
-def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constraints, executor):
+def redact(url: str) -> str:
+    """``url`` with its password (``scheme://user:PASSWORD@host``) replaced by ``***``: never printed."""
+    return re.sub(r"(://[^/@:]*):[^/@]*@", r"\1:***@", str(url))
+
+
+def _file_storage(url: str, out: Path) -> str:
+    """A study file's ``tune.storage``: a SQLite file is a file name inside ``--out`` (a study file never
+    decides where on disk a tune writes: other paths come from ``--storage``); a server's URL as given."""
+    scheme = url.split(":", 1)[0].lower()
+    if not scheme.startswith("sqlite"):
+        return url
+    head, sep, rest = url.partition(":///")
+    name = rest.split("?", 1)[0]
+    if not sep or name == ":memory:":
+        return url
+    if not name or "/" in name or "\\" in name or name in (".", ".."):
+        raise ScenarioError(
+            "tune.storage",
+            f"a study file's SQLite storage is a file name, kept inside --out (got {redact(url)!r}); "
+            "give another path with --storage",
+        )
+    return f"{head}:///{(out / name).resolve()}" + rest[len(name) :]
+
+
+def _sqlite_damage(db: Path, name: str) -> str | None:
+    """Why the SQLite file ``db`` cannot hold a tune's study ``name`` any more (None: it can).
+
+    Read-only, before optuna opens it: optuna makes the tables a database lacks, so an emptied file
+    or a dropped table would otherwise be a fresh study, the earlier trials silently gone."""
+    import sqlite3
+
+    if not db.is_file():
+        return "it is missing"
+    if db.stat().st_size == 0:
+        return "it is empty"
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            lacking = sorted({"studies", "trials", "trial_values", "trial_params", "alembic_version"} - tables)
+            if lacking:
+                return f"it has no {', '.join(lacking)} table"
+            if not con.execute("SELECT 1 FROM studies WHERE study_name = ?", (name,)).fetchone():
+                return f"it holds no study {name!r}"
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        return f"it is not a whole SQLite database ({one_line(str(exc), 120)})"
+    return None
+
+
+def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constraints, executor, fresh, made_folder):
     """Open (or resume) the optuna study and its baseline: ``(study, name, baseline)``.
 
     A start that fails, or is stopped, before the baseline is stored leaves nothing behind: the
     folder is removed if this call made it (emptied if it was empty), and so is a SQLite database
     this call created elsewhere.
     """
-    fresh = force or not out.exists() or not any(out.iterdir())
-    made_folder = force or not out.exists()
     db = _sqlite_file(url)
     made_db = db is not None and not db.exists() and out.resolve() not in db.resolve().parents
     try:
         if force and out.exists():
-            shutil.rmtree(out)
+            clear_study_files(out)  # a study's own files only: prepare_folder refused anything else
         out.mkdir(parents=True, exist_ok=True)
         name = spec.study_name or f"{plan.name}-{fingerprint(plan)[:12]}"
+        if not fresh:  # resuming: the storage must still hold what this folder's trials were kept in
+            _check_resumable(optuna, url, db, name, out)
         try:
             study = optuna.create_study(
-                storage=url,
+                storage=redact(url),
                 study_name=name,
                 sampler=sampler,
                 directions=[o.direction for o in spec.objectives],
                 load_if_exists=True,
             )
         except Exception as exc:  # noqa: BLE001 - a storage URL optuna cannot open
-            raise ScenarioError("tune.storage", f"cannot open {url}: {type(exc).__name__}: {exc}") from None
+            why = one_line(str(exc), 300).replace(url, redact(url))
+            raise ScenarioError("tune.storage", f"cannot open {redact(url)}: {type(exc).__name__}: {why}") from None
         _write_study_file(out, plan, "tune")
         _recover(study)
         baseline = study.user_attrs.get("baseline")
@@ -286,6 +347,23 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
             _remove_start(out, made_folder, db if made_db else None)
         raise
     return study, name, baseline
+
+
+def _check_resumable(optuna, url: str, db: Path | None, name: str, out: Path) -> None:
+    """Refuse, in one line, a storage that no longer holds the study ``out`` was started with."""
+    if db is not None:
+        why = _sqlite_damage(db, name)
+    else:
+        try:
+            why = None if name in optuna.get_all_study_names(storage=url) else f"it holds no study {name!r}"
+        except Exception:  # noqa: BLE001 - a storage optuna cannot open: said when it is opened
+            why = None
+    if why is not None:
+        raise ScenarioError(
+            "tune.storage",
+            f"{redact(url)} no longer holds the trials of the tune in {out} ({why}); restore it, "
+            "or run the same command with --force to start over",
+        )
 
 
 def _remove_start(out: Path, folder: bool, db: Path | None) -> None:
@@ -426,7 +504,7 @@ def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, w
     _figures(out, complete, spec, baseline)
     return TuneReport(
         out=str(out),
-        storage=url,
+        storage=redact(url),
         study_name=name,
         trials=len(trials),
         complete=len(complete),

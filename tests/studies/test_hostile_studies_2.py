@@ -1,0 +1,263 @@
+"""Studies under hostile input, continued: --force beside the user's files, storage paths from a
+study file, damaged or shared tune storage, falsify's searches that cannot succeed, tampered
+datasets, and figure paths that cannot be written.
+
+Each refusal is one line on stderr naming the field, exit 2, and nothing written or changed on disk.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from swarmfield.cli import main
+
+SMALL = """\
+scenario: case1
+seed: 3
+set: {duration: 0.3}
+batch: 2
+axes:
+  swarm.formation.ring.radius: {grid: "5:7:0.5"}
+  swarm.formation.ring.speed: {values: [6, 10]}
+"""
+
+TUNE = """\
+scenario: case1
+set: {duration: 0.3}
+tune:
+  parameters: {controller.k: {range: [1.0, 20.0]}}
+  objective: {metric: min_distance, direction: maximize}
+  trials: 2
+"""
+
+
+def _snapshot(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def refused(capsys):
+    """Run the CLI on ``argv``: exit 2, one line on stderr naming ``field`` (and holding ``words``),
+    no traceback, and ``folder`` byte for byte as before. Returns the line."""
+
+    def check(argv, field, folder: Path, *words):
+        before = _snapshot(folder) if folder.exists() else None
+        rc = main([str(a) for a in argv])
+        err = capsys.readouterr().err
+        assert rc == 2, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("swarmfield: error: ") and field in lines[0], err
+        assert "Traceback" not in err
+        for word in words:
+            assert word in lines[0], lines[0]
+        assert (_snapshot(folder) if folder.exists() else None) == before
+        return lines[0]
+
+    return check
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """A finished sweep of SMALL (the study file beside it), copied by each test that changes it."""
+    from swarmfield.studies.sweep import sweep
+
+    root = tmp_path_factory.mktemp("hostile2")
+    (root / "s.yaml").write_text(SMALL)
+    sweep(root / "s.yaml", root / "s", workers=0)
+    return root
+
+
+def _copy(dataset: Path, tmp_path: Path) -> tuple[Path, Path]:
+    shutil.copy(dataset / "s.yaml", tmp_path / "s.yaml")
+    shutil.copytree(dataset / "s", tmp_path / "s")
+    return tmp_path / "s.yaml", tmp_path / "s"
+
+
+# --- --force replaces a study's files, never the user's ---------------------------------------
+
+
+def test_sweep_force_refuses_a_folder_with_the_users_files(tmp_path, refused):
+    (tmp_path / "s.yaml").write_text(SMALL)
+    out = tmp_path / "out"
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("mine")
+    (out / "sub" / "data.csv").write_text("1,2")
+    refused(["sweep", tmp_path / "s.yaml", "--out", out, "--workers", "0", "--force"], "--out", tmp_path, "notes.txt")
+    line = refused(["sweep", tmp_path / "s.yaml", "--out", out, "--workers", "0"], "--out", tmp_path, "sub/")
+    assert "--force" not in line  # --force would not help: it is not offered
+
+
+def test_sweep_force_replaces_a_studys_own_files(dataset, tmp_path, capsys):
+    study, out = _copy(dataset, tmp_path)
+    (out / "_plots").mkdir()
+    (out / "_plots" / "old.png").write_bytes(b"x")
+    stale = out / "part-zzzz.parquet"
+    shutil.copy(next(out.glob("part-*.parquet")), stale)
+    assert main(["sweep", str(study), "--out", str(out), "--workers", "0", "--force", "--quiet"]) == 0
+    assert "0 already done" in capsys.readouterr().out
+    assert not stale.exists() and not (out / "_plots").exists()
+
+
+def test_tune_force_keeps_the_users_files(tmp_path, refused):
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0", "--force"], "--out", tmp_path, "notes.txt")
+
+
+# --- tune storage: where a study file may write, a damaged storage, two tunes on one folder -----
+
+
+@pytest.mark.parametrize("path", ["//tmp/elsewhere.db", "/../../relative.db", "/sub/x.db", "/.."])
+def test_a_study_files_sqlite_storage_stays_inside_out(tmp_path, refused, path):
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE + f'  storage: "sqlite://{path}"\n')
+    out = tmp_path / "out"
+    refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0"], "tune.storage", tmp_path, "--storage")
+    assert not out.exists()
+
+
+def test_a_study_files_sqlite_file_name_is_kept_in_out(tmp_path, monkeypatch):
+    pytest.importorskip("optuna")
+    from swarmfield.studies.tune import _file_storage
+
+    monkeypatch.chdir(tmp_path)
+    assert _file_storage("sqlite:///mine.db", tmp_path / "o") == f"sqlite:///{(tmp_path / 'o' / 'mine.db').resolve()}"
+    assert _file_storage("postgresql://u@h/db", tmp_path / "o") == "postgresql://u@h/db"
+
+
+def test_a_storage_password_is_never_printed(tmp_path, refused):
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE + '  storage: "postgresql://user:s3cret@127.0.0.1:1/db"\n')
+    line = refused(["tune", tmp_path / "t.yaml", "--out", tmp_path / "o", "--workers", "0"], "tune.storage", tmp_path)
+    assert "s3cret" not in line and "user:***@" in line
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    pytest.importorskip("optuna")
+    from swarmfield.studies.tune import tune
+
+    root = tmp_path_factory.mktemp("tuned")
+    (root / "t.yaml").write_text(TUNE)
+    tune(root / "t.yaml", root / "t", workers=0)
+    return root
+
+
+@pytest.mark.parametrize("damage", ["empty", "drop trials", "drop studies"])
+def test_a_damaged_tune_storage_is_refused_not_restarted(tuned, tmp_path, refused, damage):
+    shutil.copy(tuned / "t.yaml", tmp_path / "t.yaml")
+    shutil.copytree(tuned / "t", tmp_path / "t")
+    db = tmp_path / "t" / "optuna.db"
+    if damage == "empty":
+        db.write_bytes(b"")
+    else:
+        con = sqlite3.connect(db)
+        con.execute("PRAGMA foreign_keys = OFF")
+        con.execute(f"DROP TABLE {damage.split()[1]}")
+        con.commit()
+        con.close()
+    refused(
+        ["tune", tmp_path / "t.yaml", "--out", tmp_path / "t", "--workers", "0", "--trials", "3"],
+        "tune.storage",
+        tmp_path,
+        "--force",
+    )
+
+
+def test_a_second_tune_on_one_folder_is_refused_in_one_line(tuned, tmp_path, refused):
+    from swarmfield.studies.lock import folder_lock
+
+    shutil.copy(tuned / "t.yaml", tmp_path / "t.yaml")
+    out = tmp_path / "fresh"
+    holder = subprocess.Popen(  # another process holds the folder's lock, as a running tune does
+        [
+            sys.executable,
+            "-c",
+            "import sys,time;from swarmfield.studies.lock import folder_lock\n"
+            "with folder_lock(sys.argv[1], 'tune'):\n print('held', flush=True); time.sleep(60)",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0"], "--out", tmp_path, "in use")
+    finally:
+        holder.kill()
+        holder.wait()
+    with folder_lock(out):  # released with its process
+        pass
+
+
+# --- falsify: what cannot be searched is refused; a search never reports better than it saw ----
+
+FALSIFY = """\
+scenario: case1
+set: {duration: 0.3}
+perturb: {position: {box: 0.5}}
+falsify: {budget: 4, baseline: false}
+"""
+
+
+@pytest.mark.parametrize(
+    "extra, field, word",
+    [
+        ('  stl: "always[0:1e400] (margin >= 0)"', "falsify.stl", "1e400"),
+        ('  stl: "always[0:1e6] (margin >= 0)"', "falsify.stl", "duration"),
+        ("  space: {swarm.formation.ring.speed: [-100, 1e300]}", "falsify.space.swarm.formation.ring.speed", "1e+06"),
+        ("  space: {controller.k: [1, 2e6]}", "falsify.space.controller.k", "within"),
+    ],
+)
+def test_falsify_refuses_what_no_run_can_evaluate(tmp_path, refused, extra, field, word):
+    pytest.importorskip("cma")
+    pytest.importorskip("rtamt")
+    text = FALSIFY.replace(
+        "falsify: {budget: 4, baseline: false}", "falsify:\n  budget: 4\n  baseline: false\n" + extra
+    )
+    (tmp_path / "f.yaml").write_text(text)
+    out = tmp_path / "out"
+    refused(["falsify", tmp_path / "f.yaml", "--out", out, "--workers", "0"], field, tmp_path, word)
+    assert not out.exists()
+
+
+def test_falsify_refuses_a_study_whose_own_point_fails(tmp_path, refused, monkeypatch):
+    pytest.importorskip("cma")
+    from swarmfield.studies import falsify as mod
+
+    def failing(self, Z, method):  # every run errors, as an STL that cannot be evaluated makes them
+        self.log.extend({"method": method, "robustness": None, "status": "error", "message": "boom"} for _ in Z)
+        return [float("nan")] * len(Z)
+
+    monkeypatch.setattr(mod._Evaluator, "__call__", failing)
+    (tmp_path / "f.yaml").write_text(FALSIFY)
+    refused(["falsify", tmp_path / "f.yaml", "--out", tmp_path / "o", "--workers", "0"], "falsify", tmp_path, "boom")
+    assert not (tmp_path / "o").exists()
+
+
+def test_cmaes_never_reports_better_than_its_start():
+    from swarmfield.studies.falsify import _summary
+
+    def entry(method, rob):
+        return {"method": method, "robustness": rob, "status": "ok", "message": None, "params": {"k": rob}}
+
+    log = [
+        entry("nominal", -0.289),
+        entry("cmaes", 7.44),
+        entry("cmaes", 3.0),
+        {**entry("cmaes", None), "status": "error"},
+    ]
+    got = _summary(log, "cmaes", start=True)
+    assert got["worst_margin"] == -0.289 and got["violation_found"] and got["worst_is_start"]
+    assert got["_worst"]["method"] == "nominal" and got["evaluations"] == 3 and got["failed"] == 1
+    none = _summary([entry("nominal", None), {**entry("cmaes", None), "status": "error", "message": "x"}], "cmaes")
+    assert none["worst_margin"] is None and not none["violation_found"] and none["first_failure"] == "x"
