@@ -7,6 +7,7 @@ Each refusal is one line on stderr naming the field, exit 2, and nothing written
 
 from __future__ import annotations
 
+import json
 import shutil
 import sqlite3
 import subprocess
@@ -261,3 +262,97 @@ def test_cmaes_never_reports_better_than_its_start():
     assert got["_worst"]["method"] == "nominal" and got["evaluations"] == 3 and got["failed"] == 1
     none = _summary([entry("nominal", None), {**entry("cmaes", None), "status": "error", "message": "x"}], "cmaes")
     assert none["worst_margin"] is None and not none["violation_found"] and none["first_failure"] == "x"
+
+
+# --- compare: when the only law asked for cannot run ---------------------------------------------
+
+
+def test_compare_of_orca_alone_without_pyrvo_is_refused(tmp_path, refused, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyrvo", None)  # as if it were not installed
+    out = tmp_path / "c"
+    argv = ["compare", "--laws", "orca", "--scenarios", "case1_r8", "--safety", "none", "--out", out, "--quiet"]
+    refused(argv, "orca", tmp_path, "pip install")
+    assert not out.exists()
+
+
+# --- plot: a figure path that cannot be written ------------------------------------------------
+
+
+@pytest.mark.parametrize("where", ["a folder", "below a file", "unwritable"])
+def test_plot_to_a_path_it_cannot_write_is_one_line(dataset, tmp_path, refused, where):
+    _, folder = _copy(dataset, tmp_path)
+    if where == "a folder":
+        target = tmp_path / "adir.png"
+        target.mkdir()
+    elif where == "below a file":
+        (tmp_path / "afile").write_text("x")
+        target = tmp_path / "afile" / "p.png"
+    else:
+        target = Path("/proc/p.png")
+    argv = ["plot", folder, "--x", "swarm.formation.ring.radius", "--z", "min_distance", "--out", target]
+    refused(argv, "--out", tmp_path)
+
+
+# --- tampered datasets: rows and records that are not the study's -------------------------------
+
+
+def _tamper(folder: Path, name: str, **changes) -> None:
+    """A fragment copied from one of ``folder``'s, its rows changed as ``changes`` (column -> value)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(next(folder.glob("part-*.parquet")))
+    for column, value in changes.items():
+        i = table.schema.get_field_index(column)
+        table = table.set_column(i, table.schema.field(i), pa.array([value] * len(table), table.schema.field(i).type))
+    pq.write_table(table, folder / f"part-{name}.parquet")
+
+
+PLOT = ["--x", "swarm.formation.ring.radius", "--z", "min_distance"]
+
+
+@pytest.mark.parametrize(
+    "changes, word",
+    [
+        ({"run": "00000000deadbeef", "swarm.formation.ring.radius": 99.0, "min_distance": -5.0}, "does not plan"),
+        ({}, "again"),  # the same rows twice
+        ({"swarm.formation.ring.radius": 99.0}, "other axis values"),
+    ],
+)
+def test_rows_that_are_not_the_studys_are_refused(dataset, tmp_path, refused, changes, word):
+    study, folder = _copy(dataset, tmp_path)
+    if "run" in changes or not changes:
+        _tamper(folder, "zz-copied", **changes)
+    else:  # an edited fragment, in place
+        victim = next(folder.glob("part-*.parquet"))
+        _tamper(folder, "tmp", **changes)
+        (folder / "part-tmp.parquet").replace(victim)
+    refused(["plot", folder, *PLOT], "DIR", tmp_path, word)
+    refused(["sweep", study, "--out", folder, "--workers", "0"], "--out", tmp_path, word, "delete it")
+
+
+@pytest.mark.parametrize(
+    "edit, word",
+    [
+        ({"runs": 10**30}, "runs"),
+        ({"runs": -1}, "runs"),
+        ({"runs": 9}, "plans 10"),
+        ({"axes": ["controller.k"]}, "axes"),
+        ({"fingerprint": "0" * 64}, "fingerprint"),
+    ],
+)
+def test_a_study_record_that_does_not_describe_its_study_is_refused(dataset, tmp_path, refused, edit, word):
+    _, folder = _copy(dataset, tmp_path)
+    record = folder / "_study.json"
+    record.write_text(json.dumps({**json.loads(record.read_text()), **edit}))
+    refused(["plot", folder, *PLOT], "DIR", tmp_path, word)
+
+
+def test_a_fragment_of_other_columns_is_named_and_no_force_advised(dataset, tmp_path, refused):
+    import pyarrow.parquet as pq
+
+    _, folder = _copy(dataset, tmp_path)
+    victim = sorted(folder.glob("part-*.parquet"))[-1]
+    pq.write_table(pq.read_table(victim).drop_columns(["min_distance"]), victim)
+    line = refused(["plot", folder, *PLOT], "DIR", tmp_path, victim.name, "delete")
+    assert "--force" not in line and "\\n" not in line

@@ -27,7 +27,7 @@ import numpy as np
 
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
-from swarmfield.extras import install_hint
+from swarmfield.extras import install_hint, require
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import check_destination, staged_directory
@@ -297,6 +297,8 @@ def compare(
                     raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
     for law in laws:
         law_values(law, True)  # validates the name before anything runs
+    if set(laws) == {"orca"} and not available():  # nothing would run: refused, not an empty table
+        require("pyrvo", "--laws orca")
     rows, cells, skipped = run_matrix(laws, scenarios, safety, log, progress)
 
     with staged_directory(out, own=OWN) as stage:

@@ -20,8 +20,19 @@ import pyarrow.parquet as pq
 
 from swarmfield.errors import ScenarioError, one_line
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.studies.plan import MAX_RUNS
 
-__all__ = ["schema", "write_fragment", "done_runs", "read_rows", "read_study_file", "FRAGMENT_GLOB", "STUDY_FILE"]
+__all__ = [
+    "schema",
+    "write_fragment",
+    "done_runs",
+    "verify_fragments",
+    "record_plan",
+    "read_rows",
+    "read_study_file",
+    "FRAGMENT_GLOB",
+    "STUDY_FILE",
+]
 
 FRAGMENT_GLOB = "part-*.parquet"
 STUDY_FILE = "_study.json"
@@ -114,7 +125,7 @@ def done_runs(folder: Path, label: str = "--out") -> set[str]:
     return done
 
 
-def read_rows(folder: Path, label: str = "DIR") -> pa.Table:
+def read_rows(folder: Path, label: str = "DIR", expected: pa.Schema | None = None) -> pa.Table:
     """The whole dataset as one table, sorted by run name (the order of a dataset's files is not
     its content: two runs of the same study compare equal as sorted tables).
 
@@ -129,14 +140,20 @@ def read_rows(folder: Path, label: str = "DIR") -> pa.Table:
             tables.append(pq.read_table(path))
         except _UNREADABLE as exc:
             raise _damaged(path, exc, label) from None
+        want = expected if expected is not None else tables[0].schema
+        if not tables[-1].schema.equals(want):  # named here: concat's own error names no file
+            other = "this study's" if expected is not None else f"{paths[0].name}'s"
+            raise ScenarioError(
+                label,
+                f"{path} has other columns than {other}, so the fragments are not one dataset; delete the "
+                "fragment that is not this study's and run the same sweep again: only its runs are run again",
+            )
     try:
         table = pa.concat_tables(tables)
         return table.sort_by("run")
     except _UNREADABLE as exc:
         raise ScenarioError(
-            label,
-            f"the fragments in {folder} are not one dataset ({one_line(str(exc), 160)}); "
-            "run the sweep again with --force to start over",
+            label, f"the fragments in {folder} are not one dataset ({one_line(str(exc), 160)})"
         ) from None
 
 
@@ -162,6 +179,12 @@ def read_study_file(folder: Path, label: str = "--out") -> dict | None:
             raise ValueError("axes is not a list of keys")
         if "runs" in info and (isinstance(info["runs"], bool) or not isinstance(info["runs"], int)):
             raise ValueError("runs is not an integer")
+        if "runs" in info and not 1 <= info["runs"] <= MAX_RUNS:
+            raise ValueError(f"runs is {info['runs']}, not a study's number of runs (1 to {MAX_RUNS:,})")
+        if "axes" in info and isinstance(info.get("study"), dict):
+            planned = list((info["study"].get("axes") or {}).keys())
+            if info["axes"] != planned:
+                raise ValueError(f"axes {info['axes']} are not the study's own ({planned})")
     except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise ScenarioError(
             label,
@@ -169,3 +192,71 @@ def read_study_file(folder: Path, label: str = "--out") -> dict | None:
             "again with --force to start over (its runs are then run again)",
         ) from None
     return info
+
+
+def record_plan(info: dict, folder: Path, label: str = "--out"):
+    """The plan of the study that ``info`` (a study record) records, rebuilt from its own study and
+    base scenario; a :class:`ScenarioError` naming ``label`` when the record does not describe
+    itself (its fingerprint, run count or axes edited). None when it cannot be rebuilt here (a
+    record of another swarmfield version): then only the simpler checks apply."""
+    import copy
+
+    from swarmfield import __version__
+    from swarmfield.scenario.load import load_scenario
+    from swarmfield.studies.plan import _expand
+    from swarmfield.studies.spec import Study
+
+    if info.get("version") != __version__ or "study" not in info or "base" not in info:
+        return None
+    try:
+        study = Study.model_validate(info["study"])
+        base = copy.deepcopy(info["base"])
+        plan = _expand(study, Path.cwd(), base, load_scenario(copy.deepcopy(base)))
+    except Exception:  # noqa: BLE001 - not rebuildable (a study file's relative path): the simpler checks
+        return None
+    from swarmfield.studies.sweep import fingerprint  # lazy: sweep imports this module
+
+    wrong = None
+    if info.get("fingerprint") != fingerprint(plan):
+        wrong = "its fingerprint is not its study's"
+    elif "runs" in info and info["runs"] != len(plan.points):
+        wrong = f"it says {info['runs']} runs, its study plans {len(plan.points)}"
+    if wrong is not None:
+        raise ScenarioError(
+            label,
+            f"{Path(folder) / STUDY_FILE} does not describe its own study ({wrong}); restore it, "
+            "or run the sweep again with --force to start over",
+        )
+    return plan
+
+
+def verify_fragments(folder: Path, plan, label: str = "--out") -> set[str]:
+    """:func:`done_runs`, checked against ``plan``: every row is a run the study plans, held once, with
+    the plan's axis values. A fragment that breaks this (copied from another study, duplicated,
+    edited) is a :class:`ScenarioError` naming ``label`` and the file: delete it and run the sweep
+    again (only its runs are run again)."""
+    points = {p.run: p for p in plan.points}
+    kinds = {k: value_kind([p.params[k] for p in plan.points]) for k in plan.axis_keys}
+    where: dict[str, Path] = {}
+    for path in fragments(folder):
+        try:
+            table = pq.read_table(path, columns=["run", "repeat", *plan.axis_keys])
+        except _UNREADABLE as exc:
+            raise _damaged(path, exc, label) from None
+        for row in table.to_pylist():
+            run, why = row["run"], None
+            point = points.get(run)
+            if point is None:
+                why = f"run {run!r}, which this study does not plan (a fragment of another study?)"
+            elif run in where:
+                why = f"run {run!r} again (also in {where[run].name})"
+            elif row["repeat"] != point.repeat or any(
+                row[k] != _cell(point.params[k], kinds[k]) for k in plan.axis_keys
+            ):
+                why = f"run {run!r} with other axis values than the study plans for it"
+            if why is not None:
+                raise ScenarioError(
+                    label, f"{path} holds {why}; delete it and run the same sweep again: only its runs are run again"
+                )
+            where[run] = path
+    return set(where)

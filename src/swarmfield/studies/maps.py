@@ -16,8 +16,10 @@ r_min over a radius axis with radii not run yet is flagged partial (:attr:`Study
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +29,7 @@ from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
-from swarmfield.studies.dataset import read_rows, read_study_file
+from swarmfield.studies.dataset import read_rows, read_study_file, record_plan, schema, value_kind, verify_fragments
 from swarmfield.studies.rmin import r_min_from_curve
 from swarmfield.view.html import study_report
 from swarmfield.view.study_figures import map_figure
@@ -152,8 +154,13 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
         raise ScenarioError("--y", "must be another axis than --x")
     if z not in scalar_types():
         raise ScenarioError("--z", f"unknown metric {z!r} (scalar metrics: {', '.join(scalar_types())})")
+    plan = record_plan(info, folder, "DIR")  # a record that does not describe its own study is refused
+    expected = None
+    if plan is not None:  # every row a run of this study, once, with its axis values
+        verify_fragments(folder, plan, "DIR")
+        expected = schema({k: value_kind([p.params[k] for p in plan.points]) for k in plan.axis_keys})
     try:
-        table = read_rows(folder)
+        table = read_rows(folder, "DIR", expected)
     except FileNotFoundError:
         raise ScenarioError("DIR", f"{folder} holds no rows yet") from None
     rows = table.to_pylist()
@@ -328,10 +335,24 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
     if path.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ScenarioError("--out", f"expected a .png, .svg or .pdf file, got {str(path)!r}")
     info = read_study_file(Path(folder), "DIR") or {}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save(draw_map(m, info.get("name", "")), path)
-    path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
+    targets = [path, path.with_suffix(".json"), path.with_suffix(".html")]
+    for target in targets:
+        if target.is_dir():
+            raise ScenarioError("--out", f"{str(target)!r} is a folder: name a figure file")
     name = info.get("name", Path(folder).name)
     page = study_report(f"swarmfield plot: {name}", f"# {name}: {m.z}", {"map": map_figure(m, name)})
-    path.with_suffix(".html").write_text(page, encoding="utf-8")
+    temps = [t.with_name(f".{t.stem}.tmp{t.suffix}") for t in targets]
+    try:  # all three written to temporary names first: a failure leaves none of them half-written
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save(draw_map(m, info.get("name", "")), temps[0])
+        temps[1].write_text(json.dumps(m.to_dict(), indent=1) + "\n")
+        temps[2].write_text(page, encoding="utf-8")
+        for temp, target in zip(temps, targets):
+            os.replace(temp, target)
+    except OSError as exc:
+        raise ScenarioError("--out", f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    finally:
+        for temp in temps:
+            with contextlib.suppress(OSError):
+                temp.unlink()
     return path, m

@@ -23,10 +23,10 @@ from swarmfield.results.output import check_destination
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
-    done_runs,
     read_study_file,
     schema,
     value_kind,
+    verify_fragments,
     write_fragment,
 )
 from swarmfield.studies.execute import make_tasks, run_task
@@ -111,7 +111,7 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
             "--out", f"{out} holds rows with other columns (metrics) than this swarmfield writes; use --force"
         )
     if kind == "sweep":
-        done_runs(out)  # a damaged fragment is found before anything runs or is written
+        verify_fragments(out, plan)  # a damaged or foreign fragment is found before anything runs or is written
 
 
 #: What sweep, tune and plot write in a study's folder (names and patterns); anything else is the user's.
@@ -258,7 +258,7 @@ def _sweep_locked(plan: StudyPlan, out: Path, executor, force: bool, progress) -
     for stale in out.glob(".part-*.tmp"):  # a fragment being written when the last run was killed
         stale.unlink()
     _write_study_file(out, plan, "sweep")
-    done = done_runs(out)
+    done = verify_fragments(out, plan)
     missing = [p for p in plan.points if p.run not in done]
     kinds = axis_kinds(plan)
     sch = schema(kinds)
