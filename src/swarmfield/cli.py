@@ -966,6 +966,8 @@ def tune(
         return
     base = report.baseline
     print(f"{report.complete} of {report.trials} trials complete, {report.feasible} feasible ({report.wall_s:.1f} s)")
+    if report.complete == 0 and report.first_failure:
+        print(f"no trial completed: {one_line(report.first_failure, 300)}")
     if "values" in base:
         print(
             f"the study's own scenario: {_fmt(base['values'])}, constraints {'hold' if base['feasible'] else 'violated'}"
@@ -1160,7 +1162,7 @@ def _interrupted(exc: KeyboardInterrupt) -> str:
     name = signal.Signals(getattr(exc, "signum", signal.SIGINT)).name
     t = getattr(exc, "t_reached", None)
     kept = getattr(exc, "kept", None)
-    line = f"interrupted by {name}" + ("" if t is None else f" at t = {t:.6g} s")
+    line = f"interrupted by {name}" + ("" if t is None else f" at simulated t = {t:.6g} s")
     resume = getattr(exc, "resume", None)
     if resume:  # a study: what is kept and the command that goes on
         return f"{line}; {resume}"

@@ -356,3 +356,54 @@ def test_a_fragment_of_other_columns_is_named_and_no_force_advised(dataset, tmp_
     pq.write_table(pq.read_table(victim).drop_columns(["min_distance"]), victim)
     line = refused(["plot", folder, *PLOT], "DIR", tmp_path, victim.name, "delete")
     assert "--force" not in line and "\\n" not in line
+
+
+# --- study files that are not what they seem -------------------------------------------------------
+
+
+def test_a_folder_or_a_device_as_the_study_file_is_named_so(tmp_path, refused):
+    (tmp_path / "z.yaml").symlink_to("/dev/zero")
+    refused(["sweep", tmp_path, "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "is a folder")
+    refused(["sweep", tmp_path / "z.yaml", "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "regular")
+
+
+def test_a_study_file_as_a_studys_scenario_is_named_so(tmp_path, refused):
+    (tmp_path / "inner.yaml").write_text(SMALL)
+    (tmp_path / "outer.yaml").write_text("scenario: inner.yaml\naxes: {controller.k: {values: [1, 2]}}\n")
+    refused(
+        ["sweep", tmp_path / "outer.yaml", "--out", tmp_path / "o", "--workers", "0"],
+        "scenario",
+        tmp_path,
+        "study file",
+    )
+
+
+def test_an_axis_no_value_of_which_is_valid_is_refused_up_front(tmp_path, refused):
+    (tmp_path / "s.yaml").write_text(
+        "scenario: case1\nset: {duration: 0.2}\naxes: {controller.k: {values: [abc, def]}}\n"
+    )
+    refused(
+        ["sweep", tmp_path / "s.yaml", "--out", tmp_path / "o", "--workers", "0"],
+        "axes.controller.k",
+        tmp_path,
+        "every run",
+    )
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_damaged_tune_record_advises_the_same_command(tuned, tmp_path, refused):
+    shutil.copy(tuned / "t.yaml", tmp_path / "t.yaml")
+    shutil.copytree(tuned / "t", tmp_path / "t")
+    (tmp_path / "t" / "_study.json").write_text("{")
+    line = refused(
+        ["tune", tmp_path / "t.yaml", "--out", tmp_path / "t", "--workers", "0"], "--out", tmp_path, "same command"
+    )
+    assert "sweep" not in line
+
+
+def test_a_tune_whose_every_trial_fails_says_why(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE.replace("min_distance, direction: maximize", "convergence_time"))
+    assert main(["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "t"), "--workers", "0", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "0 of 2 trials complete" in out and "no trial completed: convergence_time has no value" in out

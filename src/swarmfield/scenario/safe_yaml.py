@@ -125,8 +125,8 @@ def load_yaml(text: str, what: str = "scenario") -> Any:
     if n > MAX_VALUES:
         raise ScenarioError(
             what,
-            f"the document expands to more than {MAX_VALUES:,} values through its aliases "
-            "(refused: it would exhaust memory)",
+            f"the document holds more than {MAX_VALUES:,} values (scalars, lists and mappings, aliases "
+            "expanded; refused: it would exhaust memory)",
         )
     return data
 

@@ -188,8 +188,8 @@ def read_study_file(folder: Path, label: str = "--out") -> dict | None:
     except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise ScenarioError(
             label,
-            f"{path} is not a whole study record ({one_line(str(exc), 160)}); restore it, or run the sweep "
-            "again with --force to start over (its runs are then run again)",
+            f"{path} is not a whole study record ({one_line(str(exc), 160)}); restore it, or run the same "
+            "command again with --force to start over (its runs are then run again)",
         ) from None
     return info
 
@@ -225,7 +225,7 @@ def record_plan(info: dict, folder: Path, label: str = "--out"):
         raise ScenarioError(
             label,
             f"{Path(folder) / STUDY_FILE} does not describe its own study ({wrong}); restore it, "
-            "or run the sweep again with --force to start over",
+            "or run the same command again with --force to start over",
         )
     return plan
 

@@ -209,7 +209,12 @@ def plan_study(study: Study, folder: Path) -> StudyPlan:
     The same parameters twice (a value listed twice, an integer drawn twice) are one run: a run is
     its parameters, and its seed comes from them.
     """
-    base = read_scenario_data(scenario_source(study, folder))
+    source = scenario_source(study, folder)
+    base = read_scenario_data(source)
+    if isinstance(base, dict) and "scenario" in base and base.keys() & {"axes", "set", "tune", "falsify", "perturb"}:
+        raise ScenarioError(
+            "scenario", f"{source} is a study file, not a scenario: name a scenario file or a built-in scenario"
+        )
     base = apply_overrides(base, [], dict(study.set)) if study.set else base
     return _expand(study, folder, base, load_scenario(copy.deepcopy(base)))
 

@@ -317,6 +317,9 @@ def load_study(source: str | Path) -> tuple[Study, Path]:
     unequal axes, an objective or constraint on an unknown metric.
     """
     path = Path(source)
+    if path.exists() and not path.is_file():  # a folder, /dev/zero, a fifo: not a file to read whole
+        what = "a folder" if path.is_dir() else "not a regular file"
+        raise ScenarioError("study", f"{str(source)!r} is {what}: give a study file (.yaml)")
     if not path.is_file():
         if str(source) in builtin_studies():
             path = Path(str(resources.files("swarmfield.studies") / "builtin" / f"{source}.yaml"))

@@ -65,6 +65,29 @@ class SweepReport:
         return {**self.__dict__, "runs_per_s": rate}
 
 
+def check_axis_values(plan: StudyPlan) -> None:
+    """Refuse, before any run, an axis none of whose values makes a valid scenario (``controller.k:
+    [abc, def]``): every run would fail. One bad value among good ones is that value's runs' error rows.
+
+    Each distinct value is checked once, in the first planned run that holds it (a real combination)."""
+    for key in plan.axis_keys:
+        first: dict[str, object] = {}
+        for point in plan.points:
+            first.setdefault(json.dumps(point.params[key], sort_keys=True, default=str), point)
+        errors = []
+        for point in first.values():
+            try:
+                plan.scenario(point)
+            except ScenarioError as exc:
+                errors.append(exc)
+            else:
+                break
+        if errors and len(errors) == len(first):
+            raise ScenarioError(
+                f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
+            )
+
+
 def fingerprint(plan: StudyPlan) -> str:
     """What makes two invocations the same study: the study and its base scenario, as checked."""
     text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
@@ -229,6 +252,7 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
     """:func:`sweep` of a planned study (what the reproduction calls with its own studies)."""
     out = Path(out)
     progress = progress or NullProgress()
+    check_axis_values(plan)
     prepare_folder(out, plan, force)
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write

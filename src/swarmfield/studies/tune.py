@@ -56,6 +56,7 @@ class TuneReport:
     pareto: list[dict]
     baseline: dict
     wall_s: float
+    first_failure: str | None = None  # why the first failed trial failed (said when none completed)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -513,6 +514,7 @@ def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, w
         pareto=pareto,
         baseline=baseline,
         wall_s=wall_s,
+        first_failure=next((t.user_attrs["failed"] for t in trials if "failed" in t.user_attrs), None),
     )
 
 
