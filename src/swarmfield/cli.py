@@ -20,8 +20,8 @@ import numpy as np
 import typer
 
 from swarmfield.errors import ScenarioError, SwarmfieldError, SwarmfieldWarning, one_line
-from swarmfield.extras import missing_extra
-from swarmfield.runtime import clear_stop, request_stop
+from swarmfield.extras import missing_extra, require
+from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 
 def _version(value: bool) -> None:
@@ -283,6 +283,9 @@ def reproduce(
         "reproduction"
     ),
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and fewer runs (for tests).")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace --out whole even where it holds files this command did not write.")
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
@@ -292,7 +295,7 @@ def reproduce(
     path = _under_bars(
         "reproduce",
         quiet,
-        lambda bars: run_reproduction(out, quick=quick, log=lambda msg: con.print(msg), progress=bars),
+        lambda bars: run_reproduction(out, quick=quick, log=lambda msg: con.print(msg), progress=bars, force=force),
     )
     con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
@@ -320,6 +323,9 @@ def compare(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv, report.html and figures.")
     ] = Path("comparison"),
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace --out whole even where it holds files this command did not write.")
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Compare control laws, with and without the safety filter, on a matrix of scenarios."""
@@ -338,6 +344,7 @@ def compare(
             out,
             log=lambda msg: con.print(msg, highlight=False),
             progress=bars,
+            force=force,
         ),
     )
     con.print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'}, {out / 'report.html'} and {out / 'figures'}")
@@ -390,6 +397,9 @@ def degrade(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for degrade.md, degrade.csv, report.html and figures.")
     ] = Path("degrade"),
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace --out whole even where it holds files this command did not write.")
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Run one scenario across sensing noise, latency and loss; tabulate and plot what survives."""
@@ -420,6 +430,7 @@ def degrade(
             declare=declare,
             beyond=beyond,
             progress=bars,
+            force=force,
         ),
     )
     con.print(f"wrote {out / 'degrade.md'}, {out / 'degrade.csv'}, {out / 'report.html'} and {out / 'figures'}")
@@ -637,7 +648,8 @@ def fly(
         typer.Option("--failsafe", help="On a lost link: hold, brake or land; AGENT=MODE for one agent."),
     ] = None,
     link_timeout: Annotated[
-        float, typer.Option("--link-timeout", help="Seconds of silence before a link is lost.")
+        float,
+        typer.Option("--link-timeout", help="Seconds without telemetry before a link is lost (simulated in lockstep)."),
     ] = 1.0,
     connect_timeout: Annotated[
         float, typer.Option("--connect-timeout", help="Seconds to wait for each vehicle's first heartbeat.")
@@ -646,14 +658,25 @@ def fly(
         bool,
         typer.Option("--lockstep", help="Tick on the vehicles' telemetry stamps (swarmfield sim-vehicle --lockstep)."),
     ] = False,
+    peer_timeout: Annotated[
+        float,
+        typer.Option("--peer-timeout", help="Lockstep: wall-clock seconds a tick waits for a vehicle before going on."),
+    ] = 10.0,
     log: Annotated[Path, typer.Option("--log", help="Parquet log of every message sent and received.")] = Path(
         "fly-log.parquet"
     ),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing --log file.")] = False,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Print what would be sent; connect to nothing.")] = False,
     set_: SetOption = None,
     json_: JsonOption = False,
-) -> None:
-    """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent."""
+) -> int:
+    """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent.
+
+    Exit codes: 0 flown to the end; 2 bad input (nothing sent); 3 flown to the end with vehicles
+    lost or at fault (named in one line); 1 an error in the loop (every vehicle sent its failsafe
+    first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
+    """
+    require("pymavlink", "fly")  # before anything runs: the mavlink extra
     from swarmfield.mavlink.bridge import FAILSAFES, Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.results.output import json_dumps  # lazy
@@ -675,39 +698,72 @@ def fly(
             default = item
         else:
             raise ScenarioError("--failsafe", f"expected one of {', '.join(FAILSAFES)} or AGENT=MODE, got {item!r}")
-    if not link_timeout > 0:
-        raise ScenarioError("--link-timeout", f"must be > 0 s, got {link_timeout}")
-    if not connect_timeout > 0:
-        raise ScenarioError("--connect-timeout", f"must be > 0 s, got {connect_timeout}")
+    for name, value in (("--link-timeout", link_timeout), ("--connect-timeout", connect_timeout),
+                        ("--peer-timeout", peer_timeout)):  # fmt: skip
+        if not (value > 0 and np.isfinite(value)):
+            raise ScenarioError(name, f"must be > 0 s, got {value}")
     where = _origin(origin)
     if dry_run:
         for line in plan(scn, list(link or []), ids, autopilot, where):
             print(line)
-        return
+        return 0
     if log.exists() and log.is_dir():
         raise ScenarioError("--log", f"{log} is a folder")
+    if log.exists() and not force:
+        raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
+    if not log.parent.is_dir():
+        raise ScenarioError("--log", f"{log.parent} is not a folder")
     bridge = Bridge(
-        scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout
-    )
+        scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
+        peer_timeout,
+    )  # fmt: skip
+    failure = None
     try:
         bridge.connect()
         bridge.arm()
         report = bridge.fly()
+    except (SwarmfieldError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # noqa: BLE001 - the loop's own error: the vehicles got their failsafe (Bridge.fly)
+        failure = exc
     finally:
         bridge.close()
         if bridge.started:  # commands went out: the log is kept, an interrupted flight's too
-            bridge.log.write(log)
+            outcome = "complete" if bridge.complete else ("error" if failure is not None else "interrupted")
+            bridge.log.write(log, bridge.complete, outcome)
+    if failure is not None:
+        what = one_line(f"{type(failure).__name__}: {failure}", 300)
+        kept = (
+            f"every vehicle was sent its failsafe; the log so far is in {log} (incomplete)"
+            if bridge.started
+            else "nothing was sent to the vehicles"
+        )
+        print(f"swarmfield: error: fly: {what}; {kept}", file=sys.stderr)
+        return 1
     report["log"] = str(log)
+    if not report["complete"]:  # stopped by a signal: the vehicles were braked, the log kept
+        interrupt = KeyboardInterrupt()
+        interrupt.signum = stop_requested() or signal.SIGINT
+        interrupt.t_reached = bridge.t
+        interrupt.resume = f"every vehicle was braked; the log so far is in {log} (swarmfield.complete: false)"
+        raise interrupt
     if json_:
         print(json_dumps(report))
-        return
-    con = _console()
-    t_c = report["convergence_time"]
-    con.print(f"flew {scn.name}: {report['ticks']} ticks of {report['control_period']:g} s; "
-              f"t_c = {'not converged' if t_c is None else f'{t_c:.3f} s'}, least distance {report['min_distance']:.3f} m")  # fmt: skip
-    for e in report["events"]:
-        con.print(f"agent {e['agent']}: {e['event']} at t = {e['t']:.3f} s ({e.get('failsafe') or e.get('why')})")
-    con.print(f"{report['messages_sent']} messages sent, {report['messages_received']} received; log: {log}")
+    else:
+        con = _console()
+        t_c = report["convergence_time"]
+        d = report["min_distance"]
+        con.print(f"flew {scn.name}: {report['ticks']} ticks of {report['control_period']:g} s; "
+                  f"t_c = {'not converged' if t_c is None else f'{t_c:.3f} s'}, least distance "
+                  f"{'n/a' if d is None else f'{d:.3f} m'}")  # fmt: skip
+        for e in report["events"]:
+            con.print(f"agent {e['agent']}: {e['event']} at t = {e['t']:.3f} s ({e.get('why') or e.get('failsafe')})")
+        con.print(f"{report['messages_sent']} messages sent, {report['messages_received']} received; log: {log}")
+    out = bridge.left_out_line()
+    if out:
+        print(f"swarmfield: flight ended with {out}", file=sys.stderr)
+        return 3
+    return 0
 
 
 @_command("sim-vehicle")
@@ -726,7 +782,10 @@ def sim_vehicle(
         list[int] | None, typer.Option("--refuse-arm", help="An agent whose vehicle denies arming.")
     ] = None,
     setpoint_timeout: Annotated[
-        float, typer.Option("--setpoint-timeout", help="Seconds without a setpoint before a vehicle brakes.")
+        float,
+        typer.Option(
+            "--setpoint-timeout", help="Offboard-loss timeout, s (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT)."
+        ),
     ] = 0.5,
     final: Annotated[
         Path | None, typer.Option("--final", help="Write the final states and events here (JSON).")
@@ -737,10 +796,15 @@ def sim_vehicle(
             "--telemetry", help="local_position_ned, or odometry (velocity on body axes, FRD, with the attitude)."
         ),
     ] = "local_position_ned",
+    home: Annotated[
+        str | None,
+        typer.Option("--home", help="LAT,LON,ALT (deg, deg, m AMSL) of the local frame's origin (PX4 SITL's)."),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
-    from swarmfield.mavlink.simvehicle import SimFleet  # lazy
+    require("pymavlink", "sim-vehicle")  # before anything runs: the mavlink extra
+    from swarmfield.mavlink.simvehicle import DEFAULT_HOME, SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])
@@ -748,17 +812,32 @@ def sim_vehicle(
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
     if not (speed > 0 and np.isfinite(speed)):
         raise ScenarioError("--speed", f"must be > 0, got {speed}")
-    if not setpoint_timeout > 0:
-        raise ScenarioError("--setpoint-timeout", f"must be > 0 s, got {setpoint_timeout}")
+    if not 0 < setpoint_timeout <= 60:
+        raise ScenarioError("--setpoint-timeout", f"must be in (0, 60] s, got {setpoint_timeout}")
     silent = _agent_items(silence, "--silence", "@", float)
+    home_at = DEFAULT_HOME
+    if home is not None:
+        try:
+            home_at = tuple(float(h) for h in home.split(","))
+        except ValueError:
+            raise ScenarioError("--home", f"expected LAT,LON,ALT (three numbers), got {home!r}") from None
+        if len(home_at) != 3:
+            raise ScenarioError("--home", f"expected LAT,LON,ALT (three numbers), got {home!r}")
     fleet = SimFleet(
-        scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout, telemetry=telemetry
-    )
+        scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout, telemetry=telemetry,
+        home=home_at,
+    )  # fmt: skip
     try:
         report = fleet.run(out=final)
     finally:
         fleet.close()
-    print(f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}")
+    ignored = sum(sum(d.values()) for d in report["setpoints_ignored"])
+    print(
+        f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}; "
+        f"setpoints ignored or not fully flown: {ignored}; commands denied: {sum(report['commands_denied'])}; "
+        f"messages dropped: {sum(report['messages_dropped'])}; garbage datagrams: {sum(report['garbage_datagrams'])}; "
+        f"clock slips: {report['clock_slips']}"
+    )
 
 
 @_command()
@@ -1014,8 +1093,19 @@ def falsify(
             continue
         found = "a violation found" if got["violation_found"] else "no violation found"
         failed = f", {got['failed']} failed" if got.get("failed") else ""
-        start = " (the study's own point)" if got.get("worst_is_start") else ""
-        print(f"{name}: worst margin {_fmt(got['worst_margin'])}{start} in {got['evaluations']} runs{failed}; {found}")
+        own = " (the study's own point)" if got.get("worst_is_start") else ""
+        print(f"{name}: worst margin {_fmt(got['worst_margin'])}{own} in {got['evaluations']} runs{failed}; {found}")
+        if got.get("violations"):  # the search's own violating runs (a violating start is said above)
+            inside, outside = got["violations_inside_assumptions"], got["violations_outside_assumptions"]
+            print(
+                f"  {got['violations']} violating runs: {inside} from a start inside the safety filter's stated "
+                f"assumptions (a real break), {outside} from outside them"
+            )
+        start = got.get("worst_start")
+        if start is not None:
+            where = "inside" if start["inside_assumptions"] else "outside"
+            why = "; ".join(start["outside_because"])
+            print(f"  its start: {where} the safety filter's stated assumptions" + (f" ({why})" if why else ""))
     if report.counterexample:
         print(f"counterexample: {report.counterexample} (swarmfield run on it reproduces the margin)")
 

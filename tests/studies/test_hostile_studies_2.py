@@ -407,3 +407,11 @@ def test_a_tune_whose_every_trial_fails_says_why(tmp_path, capsys):
     assert main(["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "t"), "--workers", "0", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "0 of 2 trials complete" in out and "no trial completed: convergence_time has no value" in out
+
+
+def test_sweep_force_keeps_the_users_file_inside_plots(dataset, tmp_path, refused):
+    study, out = _copy(dataset, tmp_path)
+    (out / "_plots").mkdir()
+    (out / "_plots" / "min_distance.png").write_bytes(b"x")
+    (out / "_plots" / "my-notes.txt").write_text("mine")
+    refused(["sweep", study, "--out", out, "--workers", "0", "--force"], "--out", tmp_path, "_plots/my-notes.txt")

@@ -20,21 +20,23 @@ import contextlib
 import copy
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.results.output import file_stem
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.dataset import read_rows, read_study_file, record_plan, schema, value_kind, verify_fragments
 from swarmfield.studies.rmin import r_min_from_curve
+from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.study_figures import map_figure
 
-__all__ = ["StudyMap", "study_map", "draw_map", "DISTANCE_LINES"]
+__all__ = ["StudyMap", "study_map", "draw_map", "map_page", "DISTANCE_LINES"]
 
 #: Metrics drawn with the security line: metric -> what the line is at (a key of the swarm or 0).
 DISTANCE_LINES = {
@@ -246,6 +248,11 @@ def draw_map(m: StudyMap, title: str = ""):
     """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
     import matplotlib.pyplot as plt
 
+    from swarmfield.results.plots import plain_text
+
+    # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
+    title = plain_text(title)
+    m = replace(m, x=plain_text(m.x), y=None if m.y is None else plain_text(m.y), z=plain_text(m.z))
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     several = bool((m.counts > 1).any())
     if m.y is None:
@@ -322,7 +329,7 @@ def _edges(centres: np.ndarray) -> np.ndarray:
 
 def default_figure_path(folder: Path, m: StudyMap) -> Path:
     name = f"{m.z}_over_{m.x}" + ("" if m.y is None else f"_and_{m.y}")
-    return Path(folder) / "_plots" / (name.replace("/", "_") + ".png")
+    return Path(folder) / "_plots" / (file_stem(name, "map", limit=200) + ".png")
 
 
 def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | None = None) -> tuple[Path, StudyMap]:
@@ -340,7 +347,7 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
         if target.is_dir():
             raise ScenarioError("--out", f"{str(target)!r} is a folder: name a figure file")
     name = info.get("name", Path(folder).name)
-    page = study_report(f"swarmfield plot: {name}", f"# {name}: {m.z}", {"map": map_figure(m, name)})
+    page = map_page(m, name)
     temps = [t.with_name(f".{t.stem}.tmp{t.suffix}") for t in targets]
     try:  # all three written to temporary names first: a failure leaves none of them half-written
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -356,3 +363,8 @@ def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | No
             with contextlib.suppress(OSError):
                 temp.unlink()
     return path, m
+
+
+def map_page(m: StudyMap, name: str) -> str:
+    """The HTML page beside a map's figure: its heading and the interactive figure."""
+    return study_report(f"swarmfield plot: {name}", f"# {md_text(name)}: {md_text(m.z)}", {"map": map_figure(m, name)})

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
-from swarmfield.results.output import check_destination
+from swarmfield.results.output import check_destination, foreign_files
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
@@ -155,23 +155,22 @@ STUDY_NAMES = (
     "history.png",
     "pareto.png",
 )
-#: Folders a study writes (plot's figures); only these and only as folders.
-STUDY_FOLDERS = ("_plots",)
+#: What plot writes by default: figures, their JSON and page, in ``_plots/``.
+STUDY_PLOTS = ("_plots", *(f"_plots/{p}" for p in ("*.png", "*.svg", "*.pdf", "*.json", "*.html", ".*.tmp.*")))
 
 
 def _study_written(entry: Path) -> bool:
     if entry.is_symlink():
         return False
     if entry.is_dir():
-        return entry.name in STUDY_FOLDERS
+        return entry.name in STUDY_PLOTS
     return any(fnmatch.fnmatchcase(entry.name, pattern) for pattern in STUDY_NAMES)
 
 
 def foreign_entries(out: Path) -> list[str]:
-    """The names in ``out`` that no study writes (sorted): ``--force`` must not remove them."""
-    return sorted(
-        e.name + ("/" if e.is_dir() and not e.is_symlink() else "") for e in out.iterdir() if not _study_written(e)
-    )
+    """The paths in ``out`` that no study writes (:func:`~swarmfield.results.output.foreign_files`):
+    ``--force`` must not remove them."""
+    return foreign_files(out, (*STUDY_NAMES, *STUDY_PLOTS))
 
 
 def clear_study_files(out: Path) -> None:
