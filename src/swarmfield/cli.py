@@ -300,11 +300,15 @@ def reproduce(
     con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
 
-def _names(values: list[str] | None) -> list[str] | None:
-    """Repeated and comma-separated option values as one list."""
+def _names(values: list[str] | None, option: str | None = None) -> list[str] | None:
+    """Repeated and comma-separated option values as one list (None: not given). Given but holding no
+    name (``--laws ''``) is refused when ``option`` is named, rather than read as the default."""
     if not values:
         return None
-    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+    names = [v.strip() for item in values for v in item.split(",") if v.strip()]
+    if not names and option is not None:
+        raise ScenarioError(option, "needs at least one name (got an empty list)")
+    return names
 
 
 @_command()
@@ -333,14 +337,14 @@ def compare(
     from swarmfield.studies.compare import compare as run_compare  # lazy
 
     con = _console()
-    chosen = _names(scenarios) or DEFAULT_SCENARIOS
+    chosen = _names(scenarios, "--scenarios") or DEFAULT_SCENARIOS
     _under_bars(
         "compare",
         quiet,
         lambda bars: run_compare(
-            _names(laws) or DEFAULT_LAWS,
+            _names(laws, "--laws") or DEFAULT_LAWS,
             tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
-            _names(safety) or SAFETY,
+            _names(safety, "--safety") or SAFETY,
             out,
             log=lambda msg: con.print(msg, highlight=False),
             progress=bars,
@@ -419,7 +423,7 @@ def degrade(
         quiet,
         lambda bars: run_degrade(
             scenario,
-            _names(laws) or ("thesis",),
+            _names(laws, "--laws") or ("thesis",),
             levels,
             set_ or [],
             timeout,

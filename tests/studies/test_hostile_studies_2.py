@@ -415,3 +415,106 @@ def test_sweep_force_keeps_the_users_file_inside_plots(dataset, tmp_path, refuse
     (out / "_plots" / "min_distance.png").write_bytes(b"x")
     (out / "_plots" / "my-notes.txt").write_text("mine")
     refused(["sweep", study, "--out", out, "--workers", "0", "--force"], "--out", tmp_path, "_plots/my-notes.txt")
+
+
+# --- interrupted compare, degrade and reproduce keep what they finished -------------------------
+
+
+def _stop_on_call(n: int, real):
+    """``real``, but the ``n``-th call is a Ctrl-C (as a SIGINT in the middle of that cell)."""
+    calls = []
+
+    def wrapped(*a, **k):
+        calls.append(1)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    return wrapped
+
+
+def _interrupted_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    assert "run the same command again" in err[0] and " t = " not in err[0], err[0]
+    return err[0]
+
+
+def test_an_interrupted_compare_keeps_its_finished_cells(tmp_path, capsys, monkeypatch):
+    from swarmfield.studies import compare as mod
+
+    monkeypatch.setattr(mod, "_run_cell", _stop_on_call(2, mod._run_cell))
+    out = tmp_path / "c"
+    argv = ["compare", "--laws", "thesis:sinusoidal", "--scenarios", "case1_r8", "--safety", "none,cbf", "--out", out]
+    assert main([str(a) for a in [*argv, "--quiet"]]) == 130
+    assert "1 finished cells of 2" in _interrupted_line(capsys)
+    md = (out / "comparison.md").read_text()
+    assert "Partial: interrupted after 1 of 2 cells" in md and (out / "comparison.csv").read_text().count("\n") == 2
+    monkeypatch.undo()  # the same command again replaces the partial folder
+    assert main([str(a) for a in [*argv, "--quiet"]]) == 0
+    assert "Partial" not in (out / "comparison.md").read_text()
+
+
+def test_a_compare_interrupted_before_any_cell_writes_nothing(tmp_path, capsys, monkeypatch):
+    from swarmfield.studies import compare as mod
+
+    monkeypatch.setattr(mod, "_run_cell", _stop_on_call(1, mod._run_cell))
+    out = tmp_path / "c"
+    argv = ["compare", "--laws", "thesis:sinusoidal", "--scenarios", "case1_r8", "--safety", "none", "--out", out]
+    assert main([str(a) for a in [*argv, "--quiet"]]) == 130
+    assert "nothing was written" in _interrupted_line(capsys) and not out.exists()
+
+
+def test_an_interrupted_degrade_keeps_its_finished_runs(tmp_path, capsys, monkeypatch):
+    from swarmfield.studies import degrade as mod
+
+    monkeypatch.setattr(mod, "simulate", _stop_on_call(3, mod.simulate))
+    out = tmp_path / "d"
+    argv = [
+        "degrade",
+        "case1",
+        "--set",
+        "duration=0.3",
+        "--position-noise",
+        "0.1,0.2",
+        "--latency",
+        "",
+        "--loss",
+        "",
+        "--velocity-noise",
+        "",
+        "--out",
+        out,
+        "--quiet",
+    ]
+    assert main([str(a) for a in argv]) == 130
+    assert "2 finished runs of 3" in _interrupted_line(capsys)
+    assert "Partial: interrupted after 2 of 3 runs" in (out / "degrade.md").read_text()
+    assert (out / "degrade.csv").read_text().count("\n") == 3
+
+
+def test_degrade_refuses_a_bad_level_before_any_run(tmp_path, refused, monkeypatch):
+    from swarmfield.studies import degrade as mod
+
+    def never(*a, **k):
+        raise AssertionError("a run started before every level was checked")
+
+    monkeypatch.setattr(mod, "simulate", never)
+    argv = ["degrade", "case1", "--set", "duration=0.3", "--latency", "1,1e12", "--out", tmp_path / "d", "--quiet"]
+    refused(argv, "sensing.latency", tmp_path)
+    refused(["degrade", "case1", "--laws", "", "--out", tmp_path / "d"], "--laws", tmp_path, "at least one")
+
+
+def test_an_interrupted_reproduce_keeps_its_finished_sections(tmp_path, capsys, monkeypatch):
+    from swarmfield.studies import reproduce as mod
+
+    def stop(*a, **k):  # Ctrl-C at the r_min grids, after Case I's three runs
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mod, "rmin", stop)
+    out = tmp_path / "r"
+    assert main(["reproduce", "--quick", "--out", str(out), "--quiet"]) == 130
+    assert "Case I: r_min grids" in _interrupted_line(capsys)
+    report = (out / "report.md").read_text()
+    assert "Partial: interrupted during Case I: r_min grids" in report
+    assert not (out / ".partial").exists()

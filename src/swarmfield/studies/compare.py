@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from swarmfield.engine.run import simulate
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.extras import install_hint, require
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
@@ -123,10 +123,13 @@ def _run_cell(scenario: str, law: str, safety: str):
     return row, result
 
 
-def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None, progress=SILENT):
-    """Run every (scenario, law, safety) cell. Returns rows, trajectories for figures, skipped notes."""
+def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None, progress=SILENT, into=None):
+    """Run every (scenario, law, safety) cell. Returns rows, trajectories for figures, skipped notes.
 
-    rows, trajectories, skipped = [], {}, []
+    ``into``: the three containers to fill (so that a caller keeps the cells finished before an
+    interruption)."""
+
+    rows, trajectories, skipped = into if into is not None else ([], {}, [])
     progress.section("every law, filter and scenario", len(scenarios) * len(laws) * len(safety))
     for scenario in scenarios:
         for law in laws:
@@ -303,10 +306,36 @@ def compare(
         law_values(law, True)  # validates the name before anything runs
     if set(laws) == {"orca"} and not available():  # nothing would run: refused, not an empty table
         require("pyrvo", "--laws orca")
-    rows, cells, skipped = run_matrix(laws, scenarios, safety, log, progress)
+    rows, cells, skipped = [], {}, []
+    try:
+        run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped))
+    except KeyboardInterrupt as exc:  # the finished cells are kept, marked partial
+        total = len(scenarios) * len(laws) * len(safety)
+        stop = Interrupted(getattr(exc, "signum", 2), kept=str(out) if rows else None)
+        if rows:
+            note = (
+                f"**Partial: interrupted after {len(rows)} of {total} cells.** The rows below are whole runs; "
+                "run the same command again for the whole matrix (it replaces this folder)."
+            )
+            _write(out, force, rows, cells, skipped, scenarios, laws, safety, note)
+            stop.resume = (
+                f"the {len(rows)} finished cells of {total} are kept in {out} (comparison.md says partial); "
+                "run the same command again for the whole matrix"
+            )
+        else:
+            stop.resume = "no cell had finished, nothing was written; run the same command again"
+        raise stop from None
+    _write(out, force, rows, cells, skipped, scenarios, laws, safety)
+    return rows
 
+
+def _write(out, force, rows, cells, skipped, scenarios, laws, safety, note: str | None = None) -> None:
+    """Every file of a comparison (``note``: a partial one's first paragraph), all at once."""
     with staged_directory(out, force, own=OWN) as stage:
         markdown = _markdown(rows, skipped)
+        if note is not None:
+            head, _, rest = markdown.partition("\n")
+            markdown = f"{head}\n\n{note}\n{rest}"
         (stage / "comparison.md").write_text(markdown, encoding="utf-8")
         page = study_report("swarmfield compare", markdown, {"runs": compare_figure(rows)})
         (stage / "report.html").write_text(page, encoding="utf-8")
@@ -315,4 +344,3 @@ def compare(
         for scenario in scenarios:
             if any(k[0] == scenario for k in cells):
                 save(_figure(scenario, cells, laws, safety), stage / "figures" / f"{scenario}.png")
-    return rows

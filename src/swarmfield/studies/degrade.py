@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from swarmfield.engine.run import simulate
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import check_destination, staged_directory
 from swarmfield.results.plots import save
@@ -139,8 +139,7 @@ def degrade(
         for f, vals in levels.items():
             for v in vals:
                 runs.append((law, f, v, {f: v}))
-    rows = []
-    progress.section(str(scenario), len(runs))
+    planned = []  # every run's scenario, checked before the first runs (a bad level is refused up front)
     for law, factor, level, sensing in runs:
         spec = _drawn(sensing, beyond)
         declared = _declared(factor, level, period) if declare else {}
@@ -153,30 +152,62 @@ def degrade(
         if noise != "gaussian":
             spec["noise"] = noise
         values = {**law_sets[law], "sensing": spec}
-        scn = load_scenario(scenario, list(base_overrides), values)
-        t0 = time.perf_counter()
-        s = summary(simulate(scn))
-        wall = time.perf_counter() - t0
-        row = Row.of_run(
-            {"law": law, "factor": factor, "level": float(level)},
-            s,
-            wall_s=wall,
-            overrides=" ".join(
-                [
-                    *(f"--set {o!r}" if " " in o else f"--set {o}" for o in base_overrides),
-                    *(as_set_option(p, v) for p, v in values.items()),
-                ]
-            ),
-        )
-        rows.append(row)
-        log(
-            f"{law:18s} {factor:15s} {level:<6g} d_min={_num(row.min_distance)} pairs={row.violating_pairs} "
-            f"t_c={_num(row.convergence_time)} ({wall:.1f} s)"
-        )
-        progress.advance(1)
+        planned.append((law, factor, level, values, load_scenario(scenario, list(base_overrides), values)))
+    rows = []
+    progress.section(str(scenario), len(runs))
+    try:
+        for law, factor, level, values, scn in planned:
+            rows.append(_run_one(law, factor, level, values, scn, base_overrides, log))
+            progress.advance(1)
+    except KeyboardInterrupt as exc:  # the finished runs are kept, marked partial
+        stop = Interrupted(getattr(exc, "signum", 2), kept=str(out) if rows else None)
+        if rows:
+            note = (
+                f"**Partial: interrupted after {len(rows)} of {len(runs)} runs.** The rows below are whole runs; "
+                "run the same command again for all of them (it replaces this folder)."
+            )
+            _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
+            stop.resume = (
+                f"the {len(rows)} finished runs of {len(runs)} are kept in {out} (degrade.md says partial); "
+                "run the same command again for all of them"
+            )
+        else:
+            stop.resume = "no run had finished, nothing was written; run the same command again"
+        raise stop from None
+    _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base)
+    return rows
 
+
+def _run_one(law, factor, level, values, scn, base_overrides, log) -> Row:
+    """One run of the sweep, as its row."""
+    t0 = time.perf_counter()
+    s = summary(simulate(scn))
+    wall = time.perf_counter() - t0
+    row = Row.of_run(
+        {"law": law, "factor": factor, "level": float(level)},
+        s,
+        wall_s=wall,
+        overrides=" ".join(
+            [
+                *(f"--set {o!r}" if " " in o else f"--set {o}" for o in base_overrides),
+                *(as_set_option(p, v) for p, v in values.items()),
+            ]
+        ),
+    )
+    log(
+        f"{law:18s} {factor:15s} {level:<6g} d_min={_num(row.min_distance)} pairs={row.violating_pairs} "
+        f"t_c={_num(row.convergence_time)} ({wall:.1f} s)"
+    )
+    return row
+
+
+def _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note=None) -> None:
+    """Every file of a degradation sweep (``note``: a partial one's first paragraph), all at once."""
     with staged_directory(out, force, own=OWN) as stage:
         markdown = _markdown(scenario, rows, period, predict, noise, declare, beyond)
+        if note is not None:
+            head, _, rest = markdown.partition("\n")
+            markdown = f"{head}\n\n{note}\n{rest}"
         (stage / "degrade.md").write_text(markdown, encoding="utf-8")
         factors = [f for f in FACTORS if levels.get(f)]
         (stage / "report.html").write_text(report_page(scenario, markdown, rows, factors), encoding="utf-8")
@@ -184,7 +215,6 @@ def degrade(
         (stage / "figures").mkdir()
         for metric in ("min_distance", "violating_pairs", "convergence_time"):
             save(_figure(rows, levels, metric, base.swarm.security_distance), stage / "figures" / f"{metric}.png")
-    return rows
 
 
 def report_page(scenario: str, markdown: str, rows: list, factors: list) -> str:

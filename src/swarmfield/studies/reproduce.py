@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.engine.run import simulate
+from swarmfield.errors import Interrupted
 from swarmfield.metrics.distances import (
     min_distance,
     min_obstacle_distance,
@@ -40,6 +41,7 @@ from swarmfield.studies.chapter2 import (
 from swarmfield.studies.n_study import n_study, n_study_figure, n_study_section
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
 from swarmfield.view import study_figures
+from swarmfield.view.escape import md_text
 from swarmfield.view.html import run_figure, study_report
 from swarmfield.view.progress import SILENT
 
@@ -85,95 +87,127 @@ def reproduce(
     with staged_directory(out, force, own=OWN) as stage:
         md: list[str] = []
         figs: dict[str, object] = {}
-        _header(md, plan, quick)
+        done = {"kept": 0, "section": None}  # the report's lines of the sections finished, the one running
 
-        run = _counted(progress)
-        pots, grid = len(POTENTIAL_NAMES), len(parse_radii(plan.rmin_radii))
-        _stage(log, progress, "Case I: three potentials", pots)
-        case1 = {pot: run(case1_scenario(pot)) for pot in POTENTIAL_NAMES}
-        _stage(log, progress, "Case I: r_min grids", pots * grid)
-        curves = {pot: rmin(case1_scenario(pot), parse_radii(plan.rmin_radii), progress) for pot in POTENTIAL_NAMES}
-        _section_case1(md, case1, curves, plan)
-        figs["fig2_01_potentials"] = plots.potential_shapes()
-        sin = case1["sinusoidal"]
-        figs["fig2_02_initial"] = plots.initial_configuration(sin, "Case I: start (Fig. 2.2)")
-        figs["fig2_03_trajectories"] = plots.trajectories(sin, "Case I, sinusoidal: trajectories (Fig. 2.3)")
-        figs["fig2_04_distances"] = plots.relative_distances(
-            sin, "Case I, sinusoidal: relative distances (Fig. 2.4)", every_pair=True
-        )
-        figs["fig2_05_velocities"] = plots.velocity_components(sin, "Case I, sinusoidal: velocities (Fig. 2.5)")
-        figs["fig2_06_control"] = plots.control_effort(sin, "Case I, sinusoidal: control u_i/m_i (Fig. 2.6)")
-        figs["fig2_07_potential"] = plots.lyapunov(sin, "Case I, sinusoidal: V_i(t) (Fig. 2.7)")
-        figs["rmin_case1"] = plots.rmin_curve(
-            curves, title="Case I: least distance against start radius", thesis=THESIS_TABLE_2_1
-        )
-        for pot in ("gradient", "gaussian"):
-            figs[f"case1_{pot}_distances"] = plots.relative_distances(case1[pot], f"Case I, {pot}: relative distances")
+        def section(label: str, runs: int) -> None:
+            done["kept"], done["section"] = len(md), label
+            _stage(log, progress, label, runs)
 
-        _stage(log, progress, "Case I: step-size convergence", pots * (len(plan.dts) + len(plan.euler_dts) + grid))
-        euler_shift = _section_convergence(md, plan, curves, case1, run, progress)
+        try:
+            _header(md, plan, quick)
 
-        per = 1 + len(parse_radii(plan.readings_radii))
-        _stage(log, progress, "Case I: other readings of the text", pots * len(READINGS) * per)
-        readings = _section_readings(md, plan, case1, curves, run, progress)
-
-        _stage(log, progress, "Case II", 1)
-        case2 = run(load_scenario("case2"))
-        _section_case2(md, case2)
-        figs["fig2_08_case2_trajectories"] = plots.trajectories(case2, "Case II: trajectories (Fig. 2.8)")
-        figs["fig2_09_case2_velocities"] = plots.velocity_components(case2, "Case II: velocities (Fig. 2.9)")
-        figs["fig2_10_case2_control"] = plots.control_effort(case2, "Case II: control u_i/m_i (Fig. 2.10)")
-
-        _stage(log, progress, "Obstacles", pots)
-        obst = {
-            pot: run(
-                load_scenario("obstacles", values={"controller.repulsive.type": pot, "controller.obstacle.type": pot})
+            run = _counted(progress)
+            pots, grid = len(POTENTIAL_NAMES), len(parse_radii(plan.rmin_radii))
+            section("Case I: three potentials", pots)
+            case1 = {pot: run(case1_scenario(pot)) for pot in POTENTIAL_NAMES}
+            section("Case I: r_min grids", pots * grid)
+            curves = {pot: rmin(case1_scenario(pot), parse_radii(plan.rmin_radii), progress) for pot in POTENTIAL_NAMES}
+            _section_case1(md, case1, curves, plan)
+            figs["fig2_01_potentials"] = plots.potential_shapes()
+            sin = case1["sinusoidal"]
+            figs["fig2_02_initial"] = plots.initial_configuration(sin, "Case I: start (Fig. 2.2)")
+            figs["fig2_03_trajectories"] = plots.trajectories(sin, "Case I, sinusoidal: trajectories (Fig. 2.3)")
+            figs["fig2_04_distances"] = plots.relative_distances(
+                sin, "Case I, sinusoidal: relative distances (Fig. 2.4)", every_pair=True
             )
-            for pot in POTENTIAL_NAMES
-        }
-        _section_obstacles(md, obst)
-        figs["fig2_11_obstacles_initial"] = plots.initial_configuration(
-            obst["sinusoidal"], "Obstacles: initial configuration (Fig. 2.11)"
-        )
-        figs["fig2_12_obstacles_trajectories"] = plots.trajectories(
-            obst["sinusoidal"], "Obstacles, sinusoidal: trajectories (Fig. 2.12)"
-        )
-        figs["obstacles_distances"] = plots.relative_distances(
-            obst["sinusoidal"], "Obstacles, sinusoidal: inter-agent distance"
-        )
+            figs["fig2_05_velocities"] = plots.velocity_components(sin, "Case I, sinusoidal: velocities (Fig. 2.5)")
+            figs["fig2_06_control"] = plots.control_effort(sin, "Case I, sinusoidal: control u_i/m_i (Fig. 2.6)")
+            figs["fig2_07_potential"] = plots.lyapunov(sin, "Case I, sinusoidal: V_i(t) (Fig. 2.7)")
+            figs["rmin_case1"] = plots.rmin_curve(
+                curves, title="Case I: least distance against start radius", thesis=THESIS_TABLE_2_1
+            )
+            for pot in ("gradient", "gaussian"):
+                figs[f"case1_{pot}_distances"] = plots.relative_distances(
+                    case1[pot], f"Case I, {pot}: relative distances"
+                )
 
-        counts, n_grid = len(plan.n_values), len(parse_radii(plan.n_radii))
-        _stage(
-            log, progress, f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}", pots * counts * (1 + n_grid)
-        )
-        study = n_study(plan, log, progress)
-        n_study_section(md, study, plan)
-        figs["n_study"] = n_study_figure(study)
+            section("Case I: step-size convergence", pots * (len(plan.dts) + len(plan.euler_dts) + grid))
+            euler_shift = _section_convergence(md, plan, curves, case1, run, progress)
 
-        _stage(log, progress, "Discussion", 1)
-        _discussion(md, case1, curves, study, readings, euler_shift, max(plan.euler_dts), run)
-        md.append(
-            f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
-            + ", ".join(f"{k} {v}" for k, v in package_versions().items())
-            + ".\n"
-        )
-        _stage(log, progress, "figures and report", len(figs) + 1)
-        for name, fig in figs.items():
-            plots.save(fig, stage / f"{name}.png")
+            per = 1 + len(parse_radii(plan.readings_radii))
+            section("Case I: other readings of the text", pots * len(READINGS) * per)
+            readings = _section_readings(md, plan, case1, curves, run, progress)
+
+            section("Case II", 1)
+            case2 = run(load_scenario("case2"))
+            _section_case2(md, case2)
+            figs["fig2_08_case2_trajectories"] = plots.trajectories(case2, "Case II: trajectories (Fig. 2.8)")
+            figs["fig2_09_case2_velocities"] = plots.velocity_components(case2, "Case II: velocities (Fig. 2.9)")
+            figs["fig2_10_case2_control"] = plots.control_effort(case2, "Case II: control u_i/m_i (Fig. 2.10)")
+
+            section("Obstacles", pots)
+            obst = {
+                pot: run(
+                    load_scenario(
+                        "obstacles", values={"controller.repulsive.type": pot, "controller.obstacle.type": pot}
+                    )
+                )
+                for pot in POTENTIAL_NAMES
+            }
+            _section_obstacles(md, obst)
+            figs["fig2_11_obstacles_initial"] = plots.initial_configuration(
+                obst["sinusoidal"], "Obstacles: initial configuration (Fig. 2.11)"
+            )
+            figs["fig2_12_obstacles_trajectories"] = plots.trajectories(
+                obst["sinusoidal"], "Obstacles, sinusoidal: trajectories (Fig. 2.12)"
+            )
+            figs["obstacles_distances"] = plots.relative_distances(
+                obst["sinusoidal"], "Obstacles, sinusoidal: inter-agent distance"
+            )
+
+            counts, n_grid = len(plan.n_values), len(parse_radii(plan.n_radii))
+            section(f"Ring swarms of N = {plan.n_values[0]}..{plan.n_values[-1]}", pots * counts * (1 + n_grid))
+            study = n_study(plan, log, progress)
+            n_study_section(md, study, plan)
+            figs["n_study"] = n_study_figure(study)
+
+            section("Discussion", 1)
+            _discussion(md, case1, curves, study, readings, euler_shift, max(plan.euler_dts), run)
+            md.append(
+                f"\n---\nRun time: {time.perf_counter() - started:.0f} s. Versions: "
+                + ", ".join(f"{k} {v}" for k, v in package_versions().items())
+                + ".\n"
+            )
+            section("figures and report", len(figs) + 1)
+            for name, fig in figs.items():
+                plots.save(fig, stage / f"{name}.png")
+                progress.advance(1)
+            markdown = "\n".join(md)
+            (stage / "report.md").write_text(markdown, encoding="utf-8")
+            interactive = {
+                "table_2_1_rmin": study_figures.rmin_figure(curves, THESIS_TABLE_2_1),
+                "case1_sinusoidal": run_figure(sin, "Case I, sinusoidal (Figs. 2.3-2.7)"),
+                "case2": run_figure(case2, "Case II (Figs. 2.8-2.10)"),
+                "obstacles_sinusoidal": run_figure(obst["sinusoidal"], "Obstacles, sinusoidal (Figs. 2.11-2.12)"),
+                "n_study": study_figures.n_study_figure(study),
+            }
+            page = study_report("swarmfield: reproduction of Chapter 2", markdown, interactive)
+            (stage / "report.html").write_text(page, encoding="utf-8")
             progress.advance(1)
-        markdown = "\n".join(md)
-        (stage / "report.md").write_text(markdown, encoding="utf-8")
-        interactive = {
-            "table_2_1_rmin": study_figures.rmin_figure(curves, THESIS_TABLE_2_1),
-            "case1_sinusoidal": run_figure(sin, "Case I, sinusoidal (Figs. 2.3-2.7)"),
-            "case2": run_figure(case2, "Case II (Figs. 2.8-2.10)"),
-            "obstacles_sinusoidal": run_figure(obst["sinusoidal"], "Obstacles, sinusoidal (Figs. 2.11-2.12)"),
-            "n_study": study_figures.n_study_figure(study),
-        }
-        page = study_report("swarmfield: reproduction of Chapter 2", markdown, interactive)
-        (stage / "report.html").write_text(page, encoding="utf-8")
-        progress.advance(1)
+
+        except KeyboardInterrupt as exc:  # the sections finished are kept, marked partial
+            stop = Interrupted(getattr(exc, "signum", 2), kept=str(out))
+            _write_partial(stage, md[: done["kept"]], figs, done["section"])
+            stop.resume = (
+                f"the sections before {done['section']!r} are kept in {out} (report.md says partial); "
+                "run the same command again for the whole report"
+            )
+            raise stop from None
     return Path(out) / "report.md"
+
+
+def _write_partial(stage: Path, md: list[str], figs: dict, section: str | None) -> None:
+    """What an interrupted reproduction finished: the report's complete sections and the figures made,
+    with a note under the title; the folder marked to be kept (:func:`staged_directory`)."""
+    for name, fig in figs.items():
+        plots.save(fig, stage / f"{name}.png")
+    note = (
+        f"**Partial: interrupted during {md_text(str(section))}; the sections above it are complete.** "
+        "Run the same command again for the whole report (it replaces this folder)."
+    )
+    lines = [*md[:1], "", note, *md[1:]] if md else ["# Reproduction (partial)", "", note]
+    (stage / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (stage / ".partial").write_text("")
 
 
 def _stage(log, progress, label: str, runs: int) -> None:
