@@ -518,3 +518,31 @@ def test_an_interrupted_reproduce_keeps_its_finished_sections(tmp_path, capsys, 
     report = (out / "report.md").read_text()
     assert "Partial: interrupted during Case I: r_min grids" in report
     assert not (out / ".partial").exists()
+
+
+# --- messages that say what happened ---------------------------------------------------------------
+
+
+def test_antlrs_token_errors_stay_off_the_terminal(capfd):
+    pytest.importorskip("rtamt")
+    import warnings
+
+    from swarmfield.studies.stl import parse_stl
+
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        try:
+            parse_stl("always (margin >= 0)\n\x1b")
+        except Exception:  # noqa: BLE001 - refused or warned: either way in swarmfield's own words
+            pass
+    assert "token recognition error" not in capfd.readouterr().err
+
+
+def test_a_long_plain_list_is_not_blamed_on_aliases(monkeypatch):
+    from swarmfield.errors import ScenarioError
+    from swarmfield.scenario import safe_yaml
+
+    monkeypatch.setattr(safe_yaml, "MAX_VALUES", 10)
+    with pytest.raises(ScenarioError, match="holds more than 10 values") as got:
+        safe_yaml.load_yaml("[" + ", ".join(map(str, range(20))) + "]")
+    assert "through its aliases" not in str(got.value)
