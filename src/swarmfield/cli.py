@@ -301,11 +301,15 @@ def reproduce(
     con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
 
-def _names(values: list[str] | None) -> list[str] | None:
-    """Repeated and comma-separated option values as one list."""
+def _names(values: list[str] | None, option: str | None = None) -> list[str] | None:
+    """Repeated and comma-separated option values as one list (None: not given). Given but holding no
+    name (``--laws ''``) is refused when ``option`` is named, rather than read as the default."""
     if not values:
         return None
-    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+    names = [v.strip() for item in values for v in item.split(",") if v.strip()]
+    if not names and option is not None:
+        raise ScenarioError(option, "needs at least one name (got an empty list)")
+    return names
 
 
 @_command()
@@ -334,14 +338,14 @@ def compare(
     from swarmfield.studies.compare import compare as run_compare  # lazy
 
     con = _console()
-    chosen = _names(scenarios) or DEFAULT_SCENARIOS
+    chosen = _names(scenarios, "--scenarios") or DEFAULT_SCENARIOS
     _under_bars(
         "compare",
         quiet,
         lambda bars: run_compare(
-            _names(laws) or DEFAULT_LAWS,
+            _names(laws, "--laws") or DEFAULT_LAWS,
             tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
-            _names(safety) or SAFETY,
+            _names(safety, "--safety") or SAFETY,
             out,
             log=lambda msg: con.print(msg, highlight=False),
             progress=bars,
@@ -420,7 +424,7 @@ def degrade(
         quiet,
         lambda bars: run_degrade(
             scenario,
-            _names(laws) or ("thesis",),
+            _names(laws, "--laws") or ("thesis",),
             levels,
             set_ or [],
             timeout,
@@ -1060,6 +1064,8 @@ def tune(
         return
     base = report.baseline
     print(f"{report.complete} of {report.trials} trials complete, {report.feasible} feasible ({report.wall_s:.1f} s)")
+    if report.complete == 0 and report.first_failure:
+        print(f"no trial completed: {one_line(report.first_failure, 300)}")
     if "values" in base:
         print(
             f"the study's own scenario: {_fmt(base['values'])}, constraints {'hold' if base['feasible'] else 'violated'}"
@@ -1100,9 +1106,15 @@ def falsify(
     for name, got in (("CMA-ES", report.cmaes), ("random sampling", report.random)):
         if got is None:
             continue
+        if got["worst_margin"] is None:  # not one run measured: no claim either way
+            why = got.get("first_failure") or "no robustness"
+            print(f"{name}: all {got['evaluations']} runs failed ({why}); no verdict")
+            continue
         found = "a violation found" if got["violation_found"] else "no violation found"
-        print(f"{name}: worst margin {_fmt(got['worst_margin'])} in {got['evaluations']} runs; {found}")
-        if got["violation_found"]:
+        failed = f", {got['failed']} failed" if got.get("failed") else ""
+        own = " (the study's own point)" if got.get("worst_is_start") else ""
+        print(f"{name}: worst margin {_fmt(got['worst_margin'])}{own} in {got['evaluations']} runs{failed}; {found}")
+        if got.get("violations"):  # the search's own violating runs (a violating start is said above)
             inside, outside = got["violations_inside_assumptions"], got["violations_outside_assumptions"]
             print(
                 f"  {got['violations']} violating runs: {inside} from a start inside the safety filter's stated "
@@ -1269,7 +1281,7 @@ def _interrupted(exc: KeyboardInterrupt) -> str:
     name = signal.Signals(getattr(exc, "signum", signal.SIGINT)).name
     t = getattr(exc, "t_reached", None)
     kept = getattr(exc, "kept", None)
-    line = f"interrupted by {name}" + ("" if t is None else f" at t = {t:.6g} s")
+    line = f"interrupted by {name}" + ("" if t is None else f" at simulated t = {t:.6g} s")
     resume = getattr(exc, "resume", None)
     if resume:  # a study: what is kept and the command that goes on
         return f"{line}; {resume}"

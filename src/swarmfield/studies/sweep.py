@@ -10,6 +10,7 @@ nothing. The rows do not depend on the workers, the scheduler or the order.
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import shutil
@@ -18,14 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
-from swarmfield.results.output import check_destination
+from swarmfield.results.output import check_destination, foreign_files
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
-    done_runs,
     read_study_file,
     schema,
     value_kind,
+    verify_fragments,
     write_fragment,
 )
 from swarmfield.studies.execute import make_tasks, run_task
@@ -64,6 +65,29 @@ class SweepReport:
         return {**self.__dict__, "runs_per_s": rate}
 
 
+def check_axis_values(plan: StudyPlan) -> None:
+    """Refuse, before any run, an axis none of whose values makes a valid scenario (``controller.k:
+    [abc, def]``): every run would fail. One bad value among good ones is that value's runs' error rows.
+
+    Each distinct value is checked once, in the first planned run that holds it (a real combination)."""
+    for key in plan.axis_keys:
+        first: dict[str, object] = {}
+        for point in plan.points:
+            first.setdefault(json.dumps(point.params[key], sort_keys=True, default=str), point)
+        errors = []
+        for point in first.values():
+            try:
+                plan.scenario(point)
+            except ScenarioError as exc:
+                errors.append(exc)
+            else:
+                break
+        if errors and len(errors) == len(first):
+            raise ScenarioError(
+                f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
+            )
+
+
 def fingerprint(plan: StudyPlan) -> str:
     """What makes two invocations the same study: the study and its base scenario, as checked."""
     text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
@@ -73,13 +97,24 @@ def fingerprint(plan: StudyPlan) -> str:
 def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep") -> None:
     """Check ``out`` before anything is written: new, empty, or this same study's (to resume it).
 
-    ``force`` starts over (the folder is replaced). Raises :class:`ScenarioError` naming ``--out``.
+    ``force`` starts over: what a study wrote there is removed (:func:`clear_study_files`), and a
+    folder holding anything else is refused, naming it. Raises :class:`ScenarioError` naming ``--out``.
     """
     from swarmfield import __version__
 
     out = Path(out)
     check_destination(out, force=True)  # not the current folder, one above it, a root or a file
-    if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()) or force:
+    if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()):
+        return
+    foreign = foreign_entries(out)
+    if foreign:  # --force replaces a study's files, never the user's
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ScenarioError(
+            "--out",
+            f"{out} holds files no study wrote ({shown}); move them or give a new folder"
+            + (" (--force replaces only a study's own files)" if force else ""),
+        )
+    if force:
         return
     held = read_study_file(out)
     if held is None:
@@ -99,15 +134,52 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
             "--out", f"{out} holds rows with other columns (metrics) than this swarmfield writes; use --force"
         )
     if kind == "sweep":
-        done_runs(out)  # a damaged fragment is found before anything runs or is written
+        verify_fragments(out, plan)  # a damaged or foreign fragment is found before anything runs or is written
 
 
-def _clear(out: Path) -> None:
-    """Empty ``out`` for ``--force``, all but the lock this process holds there."""
+#: What sweep, tune and plot write in a study's folder (names and patterns); anything else is the user's.
+STUDY_NAMES = (
+    STUDY_FILE,
+    LOCK_FILE,
+    "part-*.parquet",
+    ".part-*.tmp",
+    f".{STUDY_FILE}.tmp",
+    "optuna.db",
+    "optuna.db-journal",
+    "optuna.db-wal",
+    "optuna.db-shm",
+    "trials.parquet",
+    "trials.parquet.tmp",
+    "best.yaml",
+    "best.yaml.tmp",
+    "history.png",
+    "pareto.png",
+)
+#: What plot writes by default: figures, their JSON and page, in ``_plots/``.
+STUDY_PLOTS = ("_plots", *(f"_plots/{p}" for p in ("*.png", "*.svg", "*.pdf", "*.json", "*.html", ".*.tmp.*")))
+
+
+def _study_written(entry: Path) -> bool:
+    if entry.is_symlink():
+        return False
+    if entry.is_dir():
+        return entry.name in STUDY_PLOTS
+    return any(fnmatch.fnmatchcase(entry.name, pattern) for pattern in STUDY_NAMES)
+
+
+def foreign_entries(out: Path) -> list[str]:
+    """The paths in ``out`` that no study writes (:func:`~swarmfield.results.output.foreign_files`):
+    ``--force`` must not remove them."""
+    return foreign_files(out, (*STUDY_NAMES, *STUDY_PLOTS))
+
+
+def clear_study_files(out: Path) -> None:
+    """Empty ``out`` of what a study wrote, for ``--force``: all but the lock this process holds there
+    (:func:`prepare_folder` has refused a folder holding anything else)."""
     for entry in out.iterdir():
-        if entry.name == LOCK_FILE:
+        if entry.name == LOCK_FILE or not _study_written(entry):
             continue
-        if entry.is_dir() and not entry.is_symlink():
+        if entry.is_dir():
             shutil.rmtree(entry)
         else:
             entry.unlink()
@@ -179,6 +251,7 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
     """:func:`sweep` of a planned study (what the reproduction calls with its own studies)."""
     out = Path(out)
     progress = progress or NullProgress()
+    check_axis_values(plan)
     prepare_folder(out, plan, force)
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write
@@ -204,11 +277,11 @@ def _sweep_locked(plan: StudyPlan, out: Path, executor, force: bool, progress) -
     """The sweep's writes, under the folder's lock: (runs already there, ok now, failed now)."""
     prepare_folder(out, plan, force)  # again: another sweep may have written here before the lock was ours
     if force:
-        _clear(out)
+        clear_study_files(out)
     for stale in out.glob(".part-*.tmp"):  # a fragment being written when the last run was killed
         stale.unlink()
     _write_study_file(out, plan, "sweep")
-    done = done_runs(out)
+    done = verify_fragments(out, plan)
     missing = [p for p in plan.points if p.run not in done]
     kinds = axis_kinds(plan)
     sch = schema(kinds)
