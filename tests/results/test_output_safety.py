@@ -167,25 +167,33 @@ def test_a_killed_runs_staging_is_removed_by_the_next_run_or_clean(tmp_path, cap
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
 
 
+def _earlier_output(out, own, study):
+    """A folder as the study writes it (through staged_directory, so with its manifest)."""
+    from swarmfield.results.output import staged_directory
+
+    with staged_directory(out, own=own) as stage:
+        (stage / own[0]).write_text("# earlier\n")
+        (stage / "report.html").write_text("<p>earlier</p>")
+        if study == "reproduce":
+            (stage / "fig2_a.png").write_bytes(b"png")
+        else:
+            (stage / "figures").mkdir()
+            (stage / "figures" / "a.png").write_bytes(b"png")
+
+
 @pytest.mark.parametrize("study", ["compare", "degrade", "reproduce"])
 def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
-    """Each study's folder check: its mark and its own files are an earlier output (replaced
+    """Each study's folder check: the files its manifest lists are an earlier output (replaced
     without --force); anything else beside them, at the top or in figures/, is refused, named."""
     import importlib
 
     from swarmfield.errors import ScenarioError
-    from swarmfield.results.output import check_destination
+    from swarmfield.results.output import MANIFEST, check_destination
 
     own = importlib.import_module(f"swarmfield.studies.{study}").OWN
     out = tmp_path / "out"
-    out.mkdir()
-    (out / own[0]).write_text("# earlier\n")
-    (out / "report.html").write_text("<p>earlier</p>")
-    if study == "reproduce":
-        (out / "fig2_a.png").write_bytes(b"png")
-    else:
-        (out / "figures").mkdir()
-        (out / "figures" / "a.png").write_bytes(b"png")
+    _earlier_output(out, own, study)
+    assert (out / MANIFEST).is_file()
     check_destination(out, own=own)  # an earlier output of the same study
     for foreign in ("notes.txt", "figures/notes.txt", "sub/deep/x.png", "empty/"):
         if foreign.endswith("/"):
@@ -203,6 +211,43 @@ def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
         while gone.parent != out and not any(gone.parent.iterdir()):  # the folders made for it
             gone = gone.parent
             gone.rmdir()
-    (out / own[0]).unlink()  # without its mark the folder is no output of the study's at all
-    with pytest.raises(ScenarioError, match="not empty"):
+    (out / MANIFEST).unlink()  # without its manifest the folder is no output of the study's at all
+    with pytest.raises(ScenarioError, match="not empty.*--force"):
         check_destination(out, own=own)
+
+
+@pytest.mark.parametrize("study", ["compare", "degrade", "reproduce"])
+def test_a_users_file_named_like_a_studys_own_is_not_its_own(tmp_path, study):
+    """Names decide nothing: a file the manifest does not list, or lists with other content, is the
+    user's, and a folder of such files alone (no manifest) is refused as not empty."""
+    import importlib
+
+    from swarmfield.errors import ScenarioError
+    from swarmfield.results.output import check_destination
+
+    own = importlib.import_module(f"swarmfield.studies.{study}").OWN
+    sketch = "fig2_my_sketch.png" if study == "reproduce" else "figures/my_plot.png"
+    out = tmp_path / "out"
+    _earlier_output(out, own, study)
+    (out / sketch).write_bytes(b"the user's figure")
+    with pytest.raises(ScenarioError, match="--out") as exc:
+        check_destination(out, own=own)
+    assert f"({sketch})" in str(exc.value)
+    (out / sketch).unlink()
+    (out / own[0]).write_text("# earlier, with the user's notes added\n")  # edited since: the user's now
+    with pytest.raises(ScenarioError, match="changed since") as exc:
+        check_destination(out, own=own)
+    assert f"({own[0]})" in str(exc.value)
+
+    mine = tmp_path / "mine"  # the user's own report, figure and page: names like the study's
+    mine.mkdir()
+    for name in (own[0], "report.html", sketch):
+        (mine / name).parent.mkdir(parents=True, exist_ok=True)
+        (mine / name).write_text("mine\n")
+    with pytest.raises(ScenarioError, match="not empty.*--force"):
+        check_destination(mine, own=own)
+    other = "degrade" if study != "degrade" else "compare"  # another study's earlier output
+    theirs = importlib.import_module(f"swarmfield.studies.{other}").OWN
+    _earlier_output(tmp_path / "theirs", theirs, other)
+    with pytest.raises(ScenarioError, match="not empty.*--force"):
+        check_destination(tmp_path / "theirs", own=own)

@@ -8,6 +8,7 @@ removed by the next run into the same place (or ``swarmfield clean``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -29,6 +30,7 @@ from swarmfield.scenario.load import scenario_to_yaml
 __all__ = [
     "check_destination",
     "foreign_files",
+    "MANIFEST",
     "file_stem",
     "staged_directory",
     "stale_stages",
@@ -107,6 +109,70 @@ def clean_stale(dest: str | Path) -> list[Path]:
     return removed
 
 
+#: The record a command that replaces its own earlier output (``own``) writes into its folder: the
+#: files it wrote, with their sizes and SHA-256. Only a file listed there, unchanged, is its own: a
+#: user's file named like one (a ``degrade.md`` of their own, a ``figures/my_plot.png``) is not.
+MANIFEST = ".swarmfield-output.json"
+
+#: A manifest lists a report folder's few dozen files; one far larger was not written by a command.
+_MANIFEST_BYTES = 4 << 20
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _write_manifest(stage: Path, mark: str) -> None:
+    """Record in ``stage`` every regular file the command wrote there (not its staging marks)."""
+    files = {}
+    for path in sorted(stage.rglob("*")):
+        rel = path.relative_to(stage).as_posix()
+        if rel in (".owner", ".partial", MANIFEST) or path.is_symlink() or not path.is_file():
+            continue
+        files[rel] = {"bytes": path.stat().st_size, "sha256": _digest(path)}
+    record = {"written_by": "swarmfield", "mark": mark, "files": files}
+    (stage / MANIFEST).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+
+
+def _manifest(dest: Path, mark: str) -> dict | None:
+    """The files ``dest``'s manifest lists (path -> size and hash), or None when it has no readable
+    manifest of the command whose mark is ``mark`` (a folder written before manifests, or by hand)."""
+    path = dest / MANIFEST
+    try:
+        if path.is_symlink() or not path.is_file() or path.stat().st_size > _MANIFEST_BYTES:
+            return None
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("mark") != mark or not isinstance(record.get("files"), dict):
+        return None
+    files = record["files"]
+    return {k: v for k, v in files.items() if isinstance(v, dict)}
+
+
+def _unlisted(dest: Path, own: tuple[str, ...], listed: dict) -> list[str]:
+    """What in ``dest`` is not the command's own: :func:`foreign_files`, and each file ``own`` names
+    that the manifest does not list as it is (another size or content, a link, not listed at all)."""
+    out = set(foreign_files(dest, own))
+    for path in dest.rglob("*"):
+        rel = path.relative_to(dest).as_posix()
+        if rel in out or rel == MANIFEST or (not path.is_symlink() and path.is_dir()):
+            continue
+        entry = listed.get(rel)
+        if (
+            path.is_symlink()
+            or entry is None
+            or entry.get("bytes") != path.stat().st_size
+            or entry.get("sha256") != _digest(path)
+        ):
+            out.add(rel)
+    return sorted(out)
+
+
 def _owned(own: str | tuple[str, ...] | None) -> tuple[str, ...]:
     return () if not own else ((own,) if isinstance(own, str) else tuple(own))
 
@@ -117,13 +183,16 @@ def foreign_files(dest: str | Path, own: str | tuple[str, ...]) -> list[str]:
 
     Each pattern is a relative path whose parts are shell patterns (``figures/*.png``); a path
     matches one of as many parts. A folder is named only when empty (``sub/``): one holding files
-    is named by its files, the user's own. Links are not followed.
+    is named by its files, the user's own. Links are not followed. The manifest (:data:`MANIFEST`)
+    is never named.
     """
     dest = Path(dest)
     patterns = [PurePosixPath(p).parts for p in _owned(own)]
     out = []
     for path in dest.rglob("*"):
         rel = path.relative_to(dest).parts
+        if rel == (MANIFEST,):
+            continue
         if any(len(p) == len(rel) and all(map(fnmatchcase, rel, p)) for p in patterns):
             continue
         if not path.is_symlink() and path.is_dir():
@@ -139,10 +208,13 @@ def check_destination(dest: str | Path, force: bool = False, own: str | tuple[st
 
     The current directory or one above it, a root, a file, or a non-empty folder without
     ``force``. ``own``: what the command writes, as patterns of :func:`foreign_files`, the first
-    the file that marks its output (a study's ``report.md``); a folder that holds that mark and
-    nothing else than ``own`` names is an earlier output of the same command, replaced without
-    ``force``. A folder with anything else in it is refused without ``force``, naming what: the
-    command never removes what it did not write unless told to.
+    the file that marks its output (a study's ``report.md``). A folder whose manifest
+    (:data:`MANIFEST`, written by :func:`staged_directory`) is that command's, and which holds only
+    files the manifest lists, unchanged, is an earlier output of the same command, replaced without
+    ``force``. A folder with anything else in it (a file the manifest does not list, one edited
+    since) is refused without ``force``, naming what; one without a manifest (written by hand, or
+    before manifests) is refused as not empty. The command never removes what it did not write
+    unless told to.
     """
     dest = Path(dest)
     if str(dest) in ("", "."):
@@ -155,17 +227,24 @@ def check_destination(dest: str | Path, force: bool = False, own: str | tuple[st
     if force or not dest.is_dir() or not any(dest.iterdir()):
         return
     own = _owned(own)
-    if not own or not (dest / own[0]).is_file():
+    if not own:
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not empty: pass --force to replace it")
     try:
-        foreign = foreign_files(dest, own)
+        listed = _manifest(dest, own[0])
+        foreign = foreign_files(dest, ()) if listed is None else _unlisted(dest, own, listed)
     except OSError as exc:
         raise ScenarioError("--out", f"cannot read {str(dest)!r}: {exc.strerror or exc}") from None
-    if foreign:
-        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+    shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+    if listed is None:  # written by hand, by another command, or before manifests: nothing in it is ours
         raise ScenarioError(
             "--out",
-            f"{str(dest)!r} holds files this command did not write ({shown}): "
+            f"{str(dest)!r} exists and is not empty, and no {MANIFEST} in it says this command wrote "
+            f"it ({shown}): pass --force to replace it",
+        )
+    if foreign:
+        raise ScenarioError(
+            "--out",
+            f"{str(dest)!r} holds files this command did not write, or changed since ({shown}): "
             "pass --force to replace the folder whole, or name another folder",
         )
 
@@ -183,7 +262,8 @@ def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str
     ``dest`` must not exist, or be empty, or (``force``) is replaced as a whole: the new folder is
     written beside it and renamed into place, and the old one removed after, so ``dest`` never
     mixes two runs. ``own``: what the command writes, its first entry the file that marks ``dest``
-    as its earlier output (a study's ``report.md``); such a folder holding nothing else is replaced
+    as its earlier output (a study's ``report.md``); with it the finished folder gets a manifest of
+    what the block wrote (:data:`MANIFEST`), and such a folder holding nothing else is replaced
     without ``force`` (:func:`check_destination`). Stale staging folders of ``dest`` (a killed run's) are removed first. A write
     failure (a full disk, a read-only folder) is one :class:`ScenarioError` and leaves no staging
     folder. A :class:`KeyboardInterrupt` (SIGINT, or SIGTERM through the CLI) inside the block is
@@ -201,12 +281,17 @@ def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str
         (stage / ".owner").write_text(f"{os.getpid()}\n")
     except OSError as exc:
         raise ScenarioError("--out", f"cannot write to {str(parent)!r}: {exc.strerror or exc}") from None
+    own = _owned(own)
     try:
         yield stage
+        if own:
+            _write_manifest(stage, own[0])
         _commit(stage, dest)
     except KeyboardInterrupt:
         if (stage / ".partial").exists():
             (stage / ".partial").unlink()
+            if own:
+                _write_manifest(stage, own[0])
             _commit(stage, dest)
         raise
     except OSError as exc:
