@@ -1111,6 +1111,9 @@ def plot(
     out: Annotated[
         Path | None, typer.Option("--out", help="The figure (.png, .svg, .pdf); default DIR/_plots/.")
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace an --out figure, or its .json or .html beside it, already there.")
+    ] = False,
     json_: JsonOption = False,
 ) -> None:
     """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
@@ -1119,10 +1122,12 @@ def plot(
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.maps import write_map  # lazy
 
-    path, m = write_map(folder, x, z, y, out)
+    path, m = write_map(folder, x, z, y, out, force)
     if json_:
         print(json_dumps({"figure": str(path), **m.to_dict()}))
         return
+    if m.dropped:
+        print(f"left out {m.dropped} row{'s' * (m.dropped != 1)} whose axis value is not a finite number")
     if m.partial:
         shown = len(m.missing_points())
         print(

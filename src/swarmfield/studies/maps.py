@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -28,7 +30,7 @@ from swarmfield.metrics.summary import scalar_types
 from swarmfield.results.output import file_stem
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
-from swarmfield.studies.dataset import read_rows, read_study_file
+from swarmfield.studies.dataset import STUDY_FILE, fragments, read_rows, read_study_file
 from swarmfield.studies.rmin import r_min_from_curve
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
@@ -66,6 +68,7 @@ class StudyMap:
     runs: int | None = None  # runs the study plans (None: not recorded)
     missing: np.ndarray | None = None  # like values: True at a planned point with no row yet
     partial_r_min: dict | None = None  # other-axis value -> radii of its curve not run yet (only those with some)
+    dropped: int = 0  # ok rows left out: an axis value that is not a finite number (None, NaN, inf)
 
     @property
     def partial(self) -> bool:
@@ -99,6 +102,7 @@ class StudyMap:
             "partial": self.partial,
             "missing": self.missing_points(),
             "partial_r_min": None if not self.partial_r_min else [[k, v] for k, v in self.partial_r_min.items()],
+            "dropped": self.dropped,
         }
 
 
@@ -158,15 +162,27 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
         table = read_rows(folder)
     except FileNotFoundError:
         raise ScenarioError("DIR", f"{folder} holds no rows yet") from None
+    radius = x if x.endswith("ring.radius") else y if (y is not None and y.endswith("ring.radius")) else None
+    _check_columns(folder, table.column_names, x, y, z, radius)
     rows = table.to_pylist()
     ok = [r for r in rows if r["status"] == "ok"]
     errors = len(rows) - len(ok)
     if not ok:
         raise ScenarioError("DIR", f"every run of {folder} failed: nothing to draw")
+    keys = [x] if y is None else [x, y]
+    # an axis value that is no finite number (a null, or an edited fragment's NaN or inf) has no
+    # place on an axis: its rows are left out, and counted, rather than drawn at infinity
+    finite = np.logical_and.reduce([np.isfinite(_number([r[k] for r in ok], o)) for k, o in zip(keys, ("--x", "--y"))])
+    dropped = int((~finite).sum())
+    ok = [r for r, keep in zip(ok, finite) if keep]
+    if not ok:
+        shown = " and ".join(keys)
+        raise ScenarioError("DIR", f"no run of {folder} has a finite value of {shown}: nothing to draw")
     xv = _number([r[x] for r in ok], "--x")
     zv = _number([r[z] for r in ok], "--z")
-    keys = [x] if y is None else [x, y]
     planned = _planned(info, keys) if len(rows) < info.get("runs", 0) else None
+    if planned is not None:
+        planned = [p for p in planned if np.isfinite(p).all()]
     had = {tuple(float(r[k]) if r[k] is not None else np.nan for k in keys) for r in rows}  # ok or failed
     xs = np.unique(np.concatenate([xv, [p[0] for p in planned or []]]))
     if y is None:
@@ -190,7 +206,6 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
     low, high = reduce(np.nanmin), reduce(np.nanmax)
     counts = np.array([len(c) for c in cells]).reshape(shape)
     r_min = None
-    radius = x if x.endswith("ring.radius") else y if (y is not None and y.endswith("ring.radius")) else None
     if radius is not None:
         other = y if radius == x else x
         rv = _number([r[radius] for r in ok], "--x" if radius == x else "--y")
@@ -204,7 +219,14 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
             unsafe = np.array([viol[sel & (rv == r)].any() for r in radii])  # any repetition unsafe: unsafe
             r_min[None if g is None else float(g)] = r_min_from_curve(radii, unsafe)
     partial_r_min = _partial_r_min(missing, xs, ys, x, radius, r_min)
-    line = _line_at(z, info.get("base", {}))
+    try:
+        line = _line_at(z, info.get("base", {}))
+    except (ScenarioError, TypeError, ValueError, KeyError) as exc:  # the record's base edited: say where
+        raise ScenarioError(
+            "DIR",
+            f"{folder / STUDY_FILE} holds a base scenario that is not one ({exc}); restore it, or run the "
+            "sweep again with --force to start over",
+        ) from None
     return StudyMap(
         x,
         y,
@@ -222,7 +244,29 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
         info.get("runs"),
         missing,
         partial_r_min,
+        dropped,
     )
+
+
+def _check_columns(folder: Path, columns: list[str], x: str, y: str | None, z: str, radius: str | None) -> None:
+    """Refuse, naming the files, a dataset without a column that plot reads: an axis its record lists
+    (the record edited, or another study's), ``status``, the metric, or ``security_violation`` for r_min."""
+    have = set(columns)
+    first = fragments(folder)[0].name
+    for key in (x, y):
+        if key is not None and key not in have:
+            raise ScenarioError(
+                "DIR",
+                f"{Path(folder) / STUDY_FILE} lists the axis {key!r}, but the dataset's fragments ({Path(folder) / first}, ...) "
+                "have no such column: restore the record, or run the sweep again with --force to start over",
+            )
+    for key in ("status", z, *(["security_violation"] if radius is not None else [])):
+        if key not in have:
+            raise ScenarioError(
+                "DIR",
+                f"the dataset's fragments ({Path(folder) / first}, ...) have no {key!r} column, which every "
+                "sweep writes: they are not a sweep's rows; run the sweep again with --force to start over",
+            )
 
 
 def _partial_r_min(missing, xs, ys, x: str, radius: str | None, r_min: dict | None) -> dict | None:
@@ -300,6 +344,8 @@ def draw_map(m: StudyMap, title: str = ""):
         ax.set_xlabel(m.x)
         ax.set_ylabel(m.y)
     note = f"; {m.errors} failed runs left out" if m.errors else ""
+    if m.dropped:
+        note += f"; {m.dropped} rows without a finite axis value left out"
     if m.partial:
         note += f"; partial: {m.rows} of {m.runs} runs"
     ax.set_title(
@@ -325,22 +371,88 @@ def default_figure_path(folder: Path, m: StudyMap) -> Path:
     return Path(folder) / "_plots" / (file_stem(name, "map", limit=200) + ".png")
 
 
-def write_map(folder, x: str, z: str, y: str | None = None, out: str | Path | None = None) -> tuple[Path, StudyMap]:
+def write_map(
+    folder, x: str, z: str, y: str | None = None, out: str | Path | None = None, force: bool = False
+) -> tuple[Path, StudyMap]:
     """Draw and save the map (default ``DIR/_plots/Z_over_X[_and_Y].png``); beside it its JSON and
-    an interactive ``.html`` (plotly, self-contained; hover gives each point's axes, value and rows)."""
+    an interactive ``.html`` (plotly, self-contained; hover gives each point's axes, value and rows).
+
+    Nothing is written through a symbolic link (:func:`_targets`); with ``out``, a figure, JSON or
+    page already there is replaced only with ``force``. Each file is written to a fresh temporary
+    name and renamed into place, so a link or file planted under that name is never followed."""
     from swarmfield.results.plots import save
 
     m = study_map(folder, x, z, y)
     path = Path(out) if out is not None else default_figure_path(Path(folder), m)
     if path.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ScenarioError("--out", f"expected a .png, .svg or .pdf file, got {str(path)!r}")
+    targets = _targets(Path(folder), path, out is not None, force)
     info = read_study_file(Path(folder), "DIR") or {}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save(draw_map(m, info.get("name", "")), path)
-    path.with_suffix(".json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
     name = info.get("name", Path(folder).name)
-    path.with_suffix(".html").write_text(map_page(m, name), encoding="utf-8")
+    writers = [
+        lambda temp: save(draw_map(m, info.get("name", "")), temp),
+        lambda temp: temp.write_text(json.dumps(m.to_dict(), indent=1) + "\n"),
+        lambda temp: temp.write_text(map_page(m, name), encoding="utf-8"),
+    ]
+    _write_beside(targets, writers)
     return path, m
+
+
+def _targets(folder: Path, path: Path, named: bool, force: bool) -> list[Path]:
+    """The figure and the two files beside it (``.json``, ``.html``), once they may be written: a
+    symbolic link among them, or as ``DIR/_plots`` (planted in a dataset folder, it would send the
+    files elsewhere), is refused; so is, for a figure the command line ``named``, any of the three
+    already there, unless ``force``."""
+    label = "--out" if named else "DIR"
+    plots = folder / "_plots"
+    if not named and (plots.is_symlink() or (plots.exists() and not plots.is_dir())):
+        raise ScenarioError(
+            "DIR",
+            f"{plots} is a symbolic link or not a folder: plot writes only into a real DIR/_plots; "
+            "remove it, or name the figure with --out",
+        )
+    targets = [path, path.with_suffix(".json"), path.with_suffix(".html")]
+    for target in targets:
+        if target.is_symlink():
+            raise ScenarioError(
+                label, f"{target} is a symbolic link: plot never writes through one; remove it, or name another --out"
+            )
+    there = [str(t) for t in targets if t.exists()] if named and not force else []
+    if there:
+        raise ScenarioError(
+            "--out",
+            f"{', '.join(there)} already exist{'s' * (len(there) == 1)} (plot writes the figure, its .json "
+            "and its .html): pass --force to replace them, or name another --out",
+        )
+    return targets
+
+
+def _write_beside(targets: list[Path], writers: list) -> None:
+    """Write each target through its writer into a fresh file beside it (``mkstemp``: created new,
+    so nothing planted is followed), then rename each into place; a failure is one line and leaves
+    no temporary file behind."""
+    temps: list[Path] = []
+    try:
+        targets[0].parent.mkdir(parents=True, exist_ok=True)
+        for target, write in zip(targets, writers):
+            fd, temp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent)
+            os.close(fd)
+            temps.append(Path(temp))
+            write(Path(temp))
+        for temp, target in zip(temps, targets):
+            os.chmod(temp, 0o666 & ~_umask())  # mkstemp's 0600 is for secrets, not a figure
+            os.replace(temp, target)
+    except OSError as exc:
+        raise ScenarioError("--out", f"cannot write {str(targets[0])!r}: {exc.strerror or exc}") from None
+    finally:
+        for temp in temps:
+            temp.unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def map_page(m: StudyMap, name: str) -> str:
