@@ -417,6 +417,8 @@ def _targets(folder: Path, path: Path, named: bool, force: bool) -> list[Path]:
             raise ScenarioError(
                 label, f"{target} is a symbolic link: plot never writes through one; remove it, or name another --out"
             )
+        if target.is_dir():
+            raise ScenarioError(label, f"{str(target)!r} is a folder: name a figure file")
     there = [str(t) for t in targets if t.exists()] if named and not force else []
     if there:
         raise ScenarioError(
