@@ -241,3 +241,79 @@ def test_ffmpeg_stopping_is_one_line_and_leaves_no_file(short_run, tmp_path, cap
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "Broken pipe" in err[0] and "FFMPEG" not in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def _copy_run(short_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(short_run, run)
+    return run
+
+
+@pytest.mark.parametrize("name", ["a $\\frac{a}{$ b", "$x^2$ </script> =HYPERLINK"])
+def test_a_name_that_reads_as_mathtext_is_drawn_as_its_characters(short_run, tmp_path, capsys, name):
+    """A scenario name with ``$`` (a bad formula, or a good one) is drawn as text: the video is made."""
+    import yaml
+
+    run = _copy_run(short_run, tmp_path)
+    data = yaml.safe_load((run / "scenario.yaml").read_text())
+    data["name"] = name
+    (run / "scenario.yaml").write_text(yaml.safe_dump(data))
+    assert main(["animate", str(run), "--fps", "5", "--quiet"]) == 0, capsys.readouterr().err
+    assert frames_of(run / "swarm.mp4") == 2
+
+
+def test_a_video_that_cannot_be_drawn_keeps_the_finished_run(tmp_path, capsys, monkeypatch):
+    """A drawing failure after the run: one line naming --video and how to draw it later, exit 2,
+    and the run's complete folder in place."""
+    import json
+
+    import swarmfield.view.video as video_mod
+
+    def broken(self, frame):
+        raise ValueError("no such glyph")
+
+    monkeypatch.setattr(video_mod._Canvas, "draw", broken)
+    out = tmp_path / "run"
+    argv = ["run", "case1", "--set", "duration=0.2", "--out", str(out), "--video", "--fps", "5", "--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--video" in err[0] and "no such glyph" in err[0] and "animate" in err[0], err
+    assert json.loads((out / "metrics.json").read_text())["complete"] is True
+    assert (out / "trajectory.parquet").is_file() and not (out / "swarm.mp4").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_a_record_with_no_finite_time_is_one_line_and_no_video(short_run, tmp_path, capsys):
+    run = _copy_run(short_run, tmp_path)
+    table = pq.read_table(run / "trajectory.parquet")
+    import pyarrow as pa
+
+    t = pa.array(np.full(table.num_rows, np.nan))
+    pq.write_table(table.set_column(table.schema.get_field_index("t"), "t", t), run / "trajectory.parquet")
+    assert main(["animate", str(run), "--fps", "5", "--quiet"]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "trajectory.parquet" in err[0] and "no video" in err[0], err
+    assert "wrote" not in captured.out
+    assert not (run / "swarm.mp4").exists() and not [p for p in run.iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.parametrize(
+    "file, content, said",
+    [
+        ("scenario.yaml", "name: [unclosed\n", "scenario.yaml"),
+        ("scenario.yaml", b"\xff\xfe\x00bad", "scenario.yaml"),
+        ("scenario.yaml", "- a list\n", "not a mapping"),
+        ("trajectory.parquet", b"PAR1 this is not parquet", "trajectory.parquet"),
+    ],
+)
+def test_animate_on_a_corrupt_run_folder_is_one_line(short_run, tmp_path, capsys, file, content, said):
+    run = _copy_run(short_run, tmp_path)
+    target = run / file
+    target.write_bytes(content) if isinstance(content, bytes) else target.write_text(content)
+    assert main(["animate", str(run), "--fps", "5", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and said in err[0] and "Traceback" not in err[0], err
+    assert not (run / "swarm.mp4").exists()

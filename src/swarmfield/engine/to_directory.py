@@ -9,7 +9,7 @@ import numpy as np
 import yaml
 
 from swarmfield.engine.run import simulate
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.metrics.summary import summary as summarize
 from swarmfield.results import plots
 from swarmfield.results.output import FIGURE_ROWS, check_destination, json_dumps, staged_directory, write_metrics
@@ -57,10 +57,13 @@ def run_to_directory(
 
     ``dest`` must be new or empty unless ``force`` (then it is replaced whole). An interrupted
     stream (:class:`~swarmfield.errors.Interrupted`) keeps the rows written, a valid Parquet file,
-    in ``dest`` with a ``metrics.json`` of ``"complete": false`` and the time reached.
+    in ``dest`` with a ``metrics.json`` of ``"complete": false`` and the time reached. A video that
+    cannot be made (a record with no frame, ffmpeg stopping) keeps the run's complete folder and is
+    one :class:`~swarmfield.errors.ScenarioError` naming ``--video`` after it is in place.
     """
 
     rc = scn.recording
+    failed = None  # a video that could not be made, once the run's own files are safe
     check_destination(dest, force)  # before the run, not after it
     streamed = not (rc.every == 1 and rc.agents is None)
     times = None if video is None else frame_times(scn.duration, video.fps, video.speed)  # bounded, before the run
@@ -114,6 +117,8 @@ def run_to_directory(
             name = "swarm.gif" if video.gif else "swarm.mp4"
             try:
                 write_video(source, stage / name, Decor.of(scn), times, video, c, progress)
+            except ScenarioError as exc:  # the run is complete: keep its files, then say what failed
+                failed = exc
             except Interrupted as exc:  # the run is complete: keep its files, say how to draw the video
                 (stage / ".partial").touch()
                 exc.t_reached = None
@@ -123,6 +128,12 @@ def run_to_directory(
                 )
                 raise
         names = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
+    if failed is not None:
+        raise ScenarioError(
+            "--video",
+            f"the run is complete and its files are kept in {dest}, but no video ({one_line(str(failed), 200)}); "
+            f"draw it with: swarmfield animate {dest}" + (" --gif" if video.gif else ""),
+        )
     return result, metrics, names
 
 
@@ -136,7 +147,14 @@ def animate(folder: str | Path, video: VideoOptions, progress=SILENT, out: str |
     for need in ("scenario.yaml", "trajectory.parquet"):
         if not (folder / need).is_file():
             raise ScenarioError("RUN_DIR", f"{str(folder)!r} has no {need}: give a folder written by run --out")
-    scn = load_scenario(yaml.safe_load((folder / "scenario.yaml").read_text()))
+    try:
+        data = yaml.safe_load((folder / "scenario.yaml").read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError, OSError) as exc:
+        said = one_line(str(exc), 160)
+        raise ScenarioError("RUN_DIR", f"{str(folder / 'scenario.yaml')!r} is not a scenario's YAML: {said}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError("RUN_DIR", f"{str(folder / 'scenario.yaml')!r} is not a scenario (not a mapping)")
+    scn = load_scenario(data)
     frames = folder / "frames.parquet"
     source = frames if frames.is_file() else folder / "trajectory.parquet"
     whole = not frames.is_file() and scn.recording.agents is None

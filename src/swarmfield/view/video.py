@@ -23,6 +23,7 @@ from pathlib import Path
 
 import imageio_ffmpeg
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -34,6 +35,7 @@ from matplotlib.patches import Circle
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from swarmfield.errors import Interrupted, ScenarioError, one_line
+from swarmfield.results.plots import plain_text
 from swarmfield.runtime import stop_requested
 from swarmfield.view.frames import Frame, extent, iter_frames
 
@@ -81,7 +83,8 @@ class VideoOptions:
 
 @dataclass(frozen=True)
 class Decor:
-    """What a video draws besides the agents: the scenario's name, obstacles (K, 3) with their
+    """What a video draws besides the agents: the scenario's name (drawn as its characters, never
+    as mathtext: :func:`~swarmfield.results.plots.plain_text`), obstacles (K, 3) with their
     clearance radius b (m), waypoints (W, 3), the target velocities (m/s) and the duration (s)."""
 
     title: str
@@ -135,7 +138,8 @@ class _Canvas:
         self.clock = self.fig.text(0.01, 0.965, "", fontsize=13, weight="bold", va="top")
         self.count = self.fig.text(0.99, 0.965, "", fontsize=11, ha="right", va="top")
         what = ", ".join(f"v* = ({v[0]:g}, {v[1]:g}, {v[2]:g})" for v in decor.velocities[:3])
-        self.fig.text(0.5, 0.965, decor.title, fontsize=13, ha="center", va="top")
+        # a name from the user's file: its characters, never mathtext (a `$\\frac{a}{$` would stop the draw)
+        self.fig.text(0.5, 0.965, plain_text(decor.title), fontsize=13, ha="center", va="top")
         self.fig.text(0.5, 0.925, what + (" m/s" if what else ""), fontsize=9, ha="center", va="top")
         self.trail: deque = deque(maxlen=TRAIL)
         self.background = None
@@ -331,15 +335,20 @@ def write_video(
     """Draw one frame per entry of ``times`` from the Parquet ``source`` into ``path``; return the count.
 
     ``path`` appears whole or not at all: the video is written beside it under a hidden name and
-    renamed into place when ffmpeg has closed it. A stop asked for by a signal (the CLI's Ctrl-C
+    renamed into place when ffmpeg has closed it. A record that does not read, a frame matplotlib
+    cannot draw, or no frame at all is one :class:`~swarmfield.errors.ScenarioError` and no file. A stop asked for by a signal (the CLI's Ctrl-C
     or SIGTERM) ends it between frames with :class:`~swarmfield.errors.Interrupted`.
     """
     path = check_video_path(path, video)
-    lo, hi = extent(source)
+    what = Path(source).name
+    try:
+        lo, hi = extent(source)
+        rows = _first_count(source)
+    except (pa.ArrowException, OSError, ValueError) as exc:  # a corrupt or foreign file: one line
+        raise ScenarioError(what, f"cannot be read as a run's record: {one_line(str(exc), 200)}") from None
     if not np.isfinite(lo).all():
         lo, hi = np.zeros(3), np.ones(3)
     lo, hi = _limits(lo, hi, decor)
-    rows = _first_count(source)
     canvas = _Canvas(decor, lo, hi, density=rows > DENSITY_ABOVE, speed=video.speed)
     tmp = path.with_name(f".{path.name}.part{os.getpid()}{path.suffix}")
     try:
@@ -350,13 +359,30 @@ def write_video(
     count = 0
     try:
         gen = _writer(tmp, video.fps, video.gif)
-        for frame in iter_frames(source, times, security_distance):
+        frames = iter_frames(source, times, security_distance)
+        while True:
+            try:
+                frame = next(frames, None)
+            except (pa.ArrowException, KeyError, ValueError) as exc:  # a row group that does not read
+                raise ScenarioError(what, f"cannot be read as a run's record: {one_line(str(exc), 200)}") from None
+            if frame is None:
+                break
             if (signum := stop_requested()) is not None:  # Ctrl-C or SIGTERM through the CLI
                 raise Interrupted(signum, frame.t)
-            gen.send(canvas.draw(frame).tobytes())
+            try:
+                pixels = canvas.draw(frame)
+            except (ValueError, TypeError, RuntimeError, OverflowError) as exc:  # matplotlib's: one line
+                raise ScenarioError(
+                    "video", f"cannot draw the frame at t = {frame.t:g} s: {one_line(str(exc), 200)}"
+                ) from None
+            gen.send(pixels.tobytes())
             count += 1
             if progress is not None:
                 progress.advance(1)
+        if count == 0:  # ffmpeg would close an empty, unplayable file: nothing to show is said, not written
+            raise ScenarioError(
+                what, "holds no sample at the video's times (its t column has no finite value); no video written"
+            )
         gen.close()
         os.replace(tmp, path)
     except OSError as exc:  # ffmpeg stopped (a full disk): its first line, not its traceback
