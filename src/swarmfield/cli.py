@@ -119,7 +119,10 @@ def run(
         Path | None,
         typer.Option("--out", help="Write trajectory, metrics, figures and report.html here (a new or empty folder)."),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace a non-empty --out folder (whole, at once).")] = False,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Replace a non-empty --out folder (whole, at once), or --view's existing .rrd."),
+    ] = False,
     per_agent: Annotated[
         bool, typer.Option("--per-agent", help="With --json: also the per-agent arrays (one value per agent).")
     ] = False,
@@ -154,7 +157,7 @@ def run(
     if view and out is None:
         from swarmfield.view.live import LiveView  # lazy
 
-        live = LiveView.open(scn)
+        live = LiveView.open(scn, force=force)
     bars = bars_for(scn.name, quiet or json_)
     watchers = () if live is None else (live,)
     try:
@@ -163,6 +166,18 @@ def run(
         else:
             result = simulate(scn, observers=watchers, progress=bars)
             metrics, written = summary(result), []
+    except KeyboardInterrupt as exc:  # the live view's recording so far is kept, and said so
+        if live is not None:
+            live.close()
+            if live.saved is not None:
+                exc.resume = f"kept a partial {live.saved} (the run up to there; open it with: rerun {live.saved})"
+            live = None
+        raise
+    except BaseException:
+        if live is not None:
+            live.close(keep=False)  # a run that failed: no recording left behind
+            live = None
+        raise
     finally:
         bars.close()
         if live is not None:

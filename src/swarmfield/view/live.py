@@ -13,13 +13,17 @@ and at the last sample:
   ``metrics/violations`` (agents closer than c_i): scalar plots.
 
 With a display the viewer is spawned; without one (or when it cannot start) the stream is saved
-to a ``.rrd`` recording that ``rerun FILE.rrd`` opens later.
+to a ``.rrd`` recording that ``rerun FILE.rrd`` opens later. The recording is written to a new
+hidden file beside it and renamed into place when the view closes (:meth:`LiveView.close`), so a
+file already there is refused unless ``force`` (and then replaced, never written through: a link
+is replaced by the file, its target left alone).
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -51,10 +55,11 @@ def _colours(ratio: np.ndarray) -> np.ndarray:
 class LiveView:
     """A run's observer that logs it to rerun (:func:`open` makes one)."""
 
-    def __init__(self, rec, scn, saved: Path | None):
+    def __init__(self, rec, scn, saved: Path | None, part: Path | None = None, force: bool = False):
         import rerun as rr
 
         self.rr, self.rec, self.saved = rr, rec, saved
+        self.part, self.force = part, force  # the hidden file the stream goes to until close
         self.every = max(1, int(round(1.0 / (RATE * scn.dt))))
         self.last = int(round(scn.duration / scn.dt))
         obstacles = np.array([o.position for o in scn.obstacles], dtype=float).reshape(-1, 3)
@@ -63,32 +68,44 @@ class LiveView:
             rec.log("obstacles", rr.Points3D(obstacles, radii=clear, colors=[20, 20, 20]), static=True)
 
     @classmethod
-    def open(cls, scn, save_to: str | Path | None = None, spawn: bool | None = None) -> LiveView:
+    def open(cls, scn, save_to: str | Path | None = None, spawn: bool | None = None, force: bool = False) -> LiveView:
         """Start the viewer (``spawn``; default: where there is a display) or save to ``save_to``
         (default ``<scenario name>.rrd`` in the current folder, the name made one plain file name by
-        :func:`~swarmfield.results.output.file_stem`; a folder gets ``swarm.rrd`` in it)."""
+        :func:`~swarmfield.results.output.file_stem`; a folder gets ``swarm.rrd`` in it).
+
+        A file (or link) already at that path is a :class:`ScenarioError` naming it, unless
+        ``force``."""
         rr = require("rerun", "--view")  # rerun-sdk
+        if spawn is None:
+            spawn = has_display()
+        # the scenario's name makes the file's name only, in the current folder (results.output.file_stem)
+        path = Path(save_to) if save_to is not None else Path(f"{file_stem(scn.name)}.rrd")
+        if path.suffix != ".rrd":
+            path = path / "swarm.rrd"
+        if not spawn and not force and (path.exists() or path.is_symlink()):
+            raise ScenarioError("--view", f"{str(path)!r} exists: --force replaces it (or move it away)")
         rec = rr.RecordingStream("swarmfield", recording_id=f"{scn.name}-seed{scn.seed}")
         if hasattr(rec, "send_recording_name"):  # the viewer's name for the recording (newer rerun)
             rec.send_recording_name(scn.name)
-        if spawn is None:
-            spawn = has_display()
         if spawn:
             try:
                 rec.spawn()
                 return cls(rec, scn, None)
             except Exception:  # noqa: BLE001 - no viewer binary or no window: save instead
-                pass
-        # the scenario's name makes the file's name only, in the current folder (results.output.file_stem)
-        path = Path(save_to) if save_to is not None else Path(f"{file_stem(scn.name)}.rrd")
-        if path.suffix != ".rrd":
-            path = path / "swarm.rrd"
+                if not force and (path.exists() or path.is_symlink()):
+                    raise ScenarioError(
+                        "--view", f"{str(path)!r} exists: --force replaces it (or move it away)"
+                    ) from None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            rec.save(str(path))
+            # a new file of our own (O_EXCL): a link planted at the path is never followed
+            fd, part = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+            os.close(fd)
+            os.chmod(part, 0o644)  # mkstemp's 0600 is for secrets, not a recording
+            rec.save(part)
         except OSError as exc:
             raise ScenarioError("--view", f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
-        return cls(rec, scn, path)
+        return cls(rec, scn, path, Path(part), force)
 
     def update(self, samples) -> None:
         rr, rec = self.rr, self.rec
@@ -112,9 +129,28 @@ class LiveView:
                 rec.log("metrics/velocity_error", rr.Scalars(float(np.nanmax(np.linalg.norm(err, axis=-1)))))
             rec.log("metrics/violations", rr.Scalars(float(bad.sum())))
 
-    def close(self) -> None:
-        """Flush the stream (the recording is complete on disk after this)."""
+    def close(self, keep: bool = True) -> None:
+        """Flush the stream and put the recording in place (``keep``) or remove it; the recording
+        is complete on disk after this (a partial one where the run was stopped)."""
         if hasattr(self.rec, "flush"):
             self.rec.flush()
         if hasattr(self.rec, "disconnect"):
             self.rec.disconnect()
+        part, self.part = self.part, None
+        if part is None or not part.exists():
+            return
+        if not keep:
+            part.unlink(missing_ok=True)
+            return
+        try:
+            if self.force:
+                os.replace(part, self.saved)  # replaces a link itself, never its target
+            else:
+                os.link(part, self.saved)  # fails where a file appeared meanwhile: never overwritten
+                part.unlink()
+        except FileExistsError:
+            raise ScenarioError(
+                "--view", f"{str(self.saved)!r} appeared during the run; the recording is kept as {str(part)!r}"
+            ) from None
+        except OSError:  # a file system without hard links: the check at open stands
+            os.replace(part, self.saved)
