@@ -230,3 +230,115 @@ def test_an_action_that_is_not_numbers_is_a_value_error(short):
         env.step([["a", "b", "c"]] * 5)
     with pytest.raises(ValueError, match=r"action.*\(5, 3\)"):
         env.step(np.zeros((5, 2)).tolist() + [[0.0]])  # ragged
+
+
+UNBOUNDED = [*SHORT, "swarm.max_acceleration=null"]  # the action space's bound is action_bound's 10
+
+
+def test_an_action_outside_the_box_is_clipped_to_it():
+    """Without max_acceleration, 1e3 commands what the bound 10 does, bit for bit, in every env form."""
+    scn = load_scenario("case1", UNBOUNDED)
+    runs = []
+    for value in (1e3, 10.0):
+        env = SwarmGymEnv(scn)
+        env.reset(seed=0)
+        obs, r, *_ = env.step(np.full((5, 3), value))
+        runs.append((obs, r))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
+    par = []
+    for value in (-1e3, -10.0):
+        env = SwarmParallelEnv(scn)
+        env.reset(seed=0)
+        obs, *_ = env.step({a: np.full(3, value) for a in env.agents})
+        par.append(obs["uav_1"])
+    np.testing.assert_array_equal(par[0], par[1])
+
+
+def test_a_state_that_overflows_is_an_error_never_the_best_reward():
+    from swarmfield.errors import DivergenceError
+
+    env = SwarmGymEnv(load_scenario("case1", UNBOUNDED), action_bound=1e200)
+    env.reset(seed=0)
+    with pytest.raises(DivergenceError, match="no longer finite"):
+        env.step(np.full((5, 3), 1e200))  # velocities of 1e198: |v - v*|^2 is inf
+
+
+@pytest.mark.parametrize("bad", [np.ones((5, 3), complex), np.ones((5, 3), bool), np.full((5, 3), "1.5")])
+def test_an_action_of_another_dtype_is_a_value_error_naming_it(short, bad):
+    env = SwarmGymEnv(short)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=rf"action: expected real numbers.*\(5, 3\).*dtype {bad.dtype}"):
+        env.step(bad)
+    par = SwarmParallelEnv(short)
+    par.reset(seed=0)
+    with pytest.raises(ValueError, match=rf"uav_0.*dtype {bad.dtype}"):
+        par.step({"uav_0": bad[0]})
+    assert env.task.stepper.t == 0.0 and par.task.stepper.t == 0.0
+
+
+def test_step_before_reset_and_after_the_end_say_to_call_reset(short):
+    envs = [
+        SwarmGymEnv(short),
+        SingleAgentEnv(short, agent=1),
+        SwarmVectorEnv(short, num_envs=2),
+        SwarmParallelEnv(short),
+    ]
+    acts = [np.zeros((5, 3)), np.zeros(3), np.zeros((2, 5, 3)), {"uav_0": np.zeros(3)}]
+    for env, act in zip(envs, acts):
+        with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+            env.step(act)
+    for env, act in zip(envs[:2], acts[:2]):
+        env.reset(seed=0)
+        while not env.step(act)[3]:
+            pass
+        with pytest.raises(RuntimeError, match=r"episode has ended: call reset\(\)"):
+            env.step(act)
+
+
+@pytest.mark.parametrize("make", [SwarmGymEnv, SingleAgentEnv, SwarmVectorEnv, SwarmParallelEnv])
+def test_render_mode_none_is_accepted_and_others_are_refused_naming_the_modes(short, make):
+    assert make(short, render_mode=None).render_mode is None
+    with pytest.raises(ValueError, match=r"render_mode: 'rgb_array'.*render_modes"):
+        make(short, render_mode="rgb_array")
+
+
+def test_vector_env_infos_are_arrays_with_masks_and_a_list_of_seeds_is_taken(short):
+    vec = SwarmVectorEnv(short, num_envs=3)
+    obs, info = vec.reset(seed=[1, 2, 3])
+    assert info["t"].shape == (3,) and info["_t"].dtype == bool and info["_t"].all()
+    _, _, _, _, info = vec.step(np.zeros((3, 5, 3)))
+    np.testing.assert_allclose(info["t"], 0.01)
+    again, _ = SwarmVectorEnv(short, num_envs=3).reset(seed=[1, 2, 3])
+    np.testing.assert_array_equal(obs, again)
+    with pytest.raises(ValueError, match="seed: expected 3 seeds"):
+        vec.reset(seed=[1, 2])
+    with pytest.raises(ValueError, match=r"seed\[1\]: must be a whole number"):
+        vec.reset(seed=[1, 2.5, 3])
+
+
+@pytest.mark.parametrize(
+    "make, options, field",
+    [
+        (SwarmGymEnv, {"start_jitter": "x"}, "start_jitter"),
+        (SwarmGymEnv, {"action_bound": None}, "action_bound"),
+        (SwarmGymEnv, {"neighbours": 2.5}, "neighbours"),
+        (SwarmVectorEnv, {"num_envs": 2.5}, "num_envs"),
+        (SwarmVectorEnv, {"num_envs": 0}, "num_envs"),
+        (SwarmVectorEnv, {"num_envs": 10**9}, "num_envs"),  # 5e9 agents: one line before any memory
+        (SingleAgentEnv, {"agent": 1.7}, "agent"),
+        (SingleAgentEnv, {"agent": True}, "agent"),
+        (SingleAgentEnv, {"agent": 5}, "agent"),
+    ],
+)
+def test_option_types_and_bounds_are_value_errors_naming_the_option(short, make, options, field):
+    with pytest.raises(ValueError, match=rf"^{field}: "):
+        make(short, **options)
+
+
+def test_numpy_numbers_are_taken_as_options(short):
+    env = SwarmGymEnv(
+        short, reward={"alignment": np.float32(1.0)}, start_jitter=np.float64(0.1), neighbours=np.int64(2)
+    )
+    assert env.task.weights.alignment == 1.0 and env.task.neighbours == 2
+    assert SingleAgentEnv(short, agent=np.int32(2)).agent == 2

@@ -107,6 +107,14 @@ class Stepper:
         return self._run.c
 
     @property
+    def vanished(self) -> np.ndarray:
+        """(N,) bool: the agents a ``vanish`` fault has removed by the current sample."""
+        faults = getattr(self._run.loop, "faults", None)
+        if faults is None:
+            return np.zeros(self.x.shape[1], dtype=bool)
+        return np.array(faults.active("vanish", self.t), dtype=bool)
+
+    @property
     def rng(self) -> np.random.Generator:
         """The run's one generator (what a caller draws, it draws from here, in order)."""
         return self._run.rng

@@ -3,8 +3,10 @@
 Agents are named ``uav_0`` ... ``uav_{N-1}`` (0-based, the scenario's order). Observations,
 actions and rewards are those of :class:`~swarmfield.envs.task.SwarmTask`; an agent that vanishes
 (a ``faults`` entry) is terminated and leaves ``agents``; every agent is truncated at the end of
-the scenario's duration. Each agent's action has shape (3,), exactly: any other is a ValueError
-naming the agent and the shape expected.
+the scenario's duration. Each agent's action has shape (3,), exactly, of real numbers: any other
+shape or dtype is a ValueError naming the agent and what was expected; one outside its action
+space's box is clipped to it. ``step`` before ``reset`` is a RuntimeError saying to call reset().
+``render_mode``: None only (``metadata["render_modes"]`` is empty).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from swarmfield.envs.task import SwarmTask, action_array
+from swarmfield.envs.task import SwarmTask, action_array, clip_to
 
 __all__ = ["SwarmParallelEnv"]
 
@@ -30,12 +32,17 @@ class SwarmParallelEnv(ParallelEnv):
 
     metadata = {"name": "swarmfield_v0", "render_modes": []}
 
-    def __init__(self, scenario, **options):
+    def __init__(self, scenario, render_mode: str | None = None, **options):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: {render_mode!r} is not supported (metadata['render_modes'] is "
+                f"{self.metadata['render_modes']!r}: only None; draw a run with swarmfield run --video or --view)"
+            )
         self.task = SwarmTask(scenario, **options)
         self.possible_agents = [f"uav_{i}" for i in range(self.task.n_agents)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
-        self.render_mode = None
+        self.render_mode = render_mode
         self._rng = np.random.default_rng()
         # one space object per agent, the same at every call (PettingZoo seeds them)
         self._observation_spaces = {
@@ -67,12 +74,18 @@ class SwarmParallelEnv(ParallelEnv):
 
     def step(self, actions: dict):
         """Actions of the live agents (a missing one: no action, zero); returns PettingZoo's five dicts."""
+        st = self.task.stepper
+        if st is None:
+            raise RuntimeError("no episode yet: call reset() before step()")
+        if st.done:
+            raise RuntimeError("the episode has ended: call reset() to start another")
         unknown = set(actions) - set(self.agents)
         if unknown:
             raise ValueError(f"actions: {sorted(unknown)[0]!r} is not a live agent")
         a = np.zeros((1, self.task.n_agents, 3))
         for agent, act in actions.items():
-            a[0, self._index[agent]] = action_array(act, (3,), f"actions[{agent!r}]")
+            space, what = self._action_spaces[agent], f"actions[{agent!r}]"
+            a[0, self._index[agent]] = clip_to(action_array(act, (3,), what), space.low, space.high, what)
         live = list(self.agents)
         obs, reward, ended = self.task.step(a)
         alive = self.task.alive()[0]

@@ -17,7 +17,10 @@ Action of agent i (m/s^2), held over one control period T (the scenario's
     (the scenario's ``controller.law``, or ``law=`` another registered one), that law's full chain
     included (its safety filter and saturation). Either way the sum is bounded by u_max/m by the
     scenario's saturation (Eq. 2.40) before it is applied; the action space's bound is u_max/m
-    (``action_bound`` where the swarm has none).
+    (``action_bound`` where the swarm has none). An action outside the action space's box is
+    clipped to it, component by component, before anything else (so a learner's unbounded
+    Gaussian sample commands at most the bound, with or without ``max_acceleration``); an action
+    that is not finite, or not real numbers of the space's shape, is a ValueError.
 
 Reward of agent i over a period, from the quantities the metrics are defined on
 (:class:`~swarmfield.metrics.sample.Samples`), each integrated over the period's samples
@@ -29,11 +32,16 @@ Reward of agent i over a period, from the quantities the metrics are defined on
 with d_i the distance to the true nearest neighbour and c_i the security distance: the
 alignment error of ``convergence_time``'s test, the depth of a ``security_violation`` and the
 integrand of ``control_effort``. An episode ends at the scenario's duration (truncated); an
-agent that vanishes (a ``faults`` entry) is terminated there.
+agent that vanishes (a ``faults`` entry) is terminated there. A state or a reward that is no
+longer finite for an agent still in the swarm (an overflow: no fault removed it) never counts as
+a reward: :meth:`SwarmTask.step` raises :class:`~swarmfield.errors.DivergenceError` naming the
+agent and the time, as ``swarmfield run`` does for a command that is not finite.
+
 """
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +49,7 @@ import numpy as np
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS
 from swarmfield.engine.stepper import Stepper
+from swarmfield.errors import DivergenceError
 from swarmfield.metrics.sample import Samples
 from swarmfield.registry import LAWS
 from swarmfield.scenario.generators import build_swarm
@@ -55,7 +64,39 @@ __all__ = [
     "OWN_FEATURES",
     "SLOT_FEATURES",
     "action_array",
+    "clip_to",
+    "real_number",
+    "whole_number",
+    "MAX_AGENT_STEPS",
 ]
+
+#: Agents in one array step at most, B N (a bigger batch asks for memory no machine has).
+MAX_AGENT_STEPS = 10_000_000
+
+
+def real_number(value, what: str, low: float = 0.0, strict: bool = False) -> float:
+    """``value`` as a float: any real number type (Python's or numpy's, not a bool) that is finite
+    and >= ``low`` (> ``low`` with ``strict``), else a ValueError naming ``what``."""
+    bound = f"> {low:g}" if strict else f">= {low:g}"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{what}: must be a finite number {bound} (got {value!r}, a {type(value).__name__})")
+    x = float(value)
+    if not np.isfinite(x) or x < low or (strict and x == low):
+        raise ValueError(f"{what}: must be a finite number {bound} (got {value!r})")
+    return x
+
+
+def whole_number(value, what: str, low: int = 1, high: int | None = None) -> int:
+    """``value`` as an int: an integer type (Python's or numpy's, not a bool) in [low, high], else a
+    ValueError naming ``what`` (2.5 is refused, not truncated)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{what}: must be a whole number (got {value!r}, a {type(value).__name__})")
+    n = int(value)
+    if n < low or (high is not None and n > high):
+        within = f"at least {low}" if high is None else f"in {low}..{high:,}"
+        raise ValueError(f"{what}: must be {within} (got {n})")
+    return n
+
 
 #: What an action means (module docstring).
 ACTION_MODES = ("acceleration", "residual")
@@ -85,26 +126,37 @@ class RewardWeights:
         if unknown:
             raise ValueError(f"reward.{unknown[0]}: not a reward term (terms: alignment, separation, effort)")
         for key, value in given.items():
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"reward.{key}: must be a finite number >= 0 (got {value!r})")
+            real_number(value, f"reward.{key}")
         return cls(**{k: float(v) for k, v in given.items()})
 
 
 def action_array(action, shape: tuple[int, ...], what: str = "action") -> np.ndarray:
     """``action`` as a float64 array of exactly ``shape`` (the action space's), else a ValueError
-    that names the shape expected and the one given.
+    that names the shape expected and the one given, or the dtype: real numbers only (float or
+    int; a bool, complex or string array is refused, not converted).
 
     Nothing is reshaped or broadcast: a (3, N) or a flat (3 N,) array holds the same numbers as an
     (N, 3) one in another order, and taken as one it would send each command to another agent
     and axis.
     """
+    expected = f"real numbers (float or int) of shape {tuple(shape)} (the action space's)"
     try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what}: expected an array of numbers of shape {shape} (the action space's)") from None
+        a = np.asarray(action)
+    except (TypeError, ValueError):  # ragged
+        raise ValueError(f"{what}: expected an array of {expected}") from None
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{what}: expected {expected}, got dtype {a.dtype}")
     if a.shape != tuple(shape):
         raise ValueError(f"{what}: expected shape {tuple(shape)} (the action space's), got {a.shape}")
-    return a
+    return a.astype(np.float64)
+
+
+def clip_to(action: np.ndarray, low: np.ndarray, high: np.ndarray, what: str = "action") -> np.ndarray:
+    """``action`` clipped to the box [low, high] (the action space's), after refusing a component
+    that is not finite (a ValueError naming ``what``: a NaN has no place in the box)."""
+    if not np.isfinite(action).all():
+        raise ValueError(f"{what}: every component must be finite")
+    return np.clip(action, low, high)
 
 
 def resolve_scenario(scenario: str | Scenario, law: str | None = None) -> Scenario:
@@ -119,24 +171,31 @@ def resolve_scenario(scenario: str | Scenario, law: str | None = None) -> Scenar
 
 
 class _RewardObserver:
-    """Accumulates each agent's reward terms over the samples of one control period."""
+    """Accumulates each agent's reward terms over the samples of one control period, and which
+    agents still in the swarm (finite positions) had a term that is not finite."""
 
     def __init__(self, weights: RewardWeights, dt: float):
         self.weights = weights
         self.dt = dt
         self.total: np.ndarray | None = None
+        self.overflow: np.ndarray | None = None
 
     def update(self, s: Samples) -> None:
         e = s.v - s.v_target
-        ee = np.einsum("sbnk,sbnk->sbn", e, e)
-        depth = np.maximum(0.0, 1.0 - s.nearest_distance / s.c[None])
-        r = self.weights.alignment * ee + self.weights.separation * depth + self.weights.effort * s.anorm
-        r = -self.dt * np.where(np.isfinite(r), r, 0.0).sum(axis=0)  # a vanished agent earns nothing
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is found below, not warned
+            ee = np.einsum("sbnk,sbnk->sbn", e, e)
+            depth = np.maximum(0.0, 1.0 - s.nearest_distance / s.c[None])
+            r = self.weights.alignment * ee + self.weights.separation * depth + self.weights.effort * s.anorm
+        present = np.isfinite(s.x).all(axis=-1)  # a vanished agent (NaN) earns nothing and is not checked
+        bad = (~np.isfinite(r) & present).any(axis=0)
+        self.overflow = bad if self.overflow is None else self.overflow | bad
+        r = -self.dt * np.where(np.isfinite(r), r, 0.0).sum(axis=0)
         self.total = r if self.total is None else self.total + r
 
-    def take(self) -> np.ndarray:
+    def take(self) -> tuple[np.ndarray, np.ndarray | None]:
         out, self.total = self.total, None
-        return out
+        bad, self.overflow = self.overflow, None
+        return out, bad
 
 
 class SwarmTask:
@@ -169,12 +228,9 @@ class SwarmTask:
     ):
         if action not in ACTION_MODES:
             raise ValueError(f"action: {action!r} is not one of {', '.join(ACTION_MODES)}")
-        if not (np.isfinite(start_jitter) and start_jitter >= 0):
-            raise ValueError(f"start_jitter: must be a finite number >= 0 (got {start_jitter!r})")
-        if not (np.isfinite(action_bound) and action_bound > 0):
-            raise ValueError(f"action_bound: must be a finite number > 0 (got {action_bound!r})")
-        if int(swarms) < 1:
-            raise ValueError(f"swarms: must be at least 1 (got {swarms!r})")
+        start_jitter = real_number(start_jitter, "start_jitter")
+        action_bound = real_number(action_bound, "action_bound", strict=True)
+        swarms = whole_number(swarms, "swarms")
         self.scenario = resolve_scenario(scenario, law)
         self.action = action
         self.weights = RewardWeights.of(reward)
@@ -182,10 +238,14 @@ class SwarmTask:
         self.swarms = int(swarms)
         arrays = build_swarm(self.scenario)
         self.n_agents = arrays.n
+        if self.swarms * self.n_agents > MAX_AGENT_STEPS:
+            raise ValueError(
+                f"swarms: {self.swarms:,} swarms of {self.n_agents:,} agents is more than {MAX_AGENT_STEPS:,} agents "
+                f"in one step (at most {max(1, MAX_AGENT_STEPS // self.n_agents):,} swarms)"
+            )
         k = neighbours if neighbours is not None else (self.scenario.controller.neighbours or DEFAULT_NEIGHBOURS)
-        if int(k) < 1:
-            raise ValueError(f"neighbours: must be at least 1 (got {k!r})")
-        self.neighbours = max(1, min(int(k), self.n_agents - 1))
+        k = whole_number(k, "neighbours")
+        self.neighbours = max(1, min(k, self.n_agents - 1))
         bound = np.broadcast_to(arrays.max_acceleration, (self.n_agents,)).astype(np.float64)
         self.action_bound = np.where(np.isfinite(bound), bound, float(action_bound))  # (N,)
         self.obs_size = OWN_FEATURES + SLOT_FEATURES * self.neighbours
@@ -219,9 +279,15 @@ class SwarmTask:
         self.stepper = Stepper(scn, x0, v0, observers=(self._reward,))
         return self.observe()
 
+    def _live(self) -> Stepper:
+        """The episode's stepper, or a RuntimeError saying to call reset()."""
+        if self.stepper is None:
+            raise RuntimeError("no episode yet: call reset() before step()")
+        return self.stepper
+
     def observe(self) -> np.ndarray:
         """Every agent's observation now, (B, N, D) float64 (zeros for a vanished agent)."""
-        st = self.stepper
+        st = self._live()
         x, v = st.x, st.v
         B, N, _ = x.shape
         out = np.zeros((B, N, self.obs_size))
@@ -248,20 +314,35 @@ class SwarmTask:
 
     def alive(self) -> np.ndarray:
         """(B, N) bool: the agents still in the swarm (not vanished)."""
-        return np.isfinite(self.stepper.x).all(axis=2)
+        return np.isfinite(self._live().x).all(axis=2)
 
     def law_command(self) -> np.ndarray:
         """The named law's command now, (B, N, 3): its chain's output, filter and saturation included."""
-        return np.array(self.stepper.evaluation.applied)
+        return np.array(self._live().evaluation.applied)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """Apply ``action`` (B, N, 3) over one period; returns (observations, rewards (B, N), ended).
 
-        Any other shape is a ValueError (:func:`action_array`)."""
+        Any other shape, or a component that is not finite, is a ValueError (:func:`action_array`);
+        before :meth:`reset`, or after the episode's end, a RuntimeError saying to call reset();
+        a state or reward that overflows, a :class:`~swarmfield.errors.DivergenceError`."""
+        st = self._live()
+        if st.done:
+            raise RuntimeError("the episode has ended: call reset() to start another")
         a = action_array(action, (self.swarms, self.n_agents, 3))
         if not np.isfinite(a).all():
             raise ValueError("action: every component must be finite")
         if self.action == "residual":
             a = self.law_command() + a
-        going = self.stepper.advance(self.stepper.saturate(np.where(np.isfinite(a), a, 0.0)))
-        return self.observe(), self._reward.take(), not going
+        going = st.advance(st.saturate(np.where(np.isfinite(a), a, 0.0)))
+        reward, overflow = self._reward.take()
+        lost = ~np.isfinite(st.x).all(axis=2) & ~st.vanished[None]  # gone, and not by a fault
+        bad = lost if overflow is None else lost | overflow
+        if bad.any():
+            b, i = (int(k) for k in np.argwhere(bad)[0])
+            where = f"agent {i}" + (f" of swarm {b}" if self.swarms > 1 else "")
+            raise DivergenceError(
+                f"{where} at t = {st.t:.6g} s: the state or the reward is no longer finite (an overflow); "
+                "the episode cannot go on: call reset() (and bound the actions: action_bound or swarm.max_acceleration)"
+            )
+        return self.observe(), reward, not going
