@@ -210,13 +210,32 @@ def test_compare_runs_the_small_matrix_unless_asked(monkeypatch, tmp_path):
 
     seen = {}
     monkeypatch.setattr(
-        compare_mod, "compare", lambda laws, scenarios, safety, out, log, progress: seen.update(s=scenarios)
+        compare_mod, "compare", lambda laws, scenarios, safety, out, log, progress, **_: seen.update(s=scenarios)
     )
     assert main(["compare", "--out", str(tmp_path / "c")]) == 0
     assert tuple(seen["s"]) == compare_mod.DEFAULT_SCENARIOS
     assert "lattices_90" not in seen["s"] and "head_on" not in seen["s"]
     assert main(["compare", "--scenarios", "all", "--out", str(tmp_path / "c")]) == 0
     assert tuple(seen["s"]) == tuple(compare_mod.SCENARIOS)
+
+
+def test_compare_takes_each_law_once_and_refuses_an_empty_list(monkeypatch, tmp_path, capsys):
+    import swarmfield.studies.compare as compare_mod
+
+    seen = {}
+    monkeypatch.setattr(
+        compare_mod,
+        "compare",
+        lambda laws, scenarios, safety, out, log, progress, **_: seen.update(l=laws, s=scenarios),
+    )
+    assert main(["compare", "--laws", "thesis,thesis", "--laws", "thesis", "--out", str(tmp_path / "c")]) == 0
+    assert list(seen["l"]) == ["thesis"]
+    for option in ("--laws=", "--scenarios=", "--safety= , "):
+        seen.clear()
+        assert main(["compare", option, "--out", str(tmp_path / "d")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and option.split("=")[0] in err[0] and "at least one name" in err[0], err
+        assert not seen  # nothing ran
 
 
 def test_floats_are_rounded_for_display_and_whole_in_json(capsys):

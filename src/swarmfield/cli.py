@@ -130,8 +130,10 @@ def run(
         bool, typer.Option("--video", help="With --out: also swarm.mp4 (or swarm.gif with --gif).")
     ] = False,
     gif: GifOption = False,
-    fps: FpsOption = 30.0,
-    speed: SpeedOption = 1.0,
+    fps: Annotated[float | None, typer.Option("--fps", help="With --video: frames per second (of video); 30.")] = None,
+    speed: Annotated[
+        float | None, typer.Option("--speed", help="With --video: simulated seconds per second of video; 1.")
+    ] = None,
     view: Annotated[
         bool,
         typer.Option(
@@ -149,9 +151,15 @@ def run(
     from swarmfield.view.progress import bars_for  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
+    asked = "--video" if video else "--gif"
     if (video or gif) and out is None:
-        raise ScenarioError("--video", "needs --out DIR (the video is written into the run's folder)")
-    options = VideoOptions(fps, speed, gif) if (video or gif) else None
+        raise ScenarioError(asked, "needs --out DIR (the video is written into the run's folder)")
+    for name, value in (("--fps", fps), ("--speed", speed)):
+        if value is not None and not (video or gif):
+            raise ScenarioError(name, "applies to a video: add --video (and --out DIR)")
+    options = (
+        VideoOptions(30.0 if fps is None else fps, 1.0 if speed is None else speed, gif) if (video or gif) else None
+    )
     scn = load_scenario(scenario, set_ or [])
     live = None
     if view and out is None:
@@ -315,11 +323,16 @@ def reproduce(
     con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
 
-def _names(values: list[str] | None) -> list[str] | None:
-    """Repeated and comma-separated option values as one list."""
+def _names(values: list[str] | None, option: str) -> list[str] | None:
+    """Repeated and comma-separated option values as one list, each once (in the order given);
+    None where the option is not given. Given with no name (``--laws=``) is refused, naming
+    ``option``: an empty list must not mean the defaults."""
     if not values:
         return None
-    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+    names = list(dict.fromkeys(v.strip() for item in values for v in item.split(",") if v.strip()))
+    if not names:
+        raise ScenarioError(option, "expected at least one name (leave the option out for the default)")
+    return names
 
 
 @_command()
@@ -348,14 +361,16 @@ def compare(
     from swarmfield.studies.compare import compare as run_compare  # lazy
 
     con = _console()
-    chosen = _names(scenarios) or DEFAULT_SCENARIOS
+    chosen = _names(scenarios, "--scenarios") or DEFAULT_SCENARIOS
+    chosen_laws = _names(laws, "--laws") or DEFAULT_LAWS  # before anything runs
+    chosen_safety = _names(safety, "--safety") or SAFETY
     _under_bars(
         "compare",
         quiet,
         lambda bars: run_compare(
-            _names(laws) or DEFAULT_LAWS,
+            chosen_laws,
             tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
-            _names(safety) or SAFETY,
+            chosen_safety,
             out,
             log=lambda msg: con.print(msg, highlight=False),
             progress=bars,
@@ -429,12 +444,13 @@ def degrade(
     }
     levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
     con = _console()
+    chosen_laws = _names(laws, "--laws") or ("thesis",)  # before anything runs
     _under_bars(
         "degrade",
         quiet,
         lambda bars: run_degrade(
             scenario,
-            _names(laws) or ("thesis",),
+            chosen_laws,
             levels,
             set_ or [],
             timeout,

@@ -133,3 +133,15 @@ def test_without_a_chromium_the_browser_tests_skip_saying_why(tmp_path):
     said = out.stdout.strip().splitlines()
     assert len(said) == 1 and said[0].startswith("skip: no Chromium"), said
     assert "apt install chromium" in said[0] and "playwright install chromium" in said[0]
+
+
+def test_a_control_character_in_a_name_or_description_is_not_written_into_the_page():
+    """A NUL (or another C0/C1 control) from the scenario is a parse error in HTML: shown as U+FFFD."""
+    from swarmfield.view.html import run_report
+
+    scn = load_scenario("case1", ["duration=0.2"]).model_copy(
+        update={"name": "n\x00m", "description": "a\x00b\x07c\x9f"}
+    )
+    page = run_report(None, {"complete": True}, scn)
+    assert not any(ch in page for ch in "\x00\x07\x9f")
+    assert "a\ufffdb\ufffdc\ufffd" in page and "n\ufffdm" in page

@@ -317,3 +317,20 @@ def test_animate_on_a_corrupt_run_folder_is_one_line(short_run, tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and said in err[0] and "Traceback" not in err[0], err
     assert not (run / "swarm.mp4").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, field, said",
+    [
+        (["--video", "--fps", "240.0001", "--out", "{tmp}/a"], "--fps", "240.0001"),  # the value as given
+        (["--gif"], "--gif", "needs --out"),
+        (["--fps", "60"], "--fps", "add --video"),  # not silently ignored
+        (["--speed", "2", "--out", "{tmp}/b"], "--speed", "add --video"),
+    ],
+)
+def test_video_options_are_refused_naming_what_was_given(tmp_path, capsys, argv, field, said):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(["run", "case1", *argv, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"swarmfield: error: {field}:") and said in err[0], err
+    assert list(tmp_path.iterdir()) == []

@@ -49,6 +49,8 @@ def _columns(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def read_start(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(positions, velocities), (N, 3) each, from a start file; :class:`ScenarioError` naming the problem."""
     path = Path(path)
+    if path.exists() and not path.is_file():  # a device (/dev/zero) or a folder: there, but no start file
+        raise ScenarioError(FIELD, f"{str(path)!r} is not a regular file")
     if not path.is_file():
         raise ScenarioError(FIELD, f"no such file {str(path)!r}")
     suffix = path.suffix.lower()

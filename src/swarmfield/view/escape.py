@@ -35,9 +35,15 @@ def _one_line(value) -> str:
     return "".join(" " if unicodedata.category(ch)[0] == "C" or ch in "\u2028\u2029" else ch for ch in text)
 
 
+#: C0 and C1 control characters other than tab, line feed and carriage return: a parse error in
+#: HTML (a NUL above all, which browsers replace or drop), never text a report shows.
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+
+
 def html_text(value) -> str:
-    """``value`` as HTML text or as an attribute value in quotes (``& < > " '`` escaped)."""
-    return html.escape(str(value), quote=True)
+    """``value`` as HTML text or as an attribute value in quotes (``& < > " '`` escaped; a control
+    character such as NUL as U+FFFD, the replacement character)."""
+    return html.escape(_CONTROL.sub("\ufffd", str(value)), quote=True)
 
 
 def plot_text(value) -> str:

@@ -68,11 +68,11 @@ class VideoOptions:
         for name in ("fps", "speed"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ScenarioError(f"--{name}", f"must be a positive number, got {value}")
+                raise ScenarioError(f"--{name}", f"must be a positive number, got {value!r}")
         lo, hi = FPS_RANGE
-        if not lo <= self.fps <= hi:
+        if not lo <= self.fps <= hi:  # the value as given (240.0001 is not "240")
             raise ScenarioError(
-                "--fps", f"must be between {lo:g} and {hi:g} frames per second of video, got {self.fps:g}"
+                "--fps", f"must be between {lo:g} and {hi:g} frames per second of video, got {self.fps!r}"
             )
 
     @property
