@@ -70,6 +70,10 @@ def _no_plotly_library():
         yield
 
 
+#: The control characters html_text writes as spaces (all but tab, line feed, carriage return).
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+
+
 def _shown(text: str) -> str:
     """``text`` as a page shows it: control characters and line separators as spaces, runs of
     white space as one."""
@@ -144,7 +148,8 @@ def test_run_report_shows_the_scenarios_name_as_text(name, description, key):
     page = html_mod.run_report(None, {"min_distance": 0.9, key: "<i>", "list": [1, 2]}, scn)
     assert_inert(page)
     p = structure(page)
-    assert all(s in p.text for s in (name, key) if s)  # whole, each a text node of its own
+    # whole, each a text node of its own (a control character such as NUL as a space: html_text)
+    assert all(_CONTROL.sub(" ", s) in p.text for s in (name, key) if s)
     assert _shown(description) in _text_of(page)
 
 

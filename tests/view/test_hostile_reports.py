@@ -136,7 +136,7 @@ def test_without_a_chromium_the_browser_tests_skip_saying_why(tmp_path):
 
 
 def test_a_control_character_in_a_name_or_description_is_not_written_into_the_page():
-    """A NUL (or another C0/C1 control) from the scenario is a parse error in HTML: shown as U+FFFD."""
+    """A NUL (or another C0/C1 control) from the scenario is a parse error in HTML: written as a space."""
     from swarmfield.view.html import run_report
 
     scn = load_scenario("case1", ["duration=0.2"]).model_copy(
@@ -144,4 +144,4 @@ def test_a_control_character_in_a_name_or_description_is_not_written_into_the_pa
     )
     page = run_report(None, {"complete": True}, scn)
     assert not any(ch in page for ch in "\x00\x07\x9f")
-    assert "a\ufffdb\ufffdc\ufffd" in page and "n\ufffdm" in page
+    assert "a b c " in page and "n m" in page

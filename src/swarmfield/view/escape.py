@@ -36,14 +36,15 @@ def _one_line(value) -> str:
 
 
 #: C0 and C1 control characters other than tab, line feed and carriage return: a parse error in
-#: HTML (a NUL above all, which browsers replace or drop), never text a report shows.
+#: HTML (a NUL above all, which browsers replace or drop), never text a report shows; a space, as
+#: the Markdown writers make them (:func:`md_text`).
 _CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
 
 
 def html_text(value) -> str:
     """``value`` as HTML text or as an attribute value in quotes (``& < > " '`` escaped; a control
-    character such as NUL as U+FFFD, the replacement character)."""
-    return html.escape(_CONTROL.sub("\ufffd", str(value)), quote=True)
+    character such as NUL as a space)."""
+    return html.escape(_CONTROL.sub(" ", str(value)), quote=True)
 
 
 def plot_text(value) -> str:
