@@ -210,10 +210,11 @@ def run(
     con.print(table)
     if out is not None:
         con.print(f"wrote {', '.join(written)} to {out}")
+    # plain print: a path is never wrapped at the terminal's width (it is to be copied)
     if live is not None and live.saved is not None:
-        con.print(f"live view recorded to {live.saved} (open it with: rerun {live.saved})")
+        print(f"live view recorded to {live.saved} (open it with: rerun {live.saved})")
     elif view and out is not None and "swarm.rrd" in written:
-        con.print(f"live view recorded to {out / 'swarm.rrd'} (open it with: rerun {out / 'swarm.rrd'})")
+        print(f"live view recorded to {out / 'swarm.rrd'} (open it with: rerun {out / 'swarm.rrd'})")
 
 
 @_command()
