@@ -264,25 +264,44 @@ def test_a_name_that_reads_as_mathtext_is_drawn_as_its_characters(short_run, tmp
     assert frames_of(run / "swarm.mp4") == 2
 
 
-def test_a_video_that_cannot_be_drawn_keeps_the_finished_run(tmp_path, capsys, monkeypatch):
-    """A drawing failure after the run: one line naming --video and how to draw it later, exit 2,
-    and the run's complete folder in place."""
+def _broken_writer(path, fps, gif):
+    def gen():
+        yield
+        raise OSError("[Errno 28] No space left on device\n\nFFMPEG COMMAND:\nffmpeg -y ...")
+
+    g = gen()
+    next(g)
+    return g
+
+
+def _broken_draw(self, frame):
+    raise ValueError("no such glyph")
+
+
+@pytest.mark.parametrize(
+    "target, broken, said",
+    [("_Canvas.draw", _broken_draw, "no such glyph"), ("_writer", _broken_writer, "No space left")],
+)
+def test_a_video_that_cannot_be_made_keeps_the_finished_run(tmp_path, capsys, monkeypatch, target, broken, said):
+    """A drawing or ffmpeg failure after the run: one line naming --video, what failed (the
+    folder's own path, not the staging folder's) and how to draw it later, exit 2, and the run's
+    complete folder in place."""
     import json
 
     import swarmfield.view.video as video_mod
 
-    def broken(self, frame):
-        raise ValueError("no such glyph")
-
-    monkeypatch.setattr(video_mod._Canvas, "draw", broken)
+    owner, _, name = target.rpartition(".")
+    monkeypatch.setattr(getattr(video_mod, owner) if owner else video_mod, name, broken)
     out = tmp_path / "run"
     argv = ["run", "case1", "--set", "duration=0.2", "--out", str(out), "--video", "--fps", "5", "--quiet"]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--video" in err[0] and "no such glyph" in err[0] and "animate" in err[0], err
+    assert len(err) == 1 and "--video" in err[0] and said in err[0] and f"animate {out}" in err[0], err
+    assert "stage" not in err[0], err
     assert json.loads((out / "metrics.json").read_text())["complete"] is True
     assert (out / "trajectory.parquet").is_file() and not (out / "swarm.mp4").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
 def test_a_record_with_no_finite_time_is_one_line_and_no_video(short_run, tmp_path, capsys):

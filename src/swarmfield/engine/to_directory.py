@@ -118,7 +118,7 @@ def run_to_directory(
             try:
                 write_video(source, stage / name, Decor.of(scn), times, video, c, progress)
             except ScenarioError as exc:  # the run is complete: keep its files, then say what failed
-                failed = exc
+                failed = str(exc).replace(str(stage), str(dest))  # the staging folder is dest once moved
             except Interrupted as exc:  # the run is complete: keep its files, say how to draw the video
                 (stage / ".partial").touch()
                 exc.t_reached = None
@@ -131,7 +131,7 @@ def run_to_directory(
     if failed is not None:
         raise ScenarioError(
             "--video",
-            f"the run is complete and its files are kept in {dest}, but no video ({one_line(str(failed), 200)}); "
+            f"the run is complete and its files are kept in {dest}, but no video ({one_line(failed, 200)}); "
             f"draw it with: swarmfield animate {dest}" + (" --gif" if video.gif else ""),
         )
     return result, metrics, names
