@@ -353,3 +353,13 @@ def test_video_options_are_refused_naming_what_was_given(tmp_path, capsys, argv,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"swarmfield: error: {field}:") and said in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_title_is_text_never_mathtext():
+    """``$x^2$`` (a good formula) is drawn as its five characters too: each ``$`` escaped."""
+    from swarmfield.view.video import Decor, _Canvas
+
+    decor = Decor("$x^2$ run", np.empty((0, 3)), 0.0, np.empty((0, 3)), [], 1.0)
+    canvas = _Canvas(decor, np.zeros(3), np.ones(3), density=False, speed=1.0)
+    texts = [t.get_text() for t in canvas.fig.texts]
+    assert r"\$x^2\$ run" in texts and "$x^2$ run" not in texts
