@@ -131,8 +131,10 @@ def run_to_directory(
     if failed is not None:
         raise ScenarioError(
             "--video",
-            f"the run is complete and its files are kept in {dest}, but no video ({one_line(failed, 200)}); "
-            f"draw it with: swarmfield animate {dest}" + (" --gif" if video.gif else ""),
+            # the command first: a long reason is what the one line shortens, never the way on
+            f"no video, but the run is complete and kept: draw it with swarmfield animate {dest}"
+            + (" --gif" if video.gif else "")
+            + f" (the video failed: {one_line(failed, 300)})",
         )
     return result, metrics, names
 
