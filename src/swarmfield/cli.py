@@ -120,7 +120,10 @@ def run(
         Path | None,
         typer.Option("--out", help="Write trajectory, metrics, figures and report.html here (a new or empty folder)."),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace a non-empty --out folder (whole, at once).")] = False,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Replace a non-empty --out folder (whole, at once), or --view's existing .rrd."),
+    ] = False,
     per_agent: Annotated[
         bool, typer.Option("--per-agent", help="With --json: also the per-agent arrays (one value per agent).")
     ] = False,
@@ -128,8 +131,10 @@ def run(
         bool, typer.Option("--video", help="With --out: also swarm.mp4 (or swarm.gif with --gif).")
     ] = False,
     gif: GifOption = False,
-    fps: FpsOption = 30.0,
-    speed: SpeedOption = 1.0,
+    fps: Annotated[float | None, typer.Option("--fps", help="With --video: frames per second (of video); 30.")] = None,
+    speed: Annotated[
+        float | None, typer.Option("--speed", help="With --video: simulated seconds per second of video; 1.")
+    ] = None,
     view: Annotated[
         bool,
         typer.Option(
@@ -147,15 +152,21 @@ def run(
     from swarmfield.view.progress import bars_for  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
+    asked = "--video" if video else "--gif"
     if (video or gif) and out is None:
-        raise ScenarioError("--video", "needs --out DIR (the video is written into the run's folder)")
-    options = VideoOptions(fps, speed, gif) if (video or gif) else None
+        raise ScenarioError(asked, "needs --out DIR (the video is written into the run's folder)")
+    for name, value in (("--fps", fps), ("--speed", speed)):
+        if value is not None and not (video or gif):
+            raise ScenarioError(name, "applies to a video: add --video (and --out DIR)")
+    options = (
+        VideoOptions(30.0 if fps is None else fps, 1.0 if speed is None else speed, gif) if (video or gif) else None
+    )
     scn = load_scenario(scenario, set_ or [])
     live = None
     if view and out is None:
         from swarmfield.view.live import LiveView  # lazy
 
-        live = LiveView.open(scn)
+        live = LiveView.open(scn, force=force)
     bars = bars_for(scn.name, quiet or json_)
     watchers = () if live is None else (live,)
     try:
@@ -164,6 +175,18 @@ def run(
         else:
             result = simulate(scn, observers=watchers, progress=bars)
             metrics, written = summary(result), []
+    except KeyboardInterrupt as exc:  # the live view's recording so far is kept, and said so
+        if live is not None:
+            live.close()
+            if live.saved is not None:
+                exc.resume = f"kept a partial {live.saved} (the run up to there; open it with: rerun {live.saved})"
+            live = None
+        raise
+    except BaseException:
+        if live is not None:
+            live.close(keep=False)  # a run that failed: no recording left behind
+            live = None
+        raise
     finally:
         bars.close()
         if live is not None:
@@ -188,10 +211,11 @@ def run(
     con.print(table)
     if out is not None:
         con.print(f"wrote {', '.join(written)} to {out}")
+    # plain print: a path is never wrapped at the terminal's width (it is to be copied)
     if live is not None and live.saved is not None:
-        con.print(f"live view recorded to {live.saved} (open it with: rerun {live.saved})")
+        print(f"live view recorded to {live.saved} (open it with: rerun {live.saved})")
     elif view and out is not None and "swarm.rrd" in written:
-        con.print(f"live view recorded to {out / 'swarm.rrd'} (open it with: rerun {out / 'swarm.rrd'})")
+        print(f"live view recorded to {out / 'swarm.rrd'} (open it with: rerun {out / 'swarm.rrd'})")
 
 
 @_command()
@@ -301,14 +325,15 @@ def reproduce(
     con.print(f"report written to {path} and {path.with_suffix('.html')}")
 
 
-def _names(values: list[str] | None, option: str | None = None) -> list[str] | None:
-    """Repeated and comma-separated option values as one list (None: not given). Given but holding no
-    name (``--laws ''``) is refused when ``option`` is named, rather than read as the default."""
+def _names(values: list[str] | None, option: str) -> list[str] | None:
+    """Repeated and comma-separated option values as one list, each once (in the order given);
+    None where the option is not given. Given with no name (``--laws=``) is refused, naming
+    ``option``: an empty list must not mean the defaults."""
     if not values:
         return None
-    names = [v.strip() for item in values for v in item.split(",") if v.strip()]
-    if not names and option is not None:
-        raise ScenarioError(option, "needs at least one name (got an empty list)")
+    names = list(dict.fromkeys(v.strip() for item in values for v in item.split(",") if v.strip()))
+    if not names:
+        raise ScenarioError(option, "expected at least one name (leave the option out for the default)")
     return names
 
 
@@ -339,13 +364,15 @@ def compare(
 
     con = _console()
     chosen = _names(scenarios, "--scenarios") or DEFAULT_SCENARIOS
+    chosen_laws = _names(laws, "--laws") or DEFAULT_LAWS  # before anything runs
+    chosen_safety = _names(safety, "--safety") or SAFETY
     _under_bars(
         "compare",
         quiet,
         lambda bars: run_compare(
-            _names(laws, "--laws") or DEFAULT_LAWS,
+            chosen_laws,
             tuple(SCENARIOS) if list(chosen) == ["all"] else chosen,
-            _names(safety, "--safety") or SAFETY,
+            chosen_safety,
             out,
             log=lambda msg: con.print(msg, highlight=False),
             progress=bars,
@@ -419,12 +446,13 @@ def degrade(
     }
     levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
     con = _console()
+    chosen_laws = _names(laws, "--laws") or ("thesis",)  # before anything runs
     _under_bars(
         "degrade",
         quiet,
         lambda bars: run_degrade(
             scenario,
-            _names(laws, "--laws") or ("thesis",),
+            chosen_laws,
             levels,
             set_ or [],
             timeout,
