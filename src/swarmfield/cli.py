@@ -673,7 +673,8 @@ def fly(
     """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent.
 
     Exit codes: 0 flown to the end; 2 bad input (nothing sent); 3 flown to the end with vehicles
-    lost or at fault (named in one line); 1 an error in the loop (every vehicle sent its failsafe
+    lost, at fault, taken over (disarmed or switched out of OFFBOARD/GUIDED) or that refused to
+    arm or switch (named in one line); 1 an error in the loop (every vehicle sent its failsafe
     first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
     """
     require("pymavlink", "fly")  # before anything runs: the mavlink extra
@@ -709,7 +710,7 @@ def fly(
         return 0
     if log.exists() and log.is_dir():
         raise ScenarioError("--log", f"{log} is a folder")
-    if log.exists() and not force:
+    if os.path.lexists(log) and not force:  # a symlink too, dangling or not: it is replaced, never followed
         raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
     if not log.parent.is_dir():
         raise ScenarioError("--log", f"{log.parent} is not a folder")

@@ -150,12 +150,15 @@ def test_a_silent_link_is_lost_and_its_vehicle_brakes(tmp_path):
 
 @pytest.mark.heavy
 def test_ardupilot_guided_and_a_refused_arm_is_reported_not_retried_forever(tmp_path):
-    report, final = _fly(tmp_path, ["--autopilot", "ardupilot", "--refuse-arm", "4"], [], duration=1)
+    err = []
+    report, final = _fly(tmp_path, ["--autopilot", "ardupilot", "--refuse-arm", "4"], [], duration=1, rc=3, stderr=err)
+    assert "agent 4 (refused arming" in err[0] and report["left_out"] == [4]  # exit 3, named
     refused = [e for e in report["events"] if e["event"] == "refused"]
     assert [e["agent"] for e in refused] == [4] and "arming" in refused[0]["why"] and "3 tries" in refused[0]["why"]
     log = pq.read_table(tmp_path / "log.parquet").to_pylist()
     commands = [json.loads(r["fields"]) for r in log if r["direction"] == "sent" and r["type"] == "COMMAND_LONG"]
-    assert sum(c["command"] == 400 and c["target_system"] == 5 for c in commands) == 3
+    arming = [c["param1"] for c in commands if c["command"] == 400 and c["target_system"] == 5]
+    assert arming == [1.0, 1.0, 1.0, 0.0]  # three tries, then a disarm (it may have armed with its ack lost)
     assert {c["param2"] for c in commands if c["command"] == 176} == {4.0}  # GUIDED
     assert final["started"] and report["ticks"] == 51
 

@@ -43,8 +43,11 @@ behind); a tick at which no vehicle reports for ``peer_timeout`` loses every lin
 from __future__ import annotations
 
 import gc
+import os
 import re
+import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,9 +58,11 @@ from swarmfield.engine.stepper import Controller, sampled
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.protocol import (
     AUTOPILOTS,
+    SAFETY_ARMED,
     VELOCITY_ONLY,
     connection,
     from_ned,
+    is_offboard,
     mode_request,
     odometry_velocity_ned,
     to_ned,
@@ -76,10 +81,16 @@ __all__ = [
     "MAX_LAG",
     "dry_run",
     "check_telemetry",
+    "IGNORED",
 ]
 
 #: What the bridge does to a vehicle whose link went silent or whose telemetry is a fault.
 FAILSAFES = ("hold", "brake", "land")
+
+#: Frames the bridge reads but takes as no vehicle's state or ack, by reason (the report's ``ignored``):
+#: before the vehicle's first autopilot HEARTBEAT, from another component of its system, and
+#: (lockstep) a state stamped ahead of the next tick or behind the last one taken.
+IGNORED = ("before_heartbeat", "other_component", "stamp")
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3
@@ -139,11 +150,16 @@ class _Agent:
     beat: bool = False  # a HEARTBEAT was heard
     unusable: str | None = None  # why its last ODOMETRY could not be read, if it could not
     stale: bool = False  # lockstep: it missed a tick and is flown on its last state
+    compid: int | None = None  # the component of its autopilot: the first HEARTBEAT's (normally 1)
+    armed_ack: float | None = None  # wall time its arming was accepted
+    confirmed: bool = False  # a HEARTBEAT since then said armed and in the bridge's mode
+    left: str | None = None  # why it left the bridge's mode (disarmed, another mode): no longer commanded
+    left_at: float | None = None
 
     @property
     def out(self) -> bool:
         """Out of the command stream: sent its failsafe instead."""
-        return self.lost_at is not None or self.fault is not None
+        return self.lost_at is not None or self.fault is not None or self.left is not None
 
 
 class _Log:
@@ -175,9 +191,20 @@ class _Log:
         table = pa.Table.from_pylist(self.rows) if self.rows else pa.table({c: pa.array([]) for c in columns})
         meta = {b"swarmfield.complete": b"true" if complete else b"false", b"swarmfield.outcome": outcome.encode()}
         table = table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
-        tmp = path.with_name(f".{path.name}.part")
-        pq.write_table(table, tmp)
-        tmp.replace(path)
+        # A temporary file of a unique name in the same folder, created exclusively (O_EXCL, mode
+        # 0600): nothing planted there beforehand, a symlink included, is written through. The
+        # rename replaces ``path`` itself, never what a symlink at ``path`` points to.
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                pq.write_table(table, f)
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
 
 
 class Bridge:
@@ -262,6 +289,8 @@ class Bridge:
         self._gc_was: bool | None = None  # the collector's state while paused for the flight
         self._setpoints = np.array(self.v0)
         self._flying: list[_Agent] = []
+        self._tick = 0  # the tick being flown
+        self.ignored: Counter = Counter()  # frames not taken as a vehicle's, by reason (the report's)
 
     # -- sending and receiving ---------------------------------------------------------------------
 
@@ -293,10 +322,16 @@ class Bridge:
         a.fault, a.fault_at = why, self.t
         mode = self.failsafe[a.index]
         self.events.append({"t": self.t, "agent": a.index, "event": "fault", "why": why, "failsafe": mode})
-        if self.started and a.refused is None:
+        if self.started and a.refused is None and a.left is None:
             self._failsafe_once(a)
 
     def _state(self, a: _Agent, p_ned, v_ned, stamp_ms: int) -> None:
+        if self.lockstep and not a.stamp_ms <= stamp_ms <= self._stamp_bound():
+            # Lockstep: a stamp ahead of the next tick, or behind the last one taken, is no state
+            # of this flight (a vehicle's clock jumped or restarted). It is not taken, so the
+            # vehicle is waited for, flown stale and lost by the wall-clock guard as a silent one.
+            self.ignored["stamp"] += 1
+            return
         why = check_telemetry(p_ned, v_ned)
         if why is not None:
             self._fault(a, f"telemetry fault: {why}")
@@ -306,21 +341,68 @@ class Bridge:
         a.x = from_ned(np.asarray(p_ned, dtype=np.float64), self.origin)
         a.v = from_ned(np.asarray(v_ned, dtype=np.float64), None)
         a.stamp_ms = stamp_ms
+        a.heard = time.monotonic()  # a link lives on its state messages, not on any frame
+
+    def _stamp_bound(self) -> int:
+        """Lockstep: the latest stamp (ms) a state may carry now, the tick after the one being waited for."""
+        if not self.started:
+            return int(round(self.period * 1000))  # before the flight the vehicles' clock stands at 0
+        return int(round((self._tick + 1) * self.period * 1000))
+
+    def _beat(self, a: _Agent, msg) -> None:
+        """A HEARTBEAT from a vehicle's autopilot during the flight: has it left the bridge's mode?
+
+        Judged from the first HEARTBEAT that confirms the arming (armed, in OFFBOARD or GUIDED),
+        or from 1.5 s after the arming was accepted, whichever comes first (a heartbeat sent just
+        before the arming may arrive after its ack). A vehicle that is then disarmed or in another
+        mode was taken over (by its pilot, its own failsafe or another ground station): it is an
+        event naming it and it is no longer commanded: the bridge does not try to take it back.
+        """
+        if a.armed_ack is None or a.left is not None or a.out or a.refused is not None:
+            return
+        armed = bool(msg.base_mode & SAFETY_ARMED)
+        ours = is_offboard(a.autopilot, msg.base_mode, msg.custom_mode)
+        if armed and ours:
+            a.confirmed = True
+            return
+        if not a.confirmed and time.monotonic() - a.armed_ack < 1.5:
+            return
+        a.left = "disarmed" if not armed else f"left {'OFFBOARD' if a.autopilot == 'px4' else 'GUIDED'}"
+        a.left_at = self.t
+        self.events.append(
+            {"t": self.t, "agent": a.index, "event": "taken over", "why": f"{a.left} (custom_mode {msg.custom_mode})"}
+        )
 
     def _handle(self, link: int, msg, on_ack) -> None:
         kind = msg.get_type()
         sysid = msg.get_srcSystem()
         self._heard.setdefault(link, set()).add(sysid)
-        agent = self._agent_of(link, sysid)
+        agent = self._agent_of(link, sysid) if sysid != 0 else None  # 0 is the broadcast id, no vehicle's
         self.log.add("received", None if agent is None else agent.index, sysid, kind, msg.to_dict(), msg.get_msgbuf())
         if agent is None:
             return
+        compid = msg.get_srcComponent()
+        if compid == 0:  # MAV_COMP_ID_ALL is an address, never a sender
+            self.ignored["other_component"] += 1
+            return
+        if agent.compid is None:
+            # Its autopilot's component: the first HEARTBEAT from an autopilot (not a GCS, not
+            # MAV_AUTOPILOT_INVALID, as a camera or a companion computer says it is).
+            if kind != "HEARTBEAT" or msg.autopilot == 8 or msg.type == 6:
+                self.ignored["before_heartbeat"] += 1
+                return
+            agent.compid = compid
+        elif compid != agent.compid:
+            self.ignored["other_component"] += 1  # a camera, a companion, a spoofer: not its state
+            return
         if agent.sysid is None:
             agent.sysid = sysid
-        agent.heard = time.monotonic()
-        if kind == "HEARTBEAT" and not agent.beat:
-            agent.beat = True
-            agent.autopilot = {v: k for k, v in AUTOPILOTS.items()}.get(msg.autopilot)
+        if kind == "HEARTBEAT":
+            if not agent.beat:
+                agent.beat = True
+                agent.autopilot = {v: k for k, v in AUTOPILOTS.items()}.get(msg.autopilot)
+            elif agent.autopilot in AUTOPILOTS:
+                self._beat(agent, msg)
         elif kind == "LOCAL_POSITION_NED":
             self._state(agent, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), int(msg.time_boot_ms))
         elif kind == "ODOMETRY":
@@ -357,6 +439,8 @@ class Bridge:
         x, v = np.array(self.x0), np.array(self.v0)
         s = np.array(self.v0)
         for k in range(int(round(self.scn.duration / self.period))):
+            if k % 50 == 0:
+                self._check_stop()
             s = s + self.period * spare.setpoint_rate(spare.command(x, v, k * self.period), v, s)
             if not np.isfinite(s).all():
                 break
@@ -374,6 +458,7 @@ class Bridge:
             self.readers.append(LinkReader(conn.mav, conn.recv))
         deadline = time.monotonic() + self.heartbeat_timeout
         while time.monotonic() < deadline:
+            self._check_stop()
             self._heartbeat_all()
             t_end = time.monotonic() + 0.2
             while time.monotonic() < t_end:
@@ -385,6 +470,10 @@ class Bridge:
             if not a.beat:
                 where = self.links[a.link] + ("" if a.sysid is None else f" (system {a.sysid})")
                 heard = sorted(self._heard.get(a.link, ()))
+                if heard == [0]:
+                    raise ScenarioError(
+                        "--link", f"{where}: the vehicle answers as system id 0 (the broadcast id): refused"
+                    )
                 if heard:
                     raise ScenarioError("--sysid", f"{where}: no vehicle with that system id (heard: {heard})")
                 raise ScenarioError(
@@ -399,6 +488,7 @@ class Bridge:
     def _wait_states(self, limit: float) -> None:
         deadline = time.monotonic() + limit
         while any(a.x is None and a.fault is None for a in self.agents) and time.monotonic() < deadline:
+            self._check_stop()
             self._receive()
             time.sleep(0.002)
         for a in self.agents:
@@ -423,7 +513,7 @@ class Bridge:
                 "SET_POSITION_TARGET_LOCAL_NED",
                 time_boot_ms=stamp_ms,
                 target_system=a.sysid,
-                target_component=1,
+                target_component=a.compid or 1,
                 coordinate_frame=1,  # MAV_FRAME_LOCAL_NED
                 type_mask=VELOCITY_ONLY,
                 x=0.0,
@@ -451,13 +541,14 @@ class Bridge:
         for attempt in range(RETRIES):
             result.clear()
             self._send(
-                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1, command=command,
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1, command=command,
                 confirmation=attempt, param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4],
                 param6=p[5], param7=p[6],
             )  # fmt: skip
             deadline = time.monotonic() + 1.0
             streamed = -np.inf
             while "r" not in result and time.monotonic() < deadline:
+                self._check_stop()
                 self._receive(on_ack)
                 if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
                     self._stream(self._setpoints, 0, [f for f in self._flying if not f.out])
@@ -466,11 +557,58 @@ class Bridge:
                 # which must not lag the vehicles' (started as they accept it) by a tick.
                 time.sleep(0.002)
             if result.get("r") == 0:
+                if command == MAV_CMD_COMPONENT_ARM_DISARM:
+                    a.armed_ack = time.monotonic()
                 return True
         why = "no answer" if "r" not in result else f"MAV_RESULT {result['r']}"
         a.refused = f"{what}: {why} after {RETRIES} tries"
         self.events.append({"t": 0.0, "agent": a.index, "event": "refused", "why": a.refused})
+        self._stand_down(a)
         return False
+
+    def _stand_down(self, a: _Agent) -> None:
+        """A vehicle that refused (or did not answer) its mode or arming: its failsafe, then a disarm.
+
+        It may have switched, or armed with its ack lost: it is sent its failsafe and told to
+        disarm (once, not waited for: on the ground a disarm stops the motors, and an autopilot
+        refuses one in the air unless forced, which this is not).
+        """
+        try:
+            self._failsafe_once(a)
+            self._send(
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1,
+                command=MAV_CMD_COMPONENT_ARM_DISARM, confirmation=0, param1=0.0, param2=0.0, param3=0.0,
+                param4=0.0, param5=0.0, param6=0.0, param7=0.0,
+            )  # fmt: skip
+        except Exception:  # noqa: BLE001,S110 - the other vehicles' arming goes on
+            pass
+
+    def _check_stop(self) -> None:
+        """A stop request (Ctrl-C, SIGTERM) before the flight: nothing more is armed.
+
+        Checked at every step of connecting, warming up and arming. Once the setpoint stream has
+        begun, every vehicle (armed or not: its ack may have been lost) is sent its failsafe,
+        harmless on the ground. Raised as KeyboardInterrupt, which ``fly`` turns into exit 130 or
+        143 with the log kept.
+        """
+        signum = stop_requested()
+        if signum is None:
+            return
+        if self.started:
+            for a in self.agents:
+                if a.left is None:
+                    try:
+                        self._failsafe_once(a)
+                    except Exception:  # noqa: BLE001,S110 - the next vehicle's failsafe matters more
+                        pass
+        stop = KeyboardInterrupt()
+        stop.signum = signum
+        stop.resume = (
+            "no vehicle was armed: every vehicle that had been sent setpoints was sent its failsafe"
+            if not any(a.armed_ack for a in self.agents)
+            else "before every vehicle was armed: each one was sent its failsafe"
+        ) if self.started else "before any command was sent: nothing was armed"  # fmt: skip
+        raise stop
 
     def arm(self) -> None:
         """The mode protocol (module docstring), every vehicle; refusals are reported, not retried forever.
@@ -513,15 +651,18 @@ class Bridge:
         self._flying = list(self.agents)
         t_end = time.monotonic() + 1.0  # PX4 wants the stream first: a second of it
         while time.monotonic() < t_end:
+            self._check_stop()
             self._stream(self._setpoints, 0, [a for a in self._flying if not a.out])
             self._receive()
             time.sleep(0.05)
         for a in self.agents:
+            self._check_stop()
             if a.out:
                 continue
             name = "OFFBOARD" if a.autopilot == "px4" else "GUIDED"
             if self._command(a, MAV_CMD_DO_SET_MODE, mode_request(a.autopilot), f"mode {name}"):
                 self._command(a, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming")
+        self._check_stop()
         self._flying = [a for a in self.agents if a.refused is None]
 
     # -- failsafes ---------------------------------------------------------------------------------
@@ -530,7 +671,7 @@ class Bridge:
         """What a vehicle gets once when it leaves the stream (``land``: the command; others: a setpoint)."""
         if self.failsafe[a.index] == "land":
             self._send(
-                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=1,
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1,
                 command=MAV_CMD_NAV_LAND, confirmation=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
                 param5=0.0, param6=0.0, param7=0.0,
             )  # fmt: skip
@@ -545,7 +686,7 @@ class Bridge:
             p = to_ned(a.x, self.origin)
             self._send(
                 a, a.link, "SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=stamp_ms, target_system=a.sysid,
-                target_component=1, coordinate_frame=1, type_mask=POSITION_ONLY, x=float(p[0]), y=float(p[1]),
+                target_component=a.compid or 1, coordinate_frame=1, type_mask=POSITION_ONLY, x=float(p[0]), y=float(p[1]),
                 z=float(p[2]), vx=0.0, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0,
             )  # fmt: skip
 
@@ -556,6 +697,8 @@ class Bridge:
         """
         stamp = int(round(self.t * 1000))
         for a in self._flying:
+            if a.left is not None:
+                continue  # taken over: not commanded
             try:
                 if brake:
                     self._stream(np.zeros((self.n, 3)), stamp, [a])
@@ -568,7 +711,7 @@ class Bridge:
         a.lost_at = t
         mode = self.failsafe[a.index]
         self.events.append({"t": t, "agent": a.index, "event": "link lost", "failsafe": mode, "why": why})
-        if a.refused is None and a.fault is None:
+        if a.refused is None and a.fault is None and a.left is None:
             self._failsafe_once(a)
 
     def _check_links(self, t: float) -> None:
@@ -609,6 +752,8 @@ class Bridge:
                 for a in waiting:
                     self._lose(a, k * self.period, f"no vehicle reported for {self.peer_timeout:g} s (wall clock)")
                 break
+            if stop_requested() is not None:
+                return  # the flight checks it next
             time.sleep(0.0002)
         self._check_stamps(k * self.period)
 
@@ -639,12 +784,13 @@ class Bridge:
         last_beat = -np.inf
         for k in range(ticks + 1):
             t = self.t = k * self.period
+            self._tick = k
             if stop_requested() is not None:  # Ctrl-C or SIGTERM: brake every vehicle, keep the log
-                self.events.append({"t": t, "agent": -1, "event": "interrupted", "why": "braking every vehicle"})
-                self.failsafe_all(brake=True)
-                return self.report()
+                return self._interrupted(t)
             if self.lockstep:
                 self._tick_states(k)
+                if stop_requested() is not None:  # asked while the tick waited for the vehicles
+                    return self._interrupted(t)
             else:
                 wait = start + t - time.monotonic()
                 if wait > 0:
@@ -675,27 +821,36 @@ class Bridge:
             stamp = int(round(t * 1000))
             self._stream(held, stamp, [a for a in self._flying if not a.out])
             for a in self._flying:
-                if a.out and self.failsafe[a.index] != "land":
+                if a.out and a.left is None and self.failsafe[a.index] != "land":
                     self._failsafe_setpoints(a, stamp)
         self.complete = True
         end = [a for a in self._flying if not a.out]
         self._stream(np.zeros((self.n, 3)), int(round(ticks * self.period * 1000)), end)  # brake at the end
         return self.report()
 
+    def _interrupted(self, t: float) -> dict:
+        self.events.append({"t": t, "agent": -1, "event": "interrupted", "why": "braking every vehicle"})
+        self.failsafe_all(brake=True)
+        return self.report()
+
     def left_out(self) -> list[_Agent]:
-        """The vehicles not flown to the end: lost, or at fault."""
-        return [a for a in self.agents if a.out]
+        """The vehicles not flown to the end: lost, at fault, taken over, or that refused to fly."""
+        return [a for a in self.agents if a.out or a.refused is not None]
 
     def left_out_line(self) -> str:
         """The vehicles not flown to the end, in one line ("" when none)."""
         out = self.left_out()
-        what = [
-            f"agent {a.index} (link lost at t = {a.lost_at:.3f} s)"
-            if a.fault is None
-            else f"agent {a.index} ({a.fault} at t = {a.fault_at:.3f} s)"
-            for a in out
-        ]
-        return f"{len(out)} vehicle(s) lost or at fault: {', '.join(what)}" if out else ""
+
+        def why(a: _Agent) -> str:
+            if a.refused is not None:
+                return f"agent {a.index} (refused {a.refused}; sent its failsafe and a disarm)"
+            if a.fault is not None:
+                return f"agent {a.index} ({a.fault} at t = {a.fault_at:.3f} s)"
+            if a.lost_at is not None:
+                return f"agent {a.index} (link lost at t = {a.lost_at:.3f} s)"
+            return f"agent {a.index} ({a.left} at t = {a.left_at:.3f} s; no longer commanded)"
+
+        return f"{len(out)} vehicle(s) lost, at fault, taken over or refused: {', '.join(map(why, out))}" if out else ""
 
     def report(self) -> dict:
         """Convergence time and least distance over the ticks (the metrics' definitions), events, message counts.
@@ -730,6 +885,7 @@ class Bridge:
             "messages_received": len(self.log.rows) - sent,
             "clock_slips": self.clock_slips,
             "links": [r.counts() for r in self.readers],
+            "ignored": {k: int(self.ignored.get(k, 0)) for k in IGNORED},
         }
 
     def close(self) -> None:

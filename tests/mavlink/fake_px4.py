@@ -1,0 +1,87 @@
+"""A scripted PX4-like vehicle on a thread, for tests of ``fly``'s handling of what a vehicle says.
+
+It listens on 127.0.0.1:PORT (the bridge's ``udpout``), answers every COMMAND_LONG (accepted, or
+as ``refuse`` says), keeps its mode and arming as commanded, and sends a HEARTBEAT every 0.2 s and
+a LOCAL_POSITION_NED every 20 ms. A state's stamp answers the latest setpoint's (its stamp + 20 ms),
+so the bridge's lockstep advances on it. A test changes what it says through its attributes while
+it runs (``send_state``, ``stamp``, ``heartbeat``, ``extra``), and reads what it got in ``commands``.
+No physics: it stays where it is.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from swarmfield.mavlink.protocol import connection, px4_custom_mode
+
+HOLD = px4_custom_mode(4, 3)
+
+
+class FakePX4:
+    def __init__(self, port: int, sysid: int = 1, compid: int = 1, north: float = 0.0):
+        self.conn = connection(f"udpin:127.0.0.1:{port}", "common", source_system=sysid, source_component=compid)
+        self.north = north
+        self.armed = False
+        self.mode = HOLD
+        self.refuse: dict[int, int] = {}  # command -> MAV_RESULT it is answered with
+        self.commands: list[tuple[int, float, float]] = []  # (command, param1, param2) as received
+        self.armed_ever = False
+        self.setpoints: list[float] = []  # monotonic times of the setpoints received
+        self.send_state = True
+        self.stamp = None  # a function of the answered stamp (ms) -> the stamp sent; None: + 20 ms
+        self.heartbeat = None  # a function () -> (base_mode, custom_mode); None: its own
+        self.extra = None  # a function (conn) called every loop: more frames on the link
+        self._last = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        beat = 0.0
+        while not self._stop.is_set():
+            while (msg := self.conn.recv_match(blocking=False)) is not None:
+                kind = msg.get_type()
+                if kind == "COMMAND_LONG":
+                    self.commands.append((msg.command, msg.param1, msg.param2))
+                    result = self.refuse.get(msg.command, 0)
+                    if result == 0 and msg.command == 176:
+                        self.mode = px4_custom_mode(int(msg.param2), int(msg.param3))
+                    if result == 0 and msg.command == 400:
+                        self.armed = msg.param1 == 1.0
+                        self.armed_ever |= self.armed
+                    if result >= 0:  # < 0: no answer at all
+                        self.conn.mav.command_ack_send(msg.command, result)
+                elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+                    self._last = max(self._last, int(msg.time_boot_ms))
+                    self.setpoints.append(time.monotonic())
+            now = time.monotonic()
+            if now - beat >= 0.2:
+                base, custom = (
+                    (1 | (128 if self.armed else 0), self.mode) if self.heartbeat is None else self.heartbeat()
+                )
+                self.conn.mav.heartbeat_send(2, 12, base, custom, 4)
+                beat = now
+            if self.send_state:
+                stamp = self._last + 20 if self.stamp is None else self.stamp(self._last)
+                self.conn.mav.local_position_ned_send(stamp & 0xFFFFFFFF, self.north, 0.0, -2.0, 0.0, 0.0, 0.0)
+            if self.extra is not None:
+                self.extra(self.conn)
+            time.sleep(0.02)
+
+    def spoofer(self, sysid: int, compid: int):
+        """A MAVLink 2 sender on this vehicle's link, as another system or component."""
+        from pymavlink.dialects.v20 import common
+
+        conn = self.conn
+
+        class _Out:
+            def write(self, buf):
+                conn.write(buf)
+
+        return common.MAVLink(_Out(), srcSystem=sysid, srcComponent=compid)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.conn.close()

@@ -1,0 +1,281 @@
+"""``fly`` against vehicles that say the wrong things (tests/mavlink/fake_px4.py): a stop before the
+flight, a vehicle taken over mid-flight, heartbeats without state, stamps from the future, refusals,
+a vehicle that answers as system id 0, frames from another component; and the log's file.
+
+Two vehicles and flights of 1-2 s; nothing here asserts a wall-clock time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import pyarrow.parquet as pq
+import pytest
+
+pytest.importorskip("pymavlink")
+
+from fake_px4 import FakePX4  # noqa: E402
+
+from swarmfield.ports import free_ports  # noqa: E402
+from swarmfield.runtime import clear_stop, request_stop  # noqa: E402
+
+SCENARIO = """name: two
+duration: {duration}
+dt: 0.005
+swarm: {{positions: [[0,0,2],[3,0,2]], velocities: [[0,0,0],[0,0,0]], vehicle: {{type: multirotor}}}}
+controller: {{law: thesis, k: 1.0, repulsive: {{type: sinusoidal, gain: 1.0, p: 1}}, sample_period: 0.02}}
+targets: [{{velocity: [0.5,0,0]}}]
+"""
+
+
+@pytest.fixture
+def fleet(tmp_path):
+    """Two fake vehicles (system ids 1 and 2) and the scenario file that flies them."""
+    port = free_ports(2, kind="udp")
+    fakes = [FakePX4(port + k, sysid=k + 1, north=3.0 * k) for k in range(2)]
+    yield port, fakes
+    for f in fakes:
+        f.close()
+    clear_stop()
+
+
+def _scenario(tmp_path, duration=1.5):
+    path = tmp_path / "two.yaml"
+    path.write_text(SCENARIO.format(duration=duration))
+    return str(path)
+
+
+def _links(port):
+    return [f"udpout:127.0.0.1:{port + k}" for k in range(2)]
+
+
+def _bridge(tmp_path, port, duration=1.5, **kw):
+    from swarmfield.mavlink.bridge import Bridge
+    from swarmfield.scenario.load import load_scenario
+
+    return Bridge(load_scenario(_scenario(tmp_path, duration)), _links(port), heartbeat_timeout=10.0, **kw)
+
+
+def _when(condition, then, limit=60.0):
+    """Run ``then`` once ``condition()`` holds (a watcher thread; gives up after ``limit`` s)."""
+
+    def watch():
+        t0 = time.monotonic()
+        while not condition() and time.monotonic() - t0 < limit:
+            time.sleep(0.005)
+        then()
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _main(tmp_path, port, *extra):
+    from swarmfield.cli import main
+
+    log = tmp_path / "log.parquet"
+    args = ["fly", _scenario(tmp_path), *[a for link in _links(port) for a in ("--link", link)], "--log", str(log)]
+    return main([*args, "--json", "--connect-timeout", "10", *extra])
+
+
+# -- a stop before the flight -----------------------------------------------------------------------
+
+
+def test_a_stop_during_arming_arms_nothing_and_sends_the_failsafe(tmp_path, fleet):
+    from swarmfield.mavlink.bridge import Bridge
+
+    port, fakes = fleet
+    bridge = _bridge(tmp_path, port)
+    command = Bridge._command
+
+    def stopped_first(self, *a, **k):  # Ctrl-C while the first mode request waits for its ack
+        request_stop(signal.SIGINT)
+        return command(self, *a, **k)
+
+    bridge._command = stopped_first.__get__(bridge)
+    try:
+        bridge.connect()
+        with pytest.raises(KeyboardInterrupt) as stop:
+            bridge.arm()
+    finally:
+        bridge.close()
+    time.sleep(0.3)
+    assert stop.value.signum == signal.SIGINT and "armed" in stop.value.resume
+    assert not any(f.armed_ever for f in fakes)
+    assert [c for f in fakes for c in f.commands if c[0] == 400] == []  # no arming was sent
+    sent = [r for r in bridge.log.rows if r["direction"] == "sent" and r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
+    last = {r["agent"]: json.loads(r["fields"]) for r in sent}
+    assert sorted(last) == [0, 1] and all(f["vx"] == f["vy"] == f["vz"] == 0.0 for f in last.values())
+
+
+def test_a_stop_during_the_warm_up_is_exit_130_and_sends_nothing(tmp_path, fleet, capsys, monkeypatch):
+    from swarmfield.mavlink.bridge import Bridge
+
+    port, fakes = fleet
+    warm = Bridge.warm
+
+    def interrupted(self):
+        request_stop(signal.SIGINT)
+        warm(self)
+
+    monkeypatch.setattr(Bridge, "warm", interrupted)
+    assert _main(tmp_path, port) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "interrupted by SIGINT" in err[0] and "nothing was armed" in err[0], err
+    assert not any(f.armed_ever for f in fakes) and all(f.commands == [] for f in fakes)
+    assert not (tmp_path / "log.parquet").exists()
+
+
+# -- what a vehicle says during the flight ----------------------------------------------------------
+
+
+def test_a_vehicle_disarmed_mid_flight_is_named_exit_3_and_no_longer_commanded(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    taken = {}
+
+    def disarm():  # another ground station, or the pilot, disarms vehicle 0
+        time.sleep(0.4)
+        taken["at"] = time.monotonic()
+        fakes[0].armed = False
+
+    _when(lambda: fakes[1].armed_ever, disarm)
+    assert _main(tmp_path, port) == 3
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    events = [e for e in report["events"] if e["event"] == "taken over"]
+    assert [e["agent"] for e in events] == [0] and "disarmed" in events[0]["why"]
+    assert report["left_out"] == [0] and "agent 0 (disarmed" in out.err
+    # After its next heartbeat (0.2 s) the bridge sends it nothing more: no setpoint, no failsafe.
+    late = [t for t in fakes[0].setpoints if t > taken["at"] + 0.5]
+    assert late == [] and len([t for t in fakes[1].setpoints if t > taken["at"] + 0.5]) > 10
+
+
+def test_a_vehicle_switched_to_hold_mid_flight_is_taken_over(tmp_path, fleet):
+    from swarmfield.mavlink.protocol import px4_custom_mode
+
+    port, fakes = fleet
+    bridge = _bridge(tmp_path, port)
+    _when(lambda: fakes[1].armed_ever, lambda: (time.sleep(0.4), setattr(fakes[0], "mode", px4_custom_mode(4, 3))))
+    try:
+        bridge.connect()
+        bridge.arm()
+        report = bridge.fly()
+    finally:
+        bridge.close()
+    events = [e for e in report["events"] if e["event"] == "taken over"]
+    assert [e["agent"] for e in events] == [0] and "left OFFBOARD" in events[0]["why"]
+    assert "taken over" not in {e["event"] for e in report["events"] if e["agent"] == 1}
+
+
+def test_heartbeats_without_state_messages_are_a_lost_link(tmp_path, fleet):
+    port, fakes = fleet
+    bridge = _bridge(tmp_path, port, link_timeout=0.3)
+    _when(lambda: fakes[1].armed_ever, lambda: (time.sleep(0.3), setattr(fakes[0], "send_state", False)))
+    try:
+        bridge.connect()
+        bridge.arm()
+        report = bridge.fly()
+    finally:
+        bridge.close()
+    lost = [e for e in report["events"] if e["event"] == "link lost"]
+    assert [e["agent"] for e in lost] == [0] and report["left_out"] == [0]
+
+
+def test_a_stamp_from_the_future_is_not_taken_and_its_vehicle_is_lost(tmp_path, fleet):
+    port, fakes = fleet
+    # Lockstep: from 0.4 s of the flight vehicle 0 stamps everything 2^32 - 1 ms (a clock gone wrong).
+    fakes[0].stamp = lambda last: 2**32 - 1 if last >= 400 else last + 20
+    bridge = _bridge(tmp_path, port, lockstep=True, link_timeout=0.2, peer_timeout=0.5)
+    try:
+        bridge.connect()
+        bridge.arm()
+        report = bridge.fly()
+    finally:
+        bridge.close()
+    lost = [e for e in report["events"] if e["event"] == "link lost"]
+    assert [e["agent"] for e in lost] == [0] and 0.6 - 1e-9 <= lost[0]["t"] <= 0.7 + 1e-9, lost
+    assert report["ignored"]["stamp"] > 0 and report["complete"]
+
+
+def test_a_refused_arming_is_exit_3_naming_it_and_it_is_told_to_disarm(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    fakes[1].refuse[400] = 4  # MAV_RESULT_FAILED
+    assert _main(tmp_path, port) == 3
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    assert [e["agent"] for e in report["events"] if e["event"] == "refused"] == [1]
+    assert report["left_out"] == [1] and "agent 1 (refused arming" in out.err
+    tries = [c for c in fakes[1].commands if c[0] == 400]
+    assert [c[1] for c in tries] == [1.0, 1.0, 1.0, 0.0]  # three tries, then a disarm
+
+
+def test_a_vehicle_answering_as_system_id_0_is_refused_in_one_line(tmp_path, capsys):
+    port = free_ports(2, kind="udp")
+    fakes = [FakePX4(port, sysid=0), FakePX4(port + 1, sysid=2)]
+    try:
+        assert _main(tmp_path, port) == 2
+    finally:
+        for f in fakes:
+            f.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--link" in err[0] and "system id 0" in err[0], err
+    assert all(f.commands == [] for f in fakes)
+
+
+def test_frames_from_another_component_are_not_the_vehicles_state(tmp_path, fleet):
+    port, fakes = fleet
+    # The same system's camera (component 100, MAV_AUTOPILOT_INVALID), and a spoofer as component 0
+    # claiming to be the autopilot: neither one's heartbeat nor its position is the vehicle's.
+    camera, spoofer = fakes[0].spoofer(1, 100), fakes[0].spoofer(1, 0)
+
+    def spoof(conn):
+        camera.heartbeat_send(30, 8, 0, 0, 4)
+        spoofer.heartbeat_send(2, 12, 0, 0, 4)  # "disarmed, no mode"
+        for sender in (camera, spoofer):
+            sender.local_position_ned_send(fakes[0]._last + 20, 100.0, 100.0, -10.0, 0.0, 0.0, 0.0)
+
+    fakes[0].extra = spoof
+    bridge = _bridge(tmp_path, port, duration=1.0)
+    try:
+        bridge.connect()
+        bridge.arm()
+        report = bridge.fly()
+    finally:
+        bridge.close()
+    assert report["events"] == [] and report["left_out"] == []
+    assert report["ignored"]["other_component"] > 10
+    assert all(abs(x[0, 1]) < 1.0 for _, x, _, _ in bridge.samples)  # never at the spoofed north 100 m
+
+
+# -- the log ----------------------------------------------------------------------------------------
+
+
+def test_the_log_never_writes_through_a_planted_symlink(tmp_path):
+    from swarmfield.mavlink.bridge import _Log
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("the user's")
+    (tmp_path / ".log.parquet.part").symlink_to(victim)  # a temporary name an attacker could guess
+    log = tmp_path / "log.parquet"
+    log.symlink_to(tmp_path / "elsewhere.parquet")  # --log itself a dangling symlink (given --force)
+    rows = _Log()
+    rows.add("sent", 0, 1, "HEARTBEAT", {"type": 6})
+    rows.write(log, True, "complete")
+    assert victim.read_text() == "the user's" and not (tmp_path / "elsewhere.parquet").exists()
+    assert not log.is_symlink() and pq.read_table(log).num_rows == 1
+    assert sorted(os.listdir(tmp_path)) == [".log.parquet.part", "log.parquet", "victim.txt"]
+
+
+def test_a_symlink_at_the_log_path_needs_force(tmp_path, capsys):
+    from swarmfield.cli import main
+
+    log = tmp_path / "log.parquet"
+    log.symlink_to(tmp_path / "nowhere.parquet")
+    assert (
+        main(["fly", _scenario(tmp_path), "--link", "udpout:127.0.0.1:40000", "--sysid", "1,2", "--log", str(log)]) == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--force" in err[0], err
+    assert log.is_symlink() and not (tmp_path / "nowhere.parquet").exists()
