@@ -816,6 +816,18 @@ def sim_vehicle(
     if not 0 < setpoint_timeout <= 60:
         raise ScenarioError("--setpoint-timeout", f"must be in (0, 60] s, got {setpoint_timeout}")
     silent = _agent_items(silence, "--silence", "@", float)
+    for i, at in silent.items():
+        if not 0 <= i < scn.n_agents:
+            raise ScenarioError("--silence", f"agent {i} is not in 0..{scn.n_agents - 1}")
+        if not (np.isfinite(at) and at >= 0):
+            raise ScenarioError("--silence", f"agent {i}: the time must be finite and >= 0 s, got {at}")
+    if final is not None:  # checked before any port opens: a flight is not lost to a bad path at its end
+        if final.is_dir():
+            raise ScenarioError("--final", f"{final} is a folder")
+        if not final.parent.is_dir():
+            raise ScenarioError("--final", f"{final.parent} is not a folder")
+        if not os.access(final.parent, os.W_OK):
+            raise ScenarioError("--final", f"{final.parent} is not writable")
     home_at = DEFAULT_HOME
     if home is not None:
         try:

@@ -450,3 +450,113 @@ def test_a_requested_interval_is_the_rate_the_stream_is_sent_at():
     assert sent_in_one_second(streams, 30) == 50  # 50 Hz, though due times fall between polls
     assert streams.set(30, -1, 32, False) == 0 and sent_in_one_second(streams, 30) == 0  # off
     assert streams.set(30, 0, 32, False) == 0 and sent_in_one_second(streams, 30) == 20  # back to the default
+
+
+def test_every_used_parameter_of_a_command_must_be_finite_and_a_takeoff_bounded():
+    with sim_fleet(autopilot="px4") as (fleet, port):
+        master = _master(port)
+        nan, inf = float("nan"), float("inf")
+        master.mav.command_long_send(1, 1, 400, 0, 1, nan, 0, 0, 0, 0, 0)  # arm, param2 (force) NaN
+        assert _ack(master, 400) == 2
+        master.mav.command_long_send(1, 1, 400, 0, 1, -inf, 0, 0, 0, 0, 0)
+        assert _ack(master, 400) == 2
+        for alt in (inf, 1e30, -1e30, 488.0 + 501.0):  # param7 is AMSL; the home is at 488 m
+            master.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, nan, nan, nan, alt)
+            assert _ack(master, 22) == 2, alt
+        assert not fleet.vehicles[0].armed and fleet.report()["commands_denied"] == [6]
+        master.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, nan, nan, nan, nan)  # NaN: MIS_TAKEOFF_ALT
+        assert _ack(master, 22) == 0
+
+
+def test_parameters_are_bounded_as_px4_bounds_them():
+    with sim_fleet(autopilot="px4") as (fleet, port):
+        master = _master(port)
+        for name, value, kept in (("MPC_LAND_SPEED", 1e-30, 0.7), ("MPC_LAND_SPEED", 0.5, 0.7),
+                                  ("MPC_LAND_SPEED", 4.5, 0.7), ("MPC_TKO_SPEED", 0.5, 1.5),
+                                  ("MPC_LAND_SPEED", 0.6, 0.6), ("MPC_TKO_SPEED", 5.0, 5.0)):  # fmt: skip
+            _drain(master)
+            master.mav.param_set_send(1, 1, name.encode(), value, 9)
+            reply = master.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)
+            assert reply is not None and reply.param_id == name and reply.param_value == pytest.approx(kept), value
+
+
+def test_the_mission_protocol_is_answered_as_px4_answers_it_with_no_mission_stored():
+    with sim_fleet(autopilot="px4") as (fleet, port):
+        master = _master(port)
+        _drain(master)
+        master.mav.mission_request_list_send(1, 1, 0)
+        count = master.recv_match(type="MISSION_COUNT", blocking=True, timeout=3)
+        assert count is not None and count.count == 0 and count.target_system == 255
+        master.mav.mission_count_send(1, 1, 3, 0)  # an upload of 3 items: no space, before any request
+        ack = master.recv_match(type=["MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"], blocking=True,
+                                timeout=3)  # fmt: skip
+        assert ack is not None and ack.get_type() == "MISSION_ACK" and ack.type == 4  # MAV_MISSION_NO_SPACE
+        master.mav.mission_count_send(1, 1, 0, 0)  # an empty upload clears: accepted
+        ack = master.recv_match(type="MISSION_ACK", blocking=True, timeout=3)
+        assert ack is not None and ack.type == 0
+
+
+def test_a_message_interval_has_a_floor_for_every_stream_and_nonsense_is_denied():
+    from swarmfield.mavlink.simtelemetry import MIN_INTERVAL, Streams
+
+    streams = Streams()
+    assert streams.set(32, 1, 32, False) == 0 and streams.tick_interval == MIN_INTERVAL  # 1 us: the floor
+    assert streams.set(0, 0.5, 32, False) == 0 and streams.interval[0] == MIN_INTERVAL
+    assert streams.set(30, -0.5, 32, False) == 2  # neither off (-1) nor the default (0)
+
+
+def test_a_flood_of_new_peers_does_not_take_the_telemetry_from_the_ground_station():
+    from pymavlink.dialects.v20 import common
+
+    from swarmfield.mavlink.simlink import MAX_PEERS, VehicleLink
+
+    port = free_ports(1, kind="udp")
+    link = VehicleLink(port, 1)
+    frames = common.MAVLink(None, srcSystem=250, srcComponent=1)
+    heartbeat = frames.heartbeat_encode(6, 8, 0, 0, 0).pack(frames)
+    command = frames.command_long_encode(1, 1, 511, 0, 0, 0, 0, 0, 0, 0, 0).pack(frames)
+    gcs, quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    flood = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3 * MAX_PEERS)]
+    try:
+        gcs.sendto(command, ("127.0.0.1", port))  # the peer that commands the vehicle
+        quiet.sendto(heartbeat, ("127.0.0.1", port))  # a second ground station, heartbeats only
+        wait_for(lambda: link.poll() is not None and len(link.peers) == 2, what="two peers")
+        for _ in range(20):
+            for s in flood:
+                s.sendto(heartbeat, ("127.0.0.1", port))
+            link.poll()
+        wait_for(lambda: not link.poll(), what="the flood read")
+        ours = {("127.0.0.1", s.getsockname()[1]) for s in (gcs, quiet)}
+        assert ours <= set(link.peers) and len(link.peers) <= MAX_PEERS and link.peers_refused > 0
+        link.mav.heartbeat_send(2, 12, 0, 0, 3)  # and the telemetry still reaches the ground station
+        gcs.settimeout(3)
+        assert gcs.recv(1024)
+    finally:
+        for s in (gcs, quiet, *flood):
+            s.close()
+        link.close()
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--final", "/nonexistent/dir/final.json"], "--final"),
+        (["--final", "."], "--final"),
+        (["--silence", "0@nan"], "--silence"),
+        (["--silence", "0@-1"], "--silence"),
+        (["--silence", "0@inf"], "--silence"),
+        (["--silence", "5@1"], "--silence"),
+    ],
+)
+def test_bad_sim_vehicle_paths_and_silences_are_one_line_before_any_port_opens(tmp_path, capsys, args, field):
+    import yaml
+
+    from swarmfield.cli import main
+
+    scenario = tmp_path / "one.yaml"
+    scenario.write_text(yaml.safe_dump(ONE))
+    port = free_ports(1, kind="udp")
+    assert main(["sim-vehicle", str(scenario), "--port", str(port), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and "Traceback" not in err[0], err
+

@@ -171,13 +171,17 @@ def parameters(autopilot: str, setpoint_timeout: float, system_id: int) -> dict[
 
 
 #: The values a parameter may be set to (a set refused replies with the value kept, as the protocol does).
+#: PX4's speeds as PX4 bounds them: MPC_TKO_SPEED [1, 5] m/s and MPC_LAND_SPEED >= 0.6 m/s
+#: (PX4-Autopilot src/modules/mc_pos_control/multicopter_takeoff_land_params.c), MPC_LAND_SPEED at
+#: most 4 m/s, the largest MPC_Z_VEL_MAX_DN that caps every descent
+#: (multicopter_position_control_limits_params.c).
 PARAM_CHECKS = {
     "COM_OF_LOSS_T": lambda v: 0 < v <= 60,
     "COM_OBL_RC_ACT": lambda v: v in (4, 5),
     "COM_DISARM_LAND": lambda v: 0 <= v <= 20,
     "MIS_TAKEOFF_ALT": lambda v: 0 < v <= 100,
-    "MPC_TKO_SPEED": lambda v: 0 < v <= 5,
-    "MPC_LAND_SPEED": lambda v: 0 < v <= 5,
+    "MPC_TKO_SPEED": lambda v: 1 <= v <= 5,  # PX4's @min 1, @max 5
+    "MPC_LAND_SPEED": lambda v: 0.6 <= v <= 4,  # PX4's @min 0.6; the descent is capped at MPC_Z_VEL_MAX_DN <= 4
     "GUID_TIMEOUT": lambda v: 0 < v <= 60,
     "LAND_SPEED": lambda v: 5 <= v <= 500,
     "PILOT_TKOFF_ALT": lambda v: 0 < v <= 10000,

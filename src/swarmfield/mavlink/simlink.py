@@ -3,7 +3,12 @@
 Like an autopilot's UDP port it listens on one address and answers whoever speaks MAVLink to it:
 an address becomes a peer (and is sent the telemetry) only once a valid frame has come from it, so
 that a burst of garbage from elsewhere cannot take the vehicle's telemetry away from its ground
-station. Each datagram is parsed on its own (MAVLink over UDP puts whole frames in a datagram): a
+station. The peer table is bounded (:data:`MAX_PEERS`) and cannot be churned: a new address takes
+a free place, or the place of a peer silent for :data:`PEER_STALE` s, and is otherwise not added
+(counted); the peer that commands the vehicle (the last to send it a command, a mode or a setpoint)
+is never evicted. A flood of valid frames from many addresses therefore cannot take the telemetry
+away from the ground station that flies the vehicle, nor from any other peer that still speaks.
+Each datagram is parsed on its own (MAVLink over UDP puts whole frames in a datagram): a
 truncated frame cannot swallow the frames of the next one. Each poll reads a bounded number of
 datagrams, so a flood delays nothing but itself. Datagrams with no valid frame are counted.
 
@@ -18,13 +23,19 @@ import time
 
 from swarmfield.errors import ScenarioError
 
-__all__ = ["VehicleLink", "READ_BUDGET", "MAX_PEERS"]
+__all__ = ["VehicleLink", "READ_BUDGET", "MAX_PEERS", "PEER_STALE", "COMMANDS"]
 
 #: Datagrams read per poll, at most.
 READ_BUDGET = 256
 
-#: Peers kept (the most recently heard).
-MAX_PEERS = 4
+#: Peers kept.
+MAX_PEERS = 8
+
+#: A peer silent this long (wall s) may give its place to a new address.
+PEER_STALE = 3.0
+
+#: The messages that make their sender the vehicle's commander (never evicted).
+COMMANDS = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCAL_NED"})
 
 
 class VehicleLink:
@@ -43,6 +54,8 @@ class VehicleLink:
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(self, srcSystem=system_id, srcComponent=1)
         self.peers: dict[tuple, float] = {}
+        self.commander: tuple | None = None  # the address that last commanded the vehicle
+        self.peers_refused = 0  # frames from new addresses the full table had no place for
         self.garbage = 0  # datagrams with no valid frame
         self.received = 0  # valid frames
 
@@ -69,11 +82,22 @@ class VehicleLink:
                 self.garbage += 1
                 continue
             self.received += len(msgs)
-            self.peers[addr] = time.monotonic()
-            if len(self.peers) > MAX_PEERS:
-                del self.peers[min(self.peers, key=self.peers.get)]
+            self._peer(addr, any(m.get_type() in COMMANDS for m in msgs))
             out.extend(msgs)
         return out
+
+    def _peer(self, addr: tuple, commands: bool) -> None:
+        """Keep ``addr`` as a peer if there is a place for it (module docstring)."""
+        now = time.monotonic()
+        if addr not in self.peers and len(self.peers) >= MAX_PEERS:
+            evictable = [a for a in self.peers if a != self.commander and now - self.peers[a] > PEER_STALE]
+            if not evictable:
+                self.peers_refused += 1
+                return  # its frames are read; it is not sent the telemetry
+            del self.peers[min(evictable, key=self.peers.get)]
+        self.peers[addr] = now
+        if commands:
+            self.commander = addr
 
     def _parse(self, data: bytes) -> list:
         parser = self._mavlink.MAVLink(None)

@@ -5,7 +5,7 @@ EXTENDED_SYS_STATE 1, ATTITUDE 0.05, GLOBAL_POSITION_INT 0.2, BATTERY_STATUS 1, 
 and the state message (LOCAL_POSITION_NED, or ODOMETRY with ``--telemetry odometry``) at every
 control tick, stamped with the tick's time (what ``fly --lockstep`` waits for). A ground station
 changes an interval with MAV_CMD_SET_MESSAGE_INTERVAL (param2: interval in us, 0 the default, -1
-off; at most the loop's rate, about 1 kHz) and asks for any of them, or AUTOPILOT_VERSION, once
+off; an interval under :data:`MIN_INTERVAL`, 1 ms, is set to it) and asks for any of them, or AUTOPILOT_VERSION, once
 with MAV_CMD_REQUEST_MESSAGE. In lockstep the state message stays on every tick (the bridge
 waits for it), and a request to change it is DENIED.
 
@@ -41,7 +41,8 @@ TICK_MESSAGES = {32: "local_position_ned", 331: "odometry"}
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial
 
-#: The fastest stream, s (the vehicle's loop runs at about 1 kHz).
+#: The fastest stream, s: a shorter interval asked for is set to this (and acknowledged), for every
+#: stream, the state message included. The vehicle's loop runs at about 1 kHz.
 MIN_INTERVAL = 0.001
 
 #: The longest interval, us: MESSAGE_INTERVAL's interval_us is an int32.
@@ -68,10 +69,14 @@ class Streams:
         """MAV_CMD_SET_MESSAGE_INTERVAL; the MAV_RESULT."""
         if not (math.isfinite(interval_us) and -1 <= interval_us <= MAX_INTERVAL_US):
             return 2  # DENIED: MESSAGE_INTERVAL could not even say it
+        if -1 < interval_us < 0:
+            return 2  # DENIED: -1 is off, 0 the default; nothing between means anything
         if msgid == tick_msgid:
             if lockstep:
                 return 2  # the bridge waits for it every tick
-            self.tick_interval = None if interval_us < 0 else (0.0 if interval_us == 0 else interval_us * 1e-6)
+            # the floor holds for the state message as for every stream
+            every = None if interval_us < 0 else (0.0 if interval_us == 0 else max(MIN_INTERVAL, interval_us * 1e-6))
+            self.tick_interval = every
             return 0
         if msgid not in STREAMS:
             return 3  # UNSUPPORTED: a message this vehicle does not send

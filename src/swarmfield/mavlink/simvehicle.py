@@ -45,7 +45,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,9 +102,30 @@ HOLD_CAPTURE = 0.05  # m/s: a hold holds the point where the vehicle's speed fel
 HOLD_GAIN = 1.0  # 1/s: with the multirotor's tau = 0.3 s, a damping ratio of about 0.9
 HOLD_SPEED = 1.0  # m/s
 
+#: A commanded takeoff altitude more than this many metres above (or below) home is DENIED:
+#: neither autopilot bounds param7, and no multirotor here climbs a kilometre (docs/vehicles.md).
+TAKEOFF_LIMIT = 500.0
+
 # MAV_CMD values.
 DO_SET_MODE, ARM_DISARM, NAV_LAND, NAV_TAKEOFF = 176, 400, 21, 22
 GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_CAPABILITIES = 510, 511, 512, 520
+
+#: The parameters (0-based: param1 is 0) each command's handling reads, all of which must be
+#: finite, or the command is DENIED: DO_SET_MODE base, main and sub mode; ARM_DISARM the action
+#: and param2 (21196 forces a disarm); the interval commands the message id (and the interval);
+#: NAV_TAKEOFF the altitude (param7), where NaN means the default (PX4: MIS_TAKEOFF_ALT).
+USED_PARAMS = {
+    DO_SET_MODE: (0, 1, 2),
+    ARM_DISARM: (0, 1),
+    SET_MESSAGE_INTERVAL: (0, 1),
+    GET_MESSAGE_INTERVAL: (0,),
+    REQUEST_MESSAGE: (0,),
+    NAV_TAKEOFF: (6,),
+}
+NAN_DEFAULT = {NAV_TAKEOFF: (6,)}  # used parameters where NaN asks for the default (inf never does)
+
+#: MAV_MISSION_RESULT values.
+MISSION_ACCEPTED, MISSION_NO_SPACE = 0, 4
 
 #: The largest message id (MAVLink 2's are 24 bits).
 MAX_MSGID = 2**24 - 1
@@ -112,6 +135,22 @@ ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
 
 #: Why a setpoint is ignored (or a part of it not flown), the report's keys.
 IGNORED = ("non_finite", "no_velocity", "frame", "position_not_flown", "acceleration_not_flown", "yaw_rate_not_flown")
+
+
+def _write_json(path: Path, value) -> None:
+    """``value`` as JSON at ``path``, whole or not at all: through a temporary file of a unique name in
+    the same folder, created exclusively (nothing planted there is written through), then renamed."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(value))
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def check_vehicle_model(scn: Scenario) -> None:
@@ -371,12 +410,30 @@ class SimFleet:
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if self._for_me(veh, msg):
                 self._param(veh, msg)
+        elif kind in ("MISSION_REQUEST_LIST", "MISSION_COUNT", "MISSION_CLEAR_ALL"):
+            if self._for_me(veh, msg):
+                self._mission(veh, msg)
         elif kind == "PING":
             if msg.target_system == 0 and msg.target_component == 0:  # a request (a reply names its target)
                 veh.link.mav.ping_send(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:  # a request
                 veh.link.mav.timesync_send(time.monotonic_ns(), msg.ts1)
+
+    def _mission(self, veh: _Vehicle, msg) -> None:
+        """The mission protocol of a vehicle that stores no mission, as PX4 answers it
+        (PX4-Autopilot src/modules/mavlink/mavlink_mission.cpp): a list request is MISSION_COUNT 0;
+        an upload of more items than it can store (any, here) is MISSION_ACK NO_SPACE, before any
+        item is requested; an upload of 0 items, or a clear, is MISSION_ACK ACCEPTED."""
+        src, comp, kind = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
+        mission_type = int(getattr(msg, "mission_type", 0))
+        if kind == "MISSION_REQUEST_LIST":
+            veh.link.mav.mission_count_send(src, comp, 0, mission_type)
+            return
+        full = kind == "MISSION_COUNT" and msg.count > 0
+        veh.link.mav.mission_ack_send(src, comp, MISSION_NO_SPACE if full else MISSION_ACCEPTED, mission_type)
+        if full:
+            self._event(veh, "mission refused", f"{msg.count} items: this vehicle stores no mission")
 
     # -- setpoints ---------------------------------------------------------------------------------
 
@@ -418,8 +475,9 @@ class SimFleet:
             p += [float(msg.x) * 1e-7, float(msg.y) * 1e-7, float(msg.z)]
         else:
             p += [float(msg.param5), float(msg.param6), float(msg.param7)]
-        used = {DO_SET_MODE: 3, ARM_DISARM: 1, SET_MESSAGE_INTERVAL: 2, REQUEST_MESSAGE: 1, GET_MESSAGE_INTERVAL: 1}
-        if cmd in used and not all(map(math.isfinite, p[: used[cmd]])):
+        if any(math.isinf(p[k]) for k in USED_PARAMS.get(cmd, ())) or any(
+            math.isnan(p[k]) for k in USED_PARAMS.get(cmd, ()) if k not in NAN_DEFAULT.get(cmd, ())
+        ):
             veh.denied += 1
             self._event(veh, "command denied", f"command {cmd}: a non-finite parameter")
             self._ack(veh, msg, cmd, DENIED)
@@ -436,6 +494,9 @@ class SimFleet:
             result = self._arm(veh, p[0], p[1])
         elif cmd == NAV_TAKEOFF:
             result = self._takeoff(veh, p[6])
+            if result == DENIED and math.isfinite(p[6]):
+                veh.denied += 1
+                self._event(veh, "command denied", f"takeoff to {p[6]:g} m: beyond {TAKEOFF_LIMIT:g} m of home")
         elif cmd == NAV_LAND:
             result = self._to_nav(veh, "land")
         elif cmd == SET_MESSAGE_INTERVAL:
@@ -525,6 +586,9 @@ class SimFleet:
         self._event(veh, "disarmed", why + (": the motors stop in the air, it falls" if veh.falling else ""))
 
     def _takeoff(self, veh: _Vehicle, alt: float) -> int:
+        rel = alt - self.home[2] if self.autopilot == "px4" else alt  # PX4: AMSL; ArduPilot: above home
+        if math.isfinite(rel) and abs(rel) > TAKEOFF_LIMIT:
+            return DENIED
         if self.autopilot == "ardupilot":  # ArduCopter: a takeoff is flown in GUIDED, armed, from the ground
             if not math.isfinite(alt):
                 return DENIED
@@ -769,9 +833,7 @@ class SimFleet:
         self._tick_telemetry()
         report = self.report()
         if out is not None:
-            tmp = Path(out).with_suffix(".tmp")
-            tmp.write_text(json.dumps(report))
-            tmp.replace(out)
+            _write_json(Path(out), report)
         return report
 
     def report(self) -> dict:
@@ -790,6 +852,7 @@ class SimFleet:
             "commands_denied": [v.denied for v in self.vehicles],
             "messages_dropped": [v.malformed for v in self.vehicles],
             "garbage_datagrams": [v.link.garbage for v in self.vehicles],
+            "peers_refused": [v.link.peers_refused for v in self.vehicles],
         }
 
     def stop(self) -> None:
