@@ -560,3 +560,20 @@ def test_bad_sim_vehicle_paths_and_silences_are_one_line_before_any_port_opens(t
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0] and "Traceback" not in err[0], err
 
+
+def test_a_ctrl_c_while_the_command_line_loads_is_one_line_and_exit_130(monkeypatch, capsys):
+    import sys
+
+    import swarmfield.__main__ as entry
+
+    class Interrupted:  # Ctrl-C arrives while swarmfield.cli (numpy, typer...) is being imported
+        def find_spec(self, name, path=None, target=None):
+            if name == "swarmfield.cli":
+                raise KeyboardInterrupt
+            return None
+
+    monkeypatch.delitem(sys.modules, "swarmfield.cli")
+    monkeypatch.setattr(sys, "meta_path", [Interrupted(), *sys.meta_path])
+    assert entry.run() == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "interrupted by SIGINT" in err[0], err
