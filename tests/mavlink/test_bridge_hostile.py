@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -143,6 +144,9 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     print("longest wall-clock gap between agent 0's setpoints under the flood:", max(np.diff(sent)), "s")
 
 
+FLYING = threading.Event()  # set by the fake vehicles at the first setpoint of the flight (stamped > 0)
+
+
 def _fake_vehicles(port, n, stop, nan_at=None):
     """n vehicles on threads: heartbeats, acks, telemetry at rest (no physics), for tests of the loop itself."""
     from swarmfield.mavlink.protocol import connection
@@ -154,6 +158,8 @@ def _fake_vehicles(port, n, stop, nan_at=None):
             while (msg := conn.recv_match(blocking=False)) is not None:
                 if msg.get_type() == "COMMAND_LONG":
                     conn.mav.command_ack_send(msg.command, 0)
+                elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.time_boot_ms > 0:
+                    FLYING.set()
             conn.mav.heartbeat_send(2, 12, 129, 6 << 16, 4)
             conn.mav.local_position_ned_send(int((time.monotonic() - t0) * 1000), 10.0 * k, 0.0, 0.0, 0.0, 0.0, 0.0)
         time.sleep(0.02)
@@ -163,8 +169,7 @@ def _fake_vehicles(port, n, stop, nan_at=None):
 
 @pytest.fixture
 def vehicles():
-    import threading
-
+    FLYING.clear()
     port = free_ports(5, kind="udp")
     stop = threading.Event()
     thread = threading.Thread(target=_fake_vehicles, args=(port, 5, stop), daemon=True)
@@ -181,7 +186,7 @@ def test_ctrl_c_brakes_every_vehicle_exits_130_and_marks_the_log_incomplete(tmp_
         _cli("fly", "case1", *PLANT, "--set", "duration=120", *links, "--log", str(log), "--connect-timeout", "20"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(8.0)  # connecting, arming or flying: a stop request is honoured at the next tick either way
+    assert FLYING.wait(120)  # flying: a stop before the flight is test_bridge_hostile_2.py's
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr

@@ -226,11 +226,15 @@ def test_a_vehicle_answering_as_system_id_0_is_refused_in_one_line(tmp_path, cap
 
 def test_frames_from_another_component_are_not_the_vehicles_state(tmp_path, fleet):
     port, fakes = fleet
-    # The same system's camera (component 100, MAV_AUTOPILOT_INVALID), and a spoofer as component 0
-    # claiming to be the autopilot: neither one's heartbeat nor its position is the vehicle's.
+    # The same system's camera (component 100, MAV_AUTOPILOT_INVALID) from the start, and from the
+    # arming on a spoofer as component 0 claiming to be the autopilot: neither one's heartbeat nor
+    # its position is the vehicle's (its autopilot is the component of its first autopilot HEARTBEAT).
     camera, spoofer = fakes[0].spoofer(1, 100), fakes[0].spoofer(1, 0)
 
     def spoof(conn):
+        if not fakes[0].armed_ever:
+            camera.heartbeat_send(30, 8, 0, 0, 4)
+            return
         camera.heartbeat_send(30, 8, 0, 0, 4)
         spoofer.heartbeat_send(2, 12, 0, 0, 4)  # "disarmed, no mode"
         for sender in (camera, spoofer):

@@ -456,16 +456,17 @@ def test_every_used_parameter_of_a_command_must_be_finite_and_a_takeoff_bounded(
     with sim_fleet(autopilot="px4") as (fleet, port):
         master = _master(port)
         nan, inf = float("nan"), float("inf")
-        master.mav.command_long_send(1, 1, 400, 0, 1, nan, 0, 0, 0, 0, 0)  # arm, param2 (force) NaN
-        assert _ack(master, 400) == 2
-        master.mav.command_long_send(1, 1, 400, 0, 1, -inf, 0, 0, 0, 0, 0)
-        assert _ack(master, 400) == 2
+        for force in (inf, -inf):  # arming's param2, the force code: infinite is no number
+            master.mav.command_long_send(1, 1, 400, 0, 1, force, 0, 0, 0, 0, 0)
+            assert _ack(master, 400) == 2
         for alt in (inf, 1e30, -1e30, 488.0 + 501.0):  # param7 is AMSL; the home is at 488 m
             master.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, nan, nan, nan, alt)
             assert _ack(master, 22) == 2, alt
         assert not fleet.vehicles[0].armed and fleet.report()["commands_denied"] == [6]
         master.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, nan, nan, nan, nan)  # NaN: MIS_TAKEOFF_ALT
         assert _ack(master, 22) == 0
+        master.mav.command_long_send(1, 1, 400, 0, 1, nan, nan, nan, nan, nan, nan)  # as MAVSDK arms
+        assert _ack(master, 400) == 0 and fleet.vehicles[0].armed
 
 
 def test_parameters_are_bounded_as_px4_bounds_them():

@@ -88,7 +88,8 @@ __all__ = [
 FAILSAFES = ("hold", "brake", "land")
 
 #: Frames the bridge reads but takes as no vehicle's state or ack, by reason (the report's ``ignored``):
-#: before the vehicle's first autopilot HEARTBEAT, from another component of its system, and
+#: before the vehicle's first autopilot HEARTBEAT, from another component of its system (any but
+#: that heartbeat's), and
 #: (lockstep) a state stamped ahead of the next tick or behind the last one taken.
 IGNORED = ("before_heartbeat", "other_component", "stamp")
 
@@ -382,9 +383,6 @@ class Bridge:
         if agent is None:
             return
         compid = msg.get_srcComponent()
-        if compid == 0:  # MAV_COMP_ID_ALL is an address, never a sender
-            self.ignored["other_component"] += 1
-            return
         if agent.compid is None:
             # Its autopilot's component: the first HEARTBEAT from an autopilot (not a GCS, not
             # MAV_AUTOPILOT_INVALID, as a camera or a companion computer says it is).

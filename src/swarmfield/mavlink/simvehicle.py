@@ -111,8 +111,8 @@ DO_SET_MODE, ARM_DISARM, NAV_LAND, NAV_TAKEOFF = 176, 400, 21, 22
 GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_CAPABILITIES = 510, 511, 512, 520
 
 #: The parameters (0-based: param1 is 0) each command's handling reads, all of which must be
-#: finite, or the command is DENIED: DO_SET_MODE base, main and sub mode; ARM_DISARM the action
-#: and param2 (21196 forces a disarm); the interval commands the message id (and the interval);
+#: finite (or NaN where :data:`NAN_DEFAULT` allows), or the command is DENIED: DO_SET_MODE base,
+#: main and sub mode; ARM_DISARM the action and param2 (21196 forces a disarm); the interval commands the message id (and the interval);
 #: NAV_TAKEOFF the altitude (param7), where NaN means the default (PX4: MIS_TAKEOFF_ALT).
 USED_PARAMS = {
     DO_SET_MODE: (0, 1, 2),
@@ -122,7 +122,9 @@ USED_PARAMS = {
     REQUEST_MESSAGE: (0,),
     NAV_TAKEOFF: (6,),
 }
-NAN_DEFAULT = {NAV_TAKEOFF: (6,)}  # used parameters where NaN asks for the default (inf never does)
+#: Used parameters where NaN means "not given" (infinity never does): a takeoff's altitude (PX4:
+#: MIS_TAKEOFF_ALT), and arming's param2, which MAVSDK sends as NaN and PX4 reads as no force code.
+NAN_DEFAULT = {NAV_TAKEOFF: (6,), ARM_DISARM: (1,)}
 
 #: MAV_MISSION_RESULT values.
 MISSION_ACCEPTED, MISSION_NO_SPACE = 0, 4
