@@ -706,7 +706,8 @@ def fly(
     """Fly a scenario's law on MAVLink vehicles (PX4 OFFBOARD or ArduPilot GUIDED), one link or system id per agent.
 
     Exit codes: 0 flown to the end; 2 bad input (nothing sent); 3 flown to the end with vehicles
-    lost or at fault (named in one line); 1 an error in the loop (every vehicle sent its failsafe
+    lost, at fault, taken over (disarmed or switched out of OFFBOARD/GUIDED) or that refused to
+    arm or switch (named in one line); 1 an error in the loop (every vehicle sent its failsafe
     first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
     """
     require("pymavlink", "fly")  # before anything runs: the mavlink extra
@@ -742,7 +743,7 @@ def fly(
         return 0
     if log.exists() and log.is_dir():
         raise ScenarioError("--log", f"{log} is a folder")
-    if log.exists() and not force:
+    if os.path.lexists(log) and not force:  # a symlink too, dangling or not: it is replaced, never followed
         raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
     if not log.parent.is_dir():
         raise ScenarioError("--log", f"{log.parent} is not a folder")
@@ -848,6 +849,18 @@ def sim_vehicle(
     if not 0 < setpoint_timeout <= 60:
         raise ScenarioError("--setpoint-timeout", f"must be in (0, 60] s, got {setpoint_timeout}")
     silent = _agent_items(silence, "--silence", "@", float)
+    for i, at in silent.items():
+        if not 0 <= i < scn.n_agents:
+            raise ScenarioError("--silence", f"agent {i} is not in 0..{scn.n_agents - 1}")
+        if not (np.isfinite(at) and at >= 0):
+            raise ScenarioError("--silence", f"agent {i}: the time must be finite and >= 0 s, got {at}")
+    if final is not None:  # checked before any port opens: a flight is not lost to a bad path at its end
+        if final.is_dir():
+            raise ScenarioError("--final", f"{final} is a folder")
+        if not final.parent.is_dir():
+            raise ScenarioError("--final", f"{final.parent} is not a folder")
+        if not os.access(final.parent, os.W_OK):
+            raise ScenarioError("--final", f"{final.parent} is not writable")
     home_at = DEFAULT_HOME
     if home is not None:
         try:
