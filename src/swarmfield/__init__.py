@@ -1,8 +1,8 @@
 """swarmfield: decentralized control of UAV swarms by artificial potential functions.
 
 The method of Chapter 2 of a 2007 PhD thesis (Univ. of Pisa), implemented
-array-first: see the README and ``docs/`` for the equations and the
-readings taken where the thesis is ambiguous (``docs/method.md``), and
+array-first: see ``docs/method.md`` for the equations and the readings
+taken where the thesis is ambiguous, and
 ``docs/architecture.md`` for the layout of the package.
 """
 
