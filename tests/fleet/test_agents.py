@@ -487,3 +487,70 @@ def test_a_lockstep_barrier_waits_for_a_neighbour_it_hears_and_repeats_its_own_s
     assert timeout <= time.monotonic() - start < 10 * timeout
     agent._view(6, (6 * hold) * dt)
     assert list(agent.lost) == [4] and agent.events[0]["neighbour"] == 4
+
+
+RING3 = """\
+name: ring3
+duration: 0.3
+dt: 0.01
+swarm:
+  formation:
+    ring: {count: 3, radius: 8.0, speed: 10.0}
+  security_distance: 1.0
+  max_acceleration: 10.0
+controller: {law: thesis, k: 5.0, sample_period: 0.01}
+targets:
+  - velocity: [-5, -1, 0]
+"""
+
+
+def test_a_record_from_the_network_after_the_agents_own_file_is_dropped(tmp_path, monkeypatch):
+    """Agent 0's own summary file is what it flew: a well-formed record of agent 0 with the run's token
+    (a --connect peer that read the token off the wire, or a late message) delivered after the file was
+    read once replaced the file's record and set the metrics (agent 0 on top of agent 1, min_distance 0).
+    It is dropped and counted (``after its file``), and the run is the simulator's."""
+    import zenoh
+
+    import swarmfield.fleet.orchestrate as orchestrate
+    from swarmfield.fleet import wire
+
+    callbacks: dict[str, object] = {}
+    real_open, real_read = zenoh.open, orchestrate._read_summary
+
+    class Session:  # the observer's session, whose record subscriber the test can call
+        def __init__(self, inner):
+            self._inner = inner
+
+        def declare_subscriber(self, key, handler):
+            callbacks[str(key)] = handler
+            return self._inner.declare_subscriber(key, handler)
+
+        def __getattr__(self, name):
+            return getattr(self._inner, name)
+
+    class Sample:
+        def __init__(self, key, payload):
+            self.key_expr, self.payload = key, payload
+
+    forged = []
+
+    def read_summary(path, j, records, done):
+        real_read(path, j, records, done)
+        if j == 0:
+            token = json.loads((path.parent / "agent-0.spec.json").read_text())["run"]
+            last = max(records[0])
+            other = records[1][max(records[1])] if records[1] else records[0][last]
+            rec = {**records[0][last], "x": other["x"][-1:] * len(records[0][last]["x"]), "run": token}
+            forged.append(rec)
+            key = next(k for k in callbacks if k.endswith("record"))
+            callbacks[key](Sample(f"swarmfield/{scn.name}/agent/0/record", wire.dumps(rec)))
+
+    monkeypatch.setattr(zenoh, "open", lambda *a, **k: Session(real_open(*a, **k)))
+    monkeypatch.setattr(orchestrate, "_read_summary", read_summary)
+    (tmp_path / "ring3.yaml").write_text(RING3)
+    scn = load_scenario(str(tmp_path / "ring3.yaml"))
+    fleet = run_agents(scn, lockstep=True)
+    assert forged, "agent 0's file was never read"
+    ref = simulate(scn)
+    np.testing.assert_allclose(fleet.result.positions, ref.positions, rtol=1e-9, atol=1e-9)
+    assert fleet.dropped["by_reason"].get("after its file") == 1, fleet.dropped

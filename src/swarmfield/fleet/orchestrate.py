@@ -261,6 +261,11 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         if got.problem:
             return drop(got.problem)
         with lock:
+            # the agent's own file is what it flew: a record on the network after it (a late one, or a
+            # --connect peer's forgery with the run's token) must not replace it
+            if got.agent in done:
+                seen["after its file"] = seen.get("after its file", 0) + 1
+                return
             records[got.agent][got.msg["k"]] = got.msg
             lock.notify_all()
 

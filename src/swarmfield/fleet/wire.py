@@ -179,6 +179,7 @@ DROP_REASONS = (
     "duplicate key",  # a JSON object naming a field twice (parsers disagree on which one wins)
     "other run",  # a token that is not this run's, or none where the run has one
     "implausible time",  # a send time before the run began or after now, beyond CLOCK_SKEW
+    "after its file",  # a record of an agent whose own summary file the observer has read
 )
 
 #: The seconds two clocks of one run may disagree by: a ``sent`` earlier than the run's start, or
