@@ -546,3 +546,27 @@ def test_a_long_plain_list_is_not_blamed_on_aliases(monkeypatch):
     with pytest.raises(ScenarioError, match="holds more than 10 values") as got:
         safe_yaml.load_yaml("[" + ", ".join(map(str, range(20))) + "]")
     assert "through its aliases" not in str(got.value)
+
+
+@pytest.mark.parametrize("name", ["_study.json", "best.yaml", "_lock", "trials.parquet", "history.png", "_plots"])
+def test_a_study_files_storage_named_as_a_file_tune_writes_is_refused(tmp_path, refused, name):
+    """``sqlite:///_study.json`` was an SQLAlchemy traceback, ``sqlite:///best.yaml`` a database that
+    best.yaml was then written over (the study lost): tune's own names are refused before anything."""
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE + f'  storage: "sqlite:///{name}"\n')
+    out = tmp_path / "out"
+    refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0"], "tune.storage", tmp_path, name)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("url", ["sqlite://", "sqlite:///:memory:"])
+@pytest.mark.parametrize("where", ["file", "--storage"])
+def test_an_in_memory_storage_that_cannot_resume_is_refused(tmp_path, refused, url, where):
+    pytest.importorskip("optuna")
+    text = TUNE + (f'  storage: "{url}"\n' if where == "file" else "")
+    (tmp_path / "t.yaml").write_text(text)
+    out = tmp_path / "out"
+    extra = ["--storage", url] if where == "--storage" else []
+    field = "tune.storage" if where == "file" else "--storage"
+    refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0", *extra], field, tmp_path, "in-memory")
+    assert not out.exists()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import datetime
+import fnmatch
 import math
 import os
 import re
@@ -37,7 +38,15 @@ from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import StudyPlan, plan_study
 from swarmfield.studies.spec import load_study
-from swarmfield.studies.sweep import NullProgress, _write_study_file, clear_study_files, fingerprint, prepare_folder
+from swarmfield.studies.sweep import (
+    STUDY_NAMES,
+    STUDY_PLOTS,
+    NullProgress,
+    _write_study_file,
+    clear_study_files,
+    fingerprint,
+    prepare_folder,
+)
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -239,6 +248,7 @@ def tune(
     target = spec.trials if trials is None else trials  # 0 is a request, not "the default"
     if target < 1:
         raise ScenarioError("--trials", f"must be at least 1, got {target}")
+    _refuse_memory(storage or spec.storage, "--storage" if storage else "tune.storage")
     url = storage or (None if spec.storage is None else _file_storage(spec.storage, out))
     url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
     t0 = time.perf_counter()
@@ -263,6 +273,21 @@ def redact(url: str) -> str:
     return re.sub(r"(://[^/@:]*):[^/@]*@", r"\1:***@", str(url))
 
 
+def _refuse_memory(url: str | None, field: str) -> None:
+    """Refuse an in-memory SQLite storage (``sqlite://``, ``sqlite:///:memory:``): a tune is resumed
+    from its storage (a killed one, or a rerun for more trials), and memory is gone when it exits."""
+    if url is None or not url.split(":", 1)[0].lower().startswith("sqlite"):
+        return
+    head, sep, rest = url.partition(":///")
+    name = rest.split("?", 1)[0]
+    if not sep or name == ":memory:" or "mode=memory" in url.lower():
+        raise ScenarioError(
+            field,
+            f"{redact(url)!r} is an in-memory database, gone when tune exits: a tune must be resumable; "
+            "name a file (sqlite:///NAME.db)",
+        )
+
+
 def _file_storage(url: str, out: Path) -> str:
     """A study file's ``tune.storage``: a SQLite file is a file name inside ``--out`` (a study file never
     decides where on disk a tune writes: other paths come from ``--storage``); a server's URL as given."""
@@ -278,6 +303,15 @@ def _file_storage(url: str, out: Path) -> str:
             "tune.storage",
             f"a study file's SQLite storage is a file name, kept inside --out (got {redact(url)!r}); "
             "give another path with --storage",
+        )
+    # tune's own files in --out (the lock, _study.json, best.yaml, ...): a database under one of their
+    # names is written over, or cannot be opened, and the study is lost; optuna.db is the default database
+    if name != "optuna.db" and (
+        name in STUDY_PLOTS or any(fnmatch.fnmatchcase(name, pattern) for pattern in STUDY_NAMES)
+    ):
+        raise ScenarioError(
+            "tune.storage",
+            f"{name!r} is a file tune itself writes in --out; name the database otherwise (e.g. tune.db)",
         )
     return f"{head}:///{(out / name).resolve()}" + rest[len(name) :]
 
