@@ -80,3 +80,59 @@ def test_a_bad_start_file_is_one_line(tmp_path, capsys, make, expected):
 def test_start_and_a_formation_is_refused(capsys):
     assert main(["validate", "case1", "--set", "swarm.start=x.npz"]) == 2
     assert "give one of formation" in capsys.readouterr().err
+
+
+def _lying_npy(f, shape, descr="<f8", data=b"") -> None:
+    """A .npy header claiming ``shape``, followed by ``data`` (numpy allocates the claim first)."""
+    np.lib.format.write_array_header_1_0(f, {"descr": descr, "fortran_order": False, "shape": shape})
+    f.write(data)
+
+
+def _lying_file(p):
+    with open(p / "start.npy", "wb") as f:
+        _lying_npy(f, (2, 10**11, 3), data=b"\0" * 96)
+
+
+def _lying_member(p):
+    import zipfile
+
+    with zipfile.ZipFile(p / "start.npz", "w", zipfile.ZIP_DEFLATED) as zf:
+        with zf.open("positions.npy", "w") as f:
+            _lying_npy(f, (10**11, 3), data=b"\0" * 48)
+
+
+def _bomb(p):
+    """60 MB of zeros deflated to kilobytes: 2 * 10^7 agents, over the bound, each byte present."""
+    import zipfile
+
+    with zipfile.ZipFile(p / "start.npz", "w", zipfile.ZIP_DEFLATED) as zf:
+        with zf.open("positions.npy", "w", force_zip64=True) as f:
+            _lying_npy(f, (2 * 10**7, 3), descr="|b1")
+            chunk = b"\0" * (1 << 20)
+            for _ in range(60 * 10**6 // len(chunk)):
+                f.write(chunk)
+            f.write(b"\0" * (60 * 10**6 % len(chunk)))
+
+
+@pytest.mark.parametrize(
+    "make, name, expected",
+    [
+        (_lying_file, "start.npy", "header claims shape (2, 100000000000, 3)"),
+        (_lying_member, "start.npz", "positions's header claims shape (100000000000, 3)"),
+        (_bomb, "start.npz", "20000000 agents, more than 10000000"),
+    ],
+)
+@pytest.mark.parametrize("command", ["validate", "run"])
+def test_a_start_file_whose_header_claims_too_much_is_one_line(
+    tmp_path, capsys, monkeypatch, make, name, expected, command
+):
+    """A 200-byte .npy claiming (2, 10^11, 3) was numpy's 4 TiB MemoryError traceback, a deflate
+    bomb a bare MemoryError: the header is read and checked against the bytes there and the bound
+    on agents before anything is allocated."""
+    monkeypatch.chdir(tmp_path)
+    make(tmp_path)
+    assert main([command, _scenario_file(tmp_path, name)]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "swarm.start" in err and expected in err and "Traceback" not in err, err
+    assert sorted(q.name for q in tmp_path.iterdir()) == sorted(["s.yaml", name])

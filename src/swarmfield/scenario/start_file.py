@@ -14,6 +14,8 @@ built-in or a mapping). Every value must be finite and no two agents may coincid
 
 from __future__ import annotations
 
+import math
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,44 @@ from swarmfield.errors import ScenarioError
 __all__ = ["read_start", "FIELD"]
 
 FIELD = "swarm.start"
+
+#: The most agents a start file may hold: 10^7 agents are 480 MB of positions and velocities, far
+#: beyond what a run of them could step; a header claiming more is refused before it is allocated.
+MAX_START_AGENTS = 10**7
+
+
+def _checked_header(f, what: str, stored: int) -> tuple[int, ...]:
+    """The shape a .npy header (at ``f``) claims, refused unless its data fits in ``stored`` bytes
+    (what the file, or the zip member uncompressed, holds) and in :data:`MAX_START_AGENTS`.
+
+    numpy allocates the claimed shape before it reads a byte of data: a 200-byte file claiming
+    (2, 10^11, 3) was a 4 TiB MemoryError, a deflate bomb a bare MemoryError."""
+    fmt = np.lib.format
+    version = fmt.read_magic(f)
+    if version == (1, 0):
+        shape, _, dtype = fmt.read_array_header_1_0(f)
+    elif version in ((2, 0), (3, 0)):
+        shape, _, dtype = fmt.read_array_header_2_0(f)
+    else:
+        raise ValueError(f"unsupported .npy format version {version}")
+    claimed = math.prod(shape) * dtype.itemsize
+    if claimed > stored - f.tell():
+        raise ScenarioError(
+            FIELD, f"{what}'s header claims shape {shape} ({claimed} bytes) but the file holds {stored - f.tell()}"
+        )
+    agents = shape[1] if len(shape) == 3 else (shape[0] if shape else 0)
+    if agents > MAX_START_AGENTS:
+        raise ScenarioError(FIELD, f"{what} holds {agents} agents, more than {MAX_START_AGENTS}")
+    return shape
+
+
+def _check_npz(path: Path) -> None:
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name in ("positions", "velocities"):
+                with zf.open(info) as f:
+                    _checked_header(f, f"{str(path)!r} {name}", info.file_size)
 
 
 def _pad(a: np.ndarray, what: str) -> np.ndarray:
@@ -56,12 +96,15 @@ def read_start(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     suffix = path.suffix.lower()
     try:
         if suffix == ".npz":
+            _check_npz(path)
             with np.load(path, allow_pickle=False) as data:
                 if "positions" not in data:
                     raise ScenarioError(FIELD, f"{str(path)!r} holds no array 'positions'")
                 x = _pad(data["positions"], "positions")
                 v = _pad(data["velocities"], "velocities") if "velocities" in data else np.zeros_like(x)
         elif suffix == ".npy":
+            with open(path, "rb") as f:
+                _checked_header(f, repr(str(path)), path.stat().st_size)
             both = np.load(path, allow_pickle=False)
             if both.ndim != 3 or both.shape[0] != 2:
                 raise ScenarioError(FIELD, f"a .npy start is (2, N, 3): positions then velocities; got {both.shape}")
@@ -70,7 +113,7 @@ def read_start(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             x, v = _columns(path)
         else:
             raise ScenarioError(FIELD, f"{str(path)!r}: a start file is .npz, .npy or .parquet")
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise ScenarioError(FIELD, f"cannot read {str(path)!r}: {exc}") from None
     if len(x) == 0:
         raise ScenarioError(FIELD, "the file holds no agents")
