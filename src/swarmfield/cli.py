@@ -921,6 +921,7 @@ def agents(
         raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
     scn = load_scenario(scenario, set_ or [])
     ends = tuple(check_endpoint(e) for e in connect or [])
+    _check_host(host)
     check_endpoint(f"tcp/{host}:7447", "--host")
     if port is not None and not 0 < port < 65535 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents + 1} ports below 65536, got {port}")
@@ -969,6 +970,32 @@ def agents(
         con.print(f"lockstep lost {len(fleet.lockstep_lost)} times a neighbour that was alive: "
                   "this trajectory is not the simulator's", markup=False, soft_wrap=True)  # fmt: skip
     return _agents_exit(fleet)
+
+
+def _check_host(host: str) -> None:
+    """``--host``: an IPv4 address (or name) of this machine, where the agents can listen.
+
+    Another machine's address (8.8.8.8) cannot be bound, and was a traceback after 200 tries at a
+    free port. IPv6 is refused: the agents' ports, endpoints and access control are IPv4's."""
+    import ipaddress
+    import socket
+
+    try:
+        v6 = isinstance(ipaddress.ip_address(host.strip("[]")), ipaddress.IPv6Address)
+    except ValueError:
+        v6 = False  # a host name: resolved as it is bound
+    if v6:
+        raise ScenarioError("--host", f"{host!r} is IPv6; the agents listen on IPv4 only (e.g. 127.0.0.1)")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.bind((host, 0))
+    except (OSError, UnicodeError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ScenarioError(
+            "--host", f"{host!r} is not an address of this machine the agents can listen on ({why})"
+        ) from None
+    finally:
+        sock.close()
 
 
 def _agents_exit(fleet) -> int:

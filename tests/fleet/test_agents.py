@@ -137,6 +137,9 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--connect", "tcp/127.0.0.1"], "--connect"),
         (["--connect", "carrier-pigeon"], "--connect"),
         (["--host", "not a host"], "--host"),
+        (["--host", "8.8.8.8"], "--host: '8.8.8.8' is not an address of this machine"),  # once a traceback
+        (["--host", "::1"], "--host: '::1' is IPv6"),  # refused: the agents are IPv4
+        (["--host", "[::1]"], "--host: '[::1]' is IPv6"),
         (["--kill", "3"], "--kill"),
         (["--kill", "9@1"], "--kill"),
         (["--set", "swarm.vehicle=multirotor"], "swarm.vehicle"),
