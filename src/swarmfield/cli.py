@@ -637,16 +637,20 @@ def _print_batch(r: dict) -> None:
 
 
 def _agent_items(items: list[str] | None, option: str, sep: str, convert) -> dict[int, object]:
-    """``AGENT<sep>VALUE`` options as {agent: value}; one clear line where one does not parse."""
+    """``AGENT<sep>VALUE`` options as {agent: value}; one clear line where one does not parse, or
+    where an agent is given twice (one value per agent: the first was once silently replaced)."""
     out: dict[int, object] = {}
     for item in items or []:
         agent, found, value = item.partition(sep)
         try:
             if not found:
                 raise ValueError
-            out[int(agent)] = convert(value)
+            j, got = int(agent), convert(value)
         except ValueError:
             raise ScenarioError(option, f"expected AGENT{sep}VALUE, got {item!r}") from None
+        if j in out:
+            raise ScenarioError(option, f"agent {j} is given twice ({item!r}); give each agent once")
+        out[j] = got
     return out
 
 

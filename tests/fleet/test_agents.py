@@ -148,6 +148,7 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--kill", "2@1e400"], "--kill"),  # infinite
         (["--kill", "2@-1"], "--kill"),  # once killed at the first record
         (["--kill", "2@20.5"], "--kill"),  # after the flight's 20 s
+        (["--kill", "1@0.1", "--kill", "1@0.15"], "--kill: agent 1 is given twice"),  # the first was dropped
     ],
 )
 def test_bad_agents_input_is_one_line_and_starts_nothing(tmp_path, capsys, monkeypatch, args, field):
