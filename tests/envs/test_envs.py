@@ -42,6 +42,18 @@ def test_gym_envs_pass_gymnasiums_checker(short, action):
         check_env(SingleAgentEnv(short, agent=3, action=action), skip_render_check=True)
 
 
+@pytest.mark.parametrize("make", [lambda scn: SwarmGymEnv(scn), lambda scn: SingleAgentEnv(scn, agent=2)])
+def test_a_one_swarm_envs_info_is_the_swarms_not_a_batch_of_one(short, make):
+    """info['alive'] was (1, N) and info['law_command'] (1, N, 3): a batch axis the env has not."""
+    env = make(short)
+    n = short.n_agents
+    _, info = env.reset(seed=1)
+    assert info["alive"].shape == (n,) and info["alive"].dtype == bool and info["alive"].all()
+    assert info["law_command"].shape == (n, 3)
+    *_, info = env.step(env.action_space.sample())
+    assert info["alive"].shape == (n,) and info["law_command"].shape == (n, 3)
+
+
 def test_a_stepper_on_its_own_commands_is_the_simulator():
     scn = load_scenario("case1", ["controller.sample_period=0.02", "controller.law=olfati_saber", "duration=1.5"])
     st = Stepper(scn, fields=("positions", "velocities"))

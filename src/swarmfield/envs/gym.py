@@ -46,8 +46,10 @@ def _in_space(action, space: spaces.Box, what: str = "action") -> np.ndarray:
 
 
 def _info(task: SwarmTask) -> dict[str, Any]:
+    """The info of a one-swarm env: ``t``, ``alive`` (N,) and ``law_command`` (N, 3), the swarm's
+    rows of the task's batch of one (as the observation and the action are)."""
     st = task.stepper
-    return {"t": st.t, "alive": task.alive(), "law_command": task.law_command()}
+    return {"t": st.t, "alive": task.alive()[0], "law_command": task.law_command()[0]}
 
 
 class SwarmGymEnv(gym.Env):
