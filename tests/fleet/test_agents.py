@@ -512,7 +512,8 @@ def test_a_record_from_the_network_after_the_agents_own_file_is_dropped(tmp_path
     """Agent 0's own summary file is what it flew: a well-formed record of agent 0 with the run's token
     (a --connect peer that read the token off the wire, or a late message) delivered after the file was
     read once replaced the file's record and set the metrics (agent 0 on top of agent 1, min_distance 0).
-    It is dropped and counted (``after its file``), and the run is the simulator's."""
+    It is dropped and counted (``after its file``; the agent's own late copy of a record is dropped
+    uncounted), and the run is the simulator's."""
     import zenoh
 
     import swarmfield.fleet.orchestrate as orchestrate
@@ -547,7 +548,9 @@ def test_a_record_from_the_network_after_the_agents_own_file_is_dropped(tmp_path
             rec = {**records[0][last], "x": other["x"][-1:] * len(records[0][last]["x"]), "run": token}
             forged.append(rec)
             key = next(k for k in callbacks if k.endswith("record"))
-            callbacks[key](Sample(f"swarmfield/{scn.name}/agent/0/record", wire.dumps(rec)))
+            own = {**records[0][last], "run": token}  # the agent's own late copy: not a bad message
+            for msg in (own, rec):
+                callbacks[key](Sample(f"swarmfield/{scn.name}/agent/0/record", wire.dumps(msg)))
 
     monkeypatch.setattr(zenoh, "open", lambda *a, **k: Session(real_open(*a, **k)))
     monkeypatch.setattr(orchestrate, "_read_summary", read_summary)

@@ -261,10 +261,12 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         if got.problem:
             return drop(got.problem)
         with lock:
-            # the agent's own file is what it flew: a record on the network after it (a late one, or a
-            # --connect peer's forgery with the run's token) must not replace it
+            # the agent's own file is what it flew: a record on the network after it (a --connect
+            # peer's forgery with the run's token) must not replace it; the agent's own late copy
+            # of a record in the file is no bad message, and is not counted
             if got.agent in done:
-                seen["after its file"] = seen.get("after its file", 0) + 1
+                if records[got.agent].get(got.msg["k"]) != {f: v for f, v in got.msg.items() if f != "run"}:
+                    seen["after its file"] = seen.get("after its file", 0) + 1
                 return
             records[got.agent][got.msg["k"]] = got.msg
             lock.notify_all()
