@@ -12,7 +12,14 @@ from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.metrics.summary import summary as summarize
 from swarmfield.results import plots
-from swarmfield.results.output import FIGURE_ROWS, check_destination, json_dumps, staged_directory, write_metrics
+from swarmfield.results.output import (
+    FIGURE_ROWS,
+    check_destination,
+    json_dumps,
+    locked_output,
+    staged_directory,
+    write_metrics,
+)
 from swarmfield.results.result import read_result
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
@@ -34,6 +41,7 @@ def _frames_in_record(scn, times) -> bool:
     return all(s % rc.every == 0 or s == steps for s in np.minimum(frame_steps(times, scn.dt), steps))
 
 
+@locked_output("run", "dest")
 def run_to_directory(
     scn,
     dest: str | Path,

@@ -8,13 +8,15 @@ removed by the next run into the same place (or ``swarmfield clean``).
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import inspect
 import json
 import os
 import re
 import shutil
 import tempfile
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from fnmatch import fnmatchcase
 from pathlib import Path, PurePosixPath
 
@@ -29,6 +31,9 @@ from swarmfield.scenario.load import scenario_to_yaml
 
 __all__ = [
     "check_destination",
+    "output_lock",
+    "locked_output",
+    "partial_destination",
     "foreign_files",
     "MANIFEST",
     "file_stem",
@@ -106,6 +111,20 @@ def clean_stale(dest: str | Path) -> list[Path]:
     removed = stale_stages(dest)
     for stage in removed:
         shutil.rmtree(stage, ignore_errors=True)
+    lock = Path(dest).absolute().parent / f".{Path(dest).name}{LOCK_TAG}"
+    if fcntl is not None and lock.is_file() and not lock.is_symlink() and lock.resolve() not in _HELD:
+        try:  # a killed writer's lock file, which nobody holds now
+            fd = os.open(lock, os.O_RDWR)
+        except OSError:
+            return removed
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            os.unlink(lock)
+            removed.append(lock)
+        except OSError:  # held by a live writer: its lock stays
+            pass
+        finally:
+            os.close(fd)
     return removed
 
 
@@ -126,15 +145,16 @@ def _digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def _write_manifest(stage: Path, mark: str) -> None:
-    """Record in ``stage`` every regular file the command wrote there (not its staging marks)."""
+def _write_manifest(stage: Path, mark: str, complete: bool = True) -> None:
+    """Record in ``stage`` every regular file the command wrote there (not its staging marks), and
+    whether the output is ``complete`` (an interrupted study's is not)."""
     files = {}
     for path in sorted(stage.rglob("*")):
         rel = path.relative_to(stage).as_posix()
         if rel in (".owner", ".partial", MANIFEST) or path.is_symlink() or not path.is_file():
             continue
         files[rel] = {"bytes": path.stat().st_size, "sha256": _digest(path)}
-    record = {"written_by": "swarmfield", "mark": mark, "files": files}
+    record = {"written_by": "swarmfield", "mark": mark, "complete": complete, "files": files}
     (stage / MANIFEST).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
 
 
@@ -249,6 +269,120 @@ def check_destination(dest: str | Path, force: bool = False, own: str | tuple[st
         )
 
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock (one writer is then the user's to ensure)
+    fcntl = None
+
+#: The lock files held by this process (path -> depth): a command holds its folder's lock for its
+#: whole work and :func:`staged_directory` takes it again; ``flock`` is per open file, so a second
+#: open in the same process would refuse the process itself.
+_HELD: dict[Path, int] = {}
+
+LOCK_TAG = ".swarmfield-lock"
+
+
+@contextmanager
+def output_lock(dest: str | Path, what: str = "command"):
+    """Hold the lock of output folder ``dest`` (a file ``.NAME.swarmfield-lock`` beside it: the
+    folder itself is replaced by a rename, which a lock inside it would not survive). A second
+    process writing the same folder is refused at once, in one line (:class:`ScenarioError` on
+    ``--out``, exit 2), instead of both saying they wrote it. The lock is the open file's: a writer
+    killed by SIGKILL releases it, and the file left behind locks nothing."""
+    dest = Path(dest)
+    parent = dest.absolute().parent
+    path = (parent / f".{dest.name}{LOCK_TAG}").resolve() if parent.is_dir() else parent / f".{dest.name}{LOCK_TAG}"
+    if path in _HELD:
+        _HELD[path] += 1
+        try:
+            yield
+        finally:
+            _HELD[path] -= 1
+        return
+    while True:
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ScenarioError("--out", f"cannot write to {str(parent)!r}: {exc.strerror or exc}") from None
+        if fcntl is None:
+            break
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise ScenarioError(
+                "--out",
+                f"{str(dest)!r} is being written by another {what} ({holder}); wait for it to finish, "
+                "or give another folder",
+            ) from None
+        try:  # the holder before us removes the file as it lets go: lock the file that is there now
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}\n".encode(), 0)
+        _HELD[path] = 1
+        try:
+            yield
+        finally:
+            del _HELD[path]
+            with suppress(OSError):  # nothing is left beside the folder (a SIGKILL leaves a file that locks nothing)
+                os.unlink(path)
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def locked_output(what: str, arg: str = "out"):
+    """Decorate a command whose parameter ``arg`` is its output folder: it holds that folder's
+    :func:`output_lock` for its whole work, so a second one on the same folder is refused before it
+    runs anything (and not after, when the first's output would be replaced)."""
+
+    def wrap(fn):
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def locked(*args, **kwargs):
+            bound = sig.bind(*args, **kwargs)
+            bound.apply_defaults()
+            with output_lock(bound.arguments[arg], what):
+                return fn(*args, **kwargs)
+
+        return locked
+
+    return wrap
+
+
+def _earlier_partial(dest: Path) -> bool:
+    """Whether ``dest``'s manifest says it holds an interrupted (partial) output."""
+    try:
+        record = json.loads((dest / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and record.get("complete") is False
+
+
+def partial_destination(dest: str | Path) -> Path:
+    """Where an interrupted command's partial output goes: ``dest`` when it is missing, empty, or
+    holds an earlier partial output (its manifest says so); otherwise the first free
+    ``DEST.partial-N`` beside it, so that an interrupted rerun never replaces a complete output."""
+    dest = Path(dest)
+    if not dest.exists() or (dest.is_dir() and not dest.is_symlink() and not any(dest.iterdir())):
+        return dest
+    if dest.is_dir() and not dest.is_symlink() and _earlier_partial(dest):
+        return dest
+    n = 1
+    while True:
+        beside = dest.with_name(f"{dest.name}.partial-{n}")
+        if not beside.exists() and not beside.is_symlink():
+            return beside
+        n += 1
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -256,7 +390,9 @@ def _umask() -> int:
 
 
 @contextmanager
-def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None):
+def staged_directory(
+    dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None, partial: bool = False
+):
     """Yield a fresh staging folder beside ``dest``; on success it becomes ``dest``, at once.
 
     ``dest`` must not exist, or be empty, or (``force``) is replaced as a whole: the new folder is
@@ -268,9 +404,20 @@ def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str
     failure (a full disk, a read-only folder) is one :class:`ScenarioError` and leaves no staging
     folder. A :class:`KeyboardInterrupt` (SIGINT, or SIGTERM through the CLI) inside the block is
     re-raised after the staging folder is moved into place if the block marked it ``partial``
-    (a file ``.partial`` in it), and removed otherwise.
+    (a file ``.partial`` in it), and removed otherwise. Such a partial folder never replaces an
+    earlier output: where ``dest`` holds one it goes to :func:`partial_destination` beside it, and
+    the interrupt's ``kept`` and ``resume`` say so. ``partial``: the block writes an interrupted
+    command's output (its manifest says ``"complete": false``). The folder's lock
+    (:func:`output_lock`) is held throughout.
     """
     dest = Path(dest)
+    with output_lock(dest):
+        with _staged(dest, force, own, partial) as stage:
+            yield stage
+
+
+@contextmanager
+def _staged(dest: Path, force: bool, own, partial: bool):
     check_destination(dest, force, own)
     parent = dest.absolute().parent
     try:
@@ -285,14 +432,18 @@ def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str
     try:
         yield stage
         if own:
-            _write_manifest(stage, own[0])
+            _write_manifest(stage, own[0], complete=not partial)
         _commit(stage, dest)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if (stage / ".partial").exists():
             (stage / ".partial").unlink()
             if own:
-                _write_manifest(stage, own[0])
-            _commit(stage, dest)
+                _write_manifest(stage, own[0], complete=False)
+            target = partial_destination(dest)
+            with output_lock(target):
+                _commit(stage, target)
+            if target != dest:  # the earlier output stays whole; say where the partial one went
+                _kept_beside(exc, dest, target)
         raise
     except OSError as exc:
         name = getattr(exc, "filename", None) or dest
@@ -300,6 +451,18 @@ def staged_directory(dest: str | Path, force: bool = False, own: str | tuple[str
     finally:
         if stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
+
+
+def _kept_beside(exc: BaseException, dest: Path, target: Path) -> None:
+    """Tell an interrupt that its partial output is in ``target``, ``dest`` untouched."""
+    try:
+        exc.kept = str(target)
+        exc.resume = (
+            f"{dest} keeps its earlier output, untouched; what this run finished is kept beside it in "
+            f"{target}; run the same command again to replace {dest} with a whole output"
+        )
+    except AttributeError:  # pragma: no cover - a KeyboardInterrupt always takes attributes
+        pass
 
 
 def _commit(stage: Path, dest: Path) -> None:

@@ -30,7 +30,7 @@ from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.extras import install_hint, require
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, staged_directory
+from swarmfield.results.output import check_destination, locked_output, partial_destination, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -273,6 +273,7 @@ def _figure(scenario: str, cells: dict, laws, safety):
     return fig
 
 
+@locked_output("compare")
 def compare(
     laws=DEFAULT_LAWS,
     scenarios=DEFAULT_SCENARIOS,
@@ -317,10 +318,13 @@ def compare(
                 f"**Partial: interrupted after {len(rows)} of {total} cells.** The rows below are whole runs; "
                 "run the same command again for the whole matrix (it replaces this folder)."
             )
-            _write(out, force, rows, cells, skipped, scenarios, laws, safety, note)
+            target = partial_destination(out)  # never over an earlier complete output
+            stop.kept = str(target)
+            _write(target, force, rows, cells, skipped, scenarios, laws, safety, note)
             stop.resume = (
-                f"the {len(rows)} finished cells of {total} are kept in {out} (comparison.md says partial); "
-                "run the same command again for the whole matrix"
+                f"the {len(rows)} finished cells of {total} are kept in {target} (comparison.md says partial)"
+                + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
+                + f"; run the same command again for the whole matrix in {out}"
             )
         else:
             stop.resume = "no cell had finished, nothing was written; run the same command again"
@@ -331,7 +335,7 @@ def compare(
 
 def _write(out, force, rows, cells, skipped, scenarios, laws, safety, note: str | None = None) -> None:
     """Every file of a comparison (``note``: a partial one's first paragraph), all at once."""
-    with staged_directory(out, force, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN, partial=note is not None) as stage:
         markdown = _markdown(rows, skipped)
         if note is not None:
             head, _, rest = markdown.partition("\n")

@@ -37,7 +37,7 @@ import numpy as np
 from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, staged_directory
+from swarmfield.results.output import check_destination, locked_output, partial_destination, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -76,6 +76,7 @@ def _check_levels(factor: str, levels) -> list[float]:
     return out
 
 
+@locked_output("degrade")
 def degrade(
     scenario: str,
     laws=("thesis",),
@@ -166,10 +167,13 @@ def degrade(
                 f"**Partial: interrupted after {len(rows)} of {len(runs)} runs.** The rows below are whole runs; "
                 "run the same command again for all of them (it replaces this folder)."
             )
-            _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
+            target = partial_destination(out)  # never over an earlier complete output
+            stop.kept = str(target)
+            _write(target, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
             stop.resume = (
-                f"the {len(rows)} finished runs of {len(runs)} are kept in {out} (degrade.md says partial); "
-                "run the same command again for all of them"
+                f"the {len(rows)} finished runs of {len(runs)} are kept in {target} (degrade.md says partial)"
+                + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
+                + f"; run the same command again for all of them in {out}"
             )
         else:
             stop.resume = "no run had finished, nothing was written; run the same command again"
@@ -203,7 +207,7 @@ def _run_one(law, factor, level, values, scn, base_overrides, log) -> Row:
 
 def _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note=None) -> None:
     """Every file of a degradation sweep (``note``: a partial one's first paragraph), all at once."""
-    with staged_directory(out, force, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN, partial=note is not None) as stage:
         markdown = _markdown(scenario, rows, period, predict, noise, declare, beyond)
         if note is not None:
             head, _, rest = markdown.partition("\n")

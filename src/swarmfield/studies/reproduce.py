@@ -23,7 +23,7 @@ from swarmfield.metrics.distances import (
 )
 from swarmfield.metrics.motion import convergence_time
 from swarmfield.results import plots
-from swarmfield.results.output import check_destination, staged_directory
+from swarmfield.results.output import check_destination, locked_output, staged_directory
 from swarmfield.results.result import package_versions
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.chapter2 import (
@@ -60,6 +60,7 @@ OWN = (
 )
 
 
+@locked_output("reproduce")
 def reproduce(
     out: str | Path = "reproduction",
     quick: bool = False,
