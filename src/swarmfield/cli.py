@@ -225,6 +225,7 @@ def animate(
     fps: FpsOption = 30.0,
     speed: SpeedOption = 1.0,
     out: Annotated[Path | None, typer.Option("--out", help="The video file (default RUN_DIR/swarm.mp4).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing video file.")] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Draw swarm.mp4 (or swarm.gif) of a run's folder."""
@@ -235,7 +236,7 @@ def animate(
     options = VideoOptions(fps, speed, gif)
     bars = bars_for("animate", quiet)
     try:
-        path = draw(run_dir, options, bars, out)
+        path = draw(run_dir, options, bars, out, force)
     finally:
         bars.close()
     print(f"wrote {path}")

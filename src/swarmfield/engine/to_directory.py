@@ -147,8 +147,13 @@ def run_to_directory(
     return result, metrics, names
 
 
-def animate(folder: str | Path, video: VideoOptions, progress=SILENT, out: str | Path | None = None) -> Path:
+def animate(
+    folder: str | Path, video: VideoOptions, progress=SILENT, out: str | Path | None = None, force: bool = False
+) -> Path:
     """Draw ``swarm.mp4`` (or ``.gif``) of a run's folder (``run --out``); return its path.
+
+    An existing file at the video's path (the user's, or a video drawn before: a run's folder has no
+    record of which) is refused in one line naming it unless ``force``.
 
     The frames come from the folder's ``frames.parquet`` when it has one, else from its
     ``trajectory.parquet`` (the agents it recorded; each agent's colour needs every agent).
@@ -170,6 +175,8 @@ def animate(folder: str | Path, video: VideoOptions, progress=SILENT, out: str |
     whole = not frames.is_file() and scn.recording.agents is None
     c = build_swarm(scn).security_distance if whole else None
     path = check_video_path(out if out is not None else folder / f"swarm{video.suffix}", video)  # before ffmpeg
+    if not force and (path.exists() or path.is_symlink()):
+        raise ScenarioError("--out", f"{str(path)!r} exists: pass --force to replace it, or name another file")
     times = frame_times(scn.duration, video.fps, video.speed)
     progress.section("video", len(times), unit="frames")
     write_video(source, path, Decor.of(scn), times, video, c, progress)
