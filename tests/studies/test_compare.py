@@ -33,7 +33,8 @@ def test_compare_writes_table_csv_and_figures(tmp_path, capsys, request):
     ]
     # the identity, every registered metric's columns, the cost
     columns = study_columns(summary(simulate(load_scenario("case1", ["duration=0.1"]))))
-    assert list(rows[0]) == ["scenario", "law", "safety", "agents", *columns, "wall_s", "overrides"]
+    assert list(rows[0]) == ["scenario", "law", "safety", "agents", *columns, "wall_s", "overrides", "complete"]
+    assert {r["complete"] for r in rows} == {"True"}  # a whole matrix (an interrupted one says False)
     assert {"violating_pairs", "infeasible_samples", "control_effort_mean", "saturated_time_mean"} <= set(columns)
     assert len(METRICS.names()) >= 13
     # the thesis's own Case I run at 8 m, measured by #2: t_c 2.202 s, minimum distance 0.669 m

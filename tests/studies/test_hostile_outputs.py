@@ -49,6 +49,14 @@ def _snapshot(folder: Path) -> dict:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
+def _complete_column(path: Path, complete: bool, rows: int) -> None:
+    """What a pandas user sees: a bool column ``complete``, false on every row of a partial table."""
+    pd = pytest.importorskip("pandas")
+    table = pd.read_csv(path)
+    assert len(table) == rows and table["complete"].dtype == bool
+    assert (table["complete"] == complete).all(), table["complete"].tolist()
+
+
 def _one_line(capsys) -> str:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in err[0], err
@@ -70,6 +78,8 @@ def test_an_interrupted_compare_rerun_keeps_the_earlier_complete_output(tmp_path
     assert "Partial: interrupted after 1 of 2 cells" in (beside / "comparison.md").read_text()
     assert str(beside) in line and f"{out} keeps its earlier output" in line, line
     assert json.loads((beside / MANIFEST).read_text())["complete"] is False
+    _complete_column(beside / "comparison.csv", False, 1)
+    _complete_column(out / "comparison.csv", True, 2)
     monkeypatch.undo()  # the same command again still replaces the complete output without --force
     assert main([*COMPARE, "--out", str(out)]) == 0
 
@@ -87,6 +97,8 @@ def test_an_interrupted_degrade_rerun_keeps_the_earlier_complete_output(tmp_path
     assert _snapshot(out) == before
     assert "Partial" in (tmp_path / "d.partial-1" / "degrade.md").read_text()
     assert "1 finished runs of 3 are kept in " + str(tmp_path / "d.partial-1") in line, line
+    _complete_column(tmp_path / "d.partial-1" / "degrade.csv", False, 1)
+    _complete_column(out / "degrade.csv", True, 3)
 
 
 def test_an_interrupted_staged_write_goes_beside_an_earlier_output(tmp_path):

@@ -239,13 +239,15 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _csv(rows: list[Row]) -> str:
+def _csv(rows: list[Row], complete: bool = True) -> str:
+    """One row per run; every row's last column, ``complete``, is false in an interrupted study's
+    table (its rows are whole runs, not all of them), so that a reader of the CSV alone sees it."""
     buf = io.StringIO()
-    fields = list(rows[0].to_dict()) if rows else ["scenario", "law", "safety", "agents"]
+    fields = [*(list(rows[0].to_dict()) if rows else ["scenario", "law", "safety", "agents"]), "complete"]
     writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in r.to_dict().items()})
+        writer.writerow({**{k: ("" if v is None else v) for k, v in r.to_dict().items()}, "complete": complete})
     return buf.getvalue()
 
 
@@ -343,7 +345,7 @@ def _write(out, force, rows, cells, skipped, scenarios, laws, safety, note: str 
         (stage / "comparison.md").write_text(markdown, encoding="utf-8")
         page = study_report("swarmfield compare", markdown, {"runs": compare_figure(rows)})
         (stage / "report.html").write_text(page, encoding="utf-8")
-        (stage / "comparison.csv").write_text(_csv(rows), encoding="utf-8")
+        (stage / "comparison.csv").write_text(_csv(rows, complete=note is None), encoding="utf-8")
         (stage / "figures").mkdir()
         for scenario in scenarios:
             if any(k[0] == scenario for k in cells):

@@ -215,7 +215,7 @@ def _write(out, force, scenario, rows, period, predict, noise, declare, beyond, 
         (stage / "degrade.md").write_text(markdown, encoding="utf-8")
         factors = [f for f in FACTORS if levels.get(f)]
         (stage / "report.html").write_text(report_page(scenario, markdown, rows, factors), encoding="utf-8")
-        (stage / "degrade.csv").write_text(_csv(rows), encoding="utf-8")
+        (stage / "degrade.csv").write_text(_csv(rows, complete=note is None), encoding="utf-8")
         (stage / "figures").mkdir()
         for metric in ("min_distance", "violating_pairs", "convergence_time"):
             save(_figure(rows, levels, metric, base.swarm.security_distance), stage / "figures" / f"{metric}.png")
@@ -293,14 +293,18 @@ def _markdown(scenario, rows, period, predict=False, noise="gaussian", declare=F
     return "\n".join(lines)
 
 
-def _csv(rows) -> str:
+def _csv(rows, complete: bool = True) -> str:
+    """One row per run; every row's last column, ``complete``, is false in an interrupted study's
+    table (its rows are whole runs, not all of them), so that a reader of the CSV alone sees it."""
     buf = io.StringIO()
     writer = csv.DictWriter(
-        buf, fieldnames=list(rows[0].to_dict()) if rows else ["law", "factor", "level"], lineterminator="\n"
+        buf,
+        fieldnames=[*(list(rows[0].to_dict()) if rows else ["law", "factor", "level"]), "complete"],
+        lineterminator="\n",
     )
     writer.writeheader()
     for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in r.to_dict().items()})
+        writer.writerow({**{k: ("" if v is None else v) for k, v in r.to_dict().items()}, "complete": complete})
     return buf.getvalue()
 
 
