@@ -1063,18 +1063,29 @@ def sweep(
     from swarmfield.studies.sweep import sweep as run_sweep  # lazy
 
     folder = _study_folder(study, out, "sweep")
-    report = _study_report(
-        "sweep", quiet, json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
+    report = _with_progress(
+        "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
     )
-    if report is None:
-        return
-    rate = report.to_dict()["runs_per_s"]
-    print(
-        f"{report.total} runs: {report.skipped} already done, {report.ok} ok, {report.errors} failed now, "
-        f"in {report.wall_s:.1f} s"
-        + (f" ({rate:.1f} runs/s)" if rate and report.ok + report.errors else "")
-        + f" on {report.executor}; dataset in {report.out}"
-    )
+    if json_:
+        from swarmfield.results.output import json_dumps  # lazy
+
+        print(json_dumps(report.to_dict()))
+    else:
+        rate = report.to_dict()["runs_per_s"]
+        print(
+            f"{report.total} runs: {report.skipped} already done, {report.ok} ok, {report.errors} failed now, "
+            f"in {report.wall_s:.1f} s"
+            + (f" ({rate:.1f} runs/s)" if rate and report.ok + report.errors else "")
+            + f" on {report.executor}; dataset in {report.out}"
+        )
+    if report.errors:  # the dataset is written, rows and all, but not every run ran: not a success
+        print(
+            f"swarmfield: error: sweep: {report.errors} of {report.total} runs failed (their rows say status "
+            f"error and why, in {report.out})",
+            file=sys.stderr,
+        )
+        return 1
+    return None
 
 
 @_command()
@@ -1099,11 +1110,28 @@ def tune(
     from swarmfield.studies.tune import tune as run_tune  # lazy
 
     folder = _study_folder(study, out, "tune")
-    report = _study_report(
-        "tune", quiet, json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
+    report = _with_progress(
+        "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
     )
-    if report is None:
-        return
+    if json_:
+        from swarmfield.results.output import json_dumps  # lazy
+
+        print(json_dumps(report.to_dict()))
+    else:
+        _print_tune(report)
+    if report.best is None:  # nothing to use (a Pareto front has a best too): not a success
+        why = "no trial completed" if report.complete == 0 else "no trial was feasible"
+        print(
+            f"swarmfield: error: tune: {why} ({report.complete} of {report.trials} complete, {report.feasible} "
+            f"feasible); nothing written to best.yaml, the trials are kept in {report.out}",
+            file=sys.stderr,
+        )
+        return 1
+    return None
+
+
+def _print_tune(report) -> None:
+    """A tune's report for the terminal."""
     base = report.baseline
     print(f"{report.complete} of {report.trials} trials complete, {report.feasible} feasible ({report.wall_s:.1f} s)")
     if report.complete == 0 and report.first_failure:

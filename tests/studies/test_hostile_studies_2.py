@@ -404,9 +404,36 @@ def test_a_damaged_tune_record_advises_the_same_command(tuned, tmp_path, refused
 def test_a_tune_whose_every_trial_fails_says_why(tmp_path, capsys):
     pytest.importorskip("optuna")
     (tmp_path / "t.yaml").write_text(TUNE.replace("min_distance, direction: maximize", "convergence_time"))
-    assert main(["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "t"), "--workers", "0", "--quiet"]) == 0
-    out = capsys.readouterr().out
+    # nothing to use is no success: exit 1, one line on stderr (stdout keeps the report)
+    assert main(["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "t"), "--workers", "0", "--quiet"]) == 1
+    captured = capsys.readouterr()
+    out = captured.out
     assert "0 of 2 trials complete" in out and "no trial completed: convergence_time has no value" in out
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "tune: no trial completed" in err[0] and "best.yaml" in err[0], err
+
+
+def test_a_tune_with_no_feasible_trial_exits_1(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    study = TUNE.replace("  trials: 2\n", "  constraints: ['min_distance >= 1000']\n  trials: 2\n")
+    (tmp_path / "t.yaml").write_text(study)
+    argv = ["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "t"), "--workers", "0", "--quiet"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no trial was feasible (2 of 2 complete, 0 feasible)" in err[0], err
+    assert not (tmp_path / "t" / "best.yaml").exists()
+    assert main([*argv, "--json"]) == 1  # --json says the same by its exit code
+
+
+def test_a_sweep_with_failed_runs_exits_1_stating_the_count(tmp_path, capsys):
+    study = 'scenario: case1\nset: {duration: 0.2}\naxes:\n  controller.k: {values: [1, "abc"]}\n'
+    (tmp_path / "s.yaml").write_text(study)
+    argv = ["sweep", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "s"), "--workers", "0", "--quiet"]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert "1 ok, 1 failed now" in captured.out
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "sweep: 1 of 2 runs failed" in err[0], err
 
 
 def test_sweep_force_keeps_the_users_file_inside_plots(dataset, tmp_path, refused):

@@ -245,9 +245,10 @@ def test_tune_interrupted_keeps_its_trials_and_resumes(tmp_path):
     assert "trials are kept" in err and "run the same command again" in err and "Traceback" not in err
     kept = complete()
     assert 2 <= kept < 8
-    done = subprocess.run([*cmd, "--json"], capture_output=True, text=True, check=True)
+    done = subprocess.run([*cmd, "--json"], capture_output=True, text=True)
     report = json.loads(done.stdout)
     assert report["complete"] == 8  # the interrupted trial ran again; none counted twice
+    assert done.returncode == (0 if report["best"] else 1), done.stderr  # 1: no feasible trial to use
 
 
 def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
