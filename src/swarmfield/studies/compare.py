@@ -318,7 +318,7 @@ def compare(
         if rows:
             note = (
                 f"**Partial: interrupted after {len(rows)} of {total} cells.** The rows below are whole runs; "
-                "run the same command again for the whole matrix (it replaces this folder)."
+                "run the same command again for the whole matrix (it writes the whole one to its --out)."
             )
             target = partial_destination(out)  # never over an earlier complete output
             stop.kept = str(target)

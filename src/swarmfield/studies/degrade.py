@@ -165,7 +165,7 @@ def degrade(
         if rows:
             note = (
                 f"**Partial: interrupted after {len(rows)} of {len(runs)} runs.** The rows below are whole runs; "
-                "run the same command again for all of them (it replaces this folder)."
+                "run the same command again for all of them (it writes the whole one to its --out)."
             )
             target = partial_destination(out)  # never over an earlier complete output
             stop.kept = str(target)

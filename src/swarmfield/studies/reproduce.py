@@ -204,7 +204,7 @@ def _write_partial(stage: Path, md: list[str], figs: dict, section: str | None) 
         plots.save(fig, stage / f"{name}.png")
     note = (
         f"**Partial: interrupted during {md_text(str(section))}; the sections above it are complete.** "
-        "Run the same command again for the whole report (it replaces this folder)."
+        "Run the same command again for the whole report (it writes the whole one to its --out)."
     )
     lines = [*md[:1], "", note, *md[1:]] if md else ["# Reproduction (partial)", "", note]
     (stage / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
