@@ -30,7 +30,7 @@ from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.extras import install_hint, require
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, staged_directory
+from swarmfield.results.output import check_destination, locked_output, partial_destination, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -239,13 +239,15 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _csv(rows: list[Row]) -> str:
+def _csv(rows: list[Row], complete: bool = True) -> str:
+    """One row per run; every row's last column, ``complete``, is false in an interrupted study's
+    table (its rows are whole runs, not all of them), so that a reader of the CSV alone sees it."""
     buf = io.StringIO()
-    fields = list(rows[0].to_dict()) if rows else ["scenario", "law", "safety", "agents"]
+    fields = [*(list(rows[0].to_dict()) if rows else ["scenario", "law", "safety", "agents"]), "complete"]
     writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in r.to_dict().items()})
+        writer.writerow({**{k: ("" if v is None else v) for k, v in r.to_dict().items()}, "complete": complete})
     return buf.getvalue()
 
 
@@ -273,6 +275,7 @@ def _figure(scenario: str, cells: dict, laws, safety):
     return fig
 
 
+@locked_output("compare")
 def compare(
     laws=DEFAULT_LAWS,
     scenarios=DEFAULT_SCENARIOS,
@@ -315,12 +318,15 @@ def compare(
         if rows:
             note = (
                 f"**Partial: interrupted after {len(rows)} of {total} cells.** The rows below are whole runs; "
-                "run the same command again for the whole matrix (it replaces this folder)."
+                "run the same command again for the whole matrix (it writes the whole one to its --out)."
             )
-            _write(out, force, rows, cells, skipped, scenarios, laws, safety, note)
+            target = partial_destination(out)  # never over an earlier complete output
+            stop.kept = str(target)
+            _write(target, force, rows, cells, skipped, scenarios, laws, safety, note)
             stop.resume = (
-                f"the {len(rows)} finished cells of {total} are kept in {out} (comparison.md says partial); "
-                "run the same command again for the whole matrix"
+                f"the {len(rows)} finished cells of {total} are kept in {target} (comparison.md says partial)"
+                + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
+                + f"; run the same command again for the whole matrix in {out}"
             )
         else:
             stop.resume = "no cell had finished, nothing was written; run the same command again"
@@ -331,7 +337,7 @@ def compare(
 
 def _write(out, force, rows, cells, skipped, scenarios, laws, safety, note: str | None = None) -> None:
     """Every file of a comparison (``note``: a partial one's first paragraph), all at once."""
-    with staged_directory(out, force, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN, partial=note is not None) as stage:
         markdown = _markdown(rows, skipped)
         if note is not None:
             head, _, rest = markdown.partition("\n")
@@ -339,7 +345,7 @@ def _write(out, force, rows, cells, skipped, scenarios, laws, safety, note: str 
         (stage / "comparison.md").write_text(markdown, encoding="utf-8")
         page = study_report("swarmfield compare", markdown, {"runs": compare_figure(rows)})
         (stage / "report.html").write_text(page, encoding="utf-8")
-        (stage / "comparison.csv").write_text(_csv(rows), encoding="utf-8")
+        (stage / "comparison.csv").write_text(_csv(rows, complete=note is None), encoding="utf-8")
         (stage / "figures").mkdir()
         for scenario in scenarios:
             if any(k[0] == scenario for k in cells):

@@ -37,7 +37,7 @@ import numpy as np
 from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, staged_directory
+from swarmfield.results.output import check_destination, locked_output, partial_destination, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -76,6 +76,7 @@ def _check_levels(factor: str, levels) -> list[float]:
     return out
 
 
+@locked_output("degrade")
 def degrade(
     scenario: str,
     laws=("thesis",),
@@ -164,12 +165,15 @@ def degrade(
         if rows:
             note = (
                 f"**Partial: interrupted after {len(rows)} of {len(runs)} runs.** The rows below are whole runs; "
-                "run the same command again for all of them (it replaces this folder)."
+                "run the same command again for all of them (it writes the whole one to its --out)."
             )
-            _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
+            target = partial_destination(out)  # never over an earlier complete output
+            stop.kept = str(target)
+            _write(target, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
             stop.resume = (
-                f"the {len(rows)} finished runs of {len(runs)} are kept in {out} (degrade.md says partial); "
-                "run the same command again for all of them"
+                f"the {len(rows)} finished runs of {len(runs)} are kept in {target} (degrade.md says partial)"
+                + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
+                + f"; run the same command again for all of them in {out}"
             )
         else:
             stop.resume = "no run had finished, nothing was written; run the same command again"
@@ -203,7 +207,7 @@ def _run_one(law, factor, level, values, scn, base_overrides, log) -> Row:
 
 def _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note=None) -> None:
     """Every file of a degradation sweep (``note``: a partial one's first paragraph), all at once."""
-    with staged_directory(out, force, own=OWN) as stage:
+    with staged_directory(out, force, own=OWN, partial=note is not None) as stage:
         markdown = _markdown(scenario, rows, period, predict, noise, declare, beyond)
         if note is not None:
             head, _, rest = markdown.partition("\n")
@@ -211,7 +215,7 @@ def _write(out, force, scenario, rows, period, predict, noise, declare, beyond, 
         (stage / "degrade.md").write_text(markdown, encoding="utf-8")
         factors = [f for f in FACTORS if levels.get(f)]
         (stage / "report.html").write_text(report_page(scenario, markdown, rows, factors), encoding="utf-8")
-        (stage / "degrade.csv").write_text(_csv(rows), encoding="utf-8")
+        (stage / "degrade.csv").write_text(_csv(rows, complete=note is None), encoding="utf-8")
         (stage / "figures").mkdir()
         for metric in ("min_distance", "violating_pairs", "convergence_time"):
             save(_figure(rows, levels, metric, base.swarm.security_distance), stage / "figures" / f"{metric}.png")
@@ -289,14 +293,18 @@ def _markdown(scenario, rows, period, predict=False, noise="gaussian", declare=F
     return "\n".join(lines)
 
 
-def _csv(rows) -> str:
+def _csv(rows, complete: bool = True) -> str:
+    """One row per run; every row's last column, ``complete``, is false in an interrupted study's
+    table (its rows are whole runs, not all of them), so that a reader of the CSV alone sees it."""
     buf = io.StringIO()
     writer = csv.DictWriter(
-        buf, fieldnames=list(rows[0].to_dict()) if rows else ["law", "factor", "level"], lineterminator="\n"
+        buf,
+        fieldnames=[*(list(rows[0].to_dict()) if rows else ["law", "factor", "level"]), "complete"],
+        lineterminator="\n",
     )
     writer.writeheader()
     for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in r.to_dict().items()})
+        writer.writerow({**{k: ("" if v is None else v) for k, v in r.to_dict().items()}, "complete": complete})
     return buf.getvalue()
 
 
