@@ -12,6 +12,7 @@ import functools
 import os
 import signal
 import sys
+import tempfile
 import threading
 import warnings
 from pathlib import Path
@@ -747,16 +748,27 @@ def fly(
         raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
     if not log.parent.is_dir():
         raise ScenarioError("--log", f"{log.parent} is not a folder")
+    try:  # the log is written when the flight ends: a folder it cannot be written in is found now
+        fd, probe = tempfile.mkstemp(prefix=f".{log.name}.", suffix=".probe", dir=log.parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ScenarioError("--log", f"cannot write a file in {log.parent} ({err.strerror or err})") from None
     bridge = Bridge(
         scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
         peer_timeout,
     )  # fmt: skip
     failure = None
+    stop = None
+    log_error = None
     try:
         bridge.connect()
         bridge.arm()
         report = bridge.fly()
-    except (SwarmfieldError, KeyboardInterrupt):
+    except SwarmfieldError:
+        raise
+    except KeyboardInterrupt as exc:
+        stop = exc
         raise
     except Exception as exc:  # noqa: BLE001 - the loop's own error: the vehicles got their failsafe (Bridge.fly)
         failure = exc
@@ -764,23 +776,44 @@ def fly(
         bridge.close()
         if bridge.started:  # commands went out: the log is kept, an interrupted flight's too
             outcome = "complete" if bridge.complete else ("error" if failure is not None else "interrupted")
-            bridge.log.write(log, bridge.complete, outcome)
+            try:
+                bridge.log.write(log, bridge.complete, outcome)
+            except OSError as err:  # the vehicles already had their failsafe: one line, not a traceback
+                log_error = f"the log could not be written to {log} ({err.strerror or err})"
+        if stop is not None:
+            if log_error is not None:
+                stop.resume = f"every vehicle was sent its failsafe; {log_error}"
+            if json_:  # the one JSON object --json promises, marked interrupted
+                name = signal.Signals(getattr(stop, "signum", signal.SIGINT)).name
+                kept = None if log_error or not bridge.started else str(log)
+                print(json_dumps({"complete": False, "interrupted": name, "started": bridge.started, "log": kept}))
     if failure is not None:
         what = one_line(f"{type(failure).__name__}: {failure}", 300)
         kept = (
-            f"every vehicle was sent its failsafe; the log so far is in {log} (incomplete)"
+            f"every vehicle was sent its failsafe; {log_error or f'the log so far is in {log} (incomplete)'}"
             if bridge.started
             else "nothing was sent to the vehicles"
         )
         print(f"swarmfield: error: fly: {what}; {kept}", file=sys.stderr)
         return 1
-    report["log"] = str(log)
+    report["log"] = None if log_error else str(log)
     if not report["complete"]:  # stopped by a signal: the vehicles were braked, the log kept
         interrupt = KeyboardInterrupt()
         interrupt.signum = stop_requested() or signal.SIGINT
         interrupt.t_reached = bridge.t
-        interrupt.resume = f"every vehicle was braked; the log so far is in {log} (swarmfield.complete: false)"
+        kept = log_error or f"the log so far is in {log} (swarmfield.complete: false)"
+        interrupt.resume = f"every vehicle was braked; {kept}"
+        if json_:  # the one JSON object --json promises, marked interrupted
+            report["interrupted"] = signal.Signals(interrupt.signum).name
+            print(json_dumps(report))
         raise interrupt
+    if log_error is not None:
+        if json_:
+            print(json_dumps(report))
+        print(
+            f"swarmfield: error: --log: {log_error}; the flight ran to its end (every vehicle braked)", file=sys.stderr
+        )
+        return 1
     if json_:
         print(json_dumps(report))
     else:

@@ -283,3 +283,50 @@ def test_a_symlink_at_the_log_path_needs_force(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--force" in err[0], err
     assert log.is_symlink() and not (tmp_path / "nowhere.parquet").exists()
+
+
+def test_a_log_folder_that_cannot_be_written_is_refused_before_anything_is_sent(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    if not os.path.isdir("/proc"):
+        pytest.skip("no /proc: no folder nobody can write in")
+    assert _main(tmp_path, port, "--log", "/proc/swarmfield-log.parquet") == 2  # no file can be made in /proc
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--log" in err[0] and "cannot write" in err[0], err
+    assert all(f.commands == [] for f in fakes)
+
+
+def test_a_log_that_cannot_be_written_after_the_flight_is_one_line_and_exit_1(tmp_path, fleet, capsys, monkeypatch):
+    from swarmfield.mavlink.bridge import _Log
+
+    port, _ = fleet
+
+    def gone(self, path, complete, outcome):  # the folder removed during the flight
+        raise FileNotFoundError(2, "No such file or directory")
+
+    monkeypatch.setattr(_Log, "write", gone)
+    assert _main(tmp_path, port) == 1
+    out = capsys.readouterr()
+    err = out.err.strip().splitlines()
+    assert len(err) == 1 and "--log" in err[0] and "could not be written" in err[0], err
+    assert "Traceback" not in out.err and json.loads(out.out)["log"] is None
+
+
+def test_an_interrupted_flight_still_prints_its_one_json_object(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    _when(lambda: fakes[1].armed_ever, lambda: (time.sleep(0.3), request_stop(signal.SIGTERM)))
+    assert _main(tmp_path, port) == 128 + signal.SIGTERM
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    assert report["complete"] is False and report["interrupted"] == "SIGTERM"
+    assert "interrupted by SIGTERM" in out.err
+
+
+def test_a_stop_before_the_flight_still_prints_one_json_object(tmp_path, fleet, capsys, monkeypatch):
+    from swarmfield.mavlink.bridge import Bridge
+
+    port, _ = fleet
+    warm = Bridge.warm
+    monkeypatch.setattr(Bridge, "warm", lambda self: (request_stop(signal.SIGINT), warm(self)))
+    assert _main(tmp_path, port) == 130
+    report = json.loads(capsys.readouterr().out)
+    assert report == {"complete": False, "interrupted": "SIGINT", "started": False, "log": None}
