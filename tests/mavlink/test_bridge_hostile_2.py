@@ -330,3 +330,30 @@ def test_a_stop_before_the_flight_still_prints_one_json_object(tmp_path, fleet, 
     assert _main(tmp_path, port) == 130
     report = json.loads(capsys.readouterr().out)
     assert report == {"complete": False, "interrupted": "SIGINT", "started": False, "log": None}
+
+
+# -- one vehicle per agent --------------------------------------------------------------------------
+
+
+def test_the_same_link_given_twice_is_refused_up_front(tmp_path, fleet, capsys):
+    from swarmfield.cli import main
+
+    port, fakes = fleet
+    link = f"udpout:127.0.0.1:{port}"
+    args = ["fly", _scenario(tmp_path), "--link", link, "--link", link, "--log", str(tmp_path / "l.parquet")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--link" in err[0] and "more than once" in err[0], err
+    assert all(f.commands == [] for f in fakes)
+
+
+def test_two_spellings_of_one_vehicle_are_refused_at_connect(tmp_path, fleet, capsys):
+    from swarmfield.cli import main
+
+    port, fakes = fleet
+    links = [f"udpout:127.0.0.1:{port}", f"udpout:localhost:{port}"]  # both reach system 1
+    args = ["fly", _scenario(tmp_path), *[x for link in links for x in ("--link", link)]]
+    assert main([*args, "--log", str(tmp_path / "l.parquet"), "--connect-timeout", "10"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "agents 0 and 1 are one vehicle" in err[0], err
+    assert all(f.commands == [] for f in fakes)

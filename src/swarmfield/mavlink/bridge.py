@@ -45,6 +45,7 @@ from __future__ import annotations
 import gc
 import os
 import re
+import socket
 import tempfile
 import time
 from collections import Counter
@@ -132,6 +133,20 @@ def check_telemetry(position_ned, velocity_ned) -> str | None:
     if np.abs(v).max() > SPEED_LIMIT:
         return f"velocity beyond {SPEED_LIMIT:g} m/s"
     return None
+
+
+def _endpoint(conn, address: str):
+    """Where a link's frames go (a resolved address), or its address as given where it has none."""
+    where = None if getattr(conn, "udp_server", True) else getattr(conn, "destination_addr", None)
+    if where:
+        try:
+            return ("udpout", socket.gethostbyname(where[0]), int(where[1]))
+        except OSError:
+            return ("udpout", *where)
+    try:
+        return ("stream", tuple(conn.port.getpeername()))
+    except (AttributeError, OSError, TypeError):
+        return ("given", address)
 
 
 @dataclass
@@ -250,6 +265,9 @@ class Bridge:
             raise ScenarioError("--link", f"the scenario has {self.n} agents and one link: give --sysid for each agent")
         if len(self.links) not in (1, self.n):
             raise ScenarioError("--link", f"the scenario has {self.n} agents but {len(self.links)} links were given")
+        if len(set(self.links)) != len(self.links):  # two agents on one vehicle would each be half-flown
+            twice = sorted({a for a in self.links if self.links.count(a) > 1})
+            raise ScenarioError("--link", f"{', '.join(twice)} given more than once: one link per vehicle")
         if sysids is not None and any(not 1 <= s <= 255 for s in sysids):
             raise ScenarioError("--sysid", "system ids are 1 to 255")
         if sysids is not None and len(set(sysids)) != len(sysids):
@@ -477,6 +495,16 @@ class Bridge:
                 raise ScenarioError(
                     "--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s (unreachable?)"
                 )
+        seen: dict[tuple, int] = {}
+        for a in self.agents:  # two spellings of one address (localhost, 127.0.0.1): one vehicle
+            key = (_endpoint(self.conns[a.link], self.links[a.link]), a.sysid)
+            if key in seen:
+                raise ScenarioError(
+                    "--link",
+                    f"agents {seen[key]} and {a.index} are one vehicle ({self.links[a.link]}, system {a.sysid}): "
+                    "one vehicle per agent",
+                )
+            seen[key] = a.index
         for a in self.agents:
             kind = self.autopilot if self.autopilot != "auto" else a.autopilot
             if kind not in AUTOPILOTS:
