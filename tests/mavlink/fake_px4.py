@@ -25,6 +25,8 @@ class FakePX4:
         self.armed = False
         self.mode = HOLD
         self.refuse: dict[int, int] = {}  # command -> MAV_RESULT it is answered with
+        self.in_progress: dict[int, float | None] = {}  # command -> s from IN_PROGRESS to the final ACK (None: never)
+        self._finals: list[tuple[float, int]] = []  # (monotonic time, command) of final ACKs owed
         self.commands: list[tuple[int, float, float]] = []  # (command, param1, param2) as received
         self.armed_ever = False
         self.setpoints: list[float] = []  # monotonic times of the setpoints received
@@ -50,12 +52,19 @@ class FakePX4:
                     if result == 0 and msg.command == 400:
                         self.armed = msg.param1 == 1.0
                         self.armed_ever |= self.armed
-                    if result >= 0:  # < 0: no answer at all
+                    if msg.command in self.in_progress:  # MAV_RESULT_IN_PROGRESS now, the final ACK later
+                        self.conn.mav.command_ack_send(msg.command, 5)
+                        if self.in_progress[msg.command] is not None:
+                            self._finals.append((time.monotonic() + self.in_progress[msg.command], msg.command))
+                    elif result >= 0:  # < 0: no answer at all
                         self.conn.mav.command_ack_send(msg.command, result)
                 elif kind == "SET_POSITION_TARGET_LOCAL_NED":
                     self._last = max(self._last, int(msg.time_boot_ms))
                     self.setpoints.append(time.monotonic())
             now = time.monotonic()
+            for due, command in [f for f in self._finals if f[0] <= now]:
+                self._finals.remove((due, command))
+                self.conn.mav.command_ack_send(command, 0)
             if now - beat >= 0.2:
                 base, custom = (
                     (1 | (128 if self.armed else 0), self.mode) if self.heartbeat is None else self.heartbeat()

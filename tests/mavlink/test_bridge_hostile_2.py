@@ -357,3 +357,25 @@ def test_two_spellings_of_one_vehicle_are_refused_at_connect(tmp_path, fleet, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "agents 0 and 1 are one vehicle" in err[0], err
     assert all(f.commands == [] for f in fakes)
+
+
+# -- the command protocol ---------------------------------------------------------------------------
+
+
+def test_an_arming_in_progress_is_waited_for_not_sent_again(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    fakes[1].in_progress[400] = 0.6  # IN_PROGRESS, then ACCEPTED 0.6 s later
+    assert _main(tmp_path, port) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["events"] == [] and report["left_out"] == []
+    assert [c[1] for c in fakes[1].commands if c[0] == 400] == [1.0]  # sent once
+
+
+def test_an_arming_in_progress_with_no_final_answer_is_refused_after_one_try(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    fakes[1].in_progress[400] = None  # IN_PROGRESS and nothing more
+    assert _main(tmp_path, port) == 3
+    out = capsys.readouterr()
+    refused = [e for e in json.loads(out.out)["events"] if e["event"] == "refused"]
+    assert [e["agent"] for e in refused] == [1] and "no final answer" in refused[0]["why"]
+    assert [c[1] for c in fakes[1].commands if c[0] == 400] == [1.0, 0.0]  # once, then its disarm

@@ -96,6 +96,8 @@ IGNORED = ("before_heartbeat", "other_component", "stamp")
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3
+MAV_RESULT_IN_PROGRESS = 5  # mavlink/mavlink message_definitions/v1.0/common.xml, MAV_RESULT
+IN_PROGRESS_TIMEOUT = 3.0  # s an IN_PROGRESS command's final ACK is waited for, from its first IN_PROGRESS
 
 #: The telemetry envelope: a position component beyond this many metres from the local frame's
 #: origin, or a velocity component beyond this many m/s, is a fault of the vehicle, not a state.
@@ -562,7 +564,12 @@ class Bridge:
 
         def on_ack(agent, msg):
             if agent is a and msg.command == command:
-                result["r"] = int(msg.result)
+                if int(msg.result) == MAV_RESULT_IN_PROGRESS:
+                    # Not an answer: the final ACK follows (MAVLink command protocol); sending the
+                    # command again would start it again.
+                    result.setdefault("progress", time.monotonic())
+                else:
+                    result["r"] = int(msg.result)
 
         for attempt in range(RETRIES):
             result.clear()
@@ -573,7 +580,10 @@ class Bridge:
             )  # fmt: skip
             deadline = time.monotonic() + 1.0
             streamed = -np.inf
-            while "r" not in result and time.monotonic() < deadline:
+            while "r" not in result and (
+                time.monotonic() < deadline
+                or ("progress" in result and time.monotonic() < result["progress"] + IN_PROGRESS_TIMEOUT)
+            ):
                 self._check_stop()
                 self._receive(on_ack)
                 if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
@@ -586,8 +596,17 @@ class Bridge:
                 if command == MAV_CMD_COMPONENT_ARM_DISARM:
                     a.armed_ack = time.monotonic()
                 return True
-        why = "no answer" if "r" not in result else f"MAV_RESULT {result['r']}"
-        a.refused = f"{what}: {why} after {RETRIES} tries"
+            if "progress" in result and "r" not in result:
+                break  # in progress, then no final answer: not sent again (it would restart it)
+        why = (
+            f"in progress, no final answer within {IN_PROGRESS_TIMEOUT:g} s"
+            if "progress" in result and "r" not in result
+            else "no answer"
+            if "r" not in result
+            else f"MAV_RESULT {result['r']}"
+        )
+        tries = "one try" if "progress" in result else f"{RETRIES} tries"
+        a.refused = f"{what}: {why} after {tries}"
         self.events.append({"t": 0.0, "agent": a.index, "event": "refused", "why": a.refused})
         self._stand_down(a)
         return False
