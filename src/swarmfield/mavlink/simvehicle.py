@@ -632,9 +632,7 @@ class SimFleet:
             value = decode_param(self.autopilot, float(msg.param_value), entry[1])
             check = PARAM_CHECKS.get(name)
             if value is not None and check is not None and check(value):
-                entry[0] = value
-                if name in ("COM_OF_LOSS_T", "GUID_TIMEOUT"):
-                    self.setpoint_timeout = float(value)
+                entry[0] = value  # this vehicle's own: every parameter is read from its vehicle (_timeout)
             else:
                 self._event(veh, "parameter refused", f"{name} = {msg.param_value!r}")
         self._param_value(veh, name)
@@ -697,7 +695,7 @@ class SimFleet:
                 else:
                     s[i, 2] = float(veh.params["MPC_TKO_SPEED"][0])
             elif nav == "land" and veh.airborne:
-                speed = self._land_speed()
+                speed = self._land_speed(veh)
                 s[i, 2] = -speed
             elif nav == "hold" and veh.airborne:
                 s[i] = self._hold(veh)
@@ -716,10 +714,11 @@ class SimFleet:
         norm = np.linalg.norm(s)
         return s if norm <= HOLD_SPEED else s * (HOLD_SPEED / norm)
 
-    def _land_speed(self) -> float:
+    def _land_speed(self, veh: _Vehicle) -> float:
+        """The vehicle's own land speed: on PX4 and ArduPilot every vehicle has its own parameters."""
         if self.autopilot == "px4":
-            return float(self.vehicles[0].params["MPC_LAND_SPEED"][0])
-        return float(self.vehicles[0].params["LAND_SPEED"][0]) / 100.0
+            return float(veh.params["MPC_LAND_SPEED"][0])
+        return float(veh.params["LAND_SPEED"][0]) / 100.0
 
     def _advance(self) -> None:
         before = self.y.copy()

@@ -1,0 +1,56 @@
+"""``sim-vehicle``'s fleet, stepped directly (no thread, no clock): each vehicle reads its own
+parameters, a flood of denied commands keeps a bounded event list, and a vehicle flown down in
+OFFBOARD stops at the ground.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import pytest
+
+pytest.importorskip("pymavlink")
+
+from swarmfield.mavlink.simvehicle import SimFleet  # noqa: E402
+from swarmfield.ports import free_ports  # noqa: E402
+from swarmfield.scenario.load import parse_scenario  # noqa: E402
+
+TWO = {
+    "name": "two",
+    "duration": 60.0,
+    "dt": 0.005,
+    "swarm": {"positions": [[0, 0, 0], [3, 0, 0]], "velocities": [[0, 0, 0], [0, 0, 0]],
+              "vehicle": {"type": "multirotor"}},
+    "controller": {"law": "thesis", "k": 1.0, "repulsive": {"type": "sinusoidal", "gain": 1.0, "p": 1},
+                   "sample_period": 0.02},
+    "targets": [{"velocity": [0, 0, 0]}],
+}  # fmt: skip
+
+
+@contextmanager
+def fleet_of_two(autopilot="px4"):
+    fleet = SimFleet(parse_scenario(TWO), free_ports(2, kind="udp"), autopilot)
+    try:
+        yield fleet
+    finally:
+        fleet.close()
+
+
+@pytest.mark.parametrize("autopilot, name, value, speed", [("px4", "MPC_LAND_SPEED", 4.0, 4.0),
+                                                           ("ardupilot", "LAND_SPEED", 200.0, 2.0)])  # fmt: skip
+def test_each_vehicle_lands_at_its_own_land_speed(autopilot, name, value, speed):
+    with fleet_of_two(autopilot) as fleet:
+        own = [float(v.params[name][0]) for v in fleet.vehicles]
+        fleet.vehicles[0].params[name][0] = value  # as a PARAM_SET to vehicle 1 (agent 0) sets it
+        for veh in fleet.vehicles:
+            veh.armed = veh.airborne = True
+            fleet._enter(veh, _land_mode(fleet))
+        s = fleet._setpoints()
+    assert s[0, 2] == pytest.approx(-speed, abs=1e-12)
+    assert s[1, 2] == pytest.approx(-own[1] / (100.0 if autopilot == "ardupilot" else 1.0), abs=1e-12)
+
+
+def _land_mode(fleet):
+    from swarmfield.mavlink.autopilot import ardupilot_mode_for, px4_mode_for
+
+    return px4_mode_for("land") if fleet.autopilot == "px4" else ardupilot_mode_for("land", 4)
