@@ -912,7 +912,7 @@ def sim_vehicle(
         fleet.close()
     ignored = sum(sum(d.values()) for d in report["setpoints_ignored"])
     print(
-        f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events'])}; "
+        f"simulated {fleet.n} vehicles to t = {report['t']:.3f} s; events: {len(report['events']) + sum(report['events_left_out'].values())}; "
         f"setpoints ignored or not fully flown: {ignored}; commands denied: {sum(report['commands_denied'])}; "
         f"messages dropped: {sum(report['messages_dropped'])}; garbage datagrams: {sum(report['garbage_datagrams'])}; "
         f"clock slips: {report['clock_slips']}"

@@ -54,3 +54,31 @@ def _land_mode(fleet):
     from swarmfield.mavlink.autopilot import ardupilot_mode_for, px4_mode_for
 
     return px4_mode_for("land") if fleet.autopilot == "px4" else ardupilot_mode_for("land", 4)
+
+
+def test_a_flood_of_denied_commands_is_counted_with_a_bounded_event_list():
+    from swarmfield.mavlink.simvehicle import EVENTS_PER_KIND
+
+    class _Nan:  # a COMMAND_LONG whose parameters are NaN, as a flood sends it
+        command = 400
+        param1 = param2 = param3 = param4 = param5 = param6 = param7 = float("nan")
+
+        def get_type(self):
+            return "COMMAND_LONG"
+
+        def get_srcSystem(self):  # noqa: N802 - pymavlink's name
+            return 255
+
+        def get_srcComponent(self):  # noqa: N802 - pymavlink's name
+            return 190
+
+    with fleet_of_two() as fleet:
+        veh = fleet.vehicles[0]
+        for _ in range(EVENTS_PER_KIND + 500):
+            fleet._command(veh, _Nan())
+        fleet._event(veh, "landed", "on the ground")  # another kind is still listed
+        report = fleet.report()
+    denied = [e for e in report["events"] if e["event"] == "command denied"]
+    assert report["commands_denied"] == [EVENTS_PER_KIND + 500, 0]  # every one counted
+    assert len(denied) == EVENTS_PER_KIND and report["events_left_out"] == {"command denied": 500}
+    assert report["events"][-1]["event"] == "landed"

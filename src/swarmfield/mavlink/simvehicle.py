@@ -49,6 +49,7 @@ import os
 import struct
 import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,6 +97,7 @@ TELEMETRY = ("local_position_ned", "odometry")
 
 GRAVITY = 9.80665  # m/s^2
 FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
+EVENTS_PER_KIND = 100  # events of one kind listed in the report; the rest are counted (events_left_out)
 GROUND = 0.0  # scenario z of the ground (the home's altitude), m
 ARDUPILOT_LAND_DETECT = 1.0  # s on the ground before ArduCopter's LAND mode disarms
 HOLD_CAPTURE = 0.05  # m/s: a hold holds the point where the vehicle's speed fell below this
@@ -262,6 +264,8 @@ class SimFleet:
         self.t = 0.0
         self.started = False
         self.events: list[dict] = []
+        self._event_counts: Counter = Counter()  # events listed, by kind
+        self.events_left_out: Counter = Counter()  # events past EVENTS_PER_KIND of their kind: counted only
         self.clock_slips = 0
         self._stop = False
         self.vehicles: list[_Vehicle] = []
@@ -648,6 +652,13 @@ class SimFleet:
         )
 
     def _event(self, veh: _Vehicle, kind: str, why: str) -> None:
+        # A flood of one kind (a GCS hammering a denied command) is counted, not listed: the first
+        # EVENTS_PER_KIND of each kind are kept, so memory and --final stay bounded (PX4 counts or
+        # rate-limits such messages rather than logging each one).
+        if self._event_counts[kind] >= EVENTS_PER_KIND:
+            self.events_left_out[kind] += 1
+            return
+        self._event_counts[kind] += 1
         self.events.append({"t": self.t, "agent": veh.index, "event": kind, "why": why})
 
     # -- the physics -------------------------------------------------------------------------------
@@ -844,6 +855,7 @@ class SimFleet:
             "positions": self.y[0, 0].tolist(),
             "velocities": self.y[1, 0].tolist(),
             "events": self.events,
+            "events_left_out": dict(self.events_left_out),
             "started": self.started,
             "clock_slips": self.clock_slips,
             "armed": [v.armed for v in self.vehicles],
