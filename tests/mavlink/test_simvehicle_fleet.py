@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pymavlink")
@@ -82,3 +83,25 @@ def test_a_flood_of_denied_commands_is_counted_with_a_bounded_event_list():
     assert report["commands_denied"] == [EVENTS_PER_KIND + 500, 0]  # every one counted
     assert len(denied) == EVENTS_PER_KIND and report["events_left_out"] == {"command denied": 500}
     assert report["events"][-1]["event"] == "landed"
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_a_vehicle_flown_down_in_offboard_stops_at_the_ground_and_is_on_the_ground(autopilot):
+    from swarmfield.mavlink.autopilot import ardupilot_mode_for, px4_mode_for
+    from swarmfield.mavlink.simvehicle import GROUND, ON_GROUND
+
+    with fleet_of_two(autopilot) as fleet:
+        veh = fleet.vehicles[0]
+        veh.armed = veh.airborne = True
+        veh.custom_mode = px4_mode_for("offboard") if autopilot == "px4" else ardupilot_mode_for("offboard", 0)
+        fleet.y[0, 0, 0, 2] = 1.0  # 1 m up
+        fleet.started = True
+        lowest = np.inf
+        for _ in range(200):  # 4 s at 1 m/s down: 3 m below the ground without a ground
+            veh.setpoint, veh.setpoint_time = np.array([0.0, 0.0, -1.0]), fleet.t
+            fleet._advance()
+            lowest = min(lowest, float(fleet.y[0, 0, 0, 2]))
+        state = fleet.landed_state(veh)
+        events = [e for e in fleet.events if e["agent"] == 0 and e["event"] == "landed"]
+    assert lowest >= GROUND - 1e-9 and fleet.y[1, 0, 0, 2] >= 0.0
+    assert state == ON_GROUND and len(events) == 1

@@ -98,6 +98,7 @@ TELEMETRY = ("local_position_ned", "odometry")
 GRAVITY = 9.80665  # m/s^2
 FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
 EVENTS_PER_KIND = 100  # events of one kind listed in the report; the rest are counted (events_left_out)
+TOUCHDOWN_SPEED = 0.1  # m/s: a descent faster than this into the ground is a touchdown
 GROUND = 0.0  # scenario z of the ground (the home's altitude), m
 ARDUPILOT_LAND_DETECT = 1.0  # s on the ground before ArduCopter's LAND mode disarms
 HOLD_CAPTURE = 0.05  # m/s: a hold holds the point where the vehicle's speed fell below this
@@ -696,7 +697,9 @@ class SimFleet:
                 self._offboard_loss(veh)
                 if self._nav(veh) == "offboard" and not veh.stopped and veh.setpoint is not None:
                     s[i] = veh.setpoint
-                    veh.airborne |= bool(veh.setpoint.any()) or self.y[0, 0, i, 2] > GROUND + 0.05
+                    # a setpoint into the ground (down, on the ground) does not lift it off
+                    lifts = bool(veh.setpoint[:2].any()) or veh.setpoint[2] > 0.0
+                    veh.airborne |= lifts or self.y[0, 0, i, 2] > GROUND + 0.05
             elif nav == "takeoff":
                 veh.airborne = True
                 if self.y[0, 0, i, 2] >= veh.takeoff_alt - 0.05:
@@ -760,6 +763,18 @@ class SimFleet:
                 v = np.zeros(3)
             self.y[0, 0, i], self.y[1, 0, i], self.y[2, 0, i] = x, v, 0.0
             return
+        if self.y[0, 0, i, 2] < GROUND:  # armed and flown into the ground: it stops there, as a vehicle does
+            descending = float(self.y[1, 0, i, 2]) < -TOUCHDOWN_SPEED
+            self.y[0, 0, i, 2] = GROUND
+            self.y[1, 0, i, 2] = max(float(self.y[1, 0, i, 2]), 0.0)
+            self.y[2, 0, i, 2] = max(float(self.y[2, 0, i, 2]), 0.0)
+            # A planar swarm flies at the ground's altitude (z = 0): its drift below it is no touchdown.
+            if veh.airborne and descending and self._nav(veh) != "land":
+                # PX4's land detector sets the landed state on ground contact in any mode
+                # (PX4-Autopilot src/modules/land_detector/MulticopterLandDetector.cpp); here the
+                # contact is the vehicle at the home's altitude, flown down.
+                veh.airborne = False
+                self._event(veh, "landed", f"touched down in {mode_name(self.autopilot, veh.custom_mode)}")
         if self._nav(veh) != "land":
             veh.touchdown = None
             return
