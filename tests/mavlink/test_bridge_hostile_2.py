@@ -147,9 +147,27 @@ def test_a_vehicle_disarmed_mid_flight_is_named_exit_3_and_no_longer_commanded(t
     events = [e for e in report["events"] if e["event"] == "taken over"]
     assert [e["agent"] for e in events] == [0] and "disarmed" in events[0]["why"]
     assert report["left_out"] == [0] and "agent 0 (disarmed" in out.err
-    # After its next heartbeat (0.2 s) the bridge sends it nothing more: no setpoint, no failsafe.
-    late = [t for t in fakes[0].setpoints if t > taken["at"] + 0.5]
-    assert late == [] and len([t for t in fakes[1].setpoints if t > taken["at"] + 0.5]) > 10
+    # Confirmed by its next three heartbeats (0.2 s apart), it is sent its failsafe once (a brake)
+    # and nothing more.
+    late = [t for t in fakes[0].setpoints if t > taken["at"] + 0.8]
+    assert late == [] and len([t for t in fakes[1].setpoints if t > taken["at"] + 0.8]) > 5
+    sent = pq.read_table(tmp_path / "log.parquet").to_pylist()
+    last = [json.loads(r["fields"]) for r in sent if r["agent"] == 0 and r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert last[-1]["vx"] == last[-1]["vy"] == last[-1]["vz"] == 0.0  # its failsafe, not the law's 0.5 m/s
+
+
+def test_one_forged_disarmed_heartbeat_is_no_take_over(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    forger = fakes[0].spoofer(1, 1)  # vehicle 0's own system and component
+
+    def forge():
+        time.sleep(0.5)
+        forger.heartbeat_send(2, 12, 1, 0, 4)  # "disarmed", once
+
+    _when(lambda: fakes[1].armed_ever, forge)
+    assert _main(tmp_path, port) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["events"] == [] and report["left_out"] == []
 
 
 def test_a_vehicle_switched_to_hold_mid_flight_is_taken_over(tmp_path, fleet):

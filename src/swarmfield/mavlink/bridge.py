@@ -96,6 +96,8 @@ IGNORED = ("before_heartbeat", "other_component", "stamp")
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3
+TAKEOVER_BEATS = 3  # heartbeats in a row that say another mode or disarmed: a take-over
+TAKEOVER_WINDOW = 0.5  # s: or two of them this far apart
 MAV_RESULT_IN_PROGRESS = 5  # mavlink/mavlink message_definitions/v1.0/common.xml, MAV_RESULT
 IN_PROGRESS_TIMEOUT = 3.0  # s an IN_PROGRESS command's final ACK is waited for, from its first IN_PROGRESS
 
@@ -173,6 +175,8 @@ class _Agent:
     confirmed: bool = False  # a HEARTBEAT since then said armed and in the bridge's mode
     left: str | None = None  # why it left the bridge's mode (disarmed, another mode): no longer commanded
     left_at: float | None = None
+    doubts: int = 0  # heartbeats in a row saying disarmed or another mode
+    doubt_since: float | None = None  # wall time of the first of them
 
     @property
     def out(self) -> bool:
@@ -383,16 +387,36 @@ class Bridge:
             return
         armed = bool(msg.base_mode & SAFETY_ARMED)
         ours = is_offboard(a.autopilot, msg.base_mode, msg.custom_mode)
+        now = time.monotonic()
         if armed and ours:
             a.confirmed = True
+            a.doubts, a.doubt_since = 0, None
             return
-        if not a.confirmed and time.monotonic() - a.armed_ack < 1.5:
+        if not a.confirmed and now - a.armed_ack < 1.5:
+            return
+        # One heartbeat is not enough (a forged or corrupted frame that passes the CRC): the take-over
+        # is declared on TAKEOVER_BEATS of them in a row, or on a second one TAKEOVER_WINDOW s after
+        # the first, with no heartbeat in between saying armed and in the bridge's mode.
+        a.doubts += 1
+        if a.doubt_since is None:
+            a.doubt_since = now
+        if a.doubts < TAKEOVER_BEATS and now - a.doubt_since < TAKEOVER_WINDOW:
             return
         a.left = "disarmed" if not armed else f"left {'OFFBOARD' if a.autopilot == 'px4' else 'GUIDED'}"
         a.left_at = self.t
         self.events.append(
             {"t": self.t, "agent": a.index, "event": "taken over", "why": f"{a.left} (custom_mode {msg.custom_mode})"}
         )
+        # Its failsafe once anyway, as a setpoint: harmless to a vehicle someone else flies (PX4
+        # and ArduPilot ignore setpoints outside OFFBOARD/GUIDED) and it stops one still in our
+        # mode. Never MAV_CMD_NAV_LAND here: that would take the vehicle from whoever has it.
+        try:
+            if self.failsafe[a.index] == "land":
+                self._stream(np.zeros((self.n, 3)), int(round(self.t * 1000)), [a])
+            else:
+                self._failsafe_setpoints(a, int(round(self.t * 1000)))
+        except Exception:  # noqa: BLE001,S110 - the other vehicles' stream matters more
+            pass
 
     def _handle(self, link: int, msg, on_ack) -> None:
         kind = msg.get_type()
