@@ -658,6 +658,8 @@ def _origin(text: str) -> tuple[float, float, float]:
         values = ()
     if len(values) != 3 or not all(np.isfinite(values)):
         raise ScenarioError("--origin", f"expected N,E,D in metres, got {text!r}")
+    if max(abs(v) for v in values) > 1e6:  # beyond it every position would read as a telemetry fault
+        raise ScenarioError("--origin", f"expected each of N,E,D within 1e6 m, got {text!r}")
     return values
 
 
@@ -724,12 +726,17 @@ def fly(
             ids = [int(v) for v in sysid.split(",") if v.strip()]
         except ValueError:
             raise ScenarioError("--sysid", f"expected comma-separated whole numbers, got {sysid!r}") from None
-    default = "brake"
+    default = None
     per_agent = {}
     for item in failsafe or []:
         if "=" in item:
-            per_agent.update(_agent_items([item], "--failsafe", "=", str))
+            for i, mode in _agent_items([item], "--failsafe", "=", str).items():
+                if per_agent.get(i, mode) != mode:  # which one was meant cannot be told
+                    raise ScenarioError("--failsafe", f"agent {i} given both {per_agent[i]} and {mode}")
+                per_agent[i] = mode
         elif item in FAILSAFES:
+            if default not in (None, item):
+                raise ScenarioError("--failsafe", f"given both {default} and {item} for every agent")
             default = item
         else:
             raise ScenarioError("--failsafe", f"expected one of {', '.join(FAILSAFES)} or AGENT=MODE, got {item!r}")
@@ -737,6 +744,7 @@ def fly(
                         ("--peer-timeout", peer_timeout)):  # fmt: skip
         if not (value > 0 and np.isfinite(value)):
             raise ScenarioError(name, f"must be > 0 s, got {value}")
+    default = default or "brake"
     where = _origin(origin)
     if dry_run:
         for line in plan(scn, list(link or []), ids, autopilot, where):

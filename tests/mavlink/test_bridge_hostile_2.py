@@ -397,3 +397,24 @@ def test_an_arming_in_progress_with_no_final_answer_is_refused_after_one_try(tmp
     refused = [e for e in json.loads(out.out)["events"] if e["event"] == "refused"]
     assert [e["agent"] for e in refused] == [1] and "no final answer" in refused[0]["why"]
     assert [c[1] for c in fakes[1].commands if c[0] == 400] == [1.0, 0.0]  # once, then its disarm
+
+
+# -- options ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "extra, field, words",
+    [
+        (["--failsafe", "0=land", "--failsafe", "0=hold"], "--failsafe", "agent 0 given both land and hold"),
+        (["--failsafe", "land", "--failsafe", "hold"], "--failsafe", "given both land and hold"),
+        (["--origin", "1e300,0,0"], "--origin", "within 1e6 m"),
+    ],
+)
+def test_conflicting_failsafes_and_a_far_origin_are_refused(tmp_path, capsys, extra, field, words):
+    from swarmfield.cli import main
+
+    args = ["fly", _scenario(tmp_path), "--link", "udpout:127.0.0.1:40000", "--sysid", "1,2"]
+    assert main([*args, "--log", str(tmp_path / "l.parquet"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and words in err[0], err
+    assert not (tmp_path / "l.parquet").exists()
