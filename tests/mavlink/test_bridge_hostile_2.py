@@ -147,9 +147,27 @@ def test_a_vehicle_disarmed_mid_flight_is_named_exit_3_and_no_longer_commanded(t
     events = [e for e in report["events"] if e["event"] == "taken over"]
     assert [e["agent"] for e in events] == [0] and "disarmed" in events[0]["why"]
     assert report["left_out"] == [0] and "agent 0 (disarmed" in out.err
-    # After its next heartbeat (0.2 s) the bridge sends it nothing more: no setpoint, no failsafe.
-    late = [t for t in fakes[0].setpoints if t > taken["at"] + 0.5]
-    assert late == [] and len([t for t in fakes[1].setpoints if t > taken["at"] + 0.5]) > 10
+    # Confirmed by its next three heartbeats (0.2 s apart), it is sent its failsafe once (a brake)
+    # and nothing more.
+    late = [t for t in fakes[0].setpoints if t > taken["at"] + 0.8]
+    assert late == [] and len([t for t in fakes[1].setpoints if t > taken["at"] + 0.8]) > 5
+    sent = pq.read_table(tmp_path / "log.parquet").to_pylist()
+    last = [json.loads(r["fields"]) for r in sent if r["agent"] == 0 and r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert last[-1]["vx"] == last[-1]["vy"] == last[-1]["vz"] == 0.0  # its failsafe, not the law's 0.5 m/s
+
+
+def test_one_forged_disarmed_heartbeat_is_no_take_over(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    forger = fakes[0].spoofer(1, 1)  # vehicle 0's own system and component
+
+    def forge():
+        time.sleep(0.5)
+        forger.heartbeat_send(2, 12, 1, 0, 4)  # "disarmed", once
+
+    _when(lambda: fakes[1].armed_ever, forge)
+    assert _main(tmp_path, port) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["events"] == [] and report["left_out"] == []
 
 
 def test_a_vehicle_switched_to_hold_mid_flight_is_taken_over(tmp_path, fleet):
@@ -283,3 +301,120 @@ def test_a_symlink_at_the_log_path_needs_force(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--force" in err[0], err
     assert log.is_symlink() and not (tmp_path / "nowhere.parquet").exists()
+
+
+def test_a_log_folder_that_cannot_be_written_is_refused_before_anything_is_sent(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    if not os.path.isdir("/proc"):
+        pytest.skip("no /proc: no folder nobody can write in")
+    assert _main(tmp_path, port, "--log", "/proc/swarmfield-log.parquet") == 2  # no file can be made in /proc
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--log" in err[0] and "cannot write" in err[0], err
+    assert all(f.commands == [] for f in fakes)
+
+
+def test_a_log_that_cannot_be_written_after_the_flight_is_one_line_and_exit_1(tmp_path, fleet, capsys, monkeypatch):
+    from swarmfield.mavlink.bridge import _Log
+
+    port, _ = fleet
+
+    def gone(self, path, complete, outcome):  # the folder removed during the flight
+        raise FileNotFoundError(2, "No such file or directory")
+
+    monkeypatch.setattr(_Log, "write", gone)
+    assert _main(tmp_path, port) == 1
+    out = capsys.readouterr()
+    err = out.err.strip().splitlines()
+    assert len(err) == 1 and "--log" in err[0] and "could not be written" in err[0], err
+    assert "Traceback" not in out.err and json.loads(out.out)["log"] is None
+
+
+def test_an_interrupted_flight_still_prints_its_one_json_object(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    _when(lambda: fakes[1].armed_ever, lambda: (time.sleep(0.3), request_stop(signal.SIGTERM)))
+    assert _main(tmp_path, port) == 128 + signal.SIGTERM
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    assert report["complete"] is False and report["interrupted"] == "SIGTERM"
+    assert "interrupted by SIGTERM" in out.err
+
+
+def test_a_stop_before_the_flight_still_prints_one_json_object(tmp_path, fleet, capsys, monkeypatch):
+    from swarmfield.mavlink.bridge import Bridge
+
+    port, _ = fleet
+    warm = Bridge.warm
+    monkeypatch.setattr(Bridge, "warm", lambda self: (request_stop(signal.SIGINT), warm(self)))
+    assert _main(tmp_path, port) == 130
+    report = json.loads(capsys.readouterr().out)
+    assert report == {"complete": False, "interrupted": "SIGINT", "started": False, "log": None}
+
+
+# -- one vehicle per agent --------------------------------------------------------------------------
+
+
+def test_the_same_link_given_twice_is_refused_up_front(tmp_path, fleet, capsys):
+    from swarmfield.cli import main
+
+    port, fakes = fleet
+    link = f"udpout:127.0.0.1:{port}"
+    args = ["fly", _scenario(tmp_path), "--link", link, "--link", link, "--log", str(tmp_path / "l.parquet")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--link" in err[0] and "more than once" in err[0], err
+    assert all(f.commands == [] for f in fakes)
+
+
+def test_two_spellings_of_one_vehicle_are_refused_at_connect(tmp_path, fleet, capsys):
+    from swarmfield.cli import main
+
+    port, fakes = fleet
+    links = [f"udpout:127.0.0.1:{port}", f"udpout:localhost:{port}"]  # both reach system 1
+    args = ["fly", _scenario(tmp_path), *[x for link in links for x in ("--link", link)]]
+    assert main([*args, "--log", str(tmp_path / "l.parquet"), "--connect-timeout", "10"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "agents 0 and 1 are one vehicle" in err[0], err
+    assert all(f.commands == [] for f in fakes)
+
+
+# -- the command protocol ---------------------------------------------------------------------------
+
+
+def test_an_arming_in_progress_is_waited_for_not_sent_again(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    fakes[1].in_progress[400] = 0.6  # IN_PROGRESS, then ACCEPTED 0.6 s later
+    assert _main(tmp_path, port) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["events"] == [] and report["left_out"] == []
+    assert [c[1] for c in fakes[1].commands if c[0] == 400] == [1.0]  # sent once
+
+
+def test_an_arming_in_progress_with_no_final_answer_is_refused_after_one_try(tmp_path, fleet, capsys):
+    port, fakes = fleet
+    fakes[1].in_progress[400] = None  # IN_PROGRESS and nothing more
+    assert _main(tmp_path, port) == 3
+    out = capsys.readouterr()
+    refused = [e for e in json.loads(out.out)["events"] if e["event"] == "refused"]
+    assert [e["agent"] for e in refused] == [1] and "no final answer" in refused[0]["why"]
+    assert [c[1] for c in fakes[1].commands if c[0] == 400] == [1.0, 0.0]  # once, then its disarm
+
+
+# -- options ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "extra, field, words",
+    [
+        (["--failsafe", "0=land", "--failsafe", "0=hold"], "--failsafe", "agent 0 given both land and hold"),
+        (["--failsafe", "land", "--failsafe", "hold"], "--failsafe", "given both land and hold"),
+        (["--origin", "1e300,0,0"], "--origin", "within 1e6 m"),
+    ],
+)
+def test_conflicting_failsafes_and_a_far_origin_are_refused(tmp_path, capsys, extra, field, words):
+    from swarmfield.cli import main
+
+    args = ["fly", _scenario(tmp_path), "--link", "udpout:127.0.0.1:40000", "--sysid", "1,2"]
+    assert main([*args, "--log", str(tmp_path / "l.parquet"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and words in err[0], err
+    assert not (tmp_path / "l.parquet").exists()

@@ -45,6 +45,7 @@ from __future__ import annotations
 import gc
 import os
 import re
+import socket
 import tempfile
 import time
 from collections import Counter
@@ -95,6 +96,10 @@ IGNORED = ("before_heartbeat", "other_component", "stamp")
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3
+TAKEOVER_BEATS = 3  # heartbeats in a row that say another mode or disarmed: a take-over
+TAKEOVER_WINDOW = 0.5  # s: or two of them this far apart
+MAV_RESULT_IN_PROGRESS = 5  # mavlink/mavlink message_definitions/v1.0/common.xml, MAV_RESULT
+IN_PROGRESS_TIMEOUT = 3.0  # s an IN_PROGRESS command's final ACK is waited for, from its first IN_PROGRESS
 
 #: The telemetry envelope: a position component beyond this many metres from the local frame's
 #: origin, or a velocity component beyond this many m/s, is a fault of the vehicle, not a state.
@@ -134,6 +139,20 @@ def check_telemetry(position_ned, velocity_ned) -> str | None:
     return None
 
 
+def _endpoint(conn, address: str):
+    """Where a link's frames go (a resolved address), or its address as given where it has none."""
+    where = None if getattr(conn, "udp_server", True) else getattr(conn, "destination_addr", None)
+    if where:
+        try:
+            return ("udpout", socket.gethostbyname(where[0]), int(where[1]))
+        except OSError:
+            return ("udpout", *where)
+    try:
+        return ("stream", tuple(conn.port.getpeername()))
+    except (AttributeError, OSError, TypeError):
+        return ("given", address)
+
+
 @dataclass
 class _Agent:
     index: int
@@ -156,6 +175,8 @@ class _Agent:
     confirmed: bool = False  # a HEARTBEAT since then said armed and in the bridge's mode
     left: str | None = None  # why it left the bridge's mode (disarmed, another mode): no longer commanded
     left_at: float | None = None
+    doubts: int = 0  # heartbeats in a row saying disarmed or another mode
+    doubt_since: float | None = None  # wall time of the first of them
 
     @property
     def out(self) -> bool:
@@ -250,6 +271,9 @@ class Bridge:
             raise ScenarioError("--link", f"the scenario has {self.n} agents and one link: give --sysid for each agent")
         if len(self.links) not in (1, self.n):
             raise ScenarioError("--link", f"the scenario has {self.n} agents but {len(self.links)} links were given")
+        if len(set(self.links)) != len(self.links):  # two agents on one vehicle would each be half-flown
+            twice = sorted({a for a in self.links if self.links.count(a) > 1})
+            raise ScenarioError("--link", f"{', '.join(twice)} given more than once: one link per vehicle")
         if sysids is not None and any(not 1 <= s <= 255 for s in sysids):
             raise ScenarioError("--sysid", "system ids are 1 to 255")
         if sysids is not None and len(set(sysids)) != len(sysids):
@@ -363,16 +387,36 @@ class Bridge:
             return
         armed = bool(msg.base_mode & SAFETY_ARMED)
         ours = is_offboard(a.autopilot, msg.base_mode, msg.custom_mode)
+        now = time.monotonic()
         if armed and ours:
             a.confirmed = True
+            a.doubts, a.doubt_since = 0, None
             return
-        if not a.confirmed and time.monotonic() - a.armed_ack < 1.5:
+        if not a.confirmed and now - a.armed_ack < 1.5:
+            return
+        # One heartbeat is not enough (a forged or corrupted frame that passes the CRC): the take-over
+        # is declared on TAKEOVER_BEATS of them in a row, or on a second one TAKEOVER_WINDOW s after
+        # the first, with no heartbeat in between saying armed and in the bridge's mode.
+        a.doubts += 1
+        if a.doubt_since is None:
+            a.doubt_since = now
+        if a.doubts < TAKEOVER_BEATS and now - a.doubt_since < TAKEOVER_WINDOW:
             return
         a.left = "disarmed" if not armed else f"left {'OFFBOARD' if a.autopilot == 'px4' else 'GUIDED'}"
         a.left_at = self.t
         self.events.append(
             {"t": self.t, "agent": a.index, "event": "taken over", "why": f"{a.left} (custom_mode {msg.custom_mode})"}
         )
+        # Its failsafe once anyway, as a setpoint: harmless to a vehicle someone else flies (PX4
+        # and ArduPilot ignore setpoints outside OFFBOARD/GUIDED) and it stops one still in our
+        # mode. Never MAV_CMD_NAV_LAND here: that would take the vehicle from whoever has it.
+        try:
+            if self.failsafe[a.index] == "land":
+                self._stream(np.zeros((self.n, 3)), int(round(self.t * 1000)), [a])
+            else:
+                self._failsafe_setpoints(a, int(round(self.t * 1000)))
+        except Exception:  # noqa: BLE001,S110 - the other vehicles' stream matters more
+            pass
 
     def _handle(self, link: int, msg, on_ack) -> None:
         kind = msg.get_type()
@@ -477,6 +521,16 @@ class Bridge:
                 raise ScenarioError(
                     "--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s (unreachable?)"
                 )
+        seen: dict[tuple, int] = {}
+        for a in self.agents:  # two spellings of one address (localhost, 127.0.0.1): one vehicle
+            key = (_endpoint(self.conns[a.link], self.links[a.link]), a.sysid)
+            if key in seen:
+                raise ScenarioError(
+                    "--link",
+                    f"agents {seen[key]} and {a.index} are one vehicle ({self.links[a.link]}, system {a.sysid}): "
+                    "one vehicle per agent",
+                )
+            seen[key] = a.index
         for a in self.agents:
             kind = self.autopilot if self.autopilot != "auto" else a.autopilot
             if kind not in AUTOPILOTS:
@@ -534,7 +588,12 @@ class Bridge:
 
         def on_ack(agent, msg):
             if agent is a and msg.command == command:
-                result["r"] = int(msg.result)
+                if int(msg.result) == MAV_RESULT_IN_PROGRESS:
+                    # Not an answer: the final ACK follows (MAVLink command protocol); sending the
+                    # command again would start it again.
+                    result.setdefault("progress", time.monotonic())
+                else:
+                    result["r"] = int(msg.result)
 
         for attempt in range(RETRIES):
             result.clear()
@@ -545,7 +604,10 @@ class Bridge:
             )  # fmt: skip
             deadline = time.monotonic() + 1.0
             streamed = -np.inf
-            while "r" not in result and time.monotonic() < deadline:
+            while "r" not in result and (
+                time.monotonic() < deadline
+                or ("progress" in result and time.monotonic() < result["progress"] + IN_PROGRESS_TIMEOUT)
+            ):
                 self._check_stop()
                 self._receive(on_ack)
                 if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
@@ -558,8 +620,17 @@ class Bridge:
                 if command == MAV_CMD_COMPONENT_ARM_DISARM:
                     a.armed_ack = time.monotonic()
                 return True
-        why = "no answer" if "r" not in result else f"MAV_RESULT {result['r']}"
-        a.refused = f"{what}: {why} after {RETRIES} tries"
+            if "progress" in result and "r" not in result:
+                break  # in progress, then no final answer: not sent again (it would restart it)
+        why = (
+            f"in progress, no final answer within {IN_PROGRESS_TIMEOUT:g} s"
+            if "progress" in result and "r" not in result
+            else "no answer"
+            if "r" not in result
+            else f"MAV_RESULT {result['r']}"
+        )
+        tries = "one try" if "progress" in result else f"{RETRIES} tries"
+        a.refused = f"{what}: {why} after {tries}"
         self.events.append({"t": 0.0, "agent": a.index, "event": "refused", "why": a.refused})
         self._stand_down(a)
         return False

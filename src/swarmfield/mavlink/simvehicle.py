@@ -49,6 +49,7 @@ import os
 import struct
 import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,6 +97,8 @@ TELEMETRY = ("local_position_ned", "odometry")
 
 GRAVITY = 9.80665  # m/s^2
 FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
+EVENTS_PER_KIND = 100  # events of one kind listed in the report; the rest are counted (events_left_out)
+TOUCHDOWN_SPEED = 0.1  # m/s: a descent faster than this into the ground is a touchdown
 GROUND = 0.0  # scenario z of the ground (the home's altitude), m
 ARDUPILOT_LAND_DETECT = 1.0  # s on the ground before ArduCopter's LAND mode disarms
 HOLD_CAPTURE = 0.05  # m/s: a hold holds the point where the vehicle's speed fell below this
@@ -262,6 +265,8 @@ class SimFleet:
         self.t = 0.0
         self.started = False
         self.events: list[dict] = []
+        self._event_counts: Counter = Counter()  # events listed, by kind
+        self.events_left_out: Counter = Counter()  # events past EVENTS_PER_KIND of their kind: counted only
         self.clock_slips = 0
         self._stop = False
         self.vehicles: list[_Vehicle] = []
@@ -632,9 +637,7 @@ class SimFleet:
             value = decode_param(self.autopilot, float(msg.param_value), entry[1])
             check = PARAM_CHECKS.get(name)
             if value is not None and check is not None and check(value):
-                entry[0] = value
-                if name in ("COM_OF_LOSS_T", "GUID_TIMEOUT"):
-                    self.setpoint_timeout = float(value)
+                entry[0] = value  # this vehicle's own: every parameter is read from its vehicle (_timeout)
             else:
                 self._event(veh, "parameter refused", f"{name} = {msg.param_value!r}")
         self._param_value(veh, name)
@@ -650,6 +653,13 @@ class SimFleet:
         )
 
     def _event(self, veh: _Vehicle, kind: str, why: str) -> None:
+        # A flood of one kind (a GCS hammering a denied command) is counted, not listed: the first
+        # EVENTS_PER_KIND of each kind are kept, so memory and --final stay bounded (PX4 counts or
+        # rate-limits such messages rather than logging each one).
+        if self._event_counts[kind] >= EVENTS_PER_KIND:
+            self.events_left_out[kind] += 1
+            return
+        self._event_counts[kind] += 1
         self.events.append({"t": self.t, "agent": veh.index, "event": kind, "why": why})
 
     # -- the physics -------------------------------------------------------------------------------
@@ -687,7 +697,9 @@ class SimFleet:
                 self._offboard_loss(veh)
                 if self._nav(veh) == "offboard" and not veh.stopped and veh.setpoint is not None:
                     s[i] = veh.setpoint
-                    veh.airborne |= bool(veh.setpoint.any()) or self.y[0, 0, i, 2] > GROUND + 0.05
+                    # a setpoint into the ground (down, on the ground) does not lift it off
+                    lifts = bool(veh.setpoint[:2].any()) or veh.setpoint[2] > 0.0
+                    veh.airborne |= lifts or self.y[0, 0, i, 2] > GROUND + 0.05
             elif nav == "takeoff":
                 veh.airborne = True
                 if self.y[0, 0, i, 2] >= veh.takeoff_alt - 0.05:
@@ -697,7 +709,7 @@ class SimFleet:
                 else:
                     s[i, 2] = float(veh.params["MPC_TKO_SPEED"][0])
             elif nav == "land" and veh.airborne:
-                speed = self._land_speed()
+                speed = self._land_speed(veh)
                 s[i, 2] = -speed
             elif nav == "hold" and veh.airborne:
                 s[i] = self._hold(veh)
@@ -716,10 +728,11 @@ class SimFleet:
         norm = np.linalg.norm(s)
         return s if norm <= HOLD_SPEED else s * (HOLD_SPEED / norm)
 
-    def _land_speed(self) -> float:
+    def _land_speed(self, veh: _Vehicle) -> float:
+        """The vehicle's own land speed: on PX4 and ArduPilot every vehicle has its own parameters."""
         if self.autopilot == "px4":
-            return float(self.vehicles[0].params["MPC_LAND_SPEED"][0])
-        return float(self.vehicles[0].params["LAND_SPEED"][0]) / 100.0
+            return float(veh.params["MPC_LAND_SPEED"][0])
+        return float(veh.params["LAND_SPEED"][0]) / 100.0
 
     def _advance(self) -> None:
         before = self.y.copy()
@@ -750,6 +763,18 @@ class SimFleet:
                 v = np.zeros(3)
             self.y[0, 0, i], self.y[1, 0, i], self.y[2, 0, i] = x, v, 0.0
             return
+        if self.y[0, 0, i, 2] < GROUND:  # armed and flown into the ground: it stops there, as a vehicle does
+            descending = float(self.y[1, 0, i, 2]) < -TOUCHDOWN_SPEED
+            self.y[0, 0, i, 2] = GROUND
+            self.y[1, 0, i, 2] = max(float(self.y[1, 0, i, 2]), 0.0)
+            self.y[2, 0, i, 2] = max(float(self.y[2, 0, i, 2]), 0.0)
+            # A planar swarm flies at the ground's altitude (z = 0): its drift below it is no touchdown.
+            if veh.airborne and descending and self._nav(veh) != "land":
+                # PX4's land detector sets the landed state on ground contact in any mode
+                # (PX4-Autopilot src/modules/land_detector/MulticopterLandDetector.cpp); here the
+                # contact is the vehicle at the home's altitude, flown down.
+                veh.airborne = False
+                self._event(veh, "landed", f"touched down in {mode_name(self.autopilot, veh.custom_mode)}")
         if self._nav(veh) != "land":
             veh.touchdown = None
             return
@@ -845,6 +870,7 @@ class SimFleet:
             "positions": self.y[0, 0].tolist(),
             "velocities": self.y[1, 0].tolist(),
             "events": self.events,
+            "events_left_out": dict(self.events_left_out),
             "started": self.started,
             "clock_slips": self.clock_slips,
             "armed": [v.armed for v in self.vehicles],
