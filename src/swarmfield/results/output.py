@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from swarmfield.errors import ScenarioError
+from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import split_per_agent
 from swarmfield.results import plots
 from swarmfield.scenario.load import scenario_to_yaml
@@ -33,6 +33,7 @@ __all__ = [
     "check_destination",
     "output_lock",
     "locked_output",
+    "keep_partial",
     "partial_destination",
     "foreign_files",
     "MANIFEST",
@@ -381,6 +382,33 @@ def partial_destination(dest: str | Path) -> Path:
         if not beside.exists() and not beside.is_symlink():
             return beside
         n += 1
+
+
+def keep_partial(
+    exc: BaseException, out: str | Path, done: int, total: int, units: str, whole: str, page: str, write
+) -> Interrupted:
+    """The stop of a study interrupted after ``done`` of its ``total`` ``units`` (``cells``, ``runs``),
+    which writes its rows only at the end: the finished ones written by ``write(target, note)`` to
+    where :func:`partial_destination` says (never over an earlier complete output), ``note`` the
+    page's first paragraph, and the line that says where they are and how to go on (``whole``: what
+    a rerun gives, ``page``: the page that says partial)."""
+    stop = Interrupted(getattr(exc, "signum", 2), kept=None)
+    if not done:
+        stop.resume = f"no {units[:-1]} had finished, nothing was written; run the same command again"
+        return stop
+    target = partial_destination(out)
+    write(
+        target,
+        f"**Partial: interrupted after {done} of {total} {units}.** The rows below are whole runs; "
+        f"run the same command again for {whole} (it writes the whole one to its --out).",
+    )
+    stop.kept = str(target)
+    stop.resume = (
+        f"the {done} finished {units} of {total} are kept in {target} ({page} says partial)"
+        + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
+        + f"; run the same command again for {whole} in {out}"
+    )
+    return stop
 
 
 def _umask() -> int:

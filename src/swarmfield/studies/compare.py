@@ -26,11 +26,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from swarmfield.engine.run import simulate
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import ScenarioError
 from swarmfield.extras import install_hint, require
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, locked_output, partial_destination, staged_directory
+from swarmfield.results.output import check_destination, keep_partial, locked_output, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -314,23 +314,11 @@ def compare(
         run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped))
     except KeyboardInterrupt as exc:  # the finished cells are kept, marked partial
         total = len(scenarios) * len(laws) * len(safety)
-        stop = Interrupted(getattr(exc, "signum", 2), kept=str(out) if rows else None)
-        if rows:
-            note = (
-                f"**Partial: interrupted after {len(rows)} of {total} cells.** The rows below are whole runs; "
-                "run the same command again for the whole matrix (it writes the whole one to its --out)."
-            )
-            target = partial_destination(out)  # never over an earlier complete output
-            stop.kept = str(target)
+
+        def write(target, note):
             _write(target, force, rows, cells, skipped, scenarios, laws, safety, note)
-            stop.resume = (
-                f"the {len(rows)} finished cells of {total} are kept in {target} (comparison.md says partial)"
-                + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
-                + f"; run the same command again for the whole matrix in {out}"
-            )
-        else:
-            stop.resume = "no cell had finished, nothing was written; run the same command again"
-        raise stop from None
+
+        raise keep_partial(exc, out, len(rows), total, "cells", "the whole matrix", "comparison.md", write) from None
     _write(out, force, rows, cells, skipped, scenarios, laws, safety)
     return rows
 

@@ -35,9 +35,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from swarmfield.engine.run import simulate
-from swarmfield.errors import Interrupted, ScenarioError
+from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, locked_output, partial_destination, staged_directory
+from swarmfield.results.output import check_destination, keep_partial, locked_output, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
@@ -161,23 +161,11 @@ def degrade(
             rows.append(_run_one(law, factor, level, values, scn, base_overrides, log))
             progress.advance(1)
     except KeyboardInterrupt as exc:  # the finished runs are kept, marked partial
-        stop = Interrupted(getattr(exc, "signum", 2), kept=str(out) if rows else None)
-        if rows:
-            note = (
-                f"**Partial: interrupted after {len(rows)} of {len(runs)} runs.** The rows below are whole runs; "
-                "run the same command again for all of them (it writes the whole one to its --out)."
-            )
-            target = partial_destination(out)  # never over an earlier complete output
-            stop.kept = str(target)
+
+        def write(target, note):
             _write(target, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
-            stop.resume = (
-                f"the {len(rows)} finished runs of {len(runs)} are kept in {target} (degrade.md says partial)"
-                + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
-                + f"; run the same command again for all of them in {out}"
-            )
-        else:
-            stop.resume = "no run had finished, nothing was written; run the same command again"
-        raise stop from None
+
+        raise keep_partial(exc, out, len(rows), len(runs), "runs", "all of them", "degrade.md", write) from None
     _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base)
     return rows
 
