@@ -7,6 +7,7 @@ import pty
 import select
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -100,3 +101,12 @@ def under_a_terminal(argv: list[str], cwd) -> str:
     text = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0, text[-2000:]
     return text
+
+
+def snapshot(folder):
+    """Every file below ``folder`` and its bytes (None where ``folder`` is missing): a folder a
+    refused command must leave as it was."""
+    folder = Path(folder)
+    if not folder.exists():
+        return None
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}

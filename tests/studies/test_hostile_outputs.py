@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from helpers import snapshot
 from swarmfield.cli import main
 from swarmfield.results.output import MANIFEST, staged_directory
 
@@ -45,10 +46,6 @@ def _stop_on_call(n: int, real):
     return wrapped
 
 
-def _snapshot(folder: Path) -> dict:
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
-
-
 def _complete_column(path: Path, complete: bool, rows: int) -> None:
     """What a pandas user sees: a bool column ``complete``, false on every row of a partial table."""
     pd = pytest.importorskip("pandas")
@@ -68,13 +65,13 @@ def test_an_interrupted_compare_rerun_keeps_the_earlier_complete_output(tmp_path
 
     out = tmp_path / "c"
     assert main([*COMPARE, "--out", str(out)]) == 0
-    before = _snapshot(out)
+    before = snapshot(out)
     capsys.readouterr()
     monkeypatch.setattr(mod, "_run_cell", _stop_on_call(2, mod._run_cell))
     assert main([*COMPARE, "--out", str(out)]) == 130
     line = _one_line(capsys)
     beside = tmp_path / "c.partial-1"
-    assert _snapshot(out) == before  # the complete output, byte for byte
+    assert snapshot(out) == before  # the complete output, byte for byte
     assert "Partial: interrupted after 1 of 2 cells" in (beside / "comparison.md").read_text()
     assert str(beside) in line and f"{out} keeps its earlier output" in line, line
     assert json.loads((beside / MANIFEST).read_text())["complete"] is False
@@ -89,12 +86,12 @@ def test_an_interrupted_degrade_rerun_keeps_the_earlier_complete_output(tmp_path
 
     out = tmp_path / "d"
     assert main([*DEGRADE, "--out", str(out)]) == 0
-    before = _snapshot(out)
+    before = snapshot(out)
     capsys.readouterr()
     monkeypatch.setattr(mod, "simulate", _stop_on_call(2, mod.simulate))
     assert main([*DEGRADE, "--out", str(out)]) == 130
     line = _one_line(capsys)
-    assert _snapshot(out) == before
+    assert snapshot(out) == before
     assert "Partial" in (tmp_path / "d.partial-1" / "degrade.md").read_text()
     assert "1 finished runs of 3 are kept in " + str(tmp_path / "d.partial-1") in line, line
     _complete_column(tmp_path / "d.partial-1" / "degrade.csv", False, 1)

@@ -48,31 +48,6 @@ def _dataset(folder: Path, radius_kind: str = "float", speed_kind: str = "float"
     return folder
 
 
-def _snapshot(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-@pytest.fixture
-def refused(capsys):
-    """Run the CLI: exit 2, one line naming ``field`` and holding ``words``, no traceback, and
-    ``folder`` byte for byte as before."""
-
-    def check(argv, field, folder: Path, *words):
-        before = _snapshot(folder)
-        rc = main([str(a) for a in argv])
-        err = capsys.readouterr().err
-        assert rc == 2, err
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("swarmfield: error: ") and field in lines[0], err
-        assert "Traceback" not in err
-        for word in words:
-            assert word in lines[0], lines[0]
-        assert _snapshot(folder) == before
-        return lines[0]
-
-    return check
-
-
 def _edit_record(folder: Path, **changes) -> None:
     record = json.loads((folder / "_study.json").read_text())
     (folder / "_study.json").write_text(json.dumps({**record, **changes}))

@@ -48,31 +48,6 @@ falsify: {budget: 8}
 """
 
 
-def _snapshot(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-@pytest.fixture
-def refused(capsys):
-    """Run the CLI on ``argv``: exit 2, one line on stderr naming ``field`` (and holding ``words``),
-    no traceback, and ``folder`` (the test's own) byte for byte as before. Returns the line."""
-
-    def check(argv, field, folder: Path, *words):
-        before = _snapshot(folder) if folder.exists() else None
-        rc = main([str(a) for a in argv])
-        err = capsys.readouterr().err
-        assert rc == 2, err
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("swarmfield: error: ") and field in lines[0], err
-        assert "Traceback" not in err
-        for word in words:
-            assert word in lines[0], lines[0]
-        assert (_snapshot(folder) if folder.exists() else None) == before
-        return lines[0]
-
-    return check
-
-
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     """A finished sweep of SMALL (the study file beside it), copied by each test that damages it."""
