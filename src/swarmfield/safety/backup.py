@@ -93,14 +93,13 @@ from swarmfield.errors import ScenarioError
 from swarmfield.runtime import kernel_args, kernel_array
 from swarmfield.safety.braking import (
     backup_gain,
+    braked_distance,
     curve,
     dot,
     held,
     held_period_keeps,
     keeps,
     keeps_robust,
-    plan,
-    progress,
     sample_times,
     seg_dist,
 )
@@ -122,13 +121,6 @@ def per_agent_rows(B: int, N: int):
         return kernel_array(arr, np.float64, (B, N) + tail).reshape((B * N,) + tail)
 
     return flat
-
-
-@njit(cache=True, inline="always")
-def _reach(s, a, T):  # pragma: no cover - compiled
-    """How far the backup takes an agent at speed s before it stops."""
-    k, sk, t_stop = plan(s, a, T)
-    return progress(s, a, T, k, sk, t_stop)
 
 
 @njit(cache=True, inline="always")
@@ -159,7 +151,7 @@ def _one(
     du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
     kappa = T * si / ai + 2.0 * T * T
     d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
-    reach_i = _reach(si, ai, T)
+    reach_i = braked_distance(si, ai, T)
     # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
     needs = np.zeros(J, dtype=np.bool_)
     room = np.full(J, np.inf)
@@ -182,7 +174,7 @@ def _one(
                     w0 * w0 + w1 * w1 + w2 * w2
                 )
             else:
-                m0 = math.sqrt(dot(p[i, q], p[i, q])) - reach_i - _reach(sj, aj[i, q], T)
+                m0 = math.sqrt(dot(p[i, q], p[i, q])) - reach_i - braked_distance(sj, aj[i, q], T)
         else:
             o = q - K
             c = b[i, o] + tol  # the clearance, plus the radius of a sphere or cylinder
@@ -458,7 +450,7 @@ def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  #
     sc = ai / nn if nn > ai else 1.0
     du = math.sqrt((un0 * sc - ub0) ** 2 + (un1 * sc - ub1) ** 2 + (un2 * sc - ub2) ** 2)
     d_nom = (T * si / ai + 2.0 * T * T) * du
-    reach_i = _reach(si, ai, T)
+    reach_i = braked_distance(si, ai, T)
     d_i = reach_within(si, ai, T)
     for q in range(K):
         j = index[m, q]
@@ -477,7 +469,7 @@ def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  #
                 w0 * w0 + w1 * w1 + w2 * w2
             )
         else:
-            m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - reach_i - _reach(sj, a[g], T)
+            m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - reach_i - braked_distance(sj, a[g], T)
         if not (m0 > cq and d_nom <= _room(m0, cq, 0.25)):
             return False
     for o in range(p_o.shape[1]):

@@ -20,6 +20,7 @@ __all__ = [
     "plan",
     "backup_gain",
     "progress",
+    "braked_distance",
     "seg_dist",
     "curve",
     "held",
@@ -59,6 +60,13 @@ def progress(s, a, T, k, sk, tau):  # pragma: no cover - compiled
     phi_k = s * t1 - 0.5 * a * t1 * t1
     sig = min(tau - t1, T)
     return phi_k + sk * sig - 0.5 * (sk / T) * sig * sig
+
+
+@njit(cache=True, inline="always")
+def braked_distance(s, a, T):  # pragma: no cover - compiled
+    """phi(s): how far the backup takes an agent at speed s before it stops."""
+    k, sk, t_stop = plan(s, a, T)
+    return progress(s, a, T, k, sk, t_stop)
 
 
 @njit(cache=True)

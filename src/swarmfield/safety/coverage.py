@@ -38,22 +38,15 @@ import math
 import numpy as np
 from numba import njit
 
-from swarmfield.safety.braking import plan, progress
+from swarmfield.safety.braking import braked_distance
 
 __all__ = ["reach_within", "guards", "guard_mask", "reach_of", "covered", "shortfall", "brake_command"]
 
 
 @njit(cache=True, inline="always")
-def _braked(s, a, T):  # pragma: no cover - compiled
-    """phi(s): how far the backup takes an agent at speed s before it stops."""
-    k, sk, t_stop = plan(s, a, T)
-    return progress(s, a, T, k, sk, t_stop)
-
-
-@njit(cache=True, inline="always")
 def reach_within(s, a, T):  # pragma: no cover - compiled
     """D(s): the farthest an agent at speed s with bound a gets in one held period and its braking after."""
-    return s * T + 0.5 * a * T * T + _braked(s + a * T, a, T)
+    return s * T + 0.5 * a * T * T + braked_distance(s + a * T, a, T)
 
 
 @njit(cache=True, inline="always")
