@@ -135,7 +135,7 @@ def check_reproduction_report(browser, folder) -> None:
     assert traces["table_2_1_rmin"] == 3  # one curve per potential
     assert traces["case1_sinusoidal"] == run_traces(5, thesis=True, obstacles=False)
     assert traces["obstacles_sinusoidal"] == run_traces(2, thesis=True, obstacles=True)
-    assert traces["n_study"] == 6
+    assert traces["n_study"] == 7  # t_c and r_min per potential, and the start-spacing radius
     moved = drag_slider(page, "case1_sinusoidal", 0.5)
     assert moved["active"] > 0 and moved["after"] != moved["before"]
     text = page.evaluate("() => document.body.innerText")

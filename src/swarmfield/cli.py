@@ -172,7 +172,9 @@ def run(
     watchers = () if live is None else (live,)
     try:
         if out is not None:
-            result, metrics, written = run_to_directory(scn, out, force, bars, options, view=view)
+            result, metrics, written = run_to_directory(
+                scn, out, force, bars, options, view=view, overrides=tuple(set_ or ())
+            )
         else:
             result = simulate(scn, observers=watchers, progress=bars)
             metrics, written = summary(result), []

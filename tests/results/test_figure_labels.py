@@ -11,12 +11,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from figure_checks import check, check_colours_in_legend, check_legend_hides_nothing, check_ticks  # noqa: E402
 from swarmfield.engine.run import simulate  # noqa: E402
 from swarmfield.results import plots  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
 from swarmfield.studies.rmin import RminResult  # noqa: E402
-
-UNIT = ("(m)", "(s)", "(m/s)", "(m/s^2)", "(m^2/s^2)", "(m^4)", "(dimensionless)")
 
 
 def result_of(n: int):
@@ -29,28 +28,6 @@ def result_of(n: int):
             [f"swarm.formation.random.count={n}", f"swarm.formation.random.size=[{size},{size},20]", "duration=0.02"],
         )
     )
-
-
-def check(fig) -> None:
-    fig.canvas.draw()
-    box = fig.bbox
-    renderer = fig.canvas.get_renderer()
-    for ax in fig.axes:
-        if not ax.get_visible() or not ax.axison:
-            continue
-        xl, yl = ax.get_xlabel(), ax.get_ylabel()
-        shared = any(o is not ax and o.get_xlabel() for o in ax.get_shared_x_axes().get_siblings(ax))
-        assert xl or shared, f"{ax.get_title()!r}: no x label"
-        assert yl, f"{ax.get_title()!r}: no y label"
-        for label in (xl, yl):
-            if label:
-                assert any(u in label for u in UNIT), f"{label!r} has no unit"
-    for text in [fig._suptitle, *[ax.title for ax in fig.axes]]:
-        if text is not None and text.get_text():
-            ext = text.get_window_extent(renderer)
-            assert ext.x0 >= box.x0 - 1 and ext.x1 <= box.x1 + 1 and ext.y1 <= box.y1 + 1, (
-                f"{text.get_text()!r} is cut off"
-            )
 
 
 @pytest.mark.parametrize("n", [5, 24, 10_000])
@@ -101,3 +78,71 @@ def test_a_scenarios_name_is_drawn_as_its_text_never_as_mathtext(tmp_path):
         titles = [t.get_text() for ax in fig.axes for t in (ax.title,)] + [fig._suptitle and fig._suptitle.get_text()]
         assert any(t and t.startswith("x \\$\\foo{\\$ 5\\$\\$ and  more") for t in titles), (stem, titles)
     assert len(list(tmp_path.glob("*.png"))) >= 5
+
+
+def test_every_pair_panels_each_carry_their_time_ticks():
+    """Fig. 2.4 of five agents in a 2 x 3 grid: the panel above the empty cell keeps its time axis."""
+    res = simulate(load_scenario("case1", ["duration=0.3"]))
+    fig = plots.relative_distances(res, "Fig. 2.4", every_pair=True)
+    check(fig)
+    top_right = fig.axes[2]
+    assert [t for t in top_right.get_xticklabels() if t.get_visible() and t.get_text()]
+    assert top_right.get_xlabel() == "t (s)"
+    plt.close(fig)
+
+
+def test_the_checks_catch_a_panel_without_ticks_a_colour_without_legend_and_a_hidden_marker():
+    fig, axes = plt.subplots(2, 2, sharex=True)
+    axes[1][1].axis("off")  # the top right panel loses its tick labels to sharex
+    for ax in axes.flat[:3]:
+        ax.plot([0, 1], [0, 1], label="a")
+        ax.plot([0, 1], [1, 0], color="C5")  # drawn, in no legend
+        ax.legend()
+    fig.canvas.draw()
+    with pytest.raises(AssertionError, match="tick labels"):
+        check_ticks(fig)
+    with pytest.raises(AssertionError, match="no legend entry"):
+        check_colours_in_legend(fig)
+    plt.close(fig)
+    fig, ax = plt.subplots()
+    ax.plot([0.5], [0.5], "ks", label="obstacle")
+    ax.legend(loc="center")
+    with pytest.raises(AssertionError, match="hides"):
+        check_legend_hides_nothing(fig)
+    plt.close(fig)
+
+
+def test_the_obstacle_start_is_not_a_strip_and_the_legend_hides_no_obstacle():
+    """Fig. 2.11: two agents on a line 14 m long and obstacles 1 m off it."""
+    res = simulate(load_scenario("obstacles", ["duration=0.1"]))
+    fig = plots.initial_configuration(res, "Obstacles: initial configuration (Fig. 2.11)")
+    check(fig)
+    ax = fig.axes[0]
+    box = ax.get_position()
+    assert box.height / box.width >= 0.45, f"the axes are a strip ({box.width:.2f} x {box.height:.2f})"
+    assert box.width * box.height >= 0.45, f"{1 - box.width * box.height:.0%} of the figure is blank"
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    for pos in res.obstacles:  # each obstacle inside the axes, with room to see it
+        assert x0 < pos[0] < x1 and y0 + 0.5 < pos[1] < y1 - 0.5
+    plt.close(fig)
+
+
+def test_the_n_study_png_uses_each_familys_colour_and_says_its_units():
+    from swarmfield.results.plots import FAMILY_COLOURS
+    from swarmfield.studies.n_study import n_study_figure
+
+    study = {
+        pot: [{"n": n, "t_c": 1.5 + 0.1 * n, "r_min": 7.0 + n} for n in (2, 3, 5)]
+        for pot in ("gradient", "gaussian", "sinusoidal")
+    }
+    study["sinusoidal"] = [dict(r) for r in study["gaussian"]]  # the same values: both stay visible
+    fig = n_study_figure(study)
+    check(fig)
+    for ax in fig.axes:
+        drawn = {line.get_label(): line for line in ax.get_lines()}
+        for pot, colour in FAMILY_COLOURS.items():
+            if pot in drawn:
+                assert matplotlib.colors.to_hex(drawn[pot].get_color()) == colour
+        assert drawn["gaussian"].get_linestyle() != drawn["sinusoidal"].get_linestyle()
+        assert all(float(t).is_integer() for t in ax.get_xticks() if 2 <= t <= 5)
+    plt.close(fig)

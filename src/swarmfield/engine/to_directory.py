@@ -50,6 +50,7 @@ def run_to_directory(
     video: VideoOptions | None = None,
     observers: tuple = (),
     view: bool = False,
+    overrides: tuple = (),
 ):
     """Simulate ``scn`` and write its files to ``dest``.
 
@@ -61,7 +62,8 @@ def run_to_directory(
     the frames are streamed to ``frames.parquet`` during the run. ``progress`` gets a bar in
     simulated seconds and one in frames; ``observers`` watch the run too. ``view``: stream the run
     to the rerun viewer (:mod:`swarmfield.view.live`), or where there is no display record it to
-    ``swarm.rrd`` in the folder. Returns (result, summary, names written).
+    ``swarm.rrd`` in the folder. ``overrides``: the ``--set`` options ``scn`` was loaded with, named
+    in the report's title. Returns (result, summary, names written).
 
     ``dest`` must be new or empty unless ``force`` (then it is replaced whole). An interrupted
     stream (:class:`~swarmfield.errors.Interrupted`) keeps the rows written, a valid Parquet file,
@@ -117,7 +119,7 @@ def run_to_directory(
         if kept is not None:
             for name, fig in plots.standard_figures(kept, scn.name).items():
                 plots.save(fig, stage / f"{name}.png")
-        (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn), encoding="utf-8")
+        (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn, overrides), encoding="utf-8")
         if video is not None:
             source = stage / ("frames.parquet" if stream is not None else "trajectory.parquet")
             progress.section("video", len(times), unit="frames")

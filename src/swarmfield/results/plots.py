@@ -36,7 +36,21 @@ __all__ = [
     "standard_figures",
     "command_timeline",
     "rmin_curve",
+    "FAMILY_COLOURS",
+    "family_colour",
 ]
+
+#: One colour per potential family (matplotlib's tab10 C0..C3), the same in every figure, PNG or
+#: interactive, so that a family reads the same across the report.
+FAMILY_COLOURS = {"gradient": "#1f77b4", "gaussian": "#ff7f0e", "sinusoidal": "#2ca02c", "none": "#7f7f7f"}
+
+
+def family_colour(name: str, k: int = 0) -> str:
+    """The colour of potential family ``name`` (:data:`FAMILY_COLOURS`), else the k-th of tab10."""
+    if name in FAMILY_COLOURS:
+        return FAMILY_COLOURS[name]
+    cycle = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
+    return cycle[k % len(cycle)]
 
 
 def _labels(result: SimulationResult) -> list[int]:
@@ -97,7 +111,11 @@ def potential_shapes(ps=(1, 2, 3), D_max: float = 10.0):
 
 
 def initial_configuration(result: SimulationResult, title: str = "Initial configuration"):
-    """Figs. 2.2 and 2.11: start positions, velocity arrows, obstacles and security circles."""
+    """Figs. 2.2 and 2.11: start positions, velocity arrows, obstacles and security circles.
+
+    The view is the box of everything drawn (agents, arrow tips, obstacles), padded and widened to
+    at least half as tall as it is wide, so that a swarm on a line (two agents head-on) is not a
+    thin strip; the legend sits below the axes, where it hides nothing."""
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     x, v = result.positions[0], result.velocities[0]
     n = x.shape[0]
@@ -116,17 +134,40 @@ def initial_configuration(result: SimulationResult, title: str = "Initial config
             ax.add_collection(circles)
         ax.scatter(x[:, 0], x[:, 1], s=20 if n <= 200 else 2, c=colors, edgecolors="none", label=f"{n} agents")
     ax.quiver(x[:, 0], x[:, 1], v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=2.0, width=0.004)
-    for o, pos in enumerate(result.obstacles):
+    obstacles = np.asarray(result.obstacles).reshape(-1, 3)
+    for o, pos in enumerate(obstacles):
         ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
-    ax.set_aspect("equal")
+    _frame(ax, np.concatenate([x[:, :2], x[:, :2] + 0.5 * v[:, :2], obstacles[:, :2]]), pad=float(np.max(c, initial=0)))
+    ax.set_aspect("equal", adjustable="box")
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{title}\narrows: velocity x 0.5 s" + ("; circles: radius c_i / 2" if n <= 200 else ""), fontsize=10)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    handles = ax.get_legend_handles_labels()[0]
+    rows = -(-len(handles) // 5)
+    # the figure takes the view's shape: a wide view in a square figure leaves most of it blank
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    fig.set_size_inches(6.4, min(6.4, 5.4 * (y1 - y0) / (x1 - x0)) + 1.3 + 0.25 * rows)
+    if handles:  # under the axes and their label, in a strip of its own
+        fig.legend(fontsize=7, loc="lower center", ncol=min(len(handles), 5), frameon=False)
+        fig.tight_layout(rect=(0, 0.25 * rows / fig.get_figheight() + 0.01, 1, 1))
+    else:
+        fig.tight_layout()
     return fig
+
+
+def _frame(ax, pts: np.ndarray, pad: float = 0.0, aspect: float = 0.5) -> None:
+    """Set ``ax``'s limits to the box of ``pts`` (K, 2), padded by ``pad`` and 8 %, the shorter
+    side widened to at least ``aspect`` of the longer (both at least 1 m)."""
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    span = np.maximum(hi - lo, 1.0)
+    span = np.maximum(span * 1.16, aspect * float(span.max()) * 1.16)
+    mid = (lo + hi) / 2
+    ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
+    ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
 
 
 def trajectories(result: SimulationResult, title: str = "Trajectories", marks: int = 18):
@@ -264,8 +305,13 @@ def _every_pair(result: SimulationResult, title: str):
             ax.legend(fontsize=6)
     for ax in axes.flat[n:]:
         ax.axis("off")
-    for ax in axes[-1]:
-        ax.set_xlabel("t (s)")
+    # the lowest drawn panel of each column carries the time axis: with a short last row, the panel
+    # above an empty cell would otherwise lose its tick labels to sharex
+    for col in range(cols):
+        lowest = axes[(n - 1 - col) // cols, col] if n > col else None
+        if lowest is not None:
+            lowest.xaxis.set_tick_params(which="both", labelbottom=True)
+            lowest.set_xlabel("t (s)")
     for ax in axes[:, 0]:
         ax.set_ylabel("distance (m)")
     fig.suptitle(title, fontsize=10)

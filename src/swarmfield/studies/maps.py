@@ -20,7 +20,7 @@ import copy
 import json
 import os
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +44,7 @@ from swarmfield.studies.rmin import r_min_from_curve
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.study_figures import map_figure
+from swarmfield.view.units import is_geometric, quantity, quantity_label
 
 __all__ = ["StudyMap", "study_map", "draw_map", "map_page", "DISTANCE_LINES"]
 
@@ -78,6 +79,15 @@ class StudyMap:
     missing: np.ndarray | None = None  # like values: True at a planned point with no row yet
     partial_r_min: dict | None = None  # other-axis value -> radii of its curve not run yet (only those with some)
     dropped: int = 0  # ok rows left out: an axis value that is not a finite number (None, NaN, inf)
+    x_log: bool = False  # the axis's values are log-spaced (a ``log`` axis, or geometric): drawn on a log scale
+    y_log: bool = False
+
+    @property
+    def no_value(self) -> np.ndarray:
+        """Like values: True at a point whose rows all have no value of the metric (None: for
+        ``convergence_time``, none of them converged)."""
+        gone = np.zeros(np.shape(self.values), bool) if self.missing is None else self.missing
+        return (np.asarray(self.counts) > 0) & ~np.isfinite(np.asarray(self.values, dtype=float)) & ~gone
 
     @property
     def partial(self) -> bool:
@@ -112,6 +122,8 @@ class StudyMap:
             "missing": self.missing_points(),
             "partial_r_min": None if not self.partial_r_min else [[k, v] for k, v in self.partial_r_min.items()],
             "dropped": self.dropped,
+            "log_axes": [k for k, on in ((self.x, self.x_log), (self.y, self.y_log)) if on],
+            "no_value": int(self.no_value.sum()),
         }
 
 
@@ -241,6 +253,7 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
             f"{folder / STUDY_FILE} holds a base scenario that is not one ({exc}); restore it, or run the "
             "sweep again with --force to start over",
         ) from None
+    specs = (info.get("study") or {}).get("axes") or {}
     return StudyMap(
         x,
         y,
@@ -259,7 +272,18 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
         missing,
         partial_r_min,
         dropped,
+        _log_axis(specs.get(x), xs),
+        y is not None and _log_axis(specs.get(y), ys),
     )
+
+
+def _log_axis(spec, values) -> bool:
+    """Whether an axis is drawn on a log scale: the study gave it as a ``log`` range, or its values
+    are evenly spaced in the logarithm (:func:`~swarmfield.view.units.is_geometric`); positive only."""
+    values = np.asarray(values, dtype=np.float64)
+    if not len(values) or not np.all(values > 0):
+        return False
+    return bool(isinstance(spec, dict) and spec.get("log") is not None) or is_geometric(values)
 
 
 def _check_columns(folder: Path, columns: list[str], x: str, y: str | None, z: str, radius: str | None) -> None:
@@ -296,43 +320,76 @@ def _partial_r_min(missing, xs, ys, x: str, radius: str | None, r_min: dict | No
 
 
 def draw_map(m: StudyMap, title: str = ""):
-    """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
+    """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour.
+
+    Each axis says its quantity and unit, then its key (:func:`~swarmfield.view.units.quantity_label`);
+    a log-spaced axis is drawn on a log scale; a point whose runs have no value of the metric
+    (``convergence_time`` of runs that never converged) is marked and named in the legend, not left
+    blank; the security line or contour is in the legend, which stands outside the plot."""
     import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     from swarmfield.results.plots import plain_text
 
+    several = bool((m.counts > 1).any())
     # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
     title = plain_text(title)
-    m = replace(m, x=plain_text(m.x), y=None if m.y is None else plain_text(m.y), z=plain_text(m.z))
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
-    several = bool((m.counts > 1).any())
+
+    def label(key: str, **kw) -> str:  # two lines, each drawn as its text
+        return "\n".join(plain_text(line) for line in quantity_label(key, **kw).split("\n"))
+
+    x_label = label(m.x, scale="log" if m.x_log else "")
+    z_label = label(m.z, mean=several)
+    y_label = None if m.y is None else label(m.y, scale="log" if m.y_log else "")
+    z_name = plain_text(quantity(m.z)[0])
+    no_value = m.no_value
+    none_means = "never converged" if m.z == "convergence_time" else f"{z_name} is none"
+    fig, ax = plt.subplots(figsize=(8.0, 5.6))
+    handles: list = []
     if m.y is None:
-        ax.plot(m.xs, m.values, "o-", ms=3, label=m.z + (" (mean)" if several else ""))
+        handles += ax.plot(m.xs, m.values, "o-", ms=3, label=z_name + (" (mean)" if several else ""))
         if several:
-            ax.fill_between(m.xs, m.low, m.high, alpha=0.25, label="min-max over the other axes and repetitions")
-        if m.line is not None:
-            ax.axhline(m.line, color="crimson", ls="--", lw=1, label=f"security line ({m.line:g})")
-        if m.r_min and m.r_min.get(None) is not None:
-            ax.axvline(m.r_min[None], color="k", ls=":", label=f"r_min = {m.r_min[None]:g}")
-        if m.missing is not None and m.missing.any():  # on the x axis: there is no value to draw them at
-            gone = m.xs[m.missing]
-            ax.plot(
-                gone,
-                np.zeros(len(gone)),
-                "x",
-                color="grey",
-                ms=7,
-                clip_on=False,
-                transform=ax.get_xaxis_transform(),
-                label=f"not run yet ({len(gone)} of {len(m.xs)} points)",
+            handles.append(
+                ax.fill_between(m.xs, m.low, m.high, alpha=0.25, label="min-max over the other axes and repetitions")
             )
-        ax.set_xlabel(m.x)
-        ax.set_ylabel(m.z)
-        ax.legend(fontsize=8)
+        if m.line is not None:
+            handles.append(ax.axhline(m.line, color="crimson", ls="--", lw=1, label=_line_label(m)))
+        if m.r_min and m.r_min.get(None) is not None:
+            handles.append(ax.axvline(m.r_min[None], color="k", ls=":", label=f"r_min = {m.r_min[None]:g} m"))
+        for mask, marker, colour, what in (
+            (m.missing, "x", "grey", "not run yet"),
+            (no_value, "v", "darkorange", f"no value: every run {none_means}"),
+        ):
+            if mask is not None and mask.any():  # on the x axis: there is no value to draw them at
+                gone = m.xs[mask]
+                handles += ax.plot(
+                    gone,
+                    np.zeros(len(gone)),
+                    marker,
+                    color=colour,
+                    ms=7,
+                    clip_on=False,
+                    transform=ax.get_xaxis_transform(),
+                    label=f"{what} ({len(gone)} of {len(m.xs)} points)",
+                )
+        ax.set_ylabel(z_label)
     else:
         data = np.ma.masked_invalid(m.values.astype(float))
-        mesh = ax.pcolormesh(_edges(m.xs), _edges(m.ys), data, shading="flat", cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label=m.z + (" (mean)" if several else ""))
+        xe, ye = _edges(m.xs, m.x_log), _edges(m.ys, m.y_log)
+        mesh = ax.pcolormesh(xe, ye, data, shading="flat", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=z_label)
+        if no_value.any():  # grey (no colour of the map), not blank: a cell with runs whose metric is none
+            grey = ListedColormap(["0.8"])
+            ax.pcolormesh(xe, ye, np.ma.masked_where(~no_value, np.ones(no_value.shape)), shading="flat", cmap=grey)
+            handles.append(
+                Patch(
+                    facecolor="0.8",
+                    edgecolor="0.8",
+                    label=f"no value: every run {none_means} ({int(no_value.sum())} of {no_value.size} points)",
+                )
+            )
         if (
             m.line is not None
             and len(m.xs) > 1
@@ -341,22 +398,29 @@ def draw_map(m: StudyMap, title: str = ""):
         ):
             cs = ax.contour(m.xs, m.ys, data, levels=[m.line], colors="crimson", linewidths=1.5)
             ax.clabel(cs, fmt=lambda v: f"{v:g}", fontsize=8)
+            handles.append(Line2D([], [], color="crimson", lw=1.5, label=_line_label(m)))
         if m.r_min:
             radius_on_x = m.x.endswith("ring.radius")
             keys = sorted(k for k in m.r_min if m.r_min[k] is not None)
             if keys:
                 vals = [m.r_min[k] for k in keys]
                 pts = (vals, keys) if radius_on_x else (keys, vals)
-                ax.plot(*pts, "w.-", lw=2, label="r_min (smallest radius from which every larger one is safe)")
-                ax.legend(fontsize=8, loc="upper right")
+                handles += ax.plot(
+                    *pts, "w.-", lw=2, mec="k", label="r_min (smallest radius from which every larger one is safe)"
+                )
         if m.missing is not None and m.missing.any():
             j, i = np.nonzero(m.missing)
-            ax.plot(
+            handles += ax.plot(
                 m.xs[i], m.ys[j], "x", color="grey", ms=6, label=f"not run yet ({len(i)} of {m.missing.size} points)"
             )
-            ax.legend(fontsize=8, loc="upper right")
-        ax.set_xlabel(m.x)
-        ax.set_ylabel(m.y)
+        ax.set_ylabel(y_label)
+        if m.y_log:
+            ax.set_yscale("log")
+    if m.x_log:
+        ax.set_xscale("log")
+    ax.set_xlabel(x_label)
+    if handles:  # below the axes: over the plot it would hide points
+        ax.legend(handles=handles, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
     note = f"; {m.errors} failed runs left out" if m.errors else ""
     if m.dropped:
         note += f"; {m.dropped} rows without a finite axis value left out"
@@ -364,16 +428,28 @@ def draw_map(m: StudyMap, title: str = ""):
         note += f"; partial: {m.rows} of {m.runs} runs"
     ax.set_title(
         (title + "\n" if title else "")
-        + f"{m.z}{' (mean of ' + str(int(m.counts.max())) + ' rows per point)' if several else ''}{note}",
+        + f"{z_name}{' (mean of ' + str(int(m.counts.max())) + ' rows per point)' if several else ''}{note}",
         fontsize=10,
     )
     fig.tight_layout()
     return fig
 
 
-def _edges(centres: np.ndarray) -> np.ndarray:
-    """Cell edges around sorted centres (half-way between neighbours; unit width for one)."""
+def _line_label(m: StudyMap) -> str:
+    """The security line's legend entry: what it is and where."""
+    unit = "m"
+    what = "security distance c" if m.z in ("min_distance", "swept_min_distance") else "margin 0"
+    if m.z == "min_obstacle_distance":
+        what = "obstacle clearance b"
+    return f"{what} = {m.line:g} {unit}"
+
+
+def _edges(centres: np.ndarray, log: bool = False) -> np.ndarray:
+    """Cell edges around sorted centres (half-way between neighbours, in the logarithm on a log
+    axis; unit width, or a factor of 2, for one centre)."""
     c = np.asarray(centres, dtype=np.float64)
+    if log:
+        return np.exp(_edges(np.log(c))) if len(c) > 1 else np.array([c[0] / np.sqrt(2), c[0] * np.sqrt(2)])
     if len(c) == 1:
         return np.array([c[0] - 0.5, c[0] + 0.5])
     mid = (c[1:] + c[:-1]) / 2

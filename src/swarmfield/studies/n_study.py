@@ -7,13 +7,16 @@ from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
+from swarmfield.results.plots import family_colour
 from swarmfield.studies.chapter2 import POTENTIAL_NAMES, Plan, case1_scenario, fmt
 from swarmfield.studies.execute import run_here
 from swarmfield.studies.plan import plan_over
 from swarmfield.studies.rmin import RADIUS, parse_radii, r_min_from_curve
+from swarmfield.view.study_figures import start_spacing_radius
 
 COUNT = "swarm.formation.ring.count"
 
@@ -102,22 +105,30 @@ def n_study_section(md: list[str], study: dict, plan: Plan) -> None:
     md += ["", "![N study](n_study.png)", ""]
 
 
+#: Marker and line style per family: where two families give the same values, both stay visible.
+STYLES = {"gradient": ("o", "-"), "gaussian": ("s", "--"), "sinusoidal": ("^", ":")}
+
+
 def n_study_figure(study: dict):
-    """t_c and r_min against N, one line per potential."""
+    """t_c and r_min against N, one line per potential (its colour the same as in every other
+    figure of the report: :data:`~swarmfield.results.plots.FAMILY_COLOURS`)."""
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for pot, rows in study.items():
+    for k, (pot, rows) in enumerate(study.items()):
         n = [r["n"] for r in rows]
-        axes[0].plot(n, [np.nan if r["t_c"] is None else r["t_c"] for r in rows], "o-", label=pot)
-        axes[1].plot(n, [np.nan if r["r_min"] is None else r["r_min"] for r in rows], "o-", label=pot)
+        marker, ls = STYLES.get(pot, ("o", "-"))
+        style = {"color": family_colour(pot, k), "marker": marker, "ls": ls, "ms": 5, "mfc": "none", "label": pot}
+        axes[0].plot(n, [np.nan if r["t_c"] is None else r["t_c"] for r in rows], **style)
+        axes[1].plot(n, [np.nan if r["r_min"] is None else r["r_min"] for r in rows], **style)
     n_all = np.array([r["n"] for r in next(iter(study.values()))], dtype=float)
     # Neighbours on a ring of radius r are 2 r sin(pi/N) apart: the radius at
     # which the *start* is already at the security distance.
-    axes[1].plot(n_all, 1.0 / (2 * np.sin(np.pi / np.maximum(n_all, 2))), "k:", label="start spacing = c")
+    axes[1].plot(n_all, start_spacing_radius(n_all), "k:", label="start spacing = c")
     axes[0].set_ylabel("t_c at r = 8 m (s)")
     axes[1].set_ylabel("r_min (m)")
     for ax in axes:
-        ax.set_xlabel("N")
+        ax.set_xlabel("N (agents)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()

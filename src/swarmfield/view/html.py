@@ -39,6 +39,10 @@ AGENTS_SHOWN = 300
 POINTS = 1500
 #: Points of all the 3-D paths together at most (each path sampled evenly, its ends kept).
 PATH_POINTS = 60_000
+#: Tick labels on the longest axis of the 3-D view; a shorter axis gets as many in proportion.
+SCENE_TICKS = 7
+#: Significant digits of a number in the metrics table (the exact value is the cell's ``data-value``).
+DIGITS = 4
 
 _STYLE = """
 body { font-family: system-ui, -apple-system, Segoe UI, Roboto, sans-serif; margin: 1.5em auto; max-width: 1400px;
@@ -117,10 +121,45 @@ def _scene(x: np.ndarray, obstacles: np.ndarray) -> dict:
     span = np.maximum(hi - lo, 0.2 * max(float(np.max(hi - lo)), 1.0))
     mid = (lo + hi) / 2
     lo, hi = mid - 0.55 * span, mid + 0.55 * span
-    scene = {"aspectmode": "manual", "aspectratio": dict(zip("xyz", (span / span.max()).tolist()))}
+    ratio = span / span.max()
+    scene = {"aspectmode": "manual", "aspectratio": dict(zip("xyz", ratio.tolist()))}
     for k, a in enumerate("xyz"):
-        scene[f"{a}axis"] = {"title": {"text": f"{a} (m)"}, "range": [float(lo[k]), float(hi[k])]}
+        # ticks in proportion to the axis's drawn length: a short axis (a flat swarm's z) at plotly's
+        # default count prints its labels on top of each other
+        scene[f"{a}axis"] = {
+            "title": {"text": f"{a} (m)"},
+            "range": [float(lo[k]), float(hi[k])],
+            "nticks": int(max(2, round(SCENE_TICKS * ratio[k]))),
+        }
     return scene
+
+
+def _planar(x: np.ndarray, obstacles: np.ndarray) -> bool:
+    """Whether every agent and obstacle stays in one plane z = const (to 1e-9 m): then the view is 2-D."""
+    z = np.concatenate([x[..., 2].ravel(), obstacles[:, 2]])
+    z = z[np.isfinite(z)]
+    return bool(len(z) == 0 or np.ptp(z) <= 1e-9)
+
+
+def _plane(x: np.ndarray, obstacles: np.ndarray) -> tuple[dict, dict]:
+    """The 2-D view's x and y axes: the data's box, padded, in metres, one metre as long on both."""
+    pts = np.concatenate([x.reshape(-1, 3), obstacles.reshape(-1, 3)])[:, :2]
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = (pts.min(axis=0), pts.max(axis=0)) if len(pts) else (np.zeros(2), np.ones(2))
+    span = np.maximum(hi - lo, 0.5 * max(float(np.max(hi - lo)), 1.0))
+    mid = (lo + hi) / 2
+    lo, hi = mid - 0.55 * span, mid + 0.55 * span
+    xaxis = {"title": {"text": "x (m)"}, "range": [float(lo[0]), float(hi[0])], "constrain": "domain"}
+    yaxis = {"title": {"text": "y (m)"}, "range": [float(lo[1]), float(hi[1])], "scaleanchor": "x", "scaleratio": 1}
+    return xaxis, yaxis
+
+
+def _view_axes(x: np.ndarray, obstacles: np.ndarray, flat: bool) -> dict:
+    """The layout of the trajectory view: the 3-D scene, or the 2-D view's axes (the first subplot's)."""
+    if not flat:
+        return {"scene": _scene(x, obstacles)}
+    xaxis, yaxis = _plane(x, obstacles)
+    return {"xaxis": xaxis, "yaxis": yaxis}
 
 
 def run_figure(result, title: str = ""):
@@ -132,16 +171,25 @@ def run_figure(result, title: str = ""):
     shown = _every(n, AGENTS_SHOWN)
     labels = [int(a) + 1 for a in (result.agents if result.agents is not None else np.arange(n))]
     t, dmin, err, V = _time_series(result)
+    obstacles = np.asarray(result.obstacles).reshape(-1, 3)
+    flat = _planar(x, obstacles)  # a swarm in one plane is drawn in it: a 3-D box would be mostly empty
+    trace = go.Scatter if flat else go.Scatter3d
+
+    def xyz(a: np.ndarray) -> dict:
+        return {"x": a[..., 0], "y": a[..., 1]} if flat else {"x": a[..., 0], "y": a[..., 1], "z": a[..., 2]}
+
     rows = 3 if V is not None else 2
     fig = make_subplots(
         rows=rows,
         cols=2,
         column_widths=[0.55, 0.45],
-        specs=[[{"type": "scene", "rowspan": rows}, {"type": "xy"}]] + [[None, {"type": "xy"}]] * (rows - 1),
+        specs=[[{"type": "xy" if flat else "scene", "rowspan": rows}, {"type": "xy"}]]
+        + [[None, {"type": "xy"}]] * (rows - 1),
         shared_xaxes=True,
         vertical_spacing=0.06,
+        horizontal_spacing=0.08,
         subplot_titles=(
-            "3-D trajectories",
+            f"trajectories in the plane z = {float(np.nanmin(x[..., 2])):g} m" if flat else "3-D trajectories",
             "least distance to the nearest neighbour",
             "velocity error max_i |v_i - v*_i|",
             *(("V_i(t)",) if V is not None else ()),
@@ -151,10 +199,8 @@ def run_figure(result, title: str = ""):
     along = _every(S, max(50, PATH_POINTS // len(shown)))
     paths = np.concatenate([np.vstack([x[along, i], np.full((1, 3), np.nan)]) for i in shown])
     fig.add_trace(
-        go.Scatter3d(
-            x=paths[:, 0],
-            y=paths[:, 1],
-            z=paths[:, 2],
+        trace(
+            **xyz(paths),
             mode="lines",
             line={"width": 2, "color": "#9ab"},
             name="paths",
@@ -168,17 +214,19 @@ def run_figure(result, title: str = ""):
     hover = [f"agent {labels[i]}" for i in shown]
 
     def markers(s: int) -> dict:
-        return {"x": x[s, shown, 0], "y": x[s, shown, 1], "z": x[s, shown, 2]}
+        return xyz(x[s, shown])
 
     # trace 1: the agents at the slider's time
     fig.add_trace(
-        go.Scatter3d(
+        trace(
             **markers(0),
             mode="markers",
-            marker={"size": 4, "color": "#d62728"},
+            marker={"size": 7 if flat else 4, "color": "#d62728"},
             name="agents",
             text=hover,
-            hovertemplate="%{text}<br>x %{x:.3f} m<br>y %{y:.3f} m<br>z %{z:.3f} m<extra></extra>",
+            hovertemplate="%{text}<br>x %{x:.3f} m<br>y %{y:.3f} m"
+            + ("" if flat else "<br>z %{z:.3f} m")
+            + "<extra></extra>",
         ),
         row=1,
         col=1,
@@ -247,15 +295,12 @@ def run_figure(result, title: str = ""):
             col=2,
         )
         cursor_traces.append(len(fig.data) - 1)
-    obstacles = np.asarray(result.obstacles).reshape(-1, 3)
     if len(obstacles):
         fig.add_trace(
-            go.Scatter3d(
-                x=obstacles[:, 0],
-                y=obstacles[:, 1],
-                z=obstacles[:, 2],
+            trace(
+                **xyz(obstacles),
                 mode="markers",
-                marker={"size": 6, "color": "black", "symbol": "square"},
+                marker={"size": 9 if flat else 6, "color": "black", "symbol": "square"},
                 name="obstacles",
             ),
             row=1,
@@ -263,7 +308,7 @@ def run_figure(result, title: str = ""):
         )
     frames = []
     for s in frames_at:
-        data = [go.Scatter3d(**markers(s))]
+        data = [trace(**markers(s))]
         data += [go.Scatter(x=[t[s], t[s]]) for _ in cursor_traces]
         frames.append(go.Frame(name=f"{t[s]:.4g}", data=data, traces=[1, *cursor_traces]))
     fig.frames = frames
@@ -274,7 +319,7 @@ def run_figure(result, title: str = ""):
         margin={"l": 10, "r": 10, "t": 60, "b": 40},
         legend={"orientation": "h", "y": -0.08},
         showlegend=False,
-        scene=_scene(x, obstacles),
+        **_view_axes(x, obstacles, flat),
         updatemenus=[
             {
                 "type": "buttons",
@@ -306,11 +351,22 @@ def run_figure(result, title: str = ""):
     return fig
 
 
+def _shown(value) -> str:
+    """A metric's value for a reader: a float to :data:`DIGITS` significant digits (``2.155``, not
+    ``2.1550000000000002``), lists item by item, everything else as metrics.json writes it."""
+    if isinstance(value, float):
+        return f"{value:.{DIGITS}g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_shown(v) for v in value) + "]"
+    return json.dumps(value, allow_nan=False)
+
+
 def _cell(value) -> str:
-    """A metric's value as metrics.json writes it (JSON), numbers right-aligned."""
-    text = json.dumps(value, allow_nan=False)
+    """A metric's value (:func:`_shown`), numbers right-aligned; ``data-value`` holds it exactly,
+    as metrics.json writes it (JSON), and so does the hover title."""
+    exact = html_text(json.dumps(value, allow_nan=False))
     cls = " class='num'" if isinstance(value, (int, float)) and not isinstance(value, bool) else ""
-    return f"<td{cls}>{html_text(text)}</td>"
+    return f"<td{cls} data-value='{exact}' title='{exact}'>{html_text(_shown(value))}</td>"
 
 
 def metrics_table(values: dict) -> str:
@@ -321,11 +377,35 @@ def metrics_table(values: dict) -> str:
     return f"<table id='metrics'><tr><th>metric</th><th>value</th></tr>{rows}</table>{note}"
 
 
-def run_report(result, metrics: dict, scn) -> str:
-    """The HTML of a run's ``report.html``. ``result``: its record (None when too large to draw)."""
+def law_line(scn) -> str:
+    """The law and its potentials, in words: ``law thesis, repulsive sinusoidal (p = 1, gain 4)``."""
+    ctl = scn.controller
+    parts = [f"law {ctl.law}"]
+    for what, spec in (("repulsive", ctl.repulsive), ("obstacle", ctl.obstacle)):
+        if spec is not None:
+            parts.append(f"{what} {spec.type} (p = {spec.p}, gain {spec.gain:g})")
+    if ctl.safety != "none":
+        parts.append(f"safety {ctl.safety}")
+    return ", ".join(parts)
+
+
+def report_title(scn, overrides=()) -> str:
+    """A run report's title: the scenario's name, and what ``--set`` changed in it (``PATH=VALUE``,
+    as given), so that a run with another law or potential is not titled as the scenario's own."""
+    changed = [str(o).strip() for o in overrides if str(o).strip()]
+    return scn.name + (f" with {', '.join(changed)}" if changed else "")
+
+
+def run_report(result, metrics: dict, scn, overrides=()) -> str:
+    """The HTML of a run's ``report.html``. ``result``: its record (None when too large to draw);
+    ``overrides``: the ``--set`` options the scenario was loaded with (:func:`report_title`)."""
     figs = _Figures()
+    title = report_title(scn, overrides)
     parts = [
-        f"<h1>{html_text(scn.name)}</h1>",
+        f"<h1 id='title'>{html_text(title)}</h1>",
+        f"<p id='law'>{html_text(law_line(scn))}"
+        + (f" (changed by --set: {html_text(', '.join(map(str, overrides)))})" if overrides else "")
+        + "</p>",
         f"<p>{html_text(scn.description or '')}</p>",
         f"<p class='note'>{scn.n_agents:,} agents, {scn.duration:g} s, dt = {scn.dt:g} s, seed {scn.seed}.</p>",
     ]
@@ -342,7 +422,7 @@ def run_report(result, metrics: dict, scn) -> str:
         parts.append("<p class='note'>The record is too large to draw here: metrics only.</p>")
     parts += ["<h2>Metrics</h2>", metrics_table(metrics), "<h2>Scenario</h2>"]
     parts.append(f"<pre id='scenario'>{html_text(scenario_to_yaml(scn))}</pre>")
-    return page(f"swarmfield: {scn.name}", "\n".join(parts))
+    return page(f"swarmfield: {title}", "\n".join(parts))
 
 
 # ------------------------------------------------------------------ study reports

@@ -14,9 +14,11 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from swarmfield.results.plots import family_colour
 from swarmfield.view.escape import plot_text
+from swarmfield.view.units import quantity_label
 
-__all__ = ["rmin_figure", "n_study_figure", "compare_figure", "degrade_figure", "map_figure"]
+__all__ = ["rmin_figure", "n_study_figure", "start_spacing_radius", "compare_figure", "degrade_figure", "map_figure"]
 
 
 def _num(x):
@@ -27,9 +29,8 @@ def rmin_figure(curves: dict, thesis: dict, security_distance: float = 1.0):
     """Minimum distance against start radius, one line per potential, with the security distance,
     our r_min (dotted) and the thesis's Table 2.1 r_min (dashed) of each potential."""
     fig = go.Figure()
-    colours = {"gradient": "#1f77b4", "gaussian": "#ff7f0e", "sinusoidal": "#2ca02c"}
-    for pot, res in curves.items():
-        colour = colours.get(pot)
+    for k, (pot, res) in enumerate(curves.items()):
+        colour = family_colour(pot, k)
         text = [
             f"{pot}, r = {r:g} m<br>d_min = {d:.4f} m<br>{'violation' if v else 'safe'}<br>"
             f"--set controller.repulsive.type={pot} --set swarm.formation.ring.radius={r:g}"
@@ -61,11 +62,22 @@ def rmin_figure(curves: dict, thesis: dict, security_distance: float = 1.0):
     return fig
 
 
+def start_spacing_radius(n) -> np.ndarray:
+    """The ring radius (m) at which neighbours start 1 m apart (the security distance): 2 r sin(pi/N) = 1."""
+    return 1.0 / (2 * np.sin(np.pi / np.maximum(np.asarray(n, dtype=float), 2)))
+
+
 def n_study_figure(study: dict):
-    """t_c (r = 8 m) and r_min against N, one line per potential."""
+    """t_c (r = 8 m) and r_min against N, one line per potential: each family one colour in both
+    panels, the colour of ``n_study.png`` (:data:`~swarmfield.results.plots.FAMILY_COLOURS`), and one
+    legend entry that shows and hides it in both; the radius at which the start spacing is the
+    security distance, dotted, as in ``n_study.png``."""
     fig = make_subplots(rows=1, cols=2, subplot_titles=("t_c at r = 8 m", "r_min"))
-    for pot, rows in study.items():
+    dashes = {"gradient": "solid", "gaussian": "dash", "sinusoidal": "dot"}
+    symbols = {"gradient": "circle-open", "gaussian": "square-open", "sinusoidal": "triangle-up-open"}
+    for k, (pot, rows) in enumerate(study.items()):
         n = [r["n"] for r in rows]
+        colour = family_colour(pot, k)
         for col, key, unit in ((1, "t_c", "s"), (2, "r_min", "m")):
             fig.add_trace(
                 go.Scatter(
@@ -75,14 +87,30 @@ def n_study_figure(study: dict):
                     name=pot,
                     legendgroup=pot,
                     showlegend=col == 1,
+                    line={"color": colour, "dash": dashes.get(pot, "solid")},
+                    marker={"color": colour, "symbol": symbols.get(pot, "circle-open"), "size": 8},
                     text=[f"{pot}, N = {r['n']}: {key} = {r[key]} {unit}" for r in rows],
                     hovertemplate="%{text}<extra></extra>",
                 ),
                 row=1,
                 col=col,
             )
-    fig.update_xaxes(title_text="N (agents)")
-    fig.update_yaxes(title_text="t_c (s)", row=1, col=1)
+    if study:
+        n_all = np.array([r["n"] for r in next(iter(study.values()))], dtype=float)
+        fig.add_trace(
+            go.Scatter(
+                x=n_all,
+                y=start_spacing_radius(n_all),
+                mode="lines",
+                name="start spacing = c",
+                line={"color": "black", "dash": "dot"},
+                hovertemplate="N = %{x}: neighbours start 1 m apart at r = %{y:.3f} m<extra></extra>",
+            ),
+            row=1,
+            col=2,
+        )
+    fig.update_xaxes(title_text="N (agents)", dtick=1 if study and len(n_all) <= 20 else None)
+    fig.update_yaxes(title_text="t_c at r = 8 m (s)", row=1, col=1)
     fig.update_yaxes(title_text="r_min (m)", row=1, col=2)
     fig.update_layout(height=420, title="Ring swarms of N agents")
     return fig
@@ -168,6 +196,15 @@ def map_figure(m, title: str = ""):
     the security line, or the heat map with r_min; hover gives each point's axes, value and rows."""
     fig = go.Figure()
     x, y, z = plot_text(m.x), plot_text(m.y or ""), plot_text(m.z)
+    # each axis its quantity and unit, then its key (plot_text first: the key is a user's text)
+    several = bool((np.asarray(m.counts) > 1).any())
+
+    def label(key, **kw) -> str:
+        return plot_text(quantity_label(key, **kw)).replace("\n", "<br>")
+
+    axis_x = label(m.x, scale="log" if m.x_log else "")
+    axis_y = label(m.y, scale="log" if m.y_log else "") if m.y else ""
+    axis_z = label(m.z, mean=several)
     clean = lambda a: [None if v is None or not np.isfinite(v) else float(v) for v in np.ravel(a)]  # noqa: E731
     if m.y is None:
         text = [f"{x} = {a:g}<br>{z} = {_fmt(v)}<br>{int(c)} rows" for a, v, c in zip(m.xs, m.values, m.counts)]
@@ -200,7 +237,7 @@ def map_figure(m, title: str = ""):
             fig.add_hline(y=m.line, line_dash="dash", line_color="crimson")
         if m.r_min and m.r_min.get(None) is not None:
             fig.add_vline(x=m.r_min[None], line_dash="dot", annotation_text=f"r_min = {m.r_min[None]:g}")
-        fig.update_layout(xaxis_title=x, yaxis_title=z)
+        fig.update_layout(xaxis_title=axis_x, yaxis_title=axis_z)
     else:
         values = np.asarray(m.values, dtype=float)
         text = [
@@ -217,7 +254,7 @@ def map_figure(m, title: str = ""):
                 z=np.where(np.isfinite(values), values, None).tolist(),
                 text=text,
                 hovertemplate="%{text}<extra></extra>",
-                colorbar={"title": {"text": z}},
+                colorbar={"title": {"text": axis_z}},
             )
         )
         if m.r_min:
@@ -225,6 +262,10 @@ def map_figure(m, title: str = ""):
             vals = [m.r_min[k] for k in keys]
             xs, ys = (vals, keys) if m.x.endswith("ring.radius") else (keys, vals)
             fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines+markers", name="r_min", line={"color": "white"}))
-        fig.update_layout(xaxis_title=x, yaxis_title=y)
+        fig.update_layout(xaxis_title=axis_x, yaxis_title=axis_y)
+        if m.y_log:
+            fig.update_yaxes(type="log")
+    if m.x_log:
+        fig.update_xaxes(type="log")
     fig.update_layout(title=plot_text(title) if title else z, height=520)
     return fig
