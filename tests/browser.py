@@ -115,12 +115,51 @@ def drag_slider(page: Page, div_id: str, fraction: float) -> dict:
 
 
 def metrics_table(page: Page) -> dict:
-    """The metrics table as key -> value parsed from its JSON text."""
+    """The metrics table as key -> value, each parsed from its cell's exact value (``data-value``,
+    the JSON of metrics.json)."""
+    rows = page.evaluate(
+        "() => Array.from(document.querySelectorAll('#metrics tr')).slice(1)"
+        ".map(r => [r.querySelector('th').textContent, r.querySelector('td').dataset.value])"
+    )
+    return {k: json.loads(v) for k, v in rows}
+
+
+def metrics_shown(page: Page) -> dict:
+    """The metrics table as key -> the text a reader sees in the cell."""
     rows = page.evaluate(
         "() => Array.from(document.querySelectorAll('#metrics tr')).slice(1)"
         ".map(r => [r.querySelector('th').textContent, r.querySelector('td').textContent])"
     )
-    return {k: json.loads(v) for k, v in rows}
+    return dict(rows)
+
+
+def check_metrics_readable(page: Page, metrics: dict, digits: int = 4) -> None:
+    """Each number a reader sees in the metrics table is the exact value to ``digits`` significant
+    digits (``2.155``, never ``2.1550000000000002``); none, yes/no and lists likewise."""
+    import re
+
+    for key, text in metrics_shown(page).items():
+        value = metrics[key]
+        for shown, exact in zip(re.findall(r"-?[0-9][0-9.e+-]*", text), value if isinstance(value, list) else [value]):
+            if isinstance(exact, float):
+                mantissa = shown.lstrip("-").split("e")[0].replace(".", "").lstrip("0")
+                assert len(mantissa) <= digits, f"{key}: {text!r} has more than {digits} significant digits"
+                assert abs(float(shown) - exact) <= 5e-4 * abs(exact) + 1e-300, f"{key}: {text!r} is not {exact}"
+        if value is None:
+            assert text == "none", f"{key}: {text!r}"
+
+
+def run_view(page: Page, div_id: str) -> dict:
+    """The trajectory view of a run figure: 2-D (its axes' ranges, one metre as long on both) or
+    3-D (each scene axis's tick count and the scene's aspect ratio)."""
+    return page.evaluate(
+        f"""() => {{
+        const l = document.getElementById('{div_id}')._fullLayout;
+        if (!l.scene) return {{dims: 2, x: l.xaxis.range, y: l.yaxis.range, anchor: l.yaxis.scaleanchor}};
+        return {{dims: 3, nticks: ['x', 'y', 'z'].map(a => l.scene[a + 'axis'].nticks),
+                 ratio: ['x', 'y', 'z'].map(a => l.scene.aspectratio[a])}};
+    }}"""
+    )
 
 
 def run_traces(n_agents: int, thesis: bool, obstacles: bool) -> int:
@@ -136,6 +175,8 @@ def check_reproduction_report(browser, folder) -> None:
     assert traces["case1_sinusoidal"] == run_traces(5, thesis=True, obstacles=False)
     assert traces["obstacles_sinusoidal"] == run_traces(2, thesis=True, obstacles=True)
     assert traces["n_study"] == 7  # t_c and r_min per potential, and the start-spacing radius
+    check_legend_colours(page, "n_study")
+    assert run_view(page, "case1_sinusoidal")["dims"] == 2  # a planar swarm: drawn in its plane
     moved = drag_slider(page, "case1_sinusoidal", 0.5)
     assert moved["active"] > 0 and moved["after"] != moved["before"]
     text = page.evaluate("() => document.body.innerText")
@@ -144,6 +185,22 @@ def check_reproduction_report(browser, folder) -> None:
     assert page.evaluate("() => document.querySelectorAll('table').length") >= 5
     assert page.errors == []
     page.close()
+
+
+def check_legend_colours(page: Page, div_id: str) -> None:
+    """Every colour a trace of the figure is drawn in is the colour of a trace in its legend, and the
+    potential families have the colours of the PNG figures (FAMILY_COLOURS)."""
+    from swarmfield.results.plots import FAMILY_COLOURS
+
+    traces = page.evaluate(
+        f"() => document.getElementById('{div_id}')._fullData.map(d => "
+        "({name: d.name, legend: d.showlegend, line: d.line && d.line.color, marker: d.marker && d.marker.color}))"
+    )
+    in_legend = {t["line"] for t in traces if t["legend"]} | {t["marker"] for t in traces if t["legend"]}
+    for t in traces:
+        assert t["line"] in in_legend, f"{t['name']}: drawn in {t['line']}, a colour in no legend entry"
+        if t["name"] in FAMILY_COLOURS:
+            assert t["line"] == FAMILY_COLOURS[t["name"]], f"{t['name']}: {t['line']}, not its PNG colour"
 
 
 def check_compare_report(browser, folder, traces: int) -> None:

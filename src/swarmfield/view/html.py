@@ -154,6 +154,15 @@ def _plane(x: np.ndarray, obstacles: np.ndarray) -> tuple[dict, dict]:
     return xaxis, yaxis
 
 
+def _log_dtick(values) -> str | int:
+    """plotly's log-axis tick step for ``values``: 1, 2 and 5 of each decade over at most two decades,
+    else every decade or every few (its default labels each digit of a short range, on top of each other)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    decades = float(np.log10(np.maximum(v.max(), 1e-12) / np.maximum(v.min(), 1e-12))) if len(v) else 0.0
+    return "D2" if decades <= 2 else int(np.ceil(decades / 6))
+
+
 def _view_axes(x: np.ndarray, obstacles: np.ndarray, flat: bool) -> dict:
     """The layout of the trajectory view: the 3-D scene, or the 2-D view's axes (the first subplot's)."""
     if not flat:
@@ -244,7 +253,7 @@ def run_figure(result, title: str = ""):
         )
         fig.update_yaxes(title_text=label, row=r, col=2)
     fig.add_hline(y=float(np.min(c)), line_dash="dash", line_color="red", row=1, col=2)
-    fig.add_annotation(
+    fig.add_annotation(  # on the distance plot (row 1, col 2), whatever the trajectory view is
         text=f"least c_i = {np.min(c):g} m",
         xref="x domain",
         yref="y",
@@ -254,6 +263,8 @@ def run_figure(result, title: str = ""):
         yanchor="bottom",
         xanchor="right",
         font={"color": "red", "size": 10},
+        row=1,
+        col=2,
     )
     if V is not None:
         for i in shown[:12]:
@@ -270,7 +281,7 @@ def run_figure(result, title: str = ""):
                 row=3,
                 col=2,
             )
-        fig.update_yaxes(type="log", title_text="V_i (m²/s²)", row=3, col=2)
+        fig.update_yaxes(type="log", title_text="V_i (m²/s²)", dtick=_log_dtick(V[k][:, shown[:12]]), row=3, col=2)
     fig.update_xaxes(title_text="t (s)", row=rows, col=2)
     # the cursors: one vertical line per time plot, moved by the frames
     cursor_traces = []
@@ -354,6 +365,8 @@ def run_figure(result, title: str = ""):
 def _shown(value) -> str:
     """A metric's value for a reader: a float to :data:`DIGITS` significant digits (``2.155``, not
     ``2.1550000000000002``), lists item by item, everything else as metrics.json writes it."""
+    if value is None:
+        return "none"
     if isinstance(value, float):
         return f"{value:.{DIGITS}g}"
     if isinstance(value, (list, tuple)):
