@@ -12,7 +12,6 @@ import functools
 import os
 import signal
 import sys
-import tempfile
 import threading
 import warnings
 from pathlib import Path
@@ -719,8 +718,9 @@ def fly(
     first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
     """
     require("pymavlink", "fly")  # before anything runs: the mavlink extra
-    from swarmfield.mavlink.bridge import FAILSAFES, Bridge  # lazy
+    from swarmfield.mavlink.bridge import Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
+    from swarmfield.mavlink.bridge_state import FAILSAFES  # lazy
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
@@ -761,16 +761,14 @@ def fly(
         raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
     if not log.parent.is_dir():
         raise ScenarioError("--log", f"{log.parent} is not a folder")
-    try:  # the log is written when the flight ends: a folder it cannot be written in is found now
-        fd, probe = tempfile.mkstemp(prefix=f".{log.name}.", suffix=".probe", dir=log.parent)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        raise ScenarioError("--log", f"cannot write a file in {log.parent} ({err.strerror or err})") from None
     bridge = Bridge(
         scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
         peer_timeout,
     )  # fmt: skip
+    try:  # the log streams to a file beside --log as the flight goes (mavlink.flightlog): found writable now
+        bridge.log.open(log)
+    except OSError as err:
+        raise ScenarioError("--log", f"cannot write a file in {log.parent} ({err.strerror or err})") from None
     failure = None
     stop = None
     log_error = None
@@ -792,7 +790,10 @@ def fly(
             try:
                 bridge.log.write(log, bridge.complete, outcome)
             except OSError as err:  # the vehicles already had their failsafe: one line, not a traceback
-                log_error = f"the log could not be written to {log} ({err.strerror or err})"
+                kept = f"; the rows so far stay in {bridge.log.stream}" if bridge.log.stream else ""
+                log_error = f"the log could not be written to {log} ({err.strerror or err}){kept}"
+        else:  # nothing was sent: no log
+            bridge.log.discard()
         if stop is not None:
             if log_error is not None:
                 stop.resume = f"every vehicle was sent its failsafe; {log_error}"
@@ -837,7 +838,14 @@ def fly(
                   f"t_c = {'not converged' if t_c is None else f'{t_c:.3f} s'}, least distance "
                   f"{'n/a' if d is None else f'{d:.3f} m'}")  # fmt: skip
         for e in report["events"]:
-            con.print(f"agent {e['agent']}: {e['event']} at t = {e['t']:.3f} s ({e.get('why') or e.get('failsafe')})")
+            who = e.get("link") or ("fleet" if e["agent"] == -1 else f"agent {e['agent']}")
+            con.print(f"{who}: {e['event']} at t = {e['t']:.3f} s ({e.get('why') or e.get('failsafe')})")
+        if report["clock_slips"]:
+            con.print(f"the control clock slipped {report['clock_slips']} time(s) (ticks more than "
+                      f"{report['clock_slip_tolerance']:g} s late; the latest {report['worst_lag']:.3f} s)")  # fmt: skip
+        for lk, address in zip(report["links"], link or [], strict=False):
+            if lk.get("foreign_datagrams"):
+                con.print(f"{address}: {lk['foreign_datagrams']} datagram(s) from foreign addresses dropped")
         con.print(f"{report['messages_sent']} messages sent, {report['messages_received']} received; log: {log}")
     out = bridge.left_out_line()
     if out:
@@ -884,7 +892,8 @@ def sim_vehicle(
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
     require("pymavlink", "sim-vehicle")  # before anything runs: the mavlink extra
-    from swarmfield.mavlink.simvehicle import DEFAULT_HOME, SimFleet  # lazy
+    from swarmfield.mavlink.simstate import DEFAULT_HOME  # lazy
+    from swarmfield.mavlink.simvehicle import SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])

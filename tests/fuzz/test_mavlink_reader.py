@@ -15,7 +15,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as dialect  # noqa: E402
 from pymavlink.generator.mavcrc import x25crc  # noqa: E402
 
-from swarmfield.mavlink.bridge import check_telemetry  # noqa: E402
+from swarmfield.mavlink.bridge_state import check_telemetry  # noqa: E402
 from swarmfield.mavlink.reader import BACKLOG, FRAME_BUDGET, READ_BUDGET, LinkReader, safe_json  # noqa: E402
 
 

@@ -1,6 +1,7 @@
 """A scripted PX4-like vehicle on a thread, for tests of ``fly``'s handling of what a vehicle says.
 
-It listens on 127.0.0.1:PORT (the bridge's ``udpout``), answers every COMMAND_LONG (accepted, or
+It listens on 127.0.0.1:PORT (the bridge's ``udpout``), or with ``dial`` sends there (the bridge's
+``udpin``), answers every COMMAND_LONG (accepted, or
 as ``refuse`` says), keeps its mode and arming as commanded, and sends a HEARTBEAT every 0.2 s and
 a LOCAL_POSITION_NED every 20 ms. A state's stamp answers the latest setpoint's (its stamp + 20 ms),
 so the bridge's lockstep advances on it. A test changes what it says through its attributes while
@@ -19,8 +20,10 @@ HOLD = px4_custom_mode(4, 3)
 
 
 class FakePX4:
-    def __init__(self, port: int, sysid: int = 1, compid: int = 1, north: float = 0.0):
-        self.conn = connection(f"udpin:127.0.0.1:{port}", "common", source_system=sysid, source_component=compid)
+    def __init__(self, port: int, sysid: int = 1, compid: int = 1, north: float = 0.0, dial: bool = False):
+        # dial: it sends to PORT (the bridge listens: ``udpin``) instead of listening there
+        where = f"{'udpout' if dial else 'udpin'}:127.0.0.1:{port}"
+        self.conn = connection(where, "common", source_system=sysid, source_component=compid)
         self.north = north
         self.armed = False
         self.mode = HOLD
@@ -33,6 +36,7 @@ class FakePX4:
         self.send_state = True
         self.stamp = None  # a function of the answered stamp (ms) -> the stamp sent; None: + 20 ms
         self.heartbeat = None  # a function () -> (base_mode, custom_mode); None: its own
+        self.beat_as = (2, 12)  # its HEARTBEAT's (type, autopilot): a quadrotor's PX4
         self.extra = None  # a function (conn) called every loop: more frames on the link
         self._last = 0
         self._stop = threading.Event()
@@ -69,7 +73,7 @@ class FakePX4:
                 base, custom = (
                     (1 | (128 if self.armed else 0), self.mode) if self.heartbeat is None else self.heartbeat()
                 )
-                self.conn.mav.heartbeat_send(2, 12, base, custom, 4)
+                self.conn.mav.heartbeat_send(*self.beat_as, base, custom, 4)
                 beat = now
             if self.send_state:
                 stamp = self._last + 20 if self.stamp is None else self.stamp(self._last)

@@ -128,11 +128,16 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     Each link is read within its budget (FRAME_BUDGET frames a tick), so the loop's period does not
     depend on what one link sends. What the vehicles make of the stream depends on the machine's
     load (their clock slips when they fall behind), so the test holds the bridge to what it sends.
+    The copies replay one state stamped at 1 s: vehicle 4's telemetry clock goes back, a fault of
+    that vehicle (its failsafe), never a state to fly on; the other four fly on.
     """
     fly, final, relay = _fly(tmp_path / "flood", "flood", 3.0, lockstep=False, fly_args=["--connect-timeout", "20"])
     report = _report(fly)
     assert relay["injected"] == 100_000 and relay["during_flight"] >= 10_000, relay
-    assert fly.returncode == 0, fly.stderr
+    assert fly.returncode == 3 and "agent 4" in fly.stderr, fly.stderr
+    faults = [e for e in report["events"] if e["event"] == "fault"]
+    assert [e["agent"] for e in faults] == [4] and "went back" in faults[0]["why"], faults
+    assert report["left_out"] == [4]
     assert [e for e in report["events"] if e["event"] == "link lost"] == []
     assert report["links"][4]["ticks_over_budget"] >= 10  # the flood was there, and was cut to the budget
     log = tmp_path / "flood" / "log.parquet"

@@ -275,14 +275,14 @@ def test_frames_from_another_component_are_not_the_vehicles_state(tmp_path, flee
 
 
 def test_the_log_never_writes_through_a_planted_symlink(tmp_path):
-    from swarmfield.mavlink.bridge import _Log
+    from swarmfield.mavlink.flightlog import FlightLog
 
     victim = tmp_path / "victim.txt"
     victim.write_text("the user's")
     (tmp_path / ".log.parquet.part").symlink_to(victim)  # a temporary name an attacker could guess
     log = tmp_path / "log.parquet"
     log.symlink_to(tmp_path / "elsewhere.parquet")  # --log itself a dangling symlink (given --force)
-    rows = _Log()
+    rows = FlightLog()
     rows.add("sent", 0, 1, "HEARTBEAT", {"type": 6})
     rows.write(log, True, "complete")
     assert victim.read_text() == "the user's" and not (tmp_path / "elsewhere.parquet").exists()
@@ -314,14 +314,14 @@ def test_a_log_folder_that_cannot_be_written_is_refused_before_anything_is_sent(
 
 
 def test_a_log_that_cannot_be_written_after_the_flight_is_one_line_and_exit_1(tmp_path, fleet, capsys, monkeypatch):
-    from swarmfield.mavlink.bridge import _Log
+    from swarmfield.mavlink.flightlog import FlightLog
 
     port, _ = fleet
 
     def gone(self, path, complete, outcome):  # the folder removed during the flight
         raise FileNotFoundError(2, "No such file or directory")
 
-    monkeypatch.setattr(_Log, "write", gone)
+    monkeypatch.setattr(FlightLog, "write", gone)
     assert _main(tmp_path, port) == 1
     out = capsys.readouterr()
     err = out.err.strip().splitlines()

@@ -72,7 +72,9 @@ def _fly(tmp_path, name, lockstep, router=False):
 def test_case1_in_real_time_converges_as_in_lockstep(tmp_path):
     ref, _ = _fly(tmp_path, "lockstep", lockstep=True)
     report, final = _fly(tmp_path, "real_time", lockstep=False)
-    assert report["events"] == [] and final["events"] == [] and report["complete"]
+    # a clock slip is the machine's load (an event since slips are reported), not the flight's
+    assert [e for e in report["events"] if e["event"] != "clock slip"] == [] and final["events"] == []
+    assert report["complete"]
     assert report["convergence_time"] is not None and ref["convergence_time"] is not None
     assert abs(report["convergence_time"] - ref["convergence_time"]) <= 0.2 + 1e-9  # ten periods, as stated
     assert report["min_distance"] == pytest.approx(ref["min_distance"], abs=0.1)
@@ -81,6 +83,8 @@ def test_case1_in_real_time_converges_as_in_lockstep(tmp_path):
 def test_case1_in_real_time_through_mavproxy_converges_as_in_lockstep(tmp_path):
     ref, _ = _fly(tmp_path, "lockstep", lockstep=True)
     report, final = _fly(tmp_path, "mavproxy", lockstep=False, router=True)
-    assert report["events"] == [] and final["events"] == [] and report["complete"]
+    # a clock slip is the machine's load (an event since slips are reported), not the flight's
+    assert [e for e in report["events"] if e["event"] != "clock slip"] == [] and final["events"] == []
+    assert report["complete"]
     assert report["convergence_time"] is not None
     assert abs(report["convergence_time"] - ref["convergence_time"]) <= 0.2 + 1e-9  # ten periods, as stated

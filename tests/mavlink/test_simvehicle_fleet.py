@@ -58,7 +58,7 @@ def _land_mode(fleet):
 
 
 def test_a_flood_of_denied_commands_is_counted_with_a_bounded_event_list():
-    from swarmfield.mavlink.simvehicle import EVENTS_PER_KIND
+    from swarmfield.mavlink.simstate import EVENTS_PER_KIND
 
     class _Nan:  # a COMMAND_LONG whose parameters are NaN, as a flood sends it
         command = 400
@@ -88,7 +88,7 @@ def test_a_flood_of_denied_commands_is_counted_with_a_bounded_event_list():
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_a_vehicle_flown_down_in_offboard_stops_at_the_ground_and_is_on_the_ground(autopilot):
     from swarmfield.mavlink.autopilot import ardupilot_mode_for, px4_mode_for
-    from swarmfield.mavlink.simvehicle import GROUND, ON_GROUND
+    from swarmfield.mavlink.simstate import GROUND, ON_GROUND
 
     with fleet_of_two(autopilot) as fleet:
         veh = fleet.vehicles[0]

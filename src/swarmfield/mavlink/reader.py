@@ -20,7 +20,7 @@ import json
 import math
 from collections import Counter
 
-__all__ = ["LinkReader", "READ_BUDGET", "FRAME_BUDGET", "BACKLOG", "safe_json", "DROPS"]
+__all__ = ["LinkReader", "READ_BUDGET", "FRAME_BUDGET", "FOREIGN_READS", "BACKLOG", "safe_json", "DROPS"]
 
 #: Reads (datagrams, or chunks of a stream) from one link per control tick.
 READ_BUDGET = 16
@@ -30,6 +30,11 @@ FRAME_BUDGET = 64
 
 #: Undecoded bytes held for one link; a read that would exceed it discards the backlog first.
 BACKLOG = 16384
+
+#: Datagrams a link drops unread (from a foreign address) per control tick, besides the read budget:
+#: a drop costs no decoding, and a flood of them must not keep the vehicle's own datagrams waiting
+#: (what is over stays in the socket buffer, which the kernel bounds).
+FOREIGN_READS = 1024
 
 #: What a reader counts as dropped, by reason.
 DROPS = ("bad_data", "unknown", "unparseable", "unreadable", "backlog", "read_error")
@@ -76,15 +81,26 @@ class LinkReader:
     Parameters
     ----------
     mav : the link's pymavlink parser (``conn.mav``): it decodes and keeps partial frames.
-    recv : a function returning the next bytes from the link, ``b""`` when none are waiting.
+    recv : a function returning the next bytes from the link, ``b""`` when none are waiting, or None
+        for a datagram it dropped unread (:class:`~swarmfield.mavlink.bridge_links.PeerLock`: from a
+        foreign address); such drops take :data:`FOREIGN_READS` of a tick, not its read budget.
     read_budget, frame_budget, backlog : the bounds of the module docstring.
+    source : a function returning the address the frame being decoded came from, set on each
+        message kept as ``source_address`` (None: not set).
     """
 
     def __init__(
-        self, mav, recv, read_budget: int = READ_BUDGET, frame_budget: int = FRAME_BUDGET, backlog: int = BACKLOG
+        self,
+        mav,
+        recv,
+        read_budget: int = READ_BUDGET,
+        frame_budget: int = FRAME_BUDGET,
+        backlog: int = BACKLOG,
+        source=None,
     ):
         self.mav = mav
         self.recv = recv
+        self.source = source
         self.read_budget = int(read_budget)
         self.frame_budget = int(frame_budget)
         self.backlog = int(backlog)
@@ -106,24 +122,31 @@ class LinkReader:
             self._discard("unparseable")
             return None
 
-    def _read(self) -> bytes:
+    def _read(self) -> bytes | None:
         try:
             data = self.recv()
         except Exception:  # noqa: BLE001 - a link that errors is read again next tick
             self.dropped["read_error"] += 1
             return b""
+        if data is None:
+            return None
         return bytes(data) if data else b""
 
     def pump(self) -> list:
         """This tick's messages from the link, within the budgets; every drop counted."""
         out = []
-        reads = frames = 0
+        reads = frames = foreign = 0
         while frames < self.frame_budget:
             msg = self._parse(b"") if self.mav.buf_len() else None
             if msg is None:
                 if reads >= self.read_budget:
                     break
                 data = self._read()
+                if data is None:  # dropped unread by the link: its own budget, not the vehicle's reads
+                    foreign += 1
+                    if foreign >= FOREIGN_READS:
+                        break
+                    continue
                 reads += 1
                 if not data:
                     return out
@@ -142,6 +165,8 @@ class LinkReader:
                 self.dropped["unknown"] += 1
             else:
                 self.frames += 1
+                if self.source is not None:
+                    msg.source_address = self.source()
                 out.append(msg)
         self.over_budget += 1
         return out

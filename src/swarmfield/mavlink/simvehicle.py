@@ -47,10 +47,8 @@ import json
 import math
 import os
 import struct
-import tempfile
 import time
 from collections import Counter
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -60,92 +58,42 @@ from swarmfield.engine.plant import Plant
 from swarmfield.engine.stepper import sampled
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.autopilot import (
-    ACCEPTED,
-    DENIED,
-    FAILED,
-    PARAM_CHECKS,
-    TEMPORARILY_REJECTED,
-    UNSUPPORTED,
-    ardupilot_mode_for,
-    decode_mode_request,
-    decode_param,
-    encode_param,
     initial_mode,
     mode_name,
-    nav_of,
     parameters,
-    px4_mode_for,
 )
-from swarmfield.mavlink.protocol import AUTOPILOTS, from_ned, px4_main_sub, to_ned
+from swarmfield.mavlink.flightlog import new_file_beside
+from swarmfield.mavlink.protocol import AUTOPILOTS, px4_main_sub, to_ned
+from swarmfield.mavlink.simflight import FlightPhysics
 from swarmfield.mavlink.simlink import VehicleLink
-from swarmfield.mavlink.simtelemetry import STREAMS, Streams, send_message
+from swarmfield.mavlink.simmodes import ModeMachine
+from swarmfield.mavlink.simstate import (
+    DEFAULT_HOME,
+    DO_SET_MODE,
+    GROUND,
+    IN_AIR,
+    LANDING,
+    MAX_LAG,
+    MISSION_ACCEPTED,
+    MISSION_NO_SPACE,
+    ON_GROUND,
+    TAKEOFF,
+    TAKEOFF_REACHED,
+    TELEMETRY,
+    SimVehicle,
+)
+from swarmfield.mavlink.simtelemetry import send_message
 from swarmfield.registry import INTEGRATORS
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
-__all__ = ["SimFleet", "check_vehicle_model", "MAX_LAG", "DEFAULT_HOME", "TELEMETRY"]
-
-#: Real time: a tick more than this late (wall s) is not caught up by racing through the owed
-#: ticks; the clock slips instead (counted in the report as ``clock_slips``).
-MAX_LAG = 0.1
-
-#: The home (lat deg, lon deg, alt m AMSL) when none is declared: PX4 SITL's default home.
-DEFAULT_HOME = (47.397742, 8.545594, 488.0)
-
-#: What a simulated vehicle reports of its state each tick (``--telemetry``).
-TELEMETRY = ("local_position_ned", "odometry")
-
-GRAVITY = 9.80665  # m/s^2
-FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
-EVENTS_PER_KIND = 100  # events of one kind listed in the report; the rest are counted (events_left_out)
-TOUCHDOWN_SPEED = 0.1  # m/s: a descent faster than this into the ground is a touchdown
-GROUND = 0.0  # scenario z of the ground (the home's altitude), m
-ARDUPILOT_LAND_DETECT = 1.0  # s on the ground before ArduCopter's LAND mode disarms
-HOLD_CAPTURE = 0.05  # m/s: a hold holds the point where the vehicle's speed fell below this
-HOLD_GAIN = 1.0  # 1/s: with the multirotor's tau = 0.3 s, a damping ratio of about 0.9
-HOLD_SPEED = 1.0  # m/s
-
-#: A commanded takeoff altitude more than this many metres above (or below) home is DENIED:
-#: neither autopilot bounds param7, and no multirotor here climbs a kilometre (docs/vehicles.md).
-TAKEOFF_LIMIT = 500.0
-
-# MAV_CMD values.
-DO_SET_MODE, ARM_DISARM, NAV_LAND, NAV_TAKEOFF = 176, 400, 21, 22
-GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_CAPABILITIES = 510, 511, 512, 520
-
-#: The parameters (0-based: param1 is 0) each command's handling reads, all of which must be
-#: finite (or NaN where :data:`NAN_DEFAULT` allows), or the command is DENIED: DO_SET_MODE base,
-#: main and sub mode; ARM_DISARM the action and param2 (21196 forces a disarm); the interval commands the message id (and the interval);
-#: NAV_TAKEOFF the altitude (param7), where NaN means the default (PX4: MIS_TAKEOFF_ALT).
-USED_PARAMS = {
-    DO_SET_MODE: (0, 1, 2),
-    ARM_DISARM: (0, 1),
-    SET_MESSAGE_INTERVAL: (0, 1),
-    GET_MESSAGE_INTERVAL: (0,),
-    REQUEST_MESSAGE: (0,),
-    NAV_TAKEOFF: (6,),
-}
-#: Used parameters where NaN means "not given" (infinity never does): a takeoff's altitude (PX4:
-#: MIS_TAKEOFF_ALT), and arming's param2, which MAVSDK sends as NaN and PX4 reads as no force code.
-NAN_DEFAULT = {NAV_TAKEOFF: (6,), ARM_DISARM: (1,)}
-
-#: MAV_MISSION_RESULT values.
-MISSION_ACCEPTED, MISSION_NO_SPACE = 0, 4
-
-#: The largest message id (MAVLink 2's are 24 bits).
-MAX_MSGID = 2**24 - 1
-
-# MAV_LANDED_STATE values.
-ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
-
-#: Why a setpoint is ignored (or a part of it not flown), the report's keys.
-IGNORED = ("non_finite", "no_velocity", "frame", "position_not_flown", "acceleration_not_flown", "yaw_rate_not_flown")
+__all__ = ["SimFleet", "check_vehicle_model"]
 
 
 def _write_json(path: Path, value) -> None:
     """``value`` as JSON at ``path``, whole or not at all: through a temporary file of a unique name in
     the same folder, created exclusively (nothing planted there is written through), then renamed."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = new_file_beside(path, ".tmp")  # the user's umask, as every output file
     try:
         with os.fdopen(fd, "w") as f:
             f.write(json.dumps(value))
@@ -167,33 +115,6 @@ def check_vehicle_model(scn: Scenario) -> None:
         )
 
 
-@dataclass
-class _Vehicle:
-    index: int
-    link: VehicleLink
-    custom_mode: int
-    params: dict
-    armed: bool = False
-    airborne: bool = False  # flying (not on the ground or its pad)
-    falling: bool = False  # motors stopped in the air
-    setpoint: np.ndarray | None = None  # scenario frame, m/s
-    yaw: float = 0.0  # rad, NED
-    setpoint_time: float = -np.inf  # own clock, s
-    setpoint_stamp_ms: int = -1
-    setpoint_wall: float = -np.inf  # wall clock, s
-    stopped: bool = False  # ArduPilot GUIDED: stopped after GUID_TIMEOUT
-    takeoff_alt: float = 0.0  # scenario z the takeoff climbs to, m
-    hold_point: np.ndarray | None = None  # scenario frame, m: where a hold holds (once it has stopped)
-    touchdown: float | None = None  # own clock at touchdown, s
-    armed_time: float = 0.0  # s armed on the clock (the battery)
-    silent_from: float = np.inf
-    refuse_arm: bool = False
-    streams: Streams = field(default_factory=Streams)
-    ignored: dict = field(default_factory=lambda: dict.fromkeys(IGNORED, 0))
-    denied: int = 0  # commands refused for non-finite parameters
-    malformed: int = 0  # well-formed frames whose fields could not be used
-
-
 def _body_rotation(i: int):
     """Vehicle i's fixed attitude with ``--telemetry odometry`` (scipy's rotations, not the bridge's own)."""
     from scipy.spatial.transform import Rotation
@@ -201,7 +122,7 @@ def _body_rotation(i: int):
     return Rotation.from_euler("ZYX", [0.7 * (i + 1), -0.2, 0.1])  # yaw, pitch, roll
 
 
-class SimFleet:
+class SimFleet(ModeMachine, FlightPhysics):
     """N simulated vehicles (module docstring).
 
     Parameters
@@ -269,11 +190,11 @@ class SimFleet:
         self.events_left_out: Counter = Counter()  # events past EVENTS_PER_KIND of their kind: counted only
         self.clock_slips = 0
         self._stop = False
-        self.vehicles: list[_Vehicle] = []
+        self.vehicles: list[SimVehicle] = []
         try:
             for i in range(self.n):
                 self.vehicles.append(
-                    _Vehicle(
+                    SimVehicle(
                         i,
                         VehicleLink(port + i, i + 1),
                         initial_mode(autopilot),
@@ -322,18 +243,18 @@ class SimFleet:
         """A 4S battery's voltage at that charge, V."""
         return 14.0 + 2.8 * pct / 100.0
 
-    def landed_state(self, veh: _Vehicle) -> int:
+    def landed_state(self, veh: SimVehicle) -> int:
         nav = self._nav(veh)
         if not veh.armed:
             return IN_AIR if veh.falling else ON_GROUND
-        climbing = self.autopilot == "ardupilot" and veh.takeoff_alt > self.y[0, 0, veh.index, 2] + 0.05
+        climbing = self.autopilot == "ardupilot" and veh.takeoff_alt > self.y[0, 0, veh.index, 2] + TAKEOFF_REACHED
         if nav == "takeoff" or climbing:
             return TAKEOFF
         if not veh.airborne:
             return ON_GROUND
         return LANDING if nav == "land" else IN_AIR
 
-    def mode_flags(self, veh: _Vehicle) -> int:
+    def mode_flags(self, veh: SimVehicle) -> int:
         """HEARTBEAT base_mode flags of the mode (beyond custom-mode and armed): PX4 marks its auto and
         offboard modes AUTO | GUIDED | STABILIZE; ArduCopter marks every mode STABILIZE and
         MANUAL_INPUT (stick mixing), and its position-controlled ones GUIDED (ArduCopter
@@ -342,7 +263,7 @@ class SimFleet:
             return 4 | 8 | 16
         return 64 | 16 | (8 if veh.custom_mode in (4, 5, 16, 17) else 0)
 
-    def send_state(self, veh: _Vehicle) -> None:
+    def send_state(self, veh: SimVehicle) -> None:
         """The tick's state message (LOCAL_POSITION_NED or ODOMETRY)."""
         ms = int(round(self.t * 1000)) & 0xFFFFFFFF
         x, v = self.ned_state(veh.index)
@@ -359,7 +280,7 @@ class SimFleet:
 
     # -- the link ----------------------------------------------------------------------------------
 
-    def _live(self, veh: _Vehicle) -> bool:
+    def _live(self, veh: SimVehicle) -> bool:
         return self.t < veh.silent_from
 
     def _streams(self) -> None:
@@ -392,14 +313,14 @@ class SimFleet:
                     veh.malformed += 1
                     self._event(veh, "message dropped", f"{msg.get_type()}: {type(e).__name__}")
 
-    def _ack(self, veh: _Vehicle, msg, command: int, result: int) -> None:
+    def _ack(self, veh: SimVehicle, msg, command: int, result: int) -> None:
         veh.link.mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
-    def _for_me(self, veh: _Vehicle, msg, component: bool = True) -> bool:
+    def _for_me(self, veh: SimVehicle, msg, component: bool = True) -> bool:
         ok = msg.target_system in (0, veh.index + 1)
         return ok and (not component or getattr(msg, "target_component", 0) in (0, 1))
 
-    def _handle(self, veh: _Vehicle, msg) -> None:
+    def _handle(self, veh: SimVehicle, msg) -> None:
         kind = msg.get_type()
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
             if self._for_me(veh, msg):
@@ -427,7 +348,7 @@ class SimFleet:
             if msg.tc1 == 0:  # a request
                 veh.link.mav.timesync_send(time.monotonic_ns(), msg.ts1)
 
-    def _mission(self, veh: _Vehicle, msg) -> None:
+    def _mission(self, veh: SimVehicle, msg) -> None:
         """The mission protocol of a vehicle that stores no mission, as PX4 answers it
         (PX4-Autopilot src/modules/mavlink/mavlink_mission.cpp): a list request is MISSION_COUNT 0;
         an upload of more items than it can store (any, here) is MISSION_ACK NO_SPACE, before any
@@ -441,363 +362,6 @@ class SimFleet:
         veh.link.mav.mission_ack_send(src, comp, MISSION_NO_SPACE if full else MISSION_ACCEPTED, mission_type)
         if full:
             self._event(veh, "mission refused", f"{msg.count} items: this vehicle stores no mission")
-
-    # -- setpoints ---------------------------------------------------------------------------------
-
-    def _setpoint(self, veh: _Vehicle, msg) -> None:
-        mask = int(msg.type_mask)
-        if msg.coordinate_frame not in (1, 7):  # MAV_FRAME_LOCAL_NED, LOCAL_OFFSET_NED
-            veh.ignored["frame"] += 1
-            return
-        if mask & (8 | 16 | 32):  # a velocity component ignored: no velocity setpoint
-            veh.ignored["no_velocity"] += 1
-            return
-        v = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
-        use_yaw = not mask & 1024
-        if not np.isfinite(v).all() or (use_yaw and not math.isfinite(msg.yaw)):
-            veh.ignored["non_finite"] += 1
-            return
-        if (mask & 7) != 7:
-            veh.ignored["position_not_flown"] += 1
-        if (mask & (64 | 128 | 256)) != (64 | 128 | 256):
-            veh.ignored["acceleration_not_flown"] += 1
-        if not mask & 2048:
-            veh.ignored["yaw_rate_not_flown"] += 1
-        if use_yaw:
-            veh.yaw = float(msg.yaw)
-        veh.setpoint = from_ned(v, None)
-        veh.setpoint_time = self.t
-        veh.setpoint_stamp_ms = int(msg.time_boot_ms)
-        veh.setpoint_wall = time.monotonic()
-        if veh.stopped:
-            veh.stopped = False
-            self._event(veh, "setpoints resumed", "GUIDED flies the new setpoint")
-
-    # -- commands ----------------------------------------------------------------------------------
-
-    def _command(self, veh: _Vehicle, msg) -> None:
-        cmd = int(msg.command)
-        p = [float(getattr(msg, f"param{k}")) for k in range(1, 5)]
-        if msg.get_type() == "COMMAND_INT":
-            p += [float(msg.x) * 1e-7, float(msg.y) * 1e-7, float(msg.z)]
-        else:
-            p += [float(msg.param5), float(msg.param6), float(msg.param7)]
-        if any(math.isinf(p[k]) for k in USED_PARAMS.get(cmd, ())) or any(
-            math.isnan(p[k]) for k in USED_PARAMS.get(cmd, ()) if k not in NAN_DEFAULT.get(cmd, ())
-        ):
-            veh.denied += 1
-            self._event(veh, "command denied", f"command {cmd}: a non-finite parameter")
-            self._ack(veh, msg, cmd, DENIED)
-            return
-        by_id = (SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE)
-        if cmd in by_id and not (p[0] == int(p[0]) and 0 <= p[0] <= MAX_MSGID):
-            veh.denied += 1
-            self._event(veh, "command denied", f"command {cmd}: {p[0]:g} is no message id")
-            self._ack(veh, msg, cmd, DENIED)
-            return
-        if cmd == DO_SET_MODE:
-            result = self._set_mode(veh, p[0], p[1], p[2] if self.autopilot == "px4" else 0.0)
-        elif cmd == ARM_DISARM:
-            result = self._arm(veh, p[0], p[1])
-        elif cmd == NAV_TAKEOFF:
-            result = self._takeoff(veh, p[6])
-            if result == DENIED and math.isfinite(p[6]):
-                veh.denied += 1
-                self._event(veh, "command denied", f"takeoff to {p[6]:g} m: beyond {TAKEOFF_LIMIT:g} m of home")
-        elif cmd == NAV_LAND:
-            result = self._to_nav(veh, "land")
-        elif cmd == SET_MESSAGE_INTERVAL:
-            result = veh.streams.set(int(p[0]), p[1], self.tick_msgid, self.lockstep)
-        elif cmd == GET_MESSAGE_INTERVAL:
-            msgid = int(p[0])
-            if msgid > 0xFFFF:  # MESSAGE_INTERVAL's message_id is a uint16: none this vehicle sends
-                result = UNSUPPORTED
-            else:
-                veh.link.mav.message_interval_send(msgid, veh.streams.get_us(msgid, self.tick_msgid, self.period))
-                result = ACCEPTED
-        elif cmd in (REQUEST_MESSAGE, REQUEST_CAPABILITIES):
-            msgid = 148 if cmd == REQUEST_CAPABILITIES else int(p[0])
-            known = msgid in STREAMS or msgid == self.tick_msgid
-            self._ack(veh, msg, cmd, ACCEPTED if known else UNSUPPORTED)
-            if known:  # the ack first, then the message (MAVLink's order)
-                send_message(self, veh, msgid)
-            return
-        else:
-            result = UNSUPPORTED
-        self._ack(veh, msg, cmd, result)
-
-    def _set_mode(self, veh: _Vehicle, base_mode: float, p2: float, p3: float) -> int:
-        """A mode request (DO_SET_MODE or SET_MODE) as the autopilot decodes it; the MAV_RESULT."""
-        result, mode, why = decode_mode_request(self.autopilot, float(base_mode), float(p2), float(p3))
-        if result == ACCEPTED and mode is not None:
-            nav = nav_of(self.autopilot, mode)
-            if nav == "offboard" and self.autopilot == "px4" and not self._offboard_signal(veh):
-                self._event(veh, "mode request", "OFFBOARD refused: no recent setpoint (COM_OF_LOSS_T)")
-                return TEMPORARILY_REJECTED
-            self._enter(veh, mode)
-        elif result == DENIED and why.startswith("a non-finite"):
-            veh.denied += 1
-            self._event(veh, "command denied", f"mode request: {why}")
-        elif why:
-            self._event(veh, "mode request", why)
-        return result
-
-    def _enter(self, veh: _Vehicle, mode: int, takeoff_amsl: float = float("nan")) -> None:
-        nav = nav_of(self.autopilot, mode)
-        veh.custom_mode = mode
-        veh.stopped = False
-        veh.hold_point = None
-
-        if nav == "takeoff":
-            self._takeoff_target(veh, takeoff_amsl)
-
-    def _offboard_signal(self, veh: _Vehicle) -> bool:
-        """PX4's offboard control signal: the last setpoint younger than COM_OF_LOSS_T (offboardCheck.cpp)."""
-        timeout = float(veh.params["COM_OF_LOSS_T"][0])
-        if self.started:
-            return self.t - veh.setpoint_time <= timeout
-        return time.monotonic() - veh.setpoint_wall <= timeout
-
-    def _nav(self, veh: _Vehicle) -> str:
-        return nav_of(self.autopilot, veh.custom_mode)
-
-    def _to_nav(self, veh: _Vehicle, nav: str) -> int:
-        """Switch to a nav (land, hold) by command; the MAV_RESULT."""
-        mode = px4_mode_for(nav) if self.autopilot == "px4" else ardupilot_mode_for(nav, veh.custom_mode)
-        self._enter(veh, mode)
-        return ACCEPTED
-
-    def _arm(self, veh: _Vehicle, action: float, force: float) -> int:
-        refused = TEMPORARILY_REJECTED if self.autopilot == "px4" else FAILED
-        if round(action) not in (0, 1) or action != round(action):
-            return UNSUPPORTED
-        forced = math.isfinite(force) and round(force) == FORCE_DISARM
-        if action == 1:
-            if veh.refuse_arm:
-                self._event(veh, "arming refused", "pre-arm checks fail (--refuse-arm)")
-                return refused
-            veh.armed = True
-            return ACCEPTED
-        if not veh.armed:
-            return ACCEPTED
-        if veh.airborne and not forced:
-            self._event(veh, "disarm refused", "in the air (force with param2 = 21196)")
-            return refused
-        self._disarm(veh, "commanded" + (" (forced)" if forced else ""))
-        return ACCEPTED
-
-    def _disarm(self, veh: _Vehicle, why: str) -> None:
-        veh.armed = False
-        veh.falling = veh.airborne
-        veh.airborne = False
-        self._event(veh, "disarmed", why + (": the motors stop in the air, it falls" if veh.falling else ""))
-
-    def _takeoff(self, veh: _Vehicle, alt: float) -> int:
-        rel = alt - self.home[2] if self.autopilot == "px4" else alt  # PX4: AMSL; ArduPilot: above home
-        if math.isfinite(rel) and abs(rel) > TAKEOFF_LIMIT:
-            return DENIED
-        if self.autopilot == "ardupilot":  # ArduCopter: a takeoff is flown in GUIDED, armed, from the ground
-            if not math.isfinite(alt):
-                return DENIED
-            if veh.custom_mode != 4 or not veh.armed or veh.airborne:
-                return FAILED
-            veh.takeoff_alt = GROUND + max(0.0, alt)
-            veh.custom_mode = 4
-            veh.airborne = True
-            veh.setpoint = None
-            self._event(veh, "takeoff", f"to {veh.takeoff_alt:g} m")
-            return ACCEPTED
-        self._enter(veh, px4_mode_for("takeoff"), alt)
-        return ACCEPTED
-
-    def _takeoff_target(self, veh: _Vehicle, alt_amsl: float) -> None:
-        """PX4: param7 is AMSL; NaN takes MIS_TAKEOFF_ALT above home."""
-        rel = alt_amsl - self.home[2] if math.isfinite(alt_amsl) else float(veh.params["MIS_TAKEOFF_ALT"][0])
-        veh.takeoff_alt = GROUND + max(0.0, rel)
-        self._event(veh, "takeoff", f"to {veh.takeoff_alt:g} m")
-
-    # -- parameters --------------------------------------------------------------------------------
-
-    def _param(self, veh: _Vehicle, msg) -> None:
-        names = list(veh.params)
-        kind = msg.get_type()
-        if kind == "PARAM_REQUEST_LIST":
-            for name in names:
-                self._param_value(veh, name)
-            return
-        if kind == "PARAM_REQUEST_READ" and msg.param_index >= 0:
-            if msg.param_index < len(names):
-                self._param_value(veh, names[msg.param_index])
-            return
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        if name not in veh.params:
-            return  # unknown: no answer, as PX4 (the client's request times out)
-        if kind == "PARAM_SET":
-            entry = veh.params[name]
-            value = decode_param(self.autopilot, float(msg.param_value), entry[1])
-            check = PARAM_CHECKS.get(name)
-            if value is not None and check is not None and check(value):
-                entry[0] = value  # this vehicle's own: every parameter is read from its vehicle (_timeout)
-            else:
-                self._event(veh, "parameter refused", f"{name} = {msg.param_value!r}")
-        self._param_value(veh, name)
-
-    def _param_value(self, veh: _Vehicle, name: str) -> None:
-        value, kind = veh.params[name]
-        veh.link.mav.param_value_send(
-            name.encode(),
-            encode_param(self.autopilot, value, kind),
-            kind,
-            len(veh.params),
-            list(veh.params).index(name),
-        )
-
-    def _event(self, veh: _Vehicle, kind: str, why: str) -> None:
-        # A flood of one kind (a GCS hammering a denied command) is counted, not listed: the first
-        # EVENTS_PER_KIND of each kind are kept, so memory and --final stay bounded (PX4 counts or
-        # rate-limits such messages rather than logging each one).
-        if self._event_counts[kind] >= EVENTS_PER_KIND:
-            self.events_left_out[kind] += 1
-            return
-        self._event_counts[kind] += 1
-        self.events.append({"t": self.t, "agent": veh.index, "event": kind, "why": why})
-
-    # -- the physics -------------------------------------------------------------------------------
-
-    def _ready(self) -> bool:
-        """Every vehicle that can be armed is armed and flying under a command."""
-        return all(v.refuse_arm or (v.armed and self._nav(v) in ("offboard", "takeoff", "land")) for v in self.vehicles)
-
-    def _timeout(self, veh: _Vehicle) -> float:
-        return float(veh.params["COM_OF_LOSS_T" if self.autopilot == "px4" else "GUID_TIMEOUT"][0])
-
-    def _offboard_loss(self, veh: _Vehicle) -> None:
-        if self.t - veh.setpoint_time <= self._timeout(veh):
-            return
-        if self.autopilot == "px4":
-            action = int(veh.params["COM_OBL_RC_ACT"][0])
-            nav = "land" if action == 4 else "hold"
-            self._enter(veh, px4_mode_for(nav))
-            self._event(veh, "failsafe", f"offboard lost (COM_OF_LOSS_T): {mode_name('px4', veh.custom_mode)}")
-        elif not veh.stopped and veh.setpoint is not None:
-            veh.stopped = True
-            self._event(veh, "failsafe", "no setpoint for GUID_TIMEOUT: stopped in GUIDED")
-
-    def _setpoints(self) -> np.ndarray:
-        s = np.zeros((self.n, 3))
-        for veh in self.vehicles:
-            i, nav = veh.index, self._nav(veh)
-            if not veh.armed:
-                continue
-            if nav == "offboard":
-                if veh.takeoff_alt > self.y[0, 0, i, 2] + 0.05 and self.autopilot == "ardupilot":
-                    s[i, 2] = float(veh.params["PILOT_SPEED_UP"][0]) / 100.0  # ArduCopter's GUIDED takeoff
-                    continue
-                veh.takeoff_alt = 0.0
-                self._offboard_loss(veh)
-                if self._nav(veh) == "offboard" and not veh.stopped and veh.setpoint is not None:
-                    s[i] = veh.setpoint
-                    # a setpoint into the ground (down, on the ground) does not lift it off
-                    lifts = bool(veh.setpoint[:2].any()) or veh.setpoint[2] > 0.0
-                    veh.airborne |= lifts or self.y[0, 0, i, 2] > GROUND + 0.05
-            elif nav == "takeoff":
-                veh.airborne = True
-                if self.y[0, 0, i, 2] >= veh.takeoff_alt - 0.05:
-                    self._enter(veh, px4_mode_for("hold"))
-                    veh.hold_point = np.array([*self.y[0, 0, i, :2], veh.takeoff_alt])
-                    self._event(veh, "takeoff", "altitude reached: Hold")
-                else:
-                    s[i, 2] = float(veh.params["MPC_TKO_SPEED"][0])
-            elif nav == "land" and veh.airborne:
-                speed = self._land_speed(veh)
-                s[i, 2] = -speed
-            elif nav == "hold" and veh.airborne:
-                s[i] = self._hold(veh)
-        return s
-
-    def _hold(self, veh: _Vehicle) -> np.ndarray:
-        """Hold: brake to a stop (velocity setpoint 0), then hold the point where it stopped (a
-        proportional position loop of gain :data:`HOLD_GAIN` on the velocity setpoint, at most
-        :data:`HOLD_SPEED`)."""
-        i = veh.index
-        if veh.hold_point is None:
-            if np.linalg.norm(self.y[1, 0, i]) > HOLD_CAPTURE:
-                return np.zeros(3)
-            veh.hold_point = self.y[0, 0, i].copy()
-        s = HOLD_GAIN * (veh.hold_point - self.y[0, 0, i])
-        norm = np.linalg.norm(s)
-        return s if norm <= HOLD_SPEED else s * (HOLD_SPEED / norm)
-
-    def _land_speed(self, veh: _Vehicle) -> float:
-        """The vehicle's own land speed: on PX4 and ArduPilot every vehicle has its own parameters."""
-        if self.autopilot == "px4":
-            return float(veh.params["MPC_LAND_SPEED"][0])
-        return float(veh.params["LAND_SPEED"][0]) / 100.0
-
-    def _advance(self) -> None:
-        before = self.y.copy()
-        self.y[2, 0] = self._setpoints()
-        zero = np.zeros((1, self.n, 3))  # the setpoint is held: the command moves it no further
-        for _ in range(self.hold):
-            self.y = self.method.step(lambda _t, st: self.plant.rates(st, zero), self.t, self.y, self.scn.dt)
-            self.plant.after_step(self.y, self.rng)
-        self.t = round(self.t + self.period, 12)
-        for veh in self.vehicles:
-            self._ground(veh, before)
-
-    def _ground(self, veh: _Vehicle, before: np.ndarray) -> None:
-        """What the model does not: motors stopped (on the ground, or falling), and a touchdown."""
-        i, T = veh.index, self.period
-        if veh.armed:
-            veh.armed_time += T
-        if not veh.armed:
-            x, v = before[0, 0, i].copy(), before[1, 0, i].copy()
-            if veh.falling:
-                g = np.array([0.0, 0.0, -GRAVITY])
-                x, v = x + v * T + 0.5 * g * T * T, v + g * T
-                if x[2] <= GROUND:
-                    veh.falling = False
-                    self._event(veh, "ground impact", f"at {np.linalg.norm(v):.1f} m/s")
-                    x[2], v = GROUND, np.zeros(3)
-            else:
-                v = np.zeros(3)
-            self.y[0, 0, i], self.y[1, 0, i], self.y[2, 0, i] = x, v, 0.0
-            return
-        if self.y[0, 0, i, 2] < GROUND:  # armed and flown into the ground: it stops there, as a vehicle does
-            descending = float(self.y[1, 0, i, 2]) < -TOUCHDOWN_SPEED
-            self.y[0, 0, i, 2] = GROUND
-            self.y[1, 0, i, 2] = max(float(self.y[1, 0, i, 2]), 0.0)
-            self.y[2, 0, i, 2] = max(float(self.y[2, 0, i, 2]), 0.0)
-            # A planar swarm flies at the ground's altitude (z = 0): its drift below it is no touchdown.
-            if veh.airborne and descending and self._nav(veh) != "land":
-                # PX4's land detector sets the landed state on ground contact in any mode
-                # (PX4-Autopilot src/modules/land_detector/MulticopterLandDetector.cpp); here the
-                # contact is the vehicle at the home's altitude, flown down.
-                veh.airborne = False
-                self._event(veh, "landed", f"touched down in {mode_name(self.autopilot, veh.custom_mode)}")
-        if self._nav(veh) != "land":
-            veh.touchdown = None
-            return
-        if veh.airborne and self.y[0, 0, i, 2] <= GROUND:
-            veh.airborne = False
-            veh.touchdown = self.t
-            self._event(veh, "landed", "on the ground")
-        if not veh.airborne:
-            self.y[0, 0, i, 2] = max(self.y[0, 0, i, 2], GROUND)
-            self.y[1, 0, i], self.y[2, 0, i] = 0.0, 0.0
-            delay = float(veh.params["COM_DISARM_LAND"][0]) if self.autopilot == "px4" else ARDUPILOT_LAND_DETECT
-            if veh.touchdown is None:
-                veh.touchdown = self.t
-            if self.t - veh.touchdown >= delay - 1e-9:
-                self._disarm(veh, "landed (COM_DISARM_LAND)" if self.autopilot == "px4" else "landed")
-
-    def _waiting(self) -> bool:
-        """Lockstep: some vehicle flying on setpoints with a live link lacks its setpoint for this tick."""
-        ms = int(round(self.t * 1000))
-        return any(
-            v.armed and self._nav(v) == "offboard" and not v.stopped and self._live(v) and v.setpoint_stamp_ms < ms
-            for v in self.vehicles
-        )
 
     # -- the loop ----------------------------------------------------------------------------------
 

@@ -1,0 +1,252 @@
+"""The mode protocol of ``swarmfield fly`` (arming each vehicle) and its failsafes."""
+
+from __future__ import annotations
+
+import gc
+import time
+
+import numpy as np
+
+from swarmfield.engine.stepper import Controller
+from swarmfield.mavlink.bridge_state import (
+    IN_PROGRESS_TIMEOUT,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_RESULT_IN_PROGRESS,
+    POSITION_ONLY,
+    RETRIES,
+    FlownVehicle,
+)
+from swarmfield.mavlink.protocol import mode_request, to_ned
+from swarmfield.runtime import stop_requested
+
+__all__ = ["ModeProtocol"]
+
+
+class ModeProtocol:
+    """Arming and failsafes (a part of :class:`~swarmfield.mavlink.bridge.Bridge`)."""
+
+    # -- connecting and arming ---------------------------------------------------------------------
+
+    def warm(self) -> None:
+        """Fly the scenario once on a throwaway controller, before any vehicle is armed.
+
+        The first evaluation of each of the law's code paths (the filter engaging, a target
+        switching) loads or compiles its kernels: up to seconds, which in a real-time flight is a
+        setpoint stream stopped for longer than the autopilot's offboard-loss timeout. A rough
+        closed loop over the scenario's duration (the vehicle taken to hold its setpoint) takes
+        those costs up front, so every tick of the flight is as fast as the rest.
+        """
+        spare = Controller(self.scn, self.x0, self.v0)
+        x, v = np.array(self.x0), np.array(self.v0)
+        s = np.array(self.v0)
+        for k in range(int(round(self.scn.duration / self.period))):
+            if k % 50 == 0:
+                self._check_stop()
+            s = s + self.period * spare.setpoint_rate(spare.command(x, v, k * self.period), v, s)
+            if not np.isfinite(s).all():
+                break
+            x, v = x + self.period * s, s
+
+    def _command(self, a: FlownVehicle, command: int, params: tuple[float, ...], what: str) -> bool:
+        """Send a COMMAND_LONG until it is accepted, at most :data:`RETRIES` times; False if refused."""
+        result = {}
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+
+        def on_ack(agent, msg):
+            if agent is a and msg.command == command:
+                if int(msg.result) == MAV_RESULT_IN_PROGRESS:
+                    # Not an answer: the final ACK follows (MAVLink command protocol); sending the
+                    # command again would start it again.
+                    result.setdefault("progress", time.monotonic())
+                else:
+                    result["r"] = int(msg.result)
+
+        for attempt in range(RETRIES):
+            result.clear()
+            self._send(
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1, command=command,
+                confirmation=attempt, param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4],
+                param6=p[5], param7=p[6],
+            )  # fmt: skip
+            deadline = time.monotonic() + 1.0
+            streamed = -np.inf
+            while "r" not in result and (
+                time.monotonic() < deadline
+                or ("progress" in result and time.monotonic() < result["progress"] + IN_PROGRESS_TIMEOUT)
+            ):
+                self._check_stop()
+                self._receive(on_ack)
+                if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
+                    self._stream(self._setpoints, 0, [f for f in self._flying if not f.out])
+                    streamed = time.monotonic()
+                # The ack is read within 2 ms: the last arming's ack starts the flight's clock,
+                # which must not lag the vehicles' (started as they accept it) by a tick.
+                time.sleep(0.002)
+            if result.get("r") == 0:
+                if command == MAV_CMD_COMPONENT_ARM_DISARM:
+                    a.armed_ack = time.monotonic()
+                return True
+            if "progress" in result and "r" not in result:
+                break  # in progress, then no final answer: not sent again (it would restart it)
+        why = (
+            f"in progress, no final answer within {IN_PROGRESS_TIMEOUT:g} s"
+            if "progress" in result and "r" not in result
+            else "no answer"
+            if "r" not in result
+            else f"MAV_RESULT {result['r']}"
+        )
+        tries = "one try" if "progress" in result else f"{RETRIES} tries"
+        a.refused = f"{what}: {why} after {tries}"
+        self.events.append({"t": 0.0, "agent": a.index, "event": "refused", "why": a.refused})
+        self._stand_down(a)
+        return False
+
+    def _stand_down(self, a: FlownVehicle) -> None:
+        """A vehicle that refused (or did not answer) its mode or arming: its failsafe, then a disarm.
+
+        It may have switched, or armed with its ack lost: it is sent its failsafe and told to
+        disarm (once, not waited for: on the ground a disarm stops the motors, and an autopilot
+        refuses one in the air unless forced, which this is not).
+        """
+        try:
+            self._failsafe_once(a)
+            self._send(
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1,
+                command=MAV_CMD_COMPONENT_ARM_DISARM, confirmation=0, param1=0.0, param2=0.0, param3=0.0,
+                param4=0.0, param5=0.0, param6=0.0, param7=0.0,
+            )  # fmt: skip
+        except Exception:  # noqa: BLE001,S110 - the other vehicles' arming goes on
+            pass
+
+    def _check_stop(self) -> None:
+        """A stop request (Ctrl-C, SIGTERM) before the flight: nothing more is armed.
+
+        Checked at every step of connecting, warming up and arming. Once the setpoint stream has
+        begun, every vehicle (armed or not: its ack may have been lost) is sent its failsafe,
+        harmless on the ground. Raised as KeyboardInterrupt, which ``fly`` turns into exit 130 or
+        143 with the log kept.
+        """
+        signum = stop_requested()
+        if signum is None:
+            return
+        if self.started:
+            for a in self.agents:
+                if a.left is None:
+                    try:
+                        self._failsafe_once(a)
+                    except Exception:  # noqa: BLE001,S110 - the next vehicle's failsafe matters more
+                        pass
+        stop = KeyboardInterrupt()
+        stop.signum = signum
+        stop.resume = (
+            "no vehicle was armed: every vehicle that had been sent setpoints was sent its failsafe"
+            if not any(a.armed_ack for a in self.agents)
+            else "before every vehicle was armed: each one was sent its failsafe"
+        ) if self.started else "before any command was sent: nothing was armed"  # fmt: skip
+        raise stop
+
+    def arm(self) -> None:
+        """The mode protocol (module docstring), every vehicle; refusals are reported, not retried forever.
+
+        The garbage collector is paused here, before the first mode request (see :meth:`fly`): the
+        vehicles' clock starts when the last of them is armed, and the flight's must start then
+        too, not a collection later (a 0.3 s gap was a 0.2 s earlier t_c in real time).
+        """
+        self._pause_gc()
+        try:
+            self._arm()
+        except BaseException:
+            self._resume_gc()
+            raise
+        self.armed_at = time.monotonic()
+
+    def _pause_gc(self) -> None:
+        # A full garbage collection walks every object of the process (numba's and scipy's
+        # included): 0.25-0.45 s on a busy machine, longer than a vehicle's offboard-loss timeout
+        # allows the setpoint stream to stop. The objects made before the flight are frozen out
+        # of collection and the collector is paused for the flight (what the loop makes is freed
+        # by reference counting), then both are restored.
+        if self._gc_was is None:
+            self._gc_was = gc.isenabled()
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+
+    def _resume_gc(self) -> None:
+        if self._gc_was is not None:
+            gc.unfreeze()
+            if self._gc_was:
+                gc.enable()
+            self._gc_was = None
+
+    def _arm(self) -> None:
+        self._wait_states(self.heartbeat_timeout)
+        self.started = True
+        self._setpoints = np.array([a.v for a in self.agents])
+        self._flying = list(self.agents)
+        t_end = time.monotonic() + 1.0  # PX4 wants the stream first: a second of it
+        while time.monotonic() < t_end:
+            self._check_stop()
+            self._stream(self._setpoints, 0, [a for a in self._flying if not a.out])
+            self._receive()
+            time.sleep(0.05)
+        for a in self.agents:
+            self._check_stop()
+            if a.out:
+                continue
+            name = "OFFBOARD" if a.autopilot == "px4" else "GUIDED"
+            if self._command(a, MAV_CMD_DO_SET_MODE, mode_request(a.autopilot), f"mode {name}"):
+                self._command(a, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming")
+        self._check_stop()
+        self._flying = [a for a in self.agents if a.refused is None]
+
+    # -- failsafes ---------------------------------------------------------------------------------
+
+    def _failsafe_once(self, a: FlownVehicle) -> None:
+        """What a vehicle gets once when it leaves the stream (``land``: the command; others: a setpoint)."""
+        if self.failsafe[a.index] == "land":
+            self._send(
+                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1,
+                command=MAV_CMD_NAV_LAND, confirmation=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                param5=0.0, param6=0.0, param7=0.0,
+            )  # fmt: skip
+        else:
+            self._failsafe_setpoints(a, int(round(self.t * 1000)))
+
+    def _failsafe_setpoints(self, a: FlownVehicle, stamp_ms: int) -> None:
+        mode = self.failsafe[a.index]
+        if mode == "brake" or (mode == "hold" and a.x is None):
+            self._stream(np.zeros((self.n, 3)), stamp_ms, [a])
+        elif mode == "hold":
+            p = to_ned(a.x, self.origin)
+            self._send(
+                a, a.link, "SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=stamp_ms, target_system=a.sysid,
+                target_component=a.compid or 1, coordinate_frame=1, type_mask=POSITION_ONLY, x=float(p[0]), y=float(p[1]),
+                z=float(p[2]), vx=0.0, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0,
+            )  # fmt: skip
+
+    def failsafe_all(self, brake: bool = False) -> None:
+        """Every flown vehicle its failsafe now (``brake``: velocity 0 for all), each send on its own.
+
+        Called when the loop ends early; one vehicle's broken link does not keep the others from theirs.
+        """
+        stamp = int(round(self.t * 1000))
+        for a in self._flying:
+            if a.left is not None:
+                continue  # taken over: not commanded
+            try:
+                if brake:
+                    self._stream(np.zeros((self.n, 3)), stamp, [a])
+                else:
+                    self._failsafe_once(a)
+            except Exception:  # noqa: BLE001,S110 - the next vehicle's failsafe matters more than this error
+                pass
+
+    def _lose(self, a: FlownVehicle, t: float, why: str) -> None:
+        a.lost_at = t
+        mode = self.failsafe[a.index]
+        self.events.append({"t": t, "agent": a.index, "event": "link lost", "failsafe": mode, "why": why})
+        if a.refused is None and a.fault is None and a.left is None:
+            self._failsafe_once(a)

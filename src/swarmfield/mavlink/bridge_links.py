@@ -1,0 +1,245 @@
+"""The links of ``swarmfield fly``: their addresses, opening them, finding each vehicle on them, sending."""
+
+from __future__ import annotations
+
+import errno
+import re
+import socket
+import time
+
+import numpy as np
+
+from swarmfield.errors import ScenarioError
+from swarmfield.mavlink.bridge_state import FlownVehicle
+from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, connection, to_ned
+from swarmfield.mavlink.reader import LinkReader
+
+__all__ = ["Links", "PeerLock", "parse_link", "PEERS_BEFORE_LOCK"]
+
+_LINK = re.compile(r"^(udpin|udpout|udp|tcp|tcpin):([A-Za-z0-9_.\-]+):(\d{1,5})$")
+
+
+def parse_link(text: str) -> str:
+    """A link address as pymavlink takes it (``udpout:127.0.0.1:14540``, ``tcp:host:5760``, ...)."""
+    m = _LINK.match(text.strip())
+    if m is None or not 0 < int(m.group(3)) < 65536:
+        raise ScenarioError("--link", f"{text!r} does not parse: expected udpin|udpout|udp|tcp|tcpin:HOST:PORT")
+    return text.strip()
+
+
+def _endpoint(conn, address: str):
+    """Where a link's frames go (a resolved address), or its address as given where it has none."""
+    where = None if getattr(conn, "udp_server", True) else getattr(conn, "destination_addr", None)
+    if where:
+        try:
+            return ("udpout", socket.gethostbyname(where[0]), int(where[1]))
+        except OSError:
+            return ("udpout", *where)
+    try:
+        return ("stream", tuple(conn.port.getpeername()))
+    except (AttributeError, OSError, TypeError):
+        return ("given", address)
+
+
+#: A ``udpin`` link, before it is locked, answers at most this many addresses (the latest to send,
+#: each for at most :data:`PEER_MEMORY` s): pymavlink's own set of them grows without bound.
+PEERS_BEFORE_LOCK = 8
+PEER_MEMORY = 5.0  # s
+
+
+class PeerLock:
+    """Who a ``udpin`` link listens to and sends to: until locked, the latest addresses that sent it a
+    datagram; once every agent on it is locked (:meth:`lock`, at its vehicle's first autopilot
+    HEARTBEAT), only its vehicles' addresses. A datagram from any other address is dropped unread
+    and counted (``foreign``).
+
+    It reads the link's socket itself (``recv``, for :class:`~swarmfield.mavlink.reader.LinkReader`)
+    and replaces the connection's ``write``: pymavlink's udpin sends every frame to every address
+    that ever sent it one, which never expires with its default timeout.
+    """
+
+    def __init__(self, conn, agents: int):
+        self.conn = conn
+        self.agents = agents  # agents on this link: it is locked once each has its address
+        self.peers: dict[int, tuple] = {}  # system id -> address
+        self.recent: dict[tuple, float] = {}  # before the lock: address -> wall time it last sent
+        self.source: tuple | None = None  # the address of the datagram being decoded
+        self.foreign = 0  # datagrams dropped: from an address that is none of the link's vehicles
+        self.foreign_from: tuple | None = None  # the first such address
+        conn.write = self.write
+
+    @property
+    def locked(self) -> bool:
+        return len(self.peers) >= self.agents
+
+    def lock(self, sysid: int, address: tuple | None) -> None:
+        """System ``sysid``'s vehicle speaks from ``address`` (its first autopilot HEARTBEAT's)."""
+        if address is not None:
+            self.peers.setdefault(sysid, address)
+            if self.locked:
+                self.recent.clear()
+
+    def recv(self):
+        """The next datagram's bytes; ``b""`` when none waits; None for one dropped (a foreign address)."""
+        try:
+            data, address = self.conn.port.recvfrom(65535)
+        except OSError as err:
+            if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return b""
+            raise
+        if self.locked and address not in self.peers.values():
+            self.foreign += 1
+            if self.foreign_from is None:
+                self.foreign_from = address
+            return None
+        if not self.locked:
+            self.recent[address] = time.monotonic()
+            if len(self.recent) > PEERS_BEFORE_LOCK:
+                del self.recent[min(self.recent, key=self.recent.get)]
+        if address != self.source and self.conn.mav.buf_len():
+            # A frame is never spliced from two senders' datagrams: what the last one left undecoded goes.
+            self.conn.mav.buf = bytearray()
+            self.conn.mav.buf_index = 0
+        self.source = address
+        return data
+
+    def write(self, buf) -> None:
+        if self.locked:
+            targets = list(self.peers.values())
+        else:
+            now = time.monotonic()
+            targets = list(self.peers.values()) + [a for a, t in self.recent.items() if now - t <= PEER_MEMORY]
+        for address in dict.fromkeys(targets):
+            try:
+                self.conn.port.sendto(buf, address)
+            except OSError:  # noqa: PERF203 - as pymavlink: a send that fails is the link's loss, found later
+                pass
+
+    def counts(self) -> dict:
+        """For the report: the address it is locked to and the datagrams dropped."""
+        return {
+            "locked_to": [f"{h}:{p}" for h, p in self.peers.values()],
+            "foreign_datagrams": self.foreign,
+        }
+
+
+def _is_udpin(conn) -> bool:
+    return bool(getattr(conn, "udp_server", False)) and isinstance(getattr(conn, "port", None), socket.socket)
+
+
+class Links:
+    """The bridge's links (a part of :class:`~swarmfield.mavlink.bridge.Bridge`): open, find, send."""
+
+    def _send(self, agent: FlownVehicle | None, link: int, kind: str, **fields) -> None:
+        conn = self.conns[link]
+        try:
+            getattr(conn.mav, f"{kind.lower()}_send")(**fields)
+        except OSError as err:  # a stream link that broke: logged, the loop goes on (the link will be lost)
+            fields = {**fields, "send_error": str(err)}
+        self.log.add(
+            "sent", None if agent is None else agent.index, None if agent is None else agent.sysid, kind, fields
+        )
+
+    def _heartbeat_all(self) -> None:
+        for link in range(len(self.conns)):
+            # MAV_TYPE_GCS = 6, MAV_AUTOPILOT_INVALID = 8, MAV_STATE_ACTIVE = 4
+            self._send(None, link, "HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4)
+
+    def connect(self) -> None:
+        """Open the links and wait for every vehicle's heartbeat; one clear error where one is missing."""
+        self.warm()
+        for address in self.links:
+            try:
+                conn = connection(address, "ardupilotmega", source_system=255, source_component=190)
+            except OSError as err:
+                raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
+            self.conns.append(conn)
+            if _is_udpin(conn):
+                lock = PeerLock(conn, sum(a.link == len(self.conns) - 1 for a in self.agents))
+                self.locks.append(lock)
+                self.readers.append(LinkReader(conn.mav, lock.recv, source=lambda lock=lock: lock.source))
+            else:
+                self.locks.append(None)
+                self.readers.append(LinkReader(conn.mav, conn.recv))
+        deadline = time.monotonic() + self.heartbeat_timeout
+        while time.monotonic() < deadline:
+            self._check_stop()
+            self._heartbeat_all()
+            t_end = time.monotonic() + 0.2
+            while time.monotonic() < t_end:
+                self._receive()
+                time.sleep(0.005)
+            if all(a.beat for a in self.agents):
+                break
+        for a in self.agents:
+            if not a.beat:
+                where = self.links[a.link] + ("" if a.sysid is None else f" (system {a.sysid})")
+                heard = sorted(self._heard.get(a.link, ()))
+                if heard == [0]:
+                    raise ScenarioError(
+                        "--link", f"{where}: the vehicle answers as system id 0 (the broadcast id): refused"
+                    )
+                if heard and a.sysid is not None:
+                    raise ScenarioError("--sysid", f"{where}: no vehicle with that system id (heard: {heard})")
+                if heard:  # no --sysid: something answered, but no autopilot
+                    raise ScenarioError(
+                        "--link", f"{where}: no autopilot HEARTBEAT within {self.heartbeat_timeout:g} s (heard "
+                        f"system id(s) {heard}, none of them an autopilot's)",
+                    )  # fmt: skip
+                raise ScenarioError(
+                    "--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s (unreachable?)"
+                )
+        if not self.sysids_given and len(self.links) == 1:
+            many = sorted(self._autopilots.get(0, ()))
+            if len(many) > 1:  # the one agent would fly whichever spoke first: which one is meant?
+                raise ScenarioError(
+                    "--sysid", f"{self.links[0]}: autopilots with system ids {many} answer on this link: "
+                    "give --sysid to say which vehicle the agent is",
+                )  # fmt: skip
+        seen: dict[tuple, int] = {}
+        for a in self.agents:  # two spellings of one address (localhost, 127.0.0.1): one vehicle
+            key = (_endpoint(self.conns[a.link], self.links[a.link]), a.sysid)
+            if key in seen:
+                raise ScenarioError(
+                    "--link",
+                    f"agents {seen[key]} and {a.index} are one vehicle ({self.links[a.link]}, system {a.sysid}): "
+                    "one vehicle per agent",
+                )
+            seen[key] = a.index
+        for a in self.agents:
+            kind = self.autopilot if self.autopilot != "auto" else a.autopilot
+            if kind not in AUTOPILOTS:
+                raise ScenarioError("--autopilot", f"agent {a.index}: the vehicle's autopilot is not PX4 or ArduPilot")
+            a.autopilot = kind
+
+    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents) -> None:
+        v = to_ned(setpoints, None)
+        for a in agents:
+            self._send(
+                a,
+                a.link,
+                "SET_POSITION_TARGET_LOCAL_NED",
+                time_boot_ms=stamp_ms,
+                target_system=a.sysid,
+                target_component=a.compid or 1,
+                coordinate_frame=1,  # MAV_FRAME_LOCAL_NED
+                type_mask=VELOCITY_ONLY,
+                x=0.0,
+                y=0.0,
+                z=0.0,
+                vx=float(v[a.index, 0]),
+                vy=float(v[a.index, 1]),
+                vz=float(v[a.index, 2]),
+                afx=0.0,
+                afy=0.0,
+                afz=0.0,
+                yaw=0.0,
+                yaw_rate=0.0,
+            )
+
+    def close(self) -> None:
+        for conn in self.conns:
+            try:
+                conn.close()
+            except OSError:
+                pass

@@ -1,0 +1,266 @@
+"""What ``swarmfield fly`` reads from its vehicles: their states, heartbeats and acks, and their links' health."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from swarmfield.errors import ScenarioError
+from swarmfield.mavlink.bridge_state import (
+    STAMP_BACK,
+    STAMP_JUMP,
+    TAKEOVER_BEATS,
+    TAKEOVER_WINDOW,
+    FlownVehicle,
+    check_telemetry,
+)
+from swarmfield.mavlink.protocol import AUTOPILOTS, SAFETY_ARMED, from_ned, is_offboard, odometry_velocity_ned
+from swarmfield.runtime import stop_requested
+
+__all__ = ["Telemetry"]
+
+
+class Telemetry:
+    """The bridge's reading (a part of :class:`~swarmfield.mavlink.bridge.Bridge`)."""
+
+    def _agent_of(self, link: int, sysid: int) -> FlownVehicle | None:
+        for a in self.agents:
+            # A vehicle whose system id was not given is whoever answers on its link: its own link,
+            # or the one link of a one-agent flight (the first autopilot HEARTBEAT names it).
+            if a.link == link and (a.sysid == sysid or (a.sysid is None and (len(self.links) > 1 or self.n == 1))):
+                return a
+        return None
+
+    def _fault(self, a: FlownVehicle, why: str) -> None:
+        """A vehicle's telemetry or setpoint is not usable: it leaves the stream and gets its failsafe."""
+        if a.fault is not None:
+            return
+        a.fault, a.fault_at = why, self.t
+        mode = self.failsafe[a.index]
+        self.events.append({"t": self.t, "agent": a.index, "event": "fault", "why": why, "failsafe": mode})
+        if self.started and a.refused is None and a.left is None:
+            self._failsafe_once(a)
+
+    def _clock(self, a: FlownVehicle, kind: str, stamp_ms: int) -> bool:
+        """Real time: whether a state's stamp follows the vehicle's clock; a fault of the vehicle where not.
+
+        Each message's stamps (LOCAL_POSITION_NED's time_boot_ms, ODOMETRY's time_usec) are
+        followed on their own: an autopilot may stamp the two from different clocks. A stamp more
+        than :data:`STAMP_BACK` s behind the last one is a reboot of the autopilot (its clock starts
+        again at 0); one less far behind is a datagram that arrived out of order, not taken. A stamp
+        that advanced more than :data:`STAMP_JUMP` s beyond the wall time since the last one is a
+        clock no vehicle keeps. Either fault is an event naming the vehicle, which gets its failsafe.
+        """
+        now = time.monotonic()
+        last = a.clocks.get(kind)
+        if last is not None:
+            back = (last[0] - stamp_ms) / 1000.0
+            ahead = (stamp_ms - last[0]) / 1000.0 - (now - last[1])
+            if back > STAMP_BACK:
+                self._fault(a, f"{kind} time went back {back:.3f} s ({last[0]} to {stamp_ms} ms): autopilot rebooted?")
+                return False
+            if back > 0:
+                self.ignored["stamp"] += 1
+                return False
+            if ahead > STAMP_JUMP:
+                self._fault(a, f"{kind} time jumped {ahead:.3f} s ahead of the wall clock ({last[0]} to {stamp_ms} ms)")
+                return False
+        a.clocks[kind] = (stamp_ms, now)
+        return True
+
+    def _state(self, a: FlownVehicle, p_ned, v_ned, stamp_ms: int, kind: str = "LOCAL_POSITION_NED") -> None:
+        if a.fault is not None:
+            return  # a vehicle that once reported a fault stays out: fail closed
+        if not self.lockstep and not self._clock(a, kind, stamp_ms):
+            return
+        if self.lockstep and not a.stamp_ms <= stamp_ms <= self._stamp_bound():
+            # Lockstep: a stamp ahead of the next tick, or behind the last one taken, is no state
+            # of this flight (a vehicle's clock jumped or restarted). It is not taken, so the
+            # vehicle is waited for, flown stale and lost by the wall-clock guard as a silent one.
+            self.ignored["stamp"] += 1
+            return
+        why = check_telemetry(p_ned, v_ned)
+        if why is not None:
+            self._fault(a, f"telemetry fault: {why}")
+            return
+        if a.fault is not None:
+            return  # a vehicle that once reported a fault stays out: fail closed
+        a.x = from_ned(np.asarray(p_ned, dtype=np.float64), self.origin)
+        a.v = from_ned(np.asarray(v_ned, dtype=np.float64), None)
+        a.stamp_ms = stamp_ms
+        a.heard = time.monotonic()  # a link lives on its state messages, not on any frame
+
+    def _stamp_bound(self) -> int:
+        """Lockstep: the latest stamp (ms) a state may carry now, the tick after the one being waited for."""
+        if not self.started:
+            return int(round(self.period * 1000))  # before the flight the vehicles' clock stands at 0
+        return int(round((self._tick + 1) * self.period * 1000))
+
+    def _beat(self, a: FlownVehicle, msg) -> None:
+        """A HEARTBEAT from a vehicle's autopilot during the flight: has it left the bridge's mode?
+
+        Judged from the first HEARTBEAT that confirms the arming (armed, in OFFBOARD or GUIDED),
+        or from 1.5 s after the arming was accepted, whichever comes first (a heartbeat sent just
+        before the arming may arrive after its ack). A vehicle that is then disarmed or in another
+        mode was taken over (by its pilot, its own failsafe or another ground station): it is an
+        event naming it and it is no longer commanded: the bridge does not try to take it back.
+        """
+        if a.armed_ack is None or a.left is not None or a.out or a.refused is not None:
+            return
+        armed = bool(msg.base_mode & SAFETY_ARMED)
+        ours = is_offboard(a.autopilot, msg.base_mode, msg.custom_mode)
+        now = time.monotonic()
+        if armed and ours:
+            a.confirmed = True
+            a.doubts, a.doubt_since = 0, None
+            return
+        if not a.confirmed and now - a.armed_ack < 1.5:
+            return
+        # One heartbeat is not enough (a forged or corrupted frame that passes the CRC): the take-over
+        # is declared on TAKEOVER_BEATS of them in a row, or on a second one TAKEOVER_WINDOW s after
+        # the first, with no heartbeat in between saying armed and in the bridge's mode.
+        a.doubts += 1
+        if a.doubt_since is None:
+            a.doubt_since = now
+        if a.doubts < TAKEOVER_BEATS and now - a.doubt_since < TAKEOVER_WINDOW:
+            return
+        a.left = "disarmed" if not armed else f"left {'OFFBOARD' if a.autopilot == 'px4' else 'GUIDED'}"
+        a.left_at = self.t
+        self.events.append(
+            {"t": self.t, "agent": a.index, "event": "taken over", "why": f"{a.left} (custom_mode {msg.custom_mode})"}
+        )
+        # Its failsafe once anyway, as a setpoint: harmless to a vehicle someone else flies (PX4
+        # and ArduPilot ignore setpoints outside OFFBOARD/GUIDED) and it stops one still in our
+        # mode. Never MAV_CMD_NAV_LAND here: that would take the vehicle from whoever has it.
+        try:
+            if self.failsafe[a.index] == "land":
+                self._stream(np.zeros((self.n, 3)), int(round(self.t * 1000)), [a])
+            else:
+                self._failsafe_setpoints(a, int(round(self.t * 1000)))
+        except Exception:  # noqa: BLE001,S110 - the other vehicles' stream matters more
+            pass
+
+    def _handle(self, link: int, msg, on_ack) -> None:
+        kind = msg.get_type()
+        sysid = msg.get_srcSystem()
+        self._heard.setdefault(link, set()).add(sysid)
+        if kind == "HEARTBEAT" and msg.autopilot != 8 and msg.type != 6 and sysid != 0:
+            self._autopilots.setdefault(link, set()).add(sysid)  # autopilots heard: is the link ambiguous?
+        agent = self._agent_of(link, sysid) if sysid != 0 else None  # 0 is the broadcast id, no vehicle's
+        self.log.add("received", None if agent is None else agent.index, sysid, kind, msg.to_dict(), msg.get_msgbuf())
+        if agent is None:
+            return
+        compid = msg.get_srcComponent()
+        if agent.compid is None:
+            # Its autopilot's component: the first HEARTBEAT from an autopilot (not a GCS, not
+            # MAV_AUTOPILOT_INVALID, as a camera or a companion computer says it is).
+            if kind != "HEARTBEAT" or msg.autopilot == 8 or msg.type == 6:
+                self.ignored["before_heartbeat"] += 1
+                return
+            agent.compid = compid
+            lock = self.locks[link] if link < len(self.locks) else None
+            if lock is not None:  # udpin: from now on this vehicle is its address
+                lock.lock(sysid, getattr(msg, "source_address", None))
+        elif compid != agent.compid:
+            self.ignored["other_component"] += 1  # a camera, a companion, a spoofer: not its state
+            return
+        if agent.sysid is None:
+            agent.sysid = sysid
+        if kind == "HEARTBEAT":
+            if not agent.beat:
+                agent.beat = True
+                agent.autopilot = {v: k for k, v in AUTOPILOTS.items()}.get(msg.autopilot)
+            elif agent.autopilot in AUTOPILOTS:
+                self._beat(agent, msg)
+        elif kind == "LOCAL_POSITION_NED":
+            self._state(agent, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), int(msg.time_boot_ms))
+        elif kind == "ODOMETRY":
+            v_ned = odometry_velocity_ned(msg.vx, msg.vy, msg.vz, msg.q, msg.child_frame_id)
+            if v_ned is None:  # position and velocity are taken together, or not at all
+                agent.unusable = f"ODOMETRY's velocity frame (MAV_FRAME {msg.child_frame_id}) has no NED form"
+                return
+            self._state(agent, (msg.x, msg.y, msg.z), v_ned, int(msg.time_usec // 1000), "ODOMETRY")
+        elif kind == "COMMAND_ACK" and on_ack is not None:
+            on_ack(agent, msg)
+
+    def _receive(self, on_ack=None) -> None:
+        """Every link's messages of this tick, each link within its own budget."""
+        for link, reader in enumerate(self.readers):
+            for msg in reader.pump():
+                try:
+                    self._handle(link, msg, on_ack)
+                except (AttributeError, TypeError, ValueError, OverflowError):
+                    # a frame the dialect decoded but whose fields do not read (hostile values)
+                    reader.dropped["unreadable"] += 1
+            lock = self.locks[link] if link < len(self.locks) else None
+            if lock is not None and lock.foreign and link not in self._foreign_told:
+                self._foreign_told.add(link)  # once per link; the report counts them all
+                host, port = lock.foreign_from
+                self.events.append({
+                    "t": self.t, "agent": -1, "link": self.links[link], "event": "foreign datagrams",
+                    "why": f"{self.links[link]} is locked to its vehicle: datagrams from {host}:{port} and any "
+                    "other address are dropped (counted in links[].foreign_datagrams)",
+                })  # fmt: skip
+
+    def _wait_states(self, limit: float) -> None:
+        deadline = time.monotonic() + limit
+        while any(a.x is None and a.fault is None for a in self.agents) and time.monotonic() < deadline:
+            self._check_stop()
+            self._receive()
+            time.sleep(0.002)
+        for a in self.agents:
+            if a.x is None and a.fault is not None:
+                raise ScenarioError("--link", f"agent {a.index}: {a.fault} before the flight; nothing was sent")
+        missing = [a for a in self.agents if a.x is None]
+        if missing:
+            a = missing[0]
+            why = (
+                f" ({a.unusable}: send LOCAL_POSITION_NED, or ODOMETRY with a NED or body velocity)"
+                if a.unusable
+                else ""
+            )
+            raise ScenarioError("--link", f"agent {a.index}: no LOCAL_POSITION_NED or ODOMETRY within {limit:g} s{why}")
+
+    def _check_links(self, t: float) -> None:
+        """Real time: a link is lost after ``link_timeout`` s of silence (the flight's clock is the wall's)."""
+        now = time.monotonic()
+        for a in self.agents:
+            if a.lost_at is None and now - a.heard > self.link_timeout:
+                self._lose(a, t, f"no message for {self.link_timeout:g} s")
+
+    def _check_stamps(self, t: float) -> None:
+        """Lockstep: a link is lost when its telemetry's stamps fall ``link_timeout`` simulated s behind."""
+        for a in self.agents:
+            if a.lost_at is None and t - a.stamp_ms / 1000.0 > self.link_timeout + 1e-9:
+                self._lose(a, t, f"telemetry {self.link_timeout:g} s (simulated) behind the flight")
+
+    def _tick_states(self, k: int) -> None:
+        """Lockstep: wait for the telemetry stamped k T from every live vehicle (module docstring)."""
+        ms = int(round(k * self.period * 1000))
+        begun = time.monotonic()
+        fleet_there = None  # wall time at which some vehicle reported tick k
+        while True:
+            self._receive()
+            live = [a for a in self.agents if a.lost_at is None]
+            for a in live:
+                if a.stale and a.stamp_ms >= ms:
+                    a.stale = False  # it caught up: waited for again
+            waiting = [a for a in live if not a.stale and a.fault is None and a.stamp_ms < ms]
+            if not waiting:
+                break
+            now = time.monotonic()
+            if fleet_there is None and any(a.stamp_ms >= ms for a in self.agents):
+                fleet_there = now
+            if fleet_there is not None and now - fleet_there > self.peer_timeout:
+                for a in waiting:  # the others are at tick k: it is flown on its last state
+                    a.stale = True
+                break
+            if fleet_there is None and now - begun > self.peer_timeout:
+                for a in waiting:
+                    self._lose(a, k * self.period, f"no vehicle reported for {self.peer_timeout:g} s (wall clock)")
+                break
+            if stop_requested() is not None:
+                return  # the flight checks it next
+            time.sleep(0.0002)
+        self._check_stamps(k * self.period)

@@ -1,0 +1,232 @@
+"""The ``--log`` of ``swarmfield fly``: every message sent and received, streamed to disk as the flight goes.
+
+A flight's log is written while it flies, not kept until its end: every :data:`FLUSH_ROWS` rows
+or :data:`FLUSH_SECONDS` s the rows so far go to a stream file beside the log,
+``<log>.<random>.inflight.arrows`` (Apache Arrow's IPC stream format: a schema, then record
+batches, each readable as soon as it is written). When the flight ends (to its end, interrupted,
+or by an error in its loop) the stream becomes the Parquet file ``<log>`` at once (a rename), its
+metadata saying whether the flight ran to its end (``swarmfield.complete``) and how it ended
+(``swarmfield.outcome``), and the stream file is removed.
+
+A process killed outright (SIGKILL, a power cut of the ground station) cannot do that last step:
+its stream file stays, holding every batch written before the kill, all but the last
+:data:`FLUSH_ROWS` rows or :data:`FLUSH_SECONDS` s. :func:`recover` reads it (a batch cut short
+by the kill is left out) and writes the Parquet log, marked incomplete (``swarmfield.outcome``
+``killed``).
+
+Files are created new (``mkstemp``: nothing planted at their name is written through) with the
+permissions of the user's umask, as every output file of swarmfield.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from swarmfield.mavlink.reader import safe_json
+
+__all__ = [
+    "FlightLog",
+    "recover",
+    "read_batches",
+    "FLUSH_ROWS",
+    "FLUSH_SECONDS",
+    "COLUMNS",
+    "STREAM_SUFFIX",
+    "new_file_beside",
+]
+
+#: Rows held in memory at most before they are written to the stream file.
+FLUSH_ROWS = 2000
+#: Seconds at most between two writes of the stream file.
+FLUSH_SECONDS = 1.0
+#: The log's columns: wall s since the log began, sent/received, agent (-1: none), system id (-1:
+#: none), the message type, its fields as JSON, its raw frame as hex (received frames).
+COLUMNS = ("wall_s", "direction", "agent", "sysid", "type", "fields", "raw")
+#: How the stream file of a flight in progress (or killed) ends.
+STREAM_SUFFIX = ".inflight.arrows"
+
+
+def _schema():
+    import pyarrow as pa
+
+    return pa.schema([
+        ("wall_s", pa.float64()), ("direction", pa.string()), ("agent", pa.int64()), ("sysid", pa.int64()),
+        ("type", pa.string()), ("fields", pa.string()), ("raw", pa.string()),
+    ])  # fmt: skip
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def new_file_beside(path: Path, suffix: str, hidden: bool = True) -> tuple[int, str]:
+    """A new file of a unique name in ``path``'s folder (open descriptor, name), with the permissions
+    the user's umask gives a new file: ``mkstemp`` creates it exclusively (a symlink planted at its
+    name is never written through) but with mode 0600, which is for secrets, not a flight's output."""
+    fd, name = tempfile.mkstemp(prefix=f"{'.' if hidden else ''}{path.name}.", suffix=suffix, dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())
+    except BaseException:
+        os.close(fd)
+        os.unlink(name)
+        raise
+    return fd, name
+
+
+def _to_parquet(batches, path: Path, complete: bool, outcome: str) -> None:
+    """``batches`` as the Parquet log at ``path``, whole or not at all (a new file, then a rename that
+    replaces ``path`` itself, never what a symlink at ``path`` points to)."""
+    import pyarrow.parquet as pq
+
+    meta = {b"swarmfield.complete": b"true" if complete else b"false", b"swarmfield.outcome": outcome.encode()}
+    schema = _schema().with_metadata(meta)
+    fd, tmp = new_file_beside(path, ".part")
+    try:
+        with os.fdopen(fd, "wb") as f, pq.ParquetWriter(f, schema) as writer:
+            for batch in batches:
+                writer.write_batch(batch)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def read_batches(stream: Path):
+    """The whole record batches of a stream file, in order; one cut short (a killed writer's) ends them."""
+    import pyarrow as pa
+    import pyarrow.ipc as ipc
+
+    with pa.OSFile(str(stream), "rb") as f:
+        try:
+            reader = ipc.open_stream(f)
+        except (pa.ArrowInvalid, OSError, EOFError):
+            return  # killed before its schema was whole: nothing to read
+        while True:
+            try:
+                yield reader.read_next_batch()
+            except StopIteration:
+                return
+            except (pa.ArrowInvalid, OSError, EOFError):
+                return  # the batch the kill cut short
+
+
+def recover(stream: str | Path, path: str | Path | None = None) -> Path:
+    """The Parquet log of a killed flight, from its stream file (module docstring); returns its path.
+
+    ``path`` defaults to the stream file's name without its random part and suffix (the ``--log``
+    the flight was given); the log is marked ``swarmfield.complete: false``, ``swarmfield.outcome:
+    killed``. The stream file is left as it is.
+    """
+    stream = Path(stream)
+    if path is None:
+        stem = stream.name[: -len(STREAM_SUFFIX)] if stream.name.endswith(STREAM_SUFFIX) else stream.name
+        path = stream.with_name(stem.rsplit(".", 1)[0])
+    _to_parquet(read_batches(stream), Path(path), False, "killed")
+    return Path(path)
+
+
+class FlightLog:
+    """Every message sent and received (module docstring).
+
+    :meth:`open` starts the stream file beside the log; without it the rows are kept in memory
+    until :meth:`write`. ``sent`` and ``received`` count the rows of each direction.
+    """
+
+    def __init__(self, flush_rows: int = FLUSH_ROWS, flush_seconds: float = FLUSH_SECONDS):
+        self.rows: list[dict] = []  # not yet written to the stream
+        self.t0 = time.monotonic()
+        self.sent = self.received = 0
+        self.flush_rows, self.flush_seconds = int(flush_rows), float(flush_seconds)
+        self.stream: Path | None = None
+        self._file = self._writer = None
+        self._flushed = time.monotonic()
+
+    def open(self, path: Path) -> None:
+        """Start the stream file beside ``path``; an OSError where the folder cannot take it."""
+        import pyarrow as pa
+
+        fd, name = new_file_beside(path, STREAM_SUFFIX, hidden=False)
+        self.stream = Path(name)
+        self._file = os.fdopen(fd, "wb")
+        self._writer = pa.ipc.new_stream(self._file, _schema())
+        self._file.flush()
+        # pyarrow's first batch from Python rows, and its first one written, take 0.6 s (their
+        # code is loaded then): longer than a vehicle's offboard-loss timeout, so not mid-flight.
+        row = {"wall_s": 0.0, "direction": "sent", "agent": 0, "sysid": 0, "type": "", "fields": "{}", "raw": ""}
+        sink = pa.BufferOutputStream()
+        with pa.ipc.new_stream(sink, _schema()) as warm:
+            warm.write_batch(pa.RecordBatch.from_pylist([row], schema=_schema()))
+
+    def add(self, direction: str, agent: int | None, sysid: int | None, msg_type: str, fields: dict, raw=b"") -> None:
+        self.rows.append(
+            {
+                "wall_s": time.monotonic() - self.t0,
+                "direction": direction,
+                "agent": -1 if agent is None else agent,
+                "sysid": -1 if sysid is None else sysid,
+                "type": str(msg_type),
+                "fields": safe_json(fields),
+                "raw": bytes(raw).hex(),
+            }
+        )
+        if direction == "sent":
+            self.sent += 1
+        else:
+            self.received += 1
+        if self._writer is not None and (
+            len(self.rows) >= self.flush_rows or time.monotonic() - self._flushed >= self.flush_seconds
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        """The rows so far to the stream file (to the operating system: a killed process keeps them)."""
+        import pyarrow as pa
+
+        self._flushed = time.monotonic()
+        if self._writer is None or not self.rows:
+            return
+        self._writer.write_batch(pa.RecordBatch.from_pylist(self.rows, schema=_schema()))
+        self._file.flush()
+        self.rows = []
+
+    def _close_stream(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._file.close()
+            self._writer = self._file = None
+
+    def write(self, path: Path, complete: bool, outcome: str) -> None:
+        """The Parquet log at ``path``, from the stream and the rows not yet in it; the stream file goes."""
+        import pyarrow as pa
+
+        rest = [pa.RecordBatch.from_pylist(self.rows, schema=_schema())] if self.rows else []
+        if self.stream is None:
+            _to_parquet(rest, path, complete, outcome)
+            return
+        self._close_stream()
+
+        def batches():
+            yield from read_batches(self.stream)
+            yield from rest
+
+        _to_parquet(batches(), path, complete, outcome)
+        self.rows = []
+        self.discard()
+
+    def discard(self) -> None:
+        """No log (nothing was sent): the stream file goes."""
+        self._close_stream()
+        if self.stream is not None:
+            try:
+                os.unlink(self.stream)
+            except OSError:
+                pass
+            self.stream = None
