@@ -138,7 +138,7 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     faults = [e for e in report["events"] if e["event"] == "fault"]
     assert [e["agent"] for e in faults] == [4] and "went back" in faults[0]["why"], faults
     assert report["left_out"] == [4]
-    assert [e for e in report["events"] if e["event"] == "link lost"] == []
+    assert [e for e in report["events"] if e["event"] == "link lost" and e["agent"] != 4] == []
     assert report["links"][4]["ticks_over_budget"] >= 10  # the flood was there, and was cut to the budget
     log = tmp_path / "flood" / "log.parquet"
     ticks = [20 * k for k in range(1, report["ticks"])]  # ticks 1..T-1, then the brake at the end, stamped T

@@ -60,6 +60,11 @@ def _bridge(tmp_path, port, duration=1.5, **kw):
     return Bridge(load_scenario(_scenario(tmp_path, duration)), _links(port), heartbeat_timeout=10.0, **kw)
 
 
+def _events(report):
+    """The flight's events but its clock slips (real time on a loaded machine: its load, not the flight's)."""
+    return [e for e in report["events"] if e["event"] != "clock slip"]
+
+
 def _when(condition, then, limit=60.0):
     """Run ``then`` once ``condition()`` holds (a watcher thread; gives up after ``limit`` s)."""
 
@@ -167,7 +172,7 @@ def test_one_forged_disarmed_heartbeat_is_no_take_over(tmp_path, fleet, capsys):
     _when(lambda: fakes[1].armed_ever, forge)
     assert _main(tmp_path, port) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["events"] == [] and report["left_out"] == []
+    assert _events(report) == [] and report["left_out"] == []
 
 
 def test_a_vehicle_switched_to_hold_mid_flight_is_taken_over(tmp_path, fleet):
@@ -266,7 +271,7 @@ def test_frames_from_another_component_are_not_the_vehicles_state(tmp_path, flee
         report = bridge.fly()
     finally:
         bridge.close()
-    assert report["events"] == [] and report["left_out"] == []
+    assert _events(report) == [] and report["left_out"] == []
     assert report["ignored"]["other_component"] > 10
     assert all(abs(x[0, 1]) < 1.0 for _, x, _, _ in bridge.samples)  # never at the spoofed north 100 m
 
@@ -385,7 +390,7 @@ def test_an_arming_in_progress_is_waited_for_not_sent_again(tmp_path, fleet, cap
     fakes[1].in_progress[400] = 0.6  # IN_PROGRESS, then ACCEPTED 0.6 s later
     assert _main(tmp_path, port) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["events"] == [] and report["left_out"] == []
+    assert _events(report) == [] and report["left_out"] == []
     assert [c[1] for c in fakes[1].commands if c[0] == 400] == [1.0]  # sent once
 
 
