@@ -28,7 +28,13 @@ where it was last seen; ``brake``: velocity 0; ``land``: MAV_CMD_NAV_LAND), when
 Either is an event naming the vehicle; the others sense it where it was last seen, at rest, and
 the flight's convergence time is taken over the vehicles flown to the end. An error in the loop
 itself sends every vehicle its failsafe before it is raised. Every message sent and received is
-logged to a Parquet file, raw frames as hex.
+logged, raw frames as hex, streamed to disk as the flight goes (:mod:`swarmfield.mavlink.flightlog`).
+
+The parts: the links (:mod:`~swarmfield.mavlink.bridge_links`: opening, a ``udpin`` link locked
+to its vehicle, sending), what is read (:mod:`~swarmfield.mavlink.bridge_telemetry`: states,
+heartbeats, telemetry clocks, link loss), the mode protocol and failsafes
+(:mod:`~swarmfield.mavlink.bridge_arming`), what is known of each vehicle
+(:mod:`~swarmfield.mavlink.bridge_state`); this module is the fleet's loop and its report.
 
 Clock: a fixed wall-clock rate, as with real vehicles (the flight's clock is the wall clock); or
 ``lockstep`` with vehicles that stamp their telemetry with their own clock (``swarmfield
@@ -72,7 +78,8 @@ class Bridge(Links, Telemetry, ModeProtocol):
     Parameters
     ----------
     scn : the scenario; links : one address per agent, or one for all with ``sysids``.
-    sysids : the system id of each agent (default: whoever answers on each link); no two alike.
+    sysids : the system id of each agent (default: whoever answers on each link, and for one agent on
+        one link the first autopilot to send a HEARTBEAT, refused where two do); no two alike.
     autopilot : ``"px4"``, ``"ardupilot"`` or ``"auto"`` (from the vehicles' heartbeats).
     origin : (3,) NED point of the vehicles' local frame that is the scenario's origin, m.
     failsafe : the default failsafe and, per agent, its own ({agent: name}).

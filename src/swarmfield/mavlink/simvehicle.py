@@ -20,7 +20,9 @@ Vehicle i (0-based) listens on 127.0.0.1:``port`` + i as system id i + 1, compon
   is refused (PX4 TEMPORARILY_REJECTED, ArduPilot FAILED) unless forced (param2 = 21196): the
   motors stop and the vehicle falls.
 - **Takeoff and land.** MAV_CMD_NAV_TAKEOFF climbs at MPC_TKO_SPEED to param7 (PX4: AMSL, NaN
-  for MIS_TAKEOFF_ALT above home; ArduPilot: m above home, in GUIDED only), then holds. MAV_CMD_NAV_LAND
+  for MIS_TAKEOFF_ALT above home; ArduPilot: m above home, in GUIDED only), slowing into that
+  altitude without passing it (:meth:`~swarmfield.mavlink.simflight.FlightPhysics._climb`), then
+  holds. MAV_CMD_NAV_LAND
   (or the LAND mode) descends at MPC_LAND_SPEED to the ground (scenario z = 0, the home's
   altitude), where the landed state becomes ON_GROUND and the motors stop COM_DISARM_LAND s later
   (ArduPilot: 1 s, its land detector).
