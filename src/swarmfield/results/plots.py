@@ -481,10 +481,16 @@ def rmin_curve(
     panels = 2 if zoom is not None else 1
     fig, axes = plt.subplots(1, panels, figsize=(6.5 * panels, 4.4), squeeze=False)
     for k, ax in enumerate(axes[0]):
-        for label, res in curves.items():
+        for m, (label, res) in enumerate(curves.items()):
             keep = np.ones(len(res.radii), bool) if k == 0 else (res.radii >= zoom[0]) & (res.radii <= zoom[1])
             line = ax.plot(
-                res.radii[keep], res.min_distance[keep], "o-", ms=2.5, lw=1.2, label=f"{label}: r_min = {res.r_min} m"
+                res.radii[keep],
+                res.min_distance[keep],
+                "o-",
+                ms=2.5,
+                lw=1.2,
+                color=family_colour(label, m),  # the family's colour in every figure of the report
+                label=f"{label}: r_min = {res.r_min} m",
             )[0]
             if res.r_min is not None:
                 ax.axvline(res.r_min, color=line.get_color(), ls=":", lw=1.2)

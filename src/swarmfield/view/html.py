@@ -281,7 +281,14 @@ def run_figure(result, title: str = ""):
                 row=3,
                 col=2,
             )
-        fig.update_yaxes(type="log", title_text="V_i (m²/s²)", dtick=_log_dtick(V[k][:, shown[:12]]), row=3, col=2)
+        fig.update_yaxes(
+            type="log",
+            title_text="V_i (m²/s²)",
+            dtick=_log_dtick(V[k][:, shown[:12]]),
+            exponentformat="power",
+            row=3,
+            col=2,
+        )
     fig.update_xaxes(title_text="t (s)", row=rows, col=2)
     # the cursors: one vertical line per time plot, moved by the frames
     cursor_traces = []
