@@ -61,13 +61,15 @@ def _shown_ticks(axis) -> list:
     """The tick labels drawn: visible, with text, at a tick inside the view (matplotlib keeps labels
     of the ticks just outside it, which it does not draw)."""
     lo, hi = sorted(axis.get_view_interval())
-    span = (hi - lo) * 1e-9
-    ticks = list(axis.get_major_ticks()) + list(axis.get_minor_ticks())
-    locs = list(axis.get_majorticklocs()) + list(axis.get_minorticklocs())
+    lo, hi = lo - 1e-9 * abs(lo), hi + 1e-9 * abs(hi)  # relative: a log axis spans decades
     out = []
-    for tick, loc in zip(ticks, locs):
-        if lo - span <= loc <= hi + span:
-            out += [t for t in (tick.label1, tick.label2) if t.get_visible() and t.get_text()]
+    for locs, ticks in (
+        (axis.get_majorticklocs(), axis.get_major_ticks),
+        (axis.get_minorticklocs(), axis.get_minor_ticks),
+    ):
+        for tick, loc in zip(ticks(len(locs)), locs):
+            if lo <= loc <= hi:
+                out += [t for t in (tick.label1, tick.label2) if t.get_visible() and t.get_text()]
     return out
 
 

@@ -146,3 +146,15 @@ def test_the_n_study_png_uses_each_familys_colour_and_says_its_units():
         assert drawn["gaussian"].get_linestyle() != drawn["sinusoidal"].get_linestyle()
         assert all(float(t).is_integer() for t in ax.get_xticks() if 2 <= t <= 5)
     plt.close(fig)
+
+
+@pytest.mark.parametrize("name, duration", [("case2", 3.0), ("formation_change", 1.0)])
+def test_a_runs_figures_with_commands_pass_every_check(name, duration):
+    """Case II (two targets) and a formation change: the command timeline too, with its snapshots'
+    axes in metres, one time axis, and what its markers and onset lines are in a legend."""
+    res = simulate(load_scenario(name, [f"duration={duration}"]))
+    figs = plots.standard_figures(res, name)
+    assert "commands" in figs
+    for fig in figs.values():
+        check(fig)
+        plt.close(fig)

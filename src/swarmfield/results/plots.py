@@ -403,27 +403,42 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(f"t = {t[s]:.4g} s, #{tidx[s]}", fontsize=8)
         ax.tick_params(labelsize=7)
+        ax.set_xlabel("x (m)", fontsize=7)
+        ax.set_ylabel("y (m)", fontsize=7)
     e = result.velocities - target_velocities(result)
     err = np.einsum("snk,snk->sn", e, e)
     err = np.where(np.isnan(err), 0.0, err).max(axis=1)
     dmin = closest_pairs(result)[0] if result.n_agents >= 2 else np.full(len(t), np.nan)
-    axes = [fig.add_subplot(grid[1 + r, :]) for r in range(rows)]
-    axes[0].semilogy(t, np.maximum(err, 1e-12), lw=1, color="C0")
-    axes[0].axhline(result.convergence_tolerance, color="k", ls=":", lw=1, label="eps")
-    axes[0].set_ylabel("max |v - v*|^2")
+    first = fig.add_subplot(grid[1, :])
+    axes = [first] + [fig.add_subplot(grid[1 + r, :], sharex=first) for r in range(1, rows)]
+    for ax in axes[:-1]:  # one time axis, labelled under the last panel
+        ax.tick_params(labelbottom=False)
+    axes[0].semilogy(t, np.maximum(err, 1e-12), lw=1, color="C0", label="max_i |v_i - v*_i|^2")
+    eps = result.convergence_tolerance
+    axes[0].axhline(eps, color="k", ls=":", lw=1, label=f"eps = {eps:g} m^2/s^2")
+    axes[0].set_ylabel("velocity error (m^2/s^2)")
     if shape is not None:
-        axes[1].plot(t, shape, lw=1, color="C2")
+        axes[1].plot(t, shape, lw=1, color="C2", label="formation error")
         axes[1].plot(t, plan.tolerance[tidx], color="k", ls=":", lw=1, label="tolerance")
         axes[1].set_ylabel("formation error (m)")
-    axes[-1].plot(t, dmin, lw=1, color="C1")
-    axes[-1].axhline(float(np.min(result.security_distance)), color="r", ls="--", lw=1, label="c")
+    c_min = float(np.min(result.security_distance))
+    axes[-1].plot(t, dmin, lw=1, color="C1", label="least pairwise distance")
+    axes[-1].axhline(c_min, color="r", ls="--", lw=1, label=f"c = {c_min:g} m")
     axes[-1].set_ylabel("min distance (m)")
     axes[-1].set_xlabel("t (s)")
     for ax in axes:
         for _, s in onsets:
             ax.axvline(t[s], color="0.5", ls="--", lw=0.8)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best")
+    # what the snapshots and the onset lines are: once, under the figure
+    from matplotlib.lines import Line2D
+
+    keys = [Line2D([], [], ls="none", marker=".", ms=6, color="C0", label="agents, x-y at the panel's time")]
+    if plan is not None:
+        keys.append(Line2D([], [], ls="none", marker="o", mfc="none", color="C3", label="the formation's slots"))
+    keys.append(Line2D([], [], ls="--", lw=0.8, color="0.5", label="a command's onset"))
+    fig.legend(handles=keys, loc="lower center", ncol=len(keys), fontsize=7, frameon=False)
     for k, s in onsets:
         axes[0].annotate(
             f"#{k} {command_kind(scn, k)}",
@@ -435,7 +450,7 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
             ha="right",
         )
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.3 / fig.get_figheight(), 1, 1))
     return fig
 
 
