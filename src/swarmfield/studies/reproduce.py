@@ -366,6 +366,9 @@ def _section_readings(md, plan: Plan, case1, curves, run=simulate, progress=None
         "",
         f"Table 2.1 for comparison: r_min = {THESIS_TABLE_2_1['gradient']['r_min']} / "
         f"{THESIS_TABLE_2_1['gaussian']['r_min']} / {THESIS_TABLE_2_1['sinusoidal']['r_min']} m.",
+        "The readings study of docs/method.md (`python benchmarks/readings_study.py` in a clone) runs the other",
+        "readings too: the convergence criterion, the integrator and step, a sampled controller and the collision",
+        "accounting, and measures why r_min stays near 8 m under Eq. 2.40.",
         "",
     ]
     return found
