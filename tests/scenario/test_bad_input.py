@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -227,3 +229,31 @@ def test_console_script_exit_code(tmp_path):
     assert proc.stderr.strip() == (
         "swarmfield: error: swarm.formation.ring.count: Input should be greater than or equal to 1 (got 0)"
     )
+
+
+def _fifo(tmp_path):
+    path = tmp_path / "pipe.yaml"
+    os.mkfifo(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "make,kind",
+    [
+        (lambda tmp: Path("/dev/zero"), "is a character device"),
+        (lambda tmp: tmp, "is a directory"),
+        (_fifo, "is a FIFO (named pipe)"),
+    ],
+    ids=["device", "directory", "fifo"],
+)
+def test_validate_a_file_that_is_not_regular(make, kind, tmp_path):
+    """/dev/zero, a folder or a FIFO: there, so never "no such file"; never read (a FIFO with no
+    writer would block an open forever, /dev/zero a read): one line saying what it is, exit 2."""
+    path = make(tmp_path)
+    for command in ("validate", "run"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "swarmfield", command, str(path)], capture_output=True, text=True, timeout=60
+        )
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.count("\n") == 1 and f"scenario: {str(path)!r} {kind}" in proc.stderr, proc.stderr
+        assert "no such file" not in proc.stderr and "Traceback" not in proc.stderr

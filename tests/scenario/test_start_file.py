@@ -62,7 +62,7 @@ def test_a_plane_start_and_no_velocities(tmp_path):
     "make, expected",
     [
         (lambda p: None, "no such file"),
-        (lambda p: (p / "start.npz").mkdir(), "is not a regular file"),  # as a device (/dev/zero) is
+        (lambda p: (p / "start.npz").mkdir(), "is a directory, not a start file"),
         (lambda p: np.savez(p / "start.npz", velocities=V), "no array 'positions'"),
         (lambda p: np.savez(p / "start.npz", positions=np.r_[X, X[:1]]), "coincide"),
         (lambda p: np.savez(p / "start.npz", positions=np.r_[X[:3], [[np.nan, 0, 0]]]), "finite"),

@@ -338,8 +338,13 @@ def test_a_fragment_of_other_columns_is_named_and_no_force_advised(dataset, tmp_
 
 def test_a_folder_or_a_device_as_the_study_file_is_named_so(tmp_path, refused):
     (tmp_path / "z.yaml").symlink_to("/dev/zero")
-    refused(["sweep", tmp_path, "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "is a folder")
-    refused(["sweep", tmp_path / "z.yaml", "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "regular")
+    refused(["sweep", tmp_path, "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "is a directory")
+    refused(
+        ["sweep", tmp_path / "z.yaml", "--out", tmp_path / "o", "--workers", "0"],
+        "study",
+        tmp_path,
+        "is a character device",
+    )
 
 
 def test_a_study_file_as_a_studys_scenario_is_named_so(tmp_path, refused):

@@ -14,7 +14,7 @@ from swarmfield.errors import ScenarioError
 from swarmfield.scenario.checks import check
 from swarmfield.scenario.messages import from_validation_error
 from swarmfield.scenario.overrides import apply_overrides
-from swarmfield.scenario.safe_yaml import load_yaml, read_text_bounded
+from swarmfield.scenario.safe_yaml import load_yaml, not_regular, read_text_bounded
 
 __all__ = [
     "builtin_names",
@@ -46,6 +46,9 @@ def builtin_text(name: str) -> str:
 
 def _read_source(source: str | Path) -> str:
     path = Path(source)
+    kind = not_regular(path)
+    if kind is not None:  # there, but not a file to read whole: say what it is (never open a FIFO or /dev/zero)
+        raise ScenarioError("scenario", f"{str(source)!r} is {kind}, not a scenario file: give a scenario file (.yaml)")
     if path.is_file():
         return read_text_bounded(path)
     if str(source) in builtin_names():

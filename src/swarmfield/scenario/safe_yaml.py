@@ -18,6 +18,7 @@ The C parser (``yaml.CSafeLoader``) is used where PyYAML was built with it.
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ import yaml
 
 from swarmfield.errors import ScenarioError
 
-__all__ = ["MAX_FILE_BYTES", "MAX_VALUES", "load_yaml", "read_text_bounded", "expanded_size"]
+__all__ = ["MAX_FILE_BYTES", "MAX_VALUES", "load_yaml", "read_text_bounded", "expanded_size", "not_regular"]
 
 #: Largest scenario file read (bytes): 8 MiB, about 10^5 agents of explicit positions and velocities.
 MAX_FILE_BYTES = 8 * 1024 * 1024
@@ -129,6 +130,29 @@ def load_yaml(text: str, what: str = "scenario") -> Any:
             "expanded; refused: it would exhaust memory)",
         )
     return data
+
+
+def not_regular(path: Path) -> str | None:
+    """What ``path`` is when it exists and is not a regular file (``"a directory"``, ``"a character
+    device"``, ``"a FIFO (named pipe)"``...), else None. Only ``stat``: a FIFO is never opened, so
+    nothing blocks on it, and ``/dev/zero`` is never read."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):  # missing, a dangling link, a name with a NUL: not there
+        return None
+    for test, what in (
+        (stat.S_ISREG, None),
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return what
+    return "not a regular file"
 
 
 def read_text_bounded(path: Path, what: str = "scenario") -> str:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.errors import ScenarioError
+from swarmfield.scenario.safe_yaml import not_regular
 
 __all__ = ["read_start", "FIELD"]
 
@@ -89,8 +90,9 @@ def _columns(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def read_start(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(positions, velocities), (N, 3) each, from a start file; :class:`ScenarioError` naming the problem."""
     path = Path(path)
-    if path.exists() and not path.is_file():  # a device (/dev/zero) or a folder: there, but no start file
-        raise ScenarioError(FIELD, f"{str(path)!r} is not a regular file")
+    what = not_regular(path)
+    if what is not None:  # a device (/dev/zero), a FIFO or a folder: there, but no start file
+        raise ScenarioError(FIELD, f"{str(path)!r} is {what}, not a start file")
     if not path.is_file():
         raise ScenarioError(FIELD, f"no such file {str(path)!r}")
     suffix = path.suffix.lower()

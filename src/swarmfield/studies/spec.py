@@ -33,7 +33,7 @@ from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
 from swarmfield.scenario.load import builtin_names, parse_yaml
 from swarmfield.scenario.messages import from_validation_error
-from swarmfield.scenario.safe_yaml import read_text_bounded
+from swarmfield.scenario.safe_yaml import not_regular, read_text_bounded
 
 __all__ = [
     "Axis",
@@ -325,9 +325,9 @@ def load_study(source: str | Path) -> tuple[Study, Path]:
     unequal axes, an objective or constraint on an unknown metric.
     """
     path = Path(source)
-    if path.exists() and not path.is_file():  # a folder, /dev/zero, a fifo: not a file to read whole
-        what = "a folder" if path.is_dir() else "not a regular file"
-        raise ScenarioError("study", f"{str(source)!r} is {what}: give a study file (.yaml)")
+    what = not_regular(path)
+    if what is not None:  # a folder, /dev/zero, a fifo: not a file to read whole
+        raise ScenarioError("study", f"{str(source)!r} is {what}, not a study file: give a study file (.yaml)")
     if not path.is_file():
         if str(source) in builtin_studies():
             path = Path(str(resources.files("swarmfield.studies") / "builtin" / f"{source}.yaml"))
