@@ -15,8 +15,6 @@ skipped, and said so, without it).
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 from collections.abc import Callable
@@ -35,7 +33,7 @@ from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.rows import Row
-from swarmfield.view.escape import md_code, md_text
+from swarmfield.view.escape import csv_table, md_code, md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.progress import SILENT
 from swarmfield.view.study_figures import compare_figure
@@ -242,13 +240,8 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
 def _csv(rows: list[Row], complete: bool = True) -> str:
     """One row per run; every row's last column, ``complete``, is false in an interrupted study's
     table (its rows are whole runs, not all of them), so that a reader of the CSV alone sees it."""
-    buf = io.StringIO()
     fields = [*(list(rows[0].to_dict()) if rows else ["scenario", "law", "safety", "agents"]), "complete"]
-    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({**{k: ("" if v is None else v) for k, v in r.to_dict().items()}, "complete": complete})
-    return buf.getvalue()
+    return csv_table(fields, [{**r.to_dict(), "complete": complete} for r in rows])
 
 
 def _figure(scenario: str, cells: dict, laws, safety):

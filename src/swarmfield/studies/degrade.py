@@ -24,8 +24,6 @@ assumptions.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 from collections.abc import Callable
@@ -43,7 +41,7 @@ from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.compare import law_values
 from swarmfield.studies.rows import Row
-from swarmfield.view.escape import md_code, md_text
+from swarmfield.view.escape import csv_table, md_code, md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.progress import SILENT
 from swarmfield.view.study_figures import degrade_figure
@@ -284,16 +282,8 @@ def _markdown(scenario, rows, period, predict=False, noise="gaussian", declare=F
 def _csv(rows, complete: bool = True) -> str:
     """One row per run; every row's last column, ``complete``, is false in an interrupted study's
     table (its rows are whole runs, not all of them), so that a reader of the CSV alone sees it."""
-    buf = io.StringIO()
-    writer = csv.DictWriter(
-        buf,
-        fieldnames=[*(list(rows[0].to_dict()) if rows else ["law", "factor", "level"]), "complete"],
-        lineterminator="\n",
-    )
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({**{k: ("" if v is None else v) for k, v in r.to_dict().items()}, "complete": complete})
-    return buf.getvalue()
+    fields = [*(list(rows[0].to_dict()) if rows else ["law", "factor", "level"]), "complete"]
+    return csv_table(fields, [{**r.to_dict(), "complete": complete} for r in rows])
 
 
 #: The y-axis label of each figure's metric, with its unit.

@@ -13,7 +13,7 @@ import html
 import re
 import unicodedata
 
-__all__ = ["html_text", "plot_text", "md_text", "md_code", "local_target"]
+__all__ = ["html_text", "plot_text", "md_text", "md_code", "local_target", "csv_cell", "csv_table"]
 
 #: Characters backslash-escaped in Markdown text: every ASCII punctuation mark that opens a
 #: construct (emphasis, code, links, images, raw HTML, tables, headings, autolinks: the ``:`` of
@@ -89,3 +89,36 @@ def local_target(target: str) -> str | None:
     else None: no scheme (``javascript:``, ``http:``, ``data:``), no host, no absolute path, no ``..``."""
     target = str(target)
     return target if _LOCAL.fullmatch(target) else None
+
+
+#: What opens a formula in a spreadsheet when it starts a cell (OWASP's CSV injection page,
+#: owasp.org/www-community/attacks/CSV_Injection): ``= + - @``, and tab and carriage return, which
+#: some spreadsheets skip before reading the rest as a formula.
+_FORMULA_LEAD = ("=", "+", "-", "@", "\t", "\r")
+
+
+def csv_cell(value) -> str:
+    """``value`` as a CSV cell a spreadsheet shows as text: None is empty; a text that starts with
+    a formula character (a ``--set`` override, a name ``=HYPERLINK(...)``) gets a leading ``'``, as
+    OWASP's rule says. Numbers are written as numbers: a negative one (``-0.5``) is no formula to
+    any spreadsheet, and a reader of the CSV must get it back as a number."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, int, float)):
+        return str(value)
+    text = str(value)
+    return "'" + text if text.startswith(_FORMULA_LEAD) else text
+
+
+def csv_table(fields: list[str], rows: list[dict]) -> str:
+    """A CSV text of ``rows`` (dicts over ``fields``), every cell through :func:`csv_cell`: the one
+    writer of every CSV file swarmfield writes."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow([csv_cell(f) for f in fields])
+    for row in rows:
+        writer.writerow([csv_cell(row.get(f)) for f in fields])
+    return buf.getvalue()
