@@ -577,3 +577,31 @@ def test_an_in_memory_storage_that_cannot_resume_is_refused(tmp_path, refused, u
     field = "tune.storage" if where == "file" else "--storage"
     refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0", *extra], field, tmp_path, "in-memory")
     assert not out.exists()
+
+
+# --- a failing axis is the one blamed ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("order", ["bad axis last", "bad axis first"])
+def test_the_axis_whose_every_value_fails_is_the_one_blamed(tmp_path, refused, order):
+    """``swarm.mass`` fails at every value; ``controller.k`` is fine: the line names swarm.mass,
+    whichever of the two comes first (the runs of every k fail too, because of the mass)."""
+    axes = ["controller.k: {values: [1.0, 2.0]}", "swarm.mass: {values: [-1.0, -2.0]}"]
+    if order == "bad axis first":
+        axes.reverse()
+    study = tmp_path / "s.yaml"
+    study.write_text("scenario: case1\nset: {duration: 0.2}\naxes:\n" + "".join(f"  {a}\n" for a in axes))
+    line = refused(["sweep", study, "--out", tmp_path / "o", "--workers", "0"], "axes.swarm.mass", tmp_path)
+    assert "axes.controller.k" not in line
+
+
+def test_a_combination_that_always_fails_is_named_as_a_combination(tmp_path, refused):
+    """Each axis's value is valid alone (dt 0.5 s in case1's longer run, a 0.2 s run at case1's dt),
+    but the one run pairs them and dt exceeds the duration: no axis is to blame, the line names
+    the run's values."""
+    study = tmp_path / "s.yaml"
+    study.write_text(
+        "scenario: case1\naxes:\n  dt: {values: [0.5]}\n  duration: {values: [0.2]}\n"
+    )  # dt 0.5 alone is valid (case1 runs longer); with duration 0.2 it exceeds the duration
+    line = refused(["sweep", study, "--out", tmp_path / "o", "--workers", "0"], "axes:", tmp_path, "dt=0.5")
+    assert "duration=0.2" in line and "axes.dt" not in line and "axes.duration" not in line

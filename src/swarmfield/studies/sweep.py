@@ -31,7 +31,7 @@ from swarmfield.studies.dataset import (
 )
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
-from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.plan import RunPoint, StudyPlan, plan_study
 from swarmfield.studies.spec import Study, load_study
 
 __all__ = ["SweepReport", "sweep", "sweep_plan", "fingerprint", "prepare_folder", "NullProgress"]
@@ -69,9 +69,35 @@ def check_axis_values(plan: StudyPlan) -> None:
     """Refuse, before any run, an axis none of whose values makes a valid scenario (``controller.k:
     [abc, def]``): every run would fail. One bad value among good ones is that value's runs' error rows.
 
-    Each distinct value is checked once, in the first planned run that holds it (a real combination)."""
+    Each axis's values are first checked alone, on the base scenario (with the axes it is zipped
+    with), so that the axis blamed is the one whose every value fails, never another axis whose runs
+    fail because of it. Then each value in the first planned run that holds it (a real combination):
+    where every one fails though each axis has a valid value alone, the combination is what fails,
+    and the line names the first one."""
+    if not plan.points:
+        return
+    zipped = {k: g for g in plan.study.zip for k in g}
+    seed = plan.points[0].seed
     for key in plan.axis_keys:
-        first: dict[str, object] = {}
+        group = zipped.get(key, [key])
+        alone: dict[str, dict] = {}
+        for point in plan.points:
+            params = {k: point.params[k] for k in group}
+            alone.setdefault(json.dumps(params, sort_keys=True, default=str), params)
+        errors = []
+        for params in alone.values():
+            try:
+                plan.scenario(RunPoint(params=params, repeat=0, run="", seed=seed))
+            except ScenarioError as exc:
+                errors.append(exc)
+            else:
+                break
+        if errors and len(errors) == len(alone):
+            raise ScenarioError(
+                f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
+            )
+    for key in plan.axis_keys:
+        first: dict[str, RunPoint] = {}
         for point in plan.points:
             first.setdefault(json.dumps(point.params[key], sort_keys=True, default=str), point)
         errors = []
@@ -79,12 +105,16 @@ def check_axis_values(plan: StudyPlan) -> None:
             try:
                 plan.scenario(point)
             except ScenarioError as exc:
-                errors.append(exc)
+                errors.append((point, exc))
             else:
                 break
         if errors and len(errors) == len(first):
+            point, exc = errors[0]
+            combo = ", ".join(f"{k}={json.dumps(v, default=str)}" for k, v in point.params.items())
             raise ScenarioError(
-                f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
+                "axes",
+                f"each axis has a valid value alone, but no run checked makes a valid scenario, so every run "
+                f"would fail (the first: {combo}: {exc})",
             )
 
 
