@@ -605,3 +605,33 @@ def test_a_combination_that_always_fails_is_named_as_a_combination(tmp_path, ref
     )  # dt 0.5 alone is valid (case1 runs longer); with duration 0.2 it exceeds the duration
     line = refused(["sweep", study, "--out", tmp_path / "o", "--workers", "0"], "axes:", tmp_path, "dt=0.5")
     assert "duration=0.2" in line and "axes.dt" not in line and "axes.duration" not in line
+
+
+def test_a_fragment_of_a_study_whose_base_differs_only_off_its_axes_is_refused(dataset, tmp_path, refused):
+    """Another study, the same seed and axes, its base another ``duration`` (no axis varies it): its
+    fragment, copied into this study's folder in place of one of this study's own, is not taken as
+    this study's runs (their names hash the base too), and the line names the file."""
+    import pyarrow.parquet as pq
+
+    from swarmfield.studies.sweep import sweep
+
+    study, folder = _copy(dataset, tmp_path)
+    other = tmp_path / "other.yaml"
+    other.write_text(SMALL.replace("duration: 0.3", "duration: 0.4"))
+    assert other.read_text() != SMALL
+    sweep(other, tmp_path / "other", workers=0)
+    victim = sorted(folder.glob("part-*.parquet"))[0]
+    radii = set(pq.read_table(victim).column("swarm.formation.ring.radius").to_pylist())
+    foreign = next(
+        p
+        for p in sorted((tmp_path / "other").glob("part-*.parquet"))
+        if set(pq.read_table(p).column("swarm.formation.ring.radius").to_pylist()) == radii
+    )
+    victim.unlink()  # as if this study was killed before that task
+    shutil.copy(foreign, folder / "part-zz-foreign.parquet")
+    for argv, label in (
+        (["sweep", study, "--out", folder, "--workers", "0"], "--out"),
+        (["plot", folder, *PLOT], "DIR"),
+    ):
+        line = refused(argv, label, tmp_path, "part-zz-foreign.parquet", "another base scenario", "move it out")
+        assert "Traceback" not in line

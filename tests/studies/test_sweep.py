@@ -92,12 +92,13 @@ def test_minimal_study_rows_are_run_json_scalars(tmp_path):
         assert got == expected  # exactly: a batch of the study is the same run as `swarmfield run`
 
 
-def test_seed_depends_on_study_seed_and_parameters_only():
+def test_seed_depends_on_study_seed_base_and_parameters_only():
     params = {"swarm.formation.ring.radius": 8.0}
-    assert run_seed(7, run_id(params, 0)) == run_seed(7, run_id(params, 0))
-    assert run_seed(7, run_id(params, 0)) != run_seed(8, run_id(params, 0))
-    assert run_seed(7, run_id(params, 0)) != run_seed(7, run_id(params, 1))
-    assert 0 <= run_seed(7, run_id(params, 0)) < 2**63
+    assert run_id(params, 0, "b") != run_id(params, 0, "c")  # another base scenario: another run
+    assert run_seed(7, run_id(params, 0, "b")) == run_seed(7, run_id(params, 0, "b"))
+    assert run_seed(7, run_id(params, 0, "b")) != run_seed(8, run_id(params, 0, "b"))
+    assert run_seed(7, run_id(params, 0, "b")) != run_seed(7, run_id(params, 1, "b"))
+    assert 0 <= run_seed(7, run_id(params, 0, "b")) < 2**63
 
 
 def test_a_run_is_the_same_run_in_a_larger_study(tmp_path):

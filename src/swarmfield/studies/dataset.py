@@ -87,10 +87,21 @@ def _cell(value, kind: str):
     return value
 
 
-def write_fragment(folder: Path, name: str, rows: list[dict], sch: pa.Schema, axis_kinds: dict[str, str]) -> Path:
-    """Write ``rows`` as fragment ``part-NAME.parquet`` of the dataset in ``folder``, atomically."""
+#: The key, in a fragment's Parquet metadata, of its study's base fingerprint
+#: (:func:`~swarmfield.studies.plan.base_fingerprint`): what :func:`verify_fragments` compares.
+BASE_KEY = b"swarmfield.base"
+
+
+def write_fragment(
+    folder: Path, name: str, rows: list[dict], sch: pa.Schema, axis_kinds: dict[str, str], base: str = ""
+) -> Path:
+    """Write ``rows`` as fragment ``part-NAME.parquet`` of the dataset in ``folder``, atomically;
+    ``base``, the study's base fingerprint, goes in the file's metadata (no column: the readers'
+    schema is the same whatever the base)."""
     columns = {f.name: [_cell(r.get(f.name), axis_kinds.get(f.name, "")) for r in rows] for f in sch}
     table = pa.table(columns, schema=sch)
+    if base:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), BASE_KEY: base.encode()})
     final = folder / f"part-{name}.parquet"
     tmp = folder / f".part-{name}.parquet.tmp"
     pq.write_table(table, tmp)
@@ -231,8 +242,10 @@ def record_plan(info: dict, folder: Path, label: str = "--out"):
 
 
 def verify_fragments(folder: Path, plan, label: str = "--out") -> set[str]:
-    """:func:`done_runs`, checked against ``plan``: every row is a run the study plans, held once, with
-    the plan's axis values. A fragment that breaks this (copied from another study, duplicated,
+    """:func:`done_runs`, checked against ``plan``: every fragment was written for the plan's base
+    scenario (its metadata holds the plan's base fingerprint), and every row is a run the study plans,
+    held once, with the plan's axis values. A fragment that breaks this (copied from another study,
+    even one over the same axes and seed whose base differs only in a key no axis varies; duplicated;
     edited) is a :class:`ScenarioError` naming ``label`` and the file: delete it and run the sweep
     again (only its runs are run again)."""
     points = {p.run: p for p in plan.points}
@@ -241,8 +254,17 @@ def verify_fragments(folder: Path, plan, label: str = "--out") -> set[str]:
     for path in fragments(folder):
         try:
             table = pq.read_table(path, columns=["run", "repeat", *plan.axis_keys])
+            held = (pq.read_schema(path).metadata or {}).get(BASE_KEY, b"").decode("ascii", "replace")
         except _UNREADABLE as exc:
             raise _damaged(path, exc, label) from None
+        if plan.base_fingerprint and held != plan.base_fingerprint:
+            what = f"base {held[:12]}" if held else "no base fingerprint"
+            raise ScenarioError(
+                label,
+                f"{path} was written for another base scenario ({what}, this study's is "
+                f"{plan.base_fingerprint[:12]}): a fragment of another study; move it out and run the same sweep "
+                "again: only its runs are run again",
+            )
         for row in table.to_pylist():
             run, why = row["run"], None
             point = points.get(run)

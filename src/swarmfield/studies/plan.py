@@ -1,7 +1,7 @@
 """A study's runs: its points (axes crossed or zipped, repetitions), their seeds, scenarios and starts.
 
-Each run is named by its parameters alone: ``run`` is a hash of the axis values and the
-repetition, and its seed derives from the study's seed and that name
+Each run is named by what it runs: ``run`` is a hash of the base scenario's fingerprint
+(:func:`base_fingerprint`), the axis values and the repetition, and its seed derives from the study's seed and that name
 (``numpy.random.SeedSequence`` with a spawn key from SHA-256, :func:`run_seed`). So a run is the
 same run whatever else the study holds, whichever worker runs it and in whatever order: the
 property that makes a study resumable and its dataset independent of the number of workers.
@@ -38,6 +38,7 @@ __all__ = [
     "start_of",
     "run_seed",
     "run_id",
+    "base_fingerprint",
     "START_ONLY",
     "MAX_RUNS",
 ]
@@ -58,9 +59,21 @@ def _canonical(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def run_id(params: dict, repeat: int) -> str:
-    """The run's name: 16 hex digits of the SHA-256 of its parameters and repetition."""
-    return hashlib.sha256(_canonical({"params": params, "repeat": repeat}).encode()).hexdigest()[:16]
+def base_fingerprint(scn: Scenario) -> str:
+    """The SHA-256 of the base scenario's fully resolved config (every default filled in) as canonical
+    JSON, but its ``seed``, which each run replaces with its own: two studies whose bases differ in a
+    key no axis varies (another ``duration``) name their runs differently, so a fragment copied from
+    one is never taken for the other's (:func:`~swarmfield.studies.dataset.verify_fragments`)."""
+    data = {k: v for k, v in scenario_data(scn).items() if k != "seed"}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def run_id(params: dict, repeat: int, base: str) -> str:
+    """The run's name: 16 hex digits of the SHA-256 of the base's fingerprint (:func:`base_fingerprint`),
+    its parameters and its repetition."""
+    text = _canonical({"base": base, "params": params, "repeat": repeat})
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def run_seed(study_seed: int, run: str) -> int:
@@ -93,6 +106,7 @@ class StudyPlan:
     points: list[RunPoint]
     axis_keys: list[str]
     base_scenario: Scenario = field(repr=False, default=None)
+    base_fingerprint: str = ""  # of base_scenario (:func:`base_fingerprint`), in every run's name
 
     @property
     def name(self) -> str:
@@ -225,6 +239,7 @@ def _expand(study: Study, folder: Path, base: dict, base_scenario: Scenario) -> 
     total = int(np.prod([len(f) for f in factors], dtype=np.float64)) * study.repeat
     if total > MAX_RUNS:
         raise ScenarioError("axes", f"{total:,} runs is too many for one study (at most {MAX_RUNS:,})")
+    base_fp = base_fingerprint(base_scenario)
     points, seen = [], set()
     for combo in itertools.product(*factors):
         params: dict = {}
@@ -232,9 +247,9 @@ def _expand(study: Study, folder: Path, base: dict, base_scenario: Scenario) -> 
             params.update(part)
         params = {k: params[k] for k in study.axes}  # the axes' order
         for r in range(study.repeat):
-            name = run_id(params, r)
+            name = run_id(params, r, base_fp)
             if name in seen:  # the same parameters twice (integers drawn twice, a value listed twice): one run
                 continue
             seen.add(name)
             points.append(RunPoint(params=params, repeat=r, run=name, seed=run_seed(study.seed, name)))
-    return StudyPlan(study, folder, base, points, list(study.axes), base_scenario)
+    return StudyPlan(study, folder, base, points, list(study.axes), base_scenario, base_fp)

@@ -327,7 +327,7 @@ def _sweep_locked(plan: StudyPlan, out: Path, executor, force: bool, progress) -
                     f"{one_line(str(rows), 200)}); {skipped + ok + errors} of {len(plan.points)} runs are kept "
                     f"in {out}: run the same command again to go on"
                 ) from None
-            write_fragment(out, task.name, rows, sch, kinds)
+            write_fragment(out, task.name, rows, sch, kinds, plan.base_fingerprint)
             bad = sum(r["status"] != "ok" for r in rows)
             ok, errors = ok + len(rows) - bad, errors + bad
             progress.advance(len(rows) - bad, bad)
