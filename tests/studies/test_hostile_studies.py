@@ -171,13 +171,13 @@ def test_best_yaml_parses_whatever_the_constraints_text_holds(tmp_path):
     from swarmfield.scenario.load import load_scenario
     from swarmfield.studies.plan import plan_study
     from swarmfield.studies.spec import Objective, load_study
-    from swarmfield.studies.tune import _write_best
+    from swarmfield.studies.tune_output import write_best
 
     (tmp_path / "t.yaml").write_text(TUNE)
     plan = plan_study(*load_study(tmp_path / "t.yaml"))
     spec = SimpleNamespace(objectives=[Objective(metric="convergence_time")], constraints=["min_distance >= 0\nk: [1"])
     best = {"number": 3, "values": [1.5], "params": {"controller.k": 4.0}}
-    _write_best(tmp_path / "best.yaml", plan, spec, best, {"values": [2.0]})
+    write_best(tmp_path / "best.yaml", plan, spec, best, {"values": [2.0]})
     assert load_scenario(str(tmp_path / "best.yaml")).controller.k == 4.0
 
 
@@ -316,7 +316,7 @@ def test_a_trial_whose_pid_was_reused_is_failed_on_resume(tmp_path, monkeypatch)
     """Killed with -9, a tune leaves its trials RUNNING; the pid it named may since be another
     process's (this one's, in a fresh container), and a trial may name no owner at all."""
     optuna = pytest.importorskip("optuna")
-    from swarmfield.studies import tune
+    from swarmfield.studies import tune_orphans
 
     study = optuna.create_study(storage=f"sqlite:///{tmp_path / 'db.sqlite'}", study_name="s")
     space = {"x": optuna.distributions.FloatDistribution(0.0, 1.0)}
@@ -325,21 +325,21 @@ def test_a_trial_whose_pid_was_reused_is_failed_on_resume(tmp_path, monkeypatch)
     other = study.ask(space)  # a live process started after the killed one: same pid, not the same process
     other.set_user_attr("owner", f"{socket.gethostname()}:{os.getppid()}:1")
     study.ask(space)  # killed between asking and naming itself
-    monkeypatch.setattr(tune, "ORPHAN_AFTER_S", 0.0)
-    assert tune._recover(study) == 3
+    monkeypatch.setattr(tune_orphans, "ORPHAN_AFTER_S", 0.0)
+    assert tune_orphans.recover_orphans(study) == 3
     states = [t.state.name for t in study.get_trials()]
     assert states == ["FAIL", "FAIL", "FAIL", "WAITING", "WAITING", "WAITING"]
 
 
 def test_a_live_tunes_trials_are_left_running(tmp_path):
     optuna = pytest.importorskip("optuna")
-    from swarmfield.studies.tune import _recover
+    from swarmfield.studies.tune_orphans import recover_orphans
 
     study = optuna.create_study(storage=f"sqlite:///{tmp_path / 'db.sqlite'}", study_name="s")
     trial = study.ask({"x": optuna.distributions.FloatDistribution(0.0, 1.0)})
     trial.set_user_attr("owner", f"{socket.gethostname()}:{os.getppid()}")  # a live process (no start time)
     study.ask({"x": optuna.distributions.FloatDistribution(0.0, 1.0)})  # just asked, no owner yet: too young
-    assert _recover(study) == 0
+    assert recover_orphans(study) == 0
 
 
 def test_a_failed_tune_start_leaves_no_folder_or_database(tmp_path, refused):

@@ -103,11 +103,11 @@ def test_a_study_files_sqlite_storage_stays_inside_out(tmp_path, refused, path):
 
 def test_a_study_files_sqlite_file_name_is_kept_in_out(tmp_path, monkeypatch):
     pytest.importorskip("optuna")
-    from swarmfield.studies.tune import _file_storage
+    from swarmfield.studies.tune_storage import file_storage
 
     monkeypatch.chdir(tmp_path)
-    assert _file_storage("sqlite:///mine.db", tmp_path / "o") == f"sqlite:///{(tmp_path / 'o' / 'mine.db').resolve()}"
-    assert _file_storage("postgresql://u@h/db", tmp_path / "o") == "postgresql://u@h/db"
+    assert file_storage("sqlite:///mine.db", tmp_path / "o") == f"sqlite:///{(tmp_path / 'o' / 'mine.db').resolve()}"
+    assert file_storage("postgresql://u@h/db", tmp_path / "o") == "postgresql://u@h/db"
 
 
 def test_a_storage_password_is_never_printed(tmp_path, refused):

@@ -61,13 +61,13 @@ def test_tune_beats_the_thesis_defaults_without_violation_and_resumes(tmp_path):
 def test_tune_recovers_trials_left_running_by_a_killed_process(tmp_path):
     import optuna
 
-    from swarmfield.studies.tune import _recover
+    from swarmfield.studies.tune_orphans import recover_orphans
 
     storage = f"sqlite:///{tmp_path / 'db.sqlite'}"
     study = optuna.create_study(storage=storage, study_name="s")
     trial = study.ask({"x": optuna.distributions.FloatDistribution(0.0, 1.0)})
     trial.set_user_attr("owner", f"{os.uname().nodename}:999999999")  # a process that is not alive
-    assert _recover(study) == 1
+    assert recover_orphans(study) == 1
     states = [t.state.name for t in study.get_trials()]
     assert states == ["FAIL", "WAITING"]  # failed, and its parameters queued to run again
     assert study.get_trials()[0].user_attrs["interrupted"]

@@ -10,19 +10,16 @@ folder by default, or any optuna storage URL): a killed tune resumes, re-running
 were in flight, and several ``tune`` processes may share one storage.
 
 Outputs in the folder: ``optuna.db``, ``trials.parquet``, ``best.yaml`` (a ready scenario with
-the best feasible parameters), ``history.png`` and, with several objectives, ``pareto.png``.
+the best feasible parameters), ``history.png`` and, with several objectives, ``pareto.png``
+(:mod:`~swarmfield.studies.tune_output`). Where the study is kept: :mod:`~swarmfield.studies.tune_storage`;
+trials a killed tune left running: :mod:`~swarmfield.studies.tune_orphans`.
 """
 
 from __future__ import annotations
 
 import copy
-import datetime
-import fnmatch
 import math
-import os
-import re
 import shutil
-import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +28,7 @@ import numpy as np
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
 from swarmfield.extras import require
-from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
@@ -39,14 +36,15 @@ from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import StudyPlan, plan_study
 from swarmfield.studies.spec import load_study
 from swarmfield.studies.sweep import (
-    STUDY_NAMES,
-    STUDY_PLOTS,
     NullProgress,
     _write_study_file,
     clear_study_files,
     fingerprint,
     prepare_folder,
 )
+from swarmfield.studies.tune_orphans import owner_tag, recover_orphans
+from swarmfield.studies.tune_output import is_feasible, trial_dict, write_best, write_figures, write_trials
+from swarmfield.studies.tune_storage import check_resumable, file_storage, redact, refuse_memory, sqlite_file
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -145,80 +143,6 @@ def _evaluate(plan: StudyPlan, spec, constraints, rows: list[dict], params: dict
     return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons), "runs": len(rows)}
 
 
-#: A RUNNING trial that names no owner (its tune was killed between asking for it and naming itself,
-#: a matter of microseconds) is failed once it is this old, s: no live tune is still that far behind.
-ORPHAN_AFTER_S = 60.0
-
-
-def _started(pid: int) -> str | None:
-    """When process ``pid`` started (clock ticks since boot, from /proc), or None where unknown:
-    with the pid it names one process, where a pid alone may be reused by another."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            return f.read().rsplit(b")", 1)[1].split()[19].decode()
-    except (OSError, IndexError):
-        return None
-
-
-def _owner() -> str:
-    started = _started(os.getpid())
-    return f"{socket.gethostname()}:{os.getpid()}" + ("" if started is None else f":{started}")
-
-
-def _alive(owner: str) -> bool:
-    """Whether the tune that ``owner`` names still runs (another machine's are taken as running)."""
-    host, _, rest = str(owner).partition(":")
-    pid, _, started = rest.partition(":")  # HOST:PID:START (HOST:PID from earlier versions)
-    started = started or None
-    if host != socket.gethostname():
-        return True  # another machine's: not ours to judge
-    try:
-        pid = int(pid)
-    except (TypeError, ValueError):
-        return False
-    if pid == os.getpid():  # recovery runs before this process asks for any trial: the pid was reused
-        return False
-    try:
-        os.kill(pid, 0)
-    except OSError:
-        return False
-    return started is None or _started(pid) in (None, started)
-
-
-def _orphaned(trial) -> bool:
-    owner = trial.user_attrs.get("owner")
-    if owner is not None:
-        return not _alive(owner)
-    begun = trial.datetime_start
-    if begun is None:
-        return True
-    now = datetime.datetime.now(begun.tzinfo)
-    return (now - begun).total_seconds() >= ORPHAN_AFTER_S
-
-
-def _recover(study) -> int:
-    """RUNNING trials whose tune is gone (killed, even with SIGKILL; its pid maybe reused since):
-    marked failed and queued again. Returns how many."""
-    from optuna.trial import TrialState
-
-    lost = 0
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        if _orphaned(t):
-            study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
-            study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-            study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
-            lost += 1
-    return lost
-
-
-def _sqlite_file(url: str) -> Path | None:
-    """The database file of a ``sqlite:///PATH`` storage URL (None for other storages)."""
-    if not url.startswith("sqlite:///"):
-        return None
-    rest = url[len("sqlite:///") :].split("?", 1)[0]
-    return Path(rest) if rest and rest != ":memory:" else None
-
-
 def tune(
     study_file: str | Path,
     out: str | Path,
@@ -248,8 +172,8 @@ def tune(
     target = spec.trials if trials is None else trials  # 0 is a request, not "the default"
     if target < 1:
         raise ScenarioError("--trials", f"must be at least 1, got {target}")
-    _refuse_memory(storage or spec.storage, "--storage" if storage else "tune.storage")
-    url = storage or (None if spec.storage is None else _file_storage(spec.storage, out))
+    refuse_memory(storage or spec.storage, "--storage" if storage else "tune.storage")
+    url = storage or (None if spec.storage is None else file_storage(spec.storage, out))
     url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler)
@@ -268,81 +192,6 @@ def tune(
     return report
 
 
-def redact(url: str) -> str:
-    """``url`` with its password (``scheme://user:PASSWORD@host``) replaced by ``***``: never printed."""
-    return re.sub(r"(://[^/@:]*):[^/@]*@", r"\1:***@", str(url))
-
-
-def _refuse_memory(url: str | None, field: str) -> None:
-    """Refuse an in-memory SQLite storage (``sqlite://``, ``sqlite:///:memory:``): a tune is resumed
-    from its storage (a killed one, or a rerun for more trials), and memory is gone when it exits."""
-    if url is None or not url.split(":", 1)[0].lower().startswith("sqlite"):
-        return
-    head, sep, rest = url.partition(":///")
-    name = rest.split("?", 1)[0]
-    if not sep or name == ":memory:" or "mode=memory" in url.lower():
-        raise ScenarioError(
-            field,
-            f"{redact(url)!r} is an in-memory database, gone when tune exits: a tune must be resumable; "
-            "name a file (sqlite:///NAME.db)",
-        )
-
-
-def _file_storage(url: str, out: Path) -> str:
-    """A study file's ``tune.storage``: a SQLite file is a file name inside ``--out`` (a study file never
-    decides where on disk a tune writes: other paths come from ``--storage``); a server's URL as given."""
-    scheme = url.split(":", 1)[0].lower()
-    if not scheme.startswith("sqlite"):
-        return url
-    head, sep, rest = url.partition(":///")
-    name = rest.split("?", 1)[0]
-    if not sep or name == ":memory:":
-        return url
-    if not name or "/" in name or "\\" in name or name in (".", ".."):
-        raise ScenarioError(
-            "tune.storage",
-            f"a study file's SQLite storage is a file name, kept inside --out (got {redact(url)!r}); "
-            "give another path with --storage",
-        )
-    # tune's own files in --out (the lock, _study.json, best.yaml, ...): a database under one of their
-    # names is written over, or cannot be opened, and the study is lost; optuna.db is the default database
-    if name != "optuna.db" and (
-        name in STUDY_PLOTS or any(fnmatch.fnmatchcase(name, pattern) for pattern in STUDY_NAMES)
-    ):
-        raise ScenarioError(
-            "tune.storage",
-            f"{name!r} is a file tune itself writes in --out; name the database otherwise (e.g. tune.db)",
-        )
-    return f"{head}:///{(out / name).resolve()}" + rest[len(name) :]
-
-
-def _sqlite_damage(db: Path, name: str) -> str | None:
-    """Why the SQLite file ``db`` cannot hold a tune's study ``name`` any more (None: it can).
-
-    Read-only, before optuna opens it: optuna makes the tables a database lacks, so an emptied file
-    or a dropped table would otherwise be a fresh study, the earlier trials silently gone."""
-    import sqlite3
-
-    if not db.is_file():
-        return "it is missing"
-    if db.stat().st_size == 0:
-        return "it is empty"
-    try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-        try:
-            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-            lacking = sorted({"studies", "trials", "trial_values", "trial_params", "alembic_version"} - tables)
-            if lacking:
-                return f"it has no {', '.join(lacking)} table"
-            if not con.execute("SELECT 1 FROM studies WHERE study_name = ?", (name,)).fetchone():
-                return f"it holds no study {name!r}"
-        finally:
-            con.close()
-    except sqlite3.Error as exc:
-        return f"it is not a whole SQLite database ({one_line(str(exc), 120)})"
-    return None
-
-
 def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constraints, executor, fresh, made_folder):
     """Open (or resume) the optuna study and its baseline: ``(study, name, baseline)``.
 
@@ -350,7 +199,7 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
     folder is removed if this call made it (emptied if it was empty), and so is a SQLite database
     this call created elsewhere.
     """
-    db = _sqlite_file(url)
+    db = sqlite_file(url)
     made_db = db is not None and not db.exists() and out.resolve() not in db.resolve().parents
     try:
         if force and out.exists():
@@ -358,7 +207,7 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
         out.mkdir(parents=True, exist_ok=True)
         name = spec.study_name or f"{plan.name}-{fingerprint(plan)[:12]}"
         if not fresh:  # resuming: the storage must still hold what this folder's trials were kept in
-            _check_resumable(optuna, url, db, name, out)
+            check_resumable(optuna, url, db, name, out)
         try:
             study = optuna.create_study(
                 storage=redact(url),
@@ -371,7 +220,7 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
             why = one_line(str(exc), 300).replace(url, redact(url))
             raise ScenarioError("tune.storage", f"cannot open {redact(url)}: {type(exc).__name__}: {why}") from None
         _write_study_file(out, plan, "tune")
-        _recover(study)
+        recover_orphans(study)
         baseline = study.user_attrs.get("baseline")
         if baseline is None:  # the study's own scenario, for comparison (once; kept in the storage)
             rows = _rows(executor, plan, {})
@@ -382,23 +231,6 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
             _remove_start(out, made_folder, db if made_db else None)
         raise
     return study, name, baseline
-
-
-def _check_resumable(optuna, url: str, db: Path | None, name: str, out: Path) -> None:
-    """Refuse, in one line, a storage that no longer holds the study ``out`` was started with."""
-    if db is not None:
-        why = _sqlite_damage(db, name)
-    else:
-        try:
-            why = None if name in optuna.get_all_study_names(storage=url) else f"it holds no study {name!r}"
-        except Exception:  # noqa: BLE001 - a storage optuna cannot open: said when it is opened
-            why = None
-    if why is not None:
-        raise ScenarioError(
-            "tune.storage",
-            f"{redact(url)} no longer holds the trials of the tune in {out} ({why}); restore it, "
-            "or run the same command with --force to start over",
-        )
 
 
 def _remove_start(out: Path, folder: bool, db: Path | None) -> None:
@@ -457,7 +289,7 @@ def _optimise(study, executor, plan, spec, constraints, distributions, target, p
         while done + len(flight) < target or flight:
             while done + len(flight) < target and len(flight) < parallel:
                 trial = study.ask(distributions)
-                trial.set_user_attr("owner", _owner())
+                trial.set_user_attr("owner", owner_tag())
                 handles = {executor.submit(run_task, t) for t in make_tasks(plan, plan.points, dict(trial.params))}
                 flight[trial.number] = [trial, handles, []]
                 for h in handles:
@@ -504,39 +336,24 @@ def _optimise(study, executor, plan, spec, constraints, distributions, target, p
         raise stop from None
 
 
-def _feasible(trial) -> bool:
-    return all(c <= 0 for c in trial.user_attrs.get("constraint_values", [0.0]))
-
-
-def _trial_dict(t, spec) -> dict:
-    return {
-        "number": t.number,
-        "params": dict(t.params),
-        "values": None if t.values is None else [float(v) for v in t.values],
-        "objectives": [o.metric for o in spec.objectives],
-        "constraints": dict(zip(spec.constraints, t.user_attrs.get("constraint_values", []))),
-        "feasible": _feasible(t),
-    }
-
-
 def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, wall_s: float) -> TuneReport:
     from optuna.trial import TrialState
 
     trials = study.get_trials(deepcopy=False)
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
-    feasible = [t for t in complete if _feasible(t)]
-    _write_trials(out / "trials.parquet", trials, spec)
+    feasible = [t for t in complete if is_feasible(t)]
+    write_trials(out / "trials.parquet", trials, spec)
     pareto = []
     candidates = feasible  # one objective: the best feasible trial
     if len(spec.objectives) > 1 and feasible:  # several: the feasible Pareto front, its best on the first
-        candidates = sorted((t for t in study.best_trials if _feasible(t)), key=lambda t: t.number)
-        pareto = [_trial_dict(t, spec) for t in candidates]
+        candidates = sorted((t for t in study.best_trials if is_feasible(t)), key=lambda t: t.number)
+        pareto = [trial_dict(t, spec) for t in candidates]
     sign = 1.0 if spec.objectives[0].direction == "minimize" else -1.0
     top = min(candidates, key=lambda t: (sign * t.values[0], t.number)) if candidates else None
-    best = None if top is None else _trial_dict(top, spec)
+    best = None if top is None else trial_dict(top, spec)
     if best is not None:
-        _write_best(out / "best.yaml", plan, spec, best, baseline)
-    _figures(out, complete, spec, baseline)
+        write_best(out / "best.yaml", plan, spec, best, baseline)
+    write_figures(out, complete, spec, baseline)
     return TuneReport(
         out=str(out),
         storage=redact(url),
@@ -550,111 +367,3 @@ def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, w
         wall_s=wall_s,
         first_failure=next((t.user_attrs["failed"] for t in trials if "failed" in t.user_attrs), None),
     )
-
-
-def _write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
-    scn = load_scenario(copy.deepcopy(plan.base), values=best["params"])
-    objectives = ", ".join(
-        f"{o.metric} ({o.aggregate}) {v:.6g}" + ("" if "values" not in baseline else f" (study's own: {b:.6g})")
-        for o, v, b in zip(spec.objectives, best["values"], baseline.get("values", best["values"]))
-    )
-    head = [
-        f"# The best feasible parameters of swarmfield tune, trial {best['number']}: {objectives}.",
-        "# Constraints: " + (", ".join(spec.constraints) or "none") + " (every run of the study satisfies them).",
-        "# Parameters: " + ", ".join(f"{k} = {v!r}" for k, v in best["params"].items()),
-    ]
-    tmp = path.with_suffix(".yaml.tmp")
-    # each comment one line whatever the study's text holds: the file must stay a scenario that parses
-    tmp.write_text("\n".join(one_line(h, 2000) for h in head) + "\n" + scenario_to_yaml(scn))
-    tmp.replace(path)
-
-
-def _write_trials(path: Path, trials, spec) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols: dict[str, list] = {"number": [], "state": [], "feasible": [], "runs": [], "failed": []}
-    for k in spec.parameters:
-        cols[k] = []
-    for o in spec.objectives:
-        cols[f"{o.metric} ({o.aggregate})"] = []
-    for c in spec.constraints:
-        cols[c] = []
-    for t in trials:
-        cols["number"].append(t.number)
-        cols["state"].append(t.state.name)
-        cols["feasible"].append(_feasible(t) if t.values is not None else None)
-        cols["runs"].append(t.user_attrs.get("runs"))
-        cols["failed"].append(t.user_attrs.get("failed"))
-        for k in spec.parameters:
-            v = t.params.get(k)
-            cols[k].append(None if v is None else str(v) if spec.parameters[k].choices is not None else float(v))
-        for i, o in enumerate(spec.objectives):
-            cols[f"{o.metric} ({o.aggregate})"].append(None if t.values is None else float(t.values[i]))
-        values = t.user_attrs.get("constraint_values", []) if t.values is not None else []
-        for i, c in enumerate(spec.constraints):
-            cols[c].append(float(values[i]) if i < len(values) else None)
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(pa.table(cols), tmp)
-    tmp.replace(path)
-
-
-def _figures(out: Path, complete, spec, baseline: dict) -> None:
-    import matplotlib.pyplot as plt
-
-    from swarmfield.results.plots import save
-
-    if not complete:
-        return
-    obj = spec.objectives[0]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    n = [t.number for t in complete]
-    v = [t.values[0] for t in complete]
-    ok = [_feasible(t) for t in complete]
-    ax.scatter([a for a, f in zip(n, ok) if f], [b for b, f in zip(v, ok) if f], s=14, label="feasible trial")
-    ax.scatter(
-        [a for a, f in zip(n, ok) if not f],
-        [b for b, f in zip(v, ok) if not f],
-        s=14,
-        marker="x",
-        c="grey",
-        label="infeasible trial",
-    )
-    best, line = None, []
-    for t, f in zip(complete, ok):
-        if f and (best is None or (t.values[0] < best if obj.direction == "minimize" else t.values[0] > best)):
-            best = t.values[0]
-        line.append(np.nan if best is None else best)
-    ax.step(n, line, where="post", c="crimson", label="best feasible so far")
-    if "values" in baseline:
-        ax.axhline(baseline["values"][0], ls=":", c="k", label="the study's own scenario")
-    ax.set_xlabel("trial")
-    ax.set_ylabel(f"{obj.metric} ({obj.aggregate})")
-    ax.legend(fontsize=8)
-    ax.set_title("Optimisation history")
-    fig.tight_layout()
-    save(fig, out / "history.png")
-    if len(spec.objectives) > 1:
-        a, b = spec.objectives[0], spec.objectives[1]
-        fig, ax = plt.subplots(figsize=(6, 5))
-        xs = np.array([t.values[0] for t in complete])
-        ys = np.array([t.values[1] for t in complete])
-        ok = np.array(ok)
-        ax.scatter(xs[~ok], ys[~ok], marker="x", c="grey", s=14, label="infeasible")
-        ax.scatter(xs[ok], ys[ok], s=14, label="feasible")
-        front = _front(xs[ok], ys[ok], a.direction, b.direction)
-        if len(front):
-            ax.plot(*front.T, "o-", c="crimson", ms=4, label="Pareto front (feasible)")
-        ax.set_xlabel(f"{a.metric} ({a.aggregate}, {a.direction})")
-        ax.set_ylabel(f"{b.metric} ({b.aggregate}, {b.direction})")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        save(fig, out / "pareto.png")
-
-
-def _front(x: np.ndarray, y: np.ndarray, dx: str, dy: str) -> np.ndarray:
-    """The non-dominated points of (x, y) under the two directions, sorted by x."""
-    sx, sy = (1 if dx == "minimize" else -1), (1 if dy == "minimize" else -1)
-    pts = [(a, b) for a, b in zip(x, y)]
-    keep = [p for p in pts if not any((sx * q[0] <= sx * p[0] and sy * q[1] <= sy * p[1]) and q != p for q in pts)]
-    return np.array(sorted(set(keep)))
