@@ -131,3 +131,44 @@ def test_degrade_never_removes_files_it_did_not_write_without_force(tmp_path, ca
     assert "figures/mine.txt" in capsys.readouterr().err
     assert main(["degrade", "case1", *TINY, "--out", str(out), "--force"]) == 0
     assert not (out / "figures" / "mine.txt").exists() and (out / "degrade.md").is_file()
+
+
+def test_a_degrade_killed_with_sigkill_keeps_its_finished_rows_and_the_rerun_takes_them(tmp_path, capsys):
+    """SIGKILL, which no handler sees: every row finished before it is kept whole (one file each,
+    renamed into place), and the same command run again runs only the others, says so, and leaves
+    no kept rows behind once the whole output is written."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from swarmfield.cli import main
+    from swarmfield.studies.row_journal import RowJournal
+
+    out = tmp_path / "dg"
+    levels = ",".join(f"{0.05 * i:.2f}" for i in range(1, 9))
+    argv = ["degrade", "case1", "--laws", "thesis", "--position-noise", levels, "--velocity-noise", "none"]
+    argv += ["--latency", "none", "--loss", "none", "--set", "duration=0.5", "--out", str(out)]
+    journal = RowJournal(out)
+    proc = subprocess.Popen([sys.executable, "-m", "swarmfield", *argv], stdout=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while len(journal) < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "the degrade finished before it was killed: give it more runs"
+    kept = len(journal)
+    assert 2 <= kept < 9 and not out.exists()
+
+    assert main(argv) == 0
+    said = capsys.readouterr().out
+    assert f"resuming: {kept} of 9 runs" in said, said
+    assert said.count("d_min=") == 9 - kept  # only the others ran
+    with open(out / "degrade.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert [float(r["level"]) for r in table] == pytest.approx([0.0, *(0.05 * i for i in range(1, 9))], abs=1e-12)
+    assert {r["complete"] for r in table} == {"True"}
+    assert not journal.folder.exists()

@@ -37,9 +37,10 @@ from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import summary
 from swarmfield.results.output import check_destination, keep_partial, locked_output, staged_directory
 from swarmfield.results.plots import save
-from swarmfield.scenario.load import load_scenario
+from swarmfield.scenario.load import load_scenario, scenario_data
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.compare import law_values
+from swarmfield.studies.row_journal import RowJournal
 from swarmfield.studies.rows import Row
 from swarmfield.view.escape import csv_table, md_code, md_text
 from swarmfield.view.html import study_report
@@ -154,17 +155,40 @@ def degrade(
         planned.append((law, factor, level, values, load_scenario(scenario, list(base_overrides), values)))
     rows = []
     progress.section(str(scenario), len(runs))
+    journal = RowJournal(out)  # each finished row kept at once: a killed degrade (even -9) keeps them
+    keys = [
+        journal.key(
+            {
+                "kind": "degrade",
+                "run": [law, factor, level],
+                "overrides": list(base_overrides),
+                "scenario": scenario_data(scn),
+            }
+        )
+        for law, factor, level, _values, scn in planned
+    ]
+    earlier = sum(journal.get(k) is not None for k in keys)
+    if earlier:
+        log(f"resuming: {earlier} of {len(runs)} runs finished by an earlier degrade are taken from {journal.folder}")
     try:
-        for law, factor, level, values, scn in planned:
-            rows.append(_run_one(law, factor, level, values, scn, base_overrides, log))
+        for key, (law, factor, level, values, scn) in zip(keys, planned):
+            row = journal.get(key)
+            if row is None:
+                row = _run_one(law, factor, level, values, scn, base_overrides, log)
+                journal.put(key, row)
+            rows.append(row)
             progress.advance(1)
     except KeyboardInterrupt as exc:  # the finished runs are kept, marked partial
 
         def write(target, note):
             _write(target, force, scenario, rows, period, predict, noise, declare, beyond, levels, base, note)
 
-        raise keep_partial(exc, out, len(rows), len(runs), "runs", "all of them", "degrade.md", write) from None
+        stop = keep_partial(exc, out, len(rows), len(runs), "runs", "all of them", "degrade.md", write)
+        if rows:
+            stop.resume += " (its finished runs are not run again)"
+        raise stop from None
     _write(out, force, scenario, rows, period, predict, noise, declare, beyond, levels, base)
+    journal.clear()  # the whole output holds every row now
     return rows
 
 

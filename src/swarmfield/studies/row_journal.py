@@ -1,0 +1,71 @@
+"""Finished rows of a study that writes its output only at the end (``degrade``), kept as they finish.
+
+Each finished run's row is one small JSON file in a folder beside ``--out``
+(``.OUT.swarmfield-rows``), written to a temporary name and renamed, so a study killed at any point,
+even by SIGKILL, leaves only whole rows. A row's file is named by a hash of everything its run
+depends on (the swarmfield version, the run's identity and its fully resolved scenario), so the
+same command run again takes the rows it finds instead of running them again, and a row of another
+command is never taken. Once the whole output is written the folder is removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+from swarmfield.studies.rows import Row
+
+__all__ = ["RowJournal", "JOURNAL_TAG"]
+
+JOURNAL_TAG = ".swarmfield-rows"
+
+
+class RowJournal:
+    """The finished rows of the study writing ``out``, in :attr:`folder` beside it."""
+
+    def __init__(self, out: str | Path):
+        out = Path(out)
+        self.folder = out.absolute().parent / f".{out.name}{JOURNAL_TAG}"
+
+    @staticmethod
+    def key(identity: dict) -> str:
+        """The name of a run's row: 24 hex digits of the SHA-256 of ``identity`` (with the version)."""
+        from swarmfield import __version__
+
+        text = json.dumps({"version": __version__, **identity}, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+    def get(self, key: str) -> Row | None:
+        """The row kept under ``key``, or None (never kept, or not whole: then its run runs again)."""
+        try:
+            values = json.loads((self.folder / f"row-{key}.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return Row(**values) if isinstance(values, dict) else None
+
+    def put(self, key: str, row: Row) -> None:
+        """Keep ``row`` under ``key``, whole or not at all."""
+        self.folder.mkdir(exist_ok=True)
+        tmp = self.folder / f".row-{key}.json.tmp"
+        tmp.write_text(json.dumps(row.to_dict(), default=_plain), encoding="utf-8")
+        os.replace(tmp, self.folder / f"row-{key}.json")
+
+    def __len__(self) -> int:
+        return len(list(self.folder.glob("row-*.json"))) if self.folder.is_dir() else 0
+
+    def clear(self) -> None:
+        """Remove the kept rows: the whole output holds them now."""
+        if self.folder.is_dir() and not self.folder.is_symlink():
+            shutil.rmtree(self.folder, ignore_errors=True)
+        elif self.folder.is_symlink():
+            with contextlib.suppress(OSError):
+                self.folder.unlink()
+
+
+def _plain(value):
+    """A NumPy scalar as the Python number it holds (JSON has no numpy.int64); anything else as text."""
+    return value.item() if hasattr(value, "item") else str(value)
