@@ -164,3 +164,61 @@ def test_a_second_writer_of_one_folder_is_refused_in_one_line(held, capsys, argv
     line = _one_line(capsys)
     assert "--out" in line and "being written by another" in line, line
     assert not held.exists()
+
+
+def test_a_whole_output_removes_the_partial_folders_its_interrupted_reruns_kept(tmp_path):
+    """Only those it can prove it kept (they carry the mark naming this folder): a user's own
+    ``r.partial-7``, one marked for another folder, a link and a ``r.partial-x`` stay."""
+    from swarmfield.results.output import PARTIAL_OF
+
+    dest = tmp_path / "r"
+
+    def interrupted():
+        stop = KeyboardInterrupt()
+        with pytest.raises(KeyboardInterrupt):
+            with staged_directory(dest, own=("report.md",)) as stage:
+                (stage / "report.md").write_text("partial\n")
+                (stage / ".partial").write_text("")
+                raise stop
+        return stop
+
+    with staged_directory(dest, own=("report.md",)) as stage:
+        (stage / "report.md").write_text("whole\n")
+    first, second = interrupted(), interrupted()
+    assert first.kept == str(tmp_path / "r.partial-1") and second.kept == str(tmp_path / "r.partial-2")
+    assert "removes " + str(tmp_path / "r.partial-1") in first.resume, first.resume
+    mine = tmp_path / "r.partial-7"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine\n")
+    other = tmp_path / "r.partial-8"
+    other.mkdir()
+    (other / PARTIAL_OF).write_text("q\n")  # kept beside another folder
+    (tmp_path / "r.partial-9").symlink_to(tmp_path / "r.partial-1")
+    (tmp_path / "r.partial-x").mkdir()
+    (tmp_path / "r.partial-x" / PARTIAL_OF).write_text("r\n")
+    # the partial folder of the rerun is its own output: a rerun into it replaces it without --force
+    assert (tmp_path / "r.partial-1" / PARTIAL_OF).read_text() == "r\n"
+
+    with staged_directory(dest, own=("report.md",)) as stage:
+        (stage / "report.md").write_text("whole again\n")
+    assert not (tmp_path / "r.partial-1").exists() and not (tmp_path / "r.partial-2").exists()
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == ["r", "r.partial-7", "r.partial-8", "r.partial-9", "r.partial-x"], left
+    assert (mine / "notes.txt").read_text() == "mine\n"
+
+
+def test_an_interrupted_degrade_rerun_says_its_partial_folder_goes_with_the_next_whole_one(
+    tmp_path, capsys, monkeypatch
+):
+    from swarmfield.studies import degrade as mod
+
+    out = tmp_path / "d"
+    assert main([*DEGRADE, "--out", str(out)]) == 0
+    capsys.readouterr()
+    with monkeypatch.context() as m:
+        m.setattr(mod, "simulate", _stop_on_call(2, mod.simulate))
+        assert main([*DEGRADE, "--out", str(out)]) == 130
+    line = _one_line(capsys)
+    assert f"its next whole output removes {tmp_path / 'd.partial-1'}" in line, line
+    assert main([*DEGRADE, "--out", str(out)]) == 0
+    assert not (tmp_path / "d.partial-1").exists() and (out / "degrade.md").is_file()

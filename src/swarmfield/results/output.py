@@ -35,6 +35,8 @@ __all__ = [
     "locked_output",
     "keep_partial",
     "partial_destination",
+    "remove_own_partials",
+    "PARTIAL_OF",
     "foreign_files",
     "MANIFEST",
     "file_stem",
@@ -181,7 +183,7 @@ def _unlisted(dest: Path, own: tuple[str, ...], listed: dict) -> list[str]:
     out = set(foreign_files(dest, own))
     for path in dest.rglob("*"):
         rel = path.relative_to(dest).as_posix()
-        if rel in out or rel == MANIFEST or (not path.is_symlink() and path.is_dir()):
+        if rel in out or rel in (MANIFEST, PARTIAL_OF) or (not path.is_symlink() and path.is_dir()):
             continue
         entry = listed.get(rel)
         if (
@@ -212,7 +214,7 @@ def foreign_files(dest: str | Path, own: str | tuple[str, ...]) -> list[str]:
     out = []
     for path in dest.rglob("*"):
         rel = path.relative_to(dest).parts
-        if rel == (MANIFEST,):
+        if rel in ((MANIFEST,), (PARTIAL_OF,)):
             continue
         if any(len(p) == len(rel) and all(map(fnmatchcase, rel, p)) for p in patterns):
             continue
@@ -367,6 +369,44 @@ def _earlier_partial(dest: Path) -> bool:
     return isinstance(record, dict) and record.get("complete") is False
 
 
+#: The file in a ``DEST.partial-N`` folder that says which ``DEST`` it was kept beside: a later whole
+#: output written to ``DEST`` removes the ``DEST.partial-N`` folders that carry it, and only those
+#: (:func:`remove_own_partials`); one without it (the user's, or renamed) is never touched.
+PARTIAL_OF = ".swarmfield-partial-of"
+
+
+def mark_partial(target: Path, dest: Path) -> None:
+    """Mark ``target``, a partial output kept beside ``dest``, as this command's own (:data:`PARTIAL_OF`)."""
+    with suppress(OSError):  # without the mark the folder is only never removed: the safe side
+        (target / PARTIAL_OF).write_text(f"{Path(dest).name}\n", encoding="utf-8")
+
+
+def remove_own_partials(dest: str | Path) -> list[Path]:
+    """Remove the ``DEST.partial-N`` folders beside ``dest`` that an interrupted rerun of the command
+    kept (they carry :data:`PARTIAL_OF` naming ``dest``), once a whole output is in ``dest``: they are
+    stale. Folders without that mark, links and files are left alone. Returns those removed."""
+    dest = Path(dest)
+    removed = []
+    for beside in sorted(dest.absolute().parent.glob(f"{_glob_escape(dest.name)}.partial-*")):
+        if not re.fullmatch(r"\d+", beside.name[len(dest.name) + len(".partial-") :]):
+            continue
+        if beside.is_symlink() or not beside.is_dir():
+            continue
+        try:
+            mark = (beside / PARTIAL_OF).read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError):
+            continue
+        if mark != dest.name:
+            continue
+        shutil.rmtree(beside, ignore_errors=True)
+        removed.append(beside)
+    return removed
+
+
+def _glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
 def partial_destination(dest: str | Path) -> Path:
     """Where an interrupted command's partial output goes: ``dest`` when it is missing, empty, or
     holds an earlier partial output (its manifest says so); otherwise the first free
@@ -402,10 +442,16 @@ def keep_partial(
         f"**Partial: interrupted after {done} of {total} {units}.** The rows below are whole runs; "
         f"run the same command again for {whole} (it writes the whole one to its --out).",
     )
+    if target != Path(out):
+        mark_partial(target, Path(out))
     stop.kept = str(target)
     stop.resume = (
         f"the {done} finished {units} of {total} are kept in {target} ({page} says partial)"
-        + ("" if target == Path(out) else f"; {out} keeps its earlier output, untouched")
+        + (
+            ""
+            if target == Path(out)
+            else f"; {out} keeps its earlier output, untouched, and its next whole output removes {target}"
+        )
         + f"; run the same command again for {whole} in {out}"
     )
     return stop
@@ -462,12 +508,16 @@ def _staged(dest: Path, force: bool, own, partial: bool):
         if own:
             _write_manifest(stage, own[0], complete=not partial)
         _commit(stage, dest)
+        if not partial:  # a whole output now: what interrupted reruns kept beside it is stale
+            remove_own_partials(dest)
     except KeyboardInterrupt as exc:
         if (stage / ".partial").exists():
             (stage / ".partial").unlink()
             if own:
                 _write_manifest(stage, own[0], complete=False)
             target = partial_destination(dest)
+            if target != dest:
+                mark_partial(stage, dest)
             with output_lock(target):
                 _commit(stage, target)
             if target != dest:  # the earlier output stays whole; say where the partial one went
@@ -487,7 +537,8 @@ def _kept_beside(exc: BaseException, dest: Path, target: Path) -> None:
         exc.kept = str(target)
         exc.resume = (
             f"{dest} keeps its earlier output, untouched; what this run finished is kept beside it in "
-            f"{target}; run the same command again to replace {dest} with a whole output"
+            f"{target}; run the same command again to replace {dest} with a whole output (which also "
+            f"removes {target})"
         )
     except AttributeError:  # pragma: no cover - a KeyboardInterrupt always takes attributes
         pass
