@@ -939,7 +939,9 @@ def agents(
     lockstep: Annotated[
         bool, typer.Option("--lockstep", help="A barrier per control step: the trajectory of swarmfield run.")
     ] = False,
-    host: Annotated[str, typer.Option("--host", help="The address the agents listen on.")] = "127.0.0.1",
+    host: Annotated[
+        str, typer.Option("--host", help="The address the agents listen on (IPv4, IPv6 such as ::1, or a name).")
+    ] = "127.0.0.1",
     port: Annotated[
         int | None,
         typer.Option("--port", help="Agent i listens on PORT+i, the observer on PORT+N (default: free ports)."),
@@ -958,7 +960,7 @@ def agents(
 ) -> int:
     """Fly a scenario as one operating-system process per agent, talking over Zenoh."""
     from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
-    from swarmfield.fleet.wire import check_endpoint  # lazy
+    from swarmfield.fleet.wire import check_endpoint, endpoint  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary  # lazy
     from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
@@ -967,8 +969,8 @@ def agents(
         raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
     scn = load_scenario(scenario, set_ or [])
     ends = tuple(check_endpoint(e) for e in connect or [])
-    _check_host(host)
-    check_endpoint(f"tcp/{host}:7447", "--host")
+    host = _check_host(host)
+    check_endpoint(endpoint(host, 7447), "--host")
     if port is not None and not 0 < port < 65535 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents + 1} ports below 65536, got {port}")
     if not timeout > 0:
@@ -1018,23 +1020,28 @@ def agents(
     return _agents_exit(fleet)
 
 
-def _check_host(host: str) -> None:
-    """``--host``: an IPv4 address (or name) of this machine, where the agents can listen.
+def _check_host(host: str) -> str:
+    """``--host``: an address (IPv4 or IPv6, ``::1`` or ``[::1]``) or name of this machine, where the
+    agents can listen; returns it as a socket takes it (an IPv6 address without its brackets).
 
     Another machine's address (8.8.8.8) cannot be bound, and was a traceback after 200 tries at a
-    free port. IPv6 is refused: the agents' ports, endpoints and access control are IPv4's."""
+    free port: it is bound here once, on the family of the address, before anything starts."""
     import ipaddress
     import socket
 
+    bare = host.strip()
+    if bare.startswith("[") and bare.endswith("]"):
+        bare = bare[1:-1]
     try:
-        v6 = isinstance(ipaddress.ip_address(host.strip("[]")), ipaddress.IPv6Address)
+        v6 = isinstance(ipaddress.ip_address(bare), ipaddress.IPv6Address)
     except ValueError:
         v6 = False  # a host name: resolved as it is bound
-    if v6:
-        raise ScenarioError("--host", f"{host!r} is IPv6; the agents listen on IPv4 only (e.g. 127.0.0.1)")
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        bare = host
+    if v6 and "%" in bare:
+        raise ScenarioError("--host", f"{host!r} has a zone (%...): give a global or loopback IPv6 address")
+    sock = socket.socket(socket.AF_INET6 if v6 else socket.AF_INET, socket.SOCK_STREAM)
     try:
-        sock.bind((host, 0))
+        sock.bind((bare, 0))
     except (OSError, UnicodeError) as exc:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ScenarioError(
@@ -1042,6 +1049,7 @@ def _check_host(host: str) -> None:
         ) from None
     finally:
         sock.close()
+    return bare
 
 
 def _agents_exit(fleet) -> int:

@@ -37,7 +37,7 @@ def _bindable(host: str, base: int, count: int, kind: int) -> bool:
     held = []
     try:
         for k in range(count):
-            sock = socket.socket(socket.AF_INET, kind)
+            sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, kind)  # ::1 is IPv6
             held.append(sock)
             sock.bind((host, base + k))
         return True

@@ -57,6 +57,43 @@ def test_lockstep_case1_with_five_processes_is_swarmfield_run(monkeypatch):
     assert len(fleet.agents) == 5 and not fleet.killed and all(not a["events"] for a in fleet.agents)
 
 
+def _ipv6_loopback() -> bool:
+    try:
+        with socket.socket(socket.AF_INET6) as sock:
+            sock.bind(("::1", 0))
+    except OSError:
+        return False
+    return True
+
+
+@pytest.mark.heavy
+@pytest.mark.skipif(not _ipv6_loopback(), reason="this machine has no IPv6 loopback (::1)")
+@pytest.mark.parametrize("host", ["::1", "[::1]"])
+def test_agents_over_ipv6_loopback_are_swarmfield_run(tmp_path, host):
+    """--host ::1: every agent listens on tcp/[::1]:PORT (Zenoh's form of an IPv6 endpoint) over the
+    real loopback, and the lockstep trajectory is the simulator's, as over IPv4."""
+    sets = ["--set", "controller.sample_period=0.01", "--set", "duration=1"]
+    got = subprocess.run(
+        [sys.executable, "-m", "swarmfield", "agents", "case1", "--lockstep", "--host", host, "--json", *sets],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    assert got.returncode == 0, got.stderr
+    ref = subprocess.run(
+        [sys.executable, "-m", "swarmfield", "run", "case1", "--json", *sets],
+        capture_output=True, text=True, timeout=300, check=True, cwd=tmp_path,
+    )  # fmt: skip
+    mine, theirs = json.loads(got.stdout), json.loads(ref.stdout)
+    assert mine["min_distance"] == pytest.approx(theirs["min_distance"], rel=1e-9, abs=1e-9)
+    assert mine["convergence_time"] == theirs["convergence_time"]
+
+
+def test_an_ipv6_endpoint_is_bracketed_as_zenoh_takes_it():
+    from swarmfield.fleet.wire import check_endpoint, endpoint
+
+    assert endpoint("::1", 7447) == "tcp/[::1]:7447" == check_endpoint("tcp/[::1]:7447")
+    assert endpoint("127.0.0.1", 7447) == "tcp/127.0.0.1:7447"
+
+
 @pytest.mark.heavy
 def test_agents_lockstep_json_prints_the_scalar_keys_of_run(tmp_path):
     sets = ["--set", "controller.sample_period=0.01", "--set", "duration=2"]
@@ -138,8 +175,8 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--connect", "carrier-pigeon"], "--connect"),
         (["--host", "not a host"], "--host"),
         (["--host", "8.8.8.8"], "--host: '8.8.8.8' is not an address of this machine"),  # once a traceback
-        (["--host", "::1"], "--host: '::1' is IPv6"),  # refused: the agents are IPv4
-        (["--host", "[::1]"], "--host: '[::1]' is IPv6"),
+        (["--host", "fe80::1%lo"], "--host: 'fe80::1%lo' has a zone"),
+        (["--host", "2001:db8::1"], "--host: '2001:db8::1' is not an address of this machine"),  # IPv6, not ours
         (["--kill", "3"], "--kill"),
         (["--kill", "9@1"], "--kill"),
         (["--set", "swarm.vehicle=multirotor"], "swarm.vehicle"),

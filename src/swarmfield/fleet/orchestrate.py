@@ -146,7 +146,10 @@ def run_agents(
     swarm: str | None = None,
     wall_limit: float = 600.0,
 ) -> FleetRun:
-    """Fly ``scn`` as one process per agent (module docstring)."""
+    """Fly ``scn`` as one process per agent (module docstring). ``host``: IPv4, a name, or IPv6 (``::1``
+    or ``[::1]``)."""
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]  # a socket binds ::1; the endpoints put the brackets back (wire.endpoint)
     require("zenoh", "agents")  # before the kernels compile: a missing extra is said at once
     scn = sampled(scn)
     _check(scn)
@@ -227,8 +230,8 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
     import zenoh
 
     n = scn.n_agents
-    endpoints = [f"tcp/{host}:{base + i}" for i in range(n)]
-    observer_endpoint = f"tcp/{host}:{base + n}"
+    endpoints = [wire.endpoint(host, base + i) for i in range(n)]
+    observer_endpoint = wire.endpoint(host, base + n)
     hold = int(round(scn.controller.sample_period / scn.dt))
     ticks = -(-step_count(scn.duration, scn.dt) // hold) + 1
     records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}

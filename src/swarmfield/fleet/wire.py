@@ -57,6 +57,7 @@ __all__ = [
     "access_control",
     "user_of",
     "check_endpoint",
+    "endpoint",
     "dumps",
     "loads",
     "decode_state",
@@ -104,6 +105,12 @@ def all_done(swarm: str) -> str:
 def agent_of(key: str) -> int:
     """The agent id in a key of this module."""
     return int(str(key).split("/")[3])
+
+
+def endpoint(host: str, port: int) -> str:
+    """The TCP endpoint of ``host`` (an IPv4 address, a name, or an IPv6 address, which Zenoh takes
+    in brackets: ``tcp/[::1]:7447``) and ``port``."""
+    return f"tcp/[{host}]:{port}" if ":" in host else f"tcp/{host}:{port}"
 
 
 def check_endpoint(text: str, option: str = "--connect") -> str:
