@@ -68,3 +68,39 @@ def test_headline_r_min_is_taken_on_the_grid():
     (h,) = headline(rows)
     assert h["case1_r_min_on_grid"] == 8.0  # 6 is safe but 7 is not: not assumed monotone
     assert h["with_violations"] == 2
+
+
+def test_a_compare_killed_with_sigkill_keeps_its_finished_cells_and_the_rerun_takes_them(tmp_path, capsys):
+    """SIGKILL: every cell finished before it is kept whole (its row and its trajectory for the
+    figure), and the same command run again runs only the others and says so."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from swarmfield.studies.row_journal import RowJournal
+
+    out = tmp_path / "cmp"
+    argv = ["compare", "--laws", "thesis:sinusoidal,olfati_saber,reynolds", "--scenarios", "case1_r8,case1_r7"]
+    argv += ["--safety", "none", "--out", str(out)]
+    journal = RowJournal(out)
+    proc = subprocess.Popen([sys.executable, "-m", "swarmfield", *argv], stdout=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while len(journal) < 1 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "the compare finished before it was killed: give it more cells"
+    kept = len(journal)
+    assert 1 <= kept < 6 and not out.exists()
+    assert main(argv) == 0
+    said = capsys.readouterr().out
+    assert f"resuming: {kept} of 6 cells" in said, said
+    assert said.count("d_min=") == 6 - kept  # only the others ran
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    assert len(rows) == 6 and {r["complete"] for r in rows} == {"True"}
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["case1_r7.png", "case1_r8.png"]
+    assert not journal.folder.exists()

@@ -32,6 +32,7 @@ from swarmfield.results.output import check_destination, keep_partial, locked_ou
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
+from swarmfield.studies.row_journal import RowJournal
 from swarmfield.studies.rows import Row
 from swarmfield.view.escape import csv_table, md_code, md_text
 from swarmfield.view.html import study_report
@@ -121,11 +122,15 @@ def _run_cell(scenario: str, law: str, safety: str):
     return row, result
 
 
-def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None, progress=SILENT, into=None):
+def run_matrix(
+    laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lambda m: None, progress=SILENT, into=None,
+    journal=None,
+):  # fmt: skip
     """Run every (scenario, law, safety) cell. Returns rows, trajectories for figures, skipped notes.
 
     ``into``: the three containers to fill (so that a caller keeps the cells finished before an
-    interruption)."""
+    interruption). ``journal``: a :class:`~swarmfield.studies.row_journal.RowJournal` each finished
+    cell is kept in at once, and a cell it already holds is taken from (a killed compare's)."""
 
     rows, trajectories, skipped = into if into is not None else ([], {}, [])
     progress.section("every law, filter and scenario", len(scenarios) * len(laws) * len(safety))
@@ -137,15 +142,27 @@ def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lamb
                 progress.advance(len(safety))
                 continue
             for saf in safety:
-                row, result = _run_cell(scenario, law, saf)
-                log(
-                    f"{scenario:14s} {law:18s} {saf:5s} t_c={_num(row.convergence_time)} "
-                    f"d_min={_num(row.min_distance)} pairs={row.violating_pairs} ({row.wall_s:.1f} s)"
-                )
+                key = None if journal is None else _cell_key(journal, scenario, law, saf)
+                row = None if key is None else journal.get(key)
+                positions = None if row is None else journal.get_array(key)
+                if row is None or positions is None:
+                    row, result = _run_cell(scenario, law, saf)
+                    positions = result.positions
+                    if journal is not None:
+                        journal.put(key, row, positions)
+                    log(
+                        f"{scenario:14s} {law:18s} {saf:5s} t_c={_num(row.convergence_time)} "
+                        f"d_min={_num(row.min_distance)} pairs={row.violating_pairs} ({row.wall_s:.1f} s)"
+                    )
                 rows.append(row)
-                trajectories[(scenario, law, saf)] = (result.positions, row)
+                trajectories[(scenario, law, saf)] = (positions, row)
                 progress.advance(1)
     return rows, trajectories, skipped
+
+
+def _cell_key(journal, scenario: str, law: str, safety: str) -> str:
+    """The name of a cell's kept row: its identity and its scenario's definition (:data:`SCENARIOS`)."""
+    return journal.key({"kind": "compare", "cell": [scenario, law, safety], "scenario": SCENARIOS[scenario]})
 
 
 def _num(x, digits=3) -> str:
@@ -303,16 +320,27 @@ def compare(
     if set(laws) == {"orca"} and not available():  # nothing would run: refused, not an empty table
         require("pyrvo", "--laws orca")
     rows, cells, skipped = [], {}, []
+    journal = RowJournal(out)  # each finished cell kept at once: a killed compare (even -9) keeps them
+    earlier = sum(
+        journal.get(_cell_key(journal, sc, law, saf)) is not None for sc in scenarios for law in laws for saf in safety
+    ) if len(journal) else 0  # fmt: skip
+    if earlier:
+        total = len(scenarios) * len(laws) * len(safety)
+        log(f"resuming: {earlier} of {total} cells finished by an earlier compare are taken from {journal.folder}")
     try:
-        run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped))
+        run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped), journal=journal)
     except KeyboardInterrupt as exc:  # the finished cells are kept, marked partial
         total = len(scenarios) * len(laws) * len(safety)
 
         def write(target, note):
             _write(target, force, rows, cells, skipped, scenarios, laws, safety, note)
 
-        raise keep_partial(exc, out, len(rows), total, "cells", "the whole matrix", "comparison.md", write) from None
+        stop = keep_partial(exc, out, len(rows), total, "cells", "the whole matrix", "comparison.md", write)
+        if rows:
+            stop.resume += " (its finished cells are not run again)"
+        raise stop from None
     _write(out, force, rows, cells, skipped, scenarios, laws, safety)
+    journal.clear()  # the whole output holds every cell now
     return rows
 
 

@@ -1,9 +1,10 @@
-"""Finished rows of a study that writes its output only at the end (``degrade``), kept as they finish.
+"""Finished rows of a study that writes its output only at the end (``degrade``, ``compare``), kept
+as they finish.
 
 Each finished run's row is one small JSON file in a folder beside ``--out``
 (``.OUT.swarmfield-rows``), written to a temporary name and renamed, so a study killed at any point,
 even by SIGKILL, leaves only whole rows. A row's file is named by a hash of everything its run
-depends on (the swarmfield version, the run's identity and its fully resolved scenario), so the
+depends on (the swarmfield version, the run's identity and its scenario and values), so the
 same command run again takes the rows it finds instead of running them again, and a row of another
 command is never taken. Once the whole output is written the folder is removed.
 """
@@ -47,9 +48,26 @@ class RowJournal:
             return None
         return Row(**values) if isinstance(values, dict) else None
 
-    def put(self, key: str, row: Row) -> None:
-        """Keep ``row`` under ``key``, whole or not at all."""
+    def get_array(self, key: str):
+        """The array kept with the row under ``key`` (a cell's trajectory for its figure), or None."""
+        import numpy as np
+
+        try:
+            return np.load(self.folder / f"row-{key}.npy", allow_pickle=False)
+        except (OSError, ValueError):
+            return None
+
+    def put(self, key: str, row: Row, array=None) -> None:
+        """Keep ``row`` under ``key``, whole or not at all, and ``array`` with it: the array first, so a
+        row's file is there only when all it needs is."""
+        import numpy as np
+
         self.folder.mkdir(exist_ok=True)
+        if array is not None:
+            tmp = self.folder / f".row-{key}.npy.tmp"
+            with open(tmp, "wb") as fh:
+                np.save(fh, np.asarray(array), allow_pickle=False)
+            os.replace(tmp, self.folder / f"row-{key}.npy")
         tmp = self.folder / f".row-{key}.json.tmp"
         tmp.write_text(json.dumps(row.to_dict(), default=_plain), encoding="utf-8")
         os.replace(tmp, self.folder / f"row-{key}.json")
