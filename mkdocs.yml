@@ -91,11 +91,11 @@ nav:
       - Control laws: api/laws.md
       - Safety: api/safety.md
       - Vehicles and dynamics: api/dynamics.md
+      - The record: api/record.md
       - Metrics: api/metrics.md
-      - Results: api/results.md
       - Engine: api/engine.md
-      - Studies: api/studies.md
       - Viewing: api/view.md
+      - Studies: api/studies.md
       - RL environments: api/envs.md
       - MAVLink: api/mavlink.md
       - Agents over Zenoh: api/fleet.md

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from swarmfield.cli import main
-from swarmfield.results.result import read_trajectory
+from swarmfield.record.result import read_trajectory
 from swarmfield.scenario.load import load_scenario
 
 RUN_KEYS = {
@@ -146,8 +146,8 @@ def test_reproduce_quick(tmp_path, capsys, request):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     assert (out / "report.html").is_file()
-    from swarmfield.results.output import foreign_files
     from swarmfield.studies.reproduce import OWN
+    from swarmfield.view.output import foreign_files
 
     assert foreign_files(out, OWN) == []  # all its own: a second reproduce replaces it without --force
     report = (out / "report.md").read_text()

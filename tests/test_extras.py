@@ -72,7 +72,7 @@ def test_falsify_with_stl_without_rtamt_is_one_line(monkeypatch):
 
 def test_the_envs_and_the_frames_without_their_extras_say_how_to_install_them(monkeypatch):
     import swarmfield.envs
-    from swarmfield.results.result import SimulationResult
+    from swarmfield.record.result import SimulationResult
 
     monkeypatch.setitem(sys.modules, "gymnasium", None)
     monkeypatch.delitem(sys.modules, "swarmfield.envs.gym", raising=False)

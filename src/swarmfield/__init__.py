@@ -14,7 +14,7 @@ from swarmfield import catalogue as _catalogue  # noqa: F401  (fills the registr
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.errors import ScenarioError, SwarmfieldError
-from swarmfield.results.result import SimulationResult, read_trajectory
+from swarmfield.record.result import SimulationResult, read_trajectory
 from swarmfield.scenario.load import load_scenario
 
 __version__ = "0.1.0"

@@ -146,11 +146,11 @@ def run(
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
-    from swarmfield.engine.to_directory import run_to_directory  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary, table_rows  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import run_to_directory  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     asked = "--video" if video else "--gif"
@@ -230,8 +230,8 @@ def animate(
     quiet: QuietOption = False,
 ) -> None:
     """Draw swarm.mp4 (or swarm.gif) of a run's folder."""
-    from swarmfield.engine.to_directory import animate as draw  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import animate as draw  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     options = VideoOptions(fps, speed, gif)
@@ -268,9 +268,9 @@ def rmin_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
     from swarmfield.studies.rmin import parse_radii, rmin  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
@@ -521,8 +521,8 @@ def bench_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.bench import bench  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
@@ -721,8 +721,8 @@ def fly(
     require("pymavlink", "fly")  # before anything runs: the mavlink extra
     from swarmfield.mavlink.bridge import FAILSAFES, Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     ids = None
@@ -960,8 +960,8 @@ def agents(
     from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
     from swarmfield.fleet.wire import check_endpoint  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     if transport not in TRANSPORTS:
         raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
@@ -1071,7 +1071,7 @@ def validate(
 @_command()
 def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer was killed.")]) -> None:
     """Remove the staging folders a killed run left beside an --out folder (the next run does it too)."""
-    from swarmfield.results.output import clean_stale  # lazy
+    from swarmfield.view.output import clean_stale  # lazy
 
     removed = clean_stale(out)
     for stage in removed:
@@ -1104,7 +1104,7 @@ def _with_progress(label: str, quiet: bool, fn):
 
 def _study_report(label: str, quiet: bool, json_: bool, fn):
     """A study command's report: ``fn(progress)`` under a bar; with --json printed whole (returns None)."""
-    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     report = _with_progress(label, quiet or json_, fn)
     if json_:
@@ -1139,7 +1139,7 @@ def sweep(
         "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1186,7 +1186,7 @@ def tune(
         "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1288,8 +1288,8 @@ def plot(
     """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
     import numpy as np  # lazy
 
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.maps import write_map  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     path, m = write_map(folder, x, z, y, out, force)
     if json_:

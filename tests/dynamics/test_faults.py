@@ -10,8 +10,8 @@ import pytest
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.faults import fault_response
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import json_dumps
 from swarmfield.scenario.load import load_scenario
+from swarmfield.view.output import json_dumps
 
 BASE = ["duration=2.0", "dt=0.002"]
 

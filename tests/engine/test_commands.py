@@ -12,9 +12,9 @@ from swarmfield.cli import main
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.commands import command_response
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import json_dumps
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.scenario.targets import waypoint_velocity
+from swarmfield.view.output import json_dumps
 
 TIMELINE = "commands=[{velocity: [-5, -1, 0]}, {at: converged, velocity: [1, 1, 0]}, {at: 4.5, velocity: [0, -3, 0]}]"
 

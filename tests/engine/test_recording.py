@@ -11,7 +11,7 @@ import pytest
 from swarmfield.cli import main
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import summary
-from swarmfield.results.result import read_result, read_trajectory
+from swarmfield.record.result import read_result, read_trajectory
 from swarmfield.scenario.load import load_scenario
 
 

@@ -8,7 +8,7 @@ import pytest
 from swarmfield.metrics.distances import min_distance, min_obstacle_distance, obstacle_violation, security_violation
 from swarmfield.metrics.lyapunov import lyapunov_nonincreasing
 from swarmfield.metrics.motion import control_effort, convergence_time, saturated_fraction
-from swarmfield.results.result import SimulationResult
+from swarmfield.record.result import SimulationResult
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.rmin import parse_radii, r_min_from_curve
 

@@ -13,7 +13,7 @@ import pytest
 
 from helpers import snapshot
 from swarmfield.cli import main
-from swarmfield.results.output import MANIFEST, staged_directory
+from swarmfield.view.output import MANIFEST, staged_directory
 
 COMPARE = ["compare", "--laws", "thesis:sinusoidal", "--scenarios", "case1_r8", "--safety", "none,cbf", "--quiet"]
 DEGRADE = [
@@ -128,7 +128,7 @@ def held(tmp_path):
     """Another process holding the output lock of ``tmp_path / 'o'`` while the test runs."""
     code = (
         "import sys, time\n"
-        "from swarmfield.results.output import output_lock\n"
+        "from swarmfield.view.output import output_lock\n"
         "with output_lock(sys.argv[1], 'run'):\n"
         "    print('held', flush=True)\n"
         "    time.sleep(120)\n"

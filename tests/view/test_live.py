@@ -87,7 +87,7 @@ def test_a_scenario_name_never_chooses_where_run_view_writes(tmp_path, monkeypat
 
 
 def test_file_stem_is_one_plain_component():
-    from swarmfield.results.output import file_stem
+    from swarmfield.view.output import file_stem
 
     for name in ("../x", "/etc/passwd", "a\\b", "..", "", "x" * 500, "\x00\n", "C:\\w", "~/.ssh/k", "ü.名"):
         stem = file_stem(name)

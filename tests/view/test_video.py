@@ -113,8 +113,8 @@ def test_an_interrupted_video_keeps_the_finished_run_and_says_how_to_draw_it(tmp
     import json
 
     import swarmfield.view.video as video_mod
-    from swarmfield.engine.to_directory import run_to_directory
     from swarmfield.errors import Interrupted
+    from swarmfield.view.to_directory import run_to_directory
     from swarmfield.view.video import VideoOptions
 
     asked = iter([None, None, None, 2])  # SIGINT arrives while the fourth frame is due
@@ -141,7 +141,7 @@ def test_an_interrupted_video_keeps_the_finished_run_and_says_how_to_draw_it(tmp
     ],
 )
 def test_a_video_past_the_frame_budget_is_one_line_before_anything_runs(tmp_path, capsys, monkeypatch, options, field):
-    import swarmfield.engine.to_directory as to_directory
+    import swarmfield.view.to_directory as to_directory
 
     def no_run(*a, **k):
         raise AssertionError("the run started")
@@ -167,7 +167,7 @@ def test_the_frame_budget_is_checked_before_the_times_are_made():
 
 def test_frames_streamed_past_the_byte_budget_are_one_line_before_the_run(tmp_path, capsys, monkeypatch):
     """2,000 agents recorded as one, drawn at 90,000 frames: 4.7 GiB of frames.parquet, refused."""
-    import swarmfield.engine.to_directory as to_directory
+    import swarmfield.view.to_directory as to_directory
     from swarmfield.view.frames import MAX_STREAM_BYTES, STREAM_ROW_BYTES, check_stream
 
     monkeypatch.setattr(to_directory, "simulate", lambda *a, **k: pytest.fail("the run started"))

@@ -1,5 +1,6 @@
 """The engine: closed loops (reference, sensed, compiled), the plant, recording, and the run.
 
-May import every layer below it (:mod:`swarmfield.results`, :mod:`swarmfield.metrics`, the
-components and :mod:`swarmfield.scenario`); only studies and the CLI import it.
+May import every layer below it (:mod:`swarmfield.metrics`, :mod:`swarmfield.record`, the
+components and :mod:`swarmfield.scenario`), never presentation: observers and a progress display
+come in through its own protocols (:mod:`swarmfield.engine.progress`).
 """

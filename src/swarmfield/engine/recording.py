@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.metrics.sample import Samples
-from swarmfield.results.result import TABLE_FIELDS, trajectory_table
+from swarmfield.record.result import TABLE_FIELDS, trajectory_table
 
 __all__ = ["Recorder", "RECORDED_FIELDS", "kept_count", "bytes_per_agent_sample"]
 
-#: Every per-sample field a run can record (see :class:`~swarmfield.results.result.SimulationResult`).
+#: Every per-sample field a run can record (see :class:`~swarmfield.record.result.SimulationResult`).
 RECORDED_FIELDS = (
     "positions",
     "velocities",

@@ -21,7 +21,7 @@ A run of B swarms of N agents (``simulate_batch``; ``simulate`` for one) is four
    right-hand rule included (``SensingLoop.run_steps``, :mod:`swarmfield.engine.batch_kernels`).
    The numbers are the same, bit for bit; only Python's cost per step is gone. A large run's
    steps are timed, and their thread count chosen while it runs (:mod:`swarmfield.engine.governor`).
-4. **finish** (:func:`_finish`): one :class:`~swarmfield.results.result.SimulationResult` per swarm.
+4. **finish** (:func:`_finish`): one :class:`~swarmfield.record.result.SimulationResult` per swarm.
 
 What changes during the run (the time, the target in force, v*) is passed into each evaluation
 as a :class:`~swarmfield.engine.loop.StepInput`; the one random generator is passed to whatever
@@ -45,6 +45,7 @@ from swarmfield.engine.build import as_run, make_loop, uses_sensing_loop
 from swarmfield.engine.governor import ThreadGovernor
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
+from swarmfield.engine.progress import SimulatedTime
 from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
 from swarmfield.engine.start import warn_about_start
 from swarmfield.engine.targets import TargetSchedule
@@ -52,18 +53,17 @@ from swarmfield.errors import DivergenceError, Interrupted
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
 from swarmfield.metrics.base import BLOCK_AGENT_SAMPLES, BLOCK_SAMPLES, MetricContext, MetricSet, lyapunov_applies
 from swarmfield.metrics.sample import Samples
-from swarmfield.registry import INTEGRATORS
-from swarmfield.results.result import (
+from swarmfield.record.result import (
     SimulationResult,
     package_versions,
     trajectory_metadata,
 )
+from swarmfield.registry import INTEGRATORS
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import SwarmArrays, build_swarm, target_array
 from swarmfield.sensing.cells import CellList
 from swarmfield.sensing.neighbourhood import k_nearest
 from swarmfield.sensing.obstacles import ObstacleGeometry
-from swarmfield.view.progress import SimulatedTime
 
 __all__ = ["simulate", "simulate_batch", "preflight", "RESORT_EVERY"]
 
@@ -80,7 +80,7 @@ def simulate(scn: Scenario, stream_to: str | None = None, observers: tuple = (),
     ``observers``: more watchers of every sample (``update(samples)``, the
     :class:`~swarmfield.metrics.sample.Observer` contract): a progress bar, a
     video's frame stream, a live view. They read the run and change nothing in it.
-    ``progress``: a bar (:mod:`swarmfield.view.progress`) advanced in simulated seconds.
+    ``progress``: a :class:`~swarmfield.engine.progress.Progress` advanced in simulated seconds.
     """
     if progress is not None:
         observers = (SimulatedTime(progress, "run", scn.duration), *observers)
@@ -416,7 +416,7 @@ def simulate_batch(
 
     Returns
     -------
-    list of B :class:`~swarmfield.results.result.SimulationResult`, in batch order.
+    list of B :class:`~swarmfield.record.result.SimulationResult`, in batch order.
     """
     batch = 1 if positions is None else int(np.shape(positions)[0])
     check_budget(scn, batch, streamed=stream_to is not None, fields=None if fields is None else tuple(fields))

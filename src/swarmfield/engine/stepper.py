@@ -22,8 +22,8 @@ import numpy as np
 
 from swarmfield.config.scenario import Scenario
 from swarmfield.engine.run import _build, _finish, _observe, begin_step, end_step
+from swarmfield.record.result import SimulationResult
 from swarmfield.registry import SATURATIONS
-from swarmfield.results.result import SimulationResult
 
 __all__ = ["Stepper", "Controller", "Replay", "sampled"]
 
@@ -209,7 +209,7 @@ class Replay:
     ``sample(n, x, v, applied)`` for every step n = 0..T in order: the state measured at t_n and
     the command that was held from it; the loop is evaluated there for what the record keeps
     beside the state (the law's outputs, the sensed neighbour), exactly as the simulator records
-    a run. :meth:`result` is the run's :class:`~swarmfield.results.result.SimulationResult`, whose
+    a run. :meth:`result` is the run's :class:`~swarmfield.record.result.SimulationResult`, whose
     metrics are computed as ``swarmfield run`` computes them.
     """
 

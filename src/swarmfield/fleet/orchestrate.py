@@ -47,7 +47,7 @@ from swarmfield.extras import require
 from swarmfield.fleet import wire
 from swarmfield.fleet.agent import PORT_TAKEN
 from swarmfield.ports import free_ports
-from swarmfield.results.result import SimulationResult
+from swarmfield.record.result import SimulationResult
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import scenario_to_yaml
 

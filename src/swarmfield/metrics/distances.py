@@ -20,7 +20,7 @@ from swarmfield.metrics.base import Metric, MetricContext, context_of_record, ev
 from swarmfield.metrics.sample import Samples
 
 if TYPE_CHECKING:
-    from swarmfield.results.result import SimulationResult
+    from swarmfield.record.result import SimulationResult
 
 __all__ = [
     "LeastPair",

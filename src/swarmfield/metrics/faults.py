@@ -18,7 +18,7 @@ from swarmfield.metrics.base import Metric, MetricContext, evaluate_record
 from swarmfield.metrics.sample import Samples
 
 if TYPE_CHECKING:
-    from swarmfield.results.result import SimulationResult
+    from swarmfield.record.result import SimulationResult
 
 __all__ = ["FaultResponse", "fault_response"]
 

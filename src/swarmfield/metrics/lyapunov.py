@@ -13,7 +13,7 @@ from swarmfield.metrics.sample import Samples
 from swarmfield.runtime import kernel_array
 
 if TYPE_CHECKING:
-    from swarmfield.results.result import SimulationResult
+    from swarmfield.record.result import SimulationResult
 
 __all__ = ["Lyapunov", "lyapunov_applies", "lyapunov_nonincreasing", "lyapunov_rounding"]
 

@@ -9,7 +9,7 @@ from swarmfield.metrics.sample import Samples
 from swarmfield.registry import METRICS
 
 if TYPE_CHECKING:
-    from swarmfield.results.result import SimulationResult
+    from swarmfield.record.result import SimulationResult
 
 __all__ = [
     "RunSize",

@@ -46,8 +46,8 @@ from swarmfield.dynamics.integrators import RK4
 from swarmfield.engine.build import make_law, make_loop
 from swarmfield.engine.governor import ThreadGovernor
 from swarmfield.engine.loop import ClosedLoop, StepInput
+from swarmfield.engine.progress import SILENT
 from swarmfield.scenario.load import load_scenario
-from swarmfield.view.progress import SILENT
 
 __all__ = ["bench", "BenchResult", "stream_triad_bandwidth", "make_swarm"]
 

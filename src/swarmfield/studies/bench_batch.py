@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.metrics.summary import summary
 from swarmfield.scenario.generators import build_swarm
@@ -40,7 +41,6 @@ from swarmfield.studies.execute import run_here
 from swarmfield.studies.plan import plan_study
 from swarmfield.studies.spec import Axis, Study
 from swarmfield.studies.sweep import sweep_plan
-from swarmfield.view.progress import SILENT
 
 __all__ = ["batch_throughput", "law_batches", "LAW_BATCHES"]
 

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from swarmfield.view.progress import SILENT
+from swarmfield.engine.progress import SILENT
 
 __all__ = ["LAWS", "SAFETY", "bench_laws", "time_law"]
 

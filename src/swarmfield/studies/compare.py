@@ -25,25 +25,25 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.extras import install_hint, require
 from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, keep_partial, locked_output, staged_directory
-from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.rows import Row
 from swarmfield.view.escape import md_code, md_text
 from swarmfield.view.html import study_report
-from swarmfield.view.progress import SILENT
+from swarmfield.view.output import check_destination, keep_partial, locked_output, staged_directory
+from swarmfield.view.plots import save
 from swarmfield.view.study_figures import compare_figure
 
 __all__ = ["SCENARIOS", "DEFAULT_SCENARIOS", "DEFAULT_LAWS", "Row", "run_matrix", "compare", "law_values", "headline"]
 
 #: What this study writes, first the file that marks a folder as its earlier output: such a
-#: folder holding nothing else is replaced without --force (results.output.check_destination).
+#: folder holding nothing else is replaced without --force (view.output.check_destination).
 OWN = ("comparison.md", "comparison.csv", "report.html", "figures", "figures/*.png")
 
 #: name -> (built-in scenario, its changes as path -> value, what it is)
@@ -289,7 +289,7 @@ def compare(
     ``report.html`` (the same tables, and every run in one interactive figure) into ``out``.
 
     Nothing is written until every run has finished; then all files at once
-    (:func:`swarmfield.results.output.staged_directory`). ``force``: replace ``out`` whole even
+    (:func:`swarmfield.view.output.staged_directory`). ``force``: replace ``out`` whole even
     where it holds files this study did not write.
     """
     check_destination(out, force, own=OWN)  # before the work, not after it

@@ -34,24 +34,24 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import summary
-from swarmfield.results.output import check_destination, keep_partial, locked_output, staged_directory
-from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.compare import law_values
 from swarmfield.studies.rows import Row
 from swarmfield.view.escape import md_code, md_text
 from swarmfield.view.html import study_report
-from swarmfield.view.progress import SILENT
+from swarmfield.view.output import check_destination, keep_partial, locked_output, staged_directory
+from swarmfield.view.plots import save
 from swarmfield.view.study_figures import degrade_figure
 
 __all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade", "report_page"]
 
 #: What this study writes, first the file that marks a folder as its earlier output: such a
-#: folder holding nothing else is replaced without --force (results.output.check_destination).
+#: folder holding nothing else is replaced without --force (view.output.check_destination).
 OWN = ("degrade.md", "degrade.csv", "report.html", "figures", "figures/*.png")
 
 FACTORS = ("position_noise", "velocity_noise", "latency", "loss")
@@ -108,7 +108,7 @@ def degrade(
     noise : ``gaussian`` or ``uniform`` (``sensing.noise``).
     declare : declare each level to the robust filter as a bound (module docstring).
     beyond : the errors drawn are this many times the declared ones (>= 1; needs ``declare``).
-    progress : a bar advanced by runs (:mod:`swarmfield.view.progress`).
+    progress : a bar advanced by runs (:mod:`swarmfield.engine.progress`).
     force : replace ``out`` whole even where it holds files this study did not write.
     """
     check_destination(out, force, own=OWN)  # before the work, not after it

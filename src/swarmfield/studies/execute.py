@@ -163,7 +163,7 @@ def run_here(
     """The rows of ``points`` (default: every run of ``plan``), run in this process, in order.
 
     ``metrics``: registered metric names to keep (default all; the others' columns are None).
-    ``progress``: advanced by the runs of each batch as it finishes (:mod:`swarmfield.view.progress`).
+    ``progress``: advanced by the runs of each batch as it finishes (:mod:`swarmfield.engine.progress`).
     """
     points = plan.points if points is None else points
     rows = {}

@@ -31,7 +31,6 @@ import numpy as np
 from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.extras import require
 from swarmfield.metrics.summary import scalar_types
-from swarmfield.results.output import check_destination, staged_directory
 from swarmfield.scenario.load import load_scenario, scenario_data, scenario_to_yaml
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.cluster import open_executor, stop_poll
@@ -39,6 +38,7 @@ from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_study, start_of
 from swarmfield.studies.spec import integer_key, load_study
 from swarmfield.studies.sweep import NullProgress
+from swarmfield.view.output import check_destination, staged_directory
 
 __all__ = ["FalsifyReport", "SearchSpace", "classify", "falsify", "margin_of"]
 
@@ -467,7 +467,7 @@ def _write_log(path: Path, log: list[dict], space: SearchSpace, labels: dict[int
 def _figure(path: Path, log: list[dict], robustness_name: str) -> None:
     import matplotlib.pyplot as plt
 
-    from swarmfield.results.plots import save
+    from swarmfield.view.plots import save
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for method, colour in (("cmaes", "crimson"), ("random", "steelblue")):

@@ -27,7 +27,6 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
-from swarmfield.results.output import file_stem
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.dataset import (
@@ -43,6 +42,7 @@ from swarmfield.studies.dataset import (
 from swarmfield.studies.rmin import r_min_from_curve
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
+from swarmfield.view.output import file_stem
 from swarmfield.view.study_figures import map_figure
 
 __all__ = ["StudyMap", "study_map", "draw_map", "map_page", "DISTANCE_LINES"]
@@ -299,7 +299,7 @@ def draw_map(m: StudyMap, title: str = ""):
     """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
     import matplotlib.pyplot as plt
 
-    from swarmfield.results.plots import plain_text
+    from swarmfield.view.plots import plain_text
 
     # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
     title = plain_text(title)
@@ -394,7 +394,7 @@ def write_map(
     Nothing is written through a symbolic link (:func:`_targets`); with ``out``, a figure, JSON or
     page already there is replaced only with ``force``. Each file is written to a fresh temporary
     name and renamed into place, so a link or file planted under that name is never followed."""
-    from swarmfield.results.plots import save
+    from swarmfield.view.plots import save
 
     m = study_map(folder, x, z, y)
     path = Path(out) if out is not None else default_figure_path(Path(folder), m)

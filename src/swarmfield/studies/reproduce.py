@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted
 from swarmfield.metrics.distances import (
@@ -22,9 +23,7 @@ from swarmfield.metrics.distances import (
     security_violation,
 )
 from swarmfield.metrics.motion import convergence_time
-from swarmfield.results import plots
-from swarmfield.results.output import check_destination, locked_output, staged_directory
-from swarmfield.results.result import package_versions
+from swarmfield.record.result import package_versions
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.chapter2 import (
     FULL,
@@ -40,15 +39,15 @@ from swarmfield.studies.chapter2 import (
 )
 from swarmfield.studies.n_study import n_study, n_study_figure, n_study_section
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
-from swarmfield.view import study_figures
+from swarmfield.view import plots, study_figures
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import run_figure, study_report
-from swarmfield.view.progress import SILENT
+from swarmfield.view.output import check_destination, locked_output, staged_directory
 
 __all__ = ["reproduce"]
 
 #: What the reproduction writes, first the file that marks a folder as its earlier output: such a
-#: folder holding nothing else is replaced without --force (results.output.check_destination).
+#: folder holding nothing else is replaced without --force (view.output.check_destination).
 OWN = (
     "report.md",
     "report.html",

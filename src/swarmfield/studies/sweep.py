@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
-from swarmfield.results.output import check_destination, foreign_files
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
@@ -33,6 +32,7 @@ from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import StudyPlan, plan_study
 from swarmfield.studies.spec import Study, load_study
+from swarmfield.view.output import check_destination, foreign_files
 
 __all__ = ["SweepReport", "sweep", "sweep_plan", "fingerprint", "prepare_folder", "NullProgress"]
 
@@ -168,7 +168,7 @@ def _study_written(entry: Path) -> bool:
 
 
 def foreign_entries(out: Path) -> list[str]:
-    """The paths in ``out`` that no study writes (:func:`~swarmfield.results.output.foreign_files`):
+    """The paths in ``out`` that no study writes (:func:`~swarmfield.view.output.foreign_files`):
     ``--force`` must not remove them."""
     return foreign_files(out, (*STUDY_NAMES, *STUDY_PLOTS))
 

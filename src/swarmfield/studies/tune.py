@@ -602,7 +602,7 @@ def _write_trials(path: Path, trials, spec) -> None:
 def _figures(out: Path, complete, spec, baseline: dict) -> None:
     import matplotlib.pyplot as plt
 
-    from swarmfield.results.plots import save
+    from swarmfield.view.plots import save
 
     if not complete:
         return

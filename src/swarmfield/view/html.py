@@ -24,10 +24,10 @@ import plotly.io as pio
 from plotly.subplots import make_subplots
 
 from swarmfield.metrics.summary import split_per_agent
-from swarmfield.results.plots import nearest_distance_band
 from swarmfield.scenario.load import scenario_to_yaml
 from swarmfield.scenario.targets import target_velocities
 from swarmfield.view.escape import html_text, local_target, plot_text
+from swarmfield.view.plots import nearest_distance_band
 
 __all__ = ["run_report", "run_figure", "study_report", "markdown_to_html", "page", "FRAMES", "AGENTS_SHOWN"]
 

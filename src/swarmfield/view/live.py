@@ -30,8 +30,8 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.extras import require
-from swarmfield.results.output import file_stem
 from swarmfield.view.frames import sample_ratio
+from swarmfield.view.output import file_stem
 
 __all__ = ["LiveView", "RATE", "has_display"]
 
@@ -71,14 +71,14 @@ class LiveView:
     def open(cls, scn, save_to: str | Path | None = None, spawn: bool | None = None, force: bool = False) -> LiveView:
         """Start the viewer (``spawn``; default: where there is a display) or save to ``save_to``
         (default ``<scenario name>.rrd`` in the current folder, the name made one plain file name by
-        :func:`~swarmfield.results.output.file_stem`; a folder gets ``swarm.rrd`` in it).
+        :func:`~swarmfield.view.output.file_stem`; a folder gets ``swarm.rrd`` in it).
 
         A file (or link) already at that path is a :class:`ScenarioError` naming it, unless
         ``force``."""
         rr = require("rerun", "--view")  # rerun-sdk
         if spawn is None:
             spawn = has_display()
-        # the scenario's name makes the file's name only, in the current folder (results.output.file_stem)
+        # the scenario's name makes the file's name only, in the current folder (view.output.file_stem)
         path = Path(save_to) if save_to is not None else Path(f"{file_stem(scn.name)}.rrd")
         if path.suffix != ".rrd":
             path = path / "swarm.rrd"

@@ -1,15 +1,10 @@
 """Progress bars for every long command, on a terminal only (rich).
 
-A library function that can take long accepts ``progress``: any object with
-``section(label, total, unit)`` (a new bar: ``total`` of ``unit``, e.g. runs or
-simulated seconds) and ``advance(amount)``; :class:`Silent` is the default and
-does nothing. The command line passes :class:`Bars` when stdout is a terminal
-and neither ``--quiet`` nor ``--json`` was given (:func:`bars_for`), so piped
-and ``--json`` output is exactly what it is without a bar. The bars go to
-stderr, each section on its own line with its rate and time remaining.
-
-:class:`SimulatedTime` is an observer of a run (the engine's ``update(samples)``
-contract) that advances a bar in simulated seconds.
+:class:`Bars` is the engine's :class:`~swarmfield.engine.progress.Progress` protocol drawn: the
+command line passes it when stdout is a terminal and neither ``--quiet`` nor ``--json`` was given
+(:func:`bars_for`), so piped and ``--json`` output is exactly what it is without a bar; otherwise
+:data:`~swarmfield.engine.progress.SILENT`. The bars go to stderr, each section on its own line
+with its rate and time remaining.
 """
 
 from __future__ import annotations
@@ -20,23 +15,9 @@ import time
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
-__all__ = ["Silent", "Bars", "bars_for", "SimulatedTime", "SILENT"]
+from swarmfield.engine.progress import SILENT, Silent
 
-
-class Silent:
-    """Progress that is not shown (the library's default)."""
-
-    def section(self, label: str, total: float, unit: str = "runs") -> None:
-        pass
-
-    def advance(self, amount: float = 1.0) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-SILENT = Silent()
+__all__ = ["Bars", "bars_for"]
 
 
 class Bars:
@@ -100,18 +81,3 @@ def bars_for(label: str, quiet: bool) -> Bars | Silent:
     if quiet or not sys.stdout.isatty():
         return SILENT
     return Bars(label)
-
-
-class SimulatedTime:
-    """A run's observer that advances ``progress`` by the simulated time of each block of samples."""
-
-    def __init__(self, progress, label: str, duration: float):
-        self.progress = progress
-        self.t = 0.0
-        progress.section(label, duration, unit="s")
-
-    def update(self, samples) -> None:
-        t = float(samples.t[-1])
-        if t > self.t:
-            self.progress.advance(t - self.t)
-            self.t = t

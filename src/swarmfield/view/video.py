@@ -35,9 +35,9 @@ from matplotlib.patches import Circle
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from swarmfield.errors import Interrupted, ScenarioError, one_line
-from swarmfield.results.plots import plain_text
 from swarmfield.runtime import stop_requested
 from swarmfield.view.frames import Frame, extent, iter_frames
+from swarmfield.view.plots import plain_text
 
 __all__ = ["DENSITY_ABOVE", "Decor", "VideoOptions", "write_video", "check_video_path", "SIZE", "FPS_RANGE"]
 
@@ -84,7 +84,7 @@ class VideoOptions:
 @dataclass(frozen=True)
 class Decor:
     """What a video draws besides the agents: the scenario's name (drawn as its characters, never
-    as mathtext: :func:`~swarmfield.results.plots.plain_text`), obstacles (K, 3) with their
+    as mathtext: :func:`~swarmfield.view.plots.plain_text`), obstacles (K, 3) with their
     clearance radius b (m), waypoints (W, 3), the target velocities (m/s) and the duration (s)."""
 
     title: str

@@ -1,7 +1,7 @@
 """Figures in the style of the thesis's Figs. 2.1-2.12. Each returns a matplotlib Figure.
 
 Drawing never happens inside a simulation: every function here reads a
-finished :class:`~swarmfield.results.result.SimulationResult`.
+finished :class:`~swarmfield.record.result.SimulationResult`.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from swarmfield.metrics.distances import (
     pairwise_distances,
 )
 from swarmfield.metrics.sample import nearest_with_distance
+from swarmfield.record.result import SimulationResult
 from swarmfield.registry import POTENTIALS
-from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.targets import command_kind, target_velocities
 
 __all__ = [

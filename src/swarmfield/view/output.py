@@ -26,8 +26,8 @@ import pyarrow.parquet as pq
 
 from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import split_per_agent
-from swarmfield.results import plots
 from swarmfield.scenario.load import scenario_to_yaml
+from swarmfield.view import plots
 
 __all__ = [
     "check_destination",

@@ -12,9 +12,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from swarmfield.engine.run import simulate  # noqa: E402
-from swarmfield.results import plots  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
 from swarmfield.studies.rmin import RminResult  # noqa: E402
+from swarmfield.view import plots  # noqa: E402
 
 UNIT = ("(m)", "(s)", "(m/s)", "(m/s^2)", "(m^2/s^2)", "(m^4)", "(dimensionless)")
 

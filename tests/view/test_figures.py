@@ -9,8 +9,8 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
 from swarmfield.engine.run import simulate  # noqa: E402
-from swarmfield.results import plots  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
+from swarmfield.view import plots  # noqa: E402
 
 
 def test_the_band_is_the_least_median_and_greatest_nearest_distance():

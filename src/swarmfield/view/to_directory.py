@@ -8,11 +8,18 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.metrics.summary import summary as summarize
-from swarmfield.results import plots
-from swarmfield.results.output import (
+from swarmfield.record.result import read_result
+from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.view import plots
+from swarmfield.view.frames import FrameStream, check_stream, frame_steps, frame_times
+from swarmfield.view.html import run_report
+from swarmfield.view.live import LiveView
+from swarmfield.view.output import (
     FIGURE_ROWS,
     check_destination,
     json_dumps,
@@ -20,13 +27,6 @@ from swarmfield.results.output import (
     staged_directory,
     write_metrics,
 )
-from swarmfield.results.result import read_result
-from swarmfield.scenario.generators import build_swarm
-from swarmfield.scenario.load import load_scenario, scenario_to_yaml
-from swarmfield.view.frames import FrameStream, check_stream, frame_steps, frame_times
-from swarmfield.view.html import run_report
-from swarmfield.view.live import LiveView
-from swarmfield.view.progress import SILENT
 from swarmfield.view.video import Decor, VideoOptions, check_video_path, write_video
 
 __all__ = ["run_to_directory", "animate"]

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from swarmfield.cli import main
-from swarmfield.results.output import STAGE_TAG, staged_directory
+from swarmfield.view.output import STAGE_TAG, staged_directory
 
 RUN = ["run", "case1", "--set", "duration=0.05"]
 
@@ -169,7 +169,7 @@ def test_a_killed_runs_staging_is_removed_by_the_next_run_or_clean(tmp_path, cap
 
 def _earlier_output(out, own, study):
     """A folder as the study writes it (through staged_directory, so with its manifest)."""
-    from swarmfield.results.output import staged_directory
+    from swarmfield.view.output import staged_directory
 
     with staged_directory(out, own=own) as stage:
         (stage / own[0]).write_text("# earlier\n")
@@ -188,7 +188,7 @@ def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
     import importlib
 
     from swarmfield.errors import ScenarioError
-    from swarmfield.results.output import MANIFEST, check_destination
+    from swarmfield.view.output import MANIFEST, check_destination
 
     own = importlib.import_module(f"swarmfield.studies.{study}").OWN
     out = tmp_path / "out"
@@ -223,7 +223,7 @@ def test_a_users_file_named_like_a_studys_own_is_not_its_own(tmp_path, study):
     import importlib
 
     from swarmfield.errors import ScenarioError
-    from swarmfield.results.output import check_destination
+    from swarmfield.view.output import check_destination
 
     own = importlib.import_module(f"swarmfield.studies.{study}").OWN
     sketch = "fig2_my_sketch.png" if study == "reproduce" else "figures/my_plot.png"
