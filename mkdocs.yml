@@ -96,6 +96,8 @@ nav:
       - Engine: api/engine.md
       - Viewing: api/view.md
       - Studies: api/studies.md
+      - Benchmarks: api/benchmarks.md
+      - The thesis reproduction: api/reproduction.md
       - RL environments: api/envs.md
       - MAVLink: api/mavlink.md
       - Agents over Zenoh: api/fleet.md

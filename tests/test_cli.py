@@ -146,7 +146,7 @@ def test_reproduce_quick(tmp_path, capsys, request):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     assert (out / "report.html").is_file()
-    from swarmfield.studies.reproduce import OWN
+    from swarmfield.reproduction.reproduce import OWN
     from swarmfield.view.output import foreign_files
 
     assert foreign_files(out, OWN) == []  # all its own: a second reproduce replaces it without --force

@@ -16,8 +16,7 @@ from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.errors import ScenarioError, SwarmfieldError
 from swarmfield.record.result import SimulationResult, read_trajectory
 from swarmfield.scenario.load import load_scenario
-
-__version__ = "0.1.0"
+from swarmfield.version import __version__
 
 __all__ = [
     "Scenario",

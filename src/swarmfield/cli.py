@@ -27,7 +27,7 @@ from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 def _version(value: bool) -> None:
     if value:
-        from swarmfield import __version__  # lazy
+        from swarmfield.version import __version__  # lazy
 
         print(f"swarmfield {__version__}")
         raise typer.Exit()
@@ -315,7 +315,7 @@ def reproduce(
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
-    from swarmfield.studies.reproduce import reproduce as run_reproduction  # lazy
+    from swarmfield.reproduction.reproduce import reproduce as run_reproduction  # lazy
 
     con = _console()
     path = _under_bars(
@@ -481,7 +481,7 @@ def _sizes(text: str, option: str) -> list[int]:
 
 
 def _law_names(text: str | None) -> tuple[str, ...]:
-    from swarmfield.studies.bench_laws import LAWS  # lazy
+    from swarmfield.benchmarks.laws import LAWS  # lazy
 
     if text is None:
         return LAWS
@@ -520,7 +520,7 @@ def bench_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from swarmfield.studies.bench import bench  # lazy
+    from swarmfield.benchmarks.steps import bench  # lazy
     from swarmfield.view.output import json_dumps  # lazy
 
     ns = _sizes(sizes, "--sizes")
@@ -538,15 +538,15 @@ def bench_cmd(
     def measure(bars) -> dict:
         report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline, log=log, progress=bars)
         if contention:
-            from swarmfield.studies.bench import contention as busy_core  # lazy
+            from swarmfield.benchmarks.steps import contention as busy_core  # lazy
 
             report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
         if laws:
-            from swarmfield.studies.bench_laws import bench_laws  # lazy
+            from swarmfield.benchmarks.laws import bench_laws  # lazy
 
             report["laws"] = bench_laws(law_ns, laws=chosen, dim=dim, log=log, progress=bars)
         if batch:
-            from swarmfield.studies.bench_batch import batch_throughput  # lazy
+            from swarmfield.benchmarks.batch import batch_throughput  # lazy
 
             report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
         return report

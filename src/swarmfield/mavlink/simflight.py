@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
 from swarmfield.mavlink.autopilot import (
     mode_name,
     px4_mode_for,
@@ -113,8 +114,6 @@ class FlightPhysics:
     def _vertical_loop(self) -> tuple[float, float]:
         """The slowest velocity loop of the swarm's multirotors: (largest tau s, least vertical accel m/s^2)."""
         if getattr(self, "_loop", None) is None:
-            from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
-
             params = [MultirotorParams(**v.params) for v in self.scn.swarm.vehicles]
             self._loop = (max(p.tau for p in params), min(p.max_vertical_acceleration for p in params))
         return self._loop

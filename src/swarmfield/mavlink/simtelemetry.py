@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from swarmfield.mavlink.protocol import AUTOPILOTS, CUSTOM_MODE_ENABLED, SAFETY_ARMED
+from swarmfield.version import __version__
 
 __all__ = ["STREAMS", "TICK_MESSAGES", "EARTH_RADIUS", "Streams", "send_message", "global_of"]
 
@@ -160,8 +161,6 @@ def send_message(fleet, veh, msgid: int) -> bool:
             0.0, 0.0, 0.0, int(time.time() * 1e6),
         )  # fmt: skip
     elif msgid == 148:
-        from swarmfield import __version__
-
         parts = [int(p) if p.isdigit() else 0 for p in (__version__.split(".") + ["0", "0", "0"])[:3]]
         version = parts[0] << 24 | parts[1] << 16 | parts[2] << 8 | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
         mav.autopilot_version_send(

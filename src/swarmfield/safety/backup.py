@@ -105,7 +105,7 @@ from swarmfield.safety.braking import (
 )
 from swarmfield.safety.coverage import guard_mask, guards, reach_within
 from swarmfield.safety.robust import error_radii, reach_radius
-from swarmfield.sensing.neighbourhood import Neighbourhood
+from swarmfield.sensing.neighbourhood import Neighbourhood, obstacle_offsets
 
 __all__ = ["BackupForm", "backup_filter", "backup_filter_indexed", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
 
@@ -572,8 +572,6 @@ def backup_filter_indexed(
     c, max_acceleration, b : (B, N) security distance, bound and obstacle clearance;
     obstacles : (M, 3) points; the rest as :func:`backup_filter` (``guard_first`` None: every slot).
     """
-    from swarmfield.sensing.neighbourhood import obstacle_offsets
-
     B, N, K = index.shape
     L = B * N
     obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)

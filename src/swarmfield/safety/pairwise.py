@@ -19,6 +19,7 @@ from numba import njit, prange
 from swarmfield.runtime import kernel_args
 from swarmfield.safety.backup import per_agent_rows
 from swarmfield.safety.smallqp import solve_row
+from swarmfield.sensing.neighbourhood import obstacle_offsets
 
 __all__ = ["pairwise_filter_indexed", "PARALLEL_FROM"]
 
@@ -125,8 +126,6 @@ def pairwise_filter_indexed(
     as :class:`~swarmfield.safety.filter.CBFFilter`'s. Returns u (B, N, 3) and status (B, N):
     0 unchanged, 1 solved, 2 infeasible (the least urgent rows dropped until feasible).
     """
-    from swarmfield.sensing.neighbourhood import obstacle_offsets
-
     B, N, K = index.shape
     L = B * N
     obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)

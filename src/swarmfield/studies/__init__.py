@@ -1,4 +1,6 @@
-"""Questions over many runs: the reproduction, r_min, the law comparison, degradation, benchmarks.
+"""Questions over many runs: study files and their execution, sweeps, maps, tuning, falsification,
+r_min, the law comparison and degradation.
 
-May import the engine and everything below; only the CLI imports a study.
+May import the view, the engine and everything below; the benchmarks, the reproduction and the CLI
+import a study.
 """

@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldWarning
 from swarmfield.extras import install_hint
 from swarmfield.runtime import stop_requested
+from swarmfield.version import __version__
 
 __all__ = [
     "Executor",
@@ -234,8 +235,6 @@ def open_executor(workers: int | None = None, scheduler: str | None = None, dash
 
 
 def _version() -> str:
-    from swarmfield import __version__
-
     return __version__
 
 

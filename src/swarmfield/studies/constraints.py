@@ -14,6 +14,8 @@ import re
 from dataclasses import dataclass
 
 from swarmfield.errors import ScenarioError
+from swarmfield.metrics.summary import scalar_types
+from swarmfield.scenario.keys import check_scenario_key
 from swarmfield.scenario.overrides import value_at
 
 __all__ = ["Constraint", "parse_constraint"]
@@ -66,9 +68,6 @@ class Constraint:
 
 def parse_constraint(text: str, label: str) -> Constraint:
     """Parse ``METRIC OP VALUE`` (see the module doc); :class:`ScenarioError` naming ``label`` if wrong."""
-    from swarmfield.metrics.summary import scalar_types
-    from swarmfield.studies.spec import check_scenario_key
-
     if not str(text).isprintable():  # a newline or control character would break the files that quote it
         raise ScenarioError(label, f"a constraint is one line of printable text, got {text!r}")
     match = _FORM.match(str(text))

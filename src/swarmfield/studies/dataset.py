@@ -20,7 +20,10 @@ import pyarrow.parquet as pq
 
 from swarmfield.errors import ScenarioError, one_line
 from swarmfield.metrics.summary import scalar_types
-from swarmfield.studies.plan import MAX_RUNS
+from swarmfield.scenario.load import load_scenario
+from swarmfield.studies.plan import MAX_RUNS, _expand, fingerprint
+from swarmfield.studies.spec import Study
+from swarmfield.version import __version__
 
 __all__ = [
     "schema",
@@ -201,11 +204,6 @@ def record_plan(info: dict, folder: Path, label: str = "--out"):
     record of another swarmfield version): then only the simpler checks apply."""
     import copy
 
-    from swarmfield import __version__
-    from swarmfield.scenario.load import load_scenario
-    from swarmfield.studies.plan import _expand
-    from swarmfield.studies.spec import Study
-
     if info.get("version") != __version__ or "study" not in info or "base" not in info:
         return None
     try:
@@ -214,7 +212,6 @@ def record_plan(info: dict, folder: Path, label: str = "--out"):
         plan = _expand(study, Path.cwd(), base, load_scenario(copy.deepcopy(base)))
     except Exception:  # noqa: BLE001 - not rebuildable (a study file's relative path): the simpler checks
         return None
-    from swarmfield.studies.sweep import fingerprint  # lazy: sweep imports this module
 
     wrong = None
     if info.get("fingerprint") != fingerprint(plan):

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmfield.engine.run import simulate_batch
-from swarmfield.errors import one_line
-from swarmfield.metrics.summary import scalar_types
+from swarmfield.errors import SwarmfieldError, one_line
+from swarmfield.metrics.summary import scalar_types, summary
 from swarmfield.studies.cluster import one_thread_in_a_worker
 from swarmfield.studies.plan import RunPoint, StudyPlan, materialize, start_of
+from swarmfield.studies.stl import robustness
+from swarmfield.version import __version__
 
 __all__ = ["Task", "make_tasks", "run_task", "run_here", "row_of", "TASK_RUNS"]
 
@@ -103,8 +105,6 @@ def row_of(point: RunPoint, version: str, values: dict | None = None, error: str
 def run_task(task: Task) -> list[dict]:
     """Every run of ``task``, as rows (in the task's order). A run that fails is a row with status
     ``error`` and the one-line message; the others go on."""
-    from swarmfield import __version__
-
     one_thread_in_a_worker()
     rows = []
     for batch in task.batches:
@@ -113,8 +113,6 @@ def run_task(task: Task) -> list[dict]:
 
 
 def _message(exc: BaseException) -> str:
-    from swarmfield.errors import SwarmfieldError
-
     text = str(exc) if isinstance(exc, SwarmfieldError) else f"{type(exc).__name__}: {exc}"
     return one_line(text, 400)
 
@@ -151,8 +149,6 @@ def _run_batch(task: Task, batch: tuple[RunPoint, ...], version: str) -> list[di
 def _row_of_result(task: Task, point: RunPoint, version: str, res) -> dict:
     if task.stl is None:
         return row_of(point, version, res.online.to_dict())
-    from swarmfield.metrics.summary import summary
-    from swarmfield.studies.stl import robustness
 
     return {**row_of(point, version, summary(res).to_dict()), "robustness": robustness(task.stl, res)}
 

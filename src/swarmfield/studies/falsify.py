@@ -31,14 +31,18 @@ import numpy as np
 from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.extras import require
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.safety.assumptions import start_assumptions
+from swarmfield.scenario.keys import integer_key
 from swarmfield.scenario.load import load_scenario, scenario_data, scenario_to_yaml
 from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_study, start_of
-from swarmfield.studies.spec import integer_key, load_study
+from swarmfield.studies.spec import load_study
+from swarmfield.studies.stl import check_time_bounds
 from swarmfield.studies.sweep import NullProgress
 from swarmfield.view.output import check_destination, staged_directory
+from swarmfield.view.plots import save
 
 __all__ = ["FalsifyReport", "SearchSpace", "classify", "falsify", "margin_of"]
 
@@ -291,8 +295,6 @@ def classify(plan: StudyPlan, entry: dict) -> dict:
     """Whether one evaluation's start was inside the safety filter's stated assumptions
     (:func:`~swarmfield.safety.assumptions.start_assumptions`): a violation from inside is a real
     break of the filter, one from outside is not (braking alone cannot save it)."""
-    from swarmfield.safety.assumptions import start_assumptions
-
     scn, x, v = _start(plan, entry)
     inside, why = start_assumptions(scn, x, v)
     return {"inside_assumptions": inside, "outside_because": why}
@@ -347,8 +349,6 @@ def falsify(
     require("cma", "falsify")
     space = _space(plan)
     if spec.stl is not None:
-        from swarmfield.studies.stl import check_time_bounds
-
         check_time_bounds(spec.stl, float(plan.base_scenario.duration))
     budget = spec.budget if budget is None else budget  # 0 is a request, not "the default"
     if budget < 4:
@@ -466,8 +466,6 @@ def _write_log(path: Path, log: list[dict], space: SearchSpace, labels: dict[int
 
 def _figure(path: Path, log: list[dict], robustness_name: str) -> None:
     import matplotlib.pyplot as plt
-
-    from swarmfield.view.plots import save
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for method, colour in (("cmaes", "crimson"), ("random", "steelblue")):

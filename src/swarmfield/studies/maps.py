@@ -29,6 +29,7 @@ from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
+from swarmfield.studies.axes import axis_values
 from swarmfield.studies.dataset import (
     STUDY_FILE,
     fragments,
@@ -40,9 +41,11 @@ from swarmfield.studies.dataset import (
     verify_fragments,
 )
 from swarmfield.studies.rmin import r_min_from_curve
+from swarmfield.studies.spec import Axis
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
 from swarmfield.view.output import file_stem
+from swarmfield.view.plots import plain_text, save
 from swarmfield.view.study_figures import map_figure
 
 __all__ = ["StudyMap", "study_map", "draw_map", "map_page", "DISTANCE_LINES"]
@@ -135,9 +138,6 @@ def _line_at(z: str, base: dict) -> float | None:
 def _planned(info: dict, keys: list[str]) -> list[tuple] | None:
     """The points of ``keys`` (one axis or two) the study plans, as value tuples; None when the
     record does not say (then only the rows' own points are drawn)."""
-    from swarmfield.studies.axes import axis_values
-    from swarmfield.studies.spec import Axis
-
     try:
         study = info["study"]
         values = {}
@@ -299,8 +299,6 @@ def draw_map(m: StudyMap, title: str = ""):
     """The figure of a :class:`StudyMap`: a curve with its band, or a heat map with its contour."""
     import matplotlib.pyplot as plt
 
-    from swarmfield.view.plots import plain_text
-
     # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
     title = plain_text(title)
     m = replace(m, x=plain_text(m.x), y=None if m.y is None else plain_text(m.y), z=plain_text(m.z))
@@ -394,8 +392,6 @@ def write_map(
     Nothing is written through a symbolic link (:func:`_targets`); with ``out``, a figure, JSON or
     page already there is replaced only with ``force``. Each file is written to a fresh temporary
     name and renamed into place, so a link or file planted under that name is never followed."""
-    from swarmfield.view.plots import save
-
     m = study_map(folder, x, z, y)
     path = Path(out) if out is not None else default_figure_path(Path(folder), m)
     if path.suffix.lower() not in (".png", ".svg", ".pdf"):

@@ -30,6 +30,7 @@ from swarmfield.studies.spec import Axis, Study, scenario_source
 
 __all__ = [
     "RunPoint",
+    "fingerprint",
     "StudyPlan",
     "plan_study",
     "plan_over",
@@ -238,3 +239,9 @@ def _expand(study: Study, folder: Path, base: dict, base_scenario: Scenario) -> 
             seen.add(name)
             points.append(RunPoint(params=params, repeat=r, run=name, seed=run_seed(study.seed, name)))
     return StudyPlan(study, folder, base, points, list(study.axes), base_scenario)
+
+
+def fingerprint(plan: StudyPlan) -> str:
+    """What makes two invocations the same study: the study and its base scenario, as checked."""
+    text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()

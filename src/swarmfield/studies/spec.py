@@ -10,7 +10,7 @@ coerced). The minimal form::
       swarm.formation.ring.speed: {values: [8.0, 10.0, 12.0]}
 
 Every key named anywhere (``set``, ``axes``, ``tune.parameters``, ``falsify.space``) must be a key
-of the scenario schema (:func:`check_scenario_key`), every metric a scalar metric of ``run --json``
+of the scenario schema (:func:`~swarmfield.scenario.keys.check_scenario_key`), every metric a scalar metric of ``run --json``
 (:func:`~swarmfield.metrics.summary.scalar_types`); the whole file is checked before anything runs
 or is written (:func:`load_study`). docs/studies.md is the user's reference.
 """
@@ -18,22 +18,22 @@ or is written (:func:`load_study`). docs/studies.md is the user's reference.
 from __future__ import annotations
 
 import math
-import re
-import types
-import typing
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, StrictStr, ValidationError, model_validator
+from pydantic import Field, StrictBool, StrictFloat, StrictInt, StrictStr, ValidationError, model_validator
 
-from swarmfield.config.scenario import Scenario
 from swarmfield.config.types import StrictModel
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
+from swarmfield.scenario.keys import check_scenario_key
 from swarmfield.scenario.load import builtin_names, parse_yaml
 from swarmfield.scenario.messages import from_validation_error
 from swarmfield.scenario.safe_yaml import read_text_bounded
+from swarmfield.studies.axes import axis_values, check_value  # the axes' own checks and their values'
+from swarmfield.studies.constraints import parse_constraint
+from swarmfield.studies.stl import parse_stl
 
 __all__ = [
     "Axis",
@@ -46,23 +46,14 @@ __all__ = [
     "Study",
     "load_study",
     "builtin_studies",
-    "check_scenario_key",
-    "integer_key",
-    "SIGNALS",
 ]
 
 Number = StrictFloat | StrictInt
 Pair = Annotated[list[Number], Field(min_length=2, max_length=2)]
 
-#: The signals an STL specification of ``falsify`` may name, one value per sample (m, m/s):
-#: ``distance`` the least pairwise distance, ``margin`` min_i (d_i,nn - c_i) (the security
-#: margin at that sample), ``obstacle_margin`` min over agents and obstacles of (clearance - b_i)
-#: (+inf without obstacles), ``velocity_error`` max_i |v_i - v*|, ``speed`` max_i |v_i|.
 #: The largest magnitude of a falsify.space bound: far beyond any gain, speed or error of a swarm,
 #: and below where a scenario's arithmetic overflows (a range to 1e300 samples only overflow).
 MAX_SPACE_BOUND = 1e6
-
-SIGNALS = ("distance", "margin", "obstacle_margin", "velocity_error", "speed")
 
 
 class Axis(StrictModel):
@@ -222,67 +213,6 @@ class Study(StrictModel):
     falsify: FalsifySpec | None = None
 
 
-def _unwrap(annotation) -> list:
-    """The concrete types an annotation allows (Annotated, Optional and unions taken apart)."""
-    origin = typing.get_origin(annotation)
-    if origin is Annotated:
-        return _unwrap(typing.get_args(annotation)[0])
-    if origin in (typing.Union, types.UnionType):
-        return [t for arg in typing.get_args(annotation) for t in _unwrap(arg)]
-    return [annotation]
-
-
-def _leaves(annotation, parts: list[str]) -> list:
-    """The types a dotted path ends at (empty if it is not a key of the schema). Below a free-form
-    mapping (a law's ``params``) any path is a key, of type ``Any``: the law checks its own keys."""
-    if not parts:
-        return _unwrap(annotation)
-    out = []
-    for t in _unwrap(annotation):
-        origin = typing.get_origin(t)
-        if isinstance(t, type) and issubclass(t, BaseModel):
-            field = t.model_fields.get(parts[0])
-            if field is not None:
-                out += _leaves(field.annotation, parts[1:])
-        elif origin is list and _INDEX.match(parts[0]):
-            out += _leaves(typing.get_args(t)[0] if typing.get_args(t) else Any, parts[1:])
-        elif origin is dict or t is dict or t is Any:
-            out.append(Any)
-    return out
-
-
-#: A list item's number as a key names it: ``0``, ``12``; never ``00``, ``+1`` or other digits, so
-#: that two spellings cannot name one key (``targets.0.velocity`` and ``targets.00.velocity``).
-_INDEX = re.compile(r"^(0|[1-9][0-9]*)$")
-
-
-def integer_key(path: str) -> bool:
-    """Whether a scenario key takes integers only (``controller.repulsive.p``): a searched value is rounded."""
-    leaves = _leaves(Scenario, path.split("."))
-    return bool(leaves) and all(t is int for t in leaves)
-
-
-def check_scenario_key(path: str, label: str) -> None:
-    """Raise :class:`ScenarioError` naming ``label`` unless ``path`` is a key of the scenario schema.
-
-    List items are numbers (``targets.1.velocity``); a free-form mapping (``controller.params``)
-    accepts any key below it, which its law then checks.
-    """
-    parts = path.split(".")
-    if not path or any(not p for p in parts):
-        raise ScenarioError(label, f"{path!r} is not a dotted scenario key")
-    if parts[0] == "seed":
-        raise ScenarioError(
-            label, "the run's seed comes from the study's seed; use repeat: N for repetitions over seeds"
-        )
-    if not _leaves(Scenario, parts):
-        odd = next((p for p in parts if p.isdigit() and not _INDEX.match(p)), None)
-        if odd is not None:
-            hint = f": write it as {int(odd)}" if odd.isascii() else ": write list items with the digits 0-9"
-            raise ScenarioError(label, f"{path!r}: {odd!r} is not a list item's number{hint}")
-        raise ScenarioError(label, f"{path!r} is not a key of the scenario schema (docs/scenario.md)")
-
-
 def _check_overlaps(study: Study) -> None:
     """Refuse two places that set one value: the same key twice (``set`` and an axis, a tuned
     parameter and an axis, ...), or a key and one inside it (``targets.0`` and ``targets.0.velocity``).
@@ -364,10 +294,6 @@ def scenario_source(study: Study, folder: Path) -> str:
 
 def check_study(study: Study, folder: Path) -> None:
     """Every check of :func:`load_study` that needs more than the schema."""
-    # the axes' own checks (grid syntax, step 0, ...) and their values' (finite, within int64)
-    from swarmfield.studies.axes import axis_values, check_value
-    from swarmfield.studies.constraints import parse_constraint
-
     scenario_source(study, folder)
     for key, value in study.set.items():
         check_scenario_key(key, f"set.{key}")
@@ -413,7 +339,5 @@ def check_study(study: Study, folder: Path) -> None:
         if not study.falsify.space and study.perturb is None:
             raise ScenarioError("falsify", "needs a search space: falsify.space, perturb, or both")
         if study.falsify.stl is not None:
-            from swarmfield.studies.stl import parse_stl
-
             parse_stl(study.falsify.stl, "falsify.stl")
     _check_overlaps(study)

@@ -1,6 +1,6 @@
 """Signal Temporal Logic over a run's signals, evaluated with rtamt (discrete time, offline).
 
-The signals (:data:`~swarmfield.studies.spec.SIGNALS`), one value per sample t_n = n dt, in m and
+The signals (:data:`SIGNALS`), one value per sample t_n = n dt, in m and
 m/s: ``distance`` (least pairwise distance), ``margin`` (min_i d_i,nn - c_i), ``obstacle_margin``
 (min over agents and obstacles of the clearance minus b_i; +inf without obstacles),
 ``velocity_error`` (max_i |v_i - v*|) and ``speed`` (max_i |v_i|). Time bounds in a specification
@@ -28,9 +28,15 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError, SwarmfieldWarning, one_line
 from swarmfield.extras import require
-from swarmfield.studies.spec import SIGNALS
+from swarmfield.sensing.obstacles import ObstacleGeometry
 
-__all__ = ["parse_stl", "check_time_bounds", "signals_of", "robustness"]
+__all__ = ["SIGNALS", "parse_stl", "check_time_bounds", "signals_of", "robustness"]
+
+#: The signals an STL specification of ``falsify`` may name, one value per sample (m, m/s):
+#: ``distance`` the least pairwise distance, ``margin`` min_i (d_i,nn - c_i) (the security
+#: margin at that sample), ``obstacle_margin`` min over agents and obstacles of (clearance - b_i)
+#: (+inf without obstacles), ``velocity_error`` max_i |v_i - v*|, ``speed`` max_i |v_i|.
+SIGNALS = ("distance", "margin", "obstacle_margin", "velocity_error", "speed")
 
 _log = logging.getLogger(__name__)
 
@@ -157,8 +163,6 @@ def signals_of(result) -> dict[str, np.ndarray]:
     if len(obstacles):
         scn = result.scenario
         if scn is not None and scn.shaped_obstacles:  # the surfaces, as the obstacle metric measures them
-            from swarmfield.sensing.obstacles import ObstacleGeometry
-
             surface = ObstacleGeometry.of(scn.obstacles).distances(x)
         else:
             r = x[:, :, None, :] - obstacles[None, None]

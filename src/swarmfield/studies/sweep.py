@@ -11,7 +11,6 @@ nothing. The rows do not depend on the workers, the scheduler or the order.
 from __future__ import annotations
 
 import fnmatch
-import hashlib
 import json
 import shutil
 import time
@@ -30,11 +29,12 @@ from swarmfield.studies.dataset import (
 )
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
-from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.plan import StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import Study, load_study
+from swarmfield.version import __version__
 from swarmfield.view.output import check_destination, foreign_files
 
-__all__ = ["SweepReport", "sweep", "sweep_plan", "fingerprint", "prepare_folder", "NullProgress"]
+__all__ = ["SweepReport", "sweep", "sweep_plan", "prepare_folder", "NullProgress"]
 
 
 class NullProgress:
@@ -88,20 +88,12 @@ def check_axis_values(plan: StudyPlan) -> None:
             )
 
 
-def fingerprint(plan: StudyPlan) -> str:
-    """What makes two invocations the same study: the study and its base scenario, as checked."""
-    text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep") -> None:
     """Check ``out`` before anything is written: new, empty, or this same study's (to resume it).
 
     ``force`` starts over: what a study wrote there is removed (:func:`clear_study_files`), and a
     folder holding anything else is refused, naming it. Raises :class:`ScenarioError` naming ``--out``.
     """
-    from swarmfield import __version__
-
     out = Path(out)
     check_destination(out, force=True)  # not the current folder, one above it, a root or a file
     if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()):
@@ -186,8 +178,6 @@ def clear_study_files(out: Path) -> None:
 
 
 def _write_study_file(out: Path, plan: StudyPlan, kind: str) -> None:
-    from swarmfield import __version__
-
     info = {
         "kind": kind,
         "name": plan.name,

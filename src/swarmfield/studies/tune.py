@@ -36,7 +36,7 @@ from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
-from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.plan import StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import load_study
 from swarmfield.studies.sweep import (
     STUDY_NAMES,
@@ -44,9 +44,9 @@ from swarmfield.studies.sweep import (
     NullProgress,
     _write_study_file,
     clear_study_files,
-    fingerprint,
     prepare_folder,
 )
+from swarmfield.view.plots import save
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -601,8 +601,6 @@ def _write_trials(path: Path, trials, spec) -> None:
 
 def _figures(out: Path, complete, spec, baseline: dict) -> None:
     import matplotlib.pyplot as plt
-
-    from swarmfield.view.plots import save
 
     if not complete:
         return

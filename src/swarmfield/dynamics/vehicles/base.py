@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from swarmfield.dynamics.vehicles.kernels import WIDTH, project_compiled, rates_compiled
 from swarmfield.scenario.checks import vehicle_params
 
 __all__ = [
@@ -129,7 +130,6 @@ def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
     codes = [vars(model).get("kernel_code") for model in models]
     if any(code is None for code in codes):
         return VehicleArrays(tuple(models), index, columns)
-    from swarmfield.dynamics.vehicles.kernels import WIDTH  # lazy: numba, for the built-in models only
 
     code = np.array(codes, dtype=np.int64)[index]
     table = np.zeros((len(index), WIDTH))
@@ -146,7 +146,6 @@ def vehicle_rates(a: np.ndarray, v: np.ndarray, s: np.ndarray, wind: np.ndarray,
     """
     if veh.code is None:
         return vehicle_rates_reference(a, v, s, wind, veh)
-    from swarmfield.dynamics.vehicles.kernels import rates_compiled
 
     return rates_compiled(a, v, s, wind, veh.code, veh.table)
 
@@ -185,7 +184,6 @@ def project_envelope(v: np.ndarray, wind: np.ndarray, veh: VehicleArrays) -> np.
         return project_envelope_reference(v, wind, veh)
     if not (veh.code == 2).any():  # only the fixed wing has an envelope to keep (kernels.FIXED_WING)
         return v
-    from swarmfield.dynamics.vehicles.kernels import project_compiled
 
     return project_compiled(v, wind, veh.code, veh.table)
 

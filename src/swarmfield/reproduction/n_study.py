@@ -10,7 +10,7 @@ import numpy as np
 
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
-from swarmfield.studies.chapter2 import POTENTIAL_NAMES, Plan, case1_scenario, fmt
+from swarmfield.reproduction.chapter2 import POTENTIAL_NAMES, Plan, case1_scenario, fmt
 from swarmfield.studies.execute import run_here
 from swarmfield.studies.plan import plan_over
 from swarmfield.studies.rmin import RADIUS, parse_radii, r_min_from_curve

@@ -6,8 +6,8 @@ from dataclasses import replace
 
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import summary
-from swarmfield.studies.chapter2 import QUICK, case1_scenario
-from swarmfield.studies.n_study import n_study
+from swarmfield.reproduction.chapter2 import QUICK, case1_scenario
+from swarmfield.reproduction.n_study import n_study
 from swarmfield.studies.rmin import parse_radii, rmin
 
 

@@ -24,8 +24,7 @@ from swarmfield.metrics.distances import (
 )
 from swarmfield.metrics.motion import convergence_time
 from swarmfield.record.result import package_versions
-from swarmfield.scenario.load import load_scenario
-from swarmfield.studies.chapter2 import (
+from swarmfield.reproduction.chapter2 import (
     FULL,
     POTENTIAL_NAMES,
     QUICK,
@@ -37,7 +36,8 @@ from swarmfield.studies.chapter2 import (
     fmt,
     pair_label,
 )
-from swarmfield.studies.n_study import n_study, n_study_figure, n_study_section
+from swarmfield.reproduction.n_study import n_study, n_study_figure, n_study_section
+from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
 from swarmfield.view import plots, study_figures
 from swarmfield.view.escape import md_text

@@ -249,7 +249,7 @@ def _worker(n: int, dim: int, steps: int, baseline: bool, baseline_limit_s: floa
         "baseline_limit_s": baseline_limit_s,
         "bandwidth": bandwidth,
     }
-    cmd = [sys.executable, "-m", "swarmfield.studies.bench", json.dumps(args)]
+    cmd = [sys.executable, "-m", "swarmfield.benchmarks.steps", json.dumps(args)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
     if proc.returncode != 0:
         raise RuntimeError(f"bench worker for N = {n} failed:\n{proc.stderr[-2000:]}")

@@ -1,6 +1,6 @@
 """``swarmfield bench --laws``: seconds per step of every law, with and without the safety filter.
 
-The swarm is the bench's (:func:`~swarmfield.studies.bench.make_swarm`: uniform in a cube, mean
+The swarm is the bench's (:func:`~swarmfield.benchmarks.steps.make_swarm`: uniform in a cube, mean
 nearest-neighbour spacing about 4 security distances, 5 m/s along x plus noise). Each row builds
 the closed loop that a scenario of that size gets (:func:`~swarmfield.engine.build.make_loop`,
 ``controller.engine: auto``) for one law, sensing ``controller.neighbours`` = 8 (the default), with
@@ -24,7 +24,13 @@ import time
 
 import numpy as np
 
+from swarmfield.benchmarks.steps import _peak_bytes, _reset_peak, make_swarm
+from swarmfield.dynamics.integrators import RK4
+from swarmfield.engine.build import make_loop
+from swarmfield.engine.loop import StepInput
 from swarmfield.engine.progress import SILENT
+from swarmfield.laws.shapes import FormationPlan, FormationSchedule
+from swarmfield.scenario.load import load_scenario
 
 __all__ = ["LAWS", "SAFETY", "bench_laws", "time_law"]
 
@@ -34,8 +40,6 @@ SPACING_M = 4.0  # the formation law's spacing: the swarm's mean spacing
 
 
 def _scenario(n: int, law: str, safety: str):
-    from swarmfield.scenario.load import load_scenario
-
     values = {
         "swarm.formation.ring.count": n,
         "controller.law": law,
@@ -49,9 +53,6 @@ def _scenario(n: int, law: str, safety: str):
 
 
 def _loop(scn, n: int):
-    from swarmfield.engine.build import make_loop
-    from swarmfield.laws.shapes import FormationPlan, FormationSchedule
-
     ones = np.ones((1, n))
     extra = {}
     if scn.controller.law == "formation":
@@ -70,8 +71,6 @@ def _loop(scn, n: int):
 
 def time_law(n: int, law: str, safety: str, steps: int, limit_s: float, dim: int = 3) -> dict:
     """One row, in this process: median seconds per step and peak bytes per agent."""
-    from swarmfield.studies.bench import _peak_bytes, _reset_peak, make_swarm
-
     # compile on a small swarm first, so that the large one's memory and time are its own (a small
     # one's own untimed first step warms it)
     if n > 1200:
@@ -96,9 +95,6 @@ def time_law(n: int, law: str, safety: str, steps: int, limit_s: float, dim: int
 
 def _run_steps(loop, y, steps: int, limit_s: float, safety: str) -> list[float]:
     """Seconds of each step after a warm-up step, as the simulator steps (module doc)."""
-    from swarmfield.dynamics.integrators import RK4
-    from swarmfield.engine.loop import StepInput
-
     vt = np.array([[[-5.0, -1.0, 0.0]]])
     dt = 0.001
     order = getattr(loop, "preferred_order", None)
@@ -142,7 +138,7 @@ def bench_laws(
             for law in laws:
                 args = {"n": n, "law": law, "safety": s, "steps": steps, "limit_s": limit_s, "dim": dim}
                 proc = subprocess.run(
-                    [sys.executable, "-m", "swarmfield.studies.bench_laws", json.dumps(args)],
+                    [sys.executable, "-m", "swarmfield.benchmarks.laws", json.dumps(args)],
                     capture_output=True,
                     text=True,
                     env=dict(os.environ),

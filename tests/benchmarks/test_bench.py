@@ -6,8 +6,8 @@ import json
 
 import pytest
 
+from swarmfield.benchmarks.batch import LAW_BATCHES
 from swarmfield.cli import main
-from swarmfield.studies.bench_batch import LAW_BATCHES
 
 KEYS = {
     "n",
@@ -53,7 +53,7 @@ def test_bench_json_shape_with_every_section(capsys):
 
 @pytest.mark.parametrize("law", ["gradient_apf", "olfati_saber", "formation"])
 def test_every_laws_row_runs_the_engine_it_names(law):
-    from swarmfield.studies.bench_laws import time_law
+    from swarmfield.benchmarks.laws import time_law
 
     for safety in ("none", "cbf"):
         row = time_law(300, law, safety, steps=1, limit_s=10.0)
