@@ -31,7 +31,7 @@ import numpy as np
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
 from swarmfield.extras import require
-from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
@@ -46,7 +46,7 @@ from swarmfield.studies.sweep import (
     clear_study_files,
     prepare_folder,
 )
-from swarmfield.view.plots import save
+from swarmfield.studies.tune_files import _feasible, _figures, _trial_dict, _write_best, _write_trials
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -504,21 +504,6 @@ def _optimise(study, executor, plan, spec, constraints, distributions, target, p
         raise stop from None
 
 
-def _feasible(trial) -> bool:
-    return all(c <= 0 for c in trial.user_attrs.get("constraint_values", [0.0]))
-
-
-def _trial_dict(t, spec) -> dict:
-    return {
-        "number": t.number,
-        "params": dict(t.params),
-        "values": None if t.values is None else [float(v) for v in t.values],
-        "objectives": [o.metric for o in spec.objectives],
-        "constraints": dict(zip(spec.constraints, t.user_attrs.get("constraint_values", []))),
-        "feasible": _feasible(t),
-    }
-
-
 def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, wall_s: float) -> TuneReport:
     from optuna.trial import TrialState
 
@@ -550,109 +535,3 @@ def _report(study, plan, spec, out: Path, url: str, name: str, baseline: dict, w
         wall_s=wall_s,
         first_failure=next((t.user_attrs["failed"] for t in trials if "failed" in t.user_attrs), None),
     )
-
-
-def _write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
-    scn = load_scenario(copy.deepcopy(plan.base), values=best["params"])
-    objectives = ", ".join(
-        f"{o.metric} ({o.aggregate}) {v:.6g}" + ("" if "values" not in baseline else f" (study's own: {b:.6g})")
-        for o, v, b in zip(spec.objectives, best["values"], baseline.get("values", best["values"]))
-    )
-    head = [
-        f"# The best feasible parameters of swarmfield tune, trial {best['number']}: {objectives}.",
-        "# Constraints: " + (", ".join(spec.constraints) or "none") + " (every run of the study satisfies them).",
-        "# Parameters: " + ", ".join(f"{k} = {v!r}" for k, v in best["params"].items()),
-    ]
-    tmp = path.with_suffix(".yaml.tmp")
-    # each comment one line whatever the study's text holds: the file must stay a scenario that parses
-    tmp.write_text("\n".join(one_line(h, 2000) for h in head) + "\n" + scenario_to_yaml(scn))
-    tmp.replace(path)
-
-
-def _write_trials(path: Path, trials, spec) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols: dict[str, list] = {"number": [], "state": [], "feasible": [], "runs": [], "failed": []}
-    for k in spec.parameters:
-        cols[k] = []
-    for o in spec.objectives:
-        cols[f"{o.metric} ({o.aggregate})"] = []
-    for c in spec.constraints:
-        cols[c] = []
-    for t in trials:
-        cols["number"].append(t.number)
-        cols["state"].append(t.state.name)
-        cols["feasible"].append(_feasible(t) if t.values is not None else None)
-        cols["runs"].append(t.user_attrs.get("runs"))
-        cols["failed"].append(t.user_attrs.get("failed"))
-        for k in spec.parameters:
-            v = t.params.get(k)
-            cols[k].append(None if v is None else str(v) if spec.parameters[k].choices is not None else float(v))
-        for i, o in enumerate(spec.objectives):
-            cols[f"{o.metric} ({o.aggregate})"].append(None if t.values is None else float(t.values[i]))
-        values = t.user_attrs.get("constraint_values", []) if t.values is not None else []
-        for i, c in enumerate(spec.constraints):
-            cols[c].append(float(values[i]) if i < len(values) else None)
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(pa.table(cols), tmp)
-    tmp.replace(path)
-
-
-def _figures(out: Path, complete, spec, baseline: dict) -> None:
-    import matplotlib.pyplot as plt
-
-    if not complete:
-        return
-    obj = spec.objectives[0]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    n = [t.number for t in complete]
-    v = [t.values[0] for t in complete]
-    ok = [_feasible(t) for t in complete]
-    ax.scatter([a for a, f in zip(n, ok) if f], [b for b, f in zip(v, ok) if f], s=14, label="feasible trial")
-    ax.scatter(
-        [a for a, f in zip(n, ok) if not f],
-        [b for b, f in zip(v, ok) if not f],
-        s=14,
-        marker="x",
-        c="grey",
-        label="infeasible trial",
-    )
-    best, line = None, []
-    for t, f in zip(complete, ok):
-        if f and (best is None or (t.values[0] < best if obj.direction == "minimize" else t.values[0] > best)):
-            best = t.values[0]
-        line.append(np.nan if best is None else best)
-    ax.step(n, line, where="post", c="crimson", label="best feasible so far")
-    if "values" in baseline:
-        ax.axhline(baseline["values"][0], ls=":", c="k", label="the study's own scenario")
-    ax.set_xlabel("trial")
-    ax.set_ylabel(f"{obj.metric} ({obj.aggregate})")
-    ax.legend(fontsize=8)
-    ax.set_title("Optimisation history")
-    fig.tight_layout()
-    save(fig, out / "history.png")
-    if len(spec.objectives) > 1:
-        a, b = spec.objectives[0], spec.objectives[1]
-        fig, ax = plt.subplots(figsize=(6, 5))
-        xs = np.array([t.values[0] for t in complete])
-        ys = np.array([t.values[1] for t in complete])
-        ok = np.array(ok)
-        ax.scatter(xs[~ok], ys[~ok], marker="x", c="grey", s=14, label="infeasible")
-        ax.scatter(xs[ok], ys[ok], s=14, label="feasible")
-        front = _front(xs[ok], ys[ok], a.direction, b.direction)
-        if len(front):
-            ax.plot(*front.T, "o-", c="crimson", ms=4, label="Pareto front (feasible)")
-        ax.set_xlabel(f"{a.metric} ({a.aggregate}, {a.direction})")
-        ax.set_ylabel(f"{b.metric} ({b.aggregate}, {b.direction})")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        save(fig, out / "pareto.png")
-
-
-def _front(x: np.ndarray, y: np.ndarray, dx: str, dy: str) -> np.ndarray:
-    """The non-dominated points of (x, y) under the two directions, sorted by x."""
-    sx, sy = (1 if dx == "minimize" else -1), (1 if dy == "minimize" else -1)
-    pts = [(a, b) for a, b in zip(x, y)]
-    keep = [p for p in pts if not any((sx * q[0] <= sx * p[0] and sy * q[1] <= sy * p[1]) and q != p for q in pts)]
-    return np.array(sorted(set(keep)))
