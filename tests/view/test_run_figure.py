@@ -9,9 +9,9 @@ import re
 import pytest
 
 from swarmfield.engine.run import simulate
-from swarmfield.results.plots import FAMILY_COLOURS
 from swarmfield.scenario.load import load_scenario
 from swarmfield.view.html import SCENE_TICKS, metrics_table, report_title, run_figure, run_report
+from swarmfield.view.plots import FAMILY_COLOURS
 from swarmfield.view.study_figures import n_study_figure
 
 

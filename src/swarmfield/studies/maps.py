@@ -27,9 +27,9 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import scalar_types
-from swarmfield.results.output import file_stem
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import value_at
+from swarmfield.studies.axes import axis_values
 from swarmfield.studies.dataset import (
     STUDY_FILE,
     fragments,
@@ -41,8 +41,11 @@ from swarmfield.studies.dataset import (
     verify_fragments,
 )
 from swarmfield.studies.rmin import r_min_from_curve
+from swarmfield.studies.spec import Axis
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
+from swarmfield.view.output import file_stem
+from swarmfield.view.plots import plain_text, save
 from swarmfield.view.study_figures import map_figure
 from swarmfield.view.units import is_geometric, quantity, quantity_label
 
@@ -147,9 +150,6 @@ def _line_at(z: str, base: dict) -> float | None:
 def _planned(info: dict, keys: list[str]) -> list[tuple] | None:
     """The points of ``keys`` (one axis or two) the study plans, as value tuples; None when the
     record does not say (then only the rows' own points are drawn)."""
-    from swarmfield.studies.axes import axis_values
-    from swarmfield.studies.spec import Axis
-
     try:
         study = info["study"]
         values = {}
@@ -331,8 +331,6 @@ def draw_map(m: StudyMap, title: str = ""):
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    from swarmfield.results.plots import plain_text
-
     several = bool((m.counts > 1).any())
     # the study's name and axis keys are a user's text: drawn as it is, never parsed as mathtext
     title = plain_text(title)
@@ -470,8 +468,6 @@ def write_map(
     Nothing is written through a symbolic link (:func:`_targets`); with ``out``, a figure, JSON or
     page already there is replaced only with ``force``. Each file is written to a fresh temporary
     name and renamed into place, so a link or file planted under that name is never followed."""
-    from swarmfield.results.plots import save
-
     m = study_map(folder, x, z, y)
     path = Path(out) if out is not None else default_figure_path(Path(folder), m)
     if path.suffix.lower() not in (".png", ".svg", ".pdf"):

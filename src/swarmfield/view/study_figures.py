@@ -14,8 +14,8 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from swarmfield.results.plots import family_colour
 from swarmfield.view.escape import plot_text
+from swarmfield.view.plots import family_colour
 from swarmfield.view.units import quantity_label
 
 __all__ = ["rmin_figure", "n_study_figure", "start_spacing_radius", "compare_figure", "degrade_figure", "map_figure"]
@@ -69,7 +69,7 @@ def start_spacing_radius(n) -> np.ndarray:
 
 def n_study_figure(study: dict):
     """t_c (r = 8 m) and r_min against N, one line per potential: each family one colour in both
-    panels, the colour of ``n_study.png`` (:data:`~swarmfield.results.plots.FAMILY_COLOURS`), and one
+    panels, the colour of ``n_study.png`` (:data:`~swarmfield.view.plots.FAMILY_COLOURS`), and one
     legend entry that shows and hides it in both; the radius at which the start spacing is the
     security distance, dotted, as in ``n_study.png``."""
     fig = make_subplots(rows=1, cols=2, subplot_titles=("t_c at r = 8 m", "r_min"))

@@ -11,11 +11,11 @@ from matplotlib.ticker import MaxNLocator
 
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
-from swarmfield.results.plots import family_colour
-from swarmfield.studies.chapter2 import POTENTIAL_NAMES, Plan, case1_scenario, fmt
+from swarmfield.reproduction.chapter2 import POTENTIAL_NAMES, Plan, case1_scenario, fmt
 from swarmfield.studies.execute import run_here
 from swarmfield.studies.plan import plan_over
 from swarmfield.studies.rmin import RADIUS, parse_radii, r_min_from_curve
+from swarmfield.view.plots import family_colour
 from swarmfield.view.study_figures import start_spacing_radius
 
 COUNT = "swarm.formation.ring.count"
@@ -111,7 +111,7 @@ STYLES = {"gradient": ("o", "-"), "gaussian": ("s", "--"), "sinusoidal": ("^", "
 
 def n_study_figure(study: dict):
     """t_c and r_min against N, one line per potential (its colour the same as in every other
-    figure of the report: :data:`~swarmfield.results.plots.FAMILY_COLOURS`)."""
+    figure of the report: :data:`~swarmfield.view.plots.FAMILY_COLOURS`)."""
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for k, (pot, rows) in enumerate(study.items()):
