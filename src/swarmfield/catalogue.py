@@ -47,8 +47,7 @@ from swarmfield.registry import (
     SEARCHES,
     VEHICLES,
 )
-from swarmfield.safety.backup import BackupForm
-from swarmfield.safety.filter import CBFFilter, PairwiseForm
+from swarmfield.safety.filter import BackupForm, CBFFilter, PairwiseForm
 from swarmfield.safety.saturation import saturate_component, saturate_norm
 from swarmfield.sensing.cells import CellList
 from swarmfield.sensing.neighbours import BruteForce

@@ -172,7 +172,8 @@ def test_an_unsafe_start_is_reported_infeasible():
 @pytest.mark.parametrize("N, K", [(40, 8), (700, 16)])
 def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N, K):
     """The in-place form (no (B, N, K, 3) arrays) gives the gathered form's numbers, bit for bit."""
-    from swarmfield.safety.backup import backup_filter, backup_filter_indexed
+    from swarmfield.safety.backup import backup_filter
+    from swarmfield.safety.backup_indexed import backup_filter_indexed
     from swarmfield.sensing.neighbourhood import sense
 
     rng = np.random.default_rng(N)
@@ -200,7 +201,8 @@ def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N,
 def _cleared(desired, x, v, index, c, a, b, obstacles, period, margin):
     from numba import njit
 
-    from swarmfield.safety.backup import TOLERANCE, _clear
+    from swarmfield.safety.backup import TOLERANCE
+    from swarmfield.safety.backup_indexed import _clear
     from swarmfield.sensing.neighbourhood import obstacle_offsets
 
     @njit

@@ -17,7 +17,8 @@ import pytest
 from swarmfield.engine.run import simulate
 from swarmfield.metrics.summary import summary
 from swarmfield.safety.assumptions import start_assumptions
-from swarmfield.safety.backup import TOLERANCE, backup_filter, backup_filter_indexed
+from swarmfield.safety.backup import TOLERANCE, backup_filter
+from swarmfield.safety.backup_indexed import backup_filter_indexed
 from swarmfield.safety.coverage import reach_of
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario

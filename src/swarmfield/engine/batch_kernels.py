@@ -31,7 +31,7 @@ from numba import njit, prange
 from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage, stage_scratch
 from swarmfield.laws.kernels import agent_law
 from swarmfield.safety import pairwise as _pairwise
-from swarmfield.safety.backup import _one_indexed
+from swarmfield.safety.backup_indexed import _one_indexed
 from swarmfield.sensing.cells import _offer
 
 __all__ = ["run_sensed_steps", "THESIS", "FILTER_NONE", "FILTER_BACKUP", "FILTER_PAIRWISE"]

@@ -22,7 +22,7 @@ with perfect sensing, no faults and point obstacles, skips steps 1-2's arrays: t
 Behind the filter with exact sensing (no robust bounds; any form with an ``indexed`` method:
 ``backup``, ``braking``, ``exponential``), such a law runs the same way,
 and so does the thesis's law (the fused path's per-agent law, given each agent's nearest), and so
-does the filter (:meth:`~swarmfield.safety.backup.BackupForm.indexed`: each agent forms its
+does the filter (:meth:`~swarmfield.safety.filter.BackupForm.indexed`: each agent forms its
 pairs from the positions and the neighbour indices as it filters, the same numbers as from the
 neighbourhood's arrays): no (B, N, K, 3) array is made. ``compiled=False``
 (``controller.engine: reference``) keeps the numpy law, the reference. Every other filter path
@@ -47,8 +47,9 @@ from swarmfield.engine.loop import Evaluation, StepInput, closed_loop_rhs
 from swarmfield.engine.sensed_compiled import CompiledSensing
 from swarmfield.laws.base import LawOutput, Observation
 from swarmfield.registry import SAFETY_FORMS
-from swarmfield.safety.backup import TOLERANCE, BackupForm
+from swarmfield.safety.backup import TOLERANCE
 from swarmfield.safety.coverage import brake_command, covered, shortfall
+from swarmfield.safety.filter import BackupForm
 from swarmfield.safety.saturation import saturate_norm
 from swarmfield.sensing.neighbourhood import KNearest, Neighbourhood, obstacle_offsets, sense
 

@@ -22,8 +22,8 @@ from swarmfield.laws.kernels import family_code, neighbourhood_law
 from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.registry import SAFETY_FORMS
 from swarmfield.runtime import kernel_array, threads_for
-from swarmfield.safety.backup import ITERATIONS, TOLERANCE, BackupForm
-from swarmfield.safety.filter import PairwiseForm
+from swarmfield.safety.backup import ITERATIONS, TOLERANCE
+from swarmfield.safety.filter import BackupForm, PairwiseForm
 from swarmfield.safety.saturation import saturate_component, saturate_norm
 from swarmfield.sensing.cells import build_index, cell_size
 from swarmfield.sensing.neighbourhood import BRUTE_FORCE_UP_TO, KNearest

@@ -53,13 +53,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmfield.errors import ScenarioError
 from swarmfield.registry import SAFETY_FORMS
+from swarmfield.safety.backup import backup_filter
+from swarmfield.safety.backup_indexed import backup_filter_indexed
 from swarmfield.safety.pairwise import pairwise_filter_indexed
-from swarmfield.safety.robust import RobustBounds, robust_bounds
+from swarmfield.safety.robust import RobustBounds, error_radii, reach_radius, robust_bounds
 from swarmfield.safety.smallqp import solve_batch
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["CBFFilter", "PairwiseForm", "cbf_constraints"]
+__all__ = ["CBFFilter", "PairwiseForm", "BackupForm", "cbf_constraints"]
 
 
 def _rows(form, p, w, c, bound_sum, share, rate):
@@ -241,3 +244,32 @@ class CBFFilter:
         infeasible : (B, N) bool, the constraints and the bound could not all be met.
         """
         return SAFETY_FORMS.get(self.form, "controller.cbf.form")(desired, nb, self)
+
+
+class BackupForm:
+    """The ``backup`` form as a registered filter form (see :class:`~swarmfield.safety.filter.PairwiseForm`)."""
+
+    def check(self, scn) -> None:
+        """The form brakes at the bound: every agent needs one."""
+        if scn.swarm.max_acceleration is None:
+            raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
+
+    def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains):
+        reach = errors = None
+        if gains.robust is not None:
+            reach = reach_radius(nb, gains.robust, gains.period)
+            errors = error_radii(nb, gains.robust)
+        u, status = backup_filter(
+            desired, nb, gains.period, gains.margin, fallback=gains.fallback, reach=reach,
+            guard_first=gains.neighbours, errors=errors,
+        )  # fmt: skip
+        return u, status != 0, status == 2
+
+    def indexed(self, desired, x, v, index, c, max_acceleration, b, obstacles, gains):
+        """The form from the agents' arrays and neighbour indices (:func:`backup_filter_indexed`);
+        exact sensing only (``gains.robust`` None)."""
+        u, status = backup_filter_indexed(
+            desired, x, v, index, c, max_acceleration, b, obstacles, gains.period, gains.margin,
+            fallback=gains.fallback, guard_first=gains.neighbours,
+        )  # fmt: skip
+        return u, status != 0, status == 2

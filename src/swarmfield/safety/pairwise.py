@@ -122,7 +122,7 @@ def pairwise_filter_indexed(
 ):
     """The QP's solution and status for every agent (``kind`` ``"braking"`` or ``"exponential"``).
 
-    Parameters as :func:`~swarmfield.safety.backup.backup_filter_indexed`; ``rate`` and ``share``
+    Parameters as :func:`~swarmfield.safety.backup_indexed.backup_filter_indexed`; ``rate`` and ``share``
     as :class:`~swarmfield.safety.filter.CBFFilter`'s. Returns u (B, N, 3) and status (B, N):
     0 unchanged, 1 solved, 2 infeasible (the least urgent rows dropped until feasible).
     """
