@@ -30,7 +30,7 @@ from swarmfield.metrics.summary import scalar_types
 from swarmfield.scenario.keys import check_scenario_key
 from swarmfield.scenario.load import builtin_names, parse_yaml
 from swarmfield.scenario.messages import from_validation_error
-from swarmfield.scenario.safe_yaml import read_text_bounded
+from swarmfield.scenario.safe_yaml import not_regular, read_text_bounded
 from swarmfield.studies.axes import axis_values, check_value  # the axes' own checks and their values'
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.stl import parse_stl
@@ -255,9 +255,9 @@ def load_study(source: str | Path) -> tuple[Study, Path]:
     unequal axes, an objective or constraint on an unknown metric.
     """
     path = Path(source)
-    if path.exists() and not path.is_file():  # a folder, /dev/zero, a fifo: not a file to read whole
-        what = "a folder" if path.is_dir() else "not a regular file"
-        raise ScenarioError("study", f"{str(source)!r} is {what}: give a study file (.yaml)")
+    what = not_regular(path)
+    if what is not None:  # a folder, /dev/zero, a fifo: not a file to read whole
+        raise ScenarioError("study", f"{str(source)!r} is {what}, not a study file: give a study file (.yaml)")
     if not path.is_file():
         if str(source) in builtin_studies():
             path = Path(str(resources.files("swarmfield.studies") / "builtin" / f"{source}.yaml"))

@@ -1,4 +1,4 @@
-"""What ``swarmfield tune`` writes from its trials: ``trials.parquet``, ``best.yaml`` (a ready
+"""What a tune writes in its folder from its trials: ``trials.parquet``, ``best.yaml`` (a ready
 scenario with the best feasible parameters), ``history.png`` and, with several objectives,
 ``pareto.png``."""
 
@@ -13,23 +13,55 @@ from swarmfield.errors import one_line
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.view.plots import save
 
+__all__ = ["is_feasible", "trial_dict", "write_trials", "write_best", "write_figures"]
 
-def _feasible(trial) -> bool:
+
+def is_feasible(trial) -> bool:
     return all(c <= 0 for c in trial.user_attrs.get("constraint_values", [0.0]))
 
 
-def _trial_dict(t, spec) -> dict:
+def trial_dict(t, spec) -> dict:
     return {
         "number": t.number,
         "params": dict(t.params),
         "values": None if t.values is None else [float(v) for v in t.values],
         "objectives": [o.metric for o in spec.objectives],
         "constraints": dict(zip(spec.constraints, t.user_attrs.get("constraint_values", []))),
-        "feasible": _feasible(t),
+        "feasible": is_feasible(t),
     }
 
 
-def _write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
+def write_trials(path: Path, trials, spec) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols: dict[str, list] = {"number": [], "state": [], "feasible": [], "runs": [], "failed": []}
+    for k in spec.parameters:
+        cols[k] = []
+    for o in spec.objectives:
+        cols[f"{o.metric} ({o.aggregate})"] = []
+    for c in spec.constraints:
+        cols[c] = []
+    for t in trials:
+        cols["number"].append(t.number)
+        cols["state"].append(t.state.name)
+        cols["feasible"].append(is_feasible(t) if t.values is not None else None)
+        cols["runs"].append(t.user_attrs.get("runs"))
+        cols["failed"].append(t.user_attrs.get("failed"))
+        for k in spec.parameters:
+            v = t.params.get(k)
+            cols[k].append(None if v is None else str(v) if spec.parameters[k].choices is not None else float(v))
+        for i, o in enumerate(spec.objectives):
+            cols[f"{o.metric} ({o.aggregate})"].append(None if t.values is None else float(t.values[i]))
+        values = t.user_attrs.get("constraint_values", []) if t.values is not None else []
+        for i, c in enumerate(spec.constraints):
+            cols[c].append(float(values[i]) if i < len(values) else None)
+    tmp = path.with_suffix(".parquet.tmp")
+    pq.write_table(pa.table(cols), tmp)
+    tmp.replace(path)
+
+
+def write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
     scn = load_scenario(copy.deepcopy(plan.base), values=best["params"])
     objectives = ", ".join(
         f"{o.metric} ({o.aggregate}) {v:.6g}" + ("" if "values" not in baseline else f" (study's own: {b:.6g})")
@@ -46,37 +78,7 @@ def _write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
     tmp.replace(path)
 
 
-def _write_trials(path: Path, trials, spec) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols: dict[str, list] = {"number": [], "state": [], "feasible": [], "runs": [], "failed": []}
-    for k in spec.parameters:
-        cols[k] = []
-    for o in spec.objectives:
-        cols[f"{o.metric} ({o.aggregate})"] = []
-    for c in spec.constraints:
-        cols[c] = []
-    for t in trials:
-        cols["number"].append(t.number)
-        cols["state"].append(t.state.name)
-        cols["feasible"].append(_feasible(t) if t.values is not None else None)
-        cols["runs"].append(t.user_attrs.get("runs"))
-        cols["failed"].append(t.user_attrs.get("failed"))
-        for k in spec.parameters:
-            v = t.params.get(k)
-            cols[k].append(None if v is None else str(v) if spec.parameters[k].choices is not None else float(v))
-        for i, o in enumerate(spec.objectives):
-            cols[f"{o.metric} ({o.aggregate})"].append(None if t.values is None else float(t.values[i]))
-        values = t.user_attrs.get("constraint_values", []) if t.values is not None else []
-        for i, c in enumerate(spec.constraints):
-            cols[c].append(float(values[i]) if i < len(values) else None)
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(pa.table(cols), tmp)
-    tmp.replace(path)
-
-
-def _figures(out: Path, complete, spec, baseline: dict) -> None:
+def write_figures(out: Path, complete, spec, baseline: dict) -> None:
     import matplotlib.pyplot as plt
 
     if not complete:
@@ -85,7 +87,7 @@ def _figures(out: Path, complete, spec, baseline: dict) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     n = [t.number for t in complete]
     v = [t.values[0] for t in complete]
-    ok = [_feasible(t) for t in complete]
+    ok = [is_feasible(t) for t in complete]
     ax.scatter([a for a, f in zip(n, ok) if f], [b for b, f in zip(v, ok) if f], s=14, label="feasible trial")
     ax.scatter(
         [a for a, f in zip(n, ok) if not f],
