@@ -191,7 +191,7 @@ def test_human_summary_of_a_large_swarm_is_short(capsys):
 
 
 def test_version(capsys):
-    from swarmfield import __version__
+    from swarmfield.version import __version__
 
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"swarmfield {__version__}"
