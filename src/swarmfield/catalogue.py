@@ -16,7 +16,7 @@ from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.boids import Reynolds
 from swarmfield.laws.flocking import OlfatiSaber
 from swarmfield.laws.formation import FormationLaw
-from swarmfield.laws.orca import ORCA
+from swarmfield.laws.orca import ORCA, ORCAPyRVO
 from swarmfield.laws.potentials import Gaussian, Gradient, NoPotential, Sinusoidal
 from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.metrics.commands import CommandResponse
@@ -60,6 +60,7 @@ LAWS.register("gradient_apf", GradientAPF)
 LAWS.register("olfati_saber", OlfatiSaber)
 LAWS.register("reynolds", Reynolds)
 LAWS.register("orca", ORCA)
+LAWS.register("orca_pyrvo", ORCAPyRVO)
 LAWS.register("formation", FormationLaw)
 
 POTENTIALS.register("gradient", Gradient())

@@ -148,12 +148,12 @@ def test_orca_keeps_pyrvo_circle_example_collision_free():
     assert ours == pytest.approx(np.linalg.norm(P, axis=1).mean(), rel=0.02)
 
 
-def test_orca_refuses_three_dimensions():
+def test_orca_pyrvo_refuses_three_dimensions():
     pytest.importorskip("pyrvo")
     from swarmfield.errors import ScenarioError
 
-    scn = load_scenario("case1", ["controller.law=orca", "targets.0.velocity=[-5, -1, 1]", "duration=0.01"])
-    with pytest.raises(ScenarioError, match="orca is 2-D"):
+    scn = load_scenario("case1", ["controller.law=orca_pyrvo", "targets.0.velocity=[-5, -1, 1]", "duration=0.01"])
+    with pytest.raises(ScenarioError, match="orca_pyrvo is 2-D"):
         simulate(scn)
 
 

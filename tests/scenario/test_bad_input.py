@@ -90,7 +90,7 @@ BAD_OVERRIDES = [
     (["controller.cbf.fallback=pray"], "controller.cbf.fallback:"),
     (["controller.cbf.gain=1"], "controller.cbf.gain: unknown key"),
     (["controller.law=olfati_saber", "controller.engine=fused"], "controller.engine: fused needs"),
-    (["controller.law=orca", "obstacles=[{position: [0, 0, 1]}]"], "obstacles: orca is 2-D"),
+    (["controller.law=orca_pyrvo", "obstacles=[{position: [0, 0, 1]}]"], "obstacles: orca_pyrvo is 2-D"),
     (["targets=[{groups: [[1, 0]]}]"], "targets[0].groups: needs swarm.formation.groups"),
     (["targets=[{velocity: [1, 0], groups: [[1, 0]]}]"], "targets[0]: needs exactly one of velocity, groups"),
     (["targets=[{after: 1.0}]"], "targets[0]: needs exactly one of velocity, groups"),

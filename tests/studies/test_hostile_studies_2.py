@@ -242,11 +242,11 @@ def test_cmaes_never_reports_better_than_its_start():
 # --- compare: when the only law asked for cannot run ---------------------------------------------
 
 
-def test_compare_of_orca_alone_without_pyrvo_is_refused(tmp_path, refused, monkeypatch):
+def test_compare_of_orca_pyrvo_alone_without_pyrvo_is_refused(tmp_path, refused, monkeypatch):
     monkeypatch.setitem(sys.modules, "pyrvo", None)  # as if it were not installed
     out = tmp_path / "c"
-    argv = ["compare", "--laws", "orca", "--scenarios", "case1_r8", "--safety", "none", "--out", out, "--quiet"]
-    refused(argv, "orca", tmp_path, "pip install")
+    argv = ["compare", "--laws", "orca_pyrvo", "--scenarios", "case1_r8", "--safety", "none", "--out", out, "--quiet"]
+    refused(argv, "orca_pyrvo", tmp_path, "pip install")
     assert not out.exists()
 
 

@@ -52,7 +52,7 @@ from swarmfield.errors import DivergenceError, Interrupted
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
 from swarmfield.metrics.base import BLOCK_AGENT_SAMPLES, BLOCK_SAMPLES, MetricContext, MetricSet, lyapunov_applies
 from swarmfield.metrics.sample import Samples
-from swarmfield.registry import INTEGRATORS
+from swarmfield.registry import INTEGRATORS, LAWS
 from swarmfield.results.result import (
     SimulationResult,
     package_versions,
@@ -141,6 +141,9 @@ def _hold_every(scn: Scenario) -> int | None:
     """Steps per controller sample, or None for a loop closed at every integrator stage."""
     if scn.controller.sample_period is not None:
         return int(round(scn.controller.sample_period / scn.dt))
+    law = LAWS.get(scn.controller.law, "controller.law")
+    if law.holds_command(None if law.Params is None else law.Params.model_validate(scn.controller.params or {})):
+        return 1  # solved once a step and held through it, as a velocity-level method is (laws.orca)
     if scn.sensing is not None:
         return 1  # frames arrive at samples: the controller is sampled, every step by default
     if scn.controller.safety != "none":

@@ -569,8 +569,34 @@ class SensingLoop:
         if self.perception is not None:
             self.perception.update(x, v, self._sense, rng)
 
+    @cached_property
+    def direct(self):
+        """The law's own compiled evaluation from the state (``law.direct``: ``orca``, which finds its
+        neighbours with the cell list at any N), where nothing else needs the neighbourhood's arrays."""
+        plain = self.perception is None and self.faults is None and self.geometry is None and self.safety is None
+        fn = getattr(self.law, "direct", None)
+        if not (self.compiled and plain and self.jams is None and self.formation is None):
+            return None
+        return fn
+
+    def _evaluate_direct(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
+        u, index = self.direct(
+            x, v, now.v_target, self.security_distance, self.obstacle_clearance, self.neighbours, self.sensing_range
+        )
+        nan = np.full(x.shape[:2], np.nan)  # V_i of Eq. 2.44 belongs to the thesis's law
+        out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
+        if len(self.obstacles):
+            d = x[:, :, None, :] - np.asarray(self.obstacles)[None, None]
+            oidx = np.argmin(np.einsum("bnmk,bnmk->bnm", d, d), axis=2)
+        else:
+            oidx = np.full(x.shape[:2], -1, dtype=np.int64)
+        applied, active = self.saturate(u, self.max_acceleration)
+        return Evaluation(applied, active, index[..., 0], oidx, out)
+
     def evaluate(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
         """Evaluate at positions ``x`` and velocities ``v`` (B, N, 3)."""
+        if self.direct is not None:
+            return self._evaluate_direct(x, v, now)
         if self.kernel is not None:
             return self._evaluate_compiled(x, v, now)
         if self.filter_kernel is not None:

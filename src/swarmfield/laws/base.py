@@ -17,6 +17,9 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
    A law holds no state: what changes during a run arrives with each call.
 5. ``compiled()`` (optional): ``(code, params)`` of its compiled form in
    :mod:`swarmfield.laws.kernels`, or None (the default) to run the numpy law.
+6. ``holds_command(params)`` (optional): True for a law solved once per step whose command is held
+   through the step (a velocity-level method such as ORCA), False (the default) for a loop closed
+   at every integrator stage.
 """
 
 from __future__ import annotations
@@ -43,6 +46,11 @@ class Law:
     def from_scenario(cls, scn, params) -> Law:
         """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
         raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
+
+    @classmethod
+    def holds_command(cls, params) -> bool:
+        """Whether the command is computed once per step and held through it (see the module doc)."""
+        return False
 
     def compiled(self) -> tuple[int, np.ndarray] | None:
         """The law's compiled form (:mod:`swarmfield.laws.kernels`): its code and float parameters,

@@ -9,8 +9,8 @@ violations, infeasibility, control effort, time saturated, ...
 
 Law names: ``thesis:<family>`` (Eq. 2.46 with the gradient, gaussian or
 sinusoidal potential), ``gradient_apf[:<family>]`` (default family
-gradient), ``olfati_saber``, ``reynolds``, ``orca`` (needs ``pyrvo``;
-skipped, and said so, without it).
+gradient), ``olfati_saber``, ``reynolds``, ``orca`` (compiled), ``orca_pyrvo`` (the same
+through ``pyrvo``, 2-D only; skipped, and said so, without it).
 """
 
 from __future__ import annotations
@@ -96,8 +96,8 @@ def law_values(law: str, has_obstacles: bool) -> dict:
         if has_obstacles:
             out["controller.obstacle.type"] = family
         return out
-    if family or name not in ("olfati_saber", "reynolds", "orca", "formation"):
-        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, formation"
+    if family or name not in ("olfati_saber", "reynolds", "orca", "orca_pyrvo", "formation"):
+        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, orca_pyrvo, formation"
         raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
     return {"controller.law": name}
 
@@ -133,9 +133,9 @@ def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lamb
     progress.section("every law, filter and scenario", len(scenarios) * len(laws) * len(safety))
     for scenario in scenarios:
         for law in laws:
-            if law == "orca" and not available():
+            if law == "orca_pyrvo" and not available():
                 if scenario == scenarios[0]:
-                    skipped.append(f"orca: skipped, pyrvo is not installed ({install_hint('orca')})")
+                    skipped.append(f"orca_pyrvo: skipped, pyrvo is not installed ({install_hint('orca')})")
                 progress.advance(len(safety))
                 continue
             for saf in safety:
@@ -307,8 +307,8 @@ def compare(
                     raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
     for law in laws:
         law_values(law, True)  # validates the name before anything runs
-    if set(laws) == {"orca"} and not available():  # nothing would run: refused, not an empty table
-        require("pyrvo", "--laws orca")
+    if set(laws) == {"orca_pyrvo"} and not available():  # nothing would run: refused, not an empty table
+        require("pyrvo", "--laws orca_pyrvo")
     rows, cells, skipped = [], {}, []
     try:
         run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped))
