@@ -44,7 +44,7 @@ def _one_line(capsys, code: int, extra: str) -> str:
             "sim-vehicle needs pymavlink",
         ),  # fmt: skip
         (["rerun"], ["run", "case1", "--view", "--set", "duration=0.1"], "view", "--view needs rerun-sdk"),
-        (["pyrvo"], ["run", "case1", "--set", "controller.law=orca", "--set", "duration=0.1"], "orca", "pyrvo"),
+        (["pyrvo"], ["run", "case1", "--set", "controller.law=orca_pyrvo", "--set", "duration=0.1"], "orca", "pyrvo"),
         (["optuna"], ["tune", "case1-tune", "--trials", "2"], "studies", "tune needs optuna"),
         (["cma"], ["falsify", "case1-falsify", "--budget", "2"], "studies", "falsify needs cma"),
         (["dask", "distributed"], ["sweep", "case1-tune", "--workers", "2"], "studies", "--workers"),

@@ -517,6 +517,13 @@ def bench_cmd(
     contention: Annotated[
         bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
     ] = False,
+    peers: Annotated[
+        bool,
+        typer.Option("--peers", help="Also: swarmfield against each peer it can import (pyrvo, rvo23d, vmas)."),
+    ] = False,
+    peer_scale: Annotated[
+        float, typer.Option("--peer-scale", help="With --peers: shorten every run by this factor, in (0, 1].")
+    ] = 1.0,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -533,6 +540,8 @@ def bench_cmd(
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     if batch:
         _check_batch(runs, workers)
+    if peers and not 0.0 < peer_scale <= 1.0:
+        raise ScenarioError("--peer-scale", f"must be in (0, 1], got {peer_scale}")
     con = _console()
     log = (lambda m: None) if json_ else (lambda m: con.print(m))
 
@@ -550,6 +559,11 @@ def bench_cmd(
             from swarmfield.studies.bench_batch import batch_throughput  # lazy
 
             report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
+        if peers:
+            from swarmfield.studies.bench_peers import bench_peers  # lazy
+
+            got = bench_peers(peer_scale, log=log, progress=bars)
+            report["peers"], report["peers_skipped"] = got["peers"], got["skipped"]
         return report
 
     report = _under_bars("bench", quiet or json_, measure)
@@ -617,6 +631,13 @@ def _print_bench(con, report: dict, dim: int) -> None:
         con.print(lt)
     if "batch" in report:
         _print_batch(report["batch"])
+    for r in report.get("peers", []):
+        print(
+            f"peer {r['peer']}: {r['scenario']}, N = {r['n']}, {r['dim']}-D: peer {r['peer_s']:.4g} s, "
+            f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (above 1: swarmfield faster)"
+        )
+    for r in report.get("peers_skipped", []):
+        print(f"peer {r['peer']}: skipped, not installed ({r['install']})")
 
 
 def _print_batch(r: dict) -> None:

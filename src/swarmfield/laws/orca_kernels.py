@@ -66,7 +66,7 @@ STATE_COLUMNS = 11
 # ---------------------------------------------------------------- 2-D: lines (point, direction) in work[t, l, 0:4]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp1_2(W, t, base, no, radius, opt, dopt, eps):  # pragma: no cover - compiled
     """The one-dimensional program on line ``no`` (RVO2's linearProgram1): (ok, x, y)."""
     px, py, dx, dy = W[t, base + no, 0], W[t, base + no, 1], W[t, base + no, 2], W[t, base + no, 3]
@@ -104,7 +104,7 @@ def _lp1_2(W, t, base, no, radius, opt, dopt, eps):  # pragma: no cover - compil
     return True, px + s * dx, py + s * dy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp2_2(W, t, base, n, radius, opt, dopt, c):  # pragma: no cover - compiled
     """The program over lines base..base+n-1 and the speed disc (RVO2's linearProgram2):
     (index of the line it fails on, or n; x, y). ``c``: (half, one, eps)."""
@@ -126,7 +126,7 @@ def _lp2_2(W, t, base, n, radius, opt, dopt, c):  # pragma: no cover - compiled
     return n, rx, ry
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp3_2(W, t, n, nobst, begin, radius, res, c):  # pragma: no cover - compiled
     """The fallback (RVO2's linearProgram3): the velocity that least violates the agents' lines
     from ``begin`` on, the obstacles' ``nobst`` lines kept hard. Projected lines go to work[t, n:]."""
@@ -164,7 +164,7 @@ def _lp3_2(W, t, n, nobst, begin, radius, res, c):  # pragma: no cover - compile
     return rx, ry
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _line_2(rp, rv, cr, inv_h, inv_dt, one):  # pragma: no cover - compiled
     """The ORCA line of relative position ``rp`` (other - own) and velocity ``rv`` (own - other):
     (direction x, y, u x, y); the line's point is v_i + u/2 (an agent), v_i + u (an obstacle)."""
@@ -199,7 +199,7 @@ def _line_2(rp, rv, cr, inv_h, inv_dt, one):  # pragma: no cover - compiled
     return uy, -ux, s * ux, s * uy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _agent_2(state, index, obst, prm, work, t, b, i):  # pragma: no cover - compiled
     """Agent i of swarm b: its lines (obstacles first) into work[t], then the programs; (vx, vy)."""
     half, one, eps = prm[HALF], prm[ONE], prm[EPS]
@@ -243,7 +243,7 @@ def _agent_2(state, index, obst, prm, work, t, b, i):  # pragma: no cover - comp
     return rx, ry, fail < n
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def orca_2d(state, index, obst, prm, work, out):  # pragma: no cover - compiled
     """New velocities (z = 0) and fallback flags (B, N, 4) into ``out`` by the 2-D program (module doc)."""
     B, N = state.shape[0], state.shape[1]
@@ -263,17 +263,17 @@ def orca_2d(state, index, obst, prm, work, out):  # pragma: no cover - compiled
 # ---------------------------------------------------------------- 3-D: planes (point, normal) in work[t, l, 0:6]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _dot(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
     return a0 * b0 + a1 * b1 + a2 * b2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _cross(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp1_3(W, t, base, no, line, radius, opt, dopt, eps):  # pragma: no cover - compiled
     """The program on ``line`` (point, direction) within planes base..base+no-1 (RVO2-3D's
     linearProgram1): (ok, x, y, z)."""
@@ -313,7 +313,7 @@ def _lp1_3(W, t, base, no, line, radius, opt, dopt, eps):  # pragma: no cover - 
     return True, p0 + s * d0, p1 + s * d1, p2 + s * d2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp2_3(W, t, base, no, radius, opt, dopt, c):  # pragma: no cover - compiled
     """The program on plane ``no`` within the planes before it (RVO2-3D's linearProgram2):
     (ok, x, y, z)."""
@@ -363,7 +363,7 @@ def _lp2_3(W, t, base, no, radius, opt, dopt, c):  # pragma: no cover - compiled
     return True, r0, r1, r2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp3_3(W, t, base, n, radius, opt, dopt, c):  # pragma: no cover - compiled
     """The program over planes base..base+n-1 and the speed ball (RVO2-3D's linearProgram3):
     (index of the plane it fails on, or n; x, y, z)."""
@@ -385,7 +385,7 @@ def _lp3_3(W, t, base, n, radius, opt, dopt, c):  # pragma: no cover - compiled
     return n, r0, r1, r2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp4_3(W, t, n, nobst, begin, radius, res, c):  # pragma: no cover - compiled
     """The fallback (RVO2-3D's linearProgram4): the velocity that least violates the agents'
     planes from ``begin`` on, the obstacles' ``nobst`` planes kept hard (RVO2-3D has none)."""
@@ -426,7 +426,27 @@ def _lp4_3(W, t, n, nobst, begin, radius, res, c):  # pragma: no cover - compile
     return r0, r1, r2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _across_axis(a0, a1, a2, length, one):  # pragma: no cover - compiled
+    """The plane where the relative velocity lies on the cone's axis (a head-on pair in line): RVO2-3D
+    divides 0 by 0 there (NaN); every direction round the axis is as near, and this takes the one
+    across ``a`` (the relative position) and the coordinate axis least along it, which the other
+    agent of the pair (-a) takes reversed, so the two still share the avoidance. (normal, u)."""
+    zero = one - one
+    b0, b1, b2 = abs(a0), abs(a1), abs(a2)
+    if b0 <= b1 and b0 <= b2:
+        e0, e1, e2 = one, zero, zero
+    elif b1 <= b2:
+        e0, e1, e2 = zero, one, zero
+    else:
+        e0, e1, e2 = zero, zero, one
+    n0, n1, n2 = _cross(a0, a1, a2, e0, e1, e2)
+    inv = one / math.sqrt(_dot(n0, n1, n2, n0, n1, n2))
+    n0, n1, n2 = n0 * inv, n1 * inv, n2 * inv
+    return n0, n1, n2, length * n0, length * n1, length * n2
+
+
+@njit(cache=True, error_model="numpy")
 def _plane_3(rp, rv, cr, inv_h, inv_dt, one):  # pragma: no cover - compiled
     """The ORCA plane of relative position ``rp`` (other - own) and velocity ``rv`` (own - other):
     (normal, u); the plane's point is v_i + u/2 (an agent), v_i + u (an obstacle)."""
@@ -451,6 +471,8 @@ def _plane_3(rp, rv, cr, inv_h, inv_dt, one):  # pragma: no cover - compiled
         tt = (b + math.sqrt(b * b - dist_sq * cc)) / dist_sq
         w0, w1, w2 = v0 - tt * a0, v1 - tt * a1, v2 - tt * a2
         wl = math.sqrt(_dot(w0, w1, w2, w0, w1, w2))
+        if not wl > 0.0:
+            return _across_axis(a0, a1, a2, cr * tt, one)
         inv = one / wl
         u0, u1, u2 = w0 * inv, w1 * inv, w2 * inv
         s = cr * tt - wl
@@ -464,7 +486,7 @@ def _plane_3(rp, rv, cr, inv_h, inv_dt, one):  # pragma: no cover - compiled
     return u0, u1, u2, s * u0, s * u1, s * u2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _put_plane(work, t, n, v, pl, share):  # pragma: no cover - compiled
     work[t, n, 0] = v[0] + share * pl[3]
     work[t, n, 1] = v[1] + share * pl[4]
@@ -474,7 +496,7 @@ def _put_plane(work, t, n, v, pl, share):  # pragma: no cover - compiled
     work[t, n, 5] = pl[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _agent_3(state, index, obst, prm, work, t, b, i):  # pragma: no cover - compiled
     """Agent i of swarm b: its planes (obstacles first) into work[t], then the programs; (vx, vy, vz)."""
     half, one, eps = prm[HALF], prm[ONE], prm[EPS]
@@ -511,7 +533,7 @@ def _agent_3(state, index, obst, prm, work, t, b, i):  # pragma: no cover - comp
     return r0, r1, r2, fail < n
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def orca_3d(state, index, obst, prm, work, out):  # pragma: no cover - compiled
     """New velocities and fallback flags (B, N, 4) into ``out`` by the 3-D program (module doc)."""
     B, N = state.shape[0], state.shape[1]
