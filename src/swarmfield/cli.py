@@ -561,7 +561,11 @@ def bench_cmd(
         if peers:
             from swarmfield.studies.bench_peers import bench_peers  # lazy
 
-            got = bench_peers(peer_scale, log=log, progress=bars)
+            try:
+                from swarmfield.envs.gym import SwarmVectorEnv  # lazy; needs the rl extra
+            except ImportError:
+                SwarmVectorEnv = None  # VMAS then skipped, and said so
+            got = bench_peers(peer_scale, SwarmVectorEnv, log=log, progress=bars)
             report["peers"], report["peers_skipped"] = got["peers"], got["skipped"]
         return report
 
@@ -636,7 +640,7 @@ def _print_bench(con, report: dict, dim: int) -> None:
             f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (above 1: swarmfield faster)"
         )
     for r in report.get("peers_skipped", []):
-        print(f"peer {r['peer']}: skipped, not installed ({r['install']})")
+        print(f"peer {r['peer']}: skipped, {r['reason']} ({r['install']})")
 
 
 def _print_batch(r: dict) -> None:

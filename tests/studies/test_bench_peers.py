@@ -37,10 +37,11 @@ def test_bench_peers_json_has_a_row_per_importable_peer(capsys):
 def test_peers_that_cannot_be_imported_are_skipped_with_their_install_command(monkeypatch, capsys):
     for name in ("pyrvo", "rvo23d", "vmas", "torch"):
         monkeypatch.setitem(sys.modules, name, None)  # as if not installed
-    got = bench_peers.bench_peers(0.01, log=print)
+    got = bench_peers.bench_peers(0.01, object, log=print)
     assert got["peers"] == []
     assert [s["peer"] for s in got["skipped"]] == list(PEERS)
     assert all(s["install"] == INSTALL[s["peer"]] and "pip install" in s["install"] for s in got["skipped"])
+    assert all(s["reason"] == "not installed" for s in got["skipped"])
     out = capsys.readouterr().out
     for peer in PEERS:
         assert f"{peer}: skipped, not installed ({INSTALL[peer]})" in out

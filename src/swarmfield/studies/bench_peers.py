@@ -161,12 +161,11 @@ def _vmas_time(n: int, steps: int) -> float:
         torch.set_num_threads(before)
 
 
-def _swarm_env_time(n: int, steps: int) -> float:
-    from swarmfield.envs.gym import SwarmVectorEnv
+def _swarm_env_time(vector_env, n: int, steps: int) -> float:
     from swarmfield.scenario.load import load_scenario
 
     scn = load_scenario("case1", values={"swarm.formation.ring.count": n, "duration": 1e6})
-    env = SwarmVectorEnv(scn, num_envs=VMAS_ENVS)
+    env = vector_env(scn, num_envs=VMAS_ENVS)
     env.reset(seed=0)
     actions = np.zeros(env.action_space.shape)
     env.step(actions)  # warm-up
@@ -176,12 +175,12 @@ def _swarm_env_time(n: int, steps: int) -> float:
     return time.perf_counter() - t0
 
 
-def _vmas_peer(scale: float) -> list[dict]:
+def _vmas_peer(scale: float, vector_env) -> list[dict]:
     steps = max(2, int(round(VMAS_STEPS * scale)))
     rows = []
     for n in VMAS_AGENTS:
         theirs = _vmas_time(n, steps)
-        ours = _swarm_env_time(n, steps)
+        ours = _swarm_env_time(vector_env, n, steps)
         rows.append(
             dict(
                 peer="vmas",
@@ -198,17 +197,25 @@ def _vmas_peer(scale: float) -> list[dict]:
     return rows
 
 
-def bench_peers(scale: float = 1.0, log=print, progress=SILENT) -> dict:
-    """Every importable peer against swarmfield (module doc): ``{"peers": [...], "skipped": [...]}``."""
+def bench_peers(scale: float = 1.0, vector_env=None, log=print, progress=SILENT) -> dict:
+    """Every importable peer against swarmfield (module doc): ``{"peers": [...], "skipped": [...]}``.
+
+    ``vector_env``: :class:`~swarmfield.envs.gym.SwarmVectorEnv`, handed in by the caller (the
+    environments sit beside the studies, not below them); None skips VMAS, saying why."""
     rows, skipped = [], []
     progress.section("peers", len(PEERS), unit="peers")
     for peer in PEERS:
-        if not _importable(peer):
-            skipped.append({"peer": peer, "install": INSTALL[peer]})
-            log(f"{peer}: skipped, not installed ({INSTALL[peer]})")
+        importable = _importable(peer)
+        if not importable or (peer == "vmas" and vector_env is None):
+            if importable:
+                why, install = "SwarmVectorEnv needs the rl extra", 'pip install "swarmfield[rl]"'
+            else:
+                why, install = "not installed", INSTALL[peer]
+            skipped.append({"peer": peer, "reason": why, "install": install})
+            log(f"{peer}: skipped, {why} ({install})")
             progress.advance(1)
             continue
-        got = _vmas_peer(scale) if peer == "vmas" else [_orca_peer(peer, scale)]
+        got = _vmas_peer(scale, vector_env) if peer == "vmas" else [_orca_peer(peer, scale)]
         for r in got:
             log(
                 f"{r['peer']} ({r['scenario']}, N = {r['n']}, {r['dim']}-D): peer {r['peer_s']:.3g} s, "
