@@ -1,9 +1,9 @@
 """ORCA compiled (numba): the 2-D half-plane program and the 3-D half-space program, per agent.
 
 This is van den Berg, Guy, Lin and Manocha's Optimal Reciprocal Collision Avoidance ("Reciprocal
-n-body collision avoidance", ISRR 2009) as the RVO2 library (github:snape/RVO2, src/Agent.cpp;
-``Agent::computeNewVelocity`` and ``linearProgram1/2/3``) and the RVO2-3D library
-(github:snape/RVO2-3D, src/Agent.cc; ``linearProgram1-4``) define it, written from the same
+n-body collision avoidance", ISRR 2009) as the RVO2 library (repository snape/RVO2, src/Agent.cc,
+src/Agent.cpp before a rename; ``Agent::computeNewVelocity`` and ``linearProgram1/2/3``) and the
+RVO2-3D library (repository snape/RVO2-3D, src/Agent.cc; ``linearProgram1-4``) define it, written from the same
 arithmetic in the same order (so that in single precision the answers are RVO2's own, to the bit):
 
 - one constraint per neighbour: the boundary of the truncated velocity obstacle (cut-off disc of
