@@ -190,3 +190,11 @@ def test_orca_steers_round_a_point_obstacle(z):
     d = np.linalg.norm(res.positions[:, 0] - np.array([0.0, 0.05, z]), axis=1)
     assert d.min() > 2.0 * 0.97  # kept its clearance, to the lag of tau
     assert res.positions[-1, 0, 0] > 2.0  # and went past it
+
+
+def test_orca_needs_no_pyrvo(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyrvo", None)  # as if not installed
+    res = simulate(load_scenario("head_on", ["controller.law=orca", "duration=0.2"]))
+    assert np.isfinite(res.positions).all() and res.positions.shape[1] == 200
