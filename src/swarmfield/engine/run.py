@@ -58,7 +58,7 @@ from swarmfield.record.result import (
     package_versions,
     trajectory_metadata,
 )
-from swarmfield.registry import INTEGRATORS
+from swarmfield.registry import INTEGRATORS, LAWS
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import SwarmArrays, build_swarm, target_array
 from swarmfield.sensing.cells import CellList
@@ -141,6 +141,9 @@ def _hold_every(scn: Scenario) -> int | None:
     """Steps per controller sample, or None for a loop closed at every integrator stage."""
     if scn.controller.sample_period is not None:
         return int(round(scn.controller.sample_period / scn.dt))
+    law = LAWS.get(scn.controller.law, "controller.law")
+    if law.holds_command(None if law.Params is None else law.Params.model_validate(scn.controller.params or {})):
+        return 1  # solved once a step and held through it, as a velocity-level method is (laws.orca)
     if scn.sensing is not None:
         return 1  # frames arrive at samples: the controller is sampled, every step by default
     if scn.controller.safety != "none":
