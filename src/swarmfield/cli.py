@@ -733,6 +733,12 @@ def fly(
         "fly-log.parquet"
     ),
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing --log file.")] = False,
+    signing_key: Annotated[
+        Path | None,
+        typer.Option(
+            "--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits or 'passphrase: ...')."
+        ),
+    ] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Print what would be sent; connect to nothing.")] = False,
     set_: SetOption = None,
     json_: JsonOption = False,
@@ -748,6 +754,7 @@ def fly(
     from swarmfield.mavlink.bridge import Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.mavlink.bridge_state import FAILSAFES  # lazy
+    from swarmfield.mavlink.signing import load_key  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
     from swarmfield.view.output import json_dumps  # lazy
 
@@ -788,9 +795,10 @@ def fly(
         raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
     if not log.parent.is_dir():
         raise ScenarioError("--log", f"{log.parent} is not a folder")
+    key = None if signing_key is None else load_key(signing_key)
     bridge = Bridge(
         scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
-        peer_timeout,
+        peer_timeout, key,
     )  # fmt: skip
     try:  # the log streams to a file beside --log as the flight goes (mavlink.flightlog): found writable now
         bridge.log.open(log)
@@ -915,15 +923,21 @@ def sim_vehicle(
         str | None,
         typer.Option("--home", help="LAT,LON,ALT (deg, deg, m AMSL) of the local frame's origin (PX4 SITL's)."),
     ] = None,
+    signing_key: Annotated[
+        Path | None,
+        typer.Option("--signing-key", help="MAVLink 2 signing key file: sign all, accept only frames signed with it."),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
     require("pymavlink", "sim-vehicle")  # before anything runs: the mavlink extra
     from swarmfield.mavlink.simstate import DEFAULT_HOME  # lazy
+    from swarmfield.mavlink.signing import load_key  # lazy
     from swarmfield.mavlink.simvehicle import SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
     scn = load_scenario(scenario, set_ or [])
+    key = None if signing_key is None else load_key(signing_key)
     if not 0 < port < 65536 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
     if not (speed > 0 and np.isfinite(speed)):
@@ -953,7 +967,7 @@ def sim_vehicle(
             raise ScenarioError("--home", f"expected LAT,LON,ALT (three numbers), got {home!r}")
     fleet = SimFleet(
         scn, port, autopilot, lockstep, speed, silent, tuple(refuse_arm or ()), setpoint_timeout, telemetry=telemetry,
-        home=home_at,
+        home=home_at, signing_key=key,
     )  # fmt: skip
     try:
         report = fleet.run(out=final)

@@ -3,8 +3,11 @@
 It listens on 127.0.0.1:PORT (the bridge's ``udpout``), or with ``dial`` sends there (the bridge's
 ``udpin``), answers every COMMAND_LONG (accepted, or
 as ``refuse`` says), keeps its mode and arming as commanded, and sends a HEARTBEAT every 0.2 s and
-a LOCAL_POSITION_NED every 20 ms. A state's stamp answers the latest setpoint's (its stamp + 20 ms),
-so the bridge's lockstep advances on it. A test changes what it says through its attributes while
+a LOCAL_POSITION_NED every 20 ms, stamped with its own clock (ms), as an autopilot stamps it; a
+test flying in lockstep sets ``stamp`` to answer the latest setpoint's stamp. Its clock advances by
+the wall time between two sends, at most 100 ms: it shares the test's process, whose pauses (the
+bridge's garbage collection holds the interpreter) stall it as they stall the bridge, where a
+separate autopilot's clock would have run on and its states filled the gap. A test changes what it says through its attributes while
 it runs (``send_state``, ``stamp``, ``heartbeat``, ``extra``), and reads what it got in ``commands``.
 No physics: it stays where it is.
 """
@@ -34,7 +37,9 @@ class FakePX4:
         self.armed_ever = False
         self.setpoints: list[float] = []  # monotonic times of the setpoints received
         self.send_state = True
-        self.stamp = None  # a function of the answered stamp (ms) -> the stamp sent; None: + 20 ms
+        self.stamp = None  # a function of the answered stamp (ms) -> the stamp sent; None: its boot clock
+        self._clock = 0.0  # ms
+        self._sent_at: float | None = None
         self.heartbeat = None  # a function () -> (base_mode, custom_mode); None: its own
         self.beat_as = (2, 12)  # its HEARTBEAT's (type, autopilot): a quadrotor's PX4
         self.extra = None  # a function (conn) called every loop: more frames on the link
@@ -76,7 +81,10 @@ class FakePX4:
                 self.conn.mav.heartbeat_send(*self.beat_as, base, custom, 4)
                 beat = now
             if self.send_state:
-                stamp = self._last + 20 if self.stamp is None else self.stamp(self._last)
+                if self._sent_at is not None:
+                    self._clock += 1000.0 * min(now - self._sent_at, 0.1)
+                self._sent_at = now
+                stamp = int(self._clock) + 1 if self.stamp is None else self.stamp(self._last)
                 self.conn.mav.local_position_ned_send(stamp & 0xFFFFFFFF, self.north, 0.0, -2.0, 0.0, 0.0, 0.0)
             if self.extra is not None:
                 self.extra(self.conn)

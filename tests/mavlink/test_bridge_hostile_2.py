@@ -210,6 +210,8 @@ def test_a_stamp_from_the_future_is_not_taken_and_its_vehicle_is_lost(tmp_path, 
     port, fakes = fleet
     # Lockstep: from 0.4 s of the flight vehicle 0 stamps everything 2^32 - 1 ms (a clock gone wrong).
     fakes[0].stamp = lambda last: 2**32 - 1 if last >= 400 else last + 20
+    for fake in fakes[1:]:  # lockstep: each state answers the latest setpoint's stamp
+        fake.stamp = lambda last: last + 20
     bridge = _bridge(tmp_path, port, lockstep=True, link_timeout=0.2, peer_timeout=0.5)
     try:
         bridge.connect()

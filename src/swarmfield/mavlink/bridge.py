@@ -58,11 +58,12 @@ from swarmfield.engine.stepper import Controller, sampled
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_arming import ModeProtocol
 from swarmfield.mavlink.bridge_links import Links, parse_link
-from swarmfield.mavlink.bridge_state import FAILSAFES, IGNORED, MAX_LAG, FlownVehicle
+from swarmfield.mavlink.bridge_state import FAILSAFES, IGNORED, MAX_LAG, FlownVehicle, envelope
 from swarmfield.mavlink.bridge_telemetry import Telemetry
 from swarmfield.mavlink.flightlog import FlightLog
 from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, mode_request, to_ned
 from swarmfield.mavlink.reader import LinkReader
+from swarmfield.mavlink.signing import signing_counts
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
@@ -87,6 +88,8 @@ class Bridge(Links, Telemetry, ModeProtocol):
     lockstep : the clock (module docstring).
     heartbeat_timeout : s to wait for each vehicle's first heartbeat.
     peer_timeout : lockstep's wall-clock guard against a dead peer, s (module docstring).
+    signing_key : a 32-byte MAVLink 2 signing key (:mod:`swarmfield.mavlink.signing`): every frame
+        sent is signed, and one unsigned or badly signed is dropped and counted (None: no signing).
     """
 
     def __init__(
@@ -102,6 +105,7 @@ class Bridge(Links, Telemetry, ModeProtocol):
         lockstep: bool = False,
         heartbeat_timeout: float = 5.0,
         peer_timeout: float = 10.0,
+        signing_key: bytes | None = None,
     ):
         self.scn = sampled(scn)
         arrays = build_swarm(self.scn, np.random.default_rng(self.scn.seed))
@@ -141,6 +145,7 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
         self.period = self.controller.period
+        self.envelope = envelope(self.scn)  # the speed and acceleration a reported state may show
         self.agents = [
             FlownVehicle(i, 0 if len(self.links) == 1 else i, None if sysids is None else sysids[i])
             for i in range(self.n)
@@ -148,7 +153,10 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.log = FlightLog()
         self.conns: list = []
         self.readers: list[LinkReader] = []
-        self.locks: list = []  # per link: its PeerLock (udpin), or None
+        self.locks: list = []  # per link: its PeerLock (udpin), DestinationLock (udpout), or None
+        if signing_key is not None and len(signing_key) != 32:
+            raise ScenarioError("--signing-key", f"a signing key is 32 bytes, got {len(signing_key)}")
+        self.signing_key = signing_key
         self._foreign_told: set[int] = set()  # links whose foreign datagrams are an event already
         self._autopilots: dict[int, set[int]] = {}  # link -> the system ids of the autopilots heard on it
         self.sysids_given = sysids is not None
@@ -163,6 +171,8 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.armed_at: float | None = None  # wall time the mode protocol ended: the flight's t = 0
         self._gc_was: bool | None = None  # the collector's state while paused for the flight
         self._setpoints = np.array(self.v0)
+        self._hold = np.zeros((self.n, 3))  # what the vehicles are streamed before the flight's clock starts
+        self.brake_outcome: dict[int, str] = {}  # the end of the flight: whether each vehicle braked to a hold
         self._flying: list[FlownVehicle] = []
         self._tick = 0  # the tick being flown
         self.ignored: Counter = Counter()  # frames not taken as a vehicle's, by reason (the report's)
@@ -235,9 +245,13 @@ class Bridge(Links, Telemetry, ModeProtocol):
             for a in self._flying:
                 if a.out and a.left is None and self.failsafe[a.index] != "land":
                     self._failsafe_setpoints(a, stamp)
+            self._tend_landings()
         self.complete = True
         end = [a for a in self._flying if not a.out]
         self._stream(np.zeros((self.n, 3)), int(round(ticks * self.period * 1000)), end)  # brake at the end
+        # Real time: the brake streamed until each vehicle holds. Lockstep: the simulated vehicles'
+        # clock ends with the scenario, so the brake is sent once; the landings are tended alike.
+        self._wind_down(brake=not self.lockstep)
         return self.report()
 
     def _slipped(self, t: float, late: float) -> None:
@@ -254,6 +268,7 @@ class Bridge(Links, Telemetry, ModeProtocol):
     def _interrupted(self, t: float) -> dict:
         self.events.append({"t": t, "agent": -1, "event": "interrupted", "why": "braking every vehicle"})
         self.failsafe_all(brake=True)
+        self._wind_down(brake=not self.lockstep)
         return self.report()
 
     def left_out(self) -> list[FlownVehicle]:
@@ -309,10 +324,16 @@ class Bridge(Links, Telemetry, ModeProtocol):
             "clock_slip_tolerance": MAX_LAG,
             "worst_lag": self.worst_lag,
             "links": [
-                {**r.counts(), **(lock.counts() if lock is not None else {})}
-                for r, lock in zip(self.readers, self.locks, strict=False)
+                {
+                    **r.counts(),
+                    **(lock.counts() if lock is not None else {}),
+                    **({} if (signed := signing_counts(c.mav)) is None else {"signing_dropped": signed}),
+                }
+                for r, lock, c in zip(self.readers, self.locks, self.conns, strict=False)
             ],
             "ignored": {k: int(self.ignored.get(k, 0)) for k in IGNORED},
+            "brake": {str(i): why for i, why in sorted(self.brake_outcome.items())},
+            "land": {str(a.index): a.land for a in self.agents if a.land is not None},
         }
 
 

@@ -9,7 +9,12 @@ import numpy as np
 
 from swarmfield.engine.stepper import Controller
 from swarmfield.mavlink.bridge_state import (
+    BRAKE_TIME,
+    HOLD_SPEED,
     IN_PROGRESS_TIMEOUT,
+    LAND_RETRY,
+    LAND_TRIES,
+    LAND_WAIT,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
@@ -79,7 +84,7 @@ class ModeProtocol:
                 self._check_stop()
                 self._receive(on_ack)
                 if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
-                    self._stream(self._setpoints, 0, [f for f in self._flying if not f.out])
+                    self._stream(self._hold, 0, [f for f in self._flying if not f.out])
                     streamed = time.monotonic()
                 # The ack is read within 2 ms: the last arming's ack starts the flight's clock,
                 # which must not lag the vehicles' (started as they accept it) by a tick.
@@ -185,11 +190,14 @@ class ModeProtocol:
         self._wait_states(self.heartbeat_timeout)
         self.started = True
         self._setpoints = np.array([a.v for a in self.agents])
+        # Until the flight's clock starts every vehicle is streamed velocity 0 (hold): one armed
+        # early must not fly on, open loop, at its last measured velocity while the next is armed.
+        self._hold = np.zeros((self.n, 3))
         self._flying = list(self.agents)
         t_end = time.monotonic() + 1.0  # PX4 wants the stream first: a second of it
         while time.monotonic() < t_end:
             self._check_stop()
-            self._stream(self._setpoints, 0, [a for a in self._flying if not a.out])
+            self._stream(self._hold, 0, [a for a in self._flying if not a.out])
             self._receive()
             time.sleep(0.05)
         for a in self.agents:
@@ -205,15 +213,98 @@ class ModeProtocol:
     # -- failsafes ---------------------------------------------------------------------------------
 
     def _failsafe_once(self, a: FlownVehicle) -> None:
-        """What a vehicle gets once when it leaves the stream (``land``: the command; others: a setpoint)."""
+        """What a vehicle gets when it leaves the stream (``land``: the command, tended by
+        :meth:`_tend_landings` until confirmed; others: a setpoint)."""
         if self.failsafe[a.index] == "land":
-            self._send(
-                a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1,
-                command=MAV_CMD_NAV_LAND, confirmation=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
-                param5=0.0, param6=0.0, param7=0.0,
-            )  # fmt: skip
+            self._stream(np.zeros((self.n, 3)), int(round(self.t * 1000)), [a])  # brake while it switches
+            if a.land is None:
+                a.land = "sent"
+                self._send_land(a)
         else:
             self._failsafe_setpoints(a, int(round(self.t * 1000)))
+
+    def _send_land(self, a: FlownVehicle) -> None:
+        a.land_tries += 1
+        a.land_sent = time.monotonic()
+        self._send(
+            a, a.link, "COMMAND_LONG", target_system=a.sysid, target_component=a.compid or 1,
+            command=MAV_CMD_NAV_LAND, confirmation=a.land_tries - 1, param1=0.0, param2=0.0, param3=0.0,
+            param4=float("nan"), param5=float("nan"), param6=float("nan"), param7=float("nan"),
+        )  # fmt: skip  # NaN: here, at the current heading (MAV_CMD_NAV_LAND, common.xml)
+
+    def _land_ack(self, a: FlownVehicle, result: int) -> None:
+        """A COMMAND_ACK for MAV_CMD_NAV_LAND."""
+        a.land_result = result
+        if a.land in ("sent", "refused") and result == 0:
+            a.land = "accepted"
+            self.events.append({"t": self._now_t(), "agent": a.index, "event": "land accepted",
+                                "why": f"MAV_CMD_NAV_LAND accepted after {a.land_tries} tr{'y' if a.land_tries == 1 else 'ies'}"})  # fmt: skip
+        elif a.land == "sent" and result not in (0, MAV_RESULT_IN_PROGRESS):
+            a.land = "refused"
+
+    def _landing_seen(self, a: FlownVehicle, how: str) -> None:
+        """The vehicle says it lands (its land mode, or its landed state): the land failsafe is confirmed."""
+        if a.land not in (None, "landing"):
+            a.land = "landing"
+            self.events.append({"t": self._now_t(), "agent": a.index, "event": "landing", "why": how})
+
+    def _now_t(self) -> float:
+        return round(self.t, 6)
+
+    def _tend_landings(self) -> None:
+        """Every vehicle whose land failsafe is not confirmed: velocity 0 again, MAV_CMD_NAV_LAND again
+        every :data:`LAND_RETRY` s until accepted, at most :data:`LAND_TRIES` tries (then an event)."""
+        now = time.monotonic()
+        stamp = int(round(self.t * 1000))
+        for a in self._flying:
+            if a.land in (None, "landing", "failed") or a.left is not None:
+                continue
+            self._stream(np.zeros((self.n, 3)), stamp, [a])
+            if a.land in ("sent", "refused") and now - a.land_sent >= LAND_RETRY:
+                if a.land_tries >= LAND_TRIES:
+                    a.land = "failed"
+                    why = "no answer" if a.land_result is None else f"MAV_RESULT {a.land_result}"
+                    self.events.append({
+                        "t": self._now_t(), "agent": a.index, "event": "land failed",
+                        "why": f"MAV_CMD_NAV_LAND: {why} after {a.land_tries} tries; it was streamed velocity 0",
+                    })  # fmt: skip
+                else:
+                    self._send_land(a)
+
+    def _wind_down(self, brake: bool = True) -> None:
+        """After the last tick (real time): velocity 0 to every vehicle flown to the end until it holds
+        (:data:`HOLD_SPEED`, at most :data:`BRAKE_TIME` s), and the land failsafes tended until each is
+        confirmed or failed (at most :data:`LAND_WAIT` s). Each outcome is in the report."""
+        end = [a for a in self._flying if not a.out] if brake else []
+        started = time.monotonic()
+        stamp = int(round(self.t * 1000))
+        held: set[int] = set()
+        while True:
+            now = time.monotonic()
+            braking = [a for a in end if a.index not in held]
+            landing = [a for a in self._flying if a.land in ("sent", "accepted", "refused") and a.left is None]
+            if (not braking or now - started >= BRAKE_TIME) and (not landing or now - started >= LAND_WAIT):
+                break
+            if braking and now - started < BRAKE_TIME:
+                self._stream(np.zeros((self.n, 3)), stamp, braking)
+            self._tend_landings()
+            t_end = time.monotonic() + self.period
+            seen = {a.index: a.heard for a in braking}
+            while time.monotonic() < t_end:
+                self._receive()
+                time.sleep(0.002)
+            for a in braking:  # a state that arrived since the brake was sent, slow enough: it holds
+                if a.heard > seen[a.index] and a.v is not None and float(np.linalg.norm(a.v)) < HOLD_SPEED:
+                    held.add(a.index)
+        for a in end:
+            self.brake_outcome[a.index] = "held" if a.index in held else f"still moving after {BRAKE_TIME:g} s"
+        for a in self._flying:
+            if a.land in ("sent", "accepted", "refused"):
+                why = {"accepted": "accepted, not confirmed", "sent": "no answer", "refused": "refused"}[a.land]
+                self.events.append({
+                    "t": self._now_t(), "agent": a.index, "event": "land not confirmed",
+                    "why": f"MAV_CMD_NAV_LAND {why} within {LAND_WAIT:g} s after the flight ({a.land_tries} tries)",
+                })  # fmt: skip
 
     def _failsafe_setpoints(self, a: FlownVehicle, stamp_ms: int) -> None:
         mode = self.failsafe[a.index]

@@ -13,8 +13,15 @@ from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import FlownVehicle
 from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, connection, to_ned
 from swarmfield.mavlink.reader import LinkReader
+from swarmfield.mavlink.signing import sign_link, signing_counts
 
-__all__ = ["Links", "PeerLock", "parse_link", "PEERS_BEFORE_LOCK"]
+__all__ = ["Links", "PeerLock", "DestinationLock", "parse_link", "PEERS_BEFORE_LOCK", "VET_WINDOW"]
+
+#: A ``udpin`` link listens this long (s) after its vehicles' first HEARTBEATs before anything is
+#: sent: a second address heartbeating as one of its system ids in that time makes the link
+#: ambiguous (an impostor, or two vehicles with one id), refused. Longer than the 1 s between an
+#: autopilot's heartbeats, so a vehicle that answers is heard at least once.
+VET_WINDOW = 1.5
 
 _LINK = re.compile(r"^(udpin|udpout|udp|tcp|tcpin):([A-Za-z0-9_.\-]+):(\d{1,5})$")
 
@@ -66,7 +73,29 @@ class PeerLock:
         self.source: tuple | None = None  # the address of the datagram being decoded
         self.foreign = 0  # datagrams dropped: from an address that is none of the link's vehicles
         self.foreign_from: tuple | None = None  # the first such address
+        self.vetting = True  # while connecting: foreign datagrams are read for heartbeats (see contend)
+        self.contenders: dict[int, tuple] = {}  # system id -> a second address heartbeating as it
         conn.write = self.write
+
+    def contend(self, sysid: int, address: tuple | None) -> None:
+        """An autopilot HEARTBEAT as ``sysid`` from ``address``: a second address is a contender."""
+        mine = self.peers.get(sysid)
+        if address is not None and mine is not None and address != mine:
+            self.contenders.setdefault(sysid, address)
+
+    def _vet(self, data: bytes, address: tuple) -> None:
+        """While connecting, a foreign datagram's autopilot HEARTBEATs (a rival of a locked vehicle?)."""
+        from pymavlink.dialects.v20 import common  # lazy: the mavlink extra
+
+        parser = common.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - any bytes may arrive; they only fail to be a heartbeat
+            return
+        for m in msgs:
+            if m.get_type() == "HEARTBEAT" and m.autopilot != 8 and m.type != 6:
+                self.contend(m.get_srcSystem(), address)
 
     @property
     def locked(self) -> bool:
@@ -91,6 +120,8 @@ class PeerLock:
             self.foreign += 1
             if self.foreign_from is None:
                 self.foreign_from = address
+            if self.vetting:
+                self._vet(data, address)
             return None
         if not self.locked:
             self.recent[address] = time.monotonic()
@@ -121,6 +152,65 @@ class PeerLock:
             "locked_to": [f"{h}:{p}" for h, p in self.peers.values()],
             "foreign_datagrams": self.foreign,
         }
+
+
+class DestinationLock:
+    """A ``udpout`` link reads only what its vehicle sends: datagrams from the address it sends to.
+
+    pymavlink's udpout socket takes a datagram from anyone who reaches its local port; a frame
+    from elsewhere (a forged HEARTBEAT, a state) would be read as the vehicle's. Here any datagram
+    whose source is not the destination (resolved once, when the link opens) is dropped unread and
+    counted (``foreign``), as :class:`PeerLock` does for ``udpin``.
+    """
+
+    locked = True
+    vetting = False
+
+    def __init__(self, conn):
+        self.conn = conn
+        host, port = conn.destination_addr
+        try:
+            host = socket.gethostbyname(host)
+        except OSError:
+            pass
+        self.peer = (host, int(port))
+        self.peers = {0: self.peer}
+        self.contenders: dict[int, tuple] = {}
+        self.foreign = 0
+        self.foreign_from: tuple | None = None
+        self.source = self.peer
+
+    def lock(self, sysid: int, address: tuple | None) -> None:
+        pass  # locked from the start
+
+    def contend(self, sysid: int, address: tuple | None) -> None:
+        pass  # nothing but the vehicle's address is read
+
+    def recv(self):
+        try:
+            data, address = self.conn.port.recvfrom(65535)
+        except OSError as err:
+            if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return b""
+            raise
+        if (address[0], int(address[1])) != self.peer:
+            self.foreign += 1
+            if self.foreign_from is None:
+                self.foreign_from = address
+            return None
+        return data
+
+    def counts(self) -> dict:
+        return {"locked_to": [f"{self.peer[0]}:{self.peer[1]}"], "foreign_datagrams": self.foreign}
+
+
+def _is_udpout(conn) -> bool:
+    return (
+        not getattr(conn, "udp_server", True)
+        and not getattr(conn, "broadcast", False)
+        and isinstance(getattr(conn, "port", None), socket.socket)
+        and getattr(conn, "destination_addr", None) is not None
+    )
 
 
 def _is_udpin(conn) -> bool:
@@ -154,8 +244,14 @@ class Links:
             except OSError as err:
                 raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
             self.conns.append(conn)
+            if self.signing_key is not None:
+                sign_link(conn.mav, self.signing_key)
             if _is_udpin(conn):
                 lock = PeerLock(conn, sum(a.link == len(self.conns) - 1 for a in self.agents))
+                self.locks.append(lock)
+                self.readers.append(LinkReader(conn.mav, lock.recv, source=lambda lock=lock: lock.source))
+            elif _is_udpout(conn):
+                lock = DestinationLock(conn)
                 self.locks.append(lock)
                 self.readers.append(LinkReader(conn.mav, lock.recv, source=lambda lock=lock: lock.source))
             else:
@@ -171,6 +267,26 @@ class Links:
                 time.sleep(0.005)
             if all(a.beat for a in self.agents):
                 break
+        if all(a.beat for a in self.agents) and any(lock is not None and lock.vetting for lock in self.locks):
+            vet_end = time.monotonic() + VET_WINDOW  # is any vehicle's system id answered from two addresses?
+            while time.monotonic() < vet_end and not self._contended():
+                self._check_stop()
+                self._heartbeat_all()
+                t_end = min(vet_end, time.monotonic() + 0.2)
+                while time.monotonic() < t_end:
+                    self._receive()
+                    time.sleep(0.005)
+        for lock in self.locks:
+            if lock is not None:
+                lock.vetting = False
+        for link, lock in enumerate(self.locks):
+            for sysid, rival in sorted((lock.contenders if lock is not None else {}).items()):
+                mine = lock.peers.get(sysid)
+                raise ScenarioError(
+                    "--link", f"{self.links[link]}: two addresses heartbeat as system {sysid} "
+                    f"({mine[0]}:{mine[1]} and {rival[0]}:{rival[1]}): an impostor or two vehicles with one id; "
+                    "nothing was sent",
+                )  # fmt: skip
         for a in self.agents:
             if not a.beat:
                 where = self.links[a.link] + ("" if a.sysid is None else f" (system {a.sysid})")
@@ -185,6 +301,13 @@ class Links:
                     raise ScenarioError(
                         "--link", f"{where}: no autopilot HEARTBEAT within {self.heartbeat_timeout:g} s (heard "
                         f"system id(s) {heard}, none of them an autopilot's)",
+                    )  # fmt: skip
+                signed = signing_counts(self.conns[a.link].mav)
+                if signed is not None and (signed["unsigned"] or signed["bad_signature"]):
+                    raise ScenarioError(
+                        "--signing-key", f"{where}: no signed heartbeat within {self.heartbeat_timeout:g} s "
+                        f"({signed['unsigned']} unsigned and {signed['bad_signature']} badly signed frames "
+                        "dropped: does the vehicle sign with this key?)",
                     )  # fmt: skip
                 raise ScenarioError(
                     "--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s (unreachable?)"
@@ -211,6 +334,9 @@ class Links:
             if kind not in AUTOPILOTS:
                 raise ScenarioError("--autopilot", f"agent {a.index}: the vehicle's autopilot is not PX4 or ArduPilot")
             a.autopilot = kind
+
+    def _contended(self) -> bool:
+        return any(lock is not None and lock.contenders for lock in self.locks)
 
     def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents) -> None:
         v = to_ned(setpoints, None)

@@ -20,7 +20,10 @@ __all__ = [
     "MAX_LAG",
     "STAMP_BACK",
     "STAMP_JUMP",
+    "STAMP_WRAP",
     "check_telemetry",
+    "check_motion",
+    "envelope",
 ]
 
 #: What the bridge does to a vehicle whose link went silent or whose telemetry is a fault.
@@ -29,8 +32,10 @@ FAILSAFES = ("hold", "brake", "land")
 #: Frames the bridge reads but takes as no vehicle's state or ack, by reason (the report's ``ignored``):
 #: before the vehicle's first autopilot HEARTBEAT, from another component of its system (any but
 #: that heartbeat's), and
-#: (lockstep) a state stamped ahead of the next tick or behind the last one taken.
-IGNORED = ("before_heartbeat", "other_component", "stamp")
+#: a state stamped ahead of the next tick or behind the last one taken (lockstep), or (real time)
+#: out of order or repeating the last stamp, and an ODOMETRY whose pose or velocity frame has no
+#: NED form (``frame``).
+IGNORED = ("before_heartbeat", "other_component", "stamp", "frame")
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3
@@ -50,15 +55,74 @@ STAMP_BACK = 0.25
 #: Real time: a state whose stamp advanced this many s more than the wall clock did since the
 #: last one is a fault (a clock jump): no datagram is delayed that long on a live link.
 STAMP_JUMP = 1.0
+#: LOCAL_POSITION_NED's time_boot_ms is a uint32: it wraps to 0 after this many ms (49.7 days).
+STAMP_WRAP = 1 << 32
 
 #: Real time: a tick that begins more than this late (wall s) slips the schedule instead of being
 #: caught up by a burst of ticks (``clock_slips`` in the report), as ``sim-vehicle``'s clock does.
 MAX_LAG = 0.1
 
+#: The ``land`` failsafe: MAV_CMD_NAV_LAND is sent again every LAND_RETRY s until it is accepted,
+#: at most LAND_TRIES times, and velocity 0 streamed until the vehicle says it lands (a HEARTBEAT
+#: in its land mode, or EXTENDED_SYS_STATE landed_state LANDING or ON_GROUND). After the flight's
+#: last tick the bridge waits at most LAND_WAIT s for that.
+LAND_RETRY = 0.5
+LAND_TRIES = 6
+LAND_WAIT = 3.0
+#: The end of a flight: velocity 0 is streamed to every vehicle still flown until it reports a
+#: speed below HOLD_SPEED (it holds), for at most BRAKE_TIME s.
+BRAKE_TIME = 2.0
+HOLD_SPEED = 0.3  # m/s
+
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_LAND = 21
 POSITION_ONLY = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048  # hold: use the position
+
+
+#: The plausibility envelope of a reported state (:func:`envelope`, :func:`check_motion`): the
+#: scenario's declared vehicle limits times this margin, plus the slack below (an EKF reset moves a
+#: reported position by a few metres; gusts and estimator noise add to the velocity).
+ENVELOPE_MARGIN = 2.0
+SPEED_SLACK = 2.0  # m/s
+JUMP_SLACK = 5.0  # m
+VELOCITY_STEP_SLACK = 2.0  # m/s
+
+
+def envelope(scn) -> tuple[float, float]:
+    """The fastest speed (m/s) and acceleration (m/s^2) a reported state may show for ``scn``'s vehicles.
+
+    A multirotor's are its declared limits (the largest over the scenario's vehicles, horizontal and
+    vertical together) times :data:`ENVELOPE_MARGIN`, plus the slack; a vehicle with no declared
+    limit has only the telemetry envelope's :data:`SPEED_LIMIT`.
+    """
+    from swarmfield.dynamics.vehicles.multirotor import MultirotorParams  # lazy: the dynamics' import cost
+
+    speeds, accels = [], []
+    for spec in scn.swarm.vehicles:
+        if spec.type != "multirotor":
+            return SPEED_LIMIT, np.inf
+        p = MultirotorParams(**spec.params)
+        speeds.append(float(np.hypot(p.max_horizontal_speed, p.max_vertical_speed)))
+        accels.append(float(np.hypot(p.max_horizontal_acceleration, p.max_vertical_acceleration)))
+    return ENVELOPE_MARGIN * max(speeds) + SPEED_SLACK, ENVELOPE_MARGIN * max(accels)
+
+
+def check_motion(x_was, v_was, x, v, dt: float, speed: float, accel: float) -> str | None:
+    """Why a state cannot follow the last one ``dt`` s earlier for a vehicle of that envelope (None: it can)."""
+    s = float(np.linalg.norm(v))
+    if s > speed:
+        return f"speed {s:.3g} m/s beyond the vehicle's envelope ({speed:.3g} m/s)"
+    if x_was is None or v_was is None:
+        return None
+    jump = float(np.linalg.norm(np.asarray(x) - x_was))
+    reach = max(s, float(np.linalg.norm(v_was)), speed) * dt + JUMP_SLACK
+    if jump > reach:
+        return f"position jumped {jump:.3g} m in {dt:.3g} s (at most {reach:.3g} m for the vehicle's envelope)"
+    step = float(np.linalg.norm(np.asarray(v) - v_was))
+    if np.isfinite(accel) and step > accel * dt + VELOCITY_STEP_SLACK:
+        return f"velocity changed {step:.3g} m/s in {dt:.3g} s (beyond the vehicle's {accel:.3g} m/s^2)"
+    return None
 
 
 def check_telemetry(position_ned, velocity_ned) -> str | None:
@@ -98,6 +162,12 @@ class FlownVehicle:
     left_at: float | None = None
     doubts: int = 0  # heartbeats in a row saying disarmed or another mode
     doubt_since: float | None = None  # wall time of the first of them
+    land: str | None = None  # the land failsafe: sent, accepted, landing (confirmed), refused, no answer
+    land_tries: int = 0
+    land_sent: float = -np.inf  # wall time of its last MAV_CMD_NAV_LAND
+    land_result: int | None = None  # the last COMMAND_ACK result for it
+    state_kind: str | None = None  # the message its last state came in (stamps compare within one kind)
+    frozen: bool = False  # real time: its last state repeated the stamp before it (a clock standing still)
     clocks: dict = field(default_factory=dict)  # real time: message type -> (last stamp ms, wall time taken)
 
     @property

@@ -8,14 +8,25 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import (
+    MAV_CMD_NAV_LAND,
     STAMP_BACK,
     STAMP_JUMP,
+    STAMP_WRAP,
     TAKEOVER_BEATS,
     TAKEOVER_WINDOW,
     FlownVehicle,
+    check_motion,
     check_telemetry,
 )
-from swarmfield.mavlink.protocol import AUTOPILOTS, SAFETY_ARMED, from_ned, is_offboard, odometry_velocity_ned
+from swarmfield.mavlink.protocol import (
+    AUTOPILOTS,
+    NED_POSE_FRAMES,
+    SAFETY_ARMED,
+    from_ned,
+    is_landing,
+    is_offboard,
+    odometry_velocity_ned,
+)
 from swarmfield.runtime import stop_requested
 
 __all__ = ["Telemetry"]
@@ -51,12 +62,26 @@ class Telemetry:
         again at 0); one less far behind is a datagram that arrived out of order, not taken. A stamp
         that advanced more than :data:`STAMP_JUMP` s beyond the wall time since the last one is a
         clock no vehicle keeps. Either fault is an event naming the vehicle, which gets its failsafe.
+
+        time_boot_ms is a uint32 that wraps after 2^32 ms (49.7 days): steps are taken modulo 2^32,
+        so a wrap (from near 2^32 to near 0) is a step forward. In flight, a stamp equal to the last
+        one is no news (a repeated or frozen clock): not taken, so a clock that stands still for
+        ``link_timeout`` s loses the link as silence does.
         """
         now = time.monotonic()
         last = a.clocks.get(kind)
         if last is not None:
-            back = (last[0] - stamp_ms) / 1000.0
-            ahead = (stamp_ms - last[0]) / 1000.0 - (now - last[1])
+            step = stamp_ms - last[0]
+            if kind == "LOCAL_POSITION_NED":  # uint32 ms: the signed step modulo 2^32
+                step = (step + STAMP_WRAP // 2) % STAMP_WRAP - STAMP_WRAP // 2
+            back = -step / 1000.0
+            ahead = step / 1000.0 - (now - last[1])
+            if step == 0 and self.armed_at is None:
+                pass  # before the flight's clock starts a simulated vehicle's stands at 0: taken
+            elif step == 0:
+                a.frozen = True
+                self.ignored["stamp"] += 1
+                return False
             if back > STAMP_BACK:
                 self._fault(a, f"{kind} time went back {back:.3f} s ({last[0]} to {stamp_ms} ms): autopilot rebooted?")
                 return False
@@ -67,6 +92,7 @@ class Telemetry:
                 self._fault(a, f"{kind} time jumped {ahead:.3f} s ahead of the wall clock ({last[0]} to {stamp_ms} ms)")
                 return False
         a.clocks[kind] = (stamp_ms, now)
+        a.frozen = False
         return True
 
     def _state(self, a: FlownVehicle, p_ned, v_ned, stamp_ms: int, kind: str = "LOCAL_POSITION_NED") -> None:
@@ -86,9 +112,20 @@ class Telemetry:
             return
         if a.fault is not None:
             return  # a vehicle that once reported a fault stays out: fail closed
-        a.x = from_ned(np.asarray(p_ned, dtype=np.float64), self.origin)
-        a.v = from_ned(np.asarray(v_ned, dtype=np.float64), None)
+        x = from_ned(np.asarray(p_ned, dtype=np.float64), self.origin)
+        v = from_ned(np.asarray(v_ned, dtype=np.float64), None)
+        same = a.state_kind == kind and a.x is not None
+        step = (stamp_ms - a.stamp_ms) % STAMP_WRAP if same and kind == "LOCAL_POSITION_NED" else stamp_ms - a.stamp_ms
+        dt = max(step / 1000.0, self.period) if same else self.period
+        speed, accel = self.envelope
+        why = check_motion(a.x if same else None, a.v if same else None, x, v, dt, speed, accel)
+        if why is not None:
+            self._fault(a, f"implausible telemetry: {why}")
+            return
+        a.x, a.v = x, v
+        a.state_kind = kind
         a.stamp_ms = stamp_ms
+        a.unusable = None
         a.heard = time.monotonic()  # a link lives on its state messages, not on any frame
 
     def _stamp_bound(self) -> int:
@@ -152,6 +189,9 @@ class Telemetry:
         if agent is None:
             return
         compid = msg.get_srcComponent()
+        lock = self.locks[link] if link < len(self.locks) else None
+        if lock is not None and lock.vetting and kind == "HEARTBEAT" and msg.autopilot != 8 and msg.type != 6:
+            lock.contend(sysid, getattr(msg, "source_address", None))  # its id from a second address: ambiguous
         if agent.compid is None:
             # Its autopilot's component: the first HEARTBEAT from an autopilot (not a GCS, not
             # MAV_AUTOPILOT_INVALID, as a camera or a companion computer says it is).
@@ -167,6 +207,14 @@ class Telemetry:
             return
         if agent.sysid is None:
             agent.sysid = sysid
+        if agent.land in ("sent", "accepted", "refused"):  # its land failsafe: does it say it lands?
+            if kind == "HEARTBEAT" and is_landing(agent.autopilot, msg.base_mode, msg.custom_mode):
+                self._landing_seen(agent, f"its HEARTBEAT says it lands (custom_mode {msg.custom_mode})")
+            elif kind == "EXTENDED_SYS_STATE" and msg.landed_state in (1, 4):  # ON_GROUND, LANDING
+                self._landing_seen(agent, f"EXTENDED_SYS_STATE landed_state {msg.landed_state}")
+        if kind == "COMMAND_ACK" and msg.command == MAV_CMD_NAV_LAND and agent.land is not None:
+            self._land_ack(agent, int(msg.result))
+            return
         if kind == "HEARTBEAT":
             if not agent.beat:
                 agent.beat = True
@@ -176,9 +224,14 @@ class Telemetry:
         elif kind == "LOCAL_POSITION_NED":
             self._state(agent, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), int(msg.time_boot_ms))
         elif kind == "ODOMETRY":
+            if msg.frame_id not in NED_POSE_FRAMES:  # a pose in ENU or an arbitrary heading is no NED position
+                agent.unusable = f"ODOMETRY's pose frame (MAV_FRAME {msg.frame_id}) is not MAV_FRAME_LOCAL_NED"
+                self.ignored["frame"] += 1
+                return
             v_ned = odometry_velocity_ned(msg.vx, msg.vy, msg.vz, msg.q, msg.child_frame_id)
             if v_ned is None:  # position and velocity are taken together, or not at all
                 agent.unusable = f"ODOMETRY's velocity frame (MAV_FRAME {msg.child_frame_id}) has no NED form"
+                self.ignored["frame"] += 1
                 return
             self._state(agent, (msg.x, msg.y, msg.z), v_ned, int(msg.time_usec // 1000), "ODOMETRY")
         elif kind == "COMMAND_ACK" and on_ack is not None:
@@ -227,7 +280,14 @@ class Telemetry:
         now = time.monotonic()
         for a in self.agents:
             if a.lost_at is None and now - a.heard > self.link_timeout:
-                self._lose(a, t, f"no message for {self.link_timeout:g} s")
+                why = (
+                    f"its telemetry clock stood still for {self.link_timeout:g} s (stale states, not taken)"
+                    if a.frozen
+                    else f"no usable state for {self.link_timeout:g} s ({a.unusable})"
+                    if a.unusable
+                    else f"no message for {self.link_timeout:g} s"
+                )
+                self._lose(a, t, why)
 
     def _check_stamps(self, t: float) -> None:
         """Lockstep: a link is lost when its telemetry's stamps fall ``link_timeout`` simulated s behind."""

@@ -44,11 +44,13 @@ __all__ = [
     "to_ned",
     "from_ned",
     "odometry_velocity_ned",
+    "NED_POSE_FRAMES",
     "offboard_mode",
     "mode_request",
     "px4_custom_mode",
     "px4_main_sub",
     "is_offboard",
+    "is_landing",
     "connection",
     "AUTOPILOTS",
 ]
@@ -109,6 +111,13 @@ def from_ned(ned: np.ndarray, origin: np.ndarray | None) -> np.ndarray:
         q = q - np.asarray(origin, dtype=np.float64)
     return np.stack([q[..., 1], q[..., 0], -q[..., 2]], axis=-1)
 
+
+#: MAV_FRAME values of an ODOMETRY's pose (its ``frame_id``) that the bridge reads as local NED:
+#: MAV_FRAME_LOCAL_NED only. The spec allows LOCAL_NED and LOCAL_FRD there (mavlink/mavlink
+#: message_definitions/v1.0/common.xml, ODOMETRY); LOCAL_FRD's x points along an arbitrary
+#: heading (the vehicle's at start), and LOCAL_ENU and the rest are not NED: such a pose is
+#: unusable, not converted by a guess.
+NED_POSE_FRAMES = frozenset({1})
 
 #: MAV_FRAME values of an ODOMETRY's velocity (its ``child_frame_id``) that are NED already:
 #: LOCAL_NED, LOCAL_OFFSET_NED and BODY_NED (NED axes whose origin moves with the vehicle).
@@ -175,6 +184,16 @@ def mode_request(autopilot: str) -> tuple[float, float, float]:
     if autopilot == "px4":
         return float(CUSTOM_MODE_ENABLED), float(PX4_MAIN["OFFBOARD"]), 0.0
     return float(CUSTOM_MODE_ENABLED), float(ARDUPILOT_GUIDED), 0.0
+
+
+def is_landing(autopilot: str, base_mode: int, custom_mode: int) -> bool:
+    """Whether a HEARTBEAT says the vehicle lands: PX4 AUTO.LAND or AUTO.PRECLAND, ArduPilot LAND (9)."""
+    if not base_mode & CUSTOM_MODE_ENABLED:
+        return False
+    if autopilot == "px4":
+        main, sub = px4_main_sub(custom_mode)
+        return main == PX4_MAIN["AUTO"] and sub in (PX4_AUTO_SUB["LAND"], PX4_AUTO_SUB["PRECLAND"])
+    return custom_mode == 9
 
 
 def is_offboard(autopilot: str, base_mode: int, custom_mode: int) -> bool:

@@ -14,6 +14,10 @@ datagrams, so a flood delays nothing but itself. Datagrams with no valid frame a
 
 The port is bound exclusively: a second simulated vehicle on a port in use is refused (one line,
 exit 2) instead of sharing it.
+
+With a signing key (``--signing-key``, :mod:`swarmfield.mavlink.signing`) every frame sent is
+signed and a frame unsigned or badly signed is dropped (a datagram of such frames counts as
+garbage): only a ground station holding the key commands the vehicle or becomes its peer.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import socket
 import time
 
 from swarmfield.errors import ScenarioError
+from swarmfield.mavlink.signing import sign_link
 
 __all__ = ["VehicleLink", "READ_BUDGET", "MAX_PEERS", "PEER_STALE", "COMMANDS"]
 
@@ -41,7 +46,7 @@ COMMANDS = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_T
 class VehicleLink:
     """One vehicle's link on ``host:port``; its ``mav`` sends (pymavlink's MAVLink 2 ``common``) to every peer."""
 
-    def __init__(self, port: int, system_id: int, host: str = "127.0.0.1"):
+    def __init__(self, port: int, system_id: int, host: str = "127.0.0.1", signing_key: bytes | None = None):
         from pymavlink.dialects.v20 import common as mavlink2  # lazy: the mavlink extra
 
         self._mavlink = mavlink2
@@ -53,6 +58,14 @@ class VehicleLink:
             raise ScenarioError("--port", f"{host}:{port} is in use ({e.strerror}): choose another --port") from None
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(self, srcSystem=system_id, srcComponent=1)
+        # One parser for every datagram (its buffer emptied before each): signing keeps per-stream
+        # timestamps across datagrams, which is what refuses a replayed frame.
+        self._rx = mavlink2.MAVLink(None)
+        self._rx.robust_parsing = True
+        self.signing_key = signing_key
+        if signing_key is not None:
+            sign_link(self.mav, signing_key)
+            sign_link(self._rx, signing_key)
         self.peers: dict[tuple, float] = {}
         self.commander: tuple | None = None  # the address that last commanded the vehicle
         self.peers_refused = 0  # frames from new addresses the full table had no place for
@@ -100,8 +113,9 @@ class VehicleLink:
             self.commander = addr
 
     def _parse(self, data: bytes) -> list:
-        parser = self._mavlink.MAVLink(None)
-        parser.robust_parsing = True
+        parser = self._rx
+        parser.buf = bytearray()
+        parser.buf_index = 0
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - any bytes at all may arrive; none may stop the vehicle

@@ -155,6 +155,7 @@ class SimFleet(ModeMachine, FlightPhysics):
         lockstep_wait: float = 5.0,
         telemetry: str = "local_position_ned",
         home: tuple[float, float, float] = DEFAULT_HOME,
+        signing_key: bytes | None = None,
     ):
         check_vehicle_model(scn)
         if autopilot not in AUTOPILOTS:
@@ -198,7 +199,7 @@ class SimFleet(ModeMachine, FlightPhysics):
                 self.vehicles.append(
                     SimVehicle(
                         i,
-                        VehicleLink(port + i, i + 1),
+                        VehicleLink(port + i, i + 1, signing_key=signing_key),
                         initial_mode(autopilot),
                         parameters(autopilot, setpoint_timeout, i + 1),
                         silent_from=(silence or {}).get(i, np.inf),
