@@ -931,8 +931,8 @@ def sim_vehicle(
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
     require("pymavlink", "sim-vehicle")  # before anything runs: the mavlink extra
-    from swarmfield.mavlink.simstate import DEFAULT_HOME  # lazy
     from swarmfield.mavlink.signing import load_key  # lazy
+    from swarmfield.mavlink.simstate import DEFAULT_HOME  # lazy
     from swarmfield.mavlink.simvehicle import SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 

@@ -80,10 +80,10 @@ class FakePX4:
                 )
                 self.conn.mav.heartbeat_send(*self.beat_as, base, custom, 4)
                 beat = now
+            if self._sent_at is not None:
+                self._clock += 1000.0 * min(now - self._sent_at, 0.1)
+            self._sent_at = now
             if self.send_state:
-                if self._sent_at is not None:
-                    self._clock += 1000.0 * min(now - self._sent_at, 0.1)
-                self._sent_at = now
                 stamp = int(self._clock) + 1 if self.stamp is None else self.stamp(self._last)
                 self.conn.mav.local_position_ned_send(stamp & 0xFFFFFFFF, self.north, 0.0, -2.0, 0.0, 0.0, 0.0)
             if self.extra is not None:
