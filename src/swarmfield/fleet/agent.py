@@ -278,8 +278,24 @@ def open_session(spec: dict):
     return zenoh.open(wire.session_config([endpoints[i]], others + spec["connect"], spec.get("guard")))
 
 
+def _die_with_parent(parent: int, every: float = 0.25) -> None:
+    """A thread that ends this process once its parent (``swarmfield agents``) is gone: an agent
+    whose command was killed outright (SIGKILL, which nothing can catch) must not fly on as an
+    orphan. The parent's death re-parents it (to init or a subreaper), which getppid shows."""
+
+    def watch():
+        while True:
+            time.sleep(every)
+            if os.getppid() != parent:
+                os._exit(PARENT_GONE)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
 def main(argv: list[str] | None = None) -> int:
     import zenoh
+
+    _die_with_parent(os.getppid())
 
     arg = (sys.argv[1:] if argv is None else argv)[0]
     # a path to the spec (it holds this agent's password: not on a command line that ps shows), or its JSON
@@ -297,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
         session.close()
     return 0
 
+
+#: The exit code of an agent whose parent died.
+PARENT_GONE = 75
 
 if __name__ == "__main__":
     sys.exit(main())

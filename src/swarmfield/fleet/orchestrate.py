@@ -29,6 +29,7 @@ import json
 import math
 import os
 import secrets
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -48,6 +49,7 @@ from swarmfield.fleet import wire
 from swarmfield.fleet.agent import PORT_TAKEN
 from swarmfield.ports import free_ports
 from swarmfield.record.result import SimulationResult
+from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import scenario_to_yaml
 
@@ -162,12 +164,14 @@ def run_agents(
             raise ScenarioError(
                 "--kill", f"agent {j}'s time must be within 0..{scn.duration:g} s (the flight), got {t_kill}"
             )
-    swarm = swarm or scn.name
+    swarm = wire.swarm_chunk(swarm or scn.name)
     arrays = build_swarm(scn)
     # the agents' kernels compiled once, here, into the cache they load (N compiling at once would
     # take the cores for minutes on a cold cache)
     Controller(scn, arrays.positions, arrays.velocities).command(arrays.positions, arrays.velocities, 0.0)
-    with tempfile.TemporaryDirectory(prefix="swarmfield-agents-") as folder:
+    clean_stale_folders()
+    with tempfile.TemporaryDirectory(prefix=FOLDER_PREFIX) as folder:
+        (Path(folder) / OWNER).write_text(str(os.getpid()))
         path = Path(folder) / "scenario.yaml"
         path.write_text(scenario_to_yaml(scn))
         for attempt in range(LAUNCH_TRIES):
@@ -326,6 +330,20 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         wire.dumps({"run": token})
                     )  # every agent heard every other, and this observer heard them all
                 met = met or any(records.values())
+                signum = stop_requested()
+                if signum is not None:  # SIGINT or SIGTERM: the agents are stopped, what they flew is said
+                    _stop_all(procs)
+                    stop = KeyboardInterrupt()
+                    stop.signum = signum
+                    reached = [max(records[j], default=-1) * hold * scn.dt for j in range(n)]
+                    stop.t_reached = max(min(reached), 0.0)
+                    stop.resume = (
+                        f"the {n} agent processes were stopped; their records reached t = {min(reached):.3f} "
+                        f"to {max(reached):.3f} s (nothing is written: a partial flight has no metrics)"
+                        if met
+                        else f"the {n} agent processes were stopped before the swarm met"
+                    )
+                    raise stop
                 for j, t_kill in (kill or {}).items():
                     if j in killed or j in done:  # a drill at the end: it may have finished first
                         continue
@@ -356,6 +374,8 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         if len(done) + len(killed) < n:
             raise FleetError(f"agents: not every agent finished within {wall_limit:g} s")
     finally:
+        if stop_requested() is not None:
+            _stop_all(procs)
         for proc in procs:
             try:
                 proc.wait(timeout=10)
@@ -363,6 +383,47 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 proc.kill()
         session.close()
     return records, done, {j: t for j, t in killed.items() if j not in died}, died, seen
+
+
+#: The run's temporary folder (the scenario, the agents' specs with their passwords, their stderr):
+#: removed as the run ends; one left by a run killed outright (SIGKILL) is removed by the next run.
+FOLDER_PREFIX = "swarmfield-agents-"
+OWNER = "owner.pid"
+
+
+def clean_stale_folders() -> list[Path]:
+    """Remove this user's agents folders whose run's process is gone (a run killed outright); returns them."""
+    removed = []
+    for folder in Path(tempfile.gettempdir()).glob(f"{FOLDER_PREFIX}*"):
+        try:
+            if folder.stat().st_uid != os.getuid():
+                continue
+            pid = int((folder / OWNER).read_text())
+        except (OSError, ValueError):
+            continue  # not ours, or a run still writing its first file
+        try:
+            os.kill(pid, 0)
+            continue  # that run is alive
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
+def _stop_all(procs: list[subprocess.Popen]) -> None:
+    """Each agent process still running: SIGTERM, then SIGKILL after 3 s."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.terminate()
+    end = time.monotonic() + 3.0
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(end - time.monotonic(), 0.01))
+        except subprocess.TimeoutExpired:
+            proc.kill()
 
 
 def _read_summary(path: Path, j: int, records: dict, done: dict) -> None:

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from swarmfield.errors import ScenarioError
 
 __all__ = [
+    "swarm_chunk",
     "state_key",
     "record_key",
     "done_key",
@@ -71,6 +72,17 @@ __all__ = [
 ]
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})(\?[^#]*)?(#.*)?$")
+
+
+_KEY_CHUNK = re.compile(r"[^A-Za-z0-9_.\-]")
+
+
+def swarm_chunk(name: str) -> str:
+    """A scenario's name as one chunk of a Zenoh key expression: every character that is not a
+    letter, digit, ``_``, ``.`` or ``-`` becomes ``_``. Zenoh refuses ``*``, ``$``, ``#``, ``?``
+    and ``/`` splits a chunk (eclipse-zenoh/roadmap ``rfcs/ALL/Key Expressions.md``); a run's key
+    is also told apart by its token, so two names that map alike never mix."""
+    return _KEY_CHUNK.sub("_", name) or "_"
 
 
 def state_key(swarm: str, agent: int) -> str:
