@@ -889,6 +889,22 @@ def fly(
     return 0
 
 
+@_command("recover-log")
+def recover_log(
+    stream: Annotated[Path, typer.Argument(help="The stream file a killed fly left: <log>.<random>.inflight.arrows.")],
+    log: Annotated[
+        Path | None, typer.Option("--log", help="The Parquet log to write (default: the flight's --log).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing log.")] = False,
+) -> None:
+    """The Parquet log of a fly killed outright, from its stream file (marked incomplete, outcome killed)."""
+    require("pyarrow", "recover-log")
+    from swarmfield.mavlink.flightlog import recover  # lazy
+
+    out = recover(stream, log, overwrite=force)
+    print(f"recovered {out} from {stream} (swarmfield.complete: false, outcome: killed)")
+
+
 @_command("sim-vehicle")
 def sim_vehicle(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name (its vehicles: multirotor).")],

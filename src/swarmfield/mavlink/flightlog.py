@@ -12,7 +12,9 @@ A process killed outright (SIGKILL, a power cut of the ground station) cannot do
 its stream file stays, holding every batch written before the kill, all but the last
 :data:`FLUSH_ROWS` rows or :data:`FLUSH_SECONDS` s. :func:`recover` reads it (a batch cut short
 by the kill is left out) and writes the Parquet log, marked incomplete (``swarmfield.outcome``
-``killed``).
+``killed``); ``swarmfield recover-log STREAM`` does it from the command line. It refuses to
+overwrite a log that exists (unless asked to) and refuses a stream with no row or that is no
+flight's, in one line each.
 
 Files are created new (``mkstemp``: nothing planted at their name is written through) with the
 permissions of the user's umask, as every output file of swarmfield.
@@ -25,6 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.reader import safe_json
 
 __all__ = [
@@ -99,8 +102,12 @@ def _to_parquet(batches, path: Path, complete: bool, outcome: str) -> None:
         raise
 
 
-def read_batches(stream: Path):
-    """The whole record batches of a stream file, in order; one cut short (a killed writer's) ends them."""
+def read_batches(stream: Path, strict: bool = False):
+    """The whole record batches of a stream file, in order; one cut short (a killed writer's) ends them.
+
+    ``strict``: a file that is no Arrow stream of the log's schema raises ScenarioError instead of
+    yielding nothing.
+    """
     import pyarrow as pa
     import pyarrow.ipc as ipc
 
@@ -108,7 +115,13 @@ def read_batches(stream: Path):
         try:
             reader = ipc.open_stream(f)
         except (pa.ArrowInvalid, OSError, EOFError):
+            if strict:
+                raise ScenarioError(
+                    "STREAM", f"{stream} is not a flight's stream file (no Arrow stream in it)"
+                ) from None
             return  # killed before its schema was whole: nothing to read
+        if strict and not reader.schema.equals(_schema()):
+            raise ScenarioError("STREAM", f"{stream} is an Arrow stream but not a flight log's (other columns)")
         while True:
             try:
                 yield reader.read_next_batch()
@@ -118,19 +131,30 @@ def read_batches(stream: Path):
                 return  # the batch the kill cut short
 
 
-def recover(stream: str | Path, path: str | Path | None = None) -> Path:
+def recover(stream: str | Path, path: str | Path | None = None, overwrite: bool = False) -> Path:
     """The Parquet log of a killed flight, from its stream file (module docstring); returns its path.
 
     ``path`` defaults to the stream file's name without its random part and suffix (the ``--log``
     the flight was given); the log is marked ``swarmfield.complete: false``, ``swarmfield.outcome:
-    killed``. The stream file is left as it is.
+    killed``. The stream file is left as it is. Refused (ScenarioError, nothing written): a
+    ``path`` that exists unless ``overwrite``, a stream that is not a flight's, or one with no row.
     """
     stream = Path(stream)
+    if not stream.is_file():
+        raise ScenarioError("STREAM", f"{stream} is not a file")
     if path is None:
         stem = stream.name[: -len(STREAM_SUFFIX)] if stream.name.endswith(STREAM_SUFFIX) else stream.name
         path = stream.with_name(stem.rsplit(".", 1)[0])
-    _to_parquet(read_batches(stream), Path(path), False, "killed")
-    return Path(path)
+    path = Path(path)
+    if path.resolve() == stream.resolve():
+        raise ScenarioError("--log", f"{path} is the stream file itself")
+    if os.path.lexists(path) and not overwrite:
+        raise ScenarioError("--log", f"{path} exists: give --force to overwrite it, or another --log")
+    batches = [b for b in read_batches(stream, strict=True) if b.num_rows]
+    if not batches:
+        raise ScenarioError("STREAM", f"{stream} holds no rows (killed before its first write): nothing to recover")
+    _to_parquet(batches, path, False, "killed")
+    return path
 
 
 class FlightLog:
@@ -157,6 +181,9 @@ class FlightLog:
         self.stream = Path(name)
         self._file = os.fdopen(fd, "wb")
         self._writer = pa.ipc.new_stream(self._file, _schema())
+        # The schema is on disk at once (an empty batch makes the writer put it there): a flight
+        # killed before its first flush leaves a stream file that says what it is, never 0 bytes.
+        self._writer.write_batch(pa.RecordBatch.from_pylist([], schema=_schema()))
         self._file.flush()
         # pyarrow's first batch from Python rows, and its first one written, take 0.6 s (their
         # code is loaded then): longer than a vehicle's offboard-loss timeout, so not mid-flight.
@@ -214,7 +241,7 @@ class FlightLog:
         self._close_stream()
 
         def batches():
-            yield from read_batches(self.stream)
+            yield from (b for b in read_batches(self.stream) if b.num_rows)
             yield from rest
 
         _to_parquet(batches(), path, complete, outcome)
