@@ -88,7 +88,7 @@ def test_the_envs_and_the_frames_without_their_extras_say_how_to_install_them(mo
 
 def test_the_hint_and_the_mapping():
     assert install_hint("studies") == 'pip install "swarmfield[studies]" (in a clone\'s root: pip install ".[studies]")'
-    assert set(EXTRAS.values()) <= {"zenoh", "mavlink", "view", "rl", "orca", "studies", "frames"}
+    assert set(EXTRAS.values()) <= {"zenoh", "mavlink", "view", "rl", "orca", "studies", "frames", "rotorpy"}
     # another module's absence is not an extra's: it is left to propagate
     assert missing_extra(ModuleNotFoundError("no", name="numpy")) is None
     assert missing_extra(ValueError("zenoh")) is None

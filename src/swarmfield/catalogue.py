@@ -12,6 +12,7 @@ from swarmfield.dynamics.integrators import EULER, RK4
 from swarmfield.dynamics.vehicles.fixed_wing import FixedWing
 from swarmfield.dynamics.vehicles.multirotor import Multirotor
 from swarmfield.dynamics.vehicles.point_mass import PointMass
+from swarmfield.dynamics.vehicles.rotorpy import RotorPy
 from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.boids import Reynolds
 from swarmfield.laws.flocking import OlfatiSaber
@@ -70,6 +71,7 @@ POTENTIALS.register("none", NoPotential())
 VEHICLES.register("point_mass", PointMass)
 VEHICLES.register("multirotor", Multirotor)
 VEHICLES.register("fixed_wing", FixedWing)
+VEHICLES.register("rotorpy", RotorPy)
 
 SAFETY_FILTERS.register("cbf", CBFFilter)
 SAFETY_FORMS.register("backup", BackupForm())

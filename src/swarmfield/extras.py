@@ -30,6 +30,7 @@ EXTRAS = {
     "rtamt": "studies",
     "pandas": "frames",
     "xarray": "frames",
+    "rotorpy": "rotorpy",
 }
 
 #: The name on the package index where it is not the module's.

@@ -18,7 +18,7 @@ import numpy as np
 from swarmfield.metrics.sample import Samples
 from swarmfield.results.result import TABLE_FIELDS, trajectory_table
 
-__all__ = ["Recorder", "RECORDED_FIELDS", "kept_count", "bytes_per_agent_sample"]
+__all__ = ["Recorder", "RECORDED_FIELDS", "BODY_FIELDS", "kept_count", "bytes_per_agent_sample"]
 
 #: Every per-sample field a run can record (see :class:`~swarmfield.results.result.SimulationResult`).
 RECORDED_FIELDS = (
@@ -44,7 +44,18 @@ RECORDED_FIELDS = (
     "shortfall",
 )
 
-_TRAILING = {"positions": (3,), "velocities": (3,), "acceleration": (3,), "desired_acceleration": (3,)}
+#: A rigid body's fields (``rotorpy``), recorded by default where the swarm has one: its attitude
+#: quaternion [x, y, z, w] (body to world) and rotor speeds (rad/s), NaN for the other vehicles' agents.
+BODY_FIELDS = ("attitude", "rotor_speeds")
+
+_TRAILING = {
+    "attitude": (4,),
+    "rotor_speeds": (4,),
+    "positions": (3,),
+    "velocities": (3,),
+    "acceleration": (3,),
+    "desired_acceleration": (3,),
+}
 _DTYPES = {
     "saturated": bool,
     "filtered": bool,
@@ -74,6 +85,11 @@ def _info_age(samples: Samples, si: int) -> np.ndarray:
     return np.zeros(samples.saturated.shape[1:]) if samples.info_age is None else samples.info_age[si]
 
 
+def _body(a, samples: Samples, si: int) -> np.ndarray:
+    """A rigid body's 4-vector at sample si; NaN where the swarm has no such vehicle."""
+    return np.full((*samples.saturated.shape[1:], 4), np.nan) if a is None else a[si]
+
+
 #: How each recorded field is read from a block at sample si (agents still in the engine's order).
 _FIELD = {
     "positions": lambda s, si: s.x[si],
@@ -91,6 +107,8 @@ _FIELD = {
     "info_age": _info_age,
     "jammed": lambda s, si: _flags(s.jammed, s, si),
     "shortfall": lambda s, si: _flags(s.shortfall, s, si),
+    "attitude": lambda s, si: _body(s.attitude, s, si),
+    "rotor_speeds": lambda s, si: _body(s.rotor_speeds, s, si),
     **{name: (lambda s, si, name=name: getattr(s.law, name)[si]) for name in ("V", "V_r", "V_o", "dV_r", "dV_o")},
 }
 
@@ -209,8 +227,8 @@ class Recorder:
     def arrays(self, b: int) -> dict:
         """In-memory record of swarm ``b``: field -> (S, n, ...) arrays (None for fields not kept)."""
         if self.stream_to is not None:
-            return {key: None for key in RECORDED_FIELDS}
-        return {key: (self.rec[key][:, b] if key in self.rec else None) for key in RECORDED_FIELDS}
+            return {key: None for key in RECORDED_FIELDS + BODY_FIELDS}
+        return {key: (self.rec[key][:, b] if key in self.rec else None) for key in RECORDED_FIELDS + BODY_FIELDS}
 
     @property
     def times(self) -> np.ndarray:

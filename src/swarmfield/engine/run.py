@@ -45,14 +45,14 @@ from swarmfield.engine.build import as_run, make_loop, uses_sensing_loop
 from swarmfield.engine.governor import ThreadGovernor
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.plant import Plant
-from swarmfield.engine.recording import RECORDED_FIELDS, Recorder
+from swarmfield.engine.recording import BODY_FIELDS, RECORDED_FIELDS, Recorder
 from swarmfield.engine.start import warn_about_start
 from swarmfield.engine.targets import TargetSchedule
 from swarmfield.errors import DivergenceError, Interrupted
 from swarmfield.laws.shapes import FormationSchedule, formation_plan
 from swarmfield.metrics.base import BLOCK_AGENT_SAMPLES, BLOCK_SAMPLES, MetricContext, MetricSet, lyapunov_applies
 from swarmfield.metrics.sample import Samples
-from swarmfield.registry import INTEGRATORS
+from swarmfield.registry import INTEGRATORS, VEHICLES
 from swarmfield.results.result import (
     SimulationResult,
     package_versions,
@@ -143,11 +143,18 @@ def _hold_every(scn: Scenario) -> int | None:
         return int(round(scn.controller.sample_period / scn.dt))
     if scn.sensing is not None:
         return 1  # frames arrive at samples: the controller is sampled, every step by default
+    if _stateful_vehicles(scn):
+        return 1  # a rigid body flies its own step under the command held over it (dynamics.vehicles.base)
     if scn.controller.safety != "none":
         # the filter keeps its barrier for a command held over its period (dt here): evaluated inside
         # the Runge-Kutta stages instead, the step's combination of its commands can leave the safe set
         return 1
     return None
+
+
+def _stateful_vehicles(scn: Scenario) -> bool:
+    """Whether some vehicle of ``scn`` has a state of its own (a rigid body: ``rotorpy``)."""
+    return any(VEHICLES.get(spec.type, "swarm.vehicle.type").stateful for spec in scn.swarm.vehicles)
 
 
 def _build(scn, positions, velocities, fields, stream_to, metrics=None) -> _Run:
@@ -158,8 +165,10 @@ def _build(scn, positions, velocities, fields, stream_to, metrics=None) -> _Run:
     if x0.ndim != 3 or x0.shape[2] != 3 or x0.shape != v0.shape or x0.shape[1] != arrays.n:
         raise ValueError(f"positions and velocities must both be (B, {arrays.n}, 3)")
     B, N, _ = x0.shape
-    fields = RECORDED_FIELDS if fields is None else tuple(fields)
-    unknown = set(fields) - set(RECORDED_FIELDS)
+    if fields is None:  # all: a rigid body's attitude and rotor speeds too where there is one
+        fields = RECORDED_FIELDS + (BODY_FIELDS if _stateful_vehicles(scn) else ())
+    fields = tuple(fields)
+    unknown = set(fields) - set(RECORDED_FIELDS) - set(BODY_FIELDS)
     if unknown:
         raise ValueError(f"unknown recorded fields {sorted(unknown)}")
 
@@ -327,9 +336,18 @@ def _observe(run: _Run, n: int, t: float, now: StepInput, ev, applied, limited) 
         info_age=ev.info_age,
         jammed=ev.jammed,
         shortfall=ev.shortfall,
+        **_body_state(run),
     )
     for obs in run.observers:
         obs.update(sample)
+
+
+def _body_state(run: _Run) -> dict:
+    """The rigid bodies' attitudes and rotor speeds now, for the sample (none without such vehicles)."""
+    if run.plant is None or not run.plant.stateful:
+        return {}
+    q, rotor = run.plant.body_state(*run.y.shape[1:3])
+    return {"attitude": q, "rotor_speeds": rotor}
 
 
 def _step(run: _Run, now: StepInput, applied: np.ndarray, f0) -> None:
@@ -352,8 +370,9 @@ def _step(run: _Run, now: StepInput, applied: np.ndarray, f0) -> None:
             lambda _t, st: np.stack([st[1], command(st)]), now.t, run.y, dt, f0=np.stack([run.y[1], applied])
         )
     else:
+        before = run.y
         run.y = method.step(lambda _t, st: plant.rates(st, command(st)), now.t, run.y, dt, f0=f0)
-        plant.after_step(run.y, run.rng)
+        plant.after_step(run.y, run.rng, before, applied)
 
 
 def _finish(run: _Run) -> list[SimulationResult]:

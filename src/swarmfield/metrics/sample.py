@@ -188,6 +188,9 @@ class Samples:
     info_age: np.ndarray | None = None
     jammed: np.ndarray | None = None
     shortfall: np.ndarray | None = None
+    #: (S, B, N, 4) a rigid body's attitude quaternion and rotor speeds (rad/s), or None without one
+    attitude: np.ndarray | None = None
+    rotor_speeds: np.ndarray | None = None
     law: Any = None
 
     @classmethod

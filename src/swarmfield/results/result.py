@@ -62,6 +62,9 @@ class SimulationResult:
         (:mod:`swarmfield.sensing.perception`; false and zero with perfect sensing).
     jammed : (S, N) bool, the agent was jammed at t_n (held by the safety filter for longer
         than the jam time, :mod:`swarmfield.safety.jams`; all false without jam detection).
+    attitude, rotor_speeds : (S, N, 4), a rigid body's (``swarm.vehicle: rotorpy``) attitude
+        quaternion [x, y, z, w] (body to world) and rotor speeds (rad/s); NaN for agents of other
+        vehicles, None where no vehicle has them
     shortfall : (S, N) bool, the agent's sensing could not give every neighbour within reach of
         the filter and it braked (:mod:`swarmfield.safety.coverage`; all false where it always can).
         Not written to trajectory files.
@@ -122,6 +125,8 @@ class SimulationResult:
     info_age: np.ndarray | None = None
     jammed: np.ndarray | None = None
     shortfall: np.ndarray | None = None
+    attitude: np.ndarray | None = None
+    rotor_speeds: np.ndarray | None = None
     formation: object | None = None
 
     @property

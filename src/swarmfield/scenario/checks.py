@@ -129,9 +129,12 @@ def check(scn: Scenario) -> Scenario:
         if groups is None or len(groups) != len(sw.vehicle):
             have = "no formation groups" if groups is None else f"{len(groups)} formation groups"
             raise ScenarioError("swarm.vehicle", f"a list gives one vehicle per formation group; there are {have}")
+    bound = sw.max_acceleration
+    bound = float("inf") if bound is None else float(max(bound) if isinstance(bound, list) else bound)
     for i, veh in enumerate(sw.vehicles):
         where = f"swarm.vehicle[{i}]" if isinstance(sw.vehicle, list) else "swarm.vehicle"
-        vehicle_params(veh, where)
+        model, params = vehicle_params(veh, where)
+        model.check_command(params, bound, where)
     if scn.wind is not None and scn.wind.gusts is not None and any(g < 0 for g in scn.wind.gusts.intensity):
         raise ScenarioError("wind.gusts.intensity", "must be >= 0 on every axis")
     owner: dict[int, int] = {}

@@ -37,6 +37,15 @@ class VehicleModel:
     5. ``check(params, where)``: raise :class:`~swarmfield.errors.ScenarioError` for parameters
        that contradict each other (default: none).
     6. ``start_problem(v, wind, cols) -> (index, message) or None``: a start the model cannot fly.
+    7. ``check_command(params, max_acceleration, where)``: raise for a command bound (the swarm's
+       largest ``max_acceleration``, m/s^2, inf where unset) the vehicle cannot fly (default: none).
+
+    A *stateful* model (``stateful = True``: a rigid body with its attitude and rotors) keeps a state
+    of its own and integrates its agents' step itself under the command held over it:
+    ``start(B, cols)`` returns its bodies, whose ``advance(x, v, s, a, wind, dt) -> (x, v)`` flies one
+    step from the engine's state at its start, ``permuted(take)`` reorders them, and ``q``, ``rotor``
+    and ``limited`` are the attitude quaternions, rotor speeds and limit flags after the last step.
+    The engine holds the command over each step for such a swarm (:mod:`swarmfield.engine.run`).
     """
 
     Params: ClassVar[Any] = None
@@ -46,6 +55,8 @@ class VehicleModel:
     #: whose ``columns`` are in the kernels' order; None (a user's model, or a subclass that does not
     #: declare its own): the swarm runs the numpy forms.
     kernel_code: ClassVar[int | None] = None
+    #: True for a model with a state of its own that it steps itself (the class docstring).
+    stateful: ClassVar[bool] = False
 
     @classmethod
     def columns(cls, params) -> dict[str, float]:
@@ -66,6 +77,10 @@ class VehicleModel:
     @classmethod
     def start_problem(cls, v, wind, cols):
         return None
+
+    @classmethod
+    def check_command(cls, params, max_acceleration: float, where: str) -> None:
+        """Checks of the command bound against the vehicle; the default has none."""
 
 
 def clip_flagged(value, bound):

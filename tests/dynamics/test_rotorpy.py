@@ -1,0 +1,164 @@
+"""``swarm.vehicle: rotorpy``: RotorPy's multirotors under its SE3 controller, against RotorPy's own
+objects, in the thesis's cases, under every law, behind the filter, mixed with other vehicles."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rotorpy")
+
+from swarmfield.engine.run import simulate  # noqa: E402
+from swarmfield.errors import ScenarioError  # noqa: E402
+from swarmfield.metrics.summary import summary  # noqa: E402
+from swarmfield.registry import LAWS  # noqa: E402
+from swarmfield.scenario.load import load_scenario, parse_scenario  # noqa: E402
+
+
+def _one(vehicle: dict, velocity=(0.0, 0.0, 0.0), target=(3.0, 0.0, 0.0), duration=1.0, dt=0.01, k=2.0):
+    """One agent, no neighbours: the thesis law (k) turns it from ``velocity`` to ``target``."""
+    return parse_scenario(
+        {
+            "duration": duration,
+            "dt": dt,
+            "swarm": {
+                "positions": [[0, 0, 0]],
+                "velocities": [list(velocity)],
+                "vehicle": vehicle,
+                "max_acceleration": 6.0,
+            },
+            "controller": {"k": k},
+            "targets": [{"velocity": list(target)}],
+        }
+    )
+
+
+@pytest.mark.parametrize("parameters", ["hummingbird", "crazyflie"])
+@pytest.mark.parametrize("setpoint", ["velocity", "acceleration"])
+def test_the_array_form_flies_rotorpys_own_objects(parameters, setpoint):
+    """The numpy form (RK4) against RotorPy's Multirotor.step (RK45) and SE3Control.update, called per
+    agent: the same trajectory to the integrators' error."""
+    veh = {"type": "rotorpy", "parameters": parameters, "setpoint": setpoint, "control_rate": 200}
+    ours = simulate(_one(veh))
+    theirs = simulate(_one({**veh, "form": "loop"}))
+    np.testing.assert_allclose(
+        ours.positions, theirs.positions, atol=1e-3
+    )  # RotorPy's RK45 runs at its default rtol 1e-3
+    np.testing.assert_allclose(ours.velocities, theirs.velocities, atol=5e-3)
+    np.testing.assert_allclose(ours.attitude, theirs.attitude, atol=5e-3)
+    # the rotors' lag (hummingbird: 5 ms) is one RK4 step at 200 Hz: their speeds agree to 1 % of the range
+    top = {"hummingbird": 1500, "crazyflie": 2500}[parameters]
+    np.testing.assert_allclose(ours.rotor_speeds, theirs.rotor_speeds, rtol=0, atol=0.01 * top)
+    # it did fly: the turn to 3 m/s is under way and the body tilted into it
+    assert ours.velocities[-1, 0, 0] > 1.5
+    assert np.abs(ours.attitude[:, 0, 1]).max() > 0.02
+
+
+def test_a_velocity_step_is_tracked_through_attitude_and_rotors():
+    res = simulate(_one({"type": "rotorpy"}, duration=4.0, dt=0.01))
+    v = res.velocities[:, 0]
+    assert abs(v[-1, 0] - 3.0) < 0.05 and np.abs(v[-1, 1:]).max() < 0.05
+    q = res.attitude[:, 0]
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-9)
+    # hover rotor speed sqrt(m g / (4 k_eta)) at the start, within the rotors' range throughout
+    assert res.rotor_speeds[0, 0] == pytest.approx(np.sqrt(0.5 * 9.81 / (4 * 5.57e-6)))
+    assert (res.rotor_speeds >= 0).all() and (res.rotor_speeds <= 1500).all()
+
+
+def test_case1_converges_on_rotorpy():
+    res = simulate(load_scenario("case1", ["swarm.vehicle=rotorpy", "dt=0.002"]))
+    s = summary(res)
+    assert s.convergence_time is not None and s.convergence_time < 4.5
+    assert s.min_distance > 0.5
+    assert res.attitude.shape == (*res.positions.shape[:2], 4) and np.isfinite(res.attitude).all()
+    assert res.rotor_speeds.shape == res.attitude.shape
+
+
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_every_law_flies_rotorpy(law):
+    if law == "orca":
+        pytest.importorskip("pyrvo")
+        # RVO2 is 2-D and a rigid body leaves the plane (its thrust vector's lag): refused, by name
+        with pytest.raises(ScenarioError, match="controller.law: orca is 2-D"):
+            simulate(load_scenario("case1", ["controller.law=orca", "duration=0.5", "swarm.vehicle=rotorpy"]))
+        return
+    if law == "formation":
+        res = simulate(load_scenario("formation_change", ["duration=3", "swarm.vehicle=rotorpy"]))
+    else:
+        res = simulate(
+            load_scenario("case1", [f"controller.law={law}", "duration=2", "dt=0.004", "swarm.vehicle=rotorpy"])
+        )
+    assert np.isfinite(res.positions).all() and np.isfinite(res.attitude).all()
+    assert np.abs(res.velocities[-1]).max() < 20
+
+
+def test_the_filter_on_rotorpy_flies_and_filters():
+    sets = ["swarm.vehicle=rotorpy", "controller.safety=cbf", "duration=3", "dt=0.002", "swarm.formation.ring.radius=6"]
+    res = simulate(load_scenario("case1", sets))
+    s = summary(res)
+    assert res.filtered.any() and np.isfinite(res.positions).all()
+    assert s.min_distance > 0.5
+
+
+def test_rotorpy_mixes_with_other_vehicles_per_group():
+    scn = parse_scenario(
+        {
+            "duration": 1.0,
+            "dt": 0.01,
+            "swarm": {
+                "formation": {
+                    "groups": [
+                        {"lattice": {"shape": [2, 1], "spacing": 5, "velocity": [2, 0, 0]}},
+                        {"lattice": {"shape": [2, 1], "spacing": 5, "center": [0, 20, 0], "velocity": [2, 0, 0]}},
+                        {"lattice": {"shape": [2, 1], "spacing": 5, "center": [0, 40, 0], "velocity": [2, 0, 0]}},
+                    ]
+                },
+                "vehicle": [
+                    {"type": "rotorpy", "parameters": "crazyflie"},
+                    "multirotor",
+                    {"type": "rotorpy", "parameters": "hummingbird"},
+                ],
+                "max_acceleration": 5.0,
+            },
+            "controller": {"k": 1.0},
+            "targets": [{"velocity": [3, 0, 0]}],
+        }
+    )
+    res = simulate(scn)
+    assert np.isnan(res.attitude[:, 2:4]).all() and np.isfinite(res.attitude[:, [0, 1, 4, 5]]).all()
+    # each group's rotors: the crazyflie's hover speed is not the hummingbird's
+    assert res.rotor_speeds[0, 0, 0] == pytest.approx(np.sqrt(0.03 * 9.81 / (4 * 2.3e-8)))
+    assert res.rotor_speeds[0, 4, 0] == pytest.approx(np.sqrt(0.5 * 9.81 / (4 * 5.57e-6)))
+    assert (res.velocities[-1, :, 0] > 2.2).all()
+
+
+def _error_line(capsys, args) -> str:
+    from swarmfield.cli import main
+
+    code = main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "Traceback" not in err[0], err
+    return err[0]
+
+
+def test_an_unknown_parameter_set_is_one_line_naming_the_field(capsys):
+    line = _error_line(capsys, ["validate", "case1", "--set", "swarm.vehicle={type: rotorpy, parameters: bumblebee}"])
+    assert "swarm.vehicle.parameters" in line and "bumblebee" in line and "hummingbird" in line
+
+
+def test_a_command_beyond_the_thrust_is_one_line_naming_the_field(capsys):
+    # the crazyflie's thrust over weight is 1.95: 10 m/s^2 straight up needs 19.8 of its 19.2 m/s^2
+    line = _error_line(capsys, ["validate", "case1", "--set", "swarm.vehicle={type: rotorpy, parameters: crazyflie}"])
+    assert "swarm.max_acceleration" in line and "crazyflie" in line
+    line = _error_line(
+        capsys, ["validate", "case1", "--set", "swarm.vehicle=rotorpy", "--set", "swarm.max_acceleration=null"]
+    )
+    assert "swarm.max_acceleration" in line and "unset" in line
+
+
+def test_without_the_extra_it_is_one_line(capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "rotorpy", None)
+    line = _error_line(capsys, ["validate", "case1", "--set", "swarm.vehicle=rotorpy"])
+    assert 'pip install "swarmfield[rotorpy]"' in line
