@@ -888,6 +888,14 @@ def sim_vehicle(
         str | None,
         typer.Option("--home", help="LAT,LON,ALT (deg, deg, m AMSL) of the local frame's origin (PX4 SITL's)."),
     ] = None,
+    vehicle: Annotated[
+        str | None,
+        typer.Option(
+            "--vehicle",
+            help="multirotor or rotorpy (RotorPy's quadrotors, attitude and rotors): the model every vehicle flies "
+            "(swarm.vehicle; its parameters by --set swarm.vehicle={type: rotorpy, parameters: crazyflie}).",
+        ),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
@@ -896,7 +904,9 @@ def sim_vehicle(
     from swarmfield.mavlink.simvehicle import SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
-    scn = load_scenario(scenario, set_ or [])
+    if vehicle is not None and vehicle not in ("multirotor", "rotorpy"):
+        raise ScenarioError("--vehicle", f"multirotor or rotorpy, got {vehicle!r}")
+    scn = load_scenario(scenario, [*(set_ or []), *([f"swarm.vehicle={vehicle}"] if vehicle else [])])
     if not 0 < port < 65536 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
     if not (speed > 0 and np.isfinite(speed)):

@@ -27,6 +27,20 @@ from swarmfield.mavlink.simstate import (
 __all__ = ["FlightPhysics"]
 
 
+def _vertical_loop(spec) -> tuple[float, float]:
+    """A vehicle's vertical velocity loop: (time constant s, largest vertical acceleration m/s^2). A
+    RotorPy vehicle's: SE3Control's velocity gain (1 / kd_z) and its thrust margin T_max/m - g."""
+    if spec.type == "rotorpy":
+        from swarmfield.dynamics.vehicles.rotorpy import GRAVITY, KD_POS, max_thrust_acceleration, quad_params
+
+        name = spec.params.get("parameters", "hummingbird")
+        return 1.0 / float(KD_POS[2]), max_thrust_acceleration(quad_params(name)) - GRAVITY
+    from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
+
+    p = MultirotorParams(**spec.params)
+    return p.tau, p.max_vertical_acceleration
+
+
 class FlightPhysics:
     """A part of :class:`~swarmfield.mavlink.simvehicle.SimFleet`: the physics, one control period at a time."""
 
@@ -113,10 +127,8 @@ class FlightPhysics:
     def _vertical_loop(self) -> tuple[float, float]:
         """The slowest velocity loop of the swarm's multirotors: (largest tau s, least vertical accel m/s^2)."""
         if getattr(self, "_loop", None) is None:
-            from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
-
-            params = [MultirotorParams(**v.params) for v in self.scn.swarm.vehicles]
-            self._loop = (max(p.tau for p in params), min(p.max_vertical_acceleration for p in params))
+            self._loop = tuple(zip(*(_vertical_loop(v) for v in self.scn.swarm.vehicles)))
+            self._loop = (max(self._loop[0]), min(self._loop[1]))
         return self._loop
 
     def _hold(self, veh: SimVehicle) -> np.ndarray:
@@ -143,8 +155,9 @@ class FlightPhysics:
         self.y[2, 0] = self._setpoints()
         zero = np.zeros((1, self.n, 3))  # the setpoint is held: the command moves it no further
         for _ in range(self.hold):
+            start = self.y
             self.y = self.method.step(lambda _t, st: self.plant.rates(st, zero), self.t, self.y, self.scn.dt)
-            self.plant.after_step(self.y, self.rng)
+            self.plant.after_step(self.y, self.rng, start, zero)  # a rigid body flies its step from start
         self.t = round(self.t + self.period, 12)
         for veh in self.vehicles:
             self._ground(veh, before)

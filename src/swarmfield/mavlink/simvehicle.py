@@ -108,13 +108,23 @@ def _write_json(path: Path, value) -> None:
         raise
 
 
+#: The vehicle models that track a velocity setpoint: the first-order model, and RotorPy's quadrotors
+#: under their SE3 controller (the setpoint its flat output's velocity, :mod:`swarmfield.dynamics.vehicles.rotorpy`).
+SETPOINT_VEHICLES = ("multirotor", "rotorpy")
+
+
 def check_vehicle_model(scn: Scenario) -> None:
     """A simulated MAVLink vehicle tracks velocity setpoints: the scenario's vehicles must be multirotors."""
     kinds = {v.type for v in scn.swarm.vehicles}
-    if kinds != {"multirotor"}:
+    if not kinds <= set(SETPOINT_VEHICLES):
         raise ScenarioError(
-            "swarm.vehicle", f"a MAVLink vehicle tracks velocity setpoints: use 'multirotor' (got {sorted(kinds)})"
+            "swarm.vehicle",
+            f"a MAVLink vehicle tracks velocity setpoints: use 'multirotor' or 'rotorpy' (got {sorted(kinds)})",
         )
+    for k, spec in enumerate(scn.swarm.vehicles):
+        if spec.type == "rotorpy" and spec.params.get("setpoint", "velocity") != "velocity":
+            where = "swarm.vehicle" if len(scn.swarm.vehicles) == 1 else f"swarm.vehicle[{k}]"
+            raise ScenarioError(f"{where}.setpoint", "a MAVLink vehicle tracks velocity setpoints: use velocity")
 
 
 def _body_rotation(i: int):
@@ -122,6 +132,21 @@ def _body_rotation(i: int):
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_euler("ZYX", [0.7 * (i + 1), -0.2, 0.1])  # yaw, pitch, roll
+
+
+#: ENU world axes to NED, and FLU body axes to FRD (RotorPy's body is FLU, its world the scenario's ENU).
+_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+def body_attitude_ned(q) -> tuple[float, float, float]:
+    """(roll, pitch, yaw), rad, of a body-to-world quaternion [x, y, z, w] in the scenario's ENU
+    with the body FLU (RotorPy's), as MAVLink's ATTITUDE gives them: FRD body to NED."""
+    from scipy.spatial.transform import Rotation
+
+    R = _ENU_TO_NED @ Rotation.from_quat(q).as_matrix() @ _FLU_TO_FRD
+    yaw, pitch, roll = Rotation.from_matrix(R).as_euler("ZYX")
+    return float(roll), float(pitch), float(yaw)
 
 
 class SimFleet(ModeMachine, FlightPhysics):
@@ -218,7 +243,7 @@ class SimFleet(ModeMachine, FlightPhysics):
         plant = copy.deepcopy(self.plant)
         zero = np.zeros((1, self.n, 3))
         y = self.method.step(lambda _t, st: plant.rates(st, zero), 0.0, self.y.copy(), self.scn.dt)
-        plant.after_step(y, np.random.default_rng(0))
+        plant.after_step(y, np.random.default_rng(0), self.y, zero)
 
     # -- state, as the telemetry reads it ----------------------------------------------------------
 
@@ -229,12 +254,23 @@ class SimFleet(ModeMachine, FlightPhysics):
         return to_ned(self.y[0, 0, i], self.origin), to_ned(self.y[1, 0, i], None)
 
     def attitude(self, i: int) -> tuple[float, float, float]:
-        """Vehicle i's (roll, pitch, yaw), rad: level, heading its last yaw setpoint (the model has no
-        attitude); with odometry, the fixed attitude it reports there."""
+        """Vehicle i's (roll, pitch, yaw), rad: a RotorPy vehicle's own (its rigid body's); else level,
+        heading its last yaw setpoint (the model has no attitude); with odometry, the fixed attitude it
+        reports there."""
+        q = self._body_quaternion(i)
+        if q is not None:
+            return body_attitude_ned(q)
         if self.telemetry == "odometry":
             yaw, pitch, roll = _body_rotation(i).as_euler("ZYX")
             return float(roll), float(pitch), float(yaw)
         return 0.0, 0.0, self.vehicles[i].yaw
+
+    def _body_quaternion(self, i: int):
+        """Vehicle i's body-to-world quaternion [x, y, z, w] where its model has one (``rotorpy``), else None."""
+        if not self.plant.stateful:
+            return None
+        q, _ = self.plant.body_state(1, self.n)
+        return None if np.isnan(q[0, i]).any() else q[0, i]
 
     def battery(self, i: int) -> float:
         """Vehicle i's remaining charge, %: a nominal battery losing 1 % per 6 s armed."""
