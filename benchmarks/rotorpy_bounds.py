@@ -12,9 +12,9 @@ command bound the filter is given (half the thrust margin T_max/m - g, at most 1
 is the velocity's difference over each 2 ms period. Over 6 s (after 0.5 s of hover):
 
 - J: the largest |a_real(t + h) - a_real(t)| / h (the realised jerk);
-- e_a: the largest |a_real - a_c| at least t_d after the last change of command, t_d chosen as the
-  smallest time after which the error is within the 99th percentile of its settled value; reported
-  with t_d. The filter's declared form takes e_a and J (docs/laws.md, "The vehicle's response").
+- t_d: the smallest time after a change of command from which on every error is within the 99th
+  percentile of the errors 0.4 s or more after a change (the settled error), or the largest error
+  found that late if it is larger; e_a: the largest |a_real - a_c| at least t_d after a change. The filter's declared form takes e_a and J (docs/laws.md, "The vehicle's response").
 """
 
 from __future__ import annotations
@@ -37,10 +37,11 @@ DURATION = 6.0
 V = 10.0
 
 
-def measure(parameters: str, setpoint: str, seed: int = 0):
+def measure(parameters: str, setpoint: str, seed: int = 0, a: float | None = None, aero: bool = True):
     rng = np.random.default_rng(seed)
-    a = min(10.0, 0.5 * (max_thrust_acceleration(quad_params(parameters)) - GRAVITY))
-    cols = RotorPy.columns(RotorPyParams(parameters=parameters, setpoint=setpoint, control_rate=RATE))
+    if a is None:
+        a = min(10.0, 0.5 * (max_thrust_acceleration(quad_params(parameters)) - GRAVITY))
+    cols = RotorPy.columns(RotorPyParams(parameters=parameters, setpoint=setpoint, control_rate=RATE, aero=aero))
     body = Bodies(1, {k: np.full(K, v) for k, v in cols.items()})
     h = 1 / RATE
     x = np.zeros((1, K, 3))
@@ -82,10 +83,10 @@ def measure(parameters: str, setpoint: str, seed: int = 0):
         since += h
     errs, ages = np.concatenate(errs), np.concatenate(ages)
     J = float(np.max(np.concatenate(jerks)))
-    settled = errs[ages >= 0.09]
+    settled = errs[ages >= 0.4]
     level = np.percentile(settled, 99)
     # t_d: the first age after which every error stays within the settled 99th percentile
-    grid = np.arange(0.0, 0.1, h)
+    grid = np.arange(0.0, 0.4, h)
     over = [errs[(ages >= g)].max() for g in grid]
     t_d = next((g for g, o in zip(grid, over) if o <= max(level, over[-1])), grid[-1])
     e_a = float(errs[ages >= t_d].max())

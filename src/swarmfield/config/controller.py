@@ -8,7 +8,7 @@ from pydantic import Field, StrictInt
 
 from swarmfield.config.types import NonNegativeFloat, PositiveFloat, StrictModel
 
-__all__ = ["PotentialSpec", "JamSpec", "CBFSpec", "Controller"]
+__all__ = ["PotentialSpec", "JamSpec", "VehicleResponseSpec", "CBFSpec", "Controller"]
 
 
 class PotentialSpec(StrictModel):
@@ -28,6 +28,17 @@ class JamSpec(StrictModel):
     hold: PositiveFloat = 4.0
     speed: PositiveFloat = 3.0
     gain: PositiveFloat = 5.0
+
+
+class VehicleResponseSpec(StrictModel):
+    """The vehicle's response the ``backup`` filter covers (:mod:`swarmfield.safety.response`)."""
+
+    #: s: after a change of command, the realised acceleration is within ``acceleration_error`` of it by then.
+    lag: NonNegativeFloat
+    #: m/s^2: |realised - commanded acceleration| after the lag.
+    acceleration_error: NonNegativeFloat
+    #: m/s^3: the realised jerk bound (a reversal of the command takes 2a/J at least). Unset: not checked.
+    jerk: PositiveFloat | None = None
 
 
 class CBFSpec(StrictModel):
@@ -50,6 +61,9 @@ class CBFSpec(StrictModel):
     #: The robust form (:mod:`swarmfield.safety.robust`): unset, on whenever sensing is imperfect.
     robust: bool | None = None
     jam: JamSpec = JamSpec()
+    #: The vehicle's declared response (lag, tracking error, jerk): unset, the vehicle is the plan's
+    #: double integrator (:mod:`swarmfield.safety.response`).
+    vehicle: VehicleResponseSpec | None = None
 
 
 class Controller(StrictModel):

@@ -55,6 +55,7 @@ import numpy as np
 
 from swarmfield.registry import SAFETY_FORMS
 from swarmfield.safety.pairwise import pairwise_filter_indexed
+from swarmfield.safety.response import check_response, response_margin
 from swarmfield.safety.robust import RobustBounds, robust_bounds
 from swarmfield.safety.smallqp import solve_batch
 from swarmfield.sensing.neighbourhood import Neighbourhood
@@ -222,14 +223,20 @@ class CBFFilter:
     def check(cls, scn) -> None:
         """The form's own checks of ``scn``."""
         SAFETY_FORMS.get(scn.controller.cbf.form, "controller.cbf.form").check(scn)
+        check_response(scn)
 
     @classmethod
     def from_scenario(cls, scn) -> CBFFilter:
         """The filter that ``scn.controller`` describes, held over the sample period (else dt)."""
         ctl = scn.controller
-        gains = ctl.cbf.model_dump(exclude={"neighbours", "robust", "jam", "max_speed", "capacity"})
+        gains = ctl.cbf.model_dump(exclude={"neighbours", "robust", "jam", "max_speed", "capacity", "vehicle"})
         k = ctl.cbf.neighbours if ctl.cbf.capacity is None else min(ctl.cbf.neighbours, ctl.cbf.capacity)
-        return cls(**gains, period=ctl.sample_period or scn.dt, robust=robust_bounds(scn), neighbours=k)
+        period = ctl.sample_period or scn.dt
+        if ctl.cbf.vehicle is not None:  # the declared vehicle response widens every pair (safety.response)
+            bound = scn.swarm.max_acceleration
+            a = float(max(bound) if isinstance(bound, list) else bound)
+            gains["margin"] += response_margin(ctl.cbf.vehicle, a, ctl.cbf.max_speed, period)
+        return cls(**gains, period=period, robust=robust_bounds(scn), neighbours=k)
 
     def __call__(self, desired: np.ndarray, nb: Neighbourhood):
         """Filter ``desired`` (B, N, 3), m/s^2.
