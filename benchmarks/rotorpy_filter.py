@@ -1,6 +1,6 @@
 """The backup safety filter on RotorPy's quadrotors: Case I from 6 to 8 m and head_on.
 
-python benchmarks/rotorpy_filter.py [case ...]  ->  a Markdown table: per case and vehicle, d_min,
+python benchmarks/rotorpy_filter.py [case ...] [vehicle=NAME ...] [-- SET ...]  ->  a Markdown table: per case and vehicle, d_min,
 violating pairs, t_c, the samples filtered, and the realised acceleration's error against the
 command (the 99th percentile and the largest |dv/dt - a_c| over the record, m/s^2)
 
@@ -32,12 +32,16 @@ VEHICLES = {
 args = sys.argv[1:]
 extra = args[args.index("--") + 1 :] if "--" in args else []
 only = args[: args.index("--")] if "--" in args else args
+vehicles = [o.split("=", 1)[1] for o in only if o.startswith("vehicle=")]
+only = [o for o in only if not o.startswith("vehicle=")]
 print("| case | vehicle | d_min (m) | violating pairs | t_c (s) | filtered samples | error p99 / max (m/s^2) |")
 print("|---|---|---|---|---|---|---|")
 for case, (name, sets) in CASES.items():
     if only and not any(o in case for o in only):
         continue
     for vehicle, vset in VEHICLES.items():
+        if vehicles and vehicle not in vehicles:
+            continue
         res = simulate(load_scenario(name, [*sets, "controller.safety=cbf", vset, *extra]))
         s = summary(res)
         real = np.diff(res.velocities, axis=0) / np.diff(res.t)[:, None, None]

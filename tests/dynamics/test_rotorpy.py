@@ -74,6 +74,7 @@ def test_case1_converges_on_rotorpy():
     assert s.min_distance > 0.5
     assert res.attitude.shape == (*res.positions.shape[:2], 4) and np.isfinite(res.attitude).all()
     assert res.rotor_speeds.shape == res.attitude.shape
+    assert res.scenario.swarm.vehicle.params["form"] == "numpy"  # the record says which form ran
 
 
 @pytest.mark.parametrize("law", sorted(LAWS))

@@ -149,6 +149,23 @@ def as_run(scn, loop):
         engine, search = ctl.engine, ctl.neighbour_search
     else:  # the sensed loop (numpy): its search is the scenario's own
         engine, search = "reference", ctl.neighbour_search
+    scn = _vehicle_forms(scn)
     if (engine, search) == (ctl.engine, ctl.neighbour_search):
         return scn
     return scn.model_copy(update={"controller": ctl.model_copy(update={"engine": engine, "neighbour_search": search})})
+
+
+def _vehicle_forms(scn):
+    """``scn`` with each RotorPy vehicle's ``form`` written out, so the files say which form ran
+    (its default, ``numpy``, is otherwise implicit)."""
+    specs = scn.swarm.vehicles
+    if not any(v.type == "rotorpy" and "form" not in v.params for v in specs):
+        return scn
+    from swarmfield.config.swarm import VehicleSpec
+
+    done = [
+        VehicleSpec(**{"type": v.type, **v.params, "form": v.params.get("form", "numpy")}) if v.type == "rotorpy" else v
+        for v in specs
+    ]
+    vehicle = done if isinstance(scn.swarm.vehicle, list) else done[0]
+    return scn.model_copy(update={"swarm": scn.swarm.model_copy(update={"vehicle": vehicle})})
