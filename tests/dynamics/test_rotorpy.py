@@ -163,3 +163,41 @@ def test_without_the_extra_it_is_one_line(capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "rotorpy", None)
     line = _error_line(capsys, ["validate", "case1", "--set", "swarm.vehicle=rotorpy"])
     assert 'pip install "swarmfield[rotorpy]"' in line
+
+
+def test_bodies_follow_their_agents_when_the_engine_keeps_cell_order():
+    """A compiled law keeps a large swarm in cell order: each RotorPy body (its attitude, rotors,
+    parameter set) goes with its agent, so the run is the reference engine's (agent order)."""
+
+    def scn(engine: str):
+        box = {"count": 600, "size": [200, 200, 0], "min_separation": 3, "velocity": [5, 0, 0], "velocity_noise": 1}
+        return parse_scenario(
+            {
+                "duration": 0.1,
+                "dt": 0.01,
+                "seed": 3,
+                "swarm": {
+                    "formation": {"groups": [{"random": box}, {"random": {**box, "center": [0, 0, 50]}}]},
+                    "vehicle": [{"type": "rotorpy", "parameters": "crazyflie"}, "rotorpy"],
+                    "security_distance": 1.0,
+                    "max_acceleration": 5.0,
+                },
+                "controller": {"law": "olfati_saber", "k": 1.0, "engine": engine},
+                "targets": [{"velocity": [6, 0, 0]}],
+            }
+        )
+
+    kept, agent_order = simulate(scn("auto")), simulate(scn("reference"))
+    np.testing.assert_allclose(kept.positions, agent_order.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(kept.attitude, agent_order.attitude, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(kept.rotor_speeds, agent_order.rotor_speeds, rtol=0, atol=1e-6)
+
+
+def test_sim_vehicle_takes_multirotor_or_rotorpy_by_name(capsys):
+    pytest.importorskip("pymavlink")
+    line = _error_line(capsys, ["sim-vehicle", "case1", "--vehicle", "fixed_wing"])
+    assert line.startswith("swarmfield: error: --vehicle:") and "rotorpy" in line
+    line = _error_line(
+        capsys, ["sim-vehicle", "case1", "--set", "swarm.vehicle={type: rotorpy, setpoint: acceleration}"]
+    )
+    assert "swarm.vehicle.setpoint" in line
