@@ -35,6 +35,7 @@ def _one(vehicle: dict, velocity=(0.0, 0.0, 0.0), target=(3.0, 0.0, 0.0), durati
     )
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("parameters", ["hummingbird", "crazyflie"])
 @pytest.mark.parametrize("setpoint", ["velocity", "acceleration"])
 def test_the_array_form_flies_rotorpys_own_objects(parameters, setpoint):
@@ -56,6 +57,7 @@ def test_the_array_form_flies_rotorpys_own_objects(parameters, setpoint):
     assert np.abs(ours.attitude[:, 0, 1]).max() > 0.02
 
 
+@pytest.mark.heavy
 def test_a_velocity_step_is_tracked_through_attitude_and_rotors():
     res = simulate(_one({"type": "rotorpy"}, duration=4.0, dt=0.01))
     v = res.velocities[:, 0]
@@ -67,8 +69,9 @@ def test_a_velocity_step_is_tracked_through_attitude_and_rotors():
     assert (res.rotor_speeds >= 0).all() and (res.rotor_speeds <= 1500).all()
 
 
+@pytest.mark.heavy
 def test_case1_converges_on_rotorpy():
-    res = simulate(load_scenario("case1", ["swarm.vehicle=rotorpy", "dt=0.002"]))
+    res = simulate(load_scenario("case1", ["swarm.vehicle={type: rotorpy, control_rate: 250}", "dt=0.004"]))
     s = summary(res)
     assert s.convergence_time is not None and s.convergence_time < 4.5
     assert s.min_distance > 0.5
@@ -85,7 +88,7 @@ def test_every_law_flies_rotorpy(law):
         with pytest.raises(ScenarioError, match="controller.law: orca is 2-D"):
             simulate(load_scenario("case1", ["controller.law=orca", "duration=0.5", "swarm.vehicle=rotorpy"]))
         return
-    if law == "formation":
+    if law == "formation":  # 24 agents, 25 control periods a step
         res = simulate(load_scenario("formation_change", ["duration=3", "swarm.vehicle=rotorpy"]))
     else:
         res = simulate(
