@@ -27,7 +27,7 @@ from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 def _version(value: bool) -> None:
     if value:
-        from swarmfield import __version__  # lazy
+        from swarmfield.version import __version__  # lazy
 
         print(f"swarmfield {__version__}")
         raise typer.Exit()
@@ -145,11 +145,11 @@ def run(
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
-    from swarmfield.engine.to_directory import run_to_directory  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary, table_rows  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import run_to_directory  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     asked = "--video" if video else "--gif"
@@ -171,7 +171,9 @@ def run(
     watchers = () if live is None else (live,)
     try:
         if out is not None:
-            result, metrics, written = run_to_directory(scn, out, force, bars, options, view=view)
+            result, metrics, written = run_to_directory(
+                scn, out, force, bars, options, view=view, overrides=tuple(set_ or ())
+            )
         else:
             result = simulate(scn, observers=watchers, progress=bars)
             metrics, written = summary(result), []
@@ -229,8 +231,8 @@ def animate(
     quiet: QuietOption = False,
 ) -> None:
     """Draw swarm.mp4 (or swarm.gif) of a run's folder."""
-    from swarmfield.engine.to_directory import animate as draw  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import animate as draw  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     options = VideoOptions(fps, speed, gif)
@@ -267,9 +269,9 @@ def rmin_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
     from swarmfield.studies.rmin import parse_radii, rmin  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
@@ -315,7 +317,7 @@ def reproduce(
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
-    from swarmfield.studies.reproduce import reproduce as run_reproduction  # lazy
+    from swarmfield.reproduction.reproduce import reproduce as run_reproduction  # lazy
 
     con = _console()
     path = _under_bars(
@@ -481,7 +483,7 @@ def _sizes(text: str, option: str) -> list[int]:
 
 
 def _law_names(text: str | None) -> tuple[str, ...]:
-    from swarmfield.studies.bench_laws import LAWS  # lazy
+    from swarmfield.benchmarks.laws import LAWS  # lazy
 
     if text is None:
         return LAWS
@@ -520,8 +522,8 @@ def bench_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from swarmfield.results.output import json_dumps  # lazy
-    from swarmfield.studies.bench import bench  # lazy
+    from swarmfield.benchmarks.steps import bench  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
@@ -538,15 +540,15 @@ def bench_cmd(
     def measure(bars) -> dict:
         report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline, log=log, progress=bars)
         if contention:
-            from swarmfield.studies.bench import contention as busy_core  # lazy
+            from swarmfield.benchmarks.steps import contention as busy_core  # lazy
 
             report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
         if laws:
-            from swarmfield.studies.bench_laws import bench_laws  # lazy
+            from swarmfield.benchmarks.laws import bench_laws  # lazy
 
             report["laws"] = bench_laws(law_ns, laws=chosen, dim=dim, log=log, progress=bars)
         if batch:
-            from swarmfield.studies.bench_batch import batch_throughput  # lazy
+            from swarmfield.benchmarks.batch import batch_throughput  # lazy
 
             report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
         return report
@@ -721,8 +723,8 @@ def fly(
     from swarmfield.mavlink.bridge import Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.mavlink.bridge_state import FAILSAFES  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     ids = None
@@ -981,8 +983,8 @@ def agents(
     from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
     from swarmfield.fleet.wire import check_endpoint, endpoint  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     if transport not in TRANSPORTS:
         raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
@@ -1098,7 +1100,7 @@ def validate(
 @_command()
 def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer was killed.")]) -> None:
     """Remove the staging folders a killed run left beside an --out folder (the next run does it too)."""
-    from swarmfield.results.output import clean_stale  # lazy
+    from swarmfield.view.output import clean_stale  # lazy
 
     removed = clean_stale(out)
     for stage in removed:
@@ -1131,7 +1133,7 @@ def _with_progress(label: str, quiet: bool, fn):
 
 def _study_report(label: str, quiet: bool, json_: bool, fn):
     """A study command's report: ``fn(progress)`` under a bar; with --json printed whole (returns None)."""
-    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     report = _with_progress(label, quiet or json_, fn)
     if json_:
@@ -1166,7 +1168,7 @@ def sweep(
         "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1213,7 +1215,7 @@ def tune(
         "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1315,8 +1317,8 @@ def plot(
     """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
     import numpy as np  # lazy
 
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.maps import write_map  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     path, m = write_map(folder, x, z, y, out, force)
     if json_:

@@ -13,7 +13,7 @@ import pytest
 
 from helpers import snapshot
 from swarmfield.cli import main
-from swarmfield.results.output import MANIFEST, staged_directory
+from swarmfield.view.output import MANIFEST, staged_directory
 
 COMPARE = ["compare", "--laws", "thesis:sinusoidal", "--scenarios", "case1_r8", "--safety", "none,cbf", "--quiet"]
 DEGRADE = [
@@ -128,7 +128,7 @@ def held(tmp_path):
     """Another process holding the output lock of ``tmp_path / 'o'`` while the test runs."""
     code = (
         "import sys, time\n"
-        "from swarmfield.results.output import output_lock\n"
+        "from swarmfield.view.output import output_lock\n"
         "with output_lock(sys.argv[1], 'run'):\n"
         "    print('held', flush=True)\n"
         "    time.sleep(120)\n"
@@ -169,7 +169,7 @@ def test_a_second_writer_of_one_folder_is_refused_in_one_line(held, capsys, argv
 def test_a_whole_output_removes_the_partial_folders_its_interrupted_reruns_kept(tmp_path):
     """Only those it can prove it kept (they carry the mark naming this folder): a user's own
     ``r.partial-7``, one marked for another folder, a link and a ``r.partial-x`` stay."""
-    from swarmfield.results.output import PARTIAL_OF
+    from swarmfield.view.output import PARTIAL_OF
 
     dest = tmp_path / "r"
 

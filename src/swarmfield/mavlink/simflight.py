@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
 from swarmfield.mavlink.autopilot import (
     mode_name,
     px4_mode_for,
@@ -35,8 +36,6 @@ def _vertical_loop(spec) -> tuple[float, float]:
 
         name = spec.params.get("parameters", "hummingbird")
         return 1.0 / float(KD_POS[2]), max_thrust_acceleration(quad_params(name)) - GRAVITY
-    from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
-
     p = MultirotorParams(**spec.params)
     return p.tau, p.max_vertical_acceleration
 

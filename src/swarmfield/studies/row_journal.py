@@ -19,6 +19,7 @@ import shutil
 from pathlib import Path
 
 from swarmfield.studies.rows import Row
+from swarmfield.version import __version__
 
 __all__ = ["RowJournal", "JOURNAL_TAG"]
 
@@ -35,8 +36,6 @@ class RowJournal:
     @staticmethod
     def key(identity: dict) -> str:
         """The name of a run's row: 24 hex digits of the SHA-256 of ``identity`` (with the version)."""
-        from swarmfield import __version__
-
         text = json.dumps({"version": __version__, **identity}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:24]
 

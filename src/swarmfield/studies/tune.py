@@ -33,13 +33,12 @@ from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
-from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.plan import StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import load_study
 from swarmfield.studies.sweep import (
     NullProgress,
     _write_study_file,
     clear_study_files,
-    fingerprint,
     prepare_folder,
 )
 from swarmfield.studies.tune_orphans import owner_tag, recover_orphans

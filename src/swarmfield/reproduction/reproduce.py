@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted
 from swarmfield.metrics.distances import (
@@ -22,11 +23,8 @@ from swarmfield.metrics.distances import (
     security_violation,
 )
 from swarmfield.metrics.motion import convergence_time
-from swarmfield.results import plots
-from swarmfield.results.output import check_destination, locked_output, staged_directory
-from swarmfield.results.result import package_versions
-from swarmfield.scenario.load import load_scenario
-from swarmfield.studies.chapter2 import (
+from swarmfield.record.result import package_versions
+from swarmfield.reproduction.chapter2 import (
     FULL,
     POTENTIAL_NAMES,
     QUICK,
@@ -38,17 +36,18 @@ from swarmfield.studies.chapter2 import (
     fmt,
     pair_label,
 )
-from swarmfield.studies.n_study import n_study, n_study_figure, n_study_section
+from swarmfield.reproduction.n_study import n_study, n_study_figure, n_study_section
+from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.rmin import RminResult, parse_radii, r_min_from_curve, rmin
-from swarmfield.view import study_figures
+from swarmfield.view import plots, study_figures
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import run_figure, study_report
-from swarmfield.view.progress import SILENT
+from swarmfield.view.output import check_destination, locked_output, staged_directory
 
 __all__ = ["reproduce"]
 
 #: What the reproduction writes, first the file that marks a folder as its earlier output: such a
-#: folder holding nothing else is replaced without --force (results.output.check_destination).
+#: folder holding nothing else is replaced without --force (view.output.check_destination).
 OWN = (
     "report.md",
     "report.html",
@@ -366,6 +365,9 @@ def _section_readings(md, plan: Plan, case1, curves, run=simulate, progress=None
         "",
         f"Table 2.1 for comparison: r_min = {THESIS_TABLE_2_1['gradient']['r_min']} / "
         f"{THESIS_TABLE_2_1['gaussian']['r_min']} / {THESIS_TABLE_2_1['sinusoidal']['r_min']} m.",
+        "The readings study of docs/method.md (`python benchmarks/readings_study.py` in a clone) runs the other",
+        "readings too: the convergence criterion, the integrator and step, a sampled controller and the collision",
+        "accounting, and measures why r_min stays near 8 m under Eq. 2.40.",
         "",
     ]
     return found
