@@ -26,7 +26,7 @@ def test_bench_peers_json_has_a_row_per_importable_peer(capsys):
     for r in rows:
         assert ROW <= set(r)
         assert r["peer_s"] > 0 and r["swarmfield_s"] > 0
-        assert r["ratio"] == pytest.approx(r["peer_s"] / r["swarmfield_s"])
+        assert r["ratio"] == pytest.approx(r["swarmfield_s"] / r["peer_s"])
         assert r["dim"] == (3 if r["peer"] == "rvo23d" else 2)
     if "vmas" in have:
         assert sorted(r["n"] for r in rows if r["peer"] == "vmas") == [5, 20]
@@ -51,12 +51,12 @@ def test_bench_peers_human_output_has_a_line_per_peer(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "vmas", None)  # skipped, and said so
     monkeypatch.setitem(sys.modules, "rvo23d", None)
     monkeypatch.setattr(bench_peers, "_orca_peer", lambda peer, scale: dict(
-        peer=peer, scenario="head_on", n=200, dim=2, peer_s=2.0, swarmfield_s=1.0, ratio=2.0,
+        peer=peer, scenario="head_on", n=200, dim=2, peer_s=2.0, swarmfield_s=1.0, ratio=0.5,
     ))  # fmt: skip
     monkeypatch.setattr(bench_peers, "_importable", lambda p: p == "pyrvo")
     assert main([*TINY, "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "peer pyrvo: head_on, N = 200, 2-D: peer 2 s, swarmfield 1 s, ratio 2.00" in out
+    assert "peer pyrvo: head_on, N = 200, 2-D: peer 2 s, swarmfield 1 s, ratio 0.50" in out
     assert f"peer vmas: skipped, not installed ({INSTALL['vmas']})" in out
     assert f"peer rvo23d: skipped, not installed ({INSTALL['rvo23d']})" in out
 

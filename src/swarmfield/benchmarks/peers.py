@@ -19,7 +19,7 @@ the peer's library loaded), in this process, one after the other:
 ``scale`` (0, 1] shortens every run (the durations and the env steps), for a quick look or a
 test; the figures in docs/benchmarks.md are at scale 1. Each row: ``peer``, ``scenario``, ``n``
 (agents per environment), ``dim``, ``peer_s`` and ``swarmfield_s`` (wall seconds of the same
-work), and ``ratio`` = peer_s / swarmfield_s (above 1: swarmfield is faster). A peer that cannot
+work), and ``ratio`` = swarmfield_s / peer_s (at most 1: swarmfield is at least as fast). A peer that cannot
 be imported is listed in ``skipped`` with its install command.
 """
 
@@ -138,7 +138,7 @@ def _orca_peer(peer: str, scale: float) -> dict:
     theirs = _pyrvo_run(scn, steps, dim)
     name = "head_on" if dim == 2 else "head_on 3-D (5x5x4 lattices)"
     return dict(
-        peer=peer, scenario=name, n=scn.n_agents, dim=dim, peer_s=theirs, swarmfield_s=ours, ratio=theirs / ours
+        peer=peer, scenario=name, n=scn.n_agents, dim=dim, peer_s=theirs, swarmfield_s=ours, ratio=ours / theirs
     )
 
 
@@ -189,7 +189,7 @@ def _vmas_peer(scale: float, vector_env) -> list[dict]:
                 dim=2,
                 peer_s=theirs,
                 swarmfield_s=ours,
-                ratio=theirs / ours,
+                ratio=ours / theirs,
                 peer_env_steps_per_s=VMAS_ENVS * steps / theirs,
                 swarmfield_env_steps_per_s=VMAS_ENVS * steps / ours,
             )  # fmt: skip
