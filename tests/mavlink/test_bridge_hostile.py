@@ -143,7 +143,10 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     log = tmp_path / "flood" / "log.parquet"
     ticks = [20 * k for k in range(1, report["ticks"])]  # ticks 1..T-1, then the brake at the end, stamped T
     for agent in range(4):
-        assert [s for s in _setpoint_stamps(log, agent) if s > 0] == ticks  # every tick's, in order
+        stamps = [s for s in _setpoint_stamps(log, agent) if s > 0]
+        first_brake = stamps.index(ticks[-1])
+        assert stamps[: first_brake + 1] == ticks  # every tick's, in order
+        assert set(stamps[first_brake:]) == {ticks[-1]}  # then the brake, streamed until the vehicle holds
     rows = [r for r in pq.read_table(log).to_pylist() if r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
     sent = [r["wall_s"] for r in rows if r["agent"] == 0 and json.loads(r["fields"])["time_boot_ms"] > 0]
     print("longest wall-clock gap between agent 0's setpoints under the flood:", max(np.diff(sent)), "s")

@@ -19,11 +19,14 @@ throughout. A command a vehicle refuses is retried :data:`RETRIES` times, then r
 vehicle left out of the command stream (it is still sensed by the others).
 
 A vehicle leaves the command stream, and is sent its failsafe (``hold``: a position setpoint
-where it was last seen; ``brake``: velocity 0; ``land``: MAV_CMD_NAV_LAND), when
+where it was last seen; ``brake``: velocity 0; ``land``: MAV_CMD_NAV_LAND, retried until accepted,
+with velocity 0 streamed until the vehicle says it lands), when
 
 - its link is lost: no telemetry for ``link_timeout`` seconds of the flight's clock;
 - its telemetry is a fault: a position or velocity that is not finite or outside the envelope
-  (:data:`POSITION_LIMIT`, :data:`SPEED_LIMIT`), or a setpoint computed for it is not finite.
+  (:data:`POSITION_LIMIT`, :data:`SPEED_LIMIT`), a state the vehicle's declared limits cannot
+  reach from its last one (:func:`~swarmfield.mavlink.bridge_state.check_motion`), or a setpoint
+  computed for it is not finite.
 
 Either is an event naming the vehicle; the others sense it where it was last seen, at rest, and
 the flight's convergence time is taken over the vehicles flown to the end. An error in the loop
