@@ -783,6 +783,9 @@ def fly(
                         ("--peer-timeout", peer_timeout)):  # fmt: skip
         if not (value > 0 and np.isfinite(value)):
             raise ScenarioError(name, f"must be > 0 s, got {value}")
+        limit = 60.0 if name == "--link-timeout" else 3600.0  # beyond it a lost vehicle is never declared lost
+        if value > limit:
+            raise ScenarioError(name, f"must be at most {limit:g} s, got {value:g}")
     default = default or "brake"
     where = _origin(origin)
     if dry_run:
@@ -964,7 +967,9 @@ def sim_vehicle(
         raise ScenarioError("--vehicle", f"multirotor or rotorpy, got {vehicle!r}")
     scn = load_scenario(scenario, [*(set_ or []), *([f"swarm.vehicle={vehicle}"] if vehicle else [])])
     key = None if signing_key is None else load_key(signing_key)
-    if not 0 < port < 65536 - scn.n_agents:
+    if not 0 < port < 65536:
+        raise ScenarioError("--port", f"must be a port number, 1 to 65535, got {port}")
+    if not port < 65536 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
     if not (speed > 0 and np.isfinite(speed)):
         raise ScenarioError("--speed", f"must be > 0, got {speed}")
@@ -1006,6 +1011,15 @@ def sim_vehicle(
         f"messages dropped: {sum(report['messages_dropped'])}; garbage datagrams: {sum(report['garbage_datagrams'])}; "
         f"clock slips: {report['clock_slips']}"
     )
+    signum = stop_requested()
+    if signum is not None:  # stopped by SIGINT or SIGTERM: said, and exit 130 or 143
+        stop = KeyboardInterrupt()
+        stop.signum = signum
+        stop.t_reached = report["t"]
+        stop.resume = "the simulated vehicles stopped" + (
+            "" if final is None else f"; their final states are in {final}"
+        )
+        raise stop
 
 
 @_command()
@@ -1047,6 +1061,8 @@ def agents(
     ends = tuple(check_endpoint(e) for e in connect or [])
     host = _check_host(host)
     check_endpoint(endpoint(host, 7447), "--host")
+    if port is not None and not 0 < port < 65536:
+        raise ScenarioError("--port", f"must be a port number, 1 to 65535, got {port}")
     if port is not None and not 0 < port < 65535 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents + 1} ports below 65536, got {port}")
     if not timeout > 0:

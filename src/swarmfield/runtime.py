@@ -76,7 +76,12 @@ def request_stop(signum: int, _frame: object = None) -> None:
     """Signal handler: ask the run in progress to stop at its next step; a second signal stops at once."""
     global _stop
     if _stop is not None:
-        raise KeyboardInterrupt  # asked twice: the user does not want to wait for the step
+        # Asked twice: the user does not want to wait for the step. The latest signal is the one
+        # said and the exit code's (128 + it), wherever either is read.
+        _stop = int(signum)
+        stop = KeyboardInterrupt()
+        stop.signum = _stop
+        raise stop
     _stop = int(signum)
 
 

@@ -125,8 +125,8 @@ class Bridge(Links, Telemetry, ModeProtocol):
         if len(set(self.links)) != len(self.links):  # two agents on one vehicle would each be half-flown
             twice = sorted({a for a in self.links if self.links.count(a) > 1})
             raise ScenarioError("--link", f"{', '.join(twice)} given more than once: one link per vehicle")
-        if sysids is not None and any(not 1 <= s <= 255 for s in sysids):
-            raise ScenarioError("--sysid", "system ids are 1 to 255")
+        if sysids is not None and any(not 1 <= s <= 254 for s in sysids):
+            raise ScenarioError("--sysid", "vehicles' system ids are 1 to 254 (255 is the bridge's own, a GCS's)")
         if sysids is not None and len(set(sysids)) != len(sysids):
             twice = sorted({s for s in sysids if sysids.count(s) > 1})
             raise ScenarioError("--sysid", f"system id(s) {twice} given to more than one agent: one vehicle each")
@@ -148,6 +148,7 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
         self.period = self.controller.period
+        self._digits = len(f"{self.period:.9f}".rstrip("0").split(".")[1]) + 3  # of a time on the period's grid
         self.envelope = envelope(self.scn)  # the speed and acceleration a reported state may show
         self.agents = [
             FlownVehicle(i, 0 if len(self.links) == 1 else i, None if sysids is None else sysids[i])
@@ -319,7 +320,8 @@ class Bridge(Links, Telemetry, ModeProtocol):
             "ticks": len(self.samples),
             "control_period": self.period,
             "complete": self.complete,
-            "events": self.events,
+            # the flight's times are multiples of the control period: printed to its digits, no float noise
+            "events": [{**e, "t": round(float(e["t"]), self._digits)} for e in self.events],
             "left_out": [a.index for a in self.left_out()],
             "messages_sent": self.log.sent,
             "messages_received": self.log.received,

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import io
 import re
 import socket
 import time
@@ -240,7 +242,10 @@ class Links:
         self.warm()
         for address in self.links:
             try:
-                conn = connection(address, "ardupilotmega", source_system=255, source_component=190)
+                # pymavlink prints its retries ("Connection refused sleeping") on stdout: the one
+                # line that matters is this command's, below
+                with contextlib.redirect_stdout(io.StringIO()):
+                    conn = connection(address, "ardupilotmega", source_system=255, source_component=190)
             except OSError as err:
                 raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
             self.conns.append(conn)
@@ -294,6 +299,10 @@ class Links:
                 if heard == [0]:
                     raise ScenarioError(
                         "--link", f"{where}: the vehicle answers as system id 0 (the broadcast id): refused"
+                    )
+                if heard == [255]:
+                    raise ScenarioError(
+                        "--link", f"{where}: the vehicle answers as system id 255 (the bridge's own GCS id): refused"
                     )
                 if heard and a.sysid is not None:
                     raise ScenarioError("--sysid", f"{where}: no vehicle with that system id (heard: {heard})")

@@ -29,6 +29,8 @@ from swarmfield.mavlink.protocol import (
 )
 from swarmfield.runtime import stop_requested
 
+GCS_SYSID = 255  # the bridge's own system id (bridge_links.connect)
+
 __all__ = ["Telemetry"]
 
 
@@ -184,7 +186,8 @@ class Telemetry:
         self._heard.setdefault(link, set()).add(sysid)
         if kind == "HEARTBEAT" and msg.autopilot != 8 and msg.type != 6 and sysid != 0:
             self._autopilots.setdefault(link, set()).add(sysid)  # autopilots heard: is the link ambiguous?
-        agent = self._agent_of(link, sysid) if sysid != 0 else None  # 0 is the broadcast id, no vehicle's
+        # 0 is the broadcast id, 255 the bridge's own (a GCS's): neither is a vehicle's
+        agent = self._agent_of(link, sysid) if sysid not in (0, GCS_SYSID) else None
         self.log.add("received", None if agent is None else agent.index, sysid, kind, msg.to_dict(), msg.get_msgbuf())
         if agent is None:
             return

@@ -1,0 +1,106 @@
+"""Small refusals and exit codes of ``fly`` and ``sim-vehicle``: a vehicle answering as the bridge's own
+system id, absurd timeouts, a TCP link nobody listens on, ``--port 0``, sim-vehicle stopped by a signal,
+and two signals in a row."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pymavlink")
+
+from fake_px4 import FakePX4  # noqa: E402
+
+from swarmfield.ports import free_ports  # noqa: E402
+
+ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+ONE = """name: one
+duration: 1.0
+dt: 0.005
+swarm: {positions: [[0,0,2]], velocities: [[0,0,0]], vehicle: {type: multirotor}}
+controller: {law: thesis, k: 1.0, repulsive: {type: sinusoidal, gain: 1.0, p: 1}, sample_period: 0.02}
+targets: [{velocity: [0.5,0,0]}]
+"""
+
+
+def _fly(tmp_path, *args):
+    from swarmfield.cli import main
+
+    scn = tmp_path / "one.yaml"
+    scn.write_text(ONE)
+    return main(["fly", str(scn), "--log", str(tmp_path / "log.parquet"), *args])
+
+
+def test_a_vehicle_answering_as_system_id_255_is_refused(tmp_path, capsys):
+    port = free_ports(1, kind="udp")
+    fake = FakePX4(port, sysid=255)
+    try:
+        code = _fly(tmp_path, "--link", f"udpout:127.0.0.1:{port}", "--connect-timeout", "2")
+    finally:
+        fake.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "system id 255" in err[0], err
+    assert fake.commands == []
+    assert _fly(tmp_path, "--link", f"udpout:127.0.0.1:{port}", "--sysid", "255") == 2
+    assert "1 to 254" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option", ["--link-timeout", "--connect-timeout", "--peer-timeout"])
+def test_absurd_timeouts_are_refused(tmp_path, capsys, option):
+    assert _fly(tmp_path, "--link", "udpout:127.0.0.1:14540", option, "1e308") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and option in err[0] and "at most" in err[0], err
+
+
+def test_a_tcp_link_nobody_listens_on_is_one_line(tmp_path):
+    port = free_ports(1)
+    scn = tmp_path / "one.yaml"
+    scn.write_text(ONE)
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarmfield", "fly", str(scn), "--link", f"tcp:127.0.0.1:{port}",
+         "--log", str(tmp_path / "log.parquet")],
+        capture_output=True, text=True, env=ENV, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2 and proc.stdout == "", proc.stdout
+    assert len(proc.stderr.strip().splitlines()) == 1 and "cannot open" in proc.stderr, proc.stderr
+
+
+def test_sim_vehicle_port_0_says_what_a_port_is(capsys):
+    from swarmfield.cli import main
+
+    assert main(["sim-vehicle", "case1", "--set", "swarm.vehicle=multirotor", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "1 to 65535" in err and "room" not in err, err
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_sim_vehicle_stopped_by_a_signal_exits_128_plus_it(tmp_path, sig, code):
+    port = free_ports(5, kind="udp")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmfield", "sim-vehicle", "case1", "--set", "swarm.vehicle=multirotor",
+         "--port", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+    time.sleep(4.0)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert signal.Signals(sig).name in err
+
+
+def test_a_second_signal_is_the_one_said_and_the_exit_codes():
+    from swarmfield.runtime import clear_stop, request_stop, stop_requested
+
+    try:
+        request_stop(signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt) as exc:
+            request_stop(signal.SIGTERM)
+        assert exc.value.signum == signal.SIGTERM and stop_requested() == signal.SIGTERM
+    finally:
+        clear_stop()
