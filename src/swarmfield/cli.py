@@ -1068,6 +1068,7 @@ def agents(
     if not timeout > 0:
         raise ScenarioError("--timeout", f"must be > 0 s, got {timeout}")
     drills = _agent_items(kill, "--kill", "@", float)
+    _agents_warnings(host, ends)
     fleet = run_agents(scn, lockstep, host, port, ends, timeout, drills)
     values = split_per_agent(summary(fleet.result))[0]
     if not lockstep:
@@ -1142,6 +1143,26 @@ def _check_host(host: str) -> str:
     finally:
         sock.close()
     return bare
+
+
+def _agents_warnings(host: str, ends: tuple[str, ...]) -> None:
+    """One line each on stderr, before anything starts: a --host that listens on every interface,
+    and a TCP --connect endpoint where nothing answers (the agents would fly without it)."""
+    import socket
+
+    if host in ("0.0.0.0", "::"):
+        print(f"swarmfield: warning: --host {host}: the agents listen on every network interface of this machine",
+              file=sys.stderr)  # fmt: skip
+    for e in ends:
+        proto, _, rest = e.partition("/")
+        where, _, port = rest.split("?")[0].split("#")[0].rpartition(":")
+        if proto != "tcp":
+            continue
+        try:
+            socket.create_connection((where.strip("[]"), int(port)), timeout=2.0).close()
+        except OSError as err:
+            print(f"swarmfield: warning: --connect {e}: nothing answers ({err.strerror or err}); "
+                  "the agents fly without it", file=sys.stderr)  # fmt: skip
 
 
 def _agents_exit(fleet) -> int:

@@ -109,3 +109,15 @@ def test_a_scenario_name_no_zenoh_key_takes_flies_under_a_sanitized_key(tmp_path
     code = main(["agents", str(scn), "--lockstep", "--json"])
     err = capsys.readouterr().err
     assert code == 0 and "Traceback" not in err and "key" not in err.lower(), err
+
+
+def test_connect_to_nothing_and_an_all_interfaces_host_are_said(tmp_path, capsys):
+    from swarmfield.cli import _agents_warnings
+    from swarmfield.ports import free_ports
+
+    port = free_ports(1)
+    _agents_warnings("0.0.0.0", (f"tcp/127.0.0.1:{port}",))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "every network interface" in err[0] and "nothing answers" in err[1], err
+    _agents_warnings("127.0.0.1", ())
+    assert capsys.readouterr().err == ""
