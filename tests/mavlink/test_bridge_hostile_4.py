@@ -492,3 +492,30 @@ def test_while_a_second_vehicle_is_armed_the_first_is_streamed_velocity_zero(tmp
 def test_docs_name_the_signing_key(tmp_path):
     text = open(os.path.join(os.path.dirname(__file__), "..", "..", "docs", "vehicles.md")).read()
     assert "--signing-key" in text and "passphrase" in text
+
+
+def test_sim_vehicle_answers_a_mavlink_1_peer_in_mavlink_1_until_it_hears_mavlink_2():
+    from pymavlink.dialects.v20 import common
+
+    from swarmfield.mavlink.simlink import VehicleLink
+
+    port = free_ports(1, kind="udp")
+    link = VehicleLink(port, 1)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(0.5)
+    gcs = common.MAVLink(None, srcSystem=255, srcComponent=190)
+    try:
+        beat = common.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
+        client.sendto(beat.pack(gcs, force_mavlink1=True), ("127.0.0.1", port))
+        time.sleep(0.05)
+        assert len(link.poll()) == 1
+        link.mav.heartbeat_send(2, 12, 1, 0, 3)
+        assert client.recv(512)[:1] == b"\xfe"  # MAVLink 1's start byte
+        client.sendto(beat.pack(gcs), ("127.0.0.1", port))  # now MAVLink 2
+        time.sleep(0.05)
+        link.poll()
+        link.mav.heartbeat_send(2, 12, 1, 0, 3)
+        assert client.recv(512)[:1] == b"\xfd"  # MAVLink 2's
+    finally:
+        client.close()
+        link.close()

@@ -63,6 +63,19 @@ class VehicleLink:
         self._rx = mavlink2.MAVLink(None)
         self._rx.robust_parsing = True
         self.signing_key = signing_key
+        # As PX4 with MAV_PROTO_VER 0, its default: MAVLink 1 out until a MAVLink 2 frame comes in,
+        # then MAVLink 2 for good (PX4-Autopilot src/modules/mavlink/mavlink_receiver.cpp, "check if
+        # we received version 2 and request a switch"; Mavlink::set_proto_version in mavlink_main.cpp).
+        # A signed link is MAVLink 2 only: a MAVLink 1 frame cannot carry a signature.
+        self.v2 = signing_key is not None
+        send = self.mav.send
+
+        def send_as_peer_speaks(msg, force_mavlink1: bool = False) -> None:
+            if not self.v2 and msg.id > 255:
+                return  # a MAVLink 2 message (ODOMETRY) has no MAVLink 1 form: not sent, as PX4 does
+            send(msg, force_mavlink1=force_mavlink1 or not self.v2)
+
+        self.mav.send = send_as_peer_speaks
         if signing_key is not None:
             sign_link(self.mav, signing_key)
             sign_link(self._rx, signing_key)
@@ -95,6 +108,8 @@ class VehicleLink:
                 self.garbage += 1
                 continue
             self.received += len(msgs)
+            if not self.v2 and any(m.get_msgbuf()[:1] == b"\xfd" for m in msgs):
+                self.v2 = True  # the peer speaks MAVLink 2: so does the vehicle from now on
             self._peer(addr, any(m.get_type() in COMMANDS for m in msgs))
             out.extend(msgs)
         return out
