@@ -30,7 +30,11 @@ from importlib import import_module
 
 import numpy as np
 
-from swarmfield.view.progress import SILENT
+from swarmfield.engine.progress import SILENT
+from swarmfield.engine.run import simulate
+from swarmfield.laws.orca import ORCAParams
+from swarmfield.scenario.generators import build_swarm, target_array
+from swarmfield.scenario.load import load_scenario
 
 __all__ = ["PEERS", "INSTALL", "bench_peers"]
 
@@ -59,8 +63,6 @@ def _importable(name: str) -> bool:
 
 
 def _head_on(dim: int, scale: float):
-    from swarmfield.scenario.load import load_scenario
-
     values = {"controller.law": "orca"}
     if dim == 3:
         for g in (0, 1):
@@ -71,8 +73,6 @@ def _head_on(dim: int, scale: float):
 
 
 def _swarmfield_run(scn) -> float:
-    from swarmfield.engine.run import simulate
-
     t0 = time.perf_counter()
     simulate(scn)
     return time.perf_counter() - t0
@@ -80,16 +80,12 @@ def _swarmfield_run(scn) -> float:
 
 def _start(scn):
     """The scenario's start: positions, velocities and each agent's preferred (target) velocity (N, 3)."""
-    from swarmfield.scenario.generators import build_swarm, target_array
-
     arrays = build_swarm(scn, np.random.default_rng(scn.seed))
     pref = np.broadcast_to(target_array(scn)[0], arrays.positions.shape)
     return arrays.positions, arrays.velocities, pref, np.broadcast_to(arrays.security_distance, (arrays.n,))
 
 
 def _pyrvo_run(scn, steps: int, dim: int) -> float:
-    from swarmfield.laws.orca import ORCAParams
-
     P = ORCAParams()
     x, v, pref, c = _start(scn)
     N = len(x)
@@ -162,8 +158,6 @@ def _vmas_time(n: int, steps: int) -> float:
 
 
 def _swarm_env_time(vector_env, n: int, steps: int) -> float:
-    from swarmfield.scenario.load import load_scenario
-
     scn = load_scenario("case1", values={"swarm.formation.ring.count": n, "duration": 1e6})
     env = vector_env(scn, num_envs=VMAS_ENVS)
     env.reset(seed=0)
