@@ -239,7 +239,7 @@ def test_compare_takes_each_law_once_and_refuses_an_empty_list(monkeypatch, tmp_
 
 
 def test_floats_are_rounded_for_display_and_whole_in_json(capsys):
-    from swarmfield.cli import _fmt
+    from swarmfield.cli.app import _fmt
 
     assert _fmt(2.1550000000000002) == "2.155"
     assert _fmt({"t": 0.30000000000000004, "pairs": [[0, 1]]}) == "{t: 0.3, pairs: [[0, 1]]}"

@@ -513,7 +513,7 @@ def test_degrade_refuses_a_bad_level_before_any_run(tmp_path, refused, monkeypat
 
 
 def test_an_interrupted_reproduce_keeps_its_finished_sections(tmp_path, capsys, monkeypatch):
-    from swarmfield.studies import reproduce as mod
+    from swarmfield.reproduction import reproduce as mod
 
     def stop(*a, **k):  # Ctrl-C at the r_min grids, after Case I's three runs
         raise KeyboardInterrupt

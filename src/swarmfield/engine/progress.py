@@ -1,4 +1,6 @@
-"""What the engine asks of a progress display: a protocol of its own, so it imports none.
+"""What the engine asks of whatever watches a run: protocols of its own, so it imports no display.
+
+An observer (:class:`Observer`) gets ``update(samples)`` with every block of samples, in order.
 
 A library function that can take long accepts ``progress``: any object with
 ``section(label, total, unit)`` (a new bar: ``total`` of ``unit``, e.g. runs or
@@ -6,16 +8,26 @@ simulated seconds), ``advance(amount)`` and ``close()`` (the :class:`Progress`
 protocol). :data:`SILENT` is the default and does nothing; the bars a terminal
 shows are :class:`swarmfield.view.progress.Bars`, which the command line passes.
 
-:class:`SimulatedTime` is an observer of a run (the engine's ``update(samples)``
-contract, :class:`swarmfield.metrics.sample.Observer`) that advances a progress
-in simulated seconds.
+:class:`SimulatedTime` is an observer of a run that advances a progress in simulated seconds.
 """
 
 from __future__ import annotations
 
 from typing import Protocol
 
-__all__ = ["Progress", "Silent", "SILENT", "SimulatedTime"]
+from swarmfield.metrics.sample import Samples
+
+__all__ = ["Observer", "Progress", "Silent", "SILENT", "SimulatedTime"]
+
+
+class Observer(Protocol):
+    """The contract of whatever watches a run: ``update(samples)`` with every block, in order.
+
+    An observer that keeps per-agent state in the engine's order also has ``permute(perm)``
+    (new internal k is old internal perm[k]), called when the engine reorders its agents.
+    """
+
+    def update(self, samples: Samples) -> None: ...
 
 
 class Progress(Protocol):
@@ -52,7 +64,7 @@ class SimulatedTime:
         self.t = 0.0
         progress.section(label, duration, unit="s")
 
-    def update(self, samples) -> None:
+    def update(self, samples: Samples) -> None:
         t = float(samples.t[-1])
         if t > self.t:
             self.progress.advance(t - self.t)

@@ -160,7 +160,7 @@ class Recorder:
         return n % self.every == 0 or n == self.steps
 
     def update(self, samples: Samples) -> None:
-        """Keep the block's samples that are kept ones (the :class:`~swarmfield.metrics.sample.Observer`
+        """Keep the block's samples that are kept ones (the :class:`~swarmfield.engine.progress.Observer`
         contract); un-permutes a permuted state."""
         for si, n in enumerate(samples.n):
             if self.wants(int(n)):

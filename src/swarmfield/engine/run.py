@@ -78,7 +78,7 @@ def simulate(scn: Scenario, stream_to: str | None = None, observers: tuple = (),
     file in chunks instead of holding them in memory; the result then holds
     no trajectory arrays, only the metrics of every step.
     ``observers``: more watchers of every sample (``update(samples)``, the
-    :class:`~swarmfield.metrics.sample.Observer` contract): a progress bar, a
+    :class:`~swarmfield.engine.progress.Observer` contract): a progress bar, a
     video's frame stream, a live view. They read the run and change nothing in it.
     ``progress``: a :class:`~swarmfield.engine.progress.Progress` advanced in simulated seconds.
     """

@@ -1,4 +1,4 @@
-"""Samples of a run as the observers see them, and the :class:`Observer` contract.
+"""Samples of a run as the observers see them (:class:`~swarmfield.engine.progress.Observer`).
 
 A :class:`Samples` is a block of consecutive samples t_n = n dt of B swarms: every array has a
 leading sample axis S, then the swarm axis B. The engine hands each observer a block of one
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 from functools import cached_property
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -24,7 +24,7 @@ from swarmfield.scenario.targets import target_velocities
 from swarmfield.sensing.cells import pairs_within
 from swarmfield.sensing.neighbourhood import k_nearest
 
-__all__ = ["Samples", "Observer", "violating_rows", "violating_pairs_of", "nearest_with_distance"]
+__all__ = ["Samples", "violating_rows", "violating_pairs_of", "nearest_with_distance"]
 
 #: Up to this many agents, the pairs inside their security distance at a sample are found by a
 #: compiled scan of every agent for each agent inside; beyond, by a cell list over the agents
@@ -295,13 +295,3 @@ class Samples:
         if self.ids is not None:
             lo, hi = np.minimum(self.ids[lo], self.ids[hi]), np.maximum(self.ids[lo], self.ids[hi])
         return np.stack([rows[:, 0] // B, rows[:, 0] % B, lo * N + hi], axis=1)
-
-
-class Observer(Protocol):
-    """The contract of whatever watches a run: ``update(samples)`` with every block, in order.
-
-    An observer that keeps per-agent state in the engine's order also has ``permute(perm)``
-    (new internal k is old internal perm[k]), called when the engine reorders its agents.
-    """
-
-    def update(self, samples: Samples) -> None: ...
