@@ -126,7 +126,7 @@ def _brute_k_nearest(x: np.ndarray, K: int, radius: float) -> np.ndarray:
 )
 @pytest.mark.parametrize("K, radius", [(1, np.inf), (8, np.inf), (16, 3.0), (5, 1.0)])
 def test_k_nearest_in_cells_equals_all_pairs_with_its_ties(shape, K, radius):
-    from swarmfield.sensing.cells import k_nearest_in_cells
+    from swarmfield.sensing.k_nearest import k_nearest_in_cells
 
     rng = np.random.default_rng(7)
     n = 900
@@ -168,7 +168,7 @@ def test_k_nearest_uses_the_cell_list_above_the_brute_force_size_with_the_same_t
 
 @pytest.mark.parametrize("K, radius", [(16, np.inf), (8, 2.5), (1, np.inf)])
 def test_the_k_nearest_tracker_stays_exact_as_a_swarm_moves_and_rebuilds(K, radius):
-    from swarmfield.sensing.cells import KNearestTracker
+    from swarmfield.sensing.k_nearest import KNearestTracker
 
     rng = np.random.default_rng(11)
     n = 800
@@ -182,7 +182,7 @@ def test_the_k_nearest_tracker_stays_exact_as_a_swarm_moves_and_rebuilds(K, radi
 
 
 def test_the_k_nearest_tracker_keeps_the_ties_of_a_moving_lattice():
-    from swarmfield.sensing.cells import KNearestTracker
+    from swarmfield.sensing.k_nearest import KNearestTracker
 
     g = np.arange(9, dtype=np.float64)
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -194,7 +194,7 @@ def test_the_k_nearest_tracker_keeps_the_ties_of_a_moving_lattice():
 
 
 def test_the_k_nearest_trackers_candidates_come_nearest_first_ties_to_the_lowest_index():
-    from swarmfield.sensing.cells import KNearestTracker
+    from swarmfield.sensing.k_nearest import KNearestTracker
 
     g = np.arange(6, dtype=np.float64)
     lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)  # many exact ties

@@ -29,10 +29,10 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage, stage_scratch
-from swarmfield.laws.kernels import agent_law
+from swarmfield.laws.kernels import agent_law, saturated
 from swarmfield.safety import pairwise as _pairwise
 from swarmfield.safety.backup import _one_indexed
-from swarmfield.sensing.cells import _offer
+from swarmfield.sensing.k_nearest import offer
 
 __all__ = ["run_sensed_steps", "THESIS", "FILTER_NONE", "FILTER_BACKUP", "FILTER_PAIRWISE"]
 
@@ -45,7 +45,7 @@ FILTER_NONE, FILTER_BACKUP, FILTER_PAIRWISE = 0, 1, 2
 @njit(cache=True, inline="always")
 def _k_nearest_row(x, i, N, K, R2, rank, bj, bd):  # pragma: no cover - compiled
     """Agent i's K nearest in ``x`` (1, N, 3) into row i of ``bj`` (N, K), nearest first, by the
-    cell list's own insertion (:func:`~swarmfield.sensing.cells._offer`, ties to the lowest rank);
+    cell list's own insertion (:func:`~swarmfield.sensing.k_nearest.offer`, ties to the lowest rank);
     returns the nearest regardless of range.
 
     As :func:`~swarmfield.sensing.neighbourhood.k_nearest`'s stable sort: a distance that is not
@@ -59,37 +59,12 @@ def _k_nearest_row(x, i, N, K, R2, rank, bj, bd):  # pragma: no cover - compiled
         r1 = x[0, i, 1] - x[0, j, 1]
         r2 = x[0, i, 2] - x[0, j, 2]
         d = r0 * r0 + r1 * r1 + r2 * r2
-        _offer(math.inf if j == i or not math.isfinite(d) else d, j, rank, bd, bj, i, K)
+        offer(math.inf if j == i or not math.isfinite(d) else d, j, rank, bd, bj, i, K)
     nearest = bj[i, 0]
     for q in range(K):
         if not bd[i, q] <= R2:
             bj[i, q] = -1
     return nearest
-
-
-@njit(cache=True, inline="always")
-def _saturate(u0, u1, u2, lim, component):  # pragma: no cover - compiled
-    """(a0, a1, a2, active): :func:`~swarmfield.safety.saturation.saturate_norm` (or, with
-    ``component``, :func:`~swarmfield.safety.saturation.saturate_component`) of one command."""
-    if component:
-        a0 = lim if u0 > lim else (-lim if u0 < -lim else u0)
-        a1 = lim if u1 > lim else (-lim if u1 < -lim else u1)
-        a2 = lim if u2 > lim else (-lim if u2 < -lim else u2)
-        return a0, a1, a2, (abs(u0) > lim) | (abs(u1) > lim) | (abs(u2) > lim)
-    norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    if not norm > lim:
-        return u0, u1, u2, False
-    if math.isinf(norm):  # |u|^2 overflowed or u is infinite: its direction (saturation.direction)
-        if math.isinf(u0) or math.isinf(u1) or math.isinf(u2):
-            u0 = math.copysign(1.0, u0) if math.isinf(u0) else 0.0
-            u1 = math.copysign(1.0, u1) if math.isinf(u1) else 0.0
-            u2 = math.copysign(1.0, u2) if math.isinf(u2) else 0.0
-        big = max(abs(u0), abs(u1), abs(u2))
-        w0, w1, w2 = u0 / big, u1 / big, u2 / big
-        nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        return w0 / nw * lim, w1 / nw * lim, w2 / nw * lim, True
-    sc = lim / norm
-    return u0 * sc, u1 * sc, u2 * sc, True
 
 
 @njit(cache=True, inline="always")
@@ -133,15 +108,14 @@ def _evaluate(
             if diag:
                 V_out[i], Vr_out[i], Vo_out[i], dVr_out[i], dVo_out[i] = V, vr, vo, dvr, dvo
         else:
-            u0, u1, u2, ob_i = agent_law(
-                law, prm, xs, vs, idx, 0, i, kl, v0, v1, v2, c[bb, i], b[bb, i], obst, slot, spacing[bb], bb
-            )
+            own = (v0, v1, v2, c[bb, i], b[bb, i], spacing[bb])
+            u0, u1, u2, ob_i = agent_law(prm, xs, vs, (idx, kl), (0, i, bb), own, obst, slot)
         if diag:
             des_out[i, 0], des_out[i, 1], des_out[i, 2] = u0, u1, u2
             oidx_out[i] = ob_i
             nbr_out[i] = idx[0, i, 0]
             near_out[i] = near[i]
-        a0, a1, a2, hit = _saturate(u0, u1, u2, bound[bb, i], component)
+        a0, a1, a2, hit = saturated(u0, u1, u2, bound[bb, i], component)
         a_out[i, 0], a_out[i, 1], a_out[i, 2] = a0, a1, a2
         if diag:
             act_out[i] = hit
@@ -241,7 +215,7 @@ def _swarm_steps(
                 held = status[m] != 0
                 inf_out[st, bb, i] = status[m] == 2
                 filt_out[st, bb, i] = filt_out[st, bb, i] | held
-                a0, a1, a2, hit = _saturate(fout[m, 0], fout[m, 1], fout[m, 2], af[m], component)
+                a0, a1, a2, hit = saturated(fout[m, 0], fout[m, 1], fout[m, 2], af[m], component)
                 a_out[st, bb, i, 0], a_out[st, bb, i, 1], a_out[st, bb, i, 2] = a0, a1, a2
                 act_out[st, bb, i] = hit
                 # the jam timers (JamMonitor.observe), from the filter's own hold

@@ -44,7 +44,7 @@ from swarmfield.engine import batch_kernels as bk
 from swarmfield.engine.fused import FusedThesisLoop
 from swarmfield.engine.loop import Block, Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput, Observation
-from swarmfield.laws.kernels import family_code, neighbourhood_law
+from swarmfield.laws.kernels import family_code, law_params, neighbourhood_law, tracked_neighbourhood_law
 from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.registry import SAFETY_FORMS
 from swarmfield.runtime import kernel_array, threads_for
@@ -266,8 +266,9 @@ class SensingLoop:
             self.__dict__["_slots"] = np.ascontiguousarray(self._slots[:, perm])
 
     @cached_property
-    def kernel(self) -> tuple[int, np.ndarray] | None:
-        """The law's compiled form, where this loop runs it (see the module doc), else None."""
+    def kernel(self) -> np.ndarray | None:
+        """The law's compiled form (a :data:`~swarmfield.laws.kernels.LAW_PARAMS` record), where this
+        loop runs it (see the module doc), else None."""
         plain = self.perception is None and self.faults is None and self.geometry is None and self.safety is None
         if not (self.compiled and plain and self.jams is None):
             return None
@@ -276,43 +277,59 @@ class SensingLoop:
 
     def _evaluate_compiled(self, x: np.ndarray, v: np.ndarray, now: StepInput) -> Evaluation:
         """Steps 1, 2 and 4 of the module doc with the compiled law."""
-        code, prm = self.kernel
         B, N, _ = x.shape
         x = np.ascontiguousarray(x)
         v = np.ascontiguousarray(v)
         with threads_for(B * N * self.neighbours):
-            return self._compiled_law(x, v, now, code, prm, self.order)
+            return self._compiled_law(x, v, now, self.kernel, self.order)
 
-    def _compiled_law(self, x, v, now, code, prm, order: _CellOrder) -> Evaluation:
-        index = self.search(x)  # without a filter, k is the law's own
-        u, oidx = self._law_kernel(x, v, now, code, prm, index, order)
+    def _compiled_law(self, x, v, now, law, order: _CellOrder) -> Evaluation:
+        tracked = self._tracked_law(x, v, now, law, order)
+        if tracked is None:
+            index = self.search(x)  # without a filter, k is the law's own
+            u, oidx = self._law_kernel(x, v, now, law, index, order)
+        else:
+            index, u, oidx = tracked
         nan = order.no_potential  # V_i of Eq. 2.44 belongs to the thesis's law: read-only NaNs, made once
         out = LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan)
         applied, active = self.saturate(u, order.max_acceleration)
         return Evaluation(applied, active, index[..., 0], oidx, out)
 
-    def _law_kernel(self, x, v, now, code, prm, index, order: _CellOrder):
+    def _law_inputs(self, x, v, now, order: _CellOrder) -> tuple[tuple, tuple]:
+        """The law kernels' swarm (x, v, v*, c, b, obstacles) and shape (slots, spacing)."""
+        B = x.shape[0]
+        slot, spacing = order.no_shape if self.formation is None else self._shape(now)
+        vt = np.ascontiguousarray(np.broadcast_to(now.v_target, (B, np.shape(now.v_target)[-2], 3)), dtype=np.float64)
+        obst = np.ascontiguousarray(self.obstacles, dtype=np.float64).reshape(-1, 3)
+        return (x, v, vt, order.c, order.b, obst), (slot, spacing)
+
+    def _law_kernel(self, x, v, now, law, index, order: _CellOrder):
         """The compiled law's commands (B, N, 3) and nearest obstacles (B, N) from neighbours ``index``."""
         B, N, _ = x.shape
-        slot, spacing = order.no_shape if self.formation is None else self._shape(now)
         u = np.empty((B, N, 3))
         oidx = np.empty((B, N), dtype=np.int64)
-        neighbourhood_law(
-            code,
-            prm,
-            x,
-            v,
-            np.ascontiguousarray(np.broadcast_to(now.v_target, (B, np.shape(now.v_target)[-2], 3)), dtype=np.float64),
-            index,
-            order.c,
-            order.b,
-            np.ascontiguousarray(self.obstacles, dtype=np.float64).reshape(-1, 3),
-            slot,
-            spacing,
-            u,
-            oidx,
-        )
+        swarm, shape = self._law_inputs(x, v, now, order)
+        neighbourhood_law(law, swarm, index, shape, (u, oidx))
         return u, oidx
+
+    def _tracked_law(self, x, v, now, law, order: _CellOrder):
+        """(index, u, oidx) from one pass that finds the k nearest among the search's candidate lists
+        and runs the law (:func:`~swarmfield.laws.kernels.tracked_neighbourhood_law`: the search's own
+        answers, then the law), where the search tracks one swarm and its lists still hold; else None
+        (the caller searches, which builds the lists again where needed). One parallel pass a stage
+        instead of three: on a busy machine each costs a wake-up of the threads."""
+        tracker = self.search.tracker_for(x)
+        tracked = None if tracker is None else tracker.tracked(x.shape[1])
+        if tracked is None:
+            return None
+        N = x.shape[1]
+        u = np.empty((1, N, 3))
+        oidx = np.empty((1, N), dtype=np.int64)
+        swarm, shape = self._law_inputs(x, v, now, order)
+        tracked_neighbourhood_law(law, swarm, tracked, shape, (u, oidx))
+        if not tracker.accept(tracked[-1], N):
+            return None
+        return tracked[-2], u, oidx
 
     @cached_property
     def _slots(self) -> np.ndarray:
@@ -355,7 +372,7 @@ class SensingLoop:
 
         def neighbourhood(x, v, now, index):
             k = min(self.neighbours, index.shape[2])
-            u, oidx = self._law_kernel(x, v, now, *law, np.ascontiguousarray(index[..., :k]), self.order)
+            u, oidx = self._law_kernel(x, v, now, law, np.ascontiguousarray(index[..., :k]), self.order)
             nan = self.order.no_potential  # V_i of Eq. 2.44 belongs to the thesis's law
             return u, LawOutput(acceleration=u, V=nan, V_r=nan, V_o=nan, dV_r=nan, dV_o=nan), oidx
 
@@ -440,9 +457,9 @@ class SensingLoop:
         if isinstance(law, ThesisLaw):
             printed = 1.0 if law.chain_rule == "printed" else 0.0
             codes = (family_code(law.repulsive), law.k_r, law.p, family_code(law.obstacle), law.k_o, law.s, law.k)
-            return bk.THESIS, np.zeros(1), np.array([*codes, printed], dtype=np.float64)
-        code, prm = law.compiled()
-        return int(code), np.ascontiguousarray(prm, dtype=np.float64), np.zeros(8)
+            return bk.THESIS, law_params(), np.array([*codes, printed], dtype=np.float64)
+        prm = law.compiled()
+        return int(prm["law"][0]), prm, np.zeros(8)
 
     def _filter_codes(self) -> tuple[int, np.ndarray]:
         """The filter's code and parameters for the batch loop (its module doc)."""

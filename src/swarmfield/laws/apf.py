@@ -30,7 +30,7 @@ import numpy as np
 
 from swarmfield.config.types import StrictModel
 from swarmfield.laws.base import Law
-from swarmfield.laws.kernels import APF, family_code
+from swarmfield.laws.kernels import APF, family_code, law_params
 from swarmfield.laws.potentials import PotentialFamily
 from swarmfield.laws.thesis import SINGULAR_GAIN, potential_settings
 from swarmfield.sensing.neighbourhood import Neighbourhood
@@ -91,16 +91,25 @@ class GradientAPF(Law):
         """Gains and potentials from the ``controller`` section."""
         return cls(k=scn.controller.k, **potential_settings(scn.controller))
 
-    def potential_params(self) -> list[float] | None:
-        """k, then the repulsive and obstacle families' codes, gains and exponents (None: a user family)."""
+    def potential_params(self) -> dict | None:
+        """k, then the repulsive and obstacle families' codes, gains and exponents, as fields of
+        :data:`~swarmfield.laws.kernels.LAW_PARAMS` (None: a user family)."""
         rep, ob = family_code(self.repulsive), family_code(self.obstacle)
         if rep is None or ob is None:
             return None
-        return [self.k, rep, self.k_r, self.p, ob, self.k_o, self.s]
+        return {
+            "k": self.k,
+            "family": rep,
+            "k_r": self.k_r,
+            "p": self.p,
+            "obstacle_family": ob,
+            "k_o": self.k_o,
+            "s": self.s,
+        }
 
-    def compiled(self) -> tuple[int, np.ndarray] | None:
+    def compiled(self) -> np.ndarray | None:
         prm = self.potential_params()
-        return None if prm is None else (APF, np.array(prm, dtype=np.float64))
+        return None if prm is None else law_params(APF, **prm)
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

@@ -15,8 +15,10 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
 4. ``from_scenario(scn, params)``: the law with its gains fixed, from the
    scenario and the validated ``params`` (None when the scenario gives none).
    A law holds no state: what changes during a run arrives with each call.
-5. ``compiled()`` (optional): ``(code, params)`` of its compiled form in
-   :mod:`swarmfield.laws.kernels`, or None (the default) to run the numpy law.
+5. ``compiled()`` (optional): the parameters of its compiled form in
+   :mod:`swarmfield.laws.kernels`, a :data:`~swarmfield.laws.kernels.LAW_PARAMS` record
+   (:func:`~swarmfield.laws.kernels.law_params`, its ``law`` field the code), or None (the
+   default) to run the numpy law.
 """
 
 from __future__ import annotations
@@ -44,9 +46,10 @@ class Law:
         """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
         raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
 
-    def compiled(self) -> tuple[int, np.ndarray] | None:
-        """The law's compiled form (:mod:`swarmfield.laws.kernels`): its code and float parameters,
-        or None where it has none (this default) or cannot (a user's potential family)."""
+    def compiled(self) -> np.ndarray | None:
+        """The law's compiled form (:mod:`swarmfield.laws.kernels`): its parameters as a
+        :data:`~swarmfield.laws.kernels.LAW_PARAMS` record, or None where it has none (this
+        default) or cannot (a user's potential family)."""
         return None
 
 

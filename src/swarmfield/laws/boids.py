@@ -24,7 +24,7 @@ from pydantic import Field
 
 from swarmfield.config.types import StrictModel
 from swarmfield.laws.base import Law
-from swarmfield.laws.kernels import REYNOLDS
+from swarmfield.laws.kernels import REYNOLDS, law_params
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
 __all__ = ["Reynolds"]
@@ -65,9 +65,18 @@ class Reynolds(Law):
         }
         return cls(k=scn.controller.k, **rules)
 
-    def compiled(self) -> tuple[int, np.ndarray]:
-        prm = [self.k, *self.separation, *self.alignment, *self.cohesion]
-        return REYNOLDS, np.array(prm, dtype=np.float64)
+    def compiled(self) -> np.ndarray:
+        (ws, rs), (wa, ra), (wc, rc) = self.separation, self.alignment, self.cohesion
+        return law_params(
+            REYNOLDS,
+            k=self.k,
+            w_separation=ws,
+            r_separation=rs,
+            w_alignment=wa,
+            r_alignment=ra,
+            w_cohesion=wc,
+            r_cohesion=rc,
+        )
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

@@ -36,7 +36,7 @@ from pydantic import Field
 
 from swarmfield.config.types import StrictModel
 from swarmfield.laws.base import Law
-from swarmfield.laws.kernels import OLFATI_SABER
+from swarmfield.laws.kernels import OLFATI_SABER, law_params
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
 __all__ = ["OlfatiSaber", "sigma_norm", "bump"]
@@ -95,9 +95,9 @@ class OlfatiSaber(Law):
         s = z + c0
         return 0.5 * ((a + b) * s / np.sqrt(1.0 + s * s) + (a - b))
 
-    def compiled(self) -> tuple[int, np.ndarray]:
-        prm = [self.k, self.d, self.ratio, self.epsilon, self.a, self.b, self.h, self.c1_alpha, self.c2_alpha]
-        return OLFATI_SABER, np.array(prm, dtype=np.float64)
+    def compiled(self) -> np.ndarray:
+        names = ("k", "d", "ratio", "epsilon", "a", "b", "h", "c1_alpha", "c2_alpha")
+        return law_params(OLFATI_SABER, **{name: getattr(self, name) for name in names})
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

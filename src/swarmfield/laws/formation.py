@@ -47,7 +47,7 @@ from swarmfield.config.types import StrictModel
 from swarmfield.errors import ScenarioError
 from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.base import Law
-from swarmfield.laws.kernels import FORMATION
+from swarmfield.laws.kernels import FORMATION, law_params
 from swarmfield.laws.shapes import MAX_OPTIMAL_ASSIGNMENT, slot_offsets
 from swarmfield.laws.thesis import potential_settings
 from swarmfield.sensing.neighbourhood import Neighbourhood
@@ -94,9 +94,11 @@ class FormationLaw(Law):
             )
         check_shapes(scn, label)
 
-    def compiled(self) -> tuple[int, np.ndarray] | None:
+    def compiled(self) -> np.ndarray | None:
         prm = self.base.potential_params()
-        return None if prm is None else (FORMATION, np.array([*prm, self.k_p, self.k_a, self.ratio]))
+        return (
+            None if prm is None else law_params(FORMATION, **prm, k_p=self.k_p, k_a=self.k_a, spacing_ratio=self.ratio)
+        )
 
     def __call__(self, nb: Neighbourhood) -> np.ndarray:
         """Desired u_i/m_i, (B, N, 3) m/s^2."""

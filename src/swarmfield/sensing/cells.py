@@ -17,6 +17,9 @@ the swarm has any extent (about one agent per cell for a uniform swarm on a
 line, in a plane or in a volume), enlarged where needed so that there are
 at most 8 N + 64 cells. Clustered swarms stay exact but slow down, since
 their cells hold many agents.
+
+The k nearest (a query, and a tracker that re-uses its candidate lists) are in
+:mod:`swarmfield.sensing.k_nearest`.
 """
 
 from __future__ import annotations
@@ -36,13 +39,10 @@ __all__ = [
     "CellList",
     "build_index",
     "query_nearest",
-    "query_k_nearest",
-    "k_nearest_in_cells",
     "pairs_within",
     "cell_size",
     "Index",
     "NeighbourTracker",
-    "KNearestTracker",
 ]
 
 
@@ -306,356 +306,6 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
     return out, d1, d2
 
 
-@njit(cache=True, inline="always")
-def _offer(d2, j, rank, bd, bj, row, K):  # pragma: no cover - compiled
-    """Insert (d2, j) into row ``row`` of bd, bj (sorted by distance, then rank; K slots) if it belongs there.
-
-    Rows of the whole (N, K) arrays, not views of them: a view made per agent inside a parallel
-    loop costs an atomic reference count on the shared array (several times slower, measured).
-    """
-    last = K - 1
-    if d2 > bd[row, last] or (d2 == bd[row, last] and bj[row, last] >= 0 and rank[j] > rank[bj[row, last]]):
-        return
-    p = last
-    while p > 0 and (
-        d2 < bd[row, p - 1] or (d2 == bd[row, p - 1] and (bj[row, p - 1] < 0 or rank[j] < rank[bj[row, p - 1]]))
-    ):
-        bd[row, p] = bd[row, p - 1]
-        bj[row, p] = bj[row, p - 1]
-        p -= 1
-    bd[row, p] = d2
-    bj[row, p] = j
-
-
-@njit(cache=True, inline="always")
-def _scan_k(i, row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma: no cover - compiled
-    # xs is sorted like ``order``: xs[k] is agent order[k]; agent i's best so far in row ``row``
-    for k in range(a, b):
-        j = order[k]
-        if j == i:
-            continue
-        r0 = xi0 - xs[k, 0]
-        r1 = xi1 - xs[k, 1]
-        r2 = xi2 - xs[k, 2]
-        _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, bd, bj, row, K)
-
-
-@njit(cache=True, inline="always")
-def _k_nearest_one(
-    i, out_row, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj
-):  # pragma: no cover - compiled
-    """Row ``out_row`` of bd, bj: the K nearest other agents of agent i (sorted row kk of xs, cell c) within r2."""
-    n = order.shape[0]
-    K = bd.shape[1]
-    xi0, xi1, xi2 = xs[kk, 0], xs[kk, 1], xs[kk, 2]
-    for s in range(K):
-        bd[out_row, s] = np.inf
-        bj[out_row, s] = -1
-    nz = dims[2]
-    nyz = dims[1] * nz
-    cx = c // nyz
-    cy = (c // nz) % dims[1]
-    cz = c % nz
-    k = 1
-    lo_k = 0
-    while True:
-        for x_ in range(max(cx - k, 0), min(cx + k, dims[0] - 1) + 1):
-            for y_ in range(max(cy - k, 0), min(cy + k, dims[1] - 1) + 1):
-                row = x_ * nyz + y_ * nz
-                if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
-                    for z_ in (cz - k, cz + k):
-                        if 0 <= z_ < nz:
-                            a, b = start[row + z_], start[row + z_ + 1]
-                            _scan_k(i, out_row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K)
-                else:
-                    z0 = max(cz - k, 0)
-                    z1 = min(cz + k, nz - 1)
-                    _scan_k(i, out_row, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj, K)
-        lo_k = k + 1
-        reach = k * h - 2.0 * slack  # every agent not yet scanned is at least this far (a fresh index)
-        covered = (
-            cx - k <= 0
-            and cy - k <= 0
-            and cz - k <= 0
-            and cx + k >= dims[0] - 1
-            and cy + k >= dims[1] - 1
-            and cz + k >= dims[2] - 1
-        )
-        if covered or (reach > 0.0 and (bd[out_row, K - 1] < reach * reach or reach * reach > r2)):
-            break
-        k += 1
-        if (2 * k + 1) ** 3 > 8 + n:  # far from everyone: one plain scan instead of more shells
-            for s in range(K):
-                bd[out_row, s] = np.inf
-                bj[out_row, s] = -1
-            _scan_k(i, out_row, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj, K)
-            break
-    for s in range(K):
-        if bd[out_row, s] > r2:
-            bj[out_row, s] = -1
-
-
-@njit(cache=True, inline="always")
-def _k_nearest_row(i, kk, cell, xs, order, start, dims, h, slack, r2, rank, dist, near, out):  # pragma: no cover
-    """Row i of ``out``: agent i's K nearest (:func:`_k_nearest_one`), found in the scratch rows
-    ``dist``, ``near`` (1, K), which keep its distances for the caller."""
-    _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, near)
-    for s in range(out.shape[1]):
-        out[i, s] = near[0, s]
-
-
-@njit(cache=True, parallel=True)
-def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
-    """Every agent's K nearest others within squared range r2, (N, K) int64, nearest first (-1: none).
-
-    Ties go to the lowest ``rank``. ``cell``, ``order``, ``start``, ``dims``, ``h``: a fresh index of
-    ``x`` (:func:`build_index`), so the search is exact (see the module doc); ``slack`` bounds the
-    binning's rounding, m.
-    """
-    n = x.shape[0]
-    xs = np.empty((n, 3))
-    for k in prange(n):
-        for d in range(3):
-            xs[k, d] = x[order[k], d]
-    out = np.empty((n, K), dtype=np.int64)
-    chunks = min(n, 256)
-    for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array
-        dist, near = np.empty((1, K)), np.empty((1, K), dtype=np.int64)
-        for kk in range(c * n // chunks, (c + 1) * n // chunks):
-            _k_nearest_row(order[kk], kk, cell, xs, order, start, dims, h, slack, r2, rank, dist, near, out)
-    return out
-
-
-def k_nearest_in_cells(x: np.ndarray, K: int, radius: float = np.inf, rank: np.ndarray | None = None) -> np.ndarray:
-    """Exact K nearest others of every agent of one swarm ``x`` (N, 3), all positions finite, within
-    ``radius`` (inclusive): (N, K) int64, nearest first, ties to the lowest index (or ``rank``), -1 in
-    slots beyond the range. The cell list is built afresh (one counting sort, O(N))."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
-    n = len(x)
-    if n < 2 or K < 1:
-        return np.full((n, max(K, 0)), -1, dtype=np.int64)
-    cell, order, start, _, dims, h = build_index(x, cell_size(x))
-    rank = np.arange(n, dtype=np.int64) if rank is None else np.ascontiguousarray(rank, dtype=np.int64)
-    r2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
-    slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)  # as :class:`Index`
-    with threads_for(n * int(K)):
-        return query_k_nearest(x, int(K), r2, cell, order, start, dims, h, slack, rank)
-
-
-@njit(cache=True, inline="always")
-def _count_within(i, xi0, xi1, xi2, c, xs, order, start, dims, h, slack, r2, count_only, lst, at):  # pragma: no cover
-    """Agents other than i within squared distance r2 of (xi0, xi1, xi2), from the cells: their
-    number, and (unless ``count_only``) their indices written into ``lst`` from ``at`` on."""
-    nz = dims[2]
-    nyz = dims[1] * nz
-    cx = c // nyz
-    cy = (c // nz) % dims[1]
-    cz = c % nz
-    reach = math.sqrt(r2) + 2.0 * slack
-    w = np.int64(math.floor(reach / h)) + 1 if math.isfinite(reach) else max(dims[0], dims[1], dims[2])
-    found = 0
-    for x_ in range(max(cx - w, 0), min(cx + w, dims[0] - 1) + 1):
-        for y_ in range(max(cy - w, 0), min(cy + w, dims[1] - 1) + 1):
-            row = x_ * nyz + y_ * nz
-            for k in range(start[row + max(cz - w, 0)], start[row + min(cz + w, nz - 1) + 1]):
-                j = order[k]
-                if j == i:
-                    continue
-                r0 = xi0 - xs[k, 0]
-                r1 = xi1 - xs[k, 1]
-                r2_ = xi2 - xs[k, 2]
-                if r0 * r0 + r1 * r1 + r2_ * r2_ <= r2:
-                    if not count_only:
-                        lst[at + found] = j
-                    found += 1
-    return found
-
-
-@njit(cache=True, parallel=True)
-def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
-    """For :class:`KNearestTracker`: every agent's candidates, all agents within T_i + 2 skin, T_i its
-    K-th nearest distance within the range (the range itself when fewer are in it), nearest first.
-    CSR: (offsets, list)."""
-    n = x.shape[0]
-    xs = np.empty((n, 3))
-    for k in prange(n):
-        for d in range(3):
-            xs[k, d] = x[order[k], d]
-    best = np.empty((n, K), dtype=np.int64)
-    radius2 = np.empty(n)
-    counts = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int64)
-    R = math.sqrt(R2)
-    chunks = min(n, 256)
-    for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array (8 K B per agent)
-        dist, near = np.empty((1, K)), np.empty((1, K), dtype=np.int64)
-        for kk in range(c * n // chunks, (c + 1) * n // chunks):
-            i = order[kk]
-            _k_nearest_row(i, kk, cell, xs, order, start, dims, h, slack, R2, rank, dist, near, best)
-            T = math.sqrt(dist[0, K - 1]) if near[0, K - 1] >= 0 else R
-            rc = T + 2.0 * skin
-            radius2[i] = rc * rc
-            counts[i + 1] = _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h,
-                                          slack, rc * rc, True, dummy, 0)  # fmt: skip
-    longest = 0
-    for i in range(n):
-        longest = max(longest, counts[i + 1])
-        counts[i + 1] += counts[i]
-    lst = np.empty(counts[n], dtype=np.int64)
-    chunks = min(n, 256)
-    for c in prange(chunks):  # by chunks: one scratch row of distances per chunk, not per agent
-        d2 = np.empty(longest)
-        for kk in range(c * n // chunks, (c + 1) * n // chunks):
-            i = order[kk]
-            _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack,
-                          radius2[i], False, lst, counts[i])  # fmt: skip
-            _sort_by_distance(i, x, lst, counts[i], counts[i + 1], rank, d2)
-    return counts, lst, best
-
-
-@njit(cache=True, inline="always")
-def _sort_by_distance(i, x, lst, a, b, rank, d2):  # pragma: no cover - compiled
-    """Sort lst[a:b] by distance from agent i, then rank (an insertion sort: a few dozen entries).
-
-    Any order gives the same K nearest; this one makes a later query's insertions nearly all
-    rejections or appends at the end, with few mispredicted branches (5x faster at 2x10^4 agents,
-    measured), while the agents have moved little since.
-    """
-    for m in range(a, b):
-        j = lst[m]
-        r0 = x[i, 0] - x[j, 0]
-        r1 = x[i, 1] - x[j, 1]
-        r2 = x[i, 2] - x[j, 2]
-        dj = r0 * r0 + r1 * r1 + r2 * r2
-        p = m - a
-        while p > 0 and (d2[p - 1] > dj or (d2[p - 1] == dj and rank[lst[a + p - 1]] > rank[j])):
-            d2[p] = d2[p - 1]
-            lst[a + p] = lst[a + p - 1]
-            p -= 1
-        d2[p] = dj
-        lst[a + p] = j
-
-
-@njit(cache=True, parallel=True)
-def _k_from_candidates(x, K, R2, offsets, lst, rank, out):  # pragma: no cover - compiled
-    """The K nearest within R2 of every agent among its candidates (see :class:`KNearestTracker`)."""
-    n = x.shape[0]
-    dist = np.empty((n, K))
-    for i in prange(n):
-        for s in range(K):
-            dist[i, s] = np.inf
-            out[i, s] = -1
-        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
-        for m in range(offsets[i], offsets[i + 1]):
-            j = lst[m]
-            r0 = xi0 - x[j, 0]
-            r1 = xi1 - x[j, 1]
-            r2 = xi2 - x[j, 2]
-            _offer(r0 * r0 + r1 * r1 + r2 * r2, j, rank, dist, out, i, K)
-        for s in range(K):
-            if dist[i, s] > R2:
-                out[i, s] = -1
-
-
-@njit(cache=True, inline="always")
-def _mean_shift(x, x_b):  # pragma: no cover - compiled
-    """u, the mean displacement from x_b to x (a common translation changes no distance)."""
-    n = x.shape[0]
-    u0 = 0.0
-    u1 = 0.0
-    u2 = 0.0
-    for i in prange(n):
-        u0 += x[i, 0] - x_b[i, 0]
-        u1 += x[i, 1] - x_b[i, 1]
-        u2 += x[i, 2] - x_b[i, 2]
-    return u0 / n, u1 / n, u2 / n
-
-
-@njit(cache=True, inline="always")
-def _moved(i, x, x_b, u0, u1, u2):  # pragma: no cover - compiled
-    """D_i = |x_i - x_b,i - u|: agent i's displacement relative to the swarm's mean one."""
-    r0 = x[i, 0] - x_b[i, 0] - u0
-    r1 = x[i, 1] - x_b[i, 1] - u1
-    r2 = x[i, 2] - x_b[i, 2] - u2
-    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-
-
-@njit(cache=True, inline="always")
-def _largest_move(x, x_b, u0, u1, u2):  # pragma: no cover - compiled
-    """max_i D_i (see :func:`_moved`), in parallel by chunks: no array of the D_i is kept (8 B per
-    agent), as the certificate computes each again where it needs it, the same way."""
-    n = x.shape[0]
-    chunks = min(n, 256)
-    part = np.zeros(chunks)
-    for c in prange(chunks):
-        m = 0.0
-        for i in range(c * n // chunks, (c + 1) * n // chunks):
-            m = max(m, _moved(i, x, x_b, u0, u1, u2))
-        part[c] = m
-    return part.max()
-
-
-@njit(cache=True, parallel=True)
-def _relative_displacement(x, x_b):  # pragma: no cover - compiled
-    """max_k |x_k - x_b,k - u|, u the mean displacement (see :func:`_moved`)."""
-    u0, u1, u2 = _mean_shift(x, x_b)
-    return _largest_move(x, x_b, u0, u1, u2)
-
-
-class KNearestTracker:
-    """The exact K nearest within a range of every agent of a moving swarm, re-using work between calls.
-
-    At a build (positions x_b) every agent i gets its candidates: all agents within T_i + 2 s of it,
-    T_i its K-th nearest distance within the range R (R where fewer are in range), s the skin. Later,
-    with D the largest displacement of any agent since x_b relative to the mean displacement u
-    (distances do not change under a common translation), and D < s / 2: a non-candidate j was
-    more than T_i + 2 s from i, so is now more than T_i + 2 s - 2 D > T_i + 2 D; the K nearest at
-    the build are now within T_i + 2 D (or, with fewer than K in range, a non-candidate is beyond
-    R + 2 s - 2 D > R). So the K nearest now, ties included, are among the candidates, and a query
-    scans those only. Past D >= s / 2 the lists are built again. Every answer is exact; the skin
-    (a fraction :data:`SKIN` of the cell side) only trades a longer list against fewer builds.
-    """
-
-    #: The skin as a fraction of the cell side (about the mean spacing).
-    SKIN = 0.3
-
-    def __init__(self, K: int, radius: float = np.inf, rank: np.ndarray | None = None):
-        self.K = int(K)
-        self.R2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
-        self.given_rank = rank  # tie-break order (original indices when the state is kept permuted)
-        self.x_b = None
-        self.builds = 0
-
-    def _build(self, x: np.ndarray) -> np.ndarray:
-        h0 = cell_size(x)
-        cell, order, start, _, dims, h = build_index(x, h0)
-        slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)
-        self.skin = self.SKIN * h
-        rank = np.arange(len(x), dtype=np.int64) if self.given_rank is None else self.given_rank
-        self.offsets, self.lst, best = _candidate_lists(
-            x, self.K, self.R2, self.skin, cell, order, start, dims, h, slack, rank
-        )
-        self.rank = rank
-        self.x_b = x.copy()
-        self.builds += 1
-        return best
-
-    def nearest(self, x: np.ndarray) -> np.ndarray:
-        """(N, K) int64: every agent's K nearest others within the range, nearest first (-1: none);
-        ``x`` (N, 3) all finite. The returned array is new at each call."""
-        with threads_for(len(x) * self.K):
-            return self._nearest(np.ascontiguousarray(x, dtype=np.float64))
-
-    def _nearest(self, x: np.ndarray) -> np.ndarray:
-        if self.x_b is None or len(self.x_b) != len(x) or len(x) < 2:
-            return self._build(x) if len(x) >= 2 else np.full((len(x), self.K), -1, dtype=np.int64)
-        if _relative_displacement(x, self.x_b) >= 0.5 * self.skin:
-            return self._build(x)
-        out = np.empty((len(x), self.K), dtype=np.int64)
-        _k_from_candidates(x, self.K, self.R2, self.offsets, self.lst, self.rank, out)
-        return out
-
-
 class Index:
     """A built cell list over one swarm: ``Index(x)`` then ``index.nearest(x_now, delta)``."""
 
@@ -691,6 +341,44 @@ class Index:
 
 
 @njit(cache=True, inline="always")
+def mean_shift(x, x_b):  # pragma: no cover - compiled
+    """u, the mean displacement from x_b to x (a common translation changes no distance)."""
+    n = x.shape[0]
+    u0 = 0.0
+    u1 = 0.0
+    u2 = 0.0
+    for i in prange(n):
+        u0 += x[i, 0] - x_b[i, 0]
+        u1 += x[i, 1] - x_b[i, 1]
+        u2 += x[i, 2] - x_b[i, 2]
+    return u0 / n, u1 / n, u2 / n
+
+
+@njit(cache=True, inline="always")
+def moved_by(i, x, x_b, u0, u1, u2):  # pragma: no cover - compiled
+    """D_i = |x_i - x_b,i - u|: agent i's displacement relative to the swarm's mean one."""
+    r0 = x[i, 0] - x_b[i, 0] - u0
+    r1 = x[i, 1] - x_b[i, 1] - u1
+    r2 = x[i, 2] - x_b[i, 2] - u2
+    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+
+
+@njit(cache=True, inline="always")
+def largest_move(x, x_b, u0, u1, u2):  # pragma: no cover - compiled
+    """max_i D_i (see :func:`moved_by`), in parallel by chunks: no array of the D_i is kept (8 B per
+    agent), as the certificate computes each again where it needs it, the same way."""
+    n = x.shape[0]
+    chunks = min(n, 256)
+    part = np.zeros(chunks)
+    for c in prange(chunks):
+        m = 0.0
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            m = max(m, moved_by(i, x, x_b, u0, u1, u2))
+        part[c] = m
+    return part.max()
+
+
+@njit(cache=True, inline="always")
 def _doubtful(i, x, j, second, e_i, dmax, slack):  # pragma: no cover - compiled
     """Whether agent i's neighbour at the full query, j, may no longer be its nearest: unless j is
     now nearer than sqrt(d2) - D_i - D, the least distance any other agent can now be at."""
@@ -705,8 +393,8 @@ def _track(x, x_q, nbr_q, second, cell, order, start, dims, h, slack, rank, out,
     """One tracked query (see :class:`NeighbourTracker`; ``second``: each agent's second-nearest
     distance at the full query, sqrt(d2)); returns (re-answered count, D), or (-1, D) to rebuild."""
     n = x.shape[0]
-    u0, u1, u2 = _mean_shift(x, x_q)
-    dmax = _largest_move(x, x_q, u0, u1, u2)
+    u0, u1, u2 = mean_shift(x, x_q)
+    dmax = largest_move(x, x_q, u0, u1, u2)
     if dmax > 0.25 * h:
         return -1, dmax
     # One pass decides every agent (-1 marks a doubt), so that the re-answers' pass reads one
@@ -714,7 +402,7 @@ def _track(x, x_q, nbr_q, second, cell, order, start, dims, h, slack, rank, out,
     flagged = 0
     for i in prange(n):
         j = nbr_q[i]
-        if _doubtful(i, x, j, second[i], _moved(i, x, x_q, u0, u1, u2), dmax, slack):
+        if _doubtful(i, x, j, second[i], moved_by(i, x, x_q, u0, u1, u2), dmax, slack):
             out[i] = -1
             flagged += 1
         else:

@@ -11,7 +11,7 @@ known).
 
 Neighbours are sorted by distance, ties to the lowest index, so that slot 0
 is the thesis's nearest neighbour. For large swarms the k nearest come from
-the compiled cell list (:func:`~swarmfield.sensing.cells.k_nearest_in_cells`,
+the compiled cell list (:func:`~swarmfield.sensing.k_nearest.k_nearest_in_cells`,
 exact, the same ties), for small ones from all pairs: both give the same
 answers.
 """
@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.sensing.cells import KNearestTracker, k_nearest_in_cells
+from swarmfield.sensing.k_nearest import KNearestTracker, k_nearest_in_cells
 
 __all__ = ["Neighbourhood", "k_nearest", "KNearest", "sense", "BRUTE_FORCE_UP_TO"]
 
@@ -162,7 +162,7 @@ def k_nearest(x: np.ndarray, k: int, radius: float = np.inf) -> np.ndarray:
 
 class KNearest:
     """:func:`k_nearest` for one run: the same answers, from a
-    :class:`~swarmfield.sensing.cells.KNearestTracker` per swarm above :data:`BRUTE_FORCE_UP_TO`
+    :class:`~swarmfield.sensing.k_nearest.KNearestTracker` per swarm above :data:`BRUTE_FORCE_UP_TO`
     agents, which re-uses its candidate lists from one call to the next (a cache: it never
     changes an answer)."""
 
@@ -171,6 +171,16 @@ class KNearest:
         self.radius = float(radius)
         self.rank = None if rank is None else np.ascontiguousarray(rank, dtype=np.int64)  # ties: lowest rank
         self.trackers: list[KNearestTracker] = []
+
+    def tracker_for(self, x: np.ndarray) -> KNearestTracker | None:
+        """The tracker that would answer ``x`` (B, N, 3) where it is one swarm's and has built
+        (a kernel may then query it in its own pass, :meth:`KNearestTracker.tracked`), else None."""
+        B, N, _ = x.shape
+        if B != 1 or not self.trackers or self.trackers[0].K != max(1, min(self.k, N - 1)):
+            return None
+        if self.rank is None and (N <= BRUTE_FORCE_UP_TO or not np.isfinite(x).all()):
+            return None
+        return self.trackers[0]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """As :func:`k_nearest` (``x`` (B, N, 3))."""
