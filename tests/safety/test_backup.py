@@ -200,13 +200,19 @@ def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N,
 def _cleared(desired, x, v, index, c, a, b, obstacles, period, margin):
     from numba import njit
 
-    from swarmfield.safety.backup import TOLERANCE, _clear
+    from swarmfield.safety.backup import TOLERANCE, passes_cheap_bounds
     from swarmfield.sensing.neighbourhood import obstacle_offsets
 
     @njit
     def each(u, x, v, a, index, c, margin, p_o, b, vert, T, tol, N):
         k0 = index.shape[1]  # every slot guarded
-        return np.array([_clear(m, u, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N) for m in range(len(x))])
+        state, sensed, obstacles, search = (
+            (u, np.zeros(3), x, v, a, c),
+            (index, k0, margin, N),
+            (p_o, b, vert),
+            (T, tol),
+        )
+        return np.array([passes_cheap_bounds(m, state, sensed, obstacles, search) for m in range(len(x))])
 
     B, N, K = index.shape
     M = len(obstacles)

@@ -11,8 +11,8 @@ does for the thesis's law alone. Each evaluation is the sensed loop's
    sensed neighbour) or a neighbourhood law (:func:`~swarmfield.laws.kernels.agent_law`);
 3. behind a filter, the right-hand rule where a jam is in force (:mod:`swarmfield.safety.jams`),
    then the filter's own per-agent problem (the ``backup`` form's
-   :func:`~swarmfield.safety.backup._one_indexed`, the pairwise forms'
-   :func:`~swarmfield.safety.pairwise._one`) and the ``stop`` fallback;
+   :func:`~swarmfield.safety.backup.filter_agent_in_place`, the pairwise forms'
+   :func:`~swarmfield.safety.pairwise.pairwise_filter_agent`) and the ``stop`` fallback;
 4. saturation (Eq. 2.40, or component-wise), then the jam timers.
 
 Behind the filter the command is held over the step (zero-order hold, as the simulator does);
@@ -30,8 +30,8 @@ from numba import njit, prange
 
 from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage, stage_scratch
 from swarmfield.laws.kernels import agent_law, saturated
-from swarmfield.safety import pairwise as _pairwise
-from swarmfield.safety.backup import _one_indexed
+from swarmfield.safety.backup import filter_agent_in_place
+from swarmfield.safety.pairwise import pairwise_filter_agent
 from swarmfield.sensing.k_nearest import offer
 
 __all__ = ["run_sensed_steps", "THESIS", "FILTER_NONE", "FILTER_BACKUP", "FILTER_PAIRWISE"]
@@ -194,16 +194,14 @@ def _swarm_steps(
                 m = np.int64(base + i)
                 status[m] = 0  # the backup form writes only where it acts
                 if filt == FILTER_BACKUP:
-                    _one_indexed(
-                        m, fout, status, unom, x_zero, xf, vf, af, fidx, np.int64(fprm[9]), cf, margin, p_o, bo,
-                        vert, fprm[1],
-                        fprm[2], int(fprm[3]), fprm[4] != 0.0, np.int64(N),
-                    )  # fmt: skip
+                    sensed = (fidx, np.int64(fprm[9]), margin, np.int64(N))
+                    search = (fprm[1], fprm[2], int(fprm[3]), fprm[4] != 0.0)
+                    state = (unom, x_zero, xf, vf, af, cf)
+                    filter_agent_in_place(m, (fout, status), state, sensed, (p_o, bo, vert), search)
                 else:
-                    _pairwise._one(
-                        m, fout, status, unom, xf, vf, af, fidx, cf, margin, p_o, bf, fprm[7] != 0.0, fprm[5],
-                        fprm[6], np.int64(N),
-                    )  # fmt: skip
+                    barrier = (fprm[7] != 0.0, fprm[5], fprm[6])
+                    state = (unom, xf, vf, af, cf)
+                    pairwise_filter_agent(m, (fout, status), state, (fidx, margin, np.int64(N)), (p_o, bf), barrier)
                     if fprm[8] != 0.0 and status[m] == 2:  # the stop fallback (filter._stop_where_infeasible)
                         w0, w1, w2 = vf[m, 0], vf[m, 1], vf[m, 2]
                         speed = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)

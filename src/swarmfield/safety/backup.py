@@ -91,23 +91,25 @@ from numba import njit, prange
 
 from swarmfield.errors import ScenarioError
 from swarmfield.runtime import kernel_args, kernel_array
+from swarmfield.safety.backup_agent import deviation_room, filter_agent
 from swarmfield.safety.braking import (
     backup_gain,
     braked_distance,
-    curve,
-    dot,
-    held,
-    held_period_keeps,
-    keeps,
-    keeps_robust,
-    sample_times,
-    seg_dist,
 )
 from swarmfield.safety.coverage import guard_mask, guards, reach_within
 from swarmfield.safety.robust import error_radii, reach_radius
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["BackupForm", "backup_filter", "backup_filter_indexed", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
+__all__ = [
+    "BackupForm",
+    "backup_filter",
+    "backup_filter_indexed",
+    "filter_agent_in_place",
+    "passes_cheap_bounds",
+    "per_agent_rows",
+    "TOLERANCE",
+    "ITERATIONS",
+]
 
 #: The default tolerance (m) and bisection iterations of the backup form's search.
 TOLERANCE, ITERATIONS = 2e-3, 8
@@ -123,216 +125,25 @@ def per_agent_rows(B: int, N: int):
     return flat
 
 
-@njit(cache=True, inline="always")
-def _room(m, c, share):  # pragma: no cover - compiled
-    """The largest deviation D with -m D + share (m^2 - c^2) >= 0 (0 if m <= c)."""
-    return share * (m * m - c * c) / m if m > c else 0.0
-
-
-@njit(cache=True)
-def _one(
-    i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, reach, p_o, b, vert, T, tol, iters, drop_lost
-):  # pragma: no cover
-    """Filter agent i's command into out[i], status[i]; reach[i, q] bounds how far neighbour q's
-    true braking trajectory can be from the sensed one (0: exact; :mod:`swarmfield.safety.robust`)."""
-    K = present.shape[1]
-    M = p_o.shape[1]
-    J = K + M
-    vi = v[i]
-    ai = a[i]
-    si = math.sqrt(dot(vi, vi))
-    ub = np.empty(3)
-    scale = backup_gain(si, ai, T)
-    for d in range(3):
-        ub[d] = -vi[d] * scale if si > 0.0 else 0.0
-    un = u_nom[i]
-    nn = math.sqrt(dot(un, un))
-    sc = ai / nn if nn > ai else 1.0
-    du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
-    kappa = T * si / ai + 2.0 * T * T
-    d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
-    reach_i = braked_distance(si, ai, T)
-    # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
-    needs = np.zeros(J, dtype=np.bool_)
-    room = np.full(J, np.inf)
-    c_of = np.empty(J)
-    sh = np.empty(J)
-    R = np.zeros(J)  # obstacles: a known map, own state exact
-    for q in range(K):
-        R[q] = reach[i, q]
-    for q in range(J):
-        if q < K:
-            if not present[i, q]:
-                continue
-            c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
-            share = 0.25  # the neighbour keeps the other half of the slack
-            w0, w1, w2 = vi[0] - vj[i, q, 0], vi[1] - vj[i, q, 1], vi[2] - vj[i, q, 2]  # no array a pair
-            sj = math.sqrt(dot(vj[i, q], vj[i, q]))
-            if aj[i, q] == ai:
-                # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
-                m0 = math.sqrt(dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(
-                    w0 * w0 + w1 * w1 + w2 * w2
-                )
-            else:
-                m0 = math.sqrt(dot(p[i, q], p[i, q])) - reach_i - braked_distance(sj, aj[i, q], T)
-        else:
-            o = q - K
-            c = b[i, o] + tol  # the clearance, plus the radius of a sphere or cylinder
-            share = 0.5  # a static obstacle takes nothing: all of it
-            po = p_o[i, o]
-            m0 = math.sqrt(po[0] ** 2 + po[1] ** 2 + (0.0 if vert[o] else po[2] ** 2)) - reach_i
-        m0 -= R[q]  # the true closest approach is at least the sensed one less R
-        c_of[q] = c
-        sh[q] = share
-        r0 = _room(m0, c, share)
-        room[q] = r0
-        needs[q] = not (m0 > c and d_nom <= r0)
-    if not needs.any():
-        out[i] = un
-        status[i] = 0
-        return
-    # 2. The pairs left: sample both braking trajectories, on a grid with the held period's end on it.
-    t_end = (si + ai * T) / ai + 2.0 * T
-    curv = ai
-    for q in range(K):
-        if needs[q]:
-            sj = math.sqrt(dot(vj[i, q], vj[i, q]))
-            t_end = max(t_end, sj / aj[i, q] + T)
-            curv = max(curv, aj[i, q])
-    # spacing for interpolation errors under tol; the held period's end on the grid
-    h0 = t_end / min(max(int(math.ceil(t_end * math.sqrt((ai + curv) / (8.0 * tol)))), 2), 4096)
-    taus, k1, h = sample_times(T, t_end, h0, 4096)
-    n = len(taus) - 1
-    # the largest deceleration of a braking trajectory from speed s is min(a, s/T) (the last period's)
-    bend_i = min(ai, si / T)
-    Bi = np.empty((n + 1, 3))
-    curve(x_zero, vi, ai, T, taus, Bi)  # own position at the origin
-    Bj = np.empty((n + 1, 3))
-    Qs = np.empty((J, n + 1, 3))
-    eqs = np.empty(J)
-    m_lbs = np.empty(J)
-    q0s = np.zeros((J, 3))
-    ws = np.zeros((J, 3))
-    betas = np.zeros((J, 3))
-    worst = np.inf
-    zero = np.zeros(3)
-    for q in range(J):
-        if not needs[q]:
-            continue
-        if q < K:
-            vq = vj[i, q]
-            aq = aj[i, q]
-            sq = math.sqrt(dot(vq, vq))
-            curve(-p[i, q], vq, aq, T, taus, Bj)
-            bend_j = min(aq, sq / T)
-            scale_j = backup_gain(sq, aq, T)
-            for d in range(3):
-                q0s[q, d] = p[i, q, d]
-                ws[q, d] = vi[d] - vq[d]
-                betas[q, d] = ub[d] + (vq[d] * scale_j if sq > 0.0 else 0.0)
-        else:
-            curve(-p_o[i, q - K], zero, 1.0, T, taus, Bj)
-            bend_j = 0.0
-            for d in range(3):
-                q0s[q, d] = p_o[i, q - K, d]
-                ws[q, d] = vi[d]
-                betas[q, d] = ub[d]
-        for m in range(n + 1):
-            for d in range(3):
-                Qs[q, m, d] = Bi[m, d] - Bj[m, d]
-            if q >= K and vert[q - K]:
-                Qs[q, m, 2] = 0.0  # a vertical cylinder: the horizontal distance to its axis
-        if q >= K and vert[q - K]:
-            q0s[q, 2] = 0.0
-            ws[q, 2] = 0.0
-            betas[q, 2] = 0.0
-        eqs[q] = (bend_i + bend_j) * h * h / 8.0
-        best = np.inf
-        for m in range(n):
-            best = min(best, seg_dist(Qs[q, m], Qs[q, m + 1]))
-        m_lb = best - eqs[q]
-        m_lbs[q] = m_lb
-        # certainly lost only if even the most favourable truth within R is inside c
-        worst = min(worst, m_lb + R[q] - c_of[q])
-        room[q] = max(room[q], _room(m_lb - R[q], c_of[q], sh[q]))
-        if drop_lost and m_lb + R[q] - c_of[q] < -2.0 * tol:
-            needs[q] = False  # lost to braking already: left to the nominal law
-    lost = worst < -2.0 * tol
-    if lost and not drop_lost:
-        out[i] = ub  # already inside the set it should keep out of: brake
-        status[i] = 2
-        return
-    # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
-    lam_safe = 1.0
-    for q in range(J):
-        if needs[q]:
-            lam_safe = min(lam_safe, room[q] / d_nom if d_nom > 0.0 else 1.0)
-    X = np.empty((n + 1, 3))
-    D = np.empty((n + 1, 3))
-    u = np.empty(3)
-    du = np.empty(3)
-    lo, lam = lam_safe, 1.0
-    hi = 1.0
-    best_lam = lam_safe
-    for it in range(iters + 1):
-        if lam <= lo and it > 0:
-            break
-        for d in range(3):
-            u[d] = ub[d] + lam * (un[d] * sc - ub[d])
-            du[d] = u[d] - ub[d]
-        held(x_zero, vi, u, ai, T, taus, X)
-        for m in range(n + 1):
-            for d in range(3):
-                D[m, d] = X[m, d] - Bi[m, d]
-        # delta's curvature: X's (u held, then braking from v + u T) and B_i's
-        s1 = math.sqrt((vi[0] + u[0] * T) ** 2 + (vi[1] + u[1] * T) ** 2 + (vi[2] + u[2] * T) ** 2)
-        ed = (max(math.sqrt(dot(u, u)), min(ai, s1 / T)) + bend_i) * h * h / 8.0
-        ok = True
-        for q in range(J):
-            if not needs[q]:
-                continue
-            skip = 0
-            if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, sh[q], c_of[q], m_lbs[q], R[q]):
-                skip = k1
-            if R[q] > 0.0:
-                good = keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)
-            else:
-                good = keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eqs[q], ed, skip)
-            if not good:
-                ok = False
-                break
-        if ok:
-            best_lam = lam
-            if it == 0:
-                break
-            lo = lam
-        else:
-            hi = lam
-        lam = 0.5 * (lo + hi)
-    if best_lam >= 1.0:
-        out[i] = un
-        status[i] = 2 if lost else 0
-    else:
-        for d in range(3):
-            out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
-        status[i] = 2 if lost else 1
-
-
 @njit(cache=True, parallel=True)
-def _filter_par(L, args):  # pragma: no cover - compiled
+def _filter_gathered_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
+    # the arrays unpacked before the parallel loop and the tuples made in it: numba's parallel
+    # region cannot take a tuple of arrays from outside it
+    (u_nom, x_zero, v, a), (p, vj, aj, cpair, present, reach), (p_o, b, vert), search = args
     for i in prange(L):
-        _one(np.int64(i), out, status, *args)
+        own, pairs = (u_nom, x_zero, v, a), (p, vj, aj, cpair, present, reach)
+        filter_agent(np.int64(i), (out, status), own, pairs, (p_o, b, vert), search)
     return out, status
 
 
 @njit(cache=True)
-def _filter_ser(L, args):  # pragma: no cover - compiled
+def _filter_gathered_ser(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in range(L):
-        _one(i, out, status, *args)
+        filter_agent(i, (out, status), *args)
     return out, status
 
 
@@ -388,7 +199,7 @@ def backup_filter(
 
     flat = per_agent_rows(B, N)
 
-    kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
+    kernel = _filter_gathered_par if L >= PARALLEL_FROM else _filter_gathered_ser
     v_own, a_own, p, v_j, a_j = (
         flat(nb.v, (3,)),
         flat(nb.max_acceleration, ()),
@@ -403,39 +214,30 @@ def backup_filter(
         present = guard_mask(
             p, v_own, v_j, a_own, a_j, c_pair + float(tolerance), present, guard_first, period, r_p, r_v
         )
-    args = (
-        flat(desired, (3,)),
-        np.zeros(3),
-        v_own,
-        a_own,
-        p,
-        v_j,
-        a_j,
-        c_pair,
-        present,
-        flat(np.zeros((B, N, K)) if reach is None else reach, (K,)),
-        flat(p_o, (M, 3)),
-        flat(clearance, (M,)),
-        vert,
-        float(period),
-        float(tolerance),
-        int(iterations),
-        fallback == "drop",
-    )
-    u, status = kernel(L, kernel_args(args))
+    own = kernel_args((flat(desired, (3,)), np.zeros(3), v_own, a_own))
+    pairs = kernel_args((p, v_j, a_j, c_pair, present, flat(np.zeros((B, N, K)) if reach is None else reach, (K,))))
+    obstacles = kernel_args((flat(p_o, (M, 3)), flat(clearance, (M,)), vert))
+    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
+    u, status = kernel(L, (own, pairs, obstacles, search))
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 
 @njit(cache=True, inline="always")
-def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  # pragma: no cover - compiled
-    """Whether every pair and obstacle of agent m passes step 1 of :func:`_one` (its cheap bound
-    leaves room for the nominal command), computed as :func:`_one` computes it, in scalars.
+def passes_cheap_bounds(m, state, sensed, obstacles, search):  # pragma: no cover - compiled
+    """Whether every pair and obstacle of agent m passes step 1 of
+    :func:`~swarmfield.safety.backup_agent.filter_agent` (its cheap bound leaves room for the
+    nominal command), computed as that function computes it, in scalars. The arguments as
+    :func:`filter_agent_in_place`'s.
 
-    Most agents of a large swarm stop there, and :func:`_one`'s arrays (a dozen small ones an agent
+    Most agents of a large swarm stop there, and ``filter_agent``'s arrays (a dozen small ones an agent
     and one more a pair, and views of the shared arrays, each an atomic reference count) then cost
     more than the bounds. The tests hold the form that takes this way (:func:`backup_filter_indexed`)
     to the one that does not (:func:`backup_filter`), bit for bit.
     """
+    u_nom, _, x, v, a, c = state
+    index, k0, margin, N = sensed
+    p_o, b, vert = obstacles
+    T, tol = search[0], search[1]
     K = index.shape[1]
     base = (m // N) * N
     ai = a[m]
@@ -470,24 +272,33 @@ def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  #
             )
         else:
             m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - reach_i - braked_distance(sj, a[g], T)
-        if not (m0 > cq and d_nom <= _room(m0, cq, 0.25)):
+        if not (m0 > cq and d_nom <= deviation_room(m0, cq, 0.25)):
             return False
     for o in range(p_o.shape[1]):
         cq = b[m, o] + tol
         m0 = math.sqrt(p_o[m, o, 0] ** 2 + p_o[m, o, 1] ** 2 + (0.0 if vert[o] else p_o[m, o, 2] ** 2)) - reach_i
-        if not (m0 > cq and d_nom <= _room(m0, cq, 0.5)):
+        if not (m0 > cq and d_nom <= deviation_room(m0, cq, 0.5)):
             return False
     return True
 
 
 @njit(cache=True)
-def _one_indexed(
-    m, out, status, u_nom, x_zero, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, iters, drop_lost, N
-):  # pragma: no cover - compiled
-    """:func:`_one` for agent m of a flat (B N) swarm, its neighbours read where they are (``index``,
-    0-based within the swarm): the pair's offset, velocity, bound and distance are formed here, as
-    the neighbourhood's gather forms them, for this agent alone instead of kept for every agent."""
-    if _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):
+def filter_agent_in_place(m, result, state, sensed, obstacles, search):  # pragma: no cover - compiled
+    """:func:`~swarmfield.safety.backup_agent.filter_agent` for agent m of a flat (B N) swarm, its
+    neighbours read where they are: the pair's offset, velocity, bound and distance are formed
+    here, as the neighbourhood's gather forms them, for this agent alone instead of kept for every agent.
+
+    result = (out, status); state = (u_nom, x_zero, x, v, a, c): rows of every agent's nominal
+    command, a zero vector, position, velocity, bound and security distance; sensed = (index, k0,
+    margin, N): the neighbours (0-based within the swarm, -1 none), how many nearest are always
+    guarded, the margin, the swarm size; obstacles = (p_o, b, vert); search = (T, tol, iters, drop_lost).
+    """
+    out, status = result
+    u_nom, x_zero, x, v, a, c = state
+    index, k0, margin, N = sensed
+    p_o, b, vert = obstacles
+    T, tol = search[0], search[1]
+    if passes_cheap_bounds(m, state, sensed, obstacles, search):
         for d in range(3):
             out[m, d] = u_nom[m, d]
         status[m] = 0
@@ -514,23 +325,27 @@ def _one_indexed(
             vj[0, q, d] = v[g, d]
         aj[0, q] = a[g]
         cp[0, q] = max(c[m], c[g]) + margin
-        # as _clear tests it: the same operations on the same numbers
+        # as passes_cheap_bounds tests it: the same operations on the same numbers
         p0, p1, p2 = x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2]
         sj = math.sqrt(v[g, 0] * v[g, 0] + v[g, 1] * v[g, 1] + v[g, 2] * v[g, 2])
         present[0, q] = guards(q, k0, math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), cp[0, q] + tol, d_i, sj, a[g], T)
-    # np.int64: a literal 0 (or prange's unsigned index) would compile _one a second time
-    _one(
-        np.int64(0), out[m : m + 1], status[m : m + 1], u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1], p, vj, aj, cp,
-        present, reach, p_o[m : m + 1], b[m : m + 1], vert, T, tol, iters, drop_lost,
-    )  # fmt: skip
+    # np.int64: a literal 0 (or prange's unsigned index) would compile filter_agent a second time
+    own = (u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1])
+    pairs = (p, vj, aj, cp, present, reach)
+    filter_agent(
+        np.int64(0), (out[m : m + 1], status[m : m + 1]), own, pairs, (p_o[m : m + 1], b[m : m + 1], vert), search
+    )
 
 
 @njit(cache=True, parallel=True)
 def _filter_indexed_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
+    # as _filter_gathered_par: arrays unpacked outside the parallel loop, tuples made inside it
+    (u_nom, x_zero, x, v, a, c), (index, k0, margin, N), (p_o, b, vert), search = args
     for i in prange(L):
-        _one_indexed(np.int64(i), out, status, *args)
+        state, sensed = (u_nom, x_zero, x, v, a, c), (index, k0, margin, N)
+        filter_agent_in_place(np.int64(i), (out, status), state, sensed, (p_o, b, vert), search)
     return out, status
 
 
@@ -539,7 +354,7 @@ def _filter_indexed_ser(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in range(L):
-        _one_indexed(i, out, status, *args)
+        filter_agent_in_place(i, (out, status), *args)
     return out, status
 
 
@@ -582,26 +397,16 @@ def backup_filter_indexed(
     flat = per_agent_rows(B, N)
 
     kernel = _filter_indexed_par if L >= PARALLEL_FROM else _filter_indexed_ser
-    args = (
-        flat(desired, (3,)),
-        np.zeros(3),
-        flat(x, (3,)),
-        flat(v, (3,)),
-        flat(max_acceleration, ()),
-        np.ascontiguousarray(index.reshape(L, K), dtype=np.int64),
-        np.int64(K if guard_first is None else guard_first),
-        flat(c, ()),
-        float(margin),
-        flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3)),
-        flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,)),
-        np.zeros(M, dtype=np.bool_),
-        float(period),
-        float(tolerance),
-        int(iterations),
-        fallback == "drop",
-        N,
+    state = kernel_args(
+        (flat(desired, (3,)), np.zeros(3), flat(x, (3,)), flat(v, (3,)), flat(max_acceleration, ()), flat(c, ()))
     )
-    u, status = kernel(L, kernel_args(args))
+    guarded = np.int64(K if guard_first is None else guard_first)
+    sensed = (np.ascontiguousarray(index.reshape(L, K), dtype=np.int64), guarded, float(margin), np.int64(N))
+    offsets = flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3))
+    clearance = flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,))
+    obstacle_rows = kernel_args((offsets, clearance, np.zeros(M, dtype=np.bool_)))
+    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
+    u, status = kernel(L, (state, sensed, obstacle_rows, search))
     return u.reshape(B, N, 3), status.reshape(B, N)
 
 

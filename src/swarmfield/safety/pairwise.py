@@ -27,8 +27,11 @@ PARALLEL_FROM = 256
 
 
 @njit(cache=True, inline="always")
-def _row(exponential, p0, p1, p2, w0, w1, w2, c, bound_sum, share, rate, A, bb, h, q):  # pragma: no cover
-    """Row q: A[q] a <= bb[q] and the barrier h[q] (filter.py's ``_rows``, one pair)."""
+def barrier_row(exponential, pair, c, bound_sum, share, rate, rows, q):  # pragma: no cover - compiled
+    """Row q of rows = (A, bb, h): A[q] a <= bb[q] and the barrier h[q] (filter.py's ``_rows``, one
+    pair at offset and relative velocity pair = (p0, p1, p2, w0, w1, w2))."""
+    p0, p1, p2, w0, w1, w2 = pair
+    A, bb, h = rows
     pw = p0 * w0 + p1 * w1 + p2 * w2
     ww = w0 * w0 + w1 * w1 + w2 * w2
     pp = p0 * p0 + p1 * p1 + p2 * p2
@@ -48,7 +51,19 @@ def _row(exponential, p0, p1, p2, w0, w1, w2, c, bound_sum, share, rate, A, bb, 
 
 
 @njit(cache=True)
-def _one(m, out, status, u_nom, x, v, a, index, c, margin, p_o, bo, exponential, rate, share, N):  # pragma: no cover
+def pairwise_filter_agent(m, result, state, sensed, obstacles, barrier):  # pragma: no cover - compiled
+    """Agent m's QP of the ``braking`` or ``exponential`` form into out[m], status[m].
+
+    result = (out, status); state = (u_nom, x, v, a, c): rows of every agent's nominal command,
+    position, velocity, bound and security distance; sensed = (index, margin, N): neighbours
+    (0-based within the swarm, -1 none), margin, swarm size; obstacles = (p_o, bo): offsets and
+    clearances; barrier = (exponential, rate, share).
+    """
+    out, status = result
+    u_nom, x, v, a, c = state
+    index, margin, N = sensed
+    p_o, bo = obstacles
+    exponential, rate, share = barrier
     K = index.shape[1]
     M = p_o.shape[1]
     J = K + M
@@ -66,19 +81,24 @@ def _one(m, out, status, u_nom, x, v, a, index, c, margin, p_o, bo, exponential,
         bound_sum = ai + a[g]
         pair_share = share if exponential else ai / bound_sum
         cq = max(c[m], c[g]) + margin
-        _row(
-            exponential, x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2], v[m, 0] - v[g, 0],
-            v[m, 1] - v[g, 1], v[m, 2] - v[g, 2], cq, bound_sum, pair_share, rate, A, bb, h, q,
-        )  # fmt: skip
+        pair = (
+            x[m, 0] - x[g, 0],
+            x[m, 1] - x[g, 1],
+            x[m, 2] - x[g, 2],
+            v[m, 0] - v[g, 0],
+            v[m, 1] - v[g, 1],
+            v[m, 2] - v[g, 2],
+        )
+        barrier_row(exponential, pair, cq, bound_sum, pair_share, rate, (A, bb, h), q)
         used[q] = math.isfinite(bound_sum)  # an unbounded pair can always stop in time: no row
         if not used[q]:
             bb[q] = np.inf
     for o in range(M):
         q = K + o
-        _row(
-            exponential, p_o[m, o, 0], p_o[m, o, 1], p_o[m, o, 2], v[m, 0], v[m, 1], v[m, 2], bo[m] + margin, ai,
-            1.0, rate, A, bb, h, q,
-        )  # fmt: skip  # a static obstacle: the agent does it all
+        pair = (p_o[m, o, 0], p_o[m, o, 1], p_o[m, o, 2], v[m, 0], v[m, 1], v[m, 2])
+        barrier_row(
+            exponential, pair, bo[m] + margin, ai, 1.0, rate, (A, bb, h), q
+        )  # a static obstacle: the agent does it all
         used[q] = math.isfinite(ai)
         if not used[q]:
             bb[q] = np.inf
@@ -91,8 +111,12 @@ def _one(m, out, status, u_nom, x, v, a, index, c, margin, p_o, bo, exponential,
 def _all_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
+    # arrays unpacked outside the parallel loop, tuples made inside it (numba's parallel region
+    # cannot take a tuple of arrays from outside it)
+    (u_nom, x, v, a, c), (index, margin, N), (p_o, bo), barrier = args
     for m in prange(L):
-        _one(np.int64(m), out, status, *args)
+        state = (u_nom, x, v, a, c)
+        pairwise_filter_agent(np.int64(m), (out, status), state, (index, margin, N), (p_o, bo), barrier)
     return out, status
 
 
@@ -101,7 +125,7 @@ def _all_ser(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for m in range(L):
-        _one(np.int64(m), out, status, *args)
+        pairwise_filter_agent(np.int64(m), (out, status), *args)
     return out, status
 
 
@@ -135,20 +159,9 @@ def pairwise_filter_indexed(
     flat = per_agent_rows(B, N)
 
     kernel = _all_par if L >= PARALLEL_FROM else _all_ser
-    args = (
-        flat(desired, (3,)),
-        flat(x, (3,)),
-        flat(v, (3,)),
-        flat(max_acceleration, ()),
-        np.ascontiguousarray(index.reshape(L, K), dtype=np.int64),
-        flat(c, ()),
-        float(margin),
-        flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3)),
-        flat(b, ()),
-        kind == "exponential",
-        float(rate),
-        float(share),
-        N,
-    )
-    u, status = kernel(L, kernel_args(args))
+    state = kernel_args((flat(desired, (3,)), flat(x, (3,)), flat(v, (3,)), flat(max_acceleration, ()), flat(c, ())))
+    sensed = (np.ascontiguousarray(index.reshape(L, K), dtype=np.int64), float(margin), np.int64(N))
+    offsets = flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3))
+    obstacle_rows = kernel_args((offsets, flat(b, ())))
+    u, status = kernel(L, (state, sensed, obstacle_rows, (kind == "exponential", float(rate), float(share))))
     return u.reshape(B, N, 3), status.reshape(B, N)
