@@ -5,6 +5,7 @@
 #
 # Usage: bash benchmarks/rerun_docs.sh [--list] [SECTION ...]   (default: every section)
 #   RERUN_OUT=DIR  where the outputs go (default: a new folder benchmarks-rerun-<UTC time>)
+#   BEFORE_SRC=DIR the src folder of the version the before_after section compares with
 #
 # Each section writes SECTION.log (the command's output, with /usr/bin/time's wall time and peak
 # memory where the page reports them); machine.txt records the machine and the versions. The
@@ -12,7 +13,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-sections=(main tests busy bench spin vehicles laws million output viewing swept sweep)
+sections=(main tests busy bench spin vehicles laws kernels before_after million output viewing swept sweep)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${sections[@]}"
   exit 0
@@ -77,6 +78,19 @@ run_section() {
       ;;
     vehicles) python benchmarks/vehicles_timing.py ;;
     laws) python benchmarks/laws_timing.py ;;
+    kernels)  # how kernel parameters are passed; the fused store's select form against branches
+      python benchmarks/kernel_records.py
+      NUMBA_NUM_THREADS=1 python benchmarks/store_select.py
+      python benchmarks/store_select.py
+      ;;
+    before_after)  # bench --laws rows of an older version and this one, alternately (BEFORE_SRC: its src)
+      if [ -z "${BEFORE_SRC:-}" ]; then
+        echo "before_after: set BEFORE_SRC to the src folder of the version to compare with"; return 1
+      fi
+      python benchmarks/laws_before_after.py "$BEFORE_SRC" --sizes 20000 --threads 1 --rounds 3 --steps 10
+      python benchmarks/laws_before_after.py "$BEFORE_SRC" --sizes 20000 --laws thesis --safety cbf --threads 1 --rounds 3 --steps 5
+      python benchmarks/laws_before_after.py "$BEFORE_SRC" --sizes 1000000 --threads 1 --rounds 1 --steps 2
+      ;;
     million)
       timed swarmfield run million --out "$scratch/big1" --quiet
       timed swarmfield run million --out "$scratch/big2" --video --quiet

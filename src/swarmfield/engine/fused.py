@@ -21,12 +21,10 @@ import numpy as np
 
 from swarmfield.engine.fused_kernels import (
     closed_loop,
-    first_stage,
-    law_given_neighbours,
     rk_step,
     run_steps,
-    stage_and_combine,
 )
+from swarmfield.engine.fused_stage import first_stage, law_given_neighbours, stage_and_combine
 from swarmfield.engine.loop import Block, Evaluation, StepInput, closed_loop_rhs
 from swarmfield.laws.base import LawOutput
 from swarmfield.laws.kernels import family_code
@@ -263,7 +261,7 @@ class FusedCellLoop(FusedThesisLoop):
 
         For tables whose A has only a subdiagonal (RK4, Euler) each stage is one compiled pass
         after its neighbours: the law, that stage's share of the step and the next stage's state
-        (:func:`~swarmfield.engine.fused_kernels.stage_and_combine`), in two stage-state buffers
+        (:func:`~swarmfield.engine.fused_stage.stage_and_combine`), in two stage-state buffers
         that take turns. Other tables take the generic path.
         """
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)

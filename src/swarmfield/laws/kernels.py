@@ -10,11 +10,13 @@ tuples of scalars, as the thesis's fused kernels (:mod:`swarmfield.engine.fused_
 arrays to them made numba's code several times slower there. Each agent branches once on its law
 (:func:`agent_law`), not once per pair.
 
-Parameters travel as one record (a 1-element structured array, read as ``law[0].k``): numba passes
-it by pointer, it is cached by its dtype, and a call costs 0.35 us against 0.8 us for a named tuple
-of the same fields and 0.2 us for a float array, with the same kernel time
-(``docs/benchmarks.md``). A record scalar (``arr[0]``) cannot be passed to a parallel kernel
-(numba 0.68 fails to lower it), hence the 1-element array.
+Parameters travel as one record (a 1-element structured array, read as ``law[0].k``): each field
+named, one compiled specialisation for every law, and in the measurement of
+``benchmarks/kernel_records.py`` (``docs/benchmarks.md``) the same kernel time as a float array or
+a named tuple, with a call about 1.2x a float array's and a third of a named tuple's. A record
+scalar (``arr[0]``) cannot be passed to a parallel kernel (numba 0.68 fails to lower it), hence
+the 1-element array. Arrays travel in plain tuples (``swarm``, ``shape``, ``out``), unpacked before
+the parallel loop: numba's parallel region cannot take a tuple of arrays from outside it.
 
 The numpy laws (:mod:`swarmfield.laws.apf`, :mod:`~swarmfield.laws.flocking`,
 :mod:`~swarmfield.laws.boids`, :mod:`~swarmfield.laws.formation`) are the reference; the tests
