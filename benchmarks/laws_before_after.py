@@ -5,7 +5,7 @@
 
 BEFORE_SRC is the ``src`` folder of the other version (e.g. ``git worktree add /tmp/before main``,
 then ``/tmp/before/src``); this checkout's ``src`` is "after". Each row runs in its own subprocess
-as ``bench --laws`` runs it (:mod:`swarmfield.studies.bench_laws`: the loop a scenario of that size
+as ``bench --laws`` runs it (:mod:`swarmfield.benchmarks.laws`: the loop a scenario of that size
 gets, the median of the timed steps after a warm-up step), timing both the wall clock and the
 process's CPU time (the work, which a machine busy with other processes inflates far less than the
 wall clock; with ``--threads 1`` it is the work of one thread), under each version's ``PYTHONPATH`` in turn;
@@ -47,11 +47,16 @@ def _row(src: str, n: int, law: str, safety: str, steps: int, threads: int | Non
 
 def _worker(n: int, law: str, safety: str, steps: int) -> tuple[float, float]:
     """Median wall and process CPU ms per step, the steps as ``bench --laws`` makes them
-    (:func:`swarmfield.studies.bench_laws.time_law`: a warm-up on 1,200 agents, then one untimed step)."""
+    (:func:`swarmfield.benchmarks.laws.time_law`: a warm-up on 1,200 agents, then one untimed step)."""
     from swarmfield.dynamics.integrators import RK4
     from swarmfield.engine.loop import StepInput
-    from swarmfield.studies import bench_laws as bl
-    from swarmfield.studies.bench import make_swarm
+
+    try:  # the bench's modules where this version keeps them (swarmfield.benchmarks; before: studies)
+        from swarmfield.benchmarks import laws as bl
+        from swarmfield.benchmarks.steps import make_swarm
+    except ImportError:
+        from swarmfield.studies import bench_laws as bl
+        from swarmfield.studies.bench import make_swarm
 
     warm = bl._scenario(1200, law, safety)
     bl._run_steps(bl._loop(warm, 1200), np.stack(make_swarm(1200, 3, np.random.default_rng(0))), 1, 60.0, safety)

@@ -27,7 +27,7 @@ from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 def _version(value: bool) -> None:
     if value:
-        from swarmfield import __version__  # lazy
+        from swarmfield.version import __version__  # lazy
 
         print(f"swarmfield {__version__}")
         raise typer.Exit()
@@ -145,11 +145,11 @@ def run(
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
-    from swarmfield.engine.to_directory import run_to_directory  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary, table_rows  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import run_to_directory  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     asked = "--video" if video else "--gif"
@@ -171,7 +171,9 @@ def run(
     watchers = () if live is None else (live,)
     try:
         if out is not None:
-            result, metrics, written = run_to_directory(scn, out, force, bars, options, view=view)
+            result, metrics, written = run_to_directory(
+                scn, out, force, bars, options, view=view, overrides=tuple(set_ or ())
+            )
         else:
             result = simulate(scn, observers=watchers, progress=bars)
             metrics, written = summary(result), []
@@ -229,8 +231,8 @@ def animate(
     quiet: QuietOption = False,
 ) -> None:
     """Draw swarm.mp4 (or swarm.gif) of a run's folder."""
-    from swarmfield.engine.to_directory import animate as draw  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import animate as draw  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     options = VideoOptions(fps, speed, gif)
@@ -267,9 +269,9 @@ def rmin_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
     from swarmfield.studies.rmin import parse_radii, rmin  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
@@ -315,7 +317,7 @@ def reproduce(
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
-    from swarmfield.studies.reproduce import reproduce as run_reproduction  # lazy
+    from swarmfield.reproduction.reproduce import reproduce as run_reproduction  # lazy
 
     con = _console()
     path = _under_bars(
@@ -481,7 +483,7 @@ def _sizes(text: str, option: str) -> list[int]:
 
 
 def _law_names(text: str | None) -> tuple[str, ...]:
-    from swarmfield.studies.bench_laws import LAWS  # lazy
+    from swarmfield.benchmarks.laws import LAWS  # lazy
 
     if text is None:
         return LAWS
@@ -516,12 +518,19 @@ def bench_cmd(
     contention: Annotated[
         bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
     ] = False,
+    peers: Annotated[
+        bool,
+        typer.Option("--peers", help="Also: swarmfield against each peer it can import (pyrvo, rvo23d, vmas)."),
+    ] = False,
+    peer_scale: Annotated[
+        float, typer.Option("--peer-scale", help="With --peers: shorten every run by this factor, in (0, 1].")
+    ] = 1.0,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from swarmfield.results.output import json_dumps  # lazy
-    from swarmfield.studies.bench import bench  # lazy
+    from swarmfield.benchmarks.steps import bench  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
@@ -532,23 +541,34 @@ def bench_cmd(
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     if batch:
         _check_batch(runs, workers)
+    if peers and not 0.0 < peer_scale <= 1.0:
+        raise ScenarioError("--peer-scale", f"must be in (0, 1], got {peer_scale}")
     con = _console()
     log = (lambda m: None) if json_ else (lambda m: con.print(m))
 
     def measure(bars) -> dict:
         report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline, log=log, progress=bars)
         if contention:
-            from swarmfield.studies.bench import contention as busy_core  # lazy
+            from swarmfield.benchmarks.steps import contention as busy_core  # lazy
 
             report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
         if laws:
-            from swarmfield.studies.bench_laws import bench_laws  # lazy
+            from swarmfield.benchmarks.laws import bench_laws  # lazy
 
             report["laws"] = bench_laws(law_ns, laws=chosen, dim=dim, log=log, progress=bars)
         if batch:
-            from swarmfield.studies.bench_batch import batch_throughput  # lazy
+            from swarmfield.benchmarks.batch import batch_throughput  # lazy
 
             report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
+        if peers:
+            from swarmfield.benchmarks.peers import bench_peers  # lazy
+
+            try:
+                from swarmfield.envs.gym import SwarmVectorEnv  # lazy; needs the rl extra
+            except ImportError:
+                SwarmVectorEnv = None  # VMAS then skipped, and said so
+            got = bench_peers(peer_scale, SwarmVectorEnv, log=log, progress=bars)
+            report["peers"], report["peers_skipped"] = got["peers"], got["skipped"]
         return report
 
     report = _under_bars("bench", quiet or json_, measure)
@@ -616,6 +636,13 @@ def _print_bench(con, report: dict, dim: int) -> None:
         con.print(lt)
     if "batch" in report:
         _print_batch(report["batch"])
+    for r in report.get("peers", []):
+        print(
+            f"peer {r['peer']}: {r['scenario']}, N = {r['n']}, {r['dim']}-D: peer {r['peer_s']:.4g} s, "
+            f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (above 1: swarmfield faster)"
+        )
+    for r in report.get("peers_skipped", []):
+        print(f"peer {r['peer']}: skipped, {r['reason']} ({r['install']})")
 
 
 def _print_batch(r: dict) -> None:
@@ -721,8 +748,8 @@ def fly(
     from swarmfield.mavlink.bridge import Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.mavlink.bridge_state import FAILSAFES  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     ids = None
@@ -948,7 +975,9 @@ def agents(
     lockstep: Annotated[
         bool, typer.Option("--lockstep", help="A barrier per control step: the trajectory of swarmfield run.")
     ] = False,
-    host: Annotated[str, typer.Option("--host", help="The address the agents listen on.")] = "127.0.0.1",
+    host: Annotated[
+        str, typer.Option("--host", help="The address the agents listen on (IPv4, IPv6 such as ::1, or a name).")
+    ] = "127.0.0.1",
     port: Annotated[
         int | None,
         typer.Option("--port", help="Agent i listens on PORT+i, the observer on PORT+N (default: free ports)."),
@@ -967,17 +996,17 @@ def agents(
 ) -> int:
     """Fly a scenario as one operating-system process per agent, talking over Zenoh."""
     from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
-    from swarmfield.fleet.wire import check_endpoint  # lazy
+    from swarmfield.fleet.wire import check_endpoint, endpoint  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     if transport not in TRANSPORTS:
         raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
     scn = load_scenario(scenario, set_ or [])
     ends = tuple(check_endpoint(e) for e in connect or [])
-    _check_host(host)
-    check_endpoint(f"tcp/{host}:7447", "--host")
+    host = _check_host(host)
+    check_endpoint(endpoint(host, 7447), "--host")
     if port is not None and not 0 < port < 65535 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents + 1} ports below 65536, got {port}")
     if not timeout > 0:
@@ -1027,23 +1056,28 @@ def agents(
     return _agents_exit(fleet)
 
 
-def _check_host(host: str) -> None:
-    """``--host``: an IPv4 address (or name) of this machine, where the agents can listen.
+def _check_host(host: str) -> str:
+    """``--host``: an address (IPv4 or IPv6, ``::1`` or ``[::1]``) or name of this machine, where the
+    agents can listen; returns it as a socket takes it (an IPv6 address without its brackets).
 
     Another machine's address (8.8.8.8) cannot be bound, and was a traceback after 200 tries at a
-    free port. IPv6 is refused: the agents' ports, endpoints and access control are IPv4's."""
+    free port: it is bound here once, on the family of the address, before anything starts."""
     import ipaddress
     import socket
 
+    bare = host.strip()
+    if bare.startswith("[") and bare.endswith("]"):
+        bare = bare[1:-1]
     try:
-        v6 = isinstance(ipaddress.ip_address(host.strip("[]")), ipaddress.IPv6Address)
+        v6 = isinstance(ipaddress.ip_address(bare), ipaddress.IPv6Address)
     except ValueError:
         v6 = False  # a host name: resolved as it is bound
-    if v6:
-        raise ScenarioError("--host", f"{host!r} is IPv6; the agents listen on IPv4 only (e.g. 127.0.0.1)")
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        bare = host
+    if v6 and "%" in bare:
+        raise ScenarioError("--host", f"{host!r} has a zone (%...): give a global or loopback IPv6 address")
+    sock = socket.socket(socket.AF_INET6 if v6 else socket.AF_INET, socket.SOCK_STREAM)
     try:
-        sock.bind((host, 0))
+        sock.bind((bare, 0))
     except (OSError, UnicodeError) as exc:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ScenarioError(
@@ -1051,6 +1085,7 @@ def _check_host(host: str) -> None:
         ) from None
     finally:
         sock.close()
+    return bare
 
 
 def _agents_exit(fleet) -> int:
@@ -1080,7 +1115,7 @@ def validate(
 @_command()
 def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer was killed.")]) -> None:
     """Remove the staging folders a killed run left beside an --out folder (the next run does it too)."""
-    from swarmfield.results.output import clean_stale  # lazy
+    from swarmfield.view.output import clean_stale  # lazy
 
     removed = clean_stale(out)
     for stage in removed:
@@ -1113,7 +1148,7 @@ def _with_progress(label: str, quiet: bool, fn):
 
 def _study_report(label: str, quiet: bool, json_: bool, fn):
     """A study command's report: ``fn(progress)`` under a bar; with --json printed whole (returns None)."""
-    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     report = _with_progress(label, quiet or json_, fn)
     if json_:
@@ -1148,7 +1183,7 @@ def sweep(
         "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1195,7 +1230,7 @@ def tune(
         "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1297,8 +1332,8 @@ def plot(
     """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
     import numpy as np  # lazy
 
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.maps import write_map  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     path, m = write_map(folder, x, z, y, out, force)
     if json_:

@@ -12,7 +12,7 @@ SRC = Path(__file__).resolve().parents[2] / "src" / "swarmfield"
 MODULES = [
     "laws/kernels.py",
     "safety/backup.py",
-    "safety/backup_agent.py",
+    "safety/backup_indexed.py",
     "safety/pairwise.py",
 ]
 MOST = 8

@@ -11,7 +11,7 @@ does for the thesis's law alone. Each evaluation is the sensed loop's
    sensed neighbour) or a neighbourhood law (:func:`~swarmfield.laws.kernels.agent_law`);
 3. behind a filter, the right-hand rule where a jam is in force (:mod:`swarmfield.safety.jams`),
    then the filter's own per-agent problem (the ``backup`` form's
-   :func:`~swarmfield.safety.backup.filter_agent_in_place`, the pairwise forms'
+   :func:`~swarmfield.safety.backup_indexed.filter_agent_in_place`, the pairwise forms'
    :func:`~swarmfield.safety.pairwise.pairwise_filter_agent`) and the ``stop`` fallback;
 4. saturation (Eq. 2.40, or component-wise), then the jam timers.
 
@@ -30,7 +30,7 @@ from numba import njit, prange
 
 from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage, stage_scratch
 from swarmfield.laws.kernels import agent_law, saturated
-from swarmfield.safety.backup import filter_agent_in_place
+from swarmfield.safety.backup_indexed import filter_agent_in_place
 from swarmfield.safety.pairwise import pairwise_filter_agent
 from swarmfield.sensing.k_nearest import offer
 

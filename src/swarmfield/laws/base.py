@@ -19,6 +19,9 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
    :mod:`swarmfield.laws.kernels`, a :data:`~swarmfield.laws.kernels.LAW_PARAMS` record
    (:func:`~swarmfield.laws.kernels.law_params`, its ``law`` field the code), or None (the
    default) to run the numpy law.
+6. ``holds_command(params)`` (optional): True for a law solved once per step whose command is held
+   through the step (a velocity-level method such as ORCA), False (the default) for a loop closed
+   at every integrator stage.
 """
 
 from __future__ import annotations
@@ -45,6 +48,11 @@ class Law:
     def from_scenario(cls, scn, params) -> Law:
         """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
         raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
+
+    @classmethod
+    def holds_command(cls, params) -> bool:
+        """Whether the command is computed once per step and held through it (see the module doc)."""
+        return False
 
     def compiled(self) -> np.ndarray | None:
         """The law's compiled form (:mod:`swarmfield.laws.kernels`): its parameters as a

@@ -89,27 +89,23 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.errors import ScenarioError
 from swarmfield.runtime import kernel_args, kernel_array
-from swarmfield.safety.backup_agent import deviation_room, filter_agent
 from swarmfield.safety.braking import (
     backup_gain,
     braked_distance,
+    curve,
+    dot,
+    held,
+    held_period_keeps,
+    keeps,
+    keeps_robust,
+    sample_times,
+    seg_dist,
 )
-from swarmfield.safety.coverage import guard_mask, guards, reach_within
-from swarmfield.safety.robust import error_radii, reach_radius
+from swarmfield.safety.coverage import guard_mask
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = [
-    "BackupForm",
-    "backup_filter",
-    "backup_filter_indexed",
-    "filter_agent_in_place",
-    "passes_cheap_bounds",
-    "per_agent_rows",
-    "TOLERANCE",
-    "ITERATIONS",
-]
+__all__ = ["backup_filter", "filter_agent", "deviation_room", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
 
 #: The default tolerance (m) and bisection iterations of the backup form's search.
 TOLERANCE, ITERATIONS = 2e-3, 8
@@ -123,6 +119,211 @@ def per_agent_rows(B: int, N: int):
         return kernel_array(arr, np.float64, (B, N) + tail).reshape((B * N,) + tail)
 
     return flat
+
+
+@njit(cache=True, inline="always")
+def deviation_room(m, c, share):  # pragma: no cover - compiled
+    """The largest deviation D with -m D + share (m^2 - c^2) >= 0 (0 if m <= c)."""
+    return share * (m * m - c * c) / m if m > c else 0.0
+
+
+@njit(cache=True)
+def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover - compiled
+    """Filter agent i's command into out[i], status[i].
+
+    result = (out, status); own = (u_nom, x_zero, v, a): the rows of every agent's nominal command,
+    a zero vector, velocity and bound; pairs = (p, vj, aj, cpair, present, reach): per agent and
+    sensed neighbour q the offset, the neighbour's velocity and bound, the pair's distance, whether
+    it is guarded and reach[i, q], how far the neighbour's true braking trajectory can be from the
+    sensed one (0: exact; :mod:`swarmfield.safety.robust`); obstacles = (p_o, b, vert): offsets,
+    clearances, which are vertical axes; search = (T, tol, iters, drop_lost).
+    """
+    out, status = result
+    u_nom, x_zero, v, a = own
+    p, vj, aj, cpair, present, reach = pairs
+    p_o, b, vert = obstacles
+    T, tol, iters, drop_lost = search
+    K = present.shape[1]
+    M = p_o.shape[1]
+    J = K + M
+    vi = v[i]
+    ai = a[i]
+    si = math.sqrt(dot(vi, vi))
+    ub = np.empty(3)
+    scale = backup_gain(si, ai, T)
+    for d in range(3):
+        ub[d] = -vi[d] * scale if si > 0.0 else 0.0
+    un = u_nom[i]
+    nn = math.sqrt(dot(un, un))
+    sc = ai / nn if nn > ai else 1.0
+    du = math.sqrt((un[0] * sc - ub[0]) ** 2 + (un[1] * sc - ub[1]) ** 2 + (un[2] * sc - ub[2]) ** 2)
+    kappa = T * si / ai + 2.0 * T * T
+    d_nom = kappa * du  # how far the nominal command can take the agent off its braking trajectory
+    reach_i = braked_distance(si, ai, T)
+    # 1. Cheap lower bounds on each pair's closest approach; most pairs stop here.
+    needs = np.zeros(J, dtype=np.bool_)
+    room = np.full(J, np.inf)
+    c_of = np.empty(J)
+    sh = np.empty(J)
+    R = np.zeros(J)  # obstacles: a known map, own state exact
+    for q in range(K):
+        R[q] = reach[i, q]
+    for q in range(J):
+        if q < K:
+            if not present[i, q]:
+                continue
+            c = cpair[i, q] + tol  # tol beyond c: a pair at rest on the boundary stays clear of rounding
+            share = 0.25  # the neighbour keeps the other half of the slack
+            w0, w1, w2 = vi[0] - vj[i, q, 0], vi[1] - vj[i, q, 1], vi[2] - vj[i, q, 2]  # no array a pair
+            sj = math.sqrt(dot(vj[i, q], vj[i, q]))
+            if aj[i, q] == ai:
+                # same bound: the braking displacement is (max speed / a + T/2)-Lipschitz in v
+                m0 = math.sqrt(dot(p[i, q], p[i, q])) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(
+                    w0 * w0 + w1 * w1 + w2 * w2
+                )
+            else:
+                m0 = math.sqrt(dot(p[i, q], p[i, q])) - reach_i - braked_distance(sj, aj[i, q], T)
+        else:
+            o = q - K
+            c = b[i, o] + tol  # the clearance, plus the radius of a sphere or cylinder
+            share = 0.5  # a static obstacle takes nothing: all of it
+            po = p_o[i, o]
+            m0 = math.sqrt(po[0] ** 2 + po[1] ** 2 + (0.0 if vert[o] else po[2] ** 2)) - reach_i
+        m0 -= R[q]  # the true closest approach is at least the sensed one less R
+        c_of[q] = c
+        sh[q] = share
+        r0 = deviation_room(m0, c, share)
+        room[q] = r0
+        needs[q] = not (m0 > c and d_nom <= r0)
+    if not needs.any():
+        out[i] = un
+        status[i] = 0
+        return
+    # 2. The pairs left: sample both braking trajectories, on a grid with the held period's end on it.
+    t_end = (si + ai * T) / ai + 2.0 * T
+    curv = ai
+    for q in range(K):
+        if needs[q]:
+            sj = math.sqrt(dot(vj[i, q], vj[i, q]))
+            t_end = max(t_end, sj / aj[i, q] + T)
+            curv = max(curv, aj[i, q])
+    # spacing for interpolation errors under tol; the held period's end on the grid
+    h0 = t_end / min(max(int(math.ceil(t_end * math.sqrt((ai + curv) / (8.0 * tol)))), 2), 4096)
+    taus, k1, h = sample_times(T, t_end, h0, 4096)
+    n = len(taus) - 1
+    # the largest deceleration of a braking trajectory from speed s is min(a, s/T) (the last period's)
+    bend_i = min(ai, si / T)
+    Bi = np.empty((n + 1, 3))
+    curve(x_zero, vi, ai, T, taus, Bi)  # own position at the origin
+    Bj = np.empty((n + 1, 3))
+    Qs = np.empty((J, n + 1, 3))
+    eqs = np.empty(J)
+    m_lbs = np.empty(J)
+    q0s = np.zeros((J, 3))
+    ws = np.zeros((J, 3))
+    betas = np.zeros((J, 3))
+    worst = np.inf
+    zero = np.zeros(3)
+    for q in range(J):
+        if not needs[q]:
+            continue
+        if q < K:
+            vq = vj[i, q]
+            aq = aj[i, q]
+            sq = math.sqrt(dot(vq, vq))
+            curve(-p[i, q], vq, aq, T, taus, Bj)
+            bend_j = min(aq, sq / T)
+            scale_j = backup_gain(sq, aq, T)
+            for d in range(3):
+                q0s[q, d] = p[i, q, d]
+                ws[q, d] = vi[d] - vq[d]
+                betas[q, d] = ub[d] + (vq[d] * scale_j if sq > 0.0 else 0.0)
+        else:
+            curve(-p_o[i, q - K], zero, 1.0, T, taus, Bj)
+            bend_j = 0.0
+            for d in range(3):
+                q0s[q, d] = p_o[i, q - K, d]
+                ws[q, d] = vi[d]
+                betas[q, d] = ub[d]
+        for m in range(n + 1):
+            for d in range(3):
+                Qs[q, m, d] = Bi[m, d] - Bj[m, d]
+            if q >= K and vert[q - K]:
+                Qs[q, m, 2] = 0.0  # a vertical cylinder: the horizontal distance to its axis
+        if q >= K and vert[q - K]:
+            q0s[q, 2] = 0.0
+            ws[q, 2] = 0.0
+            betas[q, 2] = 0.0
+        eqs[q] = (bend_i + bend_j) * h * h / 8.0
+        best = np.inf
+        for m in range(n):
+            best = min(best, seg_dist(Qs[q, m], Qs[q, m + 1]))
+        m_lb = best - eqs[q]
+        m_lbs[q] = m_lb
+        # certainly lost only if even the most favourable truth within R is inside c
+        worst = min(worst, m_lb + R[q] - c_of[q])
+        room[q] = max(room[q], deviation_room(m_lb - R[q], c_of[q], sh[q]))
+        if drop_lost and m_lb + R[q] - c_of[q] < -2.0 * tol:
+            needs[q] = False  # lost to braking already: left to the nominal law
+    lost = worst < -2.0 * tol
+    if lost and not drop_lost:
+        out[i] = ub  # already inside the set it should keep out of: brake
+        status[i] = 2
+        return
+    # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
+    lam_safe = 1.0
+    for q in range(J):
+        if needs[q]:
+            lam_safe = min(lam_safe, room[q] / d_nom if d_nom > 0.0 else 1.0)
+    X = np.empty((n + 1, 3))
+    D = np.empty((n + 1, 3))
+    u = np.empty(3)
+    du = np.empty(3)
+    lo, lam = lam_safe, 1.0
+    hi = 1.0
+    best_lam = lam_safe
+    for it in range(iters + 1):
+        if lam <= lo and it > 0:
+            break
+        for d in range(3):
+            u[d] = ub[d] + lam * (un[d] * sc - ub[d])
+            du[d] = u[d] - ub[d]
+        held(x_zero, vi, u, ai, T, taus, X)
+        for m in range(n + 1):
+            for d in range(3):
+                D[m, d] = X[m, d] - Bi[m, d]
+        # delta's curvature: X's (u held, then braking from v + u T) and B_i's
+        s1 = math.sqrt((vi[0] + u[0] * T) ** 2 + (vi[1] + u[1] * T) ** 2 + (vi[2] + u[2] * T) ** 2)
+        ed = (max(math.sqrt(dot(u, u)), min(ai, s1 / T)) + bend_i) * h * h / 8.0
+        ok = True
+        for q in range(J):
+            if not needs[q]:
+                continue
+            skip = 0
+            if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, sh[q], c_of[q], m_lbs[q], R[q]):
+                skip = k1
+            if R[q] > 0.0:
+                good = keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)
+            else:
+                good = keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eqs[q], ed, skip)
+            if not good:
+                ok = False
+                break
+        if ok:
+            best_lam = lam
+            if it == 0:
+                break
+            lo = lam
+        else:
+            hi = lam
+        lam = 0.5 * (lo + hi)
+    if best_lam >= 1.0:
+        out[i] = un
+        status[i] = 2 if lost else 0
+    else:
+        for d in range(3):
+            out[i, d] = ub[d] + best_lam * (un[d] * sc - ub[d])
+        status[i] = 2 if lost else 1
 
 
 @njit(cache=True, parallel=True)
@@ -220,220 +421,3 @@ def backup_filter(
     search = (float(period), float(tolerance), int(iterations), fallback == "drop")
     u, status = kernel(L, (own, pairs, obstacles, search))
     return u.reshape(B, N, 3), status.reshape(B, N)
-
-
-@njit(cache=True, inline="always")
-def passes_cheap_bounds(m, state, sensed, obstacles, search):  # pragma: no cover - compiled
-    """Whether every pair and obstacle of agent m passes step 1 of
-    :func:`~swarmfield.safety.backup_agent.filter_agent` (its cheap bound leaves room for the
-    nominal command), computed as that function computes it, in scalars. The arguments as
-    :func:`filter_agent_in_place`'s.
-
-    Most agents of a large swarm stop there, and ``filter_agent``'s arrays (a dozen small ones an agent
-    and one more a pair, and views of the shared arrays, each an atomic reference count) then cost
-    more than the bounds. The tests hold the form that takes this way (:func:`backup_filter_indexed`)
-    to the one that does not (:func:`backup_filter`), bit for bit.
-    """
-    u_nom, _, x, v, a, c = state
-    index, k0, margin, N = sensed
-    p_o, b, vert = obstacles
-    T, tol = search[0], search[1]
-    K = index.shape[1]
-    base = (m // N) * N
-    ai = a[m]
-    vi0, vi1, vi2 = v[m, 0], v[m, 1], v[m, 2]
-    si = math.sqrt(vi0 * vi0 + vi1 * vi1 + vi2 * vi2)
-    scale = backup_gain(si, ai, T)
-    ub0 = -vi0 * scale if si > 0.0 else 0.0
-    ub1 = -vi1 * scale if si > 0.0 else 0.0
-    ub2 = -vi2 * scale if si > 0.0 else 0.0
-    un0, un1, un2 = u_nom[m, 0], u_nom[m, 1], u_nom[m, 2]
-    nn = math.sqrt(un0 * un0 + un1 * un1 + un2 * un2)
-    sc = ai / nn if nn > ai else 1.0
-    du = math.sqrt((un0 * sc - ub0) ** 2 + (un1 * sc - ub1) ** 2 + (un2 * sc - ub2) ** 2)
-    d_nom = (T * si / ai + 2.0 * T * T) * du
-    reach_i = braked_distance(si, ai, T)
-    d_i = reach_within(si, ai, T)
-    for q in range(K):
-        j = index[m, q]
-        if j < 0:
-            continue
-        g = base + j
-        cq = (max(c[m], c[g]) + margin) + tol
-        p0, p1, p2 = x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2]
-        vj0, vj1, vj2 = v[g, 0], v[g, 1], v[g, 2]
-        w0, w1, w2 = vi0 - vj0, vi1 - vj1, vi2 - vj2
-        sj = math.sqrt(vj0 * vj0 + vj1 * vj1 + vj2 * vj2)
-        if not guards(q, k0, math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), cq, d_i, sj, a[g], T):
-            continue  # out of the pair's reach (safety.coverage): it needs no guard
-        if a[g] == ai:
-            m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - (max(si, sj) / ai + 0.5 * T) * math.sqrt(
-                w0 * w0 + w1 * w1 + w2 * w2
-            )
-        else:
-            m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - reach_i - braked_distance(sj, a[g], T)
-        if not (m0 > cq and d_nom <= deviation_room(m0, cq, 0.25)):
-            return False
-    for o in range(p_o.shape[1]):
-        cq = b[m, o] + tol
-        m0 = math.sqrt(p_o[m, o, 0] ** 2 + p_o[m, o, 1] ** 2 + (0.0 if vert[o] else p_o[m, o, 2] ** 2)) - reach_i
-        if not (m0 > cq and d_nom <= deviation_room(m0, cq, 0.5)):
-            return False
-    return True
-
-
-@njit(cache=True)
-def filter_agent_in_place(m, result, state, sensed, obstacles, search):  # pragma: no cover - compiled
-    """:func:`~swarmfield.safety.backup_agent.filter_agent` for agent m of a flat (B N) swarm, its
-    neighbours read where they are: the pair's offset, velocity, bound and distance are formed
-    here, as the neighbourhood's gather forms them, for this agent alone instead of kept for every agent.
-
-    result = (out, status); state = (u_nom, x_zero, x, v, a, c): rows of every agent's nominal
-    command, a zero vector, position, velocity, bound and security distance; sensed = (index, k0,
-    margin, N): the neighbours (0-based within the swarm, -1 none), how many nearest are always
-    guarded, the margin, the swarm size; obstacles = (p_o, b, vert); search = (T, tol, iters, drop_lost).
-    """
-    out, status = result
-    u_nom, x_zero, x, v, a, c = state
-    index, k0, margin, N = sensed
-    p_o, b, vert = obstacles
-    T, tol = search[0], search[1]
-    if passes_cheap_bounds(m, state, sensed, obstacles, search):
-        for d in range(3):
-            out[m, d] = u_nom[m, d]
-        status[m] = 0
-        return
-    K = index.shape[1]
-    base = (m // N) * N
-    p = np.zeros((1, K, 3))
-    vj = np.zeros((1, K, 3))
-    aj = np.empty((1, K))
-    cp = np.empty((1, K))
-    present = np.zeros((1, K), dtype=np.bool_)
-    reach = np.zeros((1, K))
-    sm = math.sqrt(v[m, 0] * v[m, 0] + v[m, 1] * v[m, 1] + v[m, 2] * v[m, 2])
-    d_i = reach_within(sm, a[m], T)
-    for q in range(K):
-        j = index[m, q]
-        if j < 0:
-            aj[0, q] = a[m]
-            cp[0, q] = c[m] + margin
-            continue
-        g = base + j
-        for d in range(3):
-            p[0, q, d] = x[m, d] - x[g, d]
-            vj[0, q, d] = v[g, d]
-        aj[0, q] = a[g]
-        cp[0, q] = max(c[m], c[g]) + margin
-        # as passes_cheap_bounds tests it: the same operations on the same numbers
-        p0, p1, p2 = x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2]
-        sj = math.sqrt(v[g, 0] * v[g, 0] + v[g, 1] * v[g, 1] + v[g, 2] * v[g, 2])
-        present[0, q] = guards(q, k0, math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), cp[0, q] + tol, d_i, sj, a[g], T)
-    # np.int64: a literal 0 (or prange's unsigned index) would compile filter_agent a second time
-    own = (u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1])
-    pairs = (p, vj, aj, cp, present, reach)
-    filter_agent(
-        np.int64(0), (out[m : m + 1], status[m : m + 1]), own, pairs, (p_o[m : m + 1], b[m : m + 1], vert), search
-    )
-
-
-@njit(cache=True, parallel=True)
-def _filter_indexed_par(L, args):  # pragma: no cover - compiled
-    out = np.empty((L, 3))
-    status = np.zeros(L, dtype=np.int8)
-    # as _filter_gathered_par: arrays unpacked outside the parallel loop, tuples made inside it
-    (u_nom, x_zero, x, v, a, c), (index, k0, margin, N), (p_o, b, vert), search = args
-    for i in prange(L):
-        state, sensed = (u_nom, x_zero, x, v, a, c), (index, k0, margin, N)
-        filter_agent_in_place(np.int64(i), (out, status), state, sensed, (p_o, b, vert), search)
-    return out, status
-
-
-@njit(cache=True)
-def _filter_indexed_ser(L, args):  # pragma: no cover - compiled
-    out = np.empty((L, 3))
-    status = np.zeros(L, dtype=np.int8)
-    for i in range(L):
-        filter_agent_in_place(i, (out, status), *args)
-    return out, status
-
-
-def backup_filter_indexed(
-    desired: np.ndarray,
-    x: np.ndarray,
-    v: np.ndarray,
-    index: np.ndarray,
-    c: np.ndarray,
-    max_acceleration: np.ndarray,
-    b: np.ndarray,
-    obstacles: np.ndarray,
-    period: float,
-    margin: float = 0.0,
-    tolerance: float = TOLERANCE,
-    iterations: int = ITERATIONS,
-    fallback: str = "stop",
-    guard_first: int | None = None,
-):
-    """:func:`backup_filter` from the positions, velocities and neighbour indices themselves.
-
-    The same filter, the same numbers (the tests hold the two equal), without the (B, N, K, 3)
-    arrays of a :class:`~swarmfield.sensing.neighbourhood.Neighbourhood`: each agent forms its
-    pairs as it filters. For exact sensing of point obstacles (the robust form and shaped obstacles
-    take :func:`backup_filter`).
-
-    Parameters
-    ----------
-    desired, x, v : (B, N, 3); index : (B, N, K) the sensed neighbours (-1: none);
-    c, max_acceleration, b : (B, N) security distance, bound and obstacle clearance;
-    obstacles : (M, 3) points; the rest as :func:`backup_filter` (``guard_first`` None: every slot).
-    """
-    from swarmfield.sensing.neighbourhood import obstacle_offsets
-
-    B, N, K = index.shape
-    L = B * N
-    obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
-    M = len(obstacles)
-
-    flat = per_agent_rows(B, N)
-
-    kernel = _filter_indexed_par if L >= PARALLEL_FROM else _filter_indexed_ser
-    state = kernel_args(
-        (flat(desired, (3,)), np.zeros(3), flat(x, (3,)), flat(v, (3,)), flat(max_acceleration, ()), flat(c, ()))
-    )
-    guarded = np.int64(K if guard_first is None else guard_first)
-    sensed = (np.ascontiguousarray(index.reshape(L, K), dtype=np.int64), guarded, float(margin), np.int64(N))
-    offsets = flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3))
-    clearance = flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,))
-    obstacle_rows = kernel_args((offsets, clearance, np.zeros(M, dtype=np.bool_)))
-    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
-    u, status = kernel(L, (state, sensed, obstacle_rows, search))
-    return u.reshape(B, N, 3), status.reshape(B, N)
-
-
-class BackupForm:
-    """The ``backup`` form as a registered filter form (see :class:`~swarmfield.safety.filter.PairwiseForm`)."""
-
-    def check(self, scn) -> None:
-        """The form brakes at the bound: every agent needs one."""
-        if scn.swarm.max_acceleration is None:
-            raise ScenarioError("swarm.max_acceleration", "the backup safety filter brakes at the bound: give one")
-
-    def __call__(self, desired: np.ndarray, nb: Neighbourhood, gains):
-        reach = errors = None
-        if gains.robust is not None:
-            reach = reach_radius(nb, gains.robust, gains.period)
-            errors = error_radii(nb, gains.robust)
-        u, status = backup_filter(
-            desired, nb, gains.period, gains.margin, fallback=gains.fallback, reach=reach,
-            guard_first=gains.neighbours, errors=errors,
-        )  # fmt: skip
-        return u, status != 0, status == 2
-
-    def indexed(self, desired, x, v, index, c, max_acceleration, b, obstacles, gains):
-        """The form from the agents' arrays and neighbour indices (:func:`backup_filter_indexed`);
-        exact sensing only (``gains.robust`` None)."""
-        u, status = backup_filter_indexed(
-            desired, x, v, index, c, max_acceleration, b, obstacles, gains.period, gains.margin,
-            fallback=gains.fallback, guard_first=gains.neighbours,
-        )  # fmt: skip
-        return u, status != 0, status == 2

@@ -11,7 +11,6 @@ nothing. The rows do not depend on the workers, the scheduler or the order.
 from __future__ import annotations
 
 import fnmatch
-import hashlib
 import json
 import shutil
 import time
@@ -19,7 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_line
-from swarmfield.results.output import check_destination, foreign_files
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
@@ -31,10 +29,12 @@ from swarmfield.studies.dataset import (
 )
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.lock import LOCK_FILE, folder_lock
-from swarmfield.studies.plan import StudyPlan, plan_study
+from swarmfield.studies.plan import RunPoint, StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import Study, load_study
+from swarmfield.version import __version__
+from swarmfield.view.output import check_destination, foreign_files
 
-__all__ = ["SweepReport", "sweep", "sweep_plan", "fingerprint", "prepare_folder", "NullProgress"]
+__all__ = ["SweepReport", "sweep", "sweep_plan", "prepare_folder", "NullProgress"]
 
 
 class NullProgress:
@@ -69,9 +69,35 @@ def check_axis_values(plan: StudyPlan) -> None:
     """Refuse, before any run, an axis none of whose values makes a valid scenario (``controller.k:
     [abc, def]``): every run would fail. One bad value among good ones is that value's runs' error rows.
 
-    Each distinct value is checked once, in the first planned run that holds it (a real combination)."""
+    Each axis's values are first checked alone, on the base scenario (with the axes it is zipped
+    with), so that the axis blamed is the one whose every value fails, never another axis whose runs
+    fail because of it. Then each value in the first planned run that holds it (a real combination):
+    where every one fails though each axis has a valid value alone, the combination is what fails,
+    and the line names the first one."""
+    if not plan.points:
+        return
+    zipped = {k: g for g in plan.study.zip for k in g}
+    seed = plan.points[0].seed
     for key in plan.axis_keys:
-        first: dict[str, object] = {}
+        group = zipped.get(key, [key])
+        alone: dict[str, dict] = {}
+        for point in plan.points:
+            params = {k: point.params[k] for k in group}
+            alone.setdefault(json.dumps(params, sort_keys=True, default=str), params)
+        errors = []
+        for params in alone.values():
+            try:
+                plan.scenario(RunPoint(params=params, repeat=0, run="", seed=seed))
+            except ScenarioError as exc:
+                errors.append(exc)
+            else:
+                break
+        if errors and len(errors) == len(alone):
+            raise ScenarioError(
+                f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
+            )
+    for key in plan.axis_keys:
+        first: dict[str, RunPoint] = {}
         for point in plan.points:
             first.setdefault(json.dumps(point.params[key], sort_keys=True, default=str), point)
         errors = []
@@ -79,19 +105,17 @@ def check_axis_values(plan: StudyPlan) -> None:
             try:
                 plan.scenario(point)
             except ScenarioError as exc:
-                errors.append(exc)
+                errors.append((point, exc))
             else:
                 break
         if errors and len(errors) == len(first):
+            point, exc = errors[0]
+            combo = ", ".join(f"{k}={json.dumps(v, default=str)}" for k, v in point.params.items())
             raise ScenarioError(
-                f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
+                "axes",
+                f"each axis has a valid value alone, but no run checked makes a valid scenario, so every run "
+                f"would fail (the first: {combo}: {exc})",
             )
-
-
-def fingerprint(plan: StudyPlan) -> str:
-    """What makes two invocations the same study: the study and its base scenario, as checked."""
-    text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep") -> None:
@@ -100,8 +124,6 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
     ``force`` starts over: what a study wrote there is removed (:func:`clear_study_files`), and a
     folder holding anything else is refused, naming it. Raises :class:`ScenarioError` naming ``--out``.
     """
-    from swarmfield import __version__
-
     out = Path(out)
     check_destination(out, force=True)  # not the current folder, one above it, a root or a file
     if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()):
@@ -168,7 +190,7 @@ def _study_written(entry: Path) -> bool:
 
 
 def foreign_entries(out: Path) -> list[str]:
-    """The paths in ``out`` that no study writes (:func:`~swarmfield.results.output.foreign_files`):
+    """The paths in ``out`` that no study writes (:func:`~swarmfield.view.output.foreign_files`):
     ``--force`` must not remove them."""
     return foreign_files(out, (*STUDY_NAMES, *STUDY_PLOTS))
 
@@ -186,8 +208,6 @@ def clear_study_files(out: Path) -> None:
 
 
 def _write_study_file(out: Path, plan: StudyPlan, kind: str) -> None:
-    from swarmfield import __version__
-
     info = {
         "kind": kind,
         "name": plan.name,
@@ -297,7 +317,7 @@ def _sweep_locked(plan: StudyPlan, out: Path, executor, force: bool, progress) -
                     f"{one_line(str(rows), 200)}); {skipped + ok + errors} of {len(plan.points)} runs are kept "
                     f"in {out}: run the same command again to go on"
                 ) from None
-            write_fragment(out, task.name, rows, sch, kinds)
+            write_fragment(out, task.name, rows, sch, kinds, plan.base_fingerprint)
             bad = sum(r["status"] != "ok" for r in rows)
             ok, errors = ok + len(rows) - bad, errors + bad
             progress.advance(len(rows) - bad, bad)

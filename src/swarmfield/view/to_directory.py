@@ -8,11 +8,18 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import Interrupted, ScenarioError, one_line
 from swarmfield.metrics.summary import summary as summarize
-from swarmfield.results import plots
-from swarmfield.results.output import (
+from swarmfield.record.result import read_result
+from swarmfield.scenario.generators import build_swarm
+from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.view import plots
+from swarmfield.view.frames import FrameStream, check_stream, frame_steps, frame_times
+from swarmfield.view.html import run_report
+from swarmfield.view.live import LiveView
+from swarmfield.view.output import (
     FIGURE_ROWS,
     check_destination,
     json_dumps,
@@ -20,13 +27,6 @@ from swarmfield.results.output import (
     staged_directory,
     write_metrics,
 )
-from swarmfield.results.result import read_result
-from swarmfield.scenario.generators import build_swarm
-from swarmfield.scenario.load import load_scenario, scenario_to_yaml
-from swarmfield.view.frames import FrameStream, check_stream, frame_steps, frame_times
-from swarmfield.view.html import run_report
-from swarmfield.view.live import LiveView
-from swarmfield.view.progress import SILENT
 from swarmfield.view.video import Decor, VideoOptions, check_video_path, write_video
 
 __all__ = ["run_to_directory", "animate"]
@@ -50,6 +50,7 @@ def run_to_directory(
     video: VideoOptions | None = None,
     observers: tuple = (),
     view: bool = False,
+    overrides: tuple = (),
 ):
     """Simulate ``scn`` and write its files to ``dest``.
 
@@ -61,7 +62,8 @@ def run_to_directory(
     the frames are streamed to ``frames.parquet`` during the run. ``progress`` gets a bar in
     simulated seconds and one in frames; ``observers`` watch the run too. ``view``: stream the run
     to the rerun viewer (:mod:`swarmfield.view.live`), or where there is no display record it to
-    ``swarm.rrd`` in the folder. Returns (result, summary, names written).
+    ``swarm.rrd`` in the folder. ``overrides``: the ``--set`` options ``scn`` was loaded with, named
+    in the report's title. Returns (result, summary, names written).
 
     ``dest`` must be new or empty unless ``force`` (then it is replaced whole). An interrupted
     stream (:class:`~swarmfield.errors.Interrupted`) keeps the rows written, a valid Parquet file,
@@ -117,7 +119,7 @@ def run_to_directory(
         if kept is not None:
             for name, fig in plots.standard_figures(kept, scn.name).items():
                 plots.save(fig, stage / f"{name}.png")
-        (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn), encoding="utf-8")
+        (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn, overrides), encoding="utf-8")
         if video is not None:
             source = stage / ("frames.parquet" if stream is not None else "trajectory.parquet")
             progress.section("video", len(times), unit="frames")
