@@ -15,8 +15,10 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
 4. ``from_scenario(scn, params)``: the law with its gains fixed, from the
    scenario and the validated ``params`` (None when the scenario gives none).
    A law holds no state: what changes during a run arrives with each call.
-5. ``compiled()`` (optional): ``(code, params)`` of its compiled form in
-   :mod:`swarmfield.laws.kernels`, or None (the default) to run the numpy law.
+5. ``compiled()`` (optional): the parameters of its compiled form in
+   :mod:`swarmfield.laws.kernels`, a :data:`~swarmfield.laws.kernels.LAW_PARAMS` record
+   (:func:`~swarmfield.laws.kernels.law_params`, its ``law`` field the code), or None (the
+   default) to run the numpy law.
 6. ``holds_command(params)`` (optional): True for a law solved once per step whose command is held
    through the step (a velocity-level method such as ORCA), False (the default) for a loop closed
    at every integrator stage.
@@ -52,9 +54,10 @@ class Law:
         """Whether the command is computed once per step and held through it (see the module doc)."""
         return False
 
-    def compiled(self) -> tuple[int, np.ndarray] | None:
-        """The law's compiled form (:mod:`swarmfield.laws.kernels`): its code and float parameters,
-        or None where it has none (this default) or cannot (a user's potential family)."""
+    def compiled(self) -> np.ndarray | None:
+        """The law's compiled form (:mod:`swarmfield.laws.kernels`): its parameters as a
+        :data:`~swarmfield.laws.kernels.LAW_PARAMS` record, or None where it has none (this
+        default) or cannot (a user's potential family)."""
         return None
 
 

@@ -45,7 +45,7 @@ from swarmfield.extras import install_hint
 from swarmfield.laws.base import Law
 from swarmfield.laws.orca_kernels import STATE_COLUMNS, orca_2d, orca_3d
 from swarmfield.runtime import threads_for
-from swarmfield.sensing.cells import k_nearest_in_cells
+from swarmfield.sensing.k_nearest import k_nearest_in_cells
 from swarmfield.sensing.neighbourhood import Neighbourhood, k_nearest
 
 __all__ = ["ORCA", "ORCAPyRVO", "ORCAParams", "available", "new_velocities", "planar"]
@@ -164,7 +164,7 @@ class ORCA(_ORCABase):
 
     def direct(self, x, v, v_target, c, b, k: int, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Desired u_i/m_i (B, N, 3) and the neighbours (B, N, K) from the state alone: the k nearest
-        within ``radius`` from the cell list (:func:`~swarmfield.sensing.cells.k_nearest_in_cells`,
+        within ``radius`` from the cell list (:func:`~swarmfield.sensing.k_nearest.k_nearest_in_cells`,
         the same answers as the loop's search), for a loop with nothing else to sense."""
         x = np.ascontiguousarray(x, dtype=np.float64)
         B, N, _ = x.shape

@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.runtime import kernel_args
-from swarmfield.safety.backup import ITERATIONS, PARALLEL_FROM, TOLERANCE, _one, _room, per_agent_rows
+from swarmfield.safety.backup import ITERATIONS, PARALLEL_FROM, TOLERANCE, deviation_room, filter_agent, per_agent_rows
 from swarmfield.safety.braking import (
     backup_gain,
     braked_distance,
@@ -18,19 +18,24 @@ from swarmfield.safety.braking import (
 from swarmfield.safety.coverage import guards, reach_within
 from swarmfield.sensing.neighbourhood import obstacle_offsets
 
-__all__ = ["backup_filter_indexed"]
+__all__ = ["backup_filter_indexed", "filter_agent_in_place", "passes_cheap_bounds"]
 
 
 @njit(cache=True, inline="always")
-def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  # pragma: no cover - compiled
-    """Whether every pair and obstacle of agent m passes step 1 of :func:`~swarmfield.safety.backup._one` (its cheap bound
-    leaves room for the nominal command), computed as :func:`~swarmfield.safety.backup._one` computes it, in scalars.
+def passes_cheap_bounds(m, state, sensed, obstacles, search):  # pragma: no cover - compiled
+    """Whether every pair and obstacle of agent m passes step 1 of :func:`~swarmfield.safety.backup.filter_agent` (its cheap bound
+    leaves room for the nominal command), computed as :func:`~swarmfield.safety.backup.filter_agent` computes it, in scalars.
 
-    Most agents of a large swarm stop there, and :func:`~swarmfield.safety.backup._one`'s arrays (a dozen small ones an agent
+    Most agents of a large swarm stop there, and :func:`~swarmfield.safety.backup.filter_agent`'s arrays (a dozen small ones an agent
     and one more a pair, and views of the shared arrays, each an atomic reference count) then cost
     more than the bounds. The tests hold the form that takes this way (:func:`backup_filter_indexed`)
-    to the one that does not (:func:`~swarmfield.safety.backup.backup_filter`), bit for bit.
+    to the one that does not (:func:`~swarmfield.safety.backup.backup_filter`), bit for bit. The
+    arguments as :func:`filter_agent_in_place`'s.
     """
+    u_nom, _, x, v, a, c = state
+    index, k0, margin, N = sensed
+    p_o, b, vert = obstacles
+    T, tol = search[0], search[1]
     K = index.shape[1]
     base = (m // N) * N
     ai = a[m]
@@ -65,24 +70,33 @@ def _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):  #
             )
         else:
             m0 = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) - reach_i - braked_distance(sj, a[g], T)
-        if not (m0 > cq and d_nom <= _room(m0, cq, 0.25)):
+        if not (m0 > cq and d_nom <= deviation_room(m0, cq, 0.25)):
             return False
     for o in range(p_o.shape[1]):
         cq = b[m, o] + tol
         m0 = math.sqrt(p_o[m, o, 0] ** 2 + p_o[m, o, 1] ** 2 + (0.0 if vert[o] else p_o[m, o, 2] ** 2)) - reach_i
-        if not (m0 > cq and d_nom <= _room(m0, cq, 0.5)):
+        if not (m0 > cq and d_nom <= deviation_room(m0, cq, 0.5)):
             return False
     return True
 
 
 @njit(cache=True)
-def _one_indexed(
-    m, out, status, u_nom, x_zero, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, iters, drop_lost, N
-):  # pragma: no cover - compiled
-    """:func:`~swarmfield.safety.backup._one` for agent m of a flat (B N) swarm, its neighbours read where they are (``index``,
-    0-based within the swarm): the pair's offset, velocity, bound and distance are formed here, as
-    the neighbourhood's gather forms them, for this agent alone instead of kept for every agent."""
-    if _clear(m, u_nom, x, v, a, index, k0, c, margin, p_o, b, vert, T, tol, N):
+def filter_agent_in_place(m, result, state, sensed, obstacles, search):  # pragma: no cover - compiled
+    """:func:`~swarmfield.safety.backup.filter_agent` for agent m of a flat (B N) swarm, its
+    neighbours read where they are: the pair's offset, velocity, bound and distance are formed
+    here, as the neighbourhood's gather forms them, for this agent alone instead of kept for every agent.
+
+    result = (out, status); state = (u_nom, x_zero, x, v, a, c): rows of every agent's nominal
+    command, a zero vector, position, velocity, bound and security distance; sensed = (index, k0,
+    margin, N): the neighbours (0-based within the swarm, -1 none), how many nearest are always
+    guarded, the margin, the swarm size; obstacles = (p_o, b, vert); search = (T, tol, iters, drop_lost).
+    """
+    out, status = result
+    u_nom, x_zero, x, v, a, c = state
+    index, k0, margin, N = sensed
+    p_o, b, vert = obstacles
+    T, tol = search[0], search[1]
+    if passes_cheap_bounds(m, state, sensed, obstacles, search):
         for d in range(3):
             out[m, d] = u_nom[m, d]
         status[m] = 0
@@ -109,23 +123,28 @@ def _one_indexed(
             vj[0, q, d] = v[g, d]
         aj[0, q] = a[g]
         cp[0, q] = max(c[m], c[g]) + margin
-        # as _clear tests it: the same operations on the same numbers
+        # as passes_cheap_bounds tests it: the same operations on the same numbers
         p0, p1, p2 = x[m, 0] - x[g, 0], x[m, 1] - x[g, 1], x[m, 2] - x[g, 2]
         sj = math.sqrt(v[g, 0] * v[g, 0] + v[g, 1] * v[g, 1] + v[g, 2] * v[g, 2])
         present[0, q] = guards(q, k0, math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), cp[0, q] + tol, d_i, sj, a[g], T)
-    # np.int64: a literal 0 (or prange's unsigned index) would compile _one a second time
-    _one(
-        np.int64(0), out[m : m + 1], status[m : m + 1], u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1], p, vj, aj, cp,
-        present, reach, p_o[m : m + 1], b[m : m + 1], vert, T, tol, iters, drop_lost,
-    )  # fmt: skip
+    # np.int64: a literal 0 (or prange's unsigned index) would compile filter_agent a second time
+    own = (u_nom[m : m + 1], x_zero, v[m : m + 1], a[m : m + 1])
+    pairs = (p, vj, aj, cp, present, reach)
+    filter_agent(
+        np.int64(0), (out[m : m + 1], status[m : m + 1]), own, pairs, (p_o[m : m + 1], b[m : m + 1], vert), search
+    )
 
 
 @njit(cache=True, parallel=True)
 def _filter_indexed_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
+    # arrays unpacked outside the parallel loop, tuples made inside it (numba's parallel region
+    # cannot take a tuple of arrays from outside it)
+    (u_nom, x_zero, x, v, a, c), (index, k0, margin, N), (p_o, b, vert), search = args
     for i in prange(L):
-        _one_indexed(np.int64(i), out, status, *args)
+        state, sensed = (u_nom, x_zero, x, v, a, c), (index, k0, margin, N)
+        filter_agent_in_place(np.int64(i), (out, status), state, sensed, (p_o, b, vert), search)
     return out, status
 
 
@@ -134,7 +153,7 @@ def _filter_indexed_ser(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in range(L):
-        _one_indexed(i, out, status, *args)
+        filter_agent_in_place(i, (out, status), *args)
     return out, status
 
 
@@ -175,24 +194,14 @@ def backup_filter_indexed(
     flat = per_agent_rows(B, N)
 
     kernel = _filter_indexed_par if L >= PARALLEL_FROM else _filter_indexed_ser
-    args = (
-        flat(desired, (3,)),
-        np.zeros(3),
-        flat(x, (3,)),
-        flat(v, (3,)),
-        flat(max_acceleration, ()),
-        np.ascontiguousarray(index.reshape(L, K), dtype=np.int64),
-        np.int64(K if guard_first is None else guard_first),
-        flat(c, ()),
-        float(margin),
-        flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3)),
-        flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,)),
-        np.zeros(M, dtype=np.bool_),
-        float(period),
-        float(tolerance),
-        int(iterations),
-        fallback == "drop",
-        N,
+    state = kernel_args(
+        (flat(desired, (3,)), np.zeros(3), flat(x, (3,)), flat(v, (3,)), flat(max_acceleration, ()), flat(c, ()))
     )
-    u, status = kernel(L, kernel_args(args))
+    guarded = np.int64(K if guard_first is None else guard_first)
+    sensed = (np.ascontiguousarray(index.reshape(L, K), dtype=np.int64), guarded, float(margin), np.int64(N))
+    offsets = flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3))
+    clearance = flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,))
+    obstacle_rows = kernel_args((offsets, clearance, np.zeros(M, dtype=np.bool_)))
+    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
+    u, status = kernel(L, (state, sensed, obstacle_rows, search))
     return u.reshape(B, N, 3), status.reshape(B, N)
