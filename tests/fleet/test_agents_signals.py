@@ -112,7 +112,7 @@ def test_a_scenario_name_no_zenoh_key_takes_flies_under_a_sanitized_key(tmp_path
 
 
 def test_connect_to_nothing_and_an_all_interfaces_host_are_said(tmp_path, capsys):
-    from swarmfield.cli import _agents_warnings
+    from swarmfield.cli.agents import _agents_warnings
     from swarmfield.ports import free_ports
 
     port = free_ports(1)
