@@ -1,4 +1,4 @@
-"""The compiled kernels of the laws and the safety filter take at most 8 positional arguments
+"""The compiled kernels of the laws, the safety filter and the neighbour searches take at most 8 positional arguments
 (grouped into records and tuples, not long lists of scalars), and no two share a name."""
 
 from __future__ import annotations
@@ -34,6 +34,29 @@ def test_no_compiled_kernel_takes_more_than_8_positional_arguments(module):
 def test_no_two_compiled_kernels_of_these_modules_share_a_name():
     seen: dict[str, str] = {}
     for module in MODULES:
+        for f in _kernels(SRC / module):
+            assert f.name not in seen, f"{f.name} in {module} and {seen[f.name]}"
+            seen[f.name] = module
+
+
+#: The neighbour searches (their own list: other modules' lists grow beside it).
+SENSING_MODULES = [
+    "sensing/cells.py",
+    "sensing/k_nearest.py",
+]
+
+
+@pytest.mark.parametrize("module", SENSING_MODULES)
+def test_no_compiled_search_kernel_takes_more_than_8_positional_arguments(module):
+    kernels = list(_kernels(SRC / module))
+    assert kernels, f"{module}: no compiled kernel found"  # the test reads the module it means to
+    long = {f.name: len(f.args.args) for f in kernels if len(f.args.args) > MOST}
+    assert not long, f"{module}: {long}"
+
+
+def test_no_two_compiled_search_kernels_share_a_name():
+    seen: dict[str, str] = {}
+    for module in SENSING_MODULES:
         for f in _kernels(SRC / module):
             assert f.name not in seen, f"{f.name} in {module} and {seen[f.name]}"
             seen[f.name] = module

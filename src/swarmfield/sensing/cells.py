@@ -173,10 +173,13 @@ def pairs_within(x: np.ndarray, idx: np.ndarray, h: float) -> tuple[np.ndarray, 
 
 
 @njit(cache=True, inline="always")
-def nearest_two(
-    i, xi0, xi1, xi2, c, xs, order, start, dims, h, delta, max_distance, rank, need_second=True, direct=True
-):  # pragma: no cover
-    """Nearest other agent of agent ``i`` (binned in linear cell ``c``) and the two least squared distances.
+def nearest_two(agent, point, xs, grid, limits, rank, mode):  # pragma: no cover - compiled
+    """Nearest other agent of an agent and the two least squared distances.
+
+    ``agent`` = (i, c): its index and the linear cell it was binned in; ``point`` = (x0, x1, x2)
+    where it is; ``grid`` = (order, start, dims, h): the cell list (:func:`build_index`);
+    ``limits`` = (delta, max_distance): how far any agent has moved since it was binned, and the
+    range; ``mode`` = (need_second, direct).
 
     Returns ``(j, d1, d2)``: j is exact (ties to the lowest index, -1 if
     none within ``max_distance``), d1 its squared distance, and d2 the
@@ -188,6 +191,10 @@ def nearest_two(
     With ``need_second`` false the search stops as soon as j is certain, and
     d2 is only an upper bound.
     """
+    i, c = agent
+    order, start, dims, h = grid
+    delta, max_distance = limits
+    need_second, direct = mode
     n = order.shape[0]
     nz = dims[2]
     nyz = dims[1] * nz
@@ -208,39 +215,13 @@ def nearest_two(
                     zs = (cz - k, cz + k)
                     for z_ in zs:
                         if 0 <= z_ < nz:
-                            best, bj, second = _scan2(
-                                i,
-                                xi0,
-                                xi1,
-                                xi2,
-                                xs,
-                                order,
-                                start[row + z_],
-                                start[row + z_ + 1],
-                                best,
-                                bj,
-                                second,
-                                rank,
-                                direct,
-                            )
+                            span = (start[row + z_], start[row + z_ + 1])
+                            best, bj, second = _scan2(i, point, xs, order, span, (best, bj, second), rank, direct)
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
-                    best, bj, second = _scan2(
-                        i,
-                        xi0,
-                        xi1,
-                        xi2,
-                        xs,
-                        order,
-                        start[row + z0],
-                        start[row + z1 + 1],
-                        best,
-                        bj,
-                        second,
-                        rank,
-                        direct,
-                    )
+                    span = (start[row + z0], start[row + z1 + 1])
+                    best, bj, second = _scan2(i, point, xs, order, span, (best, bj, second), rank, direct)
         lo_k = k + 1
         reach = k * h - 2.0 * delta  # nothing unscanned is closer than this
         covered = (
@@ -257,7 +238,7 @@ def nearest_two(
         k += 1
         if (2 * k + 1) ** 3 > 8 + n:
             # far from everyone: a plain scan is cheaper than more shells
-            best, bj, second = _scan2(i, xi0, xi1, xi2, xs, order, 0, n, np.inf, -1, np.inf, rank, direct)
+            best, bj, second = _scan2(i, point, xs, order, (0, n), (np.inf, -1, np.inf), rank, direct)
             break
     r2 = max_distance * max_distance
     if second > r2:
@@ -268,8 +249,12 @@ def nearest_two(
 
 
 @njit(cache=True, inline="always")
-def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second, rank, direct):  # pragma: no cover - compiled
-    # direct: xs is sorted like ``order`` (xs[k] is agent order[k]); else xs is in agent order.
+def _scan2(i, point, xs, order, span, found, rank, direct):  # pragma: no cover - compiled
+    # Agents order[a:b] (span = (a, b)) offered to agent i at point, its (best, bj, second) so far
+    # in ``found``; direct: xs is sorted like ``order`` (xs[k] is agent order[k]); else xs is in agent order.
+    xi0, xi1, xi2 = point
+    a, b = span
+    best, bj, second = found
     for k in range(a, b):
         j = order[k]
         if j == i:
@@ -289,8 +274,15 @@ def _scan2(i, xi0, xi1, xi2, xs, order, a, b, best, bj, second, rank, direct):  
 
 
 @njit(cache=True, parallel=True)
-def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  # pragma: no cover - compiled
-    """For every agent at positions ``x``: nearest neighbour (N,) and the two least squared distances (N,), (N,)."""
+def query_nearest(x, cell, grid, limits, rank):  # pragma: no cover - compiled
+    """For every agent at positions ``x``: nearest neighbour (N,) and the two least squared distances (N,), (N,).
+
+    ``grid`` = (order, start, dims, h) and ``limits`` = (delta, max_distance), as :func:`nearest_two`'s.
+    """
+    # unpacked here, tuples made inside the parallel loop (numba's parallel region cannot take a
+    # tuple of arrays from outside it)
+    order, start, dims, h = grid
+    delta, max_distance = limits
     n = x.shape[0]
     xs = np.empty((n, 3))
     for k in prange(n):
@@ -300,8 +292,9 @@ def query_nearest(x, cell, order, start, dims, h, delta, max_distance, rank):  #
     d2 = np.empty(n)
     for k in prange(n):
         i = order[k]
+        point = (xs[k, 0], xs[k, 1], xs[k, 2])
         out[i], d1[i], d2[i] = nearest_two(
-            i, xs[k, 0], xs[k, 1], xs[k, 2], cell[i], xs, order, start, dims, h, delta, max_distance, rank
+            (i, cell[i]), point, xs, (order, start, dims, h), (delta, max_distance), rank, (True, True)
         )
     return out, d1, d2
 
@@ -327,17 +320,9 @@ class Index:
             return self._nearest_two(x, delta, max_distance)
 
     def _nearest_two(self, x: np.ndarray, delta: float, max_distance: float):
-        return query_nearest(
-            np.ascontiguousarray(x, dtype=np.float64),
-            self.cell,
-            self.order,
-            self.start,
-            self.dims,
-            self.h,
-            float(delta) + self.slack,
-            float(max_distance),
-            self.rank,
-        )
+        grid = (self.order, self.start, self.dims, self.h)
+        limits = (float(delta) + self.slack, float(max_distance))
+        return query_nearest(np.ascontiguousarray(x, dtype=np.float64), self.cell, grid, limits, self.rank)
 
 
 @njit(cache=True, inline="always")
@@ -389,9 +374,14 @@ def _doubtful(i, x, j, second, e_i, dmax, slack):  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True)
-def _track(x, x_q, nbr_q, second, cell, order, start, dims, h, slack, rank, out, max_fraction):  # pragma: no cover
-    """One tracked query (see :class:`NeighbourTracker`; ``second``: each agent's second-nearest
-    distance at the full query, sqrt(d2)); returns (re-answered count, D), or (-1, D) to rebuild."""
+def _track(x, query, cell, grid, slack, rank, out, max_fraction):  # pragma: no cover - compiled
+    """One tracked query (see :class:`NeighbourTracker`); returns (re-answered count, D), or (-1, D) to rebuild.
+
+    ``query`` = (x_q, nbr_q, second): the positions, nearest neighbours and second-nearest
+    distances (sqrt(d2)) of the full query; ``grid`` = (order, start, dims, h), its cell list.
+    """
+    x_q, nbr_q, second = query
+    order, start, dims, h = grid
     n = x.shape[0]
     u0, u1, u2 = mean_shift(x, x_q)
     dmax = largest_move(x, x_q, u0, u1, u2)
@@ -414,8 +404,9 @@ def _track(x, x_q, nbr_q, second, cell, order, start, dims, h, slack, rank, out,
         if out[i] < 0:
             # Distances are unchanged by the common shift u, and x - u lies within D of the
             # binned positions: query the index with the true positions and delta = D.
+            point = (x[i, 0], x[i, 1], x[i, 2])
             out[i], _, _ = nearest_two(
-                i, x[i, 0], x[i, 1], x[i, 2], cell[i], x, order, start, dims, h, delta, np.inf, rank, False, False
+                (i, cell[i]), point, x, (order, start, dims, h), (delta, np.inf), rank, (False, False)
             )
     return flagged, dmax
 
@@ -482,21 +473,9 @@ class NeighbourTracker:
         if self.index is None or len(self.x_q) != n:
             return self._full(x)
         ix = self.index
-        count, _ = _track(
-            x,
-            self.x_q,
-            self.nbr,
-            self.second,
-            ix.cell,
-            ix.order,
-            ix.start,
-            ix.dims,
-            ix.h,
-            ix.slack,
-            ix.rank,
-            self.out,
-            0.25,
-        )
+        query = (self.x_q, self.nbr, self.second)
+        grid = (ix.order, ix.start, ix.dims, ix.h)
+        count, _ = _track(x, query, ix.cell, grid, ix.slack, ix.rank, self.out, 0.25)
         if count < 0:
             return self._full(x)
         self.requeried += count

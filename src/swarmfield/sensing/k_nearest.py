@@ -41,8 +41,12 @@ def offer(d2, j, rank, bd, bj, row, K):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _scan_k(i, row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma: no cover - compiled
-    # xs is sorted like ``order``: xs[k] is agent order[k]; agent i's best so far in row ``row``
+def _scan_k(i, point, xs, order, span, rank, kept):  # pragma: no cover - compiled
+    # Agents order[a:b] (span = (a, b)) offered to agent i at point; xs is sorted like ``order``
+    # (xs[k] is agent order[k]); kept = (bd, bj, row, K): agent i's best so far in row ``row``
+    xi0, xi1, xi2 = point
+    a, b = span
+    bd, bj, row, K = kept
     for k in range(a, b):
         j = order[k]
         if j == i:
@@ -54,13 +58,18 @@ def _scan_k(i, row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K):  # pragma:
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_one(
-    i, out_row, c, xs, kk, order, start, dims, h, slack, r2, rank, bd, bj
-):  # pragma: no cover - compiled
-    """Row ``out_row`` of bd, bj: the K nearest other agents of agent i (sorted row kk of xs, cell c) within r2."""
+def _k_nearest_one(agent, xs, grid, limits, rank, kept):  # pragma: no cover - compiled
+    """Row ``out_row`` of bd, bj (``kept`` = (bd, bj, out_row)): the K nearest other agents of agent
+    i (``agent`` = (i, c, kk): cell c, sorted row kk of xs) within r2 (``limits`` = (slack, r2));
+    ``grid`` = (order, start, dims, h), a fresh cell list."""
+    i, c, kk = agent
+    order, start, dims, h = grid
+    slack, r2 = limits
+    bd, bj, out_row = kept
     n = order.shape[0]
     K = bd.shape[1]
-    xi0, xi1, xi2 = xs[kk, 0], xs[kk, 1], xs[kk, 2]
+    best = (bd, bj, out_row, K)
+    point = (xs[kk, 0], xs[kk, 1], xs[kk, 2])
     for s in range(K):
         bd[out_row, s] = np.inf
         bj[out_row, s] = -1
@@ -78,12 +87,11 @@ def _k_nearest_one(
                 if abs(x_ - cx) < lo_k and abs(y_ - cy) < lo_k:  # scanned already but for two new z-ends
                     for z_ in (cz - k, cz + k):
                         if 0 <= z_ < nz:
-                            a, b = start[row + z_], start[row + z_ + 1]
-                            _scan_k(i, out_row, xi0, xi1, xi2, xs, order, a, b, rank, bd, bj, K)
+                            _scan_k(i, point, xs, order, (start[row + z_], start[row + z_ + 1]), rank, best)
                 else:
                     z0 = max(cz - k, 0)
                     z1 = min(cz + k, nz - 1)
-                    _scan_k(i, out_row, xi0, xi1, xi2, xs, order, start[row + z0], start[row + z1 + 1], rank, bd, bj, K)
+                    _scan_k(i, point, xs, order, (start[row + z0], start[row + z1 + 1]), rank, best)
         lo_k = k + 1
         reach = k * h - 2.0 * slack  # every agent not yet scanned is at least this far (a fresh index)
         covered = (
@@ -101,7 +109,7 @@ def _k_nearest_one(
             for s in range(K):
                 bd[out_row, s] = np.inf
                 bj[out_row, s] = -1
-            _scan_k(i, out_row, xi0, xi1, xi2, xs, order, 0, n, rank, bd, bj, K)
+            _scan_k(i, point, xs, order, (0, n), rank, best)
             break
     for s in range(K):
         if bd[out_row, s] > r2:
@@ -109,22 +117,29 @@ def _k_nearest_one(
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_row(i, kk, cell, xs, order, start, dims, h, slack, r2, rank, dist, near, out):  # pragma: no cover
-    """Row i of ``out``: agent i's K nearest (:func:`_k_nearest_one`), found in the scratch rows
-    ``dist``, ``near`` (1, K), which keep its distances for the caller."""
-    _k_nearest_one(i, 0, cell[i], xs, kk, order, start, dims, h, slack, r2, rank, dist, near)
+def _k_nearest_row(agent, cell, xs, grid, limits, rank, scratch, out):  # pragma: no cover - compiled
+    """Row i of ``out`` (``agent`` = (i, kk), kk its sorted row of xs): agent i's K nearest
+    (:func:`_k_nearest_one`), found in the scratch rows ``scratch`` = (dist, near) (1, K), which
+    keep its distances for the caller."""
+    i, kk = agent
+    dist, near = scratch
+    _k_nearest_one((i, cell[i], kk), xs, grid, limits, rank, (dist, near, 0))
     for s in range(out.shape[1]):
         out[i, s] = near[0, s]
 
 
 @njit(cache=True, parallel=True)
-def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
+def query_k_nearest(x, K, cell, grid, limits, rank):  # pragma: no cover - compiled
     """Every agent's K nearest others within squared range r2, (N, K) int64, nearest first (-1: none).
 
-    Ties go to the lowest ``rank``. ``cell``, ``order``, ``start``, ``dims``, ``h``: a fresh index of
-    ``x`` (:func:`build_index`), so the search is exact (see the module doc); ``slack`` bounds the
-    binning's rounding, m.
+    Ties go to the lowest ``rank``. ``cell`` and ``grid`` = (order, start, dims, h): a fresh index
+    of ``x`` (:func:`build_index`), so the search is exact (see the module doc); ``limits`` =
+    (slack, r2), slack bounding the binning's rounding, m.
     """
+    # unpacked here, tuples made inside the parallel loop (numba's parallel region cannot take a
+    # tuple of arrays from outside it)
+    order, start, dims, h = grid
+    slack, r2 = limits
     n = x.shape[0]
     xs = np.empty((n, 3))
     for k in prange(n):
@@ -135,7 +150,8 @@ def query_k_nearest(x, K, r2, cell, order, start, dims, h, slack, rank):  # prag
     for c in prange(chunks):  # one row of distances per chunk, not an (N, K) array
         dist, near = np.empty((1, K)), np.empty((1, K), dtype=np.int64)
         for kk in range(c * n // chunks, (c + 1) * n // chunks):
-            _k_nearest_row(order[kk], kk, cell, xs, order, start, dims, h, slack, r2, rank, dist, near, out)
+            agent = (order[kk], kk)
+            _k_nearest_row(agent, cell, xs, (order, start, dims, h), (slack, r2), rank, (dist, near), out)
     return out
 
 
@@ -152,13 +168,20 @@ def k_nearest_in_cells(x: np.ndarray, K: int, radius: float = np.inf, rank: np.n
     r2 = float(radius) ** 2 if np.isfinite(radius) else np.inf
     slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)  # as :class:`Index`
     with threads_for(n * int(K)):
-        return query_k_nearest(x, int(K), r2, cell, order, start, dims, h, slack, rank)
+        return query_k_nearest(x, int(K), cell, (order, start, dims, h), (slack, r2), rank)
 
 
 @njit(cache=True, inline="always")
-def _count_within(i, xi0, xi1, xi2, c, xs, order, start, dims, h, slack, r2, count_only, lst, at):  # pragma: no cover
-    """Agents other than i within squared distance r2 of (xi0, xi1, xi2), from the cells: their
-    number, and (unless ``count_only``) their indices written into ``lst`` from ``at`` on."""
+def _count_within(agent, point, xs, grid, limits, into):  # pragma: no cover - compiled
+    """Agents other than i (``agent`` = (i, c), c its cell) within squared distance r2 (``limits`` =
+    (slack, r2)) of ``point`` = (xi0, xi1, xi2), from the cells ``grid`` = (order, start, dims, h):
+    their number, and (unless ``count_only``, ``into`` = (count_only, lst, at)) their indices written
+    into ``lst`` from ``at`` on."""
+    i, c = agent
+    xi0, xi1, xi2 = point
+    order, start, dims, h = grid
+    slack, r2 = limits
+    count_only, lst, at = into
     nz = dims[2]
     nyz = dims[1] * nz
     cx = c // nyz
@@ -185,10 +208,11 @@ def _count_within(i, xi0, xi1, xi2, c, xs, order, start, dims, h, slack, r2, cou
 
 
 @njit(cache=True, parallel=True)
-def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank):  # pragma: no cover - compiled
+def _candidate_lists(x, K, R2, skin, cell, grid, slack, rank):  # pragma: no cover - compiled
     """For :class:`KNearestTracker`: every agent's candidates, all agents within T_i + 2 skin, T_i its
     K-th nearest distance within the range (the range itself when fewer are in it), nearest first.
-    CSR: (offsets, list)."""
+    CSR: (offsets, list). ``cell``, ``grid`` = (order, start, dims, h): a fresh cell list of x."""
+    order, start, dims, h = grid  # tuples made again inside the parallel loops (see query_k_nearest)
     n = x.shape[0]
     xs = np.empty((n, 3))
     for k in prange(n):
@@ -204,12 +228,13 @@ def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank): 
         dist, near = np.empty((1, K)), np.empty((1, K), dtype=np.int64)
         for kk in range(c * n // chunks, (c + 1) * n // chunks):
             i = order[kk]
-            _k_nearest_row(i, kk, cell, xs, order, start, dims, h, slack, R2, rank, dist, near, best)
+            cells = (order, start, dims, h)
+            _k_nearest_row((i, kk), cell, xs, cells, (slack, R2), rank, (dist, near), best)
             T = math.sqrt(dist[0, K - 1]) if near[0, K - 1] >= 0 else R
             rc = T + 2.0 * skin
             radius2[i] = rc * rc
-            counts[i + 1] = _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h,
-                                          slack, rc * rc, True, dummy, 0)  # fmt: skip
+            point = (xs[kk, 0], xs[kk, 1], xs[kk, 2])
+            counts[i + 1] = _count_within((i, cell[i]), point, xs, cells, (slack, rc * rc), (True, dummy, 0))
     longest = 0
     for i in range(n):
         longest = max(longest, counts[i + 1])
@@ -220,8 +245,9 @@ def _candidate_lists(x, K, R2, skin, cell, order, start, dims, h, slack, rank): 
         d2 = np.empty(longest)
         for kk in range(c * n // chunks, (c + 1) * n // chunks):
             i = order[kk]
-            _count_within(i, xs[kk, 0], xs[kk, 1], xs[kk, 2], cell[i], xs, order, start, dims, h, slack,
-                          radius2[i], False, lst, counts[i])  # fmt: skip
+            point = (xs[kk, 0], xs[kk, 1], xs[kk, 2])
+            into = (False, lst, counts[i])
+            _count_within((i, cell[i]), point, xs, (order, start, dims, h), (slack, radius2[i]), into)
             _sort_by_distance(i, x, lst, counts[i], counts[i + 1], rank, d2)
     return counts, lst, best
 
@@ -307,9 +333,8 @@ class KNearestTracker:
         slack = 8 * np.finfo(float).eps * (float(np.abs(x).max(initial=0.0)) + h)
         self.skin = self.SKIN * h
         rank = np.arange(len(x), dtype=np.int64) if self.given_rank is None else self.given_rank
-        self.offsets, self.lst, best = _candidate_lists(
-            x, self.K, self.R2, self.skin, cell, order, start, dims, h, slack, rank
-        )
+        grid = (order, start, dims, h)
+        self.offsets, self.lst, best = _candidate_lists(x, self.K, self.R2, self.skin, cell, grid, slack, rank)
         self.rank = rank
         self.x_b = x.copy()
         self.u_ref = np.zeros(3)
