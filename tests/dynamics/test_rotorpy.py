@@ -207,3 +207,28 @@ def test_sim_vehicle_takes_multirotor_or_rotorpy_by_name(capsys):
         capsys, ["sim-vehicle", "case1", "--set", "swarm.vehicle={type: rotorpy, setpoint: acceleration}"]
     )
     assert "swarm.vehicle.setpoint" in line
+
+
+def test_a_downward_command_beyond_gravity_is_outside_the_quadrotors_envelope():
+    """A rotor pushes only along the body's z: a downward acceleration beyond g asks for negative
+    collective thrust. RotorPy's SE3Control then clips every rotor to its lowest speed, which leaves no
+    moment: the body falls at g, whatever the command. Just inside g a small lateral part already
+    asks for a near-horizontal body. The thesis's 10 m/s^2 ball is outside the envelope downward."""
+    from swarmfield.dynamics.vehicles.rotorpy import GRAVITY, Bodies, RotorPy, RotorPyParams, _rotation
+
+    def fly(command):
+        cols = RotorPy.columns(RotorPyParams(parameters="hummingbird", setpoint="acceleration", control_rate=500.0))
+        body = Bodies(1, {k: np.full(1, v) for k, v in cols.items()})
+        x, v, s = np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), np.zeros((1, 1, 3))
+        lowest = 1.0
+        for _ in range(250):
+            x, v = body.advance(x, v, s, np.array([[command]]), np.zeros(3), 0.002)
+            lowest = min(lowest, float(_rotation(body.q)[0, 0, 2, 2]))
+        return v[0, 0], lowest
+
+    v, _ = fly([0.0, 0.0, -12.0])
+    assert v[2] >= -GRAVITY * 0.5 - 0.05  # commanded -6 m/s after 0.5 s; free fall gives -4.9
+    _, lowest = fly([2.0, 0.0, -9.0])
+    assert lowest < 0.5  # F_des = m (2, 0, 0.81): a body tilted beyond 60 degrees
+    _, lowest = fly([2.0, 0.0, -5.0])
+    assert lowest > 0.85
