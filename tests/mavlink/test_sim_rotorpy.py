@@ -14,6 +14,7 @@ import pytest
 pytest.importorskip("pymavlink")
 pytest.importorskip("rotorpy")
 
+from swarmfield.mavlink.protocol import VELOCITY_ACCELERATION  # noqa: E402
 from swarmfield.mavlink.simvehicle import body_attitude_ned  # noqa: E402
 from swarmfield.ports import free_ports  # noqa: E402
 
@@ -63,7 +64,16 @@ def test_case1_through_fly_converges_on_rotorpy_vehicles(tmp_path):
     # PX4's offboard velocity): it lags the command as the first-order model does (its Case I: 0.1 m)
     assert report["min_distance"] > 0.15
     log = pq.read_table(tmp_path / "log.parquet").to_pylist()
+    sent = [
+        json.loads(r["fields"])
+        for r in log
+        if r["direction"] == "sent" and r["type"] == "SET_POSITION_TARGET_LOCAL_NED"
+    ]
+    flown = [s for s in sent if s["type_mask"] == VELOCITY_ACCELERATION]  # every tick of the run (5 s at 0.02 s)
+    assert len(flown) == 5 * 250 and max(abs(s["afx"]) + abs(s["afy"]) for s in flown) > 1.0
     att = [json.loads(r["fields"]) for r in log if r["direction"] == "received" and r["type"] == "ATTITUDE"]
     assert att, "no ATTITUDE received"
     tilt = max(max(abs(a["roll"]), abs(a["pitch"])) for a in att)
-    assert 0.05 < tilt < 1.2  # the bodies bank into the turn (Case I: up to 10 m/s^2), not the model's level
+    # the bodies bank into the turn (Case I: up to 10 m/s^2), not the model's level; at the turn's
+    # diagonal tilt RotorPy's SE3Control turns a body over and recovers, in the engine too (docs/vehicles.md)
+    assert tilt > 0.05

@@ -140,6 +140,7 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.peer_timeout = float(peer_timeout)
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
+        self._feedforward = all(spec.type == "rotorpy" for spec in self.scn.swarm.vehicles)
         self.period = self.controller.period
         self.agents = [
             FlownVehicle(i, 0 if len(self.links) == 1 else i, None if sysids is None else sysids[i])
@@ -229,9 +230,11 @@ class Bridge(Links, Telemetry, ModeProtocol):
             s = s + self.period * rate
             for i in np.flatnonzero(~np.isfinite(held).all(axis=1)):
                 self._fault(self.agents[i], "setpoint not finite")
-                held[i] = s[i] = 0.0
+                held[i] = s[i] = rate[i] = 0.0
             stamp = int(round(t * 1000))
-            self._stream(held, stamp, [a for a in self._flying if not a.out])
+            # RotorPy's vehicles take the law's acceleration as the feed-forward the setpoint ramps with
+            ff = rate if self._feedforward else None
+            self._stream(held, stamp, [a for a in self._flying if not a.out], ff)
             for a in self._flying:
                 if a.out and a.left is None and self.failsafe[a.index] != "land":
                     self._failsafe_setpoints(a, stamp)

@@ -11,7 +11,7 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import FlownVehicle
-from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, connection, to_ned
+from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ACCELERATION, VELOCITY_ONLY, connection, to_ned
 from swarmfield.mavlink.reader import LinkReader
 
 __all__ = ["Links", "PeerLock", "parse_link", "PEERS_BEFORE_LOCK"]
@@ -212,8 +212,10 @@ class Links:
                 raise ScenarioError("--autopilot", f"agent {a.index}: the vehicle's autopilot is not PX4 or ArduPilot")
             a.autopilot = kind
 
-    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents) -> None:
+    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents, acceleration: np.ndarray | None = None) -> None:
+        """The velocity setpoints (N, 3) to ``agents``, with ``acceleration`` (N, 3) as feed-forward if given."""
         v = to_ned(setpoints, None)
+        acc = np.zeros_like(v) if acceleration is None else to_ned(acceleration, None)
         for a in agents:
             self._send(
                 a,
@@ -223,16 +225,16 @@ class Links:
                 target_system=a.sysid,
                 target_component=a.compid or 1,
                 coordinate_frame=1,  # MAV_FRAME_LOCAL_NED
-                type_mask=VELOCITY_ONLY,
+                type_mask=VELOCITY_ONLY if acceleration is None else VELOCITY_ACCELERATION,
                 x=0.0,
                 y=0.0,
                 z=0.0,
                 vx=float(v[a.index, 0]),
                 vy=float(v[a.index, 1]),
                 vz=float(v[a.index, 2]),
-                afx=0.0,
-                afy=0.0,
-                afz=0.0,
+                afx=float(acc[a.index, 0]),
+                afy=float(acc[a.index, 1]),
+                afz=float(acc[a.index, 2]),
                 yaw=0.0,
                 yaw_rate=0.0,
             )

@@ -37,6 +37,7 @@ import numpy as np
 
 __all__ = [
     "VELOCITY_ONLY",
+    "VELOCITY_ACCELERATION",
     "PX4_OFFBOARD",
     "ARDUPILOT_GUIDED",
     "CUSTOM_MODE_ENABLED",
@@ -56,6 +57,8 @@ __all__ = [
 #: SET_POSITION_TARGET_LOCAL_NED type mask: ignore position (1|2|4), acceleration (64|128|256),
 #: yaw (1024) and yaw rate (2048); use the velocity.
 VELOCITY_ONLY = 1 | 2 | 4 | 64 | 128 | 256 | 1024 | 2048
+#: ... and the acceleration too, as a feed-forward (PX4's offboard takes velocity and acceleration together).
+VELOCITY_ACCELERATION = 1 | 2 | 4 | 1024 | 2048
 
 #: PX4's main modes and AUTO sub modes (PX4-Autopilot src/modules/commander/px4_custom_mode.h).
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}

@@ -151,12 +151,19 @@ class FlightPhysics:
 
     def _advance(self) -> None:
         before = self.y.copy()
-        self.y[2, 0] = self._setpoints()
-        zero = np.zeros((1, self.n, 3))  # the setpoint is held: the command moves it no further
+        held = self._setpoints()
+        self.y[2, 0] = held
+        # the setpoint is held (the command moves it no further); a feed-forward sent with it is the
+        # command of a model that takes one (RotorPy's a_ff), the setpoint put back after each step
+        ff = np.zeros((1, self.n, 3))
+        for veh in self.vehicles:
+            if veh.feedforward is not None and veh.armed and self._nav(veh) == "offboard" and not veh.stopped:
+                ff[0, veh.index] = veh.feedforward
         for _ in range(self.hold):
             start = self.y
-            self.y = self.method.step(lambda _t, st: self.plant.rates(st, zero), self.t, self.y, self.scn.dt)
-            self.plant.after_step(self.y, self.rng, start, zero)  # a rigid body flies its step from start
+            self.y = self.method.step(lambda _t, st: self.plant.rates(st, ff), self.t, self.y, self.scn.dt)
+            self.plant.after_step(self.y, self.rng, start, ff)  # a rigid body flies its step from start
+            self.y[2, 0] = held
         self.t = round(self.t + self.period, 12)
         for veh in self.vehicles:
             self._ground(veh, before)

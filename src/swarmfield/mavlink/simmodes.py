@@ -66,13 +66,22 @@ class ModeMachine:
             return
         if (mask & 7) != 7:
             veh.ignored["position_not_flown"] += 1
+        feedforward = None
         if (mask & (64 | 128 | 256)) != (64 | 128 | 256):
-            veh.ignored["acceleration_not_flown"] += 1
+            a = np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64)
+            if veh.flies_acceleration and not mask & (64 | 128 | 256) and not mask & 512 and np.isfinite(a).all():
+                # PX4 takes velocity and acceleration together as a feed-forward (PX4-Autopilot
+                # src/modules/mavlink/mavlink_receiver.cpp, handle_message_set_position_target_local_ned;
+                # src/modules/mc_pos_control/PositionControl/PositionControl.cpp adds it to the velocity loop's)
+                feedforward = from_ned(a, None)
+            else:
+                veh.ignored["acceleration_not_flown"] += 1
         if not mask & 2048:
             veh.ignored["yaw_rate_not_flown"] += 1
         if use_yaw:
             veh.yaw = float(msg.yaw)
         veh.setpoint = from_ned(v, None)
+        veh.feedforward = feedforward
         veh.setpoint_time = self.t
         veh.setpoint_stamp_ms = int(msg.time_boot_ms)
         veh.setpoint_wall = time.monotonic()

@@ -86,6 +86,10 @@ class SimVehicle:
     airborne: bool = False  # flying (not on the ground or its pad)
     falling: bool = False  # motors stopped in the air
     setpoint: np.ndarray | None = None  # scenario frame, m/s
+    #: the acceleration feed-forward sent with the setpoint (scenario frame, m/s^2), where the model flies one
+    feedforward: np.ndarray | None = None
+    #: the vehicle's model takes an acceleration feed-forward (RotorPy's SE3Control: its a_ff)
+    flies_acceleration: bool = False
     yaw: float = 0.0  # rad, NED
     setpoint_time: float = -np.inf  # own clock, s
     setpoint_stamp_ms: int = -1

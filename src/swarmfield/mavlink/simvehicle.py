@@ -233,6 +233,9 @@ class SimFleet(ModeMachine, FlightPhysics):
         except ScenarioError:
             self.close()
             raise
+        kinds = np.repeat([spec.type for spec in self.scn.swarm.vehicles], self.scn.group_sizes or [self.n])
+        for veh in self.vehicles:  # RotorPy's SE3Control takes an acceleration feed-forward; the first-order model none
+            veh.flies_acceleration = bool(kinds[veh.index] == "rotorpy")
         self._warm_up()
 
     def _warm_up(self) -> None:
