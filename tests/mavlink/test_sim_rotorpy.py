@@ -60,9 +60,10 @@ def test_case1_through_fly_converges_on_rotorpy_vehicles(tmp_path):
     assert sim.returncode == 0, sim_err
     report = json.loads(fly.stdout)
     assert report["convergence_time"] is not None and report["convergence_time"] < 4.5
-    # behind MAVLink the vehicle gets a velocity setpoint only (no acceleration feed-forward, as from
-    # PX4's offboard velocity): it lags the command as the first-order model does (its Case I: 0.1 m)
-    assert report["min_distance"] > 0.15
+    # the law's acceleration goes as the feed-forward (afx, afy, afz with the velocity), which
+    # RotorPy's SE3Control adds to its velocity loop as PX4's does: the vehicle flies the engine's
+    # rotorpy (its Case I: 1.77 m); without it the velocity setpoint lags, 0.26 m
+    assert report["min_distance"] > 1.0
     log = pq.read_table(tmp_path / "log.parquet").to_pylist()
     sent = [
         json.loads(r["fields"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarmfield.config.swarm import VehicleSpec
 from swarmfield.dynamics.faults import FaultSchedule
 from swarmfield.engine.fused import FusedCellLoop, FusedThesisLoop, family_code
 from swarmfield.engine.loop import ClosedLoop
@@ -161,7 +162,6 @@ def _vehicle_forms(scn):
     specs = scn.swarm.vehicles
     if not any(v.type == "rotorpy" and "form" not in v.params for v in specs):
         return scn
-    from swarmfield.config.swarm import VehicleSpec
 
     done = [
         VehicleSpec(**{"type": v.type, **v.params, "form": v.params.get("form", "numpy")}) if v.type == "rotorpy" else v
