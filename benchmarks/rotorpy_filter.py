@@ -5,8 +5,8 @@ violating pairs, t_c, the samples filtered, and the realised acceleration's erro
 command (the 99th percentile and the largest |dv/dt - a_c| over the record, m/s^2)
 
 Each case with ``controller.safety: cbf`` (the backup form, the command held over each step); the
-vehicles: point_mass (the filter's own model), rotorpy (hummingbird, velocity setpoint) and
-rotorpy with ``setpoint: acceleration``. Extra ``--set`` values after ``--``.
+vehicles: point_mass (the filter's own model), rotorpy (hummingbird, velocity setpoint),
+rotorpy with ``setpoint: acceleration``, and that without RotorPy's aerodynamics (``aero: false``). Extra ``--set`` values after ``--``.
 """
 
 import sys
@@ -27,6 +27,7 @@ VEHICLES = {
     "point_mass": "swarm.vehicle=point_mass",
     "rotorpy": "swarm.vehicle={type: rotorpy}",
     "rotorpy, acceleration": "swarm.vehicle={type: rotorpy, setpoint: acceleration}",
+    "rotorpy, acceleration, aero off": "swarm.vehicle={type: rotorpy, setpoint: acceleration, aero: false}",
 }
 
 args = sys.argv[1:]
