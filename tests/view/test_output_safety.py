@@ -181,6 +181,14 @@ def _earlier_output(out, own, study):
             (stage / "figures" / "a.png").write_bytes(b"png")
 
 
+#: Where each study that writes a report folder lives.
+_MODULE = {
+    "compare": "swarmfield.studies.compare",
+    "degrade": "swarmfield.studies.degrade",
+    "reproduce": "swarmfield.reproduction.reproduce",
+}
+
+
 @pytest.mark.parametrize("study", ["compare", "degrade", "reproduce"])
 def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
     """Each study's folder check: the files its manifest lists are an earlier output (replaced
@@ -190,7 +198,7 @@ def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
     from swarmfield.errors import ScenarioError
     from swarmfield.view.output import MANIFEST, check_destination
 
-    own = importlib.import_module(f"swarmfield.studies.{study}").OWN
+    own = importlib.import_module(_MODULE[study]).OWN
     out = tmp_path / "out"
     _earlier_output(out, own, study)
     assert (out / MANIFEST).is_file()
@@ -225,7 +233,7 @@ def test_a_users_file_named_like_a_studys_own_is_not_its_own(tmp_path, study):
     from swarmfield.errors import ScenarioError
     from swarmfield.view.output import check_destination
 
-    own = importlib.import_module(f"swarmfield.studies.{study}").OWN
+    own = importlib.import_module(_MODULE[study]).OWN
     sketch = "fig2_my_sketch.png" if study == "reproduce" else "figures/my_plot.png"
     out = tmp_path / "out"
     _earlier_output(out, own, study)
@@ -247,7 +255,7 @@ def test_a_users_file_named_like_a_studys_own_is_not_its_own(tmp_path, study):
     with pytest.raises(ScenarioError, match="not empty.*--force"):
         check_destination(mine, own=own)
     other = "degrade" if study != "degrade" else "compare"  # another study's earlier output
-    theirs = importlib.import_module(f"swarmfield.studies.{other}").OWN
+    theirs = importlib.import_module(_MODULE[other]).OWN
     _earlier_output(tmp_path / "theirs", theirs, other)
     with pytest.raises(ScenarioError, match="not empty.*--force"):
         check_destination(tmp_path / "theirs", own=own)
