@@ -99,3 +99,4 @@ nav:
       - RL environments: api/envs.md
       - MAVLink: api/mavlink.md
       - Agents over Zenoh: api/fleet.md
+      - Contract checks: api/testing.md

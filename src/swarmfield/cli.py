@@ -481,16 +481,13 @@ def _sizes(text: str, option: str) -> list[int]:
     return ns
 
 
-def _law_names(text: str | None) -> tuple[str, ...]:
-    from swarmfield.studies.bench_laws import LAWS  # lazy
+def _law_names(text: str | None, dim: int | None) -> tuple[str, ...] | None:
+    """The laws ``--law-names`` names (any registered), None where it names none (each bench's own)."""
+    from swarmfield.studies.bench_laws import check_laws  # lazy
 
     if text is None:
-        return LAWS
-    names = tuple(dict.fromkeys(s.strip() for s in text.split(",") if s.strip()))
-    bad = [n for n in names if n not in LAWS]
-    if not names or bad:
-        raise ScenarioError("--law-names", f"expected laws among {', '.join(LAWS)}, got {text!r}")
-    return names
+        return None
+    return check_laws((s.strip() for s in text.split(",") if s.strip()), dim)
 
 
 @_command("bench")
@@ -512,7 +509,11 @@ def bench_cmd(
     ] = False,
     law_sizes: Annotated[str, typer.Option("--law-sizes", help="With --laws: the swarm sizes.")] = "2e4,1e6",
     law_names: Annotated[
-        str | None, typer.Option("--law-names", help="With --laws: which laws, comma-separated (default every one).")
+        str | None,
+        typer.Option(
+            "--law-names",
+            help="With --laws or --batch: which laws, comma-separated, any registered (default: each bench's own).",
+        ),
     ] = None,
     contention: Annotated[
         bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
@@ -526,9 +527,9 @@ def bench_cmd(
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
-    chosen = _law_names(law_names) if laws else ()
     if dim not in (2, 3):
         raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
+    chosen = _law_names(law_names, dim if laws else None) if laws or batch else None
     if steps < 1:
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     if batch:
@@ -543,13 +544,14 @@ def bench_cmd(
 
             report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
         if laws:
+            from swarmfield.studies.bench_laws import LAWS as BENCH_LAWS  # lazy
             from swarmfield.studies.bench_laws import bench_laws  # lazy
 
-            report["laws"] = bench_laws(law_ns, laws=chosen, dim=dim, log=log, progress=bars)
+            report["laws"] = bench_laws(law_ns, laws=chosen or BENCH_LAWS, dim=dim, log=log, progress=bars)
         if batch:
             from swarmfield.studies.bench_batch import batch_throughput  # lazy
 
-            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
+            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars, laws=chosen)
         return report
 
     report = _under_bars("bench", quiet or json_, measure)

@@ -11,6 +11,7 @@ from swarmfield.config.controller import Controller
 from swarmfield.config.mission import Command, Obstacle, Target
 from swarmfield.config.swarm import Swarm, generator_count
 from swarmfield.config.types import PositiveFloat, StrictModel
+from swarmfield.registry import VEHICLES
 
 __all__ = ["Recording", "Scenario"]
 
@@ -45,8 +46,9 @@ class Scenario(StrictModel):
 
     @property
     def point_masses_in_still_air(self) -> bool:
-        """Every agent a point mass and no wind: the thesis's plant (the fast paths need it)."""
-        return all(v.type == "point_mass" for v in self.swarm.vehicles) and self.wind is None
+        """Every agent's model the identity (its acceleration the command, ``VehicleModel.identity``:
+        ``point_mass``) and no wind: the thesis's plant (the fast paths need it)."""
+        return all(VEHICLES.get(v.type, "swarm.vehicle").identity for v in self.swarm.vehicles) and self.wind is None
 
     @property
     def robust_filter(self) -> bool:

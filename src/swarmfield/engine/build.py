@@ -9,6 +9,7 @@ from swarmfield.engine.fused import FusedCellLoop, FusedThesisLoop, family_code
 from swarmfield.engine.loop import ClosedLoop
 from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, SensingLoop
 from swarmfield.errors import ScenarioError
+from swarmfield.laws.base import runs_fused
 from swarmfield.registry import LAWS, SAFETY_FILTERS, SATURATIONS, SEARCHES
 from swarmfield.safety.jams import JamMonitor
 from swarmfield.safety.saturation import saturate_component, saturate_norm
@@ -39,7 +40,9 @@ def uses_sensing_loop(scn) -> bool:
 def fused_applies(scn) -> bool:
     """Whether the compiled path (:mod:`swarmfield.engine.fused`) can run ``scn``."""
     ctl = scn.controller
-    if ctl.law != "thesis" or uses_sensing_loop(scn) or scn.has_waypoints:  # per-group velocities run compiled
+    if not runs_fused(LAWS.get(ctl.law, "controller.law")):  # the law declares its fused form (``Law.fused``)
+        return False
+    if uses_sensing_loop(scn) or scn.has_waypoints:  # per-group velocities run compiled
         return False
     if ctl.neighbour_search not in ("brute_force", "cell_list"):
         return False
@@ -113,7 +116,7 @@ def make_loop(scn, **params):
         if not fused_applies(scn):
             raise ScenarioError(
                 "controller.engine",
-                "fused needs law 'thesis' without a safety filter, velocity targets (not waypoints), neighbour_search "
+                "fused needs a law with a fused form (thesis) without a safety filter, velocity targets (not waypoints), neighbour_search "
                 "'brute_force' or 'cell_list', built-in potentials, saturation 'norm' or 'component' "
                 "and point obstacles",
             )

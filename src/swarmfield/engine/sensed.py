@@ -43,9 +43,8 @@ import numpy as np
 from swarmfield.engine import batch_kernels as bk
 from swarmfield.engine.fused import FusedThesisLoop
 from swarmfield.engine.loop import Block, Evaluation, StepInput, closed_loop_rhs
-from swarmfield.laws.base import LawOutput, Observation
+from swarmfield.laws.base import LawOutput, Observation, runs_fused
 from swarmfield.laws.kernels import family_code, neighbourhood_law
-from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.registry import SAFETY_FORMS
 from swarmfield.runtime import kernel_array, threads_for
 from swarmfield.safety.backup import ITERATIONS, TOLERANCE, BackupForm
@@ -335,7 +334,7 @@ class SensingLoop:
         form = SAFETY_FORMS.get(self.safety.form, "controller.cbf.form")
         if not hasattr(form, "indexed"):
             return None
-        if isinstance(self.law, ThesisLaw):
+        if runs_fused(self.law):  # the law's nominal command from the fused path's per-agent law
             if family_code(self.law.repulsive) is None or family_code(self.law.obstacle) is None:
                 return None
             order = self.order
@@ -437,7 +436,7 @@ class SensingLoop:
     def _law_codes(self) -> tuple[int, np.ndarray, np.ndarray]:
         """The law's code and parameters for :func:`~swarmfield.engine.batch_kernels.run_sensed_steps`."""
         law = self.law
-        if isinstance(law, ThesisLaw):
+        if runs_fused(law):
             printed = 1.0 if law.chain_rule == "printed" else 0.0
             codes = (family_code(law.repulsive), law.k_r, law.p, family_code(law.obstacle), law.k_o, law.s, law.k)
             return bk.THESIS, np.zeros(1), np.array([*codes, printed], dtype=np.float64)

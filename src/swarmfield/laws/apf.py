@@ -85,6 +85,8 @@ class GradientAPF(Law):
 
     Params = GradientAPFParams
     senses = "neighbourhood"
+    potentials = True
+    default_potential = "gradient"
 
     @classmethod
     def from_scenario(cls, scn, params=None) -> GradientAPF:

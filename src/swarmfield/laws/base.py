@@ -17,6 +17,21 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
    A law holds no state: what changes during a run arrives with each call.
 5. ``compiled()`` (optional): ``(code, params)`` of its compiled form in
    :mod:`swarmfield.laws.kernels`, or None (the default) to run the numpy law.
+
+What a law is, declared instead of named (the engine, the metrics and every study read these,
+never the law's name; :func:`swarmfield.testing.check_law` runs a law through the contract):
+
+6. ``potentials``: the law reads ``controller.repulsive`` and ``controller.obstacle`` (potential
+   families); ``compare`` and ``degrade`` then take ``name:<family>``. ``default_potential``: the
+   family a bare name selects, or None where a family must be named (``thesis``).
+7. ``has_lyapunov``: the law has the thesis's V_i (Eq. 2.44) and Eq. 2.15 applies on the plant it
+   was derived for (the ``lyapunov_nonincreasing`` metric and the potential figure).
+8. ``fused``: the law runs on the compiled nearest-neighbour path (:mod:`swarmfield.engine.fused`);
+   only :class:`~swarmfield.laws.thesis.ThesisLaw` has one. Counted on the class that declares it
+   (a subclass with its own equation runs on the numpy path until it declares its own).
+9. ``needs_formation``: the law holds a shape, which the first target entry's ``formation`` gives.
+10. ``dims``: the dimensions it supports (2: every position, velocity and target in z = 0).
+11. ``unavailable()``: why the law cannot run here (an optional dependency missing), or None.
 """
 
 from __future__ import annotations
@@ -26,7 +41,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-__all__ = ["Law", "Observation", "LawOutput"]
+__all__ = ["Law", "Observation", "LawOutput", "runs_fused"]
 
 
 class Law:
@@ -34,6 +49,17 @@ class Law:
 
     Params: ClassVar[Any] = None
     senses: ClassVar[str] = "neighbourhood"
+    potentials: ClassVar[bool] = False
+    default_potential: ClassVar[str | None] = None
+    has_lyapunov: ClassVar[bool] = False
+    fused: ClassVar[bool] = False
+    needs_formation: ClassVar[bool] = False
+    dims: ClassVar[tuple[int, ...]] = (2, 3)
+
+    @classmethod
+    def unavailable(cls) -> str | None:
+        """Why the law cannot run in this environment (say, an optional package missing), or None."""
+        return None
 
     @classmethod
     def check(cls, scn) -> None:
@@ -48,6 +74,12 @@ class Law:
         """The law's compiled form (:mod:`swarmfield.laws.kernels`): its code and float parameters,
         or None where it has none (this default) or cannot (a user's potential family)."""
         return None
+
+
+def runs_fused(law) -> bool:
+    """Whether ``law`` (a class or an instance) runs on the fused path: ``fused`` declared by its own class."""
+    cls = law if isinstance(law, type) else type(law)
+    return bool(vars(cls).get("fused", False))
 
 
 @dataclass(frozen=True)

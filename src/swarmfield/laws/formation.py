@@ -77,6 +77,7 @@ class FormationLaw(Law):
 
     Params = FormationParams
     senses = "neighbourhood"
+    needs_formation = True
 
     @classmethod
     def from_scenario(cls, scn, params: FormationParams | None = None) -> FormationLaw:

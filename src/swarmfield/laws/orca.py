@@ -78,6 +78,11 @@ class ORCA(Law):
 
     Params = ORCAParams
     senses = "neighbourhood"
+    dims = (2,)  # RVO2 is planar
+
+    @classmethod
+    def unavailable(cls) -> str | None:
+        return None if available() else f"pyrvo is not installed ({install_hint('orca')})"
 
     @classmethod
     def check(cls, scn) -> None:

@@ -121,6 +121,9 @@ class ThesisLaw(Law):
     chain_rule: str = "exact"
 
     senses = "nearest"
+    potentials = True  # compare's ``thesis:<family>``; a bare ``thesis`` names no family (default_potential None)
+    has_lyapunov = True
+    fused = True
 
     @classmethod
     def check(cls, scn) -> None:

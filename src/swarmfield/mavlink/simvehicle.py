@@ -79,7 +79,7 @@ from swarmfield.mavlink.autopilot import (
 from swarmfield.mavlink.protocol import AUTOPILOTS, from_ned, px4_main_sub, to_ned
 from swarmfield.mavlink.simlink import VehicleLink
 from swarmfield.mavlink.simtelemetry import STREAMS, Streams, send_message
-from swarmfield.registry import INTEGRATORS
+from swarmfield.registry import INTEGRATORS, VEHICLES
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
@@ -159,11 +159,13 @@ def _write_json(path: Path, value) -> None:
 
 
 def check_vehicle_model(scn: Scenario) -> None:
-    """A simulated MAVLink vehicle tracks velocity setpoints: the scenario's vehicles must be multirotors."""
+    """A simulated MAVLink vehicle tracks velocity setpoints: every model of the scenario must
+    (``VehicleModel.tracks_setpoint``: ``multirotor``)."""
     kinds = {v.type for v in scn.swarm.vehicles}
-    if kinds != {"multirotor"}:
+    if not all(VEHICLES.get(k, "swarm.vehicle").tracks_setpoint for k in kinds):
+        able = ", ".join(repr(n) for n, cls in VEHICLES.items() if cls.tracks_setpoint)
         raise ScenarioError(
-            "swarm.vehicle", f"a MAVLink vehicle tracks velocity setpoints: use 'multirotor' (got {sorted(kinds)})"
+            "swarm.vehicle", f"a MAVLink vehicle tracks velocity setpoints: use {able} (got {sorted(kinds)})"
         )
 
 

@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from swarmfield.metrics.sample import Samples
-from swarmfield.registry import METRICS
+from swarmfield.registry import LAWS, METRICS
 from swarmfield.sensing.obstacles import ObstacleGeometry
 
 __all__ = [
@@ -67,11 +67,12 @@ class MetricContext:
 
 
 def lyapunov_applies(scenario) -> bool:
-    """Whether V_i (Eq. 2.44) exists and Eq. 2.15 applies: the thesis's law on its own plant
+    """Whether V_i (Eq. 2.44) exists and Eq. 2.15 applies: a law that declares ``has_lyapunov`` (the
+    thesis's) on its own plant
     (point masses in still air, with perfect sensing; a vehicle model, the wind or sensing
     errors change the system it was derived for)."""
     return (
-        scenario.controller.law == "thesis"
+        LAWS.get(scenario.controller.law, "controller.law").has_lyapunov
         and scenario.point_masses_in_still_air
         and scenario.sensing is None
         and not scenario.faults

@@ -18,7 +18,7 @@ from swarmfield.metrics.distances import (
     pairwise_distances,
 )
 from swarmfield.metrics.sample import nearest_with_distance
-from swarmfield.registry import POTENTIALS
+from swarmfield.registry import LAWS, POTENTIALS
 from swarmfield.results.result import SimulationResult
 from swarmfield.scenario.targets import command_kind, target_velocities
 
@@ -412,7 +412,7 @@ def standard_figures(result: SimulationResult, label: str = "") -> dict:
         "velocities": velocity_components(result, prefix + "velocity components"),
         "control": control_effort(result, prefix + "control u_i/m_i"),
     }
-    if result.scenario.controller.law == "thesis":  # V_i (Eq. 2.44) exists for the thesis's law only
+    if LAWS.get(result.scenario.controller.law).has_lyapunov:  # V_i (Eq. 2.44): the thesis's law only
         figures["potential"] = lyapunov(result, prefix + "artificial potential V_i")
     if len(result.scenario.targets) > 1 or result.formation is not None:
         figures["commands"] = command_timeline(result, prefix + "command timeline")

@@ -15,6 +15,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from swarmfield.registry import VEHICLES
 from swarmfield.safety.backup import TOLERANCE
 from swarmfield.safety.braking import braking_gap
 
@@ -33,8 +34,8 @@ def start_assumptions(scn, x: np.ndarray, v: np.ndarray) -> tuple[bool, list[str
     if swarm.max_acceleration is None:
         why.append("no swarm.max_acceleration: the filter brakes at a bound")
     vehicles = swarm.vehicle if isinstance(swarm.vehicle, list) else [swarm.vehicle]
-    if any(veh.type != "point_mass" for veh in vehicles):
-        why.append("a vehicle model other than point_mass: the guarantee is for double integrators")
+    if any(not VEHICLES.get(veh.type, "swarm.vehicle").identity for veh in vehicles):
+        why.append("a vehicle model other than a point mass: the guarantee is for double integrators")
     if scn.faults:
         why.append("faults: a faulty agent does not run the filter")
     if getattr(scn, "wind", None):

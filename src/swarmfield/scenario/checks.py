@@ -31,6 +31,11 @@ def vehicle_params(spec, where: str):
     """The registered model of a vehicle spec (``swarm.vehicle``) and its validated ``Params``,
     checked by the model; errors named under ``where``."""
     model = VEHICLES.get(spec.type, f"{where}.type")
+    if model.Params is None:  # a model without parameters (as a law without Params)
+        if spec.params:
+            raise ScenarioError(f"{where}.{next(iter(spec.params))}", f"{spec.type} takes no parameters")
+        model.check(None, where)
+        return model, None
     try:
         params = model.Params.model_validate(spec.params)
     except ValidationError as err:
@@ -236,9 +241,10 @@ def check(scn: Scenario) -> Scenario:
                     f"{label}[{i}].groups", f"has {len(tgt.groups)} velocities for {len(groups)} groups"
                 )
     given = [i for i, t in enumerate(scn.targets) if t.formation is not None]
-    if given and ctl.law != "formation":
+    if given and not law.needs_formation:
+        holders = ", ".join(repr(n) for n, cls in LAWS.items() if cls.needs_formation)
         raise ScenarioError(
-            f"{label}[{given[0]}].formation", f"is held by controller.law 'formation' only (law is {ctl.law!r})"
+            f"{label}[{given[0]}].formation", f"is held by controller.law {holders} only (law is {ctl.law!r})"
         )
     if scn.targets[0].after is not None:
         raise ScenarioError("targets[0].after", "the first target applies from t = 0; remove 'after'")

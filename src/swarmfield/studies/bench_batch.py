@@ -18,7 +18,9 @@ Where the time goes is reported beside: the cluster's start, and the engine's se
 ``laws`` (:func:`law_batches`) does the same for the other laws and the filter: Case I with each
 compiled law, and behind the ``backup`` and ``braking`` filters (held over each 1 ms step), as one
 batch of ``runs`` swarms through the compiled batch loop (:mod:`swarmfield.engine.batch_kernels`)
-against a loop of :func:`~swarmfield.engine.run.simulate` calls.
+against a loop of :func:`~swarmfield.engine.run.simulate` calls. Any law in
+:data:`swarmfield.registry.LAWS` can take those rows' place (``laws``, unfiltered:
+:func:`law_rows`).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from swarmfield.studies.spec import Axis, Study
 from swarmfield.studies.sweep import sweep_plan
 from swarmfield.view.progress import SILENT
 
-__all__ = ["batch_throughput", "law_batches", "LAW_BATCHES"]
+__all__ = ["batch_throughput", "law_batches", "law_rows", "LAW_BATCHES"]
 
 #: The rows of :func:`law_batches`: (law, safety, the scenario's overrides).
 LAW_BATCHES = (
@@ -58,6 +60,20 @@ LAW_BATCHES = (
 )
 
 RADIUS = "swarm.formation.ring.radius"
+
+
+def law_rows(laws) -> tuple:
+    """Rows as :data:`LAW_BATCHES` has them for the named laws (any registered), unfiltered; a law
+    that holds a shape (``needs_formation``) holds a spacing of 4 m."""
+    from swarmfield.registry import LAWS
+
+    rows = []
+    for law in laws:
+        overrides = [f"controller.law={law}"]
+        if LAWS.get(law, "--law-names").needs_formation:
+            overrides.append("targets.0.formation={spacing: 4.0}")
+        rows.append((law, "none", overrides))
+    return tuple(rows)
 
 
 class _SweepBar:
@@ -78,12 +94,14 @@ def _study(runs: int) -> Study:
 
 
 def batch_throughput(
-    runs: int = 1000, workers: int | None = None, loop_runs: int = 50, log=print, progress=SILENT
+    runs: int = 1000, workers: int | None = None, loop_runs: int = 50, log=print, progress=SILENT, laws=None
 ) -> dict:
     """Runs per second of Case I through ``sweep``, the engine alone and a loop of ``simulate``
-    (over ``loop_runs`` runs, at most ``runs``). ``progress``: one bar per stage, in runs."""
+    (over ``loop_runs`` runs, at most ``runs``). ``progress``: one bar per stage, in runs.
+    ``laws``: the laws of :func:`law_batches` (default the rows of :data:`LAW_BATCHES`)."""
     workers = workers or default_workers()
-    laws = law_batches(min(runs, 128), min(loop_runs, runs, 10), log=log, progress=progress)
+    rows = LAW_BATCHES if laws is None else law_rows(laws)
+    laws = law_batches(min(runs, 128), min(loop_runs, runs, 10), log=log, progress=progress, rows=rows)
     loop_runs = min(loop_runs, runs)
     plan = plan_study(_study(runs), Path.cwd())
     log(f"Case I x {runs}: warming up (compiling) ...")
@@ -130,15 +148,15 @@ def batch_throughput(
     }
 
 
-def law_batches(runs: int = 128, loop_runs: int = 10, log=print, progress=SILENT) -> list[dict]:
-    """Runs per second of Case I with each row of :data:`LAW_BATCHES`: one batch of ``runs`` swarms
+def law_batches(runs: int = 128, loop_runs: int = 10, log=print, progress=SILENT, rows=LAW_BATCHES) -> list[dict]:
+    """Runs per second of Case I with each row of ``rows`` (default :data:`LAW_BATCHES`): one batch of ``runs`` swarms
     (start radii uniform in 6-10 m, every metric on the fly, as a study runs them) against a loop of
     ``loop_runs`` :func:`~swarmfield.engine.run.simulate` calls (the full record, then its summary)."""
     rng = np.random.default_rng(1)
     radii = rng.uniform(6.0, 10.0, runs)
-    rows = []
-    progress.section("laws in batches", len(LAW_BATCHES) * (runs + loop_runs))
-    for law, safety, overrides in LAW_BATCHES:
+    planned, rows = rows, []
+    progress.section("laws in batches", len(planned) * (runs + loop_runs))
+    for law, safety, overrides in planned:
         base = load_scenario("case1", ["duration=0.01", *overrides])
         simulate_batch(base, *_starts(base, radii[:2]), fields=())  # compiled (and cached) before the clock
         scn = load_scenario("case1", overrides)

@@ -8,7 +8,9 @@ the closed loop that a scenario of that size gets (:func:`~swarmfield.engine.bui
 simulator makes them: the evaluation at t_n, then RK4 with the loop closed at every stage, or,
 behind the filter, with the filter's command held over the step (the filter runs once a step,
 :mod:`swarmfield.engine.run`). The thesis law is the fused path; its unfiltered row is what the
-others are measured against (``vs_thesis``). The ``formation`` law holds a spacing of 4 m.
+others are measured against (``vs_thesis``). A law that holds a shape (``needs_formation``:
+``formation``) holds a spacing of 4 m. Any law in :data:`swarmfield.registry.LAWS` can be timed
+(:func:`check_laws`); :data:`LAWS` are the ones timed by default.
 
 Each row runs in a fresh subprocess, so that its peak memory (per agent, as in ``bench``) is its
 own. The median over the timed steps after one warm-up step is reported.
@@ -26,11 +28,36 @@ import numpy as np
 
 from swarmfield.view.progress import SILENT
 
-__all__ = ["LAWS", "SAFETY", "bench_laws", "time_law"]
+__all__ = ["LAWS", "SAFETY", "bench_laws", "check_laws", "time_law"]
 
 LAWS = ("thesis", "gradient_apf", "olfati_saber", "reynolds", "formation")
 SAFETY = ("none", "cbf")
 SPACING_M = 4.0  # the formation law's spacing: the swarm's mean spacing
+
+
+def check_laws(names, dim: int | None = None, field: str = "--law-names") -> tuple[str, ...]:
+    """``names`` as given, each a registered law that runs here (in ``dim`` dimensions), else
+    :class:`~swarmfield.errors.ScenarioError` naming ``field`` and the law."""
+    from swarmfield.errors import ScenarioError
+    from swarmfield.registry import LAWS as REGISTERED
+
+    names = tuple(dict.fromkeys(names))
+    if not names:
+        raise ScenarioError(field, "needs at least one law")
+    for name in names:
+        cls = REGISTERED.get(name, field)
+        if dim is not None and dim not in cls.dims:
+            raise ScenarioError(field, f"{name} runs in {' or '.join(map(str, cls.dims))} dimensions, not {dim}")
+        why = cls.unavailable()
+        if why is not None:
+            raise ScenarioError(field, f"{name} cannot run here: {why}")
+    return names
+
+
+def _needs_formation(law: str) -> bool:
+    from swarmfield.registry import LAWS as REGISTERED
+
+    return REGISTERED.get(law).needs_formation
 
 
 def _scenario(n: int, law: str, safety: str):
@@ -43,7 +70,7 @@ def _scenario(n: int, law: str, safety: str):
         "controller.repulsive.type": "sinusoidal",
         "targets.0.velocity": [-5.0, -1.0, 0.0],
     }
-    if law == "formation":
+    if _needs_formation(law):
         values["targets.0.formation"] = {"spacing": SPACING_M}
     return load_scenario("case1", values=values)
 
@@ -54,7 +81,7 @@ def _loop(scn, n: int):
 
     ones = np.ones((1, n))
     extra = {}
-    if scn.controller.law == "formation":
+    if _needs_formation(scn.controller.law):
         plan = FormationPlan(slots=np.full((1, n, 3), np.nan), spacing=np.array([SPACING_M]), tolerance=np.array([0.5]))
         extra["formation"] = FormationSchedule(plan)
     return make_loop(

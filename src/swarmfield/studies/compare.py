@@ -7,10 +7,12 @@ with ``swarmfield run``. The columns are every registered metric's
 (:func:`swarmfield.metrics.summary.study_columns`): t_c, minimum distance,
 violations, infeasibility, control effort, time saturated, ...
 
-Law names: ``thesis:<family>`` (Eq. 2.46 with the gradient, gaussian or
-sinusoidal potential), ``gradient_apf[:<family>]`` (default family
-gradient), ``olfati_saber``, ``reynolds``, ``orca`` (needs ``pyrvo``;
-skipped, and said so, without it).
+Law names: any law in :data:`swarmfield.registry.LAWS`, plugins included. A law that declares
+``potentials`` (:class:`swarmfield.laws.base.Law`) takes ``<law>:<family>`` with a registered
+potential family (``thesis:sinusoidal``, Eq. 2.46 with that potential); a bare name selects its
+``default_potential`` (``gradient_apf``: gradient), and one without a default (``thesis``) must
+name a family. A law that cannot run here (``unavailable()``: ``orca`` without ``pyrvo``) is
+skipped, and said so.
 """
 
 from __future__ import annotations
@@ -27,9 +29,8 @@ import numpy as np
 
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
-from swarmfield.extras import install_hint, require
-from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
+from swarmfield.registry import LAWS, POTENTIALS
 from swarmfield.results.output import check_destination, keep_partial, locked_output, staged_directory
 from swarmfield.results.plots import save
 from swarmfield.scenario.load import load_scenario
@@ -80,26 +81,43 @@ DEFAULT_LAWS = (
     "orca",
 )
 SAFETY = ("none", "cbf")
-FAMILIES = ("gradient", "gaussian", "sinusoidal")
 #: Agents recorded for the figure of a large scenario (the metrics still see all of them).
 FIGURE_AGENTS = 400
 
 
-def law_values(law: str, has_obstacles: bool) -> dict:
-    """The scenario changes (path -> value) that select ``law`` (see the module docstring)."""
-    name, _, family = law.partition(":")
-    if name in ("thesis", "gradient_apf"):
-        family = family or ("gradient" if name == "gradient_apf" else "")
-        if family not in FAMILIES:
-            raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(FAMILIES)}")
-        out = {"controller.law": name, "controller.repulsive.type": family}
-        if has_obstacles:
-            out["controller.obstacle.type"] = family
-        return out
-    if family or name not in ("olfati_saber", "reynolds", "orca", "formation"):
-        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, formation"
+def _families() -> list[str]:
+    return [f for f in POTENTIALS.names() if f != "none"]
+
+
+def law_values(law: str, has_obstacles: bool, own_law: str | None = None) -> dict:
+    """The scenario changes (path -> value) that select ``law`` (see the module docstring).
+
+    ``own_law``: the law of the scenario the study changes; a bare name of a ``potentials`` law
+    without a ``default_potential`` then keeps that scenario's families (``degrade``) instead of
+    being refused (``compare``, whose scenarios are not the law's own)."""
+    name, colon, family = law.partition(":")
+    if name not in LAWS:
+        known = ", ".join(f"{n}[:<family>]" if LAWS.get(n).potentials else n for n in LAWS.names())
         raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
-    return {"controller.law": name}
+    cls = LAWS.get(name)
+    if not cls.potentials:
+        if colon:
+            raise ScenarioError("--laws", f"{law!r}: {name} takes no potential family (give {name} alone)")
+        return {"controller.law": name}
+    family = family or cls.default_potential or ""
+    if not family and own_law is not None:
+        return {} if own_law == name else {"controller.law": name}
+    if family not in _families():
+        raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(_families())}")
+    out = {"controller.law": name, "controller.repulsive.type": family}
+    if has_obstacles:
+        out["controller.obstacle.type"] = family
+    return out
+
+
+def _unavailable(law: str) -> str | None:
+    """Why ``law`` (as ``--laws`` names it) cannot run here, or None."""
+    return LAWS.get(law.partition(":")[0]).unavailable()
 
 
 def _run_cell(scenario: str, law: str, safety: str):
@@ -133,9 +151,10 @@ def run_matrix(laws, scenarios, safety=SAFETY, log: Callable[[str], None] = lamb
     progress.section("every law, filter and scenario", len(scenarios) * len(laws) * len(safety))
     for scenario in scenarios:
         for law in laws:
-            if law == "orca" and not available():
+            why = _unavailable(law)
+            if why is not None:
                 if scenario == scenarios[0]:
-                    skipped.append(f"orca: skipped, pyrvo is not installed ({install_hint('orca')})")
+                    skipped.append(f"{law}: skipped, {why}")
                 progress.advance(len(safety))
                 continue
             for saf in safety:
@@ -307,8 +326,9 @@ def compare(
                     raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
     for law in laws:
         law_values(law, True)  # validates the name before anything runs
-    if set(laws) == {"orca"} and not available():  # nothing would run: refused, not an empty table
-        require("pyrvo", "--laws orca")
+    missing = [_unavailable(law) for law in laws]
+    if all(missing):  # nothing would run: refused, not an empty table
+        raise ScenarioError("--laws", f"{', '.join(laws)}: cannot run here: {'; '.join(dict.fromkeys(missing))}")
     rows, cells, skipped = [], {}, []
     try:
         run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped))

@@ -98,8 +98,9 @@ def degrade(
     Parameters
     ----------
     scenario : a scenario file or built-in name.
-    laws : law names as ``swarmfield compare`` takes them (``thesis`` alone
-        keeps the scenario's own potential).
+    laws : law names as ``swarmfield compare`` takes them, any law in
+        :data:`~swarmfield.registry.LAWS`; a bare name of a law with potentials and no default
+        family (``thesis``) keeps the scenario's own potentials.
     levels : factor -> levels (default :data:`DEFAULT_LEVELS`; an empty
         tuple leaves a factor out).
     base_overrides : ``--set`` overrides applied to every run.
@@ -123,7 +124,8 @@ def degrade(
         raise ScenarioError("--laws", "needs at least one name")
     base = load_scenario(scenario, list(base_overrides))  # validates the scenario and the overrides first
     has_obstacles = bool(base.obstacles)
-    law_sets = {law: ({} if law == "thesis" else law_values(law, has_obstacles)) for law in laws}
+    # a bare name of a law with potentials and no default family keeps the scenario's own (``thesis``)
+    law_sets = {law: law_values(law, has_obstacles, own_law=base.controller.law) for law in laws}
     if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
         raise ScenarioError("--timeout", f"must be a positive number of seconds, got {timeout!r}")
     if noise not in ("gaussian", "uniform"):

@@ -37,11 +37,19 @@ class VehicleModel:
     5. ``check(params, where)``: raise :class:`~swarmfield.errors.ScenarioError` for parameters
        that contradict each other (default: none).
     6. ``start_problem(v, wind, cols) -> (index, message) or None``: a start the model cannot fly.
+
+    What a model is, declared instead of named (read by the engine, the safety filter's stated
+    assumptions and the MAVLink vehicle; :func:`swarmfield.testing.check_vehicle` runs the contract):
+    ``identity`` (a point mass: the thesis's plant), ``tracks_setpoint`` (an autopilot that tracks the
+    velocity setpoint ``s``, as a MAVLink vehicle does: ``sim-vehicle`` and ``fly`` need it) and
+    ``kernel_code``.
     """
 
     Params: ClassVar[Any] = None
     #: True for a model whose rate is the command itself (the engine skips it).
     identity: ClassVar[bool] = False
+    #: True for a model whose state's setpoint ``s`` is a velocity its autopilot tracks (``multirotor``).
+    tracks_setpoint: ClassVar[bool] = False
     #: The built-in models' code in the compiled kernels (:mod:`swarmfield.dynamics.vehicles.kernels`),
     #: whose ``columns`` are in the kernels' order; None (a user's model, or a subclass that does not
     #: declare its own): the swarm runs the numpy forms.

@@ -30,6 +30,7 @@ class Multirotor(VehicleModel):
 
     Params = MultirotorParams
     kernel_code = 1  # swarmfield.dynamics.vehicles.kernels.MULTIROTOR
+    tracks_setpoint = True
 
     @classmethod
     def columns(cls, params: MultirotorParams) -> dict[str, float]:
