@@ -3,6 +3,9 @@ check fails, naming what failed, on a component broken in that one way."""
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydantic import BaseModel
@@ -16,6 +19,8 @@ from swarmfield.metrics.base import Metric
 from swarmfield.metrics.motion import ControlEffort
 from swarmfield.registry import LAWS, METRICS, VEHICLES
 from swarmfield.testing import check_law, check_metric, check_vehicle
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples" / "extensions.py"
 
 
 @pytest.mark.parametrize("name", LAWS.names())
@@ -31,6 +36,15 @@ def test_every_registered_vehicle_meets_the_contract(name):
 @pytest.mark.parametrize("name", METRICS.names())
 def test_every_registered_metric_meets_the_contract(name):
     check_metric(METRICS.get(name))
+
+
+def test_the_examples_of_the_extending_guide_meet_their_contracts():
+    spec = importlib.util.spec_from_file_location("swarmfield_contract_examples", EXAMPLES)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    check_law(mod.SoftSeparation)
+    check_vehicle(mod.Draggy, drag=0.8)
+    check_metric(mod.PeakSpeed)
 
 
 def test_a_registered_component_is_named_and_an_unregistered_one_is_removed_after_its_check():

@@ -481,13 +481,13 @@ def _sizes(text: str, option: str) -> list[int]:
     return ns
 
 
-def _law_names(text: str | None, dim: int | None) -> tuple[str, ...] | None:
-    """The laws ``--law-names`` names (any registered), None where it names none (each bench's own)."""
+def _law_names(text: str | None, dim: int | None, option: str) -> tuple[str, ...] | None:
+    """The laws ``option`` names (any registered), None where it names none (the bench's own)."""
     from swarmfield.studies.bench_laws import check_laws  # lazy
 
     if text is None:
         return None
-    return check_laws((s.strip() for s in text.split(",") if s.strip()), dim)
+    return check_laws((s.strip() for s in text.split(",") if s.strip()), dim, option)
 
 
 @_command("bench")
@@ -511,8 +511,15 @@ def bench_cmd(
     law_names: Annotated[
         str | None,
         typer.Option(
-            "--law-names",
-            help="With --laws or --batch: which laws, comma-separated, any registered (default: each bench's own).",
+            "--law-names", help="With --laws: which laws, comma-separated, any registered (default: the five built-in)."
+        ),
+    ] = None,
+    batch_laws: Annotated[
+        str | None,
+        typer.Option(
+            "--batch-laws",
+            help="With --batch: the by-law rows' laws, comma-separated, any registered, unfiltered "
+            "(default: its own rows, filters included).",
         ),
     ] = None,
     contention: Annotated[
@@ -529,7 +536,8 @@ def bench_cmd(
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
     if dim not in (2, 3):
         raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
-    chosen = _law_names(law_names, dim if laws else None) if laws or batch else None
+    chosen = _law_names(law_names, dim, "--law-names") if laws else None
+    batch_chosen = _law_names(batch_laws, None, "--batch-laws") if batch else None
     if steps < 1:
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     if batch:
@@ -551,7 +559,7 @@ def bench_cmd(
         if batch:
             from swarmfield.studies.bench_batch import batch_throughput  # lazy
 
-            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars, laws=chosen)
+            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars, laws=batch_chosen)
         return report
 
     report = _under_bars("bench", quiet or json_, measure)

@@ -66,4 +66,8 @@ def test_bench_bad_sizes(capsys):
     assert "--sizes" in capsys.readouterr().err
     assert main(["bench", "--laws", "--law-names", "thesis,flock"]) == 2
     assert "--law-names" in capsys.readouterr().err
+    assert main(["bench", "--batch", "--batch-laws", "thesis,flock"]) == 2
+    assert "--batch-laws: unknown law 'flock'" in capsys.readouterr().err
+    assert main(["bench", "--laws", "--law-names", "orca", "--dim", "3"]) == 2  # RVO2 is planar
+    assert "--law-names: orca runs in 2 dimensions, not 3" in capsys.readouterr().err
     assert main(["bench", "--dim", "4"]) == 2

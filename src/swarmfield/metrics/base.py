@@ -15,6 +15,8 @@ A metric is a class registered in :data:`swarmfield.registry.METRICS`. Its contr
 
 So a metric is defined once: the value of a whole record is the accumulator fed the record
 (:func:`evaluate_record`), and a partially recorded run feeds the same accumulator every step.
+:func:`swarmfield.testing.check_metric` holds a metric to this (fed sample by sample, on the fly and
+whole, the same values).
 """
 
 from __future__ import annotations

@@ -120,11 +120,15 @@ def _unavailable(law: str) -> str | None:
     return LAWS.get(law.partition(":")[0]).unavailable()
 
 
-def _run_cell(scenario: str, law: str, safety: str):
-
+def _cell(scenario: str, law: str, safety: str):
+    """The scenario of one cell, and its changes to the built-in (path -> value)."""
     base, extra, _ = SCENARIOS[scenario]
     values = {**extra, **law_values(law, bool(load_scenario(base).obstacles)), "controller.safety": safety}
-    scn = load_scenario(base, values=values)
+    return load_scenario(base, values=values), values
+
+
+def _run_cell(scenario: str, law: str, safety: str):
+    scn, values = _cell(scenario, law, safety)
     n = scn.n_agents
     if n > FIGURE_AGENTS * 5:
         step = n // FIGURE_AGENTS
@@ -329,6 +333,10 @@ def compare(
     missing = [_unavailable(law) for law in laws]
     if all(missing):  # nothing would run: refused, not an empty table
         raise ScenarioError("--laws", f"{', '.join(laws)}: cannot run here: {'; '.join(dict.fromkeys(missing))}")
+    for law in (law for law, why in zip(laws, missing, strict=True) if why is None):
+        for scenario in scenarios:  # a law that does not suit a scenario is refused before the first run
+            for saf in safety:
+                _cell(scenario, law, saf)
     rows, cells, skipped = [], {}, []
     try:
         run_matrix(laws, scenarios, safety, log, progress, into=(rows, cells, skipped))
