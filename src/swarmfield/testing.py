@@ -96,6 +96,16 @@ class _Check:
             raise self.fail(step, f"{len(bad)} entries differ, first at {at}: {got[at]!r} against {want[at]!r}")
 
 
+class _Suffixed(_Check):
+    """A check whose every step is named with ``where`` after it (one of several setups)."""
+
+    def __init__(self, check: _Check, where: str):
+        self.label, self.where = check.label, where
+
+    def fail(self, step: str, problem: str) -> AssertionError:
+        return AssertionError(f"{self.label}: {step}{self.where}: {problem}")
+
+
 @contextmanager
 def _registered(registry: Registry, cls) -> Iterator[str]:
     """The name ``cls`` is registered under; a private one for the duration where it has none."""
@@ -188,7 +198,8 @@ def check_law(cls) -> None:
     ``"nearest"``, an observation) of B = 2 swarms to finite (B, N, 3) accelerations, the same on a
     second call and for a second law built the same way, each swarm's the same as when it is called
     alone; a closed-loop run is finite and the same when repeated; a compiled form (``compiled()``
-    not None, or ``fused``) gives the numpy reference's commands and trajectory.
+    not None, or ``fused``) gives the numpy reference's commands and trajectory, on its own and
+    behind the safety filter (``controller.safety: cbf``, from a start where it acts).
 
     Raises
     ------
@@ -273,6 +284,21 @@ def check_law(cls) -> None:
                 check.close(f"swarm {b}: the compiled form's first command against the numpy law's",
                             g.desired_acceleration[0], r.desired_acceleration[0], COMPILED_RTOL, COMPILED_ATOL)  # fmt: skip
                 check.close(f"swarm {b}: the compiled form's trajectory against the numpy law's",
+                            g.positions, r.positions, 1e-7, 1e-7)  # fmt: skip
+
+        # behind the safety filter, from a start close enough that it acts: any law composes with it
+        close = [_ring(AGENTS, 1.6, planar, rng) for _ in range(2)]
+        xc, vc = np.stack([s[0] for s in close]), np.stack([s[1] for s in close])
+        guarded = {**data, "controller": {**data["controller"], "safety": "cbf"}}
+        ref = _load(check, "the scenario behind the safety filter", guarded, {"controller.engine": "reference"})
+        want = _simulate(check, "a closed-loop run behind the safety filter (reference engine)", ref, xc, vc)
+        for r in want:
+            check.array("the run's positions behind the safety filter", r.positions, r.positions.shape)
+        if runs_fused(cls) or compiled is not None:
+            fast = _load(check, "the scenario behind the safety filter", guarded, {"controller.engine": "auto"})
+            got = _simulate(check, "a closed-loop run behind the safety filter (the compiled form)", fast, xc, vc)
+            for b, (g, r) in enumerate(zip(got, want, strict=True)):
+                check.close(f"swarm {b} behind the safety filter: the compiled form's trajectory against the numpy law's",
                             g.positions, r.positions, 1e-7, 1e-7)  # fmt: skip
 
 
@@ -449,9 +475,7 @@ def check_metric(cls) -> None:
     AssertionError
         Naming the metric and the step that failed.
     """
-    from swarmfield.metrics.base import Metric, context_of_record
-    from swarmfield.metrics.sample import Samples
-    from swarmfield.metrics.summary import summary
+    from swarmfield.metrics.base import Metric
 
     check = _Check("metric", METRICS, cls)
     check.that(
@@ -476,53 +500,61 @@ def check_metric(cls) -> None:
     rng = np.random.default_rng(5)
     starts = [_ring(AGENTS, 3.0, False, rng) for _ in range(2)]
     x, v = np.stack([s[0] for s in starts]), np.stack([s[1] for s in starts])
-    data = _scenario("thesis", x=x[0], v=v[0])
-    data["duration"] = 0.3
+    plain = _scenario("thesis", x=x[0], v=v[0])
+    plain["duration"] = 0.3
+    # behind the filter with imperfect sensing: the filter's, the sensing's and the failsafe's samples
+    guarded = {**copy.deepcopy(plain), "sensing": {"position_noise": 0.05, "noise": "uniform", "latency": 2}}
+    guarded["controller"]["safety"] = "cbf"
     with _registered(METRICS, cls):
-        scn = _load(check, "the check's scenario", data)
-        whole = _simulate(check, "a run recorded whole", scn)[0]
-        every = summary(whole).to_dict()  # columns may read other metrics' keys (a run's duration)
-        values = _values(check, "over the whole record", every, keys)
-        for key in keys:
-            _typed(check, cls, key, values[key])
-        cols = check.call("columns(values) (the run's summary)", cls.columns, every)
-        check.that(isinstance(cols, dict), "columns(values)", f"must return a dict, got {type(cols).__name__}")
-        for key, value in cols.items():
-            check.that(
-                not isinstance(value, (list, dict, np.ndarray)), "columns(values)", f"{key} is not a scalar column"
-            )
+        for data, where in ((plain, ""), (guarded, " (behind the safety filter, sensing imperfect)")):
+            _metric_runs(check, cls, data, keys, x, v, where)
 
-        again = _values(check, "the same run again", summary(_simulate(check, "the same run again", scn)[0]), keys)
-        _same(check, "the same run twice (determinism)", again, values)
 
-        fresh = check.call("__init__(ctx)", cls, context_of_record(whole))
-        record = Samples.of_record(whole)
-        for i in range(record.S):
-            check.call("update(samples), one sample at a time", fresh.update, _sample(record, i))
-        one_by_one = _values(
-            check, "fed one sample at a time", check.call("result(b, ids)", fresh.result, 0, None), keys
+def _metric_runs(check: _Check, cls, data: dict, keys, x, v, where: str) -> None:
+    """check_metric's runs of one scenario (``where``: how it differs from the plain one, for messages)."""
+    from swarmfield.metrics.base import context_of_record
+    from swarmfield.metrics.sample import Samples
+    from swarmfield.metrics.summary import summary
+
+    check = _Suffixed(check, where)
+    scn = _load(check, "the check's scenario", data)
+    whole = _simulate(check, "a run recorded whole", scn)[0]
+    every = summary(whole).to_dict()  # columns may read other metrics' keys (a run's duration)
+    values = _values(check, "over the whole record", every, keys)
+    for key in keys:
+        _typed(check, cls, key, values[key])
+    cols = check.call("columns(values) (the run's summary)", cls.columns, every)
+    check.that(isinstance(cols, dict), "columns(values)", f"must return a dict, got {type(cols).__name__}")
+    for key, value in cols.items():
+        check.that(not isinstance(value, (list, dict, np.ndarray)), "columns(values)", f"{key} is not a scalar column")
+
+    again = _values(check, "the same run again", summary(_simulate(check, "the same run again", scn)[0]), keys)
+    _same(check, "the same run twice (determinism)", again, values)
+
+    fresh = check.call("__init__(ctx)", cls, context_of_record(whole))
+    record = Samples.of_record(whole)
+    for i in range(record.S):
+        check.call("update(samples), one sample at a time", fresh.update, _sample(record, i))
+    one_by_one = _values(check, "fed one sample at a time", check.call("result(b, ids)", fresh.result, 0, None), keys)
+    _same(check, "fed one sample at a time against fed the whole record", one_by_one, values)
+
+    part = _load(check, "the scenario recorded in part", data, {"recording": {"every": 7, "agents": [0]}})
+    online = _simulate(check, "a run recorded in part (metrics on the fly)", part)[0]
+    _same(
+        check,
+        "on the fly (a run recorded in part) against the whole record",
+        _values(check, "on the fly", summary(online), keys),
+        values,
+    )
+
+    batch = _simulate(check, "two swarms in one batch (metrics on the fly)", scn, x, v, fields=())
+    for b in range(2):
+        alone_scn = _load(
+            check, f"swarm {b} alone", data, {"swarm.positions": x[b].tolist(), "swarm.velocities": v[b].tolist()}
         )
-        _same(check, "fed one sample at a time against fed the whole record", one_by_one, values)
-
-        part = _load(check, "the scenario recorded in part", data, {"recording": {"every": 7, "agents": [0]}})
-        online = _simulate(check, "a run recorded in part (metrics on the fly)", part)[0]
-        _same(
-            check,
-            "on the fly (a run recorded in part) against the whole record",
-            _values(check, "on the fly", summary(online), keys),
-            values,
-        )
-
-        batch = _simulate(check, "two swarms in one batch (metrics on the fly)", scn, x, v, fields=())
-        for b in range(2):
-            alone_scn = _load(
-                check, f"swarm {b} alone", data, {"swarm.positions": x[b].tolist(), "swarm.velocities": v[b].tolist()}
-            )
-            alone = _values(
-                check, f"swarm {b} alone", summary(_simulate(check, f"swarm {b} alone", alone_scn)[0]), keys
-            )
-            got = _values(check, f"swarm {b} of a batch", summary(batch[b]), keys)
-            _same(check, f"swarm {b} of a batch against it alone (swarms are independent)", got, alone)
+        alone = _values(check, f"swarm {b} alone", summary(_simulate(check, f"swarm {b} alone", alone_scn)[0]), keys)
+        got = _values(check, f"swarm {b} of a batch", summary(batch[b]), keys)
+        _same(check, f"swarm {b} of a batch against it alone (swarms are independent)", got, alone)
 
 
 def _sample(record, i: int):
