@@ -99,6 +99,21 @@ def test_without_the_plugin_its_names_are_unknown_and_said_so(plugin):
     assert "soft_separation" in proc.stderr or "draggy" in proc.stderr
 
 
+def test_a_plugin_that_does_not_load_is_one_line_naming_it(tmp_path):
+    site = tmp_path / "site"
+    info = site / "broken_plugin-1.0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[swarmfield.metrics]\nbroken = no_such_module_here:Broken\n")
+    proc = swarmfield(tmp_path, "run", "case1", "--set", "duration=0.01", "--json")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip()
+    assert (
+        "\n" not in line
+        and "swarmfield.metrics: the plugin broken = 'no_such_module_here:Broken' does not load" in line
+    )
+
+
 def test_run_takes_the_plugins_law_vehicle_and_metric(plugin):
     values = json.loads(ok(swarmfield(plugin, "run", "scenario.yaml", "--json")))
     assert values["peak_speed"] == pytest.approx(10.0)  # the start's speed: draggy only slows down

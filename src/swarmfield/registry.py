@@ -96,7 +96,12 @@ class Registry(Generic[T]):
         self._plugins_loaded = True
         for ep in entry_points(group=self.group):
             if ep.name not in self._items:
-                obj = ep.load()
+                try:
+                    obj = ep.load()
+                except Exception as exc:  # an installed package's fault: named in one line, not a traceback
+                    raise ScenarioError(
+                        self.group, f"the plugin {ep.name} = {ep.value!r} does not load: {type(exc).__name__}: {exc}"
+                    ) from exc
                 self._items[ep.name] = obj() if self.instantiate and isinstance(obj, type) else obj
 
     def get(self, name: str, field: str | None = None) -> T:
