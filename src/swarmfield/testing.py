@@ -149,7 +149,7 @@ def _ring(n: int, radius: float, planar: bool, rng) -> tuple[np.ndarray, np.ndar
     return x, v
 
 
-def _scenario(law: str = "thesis", vehicle: str | None = None, x=None, v=None, obstacles: bool = True) -> dict:
+def _scenario(law: str = "thesis", vehicle: dict | None = None, x=None, v=None) -> dict:
     """The check's scenario: a ring of :data:`AGENTS` with one point obstacle, as a mapping."""
     data = {
         "name": "contract-check",
@@ -167,7 +167,7 @@ def _scenario(law: str = "thesis", vehicle: str | None = None, x=None, v=None, o
         },
         "controller": {"law": law, "k": 5.0, "repulsive": {"type": "sinusoidal", "gain": 1.0, "p": 1}},
         "targets": [{"velocity": [-5.0, -1.0, 0.0]}],
-        "obstacles": [{"position": [0.0, 6.0, 0.0]}] if obstacles else [],
+        "obstacles": [{"position": [0.0, 6.0, 0.0]}],
     }
     if vehicle is not None:
         data["swarm"]["vehicle"] = vehicle
@@ -208,7 +208,7 @@ def check_law(cls) -> None:
     unittest.SkipTest
         Where ``unavailable()`` says the law cannot run here.
     """
-    from swarmfield.laws.base import Law, LawOutput, runs_fused
+    from swarmfield.laws.base import Law, runs_fused
 
     check = _Check("law", LAWS, cls)
     check.that(isinstance(cls, type) and issubclass(cls, Law), "class", "a law subclasses swarmfield.laws.base.Law")
@@ -249,13 +249,13 @@ def check_law(cls) -> None:
         laws = [_built(check, scn) for _ in range(2)]
         x = np.stack([s[0] for s in starts])
         v = np.stack([s[1] for s in starts])
-        first = _law_command(check, laws[0], scn, x, v, "the law's command (B = 2)", Law, LawOutput)
-        again = _law_command(check, laws[0], scn, x, v, "the same call again", Law, LawOutput)
+        first = _law_command(check, laws[0], scn, x, v, "the law's command (B = 2)")
+        again = _law_command(check, laws[0], scn, x, v, "the same call again")
         check.close("the same input twice (a law holds no state)", again, first, 0.0, 0.0)
-        other = _law_command(check, laws[1], scn, x, v, "a second law from the same scenario", Law, LawOutput)
+        other = _law_command(check, laws[1], scn, x, v, "a second law from the same scenario")
         check.close("a second law from the same scenario", other, first, 0.0, 0.0)
         for b in range(2):
-            alone = _law_command(check, laws[0], scn, x[b : b + 1], v[b : b + 1], f"swarm {b} alone", Law, LawOutput)
+            alone = _law_command(check, laws[0], scn, x[b : b + 1], v[b : b + 1], f"swarm {b} alone")
             check.close(
                 f"swarm {b} alone against swarm {b} of the batch (swarms are independent)",
                 alone[0],
@@ -308,9 +308,10 @@ def _built(check: _Check, scn):
     return check.call("from_scenario(scn, params)", make_law, scn)
 
 
-def _law_command(check: _Check, law, scn, x, v, step: str, Law, LawOutput) -> np.ndarray:
+def _law_command(check: _Check, law, scn, x, v, step: str) -> np.ndarray:
     """The law's desired accelerations (B, N, 3) at ``x``, ``v``, as the engine senses for it."""
     from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, thesis_observation
+    from swarmfield.laws.base import LawOutput
     from swarmfield.sensing.neighbourhood import sense
 
     B, N, _ = x.shape
