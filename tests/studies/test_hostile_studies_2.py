@@ -103,11 +103,11 @@ def test_a_study_files_sqlite_storage_stays_inside_out(tmp_path, refused, path):
 
 def test_a_study_files_sqlite_file_name_is_kept_in_out(tmp_path, monkeypatch):
     pytest.importorskip("optuna")
-    from swarmfield.studies.tune import _file_storage
+    from swarmfield.studies.tune_storage import file_storage
 
     monkeypatch.chdir(tmp_path)
-    assert _file_storage("sqlite:///mine.db", tmp_path / "o") == f"sqlite:///{(tmp_path / 'o' / 'mine.db').resolve()}"
-    assert _file_storage("postgresql://u@h/db", tmp_path / "o") == "postgresql://u@h/db"
+    assert file_storage("sqlite:///mine.db", tmp_path / "o") == f"sqlite:///{(tmp_path / 'o' / 'mine.db').resolve()}"
+    assert file_storage("postgresql://u@h/db", tmp_path / "o") == "postgresql://u@h/db"
 
 
 def test_a_storage_password_is_never_printed(tmp_path, refused):
@@ -338,8 +338,13 @@ def test_a_fragment_of_other_columns_is_named_and_no_force_advised(dataset, tmp_
 
 def test_a_folder_or_a_device_as_the_study_file_is_named_so(tmp_path, refused):
     (tmp_path / "z.yaml").symlink_to("/dev/zero")
-    refused(["sweep", tmp_path, "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "is a folder")
-    refused(["sweep", tmp_path / "z.yaml", "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "regular")
+    refused(["sweep", tmp_path, "--out", tmp_path / "o", "--workers", "0"], "study", tmp_path, "is a directory")
+    refused(
+        ["sweep", tmp_path / "z.yaml", "--out", tmp_path / "o", "--workers", "0"],
+        "study",
+        tmp_path,
+        "is a character device",
+    )
 
 
 def test_a_study_file_as_a_studys_scenario_is_named_so(tmp_path, refused):
@@ -572,3 +577,61 @@ def test_an_in_memory_storage_that_cannot_resume_is_refused(tmp_path, refused, u
     field = "tune.storage" if where == "file" else "--storage"
     refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0", *extra], field, tmp_path, "in-memory")
     assert not out.exists()
+
+
+# --- a failing axis is the one blamed ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("order", ["bad axis last", "bad axis first"])
+def test_the_axis_whose_every_value_fails_is_the_one_blamed(tmp_path, refused, order):
+    """``swarm.mass`` fails at every value; ``controller.k`` is fine: the line names swarm.mass,
+    whichever of the two comes first (the runs of every k fail too, because of the mass)."""
+    axes = ["controller.k: {values: [1.0, 2.0]}", "swarm.mass: {values: [-1.0, -2.0]}"]
+    if order == "bad axis first":
+        axes.reverse()
+    study = tmp_path / "s.yaml"
+    study.write_text("scenario: case1\nset: {duration: 0.2}\naxes:\n" + "".join(f"  {a}\n" for a in axes))
+    line = refused(["sweep", study, "--out", tmp_path / "o", "--workers", "0"], "axes.swarm.mass", tmp_path)
+    assert "axes.controller.k" not in line
+
+
+def test_a_combination_that_always_fails_is_named_as_a_combination(tmp_path, refused):
+    """Each axis's value is valid alone (dt 0.5 s in case1's longer run, a 0.2 s run at case1's dt),
+    but the one run pairs them and dt exceeds the duration: no axis is to blame, the line names
+    the run's values."""
+    study = tmp_path / "s.yaml"
+    study.write_text(
+        "scenario: case1\naxes:\n  dt: {values: [0.5]}\n  duration: {values: [0.2]}\n"
+    )  # dt 0.5 alone is valid (case1 runs longer); with duration 0.2 it exceeds the duration
+    line = refused(["sweep", study, "--out", tmp_path / "o", "--workers", "0"], "axes:", tmp_path, "dt=0.5")
+    assert "duration=0.2" in line and "axes.dt" not in line and "axes.duration" not in line
+
+
+def test_a_fragment_of_a_study_whose_base_differs_only_off_its_axes_is_refused(dataset, tmp_path, refused):
+    """Another study, the same seed and axes, its base another ``duration`` (no axis varies it): its
+    fragment, copied into this study's folder in place of one of this study's own, is not taken as
+    this study's runs (their names hash the base too), and the line names the file."""
+    import pyarrow.parquet as pq
+
+    from swarmfield.studies.sweep import sweep
+
+    study, folder = _copy(dataset, tmp_path)
+    other = tmp_path / "other.yaml"
+    other.write_text(SMALL.replace("duration: 0.3", "duration: 0.4"))
+    assert other.read_text() != SMALL
+    sweep(other, tmp_path / "other", workers=0)
+    victim = sorted(folder.glob("part-*.parquet"))[0]
+    radii = set(pq.read_table(victim).column("swarm.formation.ring.radius").to_pylist())
+    foreign = next(
+        p
+        for p in sorted((tmp_path / "other").glob("part-*.parquet"))
+        if set(pq.read_table(p).column("swarm.formation.ring.radius").to_pylist()) == radii
+    )
+    victim.unlink()  # as if this study was killed before that task
+    shutil.copy(foreign, folder / "part-zz-foreign.parquet")
+    for argv, label in (
+        (["sweep", study, "--out", folder, "--workers", "0"], "--out"),
+        (["plot", folder, *PLOT], "DIR"),
+    ):
+        line = refused(argv, label, tmp_path, "part-zz-foreign.parquet", "another base scenario", "move it out")
+        assert "Traceback" not in line
