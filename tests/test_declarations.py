@@ -130,3 +130,5 @@ def test_law_names_of_the_studies_follow_the_registry_and_the_potentials_declare
     # degrade: a bare thesis keeps the scenario's own potentials, and its law where that is the thesis's
     assert law_values("thesis", True, own_law="thesis") == {}
     assert law_values("thesis", True, own_law="reynolds") == {"controller.law": "thesis"}
+    assert law_values("gradient_apf", True, own_law="gradient_apf") == {}  # the scenario's own family kept
+    assert law_values("gradient_apf", True, own_law="thesis")["controller.repulsive.type"] == "gradient"

@@ -401,9 +401,7 @@ def degrade(
     scenario: Annotated[str, typer.Argument(help="A scenario file or a built-in name.")],
     laws: Annotated[
         list[str] | None,
-        typer.Option(
-            "--laws", help="Laws, comma-separated, as compare names them (default: thesis, the scenario's own)."
-        ),
+        typer.Option("--laws", help="Laws, comma-separated, as compare names them (default: the scenario's own)."),
     ] = None,
     position_noise: Annotated[
         str | None, typer.Option("--position-noise", help="Levels, m (default 0.05,0.1,0.2,0.5; none to skip).")
@@ -447,7 +445,7 @@ def degrade(
     }
     levels = {f: (DEFAULT_LEVELS[f] if v is None else v) for f, v in given.items()}
     con = _console()
-    chosen_laws = _names(laws, "--laws") or ("thesis",)  # before anything runs
+    chosen_laws = _names(laws, "--laws")  # before anything runs; None: the scenario's own law
     _under_bars(
         "degrade",
         quiet,

@@ -91,13 +91,16 @@ def _families() -> list[str]:
 def law_values(law: str, has_obstacles: bool, own_law: str | None = None) -> dict:
     """The scenario changes (path -> value) that select ``law`` (see the module docstring).
 
-    ``own_law``: the law of the scenario the study changes; a bare name of a ``potentials`` law
-    without a ``default_potential`` then keeps that scenario's families (``degrade``) instead of
-    being refused (``compare``, whose scenarios are not the law's own)."""
+    ``own_law``: the law of the scenario the study changes (``degrade``): its own name, bare, keeps
+    the scenario as it is, and a bare name of a ``potentials`` law without a ``default_potential``
+    keeps the scenario's families instead of being refused (``compare``, whose scenarios are not
+    the law's own)."""
     name, colon, family = law.partition(":")
     if name not in LAWS:
         known = ", ".join(f"{n}[:<family>]" if LAWS.get(n).potentials else n for n in LAWS.names())
         raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
+    if own_law == name and not colon:
+        return {}
     cls = LAWS.get(name)
     if not cls.potentials:
         if colon:
@@ -105,7 +108,7 @@ def law_values(law: str, has_obstacles: bool, own_law: str | None = None) -> dic
         return {"controller.law": name}
     family = family or cls.default_potential or ""
     if not family and own_law is not None:
-        return {} if own_law == name else {"controller.law": name}
+        return {"controller.law": name}
     if family not in _families():
         raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(_families())}")
     out = {"controller.law": name, "controller.repulsive.type": family}

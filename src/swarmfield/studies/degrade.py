@@ -78,7 +78,7 @@ def _check_levels(factor: str, levels) -> list[float]:
 @locked_output("degrade")
 def degrade(
     scenario: str,
-    laws=("thesis",),
+    laws=None,
     levels: dict | None = None,
     base_overrides=(),
     timeout: float | None = None,
@@ -98,8 +98,9 @@ def degrade(
     ----------
     scenario : a scenario file or built-in name.
     laws : law names as ``swarmfield compare`` takes them, any law in
-        :data:`~swarmfield.registry.LAWS`; a bare name of a law with potentials and no default
-        family (``thesis``) keeps the scenario's own potentials.
+        :data:`~swarmfield.registry.LAWS` (default: the scenario's own); the scenario's own law by
+        its bare name keeps the scenario as it is, and a bare name of a law with potentials and no
+        default family (``thesis``) keeps the scenario's potentials.
     levels : factor -> levels (default :data:`DEFAULT_LEVELS`; an empty
         tuple leaves a factor out).
     base_overrides : ``--set`` overrides applied to every run.
@@ -118,10 +119,10 @@ def degrade(
         if f not in FACTORS:
             raise ScenarioError("--factor", f"unknown factor {f!r} (known: {', '.join(FACTORS)})")
     levels = {f: _check_levels(f, v) for f, v in levels.items()}
-    laws = list(laws)
+    base = load_scenario(scenario, list(base_overrides))  # validates the scenario and the overrides first
+    laws = [base.controller.law] if laws is None else list(laws)
     if not laws:
         raise ScenarioError("--laws", "needs at least one name")
-    base = load_scenario(scenario, list(base_overrides))  # validates the scenario and the overrides first
     has_obstacles = bool(base.obstacles)
     # a bare name of a law with potentials and no default family keeps the scenario's own (``thesis``)
     law_sets = {law: law_values(law, has_obstacles, own_law=base.controller.law) for law in laws}
