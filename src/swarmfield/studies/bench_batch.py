@@ -70,7 +70,7 @@ def law_rows(laws) -> tuple:
     rows = []
     for law in laws:
         overrides = [f"controller.law={law}"]
-        if LAWS.get(law, "--law-names").needs_formation:
+        if LAWS.get(law, "--batch-laws").needs_formation:
             overrides.append("targets.0.formation={spacing: 4.0}")
         rows.append((law, "none", overrides))
     return tuple(rows)
@@ -149,9 +149,10 @@ def batch_throughput(
 
 
 def law_batches(runs: int = 128, loop_runs: int = 10, log=print, progress=SILENT, rows=LAW_BATCHES) -> list[dict]:
-    """Runs per second of Case I with each row of ``rows`` (default :data:`LAW_BATCHES`): one batch of ``runs`` swarms
-    (start radii uniform in 6-10 m, every metric on the fly, as a study runs them) against a loop of
-    ``loop_runs`` :func:`~swarmfield.engine.run.simulate` calls (the full record, then its summary)."""
+    """Runs per second of Case I with each row of ``rows`` (default :data:`LAW_BATCHES`): one batch
+    of ``runs`` swarms (start radii uniform in 6-10 m, every metric on the fly, as a study runs them)
+    against a loop of ``loop_runs`` :func:`~swarmfield.engine.run.simulate` calls (the full record,
+    then its summary)."""
     rng = np.random.default_rng(1)
     radii = rng.uniform(6.0, 10.0, runs)
     planned, rows = rows, []
