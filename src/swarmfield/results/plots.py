@@ -36,7 +36,21 @@ __all__ = [
     "standard_figures",
     "command_timeline",
     "rmin_curve",
+    "FAMILY_COLOURS",
+    "family_colour",
 ]
+
+#: One colour per potential family (matplotlib's tab10 C0..C3), the same in every figure, PNG or
+#: interactive, so that a family reads the same across the report.
+FAMILY_COLOURS = {"gradient": "#1f77b4", "gaussian": "#ff7f0e", "sinusoidal": "#2ca02c", "none": "#7f7f7f"}
+
+
+def family_colour(name: str, k: int = 0) -> str:
+    """The colour of potential family ``name`` (:data:`FAMILY_COLOURS`), else the k-th of tab10."""
+    if name in FAMILY_COLOURS:
+        return FAMILY_COLOURS[name]
+    cycle = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
+    return cycle[k % len(cycle)]
 
 
 def _labels(result: SimulationResult) -> list[int]:
@@ -97,7 +111,11 @@ def potential_shapes(ps=(1, 2, 3), D_max: float = 10.0):
 
 
 def initial_configuration(result: SimulationResult, title: str = "Initial configuration"):
-    """Figs. 2.2 and 2.11: start positions, velocity arrows, obstacles and security circles."""
+    """Figs. 2.2 and 2.11: start positions, velocity arrows, obstacles and security circles.
+
+    The view is the box of everything drawn (agents, arrow tips, obstacles), padded and widened to
+    at least half as tall as it is wide, so that a swarm on a line (two agents head-on) is not a
+    thin strip; the legend sits below the axes, where it hides nothing."""
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     x, v = result.positions[0], result.velocities[0]
     n = x.shape[0]
@@ -116,17 +134,40 @@ def initial_configuration(result: SimulationResult, title: str = "Initial config
             ax.add_collection(circles)
         ax.scatter(x[:, 0], x[:, 1], s=20 if n <= 200 else 2, c=colors, edgecolors="none", label=f"{n} agents")
     ax.quiver(x[:, 0], x[:, 1], v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=2.0, width=0.004)
-    for o, pos in enumerate(result.obstacles):
+    obstacles = np.asarray(result.obstacles).reshape(-1, 3)
+    for o, pos in enumerate(obstacles):
         ax.plot(*pos[:2], "ks", ms=8, label="obstacle" if o == 0 else None)
-    ax.set_aspect("equal")
+    _frame(ax, np.concatenate([x[:, :2], x[:, :2] + 0.5 * v[:, :2], obstacles[:, :2]]), pad=float(np.max(c, initial=0)))
+    ax.set_aspect("equal", adjustable="box")
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{title}\narrows: velocity x 0.5 s" + ("; circles: radius c_i / 2" if n <= 200 else ""), fontsize=10)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    handles = ax.get_legend_handles_labels()[0]
+    rows = -(-len(handles) // 5)
+    # the figure takes the view's shape: a wide view in a square figure leaves most of it blank
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    fig.set_size_inches(6.4, min(6.4, 5.4 * (y1 - y0) / (x1 - x0)) + 1.3 + 0.25 * rows)
+    if handles:  # under the axes and their label, in a strip of its own
+        fig.legend(fontsize=7, loc="lower center", ncol=min(len(handles), 5), frameon=False)
+        fig.tight_layout(rect=(0, 0.25 * rows / fig.get_figheight() + 0.01, 1, 1))
+    else:
+        fig.tight_layout()
     return fig
+
+
+def _frame(ax, pts: np.ndarray, pad: float = 0.0, aspect: float = 0.5) -> None:
+    """Set ``ax``'s limits to the box of ``pts`` (K, 2), padded by ``pad`` and 8 %, the shorter
+    side widened to at least ``aspect`` of the longer (both at least 1 m)."""
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    span = np.maximum(hi - lo, 1.0)
+    span = np.maximum(span * 1.16, aspect * float(span.max()) * 1.16)
+    mid = (lo + hi) / 2
+    ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
+    ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
 
 
 def trajectories(result: SimulationResult, title: str = "Trajectories", marks: int = 18):
@@ -264,8 +305,13 @@ def _every_pair(result: SimulationResult, title: str):
             ax.legend(fontsize=6)
     for ax in axes.flat[n:]:
         ax.axis("off")
-    for ax in axes[-1]:
-        ax.set_xlabel("t (s)")
+    # the lowest drawn panel of each column carries the time axis: with a short last row, the panel
+    # above an empty cell would otherwise lose its tick labels to sharex
+    for col in range(cols):
+        lowest = axes[(n - 1 - col) // cols, col] if n > col else None
+        if lowest is not None:
+            lowest.xaxis.set_tick_params(which="both", labelbottom=True)
+            lowest.set_xlabel("t (s)")
     for ax in axes[:, 0]:
         ax.set_ylabel("distance (m)")
     fig.suptitle(title, fontsize=10)
@@ -357,27 +403,42 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(f"t = {t[s]:.4g} s, #{tidx[s]}", fontsize=8)
         ax.tick_params(labelsize=7)
+        ax.set_xlabel("x (m)", fontsize=7)
+        ax.set_ylabel("y (m)", fontsize=7)
     e = result.velocities - target_velocities(result)
     err = np.einsum("snk,snk->sn", e, e)
     err = np.where(np.isnan(err), 0.0, err).max(axis=1)
     dmin = closest_pairs(result)[0] if result.n_agents >= 2 else np.full(len(t), np.nan)
-    axes = [fig.add_subplot(grid[1 + r, :]) for r in range(rows)]
-    axes[0].semilogy(t, np.maximum(err, 1e-12), lw=1, color="C0")
-    axes[0].axhline(result.convergence_tolerance, color="k", ls=":", lw=1, label="eps")
-    axes[0].set_ylabel("max |v - v*|^2")
+    first = fig.add_subplot(grid[1, :])
+    axes = [first] + [fig.add_subplot(grid[1 + r, :], sharex=first) for r in range(1, rows)]
+    for ax in axes[:-1]:  # one time axis, labelled under the last panel
+        ax.tick_params(labelbottom=False)
+    axes[0].semilogy(t, np.maximum(err, 1e-12), lw=1, color="C0", label="max_i |v_i - v*_i|^2")
+    eps = result.convergence_tolerance
+    axes[0].axhline(eps, color="k", ls=":", lw=1, label=f"eps = {eps:g} m^2/s^2")
+    axes[0].set_ylabel("velocity error (m^2/s^2)")
     if shape is not None:
-        axes[1].plot(t, shape, lw=1, color="C2")
+        axes[1].plot(t, shape, lw=1, color="C2", label="formation error")
         axes[1].plot(t, plan.tolerance[tidx], color="k", ls=":", lw=1, label="tolerance")
         axes[1].set_ylabel("formation error (m)")
-    axes[-1].plot(t, dmin, lw=1, color="C1")
-    axes[-1].axhline(float(np.min(result.security_distance)), color="r", ls="--", lw=1, label="c")
+    c_min = float(np.min(result.security_distance))
+    axes[-1].plot(t, dmin, lw=1, color="C1", label="least pairwise distance")
+    axes[-1].axhline(c_min, color="r", ls="--", lw=1, label=f"c = {c_min:g} m")
     axes[-1].set_ylabel("min distance (m)")
     axes[-1].set_xlabel("t (s)")
     for ax in axes:
         for _, s in onsets:
             ax.axvline(t[s], color="0.5", ls="--", lw=0.8)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best")
+    # what the snapshots and the onset lines are: once, under the figure
+    from matplotlib.lines import Line2D
+
+    keys = [Line2D([], [], ls="none", marker=".", ms=6, color="C0", label="agents, x-y at the panel's time")]
+    if plan is not None:
+        keys.append(Line2D([], [], ls="none", marker="o", mfc="none", color="C3", label="the formation's slots"))
+    keys.append(Line2D([], [], ls="--", lw=0.8, color="0.5", label="a command's onset"))
+    fig.legend(handles=keys, loc="lower center", ncol=len(keys), fontsize=7, frameon=False)
     for k, s in onsets:
         axes[0].annotate(
             f"#{k} {command_kind(scn, k)}",
@@ -389,7 +450,7 @@ def command_timeline(result: SimulationResult, title: str = "Command timeline", 
             ha="right",
         )
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.3 / fig.get_figheight(), 1, 1))
     return fig
 
 
@@ -435,10 +496,16 @@ def rmin_curve(
     panels = 2 if zoom is not None else 1
     fig, axes = plt.subplots(1, panels, figsize=(6.5 * panels, 4.4), squeeze=False)
     for k, ax in enumerate(axes[0]):
-        for label, res in curves.items():
+        for m, (label, res) in enumerate(curves.items()):
             keep = np.ones(len(res.radii), bool) if k == 0 else (res.radii >= zoom[0]) & (res.radii <= zoom[1])
             line = ax.plot(
-                res.radii[keep], res.min_distance[keep], "o-", ms=2.5, lw=1.2, label=f"{label}: r_min = {res.r_min} m"
+                res.radii[keep],
+                res.min_distance[keep],
+                "o-",
+                ms=2.5,
+                lw=1.2,
+                color=family_colour(label, m),  # the family's colour in every figure of the report
+                label=f"{label}: r_min = {res.r_min} m",
             )[0]
             if res.r_min is not None:
                 ax.axvline(res.r_min, color=line.get_color(), ls=":", lw=1.2)
