@@ -78,6 +78,8 @@ class FormationLaw(Law):
     Params = FormationParams
     senses = "neighbourhood"
     needs_formation = True
+    potentials = True  # its base, the gradient APF, reads the scenario's families
+    default_potential = "gradient"
 
     @classmethod
     def from_scenario(cls, scn, params: FormationParams | None = None) -> FormationLaw:
