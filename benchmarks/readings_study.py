@@ -23,7 +23,7 @@ import numpy as np
 from swarmfield import simulate
 from swarmfield.metrics.distances import min_distance, security_violation
 from swarmfield.metrics.motion import convergence_time
-from swarmfield.studies.chapter2 import POTENTIAL_NAMES, THESIS_TABLE_2_1, THESIS_TEXT_2_5, case1_scenario
+from swarmfield.reproduction.chapter2 import POTENTIAL_NAMES, THESIS_TABLE_2_1, THESIS_TEXT_2_5, case1_scenario
 from swarmfield.studies.rmin import parse_radii, r_min_from_curve, rmin
 
 #: One reading changed at a time from ours (dotted path -> value, as ``--set`` takes them).

@@ -190,7 +190,7 @@ def check_reproduction_report(browser, folder) -> None:
 def check_legend_colours(page: Page, div_id: str) -> None:
     """Every colour a trace of the figure is drawn in is the colour of a trace in its legend, and the
     potential families have the colours of the PNG figures (FAMILY_COLOURS)."""
-    from swarmfield.results.plots import FAMILY_COLOURS
+    from swarmfield.view.plots import FAMILY_COLOURS
 
     traces = page.evaluate(
         f"() => document.getElementById('{div_id}')._fullData.map(d => "

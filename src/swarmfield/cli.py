@@ -27,7 +27,7 @@ from swarmfield.runtime import clear_stop, request_stop, stop_requested
 
 def _version(value: bool) -> None:
     if value:
-        from swarmfield import __version__  # lazy
+        from swarmfield.version import __version__  # lazy
 
         print(f"swarmfield {__version__}")
         raise typer.Exit()
@@ -145,11 +145,11 @@ def run(
 ) -> None:
     """Simulate a scenario and print its metrics."""
     from swarmfield.engine.run import simulate  # lazy
-    from swarmfield.engine.to_directory import run_to_directory  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary, table_rows  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import run_to_directory  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     asked = "--video" if video else "--gif"
@@ -231,8 +231,8 @@ def animate(
     quiet: QuietOption = False,
 ) -> None:
     """Draw swarm.mp4 (or swarm.gif) of a run's folder."""
-    from swarmfield.engine.to_directory import animate as draw  # lazy
     from swarmfield.view.progress import bars_for  # lazy
+    from swarmfield.view.to_directory import animate as draw  # lazy
     from swarmfield.view.video import VideoOptions  # lazy
 
     options = VideoOptions(fps, speed, gif)
@@ -269,9 +269,9 @@ def rmin_cmd(
     quiet: QuietOption = False,
 ) -> None:
     """Find the minimum safe start radius r_min on a grid of radii."""
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
     from swarmfield.studies.rmin import parse_radii, rmin  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     grid = parse_radii(radii)
@@ -317,7 +317,7 @@ def reproduce(
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the thesis's Chapter 2 results and write report.md and report.html."""
-    from swarmfield.studies.reproduce import reproduce as run_reproduction  # lazy
+    from swarmfield.reproduction.reproduce import reproduce as run_reproduction  # lazy
 
     con = _console()
     path = _under_bars(
@@ -482,7 +482,7 @@ def _sizes(text: str, option: str) -> list[int]:
 
 def _law_names(text: str | None, dim: int | None, option: str) -> tuple[str, ...] | None:
     """The laws ``option`` names (any registered), None where it names none (the bench's own)."""
-    from swarmfield.studies.bench_laws import check_laws  # lazy
+    from swarmfield.benchmarks.laws import check_laws  # lazy
 
     if text is None:
         return None
@@ -524,12 +524,19 @@ def bench_cmd(
     contention: Annotated[
         bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
     ] = False,
+    peers: Annotated[
+        bool,
+        typer.Option("--peers", help="Also: swarmfield against each peer it can import (pyrvo, rvo23d, vmas)."),
+    ] = False,
+    peer_scale: Annotated[
+        float, typer.Option("--peer-scale", help="With --peers: shorten every run by this factor, in (0, 1].")
+    ] = 1.0,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Time an exact RK4 step at several swarm sizes against a baseline and a bandwidth bound."""
-    from swarmfield.results.output import json_dumps  # lazy
-    from swarmfield.studies.bench import bench  # lazy
+    from swarmfield.benchmarks.steps import bench  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
@@ -541,24 +548,35 @@ def bench_cmd(
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     if batch:
         _check_batch(runs, workers)
+    if peers and not 0.0 < peer_scale <= 1.0:
+        raise ScenarioError("--peer-scale", f"must be in (0, 1], got {peer_scale}")
     con = _console()
     log = (lambda m: None) if json_ else (lambda m: con.print(m))
 
     def measure(bars) -> dict:
         report = bench(ns, dim=dim, steps=steps, baseline=not no_baseline, log=log, progress=bars)
         if contention:
-            from swarmfield.studies.bench import contention as busy_core  # lazy
+            from swarmfield.benchmarks.steps import contention as busy_core  # lazy
 
             report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
         if laws:
-            from swarmfield.studies.bench_laws import LAWS as BENCH_LAWS  # lazy
-            from swarmfield.studies.bench_laws import bench_laws  # lazy
+            from swarmfield.benchmarks.laws import LAWS as BENCH_LAWS  # lazy
+            from swarmfield.benchmarks.laws import bench_laws  # lazy
 
             report["laws"] = bench_laws(law_ns, laws=chosen or BENCH_LAWS, dim=dim, log=log, progress=bars)
         if batch:
-            from swarmfield.studies.bench_batch import batch_throughput  # lazy
+            from swarmfield.benchmarks.batch import batch_throughput  # lazy
 
             report["batch"] = batch_throughput(runs, workers, log=log, progress=bars, laws=batch_chosen)
+        if peers:
+            from swarmfield.benchmarks.peers import bench_peers  # lazy
+
+            try:
+                from swarmfield.envs.gym import SwarmVectorEnv  # lazy; needs the rl extra
+            except ImportError:
+                SwarmVectorEnv = None  # VMAS then skipped, and said so
+            got = bench_peers(peer_scale, SwarmVectorEnv, log=log, progress=bars)
+            report["peers"], report["peers_skipped"] = got["peers"], got["skipped"]
         return report
 
     report = _under_bars("bench", quiet or json_, measure)
@@ -626,6 +644,13 @@ def _print_bench(con, report: dict, dim: int) -> None:
         con.print(lt)
     if "batch" in report:
         _print_batch(report["batch"])
+    for r in report.get("peers", []):
+        print(
+            f"peer {r['peer']}: {r['scenario']}, N = {r['n']}, {r['dim']}-D: peer {r['peer_s']:.4g} s, "
+            f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (above 1: swarmfield faster)"
+        )
+    for r in report.get("peers_skipped", []):
+        print(f"peer {r['peer']}: skipped, {r['reason']} ({r['install']})")
 
 
 def _print_batch(r: dict) -> None:
@@ -731,8 +756,8 @@ def fly(
     from swarmfield.mavlink.bridge import Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.mavlink.bridge_state import FAILSAFES  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     scn = load_scenario(scenario, set_ or [])
     ids = None
@@ -981,8 +1006,8 @@ def agents(
     from swarmfield.fleet.orchestrate import TRANSPORTS, run_agents  # lazy
     from swarmfield.fleet.wire import check_endpoint, endpoint  # lazy
     from swarmfield.metrics.summary import split_per_agent, summary  # lazy
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     if transport not in TRANSPORTS:
         raise ScenarioError("--transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
@@ -1098,7 +1123,7 @@ def validate(
 @_command()
 def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer was killed.")]) -> None:
     """Remove the staging folders a killed run left beside an --out folder (the next run does it too)."""
-    from swarmfield.results.output import clean_stale  # lazy
+    from swarmfield.view.output import clean_stale  # lazy
 
     removed = clean_stale(out)
     for stage in removed:
@@ -1131,7 +1156,7 @@ def _with_progress(label: str, quiet: bool, fn):
 
 def _study_report(label: str, quiet: bool, json_: bool, fn):
     """A study command's report: ``fn(progress)`` under a bar; with --json printed whole (returns None)."""
-    from swarmfield.results.output import json_dumps  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     report = _with_progress(label, quiet or json_, fn)
     if json_:
@@ -1166,7 +1191,7 @@ def sweep(
         "sweep", quiet or json_, lambda bar: run_sweep(study, folder, workers, scheduler, force, dashboard, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1213,7 +1238,7 @@ def tune(
         "tune", quiet or json_, lambda bar: run_tune(study, folder, workers, scheduler, trials, storage, force, bar)
     )
     if json_:
-        from swarmfield.results.output import json_dumps  # lazy
+        from swarmfield.view.output import json_dumps  # lazy
 
         print(json_dumps(report.to_dict()))
     else:
@@ -1315,8 +1340,8 @@ def plot(
     """Draw a metric of a study over one axis (a curve) or two (a heat map), with r_min over a radius axis."""
     import numpy as np  # lazy
 
-    from swarmfield.results.output import json_dumps  # lazy
     from swarmfield.studies.maps import write_map  # lazy
+    from swarmfield.view.output import json_dumps  # lazy
 
     path, m = write_map(folder, x, z, y, out, force)
     if json_:

@@ -16,7 +16,7 @@ from readings_study import braking_distance  # noqa: E402
 
 from swarmfield.engine.run import simulate  # noqa: E402
 from swarmfield.metrics.distances import min_distance  # noqa: E402
-from swarmfield.studies.chapter2 import case1_scenario  # noqa: E402
+from swarmfield.reproduction.chapter2 import case1_scenario  # noqa: E402
 
 
 @pytest.mark.parametrize("r", [7.4, 8.0])

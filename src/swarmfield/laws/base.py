@@ -17,21 +17,24 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
    A law holds no state: what changes during a run arrives with each call.
 5. ``compiled()`` (optional): ``(code, params)`` of its compiled form in
    :mod:`swarmfield.laws.kernels`, or None (the default) to run the numpy law.
+6. ``holds_command(params)`` (optional): True for a law solved once per step whose command is held
+   through the step (a velocity-level method such as ORCA), False (the default) for a loop closed
+   at every integrator stage.
 
 What a law is, declared instead of named (the engine, the metrics and every study read these,
 never the law's name; :func:`swarmfield.testing.check_law` runs a law through the contract):
 
-6. ``potentials``: the law reads ``controller.repulsive`` and ``controller.obstacle`` (potential
+7. ``potentials``: the law reads ``controller.repulsive`` and ``controller.obstacle`` (potential
    families); ``compare`` and ``degrade`` then take ``name:<family>``. ``default_potential``: the
    family a bare name selects, or None where a family must be named (``thesis``).
-7. ``has_lyapunov``: the law has the thesis's V_i (Eq. 2.44) and Eq. 2.15 applies on the plant it
+8. ``has_lyapunov``: the law has the thesis's V_i (Eq. 2.44) and Eq. 2.15 applies on the plant it
    was derived for (the ``lyapunov_nonincreasing`` metric and the potential figure).
-8. ``fused``: the law runs on the compiled nearest-neighbour path (:mod:`swarmfield.engine.fused`);
+9. ``fused``: the law runs on the compiled nearest-neighbour path (:mod:`swarmfield.engine.fused`);
    only :class:`~swarmfield.laws.thesis.ThesisLaw` has one. Counted on the class that declares it
    (a subclass with its own equation runs on the numpy path until it declares its own).
-9. ``needs_formation``: the law holds a shape, which the first target entry's ``formation`` gives.
-10. ``dims``: the dimensions it supports (2: every position, velocity and target in z = 0).
-11. ``unavailable()``: why the law cannot run here (an optional dependency missing), or None.
+10. ``needs_formation``: the law holds a shape, which the first target entry's ``formation`` gives.
+11. ``dims``: the dimensions it supports (2: every position, velocity and target in z = 0).
+12. ``unavailable()``: why the law cannot run here (an optional dependency missing), or None.
 """
 
 from __future__ import annotations
@@ -69,6 +72,11 @@ class Law:
     def from_scenario(cls, scn, params) -> Law:
         """The law for ``scn`` with gains fixed; ``params``: a validated ``Params`` or None."""
         raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scenario")
+
+    @classmethod
+    def holds_command(cls, params) -> bool:
+        """Whether the command is computed once per step and held through it (see the module doc)."""
+        return False
 
     def compiled(self) -> tuple[int, np.ndarray] | None:
         """The law's compiled form (:mod:`swarmfield.laws.kernels`): its code and float parameters,

@@ -11,6 +11,7 @@ import numpy as np
 
 from swarmfield.errors import one_line
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
+from swarmfield.view.plots import save
 
 __all__ = ["is_feasible", "trial_dict", "write_trials", "write_best", "write_figures"]
 
@@ -79,8 +80,6 @@ def write_best(path: Path, plan, spec, best: dict, baseline: dict) -> None:
 
 def write_figures(out: Path, complete, spec, baseline: dict) -> None:
     import matplotlib.pyplot as plt
-
-    from swarmfield.results.plots import save
 
     if not complete:
         return

@@ -13,9 +13,9 @@ import pytest  # noqa: E402
 
 from figure_checks import check, check_colours_in_legend, check_legend_hides_nothing, check_ticks  # noqa: E402
 from swarmfield.engine.run import simulate  # noqa: E402
-from swarmfield.results import plots  # noqa: E402
 from swarmfield.scenario.load import load_scenario  # noqa: E402
 from swarmfield.studies.rmin import RminResult  # noqa: E402
+from swarmfield.view import plots  # noqa: E402
 
 
 def result_of(n: int):
@@ -128,8 +128,8 @@ def test_the_obstacle_start_is_not_a_strip_and_the_legend_hides_no_obstacle():
 
 
 def test_the_n_study_png_uses_each_familys_colour_and_says_its_units():
-    from swarmfield.results.plots import FAMILY_COLOURS
-    from swarmfield.studies.n_study import n_study_figure
+    from swarmfield.reproduction.n_study import n_study_figure
+    from swarmfield.view.plots import FAMILY_COLOURS
 
     study = {
         pot: [{"n": n, "t_c": 1.5 + 0.1 * n, "r_min": 7.0 + n} for n in (2, 3, 5)]
