@@ -68,6 +68,6 @@ def test_bench_bad_sizes(capsys):
     assert "--law-names" in capsys.readouterr().err
     assert main(["bench", "--batch", "--batch-laws", "thesis,flock"]) == 2
     assert "--batch-laws: unknown law 'flock'" in capsys.readouterr().err
-    assert main(["bench", "--laws", "--law-names", "orca", "--dim", "3"]) == 2  # RVO2 is planar
-    assert "--law-names: orca runs in 2 dimensions, not 3" in capsys.readouterr().err
+    assert main(["bench", "--laws", "--law-names", "orca_pyrvo", "--dim", "3"]) == 2  # pyrvo is planar
+    assert "--law-names: orca_pyrvo runs in 2 dimensions, not 3" in capsys.readouterr().err
     assert main(["bench", "--dim", "4"]) == 2
