@@ -647,7 +647,7 @@ def _print_bench(con, report: dict, dim: int) -> None:
     for r in report.get("peers", []):
         print(
             f"peer {r['peer']}: {r['scenario']}, N = {r['n']}, {r['dim']}-D: peer {r['peer_s']:.4g} s, "
-            f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (above 1: swarmfield faster)"
+            f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (at most 1: swarmfield at least as fast)"
         )
     for r in report.get("peers_skipped", []):
         print(f"peer {r['peer']}: skipped, {r['reason']} ({r['install']})")
@@ -923,6 +923,14 @@ def sim_vehicle(
         str | None,
         typer.Option("--home", help="LAT,LON,ALT (deg, deg, m AMSL) of the local frame's origin (PX4 SITL's)."),
     ] = None,
+    vehicle: Annotated[
+        str | None,
+        typer.Option(
+            "--vehicle",
+            help="multirotor or rotorpy (RotorPy's quadrotors, attitude and rotors): the model every vehicle flies "
+            "(swarm.vehicle; its parameters by --set swarm.vehicle={type: rotorpy, parameters: crazyflie}).",
+        ),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
@@ -931,7 +939,13 @@ def sim_vehicle(
     from swarmfield.mavlink.simvehicle import SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
-    scn = load_scenario(scenario, set_ or [])
+    if vehicle is not None:  # a model that tracks a velocity setpoint, as a MAVLink vehicle does
+        from swarmfield.registry import VEHICLES  # lazy
+
+        able = [n for n, cls in VEHICLES.items() if cls.tracks_setpoint]
+        if vehicle not in able:
+            raise ScenarioError("--vehicle", f"{' or '.join(able)}, got {vehicle!r}")
+    scn = load_scenario(scenario, [*(set_ or []), *([f"swarm.vehicle={vehicle}"] if vehicle else [])])
     if not 0 < port < 65536 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
     if not (speed > 0 and np.isfinite(speed)):

@@ -11,8 +11,9 @@ Each runs the component through its contract, on its own and in a short closed-l
 raises :class:`AssertionError` naming the component and the step that failed (the declarations, the
 ``Params``, the shapes (B, N, 3), finite outputs, the same output for the same input and seed, a
 declared compiled form against the numpy reference, a metric fed sample by sample against the
-whole record). A component that cannot run here (a law's ``unavailable()``) raises
-:class:`unittest.SkipTest`, which pytest reports as a skip. A component that is not registered is
+whole record). A component that cannot run here (a law's ``unavailable()``, or an optional package
+it needs missing: :class:`~swarmfield.extras.MissingExtra`) raises :class:`unittest.SkipTest`,
+which pytest reports as a skip. A component that is not registered is
 registered for the check's duration under a private name, and removed after it::
 
     from swarmfield.testing import check_law
@@ -31,6 +32,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from swarmfield.extras import MissingExtra
 from swarmfield.registry import LAWS, METRICS, VEHICLES, Registry
 
 __all__ = ["check_law", "check_vehicle", "check_metric"]
@@ -65,6 +67,8 @@ class _Check:
             return fn(*args, **kwargs)
         except AssertionError:
             raise
+        except MissingExtra as exc:  # an optional package the component needs: it cannot run here
+            raise unittest.SkipTest(f"{self.label} cannot run here: {exc}") from exc
         except Exception as exc:  # the component's own error: reported as the step that failed
             raise self.fail(step, f"raised {type(exc).__name__}: {exc}") from exc
 

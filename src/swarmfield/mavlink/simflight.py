@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
+from swarmfield.dynamics.vehicles.base import vehicle_params
 from swarmfield.mavlink.autopilot import (
     mode_name,
     px4_mode_for,
@@ -26,6 +26,13 @@ from swarmfield.mavlink.simstate import (
 )
 
 __all__ = ["FlightPhysics"]
+
+
+def _vertical_loop(spec) -> tuple[float, float]:
+    """A vehicle's vertical velocity loop: (time constant s, largest vertical acceleration m/s^2), as
+    its model declares it (``VehicleModel.vertical_loop``)."""
+    model, params = vehicle_params(spec, "swarm.vehicle")
+    return model.vertical_loop(params)
 
 
 class FlightPhysics:
@@ -114,8 +121,8 @@ class FlightPhysics:
     def _vertical_loop(self) -> tuple[float, float]:
         """The slowest velocity loop of the swarm's multirotors: (largest tau s, least vertical accel m/s^2)."""
         if getattr(self, "_loop", None) is None:
-            params = [MultirotorParams(**v.params) for v in self.scn.swarm.vehicles]
-            self._loop = (max(p.tau for p in params), min(p.max_vertical_acceleration for p in params))
+            self._loop = tuple(zip(*(_vertical_loop(v) for v in self.scn.swarm.vehicles)))
+            self._loop = (max(self._loop[0]), min(self._loop[1]))
         return self._loop
 
     def _hold(self, veh: SimVehicle) -> np.ndarray:
@@ -142,8 +149,9 @@ class FlightPhysics:
         self.y[2, 0] = self._setpoints()
         zero = np.zeros((1, self.n, 3))  # the setpoint is held: the command moves it no further
         for _ in range(self.hold):
+            start = self.y
             self.y = self.method.step(lambda _t, st: self.plant.rates(st, zero), self.t, self.y, self.scn.dt)
-            self.plant.after_step(self.y, self.rng)
+            self.plant.after_step(self.y, self.rng, start, zero)  # a rigid body flies its step from start
         self.t = round(self.t + self.period, 12)
         for veh in self.vehicles:
             self._ground(veh, before)

@@ -33,6 +33,10 @@ class Multirotor(VehicleModel):
     tracks_setpoint = True
 
     @classmethod
+    def vertical_loop(cls, params: MultirotorParams) -> tuple[float, float]:
+        return params.tau, params.max_vertical_acceleration
+
+    @classmethod
     def columns(cls, params: MultirotorParams) -> dict[str, float]:
         return {
             "tau": params.tau,
