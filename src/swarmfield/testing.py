@@ -32,8 +32,27 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from swarmfield.config.swarm import VehicleSpec
+from swarmfield.dynamics.vehicles.base import (
+    VehicleModel,
+    build_vehicles,
+    project_envelope,
+    project_envelope_reference,
+    vehicle_rates,
+    vehicle_rates_reference,
+)
+from swarmfield.engine.build import make_law
+from swarmfield.engine.run import simulate_batch
+from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, thesis_observation
 from swarmfield.extras import MissingExtra
-from swarmfield.registry import LAWS, METRICS, VEHICLES, Registry
+from swarmfield.laws.base import Law, LawOutput, runs_fused
+from swarmfield.laws.shapes import FormationPlan, FormationSchedule
+from swarmfield.metrics.base import Metric, context_of_record
+from swarmfield.metrics.sample import Samples
+from swarmfield.metrics.summary import summary
+from swarmfield.registry import LAWS, METRICS, POTENTIALS, VEHICLES, Registry
+from swarmfield.scenario.load import load_scenario
+from swarmfield.sensing.neighbourhood import sense
 
 __all__ = ["check_law", "check_vehicle", "check_metric"]
 
@@ -179,13 +198,11 @@ def _scenario(law: str = "thesis", vehicle: dict | None = None, x=None, v=None) 
 
 
 def _load(check: _Check, step: str, data: dict, values: dict | None = None):
-    from swarmfield.scenario.load import load_scenario
 
     return check.call(step, load_scenario, copy.deepcopy(data), values=values)
 
 
 def _simulate(check: _Check, step: str, scn, positions=None, velocities=None, fields=None):
-    from swarmfield.engine.run import simulate_batch
 
     return check.call(step, simulate_batch, scn, positions, velocities, fields=fields)
 
@@ -212,7 +229,6 @@ def check_law(cls) -> None:
     unittest.SkipTest
         Where ``unavailable()`` says the law cannot run here.
     """
-    from swarmfield.laws.base import Law, runs_fused
 
     check = _Check("law", LAWS, cls)
     check.that(isinstance(cls, type) and issubclass(cls, Law), "class", "a law subclasses swarmfield.laws.base.Law")
@@ -226,8 +242,6 @@ def check_law(cls) -> None:
     for flag in ("potentials", "has_lyapunov", "fused", "needs_formation"):
         check.that(isinstance(getattr(cls, flag), bool), flag, f"must be True or False, got {getattr(cls, flag)!r}")
     if cls.default_potential is not None:
-        from swarmfield.registry import POTENTIALS
-
         check.that(cls.potentials, "default_potential", "is given, but the law declares no potentials")
         check.that(
             cls.default_potential in POTENTIALS,
@@ -307,16 +321,12 @@ def check_law(cls) -> None:
 
 
 def _built(check: _Check, scn):
-    from swarmfield.engine.build import make_law
 
     return check.call("from_scenario(scn, params)", make_law, scn)
 
 
 def _law_command(check: _Check, law, scn, x, v, step: str) -> np.ndarray:
     """The law's desired accelerations (B, N, 3) at ``x``, ``v``, as the engine senses for it."""
-    from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, thesis_observation
-    from swarmfield.laws.base import LawOutput
-    from swarmfield.sensing.neighbourhood import sense
 
     B, N, _ = x.shape
     ctl = scn.controller
@@ -325,8 +335,6 @@ def _law_command(check: _Check, law, scn, x, v, step: str) -> np.ndarray:
     ones = np.ones((B, N))
     nb = sense(x, v, np.array([[[-5.0, -1.0, 0.0]]]).repeat(B, 0), k, np.inf, ones, ones, 10.0 * ones, obstacles)
     if scn.targets[0].formation is not None:
-        from swarmfield.laws.shapes import FormationPlan, FormationSchedule
-
         plan = FormationPlan(slots=np.full((1, N, 3), np.nan), spacing=np.array([2.0]), tolerance=np.array([0.5]))
         nb = FormationSchedule(plan).attach(nb, np.zeros(B, dtype=np.int64))
     if type(law).senses == "nearest":
@@ -361,14 +369,6 @@ def check_vehicle(cls, **params) -> None:
     AssertionError
         Naming the model and the step that failed.
     """
-    from swarmfield.dynamics.vehicles.base import (
-        VehicleModel,
-        build_vehicles,
-        project_envelope,
-        project_envelope_reference,
-        vehicle_rates,
-        vehicle_rates_reference,
-    )
 
     check = _Check("vehicle", VEHICLES, cls)
     check.that(
@@ -430,8 +430,6 @@ def check_vehicle(cls, **params) -> None:
     with _registered(VEHICLES, cls) as name:
         spec = {"type": name, **params}
         if vars(cls).get("kernel_code") is not None:
-            from swarmfield.config.swarm import VehicleSpec
-
             veh = check.call("build_vehicles", build_vehicles, [VehicleSpec.model_validate(spec)], [n])
             check.that(veh.code is not None, "kernel_code", "declared, but the swarm's arrays have no compiled form")
             got, want = vehicle_rates(a, v, s, wind, veh), vehicle_rates_reference(a, v, s, wind, veh)
@@ -480,7 +478,6 @@ def check_metric(cls) -> None:
     AssertionError
         Naming the metric and the step that failed.
     """
-    from swarmfield.metrics.base import Metric
 
     check = _Check("metric", METRICS, cls)
     check.that(
@@ -517,9 +514,6 @@ def check_metric(cls) -> None:
 
 def _metric_runs(check: _Check, cls, data: dict, keys, x, v, where: str) -> None:
     """check_metric's runs of one scenario (``where``: how it differs from the plain one, for messages)."""
-    from swarmfield.metrics.base import context_of_record
-    from swarmfield.metrics.sample import Samples
-    from swarmfield.metrics.summary import summary
 
     check = _Suffixed(check, where)
     scn = _load(check, "the check's scenario", data)

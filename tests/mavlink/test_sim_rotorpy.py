@@ -59,11 +59,14 @@ def test_case1_through_fly_converges_on_rotorpy_vehicles(tmp_path):
     assert sim.returncode == 0, sim_err
     report = json.loads(fly.stdout)
     assert report["convergence_time"] is not None and report["convergence_time"] < 4.5
-    # behind MAVLink the vehicle gets a velocity setpoint only (no acceleration feed-forward, as from
-    # PX4's offboard velocity): it lags the command as the first-order model does (its Case I: 0.1 m)
-    assert report["min_distance"] > 0.15
+    # the law's acceleration goes as the feed-forward (afx, afy, afz with the velocity), which
+    # RotorPy's SE3Control adds to its velocity loop as PX4's does: the vehicle flies the engine's
+    # rotorpy (its Case I: 1.77 m); without it the velocity setpoint lags, 0.26 m
+    assert report["min_distance"] > 1.0
     log = pq.read_table(tmp_path / "log.parquet").to_pylist()
     att = [json.loads(r["fields"]) for r in log if r["direction"] == "received" and r["type"] == "ATTITUDE"]
     assert att, "no ATTITUDE received"
     tilt = max(max(abs(a["roll"]), abs(a["pitch"])) for a in att)
-    assert 0.05 < tilt < 1.2  # the bodies bank into the turn (Case I: up to 10 m/s^2), not the model's level
+    # the bodies bank into the turn (Case I: up to 10 m/s^2), not the model's level; at the turn's
+    # diagonal tilt RotorPy's SE3Control turns a body over and recovers, in the engine too (docs/vehicles.md)
+    assert tilt > 0.05

@@ -36,6 +36,7 @@ import numpy as np
 from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate, simulate_batch
 from swarmfield.metrics.summary import summary
+from swarmfield.registry import LAWS
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.cluster import default_workers
@@ -65,7 +66,6 @@ RADIUS = "swarm.formation.ring.radius"
 def law_rows(laws) -> tuple:
     """Rows as :data:`LAW_BATCHES` has them for the named laws (any registered), unfiltered; a law
     that holds a shape (``needs_formation``) holds a spacing of 4 m."""
-    from swarmfield.registry import LAWS
 
     rows = []
     for law in laws:

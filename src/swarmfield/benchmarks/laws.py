@@ -31,7 +31,9 @@ from swarmfield.dynamics.integrators import RK4
 from swarmfield.engine.build import make_loop
 from swarmfield.engine.loop import StepInput
 from swarmfield.engine.progress import SILENT
+from swarmfield.errors import ScenarioError
 from swarmfield.laws.shapes import FormationPlan, FormationSchedule
+from swarmfield.registry import LAWS as REGISTERED
 from swarmfield.scenario.load import load_scenario
 
 __all__ = ["LAWS", "SAFETY", "bench_laws", "check_laws", "time_law"]
@@ -44,8 +46,6 @@ SPACING_M = 4.0  # the formation law's spacing: the swarm's mean spacing
 def check_laws(names, dim: int | None = None, field: str = "--law-names") -> tuple[str, ...]:
     """``names`` as given, each a registered law that runs here (in ``dim`` dimensions), else
     :class:`~swarmfield.errors.ScenarioError` naming ``field`` and the law."""
-    from swarmfield.errors import ScenarioError
-    from swarmfield.registry import LAWS as REGISTERED
 
     names = tuple(dict.fromkeys(names))
     if not names:
@@ -61,7 +61,6 @@ def check_laws(names, dim: int | None = None, field: str = "--law-names") -> tup
 
 
 def _needs_formation(law: str) -> bool:
-    from swarmfield.registry import LAWS as REGISTERED
 
     return REGISTERED.get(law).needs_formation
 
