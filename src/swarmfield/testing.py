@@ -290,10 +290,12 @@ def check_law(cls) -> None:
         for a, b in zip(runs[0], runs[1], strict=True):
             check.close("the same run twice (determinism for a seed)", b.positions, a.positions, 0.0, 0.0)
         compiled = check.call("compiled()", laws[0].compiled)
-        if compiled is not None:
-            code, prm = compiled
-            check.that(isinstance(code, (int, np.integer)), "compiled()", f"the code must be an int, got {code!r}")
-            check.array("compiled() parameters", np.asarray(prm, dtype=np.float64), np.shape(prm))
+        if compiled is not None:  # a LAW_PARAMS record (laws.kernels): a numpy record of finite numbers
+            check.that(
+                isinstance(compiled, np.ndarray),
+                "compiled()",
+                f"returns a LAW_PARAMS record or None, got {type(compiled).__name__}",
+            )
         if runs_fused(cls) or compiled is not None:
             engine = "fused" if runs_fused(cls) else "auto"
             fast = _load(check, f"the scenario on the {engine} engine", data, {"controller.engine": engine})
