@@ -201,6 +201,11 @@ class ORCAPyRVO(_ORCABase):
     _sims: dict = field(default_factory=dict, repr=False)
 
     name = "orca_pyrvo"
+    dims = (2,)  # pyrvo's RVO2 is planar
+
+    @classmethod
+    def unavailable(cls) -> str | None:
+        return None if available() else f"pyrvo is not installed ({install_hint('orca')})"
 
     @classmethod
     def check(cls, scn) -> None:
