@@ -101,3 +101,4 @@ nav:
       - RL environments: api/envs.md
       - MAVLink: api/mavlink.md
       - Agents over Zenoh: api/fleet.md
+      - Contract checks: api/testing.md

@@ -7,9 +7,7 @@ import math
 
 import numpy as np
 
-from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
-from swarmfield.dynamics.vehicles.rotorpy import GRAVITY as ROTORPY_GRAVITY
-from swarmfield.dynamics.vehicles.rotorpy import KD_POS, max_thrust_acceleration, quad_params
+from swarmfield.dynamics.vehicles.base import vehicle_params
 from swarmfield.mavlink.autopilot import (
     mode_name,
     px4_mode_for,
@@ -31,13 +29,10 @@ __all__ = ["FlightPhysics"]
 
 
 def _vertical_loop(spec) -> tuple[float, float]:
-    """A vehicle's vertical velocity loop: (time constant s, largest vertical acceleration m/s^2). A
-    RotorPy vehicle's: SE3Control's velocity gain (1 / kd_z) and its thrust margin T_max/m - g."""
-    if spec.type == "rotorpy":
-        name = spec.params.get("parameters", "hummingbird")
-        return 1.0 / float(KD_POS[2]), max_thrust_acceleration(quad_params(name)) - ROTORPY_GRAVITY  # RotorPy's own g
-    p = MultirotorParams(**spec.params)
-    return p.tau, p.max_vertical_acceleration
+    """A vehicle's vertical velocity loop: (time constant s, largest vertical acceleration m/s^2), as
+    its model declares it (``VehicleModel.vertical_loop``)."""
+    model, params = vehicle_params(spec, "swarm.vehicle")
+    return model.vertical_loop(params)
 
 
 class FlightPhysics:
