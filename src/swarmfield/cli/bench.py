@@ -20,16 +20,13 @@ def _sizes(text: str, option: str) -> list[int]:
     return ns
 
 
-def _law_names(text: str | None) -> tuple[str, ...]:
-    from swarmfield.benchmarks.laws import LAWS  # lazy
+def _law_names(text: str | None, dim: int | None, option: str) -> tuple[str, ...] | None:
+    """The laws ``option`` names (any registered), None where it names none (the bench's own)."""
+    from swarmfield.benchmarks.laws import check_laws  # lazy
 
     if text is None:
-        return LAWS
-    names = tuple(dict.fromkeys(s.strip() for s in text.split(",") if s.strip()))
-    bad = [n for n in names if n not in LAWS]
-    if not names or bad:
-        raise ScenarioError("--law-names", f"expected laws among {', '.join(LAWS)}, got {text!r}")
-    return names
+        return None
+    return check_laws((s.strip() for s in text.split(",") if s.strip()), dim, option)
 
 
 @_command("bench")
@@ -51,7 +48,18 @@ def bench_cmd(
     ] = False,
     law_sizes: Annotated[str, typer.Option("--law-sizes", help="With --laws: the swarm sizes.")] = "2e4,1e6",
     law_names: Annotated[
-        str | None, typer.Option("--law-names", help="With --laws: which laws, comma-separated (default every one).")
+        str | None,
+        typer.Option(
+            "--law-names", help="With --laws: which laws, comma-separated, any registered (default: the five built-in)."
+        ),
+    ] = None,
+    batch_laws: Annotated[
+        str | None,
+        typer.Option(
+            "--batch-laws",
+            help="With --batch: the by-law rows' laws, comma-separated, any registered, unfiltered "
+            "(default: its own rows, filters included).",
+        ),
     ] = None,
     contention: Annotated[
         bool, typer.Option("--contention", help="Also: each size again with one CPU-bound process on a core.")
@@ -72,9 +80,10 @@ def bench_cmd(
 
     ns = _sizes(sizes, "--sizes")
     law_ns = _sizes(law_sizes, "--law-sizes") if laws else []
-    chosen = _law_names(law_names) if laws else ()
     if dim not in (2, 3):
         raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
+    chosen = _law_names(law_names, dim, "--law-names") if laws else None
+    batch_chosen = _law_names(batch_laws, None, "--batch-laws") if batch else None
     if steps < 1:
         raise ScenarioError("--steps", f"must be at least 1, got {steps}")
     if batch:
@@ -91,13 +100,14 @@ def bench_cmd(
 
             report["contention"] = busy_core(ns, dim=dim, steps=max(steps, 10), log=log, progress=bars)
         if laws:
+            from swarmfield.benchmarks.laws import LAWS as BENCH_LAWS  # lazy
             from swarmfield.benchmarks.laws import bench_laws  # lazy
 
-            report["laws"] = bench_laws(law_ns, laws=chosen, dim=dim, log=log, progress=bars)
+            report["laws"] = bench_laws(law_ns, laws=chosen or BENCH_LAWS, dim=dim, log=log, progress=bars)
         if batch:
             from swarmfield.benchmarks.batch import batch_throughput  # lazy
 
-            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars)
+            report["batch"] = batch_throughput(runs, workers, log=log, progress=bars, laws=batch_chosen)
         if peers:
             from swarmfield.benchmarks.peers import bench_peers  # lazy
 

@@ -7,9 +7,7 @@ import math
 
 import numpy as np
 
-from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
-from swarmfield.dynamics.vehicles.rotorpy import GRAVITY as ROTORPY_GRAVITY
-from swarmfield.dynamics.vehicles.rotorpy import KD_POS, max_thrust_acceleration, quad_params
+from swarmfield.dynamics.vehicles.base import vehicle_params
 from swarmfield.mavlink.autopilot import (
     mode_name,
     px4_mode_for,
@@ -31,13 +29,10 @@ __all__ = ["FlightPhysics"]
 
 
 def _vertical_loop(spec) -> tuple[float, float]:
-    """A vehicle's vertical velocity loop: (time constant s, largest vertical acceleration m/s^2). A
-    RotorPy vehicle's: SE3Control's velocity gain (1 / kd_z) and its thrust margin T_max/m - g."""
-    if spec.type == "rotorpy":
-        name = spec.params.get("parameters", "hummingbird")
-        return 1.0 / float(KD_POS[2]), max_thrust_acceleration(quad_params(name)) - ROTORPY_GRAVITY  # RotorPy's own g
-    p = MultirotorParams(**spec.params)
-    return p.tau, p.max_vertical_acceleration
+    """A vehicle's vertical velocity loop: (time constant s, largest vertical acceleration m/s^2), as
+    its model declares it (``VehicleModel.vertical_loop``)."""
+    model, params = vehicle_params(spec, "swarm.vehicle")
+    return model.vertical_loop(params)
 
 
 class FlightPhysics:
@@ -151,12 +146,19 @@ class FlightPhysics:
 
     def _advance(self) -> None:
         before = self.y.copy()
-        self.y[2, 0] = self._setpoints()
-        zero = np.zeros((1, self.n, 3))  # the setpoint is held: the command moves it no further
+        held = self._setpoints()
+        self.y[2, 0] = held
+        # the setpoint is held (the command moves it no further); a feed-forward sent with it is the
+        # command of a model that takes one (RotorPy's a_ff), the setpoint put back after each step
+        ff = np.zeros((1, self.n, 3))
+        for veh in self.vehicles:
+            if veh.feedforward is not None and veh.armed and self._nav(veh) == "offboard" and not veh.stopped:
+                ff[0, veh.index] = veh.feedforward
         for _ in range(self.hold):
             start = self.y
-            self.y = self.method.step(lambda _t, st: self.plant.rates(st, zero), self.t, self.y, self.scn.dt)
-            self.plant.after_step(self.y, self.rng, start, zero)  # a rigid body flies its step from start
+            self.y = self.method.step(lambda _t, st: self.plant.rates(st, ff), self.t, self.y, self.scn.dt)
+            self.plant.after_step(self.y, self.rng, start, ff)  # a rigid body flies its step from start
+            self.y[2, 0] = held
         self.t = round(self.t + self.period, 12)
         for veh in self.vehicles:
             self._ground(veh, before)

@@ -7,10 +7,12 @@ with ``swarmfield run``. The columns are every registered metric's
 (:func:`swarmfield.metrics.summary.study_columns`): t_c, minimum distance,
 violations, infeasibility, control effort, time saturated, ...
 
-Law names: ``thesis:<family>`` (Eq. 2.46 with the gradient, gaussian or
-sinusoidal potential), ``gradient_apf[:<family>]`` (default family
-gradient), ``olfati_saber``, ``reynolds``, ``orca`` (compiled), ``orca_pyrvo`` (the same
-through ``pyrvo``, 2-D only; skipped, and said so, without it).
+Law names: any law in :data:`swarmfield.registry.LAWS`, plugins included. A law that declares
+``potentials`` (:class:`swarmfield.laws.base.Law`) takes ``<law>:<family>`` with a registered
+potential family (``thesis:sinusoidal``, Eq. 2.46 with that potential); a bare name selects its
+``default_potential`` (``gradient_apf``: gradient), and one without a default (``thesis``) must
+name a family. A law that cannot run here (``unavailable()``: ``orca_pyrvo`` without ``pyrvo``) is
+skipped, and said so.
 """
 
 from __future__ import annotations
@@ -26,9 +28,8 @@ import numpy as np
 from swarmfield.engine.progress import SILENT
 from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
-from swarmfield.extras import install_hint, require
-from swarmfield.laws.orca import available
 from swarmfield.metrics.summary import summary
+from swarmfield.registry import LAWS, POTENTIALS
 from swarmfield.scenario.load import load_scenario
 from swarmfield.scenario.overrides import as_set_option
 from swarmfield.studies.row_journal import RowJournal
@@ -79,33 +80,57 @@ DEFAULT_LAWS = (
     "orca",
 )
 SAFETY = ("none", "cbf")
-FAMILIES = ("gradient", "gaussian", "sinusoidal")
 #: Agents recorded for the figure of a large scenario (the metrics still see all of them).
 FIGURE_AGENTS = 400
 
 
-def law_values(law: str, has_obstacles: bool) -> dict:
-    """The scenario changes (path -> value) that select ``law`` (see the module docstring)."""
-    name, _, family = law.partition(":")
-    if name in ("thesis", "gradient_apf"):
-        family = family or ("gradient" if name == "gradient_apf" else "")
-        if family not in FAMILIES:
-            raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(FAMILIES)}")
-        out = {"controller.law": name, "controller.repulsive.type": family}
-        if has_obstacles:
-            out["controller.obstacle.type"] = family
-        return out
-    if family or name not in ("olfati_saber", "reynolds", "orca", "orca_pyrvo", "formation"):
-        known = "thesis:<family>, gradient_apf[:<family>], olfati_saber, reynolds, orca, orca_pyrvo, formation"
+def _families() -> list[str]:
+    return [f for f in POTENTIALS.names() if f != "none"]
+
+
+def law_values(law: str, has_obstacles: bool, own_law: str | None = None) -> dict:
+    """The scenario changes (path -> value) that select ``law`` (see the module docstring).
+
+    ``own_law``: the law of the scenario the study changes (``degrade``): its own name, bare, keeps
+    the scenario as it is, and a bare name of a ``potentials`` law without a ``default_potential``
+    keeps the scenario's families instead of being refused (``compare``, whose scenarios are not
+    the law's own)."""
+    name, colon, family = law.partition(":")
+    if name not in LAWS:
+        known = ", ".join(f"{n}[:<family>]" if LAWS.get(n).potentials else n for n in LAWS.names())
         raise ScenarioError("--laws", f"unknown law {law!r} (known: {known})")
-    return {"controller.law": name}
+    if own_law == name and not colon:
+        return {}
+    cls = LAWS.get(name)
+    if not cls.potentials:
+        if colon:
+            raise ScenarioError("--laws", f"{law!r}: {name} takes no potential family (give {name} alone)")
+        return {"controller.law": name}
+    family = family or cls.default_potential or ""
+    if not family and own_law is not None:
+        return {"controller.law": name}
+    if family not in _families():
+        raise ScenarioError("--laws", f"{law!r}: {name} needs a family, one of {', '.join(_families())}")
+    out = {"controller.law": name, "controller.repulsive.type": family}
+    if has_obstacles:
+        out["controller.obstacle.type"] = family
+    return out
+
+
+def _unavailable(law: str) -> str | None:
+    """Why ``law`` (as ``--laws`` names it) cannot run here, or None."""
+    return LAWS.get(law.partition(":")[0]).unavailable()
+
+
+def _cell(scenario: str, law: str, safety: str):
+    """The scenario of one cell, and its changes to the built-in (path -> value)."""
+    base, extra, _ = SCENARIOS[scenario]
+    values = {**extra, **law_values(law, bool(load_scenario(base).obstacles)), "controller.safety": safety}
+    return load_scenario(base, values=values), values
 
 
 def _run_cell(scenario: str, law: str, safety: str):
-
-    base, extra, _ = SCENARIOS[scenario]
-    values = {**extra, **law_values(law, bool(load_scenario(base).obstacles)), "controller.safety": safety}
-    scn = load_scenario(base, values=values)
+    scn, values = _cell(scenario, law, safety)
     n = scn.n_agents
     if n > FIGURE_AGENTS * 5:
         step = n // FIGURE_AGENTS
@@ -136,9 +161,10 @@ def run_matrix(
     progress.section("every law, filter and scenario", len(scenarios) * len(laws) * len(safety))
     for scenario in scenarios:
         for law in laws:
-            if law == "orca_pyrvo" and not available():
+            why = _unavailable(law)
+            if why is not None:
                 if scenario == scenarios[0]:
-                    skipped.append(f"orca_pyrvo: skipped, pyrvo is not installed ({install_hint('orca')})")
+                    skipped.append(f"{law}: skipped, {why}")
                 progress.advance(len(safety))
                 continue
             for saf in safety:
@@ -317,8 +343,13 @@ def compare(
                     raise ScenarioError(name, f"unknown name {v!r} (known: {', '.join(known)})")
     for law in laws:
         law_values(law, True)  # validates the name before anything runs
-    if set(laws) == {"orca_pyrvo"} and not available():  # nothing would run: refused, not an empty table
-        require("pyrvo", "--laws orca_pyrvo")
+    missing = [_unavailable(law) for law in laws]
+    if all(missing):  # nothing would run: refused, not an empty table
+        raise ScenarioError("--laws", f"{', '.join(laws)}: cannot run here: {'; '.join(dict.fromkeys(missing))}")
+    for law in (law for law, why in zip(laws, missing, strict=True) if why is None):
+        for scenario in scenarios:  # a law that does not suit a scenario is refused before the first run
+            for saf in safety:
+                _cell(scenario, law, saf)
     rows, cells, skipped = [], {}, []
     journal = RowJournal(out)  # each finished cell kept at once: a killed compare (even -9) keeps them
     earlier = sum(

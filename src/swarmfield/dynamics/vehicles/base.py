@@ -47,11 +47,21 @@ class VehicleModel:
     step from the engine's state at its start, ``permuted(take)`` reorders them, and ``q``, ``rotor``
     and ``limited`` are the attitude quaternions, rotor speeds and limit flags after the last step.
     The engine holds the command over each step for such a swarm (:mod:`swarmfield.engine.run`).
+
+    What a model is, declared instead of named (read by the engine, the safety filter's stated
+    assumptions and the MAVLink vehicle; :func:`swarmfield.testing.check_vehicle` runs the contract):
+    ``identity`` (a point mass: the thesis's plant), ``tracks_setpoint`` (an autopilot that tracks the
+    velocity setpoint ``s``, as a MAVLink vehicle does: ``sim-vehicle`` and ``fly`` need it, with its
+    ``vertical_loop(params)``: the time constant and largest acceleration of its vertical velocity loop) and
+    ``kernel_code``.
     """
 
     Params: ClassVar[Any] = None
     #: True for a model whose rate is the command itself (the engine skips it).
     identity: ClassVar[bool] = False
+    #: True for a model whose state's setpoint ``s`` is a velocity its autopilot tracks (``multirotor``,
+    #: ``rotorpy``); such a model gives :meth:`vertical_loop`.
+    tracks_setpoint: ClassVar[bool] = False
     #: The built-in models' code in the compiled kernels (:mod:`swarmfield.dynamics.vehicles.kernels`),
     #: whose ``columns`` are in the kernels' order; None (a user's model, or a subclass that does not
     #: declare its own): the swarm runs the numpy forms.
@@ -70,6 +80,12 @@ class VehicleModel:
     @classmethod
     def project(cls, v, wind, cols):
         return v
+
+    @classmethod
+    def vertical_loop(cls, params) -> tuple[float, float]:
+        """A setpoint-tracking model's vertical velocity loop: (time constant s, largest vertical
+        acceleration m/s^2), what a simulated MAVLink vehicle's climb follows (``tracks_setpoint``)."""
+        raise NotImplementedError(f"{cls.__name__} tracks no velocity setpoint")
 
     @classmethod
     def check(cls, params, where: str) -> None:

@@ -102,6 +102,13 @@ class RotorPy(VehicleModel):
     Params = RotorPyParams
     #: it has a state of its own (attitude, body rates, rotor speeds) and steps it itself
     stateful = True
+    #: its SE3 controller tracks a velocity setpoint (the flat output's velocity)
+    tracks_setpoint = True
+
+    @classmethod
+    def vertical_loop(cls, params: RotorPyParams) -> tuple[float, float]:
+        """SE3Control's velocity gain (1 / kd_z) and the thrust margin T_max/m - g."""
+        return 1.0 / float(KD_POS[2]), max_thrust_acceleration(quad_params(params.parameters)) - GRAVITY
 
     @classmethod
     def check(cls, params: RotorPyParams, where: str) -> None:
