@@ -162,7 +162,7 @@ def held(tmp_path):
 def test_a_second_writer_of_one_folder_is_refused_in_one_line(held, capsys, argv):
     assert main([*argv, "--out", str(held)]) == 2
     line = _one_line(capsys)
-    assert "--out" in line and "being written by another" in line, line
+    assert "--out" in line and "being written by a run (pid " in line, line
     assert not held.exists()
 
 

@@ -150,7 +150,7 @@ def test_a_damaged_tune_storage_is_refused_not_restarted(tuned, tmp_path, refuse
 
 
 def test_a_second_tune_on_one_folder_is_refused_in_one_line(tuned, tmp_path, refused):
-    from swarmfield.studies.lock import folder_lock
+    from swarmfield.view.output import output_lock
 
     shutil.copy(tuned / "t.yaml", tmp_path / "t.yaml")
     out = tmp_path / "fresh"
@@ -158,8 +158,8 @@ def test_a_second_tune_on_one_folder_is_refused_in_one_line(tuned, tmp_path, ref
         [
             sys.executable,
             "-c",
-            "import sys,time;from swarmfield.studies.lock import folder_lock\n"
-            "with folder_lock(sys.argv[1], 'tune'):\n print('held', flush=True); time.sleep(60)",
+            "import sys,time;from swarmfield.view.output import output_lock\n"
+            "with output_lock(sys.argv[1], 'tune'):\n print('held', flush=True); time.sleep(60)",
             str(out),
         ],
         stdout=subprocess.PIPE,
@@ -167,11 +167,13 @@ def test_a_second_tune_on_one_folder_is_refused_in_one_line(tuned, tmp_path, ref
     )
     try:
         assert holder.stdout.readline().strip() == "held"
-        refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0"], "--out", tmp_path, "in use")
+        refused(
+            ["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0"], "--out", tmp_path, "being written by a tune"
+        )
     finally:
         holder.kill()
         holder.wait()
-    with folder_lock(out):  # released with its process
+    with output_lock(out):  # released with its process
         pass
 
 

@@ -41,7 +41,7 @@ from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_stud
 from swarmfield.studies.spec import load_study
 from swarmfield.studies.stl import check_time_bounds
 from swarmfield.studies.sweep import NullProgress
-from swarmfield.view.output import check_destination, staged_directory
+from swarmfield.view.output import check_destination, locked_output, staged_directory
 from swarmfield.view.plots import save
 
 __all__ = ["FalsifyReport", "SearchSpace", "classify", "falsify", "margin_of"]
@@ -328,6 +328,7 @@ def counterexample_yaml(plan: StudyPlan, entry: dict, robustness: str, start: di
     return "\n".join(head) + "\n" + scenario_to_yaml(replay)
 
 
+@locked_output("falsify")
 def falsify(
     study_file: str | Path,
     out: str | Path,

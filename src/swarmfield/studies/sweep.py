@@ -28,11 +28,10 @@ from swarmfield.studies.dataset import (
     write_fragment,
 )
 from swarmfield.studies.execute import make_tasks, run_task
-from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import RunPoint, StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import Study, load_study
 from swarmfield.version import __version__
-from swarmfield.view.output import check_destination, foreign_files
+from swarmfield.view.output import check_destination, foreign_files, make_folder, output_lock
 
 __all__ = ["SweepReport", "sweep", "sweep_plan", "prepare_folder", "NullProgress"]
 
@@ -126,7 +125,7 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
     """
     out = Path(out)
     check_destination(out, force=True)  # not the current folder, one above it, a root or a file
-    if not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir()):
+    if not out.exists() or not any(out.iterdir()):
         return
     foreign = foreign_entries(out)
     if foreign:  # --force replaces a study's files, never the user's
@@ -162,7 +161,7 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
 #: What sweep, tune and plot write in a study's folder (names and patterns); anything else is the user's.
 STUDY_NAMES = (
     STUDY_FILE,
-    LOCK_FILE,
+    "_lock",  # the in-folder lock file of earlier versions: a study's own, removed by --force
     "part-*.parquet",
     ".part-*.tmp",
     f".{STUDY_FILE}.tmp",
@@ -196,10 +195,10 @@ def foreign_entries(out: Path) -> list[str]:
 
 
 def clear_study_files(out: Path) -> None:
-    """Empty ``out`` of what a study wrote, for ``--force``: all but the lock this process holds there
-    (:func:`prepare_folder` has refused a folder holding anything else)."""
+    """Empty ``out`` of what a study wrote, for ``--force`` (:func:`prepare_folder` has refused a
+    folder holding anything else)."""
     for entry in out.iterdir():
-        if entry.name == LOCK_FILE or not _study_written(entry):
+        if not _study_written(entry):
             continue
         if entry.is_dir():
             shutil.rmtree(entry)
@@ -272,15 +271,17 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
     out = Path(out)
     progress = progress or NullProgress()
     check_axis_values(plan)
-    prepare_folder(out, plan, force)
-    t0 = time.perf_counter()
-    executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write
-    start_s = time.perf_counter() - t0
-    try:
-        with folder_lock(out, "sweep"):  # one writer: a second sweep on this folder is refused here
+    check_destination(out, force=True)  # not the current folder, one above it, a root or a file
+    with output_lock(out, "sweep"):  # one writer: any other command on this folder is refused here
+        prepare_folder(out, plan, force)
+        t0 = time.perf_counter()
+        executor = open_executor(workers, scheduler, dashboard)  # an unreachable scheduler fails here, before any write
+        start_s = time.perf_counter() - t0
+        try:
+            make_folder(out)
             skipped, ok, errors = _sweep_locked(plan, out, executor, force, progress)
-    finally:
-        executor.close()
+        finally:
+            executor.close()
     return SweepReport(
         out=str(out),
         total=len(plan.points),

@@ -32,7 +32,6 @@ from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
-from swarmfield.studies.lock import LOCK_FILE, folder_lock
 from swarmfield.studies.plan import StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import load_study
 from swarmfield.studies.sweep import (
@@ -44,6 +43,7 @@ from swarmfield.studies.sweep import (
 from swarmfield.studies.tune_orphans import owner_tag, recover_orphans
 from swarmfield.studies.tune_output import is_feasible, trial_dict, write_best, write_figures, write_trials
 from swarmfield.studies.tune_storage import check_resumable, file_storage, redact, refuse_memory, sqlite_file
+from swarmfield.view.output import locked_output, make_folder, output_lock
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -142,6 +142,7 @@ def _evaluate(plan: StudyPlan, spec, constraints, rows: list[dict], params: dict
     return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons), "runs": len(rows)}
 
 
+@locked_output("tune")  # the whole command: a refusal comes before any check that reads the folder
 def tune(
     study_file: str | Path,
     out: str | Path,
@@ -176,10 +177,11 @@ def tune(
     url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
     t0 = time.perf_counter()
     executor = open_executor(workers, scheduler)
-    fresh = force or not out.exists() or not any(p.name != LOCK_FILE for p in out.iterdir())
+    fresh = force or not out.exists() or not any(out.iterdir())
     made_folder = not out.exists()
     try:
-        with folder_lock(out, "tune"):  # one tune per folder: a second is refused here, before it writes
+        with output_lock(out, "tune"):  # one writer: any other command on this folder is refused here
+            make_folder(out)
             prepare_folder(out, plan, force, kind="tune")  # again: another tune may have written here first
             study, name, baseline = _start(
                 optuna, out, force, url, plan, spec, sampler, constraints, executor, fresh, made_folder

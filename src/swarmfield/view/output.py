@@ -31,6 +31,7 @@ from swarmfield.view import plots
 
 __all__ = [
     "check_destination",
+    "make_folder",
     "output_lock",
     "locked_output",
     "keep_partial",
@@ -285,13 +286,25 @@ _HELD: dict[Path, int] = {}
 LOCK_TAG = ".swarmfield-lock"
 
 
+def _holder(text: str) -> str:
+    """Who holds a lock, from its file's ``pid N COMMAND`` line: ``"a sweep (pid N)"``."""
+    words = text.split()
+    if len(words) >= 3 and words[0] == "pid" and words[1].isdigit():
+        return f"a {words[2]} (pid {words[1]})"
+    if len(words) == 2 and words[0] == "pid" and words[1].isdigit():
+        return f"another command (pid {words[1]})"
+    return "another command"
+
+
 @contextmanager
 def output_lock(dest: str | Path, what: str = "command"):
     """Hold the lock of output folder ``dest`` (a file ``.NAME.swarmfield-lock`` beside it: the
-    folder itself is replaced by a rename, which a lock inside it would not survive). A second
-    process writing the same folder is refused at once, in one line (:class:`ScenarioError` on
-    ``--out``, exit 2), instead of both saying they wrote it. The lock is the open file's: a writer
-    killed by SIGKILL releases it, and the file left behind locks nothing."""
+    folder itself is replaced by a rename, which a lock inside it would not survive). Every command
+    that writes an output folder takes this one lock (run, compare, degrade, reproduce, sweep, tune,
+    plot's figures), so any second writer of the same folder is refused at once, in one line
+    (:class:`ScenarioError` on ``--out``, exit 2) naming the holder's command and pid, as the lock
+    file records them (``pid N COMMAND``). The lock is the open file's: a writer killed by SIGKILL
+    releases it, and the file left behind locks nothing."""
     dest = Path(dest)
     parent = dest.absolute().parent
     path = (parent / f".{dest.name}{LOCK_TAG}").resolve() if parent.is_dir() else parent / f".{dest.name}{LOCK_TAG}"
@@ -313,12 +326,12 @@ def output_lock(dest: str | Path, what: str = "command"):
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            holder = _holder(os.pread(fd, 128, 0).decode(errors="replace"))
             os.close(fd)
             raise ScenarioError(
                 "--out",
-                f"{str(dest)!r} is being written by another {what} ({holder}); wait for it to finish, "
-                "or give another folder",
+                f"{str(dest)!r} is being written by {holder}; wait for it to finish (then run the same "
+                "command again to go on), or give another folder",
             ) from None
         try:  # the holder before us removes the file as it lets go: lock the file that is there now
             if os.stat(path).st_ino == os.fstat(fd).st_ino:
@@ -328,7 +341,7 @@ def output_lock(dest: str | Path, what: str = "command"):
         os.close(fd)
     try:
         os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()}\n".encode(), 0)
+        os.pwrite(fd, f"pid {os.getpid()} {what}\n".encode(), 0)
         _HELD[path] = 1
         try:
             yield
@@ -338,6 +351,15 @@ def output_lock(dest: str | Path, what: str = "command"):
                 os.unlink(path)
     finally:
         os.close(fd)  # releases the lock
+
+
+def make_folder(folder: str | Path) -> None:
+    """Make output folder ``folder`` (a study writes in place, under its :func:`output_lock`); a
+    read-only folder or disk is one :class:`ScenarioError` on ``--out``."""
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError("--out", f"cannot write in {folder}: {exc.strerror or exc}") from None
 
 
 def locked_output(what: str, arg: str = "out"):
