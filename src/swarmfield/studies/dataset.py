@@ -238,6 +238,27 @@ def record_plan(info: dict, folder: Path, label: str = "--out"):
     return plan
 
 
+def _check_schema(path: Path, held: pa.Schema, expected: pa.Schema, label: str) -> None:
+    """Refuse a fragment whose columns (names and types) are not the ones this study writes (an extra
+    column, a metric rewritten as text): pandas and plot would reject the dataset it joins."""
+    have = {f.name: f.type for f in held}
+    want = {f.name: f.type for f in expected}
+    extra = [n for n in have if n not in want]
+    lacking = [n for n in want if n not in have]
+    retyped = [f"{n} ({have[n]}, not {want[n]})" for n in want if n in have and have[n] != want[n]]
+    if not (extra or lacking or retyped):
+        return
+    parts = []
+    for what, names in (("extra columns", extra), ("no columns", lacking), ("other types", retyped)):
+        if names:
+            parts.append(f"{what} {', '.join(names[:3])}" + (f" and {len(names) - 3} more" if len(names) > 3 else ""))
+    raise ScenarioError(
+        label,
+        f"{path} holds other columns than this study writes ({'; '.join(parts)}): delete it and run the "
+        "same sweep again (only its runs are run again), or --force to start over",
+    )
+
+
 def verify_fragments(folder: Path, plan, label: str = "--out") -> set[str]:
     """:func:`done_runs`, checked against ``plan``: every fragment was written for the plan's base
     scenario (its metadata holds the plan's base fingerprint), and every row is a run the study plans,
@@ -248,12 +269,18 @@ def verify_fragments(folder: Path, plan, label: str = "--out") -> set[str]:
     points = {p.run: p for p in plan.points}
     kinds = {k: value_kind([p.params[k] for p in plan.points]) for k in plan.axis_keys}
     where: dict[str, Path] = {}
+    expected = schema(kinds)
     for path in fragments(folder):
         try:
-            table = pq.read_table(path, columns=["run", "repeat", *plan.axis_keys])
-            held = (pq.read_schema(path).metadata or {}).get(BASE_KEY, b"").decode("ascii", "replace")
+            held_schema = pq.read_schema(path)
         except _UNREADABLE as exc:
             raise _damaged(path, exc, label) from None
+        _check_schema(path, held_schema, expected, label)
+        try:
+            table = pq.read_table(path, columns=["run", "repeat", *plan.axis_keys])
+        except _UNREADABLE as exc:
+            raise _damaged(path, exc, label) from None
+        held = (held_schema.metadata or {}).get(BASE_KEY, b"").decode("ascii", "replace")
         if plan.base_fingerprint and held != plan.base_fingerprint:
             what = f"base {held[:12]}" if held else "no base fingerprint"
             raise ScenarioError(

@@ -130,11 +130,34 @@ class StudyMap:
         }
 
 
-def _number(column: list, option: str) -> np.ndarray:
+def _number(column: list, option: str, name: str) -> np.ndarray:
     try:
         return np.array([np.nan if v is None else float(v) for v in column], dtype=np.float64)
     except (TypeError, ValueError):
-        raise ScenarioError(option, "is not a column of numbers (plot draws numeric axes and metrics)") from None
+        raise ScenarioError(
+            option, f"{name!r} is not a column of numbers (plot draws numeric axes and metrics)"
+        ) from None
+
+
+def _lenient(value) -> float:
+    """An axis value as a number, NaN where it is none: an axis may mix numbers with other values
+    (``{values: [5, abc, -1]}``, stored as JSON text), and only its numbers have a place on a plot."""
+    if value is None:
+        return np.nan
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return np.nan
+
+
+def _axis_numbers(column: list, option: str, name: str) -> np.ndarray:
+    """An axis column as numbers (NaN where a value is none); one line when none is a number."""
+    got = np.array([_lenient(v) for v in column], dtype=np.float64)
+    if len(got) and not np.isfinite(got).any():
+        raise ScenarioError(
+            option, f"{name!r} has no numeric value (plot draws numeric axes and metrics; its values are not numbers)"
+        )
+    return got
 
 
 def _line_at(z: str, base: dict) -> float | None:
@@ -198,24 +221,27 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
     keys = [x] if y is None else [x, y]
     # an axis value that is no finite number (a null, or an edited fragment's NaN or inf) has no
     # place on an axis: its rows are left out, and counted, rather than drawn at infinity
-    finite = np.logical_and.reduce([np.isfinite(_number([r[k] for r in ok], o)) for k, o in zip(keys, ("--x", "--y"))])
+    options = dict(zip(keys, ("--x", "--y")))
+    for k in keys:  # an axis none of whose values is a number cannot be drawn at all: one line
+        _axis_numbers([r[k] for r in rows], options[k], k)
+    finite = np.logical_and.reduce([np.isfinite(np.array([_lenient(r[k]) for r in ok], np.float64)) for k in keys])
     dropped = int((~finite).sum())
     ok = [r for r, keep in zip(ok, finite) if keep]
     if not ok:
         shown = " and ".join(keys)
         raise ScenarioError("DIR", f"no run of {folder} has a finite value of {shown}: nothing to draw")
-    xv = _number([r[x] for r in ok], "--x")
-    zv = _number([r[z] for r in ok], "--z")
+    xv = _axis_numbers([r[x] for r in ok], "--x", x)
+    zv = _number([r[z] for r in ok], "--z", z)
     planned = _planned(info, keys) if len(rows) < info.get("runs", 0) else None
     if planned is not None:
         planned = [p for p in planned if np.isfinite(p).all()]
-    had = {tuple(float(r[k]) if r[k] is not None else np.nan for k in keys) for r in rows}  # ok or failed
+    had = {tuple(_lenient(r[k]) for k in keys) for r in rows}  # ok or failed
     xs = np.unique(np.concatenate([xv, [p[0] for p in planned or []]]))
     if y is None:
         ys, cells = None, [np.flatnonzero(xv == a) for a in xs]
         shape = (len(xs),)
     else:
-        yv = _number([r[y] for r in ok], "--y")
+        yv = _axis_numbers([r[y] for r in ok], "--y", y)
         ys = np.unique(np.concatenate([yv, [p[1] for p in planned or []]]))
         cells = [np.flatnonzero((yv == b) & (xv == a)) for b in ys for a in xs]
         shape = (len(ys), len(xs))
@@ -234,9 +260,9 @@ def study_map(folder: str | Path, x: str, z: str, y: str | None = None) -> Study
     r_min = None
     if radius is not None:
         other = y if radius == x else x
-        rv = _number([r[radius] for r in ok], "--x" if radius == x else "--y")
+        rv = _axis_numbers([r[radius] for r in ok], "--x" if radius == x else "--y", radius)
         viol = np.array([bool(r["security_violation"]) for r in ok])
-        ov = None if other is None else _number([r[other] for r in ok], "--y" if other == y else "--x")
+        ov = None if other is None else _axis_numbers([r[other] for r in ok], "--y" if other == y else "--x", other)
         groups = [None] if other is None else np.unique(ov)
         r_min = {}
         for g in groups:
