@@ -136,3 +136,42 @@ def test_a_start_file_whose_header_claims_too_much_is_one_line(
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "swarm.start" in err and expected in err and "Traceback" not in err, err
     assert sorted(q.name for q in tmp_path.iterdir()) == sorted(["s.yaml", name])
+
+
+def _parquet(path, **over):
+    cols = dict(zip(["x", "y", "z", "vx", "vy", "vz"], np.concatenate([X, V], axis=1).T))
+    cols.update(over)
+    pq.write_table(pa.table(cols), path)
+
+
+@pytest.mark.parametrize(
+    "name, make, kind",
+    [
+        ("start.npy", lambda p: np.save(p, np.stack([X, V]).astype(complex) + 1j), "complex"),
+        ("start.npy", lambda p: np.save(p, np.stack([X, V]) > 0), "bool"),
+        ("start.npz", lambda p: np.savez(p, positions=X.astype(np.complex64)), "complex"),
+        ("start.npz", lambda p: np.savez(p, positions=X.astype("datetime64[s]")), "datetime"),
+        ("start.npz", lambda p: np.savez(p, positions=X.astype(str)), "text"),
+        ("start.parquet", lambda p: _parquet(p, x=[True, False, True, False]), "bool"),
+        ("start.parquet", lambda p: _parquet(p, y=["a", "b", "c", "d"]), "string"),
+    ],
+    ids=["npy-complex", "npy-bool", "npz-complex", "npz-datetime", "npz-text", "parquet-bool", "parquet-text"],
+)
+def test_a_start_file_of_no_real_numbers_is_one_line_without_warnings(tmp_path, capfd, name, make, kind):
+    import warnings
+
+    make(tmp_path / name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a ComplexWarning (the imaginary part dropped) is a failure
+        assert main(["validate", _scenario_file(tmp_path, name)]) == 2
+    err = capfd.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "swarm.start" in err and "real numbers" in err and kind in err, err
+    assert lines[0].count("swarm.start") == 1, err  # the field is named once, not as a repeated prefix
+
+
+def test_a_start_file_of_another_shape_names_the_field_once(tmp_path, capsys):
+    np.save(tmp_path / "start.npy", X)
+    assert main(["validate", _scenario_file(tmp_path, "start.npy")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("swarm.start") == 1 and "(2, N, 3)" in err and "cannot read" not in err, err

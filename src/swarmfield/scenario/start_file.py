@@ -66,8 +66,24 @@ def _check_npz(path: Path) -> None:
                     _checked_header(f, f"{str(path)!r} {name}", info.file_size)
 
 
+#: numpy's kinds of a real number: signed and unsigned integers, floats. Complex (its imaginary part
+#: would be dropped with a bare ComplexWarning), bool, object, datetime and strings are no positions.
+_REAL_KINDS = "iuf"
+
+_KIND_NAMES = {"c": "complex", "b": "bool", "O": "object", "M": "datetime", "m": "timedelta", "U": "text", "S": "bytes"}
+
+
+def _real(a: np.ndarray, what: str) -> np.ndarray:
+    """``a`` as float64, refused in one line unless it holds real numbers."""
+    a = np.asarray(a)
+    if a.dtype.kind not in _REAL_KINDS:
+        kind = _KIND_NAMES.get(a.dtype.kind, str(a.dtype))
+        raise ScenarioError(FIELD, f"{what} must be real numbers (integers or floats), got {kind} values ({a.dtype})")
+    return a.astype(np.float64)
+
+
 def _pad(a: np.ndarray, what: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
+    a = _real(a, what)
     if a.ndim != 2 or a.shape[1] not in (2, 3):
         raise ScenarioError(FIELD, f"{what} must be (N, 2) or (N, 3), got shape {a.shape}")
     return np.concatenate([a, np.zeros((len(a), 3 - a.shape[1]))], axis=1) if a.shape[1] == 2 else a
@@ -81,8 +97,17 @@ def _columns(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not {"x", "y"} <= names:
         raise ScenarioError(FIELD, f"{str(path)!r} needs columns x and y (and z, vx, vy, vz as it has them)")
 
+    import pyarrow as pa
+
     def col(name):
-        return table.column(name).to_numpy().astype(np.float64) if name in names else np.zeros(table.num_rows)
+        if name not in names:
+            return np.zeros(table.num_rows)
+        kind = table.schema.field(name).type
+        if not (pa.types.is_integer(kind) or pa.types.is_floating(kind)):
+            raise ScenarioError(
+                FIELD, f"{str(path)!r} column {name!r} must be real numbers (integers or floats), got {kind} values"
+            )
+        return table.column(name).to_numpy().astype(np.float64)
 
     return np.stack([col("x"), col("y"), col("z")], 1), np.stack([col("vx"), col("vy"), col("vz")], 1)
 
@@ -102,19 +127,21 @@ def read_start(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             with np.load(path, allow_pickle=False) as data:
                 if "positions" not in data:
                     raise ScenarioError(FIELD, f"{str(path)!r} holds no array 'positions'")
-                x = _pad(data["positions"], "positions")
-                v = _pad(data["velocities"], "velocities") if "velocities" in data else np.zeros_like(x)
+                x = _pad(data["positions"], f"{str(path)!r} positions")
+                v = _pad(data["velocities"], f"{str(path)!r} velocities") if "velocities" in data else np.zeros_like(x)
         elif suffix == ".npy":
             with open(path, "rb") as f:
                 _checked_header(f, repr(str(path)), path.stat().st_size)
             both = np.load(path, allow_pickle=False)
             if both.ndim != 3 or both.shape[0] != 2:
                 raise ScenarioError(FIELD, f"a .npy start is (2, N, 3): positions then velocities; got {both.shape}")
-            x, v = _pad(both[0], "positions"), _pad(both[1], "velocities")
+            x, v = _pad(both[0], f"{str(path)!r} positions"), _pad(both[1], f"{str(path)!r} velocities")
         elif suffix == ".parquet":
             x, v = _columns(path)
         else:
             raise ScenarioError(FIELD, f"{str(path)!r}: a start file is .npz, .npy or .parquet")
+    except ScenarioError:  # already one line naming the field: not wrapped again
+        raise
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise ScenarioError(FIELD, f"cannot read {str(path)!r}: {exc}") from None
     if len(x) == 0:
