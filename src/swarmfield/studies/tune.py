@@ -42,7 +42,14 @@ from swarmfield.studies.sweep import (
 )
 from swarmfield.studies.tune_orphans import owner_tag, recover_orphans
 from swarmfield.studies.tune_output import is_feasible, trial_dict, write_best, write_figures, write_trials
-from swarmfield.studies.tune_storage import check_resumable, file_storage, redact, refuse_memory, sqlite_file
+from swarmfield.studies.tune_storage import (
+    check_resumable,
+    file_storage,
+    redact,
+    redact_text,
+    refuse_memory,
+    sqlite_file,
+)
 from swarmfield.view.output import locked_output, make_folder, output_lock
 
 __all__ = ["TuneReport", "tune", "aggregate"]
@@ -218,7 +225,7 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
                 load_if_exists=True,
             )
         except Exception as exc:  # noqa: BLE001 - a storage URL optuna cannot open
-            why = one_line(str(exc), 300).replace(url, redact(url))
+            why = redact_text(one_line(str(exc), 300), url)
             raise ScenarioError("tune.storage", f"cannot open {redact(url)}: {type(exc).__name__}: {why}") from None
         _write_study_file(out, plan, "tune")
         recover_orphans(study)

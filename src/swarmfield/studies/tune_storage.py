@@ -5,13 +5,13 @@ tune's storage checked to still hold its study."""
 from __future__ import annotations
 
 import fnmatch
-import re
 from pathlib import Path
+from urllib.parse import unquote
 
 from swarmfield.errors import ScenarioError, one_line
 from swarmfield.studies.sweep import STUDY_NAMES, STUDY_PLOTS
 
-__all__ = ["redact", "sqlite_file", "refuse_memory", "file_storage", "sqlite_damage", "check_resumable"]
+__all__ = ["redact", "redact_text", "sqlite_file", "refuse_memory", "file_storage", "sqlite_damage", "check_resumable"]
 
 
 def sqlite_file(url: str) -> Path | None:
@@ -22,9 +22,61 @@ def sqlite_file(url: str) -> Path | None:
     return Path(rest) if rest and rest != ":memory:" else None
 
 
+#: Query parameters that carry a password in database URLs (libpq's ``password``, ODBC's ``pwd``,
+#: MySQL drivers' ``passwd``): masked as the userinfo password is.
+_SECRET_PARAMS = ("password", "passwd", "pwd")
+
+
+def _split_secrets(url: str) -> tuple[str, list[str]]:
+    """``url`` with every password masked, and the passwords found.
+
+    The userinfo password runs from the first ``:`` after the user name to the *last* ``@`` before
+    the query: SQLAlchemy's ``make_url`` reads ``[^@]*`` as the password, so ``bob:s3:cr/et@h`` has
+    the password ``s3:cr/et``, and a password holding ``@`` (``se@cret``) is masked whole."""
+    scheme, sep, rest = url.partition("://")
+    if not sep:
+        return url, []
+    found: list[str] = []
+    head, qsep, query = rest.partition("?")
+    userinfo, at, host = head.rpartition("@")
+    if at:
+        user, colon, password = userinfo.partition(":")
+        if colon and "/" not in user and password:
+            found.append(password)
+            head = f"{user}:***@{host}"
+    if qsep:
+        fragment = ""
+        if "#" in query:
+            query, fragment = query.split("#", 1)
+            fragment = "#" + fragment
+        params = []
+        for item in query.split("&"):
+            key, eq, value = item.partition("=")
+            if eq and unquote(key).strip().lower() in _SECRET_PARAMS and value:
+                found.append(value)
+                found.append(unquote(value))
+                item = f"{key}=***"
+            params.append(item)
+        head = head + "?" + "&".join(params) + fragment
+    return f"{scheme}://{head}", found
+
+
 def redact(url: str) -> str:
-    """``url`` with its password (``scheme://user:PASSWORD@host``) replaced by ``***``: never printed."""
-    return re.sub(r"(://[^/@:]*):[^/@]*@", r"\1:***@", str(url))
+    """``url`` with its passwords replaced by ``***``, never printed: the userinfo's
+    (``scheme://user:PASSWORD@host``, whatever the password holds) and query parameters
+    ``password``, ``passwd`` and ``pwd``."""
+    return _split_secrets(str(url))[0]
+
+
+def redact_text(text: str, url: str) -> str:
+    """``text`` (a driver's error message) with ``url`` redacted and each of its passwords masked
+    wherever the message repeats it."""
+    masked, found = _split_secrets(str(url))
+    text = str(text).replace(str(url), masked)
+    for secret in sorted(set(found), key=len, reverse=True):
+        if len(secret) >= 2:  # a one-character password would mask every such letter: the URL is masked already
+            text = text.replace(secret, "***")
+    return text
 
 
 def refuse_memory(url: str | None, field: str) -> None:
