@@ -294,16 +294,16 @@ def test_plot_of_a_partial_dataset_says_so_and_marks_what_is_not_run(dataset, tm
 
 
 def test_a_second_sweep_on_a_folder_in_use_is_refused(dataset, tmp_path, refused):
-    """A sweep holds DIR/_lock while it writes; another one on the same folder is refused at once."""
+    """A sweep holds the folder's lock (beside it) while it writes; another one is refused at once."""
     import fcntl
 
     study, folder = _copy(dataset, tmp_path)
     next(iter(sorted(folder.glob("part-*.parquet")))).unlink()  # something left to run
-    fd = os.open(folder / "_lock", os.O_RDWR | os.O_CREAT)
+    fd = os.open(folder.parent / f".{folder.name}.swarmfield-lock", os.O_RDWR | os.O_CREAT)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running sweep holds it
-        os.write(fd, b"pid 12345\n")
-        refused(["sweep", study, "--out", folder, "--workers", "0"], "--out", tmp_path, "in use", "pid 12345")
+        os.write(fd, b"pid 12345 sweep\n")
+        refused(["sweep", study, "--out", folder, "--workers", "0"], "--out", tmp_path, "by a sweep (pid 12345)")
     finally:
         os.close(fd)
     assert main(["sweep", str(study), "--out", str(folder), "--workers", "0"]) == 0  # released: it goes on

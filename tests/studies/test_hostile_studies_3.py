@@ -74,4 +74,4 @@ def test_resume_refuses_a_fragment_of_another_schema_naming_it(tmp_path, capsys,
     pq.write_table(pa.table(columns).replace_schema_metadata(metadata), part)
     capsys.readouterr()
     line = refused(["sweep", study, "--out", out, "--workers", "0", "--quiet"], "--out", tmp_path, part.name)
-    assert "--force" in line, line
+    assert "delete it" in line and "columns" in line, line

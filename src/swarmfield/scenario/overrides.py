@@ -54,6 +54,12 @@ def value_at(scenario, path: str) -> Any:
     return node
 
 
+def _canonical(path: str) -> str:
+    """The key ``path`` names, one spelling for each: list items by their number (``00`` is ``0``)."""
+    parts = path.strip().split(".")
+    return ".".join(str(int(p)) if p.isdecimal() else p for p in parts)
+
+
 def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | None = None) -> dict:
     """Apply ``PATH=VALUE`` overrides, then ``values`` (path -> Python value), to a deep copy of ``data``.
 
@@ -61,10 +67,17 @@ def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | N
     ``[1, 2, 0]`` all work.
     """
     data = copy.deepcopy(data)
+    seen: dict[str, str] = {}
     for item in overrides:
         if "=" not in item:
             raise ScenarioError("--set", f"expected PATH=VALUE, got {item!r}")
         path, raw = item.split("=", 1)
+        canon = _canonical(path)
+        if canon in seen:  # the last would win silently, as a study file's duplicate key never does
+            first = seen[canon]
+            same = f"{first!r} twice" if first.strip() == path.strip() else f"{first!r} and {path!r}, one key"
+            raise ScenarioError(f"--set {path.strip()}", f"sets {canon} again ({same}); give it once")
+        seen[canon] = path
         value = load_yaml(raw, f"--set {path}") if raw.strip() else None
         set_path(data, path, value)
     for path, value in (values or {}).items():

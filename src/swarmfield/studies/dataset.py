@@ -255,7 +255,7 @@ def _check_schema(path: Path, held: pa.Schema, expected: pa.Schema, label: str) 
     raise ScenarioError(
         label,
         f"{path} holds other columns than this study writes ({'; '.join(parts)}): delete it and run the "
-        "same sweep again (only its runs are run again), or --force to start over",
+        "same sweep again: only its runs are run again",
     )
 
 

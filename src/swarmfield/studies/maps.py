@@ -150,10 +150,18 @@ def _lenient(value) -> float:
         return np.nan
 
 
+def _not_number(value) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return True
+    return False
+
+
 def _axis_numbers(column: list, option: str, name: str) -> np.ndarray:
     """An axis column as numbers (NaN where a value is none); one line when none is a number."""
     got = np.array([_lenient(v) for v in column], dtype=np.float64)
-    if len(got) and not np.isfinite(got).any():
+    if column and all(v is None or _not_number(v) for v in column):  # NaN is a number: left out, counted
         raise ScenarioError(
             option, f"{name!r} has no numeric value (plot draws numeric axes and metrics; its values are not numbers)"
         )

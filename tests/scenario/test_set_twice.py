@@ -1,0 +1,35 @@
+"""``--set`` naming one key twice, in any spelling, is refused in one line naming both spellings
+(a study file's duplicate key is refused too; the last silently winning hid a typo)."""
+
+from __future__ import annotations
+
+import pytest
+
+from swarmfield.cli import main
+
+
+@pytest.mark.parametrize(
+    ("first", "second"),
+    [
+        ("duration=1", "duration=2"),
+        ("targets.0.velocity=[1,0,0]", "targets.00.velocity=[2,0,0]"),
+        ("targets.0.velocity=[1,0,0]", " targets.0.velocity=[2,0,0]"),
+    ],
+    ids=["same", "zero-padded", "spaced"],
+)
+@pytest.mark.parametrize("command", ["validate", "run"])
+def test_a_key_set_twice_is_one_line_naming_both(tmp_path, capsys, first, second, command):
+    argv = [command, "case1", "--set", first, "--set", second]
+    if command == "run":
+        argv += ["--out", str(tmp_path / "o"), "--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    assert "--set" in err[0] and repr(first.split("=")[0]) in err[0] and "give it once" in err[0], err[0]
+    if first.split("=")[0] != second.split("=")[0].strip():
+        assert repr(second.split("=")[0]) in err[0], err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_two_keys_are_still_two(capsys):
+    assert main(["validate", "case1", "--set", "duration=1", "--set", "dt=0.01"]) == 0
