@@ -105,7 +105,7 @@ from swarmfield.safety.braking import (
 from swarmfield.safety.coverage import guard_mask
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["backup_filter", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
+__all__ = ["backup_filter", "filter_agent", "deviation_room", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
 
 #: The default tolerance (m) and bisection iterations of the backup form's search.
 TOLERANCE, ITERATIONS = 2e-3, 8
@@ -122,17 +122,27 @@ def per_agent_rows(B: int, N: int):
 
 
 @njit(cache=True, inline="always")
-def _room(m, c, share):  # pragma: no cover - compiled
+def deviation_room(m, c, share):  # pragma: no cover - compiled
     """The largest deviation D with -m D + share (m^2 - c^2) >= 0 (0 if m <= c)."""
     return share * (m * m - c * c) / m if m > c else 0.0
 
 
 @njit(cache=True)
-def _one(
-    i, out, status, u_nom, x_zero, v, a, p, vj, aj, cpair, present, reach, p_o, b, vert, T, tol, iters, drop_lost
-):  # pragma: no cover
-    """Filter agent i's command into out[i], status[i]; reach[i, q] bounds how far neighbour q's
-    true braking trajectory can be from the sensed one (0: exact; :mod:`swarmfield.safety.robust`)."""
+def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover - compiled
+    """Filter agent i's command into out[i], status[i].
+
+    result = (out, status); own = (u_nom, x_zero, v, a): the rows of every agent's nominal command,
+    a zero vector, velocity and bound; pairs = (p, vj, aj, cpair, present, reach): per agent and
+    sensed neighbour q the offset, the neighbour's velocity and bound, the pair's distance, whether
+    it is guarded and reach[i, q], how far the neighbour's true braking trajectory can be from the
+    sensed one (0: exact; :mod:`swarmfield.safety.robust`); obstacles = (p_o, b, vert): offsets,
+    clearances, which are vertical axes; search = (T, tol, iters, drop_lost).
+    """
+    out, status = result
+    u_nom, x_zero, v, a = own
+    p, vj, aj, cpair, present, reach = pairs
+    p_o, b, vert = obstacles
+    T, tol, iters, drop_lost = search
     K = present.shape[1]
     M = p_o.shape[1]
     J = K + M
@@ -182,7 +192,7 @@ def _one(
         m0 -= R[q]  # the true closest approach is at least the sensed one less R
         c_of[q] = c
         sh[q] = share
-        r0 = _room(m0, c, share)
+        r0 = deviation_room(m0, c, share)
         room[q] = r0
         needs[q] = not (m0 > c and d_nom <= r0)
     if not needs.any():
@@ -252,7 +262,7 @@ def _one(
         m_lbs[q] = m_lb
         # certainly lost only if even the most favourable truth within R is inside c
         worst = min(worst, m_lb + R[q] - c_of[q])
-        room[q] = max(room[q], _room(m_lb - R[q], c_of[q], sh[q]))
+        room[q] = max(room[q], deviation_room(m_lb - R[q], c_of[q], sh[q]))
         if drop_lost and m_lb + R[q] - c_of[q] < -2.0 * tol:
             needs[q] = False  # lost to braking already: left to the nominal law
     lost = worst < -2.0 * tol
@@ -317,20 +327,24 @@ def _one(
 
 
 @njit(cache=True, parallel=True)
-def _filter_par(L, args):  # pragma: no cover - compiled
+def _filter_gathered_par(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
+    # the arrays unpacked before the parallel loop and the tuples made in it: numba's parallel
+    # region cannot take a tuple of arrays from outside it
+    (u_nom, x_zero, v, a), (p, vj, aj, cpair, present, reach), (p_o, b, vert), search = args
     for i in prange(L):
-        _one(np.int64(i), out, status, *args)
+        own, pairs = (u_nom, x_zero, v, a), (p, vj, aj, cpair, present, reach)
+        filter_agent(np.int64(i), (out, status), own, pairs, (p_o, b, vert), search)
     return out, status
 
 
 @njit(cache=True)
-def _filter_ser(L, args):  # pragma: no cover - compiled
+def _filter_gathered_ser(L, args):  # pragma: no cover - compiled
     out = np.empty((L, 3))
     status = np.zeros(L, dtype=np.int8)
     for i in range(L):
-        _one(i, out, status, *args)
+        filter_agent(i, (out, status), *args)
     return out, status
 
 
@@ -386,7 +400,7 @@ def backup_filter(
 
     flat = per_agent_rows(B, N)
 
-    kernel = _filter_par if L >= PARALLEL_FROM else _filter_ser
+    kernel = _filter_gathered_par if L >= PARALLEL_FROM else _filter_gathered_ser
     v_own, a_own, p, v_j, a_j = (
         flat(nb.v, (3,)),
         flat(nb.max_acceleration, ()),
@@ -401,24 +415,9 @@ def backup_filter(
         present = guard_mask(
             p, v_own, v_j, a_own, a_j, c_pair + float(tolerance), present, guard_first, period, r_p, r_v
         )
-    args = (
-        flat(desired, (3,)),
-        np.zeros(3),
-        v_own,
-        a_own,
-        p,
-        v_j,
-        a_j,
-        c_pair,
-        present,
-        flat(np.zeros((B, N, K)) if reach is None else reach, (K,)),
-        flat(p_o, (M, 3)),
-        flat(clearance, (M,)),
-        vert,
-        float(period),
-        float(tolerance),
-        int(iterations),
-        fallback == "drop",
-    )
-    u, status = kernel(L, kernel_args(args))
+    own = kernel_args((flat(desired, (3,)), np.zeros(3), v_own, a_own))
+    pairs = kernel_args((p, v_j, a_j, c_pair, present, flat(np.zeros((B, N, K)) if reach is None else reach, (K,))))
+    obstacles = kernel_args((flat(p_o, (M, 3)), flat(clearance, (M,)), vert))
+    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
+    u, status = kernel(L, (own, pairs, obstacles, search))
     return u.reshape(B, N, 3), status.reshape(B, N)
