@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from swarmfield.envs.task import SwarmTask, action_array, clip_to, whole_number
+from swarmfield.envs.task import SwarmTask, action_array, clip_to, episode_seed, whole_number
 
 __all__ = ["SwarmGymEnv", "SingleAgentEnv", "SwarmVectorEnv"]
 
@@ -74,7 +74,7 @@ class SwarmGymEnv(gym.Env):
         self.action_space = spaces.Box(-bound, bound, dtype=np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=episode_seed(seed))
         obs = self.task.reset(self.np_random)[0]
         return obs, _info(self.task)
 
@@ -106,7 +106,7 @@ class SingleAgentEnv(gym.Env):
         self.action_space = spaces.Box(-bound, bound, dtype=np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=episode_seed(seed))
         obs = self.task.reset(self.np_random)
         return obs[0, self.agent], _info(self.task)
 
@@ -172,7 +172,7 @@ class SwarmVectorEnv(VectorEnv):
             self._np_random = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seeds)))
             self._np_random_seed = seeds[0]
         else:
-            super().reset(seed=seed)
+            super().reset(seed=episode_seed(seed))
         self._ended = False
         return self.task.reset(self.np_random), self._info()
 

@@ -5,17 +5,23 @@ actions and rewards are those of :class:`~swarmfield.envs.task.SwarmTask`; an ag
 (a ``faults`` entry) is terminated and leaves ``agents``; every agent is truncated at the end of
 the scenario's duration. Each agent's action has shape (3,), exactly, of real numbers: any other
 shape or dtype is a ValueError naming the agent and what was expected; one outside its action
-space's box is clipped to it. ``step`` before ``reset`` is a RuntimeError saying to call reset().
+space's box is clipped to it. ``step`` takes a dict with one action for each live agent (``agents``),
+as PettingZoo's parallel API does: anything but a dict, an unknown or departed agent, or a live agent
+left out is a ValueError naming ``actions`` (and the agents). ``reset(seed=...)`` takes None or a
+whole number >= 0 of any integer type (numpy's too); anything else is a ValueError naming ``seed``.
+``step`` before ``reset`` is a RuntimeError saying to call reset().
 ``render_mode``: None only (``metadata["render_modes"]`` is empty).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from swarmfield.envs.task import SwarmTask, action_array, clip_to
+from swarmfield.envs.task import SwarmTask, action_array, clip_to, episode_seed
 
 __all__ = ["SwarmParallelEnv"]
 
@@ -62,6 +68,7 @@ class SwarmParallelEnv(ParallelEnv):
         return self._action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        seed = episode_seed(seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         obs = self.task.reset(self._rng)[0]
@@ -73,19 +80,28 @@ class SwarmParallelEnv(ParallelEnv):
         return {a: {"t": self.task.stepper.t, "law_command": command[self._index[a]]} for a in self.agents}
 
     def step(self, actions: dict):
-        """Actions of the live agents (a missing one: no action, zero); returns PettingZoo's five dicts."""
+        """One action for each live agent (a dict agent -> action); returns PettingZoo's five dicts."""
         st = self.task.stepper
         if st is None:
             raise RuntimeError("no episode yet: call reset() before step()")
         if st.done:
             raise RuntimeError("the episode has ended: call reset() to start another")
-        unknown = set(actions) - set(self.agents)
+        if not isinstance(actions, Mapping):
+            raise ValueError(
+                f"actions: expected a dict agent -> action (of the live agents {self.agents[:3]}...), "
+                f"got {type(actions).__name__}"
+            )
+        unknown = [k for k in actions if k not in self.agents]
         if unknown:
-            raise ValueError(f"actions: {sorted(unknown)[0]!r} is not a live agent")
+            raise ValueError(f"actions: {unknown[0]!r} is not a live agent")
         a = np.zeros((1, self.task.n_agents, 3))
         for agent, act in actions.items():
             space, what = self._action_spaces[agent], f"actions[{agent!r}]"
             a[0, self._index[agent]] = clip_to(action_array(act, (3,), what), space.low, space.high, what)
+        missing = [g for g in self.agents if g not in actions]
+        if missing:  # PettingZoo's parallel API: one action per live agent, as parallel_api_test steps
+            shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+            raise ValueError(f"actions: no action for the live agents {shown} (give one for each of env.agents)")
         live = list(self.agents)
         obs, reward, ended = self.task.step(a)
         alive = self.task.alive()[0]

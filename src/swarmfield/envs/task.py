@@ -98,6 +98,22 @@ def whole_number(value, what: str, low: int = 1, high: int | None = None) -> int
     return n
 
 
+def jitter_limit(positions: np.ndarray, security_distance) -> float:
+    """The largest ``start_jitter``, m: 10 times the start's extent (its largest side), or 100
+    security distances where that is larger (a swarm that starts at one point)."""
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
+    c = np.asarray(security_distance, dtype=np.float64)
+    return max(10.0 * extent, 100.0 * float(c.max() if c.size else 1.0), 1.0)
+
+
+def episode_seed(seed) -> int | None:
+    """A ``reset(seed=...)`` as Gymnasium and PettingZoo take it: None, or a whole number >= 0 of any
+    integer type (``np.int64(3)`` is 3, as a seed from a numpy array is); a negative, a float or a
+    bool is a ValueError naming ``seed``."""
+    return None if seed is None else whole_number(seed, "seed", 0)
+
+
 #: What an action means (module docstring).
 ACTION_MODES = ("acceleration", "residual")
 
@@ -238,6 +254,12 @@ class SwarmTask:
         self.swarms = int(swarms)
         arrays = build_swarm(self.scenario)
         self.n_agents = arrays.n
+        limit = jitter_limit(arrays.positions, self.scenario.swarm.security_distance)
+        if self.start_jitter > limit:  # 1e300 would put every agent out of reach of the scenario
+            raise ValueError(
+                f"start_jitter: must be at most {limit:g} m (10 times the start's extent, or 100 security "
+                f"distances, whichever is larger), got {start_jitter!r}"
+            )
         if self.swarms * self.n_agents > MAX_AGENT_STEPS:
             raise ValueError(
                 f"swarms: {self.swarms:,} swarms of {self.n_agents:,} agents is more than {MAX_AGENT_STEPS:,} agents "
