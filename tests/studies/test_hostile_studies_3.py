@@ -75,3 +75,39 @@ def test_resume_refuses_a_fragment_of_another_schema_naming_it(tmp_path, capsys,
     capsys.readouterr()
     line = refused(["sweep", study, "--out", out, "--workers", "0", "--quiet"], "--out", tmp_path, part.name)
     assert "delete it" in line and "columns" in line, line
+
+
+TUNE = """\
+scenario: case1
+seed: 7
+set: {duration: 0.2}
+tune:
+  parameters: {controller.k: {range: [1.0, 9.0]}}
+  objective: {metric: min_distance, direction: maximize}
+  trials: TRIALS
+"""
+FALSIFY = """\
+scenario: case1
+set: {duration: 0.3}
+perturb: {position: {box: 0.5}}
+falsify: {budget: BUDGET, baseline: false}
+"""
+
+
+@pytest.mark.parametrize(
+    ("text", "extra", "field"),
+    [
+        (TUNE.replace("TRIALS", "100000000000"), [], "tune.trials"),
+        (TUNE.replace("TRIALS", "2"), ["--trials", "100000000000"], "--trials"),
+        (FALSIFY.replace("BUDGET", "100000000000"), [], "falsify.budget"),
+        (FALSIFY.replace("BUDGET", "8"), ["--budget", "5000001"], "--budget"),
+    ],
+    ids=["tune-file", "tune-option", "falsify-file", "falsify-option"],
+)
+def test_trials_and_budgets_are_capped_as_a_sweeps_runs(tmp_path, refused, text, extra, field):
+    pytest.importorskip("optuna")
+    (tmp_path / "s.yaml").write_text(text)
+    command = "tune" if "tune:" in text else "falsify"
+    argv = [command, tmp_path / "s.yaml", "--out", tmp_path / "o", "--workers", "0", *extra]
+    line = refused(argv, field, tmp_path)
+    assert "5000000" in line.replace(",", ""), line

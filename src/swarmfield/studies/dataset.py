@@ -21,8 +21,8 @@ import pyarrow.parquet as pq
 from swarmfield.errors import ScenarioError, one_line
 from swarmfield.metrics.summary import scalar_types
 from swarmfield.scenario.load import load_scenario
-from swarmfield.studies.plan import MAX_RUNS, _expand, fingerprint
-from swarmfield.studies.spec import Study
+from swarmfield.studies.plan import _expand, fingerprint
+from swarmfield.studies.spec import MAX_RUNS, Study
 from swarmfield.version import __version__
 
 __all__ = [

@@ -38,7 +38,7 @@ from swarmfield.scenario.overrides import value_at
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.plan import RunPoint, StudyPlan, perturb_dims, plan_study, start_of
-from swarmfield.studies.spec import load_study
+from swarmfield.studies.spec import MAX_RUNS, load_study
 from swarmfield.studies.stl import check_time_bounds
 from swarmfield.studies.sweep import NullProgress
 from swarmfield.view.output import check_destination, locked_output, staged_directory
@@ -354,6 +354,8 @@ def falsify(
     budget = spec.budget if budget is None else budget  # 0 is a request, not "the default"
     if budget < 4:
         raise ScenarioError("--budget", f"must be at least 4 runs, got {budget}")
+    if budget > MAX_RUNS:
+        raise ScenarioError("--budget", f"must be at most {MAX_RUNS:,} runs (as a sweep's), got {budget:,}")
     out = Path(out)
     check_destination(out, force)  # before the search, not after it
     robustness_name = "safety margin" if spec.stl is None else f"STL {spec.stl}"

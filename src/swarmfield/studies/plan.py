@@ -26,7 +26,7 @@ from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, read_scenario_data, scenario_data
 from swarmfield.scenario.overrides import apply_overrides
 from swarmfield.studies.axes import axis_values, key_words
-from swarmfield.studies.spec import Axis, Study, scenario_source
+from swarmfield.studies.spec import MAX_RUNS, Axis, Study, scenario_source
 
 __all__ = [
     "RunPoint",
@@ -41,11 +41,8 @@ __all__ = [
     "run_id",
     "base_fingerprint",
     "START_ONLY",
-    "MAX_RUNS",
 ]
 
-#: At most this many runs in one study.
-MAX_RUNS = 5_000_000
 
 #: Keys that change only a swarm's start (its positions and velocities), so that runs differing in
 #: them alone can share one ``simulate_batch`` when nothing else reads them (:meth:`StudyPlan.batchable`).

@@ -35,7 +35,11 @@ from swarmfield.studies.axes import axis_values, check_value  # the axes' own ch
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.stl import parse_stl
 
+#: At most this many runs in one study: a sweep's runs, a tune's trials, a falsify budget.
+MAX_RUNS = 5_000_000
+
 __all__ = [
+    "MAX_RUNS",
     "Axis",
     "Perturbation",
     "Perturb",
@@ -172,7 +176,7 @@ class TuneSpec(StrictModel):
     parameters: Annotated[dict[str, Parameter], Field(min_length=1)]
     objective: Objective | Annotated[list[Objective], Field(min_length=1)]
     constraints: list[StrictStr] = []
-    trials: Annotated[StrictInt, Field(ge=1)] = 50
+    trials: Annotated[StrictInt, Field(ge=1, le=MAX_RUNS)] = 50  # runs, as a sweep's are capped
     sampler: Literal["auto", "tpe", "cmaes", "random", "nsga2"] = "auto"
     storage: StrictStr | None = None
     study_name: StrictStr | None = None
@@ -189,7 +193,7 @@ class FalsifySpec(StrictModel):
 
     space: dict[str, Annotated[Pair, Field()]] = {}
     stl: StrictStr | None = None
-    budget: Annotated[StrictInt, Field(ge=4)] = 400
+    budget: Annotated[StrictInt, Field(ge=4, le=MAX_RUNS)] = 400  # runs, as a sweep's are capped
     restarts: Annotated[StrictInt, Field(ge=0)] = 2
     popsize: Annotated[StrictInt, Field(ge=2)] | None = None
     sigma0: Annotated[float, Field(gt=0, le=1)] = 0.3

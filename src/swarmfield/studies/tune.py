@@ -33,7 +33,7 @@ from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.constraints import parse_constraint
 from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.plan import StudyPlan, fingerprint, plan_study
-from swarmfield.studies.spec import load_study
+from swarmfield.studies.spec import MAX_RUNS, load_study
 from swarmfield.studies.sweep import (
     NullProgress,
     _write_study_file,
@@ -179,6 +179,8 @@ def tune(
     target = spec.trials if trials is None else trials  # 0 is a request, not "the default"
     if target < 1:
         raise ScenarioError("--trials", f"must be at least 1, got {target}")
+    if target > MAX_RUNS:
+        raise ScenarioError("--trials", f"must be at most {MAX_RUNS:,} (the runs a study may hold), got {target:,}")
     refuse_memory(storage or spec.storage, "--storage" if storage else "tune.storage")
     url = storage or (None if spec.storage is None else file_storage(spec.storage, out))
     url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
