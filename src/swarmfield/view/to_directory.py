@@ -149,6 +149,54 @@ def run_to_directory(
     return result, metrics, names
 
 
+def _flat(value, prefix: str = "") -> dict:
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out or {prefix.rstrip("."): {}}
+    if isinstance(value, list) and value and any(isinstance(v, (dict, list)) for v in value):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(_flat(v, f"{prefix}{i}."))
+        return out
+    return {prefix.rstrip("."): value}
+
+
+def _check_against_record(folder: Path, data: dict) -> None:
+    """Refuse a ``scenario.yaml`` that is not the scenario the run's own record holds (the
+    trajectory's Parquet metadata, written with it): an edited count or security distance would draw
+    the recorded agents as another swarm's."""
+    import pyarrow.parquet as pq  # lazy: only animate reads the record here
+
+    try:
+        meta = pq.read_schema(folder / "trajectory.parquet").metadata or {}
+    except Exception:  # noqa: BLE001 - a damaged trajectory is named by the video's own reading of it
+        return
+    text = meta.get(b"swarmfield.scenario")
+    if text is None:  # a table written without the record: nothing to check against
+        return
+    try:
+        recorded = yaml.safe_load(text.decode("utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError):
+        recorded = None
+    if not isinstance(recorded, dict):
+        raise ScenarioError(
+            "RUN_DIR",
+            f"{str(folder / 'trajectory.parquet')!r} holds no readable scenario record: run the scenario again",
+        )
+    if recorded == data:
+        return
+    a, b = _flat(recorded), _flat(data)
+    keys = sorted(k for k in set(a) | set(b) if a.get(k, "<none>") != b.get(k, "<none>"))
+    shown = ", ".join(keys[:4]) + (f" and {len(keys) - 4} more" if len(keys) > 4 else "")
+    raise ScenarioError(
+        "RUN_DIR",
+        f"{str(folder / 'scenario.yaml')!r} is not the scenario its trajectory.parquet records (it differs in "
+        f"{shown}): restore it, or run the scenario again",
+    )
+
+
 def animate(
     folder: str | Path, video: VideoOptions, progress=SILENT, out: str | Path | None = None, force: bool = False
 ) -> Path:
@@ -167,10 +215,11 @@ def animate(
     try:
         data = yaml.safe_load((folder / "scenario.yaml").read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError, OSError) as exc:
-        said = one_line(str(exc), 160)
+        said = one_line(" ".join(str(exc).split()), 160)  # the parser's lines as one line, no literal \\n
         raise ScenarioError("RUN_DIR", f"{str(folder / 'scenario.yaml')!r} is not a scenario's YAML: {said}") from None
     if not isinstance(data, dict):
         raise ScenarioError("RUN_DIR", f"{str(folder / 'scenario.yaml')!r} is not a scenario (not a mapping)")
+    _check_against_record(folder, data)
     scn = load_scenario(data)
     frames = folder / "frames.parquet"
     source = frames if frames.is_file() else folder / "trajectory.parquet"
