@@ -78,9 +78,19 @@ def _options(
         raise ScenarioError(field, problem) from None
 
 
+def _unique_sets(value: list[str] | None) -> list[str] | None:
+    from swarmfield.scenario.overrides import check_unique  # lazy: the CLI starts without the scenario
+
+    return check_unique(value)
+
+
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a key by dotted path, e.g. controller.repulsive.type=gaussian."),
+    typer.Option(
+        "--set",
+        help="Override a key by dotted path, e.g. controller.repulsive.type=gaussian (each key once).",
+        callback=lambda value: _unique_sets(value),
+    ),
 ]
 
 

@@ -10,7 +10,7 @@ import yaml
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.safe_yaml import load_yaml
 
-__all__ = ["apply_overrides", "set_path", "value_at", "as_set_option"]
+__all__ = ["apply_overrides", "check_unique", "set_path", "value_at", "as_set_option"]
 
 
 def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
@@ -60,6 +60,22 @@ def _canonical(path: str) -> str:
     return ".".join(str(int(p)) if p.isdecimal() else p for p in parts)
 
 
+def check_unique(overrides: list[str] | None) -> list[str] | None:
+    """Refuse two ``--set`` items naming one key, in any spelling (``targets.0.velocity`` and
+    ``targets.00.velocity``; ``duration`` twice): on the command line the last would win silently,
+    where a study file's duplicate key is refused. (A library caller's list may override in order.)"""
+    seen: dict[str, str] = {}
+    for item in overrides or []:
+        path = item.split("=", 1)[0]
+        canon = _canonical(path)
+        if canon in seen:
+            first = seen[canon]
+            same = f"{first!r} twice" if first.strip() == path.strip() else f"{first!r} and {path!r}, one key"
+            raise ScenarioError(f"--set {path.strip()}", f"sets {canon} again ({same}); give it once")
+        seen[canon] = path
+    return overrides
+
+
 def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | None = None) -> dict:
     """Apply ``PATH=VALUE`` overrides, then ``values`` (path -> Python value), to a deep copy of ``data``.
 
@@ -67,17 +83,10 @@ def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | N
     ``[1, 2, 0]`` all work.
     """
     data = copy.deepcopy(data)
-    seen: dict[str, str] = {}
     for item in overrides:
         if "=" not in item:
             raise ScenarioError("--set", f"expected PATH=VALUE, got {item!r}")
         path, raw = item.split("=", 1)
-        canon = _canonical(path)
-        if canon in seen:  # the last would win silently, as a study file's duplicate key never does
-            first = seen[canon]
-            same = f"{first!r} twice" if first.strip() == path.strip() else f"{first!r} and {path!r}, one key"
-            raise ScenarioError(f"--set {path.strip()}", f"sets {canon} again ({same}); give it once")
-        seen[canon] = path
         value = load_yaml(raw, f"--set {path}") if raw.strip() else None
         set_path(data, path, value)
     for path, value in (values or {}).items():
