@@ -91,7 +91,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_staging(tmp_path):
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
         r = subprocess.run(
-            [sys.executable, "-m", "swarmfield.cli", *RUN, "--set", "duration=2", "--out", str(mnt / "out")],
+            [sys.executable, "-m", "swarmfield.cli", "run", "case1", "--set", "duration=2", "--out", str(mnt / "out")],
             capture_output=True,
             text=True,
         )

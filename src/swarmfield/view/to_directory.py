@@ -163,6 +163,9 @@ def _flat(value, prefix: str = "") -> dict:
     return {prefix.rstrip("."): value}
 
 
+_TITLES = ("name", "description")
+
+
 def _check_against_record(folder: Path, data: dict) -> None:
     """Refuse a ``scenario.yaml`` that is not the scenario the run's own record holds (the
     trajectory's Parquet metadata, written with it): an edited count or security distance would draw
@@ -185,10 +188,11 @@ def _check_against_record(folder: Path, data: dict) -> None:
             "RUN_DIR",
             f"{str(folder / 'trajectory.parquet')!r} holds no readable scenario record: run the scenario again",
         )
-    if recorded == data:
-        return
     a, b = _flat(recorded), _flat(data)
-    keys = sorted(k for k in set(a) | set(b) if a.get(k, "<none>") != b.get(k, "<none>"))
+    # the name and description only title the drawing: a user may retitle a run's video
+    keys = sorted(k for k in set(a) | set(b) if k not in _TITLES and a.get(k, "<none>") != b.get(k, "<none>"))
+    if not keys:
+        return
     shown = ", ".join(keys[:4]) + (f" and {len(keys) - 4} more" if len(keys) > 4 else "")
     raise ScenarioError(
         "RUN_DIR",
