@@ -14,6 +14,7 @@ import typer
 from swarmfield.cli.app import JsonOption, SetOption, _agent_items, _command, _console
 from swarmfield.errors import ScenarioError, SwarmfieldError, one_line
 from swarmfield.extras import require
+from swarmfield.registry import VEHICLES
 from swarmfield.runtime import stop_requested
 
 
@@ -266,8 +267,10 @@ def sim_vehicle(
     from swarmfield.mavlink.simvehicle import SimFleet  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
 
-    if vehicle is not None and vehicle not in ("multirotor", "rotorpy"):
-        raise ScenarioError("--vehicle", f"multirotor or rotorpy, got {vehicle!r}")
+    if vehicle is not None:  # a model that tracks a velocity setpoint, as a MAVLink vehicle does
+        able = [n for n, cls in VEHICLES.items() if cls.tracks_setpoint]
+        if vehicle not in able:
+            raise ScenarioError("--vehicle", f"{' or '.join(able)}, got {vehicle!r}")
     scn = load_scenario(scenario, [*(set_ or []), *([f"swarm.vehicle={vehicle}"] if vehicle else [])])
     if not 0 < port < 65536 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
