@@ -14,6 +14,7 @@ import pytest
 pytest.importorskip("pymavlink")
 pytest.importorskip("rotorpy")
 
+from swarmfield.mavlink.protocol import VELOCITY_ACCELERATION  # noqa: E402
 from swarmfield.mavlink.simvehicle import body_attitude_ned  # noqa: E402
 from swarmfield.ports import free_ports  # noqa: E402
 
@@ -64,6 +65,13 @@ def test_case1_through_fly_converges_on_rotorpy_vehicles(tmp_path):
     # rotorpy (its Case I: 1.77 m); without it the velocity setpoint lags, 0.26 m
     assert report["min_distance"] > 1.0
     log = pq.read_table(tmp_path / "log.parquet").to_pylist()
+    sent = [
+        json.loads(r["fields"])
+        for r in log
+        if r["direction"] == "sent" and r["type"] == "SET_POSITION_TARGET_LOCAL_NED"
+    ]
+    flown = [s for s in sent if s["type_mask"] == VELOCITY_ACCELERATION]  # every tick of the run (5 s at 0.02 s)
+    assert len(flown) == 5 * 250 and max(abs(s["afx"]) + abs(s["afy"]) for s in flown) > 1.0
     att = [json.loads(r["fields"]) for r in log if r["direction"] == "received" and r["type"] == "ATTITUDE"]
     assert att, "no ATTITUDE received"
     tilt = max(max(abs(a["roll"]), abs(a["pitch"])) for a in att)

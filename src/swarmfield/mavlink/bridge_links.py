@@ -13,7 +13,7 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import FlownVehicle
-from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, connection, to_ned
+from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ACCELERATION, VELOCITY_ONLY, connection, to_ned
 from swarmfield.mavlink.reader import LinkReader
 from swarmfield.mavlink.signing import sign_link, signing_counts
 
@@ -347,8 +347,10 @@ class Links:
     def _contended(self) -> bool:
         return any(lock is not None and lock.contenders for lock in self.locks)
 
-    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents) -> None:
+    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents, acceleration: np.ndarray | None = None) -> None:
+        """The velocity setpoints (N, 3) to ``agents``, with ``acceleration`` (N, 3) as feed-forward if given."""
         v = to_ned(setpoints, None)
+        acc = np.zeros_like(v) if acceleration is None else to_ned(acceleration, None)
         for a in agents:
             self._send(
                 a,
@@ -358,16 +360,16 @@ class Links:
                 target_system=a.sysid,
                 target_component=a.compid or 1,
                 coordinate_frame=1,  # MAV_FRAME_LOCAL_NED
-                type_mask=VELOCITY_ONLY,
+                type_mask=VELOCITY_ONLY if acceleration is None else VELOCITY_ACCELERATION,
                 x=0.0,
                 y=0.0,
                 z=0.0,
                 vx=float(v[a.index, 0]),
                 vy=float(v[a.index, 1]),
                 vz=float(v[a.index, 2]),
-                afx=0.0,
-                afy=0.0,
-                afz=0.0,
+                afx=float(acc[a.index, 0]),
+                afy=float(acc[a.index, 1]),
+                afz=float(acc[a.index, 2]),
                 yaw=0.0,
                 yaw_rate=0.0,
             )

@@ -30,6 +30,11 @@ class Multirotor(VehicleModel):
 
     Params = MultirotorParams
     kernel_code = 1  # swarmfield.dynamics.vehicles.kernels.MULTIROTOR
+    tracks_setpoint = True
+
+    @classmethod
+    def vertical_loop(cls, params: MultirotorParams) -> tuple[float, float]:
+        return params.tau, params.max_vertical_acceleration
 
     @classmethod
     def columns(cls, params: MultirotorParams) -> dict[str, float]:
