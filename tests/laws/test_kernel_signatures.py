@@ -1,5 +1,6 @@
-"""The compiled kernels of the laws and the safety filter take at most 8 positional arguments
-(grouped into records and tuples, not long lists of scalars), and no two share a name."""
+"""Every compiled kernel under src/swarmfield (sensing/ aside, held by its own test) takes at most 8
+positional arguments (grouped into records and tuples, not long lists of scalars), and no two share
+a name."""
 
 from __future__ import annotations
 
@@ -9,29 +10,47 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[2] / "src" / "swarmfield"
-MODULES = [
-    "laws/kernels.py",
-    "safety/backup.py",
-    "safety/backup_indexed.py",
-    "safety/pairwise.py",
-]
 MOST = 8
 
 
 def _kernels(path: Path):
     tree = ast.parse(path.read_text())
     for node in tree.body:
-        if isinstance(node, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in node.decorator_list):
+        if isinstance(node, ast.FunctionDef) and any("jit" in ast.unparse(d) for d in node.decorator_list):
             yield node
 
 
-@pytest.mark.parametrize("module", MODULES)
+MODULES = sorted(
+    str(p.relative_to(SRC))
+    for p in SRC.rglob("*.py")
+    if p.relative_to(SRC).parts[0] != "sensing" and any(True for _ in _kernels(p))
+)
+
+
+def test_the_modules_with_kernels_are_found():
+    # the engine, the laws, the safety filter, the vehicles and the metrics all have kernels
+    for module in ("engine/batch_kernels.py", "laws/kernels.py", "safety/backup.py", "metrics/swept.py"):
+        assert module in MODULES
+    assert "dynamics/vehicles/kernels.py" in MODULES
+
+
+# Not yet grouped: these still take long lists (strict: the mark fails as soon as one is fixed)
+NOT_YET = {"engine/batch_kernels.py", "engine/fused_kernels.py", "engine/fused_stage.py"}
+
+
+@pytest.mark.parametrize(
+    "module",
+    [
+        pytest.param(m, marks=pytest.mark.xfail(strict=True, reason="long argument lists")) if m in NOT_YET else m
+        for m in MODULES
+    ],
+)
 def test_no_compiled_kernel_takes_more_than_8_positional_arguments(module):
     long = {f.name: len(f.args.args) for f in _kernels(SRC / module) if len(f.args.args) > MOST}
     assert not long, f"{module}: {long}"
 
 
-def test_no_two_compiled_kernels_of_these_modules_share_a_name():
+def test_no_two_compiled_kernels_share_a_name():
     seen: dict[str, str] = {}
     for module in MODULES:
         for f in _kernels(SRC / module):

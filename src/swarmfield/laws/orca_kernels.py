@@ -274,9 +274,10 @@ def _cross(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _lp1_3(W, t, base, no, line, radius, opt, dopt, eps):  # pragma: no cover - compiled
-    """The program on ``line`` (point, direction) within planes base..base+no-1 (RVO2-3D's
-    linearProgram1): (ok, x, y, z)."""
+def _lp1_3(W, t, planes, line, radius, opt, dopt, eps):  # pragma: no cover - compiled
+    """The program on ``line`` (point, direction) within planes ``planes`` = (base, no), rows
+    base..base+no-1 (RVO2-3D's linearProgram1): (ok, x, y, z)."""
+    base, no = planes
     p0, p1, p2, d0, d1, d2 = line
     dot = _dot(p0, p1, p2, d0, d1, d2)
     disc = dot * dot + radius * radius - _dot(p0, p1, p2, p0, p1, p2)
@@ -357,7 +358,7 @@ def _lp2_3(W, t, base, no, radius, opt, dopt, c):  # pragma: no cover - compiled
             l0, l1, l2 = _cross(d0, d1, d2, n0, n1, n2)
             f = _dot(s0 - p0, s1 - p1, s2 - p2, m0, m1, m2) / _dot(l0, l1, l2, m0, m1, m2)
             line = (p0 + f * l0, p1 + f * l1, p2 + f * l2, d0, d1, d2)
-            ok, r0, r1, r2 = _lp1_3(W, t, base, i, line, radius, opt, dopt, eps)
+            ok, r0, r1, r2 = _lp1_3(W, t, (base, i), line, radius, opt, dopt, eps)
             if not ok:
                 return False, r0, r1, r2
     return True, r0, r1, r2

@@ -101,23 +101,28 @@ def lyapunov_rounding(V, velocities, v_target, positions, neighbour, c, obstacle
     :func:`lyapunov_nonincreasing` for the model.
     """
     shape = np.shape(velocities)
-    args = (
+    state = (
         kernel_array(V, np.float64),
         kernel_array(velocities, np.float64),
         # (L, 1, 3) stays so: the kernel reads a shared target without a copy per agent
         kernel_array(v_target, np.float64, (*shape[:-2], np.shape(v_target)[-2], 3)),
         kernel_array(positions, np.float64),
-        kernel_array(neighbour, np.int64),
-        kernel_array(c, np.float64),
+    )
+    pair = (kernel_array(neighbour, np.int64), kernel_array(c, np.float64))
+    obstacle_ = (
         kernel_array(obstacle, np.int64),
         kernel_array(obstacles, np.float64).reshape(-1, 3),
         kernel_array(b, np.float64),
     )
-    return _rounding_compiled(*args)
+    return _rounding_compiled(state, pair, obstacle_)
 
 
 @njit(cache=True, parallel=True)
-def _rounding_compiled(V, v, vt, x, nbr, c, oidx, obstacles, b):  # pragma: no cover - compiled
+def _rounding_compiled(state, pair, obstacle):  # pragma: no cover - compiled
+    """``state`` (V, v, vt, x), ``pair`` (nbr, c), ``obstacle`` (oidx, obstacles, b): :func:`lyapunov_rounding`."""
+    V, v, vt, x = state
+    nbr, c = pair
+    oidx, obstacles, b = obstacle
     L, N = V.shape
     shared = vt.shape[1] == 1  # one v* for the whole swarm
     eps = 2.220446049250313e-16

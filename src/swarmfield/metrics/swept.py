@@ -46,9 +46,13 @@ def chord_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.sqrt(np.einsum("...k,...k->...", r, r)), s
 
 
-@njit(cache=True, inline="always")
-def _chord_one(b, x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
-    """:func:`_chord_scan` of swarm b."""
+@njit(cache=True)
+def _chord_scan_of_swarm(b, x, pairs, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
+    """:func:`_chord_scan` of swarm b, ``pairs`` (pi, pj, thr, bad).
+
+    Called from the parallel loop, not inlined into it: there, writes through a tuple of arrays
+    (``bad``) were lost (numba 0.6x); a call of its own keeps them, at one call per swarm."""
+    pi, pj, thr, bad = pairs
     S = x.shape[0] - 1
     P = pi.shape[0]
     for n in range(S):
@@ -83,9 +87,9 @@ def _chord_one(b, x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # prag
 
 
 @njit(cache=True, parallel=True)
-def _chord_all(x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
+def _chord_scan_of_swarms(x, pairs, least, at_n, at_k, at_s, margin):  # pragma: no cover - compiled
     for b in prange(x.shape[1]):
-        _chord_one(np.int64(b), x, pi, pj, thr, bad, least, at_n, at_k, at_s, margin)
+        _chord_scan_of_swarm(np.int64(b), x, pairs, least, at_n, at_k, at_s, margin)
 
 
 def _chord_scan(x, pi, pj, thr, bad):
@@ -105,7 +109,8 @@ def _chord_scan(x, pi, pj, thr, bad):
     margin = np.full(B, np.inf)
     work = B * (x.shape[0] - 1) * len(pi) if B > 1 else 0  # one swarm: nothing to share out
     with threads_for(work):
-        _chord_all(*kernel_args((x, pi, pj, thr, bad)), least, at_n, at_k, at_s, margin)
+        x_, *pairs = kernel_args((x, pi, pj, thr, bad))
+        _chord_scan_of_swarms(x_, tuple(pairs), least, at_n, at_k, at_s, margin)
     return least, at_n, at_k, at_s, margin
 
 

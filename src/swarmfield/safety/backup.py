@@ -300,7 +300,7 @@ def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover 
             if not needs[q]:
                 continue
             skip = 0
-            if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, sh[q], c_of[q], m_lbs[q], R[q]):
+            if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, (sh[q], c_of[q], m_lbs[q], R[q])):
                 skip = k1
             if R[q] > 0.0:
                 good = keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)

@@ -291,8 +291,9 @@ def keeps_robust(Q, D, c, share, eq, ed, R, skip):  # pragma: no cover - compile
 
 
 @njit(cache=True)
-def held_period_keeps(q0, w, beta, du, T, share, c, m_lb, R):  # pragma: no cover - compiled
-    """The pair condition over the held period tau in [0, T], from the exact motion.
+def held_period_keeps(q0, w, beta, du, T, pair):  # pragma: no cover - compiled
+    """The pair condition over the held period tau in [0, T], from the exact motion; ``pair`` is
+    the pair's (share, c, m_lb, R).
 
     While the command u is held, q(tau) = q0 + w tau + beta tau^2 / 2 (beta the difference of
     the two braking commands) and delta(tau) = du tau^2 / 2 (du = u - u_b), so
@@ -304,6 +305,7 @@ def held_period_keeps(q0, w, beta, du, T, share, c, m_lb, R):  # pragma: no cove
     passes from the boundary itself, where the interpolated test's error terms would not let
     it (agents at rest on the boundary could never leave it).
     """
+    share, c, m_lb, R = pair
     kappa = dot(q0, du) - T * abs(dot(w, du)) - 0.5 * T * T * abs(dot(beta, du)) - R * math.sqrt(dot(du, du))
     reach = max(c, m_lb - R)
     return share * (reach * reach - c * c) + 0.5 * T * T * min(0.0, kappa) >= 0.0

@@ -57,7 +57,11 @@ def guards(q, k0, d, cq, d_i, s_j, a_j, T):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _mask(p, v, vj, a, aj, cq, present, k0, T, r_p, r_v):  # pragma: no cover - compiled
+def _guarded_slots(own, sensed, errors, k0, T):  # pragma: no cover - compiled
+    """``own`` (v, a), ``sensed`` (p, vj, aj, cq, present), ``errors`` (r_p, r_v): :func:`guard_mask`."""
+    v, a = own
+    p, vj, aj, cq, present = sensed
+    r_p, r_v = errors
     L, K = present.shape
     out = np.zeros((L, K), dtype=np.bool_)
     for i in range(L):
@@ -84,7 +88,7 @@ def guard_mask(p, v, vj, a, aj, cq, present, k0: int, T: float, r_p=None, r_v=No
     zero = np.zeros(present.shape)
     r_p = zero if r_p is None else np.ascontiguousarray(r_p, dtype=np.float64)
     r_v = zero if r_v is None else np.ascontiguousarray(r_v, dtype=np.float64)
-    return _mask(p, v, vj, a, aj, cq, present, int(k0), float(T), r_p, r_v)
+    return _guarded_slots((v, a), (p, vj, aj, cq, present), (r_p, r_v), int(k0), float(T))
 
 
 @njit(cache=True)

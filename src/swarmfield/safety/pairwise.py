@@ -104,7 +104,7 @@ def pairwise_filter_agent(m, result, state, sensed, obstacles, barrier):  # prag
         if not used[q]:
             bb[q] = np.inf
     sol = np.empty(3)
-    st, _ = solve_row(A, bb, used, h, ai, u_nom[m, 0], u_nom[m, 1], u_nom[m, 2], out[m], sol)
+    st, _ = solve_row(A, bb, used, h, ai, (u_nom[m, 0], u_nom[m, 1], u_nom[m, 2]), out[m], sol)
     status[m] = st
 
 

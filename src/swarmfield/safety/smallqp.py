@@ -61,8 +61,10 @@ def _feasible(A, bb, used, K, r, u0, u1, u2):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _solve_one(A, bb, used, K, r, d0, d1, d2, out):  # pragma: no cover - compiled
-    """One problem; writes the solution to ``out`` and returns True, or returns False (infeasible)."""
+def _minimiser(A, bb, used, K, r, d, out):  # pragma: no cover - compiled
+    """One problem, ``d`` the point (d0, d1, d2); writes the solution to ``out`` and returns True,
+    or returns False (infeasible)."""
+    d0, d1, d2 = d
     if _feasible(A, bb, used, K, r, d0, d1, d2):
         out[0], out[1], out[2] = d0, d1, d2
         return True
@@ -183,9 +185,10 @@ def _solve_one(A, bb, used, K, r, d0, d1, d2, out):  # pragma: no cover - compil
 
 
 @njit(cache=True, inline="always")
-def solve_row(A, bb, used, urgency, r, d0, d1, d2, out, sol):  # pragma: no cover - compiled
-    """One agent's problem (rows (K, 3), (K,)): the solution into ``out`` (3,); returns
-    (status, dropped) as :func:`solve_batch` defines them. ``sol`` is (3,) scratch."""
+def solve_row(A, bb, used, urgency, r, d, out, sol):  # pragma: no cover - compiled
+    """One agent's problem (rows (K, 3), (K,)), ``d`` the point (d0, d1, d2): the solution into
+    ``out`` (3,); returns (status, dropped) as :func:`solve_batch` defines them. ``sol`` is (3,) scratch."""
+    d0, d1, d2 = d
     K = bb.shape[0]
     # Status 0 when the nominal command, saturated (Eq. 2.40), meets every
     # constraint: it is then the minimiser, and the filter leaves it alone.
@@ -194,7 +197,7 @@ def solve_row(A, bb, used, urgency, r, d0, d1, d2, out, sol):  # pragma: no cove
     if _feasible(A, bb, used, K, r, d0 * s, d1 * s, d2 * s):
         out[0], out[1], out[2] = d0, d1, d2
         return 0, 0
-    if _solve_one(A, bb, used, K, r, d0, d1, d2, sol):
+    if _minimiser(A, bb, used, K, r, d, sol):
         out[0], out[1], out[2] = sol[0], sol[1], sol[2]
         return 1, 0
     # Fallback: drop the least urgent row (largest urgency) until the rest
@@ -212,17 +215,22 @@ def solve_row(A, bb, used, urgency, r, d0, d1, d2, out, sol):  # pragma: no cove
             return 2, dropped
         keep[worst] = False
         dropped += 1
-        if _solve_one(A, bb, keep, K, r, d0, d1, d2, sol):
+        if _minimiser(A, bb, keep, K, r, d, sol):
             out[0], out[1], out[2] = sol[0], sol[1], sol[2]
             return 2, dropped
 
 
 @njit(cache=True, parallel=True)
-def _solve_all(A, bb, used, urgency, r, ud, out, status, dropped):  # pragma: no cover - compiled
+def _solve_all(problems, out, status, dropped):  # pragma: no cover - compiled
+    """``problems`` (A, bb, used, urgency, r, ud): :func:`solve_batch` into out, status, dropped.
+
+    The written arrays come one by one: in the parallel loop, writes to arrays unpacked from a
+    tuple were lost (numba 0.6x, measured)."""
+    A, bb, used, urgency, r, ud = problems
     L, K = bb.shape
     for n in prange(L):
         sol = np.empty(3)
-        st, dr = solve_row(A[n], bb[n], used[n], urgency[n], r[n], ud[n, 0], ud[n, 1], ud[n, 2], out[n], sol)
+        st, dr = solve_row(A[n], bb[n], used[n], urgency[n], r[n], (ud[n, 0], ud[n, 1], ud[n, 2]), out[n], sol)
         status[n] = st
         dropped[n] = dr
 
@@ -267,17 +275,15 @@ def solve_batch(
         if L < 256:  # a parallel region over a few problems costs more than it saves
             numba.set_num_threads(1)
         try:
-            _solve_all(
+            problems = (
                 kernel_array(A, np.float64),
                 kernel_array(b, np.float64),
                 kernel_array(used, np.bool_),
                 kernel_array(urgency, np.float64),
                 kernel_array(bound, np.float64),
                 kernel_array(u_desired, np.float64),
-                out,
-                status,
-                dropped,
             )
+            _solve_all(problems, out, status, dropped)
         finally:
             numba.set_num_threads(threads)
     return out, status, dropped

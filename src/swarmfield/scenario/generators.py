@@ -101,7 +101,7 @@ def random_formation(box: RandomBox, rng: np.random.Generator, field: str = "swa
         accepted = 0
         for _ in range(50):
             cand = lo + rng.random((max(2 * (n - accepted), 16), 3)) * size
-            accepted = _dart_throw(cand, positions, accepted, head, nxt, lo, cell, ncell, box.min_separation)
+            accepted = _dart_throw(cand, positions, accepted, (head, nxt), (lo, cell, ncell), box.min_separation)
             if accepted == n:
                 break
         else:
@@ -117,7 +117,11 @@ def random_formation(box: RandomBox, rng: np.random.Generator, field: str = "swa
 
 
 @njit(cache=True)
-def _dart_throw(cand, out, accepted, head, nxt, lo, cell, ncell, sep):  # pragma: no cover - compiled
+def _dart_throw(cand, out, accepted, links, grid, sep):  # pragma: no cover - compiled
+    """The candidates at least ``sep`` from every accepted point appended to ``out``: ``links``
+    (head, nxt) the accepted points' lists per cell, ``grid`` (lo, cell, ncell); the new count."""
+    head, nxt = links
+    lo, cell, ncell = grid
     n = out.shape[0]
     sep2 = sep * sep
     for m in range(cand.shape[0]):

@@ -98,7 +98,13 @@ def _fixed_wing(a, v, w, p, vd):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _rate_one(k, a, v, s, w, code, table, vd, sd, limited):  # pragma: no cover - compiled
+def _rates_of_agent(k, state, model, vd, sd, limited):  # pragma: no cover - compiled
+    """Row k's (v', s', limited): ``state`` (a, v, s, w) rows, ``model`` (code, table).
+
+    The written arrays come one by one: in a parallel loop, writes through a tuple of arrays were
+    lost (numba 0.6x, measured against the numpy forms)."""
+    a, v, s, w = state
+    code, table = model
     i = k % code.shape[0]  # the agent within its swarm: the B swarms share the per-agent table
     c = code[i]
     sd[k, 0] = sd[k, 1] = sd[k, 2] = 0.0
@@ -112,19 +118,19 @@ def _rate_one(k, a, v, s, w, code, table, vd, sd, limited):  # pragma: no cover 
 
 
 @njit(cache=True, parallel=True)
-def _rates_par(a, v, s, w, code, table, vd, sd, limited):  # pragma: no cover - compiled
-    for k in prange(a.shape[0]):
-        _rate_one(np.int64(k), a, v, s, w, code, table, vd, sd, limited)
+def _rates_parallel(state, model, vd, sd, limited):  # pragma: no cover - compiled
+    for k in prange(state[0].shape[0]):
+        _rates_of_agent(np.int64(k), state, model, vd, sd, limited)
 
 
 @njit(cache=True)
-def _rates_ser(a, v, s, w, code, table, vd, sd, limited):  # pragma: no cover - compiled
-    for k in range(a.shape[0]):
-        _rate_one(k, a, v, s, w, code, table, vd, sd, limited)
+def _rates_serial(state, model, vd, sd, limited):  # pragma: no cover - compiled
+    for k in range(state[0].shape[0]):
+        _rates_of_agent(k, state, model, vd, sd, limited)
 
 
 @njit(cache=True, inline="always")
-def _project_one(k, v, w, code, table, out):  # pragma: no cover - compiled
+def _projected_agent(k, v, w, code, table, out):  # pragma: no cover - compiled
     """A fixed wing's |v_az| <= climb rate, then its horizontal air speed into [v_min, v_max]."""
     i = k % code.shape[0]
     if code[i] != FIXED_WING:
@@ -145,15 +151,15 @@ def _project_one(k, v, w, code, table, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True)
-def _project_par(v, w, code, table, out):  # pragma: no cover - compiled
+def _project_parallel(v, w, code, table, out):  # pragma: no cover - compiled
     for k in prange(v.shape[0]):
-        _project_one(np.int64(k), v, w, code, table, out)
+        _projected_agent(np.int64(k), v, w, code, table, out)
 
 
 @njit(cache=True)
-def _project_ser(v, w, code, table, out):  # pragma: no cover - compiled
+def _project_serial(v, w, code, table, out):  # pragma: no cover - compiled
     for k in range(v.shape[0]):
-        _project_one(k, v, w, code, table, out)
+        _projected_agent(k, v, w, code, table, out)
 
 
 def _rows(arr, shape) -> np.ndarray:
@@ -171,8 +177,9 @@ def rates_compiled(a, v, s, wind, code: np.ndarray, table: np.ndarray):
     L = B * N
     vd, sd = np.empty((L, 3)), np.empty((L, 3))
     limited = np.empty(L, dtype=np.bool_)
-    kernel = _rates_par if L >= PARALLEL_FROM else _rates_ser
-    kernel(_rows(a, a.shape), _rows(v, a.shape), _rows(s, a.shape), _rows(wind, a.shape), code, table, vd, sd, limited)
+    kernel = _rates_parallel if L >= PARALLEL_FROM else _rates_serial
+    state = (_rows(a, a.shape), _rows(v, a.shape), _rows(s, a.shape), _rows(wind, a.shape))
+    kernel(state, (code, table), vd, sd, limited)
     return vd.reshape(B, N, 3), sd.reshape(B, N, 3), limited.reshape(B, N)
 
 
@@ -180,6 +187,6 @@ def project_compiled(v, wind, code: np.ndarray, table: np.ndarray) -> np.ndarray
     """Ground velocities (B, N, 3) with every fixed wing's put back in its envelope (the others unchanged)."""
     B, N = v.shape[:2]
     out = np.empty((B * N, 3))
-    kernel = _project_par if B * N >= PARALLEL_FROM else _project_ser
+    kernel = _project_parallel if B * N >= PARALLEL_FROM else _project_serial
     kernel(_rows(v, v.shape), _rows(wind, v.shape), code, table, out)
     return out.reshape(B, N, 3)
