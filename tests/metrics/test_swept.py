@@ -107,7 +107,7 @@ def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one(all_threads):
     """The swarms of a batch scanned on every thread give what one thread gives, a vanished agent included."""
     import numba
 
-    from swarmfield.metrics.swept import _chord_all
+    from swarmfield.metrics.swept import _chord_scan_of_swarms
 
     rng = np.random.default_rng(7)
     S, B, N = 40, 6, 5
@@ -120,7 +120,7 @@ def test_the_parallel_chord_scan_of_a_batch_is_the_serial_one(all_threads):
         numba.set_num_threads(threads)
         bad = np.zeros((B, len(i)), dtype=np.bool_)
         parts = [np.full(B, np.inf), np.full(B, -1), np.full(B, -1), np.zeros(B), np.full(B, np.inf)]
-        _chord_all(x, i.astype(np.int64), j.astype(np.int64), thr, bad, *parts)
+        _chord_scan_of_swarms(x, (i.astype(np.int64), j.astype(np.int64), thr, bad), *parts)
         outs.append((bad, *parts))
     for a, b in zip(*outs, strict=True):
         np.testing.assert_array_equal(a, b)
