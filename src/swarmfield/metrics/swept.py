@@ -51,7 +51,7 @@ def _chord_scan_of_swarm(b, x, pairs, least, at_n, at_k, at_s, margin):  # pragm
     """:func:`_chord_scan` of swarm b, ``pairs`` (pi, pj, thr, bad).
 
     Called from the parallel loop, not inlined into it: there, writes through a tuple of arrays
-    (``bad``) were lost (numba 0.6x); a call of its own keeps them, at one call per swarm."""
+    (``bad``) were lost (numba 0.68); a call of its own keeps them, at one call per swarm."""
     pi, pj, thr, bad = pairs
     S = x.shape[0] - 1
     P = pi.shape[0]

@@ -225,7 +225,7 @@ def _solve_all(problems, out, status, dropped):  # pragma: no cover - compiled
     """``problems`` (A, bb, used, urgency, r, ud): :func:`solve_batch` into out, status, dropped.
 
     The written arrays come one by one: in the parallel loop, writes to arrays unpacked from a
-    tuple were lost (numba 0.6x, measured)."""
+    tuple were lost (numba 0.68, measured)."""
     A, bb, used, urgency, r, ud = problems
     L, K = bb.shape
     for n in prange(L):

@@ -102,7 +102,7 @@ def _rates_of_agent(k, state, model, vd, sd, limited):  # pragma: no cover - com
     """Row k's (v', s', limited): ``state`` (a, v, s, w) rows, ``model`` (code, table).
 
     The written arrays come one by one: in a parallel loop, writes through a tuple of arrays were
-    lost (numba 0.6x, measured against the numpy forms)."""
+    lost (numba 0.68, measured against the numpy forms)."""
     a, v, s, w = state
     code, table = model
     i = k % code.shape[0]  # the agent within its swarm: the B swarms share the per-agent table
