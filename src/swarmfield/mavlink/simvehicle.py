@@ -85,7 +85,7 @@ from swarmfield.mavlink.simstate import (
     SimVehicle,
 )
 from swarmfield.mavlink.simtelemetry import send_message
-from swarmfield.registry import INTEGRATORS
+from swarmfield.registry import INTEGRATORS, VEHICLES
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
@@ -108,18 +108,15 @@ def _write_json(path: Path, value) -> None:
         raise
 
 
-#: The vehicle models that track a velocity setpoint: the first-order model, and RotorPy's quadrotors
-#: under their SE3 controller (the setpoint its flat output's velocity, :mod:`swarmfield.dynamics.vehicles.rotorpy`).
-SETPOINT_VEHICLES = ("multirotor", "rotorpy")
-
-
 def check_vehicle_model(scn: Scenario) -> None:
-    """A simulated MAVLink vehicle tracks velocity setpoints: the scenario's vehicles must be multirotors."""
+    """A simulated MAVLink vehicle tracks velocity setpoints: every model of the scenario must
+    (``VehicleModel.tracks_setpoint``: the first-order ``multirotor``, and RotorPy's quadrotors under
+    their SE3 controller, the setpoint its flat output's velocity)."""
     kinds = {v.type for v in scn.swarm.vehicles}
-    if not kinds <= set(SETPOINT_VEHICLES):
+    if not all(VEHICLES.get(k, "swarm.vehicle").tracks_setpoint for k in kinds):
+        able = ", ".join(repr(n) for n, cls in VEHICLES.items() if cls.tracks_setpoint)
         raise ScenarioError(
-            "swarm.vehicle",
-            f"a MAVLink vehicle tracks velocity setpoints: use 'multirotor' or 'rotorpy' (got {sorted(kinds)})",
+            "swarm.vehicle", f"a MAVLink vehicle tracks velocity setpoints: use {able} (got {sorted(kinds)})"
         )
     for k, spec in enumerate(scn.swarm.vehicles):
         if spec.type == "rotorpy" and spec.params.get("setpoint", "velocity") != "velocity":
@@ -233,6 +230,9 @@ class SimFleet(ModeMachine, FlightPhysics):
         except ScenarioError:
             self.close()
             raise
+        kinds = np.repeat([spec.type for spec in self.scn.swarm.vehicles], self.scn.group_sizes or [self.n])
+        for veh in self.vehicles:  # RotorPy's SE3Control takes an acceleration feed-forward; the first-order model none
+            veh.flies_acceleration = bool(kinds[veh.index] == "rotorpy")
         self._warm_up()
 
     def _warm_up(self) -> None:

@@ -10,7 +10,7 @@ import yaml
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.safe_yaml import load_yaml
 
-__all__ = ["apply_overrides", "set_path", "value_at", "as_set_option"]
+__all__ = ["apply_overrides", "check_unique", "set_path", "value_at", "as_set_option"]
 
 
 def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
@@ -52,6 +52,28 @@ def value_at(scenario, path: str) -> Any:
     if node is None and path == "swarm.obstacle_clearance":
         return scenario.swarm.security_distance
     return node
+
+
+def _canonical(path: str) -> str:
+    """The key ``path`` names, one spelling for each: list items by their number (``00`` is ``0``)."""
+    parts = path.strip().split(".")
+    return ".".join(str(int(p)) if p.isdecimal() else p for p in parts)
+
+
+def check_unique(overrides: list[str] | None) -> list[str] | None:
+    """Refuse two ``--set`` items naming one key, in any spelling (``targets.0.velocity`` and
+    ``targets.00.velocity``; ``duration`` twice): on the command line the last would win silently,
+    where a study file's duplicate key is refused. (A library caller's list may override in order.)"""
+    seen: dict[str, str] = {}
+    for item in overrides or []:
+        path = item.split("=", 1)[0]
+        canon = _canonical(path)
+        if canon in seen:
+            first = seen[canon]
+            same = f"{first!r} twice" if first.strip() == path.strip() else f"{first!r} and {path!r}, one key"
+            raise ScenarioError(f"--set {path.strip()}", f"sets {canon} again ({same}); give it once")
+        seen[canon] = path
+    return overrides
 
 
 def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | None = None) -> dict:
