@@ -147,7 +147,7 @@ def test_reproduce_quick(tmp_path, capsys, request):
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     assert (out / "report.html").is_file()
     from swarmfield.reproduction.reproduce import OWN
-    from swarmfield.view.output import foreign_files
+    from swarmfield.view.manifest import foreign_files
 
     assert foreign_files(out, OWN) == []  # all its own: a second reproduce replaces it without --force
     report = (out / "report.md").read_text()

@@ -21,7 +21,7 @@ def test_compare_writes_table_csv_and_figures(tmp_path, capsys, request):
     rc = main(["compare", "--laws", "thesis:sinusoidal,olfati_saber", "--scenarios", "case1_r8", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     from swarmfield.studies.compare import OWN
-    from swarmfield.view.output import foreign_files
+    from swarmfield.view.manifest import foreign_files
 
     assert foreign_files(out, OWN) == []  # all its own: a second compare replaces it without --force
     rows = list(csv.DictReader((out / "comparison.csv").open()))

@@ -13,7 +13,8 @@ import pytest
 
 from helpers import snapshot
 from swarmfield.cli import main
-from swarmfield.view.output import MANIFEST, staged_directory
+from swarmfield.view.manifest import MANIFEST
+from swarmfield.view.output import staged_directory
 
 COMPARE = ["compare", "--laws", "thesis:sinusoidal", "--scenarios", "case1_r8", "--safety", "none,cbf", "--quiet"]
 DEGRADE = [
@@ -169,7 +170,7 @@ def test_a_second_writer_of_one_folder_is_refused_in_one_line(held, capsys, argv
 def test_a_whole_output_removes_the_partial_folders_its_interrupted_reruns_kept(tmp_path):
     """Only those it can prove it kept (they carry the mark naming this folder): a user's own
     ``r.partial-7``, one marked for another folder, a link and a ``r.partial-x`` stay."""
-    from swarmfield.view.output import PARTIAL_OF
+    from swarmfield.view.manifest import PARTIAL_OF
 
     dest = tmp_path / "r"
 

@@ -196,7 +196,8 @@ def test_a_study_replaces_only_a_folder_of_its_own_files(tmp_path, study):
     import importlib
 
     from swarmfield.errors import ScenarioError
-    from swarmfield.view.output import MANIFEST, check_destination
+    from swarmfield.view.manifest import MANIFEST
+    from swarmfield.view.output import check_destination
 
     own = importlib.import_module(_MODULE[study]).OWN
     out = tmp_path / "out"

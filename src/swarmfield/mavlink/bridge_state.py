@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
+
 __all__ = [
     "FlownVehicle",
     "FAILSAFES",
@@ -96,8 +98,6 @@ def envelope(scn) -> tuple[float, float]:
     vertical together) times :data:`ENVELOPE_MARGIN`, plus the slack; a vehicle with no declared
     limit has only the telemetry envelope's :data:`SPEED_LIMIT`.
     """
-    from swarmfield.dynamics.vehicles.multirotor import MultirotorParams  # lazy: the dynamics' import cost
-
     speeds, accels = [], []
     for spec in scn.swarm.vehicles:
         if spec.type != "multirotor":

@@ -31,7 +31,8 @@ from swarmfield.studies.execute import make_tasks, run_task
 from swarmfield.studies.plan import RunPoint, StudyPlan, fingerprint, plan_study
 from swarmfield.studies.spec import Study, load_study
 from swarmfield.version import __version__
-from swarmfield.view.output import check_destination, foreign_files, make_folder, output_lock
+from swarmfield.view.manifest import foreign_files
+from swarmfield.view.output import check_destination, make_folder, output_lock
 
 __all__ = ["SweepReport", "sweep", "sweep_plan", "prepare_folder", "NullProgress"]
 
@@ -189,7 +190,7 @@ def _study_written(entry: Path) -> bool:
 
 
 def foreign_entries(out: Path) -> list[str]:
-    """The paths in ``out`` that no study writes (:func:`~swarmfield.view.output.foreign_files`):
+    """The paths in ``out`` that no study writes (:func:`~swarmfield.view.manifest.foreign_files`):
     ``--force`` must not remove them."""
     return foreign_files(out, (*STUDY_NAMES, *STUDY_PLOTS))
 

@@ -9,7 +9,6 @@ removed by the next run into the same place (or ``swarmfield clean``).
 from __future__ import annotations
 
 import functools
-import hashlib
 import inspect
 import json
 import os
@@ -17,8 +16,7 @@ import re
 import shutil
 import tempfile
 from contextlib import contextmanager, suppress
-from fnmatch import fnmatchcase
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -28,6 +26,15 @@ from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import split_per_agent
 from swarmfield.scenario.load import scenario_to_yaml
 from swarmfield.view import plots
+from swarmfield.view.manifest import (
+    MANIFEST,
+    PARTIAL_OF,
+    foreign_files,
+    owned_names,
+    read_manifest,
+    unlisted,
+    write_manifest,
+)
 
 __all__ = [
     "check_destination",
@@ -37,9 +44,6 @@ __all__ = [
     "keep_partial",
     "partial_destination",
     "remove_own_partials",
-    "PARTIAL_OF",
-    "foreign_files",
-    "MANIFEST",
     "file_stem",
     "staged_directory",
     "stale_stages",
@@ -135,98 +139,6 @@ def clean_stale(dest: str | Path) -> list[Path]:
 #: The record a command that replaces its own earlier output (``own``) writes into its folder: the
 #: files it wrote, with their sizes and SHA-256. Only a file listed there, unchanged, is its own: a
 #: user's file named like one (a ``degrade.md`` of their own, a ``figures/my_plot.png``) is not.
-MANIFEST = ".swarmfield-output.json"
-
-#: A manifest lists a report folder's few dozen files; one far larger was not written by a command.
-_MANIFEST_BYTES = 4 << 20
-
-
-def _digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _write_manifest(stage: Path, mark: str, complete: bool = True) -> None:
-    """Record in ``stage`` every regular file the command wrote there (not its staging marks), and
-    whether the output is ``complete`` (an interrupted study's is not)."""
-    files = {}
-    for path in sorted(stage.rglob("*")):
-        rel = path.relative_to(stage).as_posix()
-        if rel in (".owner", ".partial", MANIFEST) or path.is_symlink() or not path.is_file():
-            continue
-        files[rel] = {"bytes": path.stat().st_size, "sha256": _digest(path)}
-    record = {"written_by": "swarmfield", "mark": mark, "complete": complete, "files": files}
-    (stage / MANIFEST).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
-
-
-def _manifest(dest: Path, mark: str) -> dict | None:
-    """The files ``dest``'s manifest lists (path -> size and hash), or None when it has no readable
-    manifest of the command whose mark is ``mark`` (a folder written before manifests, or by hand)."""
-    path = dest / MANIFEST
-    try:
-        if path.is_symlink() or not path.is_file() or path.stat().st_size > _MANIFEST_BYTES:
-            return None
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not isinstance(record, dict) or record.get("mark") != mark or not isinstance(record.get("files"), dict):
-        return None
-    files = record["files"]
-    return {k: v for k, v in files.items() if isinstance(v, dict)}
-
-
-def _unlisted(dest: Path, own: tuple[str, ...], listed: dict) -> list[str]:
-    """What in ``dest`` is not the command's own: :func:`foreign_files`, and each file ``own`` names
-    that the manifest does not list as it is (another size or content, a link, not listed at all)."""
-    out = set(foreign_files(dest, own))
-    for path in dest.rglob("*"):
-        rel = path.relative_to(dest).as_posix()
-        if rel in out or rel in (MANIFEST, PARTIAL_OF) or (not path.is_symlink() and path.is_dir()):
-            continue
-        entry = listed.get(rel)
-        if (
-            path.is_symlink()
-            or entry is None
-            or entry.get("bytes") != path.stat().st_size
-            or entry.get("sha256") != _digest(path)
-        ):
-            out.add(rel)
-    return sorted(out)
-
-
-def _owned(own: str | tuple[str, ...] | None) -> tuple[str, ...]:
-    return () if not own else ((own,) if isinstance(own, str) else tuple(own))
-
-
-def foreign_files(dest: str | Path, own: str | tuple[str, ...]) -> list[str]:
-    """The paths inside ``dest`` (relative, ``/``-separated, sorted) that none of the patterns of
-    ``own`` names: what a command whose output is ``own`` did not write there.
-
-    Each pattern is a relative path whose parts are shell patterns (``figures/*.png``); a path
-    matches one of as many parts. A folder is named only when empty (``sub/``): one holding files
-    is named by its files, the user's own. Links are not followed. The manifest (:data:`MANIFEST`)
-    is never named.
-    """
-    dest = Path(dest)
-    patterns = [PurePosixPath(p).parts for p in _owned(own)]
-    out = []
-    for path in dest.rglob("*"):
-        rel = path.relative_to(dest).parts
-        if rel in ((MANIFEST,), (PARTIAL_OF,)):
-            continue
-        if any(len(p) == len(rel) and all(map(fnmatchcase, rel, p)) for p in patterns):
-            continue
-        if not path.is_symlink() and path.is_dir():
-            if not any(path.iterdir()):
-                out.append("/".join(rel) + "/")
-            continue
-        out.append("/".join(rel))
-    return sorted(out)
-
-
 def check_destination(dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None) -> None:
     """Refuse, in one line, a destination a run must not write into (call it before long work too).
 
@@ -250,12 +162,12 @@ def check_destination(dest: str | Path, force: bool = False, own: str | tuple[st
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not a directory")
     if force or not dest.is_dir() or not any(dest.iterdir()):
         return
-    own = _owned(own)
+    own = owned_names(own)
     if not own:
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not empty: pass --force to replace it")
     try:
-        listed = _manifest(dest, own[0])
-        foreign = foreign_files(dest, ()) if listed is None else _unlisted(dest, own, listed)
+        listed = read_manifest(dest, own[0])
+        foreign = foreign_files(dest, ()) if listed is None else unlisted(dest, own, listed)
     except OSError as exc:
         raise ScenarioError("--out", f"cannot read {str(dest)!r}: {exc.strerror or exc}") from None
     shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
@@ -391,12 +303,6 @@ def _earlier_partial(dest: Path) -> bool:
     return isinstance(record, dict) and record.get("complete") is False
 
 
-#: The file in a ``DEST.partial-N`` folder that says which ``DEST`` it was kept beside: a later whole
-#: output written to ``DEST`` removes the ``DEST.partial-N`` folders that carry it, and only those
-#: (:func:`remove_own_partials`); one without it (the user's, or renamed) is never touched.
-PARTIAL_OF = ".swarmfield-partial-of"
-
-
 def mark_partial(target: Path, dest: Path) -> None:
     """Mark ``target``, a partial output kept beside ``dest``, as this command's own (:data:`PARTIAL_OF`)."""
     with suppress(OSError):  # without the mark the folder is only never removed: the safe side
@@ -524,11 +430,11 @@ def _staged(dest: Path, force: bool, own, partial: bool):
         (stage / ".owner").write_text(f"{os.getpid()}\n")
     except OSError as exc:
         raise ScenarioError("--out", f"cannot write to {str(parent)!r}: {exc.strerror or exc}") from None
-    own = _owned(own)
+    own = owned_names(own)
     try:
         yield stage
         if own:
-            _write_manifest(stage, own[0], complete=not partial)
+            write_manifest(stage, own[0], complete=not partial)
         _commit(stage, dest)
         if not partial:  # a whole output now: what interrupted reruns kept beside it is stale
             remove_own_partials(dest)
@@ -536,7 +442,7 @@ def _staged(dest: Path, force: bool, own, partial: bool):
         if (stage / ".partial").exists():
             (stage / ".partial").unlink()
             if own:
-                _write_manifest(stage, own[0], complete=False)
+                write_manifest(stage, own[0], complete=False)
             target = partial_destination(dest)
             if target != dest:
                 mark_partial(stage, dest)
