@@ -1,4 +1,4 @@
-"""Every compiled kernel under src/swarmfield (sensing/ aside, held by its own test) takes at most 8
+"""Every compiled kernel under src/swarmfield takes at most 8
 positional arguments (grouped into records and tuples, not long lists of scalars), and no two share
 a name."""
 
@@ -20,11 +20,7 @@ def _kernels(path: Path):
             yield node
 
 
-MODULES = sorted(
-    str(p.relative_to(SRC))
-    for p in SRC.rglob("*.py")
-    if p.relative_to(SRC).parts[0] != "sensing" and any(True for _ in _kernels(p))
-)
+MODULES = sorted(str(p.relative_to(SRC)) for p in SRC.rglob("*.py") if any(True for _ in _kernels(p)))
 
 
 def test_the_modules_with_kernels_are_found():
@@ -32,6 +28,8 @@ def test_the_modules_with_kernels_are_found():
     for module in ("engine/batch_kernels.py", "laws/kernels.py", "safety/backup.py", "metrics/swept.py"):
         assert module in MODULES
     assert "dynamics/vehicles/kernels.py" in MODULES
+    for module in ("sensing/cells.py", "sensing/k_nearest.py", "sensing/neighbourhood.py"):
+        assert module in MODULES
 
 
 # Not yet grouped: these still take long lists (strict: the mark fails as soon as one is fixed)

@@ -5,7 +5,7 @@ thread per slice of swarms and no Python per step, as :func:`~swarmfield.engine.
 does for the thesis's law alone. Each evaluation is the sensed loop's
 (:class:`~swarmfield.engine.sensed.SensingLoop`, its compiled paths) for one swarm:
 
-1. the k nearest from all pairs (:func:`_k_nearest_row`: stable, ties to the lowest index, a
+1. the k nearest from all pairs (:func:`_k_nearest_of_all_pairs`: stable, ties to the lowest index, a
    neighbour at exactly the sensing range sensed), as :func:`~swarmfield.sensing.neighbourhood.k_nearest`;
 2. the law: the thesis's (:func:`~swarmfield.engine.fused_kernels._agent`, given the nearest
    sensed neighbour) or a neighbourhood law (:func:`~swarmfield.laws.kernels.agent_law`);
@@ -43,7 +43,7 @@ FILTER_NONE, FILTER_BACKUP, FILTER_PAIRWISE = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_row(x, i, N, K, R2, rank, bj, bd):  # pragma: no cover - compiled
+def _k_nearest_of_all_pairs(x, i, N, K, R2, rank, bj, bd):  # pragma: no cover - compiled
     """Agent i's K nearest in ``x`` (1, N, 3) into row i of ``bj`` (N, K), nearest first, by the
     cell list's own insertion (:func:`~swarmfield.sensing.k_nearest.offer`, ties to the lowest rank);
     returns the nearest regardless of range.
@@ -93,7 +93,7 @@ def _evaluate(
                 bj[i, q] = -1
             near[i] = -1
         else:
-            near[i] = _k_nearest_row(xs, i, N, K, R2, rank, bj, dk)
+            near[i] = _k_nearest_of_all_pairs(xs, i, N, K, R2, rank, bj, dk)
     for i in range(N):
         v0, v1, v2 = vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]
         if law == THESIS:

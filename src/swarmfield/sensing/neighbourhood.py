@@ -254,7 +254,11 @@ def obstacle_offsets(x: np.ndarray, obstacles: np.ndarray, geometry=None) -> np.
 
 
 @njit(cache=True)
-def _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
+def _gather_slots_of_agent(m, state, slots, out):  # pragma: no cover - compiled
+    """Agent m's slots: state = (x, v); slots = (index, c, amax); out = (p, w, vj, cp, aj)."""
+    x, v = state
+    index, c, amax = slots
+    p, w, vj, cp, aj = out
     B, N, K = index.shape
     b = m // N
     i = m % N
@@ -273,17 +277,21 @@ def _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover 
 
 
 @njit(cache=True, parallel=True)
-def _gather_par(x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
+def _gather_parallel(state, slots, out):  # pragma: no cover - compiled
+    # a parallel region takes no tuple of arrays from outside: unpacked here, rebuilt per agent
+    x, v = state
+    index, c, amax = slots
+    p, w, vj, cp, aj = out
     B, N, K = index.shape
     for m in prange(B * N):
-        _gather_one(np.int64(m), x, v, index, c, amax, p, w, vj, cp, aj)
+        _gather_slots_of_agent(np.int64(m), (x, v), (index, c, amax), (p, w, vj, cp, aj))
 
 
 @njit(cache=True)
-def _gather_ser(x, v, index, c, amax, p, w, vj, cp, aj):  # pragma: no cover - compiled
-    B, N, K = index.shape
+def _gather_serial(state, slots, out):  # pragma: no cover - compiled
+    B, N, K = slots[0].shape
     for m in range(B * N):
-        _gather_one(m, x, v, index, c, amax, p, w, vj, cp, aj)
+        _gather_slots_of_agent(m, state, slots, out)
 
 
 #: Below this many agent-slots the gather runs on one thread (a parallel region costs more than it saves).
@@ -298,6 +306,6 @@ def _gather(x, v, index, c, amax):
     vj = np.zeros((B, N, K, 3))
     cp = np.empty((B, N, K))
     aj = np.empty((B, N, K))
-    kernel = _gather_par if B * N * K >= PARALLEL_FROM else _gather_ser
-    kernel(x, v, index, c, amax, p, w, vj, cp, aj)
+    kernel = _gather_parallel if B * N * K >= PARALLEL_FROM else _gather_serial
+    kernel((x, v), (index, c, amax), (p, w, vj, cp, aj))
     return p, w, vj, cp, aj
