@@ -104,3 +104,38 @@ def test_a_second_signal_is_the_one_said_and_the_exit_codes():
         assert exc.value.signum == signal.SIGTERM and stop_requested() == signal.SIGTERM
     finally:
         clear_stop()
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (
+            ["--link", "udpout:127.0.0.1:39999", "--link", "udpout:localhost:39999"],
+            "--link: agents 0 and 1 are one vehicle",
+        ),
+        (
+            ["--link", "udpout:127.0.0.1:39999", "--link", "udpout:127.0.0.1:39998", "--signing-key", "nonexist"],
+            "--signing-key",
+        ),
+        (
+            ["--link", "udpout:127.0.0.1:39999", "--link", "udpout:127.0.0.1:39998", "--failsafe", "5=land"],
+            "--failsafe: agent 5",
+        ),
+    ],
+)
+def test_a_dry_run_refuses_what_the_flight_would(tmp_path, capsys, args, field):
+    """A dry run applies the real run's checks: a vehicle under two addresses, an unreadable signing
+    key, a failsafe for an agent the scenario does not have."""
+    from swarmfield.cli import main
+
+    code = main(["fly", "case1", "--set", "swarm.formation.ring.count=2", *args, "--dry-run"])
+    err = capsys.readouterr().err
+    assert code == 2 and field in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_same_dry_run_with_good_input_prints_the_plan(capsys):
+    from swarmfield.cli import main
+
+    links = ["--link", "udpout:127.0.0.1:39999", "--link", "udpout:127.0.0.1:39998"]
+    assert main(["fly", "case1", "--set", "swarm.formation.ring.count=2", *links, "--dry-run"]) == 0
+    assert "2 agents" in capsys.readouterr().out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -124,7 +125,12 @@ def fly(
             raise ScenarioError(name, f"must be at most {limit:g} s, got {value:g}")
     default = default or "brake"
     where = _origin(origin)
+    for i in per_agent:  # what the bridge refuses, refused before a dry run too
+        if not 0 <= i < scn.n_agents:
+            raise ScenarioError("--failsafe", f"agent {i} is not in 0..{scn.n_agents - 1}")
+    key = None if signing_key is None else load_key(signing_key)
     if dry_run:
+        _same_vehicle_twice(list(link or []), ids)
         for line in plan(scn, list(link or []), ids, autopilot, where):
             print(line)
         return 0
@@ -134,7 +140,6 @@ def fly(
         raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
     if not log.parent.is_dir():
         raise ScenarioError("--log", f"{log.parent} is not a folder")
-    key = None if signing_key is None else load_key(signing_key)
     bridge = Bridge(
         scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
         peer_timeout, key,
@@ -171,6 +176,10 @@ def fly(
         if stop is not None:
             if log_error is not None:
                 stop.resume = f"every vehicle was sent its failsafe; {log_error}"
+            elif bridge.started:  # a second signal during the shutdown: the log was still written
+                stop.resume = f"the log so far is in {log} (swarmfield.complete: false)"
+            else:
+                stop.resume = "nothing was sent to the vehicles; nothing was written"
             if json_:  # the one JSON object --json promises, marked interrupted
                 name = signal.Signals(getattr(stop, "signum", signal.SIGINT)).name
                 kept = None if log_error or not bridge.started else str(log)
@@ -358,3 +367,20 @@ def sim_vehicle(
             "" if final is None else f"; their final states are in {final}"
         )
         raise stop
+
+
+def _same_vehicle_twice(links: list[str], ids: list[int] | None) -> None:
+    """A dry run's check of what the bridge refuses at connect: one vehicle under two addresses
+    (``localhost`` and ``127.0.0.1``) given to two agents."""
+    seen: dict[tuple, int] = {}
+    for i, text in enumerate(links):
+        proto, _, rest = text.partition(":")
+        host, _, port = rest.rpartition(":")
+        try:
+            where = (proto, socket.gethostbyname(host.strip("[]")) if host else host, port)
+        except OSError:  # not resolvable here: the connect says so
+            continue
+        key = (where, None if ids is None or len(links) == 1 else ids[i])
+        if key in seen:
+            raise ScenarioError("--link", f"agents {seen[key]} and {i} are one vehicle ({text}): one vehicle per agent")
+        seen[key] = i

@@ -318,9 +318,12 @@ class Links:
                         f"({signed['unsigned']} unsigned and {signed['bad_signature']} badly signed frames "
                         "dropped: does the vehicle sign with this key?)",
                     )  # fmt: skip
-                raise ScenarioError(
-                    "--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s (unreachable?)"
+                why = (
+                    "unreachable, or it signs with another key than --signing-key"
+                    if self.signing_key
+                    else "unreachable?"
                 )
+                raise ScenarioError("--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s ({why})")
         if not self.sysids_given and len(self.links) == 1:
             many = sorted(self._autopilots.get(0, ()))
             if len(many) > 1:  # the one agent would fly whichever spoke first: which one is meant?
