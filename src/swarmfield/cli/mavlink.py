@@ -176,10 +176,9 @@ def fly(
         if stop is not None:
             if log_error is not None:
                 stop.resume = f"every vehicle was sent its failsafe; {log_error}"
-            elif bridge.started:  # a second signal during the shutdown: the log was still written
+            elif not getattr(stop, "resume", None) and bridge.started:
+                # a second signal during the shutdown carries no line of its own: the log was still written
                 stop.resume = f"the log so far is in {log} (swarmfield.complete: false)"
-            else:
-                stop.resume = "nothing was sent to the vehicles; nothing was written"
             if json_:  # the one JSON object --json promises, marked interrupted
                 name = signal.Signals(getattr(stop, "signum", signal.SIGINT)).name
                 kept = None if log_error or not bridge.started else str(log)
