@@ -7,8 +7,8 @@ stamped AT seconds or later it turns hostile (MODE):
 - ``garbage``: a burst towards the bridge of random datagrams, truncated and oversized frames,
   valid frames of unknown message ids, and one 65,000-byte datagram; then it relays faithfully;
 - ``nan``: every LOCAL_POSITION_NED from then on carries a NaN position (a broken estimator);
-- ``flood``: 10^5 valid copies of the vehicle's telemetry, from the vehicle's address, as fast
-  as it can send them, beside the faithful relay.
+- ``flood``: 10^5 valid copies of the vehicle's telemetry stamped AT, from the vehicle's address,
+  as fast as it can send them, beside the faithful relay, once the vehicle is STALE_MS past AT.
 
 It writes what it did to OUT (JSON) when the bridge has been silent for 3 s, or after 120 s.
 """
@@ -41,6 +41,12 @@ def _unknown(msg_id: int, payload: bytes, sysid: int) -> bytes:
     return b"\xfd" + hdr + payload + struct.pack("<H", x25crc(hdr + payload).crc)
 
 
+#: The flood replays the frame stamped AT, starting once the vehicle's own telemetry is this far past it
+#: (forwarded first): every copy is then stamped further back than the bridge's step-back tolerance
+#: (0.25 s), however the copies and the vehicle's frames interleave in the socket's buffer.
+STALE_MS = 500
+
+
 def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
     rng = random.Random(7)
     bridge_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -56,6 +62,8 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
     began = last_bridge = time.monotonic()
     last_frame = None
     flooding = None
+    stale = None
+    start_flood = False
     while time.monotonic() - began < 120 and (bridge is None or time.monotonic() - last_bridge < 3.0):
         ready, _, _ = select.select([bridge_side, vehicle_side], [], [], 0.05)
         for sock in ready:
@@ -90,9 +98,9 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
                                 pass
                         done["injected"] = len(burst)
                     elif mode == "flood":
-                        flood = (bridge_side, last_frame, bridge, done)
-                        flooding = threading.Thread(target=_flood, args=flood, daemon=True)
-                        flooding.start()
+                        stale = last_frame  # the copy flooded later, once it is well behind
+                if mode == "flood" and flooding is None and hostile and msg.time_boot_ms >= at * 1000 + STALE_MS:
+                    start_flood = True
             if hostile and mode == "nan":
                 rewritten = []
                 for m in dialect.MAVLink(None).parse_buffer(data) or []:
@@ -108,6 +116,9 @@ def main(listen: int, vehicle: int, mode: str, at: float, out: str) -> None:
                 done["forwarded"] += 1
             except OSError:
                 pass
+            if start_flood and flooding is None:  # after the fresh frame: every copy read is behind it
+                flooding = threading.Thread(target=_flood, args=(bridge_side, stale, bridge, done), daemon=True)
+                flooding.start()
     done["during_flight"] = done["injected"]  # sent while the bridge was there
     if flooding is not None:
         flooding.join(timeout=60)

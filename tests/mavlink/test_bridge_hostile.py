@@ -121,11 +121,6 @@ def test_nan_telemetry_is_that_vehicles_fault_and_not_the_others_metrics(tmp_pat
 
 
 @pytest.mark.heavy
-@pytest.mark.xfail(
-    strict=False,
-    reason="known defect, intermittent: the hostile relay sometimes never finishes (its flood does not "
-    "reach the bridge, fly exits 0) since the udpout lock; to be found and fixed, then this mark removed",
-)
 def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     """10^5 valid frames from vehicle 4's address in real time: the other four get every tick's setpoint
     and none of their links is lost (the bridge that read a link to its end did both, for seconds).
@@ -133,7 +128,7 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     Each link is read within its budget (FRAME_BUDGET frames a tick), so the loop's period does not
     depend on what one link sends. What the vehicles make of the stream depends on the machine's
     load (their clock slips when they fall behind), so the test holds the bridge to what it sends.
-    The copies replay one state stamped at 1 s: vehicle 4's telemetry clock goes back, a fault of
+    The copies replay one state stamped at 1 s, from 1.5 s on: vehicle 4's telemetry clock goes back, a fault of
     that vehicle (its failsafe), never a state to fly on; the other four fly on.
     """
     fly, final, relay = _fly(tmp_path / "flood", "flood", 3.0, lockstep=False, fly_args=["--connect-timeout", "20"])
