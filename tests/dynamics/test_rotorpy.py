@@ -232,3 +232,16 @@ def test_a_downward_command_beyond_gravity_is_outside_the_quadrotors_envelope():
     assert lowest < 0.5  # F_des = m (2, 0, 0.81): a body tilted beyond 60 degrees
     _, lowest = fly([2.0, 0.0, -5.0])
     assert lowest > 0.85
+
+
+@pytest.mark.parametrize("key, values", [("control_rate", (100, 500)), ("form", ("numpy", "loop"))])
+def test_rotorpy_groups_with_another_controller_loop_are_refused(capsys, key, values):
+    """Every rotorpy body of a run is driven by one controller loop in one form: groups that ask for
+    two (100 Hz and 500 Hz, numpy and loop) are refused by name rather than run at one of them."""
+    a, b = ({"type": "rotorpy", key: v} for v in values)
+    veh = "swarm.vehicle=[" + ", ".join("{" + ", ".join(f"{k}: {v}" for k, v in d.items()) + "}" for d in (a, b)) + "]"
+    groups = (
+        "swarm.formation={groups: [{ring: {count: 2, radius: 4}}, {ring: {count: 2, radius: 4, center: [0, 0, 30]}}]}"
+    )
+    line = _error_line(capsys, ["run", "case1", "--set", groups, "--set", veh, "--set", "duration=0.05"])
+    assert line.startswith(f"swarmfield: error: swarm.vehicle.{key}:") and "same value" in line

@@ -207,6 +207,11 @@ class Bodies:
         c = self.cols
         n = len(c["mass"])
         self.n = n
+        for key in ("form", "control_rate"):  # one controller loop and one form drive every body here
+            if n and np.ptp(c[key]) > 0:
+                raise ScenarioError(
+                    f"swarm.vehicle.{key}", "every rotorpy group of a scenario needs the same value, got several"
+                )
         self.I = np.stack(
             [
                 np.stack([c["Ixx"], c["Ixy"], c["Ixz"]], -1),
