@@ -56,7 +56,7 @@ def test_bench_peers_human_output_has_a_line_per_peer(monkeypatch, capsys):
     monkeypatch.setattr(bench_peers, "_importable", lambda p: p == "pyrvo")
     assert main([*TINY, "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "peer pyrvo: head_on, N = 200, 2-D: peer 2 s, swarmfield 1 s, ratio 0.50" in out
+    assert "peer pyrvo: head_on, N = 200, 2-D: peer 2 s, swarmfield 1 s, swarmfield/peer 0.50" in out
     assert f"peer vmas: skipped, not installed ({INSTALL['vmas']})" in out
     assert f"peer rvo23d: skipped, not installed ({INSTALL['rvo23d']})" in out
 

@@ -19,7 +19,7 @@ the peer's library loaded), in this process, one after the other:
 ``scale`` (0, 1] shortens every run (the durations and the env steps), for a quick look or a
 test; the figures in docs/benchmarks.md are at scale 1. Each row: ``peer``, ``scenario``, ``n``
 (agents per environment), ``dim``, ``peer_s`` and ``swarmfield_s`` (wall seconds of the same
-work), and ``ratio`` = swarmfield_s / peer_s (at most 1: swarmfield is at least as fast). A peer that cannot
+work), and ``ratio`` = swarmfield_s / peer_s (below 1 where swarmfield takes less time). A peer that cannot
 be imported is listed in ``skipped`` with its install command.
 """
 

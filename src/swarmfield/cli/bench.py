@@ -187,7 +187,7 @@ def _print_bench(con, report: dict, dim: int) -> None:
     for r in report.get("peers", []):
         print(
             f"peer {r['peer']}: {r['scenario']}, N = {r['n']}, {r['dim']}-D: peer {r['peer_s']:.4g} s, "
-            f"swarmfield {r['swarmfield_s']:.4g} s, ratio {r['ratio']:.2f} (at most 1: swarmfield at least as fast)"
+            f"swarmfield {r['swarmfield_s']:.4g} s, swarmfield/peer {r['ratio']:.2f}"
         )
     for r in report.get("peers_skipped", []):
         print(f"peer {r['peer']}: skipped, {r['reason']} ({r['install']})")
