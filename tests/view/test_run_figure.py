@@ -61,3 +61,11 @@ def test_the_interactive_n_study_draws_each_family_in_its_png_colour_and_every_c
         assert trace.line.color in legend, trace.name
         if trace.name in FAMILY_COLOURS:
             assert trace.line.color == trace.marker.color == FAMILY_COLOURS[trace.name]
+
+
+def test_a_law_that_reads_no_potential_is_not_described_by_one():
+    from swarmfield.scenario.load import load_scenario
+    from swarmfield.view.html import law_line
+
+    assert law_line(load_scenario("case1", ["controller.law=reynolds"])) == "law reynolds"
+    assert "repulsive sinusoidal" in law_line(load_scenario("case1"))

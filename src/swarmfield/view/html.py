@@ -24,6 +24,7 @@ import plotly.io as pio
 from plotly.subplots import make_subplots
 
 from swarmfield.metrics.summary import split_per_agent
+from swarmfield.registry import LAWS
 from swarmfield.scenario.load import scenario_to_yaml
 from swarmfield.scenario.targets import target_velocities
 from swarmfield.view.escape import html_text, local_target, plot_text
@@ -398,11 +399,13 @@ def metrics_table(values: dict) -> str:
 
 
 def law_line(scn) -> str:
-    """The law and its potentials, in words: ``law thesis, repulsive sinusoidal (p = 1, gain 4)``."""
+    """The law and, for a law that reads them, its potentials, in words: ``law thesis, repulsive
+    sinusoidal (p = 1, gain 4)``."""
     ctl = scn.controller
     parts = [f"law {ctl.law}"]
+    reads = LAWS.get(ctl.law).potentials  # a law that reads no potential is not described by one
     for what, spec in (("repulsive", ctl.repulsive), ("obstacle", ctl.obstacle)):
-        if spec is not None:
+        if reads and spec is not None:
             parts.append(f"{what} {spec.type} (p = {spec.p}, gain {spec.gain:g})")
     if ctl.safety != "none":
         parts.append(f"safety {ctl.safety}")
