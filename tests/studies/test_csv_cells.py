@@ -72,3 +72,13 @@ def test_no_module_writes_csv_but_through_the_one_writer():
     writers = re.compile(r"\bimport csv\b|\bto_csv\(|\bwrite_csv\(|csv\.writer\(|csv\.DictWriter\(")
     users = sorted(str(p.relative_to(src)) for p in src.rglob("*.py") if writers.search(p.read_text()))
     assert users == ["view/escape.py"], users
+
+
+def test_numpy_numbers_are_numbers_in_a_cell():
+    """A row's values often come as numpy scalars: a negative one is a number, never quoted."""
+    import numpy as np
+
+    from swarmfield.view.escape import csv_cell
+
+    assert [csv_cell(v) for v in (np.int64(-3), np.float64(-0.5), np.bool_(True))] == ["-3", "-0.5", "True"]
+    assert csv_cell(np.str_("-x")) == "'-x"

@@ -13,6 +13,8 @@ import html
 import re
 import unicodedata
 
+import numpy as np
+
 __all__ = ["html_text", "plot_text", "md_text", "md_code", "local_target", "csv_cell", "csv_table"]
 
 #: Characters backslash-escaped in Markdown text: every ASCII punctuation mark that opens a
@@ -104,6 +106,8 @@ def csv_cell(value) -> str:
     any spreadsheet, and a reader of the CSV must get it back as a number."""
     if value is None:
         return ""
+    if isinstance(value, np.generic):  # a numpy number is a number: written as Python's
+        value = value.item()
     if isinstance(value, (bool, int, float)):
         return str(value)
     text = str(value)
