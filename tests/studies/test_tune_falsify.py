@@ -398,3 +398,18 @@ def test_falsify_cli_says_a_dense_crowd_at_rest_starts_inside_the_assumptions(tm
     assert "violating runs" not in printed
     head = (out / "counterexample.yaml").read_text().splitlines()[:6]
     assert "# Start inside the safety filter's stated assumptions: True" in head
+
+
+def test_a_tune_of_another_user_on_this_host_is_running(monkeypatch):
+    """os.kill(pid, 0) on another user's process raises PermissionError: that tune runs, and its
+    RUNNING trials are not failed and queued again as a dead one's would be."""
+    import os
+
+    from swarmfield.studies import tune_orphans
+
+    def kill(pid, sig):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "kill", kill)
+    monkeypatch.setattr(tune_orphans, "_started", lambda pid: None)
+    assert tune_orphans._alive(f"{tune_orphans.socket.gethostname()}:{os.getpid() + 1}")

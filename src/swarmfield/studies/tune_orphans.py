@@ -46,6 +46,8 @@ def _alive(owner: str) -> bool:
         return False
     try:
         os.kill(pid, 0)
+    except PermissionError:  # another user's process: it runs
+        pass
     except OSError:
         return False
     return started is None or _started(pid) in (None, started)
