@@ -50,7 +50,7 @@ from swarmfield.studies.tune_storage import (
     refuse_memory,
     sqlite_file,
 )
-from swarmfield.view.output import locked_output, make_folder, output_lock
+from swarmfield.view.output import locked_output, make_folder
 
 __all__ = ["TuneReport", "tune", "aggregate"]
 
@@ -189,14 +189,12 @@ def tune(
     fresh = force or not out.exists() or not any(out.iterdir())
     made_folder = not out.exists()
     try:
-        with output_lock(out, "tune"):  # one writer: any other command on this folder is refused here
-            make_folder(out)
-            prepare_folder(out, plan, force, kind="tune")  # again: another tune may have written here first
-            study, name, baseline = _start(
-                optuna, out, force, url, plan, spec, sampler, constraints, executor, fresh, made_folder
-            )
-            _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
-            report = _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
+        make_folder(out)  # the folder's lock (locked_output) is held from the start: no one wrote here since
+        study, name, baseline = _start(
+            optuna, out, force, url, plan, spec, sampler, constraints, executor, fresh, made_folder
+        )
+        _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
+        report = _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
     finally:
         executor.close()
     return report
