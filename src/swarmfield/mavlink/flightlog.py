@@ -23,12 +23,12 @@ permissions of the user's umask, as every output file of swarmfield.
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 from pathlib import Path
 
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.reader import safe_json
+from swarmfield.view.output import new_file_beside
 
 __all__ = [
     "FlightLog",
@@ -38,7 +38,6 @@ __all__ = [
     "FLUSH_SECONDS",
     "COLUMNS",
     "STREAM_SUFFIX",
-    "new_file_beside",
 ]
 
 #: Rows held in memory at most before they are written to the stream file.
@@ -59,26 +58,6 @@ def _schema():
         ("wall_s", pa.float64()), ("direction", pa.string()), ("agent", pa.int64()), ("sysid", pa.int64()),
         ("type", pa.string()), ("fields", pa.string()), ("raw", pa.string()),
     ])  # fmt: skip
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def new_file_beside(path: Path, suffix: str, hidden: bool = True) -> tuple[int, str]:
-    """A new file of a unique name in ``path``'s folder (open descriptor, name), with the permissions
-    the user's umask gives a new file: ``mkstemp`` creates it exclusively (a symlink planted at its
-    name is never written through) but with mode 0600, which is for secrets, not a flight's output."""
-    fd, name = tempfile.mkstemp(prefix=f"{'.' if hidden else ''}{path.name}.", suffix=suffix, dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())
-    except BaseException:
-        os.close(fd)
-        os.unlink(name)
-        raise
-    return fd, name
 
 
 def _to_parquet(batches, path: Path, complete: bool, outcome: str) -> None:

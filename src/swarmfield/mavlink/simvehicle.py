@@ -64,7 +64,6 @@ from swarmfield.mavlink.autopilot import (
     mode_name,
     parameters,
 )
-from swarmfield.mavlink.flightlog import new_file_beside
 from swarmfield.mavlink.protocol import AUTOPILOTS, px4_main_sub, to_ned
 from swarmfield.mavlink.simflight import FlightPhysics
 from swarmfield.mavlink.simlink import VehicleLink
@@ -88,6 +87,7 @@ from swarmfield.mavlink.simtelemetry import send_message
 from swarmfield.registry import INTEGRATORS, VEHICLES
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
+from swarmfield.view.output import new_file_beside
 
 __all__ = ["SimFleet", "check_vehicle_model"]
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,7 +43,7 @@ from swarmfield.studies.rmin import r_min_from_curve
 from swarmfield.studies.spec import Axis
 from swarmfield.view.escape import md_text
 from swarmfield.view.html import study_report
-from swarmfield.view.output import file_stem
+from swarmfield.view.output import file_stem, new_file_beside
 from swarmfield.view.plots import plain_text, save
 from swarmfield.view.study_figures import map_figure
 from swarmfield.view.units import is_geometric, quantity, quantity_label
@@ -557,24 +556,17 @@ def _write_beside(targets: list[Path], writers: list) -> None:
     try:
         targets[0].parent.mkdir(parents=True, exist_ok=True)
         for target, write in zip(targets, writers):
-            fd, temp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent)
+            fd, temp = new_file_beside(target.with_name(target.stem), target.suffix)
             os.close(fd)
             temps.append(Path(temp))
             write(Path(temp))
         for temp, target in zip(temps, targets):
-            os.chmod(temp, 0o666 & ~_umask())  # mkstemp's 0600 is for secrets, not a figure
             os.replace(temp, target)
     except OSError as exc:
         raise ScenarioError("--out", f"cannot write {str(targets[0])!r}: {exc.strerror or exc}") from None
     finally:
         for temp in temps:
             temp.unlink(missing_ok=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def map_page(m: StudyMap, name: str) -> str:

@@ -50,6 +50,8 @@ __all__ = [
     "clean_stale",
     "write_run",
     "json_dumps",
+    "new_file_beside",
+    "user_umask",
     "FIGURE_ROWS",
 ]
 
@@ -385,10 +387,25 @@ def keep_partial(
     return stop
 
 
-def _umask() -> int:
+def user_umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def new_file_beside(path: Path, suffix: str, hidden: bool = True) -> tuple[int, str]:
+    """A new file of a unique name in ``path``'s folder (open descriptor, name), with the permissions
+    the user's umask gives a new file: ``mkstemp`` creates it exclusively (a symlink planted at its
+    name is never written through) but with mode 0600, which is for secrets, not an output."""
+    fd, name = tempfile.mkstemp(prefix=f"{'.' if hidden else ''}{path.name}.", suffix=suffix, dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~user_umask())
+    except BaseException:
+        os.close(fd)
+        os.unlink(name)
+        raise
+    return fd, name
 
 
 @contextmanager
@@ -426,7 +443,7 @@ def _staged(dest: Path, force: bool, own, partial: bool):
         parent.mkdir(parents=True, exist_ok=True)
         clean_stale(dest)
         stage = Path(tempfile.mkdtemp(prefix=_stage_prefix(dest), dir=parent))
-        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 is for secrets, not a run's results
+        os.chmod(stage, 0o777 & ~user_umask())  # mkdtemp's 0700 is for secrets, not a run's results
         (stage / ".owner").write_text(f"{os.getpid()}\n")
     except OSError as exc:
         raise ScenarioError("--out", f"cannot write to {str(parent)!r}: {exc.strerror or exc}") from None
