@@ -25,7 +25,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples" / "extensio
 
 @pytest.mark.parametrize("name", LAWS.names())
 def test_every_registered_law_meets_the_contract(name):
-    check_law(LAWS.get(name))  # orca without pyrvo: a skip (unittest.SkipTest), not a pass
+    check_law(LAWS.get(name))  # orca_pyrvo without pyrvo: a skip (unittest.SkipTest), not a pass
 
 
 @pytest.mark.parametrize("name", VEHICLES.names())
