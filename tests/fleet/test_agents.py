@@ -132,8 +132,10 @@ def test_a_killed_agent_is_lost_to_its_neighbours_and_the_others_go_on(capsys, m
     monkeypatch.chdir(tmp_path)
     # 5 s of silence is a lost link: the killed agent's is, and a live agent stalled for a second or
     # two on a loaded machine is not (CI once saw agent 0 lose a live neighbour at 2 s)
+    # the drill kills agent 3 when this observer has seen its record reach 0.5 s: on a loaded machine
+    # that is late, so the flight is long enough for the kill to fall inside it, neighbours still flying
     code = main(["agents", "case1", "--lockstep", "--json", "--kill", "3@0.5", "--timeout", "5",
-                 "--set", "controller.sample_period=0.01", "--set", "duration=2"])  # fmt: skip
+                 "--set", "controller.sample_period=0.01", "--set", "duration=5"])  # fmt: skip
     out, err = capsys.readouterr()
     assert code == 0 and err == "", err
     (fleet,) = flown
