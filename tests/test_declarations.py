@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import pytest
 
+from swarmfield import simulate
 from swarmfield.dynamics.vehicles.multirotor import Multirotor
 from swarmfield.dynamics.vehicles.point_mass import PointMass
 from swarmfield.engine.build import fused_applies, make_loop
 from swarmfield.errors import ScenarioError
 from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.thesis import ThesisLaw
-from swarmfield.mavlink.simvehicle import check_vehicle_model
+from swarmfield.mavlink.bridge_state import ENVELOPE_MARGIN, SPEED_SLACK, envelope
+from swarmfield.mavlink.simvehicle import SimFleet, check_vehicle_model
 from swarmfield.metrics.base import lyapunov_applies
+from swarmfield.ports import free_ports
 from swarmfield.registry import LAWS, VEHICLES
 from swarmfield.safety.assumptions import start_assumptions
 from swarmfield.scenario.load import load_scenario
@@ -53,6 +56,26 @@ class MyAutopilot(Multirotor):
 
 class PlainMultirotor(Multirotor):
     tracks_setpoint = False
+
+
+class FedMultirotor(Multirotor):
+    """A first-order autopilot whose controller takes the command fed forward, with its own limits,
+    a tracking condition and a parameter it records: each declared, none named."""
+
+    takes_feedforward = True
+
+    @classmethod
+    def limits(cls, params):
+        return 7.0, 3.0
+
+    @classmethod
+    def check_tracking(cls, params, where):
+        if params.tau > 1.0:
+            raise ScenarioError(f"{where}.tau", "too slow to track a setpoint")
+
+    @classmethod
+    def recorded(cls, params):
+        return {**params, "tau": params.get("tau", 0.5)}
 
 
 def test_the_fused_path_and_the_lyapunov_check_follow_the_laws_declarations(registered):
@@ -96,6 +119,23 @@ def test_a_mavlink_vehicle_is_any_model_that_tracks_a_setpoint(registered):
             ScenarioError, match=r"swarm.vehicle: a MAVLink vehicle tracks velocity setpoints: use .*'multirotor'"
         ):
             check_vehicle_model(load_scenario("case1", [f"swarm.vehicle={name}"]))
+
+
+def test_feed_forward_limits_tracking_and_the_record_follow_the_vehicles_declarations(registered):
+    registered(VEHICLES, "fed", FedMultirotor)
+    scn = load_scenario("case1", ["swarm.vehicle=fed"])
+    assert envelope(scn) == (ENVELOPE_MARGIN * 7.0 + SPEED_SLACK, ENVELOPE_MARGIN * 3.0)
+    check_vehicle_model(scn)
+    with pytest.raises(ScenarioError, match=r"swarm.vehicle.tau: too slow"):
+        check_vehicle_model(load_scenario("case1", ["swarm.vehicle={type: fed, tau: 2}"]))
+    assert simulate(scn.model_copy(update={"duration": 0.05})).scenario.swarm.vehicle.params == {"tau": 0.5}
+    plain = load_scenario("case1", ["swarm.vehicle=multirotor", "duration=0.05"])
+    assert simulate(plain).scenario.swarm.vehicle.params == {}
+    fleet = SimFleet(scn, free_ports(1, kind="udp"))
+    try:
+        assert all(veh.flies_acceleration for veh in fleet.vehicles)
+    finally:
+        fleet.close()
 
 
 def test_a_formation_target_belongs_to_a_law_that_declares_one(registered):

@@ -11,7 +11,7 @@ from swarmfield.engine.loop import ClosedLoop
 from swarmfield.engine.sensed import DEFAULT_NEIGHBOURS, SensingLoop
 from swarmfield.errors import ScenarioError
 from swarmfield.laws.base import runs_fused
-from swarmfield.registry import LAWS, SAFETY_FILTERS, SATURATIONS, SEARCHES
+from swarmfield.registry import LAWS, SAFETY_FILTERS, SATURATIONS, SEARCHES, VEHICLES
 from swarmfield.safety.jams import JamMonitor
 from swarmfield.safety.saturation import saturate_component, saturate_norm
 from swarmfield.sensing.perception import Perception
@@ -153,22 +153,18 @@ def as_run(scn, loop):
         engine, search = ctl.engine, ctl.neighbour_search
     else:  # the sensed loop (numpy): its search is the scenario's own
         engine, search = "reference", ctl.neighbour_search
-    scn = _vehicle_forms(scn)
+    scn = _recorded_vehicles(scn)
     if (engine, search) == (ctl.engine, ctl.neighbour_search):
         return scn
     return scn.model_copy(update={"controller": ctl.model_copy(update={"engine": engine, "neighbour_search": search})})
 
 
-def _vehicle_forms(scn):
-    """``scn`` with each RotorPy vehicle's ``form`` written out, so the files say which form ran
-    (its default, ``numpy``, is otherwise implicit)."""
+def _recorded_vehicles(scn):
+    """``scn`` with each vehicle's parameters as its model records them (``VehicleModel.recorded``:
+    RotorPy's ``form`` written out, so that the files say which form ran)."""
     specs = scn.swarm.vehicles
-    if not any(v.type == "rotorpy" and "form" not in v.params for v in specs):
+    done = [VehicleSpec(type=v.type, **VEHICLES.get(v.type, "swarm.vehicle").recorded(v.params)) for v in specs]
+    if all(d.params == v.params for d, v in zip(done, specs, strict=True)):
         return scn
-
-    done = [
-        VehicleSpec(**{"type": v.type, **v.params, "form": v.params.get("form", "numpy")}) if v.type == "rotorpy" else v
-        for v in specs
-    ]
     vehicle = done if isinstance(scn.swarm.vehicle, list) else done[0]
     return scn.model_copy(update={"swarm": scn.swarm.model_copy(update={"vehicle": vehicle})})

@@ -67,6 +67,7 @@ from swarmfield.mavlink.flightlog import FlightLog
 from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, mode_request, to_ned
 from swarmfield.mavlink.reader import LinkReader
 from swarmfield.mavlink.signing import signing_counts
+from swarmfield.registry import VEHICLES
 from swarmfield.runtime import stop_requested
 from swarmfield.scenario.generators import build_swarm
 
@@ -147,7 +148,9 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.peer_timeout = float(peer_timeout)
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
-        self._feedforward = all(spec.type == "rotorpy" for spec in self.scn.swarm.vehicles)
+        self._feedforward = all(
+            VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in self.scn.swarm.vehicles
+        )
         self.period = self.controller.period
         self._digits = len(f"{self.period:.9f}".rstrip("0").split(".")[1]) + 3  # of a time on the period's grid
         self.envelope = envelope(self.scn)  # the speed and acceleration a reported state may show

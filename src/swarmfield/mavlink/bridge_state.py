@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarmfield.dynamics.vehicles.multirotor import MultirotorParams
+from swarmfield.scenario.checks import vehicle_params
 
 __all__ = [
     "FlownVehicle",
@@ -94,17 +94,18 @@ VELOCITY_STEP_SLACK = 2.0  # m/s
 def envelope(scn) -> tuple[float, float]:
     """The fastest speed (m/s) and acceleration (m/s^2) a reported state may show for ``scn``'s vehicles.
 
-    A multirotor's are its declared limits (the largest over the scenario's vehicles, horizontal and
-    vertical together) times :data:`ENVELOPE_MARGIN`, plus the slack; a vehicle with no declared
-    limit has only the telemetry envelope's :data:`SPEED_LIMIT`.
+    The vehicles' declared limits (``VehicleModel.limits``: the largest over the scenario's vehicles,
+    horizontal and vertical together) times :data:`ENVELOPE_MARGIN`, plus the slack; when a vehicle
+    declares none, only the telemetry envelope's :data:`SPEED_LIMIT`.
     """
     speeds, accels = [], []
     for spec in scn.swarm.vehicles:
-        if spec.type != "multirotor":
+        model, params = vehicle_params(spec, "swarm.vehicle")
+        limits = model.limits(params)
+        if limits is None:
             return SPEED_LIMIT, np.inf
-        p = MultirotorParams(**spec.params)
-        speeds.append(float(np.hypot(p.max_horizontal_speed, p.max_vertical_speed)))
-        accels.append(float(np.hypot(p.max_horizontal_acceleration, p.max_vertical_acceleration)))
+        speeds.append(limits[0])
+        accels.append(limits[1])
     return ENVELOPE_MARGIN * max(speeds) + SPEED_SLACK, ENVELOPE_MARGIN * max(accels)
 
 

@@ -86,6 +86,7 @@ from swarmfield.mavlink.simstate import (
 from swarmfield.mavlink.simtelemetry import send_message
 from swarmfield.registry import INTEGRATORS, VEHICLES
 from swarmfield.runtime import stop_requested
+from swarmfield.scenario.checks import vehicle_params
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.view.output import new_file_beside
 
@@ -119,9 +120,9 @@ def check_vehicle_model(scn: Scenario) -> None:
             "swarm.vehicle", f"a MAVLink vehicle tracks velocity setpoints: use {able} (got {sorted(kinds)})"
         )
     for k, spec in enumerate(scn.swarm.vehicles):
-        if spec.type == "rotorpy" and spec.params.get("setpoint", "velocity") != "velocity":
-            where = "swarm.vehicle" if len(scn.swarm.vehicles) == 1 else f"swarm.vehicle[{k}]"
-            raise ScenarioError(f"{where}.setpoint", "a MAVLink vehicle tracks velocity setpoints: use velocity")
+        where = "swarm.vehicle" if len(scn.swarm.vehicles) == 1 else f"swarm.vehicle[{k}]"
+        model, params = vehicle_params(spec, where)
+        model.check_tracking(params, where)
 
 
 def _body_rotation(i: int):
@@ -231,9 +232,10 @@ class SimFleet(ModeMachine, FlightPhysics):
         except ScenarioError:
             self.close()
             raise
-        kinds = np.repeat([spec.type for spec in self.scn.swarm.vehicles], self.scn.group_sizes or [self.n])
-        for veh in self.vehicles:  # RotorPy's SE3Control takes an acceleration feed-forward; the first-order model none
-            veh.flies_acceleration = bool(kinds[veh.index] == "rotorpy")
+        feeds = [VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in self.scn.swarm.vehicles]
+        takes = np.repeat(feeds, self.scn.group_sizes or [self.n])
+        for veh in self.vehicles:  # a model whose controller takes the command fed forward is sent it
+            veh.flies_acceleration = bool(takes[veh.index])
         self._warm_up()
 
     def _warm_up(self) -> None:

@@ -39,7 +39,7 @@ def check_vehicle(cls, **params) -> None:
     key; ``columns`` are finite numbers; ``project`` puts any velocity in the envelope, a second time
     changes nothing, and ``start_problem`` accepts what it gives; ``rates`` gives finite (B, n, 3),
     (B, n, 3) and (B, n) bool arrays, leaves its inputs alone, the same twice, each swarm's the same
-    alone; ``identity`` models return the command; a declared ``kernel_code`` gives the numpy forms'
+    alone; ``limits`` are None or two positive numbers; ``recorded`` parameters validate to the same; ``identity`` models return the command; a declared ``kernel_code`` gives the numpy forms'
     numbers; a closed-loop run with the model is finite and the same when repeated.
 
     Raises
@@ -52,11 +52,25 @@ def check_vehicle(cls, **params) -> None:
     check.that(
         isinstance(cls, type) and issubclass(cls, VehicleModel), "class", "a vehicle model subclasses VehicleModel"
     )
-    for flag in ("identity", "tracks_setpoint"):
+    for flag in ("identity", "tracks_setpoint", "takes_feedforward", "stateful"):
         check.that(isinstance(getattr(cls, flag), bool), flag, f"must be True or False, got {getattr(cls, flag)!r}")
     _params(check, cls.Params)
     prm = check.call("Params(**params)", cls.Params.model_validate, params) if cls.Params is not None else None
     check.call("check(params, where)", cls.check, prm, "swarm.vehicle")
+    limits = check.call("limits(params)", cls.limits, prm)
+    check.that(
+        limits is None
+        or (len(limits) == 2 and all(isinstance(x, float) and math.isfinite(x) and x > 0 for x in limits)),
+        "limits(params)",
+        f"None or (speed, acceleration), two positive finite floats; got {limits!r}",
+    )
+    kept = check.call("recorded(params)", cls.recorded, dict(params))
+    check.that(isinstance(kept, dict), "recorded(params)", f"must return a dict, got {type(kept).__name__}")
+    if cls.Params is not None:
+        again = check.call("Params(**recorded(params))", cls.Params.model_validate, kept)
+        check.that(again == prm, "recorded(params)", "the recorded parameters must validate to the same parameters")
+    if cls.tracks_setpoint:
+        check.call("check_tracking(params, where)", cls.check_tracking, prm, "swarm.vehicle")
     one = check.call("columns(params)", cls.columns, prm)
     check.that(isinstance(one, dict), "columns(params)", f"must return a dict, got {type(one).__name__}")
     for key, value in one.items():

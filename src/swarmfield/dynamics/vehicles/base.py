@@ -52,8 +52,11 @@ class VehicleModel:
     assumptions and the MAVLink vehicle; :func:`swarmfield.testing.check_vehicle` runs the contract):
     ``identity`` (a point mass: the thesis's plant), ``tracks_setpoint`` (an autopilot that tracks the
     velocity setpoint ``s``, as a MAVLink vehicle does: ``sim-vehicle`` and ``fly`` need it, with its
-    ``vertical_loop(params)``: the time constant and largest acceleration of its vertical velocity loop) and
-    ``kernel_code``.
+    ``vertical_loop(params)``: the time constant and largest acceleration of its vertical velocity loop,
+    and ``check_tracking(params, where)``: the parameters under which it does), ``takes_feedforward``
+    (its own controller takes the command as an acceleration feed-forward beside the setpoint),
+    ``limits(params)`` (the speed and acceleration it declares, which bound the telemetry ``fly``
+    believes), ``recorded(params)`` (the parameters as a run's record states them) and ``kernel_code``.
     """
 
     Params: ClassVar[Any] = None
@@ -68,6 +71,9 @@ class VehicleModel:
     kernel_code: ClassVar[int | None] = None
     #: True for a model with a state of its own that it steps itself (the class docstring).
     stateful: ClassVar[bool] = False
+    #: True for a model whose controller takes the command as an acceleration feed-forward beside the
+    #: velocity setpoint (RotorPy's SE3Control); a first-order model tracks the setpoint alone.
+    takes_feedforward: ClassVar[bool] = False
 
     @classmethod
     def columns(cls, params) -> dict[str, float]:
@@ -86,6 +92,23 @@ class VehicleModel:
         """A setpoint-tracking model's vertical velocity loop: (time constant s, largest vertical
         acceleration m/s^2), what a simulated MAVLink vehicle's climb follows (``tracks_setpoint``)."""
         raise NotImplementedError(f"{cls.__name__} tracks no velocity setpoint")
+
+    @classmethod
+    def check_tracking(cls, params, where: str) -> None:
+        """Raise :class:`~swarmfield.errors.ScenarioError` for parameters under which a setpoint-tracking
+        model does not track a velocity setpoint, as a MAVLink vehicle must (default: it always does)."""
+
+    @classmethod
+    def limits(cls, params) -> tuple[float, float] | None:
+        """The fastest speed (m/s) and acceleration (m/s^2) the vehicle declares, horizontal and vertical
+        together; None (the default): it declares none."""
+        return None
+
+    @classmethod
+    def recorded(cls, params: dict) -> dict:
+        """The spec's parameters as a run's record states them: a default a reader should see (which
+        form ran, say) written out; the default returns them as given."""
+        return params
 
     @classmethod
     def check(cls, params, where: str) -> None:

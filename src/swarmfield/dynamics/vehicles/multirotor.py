@@ -37,6 +37,13 @@ class Multirotor(VehicleModel):
         return params.tau, params.max_vertical_acceleration
 
     @classmethod
+    def limits(cls, params: MultirotorParams) -> tuple[float, float]:
+        return (
+            float(np.hypot(params.max_horizontal_speed, params.max_vertical_speed)),
+            float(np.hypot(params.max_horizontal_acceleration, params.max_vertical_acceleration)),
+        )
+
+    @classmethod
     def columns(cls, params: MultirotorParams) -> dict[str, float]:
         return {
             "tau": params.tau,

@@ -104,11 +104,25 @@ class RotorPy(VehicleModel):
     stateful = True
     #: its SE3 controller tracks a velocity setpoint (the flat output's velocity)
     tracks_setpoint = True
+    #: and takes the command as the flat output's acceleration, fed forward
+    takes_feedforward = True
 
     @classmethod
     def vertical_loop(cls, params: RotorPyParams) -> tuple[float, float]:
         """SE3Control's velocity gain (1 / kd_z) and the thrust margin T_max/m - g."""
         return 1.0 / float(KD_POS[2]), max_thrust_acceleration(quad_params(params.parameters)) - GRAVITY
+
+    @classmethod
+    def check_tracking(cls, params: RotorPyParams, where: str) -> None:
+        """With ``setpoint: acceleration`` the command is the flat output's acceleration and no velocity
+        setpoint is tracked."""
+        if params.setpoint != "velocity":
+            raise ScenarioError(f"{where}.setpoint", "a MAVLink vehicle tracks velocity setpoints: use velocity")
+
+    @classmethod
+    def recorded(cls, params: dict) -> dict:
+        """The form that ran is written out, so that a record says which (its default is implicit)."""
+        return {**params, "form": params.get("form", "numpy")}
 
     @classmethod
     def check(cls, params: RotorPyParams, where: str) -> None:
