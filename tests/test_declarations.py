@@ -14,12 +14,14 @@ from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.thesis import ThesisLaw
 from swarmfield.mavlink.bridge_state import ENVELOPE_MARGIN, SPEED_SLACK, envelope
 from swarmfield.mavlink.simvehicle import SimFleet, check_vehicle_model
-from swarmfield.metrics.base import lyapunov_applies
+from swarmfield.metrics.base import Metric, lyapunov_applies
 from swarmfield.ports import free_ports
-from swarmfield.registry import LAWS, VEHICLES
+from swarmfield.registry import LAWS, METRICS, VEHICLES
 from swarmfield.safety.assumptions import start_assumptions
 from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.compare import law_values
+from swarmfield.studies.degrade import metric_label
+from swarmfield.view.units import quantity_label
 
 
 @pytest.fixture
@@ -172,3 +174,21 @@ def test_law_names_of_the_studies_follow_the_registry_and_the_potentials_declare
     assert law_values("thesis", True, own_law="reynolds") == {"controller.law": "thesis"}
     assert law_values("gradient_apf", True, own_law="gradient_apf") == {}  # the scenario's own family kept
     assert law_values("gradient_apf", True, own_law="thesis")["controller.repulsive.type"] == "gradient"
+
+
+class MyScore(Metric):
+    """A plugin's metric declaring the quantity of its key."""
+
+    keys = ("my_score",)
+    quantities = {"my_score": ("my score", "m/s")}
+
+
+def test_every_metric_key_declares_its_quantity_and_a_plugins_reaches_the_axis(registered):
+    for name, metric in METRICS.items():
+        for key in metric.keys:
+            if key not in metric.structured:
+                assert metric.quantities.get(key, ("", ""))[1], f"{name}: {key} declares no unit"
+    assert "unit not known" in quantity_label("my_score")
+    registered(METRICS, "my_score", MyScore)
+    assert quantity_label("my_score") == "my score (m/s)\nmy_score"
+    assert metric_label("my_score") == "my score (m/s)"

@@ -12,6 +12,9 @@ A metric is a class registered in :data:`swarmfield.registry.METRICS`. Its contr
 6. ``table`` (optional): key -> label of the rows ``swarmfield run`` prints (``per_agent`` keys as
    min, mean and max); ``columns(values) -> dict``: the columns of a study's table (compare,
    degrade) from the run's values; by default the scalar keys as they are.
+7. ``quantities`` (optional): key -> (name, SI unit) of its scalar keys, what a figure over a
+   study writes on its axis (``("least pairwise distance", "m")``); a key without one reads
+   "unit not known".
 
 So a metric is defined once: the value of a whole record is the accumulator fed the record
 (:func:`evaluate_record`), and a partially recorded run feeds the same accumulator every step.
@@ -97,6 +100,7 @@ class Metric:
 
     keys: ClassVar[tuple[str, ...]] = ()
     table: ClassVar[dict[str, str]] = {}
+    quantities: ClassVar[dict[str, tuple[str, str]]] = {}
     per_agent: ClassVar[frozenset[str]] = frozenset()
     #: Keys whose value is a list or a mapping (pairs, responses): not a column of a study's dataset.
     structured: ClassVar[frozenset[str]] = frozenset()

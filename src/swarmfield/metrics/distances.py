@@ -88,6 +88,10 @@ class ClosestApproach(Metric):
     pairwise distance over the run (None for fewer than two agents present at once)."""
 
     keys = ("min_distance", "min_distance_time", "min_distance_pair")
+    quantities = {
+        "min_distance": ("least pairwise distance", "m"),
+        "min_distance_time": ("time of the least distance", "s"),
+    }
     table = {k: k for k in keys}
     structured = frozenset({"min_distance_pair"})
 
@@ -126,6 +130,12 @@ class SecurityViolations(Metric):
     """
 
     keys = ("security_violation", "first_violation_time", "violating_pairs", "security_margin")
+    quantities = {
+        "security_violation": ("security violation", "fraction of runs"),
+        "first_violation_time": ("first violation", "s"),
+        "violating_pairs": ("violating pairs", "count"),
+        "security_margin": ("security margin, least of d_ij - c", "m"),
+    }
     table = {k: k for k in keys}
     structured = frozenset({"violating_pairs"})
     flags = frozenset({"security_violation"})
@@ -175,6 +185,11 @@ class ObstacleClearance(Metric):
     negative exactly when there is a violation."""
 
     keys = ("min_obstacle_distance", "obstacle_violation", "obstacle_margin")
+    quantities = {
+        "min_obstacle_distance": ("least distance to an obstacle", "m"),
+        "obstacle_violation": ("obstacle violation", "fraction of runs"),
+        "obstacle_margin": ("obstacle margin", "m"),
+    }
     table = {k: k for k in keys}
     flags = frozenset({"obstacle_violation"})
 

@@ -22,6 +22,9 @@ class Lyapunov(Metric):
     """``lyapunov_nonincreasing``: see :func:`lyapunov_nonincreasing`."""
 
     keys = ("lyapunov_nonincreasing",)
+    quantities = {
+        "lyapunov_nonincreasing": ("V_i non-increasing", "fraction of runs"),
+    }
     flags = frozenset(keys)
     table = {"lyapunov_nonincreasing": "lyapunov_nonincreasing"}
     rtol = 1e-9

@@ -41,6 +41,9 @@ class Convergence(Metric):
     left is not converged (the whole swarm vanishing is not convergence)."""
 
     keys = ("convergence_time",)
+    quantities = {
+        "convergence_time": ("convergence time t_c", "s"),
+    }
     table = {"convergence_time": "convergence_time"}
 
     def __init__(self, ctx: MetricContext):
@@ -71,6 +74,9 @@ class Liveness(Metric):
     """
 
     keys = ("liveness",)
+    quantities = {
+        "liveness": ("agents at v* at the end", "fraction"),
+    }
     table = {"liveness": "liveness"}
 
     def __init__(self, ctx: MetricContext):
@@ -93,6 +99,9 @@ class ControlEffort(Metric):
     """``control_effort``: the integral of |u_i|/m_i dt per agent (trapezoidal rule over the samples), m/s."""
 
     keys = ("control_effort",)
+    quantities = {
+        "control_effort": ("control effort, the mean of the integral of |u|/m", "m/s"),
+    }
     table = {"control_effort": "control_effort (m/s)"}
     per_agent = frozenset(keys)
 
@@ -158,6 +167,9 @@ class SaturatedFraction(_FlagCount):
 
     flag = "saturated"
     keys = ("saturated_fraction",)
+    quantities = {
+        "saturated_fraction": ("saturated samples", "fraction"),
+    }
     table = {"saturated_fraction": "saturated_fraction"}
     per_agent = frozenset(keys)
 
@@ -186,6 +198,9 @@ class InfeasibleCount(_Count):
 
     flag = "infeasible"
     keys = ("infeasible_count",)
+    quantities = {
+        "infeasible_count": ("infeasible filter solves", "count"),
+    }
     table = {"infeasible_count": "infeasible_count (safety filter)"}
     per_agent = frozenset(keys)
 
@@ -195,6 +210,9 @@ class LimitedCount(_Count):
 
     flag = "limited"
     keys = ("limited_count",)
+    quantities = {
+        "limited_count": ("vehicle-limited commands", "count"),
+    }
     table = {"limited_count": "limited_count (vehicle limits)"}
     per_agent = frozenset(keys)
 
@@ -204,6 +222,9 @@ class FailsafeCount(_Count):
 
     flag = "failsafe"
     keys = ("failsafe_count",)
+    quantities = {
+        "failsafe_count": ("failsafe agent-samples", "count"),
+    }
     table = {"failsafe_count": "failsafe_count (sensing timeout)"}
     per_agent = frozenset(keys)
 
@@ -214,6 +235,9 @@ class ShortfallCount(_Count):
 
     flag = "shortfall"
     keys = ("filter_shortfall_count",)
+    quantities = {
+        "filter_shortfall_count": ("filter shortfalls", "count"),
+    }
     table = {"filter_shortfall_count": "filter_shortfall_count (sensing short of the filter's reach)"}
     per_agent = frozenset(keys)
 
@@ -224,6 +248,9 @@ class JamTime(_FlagCount):
 
     flag = "jammed"
     keys = ("jam_time",)
+    quantities = {
+        "jam_time": ("time jammed", "agent-s"),
+    }
     table = {"jam_time": "jam_time (agent-s)"}
 
     def result(self, b: int, ids=None) -> dict:

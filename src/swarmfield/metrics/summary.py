@@ -27,6 +27,11 @@ class RunSize(Metric):
     """``n_agents``, ``duration`` (s, the last sample's time) and ``dt`` (s) of the run."""
 
     keys = ("n_agents", "duration", "dt")
+    quantities = {
+        "n_agents": ("agents", "count"),
+        "duration": ("run length", "s"),
+        "dt": ("time step", "s"),
+    }
     counts = frozenset({"n_agents"})
 
     def __init__(self, ctx: MetricContext):

@@ -163,6 +163,13 @@ class SweptApproach(Metric):
         "swept_violating_pairs",
         "swept_margin",
     )
+    quantities = {
+        "swept_min_distance": ("least pairwise distance along each step", "m"),
+        "swept_min_distance_time": ("time of the least swept distance", "s"),
+        "swept_violation": ("swept violation", "fraction of runs"),
+        "swept_violating_pairs": ("swept violating pairs", "count"),
+        "swept_margin": ("swept security margin", "m"),
+    }
     table = {k: k for k in keys}
     structured = frozenset({"swept_min_distance_pair", "swept_violating_pairs"})
     flags = frozenset({"swept_violation"})

@@ -46,6 +46,7 @@ from swarmfield.view.html import study_report
 from swarmfield.view.output import check_destination, keep_partial, locked_output, staged_directory
 from swarmfield.view.plots import save
 from swarmfield.view.study_figures import degrade_figure
+from swarmfield.view.units import quantity
 
 __all__ = ["FACTORS", "DEFAULT_LEVELS", "degrade", "report_page"]
 
@@ -313,12 +314,10 @@ def _csv(rows, complete: bool = True) -> str:
     return csv_table(fields, [{**r.to_dict(), "complete": complete} for r in rows])
 
 
-#: The y-axis label of each figure's metric, with its unit.
-METRIC_LABELS = {
-    "min_distance": "least pairwise distance (m)",
-    "violating_pairs": "pairs closer than c (count)",
-    "convergence_time": "convergence time t_c (s)",
-}
+def metric_label(metric: str) -> str:
+    """The y-axis label of a figure's metric, with its unit as the metric declares it."""
+    name, unit = quantity(metric)
+    return f"{name} ({unit or 'unit not known'})"
 
 
 def _figure(rows, levels, metric, security=None):
@@ -338,10 +337,10 @@ def _figure(rows, levels, metric, security=None):
             ys_all = [getattr(r, metric) for r in rows if getattr(r, metric) is not None]
             ax.set_ylim(0.0, max([c, *ys_all]) * 1.15)
         ax.set_xlabel(f"{f} ({UNITS[f]})", fontsize=8)
-        ax.set_ylabel(METRIC_LABELS.get(metric, metric.replace("_", " ")), fontsize=8)
+        ax.set_ylabel(metric_label(metric), fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{METRIC_LABELS.get(metric, metric)} against each sensing error", fontsize=9)
+    fig.suptitle(f"{metric_label(metric)} against each sensing error", fontsize=9)
     fig.tight_layout()
     return fig

@@ -8,30 +8,9 @@ itself, so that a reader can both read the axis and find the option: ``start rad
 
 from __future__ import annotations
 
-__all__ = ["quantity", "quantity_label", "unit_of", "is_geometric"]
+from swarmfield.registry import METRICS
 
-#: Metrics: name, unit.
-METRIC_QUANTITIES = {
-    "convergence_time": ("convergence time t_c", "s"),
-    "liveness": ("agents at v* at the end", "fraction"),
-    "jam_time": ("time jammed", "agent-s"),
-    "min_distance": ("least pairwise distance", "m"),
-    "min_distance_time": ("time of the least distance", "s"),
-    "security_violation": ("security violation", "fraction of runs"),
-    "first_violation_time": ("first violation", "s"),
-    "security_margin": ("security margin, least of d_ij - c", "m"),
-    "swept_min_distance": ("least pairwise distance along each step", "m"),
-    "swept_min_distance_time": ("time of the least swept distance", "s"),
-    "swept_violation": ("swept violation", "fraction of runs"),
-    "swept_margin": ("swept security margin", "m"),
-    "min_obstacle_distance": ("least distance to an obstacle", "m"),
-    "obstacle_violation": ("obstacle violation", "fraction of runs"),
-    "obstacle_margin": ("obstacle margin", "m"),
-    "lyapunov_nonincreasing": ("V_i non-increasing", "fraction of runs"),
-    "n_agents": ("agents", "count"),
-    "duration": ("run length", "s"),
-    "dt": ("time step", "s"),
-}
+__all__ = ["metric_quantity", "quantity", "quantity_label", "unit_of", "is_geometric"]
 
 #: Scenario keys, by their last one or two words: name, unit.
 KEY_QUANTITIES = {
@@ -93,10 +72,21 @@ WORD_UNITS = {
 }
 
 
+def metric_quantity(key: str) -> tuple[str, str] | None:
+    """(name, unit) of a metric's key as the registered metric declares it (``Metric.quantities``),
+    a plugin's included; None where no metric declares the key."""
+    for _, metric in METRICS.items():
+        if key in metric.quantities:
+            return metric.quantities[key]
+    return None
+
+
 def quantity(key: str) -> tuple[str, str | None]:
-    """(name, unit) of a metric or scenario key; the unit None where this table does not know it."""
-    if key in METRIC_QUANTITIES:
-        return METRIC_QUANTITIES[key]
+    """(name, unit) of a metric or scenario key; the unit None where neither a metric's declaration
+    nor this module's table knows it."""
+    declared = metric_quantity(key)
+    if declared is not None:
+        return declared
     words = str(key).split(".")
     for n in (2, 1):
         tail = ".".join(words[-n:])
