@@ -20,6 +20,7 @@ from pathlib import Path
 
 from swarmfield.studies.rows import Row
 from swarmfield.version import __version__
+from swarmfield.view.output import new_file_beside
 
 __all__ = ["RowJournal", "JOURNAL_TAG"]
 
@@ -63,13 +64,23 @@ class RowJournal:
 
         self.folder.mkdir(exist_ok=True)
         if array is not None:
-            tmp = self.folder / f".row-{key}.npy.tmp"
-            with open(tmp, "wb") as fh:
-                np.save(fh, np.asarray(array), allow_pickle=False)
-            os.replace(tmp, self.folder / f"row-{key}.npy")
-        tmp = self.folder / f".row-{key}.json.tmp"
-        tmp.write_text(json.dumps(row.to_dict(), default=_plain), encoding="utf-8")
-        os.replace(tmp, self.folder / f"row-{key}.json")
+            self._replace(self.folder / f"row-{key}.npy", lambda fh: np.save(fh, np.asarray(array), allow_pickle=False))
+        text = json.dumps(row.to_dict(), default=_plain).encode("utf-8")
+        self._replace(self.folder / f"row-{key}.json", lambda fh: fh.write(text))
+
+    @staticmethod
+    def _replace(path: Path, write) -> None:
+        """Write ``path`` whole through a new file of a unique name beside it (created exclusively, so a
+        link planted in the folder is never written through), then rename it into place."""
+        fd, tmp = new_file_beside(path, ".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                write(fh)
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
 
     def __len__(self) -> int:
         return len(list(self.folder.glob("row-*.json"))) if self.folder.is_dir() else 0

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ import numpy as np
 from swarmfield.errors import ScenarioError
 from swarmfield.extras import require
 from swarmfield.view.frames import sample_ratio
-from swarmfield.view.output import file_stem
+from swarmfield.view.output import file_stem, new_file_beside
 
 __all__ = ["LiveView", "RATE", "has_display"]
 
@@ -98,10 +97,8 @@ class LiveView:
                     ) from None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            # a new file of our own (O_EXCL): a link planted at the path is never followed
-            fd, part = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+            fd, part = new_file_beside(path, ".part")  # a link planted at the path is never followed
             os.close(fd)
-            os.chmod(part, 0o644)  # mkstemp's 0600 is for secrets, not a recording
             rec.save(part)
         except OSError as exc:
             raise ScenarioError("--view", f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
