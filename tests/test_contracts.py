@@ -15,6 +15,7 @@ from swarmfield.dynamics.vehicles.base import VehicleModel
 from swarmfield.dynamics.vehicles.multirotor import Multirotor
 from swarmfield.laws.apf import GradientAPF
 from swarmfield.laws.base import Law
+from swarmfield.laws.orca import ORCA
 from swarmfield.metrics.base import Metric
 from swarmfield.metrics.motion import ControlEffort
 from swarmfield.registry import LAWS, METRICS, VEHICLES
@@ -140,6 +141,22 @@ class Raises(Damped):
         raise ValueError("no neighbours today")
 
 
+class WrongDirect(ORCA):
+    """ORCA whose own evaluation from the state drifts from its call on the loop's neighbourhood."""
+
+    def direct(self, x, v, v_target, c, b, k, radius):
+        u, index = super().direct(x, v, v_target, c, b, k, radius)
+        return u + 1e-6, index
+
+
+class FarDirect(ORCA):
+    """ORCA whose own search returns the farthest agents instead of the nearest."""
+
+    def direct(self, x, v, v_target, c, b, k, radius):
+        u, index = super().direct(x, v, v_target, c, b, k, radius)
+        return u, index[..., ::-1] * 0
+
+
 @pytest.mark.parametrize(
     ("cls", "message"),
     [
@@ -151,6 +168,8 @@ class Raises(Damped):
         (NeedsParams, r"Params\(\) \(the defaults a scenario without params gets\): raised ValidationError"),
         (WrongCompiled, r"the compiled form's first command against the numpy law's"),
         (Raises, r"law\(neighbourhood\): raised ValueError: no neighbours today"),
+        (WrongDirect, r"direct: its command against the law's on the loop's neighbourhood"),
+        (FarDirect, r"direct: its neighbours: the law's own search must find the loop's k nearest"),
         (_broken_declaration(Damped), r"dims: must be a non-empty subset of \(2, 3\)"),
         (dict, r"class: a law subclasses swarmfield.laws.base.Law"),
     ],

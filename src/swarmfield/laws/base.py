@@ -22,6 +22,12 @@ scenario's ``controller.law`` gives. Its contract, for implementers:
 6. ``holds_command(params)`` (optional): True for a law solved once per step whose command is held
    through the step (a velocity-level method such as ORCA), False (the default) for a loop closed
    at every integrator stage.
+6b. ``direct(x, v, v_target, c, b, k, radius) -> (u, index)`` (optional, a method): the law's own
+   evaluation from the state alone, its k nearest within ``radius`` found by itself (``orca``: the
+   cell list at any N), which the engine takes where nothing else needs the neighbourhood's arrays
+   (no imperfect sensing, faults, shaped obstacles, jams, formation or filter); it must give what
+   the law gives on the loop's neighbourhood, and :func:`~swarmfield.testing.check_law` holds it to
+   that. None (the default): the loop's search and the law's call.
 
 What a law is, declared instead of named (the engine, the metrics and every study read these,
 never the law's name; :func:`swarmfield.testing.check_law` runs a law through the contract):
@@ -60,6 +66,7 @@ class Law:
     fused: ClassVar[bool] = False
     needs_formation: ClassVar[bool] = False
     dims: ClassVar[tuple[int, ...]] = (2, 3)
+    direct: ClassVar[Any] = None  # or a method (the module docstring, 6b)
 
     @classmethod
     def unavailable(cls) -> str | None:

@@ -98,6 +98,9 @@ def check_law(cls) -> None:
                 1e-12,
             )
 
+        if laws[0].direct is not None:  # the law's own search and evaluation against the loop's
+            _check_direct(check, laws[0], scn, x, v, first)
+
         ref = _load(check, "the scenario on the reference engine", data, {"controller.engine": "reference"})
         runs = [_simulate(check, "a closed-loop run (reference engine)", ref, x, v) for _ in range(2)]
         for r in runs[0]:
@@ -136,6 +139,24 @@ def check_law(cls) -> None:
             for b, (g, r) in enumerate(zip(got, want, strict=True)):
                 check.close(f"swarm {b} behind the safety filter: the compiled form's trajectory against the numpy law's",
                             g.positions, r.positions, 1e-7, 1e-7)  # fmt: skip
+
+
+def _check_direct(check: _Check, law, scn, x, v, want) -> None:
+    """``law.direct`` gives the law's command on the loop's neighbourhood, and the same neighbours."""
+    B, N, _ = x.shape
+    k = min(scn.controller.neighbours or DEFAULT_NEIGHBOURS, N - 1)
+    ones = np.ones((B, N))
+    v_target = np.array([[[-5.0, -1.0, 0.0]]]).repeat(B, 0)
+    out = check.call("direct(x, v, v_target, c, b, k, radius)", law.direct, x, v, v_target, ones, ones, k, np.inf)
+    check.that(isinstance(out, tuple) and len(out) == 2, "direct", "returns (accelerations, neighbour indices)")
+    u = check.array("direct: the desired accelerations", out[0], (B, N, 3))
+    check.close("direct: its command against the law's on the loop's neighbourhood", u, want, 1e-12, 1e-12)
+    nb = sense(x, v, v_target, k, np.inf, ones, ones, 10.0 * ones, np.zeros((0, 3)))
+    check.that(
+        np.array_equal(np.sort(np.asarray(out[1]), axis=-1), np.sort(nb.index, axis=-1)),
+        "direct: its neighbours",
+        "the law's own search must find the loop's k nearest",
+    )
 
 
 def _built(check: _Check, scn):
