@@ -7,11 +7,11 @@ OpenMP runtime reads its wait policy when its thread pool starts. Neither overri
 The wait policy.
     Numba's default threading layer here is OpenMP (GNU libgomp). Between parallel regions its
     threads spin for 300,000 iterations before they sleep. On a quiet machine that saves a
-    wake-up; on a busy one the spinning threads take the cores the working thread needs: with one
-    other CPU-bound process on two cores a 10^4-agent RK4 step took 7 to 72 ms instead of 2 ms.
-    Sleeping at once (``OMP_WAIT_POLICY=PASSIVE``) cures that but costs 2.4 times on a quiet
-    machine at 10^4 agents (5.0 ms). A short spin, ``GOMP_SPINCOUNT=3000``, keeps the quiet speed
-    (2.2 ms) and bounds the busy one (6 ms); docs/benchmarks.md, "A busy machine", has the table.
+    wake-up; on a busy one the spinning threads take the cores the working thread needs, and a
+    step takes many times longer. Sleeping at once (``OMP_WAIT_POLICY=PASSIVE``) cures that but
+    slows a quiet machine's small steps, which wake the pool often. A short spin,
+    ``GOMP_SPINCOUNT=3000``, keeps the quiet speed and bounds the busy one (docs/benchmarks.md,
+    "A busy machine: the OpenMP spin", has the measurements).
     It is set only when neither ``OMP_WAIT_POLICY`` nor ``GOMP_SPINCOUNT`` is (a user's choice
     wins; other OpenMP runtimes read their own variables).
 

@@ -2,9 +2,8 @@
 
 On a quiet machine a large swarm's step is fastest on every thread. When another process holds
 a core, a parallel region waits for its slowest thread, the one that shares that core, and the
-step can take longer than on one thread alone: on 2 cores with one CPU-bound process beside it,
-a 10^4-agent step took 13.6 ms on two threads against 6.0 ms on one (3.9 ms quiet;
-docs/benchmarks.md, "Contention"). No setting is right for both, and the load changes during a
+step can take longer than on one thread alone (docs/benchmarks.md, "Contention", measures it on
+2 cores with one CPU-bound process beside the run). No setting is right for both, and the load changes during a
 run, so the :class:`ThreadGovernor` measures: every :data:`PERIOD` steps it times
 :data:`PROBE` steps at the other count (one thread, or all of them again) and keeps whichever
 ran faster than the recent steps by :data:`MARGIN`. The thread count changes the time, never

@@ -290,7 +290,8 @@ def _check_finite(run: _Run, t: float, applied: np.ndarray, gone: np.ndarray | N
     output that is not JSON; a vanished agent (a fault) has no command and is not checked.
     """
     # the sum is finite only if every command is (a NaN or inf carries through; a finite overflow
-    # falls to the check per agent): 1 ms instead of 20 for 10^6 agents
+    # falls to the check per agent): one reduction, where the check per agent makes a mask as large
+    # as the swarm at every step
     with np.errstate(invalid="ignore", over="ignore"):  # inf - inf is the NaN this looks for
         if np.isfinite(applied.sum()):
             return

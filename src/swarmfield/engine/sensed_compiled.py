@@ -62,7 +62,7 @@ class _CellOrder:
 class _NearestOnly:
     """What the jam rule reads of a neighbourhood (:meth:`~swarmfield.safety.jams.JamMonitor.perturb`):
     slot 0's presence and offset, and the own velocity. The offsets are made only if read: the rule
-    reads them only while some agent is under it (they cost about 1 ms a step at 2x10^4 agents)."""
+    reads them only while some agent is under it (a (B, N, 3) array at every step otherwise)."""
 
     def __init__(self, x: np.ndarray, v: np.ndarray, index: np.ndarray):
         self.x, self.v, self.nearest = x, v, index[..., 0]

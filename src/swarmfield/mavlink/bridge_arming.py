@@ -169,8 +169,8 @@ class ModeProtocol:
 
     def _pause_gc(self) -> None:
         # A full garbage collection walks every object of the process (numba's and scipy's
-        # included): 0.25-0.45 s on a busy machine, longer than a vehicle's offboard-loss timeout
-        # allows the setpoint stream to stop. The objects made before the flight are frozen out
+        # included): on a busy machine it can outlast a vehicle's offboard-loss timeout, the
+        # longest the setpoint stream may stop. The objects made before the flight are frozen out
         # of collection and the collector is paused for the flight (what the loop makes is freed
         # by reference counting), then both are restored.
         if self._gc_was is None:

@@ -257,8 +257,8 @@ def _sort_by_distance(i, x, lst, a, b, rank, d2):  # pragma: no cover - compiled
     """Sort lst[a:b] by distance from agent i, then rank (an insertion sort: a few dozen entries).
 
     Any order gives the same K nearest; this one makes a later query's insertions nearly all
-    rejections or appends at the end, with few mispredicted branches (5x faster at 2x10^4 agents,
-    measured), while the agents have moved little since.
+    rejections or appends at the end, with few mispredicted branches, while the agents have moved
+    little since.
     """
     for m in range(a, b):
         j = lst[m]
