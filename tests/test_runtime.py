@@ -134,3 +134,14 @@ def test_kernel_arrays_are_contiguous_and_writable_and_copied_only_when_they_mus
     assert spread.shape == (2, 3) and spread.flags.writeable
     strided = kernel_array(np.zeros((3, 4))[:, ::2], np.int64)
     assert strided.dtype == np.int64 and strided.flags.c_contiguous and strided.flags.writeable
+
+
+def test_pid_alive_is_true_for_a_running_process_and_false_for_a_finished_one():
+    pid_alive = runtime.pid_alive
+    assert pid_alive(os.getpid())
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    assert not pid_alive(child.pid)
+    assert not pid_alive(2**31 - 1) and not pid_alive(2**70)
+    assert not pid_alive(0) and not pid_alive(-1)  # a group or every process, never one process
+    assert pid_alive(1)  # init: another user's process counts as running

@@ -60,6 +60,7 @@ __all__ = [
     "request_stop",
     "stop_requested",
     "clear_stop",
+    "pid_alive",
     "threads_from_environment",
     "set_threads",
     "threads_for",
@@ -94,6 +95,21 @@ def clear_stop() -> None:
     """Forget a stop request (the CLI, once a command has ended)."""
     global _stop
     _stop = None
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this machine runs: signal 0 reaches it, or it exists and is another
+    user's (PermissionError), which counts as running: not ours to judge. Zero and negative
+    numbers name process groups (-1: every process), never one process: False."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except PermissionError:
+        return True
+    except (OSError, OverflowError):  # ProcessLookupError, or a pid out of range
+        return False
+    return True
 
 
 def _writable(directory: Path) -> bool:

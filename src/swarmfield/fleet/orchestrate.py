@@ -49,7 +49,7 @@ from swarmfield.fleet import wire
 from swarmfield.fleet.agent import PORT_TAKEN
 from swarmfield.ports import free_ports
 from swarmfield.record.result import SimulationResult
-from swarmfield.runtime import stop_requested
+from swarmfield.runtime import pid_alive, stop_requested
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import scenario_to_yaml
 
@@ -401,13 +401,8 @@ def clean_stale_folders() -> list[Path]:
             pid = int((folder / OWNER).read_text())
         except (OSError, ValueError):
             continue  # not ours, or a run still writing its first file
-        try:
-            os.kill(pid, 0)
-            continue  # that run is alive
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue
+        if pid_alive(pid):
+            continue  # that run is alive (or another user's)
         shutil.rmtree(folder, ignore_errors=True)
         removed.append(folder)
     return removed

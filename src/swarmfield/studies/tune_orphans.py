@@ -8,6 +8,8 @@ import datetime
 import os
 import socket
 
+from swarmfield.runtime import pid_alive
+
 __all__ = ["ORPHAN_AFTER_S", "owner_tag", "recover_orphans"]
 
 
@@ -44,11 +46,7 @@ def _alive(owner: str) -> bool:
         return False
     if pid == os.getpid():  # recovery runs before this process asks for any trial: the pid was reused
         return False
-    try:
-        os.kill(pid, 0)
-    except PermissionError:  # another user's process: it runs
-        pass
-    except OSError:
+    if not pid_alive(pid):
         return False
     return started is None or _started(pid) in (None, started)
 

@@ -24,6 +24,7 @@ import pyarrow.parquet as pq
 
 from swarmfield.errors import Interrupted, ScenarioError
 from swarmfield.metrics.summary import split_per_agent
+from swarmfield.runtime import pid_alive
 from swarmfield.scenario.load import scenario_to_yaml
 from swarmfield.view import plots
 from swarmfield.view.manifest import (
@@ -85,16 +86,6 @@ def _stage_prefix(dest: Path) -> str:
     return f".{dest.name}{STAGE_TAG}"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def stale_stages(dest: str | Path) -> list[Path]:
     """Staging folders of ``dest`` left by a run that died (SIGKILL, power loss): its writer is gone.
 
@@ -111,7 +102,7 @@ def stale_stages(dest: str | Path) -> list[Path]:
             pid = int((stage / ".owner").read_text().split()[0])
         except (OSError, ValueError, IndexError):
             pid = None
-        if pid is None or not _alive(pid):
+        if pid is None or not pid_alive(pid):
             stale.append(stage)
     return sorted(stale)
 
