@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from swarmfield.cli import main
@@ -78,6 +80,38 @@ def test_sweep_force_replaces_a_studys_own_files(dataset, tmp_path, capsys):
     assert main(["sweep", str(study), "--out", str(out), "--workers", "0", "--force", "--quiet"]) == 0
     assert "0 already done" in capsys.readouterr().out
     assert not stale.exists() and not (out / "_plots").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "content"),
+    [
+        ("part-0.parquet", None),  # a pyarrow dataset of the user's: its files are named as a sweep's
+        ("part-mine.parquet", b"x"),
+        ("best.yaml", b"mine: 1\n"),
+        ("_plots/mychart.png", b"png"),
+    ],
+)
+def test_sweep_force_never_takes_the_users_files_for_a_studys_by_their_names(tmp_path, refused, name, content):
+    (tmp_path / "s.yaml").write_text(SMALL)
+    out = tmp_path / "out"
+    (out / "_plots").mkdir(parents=True)
+    if content is None:
+        pq.write_table(pa.table({"a": [1, 2, 3]}), out / name)
+    else:
+        (out / name).write_bytes(content)
+    before = (out / name).read_bytes()
+    for force in ([], ["--force"]):
+        line = refused(["sweep", tmp_path / "s.yaml", "--out", out, "--workers", "0", *force], "--out", tmp_path)
+        assert "no study record" in line
+    assert (out / name).read_bytes() == before
+
+
+def test_sweep_force_refuses_a_users_parquet_file_in_a_studys_folder(dataset, tmp_path, refused):
+    study, out = _copy(dataset, tmp_path)
+    pq.write_table(pa.table({"a": [1]}), out / "part-mine.parquet")
+    line = refused(["sweep", study, "--out", out, "--workers", "0", "--force"], "--out", tmp_path, "part-mine.parquet")
+    assert "not a sweep's whole fragments" in line
+    assert (out / "part-mine.parquet").exists()
 
 
 def test_tune_force_keeps_the_users_files(tmp_path, refused):
@@ -275,9 +309,6 @@ def test_plot_to_a_path_it_cannot_write_is_one_line(dataset, tmp_path, refused, 
 
 def _tamper(folder: Path, name: str, **changes) -> None:
     """A fragment copied from one of ``folder``'s, its rows changed as ``changes`` (column -> value)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     table = pq.read_table(next(folder.glob("part-*.parquet")))
     for column, value in changes.items():
         i = table.schema.get_field_index(column)

@@ -116,6 +116,16 @@ def fragments(folder: Path) -> list[Path]:
     return sorted(Path(folder).glob(FRAGMENT_GLOB))
 
 
+def is_study_fragment(path: Path) -> bool:
+    """Whether ``path`` is a fragment a sweep wrote: a readable Parquet footer carrying the study's
+    base fingerprint (:data:`BASE_KEY`); a user's file of the same name pattern is not."""
+    try:
+        metadata = pq.read_schema(path).metadata or {}
+    except _UNREADABLE:
+        return False
+    return BASE_KEY in metadata
+
+
 def _damaged(path: Path, exc: BaseException, label: str) -> ScenarioError:
     return ScenarioError(
         label,

@@ -21,6 +21,8 @@ from swarmfield.errors import Interrupted, ScenarioError, SwarmfieldError, one_l
 from swarmfield.studies.cluster import open_executor, stop_poll
 from swarmfield.studies.dataset import (
     STUDY_FILE,
+    fragments,
+    is_study_fragment,
     read_study_file,
     schema,
     value_kind,
@@ -136,11 +138,27 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
             f"{out} holds files no study wrote ({shown}); move them or give a new folder"
             + (" (--force replaces only a study's own files)" if force else ""),
         )
+    if not (out / STUDY_FILE).is_file():  # a study writes its record first: without one, nothing here is a study's
+        raise ScenarioError(
+            "--out",
+            f"{out} is not empty and holds no study record ({STUDY_FILE}); give a new folder"
+            + (
+                " (--force replaces only a study's own files, and cannot tell them from yours without it)"
+                if force
+                else ""
+            ),
+        )
+    alien = [p.name for p in fragments(out) if not is_study_fragment(p)] if force else []
+    if alien:  # --force would remove them: each must be a sweep's (a damaged one is named, to delete by hand)
+        shown = ", ".join(alien[:3]) + (f" and {len(alien) - 3} more" if len(alien) > 3 else "")
+        raise ScenarioError(
+            "--out",
+            f"{out} holds Parquet files that are not a sweep's whole fragments ({shown}: no swarmfield "
+            "study metadata); --force removes only a study's own files: move or delete them, or give a new folder",
+        )
     if force:
         return
     held = read_study_file(out)
-    if held is None:
-        raise ScenarioError("--out", f"{out} is not empty and holds no study; give a new folder or --force")
     if held.get("kind", "sweep") != kind:
         raise ScenarioError("--out", f"{out} holds a {held.get('kind')} study, not a {kind}; give another folder")
     if held.get("fingerprint") != fingerprint(plan):
