@@ -3,9 +3,13 @@
 
 from __future__ import annotations
 
+import shlex
+
 import pytest
 
 from swarmfield.cli import main
+from swarmfield.scenario.load import load_scenario
+from swarmfield.scenario.overrides import apply_overrides, as_set_option, set_option
 
 
 @pytest.mark.parametrize(
@@ -33,3 +37,15 @@ def test_a_key_set_twice_is_one_line_naming_both(tmp_path, capsys, first, second
 
 def test_two_keys_are_still_two(capsys):
     assert main(["validate", "case1", "--set", "duration=1", "--set", "dt=0.01"]) == 0
+
+
+@pytest.mark.parametrize(
+    "value",
+    ["<script>x</script>", "it's a $(touch /tmp/x)", "a; rm -rf ~", "`id` | cat > f", "plain", "two words"],
+)
+def test_a_reported_set_option_is_read_back_by_a_shell_as_that_option_alone(value):
+    option = as_set_option("description", value)
+    words = shlex.split(option)
+    assert words[0] == "--set" and len(words) == 2
+    assert apply_overrides(load_scenario("case1").model_dump(mode="json"), [words[1]])["description"] == value
+    assert shlex.split(set_option(f"description={value}")) == ["--set", f"description={value}"]

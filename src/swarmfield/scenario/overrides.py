@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import shlex
 from typing import Any
 
 import yaml
@@ -10,7 +11,7 @@ import yaml
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.safe_yaml import load_yaml
 
-__all__ = ["apply_overrides", "check_unique", "set_path", "value_at", "as_set_option"]
+__all__ = ["apply_overrides", "check_unique", "set_path", "value_at", "as_set_option", "set_option"]
 
 
 def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
@@ -95,8 +96,14 @@ def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | N
 
 
 def as_set_option(path: str, value: Any) -> str:
-    """``--set PATH=VALUE`` that reproduces ``value`` on the command line (for reports; quoted when it
-    holds a space)."""
+    """``--set PATH=VALUE`` that reproduces ``value`` on the command line (for reports), quoted for a
+    POSIX shell (:func:`set_option`)."""
     text = yaml.safe_dump(value, default_flow_style=True, width=1 << 30).strip().removesuffix("...").strip()
-    item = f"{path}={text}"
-    return f"--set '{item}'" if " " in item else f"--set {item}"
+    return set_option(f"{path}={text}")
+
+
+def set_option(item: str) -> str:
+    """``--set ITEM`` as a POSIX shell reads it back: ``shlex.quote`` where ``ITEM`` holds anything a
+    shell would expand or split (spaces, quotes, ``$``, ``<``, ``;``...), so a line pasted from a
+    report runs that option and nothing else."""
+    return f"--set {shlex.quote(item)}"

@@ -37,7 +37,7 @@ from swarmfield.engine.run import simulate
 from swarmfield.errors import ScenarioError
 from swarmfield.metrics.summary import summary
 from swarmfield.scenario.load import load_scenario, scenario_data
-from swarmfield.scenario.overrides import as_set_option
+from swarmfield.scenario.overrides import as_set_option, set_option
 from swarmfield.studies.compare import law_values
 from swarmfield.studies.row_journal import RowJournal
 from swarmfield.studies.rows import Row
@@ -207,7 +207,7 @@ def _run_one(law, factor, level, values, scn, base_overrides, log) -> Row:
         wall_s=wall,
         overrides=" ".join(
             [
-                *(f"--set {o!r}" if " " in o else f"--set {o}" for o in base_overrides),
+                *(set_option(o) for o in base_overrides),
                 *(as_set_option(p, v) for p, v in values.items()),
             ]
         ),
