@@ -183,6 +183,9 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--kill", "9@1"], "--kill"),
         (["--set", "swarm.vehicle=multirotor"], "swarm.vehicle"),
         (["--timeout", "0"], "--timeout"),
+        (["--timeout", "inf"], "--timeout"),  # a lost agent would then be waited for until the wall limit
+        (["--timeout", "nan"], "--timeout"),
+        (["--timeout", "61"], "--timeout"),
         (["--kill", "2@nan"], "--kill"),  # once accepted, and nothing was killed
         (["--kill", "2@1e400"], "--kill"),  # infinite
         (["--kill", "2@-1"], "--kill"),  # once killed at the first record

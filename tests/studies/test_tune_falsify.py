@@ -240,7 +240,9 @@ def test_tune_interrupted_keeps_its_trials_and_resumes(tmp_path):
 
     _wait_for(lambda: complete() >= 2, proc)
     proc.send_signal(signal.SIGINT)
-    err = proc.communicate(timeout=120)[1]
+    # the stop is honoured at the next batch of runs: on a loaded machine the first batch's kernels
+    # may still be compiling, which no signal interrupts
+    err = proc.communicate(timeout=600)[1]
     assert proc.returncode == 130, err
     assert "trials are kept" in err and "run the same command again" in err and "Traceback" not in err
     kept = complete()
@@ -265,7 +267,9 @@ def test_falsify_interrupted_keeps_what_it_searched(tmp_path):
 
     time.sleep(6)
     proc.send_signal(signal.SIGINT)
-    err = proc.communicate(timeout=120)[1]
+    # the stop is honoured at the next batch of runs: on a loaded machine the first batch's kernels
+    # may still be compiling, which no signal interrupts
+    err = proc.communicate(timeout=600)[1]
     assert proc.returncode == 130, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     if "runs done are kept" in err:

@@ -54,8 +54,6 @@ def agents(
         raise ScenarioError("--port", f"must be a port number, 1 to 65535, got {port}")
     if port is not None and not 0 < port < 65535 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents + 1} ports below 65536, got {port}")
-    if not timeout > 0:
-        raise ScenarioError("--timeout", f"must be > 0 s, got {timeout}")
     drills = _agent_items(kill, "--kill", "@", float)
     _agents_warnings(host, ends)
     fleet = run_agents(scn, lockstep, host, port, ends, timeout, drills)
@@ -68,6 +66,8 @@ def agents(
         values["events"] = events
     if fleet.lockstep_lost:
         values["lockstep_lost"] = fleet.lockstep_lost
+    elif fleet.live_lost:  # free running: measured, not exact, but the swarm flew blind to a live agent
+        values["live_lost"] = fleet.live_lost
     if fleet.dropped:
         values["dropped"] = fleet.dropped
     if fleet.killed:
@@ -96,6 +96,9 @@ def agents(
         reasons = ", ".join(f"{reason}: {count}" for reason, count in sorted(d["by_reason"].items()))
         con.print(f"dropped {d['total']} messages that were not the schema ({reasons}), "
                   f"counted by {', '.join(d['by_receiver'])}", markup=False, soft_wrap=True)  # fmt: skip
+    if fleet.live_lost and not fleet.lockstep_lost:
+        con.print(f"free running lost {len(fleet.live_lost)} times a neighbour that was alive (silent for "
+                  "--timeout): each was sensed at rest where last heard until heard again", markup=False, soft_wrap=True)  # fmt: skip
     if fleet.lockstep_lost:
         con.print(f"lockstep lost {len(fleet.lockstep_lost)} times a neighbour that was alive: "
                   "this trajectory is not the simulator's", markup=False, soft_wrap=True)  # fmt: skip

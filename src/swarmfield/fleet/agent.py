@@ -78,6 +78,9 @@ class Agent:
         self.v_seen = np.array(arrays.velocities)
         self.heard = np.full(self.n, time.time())
         self.lost: dict[int, float] = {}
+        self.lost_at: dict[int, int] = {}  # the last tick heard of each neighbour when it was lost
+        self._last_k: dict[int, int] = {}  # the tick of each neighbour's state last used
+        self._viewed: float | None = None  # when the last tick's view was taken (time.time())
         self.events: list[dict] = []
         self.lock = threading.Condition()
         self.states: dict[int, dict[int, dict]] = {}  # lockstep: tick -> agent -> message
@@ -145,16 +148,27 @@ class Agent:
             got = self.states.pop(k, {}) if self.lockstep else dict(self.latest)
             for old in [key for key in self.states if key < k]:
                 del self.states[old]
+        # free running: a process that was itself stopped (a stall longer than half the timeout since its last
+        # tick) judges nobody this tick: the messages queued meanwhile are still being delivered, and
+        # its own silence is not its neighbours'
+        stalled = not self.lockstep and self._viewed is not None and now - self._viewed > self.timeout / 2
+        self._viewed = now
         for j in range(self.n):
             if j == self.i:
                 continue
             # free running keeps the latest state of each neighbour, however old: silence for the
             # timeout is what loses it, whether or not a state was ever heard
             silent = j not in got if self.lockstep else now - self.heard[j] > self.timeout
-            if j not in self.lost and silent:
+            if j in self.lost and j in got and not silent and got[j]["k"] > self.lost_at[j]:
+                # heard again with a state newer than any before the loss: sensed again
+                del self.lost[j]
+                self.events.append({"t": t, "agent": self.i, "event": "neighbour back", "neighbour": j})
+            if j not in self.lost and silent and not stalled:
                 self.lost[j] = t
+                self.lost_at[j] = max((m["k"] for m in [got.get(j)] if m), default=self._last_k.get(j, -1))
                 self.events.append({"t": t, "agent": self.i, "event": "neighbour lost", "neighbour": j})
             elif j in got and j not in self.lost:
+                self._last_k[j] = got[j]["k"]
                 x[j], v[j] = got[j]["x"], got[j]["v"]
                 if not self.lockstep:
                     # sent is at most now + CLOCK_SKEW (wire.decode_state): a skew is not a negative age
@@ -309,9 +323,28 @@ def main(argv: list[str] | None = None) -> int:
         return PORT_TAKEN  # the orchestrator says so, in one line
     try:
         Agent(spec).run(session)
-    finally:
-        session.close()
+    except BaseException:
+        _closed_within(session, CLOSE_WITHIN)
+        raise
+    if not _closed_within(session, CLOSE_WITHIN):
+        # a session with a peer that is stopped (SIGSTOP) or unreachable may never finish closing;
+        # what this agent flew is in its summary file already
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
+
+
+#: How long an agent waits for its Zenoh session to close (s) once it has flown and written its file.
+CLOSE_WITHIN = 3.0
+
+
+def _closed_within(session, seconds: float) -> bool:
+    """Close ``session`` in a thread of its own; whether it closed within ``seconds``."""
+    closer = threading.Thread(target=session.close, daemon=True, name="session-close")
+    closer.start()
+    closer.join(seconds)
+    return not closer.is_alive()
 
 
 #: The exit code of an agent whose parent died.

@@ -99,13 +99,17 @@ class FleetRun:
         return sorted(out, key=lambda e: (e["t"], e["agent"], e.get("neighbour", -1)))
 
     @property
-    def lockstep_lost(self) -> list[dict]:
-        """Lockstep: the neighbours lost that were neither killed nor dead (a barrier that timed out
-        on a live agent). Any one of them makes the trajectory other than the simulator's."""
-        if not self.lockstep:
-            return []
+    def live_lost(self) -> list[dict]:
+        """The neighbours lost that were neither killed nor dead (silent for ``--timeout`` while alive:
+        a stall, a partition); each is sensed at rest until heard again (``neighbour back``)."""
         gone = set(self.killed) | set(self.died)
         return [e for e in self.events if e["event"] == "neighbour lost" and e["neighbour"] not in gone]
+
+    @property
+    def lockstep_lost(self) -> list[dict]:
+        """Lockstep: :attr:`live_lost` (a barrier that timed out on a live agent). Any one of them
+        makes the trajectory other than the simulator's."""
+        return self.live_lost if self.lockstep else []
 
     def lockstep_line(self) -> str | None:
         """One line saying a lockstep run lost live neighbours, or None."""
@@ -157,6 +161,8 @@ def run_agents(
     _check(scn)
     connect = tuple(wire.check_endpoint(e) for e in connect)
     n = scn.n_agents
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and 0 < timeout <= MAX_TIMEOUT):
+        raise ScenarioError("--timeout", f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {timeout}")
     for j, t_kill in (kill or {}).items():
         if not 0 <= j < n:
             raise ScenarioError("--kill", f"agent {j} is not in 0..{n - 1}")
@@ -241,6 +247,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
     records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}
     done: dict[int, dict] = {}  # the summaries, from the files of the agents that finished
     ready: dict[int, int] = {}
+    heard_at: dict[int, float] = {}  # when the observer last heard each agent (monotonic s)
     seen: dict[str, int] = {}  # reason -> count: the messages this observer dropped
     lock = threading.Condition()
     # every message of this run carries the token: another run's (the same scenario on one router)
@@ -261,6 +268,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         msg = got.msg
         with lock:
             ready[got.agent] = msg["heard"] if msg["k"] < 0 else n - 1
+            heard_at[got.agent] = time.monotonic()
             lock.notify_all()
 
     def on_record(sample):
@@ -276,6 +284,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                     seen["after its file"] = seen.get("after its file", 0) + 1
                 return
             records[got.agent][got.msg["k"]] = got.msg
+            heard_at[got.agent] = time.monotonic()
             lock.notify_all()
 
     guards: dict[int | None, dict | None] = {j: None for j in [*range(n), None]}
@@ -370,6 +379,17 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         )
                     killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
                     died[j] = {"t": killed[j], "code": code, "said": _last_line(errs[j])}
+                if met:
+                    _stop_the_silent(
+                        procs,
+                        done,
+                        killed,
+                        died,
+                        heard_at,
+                        timeout,
+                        lambda j: max(records[j], default=0) * hold * scn.dt,
+                        lambda j: _finished_file(path.parent / f"agent-{j}.json", j, records, done),
+                    )
                 lock.wait(0.02)
         if len(done) + len(killed) < n:
             raise FleetError(f"agents: not every agent finished within {wall_limit:g} s")
@@ -383,6 +403,39 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 proc.kill()
         session.close()
     return records, done, {j: t for j, t in killed.items() if j not in died}, died, seen
+
+
+#: The longest ``--timeout`` (s): a neighbour silent for longer is lost, and a run whose lost agent
+#: is only found at the wall limit would wait that out instead.
+MAX_TIMEOUT = 60.0
+
+#: How long past ``--timeout`` an agent may stay silent once every other agent is done before it
+#: is taken for hung (s): its neighbours lost it after ``--timeout``; the margin covers a starved
+#: machine's late messages.
+SILENT_GRACE = 5.0
+
+
+def _stop_the_silent(procs, done, killed, died, heard_at, timeout: float, reached, finished) -> None:
+    """Stop the agent processes still running once every other agent is done, when each of them has
+    said nothing for ``timeout`` + :data:`SILENT_GRACE` s (stopped by a signal, or hung): their
+    neighbours lost them long ago, and waiting for them would run out the wall limit. One that wrote
+    its summary file (``finished(j)`` reads it) flew the whole flight and is done; each other is
+    reported as died, with the time its records reached."""
+    left = [j for j in range(len(procs)) if j not in done and j not in killed]
+    if not left or len(left) == len(procs):
+        return  # all finished, or none has: the agents still fly
+    now = time.monotonic()
+    silent = {j: now - heard_at.get(j, now) for j in left}
+    if any(quiet <= timeout + SILENT_GRACE or procs[j].poll() is not None for j, quiet in silent.items()):
+        return
+    for j in left:
+        procs[j].kill()
+        code = procs[j].wait()
+        if finished(j):
+            continue
+        killed[j] = reached(j)
+        said = f"silent for {silent[j]:.1f} s after the other agents finished; stopped"
+        died[j] = {"t": killed[j], "code": code, "said": said}
 
 
 #: The run's temporary folder (the scenario, the agents' specs with their passwords, their stderr):
@@ -419,6 +472,17 @@ def _stop_all(procs: list[subprocess.Popen]) -> None:
             proc.wait(timeout=max(end - time.monotonic(), 0.01))
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def _finished_file(path: Path, j: int, records: dict, done: dict) -> bool:
+    """Whether agent j wrote its whole summary file (read into ``records`` and ``done`` if so)."""
+    if not path.is_file():
+        return False
+    try:
+        _read_summary(path, j, records, done)
+    except FleetError:
+        return False
+    return True
 
 
 def _read_summary(path: Path, j: int, records: dict, done: dict) -> None:
