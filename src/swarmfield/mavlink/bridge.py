@@ -25,7 +25,9 @@ with velocity 0 streamed until the vehicle says it lands), when
 - its link is lost: no telemetry for ``link_timeout`` seconds of the flight's clock;
 - its telemetry is a fault: a position or velocity that is not finite or outside the envelope
   (:data:`POSITION_LIMIT`, :data:`SPEED_LIMIT`), a state the vehicle's declared limits cannot
-  reach from its last one (:func:`~swarmfield.mavlink.bridge_state.check_motion`), or a setpoint
+  reach from its last one of either message type (:func:`~swarmfield.mavlink.bridge_state.check_motion`),
+  a position that runs away from what its velocity integrates
+  (:func:`~swarmfield.mavlink.bridge_state.drift`), or a setpoint
   computed for it is not finite.
 
 Either is an event naming the vehicle; the others sense it where it was last seen, at rest, and

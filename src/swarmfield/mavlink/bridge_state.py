@@ -25,7 +25,9 @@ __all__ = [
     "STAMP_WRAP",
     "check_telemetry",
     "check_motion",
+    "drift",
     "envelope",
+    "Track",
 ]
 
 #: What the bridge does to a vehicle whose link went silent or whose telemetry is a fault.
@@ -89,6 +91,10 @@ ENVELOPE_MARGIN = 2.0
 SPEED_SLACK = 2.0  # m/s
 JUMP_SLACK = 5.0  # m
 VELOCITY_STEP_SLACK = 2.0  # m/s
+#: How fast (s) the position's departure from its integrated velocity is forgiven (:func:`drift`):
+#: one estimator reset of up to JUMP_SLACK is taken, a second one within a few of these s is not,
+#: and a position running away from its velocity by more than JUMP_SLACK / DRIFT_TAU m/s is a fault.
+DRIFT_TAU = 5.0
 
 
 def envelope(scn) -> tuple[float, float]:
@@ -124,6 +130,36 @@ def check_motion(x_was, v_was, x, v, dt: float, speed: float, accel: float) -> s
     if np.isfinite(accel) and step > accel * dt + VELOCITY_STEP_SLACK:
         return f"velocity changed {step:.3g} m/s in {dt:.3g} s (beyond the vehicle's {accel:.3g} m/s^2)"
     return None
+
+
+def drift(d_was, x_was, v_was, x, v, dt: float, accel: float) -> np.ndarray:
+    """How far (m, a vector) a vehicle's reported positions ran from what its reported velocities integrate.
+
+    Each step adds the part of ``x - x_was - (v_was + v) dt / 2`` (the trapezoid's residual) beyond
+    what the envelope's acceleration ``accel`` allows a true trajectory (``accel dt^2 / 2``), and
+    the sum is forgiven with time constant :data:`DRIFT_TAU`: a reset of a few metres (a step of
+    the residual) is forgiven within seconds, whereas a slack granted afresh at each state would
+    let a position run away by that slack at every state. A vehicle with no declared acceleration
+    limit cannot be judged so (zero).
+    """
+    if not np.isfinite(accel):
+        return np.zeros(3)
+    r = np.asarray(x, dtype=np.float64) - x_was - 0.5 * (np.asarray(v, dtype=np.float64) + v_was) * dt
+    n = float(np.linalg.norm(r))
+    allow = 0.5 * accel * dt * dt
+    r = r * (max(n - allow, 0.0) / n) if n > 0.0 else r
+    return np.asarray(d_was, dtype=np.float64) * float(np.exp(-dt / DRIFT_TAU)) + r
+
+
+@dataclass
+class Track:
+    """The last state taken from one message type of a vehicle (stamps compare within one type)."""
+
+    x: np.ndarray
+    v: np.ndarray
+    stamp_ms: int
+    wall: float  # monotonic time it was taken
+    drift: np.ndarray  # :func:`drift` so far
 
 
 def check_telemetry(position_ned, velocity_ned) -> str | None:
@@ -167,7 +203,8 @@ class FlownVehicle:
     land_tries: int = 0
     land_sent: float = -np.inf  # wall time of its last MAV_CMD_NAV_LAND
     land_result: int | None = None  # the last COMMAND_ACK result for it
-    state_kind: str | None = None  # the message its last state came in (stamps compare within one kind)
+    state_kind: str | None = None  # the message its last state came in
+    tracks: dict = field(default_factory=dict)  # message type -> Track: its last state of that type
     frozen: bool = False  # real time: its last state repeated the stamp before it (a clock standing still)
     clocks: dict = field(default_factory=dict)  # real time: message type -> (last stamp ms, wall time taken)
 

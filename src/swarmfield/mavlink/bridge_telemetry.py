@@ -8,6 +8,8 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import (
+    DRIFT_TAU,
+    JUMP_SLACK,
     MAV_CMD_NAV_LAND,
     STAMP_BACK,
     STAMP_JUMP,
@@ -15,8 +17,10 @@ from swarmfield.mavlink.bridge_state import (
     TAKEOVER_BEATS,
     TAKEOVER_WINDOW,
     FlownVehicle,
+    Track,
     check_motion,
     check_telemetry,
+    drift,
 )
 from swarmfield.mavlink.protocol import (
     AUTOPILOTS,
@@ -116,11 +120,7 @@ class Telemetry:
             return  # a vehicle that once reported a fault stays out: fail closed
         x = from_ned(np.asarray(p_ned, dtype=np.float64), self.origin)
         v = from_ned(np.asarray(v_ned, dtype=np.float64), None)
-        same = a.state_kind == kind and a.x is not None
-        step = (stamp_ms - a.stamp_ms) % STAMP_WRAP if same and kind == "LOCAL_POSITION_NED" else stamp_ms - a.stamp_ms
-        dt = max(step / 1000.0, self.period) if same else self.period
-        speed, accel = self.envelope
-        why = check_motion(a.x if same else None, a.v if same else None, x, v, dt, speed, accel)
+        why = self._implausible(a, kind, x, v, stamp_ms)
         if why is not None:
             self._fault(a, f"implausible telemetry: {why}")
             return
@@ -129,6 +129,48 @@ class Telemetry:
         a.stamp_ms = stamp_ms
         a.unusable = None
         a.heard = time.monotonic()  # a link lives on its state messages, not on any frame
+
+    def _implausible(self, a: FlownVehicle, kind: str, x, v, stamp_ms: int) -> str | None:
+        """Why a state cannot follow the vehicle's last ones (None: it can), and its track updated if it can.
+
+        Against the last state of the same message type, ``dt`` from their stamps: the envelope's
+        speed and acceleration (:func:`check_motion`) and the position's departure from what the
+        velocity integrates (:func:`drift`, whose slack is spent, not granted again at each state).
+        Against the last state of the other type (PX4 streams LOCAL_POSITION_NED and ODOMETRY
+        both, from one estimator; each type's stamps may come from its own clock), ``dt`` the wall
+        time between them (in lockstep their stamps, on the one simulated clock): the envelope
+        alone. A vehicle's states therefore cannot jump by alternating the two types.
+        """
+        now = time.monotonic()
+        speed, accel = self.envelope
+        track = a.tracks.get(kind)
+        d = np.zeros(3)
+        if track is None:
+            why = check_motion(None, None, x, v, self.period, speed, accel)
+        else:
+            step = stamp_ms - track.stamp_ms
+            if kind == "LOCAL_POSITION_NED":
+                step %= STAMP_WRAP
+            why = check_motion(track.x, track.v, x, v, max(step / 1000.0, self.period), speed, accel)
+            if why is None:
+                # the stamps' own step: a simulated vehicle's clock stands before the flight, and
+                # its velocity then integrates to no motion
+                d = drift(track.drift, track.x, track.v, x, v, step / 1000.0, accel)
+                off = float(np.linalg.norm(d))
+                if off > JUMP_SLACK:
+                    why = (
+                        f"position ran {off:.3g} m from what its velocity integrates (at most {JUMP_SLACK:g} m, "
+                        f"one estimator reset, forgiven over {DRIFT_TAU:g} s)"
+                    )
+        for other, t in a.tracks.items():
+            if why is None and other != kind:
+                gap = abs(stamp_ms - t.stamp_ms) / 1000.0 if self.lockstep else now - t.wall
+                why = check_motion(t.x, t.v, x, v, max(gap, self.period), speed, accel)
+                if why is not None:
+                    why = f"{why}, from its {other} to its {kind}"
+        if why is None:
+            a.tracks[kind] = Track(x, v, stamp_ms, now, d)
+        return why
 
     def _stamp_bound(self) -> int:
         """Lockstep: the latest stamp (ms) a state may carry now, the tick after the one being waited for."""
