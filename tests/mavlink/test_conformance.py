@@ -452,6 +452,38 @@ def test_a_requested_interval_is_the_rate_the_stream_is_sent_at():
     assert streams.set(30, 0, 32, False) == 0 and sent_in_one_second(streams, 30) == 20  # back to the default
 
 
+@pytest.mark.parametrize("interval_us", [50000, 1, 1000000])
+def test_an_interval_set_on_the_state_message_keeps_it_streaming_before_the_flight(interval_us):
+    """PX4 streams LOCAL_POSITION_NED at the asked rate armed or not: a ground station sets it
+    before arming. Counted, not timed: the stream goes on (at 1 Hz, 2 in 3 s at least)."""
+    with sim_fleet(autopilot="px4") as (fleet, port):
+        master = _master(port)
+        master.mav.command_long_send(1, 1, 511, 0, 32, interval_us, 0, 0, 0, 0, 0)
+        assert _ack(master, 511) == 0 and not fleet.started
+        _drain(master)
+        got = []
+        deadline = time.monotonic() + 3.0  # a bound on a silence, not a timing assertion
+        while len(got) < 2 and time.monotonic() < deadline:
+            msg = master.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if msg is not None:
+                got.append(msg)
+        assert len(got) >= 2, "the state message stopped once its interval was set"
+
+
+def test_mavsdk_set_rate_position_velocity_ned_keeps_updates_coming_on_the_ground():
+    with sim_fleet(autopilot="px4") as (fleet, port), mavsdk_system(port) as (mavsdk, system):
+        from mavsdk.plugins.telemetry import Telemetry
+
+        tel = Telemetry(system)
+        seen = []
+        tel.subscribe_position_velocity_ned(lambda *a: seen.append(1))
+        wait_for(lambda: len(seen) > 3, what="position_velocity_ned updates")
+        assert tel.set_rate_position_velocity_ned(10.0) is not None
+        count = len(seen)
+        wait_for(lambda: len(seen) >= count + 5, what="updates after set_rate_position_velocity_ned")
+        assert not fleet.started
+
+
 def test_every_used_parameter_of_a_command_must_be_finite_and_a_takeoff_bounded():
     with sim_fleet(autopilot="px4") as (fleet, port):
         master = _master(port)

@@ -331,7 +331,9 @@ class SimFleet(ModeMachine, FlightPhysics):
                 for msgid in veh.streams.due(now):
                     send_message(self, veh, msgid)
                 every = veh.streams.tick_interval
-                if self.started and every and now - veh.streams.sent.get(self.tick_msgid, -np.inf) >= every:
+                # an asked rate holds before the flight's clock starts too, as PX4 streams disarmed:
+                # a ground station sets it (MAVSDK's set_rate_position_velocity_ned) before arming
+                if every and now - veh.streams.sent.get(self.tick_msgid, -np.inf) >= every:
                     veh.streams.sent[self.tick_msgid] = now
                     self.send_state(veh)
 
