@@ -70,3 +70,26 @@ def test_recover_log_on_the_command_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a flight's stream" in err[0] and not (tmp_path / "x.parquet").exists()
     log.discard()
+
+
+@pytest.mark.parametrize("where", ["folder", "missing", "proc", "sys"])
+def test_recover_log_refuses_a_log_it_cannot_write_in_one_line_as_fly_does(tmp_path, capsys, where):
+    import os
+
+    from swarmfield.cli import main
+
+    if where in ("proc", "sys") and not os.path.isdir(f"/{where}"):
+        pytest.skip(f"no /{where} here")
+    folder = tmp_path / "adir.parquet"
+    folder.mkdir()
+    out = {"folder": folder, "missing": tmp_path / "nodir" / "x.parquet", "proc": "/proc/x.parquet",
+           "sys": "/sys/x.parquet"}[where]  # fmt: skip
+    log, stream = _killed_stream(tmp_path, 3)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main(["recover-log", str(stream), "--log", str(out), "--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--log" in err[0] and "Traceback" not in err[0], err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written, not even a .part
+    assert not any(folder.iterdir())
+    log.discard()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import sys
@@ -91,6 +90,7 @@ def fly(
     from swarmfield.mavlink.bridge import Bridge  # lazy
     from swarmfield.mavlink.bridge import dry_run as plan  # lazy
     from swarmfield.mavlink.bridge_state import FAILSAFES  # lazy
+    from swarmfield.mavlink.flightlog import check_output_file  # lazy
     from swarmfield.mavlink.signing import load_key  # lazy
     from swarmfield.scenario.load import load_scenario  # lazy
     from swarmfield.view.output import json_dumps  # lazy
@@ -134,12 +134,8 @@ def fly(
         for line in plan(scn, list(link or []), ids, autopilot, where):
             print(line)
         return 0
-    if log.exists() and log.is_dir():
-        raise ScenarioError("--log", f"{log} is a folder")
-    if os.path.lexists(log) and not force:  # a symlink too, dangling or not: it is replaced, never followed
-        raise ScenarioError("--log", f"{log} exists: give --force to overwrite it, or another --log")
-    if not log.parent.is_dir():
-        raise ScenarioError("--log", f"{log.parent} is not a folder")
+    # the stream file opened below is the probe that the folder takes a file
+    check_output_file(log, "--log", force, probe=False)
     bridge = Bridge(
         scn, list(link or []), ids, autopilot, where, default, per_agent, link_timeout, lockstep, connect_timeout,
         peer_timeout, key,
@@ -302,6 +298,7 @@ def sim_vehicle(
 ) -> None:
     """Simulated MAVLink vehicles on 127.0.0.1, one per agent, flying swarmfield's vehicle model."""
     require("pymavlink", "sim-vehicle")  # before anything runs: the mavlink extra
+    from swarmfield.mavlink.flightlog import check_output_file  # lazy
     from swarmfield.mavlink.signing import load_key  # lazy
     from swarmfield.mavlink.simstate import DEFAULT_HOME  # lazy
     from swarmfield.mavlink.simvehicle import SimFleet  # lazy
@@ -328,12 +325,7 @@ def sim_vehicle(
         if not (np.isfinite(at) and at >= 0):
             raise ScenarioError("--silence", f"agent {i}: the time must be finite and >= 0 s, got {at}")
     if final is not None:  # checked before any port opens: a flight is not lost to a bad path at its end
-        if final.is_dir():
-            raise ScenarioError("--final", f"{final} is a folder")
-        if not final.parent.is_dir():
-            raise ScenarioError("--final", f"{final.parent} is not a folder")
-        if not os.access(final.parent, os.W_OK):
-            raise ScenarioError("--final", f"{final.parent} is not writable")
+        check_output_file(final, "--final", force=True)  # a file there is replaced at the end
     home_at = DEFAULT_HOME
     if home is not None:
         try:

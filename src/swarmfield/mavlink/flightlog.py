@@ -110,13 +110,36 @@ def read_batches(stream: Path, strict: bool = False):
                 return  # the batch the kill cut short
 
 
+def check_output_file(path: Path, option: str, force: bool, probe: bool = True) -> None:
+    """Refuse, naming ``option`` (ScenarioError, nothing left behind), an output file path that cannot
+    be written: a folder, a path that exists (a symlink too) unless ``force``, a parent that is not a
+    folder, or (``probe``) a folder in which no file can be created (``/proc``, ``/sys``, read-only),
+    found by creating a file of a unique name there and removing it. ``fly --log``, ``recover-log
+    --log`` and ``sim-vehicle --final`` are checked so before anything runs."""
+    path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(option, f"{path} is a folder")
+    if os.path.lexists(path) and not force:  # a symlink too, dangling or not: it is replaced, never followed
+        raise ScenarioError(option, f"{path} exists: give --force to overwrite it, or another {option}")
+    if not path.parent.is_dir():
+        raise ScenarioError(option, f"{path.parent} is not a folder")
+    if probe:
+        try:
+            fd, name = new_file_beside(path, ".probe")
+            os.close(fd)
+            os.unlink(name)
+        except OSError as err:
+            raise ScenarioError(option, f"cannot write a file in {path.parent} ({err.strerror or err})") from None
+
+
 def recover(stream: str | Path, path: str | Path | None = None, overwrite: bool = False) -> Path:
     """The Parquet log of a killed flight, from its stream file (module docstring); returns its path.
 
     ``path`` defaults to the stream file's name without its random part and suffix (the ``--log``
     the flight was given); the log is marked ``swarmfield.complete: false``, ``swarmfield.outcome:
     killed``. The stream file is left as it is. Refused (ScenarioError, nothing written): a
-    ``path`` that exists unless ``overwrite``, a stream that is not a flight's, or one with no row.
+    ``path`` that exists unless ``overwrite`` or cannot be written (:func:`check_output_file`), a
+    stream that is not a flight's, or one with no row.
     """
     stream = Path(stream)
     if not stream.is_file():
@@ -127,8 +150,7 @@ def recover(stream: str | Path, path: str | Path | None = None, overwrite: bool 
     path = Path(path)
     if path.resolve() == stream.resolve():
         raise ScenarioError("--log", f"{path} is the stream file itself")
-    if os.path.lexists(path) and not overwrite:
-        raise ScenarioError("--log", f"{path} exists: give --force to overwrite it, or another --log")
+    check_output_file(path, "--log", overwrite)
     batches = [b for b in read_batches(stream, strict=True) if b.num_rows]
     if not batches:
         raise ScenarioError("STREAM", f"{stream} holds no rows (killed before its first write): nothing to recover")
