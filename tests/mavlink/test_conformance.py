@@ -434,6 +434,27 @@ def test_a_second_sim_vehicle_on_a_port_in_use_is_one_line(tmp_path, capsys, mon
         assert len(err) == 1 and "--port" in err[0] and "in use" in err[0] and "Traceback" not in err[0], err
 
 
+@pytest.mark.parametrize("final", ["/proc/x.json", "/sys/x.json"])
+def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehicle_is_served(
+    tmp_path, capsys, monkeypatch, final
+):
+    import yaml
+
+    from swarmfield.cli import main
+
+    if not os.path.isdir(os.path.dirname(final)):
+        pytest.skip(f"no {os.path.dirname(final)} here")
+    monkeypatch.chdir(tmp_path)
+    scenario = tmp_path / "one.yaml"
+    scenario.write_text(yaml.safe_dump(ONE))
+    port = free_ports(1, kind="udp")
+    capsys.readouterr()
+    assert main(["sim-vehicle", str(scenario), "--port", str(port), "--final", final]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--final" in err[0] and "Traceback" not in err[0], err
+    assert "simulated" not in capsys.readouterr().out  # refused up front: no vehicle was served
+
+
 def test_a_requested_interval_is_the_rate_the_stream_is_sent_at():
     """SET_MESSAGE_INTERVAL's interval, on the vehicle's own schedule (its loop polled at 1 kHz here)."""
     from swarmfield.mavlink.simtelemetry import Streams
