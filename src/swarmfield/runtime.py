@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 #: Iterations an idle OpenMP thread spins before it sleeps (libgomp's default is 300,000).
@@ -60,6 +61,8 @@ __all__ = [
     "request_stop",
     "stop_requested",
     "clear_stop",
+    "deferred_stops",
+    "stops_repeated",
     "pid_alive",
     "threads_from_environment",
     "set_threads",
@@ -71,30 +74,56 @@ __all__ = [
 # A stop asked for by a signal (its number), honoured by the run at its next step: a handler that
 # raised instead would interrupt compiled code mid-call (numba then reports a SystemError).
 _stop: int | None = None
+_repeated = 0  # signals after the first (the CLI clears them with it)
+_deferring = 0  # depth of deferred_stops blocks
 
 
 def request_stop(signum: int, _frame: object = None) -> None:
-    """Signal handler: ask the run in progress to stop at its next step; a second signal stops at once."""
-    global _stop
+    """Signal handler: ask the run in progress to stop at its next step; a second signal stops at once
+    (within :func:`deferred_stops`: it is recorded, and the block ends its bounded work sooner)."""
+    global _stop, _repeated
     if _stop is not None:
         # Asked twice: the user does not want to wait for the step. The latest signal is the one
         # said and the exit code's (128 + it), wherever either is read.
         _stop = int(signum)
+        _repeated += 1
+        if _deferring:
+            return
         stop = KeyboardInterrupt()
         stop.signum = _stop
         raise stop
     _stop = int(signum)
 
 
+@contextmanager
+def deferred_stops():
+    """Within the block, a signal after the first does not raise: it is recorded (:func:`stop_requested`
+    the latest, :func:`stops_repeated` how many), for work that is bounded and must not be cut
+    mid-way, as ``fly``'s brake of every vehicle and its log after a stop: an exception there
+    would lose the flight's report, or leave the vehicles unbraked."""
+    global _deferring
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
+
+
 def stop_requested() -> int | None:
-    """The signal that asked for a stop, or None."""
+    """The signal that asked for a stop (the latest, when several did), or None."""
     return _stop
+
+
+def stops_repeated() -> int:
+    """How many signals came after the first one (0: none, or no stop asked)."""
+    return _repeated
 
 
 def clear_stop() -> None:
     """Forget a stop request (the CLI, once a command has ended)."""
-    global _stop
+    global _stop, _repeated
     _stop = None
+    _repeated = 0
 
 
 def pid_alive(pid: int) -> bool:

@@ -346,6 +346,33 @@ def test_an_interrupted_flight_still_prints_its_one_json_object(tmp_path, fleet,
     assert "interrupted by SIGTERM" in out.err
 
 
+def test_further_signals_during_the_brake_keep_the_flights_report_and_name_the_latest(tmp_path, fleet, capsys,
+                                                                                     monkeypatch):  # fmt: skip
+    from swarmfield.mavlink.bridge import Bridge
+    from swarmfield.runtime import stop_requested
+
+    port, fakes = fleet
+    wind_down = Bridge._wind_down
+
+    def impatient(self, *a, **k):  # Ctrl-C again and then SIGTERM while the interrupted flight brakes
+        if stop_requested() is not None:
+            request_stop(signal.SIGINT)
+            request_stop(signal.SIGTERM)
+        return wind_down(self, *a, **k)
+
+    monkeypatch.setattr(Bridge, "_wind_down", impatient)
+    _when(lambda: fakes[1].armed_ever, lambda: (time.sleep(0.3), request_stop(signal.SIGINT)))
+    assert _main(tmp_path, port) == 128 + signal.SIGTERM
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    assert report["complete"] is False and report["interrupted"] == "SIGTERM" and report["ticks"] > 0, report
+    kinds = [e["event"] for e in report["events"]]
+    assert "interrupted" in kinds and "brake cut short" in kinds, kinds
+    assert set(report["brake"].values()) <= {"held", "cut short"}, report["brake"]
+    assert "interrupted by SIGTERM" in out.err and "SIGINT" not in out.err, out.err
+    assert all(f.setpoints for f in fakes)  # every vehicle was sent the brake
+
+
 def test_a_stop_before_the_flight_still_prints_one_json_object(tmp_path, fleet, capsys, monkeypatch):
     from swarmfield.mavlink.bridge import Bridge
 

@@ -15,7 +15,7 @@ from swarmfield.cli.app import JsonOption, SetOption, _agent_items, _command, _c
 from swarmfield.errors import ScenarioError, SwarmfieldError, one_line
 from swarmfield.extras import require
 from swarmfield.registry import VEHICLES
-from swarmfield.runtime import stop_requested
+from swarmfield.runtime import deferred_stops, stop_requested
 
 
 def _origin(text: str) -> tuple[float, float, float]:
@@ -159,26 +159,29 @@ def fly(
     except Exception as exc:  # noqa: BLE001 - the loop's own error: the vehicles got their failsafe (Bridge.fly)
         failure = exc
     finally:
-        bridge.close()
-        if bridge.started:  # commands went out: the log is kept, an interrupted flight's too
-            outcome = "complete" if bridge.complete else ("error" if failure is not None else "interrupted")
-            try:
-                bridge.log.write(log, bridge.complete, outcome)
-            except OSError as err:  # the vehicles already had their failsafe: one line, not a traceback
-                kept = f"; the rows so far stay in {bridge.log.stream}" if bridge.log.stream else ""
-                log_error = f"the log could not be written to {log} ({err.strerror or err}){kept}"
-        else:  # nothing was sent: no log
-            bridge.log.discard()
-        if stop is not None:
-            if log_error is not None:
-                stop.resume = f"every vehicle was sent its failsafe; {log_error}"
-            elif not getattr(stop, "resume", None) and bridge.started:
-                # a second signal during the shutdown carries no line of its own: the log was still written
-                stop.resume = f"the log so far is in {log} (swarmfield.complete: false)"
-            if json_:  # the one JSON object --json promises, marked interrupted
-                name = signal.Signals(getattr(stop, "signum", signal.SIGINT)).name
-                kept = None if log_error or not bridge.started else str(log)
-                print(json_dumps({"complete": False, "interrupted": name, "started": bridge.started, "log": kept}))
+        # the log and the one JSON object are written whole: a further signal here is recorded, not raised
+        with deferred_stops():
+            bridge.close()
+            if bridge.started:  # commands went out: the log is kept, an interrupted flight's too
+                outcome = "complete" if bridge.complete else ("error" if failure is not None else "interrupted")
+                try:
+                    bridge.log.write(log, bridge.complete, outcome)
+                except OSError as err:  # the vehicles already had their failsafe: one line, not a traceback
+                    kept = f"; the rows so far stay in {bridge.log.stream}" if bridge.log.stream else ""
+                    log_error = f"the log could not be written to {log} ({err.strerror or err}){kept}"
+            else:  # nothing was sent: no log
+                bridge.log.discard()
+            if stop is not None:
+                stop.signum = stop_requested() or getattr(stop, "signum", signal.SIGINT)  # the latest, said once
+                if log_error is not None:
+                    stop.resume = f"every vehicle was sent its failsafe; {log_error}"
+                elif not getattr(stop, "resume", None) and bridge.started:
+                    # a second signal during the shutdown carries no line of its own: the log was still written
+                    stop.resume = f"the log so far is in {log} (swarmfield.complete: false)"
+                if json_:  # the one JSON object --json promises, marked interrupted
+                    name = signal.Signals(getattr(stop, "signum", signal.SIGINT)).name
+                    kept = None if log_error or not bridge.started else str(log)
+                    print(json_dumps({"complete": False, "interrupted": name, "started": bridge.started, "log": kept}))
     if failure is not None:
         what = one_line(f"{type(failure).__name__}: {failure}", 300)
         kept = (

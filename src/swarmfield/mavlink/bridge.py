@@ -70,7 +70,7 @@ from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, mode_request,
 from swarmfield.mavlink.reader import LinkReader
 from swarmfield.mavlink.signing import signing_counts
 from swarmfield.registry import VEHICLES
-from swarmfield.runtime import stop_requested
+from swarmfield.runtime import deferred_stops, stop_requested
 from swarmfield.scenario.generators import build_swarm
 
 __all__ = ["Bridge", "dry_run", "SLIP_EVENTS"]
@@ -196,11 +196,14 @@ class Bridge(Links, Telemetry, ModeProtocol):
 
         Any error raised in the loop first sends every vehicle its failsafe; a stop request (Ctrl-C,
         SIGTERM) brakes every vehicle and returns the report of the flight so far (``complete``
-        false).
+        false); a second one cuts the brake short, and the report still comes back.
         """
         self._pause_gc()  # already paused by arm(), which a flight follows
         try:
-            return self._fly(duration)
+            # A signal after the first does not raise here: the first is honoured within a tick, and
+            # a second one cuts the brake short (_wind_down) instead of losing the flight's report.
+            with deferred_stops():
+                return self._fly(duration)
         except BaseException:
             self.failsafe_all()
             raise

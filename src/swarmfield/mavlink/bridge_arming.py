@@ -24,7 +24,7 @@ from swarmfield.mavlink.bridge_state import (
     FlownVehicle,
 )
 from swarmfield.mavlink.protocol import mode_request, to_ned
-from swarmfield.runtime import stop_requested
+from swarmfield.runtime import stop_requested, stops_repeated
 
 __all__ = ["ModeProtocol"]
 
@@ -274,11 +274,13 @@ class ModeProtocol:
     def _wind_down(self, brake: bool = True) -> None:
         """After the last tick (real time): velocity 0 to every vehicle flown to the end until it holds
         (:data:`HOLD_SPEED`, at most :data:`BRAKE_TIME` s), and the land failsafes tended until each is
-        confirmed or failed (at most :data:`LAND_WAIT` s). Each outcome is in the report."""
+        confirmed or failed (at most :data:`LAND_WAIT` s). Each outcome is in the report. A second
+        signal (after the stop's) ends it at once, velocity 0 sent: ``cut short``."""
         end = [a for a in self._flying if not a.out] if brake else []
         started = time.monotonic()
         stamp = int(round(self.t * 1000))
         held: set[int] = set()
+        cut = False
         while True:
             now = time.monotonic()
             braking = [a for a in end if a.index not in held]
@@ -288,6 +290,16 @@ class ModeProtocol:
             if braking and now - started < BRAKE_TIME:
                 self._stream(np.zeros((self.n, 3)), stamp, braking)
             self._tend_landings()
+            if stops_repeated():  # a second signal: the user will not wait for the vehicles to hold
+                import signal
+
+                name = signal.Signals(stop_requested()).name
+                self.events.append({
+                    "t": self._now_t(), "agent": -1, "event": "brake cut short",
+                    "why": f"by a second signal ({name}): velocity 0 sent, not streamed until each vehicle holds",
+                })  # fmt: skip
+                cut = True
+                break
             t_end = time.monotonic() + self.period
             seen = {a.index: a.heard for a in braking}
             while time.monotonic() < t_end:
@@ -297,7 +309,9 @@ class ModeProtocol:
                 if a.heard > seen[a.index] and a.v is not None and float(np.linalg.norm(a.v)) < HOLD_SPEED:
                     held.add(a.index)
         for a in end:
-            self.brake_outcome[a.index] = "held" if a.index in held else f"still moving after {BRAKE_TIME:g} s"
+            self.brake_outcome[a.index] = (
+                "held" if a.index in held else "cut short" if cut else f"still moving after {BRAKE_TIME:g} s"
+            )
         for a in self._flying:
             if a.land in ("sent", "accepted", "refused"):
                 why = {"accepted": "accepted, not confirmed", "sent": "no answer", "refused": "refused"}[a.land]
