@@ -49,3 +49,16 @@ def test_a_reported_set_option_is_read_back_by_a_shell_as_that_option_alone(valu
     assert words[0] == "--set" and len(words) == 2
     assert apply_overrides(load_scenario("case1").model_dump(mode="json"), [words[1]])["description"] == value
     assert shlex.split(set_option(f"description={value}")) == ["--set", f"description={value}"]
+
+
+@pytest.mark.parametrize("order", [0, 1])
+def test_a_set_holding_another_sets_key_is_refused_in_either_order(tmp_path, capsys, monkeypatch, order):
+    monkeypatch.chdir(tmp_path)
+    items = ["controller.k=1", "controller={k: 2, law: thesis, repulsive: {type: sinusoidal}}"]
+    if order:
+        items.reverse()
+    argv = ["run", "case1", "--set", "duration=0.1", *(x for item in items for x in ("--set", item)), "--out", "ks"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "overlaps --set" in err[0] and "'controller' holds 'controller.k'" in err[0], err
+    assert list(tmp_path.iterdir()) == []

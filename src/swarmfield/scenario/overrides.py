@@ -63,8 +63,9 @@ def _canonical(path: str) -> str:
 
 def check_unique(overrides: list[str] | None) -> list[str] | None:
     """Refuse two ``--set`` items naming one key, in any spelling (``targets.0.velocity`` and
-    ``targets.00.velocity``; ``duration`` twice): on the command line the last would win silently,
-    where a study file's duplicate key is refused. (A library caller's list may override in order.)"""
+    ``targets.00.velocity``; ``duration`` twice), or one key and another inside it (``controller``
+    and ``controller.k``): on the command line the order would decide silently, where a study
+    file's duplicate key is refused. (A library caller's list may override in order.)"""
     seen: dict[str, str] = {}
     for item in overrides or []:
         path = item.split("=", 1)[0]
@@ -73,6 +74,13 @@ def check_unique(overrides: list[str] | None) -> list[str] | None:
             first = seen[canon]
             same = f"{first!r} twice" if first.strip() == path.strip() else f"{first!r} and {path!r}, one key"
             raise ScenarioError(f"--set {path.strip()}", f"sets {canon} again ({same}); give it once")
+        for other, first in seen.items():  # one inside another: which wins would be the order's
+            inner, outer = (canon, other) if len(canon) > len(other) else (other, canon)
+            if inner.startswith(outer + "."):
+                raise ScenarioError(
+                    f"--set {path.strip()}",
+                    f"overlaps --set {first.strip()} ({outer!r} holds {inner!r}); give it in one place",
+                )
         seen[canon] = path
     return overrides
 
