@@ -35,7 +35,9 @@ def compare(
             "200 agents, and lattices_90, 20,000 agents, which take an hour or more).",
         ),
     ] = None,
-    safety: Annotated[list[str] | None, typer.Option("--safety", help="none, cbf or both (default: both).")] = None,
+    safety: Annotated[
+        list[str] | None, typer.Option("--safety", help="Comma-separated: none, cbf or none,cbf (default: none,cbf).")
+    ] = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for comparison.md, comparison.csv, report.html and figures.")
     ] = Path("comparison"),
