@@ -71,3 +71,19 @@ def test_bench_bad_sizes(capsys):
     assert main(["bench", "--laws", "--law-names", "orca_pyrvo", "--dim", "3"]) == 2  # pyrvo is planar
     assert "--law-names: orca_pyrvo runs in 2 dimensions, not 3" in capsys.readouterr().err
     assert main(["bench", "--dim", "4"]) == 2
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (["--sizes", "1e30"], "--sizes: 1e+30 agents need about"),  # once a numpy traceback
+        (["--sizes", "1e12"], "--sizes: 1e+12 agents need about"),  # once a MemoryError in a worker
+        (["--sizes", "10", "--laws", "--law-sizes", "1e30"], "--law-sizes: 1e+30 agents"),
+        (["--sizes", "10", "--steps", "100000000000"], "--steps: must be 1 to 10,000"),  # once ran until killed
+        (["--sizes", "10", "--steps", "0"], "--steps"),
+    ],
+)
+def test_bench_refuses_what_cannot_fit_or_end_before_it_starts(capsys, args, field):
+    assert main(["bench", *args, "--no-baseline"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and "Traceback" not in err[0], err

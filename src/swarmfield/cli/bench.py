@@ -7,7 +7,14 @@ from typing import Annotated
 import typer
 
 from swarmfield.cli.app import JsonOption, QuietOption, WorkersOption, _command, _console, _under_bars
+from swarmfield.engine.budget import machine_memory
 from swarmfield.errors import ScenarioError
+
+#: What a benched step holds per agent at most (bytes): the filtered step's peak, with room; a size
+#: whose swarm would not fit in the machine's memory is refused before any array is made.
+BYTES_PER_AGENT = 2048
+#: The most timed steps per size: a bench is figures, not a soak.
+MAX_STEPS = 10_000
 
 
 def _sizes(text: str, option: str) -> list[int]:
@@ -17,6 +24,13 @@ def _sizes(text: str, option: str) -> list[int]:
         raise ScenarioError(option, f"expected numbers separated by commas, got {text!r}") from None
     if not ns or min(ns) < 2:
         raise ScenarioError(option, "every size must be at least 2")
+    memory = machine_memory()
+    if memory is not None and max(ns) * BYTES_PER_AGENT > memory:
+        raise ScenarioError(
+            option,
+            f"{max(ns):.3g} agents need about {max(ns) * BYTES_PER_AGENT / 1e9:.3g} GB to bench, and this machine "
+            f"has {memory / 1e9:.3g} GB available: give smaller sizes",
+        )
     return ns
 
 
@@ -84,8 +98,8 @@ def bench_cmd(
         raise ScenarioError("--dim", f"must be 2 or 3, got {dim}")
     chosen = _law_names(law_names, dim, "--law-names") if laws else None
     batch_chosen = _law_names(batch_laws, None, "--batch-laws") if batch else None
-    if steps < 1:
-        raise ScenarioError("--steps", f"must be at least 1, got {steps}")
+    if not 1 <= steps <= MAX_STEPS:
+        raise ScenarioError("--steps", f"must be 1 to {MAX_STEPS:,}, got {steps}")
     if batch:
         _check_batch(runs, workers)
     if peers and not 0.0 < peer_scale <= 1.0:
