@@ -184,6 +184,10 @@ def test_missing_file(capsys):
         ("0:2:1", "START must be positive"),
         ("3:2:1", "STOP (2.0) must not be below START"),
         ("1:nan:1", "must be finite"),
+        ("1:1e300:1e-300", "far more than the 10,000 radii"),  # once an OverflowError traceback
+        ("1:2:1e-320", "far more than the 10,000 radii"),  # a subnormal step
+        ("1:1.0000000000000002:1e-300", "far more than the 10,000 radii"),  # once a 300-digit count
+        ("1:3:0.0001", "STEP 0.0001 gives far more than the 10,000 radii"),
     ],
 )
 def test_bad_radii(radii, expected, capsys):

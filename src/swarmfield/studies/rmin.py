@@ -51,6 +51,10 @@ class RminResult:
         }
 
 
+#: The most radii a grid may have.
+MAX_RADII = 10_000
+
+
 def parse_radii(text: str) -> np.ndarray:
     """``START:STOP:STEP`` (m, STOP included when on the grid) to an array of radii."""
     parts = text.split(":")
@@ -66,9 +70,12 @@ def parse_radii(text: str) -> np.ndarray:
         raise ScenarioError("--radii", f"STEP must be positive, got {step}")
     if stop < start:
         raise ScenarioError("--radii", f"STOP ({stop}) must not be below START ({start})")
-    count = int(np.floor((stop - start) / step + 1e-9)) + 1
-    if count > 10_000:
-        raise ScenarioError("--radii", f"{count} radii is too many (at most 10000)")
+    span = (stop - start) / step  # inf or a huge number for a tiny or subnormal step
+    if not span < MAX_RADII:
+        raise ScenarioError("--radii", f"STEP {step:g} gives far more than the {MAX_RADII:,} radii a grid may have")
+    count = int(np.floor(span + 1e-9)) + 1
+    if count > MAX_RADII:
+        raise ScenarioError("--radii", f"{count:,} radii is too many (at most {MAX_RADII:,})")
     # Built from integers so that 7.4 is 7.4 and not 7.3999999.
     return np.round(start + step * np.arange(count), 12)
 
