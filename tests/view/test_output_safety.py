@@ -260,3 +260,24 @@ def test_a_users_file_named_like_a_studys_own_is_not_its_own(tmp_path, study):
     _earlier_output(tmp_path / "theirs", theirs, other)
     with pytest.raises(ScenarioError, match="not empty.*--force"):
         check_destination(tmp_path / "theirs", own=own)
+
+
+def test_clean_removes_only_a_stage_a_writer_marked_and_says_only_what_it_removed(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "cl").mkdir()
+    mine = tmp_path / f".cl{STAGE_TAG}mine"  # a user's folder named like a stage: no owner, no manifest
+    mine.mkdir()
+    (mine / "data.txt").write_text("precious")
+    (tmp_path / f".cl{STAGE_TAG}lnk").symlink_to(tmp_path / "important")
+    (tmp_path / f".cl{STAGE_TAG}file").write_text("f")
+    dead = tmp_path / f".cl{STAGE_TAG}dead"  # a killed writer's: its pid runs no more
+    dead.mkdir()
+    finished = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (dead / ".owner").write_text(finished.stdout)
+    assert main(["clean", "cl"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out == [f"removed {dead}"], out
+    assert (mine / "data.txt").read_text() == "precious"
+    assert (tmp_path / f".cl{STAGE_TAG}lnk").is_symlink() and (tmp_path / f".cl{STAGE_TAG}file").is_file()
+    assert main(["clean", ""]) == 2
+    assert "OUT: must name an --out folder" in capsys.readouterr().err

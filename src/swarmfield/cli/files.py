@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from swarmfield.cli.app import SetOption, _command
+from swarmfield.errors import ScenarioError
 
 
 @_command()
@@ -29,6 +30,8 @@ def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer
     """Remove the staging folders a killed run left beside an --out folder (the next run does it too)."""
     from swarmfield.view.output import clean_stale  # lazy
 
+    if str(out) in ("", "."):
+        raise ScenarioError("OUT", "must name an --out folder, not the current directory")
     removed = clean_stale(out)
     for stage in removed:
         print(f"removed {stage}")

@@ -90,7 +90,9 @@ def stale_stages(dest: str | Path) -> list[Path]:
     """Staging folders of ``dest`` left by a run that died (SIGKILL, power loss): its writer is gone.
 
     Each staging folder holds an ``.owner`` file with the writer's process id; a folder whose
-    writer no longer runs (or with no owner file) is stale.
+    writer no longer runs is stale, and so is one that lost its owner file as it was being committed
+    (it holds the output's manifest, :data:`~swarmfield.view.manifest.MANIFEST`). Names decide
+    nothing: a folder of that name with neither mark, a link or a file is not a stage, and stays.
     """
     dest = Path(dest)
     parent = dest.absolute().parent
@@ -98,20 +100,30 @@ def stale_stages(dest: str | Path) -> list[Path]:
         return []
     stale = []
     for stage in parent.glob(_stage_prefix(dest) + "*"):
-        try:
-            pid = int((stage / ".owner").read_text().split()[0])
-        except (OSError, ValueError, IndexError):
-            pid = None
-        if pid is None or not pid_alive(pid):
+        if stage.is_symlink() or not stage.is_dir():
+            continue
+        owner = stage / ".owner"
+        if owner.is_file() and not owner.is_symlink():
+            try:
+                pid = int(owner.read_text().split()[0])
+            except (OSError, ValueError, IndexError):
+                continue  # a stage being made: its writer writes its pid next
+            if not pid_alive(pid):
+                stale.append(stage)
+        elif (stage / MANIFEST).is_file() and not (stage / MANIFEST).is_symlink():
             stale.append(stage)
     return sorted(stale)
 
 
 def clean_stale(dest: str | Path) -> list[Path]:
     """Remove the stale staging folders of ``dest`` (:func:`stale_stages`); return what was removed."""
-    removed = stale_stages(dest)
-    for stage in removed:
-        shutil.rmtree(stage, ignore_errors=True)
+    removed = []
+    for stage in stale_stages(dest):
+        try:
+            shutil.rmtree(stage)
+        except OSError:  # another user's, or read-only: not said to be removed
+            continue
+        removed.append(stage)
     lock = Path(dest).absolute().parent / f".{Path(dest).name}{LOCK_TAG}"
     if fcntl is not None and lock.is_file() and not lock.is_symlink() and lock.resolve() not in _HELD:
         try:  # a killed writer's lock file, which nobody holds now
