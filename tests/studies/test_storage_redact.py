@@ -49,5 +49,19 @@ def test_tune_names_the_storage_masked_in_its_error(tmp_path, capsys):
     storage = "postgresql://bob:se@cret@127.0.0.1:1/db?password=s3cret"
     rc = main(["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "o"), "--workers", "0", "--storage", storage])
     err = capsys.readouterr().err
-    assert rc == 2 and "tune.storage" in err and "Traceback" not in err, err
+    assert rc == 2 and "--storage" in err and "tune.storage" not in err and "Traceback" not in err, err
     assert "cret" not in err and "s3cret" not in err and "bob:***@" in err, err
+
+
+def test_an_empty_storage_option_is_refused_not_read_as_the_default(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    from swarmfield.cli import main
+
+    (tmp_path / "t.yaml").write_text(
+        "scenario: case1\nseed: 7\nset: {duration: 0.2}\ntune:\n  parameters: {controller.k: {range: [1.0, 9.0]}}\n"
+        "  objective: {metric: min_distance, direction: maximize}\n  trials: 2\n"
+    )
+    rc = main(["tune", str(tmp_path / "t.yaml"), "--out", str(tmp_path / "o"), "--workers", "0", "--storage", " "])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--storage: is empty" in err[0], err
+    assert not (tmp_path / "o").exists()

@@ -181,7 +181,12 @@ def tune(
         raise ScenarioError("--trials", f"must be at least 1, got {target}")
     if target > MAX_RUNS:
         raise ScenarioError("--trials", f"must be at most {MAX_RUNS:,} (the runs a study may hold), got {target:,}")
-    refuse_memory(storage or spec.storage, "--storage" if storage else "tune.storage")
+    if storage is not None and not storage.strip():
+        raise ScenarioError(
+            "--storage", "is empty: give an optuna storage URL, or leave the option out for sqlite in --out"
+        )
+    label = "--storage" if storage else "tune.storage"  # where the URL came from, for every error about it
+    refuse_memory(storage or spec.storage, label)
     url = storage or (None if spec.storage is None else file_storage(spec.storage, out))
     url = url or f"sqlite:///{(out / 'optuna.db').resolve()}"
     t0 = time.perf_counter()
@@ -191,7 +196,7 @@ def tune(
     try:
         make_folder(out)  # the folder's lock (locked_output) is held from the start: no one wrote here since
         study, name, baseline = _start(
-            optuna, out, force, url, plan, spec, sampler, constraints, executor, fresh, made_folder
+            optuna, out, force, url, plan, spec, sampler, constraints, executor, fresh, made_folder, label
         )
         _optimise(study, executor, plan, spec, constraints, distributions, target, progress or NullProgress())
         report = _report(study, plan, spec, out, url, name, baseline, time.perf_counter() - t0)
@@ -200,7 +205,9 @@ def tune(
     return report
 
 
-def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constraints, executor, fresh, made_folder):
+def _start(
+    optuna, out: Path, force: bool, url: str, plan, spec, sampler, constraints, executor, fresh, made_folder, label
+):
     """Open (or resume) the optuna study and its baseline: ``(study, name, baseline)``.
 
     A start that fails, or is stopped, before the baseline is stored leaves nothing behind: the
@@ -215,7 +222,7 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
         out.mkdir(parents=True, exist_ok=True)
         name = spec.study_name or f"{plan.name}-{fingerprint(plan)[:12]}"
         if not fresh:  # resuming: the storage must still hold what this folder's trials were kept in
-            check_resumable(optuna, url, db, name, out)
+            check_resumable(optuna, url, db, name, out, label)
         try:
             study = optuna.create_study(
                 storage=redact(url),
@@ -226,7 +233,7 @@ def _start(optuna, out: Path, force: bool, url: str, plan, spec, sampler, constr
             )
         except Exception as exc:  # noqa: BLE001 - a storage URL optuna cannot open
             why = redact_text(one_line(str(exc), 300), url)
-            raise ScenarioError("tune.storage", f"cannot open {redact(url)}: {type(exc).__name__}: {why}") from None
+            raise ScenarioError(label, f"cannot open {redact(url)}: {type(exc).__name__}: {why}") from None
         _write_study_file(out, plan, "tune")
         recover_orphans(study)
         baseline = study.user_attrs.get("baseline")

@@ -149,7 +149,7 @@ def sqlite_damage(db: Path, name: str) -> str | None:
     return None
 
 
-def check_resumable(optuna, url: str, db: Path | None, name: str, out: Path) -> None:
+def check_resumable(optuna, url: str, db: Path | None, name: str, out: Path, label: str = "tune.storage") -> None:
     """Refuse, in one line, a storage that no longer holds the study ``out`` was started with."""
     if db is not None:
         why = sqlite_damage(db, name)
@@ -160,7 +160,7 @@ def check_resumable(optuna, url: str, db: Path | None, name: str, out: Path) -> 
             why = None
     if why is not None:
         raise ScenarioError(
-            "tune.storage",
+            label,
             f"{redact(url)} no longer holds the trials of the tune in {out} ({why}); restore it, "
             "or run the same command with --force to start over",
         )
