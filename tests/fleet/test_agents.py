@@ -603,3 +603,19 @@ def test_a_record_from_the_network_after_the_agents_own_file_is_dropped(tmp_path
     ref = simulate(scn)
     np.testing.assert_allclose(fleet.result.positions, ref.positions, rtol=1e-9, atol=1e-9)
     assert fleet.dropped["by_reason"].get("after its file") == 1, fleet.dropped
+
+
+@pytest.mark.parametrize(
+    ("count", "words"),
+    [(1001, "more than the 1,000 it starts"), (400, "agents need about")],
+)
+def test_a_swarm_agents_cannot_start_is_one_line_before_anything_starts(tmp_path, capsys, monkeypatch, count, words):
+    from swarmfield.cli import main
+    from swarmfield.fleet import orchestrate
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(orchestrate, "machine_memory", lambda: 24 * 10**9)  # 400 processes do not fit in 24 GB
+    assert main(["agents", "case1", "--set", f"swarm.formation.ring.count={count}", "--set", "duration=0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "swarm: agents starts one process" in err[0] and words in err[0], err
+    assert list(tmp_path.iterdir()) == []

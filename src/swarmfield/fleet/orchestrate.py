@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.budget import step_count
+from swarmfield.engine.budget import machine_memory, step_count
 from swarmfield.engine.stepper import Controller, Replay, sampled
 from swarmfield.errors import ScenarioError, SwarmfieldError, one_line
 from swarmfield.extras import require
@@ -139,6 +139,28 @@ def _check(scn: Scenario) -> None:
         raise ScenarioError("sensing", "agents: the processes' own links are the sensing (leave the section out)")
     if scn.n_agents < 2:
         raise ScenarioError("swarm", "agents: needs at least two agents")
+    n = scn.n_agents
+    if n > MAX_AGENTS:
+        raise ScenarioError(
+            "swarm",
+            f"agents starts one process and one port per agent: {n:,} agents is more than the {MAX_AGENTS:,} it "
+            "starts (swarmfield run simulates any size)",
+        )
+    memory = machine_memory()
+    if memory is not None and n * AGENT_BYTES > memory:
+        raise ScenarioError(
+            "swarm",
+            f"agents starts one process per agent, about {AGENT_BYTES / 1e6:.0f} MB each: {n:,} agents need about "
+            f"{n * AGENT_BYTES / 1e9:.3g} GB, and this machine has {memory / 1e9:.3g} GB available; fly fewer agents "
+            "(swarmfield run simulates any size)",
+        )
+
+
+#: The most agent processes a run starts: each also takes a port of a run of free ones.
+MAX_AGENTS = 1000
+#: What an agent process holds of its own (bytes): Python, numpy, numba, Zenoh and the scenario's
+#: kernels, measured at about 100 MB unique per process, with room.
+AGENT_BYTES = 128 * 10**6
 
 
 def run_agents(
@@ -181,7 +203,12 @@ def run_agents(
         path = Path(folder) / "scenario.yaml"
         path.write_text(scenario_to_yaml(scn))
         for attempt in range(LAUNCH_TRIES):
-            base = free_ports(n + 1, host) if base_port is None else base_port
+            try:
+                base = free_ports(n + 1, host) if base_port is None else base_port
+            except OSError as exc:  # no run of n + 1 free ports on this host
+                raise ScenarioError(
+                    "--port", f"{one_line(str(exc), 200)}: give a --port with room for {n + 1}"
+                ) from None
             try:
                 records, done, killed, died, seen = _fly(
                     scn, path, swarm, lockstep, host, base, connect, timeout, kill, wall_limit
