@@ -190,14 +190,19 @@ def test_a_run_token_binds_every_message_to_its_run():
     other = json.dumps({**record, "run": "x"}).encode()
     assert wire.decode_record(key, other, SWARM, N, TICKS, HOLD, run=run).problem == "other run"
     assert wire.decode_go(wire.dumps({"run": run}), run)
-    for go in (
-        b"go",
-        b"\x00" * 100,
-        wire.dumps({"run": "x"}),
-        wire.dumps({"run": run, "x": 1}),
-        b"{" + b" " * 10**6 + b"}",
+    for go, reason in (
+        (b"go", "not JSON"),
+        (b"\x00" * 100, "not JSON"),
+        (b"\xff\xfe not json", "not JSON"),
+        (wire.dumps({"run": "x"}), "other run"),
+        (wire.dumps({"x": 1}), "not the schema"),
+        (wire.dumps([run]), "not the schema"),
+        (wire.dumps({"run": run, "x": 1}), "not the schema"),  # once counted as another run's
+        (b"{" + b" " * 10**6 + b"}", "too large"),
+        (b"[" * 200_000, "too large"),
     ):
         assert not wire.decode_go(go, run), go
+        assert wire.go_problem(go, run) == reason, go
 
 
 def test_an_oversized_zenoh_payload_is_refused_before_it_is_copied():

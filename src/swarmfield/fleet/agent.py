@@ -121,9 +121,10 @@ class Agent:
             self.lock.notify_all()
 
     def _on_go(self, sample) -> None:
-        if not wire.decode_go(sample.payload, self.run_token):
+        problem = wire.go_problem(sample.payload, self.run_token)
+        if problem is not None:
             with self.lock:
-                self.dropped["other run"] = self.dropped.get("other run", 0) + 1
+                self.dropped[problem] = self.dropped.get(problem, 0) + 1
             return
         with self.lock:
             self.go = True

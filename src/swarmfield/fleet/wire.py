@@ -64,6 +64,7 @@ __all__ = [
     "decode_state",
     "decode_record",
     "decode_go",
+    "go_problem",
     "Decoded",
     "DROP_REASONS",
     "BOUND",
@@ -442,13 +443,29 @@ def decode_record(key, payload, swarm: str, n: int, ticks: int, hold: int, *, ru
     return Decoded(got.agent, problem=problem) if problem else got
 
 
-def decode_go(payload, run: str | None) -> bool:
-    """Whether ``payload`` is the observer's go of run ``run`` (None: a run without a token, any go)."""
+def go_problem(payload, run: str | None) -> str | None:
+    """Why ``payload`` is not the observer's go of run ``run`` (one of :data:`DROP_REASONS`), or None
+    where it is (a run without a token takes any go)."""
     if run is None:
-        return True
+        return None
     size = _size(payload)
     if size is not None and size > MAX_STATE_BYTES:
-        return False
+        return "too large"
     data = _bytes(payload)
-    msg = None if data is None or len(data) > MAX_STATE_BYTES else _parse(data)
-    return isinstance(msg, dict) and set(msg) == {"run"} and msg["run"] == run
+    if data is None or len(data) > MAX_STATE_BYTES:
+        return "too large"
+    msg = _parse(data)
+    if isinstance(msg, _Unparsed):
+        return msg.problem
+    if not isinstance(msg, dict) or "run" not in msg:
+        return "not the schema"
+    if msg["run"] != run:
+        return "other run"
+    if set(msg) != {"run"}:
+        return "not the schema"
+    return None
+
+
+def decode_go(payload, run: str | None) -> bool:
+    """Whether ``payload`` is the observer's go of run ``run`` (None: a run without a token, any go)."""
+    return go_problem(payload, run) is None
