@@ -315,7 +315,7 @@ def test_an_agent_that_dies_free_running_is_lost_to_its_neighbours_and_fails_the
                      "--set", "controller.sample_period=0.02", "--set", "duration=4"])  # fmt: skip
     out, err = capsys.readouterr()
     assert code == 1
-    lines = err.strip().splitlines()
+    lines = [line for line in err.strip().splitlines() if not line.startswith("swarmfield: warning: --connect")]
     assert len(lines) == 1 and lines[0].startswith("swarmfield: error:") and "agent 2 (exit code -9" in lines[0], err
     for i in (0, 1, 3, 4):
         assert re.search(rf"agent {i}: neighbour lost 2 at t = ", out), out

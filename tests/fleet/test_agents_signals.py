@@ -118,6 +118,11 @@ def test_connect_to_nothing_and_an_all_interfaces_host_are_said(tmp_path, capsys
     port = free_ports(1)
     _agents_warnings("0.0.0.0", (f"tcp/127.0.0.1:{port}",))
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and "every network interface" in err[0] and "nothing answers" in err[1], err
+    assert len(err) == 3 and "every network interface" in err[0], err
+    assert "credentials and access control are off" in err[1] and "nothing answers" in err[2], err
+    _agents_warnings("127.0.0.1", ("tls/127.0.0.1:1", "quic/127.0.0.1:1"))  # once said nothing at all
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "access control are off" in err[0], err
+    assert all("is not checked before the run" in line for line in err[1:]), err
     _agents_warnings("127.0.0.1", ())
     assert capsys.readouterr().err == ""

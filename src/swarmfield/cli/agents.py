@@ -138,17 +138,24 @@ def _check_host(host: str) -> str:
 
 
 def _agents_warnings(host: str, ends: tuple[str, ...]) -> None:
-    """One line each on stderr, before anything starts: a --host that listens on every interface,
-    and a TCP --connect endpoint where nothing answers (the agents would fly without it)."""
+    """One line each on stderr, before anything starts: a --host that listens on every interface;
+    with --connect, that the run's credentials and access control are off; a TCP --connect endpoint
+    where nothing answers (the agents would fly without it), and one of another transport, which is
+    not checked."""
     import socket
 
     if host in ("0.0.0.0", "::"):
         print(f"swarmfield: warning: --host {host}: the agents listen on every network interface of this machine",
               file=sys.stderr)  # fmt: skip
+    if ends:  # a router given is not ours to configure: the run's own guard is off (docs/agents.md, "Trust")
+        print("swarmfield: warning: --connect: the run's credentials and access control are off, so any process "
+              "that reaches the agents' endpoints or the router can publish on the run's keys", file=sys.stderr)  # fmt: skip
     for e in ends:
         proto, _, rest = e.partition("/")
         where, _, port = rest.split("?")[0].split("#")[0].rpartition(":")
         if proto != "tcp":
+            print(f"swarmfield: warning: --connect {e}: a {proto} endpoint is not checked before the run; "
+                  "if nothing answers there, the agents fly without it", file=sys.stderr)  # fmt: skip
             continue
         try:
             socket.create_connection((where.strip("[]"), int(port)), timeout=2.0).close()
