@@ -57,7 +57,7 @@ def _state(pid: int) -> str:
         return "zombie"
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
 def test_a_signal_to_the_command_alone_stops_the_agents_and_exits_128_plus_it(tmp_path, sig, code):
     proc, kids = _start(tmp_path)
     proc.send_signal(sig)  # the command only, as a service manager or kill does: not the process group

@@ -14,6 +14,9 @@ from swarmfield.errors import SwarmfieldError, SwarmfieldWarning, one_line
 from swarmfield.extras import missing_extra
 from swarmfield.runtime import clear_stop, request_stop
 
+#: The signals that stop a command the way Ctrl-C does.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turn every bad input into one line and exit code 2."""
@@ -22,11 +25,10 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
-    # SIGINT and SIGTERM ask the run to stop at its next step (runtime.request_stop): it closes its
-    # stream, keeps what it wrote, and this prints one line and exits 130 or 143
-    previous = (
-        {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
-    )
+    # SIGINT, SIGTERM and SIGHUP (the terminal or the ssh connection closed) ask the run to stop at its
+    # next step (runtime.request_stop): it closes its stream, keeps what it wrote, and this prints one
+    # line and exits 130, 143 or 129
+    previous = {sig: signal.signal(sig, request_stop) for sig in STOP_SIGNALS} if _main_thread() else {}
     try:
         result = app(args=args, standalone_mode=False, prog_name="swarmfield")
     except _Stopped as stop:  # SIGINT, or SIGTERM (see main), carried past typer
