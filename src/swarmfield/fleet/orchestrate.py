@@ -373,8 +373,13 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                     stop.signum = signum
                     reached = [max(records[j], default=-1) * hold * scn.dt for j in range(n)]
                     stop.t_reached = max(min(reached), 0.0)
+                    whole = min(reached) >= scn.duration - 0.5 * scn.dt
                     stop.resume = (
-                        f"the {n} agent processes were stopped; their records reached t = {min(reached):.3f} "
+                        f"the {n} agent processes were stopped as they finished: their records reached the "
+                        f"end of the flight (t = {min(reached):.3f} s), and nothing is written: run it again "
+                        "for its metrics"
+                        if met and whole
+                        else f"the {n} agent processes were stopped; their records reached t = {min(reached):.3f} "
                         f"to {max(reached):.3f} s (nothing is written: a partial flight has no metrics)"
                         if met
                         else f"the {n} agent processes were stopped before the swarm met"
