@@ -668,3 +668,27 @@ def test_a_fragment_of_a_study_whose_base_differs_only_off_its_axes_is_refused(d
     ):
         line = refused(argv, label, tmp_path, "part-zz-foreign.parquet", "another base scenario", "move it out")
         assert "Traceback" not in line
+
+
+def test_a_study_resumes_across_keys_that_change_no_run_and_names_the_key_that_does(dataset, tmp_path, refused, capsys):
+    study, out = _copy(dataset, tmp_path)
+    regrouped = tmp_path / "b.yaml"
+    regrouped.write_text(SMALL.replace("batch: 2", "batch: 5") + "description: the same runs, grouped otherwise\n")
+    assert main(["sweep", str(regrouped), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    assert "0 ok" in capsys.readouterr().out  # every run was already done
+    other = tmp_path / "o.yaml"
+    other.write_text(SMALL.replace("values: [6, 10]", "values: [6, 9]"))
+    line = refused(["sweep", other, "--out", out, "--workers", "0"], "--out", tmp_path)
+    assert "this study with axes.swarm.formation.ring.speed.values changed" in line, line
+
+
+def test_a_tune_resumes_to_more_trials_given_in_its_file(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE)
+    out = tmp_path / "t"
+    assert main(["tune", str(tmp_path / "t.yaml"), "--out", str(out), "--workers", "0", "--json"]) in (0, 1)
+    capsys.readouterr()
+    (tmp_path / "t3.yaml").write_text(TUNE.replace("trials: 2", "trials: 3"))
+    assert main(["tune", str(tmp_path / "t3.yaml"), "--out", str(out), "--workers", "0", "--json"]) in (0, 1)
+    report = json.loads(capsys.readouterr().out)
+    assert report["complete"] == 3, report

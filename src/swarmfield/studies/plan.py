@@ -253,7 +253,46 @@ def _expand(study: Study, folder: Path, base: dict, base_scenario: Scenario) -> 
     return StudyPlan(study, folder, base, points, list(study.axes), base_scenario, base_fp)
 
 
+#: Keys of a study file that change none of its runs: how runs are grouped into tasks, the words
+#: describing it, and how many trials a tune goes to (``--trials`` says the same). A study resumes
+#: across them.
+NOT_IN_FINGERPRINT = ("batch", "description", "tune.trials")
+
+
+def fingerprint_fields(study: dict) -> dict:
+    """A study's fields (its ``model_dump``) that :func:`fingerprint` hashes: a copy without the keys
+    of :data:`NOT_IN_FINGERPRINT`."""
+    study = json.loads(json.dumps(study, default=str))
+    for key in NOT_IN_FINGERPRINT:
+        *path, last = key.split(".")
+        node = study
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(last, None)
+    return study
+
+
 def fingerprint(plan: StudyPlan) -> str:
-    """What makes two invocations the same study: the study and its base scenario, as checked."""
-    text = json.dumps({"study": plan.study.model_dump(mode="json"), "base": plan.base}, sort_keys=True, default=str)
+    """What makes two invocations the same study: the study and its base scenario, as checked, less
+    the keys that change no run (:data:`NOT_IN_FINGERPRINT`)."""
+    study = fingerprint_fields(plan.study.model_dump(mode="json"))
+    text = json.dumps({"study": study, "base": plan.base}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def differing_keys(held: dict, now: dict, prefix: str = "", most: int = 3) -> list[str]:
+    """The dotted keys where two study records (``model_dump`` of a study) differ, at most ``most``."""
+    out: list[str] = []
+    for key in sorted(set(held) | set(now)):
+        a, b = held.get(key), now.get(key)
+        if a == b:
+            continue
+        name = f"{prefix}{key}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += differing_keys(a, b, f"{name}.", most - len(out))
+        else:
+            out.append(name)
+        if len(out) >= most:
+            break
+    return out[:most]

@@ -30,7 +30,7 @@ from swarmfield.studies.dataset import (
     write_fragment,
 )
 from swarmfield.studies.execute import make_tasks, run_task
-from swarmfield.studies.plan import RunPoint, StudyPlan, fingerprint, plan_study
+from swarmfield.studies.plan import RunPoint, StudyPlan, differing_keys, fingerprint, fingerprint_fields, plan_study
 from swarmfield.studies.spec import Study, load_study
 from swarmfield.version import __version__
 from swarmfield.view.manifest import foreign_files
@@ -162,8 +162,14 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
     if held.get("kind", "sweep") != kind:
         raise ScenarioError("--out", f"{out} holds a {held.get('kind')} study, not a {kind}; give another folder")
     if held.get("fingerprint") != fingerprint(plan):
+        study = held.get("study") if isinstance(held.get("study"), dict) else {}
+        keys = differing_keys(fingerprint_fields(study), fingerprint_fields(plan.study.model_dump(mode="json")))
+        if not keys and held.get("base") != plan.base:
+            keys = ["the base scenario"]
+        which = f"this study with {', '.join(keys)} changed" if keys else f"another study ({held.get('name')})"
         raise ScenarioError(
-            "--out", f"{out} holds another study ({held.get('name')}); give a new folder, or --force to start over"
+            "--out",
+            f"{out} holds {which}; its runs are not these: give a new folder, or --force to start over",
         )
     if held.get("version") != __version__:
         raise ScenarioError(
