@@ -692,3 +692,24 @@ def test_a_tune_resumes_to_more_trials_given_in_its_file(tmp_path, capsys):
     assert main(["tune", str(tmp_path / "t3.yaml"), "--out", str(out), "--workers", "0", "--json"]) in (0, 1)
     report = json.loads(capsys.readouterr().out)
     assert report["complete"] == 3, report
+
+
+@pytest.mark.parametrize(
+    ("falsify", "field", "words"),
+    [
+        (
+            '{space: {swarm.formation.ring.speed: [8, 9]}, budget: 8, stl: "eventually[0.2:0.1] (distance >= 1)"}',
+            "falsify.stl",
+            "ends before it begins",  # once "max() arg is an empty sequence" from the study's own point
+        ),
+        (
+            "{space: {controller.repulsive.type: [1, 2]}, budget: 8}",
+            "falsify.space.controller.repulsive.type",
+            "holds str",
+        ),
+    ],
+)
+def test_falsify_names_a_reversed_interval_and_a_range_over_text(tmp_path, refused, falsify, field, words):
+    (tmp_path / "f.yaml").write_text(f"scenario: case1\nset: {{duration: 0.3}}\nfalsify: {falsify}\n")
+    line = refused(["falsify", tmp_path / "f.yaml", "--out", tmp_path / "o", "--workers", "0"], field, tmp_path)
+    assert words in line, line

@@ -207,6 +207,16 @@ def _space(plan: StudyPlan) -> SearchSpace:
             "perturb", "falsify writes its counterexample's start explicitly, which a formation with groups cannot hold"
         )
     keys = list(spec.space)
+    for key in keys:  # a range searches numbers: a key holding text or a flag cannot take one
+        try:
+            held = value_at(scn, key)
+        except (AttributeError, IndexError, KeyError, TypeError, ValueError):
+            continue  # a key the scenario leaves unset: the scenario's checks say what is wrong
+        if isinstance(held, (str, bool)) or (held is not None and not isinstance(held, (int, float))):
+            raise ScenarioError(
+                f"falsify.space.{key}",
+                f"a range searches numbers, and {key} holds {type(held).__name__} ({held!r}): search a numeric key",
+            )
     lows = np.array([float(spec.space[k][0]) for k in keys])
     highs = np.array([float(spec.space[k][1]) for k in keys])
     p = study.perturb
@@ -275,7 +285,8 @@ def _summary(log: list[dict], method: str, start: bool = False) -> dict:
         "failed": len(mine) - len(ok),
         "first_failure": why,
         "worst_margin": float(pool[worst]["robustness"]),
-        "worst_is_start": pool[worst]["method"] == "nominal",
+        # the start is (one of) the worst: nothing the search found is worse (a tie counts as the start)
+        "worst_is_start": any(r["method"] == "nominal" and r["robustness"] <= pool[worst]["robustness"] for r in pool),
         "violation_found": bool(viol) or pool[worst]["robustness"] < 0,
         "violations": len(viol),
         "first_violation_at": (viol[0] + 1) if viol else None,

@@ -106,7 +106,8 @@ _INTERVAL = re.compile(r"\[\s*([^\]:]*?)\s*:\s*([^\]]*?)\s*\]")
 
 def check_time_bounds(text: str, duration: float, label: str = "falsify.stl") -> None:
     """Refuse a time bound beyond the run's ``duration`` (s): the run has no samples there, and rtamt
-    holds a buffer of bound / dt samples per operator (a bound of 1e6 s is gigabytes)."""
+    holds a buffer of bound / dt samples per operator (a bound of 1e6 s is gigabytes); and an interval
+    that ends before it begins (rtamt takes it, and its robustness has no samples to take)."""
     for pair in _INTERVAL.findall(text):
         for token in pair:
             try:
@@ -117,6 +118,14 @@ def check_time_bounds(text: str, duration: float, label: str = "falsify.stl") ->
                 raise ScenarioError(
                     label, f"time bound {token} s is beyond the run's duration ({duration:g} s): no sample lies there"
                 )
+        try:
+            low, high = (float(t) for t in pair)
+        except ValueError:
+            continue
+        if low > high:
+            raise ScenarioError(
+                label, f"the interval [{pair[0]}:{pair[1]}] ends before it begins: give [low:high] with low <= high"
+            )
 
 
 def parse_stl(text: str, label: str = "falsify.stl", dt: float = 0.001, warn: bool = True):
