@@ -145,3 +145,15 @@ def test_pid_alive_is_true_for_a_running_process_and_false_for_a_finished_one():
     assert not pid_alive(2**31 - 1) and not pid_alive(2**70)
     assert not pid_alive(0) and not pid_alive(-1)  # a group or every process, never one process
     assert pid_alive(1)  # init: another user's process counts as running
+
+
+def test_a_fork_after_the_openmp_kernels_ran_warns_how_to_start_workers(monkeypatch):
+    import numba
+
+    monkeypatch.setattr(runtime, "_fork_warned", False)
+    monkeypatch.setattr(numba, "threading_layer", lambda: "omp")
+    with pytest.warns(RuntimeWarning, match="'spawn' or 'forkserver'"):
+        runtime._before_fork()
+    monkeypatch.setattr(runtime, "_fork_warned", False)
+    monkeypatch.setattr(numba, "threading_layer", lambda: "workqueue")
+    assert runtime._fork_warning() is None

@@ -235,4 +235,42 @@ def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:
         env["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"swarmfield-numba-{uid}")
 
 
+def _fork_warning() -> str | None:
+    """Why a fork of this process now cannot run the compiled kernels (None: it can): numba's OpenMP
+    layer refuses to run in a child forked after it started (GNU libgomp is not fork-safe)."""
+    import sys
+
+    numba = sys.modules.get("numba")
+    if numba is None:
+        return None
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run: the layer is not started
+        return None
+    if layer != "omp":
+        return None
+    return (
+        "this process has run swarmfield's compiled kernels on GNU OpenMP, which a forked child cannot "
+        "use (it stops with 'fork() called from a process already using GNU OpenMP'): start worker "
+        "processes with the 'spawn' or 'forkserver' method (Gymnasium: AsyncVectorEnv(..., context='spawn'))"
+    )
+
+
+_fork_warned = False
+
+
+def _before_fork() -> None:
+    global _fork_warned
+    if _fork_warned:
+        return
+    why = _fork_warning()
+    if why is not None:
+        import warnings
+
+        _fork_warned = True
+        warnings.warn(why, RuntimeWarning, stacklevel=2)  # runtime sits below swarmfield.errors
+
+
 configure()  # on import: the package's __init__ imports this module before any other
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_before_fork)
