@@ -619,3 +619,43 @@ def test_a_swarm_agents_cannot_start_is_one_line_before_anything_starts(tmp_path
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "swarm: agents starts one process" in err[0] and words in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_replayed_state_keeps_no_silent_neighbour_alive_and_a_stall_judges_nobody():
+    """A peer that republishes a dead agent's old states (its ``sent`` older than the timeout) does
+    not reset its silence: it is lost on time. A neighbour heard again with a newer state is back."""
+    import time
+    from types import SimpleNamespace
+
+    from swarmfield.fleet import wire
+    from swarmfield.fleet.agent import Agent
+
+    start = time.time()
+    agent = Agent({"index": 0, "swarm": "case1", "lockstep": False, "timeout": 0.5, "scenario": "case1",
+                   "run": "tok", "started": start - 10.0})  # fmt: skip
+    dt, hold = agent.scn.dt, agent.hold
+
+    def hear(j, k, sent):
+        msg = {"id": j, "k": k, "t": k * hold * dt, "x": [1.0, 2.0, 0.0], "v": [0.0, 0.0, 0.0], "sent": sent,
+               "run": "tok"}  # fmt: skip
+        agent._on_state(SimpleNamespace(key_expr=wire.state_key("case1", j), payload=wire.dumps(msg)))
+
+    agent.heard[:] = start - 5.0  # everyone last heard 5 s ago
+    for j in range(1, agent.n):
+        hear(j, 3, time.time())  # fresh states of all four
+    hear(2, 1, start - 4.0)  # a replay of agent 2's state sent 4 s ago
+    assert agent.heard[2] >= start  # the fresh one counts, the replay does not move it back
+    agent.heard[2] = start - 3.0
+    hear(2, 1, start - 4.0)  # only replays since: still silent
+    agent._viewed = time.time()
+    agent._view(4, 4 * hold * dt)
+    assert [e["neighbour"] for e in agent.events if e["event"] == "neighbour lost"] == [2]
+    hear(2, 5, time.time())  # heard again with a newer tick: sensed again
+    agent._viewed = time.time()
+    agent._view(5, 5 * hold * dt)
+    assert agent.events[-1]["event"] == "neighbour back" and 2 not in agent.lost
+    # a view long after the last one (this process was stopped) judges nobody
+    agent.heard[:] = time.time() - 5.0
+    agent._viewed = time.time() - 5.0
+    agent._view(6, 6 * hold * dt)
+    assert agent.events[-1]["event"] == "neighbour back"

@@ -107,7 +107,10 @@ class Agent:
         if j == self.i:
             return
         with self.lock:
-            self.heard[j] = time.time()
+            # heard as recently as the message was sent (within the clocks' skew): a replay of old
+            # states keeps no silent (dead) agent alive
+            now = time.time()
+            self.heard[j] = max(self.heard[j], min(now, msg["sent"] + wire.CLOCK_SKEW))
             self.ready.add(j)
             # j has heard every other agent (a beacon says so, and a state means j has started)
             if msg["k"] >= 0 or msg.get("heard", 0) >= self.n - 1:
