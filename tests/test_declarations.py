@@ -3,6 +3,7 @@ act on: a new component that declares what a built-in does is handled as that bu
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from swarmfield import simulate
@@ -192,3 +193,21 @@ def test_every_metric_key_declares_its_quantity_and_a_plugins_reaches_the_axis(r
     registered(METRICS, "my_score", MyScore)
     assert quantity_label("my_score") == "my score (m/s)\nmy_score"
     assert metric_label("my_score") == "my score (m/s)"
+
+
+def test_the_bridge_feeds_the_acceleration_forward_only_to_the_vehicles_that_take_it():
+    from types import SimpleNamespace
+
+    from swarmfield.mavlink.bridge_links import Links
+    from swarmfield.mavlink.protocol import VELOCITY_ACCELERATION, VELOCITY_ONLY
+
+    sent = []
+    links = object.__new__(Links)
+    links._send = lambda agent, link, kind, **fields: sent.append((agent.index, fields))
+    agents = [SimpleNamespace(index=i, link=i, sysid=1, compid=1) for i in range(3)]
+    rate = np.array([[1.0, 2.0, 3.0]] * 3)
+    links._stream(np.zeros((3, 3)), 0, agents, rate, np.array([True, False, True]))
+    masks = {i: f["type_mask"] for i, f in sent}
+    assert masks == {0: VELOCITY_ACCELERATION, 1: VELOCITY_ONLY, 2: VELOCITY_ACCELERATION}
+    assert all(f["afx"] == 0.0 and f["afz"] == 0.0 for i, f in sent if i == 1)
+    assert all(f["afz"] != 0.0 for i, f in sent if i != 1)

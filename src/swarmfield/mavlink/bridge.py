@@ -148,9 +148,9 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.peer_timeout = float(peer_timeout)
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
-        self._feedforward = all(
-            VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in self.scn.swarm.vehicles
-        )
+        # each agent whose vehicle model's controller takes the command fed forward is sent it
+        takes = [VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in self.scn.swarm.vehicles]
+        self._feeds = np.repeat(np.array(takes, dtype=bool), self.scn.group_sizes or [self.n])
         self.period = self.controller.period
         self._digits = len(f"{self.period:.9f}".rstrip("0").split(".")[1]) + 3  # of a time on the period's grid
         self.envelope = envelope(self.scn)  # the speed and acceleration a reported state may show
@@ -250,8 +250,8 @@ class Bridge(Links, Telemetry, ModeProtocol):
                 held[i] = s[i] = rate[i] = 0.0
             stamp = int(round(t * 1000))
             # RotorPy's vehicles take the law's acceleration as the feed-forward the setpoint ramps with
-            ff = rate if self._feedforward else None
-            self._stream(held, stamp, [a for a in self._flying if not a.out], ff)
+            ff = rate if self._feeds.any() else None
+            self._stream(held, stamp, [a for a in self._flying if not a.out], ff, self._feeds)
             for a in self._flying:
                 if a.out and a.left is None and self.failsafe[a.index] != "land":
                     self._failsafe_setpoints(a, stamp)

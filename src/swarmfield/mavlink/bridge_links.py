@@ -350,11 +350,15 @@ class Links:
     def _contended(self) -> bool:
         return any(lock is not None and lock.contenders for lock in self.locks)
 
-    def _stream(self, setpoints: np.ndarray, stamp_ms: int, agents, acceleration: np.ndarray | None = None) -> None:
-        """The velocity setpoints (N, 3) to ``agents``, with ``acceleration`` (N, 3) as feed-forward if given."""
+    def _stream(
+        self, setpoints: np.ndarray, stamp_ms: int, agents, acceleration: np.ndarray | None = None, feeds=None
+    ) -> None:
+        """The velocity setpoints (N, 3) to ``agents``, with ``acceleration`` (N, 3) as feed-forward if
+        given, to the agents ``feeds`` (N,) marks (default: all)."""
         v = to_ned(setpoints, None)
         acc = np.zeros_like(v) if acceleration is None else to_ned(acceleration, None)
         for a in agents:
+            fed = acceleration is not None and (feeds is None or bool(feeds[a.index]))
             self._send(
                 a,
                 a.link,
@@ -363,16 +367,16 @@ class Links:
                 target_system=a.sysid,
                 target_component=a.compid or 1,
                 coordinate_frame=1,  # MAV_FRAME_LOCAL_NED
-                type_mask=VELOCITY_ONLY if acceleration is None else VELOCITY_ACCELERATION,
+                type_mask=VELOCITY_ACCELERATION if fed else VELOCITY_ONLY,
                 x=0.0,
                 y=0.0,
                 z=0.0,
                 vx=float(v[a.index, 0]),
                 vy=float(v[a.index, 1]),
                 vz=float(v[a.index, 2]),
-                afx=float(acc[a.index, 0]),
-                afy=float(acc[a.index, 1]),
-                afz=float(acc[a.index, 2]),
+                afx=float(acc[a.index, 0]) if fed else 0.0,
+                afy=float(acc[a.index, 1]) if fed else 0.0,
+                afz=float(acc[a.index, 2]) if fed else 0.0,
                 yaw=0.0,
                 yaw_rate=0.0,
             )
