@@ -349,7 +349,7 @@ def test_a_failed_tune_start_leaves_no_folder_or_database(tmp_path, refused):
     blocker.write_text("")
     url = f"sqlite:///{blocker}/optuna.db"  # below a file: optuna cannot create it
     out = tmp_path / "out"
-    refused(["tune", tmp_path / "t.yaml", "--out", out, "--storage", url, "--workers", "0"], "tune.storage", tmp_path)
+    refused(["tune", tmp_path / "t.yaml", "--out", out, "--storage", url, "--workers", "0"], "--storage", tmp_path)
     assert not out.exists()
 
 

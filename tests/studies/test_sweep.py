@@ -239,7 +239,7 @@ def test_another_study_in_the_folder_is_refused(tmp_path):
     sweep(write(tmp_path, SHORT), tmp_path / "out", workers=0)
     seeds = {r["seed"] for r in table(tmp_path / "out")}
     other = write(tmp_path, SHORT.replace("seed: 3", "seed: 4"), "other.yaml")
-    with pytest.raises(ScenarioError, match="another study"):
+    with pytest.raises(ScenarioError, match="holds this study with seed changed; its runs are not these"):
         sweep(other, tmp_path / "out", workers=0)
     assert {r["seed"] for r in table(tmp_path / "out")} == seeds  # untouched
     sweep(other, tmp_path / "out", workers=0, force=True)
