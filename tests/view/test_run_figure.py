@@ -69,3 +69,22 @@ def test_a_law_that_reads_no_potential_is_not_described_by_one():
 
     assert law_line(load_scenario("case1", ["controller.law=reynolds"])) == "law reynolds"
     assert "repulsive sinusoidal" in law_line(load_scenario("case1"))
+
+
+def test_the_figures_of_a_run_folder_say_what_set_changed_shortened(tmp_path, monkeypatch):
+    from swarmfield.cli import main
+    from swarmfield.view import plots
+
+    labels = []
+    standard = plots.standard_figures
+
+    def spy(result, label=""):
+        labels.append(label)
+        return standard(result, label)
+
+    monkeypatch.setattr(plots, "standard_figures", spy)
+    sets = ["duration=0.1", "controller.repulsive.type=gaussian", "controller.k=4.5", "swarm.security_distance=1.2"]
+    assert main(["run", "case1", *(a for s in sets for a in ("--set", s)), "--out", str(tmp_path / "o")]) == 0
+    (label,) = labels
+    assert label.startswith("case1 with duration=0.1, ") and len(label) <= 60
+    assert label.endswith(" ...")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario, scenario_to_yaml
 from swarmfield.view import plots
 from swarmfield.view.frames import FrameStream, check_stream, frame_steps, frame_times
-from swarmfield.view.html import run_report
+from swarmfield.view.html import report_title, run_report
 from swarmfield.view.live import LiveView
 from swarmfield.view.output import (
     FIGURE_ROWS,
@@ -30,6 +31,10 @@ from swarmfield.view.output import (
 from swarmfield.view.video import Decor, VideoOptions, check_video_path, write_video
 
 __all__ = ["run_to_directory", "animate"]
+
+
+#: The most characters of a run's title on its figures (the report's title is whole).
+FIGURE_TITLE = 60
 
 
 def _frames_in_record(scn, times) -> bool:
@@ -117,7 +122,9 @@ def run_to_directory(
         elif len(result.t) * n_sel <= FIGURE_ROWS:
             kept = read_result(path)
         if kept is not None:
-            for name, fig in plots.standard_figures(kept, scn.name).items():
+            # the report's title, shortened to fit a figure's: what --set changed is said there too
+            label = textwrap.shorten(report_title(scn, overrides), width=FIGURE_TITLE, placeholder=" ...")
+            for name, fig in plots.standard_figures(kept, label).items():
                 plots.save(fig, stage / f"{name}.png")
         (stage / "report.html").write_text(run_report(kept, metrics.to_dict(), scn, overrides), encoding="utf-8")
         if video is not None:
