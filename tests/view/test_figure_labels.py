@@ -158,3 +158,11 @@ def test_a_runs_figures_with_commands_pass_every_check(name, duration):
     for fig in figs.values():
         check(fig)
         plt.close(fig)
+
+
+def test_a_long_run_title_is_never_cut_off():
+    res = simulate(load_scenario("case1", ["duration=0.3"]))
+    label = "case1 with duration=0.1, controller.repulsive.type=gaussian ..."  # 60 characters, as run --out gives
+    for fig in plots.standard_figures(res, label).values():
+        check(fig)
+        plt.close(fig)

@@ -465,7 +465,8 @@ def plain_text(value) -> str:
 def standard_figures(result: SimulationResult, label: str = "") -> dict:
     """The figures ``swarmfield run --out`` writes, by file stem (``label``, the scenario's name,
     drawn as its text: :func:`plain_text`)."""
-    prefix = f"{plain_text(label)}: " if label else ""
+    # a long label (a run's title with what --set changed) on a line of its own, so that no title is cut off
+    prefix = "" if not label else f"{plain_text(label)}: " if len(label) <= 30 else f"{plain_text(label)}\n"
     figures = {
         "initial": initial_configuration(result, prefix + "initial configuration"),
         "trajectories": trajectories(result, prefix + "trajectories"),
