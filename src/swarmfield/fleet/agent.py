@@ -81,6 +81,7 @@ class Agent:
         self.lost_at: dict[int, int] = {}  # the last tick heard of each neighbour when it was lost
         self._last_k: dict[int, int] = {}  # the tick of each neighbour's state last used
         self._viewed: float | None = None  # when the last tick's view was taken (time.time())
+        self._judge_from = 0.0  # after a stall of this process, when it judges its neighbours' silence again
         self.events: list[dict] = []
         self.lock = threading.Condition()
         self.states: dict[int, dict[int, dict]] = {}  # lockstep: tick -> agent -> message
@@ -152,10 +153,12 @@ class Agent:
             got = self.states.pop(k, {}) if self.lockstep else dict(self.latest)
             for old in [key for key in self.states if key < k]:
                 del self.states[old]
-        # free running: a process that was itself stopped (a stall longer than half the timeout since its last
-        # tick) judges nobody this tick: the messages queued meanwhile are still being delivered, and
-        # its own silence is not its neighbours'
-        stalled = not self.lockstep and self._viewed is not None and now - self._viewed > self.timeout / 2
+        # free running: a process that was itself stopped (a stall longer than half the timeout since its
+        # last tick) judges nobody for one timeout after it: the messages queued meanwhile are still being
+        # delivered, oldest first, and its own silence is not its neighbours'
+        if not self.lockstep and self._viewed is not None and now - self._viewed > self.timeout / 2:
+            self._judge_from = now + self.timeout  # the queue delivered meanwhile is heard first
+        stalled = now < self._judge_from
         self._viewed = now
         for j in range(self.n):
             if j == self.i:
