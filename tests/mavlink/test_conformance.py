@@ -444,6 +444,12 @@ def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehic
 
     if not os.path.isdir(os.path.dirname(final)):
         pytest.skip(f"no {os.path.dirname(final)} here")
+    from swarmfield.mavlink import simvehicle
+
+    def served(*_a, **_k):  # refused before any vehicle is served: this is never reached
+        raise AssertionError("the vehicles were served")
+
+    monkeypatch.setattr(simvehicle, "SimFleet", served)
     monkeypatch.chdir(tmp_path)
     scenario = tmp_path / "one.yaml"
     scenario.write_text(yaml.safe_dump(ONE))
@@ -452,7 +458,6 @@ def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehic
     assert main(["sim-vehicle", str(scenario), "--port", str(port), "--final", final]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--final" in err[0] and "Traceback" not in err[0], err
-    assert "simulated" not in capsys.readouterr().out  # refused up front: no vehicle was served
 
 
 def test_a_requested_interval_is_the_rate_the_stream_is_sent_at():

@@ -79,6 +79,23 @@ def test_sim_vehicle_port_0_says_what_a_port_is(capsys):
     assert "1 to 65535" in err and "room" not in err, err
 
 
+@pytest.mark.parametrize("speed", ["2", "1"])
+def test_sim_vehicle_refuses_speed_with_lockstep_in_one_line(capsys, monkeypatch, speed):
+    from swarmfield.cli import main
+    from swarmfield.mavlink import simvehicle
+
+    def served(*_a, **_k):  # refused before any vehicle is served: this is never reached
+        raise AssertionError("the vehicles were served")
+
+    monkeypatch.setattr(simvehicle, "SimFleet", served)
+
+    port = free_ports(5, kind="udp")
+    args = ["sim-vehicle", "case1", "--set", "swarm.vehicle=multirotor", "--port", str(port), "--lockstep"]
+    assert main([*args, "--speed", speed]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--speed" in err[0] and "--lockstep" in err[0], err
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_sim_vehicle_stopped_by_a_signal_exits_128_plus_it(tmp_path, sig, code):
     port = free_ports(5, kind="udp")

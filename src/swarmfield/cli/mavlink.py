@@ -259,7 +259,9 @@ def sim_vehicle(
     lockstep: Annotated[
         bool, typer.Option("--lockstep", help="Advance a tick once every vehicle has its setpoint (deterministic).")
     ] = False,
-    speed: Annotated[float, typer.Option("--speed", help="Without --lockstep: simulated seconds per second.")] = 1.0,
+    speed: Annotated[
+        float | None, typer.Option("--speed", help="Without --lockstep: simulated seconds per second (1).")
+    ] = None,
     silence: Annotated[
         list[str] | None, typer.Option("--silence", help="AGENT@T: that vehicle's link goes silent at T s.")
     ] = None,
@@ -317,6 +319,9 @@ def sim_vehicle(
         raise ScenarioError("--port", f"must be a port number, 1 to 65535, got {port}")
     if not port < 65536 - scn.n_agents:
         raise ScenarioError("--port", f"must leave room for {scn.n_agents} ports below 65536, got {port}")
+    if lockstep and speed is not None:  # lockstep ticks when the setpoints are in: no pace to set
+        raise ScenarioError("--speed", "paces the real-time clock: not with --lockstep, which ticks on the setpoints")
+    speed = 1.0 if speed is None else speed
     if not (speed > 0 and np.isfinite(speed)):
         raise ScenarioError("--speed", f"must be > 0, got {speed}")
     if not 0 < setpoint_timeout <= 60:
