@@ -156,3 +156,26 @@ def test_the_same_dry_run_with_good_input_prints_the_plan(capsys):
     links = ["--link", "udpout:127.0.0.1:39999", "--link", "udpout:127.0.0.1:39998"]
     assert main(["fly", "case1", "--set", "swarm.formation.ring.count=2", *links, "--dry-run"]) == 0
     assert "2 agents" in capsys.readouterr().out
+
+
+def test_the_warm_up_flies_a_few_seconds_of_a_long_scenario_not_its_whole_duration(tmp_path, monkeypatch):
+    from swarmfield.mavlink import bridge_arming
+    from swarmfield.mavlink.bridge import Bridge
+    from swarmfield.scenario.load import load_scenario
+
+    scn = load_scenario("case1", ["swarm.vehicle=multirotor", "controller.sample_period=0.02", "duration=1000"])
+    calls = []
+    real = bridge_arming.Controller
+
+    class Counted(real):
+        def command(self, *a, **k):
+            calls.append(1)
+            return super().command(*a, **k)
+
+    monkeypatch.setattr(bridge_arming, "Controller", Counted)
+    bridge = Bridge(scn, [f"udpout:127.0.0.1:{39990 + i}" for i in range(5)])
+    try:
+        bridge.warm()
+    finally:
+        bridge.close()
+    assert 0 < len(calls) <= 1500, len(calls)  # a few seconds' ticks, at most 30 s of the 1000 s at 50 Hz

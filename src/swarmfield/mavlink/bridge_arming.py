@@ -26,6 +26,9 @@ from swarmfield.mavlink.bridge_state import (
 from swarmfield.mavlink.protocol import mode_request, to_ned
 from swarmfield.runtime import stop_requested, stops_repeated
 
+#: The simulated seconds of the warm-up flight (:meth:`ModeProtocol.warm`) at most.
+WARM_UP = 10.0
+
 __all__ = ["ModeProtocol"]
 
 
@@ -40,13 +43,15 @@ class ModeProtocol:
         The first evaluation of each of the law's code paths (the filter engaging, a target
         switching) loads or compiles its kernels: up to seconds, which in a real-time flight is a
         setpoint stream stopped for longer than the autopilot's offboard-loss timeout. A rough
-        closed loop over the scenario's duration (the vehicle taken to hold its setpoint) takes
-        those costs up front, so every tick of the flight is as fast as the rest.
+        closed loop over the scenario's first :data:`WARM_UP` s at most (the vehicle taken to hold
+        its setpoint) takes those costs up front, so every tick of the flight is as fast as the
+        rest: the paths compile in the first seconds, and a whole long duration would keep the
+        links from opening for minutes (hours at 10^6 s).
         """
         spare = Controller(self.scn, self.x0, self.v0)
         x, v = np.array(self.x0), np.array(self.v0)
         s = np.array(self.v0)
-        for k in range(int(round(self.scn.duration / self.period))):
+        for k in range(int(round(min(self.scn.duration, WARM_UP) / self.period))):
             if k % 50 == 0:
                 self._check_stop()
             s = s + self.period * spare.setpoint_rate(spare.command(x, v, k * self.period), v, s)
