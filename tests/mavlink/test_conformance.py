@@ -460,6 +460,31 @@ def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehic
     assert len(err) == 1 and "--final" in err[0] and "Traceback" not in err[0], err
 
 
+def test_mavproxy_says_no_fence_breach_of_an_ardupilot_vehicle_with_no_fence(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    mavproxy = shutil.which("mavproxy.py") or pytest.skip("MAVProxy is not installed (the test extra)")
+    with sim_fleet(autopilot="ardupilot") as (fleet, port):
+        proc = subprocess.Popen(
+            [sys.executable, mavproxy, f"--master=udpout:127.0.0.1:{port}", "--non-interactive"], cwd=tmp_path,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        lines = []
+        reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+        reader.start()
+        try:
+            wait_for(lambda: any("Mode STABILIZE" in line for line in lines), what="MAVProxy seeing the vehicle")
+            sent = fleet.vehicles[0].streams.sent.get(1)  # SYS_STATUS: at 2 Hz, several read after this
+            wait_for(lambda: fleet.vehicles[0].streams.sent.get(1, 0) > (sent or 0) + 1.5, what="SYS_STATUS")
+        finally:
+            proc.terminate()
+            proc.wait(10)
+            reader.join(5)
+    assert not any("fence breach" in line for line in lines), lines
+
+
 def test_a_requested_interval_is_the_rate_the_stream_is_sent_at():
     """SET_MESSAGE_INTERVAL's interval, on the vehicle's own schedule (its loop polled at 1 kHz here)."""
     from swarmfield.mavlink.simtelemetry import Streams

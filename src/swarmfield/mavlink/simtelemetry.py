@@ -52,6 +52,11 @@ MAX_INTERVAL_US = 2**31 - 1
 #: SYS_STATUS sensors: 3-D gyro, accelerometer, magnetometer, absolute pressure, GPS.
 SENSORS = 1 | 2 | 4 | 8 | 32
 PREARM_CHECK = 268435456  # MAV_SYS_STATUS_PREARM_CHECK: "armable" for MAVSDK's health
+#: MAV_SYS_STATUS_GEOFENCE. ArduPilot sets its health bit whenever the fence has not failed, present
+#: and enabled or not (ArduPilot libraries/GCS_MAVLink/GCS.cpp, ``GCS::update_sensor_status_flags``,
+#: sent by GCS_Common.cpp's SYS_STATUS); MAVProxy's fence module says "fence breach" when it is clear
+#: (ArduPilot/MAVProxy MAVProxy/modules/mavproxy_fence.py, ``handle_sys_status``).
+GEOFENCE = 1 << 20
 
 #: MAV_PROTOCOL_CAPABILITY: MAVLINK2, SET_POSITION_TARGET_LOCAL_NED, COMMAND_INT, PARAM_FLOAT.
 CAPABILITIES = 8192 | 128 | 8 | 2
@@ -133,7 +138,7 @@ def send_message(fleet, veh, msgid: int) -> bool:
         state = 4 if veh.armed else 3  # MAV_STATE_ACTIVE / STANDBY
         mav.heartbeat_send(2, AUTOPILOTS[fleet.autopilot], base, veh.custom_mode, state)  # MAV_TYPE_QUADROTOR
     elif msgid == 1:
-        health = SENSORS | (0 if veh.refuse_arm else PREARM_CHECK)
+        health = SENSORS | (0 if veh.refuse_arm else PREARM_CHECK) | (GEOFENCE if fleet.autopilot == "ardupilot" else 0)
         pct = fleet.battery(i)
         mav.sys_status_send(
             SENSORS | PREARM_CHECK, SENSORS | PREARM_CHECK, health, 0, int(fleet.voltage(pct) * 1000), -1, int(pct),
