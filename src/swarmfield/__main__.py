@@ -15,7 +15,7 @@ def run() -> int:
     except KeyboardInterrupt:
         print("swarmfield: interrupted by SIGINT while starting; nothing was written", file=sys.stderr)
         return 130
-    return main()
+    return main(exiting=True)
 
 
 if __name__ == "__main__":

@@ -179,3 +179,19 @@ def test_the_warm_up_flies_a_few_seconds_of_a_long_scenario_not_its_whole_durati
     finally:
         bridge.close()
     assert 0 < len(calls) <= 1500, len(calls)  # a few seconds' ticks, at most 30 s of the 1000 s at 50 Hz
+
+
+def test_a_stop_signal_after_the_command_said_its_line_is_ignored_by_the_exiting_process(tmp_path):
+    # The flight's line names one signal and the exit code is 128 + it: a further signal that came
+    # after the command's end must not end the process through the default handler (another code).
+    from swarmfield.cli import main
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert main(["recover-log", str(tmp_path / "none.inflight.arrows")], exiting=True) == 2
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    assert main(["recover-log", str(tmp_path / "none.inflight.arrows")]) == 2  # in-process: handlers given back
+    assert signal.getsignal(signal.SIGTERM) == saved[signal.SIGTERM]

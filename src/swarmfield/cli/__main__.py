@@ -4,4 +4,4 @@ import sys
 
 from swarmfield.cli import main
 
-sys.exit(main())
+sys.exit(main(exiting=True))

@@ -18,8 +18,13 @@ from swarmfield.runtime import clear_stop, request_stop
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point: run the app, turn every bad input into one line and exit code 2."""
+def main(argv: list[str] | None = None, exiting: bool = False) -> int:
+    """Entry point: run the app, turn every bad input into one line and exit code 2.
+
+    ``exiting``: the process ends when this returns (the ``swarmfield`` command): a stop signal
+    that arrives after the command has said its line is then ignored, not left to the default
+    handler, which would end the process with another exit code than the line named.
+    """
     args = sys.argv[1:] if argv is None else argv
     # the command line writes figures to files only: no display backend (a library must not choose one)
     os.environ.setdefault("MPLBACKEND", "Agg")
@@ -59,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         warnings.showwarning = shown
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            signal.signal(sig, signal.SIG_IGN if exiting else handler)
         clear_stop()
         _no_colour_reset_at_exit()
     return result if isinstance(result, int) else 0
