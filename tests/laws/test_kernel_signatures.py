@@ -33,7 +33,7 @@ def test_the_modules_with_kernels_are_found():
 
 
 # Not yet grouped: these still take long lists (strict: the mark fails as soon as one is fixed)
-NOT_YET = {"engine/batch_kernels.py", "engine/fused_kernels.py", "engine/fused_stage.py"}
+NOT_YET: set[str] = set()
 
 
 @pytest.mark.parametrize(

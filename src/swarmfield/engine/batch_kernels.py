@@ -7,7 +7,7 @@ does for the thesis's law alone. Each evaluation is the sensed loop's
 
 1. the k nearest from all pairs (:func:`_k_nearest_of_all_pairs`: stable, ties to the lowest index, a
    neighbour at exactly the sensing range sensed), as :func:`~swarmfield.sensing.neighbourhood.k_nearest`;
-2. the law: the thesis's (:func:`~swarmfield.engine.fused_kernels._agent`, given the nearest
+2. the law: the thesis's (:func:`~swarmfield.engine.fused_kernels.thesis_law_of_agent`, given the nearest
    sensed neighbour) or a neighbourhood law (:func:`~swarmfield.laws.kernels.agent_law`);
 3. behind a filter, the right-hand rule where a jam is in force (:mod:`swarmfield.safety.jams`),
    then the filter's own per-agent problem (the ``backup`` form's
@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from swarmfield.engine.fused_kernels import _agent, rk_finish, rk_first, rk_stage, stage_scratch
+from swarmfield.engine.fused_kernels import rk_finish, rk_first, rk_stage, stage_scratch, thesis_law_of_agent
 from swarmfield.laws.kernels import agent_law, saturated
 from swarmfield.safety.backup_indexed import filter_agent_in_place
 from swarmfield.safety.pairwise import pairwise_filter_agent
@@ -78,13 +78,22 @@ def _creep(p0, p1, p2, speed):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _evaluate(
-    bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
-    idx, dk, rank, near, a_out, act_out, nbr_out, near_out, oidx_out, des_out, V_out, Vr_out, Vo_out, dVr_out, dVo_out,
-    diag,
-):  # fmt: skip  # pragma: no cover - compiled
-    """Steps 1, 2 and 4 of the module doc for swarm ``bb`` at ``xs``, ``vs`` (1, N, 3): the applied
-    command into ``a_out`` (N, 3); with ``diag`` the sample's other outputs (rows of swarm ``bb``)."""
+def _sensed_evaluation(bb, stage, scene, sensing, law, scratch, rows, diag):  # pragma: no cover - compiled
+    """Steps 1, 2 and 4 of the module doc for swarm ``bb`` at ``stage`` (xs, vs) (1, N, 3): the
+    applied command into ``rows[0]`` (N, 3); with ``diag`` the sample's other outputs.
+
+    ``scene``, ``sensing``, ``law`` as :func:`run_sensed_steps`'s; ``scratch`` (idx (1, N, K), dk
+    (N, K), rank, near (N,)) written; ``rows`` (a, active, nbr, near, oidx, desired, V, Vr, Vo, dVr,
+    dVo), rows of swarm ``bb``, written."""
+    xs, vs = stage
+    vt, c, b, bound, obst, slot, spacing = scene
+    K, kl, _, R2 = sensing
+    code, prm, tp, component = law
+    idx, dk, rank, near = scratch
+    a_out, act_out, nbr_out, near_out, oidx_out, des_out, V_out, Vr_out, Vo_out, dVr_out, dVo_out = rows
+    thesis = (int(tp[0]), tp[1], int(tp[2]), int(tp[3]), tp[4], int(tp[5]), tp[6])
+    printed = int(tp[7])
+    N = xs.shape[1]
     tr = 1 if vt.shape[1] > 1 else 0
     bj = idx[0]
     for i in range(N):
@@ -96,14 +105,13 @@ def _evaluate(
             near[i] = _k_nearest_of_all_pairs(xs, i, N, K, R2, rank, bj, dk)
     for i in range(N):
         v0, v1, v2 = vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]
-        if law == THESIS:
+        if code == THESIS:
             jb = idx[0, i, 0]
             jj = max(jb, 0)
-            u0, u1, u2, ob_i, V, vr, vo, dvr, dvo = _agent(
-                xs[0, i, 0], xs[0, i, 1], xs[0, i, 2], vs[0, i, 0], vs[0, i, 1], vs[0, i, 2], jb,
-                xs[0, jj, 0], xs[0, jj, 1], xs[0, jj, 2], vs[0, jj, 0], vs[0, jj, 1], vs[0, jj, 2],
-                c[bb, i], b[bb, i], v0, v1, v2, obst,
-                int(tp[0]), tp[1], int(tp[2]), int(tp[3]), tp[4], int(tp[5]), tp[6], int(tp[7]),
+            u0, u1, u2, ob_i, V, vr, vo, dvr, dvo = thesis_law_of_agent(
+                (xs[0, i, 0], xs[0, i, 1], xs[0, i, 2], vs[0, i, 0], vs[0, i, 1], vs[0, i, 2]),
+                (xs[0, jj, 0], xs[0, jj, 1], xs[0, jj, 2], vs[0, jj, 0], vs[0, jj, 1], vs[0, jj, 2]),
+                jb, (c[bb, i], b[bb, i]), (v0, v1, v2), obst, thesis, printed,
             )  # fmt: skip
             if diag:
                 V_out[i], Vr_out[i], Vo_out[i], dVr_out[i], dVo_out[i] = V, vr, vo, dvr, dvo
@@ -122,26 +130,35 @@ def _evaluate(
 
 
 @njit(cache=True)
-def _swarm_steps(
-    bb, x, v, vt, c, b, bound, obst, slot, spacing, K, kl, ks, R2, law, prm, tp, component,
-    filt, fprm, jam, jprm, timer, until, jammed, n0, dt, A, bw, step_last,
-    xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out,
-    V_out, Vr_out, Vo_out, dVr_out, dVo_out, filt_out, inf_out, jam_out,
-    xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero,
-):  # fmt: skip  # pragma: no cover - compiled
-    """:func:`run_sensed_steps` for swarm ``bb``, its samples and steps; the filter's rows shared
-    by the swarms (``xf`` ... ``x_zero``) last, each swarm writing its own.
+def _sensed_swarm_steps(bb, state, scene, settings, outputs, shared):  # pragma: no cover - compiled
+    """:func:`run_sensed_steps` for swarm ``bb``, its samples and steps: ``settings`` (sensing, law,
+    safety, clock) and ``outputs`` (samples, flags) as that function's; the filter's rows shared
+    by the swarms, ``shared`` (xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero),
+    each swarm writing its own.
 
     A function of its own, called from the parallel loop, rather than that loop's body: the
-    parallel lowering of a body this size cost most of a minute to compile."""
+    parallel lowering of a body this size cost most of a minute to compile, and the writes of an
+    inlined function through a tuple of arrays are lost in a parallel loop's body (numba 0.68)."""
+    x, v = state
+    vt, c, b, bound, obst, slot, spacing = scene
+    sensing, law, safety, clock = settings
+    K, kl, ks, R2 = sensing
+    code, prm, tp, component = law
+    filt, fprm, jam, jprm, timer, until, jammed = safety
+    n0, dt, A, bw, step_last = clock
+    samples, flags = outputs
+    xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out = samples[:8]
+    V_out, Vr_out, Vo_out, dVr_out, dVo_out = samples[8:]
+    filt_out, inf_out, jam_out = flags
+    xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero = shared
     N = x.shape[1]
     S = xs_out.shape[0]
     St = bw.shape[0]
-    thesis = law == THESIS
+    thesis = code == THESIS
     filtered = filt != FILTER_NONE
     M = obst.shape[0]
     margin = fprm[0]
-    diag_on = S > 0  # known at run time only: literal True and False would compile _evaluate twice
+    diag_on = S > 0  # known at run time only: literal True and False would compile the evaluation twice
     diag_off = not diag_on
     base = bb * N
     kx = np.empty((St, N, 3))
@@ -152,6 +169,7 @@ def _swarm_steps(
     dk = np.empty((N, K))
     rank = np.arange(N)  # ties to the lowest index
     near = np.empty(N, dtype=np.int64)
+    scratch = (idx, dk, rank, near)
     act, nb, nr, oi, de, s1 = stage_scratch(N)
     for st in range(S):
         for i in range(N):
@@ -162,12 +180,11 @@ def _swarm_steps(
                 vs_out[st, bb, i, d] = v[bb, i, d]
         ts = st if thesis else 0  # the thesis law's outputs; the other laws' are (1, 1, 1) and not written
         tb = bb if thesis else np.int64(0)
-        _evaluate(
-            bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
-            idx, dk, rank, near, a_out[st, bb], act_out[st, bb], nbr_out[st, bb], near_out[st, bb], oidx_out[st, bb],
-            des_out[st, bb], V_out[ts, tb], Vr_out[ts, tb], Vo_out[ts, tb], dVr_out[ts, tb], dVo_out[ts, tb],
-            diag_on,
+        rows = (
+            a_out[st, bb], act_out[st, bb], nbr_out[st, bb], near_out[st, bb], oidx_out[st, bb], des_out[st, bb],
+            V_out[ts, tb], Vr_out[ts, tb], Vo_out[ts, tb], dVr_out[ts, tb], dVo_out[ts, tb],
         )  # fmt: skip
+        _sensed_evaluation(bb, (xs, vs), scene, sensing, law, scratch, rows, diag_on)
         if filtered:
             t = float(n0 + st) * dt
             for i in range(N):
@@ -196,12 +213,14 @@ def _swarm_steps(
                 if filt == FILTER_BACKUP:
                     sensed = (fidx, np.int64(fprm[9]), margin, np.int64(N))
                     search = (fprm[1], fprm[2], int(fprm[3]), fprm[4] != 0.0)
-                    state = (unom, x_zero, xf, vf, af, cf)
-                    filter_agent_in_place(m, (fout, status), state, sensed, (p_o, bo, vert), search)
+                    filter_rows = (unom, x_zero, xf, vf, af, cf)
+                    filter_agent_in_place(m, (fout, status), filter_rows, sensed, (p_o, bo, vert), search)
                 else:
                     barrier = (fprm[7] != 0.0, fprm[5], fprm[6])
-                    state = (unom, xf, vf, af, cf)
-                    pairwise_filter_agent(m, (fout, status), state, (fidx, margin, np.int64(N)), (p_o, bf), barrier)
+                    filter_rows = (unom, xf, vf, af, cf)
+                    pairwise_filter_agent(
+                        m, (fout, status), filter_rows, (fidx, margin, np.int64(N)), (p_o, bf), barrier
+                    )
                     if fprm[8] != 0.0 and status[m] == 2:  # the stop fallback (filter._stop_where_infeasible)
                         w0, w1, w2 = vf[m, 0], vf[m, 1], vf[m, 2]
                         speed = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
@@ -232,50 +251,58 @@ def _swarm_steps(
             break
         rk_first(v, bb, a_out[st, bb], kx, kv)
         for g in range(1, St):
-            rk_stage(x, v, bb, kx, kv, A, g, dt, xs[0], vs[0])
+            rk_stage(state, bb, (kx, kv), A, g, dt, (xs[0], vs[0]))
             if filtered:  # held over the step
                 for i in range(N):
                     for d in range(3):
                         kv[g, i, d] = a_out[st, bb, i, d]
             else:  # the loop closed at the stage
-                _evaluate(
-                    bb, xs, vs, N, K, kl, R2, law, prm, tp, vt, c, b, bound, obst, slot, spacing, component,
-                    idx, dk, rank, near, kv[g], act, nb, nr, oi, de, s1, s1, s1, s1, s1, diag_off,
-                )  # fmt: skip
+                stage_rows = (kv[g], act, nb, nr, oi, de, s1, s1, s1, s1, s1)
+                _sensed_evaluation(bb, (xs, vs), scene, sensing, law, scratch, stage_rows, diag_off)
         rk_finish(x, v, bb, kx, kv, bw, dt)
 
 
 @njit(cache=True, parallel=True)
-def run_sensed_steps(
-    x, v, vt, c, b, bound, obst, slot, spacing, K, kl, ks, R2, law, prm, tp, component,
-    filt, fprm, jam, jprm, timer, until, jammed, n0, dt, A, bw, step_last,
-    xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out,
-    V_out, Vr_out, Vo_out, dVr_out, dVo_out, filt_out, inf_out, jam_out,
-):  # fmt: skip  # pragma: no cover - compiled
+def run_sensed_steps(state, scene, sensing, law, safety, clock, samples, flags):  # pragma: no cover - compiled
     """S = len(xs_out) samples and steps of B swarms of the sensed loop, a thread per slice of swarms.
 
     Parameters
     ----------
-    x, v : (B, N, 3) the state at the first sample, advanced in place.
-    vt : (B, 1, 3) or (B, N, 3) v*; c, b, bound : (B, N); obst : (M, 3) point obstacles;
-    slot, spacing : (B, N, 3), (B,) the formation's (NaN: none).
-    K, kl, ks : neighbours sensed (at most N - 1), the law's and the filter's share of them;
-    R2 : the squared sensing range.
-    law, prm : :data:`THESIS` or a law code of :mod:`swarmfield.laws.kernels`, and its parameters;
-    tp : the thesis law's (repulsive family, k_r, p, obstacle family, k_o, s, k, printed).
-    component : component-wise saturation instead of Eq. 2.40.
-    filt, fprm : the filter code (:data:`FILTER_NONE` ...) and its parameters (margin, period,
-        tolerance, iterations, drop, rate, share, exponential, stop, the backup form's always-guarded k).
-    jam, jprm : the right-hand rule is on, and the jam detector's (after, command, hold, speed,
-        gain, eps, period); timer, until, jammed : (B, N) its state, kept in place.
-    n0, dt : the first sample's step number and the step; A, bw : the Butcher table;
-    step_last : step from the last sample too.
+    state : (x, v), (B, N, 3) each: the state at the first sample, advanced in place.
+    scene : (vt, c, b, bound, obst, slot, spacing): vt (B, 1, 3) or (B, N, 3) v*; c, b, bound (B, N);
+        obst (M, 3) point obstacles; slot, spacing (B, N, 3), (B,) the formation's (NaN: none).
+    sensing : (K, kl, ks, R2): neighbours sensed (at most N - 1), the law's and the filter's share
+        of them, and the squared sensing range.
+    law : (code, prm, tp, component): :data:`THESIS` or a law code of :mod:`swarmfield.laws.kernels`,
+        and its parameters; tp the thesis law's (repulsive family, k_r, p, obstacle family, k_o, s,
+        k, printed); component-wise saturation instead of Eq. 2.40.
+    safety : (filt, fprm, jam, jprm, timer, until, jammed): the filter code (:data:`FILTER_NONE`
+        ...) and its parameters (margin, period, tolerance, iterations, drop, rate, share,
+        exponential, stop, the backup form's always-guarded k); the right-hand rule is on, and the
+        jam detector's (after, command, hold, speed, gain, eps, period); timer, until, jammed (B, N)
+        its state, kept in place.
+    clock : (n0, dt, A, bw, step_last): the first sample's step number and the step; the Butcher
+        table; step from the last sample too.
+    samples : (xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out, V_out, Vr_out,
+        Vo_out, dVr_out, dVo_out), written.
+    flags : (filt_out, inf_out, jam_out), written.
 
     Notes
     -----
     The outputs are (S, B, N, ...) as the simulator's samples; V_out ... dVo_out only for the thesis
-    law and filt_out, inf_out, jam_out only behind a filter (else (1, 1, 1) and not written).
+    law and the flags only behind a filter (else (1, 1, 1) and not written).
     """
+    # unpacked here and packed again in the loop's body: a parallel loop cannot take a tuple that
+    # holds tuples or mixed types from outside it (numba 0.68's gufunc wrapper)
+    x, v = state
+    vt, c, b, bound, obst, slot, spacing = scene
+    K, kl, ks, R2 = sensing
+    code, prm, tp, component = law
+    filt, fprm, jam, jprm, timer, until, jammed = safety
+    n0, dt, A, bw, step_last = clock
+    xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out = samples[:8]
+    V_out, Vr_out, Vo_out, dVr_out, dVo_out = samples[8:]
+    filt_out, inf_out, jam_out = flags
     B, N, _ = x.shape
     L = B * N
     M = obst.shape[0]
@@ -295,10 +322,33 @@ def run_sensed_steps(
     x_zero = np.zeros(3)
     for sw in prange(B):
         # np.int64: prange's index is unsigned, and mixed with signed ones it makes floats
-        _swarm_steps(
-            np.int64(sw), x, v, vt, c, b, bound, obst, slot, spacing, K, kl, ks, R2, law, prm, tp, component,
-            filt, fprm, jam, jprm, timer, until, jammed, n0, dt, A, bw, step_last,
-            xs_out, vs_out, a_out, act_out, nbr_out, near_out, oidx_out, des_out,
-            V_out, Vr_out, Vo_out, dVr_out, dVo_out, filt_out, inf_out, jam_out,
-            xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero,
-        )  # fmt: skip
+        _sensed_swarm_steps(
+            np.int64(sw),
+            (x, v),
+            (vt, c, b, bound, obst, slot, spacing),
+            (
+                (K, kl, ks, R2),
+                (code, prm, tp, component),
+                (filt, fprm, jam, jprm, timer, until, jammed),
+                (n0, dt, A, bw, step_last),
+            ),
+            (
+                (
+                    xs_out,
+                    vs_out,
+                    a_out,
+                    act_out,
+                    nbr_out,
+                    near_out,
+                    oidx_out,
+                    des_out,
+                    V_out,
+                    Vr_out,
+                    Vo_out,
+                    dVr_out,
+                    dVo_out,
+                ),
+                (filt_out, inf_out, jam_out),
+            ),
+            (xf, vf, cf, af, bf, unom, fidx, p_o, bo, fout, status, vert, x_zero),
+        )

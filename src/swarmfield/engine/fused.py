@@ -74,19 +74,15 @@ class FusedThesisLoop:
         # (R1), bit 2 component-wise saturation (R4)
         self.mode = (1 if law.chain_rule == "printed" else 0) | (2 if saturation == "component" else 0)
         # what every kernel takes after the per-agent arrays, fixed for the run: the obstacles, the
-        # repulsive family, k_r, p, the obstacle family, k_o, s, k, the squared sensing range and the mode
-        self.constants = (
-            self.obstacles,
-            self.codes[0],
-            float(law.k_r),
-            int(law.p),
-            self.codes[1],
-            float(law.k_o),
-            int(law.s),
-            float(law.k),
-            self.R2,
-            self.mode,
-        )
+        # law's tuple (repulsive family, k_r, p, obstacle family, k_o, s, k), the squared sensing
+        # range and the mode
+        law_tuple = (self.codes[0], float(law.k_r), int(law.p), self.codes[1], float(law.k_o), int(law.s), float(law.k))
+        self.scene = (self.obstacles, law_tuple, self.R2, self.mode)
+
+    @property
+    def per_agent(self):
+        """(c, b, bound) (B, N): the kernels' per-agent parameters (in the state's order)."""
+        return (self.c, self.b, self.bound)
 
     def evaluate(self, x, v, now: StepInput):
         """Same contract as :meth:`~swarmfield.engine.loop.ClosedLoop.evaluate`."""
@@ -101,25 +97,7 @@ class FusedThesisLoop:
         nbr = np.empty((B, N), dtype=np.int64)
         oidx = np.empty((B, N), dtype=np.int64)
         V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
-        closed_loop(
-            x,
-            v,
-            vt,
-            self.c,
-            self.b,
-            self.bound,
-            *self.constants,
-            a,
-            active,
-            nbr,
-            oidx,
-            desired,
-            V,
-            Vr,
-            Vo,
-            dVr,
-            dVo,
-        )
+        closed_loop((x, v), vt, self.per_agent, self.scene, (a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo))
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 
@@ -132,19 +110,8 @@ class FusedThesisLoop:
         vt = _targets(now.v_target, B)
         A = np.array(method.A, dtype=np.float64).reshape(method.stages, method.stages)
         bw = np.array(method.b, dtype=np.float64)
-        x, v = rk_step(
-            np.ascontiguousarray(y[0]),
-            np.ascontiguousarray(y[1]),
-            vt,
-            self.c,
-            self.b,
-            self.bound,
-            *self.constants,
-            A,
-            bw,
-            float(dt),
-            np.ascontiguousarray(applied),
-        )
+        state = (np.ascontiguousarray(y[0]), np.ascontiguousarray(y[1]))
+        x, v = rk_step(state, vt, self.per_agent, self.scene, (A, bw, float(dt)), np.ascontiguousarray(applied))
         return np.stack([x, v])
 
     def evaluate_given(self, x, v, now: StepInput, nbr: np.ndarray):
@@ -160,25 +127,9 @@ class FusedThesisLoop:
         V, Vr, Vo, dVr, dVo = (np.empty((B, N)) for _ in range(5))
         for bb in range(B):
             one = slice(bb, bb + 1)
-            law_given_neighbours(
-                x[one],
-                v[one],
-                vt_all[one],
-                nbr[one],
-                self.c[one],
-                self.b[one],
-                self.bound[one],
-                *self.constants,
-                a[one],
-                active[one],
-                oidx[one],
-                desired[one],
-                V[one],
-                Vr[one],
-                Vo[one],
-                dVr[one],
-                dVo[one],
-            )
+            outputs = (a[one], active[one], oidx[one], desired[one], V[one], Vr[one], Vo[one], dVr[one], dVo[one])
+            per_agent = (self.c[one], self.b[one], self.bound[one])
+            law_given_neighbours((x[one], v[one]), vt_all[one], nbr[one], per_agent, self.scene, outputs)
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return Evaluation(a, active, nbr, oidx, out)
 
@@ -203,10 +154,8 @@ class FusedThesisLoop:
         active = np.empty((S, B, N), dtype=np.bool_)
         nbr, oidx, near = (np.empty((S, B, N), dtype=np.int64) for _ in range(3))
         V, Vr, Vo, dVr, dVo = (np.empty((S, B, N)) for _ in range(5))
-        run_steps(
-            x, v, vt, self.c, self.b, self.bound, *self.constants, A, bw, float(dt), step_last,
-            xs, vs, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo, near,
-        )  # fmt: skip
+        samples = (xs, vs, a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo, near)
+        run_steps((x, v), vt, self.per_agent, self.scene, (A, bw, float(dt)), step_last, samples)
         law = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
         return np.stack([x, v]), Block(xs, vs, Evaluation(a, active, nbr, oidx, law), near)
 
@@ -289,14 +238,13 @@ class FusedCellLoop(FusedThesisLoop):
             acc = (acc_x[one], acc_v[one])
             x0b, v0b = x0[one], v0[one]
             wn = dt * A[1, 0] if S > 1 else nan
-            first_stage(x0b, v0b, applied[one], *acc, dt * method.b[0], wn, states[1][0][one], states[1][1][one])
+            first_stage(applied[one], (x0b, v0b, *acc, states[1][0][one], states[1][1][one]), (dt * method.b[0], wn))
+            per_agent = (self.c[one], self.b[one], self.bound[one])
             for st in range(1, S):
                 xs, vs = states[st % 2][0][one], states[st % 2][1][one]
                 nx, nv = states[(st + 1) % 2][0][one], states[(st + 1) % 2][1][one]
                 nbr = self.trackers[bb].nearest(xs[0])[None]
                 wn = dt * A[st + 1, st] if st + 1 < S else nan
-                stage_and_combine(
-                    xs, vs, vt[one], nbr, self.c[one], self.b[one], self.bound[one], *self.constants,
-                    x0b, v0b, *acc, dt * method.b[st], wn, nx, nv,
-                )  # fmt: skip
+                step = (x0b, v0b, *acc, nx, nv)
+                stage_and_combine((xs, vs), vt[one], nbr, per_agent, self.scene, step, (dt * method.b[st], wn))
         return out

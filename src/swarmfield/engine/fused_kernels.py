@@ -1,7 +1,7 @@
 """The compiled kernels of the thesis's law (Eq. 2.46) for :mod:`swarmfield.engine.fused`.
 
-Scalars in, scalars out: one agent's law (:func:`_agent`), the closed loop over agents with brute
-force, a whole Runge-Kutta step, blocks of steps of small swarms. The law given each agent's
+Scalars in, scalars out: one agent's law (:func:`thesis_law_of_agent`), the closed loop over agents
+with brute force, a whole Runge-Kutta step, blocks of steps of small swarms. The law given each agent's
 neighbour and a large swarm's Runge-Kutta stage with its combinations in the law's pass are in
 :mod:`swarmfield.engine.fused_stage`.
 The numpy reference they are held equal to is :class:`swarmfield.laws.thesis.ThesisLaw`.
@@ -22,42 +22,21 @@ __all__ = ["closed_loop", "rk_step", "run_steps"]
 
 
 @njit(cache=True, inline="always")
-def _agent(
-    xi0,
-    xi1,
-    xi2,
-    vi0,
-    vi1,
-    vi2,
-    jb,
-    xj0,
-    xj1,
-    xj2,
-    vj0,
-    vj1,
-    vj2,
-    ci,
-    bi,
-    vt0,
-    vt1,
-    vt2,
-    obst,
-    rep,
-    k_r,
-    p,
-    ob,
-    k_o,
-    s,
-    k,
-    printed,
-):  # pragma: no cover - compiled
-    """Eq. 2.46 for one agent with own state xi, vi and sensed neighbour xj, vj (none if jb < 0).
+def thesis_law_of_agent(own, other, jb, clear, vt, obst, law, printed):  # pragma: no cover - compiled
+    """Eq. 2.46 for one agent with own state ``own`` (xi0, xi1, xi2, vi0, vi1, vi2) and sensed
+    neighbour ``other`` (xj0, ..., vj2; none if jb < 0); ``clear`` (c_i, b_i), ``vt`` its target
+    velocity (3 scalars), ``law`` the law's tuple (repulsive family, k_r, p, obstacle family, k_o, s, k).
 
-    Takes scalars and returns scalars (u0, u1, u2, obstacle index, V, V_r,
+    Takes tuples of scalars and returns scalars (u0, u1, u2, obstacle index, V, V_r,
     V_o, dV_r, dV_o); the kernels gather and write. ``printed``: dD/dt with 4 |q| for 4 q, the chain
     rule as the thesis prints it (Eq. 2.26, reading R1; ``controller.chain_rule: printed``). Handing it the state
     arrays instead made numba's code three to eight times slower.
     """
+    xi0, xi1, xi2, vi0, vi1, vi2 = own
+    xj0, xj1, xj2, vj0, vj1, vj2 = other
+    ci, bi = clear
+    vt0, vt1, vt2 = vt
+    rep, k_r, p, ob, k_o, s, k = law
     vr = 0.0
     dvr = 0.0
     if jb >= 0:
@@ -98,18 +77,6 @@ _SCALE_DOWN = 2.0**-600
 
 
 @njit(cache=True, inline="always")
-def _store(bb, i, out, bound, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, mode):  # pragma: no cover
-    """Eq. 2.40 on the command of :func:`_agent`, and the writes of every output.
-
-    ``mode & 2``: each component clipped to the bound instead (``controller.saturation:
-    component``, the text after Eq. 2.39, reading R4)."""
-    _store_row(
-        i, out, bound[bb, i], a[bb], active[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], True,
-        mode,
-    )  # fmt: skip
-
-
-@njit(cache=True, inline="always")
 def _saturated(u0, u1, u2, lim, mode):  # pragma: no cover - compiled
     """Eq. 2.40 on one command (component-wise with ``mode & 2``): (a0, a1, a2, bound active)."""
     # |u|^2 overflows above ~1e154: a bounded agent's command that large is first scaled by 2^-600
@@ -134,8 +101,15 @@ def _saturated(u0, u1, u2, lim, mode):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode):  # pragma: no cover
-    """:func:`_store` into one swarm's rows (a: (N, 3), the others (N,)), ``lim`` agent i's bound."""
+def _saturate_and_store(i, out, lim, rows, diag, mode):  # pragma: no cover - compiled
+    """Eq. 2.40 on the command ``out`` of :func:`thesis_law_of_agent`, and the writes of every output
+    into agent i's row of one swarm's ``rows`` (a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo:
+    a and desired (N, 3), the others (N,); nbr is the caller's), ``lim`` agent i's bound.
+
+    ``mode & 2``: each component clipped to the bound instead (``controller.saturation:
+    component``, the text after Eq. 2.39, reading R4). Not for a parallel loop's body: an inlined
+    function's writes through a tuple of arrays are lost there (numba 0.68)."""
+    a, active, _, oidx, desired, V, Vr, Vo, dVr, dVo = rows
     u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
     a0, a1, a2, hit = _saturated(u0, u1, u2, lim, mode)
     a[i, 0] = a0
@@ -155,49 +129,32 @@ def _store_row(i, out, lim, a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag,
 
 
 @njit(cache=True)
-def closed_loop(
-    x,
-    v,
-    vt,
-    c,
-    b,
-    bound,
-    obst,
-    rep,
-    k_r,
-    p,
-    ob,
-    k_o,
-    s,
-    k,
-    R2,
-    mode,
-    a,
-    active,
-    nbr,
-    oidx,
-    desired,
-    V,
-    Vr,
-    Vo,
-    dVr,
-    dVo,
-):
-    """Brute-force neighbours (ties to the lowest index, range R2 = R^2), then the law, for every agent.
+def closed_loop(state, vt, per_agent, scene, outputs):  # pragma: no cover - compiled
+    """Brute-force neighbours (ties to the lowest index), then the law, for every agent.
 
-    ``vt``: (B, 1, 3) one target velocity per swarm, or (B, N, 3) one per agent (per-group targets).
+    ``state`` (x, v) (B, N, 3); ``vt`` (B, 1, 3) one target velocity per swarm, or (B, N, 3) one per
+    agent (per-group targets); ``per_agent`` (c, b, bound) (B, N); ``scene`` (obstacles (M, 3), the
+    law's tuple of :func:`thesis_law_of_agent`, R2 = R^2 the squared sensing range, mode); ``outputs``
+    (a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo), (B, N, ...) each, written.
     """
+    x, v = state
     near = np.empty(x.shape[1], dtype=np.int64)  # the nearest past the range: not kept here
     for bb in range(x.shape[0]):
-        _evaluate_swarm(
-            bb, x[bb], v[bb], vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
-            a[bb], active[bb], nbr[bb], oidx[bb], desired[bb], V[bb], Vr[bb], Vo[bb], dVr[bb], dVo[bb], near,
+        rows = (
+            outputs[0][bb], outputs[1][bb], outputs[2][bb], outputs[3][bb], outputs[4][bb],
+            outputs[5][bb], outputs[6][bb], outputs[7][bb], outputs[8][bb], outputs[9][bb],
         )  # fmt: skip
+        _thesis_law_of_swarm(bb, (x[bb], v[bb]), vt, per_agent, scene, rows, near, True)
 
 
 @njit(cache=True)
-def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, A, bw, dt, a0):  # pragma: no cover
-    """One explicit Runge-Kutta step of the closed loop, law re-evaluated at every stage."""
+def rk_step(state, vt, per_agent, scene, tableau, a0):  # pragma: no cover - compiled
+    """One explicit Runge-Kutta step of the closed loop, law re-evaluated at every stage.
+
+    ``state``, ``vt``, ``per_agent``, ``scene`` as :func:`closed_loop`'s; ``tableau`` (A, bw, dt)
+    the Butcher table and the step; ``a0`` the command at the state (the first stage)."""
+    x, v = state
+    A, bw, dt = tableau
     B, N, _ = x.shape
     S = bw.shape[0]
     kx = np.empty((S, B, N, 3))
@@ -224,34 +181,7 @@ def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, A
                 xs += w * kx[j]
                 vs += w * kv[j]
         kx[st] = vs
-        closed_loop(
-            xs,
-            vs,
-            vt,
-            c,
-            b,
-            bound,
-            obst,
-            rep,
-            k_r,
-            p,
-            ob,
-            k_o,
-            s,
-            k,
-            R2,
-            mode,
-            kv[st],
-            active,
-            nbr,
-            oidx,
-            desired,
-            V,
-            Vr,
-            Vo,
-            dVr,
-            dVo,
-        )
+        closed_loop((xs, vs), vt, per_agent, scene, (kv[st], active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo))
     x_out = x.copy()
     v_out = v.copy()
     for j in range(S):
@@ -263,42 +193,18 @@ def rk_step(x, v, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode, A
 
 
 @njit(cache=True, inline="always")
-def _evaluate_swarm(
-    bb,
-    x,
-    v,
-    vt,
-    c,
-    b,
-    bound,
-    obst,
-    rep,
-    k_r,
-    p,
-    ob,
-    k_o,
-    s,
-    k,
-    R2,
-    mode,
-    a,
-    active,
-    nbr,
-    oidx,
-    desired,
-    V,
-    Vr,
-    Vo,
-    dVr,
-    dVo,
-    near,
-    diag=True,
-):  # pragma: no cover - compiled
-    """:func:`closed_loop` for swarm ``bb`` only: state x, v (N, 3); outputs (N, ...) of that swarm,
-    ``near`` the nearest regardless of the sensing range (without ``diag`` only the command ``a``
-    and the neighbours: a Runge-Kutta stage's evaluation)."""
+def _thesis_law_of_swarm(bb, state, vt, per_agent, scene, rows, near, diag):  # pragma: no cover - compiled
+    """:func:`closed_loop` for swarm ``bb`` only: ``state`` (x, v) (N, 3) that swarm's; ``rows`` its
+    outputs (N, ...) as :func:`_saturate_and_store` takes them, ``near`` (N,) the nearest regardless
+    of the sensing range (without ``diag`` only the command ``a`` and the neighbours: a Runge-Kutta
+    stage's evaluation). ``vt``, ``per_agent``, ``scene`` as :func:`closed_loop`'s (every swarm's)."""
+    x, v = state
+    c, b, bound = per_agent
+    obst, law, R2, mode = scene
+    nbr = rows[2]
     N = x.shape[0]
     tr = 1 if vt.shape[1] > 1 else 0
+    printed = mode & 1
     for i in range(N):
         xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
         best = math.inf
@@ -318,36 +224,17 @@ def _evaluate_swarm(
             jb = -1
         nbr[i] = jb
         jj = max(jb, 0)
-        out = _agent(
-            xi0,
-            xi1,
-            xi2,
-            v[i, 0],
-            v[i, 1],
-            v[i, 2],
+        out = thesis_law_of_agent(
+            (xi0, xi1, xi2, v[i, 0], v[i, 1], v[i, 2]),
+            (x[jj, 0], x[jj, 1], x[jj, 2], v[jj, 0], v[jj, 1], v[jj, 2]),
             jb,
-            x[jj, 0],
-            x[jj, 1],
-            x[jj, 2],
-            v[jj, 0],
-            v[jj, 1],
-            v[jj, 2],
-            c[bb, i],
-            b[bb, i],
-            vt[bb, i * tr, 0],
-            vt[bb, i * tr, 1],
-            vt[bb, i * tr, 2],
+            (c[bb, i], b[bb, i]),
+            (vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]),
             obst,
-            rep,
-            k_r,
-            p,
-            ob,
-            k_o,
-            s,
-            k,
-            mode & 1,
+            law,
+            printed,
         )
-        _store_row(i, out, bound[bb, i], a, active, oidx, desired, V, Vr, Vo, dVr, dVo, diag, mode)
+        _saturate_and_store(i, out, bound[bb, i], rows, diag, mode)
 
 
 @njit(cache=True, inline="always")
@@ -375,9 +262,14 @@ def rk_first(v, bb, a, kx, kv):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def rk_stage(x, v, bb, kx, kv, A, g, dt, xs, vs):  # pragma: no cover - compiled
-    """Stage g's state of swarm ``bb``: (xs, vs) (N, 3) = (x, v)[bb] + dt sum_j A[g, j] (kx, kv)[j],
-    and kx[g] = vs (the explicit Runge-Kutta step of :func:`rk_step`, term for term)."""
+def rk_stage(state, bb, slopes, A, g, dt, stage):  # pragma: no cover - compiled
+    """Stage g's state of swarm ``bb``: ``stage`` (xs, vs) (N, 3) = (x, v)[bb] + dt sum_j A[g, j]
+    (kx, kv)[j], with ``state`` (x, v) and ``slopes`` (kx, kv); and kx[g] = vs (the explicit
+    Runge-Kutta step of :func:`rk_step`, term for term). Writes through tuples: not for a parallel
+    loop's body."""
+    x, v = state
+    kx, kv = slopes
+    xs, vs = stage
     for i in range(xs.shape[0]):
         for d in range(3):
             xv = x[bb, i, d]
@@ -409,100 +301,70 @@ def rk_finish(x, v, bb, kx, kv, bw, dt):  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True)
-def run_steps(
-    x,
-    v,
-    vt,
-    c,
-    b,
-    bound,
-    obst,
-    rep,
-    k_r,
-    p,
-    ob,
-    k_o,
-    s,
-    k,
-    R2,
-    mode,
-    A,
-    bw,
-    dt,
-    step_last,
-    xs_out,
-    vs_out,
-    a_out,
-    active_out,
-    nbr_out,
-    oidx_out,
-    desired_out,
-    V_out,
-    Vr_out,
-    Vo_out,
-    dVr_out,
-    dVo_out,
-    near_out,
-):  # pragma: no cover - compiled
+def run_steps(state, vt, per_agent, scene, tableau, step_last, samples):  # pragma: no cover - compiled
     """S = len(xs_out) samples and steps of B independent swarms in one call, a thread per slice of swarms.
 
+    ``state``, ``vt``, ``per_agent``, ``scene`` as :func:`closed_loop`'s, ``tableau`` (A, bw, dt)
+    as :func:`rk_step`'s; ``samples`` (xs_out, vs_out, a_out, active_out, nbr_out, oidx_out,
+    desired_out, V_out, Vr_out, Vo_out, dVr_out, dVo_out, near_out), (S, B, N, ...) each, written.
     Sample s is the state at the start of step s and its evaluation (the simulator's sample); the
     step from it is the explicit Runge-Kutta step of :func:`rk_step`, term for term, so the result
     is bit-identical to S calls of ``closed_loop`` and ``rk_step``. ``x``, ``v`` (B, N, 3) are
     advanced in place; without ``step_last`` the last sample is evaluated but not stepped from (the
     run's final sample). ``near_out``: each sample's nearest neighbours regardless of the range.
     """
-    B, N, _ = x.shape
+    # unpacked here and packed again in the loop's body: a parallel loop cannot take a tuple that
+    # holds tuples or mixed types from outside it (numba 0.68's gufunc wrapper)
+    x, v = state
+    c, b, bound = per_agent
+    obst, law, R2, mode = scene
+    rep, k_r, p, ob, k_o, s, k = law
+    A, bw, dt = tableau
+    xs_out, vs_out, a_out, active_out, nbr_out, oidx_out, desired_out = samples[:7]
+    V_out, Vr_out, Vo_out, dVr_out, dVo_out, near_out = samples[7:]
+    for bb in prange(x.shape[0]):
+        # np.int64: prange's index is unsigned, and mixed with signed ones it makes floats
+        _thesis_swarm_steps(
+            np.int64(bb), (x, v), vt, (c, b, bound), (obst, (rep, k_r, p, ob, k_o, s, k), R2, mode), (A, bw, dt),
+            step_last, (xs_out, vs_out, a_out, active_out, nbr_out, oidx_out, desired_out, V_out, Vr_out, Vo_out,
+                        dVr_out, dVo_out, near_out),
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _thesis_swarm_steps(bb, state, vt, per_agent, scene, tableau, step_last, samples):  # pragma: no cover
+    """:func:`run_steps` for swarm ``bb``, its samples and steps (the same arguments).
+
+    A function of its own, called from the parallel loop, not inlined into it: the writes of an
+    inlined function through a tuple of arrays are lost in a parallel loop's body (numba 0.68),
+    and here every output travels in tuples."""
+    x, v = state
+    A, bw, dt = tableau
+    xs_out, vs_out, a_out, active_out, nbr_out, oidx_out, desired_out = samples[:7]
+    V_out, Vr_out, Vo_out, dVr_out, dVo_out, near_out = samples[7:]
+    N = x.shape[1]
     S = xs_out.shape[0]
     St = bw.shape[0]
-    for bb in prange(B):
-        kx = np.empty((St, N, 3))
-        kv = np.empty((St, N, 3))
-        xs = np.empty((N, 3))
-        vs = np.empty((N, 3))
-        act, nb, nr, oi, de, sc = stage_scratch(N)
-        for st in range(S):
-            for i in range(N):
-                for d in range(3):
-                    xs_out[st, bb, i, d] = x[bb, i, d]
-                    vs_out[st, bb, i, d] = v[bb, i, d]
-            _evaluate_swarm(
-                bb,
-                x[bb],
-                v[bb],
-                vt,
-                c,
-                b,
-                bound,
-                obst,
-                rep,
-                k_r,
-                p,
-                ob,
-                k_o,
-                s,
-                k,
-                R2,
-                mode,
-                a_out[st, bb],
-                active_out[st, bb],
-                nbr_out[st, bb],
-                oidx_out[st, bb],
-                desired_out[st, bb],
-                V_out[st, bb],
-                Vr_out[st, bb],
-                Vo_out[st, bb],
-                dVr_out[st, bb],
-                dVo_out[st, bb],
-                near_out[st, bb],
-            )
-            if st == S - 1 and not step_last:
-                break
-            rk_first(v, bb, a_out[st, bb], kx, kv)
-            for g in range(1, St):
-                rk_stage(x, v, bb, kx, kv, A, g, dt, xs, vs)
-                _evaluate_swarm(
-                    bb, xs, vs, vt, c, b, bound, obst, rep, k_r, p, ob, k_o, s, k, R2, mode,
-                    kv[g], act, nb, oi, de, sc, sc, sc, sc, sc, nr, False,
-                )  # fmt: skip
-            rk_finish(x, v, bb, kx, kv, bw, dt)
+    kx = np.empty((St, N, 3))
+    kv = np.empty((St, N, 3))
+    xs = np.empty((N, 3))
+    vs = np.empty((N, 3))
+    act, nb, nr, oi, de, sc = stage_scratch(N)
+    for st in range(S):
+        for i in range(N):
+            for d in range(3):
+                xs_out[st, bb, i, d] = x[bb, i, d]
+                vs_out[st, bb, i, d] = v[bb, i, d]
+        rows = (
+            a_out[st, bb], active_out[st, bb], nbr_out[st, bb], oidx_out[st, bb], desired_out[st, bb],
+            V_out[st, bb], Vr_out[st, bb], Vo_out[st, bb], dVr_out[st, bb], dVo_out[st, bb],
+        )  # fmt: skip
+        _thesis_law_of_swarm(bb, (x[bb], v[bb]), vt, per_agent, scene, rows, near_out[st, bb], True)
+        if st == S - 1 and not step_last:
+            break
+        rk_first(v, bb, a_out[st, bb], kx, kv)
+        for g in range(1, St):
+            rk_stage(state, bb, (kx, kv), A, g, dt, (xs, vs))
+            scratch = (kv[g], act, nb, oi, de, sc, sc, sc, sc, sc)
+            _thesis_law_of_swarm(bb, (xs, vs), vt, per_agent, scene, scratch, nr, False)
+        rk_finish(x, v, bb, kx, kv, bw, dt)

@@ -363,11 +363,15 @@ class CompiledSensing:
         filtered, infeasible, jam_out = (np.zeros(flags, dtype=np.bool_) for _ in range(3))
         with threads_for(B * N * N * method.stages):
             bk.run_sensed_steps(
-                x, v, vt, order.c, order.b, order.max_acceleration, obst, slot, spacing, K, min(kl, K), min(ks, K),
-                float(self.sensing_range) ** 2, law, prm, tp, self.saturate is saturate_component,
-                filt, fprm, jam, jprm, timer, until, jammed, int(n0), float(dt), A, bw, step_last,
-                xs, vs, a, active, nbr, near, oidx, desired, V, Vr, Vo, dVr, dVo, filtered, infeasible, jam_out,
-            )  # fmt: skip
+                (x, v),
+                (vt, order.c, order.b, order.max_acceleration, obst, slot, spacing),
+                (K, min(kl, K), min(ks, K), float(self.sensing_range) ** 2),
+                (law, prm, tp, self.saturate is saturate_component),
+                (filt, fprm, jam, jprm, timer, until, jammed),
+                (int(n0), float(dt), A, bw, step_last),
+                (xs, vs, a, active, nbr, near, oidx, desired, V, Vr, Vo, dVr, dVo),
+                (filtered, infeasible, jam_out),
+            )
         if not thesis:  # V_i of Eq. 2.44 belongs to the thesis's law
             V = Vr = Vo = dVr = dVo = np.broadcast_to(order.no_potential, (S, B, N))
         out = LawOutput(acceleration=desired, V=V, V_r=Vr, V_o=Vo, dV_r=dVr, dV_o=dVo)
