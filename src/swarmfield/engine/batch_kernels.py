@@ -251,7 +251,7 @@ def _sensed_swarm_steps(bb, state, scene, settings, outputs, shared):  # pragma:
             break
         rk_first(v, bb, a_out[st, bb], kx, kv)
         for g in range(1, St):
-            rk_stage(state, bb, (kx, kv), A, g, dt, (xs[0], vs[0]))
+            rk_stage(state, bb, kx, kv, (A, g, dt), xs[0], vs[0])
             if filtered:  # held over the step
                 for i in range(N):
                     for d in range(3):

@@ -101,31 +101,48 @@ def _saturated(u0, u1, u2, lim, mode):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _saturate_and_store(i, out, lim, rows, diag, mode):  # pragma: no cover - compiled
-    """Eq. 2.40 on the command ``out`` of :func:`thesis_law_of_agent`, and the writes of every output
-    into agent i's row of one swarm's ``rows`` (a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo:
-    a and desired (N, 3), the others (N,); nbr is the caller's), ``lim`` agent i's bound.
+def _thesis_law_among_all_pairs(i, bb, state, vt, per_agent, scene):  # pragma: no cover - compiled
+    """Agent i of swarm ``bb`` whose state ``state`` (x, v) (N, 3) is that swarm's: its nearest
+    neighbour by brute force (ties to the lowest index; none beyond the sensing range), the law
+    (:func:`thesis_law_of_agent`) and Eq. 2.40 (component-wise with ``mode & 2``: ``controller.saturation:
+    component``, the text after Eq. 2.39, reading R4).
 
-    ``mode & 2``: each component clipped to the bound instead (``controller.saturation:
-    component``, the text after Eq. 2.39, reading R4). Not for a parallel loop's body: an inlined
-    function's writes through a tuple of arrays are lost there (numba 0.68)."""
-    a, active, _, oidx, desired, V, Vr, Vo, dVr, dVo = rows
-    u0, u1, u2, ob_i, v_, vr, vo, dvr, dvo = out
-    a0, a1, a2, hit = _saturated(u0, u1, u2, lim, mode)
-    a[i, 0] = a0
-    a[i, 1] = a1
-    a[i, 2] = a2
-    if diag:
-        oidx[i] = ob_i
-        active[i] = hit
-        desired[i, 0] = u0
-        desired[i, 1] = u1
-        desired[i, 2] = u2
-        V[i] = v_
-        Vr[i] = vr
-        Vo[i] = vo
-        dVr[i] = dvr
-        dVo[i] = dvo
+    ``vt``, ``per_agent``, ``scene`` as :func:`closed_loop`'s (every swarm's). Returns (the nearest
+    regardless of the range, the neighbour sensed or -1, the law's nine outputs, (a0, a1, a2, bound
+    active)); the callers write them. Reads only: the arrays it would write, in a tuple, would lose
+    the writes in a parallel loop (numba 0.68)."""
+    x, v = state
+    c, b, bound = per_agent
+    obst, law, R2, mode = scene
+    xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+    best = math.inf
+    jb = -1
+    for j in range(x.shape[0]):
+        if j == i:
+            continue
+        r0 = xi0 - x[j, 0]
+        r1 = xi1 - x[j, 1]
+        r2 = xi2 - x[j, 2]
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        if d2 < best:  # strict: the lowest index keeps a tie
+            best = d2
+            jb = j
+    near = jb
+    if best > R2:
+        jb = -1
+    jj = max(jb, 0)
+    tr = 1 if vt.shape[1] > 1 else 0
+    out = thesis_law_of_agent(
+        (xi0, xi1, xi2, v[i, 0], v[i, 1], v[i, 2]),
+        (x[jj, 0], x[jj, 1], x[jj, 2], v[jj, 0], v[jj, 1], v[jj, 2]),
+        jb,
+        (c[bb, i], b[bb, i]),
+        (vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]),
+        obst,
+        law,
+        mode & 1,
+    )
+    return near, jb, out, _saturated(out[0], out[1], out[2], bound[bb, i], mode)
 
 
 @njit(cache=True)
@@ -138,13 +155,15 @@ def closed_loop(state, vt, per_agent, scene, outputs):  # pragma: no cover - com
     (a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo), (B, N, ...) each, written.
     """
     x, v = state
-    near = np.empty(x.shape[1], dtype=np.int64)  # the nearest past the range: not kept here
+    a, active, nbr, oidx, desired, V, Vr, Vo, dVr, dVo = outputs
     for bb in range(x.shape[0]):
-        rows = (
-            outputs[0][bb], outputs[1][bb], outputs[2][bb], outputs[3][bb], outputs[4][bb],
-            outputs[5][bb], outputs[6][bb], outputs[7][bb], outputs[8][bb], outputs[9][bb],
-        )  # fmt: skip
-        _thesis_law_of_swarm(bb, (x[bb], v[bb]), vt, per_agent, scene, rows, near, True)
+        swarm = (x[bb], v[bb])
+        for i in range(x.shape[1]):
+            _, jb, out, sat = _thesis_law_among_all_pairs(i, bb, swarm, vt, per_agent, scene)
+            nbr[bb, i] = jb
+            a[bb, i, 0], a[bb, i, 1], a[bb, i, 2], active[bb, i] = sat
+            desired[bb, i, 0], desired[bb, i, 1], desired[bb, i, 2], oidx[bb, i] = out[0], out[1], out[2], out[3]
+            V[bb, i], Vr[bb, i], Vo[bb, i], dVr[bb, i], dVo[bb, i] = out[4], out[5], out[6], out[7], out[8]
 
 
 @njit(cache=True)
@@ -193,51 +212,6 @@ def rk_step(state, vt, per_agent, scene, tableau, a0):  # pragma: no cover - com
 
 
 @njit(cache=True, inline="always")
-def _thesis_law_of_swarm(bb, state, vt, per_agent, scene, rows, near, diag):  # pragma: no cover - compiled
-    """:func:`closed_loop` for swarm ``bb`` only: ``state`` (x, v) (N, 3) that swarm's; ``rows`` its
-    outputs (N, ...) as :func:`_saturate_and_store` takes them, ``near`` (N,) the nearest regardless
-    of the sensing range (without ``diag`` only the command ``a`` and the neighbours: a Runge-Kutta
-    stage's evaluation). ``vt``, ``per_agent``, ``scene`` as :func:`closed_loop`'s (every swarm's)."""
-    x, v = state
-    c, b, bound = per_agent
-    obst, law, R2, mode = scene
-    nbr = rows[2]
-    N = x.shape[0]
-    tr = 1 if vt.shape[1] > 1 else 0
-    printed = mode & 1
-    for i in range(N):
-        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
-        best = math.inf
-        jb = -1
-        for j in range(N):
-            if j == i:
-                continue
-            r0 = xi0 - x[j, 0]
-            r1 = xi1 - x[j, 1]
-            r2 = xi2 - x[j, 2]
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            if d2 < best:  # strict: the lowest index keeps a tie
-                best = d2
-                jb = j
-        near[i] = jb
-        if best > R2:
-            jb = -1
-        nbr[i] = jb
-        jj = max(jb, 0)
-        out = thesis_law_of_agent(
-            (xi0, xi1, xi2, v[i, 0], v[i, 1], v[i, 2]),
-            (x[jj, 0], x[jj, 1], x[jj, 2], v[jj, 0], v[jj, 1], v[jj, 2]),
-            jb,
-            (c[bb, i], b[bb, i]),
-            (vt[bb, i * tr, 0], vt[bb, i * tr, 1], vt[bb, i * tr, 2]),
-            obst,
-            law,
-            printed,
-        )
-        _saturate_and_store(i, out, bound[bb, i], rows, diag, mode)
-
-
-@njit(cache=True, inline="always")
 def stage_scratch(N):  # pragma: no cover - compiled
     """What a block's stage evaluations write and nobody keeps, for one swarm of N: active, nearest
     neighbour, true nearest, obstacle, desired command (N, 3), and one row for every per-agent
@@ -262,14 +236,13 @@ def rk_first(v, bb, a, kx, kv):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def rk_stage(state, bb, slopes, A, g, dt, stage):  # pragma: no cover - compiled
-    """Stage g's state of swarm ``bb``: ``stage`` (xs, vs) (N, 3) = (x, v)[bb] + dt sum_j A[g, j]
-    (kx, kv)[j], with ``state`` (x, v) and ``slopes`` (kx, kv); and kx[g] = vs (the explicit
-    Runge-Kutta step of :func:`rk_step`, term for term). Writes through tuples: not for a parallel
-    loop's body."""
+def rk_stage(state, bb, kx, kv, at, xs, vs):  # pragma: no cover - compiled
+    """Stage g's state of swarm ``bb``: (xs, vs) (N, 3) = (x, v)[bb] + dt sum_j A[g, j] (kx, kv)[j],
+    with ``state`` (x, v) and ``at`` (A, g, dt); and kx[g] = vs (the explicit Runge-Kutta step of
+    :func:`rk_step`, term for term). The written arrays come one by one (a parallel loop's body
+    may inline it)."""
     x, v = state
-    kx, kv = slopes
-    xs, vs = stage
+    A, g, dt = at
     for i in range(xs.shape[0]):
         for d in range(3):
             xv = x[bb, i, d]
@@ -312,6 +285,10 @@ def run_steps(state, vt, per_agent, scene, tableau, step_last, samples):  # prag
     is bit-identical to S calls of ``closed_loop`` and ``rk_step``. ``x``, ``v`` (B, N, 3) are
     advanced in place; without ``step_last`` the last sample is evaluated but not stepped from (the
     run's final sample). ``near_out``: each sample's nearest neighbours regardless of the range.
+
+    The body of a swarm stays in the parallel loop, written array by array: as a function of its
+    own it ran 1.4 times slower (compiled without the parallel pipeline), and inside the loop an
+    inlined function's writes through a tuple of arrays are lost (numba 0.68).
     """
     # unpacked here and packed again in the loop's body: a parallel loop cannot take a tuple that
     # holds tuples or mixed types from outside it (numba 0.68's gufunc wrapper)
@@ -322,49 +299,48 @@ def run_steps(state, vt, per_agent, scene, tableau, step_last, samples):  # prag
     A, bw, dt = tableau
     xs_out, vs_out, a_out, active_out, nbr_out, oidx_out, desired_out = samples[:7]
     V_out, Vr_out, Vo_out, dVr_out, dVo_out, near_out = samples[7:]
-    for bb in prange(x.shape[0]):
-        # np.int64: prange's index is unsigned, and mixed with signed ones it makes floats
-        _thesis_swarm_steps(
-            np.int64(bb), (x, v), vt, (c, b, bound), (obst, (rep, k_r, p, ob, k_o, s, k), R2, mode), (A, bw, dt),
-            step_last, (xs_out, vs_out, a_out, active_out, nbr_out, oidx_out, desired_out, V_out, Vr_out, Vo_out,
-                        dVr_out, dVo_out, near_out),
-        )  # fmt: skip
-
-
-@njit(cache=True)
-def _thesis_swarm_steps(bb, state, vt, per_agent, scene, tableau, step_last, samples):  # pragma: no cover
-    """:func:`run_steps` for swarm ``bb``, its samples and steps (the same arguments).
-
-    A function of its own, called from the parallel loop, not inlined into it: the writes of an
-    inlined function through a tuple of arrays are lost in a parallel loop's body (numba 0.68),
-    and here every output travels in tuples."""
-    x, v = state
-    A, bw, dt = tableau
-    xs_out, vs_out, a_out, active_out, nbr_out, oidx_out, desired_out = samples[:7]
-    V_out, Vr_out, Vo_out, dVr_out, dVo_out, near_out = samples[7:]
-    N = x.shape[1]
+    B, N, _ = x.shape
     S = xs_out.shape[0]
     St = bw.shape[0]
-    kx = np.empty((St, N, 3))
-    kv = np.empty((St, N, 3))
-    xs = np.empty((N, 3))
-    vs = np.empty((N, 3))
-    act, nb, nr, oi, de, sc = stage_scratch(N)
-    for st in range(S):
-        for i in range(N):
-            for d in range(3):
-                xs_out[st, bb, i, d] = x[bb, i, d]
-                vs_out[st, bb, i, d] = v[bb, i, d]
-        rows = (
-            a_out[st, bb], active_out[st, bb], nbr_out[st, bb], oidx_out[st, bb], desired_out[st, bb],
-            V_out[st, bb], Vr_out[st, bb], Vo_out[st, bb], dVr_out[st, bb], dVo_out[st, bb],
-        )  # fmt: skip
-        _thesis_law_of_swarm(bb, (x[bb], v[bb]), vt, per_agent, scene, rows, near_out[st, bb], True)
-        if st == S - 1 and not step_last:
-            break
-        rk_first(v, bb, a_out[st, bb], kx, kv)
-        for g in range(1, St):
-            rk_stage(state, bb, (kx, kv), A, g, dt, (xs, vs))
-            scratch = (kv[g], act, nb, oi, de, sc, sc, sc, sc, sc)
-            _thesis_law_of_swarm(bb, (xs, vs), vt, per_agent, scene, scratch, nr, False)
-        rk_finish(x, v, bb, kx, kv, bw, dt)
+    for bb in prange(B):
+        kx = np.empty((St, N, 3))
+        kv = np.empty((St, N, 3))
+        xs = np.empty((N, 3))
+        vs = np.empty((N, 3))
+        swarm = (c, b, bound)
+        swarm_scene = (obst, (rep, k_r, p, ob, k_o, s, k), R2, mode)
+        for st in range(S):
+            for i in range(N):
+                for d in range(3):
+                    xs_out[st, bb, i, d] = x[bb, i, d]
+                    vs_out[st, bb, i, d] = v[bb, i, d]
+            sample = (x[bb], v[bb])  # once per sample: a view made per agent costs its reference counts
+            for i in range(N):
+                near, jb, out, sat = _thesis_law_among_all_pairs(i, bb, sample, vt, swarm, swarm_scene)
+                near_out[st, bb, i] = near
+                nbr_out[st, bb, i] = jb
+                a_out[st, bb, i, 0] = sat[0]
+                a_out[st, bb, i, 1] = sat[1]
+                a_out[st, bb, i, 2] = sat[2]
+                active_out[st, bb, i] = sat[3]
+                desired_out[st, bb, i, 0] = out[0]
+                desired_out[st, bb, i, 1] = out[1]
+                desired_out[st, bb, i, 2] = out[2]
+                oidx_out[st, bb, i] = out[3]
+                V_out[st, bb, i] = out[4]
+                Vr_out[st, bb, i] = out[5]
+                Vo_out[st, bb, i] = out[6]
+                dVr_out[st, bb, i] = out[7]
+                dVo_out[st, bb, i] = out[8]
+            if st == S - 1 and not step_last:
+                break
+            rk_first(v, bb, a_out[st, bb], kx, kv)
+            for g in range(1, St):
+                rk_stage((x, v), bb, kx, kv, (A, g, dt), xs, vs)
+                stage = (xs, vs)
+                for i in range(N):  # a stage's evaluation: only the command is kept
+                    sat = _thesis_law_among_all_pairs(i, bb, stage, vt, swarm, swarm_scene)[3]
+                    kv[g, i, 0] = sat[0]
+                    kv[g, i, 1] = sat[1]
+                    kv[g, i, 2] = sat[2]
+            rk_finish(x, v, bb, kx, kv, bw, dt)
