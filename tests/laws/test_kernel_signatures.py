@@ -32,17 +32,7 @@ def test_the_modules_with_kernels_are_found():
         assert module in MODULES
 
 
-# Not yet grouped: these still take long lists (strict: the mark fails as soon as one is fixed)
-NOT_YET: set[str] = set()
-
-
-@pytest.mark.parametrize(
-    "module",
-    [
-        pytest.param(m, marks=pytest.mark.xfail(strict=True, reason="long argument lists")) if m in NOT_YET else m
-        for m in MODULES
-    ],
-)
+@pytest.mark.parametrize("module", MODULES)
 def test_no_compiled_kernel_takes_more_than_8_positional_arguments(module):
     long = {f.name: len(f.args.args) for f in _kernels(SRC / module) if len(f.args.args) > MOST}
     assert not long, f"{module}: {long}"

@@ -1,10 +1,17 @@
 """The compiled kernels of the thesis's law (Eq. 2.46) for :mod:`swarmfield.engine.fused`.
 
-Scalars in, scalars out: one agent's law (:func:`thesis_law_of_agent`), the closed loop over agents
-with brute force, a whole Runge-Kutta step, blocks of steps of small swarms. The law given each agent's
-neighbour and a large swarm's Runge-Kutta stage with its combinations in the law's pass are in
-:mod:`swarmfield.engine.fused_stage`.
+Tuples of scalars in, scalars out: one agent's law (:func:`thesis_law_of_agent`), the closed loop
+over agents with brute force, a whole Runge-Kutta step, blocks of steps of small swarms. The law
+given each agent's neighbour and a large swarm's Runge-Kutta stage with its combinations in the
+law's pass are in :mod:`swarmfield.engine.fused_stage`.
 The numpy reference they are held equal to is :class:`swarmfield.laws.thesis.ThesisLaw`.
+
+The kernels take their arguments grouped in plain tuples: the state (x, v), the per-agent
+parameters (c, b, bound), the scene (obstacles, the law's tuple, R^2, mode), the outputs. Inside a
+parallel kernel (numba 0.68) an inlined function's writes through a tuple of arrays are lost and
+the loop cannot take a tuple of tuples from outside: there the tuples are unpacked before the
+loop, packed again inside it for what is only read, and every written array goes on its own
+(``tests/engine/test_kernel_writes.py`` holds every output written).
 """
 
 from __future__ import annotations
@@ -213,7 +220,7 @@ def rk_step(state, vt, per_agent, scene, tableau, a0):  # pragma: no cover - com
 
 @njit(cache=True, inline="always")
 def stage_scratch(N):  # pragma: no cover - compiled
-    """What a block's stage evaluations write and nobody keeps, for one swarm of N: active, nearest
+    """What the sensed batch loop's stage evaluations write and nobody keeps, for one swarm of N: active, nearest
     neighbour, true nearest, obstacle, desired command (N, 3), and one row for every per-agent
     scalar (V_i and its parts, written one after another)."""
     return (
