@@ -7,11 +7,11 @@ OpenMP runtime reads its wait policy when its thread pool starts. Neither overri
 The wait policy.
     Numba's default threading layer here is OpenMP (GNU libgomp). Between parallel regions its
     threads spin for 300,000 iterations before they sleep. On a quiet machine that saves a
-    wake-up; on a busy one the spinning threads take the cores the working thread needs: with one
-    other CPU-bound process on two cores a 10^4-agent RK4 step took 7 to 72 ms instead of 2 ms.
-    Sleeping at once (``OMP_WAIT_POLICY=PASSIVE``) cures that but costs 2.4 times on a quiet
-    machine at 10^4 agents (5.0 ms). A short spin, ``GOMP_SPINCOUNT=3000``, keeps the quiet speed
-    (2.2 ms) and bounds the busy one (6 ms); docs/benchmarks.md, "A busy machine", has the table.
+    wake-up; on a busy one the spinning threads take the cores the working thread needs, and a
+    step takes many times longer. Sleeping at once (``OMP_WAIT_POLICY=PASSIVE``) cures that but
+    slows a quiet machine's small steps, which wake the pool often. A short spin,
+    ``GOMP_SPINCOUNT=3000``, keeps the quiet speed and bounds the busy one (docs/benchmarks.md,
+    "A busy machine: the OpenMP spin", has the measurements).
     It is set only when neither ``OMP_WAIT_POLICY`` nor ``GOMP_SPINCOUNT`` is (a user's choice
     wins; other OpenMP runtimes read their own variables).
 
@@ -60,6 +60,7 @@ __all__ = [
     "request_stop",
     "stop_requested",
     "clear_stop",
+    "pid_alive",
     "threads_from_environment",
     "set_threads",
     "threads_for",
@@ -94,6 +95,21 @@ def clear_stop() -> None:
     """Forget a stop request (the CLI, once a command has ended)."""
     global _stop
     _stop = None
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this machine runs: signal 0 reaches it, or it exists and is another
+    user's (PermissionError), which counts as running: not ours to judge. Zero and negative
+    numbers name process groups (-1: every process), never one process: False."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except PermissionError:
+        return True
+    except (OSError, OverflowError):  # ProcessLookupError, or a pid out of range
+        return False
+    return True
 
 
 def _writable(directory: Path) -> bool:
@@ -219,4 +235,42 @@ def configure(environ: os._Environ[str] | dict[str, str] | None = None) -> None:
         env["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"swarmfield-numba-{uid}")
 
 
+def _fork_warning() -> str | None:
+    """Why a fork of this process now cannot run the compiled kernels (None: it can): numba's OpenMP
+    layer refuses to run in a child forked after it started (GNU libgomp is not fork-safe)."""
+    import sys
+
+    numba = sys.modules.get("numba")
+    if numba is None:
+        return None
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run: the layer is not started
+        return None
+    if layer != "omp":
+        return None
+    return (
+        "this process has run swarmfield's compiled kernels on GNU OpenMP, which a forked child cannot "
+        "use (it stops with 'fork() called from a process already using GNU OpenMP'): start worker "
+        "processes with the 'spawn' or 'forkserver' method (Gymnasium: AsyncVectorEnv(..., context='spawn'))"
+    )
+
+
+_fork_warned = False
+
+
+def _before_fork() -> None:
+    global _fork_warned
+    if _fork_warned:
+        return
+    why = _fork_warning()
+    if why is not None:
+        import warnings
+
+        _fork_warned = True
+        warnings.warn(why, RuntimeWarning, stacklevel=2)  # runtime sits below swarmfield.errors
+
+
 configure()  # on import: the package's __init__ imports this module before any other
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_before_fork)

@@ -183,6 +183,9 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--kill", "9@1"], "--kill"),
         (["--set", "swarm.vehicle=multirotor"], "swarm.vehicle"),
         (["--timeout", "0"], "--timeout"),
+        (["--timeout", "inf"], "--timeout"),  # a lost agent would then be waited for until the wall limit
+        (["--timeout", "nan"], "--timeout"),
+        (["--timeout", "61"], "--timeout"),
         (["--kill", "2@nan"], "--kill"),  # once accepted, and nothing was killed
         (["--kill", "2@1e400"], "--kill"),  # infinite
         (["--kill", "2@-1"], "--kill"),  # once killed at the first record
@@ -312,7 +315,7 @@ def test_an_agent_that_dies_free_running_is_lost_to_its_neighbours_and_fails_the
                      "--set", "controller.sample_period=0.02", "--set", "duration=4"])  # fmt: skip
     out, err = capsys.readouterr()
     assert code == 1
-    lines = err.strip().splitlines()
+    lines = [line for line in err.strip().splitlines() if not line.startswith("swarmfield: warning: --connect")]
     assert len(lines) == 1 and lines[0].startswith("swarmfield: error:") and "agent 2 (exit code -9" in lines[0], err
     for i in (0, 1, 3, 4):
         assert re.search(rf"agent {i}: neighbour lost 2 at t = ", out), out
@@ -600,3 +603,59 @@ def test_a_record_from_the_network_after_the_agents_own_file_is_dropped(tmp_path
     ref = simulate(scn)
     np.testing.assert_allclose(fleet.result.positions, ref.positions, rtol=1e-9, atol=1e-9)
     assert fleet.dropped["by_reason"].get("after its file") == 1, fleet.dropped
+
+
+@pytest.mark.parametrize(
+    ("count", "words"),
+    [(1001, "more than the 1,000 it starts"), (400, "agents need about")],
+)
+def test_a_swarm_agents_cannot_start_is_one_line_before_anything_starts(tmp_path, capsys, monkeypatch, count, words):
+    from swarmfield.cli import main
+    from swarmfield.fleet import orchestrate
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(orchestrate, "machine_memory", lambda: 24 * 10**9)  # 400 processes do not fit in 24 GB
+    assert main(["agents", "case1", "--set", f"swarm.formation.ring.count={count}", "--set", "duration=0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "swarm: agents starts one process" in err[0] and words in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_replayed_state_keeps_no_silent_neighbour_alive_and_a_stall_judges_nobody():
+    """A peer that republishes a dead agent's old states (its ``sent`` older than the timeout) does
+    not reset its silence: it is lost on time. A neighbour heard again with a newer state is back."""
+    import time
+    from types import SimpleNamespace
+
+    from swarmfield.fleet import wire
+    from swarmfield.fleet.agent import Agent
+
+    start = time.time()
+    agent = Agent({"index": 0, "swarm": "case1", "lockstep": False, "timeout": 0.5, "scenario": "case1",
+                   "run": "tok", "started": start - 10.0})  # fmt: skip
+    dt, hold = agent.scn.dt, agent.hold
+
+    def hear(j, k, sent):
+        msg = {"id": j, "k": k, "t": k * hold * dt, "x": [1.0, 2.0, 0.0], "v": [0.0, 0.0, 0.0], "sent": sent,
+               "run": "tok"}  # fmt: skip
+        agent._on_state(SimpleNamespace(key_expr=wire.state_key("case1", j), payload=wire.dumps(msg)))
+
+    agent.heard[:] = start - 5.0  # everyone last heard 5 s ago
+    for j in range(1, agent.n):
+        hear(j, 3, time.time())  # fresh states of all four
+    hear(2, 1, start - 4.0)  # a replay of agent 2's state sent 4 s ago
+    assert agent.heard[2] >= start  # the fresh one counts, the replay does not move it back
+    agent.heard[2] = start - 3.0
+    hear(2, 1, start - 4.0)  # only replays since: still silent
+    agent._viewed = time.time()
+    agent._view(4, 4 * hold * dt)
+    assert [e["neighbour"] for e in agent.events if e["event"] == "neighbour lost"] == [2]
+    hear(2, 5, time.time())  # heard again with a newer tick: sensed again
+    agent._viewed = time.time()
+    agent._view(5, 5 * hold * dt)
+    assert agent.events[-1]["event"] == "neighbour back" and 2 not in agent.lost
+    # a view long after the last one (this process was stopped) judges nobody
+    agent.heard[:] = time.time() - 5.0
+    agent._viewed = time.time() - 5.0
+    agent._view(6, 6 * hold * dt)
+    assert agent.events[-1]["event"] == "neighbour back"

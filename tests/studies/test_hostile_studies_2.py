@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from swarmfield.cli import main
@@ -78,6 +80,38 @@ def test_sweep_force_replaces_a_studys_own_files(dataset, tmp_path, capsys):
     assert main(["sweep", str(study), "--out", str(out), "--workers", "0", "--force", "--quiet"]) == 0
     assert "0 already done" in capsys.readouterr().out
     assert not stale.exists() and not (out / "_plots").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "content"),
+    [
+        ("part-0.parquet", None),  # a pyarrow dataset of the user's: its files are named as a sweep's
+        ("part-mine.parquet", b"x"),
+        ("best.yaml", b"mine: 1\n"),
+        ("_plots/mychart.png", b"png"),
+    ],
+)
+def test_sweep_force_never_takes_the_users_files_for_a_studys_by_their_names(tmp_path, refused, name, content):
+    (tmp_path / "s.yaml").write_text(SMALL)
+    out = tmp_path / "out"
+    (out / "_plots").mkdir(parents=True)
+    if content is None:
+        pq.write_table(pa.table({"a": [1, 2, 3]}), out / name)
+    else:
+        (out / name).write_bytes(content)
+    before = (out / name).read_bytes()
+    for force in ([], ["--force"]):
+        line = refused(["sweep", tmp_path / "s.yaml", "--out", out, "--workers", "0", *force], "--out", tmp_path)
+        assert "no study record" in line
+    assert (out / name).read_bytes() == before
+
+
+def test_sweep_force_refuses_a_users_parquet_file_in_a_studys_folder(dataset, tmp_path, refused):
+    study, out = _copy(dataset, tmp_path)
+    pq.write_table(pa.table({"a": [1]}), out / "part-mine.parquet")
+    line = refused(["sweep", study, "--out", out, "--workers", "0", "--force"], "--out", tmp_path, "part-mine.parquet")
+    assert "not a sweep's whole fragments" in line
+    assert (out / "part-mine.parquet").exists()
 
 
 def test_tune_force_keeps_the_users_files(tmp_path, refused):
@@ -275,9 +309,6 @@ def test_plot_to_a_path_it_cannot_write_is_one_line(dataset, tmp_path, refused, 
 
 def _tamper(folder: Path, name: str, **changes) -> None:
     """A fragment copied from one of ``folder``'s, its rows changed as ``changes`` (column -> value)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     table = pq.read_table(next(folder.glob("part-*.parquet")))
     for column, value in changes.items():
         i = table.schema.get_field_index(column)
@@ -637,3 +668,48 @@ def test_a_fragment_of_a_study_whose_base_differs_only_off_its_axes_is_refused(d
     ):
         line = refused(argv, label, tmp_path, "part-zz-foreign.parquet", "another base scenario", "move it out")
         assert "Traceback" not in line
+
+
+def test_a_study_resumes_across_keys_that_change_no_run_and_names_the_key_that_does(dataset, tmp_path, refused, capsys):
+    study, out = _copy(dataset, tmp_path)
+    regrouped = tmp_path / "b.yaml"
+    regrouped.write_text(SMALL.replace("batch: 2", "batch: 5") + "description: the same runs, grouped otherwise\n")
+    assert main(["sweep", str(regrouped), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    assert "0 ok" in capsys.readouterr().out  # every run was already done
+    other = tmp_path / "o.yaml"
+    other.write_text(SMALL.replace("values: [6, 10]", "values: [6, 9]"))
+    line = refused(["sweep", other, "--out", out, "--workers", "0"], "--out", tmp_path)
+    assert "this study with axes.swarm.formation.ring.speed.values changed" in line, line
+
+
+def test_a_tune_resumes_to_more_trials_given_in_its_file(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    (tmp_path / "t.yaml").write_text(TUNE)
+    out = tmp_path / "t"
+    assert main(["tune", str(tmp_path / "t.yaml"), "--out", str(out), "--workers", "0", "--json"]) in (0, 1)
+    capsys.readouterr()
+    (tmp_path / "t3.yaml").write_text(TUNE.replace("trials: 2", "trials: 3"))
+    assert main(["tune", str(tmp_path / "t3.yaml"), "--out", str(out), "--workers", "0", "--json"]) in (0, 1)
+    report = json.loads(capsys.readouterr().out)
+    assert report["complete"] == 3, report
+
+
+@pytest.mark.parametrize(
+    ("falsify", "field", "words"),
+    [
+        (
+            '{space: {swarm.formation.ring.speed: [8, 9]}, budget: 8, stl: "eventually[0.2:0.1] (distance >= 1)"}',
+            "falsify.stl",
+            "ends before it begins",  # once "max() arg is an empty sequence" from the study's own point
+        ),
+        (
+            "{space: {controller.repulsive.type: [1, 2]}, budget: 8}",
+            "falsify.space.controller.repulsive.type",
+            "holds str",
+        ),
+    ],
+)
+def test_falsify_names_a_reversed_interval_and_a_range_over_text(tmp_path, refused, falsify, field, words):
+    (tmp_path / "f.yaml").write_text(f"scenario: case1\nset: {{duration: 0.3}}\nfalsify: {falsify}\n")
+    line = refused(["falsify", tmp_path / "f.yaml", "--out", tmp_path / "o", "--workers", "0"], field, tmp_path)
+    assert words in line, line

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
-from swarmfield.engine.budget import step_count
+from swarmfield.engine.budget import machine_memory, step_count
 from swarmfield.engine.stepper import Controller, Replay, sampled
 from swarmfield.errors import ScenarioError, SwarmfieldError, one_line
 from swarmfield.extras import require
@@ -49,7 +49,7 @@ from swarmfield.fleet import wire
 from swarmfield.fleet.agent import PORT_TAKEN
 from swarmfield.ports import free_ports
 from swarmfield.record.result import SimulationResult
-from swarmfield.runtime import stop_requested
+from swarmfield.runtime import pid_alive, stop_requested
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import scenario_to_yaml
 
@@ -99,13 +99,17 @@ class FleetRun:
         return sorted(out, key=lambda e: (e["t"], e["agent"], e.get("neighbour", -1)))
 
     @property
-    def lockstep_lost(self) -> list[dict]:
-        """Lockstep: the neighbours lost that were neither killed nor dead (a barrier that timed out
-        on a live agent). Any one of them makes the trajectory other than the simulator's."""
-        if not self.lockstep:
-            return []
+    def live_lost(self) -> list[dict]:
+        """The neighbours lost that were neither killed nor dead (silent for ``--timeout`` while alive:
+        a stall, a partition); each is sensed at rest until heard again (``neighbour back``)."""
         gone = set(self.killed) | set(self.died)
         return [e for e in self.events if e["event"] == "neighbour lost" and e["neighbour"] not in gone]
+
+    @property
+    def lockstep_lost(self) -> list[dict]:
+        """Lockstep: :attr:`live_lost` (a barrier that timed out on a live agent). Any one of them
+        makes the trajectory other than the simulator's."""
+        return self.live_lost if self.lockstep else []
 
     def lockstep_line(self) -> str | None:
         """One line saying a lockstep run lost live neighbours, or None."""
@@ -135,6 +139,28 @@ def _check(scn: Scenario) -> None:
         raise ScenarioError("sensing", "agents: the processes' own links are the sensing (leave the section out)")
     if scn.n_agents < 2:
         raise ScenarioError("swarm", "agents: needs at least two agents")
+    n = scn.n_agents
+    if n > MAX_AGENTS:
+        raise ScenarioError(
+            "swarm",
+            f"agents starts one process and one port per agent: {n:,} agents is more than the {MAX_AGENTS:,} it "
+            "starts (swarmfield run simulates any size)",
+        )
+    memory = machine_memory()
+    if memory is not None and n * AGENT_BYTES > memory:
+        raise ScenarioError(
+            "swarm",
+            f"agents starts one process per agent, about {AGENT_BYTES / 1e6:.0f} MB each: {n:,} agents need about "
+            f"{n * AGENT_BYTES / 1e9:.3g} GB, and this machine has {memory / 1e9:.3g} GB available; fly fewer agents "
+            "(swarmfield run simulates any size)",
+        )
+
+
+#: The most agent processes a run starts: each also takes a port of a run of free ones.
+MAX_AGENTS = 1000
+#: What an agent process holds of its own (bytes): Python, numpy, numba, Zenoh and the scenario's
+#: kernels, measured at about 100 MB unique per process, with room.
+AGENT_BYTES = 128 * 10**6
 
 
 def run_agents(
@@ -157,6 +183,8 @@ def run_agents(
     _check(scn)
     connect = tuple(wire.check_endpoint(e) for e in connect)
     n = scn.n_agents
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and 0 < timeout <= MAX_TIMEOUT):
+        raise ScenarioError("--timeout", f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {timeout}")
     for j, t_kill in (kill or {}).items():
         if not 0 <= j < n:
             raise ScenarioError("--kill", f"agent {j} is not in 0..{n - 1}")
@@ -175,7 +203,12 @@ def run_agents(
         path = Path(folder) / "scenario.yaml"
         path.write_text(scenario_to_yaml(scn))
         for attempt in range(LAUNCH_TRIES):
-            base = free_ports(n + 1, host) if base_port is None else base_port
+            try:
+                base = free_ports(n + 1, host) if base_port is None else base_port
+            except OSError as exc:  # no run of n + 1 free ports on this host
+                raise ScenarioError(
+                    "--port", f"{one_line(str(exc), 200)}: give a --port with room for {n + 1}"
+                ) from None
             try:
                 records, done, killed, died, seen = _fly(
                     scn, path, swarm, lockstep, host, base, connect, timeout, kill, wall_limit
@@ -241,6 +274,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
     records: dict[int, dict[int, dict]] = {i: {} for i in range(n)}
     done: dict[int, dict] = {}  # the summaries, from the files of the agents that finished
     ready: dict[int, int] = {}
+    heard_at: dict[int, float] = {}  # when the observer last heard each agent (monotonic s)
     seen: dict[str, int] = {}  # reason -> count: the messages this observer dropped
     lock = threading.Condition()
     # every message of this run carries the token: another run's (the same scenario on one router)
@@ -261,6 +295,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
         msg = got.msg
         with lock:
             ready[got.agent] = msg["heard"] if msg["k"] < 0 else n - 1
+            heard_at[got.agent] = time.monotonic()
             lock.notify_all()
 
     def on_record(sample):
@@ -276,6 +311,7 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                     seen["after its file"] = seen.get("after its file", 0) + 1
                 return
             records[got.agent][got.msg["k"]] = got.msg
+            heard_at[got.agent] = time.monotonic()
             lock.notify_all()
 
     guards: dict[int | None, dict | None] = {j: None for j in [*range(n), None]}
@@ -337,8 +373,13 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                     stop.signum = signum
                     reached = [max(records[j], default=-1) * hold * scn.dt for j in range(n)]
                     stop.t_reached = max(min(reached), 0.0)
+                    whole = min(reached) >= scn.duration - 0.5 * scn.dt
                     stop.resume = (
-                        f"the {n} agent processes were stopped; their records reached t = {min(reached):.3f} "
+                        f"the {n} agent processes were stopped as they finished: their records reached the "
+                        f"end of the flight (t = {min(reached):.3f} s), and nothing is written: run it again "
+                        "for its metrics"
+                        if met and whole
+                        else f"the {n} agent processes were stopped; their records reached t = {min(reached):.3f} "
                         f"to {max(reached):.3f} s (nothing is written: a partial flight has no metrics)"
                         if met
                         else f"the {n} agent processes were stopped before the swarm met"
@@ -370,6 +411,17 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                         )
                     killed[j] = max(records[j], default=0) * hold * scn.dt  # died on its own
                     died[j] = {"t": killed[j], "code": code, "said": _last_line(errs[j])}
+                if met:
+                    _stop_the_silent(
+                        procs,
+                        done,
+                        killed,
+                        died,
+                        heard_at,
+                        timeout,
+                        lambda j: max(records[j], default=0) * hold * scn.dt,
+                        lambda j: _finished_file(path.parent / f"agent-{j}.json", j, records, done),
+                    )
                 lock.wait(0.02)
         if len(done) + len(killed) < n:
             raise FleetError(f"agents: not every agent finished within {wall_limit:g} s")
@@ -383,6 +435,39 @@ def _fly(scn, path: Path, swarm: str, lockstep: bool, host: str, base: int, conn
                 proc.kill()
         session.close()
     return records, done, {j: t for j, t in killed.items() if j not in died}, died, seen
+
+
+#: The longest ``--timeout`` (s): a neighbour silent for longer is lost, and a run whose lost agent
+#: is only found at the wall limit would wait that out instead.
+MAX_TIMEOUT = 60.0
+
+#: How long past ``--timeout`` an agent may stay silent once every other agent is done before it
+#: is taken for hung (s): its neighbours lost it after ``--timeout``; the margin covers a starved
+#: machine's late messages.
+SILENT_GRACE = 5.0
+
+
+def _stop_the_silent(procs, done, killed, died, heard_at, timeout: float, reached, finished) -> None:
+    """Stop the agent processes still running once every other agent is done, when each of them has
+    said nothing for ``timeout`` + :data:`SILENT_GRACE` s (stopped by a signal, or hung): their
+    neighbours lost them long ago, and waiting for them would run out the wall limit. One that wrote
+    its summary file (``finished(j)`` reads it) flew the whole flight and is done; each other is
+    reported as died, with the time its records reached."""
+    left = [j for j in range(len(procs)) if j not in done and j not in killed]
+    if not left or len(left) == len(procs):
+        return  # all finished, or none has: the agents still fly
+    now = time.monotonic()
+    silent = {j: now - heard_at.get(j, now) for j in left}
+    if any(quiet <= timeout + SILENT_GRACE or procs[j].poll() is not None for j, quiet in silent.items()):
+        return
+    for j in left:
+        procs[j].kill()
+        code = procs[j].wait()
+        if finished(j):
+            continue
+        killed[j] = reached(j)
+        said = f"silent for {silent[j]:.1f} s after the other agents finished; stopped"
+        died[j] = {"t": killed[j], "code": code, "said": said}
 
 
 #: The run's temporary folder (the scenario, the agents' specs with their passwords, their stderr):
@@ -401,13 +486,8 @@ def clean_stale_folders() -> list[Path]:
             pid = int((folder / OWNER).read_text())
         except (OSError, ValueError):
             continue  # not ours, or a run still writing its first file
-        try:
-            os.kill(pid, 0)
-            continue  # that run is alive
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue
+        if pid_alive(pid):
+            continue  # that run is alive (or another user's)
         shutil.rmtree(folder, ignore_errors=True)
         removed.append(folder)
     return removed
@@ -424,6 +504,17 @@ def _stop_all(procs: list[subprocess.Popen]) -> None:
             proc.wait(timeout=max(end - time.monotonic(), 0.01))
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def _finished_file(path: Path, j: int, records: dict, done: dict) -> bool:
+    """Whether agent j wrote its whole summary file (read into ``records`` and ``done`` if so)."""
+    if not path.is_file():
+        return False
+    try:
+        _read_summary(path, j, records, done)
+    except FleetError:
+        return False
+    return True
 
 
 def _read_summary(path: Path, j: int, records: dict, done: dict) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import shlex
 from typing import Any
 
 import yaml
@@ -10,7 +11,7 @@ import yaml
 from swarmfield.errors import ScenarioError
 from swarmfield.scenario.safe_yaml import load_yaml
 
-__all__ = ["apply_overrides", "check_unique", "set_path", "value_at", "as_set_option"]
+__all__ = ["apply_overrides", "check_unique", "set_path", "value_at", "as_set_option", "set_option"]
 
 
 def set_path(data: dict, path: str, value: Any, label: str | None = None) -> None:
@@ -62,8 +63,9 @@ def _canonical(path: str) -> str:
 
 def check_unique(overrides: list[str] | None) -> list[str] | None:
     """Refuse two ``--set`` items naming one key, in any spelling (``targets.0.velocity`` and
-    ``targets.00.velocity``; ``duration`` twice): on the command line the last would win silently,
-    where a study file's duplicate key is refused. (A library caller's list may override in order.)"""
+    ``targets.00.velocity``; ``duration`` twice), or one key and another inside it (``controller``
+    and ``controller.k``): on the command line the order would decide silently, where a study
+    file's duplicate key is refused. (A library caller's list may override in order.)"""
     seen: dict[str, str] = {}
     for item in overrides or []:
         path = item.split("=", 1)[0]
@@ -72,6 +74,13 @@ def check_unique(overrides: list[str] | None) -> list[str] | None:
             first = seen[canon]
             same = f"{first!r} twice" if first.strip() == path.strip() else f"{first!r} and {path!r}, one key"
             raise ScenarioError(f"--set {path.strip()}", f"sets {canon} again ({same}); give it once")
+        for other, first in seen.items():  # one inside another: which wins would be the order's
+            inner, outer = (canon, other) if len(canon) > len(other) else (other, canon)
+            if inner.startswith(outer + "."):
+                raise ScenarioError(
+                    f"--set {path.strip()}",
+                    f"overlaps --set {first.strip()} ({outer!r} holds {inner!r}); give it in one place",
+                )
         seen[canon] = path
     return overrides
 
@@ -95,8 +104,14 @@ def apply_overrides(data: dict, overrides: list[str], values: dict[str, Any] | N
 
 
 def as_set_option(path: str, value: Any) -> str:
-    """``--set PATH=VALUE`` that reproduces ``value`` on the command line (for reports; quoted when it
-    holds a space)."""
+    """``--set PATH=VALUE`` that reproduces ``value`` on the command line (for reports), quoted for a
+    POSIX shell (:func:`set_option`)."""
     text = yaml.safe_dump(value, default_flow_style=True, width=1 << 30).strip().removesuffix("...").strip()
-    item = f"{path}={text}"
-    return f"--set '{item}'" if " " in item else f"--set {item}"
+    return set_option(f"{path}={text}")
+
+
+def set_option(item: str) -> str:
+    """``--set ITEM`` as a POSIX shell reads it back: ``shlex.quote`` where ``ITEM`` holds anything a
+    shell would expand or split (spaces, quotes, ``$``, ``<``, ``;``...), so a line pasted from a
+    report runs that option and nothing else."""
+    return f"--set {shlex.quote(item)}"
