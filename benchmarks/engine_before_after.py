@@ -3,7 +3,7 @@ swarm's exact RK4 step (``swarmfield bench --sizes``) and the batches of small s
 bench --batch``), as ratios a busy machine keeps.
 
     python benchmarks/engine_before_after.py BEFORE_SRC [--sizes 1000000] [--steps 3] [--runs 64]
-        [--duration 1.0] [--rounds 3] [--threads 1] [--only step,batch]
+        [--duration 1.0] [--rounds 3] [--threads 1] [--only step,batch,blocks]
 
 BEFORE_SRC is the ``src`` folder of the other version (``git worktree add --detach /tmp/before
 <commit>``, then ``/tmp/before/src``); this checkout's ``src`` is "after". Each case runs in its own
@@ -19,7 +19,10 @@ timed after the kernels are compiled (or loaded from the cache).
   batch loop, as ``bench --batch`` runs each row (:func:`swarmfield.benchmarks.batch.law_batches`:
   every metric on the fly, no record), for Case I itself (the thesis's law, unfiltered: the
   small-swarm blocks of :mod:`swarmfield.engine.fused_kernels`) and each row of
-  :data:`swarmfield.benchmarks.batch.LAW_BATCHES` (:mod:`swarmfield.engine.batch_kernels`).
+  :data:`swarmfield.benchmarks.batch.LAW_BATCHES` (:mod:`swarmfield.engine.batch_kernels`);
+- ``blocks``: the small-swarm blocks kernel alone (:func:`swarmfield.engine.fused_kernels.run_steps`
+  through ``FusedThesisLoop.run_steps``): 256 Case I swarms, a block of 100 RK4 steps, the median
+  of 15 blocks (``benchmarks/store_select.py``'s batch).
 
 Printed: each case's median over the rounds, per version, and after / before.
 """
@@ -99,9 +102,29 @@ def _batch(law: str, runs: int, duration: float) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
+def _blocks(swarms: int, blocks: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of one block of 100 RK4 steps of ``swarms`` Case I swarms."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from store_select import _case1_batch
+
+    from swarmfield.dynamics.integrators import RK4
+
+    loop, y, now = _case1_batch(swarms)
+    loop.run_steps(RK4, y, 1e-3, now, 100)  # compiled (or loaded)
+    wall, cpu = [], []
+    for _ in range(blocks):
+        t0, c0 = time.perf_counter(), time.process_time()
+        loop.run_steps(RK4, y, 1e-3, now, 100)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
 def _worker(case: dict) -> tuple[float, float]:
     if case["kind"] == "step":
         return _step(case["n"], case["steps"])
+    if case["kind"] == "blocks":
+        return _blocks(256, 15)
     return _batch(case["law"], case["runs"], case["duration"])
 
 
@@ -124,7 +147,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--only", default="step,batch")
+    ap.add_argument("--only", default="step,batch,blocks")
     ap.add_argument("--batch-rows", default=",".join(BATCH_ROWS))
     a = ap.parse_args(argv)
     if not Path(a.before_src, "swarmfield").is_dir():
@@ -136,8 +159,12 @@ def main(argv: list[str] | None = None) -> dict:
     if "batch" in a.only.split(","):
         rows = a.batch_rows.split(",")
         cases += [{"kind": "batch", "law": law, "runs": a.runs, "duration": a.duration} for law in rows]
+    if "blocks" in a.only.split(","):
+        cases.append({"kind": "blocks"})
 
     def label(case):
+        if case["kind"] == "blocks":
+            return "blocks 256 x Case I, 100 steps"
         return f"step N = {case['n']}" if case["kind"] == "step" else f"batch {case['law']}"
 
     times: dict[tuple, list] = {}
