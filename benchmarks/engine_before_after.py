@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> dict:
         for case in cases:
             b = float(np.median([t[col] for t in times[("before", label(case))]]))
             f = float(np.median([t[col] for t in times[("after", label(case))]]))
-            print(f"{label(case):34} {b:9.3f} {f:9.3f} {f / b:11.3f}x")
+            print(f"{label(case):34} {b:9.4f} {f:9.4f} {f / b:11.3f}x")
     return {"|".join(k): v for k, v in times.items()}
 
 

@@ -322,32 +322,44 @@ def run_steps(state, vt, per_agent, scene, tableau, step_last, samples):  # prag
                     xs_out[st, bb, i, d] = x[bb, i, d]
                     vs_out[st, bb, i, d] = v[bb, i, d]
             sample = (x[bb], v[bb])  # once per sample: a view made per agent costs its reference counts
+            # the sample's rows, once per sample too (and kv[g] once per stage): indexing the whole arrays at
+            # every store cost 5 %
+            a_s, act_s, nbr_s, oidx_s = a_out[st, bb], active_out[st, bb], nbr_out[st, bb], oidx_out[st, bb]
+            des_s, near_s = desired_out[st, bb], near_out[st, bb]
+            V_s, Vr_s, Vo_s, dVr_s, dVo_s = (
+                V_out[st, bb],
+                Vr_out[st, bb],
+                Vo_out[st, bb],
+                dVr_out[st, bb],
+                dVo_out[st, bb],
+            )
             for i in range(N):
                 near, jb, out, sat = _thesis_law_among_all_pairs(i, bb, sample, vt, swarm, swarm_scene)
-                near_out[st, bb, i] = near
-                nbr_out[st, bb, i] = jb
-                a_out[st, bb, i, 0] = sat[0]
-                a_out[st, bb, i, 1] = sat[1]
-                a_out[st, bb, i, 2] = sat[2]
-                active_out[st, bb, i] = sat[3]
-                desired_out[st, bb, i, 0] = out[0]
-                desired_out[st, bb, i, 1] = out[1]
-                desired_out[st, bb, i, 2] = out[2]
-                oidx_out[st, bb, i] = out[3]
-                V_out[st, bb, i] = out[4]
-                Vr_out[st, bb, i] = out[5]
-                Vo_out[st, bb, i] = out[6]
-                dVr_out[st, bb, i] = out[7]
-                dVo_out[st, bb, i] = out[8]
+                near_s[i] = near
+                nbr_s[i] = jb
+                a_s[i, 0] = sat[0]
+                a_s[i, 1] = sat[1]
+                a_s[i, 2] = sat[2]
+                act_s[i] = sat[3]
+                des_s[i, 0] = out[0]
+                des_s[i, 1] = out[1]
+                des_s[i, 2] = out[2]
+                oidx_s[i] = out[3]
+                V_s[i] = out[4]
+                Vr_s[i] = out[5]
+                Vo_s[i] = out[6]
+                dVr_s[i] = out[7]
+                dVo_s[i] = out[8]
             if st == S - 1 and not step_last:
                 break
             rk_first(v, bb, a_out[st, bb], kx, kv)
             for g in range(1, St):
                 rk_stage((x, v), bb, kx, kv, (A, g, dt), xs, vs)
                 stage = (xs, vs)
+                kvg = kv[g]
                 for i in range(N):  # a stage's evaluation: only the command is kept
                     sat = _thesis_law_among_all_pairs(i, bb, stage, vt, swarm, swarm_scene)[3]
-                    kv[g, i, 0] = sat[0]
-                    kv[g, i, 1] = sat[1]
-                    kv[g, i, 2] = sat[2]
+                    kvg[i, 0] = sat[0]
+                    kvg[i, 1] = sat[1]
+                    kvg[i, 2] = sat[2]
             rk_finish(x, v, bb, kx, kv, bw, dt)
