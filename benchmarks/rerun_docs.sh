@@ -83,13 +83,14 @@ run_section() {
       NUMBA_NUM_THREADS=1 python benchmarks/store_select.py
       python benchmarks/store_select.py
       ;;
-    before_after)  # bench --laws rows of an older version and this one, alternately (BEFORE_SRC: its src)
+    before_after)  # bench --laws rows, the engine's kernels: an older version and this one, alternately (BEFORE_SRC: its src)
       if [ -z "${BEFORE_SRC:-}" ]; then
         echo "before_after: set BEFORE_SRC to the src folder of the version to compare with"; return 1
       fi
       python benchmarks/laws_before_after.py "$BEFORE_SRC" --sizes 20000 --threads 1 --rounds 3 --steps 10
       python benchmarks/laws_before_after.py "$BEFORE_SRC" --sizes 20000 --laws thesis --safety cbf --threads 1 --rounds 3 --steps 5
       python benchmarks/laws_before_after.py "$BEFORE_SRC" --sizes 1000000 --threads 1 --rounds 1 --steps 2
+      python benchmarks/engine_before_after.py "$BEFORE_SRC" --sizes 1000000 --steps 10 --runs 64 --duration 1.0 --rounds 5 --threads 1
       ;;
     million)
       timed swarmfield run million --out "$scratch/big1" --quiet
