@@ -17,13 +17,20 @@ from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ACCELERATION, VELOC
 from swarmfield.mavlink.reader import LinkReader
 from swarmfield.mavlink.signing import sign_link, signing_counts
 
-__all__ = ["Links", "PeerLock", "DestinationLock", "parse_link", "PEERS_BEFORE_LOCK", "VET_WINDOW"]
+__all__ = ["Links", "PeerLock", "DestinationLock", "parse_link", "PEERS_BEFORE_LOCK", "VET_WINDOW", "AUTOPILOT_WINDOW"]
 
 #: A ``udpin`` link listens this long (s) after its vehicles' first HEARTBEATs before anything is
 #: sent: a second address heartbeating as one of its system ids in that time makes the link
 #: ambiguous (an impostor, or two vehicles with one id), refused. Longer than the 1 s between an
 #: autopilot's heartbeats, so a vehicle that answers is heard at least once.
 VET_WINDOW = 1.5
+
+#: Without ``--sysid`` every link listens this long (s) after the first autopilot HEARTBEAT heard at
+#: connect, before anything is sent: a link on which autopilots of two system ids answer is
+#: ambiguous (which vehicle is its agent?), refused. Two and a half of an autopilot's 1 s heartbeat
+#: periods: a second autopilot whose frames are a little late (a router still opening its other
+#: link) heartbeats at least once in it, as a ground station waits before it lists the vehicles.
+AUTOPILOT_WINDOW = 2.5
 
 _LINK = re.compile(r"^(udpin|udpout|udp|tcp|tcpin):([A-Za-z0-9_.\-]+):(\d{1,5})$")
 
@@ -263,15 +270,27 @@ class Links:
                 self.locks.append(None)
                 self.readers.append(LinkReader(conn.mav, conn.recv))
         deadline = time.monotonic() + self.heartbeat_timeout
+        first_beat = None  # wall time the first autopilot HEARTBEAT was heard (within a round)
         while time.monotonic() < deadline:
             self._check_stop()
             self._heartbeat_all()
             t_end = time.monotonic() + 0.2
             while time.monotonic() < t_end:
                 self._receive()
+                if first_beat is None and self._autopilots:
+                    first_beat = time.monotonic()
                 time.sleep(0.005)
             if all(a.beat for a in self.agents):
                 break
+        if all(a.beat for a in self.agents) and not self.sysids_given and first_beat is not None:
+            listen_end = first_beat + AUTOPILOT_WINDOW  # does a second autopilot answer on any link?
+            while time.monotonic() < listen_end and not self._ambiguous():
+                self._check_stop()
+                self._heartbeat_all()
+                t_end = min(listen_end, time.monotonic() + 0.2)
+                while time.monotonic() < t_end and not self._ambiguous():
+                    self._receive()
+                    time.sleep(0.005)
         if all(a.beat for a in self.agents) and any(lock is not None and lock.vetting for lock in self.locks):
             vet_end = time.monotonic() + VET_WINDOW  # is any vehicle's system id answered from two addresses?
             while time.monotonic() < vet_end and not self._contended():
@@ -324,12 +343,12 @@ class Links:
                     else "unreachable?"
                 )
                 raise ScenarioError("--link", f"{where}: no heartbeat within {self.heartbeat_timeout:g} s ({why})")
-        if not self.sysids_given and len(self.links) == 1:
-            many = sorted(self._autopilots.get(0, ()))
-            if len(many) > 1:  # the one agent would fly whichever spoke first: which one is meant?
+        for link in range(len(self.links)) if not self.sysids_given else ():
+            many = sorted(self._autopilots.get(link, ()))
+            if len(many) > 1:  # its agent would fly whichever spoke first: which one is meant?
                 raise ScenarioError(
-                    "--sysid", f"{self.links[0]}: autopilots with system ids {many} answer on this link: "
-                    "give --sysid to say which vehicle the agent is",
+                    "--sysid", f"{self.links[link]}: autopilots with system ids {many} answer on this link: "
+                    "give --sysid to say which vehicle " + ("the agent is" if self.n == 1 else "each agent is"),
                 )  # fmt: skip
         seen: dict[tuple, int] = {}
         for a in self.agents:  # two spellings of one address (localhost, 127.0.0.1): one vehicle
@@ -341,11 +360,24 @@ class Links:
                     "one vehicle per agent",
                 )
             seen[key] = a.index
+        ids: dict[int, FlownVehicle] = {}
+        for a in self.agents:  # one system id, two links: one vehicle reached twice, or two with one id
+            other = ids.setdefault(a.sysid, a)
+            if other is not a:
+                raise ScenarioError(
+                    "--link", f"agents {other.index} and {a.index} both answer as system {a.sysid} "
+                    f"({self.links[other.link]} and {self.links[a.link]}): one vehicle per agent, each with "
+                    "its own system id",
+                )  # fmt: skip
         for a in self.agents:
             kind = self.autopilot if self.autopilot != "auto" else a.autopilot
             if kind not in AUTOPILOTS:
                 raise ScenarioError("--autopilot", f"agent {a.index}: the vehicle's autopilot is not PX4 or ArduPilot")
             a.autopilot = kind
+
+    def _ambiguous(self) -> bool:
+        """Without ``--sysid``: whether autopilots of two system ids answer on one link."""
+        return any(len(ids) > 1 for ids in self._autopilots.values())
 
     def _contended(self) -> bool:
         return any(lock is not None and lock.contenders for lock in self.locks)
