@@ -23,6 +23,7 @@ __all__ = [
     "STAMP_BACK",
     "STAMP_JUMP",
     "STAMP_WRAP",
+    "STATE_LAG",
     "check_telemetry",
     "check_motion",
     "envelope",
@@ -59,6 +60,18 @@ STAMP_BACK = 0.25
 STAMP_JUMP = 1.0
 #: LOCAL_POSITION_NED's time_boot_ms is a uint32: it wraps to 0 after this many ms (49.7 days).
 STAMP_WRAP = 1 << 32
+#: Real time: a vehicle's telemetry is judged by its age. Each message type's stamps, against the
+#: wall time each state is taken, give the vehicle's clock offset; its best (least) value is the
+#: link's own latency, a constant offset of the clocks included. A state taken more than STATE_LAG s
+#: (plus one control period: states are read once a tick) later than that best offset says, on
+#: every state for LAG_HOLD s, is a fault of the vehicle: its link queues (a flood ahead of its
+#: datagrams, a buffering radio), and a law flown on it would chase where the vehicle was. The best
+#: offset creeps up LAG_LEAK s a second, so that a clock slower than the wall's (a crystal's 10^-4)
+#: or a simulated vehicle whose clock slipped on a busy machine is forgiven, not a lag; a latency
+#: that builds faster than that is caught once it is STATE_LAG.
+STATE_LAG = 0.25
+LAG_HOLD = 0.1
+LAG_LEAK = 0.01
 
 #: Real time: a tick that begins more than this late (wall s) slips the schedule instead of being
 #: caught up by a burst of ticks (``clock_slips`` in the report), as ``sim-vehicle``'s clock does.
@@ -170,6 +183,7 @@ class FlownVehicle:
     state_kind: str | None = None  # the message its last state came in (stamps compare within one kind)
     frozen: bool = False  # real time: its last state repeated the stamp before it (a clock standing still)
     clocks: dict = field(default_factory=dict)  # real time: message type -> (last stamp ms, wall time taken)
+    lags: dict = field(default_factory=dict)  # real time: message type -> its telemetry age's bookkeeping (_lag)
 
     @property
     def out(self) -> bool:

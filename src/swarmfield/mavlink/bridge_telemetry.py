@@ -8,10 +8,13 @@ import numpy as np
 
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import (
+    LAG_HOLD,
+    LAG_LEAK,
     MAV_CMD_NAV_LAND,
     STAMP_BACK,
     STAMP_JUMP,
     STAMP_WRAP,
+    STATE_LAG,
     TAKEOVER_BEATS,
     TAKEOVER_WINDOW,
     FlownVehicle,
@@ -72,6 +75,7 @@ class Telemetry:
         """
         now = time.monotonic()
         last = a.clocks.get(kind)
+        step = None
         if last is not None:
             step = stamp_ms - last[0]
             if kind == "LOCAL_POSITION_NED":  # uint32 ms: the signed step modulo 2^32
@@ -93,9 +97,46 @@ class Telemetry:
             if ahead > STAMP_JUMP:
                 self._fault(a, f"{kind} time jumped {ahead:.3f} s ahead of the wall clock ({last[0]} to {stamp_ms} ms)")
                 return False
+        if not self._fresh(a, kind, stamp_ms, step, now):
+            return False
         a.clocks[kind] = (stamp_ms, now)
         a.frozen = False
         return True
+
+    def _fresh(self, a: FlownVehicle, kind: str, stamp_ms: int, step: int | None, now: float) -> bool:
+        """Real time: whether a state is recent enough to fly on; a fault of the vehicle where not.
+
+        Its age is judged against the wall clock (:data:`STATE_LAG`): the offset between the wall time
+        a state is taken and its stamp, less the best offset seen (the link's own latency and the
+        clocks' offset, which are no lag), creeping up :data:`LAG_LEAK` s a second. A state the flood
+        on its link, or a radio's buffer, held back is taken late; once every state for
+        :data:`LAG_HOLD` s is late by more than the bound (one late state is the bridge's own stall,
+        drained at the next read) it is a fault: an event naming the vehicle, its failsafe.
+        """
+        book = a.lags.get(kind)
+        if book is None or step is None:
+            a.lags[kind] = {"stamp": stamp_ms / 1000.0, "best": None, "at": now, "since": None}
+            return True
+        book["stamp"] += step / 1000.0  # the steps (a wrap of time_boot_ms is one forward): one unbroken clock
+        if step <= 0:
+            return True  # a clock that stands (a simulated vehicle's before its flight): nothing to learn
+        offset = now - book["stamp"]
+        best = offset if book["best"] is None else min(offset, book["best"] + LAG_LEAK * (now - book["at"]))
+        book["best"], book["at"] = best, now
+        lag = offset - best
+        bound = STATE_LAG + self.period
+        if self.armed_at is None or lag <= bound:
+            book["since"] = None  # judged from the flight's start: the simulated vehicles' clocks start then
+            return True
+        if book["since"] is None:
+            book["since"] = now
+        if now - book["since"] < LAG_HOLD:
+            return True
+        self._fault(
+            a, f"telemetry {lag:.3f} s behind the wall clock ({kind} stamped {stamp_ms} ms; more than {bound:g} s "
+            f"for {LAG_HOLD:g} s): its link queues (congested or buffering)",
+        )  # fmt: skip
+        return False
 
     def _state(self, a: FlownVehicle, p_ned, v_ned, stamp_ms: int, kind: str = "LOCAL_POSITION_NED") -> None:
         if a.fault is not None:
