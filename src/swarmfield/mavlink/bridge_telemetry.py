@@ -118,15 +118,20 @@ class Telemetry:
             a.lags[kind] = {"stamp": stamp_ms / 1000.0, "best": None, "at": now, "since": None}
             return True
         book["stamp"] += step / 1000.0  # the steps (a wrap of time_boot_ms is one forward): one unbroken clock
+        if self.armed_at is None:
+            # Learnt from the flight's start: a simulated vehicle's clock starts then, and one that
+            # shares a busy machine may slip while the bridge arms the fleet (its clock, not a lag).
+            book["best"] = None
+            return True
         if step <= 0:
-            return True  # a clock that stands (a simulated vehicle's before its flight): nothing to learn
+            return True  # a clock that stands: nothing to learn (a stamp repeated in flight is not taken)
         offset = now - book["stamp"]
         best = offset if book["best"] is None else min(offset, book["best"] + LAG_LEAK * (now - book["at"]))
         book["best"], book["at"] = best, now
         lag = offset - best
         bound = STATE_LAG + self.period
-        if self.armed_at is None or lag <= bound:
-            book["since"] = None  # judged from the flight's start: the simulated vehicles' clocks start then
+        if lag <= bound:
+            book["since"] = None
             return True
         if book["since"] is None:
             book["since"] = now
