@@ -472,10 +472,10 @@ def test_while_a_second_vehicle_is_armed_the_first_is_streamed_velocity_zero(tmp
                     heartbeat_timeout=10.0)  # fmt: skip
     sent = bridge._stream
 
-    def spy(setpoints, stamp_ms, agents, acceleration=None):
+    def spy(setpoints, stamp_ms, agents, acceleration=None, feeds=None):
         if bridge.armed_at is None and any(a.armed_ack for a in bridge.agents):
             got.append(np.array(setpoints, dtype=float))
-        return sent(setpoints, stamp_ms, agents, acceleration)
+        return sent(setpoints, stamp_ms, agents, acceleration, feeds)
 
     bridge._stream = spy
     for f in fakes:  # states at 1 m/s east (NED: vy = 1)
