@@ -98,8 +98,17 @@ def test_yaml_1_2_floats_are_numbers():
 def test_a_key_with_a_newline_gives_one_line(tmp_path, capsys):
     path = tmp_path / "nl.yaml"
     path.write_text('"bad\\nkey": 1\nname: x\n')
-    err = _one_line(capsys, ["validate", str(path)], "bad\\nkey")
-    assert "unknown key" in err
+    err = _one_line(capsys, ["validate", str(path)], "scenario")
+    assert "no name of the schema (not shown)" in err and "bad" not in err
+
+
+def test_a_file_that_is_not_a_scenario_is_not_echoed_into_the_error(tmp_path, capsys):
+    path = tmp_path / "shadow"
+    path.write_text("root:*:20228:0:99999:7:::\ndaemon:*:20228:0:99999:7:::\n")  # as /etc/shadow is laid out
+    err = _one_line(capsys, ["validate", str(path)], "scenario")
+    assert "20228" not in err and "root" not in err
+    err = _one_line(capsys, ["validate", "case1", "--set", "controller.max-gain=1"], "controller.max-gain")
+    assert "unknown key" in err  # a key of a key's shape is named, to be corrected
 
 
 def test_a_huge_value_is_not_printed_whole(capsys):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import reprlib
 
 from pydantic import ValidationError
@@ -16,9 +17,20 @@ _SHORT = reprlib.Repr()  # keyword arguments only from Python 3.12
 _SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxother = 2, 4, 4, 30, 30
 
 
+#: What a key of the schema looks like: a key that does not is shown as ``?`` (a file that is not a
+#: scenario, /etc/shadow say, is not echoed into the error line).
+_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}\Z")
+
+
 def _location(loc: tuple) -> str:
     out = ""
     for part in loc:
+        if (
+            isinstance(part, str)
+            and not part.startswith(("tagged-union[", "list[", "function-"))
+            and not _KEY.match(part)
+        ):
+            part = "?"
         if isinstance(part, str) and part.startswith(("tagged-union[", "list[", "function-")):
             continue  # pydantic's names for the branches of a union or a validator, not keys
         if isinstance(part, int):
@@ -41,7 +53,11 @@ def from_validation_error(err: ValidationError) -> ScenarioError:
     first = errors[0]
     kind = first["type"]
     where = _location(first["loc"])
-    if kind == "extra_forbidden":
+    if kind == "extra_forbidden" and where.split(".")[-1].split("[")[0] == "?":
+        where = where.rsplit(".", 1)[0] if "." in where else "scenario"
+        where = "scenario" if where == "?" else where
+        problem = "holds a key that is no name of the schema (not shown): is it the file you meant?"
+    elif kind == "extra_forbidden":
         problem = "unknown key"
     elif kind == "missing" and where.startswith("swarm.vehicle") and where.endswith(".type"):
         where, problem = where[: -len(".type")], f"needs a type: {', '.join(VEHICLES.names())}"
