@@ -281,3 +281,9 @@ def test_clean_removes_only_a_stage_a_writer_marked_and_says_only_what_it_remove
     assert (tmp_path / f".cl{STAGE_TAG}lnk").is_symlink() and (tmp_path / f".cl{STAGE_TAG}file").is_file()
     assert main(["clean", ""]) == 2
     assert "OUT: must name an --out folder" in capsys.readouterr().err
+
+
+def test_clean_of_a_path_whose_folder_does_not_exist_is_one_line(tmp_path, capsys):
+    assert main(["clean", str(tmp_path / "no" / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "OUT:" in err[0] and "does not exist" in err[0], err

@@ -32,6 +32,8 @@ def clean(out: Annotated[Path, typer.Argument(help="An --out folder whose writer
 
     if str(out) in ("", "."):
         raise ScenarioError("OUT", "must name an --out folder, not the current directory")
+    if not out.absolute().parent.is_dir():
+        raise ScenarioError("OUT", f"{str(out)!r}: its folder {str(out.absolute().parent)!r} does not exist")
     removed = clean_stale(out)
     for stage in removed:
         print(f"removed {stage}")
