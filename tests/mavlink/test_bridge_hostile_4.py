@@ -519,3 +519,19 @@ def test_sim_vehicle_answers_a_mavlink_1_peer_in_mavlink_1_until_it_hears_mavlin
     finally:
         client.close()
         link.close()
+
+
+def test_a_signing_key_that_is_no_regular_file_is_one_line_and_never_read(tmp_path):
+    import os
+
+    from swarmfield.errors import ScenarioError
+    from swarmfield.mavlink.signing import load_key
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)  # once a read blocked for good, deaf to SIGTERM
+    big = tmp_path / "big"
+    big.write_bytes(b"0" * 100_000)
+    for path, words in (("/dev/zero", "not a regular file"), (fifo, "not a regular file"), (tmp_path, "a folder"),
+                        (big, "far more than a key file")):  # fmt: skip
+        with pytest.raises(ScenarioError, match=words):
+            load_key(path)

@@ -32,6 +32,8 @@ from swarmfield.errors import ScenarioError
 __all__ = ["load_key", "sign_link", "signing_counts", "KEY_BYTES"]
 
 KEY_BYTES = 32
+#: The largest key file read (bytes): a passphrase line, with room.
+MAX_KEY_FILE = 4096
 _EPOCH = 1420070400  # 2015-01-01 UTC, MAVLink signing's epoch
 
 
@@ -39,7 +41,13 @@ def load_key(path: str | Path, option: str = "--signing-key") -> bytes:
     """The 32-byte key of a key file (module docstring); one line naming the problem otherwise."""
     p = Path(path)
     try:
-        raw = p.read_bytes()
+        if not p.is_file():  # a FIFO would block the read for good, /dev/zero never end it
+            what = "a folder" if p.is_dir() else "missing" if not p.exists() else "not a regular file"
+            raise ScenarioError(option, f"{p}: {what}; give a key file")
+        if p.stat().st_size > MAX_KEY_FILE:
+            raise ScenarioError(option, f"{p}: {p.stat().st_size:,} bytes, far more than a key file")
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_KEY_FILE + 1)
     except OSError as err:
         raise ScenarioError(option, f"{p}: cannot read ({err.strerror or err})") from None
     if len(raw) == KEY_BYTES and not re.fullmatch(rb"\s*[0-9A-Fa-f]*\s*", raw):
