@@ -84,7 +84,7 @@ def fly(
     Exit codes: 0 flown to the end; 2 bad input (nothing sent); 3 flown to the end with vehicles
     lost, at fault, taken over (disarmed or switched out of OFFBOARD/GUIDED) or that refused to
     arm or switch (named in one line); 1 an error in the loop (every vehicle sent its failsafe
-    first); 130 or 143 interrupted (every vehicle braked, the log kept and marked incomplete).
+    first); 130, 143 or 129 interrupted by SIGINT, SIGTERM or SIGHUP (every vehicle braked, the log kept and marked incomplete).
     """
     require("pymavlink", "fly")  # before anything runs: the mavlink extra
     from swarmfield.mavlink.bridge import Bridge  # lazy
