@@ -119,12 +119,10 @@ class PeerLock:
 
     def recv(self):
         """The next datagram's bytes; ``b""`` when none waits; None for one dropped (a foreign address)."""
-        try:
-            data, address = self.conn.port.recvfrom(65535)
-        except OSError as err:
-            if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
-                return b""
-            raise
+        got = _read_datagram(self.conn.port)
+        if got is None:
+            return b""
+        data, address = got
         if self.locked and address not in self.peers.values():
             self.foreign += 1
             if self.foreign_from is None:
@@ -196,12 +194,10 @@ class DestinationLock:
         pass  # nothing but the vehicle's address is read
 
     def recv(self):
-        try:
-            data, address = self.conn.port.recvfrom(65535)
-        except OSError as err:
-            if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
-                return b""
-            raise
+        got = _read_datagram(self.conn.port)
+        if got is None:
+            return b""
+        data, address = got
         if (address[0], int(address[1])) != self.peer:
             self.foreign += 1
             if self.foreign_from is None:
@@ -211,6 +207,17 @@ class DestinationLock:
 
     def counts(self) -> dict:
         return {"locked_to": [f"{self.peer[0]}:{self.peer[1]}"], "foreign_datagrams": self.foreign}
+
+
+def _read_datagram(port: socket.socket):
+    """``(bytes, address)`` of the next datagram on ``port``, or None when none waits (a refused
+    send's ICMP, which a UDP socket reports on its next read, is none either)."""
+    try:
+        return port.recvfrom(65535)
+    except OSError as err:
+        if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+            return None
+        raise
 
 
 def _is_udpout(conn) -> bool:
