@@ -211,3 +211,13 @@ def test_the_bridge_feeds_the_acceleration_forward_only_to_the_vehicles_that_tak
     assert masks == {0: VELOCITY_ACCELERATION, 1: VELOCITY_ONLY, 2: VELOCITY_ACCELERATION}
     assert all(f["afx"] == 0.0 and f["afz"] == 0.0 for i, f in sent if i == 1)
     assert all(f["afz"] != 0.0 for i, f in sent if i != 1)
+
+
+def test_the_agents_taking_feedforward_follow_their_groups_vehicles(registered):
+    from swarmfield.dynamics.vehicles.base import takes_feedforward
+
+    registered(VEHICLES, "fed", FedMultirotor)
+    one = load_scenario("head_on", ["swarm.vehicle=fed"])  # one vehicle for both groups: once a numpy error
+    assert one.group_sizes == [100, 100] and takes_feedforward(one).tolist() == [True] * 200
+    mixed = load_scenario("head_on", ["swarm.vehicle=[fed, multirotor]"])
+    assert takes_feedforward(mixed).tolist() == [True] * 100 + [False] * 100

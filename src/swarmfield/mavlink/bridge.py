@@ -59,6 +59,7 @@ from collections import Counter
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
+from swarmfield.dynamics.vehicles.base import takes_feedforward
 from swarmfield.engine.stepper import Controller, sampled
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_arming import ModeProtocol
@@ -69,7 +70,6 @@ from swarmfield.mavlink.flightlog import FlightLog
 from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ONLY, mode_request, to_ned
 from swarmfield.mavlink.reader import LinkReader
 from swarmfield.mavlink.signing import signing_counts
-from swarmfield.registry import VEHICLES
 from swarmfield.runtime import deferred_stops, stop_requested
 from swarmfield.scenario.generators import build_swarm
 
@@ -150,9 +150,7 @@ class Bridge(Links, Telemetry, ModeProtocol):
         self.peer_timeout = float(peer_timeout)
         self.x0, self.v0 = arrays.positions, arrays.velocities
         self.controller = Controller(self.scn, self.x0, self.v0)
-        # each agent whose vehicle model's controller takes the command fed forward is sent it
-        takes = [VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in self.scn.swarm.vehicles]
-        self._feeds = np.repeat(np.array(takes, dtype=bool), self.scn.group_sizes or [self.n])
+        self._feeds = takes_feedforward(self.scn)  # the agents sent the command fed forward
         self.period = self.controller.period
         self._digits = len(f"{self.period:.9f}".rstrip("0").split(".")[1]) + 3  # of a time on the period's grid
         self.envelope = envelope(self.scn)  # the speed and acceleration a reported state may show

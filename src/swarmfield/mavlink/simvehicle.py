@@ -56,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmfield.config.scenario import Scenario
+from swarmfield.dynamics.vehicles.base import takes_feedforward
 from swarmfield.engine.plant import Plant
 from swarmfield.engine.stepper import sampled
 from swarmfield.errors import ScenarioError
@@ -232,8 +233,7 @@ class SimFleet(ModeMachine, FlightPhysics):
         except ScenarioError:
             self.close()
             raise
-        feeds = [VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in self.scn.swarm.vehicles]
-        takes = np.repeat(feeds, self.scn.group_sizes or [self.n])
+        takes = takes_feedforward(self.scn)
         for veh in self.vehicles:  # a model whose controller takes the command fed forward is sent it
             veh.flies_acceleration = bool(takes[veh.index])
         self._warm_up()

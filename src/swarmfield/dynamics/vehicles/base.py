@@ -8,12 +8,15 @@ from typing import Any, ClassVar
 import numpy as np
 
 from swarmfield.dynamics.vehicles.kernels import WIDTH, project_compiled, rates_compiled
+from swarmfield.registry import VEHICLES
 from swarmfield.scenario.checks import vehicle_params
 
 __all__ = [
     "VehicleModel",
     "clip_flagged",
     "VehicleArrays",
+    "spec_of_agents",
+    "takes_feedforward",
     "build_vehicles",
     "vehicle_params",
     "vehicle_rates",
@@ -158,6 +161,22 @@ class VehicleArrays:
         if self.code is None:
             return VehicleArrays(self.models, index, columns)
         return VehicleArrays(self.models, index, columns, self.code[perm], np.ascontiguousarray(self.table[perm]))
+
+
+def spec_of_agents(specs: list, sizes: list[int]) -> np.ndarray:
+    """Which of ``specs`` each agent flies, an index per agent: one spec for the whole swarm
+    whatever its groups, else one per group of ``sizes`` agents."""
+    if len(specs) == 1:
+        return np.zeros(int(sum(sizes)), dtype=np.int64)
+    return np.repeat(np.arange(len(specs)), sizes)
+
+
+def takes_feedforward(scn) -> np.ndarray:
+    """(N,) bool: the agents whose vehicle model's controller takes the command as an acceleration
+    feed-forward (``VehicleModel.takes_feedforward``), what a MAVLink link sends each."""
+    specs = scn.swarm.vehicles
+    takes = np.array([VEHICLES.get(spec.type, "swarm.vehicle").takes_feedforward for spec in specs], dtype=bool)
+    return takes[spec_of_agents(specs, scn.group_sizes)]
 
 
 def build_vehicles(specs: list, sizes: list[int]) -> VehicleArrays:
