@@ -172,7 +172,7 @@ class Agent:
                 self.events.append({"t": t, "agent": self.i, "event": "neighbour back", "neighbour": j})
             if j not in self.lost and silent and not stalled:
                 self.lost[j] = t
-                self.lost_at[j] = max((m["k"] for m in [got.get(j)] if m), default=self._last_k.get(j, -1))
+                self.lost_at[j] = got[j]["k"] if j in got else self._last_k.get(j, -1)
                 self.events.append({"t": t, "agent": self.i, "event": "neighbour lost", "neighbour": j})
             elif j in got and j not in self.lost:
                 self._last_k[j] = got[j]["k"]

@@ -262,7 +262,7 @@ NOT_IN_FINGERPRINT = ("batch", "description", "tune.trials")
 def fingerprint_fields(study: dict) -> dict:
     """A study's fields (its ``model_dump``) that :func:`fingerprint` hashes: a copy without the keys
     of :data:`NOT_IN_FINGERPRINT`."""
-    study = json.loads(json.dumps(study, default=str))
+    study = copy.deepcopy(study)
     for key in NOT_IN_FINGERPRINT:
         *path, last = key.split(".")
         node = study
