@@ -19,7 +19,7 @@ _SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxoth
 
 #: What a key of the schema looks like: a key that does not is shown as ``?`` (a file that is not a
 #: scenario, /etc/shadow say, is not echoed into the error line).
-_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}\Z")
+_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]{0,127}\Z")
 
 
 def _location(loc: tuple) -> str:
