@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 import time
 
-from swarmfield.mavlink.protocol import connection, px4_custom_mode
+from swarmfield.mavlink.protocol import HOLD_STAMP_MS, connection, px4_custom_mode
 
 HOLD = px4_custom_mode(4, 3)
 
@@ -68,7 +68,8 @@ class FakePX4:
                     elif result >= 0:  # < 0: no answer at all
                         self.conn.mav.command_ack_send(msg.command, result)
                 elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-                    self._last = max(self._last, int(msg.time_boot_ms))
+                    if msg.time_boot_ms != HOLD_STAMP_MS:  # the hold before the flight: no tick
+                        self._last = max(self._last, int(msg.time_boot_ms))
                     self.setpoints.append(time.monotonic())
             now = time.monotonic()
             for due, command in [f for f in self._finals if f[0] <= now]:

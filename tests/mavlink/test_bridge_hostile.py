@@ -22,6 +22,7 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
+from swarmfield.mavlink.protocol import HOLD_STAMP_MS  # noqa: E402
 from swarmfield.ports import free_ports  # noqa: E402
 
 PLANT = ["--set", "swarm.vehicle=multirotor", "--set", "controller.sample_period=0.02"]
@@ -143,12 +144,12 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
     log = tmp_path / "flood" / "log.parquet"
     ticks = [20 * k for k in range(1, report["ticks"])]  # ticks 1..T-1, then the brake at the end, stamped T
     for agent in range(4):
-        stamps = [s for s in _setpoint_stamps(log, agent) if s > 0]
+        stamps = [s for s in _setpoint_stamps(log, agent) if 0 < s < HOLD_STAMP_MS]
         first_brake = stamps.index(ticks[-1])
         assert stamps[: first_brake + 1] == ticks  # every tick's, in order
         assert set(stamps[first_brake:]) == {ticks[-1]}  # then the brake, streamed until the vehicle holds
     rows = [r for r in pq.read_table(log).to_pylist() if r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
-    sent = [r["wall_s"] for r in rows if r["agent"] == 0 and json.loads(r["fields"])["time_boot_ms"] > 0]
+    sent = [r["wall_s"] for r in rows if r["agent"] == 0 and 0 < json.loads(r["fields"])["time_boot_ms"] < HOLD_STAMP_MS]
     print("longest wall-clock gap between agent 0's setpoints under the flood:", max(np.diff(sent)), "s")
 
 
@@ -166,7 +167,7 @@ def _fake_vehicles(port, n, stop, nan_at=None):
             while (msg := conn.recv_match(blocking=False)) is not None:
                 if msg.get_type() == "COMMAND_LONG":
                     conn.mav.command_ack_send(msg.command, 0)
-                elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.time_boot_ms > 0:
+                elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and 0 < msg.time_boot_ms < HOLD_STAMP_MS:
                     FLYING.set()
             conn.mav.heartbeat_send(2, 12, 129, 6 << 16, 4)
             conn.mav.local_position_ned_send(int((time.monotonic() - t0) * 1000), 10.0 * k, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -105,3 +105,39 @@ def test_a_vehicle_flown_down_in_offboard_stops_at_the_ground_and_is_on_the_grou
         events = [e for e in fleet.events if e["agent"] == 0 and e["event"] == "landed"]
     assert lowest >= GROUND - 1e-9 and fleet.y[1, 0, 0, 2] >= 0.0
     assert state == ON_GROUND and len(events) == 1
+
+
+def _velocity_setpoint(stamp_ms: int, vx: float):
+    from pymavlink.dialects.v20 import common as dialect
+
+    from swarmfield.mavlink.protocol import VELOCITY_ONLY
+
+    return dialect.MAVLink_set_position_target_local_ned_message(
+        stamp_ms, 1, 1, 1, VELOCITY_ONLY, 0, 0, 0, vx, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def test_a_late_hold_is_not_tick_zeros_setpoint_in_lockstep():
+    """A hold the bridge streamed while the last arming was acked can arrive after the clock started:
+    it is not taken, the vehicles still wait for tick 0's setpoints, and tick 0 flies those."""
+    from swarmfield.mavlink.autopilot import px4_mode_for
+    from swarmfield.mavlink.protocol import HOLD_STAMP_MS
+
+    fleet = SimFleet(parse_scenario(TWO), free_ports(2, kind="udp"), "px4", lockstep=True)
+    try:
+        for veh in fleet.vehicles:
+            veh.armed = True
+            veh.custom_mode = px4_mode_for("offboard")
+            fleet._setpoint(veh, _velocity_setpoint(HOLD_STAMP_MS, 0.0))  # before the clock: flown
+        assert fleet._ready()
+        fleet._start()
+        for veh in fleet.vehicles:
+            fleet._setpoint(veh, _velocity_setpoint(HOLD_STAMP_MS, 0.0))  # late: not this flight's
+        assert fleet._waiting()  # without the hold stamp, the holds stood for tick 0's setpoints
+        for veh in fleet.vehicles:
+            fleet._setpoint(veh, _velocity_setpoint(0, 1.0))
+        assert not fleet._waiting()
+        assert [v.ignored["before_flight"] for v in fleet.vehicles] == [1, 1]
+        assert all(v.setpoint[1] == 1.0 for v in fleet.vehicles)  # NED north is the model's y
+    finally:
+        fleet.close()

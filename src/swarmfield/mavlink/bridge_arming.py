@@ -23,7 +23,7 @@ from swarmfield.mavlink.bridge_state import (
     RETRIES,
     FlownVehicle,
 )
-from swarmfield.mavlink.protocol import mode_request, to_ned
+from swarmfield.mavlink.protocol import HOLD_STAMP_MS, mode_request, to_ned
 from swarmfield.runtime import stop_requested, stops_repeated
 
 #: The simulated seconds of the warm-up flight (:meth:`ModeProtocol.warm`) at most.
@@ -89,7 +89,7 @@ class ModeProtocol:
                 self._check_stop()
                 self._receive(on_ack)
                 if time.monotonic() - streamed >= 0.02:  # PX4 needs the stream: 50 Hz of it
-                    self._stream(self._hold, 0, [f for f in self._flying if not f.out])
+                    self._stream(self._hold, HOLD_STAMP_MS, [f for f in self._flying if not f.out])
                     streamed = time.monotonic()
                 # The ack is read within 2 ms: the last arming's ack starts the flight's clock,
                 # which must not lag the vehicles' (started as they accept it) by a tick.
@@ -202,7 +202,7 @@ class ModeProtocol:
         t_end = time.monotonic() + 1.0  # PX4 wants the stream first: a second of it
         while time.monotonic() < t_end:
             self._check_stop()
-            self._stream(self._hold, 0, [a for a in self._flying if not a.out])
+            self._stream(self._hold, HOLD_STAMP_MS, [a for a in self._flying if not a.out])
             self._receive()
             time.sleep(0.05)
         for a in self.agents:

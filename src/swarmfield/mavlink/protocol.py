@@ -54,6 +54,7 @@ __all__ = [
     "is_landing",
     "connection",
     "AUTOPILOTS",
+    "HOLD_STAMP_MS",
 ]
 
 #: SET_POSITION_TARGET_LOCAL_NED type mask: ignore position (1|2|4), acceleration (64|128|256),
@@ -61,6 +62,12 @@ __all__ = [
 VELOCITY_ONLY = 1 | 2 | 4 | 64 | 128 | 256 | 1024 | 2048
 #: ... and the acceleration too, as a feed-forward (PX4's offboard takes velocity and acceleration together).
 VELOCITY_ACCELERATION = 1 | 2 | 4 | 1024 | 2048
+
+#: The ``time_boot_ms`` of the setpoints streamed before the flight's clock starts (the hold that
+#: PX4 wants before OFFBOARD): no tick of the flight, whose setpoints are stamped k T from 0. A
+#: lockstep vehicle would otherwise take a hold that was sent while the last arming was acked, and
+#: arrived after its clock started, as tick 0's setpoint. Autopilots do not read the field.
+HOLD_STAMP_MS = 2**32 - 1
 
 #: PX4's main modes and AUTO sub modes (PX4-Autopilot src/modules/commander/px4_custom_mode.h).
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}

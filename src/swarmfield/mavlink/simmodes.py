@@ -22,7 +22,7 @@ from swarmfield.mavlink.autopilot import (
     nav_of,
     px4_mode_for,
 )
-from swarmfield.mavlink.protocol import from_ned
+from swarmfield.mavlink.protocol import HOLD_STAMP_MS, from_ned
 from swarmfield.mavlink.simstate import (
     ARM_DISARM,
     DO_SET_MODE,
@@ -52,6 +52,11 @@ class ModeMachine:
     # -- setpoints ---------------------------------------------------------------------------------
 
     def _setpoint(self, veh: SimVehicle, msg) -> None:
+        if self.lockstep and self.started and int(msg.time_boot_ms) == HOLD_STAMP_MS:
+            # the bridge's hold before the flight, sent while the last arming was acked: taken now,
+            # it would stand for tick 0's setpoint, and the flight would depend on the ack's timing
+            veh.ignored["before_flight"] += 1
+            return
         mask = int(msg.type_mask)
         if msg.coordinate_frame not in (1, 7):  # MAV_FRAME_LOCAL_NED, LOCAL_OFFSET_NED
             veh.ignored["frame"] += 1

@@ -73,7 +73,10 @@ MAX_MSGID = 2**24 - 1
 ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
 
 #: Why a setpoint is ignored (or a part of it not flown), the report's keys.
-IGNORED = ("non_finite", "no_velocity", "frame", "position_not_flown", "acceleration_not_flown", "yaw_rate_not_flown")
+IGNORED = (
+    "non_finite", "no_velocity", "frame", "position_not_flown", "acceleration_not_flown", "yaw_rate_not_flown",
+    "before_flight",
+)  # fmt: skip
 
 
 @dataclass
