@@ -149,7 +149,9 @@ def test_a_flooding_vehicle_does_not_starve_the_others(tmp_path):
         assert stamps[: first_brake + 1] == ticks  # every tick's, in order
         assert set(stamps[first_brake:]) == {ticks[-1]}  # then the brake, streamed until the vehicle holds
     rows = [r for r in pq.read_table(log).to_pylist() if r["type"] == "SET_POSITION_TARGET_LOCAL_NED"]
-    sent = [r["wall_s"] for r in rows if r["agent"] == 0 and 0 < json.loads(r["fields"])["time_boot_ms"] < HOLD_STAMP_MS]
+    sent = [
+        r["wall_s"] for r in rows if r["agent"] == 0 and 0 < json.loads(r["fields"])["time_boot_ms"] < HOLD_STAMP_MS
+    ]
     print("longest wall-clock gap between agent 0's setpoints under the flood:", max(np.diff(sent)), "s")
 
 
