@@ -70,7 +70,12 @@ def test_a_neighbour_heard_again_after_a_stall_is_sensed_again(monkeypatch, tmp_
         mine = [e for e in events if e["agent"] == j and e.get("neighbour") == 2]
         kinds = [e["event"] for e in mine]
         assert kinds[0] == "neighbour lost" and "neighbour back" in kinds, (j, mine)
-    # the stalled agent judged nobody while its queued messages were still arriving (near the end a
-    # neighbour that has finished falls silent, and may be lost then)
-    assert not [e for e in events if e["agent"] == 2 and e["event"] == "neighbour lost" and e["t"] < 4.0], events
+    # the stalled agent flew its owed ticks on its last command and was back at the wall clock's tick
+    # while the others still flew: it lost nobody (racing through those ticks on old states kept it
+    # seconds behind, until the others had finished and fell silent, and it lost every one)
+    assert not [e for e in events if e["agent"] == 2 and e["event"] == "neighbour lost"], events
+    stalls = [e for e in events if e["agent"] == 2 and e["event"] == "stalled"]
+    assert len(stalls) == 1 and "flown on the last command" in stalls[0]["why"], stalls
+    held = {a["agent"]: a["held_ticks"] for a in fleet.agents}
+    assert held[2] >= 2.0 / 0.02 and all(held[j] == 0 for j in (0, 1, 3, 4)), held
     assert {e["neighbour"] for e in fleet.live_lost} == {2}

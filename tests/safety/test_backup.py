@@ -186,7 +186,7 @@ def test_the_filter_from_indices_is_the_filter_from_the_neighbourhoods_arrays(N,
     b = np.ones((B, N))
     obstacles = np.array([[5.0, 5.0, 5.0], [1.0, 2.0, 3.0]])
     nb = sense(x, v, np.zeros((B, 1, 3)), K, 12.0, c, b, a, obstacles)
-    for fallback in ("stop", "drop"):
+    for fallback in ("stop", "drop", "least"):
         u1, s1 = backup_filter(desired, nb, 0.01, 0.1, fallback=fallback)
         u2, s2 = backup_filter_indexed(desired, x, v, nb.index, c, a, b, obstacles, 0.01, 0.1, fallback=fallback)
         np.testing.assert_array_equal(u1, u2)
@@ -242,7 +242,7 @@ def test_the_pairwise_forms_from_indices_are_the_numpy_forms(kind):
     obstacles = np.array([[5.0, 5.0, 5.0], [1.0, 2.0, 3.0]])
     nb = sense(x, v, np.zeros((B, 1, 3)), 16, 12.0, c, b, a, obstacles)
     form = PairwiseForm(kind)
-    for fallback in ("stop", "drop"):
+    for fallback in ("stop", "drop", "least"):
         gains = CBFFilter(form=kind, rate=2.0, share=0.5, margin=0.1, fallback=fallback, period=0.01)
         u1, f1, i1 = form(desired, nb, gains)
         u2, f2, i2 = form.indexed(desired, x, v, nb.index, c, a, b, obstacles, gains)
@@ -278,3 +278,60 @@ def test_a_filtered_run_on_the_compiled_path_is_the_reference_run(law, form):
         np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=0, atol=tol, err_msg=field)
     np.testing.assert_array_equal(fast.filtered, ref.filtered)
     np.testing.assert_array_equal(fast.neighbour, ref.neighbour)
+
+
+def test_least_opens_the_ring_that_braking_drives_into_one_point():
+    # Case I at 5 m: every agent brakes radially from 10 m/s over exactly 5 m, so the symmetric ring
+    # braking meets at the centre; the least-violating blend turns each off that line
+    over = ["controller.safety=cbf", "swarm.formation.ring.radius=5.0", "duration=1.5"]
+    stop = summary(simulate(load_scenario("case1", [*over, "controller.cbf.fallback=stop"])))
+    least = summary(simulate(load_scenario("case1", over)))  # the default
+    assert stop.min_distance < 1e-6
+    assert least.min_distance > 0.2 and len(least.violating_pairs) < len(stop.violating_pairs)
+
+
+def test_least_moves_agents_at_rest_inside_each_other_apart():
+    # at rest 0.5 m apart (c = 1): braking is no motion, for good; the nominal command opens the gap
+    x = np.array([[[0.0, 0, 0], [0.5, 0, 0]]])
+    v = np.zeros((1, 2, 3))
+    nb = sense(x, v, np.zeros((1, 1, 3)), 1, np.inf, np.ones((1, 2)), np.ones((1, 2)), np.full((1, 2), A_MAX),
+               np.zeros((0, 3)))  # fmt: skip
+    desired = np.array([[[-A_MAX, 0, 0], [A_MAX, 0, 0]]])
+    u, status = backup_filter(desired, nb, T, fallback="stop")
+    np.testing.assert_array_equal(status, [[2, 2]])
+    np.testing.assert_array_equal(u, 0.0)
+    u, status = backup_filter(desired, nb, T, fallback="least")
+    np.testing.assert_array_equal(status, [[2, 2]])
+    np.testing.assert_array_equal(u, desired)
+    # a nominal command that closes the gap is not taken: the way out, away from the neighbour, is
+    u, _ = backup_filter(-desired, nb, T, fallback="least")
+    np.testing.assert_array_equal(u, desired)
+
+
+def test_least_keeps_every_pair_that_was_not_lost():
+    """Random crowds with some pairs started inside c, pushed together at the bound: each step, no pair
+    whose braking gap cleared c (by the tolerances) is inside c after it; the lost ones are left to the blend."""
+    rng = np.random.default_rng(11)
+    N, steps, c = 24, 40, 1.0
+    for trial in range(3):
+        x = rng.uniform(0, 8.0, size=(1, N, 3)) * np.array([1, 1, 0])
+        x[0, 1] = x[0, 0] + [0.4, 0, 0]  # a pair already inside c
+        v = rng.normal(scale=2.0, size=(1, N, 3)) * np.array([1, 1, 0])
+        amax = np.full((1, N), A_MAX)
+        lost_seen = 0
+        for _ in range(steps):
+            nb = sense(x, v, np.zeros((1, 1, 3)), N - 1, np.inf, np.full((1, N), c), np.zeros((1, N)), amax,
+                       np.zeros((0, 3)))  # fmt: skip
+            centre = x.mean(axis=1, keepdims=True)
+            nom = (centre - x) + rng.normal(scale=0.5, size=x.shape)
+            nom[..., 2] = 0.0
+            nom *= A_MAX / np.maximum(np.linalg.norm(nom, axis=-1, keepdims=True), 1e-12)
+            u, status = backup_filter(nom, nb, T, fallback="least")
+            lost_seen += int((status == 2).sum())
+            gap = lambda xs, vs, i, j: braking_gap(xs[0, i] - xs[0, j], vs[0, i], A_MAX, vs[0, j], A_MAX, T, 1e-4)  # noqa: E731
+            before = {(i, j): gap(x, v, i, j) for i in range(N) for j in range(i + 1, N)}
+            x, v = x + v * T + 0.5 * u * T * T, v + u * T
+            for (i, j), g in before.items():
+                if g >= c + 5e-3:
+                    assert gap(x, v, i, j) >= c - 1e-3, (trial, i, j, g)
+        assert lost_seen > 0  # the fallback was exercised

@@ -49,7 +49,7 @@ class CBFSpec(StrictModel):
     rate: PositiveFloat = 2.0
     share: Annotated[float, Field(gt=0, le=1)] = 1.0
     margin: NonNegativeFloat = 0.0
-    fallback: Literal["drop", "stop"] = "stop"
+    fallback: Literal["drop", "stop", "least"] = "least"
     #: The nearest neighbours always guarded (the search's initial capacity); the ``backup`` form
     #: also guards every neighbour within reach, however many (:mod:`swarmfield.safety.coverage`).
     neighbours: Annotated[StrictInt, Field(ge=1)] = 16

@@ -212,7 +212,7 @@ def _sensed_swarm_steps(bb, state, scene, settings, outputs, shared):  # pragma:
                 status[m] = 0  # the backup form writes only where it acts
                 if filt == FILTER_BACKUP:
                     sensed = (fidx, np.int64(fprm[9]), margin, np.int64(N))
-                    search = (fprm[1], fprm[2], int(fprm[3]), fprm[4] != 0.0)
+                    search = (fprm[1], fprm[2], int(fprm[3]), int(fprm[4]))
                     filter_rows = (unom, x_zero, xf, vf, af, cf)
                     filter_agent_in_place(m, (fout, status), filter_rows, sensed, (p_o, bo, vert), search)
                 else:

@@ -21,7 +21,7 @@ from swarmfield.laws.base import LawOutput, runs_fused
 from swarmfield.laws.kernels import family_code, law_params, neighbourhood_law, tracked_neighbourhood_law
 from swarmfield.registry import SAFETY_FORMS
 from swarmfield.runtime import kernel_array, threads_for
-from swarmfield.safety.backup import ITERATIONS, TOLERANCE
+from swarmfield.safety.backup import FALLBACKS, ITERATIONS, TOLERANCE
 from swarmfield.safety.filter import BackupForm, PairwiseForm
 from swarmfield.safety.saturation import saturate_component, saturate_norm
 from swarmfield.sensing.cells import build_index, cell_size
@@ -311,8 +311,9 @@ class CompiledSensing:
             return bk.FILTER_NONE, np.zeros(10)
         g, form = self.safety, self.filter_kernel[1]  # the form itself, whatever name it is registered under
         code = bk.FILTER_BACKUP if type(form) is BackupForm else bk.FILTER_PAIRWISE
-        prm = [g.margin, g.period, TOLERANCE, ITERATIONS, g.fallback == "drop", g.rate, g.share]
-        prm += [getattr(form, "kind", None) == "exponential", g.fallback == "stop"]
+        prm = [g.margin, g.period, TOLERANCE, ITERATIONS, FALLBACKS[g.fallback], g.rate, g.share]
+        # the pairwise forms have no braking trajectory to weigh blends on: their least is stop
+        prm += [getattr(form, "kind", None) == "exponential", g.fallback != "drop"]
         # the backup form's always-guarded nearest; it also guards every pair in reach (all are sensed)
         prm += [g.neighbours if g.neighbours is not None else np.iinfo(np.int32).max]
         return code, np.array(prm, dtype=np.float64)

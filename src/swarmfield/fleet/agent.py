@@ -34,7 +34,7 @@ from swarmfield.registry import INTEGRATORS
 from swarmfield.scenario.generators import build_swarm
 from swarmfield.scenario.load import load_scenario
 
-__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN", "REPEAT"]
+__all__ = ["Agent", "main", "open_session", "MEET_WITHIN", "PORT_TAKEN", "REPEAT", "STALL"]
 
 #: Seconds an agent waits to hear from every other before its first tick (N processes start, and
 #: load their kernels, on however many cores there are).
@@ -43,6 +43,11 @@ MEET_WITHIN = 300.0
 #: Lockstep: how often (s) an agent waiting at a barrier says its last two states again (at most a
 #: quarter of the timeout), so that it is not taken for lost while it waits.
 REPEAT = 0.1
+
+#: Free running: a tick due more than this many seconds ago is flown on the last command, not
+#: decided, and so are the next until the agent is less than half of it late (the process was
+#: stopped or starved; :meth:`Agent.run`).
+STALL = 0.25
 
 #: The exit code of an agent whose listening port was taken before it could bind it (``EX_TEMPFAIL``:
 #: the orchestrator tries again on fresh ports).
@@ -82,6 +87,8 @@ class Agent:
         self._last_k: dict[int, int] = {}  # the tick of each neighbour's state last used
         self._viewed: float | None = None  # when the last tick's view was taken (time.time())
         self._judge_from = 0.0  # after a stall of this process, when it judges its neighbours' silence again
+        self.held_ticks = 0  # free running: ticks flown on the last command after a stall of this process
+        self.stalls = 0  # ... and the stalls they made up
         self.events: list[dict] = []
         self.lock = threading.Condition()
         self.states: dict[int, dict[int, dict]] = {}  # lockstep: tick -> agent -> message
@@ -233,6 +240,8 @@ class Agent:
         ticks = -(-self.steps // self.hold)
         records: dict[int, dict] = {}  # what it flew, also kept for the summary file
         start = time.monotonic()
+        a = None
+        stalled_from = None
         for k in range(ticks + 1):
             n0 = k * self.hold
             t = n0 * self.scn.dt
@@ -240,6 +249,29 @@ class Agent:
                 wait = start + t - time.monotonic()
                 if wait > 0:
                     time.sleep(wait)
+                elif -wait > (STALL / 2 if stalled_from is not None else STALL) and a is not None and n0 < self.steps:
+                    # This process was stopped (or starved): its vehicle flew on meanwhile, holding the
+                    # last command, as an autopilot holds its last setpoint. The owed ticks are flown
+                    # so, without deciding on states that are seconds old, and the agent is back at
+                    # the wall clock's tick while its neighbours still fly (racing through them once
+                    # kept it behind until the others had finished, and it lost every one).
+                    if stalled_from is None:
+                        stalled_from = t
+                    self.held_ticks += 1
+                    xs, vs = self._integrate(a, n0, min(self.hold, self.steps - n0))
+                    # kept for the summary file, not streamed: catching up must be faster than the clock
+                    records[k] = {"id": self.i, "k": k, "x": xs, "v": vs, "a": a.tolist()}
+                    continue
+            if stalled_from is not None:
+                # held until less than STALL / 2 late; a stall as long as half the timeout (the one that
+                # makes this agent judge nobody for a while, _view) is an event, each one is counted
+                self.stalls += 1
+                if t - stalled_from >= self.timeout / 2:
+                    self.events.append({
+                        "t": t, "agent": self.i, "event": "stalled",
+                        "why": f"{t - stalled_from:.3f} s of ticks flown on the last command (more than {STALL:g} s late)",
+                    })  # fmt: skip
+                stalled_from = None
             self._publish_state(k, t)
             if self.lockstep:
                 self._barrier(k)
@@ -260,6 +292,8 @@ class Agent:
             "ticks": ticks + 1,
             "ages": self.ages,
             "dropped": dict(self.dropped),
+            "held_ticks": self.held_ticks,
+            "stalls": self.stalls,
         }
         pub_done.put(wire.dumps(self._token(summary)))
         if self.summary_path is not None:

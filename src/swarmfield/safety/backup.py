@@ -105,10 +105,141 @@ from swarmfield.safety.braking import (
 from swarmfield.safety.coverage import guard_mask
 from swarmfield.sensing.neighbourhood import Neighbourhood
 
-__all__ = ["backup_filter", "filter_agent", "deviation_room", "per_agent_rows", "TOLERANCE", "ITERATIONS"]
+__all__ = [
+    "backup_filter", "filter_agent", "deviation_room", "per_agent_rows", "least_violating", "TOLERANCE", "ITERATIONS",
+    "FALLBACKS",
+]  # fmt: skip
 
 #: The default tolerance (m) and bisection iterations of the backup form's search.
 TOLERANCE, ITERATIONS = 2e-3, 8
+
+#: What an agent that finds a pair already lost does, by name, as the kernels take it:
+#: ``stop`` brakes, ``drop`` leaves the lost pairs to the nominal law, ``least`` takes the blend
+#: of braking and the nominal command, or of braking and a way out, that leaves its worst pair farthest apart.
+STOP, DROP, LEAST = 0, 1, 2
+FALLBACKS = {"stop": STOP, "drop": DROP, "least": LEAST}
+
+#: The blends u_b + lam (u_nom - u_b) that ``least`` weighs, braking first, and what another must
+#: gain on braking, m (a micrometre: more than rounding, less than one period's deviation).
+LEAST_BLENDS = (0.0, 0.25, 0.5, 0.75, 1.0)
+LEAST_GAIN = 1e-6
+#: ... and the blends of braking and the bound pointed away from the lost neighbours.
+ESCAPE_BLENDS = (0.5, 1.0)
+
+
+@njit(cache=True)
+def least_violating(own_plan, pairs, search, out):  # pragma: no cover - compiled
+    """The command, into ``out`` (3,), of an agent that found a pair lost: of the candidates that
+    keep the barrier condition on every pair not lost, the one whose path (held one period, then
+    braking) leaves the worst lost pair farthest from its distance from the period's end on, the
+    neighbours braking. Braking (which keeps them all) unless another gains more than
+    :data:`LEAST_GAIN` on it.
+
+    The candidates: the blends :data:`LEAST_BLENDS` of braking and the nominal command, and the
+    blends :data:`ESCAPE_BLENDS` of braking and the bound pointed away from the lost neighbours
+    (the sum of their directions), which is what parts agents whose nominal commands agree (a
+    swarm aligning to one velocity moves as one).
+
+    own_plan = (x_zero, v, a, u_b, u_nom, sc, B_i, kappa): the agent's state, backup and nominal
+    command (scaled by sc into the bound), braking trajectory and the Lipschitz constant of its
+    deviation; pairs = (Q, needs, room, c, share, eq, m_lb, R, q0, w, beta, K, vert): the sampled
+    pairs' offsets B_i - B_j, which were sampled, every pair's room for deviation (the pairs not
+    sampled keep their cheap bound only within it), their distances, shares, interpolation errors,
+    closest approaches, reach and held-period terms, the neighbour count and which obstacles are
+    vertical axes; search = (T, tol, taus, k1, bend_i, h).
+
+    Nothing is certain for a lost pair; braking can drive a symmetric swarm into one point and
+    keeps agents at rest inside each other for good. The pairs the filter still guards stay
+    guarded: each candidate is checked on them as the blend search checks its blends.
+    """
+    x_zero, vi, ai, ub, un, sc, Bi, kappa = own_plan
+    Qs, needs, room, c_of, sh, eqs, m_lbs, R, q0s, ws, betas, K, vert = pairs
+    T, tol, taus, k1, bend_i, h = search
+    n = len(taus) - 1
+    # the closest approach from the held period's end on: what the command can change (a pair at
+    # its closest now, at rest or parting, would rank every candidate alike)
+    first = n
+    for m in range(n + 1):
+        if taus[m] >= T * (1.0 - 1e-12):
+            first = m
+            break
+    away = np.zeros(3)
+    for q in range(Qs.shape[0]):
+        if needs[q] and m_lbs[q] + R[q] - c_of[q] < -2.0 * tol:
+            r = math.sqrt(dot(q0s[q], q0s[q]))
+            if r > 0.0:
+                for d in range(3):
+                    away[d] += q0s[q, d] / r
+    ra = math.sqrt(dot(away, away))
+    n_blend = len(LEAST_BLENDS)
+    X = np.empty((n + 1, 3))
+    D = np.empty((n + 1, 3))
+    u = np.empty(3)
+    du = np.empty(3)
+    a0 = np.empty(3)
+    a1 = np.empty(3)
+    best = -np.inf
+    for d in range(3):
+        out[d] = ub[d]
+    for k in range(n_blend + len(ESCAPE_BLENDS)):
+        if k < n_blend:
+            lam = LEAST_BLENDS[k]
+            for d in range(3):
+                u[d] = ub[d] + lam * (un[d] * sc - ub[d])
+        else:
+            if ra < 1e-9:
+                break  # surrounded evenly (or nothing lost has a direction): no way out to weigh
+            lam = ESCAPE_BLENDS[k - n_blend]
+            for d in range(3):
+                u[d] = ub[d] + lam * (ai * away[d] / ra - ub[d])
+        for d in range(3):
+            du[d] = u[d] - ub[d]
+        dev = kappa * math.sqrt(dot(du, du))
+        valid = True
+        for q in range(Qs.shape[0]):
+            if not needs[q] and dev > room[q]:
+                valid = False  # a pair not sampled: its cheap bound holds only within its room
+                break
+        if not valid:
+            continue
+        held(x_zero, vi, u, ai, T, taus, X)
+        for m in range(n + 1):
+            for d in range(3):
+                D[m, d] = X[m, d] - Bi[m, d]
+        s1 = math.sqrt((vi[0] + u[0] * T) ** 2 + (vi[1] + u[1] * T) ** 2 + (vi[2] + u[2] * T) ** 2)
+        ed = (max(math.sqrt(dot(u, u)), min(ai, s1 / T)) + bend_i) * h * h / 8.0
+        score = np.inf
+        for q in range(Qs.shape[0]):
+            if not needs[q]:
+                continue
+            if m_lbs[q] + R[q] - c_of[q] >= -2.0 * tol:  # not lost: the candidate must keep it
+                if dev == 0.0:
+                    continue  # braking keeps every pair not lost
+                skip = 0
+                if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, (sh[q], c_of[q], m_lbs[q], R[q])):
+                    skip = k1
+                if R[q] > 0.0:
+                    good = keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)
+                else:
+                    good = keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eqs[q], ed, skip)
+                if not good:
+                    valid = False
+                    break
+                continue
+            flat = q >= K and vert[q - K]
+            m_q = np.inf
+            for m in range(first, max(n, first + 1)):
+                for d in range(3):
+                    a0[d] = Qs[q, m, d] + D[m, d]
+                    a1[d] = Qs[q, min(m + 1, n), d] + D[min(m + 1, n), d]
+                if flat:
+                    a0[2] = a1[2] = 0.0
+                m_q = min(m_q, seg_dist(a0, a1))
+            score = min(score, m_q - R[q] - c_of[q])
+        if valid and score > best + (LEAST_GAIN if dev > 0.0 else 0.0):
+            best = score
+            for d in range(3):
+                out[d] = u[d]
 
 
 def per_agent_rows(B: int, N: int):
@@ -136,13 +267,14 @@ def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover 
     sensed neighbour q the offset, the neighbour's velocity and bound, the pair's distance, whether
     it is guarded and reach[i, q], how far the neighbour's true braking trajectory can be from the
     sensed one (0: exact; :mod:`swarmfield.safety.robust`); obstacles = (p_o, b, vert): offsets,
-    clearances, which are vertical axes; search = (T, tol, iters, drop_lost).
+    clearances, which are vertical axes; search = (T, tol, iters, fallback): the fallback's code
+    (:data:`FALLBACKS`).
     """
     out, status = result
     u_nom, x_zero, v, a = own
     p, vj, aj, cpair, present, reach = pairs
     p_o, b, vert = obstacles
-    T, tol, iters, drop_lost = search
+    T, tol, iters, fallback = search
     K = present.shape[1]
     M = p_o.shape[1]
     J = K + M
@@ -215,6 +347,7 @@ def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover 
     bend_i = min(ai, si / T)
     Bi = np.empty((n + 1, 3))
     curve(x_zero, vi, ai, T, taus, Bi)  # own position at the origin
+    own_plan = (x_zero, vi, ai, ub, un, sc, Bi, kappa)
     Bj = np.empty((n + 1, 3))
     Qs = np.empty((J, n + 1, 3))
     eqs = np.empty(J)
@@ -263,11 +396,16 @@ def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover 
         # certainly lost only if even the most favourable truth within R is inside c
         worst = min(worst, m_lb + R[q] - c_of[q])
         room[q] = max(room[q], deviation_room(m_lb - R[q], c_of[q], sh[q]))
-        if drop_lost and m_lb + R[q] - c_of[q] < -2.0 * tol:
+        if fallback == DROP and m_lb + R[q] - c_of[q] < -2.0 * tol:
             needs[q] = False  # lost to braking already: left to the nominal law
     lost = worst < -2.0 * tol
-    if lost and not drop_lost:
-        out[i] = ub  # already inside the set it should keep out of: brake
+    if lost and fallback != DROP:
+        # already inside the set it should keep out of: brake, or the least violation
+        if fallback == LEAST:
+            lost_pairs = (Qs, needs, room, c_of, sh, eqs, m_lbs, R, q0s, ws, betas, K, vert)
+            least_violating(own_plan, lost_pairs, (T, tol, taus, k1, bend_i, h), out[i])
+        else:
+            out[i] = ub
         status[i] = 2
         return
     # 3. The blend u = u_b + lam (u_nom - u_b): lam_safe is certain from the norm bound alone.
@@ -359,7 +497,7 @@ def backup_filter(
     margin: float = 0.0,
     tolerance: float = TOLERANCE,
     iterations: int = ITERATIONS,
-    fallback: str = "stop",
+    fallback: str = "least",
     reach: np.ndarray | None = None,
     guard_first: int | None = None,
     errors: tuple[np.ndarray, np.ndarray] | None = None,
@@ -373,7 +511,8 @@ def backup_filter(
     tolerance : how far below the true closest approach the computed one may be, m.
     iterations : bisection steps on the blend between braking and the nominal command.
     fallback : what an agent that finds a pair already lost (h < 0) does: ``"drop"`` leaves
-        those pairs to the nominal law and keeps guarding the others; ``"stop"`` brakes.
+        those pairs to the nominal law and keeps guarding the others; ``"stop"`` brakes;
+        ``"least"`` takes the blend that leaves its worst pair farthest apart (:func:`least_violating`).
     reach : (B, N, K), m, or None (0): how far each neighbour's true braking trajectory can be
         from the sensed one (:func:`swarmfield.safety.robust.reach_radius`).
     guard_first : None: every sensed neighbour is guarded; else the ``guard_first`` nearest and
@@ -418,6 +557,6 @@ def backup_filter(
     own = kernel_args((flat(desired, (3,)), np.zeros(3), v_own, a_own))
     pairs = kernel_args((p, v_j, a_j, c_pair, present, flat(np.zeros((B, N, K)) if reach is None else reach, (K,))))
     obstacles = kernel_args((flat(p_o, (M, 3)), flat(clearance, (M,)), vert))
-    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
+    search = (float(period), float(tolerance), int(iterations), np.int64(FALLBACKS[fallback]))
     u, status = kernel(L, (own, pairs, obstacles, search))
     return u.reshape(B, N, 3), status.reshape(B, N)

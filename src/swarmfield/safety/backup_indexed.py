@@ -10,7 +10,15 @@ import numpy as np
 from numba import njit, prange
 
 from swarmfield.runtime import kernel_args
-from swarmfield.safety.backup import ITERATIONS, PARALLEL_FROM, TOLERANCE, deviation_room, filter_agent, per_agent_rows
+from swarmfield.safety.backup import (
+    FALLBACKS,
+    ITERATIONS,
+    PARALLEL_FROM,
+    TOLERANCE,
+    deviation_room,
+    filter_agent,
+    per_agent_rows,
+)
 from swarmfield.safety.braking import (
     backup_gain,
     braked_distance,
@@ -89,7 +97,7 @@ def filter_agent_in_place(m, result, state, sensed, obstacles, search):  # pragm
     result = (out, status); state = (u_nom, x_zero, x, v, a, c): rows of every agent's nominal
     command, a zero vector, position, velocity, bound and security distance; sensed = (index, k0,
     margin, N): the neighbours (0-based within the swarm, -1 none), how many nearest are always
-    guarded, the margin, the swarm size; obstacles = (p_o, b, vert); search = (T, tol, iters, drop_lost).
+    guarded, the margin, the swarm size; obstacles = (p_o, b, vert); search = (T, tol, iters, fallback).
     """
     out, status = result
     u_nom, x_zero, x, v, a, c = state
@@ -170,7 +178,7 @@ def backup_filter_indexed(
     margin: float = 0.0,
     tolerance: float = TOLERANCE,
     iterations: int = ITERATIONS,
-    fallback: str = "stop",
+    fallback: str = "least",
     guard_first: int | None = None,
 ):
     """:func:`~swarmfield.safety.backup.backup_filter` from the positions, velocities and neighbour indices themselves.
@@ -202,6 +210,6 @@ def backup_filter_indexed(
     offsets = flat(obstacle_offsets(x, obstacles) if M else np.zeros((B, N, 0, 3)), (M, 3))
     clearance = flat(np.asarray(b, dtype=np.float64)[..., None] + margin, (M,))
     obstacle_rows = kernel_args((offsets, clearance, np.zeros(M, dtype=np.bool_)))
-    search = (float(period), float(tolerance), int(iterations), fallback == "drop")
+    search = (float(period), float(tolerance), int(iterations), np.int64(FALLBACKS[fallback]))
     u, status = kernel(L, (state, sensed, obstacle_rows, search))
     return u.reshape(B, N, 3), status.reshape(B, N)

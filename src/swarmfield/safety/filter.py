@@ -36,7 +36,8 @@ Each agent then solves  min |a - a_nom|^2  subject to its constraints and
 |a| <= u_max/m_i, exactly (:mod:`swarmfield.safety.smallqp`). When they cannot all
 be met, the agent is counted *infeasible* at that instant (recorded, see
 :func:`swarmfield.metrics.motion.infeasible_count`) and the filter falls back, never
-silently: with ``fallback: stop`` (the default) it brakes at its bound; with
+silently: with ``fallback: stop`` or ``least`` (the default, which in the
+``backup`` form weighs blends of braking and the nominal command) it brakes at its bound; with
 ``drop`` the least urgent constraint (the largest h, the farthest
 neighbour or obstacle) is dropped, and then the next, until the rest and
 the bound can be met (with every constraint dropped, the bound alone can),
@@ -164,7 +165,7 @@ class PairwiseForm:
         )
         status = status.reshape(B, N)
         u = u.reshape(B, N, 3)
-        if gains.fallback == "stop":
+        if gains.fallback != "drop":  # least, too: no braking trajectory here to weigh blends on
             u = _stop_where_infeasible(u, status, nb.v, nb.max_acceleration)
         return u, status != 0, status == 2
 
@@ -176,7 +177,7 @@ class PairwiseForm:
         u, status = pairwise_filter_indexed(
             self.kind, desired, x, v, index, c, max_acceleration, b, obstacles, gains.rate, gains.share, gains.margin
         )
-        if gains.fallback == "stop":
+        if gains.fallback != "drop":  # least, too: no braking trajectory here to weigh blends on
             u = _stop_where_infeasible(u, status, v, max_acceleration)
         return u, status != 0, status == 2
 
@@ -202,8 +203,8 @@ class CBFFilter:
         (k1 = 2 lam, k0 = lam^2, a double pole at -lam).
     share : the exponential form's share of each pair constraint (1: all; 1/2: reciprocal).
     margin : added to every security distance and clearance, m.
-    fallback : ``"drop"`` or ``"stop"`` (module docstring); the ``backup``
-        form has its own (it brakes).
+    fallback : ``"drop"``, ``"stop"`` or ``"least"`` (module docstring); the pairwise forms
+        brake for ``least``, the ``backup`` form weighs its blends (:func:`~swarmfield.safety.backup.least_violating`).
     period : the period T the command is held over, s; needed by the
         ``backup`` form, which ignores ``rate`` and ``share``.
     robust : the sensing errors the ``backup`` form covers (:mod:`swarmfield.safety.robust`),
@@ -217,7 +218,7 @@ class CBFFilter:
     rate: float = 2.0
     share: float = 1.0
     margin: float = 0.0
-    fallback: str = "stop"
+    fallback: str = "least"
     period: float | None = None
     robust: RobustBounds | None = None
     neighbours: int | None = None

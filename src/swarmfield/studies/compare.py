@@ -230,9 +230,10 @@ def _markdown(rows: list[Row], skipped: list[str]) -> str:
         "",
         "Made by `swarmfield compare`; every number below was measured by that run. Violations: pairs "
         "that came closer than their security distance (obstacle: clearance broken). Infeasible: agent-samples "
-        "at which the safety filter found itself outside its safe set (the default `backup` form then "
-        "brakes; the pairwise forms drop their least urgent constraints). The filter runs with its defaults "
-        "(`controller.cbf`: form backup, 16 neighbours). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
+        "at which the safety filter found itself outside its safe set (its fallback then acts: by default "
+        "the `backup` form takes the least violating of braking and its blends, the pairwise forms brake). "
+        "The filter runs with its defaults (`controller.cbf`: form backup, fallback least, 16 neighbours "
+        "always guarded and every neighbour within reach). Effort: mean over agents of the integral of |u|/m; saturated: mean time "
         "with the bound active.",
         "",
     ]
