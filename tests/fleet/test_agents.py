@@ -176,6 +176,7 @@ def test_free_running_twenty_agents_record_their_information_age():
         (["--connect", "tcp/127.0.0.1"], "--connect"),
         (["--connect", "carrier-pigeon"], "--connect"),
         (["--host", "not a host"], "--host"),
+        (["--host", ""], "--host: is empty"),  # once listened on every interface, named tcp/:7447
         (["--host", "8.8.8.8"], "--host: '8.8.8.8' is not an address of this machine"),  # once a traceback
         (["--host", "fe80::1%lo"], "--host: 'fe80::1%lo' has a zone"),
         (["--host", "2001:db8::1"], "--host: '2001:db8::1' is not an address of this machine"),  # IPv6, not ours

@@ -115,6 +115,24 @@ def test_a_stop_during_arming_arms_nothing_and_sends_the_failsafe(tmp_path, flee
     assert sorted(last) == [0, 1] and all(f["vx"] == f["vy"] == f["vz"] == 0.0 for f in last.values())
 
 
+def test_a_stop_during_arming_names_the_log_it_kept(tmp_path, fleet, capsys, monkeypatch):
+    from swarmfield.mavlink.bridge import Bridge
+
+    port, _ = fleet
+    command = Bridge._command
+
+    def stopped_first(self, *a, **k):  # SIGTERM while the first mode request waits for its ack
+        request_stop(signal.SIGTERM)
+        return command(self, *a, **k)
+
+    monkeypatch.setattr(Bridge, "_command", stopped_first)
+    assert _main(tmp_path, port) == 143
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no vehicle was armed" in err[0], err
+    assert f"the log so far is in {tmp_path / 'log.parquet'}" in err[0], err  # it was kept, and is said
+    assert (tmp_path / "log.parquet").exists()
+
+
 def test_a_stop_during_the_warm_up_is_exit_130_and_sends_nothing(tmp_path, fleet, capsys, monkeypatch):
     from swarmfield.mavlink.bridge import Bridge
 

@@ -71,6 +71,16 @@ def test_sweep_force_refuses_a_folder_with_the_users_files(tmp_path, refused):
     assert "--force" not in line  # --force would not help: it is not offered
 
 
+@pytest.mark.parametrize(
+    "command",
+    [["compare", "--scenarios", "case1_r8", "--laws", "thesis:sinusoidal", "--safety", "none", "--quiet"],
+     ["degrade", "case1", "--laws", "thesis", "--quiet"]],
+)  # fmt: skip
+def test_another_commands_force_never_replaces_a_study(dataset, tmp_path, refused, command):
+    _, out = _copy(dataset, tmp_path)
+    refused([*command, "--out", out, "--force"], "--out", tmp_path, "holds a study's record", "_study.json")
+
+
 def test_sweep_force_replaces_a_studys_own_files(dataset, tmp_path, capsys):
     study, out = _copy(dataset, tmp_path)
     (out / "_plots").mkdir()

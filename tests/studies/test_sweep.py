@@ -373,6 +373,7 @@ def test_same_rows_serial_local_clusters_and_an_external_scheduler(tmp_path, mon
 
 BAD = {
     "unknown key": ("scenario: case1\naxis: {}\n", "axis"),
+    "malformed study file": ("[1, 2\n", "study: malformed YAML"),  # the study's, not a scenario field
     "empty axis": (
         "scenario: case1\naxes: {swarm.formation.ring.radius: {values: []}}\n",
         "axes.swarm.formation.ring.radius",

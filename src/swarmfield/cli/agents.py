@@ -115,6 +115,8 @@ def _check_host(host: str) -> str:
     import socket
 
     bare = host.strip()
+    if not bare:  # binding "" is every interface: a host never given is not one to listen on
+        raise ScenarioError("--host", "is empty: give an address of this machine, such as 127.0.0.1")
     if bare.startswith("[") and bare.endswith("]"):
         bare = bare[1:-1]
     try:

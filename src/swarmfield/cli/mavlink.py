@@ -178,6 +178,8 @@ def fly(
                 elif not getattr(stop, "resume", None) and bridge.started:
                     # a second signal during the shutdown carries no line of its own: the log was still written
                     stop.resume = f"the log so far is in {log} (swarmfield.complete: false)"
+                elif bridge.started:  # the arming's own line (what the vehicles were sent), and where the log is
+                    stop.resume = f"{stop.resume}; the log so far is in {log} (swarmfield.complete: false)"
                 if json_:  # the one JSON object --json promises, marked interrupted
                     name = signal.Signals(getattr(stop, "signum", signal.SIGINT)).name
                     kept = None if log_error or not bridge.started else str(log)

@@ -58,15 +58,15 @@ def _read_source(source: str | Path) -> str:
     )
 
 
-def parse_yaml(text: str) -> dict:
+def parse_yaml(text: str, what: str = "scenario") -> dict:
     """A scenario file's text as a mapping; malformed YAML is a :class:`ScenarioError` with its line.
 
     Read by :func:`~swarmfield.scenario.safe_yaml.load_yaml`: no alias bombs, no duplicate keys,
-    YAML 1.2 numbers.
+    YAML 1.2 numbers. ``what``: the kind of file, named in errors (a study file is a ``study``).
     """
-    data = load_yaml(text)
+    data = load_yaml(text, what)
     if not isinstance(data, dict):
-        raise ScenarioError("scenario", f"the file must hold a mapping of keys (got {type(data).__name__})")
+        raise ScenarioError(what, f"the file must hold a mapping of keys (got {type(data).__name__})")
     return data
 
 

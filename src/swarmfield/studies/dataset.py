@@ -24,6 +24,7 @@ from swarmfield.scenario.load import load_scenario
 from swarmfield.studies.plan import _expand, fingerprint
 from swarmfield.studies.spec import MAX_RUNS, Study
 from swarmfield.version import __version__
+from swarmfield.view.output import STUDY_RECORD
 
 __all__ = [
     "schema",
@@ -38,7 +39,7 @@ __all__ = [
 ]
 
 FRAGMENT_GLOB = "part-*.parquet"
-STUDY_FILE = "_study.json"
+STUDY_FILE = STUDY_RECORD  # what marks a study's record (view.output: --force keeps it)
 
 #: A study record is a few kB; one far larger was not written by a sweep (and is not read whole).
 MAX_STUDY_FILE_BYTES = 64 << 20

@@ -398,7 +398,8 @@ def falsify(
         if evaluate.log:  # what was searched is kept, marked incomplete
             _write(out, force, plan, space, spec, evaluate.log, budget, robustness_name, t0, complete=False)
             stop.resume = (
-                f"the {len(evaluate.log)} runs done are kept in {out} (falsify.json: complete false); the search "
+                f"the {len(evaluate.log)} run{'s' if len(evaluate.log) != 1 else ''} done "
+                f"{'are' if len(evaluate.log) != 1 else 'is'} kept in {out} (falsify.json: complete false); the search "
                 "is deterministic, so run the same command with --force to search again to the full budget"
             )
         else:

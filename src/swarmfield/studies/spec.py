@@ -270,7 +270,7 @@ def load_study(source: str | Path) -> tuple[Study, Path]:
                 "study",
                 f"no such study file or built-in study {str(source)!r} (built-ins: {', '.join(builtin_studies())})",
             )
-    data = parse_yaml(read_text_bounded(path))
+    data = parse_yaml(read_text_bounded(path), "study")
     try:
         study = Study.model_validate(data)
     except ValidationError as err:

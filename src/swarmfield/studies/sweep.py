@@ -127,7 +127,7 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
     folder holding anything else is refused, naming it. Raises :class:`ScenarioError` naming ``--out``.
     """
     out = Path(out)
-    check_destination(out, force=True)  # not the current folder, one above it, a root or a file
+    check_destination(out, force=True, study=True)  # not the current folder, one above it, a root or a file
     if not out.exists() or not any(out.iterdir()):
         return
     foreign = foreign_entries(out)
@@ -296,7 +296,7 @@ def sweep_plan(plan: StudyPlan, out, workers=None, scheduler=None, force=False, 
     out = Path(out)
     progress = progress or NullProgress()
     check_axis_values(plan)
-    check_destination(out, force=True)  # not the current folder, one above it, a root or a file
+    check_destination(out, force=True, study=True)  # not the current folder, one above it, a root or a file
     with output_lock(out, "sweep"):  # one writer: any other command on this folder is refused here
         prepare_folder(out, plan, force)
         t0 = time.perf_counter()

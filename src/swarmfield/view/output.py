@@ -39,6 +39,7 @@ from swarmfield.view.manifest import (
 
 __all__ = [
     "check_destination",
+    "STUDY_RECORD",
     "make_folder",
     "output_lock",
     "locked_output",
@@ -144,7 +145,14 @@ def clean_stale(dest: str | Path) -> list[Path]:
 #: The record a command that replaces its own earlier output (``own``) writes into its folder: the
 #: files it wrote, with their sizes and SHA-256. Only a file listed there, unchanged, is its own: a
 #: user's file named like one (a ``degrade.md`` of their own, a ``figures/my_plot.png``) is not.
-def check_destination(dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None) -> None:
+#: The file that marks a study's record (a sweep's, resumable): ``--force`` of any other command
+#: does not replace a folder holding one (``sweep --force`` clears its own study's files only).
+STUDY_RECORD = "_study.json"
+
+
+def check_destination(
+    dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None, study: bool = False
+) -> None:
     """Refuse, in one line, a destination a run must not write into (call it before long work too).
 
     The current directory or one above it, a root, a file, or a non-empty folder without
@@ -155,7 +163,8 @@ def check_destination(dest: str | Path, force: bool = False, own: str | tuple[st
     ``force``. A folder with anything else in it (a file the manifest does not list, one edited
     since) is refused without ``force``, naming what; one without a manifest (written by hand, or
     before manifests) is refused as not empty. The command never removes what it did not write
-    unless told to.
+    unless told to, and never a study's record (:data:`STUDY_RECORD`) unless it is that study's
+    command (``study``).
     """
     dest = Path(dest)
     if str(dest) in ("", "."):
@@ -165,6 +174,12 @@ def check_destination(dest: str | Path, force: bool = False, own: str | tuple[st
         raise ScenarioError("--out", f"{str(dest)!r} is the current directory, one above it, or a root: name a folder")
     if dest.exists() and not dest.is_dir():
         raise ScenarioError("--out", f"{str(dest)!r} exists and is not a directory")
+    if force and not study and (dest / STUDY_RECORD).is_file():
+        raise ScenarioError(
+            "--out",
+            f"{str(dest)!r} holds a study's record ({STUDY_RECORD}): --force does not replace a study; "
+            "choose another folder, or remove it yourself",
+        )
     if force or not dest.is_dir() or not any(dest.iterdir()):
         return
     own = owned_names(own)
