@@ -128,6 +128,43 @@ ESCAPE_BLENDS = (0.5, 1.0)
 
 
 @njit(cache=True)
+def deviation(own, u, search, X, D):  # pragma: no cover - compiled
+    """The agent's path with ``u`` held one period, then braking, into X (n + 1, 3), and its
+    departure from the braking trajectory into D; returns the departure's interpolation error.
+
+    own = (x_zero, v, a, B_i); search = (T, taus, bend_i, h): the period, samples, the braking
+    trajectory's largest deceleration and the largest spacing.
+    """
+    x_zero, vi, ai, Bi = own
+    T, taus, bend_i, h = search
+    held(x_zero, vi, u, ai, T, taus, X)
+    for m in range(X.shape[0]):
+        for d in range(3):
+            D[m, d] = X[m, d] - Bi[m, d]
+    # delta's curvature: X's (u held, then braking from v + u T) and B_i's
+    s1 = math.sqrt((vi[0] + u[0] * T) ** 2 + (vi[1] + u[1] * T) ** 2 + (vi[2] + u[2] * T) ** 2)
+    return (max(math.sqrt(dot(u, u)), min(ai, s1 / T)) + bend_i) * h * h / 8.0
+
+
+@njit(cache=True)
+def keeps_pair(q, sampled, D, du, ed, held_period):  # pragma: no cover - compiled
+    """Whether the departure D (of the command u = u_b + du) keeps sampled pair q's condition.
+
+    sampled = (Q, c, share, eq, m_lb, R, q0, w, beta): the pairs' sampled offsets, distances,
+    shares, interpolation errors, closest approaches, reach and held-period terms; held_period =
+    (T, k1): the period and its samples, skipped where the closed form certifies the period.
+    """
+    Qs, c_of, sh, eqs, m_lbs, R, q0s, ws, betas = sampled
+    T, k1 = held_period
+    skip = 0
+    if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, (sh[q], c_of[q], m_lbs[q], R[q])):
+        skip = k1
+    if R[q] > 0.0:
+        return keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)
+    return keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eqs[q], ed, skip)
+
+
+@njit(cache=True)
 def least_violating(own_plan, pairs, search, out):  # pragma: no cover - compiled
     """The command, into ``out`` (3,), of an agent that found a pair lost: of the candidates that
     keep the barrier condition on every pair not lost, the one whose path (held one period, then
@@ -202,12 +239,7 @@ def least_violating(own_plan, pairs, search, out):  # pragma: no cover - compile
                 break
         if not valid:
             continue
-        held(x_zero, vi, u, ai, T, taus, X)
-        for m in range(n + 1):
-            for d in range(3):
-                D[m, d] = X[m, d] - Bi[m, d]
-        s1 = math.sqrt((vi[0] + u[0] * T) ** 2 + (vi[1] + u[1] * T) ** 2 + (vi[2] + u[2] * T) ** 2)
-        ed = (max(math.sqrt(dot(u, u)), min(ai, s1 / T)) + bend_i) * h * h / 8.0
+        ed = deviation((x_zero, vi, ai, Bi), u, (T, taus, bend_i, h), X, D)
         score = np.inf
         for q in range(Qs.shape[0]):
             if not needs[q]:
@@ -215,14 +247,7 @@ def least_violating(own_plan, pairs, search, out):  # pragma: no cover - compile
             if m_lbs[q] + R[q] - c_of[q] >= -2.0 * tol:  # not lost: the candidate must keep it
                 if dev == 0.0:
                     continue  # braking keeps every pair not lost
-                skip = 0
-                if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, (sh[q], c_of[q], m_lbs[q], R[q])):
-                    skip = k1
-                if R[q] > 0.0:
-                    good = keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)
-                else:
-                    good = keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eqs[q], ed, skip)
-                if not good:
+                if not keeps_pair(q, (Qs, c_of, sh, eqs, m_lbs, R, q0s, ws, betas), D, du, ed, (T, k1)):
                     valid = False
                     break
                 continue
@@ -426,25 +451,11 @@ def filter_agent(i, result, own, pairs, obstacles, search):  # pragma: no cover 
         for d in range(3):
             u[d] = ub[d] + lam * (un[d] * sc - ub[d])
             du[d] = u[d] - ub[d]
-        held(x_zero, vi, u, ai, T, taus, X)
-        for m in range(n + 1):
-            for d in range(3):
-                D[m, d] = X[m, d] - Bi[m, d]
-        # delta's curvature: X's (u held, then braking from v + u T) and B_i's
-        s1 = math.sqrt((vi[0] + u[0] * T) ** 2 + (vi[1] + u[1] * T) ** 2 + (vi[2] + u[2] * T) ** 2)
-        ed = (max(math.sqrt(dot(u, u)), min(ai, s1 / T)) + bend_i) * h * h / 8.0
+        ed = deviation((x_zero, vi, ai, Bi), u, (T, taus, bend_i, h), X, D)
         ok = True
+        sampled = (Qs, c_of, sh, eqs, m_lbs, R, q0s, ws, betas)
         for q in range(J):
-            if not needs[q]:
-                continue
-            skip = 0
-            if k1 > 0 and held_period_keeps(q0s[q], ws[q], betas[q], du, T, (sh[q], c_of[q], m_lbs[q], R[q])):
-                skip = k1
-            if R[q] > 0.0:
-                good = keeps_robust(Qs[q], D, c_of[q], sh[q], eqs[q], ed, R[q], skip)
-            else:
-                good = keeps(Qs[q], D, c_of[q] * c_of[q], sh[q], eqs[q], ed, skip)
-            if not good:
+            if needs[q] and not keeps_pair(q, sampled, D, du, ed, (T, k1)):
                 ok = False
                 break
         if ok:
