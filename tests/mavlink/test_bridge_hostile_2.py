@@ -470,3 +470,27 @@ def test_conflicting_failsafes_and_a_far_origin_are_refused(tmp_path, capsys, ex
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0] and words in err[0], err
     assert not (tmp_path / "l.parquet").exists()
+
+
+def test_another_ground_stations_ack_is_not_the_answer_to_the_bridges_command(tmp_path, fleet):
+    """A vehicle's link sends every peer each COMMAND_ACK; one addressed to another ground station
+    (system 200) that accepts an arming is not the bridge's: its own DENIED refuses the vehicle."""
+    port, fakes = fleet
+    fakes[0].refuse[400] = 1  # MAV_RESULT_TEMPORARILY_REJECTED for the bridge's arming
+    real = fakes[0].conn.mav.command_ack_send
+
+    def with_a_foreign_accept(command, result, *rest):
+        if command == 400:  # first, the acceptance of another ground station's arming, addressed to it
+            real(command, 0, 0, 0, 200, 190)
+        real(command, result, 0, 0, 255, 190)
+
+    fakes[0].conn.mav.command_ack_send = with_a_foreign_accept
+    bridge = _bridge(tmp_path, port)
+    try:
+        bridge.connect()
+        bridge.arm()
+    finally:
+        bridge.close()
+    assert bridge.agents[0].refused is not None and "arming" in bridge.agents[0].refused, bridge.agents[0].refused
+    assert bridge.agents[1].refused is None
+    assert bridge.ignored["ack_not_ours"] >= 1

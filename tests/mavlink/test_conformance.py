@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import stat
 import threading
 import time
 from contextlib import contextmanager
@@ -434,7 +435,7 @@ def test_a_second_sim_vehicle_on_a_port_in_use_is_one_line(tmp_path, capsys, mon
         assert len(err) == 1 and "--port" in err[0] and "in use" in err[0] and "Traceback" not in err[0], err
 
 
-@pytest.mark.parametrize("final", ["/proc/x.json", "/sys/x.json"])
+@pytest.mark.parametrize("final", ["/proc/x.json", "/sys/x.json", "FIFO"])
 def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehicle_is_served(
     tmp_path, capsys, monkeypatch, final
 ):
@@ -442,6 +443,9 @@ def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehic
 
     from swarmfield.cli import main
 
+    if final == "FIFO":  # a FIFO (a device alike) is not a file to rename over: /dev/null once was
+        final = str(tmp_path / "pipe")
+        os.mkfifo(final)
     if not os.path.isdir(os.path.dirname(final)):
         pytest.skip(f"no {os.path.dirname(final)} here")
     from swarmfield.mavlink import simvehicle
@@ -458,6 +462,8 @@ def test_a_final_file_in_a_folder_that_takes_no_file_is_refused_before_any_vehic
     assert main(["sim-vehicle", str(scenario), "--port", str(port), "--final", final]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--final" in err[0] and "Traceback" not in err[0], err
+    if final.endswith("pipe"):
+        assert "not a regular file" in err[0] and stat.S_ISFIFO(os.lstat(final).st_mode)  # left as it was
 
 
 def test_mavproxy_says_no_fence_breach_of_an_ardupilot_vehicle_with_no_fence(tmp_path):

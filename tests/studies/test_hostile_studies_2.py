@@ -723,3 +723,10 @@ def test_falsify_names_a_reversed_interval_and_a_range_over_text(tmp_path, refus
     (tmp_path / "f.yaml").write_text(f"scenario: case1\nset: {{duration: 0.3}}\nfalsify: {falsify}\n")
     line = refused(["falsify", tmp_path / "f.yaml", "--out", tmp_path / "o", "--workers", "0"], field, tmp_path)
     assert words in line, line
+
+
+def test_tune_force_never_replaces_a_sweeps_dataset(dataset, tmp_path, refused):
+    _, out = _copy(dataset, tmp_path)
+    (tmp_path / "t.yaml").write_text(TUNE)
+    refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0", "--force"], "--out", tmp_path,
+            "holds a sweep study, not a tune")  # fmt: skip

@@ -10,6 +10,8 @@ import numpy as np
 from swarmfield.engine.stepper import Controller
 from swarmfield.mavlink.bridge_state import (
     BRAKE_TIME,
+    GCS_COMPID,
+    GCS_SYSID,
     HOLD_SPEED,
     IN_PROGRESS_TIMEOUT,
     LAND_RETRY,
@@ -65,6 +67,15 @@ class ModeProtocol:
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
 
         def on_ack(agent, msg):
+            # The ACK is the answer only if addressed to this ground station (MAVLink 1's ACK has no
+            # target: 0): a vehicle's link sends every peer the ACKs of the others' commands too
+            to_us = getattr(msg, "target_system", 0) in (0, GCS_SYSID) and getattr(msg, "target_component", 0) in (
+                0,
+                GCS_COMPID,
+            )
+            if not to_us:
+                self.ignored["ack_not_ours"] += 1
+                return
             if agent is a and msg.command == command:
                 if int(msg.result) == MAV_RESULT_IN_PROGRESS:
                     # Not an answer: the final ACK follows (MAVLink command protocol); sending the

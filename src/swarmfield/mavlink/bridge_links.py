@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from swarmfield.errors import ScenarioError
-from swarmfield.mavlink.bridge_state import FlownVehicle
+from swarmfield.mavlink.bridge_state import GCS_COMPID, GCS_SYSID, FlownVehicle
 from swarmfield.mavlink.protocol import AUTOPILOTS, VELOCITY_ACCELERATION, VELOCITY_ONLY, connection, to_ned
 from swarmfield.mavlink.reader import LinkReader
 from swarmfield.mavlink.signing import sign_link, signing_counts
@@ -259,7 +259,7 @@ class Links:
                 # pymavlink prints its retries ("Connection refused sleeping") on stdout: the one
                 # line that matters is this command's, below
                 with contextlib.redirect_stdout(io.StringIO()):
-                    conn = connection(address, "ardupilotmega", source_system=255, source_component=190)
+                    conn = connection(address, "ardupilotmega", source_system=GCS_SYSID, source_component=GCS_COMPID)
             except OSError as err:
                 raise ScenarioError("--link", f"{address}: cannot open ({err.strerror or err})") from None
             self.conns.append(conn)

@@ -39,8 +39,11 @@ FAILSAFES = ("hold", "brake", "land")
 #: that heartbeat's), and
 #: a state stamped ahead of the next tick or behind the last one taken (lockstep), or (real time)
 #: out of order or repeating the last stamp, and an ODOMETRY whose pose or velocity frame has no
-#: NED form (``frame``).
-IGNORED = ("before_heartbeat", "other_component", "stamp", "frame")
+#: NED form (``frame``), and a COMMAND_ACK addressed to another ground station (``ack_not_ours``).
+IGNORED = ("before_heartbeat", "other_component", "stamp", "frame", "ack_not_ours")
+
+#: The bridge's own system and component ids (a ground station's, MAV_COMP_ID_MISSIONPLANNER).
+GCS_SYSID, GCS_COMPID = 255, 190
 
 #: Tries of a command a vehicle refuses, before it is reported and left out.
 RETRIES = 3

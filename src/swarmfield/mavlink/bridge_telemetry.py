@@ -9,6 +9,7 @@ import numpy as np
 from swarmfield.errors import ScenarioError
 from swarmfield.mavlink.bridge_state import (
     DRIFT_TAU,
+    GCS_SYSID,
     JUMP_SLACK,
     LAG_HOLD,
     LAG_LEAK,
@@ -35,8 +36,6 @@ from swarmfield.mavlink.protocol import (
     odometry_velocity_ned,
 )
 from swarmfield.runtime import stop_requested
-
-GCS_SYSID = 255  # the bridge's own system id (bridge_links.connect)
 
 __all__ = ["Telemetry"]
 

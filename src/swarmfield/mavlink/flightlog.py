@@ -23,6 +23,7 @@ permissions of the user's umask, as every output file of swarmfield.
 from __future__ import annotations
 
 import os
+import stat
 import time
 from pathlib import Path
 
@@ -112,13 +113,22 @@ def read_batches(stream: Path, strict: bool = False):
 
 def check_output_file(path: Path, option: str, force: bool, probe: bool = True) -> None:
     """Refuse, naming ``option`` (ScenarioError, nothing left behind), an output file path that cannot
-    be written: a folder, a path that exists (a symlink too) unless ``force``, a parent that is not a
+    be written: a folder, a device, FIFO or socket (whatever ``force``), a path that exists (a
+    symlink too, which is replaced, never followed) unless ``force``, a parent that is not a
     folder, or (``probe``) a folder in which no file can be created (``/proc``, ``/sys``, read-only),
     found by creating a file of a unique name there and removing it. ``fly --log``, ``recover-log
     --log`` and ``sim-vehicle --final`` are checked so before anything runs."""
     path = Path(path)
     if path.is_dir():
         raise ScenarioError(option, f"{path} is a folder")
+    try:
+        mode = os.lstat(path).st_mode
+    except OSError:
+        mode = None
+    if mode is not None and not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
+        # a device, a FIFO or a socket is not a file to replace, --force or not: renaming the written
+        # file over /dev/null once made every later write to it land in a file
+        raise ScenarioError(option, f"{path} is not a regular file (a device, FIFO or socket): give a file's path")
     if os.path.lexists(path) and not force:  # a symlink too, dangling or not: it is replaced, never followed
         raise ScenarioError(option, f"{path} exists: give --force to overwrite it, or another {option}")
     if not path.parent.is_dir():

@@ -157,6 +157,15 @@ def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep")
             "study metadata); --force removes only a study's own files: move or delete them, or give a new folder",
         )
     if force:
+        try:
+            other = read_study_file(out).get("kind", "sweep")
+        except ScenarioError:  # a damaged record: --force starts the study over
+            return
+        if other != kind:  # a tune's --force never deletes a sweep's dataset, nor a sweep's a tune's trials
+            raise ScenarioError(
+                "--out",
+                f"{out} holds a {other} study, not a {kind}: --force replaces only a {kind}'s own files; give another folder",
+            )
         return
     held = read_study_file(out)
     if held.get("kind", "sweep") != kind:
