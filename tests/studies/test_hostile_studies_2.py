@@ -730,3 +730,14 @@ def test_tune_force_never_replaces_a_sweeps_dataset(dataset, tmp_path, refused):
     (tmp_path / "t.yaml").write_text(TUNE)
     refused(["tune", tmp_path / "t.yaml", "--out", out, "--workers", "0", "--force"], "--out", tmp_path,
             "holds a sweep study, not a tune")  # fmt: skip
+
+
+def test_a_bad_value_first_in_its_axis_does_not_refuse_a_study_with_valid_runs(tmp_path, capsys):
+    study = tmp_path / "first_bad.yaml"
+    study.write_text(
+        "scenario: case1\nset: {duration: 0.05}\naxes:\n  swarm.formation.ring.radius: {values: [5, 6]}\n"
+        "  controller.repulsive.type: {values: [bogus, gradient]}\n"
+    )
+    rc = main(["sweep", str(study), "--out", str(tmp_path / "out"), "--workers", "0", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "valid scenario" not in err, err  # the two bogus runs are error rows, the others ran

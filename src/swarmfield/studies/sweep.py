@@ -67,14 +67,18 @@ class SweepReport:
         return {**self.__dict__, "runs_per_s": rate}
 
 
+#: Runs whose scenarios are checked before a study starts, at most (each is one validation).
+CHECK_RUNS = 512
+
+
 def check_axis_values(plan: StudyPlan) -> None:
     """Refuse, before any run, an axis none of whose values makes a valid scenario (``controller.k:
     [abc, def]``): every run would fail. One bad value among good ones is that value's runs' error rows.
 
     Each axis's values are first checked alone, on the base scenario (with the axes it is zipped
     with), so that the axis blamed is the one whose every value fails, never another axis whose runs
-    fail because of it. Then each value in the first planned run that holds it (a real combination):
-    where every one fails though each axis has a valid value alone, the combination is what fails,
+    fail because of it. Then real combinations (the code's comment says which) until one is valid:
+    where every run fails though each axis has a valid value alone, the combination is what fails,
     and the line names the first one."""
     if not plan.points:
         return
@@ -98,26 +102,35 @@ def check_axis_values(plan: StudyPlan) -> None:
             raise ScenarioError(
                 f"axes.{key}", f"no value makes a valid scenario, so every run would fail (the first: {errors[0]})"
             )
+    # Then real combinations, until one is valid: the first planned run of each value of each axis
+    # (one check per value where the runs are valid), and then every run, up to CHECK_RUNS. A study
+    # is refused only when every run checked fails and every run was checked (a bad value first in
+    # one axis's list once refused a study whose other combinations were valid).
+    order: dict[int, RunPoint] = {}
     for key in plan.axis_keys:
-        first: dict[str, RunPoint] = {}
-        for point in plan.points:
-            first.setdefault(json.dumps(point.params[key], sort_keys=True, default=str), point)
-        errors = []
-        for point in first.values():
-            try:
-                plan.scenario(point)
-            except ScenarioError as exc:
-                errors.append((point, exc))
-            else:
-                break
-        if errors and len(errors) == len(first):
-            point, exc = errors[0]
-            combo = ", ".join(f"{k}={json.dumps(v, default=str)}" for k, v in point.params.items())
-            raise ScenarioError(
-                "axes",
-                f"each axis has a valid value alone, but no run checked makes a valid scenario, so every run "
-                f"would fail (the first: {combo}: {exc})",
-            )
+        seen: set[str] = set()
+        for index, point in enumerate(plan.points):
+            value = json.dumps(point.params[key], sort_keys=True, default=str)
+            if value not in seen:
+                seen.add(value)
+                order.setdefault(index, point)
+    candidates = list(order.values()) + [p for i, p in enumerate(plan.points) if i not in order]
+    first_error = None
+    for point in candidates[:CHECK_RUNS]:
+        try:
+            plan.scenario(point)
+        except ScenarioError as exc:
+            first_error = first_error or (point, exc)
+        else:
+            return
+    if first_error is not None and len(candidates) <= CHECK_RUNS:
+        point, exc = first_error
+        combo = ", ".join(f"{k}={json.dumps(v, default=str)}" for k, v in point.params.items())
+        raise ScenarioError(
+            "axes",
+            f"each axis has a valid value alone, but no run makes a valid scenario, so every run "
+            f"would fail (the first: {combo}: {exc})",
+        )
 
 
 def prepare_folder(out: Path, plan: StudyPlan, force: bool, kind: str = "sweep") -> None:
