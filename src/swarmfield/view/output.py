@@ -142,14 +142,14 @@ def clean_stale(dest: str | Path) -> list[Path]:
     return removed
 
 
-#: The record a command that replaces its own earlier output (``own``) writes into its folder: the
-#: files it wrote, with their sizes and SHA-256. Only a file listed there, unchanged, is its own: a
-#: user's file named like one (a ``degrade.md`` of their own, a ``figures/my_plot.png``) is not.
 #: The file that marks a study's record (a sweep's, resumable): ``--force`` of any other command
-#: does not replace a folder holding one (``sweep --force`` clears its own study's files only).
+#: does not replace a folder holding one (a sweep's or a tune's own --force clears its own files only).
 STUDY_RECORD = "_study.json"
 
 
+#: The record a command that replaces its own earlier output (``own``) writes into its folder: the
+#: files it wrote, with their sizes and SHA-256. Only a file listed there, unchanged, is its own: a
+#: user's file named like one (a ``degrade.md`` of their own, a ``figures/my_plot.png``) is not.
 def check_destination(
     dest: str | Path, force: bool = False, own: str | tuple[str, ...] | None = None, study: bool = False
 ) -> None:
